@@ -1,0 +1,162 @@
+//! The Galaxea A1X as numbers: the kinematic table (from the vendor URDF, see
+//! shared/notes/a1x.md) and forward kinematics computed from it with nalgebra.
+//!
+//! This is deliberately independent of MuJoCo: the MJCF in `assets/a1x.xml` is written by hand
+//! from the same table, and a test checks the two agree. The real-arm driver uses the limits here.
+
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+
+/// Number of arm joints (the gripper is separate).
+pub const ARM_DOF: usize = 6;
+
+/// One revolute joint of the chain.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct JointSpec {
+    pub name: &'static str,
+    /// Joint origin: the child frame's offset in its parent frame (origin rotations are zero).
+    pub origin_in_parent_m: [f64; 3],
+    /// Rotation axis in the child frame.
+    pub axis: [f64; 3],
+    pub lower_rad: f64,
+    pub upper_rad: f64,
+    pub effort_limit_nm: f64,
+    pub velocity_limit_rad_per_s: f64,
+}
+
+/// The six arm joints, base to wrist.
+pub const JOINTS: [JointSpec; ARM_DOF] = [
+    JointSpec {
+        name: "arm_joint1",
+        origin_in_parent_m: [0.0, 0.0, 0.08605],
+        axis: [0.0, 0.0, 1.0],
+        lower_rad: -2.8798,
+        upper_rad: 2.8798,
+        effort_limit_nm: 27.0,
+        velocity_limit_rad_per_s: 10.472,
+    },
+    JointSpec {
+        name: "arm_joint2",
+        origin_in_parent_m: [0.0, 0.03075, 0.04925],
+        axis: [0.0, 1.0, 0.0],
+        lower_rad: 0.0,
+        upper_rad: 3.1416,
+        effort_limit_nm: 50.0,
+        velocity_limit_rad_per_s: 12.566,
+    },
+    JointSpec {
+        name: "arm_joint3",
+        origin_in_parent_m: [-0.3, 0.00025, 0.0],
+        axis: [0.0, 1.0, 0.0],
+        lower_rad: -3.3161,
+        upper_rad: 0.0,
+        effort_limit_nm: 27.0,
+        velocity_limit_rad_per_s: 10.472,
+    },
+    JointSpec {
+        name: "arm_joint4",
+        origin_in_parent_m: [0.1747, 0.0005, 0.075485],
+        axis: [0.0, 1.0, 0.0],
+        lower_rad: -1.5708,
+        upper_rad: 1.5708,
+        effort_limit_nm: 14.0,
+        velocity_limit_rad_per_s: 32.987,
+    },
+    JointSpec {
+        name: "arm_joint5",
+        origin_in_parent_m: [0.08, -0.031498, 0.0405],
+        axis: [0.0, 0.0, 1.0],
+        lower_rad: -1.5708,
+        upper_rad: 1.5708,
+        effort_limit_nm: 14.0,
+        velocity_limit_rad_per_s: 32.987,
+    },
+    JointSpec {
+        name: "arm_joint6",
+        origin_in_parent_m: [0.022503, 0.0, -0.0405],
+        axis: [1.0, 0.0, 0.0],
+        lower_rad: -2.8798,
+        upper_rad: 2.8798,
+        effort_limit_nm: 14.0,
+        velocity_limit_rad_per_s: 32.987,
+    },
+];
+
+/// gripper_link in arm_link6 (a fixed joint).
+pub const GRIPPER_IN_LINK6_M: [f64; 3] = [0.08165, 0.0, 0.0];
+/// The TCP, between the fingertips, in gripper_link.
+pub const TCP_IN_GRIPPER_M: [f64; 3] = [0.045, 0.0, 0.0];
+/// Each finger travels this far from closed (prismatic, coupled).
+pub const FINGER_TRAVEL_M: f64 = 0.05;
+/// The vendor's suggested home pose.
+pub const HOME_POSE_RAD: [f64; ARM_DOF] = [0.0, 1.0, -1.6, 0.6, 0.0, 0.0];
+/// A pose with the tool pointing straight down about 0.3 m in front of the base: the seed for
+/// solving start poses of table-top tasks (j2 + j3 + j4 = pi/2 points the tool's +x down).
+pub const TOOL_DOWN_POSE_RAD: [f64; ARM_DOF] = [0.0, 1.963, -1.325, 0.933, 0.0, 0.0];
+
+/// Pose of the TCP in the base frame for joint positions `q_rad`, from the joint table alone.
+pub fn tcp_in_base(q_rad: &[f64; ARM_DOF]) -> Isometry3<f64> {
+    let mut pose = Isometry3::identity();
+    for (joint, &q) in JOINTS.iter().zip(q_rad) {
+        let origin = Translation3::from(Vector3::from(joint.origin_in_parent_m));
+        let axis = nalgebra::Unit::new_normalize(Vector3::from(joint.axis));
+        pose = pose * Isometry3::from_parts(origin, UnitQuaternion::from_axis_angle(&axis, q));
+    }
+    let tcp = Vector3::from(GRIPPER_IN_LINK6_M) + Vector3::from(TCP_IN_GRIPPER_M);
+    pose * Isometry3::from_parts(Translation3::from(tcp), UnitQuaternion::identity())
+}
+
+/// Clamps joint positions to the limits shrunk by `margin_rad`; returns whether any moved.
+pub fn clamp_to_limits(q_rad: &mut [f64; ARM_DOF], margin_rad: f64) -> bool {
+    let mut clamped = false;
+    for (q, joint) in q_rad.iter_mut().zip(&JOINTS) {
+        let limited = q.clamp(joint.lower_rad + margin_rad, joint.upper_rad - margin_rad);
+        clamped |= limited != *q;
+        *q = limited;
+    }
+    clamped
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::f64::consts::FRAC_PI_2;
+
+    #[test]
+    fn zero_pose_tcp_is_the_sum_of_offsets() {
+        // At q = 0 every frame is parallel to the base, so the TCP is the plain sum of offsets.
+        let p = tcp_in_base(&[0.0; ARM_DOF]).translation.vector;
+        let x = -0.3 + 0.1747 + 0.08 + 0.022503 + 0.08165 + 0.045;
+        let y = 0.03075 + 0.00025 + 0.0005 - 0.031498;
+        let z = 0.08605 + 0.04925 + 0.075485 + 0.0405 - 0.0405;
+        assert!((p - Vector3::new(x, y, z)).norm() < 1e-12, "{p}");
+    }
+
+    #[test]
+    fn pitch_sum_of_half_pi_points_the_tool_down() {
+        let pose = tcp_in_base(&TOOL_DOWN_POSE_RAD);
+        let tool_axis = pose.rotation * Vector3::x();
+        assert!((tool_axis - Vector3::new(0.0, 0.0, -1.0)).norm() < 1e-3, "{tool_axis}");
+        assert!((TOOL_DOWN_POSE_RAD[1] + TOOL_DOWN_POSE_RAD[2] + TOOL_DOWN_POSE_RAD[3] - FRAC_PI_2).abs() < 1e-3);
+    }
+
+    #[test]
+    fn base_yaw_rotates_the_tcp_about_z() {
+        let a = tcp_in_base(&HOME_POSE_RAD).translation.vector;
+        let mut q = HOME_POSE_RAD;
+        q[0] = FRAC_PI_2;
+        let b = tcp_in_base(&q).translation.vector;
+        assert!((b - Vector3::new(-a.y, a.x, a.z)).norm() < 1e-12);
+    }
+
+    #[test]
+    fn clamping_respects_the_margin() {
+        let mut q = [10.0, -1.0, 1.0, 0.0, 0.0, -10.0];
+        assert!(clamp_to_limits(&mut q, 0.02));
+        assert_eq!(q[0], 2.8798 - 0.02);
+        assert_eq!(q[1], 0.02);
+        assert_eq!(q[2], -0.02);
+        assert_eq!(q[5], -2.8798 + 0.02);
+        let mut inside = HOME_POSE_RAD;
+        assert!(!clamp_to_limits(&mut inside, 0.02));
+    }
+}
