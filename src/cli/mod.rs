@@ -1,0 +1,92 @@
+//! From raw arguments to validated settings, then to the commands. The commands never see
+//! clap; `main` only maps the error this returns to an exit code.
+
+pub mod args;
+
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+
+pub use args::Args;
+use args::{CommandArgs, PolicyArg, RunArgs};
+
+use crate::commands::{self, DemoSettings, InspectSettings, Output, RolloutSettings};
+use crate::config::Config;
+use crate::policy::ScriptedPolicy;
+use crate::task::TaskName;
+
+/// Exit code for a run stopped by Ctrl-C (128 + SIGINT), after its data was saved.
+pub const EXIT_INTERRUPTED: u8 = 130;
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    match args.command {
+        CommandArgs::Demo(demo) => {
+            let mut config = resolve_config(&demo.run)?;
+            if let Some(episodes) = demo.episodes {
+                config.demo.episodes = episodes;
+                config.demo.max_attempts = config.demo.max_attempts.max(episodes);
+            }
+            config.validate("command line")?;
+            let output = resolve_output(&demo.run, &config, "demos");
+            commands::demo::run(&DemoSettings { config, output })
+        }
+        CommandArgs::Rollout(rollout) => {
+            let config = resolve_config(&rollout.run)?;
+            let output = resolve_output(&rollout.run, &config, "rollout");
+            let policy = match rollout.policy {
+                PolicyArg::Random => ScriptedPolicy::Random,
+                PolicyArg::Biased => ScriptedPolicy::Biased,
+            };
+            commands::rollout::run(&RolloutSettings {
+                config,
+                output,
+                policy,
+                episodes: rollout.episodes,
+                supervised: !rollout.no_operator,
+            })
+        }
+        CommandArgs::Inspect(inspect) => commands::inspect::run(&InspectSettings {
+            file: inspect.file,
+            recover: inspect.recover,
+            episode: inspect.episode,
+        }),
+    }
+}
+
+/// The config a run starts from: --config FILE over the defaults, or the task's embedded
+/// config; then --task and --seed on top.
+fn resolve_config(run: &RunArgs) -> anyhow::Result<Config> {
+    let task: Option<TaskName> = run.task.as_deref().map(str::parse).transpose().map_err(anyhow::Error::msg)?;
+    let mut config = match (&run.config, task) {
+        (Some(path), _) => Config::from_file(path)?,
+        (None, Some(task)) => Config::for_task(task)?,
+        (None, None) => Config::for_task(TaskName::Insertion)?,
+    };
+    if let Some(task) = task {
+        config.task = task;
+    }
+    if let Some(seed) = run.seed {
+        config.seed = seed;
+    }
+    config.validate("command line").context("after applying command-line options")?;
+    Ok(config)
+}
+
+fn resolve_output(run: &RunArgs, config: &Config, what: &str) -> Output {
+    match &run.out {
+        Some(path) => Output { path: path.clone(), overwrite: run.force },
+        None => Output { path: fresh_path(Path::new("runs"), &format!("{}-{what}", config.task)), overwrite: false },
+    }
+}
+
+/// `dir/stem.mcap`, or `dir/stem-N.mcap` with the first N that does not exist yet.
+fn fresh_path(dir: &Path, stem: &str) -> PathBuf {
+    let first = dir.join(format!("{stem}.mcap"));
+    if !first.exists() {
+        return first;
+    }
+    (1..)
+        .map(|n| dir.join(format!("{stem}-{n}.mcap")))
+        .find(|path| !path.exists())
+        .expect("some suffix is free")
+}

@@ -1,0 +1,83 @@
+//! The commands, each run from validated settings (never from clap types).
+
+pub mod demo;
+pub mod inspect;
+pub mod rollout;
+
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::OnceLock;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use crate::config::Config;
+use crate::env::EnvSpec;
+use crate::policy::ScriptedPolicy;
+use crate::recording::RunHeader;
+
+/// Where a command writes its recording.
+#[derive(Debug, Clone)]
+pub struct Output {
+    pub path: PathBuf,
+    /// Replace an existing file.
+    pub overwrite: bool,
+}
+
+#[derive(Debug, Clone)]
+pub struct DemoSettings {
+    pub config: Config,
+    pub output: Output,
+}
+
+#[derive(Debug, Clone)]
+pub struct RolloutSettings {
+    pub config: Config,
+    pub output: Output,
+    pub policy: ScriptedPolicy,
+    pub episodes: usize,
+    /// The scripted operator watches and may take over.
+    pub supervised: bool,
+}
+
+#[derive(Debug, Clone)]
+pub struct InspectSettings {
+    pub file: PathBuf,
+    pub recover: bool,
+    pub episode: Option<u64>,
+}
+
+/// A command stopped by Ctrl-C after saving what it had.
+#[derive(Debug, thiserror::Error)]
+#[error("interrupted by Ctrl-C; {saved}")]
+pub struct Interrupted {
+    pub saved: String,
+}
+
+/// Set once Ctrl-C is pressed. The first call installs the handler.
+fn interrupt_flag() -> Arc<AtomicBool> {
+    static FLAG: OnceLock<Arc<AtomicBool>> = OnceLock::new();
+    FLAG.get_or_init(|| {
+        let flag = Arc::new(AtomicBool::new(false));
+        let handler_flag = flag.clone();
+        if let Err(error) = ctrlc::set_handler(move || handler_flag.store(true, Ordering::SeqCst)) {
+            tracing::warn!("cannot install the Ctrl-C handler ({error}); Ctrl-C will kill the process");
+        }
+        flag
+    })
+    .clone()
+}
+
+fn run_header(command: &str, config: &Config, spec: &EnvSpec) -> RunHeader {
+    RunHeader {
+        pact_version: env!("CARGO_PKG_VERSION").to_string(),
+        command: command.to_string(),
+        task: spec.task.to_string(),
+        control_hz: spec.control_hz,
+        state_names: spec.state_names.clone(),
+        action_dim: spec.action_dim,
+        config_toml: config.to_toml(),
+    }
+}
+
+fn percent(part: usize, whole: usize) -> f64 {
+    if whole == 0 { 0.0 } else { 100.0 * part as f64 / whole as f64 }
+}

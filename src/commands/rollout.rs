@@ -1,0 +1,85 @@
+//! `pact rollout`: a scripted policy drives, the simulated operator supervises. This is the
+//! training-time intervention path without a learner: it shows when and why the operator
+//! takes over, with the policy's action at each handover beside the operator's.
+
+use std::sync::atomic::Ordering;
+
+use super::{Interrupted, RolloutSettings, interrupt_flag, percent, run_header};
+use crate::env::sim::SimEnv;
+use crate::recording::RecordingWriter;
+use crate::rollout::{RolloutError, derive_seed, run_episode};
+use crate::teleop::InterventionSource;
+use crate::teleop::scripted::{Mode, ScriptedOperator};
+
+pub fn run(settings: &RolloutSettings) -> anyhow::Result<()> {
+    let config = &settings.config;
+    let (mut env, expert) = SimEnv::with_expert(config)?;
+    let mut operator = ScriptedOperator::new(config.operator.clone(), Mode::Supervise, expert);
+    let mut policy = settings.policy.build();
+    let header = run_header("rollout", config, crate::env::Env::spec(&env));
+    let mut writer = RecordingWriter::create(&settings.output.path, &header, settings.output.overwrite)?;
+    let stop = interrupt_flag();
+    println!(
+        "{} episodes of a {:?} policy on {}{} -> {}",
+        settings.episodes,
+        settings.policy,
+        config.task,
+        if settings.supervised { ", operator supervising" } else { "" },
+        settings.output.path.display()
+    );
+
+    let (mut successes, mut steps, mut intervention_steps, mut takeovers) = (0, 0, 0, 0);
+    for index in 0..settings.episodes {
+        let seed = derive_seed(config.seed, index as u64);
+        let operator = settings.supervised.then_some(&mut operator as &mut dyn InterventionSource);
+        let episode = match run_episode(&mut env, Some(policy.as_mut()), operator, index as u64, seed, &|| {
+            stop.load(Ordering::SeqCst)
+        }) {
+            Ok(episode) => episode,
+            Err(RolloutError::Interrupted) => {
+                let path = writer.path().display().to_string();
+                writer.finish()?;
+                return Err(Interrupted { saved: format!("{index} complete episodes saved to {path}") }.into());
+            }
+            Err(error) => {
+                writer.finish()?;
+                return Err(error.into());
+            }
+        };
+        writer.write_episode(&episode.steps, &episode.summary)?;
+        let s = &episode.summary;
+        successes += s.success as usize;
+        steps += s.steps as usize;
+        intervention_steps += s.intervention_steps as usize;
+        takeovers += s.takeovers as usize;
+        println!(
+            "  episode {index:>3}  {}  {:>3} steps  {} takeovers  {} intervention steps",
+            if s.success { "success" } else { "failure" },
+            s.steps,
+            s.takeovers,
+            s.intervention_steps
+        );
+        for step in episode.steps.iter().filter(|step| step.takeover_start) {
+            println!(
+                "      takeover at step {:>3} ({:?}): policy {} -> operator {}",
+                step.step,
+                step.takeover_reason,
+                format_action(step.policy_action.as_deref().unwrap_or(&[])),
+                format_action(&step.executed_action)
+            );
+        }
+    }
+    writer.finish()?;
+    println!(
+        "success {successes}/{} ({:.1}%), {takeovers} takeovers, intervention rate {:.1}% of {steps} steps",
+        settings.episodes,
+        percent(successes, settings.episodes),
+        percent(intervention_steps, steps)
+    );
+    Ok(())
+}
+
+pub(super) fn format_action(action: &[f64]) -> String {
+    let parts: Vec<String> = action.iter().map(|v| format!("{v:+.2}")).collect();
+    format!("[{}]", parts.join(" "))
+}

@@ -1,0 +1,448 @@
+//! The one validated configuration every command runs from.
+//!
+//! Every struct carries serde defaults, so an empty file (or no file at all) is the complete
+//! default configuration, and a user file only names what it changes. Unknown keys are an error
+//! that names the key (`deny_unknown_fields`), because a misspelt hyperparameter that silently
+//! falls back to its default is the worst kind of bug in an RL experiment.
+//!
+//! `configs/defaults.toml` spells out every default; a test keeps it equal to `Config::default()`.
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::task::{NotSimulated, TaskName};
+
+/// Errors in reading or checking a configuration.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("cannot read config file {path}")]
+    Read { path: PathBuf, source: std::io::Error },
+    #[error(transparent)]
+    TaskNotSimulated(#[from] NotSimulated),
+    #[error("invalid config {origin}: {message}")]
+    Parse { origin: String, message: String },
+    #[error("invalid config {origin}: `{field}` {problem}")]
+    Invalid { origin: String, field: &'static str, problem: String },
+}
+
+/// Everything a run needs. Sections map one-to-one to TOML tables.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Config {
+    /// Which task to run. Overridden by `--task`.
+    pub task: TaskName,
+    /// Master seed; episode `i` of a run is reset with a seed derived from it.
+    pub seed: u64,
+    pub control: ControlConfig,
+    pub workspace: WorkspaceConfig,
+    pub insertion: InsertionConfig,
+    pub operator: OperatorConfig,
+    pub demo: DemoConfig,
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        Self {
+            task: TaskName::Insertion,
+            seed: 0,
+            control: ControlConfig::default(),
+            workspace: WorkspaceConfig::default(),
+            insertion: InsertionConfig::default(),
+            operator: OperatorConfig::default(),
+            demo: DemoConfig::default(),
+        }
+    }
+}
+
+/// Control loop and action scaling, shared by the simulation and the real arm.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ControlConfig {
+    /// Policy (env step) rate. The paper's table lists 500 Hz for its real-robot stack; a
+    /// SpaceMouse-driven end-effector policy here runs at HIL-SERL's 10 Hz.
+    pub control_hz: f64,
+    /// MuJoCo physics step.
+    pub physics_timestep_s: f64,
+    /// Translation per step at |action| = 1, per axis, in the base frame.
+    pub max_translation_m_per_step: f64,
+    /// Rotation per step at |action| = 1, per axis, in the base frame.
+    pub max_rotation_rad_per_step: f64,
+    /// Damping lambda of the damped-least-squares IK, (J J^T + lambda^2 I).
+    pub ik_damping: f64,
+    /// Most DLS iterations per control step.
+    pub ik_max_iterations: usize,
+    /// IK stops once the position error is below this and the rotation error below 10x it (rad).
+    pub ik_tolerance_m: f64,
+}
+
+impl Default for ControlConfig {
+    fn default() -> Self {
+        Self {
+            control_hz: 10.0,
+            physics_timestep_s: 0.002,
+            max_translation_m_per_step: 0.015,
+            max_rotation_rad_per_step: 0.1,
+            ik_damping: 0.02,
+            ik_max_iterations: 8,
+            ik_tolerance_m: 1e-4,
+        }
+    }
+}
+
+impl ControlConfig {
+    /// Physics steps per env step (control_hz and physics_timestep_s are checked to divide).
+    pub fn substeps(&self) -> usize {
+        (1.0 / (self.control_hz * self.physics_timestep_s)).round() as usize
+    }
+}
+
+/// Where the TCP may go. Targets outside are clipped before IK, never passed through.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct WorkspaceConfig {
+    /// Lower corner of the TCP box, base frame.
+    pub tcp_min_in_base_m: [f64; 3],
+    /// Upper corner of the TCP box, base frame.
+    pub tcp_max_in_base_m: [f64; 3],
+    /// Largest angle between the tool axis and straight down.
+    pub max_tilt_rad: f64,
+    /// Joint targets stay this far inside the joint limits.
+    pub joint_limit_margin_rad: f64,
+}
+
+impl Default for WorkspaceConfig {
+    fn default() -> Self {
+        Self {
+            tcp_min_in_base_m: [0.18, -0.17, 0.05],
+            tcp_max_in_base_m: [0.44, 0.17, 0.26],
+            max_tilt_rad: 0.35,
+            joint_limit_margin_rad: 0.02,
+        }
+    }
+}
+
+/// The peg-in-hole task (paper appendix, "Insertion").
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct InsertionConfig {
+    /// Episode horizon T_max in env steps (10 s at 10 Hz; the paper's 400 is at its own rate).
+    pub horizon_steps: usize,
+    /// Side of the square peg.
+    pub peg_side_m: f64,
+    /// Length of the peg; it sticks out `peg_length_m - peg_grasp_depth_m` beyond the finger base.
+    pub peg_length_m: f64,
+    /// How far the peg tip sits beyond the TCP along the tool axis.
+    pub peg_tip_beyond_tcp_m: f64,
+    /// Hole side minus peg side (total, not per side).
+    pub clearance_m: f64,
+    /// Board thickness = hole depth.
+    pub board_thickness_m: f64,
+    /// Half width of the square board.
+    pub board_half_size_m: f64,
+    /// Success: peg tip at least this far below the board's top face, inside the hole.
+    pub insertion_depth_m: f64,
+    /// Nominal board centre on the table, base frame.
+    pub board_center_in_base_m: [f64; 2],
+    /// Board centre is drawn uniformly within +- this of nominal, per axis.
+    pub board_xy_range_m: [f64; 2],
+    /// Board yaw is drawn uniformly within +- this.
+    pub board_yaw_range_rad: f64,
+    /// Start: peg tip is this far above the board's top face, drawn uniformly in [min, max].
+    pub start_tip_height_m: [f64; 2],
+    /// Start: peg tip is within +- this of the nominal board centre, per axis.
+    pub start_xy_range_m: [f64; 2],
+    /// Start: tool yaw drawn uniformly within +- this.
+    pub start_yaw_range_rad: f64,
+}
+
+impl Default for InsertionConfig {
+    fn default() -> Self {
+        Self {
+            horizon_steps: 100,
+            peg_side_m: 0.02,
+            peg_length_m: 0.07,
+            peg_tip_beyond_tcp_m: 0.055,
+            clearance_m: 0.003,
+            board_thickness_m: 0.04,
+            board_half_size_m: 0.06,
+            insertion_depth_m: 0.025,
+            board_center_in_base_m: [0.30, 0.0],
+            board_xy_range_m: [0.04, 0.05],
+            board_yaw_range_rad: 0.3,
+            start_tip_height_m: [0.06, 0.10],
+            start_xy_range_m: [0.05, 0.06],
+            start_yaw_range_rad: 0.25,
+        }
+    }
+}
+
+/// The simulated operator: a task-aware controller with human-like imperfection that records
+/// demonstrations and, during training, takes over from the policy as a person would.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct OperatorConfig {
+    /// Fraction of the remaining position error the operator tries to close per step (the
+    /// action still saturates at `control.max_translation_m_per_step`).
+    pub translation_gain: f64,
+    /// Fraction of the remaining rotation error closed per step.
+    pub rotation_gain: f64,
+    /// Per-episode speed factor drawn uniformly in [min, max]: people differ from run to run.
+    pub speed_range: [f64; 2],
+    /// Std of Gaussian noise added to every action component (action units), at full speed.
+    pub noise_std: f64,
+    /// Noise floor near the goal, where a person slows down (action units).
+    pub fine_noise_std: f64,
+    /// Chance per step of starting a hesitation (near-zero actions).
+    pub hesitation_probability: f64,
+    /// A hesitation lasts a uniformly drawn number of steps in [min, max].
+    pub hesitation_steps: [usize; 2],
+    /// Lateral error below which the peg is lined up with the hole and may descend.
+    pub align_tolerance_m: f64,
+    /// Height above the board at which the operator lines the peg up before descending.
+    pub approach_height_m: f64,
+    /// Steps between the policy first deviating and the operator taking over.
+    pub reaction_delay_steps: usize,
+    /// A takeover lasts at least this many steps.
+    pub min_takeover_steps: usize,
+    /// Deviation: the policy's translation points away from the operator's by more than this
+    /// (cosine of the angle; 0 = more than 90 degrees off) ...
+    pub deviation_cos_threshold: f64,
+    /// ... while moving at least this fast (action units).
+    pub deviation_min_speed: f64,
+    /// Deviation: distance to the goal shrank by less than `stall_min_progress_m` over this window.
+    pub stall_window_steps: usize,
+    /// See `stall_window_steps`.
+    pub stall_min_progress_m: f64,
+    /// Deviation: pressing into the board harder than this before the peg is in.
+    pub max_contact_force_n: f64,
+    /// Back on track (hand back): lateral error below this ...
+    pub on_track_lateral_m: f64,
+    /// ... and yaw error below this.
+    pub on_track_yaw_rad: f64,
+}
+
+impl Default for OperatorConfig {
+    fn default() -> Self {
+        Self {
+            translation_gain: 0.8,
+            rotation_gain: 0.6,
+            speed_range: [0.4, 0.7],
+            noise_std: 0.15,
+            fine_noise_std: 0.04,
+            hesitation_probability: 0.05,
+            hesitation_steps: [2, 5],
+            align_tolerance_m: 0.0015,
+            approach_height_m: 0.012,
+            reaction_delay_steps: 3,
+            min_takeover_steps: 6,
+            deviation_cos_threshold: 0.0,
+            deviation_min_speed: 0.25,
+            stall_window_steps: 10,
+            stall_min_progress_m: 0.005,
+            max_contact_force_n: 20.0,
+            on_track_lateral_m: 0.004,
+            on_track_yaw_rad: 0.06,
+        }
+    }
+}
+
+/// `pact demo`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DemoConfig {
+    /// Successful demonstrations to record (the paper uses 20 per task).
+    pub episodes: usize,
+    /// Give up after this many attempts in total.
+    pub max_attempts: usize,
+}
+
+impl Default for DemoConfig {
+    fn default() -> Self {
+        Self { episodes: 20, max_attempts: 60 }
+    }
+}
+
+impl Config {
+    /// Parses TOML text over the defaults and validates it. `origin` names the source in errors.
+    pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, ConfigError> {
+        let config: Config = toml::from_str(text)
+            .map_err(|e| ConfigError::Parse { origin: origin.to_string(), message: e.to_string() })?;
+        config.validate(origin)?;
+        Ok(config)
+    }
+
+    /// Reads and validates a TOML file.
+    pub fn from_file(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|source| ConfigError::Read { path: path.to_path_buf(), source })?;
+        Self::from_toml_str(&text, &path.display().to_string())
+    }
+
+    /// The embedded configuration for a task (configs/<task>.toml compiled in), so that
+    /// `--task insertion` needs no file on disk.
+    pub fn for_task(task: TaskName) -> Result<Self, ConfigError> {
+        let (origin, text) = task.embedded_config().ok_or(NotSimulated(task))?;
+        Self::from_toml_str(text, origin)
+    }
+
+    /// Checks the cross-field invariants serde cannot express.
+    pub fn validate(&self, origin: &str) -> Result<(), ConfigError> {
+        let invalid = |field: &'static str, problem: String| {
+            Err(ConfigError::Invalid { origin: origin.to_string(), field, problem })
+        };
+        if self.task.embedded_config().is_none() {
+            return Err(NotSimulated(self.task).into());
+        }
+        let c = &self.control;
+        if !(c.control_hz > 0.0 && c.control_hz.is_finite()) {
+            return invalid("control.control_hz", format!("must be positive, got {}", c.control_hz));
+        }
+        if !(c.physics_timestep_s > 0.0 && c.physics_timestep_s <= 0.01) {
+            return invalid("control.physics_timestep_s", format!("must be in (0, 0.01], got {}", c.physics_timestep_s));
+        }
+        let ratio = 1.0 / (c.control_hz * c.physics_timestep_s);
+        if (ratio - ratio.round()).abs() > 1e-6 || ratio.round() < 1.0 {
+            return invalid(
+                "control.control_hz",
+                format!("1/control_hz must be a whole number of physics steps ({} s), got {ratio:.4}", c.physics_timestep_s),
+            );
+        }
+        for (field, value) in [
+            ("control.max_translation_m_per_step", c.max_translation_m_per_step),
+            ("control.max_rotation_rad_per_step", c.max_rotation_rad_per_step),
+            ("control.ik_damping", c.ik_damping),
+            ("control.ik_tolerance_m", c.ik_tolerance_m),
+        ] {
+            if !(value > 0.0 && value.is_finite()) {
+                return invalid(field, format!("must be positive, got {value}"));
+            }
+        }
+        if c.ik_max_iterations == 0 {
+            return invalid("control.ik_max_iterations", "must be at least 1".into());
+        }
+        let w = &self.workspace;
+        for axis in 0..3 {
+            if !(w.tcp_min_in_base_m[axis] < w.tcp_max_in_base_m[axis]) {
+                return invalid(
+                    "workspace.tcp_min_in_base_m",
+                    format!("must be below tcp_max_in_base_m on every axis (axis {axis})"),
+                );
+            }
+        }
+        if !(w.max_tilt_rad >= 0.0 && w.max_tilt_rad < std::f64::consts::FRAC_PI_2) {
+            return invalid("workspace.max_tilt_rad", format!("must be in [0, pi/2), got {}", w.max_tilt_rad));
+        }
+        let t = &self.insertion;
+        if t.horizon_steps == 0 {
+            return invalid("insertion.horizon_steps", "must be at least 1".into());
+        }
+        if !(t.clearance_m >= 0.0) {
+            return invalid("insertion.clearance_m", format!("must not be negative, got {}", t.clearance_m));
+        }
+        if !(t.insertion_depth_m > 0.0 && t.insertion_depth_m < t.board_thickness_m) {
+            return invalid(
+                "insertion.insertion_depth_m",
+                format!("must be in (0, board_thickness_m = {}), got {}", t.board_thickness_m, t.insertion_depth_m),
+            );
+        }
+        if !(t.peg_side_m + t.clearance_m < 2.0 * t.board_half_size_m) {
+            return invalid("insertion.board_half_size_m", "the hole must fit inside the board".into());
+        }
+        if !(t.start_tip_height_m[0] <= t.start_tip_height_m[1] && t.start_tip_height_m[0] > 0.0) {
+            return invalid("insertion.start_tip_height_m", "must be [min, max] with 0 < min <= max".into());
+        }
+        let o = &self.operator;
+        if !(o.speed_range[0] > 0.0 && o.speed_range[0] <= o.speed_range[1]) {
+            return invalid("operator.speed_range", "must be [min, max] with 0 < min <= max".into());
+        }
+        if o.hesitation_steps[0] > o.hesitation_steps[1] {
+            return invalid("operator.hesitation_steps", "must be [min, max] with min <= max".into());
+        }
+        if !(0.0..=1.0).contains(&o.hesitation_probability) {
+            return invalid("operator.hesitation_probability", "must be in [0, 1]".into());
+        }
+        if o.stall_window_steps == 0 {
+            return invalid("operator.stall_window_steps", "must be at least 1".into());
+        }
+        if self.demo.max_attempts < self.demo.episodes {
+            return invalid("demo.max_attempts", "must be at least demo.episodes".into());
+        }
+        Ok(())
+    }
+
+    /// The resolved configuration as TOML, for logs and checkpoints.
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).expect("Config always serialises")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_file_matches_serde_defaults() {
+        let text = include_str!("../configs/defaults.toml");
+        assert_eq!(Config::from_toml_str(text, "configs/defaults.toml").unwrap(), Config::default());
+    }
+
+    #[test]
+    fn insertion_file_matches_serde_defaults() {
+        assert_eq!(Config::for_task(TaskName::Insertion).unwrap(), Config::default());
+    }
+
+    #[test]
+    fn tasks_without_a_simulation_are_refused_by_name() {
+        let err = Config::for_task(TaskName::Press).unwrap_err().to_string();
+        assert!(err.contains("press") && err.contains("insertion"), "{err}");
+        let err = Config::from_toml_str("task = \"assembly\"\n", "x.toml").unwrap_err().to_string();
+        assert!(err.contains("assembly"), "{err}");
+    }
+
+    #[test]
+    fn empty_file_is_the_default_config() {
+        assert_eq!(Config::from_toml_str("", "empty").unwrap(), Config::default());
+    }
+
+    #[test]
+    fn unknown_key_is_an_error_naming_the_key() {
+        let err = Config::from_toml_str("[control]\ncontrol_hzz = 5.0\n", "test.toml").unwrap_err();
+        let message = err.to_string();
+        assert!(message.contains("control_hzz"), "{message}");
+        assert!(message.contains("test.toml"), "{message}");
+    }
+
+    #[test]
+    fn unknown_top_level_table_is_an_error() {
+        let err = Config::from_toml_str("[learnr]\nbatch = 3\n", "x.toml").unwrap_err();
+        assert!(err.to_string().contains("learnr"), "{err}");
+    }
+
+    #[test]
+    fn unknown_task_is_an_error_listing_the_tasks() {
+        let err = Config::from_toml_str("task = \"juggling\"\n", "x.toml").unwrap_err();
+        let message = err.to_string();
+        assert!(message.contains("juggling") && message.contains("insertion"), "{message}");
+    }
+
+    #[test]
+    fn partial_file_overrides_only_what_it_names() {
+        let config = Config::from_toml_str("[insertion]\nclearance_m = 0.005\n", "x.toml").unwrap();
+        assert_eq!(config.insertion.clearance_m, 0.005);
+        assert_eq!(config.control, ControlConfig::default());
+    }
+
+    #[test]
+    fn control_rate_must_divide_into_physics_steps() {
+        let err = Config::from_toml_str("[control]\ncontrol_hz = 7.0\n", "x.toml").unwrap_err();
+        assert!(err.to_string().contains("control.control_hz"), "{err}");
+        assert_eq!(ControlConfig::default().substeps(), 50);
+    }
+
+    #[test]
+    fn config_round_trips_through_toml() {
+        let config = Config::default();
+        assert_eq!(Config::from_toml_str(&config.to_toml(), "round trip").unwrap(), config);
+    }
+}

@@ -1,0 +1,225 @@
+//! The environment interface shared by the simulation and (later) the real arm.
+//!
+//! Invariants every `Env` keeps:
+//! - the action is [`ACTION_DIM`] numbers in [-1, 1]: a TCP twist in the base frame
+//!   (translation x, y, z, then rotation x, y, z, each scaled by the control config's
+//!   per-step maxima) and a gripper command (-1 closed, +1 open);
+//! - a non-finite action is an error, never executed; out-of-range components are clamped;
+//! - the TCP target is clipped to the workspace and joint targets to the limits before they
+//!   reach the arm, and the step reports that it clipped;
+//! - the state vector layout is [`Observation::state_vector`], documented there.
+
+pub mod sim;
+
+use nalgebra::{Isometry3, Vector3};
+use serde::{Deserialize, Serialize};
+
+use crate::arm::ARM_DOF;
+use crate::task::TaskName;
+
+/// Action components: 3 translation, 3 rotation, 1 gripper.
+pub const ACTION_DIM: usize = 7;
+/// Length of the proprioceptive vector q_t fed to the progress model (Eq. 2).
+pub const PROPRIO_DIM: usize = 7;
+/// Entries of the state vector before the task's own features.
+pub const ROBOT_STATE_DIM: usize = 3 + 4 + 3 + 3 + 1 + ARM_DOF;
+
+/// Names of the robot part of the state vector, in order.
+pub const ROBOT_STATE_NAMES: [&str; ROBOT_STATE_DIM] = [
+    "tcp_x_in_base_m",
+    "tcp_y_in_base_m",
+    "tcp_z_in_base_m",
+    "tcp_quat_w",
+    "tcp_quat_x",
+    "tcp_quat_y",
+    "tcp_quat_z",
+    "tcp_vx_in_base_m_per_s",
+    "tcp_vy_in_base_m_per_s",
+    "tcp_vz_in_base_m_per_s",
+    "tcp_wx_in_base_rad_per_s",
+    "tcp_wy_in_base_rad_per_s",
+    "tcp_wz_in_base_rad_per_s",
+    "gripper_width_m",
+    "joint1_rad",
+    "joint2_rad",
+    "joint3_rad",
+    "joint4_rad",
+    "joint5_rad",
+    "joint6_rad",
+];
+
+/// One action: see the module docs for the layout.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(transparent)]
+pub struct Action(pub [f64; ACTION_DIM]);
+
+impl Action {
+    pub const ZERO: Action = Action([0.0; ACTION_DIM]);
+
+    pub fn translation(&self) -> Vector3<f64> {
+        Vector3::new(self.0[0], self.0[1], self.0[2])
+    }
+
+    pub fn rotation(&self) -> Vector3<f64> {
+        Vector3::new(self.0[3], self.0[4], self.0[5])
+    }
+
+    pub fn gripper(&self) -> f64 {
+        self.0[6]
+    }
+
+    /// Clamps every component into [-1, 1]; a non-finite component is an error naming it.
+    pub fn validated(&self) -> Result<Action, EnvError> {
+        let mut out = *self;
+        for (index, value) in out.0.iter_mut().enumerate() {
+            if !value.is_finite() {
+                return Err(EnvError::NonFiniteAction { index, value: *value });
+            }
+            *value = value.clamp(-1.0, 1.0);
+        }
+        Ok(out)
+    }
+}
+
+/// What the robot and task sensors report at one control step.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Observation {
+    pub tcp_in_base: Isometry3<f64>,
+    /// Linear (m/s) then angular (rad/s) velocity of the TCP, base frame.
+    pub tcp_velocity_in_base: [f64; 6],
+    pub gripper_width_m: f64,
+    pub joint_positions_rad: [f64; ARM_DOF],
+    /// Task-specific entries, named by the env spec.
+    pub task_features: Vec<f64>,
+    /// Contact normal force on the held object (N). A diagnostic and an operator cue, not part
+    /// of the state vector (the real A1X has no force sensor).
+    pub contact_force_n: f64,
+}
+
+impl Observation {
+    /// The policy's state vector: [`ROBOT_STATE_NAMES`] then the task features.
+    /// The quaternion is (w, x, y, z) with w >= 0, so equal rotations give equal vectors.
+    pub fn state_vector(&self) -> Vec<f32> {
+        let p = self.tcp_in_base.translation.vector;
+        let q = self.tcp_in_base.rotation.quaternion();
+        let sign = if q.w < 0.0 { -1.0 } else { 1.0 };
+        let mut state = Vec::with_capacity(ROBOT_STATE_DIM + self.task_features.len());
+        state.extend([p.x, p.y, p.z, sign * q.w, sign * q.i, sign * q.j, sign * q.k]);
+        state.extend(self.tcp_velocity_in_base);
+        state.push(self.gripper_width_m);
+        state.extend(self.joint_positions_rad);
+        state.extend(&self.task_features);
+        state.into_iter().map(|v| v as f32).collect()
+    }
+
+    /// q_t of Eq. 2: the six joint positions and the gripper width.
+    pub fn proprio(&self) -> [f32; PROPRIO_DIM] {
+        let mut q = [0.0; PROPRIO_DIM];
+        for (out, value) in q.iter_mut().zip(self.joint_positions_rad.iter().chain([&self.gripper_width_m])) {
+            *out = *value as f32;
+        }
+        q
+    }
+}
+
+/// What one step did.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StepOutcome {
+    pub observation: Observation,
+    /// Sparse: 1.0 on the step that succeeds, else 0.0.
+    pub reward: f64,
+    /// The episode ended by success.
+    pub terminated: bool,
+    /// The episode ended by reaching the horizon.
+    pub truncated: bool,
+    pub success: bool,
+    /// Whether the TCP target was clipped to the workspace this step.
+    pub workspace_clipped: bool,
+    /// Whether IK joint targets were clipped to the joint limits this step.
+    pub joint_clipped: bool,
+}
+
+impl StepOutcome {
+    pub fn done(&self) -> bool {
+        self.terminated || self.truncated
+    }
+}
+
+/// Shapes and names an agent needs to know.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct EnvSpec {
+    pub task: TaskName,
+    pub state_names: Vec<String>,
+    pub action_dim: usize,
+    pub proprio_dim: usize,
+    pub control_hz: f64,
+    pub horizon_steps: usize,
+}
+
+impl EnvSpec {
+    pub fn state_dim(&self) -> usize {
+        self.state_names.len()
+    }
+}
+
+/// Errors an env reports. Every one names what went wrong.
+#[derive(Debug, thiserror::Error)]
+pub enum EnvError {
+    #[error(transparent)]
+    TaskNotSimulated(#[from] crate::task::NotSimulated),
+    #[error("cannot build the simulation: {0}")]
+    Model(String),
+    #[error("action component {index} is {value}: actions must be finite")]
+    NonFiniteAction { index: usize, value: f64 },
+    #[error("the simulation became unstable at step {step} (non-finite state); the episode cannot continue")]
+    Unstable { step: usize },
+    #[error("step called before reset")]
+    NotReset,
+}
+
+/// An environment: the simulated arm or the real one.
+pub trait Env {
+    fn spec(&self) -> &EnvSpec;
+    /// Starts an episode; the same seed gives the same start.
+    fn reset(&mut self, seed: u64) -> Result<Observation, EnvError>;
+    fn step(&mut self, action: &Action) -> Result<StepOutcome, EnvError>;
+    /// What was randomised at the last reset (object poses), for logs.
+    fn reset_summary(&self) -> serde_json::Value;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{Translation3, UnitQuaternion};
+
+    #[test]
+    fn non_finite_actions_are_rejected_and_others_clamped() {
+        let mut a = Action([0.5, -2.0, 3.0, 0.0, 0.0, 0.0, 1.0]);
+        assert_eq!(a.validated().unwrap().0, [0.5, -1.0, 1.0, 0.0, 0.0, 0.0, 1.0]);
+        a.0[4] = f64::NAN;
+        let err = a.validated().unwrap_err().to_string();
+        assert!(err.contains("component 4"), "{err}");
+    }
+
+    #[test]
+    fn state_vector_layout_and_quaternion_sign() {
+        let rotation = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.3);
+        let flipped = UnitQuaternion::new_unchecked(-rotation.into_inner());
+        let observation = |rotation| Observation {
+            tcp_in_base: Isometry3::from_parts(Translation3::new(0.1, 0.2, 0.3), rotation),
+            tcp_velocity_in_base: [1.0, 2.0, 3.0, 4.0, 5.0, 6.0],
+            gripper_width_m: 0.04,
+            joint_positions_rad: [0.1, 0.2, 0.3, 0.4, 0.5, 0.6],
+            task_features: vec![7.0, 8.0],
+            contact_force_n: 9.0,
+        };
+        let a = observation(rotation).state_vector();
+        assert_eq!(a.len(), ROBOT_STATE_DIM + 2);
+        assert_eq!(&a[0..3], &[0.1, 0.2, 0.3]);
+        assert!(a[3] > 0.0);
+        assert_eq!(a, observation(flipped).state_vector());
+        assert_eq!(a[13], 0.04);
+        assert_eq!(&a[20..], &[7.0, 8.0]);
+        assert_eq!(observation(rotation).proprio(), [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.04]);
+    }
+}

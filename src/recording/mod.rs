@@ -1,0 +1,146 @@
+//! Episode recordings in MCAP: demonstrations, rollouts, and later training logs.
+//!
+//! A file holds three JSON channels (JSON Schema encoding, so Foxglove and the official MCAP
+//! readers open them without our code):
+//! - `/pact/run`: one [`RunHeader`] first: task, command, env spec and the resolved config;
+//! - `/pact/step`: one [`StepRecord`] per env step;
+//! - `/pact/episode`: one [`EpisodeSummary`] after the steps of each episode.
+//!
+//! Invariant: an episode is written whole (its steps, then its summary) and the chunk is closed
+//! and flushed before `write_episode` returns. A crash therefore loses at most the episode in
+//! progress, and the reader recovers every complete episode from a truncated file.
+
+mod reader;
+mod schema;
+mod writer;
+
+use std::path::PathBuf;
+
+use serde::{Deserialize, Serialize};
+
+pub use reader::{Episode, Recording, Truncation, read};
+pub use writer::RecordingWriter;
+
+use crate::teleop::TakeoverReason;
+
+pub const RUN_TOPIC: &str = "/pact/run";
+pub const STEP_TOPIC: &str = "/pact/step";
+pub const EPISODE_TOPIC: &str = "/pact/episode";
+
+/// Written once, first.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunHeader {
+    pub pact_version: String,
+    /// The command that produced the file (`demo`, `rollout`, ...).
+    pub command: String,
+    pub task: String,
+    pub control_hz: f64,
+    /// Names of the state vector entries, in order.
+    pub state_names: Vec<String>,
+    pub action_dim: usize,
+    /// The resolved configuration, as TOML.
+    pub config_toml: String,
+}
+
+/// A pose in the base frame.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PoseRecord {
+    pub position_m: [f64; 3],
+    /// (w, x, y, z), w >= 0.
+    pub quaternion_wxyz: [f64; 4],
+}
+
+impl From<&nalgebra::Isometry3<f64>> for PoseRecord {
+    fn from(pose: &nalgebra::Isometry3<f64>) -> Self {
+        let p = pose.translation.vector;
+        let q = pose.rotation.quaternion();
+        let s = if q.w < 0.0 { -1.0 } else { 1.0 };
+        Self { position_m: [p.x, p.y, p.z], quaternion_wxyz: [s * q.w, s * q.i, s * q.j, s * q.k] }
+    }
+}
+
+/// One env step: the transition (s, a, r, s') plus what the learner and PACT need later.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StepRecord {
+    pub episode: u64,
+    /// Step index t within the episode, from 0.
+    pub step: u32,
+    /// State vector s_t (names in the run header).
+    pub state: Vec<f32>,
+    /// Proprioceptive q_t (joints, gripper width) for the progress model.
+    pub proprio: Vec<f32>,
+    /// What the policy proposed at s_t; absent in demonstrations (no policy ran).
+    pub policy_action: Option<Vec<f64>>,
+    /// What the arm executed: the operator's action when intervening, else the policy's.
+    pub executed_action: Vec<f64>,
+    /// The operator was in control at this step.
+    pub intervention: bool,
+    /// First step of a continuous takeover (the intervention point t_h).
+    pub takeover_start: bool,
+    pub takeover_reason: Option<TakeoverReason>,
+    pub reward: f64,
+    /// Ended by success.
+    pub terminated: bool,
+    /// Ended by the horizon.
+    pub truncated: bool,
+    pub next_state: Vec<f32>,
+    pub next_proprio: Vec<f32>,
+    /// TCP pose at s_t.
+    pub tcp_in_base: PoseRecord,
+    /// Contact force on the held object at s_t (N).
+    pub contact_force_n: f64,
+    /// The TCP target was clipped to the workspace on this step.
+    pub workspace_clipped: bool,
+}
+
+/// How an episode was driven.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EpisodeMode {
+    /// The operator drove every step (no policy).
+    Demonstration,
+    /// A policy drove, an operator watched and could take over.
+    Supervised,
+    /// A policy drove alone (evaluation).
+    Autonomous,
+}
+
+/// Written after the steps of each episode.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeSummary {
+    pub episode: u64,
+    /// The env reset seed.
+    pub seed: u64,
+    pub mode: EpisodeMode,
+    pub steps: u32,
+    pub success: bool,
+    #[serde(rename = "return")]
+    pub episode_return: f64,
+    /// Number of separate takeovers (intervention points t_h).
+    pub takeovers: u32,
+    /// Steps under operator control in supervised episodes.
+    pub intervention_steps: u32,
+    /// What the reset randomised (object and start poses).
+    pub reset: serde_json::Value,
+}
+
+/// Errors reading or writing a recording. Every one names the file.
+#[derive(Debug, thiserror::Error)]
+pub enum RecordingError {
+    #[error("cannot access {path}")]
+    Io { path: PathBuf, source: std::io::Error },
+    #[error("{path} already exists; pass --force to overwrite it or choose another --out")]
+    Exists { path: PathBuf },
+    #[error("{path} is not an MCAP file (bad magic bytes at the start)")]
+    NotMcap { path: PathBuf },
+    #[error(
+        "{path} is truncated ({file_bytes} bytes, no MCAP footer): the recording did not finish \
+         (crash or kill?). {complete_episodes} complete episodes are recoverable; \
+         read it with `pact inspect --recover`"
+    )]
+    Truncated { path: PathBuf, file_bytes: u64, complete_episodes: usize },
+    #[error("{path} is corrupt: {detail}")]
+    Corrupt { path: PathBuf, detail: String },
+    #[error("{path}: cannot write MCAP: {detail}")]
+    Write { path: PathBuf, detail: String },
+}

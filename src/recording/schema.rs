@@ -1,0 +1,80 @@
+//! JSON Schemas of the recording channels (MCAP schema encoding `jsonschema`), so generic
+//! viewers can type the fields. They describe the serde forms of the types in `recording`.
+
+use serde_json::{Value, json};
+
+fn number_array(description: &str) -> Value {
+    json!({ "type": "array", "items": { "type": "number" }, "description": description })
+}
+
+pub fn run_header() -> Value {
+    json!({
+        "title": "pact.RunHeader",
+        "type": "object",
+        "properties": {
+            "pact_version": { "type": "string" },
+            "command": { "type": "string", "description": "command that wrote the file" },
+            "task": { "type": "string" },
+            "control_hz": { "type": "number" },
+            "state_names": { "type": "array", "items": { "type": "string" } },
+            "action_dim": { "type": "integer" },
+            "config_toml": { "type": "string", "description": "resolved configuration (TOML)" }
+        },
+        "required": ["pact_version", "command", "task", "control_hz", "state_names", "action_dim", "config_toml"]
+    })
+}
+
+pub fn step() -> Value {
+    json!({
+        "title": "pact.Step",
+        "type": "object",
+        "properties": {
+            "episode": { "type": "integer" },
+            "step": { "type": "integer", "description": "t within the episode, from 0" },
+            "state": number_array("state vector s_t; names in /pact/run"),
+            "proprio": number_array("proprioceptive q_t: 6 joint positions (rad), gripper width (m)"),
+            "policy_action": {
+                "type": ["array", "null"], "items": { "type": "number" },
+                "description": "policy's proposed action at s_t; null in demonstrations"
+            },
+            "executed_action": number_array("executed action: twist (3 translation, 3 rotation) and gripper, each in [-1, 1]"),
+            "intervention": { "type": "boolean", "description": "operator in control" },
+            "takeover_start": { "type": "boolean", "description": "first step of a takeover (t_h)" },
+            "takeover_reason": { "type": ["string", "null"], "enum": ["away", "stall", "force", "manual", null] },
+            "reward": { "type": "number" },
+            "terminated": { "type": "boolean", "description": "ended by success" },
+            "truncated": { "type": "boolean", "description": "ended by the horizon" },
+            "next_state": number_array("s_{t+1}"),
+            "next_proprio": number_array("q_{t+1}"),
+            "tcp_in_base": {
+                "type": "object",
+                "properties": {
+                    "position_m": number_array("x, y, z (m), base frame"),
+                    "quaternion_wxyz": number_array("w, x, y, z")
+                }
+            },
+            "contact_force_n": { "type": "number" },
+            "workspace_clipped": { "type": "boolean" }
+        },
+        "required": ["episode", "step", "state", "executed_action", "intervention", "reward", "terminated", "truncated"]
+    })
+}
+
+pub fn episode() -> Value {
+    json!({
+        "title": "pact.Episode",
+        "type": "object",
+        "properties": {
+            "episode": { "type": "integer" },
+            "seed": { "type": "integer", "description": "env reset seed" },
+            "mode": { "type": "string", "enum": ["demonstration", "supervised", "autonomous"] },
+            "steps": { "type": "integer" },
+            "success": { "type": "boolean" },
+            "return": { "type": "number" },
+            "takeovers": { "type": "integer", "description": "number of intervention points" },
+            "intervention_steps": { "type": "integer" },
+            "reset": { "type": "object", "description": "what the reset randomised" }
+        },
+        "required": ["episode", "seed", "mode", "steps", "success", "return", "takeovers", "intervention_steps"]
+    })
+}

@@ -1,0 +1,107 @@
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+
+use mcap::records::MessageHeader;
+
+use super::{EPISODE_TOPIC, EpisodeSummary, RUN_TOPIC, RecordingError, RunHeader, STEP_TOPIC, StepRecord, schema};
+
+/// Writes a recording, one whole episode at a time (see the module invariant).
+pub struct RecordingWriter {
+    path: PathBuf,
+    writer: mcap::Writer<BufWriter<File>>,
+    step_channel: u16,
+    episode_channel: u16,
+    sequence: u32,
+    /// Message time: run time at the control rate, so recordings are deterministic.
+    step_period_ns: u64,
+    time_ns: u64,
+    episodes_written: usize,
+}
+
+impl RecordingWriter {
+    /// Creates `path` (refusing to replace an existing file unless `overwrite`) and writes the
+    /// run header.
+    pub fn create(path: &Path, header: &RunHeader, overwrite: bool) -> Result<Self, RecordingError> {
+        if path.exists() && !overwrite {
+            return Err(RecordingError::Exists { path: path.to_path_buf() });
+        }
+        let io_error = |source| RecordingError::Io { path: path.to_path_buf(), source };
+        if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
+            std::fs::create_dir_all(parent).map_err(io_error)?;
+        }
+        let file = File::create(path).map_err(io_error)?;
+        let mcap_error = |e: mcap::McapError| RecordingError::Write { path: path.to_path_buf(), detail: e.to_string() };
+        let mut writer = mcap::WriteOptions::new()
+            .compression(Some(mcap::Compression::Zstd))
+            .profile("")
+            .library(format!("pact {}", env!("CARGO_PKG_VERSION")))
+            .create(BufWriter::new(file))
+            .map_err(mcap_error)?;
+        let mut channel = |topic: &str, name: &str, schema: serde_json::Value| -> Result<u16, RecordingError> {
+            let schema_id = writer
+                .add_schema(name, "jsonschema", schema.to_string().as_bytes())
+                .map_err(mcap_error)?;
+            writer.add_channel(schema_id, topic, "json", &BTreeMap::new()).map_err(mcap_error)
+        };
+        let run_channel = channel(RUN_TOPIC, "pact.RunHeader", schema::run_header())?;
+        let step_channel = channel(STEP_TOPIC, "pact.Step", schema::step())?;
+        let episode_channel = channel(EPISODE_TOPIC, "pact.Episode", schema::episode())?;
+        let mut this = Self {
+            path: path.to_path_buf(),
+            writer,
+            step_channel,
+            episode_channel,
+            sequence: 0,
+            step_period_ns: (1e9 / header.control_hz).round() as u64,
+            time_ns: 0,
+            episodes_written: 0,
+        };
+        this.write_json(run_channel, header)?;
+        this.flush()?;
+        Ok(this)
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    pub fn episodes_written(&self) -> usize {
+        self.episodes_written
+    }
+
+    /// Writes an episode's steps and summary, then closes the chunk and flushes the file.
+    pub fn write_episode(&mut self, steps: &[StepRecord], summary: &EpisodeSummary) -> Result<(), RecordingError> {
+        for step in steps {
+            self.write_json(self.step_channel, step)?;
+            self.time_ns += self.step_period_ns;
+        }
+        self.write_json(self.episode_channel, summary)?;
+        self.flush()?;
+        self.episodes_written += 1;
+        Ok(())
+    }
+
+    /// Writes the summary section and footer. Without it the file still holds every episode
+    /// written so far, readable with recovery.
+    pub fn finish(mut self) -> Result<(), RecordingError> {
+        self.writer.finish().map_err(|e| self.error(e))?;
+        Ok(())
+    }
+
+    fn write_json<T: serde::Serialize>(&mut self, channel_id: u16, value: &T) -> Result<(), RecordingError> {
+        let data = serde_json::to_vec(value).expect("recording types always serialise");
+        let header = MessageHeader { channel_id, sequence: self.sequence, log_time: self.time_ns, publish_time: self.time_ns };
+        self.sequence = self.sequence.wrapping_add(1);
+        self.writer.write_to_known_channel(&header, &data).map_err(|e| self.error(e))
+    }
+
+    fn flush(&mut self) -> Result<(), RecordingError> {
+        self.writer.flush().map_err(|e| self.error(e))
+    }
+
+    fn error(&self, e: mcap::McapError) -> RecordingError {
+        RecordingError::Write { path: self.path.clone(), detail: e.to_string() }
+    }
+}

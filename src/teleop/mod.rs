@@ -1,0 +1,36 @@
+//! Human intervention: whoever can take the arm from the policy.
+//!
+//! In simulation that is the scripted operator ([`scripted::ScriptedOperator`]); on the real
+//! arm it will be a person with a SpaceMouse. Both implement [`InterventionSource`], so the
+//! rollout loop never knows which one it has.
+
+pub mod scripted;
+
+use crate::env::{Action, Observation};
+
+/// Why an operator took over, logged at the first step of each takeover.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TakeoverReason {
+    /// The policy moved away from where the operator would go.
+    Away,
+    /// The policy made too little progress for a while.
+    Stall,
+    /// The policy pressed the held object hard into the scene.
+    Force,
+    /// The person grabbed the device (real operator: no reason is known).
+    Manual,
+}
+
+/// Anything that can override the policy.
+pub trait InterventionSource {
+    /// A new episode starts (seeded, so a scripted operator is reproducible).
+    fn reset(&mut self, seed: u64);
+    /// Given the observation and the action the policy proposes, the operator's action if the
+    /// operator is in control this step, or `None` to let the policy's action through.
+    fn intervene(&mut self, observation: &Observation, policy_action: &Action) -> Option<Action>;
+    /// The reason for the takeover that began at the last `intervene` call, if one began.
+    fn takeover_reason(&self) -> Option<TakeoverReason> {
+        None
+    }
+}
