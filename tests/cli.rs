@@ -1,0 +1,83 @@
+//! The `pact` binary end to end: the commands a user types, and the errors they see.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn pact(args: &[&str], cwd: &Path) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_pact")).args(args).current_dir(cwd).output().expect("the binary runs")
+}
+
+fn text(output: &Output) -> String {
+    format!("{}{}", String::from_utf8_lossy(&output.stdout), String::from_utf8_lossy(&output.stderr))
+}
+
+#[test]
+fn demo_then_inspect() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = pact(&["demo", "--task", "insertion", "--episodes", "3", "--seed", "0", "--out", "demos.mcap"], dir.path());
+    assert!(out.status.success(), "{}", text(&out));
+    assert!(text(&out).contains("operator success rate: 3/3"), "{}", text(&out));
+
+    let out = pact(&["inspect", "demos.mcap"], dir.path());
+    assert!(out.status.success(), "{}", text(&out));
+    let report = text(&out);
+    assert!(report.contains("3 episodes") && report.contains("3 successes (100.0%)"), "{report}");
+    assert!(report.contains("task insertion"), "{report}");
+
+    // The same --out again is refused rather than overwritten.
+    let out = pact(&["demo", "--episodes", "1", "--out", "demos.mcap"], dir.path());
+    assert!(!out.status.success());
+    assert!(text(&out).contains("already exists"), "{}", text(&out));
+}
+
+#[test]
+fn without_out_a_fresh_file_is_chosen_each_time() {
+    let dir = tempfile::tempdir().unwrap();
+    for _ in 0..2 {
+        let out = pact(&["demo", "--episodes", "1"], dir.path());
+        assert!(out.status.success(), "{}", text(&out));
+    }
+    assert!(dir.path().join("runs/insertion-demos.mcap").exists());
+    assert!(dir.path().join("runs/insertion-demos-1.mcap").exists());
+}
+
+#[test]
+fn a_biased_rollout_shows_the_handover() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = pact(&["rollout", "--policy", "biased", "--episodes", "1", "--out", "r.mcap"], dir.path());
+    assert!(out.status.success(), "{}", text(&out));
+    assert!(text(&out).contains("takeover at step"), "{}", text(&out));
+    let out = pact(&["inspect", "r.mcap", "--episode", "0"], dir.path());
+    assert!(out.status.success(), "{}", text(&out));
+    assert!(text(&out).contains("TAKE"), "{}", text(&out));
+}
+
+#[test]
+fn an_unknown_config_key_is_an_error_naming_key_and_file() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("bad.toml"), "[operator]\nreaction_delay = 3\n").unwrap();
+    let out = pact(&["demo", "--config", "bad.toml", "--episodes", "1"], dir.path());
+    assert!(!out.status.success());
+    let message = text(&out);
+    assert!(message.contains("reaction_delay") && message.contains("bad.toml"), "{message}");
+}
+
+#[test]
+fn unknown_and_unsimulated_tasks_are_clear_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = pact(&["demo", "--task", "juggling"], dir.path());
+    assert!(!out.status.success());
+    assert!(text(&out).contains("unknown task `juggling`"), "{}", text(&out));
+    let out = pact(&["demo", "--task", "press"], dir.path());
+    assert!(!out.status.success());
+    assert!(text(&out).contains("no simulation yet"), "{}", text(&out));
+}
+
+#[test]
+fn a_corrupt_recording_is_named_in_the_error() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("junk.mcap"), b"\x89MCAP0\r\n garbage").unwrap();
+    let out = pact(&["inspect", "junk.mcap"], dir.path());
+    assert!(!out.status.success());
+    assert!(text(&out).contains("junk.mcap"), "{}", text(&out));
+}

@@ -1,0 +1,150 @@
+//! MCAP recordings: round trip, crash safety, and clear errors for damaged files.
+
+use std::path::Path;
+
+use pact::config::Config;
+use pact::env::Env;
+use pact::env::sim::SimEnv;
+use pact::policy::RandomPolicy;
+use pact::recording::{self, Episode, RecordingError, RecordingWriter, RunHeader};
+use pact::rollout::{derive_seed, run_episode};
+use pact::teleop::scripted::{Mode, ScriptedOperator};
+
+fn episodes(count: u64) -> (RunHeader, Vec<Episode>) {
+    let config = Config::default();
+    let (mut env, expert) = SimEnv::with_expert(&config).unwrap();
+    let mut operator = ScriptedOperator::new(config.operator.clone(), Mode::Supervise, expert);
+    let mut policy = RandomPolicy::new();
+    let mut out = Vec::new();
+    for i in 0..count {
+        let ep = run_episode(&mut env, Some(&mut policy), Some(&mut operator), i, derive_seed(1, i), &|| false).unwrap();
+        out.push(ep);
+    }
+    let spec = env.spec();
+    let header = RunHeader {
+        pact_version: "test".into(),
+        command: "test".into(),
+        task: spec.task.to_string(),
+        control_hz: spec.control_hz,
+        state_names: spec.state_names.clone(),
+        action_dim: spec.action_dim,
+        config_toml: config.to_toml(),
+    };
+    (header, out)
+}
+
+fn write(path: &Path, header: &RunHeader, episodes: &[Episode]) -> RecordingWriter {
+    let mut writer = RecordingWriter::create(path, header, false).unwrap();
+    for episode in episodes {
+        writer.write_episode(&episode.steps, &episode.summary).unwrap();
+    }
+    writer
+}
+
+#[test]
+fn a_recording_round_trips_exactly() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("run.mcap");
+    let (header, episodes) = episodes(3);
+    write(&path, &header, &episodes).finish().unwrap();
+    let read = recording::read(&path, false).unwrap();
+    assert_eq!(read.header, header);
+    assert_eq!(read.episodes, episodes);
+    assert!(read.truncation.is_none());
+    // Supervised random-policy episodes carry both actions and the intervention flags.
+    assert!(read.episodes.iter().flat_map(|e| &e.steps).any(|s| s.intervention && s.policy_action.is_some()));
+}
+
+#[test]
+fn a_crash_mid_recording_loses_at_most_the_episode_in_progress() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("crashed.mcap");
+    let (header, episodes) = episodes(3);
+    let writer = write(&path, &header, &episodes);
+    // What a crash right now would leave on disk: the writer never finishes.
+    let crashed = dir.path().join("copy.mcap");
+    std::fs::copy(&path, &crashed).unwrap();
+    drop(writer);
+
+    let err = recording::read(&crashed, false).unwrap_err();
+    assert!(matches!(err, RecordingError::Truncated { complete_episodes: 3, .. }), "{err}");
+    let message = err.to_string();
+    assert!(message.contains("copy.mcap") && message.contains("--recover"), "{message}");
+
+    let recovered = recording::read(&crashed, true).unwrap();
+    assert_eq!(recovered.episodes, episodes);
+    assert!(recovered.truncation.is_some());
+}
+
+#[test]
+fn a_file_cut_anywhere_recovers_a_prefix_of_whole_episodes() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("full.mcap");
+    let (header, episodes) = episodes(3);
+    write(&path, &header, &episodes).finish().unwrap();
+    let bytes = std::fs::read(&path).unwrap();
+    let cut_path = dir.path().join("cut.mcap");
+    let mut recovered_counts = Vec::new();
+    for fraction in [0.35, 0.5, 0.7, 0.9, 0.99] {
+        let cut = (bytes.len() as f64 * fraction) as usize;
+        std::fs::write(&cut_path, &bytes[..cut]).unwrap();
+        match recording::read(&cut_path, true) {
+            Ok(recording) => {
+                let n = recording.episodes.len();
+                assert_eq!(recording.episodes[..], episodes[..n], "cut at {fraction}");
+                recovered_counts.push(n);
+            }
+            Err(RecordingError::Corrupt { .. }) => panic!("a cut file must be recoverable, not corrupt (cut at {fraction})"),
+            Err(e) => panic!("cut at {fraction}: {e}"),
+        }
+    }
+    assert!(recovered_counts.windows(2).all(|w| w[0] <= w[1]), "{recovered_counts:?}");
+    assert!(recovered_counts[0] < 3, "a cut in the data loses the episode it falls in: {recovered_counts:?}");
+    assert_eq!(*recovered_counts.last().unwrap(), 3, "a cut in the summary loses no episode");
+}
+
+#[test]
+fn a_corrupt_file_is_an_error_naming_the_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("damaged.mcap");
+    let (header, episodes) = episodes(2);
+    write(&path, &header, &episodes).finish().unwrap();
+    let mut bytes = std::fs::read(&path).unwrap();
+    let middle = bytes.len() / 2;
+    for b in &mut bytes[middle..middle + 16] {
+        *b ^= 0x5a;
+    }
+    std::fs::write(&path, &bytes).unwrap();
+    for recover in [false, true] {
+        let err = recording::read(&path, recover).unwrap_err();
+        assert!(matches!(err, RecordingError::Corrupt { .. }), "{err}");
+        assert!(err.to_string().contains("damaged.mcap"), "{err}");
+    }
+}
+
+#[test]
+fn a_file_that_is_not_mcap_is_named_as_such() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("notes.mcap");
+    std::fs::write(&path, b"these are not the bytes you are looking for").unwrap();
+    let err = recording::read(&path, true).unwrap_err();
+    assert!(matches!(err, RecordingError::NotMcap { .. }), "{err}");
+    assert!(err.to_string().contains("notes.mcap"));
+    std::fs::write(&path, b"").unwrap();
+    assert!(matches!(recording::read(&path, true), Err(RecordingError::NotMcap { .. })));
+    let missing = recording::read(&dir.path().join("missing.mcap"), false).unwrap_err();
+    assert!(matches!(missing, RecordingError::Io { .. }) && missing.to_string().contains("missing.mcap"));
+}
+
+#[test]
+fn an_existing_file_is_not_overwritten_without_asking() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("keep.mcap");
+    std::fs::write(&path, b"precious").unwrap();
+    let (header, _) = episodes(0);
+    let err = RecordingWriter::create(&path, &header, false).err().unwrap();
+    assert!(matches!(err, RecordingError::Exists { .. }), "{err}");
+    assert_eq!(std::fs::read(&path).unwrap(), b"precious");
+    RecordingWriter::create(&path, &header, true).unwrap().finish().unwrap();
+    assert!(recording::read(&path, false).unwrap().episodes.is_empty());
+}
