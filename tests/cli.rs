@@ -81,3 +81,30 @@ fn a_corrupt_recording_is_named_in_the_error() {
     assert!(!out.status.success());
     assert!(text(&out).contains("junk.mcap"), "{}", text(&out));
 }
+
+#[test]
+fn ctrl_c_during_a_demo_saves_a_complete_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_pact"))
+        .args(["demo", "--episodes", "100000", "--out", "interrupted.mcap"])
+        .current_dir(dir.path())
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let path = dir.path().join("interrupted.mcap");
+    // Wait until a few episodes are on disk, then interrupt as a person would.
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(60);
+    while std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0) < 20_000 {
+        assert!(std::time::Instant::now() < deadline, "the demo wrote nothing");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    let status = Command::new("kill").args(["-INT", &child.id().to_string()]).status().unwrap();
+    assert!(status.success());
+    let output = child.wait_with_output().unwrap();
+    assert_eq!(output.status.code(), Some(130), "{}", String::from_utf8_lossy(&output.stderr));
+    assert!(String::from_utf8_lossy(&output.stderr).contains("complete demonstrations saved"));
+    // The file was finished properly: it reads without recovery.
+    let out = pact(&["inspect", "interrupted.mcap"], dir.path());
+    assert!(out.status.success(), "{}", text(&out));
+}
