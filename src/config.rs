@@ -39,6 +39,8 @@ pub struct Config {
     pub insertion: InsertionConfig,
     pub operator: OperatorConfig,
     pub demo: DemoConfig,
+    pub sac: SacConfig,
+    pub training: TrainingConfig,
 }
 
 impl Default for Config {
@@ -51,6 +53,8 @@ impl Default for Config {
             insertion: InsertionConfig::default(),
             operator: OperatorConfig::default(),
             demo: DemoConfig::default(),
+            sac: SacConfig::default(),
+            training: TrainingConfig::default(),
         }
     }
 }
@@ -263,6 +267,104 @@ impl Default for DemoConfig {
     }
 }
 
+/// RLPD-style SAC, shared by HIL-SERL and PACT (paper appendix, hyperparameter table).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SacConfig {
+    /// Discount factor gamma.
+    pub gamma: f64,
+    /// Target network update rate tau (Polyak).
+    pub tau: f64,
+    /// Batch size: half online, half demo (256 = 128 replay + 128 demo).
+    pub batch_size: usize,
+    /// Actor learning rate.
+    pub actor_lr: f64,
+    /// Critic learning rate.
+    pub critic_lr: f64,
+    /// Temperature learning rate.
+    pub temperature_lr: f64,
+    /// Adam epsilon, set explicitly (burn's default is 1e-5, PyTorch's and JAX's 1e-8).
+    pub adam_epsilon: f64,
+    /// SAC temperature initialisation alpha_0.
+    pub initial_temperature: f64,
+    /// Target entropy per action dimension: -|A|/2 overall.
+    pub target_entropy_per_action_dim: f64,
+    /// Critic ensemble size.
+    pub critic_ensemble_size: usize,
+    /// Actor / critic hidden sizes.
+    pub hidden_dims: Vec<usize>,
+    /// Critic-to-actor update ratio: critic steps per actor step.
+    pub critic_actor_ratio: usize,
+    /// Bounds of the actor's log standard deviation.
+    pub log_std_range: [f64; 2],
+    /// Subtract alpha log pi(a'|s') in the Bellman target (soft backup).
+    pub backup_entropy: bool,
+}
+
+impl Default for SacConfig {
+    fn default() -> Self {
+        Self {
+            gamma: 0.98,
+            tau: 0.005,
+            batch_size: 256,
+            actor_lr: 3e-4,
+            critic_lr: 3e-4,
+            temperature_lr: 3e-4,
+            adam_epsilon: 1e-8,
+            initial_temperature: 1e-2,
+            target_entropy_per_action_dim: -0.5,
+            critic_ensemble_size: 2,
+            hidden_dims: vec![256, 256],
+            critic_actor_ratio: 2,
+            log_std_range: [-20.0, 2.0],
+            backup_entropy: true,
+        }
+    }
+}
+
+/// The actor/learner loop (paper appendix, "Training framework").
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrainingConfig {
+    /// Env steps to train for (the default budget of `pact train`).
+    pub max_env_steps: u64,
+    /// Initial transitions collected before learning starts.
+    pub training_starts: usize,
+    /// The actor takes the learner's parameters every this many learner steps.
+    pub param_sync_interval: u64,
+    /// Demonstrations recorded with the operator when no demo file is given.
+    pub demo_episodes: usize,
+    /// Online replay capacity (transitions).
+    pub replay_capacity: usize,
+    /// Learner steps per env step in synchronous mode.
+    pub learner_steps_per_env_step: usize,
+    /// Bounded actor -> learner channel, transitions.
+    pub channel_capacity: usize,
+    /// Save a checkpoint every this many env steps (and at the end, and on Ctrl-C).
+    pub checkpoint_interval_env_steps: u64,
+    /// Episodes that the success and intervention rates on the progress bar average over.
+    pub recent_episodes: usize,
+    /// Evaluation episodes at the end of `pact train` (0: none).
+    pub final_eval_episodes: usize,
+}
+
+impl Default for TrainingConfig {
+    fn default() -> Self {
+        Self {
+            max_env_steps: 15_000,
+            training_starts: 100,
+            param_sync_interval: 50,
+            demo_episodes: 20,
+            replay_capacity: 200_000,
+            learner_steps_per_env_step: 1,
+            channel_capacity: 1024,
+            checkpoint_interval_env_steps: 5_000,
+            recent_episodes: 20,
+            final_eval_episodes: 50,
+        }
+    }
+}
+
 impl Config {
     /// Parses TOML text over the defaults and validates it. `origin` names the source in errors.
     pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, ConfigError> {
@@ -364,6 +466,35 @@ impl Config {
         }
         if o.stall_window_steps == 0 {
             return invalid("operator.stall_window_steps", "must be at least 1".into());
+        }
+        let sac = &self.sac;
+        if !(0.0..1.0).contains(&sac.gamma) {
+            return invalid("sac.gamma", format!("must be in [0, 1), got {}", sac.gamma));
+        }
+        if !(sac.tau > 0.0 && sac.tau <= 1.0) {
+            return invalid("sac.tau", format!("must be in (0, 1], got {}", sac.tau));
+        }
+        if sac.batch_size < 2 {
+            return invalid("sac.batch_size", "must be at least 2 (half online, half demo)".into());
+        }
+        if sac.hidden_dims.is_empty() || sac.hidden_dims.contains(&0) {
+            return invalid("sac.hidden_dims", "must be one or more positive widths".into());
+        }
+        if sac.critic_ensemble_size == 0 || sac.critic_actor_ratio == 0 {
+            return invalid("sac.critic_ensemble_size", "ensemble size and critic_actor_ratio must be at least 1".into());
+        }
+        if !(sac.initial_temperature > 0.0) {
+            return invalid("sac.initial_temperature", "must be positive".into());
+        }
+        if !(sac.log_std_range[0] < sac.log_std_range[1]) {
+            return invalid("sac.log_std_range", "must be [min, max] with min < max".into());
+        }
+        let training = &self.training;
+        if training.param_sync_interval == 0 || training.channel_capacity == 0 || training.replay_capacity == 0 {
+            return invalid("training", "param_sync_interval, channel_capacity and replay_capacity must be positive".into());
+        }
+        if training.demo_episodes == 0 {
+            return invalid("training.demo_episodes", "RLPD needs demonstrations: at least 1".into());
         }
         if self.demo.max_attempts < self.demo.episodes {
             return invalid("demo.max_attempts", "must be at least demo.episodes".into());

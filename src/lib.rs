@@ -2,15 +2,23 @@
 //!
 //! See ARCHITECTURE.md for the bird's-eye view and the code map.
 
+pub mod actor;
 pub mod arm;
+pub mod checkpoint;
 pub mod cli;
 pub mod commands;
 pub mod config;
+pub mod device;
 pub mod env;
+pub mod learner;
+pub mod metrics;
 pub mod ik;
 pub mod policy;
 pub mod recording;
+pub mod replay;
 pub mod rollout;
+pub mod sac;
 pub mod task;
 pub mod teleop;
+pub mod training;
 pub mod workspace;

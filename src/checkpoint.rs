@@ -1,0 +1,140 @@
+//! Checkpoints: everything a run needs to continue exactly where it stopped: the four networks
+//! (online actor, critics, target critics, temperature), the three optimiser states, both replay
+//! buffers, the normaliser, the counters and the config.
+//!
+//! Written atomically: into `<dir>.partial`, then renamed over `<dir>` (the previous checkpoint
+//! is moved aside first and removed last), so at any instant one complete checkpoint exists.
+
+use std::path::{Path, PathBuf};
+
+use burn::module::Module;
+use serde::{Deserialize, Serialize};
+
+use crate::learner::{Learner, Normalizer};
+use crate::replay::ReplayBuffer;
+
+#[derive(Debug, thiserror::Error)]
+pub enum CheckpointError {
+    #[error("cannot write checkpoint {path}")]
+    Io { path: PathBuf, source: std::io::Error },
+    #[error("checkpoint {path}: {detail}")]
+    Invalid { path: PathBuf, detail: String },
+}
+
+/// Counters and metadata (state.json).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CheckpointState {
+    pub pact_version: String,
+    pub config_toml: String,
+    pub env_steps: u64,
+    pub episodes: u64,
+    pub learner_steps: u64,
+    pub normalizer: Normalizer,
+}
+
+const NETWORKS: [&str; 4] = ["actor", "critics", "target_critics", "temperature"];
+
+fn io(path: &Path) -> impl FnOnce(std::io::Error) -> CheckpointError + '_ {
+    move |source| CheckpointError::Io { path: path.to_path_buf(), source }
+}
+
+fn invalid(path: &Path, detail: impl std::fmt::Display) -> CheckpointError {
+    CheckpointError::Invalid { path: path.to_path_buf(), detail: detail.to_string() }
+}
+
+fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<(), CheckpointError> {
+    let file = std::fs::File::create(path).map_err(io(path))?;
+    let mut writer = std::io::BufWriter::new(file);
+    serde_json::to_writer(&mut writer, value).map_err(|e| invalid(path, e))?;
+    let file = writer.into_inner().map_err(|e| invalid(path, e))?;
+    file.sync_all().map_err(io(path))
+}
+
+fn read_json<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<T, CheckpointError> {
+    let text = std::fs::read(path).map_err(|source| CheckpointError::Invalid {
+        path: path.to_path_buf(),
+        detail: format!("cannot read: {source}"),
+    })?;
+    serde_json::from_slice(&text).map_err(|e| invalid(path, format!("not a valid checkpoint file: {e}")))
+}
+
+/// Saves `learner` and `state` as `dir`, atomically.
+pub fn save(dir: &Path, learner: &Learner, state: &CheckpointState) -> Result<(), CheckpointError> {
+    let partial = dir.with_extension("partial");
+    let old = dir.with_extension("old");
+    if partial.exists() {
+        std::fs::remove_dir_all(&partial).map_err(io(&partial))?;
+    }
+    std::fs::create_dir_all(&partial).map_err(io(&partial))?;
+    let sac = &learner.sac;
+    let network = |name: &str| partial.join(format!("{name}.bpk"));
+    let record_error = |path: PathBuf| move |e: burn::store::RecordError| invalid(&path, e);
+    sac.actor.clone().save_file(network("actor")).map_err(record_error(network("actor")))?;
+    sac.critics.clone().save_file(network("critics")).map_err(record_error(network("critics")))?;
+    sac.target_critics.clone().save_file(network("target_critics")).map_err(record_error(network("target_critics")))?;
+    sac.temperature.clone().save_file(network("temperature")).map_err(record_error(network("temperature")))?;
+    for (name, optimizer) in sac.optimizers() {
+        let path = partial.join(format!("{name}_optimizer.bpk"));
+        optimizer.save(&path).map_err(record_error(path.clone()))?;
+    }
+    write_json(&partial.join("replay_online.json"), &learner.online)?;
+    write_json(&partial.join("replay_demo.json"), &learner.demo)?;
+    write_json(&partial.join("state.json"), state)?;
+
+    if old.exists() {
+        std::fs::remove_dir_all(&old).map_err(io(&old))?;
+    }
+    if dir.exists() {
+        std::fs::rename(dir, &old).map_err(io(dir))?;
+    }
+    std::fs::rename(&partial, dir).map_err(io(dir))?;
+    if old.exists() {
+        std::fs::remove_dir_all(&old).map_err(io(&old))?;
+    }
+    Ok(())
+}
+
+/// Reads the counters of a checkpoint (no networks).
+pub fn read_state(dir: &Path) -> Result<CheckpointState, CheckpointError> {
+    if !dir.is_dir() {
+        return Err(invalid(dir, "no such checkpoint directory"));
+    }
+    read_json(&dir.join("state.json"))
+}
+
+/// Loads a checkpoint into `learner` (built from the checkpoint's config, same shapes).
+pub fn load(dir: &Path, learner: &mut Learner) -> Result<CheckpointState, CheckpointError> {
+    let state = read_state(dir)?;
+    for name in NETWORKS {
+        let path = dir.join(format!("{name}.bpk"));
+        if !path.is_file() {
+            return Err(invalid(dir, format!("missing {name}.bpk")));
+        }
+    }
+    let sac = &mut learner.sac;
+    let load_error = |name: &str| {
+        let path = dir.join(format!("{name}.bpk"));
+        move |e: burn::store::RecordError| invalid(&path, format!("cannot load ({e}); is it from this version and config?"))
+    };
+    sac.actor = sac.actor.clone().try_load_file(dir.join("actor.bpk")).map_err(load_error("actor"))?;
+    sac.critics = sac.critics.clone().try_load_file(dir.join("critics.bpk")).map_err(load_error("critics"))?;
+    sac.target_critics =
+        sac.target_critics.clone().try_load_file(dir.join("target_critics.bpk")).map_err(load_error("target_critics"))?;
+    sac.temperature = sac.temperature.clone().try_load_file(dir.join("temperature.bpk")).map_err(load_error("temperature"))?;
+    sac.load_optimizers(|name, optimizer| {
+        let path = dir.join(format!("{name}_optimizer.bpk"));
+        optimizer.load(&path).map_err(|e| invalid(&path, e))
+    })?;
+    let online: ReplayBuffer = read_json(&dir.join("replay_online.json"))?;
+    let demo: ReplayBuffer = read_json(&dir.join("replay_demo.json"))?;
+    for (name, buffer) in [("replay_online.json", &online), ("replay_demo.json", &demo)] {
+        if buffer.state_dim() != sac.state_dim() {
+            return Err(invalid(&dir.join(name), format!("state size {} does not match {}", buffer.state_dim(), sac.state_dim())));
+        }
+    }
+    learner.online = online;
+    learner.demo = demo;
+    learner.normalizer = state.normalizer.clone();
+    learner.steps = state.learner_steps;
+    Ok(state)
+}

@@ -1,0 +1,31 @@
+//! Which burn backend the learner runs on. In burn 0.22 the backend is a runtime property of
+//! the device, so the learner is generic over backends by taking a `Device`.
+
+use serde::{Deserialize, Serialize};
+
+/// The CPU backends compiled in. The default is the one `cargo bench --bench learner`
+/// measured faster on this project's update (burn-flex; burn-ndarray is deprecated in 0.22).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Backend {
+    #[default]
+    Flex,
+    NdArray,
+}
+
+impl Backend {
+    pub fn device(self) -> burn::tensor::Device {
+        match self {
+            Backend::Flex => burn::tensor::Device::flex(),
+            #[allow(deprecated)]
+            Backend::NdArray => burn::tensor::Device::ndarray(),
+        }
+    }
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Backend::Flex => "flex",
+            Backend::NdArray => "ndarray",
+        }
+    }
+}

@@ -1,0 +1,292 @@
+//! Replay: an online buffer and a demo buffer, sampled symmetrically (RLPD: half of every batch
+//! from each). As in HIL-SERL, transitions executed by the operator during training go to the
+//! demo buffer as well as the online one.
+//!
+//! Storage is flat per field (structure of arrays), so a batch is a gather into contiguous
+//! vectors ready to become tensors. Every transition keeps what PACT needs later: its episode
+//! id and step index, the intervention flag and the policy's own action at that step.
+
+use rand::Rng;
+use serde::{Deserialize, Serialize};
+
+/// One transition (s, a, r, s', done) plus bookkeeping.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Transition {
+    pub state: Vec<f32>,
+    /// The executed action in the agent's action space.
+    pub action: Vec<f32>,
+    pub reward: f32,
+    pub next_state: Vec<f32>,
+    /// True termination (success); a horizon cut is not terminal and still bootstraps.
+    pub terminal: bool,
+    pub episode: u64,
+    pub step: u32,
+    pub intervention: bool,
+    /// What the policy proposed at this step (agent action space), if a policy ran.
+    pub policy_action: Option<Vec<f32>>,
+}
+
+/// A ring buffer of transitions with fixed state and action sizes.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ReplayBuffer {
+    capacity: usize,
+    state_dim: usize,
+    action_dim: usize,
+    states: Vec<f32>,
+    actions: Vec<f32>,
+    rewards: Vec<f32>,
+    next_states: Vec<f32>,
+    terminals: Vec<f32>,
+    episodes: Vec<u64>,
+    steps: Vec<u32>,
+    interventions: Vec<bool>,
+    policy_actions: Vec<f32>,
+    has_policy_action: Vec<bool>,
+    /// Next slot to write once full.
+    cursor: usize,
+    /// Transitions ever pushed.
+    pushed: u64,
+}
+
+/// A sampled batch, flat and row-major, ready for tensors.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Batch {
+    pub size: usize,
+    pub states: Vec<f32>,
+    pub actions: Vec<f32>,
+    pub rewards: Vec<f32>,
+    pub next_states: Vec<f32>,
+    pub terminals: Vec<f32>,
+    /// Which buffer each row came from (true = demo).
+    pub from_demo: Vec<bool>,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum ReplayError {
+    #[error("transition has a {field} of length {got}, the buffer holds {expected}")]
+    Shape { field: &'static str, expected: usize, got: usize },
+    #[error("transition has a non-finite {field}")]
+    NonFinite { field: &'static str },
+    #[error("cannot sample from an empty {0} buffer")]
+    Empty(&'static str),
+}
+
+impl ReplayBuffer {
+    pub fn new(capacity: usize, state_dim: usize, action_dim: usize) -> Self {
+        assert!(capacity > 0, "replay capacity must be positive");
+        Self {
+            capacity,
+            state_dim,
+            action_dim,
+            states: Vec::new(),
+            actions: Vec::new(),
+            rewards: Vec::new(),
+            next_states: Vec::new(),
+            terminals: Vec::new(),
+            episodes: Vec::new(),
+            steps: Vec::new(),
+            interventions: Vec::new(),
+            policy_actions: Vec::new(),
+            has_policy_action: Vec::new(),
+            cursor: 0,
+            pushed: 0,
+        }
+    }
+
+    pub fn len(&self) -> usize {
+        self.rewards.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.rewards.is_empty()
+    }
+
+    pub fn pushed(&self) -> u64 {
+        self.pushed
+    }
+
+    pub fn state_dim(&self) -> usize {
+        self.state_dim
+    }
+
+    /// Adds a transition, replacing the oldest once full. Shapes and finiteness are checked:
+    /// a NaN in the buffer would poison every later update.
+    pub fn push(&mut self, t: &Transition) -> Result<(), ReplayError> {
+        let check = |field, expected: usize, got: usize| {
+            if expected == got { Ok(()) } else { Err(ReplayError::Shape { field, expected, got }) }
+        };
+        check("state", self.state_dim, t.state.len())?;
+        check("next_state", self.state_dim, t.next_state.len())?;
+        check("action", self.action_dim, t.action.len())?;
+        if let Some(p) = &t.policy_action {
+            check("policy_action", self.action_dim, p.len())?;
+        }
+        for (field, values) in [("state", &t.state), ("next_state", &t.next_state), ("action", &t.action)] {
+            if values.iter().any(|v| !v.is_finite()) {
+                return Err(ReplayError::NonFinite { field });
+            }
+        }
+        if !t.reward.is_finite() {
+            return Err(ReplayError::NonFinite { field: "reward" });
+        }
+        let policy_action = t.policy_action.clone().unwrap_or_else(|| vec![0.0; self.action_dim]);
+        if self.len() < self.capacity {
+            self.states.extend(&t.state);
+            self.actions.extend(&t.action);
+            self.rewards.push(t.reward);
+            self.next_states.extend(&t.next_state);
+            self.terminals.push(t.terminal as u8 as f32);
+            self.episodes.push(t.episode);
+            self.steps.push(t.step);
+            self.interventions.push(t.intervention);
+            self.policy_actions.extend(&policy_action);
+            self.has_policy_action.push(t.policy_action.is_some());
+        } else {
+            let i = self.cursor;
+            let (s, a) = (self.state_dim, self.action_dim);
+            self.states[i * s..(i + 1) * s].copy_from_slice(&t.state);
+            self.actions[i * a..(i + 1) * a].copy_from_slice(&t.action);
+            self.rewards[i] = t.reward;
+            self.next_states[i * s..(i + 1) * s].copy_from_slice(&t.next_state);
+            self.terminals[i] = t.terminal as u8 as f32;
+            self.episodes[i] = t.episode;
+            self.steps[i] = t.step;
+            self.interventions[i] = t.intervention;
+            self.policy_actions[i * a..(i + 1) * a].copy_from_slice(&policy_action);
+            self.has_policy_action[i] = t.policy_action.is_some();
+            self.cursor = (self.cursor + 1) % self.capacity;
+        }
+        self.pushed += 1;
+        Ok(())
+    }
+
+    /// The state of slot `index`, without copying.
+    pub fn state(&self, index: usize) -> &[f32] {
+        &self.states[index * self.state_dim..(index + 1) * self.state_dim]
+    }
+
+    /// The transition in slot `index`.
+    pub fn get(&self, index: usize) -> Transition {
+        let (s, a) = (self.state_dim, self.action_dim);
+        Transition {
+            state: self.states[index * s..(index + 1) * s].to_vec(),
+            action: self.actions[index * a..(index + 1) * a].to_vec(),
+            reward: self.rewards[index],
+            next_state: self.next_states[index * s..(index + 1) * s].to_vec(),
+            terminal: self.terminals[index] > 0.5,
+            episode: self.episodes[index],
+            step: self.steps[index],
+            intervention: self.interventions[index],
+            policy_action: self.has_policy_action[index].then(|| self.policy_actions[index * a..(index + 1) * a].to_vec()),
+        }
+    }
+
+    fn gather_into(&self, batch: &mut Batch, indices: &[usize], from_demo: bool) {
+        let (s, a) = (self.state_dim, self.action_dim);
+        for &i in indices {
+            batch.states.extend_from_slice(&self.states[i * s..(i + 1) * s]);
+            batch.actions.extend_from_slice(&self.actions[i * a..(i + 1) * a]);
+            batch.rewards.push(self.rewards[i]);
+            batch.next_states.extend_from_slice(&self.next_states[i * s..(i + 1) * s]);
+            batch.terminals.push(self.terminals[i]);
+            batch.from_demo.push(from_demo);
+        }
+        batch.size += indices.len();
+    }
+
+    fn sample_indices(&self, count: usize, rng: &mut impl Rng) -> Vec<usize> {
+        (0..count).map(|_| rng.random_range(0..self.len())).collect()
+    }
+}
+
+/// RLPD's symmetric sampling: `batch_size / 2` rows from each buffer (uniform, with
+/// replacement), online rows first.
+pub fn sample_symmetric(
+    online: &ReplayBuffer,
+    demo: &ReplayBuffer,
+    batch_size: usize,
+    rng: &mut impl Rng,
+) -> Result<Batch, ReplayError> {
+    if online.is_empty() {
+        return Err(ReplayError::Empty("online"));
+    }
+    if demo.is_empty() {
+        return Err(ReplayError::Empty("demo"));
+    }
+    let online_rows = batch_size / 2;
+    let mut batch = Batch::default();
+    online.gather_into(&mut batch, &online.sample_indices(online_rows, rng), false);
+    demo.gather_into(&mut batch, &demo.sample_indices(batch_size - online_rows, rng), true);
+    Ok(batch)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+    use rand::rngs::StdRng;
+
+    fn transition(value: f32) -> Transition {
+        Transition {
+            state: vec![value; 3],
+            action: vec![value; 2],
+            reward: value,
+            next_state: vec![value + 1.0; 3],
+            terminal: false,
+            episode: value as u64,
+            step: 0,
+            intervention: false,
+            policy_action: None,
+        }
+    }
+
+    #[test]
+    fn symmetric_sampling_draws_half_from_each_buffer() {
+        let mut online = ReplayBuffer::new(100, 3, 2);
+        let mut demo = ReplayBuffer::new(100, 3, 2);
+        for i in 0..50 {
+            online.push(&transition(i as f32)).unwrap();
+            demo.push(&transition(1000.0 + i as f32)).unwrap();
+        }
+        let batch = sample_symmetric(&online, &demo, 256, &mut StdRng::seed_from_u64(0)).unwrap();
+        assert_eq!(batch.size, 256);
+        assert_eq!(batch.from_demo.iter().filter(|d| **d).count(), 128);
+        // The flags tell the truth: demo rows carry demo rewards, online rows online ones.
+        for (reward, demo) in batch.rewards.iter().zip(&batch.from_demo) {
+            assert_eq!(*reward >= 1000.0, *demo);
+        }
+        assert_eq!(batch.states.len(), 256 * 3);
+        assert_eq!(batch.actions.len(), 256 * 2);
+    }
+
+    #[test]
+    fn the_ring_replaces_the_oldest_and_keeps_bookkeeping() {
+        let mut buffer = ReplayBuffer::new(3, 3, 2);
+        for i in 0..5 {
+            let mut t = transition(i as f32);
+            t.intervention = i % 2 == 0;
+            t.policy_action = Some(vec![-(i as f32); 2]);
+            buffer.push(&t).unwrap();
+        }
+        assert_eq!(buffer.len(), 3);
+        assert_eq!(buffer.pushed(), 5);
+        let rewards: Vec<f32> = (0..3).map(|i| buffer.get(i).reward).collect();
+        assert_eq!(rewards, vec![3.0, 4.0, 2.0]);
+        let t = buffer.get(1);
+        assert_eq!((t.episode, t.intervention, t.policy_action), (4, true, Some(vec![-4.0, -4.0])));
+    }
+
+    #[test]
+    fn bad_transitions_are_refused() {
+        let mut buffer = ReplayBuffer::new(3, 3, 2);
+        let mut t = transition(1.0);
+        t.state.push(0.0);
+        assert!(matches!(buffer.push(&t), Err(ReplayError::Shape { field: "state", .. })));
+        let mut t = transition(1.0);
+        t.next_state[1] = f32::NAN;
+        assert!(matches!(buffer.push(&t), Err(ReplayError::NonFinite { field: "next_state" })));
+        assert!(buffer.is_empty());
+        let empty = ReplayBuffer::new(3, 3, 2);
+        assert!(sample_symmetric(&empty, &empty, 4, &mut StdRng::seed_from_u64(0)).is_err());
+    }
+}

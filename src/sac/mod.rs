@@ -1,0 +1,316 @@
+//! Soft actor-critic as RLPD/HIL-SERL run it: a clipped-min critic ensemble with target
+//! networks, a tanh-Gaussian actor, a learned temperature, several critic steps per actor step.
+//!
+//! Read top to bottom: [`Sac::update`] is one learner step, made of `critic_actor_ratio` calls
+//! of [`Sac::update_critic`] (each on a fresh batch, each followed by a Polyak step of the
+//! target critics), then [`Sac::update_actor`] and [`Sac::update_temperature`]. Each returns a
+//! typed metrics struct.
+//!
+//! Devices: the online networks live on an autodiff device; batches, target critics and every
+//! frozen copy (`.valid()`) on its inner device, where they act as constants in the graph.
+
+pub mod maths;
+pub mod networks;
+
+use std::collections::HashMap;
+
+use burn::module::{Module, ModuleMapper, ModuleVisitor, Param, ParamId};
+use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::tensor::{Device, Tensor, TensorData};
+use rand::SeedableRng;
+use rand::rngs::StdRng;
+use rand_distr::{Distribution, StandardNormal};
+use serde::Serialize;
+
+use crate::config::SacConfig;
+use crate::replay::Batch;
+use networks::{Actor, CriticEnsemble, Temperature};
+
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct CriticMetrics {
+    pub critic_loss: f32,
+    /// Mean Q(s, a) over the batch and the ensemble.
+    pub q_mean: f32,
+    /// Mean Bellman target y.
+    pub target_q_mean: f32,
+}
+
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct ActorMetrics {
+    pub actor_loss: f32,
+    /// -mean log pi(a|s): the policy's entropy estimate.
+    pub entropy: f32,
+    /// Mean ensemble Q of the actor's actions.
+    pub actor_q_mean: f32,
+}
+
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct TemperatureMetrics {
+    pub temperature_loss: f32,
+    pub alpha: f32,
+}
+
+/// Everything one learner step measured.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct UpdateMetrics {
+    pub critic: CriticMetrics,
+    pub actor: ActorMetrics,
+    pub temperature: TemperatureMetrics,
+}
+
+/// A batch on the inner (non-autodiff) device.
+pub struct TensorBatch {
+    pub states: Tensor<2>,
+    pub actions: Tensor<2>,
+    pub rewards: Tensor<2>,
+    pub next_states: Tensor<2>,
+    pub terminals: Tensor<2>,
+}
+
+impl TensorBatch {
+    pub fn new(batch: &Batch, state_dim: usize, action_dim: usize, device: &Device) -> Self {
+        let n = batch.size;
+        let make = |data: &[f32], cols: usize| Tensor::<2>::from_data(TensorData::new(data.to_vec(), [n, cols]), device);
+        Self {
+            states: make(&batch.states, state_dim),
+            actions: make(&batch.actions, action_dim),
+            rewards: make(&batch.rewards, 1),
+            next_states: make(&batch.next_states, state_dim),
+            terminals: make(&batch.terminals, 1),
+        }
+    }
+}
+
+pub struct Sac {
+    pub config: SacConfig,
+    state_dim: usize,
+    action_dim: usize,
+    /// The autodiff device the online networks train on.
+    device: Device,
+    /// Its inner device: batches, targets, frozen copies.
+    inner: Device,
+    pub actor: Actor,
+    pub critics: CriticEnsemble,
+    pub target_critics: CriticEnsemble,
+    pub temperature: Temperature,
+    actor_optimizer: ModuleOptimizer,
+    critic_optimizer: ModuleOptimizer,
+    temperature_optimizer: ModuleOptimizer,
+    noise_rng: StdRng,
+}
+
+impl Sac {
+    /// New networks on `device` (a plain backend device; autodiff is added here).
+    pub fn new(config: SacConfig, state_dim: usize, action_dim: usize, device: &Device, seed: u64) -> Self {
+        let inner = device.clone().without_autodiff();
+        inner.seed(seed);
+        let ad = inner.clone().autodiff();
+        let hidden = config.hidden_dims.clone();
+        let actor = Actor::new(state_dim, action_dim, &hidden, config.log_std_range, &ad);
+        let critics = CriticEnsemble::new(config.critic_ensemble_size, state_dim, action_dim, &hidden, &ad);
+        let target_critics = critics.valid();
+        let temperature = Temperature::new(config.initial_temperature, &ad);
+        let adam = |lr_eps: f64| AdamConfig::new().with_epsilon(lr_eps as f32).init();
+        Self {
+            state_dim,
+            action_dim,
+            device: ad,
+            inner,
+            actor,
+            critics,
+            target_critics,
+            temperature,
+            actor_optimizer: adam(config.adam_epsilon),
+            critic_optimizer: adam(config.adam_epsilon),
+            temperature_optimizer: adam(config.adam_epsilon),
+            noise_rng: StdRng::seed_from_u64(seed ^ 0x5AC),
+            config,
+        }
+    }
+
+    pub fn state_dim(&self) -> usize {
+        self.state_dim
+    }
+
+    pub fn action_dim(&self) -> usize {
+        self.action_dim
+    }
+
+    pub fn inner_device(&self) -> &Device {
+        &self.inner
+    }
+
+    pub fn device(&self) -> &Device {
+        &self.device
+    }
+
+    /// -|A| * target_entropy_per_dim ... the paper's -|A|/2.
+    pub fn target_entropy(&self) -> f64 {
+        self.config.target_entropy_per_action_dim * self.action_dim as f64
+    }
+
+    /// Restarts the exploration-noise stream (the learner does this every step, so a resumed
+    /// run draws what the uninterrupted one would have).
+    pub fn reseed_noise(&mut self, seed: u64) {
+        self.noise_rng = StdRng::seed_from_u64(seed);
+    }
+
+    fn noise(&mut self, rows: usize) -> Tensor<2> {
+        let values: Vec<f32> =
+            (0..rows * self.action_dim).map(|_| StandardNormal.sample(&mut self.noise_rng)).collect();
+        Tensor::from_data(TensorData::new(values, [rows, self.action_dim]), &self.inner)
+    }
+
+    fn alpha_value(&self) -> f32 {
+        scalar(self.temperature.alpha())
+    }
+
+    /// One learner step: `critic_actor_ratio` critic steps on fresh batches, then one actor and
+    /// one temperature step on the last batch.
+    pub fn update(&mut self, mut next_batch: impl FnMut() -> TensorBatch) -> UpdateMetrics {
+        let mut critic = CriticMetrics::default();
+        let mut batch = None;
+        for _ in 0..self.config.critic_actor_ratio {
+            let b = next_batch();
+            critic = self.update_critic(&b);
+            batch = Some(b);
+        }
+        let batch = batch.expect("critic_actor_ratio >= 1");
+        let (actor, log_prob) = self.update_actor(&batch);
+        let temperature = self.update_temperature(log_prob);
+        UpdateMetrics { critic, actor, temperature }
+    }
+
+    /// The Bellman target y for a batch (inner device, a constant for the critic loss).
+    pub fn critic_target(&mut self, batch: &TensorBatch) -> Tensor<2> {
+        let actor = self.actor.valid();
+        let (mean, log_std) = actor.forward(batch.next_states.clone());
+        let noise = self.noise(batch.next_states.dims()[0]);
+        let (next_action, next_log_prob) = maths::squashed_gaussian_sample(mean, log_std, noise);
+        let next_min_q = self.target_critics.min(batch.next_states.clone(), next_action);
+        maths::bellman_target(
+            batch.rewards.clone(),
+            batch.terminals.clone(),
+            next_min_q,
+            next_log_prob,
+            self.temperature.alpha().inner(),
+            self.config.gamma,
+            self.config.backup_entropy,
+        )
+    }
+
+    /// One gradient step of every critic on MSE to the shared target, then Polyak.
+    pub fn update_critic(&mut self, batch: &TensorBatch) -> CriticMetrics {
+        let target = self.critic_target(batch);
+        let predictions = self.critics.forward(batch.states.clone(), batch.actions.clone());
+        let members = predictions.len() as f64;
+        let q_mean = predictions.iter().map(|q| scalar(q.clone().inner().mean())).sum::<f32>() / members as f32;
+        let loss = predictions
+            .into_iter()
+            .map(|q| (q - target.clone()).powf_scalar(2.0).mean())
+            .reduce(|a, b| a + b)
+            .expect("non-empty ensemble")
+            / members;
+        let critic_loss = scalar(loss.clone().inner());
+        let mut grads = loss.backward();
+        let grads = GradientsParams::from_module(&mut grads, &self.critics);
+        self.critics = self.critic_optimizer.step(self.config.critic_lr, self.critics.clone(), grads);
+        self.polyak_update();
+        CriticMetrics { critic_loss, q_mean, target_q_mean: scalar(target.mean()) }
+    }
+
+    /// One gradient step of the actor on mean(alpha log pi(a~|s) - mean_i Q_i(s, a~)), the
+    /// critics frozen. Returns the metrics and log pi (for the temperature step).
+    pub fn update_actor(&mut self, batch: &TensorBatch) -> (ActorMetrics, Tensor<2>) {
+        let (mean, log_std) = self.actor.forward(batch.states.clone());
+        let noise = self.noise(batch.states.dims()[0]);
+        let (action, log_prob) = maths::squashed_gaussian_sample(mean, log_std, noise);
+        let q = self.critics.valid().mean(batch.states.clone(), action);
+        let alpha = self.temperature.alpha().inner();
+        let loss = (log_prob.clone() * alpha.unsqueeze() - q.clone()).mean();
+        let metrics = ActorMetrics {
+            actor_loss: scalar(loss.clone().inner()),
+            entropy: -scalar(log_prob.clone().inner().mean()),
+            actor_q_mean: scalar(q.inner().mean()),
+        };
+        let mut grads = loss.backward();
+        let grads = GradientsParams::from_module(&mut grads, &self.actor);
+        self.actor = self.actor_optimizer.step(self.config.actor_lr, self.actor.clone(), grads);
+        (metrics, log_prob.inner())
+    }
+
+    /// One gradient step of log alpha towards the target entropy.
+    pub fn update_temperature(&mut self, log_prob: Tensor<2>) -> TemperatureMetrics {
+        let loss = maths::temperature_loss(self.temperature.alpha(), log_prob, self.target_entropy());
+        let temperature_loss = scalar(loss.clone().inner());
+        let mut grads = loss.backward();
+        let grads = GradientsParams::from_module(&mut grads, &self.temperature);
+        self.temperature = self.temperature_optimizer.step(self.config.temperature_lr, self.temperature.clone(), grads);
+        TemperatureMetrics { temperature_loss, alpha: self.alpha_value() }
+    }
+
+    /// The optimisers by name, for checkpoints.
+    pub fn optimizers(&self) -> [(&'static str, &ModuleOptimizer); 3] {
+        [("actor", &self.actor_optimizer), ("critic", &self.critic_optimizer), ("temperature", &self.temperature_optimizer)]
+    }
+
+    /// Replaces each optimiser with what `load` makes of it (checkpoint restore).
+    pub fn load_optimizers<E>(&mut self, mut load: impl FnMut(&str, ModuleOptimizer) -> Result<ModuleOptimizer, E>) -> Result<(), E> {
+        self.actor_optimizer = load("actor", self.actor_optimizer.clone())?;
+        self.critic_optimizer = load("critic", self.critic_optimizer.clone())?;
+        self.temperature_optimizer = load("temperature", self.temperature_optimizer.clone())?;
+        Ok(())
+    }
+
+    /// target <- tau * online + (1 - tau) * target, parameter by parameter (matched by ParamId:
+    /// the target is a `.valid()` copy, so the ids are the online ones).
+    fn polyak_update(&mut self) {
+        let mut collector = ParamCollector::default();
+        self.critics.valid().visit(&mut collector);
+        let mut mapper = PolyakMapper { online: collector.params, tau: self.config.tau };
+        self.target_critics = self.target_critics.clone().map(&mut mapper);
+    }
+
+    /// The deterministic action tanh(mu(s)) for a batch of states (inner device): evaluation.
+    pub fn mean_action(actor: &Actor, states: Tensor<2>) -> Tensor<2> {
+        networks::tanh(actor.forward(states).0)
+    }
+
+    /// A stochastic action for exploration: tanh(mu + sigma eps).
+    pub fn sample_action(actor: &Actor, states: Tensor<2>, noise: Tensor<2>) -> Tensor<2> {
+        let (mean, log_std) = actor.forward(states);
+        maths::squashed_gaussian_sample(mean, log_std, noise).0
+    }
+}
+
+/// The one value of a single-element tensor.
+pub fn scalar<const D: usize>(t: Tensor<D>) -> f32 {
+    t.into_data().try_to_vec::<f32>().expect("float tensor")[0]
+}
+
+#[derive(Default)]
+struct ParamCollector {
+    params: HashMap<ParamId, Tensor<1>>,
+}
+
+impl ModuleVisitor for ParamCollector {
+    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+        self.params.insert(param.id, param.val().flatten::<1>(0, D - 1));
+    }
+}
+
+struct PolyakMapper {
+    online: HashMap<ParamId, Tensor<1>>,
+    tau: f64,
+}
+
+impl ModuleMapper for PolyakMapper {
+    fn map_float<const D: usize>(&mut self, param: Param<Tensor<D>>) -> Param<Tensor<D>> {
+        let online = self.online.remove(&param.id).expect("target and online critics share parameter ids");
+        let tau = self.tau;
+        param.map(|target| {
+            let shape = target.shape();
+            maths::polyak(target, online.reshape(shape), tau)
+        })
+    }
+}

@@ -1,0 +1,197 @@
+//! The SAC agent's invariants and checkpoints, on small synthetic data.
+
+use burn::module::{Module, ModuleVisitor, Param};
+use burn::tensor::Tensor;
+use pact::checkpoint::{self, CheckpointState};
+use pact::config::Config;
+use pact::device::Backend;
+use pact::learner::Learner;
+use pact::replay::Transition;
+use pact::sac::TensorBatch;
+use rand::rngs::StdRng;
+use rand::{Rng, SeedableRng};
+
+const STATE_DIM: usize = 5;
+const ACTION_DIM: usize = 3;
+
+fn small_config() -> Config {
+    let mut config = Config::default();
+    config.sac.hidden_dims = vec![16, 16];
+    config.sac.batch_size = 8;
+    config
+}
+
+fn transitions(n: usize, seed: u64) -> Vec<Transition> {
+    let mut rng = StdRng::seed_from_u64(seed);
+    (0..n)
+        .map(|i| Transition {
+            state: (0..STATE_DIM).map(|_| rng.random_range(-1.0..1.0)).collect(),
+            action: (0..ACTION_DIM).map(|_| rng.random_range(-1.0..1.0)).collect(),
+            reward: (i % 10 == 9) as u8 as f32,
+            next_state: (0..STATE_DIM).map(|_| rng.random_range(-1.0..1.0)).collect(),
+            terminal: i % 10 == 9,
+            episode: (i / 10) as u64,
+            step: (i % 10) as u32,
+            intervention: i % 3 == 0,
+            policy_action: Some(vec![0.5; ACTION_DIM]),
+        })
+        .collect()
+}
+
+fn learner(config: &Config) -> Learner {
+    let mut learner = Learner::new(config, STATE_DIM, ACTION_DIM, &transitions(40, 1), &Backend::Flex.device()).unwrap();
+    for t in transitions(40, 2) {
+        learner.add(&t).unwrap();
+    }
+    learner
+}
+
+#[derive(Default)]
+struct Flatten(Vec<f32>);
+
+impl ModuleVisitor for Flatten {
+    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+        self.0.extend(param.val().into_data().try_to_vec::<f32>().unwrap());
+    }
+}
+
+fn params<M: Module>(module: &M) -> Vec<f32> {
+    let mut flat = Flatten::default();
+    module.visit(&mut flat);
+    flat.0
+}
+
+fn batch(learner: &Learner) -> TensorBatch {
+    TensorBatch::new(&learner.sample(0).unwrap(), STATE_DIM, ACTION_DIM, learner.sac.inner_device())
+}
+
+#[test]
+fn the_target_critics_equal_the_critics_at_init() {
+    let learner = learner(&small_config());
+    assert_eq!(params(&learner.sac.target_critics), params(&learner.sac.critics.valid()));
+    let b = batch(&learner);
+    let online = learner.sac.critics.valid().min(b.states.clone(), b.actions.clone());
+    let target = learner.sac.target_critics.min(b.states, b.actions);
+    assert_eq!(online.into_data(), target.into_data());
+}
+
+#[test]
+fn an_actor_step_leaves_the_critics_unchanged() {
+    let mut learner = learner(&small_config());
+    let critics = params(&learner.sac.critics);
+    let targets = params(&learner.sac.target_critics);
+    let actor = params(&learner.sac.actor);
+    let b = batch(&learner);
+    learner.sac.update_actor(&b);
+    assert_eq!(params(&learner.sac.critics), critics, "critic parameters moved");
+    assert_eq!(params(&learner.sac.target_critics), targets);
+    assert_ne!(params(&learner.sac.actor), actor, "the actor did not move");
+}
+
+#[test]
+fn a_critic_step_moves_the_target_by_exactly_tau() {
+    let config = small_config();
+    let tau = config.sac.tau as f32;
+    let mut learner = learner(&config);
+    let old_target = params(&learner.sac.target_critics);
+    let b = batch(&learner);
+    learner.sac.update_critic(&b);
+    let online = params(&learner.sac.critics);
+    let new_target = params(&learner.sac.target_critics);
+    assert_ne!(new_target, old_target);
+    for ((new, old), on) in new_target.iter().zip(&old_target).zip(&online) {
+        let expected = tau * on + (1.0 - tau) * old;
+        assert!((new - expected).abs() <= 1e-6 * (1.0 + expected.abs()), "{new} vs {expected}");
+    }
+}
+
+#[test]
+fn the_temperature_falls_while_entropy_is_above_target() {
+    let mut learner = learner(&small_config());
+    let b = batch(&learner);
+    let (actor, log_prob) = learner.sac.update_actor(&b);
+    // A fresh policy on [-1, 1]^3 has entropy well above -|A|/2 = -1.5.
+    assert!(actor.entropy as f64 > learner.sac.target_entropy());
+    let before = learner.sac.config.initial_temperature as f32;
+    let metrics = learner.sac.update_temperature(log_prob);
+    assert!(metrics.alpha < before, "{} !< {before}", metrics.alpha);
+}
+
+#[test]
+fn learner_steps_reduce_the_critic_loss_on_fixed_data() {
+    let mut learner = learner(&small_config());
+    let first = learner.step().unwrap().critic.critic_loss;
+    let mut last = first;
+    for _ in 0..200 {
+        last = learner.step().unwrap().critic.critic_loss;
+    }
+    assert!(last < first, "critic loss {first} -> {last}");
+}
+
+#[test]
+fn a_checkpoint_round_trips_bit_identically() {
+    let config = small_config();
+    let mut original = learner(&config);
+    for _ in 0..5 {
+        original.step().unwrap();
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("checkpoint");
+    let state = CheckpointState {
+        pact_version: "test".into(),
+        config_toml: config.to_toml(),
+        env_steps: 80,
+        episodes: 8,
+        learner_steps: original.steps,
+        normalizer: original.normalizer.clone(),
+    };
+    checkpoint::save(&path, &original, &state).unwrap();
+    // Saving again replaces it atomically and leaves nothing beside it.
+    checkpoint::save(&path, &original, &state).unwrap();
+    let mut names: Vec<_> = std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name()).collect();
+    names.sort();
+    assert_eq!(names, vec![std::ffi::OsString::from("checkpoint")]);
+
+    let mut restored = Learner::new(&config, STATE_DIM, ACTION_DIM, &[], &Backend::Flex.device()).unwrap();
+    let loaded = checkpoint::load(&path, &mut restored).unwrap();
+    assert_eq!(loaded, state);
+    assert_eq!(params(&restored.sac.actor), params(&original.sac.actor));
+    assert_eq!(params(&restored.sac.critics), params(&original.sac.critics));
+    assert_eq!(params(&restored.sac.target_critics), params(&original.sac.target_critics));
+    assert_eq!(params(&restored.sac.temperature), params(&original.sac.temperature));
+    assert_eq!(restored.online, original.online);
+    assert_eq!(restored.demo, original.demo);
+    assert_eq!(restored.normalizer, original.normalizer);
+    assert_eq!(restored.steps, original.steps);
+    // Optimiser state came back too: the next steps are identical.
+    for _ in 0..3 {
+        assert_eq!(restored.step().unwrap(), original.step().unwrap());
+    }
+    assert_eq!(params(&restored.sac.critics), params(&original.sac.critics));
+}
+
+#[test]
+fn a_damaged_checkpoint_is_a_clear_error() {
+    let config = small_config();
+    let original = learner(&config);
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("ck");
+    let state = CheckpointState {
+        pact_version: "test".into(),
+        config_toml: config.to_toml(),
+        env_steps: 0,
+        episodes: 0,
+        learner_steps: 0,
+        normalizer: original.normalizer.clone(),
+    };
+    checkpoint::save(&path, &original, &state).unwrap();
+    std::fs::write(path.join("critics.bpk"), b"not a network").unwrap();
+    let mut restored = Learner::new(&config, STATE_DIM, ACTION_DIM, &[], &Backend::Flex.device()).unwrap();
+    let err = checkpoint::load(&path, &mut restored).err().unwrap().to_string();
+    assert!(err.contains("critics.bpk"), "{err}");
+    std::fs::write(path.join("state.json"), b"{").unwrap();
+    let err = checkpoint::load(&path, &mut restored).err().unwrap().to_string();
+    assert!(err.contains("state.json"), "{err}");
+    let err = checkpoint::read_state(&dir.path().join("missing")).err().unwrap().to_string();
+    assert!(err.contains("missing"), "{err}");
+}
