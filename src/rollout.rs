@@ -35,11 +35,25 @@ const OPERATOR_STREAM: u64 = 2;
 /// every step (Ctrl-C); a stopped episode is returned as `Interrupted` and never recorded.
 pub fn run_episode(
     env: &mut dyn Env,
+    policy: Option<&mut dyn Policy>,
+    operator: Option<&mut dyn InterventionSource>,
+    episode: u64,
+    seed: u64,
+    should_stop: &dyn Fn() -> bool,
+) -> Result<Episode, RolloutError> {
+    run_episode_with(env, policy, operator, episode, seed, should_stop, &mut |_| {})
+}
+
+/// [`run_episode`], calling `on_step` with each step as soon as it is taken (the training
+/// actor streams transitions to the learner from here).
+pub fn run_episode_with(
+    env: &mut dyn Env,
     mut policy: Option<&mut dyn Policy>,
     mut operator: Option<&mut dyn InterventionSource>,
     episode: u64,
     seed: u64,
     should_stop: &dyn Fn() -> bool,
+    on_step: &mut dyn FnMut(&StepRecord),
 ) -> Result<Episode, RolloutError> {
     let mode = match (&policy, &operator) {
         (None, _) => EpisodeMode::Demonstration,
@@ -99,6 +113,7 @@ pub fn run_episode(
             contact_force_n: observation.contact_force_n,
             workspace_clipped: outcome.workspace_clipped,
         });
+        on_step(steps.last().expect("just pushed"));
         let done = outcome.done();
         let success = outcome.success;
         observation = outcome.observation;

@@ -18,8 +18,81 @@ pub enum CommandArgs {
     Demo(DemoArgs),
     /// Run a scripted policy (random or biased) with the operator supervising, into MCAP.
     Rollout(RolloutArgs),
+    /// Train a policy with RLPD-SAC, the simulated operator intervening (HIL-SERL).
+    Train(TrainArgs),
+    /// Evaluate a checkpoint's policy alone on held-out seeds.
+    Eval(EvalArgs),
     /// Summarise a recording: episodes, steps, success and interventions.
     Inspect(InspectArgs),
+}
+
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum AlgoArg {
+    /// RLPD-SAC with human interventions, the baseline.
+    HilSerl,
+}
+
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum BackendArg {
+    Flex,
+    Ndarray,
+}
+
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum RuntimeArg {
+    /// Actor and learner threads (HIL-SERL's layout).
+    Async,
+    /// One thread, a fixed number of learner steps per env step: reproducible from the seed.
+    Sync,
+}
+
+#[derive(Debug, clap::Args)]
+pub struct TrainArgs {
+    /// Task to simulate (default: the config's, else insertion).
+    #[arg(long)]
+    pub task: Option<String>,
+    #[arg(long, value_enum, default_value = "hil-serl")]
+    pub algo: AlgoArg,
+    /// TOML config file over the task's defaults.
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Env steps to train for (default: training.max_env_steps).
+    #[arg(long)]
+    pub steps: Option<u64>,
+    /// Demonstrations (MCAP from `pact demo`); recorded with the operator when absent.
+    #[arg(long, value_name = "FILE")]
+    pub demos: Option<PathBuf>,
+    /// Run directory (default: runs/<task>-train, or a fresh -N suffix).
+    #[arg(long, value_name = "DIR")]
+    pub run_dir: Option<PathBuf>,
+    /// Continue the run whose checkpoint this is (a run directory or its checkpoint/).
+    #[arg(long, value_name = "DIR", conflicts_with_all = ["config", "task"])]
+    pub resume: Option<PathBuf>,
+    #[arg(long, value_enum, default_value = "async")]
+    pub runtime: RuntimeArg,
+    #[arg(long, value_enum, default_value = "flex")]
+    pub backend: BackendArg,
+}
+
+#[derive(Debug, clap::Args)]
+pub struct EvalArgs {
+    /// A checkpoint directory (or the run directory holding checkpoint/).
+    #[arg(long, value_name = "DIR")]
+    pub checkpoint: PathBuf,
+    #[arg(long, default_value_t = 50)]
+    pub episodes: usize,
+    /// Master seed of the evaluation seeds (default: the run's; never a training seed).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Record the evaluation episodes to this MCAP file.
+    #[arg(long, value_name = "FILE")]
+    pub record: Option<PathBuf>,
+    #[arg(long)]
+    pub force: bool,
+    #[arg(long, value_enum, default_value = "flex")]
+    pub backend: BackendArg,
 }
 
 /// Options every simulation command shares.

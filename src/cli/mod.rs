@@ -8,9 +8,11 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 
 pub use args::Args;
-use args::{CommandArgs, PolicyArg, RunArgs};
+use args::{BackendArg, CommandArgs, PolicyArg, RunArgs, RuntimeArg};
 
-use crate::commands::{self, DemoSettings, InspectSettings, Output, RolloutSettings};
+use crate::commands::{self, DemoSettings, EvalSettings, InspectSettings, Output, RolloutSettings, TrainSettings};
+use crate::device::Backend;
+use crate::training::RuntimeMode;
 use crate::config::Config;
 use crate::policy::ScriptedPolicy;
 use crate::task::TaskName;
@@ -45,6 +47,56 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 supervised: !rollout.no_operator,
             })
         }
+        CommandArgs::Train(train) => {
+            let resume = train.resume.as_deref().map(checkpoint_dir);
+            let mut config = match &resume {
+                Some(dir) => checkpoint_config(dir)?,
+                None => resolve_config(&RunArgs {
+                    task: train.task.clone(),
+                    config: train.config.clone(),
+                    seed: None,
+                    out: None,
+                    force: false,
+                })?,
+            };
+            if let Some(seed) = train.seed {
+                config.seed = seed;
+            }
+            if let Some(steps) = train.steps {
+                config.training.max_env_steps = steps;
+            }
+            config.validate("command line")?;
+            let run_dir = match (&train.run_dir, &resume) {
+                (Some(dir), _) => dir.clone(),
+                (None, Some(checkpoint)) => checkpoint.parent().map(Path::to_path_buf).unwrap_or_else(|| PathBuf::from(".")),
+                (None, None) => fresh_dir(Path::new("runs"), &format!("{}-train", config.task)),
+            };
+            commands::train::run(&TrainSettings {
+                config,
+                run_dir,
+                demos: train.demos,
+                resume,
+                mode: match train.runtime {
+                    RuntimeArg::Async => RuntimeMode::Async,
+                    RuntimeArg::Sync => RuntimeMode::Sync,
+                },
+                device: backend(train.backend).device(),
+            })
+        }
+        CommandArgs::Eval(eval) => {
+            let checkpoint = checkpoint_dir(&eval.checkpoint);
+            let mut config = checkpoint_config(&checkpoint)?;
+            if let Some(seed) = eval.seed {
+                config.seed = seed;
+            }
+            commands::eval::run(&EvalSettings {
+                config,
+                checkpoint,
+                episodes: eval.episodes,
+                record: eval.record.map(|path| Output { path, overwrite: eval.force }),
+                device: backend(eval.backend).device(),
+            })
+        }
         CommandArgs::Inspect(inspect) => commands::inspect::run(&InspectSettings {
             file: inspect.file,
             recover: inspect.recover,
@@ -77,6 +129,34 @@ fn resolve_output(run: &RunArgs, config: &Config, what: &str) -> Output {
         Some(path) => Output { path: path.clone(), overwrite: run.force },
         None => Output { path: fresh_path(Path::new("runs"), &format!("{}-{what}", config.task)), overwrite: false },
     }
+}
+
+fn backend(arg: BackendArg) -> Backend {
+    match arg {
+        BackendArg::Flex => Backend::Flex,
+        BackendArg::Ndarray => Backend::NdArray,
+    }
+}
+
+/// A run directory stands for its checkpoint.
+fn checkpoint_dir(path: &Path) -> PathBuf {
+    let inner = path.join("checkpoint");
+    if inner.is_dir() { inner } else { path.to_path_buf() }
+}
+
+/// The config a checkpoint was trained with.
+fn checkpoint_config(checkpoint: &Path) -> anyhow::Result<Config> {
+    let state = crate::checkpoint::read_state(checkpoint)?;
+    Ok(Config::from_toml_str(&state.config_toml, &format!("{}/state.json", checkpoint.display()))?)
+}
+
+/// `dir/stem`, or `dir/stem-N` with the first N that does not exist yet.
+fn fresh_dir(dir: &Path, stem: &str) -> PathBuf {
+    let first = dir.join(stem);
+    if !first.exists() {
+        return first;
+    }
+    (1..).map(|n| dir.join(format!("{stem}-{n}"))).find(|path| !path.exists()).expect("some suffix is free")
 }
 
 /// `dir/stem.mcap`, or `dir/stem-N.mcap` with the first N that does not exist yet.

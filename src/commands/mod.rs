@@ -1,8 +1,10 @@
 //! The commands, each run from validated settings (never from clap types).
 
 pub mod demo;
+pub mod eval;
 pub mod inspect;
 pub mod rollout;
+pub mod train;
 
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -36,6 +38,18 @@ pub struct RolloutSettings {
     pub episodes: usize,
     /// The scripted operator watches and may take over.
     pub supervised: bool,
+}
+
+pub use crate::training::TrainSettings;
+
+#[derive(Debug, Clone)]
+pub struct EvalSettings {
+    /// The checkpoint's own config (with any --seed applied).
+    pub config: Config,
+    pub checkpoint: PathBuf,
+    pub episodes: usize,
+    pub record: Option<Output>,
+    pub device: burn::tensor::Device,
 }
 
 #[derive(Debug, Clone)]

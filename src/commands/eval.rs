@@ -1,0 +1,44 @@
+//! `pact eval`: the trained policy alone (mean action, no operator) on held-out seeds.
+
+use std::sync::atomic::Ordering;
+
+use super::{EvalSettings, interrupt_flag};
+use crate::actor::AGENT_ACTION_DIM;
+use crate::checkpoint;
+use crate::env::Env;
+use crate::env::sim::SimEnv;
+use crate::learner::Learner;
+use crate::recording::RecordingWriter;
+use crate::training::{evaluate, run_header};
+
+pub fn run(settings: &EvalSettings) -> anyhow::Result<()> {
+    let config = &settings.config;
+    let (env, _) = SimEnv::with_expert(config)?;
+    let mut learner = Learner::new(config, env.spec().state_dim(), AGENT_ACTION_DIM, &[], &settings.device)?;
+    let state = checkpoint::load(&settings.checkpoint, &mut learner)?;
+    println!(
+        "evaluating {} ({} env steps, {} learner steps) on {} held-out seeds",
+        settings.checkpoint.display(),
+        state.env_steps,
+        state.learner_steps,
+        settings.episodes
+    );
+    let mut writer = match &settings.record {
+        Some(output) => Some(RecordingWriter::create(&output.path, &run_header("eval", config, &env), output.overwrite)?),
+        None => None,
+    };
+    let stop = interrupt_flag();
+    let report = evaluate(config, &learner.snapshot(), settings.episodes, writer.as_mut(), &|| stop.load(Ordering::SeqCst))?;
+    if let Some(writer) = writer {
+        writer.finish()?;
+    }
+    println!(
+        "success rate {:.1}% ({}/{}), mean episode length {:.1} steps ({:.1} on successes)",
+        100.0 * report.success_rate,
+        report.successes,
+        report.episodes,
+        report.mean_length,
+        report.mean_success_length
+    );
+    Ok(())
+}

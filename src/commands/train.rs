@@ -1,0 +1,99 @@
+//! `pact train`: HIL-SERL training with the simulated operator, a progress bar, and the final
+//! evaluation on held-out seeds.
+
+use std::sync::atomic::Ordering;
+
+use indicatif::{ProgressBar, ProgressStyle};
+
+use super::{Interrupted, interrupt_flag};
+use crate::training::{self, Progress, TrainObserver, TrainSettings};
+
+pub fn run(settings: &TrainSettings) -> anyhow::Result<()> {
+    let stop = interrupt_flag();
+    let mut bar = Bar::new();
+    println!(
+        "training {} with {} ({:?} runtime, device {:?}) -> {}",
+        settings.config.task,
+        "hil-serl",
+        settings.mode,
+        settings.device,
+        settings.run_dir.display()
+    );
+    let report = training::train(settings, &mut bar, &|| stop.load(Ordering::SeqCst))?;
+    bar.bar.finish_and_clear();
+    println!(
+        "{} env steps, {} episodes, {} learner steps in {:.1} min ({:.0} env steps/s, {:.1} learner steps/s)",
+        report.env_steps,
+        report.episodes,
+        report.learner_steps,
+        report.wall_s / 60.0,
+        bar.last.env_steps_per_s,
+        bar.last.learner_steps_per_s
+    );
+    println!(
+        "last {} episodes: success {:.0}%, intervention rate {:.1}%, {:.2} takeovers per episode",
+        settings.config.training.recent_episodes,
+        100.0 * bar.last.success_rate,
+        100.0 * bar.last.intervention_rate,
+        bar.last.takeovers_per_episode
+    );
+    println!("checkpoint: {}", report.checkpoint.display());
+    if let Some(eval) = &report.final_eval {
+        println!(
+            "evaluation on {} held-out seeds: success rate {:.1}% ({}/{}), mean episode length {:.1} steps",
+            eval.episodes,
+            100.0 * eval.success_rate,
+            eval.successes,
+            eval.episodes,
+            eval.mean_length
+        );
+    }
+    if report.stopped_early {
+        return Err(Interrupted { saved: format!("checkpoint saved to {}", report.checkpoint.display()) }.into());
+    }
+    Ok(())
+}
+
+struct Bar {
+    bar: ProgressBar,
+    last: Progress,
+}
+
+impl Bar {
+    fn new() -> Self {
+        Self { bar: ProgressBar::hidden(), last: Progress::default() }
+    }
+}
+
+impl TrainObserver for Bar {
+    fn on_start(&mut self, total_env_steps: u64, start: &Progress) {
+        self.bar = ProgressBar::new(total_env_steps);
+        self.bar.set_style(
+            ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} env steps  {msg}")
+                .expect("a valid template")
+                .progress_chars("=> "),
+        );
+        self.bar.set_position(start.env_steps);
+    }
+
+    fn on_progress(&mut self, p: &Progress) {
+        self.bar.set_position(p.env_steps);
+        self.bar.set_message(format!(
+            "ep {}  SR {:.0}%  IR {:.1}%  {:.0} env/s  {:.1} upd/s",
+            p.episodes,
+            100.0 * p.success_rate,
+            100.0 * p.intervention_rate,
+            p.env_steps_per_s,
+            p.learner_steps_per_s
+        ));
+        self.last = p.clone();
+    }
+
+    fn on_message(&mut self, message: &str) {
+        if self.bar.is_hidden() {
+            eprintln!("{message}");
+        } else {
+            self.bar.println(message);
+        }
+    }
+}

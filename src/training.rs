@@ -1,0 +1,672 @@
+//! HIL-SERL training: the actor (env + learned policy + intervening operator) and the learner
+//! (RLPD-SAC), run either
+//! - **asynchronously**, as in HIL-SERL: a named actor thread streams
+//!   transitions over a bounded channel to a named learner thread, which publishes parameters
+//!   back every `param_sync_interval` learner steps; or
+//! - **synchronously**: one thread, `learner_steps_per_env_step` updates after every env step,
+//!   parameters published on the same schedule. A run is then reproducible from its seed.
+//!
+//! Both share everything else: demonstrations first (recorded with the operator unless given),
+//! `training_starts` random transitions, every episode written to the run's MCAP log, metrics
+//! to `metrics.jsonl`, checkpoints every `checkpoint_interval_env_steps` and at the end (or on
+//! stop), and a final evaluation on seeds the run never trained on.
+
+use std::collections::VecDeque;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::Instant;
+
+use burn::tensor::Device;
+use serde::Serialize;
+use tokio::sync::{mpsc, watch};
+
+use crate::actor::{self, AGENT_ACTION_DIM, ActionMode, SacPolicy};
+use crate::checkpoint::{self, CheckpointState};
+use crate::config::Config;
+use crate::env::Env;
+use crate::env::sim::SimEnv;
+use crate::learner::{Learner, PolicySnapshot};
+use crate::metrics::MetricsLog;
+use crate::recording::{self, Episode, EpisodeSummary, RecordingWriter, RunHeader};
+use crate::replay::Transition;
+use crate::rollout::{RolloutError, derive_seed, run_episode, run_episode_with};
+use crate::sac::UpdateMetrics;
+use crate::teleop::scripted::{Mode, ScriptedOperator};
+
+/// Seed streams: demos, training episodes and evaluation episodes never share a seed.
+const DEMO_SEEDS: u64 = 0xDE30;
+const TRAIN_SEEDS: u64 = 0x78A1;
+const EVAL_SEEDS: u64 = 0xE7A1;
+
+pub fn demo_seed(master: u64, index: u64) -> u64 {
+    derive_seed(derive_seed(master, DEMO_SEEDS), index)
+}
+
+pub fn train_seed(master: u64, index: u64) -> u64 {
+    derive_seed(derive_seed(master, TRAIN_SEEDS), index)
+}
+
+pub fn eval_seed(master: u64, index: u64) -> u64 {
+    derive_seed(derive_seed(master, EVAL_SEEDS), index)
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RuntimeMode {
+    Async,
+    Sync,
+}
+
+#[derive(Debug, Clone)]
+pub struct TrainSettings {
+    pub config: Config,
+    /// Where the run writes (created if missing).
+    pub run_dir: PathBuf,
+    /// Demonstrations to use instead of recording new ones.
+    pub demos: Option<PathBuf>,
+    /// Continue from this checkpoint directory.
+    pub resume: Option<PathBuf>,
+    pub mode: RuntimeMode,
+    pub device: Device,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum TrainError {
+    #[error(transparent)]
+    Env(#[from] crate::env::EnvError),
+    #[error(transparent)]
+    Rollout(#[from] RolloutError),
+    #[error(transparent)]
+    Recording(#[from] recording::RecordingError),
+    #[error(transparent)]
+    Replay(#[from] crate::replay::ReplayError),
+    #[error(transparent)]
+    Checkpoint(#[from] checkpoint::CheckpointError),
+    #[error("{path}: {source}")]
+    Io { path: PathBuf, source: std::io::Error },
+    #[error("demonstrations: {0}")]
+    Demos(String),
+    #[error("the {0} thread stopped unexpectedly")]
+    ThreadDied(&'static str),
+    #[error("actor: {0}")]
+    Actor(String),
+}
+
+/// Rolling statistics over the most recent episodes.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct Progress {
+    pub env_steps: u64,
+    pub episodes: u64,
+    pub learner_steps: u64,
+    /// Success rate over the recent episodes.
+    pub success_rate: f64,
+    /// Fraction of recent steps under operator control.
+    pub intervention_rate: f64,
+    /// Takeovers per recent episode.
+    pub takeovers_per_episode: f64,
+    pub env_steps_per_s: f64,
+    pub learner_steps_per_s: f64,
+}
+
+/// What the command layer is told as training goes (progress bar, console).
+pub trait TrainObserver: Send {
+    fn on_start(&mut self, _total_env_steps: u64, _start: &Progress) {}
+    fn on_progress(&mut self, _progress: &Progress) {}
+    fn on_message(&mut self, _message: &str) {}
+}
+
+/// Observes nothing (tests).
+pub struct Quiet;
+impl TrainObserver for Quiet {}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct EvalReport {
+    pub episodes: usize,
+    pub successes: usize,
+    pub success_rate: f64,
+    pub mean_length: f64,
+    pub mean_success_length: f64,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct TrainReport {
+    pub env_steps: u64,
+    pub episodes: u64,
+    pub learner_steps: u64,
+    pub wall_s: f64,
+    pub stopped_early: bool,
+    pub checkpoint: PathBuf,
+    pub final_eval: Option<EvalReport>,
+}
+
+/// One learner step's metrics, as logged.
+#[derive(Serialize)]
+struct UpdateRecord<'a> {
+    learner_steps: u64,
+    env_steps: u64,
+    #[serde(flatten)]
+    metrics: &'a UpdateMetrics,
+}
+
+#[derive(Serialize)]
+struct EpisodeRecord<'a> {
+    env_steps: u64,
+    learner_steps: u64,
+    #[serde(flatten)]
+    summary: &'a EpisodeSummary,
+    #[serde(flatten)]
+    progress: &'a Progress,
+}
+
+/// Recent-episode window behind `Progress`.
+struct Recent {
+    window: usize,
+    episodes: VecDeque<(bool, u32, u32, u32)>,
+}
+
+impl Recent {
+    fn new(window: usize) -> Self {
+        Self { window: window.max(1), episodes: VecDeque::new() }
+    }
+
+    fn push(&mut self, s: &EpisodeSummary) {
+        self.episodes.push_back((s.success, s.steps, s.intervention_steps, s.takeovers));
+        while self.episodes.len() > self.window {
+            self.episodes.pop_front();
+        }
+    }
+
+    fn fill(&self, progress: &mut Progress) {
+        let n = self.episodes.len().max(1) as f64;
+        let steps: u32 = self.episodes.iter().map(|e| e.1).sum();
+        progress.success_rate = self.episodes.iter().filter(|e| e.0).count() as f64 / n;
+        progress.intervention_rate = self.episodes.iter().map(|e| e.2).sum::<u32>() as f64 / steps.max(1) as f64;
+        progress.takeovers_per_episode = self.episodes.iter().map(|e| e.3).sum::<u32>() as f64 / n;
+    }
+}
+
+fn io_error(path: &Path) -> impl FnOnce(std::io::Error) -> TrainError + '_ {
+    move |source| TrainError::Io { path: path.to_path_buf(), source }
+}
+
+/// Demonstration transitions: read from a recording, or recorded now with the operator into
+/// `run_dir/demos.mcap`.
+fn demonstrations(settings: &TrainSettings, observer: &mut dyn TrainObserver, should_stop: &dyn Fn() -> bool) -> Result<Vec<Transition>, TrainError> {
+    let config = &settings.config;
+    let episodes: Vec<Episode> = match &settings.demos {
+        Some(path) => {
+            let recording = recording::read(path, false)?;
+            if recording.header.task != config.task.as_str() {
+                return Err(TrainError::Demos(format!(
+                    "{} holds `{}` episodes, this run trains `{}`",
+                    path.display(),
+                    recording.header.task,
+                    config.task
+                )));
+            }
+            recording.episodes.into_iter().filter(|e| e.summary.success).collect()
+        }
+        None => {
+            let path = settings.run_dir.join("demos.mcap");
+            if path.exists() {
+                observer.on_message(&format!("using the demonstrations already in {}", path.display()));
+                recording::read(&path, false)?.episodes
+            } else {
+                record_demos(config, &path, observer, should_stop)?
+            }
+        }
+    };
+    if episodes.is_empty() {
+        return Err(TrainError::Demos("no successful demonstration episodes".into()));
+    }
+    let transitions: Vec<Transition> = episodes.iter().flat_map(|e| e.steps.iter().map(actor::transition)).collect();
+    observer.on_message(&format!("{} demonstrations, {} transitions in the demo buffer", episodes.len(), transitions.len()));
+    Ok(transitions)
+}
+
+fn record_demos(config: &Config, path: &Path, observer: &mut dyn TrainObserver, should_stop: &dyn Fn() -> bool) -> Result<Vec<Episode>, TrainError> {
+    let (mut env, expert) = SimEnv::with_expert(config)?;
+    let mut operator = ScriptedOperator::new(config.operator.clone(), Mode::Demonstrate, expert);
+    let mut writer = RecordingWriter::create(path, &run_header("train-demos", config, &env), false)?;
+    let mut episodes = Vec::new();
+    let mut attempts = 0;
+    while episodes.len() < config.training.demo_episodes && attempts < config.demo.max_attempts.max(config.training.demo_episodes) {
+        let episode = run_episode(&mut env, None, Some(&mut operator), episodes.len() as u64, demo_seed(config.seed, attempts as u64), should_stop)?;
+        attempts += 1;
+        if episode.summary.success {
+            writer.write_episode(&episode.steps, &episode.summary)?;
+            episodes.push(episode);
+        }
+    }
+    writer.finish()?;
+    observer.on_message(&format!(
+        "recorded {} demonstrations in {attempts} attempts -> {}",
+        episodes.len(),
+        path.display()
+    ));
+    Ok(episodes)
+}
+
+pub fn run_header(command: &str, config: &Config, env: &SimEnv) -> RunHeader {
+    let spec = env.spec();
+    RunHeader {
+        pact_version: env!("CARGO_PKG_VERSION").to_string(),
+        command: command.to_string(),
+        task: spec.task.to_string(),
+        control_hz: spec.control_hz,
+        state_names: spec.state_names.clone(),
+        action_dim: spec.action_dim,
+        config_toml: config.to_toml(),
+    }
+}
+
+/// The state one run carries between its parts.
+struct Run {
+    config: Config,
+    checkpoint_dir: PathBuf,
+    metrics: MetricsLog,
+    /// The run's episode log; taken to be finished at the end.
+    episodes_log: Option<RecordingWriter>,
+    recent: Recent,
+    progress: Progress,
+    started: Instant,
+    start_env_steps: u64,
+    start_learner_steps: u64,
+    last_checkpoint_env_steps: u64,
+}
+
+impl Run {
+    fn on_episode(&mut self, episode: &Episode, learner_steps: u64, observer: &mut dyn TrainObserver) -> Result<(), TrainError> {
+        self.episodes_log.as_mut().expect("open while training").write_episode(&episode.steps, &episode.summary)?;
+        self.recent.push(&episode.summary);
+        self.progress.episodes += 1;
+        self.progress.learner_steps = learner_steps;
+        self.recent.fill(&mut self.progress);
+        let elapsed = self.started.elapsed().as_secs_f64().max(1e-9);
+        self.progress.env_steps_per_s = (self.progress.env_steps - self.start_env_steps) as f64 / elapsed;
+        self.progress.learner_steps_per_s = (learner_steps - self.start_learner_steps) as f64 / elapsed;
+        let record = EpisodeRecord { env_steps: self.progress.env_steps, learner_steps, summary: &episode.summary, progress: &self.progress };
+        let metrics_path = self.metrics.path().to_path_buf();
+        self.metrics.write("episode", &record).map_err(io_error(&metrics_path))?;
+        observer.on_progress(&self.progress);
+        Ok(())
+    }
+
+    fn log_update(&mut self, learner_steps: u64, metrics: &UpdateMetrics) -> Result<(), TrainError> {
+        let record = UpdateRecord { learner_steps, env_steps: self.progress.env_steps, metrics };
+        let metrics_path = self.metrics.path().to_path_buf();
+        self.metrics.write("update", &record).map_err(io_error(&metrics_path))
+    }
+
+    fn checkpoint(&mut self, learner: &Learner) -> Result<(), TrainError> {
+        let state = CheckpointState {
+            pact_version: env!("CARGO_PKG_VERSION").to_string(),
+            config_toml: self.config.to_toml(),
+            env_steps: self.progress.env_steps,
+            episodes: self.progress.episodes,
+            learner_steps: learner.steps,
+            normalizer: learner.normalizer.clone(),
+        };
+        checkpoint::save(&self.checkpoint_dir, learner, &state)?;
+        self.last_checkpoint_env_steps = self.progress.env_steps;
+        Ok(())
+    }
+
+    fn checkpoint_due(&self) -> bool {
+        self.progress.env_steps - self.last_checkpoint_env_steps >= self.config.training.checkpoint_interval_env_steps
+    }
+}
+
+/// Learner steps between update-metric lines in metrics.jsonl.
+const UPDATE_LOG_INTERVAL: u64 = 50;
+
+/// Trains until `max_env_steps` or until `should_stop` turns true; always leaves a checkpoint.
+pub fn train(settings: &TrainSettings, observer: &mut dyn TrainObserver, should_stop: &(dyn Fn() -> bool + Sync)) -> Result<TrainReport, TrainError> {
+    let config = settings.config.clone();
+    std::fs::create_dir_all(&settings.run_dir).map_err(io_error(&settings.run_dir))?;
+    let config_path = settings.run_dir.join("config.toml");
+    std::fs::write(&config_path, config.to_toml()).map_err(io_error(&config_path))?;
+
+    let (env, _) = SimEnv::with_expert(&config)?;
+    let state_dim = env.spec().state_dim();
+    let demos = demonstrations(settings, observer, should_stop)?;
+    let mut learner = Learner::new(&config, state_dim, AGENT_ACTION_DIM, &demos, &settings.device)?;
+    let checkpoint_dir = settings.run_dir.join("checkpoint");
+    let mut progress = Progress::default();
+    if let Some(resume) = &settings.resume {
+        let state = checkpoint::load(resume, &mut learner)?;
+        progress.env_steps = state.env_steps;
+        progress.episodes = state.episodes;
+        progress.learner_steps = state.learner_steps;
+        observer.on_message(&format!(
+            "resumed from {} at {} env steps, {} episodes, {} learner steps",
+            resume.display(),
+            state.env_steps,
+            state.episodes,
+            state.learner_steps
+        ));
+    }
+    let episodes_path = next_free(&settings.run_dir, "episodes", "mcap");
+    let mut run = Run {
+        metrics: MetricsLog::open(&settings.run_dir.join("metrics.jsonl")).map_err(io_error(&settings.run_dir))?,
+        episodes_log: Some(RecordingWriter::create(&episodes_path, &run_header("train", &config, &env), false)?),
+        recent: Recent::new(config.training.recent_episodes),
+        started: Instant::now(),
+        start_env_steps: progress.env_steps,
+        start_learner_steps: progress.learner_steps,
+        last_checkpoint_env_steps: progress.env_steps,
+        progress,
+        checkpoint_dir,
+        config: config.clone(),
+    };
+    observer.on_start(config.training.max_env_steps, &run.progress);
+
+    let stopped = match settings.mode {
+        RuntimeMode::Sync => train_sync(&mut run, &mut learner, observer, should_stop)?,
+        RuntimeMode::Async => train_async(&mut run, &mut learner, observer, should_stop)?,
+    };
+    run.checkpoint(&learner)?;
+    run.episodes_log.take().expect("open until here").finish()?;
+
+    let final_eval = if stopped || config.training.final_eval_episodes == 0 {
+        None
+    } else {
+        observer.on_message(&format!("evaluating on {} held-out seeds", config.training.final_eval_episodes));
+        let report = evaluate(&config, &learner.snapshot(), config.training.final_eval_episodes, None, should_stop)?;
+        let metrics_path = run.metrics.path().to_path_buf();
+        run.metrics.write("eval", &report).map_err(io_error(&metrics_path))?;
+        Some(report)
+    };
+    Ok(TrainReport {
+        env_steps: run.progress.env_steps,
+        episodes: run.progress.episodes,
+        learner_steps: learner.steps,
+        wall_s: run.started.elapsed().as_secs_f64(),
+        stopped_early: stopped,
+        checkpoint: run.checkpoint_dir.clone(),
+        final_eval,
+    })
+}
+
+/// `dir/stem.ext`, or `dir/stem-N.ext` for the first free N (a resumed run keeps its old log).
+fn next_free(dir: &Path, stem: &str, ext: &str) -> PathBuf {
+    let first = dir.join(format!("{stem}.{ext}"));
+    if !first.exists() {
+        return first;
+    }
+    (1..).map(|n| dir.join(format!("{stem}-{n}.{ext}"))).find(|p| !p.exists()).expect("a free name")
+}
+
+/// One thread: env step, then learner steps. Returns whether it was stopped early.
+fn train_sync(run: &mut Run, learner: &mut Learner, observer: &mut dyn TrainObserver, should_stop: &dyn Fn() -> bool) -> Result<bool, TrainError> {
+    let config = run.config.clone();
+    let (mut env, expert) = SimEnv::with_expert(&config)?;
+    let mut operator = ScriptedOperator::new(config.operator.clone(), Mode::Supervise, expert);
+    let inner = learner.sac.inner_device().clone();
+    let (publish, updates) = watch::channel(Arc::new(learner.snapshot()));
+    let warmup = config.training.training_starts.saturating_sub(learner.online.len());
+    let mut policy = SacPolicy::new(Arc::new(learner.snapshot()), inner, ActionMode::Sample)
+        .following(updates)
+        .with_random_warmup(warmup);
+    while run.progress.env_steps < config.training.max_env_steps {
+        if should_stop() {
+            return Ok(true);
+        }
+        let index = run.progress.episodes;
+        let mut failure: Option<TrainError> = None;
+        let env_steps = &mut run.progress.env_steps;
+        let mut update_log: Vec<(u64, UpdateMetrics)> = Vec::new();
+        let mut on_step = |step: &recording::StepRecord| {
+            if failure.is_some() {
+                return;
+            }
+            *env_steps += 1;
+            if let Err(e) = learner.add(&actor::transition(step)) {
+                failure = Some(e.into());
+                return;
+            }
+            if learner.online.len() < config.training.training_starts {
+                return;
+            }
+            for _ in 0..config.training.learner_steps_per_env_step {
+                match learner.step() {
+                    Ok(metrics) => {
+                        if learner.steps % UPDATE_LOG_INTERVAL == 0 {
+                            update_log.push((learner.steps, metrics));
+                        }
+                        if learner.steps % config.training.param_sync_interval == 0 {
+                            publish.send_replace(Arc::new(learner.snapshot()));
+                        }
+                    }
+                    Err(e) => {
+                        failure = Some(e.into());
+                        return;
+                    }
+                }
+            }
+        };
+        let episode = match run_episode_with(&mut env, Some(&mut policy), Some(&mut operator), index, train_seed(config.seed, index), should_stop, &mut on_step) {
+            Ok(episode) => episode,
+            Err(RolloutError::Interrupted) => return Ok(true),
+            Err(e) => return Err(e.into()),
+        };
+        if let Some(e) = failure {
+            return Err(e);
+        }
+        for (steps, metrics) in &update_log {
+            run.log_update(*steps, metrics)?;
+        }
+        run.on_episode(&episode, learner.steps, observer)?;
+        if run.checkpoint_due() {
+            run.checkpoint(learner)?;
+        }
+    }
+    Ok(false)
+}
+
+/// Messages from the actor thread.
+enum ActorMessage {
+    Transition(Transition),
+    Episode(Box<Episode>),
+    Failed(String),
+}
+
+/// Actor thread and learner thread, HIL-SERL style. Returns whether it was stopped early.
+fn train_async(run: &mut Run, learner: &mut Learner, observer: &mut dyn TrainObserver, should_stop: &(dyn Fn() -> bool + Sync)) -> Result<bool, TrainError> {
+    let config = run.config.clone();
+    let (sender, receiver) = mpsc::channel::<ActorMessage>(config.training.channel_capacity);
+    let (publish, updates) = watch::channel(Arc::new(learner.snapshot()));
+    let learner_steps = Arc::new(AtomicU64::new(learner.steps));
+    let pacing = Pacing {
+        learner_steps: learner_steps.clone(),
+        start_learner_steps: learner.steps,
+        collected_before: learner.online.len() as u64,
+        training_starts: config.training.training_starts as u64,
+        env_steps_per_learner_step: 1.0 / config.training.learner_steps_per_env_step.max(1) as f64,
+        slack: config.training.param_sync_interval,
+    };
+    let actor_start = ActorStart {
+        device: learner.sac.inner_device().clone(),
+        warmup: config.training.training_starts.saturating_sub(learner.online.len()),
+        env_steps: run.progress.env_steps,
+        episodes: run.progress.episodes,
+    };
+
+    std::thread::scope(|scope| -> Result<bool, TrainError> {
+        let actor_config = config.clone();
+        let actor = std::thread::Builder::new()
+            .name("pact-actor".into())
+            // Stepping the env is blocking work, so the actor is a plain thread on tokio's
+            // bounded mpsc and watch channels (their blocking ends).
+            .spawn_scoped(scope, move || actor_loop(&actor_config, sender, updates, actor_start, pacing, should_stop))
+            .expect("spawn the actor thread");
+        let learner_thread = std::thread::Builder::new()
+            .name("pact-learner".into())
+            .spawn_scoped(scope, move || learner_loop(run, learner, observer, receiver, publish, learner_steps, should_stop))
+            .expect("spawn the learner thread");
+        let learned = learner_thread.join().map_err(|_| TrainError::ThreadDied("learner"))?;
+        let acted = actor.join().map_err(|_| TrainError::ThreadDied("actor"))?;
+        // A learner failure explains an actor that lost its channel, so report it first.
+        let stopped = learned?;
+        acted?;
+        Ok(stopped)
+    })
+}
+
+/// The learner thread: drain transitions into the buffers, update, publish; until the actor
+/// hangs up. Returns whether the run was stopped early.
+fn learner_loop(
+    run: &mut Run,
+    learner: &mut Learner,
+    observer: &mut dyn TrainObserver,
+    mut receiver: mpsc::Receiver<ActorMessage>,
+    publish: watch::Sender<Arc<PolicySnapshot>>,
+    learner_steps: Arc<AtomicU64>,
+    should_stop: &(dyn Fn() -> bool + Sync),
+) -> Result<bool, TrainError> {
+    let config = run.config.clone();
+    loop {
+        let mut received = false;
+        loop {
+            match receiver.try_recv() {
+                Ok(ActorMessage::Transition(t)) => {
+                    learner.add(&t)?;
+                    run.progress.env_steps += 1;
+                    received = true;
+                }
+                Ok(ActorMessage::Episode(episode)) => {
+                    run.on_episode(&episode, learner.steps, observer)?;
+                    if run.checkpoint_due() {
+                        run.checkpoint(learner)?;
+                    }
+                    received = true;
+                }
+                Ok(ActorMessage::Failed(message)) => return Err(TrainError::Actor(message)),
+                Err(mpsc::error::TryRecvError::Empty) => break,
+                Err(mpsc::error::TryRecvError::Disconnected) => return Ok(should_stop()),
+            }
+        }
+        if should_stop() {
+            // Keep draining until the actor, which polls the same flag, hangs up.
+            std::thread::sleep(std::time::Duration::from_millis(1));
+            continue;
+        }
+        if learner.online.len() >= config.training.training_starts {
+            let metrics = learner.step()?;
+            learner_steps.store(learner.steps, Ordering::SeqCst);
+            if learner.steps % UPDATE_LOG_INTERVAL == 0 {
+                run.log_update(learner.steps, &metrics)?;
+            }
+            if learner.steps % config.training.param_sync_interval == 0 {
+                publish.send_replace(Arc::new(learner.snapshot()));
+            }
+        } else if !received {
+            std::thread::sleep(std::time::Duration::from_millis(1));
+        }
+    }
+}
+
+/// Keeps a simulated actor from running ahead of the learner: past the warm-up, at most
+/// `slack` env steps beyond `learner_steps_per_env_step`. (On the real arm the control rate
+/// paces the actor and the learner simply keeps up.)
+struct Pacing {
+    learner_steps: Arc<AtomicU64>,
+    start_learner_steps: u64,
+    collected_before: u64,
+    training_starts: u64,
+    env_steps_per_learner_step: f64,
+    slack: u64,
+}
+
+impl Pacing {
+    fn wait(&self, collected_this_run: u64, should_stop: &dyn Fn() -> bool) {
+        let collected = self.collected_before + collected_this_run;
+        while collected > self.training_starts && !should_stop() {
+            let learned = self.learner_steps.load(Ordering::SeqCst) - self.start_learner_steps;
+            let allowed = (learned as f64 * self.env_steps_per_learner_step) as u64 + self.slack;
+            if collected - self.training_starts <= allowed {
+                return;
+            }
+            std::thread::sleep(std::time::Duration::from_micros(200));
+        }
+    }
+}
+
+struct ActorStart {
+    device: Device,
+    warmup: usize,
+    env_steps: u64,
+    episodes: u64,
+}
+
+/// The actor thread: episodes with the learned policy and the supervising operator, every step
+/// sent to the learner as it happens.
+fn actor_loop(
+    config: &Config,
+    sender: mpsc::Sender<ActorMessage>,
+    updates: watch::Receiver<Arc<PolicySnapshot>>,
+    start: ActorStart,
+    pacing: Pacing,
+    should_stop: &(dyn Fn() -> bool + Sync),
+) -> Result<(), TrainError> {
+    let (mut env, expert) = SimEnv::with_expert(config)?;
+    let mut operator = ScriptedOperator::new(config.operator.clone(), Mode::Supervise, expert);
+    let first = updates.borrow().clone();
+    let mut policy = SacPolicy::new(first, start.device, ActionMode::Sample).following(updates).with_random_warmup(start.warmup);
+    let (mut env_steps, mut index) = (start.env_steps, start.episodes);
+    while env_steps < config.training.max_env_steps && !should_stop() {
+        let mut learner_gone = false;
+        let mut on_step = |step: &recording::StepRecord| {
+            env_steps += 1;
+            learner_gone |= sender.blocking_send(ActorMessage::Transition(actor::transition(step))).is_err();
+            pacing.wait(env_steps - start.env_steps, should_stop);
+        };
+        let result = run_episode_with(&mut env, Some(&mut policy), Some(&mut operator), index, train_seed(config.seed, index), should_stop, &mut on_step);
+        let episode = match result {
+            Ok(episode) => episode,
+            Err(RolloutError::Interrupted) => return Ok(()),
+            Err(e) => {
+                let _ = sender.blocking_send(ActorMessage::Failed(e.to_string()));
+                return Err(e.into());
+            }
+        };
+        if learner_gone || sender.blocking_send(ActorMessage::Episode(Box::new(episode))).is_err() {
+            return Err(TrainError::ThreadDied("learner"));
+        }
+        index += 1;
+    }
+    Ok(())
+}
+
+/// Runs the policy's mean action (no exploration, no operator) on held-out seeds. Optionally
+/// records the episodes.
+pub fn evaluate(
+    config: &Config,
+    snapshot: &PolicySnapshot,
+    episodes: usize,
+    record: Option<&mut RecordingWriter>,
+    should_stop: &dyn Fn() -> bool,
+) -> Result<EvalReport, TrainError> {
+    let (mut env, _) = SimEnv::with_expert(config)?;
+    let mut policy = SacPolicy::new(Arc::new(snapshot.clone()), snapshot.device.clone(), ActionMode::Mean);
+    let mut record = record;
+    let (mut successes, mut steps, mut success_steps) = (0usize, 0usize, 0usize);
+    for index in 0..episodes {
+        let episode = run_episode(&mut env, Some(&mut policy), None, index as u64, eval_seed(config.seed, index as u64), should_stop)?;
+        steps += episode.steps.len();
+        if episode.summary.success {
+            successes += 1;
+            success_steps += episode.steps.len();
+        }
+        if let Some(writer) = record.as_deref_mut() {
+            writer.write_episode(&episode.steps, &episode.summary)?;
+        }
+    }
+    Ok(EvalReport {
+        episodes,
+        successes,
+        success_rate: successes as f64 / episodes.max(1) as f64,
+        mean_length: steps as f64 / episodes.max(1) as f64,
+        mean_success_length: success_steps as f64 / successes.max(1) as f64,
+    })
+}

@@ -1,0 +1,165 @@
+//! The training loop end to end on a tiny budget: reproducibility, resume, the CLI, Ctrl-C.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+use burn::module::{Module, ModuleVisitor, Param};
+use burn::tensor::Tensor;
+use pact::actor::AGENT_ACTION_DIM;
+use pact::checkpoint;
+use pact::config::Config;
+use pact::device::Backend;
+use pact::env::Env;
+use pact::env::sim::SimEnv;
+use pact::learner::Learner;
+use pact::training::{Quiet, RuntimeMode, TrainSettings, train};
+
+/// Small networks and budgets: seconds, not minutes.
+const TINY: &str = r#"
+[sac]
+hidden_dims = [16, 16]
+batch_size = 16
+
+[training]
+max_env_steps = 120
+training_starts = 30
+demo_episodes = 2
+final_eval_episodes = 2
+param_sync_interval = 10
+checkpoint_interval_env_steps = 100000
+"#;
+
+fn tiny() -> Config {
+    Config::from_toml_str(TINY, "tiny").unwrap()
+}
+
+fn settings(run_dir: &Path, config: Config, mode: RuntimeMode) -> TrainSettings {
+    TrainSettings { config, run_dir: run_dir.to_path_buf(), demos: None, resume: None, mode, device: Backend::Flex.device() }
+}
+
+#[derive(Default)]
+struct Flatten(Vec<f32>);
+
+impl ModuleVisitor for Flatten {
+    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+        self.0.extend(param.val().into_data().try_to_vec::<f32>().unwrap());
+    }
+}
+
+fn checkpoint_actor(dir: &Path, config: &Config) -> (Vec<f32>, checkpoint::CheckpointState) {
+    let (env, _) = SimEnv::with_expert(config).unwrap();
+    let mut learner = Learner::new(config, env.spec().state_dim(), AGENT_ACTION_DIM, &[], &Backend::Flex.device()).unwrap();
+    let state = checkpoint::load(&dir.join("checkpoint"), &mut learner).unwrap();
+    let mut flat = Flatten::default();
+    learner.sac.actor.visit(&mut flat);
+    (flat.0, state)
+}
+
+fn update_lines(dir: &Path) -> Vec<String> {
+    std::fs::read_to_string(dir.join("metrics.jsonl"))
+        .unwrap()
+        .lines()
+        .filter(|l| l.contains("\"kind\":\"update\""))
+        .map(str::to_string)
+        .collect()
+}
+
+#[test]
+fn a_sync_run_is_reproducible_from_its_seed() {
+    let a = tempfile::tempdir().unwrap();
+    let b = tempfile::tempdir().unwrap();
+    let ra = train(&settings(a.path(), tiny(), RuntimeMode::Sync), &mut Quiet, &|| false).unwrap();
+    let rb = train(&settings(b.path(), tiny(), RuntimeMode::Sync), &mut Quiet, &|| false).unwrap();
+    assert_eq!((ra.env_steps, ra.episodes, ra.learner_steps), (rb.env_steps, rb.episodes, rb.learner_steps));
+    assert!(ra.learner_steps > 0);
+    let lines = update_lines(a.path());
+    assert!(!lines.is_empty());
+    assert_eq!(lines, update_lines(b.path()));
+    assert_eq!(checkpoint_actor(a.path(), &tiny()).0, checkpoint_actor(b.path(), &tiny()).0);
+    // The run's episodes are in its MCAP log, with both actions and the intervention flags.
+    let log = pact::recording::read(&a.path().join("episodes.mcap"), false).unwrap();
+    assert_eq!(log.episodes.len() as u64, ra.episodes);
+    assert!(log.episodes.iter().flat_map(|e| &e.steps).all(|s| s.policy_action.is_some()));
+    assert!(ra.final_eval.is_some());
+}
+
+#[test]
+fn resume_continues_the_counters() {
+    let dir = tempfile::tempdir().unwrap();
+    let first = train(&settings(dir.path(), tiny(), RuntimeMode::Sync), &mut Quiet, &|| false).unwrap();
+    let (_, state) = checkpoint_actor(dir.path(), &tiny());
+    assert_eq!((state.env_steps, state.episodes, state.learner_steps), (first.env_steps, first.episodes, first.learner_steps));
+
+    let mut config = tiny();
+    config.training.max_env_steps = 240;
+    let mut resumed = settings(dir.path(), config.clone(), RuntimeMode::Sync);
+    resumed.resume = Some(dir.path().join("checkpoint"));
+    let second = train(&resumed, &mut Quiet, &|| false).unwrap();
+    assert!(second.env_steps >= 240 && second.env_steps > first.env_steps);
+    assert!(second.episodes > first.episodes);
+    assert!(second.learner_steps > first.learner_steps);
+    let (_, state) = checkpoint_actor(dir.path(), &config);
+    assert_eq!(state.env_steps, second.env_steps);
+    // The resumed run logs to a new file and keeps the first one.
+    assert!(dir.path().join("episodes.mcap").exists() && dir.path().join("episodes-1.mcap").exists());
+}
+
+#[test]
+fn an_async_run_trains_and_checkpoints() {
+    let dir = tempfile::tempdir().unwrap();
+    let report = train(&settings(dir.path(), tiny(), RuntimeMode::Async), &mut Quiet, &|| false).unwrap();
+    assert!(report.env_steps >= 120);
+    assert!(report.learner_steps > 0);
+    let (_, state) = checkpoint_actor(dir.path(), &tiny());
+    assert_eq!(state.env_steps, report.env_steps);
+}
+
+fn pact(args: &[&str], cwd: &Path) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_pact")).args(args).current_dir(cwd).output().unwrap()
+}
+
+fn text(output: &Output) -> String {
+    format!("{}{}", String::from_utf8_lossy(&output.stdout), String::from_utf8_lossy(&output.stderr))
+}
+
+#[test]
+fn pact_train_then_eval_on_a_tiny_budget() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("tiny.toml"), TINY).unwrap();
+    let out = pact(&["train", "--task", "insertion", "--config", "tiny.toml", "--steps", "100", "--run-dir", "run"], dir.path());
+    assert!(out.status.success(), "{}", text(&out));
+    assert!(text(&out).contains("evaluation on 2 held-out seeds"), "{}", text(&out));
+    let out = pact(&["eval", "--checkpoint", "run", "--episodes", "2", "--record", "eval.mcap"], dir.path());
+    assert!(out.status.success(), "{}", text(&out));
+    assert!(text(&out).contains("success rate"), "{}", text(&out));
+    assert_eq!(pact::recording::read(&dir.path().join("eval.mcap"), false).unwrap().episodes.len(), 2);
+    let out = pact(&["eval", "--checkpoint", "nowhere"], dir.path());
+    assert!(!out.status.success());
+    assert!(text(&out).contains("nowhere"), "{}", text(&out));
+}
+
+#[test]
+fn ctrl_c_during_training_saves_a_checkpoint() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("tiny.toml"), TINY).unwrap();
+    let child = Command::new(env!("CARGO_BIN_EXE_pact"))
+        .args(["train", "--config", "tiny.toml", "--steps", "1000000", "--run-dir", "run"])
+        .current_dir(dir.path())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let metrics = dir.path().join("run/metrics.jsonl");
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(120);
+    while std::fs::read_to_string(&metrics).map(|t| t.matches("\"kind\":\"episode\"").count()).unwrap_or(0) < 2 {
+        assert!(std::time::Instant::now() < deadline, "training produced no episodes");
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    assert!(Command::new("kill").args(["-INT", &child.id().to_string()]).status().unwrap().success());
+    let output = child.wait_with_output().unwrap();
+    assert_eq!(output.status.code(), Some(130), "{}", text(&output));
+    let (_, state) = checkpoint_actor(&dir.path().join("run"), &tiny());
+    assert!(state.episodes >= 2);
+    // The episode log was finished, not left truncated.
+    assert!(pact::recording::read(&dir.path().join("run/episodes.mcap"), false).is_ok());
+}
