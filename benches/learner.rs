@@ -1,0 +1,119 @@
+//! Learner update throughput: burn (each compiled CPU backend) against PyTorch eager CPU on the
+//! identical update, in the same run.
+//!
+//! One update = 2 critic steps + 1 actor step + 1 temperature step, batch 256 (128 online + 128
+//! demo), state 24 (insertion), action 6, MLP 256x2 LayerNorm + tanh, 2 critics, Adam.
+//! `cargo bench --bench learner` prints updates/s per side and the burn/PyTorch ratio.
+//! PyTorch runs `benches/sac_update_torch.py` with `python3` (or `$PACT_TORCH_PYTHON`); if torch
+//! is not importable the baseline is reported as missing, never invented.
+
+use std::process::Command;
+use std::time::Instant;
+
+use pact::config::Config;
+use pact::device::Backend;
+use pact::learner::Learner;
+use pact::replay::Transition;
+use rand::rngs::StdRng;
+use rand::{Rng, SeedableRng};
+
+const STATE_DIM: usize = 24;
+const ACTION_DIM: usize = 6;
+const ROUNDS: usize = 3;
+const UPDATES_PER_ROUND: usize = 30;
+
+fn transitions(n: usize, seed: u64) -> Vec<Transition> {
+    let mut rng = StdRng::seed_from_u64(seed);
+    (0..n)
+        .map(|i| Transition {
+            state: (0..STATE_DIM).map(|_| rng.random_range(-1.0..1.0)).collect(),
+            action: (0..ACTION_DIM).map(|_| rng.random_range(-1.0..1.0)).collect(),
+            reward: (i % 20 == 19) as u8 as f32,
+            next_state: (0..STATE_DIM).map(|_| rng.random_range(-1.0..1.0)).collect(),
+            terminal: i % 20 == 19,
+            episode: (i / 20) as u64,
+            step: (i % 20) as u32,
+            intervention: false,
+            policy_action: None,
+        })
+        .collect()
+}
+
+fn burn_updates_per_s(learner: &mut Learner) -> f64 {
+    let start = Instant::now();
+    for _ in 0..UPDATES_PER_ROUND {
+        learner.step().unwrap();
+    }
+    UPDATES_PER_ROUND as f64 / start.elapsed().as_secs_f64()
+}
+
+fn torch_updates_per_s() -> Result<f64, String> {
+    let python = std::env::var("PACT_TORCH_PYTHON").unwrap_or_else(|_| "python3".into());
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/benches/sac_update_torch.py");
+    let output = Command::new(&python)
+        .args([script, "--updates", &UPDATES_PER_ROUND.to_string()])
+        .output()
+        .map_err(|e| format!("cannot run {python}: {e}"))?;
+    if !output.status.success() {
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        let last = stderr.lines().last().unwrap_or("").to_string();
+        return Err(format!("{python} {script} failed: {last}"));
+    }
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    stdout
+        .split_whitespace()
+        .nth(1)
+        .and_then(|v| v.parse().ok())
+        .ok_or_else(|| format!("unexpected output: {stdout}"))
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    v[v.len() / 2]
+}
+
+fn main() {
+    let config = Config::default();
+    let demos = transitions(2_000, 1);
+    let online = transitions(2_000, 2);
+    let mut learners: Vec<(Backend, Learner)> = [Backend::Flex, Backend::NdArray]
+        .into_iter()
+        .map(|backend| {
+            let mut learner = Learner::new(&config, STATE_DIM, ACTION_DIM, &demos, &backend.device()).unwrap();
+            for t in &online {
+                learner.add(t).unwrap();
+            }
+            learner.step().unwrap(); // warm-up: first-use allocations
+            (backend, learner)
+        })
+        .collect();
+
+    let mut burn: Vec<Vec<f64>> = vec![Vec::new(); learners.len()];
+    let mut torch = Vec::new();
+    let mut torch_error = None;
+    for _ in 0..ROUNDS {
+        for (i, (_, learner)) in learners.iter_mut().enumerate() {
+            burn[i].push(burn_updates_per_s(learner));
+        }
+        if torch_error.is_none() {
+            match torch_updates_per_s() {
+                Ok(v) => torch.push(v),
+                Err(e) => torch_error = Some(e),
+            }
+        }
+    }
+    println!("learner update benchmark: batch 256, state {STATE_DIM}, action {ACTION_DIM}, {ROUNDS} interleaved rounds of {UPDATES_PER_ROUND} updates, medians");
+    let torch_median = (!torch.is_empty()).then(|| median(torch.clone()));
+    for (i, (backend, _)) in learners.iter().enumerate() {
+        let v = median(burn[i].clone());
+        match torch_median {
+            Some(t) => println!("  burn-{:<8} {v:>8.1} updates/s   {:.2}x PyTorch", backend.as_str(), v / t),
+            None => println!("  burn-{:<8} {v:>8.1} updates/s", backend.as_str()),
+        }
+    }
+    match (torch_median, torch_error) {
+        (Some(t), _) => println!("  pytorch-cpu    {t:>8.1} updates/s   (eager, benches/sac_update_torch.py)"),
+        (None, Some(e)) => println!("  pytorch-cpu    not measured: {e} (pip install torch)"),
+        (None, None) => {}
+    }
+}
