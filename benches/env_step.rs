@@ -19,6 +19,10 @@ use pact::env::{ACTION_DIM, Action, Env};
 use pact::rollout::run_episode;
 use pact::teleop::scripted::{Mode, ScriptedOperator};
 
+/// The same allocator as the binary, so the figures are the binary's.
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 const ROUNDS: usize = 7;
 const ENV_STEPS_PER_ROUND: usize = 400;
 

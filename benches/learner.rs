@@ -19,6 +19,10 @@ use rand::{Rng, SeedableRng};
 
 const STATE_DIM: usize = 24;
 const ACTION_DIM: usize = 6;
+/// The same allocator as the binary, so the figures are the binary's.
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 const ROUNDS: usize = 3;
 const UPDATES_PER_ROUND: usize = 30;
 

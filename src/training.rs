@@ -288,12 +288,14 @@ impl Run {
         let record = EpisodeRecord { env_steps: self.progress.env_steps, learner_steps, summary: &episode.summary, progress: &self.progress };
         let metrics_path = self.metrics.path().to_path_buf();
         self.metrics.write("episode", &record).map_err(io_error(&metrics_path))?;
+        self.episodes_log.as_mut().expect("open while training").write_metrics("progress", &self.progress)?;
         observer.on_progress(&self.progress);
         Ok(())
     }
 
     fn log_update(&mut self, learner_steps: u64, metrics: &UpdateMetrics) -> Result<(), TrainError> {
         let record = UpdateRecord { learner_steps, env_steps: self.progress.env_steps, metrics };
+        self.episodes_log.as_mut().expect("open while training").write_metrics("update", &record)?;
         let metrics_path = self.metrics.path().to_path_buf();
         self.metrics.write("update", &record).map_err(io_error(&metrics_path))
     }

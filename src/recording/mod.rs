@@ -4,7 +4,8 @@
 //! readers open them without our code):
 //! - `/pact/run`: one [`RunHeader`] first: task, command, env spec and the resolved config;
 //! - `/pact/step`: one [`StepRecord`] per env step;
-//! - `/pact/episode`: one [`EpisodeSummary`] after the steps of each episode.
+//! - `/pact/episode`: one [`EpisodeSummary`] after the steps of each episode;
+//! - `/pact/metrics`: training metrics (learner updates, rolling rates), when a run logs them.
 //!
 //! Invariant: an episode is written whole (its steps, then its summary) and the chunk is closed
 //! and flushed before `write_episode` returns. A crash therefore loses at most the episode in
@@ -26,6 +27,7 @@ use crate::teleop::TakeoverReason;
 pub const RUN_TOPIC: &str = "/pact/run";
 pub const STEP_TOPIC: &str = "/pact/step";
 pub const EPISODE_TOPIC: &str = "/pact/episode";
+pub const METRICS_TOPIC: &str = "/pact/metrics";
 
 /// Written once, first.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -78,3 +78,13 @@ pub fn episode() -> Value {
         "required": ["episode", "seed", "mode", "steps", "success", "return", "takeovers", "intervention_steps"]
     })
 }
+
+pub fn metrics() -> Value {
+    json!({
+        "title": "pact.Metrics",
+        "type": "object",
+        "description": "one training metrics record; `kind` says which (update, episode, eval)",
+        "properties": { "kind": { "type": "string" } },
+        "required": ["kind"]
+    })
+}

@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 
 use mcap::records::MessageHeader;
 
-use super::{EPISODE_TOPIC, EpisodeSummary, RUN_TOPIC, RecordingError, RunHeader, STEP_TOPIC, StepRecord, schema};
+use super::{EPISODE_TOPIC, EpisodeSummary, METRICS_TOPIC, RUN_TOPIC, RecordingError, RunHeader, STEP_TOPIC, StepRecord, schema};
 
 /// Writes a recording, one whole episode at a time (see the module invariant).
 pub struct RecordingWriter {
@@ -13,6 +13,7 @@ pub struct RecordingWriter {
     writer: mcap::Writer<BufWriter<File>>,
     step_channel: u16,
     episode_channel: u16,
+    metrics_channel: u16,
     sequence: u32,
     /// Message time: run time at the control rate, so recordings are deterministic.
     step_period_ns: u64,
@@ -48,11 +49,13 @@ impl RecordingWriter {
         let run_channel = channel(RUN_TOPIC, "pact.RunHeader", schema::run_header())?;
         let step_channel = channel(STEP_TOPIC, "pact.Step", schema::step())?;
         let episode_channel = channel(EPISODE_TOPIC, "pact.Episode", schema::episode())?;
+        let metrics_channel = channel(METRICS_TOPIC, "pact.Metrics", schema::metrics())?;
         let mut this = Self {
             path: path.to_path_buf(),
             writer,
             step_channel,
             episode_channel,
+            metrics_channel,
             sequence: 0,
             step_period_ns: (1e9 / header.control_hz).round() as u64,
             time_ns: 0,
@@ -81,6 +84,16 @@ impl RecordingWriter {
         self.flush()?;
         self.episodes_written += 1;
         Ok(())
+    }
+
+    /// Writes one metrics record (a JSON object; `kind` is added) at the current run time. It
+    /// reaches the disk with the next episode.
+    pub fn write_metrics<T: serde::Serialize>(&mut self, kind: &str, record: &T) -> Result<(), RecordingError> {
+        let mut value = serde_json::to_value(record).expect("metrics serialise");
+        if let serde_json::Value::Object(map) = &mut value {
+            map.insert("kind".into(), kind.into());
+        }
+        self.write_json(self.metrics_channel, &value)
     }
 
     /// Writes the summary section and footer. Without it the file still holds every episode

@@ -103,11 +103,11 @@ impl Sac {
     /// New networks on `device` (a plain backend device; autodiff is added here).
     pub fn new(config: SacConfig, state_dim: usize, action_dim: usize, device: &Device, seed: u64) -> Self {
         let inner = device.clone().without_autodiff();
-        inner.seed(seed);
         let ad = inner.clone().autodiff();
         let hidden = config.hidden_dims.clone();
-        let actor = Actor::new(state_dim, action_dim, &hidden, config.log_std_range, &ad);
-        let critics = CriticEnsemble::new(config.critic_ensemble_size, state_dim, action_dim, &hidden, &ad);
+        let mut init_rng = StdRng::seed_from_u64(seed);
+        let actor = Actor::new(state_dim, action_dim, &hidden, config.log_std_range, &mut init_rng, &ad);
+        let critics = CriticEnsemble::new(config.critic_ensemble_size, state_dim, action_dim, &hidden, &mut init_rng, &ad);
         let target_critics = critics.valid();
         let temperature = Temperature::new(config.initial_temperature, &ad);
         let adam = |lr_eps: f64| AdamConfig::new().with_epsilon(lr_eps as f32).init();

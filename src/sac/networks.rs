@@ -3,8 +3,26 @@
 //! learned temperature.
 
 use burn::module::{Module, Param};
-use burn::nn::{LayerNorm, LayerNormConfig, Linear, LinearConfig};
-use burn::tensor::{Device, Tensor};
+use burn::nn::{Initializer, LayerNorm, LayerNormConfig, Linear, LinearConfig};
+use burn::tensor::{Device, Tensor, TensorData};
+use rand::Rng;
+use rand::rngs::StdRng;
+
+/// A linear layer initialised from `rng` (not burn's process-wide generator, which concurrent
+/// runs in one process would share): weight and bias ~ U(-1/sqrt(d_in), 1/sqrt(d_in)), the
+/// PyTorch/burn default.
+fn linear(d_input: usize, d_output: usize, rng: &mut StdRng, device: &Device) -> Linear {
+    let bound = 1.0 / (d_input as f32).sqrt();
+    let mut uniform = |shape: Vec<usize>| {
+        let count = shape.iter().product();
+        let values: Vec<f32> = (0..count).map(|_| rng.random_range(-bound..=bound)).collect();
+        TensorData::new(values, shape)
+    };
+    let mut layer = LinearConfig::new(d_input, d_output).with_initializer(Initializer::Zeros).init(device);
+    layer.weight = Param::from_tensor(Tensor::from_data(uniform(vec![d_input, d_output]), device));
+    layer.bias = Some(Param::from_tensor(Tensor::from_data(uniform(vec![d_output]), device)));
+    layer
+}
 
 /// tanh as 1 - 2 / (exp(2x) + 1): the same function, built from ops that are vectorised on
 /// the CPU backends (their native tanh is scalar libm, the notes' biggest cost). Exact limits:
@@ -22,12 +40,12 @@ pub struct Mlp {
 }
 
 impl Mlp {
-    pub fn new(input_dim: usize, hidden_dims: &[usize], device: &Device) -> Self {
+    pub fn new(input_dim: usize, hidden_dims: &[usize], rng: &mut StdRng, device: &Device) -> Self {
         let mut layers = Vec::new();
         let mut norms = Vec::new();
         let mut width = input_dim;
         for &hidden in hidden_dims {
-            layers.push(LinearConfig::new(width, hidden).init(device));
+            layers.push(linear(width, hidden, rng, device));
             norms.push(LayerNormConfig::new(hidden).init(device));
             width = hidden;
         }
@@ -55,12 +73,19 @@ pub struct Actor {
 }
 
 impl Actor {
-    pub fn new(state_dim: usize, action_dim: usize, hidden: &[usize], log_std_range: [f64; 2], device: &Device) -> Self {
+    pub fn new(
+        state_dim: usize,
+        action_dim: usize,
+        hidden: &[usize],
+        log_std_range: [f64; 2],
+        rng: &mut StdRng,
+        device: &Device,
+    ) -> Self {
         let last = *hidden.last().expect("at least one hidden layer");
         Self {
-            trunk: Mlp::new(state_dim, hidden, device),
-            mean: LinearConfig::new(last, action_dim).init(device),
-            log_std: LinearConfig::new(last, action_dim).init(device),
+            trunk: Mlp::new(state_dim, hidden, rng, device),
+            mean: linear(last, action_dim, rng, device),
+            log_std: linear(last, action_dim, rng, device),
             log_std_min: log_std_range[0],
             log_std_max: log_std_range[1],
         }
@@ -83,14 +108,19 @@ pub struct Critic {
 }
 
 impl Critic {
-    pub fn new(state_dim: usize, action_dim: usize, hidden: &[usize], device: &Device) -> Self {
+    pub fn new(state_dim: usize, action_dim: usize, hidden: &[usize], rng: &mut StdRng, device: &Device) -> Self {
         let last = *hidden.last().expect("at least one hidden layer");
-        Self { trunk: Mlp::new(state_dim + action_dim, hidden, device), head: LinearConfig::new(last, 1).init(device) }
+        Self { trunk: Mlp::new(state_dim + action_dim, hidden, rng, device), head: linear(last, 1, rng, device) }
     }
 
     /// [batch, 1]
     pub fn forward(&self, state: Tensor<2>, action: Tensor<2>) -> Tensor<2> {
-        self.head.forward(self.trunk.forward(Tensor::cat(vec![state, action], 1)))
+        self.forward_joint(Tensor::cat(vec![state, action], 1))
+    }
+
+    /// Q on the already concatenated [state, action]: [batch, 1].
+    pub fn forward_joint(&self, state_action: Tensor<2>) -> Tensor<2> {
+        self.head.forward(self.trunk.forward(state_action))
     }
 }
 
@@ -101,13 +131,14 @@ pub struct CriticEnsemble {
 }
 
 impl CriticEnsemble {
-    pub fn new(size: usize, state_dim: usize, action_dim: usize, hidden: &[usize], device: &Device) -> Self {
-        Self { members: (0..size).map(|_| Critic::new(state_dim, action_dim, hidden, device)).collect() }
+    pub fn new(size: usize, state_dim: usize, action_dim: usize, hidden: &[usize], rng: &mut StdRng, device: &Device) -> Self {
+        Self { members: (0..size).map(|_| Critic::new(state_dim, action_dim, hidden, rng, device)).collect() }
     }
 
     /// One [batch, 1] tensor per member.
     pub fn forward(&self, state: Tensor<2>, action: Tensor<2>) -> Vec<Tensor<2>> {
-        self.members.iter().map(|critic| critic.forward(state.clone(), action.clone())).collect()
+        let joint = Tensor::cat(vec![state, action], 1);
+        self.members.iter().map(|critic| critic.forward_joint(joint.clone())).collect()
     }
 
     /// Element-wise minimum over members: [batch, 1].
