@@ -8,6 +8,7 @@ pub mod checkpoint;
 pub mod cli;
 pub mod commands;
 pub mod config;
+pub mod demos;
 pub mod device;
 pub mod env;
 pub mod learner;

@@ -24,6 +24,7 @@ use tokio::sync::{mpsc, watch};
 use crate::actor::{self, AGENT_ACTION_DIM, ActionMode, SacPolicy};
 use crate::checkpoint::{self, CheckpointState};
 use crate::config::Config;
+use crate::demos;
 use crate::env::Env;
 use crate::env::sim::SimEnv;
 use crate::learner::{Learner, PolicySnapshot};
@@ -34,14 +35,10 @@ use crate::rollout::{RolloutError, derive_seed, run_episode, run_episode_with};
 use crate::sac::UpdateMetrics;
 use crate::teleop::scripted::{Mode, ScriptedOperator};
 
-/// Seed streams: demos, training episodes and evaluation episodes never share a seed.
-const DEMO_SEEDS: u64 = 0xDE30;
+/// Seed streams: demos (`demos::demo_seed`), training episodes and evaluation episodes never
+/// share a seed.
 const TRAIN_SEEDS: u64 = 0x78A1;
 const EVAL_SEEDS: u64 = 0xE7A1;
-
-pub fn demo_seed(master: u64, index: u64) -> u64 {
-    derive_seed(derive_seed(master, DEMO_SEEDS), index)
-}
 
 pub fn train_seed(master: u64, index: u64) -> u64 {
     derive_seed(derive_seed(master, TRAIN_SEEDS), index)
@@ -76,6 +73,8 @@ pub enum TrainError {
     Env(#[from] crate::env::EnvError),
     #[error(transparent)]
     Rollout(#[from] RolloutError),
+    #[error(transparent)]
+    Demo(#[from] crate::demos::DemoError),
     #[error(transparent)]
     Recording(#[from] recording::RecordingError),
     #[error(transparent)]
@@ -225,39 +224,16 @@ fn demonstrations(settings: &TrainSettings, observer: &mut dyn TrainObserver, sh
 }
 
 fn record_demos(config: &Config, path: &Path, observer: &mut dyn TrainObserver, should_stop: &dyn Fn() -> bool) -> Result<Vec<Episode>, TrainError> {
-    let (mut env, expert) = SimEnv::with_expert(config)?;
-    let mut operator = ScriptedOperator::new(config.operator.clone(), Mode::Demonstrate, expert);
-    let mut writer = RecordingWriter::create(path, &run_header("train-demos", config, &env), false)?;
-    let mut episodes = Vec::new();
-    let mut attempts = 0;
-    while episodes.len() < config.training.demo_episodes && attempts < config.demo.max_attempts.max(config.training.demo_episodes) {
-        let episode = run_episode(&mut env, None, Some(&mut operator), episodes.len() as u64, demo_seed(config.seed, attempts as u64), should_stop)?;
-        attempts += 1;
-        if episode.summary.success {
-            writer.write_episode(&episode.steps, &episode.summary)?;
-            episodes.push(episode);
-        }
-    }
-    writer.finish()?;
+    let wanted = config.training.demo_episodes;
+    let attempts = config.demo.max_attempts.max(wanted);
+    let demos = demos::record(config, path, false, wanted, attempts, &mut |_, _, _| {}, should_stop)?;
     observer.on_message(&format!(
-        "recorded {} demonstrations in {attempts} attempts -> {}",
-        episodes.len(),
+        "recorded {} demonstrations in {} attempts -> {}",
+        demos.episodes.len(),
+        demos.attempts,
         path.display()
     ));
-    Ok(episodes)
-}
-
-pub fn run_header(command: &str, config: &Config, env: &SimEnv) -> RunHeader {
-    let spec = env.spec();
-    RunHeader {
-        pact_version: env!("CARGO_PKG_VERSION").to_string(),
-        command: command.to_string(),
-        task: spec.task.to_string(),
-        control_hz: spec.control_hz,
-        state_names: spec.state_names.clone(),
-        action_dim: spec.action_dim,
-        config_toml: config.to_toml(),
-    }
+    Ok(demos.episodes)
 }
 
 /// The state one run carries between its parts.
@@ -351,7 +327,7 @@ pub fn train(settings: &TrainSettings, observer: &mut dyn TrainObserver, should_
     let episodes_path = next_free(&settings.run_dir, "episodes", "mcap");
     let mut run = Run {
         metrics: MetricsLog::open(&settings.run_dir.join("metrics.jsonl")).map_err(io_error(&settings.run_dir))?,
-        episodes_log: Some(RecordingWriter::create(&episodes_path, &run_header("train", &config, &env), false)?),
+        episodes_log: Some(RecordingWriter::create(&episodes_path, &RunHeader::new("train", &config, env.spec()), false)?),
         recent: Recent::new(config.training.recent_episodes),
         started: Instant::now(),
         start_env_steps: progress.env_steps,

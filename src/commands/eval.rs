@@ -8,8 +8,8 @@ use crate::checkpoint;
 use crate::env::Env;
 use crate::env::sim::SimEnv;
 use crate::learner::Learner;
-use crate::recording::RecordingWriter;
-use crate::training::{evaluate, run_header};
+use crate::recording::{RecordingWriter, RunHeader};
+use crate::training::evaluate;
 
 pub fn run(settings: &EvalSettings) -> anyhow::Result<()> {
     let config = &settings.config;
@@ -24,7 +24,7 @@ pub fn run(settings: &EvalSettings) -> anyhow::Result<()> {
         settings.episodes
     );
     let mut writer = match &settings.record {
-        Some(output) => Some(RecordingWriter::create(&output.path, &run_header("eval", config, &env), output.overwrite)?),
+        Some(output) => Some(RecordingWriter::create(&output.path, &RunHeader::new("eval", config, env.spec()), output.overwrite)?),
         None => None,
     };
     let stop = interrupt_flag();

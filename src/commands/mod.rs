@@ -12,9 +12,7 @@ use std::sync::OnceLock;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use crate::config::Config;
-use crate::env::EnvSpec;
 use crate::policy::ScriptedPolicy;
-use crate::recording::RunHeader;
 
 /// Where a command writes its recording.
 #[derive(Debug, Clone)]
@@ -78,18 +76,6 @@ fn interrupt_flag() -> Arc<AtomicBool> {
         flag
     })
     .clone()
-}
-
-fn run_header(command: &str, config: &Config, spec: &EnvSpec) -> RunHeader {
-    RunHeader {
-        pact_version: env!("CARGO_PKG_VERSION").to_string(),
-        command: command.to_string(),
-        task: spec.task.to_string(),
-        control_hz: spec.control_hz,
-        state_names: spec.state_names.clone(),
-        action_dim: spec.action_dim,
-        config_toml: config.to_toml(),
-    }
 }
 
 fn percent(part: usize, whole: usize) -> f64 {

@@ -4,9 +4,9 @@
 
 use std::sync::atomic::Ordering;
 
-use super::{Interrupted, RolloutSettings, interrupt_flag, percent, run_header};
+use super::{Interrupted, RolloutSettings, interrupt_flag, percent};
 use crate::env::sim::SimEnv;
-use crate::recording::RecordingWriter;
+use crate::recording::{RecordingWriter, RunHeader};
 use crate::rollout::{RolloutError, derive_seed, run_episode};
 use crate::teleop::InterventionSource;
 use crate::teleop::scripted::{Mode, ScriptedOperator};
@@ -16,7 +16,7 @@ pub fn run(settings: &RolloutSettings) -> anyhow::Result<()> {
     let (mut env, expert) = SimEnv::with_expert(config)?;
     let mut operator = ScriptedOperator::new(config.operator.clone(), Mode::Supervise, expert);
     let mut policy = settings.policy.build();
-    let header = run_header("rollout", config, crate::env::Env::spec(&env));
+    let header = RunHeader::new("rollout", config, crate::env::Env::spec(&env));
     let mut writer = RecordingWriter::create(&settings.output.path, &header, settings.output.overwrite)?;
     let stop = interrupt_flag();
     println!(

@@ -44,6 +44,21 @@ pub struct RunHeader {
     pub config_toml: String,
 }
 
+impl RunHeader {
+    /// The header for a file written by `command` with this config on an env with this spec.
+    pub fn new(command: &str, config: &crate::config::Config, spec: &crate::env::EnvSpec) -> Self {
+        Self {
+            pact_version: env!("CARGO_PKG_VERSION").to_string(),
+            command: command.to_string(),
+            task: spec.task.to_string(),
+            control_hz: spec.control_hz,
+            state_names: spec.state_names.clone(),
+            action_dim: spec.action_dim,
+            config_toml: config.to_toml(),
+        }
+    }
+}
+
 /// A pose in the base frame.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct PoseRecord {
