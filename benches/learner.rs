@@ -78,6 +78,10 @@ fn median(mut v: Vec<f64>) -> f64 {
 
 fn main() {
     let config = Config::default();
+    let threads = config.training.compute_threads;
+    if threads > 0 {
+        pact::device::set_compute_threads(threads);
+    }
     let demos = transitions(2_000, 1);
     let online = transitions(2_000, 2);
     let mut learners: Vec<(Backend, Learner)> = [Backend::Flex, Backend::NdArray]
@@ -107,6 +111,7 @@ fn main() {
         }
     }
     println!("learner update benchmark: batch 256, state {STATE_DIM}, action {ACTION_DIM}, {ROUNDS} interleaved rounds of {UPDATES_PER_ROUND} updates, medians");
+    println!("  burn compute threads: {} (training.compute_threads); PyTorch: its default (one per core)", if threads > 0 { threads.to_string() } else { "rayon default".into() });
     let torch_median = (!torch.is_empty()).then(|| median(torch.clone()));
     for (i, (backend, _)) in learners.iter().enumerate() {
         let v = median(burn[i].clone());

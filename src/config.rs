@@ -346,6 +346,8 @@ pub struct TrainingConfig {
     pub recent_episodes: usize,
     /// Evaluation episodes at the end of `pact train` (0: none).
     pub final_eval_episodes: usize,
+    /// Threads the CPU backend's kernels use (rayon's pool); 0 leaves rayon's default.
+    pub compute_threads: usize,
 }
 
 impl Default for TrainingConfig {
@@ -361,6 +363,7 @@ impl Default for TrainingConfig {
             checkpoint_interval_env_steps: 5_000,
             recent_episodes: 20,
             final_eval_episodes: 50,
+            compute_threads: 1,
         }
     }
 }

@@ -9,6 +9,9 @@ use super::{Interrupted, interrupt_flag};
 use crate::training::{self, Progress, TrainObserver, TrainSettings};
 
 pub fn run(settings: &TrainSettings) -> anyhow::Result<()> {
+    if settings.config.training.compute_threads > 0 {
+        crate::device::set_compute_threads(settings.config.training.compute_threads);
+    }
     let stop = interrupt_flag();
     let mut bar = Bar::new();
     println!(
