@@ -324,7 +324,7 @@ pub fn train(settings: &TrainSettings, observer: &mut dyn TrainObserver, should_
             state.learner_steps
         ));
     }
-    let episodes_path = next_free(&settings.run_dir, "episodes", "mcap");
+    let episodes_path = fresh_path(&settings.run_dir, "episodes", Some("mcap"));
     let mut run = Run {
         metrics: MetricsLog::open(&settings.run_dir.join("metrics.jsonl")).map_err(io_error(&settings.run_dir))?,
         episodes_log: Some(RecordingWriter::create(&episodes_path, &RunHeader::new("train", &config, env.spec()), false)?),
@@ -366,13 +366,19 @@ pub fn train(settings: &TrainSettings, observer: &mut dyn TrainObserver, should_
     })
 }
 
-/// `dir/stem.ext`, or `dir/stem-N.ext` for the first free N (a resumed run keeps its old log).
-fn next_free(dir: &Path, stem: &str, ext: &str) -> PathBuf {
-    let first = dir.join(format!("{stem}.{ext}"));
-    if !first.exists() {
-        return first;
-    }
-    (1..).map(|n| dir.join(format!("{stem}-{n}.{ext}"))).find(|p| !p.exists()).expect("a free name")
+/// `dir/name`, or `dir/stem-N.ext` (`dir/stem-N` without `ext`) for the first N that does not
+/// exist yet: runs, logs and recordings never overwrite one another (a resumed run keeps its
+/// old log).
+pub fn fresh_path(dir: &Path, stem: &str, ext: Option<&str>) -> PathBuf {
+    let name = |suffix: String| match ext {
+        Some(ext) => dir.join(format!("{stem}{suffix}.{ext}")),
+        None => dir.join(format!("{stem}{suffix}")),
+    };
+    std::iter::once(String::new())
+        .chain((1..).map(|n| format!("-{n}")))
+        .map(name)
+        .find(|path| !path.exists())
+        .expect("some suffix is free")
 }
 
 /// One thread: env step, then learner steps. Returns whether it was stopped early.

@@ -12,7 +12,7 @@ use args::{BackendArg, CommandArgs, PolicyArg, RunArgs, RuntimeArg};
 
 use crate::commands::{self, DemoSettings, EvalSettings, InspectSettings, Output, RolloutSettings, TrainSettings};
 use crate::device::Backend;
-use crate::training::RuntimeMode;
+use crate::training::{RuntimeMode, fresh_path};
 use crate::config::Config;
 use crate::policy::ScriptedPolicy;
 use crate::task::TaskName;
@@ -69,7 +69,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             let run_dir = match (&train.run_dir, &resume) {
                 (Some(dir), _) => dir.clone(),
                 (None, Some(checkpoint)) => checkpoint.parent().map(Path::to_path_buf).unwrap_or_else(|| PathBuf::from(".")),
-                (None, None) => fresh_dir(Path::new("runs"), &format!("{}-train", config.task)),
+                (None, None) => fresh_path(Path::new("runs"), &format!("{}-train", config.task), None),
             };
             commands::train::run(&TrainSettings {
                 config,
@@ -127,7 +127,7 @@ fn resolve_config(run: &RunArgs) -> anyhow::Result<Config> {
 fn resolve_output(run: &RunArgs, config: &Config, what: &str) -> Output {
     match &run.out {
         Some(path) => Output { path: path.clone(), overwrite: run.force },
-        None => Output { path: fresh_path(Path::new("runs"), &format!("{}-{what}", config.task)), overwrite: false },
+        None => Output { path: fresh_path(Path::new("runs"), &format!("{}-{what}", config.task), Some("mcap")), overwrite: false },
     }
 }
 
@@ -150,23 +150,3 @@ fn checkpoint_config(checkpoint: &Path) -> anyhow::Result<Config> {
     Ok(Config::from_toml_str(&state.config_toml, &format!("{}/state.json", checkpoint.display()))?)
 }
 
-/// `dir/stem`, or `dir/stem-N` with the first N that does not exist yet.
-fn fresh_dir(dir: &Path, stem: &str) -> PathBuf {
-    let first = dir.join(stem);
-    if !first.exists() {
-        return first;
-    }
-    (1..).map(|n| dir.join(format!("{stem}-{n}"))).find(|path| !path.exists()).expect("some suffix is free")
-}
-
-/// `dir/stem.mcap`, or `dir/stem-N.mcap` with the first N that does not exist yet.
-fn fresh_path(dir: &Path, stem: &str) -> PathBuf {
-    let first = dir.join(format!("{stem}.mcap"));
-    if !first.exists() {
-        return first;
-    }
-    (1..)
-        .map(|n| dir.join(format!("{stem}-{n}.mcap")))
-        .find(|path| !path.exists())
-        .expect("some suffix is free")
-}

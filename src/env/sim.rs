@@ -16,7 +16,7 @@ use super::{Action, Env, EnvError, EnvSpec, Observation, PROPRIO_DIM, ROBOT_STAT
 use crate::arm::{self, ARM_DOF, FINGER_TRAVEL_M, JOINTS};
 use crate::config::{Config, ControlConfig};
 use crate::ik;
-use crate::task::{self, Task, TaskExpert, scene};
+use crate::task::{self, Task, TaskExpert, TaskStatus, scene};
 use crate::workspace::Workspace;
 
 /// Most IK iterations when solving a start pose at reset (it starts far from the answer).
@@ -181,7 +181,9 @@ impl SimEnv {
         (q, limited)
     }
 
-    fn observe(&self) -> Observation {
+    /// The observation, given the task status already computed for this state (the contact
+    /// scan behind it is the costliest part of observing).
+    fn observe(&self, status: &TaskStatus) -> Observation {
         let qpos = self.data.qpos();
         let velocity = self.data.object_velocity(MjtObjBase::mjOBJ_SITE, self.ids.tcp_site, false);
         Observation {
@@ -191,7 +193,7 @@ impl SimEnv {
             gripper_width_m: qpos[self.ids.finger_qpos[0]] - qpos[self.ids.finger_qpos[1]],
             joint_positions_rad: self.measured_joints(),
             task_features: self.task.features(&self.data),
-            contact_force_n: self.task.status(&self.data).contact_force_n,
+            contact_force_n: status.contact_force_n,
         }
     }
 
@@ -236,7 +238,7 @@ impl Env for SimEnv {
         self.set_gripper(gripper);
         self.data.forward();
         self.step_index = Some(0);
-        Ok(self.observe())
+        Ok(self.observe(&self.task.status(&self.data)))
     }
 
     fn step(&mut self, action: &Action) -> Result<StepOutcome, EnvError> {
@@ -270,10 +272,11 @@ impl Env for SimEnv {
         self.clip_counts.joint_limits += joint_clipped as u64;
         let step_index = step_index + 1;
         self.step_index = Some(step_index);
-        let success = self.task.status(&self.data).success;
+        let status = self.task.status(&self.data);
+        let success = status.success;
         let truncated = !success && step_index >= self.spec.horizon_steps;
         Ok(StepOutcome {
-            observation: self.observe(),
+            observation: self.observe(&status),
             reward: if success { 1.0 } else { 0.0 },
             terminated: success,
             truncated,
