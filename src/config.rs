@@ -40,6 +40,7 @@ pub struct Config {
     pub operator: OperatorConfig,
     pub demo: DemoConfig,
     pub sac: SacConfig,
+    pub pact: PactConfig,
     pub training: TrainingConfig,
 }
 
@@ -54,6 +55,7 @@ impl Default for Config {
             operator: OperatorConfig::default(),
             demo: DemoConfig::default(),
             sac: SacConfig::default(),
+            pact: PactConfig::default(),
             training: TrainingConfig::default(),
         }
     }
@@ -322,6 +324,111 @@ impl Default for SacConfig {
     }
 }
 
+/// PACT on top of the HIL-SERL learner (paper sections 3.2-3.4 and the appendix table). With
+/// both switches off the learner is exactly HIL-SERL; the progress model and segment
+/// localisation still run then, as diagnostics (they only label data).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PactConfig {
+    /// Critic side: the counterfactual Bellman correction y - omega(t) A_cf (Eq. 6-8).
+    /// Off is ablation C1.
+    pub critic_correction: bool,
+    /// Actor side: the mean-space preference loss lambda_pref L_pref (Eq. 9-10). Off is
+    /// ablation C2.
+    pub preference_loss: bool,
+    /// Correction decay rate beta in omega(t) = exp(-beta (t_r - t) / (t_r - t_a)).
+    pub correction_decay_rate: f64,
+    /// Preference batch size.
+    pub preference_batch_size: usize,
+    /// Preference loss weight lambda_pref.
+    pub preference_weight: f64,
+    /// epsilon in the repulsion term 1 / (||tanh(mu) - a_pi||^2 + epsilon). The paper gives
+    /// none; 1.0 bounds the repulsion term by 1 (the attraction term's size one action unit
+    /// away) and its gradient by 4 + 4/epsilon^2 = 8 per dimension (Proposition 1).
+    pub preference_epsilon: f64,
+    /// Preference pairs kept (oldest dropped first).
+    pub preference_capacity: usize,
+    pub progress: ProgressConfig,
+    pub segments: SegmentConfig,
+}
+
+impl Default for PactConfig {
+    fn default() -> Self {
+        Self {
+            critic_correction: true,
+            preference_loss: true,
+            correction_decay_rate: 3.0,
+            preference_batch_size: 16,
+            preference_weight: 0.2,
+            preference_epsilon: 1.0,
+            preference_capacity: 100_000,
+            progress: ProgressConfig::default(),
+            segments: SegmentConfig::default(),
+        }
+    }
+}
+
+/// The progress model f_psi (Eq. 2-3, appendix "Progress Model Training").
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ProgressConfig {
+    /// Output size d_p of the proprioceptive encoder g_prop (linear, on q_t - q_0).
+    pub proprio_embedding_dim: usize,
+    /// Output size of the task-state encoder (linear, on the simulation's task features
+    /// x_t - x_0; 0 disables it).
+    pub task_embedding_dim: usize,
+    /// Size of the frozen image features per camera slot (0 until the vision path exists).
+    pub image_feature_dim: usize,
+    /// Head widths, each Linear -> LayerNorm -> ReLU, then a sigmoid output.
+    pub hidden_dims: Vec<usize>,
+    /// Pseudo-label loss weight lambda_prog.
+    pub progress_weight: f64,
+    /// Monte Carlo return loss weight lambda_mc.
+    pub mc_weight: f64,
+    /// Terminal segment |T_end| as a fraction of the episode.
+    pub terminal_fraction: f64,
+    /// Adam learning rate.
+    pub learning_rate: f64,
+    /// Full-batch gradient steps on the demonstrations.
+    pub train_steps: usize,
+}
+
+impl Default for ProgressConfig {
+    fn default() -> Self {
+        Self {
+            proprio_embedding_dim: 64,
+            task_embedding_dim: 64,
+            image_feature_dim: 0,
+            hidden_dims: vec![128, 64],
+            progress_weight: 1.0,
+            mc_weight: 0.1,
+            terminal_fraction: 0.1,
+            learning_rate: 3e-4,
+            train_steps: 2000,
+        }
+    }
+}
+
+/// Suboptimal segment localisation (Eq. 4-5, appendix "Suboptimal Segment Localization").
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SegmentConfig {
+    /// Regression window W_reg, steps.
+    pub regression_window_steps: usize,
+    /// Regression threshold delta_reg (progress units).
+    pub regression_threshold: f64,
+    /// Recovery length K: consecutive progress increases that end a segment.
+    pub recovery_steps: usize,
+    /// Fallback window W_fb, steps: the segment when no anomaly precedes t_h.
+    pub fallback_window_steps: usize,
+}
+
+impl Default for SegmentConfig {
+    fn default() -> Self {
+        Self { regression_window_steps: 4, regression_threshold: 0.045, recovery_steps: 3, fallback_window_steps: 5 }
+    }
+}
+
 /// The actor/learner loop (paper appendix, "Training framework").
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -348,6 +455,11 @@ pub struct TrainingConfig {
     pub final_eval_episodes: usize,
     /// Threads the CPU backend's kernels use (rayon's pool); 0 leaves rayon's default.
     pub compute_threads: usize,
+    /// Evaluate the policy (no operator, mean action, held-out seeds) every this many env
+    /// steps during training (0: never); the learning curve behind "env steps to 90%".
+    pub eval_interval_env_steps: u64,
+    /// Episodes per periodic evaluation.
+    pub eval_episodes: usize,
 }
 
 impl Default for TrainingConfig {
@@ -364,6 +476,8 @@ impl Default for TrainingConfig {
             recent_episodes: 20,
             final_eval_episodes: 50,
             compute_threads: 1,
+            eval_interval_env_steps: 1_000,
+            eval_episodes: 20,
         }
     }
 }
@@ -498,6 +612,39 @@ impl Config {
         }
         if training.demo_episodes == 0 {
             return invalid("training.demo_episodes", "RLPD needs demonstrations: at least 1".into());
+        }
+        if training.eval_interval_env_steps > 0 && training.eval_episodes == 0 {
+            return invalid("training.eval_episodes", "must be at least 1 when eval_interval_env_steps is set".into());
+        }
+        let pact = &self.pact;
+        if !(pact.correction_decay_rate >= 0.0 && pact.correction_decay_rate.is_finite()) {
+            return invalid("pact.correction_decay_rate", format!("must be finite and >= 0, got {}", pact.correction_decay_rate));
+        }
+        if !(pact.preference_epsilon > 0.0 && pact.preference_epsilon.is_finite()) {
+            return invalid("pact.preference_epsilon", format!("must be positive (it bounds the repulsion), got {}", pact.preference_epsilon));
+        }
+        if !(pact.preference_weight >= 0.0 && pact.preference_weight.is_finite()) {
+            return invalid("pact.preference_weight", format!("must be finite and >= 0, got {}", pact.preference_weight));
+        }
+        if pact.preference_batch_size == 0 || pact.preference_capacity == 0 {
+            return invalid("pact.preference_batch_size", "preference_batch_size and preference_capacity must be at least 1".into());
+        }
+        let progress = &pact.progress;
+        if progress.proprio_embedding_dim == 0 || progress.hidden_dims.is_empty() || progress.hidden_dims.contains(&0) {
+            return invalid("pact.progress.hidden_dims", "the encoder and head widths must be positive".into());
+        }
+        if !(progress.terminal_fraction > 0.0 && progress.terminal_fraction <= 1.0) {
+            return invalid("pact.progress.terminal_fraction", format!("must be in (0, 1], got {}", progress.terminal_fraction));
+        }
+        if !(progress.learning_rate > 0.0) || progress.progress_weight < 0.0 || progress.mc_weight < 0.0 {
+            return invalid("pact.progress.learning_rate", "the learning rate must be positive and the loss weights >= 0".into());
+        }
+        let seg = &pact.segments;
+        if seg.regression_window_steps == 0 || seg.recovery_steps == 0 {
+            return invalid("pact.segments.regression_window_steps", "W_reg and K must be at least 1".into());
+        }
+        if !(seg.regression_threshold >= 0.0 && seg.regression_threshold < 1.0) {
+            return invalid("pact.segments.regression_threshold", format!("must be in [0, 1), got {}", seg.regression_threshold));
         }
         if self.demo.max_attempts < self.demo.episodes {
             return invalid("demo.max_attempts", "must be at least demo.episodes".into());

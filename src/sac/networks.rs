@@ -11,7 +11,7 @@ use rand::rngs::StdRng;
 /// A linear layer initialised from `rng` (not burn's process-wide generator, which concurrent
 /// runs in one process would share): weight and bias ~ U(-1/sqrt(d_in), 1/sqrt(d_in)), the
 /// PyTorch/burn default.
-fn linear(d_input: usize, d_output: usize, rng: &mut StdRng, device: &Device) -> Linear {
+pub(crate) fn linear(d_input: usize, d_output: usize, rng: &mut StdRng, device: &Device) -> Linear {
     let bound = 1.0 / (d_input as f32).sqrt();
     let mut uniform = |shape: Vec<usize>| {
         let count = shape.iter().product();

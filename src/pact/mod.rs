@@ -1,0 +1,142 @@
+//! PACT (paper section 3): what it adds to the HIL-SERL learner, one concept per module.
+//!
+//! - [`progress`]: the progress model f_psi, trained on the demos before online RL (Eq. 2-3);
+//! - [`segments`]: the suboptimal segment [t_a, t_r] before each intervention point (Eq. 4-5);
+//! - [`preference`]: the preference pairs (s_th, a_h, a_pi) and the mean-space loss (Eq. 9-10);
+//! - [`correction`]: the counterfactual advantage and the corrected Bellman target (Eq. 6-8).
+//!
+//! The data flow (Algorithm 1): at the end of every episode with an intervention the actor
+//! runs f_psi over the trajectory and builds an [`EpisodeAnnotation`]: the segments with their
+//! weights omega(t) and one preference pair per takeover. The learner writes the segment ids
+//! and weights into that episode's replay transitions and the pairs into the preference
+//! buffer; its critic step corrects targets on segment rows, its actor step adds L_pref.
+
+pub mod correction;
+pub mod preference;
+pub mod progress;
+pub mod segments;
+
+use serde::{Deserialize, Serialize};
+
+use crate::actor::agent_action;
+use crate::config::PactConfig;
+use crate::recording::StepRecord;
+use preference::{PreferencePair, takeover_id};
+use progress::{ProgressError, ProgressModel};
+use segments::{Segment, correction_weight, intervention_points, localise};
+
+/// Which learner runs: the baseline, PACT, or one of the paper's ablations.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Algo {
+    /// All PACT parts off.
+    HilSerl,
+    /// Critic correction and preference loss.
+    Pact,
+    /// C1: PACT without the critic-side correction.
+    PactNoCorrection,
+    /// C2: PACT without the actor-side preference loss.
+    PactNoPreference,
+}
+
+impl Algo {
+    pub const ALL: [Algo; 4] = [Algo::Pact, Algo::HilSerl, Algo::PactNoCorrection, Algo::PactNoPreference];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Algo::HilSerl => "hil-serl",
+            Algo::Pact => "pact",
+            Algo::PactNoCorrection => "pact-no-correction",
+            Algo::PactNoPreference => "pact-no-preference",
+        }
+    }
+
+    /// Sets the two switches.
+    pub fn apply(self, config: &mut PactConfig) {
+        (config.critic_correction, config.preference_loss) = match self {
+            Algo::HilSerl => (false, false),
+            Algo::Pact => (true, true),
+            Algo::PactNoCorrection => (false, true),
+            Algo::PactNoPreference => (true, false),
+        };
+    }
+
+    /// The algorithm a config's switches describe.
+    pub fn of(config: &PactConfig) -> Self {
+        match (config.critic_correction, config.preference_loss) {
+            (false, false) => Algo::HilSerl,
+            (true, true) => Algo::Pact,
+            (false, true) => Algo::PactNoCorrection,
+            (true, false) => Algo::PactNoPreference,
+        }
+    }
+}
+
+impl std::fmt::Display for Algo {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// A detected segment with the id of its takeover (and preference pair).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct LabelledSegment {
+    pub id: u64,
+    #[serde(flatten)]
+    pub segment: Segment,
+}
+
+/// What the actor adds to an intervention episode.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeAnnotation {
+    pub episode: u64,
+    /// p_t per step.
+    pub progress: Vec<f32>,
+    pub segments: Vec<LabelledSegment>,
+    pub pairs: Vec<PreferencePair>,
+}
+
+impl EpisodeAnnotation {
+    /// (segment id, omega(t)) of step `t`, if it lies in a segment (the latest one wins; the
+    /// segments of one episode never overlap, each lies in its own policy run).
+    pub fn weight(&self, t: usize, beta: f64) -> Option<(u64, f32)> {
+        self.segments
+            .iter()
+            .rev()
+            .find(|s| s.segment.contains(t))
+            .map(|s| (s.id, correction_weight(&s.segment, t, beta) as f32))
+    }
+}
+
+/// Runs f_psi over an episode and localises its segments; `None` for an episode without a
+/// takeover (nothing to annotate).
+pub fn annotate(steps: &[StepRecord], model: &ProgressModel, config: &PactConfig) -> Result<Option<EpisodeAnnotation>, ProgressError> {
+    let intervening: Vec<bool> = steps.iter().map(|s| s.intervention).collect();
+    let points = intervention_points(&intervening);
+    if points.is_empty() {
+        return Ok(None);
+    }
+    let episode = steps[0].episode;
+    let progress = model.predict(steps)?;
+    let index_of = |t_h: usize| points.iter().position(|&p| p == t_h).expect("segments start at intervention points") as u32;
+    let segments = localise(&progress, &intervening, &config.segments)
+        .into_iter()
+        .map(|segment| LabelledSegment { id: takeover_id(episode, index_of(segment.intervention_step)), segment })
+        .collect();
+    let pairs = points
+        .iter()
+        .enumerate()
+        .filter_map(|(k, &t_h)| {
+            let step = &steps[t_h];
+            // A policy ran at every supervised step; a demonstration has no pair to offer.
+            let policy = step.policy_action.as_deref()?;
+            Some(PreferencePair {
+                id: takeover_id(episode, k as u32),
+                state: step.state.clone(),
+                human: agent_action(&step.executed_action),
+                policy: agent_action(policy),
+            })
+        })
+        .collect();
+    Ok(Some(EpisodeAnnotation { episode, progress, segments, pairs }))
+}

@@ -1,0 +1,454 @@
+//! The progress model f_psi (paper Eq. 2-3, appendix "Progress Model Training"): a scalar
+//! p_t in [0, 1] per step of an episode, trained self-supervised on the demonstrations before
+//! online RL.
+//!
+//! Input (Eq. 2), every part a residual against the episode's first step:
+//! `o_t = [h(g_res(I_w,t - I_w,0)), h(g_res(I_s,t - I_s,0)), g_prop(q_t - q_0), g_task(x_t - x_0)]`
+//! - the image slot: frozen-encoder features of the two cameras, projected by a learnable h;
+//!   its size is `image_feature_dim` (0 until the vision path provides features);
+//! - g_prop: linear, proprio q (7) to `proprio_embedding_dim` (64);
+//! - g_task: linear, the simulation's task features x (for insertion: the peg's offset and
+//!   yaw error to the hole) to `task_embedding_dim` (64); in place of images in simulation.
+//!
+//! Raw residuals are standardised (statistics of the training demos) before the encoders.
+//! Head: Linear -> LayerNorm -> ReLU for each of `hidden_dims` (128, 64), Linear to 1, sigmoid.
+//!
+//! Loss (Eq. 3), averaged over trajectories:
+//! `L = lambda_prog mean_t (f(o_t) - t/T)^2 + lambda_mc mean_{t in T_end} (f(o_t) - G_t)^2`,
+//! with `G_t = sum_k gamma^k r_{t+k}` and T_end the last `ceil(terminal_fraction T)` steps.
+
+use std::path::{Path, PathBuf};
+
+use burn::module::Module;
+use burn::nn::{LayerNorm, LayerNormConfig, Linear};
+use burn::optim::{AdamConfig, GradientsParams};
+use burn::tensor::activation::{relu, sigmoid};
+use burn::tensor::{Device, Tensor, TensorData};
+use rand::SeedableRng;
+use rand::rngs::StdRng;
+use serde::{Deserialize, Serialize};
+
+use crate::config::ProgressConfig;
+use crate::env::{PROPRIO_DIM, ROBOT_STATE_DIM};
+use crate::learner::Normalizer;
+use crate::recording::StepRecord;
+use crate::sac::networks::linear;
+use crate::sac::scalar;
+
+/// Camera slots in the image part of o_t (wrist and side).
+pub const CAMERAS: usize = 2;
+
+#[derive(Debug, thiserror::Error)]
+pub enum ProgressError {
+    #[error("no demonstration episodes to train the progress model on")]
+    NoEpisodes,
+    #[error("episode {episode}: {detail}")]
+    Input { episode: u64, detail: String },
+    #[error("progress model {path}: {detail}")]
+    File { path: PathBuf, detail: String },
+}
+
+/// The raw (unstandardised) inputs of one episode, one row per step.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ProgressInputs {
+    pub steps: usize,
+    /// Row-major [steps, input_dim]: image features, then q_t - q_0, then x_t - x_0.
+    pub rows: Vec<f32>,
+}
+
+/// Sizes of the three input parts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct InputDims {
+    /// Per camera.
+    pub image: usize,
+    pub proprio: usize,
+    pub task: usize,
+}
+
+impl InputDims {
+    pub fn total(&self) -> usize {
+        CAMERAS * self.image + self.proprio + self.task
+    }
+}
+
+/// The model's inputs for an episode's steps (states s_0 .. s_{T-1}).
+///
+/// Image features are per step and camera, already residual (g_res(I_t - I_0)); the vision
+/// path will pass them here. Without them `dims.image` must be 0.
+pub fn episode_inputs(steps: &[StepRecord], image_features: Option<&[Vec<f32>]>, dims: InputDims) -> Result<ProgressInputs, ProgressError> {
+    let Some(first) = steps.first() else {
+        return Ok(ProgressInputs { steps: 0, rows: Vec::new() });
+    };
+    let episode = first.episode;
+    let input_error = |detail: String| ProgressError::Input { episode, detail };
+    if first.proprio.len() != dims.proprio {
+        return Err(input_error(format!("proprio has {} entries, the model expects {}", first.proprio.len(), dims.proprio)));
+    }
+    if first.state.len() != ROBOT_STATE_DIM + dims.task {
+        return Err(input_error(format!(
+            "state has {} task features, the model expects {}",
+            first.state.len().saturating_sub(ROBOT_STATE_DIM),
+            dims.task
+        )));
+    }
+    match (image_features, dims.image) {
+        (None, 0) => {}
+        (None, n) => return Err(input_error(format!("the model expects {n} image features per camera and none were given"))),
+        (Some(f), n) if f.len() != steps.len() || f.iter().any(|row| row.len() != CAMERAS * n) => {
+            return Err(input_error(format!("image features must be {} per step for each of {} steps", CAMERAS * n, steps.len())));
+        }
+        (Some(_), _) => {}
+    }
+    let mut rows = Vec::with_capacity(steps.len() * dims.total());
+    for (t, step) in steps.iter().enumerate() {
+        if let Some(features) = image_features {
+            rows.extend(&features[t]);
+        }
+        rows.extend(step.proprio.iter().zip(&first.proprio).map(|(q, q0)| q - q0));
+        let task = &step.state[ROBOT_STATE_DIM..];
+        rows.extend(task.iter().zip(&first.state[ROBOT_STATE_DIM..]).map(|(x, x0)| x - x0));
+    }
+    if rows.iter().any(|v| !v.is_finite()) {
+        return Err(input_error("non-finite progress input".into()));
+    }
+    Ok(ProgressInputs { steps: steps.len(), rows })
+}
+
+/// f_psi's network.
+#[derive(Module, Debug)]
+pub struct ProgressNet {
+    /// h: the learnable projection of the frozen image features (absent while `image` = 0).
+    image: Option<Linear>,
+    /// g_prop
+    proprio: Linear,
+    /// g_task (absent when `task_embedding_dim` = 0)
+    task: Option<Linear>,
+    hidden: Vec<Linear>,
+    norms: Vec<LayerNorm>,
+    output: Linear,
+    image_dim: usize,
+    proprio_dim: usize,
+    task_dim: usize,
+}
+
+impl ProgressNet {
+    pub fn new(dims: InputDims, config: &ProgressConfig, rng: &mut StdRng, device: &Device) -> Self {
+        let image = (dims.image > 0).then(|| linear(CAMERAS * dims.image, config.proprio_embedding_dim, rng, device));
+        let proprio = linear(dims.proprio, config.proprio_embedding_dim, rng, device);
+        let task = (dims.task > 0 && config.task_embedding_dim > 0).then(|| linear(dims.task, config.task_embedding_dim, rng, device));
+        let mut width = config.proprio_embedding_dim
+            + if image.is_some() { config.proprio_embedding_dim } else { 0 }
+            + if task.is_some() { config.task_embedding_dim } else { 0 };
+        let (mut hidden, mut norms) = (Vec::new(), Vec::new());
+        for &h in &config.hidden_dims {
+            hidden.push(linear(width, h, rng, device));
+            norms.push(LayerNormConfig::new(h).init(device));
+            width = h;
+        }
+        let output = linear(width, 1, rng, device);
+        Self { image, proprio, task, hidden, norms, output, image_dim: CAMERAS * dims.image, proprio_dim: dims.proprio, task_dim: dims.task }
+    }
+
+    /// p = f_psi(o) for standardised input rows [n, input_dim]; returns [n, 1].
+    pub fn forward(&self, input: Tensor<2>) -> Tensor<2> {
+        let (image_dim, proprio_dim, task_dim) = (self.image_dim, self.proprio_dim, self.task_dim);
+        let n = input.dims()[0];
+        let mut parts = Vec::new();
+        if let Some(h) = &self.image {
+            parts.push(h.forward(input.clone().slice([0..n, 0..image_dim])));
+        }
+        parts.push(self.proprio.forward(input.clone().slice([0..n, image_dim..image_dim + proprio_dim])));
+        if let Some(g) = &self.task {
+            let start = image_dim + proprio_dim;
+            parts.push(g.forward(input.slice([0..n, start..start + task_dim])));
+        }
+        let mut x = Tensor::cat(parts, 1);
+        for (layer, norm) in self.hidden.iter().zip(&self.norms) {
+            x = relu(norm.forward(layer.forward(x)));
+        }
+        sigmoid(self.output.forward(x))
+    }
+}
+
+/// What is saved beside the network (progress_model.json).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ProgressMeta {
+    pub pact_version: String,
+    pub dims: InputDims,
+    pub config: ProgressConfig,
+    /// Standardisation of the raw input rows.
+    pub input_normalizer: Normalizer,
+    pub report: ProgressTrainReport,
+}
+
+/// The trained model: network (inner device) plus what its inputs need.
+#[derive(Debug, Clone)]
+pub struct ProgressModel {
+    pub net: ProgressNet,
+    pub meta: ProgressMeta,
+    pub device: Device,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ProgressTrainReport {
+    pub episodes: usize,
+    pub transitions: usize,
+    pub steps: usize,
+    pub initial_loss: f32,
+    pub final_loss: f32,
+    /// (step, loss) every `LOSS_LOG_INTERVAL` steps.
+    pub loss_curve: Vec<(usize, f32)>,
+}
+
+const LOSS_LOG_INTERVAL: usize = 100;
+
+/// Per-step regression targets of one trajectory of T steps with rewards r_t.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ProgressTargets {
+    /// p*_t = t / T
+    pub labels: Vec<f32>,
+    /// G_t = sum_k gamma^k r_{t+k}
+    pub returns: Vec<f32>,
+    /// Length of T_end (the last steps), ceil(terminal_fraction T), at least 1.
+    pub terminal_steps: usize,
+}
+
+/// The targets of Eq. 3 for one trajectory.
+pub fn progress_targets(rewards: &[f64], gamma: f64, terminal_fraction: f64) -> ProgressTargets {
+    let t_len = rewards.len();
+    let labels = (0..t_len).map(|t| t as f32 / t_len as f32).collect();
+    let mut returns = vec![0.0f32; t_len];
+    let mut g = 0.0f64;
+    for t in (0..t_len).rev() {
+        g = rewards[t] + gamma * g;
+        returns[t] = g as f32;
+    }
+    let terminal_steps = ((terminal_fraction * t_len as f64).ceil() as usize).clamp(1.min(t_len), t_len);
+    ProgressTargets { labels, returns, terminal_steps }
+}
+
+/// Per-row weights that make one weighted sum equal Eq. 3 averaged over `lengths.len()`
+/// trajectories: (progress weight, MC weight) per row.
+fn loss_weights(targets: &[ProgressTargets], progress_weight: f64, mc_weight: f64) -> (Vec<f32>, Vec<f32>) {
+    let episodes = targets.len() as f64;
+    let (mut w_prog, mut w_mc) = (Vec::new(), Vec::new());
+    for tg in targets {
+        let t_len = tg.labels.len();
+        for t in 0..t_len {
+            w_prog.push((progress_weight / (t_len as f64 * episodes)) as f32);
+            let terminal = t >= t_len - tg.terminal_steps;
+            w_mc.push(if terminal { (mc_weight / (tg.terminal_steps as f64 * episodes)) as f32 } else { 0.0 });
+        }
+    }
+    (w_prog, w_mc)
+}
+
+impl ProgressModel {
+    /// Trains f_psi on successful demonstration episodes (full batch, Adam).
+    pub fn train(episodes: &[&[StepRecord]], config: &ProgressConfig, gamma: f64, seed: u64, device: &Device) -> Result<Self, ProgressError> {
+        let episodes: Vec<&[StepRecord]> = episodes.iter().copied().filter(|e| !e.is_empty()).collect();
+        let first = episodes.first().ok_or(ProgressError::NoEpisodes)?;
+        let dims = InputDims {
+            image: config.image_feature_dim,
+            proprio: first[0].proprio.len(),
+            task: first[0].state.len().saturating_sub(ROBOT_STATE_DIM),
+        };
+        if dims.proprio != PROPRIO_DIM {
+            return Err(ProgressError::Input { episode: first[0].episode, detail: format!("proprio must have {PROPRIO_DIM} entries") });
+        }
+        let mut rows = Vec::new();
+        let mut targets = Vec::new();
+        for steps in &episodes {
+            rows.extend(episode_inputs(steps, None, dims)?.rows);
+            let rewards: Vec<f64> = steps.iter().map(|s| s.reward).collect();
+            targets.push(progress_targets(&rewards, gamma, config.terminal_fraction));
+        }
+        let n = rows.len() / dims.total();
+        let input_normalizer = Normalizer::fit(rows.chunks(dims.total()), dims.total());
+        for row in rows.chunks_mut(dims.total()) {
+            input_normalizer.apply(row);
+        }
+        let (w_prog, w_mc) = loss_weights(&targets, config.progress_weight, config.mc_weight);
+        let labels: Vec<f32> = targets.iter().flat_map(|t| t.labels.iter().copied()).collect();
+        let returns: Vec<f32> = targets.iter().flat_map(|t| t.returns.iter().copied()).collect();
+
+        let inner = device.clone().without_autodiff();
+        let ad = inner.clone().autodiff();
+        let column = |v: Vec<f32>| Tensor::<2>::from_data(TensorData::new(v, [n, 1]), &ad);
+        let input = Tensor::<2>::from_data(TensorData::new(rows, [n, dims.total()]), &ad);
+        let (labels, returns, w_prog, w_mc) = (column(labels), column(returns), column(w_prog), column(w_mc));
+        let mut net = ProgressNet::new(dims, config, &mut StdRng::seed_from_u64(seed), &ad);
+        let mut optimizer = AdamConfig::new().with_epsilon(1e-8).init();
+        let (mut loss_curve, mut initial_loss, mut final_loss) = (Vec::new(), f32::NAN, f32::NAN);
+        for step in 0..config.train_steps {
+            let p = net.forward(input.clone());
+            let loss = ((p.clone() - labels.clone()).powf_scalar(2.0) * w_prog.clone()).sum()
+                + ((p - returns.clone()).powf_scalar(2.0) * w_mc.clone()).sum();
+            final_loss = scalar(loss.clone().inner());
+            if step == 0 {
+                initial_loss = final_loss;
+            }
+            if step % LOSS_LOG_INTERVAL == 0 {
+                loss_curve.push((step, final_loss));
+            }
+            let mut grads = loss.backward();
+            let grads = GradientsParams::from_module(&mut grads, &net);
+            net = optimizer.step(config.learning_rate, net, grads);
+        }
+        let report = ProgressTrainReport {
+            episodes: episodes.len(),
+            transitions: n,
+            steps: config.train_steps,
+            initial_loss,
+            final_loss,
+            loss_curve,
+        };
+        let meta = ProgressMeta { pact_version: env!("CARGO_PKG_VERSION").into(), dims, config: config.clone(), input_normalizer, report };
+        Ok(Self { net: net.valid(), meta, device: inner })
+    }
+
+    /// The Eq. 3 loss of this model on `episodes` (for held-out checks).
+    pub fn loss(&self, episodes: &[&[StepRecord]], gamma: f64) -> Result<f32, ProgressError> {
+        let c = &self.meta.config;
+        let targets: Vec<ProgressTargets> = episodes
+            .iter()
+            .map(|steps| progress_targets(&steps.iter().map(|s| s.reward).collect::<Vec<_>>(), gamma, c.terminal_fraction))
+            .collect();
+        let (w_prog, w_mc) = loss_weights(&targets, c.progress_weight, c.mc_weight);
+        let mut loss = 0.0f64;
+        let mut row = 0;
+        for (steps, tg) in episodes.iter().zip(&targets) {
+            for (t, p) in self.predict(steps)?.into_iter().enumerate() {
+                loss += w_prog[row] as f64 * (p - tg.labels[t]).powi(2) as f64 + w_mc[row] as f64 * (p - tg.returns[t]).powi(2) as f64;
+                row += 1;
+            }
+        }
+        Ok(loss as f32)
+    }
+
+    /// p_t for every step of an episode.
+    pub fn predict(&self, steps: &[StepRecord]) -> Result<Vec<f32>, ProgressError> {
+        let inputs = episode_inputs(steps, None, self.meta.dims)?;
+        self.predict_inputs(inputs)
+    }
+
+    pub fn predict_inputs(&self, mut inputs: ProgressInputs) -> Result<Vec<f32>, ProgressError> {
+        if inputs.steps == 0 {
+            return Ok(Vec::new());
+        }
+        let dim = self.meta.dims.total();
+        for row in inputs.rows.chunks_mut(dim) {
+            self.meta.input_normalizer.apply(row);
+        }
+        let x = Tensor::<2>::from_data(TensorData::new(inputs.rows, [inputs.steps, dim]), &self.device);
+        Ok(self.net.forward(x).into_data().try_to_vec::<f32>().expect("float progress"))
+    }
+
+    /// Writes `dir/progress_model.bpk` and `dir/progress_model.json`.
+    pub fn save(&self, dir: &Path) -> Result<(), ProgressError> {
+        let file_error = |path: &Path| {
+            let path = path.to_path_buf();
+            move |e: String| ProgressError::File { path, detail: e }
+        };
+        std::fs::create_dir_all(dir).map_err(|e| file_error(dir)(e.to_string()))?;
+        let net_path = dir.join("progress_model.bpk");
+        self.net.clone().save_file(&net_path).map_err(|e| file_error(&net_path)(e.to_string()))?;
+        let meta_path = dir.join("progress_model.json");
+        let text = serde_json::to_string_pretty(&self.meta).expect("meta serialises");
+        std::fs::write(&meta_path, text).map_err(|e| file_error(&meta_path)(e.to_string()))
+    }
+
+    /// Whether `dir` holds a saved model.
+    pub fn exists(dir: &Path) -> bool {
+        dir.join("progress_model.json").is_file() && dir.join("progress_model.bpk").is_file()
+    }
+
+    /// Loads what [`ProgressModel::save`] wrote.
+    pub fn load(dir: &Path, device: &Device) -> Result<Self, ProgressError> {
+        let meta_path = dir.join("progress_model.json");
+        let file_error = |path: &Path, detail: String| ProgressError::File { path: path.to_path_buf(), detail };
+        let text = std::fs::read_to_string(&meta_path).map_err(|e| file_error(&meta_path, format!("cannot read: {e}")))?;
+        let meta: ProgressMeta = serde_json::from_str(&text).map_err(|e| file_error(&meta_path, format!("not a progress model description: {e}")))?;
+        if meta.input_normalizer.mean.len() != meta.dims.total() {
+            return Err(file_error(&meta_path, "normaliser and input sizes disagree".into()));
+        }
+        let inner = device.clone().without_autodiff();
+        let net = ProgressNet::new(meta.dims, &meta.config, &mut StdRng::seed_from_u64(0), &inner);
+        let net_path = dir.join("progress_model.bpk");
+        let net = net.try_load_file(&net_path).map_err(|e| file_error(&net_path, format!("cannot load ({e})")))?;
+        Ok(Self { net, meta, device: inner })
+    }
+}
+
+/// Spearman's rank correlation (average ranks for ties); 0 when either side is constant.
+pub fn spearman(a: &[f32], b: &[f32]) -> f64 {
+    assert_eq!(a.len(), b.len());
+    let (ra, rb) = (ranks(a), ranks(b));
+    let n = a.len() as f64;
+    let (ma, mb) = (ra.iter().sum::<f64>() / n, rb.iter().sum::<f64>() / n);
+    let cov: f64 = ra.iter().zip(&rb).map(|(x, y)| (x - ma) * (y - mb)).sum();
+    let va: f64 = ra.iter().map(|x| (x - ma).powi(2)).sum();
+    let vb: f64 = rb.iter().map(|y| (y - mb).powi(2)).sum();
+    if va == 0.0 || vb == 0.0 { 0.0 } else { cov / (va * vb).sqrt() }
+}
+
+fn ranks(values: &[f32]) -> Vec<f64> {
+    let mut order: Vec<usize> = (0..values.len()).collect();
+    order.sort_by(|&i, &j| values[i].total_cmp(&values[j]));
+    let mut ranks = vec![0.0; values.len()];
+    let mut i = 0;
+    while i < order.len() {
+        let mut j = i;
+        while j + 1 < order.len() && values[order[j + 1]] == values[order[i]] {
+            j += 1;
+        }
+        let average = (i + j) as f64 / 2.0 + 1.0;
+        for k in i..=j {
+            ranks[order[k]] = average;
+        }
+        i = j + 1;
+    }
+    ranks
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn targets_match_hand_computation() {
+        // T = 5, sparse terminal reward 1, gamma 0.5: G = [0.0625, 0.125, 0.25, 0.5, 1].
+        let t = progress_targets(&[0.0, 0.0, 0.0, 0.0, 1.0], 0.5, 0.1);
+        assert_eq!(t.labels, vec![0.0, 0.2, 0.4, 0.6, 0.8]);
+        assert_eq!(t.returns, vec![0.0625, 0.125, 0.25, 0.5, 1.0]);
+        // ceil(0.1 * 5) = 1.
+        assert_eq!(t.terminal_steps, 1);
+        // ceil(0.1 * 41) = 5; a failed episode has zero returns.
+        let t = progress_targets(&[0.0; 41], 0.98, 0.1);
+        assert_eq!(t.terminal_steps, 5);
+        assert!(t.returns.iter().all(|g| *g == 0.0));
+    }
+
+    #[test]
+    fn loss_weights_average_per_trajectory() {
+        // Two trajectories of 2 and 4 steps, terminal 1 step each (fraction 0.25, ceil):
+        // progress weights 1/(2*2), 1/(4*2); MC weights 0.1/(1*2) on each last step.
+        let a = progress_targets(&[0.0, 1.0], 0.98, 0.25);
+        let b = progress_targets(&[0.0, 0.0, 0.0, 1.0], 0.98, 0.25);
+        let (w_prog, w_mc) = loss_weights(&[a, b], 1.0, 0.1);
+        assert_eq!(w_prog, vec![0.25, 0.25, 0.125, 0.125, 0.125, 0.125]);
+        assert_eq!(w_mc, vec![0.0, 0.05, 0.0, 0.0, 0.0, 0.05]);
+    }
+
+    #[test]
+    fn spearman_matches_hand_computation() {
+        assert!((spearman(&[1.0, 2.0, 3.0, 4.0], &[10.0, 20.0, 30.0, 40.0]) - 1.0).abs() < 1e-12);
+        assert!((spearman(&[1.0, 2.0, 3.0, 4.0], &[4.0, 3.0, 2.0, 1.0]) + 1.0).abs() < 1e-12);
+        // Ranks a = [1, 2, 3], b = [1, 3, 2]: d^2 = 0 + 1 + 1 = 2, rho = 1 - 6*2/(3*8) = 0.5.
+        assert!((spearman(&[1.0, 2.0, 3.0], &[5.0, 9.0, 7.0]) - 0.5).abs() < 1e-12);
+        // Ties take average ranks: b = [1, 1, 2] -> ranks [1.5, 1.5, 3]; with a = [1, 2, 3]:
+        // cov = (-1)(-0.5) + 0 + 1(1) = 1.5, var_a = 2, var_b = 0.25+0.25+1 = 1.5: 1.5/sqrt(3).
+        assert!((spearman(&[1.0, 2.0, 3.0], &[1.0, 1.0, 2.0]) - 1.5 / 3f64.sqrt()).abs() < 1e-12);
+        assert_eq!(spearman(&[1.0, 2.0], &[3.0, 3.0]), 0.0);
+    }
+}
