@@ -1,6 +1,7 @@
 //! Checkpoints: everything a run needs to continue exactly where it stopped: the four networks
 //! (online actor, critics, target critics, temperature), the three optimiser states, both replay
-//! buffers, the normaliser, the counters and the config.
+//! buffers (with their PACT segment labels), the preference buffer, the normaliser, the counters
+//! and the config.
 //!
 //! Written atomically: into `<dir>.partial`, then renamed over `<dir>` (the previous checkpoint
 //! is moved aside first and removed last), so at any instant one complete checkpoint exists.
@@ -11,6 +12,7 @@ use burn::module::Module;
 use serde::{Deserialize, Serialize};
 
 use crate::learner::{Learner, Normalizer};
+use crate::pact::preference::PreferenceBuffer;
 use crate::replay::ReplayBuffer;
 
 #[derive(Debug, thiserror::Error)]
@@ -79,6 +81,7 @@ pub fn save(dir: &Path, learner: &Learner, state: &CheckpointState) -> Result<()
     }
     write_json(&partial.join("replay_online.json"), &learner.online)?;
     write_json(&partial.join("replay_demo.json"), &learner.demo)?;
+    write_json(&partial.join("preferences.json"), &learner.preferences)?;
     write_json(&partial.join("state.json"), state)?;
 
     if old.exists() {
@@ -132,8 +135,10 @@ pub fn load(dir: &Path, learner: &mut Learner) -> Result<CheckpointState, Checkp
             return Err(invalid(&dir.join(name), format!("state size {} does not match {}", buffer.state_dim(), sac.state_dim())));
         }
     }
+    let preferences: PreferenceBuffer = read_json(&dir.join("preferences.json"))?;
     learner.online = online;
     learner.demo = demo;
+    learner.preferences = preferences;
     learner.normalizer = state.normalizer.clone();
     learner.steps = state.learner_steps;
     Ok(state)

@@ -1,6 +1,10 @@
-//! The learner: the SAC agent, its two replay buffers and the observation normaliser. It
-//! consumes transitions from the actor and turns them into parameter updates; it never touches
-//! the env.
+//! The learner: the SAC agent, its two replay buffers, the preference buffer and the
+//! observation normaliser. It consumes transitions and episode annotations from the actor and
+//! turns them into parameter updates; it never touches the env.
+//!
+//! PACT enters here as data: [`Learner::annotate`] labels an episode's replay transitions with
+//! their segments and stores its preference pairs; [`Learner::step`] hands the segment rows
+//! and a preference batch to the SAC update (see `sac` for how they are used).
 
 use burn::module::Module;
 use burn::tensor::Device;
@@ -8,11 +12,13 @@ use rand::SeedableRng;
 use rand::rngs::StdRng;
 use serde::{Deserialize, Serialize};
 
-use crate::config::Config;
+use crate::config::{Config, PactConfig};
+use crate::pact::EpisodeAnnotation;
+use crate::pact::preference::PreferenceBuffer;
 use crate::replay::{self, Batch, ReplayBuffer, ReplayError, Transition};
 use crate::rollout::derive_seed;
 use crate::sac::networks::Actor;
-use crate::sac::{Sac, TensorBatch, UpdateMetrics};
+use crate::sac::{CorrectionInputs, PreferenceInputs, Sac, TensorBatch, UpdateMetrics, matrix};
 
 /// Largest magnitude of a normalised state entry.
 const NORMALISED_CLIP: f32 = 10.0;
@@ -76,10 +82,24 @@ pub struct Learner {
     pub sac: Sac,
     pub online: ReplayBuffer,
     pub demo: ReplayBuffer,
+    /// D_pref: one pair per takeover.
+    pub preferences: PreferenceBuffer,
     pub normalizer: Normalizer,
     pub steps: u64,
+    pact: PactConfig,
     seed: u64,
     batch_size: usize,
+}
+
+/// Q(s, a) - G_t over one episode (the paper's critic bias), split by where the step lies.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct CriticBias {
+    /// Mean over steps inside detected segments (None without segments).
+    #[serde(rename = "critic_bias_on_segments")]
+    pub on_segments: Option<f32>,
+    /// Mean over the other policy-executed steps.
+    #[serde(rename = "critic_bias_elsewhere")]
+    pub elsewhere: Option<f32>,
 }
 
 impl Learner {
@@ -93,7 +113,61 @@ impl Learner {
             demo.push(t)?;
         }
         let normalizer = Normalizer::fit(demos.iter().map(|t| t.state.as_slice()), state_dim);
-        Ok(Self { sac, online, demo, normalizer, steps: 0, seed, batch_size: config.sac.batch_size })
+        Ok(Self {
+            sac,
+            online,
+            demo,
+            preferences: PreferenceBuffer::new(config.pact.preference_capacity),
+            normalizer,
+            steps: 0,
+            pact: config.pact.clone(),
+            seed,
+            batch_size: config.sac.batch_size,
+        })
+    }
+
+    /// Writes an episode's segments into its online transitions (segment id, omega(t)) and
+    /// its preference pairs into D_pref. Returns the number of transitions labelled.
+    pub fn annotate(&mut self, annotation: &EpisodeAnnotation) -> usize {
+        for pair in &annotation.pairs {
+            self.preferences.push(pair.clone());
+        }
+        let beta = self.pact.correction_decay_rate;
+        self.online.annotate_episode(annotation.episode, |step| annotation.weight(step as usize, beta))
+    }
+
+    /// The critic bias of one finished episode: mean ensemble Q(s_t, a_t) minus the discounted
+    /// return G_t actually observed from t, on the detected segments and on the other policy
+    /// steps.
+    pub fn critic_bias(&self, transitions: &[Transition], annotation: Option<&EpisodeAnnotation>) -> CriticBias {
+        if transitions.is_empty() {
+            return CriticBias::default();
+        }
+        let gamma = self.sac.config.gamma;
+        let mut returns = vec![0.0f64; transitions.len()];
+        let mut g = 0.0;
+        for (t, tr) in transitions.iter().enumerate().rev() {
+            g = tr.reward as f64 + gamma * g;
+            returns[t] = g;
+        }
+        let mut states: Vec<f32> = transitions.iter().flat_map(|t| t.state.iter().copied()).collect();
+        self.normalizer.apply_rows(&mut states);
+        let actions: Vec<f32> = transitions.iter().flat_map(|t| t.action.iter().copied()).collect();
+        let device = self.sac.inner_device();
+        let q = self.sac.critics.valid().mean(matrix(states, self.sac.state_dim(), device), matrix(actions, self.sac.action_dim(), device));
+        let q = q.into_data().try_to_vec::<f32>().expect("float q");
+        let (mut on, mut off) = (Vec::new(), Vec::new());
+        for (t, tr) in transitions.iter().enumerate() {
+            let bias = q[t] - returns[t] as f32;
+            let in_segment = annotation.is_some_and(|a| a.weight(tr.step as usize, 0.0).is_some());
+            if in_segment {
+                on.push(bias);
+            } else if !tr.intervention {
+                off.push(bias);
+            }
+        }
+        let mean = |v: &[f32]| (!v.is_empty()).then(|| v.iter().sum::<f32>() / v.len() as f32);
+        CriticBias { on_segments: mean(&on), elsewhere: mean(&off) }
     }
 
     /// Adds an actor transition: to the online buffer, and to the demo buffer as well when the
@@ -136,13 +210,88 @@ impl Learner {
         let device = self.sac.inner_device().clone();
         self.sac.reseed_noise(derive_seed(self.seed, self.steps));
         let mut batches = Vec::new();
-        for draw in 0..self.sac.config.critic_actor_ratio as u64 {
-            batches.push(TensorBatch::new(&self.sample(draw)?, state_dim, action_dim, &device));
+        let draws = self.sac.config.critic_actor_ratio as u64;
+        for draw in 0..draws {
+            let batch = self.sample(draw)?;
+            let mut tensors = TensorBatch::new(&batch, state_dim, action_dim, &device);
+            tensors.correction = self.correction_inputs(&batch);
+            if draw + 1 == draws {
+                tensors.preference = self.preference_inputs();
+            }
+            batches.push(tensors);
         }
         let mut batches = batches.into_iter();
         let metrics = self.sac.update(|| batches.next().expect("one batch per critic step"));
         self.steps += 1;
         Ok(metrics)
+    }
+
+    /// The segment rows of `batch` with their pairs (None without segment rows whose pair is
+    /// still held). Built for every algorithm, so A_cf is measured for HIL-SERL too; applied only
+    /// with `pact.critic_correction`.
+    fn correction_inputs(&mut self, batch: &Batch) -> Option<CorrectionInputs> {
+        let mut pair_ids: Vec<u64> = Vec::new();
+        let mut row_pair = Vec::with_capacity(batch.size);
+        let mut omega = Vec::with_capacity(batch.size);
+        for (id, w) in batch.segment_ids.iter().zip(&batch.omegas) {
+            let index = id.filter(|id| self.preferences.get(*id).is_some()).map(|id| match pair_ids.iter().position(|p| *p == id) {
+                Some(i) => i,
+                None => {
+                    pair_ids.push(id);
+                    pair_ids.len() - 1
+                }
+            });
+            omega.push(if index.is_some() { *w } else { 0.0 });
+            row_pair.push(index);
+        }
+        if pair_ids.is_empty() {
+            return None;
+        }
+        let (mut states, mut human, mut policy) = (Vec::new(), Vec::new(), Vec::new());
+        for id in &pair_ids {
+            let pair = self.preferences.get(*id).expect("checked above");
+            let mut state = pair.state.clone();
+            self.normalizer.apply(&mut state);
+            states.extend(state);
+            human.extend(&pair.human);
+            policy.extend(&pair.policy);
+        }
+        let device = self.sac.inner_device();
+        let (s, a) = (self.sac.state_dim(), self.sac.action_dim());
+        Some(CorrectionInputs {
+            omega: matrix(omega, 1, device),
+            row_pair,
+            pair_states: matrix(states, s, device),
+            pair_human: matrix(human, a, device),
+            pair_policy: matrix(policy, a, device),
+            apply: self.pact.critic_correction,
+        })
+    }
+
+    /// A preference batch of `preference_batch_size` pairs, when the loss is on and D_pref
+    /// holds any.
+    fn preference_inputs(&self) -> Option<PreferenceInputs> {
+        if !self.pact.preference_loss || self.preferences.is_empty() {
+            return None;
+        }
+        let mut rng = StdRng::seed_from_u64(derive_seed(self.seed ^ 0x9EF, self.steps));
+        let (mut states, mut human, mut policy) = (Vec::new(), Vec::new(), Vec::new());
+        for pair in self.preferences.sample(self.pact.preference_batch_size, &mut rng) {
+            let mut state = pair.state.clone();
+            self.normalizer.apply(&mut state);
+            states.extend(state);
+            human.extend(&pair.human);
+            policy.extend(&pair.policy);
+        }
+        let device = self.sac.inner_device();
+        let (s, a) = (self.sac.state_dim(), self.sac.action_dim());
+        Some(PreferenceInputs {
+            states: matrix(states, s, device),
+            human: matrix(human, a, device),
+            policy: matrix(policy, a, device),
+            weight: self.pact.preference_weight,
+            epsilon: self.pact.preference_epsilon,
+        })
     }
 
     pub fn snapshot(&self) -> PolicySnapshot {

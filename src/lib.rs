@@ -13,6 +13,7 @@ pub mod device;
 pub mod env;
 pub mod learner;
 pub mod metrics;
+pub mod pact;
 pub mod ik;
 pub mod policy;
 pub mod recording;

@@ -4,7 +4,8 @@
 //!
 //! Storage is flat per field (structure of arrays), so a batch is a gather into contiguous
 //! vectors ready to become tensors. Every transition keeps what PACT needs later: its episode
-//! id and step index, the intervention flag and the policy's own action at that step.
+//! id and step index, the intervention flag and the policy's own action at that step; and,
+//! once the actor has annotated its episode, the PACT segment it lies in (id and omega(t)).
 
 use rand::Rng;
 use serde::{Deserialize, Serialize};
@@ -42,6 +43,10 @@ pub struct ReplayBuffer {
     interventions: Vec<bool>,
     policy_actions: Vec<f32>,
     has_policy_action: Vec<bool>,
+    /// PACT: the segment (takeover id) each slot lies in, `NO_SEGMENT` outside every segment.
+    segment_ids: Vec<u64>,
+    /// PACT: omega(t) of each slot, 0 outside segments.
+    omegas: Vec<f32>,
     /// Next slot to write once full.
     cursor: usize,
     /// Transitions ever pushed.
@@ -59,7 +64,14 @@ pub struct Batch {
     pub terminals: Vec<f32>,
     /// Which buffer each row came from (true = demo).
     pub from_demo: Vec<bool>,
+    /// PACT: the segment each row lies in.
+    pub segment_ids: Vec<Option<u64>>,
+    /// PACT: omega(t) per row, 0 outside segments.
+    pub omegas: Vec<f32>,
 }
+
+/// The segment id of a slot outside every segment.
+const NO_SEGMENT: u64 = u64::MAX;
 
 #[derive(Debug, thiserror::Error)]
 pub enum ReplayError {
@@ -88,6 +100,8 @@ impl ReplayBuffer {
             interventions: Vec::new(),
             policy_actions: Vec::new(),
             has_policy_action: Vec::new(),
+            segment_ids: Vec::new(),
+            omegas: Vec::new(),
             cursor: 0,
             pushed: 0,
         }
@@ -141,6 +155,8 @@ impl ReplayBuffer {
             self.interventions.push(t.intervention);
             self.policy_actions.extend(&policy_action);
             self.has_policy_action.push(t.policy_action.is_some());
+            self.segment_ids.push(NO_SEGMENT);
+            self.omegas.push(0.0);
         } else {
             let i = self.cursor;
             let (s, a) = (self.state_dim, self.action_dim);
@@ -154,6 +170,8 @@ impl ReplayBuffer {
             self.interventions[i] = t.intervention;
             self.policy_actions[i * a..(i + 1) * a].copy_from_slice(&policy_action);
             self.has_policy_action[i] = t.policy_action.is_some();
+            self.segment_ids[i] = NO_SEGMENT;
+            self.omegas[i] = 0.0;
             self.cursor = (self.cursor + 1) % self.capacity;
         }
         self.pushed += 1;
@@ -181,6 +199,41 @@ impl ReplayBuffer {
         }
     }
 
+    /// The segment of slot `index`: (id, omega).
+    pub fn segment(&self, index: usize) -> Option<(u64, f32)> {
+        (self.segment_ids[index] != NO_SEGMENT).then(|| (self.segment_ids[index], self.omegas[index]))
+    }
+
+    /// Writes segment labels into the most recent transitions of `episode`: `label(step)`
+    /// gives (segment id, omega) for the steps inside a segment. Scans back from the newest
+    /// slot over the episode's contiguous run (the actor annotates an episode right after its
+    /// last transition). Returns how many slots were labelled.
+    pub fn annotate_episode(&mut self, episode: u64, label: impl Fn(u32) -> Option<(u64, f32)>) -> usize {
+        let len = self.len();
+        let newest = if len < self.capacity { len } else { self.cursor };
+        let mut labelled = 0;
+        let mut seen = false;
+        for back in 1..=len {
+            let i = (newest + self.capacity - back) % self.capacity;
+            if i >= len {
+                break;
+            }
+            if self.episodes[i] != episode {
+                if seen {
+                    break;
+                }
+                continue;
+            }
+            seen = true;
+            if let Some((id, omega)) = label(self.steps[i]) {
+                self.segment_ids[i] = id;
+                self.omegas[i] = omega;
+                labelled += 1;
+            }
+        }
+        labelled
+    }
+
     fn gather_into(&self, batch: &mut Batch, indices: &[usize], from_demo: bool) {
         let (s, a) = (self.state_dim, self.action_dim);
         for &i in indices {
@@ -190,6 +243,8 @@ impl ReplayBuffer {
             batch.next_states.extend_from_slice(&self.next_states[i * s..(i + 1) * s]);
             batch.terminals.push(self.terminals[i]);
             batch.from_demo.push(from_demo);
+            batch.segment_ids.push((self.segment_ids[i] != NO_SEGMENT).then_some(self.segment_ids[i]));
+            batch.omegas.push(self.omegas[i]);
         }
         batch.size += indices.len();
     }
@@ -274,6 +329,33 @@ mod tests {
         assert_eq!(rewards, vec![3.0, 4.0, 2.0]);
         let t = buffer.get(1);
         assert_eq!((t.episode, t.intervention, t.policy_action), (4, true, Some(vec![-4.0, -4.0])));
+    }
+
+    #[test]
+    fn annotation_labels_only_the_named_episode_and_survives_the_ring() {
+        let mut buffer = ReplayBuffer::new(5, 3, 2);
+        for (episode, step) in [(1, 0), (1, 1), (2, 0), (2, 1), (2, 2), (3, 0), (3, 1)] {
+            let mut t = transition(0.0);
+            (t.episode, t.step) = (episode, step);
+            buffer.push(&t).unwrap();
+        }
+        // Ring of 5 now holds ep 2 steps 0..3 and ep 3 steps 0..2; label ep 3 step 1.
+        assert_eq!(buffer.annotate_episode(3, |step| (step == 1).then_some((7, 0.5))), 1);
+        assert_eq!(buffer.annotate_episode(2, |step| (step >= 1).then_some((9, 1.0))), 2);
+        let labels: Vec<_> = (0..5).map(|i| (buffer.get(i).episode, buffer.get(i).step, buffer.segment(i))).collect();
+        assert!(labels.contains(&(3, 1, Some((7, 0.5)))));
+        assert!(labels.contains(&(3, 0, None)));
+        assert!(labels.contains(&(2, 2, Some((9, 1.0)))));
+        assert!(labels.contains(&(2, 0, None)));
+        // Overwritten slots lose their labels: the next push replaces (2, 0) (unlabelled), the
+        // one after it (2, 1) (labelled).
+        let labelled = |b: &ReplayBuffer| (0..5).filter(|&i| b.segment(i).is_some()).count();
+        let mut t = transition(0.0);
+        (t.episode, t.step) = (4, 0);
+        buffer.push(&t).unwrap();
+        assert_eq!(labelled(&buffer), 3);
+        buffer.push(&t).unwrap();
+        assert_eq!(labelled(&buffer), 2);
     }
 
     #[test]

@@ -7,9 +7,12 @@
 //!   parameters published on the same schedule. A run is then reproducible from its seed.
 //!
 //! Both share everything else: demonstrations first (recorded with the operator unless given),
-//! `training_starts` random transitions, every episode written to the run's MCAP log, metrics
-//! to `metrics.jsonl`, checkpoints every `checkpoint_interval_env_steps` and at the end (or on
-//! stop), and a final evaluation on seeds the run never trained on.
+//! then the progress model f_psi trained on them (or loaded), `training_starts` random
+//! transitions, every episode written to the run's MCAP log, metrics to `metrics.jsonl`,
+//! PACT's episode annotation (segments, preference pairs) made on the acting side after every
+//! episode with a takeover and applied by the learner, periodic evaluations (the learning
+//! curve), checkpoints every `checkpoint_interval_env_steps` and at the end (or on stop), and a
+//! final evaluation on seeds the run never trained on.
 
 use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
@@ -29,6 +32,10 @@ use crate::env::Env;
 use crate::env::sim::SimEnv;
 use crate::learner::{Learner, PolicySnapshot};
 use crate::metrics::MetricsLog;
+use crate::pact::progress::{ProgressError, ProgressModel};
+use crate::pact::segments::SegmentKind;
+use crate::pact::{self, Algo, EpisodeAnnotation};
+use crate::learner::CriticBias;
 use crate::recording::{self, Episode, EpisodeSummary, RecordingWriter, RunHeader};
 use crate::replay::Transition;
 use crate::rollout::{RolloutError, derive_seed, run_episode, run_episode_with};
@@ -63,6 +70,9 @@ pub struct TrainSettings {
     pub demos: Option<PathBuf>,
     /// Continue from this checkpoint directory.
     pub resume: Option<PathBuf>,
+    /// A trained progress model (directory from `pact progress train`); else the run's own
+    /// (`run_dir/progress`), trained on the demonstrations when absent.
+    pub progress_model: Option<PathBuf>,
     pub mode: RuntimeMode,
     pub device: Device,
 }
@@ -81,6 +91,8 @@ pub enum TrainError {
     Replay(#[from] crate::replay::ReplayError),
     #[error(transparent)]
     Checkpoint(#[from] checkpoint::CheckpointError),
+    #[error(transparent)]
+    Progress(#[from] ProgressError),
     #[error("{path}: {source}")]
     Io { path: PathBuf, source: std::io::Error },
     #[error("demonstrations: {0}")]
@@ -118,7 +130,7 @@ pub trait TrainObserver: Send {
 pub struct Quiet;
 impl TrainObserver for Quiet {}
 
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize)]
 pub struct EvalReport {
     pub episodes: usize,
     pub successes: usize,
@@ -127,7 +139,7 @@ pub struct EvalReport {
     pub mean_success_length: f64,
 }
 
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize)]
 pub struct TrainReport {
     pub env_steps: u64,
     pub episodes: u64,
@@ -136,6 +148,58 @@ pub struct TrainReport {
     pub stopped_early: bool,
     pub checkpoint: PathBuf,
     pub final_eval: Option<EvalReport>,
+    /// The first periodic evaluation that reached 90% success.
+    pub reached_90: Option<Milestone>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, serde::Deserialize)]
+pub struct Milestone {
+    pub env_steps: u64,
+    pub wall_s: f64,
+}
+
+/// One point of the learning curve.
+#[derive(Debug, Clone, Serialize)]
+pub struct EvalPoint {
+    pub env_steps: u64,
+    pub learner_steps: u64,
+    pub wall_s: f64,
+    #[serde(flatten)]
+    pub report: EvalReport,
+}
+
+/// PACT's per-episode diagnostics, logged with every episode.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct EpisodeDiagnostics {
+    /// Detected segments and their lengths (steps), by how their anchor was found.
+    pub segments: u32,
+    pub segment_lengths: Vec<u32>,
+    pub recovered_segments: u32,
+    pub unrecovered_segments: u32,
+    pub fallback_segments: u32,
+    /// Preference pairs stored.
+    pub preference_pairs: u32,
+    #[serde(flatten)]
+    pub critic_bias: CriticBias,
+}
+
+impl EpisodeDiagnostics {
+    fn new(annotation: Option<&EpisodeAnnotation>, critic_bias: CriticBias) -> Self {
+        let mut d = Self { critic_bias, ..Self::default() };
+        if let Some(a) = annotation {
+            d.segments = a.segments.len() as u32;
+            d.preference_pairs = a.pairs.len() as u32;
+            for s in &a.segments {
+                d.segment_lengths.push(s.segment.len() as u32);
+                match s.segment.kind {
+                    SegmentKind::Recovered => d.recovered_segments += 1,
+                    SegmentKind::Unrecovered => d.unrecovered_segments += 1,
+                    SegmentKind::Fallback => d.fallback_segments += 1,
+                }
+            }
+        }
+        d
+    }
 }
 
 /// One learner step's metrics, as logged.
@@ -155,6 +219,8 @@ struct EpisodeRecord<'a> {
     summary: &'a EpisodeSummary,
     #[serde(flatten)]
     progress: &'a Progress,
+    #[serde(flatten)]
+    diagnostics: &'a EpisodeDiagnostics,
 }
 
 /// Recent-episode window behind `Progress`.
@@ -188,9 +254,9 @@ fn io_error(path: &Path) -> impl FnOnce(std::io::Error) -> TrainError + '_ {
     move |source| TrainError::Io { path: path.to_path_buf(), source }
 }
 
-/// Demonstration transitions: read from a recording, or recorded now with the operator into
+/// Demonstration episodes: read from a recording, or recorded now with the operator into
 /// `run_dir/demos.mcap`.
-fn demonstrations(settings: &TrainSettings, observer: &mut dyn TrainObserver, should_stop: &dyn Fn() -> bool) -> Result<Vec<Transition>, TrainError> {
+fn demonstrations(settings: &TrainSettings, observer: &mut dyn TrainObserver, should_stop: &dyn Fn() -> bool) -> Result<Vec<Episode>, TrainError> {
     let config = &settings.config;
     let episodes: Vec<Episode> = match &settings.demos {
         Some(path) => {
@@ -218,9 +284,37 @@ fn demonstrations(settings: &TrainSettings, observer: &mut dyn TrainObserver, sh
     if episodes.is_empty() {
         return Err(TrainError::Demos("no successful demonstration episodes".into()));
     }
-    let transitions: Vec<Transition> = episodes.iter().flat_map(|e| e.steps.iter().map(actor::transition)).collect();
-    observer.on_message(&format!("{} demonstrations, {} transitions in the demo buffer", episodes.len(), transitions.len()));
-    Ok(transitions)
+    let transitions: usize = episodes.iter().map(|e| e.steps.len()).sum();
+    observer.on_message(&format!("{} demonstrations, {transitions} transitions in the demo buffer", episodes.len()));
+    Ok(episodes)
+}
+
+/// The progress model: the one given, else the run's own (`run_dir/progress`), else trained
+/// now on the demonstrations and saved there.
+fn progress_model(settings: &TrainSettings, demos: &[Episode], observer: &mut dyn TrainObserver) -> Result<ProgressModel, TrainError> {
+    let own = settings.run_dir.join("progress");
+    let dir = settings.progress_model.clone().unwrap_or(own.clone());
+    if ProgressModel::exists(&dir) {
+        observer.on_message(&format!("progress model: {}", dir.display()));
+        return Ok(ProgressModel::load(&dir, &settings.device)?);
+    }
+    if settings.progress_model.is_some() {
+        return Err(ProgressError::File { path: dir, detail: "no progress_model.json / progress_model.bpk here".into() }.into());
+    }
+    let config = &settings.config;
+    let episodes: Vec<&[recording::StepRecord]> = demos.iter().map(|e| e.steps.as_slice()).collect();
+    let model = ProgressModel::train(&episodes, &config.pact.progress, config.sac.gamma, derive_seed(config.seed, 0x9A06), &settings.device)?;
+    model.save(&own)?;
+    let r = &model.meta.report;
+    observer.on_message(&format!(
+        "progress model trained on {} demos ({} steps): loss {:.4} -> {:.4} -> {}",
+        r.episodes,
+        r.transitions,
+        r.initial_loss,
+        r.final_loss,
+        own.display()
+    ));
+    Ok(model)
 }
 
 fn record_demos(config: &Config, path: &Path, observer: &mut dyn TrainObserver, should_stop: &dyn Fn() -> bool) -> Result<Vec<Episode>, TrainError> {
@@ -249,11 +343,28 @@ struct Run {
     start_env_steps: u64,
     start_learner_steps: u64,
     last_checkpoint_env_steps: u64,
+    /// Env steps of the next periodic evaluation.
+    next_eval_env_steps: u64,
+    reached_90: Option<Milestone>,
 }
 
 impl Run {
-    fn on_episode(&mut self, episode: &Episode, learner_steps: u64, observer: &mut dyn TrainObserver) -> Result<(), TrainError> {
-        self.episodes_log.as_mut().expect("open while training").write_episode(&episode.steps, &episode.summary)?;
+    /// Logs a finished episode: to the MCAP log (with its annotation, if any), the metrics
+    /// file and the observer.
+    fn on_episode(
+        &mut self,
+        episode: &Episode,
+        annotation: Option<&EpisodeAnnotation>,
+        critic_bias: CriticBias,
+        learner_steps: u64,
+        observer: &mut dyn TrainObserver,
+    ) -> Result<(), TrainError> {
+        let log = self.episodes_log.as_mut().expect("open while training");
+        log.write_episode(&episode.steps, &episode.summary)?;
+        if let Some(annotation) = annotation {
+            log.write_metrics("annotation", annotation)?;
+        }
+        let diagnostics = EpisodeDiagnostics::new(annotation, critic_bias);
         self.recent.push(&episode.summary);
         self.progress.episodes += 1;
         self.progress.learner_steps = learner_steps;
@@ -261,7 +372,13 @@ impl Run {
         let elapsed = self.started.elapsed().as_secs_f64().max(1e-9);
         self.progress.env_steps_per_s = (self.progress.env_steps - self.start_env_steps) as f64 / elapsed;
         self.progress.learner_steps_per_s = (learner_steps - self.start_learner_steps) as f64 / elapsed;
-        let record = EpisodeRecord { env_steps: self.progress.env_steps, learner_steps, summary: &episode.summary, progress: &self.progress };
+        let record = EpisodeRecord {
+            env_steps: self.progress.env_steps,
+            learner_steps,
+            summary: &episode.summary,
+            progress: &self.progress,
+            diagnostics: &diagnostics,
+        };
         let metrics_path = self.metrics.path().to_path_buf();
         self.metrics.write("episode", &record).map_err(io_error(&metrics_path))?;
         self.episodes_log.as_mut().expect("open while training").write_metrics("progress", &self.progress)?;
@@ -290,6 +407,33 @@ impl Run {
         Ok(())
     }
 
+    /// The periodic evaluation, when due: the policy alone on held-out seeds.
+    fn maybe_evaluate(&mut self, learner: &Learner, observer: &mut dyn TrainObserver, should_stop: &dyn Fn() -> bool) -> Result<(), TrainError> {
+        let interval = self.config.training.eval_interval_env_steps;
+        if interval == 0 || self.progress.env_steps < self.next_eval_env_steps {
+            return Ok(());
+        }
+        self.next_eval_env_steps = (self.progress.env_steps / interval + 1) * interval;
+        let report = match evaluate(&self.config, &learner.snapshot(), self.config.training.eval_episodes, None, should_stop) {
+            Err(TrainError::Rollout(RolloutError::Interrupted)) => return Ok(()),
+            other => other?,
+        };
+        let point = EvalPoint { env_steps: self.progress.env_steps, learner_steps: learner.steps, wall_s: self.started.elapsed().as_secs_f64(), report };
+        if point.report.success_rate >= 0.9 && self.reached_90.is_none() {
+            self.reached_90 = Some(Milestone { env_steps: point.env_steps, wall_s: point.wall_s });
+        }
+        observer.on_message(&format!(
+            "eval at {} env steps: success {:.0}% over {} held-out episodes",
+            point.env_steps,
+            100.0 * point.report.success_rate,
+            point.report.episodes
+        ));
+        let metrics_path = self.metrics.path().to_path_buf();
+        self.metrics.write("eval_curve", &point).map_err(io_error(&metrics_path))?;
+        self.episodes_log.as_mut().expect("open while training").write_metrics("eval_curve", &point)?;
+        Ok(())
+    }
+
     fn checkpoint_due(&self) -> bool {
         self.progress.env_steps - self.last_checkpoint_env_steps >= self.config.training.checkpoint_interval_env_steps
     }
@@ -307,7 +451,9 @@ pub fn train(settings: &TrainSettings, observer: &mut dyn TrainObserver, should_
 
     let (env, _) = SimEnv::with_expert(&config)?;
     let state_dim = env.spec().state_dim();
-    let demos = demonstrations(settings, observer, should_stop)?;
+    let demo_episodes = demonstrations(settings, observer, should_stop)?;
+    let demos: Vec<Transition> = demo_episodes.iter().flat_map(|e| e.steps.iter().map(actor::transition)).collect();
+    let progress_model = progress_model(settings, &demo_episodes, observer)?;
     let mut learner = Learner::new(&config, state_dim, AGENT_ACTION_DIM, &demos, &settings.device)?;
     let checkpoint_dir = settings.run_dir.join("checkpoint");
     let mut progress = Progress::default();
@@ -333,15 +479,21 @@ pub fn train(settings: &TrainSettings, observer: &mut dyn TrainObserver, should_
         start_env_steps: progress.env_steps,
         start_learner_steps: progress.learner_steps,
         last_checkpoint_env_steps: progress.env_steps,
+        next_eval_env_steps: match config.training.eval_interval_env_steps {
+            0 => u64::MAX,
+            interval => (progress.env_steps / interval + 1) * interval,
+        },
+        reached_90: None,
         progress,
         checkpoint_dir,
         config: config.clone(),
     };
+    observer.on_message(&format!("algorithm: {}", Algo::of(&config.pact)));
     observer.on_start(config.training.max_env_steps, &run.progress);
 
     let stopped = match settings.mode {
-        RuntimeMode::Sync => train_sync(&mut run, &mut learner, observer, should_stop)?,
-        RuntimeMode::Async => train_async(&mut run, &mut learner, observer, should_stop)?,
+        RuntimeMode::Sync => train_sync(&mut run, &mut learner, &progress_model, observer, should_stop)?,
+        RuntimeMode::Async => train_async(&mut run, &mut learner, &progress_model, observer, should_stop)?,
     };
     run.checkpoint(&learner)?;
     run.episodes_log.take().expect("open until here").finish()?;
@@ -355,7 +507,7 @@ pub fn train(settings: &TrainSettings, observer: &mut dyn TrainObserver, should_
         run.metrics.write("eval", &report).map_err(io_error(&metrics_path))?;
         Some(report)
     };
-    Ok(TrainReport {
+    let report = TrainReport {
         env_steps: run.progress.env_steps,
         episodes: run.progress.episodes,
         learner_steps: learner.steps,
@@ -363,7 +515,12 @@ pub fn train(settings: &TrainSettings, observer: &mut dyn TrainObserver, should_
         stopped_early: stopped,
         checkpoint: run.checkpoint_dir.clone(),
         final_eval,
-    })
+        reached_90: run.reached_90,
+    };
+    let report_path = settings.run_dir.join("report.json");
+    let text = serde_json::to_string_pretty(&report).expect("the report serialises");
+    std::fs::write(&report_path, text).map_err(io_error(&report_path))?;
+    Ok(report)
 }
 
 /// `dir/name`, or `dir/stem-N.ext` (`dir/stem-N` without `ext`) for the first N that does not
@@ -382,7 +539,13 @@ pub fn fresh_path(dir: &Path, stem: &str, ext: Option<&str>) -> PathBuf {
 }
 
 /// One thread: env step, then learner steps. Returns whether it was stopped early.
-fn train_sync(run: &mut Run, learner: &mut Learner, observer: &mut dyn TrainObserver, should_stop: &dyn Fn() -> bool) -> Result<bool, TrainError> {
+fn train_sync(
+    run: &mut Run,
+    learner: &mut Learner,
+    progress: &ProgressModel,
+    observer: &mut dyn TrainObserver,
+    should_stop: &dyn Fn() -> bool,
+) -> Result<bool, TrainError> {
     let config = run.config.clone();
     let (mut env, expert) = SimEnv::with_expert(&config)?;
     let mut operator = ScriptedOperator::new(config.operator.clone(), Mode::Supervise, expert);
@@ -440,23 +603,51 @@ fn train_sync(run: &mut Run, learner: &mut Learner, observer: &mut dyn TrainObse
         for (steps, metrics) in &update_log {
             run.log_update(*steps, metrics)?;
         }
-        run.on_episode(&episode, learner.steps, observer)?;
-        if run.checkpoint_due() {
-            run.checkpoint(learner)?;
-        }
+        let annotation = pact::annotate(&episode.steps, progress, &config.pact)?;
+        finish_episode(run, learner, &episode, annotation.as_ref(), observer, should_stop)?;
     }
     Ok(false)
+}
+
+/// The learner's side of a finished episode, in both runtimes: apply its annotation, measure
+/// the critic bias, log, then evaluate and checkpoint when due.
+fn finish_episode(
+    run: &mut Run,
+    learner: &mut Learner,
+    episode: &Episode,
+    annotation: Option<&EpisodeAnnotation>,
+    observer: &mut dyn TrainObserver,
+    should_stop: &dyn Fn() -> bool,
+) -> Result<(), TrainError> {
+    if let Some(annotation) = annotation {
+        learner.annotate(annotation);
+    }
+    let transitions: Vec<Transition> = episode.steps.iter().map(actor::transition).collect();
+    let bias = learner.critic_bias(&transitions, annotation);
+    run.on_episode(episode, annotation, bias, learner.steps, observer)?;
+    run.maybe_evaluate(learner, observer, should_stop)?;
+    if run.checkpoint_due() {
+        run.checkpoint(learner)?;
+    }
+    Ok(())
 }
 
 /// Messages from the actor thread.
 enum ActorMessage {
     Transition(Transition),
-    Episode(Box<Episode>),
+    /// A finished episode, after all its transitions, with its PACT annotation.
+    Episode(Box<(Episode, Option<EpisodeAnnotation>)>),
     Failed(String),
 }
 
 /// Actor thread and learner thread, HIL-SERL style. Returns whether it was stopped early.
-fn train_async(run: &mut Run, learner: &mut Learner, observer: &mut dyn TrainObserver, should_stop: &(dyn Fn() -> bool + Sync)) -> Result<bool, TrainError> {
+fn train_async(
+    run: &mut Run,
+    learner: &mut Learner,
+    progress: &ProgressModel,
+    observer: &mut dyn TrainObserver,
+    should_stop: &(dyn Fn() -> bool + Sync),
+) -> Result<bool, TrainError> {
     let config = run.config.clone();
     let (sender, receiver) = mpsc::channel::<ActorMessage>(config.training.channel_capacity);
     let (publish, updates) = watch::channel(Arc::new(learner.snapshot()));
@@ -482,7 +673,7 @@ fn train_async(run: &mut Run, learner: &mut Learner, observer: &mut dyn TrainObs
             .name("pact-actor".into())
             // Stepping the env is blocking work, so the actor is a plain thread on tokio's
             // bounded mpsc and watch channels (their blocking ends).
-            .spawn_scoped(scope, move || actor_loop(&actor_config, sender, updates, actor_start, pacing, should_stop))
+            .spawn_scoped(scope, move || actor_loop(&actor_config, progress, sender, updates, actor_start, pacing, should_stop))
             .expect("spawn the actor thread");
         let learner_thread = std::thread::Builder::new()
             .name("pact-learner".into())
@@ -518,11 +709,9 @@ fn learner_loop(
                     run.progress.env_steps += 1;
                     received = true;
                 }
-                Ok(ActorMessage::Episode(episode)) => {
-                    run.on_episode(&episode, learner.steps, observer)?;
-                    if run.checkpoint_due() {
-                        run.checkpoint(learner)?;
-                    }
+                Ok(ActorMessage::Episode(finished)) => {
+                    let (episode, annotation) = *finished;
+                    finish_episode(run, learner, &episode, annotation.as_ref(), observer, should_stop)?;
                     received = true;
                 }
                 Ok(ActorMessage::Failed(message)) => return Err(TrainError::Actor(message)),
@@ -587,6 +776,7 @@ struct ActorStart {
 /// sent to the learner as it happens.
 fn actor_loop(
     config: &Config,
+    progress: &ProgressModel,
     sender: mpsc::Sender<ActorMessage>,
     updates: watch::Receiver<Arc<PolicySnapshot>>,
     start: ActorStart,
@@ -614,7 +804,14 @@ fn actor_loop(
                 return Err(e.into());
             }
         };
-        if learner_gone || sender.blocking_send(ActorMessage::Episode(Box::new(episode))).is_err() {
+        let annotation = match pact::annotate(&episode.steps, progress, &config.pact) {
+            Ok(annotation) => annotation,
+            Err(e) => {
+                let _ = sender.blocking_send(ActorMessage::Failed(e.to_string()));
+                return Err(e.into());
+            }
+        };
+        if learner_gone || sender.blocking_send(ActorMessage::Episode(Box::new((episode, annotation)))).is_err() {
             return Err(TrainError::ThreadDied("learner"));
         }
         index += 1;

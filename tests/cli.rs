@@ -85,7 +85,7 @@ fn a_corrupt_recording_is_named_in_the_error() {
 #[test]
 fn ctrl_c_during_a_demo_saves_a_complete_file() {
     let dir = tempfile::tempdir().unwrap();
-    let mut child = Command::new(env!("CARGO_BIN_EXE_pact"))
+    let child = Command::new(env!("CARGO_BIN_EXE_pact"))
         .args(["demo", "--episodes", "100000", "--out", "interrupted.mcap"])
         .current_dir(dir.path())
         .stdout(std::process::Stdio::null())

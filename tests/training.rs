@@ -27,6 +27,11 @@ demo_episodes = 2
 final_eval_episodes = 2
 param_sync_interval = 10
 checkpoint_interval_env_steps = 100000
+eval_interval_env_steps = 60
+eval_episodes = 2
+
+[pact.progress]
+train_steps = 100
 "#;
 
 fn tiny() -> Config {
@@ -34,7 +39,7 @@ fn tiny() -> Config {
 }
 
 fn settings(run_dir: &Path, config: Config, mode: RuntimeMode) -> TrainSettings {
-    TrainSettings { config, run_dir: run_dir.to_path_buf(), demos: None, resume: None, mode, device: Backend::Flex.device() }
+    TrainSettings { config, run_dir: run_dir.to_path_buf(), demos: None, resume: None, progress_model: None, mode, device: Backend::Flex.device() }
 }
 
 #[derive(Default)]
@@ -162,4 +167,63 @@ fn ctrl_c_during_training_saves_a_checkpoint() {
     assert!(state.episodes >= 2);
     // The episode log was finished, not left truncated.
     assert!(pact::recording::read(&dir.path().join("run/episodes.mcap"), false).is_ok());
+}
+
+#[test]
+fn hil_serl_measures_but_never_applies_the_pact_parts() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut config = tiny();
+    pact::pact::Algo::HilSerl.apply(&mut config.pact);
+    train(&settings(dir.path(), config, RuntimeMode::Sync), &mut Quiet, &|| false).unwrap();
+    let lines = update_lines(dir.path());
+    assert!(!lines.is_empty());
+    for line in &lines {
+        assert!(line.contains("\"applied\":false") && line.contains("\"preference_loss\":0.0"), "{line}");
+    }
+    // PACT, same seed: the operator took over, so segments were corrected and preferences used.
+    let dir = tempfile::tempdir().unwrap();
+    train(&settings(dir.path(), tiny(), RuntimeMode::Sync), &mut Quiet, &|| false).unwrap();
+    let lines = update_lines(dir.path());
+    assert!(lines.iter().any(|l| l.contains("\"applied\":true") && !l.contains("\"segment_rows\":0,")), "{lines:?}");
+    assert!(lines.iter().any(|l| !l.contains("\"preference_loss\":0.0")), "{lines:?}");
+    let metrics = std::fs::read_to_string(dir.path().join("metrics.jsonl")).unwrap();
+    assert!(metrics.contains("\"kind\":\"eval_curve\""), "periodic evaluations are logged");
+    assert!(metrics.contains("\"segment_lengths\":["), "episodes log their segments");
+    assert!(pact::pact::progress::ProgressModel::exists(&dir.path().join("progress")));
+    let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.path().join("report.json")).unwrap()).unwrap();
+    assert_eq!(report["learner_steps"].as_u64().unwrap() > 0, true);
+}
+
+#[test]
+fn progress_train_then_inspect_draws_the_curve() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("tiny.toml"), format!("{TINY}\n[demo]\nepisodes = 4\nmax_attempts = 12\n")).unwrap();
+    let out = pact(&["progress", "train", "--config", "tiny.toml", "--holdout", "1", "--out", "progress"], dir.path());
+    assert!(out.status.success(), "{}", text(&out));
+    assert!(text(&out).contains("held-out demos: Spearman"), "{}", text(&out));
+    // A supervised rollout of the drifting policy: takeovers to mark.
+    let out = pact(&["rollout", "--policy", "biased", "--episodes", "2", "--out", "biased.mcap"], dir.path());
+    assert!(out.status.success(), "{}", text(&out));
+    let out = pact(&["progress", "inspect", "biased.mcap", "--model", "progress", "--out", "curve.png"], dir.path());
+    assert!(out.status.success(), "{}", text(&out));
+    assert!(text(&out).contains("segments"), "{}", text(&out));
+    let png = std::fs::read(dir.path().join("curve.png")).unwrap();
+    assert!(png.starts_with(b"\x89PNG") && png.len() > 5_000);
+    let out = pact(&["progress", "inspect", "biased.mcap", "--model", "nowhere"], dir.path());
+    assert!(!out.status.success() && text(&out).contains("nowhere"), "{}", text(&out));
+}
+
+#[test]
+fn an_experiment_runs_every_pair_and_tabulates_them() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("tiny.toml"), TINY).unwrap();
+    let args = ["experiment", "--config", "tiny.toml", "--algos", "pact,hil-serl", "--seeds", "0,1", "--steps", "60", "--out", "exp"];
+    let out = pact(&args, dir.path());
+    assert!(out.status.success(), "{}", text(&out));
+    let results = std::fs::read_to_string(dir.path().join("exp/results.md")).unwrap();
+    assert!(results.contains("| pact | 2 |") && results.contains("| hil-serl | 2 |"), "{results}");
+    assert!(results.contains("pact experiment --task insertion --algos pact,hil-serl --seeds 0,1 --steps 60"), "{results}");
+    // Run again: nothing is retrained.
+    let out = pact(&args, dir.path());
+    assert!(out.status.success() && text(&out).contains("(4 already finished)"), "{}", text(&out));
 }

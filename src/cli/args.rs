@@ -18,18 +18,30 @@ pub enum CommandArgs {
     Demo(DemoArgs),
     /// Run a scripted policy (random or biased) with the operator supervising, into MCAP.
     Rollout(RolloutArgs),
-    /// Train a policy with RLPD-SAC, the simulated operator intervening (HIL-SERL).
+    /// Train a policy (PACT by default, or HIL-SERL / an ablation), the simulated operator
+    /// intervening.
     Train(TrainArgs),
     /// Evaluate a checkpoint's policy alone on held-out seeds.
     Eval(EvalArgs),
     /// Summarise a recording: episodes, steps, success and interventions.
     Inspect(InspectArgs),
+    /// The PACT progress model: train it on demonstrations, or plot it over an episode.
+    #[command(subcommand)]
+    Progress(ProgressArgs),
+    /// Train every (algorithm, seed) pair on one budget and tabulate the results.
+    Experiment(ExperimentArgs),
 }
 
-#[derive(Debug, Clone, Copy, ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum AlgoArg {
-    /// RLPD-SAC with human interventions, the baseline.
+    /// PACT: counterfactual critic correction and the preference loss.
+    Pact,
+    /// RLPD-SAC with human interventions, the baseline (every PACT part off).
     HilSerl,
+    /// Ablation C1: PACT without the critic-side correction.
+    PactNoCorrection,
+    /// Ablation C2: PACT without the actor-side preference loss.
+    PactNoPreference,
 }
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
@@ -51,8 +63,11 @@ pub struct TrainArgs {
     /// Task to simulate (default: the config's, else insertion).
     #[arg(long)]
     pub task: Option<String>,
-    #[arg(long, value_enum, default_value = "hil-serl")]
+    #[arg(long, value_enum, default_value = "pact")]
     pub algo: AlgoArg,
+    /// A trained progress model (from `pact progress train`); trained on the demos when absent.
+    #[arg(long, value_name = "DIR")]
+    pub progress_model: Option<PathBuf>,
     /// TOML config file over the task's defaults.
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
@@ -153,4 +168,75 @@ pub struct InspectArgs {
     /// Also print every step of this episode.
     #[arg(long, value_name = "N")]
     pub episode: Option<u64>,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum ProgressArgs {
+    /// Train f_psi on demonstrations and report its fit (and, with --holdout, held-out demos).
+    Train(ProgressTrainArgs),
+    /// Plot f_psi's predicted progress over one episode of a recording, with the detected
+    /// segments and the interventions marked (PNG).
+    Inspect(ProgressInspectArgs),
+}
+
+#[derive(Debug, clap::Args)]
+pub struct ProgressTrainArgs {
+    /// Task to simulate (default: the config's, else insertion).
+    #[arg(long)]
+    pub task: Option<String>,
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Demonstrations (MCAP); recorded with the operator into the output directory when absent.
+    #[arg(long, value_name = "FILE")]
+    pub demos: Option<PathBuf>,
+    /// Keep the last N demonstrations out of training and report the fit on them.
+    #[arg(long, default_value_t = 0)]
+    pub holdout: usize,
+    /// Output directory (default: runs/<task>-progress, or a fresh -N suffix).
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+}
+
+#[derive(Debug, clap::Args)]
+pub struct ProgressInspectArgs {
+    /// An MCAP recording (a training run's episodes.mcap, a rollout or demos).
+    pub file: PathBuf,
+    /// The progress model: its directory, or a run directory holding progress/.
+    #[arg(long, value_name = "DIR")]
+    pub model: PathBuf,
+    /// Episode to plot (default: the first with a takeover, else the first).
+    #[arg(long, value_name = "N")]
+    pub episode: Option<u64>,
+    /// Output PNG (default: next to the recording, <stem>-episode-<N>-progress.png).
+    #[arg(long, value_name = "FILE")]
+    pub out: Option<PathBuf>,
+    #[arg(long)]
+    pub recover: bool,
+}
+
+#[derive(Debug, clap::Args)]
+pub struct ExperimentArgs {
+    /// Task to simulate (default: insertion).
+    #[arg(long)]
+    pub task: Option<String>,
+    /// TOML config file every run starts from.
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Algorithms to compare.
+    #[arg(long, value_enum, value_delimiter = ',', default_value = "pact,hil-serl,pact-no-correction,pact-no-preference")]
+    pub algos: Vec<AlgoArg>,
+    /// Master seeds, one run per algorithm and seed.
+    #[arg(long, value_delimiter = ',', default_value = "0,1,2")]
+    pub seeds: Vec<u64>,
+    /// Env steps per run (the same budget for all).
+    #[arg(long, default_value_t = 6000)]
+    pub steps: u64,
+    /// Runs at once (each is one process on one core, in the reproducible sync runtime).
+    #[arg(long, default_value_t = 2)]
+    pub jobs: usize,
+    /// Output directory: one run directory per pair, and results.md.
+    #[arg(long, value_name = "DIR", default_value = "runs/experiment")]
+    pub out: PathBuf,
 }

@@ -8,9 +8,13 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 
 pub use args::Args;
-use args::{BackendArg, CommandArgs, PolicyArg, RunArgs, RuntimeArg};
+use args::{AlgoArg, BackendArg, CommandArgs, PolicyArg, ProgressArgs, RunArgs, RuntimeArg};
 
-use crate::commands::{self, DemoSettings, EvalSettings, InspectSettings, Output, RolloutSettings, TrainSettings};
+use crate::commands::{
+    self, DemoSettings, EvalSettings, ExperimentSettings, InspectSettings, Output, ProgressInspectSettings, ProgressTrainSettings,
+    RolloutSettings, TrainSettings,
+};
+use crate::pact::Algo;
 use crate::device::Backend;
 use crate::training::{RuntimeMode, fresh_path};
 use crate::config::Config;
@@ -65,6 +69,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             if let Some(steps) = train.steps {
                 config.training.max_env_steps = steps;
             }
+            if resume.is_none() {
+                algo(train.algo).apply(&mut config.pact);
+            } else if Algo::of(&config.pact) != algo(train.algo) && train.algo != AlgoArg::Pact {
+                anyhow::bail!(
+                    "--resume continues the checkpoint's algorithm ({}); --algo {} cannot change it",
+                    Algo::of(&config.pact),
+                    algo(train.algo)
+                );
+            }
             config.validate("command line")?;
             let run_dir = match (&train.run_dir, &resume) {
                 (Some(dir), _) => dir.clone(),
@@ -76,6 +89,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 run_dir,
                 demos: train.demos,
                 resume,
+                progress_model: train.progress_model.map(|dir| progress_dir(&dir)),
                 mode: match train.runtime {
                     RuntimeArg::Async => RuntimeMode::Async,
                     RuntimeArg::Sync => RuntimeMode::Sync,
@@ -102,7 +116,68 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             recover: inspect.recover,
             episode: inspect.episode,
         }),
+        CommandArgs::Progress(ProgressArgs::Train(progress)) => {
+            let config = resolve_config(&RunArgs {
+                task: progress.task.clone(),
+                config: progress.config.clone(),
+                seed: progress.seed,
+                out: None,
+                force: false,
+            })?;
+            let out = progress.out.unwrap_or_else(|| fresh_path(Path::new("runs"), &format!("{}-progress", config.task), None));
+            commands::progress::train(&ProgressTrainSettings { config, demos: progress.demos, holdout: progress.holdout, out })
+        }
+        CommandArgs::Progress(ProgressArgs::Inspect(inspect)) => {
+            let out = inspect.out.unwrap_or_else(|| {
+                let stem = inspect.file.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "episode".into());
+                let name = match inspect.episode {
+                    Some(n) => format!("{stem}-episode-{n}-progress.png"),
+                    None => format!("{stem}-progress.png"),
+                };
+                inspect.file.with_file_name(name)
+            });
+            commands::progress::inspect(&ProgressInspectSettings {
+                file: inspect.file,
+                model: progress_dir(&inspect.model),
+                episode: inspect.episode,
+                out,
+                recover: inspect.recover,
+            })
+        }
+        CommandArgs::Experiment(experiment) => {
+            let base = resolve_config(&RunArgs { task: experiment.task.clone(), config: experiment.config.clone(), seed: None, out: None, force: false })?;
+            if experiment.seeds.is_empty() || experiment.algos.is_empty() {
+                anyhow::bail!("--algos and --seeds must each name at least one");
+            }
+            if experiment.steps == 0 || experiment.jobs == 0 {
+                anyhow::bail!("--steps and --jobs must be positive");
+            }
+            commands::experiment::run(&ExperimentSettings {
+                task: base.task,
+                config: experiment.config,
+                algos: experiment.algos.into_iter().map(algo).collect(),
+                seeds: experiment.seeds,
+                steps: experiment.steps,
+                jobs: experiment.jobs,
+                out: experiment.out,
+            })
+        }
     }
+}
+
+fn algo(arg: AlgoArg) -> Algo {
+    match arg {
+        AlgoArg::Pact => Algo::Pact,
+        AlgoArg::HilSerl => Algo::HilSerl,
+        AlgoArg::PactNoCorrection => Algo::PactNoCorrection,
+        AlgoArg::PactNoPreference => Algo::PactNoPreference,
+    }
+}
+
+/// A run directory stands for its progress model.
+fn progress_dir(path: &Path) -> PathBuf {
+    let inner = path.join("progress");
+    if inner.is_dir() { inner } else { path.to_path_buf() }
 }
 
 /// The config a run starts from: --config FILE over the defaults, or the task's embedded

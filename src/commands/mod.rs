@@ -2,7 +2,9 @@
 
 pub mod demo;
 pub mod eval;
+pub mod experiment;
 pub mod inspect;
+pub mod progress;
 pub mod rollout;
 pub mod train;
 
@@ -55,6 +57,38 @@ pub struct InspectSettings {
     pub file: PathBuf,
     pub recover: bool,
     pub episode: Option<u64>,
+}
+
+#[derive(Debug, Clone)]
+pub struct ProgressTrainSettings {
+    pub config: Config,
+    /// Demonstrations; recorded into `out/demos.mcap` when absent.
+    pub demos: Option<PathBuf>,
+    /// The last `holdout` demonstrations are kept out of training and evaluated on.
+    pub holdout: usize,
+    pub out: PathBuf,
+}
+
+#[derive(Debug, Clone)]
+pub struct ProgressInspectSettings {
+    pub file: PathBuf,
+    /// The progress model's directory.
+    pub model: PathBuf,
+    pub episode: Option<u64>,
+    pub out: PathBuf,
+    pub recover: bool,
+}
+
+#[derive(Debug, Clone)]
+pub struct ExperimentSettings {
+    pub task: crate::task::TaskName,
+    /// Config file every run starts from (passed on to `pact train`).
+    pub config: Option<PathBuf>,
+    pub algos: Vec<crate::pact::Algo>,
+    pub seeds: Vec<u64>,
+    pub steps: u64,
+    pub jobs: usize,
+    pub out: PathBuf,
 }
 
 /// A command stopped by Ctrl-C after saving what it had.

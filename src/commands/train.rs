@@ -1,11 +1,12 @@
-//! `pact train`: HIL-SERL training with the simulated operator, a progress bar, and the final
-//! evaluation on held-out seeds.
+//! `pact train`: PACT (or HIL-SERL, or an ablation) with the simulated operator, a progress
+//! bar, and the final evaluation on held-out seeds.
 
 use std::sync::atomic::Ordering;
 
 use indicatif::{ProgressBar, ProgressStyle};
 
 use super::{Interrupted, interrupt_flag};
+use crate::pact::Algo;
 use crate::training::{self, Progress, TrainObserver, TrainSettings};
 
 pub fn run(settings: &TrainSettings) -> anyhow::Result<()> {
@@ -17,7 +18,7 @@ pub fn run(settings: &TrainSettings) -> anyhow::Result<()> {
     println!(
         "training {} with {} ({:?} runtime, device {:?}) -> {}",
         settings.config.task,
-        "hil-serl",
+        Algo::of(&settings.config.pact),
         settings.mode,
         settings.device,
         settings.run_dir.display()
@@ -50,6 +51,9 @@ pub fn run(settings: &TrainSettings) -> anyhow::Result<()> {
             eval.episodes,
             eval.mean_length
         );
+    }
+    if let Some(m) = &report.reached_90 {
+        println!("first periodic evaluation at >= 90% success: {} env steps, {:.1} min", m.env_steps, m.wall_s / 60.0);
     }
     if report.stopped_early {
         return Err(Interrupted { saved: format!("checkpoint saved to {}", report.checkpoint.display()) }.into());

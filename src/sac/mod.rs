@@ -6,6 +6,12 @@
 //! target critics), then [`Sac::update_actor`] and [`Sac::update_temperature`]. Each returns a
 //! typed metrics struct.
 //!
+//! PACT plugs in through the batch, never through a mode flag here: a batch may carry
+//! [`CorrectionInputs`] (segment weights and the preference pairs of its segment rows: the
+//! critic target becomes y - omega A_cf when `apply` is set, and the A_cf statistics are
+//! measured either way) and [`PreferenceInputs`] (the actor loss gains lambda_pref L_pref).
+//! A batch with neither is plain RLPD-SAC.
+//!
 //! Devices: the online networks live on an autodiff device; batches, target critics and every
 //! frozen copy (`.valid()`) on its inner device, where they act as constants in the graph.
 
@@ -23,6 +29,7 @@ use rand_distr::{Distribution, StandardNormal};
 use serde::Serialize;
 
 use crate::config::SacConfig;
+use crate::pact::{correction, preference};
 use crate::replay::Batch;
 use networks::{Actor, CriticEnsemble, Temperature};
 
@@ -31,8 +38,29 @@ pub struct CriticMetrics {
     pub critic_loss: f32,
     /// Mean Q(s, a) over the batch and the ensemble.
     pub q_mean: f32,
-    /// Mean Bellman target y.
+    /// Mean Bellman target y (as trained on: corrected where the correction applies).
     pub target_q_mean: f32,
+    #[serde(flatten)]
+    pub correction: CorrectionMetrics,
+}
+
+/// PACT's critic-side diagnostics for one critic step (all zero without segment rows).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct CorrectionMetrics {
+    /// Batch rows inside a segment.
+    pub segment_rows: u32,
+    /// Mean A_cf over the distinct preference pairs behind those rows.
+    pub a_cf_mean: f32,
+    /// Fraction of those pairs with A_cf > 0 (the critic prefers the policy's action).
+    pub a_cf_nonzero_ratio: f32,
+    /// Mean omega(t) A_cf over segment rows: how far the targets were (or would be) lowered.
+    pub correction_mean: f32,
+    /// Mean uncorrected target y on segment rows.
+    pub segment_target_q: f32,
+    /// Mean corrected target y - omega A_cf on segment rows.
+    pub segment_corrected_target_q: f32,
+    /// Whether the correction was applied to the targets (PACT) or only measured.
+    pub applied: bool,
 }
 
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
@@ -42,6 +70,8 @@ pub struct ActorMetrics {
     pub entropy: f32,
     /// Mean ensemble Q of the actor's actions.
     pub actor_q_mean: f32,
+    /// L_pref on the preference batch (0 when the step had none), before lambda_pref.
+    pub preference_loss: f32,
 }
 
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
@@ -65,18 +95,52 @@ pub struct TensorBatch {
     pub rewards: Tensor<2>,
     pub next_states: Tensor<2>,
     pub terminals: Tensor<2>,
+    /// PACT critic side, when the batch has segment rows.
+    pub correction: Option<CorrectionInputs>,
+    /// PACT actor side.
+    pub preference: Option<PreferenceInputs>,
+}
+
+/// The segment rows of a batch and the preference pairs their A_cf comes from.
+pub struct CorrectionInputs {
+    /// omega(t) per batch row [n, 1], 0 outside segments.
+    pub omega: Tensor<2>,
+    /// Per batch row, the index of its pair in `pair_*` (None outside segments).
+    pub row_pair: Vec<Option<usize>>,
+    /// s_th per distinct pair [p, state] (normalised), a_h and a_pi [p, action].
+    pub pair_states: Tensor<2>,
+    pub pair_human: Tensor<2>,
+    pub pair_policy: Tensor<2>,
+    /// Lower the targets (PACT) or only measure A_cf (HIL-SERL, ablation C1).
+    pub apply: bool,
+}
+
+/// A preference batch for the actor: states (normalised), a_h and a_pi, with lambda_pref and
+/// epsilon.
+pub struct PreferenceInputs {
+    pub states: Tensor<2>,
+    pub human: Tensor<2>,
+    pub policy: Tensor<2>,
+    pub weight: f64,
+    pub epsilon: f64,
+}
+
+/// Rows (each `cols` wide) as a [rows, cols] tensor.
+pub fn matrix(data: Vec<f32>, cols: usize, device: &Device) -> Tensor<2> {
+    let rows = data.len() / cols.max(1);
+    Tensor::from_data(TensorData::new(data, [rows, cols]), device)
 }
 
 impl TensorBatch {
     pub fn new(batch: &Batch, state_dim: usize, action_dim: usize, device: &Device) -> Self {
-        let n = batch.size;
-        let make = |data: &[f32], cols: usize| Tensor::<2>::from_data(TensorData::new(data.to_vec(), [n, cols]), device);
         Self {
-            states: make(&batch.states, state_dim),
-            actions: make(&batch.actions, action_dim),
-            rewards: make(&batch.rewards, 1),
-            next_states: make(&batch.next_states, state_dim),
-            terminals: make(&batch.terminals, 1),
+            states: matrix(batch.states.clone(), state_dim, device),
+            actions: matrix(batch.actions.clone(), action_dim, device),
+            rewards: matrix(batch.rewards.clone(), 1, device),
+            next_states: matrix(batch.next_states.clone(), state_dim, device),
+            terminals: matrix(batch.terminals.clone(), 1, device),
+            correction: None,
+            preference: None,
         }
     }
 }
@@ -199,9 +263,45 @@ impl Sac {
         )
     }
 
+    /// PACT's corrected target (Eq. 7): y - omega(t) A_cf on segment rows, with A_cf from the
+    /// clipped-min target critic at each row's intervention point (Eq. 6). Returns the target
+    /// to train on (corrected only when `apply`) and the diagnostics.
+    pub fn correct_target(&self, target: Tensor<2>, inputs: &CorrectionInputs) -> (Tensor<2>, CorrectionMetrics) {
+        let q_policy = self.target_critics.min(inputs.pair_states.clone(), inputs.pair_policy.clone());
+        let q_human = self.target_critics.min(inputs.pair_states.clone(), inputs.pair_human.clone());
+        let advantage = correction::counterfactual_advantage(q_policy, q_human);
+        let per_pair = advantage.into_data().try_to_vec::<f32>().expect("float advantages");
+        let per_row: Vec<f32> = inputs.row_pair.iter().map(|p| p.map_or(0.0, |i| per_pair[i])).collect();
+        let rows = per_row.len();
+        let advantage_rows = Tensor::<2>::from_data(TensorData::new(per_row.clone(), [rows, 1]), &self.inner);
+        let corrected = correction::corrected_target(target.clone(), inputs.omega.clone(), advantage_rows);
+
+        let omega = inputs.omega.clone().into_data().try_to_vec::<f32>().expect("float omega");
+        let (y, y_corr) = (target.clone().into_data().try_to_vec::<f32>().expect("float"), corrected.clone().into_data().try_to_vec::<f32>().expect("float"));
+        let segment_rows: Vec<usize> = (0..rows).filter(|&r| inputs.row_pair[r].is_some()).collect();
+        let mean_over = |f: &dyn Fn(usize) -> f32| {
+            if segment_rows.is_empty() { 0.0 } else { segment_rows.iter().map(|&r| f(r)).sum::<f32>() / segment_rows.len() as f32 }
+        };
+        let pairs = per_pair.len().max(1) as f32;
+        let metrics = CorrectionMetrics {
+            segment_rows: segment_rows.len() as u32,
+            a_cf_mean: per_pair.iter().sum::<f32>() / pairs,
+            a_cf_nonzero_ratio: per_pair.iter().filter(|a| **a > 0.0).count() as f32 / pairs,
+            correction_mean: mean_over(&|r| omega[r] * per_row[r]),
+            segment_target_q: mean_over(&|r| y[r]),
+            segment_corrected_target_q: mean_over(&|r| y_corr[r]),
+            applied: inputs.apply,
+        };
+        (if inputs.apply { corrected } else { target }, metrics)
+    }
+
     /// One gradient step of every critic on MSE to the shared target, then Polyak.
     pub fn update_critic(&mut self, batch: &TensorBatch) -> CriticMetrics {
         let target = self.critic_target(batch);
+        let (target, correction) = match &batch.correction {
+            Some(inputs) => self.correct_target(target, inputs),
+            None => (target, CorrectionMetrics::default()),
+        };
         let predictions = self.critics.forward(batch.states.clone(), batch.actions.clone());
         let members = predictions.len() as f64;
         let q_mean = predictions.iter().map(|q| scalar(q.clone().inner().mean())).sum::<f32>() / members as f32;
@@ -216,22 +316,31 @@ impl Sac {
         let grads = GradientsParams::from_module(&mut grads, &self.critics);
         self.critics = self.critic_optimizer.step(self.config.critic_lr, self.critics.clone(), grads);
         self.polyak_update();
-        CriticMetrics { critic_loss, q_mean, target_q_mean: scalar(target.mean()) }
+        CriticMetrics { critic_loss, q_mean, target_q_mean: scalar(target.mean()), correction }
     }
 
     /// One gradient step of the actor on mean(alpha log pi(a~|s) - mean_i Q_i(s, a~)), the
-    /// critics frozen. Returns the metrics and log pi (for the temperature step).
+    /// critics frozen, plus lambda_pref L_pref (Eq. 10) when the batch carries preferences.
+    /// Returns the metrics and log pi (for the temperature step).
     pub fn update_actor(&mut self, batch: &TensorBatch) -> (ActorMetrics, Tensor<2>) {
         let (mean, log_std) = self.actor.forward(batch.states.clone());
         let noise = self.noise(batch.states.dims()[0]);
         let (action, log_prob) = maths::squashed_gaussian_sample(mean, log_std, noise);
         let q = self.critics.valid().mean(batch.states.clone(), action);
         let alpha = self.temperature.alpha().inner();
-        let loss = (log_prob.clone() * alpha.unsqueeze() - q.clone()).mean();
+        let mut loss = (log_prob.clone() * alpha.unsqueeze() - q.clone()).mean();
+        let mut preference_loss = 0.0;
+        if let Some(p) = &batch.preference {
+            let mean_action = networks::tanh(self.actor.forward(p.states.clone()).0);
+            let l_pref = preference::preference_loss(mean_action, p.human.clone(), p.policy.clone(), p.epsilon);
+            preference_loss = scalar(l_pref.clone().inner());
+            loss = loss + l_pref * p.weight;
+        }
         let metrics = ActorMetrics {
             actor_loss: scalar(loss.clone().inner()),
             entropy: -scalar(log_prob.clone().inner().mean()),
             actor_q_mean: scalar(q.inner().mean()),
+            preference_loss,
         };
         let mut grads = loss.backward();
         let grads = GradientsParams::from_module(&mut grads, &self.actor);

@@ -1,0 +1,205 @@
+//! `pact progress train` and `pact progress inspect`: the PACT progress model on its own.
+
+use std::path::Path;
+use std::sync::atomic::Ordering;
+
+use anyhow::{Context, anyhow, bail};
+use plotters::prelude::*;
+
+use super::{ProgressInspectSettings, ProgressTrainSettings, interrupt_flag};
+use crate::demos;
+use crate::pact::progress::{ProgressModel, spearman};
+use crate::pact::segments::{Segment, localise};
+use crate::recording::{self, Episode, StepRecord};
+use crate::rollout::derive_seed;
+
+/// DejaVu Sans (assets/fonts, with its licence): plot text without depending on system fonts.
+const FONT: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");
+
+pub fn train(settings: &ProgressTrainSettings) -> anyhow::Result<()> {
+    let config = &settings.config;
+    std::fs::create_dir_all(&settings.out).with_context(|| format!("cannot create {}", settings.out.display()))?;
+    let episodes: Vec<Episode> = match &settings.demos {
+        Some(path) => recording::read(path, false)?.episodes.into_iter().filter(|e| e.summary.success).collect(),
+        None => {
+            let path = settings.out.join("demos.mcap");
+            let stop = interrupt_flag();
+            let wanted = config.demo.episodes;
+            let recorded = demos::record(config, &path, true, wanted, config.demo.max_attempts, &mut |_, _, _| {}, &|| stop.load(Ordering::SeqCst))?;
+            println!("recorded {} demonstrations -> {}", recorded.episodes.len(), path.display());
+            recorded.episodes
+        }
+    };
+    if episodes.len() <= settings.holdout {
+        bail!("{} successful demonstrations cannot spare {} for --holdout", episodes.len(), settings.holdout);
+    }
+    let (train, held) = episodes.split_at(episodes.len() - settings.holdout);
+    fn steps(e: &[Episode]) -> Vec<&[StepRecord]> {
+        e.iter().map(|e| e.steps.as_slice()).collect()
+    }
+    let gamma = config.sac.gamma;
+    let model = ProgressModel::train(&steps(train), &config.pact.progress, gamma, derive_seed(config.seed, 0x9A06), &burn::tensor::Device::flex())?;
+    model.save(&settings.out)?;
+    let r = &model.meta.report;
+    println!(
+        "progress model: {} demonstrations, {} steps; loss {:.5} -> {:.5} over {} full-batch steps -> {}",
+        r.episodes,
+        r.transitions,
+        r.initial_loss,
+        r.final_loss,
+        r.steps,
+        settings.out.display()
+    );
+    print_fit("training demos", &model, train)?;
+    if !held.is_empty() {
+        println!("held-out loss (Eq. 3): {:.5}", model.loss(&steps(held), gamma)?);
+        print_fit("held-out demos", &model, held)?;
+    }
+    Ok(())
+}
+
+/// Spearman's rho between the predicted curve and t/T, per episode.
+fn print_fit(what: &str, model: &ProgressModel, episodes: &[Episode]) -> anyhow::Result<()> {
+    let mut rhos = Vec::new();
+    for e in episodes {
+        let p = model.predict(&e.steps)?;
+        let t: Vec<f32> = (0..p.len()).map(|t| t as f32).collect();
+        rhos.push(spearman(&p, &t));
+    }
+    let mean = rhos.iter().sum::<f64>() / rhos.len().max(1) as f64;
+    let min = rhos.iter().copied().fold(f64::INFINITY, f64::min);
+    println!("{what}: Spearman rho(predicted progress, t/T) mean {mean:.3}, min {min:.3} over {} episodes", rhos.len());
+    Ok(())
+}
+
+pub fn inspect(settings: &ProgressInspectSettings) -> anyhow::Result<()> {
+    let model = ProgressModel::load(&settings.model, &burn::tensor::Device::flex())?;
+    let recording = recording::read(&settings.file, settings.recover)?;
+    let episode = match settings.episode {
+        Some(n) => recording
+            .episodes
+            .iter()
+            .find(|e| e.summary.episode == n)
+            .ok_or_else(|| anyhow!("{} has no episode {n}", settings.file.display()))?,
+        None => recording
+            .episodes
+            .iter()
+            .find(|e| e.summary.takeovers > 0)
+            .or(recording.episodes.first())
+            .ok_or_else(|| anyhow!("{} holds no complete episode", settings.file.display()))?,
+    };
+    let config = crate::config::Config::from_toml_str(&recording.header.config_toml, &format!("{} (run header)", settings.file.display()))
+        .unwrap_or_default();
+    let progress = model.predict(&episode.steps)?;
+    let intervening: Vec<bool> = episode.steps.iter().map(|s| s.intervention).collect();
+    let segments = localise(&progress, &intervening, &config.pact.segments);
+    plot(&settings.out, episode, &progress, &intervening, &segments)?;
+    println!(
+        "episode {} ({} steps, {}, {} takeovers): {} segments {:?} -> {}",
+        episode.summary.episode,
+        episode.steps.len(),
+        if episode.summary.success { "success" } else { "failure" },
+        episode.summary.takeovers,
+        segments.len(),
+        segments.iter().map(|s| (s.start, s.end, s.intervention_step)).collect::<Vec<_>>(),
+        settings.out.display()
+    );
+    Ok(())
+}
+
+/// Contiguous runs [start, end) of true flags.
+fn runs(flags: &[bool]) -> Vec<(usize, usize)> {
+    let mut out = Vec::new();
+    let mut t = 0;
+    while t < flags.len() {
+        if flags[t] {
+            let start = t;
+            while t < flags.len() && flags[t] {
+                t += 1;
+            }
+            out.push((start, t));
+        } else {
+            t += 1;
+        }
+    }
+    out
+}
+
+fn plot(path: &Path, episode: &Episode, progress: &[f32], intervening: &[bool], segments: &[Segment]) -> anyhow::Result<()> {
+    let draw_error = |e: &dyn std::fmt::Display| anyhow!("cannot draw {}: {e}", path.display());
+    plotters::style::register_font("sans-serif", FontStyle::Normal, FONT).map_err(|_| anyhow!("the embedded font is invalid"))?;
+    let root = BitMapBackend::new(path, (1100, 520)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| draw_error(&e))?;
+    let t_max = progress.len().max(2) as f64 - 0.5;
+    let title = format!(
+        "episode {}: predicted progress ({} steps, {}, {} takeovers)",
+        episode.summary.episode,
+        progress.len(),
+        if episode.summary.success { "success" } else { "failure" },
+        episode.summary.takeovers
+    );
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 22))
+        .margin(16)
+        .x_label_area_size(42)
+        .y_label_area_size(56)
+        .build_cartesian_2d(-0.5f64..t_max, 0f64..1.05f64)
+        .map_err(|e| draw_error(&e))?;
+    chart
+        .configure_mesh()
+        .x_desc("step t")
+        .y_desc("f_psi(o_t)")
+        .label_style(("sans-serif", 15))
+        .draw()
+        .map_err(|e| draw_error(&e))?;
+    let operator = RGBColor(70, 130, 180);
+    let segment = RGBColor(230, 120, 20);
+    let span = |(a, b): (f64, f64), color: RGBColor| Rectangle::new([(a - 0.5, 0.0), (b - 0.5, 1.05)], color.mix(0.22).filled());
+    chart
+        .draw_series(runs(intervening).into_iter().map(|(a, b)| span((a as f64, b as f64), operator)))
+        .map_err(|e| draw_error(&e))?
+        .label("operator in control")
+        .legend(move |(x, y)| Rectangle::new([(x, y - 6), (x + 16, y + 6)], operator.mix(0.4).filled()));
+    chart
+        .draw_series(segments.iter().map(|s| span((s.start as f64, s.end as f64 + 1.0), segment)))
+        .map_err(|e| draw_error(&e))?
+        .label("detected segment [t_a, t_r]")
+        .legend(move |(x, y)| Rectangle::new([(x, y - 6), (x + 16, y + 6)], segment.mix(0.5).filled()));
+    chart
+        .draw_series(segments.iter().map(|s| {
+            let t = s.intervention_step as f64 - 0.5;
+            PathElement::new(vec![(t, 0.0), (t, 1.05)], RED.stroke_width(2))
+        }))
+        .map_err(|e| draw_error(&e))?
+        .label("intervention point t_h")
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], RED.stroke_width(2)));
+    chart
+        .draw_series(LineSeries::new(progress.iter().enumerate().map(|(t, p)| (t as f64, *p as f64)), BLACK.stroke_width(2)))
+        .map_err(|e| draw_error(&e))?
+        .label("predicted progress")
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], BLACK.stroke_width(2)));
+    chart
+        .draw_series(progress.iter().enumerate().map(|(t, p)| Circle::new((t as f64, *p as f64), 3, BLACK.filled())))
+        .map_err(|e| draw_error(&e))?;
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperLeft)
+        .label_font(("sans-serif", 14))
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()
+        .map_err(|e| draw_error(&e))?;
+    root.present().map_err(|e| draw_error(&e))?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::runs;
+
+    #[test]
+    fn runs_of_flags() {
+        assert_eq!(runs(&[true, true, false, true, false, false, true]), vec![(0, 2), (3, 4), (6, 7)]);
+        assert!(runs(&[false, false]).is_empty());
+    }
+}
