@@ -42,6 +42,7 @@ pub struct Config {
     pub sac: SacConfig,
     pub pact: PactConfig,
     pub training: TrainingConfig,
+    pub a1x: A1xConfig,
 }
 
 impl Default for Config {
@@ -57,6 +58,7 @@ impl Default for Config {
             sac: SacConfig::default(),
             pact: PactConfig::default(),
             training: TrainingConfig::default(),
+            a1x: A1xConfig::default(),
         }
     }
 }
@@ -429,6 +431,48 @@ impl Default for SegmentConfig {
     }
 }
 
+/// The real Galaxea A1X over CAN-FD (../shared/notes/a1x.md).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct A1xConfig {
+    /// SocketCAN interface (the vendor's stack expects can0).
+    pub interface: String,
+    /// CAN-FD nominal and data bitrates, bit/s (set on the interface with `ip link`).
+    pub nominal_bitrate: u32,
+    pub data_bitrate: u32,
+    /// Setpoint streaming rate of the driver's thread.
+    pub stream_hz: f64,
+    /// Feedback older than this is a fault (the arm sends it at 200 Hz).
+    pub feedback_timeout_ms: f64,
+    /// How long `connect` waits for the first feedback.
+    pub connect_timeout_ms: u64,
+    /// Position gains sent with every setpoint (only p_des is known to act; these are the
+    /// values reported to work).
+    pub kp: f64,
+    pub kd: f64,
+    /// Per-joint zero offsets: reading = true angle + offset (J3 reads about +0.026 at rest).
+    pub joint_offsets_rad: [f64; 6],
+    /// Setpoint frames streamed at the current position before the enable sequence.
+    pub enable_hold_frames: u32,
+}
+
+impl Default for A1xConfig {
+    fn default() -> Self {
+        Self {
+            interface: "can0".into(),
+            nominal_bitrate: 1_000_000,
+            data_bitrate: 5_000_000,
+            stream_hz: 200.0,
+            feedback_timeout_ms: 50.0,
+            connect_timeout_ms: 1000,
+            kp: 20.0,
+            kd: 1.0,
+            joint_offsets_rad: [0.0, 0.0, 0.026, 0.0, 0.0, 0.0],
+            enable_hold_frames: 10,
+        }
+    }
+}
+
 /// The actor/learner loop (paper appendix, "Training framework").
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -645,6 +689,16 @@ impl Config {
         }
         if !(seg.regression_threshold >= 0.0 && seg.regression_threshold < 1.0) {
             return invalid("pact.segments.regression_threshold", format!("must be in [0, 1), got {}", seg.regression_threshold));
+        }
+        let a1x = &self.a1x;
+        if !(a1x.stream_hz >= 10.0 && a1x.stream_hz <= 1000.0) {
+            return invalid("a1x.stream_hz", format!("must be in [10, 1000], got {}", a1x.stream_hz));
+        }
+        if !(a1x.feedback_timeout_ms > 0.0) {
+            return invalid("a1x.feedback_timeout_ms", "must be positive".into());
+        }
+        if a1x.joint_offsets_rad.iter().any(|o| !o.is_finite() || o.abs() > 0.5) {
+            return invalid("a1x.joint_offsets_rad", "each offset must be finite and within 0.5 rad".into());
         }
         if self.demo.max_attempts < self.demo.episodes {
             return invalid("demo.max_attempts", "must be at least demo.episodes".into());

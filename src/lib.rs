@@ -10,6 +10,7 @@ pub mod commands;
 pub mod config;
 pub mod demos;
 pub mod device;
+pub mod driver;
 pub mod env;
 pub mod learner;
 pub mod metrics;
