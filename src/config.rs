@@ -43,6 +43,7 @@ pub struct Config {
     pub pact: PactConfig,
     pub training: TrainingConfig,
     pub a1x: A1xConfig,
+    pub spacemouse: crate::teleop::spacemouse::SpaceMouseConfig,
 }
 
 impl Default for Config {
@@ -59,6 +60,7 @@ impl Default for Config {
             pact: PactConfig::default(),
             training: TrainingConfig::default(),
             a1x: A1xConfig::default(),
+            spacemouse: crate::teleop::spacemouse::SpaceMouseConfig::default(),
         }
     }
 }
@@ -689,6 +691,12 @@ impl Config {
         }
         if !(seg.regression_threshold >= 0.0 && seg.regression_threshold < 1.0) {
             return invalid("pact.segments.regression_threshold", format!("must be in [0, 1), got {}", seg.regression_threshold));
+        }
+        if let Err(e) = self.spacemouse.validate() {
+            return invalid("spacemouse.axis_map", e.to_string());
+        }
+        if !(self.spacemouse.full_scale > 0.0 && (0.0..1.0).contains(&self.spacemouse.dead_band)) {
+            return invalid("spacemouse.dead_band", "full_scale must be positive and dead_band in [0, 1)".into());
         }
         let a1x = &self.a1x;
         if !(a1x.stream_hz >= 10.0 && a1x.stream_hz <= 1000.0) {

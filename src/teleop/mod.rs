@@ -1,10 +1,11 @@
 //! Human intervention: whoever can take the arm from the policy.
 //!
 //! In simulation that is the scripted operator ([`scripted::ScriptedOperator`]); on the real
-//! arm it will be a person with a SpaceMouse. Both implement [`InterventionSource`], so the
+//! arm a person with a SpaceMouse ([`spacemouse::SpaceMouseOperator`]). Both implement [`InterventionSource`], so the
 //! rollout loop never knows which one it has.
 
 pub mod scripted;
+pub mod spacemouse;
 
 use crate::env::{Action, Observation};
 
