@@ -44,6 +44,7 @@ pub struct Config {
     pub training: TrainingConfig,
     pub a1x: A1xConfig,
     pub spacemouse: crate::teleop::spacemouse::SpaceMouseConfig,
+    pub safety: crate::safety::SafetyConfig,
 }
 
 impl Default for Config {
@@ -61,6 +62,7 @@ impl Default for Config {
             training: TrainingConfig::default(),
             a1x: A1xConfig::default(),
             spacemouse: crate::teleop::spacemouse::SpaceMouseConfig::default(),
+            safety: crate::safety::SafetyConfig::default(),
         }
     }
 }
@@ -697,6 +699,10 @@ impl Config {
         }
         if !(self.spacemouse.full_scale > 0.0 && (0.0..1.0).contains(&self.spacemouse.dead_band)) {
             return invalid("spacemouse.dead_band", "full_scale must be positive and dead_band in [0, 1)".into());
+        }
+        let safety = &self.safety;
+        if !(safety.max_joint_step_rad > 0.0 && safety.max_tcp_speed_m_per_s > 0.0 && safety.workspace_tolerance_m >= 0.0) {
+            return invalid("safety.max_joint_step_rad", "the step and speed limits must be positive, the tolerance >= 0".into());
         }
         let a1x = &self.a1x;
         if !(a1x.stream_hz >= 10.0 && a1x.stream_hz <= 1000.0) {

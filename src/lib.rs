@@ -20,6 +20,7 @@ pub mod policy;
 pub mod recording;
 pub mod replay;
 pub mod rollout;
+pub mod safety;
 pub mod sac;
 pub mod task;
 pub mod teleop;

@@ -17,6 +17,7 @@ use crate::arm::{self, ARM_DOF, FINGER_TRAVEL_M, JOINTS};
 use crate::config::{Config, ControlConfig};
 use crate::ik;
 use crate::task::{self, Task, TaskExpert, TaskStatus, scene};
+use crate::safety::{SafetyCounts, SafetyLayer};
 use crate::workspace::Workspace;
 
 /// Most IK iterations when solving a start pose at reset (it starts far from the answer).
@@ -77,6 +78,9 @@ pub struct SimEnv {
     ids: ArmIds,
     step_index: Option<usize>,
     clip_counts: ClipCounts,
+    /// The same safety layer the real arm runs behind, on every joint target.
+    safety: SafetyLayer,
+    control_period_s: f64,
 }
 
 impl SimEnv {
@@ -110,6 +114,8 @@ impl SimEnv {
             ids,
             step_index: None,
             clip_counts: ClipCounts::default(),
+            safety: SafetyLayer::new(config.safety.clone(), config.workspace.clone()),
+            control_period_s: 1.0 / config.control.control_hz,
         };
         Ok((env, expert))
     }
@@ -124,6 +130,11 @@ impl SimEnv {
 
     pub fn clip_counts(&self) -> ClipCounts {
         self.clip_counts
+    }
+
+    /// What the safety layer clipped or refused so far.
+    pub fn safety_counts(&self) -> SafetyCounts {
+        self.safety.counts()
     }
 
     /// The TCP pose MuJoCo computes for arm joint positions `q_rad` (scratch data; the
@@ -255,6 +266,7 @@ impl Env for SimEnv {
         let (target, clipped) = self.workspace.clip(&target);
         let (q_target, joint_clipped) =
             self.solve_ik(self.measured_joints(), &target, self.control.ik_max_iterations);
+        let q_target = self.safety.filter(&self.measured_joints(), &q_target, self.control_period_s);
         for (actuator, value) in self.ids.actuators.iter().zip(q_target) {
             self.data.ctrl_mut()[*actuator] = value;
         }
