@@ -34,6 +34,9 @@ pub struct Config {
     pub task: TaskName,
     /// Master seed; episode `i` of a run is reset with a seed derived from it.
     pub seed: u64,
+    /// What the env drives: the MuJoCo simulation, or the A1X path (driver, CAN frames,
+    /// safety layer) against the emulated arm. Overridden by `--robot`.
+    pub robot: crate::robot::Robot,
     pub control: ControlConfig,
     pub workspace: WorkspaceConfig,
     pub insertion: InsertionConfig,
@@ -52,6 +55,7 @@ impl Default for Config {
         Self {
             task: TaskName::Insertion,
             seed: 0,
+            robot: crate::robot::Robot::Sim,
             control: ControlConfig::default(),
             workspace: WorkspaceConfig::default(),
             insertion: InsertionConfig::default(),
@@ -458,6 +462,8 @@ pub struct A1xConfig {
     pub joint_offsets_rad: [f64; 6],
     /// Setpoint frames streamed at the current position before the enable sequence.
     pub enable_hold_frames: u32,
+    /// How long a reset's move to the start pose takes.
+    pub reset_duration_s: f64,
 }
 
 impl Default for A1xConfig {
@@ -473,6 +479,7 @@ impl Default for A1xConfig {
             kd: 1.0,
             joint_offsets_rad: [0.0, 0.0, 0.026, 0.0, 0.0, 0.0],
             enable_hold_frames: 10,
+            reset_duration_s: 2.0,
         }
     }
 }

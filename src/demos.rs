@@ -4,8 +4,6 @@
 use std::path::Path;
 
 use crate::config::Config;
-use crate::env::Env;
-use crate::env::sim::SimEnv;
 use crate::recording::{Episode, RecordingError, RecordingWriter, RunHeader};
 use crate::rollout::{RolloutError, derive_seed, run_episode};
 use crate::teleop::scripted::{Mode, ScriptedOperator};
@@ -44,13 +42,13 @@ pub fn record(
     on_attempt: &mut dyn FnMut(usize, u64, &Episode),
     should_stop: &dyn Fn() -> bool,
 ) -> Result<Demonstrations, DemoError> {
-    let (mut env, expert) = SimEnv::with_expert(config)?;
+    let (mut env, expert) = crate::robot::make_env(config)?;
     let mut operator = ScriptedOperator::new(config.operator.clone(), Mode::Demonstrate, expert);
     let mut writer = RecordingWriter::create(path, &RunHeader::new("demo", config, env.spec()), overwrite)?;
     let mut out = Demonstrations { episodes: Vec::new(), attempts: 0, interrupted: false };
     while out.episodes.len() < wanted && out.attempts < max_attempts {
         let seed = demo_seed(config.seed, out.attempts as u64);
-        match run_episode(&mut env, None, Some(&mut operator), out.episodes.len() as u64, seed, should_stop) {
+        match run_episode(env.as_mut(), None, Some(&mut operator), out.episodes.len() as u64, seed, should_stop) {
             Ok(episode) => {
                 out.attempts += 1;
                 on_attempt(out.attempts, seed, &episode);

@@ -27,6 +27,48 @@ pub fn converged(error: &Vector6<f64>, tolerance_m: f64) -> bool {
     error.fixed_rows::<3>(0).norm() < tolerance_m && error.fixed_rows::<3>(3).norm() < 10.0 * tolerance_m
 }
 
+/// The Jacobian of `fk` at `q` by central differences (rows: linear then angular velocity, base
+/// frame): for an arm without a MuJoCo model at hand (the real-arm env uses `arm::tcp_in_base`).
+pub fn numeric_jacobian(fk: &dyn Fn(&[f64; 6]) -> Isometry3<f64>, q: &[f64; 6]) -> Matrix6<f64> {
+    const H: f64 = 1e-6;
+    let mut jacobian = Matrix6::zeros();
+    for j in 0..6 {
+        let (mut plus, mut minus) = (*q, *q);
+        plus[j] += H;
+        minus[j] -= H;
+        let column = pose_error(&fk(&minus), &fk(&plus)) / (2.0 * H);
+        jacobian.set_column(j, &column);
+    }
+    jacobian
+}
+
+/// DLS iterations from `seed` towards `target` with forward kinematics `fk`, each joint kept in
+/// `[lower + margin, upper - margin]` by `clamp`. Returns the joints and whether `clamp` acted.
+pub fn solve(
+    fk: &dyn Fn(&[f64; 6]) -> Isometry3<f64>,
+    clamp: &dyn Fn(&mut [f64; 6]) -> bool,
+    seed: [f64; 6],
+    target: &Isometry3<f64>,
+    iterations: usize,
+    tolerance_m: f64,
+    damping: f64,
+) -> ([f64; 6], bool) {
+    let mut q = seed;
+    let mut limited = false;
+    for _ in 0..iterations {
+        let error = pose_error(&fk(&q), target);
+        if converged(&error, tolerance_m) {
+            break;
+        }
+        let dq = dls_step(&numeric_jacobian(fk, &q), &error, damping);
+        for (qi, dqi) in q.iter_mut().zip(dq.iter()) {
+            *qi += dqi;
+        }
+        limited |= clamp(&mut q);
+    }
+    (q, limited)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -61,5 +103,18 @@ mod tests {
         assert!((e - Vector6::new(0.0, 0.05, 0.0, 0.0, 0.0, 0.2)).norm() < 1e-12, "{e}");
         assert!(!converged(&e, 1e-4));
         assert!(converged(&Vector6::new(5e-5, 0.0, 0.0, 5e-4, 0.0, 0.0), 1e-4));
+    }
+
+    #[test]
+    fn numeric_ik_reaches_a_nearby_pose_of_the_arm_model() {
+        let fk = |q: &[f64; 6]| crate::arm::tcp_in_base(q);
+        let start = crate::arm::TOOL_DOWN_POSE_RAD;
+        let mut goal_q = start;
+        goal_q[0] += 0.05;
+        goal_q[3] -= 0.04;
+        let target = fk(&goal_q);
+        let (q, limited) = solve(&fk, &|q| crate::arm::clamp_to_limits(q, 0.02), start, &target, 50, 1e-5, 0.01);
+        assert!(!limited);
+        assert!(converged(&pose_error(&fk(&q), &target), 1e-5), "{q:?}");
     }
 }

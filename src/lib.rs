@@ -19,6 +19,7 @@ pub mod ik;
 pub mod policy;
 pub mod recording;
 pub mod replay;
+pub mod robot;
 pub mod rollout;
 pub mod safety;
 pub mod sac;

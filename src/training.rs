@@ -547,7 +547,7 @@ fn train_sync(
     should_stop: &dyn Fn() -> bool,
 ) -> Result<bool, TrainError> {
     let config = run.config.clone();
-    let (mut env, expert) = SimEnv::with_expert(&config)?;
+    let (mut env, expert) = crate::robot::make_env(&config)?;
     let mut operator = ScriptedOperator::new(config.operator.clone(), Mode::Supervise, expert);
     let inner = learner.sac.inner_device().clone();
     let (publish, updates) = watch::channel(Arc::new(learner.snapshot()));
@@ -592,7 +592,7 @@ fn train_sync(
                 }
             }
         };
-        let episode = match run_episode_with(&mut env, Some(&mut policy), Some(&mut operator), index, train_seed(config.seed, index), should_stop, &mut on_step) {
+        let episode = match run_episode_with(env.as_mut(), Some(&mut policy), Some(&mut operator), index, train_seed(config.seed, index), should_stop, &mut on_step) {
             Ok(episode) => episode,
             Err(RolloutError::Interrupted) => return Ok(true),
             Err(e) => return Err(e.into()),
@@ -783,7 +783,7 @@ fn actor_loop(
     pacing: Pacing,
     should_stop: &(dyn Fn() -> bool + Sync),
 ) -> Result<(), TrainError> {
-    let (mut env, expert) = SimEnv::with_expert(config)?;
+    let (mut env, expert) = crate::robot::make_env(config)?;
     let mut operator = ScriptedOperator::new(config.operator.clone(), Mode::Supervise, expert);
     let first = updates.borrow().clone();
     let mut policy = SacPolicy::new(first, start.device, ActionMode::Sample).following(updates).with_random_warmup(start.warmup);
@@ -795,7 +795,7 @@ fn actor_loop(
             learner_gone |= sender.blocking_send(ActorMessage::Transition(actor::transition(step))).is_err();
             pacing.wait(env_steps - start.env_steps, should_stop);
         };
-        let result = run_episode_with(&mut env, Some(&mut policy), Some(&mut operator), index, train_seed(config.seed, index), should_stop, &mut on_step);
+        let result = run_episode_with(env.as_mut(), Some(&mut policy), Some(&mut operator), index, train_seed(config.seed, index), should_stop, &mut on_step);
         let episode = match result {
             Ok(episode) => episode,
             Err(RolloutError::Interrupted) => return Ok(()),
@@ -828,12 +828,12 @@ pub fn evaluate(
     record: Option<&mut RecordingWriter>,
     should_stop: &dyn Fn() -> bool,
 ) -> Result<EvalReport, TrainError> {
-    let (mut env, _) = SimEnv::with_expert(config)?;
+    let (mut env, _) = crate::robot::make_env(config)?;
     let mut policy = SacPolicy::new(Arc::new(snapshot.clone()), snapshot.device.clone(), ActionMode::Mean);
     let mut record = record;
     let (mut successes, mut steps, mut success_steps) = (0usize, 0usize, 0usize);
     for index in 0..episodes {
-        let episode = run_episode(&mut env, Some(&mut policy), None, index as u64, eval_seed(config.seed, index as u64), should_stop)?;
+        let episode = run_episode(env.as_mut(), Some(&mut policy), None, index as u64, eval_seed(config.seed, index as u64), should_stop)?;
         steps += episode.steps.len();
         if episode.summary.success {
             successes += 1;

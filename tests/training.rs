@@ -227,3 +227,23 @@ fn an_experiment_runs_every_pair_and_tabulates_them() {
     let out = pact(&args, dir.path());
     assert!(out.status.success() && text(&out).contains("(4 already finished)"), "{}", text(&out));
 }
+
+#[test]
+fn pact_train_drives_the_emulated_a1x_through_the_real_arm_path() {
+    // Real time at 10 Hz: a short horizon, quick resets, few demos.
+    let dir = tempfile::tempdir().unwrap();
+    let config = format!("{TINY}\n[insertion]\nhorizon_steps = 25\n\n[a1x]\nreset_duration_s = 0.3\nfeedback_timeout_ms = 250.0\n");
+    let config = config.replace("final_eval_episodes = 2", "final_eval_episodes = 1").replace("max_env_steps = 120", "max_env_steps = 40");
+    std::fs::write(dir.path().join("emulated.toml"), config).unwrap();
+    let out = pact(
+        &["train", "--robot", "a1x-emulated", "--config", "emulated.toml", "--steps", "40", "--runtime", "sync", "--run-dir", "run"],
+        dir.path(),
+    );
+    assert!(out.status.success(), "{}", text(&out));
+    assert!(text(&out).contains("evaluation on 1 held-out seeds"), "{}", text(&out));
+    let run = pact::recording::read(&dir.path().join("run/episodes.mcap"), false).unwrap();
+    assert!(run.header.config_toml.contains("robot = \"a1x-emulated\""));
+    assert!(run.episodes.iter().map(|e| e.steps.len()).sum::<usize>() >= 40);
+    let demos = pact::recording::read(&dir.path().join("run/demos.mcap"), false).unwrap();
+    assert_eq!(demos.episodes.len(), 2, "the operator demonstrated on the emulated arm");
+}

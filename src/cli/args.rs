@@ -44,6 +44,12 @@ pub enum AlgoArg {
     PactNoPreference,
 }
 
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum RobotArg {
+    Sim,
+    A1xEmulated,
+}
+
 #[derive(Debug, Clone, Copy, ValueEnum)]
 pub enum BackendArg {
     Flex,
@@ -65,6 +71,10 @@ pub struct TrainArgs {
     pub task: Option<String>,
     #[arg(long, value_enum, default_value = "pact")]
     pub algo: AlgoArg,
+    /// What to drive: the MuJoCo simulation, or the real-arm path (A1X driver, CAN frames,
+    /// safety layer) against the emulated arm, in real time (default: the config's robot).
+    #[arg(long, value_enum)]
+    pub robot: Option<RobotArg>,
     /// A trained progress model (from `pact progress train`); trained on the demos when absent.
     #[arg(long, value_name = "DIR")]
     pub progress_model: Option<PathBuf>,

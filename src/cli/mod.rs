@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 
 pub use args::Args;
-use args::{AlgoArg, BackendArg, CommandArgs, PolicyArg, ProgressArgs, RunArgs, RuntimeArg};
+use args::{AlgoArg, BackendArg, CommandArgs, PolicyArg, ProgressArgs, RobotArg, RunArgs, RuntimeArg};
 
 use crate::commands::{
     self, DemoSettings, EvalSettings, ExperimentSettings, InspectSettings, Output, ProgressInspectSettings, ProgressTrainSettings,
@@ -68,6 +68,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             }
             if let Some(steps) = train.steps {
                 config.training.max_env_steps = steps;
+            }
+            if let Some(robot) = train.robot {
+                config.robot = match robot {
+                    RobotArg::Sim => crate::robot::Robot::Sim,
+                    RobotArg::A1xEmulated => crate::robot::Robot::A1xEmulated,
+                };
             }
             if resume.is_none() {
                 algo(train.algo).apply(&mut config.pact);

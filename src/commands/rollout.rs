@@ -5,7 +5,6 @@
 use std::sync::atomic::Ordering;
 
 use super::{Interrupted, RolloutSettings, interrupt_flag, percent};
-use crate::env::sim::SimEnv;
 use crate::recording::{RecordingWriter, RunHeader};
 use crate::rollout::{RolloutError, derive_seed, run_episode};
 use crate::teleop::InterventionSource;
@@ -13,10 +12,10 @@ use crate::teleop::scripted::{Mode, ScriptedOperator};
 
 pub fn run(settings: &RolloutSettings) -> anyhow::Result<()> {
     let config = &settings.config;
-    let (mut env, expert) = SimEnv::with_expert(config)?;
+    let (mut env, expert) = crate::robot::make_env(config)?;
     let mut operator = ScriptedOperator::new(config.operator.clone(), Mode::Supervise, expert);
     let mut policy = settings.policy.build();
-    let header = RunHeader::new("rollout", config, crate::env::Env::spec(&env));
+    let header = RunHeader::new("rollout", config, env.spec());
     let mut writer = RecordingWriter::create(&settings.output.path, &header, settings.output.overwrite)?;
     let stop = interrupt_flag();
     println!(
@@ -32,7 +31,7 @@ pub fn run(settings: &RolloutSettings) -> anyhow::Result<()> {
     for index in 0..settings.episodes {
         let seed = derive_seed(config.seed, index as u64);
         let operator = settings.supervised.then_some(&mut operator as &mut dyn InterventionSource);
-        let episode = match run_episode(&mut env, Some(policy.as_mut()), operator, index as u64, seed, &|| {
+        let episode = match run_episode(env.as_mut(), Some(policy.as_mut()), operator, index as u64, seed, &|| {
             stop.load(Ordering::SeqCst)
         }) {
             Ok(episode) => episode,

@@ -5,11 +5,14 @@
 //!   read joint state, gripper, hold, release, health, reset);
 //! - [`a1x::A1xDriver`]: the Galaxea A1X, speaking its CAN-FD frames ([`a1x::codec`]) from a
 //!   dedicated named thread that streams setpoints at `stream_hz` and watches the feedback;
-//! - [`transport::Transport`]: raw frames in and out, so SocketCAN, a serial adapter or the
-//!   in-process [`emulator`] are interchangeable.
+//! - [`transport::Transport`]: raw frames in and out, so SocketCAN (`socketcan.rs`, built
+//!   with `--features socketcan`), a serial adapter or the in-process [`emulator`] are
+//!   interchangeable.
 
 pub mod a1x;
 pub mod emulator;
+#[cfg(feature = "socketcan")]
+pub mod socketcan;
 pub mod transport;
 
 use std::time::Duration;

@@ -9,6 +9,7 @@
 //!   reach the arm, and the step reports that it clipped;
 //! - the state vector layout is [`Observation::state_vector`], documented there.
 
+pub mod real;
 pub mod sim;
 
 use nalgebra::{Isometry3, Vector3};
@@ -79,6 +80,14 @@ impl Action {
         }
         Ok(out)
     }
+}
+
+/// The TCP target an action asks for from `current`: the twist scaled per step, translation and
+/// rotation both in the base frame. Shared by the simulation and the real arm.
+pub fn twist_target(current: &Isometry3<f64>, action: &Action, control: &crate::config::ControlConfig) -> Isometry3<f64> {
+    let translation = action.translation() * control.max_translation_m_per_step;
+    let rotation = nalgebra::UnitQuaternion::from_scaled_axis(action.rotation() * control.max_rotation_rad_per_step);
+    Isometry3::from_parts(nalgebra::Translation3::from(current.translation.vector + translation), rotation * current.rotation)
 }
 
 /// What the robot and task sensors report at one control step.
@@ -175,6 +184,8 @@ pub enum EnvError {
     Unstable { step: usize },
     #[error("step called before reset")]
     NotReset,
+    #[error("arm driver: {0}")]
+    Driver(String),
 }
 
 /// An environment: the simulated arm or the real one.

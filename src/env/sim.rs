@@ -256,13 +256,7 @@ impl Env for SimEnv {
         let step_index = self.step_index.ok_or(EnvError::NotReset)?;
         let action = action.validated()?;
 
-        let current = site_pose(&self.data, self.ids.tcp_site);
-        let translation = action.translation() * self.control.max_translation_m_per_step;
-        let rotation = UnitQuaternion::from_scaled_axis(action.rotation() * self.control.max_rotation_rad_per_step);
-        let target = Isometry3::from_parts(
-            Translation3::from(current.translation.vector + translation),
-            rotation * current.rotation,
-        );
+        let target = super::twist_target(&site_pose(&self.data, self.ids.tcp_site), &action, &self.control);
         let (target, clipped) = self.workspace.clip(&target);
         let (q_target, joint_clipped) =
             self.solve_ik(self.measured_joints(), &target, self.control.ik_max_iterations);

@@ -1,0 +1,238 @@
+//! `RealArmEnv`: the [`Env`] of a physical (or emulated) arm behind an [`ArmDriver`], with the
+//! simulation's observation and action layout, so policies, the operator and the learner do
+//! not know which one they drive.
+//!
+//! A step: the 7-D action becomes a TCP target exactly as in simulation (twist scaled per
+//! step, base frame), clipped to the workspace, solved by DLS IK on the arm's own kinematic
+//! model (`arm::tcp_in_base`, numeric Jacobian) from the measured joints, passed through the
+//! [`SafetyLayer`], and handed to the driver to reach over one control period (its streaming
+//! thread interpolates at `a1x.stream_hz`); then the env waits out the period and observes.
+//!
+//! Task state without a simulator: for insertion the board lies at
+//! `insertion.board_center_in_base_m` with zero yaw (the person places it there), and the
+//! peg tip is `peg_tip_beyond_tcp_m` along the tool axis. Success comes from the
+//! [`SuccessSource`]: the operator's success key on the real arm (HIL-SERL's practice), or the
+//! geometry for the emulated arm.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use nalgebra::{Isometry3, Vector3};
+use rand::rngs::StdRng;
+use rand::{Rng, SeedableRng};
+
+use super::{Action, Env, EnvError, EnvSpec, Observation, StepOutcome};
+use crate::arm::{self, ARM_DOF, FINGER_TRAVEL_M};
+use crate::config::{Config, ControlConfig, InsertionConfig};
+use crate::driver::{ArmDriver, DriverError};
+use crate::ik;
+use crate::safety::SafetyLayer;
+use crate::workspace::{Workspace, tool_axis, tool_down_pose, tool_yaw_rad, wrap_quarter_turn};
+
+/// Where an episode's success comes from.
+#[derive(Debug, Clone)]
+pub enum SuccessSource {
+    /// A key or button the operator presses (set true; the env clears it at reset).
+    Operator(Arc<AtomicBool>),
+    /// The peg tip inside the hole at the insertion depth, from kinematics (emulated arm).
+    Geometry,
+}
+
+/// IK iterations per step and per reset move.
+const IK_ITERATIONS: usize = 30;
+/// Joint error (rad) under which the reset move counts as arrived.
+const ARRIVED_RAD: f64 = 2e-3;
+
+pub struct RealArmEnv {
+    driver: Box<dyn ArmDriver>,
+    safety: SafetyLayer,
+    workspace: Workspace,
+    joint_limit_margin_rad: f64,
+    control: ControlConfig,
+    insertion: InsertionConfig,
+    spec: EnvSpec,
+    success: SuccessSource,
+    reset_duration: Duration,
+    step_index: Option<usize>,
+    next_tick: Instant,
+    last_tcp: Option<(Instant, Isometry3<f64>)>,
+    gripper_command: f64,
+    last_reset: serde_json::Value,
+}
+
+impl RealArmEnv {
+    /// Wraps a connected driver: enables it (streaming the current position first).
+    pub fn new(mut driver: Box<dyn ArmDriver>, config: &Config, spec: EnvSpec, success: SuccessSource) -> Result<Self, DriverError> {
+        driver.enable()?;
+        Ok(Self {
+            driver,
+            safety: SafetyLayer::new(config.safety.clone(), config.workspace.clone()),
+            workspace: Workspace::from(&config.workspace),
+            joint_limit_margin_rad: config.workspace.joint_limit_margin_rad,
+            control: config.control.clone(),
+            insertion: config.insertion.clone(),
+            spec,
+            success,
+            reset_duration: Duration::from_secs_f64(config.a1x.reset_duration_s),
+            step_index: None,
+            next_tick: Instant::now(),
+            last_tcp: None,
+            gripper_command: -1.0,
+            last_reset: serde_json::Value::Null,
+        })
+    }
+
+    pub fn safety_counts(&self) -> crate::safety::SafetyCounts {
+        self.safety.counts()
+    }
+
+    fn period(&self) -> Duration {
+        Duration::from_secs_f64(1.0 / self.control.control_hz)
+    }
+
+    fn hole_top_in_base(&self) -> Vector3<f64> {
+        let [x, y] = self.insertion.board_center_in_base_m;
+        Vector3::new(x, y, self.insertion.board_thickness_m)
+    }
+
+    fn tip_in_base(&self, tcp: &Isometry3<f64>) -> Vector3<f64> {
+        tcp.translation.vector + tool_axis(&tcp.rotation) * self.insertion.peg_tip_beyond_tcp_m
+    }
+
+    fn ik(&self, seed: [f64; ARM_DOF], target: &Isometry3<f64>) -> ([f64; ARM_DOF], bool) {
+        let margin = self.safety_margin();
+        ik::solve(&arm::tcp_in_base, &|q| arm::clamp_to_limits(q, margin), seed, target, IK_ITERATIONS, self.control.ik_tolerance_m, self.control.ik_damping)
+    }
+
+    fn safety_margin(&self) -> f64 {
+        self.joint_limit_margin_rad
+    }
+
+    fn observe(&mut self) -> Result<Observation, EnvError> {
+        let state = self.driver.joint_state().map_err(driver_error)?;
+        let tcp = arm::tcp_in_base(&state.q_rad);
+        let now = Instant::now();
+        let velocity = match self.last_tcp {
+            Some((at, before)) if now > at => {
+                let dt = (now - at).as_secs_f64();
+                let v = (tcp.translation.vector - before.translation.vector) / dt;
+                let w = (tcp.rotation * before.rotation.inverse()).scaled_axis() / dt;
+                [v.x, v.y, v.z, w.x, w.y, w.z]
+            }
+            _ => [0.0; 6],
+        };
+        self.last_tcp = Some((now, tcp));
+        let d = self.tip_in_base(&tcp) - self.hole_top_in_base();
+        let yaw_error = wrap_quarter_turn(tool_yaw_rad(&tcp.rotation));
+        Ok(Observation {
+            tcp_in_base: tcp,
+            tcp_velocity_in_base: velocity,
+            gripper_width_m: 0.5 * (self.gripper_command + 1.0) * FINGER_TRAVEL_M,
+            joint_positions_rad: state.q_rad,
+            task_features: vec![d.x, d.y, d.z, yaw_error],
+            contact_force_n: 0.0,
+        })
+    }
+
+    fn succeeded(&self, observation: &Observation) -> bool {
+        match &self.success {
+            SuccessSource::Operator(flag) => flag.load(Ordering::SeqCst),
+            SuccessSource::Geometry => {
+                let f = &observation.task_features;
+                let half = 0.5 * (self.insertion.peg_side_m + self.insertion.clearance_m);
+                f[0].abs() < half && f[1].abs() < half && f[2] <= -self.insertion.insertion_depth_m
+            }
+        }
+    }
+}
+
+fn driver_error(e: DriverError) -> EnvError {
+    EnvError::Driver(e.to_string())
+}
+
+impl Env for RealArmEnv {
+    fn spec(&self) -> &EnvSpec {
+        &self.spec
+    }
+
+    /// Moves to a start pose drawn from the seed (as in simulation: the peg tip above the
+    /// board within the start ranges, tool down, a random yaw) and waits until it is there.
+    fn reset(&mut self, seed: u64) -> Result<Observation, EnvError> {
+        let c = &self.insertion;
+        let mut rng = StdRng::seed_from_u64(seed);
+        let [cx, cy] = c.board_center_in_base_m;
+        let tip = Vector3::new(
+            cx + rng.random_range(-c.start_xy_range_m[0]..=c.start_xy_range_m[0]),
+            cy + rng.random_range(-c.start_xy_range_m[1]..=c.start_xy_range_m[1]),
+            c.board_thickness_m + rng.random_range(c.start_tip_height_m[0]..=c.start_tip_height_m[1]),
+        );
+        let yaw = rng.random_range(-c.start_yaw_range_rad..=c.start_yaw_range_rad);
+        let (start, _) = self.workspace.clip(&tool_down_pose(tip + Vector3::new(0.0, 0.0, c.peg_tip_beyond_tcp_m), yaw));
+        self.last_reset = serde_json::json!({ "tip_start_in_base_m": [tip.x, tip.y, tip.z], "tool_start_yaw_rad": yaw });
+        if let SuccessSource::Operator(flag) = &self.success {
+            flag.store(false, Ordering::SeqCst);
+        }
+        let measured = self.driver.joint_state().map_err(driver_error)?.q_rad;
+        let (q_start, _) = self.ik(measured, &start);
+        self.driver.stream_joint_targets(q_start, self.reset_duration).map_err(driver_error)?;
+        let deadline = Instant::now() + self.reset_duration * 3 + Duration::from_secs(1);
+        loop {
+            let q = self.driver.joint_state().map_err(driver_error)?.q_rad;
+            if (0..ARM_DOF).all(|j| (q[j] - q_start[j]).abs() < ARRIVED_RAD) {
+                break;
+            }
+            if Instant::now() > deadline {
+                return Err(EnvError::Driver(format!("the arm did not reach the start pose within {:.1} s", (self.reset_duration * 3).as_secs_f64() + 1.0)));
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        self.step_index = Some(0);
+        self.last_tcp = None;
+        self.next_tick = Instant::now() + self.period();
+        self.observe()
+    }
+
+    fn step(&mut self, action: &Action) -> Result<StepOutcome, EnvError> {
+        let step_index = self.step_index.ok_or(EnvError::NotReset)?;
+        let action = action.validated()?;
+        let measured = self.driver.joint_state().map_err(driver_error)?.q_rad;
+        let target = super::twist_target(&arm::tcp_in_base(&measured), &action, &self.control);
+        let (target, clipped) = self.workspace.clip(&target);
+        let (q_target, joint_clipped) = self.ik(measured, &target);
+        let q_safe = self.safety.filter(&measured, &q_target, self.period().as_secs_f64());
+        self.driver.stream_joint_targets(q_safe, self.period()).map_err(driver_error)?;
+        self.gripper_command = action.gripper();
+        self.driver.gripper(self.gripper_command).map_err(driver_error)?;
+        let now = Instant::now();
+        if self.next_tick > now {
+            std::thread::sleep(self.next_tick - now);
+        }
+        self.next_tick += self.period();
+        let observation = self.observe()?;
+        let success = self.succeeded(&observation);
+        let step_index = step_index + 1;
+        self.step_index = Some(step_index);
+        let truncated = !success && step_index >= self.spec.horizon_steps;
+        Ok(StepOutcome {
+            observation,
+            reward: if success { 1.0 } else { 0.0 },
+            terminated: success,
+            truncated,
+            success,
+            workspace_clipped: clipped.any(),
+            joint_clipped,
+        })
+    }
+
+    fn reset_summary(&self) -> serde_json::Value {
+        self.last_reset.clone()
+    }
+}
+
+impl Drop for RealArmEnv {
+    fn drop(&mut self) {
+        // Leave the arm holding where it is (never released: it has no brakes).
+        let _ = self.driver.hold();
+    }
+}
