@@ -7,14 +7,14 @@
 //! and a preference batch to the SAC update (see `sac` for how they are used).
 
 use burn::module::Module;
-use burn::tensor::Device;
+use burn::tensor::{Device, Tensor};
 use rand::SeedableRng;
 use rand::rngs::StdRng;
 use serde::{Deserialize, Serialize};
 
 use crate::config::{Config, PactConfig};
 use crate::pact::EpisodeAnnotation;
-use crate::pact::preference::PreferenceBuffer;
+use crate::pact::preference::{PreferenceBuffer, PreferencePair};
 use crate::replay::{self, Batch, ReplayBuffer, ReplayError, Transition};
 use crate::rollout::derive_seed;
 use crate::sac::networks::Actor;
@@ -247,9 +247,22 @@ impl Learner {
         if pair_ids.is_empty() {
             return None;
         }
+        let pairs: Vec<PreferencePair> = pair_ids.iter().map(|id| self.preferences.get(*id).expect("checked above").clone()).collect();
+        let (pair_states, pair_human, pair_policy) = self.pair_tensors(pairs.iter());
+        Some(CorrectionInputs {
+            omega: matrix(omega, 1, self.sac.inner_device()),
+            row_pair,
+            pair_states,
+            pair_human,
+            pair_policy,
+            apply: self.pact.critic_correction,
+        })
+    }
+
+    /// Pairs as tensors: s_th (normalised) [n, state], a_h and a_pi [n, action].
+    fn pair_tensors<'a>(&self, pairs: impl Iterator<Item = &'a PreferencePair>) -> (Tensor<2>, Tensor<2>, Tensor<2>) {
         let (mut states, mut human, mut policy) = (Vec::new(), Vec::new(), Vec::new());
-        for id in &pair_ids {
-            let pair = self.preferences.get(*id).expect("checked above");
+        for pair in pairs {
             let mut state = pair.state.clone();
             self.normalizer.apply(&mut state);
             states.extend(state);
@@ -258,14 +271,7 @@ impl Learner {
         }
         let device = self.sac.inner_device();
         let (s, a) = (self.sac.state_dim(), self.sac.action_dim());
-        Some(CorrectionInputs {
-            omega: matrix(omega, 1, device),
-            row_pair,
-            pair_states: matrix(states, s, device),
-            pair_human: matrix(human, a, device),
-            pair_policy: matrix(policy, a, device),
-            apply: self.pact.critic_correction,
-        })
+        (matrix(states, s, device), matrix(human, a, device), matrix(policy, a, device))
     }
 
     /// A preference batch of `preference_batch_size` pairs, when the loss is on and D_pref
@@ -275,20 +281,11 @@ impl Learner {
             return None;
         }
         let mut rng = StdRng::seed_from_u64(derive_seed(self.seed ^ 0x9EF, self.steps));
-        let (mut states, mut human, mut policy) = (Vec::new(), Vec::new(), Vec::new());
-        for pair in self.preferences.sample(self.pact.preference_batch_size, &mut rng) {
-            let mut state = pair.state.clone();
-            self.normalizer.apply(&mut state);
-            states.extend(state);
-            human.extend(&pair.human);
-            policy.extend(&pair.policy);
-        }
-        let device = self.sac.inner_device();
-        let (s, a) = (self.sac.state_dim(), self.sac.action_dim());
+        let (states, human, policy) = self.pair_tensors(self.preferences.sample(self.pact.preference_batch_size, &mut rng).into_iter());
         Some(PreferenceInputs {
-            states: matrix(states, s, device),
-            human: matrix(human, a, device),
-            policy: matrix(policy, a, device),
+            states,
+            human,
+            policy,
             weight: self.pact.preference_weight,
             epsilon: self.pact.preference_epsilon,
         })

@@ -149,6 +149,7 @@ fn plot(path: &Path, episode: &Episode, progress: &[f32], intervening: &[bool], 
         .configure_mesh()
         .x_desc("step t")
         .y_desc("f_psi(o_t)")
+        .x_label_formatter(&|t| format!("{t:.0}"))
         .label_style(("sans-serif", 15))
         .draw()
         .map_err(|e| draw_error(&e))?;
