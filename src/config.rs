@@ -454,6 +454,9 @@ pub struct A1xConfig {
     pub feedback_timeout_ms: f64,
     /// How long `connect` waits for the first feedback.
     pub connect_timeout_ms: u64,
+    /// Feedback that does not change for this long while the arm is told to move is a fault
+    /// (a released arm keeps sending its last reading).
+    pub frozen_feedback_ms: f64,
     /// Position gains sent with every setpoint (only p_des is known to act; these are the
     /// values reported to work).
     pub kp: f64,
@@ -475,6 +478,7 @@ impl Default for A1xConfig {
             stream_hz: 200.0,
             feedback_timeout_ms: 50.0,
             connect_timeout_ms: 1000,
+            frozen_feedback_ms: 200.0,
             kp: 20.0,
             kd: 1.0,
             joint_offsets_rad: [0.0, 0.0, 0.026, 0.0, 0.0, 0.0],

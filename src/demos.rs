@@ -6,7 +6,7 @@ use std::path::Path;
 use crate::config::Config;
 use crate::recording::{Episode, RecordingError, RecordingWriter, RunHeader};
 use crate::rollout::{RolloutError, derive_seed, run_episode};
-use crate::teleop::scripted::{Mode, ScriptedOperator};
+use crate::teleop::scripted::Mode;
 
 /// Demonstration attempt `index` of a run with master seed `master` resets with this seed.
 pub fn demo_seed(master: u64, index: u64) -> u64 {
@@ -43,12 +43,12 @@ pub fn record(
     should_stop: &dyn Fn() -> bool,
 ) -> Result<Demonstrations, DemoError> {
     let (mut env, expert) = crate::robot::make_env(config)?;
-    let mut operator = ScriptedOperator::new(config.operator.clone(), Mode::Demonstrate, expert);
+    let mut operator = crate::robot::make_operator(config, expert, Mode::Demonstrate)?;
     let mut writer = RecordingWriter::create(path, &RunHeader::new("demo", config, env.spec()), overwrite)?;
     let mut out = Demonstrations { episodes: Vec::new(), attempts: 0, interrupted: false };
     while out.episodes.len() < wanted && out.attempts < max_attempts {
         let seed = demo_seed(config.seed, out.attempts as u64);
-        match run_episode(env.as_mut(), None, Some(&mut operator), out.episodes.len() as u64, seed, should_stop) {
+        match run_episode(env.as_mut(), None, Some(operator.as_mut()), out.episodes.len() as u64, seed, should_stop) {
             Ok(episode) => {
                 out.attempts += 1;
                 on_attempt(out.attempts, seed, &episode);

@@ -13,6 +13,9 @@ use crate::env::real::{RealArmEnv, SuccessSource};
 use crate::env::sim::SimEnv;
 use crate::env::{Env, EnvError, EnvSpec, Observation, StepOutcome, Action};
 use crate::task::TaskExpert;
+use crate::teleop::InterventionSource;
+use crate::teleop::scripted::{Mode, ScriptedOperator};
+use crate::teleop::spacemouse::SpaceMouseOperator;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -21,6 +24,9 @@ pub enum Robot {
     Sim,
     /// The A1X driver over its CAN frames, against the in-process emulated arm.
     A1xEmulated,
+    /// The real A1X on `a1x.interface` (SocketCAN; builds with `--features socketcan`), a
+    /// person with a SpaceMouse intervening, success marked with the Enter key.
+    A1x,
 }
 
 impl Robot {
@@ -28,6 +34,7 @@ impl Robot {
         match self {
             Robot::Sim => "sim",
             Robot::A1xEmulated => "a1x-emulated",
+            Robot::A1x => "a1x",
         }
     }
 }
@@ -51,6 +58,9 @@ impl Env for EmulatedArmEnv {
     fn reset_summary(&self) -> serde_json::Value {
         self.env.reset_summary()
     }
+    fn safety_counts(&self) -> Option<crate::safety::SafetyCounts> {
+        self.env.safety_counts()
+    }
 }
 
 /// The env `config.robot` names, and the task's expert (for the scripted operator).
@@ -67,6 +77,37 @@ pub fn make_env(config: &Config) -> Result<(Box<dyn Env>, Box<dyn TaskExpert>), 
             driver.connect().map_err(|e| EnvError::Driver(e.to_string()))?;
             let env = RealArmEnv::new(Box::new(driver), config, spec, SuccessSource::Geometry).map_err(|e| EnvError::Driver(e.to_string()))?;
             Ok((Box::new(EmulatedArmEnv { env, _emulator: emulator }), expert))
+        }
+        Robot::A1x => {
+            let spec = sim.spec().clone();
+            real_a1x(config, spec).map(|env| (env, expert))
+        }
+    }
+}
+
+#[cfg(feature = "socketcan")]
+fn real_a1x(config: &Config, spec: EnvSpec) -> Result<Box<dyn Env>, EnvError> {
+    let transport = crate::driver::socketcan::SocketCanTransport::open(&config.a1x.interface).map_err(|e| EnvError::Driver(e.to_string()))?;
+    let mut driver = A1xDriver::new(config.a1x.clone(), Box::new(transport));
+    driver.connect().map_err(|e| EnvError::Driver(e.to_string()))?;
+    let env = RealArmEnv::new(Box::new(driver), config, spec, SuccessSource::enter_key()).map_err(|e| EnvError::Driver(e.to_string()))?;
+    Ok(Box::new(env))
+}
+
+#[cfg(not(feature = "socketcan"))]
+fn real_a1x(_config: &Config, _spec: EnvSpec) -> Result<Box<dyn Env>, EnvError> {
+    Err(EnvError::Driver("this build has no SocketCAN support; rebuild with `cargo build --release --features socketcan`".into()))
+}
+
+/// Who may take the arm: the scripted operator in simulation and on the emulated arm, a person
+/// with a SpaceMouse on the real one. `mode` says whether it demonstrates (always in control)
+/// or supervises a policy.
+pub fn make_operator(config: &Config, expert: Box<dyn TaskExpert>, mode: Mode) -> Result<Box<dyn InterventionSource>, EnvError> {
+    match config.robot {
+        Robot::Sim | Robot::A1xEmulated => Ok(Box::new(ScriptedOperator::new(config.operator.clone(), mode, expert))),
+        Robot::A1x => {
+            let operator = SpaceMouseOperator::open(config.spacemouse.clone()).map_err(|e| EnvError::Driver(e.to_string()))?;
+            Ok(Box::new(operator.demonstrating(mode == Mode::Demonstrate)))
         }
     }
 }

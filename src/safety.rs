@@ -93,20 +93,30 @@ impl SafetyLayer {
             .fold(0.0, f64::max)
     }
 
+    /// Counts one change by `rule` and logs it, at the 1st, 10th, 100th ... occurrence (a
+    /// policy pushing at a limit every tick would flood the log otherwise).
+    fn count(count: &mut u64, rule: &str) {
+        *count += 1;
+        let n = *count;
+        if n == 1 || (n >= 10 && n.to_string().trim_start_matches('1').chars().all(|c| c == '0')) {
+            tracing::warn!("safety layer: {rule} changed a command ({n} so far)");
+        }
+    }
+
     /// The command that may be sent this tick (`dt_s` long) from `measured` towards `target`.
     pub fn filter(&mut self, measured: &[f64; ARM_DOF], target: &[f64; ARM_DOF], dt_s: f64) -> [f64; ARM_DOF] {
         self.counts.commands += 1;
         if self.estop.load(Ordering::SeqCst) {
-            self.counts.estop += 1;
+            Self::count(&mut self.counts.estop, "estop");
             return *measured;
         }
         if target.iter().chain(measured).any(|v| !v.is_finite()) {
-            self.counts.non_finite += 1;
+            Self::count(&mut self.counts.non_finite, "non finite");
             return *measured;
         }
         let mut q = *target;
         if arm::clamp_to_limits(&mut q, self.workspace.joint_limit_margin_rad) {
-            self.counts.joint_limit += 1;
+            Self::count(&mut self.counts.joint_limit, "joint limit");
         }
         // s = 1 is the target itself, bit for bit (a command that breaks no rule passes as is).
         let along = |s: f64| -> [f64; ARM_DOF] { if s == 1.0 { q } else { std::array::from_fn(|j| measured[j] + s * (q[j] - measured[j])) } };
@@ -114,7 +124,7 @@ impl SafetyLayer {
         let largest_step = (0..ARM_DOF).map(|j| (q[j] - measured[j]).abs()).fold(0.0, f64::max);
         if largest_step > self.config.max_joint_step_rad {
             s = self.config.max_joint_step_rad / largest_step;
-            self.counts.joint_step += 1;
+            Self::count(&mut self.counts.joint_step, "joint step");
         }
         let start_outside = self.outside_m(measured);
         if self.outside_m(&along(s)) > start_outside {
@@ -125,7 +135,7 @@ impl SafetyLayer {
                 if self.outside_m(&along(mid)) > start_outside { out = mid } else { inside = mid }
             }
             s = inside;
-            self.counts.workspace += 1;
+            Self::count(&mut self.counts.workspace, "workspace");
         }
         let p0: Vector3<f64> = arm::tcp_in_base(measured).translation.vector;
         let speed = (arm::tcp_in_base(&along(s)).translation.vector - p0).norm() / dt_s.max(1e-6);
@@ -137,7 +147,7 @@ impl SafetyLayer {
                 if (arm::tcp_in_base(&along(mid)).translation.vector - p0).norm() > limit { too_far = mid } else { ok = mid }
             }
             s = ok;
-            self.counts.tcp_speed += 1;
+            Self::count(&mut self.counts.tcp_speed, "tcp speed");
         }
         along(s)
     }

@@ -36,11 +36,12 @@ use crate::pact::progress::{ProgressError, ProgressModel};
 use crate::pact::segments::SegmentKind;
 use crate::pact::{self, Algo, EpisodeAnnotation};
 use crate::learner::CriticBias;
+use crate::safety::SafetyCounts;
 use crate::recording::{self, Episode, EpisodeSummary, RecordingWriter, RunHeader};
 use crate::replay::Transition;
 use crate::rollout::{RolloutError, derive_seed, run_episode, run_episode_with};
 use crate::sac::UpdateMetrics;
-use crate::teleop::scripted::{Mode, ScriptedOperator};
+use crate::teleop::scripted::Mode;
 
 /// Seed streams: demos (`demos::demo_seed`), training episodes and evaluation episodes never
 /// share a seed.
@@ -179,13 +180,15 @@ pub struct EpisodeDiagnostics {
     pub fallback_segments: u32,
     /// Preference pairs stored.
     pub preference_pairs: u32,
+    /// Commands the safety layer has changed since the actor's env was made (cumulative).
+    pub safety_interventions: Option<u64>,
     #[serde(flatten)]
     pub critic_bias: CriticBias,
 }
 
 impl EpisodeDiagnostics {
-    fn new(annotation: Option<&EpisodeAnnotation>, critic_bias: CriticBias) -> Self {
-        let mut d = Self { critic_bias, ..Self::default() };
+    fn new(annotation: Option<&EpisodeAnnotation>, critic_bias: CriticBias, safety: Option<SafetyCounts>) -> Self {
+        let mut d = Self { critic_bias, safety_interventions: safety.map(|c| c.interventions()), ..Self::default() };
         if let Some(a) = annotation {
             d.segments = a.segments.len() as u32;
             d.preference_pairs = a.pairs.len() as u32;
@@ -356,6 +359,7 @@ impl Run {
         episode: &Episode,
         annotation: Option<&EpisodeAnnotation>,
         critic_bias: CriticBias,
+        safety: Option<SafetyCounts>,
         learner_steps: u64,
         observer: &mut dyn TrainObserver,
     ) -> Result<(), TrainError> {
@@ -364,7 +368,7 @@ impl Run {
         if let Some(annotation) = annotation {
             log.write_metrics("annotation", annotation)?;
         }
-        let diagnostics = EpisodeDiagnostics::new(annotation, critic_bias);
+        let diagnostics = EpisodeDiagnostics::new(annotation, critic_bias, safety);
         self.recent.push(&episode.summary);
         self.progress.episodes += 1;
         self.progress.learner_steps = learner_steps;
@@ -548,7 +552,7 @@ fn train_sync(
 ) -> Result<bool, TrainError> {
     let config = run.config.clone();
     let (mut env, expert) = crate::robot::make_env(&config)?;
-    let mut operator = ScriptedOperator::new(config.operator.clone(), Mode::Supervise, expert);
+    let mut operator = crate::robot::make_operator(&config, expert, Mode::Supervise)?;
     let inner = learner.sac.inner_device().clone();
     let (publish, updates) = watch::channel(Arc::new(learner.snapshot()));
     let warmup = config.training.training_starts.saturating_sub(learner.online.len());
@@ -592,7 +596,7 @@ fn train_sync(
                 }
             }
         };
-        let episode = match run_episode_with(env.as_mut(), Some(&mut policy), Some(&mut operator), index, train_seed(config.seed, index), should_stop, &mut on_step) {
+        let episode = match run_episode_with(env.as_mut(), Some(&mut policy), Some(operator.as_mut()), index, train_seed(config.seed, index), should_stop, &mut on_step) {
             Ok(episode) => episode,
             Err(RolloutError::Interrupted) => return Ok(true),
             Err(e) => return Err(e.into()),
@@ -604,7 +608,7 @@ fn train_sync(
             run.log_update(*steps, metrics)?;
         }
         let annotation = pact::annotate(&episode.steps, progress, &config.pact)?;
-        finish_episode(run, learner, &episode, annotation.as_ref(), observer, should_stop)?;
+        finish_episode(run, learner, &episode, annotation.as_ref(), env.safety_counts(), observer, should_stop)?;
     }
     Ok(false)
 }
@@ -616,6 +620,7 @@ fn finish_episode(
     learner: &mut Learner,
     episode: &Episode,
     annotation: Option<&EpisodeAnnotation>,
+    safety: Option<SafetyCounts>,
     observer: &mut dyn TrainObserver,
     should_stop: &dyn Fn() -> bool,
 ) -> Result<(), TrainError> {
@@ -624,7 +629,7 @@ fn finish_episode(
     }
     let transitions: Vec<Transition> = episode.steps.iter().map(actor::transition).collect();
     let bias = learner.critic_bias(&transitions, annotation);
-    run.on_episode(episode, annotation, bias, learner.steps, observer)?;
+    run.on_episode(episode, annotation, bias, safety, learner.steps, observer)?;
     run.maybe_evaluate(learner, observer, should_stop)?;
     if run.checkpoint_due() {
         run.checkpoint(learner)?;
@@ -635,8 +640,9 @@ fn finish_episode(
 /// Messages from the actor thread.
 enum ActorMessage {
     Transition(Transition),
-    /// A finished episode, after all its transitions, with its PACT annotation.
-    Episode(Box<(Episode, Option<EpisodeAnnotation>)>),
+    /// A finished episode, after all its transitions, with its PACT annotation and the env's
+    /// safety counts.
+    Episode(Box<(Episode, Option<EpisodeAnnotation>, Option<SafetyCounts>)>),
     Failed(String),
 }
 
@@ -710,8 +716,8 @@ fn learner_loop(
                     received = true;
                 }
                 Ok(ActorMessage::Episode(finished)) => {
-                    let (episode, annotation) = *finished;
-                    finish_episode(run, learner, &episode, annotation.as_ref(), observer, should_stop)?;
+                    let (episode, annotation, safety) = *finished;
+                    finish_episode(run, learner, &episode, annotation.as_ref(), safety, observer, should_stop)?;
                     received = true;
                 }
                 Ok(ActorMessage::Failed(message)) => return Err(TrainError::Actor(message)),
@@ -784,7 +790,7 @@ fn actor_loop(
     should_stop: &(dyn Fn() -> bool + Sync),
 ) -> Result<(), TrainError> {
     let (mut env, expert) = crate::robot::make_env(config)?;
-    let mut operator = ScriptedOperator::new(config.operator.clone(), Mode::Supervise, expert);
+    let mut operator = crate::robot::make_operator(config, expert, Mode::Supervise)?;
     let first = updates.borrow().clone();
     let mut policy = SacPolicy::new(first, start.device, ActionMode::Sample).following(updates).with_random_warmup(start.warmup);
     let (mut env_steps, mut index) = (start.env_steps, start.episodes);
@@ -795,7 +801,7 @@ fn actor_loop(
             learner_gone |= sender.blocking_send(ActorMessage::Transition(actor::transition(step))).is_err();
             pacing.wait(env_steps - start.env_steps, should_stop);
         };
-        let result = run_episode_with(env.as_mut(), Some(&mut policy), Some(&mut operator), index, train_seed(config.seed, index), should_stop, &mut on_step);
+        let result = run_episode_with(env.as_mut(), Some(&mut policy), Some(operator.as_mut()), index, train_seed(config.seed, index), should_stop, &mut on_step);
         let episode = match result {
             Ok(episode) => episode,
             Err(RolloutError::Interrupted) => return Ok(()),
@@ -811,7 +817,7 @@ fn actor_loop(
                 return Err(e.into());
             }
         };
-        if learner_gone || sender.blocking_send(ActorMessage::Episode(Box::new((episode, annotation)))).is_err() {
+        if learner_gone || sender.blocking_send(ActorMessage::Episode(Box::new((episode, annotation, env.safety_counts())))).is_err() {
             return Err(TrainError::ThreadDied("learner"));
         }
         index += 1;

@@ -108,3 +108,21 @@ fn ctrl_c_during_a_demo_saves_a_complete_file() {
     let out = pact(&["inspect", "interrupted.mcap"], dir.path());
     assert!(out.status.success(), "{}", text(&out));
 }
+
+#[test]
+fn teleop_names_the_missing_device_and_a1x_names_the_missing_feature() {
+    let dir = tempfile::tempdir().unwrap();
+    let devices = pact::teleop::spacemouse::discover(Path::new("/sys/class/hidraw")).unwrap_or_default();
+    let out = pact(&["teleop", "--device", "spacemouse", "--robot", "sim", "--seconds", "0.5"], dir.path());
+    if devices.is_empty() {
+        assert!(!out.status.success());
+        assert!(text(&out).contains("/sys/class/hidraw"), "{}", text(&out));
+    } else {
+        assert!(out.status.success(), "a SpaceMouse is plugged in: {}", text(&out));
+    }
+    if !cfg!(feature = "socketcan") {
+        let out = pact(&["train", "--robot", "a1x", "--steps", "10", "--run-dir", "run"], dir.path());
+        assert!(!out.status.success());
+        assert!(text(&out).contains("--features socketcan"), "{}", text(&out));
+    }
+}

@@ -159,3 +159,19 @@ fn connecting_to_a_silent_arm_is_a_clear_error() {
     let err = driver.connect().unwrap_err().to_string();
     assert!(err.contains("no joint feedback") && err.contains("100 ms"), "{err}");
 }
+
+#[test]
+fn a_frozen_reading_during_a_commanded_move_is_a_fault() {
+    let (mut driver, emulator, _) = rig();
+    driver.connect().unwrap();
+    driver.enable().unwrap();
+    // Holding still with a frozen payload is indistinguishable from a still arm: no fault.
+    emulator.inject(Some(InjectedFault::FrozenPayload));
+    wait(300);
+    assert_eq!(driver.health().fault, None);
+    let mut away = driver.joint_state().unwrap().q_rad;
+    away[0] += 0.3;
+    driver.stream_joint_targets(away, Duration::from_millis(50)).unwrap();
+    eventually("the frozen-feedback check", || driver.health().fault.is_some());
+    assert!(matches!(driver.health().fault, Some(Fault::FrozenFeedback { .. })), "{:?}", driver.health());
+}

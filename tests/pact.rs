@@ -6,7 +6,6 @@ use burn::tensor::{Device, Tensor, TensorData};
 use pact::actor::{self, AGENT_ACTION_DIM};
 use pact::config::Config;
 use pact::device::Backend;
-use pact::env::Env;
 use pact::env::sim::SimEnv;
 use pact::learner::Learner;
 use pact::pact::annotate;

@@ -30,6 +30,21 @@ pub enum CommandArgs {
     Progress(ProgressArgs),
     /// Train every (algorithm, seed) pair on one budget and tabulate the results.
     Experiment(ExperimentArgs),
+    /// Drive the arm by hand with a teleoperation device, to check a setup.
+    Teleop(TeleopArgs),
+}
+
+#[derive(Debug, clap::Args)]
+pub struct TeleopArgs {
+    #[arg(long, value_enum, default_value = "spacemouse")]
+    pub device: DeviceArg,
+    #[arg(long, value_enum, default_value = "sim")]
+    pub robot: RobotArg,
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Stop after this many seconds (default: until Ctrl-C).
+    #[arg(long)]
+    pub seconds: Option<f64>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -46,8 +61,18 @@ pub enum AlgoArg {
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum RobotArg {
+    /// The MuJoCo simulation.
     Sim,
+    /// The real-arm path against the in-process emulated A1X.
     A1xEmulated,
+    /// The real A1X over SocketCAN (build with `--features socketcan`).
+    A1x,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum DeviceArg {
+    /// A 3Dconnexion SpaceMouse (hidraw).
+    Spacemouse,
 }
 
 #[derive(Debug, Clone, Copy, ValueEnum)]

@@ -9,6 +9,7 @@ use anyhow::Context;
 
 pub use args::Args;
 use args::{AlgoArg, BackendArg, CommandArgs, PolicyArg, ProgressArgs, RobotArg, RunArgs, RuntimeArg};
+use crate::robot::Robot;
 
 use crate::commands::{
     self, DemoSettings, EvalSettings, ExperimentSettings, InspectSettings, Output, ProgressInspectSettings, ProgressTrainSettings,
@@ -69,11 +70,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             if let Some(steps) = train.steps {
                 config.training.max_env_steps = steps;
             }
-            if let Some(robot) = train.robot {
-                config.robot = match robot {
-                    RobotArg::Sim => crate::robot::Robot::Sim,
-                    RobotArg::A1xEmulated => crate::robot::Robot::A1xEmulated,
-                };
+            if let Some(arg) = train.robot {
+                config.robot = robot(arg);
             }
             if resume.is_none() {
                 algo(train.algo).apply(&mut config.pact);
@@ -150,6 +148,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 recover: inspect.recover,
             })
         }
+        CommandArgs::Teleop(teleop) => {
+            let mut config = resolve_config(&RunArgs { task: None, config: teleop.config.clone(), seed: None, out: None, force: false })?;
+            config.robot = robot(teleop.robot);
+            if teleop.seconds.is_some_and(|s| !(s > 0.0)) {
+                anyhow::bail!("--seconds must be positive");
+            }
+            commands::teleop::run(&commands::TeleopSettings { config, seconds: teleop.seconds })
+        }
         CommandArgs::Experiment(experiment) => {
             let base = resolve_config(&RunArgs { task: experiment.task.clone(), config: experiment.config.clone(), seed: None, out: None, force: false })?;
             if experiment.seeds.is_empty() || experiment.algos.is_empty() {
@@ -168,6 +174,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 out: experiment.out,
             })
         }
+    }
+}
+
+fn robot(arg: RobotArg) -> Robot {
+    match arg {
+        RobotArg::Sim => Robot::Sim,
+        RobotArg::A1xEmulated => Robot::A1xEmulated,
+        RobotArg::A1x => Robot::A1x,
     }
 }
 

@@ -6,6 +6,7 @@ pub mod experiment;
 pub mod inspect;
 pub mod progress;
 pub mod rollout;
+pub mod teleop;
 pub mod train;
 
 use std::path::PathBuf;
@@ -89,6 +90,13 @@ pub struct ExperimentSettings {
     pub steps: u64,
     pub jobs: usize,
     pub out: PathBuf,
+}
+
+#[derive(Debug, Clone)]
+pub struct TeleopSettings {
+    /// With `robot` set to what to drive.
+    pub config: Config,
+    pub seconds: Option<f64>,
 }
 
 /// A command stopped by Ctrl-C after saving what it had.

@@ -42,6 +42,8 @@ pub enum DriverState {
 pub enum Fault {
     #[error("no joint feedback for {age_ms:.0} ms (limit {limit_ms:.0} ms)")]
     FeedbackTimeout { age_ms: f64, limit_ms: f64 },
+    #[error("joint feedback has not changed for {unchanged_ms:.0} ms while the arm was commanded to move (a released or frozen arm)")]
+    FrozenFeedback { unchanged_ms: f64 },
     #[error("joint {joint} reports {value_rad:.3} rad, outside its limits")]
     OutOfRange { joint: usize, value_rad: f64 },
     #[error("the transport failed: {0}")]

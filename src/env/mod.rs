@@ -196,6 +196,10 @@ pub trait Env {
     fn step(&mut self, action: &Action) -> Result<StepOutcome, EnvError>;
     /// What was randomised at the last reset (object poses), for logs.
     fn reset_summary(&self) -> serde_json::Value;
+    /// What the safety layer in front of the arm has changed so far, if the env has one.
+    fn safety_counts(&self) -> Option<crate::safety::SafetyCounts> {
+        None
+    }
 }
 
 #[cfg(test)]

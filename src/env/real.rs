@@ -39,6 +39,28 @@ pub enum SuccessSource {
     Geometry,
 }
 
+impl SuccessSource {
+    /// The Enter key marks success: a named thread reads standard input and sets the flag on
+    /// every line (HIL-SERL's users asked for exactly this key; a reward classifier can replace
+    /// it at the same place).
+    pub fn enter_key() -> Self {
+        let flag = Arc::new(AtomicBool::new(false));
+        let set = flag.clone();
+        std::thread::Builder::new()
+            .name("pact-success-key".into())
+            .spawn(move || {
+                let mut line = String::new();
+                while std::io::stdin().read_line(&mut line).is_ok_and(|n| n > 0) {
+                    set.store(true, Ordering::SeqCst);
+                    line.clear();
+                }
+            })
+            .expect("spawn the success-key thread");
+        tracing::info!("press Enter when an episode has succeeded");
+        SuccessSource::Operator(flag)
+    }
+}
+
 /// IK iterations per step and per reset move.
 const IK_ITERATIONS: usize = 30;
 /// Joint error (rad) under which the reset move counts as arrived.
@@ -81,10 +103,6 @@ impl RealArmEnv {
             gripper_command: -1.0,
             last_reset: serde_json::Value::Null,
         })
-    }
-
-    pub fn safety_counts(&self) -> crate::safety::SafetyCounts {
-        self.safety.counts()
     }
 
     fn period(&self) -> Duration {
@@ -227,6 +245,10 @@ impl Env for RealArmEnv {
 
     fn reset_summary(&self) -> serde_json::Value {
         self.last_reset.clone()
+    }
+
+    fn safety_counts(&self) -> Option<crate::safety::SafetyCounts> {
+        Some(self.safety.counts())
     }
 }
 

@@ -295,4 +295,8 @@ impl Env for SimEnv {
     fn reset_summary(&self) -> serde_json::Value {
         self.task.reset_summary()
     }
+
+    fn safety_counts(&self) -> Option<SafetyCounts> {
+        Some(self.safety.counts())
+    }
 }

@@ -195,6 +195,8 @@ pub struct SpaceMouseOperator {
     warned: bool,
     started: Option<TakeoverReason>,
     gripper: f64,
+    /// Recording demonstrations: the person is always in control (an untouched device holds).
+    demonstrating: bool,
 }
 
 impl SpaceMouseOperator {
@@ -223,7 +225,13 @@ impl SpaceMouseOperator {
                 c.store(false, Ordering::SeqCst);
             })
             .expect("spawn the SpaceMouse reader");
-        Ok(Self { config, shared, connected, in_control: false, warned: false, started: None, gripper: -1.0 })
+        Ok(Self { config, shared, connected, in_control: false, warned: false, started: None, gripper: -1.0, demonstrating: false })
+    }
+
+    /// Always in control (recording demonstrations, `pact teleop`): an untouched device holds.
+    pub fn demonstrating(mut self, on: bool) -> Self {
+        self.demonstrating = on;
+        self
     }
 
     /// Opens the first device `discover` finds.
@@ -258,7 +266,7 @@ impl InterventionSource for SpaceMouseOperator {
             return Some(Action(hold));
         }
         let readings = self.shared.lock().expect("spacemouse readings").readings;
-        if !self.config.engaged(&readings) {
+        if !self.config.engaged(&readings) && !self.demonstrating {
             self.in_control = false;
             return None;
         }

@@ -12,7 +12,10 @@
 //! - **a fault holds**: feedback older than `feedback_timeout_ms`, a joint reading outside its
 //!   limits or a transport error turns the driver `Faulted`; it streams the last measured
 //!   position and refuses targets until `reset` (which needs fresh feedback);
-//! - **offsets both ways**: q = reading - offset going up, p_des = q + offset going down.
+//! - **offsets both ways**: q = reading - offset going up, p_des = q + offset going down;
+//! - **a frozen arm is a fault**: feedback whose payload has not changed for
+//!   `frozen_feedback_ms` while the setpoint is more than `FROZEN_GAP_RAD` away from it (a
+//!   released arm keeps sending its last reading) faults like a silent one.
 
 pub mod codec;
 
@@ -28,6 +31,8 @@ use super::{ArmDriver, DriverError, DriverState, Fault, Health, JointState, Tran
 use crate::arm::{ARM_DOF, JOINTS as JOINT_SPECS};
 use crate::config::A1xConfig;
 
+/// Setpoint-to-reading gap (rad) beyond which an unchanging reading means a frozen arm.
+const FROZEN_GAP_RAD: f64 = 0.02;
 /// Readings this far outside the URDF limits are a fault (not noise).
 const OUT_OF_RANGE_MARGIN_RAD: f64 = 0.2;
 
@@ -117,6 +122,7 @@ fn stream(config: A1xConfig, mut transport: Box<dyn Transport>, shared: Arc<Mute
     let period = Duration::from_secs_f64(1.0 / config.stream_hz);
     let offsets = config.joint_offsets_rad;
     let mut next = Instant::now();
+    let (mut last_payload, mut payload_changed) = (Vec::new(), Instant::now());
     let fail = |shared: &Arc<Mutex<Shared>>, fault: Fault| {
         let mut s = shared.lock().expect("driver state");
         if s.fault.is_none() {
@@ -133,6 +139,10 @@ fn stream(config: A1xConfig, mut transport: Box<dyn Transport>, shared: Arc<Mute
             match transport.recv(Duration::ZERO) {
                 Ok(Some(frame)) if frame.id == codec::FEEDBACK_ID => match codec::decode_feedback(&frame) {
                     Ok(feedback) => {
+                        if frame.data != last_payload {
+                            last_payload = frame.data.clone();
+                            payload_changed = Instant::now();
+                        }
                         let q: [f64; ARM_DOF] = std::array::from_fn(|j| feedback.joints[j].position_rad - offsets[j]);
                         let out = (0..ARM_DOF).find(|&j| {
                             q[j] < JOINT_SPECS[j].lower_rad - OUT_OF_RANGE_MARGIN_RAD || q[j] > JOINT_SPECS[j].upper_rad + OUT_OF_RANGE_MARGIN_RAD
@@ -183,6 +193,16 @@ fn stream(config: A1xConfig, mut transport: Box<dyn Transport>, shared: Arc<Mute
             drop(s);
             if streaming && age_ms.is_none_or(|a| a > config.feedback_timeout_ms) {
                 fail(&shared, Fault::FeedbackTimeout { age_ms: age_ms.unwrap_or(f64::INFINITY), limit_ms: config.feedback_timeout_ms });
+            }
+            let s = shared.lock().expect("driver state");
+            let gap = match (s.motion.is_some(), s.last_setpoint, s.feedback) {
+                (true, Some(p), Some((_, q, _, _))) => (0..ARM_DOF).map(|j| (p[j] - q[j]).abs()).fold(0.0, f64::max),
+                _ => 0.0,
+            };
+            drop(s);
+            let unchanged_ms = (now - payload_changed).as_secs_f64() * 1e3;
+            if gap > FROZEN_GAP_RAD && unchanged_ms > config.frozen_feedback_ms {
+                fail(&shared, Fault::FrozenFeedback { unchanged_ms });
             }
         }
         // One setpoint, then any function frame and gripper command.

@@ -1,0 +1,53 @@
+//! `pact teleop`: drive the arm (simulated, emulated or real) by hand with the SpaceMouse, at
+//! the control rate, through the same env, IK and safety layer as training. For checking a
+//! setup: axis directions, dead-band, gripper buttons, workspace limits.
+
+use std::sync::atomic::Ordering;
+use std::time::{Duration, Instant};
+
+use super::{TeleopSettings, interrupt_flag};
+use crate::env::Action;
+use crate::teleop::InterventionSource;
+use crate::teleop::spacemouse::SpaceMouseOperator;
+
+pub fn run(settings: &TeleopSettings) -> anyhow::Result<()> {
+    let config = &settings.config;
+    let mut device = SpaceMouseOperator::open(config.spacemouse.clone())?.demonstrating(true);
+    let (mut env, _) = crate::robot::make_env(config)?;
+    let stop = interrupt_flag();
+    let period = Duration::from_secs_f64(1.0 / config.control.control_hz);
+    let started = Instant::now();
+    let out_of_time = || settings.seconds.is_some_and(|s| started.elapsed().as_secs_f64() >= s);
+    println!("teleop on {} at {} Hz; Ctrl-C stops (the arm holds)", config.robot.name(), config.control.control_hz);
+    let mut episode = 0u64;
+    while !stop.load(Ordering::SeqCst) && !out_of_time() {
+        let mut observation = env.reset(episode)?;
+        device.reset(episode);
+        let mut next = Instant::now();
+        loop {
+            if stop.load(Ordering::SeqCst) || out_of_time() {
+                return Ok(());
+            }
+            let action = device.intervene(&observation, &Action::ZERO).unwrap_or(Action::ZERO);
+            let outcome = env.step(&action)?;
+            let (done, success, clipped) = (outcome.done(), outcome.success, outcome.workspace_clipped);
+            observation = outcome.observation;
+            let p = observation.tcp_in_base.translation.vector;
+            if clipped {
+                println!("workspace limit reached at TCP ({:.3}, {:.3}, {:.3}) m", p.x, p.y, p.z);
+            }
+            if done {
+                println!("episode {episode} ended ({})", if success { "success" } else { "horizon" });
+                break;
+            }
+            // The simulation runs faster than real time; a person needs the control rate.
+            next += period;
+            let now = Instant::now();
+            if next > now {
+                std::thread::sleep(next - now);
+            }
+        }
+        episode += 1;
+    }
+    Ok(())
+}
