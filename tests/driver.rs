@@ -175,3 +175,25 @@ fn a_frozen_reading_during_a_commanded_move_is_a_fault() {
     eventually("the frozen-feedback check", || driver.health().fault.is_some());
     assert!(matches!(driver.health().fault, Some(Fault::FrozenFeedback { .. })), "{:?}", driver.health());
 }
+
+#[test]
+fn the_simulated_arm_offers_the_same_lifecycle() {
+    use pact::driver::sim::SimArmDriver;
+    let mut driver = SimArmDriver::new(0.002);
+    assert!(driver.joint_state().is_err(), "no state before connect");
+    driver.connect().unwrap();
+    assert!(driver.stream_joint_targets([0.0; 6], Duration::ZERO).is_err(), "no motion before enable");
+    driver.enable().unwrap();
+    let start = driver.joint_state().unwrap().q_rad;
+    let mut target = start;
+    target[0] += 0.2;
+    target[3] -= 0.1;
+    driver.stream_joint_targets(target, Duration::from_millis(200)).unwrap();
+    eventually("the simulated arm to reach the target", || {
+        let q = driver.joint_state().unwrap().q_rad;
+        (0..6).all(|j| (q[j] - target[j]).abs() < 0.01)
+    });
+    driver.hold().unwrap();
+    assert_eq!(driver.health().state, DriverState::Enabled);
+    assert!(driver.health().feedback_age_ms.unwrap() < 1000.0);
+}

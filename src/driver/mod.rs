@@ -3,6 +3,7 @@
 //! Layers, top to bottom:
 //! - [`ArmDriver`]: the lifecycle every arm offers (connect, enable, stream joint targets,
 //!   read joint state, gripper, hold, release, health, reset);
+//! - [`sim::SimArmDriver`]: the MuJoCo arm, stepped in real time on its own thread;
 //! - [`a1x::A1xDriver`]: the Galaxea A1X, speaking its CAN-FD frames ([`a1x::codec`]) from a
 //!   dedicated named thread that streams setpoints at `stream_hz` and watches the feedback;
 //! - [`transport::Transport`]: raw frames in and out, so SocketCAN (`socketcan.rs`, built
@@ -11,11 +12,12 @@
 
 pub mod a1x;
 pub mod emulator;
+pub mod sim;
 #[cfg(feature = "socketcan")]
 pub mod socketcan;
 pub mod transport;
 
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 pub use transport::{CanFrame, Transport, TransportError};
 
@@ -66,6 +68,8 @@ pub enum DriverError {
     Codec(#[from] a1x::codec::CodecError),
     #[error("joint target {joint} is not finite")]
     NonFinite { joint: usize },
+    #[error("simulated arm: {0}")]
+    Sim(String),
 }
 
 /// Joint feedback, in the driver's (offset-corrected) joint frame.
@@ -109,4 +113,21 @@ pub trait ArmDriver: Send {
     fn health(&self) -> Health;
     /// Clears a fault once feedback is fresh again; the arm keeps holding.
     fn reset(&mut self) -> Result<(), DriverError>;
+}
+
+/// A linear move of the setpoint from `from` to `to` over `over`, started at `start`: what a
+/// driver's streaming loop follows between two control ticks.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Motion {
+    pub from: [f64; ARM_DOF],
+    pub to: [f64; ARM_DOF],
+    pub start: Instant,
+    pub over: Duration,
+}
+
+impl Motion {
+    pub fn at(&self, now: Instant) -> [f64; ARM_DOF] {
+        let s = if self.over.is_zero() { 1.0 } else { ((now - self.start).as_secs_f64() / self.over.as_secs_f64()).min(1.0) };
+        std::array::from_fn(|j| self.from[j] + s * (self.to[j] - self.from[j]))
+    }
 }

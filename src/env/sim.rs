@@ -25,17 +25,17 @@ const RESET_IK_ITERATIONS: usize = 300;
 
 /// Indices of the arm's joints, actuators and TCP in the compiled model.
 #[derive(Debug, Clone)]
-struct ArmIds {
-    qpos: [usize; ARM_DOF],
-    dof: [usize; ARM_DOF],
-    actuators: [usize; ARM_DOF],
-    finger_qpos: [usize; 2],
-    gripper_actuator: usize,
-    tcp_site: usize,
+pub(crate) struct ArmIds {
+    pub(crate) qpos: [usize; ARM_DOF],
+    pub(crate) dof: [usize; ARM_DOF],
+    pub(crate) actuators: [usize; ARM_DOF],
+    pub(crate) finger_qpos: [usize; 2],
+    pub(crate) gripper_actuator: usize,
+    pub(crate) tcp_site: usize,
 }
 
 impl ArmIds {
-    fn find(model: &MjModel) -> Result<Self, EnvError> {
+    pub(crate) fn find(model: &MjModel) -> Result<Self, EnvError> {
         let id = |kind, name: &str| {
             model.name_to_id(kind, name).ok_or_else(|| EnvError::Model(format!("arm model has no `{name}`")))
         };

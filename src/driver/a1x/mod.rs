@@ -27,7 +27,7 @@ use std::time::{Duration, Instant};
 
 use codec::{Function, MotorCommand};
 
-use super::{ArmDriver, DriverError, DriverState, Fault, Health, JointState, Transport};
+use super::{ArmDriver, DriverError, DriverState, Fault, Health, JointState, Motion, Transport};
 use crate::arm::{ARM_DOF, JOINTS as JOINT_SPECS};
 use crate::config::A1xConfig;
 
@@ -35,21 +35,6 @@ use crate::config::A1xConfig;
 const FROZEN_GAP_RAD: f64 = 0.02;
 /// Readings this far outside the URDF limits are a fault (not noise).
 const OUT_OF_RANGE_MARGIN_RAD: f64 = 0.2;
-
-#[derive(Debug, Clone, Copy)]
-struct Motion {
-    from: [f64; ARM_DOF],
-    to: [f64; ARM_DOF],
-    start: Instant,
-    over: Duration,
-}
-
-impl Motion {
-    fn at(&self, now: Instant) -> [f64; ARM_DOF] {
-        let s = if self.over.is_zero() { 1.0 } else { ((now - self.start).as_secs_f64() / self.over.as_secs_f64()).min(1.0) };
-        std::array::from_fn(|j| self.from[j] + s * (self.to[j] - self.from[j]))
-    }
-}
 
 #[derive(Debug)]
 struct Shared {
