@@ -149,6 +149,20 @@ pub struct StepOutcome {
 }
 
 impl StepOutcome {
+    /// The outcome of step `step_index` (counted from 1) under the sparse reward: 1 on success,
+    /// which terminates; otherwise 0, truncated at the horizon.
+    pub fn sparse(observation: Observation, success: bool, step_index: usize, horizon_steps: usize, workspace_clipped: bool, joint_clipped: bool) -> Self {
+        Self {
+            observation,
+            reward: if success { 1.0 } else { 0.0 },
+            terminated: success,
+            truncated: !success && step_index >= horizon_steps,
+            success,
+            workspace_clipped,
+            joint_clipped,
+        }
+    }
+
     pub fn done(&self) -> bool {
         self.terminated || self.truncated
     }

@@ -231,16 +231,7 @@ impl Env for RealArmEnv {
         let success = self.succeeded(&observation);
         let step_index = step_index + 1;
         self.step_index = Some(step_index);
-        let truncated = !success && step_index >= self.spec.horizon_steps;
-        Ok(StepOutcome {
-            observation,
-            reward: if success { 1.0 } else { 0.0 },
-            terminated: success,
-            truncated,
-            success,
-            workspace_clipped: clipped.any(),
-            joint_clipped,
-        })
+        Ok(StepOutcome::sparse(observation, success, step_index, self.spec.horizon_steps, clipped.any(), joint_clipped))
     }
 
     fn reset_summary(&self) -> serde_json::Value {

@@ -279,17 +279,7 @@ impl Env for SimEnv {
         let step_index = step_index + 1;
         self.step_index = Some(step_index);
         let status = self.task.status(&self.data);
-        let success = status.success;
-        let truncated = !success && step_index >= self.spec.horizon_steps;
-        Ok(StepOutcome {
-            observation: self.observe(&status),
-            reward: if success { 1.0 } else { 0.0 },
-            terminated: success,
-            truncated,
-            success,
-            workspace_clipped: clipped.any(),
-            joint_clipped,
-        })
+        Ok(StepOutcome::sparse(self.observe(&status), status.success, step_index, self.spec.horizon_steps, clipped.any(), joint_clipped))
     }
 
     fn reset_summary(&self) -> serde_json::Value {
