@@ -39,26 +39,54 @@ pub enum SuccessSource {
     Geometry,
 }
 
-impl SuccessSource {
-    /// The Enter key marks success: a named thread reads standard input and sets the flag on
-    /// every line (HIL-SERL's users asked for exactly this key; a reward classifier can replace
-    /// it at the same place).
-    pub fn enter_key() -> Self {
-        let flag = Arc::new(AtomicBool::new(false));
-        let set = flag.clone();
-        std::thread::Builder::new()
-            .name("pact-success-key".into())
-            .spawn(move || {
-                let mut line = String::new();
-                while std::io::stdin().read_line(&mut line).is_ok_and(|n| n > 0) {
-                    set.store(true, Ordering::SeqCst);
-                    line.clear();
-                }
-            })
-            .expect("spawn the success-key thread");
-        tracing::info!("press Enter when an episode has succeeded");
-        SuccessSource::Operator(flag)
+/// What the operator types on the real arm (one line each, then Enter).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum KeyCommand {
+    /// An empty line: the episode has succeeded.
+    Success,
+    /// `e` or `stop`: e-stop, every later command holds the arm where it is.
+    EStop,
+    /// `r` or `resume`: release the e-stop.
+    Resume,
+}
+
+impl KeyCommand {
+    pub fn parse(line: &str) -> Option<Self> {
+        match line.trim().to_ascii_lowercase().as_str() {
+            "" => Some(KeyCommand::Success),
+            "e" | "stop" => Some(KeyCommand::EStop),
+            "r" | "resume" => Some(KeyCommand::Resume),
+            _ => None,
+        }
     }
+}
+
+/// Reads the operator's keys from standard input on a named thread: Enter marks success (the
+/// key HIL-SERL's users asked for; a learned reward classifier can replace it at
+/// [`SuccessSource`]), `e` + Enter is the e-stop, `r` + Enter releases it.
+pub fn spawn_operator_keys(success: Arc<AtomicBool>, estop: Arc<AtomicBool>) {
+    std::thread::Builder::new()
+        .name("pact-operator-keys".into())
+        .spawn(move || {
+            let mut line = String::new();
+            while std::io::stdin().read_line(&mut line).is_ok_and(|n| n > 0) {
+                match KeyCommand::parse(&line) {
+                    Some(KeyCommand::Success) => success.store(true, Ordering::SeqCst),
+                    Some(KeyCommand::EStop) => {
+                        estop.store(true, Ordering::SeqCst);
+                        tracing::error!("E-STOP: the arm holds; type r + Enter to resume");
+                    }
+                    Some(KeyCommand::Resume) => {
+                        estop.store(false, Ordering::SeqCst);
+                        tracing::warn!("e-stop released");
+                    }
+                    None => tracing::warn!("unknown key command {:?}: Enter = success, e = e-stop, r = resume", line.trim()),
+                }
+                line.clear();
+            }
+        })
+        .expect("spawn the operator-keys thread");
+    tracing::info!("keys: Enter = the episode succeeded, e + Enter = e-stop, r + Enter = resume");
 }
 
 /// IK iterations per step and per reset move.
@@ -103,6 +131,11 @@ impl RealArmEnv {
             gripper_command: -1.0,
             last_reset: serde_json::Value::Null,
         })
+    }
+
+    /// The safety layer's e-stop input.
+    pub fn estop(&self) -> Arc<AtomicBool> {
+        self.safety.estop()
     }
 
     fn period(&self) -> Duration {
@@ -247,5 +280,19 @@ impl Drop for RealArmEnv {
     fn drop(&mut self) {
         // Leave the arm holding where it is (never released: it has no brakes).
         let _ = self.driver.hold();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::KeyCommand;
+
+    #[test]
+    fn key_commands() {
+        assert_eq!(KeyCommand::parse("\n"), Some(KeyCommand::Success));
+        assert_eq!(KeyCommand::parse(" E \n"), Some(KeyCommand::EStop));
+        assert_eq!(KeyCommand::parse("stop"), Some(KeyCommand::EStop));
+        assert_eq!(KeyCommand::parse("r\n"), Some(KeyCommand::Resume));
+        assert_eq!(KeyCommand::parse("x"), None);
     }
 }

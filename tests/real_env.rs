@@ -1,0 +1,52 @@
+//! RealArmEnv over the A1X driver and the emulated arm: the observation layout of the
+//! simulation, real moves, and the e-stop holding the arm.
+
+use std::sync::atomic::Ordering;
+
+use pact::config::Config;
+use pact::driver::ArmDriver;
+use pact::driver::a1x::A1xDriver;
+use pact::driver::emulator::{Emulator, EmulatorConfig};
+use pact::driver::transport::channel_pair;
+use pact::env::real::{RealArmEnv, SuccessSource};
+use pact::env::sim::SimEnv;
+use pact::env::{Action, Env};
+
+#[test]
+fn the_real_arm_env_moves_observes_like_the_simulation_and_holds_on_estop() {
+    let mut config = Config::default();
+    config.a1x.reset_duration_s = 0.3;
+    config.a1x.feedback_timeout_ms = 250.0;
+    let (sim, _) = SimEnv::with_expert(&config).unwrap();
+    let spec = sim.spec().clone();
+    let (host, arm) = channel_pair(4096);
+    let _emulator = Emulator::spawn(EmulatorConfig { reading_offset_rad: config.a1x.joint_offsets_rad, ..EmulatorConfig::default() }, arm);
+    let mut driver = A1xDriver::new(config.a1x.clone(), Box::new(host));
+    driver.connect().unwrap();
+    let mut env = RealArmEnv::new(Box::new(driver), &config, spec.clone(), SuccessSource::Geometry).unwrap();
+    let start = env.reset(7).unwrap();
+    // Same layout as the simulation's state vector.
+    assert_eq!(start.state_vector().len(), spec.state_dim());
+    // Tool down after the reset move, peg tip above the board.
+    assert!(start.task_features[2] > 0.0, "{:?}", start.task_features);
+
+    // +x at full action: the TCP moves about 1.5 cm along x in one step.
+    let push = Action([1.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0]);
+    let moved = env.step(&push).unwrap().observation;
+    let dx = moved.tcp_in_base.translation.x - start.tcp_in_base.translation.x;
+    assert!(dx > 0.008 && dx < 0.02, "dx = {dx}");
+
+    // E-stop: the command holds the measured position and is counted.
+    env.estop().store(true, Ordering::SeqCst);
+    let before = moved.tcp_in_base.translation.vector;
+    let mut last = moved;
+    for _ in 0..3 {
+        last = env.step(&push).unwrap().observation;
+    }
+    let drift = (last.tcp_in_base.translation.vector - before).norm();
+    assert!(drift < 0.004, "the arm kept moving {drift} m under e-stop");
+    assert_eq!(env.safety_counts().unwrap().estop, 3);
+    env.estop().store(false, Ordering::SeqCst);
+    let resumed = env.step(&push).unwrap().observation;
+    assert!(resumed.tcp_in_base.translation.x > last.tcp_in_base.translation.x + 0.005);
+}
