@@ -3,7 +3,9 @@
 //!
 //! One update = 2 critic steps + 1 actor step + 1 temperature step, batch 256 (128 online + 128
 //! demo), state 24 (insertion), action 6, MLP 256x2 LayerNorm + tanh, 2 critics, Adam.
-//! `cargo bench --bench learner` prints updates/s per side and the burn/PyTorch ratio.
+//! `cargo bench --bench learner` prints updates/s per side and the burn/PyTorch ratio, and the
+//! cost of PACT's terms: the same update with a quarter of the online rows inside detected
+//! segments (A_cf from the target critics, corrected targets) and a preference batch of 16.
 //! PyTorch runs `benches/sac_update_torch.py` with `python3` (or `$PACT_TORCH_PYTHON`); if torch
 //! is not importable the baseline is reported as missing, never invented.
 
@@ -13,6 +15,9 @@ use std::time::Instant;
 use pact::config::Config;
 use pact::device::Backend;
 use pact::learner::Learner;
+use pact::pact::preference::{PreferencePair, takeover_id};
+use pact::pact::segments::{Segment, SegmentKind};
+use pact::pact::{EpisodeAnnotation, LabelledSegment};
 use pact::replay::Transition;
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
@@ -41,6 +46,32 @@ fn transitions(n: usize, seed: u64) -> Vec<Transition> {
             policy_action: None,
         })
         .collect()
+}
+
+/// Online episodes of 20 steps, each with one takeover at step 10 and its segment [5, 9], added
+/// and annotated as the actor would.
+fn add_annotated(learner: &mut Learner, online: &[Transition]) {
+    for episode in online.chunks(20) {
+        for t in episode {
+            learner.add(t).unwrap();
+        }
+        let id = episode[0].episode;
+        let at = &episode[10.min(episode.len() - 1)];
+        learner.annotate(&EpisodeAnnotation {
+            episode: id,
+            progress: Vec::new(),
+            segments: vec![LabelledSegment {
+                id: takeover_id(id, 0),
+                segment: Segment { start: 5, end: 9, intervention_step: 10, kind: SegmentKind::Unrecovered },
+            }],
+            pairs: vec![PreferencePair {
+                id: takeover_id(id, 0),
+                state: at.state.clone(),
+                human: at.action.clone(),
+                policy: at.action.iter().map(|a| -a).collect(),
+            }],
+        });
+    }
 }
 
 fn burn_updates_per_s(learner: &mut Learner) -> f64 {
@@ -96,13 +127,19 @@ fn main() {
         })
         .collect();
 
+    let mut pact_learner = Learner::new(&config, STATE_DIM, ACTION_DIM, &demos, &Backend::Flex.device()).unwrap();
+    add_annotated(&mut pact_learner, &online);
+    pact_learner.step().unwrap();
+
     let mut burn: Vec<Vec<f64>> = vec![Vec::new(); learners.len()];
+    let mut pact_rounds = Vec::new();
     let mut torch = Vec::new();
     let mut torch_error = None;
     for _ in 0..ROUNDS {
         for (i, (_, learner)) in learners.iter_mut().enumerate() {
             burn[i].push(burn_updates_per_s(learner));
         }
+        pact_rounds.push(burn_updates_per_s(&mut pact_learner));
         if torch_error.is_none() {
             match torch_updates_per_s() {
                 Ok(v) => torch.push(v),
@@ -120,6 +157,9 @@ fn main() {
             None => println!("  burn-{:<8} {v:>8.1} updates/s", backend.as_str()),
         }
     }
+    let plain = median(burn[0].clone());
+    let with_pact = median(pact_rounds);
+    println!("  burn-flex PACT {with_pact:>8.1} updates/s   {:.2}x the plain burn-flex update (25% of online rows in segments, 16 preference pairs)", with_pact / plain);
     match (torch_median, torch_error) {
         (Some(t), _) => println!("  pytorch-cpu    {t:>8.1} updates/s   (eager, benches/sac_update_torch.py)"),
         (None, Some(e)) => println!("  pytorch-cpu    not measured: {e} (pip install torch)"),
