@@ -250,7 +250,7 @@ impl Learner {
         let pairs: Vec<PreferencePair> = pair_ids.iter().map(|id| self.preferences.get(*id).expect("checked above").clone()).collect();
         let (pair_states, pair_human, pair_policy) = self.pair_tensors(pairs.iter());
         Some(CorrectionInputs {
-            omega: matrix(omega, 1, self.sac.inner_device()),
+            omega,
             row_pair,
             pair_states,
             pair_human,

@@ -121,7 +121,7 @@ fn the_corrected_target_uses_the_clipped_min_target_critic_at_t_h() {
     let pair_human = vec![0.9, -0.9, -0.5, 0.5];
     let pair_policy = vec![-0.9, 0.9, 0.5, -0.5];
     let inputs = |apply| CorrectionInputs {
-        omega: matrix(vec![0.0, 1.0, 0.25, 0.5], 1, &inner),
+        omega: vec![0.0, 1.0, 0.25, 0.5],
         row_pair: vec![None, Some(0), Some(1), Some(0)],
         pair_states: matrix(pair_states.clone(), 3, &inner),
         pair_human: matrix(pair_human.clone(), 2, &inner),

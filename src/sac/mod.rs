@@ -103,8 +103,8 @@ pub struct TensorBatch {
 
 /// The segment rows of a batch and the preference pairs their A_cf comes from.
 pub struct CorrectionInputs {
-    /// omega(t) per batch row [n, 1], 0 outside segments.
-    pub omega: Tensor<2>,
+    /// omega(t) per batch row, 0 outside segments.
+    pub omega: Vec<f32>,
     /// Per batch row, the index of its pair in `pair_*` (None outside segments).
     pub row_pair: Vec<Option<usize>>,
     /// s_th per distinct pair [p, state] (normalised), a_h and a_pi [p, action].
@@ -273,15 +273,12 @@ impl Sac {
         let per_pair = advantage.into_data().try_to_vec::<f32>().expect("float advantages");
         let per_row: Vec<f32> = inputs.row_pair.iter().map(|p| p.map_or(0.0, |i| per_pair[i])).collect();
         let rows = per_row.len();
-        let advantage_rows = Tensor::<2>::from_data(TensorData::new(per_row.clone(), [rows, 1]), &self.inner);
-        let corrected = correction::corrected_target(target.clone(), inputs.omega.clone(), advantage_rows);
-
-        let omega = inputs.omega.clone().into_data().try_to_vec::<f32>().expect("float omega");
-        let (y, y_corr) = (target.clone().into_data().try_to_vec::<f32>().expect("float"), corrected.clone().into_data().try_to_vec::<f32>().expect("float"));
+        let y = target.clone().into_data().try_to_vec::<f32>().expect("float targets");
         let segment_rows: Vec<usize> = (0..rows).filter(|&r| inputs.row_pair[r].is_some()).collect();
         let mean_over = |f: &dyn Fn(usize) -> f32| {
             if segment_rows.is_empty() { 0.0 } else { segment_rows.iter().map(|&r| f(r)).sum::<f32>() / segment_rows.len() as f32 }
         };
+        let omega = &inputs.omega;
         let pairs = per_pair.len().max(1) as f32;
         let metrics = CorrectionMetrics {
             segment_rows: segment_rows.len() as u32,
@@ -289,10 +286,14 @@ impl Sac {
             a_cf_nonzero_ratio: per_pair.iter().filter(|a| **a > 0.0).count() as f32 / pairs,
             correction_mean: mean_over(&|r| omega[r] * per_row[r]),
             segment_target_q: mean_over(&|r| y[r]),
-            segment_corrected_target_q: mean_over(&|r| y_corr[r]),
+            segment_corrected_target_q: mean_over(&|r| y[r] - omega[r] * per_row[r]),
             applied: inputs.apply,
         };
-        (if inputs.apply { corrected } else { target }, metrics)
+        if !inputs.apply {
+            return (target, metrics);
+        }
+        let column = |values: Vec<f32>| Tensor::<2>::from_data(TensorData::new(values, [rows, 1]), &self.inner);
+        (correction::corrected_target(target, column(omega.clone()), column(per_row)), metrics)
     }
 
     /// One gradient step of every critic on MSE to the shared target, then Polyak.
