@@ -229,7 +229,7 @@ impl Learner {
     /// The segment rows of `batch` with their pairs (None without segment rows whose pair is
     /// still held). Built for every algorithm, so A_cf is measured for HIL-SERL too; applied only
     /// with `pact.critic_correction`.
-    fn correction_inputs(&mut self, batch: &Batch) -> Option<CorrectionInputs> {
+    fn correction_inputs(&self, batch: &Batch) -> Option<CorrectionInputs> {
         let mut pair_ids: Vec<u64> = Vec::new();
         let mut row_pair = Vec::with_capacity(batch.size);
         let mut omega = Vec::with_capacity(batch.size);

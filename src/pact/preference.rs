@@ -36,13 +36,30 @@ pub fn takeover_id(episode: u64, takeover_index: u32) -> u64 {
 
 /// The preference buffer D_pref: a bounded FIFO with lookup by id.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(from = "StoredPreferences")]
 pub struct PreferenceBuffer {
     capacity: usize,
     pairs: VecDeque<PreferencePair>,
     /// Pairs ever dropped from the front: `index(id) = position - dropped`.
     dropped: u64,
-    #[serde(skip)]
+    /// id -> position; derived from `pairs`, so not stored (rebuilt when a buffer is loaded).
+    #[serde(skip_serializing)]
     positions: HashMap<u64, u64>,
+}
+
+/// What a checkpoint stores of a [`PreferenceBuffer`].
+#[derive(Deserialize)]
+struct StoredPreferences {
+    capacity: usize,
+    pairs: VecDeque<PreferencePair>,
+    dropped: u64,
+}
+
+impl From<StoredPreferences> for PreferenceBuffer {
+    fn from(stored: StoredPreferences) -> Self {
+        let positions = stored.pairs.iter().enumerate().map(|(i, p)| (p.id, stored.dropped + i as u64)).collect();
+        Self { capacity: stored.capacity.max(1), pairs: stored.pairs, dropped: stored.dropped, positions }
+    }
 }
 
 impl PreferenceBuffer {
@@ -69,10 +86,7 @@ impl PreferenceBuffer {
     }
 
     /// The pair of takeover `id`, if still held.
-    pub fn get(&mut self, id: u64) -> Option<&PreferencePair> {
-        if self.positions.len() != self.pairs.len() {
-            self.rebuild_index();
-        }
+    pub fn get(&self, id: u64) -> Option<&PreferencePair> {
         let position = *self.positions.get(&id)?;
         self.pairs.get((position - self.dropped) as usize)
     }
@@ -83,11 +97,6 @@ impl PreferenceBuffer {
             return Vec::new();
         }
         (0..count).map(|_| &self.pairs[rng.random_range(0..self.pairs.len())]).collect()
-    }
-
-    /// The id index is not serialised; a loaded buffer rebuilds it on first use.
-    fn rebuild_index(&mut self) {
-        self.positions = self.pairs.iter().enumerate().map(|(i, p)| (p.id, self.dropped + i as u64)).collect();
     }
 }
 
@@ -130,8 +139,9 @@ mod tests {
         assert_eq!(buffer.len(), 2);
         assert!(buffer.get(takeover_id(1, 0)).is_none());
         assert_eq!(buffer.get(takeover_id(2, 0)).unwrap().id, (2 << 16));
-        // A round trip through serde rebuilds the index.
-        let mut loaded: PreferenceBuffer = serde_json::from_str(&serde_json::to_string(&buffer).unwrap()).unwrap();
+        // A round trip through serde rebuilds the index (and compares equal).
+        let loaded: PreferenceBuffer = serde_json::from_str(&serde_json::to_string(&buffer).unwrap()).unwrap();
+        assert_eq!(loaded, buffer);
         assert_eq!(loaded.get(takeover_id(1, 1)).unwrap().id, (1 << 16) | 1);
         let sampled = loaded.sample(5, &mut rand::rngs::StdRng::seed_from_u64(0));
         assert_eq!(sampled.len(), 5);
