@@ -159,7 +159,7 @@ impl Learner {
         let (mut on, mut off) = (Vec::new(), Vec::new());
         for (t, tr) in transitions.iter().enumerate() {
             let bias = q[t] - returns[t] as f32;
-            let in_segment = annotation.is_some_and(|a| a.weight(tr.step as usize, 0.0).is_some());
+            let in_segment = annotation.is_some_and(|a| a.segment_at(tr.step as usize).is_some());
             if in_segment {
                 on.push(bias);
             } else if !tr.intervention {

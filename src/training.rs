@@ -413,11 +413,10 @@ impl Run {
 
     /// The periodic evaluation, when due: the policy alone on held-out seeds.
     fn maybe_evaluate(&mut self, learner: &Learner, observer: &mut dyn TrainObserver, should_stop: &dyn Fn() -> bool) -> Result<(), TrainError> {
-        let interval = self.config.training.eval_interval_env_steps;
-        if interval == 0 || self.progress.env_steps < self.next_eval_env_steps {
+        if self.progress.env_steps < self.next_eval_env_steps {
             return Ok(());
         }
-        self.next_eval_env_steps = (self.progress.env_steps / interval + 1) * interval;
+        self.next_eval_env_steps = next_eval_after(self.progress.env_steps, self.config.training.eval_interval_env_steps);
         let report = match evaluate(&self.config, &learner.snapshot(), self.config.training.eval_episodes, None, should_stop) {
             Err(TrainError::Rollout(RolloutError::Interrupted)) => return Ok(()),
             other => other?,
@@ -440,6 +439,15 @@ impl Run {
 
     fn checkpoint_due(&self) -> bool {
         self.progress.env_steps - self.last_checkpoint_env_steps >= self.config.training.checkpoint_interval_env_steps
+    }
+}
+
+/// The env-step count of the first periodic evaluation after `env_steps`: the next multiple of
+/// `interval` (never, for 0).
+fn next_eval_after(env_steps: u64, interval: u64) -> u64 {
+    match interval {
+        0 => u64::MAX,
+        interval => (env_steps / interval + 1) * interval,
     }
 }
 
@@ -483,10 +491,7 @@ pub fn train(settings: &TrainSettings, observer: &mut dyn TrainObserver, should_
         start_env_steps: progress.env_steps,
         start_learner_steps: progress.learner_steps,
         last_checkpoint_env_steps: progress.env_steps,
-        next_eval_env_steps: match config.training.eval_interval_env_steps {
-            0 => u64::MAX,
-            interval => (progress.env_steps / interval + 1) * interval,
-        },
+        next_eval_env_steps: next_eval_after(progress.env_steps, config.training.eval_interval_env_steps),
         reached_90: None,
         progress,
         checkpoint_dir,
@@ -856,4 +861,18 @@ pub fn evaluate(
         mean_length: steps as f64 / episodes.max(1) as f64,
         mean_success_length: success_steps as f64 / successes.max(1) as f64,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::next_eval_after;
+
+    #[test]
+    fn periodic_evaluations_fall_on_multiples_of_the_interval() {
+        assert_eq!(next_eval_after(0, 1000), 1000);
+        assert_eq!(next_eval_after(999, 1000), 1000);
+        // An episode that ends past a multiple evaluates then; the next is the following one.
+        assert_eq!(next_eval_after(1003, 1000), 2000);
+        assert_eq!(next_eval_after(5000, 0), u64::MAX);
+    }
 }

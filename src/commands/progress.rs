@@ -88,8 +88,13 @@ pub fn inspect(settings: &ProgressInspectSettings) -> anyhow::Result<()> {
             .or(recording.episodes.first())
             .ok_or_else(|| anyhow!("{} holds no complete episode", settings.file.display()))?,
     };
+    // The segment rules the recording's run used; a header this version cannot read (another
+    // pact version) falls back to the defaults, said out loud.
     let config = crate::config::Config::from_toml_str(&recording.header.config_toml, &format!("{} (run header)", settings.file.display()))
-        .unwrap_or_default();
+        .unwrap_or_else(|e| {
+            eprintln!("warning: {e}; localising segments with the default [pact.segments]");
+            crate::config::Config::default()
+        });
     let progress = model.predict(&episode.steps)?;
     let intervening: Vec<bool> = episode.steps.iter().map(|s| s.intervention).collect();
     let segments = localise(&progress, &intervening, &config.pact.segments);

@@ -97,14 +97,15 @@ pub struct EpisodeAnnotation {
 }
 
 impl EpisodeAnnotation {
-    /// (segment id, omega(t)) of step `t`, if it lies in a segment (the latest one wins; the
-    /// segments of one episode never overlap, each lies in its own policy run).
+    /// The segment step `t` lies in (the latest one wins; the segments of one episode never
+    /// overlap, each lies in its own policy run).
+    pub fn segment_at(&self, t: usize) -> Option<&LabelledSegment> {
+        self.segments.iter().rev().find(|s| s.segment.contains(t))
+    }
+
+    /// (segment id, omega(t)) of step `t`, if it lies in a segment.
     pub fn weight(&self, t: usize, beta: f64) -> Option<(u64, f32)> {
-        self.segments
-            .iter()
-            .rev()
-            .find(|s| s.segment.contains(t))
-            .map(|s| (s.id, correction_weight(&s.segment, t, beta) as f32))
+        self.segment_at(t).map(|s| (s.id, correction_weight(&s.segment, t, beta) as f32))
     }
 }
 

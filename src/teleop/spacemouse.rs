@@ -123,14 +123,10 @@ impl SpaceMouseConfig {
 
     /// The TCP twist (action units) the readings ask for: normalised, dead-banded, mapped.
     pub fn twist(&self, r: &Readings) -> [f64; 6] {
-        let normalised: Vec<f64> = r
-            .axes
-            .iter()
-            .map(|&raw| {
-                let v = (raw as f64 / self.full_scale).clamp(-1.0, 1.0);
-                if v.abs() < self.dead_band { 0.0 } else { (v - self.dead_band * v.signum()) / (1.0 - self.dead_band) }
-            })
-            .collect();
+        let normalised = r.axes.map(|raw| {
+            let v = (raw as f64 / self.full_scale).clamp(-1.0, 1.0);
+            if v.abs() < self.dead_band { 0.0 } else { (v - self.dead_band * v.signum()) / (1.0 - self.dead_band) }
+        });
         std::array::from_fn(|i| {
             let m = self.axis_map[i];
             let v = normalised[(m.unsigned_abs() - 1) as usize] * m.signum() as f64;
