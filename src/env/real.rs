@@ -152,12 +152,8 @@ impl RealArmEnv {
     }
 
     fn ik(&self, seed: [f64; ARM_DOF], target: &Isometry3<f64>) -> ([f64; ARM_DOF], bool) {
-        let margin = self.safety_margin();
+        let margin = self.joint_limit_margin_rad;
         ik::solve(&arm::tcp_in_base, &|q| arm::clamp_to_limits(q, margin), seed, target, IK_ITERATIONS, self.control.ik_tolerance_m, self.control.ik_damping)
-    }
-
-    fn safety_margin(&self) -> f64 {
-        self.joint_limit_margin_rad
     }
 
     fn observe(&mut self) -> Result<Observation, EnvError> {
@@ -190,9 +186,9 @@ impl RealArmEnv {
         match &self.success {
             SuccessSource::Operator(flag) => flag.load(Ordering::SeqCst),
             SuccessSource::Geometry => {
+                // The board has zero yaw here, so the base-frame offset is the hole-frame one.
                 let f = &observation.task_features;
-                let half = 0.5 * (self.insertion.peg_side_m + self.insertion.clearance_m);
-                f[0].abs() < half && f[1].abs() < half && f[2] <= -self.insertion.insertion_depth_m
+                crate::task::insertion::inserted(&Vector3::new(f[0], f[1], f[2]), &self.insertion)
             }
         }
     }

@@ -63,10 +63,6 @@ impl Insertion {
         self.ids.as_ref().expect("Insertion::bind runs when the env is built")
     }
 
-    fn hole_half_m(&self) -> f64 {
-        0.5 * (self.config.peg_side_m + self.config.clearance_m)
-    }
-
     /// Peg tip relative to the hole's top centre, in the board frame.
     fn tip_in_hole_frame(&self, data: &MjData<Arc<MjModel>>) -> Vector3<f64> {
         let ids = self.ids();
@@ -88,7 +84,7 @@ impl Task for Insertion {
 
     fn scene(&self) -> SceneFragments {
         let c = &self.config;
-        let h = self.hole_half_m();
+        let h = hole_half_m(&self.config);
         let b = c.board_half_size_m;
         let t = 0.5 * c.board_thickness_m;
         let peg_half = 0.5 * c.peg_side_m;
@@ -190,8 +186,7 @@ impl Task for Insertion {
     fn status(&self, data: &MjData<Arc<MjModel>>) -> TaskStatus {
         let ids = self.ids();
         let tip = self.tip_in_hole_frame(data);
-        let h = self.hole_half_m();
-        let success = tip.x.abs() < h && tip.y.abs() < h && tip.z <= -self.config.insertion_depth_m;
+        let success = inserted(&tip, &self.config);
         let mut contact_force_n = 0.0;
         for (index, contact) in data.contact().iter().enumerate() {
             let [g1, g2] = [contact.geom[0] as usize, contact.geom[1] as usize];
@@ -217,6 +212,19 @@ impl Task for Insertion {
             "tool_start_yaw_rad": r.tool_start_yaw_rad,
         })
     }
+}
+
+/// Half the hole's side: (peg side + clearance) / 2.
+pub fn hole_half_m(config: &InsertionConfig) -> f64 {
+    0.5 * (config.peg_side_m + config.clearance_m)
+}
+
+/// Success: the peg tip, in the hole's frame (origin at the hole's top centre), is inside the
+/// hole and at least `insertion_depth_m` below the board's top face. The simulation and the
+/// real-arm env (from kinematics) both decide success with this.
+pub fn inserted(tip_in_hole: &Vector3<f64>, config: &InsertionConfig) -> bool {
+    let h = hole_half_m(config);
+    tip_in_hole.x.abs() < h && tip_in_hole.y.abs() < h && tip_in_hole.z <= -config.insertion_depth_m
 }
 
 fn rotation_from_xmat(xmat: &[f64; 9]) -> UnitQuaternion<f64> {
