@@ -15,6 +15,7 @@
 //! Devices: the online networks live on an autodiff device; batches, target critics and every
 //! frozen copy (`.valid()`) on its inner device, where they act as constants in the graph.
 
+pub mod fused;
 pub mod maths;
 pub mod networks;
 

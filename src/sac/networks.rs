@@ -32,7 +32,7 @@ pub fn tanh(x: Tensor<2>) -> Tensor<2> {
     (e + 1.0).recip() * (-2.0) + 1.0
 }
 
-/// Linear -> LayerNorm -> tanh, repeated.
+/// Linear -> LayerNorm -> tanh, repeated (each layer one fused op where the backend has it).
 #[derive(Module, Debug)]
 pub struct Mlp {
     layers: Vec<Linear>,
@@ -46,7 +46,7 @@ impl Mlp {
         let mut width = input_dim;
         for &hidden in hidden_dims {
             layers.push(linear(width, hidden, rng, device));
-            norms.push(LayerNormConfig::new(hidden).init(device));
+            norms.push(LayerNormConfig::new(hidden).with_epsilon(super::fused::LAYER_NORM_EPSILON).init(device));
             width = hidden;
         }
         Self { layers, norms }
@@ -54,7 +54,7 @@ impl Mlp {
 
     pub fn forward(&self, mut x: Tensor<2>) -> Tensor<2> {
         for (layer, norm) in self.layers.iter().zip(&self.norms) {
-            x = tanh(norm.forward(layer.forward(x)));
+            x = super::fused::layer(x, layer, norm);
         }
         x
     }
