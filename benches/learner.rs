@@ -28,8 +28,9 @@ const ACTION_DIM: usize = 6;
 #[global_allocator]
 static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
-const ROUNDS: usize = 3;
-const UPDATES_PER_ROUND: usize = 30;
+/// Rounds alternate burn and PyTorch so that machine noise hits both; medians are reported.
+const ROUNDS: usize = 5;
+const UPDATES_PER_ROUND: usize = 60;
 
 fn transitions(n: usize, seed: u64) -> Vec<Transition> {
     let mut rng = StdRng::seed_from_u64(seed);
@@ -82,11 +83,12 @@ fn burn_updates_per_s(learner: &mut Learner) -> f64 {
     UPDATES_PER_ROUND as f64 / start.elapsed().as_secs_f64()
 }
 
-fn torch_updates_per_s() -> Result<f64, String> {
+/// PyTorch's updates/s with `threads` intra-op threads (0: its default, one per core).
+fn torch_updates_per_s(threads: usize) -> Result<f64, String> {
     let python = std::env::var("PACT_TORCH_PYTHON").unwrap_or_else(|_| "python3".into());
     let script = concat!(env!("CARGO_MANIFEST_DIR"), "/benches/sac_update_torch.py");
     let output = Command::new(&python)
-        .args([script, "--updates", &UPDATES_PER_ROUND.to_string()])
+        .args([script, "--updates", &UPDATES_PER_ROUND.to_string(), "--threads", &threads.to_string()])
         .output()
         .map_err(|e| format!("cannot run {python}: {e}"))?;
     if !output.status.success() {
@@ -134,6 +136,7 @@ fn main() {
     let mut burn: Vec<Vec<f64>> = vec![Vec::new(); learners.len()];
     let mut pact_rounds = Vec::new();
     let mut torch = Vec::new();
+    let mut torch_one_thread = Vec::new();
     let mut torch_error = None;
     for _ in 0..ROUNDS {
         for (i, (_, learner)) in learners.iter_mut().enumerate() {
@@ -141,14 +144,17 @@ fn main() {
         }
         pact_rounds.push(burn_updates_per_s(&mut pact_learner));
         if torch_error.is_none() {
-            match torch_updates_per_s() {
-                Ok(v) => torch.push(v),
+            match torch_updates_per_s(0).and_then(|v| Ok((v, torch_updates_per_s(1)?))) {
+                Ok((default, one)) => {
+                    torch.push(default);
+                    torch_one_thread.push(one);
+                }
                 Err(e) => torch_error = Some(e),
             }
         }
     }
     println!("learner update benchmark: batch 256, state {STATE_DIM}, action {ACTION_DIM}, {ROUNDS} interleaved rounds of {UPDATES_PER_ROUND} updates, medians");
-    println!("  burn compute threads: {} (training.compute_threads); PyTorch: its default (one per core)", if threads > 0 { threads.to_string() } else { "rayon default".into() });
+    println!("  burn compute threads: {} (training.compute_threads); ratios against PyTorch with its default threads (one per core)", if threads > 0 { threads.to_string() } else { "rayon default".into() });
     let torch_median = (!torch.is_empty()).then(|| median(torch.clone()));
     for (i, (backend, _)) in learners.iter().enumerate() {
         let v = median(burn[i].clone());
@@ -161,7 +167,11 @@ fn main() {
     let with_pact = median(pact_rounds);
     println!("  burn-flex PACT {with_pact:>8.1} updates/s   {:.2}x the plain burn-flex update (25% of online rows in segments, 16 preference pairs)", with_pact / plain);
     match (torch_median, torch_error) {
-        (Some(t), _) => println!("  pytorch-cpu    {t:>8.1} updates/s   (eager, benches/sac_update_torch.py)"),
+        (Some(t), _) => {
+            println!("  pytorch-cpu    {t:>8.1} updates/s   (eager, benches/sac_update_torch.py, default threads)");
+            let one = median(torch_one_thread);
+            println!("  pytorch-cpu-1t {one:>8.1} updates/s   (1 thread; burn-flex is {:.2}x of it)", plain / one);
+        }
         (None, Some(e)) => println!("  pytorch-cpu    not measured: {e} (pip install torch)"),
         (None, None) => {}
     }

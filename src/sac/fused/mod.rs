@@ -44,29 +44,36 @@ pub trait FusedLayerOps: Backend {
 
 /// Host access to a CPU backend's float tensors, for the kernels.
 pub trait HostTensors: Backend {
-    /// The values as f32, row-major (no copy when the tensor is f32, contiguous and unshared),
-    /// with the tensor's shape and dtype.
-    fn into_host(tensor: FloatTensor<Self>) -> (Vec<f32>, Vec<usize>, DType);
-    /// Runs `f` on the f32 values without taking the tensor (no copy when it is f32 and
-    /// contiguous).
+    /// Runs `f` on the tensor's values (f32, row-major) in place, with its shape. No copy when
+    /// the tensor is f32, contiguous and unshared (a fresh matmul output, a consumed gradient);
+    /// otherwise on a converted copy, returned in the tensor's own dtype.
+    fn map_in_place<R>(tensor: FloatTensor<Self>, f: impl FnOnce(&mut [f32], &[usize]) -> R) -> (FloatTensor<Self>, R);
+    /// Runs `f` on the values without taking the tensor (no copy when it is f32 and contiguous).
     fn with_host<R>(tensor: &FloatTensor<Self>, f: impl FnOnce(&[f32]) -> R) -> R;
     /// A tensor of `dtype` from f32 values.
     fn from_host(values: Vec<f32>, shape: Vec<usize>, dtype: DType) -> FloatTensor<Self>;
 }
 
 impl HostTensors for Flex {
-    fn into_host(tensor: FlexTensor) -> (Vec<f32>, Vec<usize>, DType) {
-        let dtype = tensor.dtype();
+    fn map_in_place<R>(mut tensor: FlexTensor, f: impl FnOnce(&mut [f32], &[usize]) -> R) -> (FlexTensor, R) {
         let shape = tensor.shape().to_vec();
-        let data = tensor.into_data();
-        let data = if dtype == DType::F32 { data } else { data.convert::<f32>() };
-        (data.try_into_vec::<f32>().expect("f32 after conversion"), shape, dtype)
+        let contiguous = tensor.layout().contiguous_offsets() == Some((0, shape.iter().product()));
+        if tensor.dtype() == DType::F32 && contiguous {
+            if let Some(values) = tensor.try_storage_mut::<f32>().filter(|v| v.len() == shape.iter().product::<usize>()) {
+                let out = f(values, &shape);
+                return (tensor, out);
+            }
+        }
+        let dtype = tensor.dtype();
+        let mut values = tensor.into_data().convert::<f32>().try_into_vec::<f32>().expect("f32 after conversion");
+        let out = f(&mut values, &shape);
+        (Self::from_host(values, shape, dtype), out)
     }
 
     fn with_host<R>(tensor: &FlexTensor, f: impl FnOnce(&[f32]) -> R) -> R {
         match tensor.as_slice::<f32>() {
             Some(values) => f(values),
-            None => f(&Self::into_host(tensor.clone()).0),
+            None => f(&tensor.clone().into_data().convert::<f32>().try_into_vec::<f32>().expect("f32 after conversion")),
         }
     }
 
@@ -84,7 +91,8 @@ fn rows_and_width(shape: &[usize]) -> (usize, usize) {
     }
 }
 
-/// The kernels' forward on backend tensors; with `train`, also xhat and rstd for backward.
+/// The kernels' forward on backend tensors, z -> y in place; with `train`, also xhat and rstd
+/// for the backward pass.
 fn forward_on_host<B: HostTensors>(
     z: FloatTensor<B>,
     bias: &FloatTensor<B>,
@@ -93,18 +101,19 @@ fn forward_on_host<B: HostTensors>(
     epsilon: f32,
     train: bool,
 ) -> (FloatTensor<B>, Option<(Vec<f32>, Vec<f32>)>) {
-    let (mut values, shape, dtype) = B::into_host(z);
-    let (rows, width) = rows_and_width(&shape);
-    let mut saved = train.then(|| (vec![0.0; rows * width], vec![0.0; rows]));
-    B::with_host(bias, |bias| {
-        B::with_host(gamma, |gamma| {
-            B::with_host(beta, |beta| {
-                let affine = kernels::Affine { bias, gamma, beta, epsilon };
-                kernels::forward(&mut values, affine, saved.as_mut().map(|(x, r)| (x.as_mut_slice(), r.as_mut_slice())));
+    B::map_in_place(z, |values, shape| {
+        let (rows, width) = rows_and_width(shape);
+        let mut saved = train.then(|| (vec![0.0; rows * width], vec![0.0; rows]));
+        B::with_host(bias, |bias| {
+            B::with_host(gamma, |gamma| {
+                B::with_host(beta, |beta| {
+                    let affine = kernels::Affine { bias, gamma, beta, epsilon };
+                    kernels::forward(values, affine, saved.as_mut().map(|(x, r)| (x.as_mut_slice(), r.as_mut_slice())));
+                })
             })
-        })
-    });
-    (B::from_host(values, shape, dtype), saved)
+        });
+        saved
+    })
 }
 
 impl FusedLayerOps for Flex {
@@ -130,16 +139,17 @@ impl<B: Backend + HostTensors> Backward<B, 4> for BiasLayerNormTanhBackward {
 
     fn backward(self, ops: Ops<Self::State, 4>, grads: &mut Gradients, _checkpointer: &mut Checkpointer) {
         let LayerState { y, xhat, rstd, gamma } = ops.state;
-        let (mut dz, shape, dtype) = B::into_host(grads.consume::<B>(&ops.node));
-        let params = B::with_host(&y, |y| kernels::backward(&mut dz, y, &xhat, &rstd, &gamma));
-        let width = gamma.len();
+        let (dz, params) = B::map_in_place(grads.consume::<B>(&ops.node), |dy, _| {
+            B::with_host(&y, |y| kernels::backward(dy, y, &xhat, &rstd, &gamma))
+        });
         let [z_node, bias_node, gamma_node, beta_node] = ops.parents;
         if let Some(node) = z_node {
-            grads.register::<B>(node.id, B::from_host(dz, shape, dtype));
+            grads.register::<B>(node.id, dz);
         }
+        let width = gamma.len();
         for (node, values) in [(bias_node, params.bias), (gamma_node, params.gamma), (beta_node, params.beta)] {
             if let Some(node) = node {
-                grads.register::<B>(node.id, B::from_host(values, vec![width], dtype));
+                grads.register::<B>(node.id, B::from_host(values, vec![width], y.dtype()));
             }
         }
     }
@@ -231,6 +241,24 @@ mod tests {
         assert_eq!(a.len(), b.len(), "{what}: lengths");
         let worst = a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
         assert!(worst < tol, "{what}: max difference {worst}");
+    }
+
+    /// In place only when nobody else sees the buffer: a shared tensor keeps its values.
+    #[test]
+    fn map_in_place_never_writes_through_a_shared_buffer() {
+        let data = || TensorData::new(vec![1.0f32, 2.0, 3.0, 4.0], [2, 2]);
+        let add_one = |v: &mut [f32], shape: &[usize]| {
+            assert_eq!(shape, [2, 2]);
+            v.iter_mut().for_each(|x| *x += 1.0);
+        };
+        let shared = FlexTensor::from_data(data());
+        let (mapped, ()) = Flex::map_in_place(shared.clone(), add_one);
+        assert_eq!(shared.into_data().try_to_vec::<f32>().unwrap(), [1.0, 2.0, 3.0, 4.0]);
+        assert_eq!(mapped.into_data().try_to_vec::<f32>().unwrap(), [2.0, 3.0, 4.0, 5.0]);
+        // A transposed view is not row-major: mapped on a contiguous copy, in its own order.
+        let transposed = FlexTensor::from_data(data()).transpose(0, 1);
+        let (mapped, ()) = Flex::map_in_place(transposed, add_one);
+        assert_eq!(mapped.into_data().try_to_vec::<f32>().unwrap(), [2.0, 4.0, 3.0, 5.0]);
     }
 
     #[test]
