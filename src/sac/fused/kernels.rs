@@ -19,8 +19,19 @@ const LANES: usize = 8;
 /// tanh as Eigen's rational approximation (odd polynomial of degree 13 over even of degree 6,
 /// input clamped to +-7.9053, where tanh is 1 to f32 precision). Max error against f64 tanh is a
 /// few ulp (tested). Branch-free, so it vectorises where the libm call does not.
-#[inline(always)]
 pub fn tanh(x: f32) -> f32 {
+    tanh_with::<false>(x)
+}
+
+/// `a b + c`: one fused multiply-add in the FMA builds (where `mul_add` is an instruction),
+/// a multiply and an add elsewhere (where it would be a libm call).
+#[inline(always)]
+fn madd<const FMA: bool>(a: f32, b: f32, c: f32) -> f32 {
+    if FMA { a.mul_add(b, c) } else { a * b + c }
+}
+
+#[inline(always)]
+fn tanh_with<const FMA: bool>(x: f32) -> f32 {
     const CLAMP: f32 = 7.905_311;
     const ALPHA: [f32; 7] = [
         4.893_524_6e-3,
@@ -36,9 +47,9 @@ pub fn tanh(x: f32) -> f32 {
     let x2 = x * x;
     let mut p = ALPHA[6];
     for &a in ALPHA[..6].iter().rev() {
-        p = p * x2 + a;
+        p = madd::<FMA>(p, x2, a);
     }
-    let q = ((BETA[3] * x2 + BETA[2]) * x2 + BETA[1]) * x2 + BETA[0];
+    let q = madd::<FMA>(madd::<FMA>(madd::<FMA>(BETA[3], x2, BETA[2]), x2, BETA[1]), x2, BETA[0]);
     x * p / q
 }
 
@@ -81,7 +92,7 @@ pub struct Affine<'a> {
 /// One row forward, in place: `z` (the row of x W) becomes y; writes xhat and returns rstd when
 /// `xhat` is given (training).
 #[inline(always)]
-fn forward_row(z: &mut [f32], p: Affine, xhat: Option<&mut [f32]>) -> f32 {
+fn forward_row<const FMA: bool>(z: &mut [f32], p: Affine, xhat: Option<&mut [f32]>) -> f32 {
     let n = z.len() as f32;
     for (v, b) in z.iter_mut().zip(p.bias) {
         *v += b;
@@ -96,12 +107,12 @@ fn forward_row(z: &mut [f32], p: Affine, xhat: Option<&mut [f32]>) -> f32 {
         Some(xhat) => {
             for (((v, h), g), b) in z.iter_mut().zip(xhat.iter_mut()).zip(p.gamma).zip(p.beta) {
                 *h = *v * rstd;
-                *v = tanh(*h * g + b);
+                *v = tanh_with::<FMA>(madd::<FMA>(*h, *g, *b));
             }
         }
         None => {
             for ((v, g), b) in z.iter_mut().zip(p.gamma).zip(p.beta) {
-                *v = tanh(*v * rstd * g + b);
+                *v = tanh_with::<FMA>(madd::<FMA>(*v * rstd, *g, *b));
             }
         }
     }
@@ -109,12 +120,12 @@ fn forward_row(z: &mut [f32], p: Affine, xhat: Option<&mut [f32]>) -> f32 {
 }
 
 #[inline(always)]
-fn forward_generic(z: &mut [f32], width: usize, p: Affine, mut saved: Option<(&mut [f32], &mut [f32])>) {
+fn forward_generic<const FMA: bool>(z: &mut [f32], width: usize, p: Affine, mut saved: Option<(&mut [f32], &mut [f32])>) {
     for (r, row) in z.chunks_exact_mut(width).enumerate() {
         match saved.as_mut() {
-            Some((xhat, rstd)) => rstd[r] = forward_row(row, p, Some(&mut xhat[r * width..(r + 1) * width])),
+            Some((xhat, rstd)) => rstd[r] = forward_row::<FMA>(row, p, Some(&mut xhat[r * width..(r + 1) * width])),
             None => {
-                forward_row(row, p, None);
+                forward_row::<FMA>(row, p, None);
             }
         }
     }
@@ -161,7 +172,7 @@ fn has_avx2_fma() -> bool {
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 fn forward_avx2(z: &mut [f32], width: usize, p: Affine, saved: Option<(&mut [f32], &mut [f32])>) {
-    forward_generic(z, width, p, saved)
+    forward_generic::<true>(z, width, p, saved)
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -174,7 +185,7 @@ fn backward_avx2(dy: &mut [f32], y: &[f32], xhat: &[f32], rstd: &[f32], gamma: &
 /// = (xhat [rows, width], rstd [rows]), also stores what the backward pass needs.
 pub fn forward(z: &mut [f32], p: Affine, saved: Option<(&mut [f32], &mut [f32])>) {
     let width = p.gamma.len();
-    assert!(width > 0 && z.len() % width == 0, "fused layer: {} values are not rows of {width}", z.len());
+    assert!(width > 0 && z.len().is_multiple_of(width), "fused layer: {} values are not rows of {width}", z.len());
     assert!(p.bias.len() == width && p.beta.len() == width, "fused layer: parameter widths differ from {width}");
     if let Some((xhat, rstd)) = &saved {
         assert!(xhat.len() == z.len() && rstd.len() * width == z.len(), "fused layer: saved buffers mis-sized");
@@ -184,14 +195,14 @@ pub fn forward(z: &mut [f32], p: Affine, saved: Option<(&mut [f32], &mut [f32])>
         // SAFETY: the CPU has AVX2 and FMA (checked just above).
         return unsafe { forward_avx2(z, width, p, saved) };
     }
-    forward_generic(z, width, p, saved)
+    forward_generic::<false>(z, width, p, saved)
 }
 
 /// Backward over all rows: `dy` ([rows, width]) becomes dz in place; returns the parameter
 /// gradients (sums over rows).
 pub fn backward(dy: &mut [f32], y: &[f32], xhat: &[f32], rstd: &[f32], gamma: &[f32]) -> ParamGrads {
     let width = gamma.len();
-    assert!(width > 0 && dy.len() % width == 0, "fused layer: {} gradients are not rows of {width}", dy.len());
+    assert!(width > 0 && dy.len().is_multiple_of(width), "fused layer: {} gradients are not rows of {width}", dy.len());
     assert!(y.len() == dy.len() && xhat.len() == dy.len() && rstd.len() * width == dy.len(), "fused layer: saved buffers mis-sized");
     let mut grads = ParamGrads { bias: vec![0.0; width], gamma: vec![0.0; width], beta: vec![0.0; width] };
     #[cfg(target_arch = "x86_64")]
@@ -223,6 +234,18 @@ mod tests {
         assert_eq!(tanh(-1e4), -1.0);
         // Odd: tanh(-x) = -tanh(x) exactly.
         assert_eq!(tanh(-0.3), -tanh(0.3));
+    }
+
+    /// The FMA build's tanh (the one the AVX2 kernels run) is as accurate.
+    #[test]
+    fn fma_tanh_matches_f64_tanh_to_a_few_ulp() {
+        let mut worst = 0.0f64;
+        let mut x = -12.0f32;
+        while x <= 12.0 {
+            worst = worst.max((tanh_with::<true>(x) as f64 - (x as f64).tanh()).abs());
+            x += 1e-3;
+        }
+        assert!(worst < 4e-7, "max |tanh error| {worst}");
     }
 
     #[test]

@@ -58,11 +58,12 @@ impl HostTensors for Flex {
     fn map_in_place<R>(mut tensor: FlexTensor, f: impl FnOnce(&mut [f32], &[usize]) -> R) -> (FlexTensor, R) {
         let shape = tensor.shape().to_vec();
         let contiguous = tensor.layout().contiguous_offsets() == Some((0, shape.iter().product()));
-        if tensor.dtype() == DType::F32 && contiguous {
-            if let Some(values) = tensor.try_storage_mut::<f32>().filter(|v| v.len() == shape.iter().product::<usize>()) {
-                let out = f(values, &shape);
-                return (tensor, out);
-            }
+        if tensor.dtype() == DType::F32
+            && contiguous
+            && let Some(values) = tensor.try_storage_mut::<f32>().filter(|v| v.len() == shape.iter().product::<usize>())
+        {
+            let out = f(values, &shape);
+            return (tensor, out);
         }
         let dtype = tensor.dtype();
         let mut values = tensor.into_data().convert::<f32>().try_into_vec::<f32>().expect("f32 after conversion");
@@ -91,6 +92,9 @@ fn rows_and_width(shape: &[usize]) -> (usize, usize) {
     }
 }
 
+/// What a training forward keeps for the backward pass: xhat [rows * width] and rstd [rows].
+type Saved = Option<(Vec<f32>, Vec<f32>)>;
+
 /// The kernels' forward on backend tensors, z -> y in place; with `train`, also xhat and rstd
 /// for the backward pass.
 fn forward_on_host<B: HostTensors>(
@@ -100,7 +104,7 @@ fn forward_on_host<B: HostTensors>(
     beta: &FloatTensor<B>,
     epsilon: f32,
     train: bool,
-) -> (FloatTensor<B>, Option<(Vec<f32>, Vec<f32>)>) {
+) -> (FloatTensor<B>, Saved) {
     B::map_in_place(z, |values, shape| {
         let (rows, width) = rows_and_width(shape);
         let mut saved = train.then(|| (vec![0.0; rows * width], vec![0.0; rows]));
