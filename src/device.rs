@@ -31,10 +31,10 @@ impl Backend {
 }
 
 /// Sizes the process-wide rayon pool the CPU backends run their kernels on. At this model's
-/// size (batch 256, width 256) one thread measured faster than two on the 2-core machine
-/// (`cargo bench --bench learner`): the per-op split costs more than it gains, and the second
-/// core is the actor's. Must run before the first tensor op; later calls change nothing and
-/// return false.
+/// size (batch 256, width 256) two threads measured within 2% of one on the 2-core machine
+/// (`cargo bench --bench learner`; earlier, before the fused layer, one was faster): the
+/// per-op split gains little, and the second core is the actor's. Must run before the first
+/// tensor op; later calls change nothing and return false.
 pub fn set_compute_threads(threads: usize) -> bool {
     rayon::ThreadPoolBuilder::new().num_threads(threads.max(1)).build_global().is_ok()
 }
