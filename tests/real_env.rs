@@ -3,6 +3,10 @@
 
 use std::sync::atomic::Ordering;
 
+use std::time::{Duration, Instant};
+
+use nalgebra::Isometry3;
+use pact::arm;
 use pact::config::Config;
 use pact::driver::ArmDriver;
 use pact::driver::a1x::A1xDriver;
@@ -12,6 +16,22 @@ use pact::env::real::{RealArmEnv, SuccessSource};
 use pact::env::sim::SimEnv;
 use pact::env::{Action, Env};
 
+/// The emulated arm's true TCP once it has stopped moving (it follows its target with a lag, in
+/// real time). How far it got within one control period depends on scheduling, which a loaded
+/// 2-core CI machine does not promise; where it settles does not.
+fn settled_tcp(emulator: &Emulator) -> Isometry3<f64> {
+    let deadline = Instant::now() + Duration::from_secs(3);
+    let mut last = arm::tcp_in_base(&emulator.state().q_rad);
+    loop {
+        std::thread::sleep(Duration::from_millis(50));
+        let now = arm::tcp_in_base(&emulator.state().q_rad);
+        if (now.translation.vector - last.translation.vector).norm() < 1e-5 || Instant::now() > deadline {
+            return now;
+        }
+        last = now;
+    }
+}
+
 #[test]
 fn the_real_arm_env_moves_observes_like_the_simulation_and_holds_on_estop() {
     let mut config = Config::default();
@@ -20,7 +40,7 @@ fn the_real_arm_env_moves_observes_like_the_simulation_and_holds_on_estop() {
     let (sim, _) = SimEnv::with_expert(&config).unwrap();
     let spec = sim.spec().clone();
     let (host, arm) = channel_pair(4096);
-    let _emulator = Emulator::spawn(EmulatorConfig { reading_offset_rad: config.a1x.joint_offsets_rad, ..EmulatorConfig::default() }, arm);
+    let emulator = Emulator::spawn(EmulatorConfig { reading_offset_rad: config.a1x.joint_offsets_rad, ..EmulatorConfig::default() }, arm);
     let mut driver = A1xDriver::new(config.a1x.clone(), Box::new(host));
     driver.connect().unwrap();
     let mut env = RealArmEnv::new(Box::new(driver), &config, spec.clone(), SuccessSource::Geometry).unwrap();
@@ -30,11 +50,15 @@ fn the_real_arm_env_moves_observes_like_the_simulation_and_holds_on_estop() {
     // Tool down after the reset move, peg tip above the board.
     assert!(start.task_features[2] > 0.0, "{:?}", start.task_features);
 
-    // +x at full action: the TCP moves about 1.5 cm along x in one step.
+    // +x at full action: the step's observation never shows the TCP going back or beyond one
+    // step, and the arm settles about 1.5 cm (one step's full translation) further along x.
     let push = Action([1.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0]);
     let moved = env.step(&push).unwrap().observation;
-    let dx = moved.tcp_in_base.translation.x - start.tcp_in_base.translation.x;
-    assert!(dx > 0.008 && dx < 0.02, "dx = {dx}");
+    let dx_observed = moved.tcp_in_base.translation.x - start.tcp_in_base.translation.x;
+    assert!((0.0..0.02).contains(&dx_observed), "observed dx = {dx_observed}");
+    let dx = settled_tcp(&emulator).translation.x - start.tcp_in_base.translation.x;
+    assert!(dx > 0.012 && dx < 0.018, "settled dx = {dx}");
+    let moved = env.step(&Action([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0])).unwrap().observation;
 
     // E-stop: the command holds the measured position and is counted.
     env.estop().store(true, Ordering::SeqCst);
@@ -47,6 +71,7 @@ fn the_real_arm_env_moves_observes_like_the_simulation_and_holds_on_estop() {
     assert!(drift < 0.004, "the arm kept moving {drift} m under e-stop");
     assert_eq!(env.safety_counts().unwrap().estop, 3);
     env.estop().store(false, Ordering::SeqCst);
-    let resumed = env.step(&push).unwrap().observation;
-    assert!(resumed.tcp_in_base.translation.x > last.tcp_in_base.translation.x + 0.005);
+    env.step(&push).unwrap();
+    let resumed = settled_tcp(&emulator);
+    assert!(resumed.translation.x > last.tcp_in_base.translation.x + 0.01, "the arm did not move again after the e-stop");
 }
