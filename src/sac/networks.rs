@@ -169,3 +169,24 @@ impl Temperature {
         self.log_alpha.val().exp()
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    /// The fused path takes LayerNorm's epsilon from `fused::LAYER_NORM_EPSILON`; an Mlp built
+    /// with any other epsilon would drift from burn's composed ops by about 1e-5 here.
+    #[test]
+    fn the_mlp_forward_equals_the_composed_layers() {
+        let device = Device::flex();
+        let mut rng = StdRng::seed_from_u64(1);
+        let mlp = Mlp::new(10, &[64, 64], &mut rng, &device);
+        let values: Vec<f32> = (0..32 * 10).map(|_| rng.random_range(-2.0..2.0)).collect();
+        let x = Tensor::<2>::from_data(TensorData::new(values, [32, 10]), &device);
+        let composed = mlp.layers.iter().zip(&mlp.norms).fold(x.clone(), |x, (l, n)| super::super::fused::layer_unfused(x, l, n));
+        let fused = mlp.forward(x);
+        let difference = (fused - composed).abs().max().into_data().try_to_vec::<f32>().unwrap()[0];
+        assert!(difference < 2e-6, "max difference {difference}");
+    }
+}

@@ -20,9 +20,9 @@ use burn::backend::autodiff::checkpoint::base::Checkpointer;
 use burn::backend::autodiff::checkpoint::strategy::CheckpointStrategy;
 use burn::backend::autodiff::grads::Gradients;
 use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
-use burn::backend::tensor::FloatTensor;
-use burn::backend::{Autodiff, Backend, DispatchDevice, Dispatch, Flex, TensorMetadata, backend_extension};
 use burn::backend::flex::FlexTensor;
+use burn::backend::tensor::FloatTensor;
+use burn::backend::{Autodiff, Backend, Dispatch, DispatchDevice, Flex, TensorMetadata, backend_extension};
 use burn::nn::{LayerNorm, Linear};
 use burn::tensor::{DType, Tensor, TensorData};
 
@@ -188,7 +188,9 @@ pub fn is_fused(device: &burn::tensor::Device) -> bool {
     matches!(device.clone().without_autodiff().as_dispatch(), DispatchDevice::Flex(_))
 }
 
-/// `tanh(LayerNorm(x W + b))`: one MLP layer, fused where the backend has the kernels.
+/// `tanh(LayerNorm(x W + b))`: one MLP layer, fused where the backend has the kernels. `norm`
+/// is built with [`LAYER_NORM_EPSILON`] (burn keeps a LayerNorm's epsilon private, so the fused
+/// path takes it from here; `networks::Mlp` builds every layer that way).
 pub fn layer(x: Tensor<2>, linear: &Linear, norm: &LayerNorm) -> Tensor<2> {
     let (Some(bias), Some(beta)) = (&linear.bias, &norm.beta) else {
         return layer_unfused(x, linear, norm);
