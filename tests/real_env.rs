@@ -2,7 +2,6 @@
 //! simulation, real moves, and the e-stop holding the arm.
 
 use std::sync::atomic::Ordering;
-
 use std::time::{Duration, Instant};
 
 use nalgebra::Isometry3;

@@ -184,7 +184,7 @@ mod tests {
         let mlp = Mlp::new(10, &[64, 64], &mut rng, &device);
         let values: Vec<f32> = (0..32 * 10).map(|_| rng.random_range(-2.0..2.0)).collect();
         let x = Tensor::<2>::from_data(TensorData::new(values, [32, 10]), &device);
-        let composed = mlp.layers.iter().zip(&mlp.norms).fold(x.clone(), |x, (l, n)| super::super::fused::layer_unfused(x, l, n));
+        let composed = mlp.layers.iter().zip(&mlp.norms).fold(x.clone(), |x, (l, n)| crate::sac::fused::layer_unfused(x, l, n));
         let fused = mlp.forward(x);
         let difference = (fused - composed).abs().max().into_data().try_to_vec::<f32>().unwrap()[0];
         assert!(difference < 2e-6, "max difference {difference}");

@@ -16,13 +16,6 @@
 /// Lanes of the partial sums: one AVX register of f32.
 const LANES: usize = 8;
 
-/// tanh as Eigen's rational approximation (odd polynomial of degree 13 over even of degree 6,
-/// input clamped to +-7.9053, where tanh is 1 to f32 precision). Max error against f64 tanh is a
-/// few ulp (tested). Branch-free, so it vectorises where the libm call does not.
-pub fn tanh(x: f32) -> f32 {
-    tanh_with::<false>(x)
-}
-
 /// `a b + c`: one fused multiply-add in the FMA builds (where `mul_add` is an instruction),
 /// a multiply and an add elsewhere (where it would be a libm call).
 #[inline(always)]
@@ -30,6 +23,9 @@ fn madd<const FMA: bool>(a: f32, b: f32, c: f32) -> f32 {
     if FMA { a.mul_add(b, c) } else { a * b + c }
 }
 
+/// tanh as Eigen's rational approximation (odd polynomial of degree 13 over even of degree 6,
+/// input clamped to +-7.9053, where tanh is 1 to f32 precision). Max error against f64 tanh is a
+/// few ulp (tested). Branch-free, so it vectorises where the libm call does not.
 #[inline(always)]
 fn tanh_with<const FMA: bool>(x: f32) -> f32 {
     const CLAMP: f32 = 7.905_311;
@@ -225,15 +221,15 @@ mod tests {
         let mut x = -12.0f32;
         while x <= 12.0 {
             let exact = (x as f64).tanh();
-            worst = worst.max((tanh(x) as f64 - exact).abs());
+            worst = worst.max((tanh_with::<false>(x) as f64 - exact).abs());
             x += 1e-3;
         }
         assert!(worst < 4e-7, "max |tanh error| {worst}");
-        assert_eq!(tanh(0.0), 0.0);
-        assert_eq!(tanh(1e4), 1.0);
-        assert_eq!(tanh(-1e4), -1.0);
+        assert_eq!(tanh_with::<false>(0.0), 0.0);
+        assert_eq!(tanh_with::<false>(1e4), 1.0);
+        assert_eq!(tanh_with::<false>(-1e4), -1.0);
         // Odd: tanh(-x) = -tanh(x) exactly.
-        assert_eq!(tanh(-0.3), -tanh(0.3));
+        assert_eq!(tanh_with::<false>(-0.3), -tanh_with::<false>(0.3));
     }
 
     /// The FMA build's tanh (the one the AVX2 kernels run) is as accurate.
@@ -250,7 +246,7 @@ mod tests {
 
     #[test]
     fn tanh_is_nan_on_nan() {
-        assert!(tanh(f32::NAN).is_nan());
+        assert!(tanh_with::<false>(f32::NAN).is_nan() && tanh_with::<true>(f32::NAN).is_nan());
     }
 
     /// One row [1, 2, 3] with bias [0, 0, 1] -> v = [1, 2, 4]: mean 7/3, centred [-4/3, -1/3, 5/3],

@@ -16,6 +16,8 @@
 
 pub mod kernels;
 
+use std::borrow::Cow;
+
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
 use burn::backend::autodiff::checkpoint::strategy::CheckpointStrategy;
 use burn::backend::autodiff::grads::Gradients;
@@ -42,46 +44,39 @@ pub trait FusedLayerOps: Backend {
     ) -> FloatTensor<Self>;
 }
 
-/// Host access to a CPU backend's float tensors, for the kernels.
-pub trait HostTensors: Backend {
-    /// Runs `f` on the tensor's values (f32, row-major) in place, with its shape. No copy when
-    /// the tensor is f32, contiguous and unshared (a fresh matmul output, a consumed gradient);
-    /// otherwise on a converted copy, returned in the tensor's own dtype.
-    fn map_in_place<R>(tensor: FloatTensor<Self>, f: impl FnOnce(&mut [f32], &[usize]) -> R) -> (FloatTensor<Self>, R);
-    /// Runs `f` on the values without taking the tensor (no copy when it is f32 and contiguous).
-    fn with_host<R>(tensor: &FloatTensor<Self>, f: impl FnOnce(&[f32]) -> R) -> R;
-    /// A tensor of `dtype` from f32 values.
-    fn from_host(values: Vec<f32>, shape: Vec<usize>, dtype: DType) -> FloatTensor<Self>;
+/// A Flex tensor's values as f32, row-major: borrowed when it is f32 and contiguous, else a
+/// converted copy.
+fn host_values(tensor: &FlexTensor) -> Cow<'_, [f32]> {
+    match tensor.as_slice::<f32>() {
+        Some(values) => Cow::Borrowed(values),
+        None => Cow::Owned(tensor.clone().into_data().convert::<f32>().try_into_vec::<f32>().expect("f32 after conversion")),
+    }
 }
 
-impl HostTensors for Flex {
-    fn map_in_place<R>(mut tensor: FlexTensor, f: impl FnOnce(&mut [f32], &[usize]) -> R) -> (FlexTensor, R) {
-        let shape = tensor.shape().to_vec();
-        let contiguous = tensor.layout().contiguous_offsets() == Some((0, shape.iter().product()));
-        if tensor.dtype() == DType::F32
-            && contiguous
-            && let Some(values) = tensor.try_storage_mut::<f32>().filter(|v| v.len() == shape.iter().product::<usize>())
-        {
-            let out = f(values, &shape);
-            return (tensor, out);
-        }
-        let dtype = tensor.dtype();
-        let mut values = tensor.into_data().convert::<f32>().try_into_vec::<f32>().expect("f32 after conversion");
-        let out = f(&mut values, &shape);
-        (Self::from_host(values, shape, dtype), out)
+/// Runs `f` on the tensor's values (f32, row-major) in place, with its shape. No copy when the
+/// tensor is f32, contiguous and unshared (a fresh matmul output, a consumed gradient);
+/// otherwise on a converted copy, returned in the tensor's own dtype.
+fn map_in_place<R>(mut tensor: FlexTensor, f: impl FnOnce(&mut [f32], &[usize]) -> R) -> (FlexTensor, R) {
+    let shape = tensor.shape().to_vec();
+    let count: usize = shape.iter().product();
+    let contiguous = tensor.layout().contiguous_offsets() == Some((0, count));
+    if tensor.dtype() == DType::F32
+        && contiguous
+        && let Some(values) = tensor.try_storage_mut::<f32>().filter(|v| v.len() == count)
+    {
+        let out = f(values, &shape);
+        return (tensor, out);
     }
+    let dtype = tensor.dtype();
+    let mut values = tensor.into_data().convert::<f32>().try_into_vec::<f32>().expect("f32 after conversion");
+    let out = f(&mut values, &shape);
+    (from_host(values, shape, dtype), out)
+}
 
-    fn with_host<R>(tensor: &FlexTensor, f: impl FnOnce(&[f32]) -> R) -> R {
-        match tensor.as_slice::<f32>() {
-            Some(values) => f(values),
-            None => f(&tensor.clone().into_data().convert::<f32>().try_into_vec::<f32>().expect("f32 after conversion")),
-        }
-    }
-
-    fn from_host(values: Vec<f32>, shape: Vec<usize>, dtype: DType) -> FlexTensor {
-        let data = TensorData::new(values, shape);
-        FlexTensor::from_data(if dtype == DType::F32 { data } else { data.convert_dtype(dtype) })
-    }
+/// A Flex tensor of `dtype` from f32 values.
+fn from_host(values: Vec<f32>, shape: Vec<usize>, dtype: DType) -> FlexTensor {
+    let data = TensorData::new(values, shape);
+    FlexTensor::from_data(if dtype == DType::F32 { data } else { data.convert_dtype(dtype) })
 }
 
 /// (rows, width) of a [rows, width] tensor.
@@ -95,71 +90,57 @@ fn rows_and_width(shape: &[usize]) -> (usize, usize) {
 /// What a training forward keeps for the backward pass: xhat [rows * width] and rstd [rows].
 type Saved = Option<(Vec<f32>, Vec<f32>)>;
 
-/// The kernels' forward on backend tensors, z -> y in place; with `train`, also xhat and rstd
-/// for the backward pass.
-fn forward_on_host<B: HostTensors>(
-    z: FloatTensor<B>,
-    bias: &FloatTensor<B>,
-    gamma: &FloatTensor<B>,
-    beta: &FloatTensor<B>,
-    epsilon: f32,
-    train: bool,
-) -> (FloatTensor<B>, Saved) {
-    B::map_in_place(z, |values, shape| {
+/// The kernels' forward, z -> y in place; with `train`, also xhat and rstd for the backward
+/// pass.
+fn forward_on_host(z: FlexTensor, bias: &FlexTensor, gamma: &FlexTensor, beta: &FlexTensor, epsilon: f32, train: bool) -> (FlexTensor, Saved) {
+    let (bias, gamma, beta) = (host_values(bias), host_values(gamma), host_values(beta));
+    map_in_place(z, |values, shape| {
         let (rows, width) = rows_and_width(shape);
         let mut saved = train.then(|| (vec![0.0; rows * width], vec![0.0; rows]));
-        B::with_host(bias, |bias| {
-            B::with_host(gamma, |gamma| {
-                B::with_host(beta, |beta| {
-                    let affine = kernels::Affine { bias, gamma, beta, epsilon };
-                    kernels::forward(values, affine, saved.as_mut().map(|(x, r)| (x.as_mut_slice(), r.as_mut_slice())));
-                })
-            })
-        });
+        let affine = kernels::Affine { bias: &bias, gamma: &gamma, beta: &beta, epsilon };
+        kernels::forward(values, affine, saved.as_mut().map(|(x, r)| (x.as_mut_slice(), r.as_mut_slice())));
         saved
     })
 }
 
 impl FusedLayerOps for Flex {
     fn bias_layer_norm_tanh(z: FlexTensor, bias: FlexTensor, gamma: FlexTensor, beta: FlexTensor, epsilon: f32) -> FlexTensor {
-        forward_on_host::<Self>(z, &bias, &gamma, &beta, epsilon, false).0
+        forward_on_host(z, &bias, &gamma, &beta, epsilon, false).0
     }
 }
 
-/// What the backward step keeps: y (shared with the graph), xhat and rstd, and gamma's values.
+/// What the backward step keeps: y and gamma (shared with the graph), xhat and rstd.
 #[derive(Debug, Clone)]
-struct LayerState<B: Backend> {
-    y: FloatTensor<B>,
+struct LayerState {
+    y: FlexTensor,
+    gamma: FlexTensor,
     xhat: Vec<f32>,
     rstd: Vec<f32>,
-    gamma: Vec<f32>,
 }
 
 #[derive(Debug)]
 struct BiasLayerNormTanhBackward;
 
-impl<B: Backend + HostTensors> Backward<B, 4> for BiasLayerNormTanhBackward {
-    type State = LayerState<B>;
+impl Backward<Flex, 4> for BiasLayerNormTanhBackward {
+    type State = LayerState;
 
     fn backward(self, ops: Ops<Self::State, 4>, grads: &mut Gradients, _checkpointer: &mut Checkpointer) {
-        let LayerState { y, xhat, rstd, gamma } = ops.state;
-        let (dz, params) = B::map_in_place(grads.consume::<B>(&ops.node), |dy, _| {
-            B::with_host(&y, |y| kernels::backward(dy, y, &xhat, &rstd, &gamma))
-        });
+        let LayerState { y, gamma, xhat, rstd } = ops.state;
+        let gamma = host_values(&gamma);
+        let (dz, params) = map_in_place(grads.consume::<Flex>(&ops.node), |dy, _| kernels::backward(dy, &host_values(&y), &xhat, &rstd, &gamma));
         let [z_node, bias_node, gamma_node, beta_node] = ops.parents;
         if let Some(node) = z_node {
-            grads.register::<B>(node.id, dz);
+            grads.register::<Flex>(node.id, dz);
         }
-        let width = gamma.len();
         for (node, values) in [(bias_node, params.bias), (gamma_node, params.gamma), (beta_node, params.beta)] {
             if let Some(node) = node {
-                grads.register::<B>(node.id, B::from_host(values, vec![width], y.dtype()));
+                grads.register::<Flex>(node.id, from_host(values, vec![gamma.len()], y.dtype()));
             }
         }
     }
 }
 
-impl<B: Backend + HostTensors, C: CheckpointStrategy> FusedLayerOps for Autodiff<B, C> {
+impl<C: CheckpointStrategy> FusedLayerOps for Autodiff<Flex, C> {
     fn bias_layer_norm_tanh(
         z: FloatTensor<Self>,
         bias: FloatTensor<Self>,
@@ -173,12 +154,11 @@ impl<B: Backend + HostTensors, C: CheckpointStrategy> FusedLayerOps for Autodiff
         let (beta, beta_node) = beta.into_parts();
         match BiasLayerNormTanhBackward.prepare::<C>([z_node, bias_node, gamma_node, beta_node]).compute_bound().stateful() {
             OpsKind::Tracked(prep) => {
-                let (y, saved) = forward_on_host::<B>(z, &bias, &gamma, &beta, epsilon, true);
+                let (y, saved) = forward_on_host(z, &bias, &gamma, &beta, epsilon, true);
                 let (xhat, rstd) = saved.expect("training forward saves xhat and rstd");
-                let gamma = B::with_host(&gamma, <[f32]>::to_vec);
-                prep.finish(LayerState { y: y.clone(), xhat, rstd, gamma }, y)
+                prep.finish(LayerState { y: y.clone(), gamma, xhat, rstd }, y)
             }
-            OpsKind::UnTracked(prep) => prep.finish(forward_on_host::<B>(z, &bias, &gamma, &beta, epsilon, false).0),
+            OpsKind::UnTracked(prep) => prep.finish(forward_on_host(z, &bias, &gamma, &beta, epsilon, false).0),
         }
     }
 }
@@ -258,12 +238,12 @@ mod tests {
             v.iter_mut().for_each(|x| *x += 1.0);
         };
         let shared = FlexTensor::from_data(data());
-        let (mapped, ()) = Flex::map_in_place(shared.clone(), add_one);
+        let (mapped, ()) = map_in_place(shared.clone(), add_one);
         assert_eq!(shared.into_data().try_to_vec::<f32>().unwrap(), [1.0, 2.0, 3.0, 4.0]);
         assert_eq!(mapped.into_data().try_to_vec::<f32>().unwrap(), [2.0, 3.0, 4.0, 5.0]);
         // A transposed view is not row-major: mapped on a contiguous copy, in its own order.
         let transposed = FlexTensor::from_data(data()).transpose(0, 1);
-        let (mapped, ()) = Flex::map_in_place(transposed, add_one);
+        let (mapped, ()) = map_in_place(transposed, add_one);
         assert_eq!(mapped.into_data().try_to_vec::<f32>().unwrap(), [2.0, 4.0, 3.0, 5.0]);
     }
 
