@@ -33,14 +33,14 @@ fn main() {
     let lib_path = lib_dir.join(LIB_NAME);
     println!("cargo:rerun-if-changed={}", lib_path.display());
 
-    if !lib_path.exists() {
-        if let Err(message) = install(&lib_dir) {
-            panic!(
-                "\n\npact build: could not obtain libmujoco {MUJOCO_VERSION}: {message}\n\
-                 Offline fix: set PACT_MUJOCO_WHEEL=/path/to/mujoco-{MUJOCO_VERSION}-cp311-cp311-manylinux_2_27_x86_64.manylinux_2_28_x86_64.whl\n\
-                 or PACT_MUJOCO_LIB_DIR=/dir/containing/{LIB_NAME}, then rebuild.\n\n"
-            );
-        }
+    if !lib_path.exists()
+        && let Err(message) = install(&lib_dir)
+    {
+        panic!(
+            "\n\npact build: could not obtain libmujoco {MUJOCO_VERSION}: {message}\n\
+             Offline fix: set PACT_MUJOCO_WHEEL=/path/to/mujoco-{MUJOCO_VERSION}-cp311-cp311-manylinux_2_27_x86_64.manylinux_2_28_x86_64.whl\n\
+             or PACT_MUJOCO_LIB_DIR=/dir/containing/{LIB_NAME}, then rebuild.\n\n"
+        );
     }
     let link_name = lib_dir.join("libmujoco.so");
     if !link_name.exists() {

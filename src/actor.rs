@@ -97,10 +97,10 @@ impl SacPolicy {
     }
 
     fn refresh(&mut self) {
-        if let Some(updates) = &mut self.updates {
-            if updates.has_changed().unwrap_or(false) {
-                self.snapshot = updates.borrow_and_update().clone();
-            }
+        if let Some(updates) = &mut self.updates
+            && updates.has_changed().unwrap_or(false)
+        {
+            self.snapshot = updates.borrow_and_update().clone();
         }
     }
 }

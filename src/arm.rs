@@ -24,6 +24,7 @@ pub struct JointSpec {
 }
 
 /// The six arm joints, base to wrist.
+#[allow(clippy::approx_constant, reason = "the vendor's limits as printed (notes/a1x.md), not pi rounded by us")]
 pub const JOINTS: [JointSpec; ARM_DOF] = [
     JointSpec {
         name: "arm_joint1",
@@ -99,7 +100,7 @@ pub fn tcp_in_base(q_rad: &[f64; ARM_DOF]) -> Isometry3<f64> {
     for (joint, &q) in JOINTS.iter().zip(q_rad) {
         let origin = Translation3::from(Vector3::from(joint.origin_in_parent_m));
         let axis = nalgebra::Unit::new_normalize(Vector3::from(joint.axis));
-        pose = pose * Isometry3::from_parts(origin, UnitQuaternion::from_axis_angle(&axis, q));
+        pose *= Isometry3::from_parts(origin, UnitQuaternion::from_axis_angle(&axis, q));
     }
     let tcp = Vector3::from(GRIPPER_IN_LINK6_M) + Vector3::from(TCP_IN_GRIPPER_M);
     pose * Isometry3::from_parts(Translation3::from(tcp), UnitQuaternion::identity())

@@ -565,6 +565,7 @@ impl Config {
     }
 
     /// Checks the cross-field invariants serde cannot express.
+    #[allow(clippy::neg_cmp_op_on_partial_ord, reason = "`!(x > 0.0)` rejects NaN along with the values out of range")]
     pub fn validate(&self, origin: &str) -> Result<(), ConfigError> {
         let invalid = |field: &'static str, problem: String| {
             Err(ConfigError::Invalid { origin: origin.to_string(), field, problem })

@@ -63,8 +63,11 @@ impl Env for EmulatedArmEnv {
     }
 }
 
+/// An env and its task's expert, built together from one config.
+pub type EnvWithExpert = (Box<dyn Env>, Box<dyn TaskExpert>);
+
 /// The env `config.robot` names, and the task's expert (for the scripted operator).
-pub fn make_env(config: &Config) -> Result<(Box<dyn Env>, Box<dyn TaskExpert>), EnvError> {
+pub fn make_env(config: &Config) -> Result<EnvWithExpert, EnvError> {
     let (sim, expert) = SimEnv::with_expert(config)?;
     match config.robot {
         Robot::Sim => Ok((Box::new(sim), expert)),

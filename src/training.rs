@@ -587,10 +587,10 @@ fn train_sync(
             for _ in 0..config.training.learner_steps_per_env_step {
                 match learner.step() {
                     Ok(metrics) => {
-                        if learner.steps % UPDATE_LOG_INTERVAL == 0 {
+                        if learner.steps.is_multiple_of(UPDATE_LOG_INTERVAL) {
                             update_log.push((learner.steps, metrics));
                         }
-                        if learner.steps % config.training.param_sync_interval == 0 {
+                        if learner.steps.is_multiple_of(config.training.param_sync_interval) {
                             publish.send_replace(Arc::new(learner.snapshot()));
                         }
                     }
@@ -738,10 +738,10 @@ fn learner_loop(
         if learner.online.len() >= config.training.training_starts {
             let metrics = learner.step()?;
             learner_steps.store(learner.steps, Ordering::SeqCst);
-            if learner.steps % UPDATE_LOG_INTERVAL == 0 {
+            if learner.steps.is_multiple_of(UPDATE_LOG_INTERVAL) {
                 run.log_update(learner.steps, &metrics)?;
             }
-            if learner.steps % config.training.param_sync_interval == 0 {
+            if learner.steps.is_multiple_of(config.training.param_sync_interval) {
                 publish.send_replace(Arc::new(learner.snapshot()));
             }
         } else if !received {

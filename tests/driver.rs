@@ -47,9 +47,9 @@ fn enable_streams_the_current_position_before_the_enable_sequence() {
     // The very first frame is a setpoint, equal to what the arm reads (true q + offset).
     assert_eq!(s.first_frames[0], 0x050);
     let p = s.first_p_des_rad.unwrap();
-    for j in 0..6 {
+    for (j, p) in p.iter().enumerate() {
         let reading = emulator_config.initial_q_rad[j] + emulator_config.reading_offset_rad[j];
-        assert!((p[j] - reading).abs() <= 1.0 / 4700.0, "joint {j}: {} vs {reading}", p[j]);
+        assert!((p - reading).abs() <= 1.0 / 4700.0, "joint {j}: {p} vs {reading}");
     }
     // The function frames come after enable_hold_frames setpoints, in the order 1, 5, 6.
     let first_function = s.first_frames.iter().position(|id| *id == 0x053).unwrap();
@@ -65,8 +65,8 @@ fn targets_are_reached_and_offsets_apply_both_ways() {
     driver.connect().unwrap();
     // Up: the driver reports true angles (reading - offset).
     let q = driver.joint_state().unwrap().q_rad;
-    for j in 0..6 {
-        assert!((q[j] - emulator_config.initial_q_rad[j]).abs() <= 1.0 / 4700.0, "joint {j}");
+    for (j, (q, initial)) in q.iter().zip(emulator_config.initial_q_rad).enumerate() {
+        assert!((q - initial).abs() <= 1.0 / 4700.0, "joint {j}");
     }
     driver.enable().unwrap();
     let mut target = q;

@@ -191,7 +191,7 @@ fn hil_serl_measures_but_never_applies_the_pact_parts() {
     assert!(metrics.contains("\"segment_lengths\":["), "episodes log their segments");
     assert!(pact::pact::progress::ProgressModel::exists(&dir.path().join("progress")));
     let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.path().join("report.json")).unwrap()).unwrap();
-    assert_eq!(report["learner_steps"].as_u64().unwrap() > 0, true);
+    assert!(report["learner_steps"].as_u64().unwrap() > 0, "the learner ran: {report}");
 }
 
 #[test]

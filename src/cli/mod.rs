@@ -151,7 +151,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         CommandArgs::Teleop(teleop) => {
             let mut config = resolve_config(&RunArgs { task: None, config: teleop.config.clone(), seed: None, out: None, force: false })?;
             config.robot = robot(teleop.robot);
-            if teleop.seconds.is_some_and(|s| !(s > 0.0)) {
+            if teleop.seconds.is_some_and(|s| !(s > 0.0 && s.is_finite())) {
                 anyhow::bail!("--seconds must be positive");
             }
             commands::teleop::run(&commands::TeleopSettings { config, seconds: teleop.seconds })

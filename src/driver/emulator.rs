@@ -182,8 +182,8 @@ fn run(config: EmulatorConfig, mut bus: impl Transport, state: Arc<Mutex<Emulato
         if s.enabled {
             if let Some(target) = s.target_rad {
                 let alpha = 1.0 - (-dt_s / config.time_constant_s).exp();
-                for j in 0..ARM_DOF {
-                    s.q_rad[j] += alpha * (target[j] - s.q_rad[j]);
+                for (q, target) in s.q_rad.iter_mut().zip(target) {
+                    *q += alpha * (target - *q);
                 }
             }
         } else if s.released {
@@ -216,10 +216,10 @@ fn run(config: EmulatorConfig, mut bus: impl Transport, state: Arc<Mutex<Emulato
         };
         drop(s);
         // A full queue drops the frame, as a busy bus would; a closed one ends the arm.
-        if let Some(frame) = outgoing {
-            if bus.send(&frame) == Err(super::TransportError::Closed) {
-                return;
-            }
+        if let Some(frame) = outgoing
+            && bus.send(&frame) == Err(super::TransportError::Closed)
+        {
+            return;
         }
         if last_version.elapsed() >= Duration::from_secs(1) {
             let _ = bus.send(&codec::encode_version("A1X emulated", host_seen));

@@ -34,9 +34,13 @@ impl Transport for SocketCanTransport {
         let id = StandardId::new(frame.id as u16).ok_or_else(|| self.io(format!("0x{:X} is not a standard id", frame.id)))?;
         // The frame's length is the real payload size; the kernel maps it to the FD DLC.
         let fd = CanFdFrame::new(id, &frame.data).ok_or_else(|| self.io(format!("{} bytes do not fit a CAN-FD frame", frame.data.len())))?;
+        // Linux errno values (asm-generic/errno.h): a full transmit queue, an unplugged adapter.
+        const ENOBUFS: i32 = 105;
+        const ENODEV: i32 = 19;
+        const ENETDOWN: i32 = 100;
         self.socket.write_frame(&fd).map_err(|e| match e.raw_os_error() {
-            Some(libc_enobufs) if libc_enobufs == 105 => TransportError::Full,
-            Some(19) | Some(100) => TransportError::Closed, // ENODEV, ENETDOWN
+            Some(ENOBUFS) => TransportError::Full,
+            Some(ENODEV | ENETDOWN) => TransportError::Closed,
             _ => self.io(e.to_string()),
         })
     }

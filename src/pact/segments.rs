@@ -116,6 +116,7 @@ pub fn correction_weight(segment: &Segment, t: usize, beta: f64) -> f64 {
 }
 
 #[cfg(test)]
+#[allow(clippy::single_range_in_vec_init, reason = "each test lists an episode's intervention ranges; often there is one")]
 mod tests {
     use super::*;
 

@@ -134,8 +134,11 @@ pub trait TaskExpert: Send {
     fn fine_phase(&self, observation: &Observation) -> bool;
 }
 
+/// A simulated task and its expert, built together from one config.
+pub type TaskWithExpert = (Box<dyn Task>, Box<dyn TaskExpert>);
+
 /// Builds the simulated task and its expert from the config.
-pub fn build(config: &crate::config::Config) -> Result<(Box<dyn Task>, Box<dyn TaskExpert>), crate::env::EnvError> {
+pub fn build(config: &crate::config::Config) -> Result<TaskWithExpert, crate::env::EnvError> {
     match config.task {
         TaskName::Insertion => Ok((
             Box::new(insertion::Insertion::new(config.insertion.clone())),

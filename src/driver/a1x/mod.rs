@@ -36,12 +36,21 @@ const FROZEN_GAP_RAD: f64 = 0.02;
 /// Readings this far outside the URDF limits are a fault (not noise).
 const OUT_OF_RANGE_MARGIN_RAD: f64 = 0.2;
 
+/// One decoded feedback frame and when it arrived.
+#[derive(Debug, Clone, Copy)]
+struct Reading {
+    arrival: Instant,
+    q_rad: [f64; ARM_DOF],
+    dq_rad_per_s: [f64; ARM_DOF],
+    effort: [f64; ARM_DOF],
+}
+
 #[derive(Debug)]
 struct Shared {
     state: DriverState,
     fault: Option<Fault>,
-    /// (arrival, q, dq, effort), offset-corrected.
-    feedback: Option<(Instant, [f64; ARM_DOF], [f64; ARM_DOF], [f64; ARM_DOF])>,
+    /// The latest joint feedback, offset-corrected.
+    feedback: Option<Reading>,
     /// What is streamed: None sends nothing (before enable), Some(hold) or a motion.
     hold: Option<[f64; ARM_DOF]>,
     motion: Option<Motion>,
@@ -116,7 +125,7 @@ fn stream(config: A1xConfig, mut transport: Box<dyn Transport>, shared: Arc<Mute
         }
         s.state = DriverState::Faulted;
         s.motion = None;
-        s.hold = s.feedback.map(|f| f.1).or(s.hold);
+        s.hold = s.feedback.map(|f| f.q_rad).or(s.hold);
     };
     while !stop.load(Ordering::SeqCst) {
         // Receive everything pending.
@@ -137,12 +146,12 @@ fn stream(config: A1xConfig, mut transport: Box<dyn Transport>, shared: Arc<Mute
                             continue;
                         }
                         let mut s = shared.lock().expect("driver state");
-                        s.feedback = Some((
-                            Instant::now(),
-                            q,
-                            std::array::from_fn(|j| feedback.joints[j].velocity_rad_per_s),
-                            std::array::from_fn(|j| feedback.joints[j].effort),
-                        ));
+                        s.feedback = Some(Reading {
+                            arrival: Instant::now(),
+                            q_rad: q,
+                            dq_rad_per_s: std::array::from_fn(|j| feedback.joints[j].velocity_rad_per_s),
+                            effort: std::array::from_fn(|j| feedback.joints[j].effort),
+                        });
                         if s.state == DriverState::Disconnected {
                             s.state = DriverState::Connected;
                         }
@@ -174,14 +183,14 @@ fn stream(config: A1xConfig, mut transport: Box<dyn Transport>, shared: Arc<Mute
         {
             let s = shared.lock().expect("driver state");
             let streaming = s.hold.is_some() || s.motion.is_some();
-            let age_ms = s.feedback.map(|f| (now - f.0).as_secs_f64() * 1e3);
+            let age_ms = s.feedback.map(|f| (now - f.arrival).as_secs_f64() * 1e3);
             drop(s);
             if streaming && age_ms.is_none_or(|a| a > config.feedback_timeout_ms) {
                 fail(&shared, Fault::FeedbackTimeout { age_ms: age_ms.unwrap_or(f64::INFINITY), limit_ms: config.feedback_timeout_ms });
             }
             let s = shared.lock().expect("driver state");
             let gap = match (s.motion.is_some(), s.last_setpoint, s.feedback) {
-                (true, Some(p), Some((_, q, _, _))) => (0..ARM_DOF).map(|j| (p[j] - q[j]).abs()).fold(0.0, f64::max),
+                (true, Some(p), Some(f)) => (0..ARM_DOF).map(|j| (p[j] - f.q_rad[j]).abs()).fold(0.0, f64::max),
                 _ => 0.0,
             };
             drop(s);
@@ -219,15 +228,15 @@ fn stream(config: A1xConfig, mut transport: Box<dyn Transport>, shared: Arc<Mute
         if let (Ok(()), Some(f)) = (&sent, function) {
             sent = transport.send(&f.encode());
         }
-        if let (Ok(()), Some(g)) = (&sent, gripper) {
-            if let Ok((frame, _)) = codec::encode_gripper_command(&g) {
-                sent = transport.send(&frame);
-            }
+        if let (Ok(()), Some(g)) = (&sent, gripper)
+            && let Ok((frame, _)) = codec::encode_gripper_command(&g)
+        {
+            sent = transport.send(&frame);
         }
-        if let Err(e) = sent {
-            if e != super::TransportError::Full {
-                fail(&shared, Fault::Transport(e.to_string()));
-            }
+        if let Err(e) = sent
+            && e != super::TransportError::Full
+        {
+            fail(&shared, Fault::Transport(e.to_string()));
         }
         next += period;
         let now = Instant::now();
@@ -270,7 +279,7 @@ impl ArmDriver for A1xDriver {
             s.setpoints_sent = 0;
             s.functions.extend(Function::ENABLE_SEQUENCE);
         }
-        let frames = self.config.enable_hold_frames as u32 + 8;
+        let frames = self.config.enable_hold_frames + 8;
         if !self.wait_until(self.period() * frames * 4, |s| s.functions.is_empty()) {
             return Err(DriverError::Transport(super::TransportError::Full));
         }
@@ -302,8 +311,8 @@ impl ArmDriver for A1xDriver {
 
     fn joint_state(&self) -> Result<JointState, DriverError> {
         let s = self.shared();
-        let (at, q, dq, effort) = s.feedback.ok_or(DriverError::WrongState { operation: "joint_state", needed: "connected", state: s.state })?;
-        Ok(JointState { q_rad: q, dq_rad_per_s: dq, effort, age: at.elapsed() })
+        let f = s.feedback.ok_or(DriverError::WrongState { operation: "joint_state", needed: "connected", state: s.state })?;
+        Ok(JointState { q_rad: f.q_rad, dq_rad_per_s: f.dq_rad_per_s, effort: f.effort, age: f.arrival.elapsed() })
     }
 
     fn gripper(&mut self, command: f64) -> Result<(), DriverError> {
@@ -340,7 +349,7 @@ impl ArmDriver for A1xDriver {
         Health {
             state: s.state,
             fault: s.fault.clone(),
-            feedback_age_ms: s.feedback.map(|f| f.0.elapsed().as_secs_f64() * 1e3),
+            feedback_age_ms: s.feedback.map(|f| f.arrival.elapsed().as_secs_f64() * 1e3),
             bad_frames: s.bad_frames,
             commands_sent: s.setpoints_sent,
         }

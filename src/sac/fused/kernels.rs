@@ -315,12 +315,14 @@ mod tests {
             let down = loss(&args[0], &args[1], &args[2], &args[3]);
             (up - down) / (2.0 * h)
         };
-        for i in 0..6 {
-            assert!((dz[i] as f64 - numeric(0, i)).abs() < 1e-4, "dz[{i}] {} vs {}", dz[i], numeric(0, i));
+        assert_eq!(dz.len(), 6);
+        for (i, &d) in dz.iter().enumerate() {
+            assert!((d as f64 - numeric(0, i)).abs() < 1e-4, "dz[{i}] {d} vs {}", numeric(0, i));
         }
         for (which, got) in [(1, &grads.bias), (2, &grads.gamma), (3, &grads.beta)] {
-            for i in 0..3 {
-                assert!((got[i] as f64 - numeric(which, i)).abs() < 1e-4, "param {which}[{i}] {} vs {}", got[i], numeric(which, i));
+            assert_eq!(got.len(), 3);
+            for (i, &g) in got.iter().enumerate() {
+                assert!((g as f64 - numeric(which, i)).abs() < 1e-4, "param {which}[{i}] {g} vs {}", numeric(which, i));
             }
         }
     }
