@@ -91,9 +91,8 @@ pub enum RuntimeArg {
 
 #[derive(Debug, clap::Args)]
 pub struct TrainArgs {
-    /// Task to simulate (default: the config's, else insertion).
-    #[arg(long)]
-    pub task: Option<String>,
+    #[command(flatten)]
+    pub config: ConfigArgs,
     #[arg(long, value_enum, default_value = "pact")]
     pub algo: AlgoArg,
     /// What to drive: the MuJoCo simulation, or the real-arm path (A1X driver, CAN frames,
@@ -103,11 +102,6 @@ pub struct TrainArgs {
     /// A trained progress model (from `pact progress train`); trained on the demos when absent.
     #[arg(long, value_name = "DIR")]
     pub progress_model: Option<PathBuf>,
-    /// TOML config file over the task's defaults.
-    #[arg(long, value_name = "FILE")]
-    pub config: Option<PathBuf>,
-    #[arg(long)]
-    pub seed: Option<u64>,
     /// Env steps to train for (default: training.max_env_steps).
     #[arg(long)]
     pub steps: Option<u64>,
@@ -145,18 +139,25 @@ pub struct EvalArgs {
     pub backend: BackendArg,
 }
 
-/// Options every simulation command shares.
-#[derive(Debug, clap::Args)]
-pub struct RunArgs {
+/// Where a run's config comes from: the options `cli::resolve_config` reads.
+#[derive(Debug, Default, clap::Args)]
+pub struct ConfigArgs {
     /// Task to simulate (default: the config's, else insertion).
     #[arg(long)]
     pub task: Option<String>,
     /// TOML config file; anything it leaves out takes the task's embedded default.
-    #[arg(long, value_name = "FILE")]
-    pub config: Option<PathBuf>,
+    #[arg(long = "config", id = "config", value_name = "FILE")]
+    pub file: Option<PathBuf>,
     /// Master seed (default: the config's).
     #[arg(long)]
     pub seed: Option<u64>,
+}
+
+/// Options every recording command shares.
+#[derive(Debug, clap::Args)]
+pub struct RunArgs {
+    #[command(flatten)]
+    pub config: ConfigArgs,
     /// Output MCAP file (default: runs/<task>-<command>.mcap, never overwriting).
     #[arg(long, value_name = "FILE")]
     pub out: Option<PathBuf>,
@@ -216,13 +217,8 @@ pub enum ProgressArgs {
 
 #[derive(Debug, clap::Args)]
 pub struct ProgressTrainArgs {
-    /// Task to simulate (default: the config's, else insertion).
-    #[arg(long)]
-    pub task: Option<String>,
-    #[arg(long, value_name = "FILE")]
-    pub config: Option<PathBuf>,
-    #[arg(long)]
-    pub seed: Option<u64>,
+    #[command(flatten)]
+    pub config: ConfigArgs,
     /// Demonstrations (MCAP); recorded with the operator into the output directory when absent.
     #[arg(long, value_name = "FILE")]
     pub demos: Option<PathBuf>,
@@ -274,4 +270,35 @@ pub struct ExperimentArgs {
     /// Output directory: one run directory per pair, and results.md.
     #[arg(long, value_name = "DIR", default_value = "runs/experiment")]
     pub out: PathBuf,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn train(argv: &[&str]) -> Result<TrainArgs, clap::Error> {
+        let args = Args::try_parse_from(["pact", "train"].iter().chain(argv))?;
+        match args.command {
+            CommandArgs::Train(train) => Ok(train),
+            other => panic!("parsed as {other:?}"),
+        }
+    }
+
+    #[test]
+    fn the_shared_config_options_parse_into_config_args() {
+        let train = train(&["--task", "press", "--config", "my.toml", "--seed", "7"]).unwrap();
+        assert_eq!(train.config.task.as_deref(), Some("press"));
+        assert_eq!(train.config.file.as_deref(), Some(std::path::Path::new("my.toml")));
+        assert_eq!(train.config.seed, Some(7));
+    }
+
+    #[test]
+    fn resume_refuses_a_new_config_or_task_but_takes_a_seed() {
+        for other in [["--config", "my.toml"], ["--task", "press"]] {
+            let err = train(&["--resume", "runs/x", other[0], other[1]]).unwrap_err();
+            assert_eq!(err.kind(), clap::error::ErrorKind::ArgumentConflict, "{other:?}");
+        }
+        let train = train(&["--resume", "runs/x", "--seed", "3"]).unwrap();
+        assert_eq!((train.resume.as_deref(), train.config.seed), (Some(std::path::Path::new("runs/x")), Some(3)));
+    }
 }

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 
 pub use args::Args;
-use args::{AlgoArg, BackendArg, CommandArgs, PolicyArg, ProgressArgs, RobotArg, RunArgs, RuntimeArg};
+use args::{AlgoArg, BackendArg, CommandArgs, ConfigArgs, PolicyArg, ProgressArgs, RobotArg, RunArgs, RuntimeArg};
 use crate::robot::Robot;
 
 use crate::commands::{
@@ -28,7 +28,7 @@ pub const EXIT_INTERRUPTED: u8 = 130;
 pub fn run(args: Args) -> anyhow::Result<()> {
     match args.command {
         CommandArgs::Demo(demo) => {
-            let mut config = resolve_config(&demo.run)?;
+            let mut config = resolve_config(&demo.run.config)?;
             if let Some(episodes) = demo.episodes {
                 config.demo.episodes = episodes;
                 config.demo.max_attempts = config.demo.max_attempts.max(episodes);
@@ -38,7 +38,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             commands::demo::run(&DemoSettings { config, output })
         }
         CommandArgs::Rollout(rollout) => {
-            let config = resolve_config(&rollout.run)?;
+            let config = resolve_config(&rollout.run.config)?;
             let output = resolve_output(&rollout.run, &config, "rollout");
             let policy = match rollout.policy {
                 PolicyArg::Random => ScriptedPolicy::Random,
@@ -56,15 +56,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             let resume = train.resume.as_deref().map(checkpoint_dir);
             let mut config = match &resume {
                 Some(dir) => checkpoint_config(dir)?,
-                None => resolve_config(&RunArgs {
-                    task: train.task.clone(),
-                    config: train.config.clone(),
-                    seed: None,
-                    out: None,
-                    force: false,
-                })?,
+                None => resolve_config(&train.config)?,
             };
-            if let Some(seed) = train.seed {
+            // A resumed run keeps its config, but may go on under a new seed.
+            if let Some(seed) = train.config.seed {
                 config.seed = seed;
             }
             if let Some(steps) = train.steps {
@@ -121,13 +116,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             episode: inspect.episode,
         }),
         CommandArgs::Progress(ProgressArgs::Train(progress)) => {
-            let config = resolve_config(&RunArgs {
-                task: progress.task.clone(),
-                config: progress.config.clone(),
-                seed: progress.seed,
-                out: None,
-                force: false,
-            })?;
+            let config = resolve_config(&progress.config)?;
             let out = progress.out.unwrap_or_else(|| fresh_path(Path::new("runs"), &format!("{}-progress", config.task), None));
             commands::progress::train(&ProgressTrainSettings { config, demos: progress.demos, holdout: progress.holdout, out })
         }
@@ -149,7 +138,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             })
         }
         CommandArgs::Teleop(teleop) => {
-            let mut config = resolve_config(&RunArgs { task: None, config: teleop.config.clone(), seed: None, out: None, force: false })?;
+            let mut config = resolve_config(&ConfigArgs { file: teleop.config.clone(), ..ConfigArgs::default() })?;
             config.robot = robot(teleop.robot);
             if teleop.seconds.is_some_and(|s| !(s > 0.0 && s.is_finite())) {
                 anyhow::bail!("--seconds must be positive");
@@ -157,7 +146,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             commands::teleop::run(&commands::TeleopSettings { config, seconds: teleop.seconds })
         }
         CommandArgs::Experiment(experiment) => {
-            let base = resolve_config(&RunArgs { task: experiment.task.clone(), config: experiment.config.clone(), seed: None, out: None, force: false })?;
+            let base = resolve_config(&ConfigArgs { task: experiment.task.clone(), file: experiment.config.clone(), seed: None })?;
             if experiment.seeds.is_empty() || experiment.algos.is_empty() {
                 anyhow::bail!("--algos and --seeds must each name at least one");
             }
@@ -202,9 +191,9 @@ fn progress_dir(path: &Path) -> PathBuf {
 
 /// The config a run starts from: --config FILE over the defaults, or the task's embedded
 /// config; then --task and --seed on top.
-fn resolve_config(run: &RunArgs) -> anyhow::Result<Config> {
-    let task: Option<TaskName> = run.task.as_deref().map(str::parse).transpose().map_err(anyhow::Error::msg)?;
-    let mut config = match (&run.config, task) {
+fn resolve_config(args: &ConfigArgs) -> anyhow::Result<Config> {
+    let task: Option<TaskName> = args.task.as_deref().map(str::parse).transpose().map_err(anyhow::Error::msg)?;
+    let mut config = match (&args.file, task) {
         (Some(path), _) => Config::from_file(path)?,
         (None, Some(task)) => Config::for_task(task)?,
         (None, None) => Config::for_task(TaskName::Insertion)?,
@@ -212,7 +201,7 @@ fn resolve_config(run: &RunArgs) -> anyhow::Result<Config> {
     if let Some(task) = task {
         config.task = task;
     }
-    if let Some(seed) = run.seed {
+    if let Some(seed) = args.seed {
         config.seed = seed;
     }
     config.validate("command line").context("after applying command-line options")?;
