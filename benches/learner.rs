@@ -19,8 +19,9 @@ use pact::pact::preference::{PreferencePair, takeover_id};
 use pact::pact::segments::{Segment, SegmentKind};
 use pact::pact::{EpisodeAnnotation, LabelledSegment};
 use pact::replay::Transition;
-use rand::rngs::StdRng;
-use rand::{Rng, SeedableRng};
+
+#[path = "../tests/common/synthetic.rs"]
+mod synthetic;
 
 const STATE_DIM: usize = 24;
 const ACTION_DIM: usize = 6;
@@ -33,20 +34,8 @@ const ROUNDS: usize = 5;
 const UPDATES_PER_ROUND: usize = 60;
 
 fn transitions(n: usize, seed: u64) -> Vec<Transition> {
-    let mut rng = StdRng::seed_from_u64(seed);
-    (0..n)
-        .map(|i| Transition {
-            state: (0..STATE_DIM).map(|_| rng.random_range(-1.0..1.0)).collect(),
-            action: (0..ACTION_DIM).map(|_| rng.random_range(-1.0..1.0)).collect(),
-            reward: (i % 20 == 19) as u8 as f32,
-            next_state: (0..STATE_DIM).map(|_| rng.random_range(-1.0..1.0)).collect(),
-            terminal: i % 20 == 19,
-            episode: (i / 20) as u64,
-            step: (i % 20) as u32,
-            intervention: false,
-            policy_action: None,
-        })
-        .collect()
+    let shape = synthetic::Shape { state_dim: STATE_DIM, action_dim: ACTION_DIM, episode_steps: 20, intervention_every: None };
+    synthetic::transitions(&shape, n, seed)
 }
 
 /// Online episodes of 20 steps, each with one takeover at step 10 and its segment [5, 9], added

@@ -8,8 +8,9 @@ use pact::device::Backend;
 use pact::learner::Learner;
 use pact::replay::Transition;
 use pact::sac::TensorBatch;
-use rand::rngs::StdRng;
-use rand::{Rng, SeedableRng};
+
+#[path = "common/synthetic.rs"]
+mod synthetic;
 
 const STATE_DIM: usize = 5;
 const ACTION_DIM: usize = 3;
@@ -22,20 +23,8 @@ fn small_config() -> Config {
 }
 
 fn transitions(n: usize, seed: u64) -> Vec<Transition> {
-    let mut rng = StdRng::seed_from_u64(seed);
-    (0..n)
-        .map(|i| Transition {
-            state: (0..STATE_DIM).map(|_| rng.random_range(-1.0..1.0)).collect(),
-            action: (0..ACTION_DIM).map(|_| rng.random_range(-1.0..1.0)).collect(),
-            reward: (i % 10 == 9) as u8 as f32,
-            next_state: (0..STATE_DIM).map(|_| rng.random_range(-1.0..1.0)).collect(),
-            terminal: i % 10 == 9,
-            episode: (i / 10) as u64,
-            step: (i % 10) as u32,
-            intervention: i % 3 == 0,
-            policy_action: Some(vec![0.5; ACTION_DIM]),
-        })
-        .collect()
+    let shape = synthetic::Shape { state_dim: STATE_DIM, action_dim: ACTION_DIM, episode_steps: 10, intervention_every: Some(3) };
+    synthetic::transitions(&shape, n, seed)
 }
 
 fn learner(config: &Config) -> Learner {

@@ -1,0 +1,39 @@
+//! Synthetic replay data for tests and benchmarks: random states and actions in [-1, 1],
+//! episodes of a fixed length whose last step is a terminal with reward 1. Shared by
+//! `tests/sac.rs` and `benches/learner.rs` (included by path; not a test target itself).
+
+use pact::replay::Transition;
+use rand::rngs::StdRng;
+use rand::{Rng, SeedableRng};
+
+/// The shape of the data.
+pub struct Shape {
+    pub state_dim: usize,
+    pub action_dim: usize,
+    pub episode_steps: usize,
+    /// Every this many transitions one is an intervention; with `Some`, every transition also
+    /// carries a policy action (0.5 in each component).
+    pub intervention_every: Option<usize>,
+}
+
+/// `n` transitions, the same for the same seed.
+pub fn transitions(shape: &Shape, n: usize, seed: u64) -> Vec<Transition> {
+    let mut rng = StdRng::seed_from_u64(seed);
+    let mut uniform = |dim: usize| -> Vec<f32> { (0..dim).map(|_| rng.random_range(-1.0..1.0)).collect() };
+    (0..n)
+        .map(|i| {
+            let last = i % shape.episode_steps == shape.episode_steps - 1;
+            Transition {
+                state: uniform(shape.state_dim),
+                action: uniform(shape.action_dim),
+                reward: last as u8 as f32,
+                next_state: uniform(shape.state_dim),
+                terminal: last,
+                episode: (i / shape.episode_steps) as u64,
+                step: (i % shape.episode_steps) as u32,
+                intervention: shape.intervention_every.is_some_and(|k| i % k == 0),
+                policy_action: shape.intervention_every.map(|_| vec![0.5; shape.action_dim]),
+            }
+        })
+        .collect()
+}
