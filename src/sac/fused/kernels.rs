@@ -215,15 +215,20 @@ pub fn backward(dy: &mut [f32], y: &[f32], xhat: &[f32], rstd: &[f32], gamma: &[
 mod tests {
     use super::*;
 
-    #[test]
-    fn tanh_matches_f64_tanh_to_a_few_ulp() {
+    /// The largest |tanh_with - f64 tanh| on [-12, 12] in steps of 1e-3.
+    fn worst_tanh_error<const FMA: bool>() -> f64 {
         let mut worst = 0.0f64;
         let mut x = -12.0f32;
         while x <= 12.0 {
-            let exact = (x as f64).tanh();
-            worst = worst.max((tanh_with::<false>(x) as f64 - exact).abs());
+            worst = worst.max((tanh_with::<FMA>(x) as f64 - (x as f64).tanh()).abs());
             x += 1e-3;
         }
+        worst
+    }
+
+    #[test]
+    fn tanh_matches_f64_tanh_to_a_few_ulp() {
+        let worst = worst_tanh_error::<false>();
         assert!(worst < 4e-7, "max |tanh error| {worst}");
         assert_eq!(tanh_with::<false>(0.0), 0.0);
         assert_eq!(tanh_with::<false>(1e4), 1.0);
@@ -235,12 +240,7 @@ mod tests {
     /// The FMA build's tanh (the one the AVX2 kernels run) is as accurate.
     #[test]
     fn fma_tanh_matches_f64_tanh_to_a_few_ulp() {
-        let mut worst = 0.0f64;
-        let mut x = -12.0f32;
-        while x <= 12.0 {
-            worst = worst.max((tanh_with::<true>(x) as f64 - (x as f64).tanh()).abs());
-            x += 1e-3;
-        }
+        let worst = worst_tanh_error::<true>();
         assert!(worst < 4e-7, "max |tanh error| {worst}");
     }
 

@@ -49,8 +49,13 @@ pub trait FusedLayerOps: Backend {
 fn host_values(tensor: &FlexTensor) -> Cow<'_, [f32]> {
     match tensor.as_slice::<f32>() {
         Some(values) => Cow::Borrowed(values),
-        None => Cow::Owned(tensor.clone().into_data().convert::<f32>().try_into_vec::<f32>().expect("f32 after conversion")),
+        None => Cow::Owned(f32_copy(tensor.clone())),
     }
+}
+
+/// The tensor's values converted to f32, row-major, in a fresh buffer.
+fn f32_copy(tensor: FlexTensor) -> Vec<f32> {
+    tensor.into_data().convert::<f32>().try_into_vec::<f32>().expect("f32 after conversion")
 }
 
 /// Runs `f` on the tensor's values (f32, row-major) in place, with its shape. No copy when the
@@ -68,7 +73,7 @@ fn map_in_place<R>(mut tensor: FlexTensor, f: impl FnOnce(&mut [f32], &[usize]) 
         return (tensor, out);
     }
     let dtype = tensor.dtype();
-    let mut values = tensor.into_data().convert::<f32>().try_into_vec::<f32>().expect("f32 after conversion");
+    let mut values = f32_copy(tensor);
     let out = f(&mut values, &shape);
     (from_host(values, shape, dtype), out)
 }
@@ -172,12 +177,9 @@ pub fn is_fused(device: &burn::tensor::Device) -> bool {
 /// is built with [`LAYER_NORM_EPSILON`] (burn keeps a LayerNorm's epsilon private, so the fused
 /// path takes it from here; `networks::Mlp` builds every layer that way).
 pub fn layer(x: Tensor<2>, linear: &Linear, norm: &LayerNorm) -> Tensor<2> {
-    let (Some(bias), Some(beta)) = (&linear.bias, &norm.beta) else {
+    let (Some(bias), Some(beta), true) = (&linear.bias, &norm.beta, is_fused(&x.device())) else {
         return layer_unfused(x, linear, norm);
     };
-    if !is_fused(&x.device()) {
-        return layer_unfused(x, linear, norm);
-    }
     let z = x.matmul(linear.weight.val());
     let y = <Dispatch as FusedLayerOps>::bias_layer_norm_tanh(
         z.into_dispatch(),
