@@ -133,7 +133,7 @@ fn main() {
         }
         pact_rounds.push(burn_updates_per_s(&mut pact_learner));
         if torch_error.is_none() {
-            match torch_updates_per_s(0).and_then(|v| Ok((v, torch_updates_per_s(1)?))) {
+            match torch_updates_per_s(0).and_then(|default| torch_updates_per_s(1).map(|one| (default, one))) {
                 Ok((default, one)) => {
                     torch.push(default);
                     torch_one_thread.push(one);

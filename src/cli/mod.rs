@@ -55,13 +55,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         CommandArgs::Train(train) => {
             let resume = train.resume.as_deref().map(checkpoint_dir);
             let mut config = match &resume {
-                Some(dir) => checkpoint_config(dir)?,
+                // A resumed run keeps its config, but may go on under a new seed.
+                Some(dir) => {
+                    let mut config = checkpoint_config(dir)?;
+                    if let Some(seed) = train.config.seed {
+                        config.seed = seed;
+                    }
+                    config
+                }
                 None => resolve_config(&train.config)?,
             };
-            // A resumed run keeps its config, but may go on under a new seed.
-            if let Some(seed) = train.config.seed {
-                config.seed = seed;
-            }
             if let Some(steps) = train.steps {
                 config.training.max_env_steps = steps;
             }
