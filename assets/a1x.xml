@@ -9,8 +9,21 @@
   Frames: the world frame is the arm's base frame (base_link); +x forward, +z up, the table top
   at z = 0. The TCP site sits 0.045 m along +x of gripper_link, between the fingertips.
 
-  Collision groups: arm geoms have contype 1 / conaffinity 0, world geoms contype 2 /
-  conaffinity 1, so the arm collides with the world but never with itself.
+  Collision groups (MuJoCo collides two geoms when either's contype shares a bit with the
+  other's conaffinity):
+    arm     contype 1 / conaffinity 0   the arm and gripper (and a payload held rigidly)
+    world   contype 2 / conaffinity 1   the table and fixed fixtures
+    object  contype 2 / conaffinity 3   movable objects (condim 6: rolling friction too,
+                                        so a released round object comes to rest)
+  so the arm collides with the world and with objects but never with itself, objects collide
+  with the world, the arm and each other, and fixed world geoms never with each other.
+
+  Gripper: the finger pads are high-friction boxes (condim 4 with elliptic cones and
+  impratio 10, and noslip_iterations 4 against the soft contacts' slow creep). The gripper servo acts on a tendon that pushes
+  both fingers equally and closes to the joints' closed end with a bounded force (40 N on
+  the tendon, 20 N per finger, well under the URDF's 100 N effort; kv limits the closing
+  speed to about 0.25 m/s per finger, the URDF's velocity limit), so a closed gripper
+  squeezes a 30-45 mm object with 7-18 N per finger.
 
   Task scenes are made by replacing the two markers below (see src/task/scene.rs):
     TASK_WORLD    bodies added to the world (boards, objects, cameras)
@@ -18,7 +31,7 @@
 -->
 <mujoco model="a1x">
   <compiler angle="radian" autolimits="true"/>
-  <option timestep="0.002" integrator="implicitfast" cone="elliptic" impratio="10"/>
+  <option timestep="0.002" integrator="implicitfast" cone="elliptic" impratio="10" noslip_iterations="4"/>
   <visual>
     <quality shadowsize="0" offsamples="0"/>
   </visual>
@@ -31,6 +44,9 @@
     </default>
     <default class="world">
       <geom contype="2" conaffinity="1" condim="4" friction="0.6 0.01 0.001" rgba="0.55 0.45 0.35 1"/>
+    </default>
+    <default class="object">
+      <geom contype="2" conaffinity="3" condim="6" friction="0.9 0.01 0.003" rgba="0.9 0.8 0.2 1"/>
     </default>
   </default>
 
@@ -82,13 +98,13 @@
                     <body name="gripper_finger1" pos="0.03689 0.013453 0.00012" gravcomp="1">
                       <joint name="gripper_finger_joint1" type="slide" axis="0 1 0" range="0 0.05" damping="2"/>
                       <inertial pos="0.01 0.0035 0" mass="0.027" diaginertia="0.000005 0.000005 0.000005"/>
-                      <geom name="finger1" type="box" pos="0.008 0.0005 0" size="0.016 0.0035 0.012"
+                      <geom name="finger1" type="box" friction="1.5 0.02 0.002" solref="0.004 1" solimp="0.95 0.99 0.001" pos="0.008 0.0005 0" size="0.016 0.0035 0.012"
                             rgba="0.2 0.2 0.22 1"/>
                     </body>
                     <body name="gripper_finger2" pos="0.03689 -0.013453 -0.00012" gravcomp="1">
                       <joint name="gripper_finger_joint2" type="slide" axis="0 1 0" range="-0.05 0" damping="2"/>
                       <inertial pos="0.01 -0.0035 0" mass="0.027" diaginertia="0.000005 0.000005 0.000005"/>
-                      <geom name="finger2" type="box" pos="0.008 -0.0005 0" size="0.016 0.0035 0.012"
+                      <geom name="finger2" type="box" friction="1.5 0.02 0.002" solref="0.004 1" solimp="0.95 0.99 0.001" pos="0.008 -0.0005 0" size="0.016 0.0035 0.012"
                             rgba="0.2 0.2 0.22 1"/>
                     </body>
                     <!-- TASK_PAYLOAD -->
@@ -103,7 +119,15 @@
     <!-- TASK_WORLD -->
   </worldbody>
 
-  <!-- Both fingers move together, as on the real gripper. -->
+  <!-- Both fingers move together, as on the real gripper: a fixed tendon whose length is each
+       finger's opening (half the width) carries the one gripper actuator, so both fingers
+       are pushed with the same force, and the equality keeps them mirrored. -->
+  <tendon>
+    <fixed name="gripper_opening">
+      <joint joint="gripper_finger_joint1" coef="0.5"/>
+      <joint joint="gripper_finger_joint2" coef="-0.5"/>
+    </fixed>
+  </tendon>
   <equality>
     <joint name="finger_coupling" joint1="gripper_finger_joint2" joint2="gripper_finger_joint1"
            polycoef="0 -1 0 0 0" solref="0.005 1"/>
@@ -117,6 +141,6 @@
     <position name="act_joint4" joint="arm_joint4" kp="400" kv="6" forcerange="-14 14" ctrlrange="-1.5708 1.5708"/>
     <position name="act_joint5" joint="arm_joint5" kp="300" kv="4" forcerange="-14 14" ctrlrange="-1.5708 1.5708"/>
     <position name="act_joint6" joint="arm_joint6" kp="300" kv="3" forcerange="-14 14" ctrlrange="-2.8798 2.8798"/>
-    <position name="act_gripper" joint="gripper_finger_joint1" kp="300" kv="10" forcerange="-100 100" ctrlrange="0 0.05"/>
+    <position name="act_gripper" tendon="gripper_opening" kp="6000" kv="150" forcerange="-40 40" ctrlrange="0 0.05"/>
   </actuator>
 </mujoco>

@@ -1,4 +1,5 @@
-//! Env step throughput against raw MuJoCo physics of the same model, measured in the same run.
+//! Env step throughput against raw MuJoCo physics of the same model, measured in the same run,
+//! for every task.
 //!
 //! `cargo bench --bench env_step` prints:
 //! - raw physics steps/s (`mj_step` only, the arm holding its pose);
@@ -7,7 +8,7 @@
 //! - the env's overhead per physics step: (env step time / substeps) / physics step time - 1;
 //! - env steps/s replaying a recorded demonstration (contacts included), for reference.
 //!
-//! Rounds alternate between the measurements and the median is reported, so a noisy machine
+//! One line per task. Rounds alternate between the measurements and the median is reported, so a noisy machine
 //! shifts both sides alike. Target: overhead at most 10%.
 
 use std::hint::black_box;
@@ -17,31 +18,33 @@ use pact::config::Config;
 use pact::env::sim::SimEnv;
 use pact::env::{ACTION_DIM, Action, Env};
 use pact::rollout::run_episode;
+use pact::task::TaskName;
 use pact::teleop::scripted::{Mode, ScriptedOperator};
 
 /// The same allocator as the binary, so the figures are the binary's.
 #[global_allocator]
 static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
-const ROUNDS: usize = 7;
-const ENV_STEPS_PER_ROUND: usize = 400;
+const ROUNDS: usize = 5;
+const ENV_STEPS_PER_ROUND: usize = 300;
 
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(|a, b| a.partial_cmp(b).unwrap());
     v[v.len() / 2]
 }
 
-fn main() {
-    let config = Config::default();
+/// Medians over the rounds: (raw physics steps/s, env steps/s holding, env steps/s replaying).
+fn measure(task: TaskName) -> (f64, f64, f64) {
+    let config = Config::for_task(task).unwrap();
     let substeps = config.control.substeps();
     let (mut env, expert) = SimEnv::with_expert(&config).unwrap();
 
-    // A recorded demonstration to replay.
+    // A recorded demonstration to replay (grasps and contacts included).
     let mut operator = ScriptedOperator::new(config.operator.clone(), Mode::Demonstrate, expert);
     let demo = run_episode(&mut env, None, Some(&mut operator), 0, 0, &|| false).unwrap();
     let demo_actions: Vec<Action> =
         demo.steps.iter().map(|s| Action(<[f64; ACTION_DIM]>::try_from(&s.executed_action[..]).unwrap())).collect();
-    let hold = Action([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0]);
+    let hold = Action::ZERO;
 
     let (mut physics, mut env_hold, mut env_demo) = (Vec::new(), Vec::new(), Vec::new());
     for _ in 0..ROUNDS {
@@ -69,19 +72,23 @@ fn main() {
         }
         env_demo.push(steps as f64 / seconds);
     }
+    (median(physics), median(env_hold), median(env_demo))
+}
 
-    let physics = median(physics);
-    let env_hold = median(env_hold);
-    let env_demo = median(env_demo);
-    let overhead = physics / (env_hold * substeps as f64) - 1.0;
-    println!("env_step benchmark ({ROUNDS} interleaved rounds, medians; {substeps} physics steps per env step)");
-    println!("  raw physics            {physics:>10.0} physics steps/s");
-    println!("  env step, holding      {env_hold:>10.1} env steps/s  = {:.0} physics steps/s", env_hold * substeps as f64);
-    println!("  env step, demo replay  {env_demo:>10.1} env steps/s  (with contacts)");
-    println!("  env overhead per physics step: {:+.1}% (target <= +10%)", 100.0 * overhead);
-    println!(
-        "  real-time factor at {} Hz: {:.0}x",
-        config.control.control_hz,
-        env_hold / config.control.control_hz
-    );
+fn main() {
+    let substeps = Config::default().control.substeps();
+    println!("env_step benchmark ({ROUNDS} interleaved rounds per task, medians; {substeps} physics steps per env step)");
+    println!("  {:<11} {:>14} {:>14} {:>16} {:>10} {:>10}", "task", "physics st/s", "env st/s hold", "env st/s replay", "overhead", "real-time");
+    for task in TaskName::ALL {
+        let (physics, env_hold, env_demo) = measure(task);
+        let overhead = physics / (env_hold * substeps as f64) - 1.0;
+        let control_hz = Config::for_task(task).unwrap().control.control_hz;
+        println!(
+            "  {:<11} {physics:>14.0} {env_hold:>14.1} {env_demo:>16.1} {:>+9.1}% {:>9.0}x",
+            task.as_str(),
+            100.0 * overhead,
+            env_hold / control_hz
+        );
+    }
+    println!("  overhead: (env step time / substeps) / physics step time - 1, holding still (target <= +10%)");
 }

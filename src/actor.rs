@@ -3,8 +3,9 @@
 //! transitions.
 //!
 //! The agent's action space is the env's minus the gripper: in the paper's hybrid setting the
-//! continuous actor outputs the 6-D end-effector twist and the gripper is handled apart (locked
-//! closed for insertion; a grasp critic for the learned-gripper tasks, not built yet).
+//! continuous actor outputs the 6-D end-effector twist and the gripper is handled apart:
+//! locked closed for insertion and press, the grasp critic's greedy command for the
+//! learned-gripper tasks (pick, pick & place, assembly).
 
 use std::sync::Arc;
 
@@ -14,6 +15,7 @@ use rand::{Rng, SeedableRng};
 use rand_distr::{Distribution, StandardNormal};
 use tokio::sync::watch;
 
+use crate::env::gripper::GripperCommand;
 use crate::env::{ACTION_DIM, Action, Observation};
 use crate::learner::PolicySnapshot;
 use crate::policy::Policy;
@@ -23,17 +25,24 @@ use crate::sac::Sac;
 
 /// The actor network's output size: the TCP twist.
 pub const AGENT_ACTION_DIM: usize = 6;
-/// Gripper command sent with every learned action.
-const GRIPPER_COMMAND: f64 = -1.0;
 
-/// Agent action (twist) to env action (twist + gripper).
-pub fn env_action(agent: &[f32]) -> Action {
+/// Agent action (twist) and gripper command to env action.
+pub fn env_action(agent: &[f32], gripper: GripperCommand) -> Action {
     let mut a = [0.0; ACTION_DIM];
     for (out, v) in a.iter_mut().zip(agent) {
         *out = *v as f64;
     }
-    a[ACTION_DIM - 1] = GRIPPER_COMMAND;
+    a[ACTION_DIM - 1] = gripper.action_value();
     Action(a)
+}
+
+/// The grasp critic's action for a recorded step: the executed command, except that an
+/// operator's step that left the gripper as it was counts as "stay" (a person holding the
+/// close button, or the scripted operator, changes nothing by it).
+pub fn grasp_action(step: &StepRecord) -> GripperCommand {
+    let command = GripperCommand::from_action(step.executed_action[ACTION_DIM - 1]);
+    let operator_step = step.intervention || step.policy_action.is_none();
+    if operator_step && !step.gripper_toggled { GripperCommand::Stay } else { command }
 }
 
 /// Env action to agent action (drops the gripper).
@@ -53,6 +62,8 @@ pub fn transition(step: &StepRecord) -> Transition {
         step: step.step,
         intervention: step.intervention,
         policy_action: step.policy_action.as_deref().map(agent_action),
+        grasp_action: grasp_action(step).index() as u8,
+        gripper_toggled: step.gripper_toggled,
     }
 }
 
@@ -115,12 +126,22 @@ impl Policy for SacPolicy {
         if self.random_actions_left > 0 {
             self.random_actions_left -= 1;
             let random: Vec<f32> = (0..AGENT_ACTION_DIM).map(|_| self.rng.random_range(-1.0..=1.0)).collect();
-            return env_action(&random);
+            let gripper = match self.snapshot.grasp_critic {
+                Some(_) => GripperCommand::ALL[self.rng.random_range(0..GripperCommand::COUNT)],
+                None => GripperCommand::Close,
+            };
+            return env_action(&random, gripper);
         }
         let mut state = observation.state_vector();
         self.snapshot.normalizer.apply(&mut state);
         let dim = state.len();
         let states = Tensor::<2>::from_data(TensorData::new(state, [1, dim]), &self.device);
+        // The gripper: the grasp critic's greedy command (HIL-SERL acts greedily on it, in
+        // training and evaluation alike); "close" for tasks that lock the gripper.
+        let gripper = match &self.snapshot.grasp_critic {
+            Some(critic) => critic.greedy(states.clone())[0],
+            None => GripperCommand::Close,
+        };
         let action = match self.mode {
             ActionMode::Mean => Sac::mean_action(&self.snapshot.actor, states),
             ActionMode::Sample => {
@@ -129,6 +150,6 @@ impl Policy for SacPolicy {
                 Sac::sample_action(&self.snapshot.actor, states, noise)
             }
         };
-        env_action(&action.into_data().try_to_vec::<f32>().expect("float actions"))
+        env_action(&action.into_data().try_to_vec::<f32>().expect("float actions"), gripper)
     }
 }

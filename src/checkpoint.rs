@@ -1,5 +1,6 @@
 //! Checkpoints: everything a run needs to continue exactly where it stopped: the four networks
-//! (online actor, critics, target critics, temperature), the three optimiser states, both replay
+//! (online actor, critics, target critics, temperature; plus the grasp critic and its target
+//! for learned-gripper tasks), the optimiser states (three, four with a grasp critic), both replay
 //! buffers (with their PACT segment labels), the preference buffer, the normaliser, the counters
 //! and the config.
 //!
@@ -35,6 +36,8 @@ pub struct CheckpointState {
 }
 
 const NETWORKS: [&str; 4] = ["actor", "critics", "target_critics", "temperature"];
+/// The grasp critic's networks, in checkpoints of learned-gripper tasks.
+const GRASP_NETWORKS: [&str; 2] = ["grasp_critic", "grasp_target"];
 
 fn io(path: &Path) -> impl FnOnce(std::io::Error) -> CheckpointError + '_ {
     move |source| CheckpointError::Io { path: path.to_path_buf(), source }
@@ -75,6 +78,10 @@ pub fn save(dir: &Path, learner: &Learner, state: &CheckpointState) -> Result<()
     sac.critics.clone().save_file(network("critics")).map_err(record_error(network("critics")))?;
     sac.target_critics.clone().save_file(network("target_critics")).map_err(record_error(network("target_critics")))?;
     sac.temperature.clone().save_file(network("temperature")).map_err(record_error(network("temperature")))?;
+    if let Some(grasp) = &sac.grasp {
+        grasp.network.clone().save_file(network("grasp_critic")).map_err(record_error(network("grasp_critic")))?;
+        grasp.target.clone().save_file(network("grasp_target")).map_err(record_error(network("grasp_target")))?;
+    }
     for (name, optimizer) in sac.optimizers() {
         let path = partial.join(format!("{name}_optimizer.bpk"));
         optimizer.save(&path).map_err(record_error(path.clone()))?;
@@ -124,6 +131,15 @@ pub fn load(dir: &Path, learner: &mut Learner) -> Result<CheckpointState, Checkp
     sac.target_critics =
         sac.target_critics.clone().try_load_file(dir.join("target_critics.bpk")).map_err(load_error("target_critics"))?;
     sac.temperature = sac.temperature.clone().try_load_file(dir.join("temperature.bpk")).map_err(load_error("temperature"))?;
+    if let Some(grasp) = &mut sac.grasp {
+        for name in GRASP_NETWORKS {
+            if !dir.join(format!("{name}.bpk")).is_file() {
+                return Err(invalid(dir, format!("missing {name}.bpk (this task learns its gripper: is the checkpoint from another task?)")));
+            }
+        }
+        grasp.network = grasp.network.clone().try_load_file(dir.join("grasp_critic.bpk")).map_err(load_error("grasp_critic"))?;
+        grasp.target = grasp.target.clone().try_load_file(dir.join("grasp_target.bpk")).map_err(load_error("grasp_target"))?;
+    }
     sac.load_optimizers(|name, optimizer| {
         let path = dir.join(format!("{name}_optimizer.bpk"));
         optimizer.load(&path).map_err(|e| invalid(&path, e))

@@ -11,15 +11,25 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use crate::task::{NotSimulated, TaskName};
+use crate::task::TaskName;
+
+/// `over` merged into `base`: tables key by key, recursively; any other value replaces.
+fn merge_tables(base: &mut toml::Table, over: toml::Table) {
+    for (key, value) in over {
+        match (base.get_mut(&key), value) {
+            (Some(toml::Value::Table(base_table)), toml::Value::Table(over_table)) => merge_tables(base_table, over_table),
+            (_, value) => {
+                base.insert(key, value);
+            }
+        }
+    }
+}
 
 /// Errors in reading or checking a configuration.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
     #[error("cannot read config file {path}")]
     Read { path: PathBuf, source: std::io::Error },
-    #[error(transparent)]
-    TaskNotSimulated(#[from] NotSimulated),
     #[error("invalid config {origin}: {message}")]
     Parse { origin: String, message: String },
     #[error("invalid config {origin}: `{field}` {problem}")]
@@ -40,6 +50,10 @@ pub struct Config {
     pub control: ControlConfig,
     pub workspace: WorkspaceConfig,
     pub insertion: InsertionConfig,
+    pub press: crate::task::press::PressConfig,
+    pub pick: crate::task::pick::PickConfig,
+    pub pick_place: crate::task::pick_place::PickPlaceConfig,
+    pub assembly: crate::task::assembly::AssemblyConfig,
     pub operator: OperatorConfig,
     pub demo: DemoConfig,
     pub sac: SacConfig,
@@ -59,6 +73,10 @@ impl Default for Config {
             control: ControlConfig::default(),
             workspace: WorkspaceConfig::default(),
             insertion: InsertionConfig::default(),
+            press: Default::default(),
+            pick: Default::default(),
+            pick_place: Default::default(),
+            assembly: Default::default(),
             operator: OperatorConfig::default(),
             demo: DemoConfig::default(),
             sac: SacConfig::default(),
@@ -311,6 +329,11 @@ pub struct SacConfig {
     pub log_std_range: [f64; 2],
     /// Subtract alpha log pi(a'|s') in the Bellman target (soft backup).
     pub backup_entropy: bool,
+    /// Grasp critic (learned-gripper tasks): reward added on steps whose gripper command
+    /// changes the gripper's state (HIL-SERL's grasp_penalty).
+    pub grasp_penalty: f64,
+    /// Grasp critic learning rate (Adam, the critics' epsilon; target rate tau as above).
+    pub grasp_critic_lr: f64,
 }
 
 impl Default for SacConfig {
@@ -330,6 +353,8 @@ impl Default for SacConfig {
             critic_actor_ratio: 2,
             log_std_range: [-20.0, 2.0],
             backup_entropy: true,
+            grasp_penalty: -0.02,
+            grasp_critic_lr: 3e-4,
         }
     }
 }
@@ -542,26 +567,51 @@ impl Default for TrainingConfig {
 }
 
 impl Config {
-    /// Parses TOML text over the defaults and validates it. `origin` names the source in errors.
+    /// Parses a user's TOML text and validates it. What the text leaves out comes from its
+    /// task's embedded `configs/<task>.toml` (the task the text names, else `task`, else
+    /// insertion), and from the shared defaults under that. `origin` names the source in errors.
     pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, ConfigError> {
-        let config: Config = toml::from_str(text)
-            .map_err(|e| ConfigError::Parse { origin: origin.to_string(), message: e.to_string() })?;
-        config.validate(origin)?;
-        Ok(config)
+        Self::layered(text, origin, None)
     }
 
-    /// Reads and validates a TOML file.
-    pub fn from_file(path: &Path) -> Result<Self, ConfigError> {
+    /// Reads and validates a TOML file (see [`Config::from_toml_str`]); `task`, when given,
+    /// replaces the file's task and chooses the embedded task config under it.
+    pub fn from_file(path: &Path, task: Option<TaskName>) -> Result<Self, ConfigError> {
         let text = std::fs::read_to_string(path)
             .map_err(|source| ConfigError::Read { path: path.to_path_buf(), source })?;
-        Self::from_toml_str(&text, &path.display().to_string())
+        Self::layered(&text, &path.display().to_string(), task)
     }
 
     /// The embedded configuration for a task (configs/<task>.toml compiled in), so that
     /// `--task insertion` needs no file on disk.
     pub fn for_task(task: TaskName) -> Result<Self, ConfigError> {
-        let (origin, text) = task.embedded_config().ok_or(NotSimulated(task))?;
-        Self::from_toml_str(text, origin)
+        let (origin, text) = task.embedded_config();
+        let config: Config =
+            toml::from_str(text).map_err(|e| ConfigError::Parse { origin: origin.to_string(), message: e.to_string() })?;
+        config.validate(origin)?;
+        Ok(config)
+    }
+
+    /// `text` merged table by table over the task's embedded config, then deserialised (so
+    /// unknown keys and bad values are still the text's errors) and validated.
+    fn layered(text: &str, origin: &str, task: Option<TaskName>) -> Result<Self, ConfigError> {
+        let parse_error = |message: String| ConfigError::Parse { origin: origin.to_string(), message };
+        let user: toml::Table = toml::from_str(text).map_err(|e| parse_error(e.to_string()))?;
+        let task = match (task, user.get("task")) {
+            (Some(task), _) => task,
+            (None, Some(value)) => {
+                let name = value.as_str().ok_or_else(|| parse_error(format!("`task` must be a string, got {value}")))?;
+                name.parse().map_err(parse_error)?
+            }
+            (None, None) => TaskName::Insertion,
+        };
+        let (_, embedded) = task.embedded_config();
+        let mut merged: toml::Table = toml::from_str(embedded).expect("the embedded task configs parse (tested)");
+        merge_tables(&mut merged, user);
+        merged.insert("task".into(), toml::Value::String(task.as_str().into()));
+        let config: Config = merged.try_into().map_err(|e: toml::de::Error| parse_error(e.to_string()))?;
+        config.validate(origin)?;
+        Ok(config)
     }
 
     /// Checks the cross-field invariants serde cannot express.
@@ -570,9 +620,6 @@ impl Config {
         let invalid = |field: &'static str, problem: String| {
             Err(ConfigError::Invalid { origin: origin.to_string(), field, problem })
         };
-        if self.task.embedded_config().is_none() {
-            return Err(NotSimulated(self.task).into());
-        }
         let c = &self.control;
         if !(c.control_hz > 0.0 && c.control_hz.is_finite()) {
             return invalid("control.control_hz", format!("must be positive, got {}", c.control_hz));
@@ -631,6 +678,11 @@ impl Config {
         if !(t.start_tip_height_m[0] <= t.start_tip_height_m[1] && t.start_tip_height_m[0] > 0.0) {
             return invalid("insertion.start_tip_height_m", "must be [min, max] with 0 < min <= max".into());
         }
+        for check in [self.press.validate(), self.pick.validate(), self.pick_place.validate(), self.assembly.validate()] {
+            if let Err((field, problem)) = check {
+                return invalid(field, problem);
+            }
+        }
         let o = &self.operator;
         if !(o.speed_range[0] > 0.0 && o.speed_range[0] <= o.speed_range[1]) {
             return invalid("operator.speed_range", "must be [min, max] with 0 < min <= max".into());
@@ -662,6 +714,12 @@ impl Config {
         }
         if !(sac.initial_temperature > 0.0) {
             return invalid("sac.initial_temperature", "must be positive".into());
+        }
+        if !(sac.grasp_penalty <= 0.0 && sac.grasp_penalty > -1.0) {
+            return invalid("sac.grasp_penalty", format!("must be in (-1, 0] (a small cost per gripper toggle), got {}", sac.grasp_penalty));
+        }
+        if !(sac.grasp_critic_lr > 0.0 && sac.grasp_critic_lr.is_finite()) {
+            return invalid("sac.grasp_critic_lr", format!("must be positive and finite, got {}", sac.grasp_critic_lr));
         }
         if !(sac.log_std_range[0] < sac.log_std_range[1]) {
             return invalid("sac.log_std_range", "must be [min, max] with min < max".into());
@@ -754,11 +812,40 @@ mod tests {
     }
 
     #[test]
-    fn tasks_without_a_simulation_are_refused_by_name() {
-        let err = Config::for_task(TaskName::Press).unwrap_err().to_string();
-        assert!(err.contains("press") && err.contains("insertion"), "{err}");
-        let err = Config::from_toml_str("task = \"assembly\"\n", "x.toml").unwrap_err().to_string();
-        assert!(err.contains("assembly"), "{err}");
+    fn every_task_has_an_embedded_config_naming_it() {
+        for task in TaskName::ALL {
+            let config = Config::for_task(task).unwrap_or_else(|e| panic!("{task}: {e}"));
+            assert_eq!(config.task, task);
+            // A task file changes only its own table and what the task needs of the shared
+            // ones; the other tasks' tables stay at their defaults.
+            let default = Config::default();
+            if task != TaskName::Pick {
+                assert_eq!(config.pick, default.pick, "{task}");
+            }
+            assert_eq!(config.sac, default.sac, "{task}: the SAC hyperparameters are the paper's for every task");
+        }
+    }
+
+    #[test]
+    fn a_task_table_is_validated_by_name() {
+        let err = Config::from_toml_str("[pick]\nbanana_mass_kg = -1.0\n", "x.toml").unwrap_err().to_string();
+        assert!(err.contains("pick.banana_mass_kg"), "{err}");
+        let err = Config::from_toml_str("[press]\nsuccess_travel_m = 0.05\n", "x.toml").unwrap_err().to_string();
+        assert!(err.contains("press.success_travel_m"), "{err}");
+    }
+
+    #[test]
+    fn a_user_file_layers_over_its_tasks_embedded_config() {
+        // The pick task's own workspace (lower, for grasping) survives a file that changes
+        // something else, and the file's change is applied.
+        let config = Config::from_toml_str("task = \"pick\"\n[training]\nmax_env_steps = 123\n", "x.toml").unwrap();
+        assert_eq!(config.workspace, Config::for_task(TaskName::Pick).unwrap().workspace);
+        assert_eq!(config.training.max_env_steps, 123);
+        assert_eq!(config.pick, Config::for_task(TaskName::Pick).unwrap().pick);
+        // A file's value inside a task table replaces only that key.
+        let config = Config::from_toml_str("task = \"assembly\"\n[assembly]\npeg_height_m = 0.03\n", "x.toml").unwrap();
+        assert_eq!(config.assembly.peg_height_m, 0.03);
+        assert_eq!(config.assembly.peg_spacing_m, Config::for_task(TaskName::Assembly).unwrap().assembly.peg_spacing_m);
     }
 
     #[test]

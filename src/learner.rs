@@ -17,6 +17,7 @@ use crate::pact::EpisodeAnnotation;
 use crate::pact::preference::{PreferenceBuffer, PreferencePair};
 use crate::replay::{self, Batch, ReplayBuffer, ReplayError, Transition};
 use crate::rollout::derive_seed;
+use crate::sac::grasp::{GraspInputs, GraspQNetwork};
 use crate::sac::networks::Actor;
 use crate::sac::{CorrectionInputs, PreferenceInputs, Sac, TensorBatch, UpdateMetrics, matrix};
 
@@ -72,6 +73,8 @@ impl Normalizer {
 pub struct PolicySnapshot {
     pub actor: Actor,
     pub normalizer: Normalizer,
+    /// The grasp critic's online network (inner device), for tasks with a learned gripper.
+    pub grasp_critic: Option<GraspQNetwork>,
     /// Learner steps when this was taken.
     pub learner_steps: u64,
     /// The (inner) device the actor network lives on.
@@ -106,7 +109,10 @@ impl Learner {
     /// A fresh learner whose demo buffer holds `demos` and whose normaliser is fitted on them.
     pub fn new(config: &Config, state_dim: usize, action_dim: usize, demos: &[Transition], device: &Device) -> Result<Self, ReplayError> {
         let seed = derive_seed(config.seed, 0x1EA2);
-        let sac = Sac::new(config.sac.clone(), state_dim, action_dim, device, seed);
+        let mut sac = Sac::new(config.sac.clone(), state_dim, action_dim, device, seed);
+        if config.task.learned_gripper() {
+            sac = sac.with_grasp_critic(seed);
+        }
         let online = ReplayBuffer::new(config.training.replay_capacity, state_dim, action_dim);
         let mut demo = ReplayBuffer::new(config.training.replay_capacity, state_dim, action_dim);
         for t in demos {
@@ -215,6 +221,14 @@ impl Learner {
             let batch = self.sample(draw)?;
             let mut tensors = TensorBatch::new(&batch, state_dim, action_dim, &device);
             tensors.correction = self.correction_inputs(&batch);
+            if self.sac.grasp.is_some() {
+                tensors.grasp = Some(GraspInputs {
+                    actions: batch.grasp_actions.clone(),
+                    toggled: batch.gripper_toggles.clone(),
+                    rewards: batch.rewards.clone(),
+                    terminals: batch.terminals.clone(),
+                });
+            }
             if draw + 1 == draws {
                 tensors.preference = self.preference_inputs();
             }
@@ -294,6 +308,7 @@ impl Learner {
     pub fn snapshot(&self) -> PolicySnapshot {
         PolicySnapshot {
             actor: self.sac.actor.valid(),
+            grasp_critic: self.sac.grasp.as_ref().map(|g| g.network.valid()),
             normalizer: self.normalizer.clone(),
             learner_steps: self.steps,
             device: self.sac.inner_device().clone(),

@@ -25,6 +25,11 @@ pub struct Transition {
     pub intervention: bool,
     /// What the policy proposed at this step (agent action space), if a policy ran.
     pub policy_action: Option<Vec<f32>>,
+    /// The gripper command as the grasp critic's discrete action (0 close, 1 stay, 2 open;
+    /// see `env::gripper`). Stored for every task; only a grasp critic reads it.
+    pub grasp_action: u8,
+    /// The command changed the gripper's state (HIL-SERL's grasp penalty applies).
+    pub gripper_toggled: bool,
 }
 
 /// A ring buffer of transitions with fixed state and action sizes.
@@ -43,6 +48,8 @@ pub struct ReplayBuffer {
     interventions: Vec<bool>,
     policy_actions: Vec<f32>,
     has_policy_action: Vec<bool>,
+    grasp_actions: Vec<u8>,
+    gripper_toggles: Vec<bool>,
     /// PACT: the segment (takeover id) each slot lies in, `NO_SEGMENT` outside every segment.
     segment_ids: Vec<u64>,
     /// PACT: omega(t) of each slot, 0 outside segments.
@@ -64,6 +71,10 @@ pub struct Batch {
     pub terminals: Vec<f32>,
     /// Which buffer each row came from (true = demo).
     pub from_demo: Vec<bool>,
+    /// The grasp critic's action per row (0 close, 1 stay, 2 open) and whether it toggled
+    /// the gripper.
+    pub grasp_actions: Vec<u8>,
+    pub gripper_toggles: Vec<bool>,
     /// PACT: the segment each row lies in.
     pub segment_ids: Vec<Option<u64>>,
     /// PACT: omega(t) per row, 0 outside segments.
@@ -100,6 +111,8 @@ impl ReplayBuffer {
             interventions: Vec::new(),
             policy_actions: Vec::new(),
             has_policy_action: Vec::new(),
+            grasp_actions: Vec::new(),
+            gripper_toggles: Vec::new(),
             segment_ids: Vec::new(),
             omegas: Vec::new(),
             cursor: 0,
@@ -143,6 +156,9 @@ impl ReplayBuffer {
         if !t.reward.is_finite() {
             return Err(ReplayError::NonFinite { field: "reward" });
         }
+        if usize::from(t.grasp_action) >= crate::env::gripper::GripperCommand::COUNT {
+            return Err(ReplayError::Shape { field: "grasp_action", expected: crate::env::gripper::GripperCommand::COUNT, got: usize::from(t.grasp_action) });
+        }
         let policy_action = t.policy_action.clone().unwrap_or_else(|| vec![0.0; self.action_dim]);
         if self.len() < self.capacity {
             self.states.extend(&t.state);
@@ -155,6 +171,8 @@ impl ReplayBuffer {
             self.interventions.push(t.intervention);
             self.policy_actions.extend(&policy_action);
             self.has_policy_action.push(t.policy_action.is_some());
+            self.grasp_actions.push(t.grasp_action);
+            self.gripper_toggles.push(t.gripper_toggled);
             self.segment_ids.push(NO_SEGMENT);
             self.omegas.push(0.0);
         } else {
@@ -170,6 +188,8 @@ impl ReplayBuffer {
             self.interventions[i] = t.intervention;
             self.policy_actions[i * a..(i + 1) * a].copy_from_slice(&policy_action);
             self.has_policy_action[i] = t.policy_action.is_some();
+            self.grasp_actions[i] = t.grasp_action;
+            self.gripper_toggles[i] = t.gripper_toggled;
             self.segment_ids[i] = NO_SEGMENT;
             self.omegas[i] = 0.0;
             self.cursor = (self.cursor + 1) % self.capacity;
@@ -196,6 +216,8 @@ impl ReplayBuffer {
             step: self.steps[index],
             intervention: self.interventions[index],
             policy_action: self.has_policy_action[index].then(|| self.policy_actions[index * a..(index + 1) * a].to_vec()),
+            grasp_action: self.grasp_actions[index],
+            gripper_toggled: self.gripper_toggles[index],
         }
     }
 
@@ -243,6 +265,8 @@ impl ReplayBuffer {
             batch.next_states.extend_from_slice(&self.next_states[i * s..(i + 1) * s]);
             batch.terminals.push(self.terminals[i]);
             batch.from_demo.push(from_demo);
+            batch.grasp_actions.push(self.grasp_actions[i]);
+            batch.gripper_toggles.push(self.gripper_toggles[i]);
             batch.segment_ids.push((self.segment_ids[i] != NO_SEGMENT).then_some(self.segment_ids[i]));
             batch.omegas.push(self.omegas[i]);
         }
@@ -292,6 +316,8 @@ mod tests {
             step: 0,
             intervention: false,
             policy_action: None,
+            grasp_action: 1,
+            gripper_toggled: false,
         }
     }
 
@@ -329,6 +355,11 @@ mod tests {
         assert_eq!(rewards, vec![3.0, 4.0, 2.0]);
         let t = buffer.get(1);
         assert_eq!((t.episode, t.intervention, t.policy_action), (4, true, Some(vec![-4.0, -4.0])));
+        let mut t = transition(9.0);
+        (t.grasp_action, t.gripper_toggled) = (2, true);
+        buffer.push(&t).unwrap();
+        let back = buffer.get(2);
+        assert_eq!((back.grasp_action, back.gripper_toggled), (2, true));
     }
 
     #[test]
@@ -367,6 +398,9 @@ mod tests {
         let mut t = transition(1.0);
         t.next_state[1] = f32::NAN;
         assert!(matches!(buffer.push(&t), Err(ReplayError::NonFinite { field: "next_state" })));
+        let mut t = transition(1.0);
+        t.grasp_action = 3;
+        assert!(matches!(buffer.push(&t), Err(ReplayError::Shape { field: "grasp_action", .. })));
         assert!(buffer.is_empty());
         let empty = ReplayBuffer::new(3, 3, 2);
         assert!(sample_symmetric(&empty, &empty, 4, &mut StdRng::seed_from_u64(0)).is_err());

@@ -69,6 +69,9 @@ pub type EnvWithExpert = (Box<dyn Env>, Box<dyn TaskExpert>);
 /// The env `config.robot` names, and the task's expert (for the scripted operator).
 pub fn make_env(config: &Config) -> Result<EnvWithExpert, EnvError> {
     let (sim, expert) = SimEnv::with_expert(config)?;
+    if config.robot != Robot::Sim && config.task != crate::task::TaskName::Insertion {
+        return Err(EnvError::NoRealArmTask(config.task));
+    }
     match config.robot {
         Robot::Sim => Ok((Box::new(sim), expert)),
         Robot::A1xEmulated => {

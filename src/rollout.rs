@@ -112,6 +112,7 @@ pub fn run_episode_with(
             tcp_in_base: PoseRecord::from(&observation.tcp_in_base),
             contact_force_n: observation.contact_force_n,
             workspace_clipped: outcome.workspace_clipped,
+            gripper_toggled: observation.gripper_closed != outcome.observation.gripper_closed,
         });
         on_step(steps.last().expect("just pushed"));
         let done = outcome.done();

@@ -21,6 +21,13 @@ pub fn tilt_from_down_rad(rotation: &UnitQuaternion<f64>) -> f64 {
     axis.cross(&down).norm().atan2(axis.dot(&down))
 }
 
+/// The rotation (axis times angle, rad, base frame) that would bring the tool axis back to
+/// straight down: what an operator turns to level a tilted tool.
+pub fn tilt_correction_rad(rotation: &UnitQuaternion<f64>) -> Vector3<f64> {
+    let tilt_axis = tool_axis(rotation).cross(&-Vector3::z());
+    if tilt_axis.norm() > 1e-9 { tilt_axis.normalize() * tilt_from_down_rad(rotation) } else { Vector3::zeros() }
+}
+
 /// Yaw of the tool about the vertical (rad): the heading of the tool's +y axis, measured so
 /// that the pose `Rz(psi) * Ry(pi/2)` (tool straight down, rotated by psi) has yaw psi.
 pub fn tool_yaw_rad(rotation: &UnitQuaternion<f64>) -> f64 {

@@ -63,14 +63,26 @@ fn an_unknown_config_key_is_an_error_naming_key_and_file() {
 }
 
 #[test]
-fn unknown_and_unsimulated_tasks_are_clear_errors() {
+fn unknown_tasks_and_tasks_without_a_real_arm_path_are_clear_errors() {
     let dir = tempfile::tempdir().unwrap();
     let out = pact(&["demo", "--task", "juggling"], dir.path());
     assert!(!out.status.success());
-    assert!(text(&out).contains("unknown task `juggling`"), "{}", text(&out));
-    let out = pact(&["demo", "--task", "press"], dir.path());
+    assert!(text(&out).contains("unknown task `juggling`") && text(&out).contains("pick-place"), "{}", text(&out));
+    let out = pact(&["train", "--task", "pick", "--robot", "a1x-emulated", "--steps", "10"], dir.path());
     assert!(!out.status.success());
-    assert!(text(&out).contains("no simulation yet"), "{}", text(&out));
+    assert!(text(&out).contains("task `pick` has no real-arm implementation"), "{}", text(&out));
+}
+
+#[test]
+fn every_task_records_demonstrations_from_its_embedded_config() {
+    let dir = tempfile::tempdir().unwrap();
+    for task in ["press", "pick", "pick-place", "assembly"] {
+        let file = format!("{task}.mcap");
+        let out = pact(&["demo", "--task", task, "--episodes", "2", "--out", &file], dir.path());
+        assert!(out.status.success(), "{task}: {}", text(&out));
+        let out = pact(&["inspect", &file], dir.path());
+        assert!(text(&out).contains(&format!("task {task}")), "{}", text(&out));
+    }
 }
 
 #[test]

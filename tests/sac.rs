@@ -54,6 +54,26 @@ fn batch(learner: &Learner) -> TensorBatch {
     TensorBatch::new(&learner.sample(0).unwrap(), STATE_DIM, ACTION_DIM, learner.sac.inner_device())
 }
 
+/// A learner for a task with a learned gripper: it carries a grasp critic.
+fn grasp_config() -> Config {
+    let mut config = small_config();
+    config.task = pact::task::TaskName::Pick;
+    config
+}
+
+/// A batch with the grasp critic's inputs, as the learner builds them.
+fn grasp_batch(learner: &Learner) -> TensorBatch {
+    let sampled = learner.sample(0).unwrap();
+    let mut batch = TensorBatch::new(&sampled, STATE_DIM, ACTION_DIM, learner.sac.inner_device());
+    batch.grasp = Some(pact::sac::grasp::GraspInputs {
+        actions: sampled.grasp_actions.clone(),
+        toggled: sampled.gripper_toggles.clone(),
+        rewards: sampled.rewards.clone(),
+        terminals: sampled.terminals.clone(),
+    });
+    batch
+}
+
 #[test]
 fn the_target_critics_equal_the_critics_at_init() {
     let learner = learner(&small_config());
@@ -183,4 +203,100 @@ fn a_damaged_checkpoint_is_a_clear_error() {
     assert!(err.contains("state.json"), "{err}");
     let err = checkpoint::read_state(&dir.path().join("missing")).err().unwrap().to_string();
     assert!(err.contains("missing"), "{err}");
+}
+
+#[test]
+fn only_learned_gripper_tasks_get_a_grasp_critic() {
+    assert!(learner(&small_config()).sac.grasp.is_none());
+    let learner = learner(&grasp_config());
+    let grasp = learner.sac.grasp.as_ref().expect("pick learns its gripper");
+    assert_eq!(params(&grasp.target), params(&grasp.network.valid()));
+    // The continuous networks start the same with or without it (own init stream).
+    assert_eq!(params(&learner.sac.actor), params(&self::learner(&small_config()).sac.actor));
+}
+
+#[test]
+fn a_grasp_critic_step_leaves_the_actor_and_critics_alone_and_the_reverse() {
+    let mut learner = learner(&grasp_config());
+    let batch = grasp_batch(&learner);
+    let (actor, critics, targets) = (params(&learner.sac.actor), params(&learner.sac.critics), params(&learner.sac.target_critics));
+    let grasp_before = params(&learner.sac.grasp.as_ref().unwrap().network);
+    let metrics = learner.sac.update_grasp_critic(&batch).expect("a grasp critic and its inputs");
+    assert!(metrics.grasp_loss.is_finite() && metrics.grasp_loss > 0.0);
+    assert_ne!(params(&learner.sac.grasp.as_ref().unwrap().network), grasp_before, "the grasp critic learned nothing");
+    assert_eq!(params(&learner.sac.actor), actor);
+    assert_eq!(params(&learner.sac.critics), critics);
+    assert_eq!(params(&learner.sac.target_critics), targets);
+
+    let grasp = (params(&learner.sac.grasp.as_ref().unwrap().network), params(&learner.sac.grasp.as_ref().unwrap().target));
+    learner.sac.update_critic(&batch);
+    learner.sac.update_actor(&batch);
+    assert_ne!(params(&learner.sac.critics), critics);
+    assert_eq!((params(&learner.sac.grasp.as_ref().unwrap().network), params(&learner.sac.grasp.as_ref().unwrap().target)), grasp);
+}
+
+#[test]
+fn a_grasp_critic_step_moves_its_target_by_exactly_tau() {
+    let mut learner = learner(&grasp_config());
+    let batch = grasp_batch(&learner);
+    let target_before = params(&learner.sac.grasp.as_ref().unwrap().target);
+    learner.sac.update_grasp_critic(&batch).unwrap();
+    let grasp = learner.sac.grasp.as_ref().unwrap();
+    let tau = learner.sac.config.tau as f32;
+    for ((after, before), online) in params(&grasp.target).iter().zip(&target_before).zip(params(&grasp.network.valid())) {
+        let expected = tau * online + (1.0 - tau) * before;
+        assert!((after - expected).abs() < 1e-6, "{after} vs {expected}");
+    }
+}
+
+#[test]
+fn learner_steps_train_the_grasp_critic_on_every_critic_step() {
+    let mut learner = learner(&grasp_config());
+    let first = learner.step().unwrap().grasp.expect("grasp metrics").grasp_loss;
+    let mut last = first;
+    for _ in 0..60 {
+        last = learner.step().unwrap().grasp.expect("grasp metrics").grasp_loss;
+    }
+    assert!(last < first, "grasp loss {first} -> {last}");
+    // The synthetic data toggles the gripper on every third transition: the batches see it
+    // about a third of the time (8-row batches, so averaged over many).
+    let ratio = (0..40).map(|_| learner.step().unwrap().grasp.unwrap().grasp_toggle_ratio).sum::<f32>() / 40.0;
+    assert!(ratio > 0.2 && ratio < 0.47, "toggle ratio {ratio}");
+}
+
+#[test]
+fn a_checkpoint_with_a_grasp_critic_round_trips() {
+    let config = grasp_config();
+    let mut original = learner(&config);
+    for _ in 0..5 {
+        original.step().unwrap();
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("checkpoint");
+    let state = CheckpointState {
+        pact_version: "test".into(),
+        config_toml: config.to_toml(),
+        env_steps: 80,
+        episodes: 8,
+        learner_steps: original.steps,
+        normalizer: original.normalizer.clone(),
+    };
+    checkpoint::save(&path, &original, &state).unwrap();
+    for file in ["grasp_critic.bpk", "grasp_target.bpk", "grasp_critic_optimizer.bpk"] {
+        assert!(path.join(file).is_file(), "{file} missing");
+    }
+    let mut restored = Learner::new(&config, STATE_DIM, ACTION_DIM, &[], &Backend::Flex.device()).unwrap();
+    checkpoint::load(&path, &mut restored).unwrap();
+    let (a, b) = (restored.sac.grasp.as_ref().unwrap(), original.sac.grasp.as_ref().unwrap());
+    assert_eq!(params(&a.network), params(&b.network));
+    assert_eq!(params(&a.target), params(&b.target));
+    // The optimiser state came back too: the next steps match, grasp metrics included.
+    for _ in 0..3 {
+        assert_eq!(restored.step().unwrap(), original.step().unwrap());
+    }
+    // A checkpoint without the grasp critic is refused by a learner that needs one.
+    std::fs::remove_file(path.join("grasp_critic.bpk")).unwrap();
+    let mut fresh = Learner::new(&config, STATE_DIM, ACTION_DIM, &[], &Backend::Flex.device()).unwrap();
+    let err = checkpoint::load(&path, &mut fresh).err().unwrap().to_string();
+    assert!(err.contains("grasp_critic.bpk"), "{err}");
 }

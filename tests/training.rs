@@ -222,7 +222,7 @@ fn an_experiment_runs_every_pair_and_tabulates_them() {
     assert!(out.status.success(), "{}", text(&out));
     let results = std::fs::read_to_string(dir.path().join("exp/results.md")).unwrap();
     assert!(results.contains("| pact | 2 |") && results.contains("| hil-serl | 2 |"), "{results}");
-    assert!(results.contains("pact experiment --task insertion --algos pact,hil-serl --seeds 0,1 --steps 60"), "{results}");
+    assert!(results.contains("pact experiment --tasks insertion --algos pact,hil-serl --seeds 0,1 --steps 60"), "{results}");
     // Run again: nothing is retrained.
     let out = pact(&args, dir.path());
     assert!(out.status.success() && text(&out).contains("(4 already finished)"), "{}", text(&out));

@@ -249,21 +249,22 @@ pub struct ProgressInspectArgs {
 
 #[derive(Debug, clap::Args)]
 pub struct ExperimentArgs {
-    /// Task to simulate (default: insertion).
-    #[arg(long)]
-    pub task: Option<String>,
-    /// TOML config file every run starts from.
+    /// Tasks to run the grid on, comma-separated (default: insertion).
+    #[arg(long = "tasks", alias = "task", value_delimiter = ',')]
+    pub tasks: Vec<String>,
+    /// TOML config file every run starts from (layered over each task's embedded config).
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
     /// Algorithms to compare.
     #[arg(long, value_enum, value_delimiter = ',', default_value = "pact,hil-serl,pact-no-correction,pact-no-preference")]
     pub algos: Vec<AlgoArg>,
-    /// Master seeds, one run per algorithm and seed.
+    /// Master seeds, one run per task, algorithm and seed.
     #[arg(long, value_delimiter = ',', default_value = "0,1,2")]
     pub seeds: Vec<u64>,
-    /// Env steps per run (the same budget for all).
-    #[arg(long, default_value_t = 6000)]
-    pub steps: u64,
+    /// Env steps per run, the same for every algorithm (default: each task's
+    /// training.max_env_steps).
+    #[arg(long)]
+    pub steps: Option<u64>,
     /// Runs at once (each is one process on one core, in the reproducible sync runtime).
     #[arg(long, default_value_t = 2)]
     pub jobs: usize,

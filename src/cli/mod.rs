@@ -149,15 +149,23 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             commands::teleop::run(&commands::TeleopSettings { config, seconds: teleop.seconds })
         }
         CommandArgs::Experiment(experiment) => {
-            let base = resolve_config(&ConfigArgs { task: experiment.task.clone(), file: experiment.config.clone(), seed: None })?;
+            let names = if experiment.tasks.is_empty() { vec![TaskName::Insertion.to_string()] } else { experiment.tasks.clone() };
+            let mut tasks = Vec::new();
+            for name in names {
+                // Resolved once here, so a bad task or config fails before any run starts.
+                let base = resolve_config(&ConfigArgs { task: Some(name), file: experiment.config.clone(), seed: None })?;
+                if !tasks.contains(&base.task) {
+                    tasks.push(base.task);
+                }
+            }
             if experiment.seeds.is_empty() || experiment.algos.is_empty() {
                 anyhow::bail!("--algos and --seeds must each name at least one");
             }
-            if experiment.steps == 0 || experiment.jobs == 0 {
+            if experiment.steps == Some(0) || experiment.jobs == 0 {
                 anyhow::bail!("--steps and --jobs must be positive");
             }
             commands::experiment::run(&ExperimentSettings {
-                task: base.task,
+                tasks,
                 config: experiment.config,
                 algos: experiment.algos.into_iter().map(algo).collect(),
                 seeds: experiment.seeds,
@@ -197,7 +205,7 @@ fn progress_dir(path: &Path) -> PathBuf {
 fn resolve_config(args: &ConfigArgs) -> anyhow::Result<Config> {
     let task: Option<TaskName> = args.task.as_deref().map(str::parse).transpose().map_err(anyhow::Error::msg)?;
     let mut config = match (&args.file, task) {
-        (Some(path), _) => Config::from_file(path)?,
+        (Some(path), task) => Config::from_file(path, task)?,
         (None, Some(task)) => Config::for_task(task)?,
         (None, None) => Config::for_task(TaskName::Insertion)?,
     };

@@ -1,11 +1,12 @@
 //! `pact experiment`: PACT against HIL-SERL and the ablations, several seeds each, one budget,
 //! and the table of what came out.
 //!
-//! Each (algorithm, seed) pair is one `pact train --runtime sync` child process (reproducible
-//! from its seed; one core each, `--jobs` at a time) writing `OUT/<algo>-seed<S>/`. A pair
-//! whose directory already holds a finished `report.json` is not run again, so an interrupted
-//! experiment continues where it stopped. The table (`OUT/results.md`) is computed from the
-//! runs' `report.json` and `metrics.jsonl` only.
+//! Each (task, algorithm, seed) triple is one `pact train --runtime sync` child process
+//! (reproducible from its seed; one core each, `--jobs` at a time) writing
+//! `OUT/<task>/<algo>-seed<S>/`. A run whose directory already holds a finished `report.json`
+//! is not run again, so an interrupted experiment continues where it stopped. The tables
+//! (`OUT/results.md`, one per task) are computed from the runs' `report.json` and
+//! `metrics.jsonl` only.
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -18,6 +19,7 @@ use serde_json::Value;
 
 use super::{ExperimentSettings, Interrupted, interrupt_flag};
 use crate::pact::Algo;
+use crate::task::TaskName;
 use crate::training::TrainReport;
 
 /// What one finished run measured.
@@ -141,6 +143,7 @@ pub fn table(runs: &[RunSummary], algos: &[Algo]) -> String {
 }
 
 struct Job {
+    task: TaskName,
     algo: Algo,
     seed: u64,
     dir: PathBuf,
@@ -153,41 +156,37 @@ fn finished(dir: &Path) -> bool {
 pub fn run(settings: &ExperimentSettings) -> anyhow::Result<()> {
     std::fs::create_dir_all(&settings.out).with_context(|| format!("cannot create {}", settings.out.display()))?;
     let exe = std::env::current_exe().context("cannot find the pact executable to run the trainings")?;
-    let jobs: Vec<Job> = settings
-        .algos
-        .iter()
-        .flat_map(|&algo| settings.seeds.iter().map(move |&seed| (algo, seed)))
-        .map(|(algo, seed)| Job { algo, seed, dir: settings.out.join(format!("{}-seed{seed}", algo.name())) })
-        .collect();
+    let mut jobs = Vec::new();
+    for &task in &settings.tasks {
+        for &algo in &settings.algos {
+            for &seed in &settings.seeds {
+                jobs.push(Job { task, algo, seed, dir: settings.out.join(task.as_str()).join(format!("{}-seed{seed}", algo.name())) });
+            }
+        }
+    }
     let stop = interrupt_flag();
     let mut pending: Vec<&Job> = jobs.iter().filter(|j| !finished(&j.dir)).collect();
     pending.reverse();
-    println!(
-        "{} runs ({} already finished), {} env steps each, {} at a time -> {}",
-        jobs.len(),
-        jobs.len() - pending.len(),
-        settings.steps,
-        settings.jobs,
-        settings.out.display()
-    );
+    let budget = settings.steps.map_or("each task's default budget".to_string(), |s| format!("{s} env steps each"));
+    println!("{} runs ({} already finished), {budget}, {} at a time -> {}", jobs.len(), jobs.len() - pending.len(), settings.jobs, settings.out.display());
     let mut running: Vec<(&Job, Child)> = Vec::new();
     let mut failed = Vec::new();
     while !pending.is_empty() || !running.is_empty() {
         while running.len() < settings.jobs && !stop.load(Ordering::SeqCst) {
             let Some(job) = pending.pop() else { break };
             running.push((job, spawn(&exe, settings, job)?));
-            println!("started {} seed {}", job.algo, job.seed);
+            println!("started {} {} seed {}", job.task, job.algo, job.seed);
         }
         std::thread::sleep(Duration::from_millis(500));
         let mut still = Vec::new();
         for (job, mut child) in running {
             match child.try_wait()? {
-                Some(status) if status.success() && finished(&job.dir) => println!("finished {} seed {}", job.algo, job.seed),
+                Some(status) if status.success() && finished(&job.dir) => println!("finished {} {} seed {}", job.task, job.algo, job.seed),
                 Some(status) => {
                     if !stop.load(Ordering::SeqCst) {
-                        eprintln!("{} seed {} failed ({status}); see {}", job.algo, job.seed, job.dir.join("train.log").display());
+                        eprintln!("{} {} seed {} failed ({status}); see {}", job.task, job.algo, job.seed, job.dir.join("train.log").display());
                     }
-                    failed.push(format!("{}-seed{}", job.algo, job.seed));
+                    failed.push(format!("{}/{}-seed{}", job.task, job.algo, job.seed));
                 }
                 None => still.push((job, child)),
             }
@@ -197,36 +196,46 @@ pub fn run(settings: &ExperimentSettings) -> anyhow::Result<()> {
             return Err(Interrupted { saved: "finished runs are kept; run the same command to continue".into() }.into());
         }
     }
-    let runs: Vec<RunSummary> =
-        jobs.iter().filter(|j| finished(&j.dir)).map(|j| summarise(&j.dir, j.algo, j.seed)).collect::<anyhow::Result<_>>()?;
-    let command = format!(
-        "pact experiment --task {} --algos {} --seeds {} --steps {} --out {}",
-        settings.task,
+    let mut command = format!(
+        "pact experiment --tasks {} --algos {} --seeds {}",
+        settings.tasks.iter().map(|t| t.as_str()).collect::<Vec<_>>().join(","),
         settings.algos.iter().map(|a| a.name()).collect::<Vec<_>>().join(","),
         settings.seeds.iter().map(|s| s.to_string()).collect::<Vec<_>>().join(","),
-        settings.steps,
-        settings.out.display()
     );
-    let mut text = format!("# {} experiment\n\nRegenerate: `{command}`\n\n", settings.task);
-    text += &table(&runs, &settings.algos);
-    text += "\n## Runs\n\n| run | final SR % | IR % | env steps to 90% | critic bias on segments | elsewhere | minutes |\n|---|---|---|---|---|---|---|\n";
-    for r in &runs {
-        let opt = |v: Option<f64>, d: usize| v.map_or("–".to_string(), |v| format!("{v:.d$}"));
-        text += &format!(
-            "| {}-seed{} | {:.0} | {:.1} | {} | {} | {} | {:.1} |\n",
-            r.algo,
-            r.seed,
-            100.0 * r.success_rate,
-            100.0 * r.intervention_rate,
-            r.steps_to_90.map_or("–".into(), |s| s.to_string()),
-            opt(r.critic_bias_segments, 3),
-            opt(r.critic_bias_elsewhere, 3),
-            r.wall_s / 60.0
-        );
+    if let Some(steps) = settings.steps {
+        command += &format!(" --steps {steps}");
+    }
+    command += &format!(" --out {}", settings.out.display());
+    let mut text = format!("# Experiment\n\nRegenerate: `{command}`\n");
+    let mut all_runs = Vec::new();
+    for &task in &settings.tasks {
+        let runs: Vec<RunSummary> = jobs
+            .iter()
+            .filter(|j| j.task == task && finished(&j.dir))
+            .map(|j| summarise(&j.dir, j.algo, j.seed))
+            .collect::<anyhow::Result<_>>()?;
+        text += &format!("\n## {task}\n\n");
+        text += &table(&runs, &settings.algos);
+        text += "\n| run | final SR % | IR % | env steps to 90% | critic bias on segments | elsewhere | minutes |\n|---|---|---|---|---|---|---|\n";
+        for r in &runs {
+            let opt = |v: Option<f64>, d: usize| v.map_or("–".to_string(), |v| format!("{v:.d$}"));
+            text += &format!(
+                "| {}-seed{} | {:.0} | {:.1} | {} | {} | {} | {:.1} |\n",
+                r.algo,
+                r.seed,
+                100.0 * r.success_rate,
+                100.0 * r.intervention_rate,
+                r.steps_to_90.map_or("–".into(), |s| s.to_string()),
+                opt(r.critic_bias_segments, 3),
+                opt(r.critic_bias_elsewhere, 3),
+                r.wall_s / 60.0
+            );
+        }
+        all_runs.push(serde_json::json!({ "task": task.as_str(), "runs": runs }));
     }
     let path = settings.out.join("results.md");
     std::fs::write(&path, &text).with_context(|| format!("cannot write {}", path.display()))?;
-    std::fs::write(settings.out.join("results.json"), serde_json::to_string_pretty(&runs)?)?;
+    std::fs::write(settings.out.join("results.json"), serde_json::to_string_pretty(&all_runs)?)?;
     println!("{text}\n-> {}", path.display());
     if !failed.is_empty() {
         bail!("{} runs failed: {}", failed.len(), failed.join(", "));
@@ -239,8 +248,11 @@ fn spawn(exe: &Path, settings: &ExperimentSettings, job: &Job) -> anyhow::Result
     let log_path = job.dir.join("train.log");
     let log = std::fs::File::create(&log_path).with_context(|| format!("cannot create {}", log_path.display()))?;
     let mut command = Command::new(exe);
-    command.args(["train", "--task", settings.task.as_str(), "--algo", job.algo.name(), "--runtime", "sync"]);
-    command.arg("--seed").arg(job.seed.to_string()).arg("--steps").arg(settings.steps.to_string()).arg("--run-dir").arg(&job.dir);
+    command.args(["train", "--task", job.task.as_str(), "--algo", job.algo.name(), "--runtime", "sync"]);
+    command.arg("--seed").arg(job.seed.to_string()).arg("--run-dir").arg(&job.dir);
+    if let Some(steps) = settings.steps {
+        command.arg("--steps").arg(steps.to_string());
+    }
     if let Some(config) = &settings.config {
         command.arg("--config").arg(config);
     }

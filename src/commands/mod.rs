@@ -82,12 +82,13 @@ pub struct ProgressInspectSettings {
 
 #[derive(Debug, Clone)]
 pub struct ExperimentSettings {
-    pub task: crate::task::TaskName,
+    pub tasks: Vec<crate::task::TaskName>,
     /// Config file every run starts from (passed on to `pact train`).
     pub config: Option<PathBuf>,
     pub algos: Vec<crate::pact::Algo>,
     pub seeds: Vec<u64>,
-    pub steps: u64,
+    /// Env steps per run; `None`: each task's `training.max_env_steps`.
+    pub steps: Option<u64>,
     pub jobs: usize,
     pub out: PathBuf,
 }

@@ -3,12 +3,13 @@
 //! Invariants every `Env` keeps:
 //! - the action is [`ACTION_DIM`] numbers in [-1, 1]: a TCP twist in the base frame
 //!   (translation x, y, z, then rotation x, y, z, each scaled by the control config's
-//!   per-step maxima) and a gripper command (-1 closed, +1 open);
+//!   per-step maxima) and a gripper command (-1 close, 0 stay, +1 open; see [`gripper`]);
 //! - a non-finite action is an error, never executed; out-of-range components are clamped;
 //! - the TCP target is clipped to the workspace and joint targets to the limits before they
 //!   reach the arm, and the step reports that it clipped;
 //! - the state vector layout is [`Observation::state_vector`], documented there.
 
+pub mod gripper;
 pub mod real;
 pub mod sim;
 
@@ -97,6 +98,8 @@ pub struct Observation {
     /// Linear (m/s) then angular (rad/s) velocity of the TCP, base frame.
     pub tcp_velocity_in_base: [f64; 6],
     pub gripper_width_m: f64,
+    /// The gripper's commanded state (true = closed): what the last command left it at.
+    pub gripper_closed: bool,
     pub joint_positions_rad: [f64; ARM_DOF],
     /// Task-specific entries, named by the env spec.
     pub task_features: Vec<f64>,
@@ -188,8 +191,6 @@ impl EnvSpec {
 /// Errors an env reports. Every one names what went wrong.
 #[derive(Debug, thiserror::Error)]
 pub enum EnvError {
-    #[error(transparent)]
-    TaskNotSimulated(#[from] crate::task::NotSimulated),
     #[error("cannot build the simulation: {0}")]
     Model(String),
     #[error("action component {index} is {value}: actions must be finite")]
@@ -200,6 +201,11 @@ pub enum EnvError {
     NotReset,
     #[error("arm driver: {0}")]
     Driver(String),
+    #[error(
+        "task `{0}` has no real-arm implementation yet: the real-arm path runs insertion only (its \
+         task features come from the arm's kinematics and a known board pose); use --robot sim"
+    )]
+    NoRealArmTask(TaskName),
 }
 
 /// An environment: the simulated arm or the real one.
@@ -238,6 +244,7 @@ mod tests {
             tcp_in_base: Isometry3::from_parts(Translation3::new(0.1, 0.2, 0.3), rotation),
             tcp_velocity_in_base: [1.0, 2.0, 3.0, 4.0, 5.0, 6.0],
             gripper_width_m: 0.04,
+            gripper_closed: true,
             joint_positions_rad: [0.1, 0.2, 0.3, 0.4, 0.5, 0.6],
             task_features: vec![7.0, 8.0],
             contact_force_n: 9.0,

@@ -22,6 +22,7 @@ use nalgebra::{Isometry3, Vector3};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 
+use super::gripper::GripperCommand;
 use super::{Action, Env, EnvError, EnvSpec, Observation, StepOutcome};
 use crate::arm::{self, ARM_DOF, FINGER_TRAVEL_M};
 use crate::config::{Config, ControlConfig, InsertionConfig};
@@ -107,7 +108,8 @@ pub struct RealArmEnv {
     step_index: Option<usize>,
     next_tick: Instant,
     last_tcp: Option<(Instant, Isometry3<f64>)>,
-    gripper_command: f64,
+    /// The gripper's commanded state (true = closed); insertion starts closed on its peg.
+    gripper_closed: bool,
     last_reset: serde_json::Value,
 }
 
@@ -128,7 +130,7 @@ impl RealArmEnv {
             step_index: None,
             next_tick: Instant::now(),
             last_tcp: None,
-            gripper_command: -1.0,
+            gripper_closed: true,
             last_reset: serde_json::Value::Null,
         })
     }
@@ -175,7 +177,8 @@ impl RealArmEnv {
         Ok(Observation {
             tcp_in_base: tcp,
             tcp_velocity_in_base: velocity,
-            gripper_width_m: 0.5 * (self.gripper_command + 1.0) * FINGER_TRAVEL_M,
+            gripper_width_m: if self.gripper_closed { 0.0 } else { 2.0 * FINGER_TRAVEL_M },
+            gripper_closed: self.gripper_closed,
             joint_positions_rad: state.q_rad,
             task_features: vec![d.x, d.y, d.z, yaw_error],
             contact_force_n: 0.0,
@@ -249,8 +252,8 @@ impl Env for RealArmEnv {
         let (q_target, joint_clipped) = self.ik(measured, &target);
         let q_safe = self.safety.filter(&measured, &q_target, self.period().as_secs_f64());
         self.driver.stream_joint_targets(q_safe, self.period()).map_err(driver_error)?;
-        self.gripper_command = action.gripper();
-        self.driver.gripper(self.gripper_command).map_err(driver_error)?;
+        self.gripper_closed = GripperCommand::from_action(action.gripper()).apply(self.gripper_closed);
+        self.driver.gripper(if self.gripper_closed { -1.0 } else { 1.0 }).map_err(driver_error)?;
         let now = Instant::now();
         if self.next_tick > now {
             std::thread::sleep(self.next_tick - now);

@@ -12,6 +12,7 @@ use nalgebra::{Isometry3, Matrix3, Matrix6, Rotation3, Translation3, UnitQuatern
 use rand::SeedableRng;
 use rand::rngs::StdRng;
 
+use super::gripper::GripperCommand;
 use super::{Action, Env, EnvError, EnvSpec, Observation, PROPRIO_DIM, ROBOT_STATE_NAMES, StepOutcome};
 use crate::arm::{self, ARM_DOF, FINGER_TRAVEL_M, JOINTS};
 use crate::config::{Config, ControlConfig};
@@ -81,6 +82,8 @@ pub struct SimEnv {
     /// The same safety layer the real arm runs behind, on every joint target.
     safety: SafetyLayer,
     control_period_s: f64,
+    /// The gripper's commanded state (true = closed); fixed closed for tasks that lock it.
+    gripper_closed: bool,
 }
 
 impl SimEnv {
@@ -116,6 +119,7 @@ impl SimEnv {
             clip_counts: ClipCounts::default(),
             safety: SafetyLayer::new(config.safety.clone(), config.workspace.clone()),
             control_period_s: 1.0 / config.control.control_hz,
+            gripper_closed: true,
         };
         Ok((env, expert))
     }
@@ -202,15 +206,29 @@ impl SimEnv {
             // mj_objectVelocity gives (angular, linear); the state vector wants linear first.
             tcp_velocity_in_base: [velocity[3], velocity[4], velocity[5], velocity[0], velocity[1], velocity[2]],
             gripper_width_m: qpos[self.ids.finger_qpos[0]] - qpos[self.ids.finger_qpos[1]],
+            gripper_closed: self.gripper_closed,
             joint_positions_rad: self.measured_joints(),
             task_features: self.task.features(&self.data),
             contact_force_n: status.contact_force_n,
         }
     }
 
-    fn set_gripper(&mut self, command: f64) {
-        // -1 closed ... +1 open; the actuator drives finger 1, the equality mirrors finger 2.
-        self.data.ctrl_mut()[self.ids.gripper_actuator] = 0.5 * (command + 1.0) * FINGER_TRAVEL_M;
+    /// Drives the fingers to the commanded state: closed is the servo's closed end (the
+    /// bounded actuator force then squeezes whatever is between the fingers), open its open
+    /// end. The actuator drives finger 1, the equality mirrors finger 2.
+    fn set_gripper(&mut self, closed: bool) {
+        self.gripper_closed = closed;
+        self.data.ctrl_mut()[self.ids.gripper_actuator] = if closed { 0.0 } else { FINGER_TRAVEL_M };
+    }
+
+    /// The MuJoCo state, for tests and tools that inspect the scene (read only).
+    pub fn data(&self) -> &MjData<Arc<MjModel>> {
+        &self.data
+    }
+
+    /// The task, for tests that read its geometry.
+    pub fn task(&self) -> &dyn Task {
+        self.task.as_ref()
     }
 }
 
@@ -237,19 +255,20 @@ impl Env for SimEnv {
             for (adr, value) in self.ids.qpos.iter().zip(q) {
                 qpos[*adr] = value;
             }
-            for adr in self.ids.finger_qpos {
-                qpos[adr] = 0.0;
-            }
+            // Tasks with a learned gripper start open, the others closed on their payload.
+            let finger = if self.task.learned_gripper() { FINGER_TRAVEL_M } else { 0.0 };
+            qpos[self.ids.finger_qpos[0]] = finger;
+            qpos[self.ids.finger_qpos[1]] = -finger;
         }
         self.data.qvel_mut().fill(0.0);
         for (actuator, value) in self.ids.actuators.iter().zip(q) {
             self.data.ctrl_mut()[*actuator] = value;
         }
-        let gripper = self.task.gripper_command(-1.0);
-        self.set_gripper(gripper);
+        self.set_gripper(!self.task.learned_gripper());
         self.data.forward();
         self.step_index = Some(0);
-        Ok(self.observe(&self.task.status(&self.data)))
+        let status = self.task.status(&self.data, self.gripper_closed);
+        Ok(self.observe(&status))
     }
 
     fn step(&mut self, action: &Action) -> Result<StepOutcome, EnvError> {
@@ -264,8 +283,10 @@ impl Env for SimEnv {
         for (actuator, value) in self.ids.actuators.iter().zip(q_target) {
             self.data.ctrl_mut()[*actuator] = value;
         }
-        let gripper = self.task.gripper_command(action.gripper());
-        self.set_gripper(gripper);
+        if self.task.learned_gripper() {
+            let closed = GripperCommand::from_action(action.gripper()).apply(self.gripper_closed);
+            self.set_gripper(closed);
+        }
 
         self.physics_steps(self.control.substeps());
         self.data.forward();
@@ -278,7 +299,7 @@ impl Env for SimEnv {
         self.clip_counts.joint_limits += joint_clipped as u64;
         let step_index = step_index + 1;
         self.step_index = Some(step_index);
-        let status = self.task.status(&self.data);
+        let status = self.task.status(&self.data, self.gripper_closed);
         Ok(StepOutcome::sparse(self.observe(&status), status.success, step_index, self.spec.horizon_steps, clipped.any(), joint_clipped))
     }
 

@@ -108,6 +108,10 @@ pub struct StepRecord {
     pub contact_force_n: f64,
     /// The TCP target was clipped to the workspace on this step.
     pub workspace_clipped: bool,
+    /// The executed gripper command changed the gripper's state (close while open, open while
+    /// closed): the steps HIL-SERL's grasp penalty falls on. Absent in older recordings.
+    #[serde(default)]
+    pub gripper_toggled: bool,
 }
 
 /// How an episode was driven.

@@ -37,10 +37,11 @@ pub fn step() -> Value {
                 "type": ["array", "null"], "items": { "type": "number" },
                 "description": "policy's proposed action at s_t; null in demonstrations"
             },
-            "executed_action": number_array("executed action: twist (3 translation, 3 rotation) and gripper, each in [-1, 1]"),
+            "executed_action": number_array("executed action: twist (3 translation, 3 rotation) and gripper (-1 close, 0 stay, +1 open), each in [-1, 1]"),
+            "gripper_toggled": { "type": "boolean", "description": "the executed gripper command changed the gripper's state (close while open, open while closed)" },
             "intervention": { "type": "boolean", "description": "operator in control" },
             "takeover_start": { "type": "boolean", "description": "first step of a takeover (t_h)" },
-            "takeover_reason": { "type": ["string", "null"], "enum": ["away", "stall", "force", "manual", null] },
+            "takeover_reason": { "type": ["string", "null"], "enum": ["away", "stall", "force", "grasp", "manual", null] },
             "reward": { "type": "number" },
             "terminated": { "type": "boolean", "description": "ended by success" },
             "truncated": { "type": "boolean", "description": "ended by the horizon" },

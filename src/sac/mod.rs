@@ -3,7 +3,8 @@
 //!
 //! Read top to bottom: [`Sac::update`] is one learner step, made of `critic_actor_ratio` calls
 //! of [`Sac::update_critic`] (each on a fresh batch, each followed by a Polyak step of the
-//! target critics), then [`Sac::update_actor`] and [`Sac::update_temperature`]. Each returns a
+//! target critics) and, for tasks with a learned gripper, [`Sac::update_grasp_critic`] on the
+//! same batch; then [`Sac::update_actor`] and [`Sac::update_temperature`]. Each returns a
 //! typed metrics struct.
 //!
 //! PACT plugs in through the batch, never through a mode flag here: a batch may carry
@@ -16,6 +17,7 @@
 //! frozen copy (`.valid()`) on its inner device, where they act as constants in the graph.
 
 pub mod fused;
+pub mod grasp;
 pub mod maths;
 pub mod networks;
 
@@ -32,6 +34,7 @@ use serde::Serialize;
 use crate::config::SacConfig;
 use crate::pact::{correction, preference};
 use crate::replay::Batch;
+use grasp::{GraspCritic, GraspCriticMetrics, GraspInputs};
 use networks::{Actor, CriticEnsemble, Temperature};
 
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
@@ -87,6 +90,8 @@ pub struct UpdateMetrics {
     pub critic: CriticMetrics,
     pub actor: ActorMetrics,
     pub temperature: TemperatureMetrics,
+    /// The grasp critic's last step (tasks with a learned gripper).
+    pub grasp: Option<GraspCriticMetrics>,
 }
 
 /// A batch on the inner (non-autodiff) device.
@@ -100,6 +105,8 @@ pub struct TensorBatch {
     pub correction: Option<CorrectionInputs>,
     /// PACT actor side.
     pub preference: Option<PreferenceInputs>,
+    /// The grasp critic's commands, toggles, rewards and terminations (learned gripper).
+    pub grasp: Option<GraspInputs>,
 }
 
 /// The segment rows of a batch and the preference pairs their A_cf comes from.
@@ -142,6 +149,7 @@ impl TensorBatch {
             terminals: matrix(batch.terminals.clone(), 1, device),
             correction: None,
             preference: None,
+            grasp: None,
         }
     }
 }
@@ -158,6 +166,8 @@ pub struct Sac {
     pub critics: CriticEnsemble,
     pub target_critics: CriticEnsemble,
     pub temperature: Temperature,
+    /// HIL-SERL's grasp critic, for tasks whose gripper the policy learns.
+    pub grasp: Option<GraspCritic>,
     actor_optimizer: ModuleOptimizer,
     critic_optimizer: ModuleOptimizer,
     temperature_optimizer: ModuleOptimizer,
@@ -185,12 +195,21 @@ impl Sac {
             critics,
             target_critics,
             temperature,
+            grasp: None,
             actor_optimizer: adam(config.adam_epsilon),
             critic_optimizer: adam(config.adam_epsilon),
             temperature_optimizer: adam(config.adam_epsilon),
             noise_rng: StdRng::seed_from_u64(seed ^ 0x5AC),
             config,
         }
+    }
+
+    /// Adds a grasp critic (its own initialisation stream, so the continuous networks are
+    /// the same with or without it).
+    pub fn with_grasp_critic(mut self, seed: u64) -> Self {
+        let mut rng = StdRng::seed_from_u64(seed ^ 0x6_4A5B);
+        self.grasp = Some(GraspCritic::new(self.state_dim, &self.config, &mut rng, &self.device));
+        self
     }
 
     pub fn state_dim(&self) -> usize {
@@ -235,15 +254,24 @@ impl Sac {
     pub fn update(&mut self, mut next_batch: impl FnMut() -> TensorBatch) -> UpdateMetrics {
         let mut critic = CriticMetrics::default();
         let mut batch = None;
+        let mut grasp = None;
         for _ in 0..self.config.critic_actor_ratio {
             let b = next_batch();
             critic = self.update_critic(&b);
+            grasp = self.update_grasp_critic(&b).or(grasp);
             batch = Some(b);
         }
         let batch = batch.expect("critic_actor_ratio >= 1");
         let (actor, log_prob) = self.update_actor(&batch);
         let temperature = self.update_temperature(log_prob);
-        UpdateMetrics { critic, actor, temperature }
+        UpdateMetrics { critic, actor, temperature, grasp }
+    }
+
+    /// One grasp-critic step on the batch (double DQN, MSE, then Polyak on its target), when
+    /// the agent has a grasp critic and the batch carries its inputs.
+    pub fn update_grasp_critic(&mut self, batch: &TensorBatch) -> Option<GraspCriticMetrics> {
+        let (critic, inputs) = (self.grasp.as_mut()?, batch.grasp.as_ref()?);
+        Some(critic.update(batch.states.clone(), batch.next_states.clone(), inputs))
     }
 
     /// The Bellman target y for a batch (inner device, a constant for the critic loss).
@@ -360,9 +388,13 @@ impl Sac {
         TemperatureMetrics { temperature_loss, alpha: self.alpha_value() }
     }
 
-    /// The optimisers by name, for checkpoints.
-    pub fn optimizers(&self) -> [(&'static str, &ModuleOptimizer); 3] {
-        [("actor", &self.actor_optimizer), ("critic", &self.critic_optimizer), ("temperature", &self.temperature_optimizer)]
+    /// The optimisers by name, for checkpoints (the grasp critic's where there is one).
+    pub fn optimizers(&self) -> Vec<(&'static str, &ModuleOptimizer)> {
+        let mut optimizers = vec![("actor", &self.actor_optimizer), ("critic", &self.critic_optimizer), ("temperature", &self.temperature_optimizer)];
+        if let Some(grasp) = &self.grasp {
+            optimizers.push(("grasp_critic", grasp.optimizer()));
+        }
+        optimizers
     }
 
     /// Replaces each optimiser with what `load` makes of it (checkpoint restore).
@@ -370,16 +402,17 @@ impl Sac {
         self.actor_optimizer = load("actor", self.actor_optimizer.clone())?;
         self.critic_optimizer = load("critic", self.critic_optimizer.clone())?;
         self.temperature_optimizer = load("temperature", self.temperature_optimizer.clone())?;
+        if let Some(grasp) = &mut self.grasp {
+            let optimizer = load("grasp_critic", grasp.optimizer().clone())?;
+            grasp.set_optimizer(optimizer);
+        }
         Ok(())
     }
 
     /// target <- tau * online + (1 - tau) * target, parameter by parameter (matched by ParamId:
     /// the target is a `.valid()` copy, so the ids are the online ones).
     fn polyak_update(&mut self) {
-        let mut collector = ParamCollector::default();
-        self.critics.valid().visit(&mut collector);
-        let mut mapper = PolyakMapper { online: collector.params, tau: self.config.tau };
-        self.target_critics = self.target_critics.clone().map(&mut mapper);
+        self.target_critics = polyak_module(self.target_critics.clone(), &self.critics.valid(), self.config.tau);
     }
 
     /// The deterministic action tanh(mu(s)) for a batch of states (inner device): evaluation.
@@ -397,6 +430,15 @@ impl Sac {
 /// The one value of a single-element tensor.
 pub fn scalar<const D: usize>(t: Tensor<D>) -> f32 {
     t.into_data().try_to_vec::<f32>().expect("float tensor")[0]
+}
+
+/// `target <- tau * online + (1 - tau) * target` for every parameter of a module, matched by
+/// ParamId (a target made as a `.valid()` copy shares the online ids).
+pub fn polyak_module<M: Module>(target: M, online: &M, tau: f64) -> M {
+    let mut collector = ParamCollector::default();
+    online.visit(&mut collector);
+    let mut mapper = PolyakMapper { online: collector.params, tau };
+    target.map(&mut mapper)
 }
 
 #[derive(Default)]

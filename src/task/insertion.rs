@@ -18,7 +18,7 @@ use rand::rngs::StdRng;
 use super::{SceneFragments, Task, TaskExpert, TaskName, TaskStatus};
 use crate::config::{ControlConfig, InsertionConfig, OperatorConfig};
 use crate::env::{Action, EnvError, Observation};
-use crate::workspace::{tilt_from_down_rad, tool_axis, tool_down_pose, tool_yaw_rad, wrap_quarter_turn};
+use crate::workspace::{tilt_correction_rad, tool_down_pose, tool_yaw_rad, wrap_quarter_turn};
 
 pub const FEATURE_NAMES: [&str; 4] =
     ["peg_tip_dx_from_hole_m", "peg_tip_dy_from_hole_m", "peg_tip_dz_from_board_top_m", "peg_yaw_error_rad"];
@@ -183,7 +183,7 @@ impl Task for Insertion {
         vec![d.x, d.y, d.z, yaw_error]
     }
 
-    fn status(&self, data: &MjData<Arc<MjModel>>) -> TaskStatus {
+    fn status(&mut self, data: &MjData<Arc<MjModel>>, _gripper_closed: bool) -> TaskStatus {
         let ids = self.ids();
         let tip = self.tip_in_hole_frame(data);
         let success = inserted(&tip, &self.config);
@@ -199,8 +199,8 @@ impl Task for Insertion {
         TaskStatus { success, contact_force_n }
     }
 
-    fn gripper_command(&self, _requested: f64) -> f64 {
-        -1.0
+    fn learned_gripper(&self) -> bool {
+        false
     }
 
     fn reset_summary(&self) -> serde_json::Value {
@@ -297,14 +297,7 @@ impl TaskExpert for InsertionExpert {
             -(self.insertion_depth_m + 0.01)
         };
         let translation_m = Vector3::new(-f.dx, -f.dy, target_dz - f.dz) * self.translation_gain;
-        let rotation = &observation.tcp_in_base.rotation;
-        let axis = tool_axis(rotation);
-        let tilt_axis = axis.cross(&-Vector3::z());
-        let tilt_correction = if tilt_axis.norm() > 1e-9 {
-            tilt_axis.normalize() * tilt_from_down_rad(rotation)
-        } else {
-            Vector3::zeros()
-        };
+        let tilt_correction = tilt_correction_rad(&observation.tcp_in_base.rotation);
         let rotation_rad = (tilt_correction + Vector3::new(0.0, 0.0, -f.yaw_error)) * self.rotation_gain;
         let mut action = [0.0; crate::env::ACTION_DIM];
         for i in 0..3 {

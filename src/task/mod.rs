@@ -2,10 +2,18 @@
 //! operator would do. The arm, control and IK are shared (see `env::sim`); a task only adds
 //! objects to the scene and reads them back.
 //!
-//! The paper's five tasks are named here; a task that has no simulation yet is refused with a
-//! clear error rather than silently swapped for another.
+//! The paper's five tasks, each with its embedded `configs/<task>.toml`: press and insertion
+//! keep the gripper locked closed; pick, pick & place and assembly learn it (the grasp
+//! critic). `grasp` holds what the three grasping tasks share, `layout` the seeded
+//! randomisation of object poses, `scene` the MJCF composition.
 
+pub mod assembly;
+pub mod grasp;
 pub mod insertion;
+pub mod layout;
+pub mod pick;
+pub mod pick_place;
+pub mod press;
 pub mod scene;
 
 use std::fmt;
@@ -43,17 +51,20 @@ impl TaskName {
         }
     }
 
-    /// The embedded `configs/<task>.toml`, where the task has a simulation.
-    pub fn embedded_config(self) -> Option<(&'static str, &'static str)> {
+    /// The embedded `configs/<task>.toml`: (its name, its text).
+    pub fn embedded_config(self) -> (&'static str, &'static str) {
         match self {
-            TaskName::Insertion => Some(("configs/insertion.toml (embedded)", include_str!("../../configs/insertion.toml"))),
-            _ => None,
+            TaskName::Press => ("configs/press.toml (embedded)", include_str!("../../configs/press.toml")),
+            TaskName::Insertion => ("configs/insertion.toml (embedded)", include_str!("../../configs/insertion.toml")),
+            TaskName::Pick => ("configs/pick.toml (embedded)", include_str!("../../configs/pick.toml")),
+            TaskName::PickPlace => ("configs/pick-place.toml (embedded)", include_str!("../../configs/pick-place.toml")),
+            TaskName::Assembly => ("configs/assembly.toml (embedded)", include_str!("../../configs/assembly.toml")),
         }
     }
 
-    /// Tasks that can be run in simulation today.
-    pub fn simulated() -> impl Iterator<Item = TaskName> {
-        Self::ALL.into_iter().filter(|task| task.embedded_config().is_some())
+    /// Whether the task learns the gripper (HIL-SERL's grasp critic) or keeps it locked.
+    pub fn learned_gripper(self) -> bool {
+        matches!(self, TaskName::Pick | TaskName::PickPlace | TaskName::Assembly)
     }
 }
 
@@ -72,15 +83,6 @@ impl std::str::FromStr for TaskName {
             format!("unknown task `{s}`; the tasks are: {}", names.join(", "))
         })
     }
-}
-
-/// A paper task asked for that has no simulation yet.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
-#[error("task `{0}` is one of the paper's tasks but has no simulation yet; simulated tasks: {list}", list = simulated_list())]
-pub struct NotSimulated(pub TaskName);
-
-fn simulated_list() -> String {
-    TaskName::simulated().map(TaskName::as_str).collect::<Vec<_>>().join(", ")
 }
 
 /// MJCF text a task adds to `assets/a1x.xml` at its two markers.
@@ -113,10 +115,14 @@ pub trait Task: Send {
     fn feature_names(&self) -> &'static [&'static str];
     /// The task-specific entries at the end of the state vector (after `forward`).
     fn features(&self, data: &MjData<Arc<MjModel>>) -> Vec<f64>;
-    fn status(&self, data: &MjData<Arc<MjModel>>) -> TaskStatus;
-    /// The gripper command actually applied, given the one requested (tasks that hold their
-    /// object for the whole episode lock it closed, as the paper's insertion task does).
-    fn gripper_command(&self, requested: f64) -> f64;
+    /// Success and contact after a step (or after `reset`), given the gripper's commanded
+    /// state. Tasks whose success must hold for several steps count them here, so it is
+    /// called once per step, in order.
+    fn status(&mut self, data: &MjData<Arc<MjModel>>, gripper_closed: bool) -> TaskStatus;
+    /// Whether the policy commands the gripper (HIL-SERL's grasp critic). Tasks that hold
+    /// their object for the whole episode, or need no grasp, lock it closed (as the paper's
+    /// insertion and press tasks do) and ignore the action's gripper component.
+    fn learned_gripper(&self) -> bool;
     /// What was randomised at the last reset, for the episode log.
     fn reset_summary(&self) -> serde_json::Value;
 }
@@ -132,6 +138,12 @@ pub trait TaskExpert: Send {
     fn on_track(&self, observation: &Observation) -> bool;
     /// Whether the operator should slow down for fine motion (close to contact).
     fn fine_phase(&self, observation: &Observation) -> bool;
+    /// Whether the policy's gripper command is one the operator would not give here (closing
+    /// away from the object, opening while carrying it off the goal): a deviation to take
+    /// over on. Tasks with a locked gripper never see one.
+    fn gripper_deviation(&self, _observation: &Observation, _policy_action: &Action) -> bool {
+        false
+    }
 }
 
 /// A simulated task and its expert, built together from one config.
@@ -139,13 +151,18 @@ pub type TaskWithExpert = (Box<dyn Task>, Box<dyn TaskExpert>);
 
 /// Builds the simulated task and its expert from the config.
 pub fn build(config: &crate::config::Config) -> Result<TaskWithExpert, crate::env::EnvError> {
-    match config.task {
-        TaskName::Insertion => Ok((
+    let (operator, control) = (&config.operator, &config.control);
+    let grasp_expert = |strategy| Box::new(grasp::GraspExpert::new(strategy, operator, control));
+    Ok(match config.task {
+        TaskName::Press => (Box::new(press::Press::new(config.press.clone())), Box::new(press::PressExpert::new(&config.press, operator, control))),
+        TaskName::Insertion => (
             Box::new(insertion::Insertion::new(config.insertion.clone())),
-            Box::new(insertion::InsertionExpert::new(&config.insertion, &config.operator, &config.control)),
-        )),
-        other => Err(NotSimulated(other).into()),
-    }
+            Box::new(insertion::InsertionExpert::new(&config.insertion, operator, control)),
+        ),
+        TaskName::Pick => (Box::new(pick::Pick::new(config.pick.clone())), grasp_expert(pick::Pick::strategy())),
+        TaskName::PickPlace => (Box::new(pick_place::PickPlace::new(config.pick_place.clone())), grasp_expert(pick_place::PickPlace::strategy())),
+        TaskName::Assembly => (Box::new(assembly::Assembly::new(config.assembly.clone())), grasp_expert(assembly::Assembly::strategy(&config.assembly))),
+    })
 }
 
 #[cfg(test)]
@@ -159,6 +176,5 @@ mod tests {
         }
         let err = "juggling".parse::<TaskName>().unwrap_err();
         assert!(err.contains("juggling") && err.contains("pick-place"), "{err}");
-        assert_eq!(TaskName::simulated().collect::<Vec<_>>(), vec![TaskName::Insertion]);
     }
 }

@@ -19,6 +19,9 @@ pub enum TakeoverReason {
     Stall,
     /// The policy pressed the held object hard into the scene.
     Force,
+    /// The policy gave a gripper command the operator would not (closing away from the
+    /// object, opening while carrying it off the goal).
+    Grasp,
     /// The person grabbed the device (real operator: no reason is known).
     Manual,
 }

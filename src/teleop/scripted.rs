@@ -6,8 +6,8 @@
 //!
 //! In [`Mode::Demonstrate`] it is always in control (recording demos). In [`Mode::Supervise`]
 //! it watches the policy and takes over as a person would:
-//! - a *deviation* is the policy moving away from where the operator would go, stalling, or
-//!   pressing hard into the scene;
+//! - a *deviation* is the policy moving away from where the operator would go, stalling,
+//!   pressing hard into the scene, or a gripper command the operator would not give;
 //! - the operator notices it only once it has lasted `reaction_delay_steps` steps: with a
 //!   deviation starting at step t0 and persisting, the takeover begins at t0 + delay;
 //! - it keeps control for at least `min_takeover_steps` and until the task is back on track,
@@ -106,6 +106,9 @@ impl ScriptedOperator {
         }
         if observation.contact_force_n > self.config.max_contact_force_n {
             return Some(TakeoverReason::Force);
+        }
+        if self.expert.gripper_deviation(observation, policy_action) {
+            return Some(TakeoverReason::Grasp);
         }
         let wanted = self.expert.action(observation).translation();
         let proposed = policy_action.translation();

@@ -388,6 +388,7 @@ mod tests {
             tcp_in_base: nalgebra::Isometry3::identity(),
             tcp_velocity_in_base: [0.0; 6],
             gripper_width_m: 0.0,
+            gripper_closed: true,
             joint_positions_rad: [0.0; 6],
             task_features: Vec::new(),
             contact_force_n: 0.0,

@@ -33,6 +33,9 @@ pub fn transitions(shape: &Shape, n: usize, seed: u64) -> Vec<Transition> {
                 step: (i % shape.episode_steps) as u32,
                 intervention: shape.intervention_every.is_some_and(|k| i % k == 0),
                 policy_action: shape.intervention_every.map(|_| vec![0.5; shape.action_dim]),
+                // A gripper command cycling close, stay, open; toggling on every third step.
+                grasp_action: (i % 3) as u8,
+                gripper_toggled: i % 3 == 0,
             }
         })
         .collect()
