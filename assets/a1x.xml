@@ -1,7 +1,7 @@
 <!--
   Galaxea A1X, 6-DoF arm with a two-finger gripper, on a table.
 
-  Written for pact from the kinematic table in shared/notes/a1x.md (the vendor URDF's joint
+  Written for pact from the A1X's kinematic table (the vendor URDF's joint
   origins, axes, limits, efforts and masses). Geometry is capsules and boxes sized to the link
   offsets; inertias are estimated from those shapes. All joint-origin rotations are zero, as in
   the URDF, so every body frame is parallel to its parent at q = 0.

@@ -1,5 +1,5 @@
-//! The Galaxea A1X as numbers: the kinematic table (from the vendor URDF, see
-//! shared/notes/a1x.md) and forward kinematics computed from it with nalgebra.
+//! The Galaxea A1X as numbers: the kinematic table (from the vendor URDF) and forward
+//! kinematics computed from it with nalgebra.
 //!
 //! This is deliberately independent of MuJoCo: the MJCF in `assets/a1x.xml` is written by hand
 //! from the same table, and a test checks the two agree. The real-arm driver uses the limits here.

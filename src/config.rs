@@ -464,7 +464,7 @@ impl Default for SegmentConfig {
     }
 }
 
-/// The real Galaxea A1X over CAN-FD (../shared/notes/a1x.md).
+/// The real Galaxea A1X over CAN-FD.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct A1xConfig {

@@ -128,8 +128,8 @@ fn resets_are_seeded_within_bounds_and_differ() {
                 let c = &config.pick;
                 for summary in &summaries {
                     let plate = xy(summary, "plate_xy_in_base_m");
-                    for i in 0..2 {
-                        assert!((plate[i] - c.plate_center_in_base_m[i]).abs() <= c.plate_xy_range_m[i] + 1e-12);
+                    for ((p, nominal), range) in plate.iter().zip(c.plate_center_in_base_m).zip(c.plate_xy_range_m) {
+                        assert!((p - nominal).abs() <= range + 1e-12);
                     }
                     let objects = ["banana", "apple", "bread"].map(|k| xy(summary, k));
                     for (i, a) in objects.iter().enumerate() {
@@ -296,4 +296,30 @@ fn the_operator_demonstrates_every_task() {
         }
         assert!(successes >= attempts as u32 - 1, "{task}: the operator succeeded {successes}/{attempts}");
     }
+}
+
+/// A policy that closes the gripper high above the banana: the operator notices the closed,
+/// empty gripper, takes over after its reaction delay with the reason `grasp`, and opens it.
+#[test]
+fn the_operator_takes_over_from_a_wrong_gripper_command() {
+    let config = Config::for_task(TaskName::Pick).unwrap();
+    let (mut env, expert) = SimEnv::with_expert(&config).unwrap();
+    let mut operator = ScriptedOperator::new(config.operator.clone(), Mode::Supervise, expert);
+    let mut observation = env.reset(2).unwrap();
+    operator.reset(2);
+    let close = gripper_action(GripperCommand::Close);
+    let mut takeover = None;
+    for step in 0..10 {
+        if let Some(action) = operator.intervene(&observation, &close) {
+            takeover = Some((step, operator.takeover_reason(), action));
+            break;
+        }
+        observation = env.step(&close).unwrap().observation;
+    }
+    let (step, reason, action) = takeover.expect("the operator never took over");
+    assert_eq!(reason, Some(pact::teleop::TakeoverReason::Grasp));
+    // Deviating from step 0, noticed once it has lasted past the delay: at step `delay`.
+    assert_eq!(step, config.operator.reaction_delay_steps, "the takeover waits out the reaction delay");
+    assert!(observation.gripper_closed);
+    assert_eq!(GripperCommand::from_action(action.gripper()), GripperCommand::Open, "the operator opens the empty gripper");
 }

@@ -102,6 +102,8 @@ impl Default for AssemblyConfig {
 }
 
 impl AssemblyConfig {
+    /// Checks the table's own rules; the error names the field.
+    #[allow(clippy::neg_cmp_op_on_partial_ord, reason = "`!(x > y)` rejects NaN along with the values out of range")]
     pub fn validate(&self) -> Result<(), (&'static str, String)> {
         if self.horizon_steps == 0 || self.stable_steps == 0 {
             return Err(("assembly.horizon_steps", "horizon_steps and stable_steps must be at least 1".into()));
@@ -343,9 +345,6 @@ impl Task for Assembly {
         TaskStatus { success: self.stable_steps >= self.config.stable_steps, contact_force_n: scan.arm_on_obstacles_n }
     }
 
-    fn learned_gripper(&self) -> bool {
-        true
-    }
 
     fn reset_summary(&self) -> serde_json::Value {
         serde_json::to_value(self.last_reset).expect("the reset summary serialises")

@@ -414,10 +414,13 @@ impl super::TaskExpert for GraspExpert {
         }
     }
 
+    /// The gripper the policy's command leaves is not the one the operator wants here: closed
+    /// before the grasp height or on nothing, open while carrying, still closed at the goal.
+    /// A state, not an event, so it lasts until corrected and the reaction delay applies.
     fn gripper_deviation(&self, observation: &Observation, policy_action: &Action) -> bool {
-        let proposed = GripperCommand::from_action(policy_action.gripper());
-        let wanted = GripperCommand::from_action(self.action(observation).gripper());
-        proposed.toggles(observation.gripper_closed) && proposed != wanted
+        let resulting_closed = GripperCommand::from_action(policy_action.gripper()).apply(observation.gripper_closed);
+        let (_, want_closed) = self.plan(observation);
+        resulting_closed != want_closed
     }
 }
 

@@ -199,9 +199,6 @@ impl Task for Insertion {
         TaskStatus { success, contact_force_n }
     }
 
-    fn learned_gripper(&self) -> bool {
-        false
-    }
 
     fn reset_summary(&self) -> serde_json::Value {
         let r = self.last_reset;

@@ -121,8 +121,11 @@ pub trait Task: Send {
     fn status(&mut self, data: &MjData<Arc<MjModel>>, gripper_closed: bool) -> TaskStatus;
     /// Whether the policy commands the gripper (HIL-SERL's grasp critic). Tasks that hold
     /// their object for the whole episode, or need no grasp, lock it closed (as the paper's
-    /// insertion and press tasks do) and ignore the action's gripper component.
-    fn learned_gripper(&self) -> bool;
+    /// insertion and press tasks do) and ignore the action's gripper component. One source
+    /// of truth, [`TaskName::learned_gripper`], which the learner reads too.
+    fn learned_gripper(&self) -> bool {
+        self.name().learned_gripper()
+    }
     /// What was randomised at the last reset, for the episode log.
     fn reset_summary(&self) -> serde_json::Value;
 }

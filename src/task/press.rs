@@ -73,6 +73,8 @@ impl Default for PressConfig {
 }
 
 impl PressConfig {
+    /// Checks the table's own rules; the error names the field.
+    #[allow(clippy::neg_cmp_op_on_partial_ord, reason = "`!(x > y)` rejects NaN along with the values out of range")]
     pub fn validate(&self) -> Result<(), (&'static str, String)> {
         if self.horizon_steps == 0 {
             return Err(("press.horizon_steps", "must be at least 1".into()));
@@ -233,9 +235,6 @@ impl Task for Press {
         TaskStatus { success: self.latched, contact_force_n: scan.arm_on_obstacles_n }
     }
 
-    fn learned_gripper(&self) -> bool {
-        false
-    }
 
     fn reset_summary(&self) -> serde_json::Value {
         serde_json::to_value(self.last_reset).expect("the reset summary serialises")

@@ -1,4 +1,4 @@
-//! A 3Dconnexion SpaceMouse as the person's intervention device (../shared/notes/a1x.md).
+//! A 3Dconnexion SpaceMouse as the person's intervention device (its HID report layouts, wired and wireless, are below).
 //!
 //! - **Discovery**: Linux hidraw nodes whose HID id carries a 3Dconnexion vendor id (0x046D,
 //!   0x256F); the wireless receivers (0x256F:0xC62E, 0xC652) use the one-report layout.

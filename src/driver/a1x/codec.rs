@@ -1,4 +1,4 @@
-//! The A1X's CAN-FD frames (../shared/notes/a1x.md): pure encode/decode, no I/O.
+//! The A1X's CAN-FD frames (the layouts are documented at each frame below): pure encode/decode, no I/O.
 //!
 //! Every field is a big-endian int16. Commands carry five fields per joint (p_des, v_des, kp,
 //! kd, t_ff), each clamped to its range and scaled (`int16 = round(value x scale)`); joint j
