@@ -152,8 +152,8 @@ fn release_then_enable_again_resends_the_whole_sequence() {
 #[test]
 fn connecting_to_a_silent_arm_is_a_clear_error() {
     let (host, arm) = channel_pair(4096);
-    let emulator = Emulator::spawn(EmulatorConfig::default(), arm);
-    emulator.inject(Some(InjectedFault::DropFeedback));
+    // Silent from its first frame (an `inject` after spawning races with the frames sent at start).
+    let _emulator = Emulator::spawn(EmulatorConfig { initial_fault: Some(InjectedFault::DropFeedback), ..EmulatorConfig::default() }, arm);
     let config = A1xConfig { connect_timeout_ms: 100, ..config() };
     let mut driver = A1xDriver::new(config, Box::new(host));
     let err = driver.connect().unwrap_err().to_string();

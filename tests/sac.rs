@@ -54,6 +54,18 @@ fn batch(learner: &Learner) -> TensorBatch {
     TensorBatch::new(&learner.sample(0).unwrap(), STATE_DIM, ACTION_DIM, learner.sac.inner_device())
 }
 
+/// The counters a checkpoint of `learner` would carry at 80 env steps.
+fn checkpoint_state(config: &Config, learner: &Learner) -> CheckpointState {
+    CheckpointState {
+        pact_version: "test".into(),
+        config_toml: config.to_toml(),
+        env_steps: 80,
+        episodes: 8,
+        learner_steps: learner.steps,
+        normalizer: learner.normalizer.clone(),
+    }
+}
+
 /// A learner for a task with a learned gripper: it carries a grasp critic.
 fn grasp_config() -> Config {
     let mut config = small_config();
@@ -146,14 +158,7 @@ fn a_checkpoint_round_trips_bit_identically() {
     }
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("checkpoint");
-    let state = CheckpointState {
-        pact_version: "test".into(),
-        config_toml: config.to_toml(),
-        env_steps: 80,
-        episodes: 8,
-        learner_steps: original.steps,
-        normalizer: original.normalizer.clone(),
-    };
+    let state = checkpoint_state(&config, &original);
     checkpoint::save(&path, &original, &state).unwrap();
     // Saving again replaces it atomically and leaves nothing beside it.
     checkpoint::save(&path, &original, &state).unwrap();
@@ -273,14 +278,7 @@ fn a_checkpoint_with_a_grasp_critic_round_trips() {
     }
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("checkpoint");
-    let state = CheckpointState {
-        pact_version: "test".into(),
-        config_toml: config.to_toml(),
-        env_steps: 80,
-        episodes: 8,
-        learner_steps: original.steps,
-        normalizer: original.normalizer.clone(),
-    };
+    let state = checkpoint_state(&config, &original);
     checkpoint::save(&path, &original, &state).unwrap();
     for file in ["grasp_critic.bpk", "grasp_target.bpk", "grasp_critic_optimizer.bpk"] {
         assert!(path.join(file).is_file(), "{file} missing");

@@ -38,13 +38,16 @@ pub struct EmulatorConfig {
     /// First-order time constant of the joint servos.
     pub time_constant_s: f64,
     pub feedback_hz: f64,
+    /// A fault in force from the first frame (`inject` sets one later, which races with the
+    /// frames the arm sends at start).
+    pub initial_fault: Option<InjectedFault>,
 }
 
 impl Default for EmulatorConfig {
     fn default() -> Self {
         let mut offset = [0.0; ARM_DOF];
         offset[2] = 0.026;
-        Self { initial_q_rad: HOME_POSE_RAD, reading_offset_rad: offset, time_constant_s: 0.03, feedback_hz: 200.0 }
+        Self { initial_q_rad: HOME_POSE_RAD, reading_offset_rad: offset, time_constant_s: 0.03, feedback_hz: 200.0, initial_fault: None }
     }
 }
 
@@ -88,7 +91,7 @@ impl Emulator {
             joint_commands: 0,
             gripper_commands: 0,
             bad_frames: 0,
-            fault: None,
+            fault: config.initial_fault,
         }));
         let stop = Arc::new(AtomicBool::new(false));
         let (s, st) = (state.clone(), stop.clone());

@@ -20,7 +20,7 @@ use rand::rngs::StdRng;
 use serde::{Deserialize, Serialize};
 
 use super::grasp::{self, ContactScan, Fingers, FreeObject, GRASP_FEATURE_NAMES, GraspStrategy};
-use super::layout;
+use super::layout::{self, StartRange};
 use super::{SceneFragments, Task, TaskName, TaskStatus};
 use crate::env::EnvError;
 use crate::workspace::tool_down_pose;
@@ -68,12 +68,8 @@ pub struct AssemblyConfig {
     pub rest_speed_m_per_s: f64,
     /// ... for this many consecutive steps, released.
     pub stable_steps: usize,
-    /// Start: TCP height above the board top, drawn in [min, max], m.
-    pub start_height_m: [f64; 2],
-    /// Start: TCP within +- this of the board centre, per axis, m.
-    pub start_xy_range_m: [f64; 2],
-    /// Start: tool yaw within +- this, rad.
-    pub start_yaw_range_rad: f64,
+    /// Where the TCP starts: height above the board's top, x/y around the board centre, tool yaw.
+    pub start: StartRange,
 }
 
 impl Default for AssemblyConfig {
@@ -94,9 +90,7 @@ impl Default for AssemblyConfig {
             seat_tolerance_m: 0.004,
             rest_speed_m_per_s: 0.02,
             stable_steps: 3,
-            start_height_m: [0.07, 0.11],
-            start_xy_range_m: [0.05, 0.05],
-            start_yaw_range_rad: 0.25,
+            start: StartRange { height_m: [0.07, 0.11], xy_range_m: [0.05, 0.05], yaw_range_rad: 0.25 },
         }
     }
 }
@@ -108,7 +102,7 @@ impl AssemblyConfig {
         if self.horizon_steps == 0 || self.stable_steps == 0 {
             return Err(("assembly.horizon_steps", "horizon_steps and stable_steps must be at least 1".into()));
         }
-        layout::check_range("assembly.start_height_m", self.start_height_m)?;
+        self.start.validate(["assembly.start.height_m", "assembly.start.xy_range_m", "assembly.start.yaw_range_rad"])?;
         layout::check_positive(&[
             ("assembly.peg_spacing_m", self.peg_spacing_m),
             ("assembly.peg_radius_m", self.peg_radius_m),
@@ -216,6 +210,7 @@ impl Assembly {
             transport_clearance_m: config.peg_height_m + 0.01 - RELEASE_HEIGHT_M,
             goal_align_tolerance_m: (0.5 * hole_clearance_m).min(0.003),
             release_tolerance_m: Some(0.004),
+            hand_back_over_goal: false,
             placed_tolerance_m: 0.012,
         }
     }
@@ -303,7 +298,7 @@ impl Task for Assembly {
         let seat = self.seat(data, 3);
         ids.ring.place(data, seat.into(), ring_yaw);
         self.stable_steps = 0;
-        let start = layout::start_pose(rng, board_xy, c.start_xy_range_m, BOARD_THICKNESS_M, c.start_height_m, c.start_yaw_range_rad);
+        let start = c.start.draw(rng, board_xy, BOARD_THICKNESS_M);
         self.last_reset = AssemblyReset {
             board_xy_in_base_m: board_xy,
             board_yaw_rad: board_yaw,

@@ -250,6 +250,10 @@ pub struct GraspStrategy {
     /// A released object within this distance of the goal is placed: back away rather than
     /// grasp it again (it settles below the release point).
     pub placed_tolerance_m: f64,
+    /// A takeover while carrying hands back once the object is over the goal (true), or only
+    /// once it is released there (false: the placing itself is the delicate part, as seating
+    /// a ring on a peg is).
+    pub hand_back_over_goal: bool,
 }
 
 /// How a skilled operator picks and places: line up above the object (correcting yaw and
@@ -398,8 +402,8 @@ impl super::TaskExpert for GraspExpert {
         match self.phase(observation) {
             GraspPhase::Approach | GraspPhase::Descend | GraspPhase::Close | GraspPhase::Regrasp => false,
             // Pick: lifting is the task, so the operator finishes it. Carrying to a goal: back
-            // once the object is over the goal.
-            GraspPhase::Carry => s.release_tolerance_m.is_some() && f.goal_lateral_m() < s.goal_align_tolerance_m,
+            // once the object is over the goal, where the strategy allows it.
+            GraspPhase::Carry => s.release_tolerance_m.is_some() && s.hand_back_over_goal && f.goal_lateral_m() < s.goal_align_tolerance_m,
             GraspPhase::Release | GraspPhase::Retreat => true,
         }
     }

@@ -5,6 +5,7 @@
 use nalgebra::Vector3;
 use rand::Rng;
 use rand::rngs::StdRng;
+use serde::{Deserialize, Serialize};
 
 /// Tries of rejection sampling before `place_apart` falls back to a fixed, spread layout.
 const PLACEMENT_TRIES: usize = 10_000;
@@ -79,19 +80,44 @@ pub fn apart(a: [f64; 3], fa: Footprint, b: [f64; 3], fb: Footprint, gap_m: f64)
     (a[0] - b[0]).hypot(a[1] - b[1]) >= fa.radius_m + fb.radius_m + gap_m
 }
 
-/// The TCP start: within +- `xy_range` of `center`, `height_range` above `surface_z_m`, yaw
-/// within +- `yaw_range_rad`.
-pub fn start_pose(
-    rng: &mut StdRng,
-    center: [f64; 2],
-    xy_range: [f64; 2],
-    surface_z_m: f64,
-    height_range_m: [f64; 2],
-    yaw_range_rad: f64,
-) -> (Vector3<f64>, f64) {
-    let xy = jitter(rng, center, xy_range);
-    let z = surface_z_m + rng.random_range(height_range_m[0]..=height_range_m[1]);
-    (Vector3::new(xy[0], xy[1], z), symmetric(rng, yaw_range_rad))
+/// Where the TCP starts an episode (`[<task>.start]` in a config file), drawn at every reset
+/// around the task's reference point and above its reference surface.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct StartRange {
+    /// TCP height above the task's reference surface, drawn uniformly in [min, max], m.
+    pub height_m: [f64; 2],
+    /// TCP within +- this of the task's reference point, per axis, m.
+    pub xy_range_m: [f64; 2],
+    /// Tool yaw within +- this, rad.
+    pub yaw_range_rad: f64,
+}
+
+impl Default for StartRange {
+    fn default() -> Self {
+        Self { height_m: [0.08, 0.12], xy_range_m: [0.05, 0.05], yaw_range_rad: 0.3 }
+    }
+}
+
+impl StartRange {
+    /// The TCP start position and tool yaw: within +- `xy_range_m` of `center`, `height_m`
+    /// above `surface_z_m`.
+    pub fn draw(&self, rng: &mut StdRng, center: [f64; 2], surface_z_m: f64) -> (Vector3<f64>, f64) {
+        let xy = jitter(rng, center, self.xy_range_m);
+        let z = surface_z_m + rng.random_range(self.height_m[0]..=self.height_m[1]);
+        (Vector3::new(xy[0], xy[1], z), symmetric(rng, self.yaw_range_rad))
+    }
+
+    /// `fields` are the names of height_m, xy_range_m and yaw_range_rad in errors.
+    pub fn validate(&self, fields: [&'static str; 3]) -> Result<(), (&'static str, String)> {
+        check_range(fields[0], self.height_m)?;
+        for (field, value) in [(fields[1], self.xy_range_m[0]), (fields[1], self.xy_range_m[1]), (fields[2], self.yaw_range_rad)] {
+            if !(value >= 0.0 && value.is_finite()) {
+                return Err((field, format!("must be finite and >= 0, got {value}")));
+            }
+        }
+        Ok(())
+    }
 }
 
 /// A `[min, max]` range with 0 <= min <= max, finite.

@@ -17,7 +17,7 @@ use rand::rngs::StdRng;
 use serde::{Deserialize, Serialize};
 
 use super::grasp::{self, ContactScan, Fingers, FreeObject, GRASP_FEATURE_NAMES, GraspStrategy};
-use super::layout::{Footprint, place_apart};
+use super::layout::{Footprint, StartRange, place_apart};
 use super::{SceneFragments, Task, TaskName, TaskStatus};
 use crate::env::EnvError;
 use crate::workspace::tool_down_pose;
@@ -61,12 +61,8 @@ pub struct PickConfig {
     pub lift_success_m: f64,
     /// ... held by both fingers for this many consecutive steps, the distractors still on the plate.
     pub hold_steps: usize,
-    /// Start: TCP height above the plate top, drawn in [min, max], m.
-    pub start_height_m: [f64; 2],
-    /// Start: TCP within +- this of the plate centre, per axis, m.
-    pub start_xy_range_m: [f64; 2],
-    /// Start: tool yaw within +- this, rad.
-    pub start_yaw_range_rad: f64,
+    /// Where the TCP starts: height above the plate's top, x/y around the plate centre, tool yaw.
+    pub start: StartRange,
 }
 
 impl Default for PickConfig {
@@ -83,9 +79,7 @@ impl Default for PickConfig {
             min_gap_m: 0.02,
             lift_success_m: 0.05,
             hold_steps: 3,
-            start_height_m: [0.08, 0.12],
-            start_xy_range_m: [0.05, 0.06],
-            start_yaw_range_rad: 0.3,
+            start: StartRange { height_m: [0.08, 0.12], xy_range_m: [0.05, 0.06], yaw_range_rad: 0.3 },
         }
     }
 }
@@ -97,7 +91,7 @@ impl PickConfig {
         if self.horizon_steps == 0 || self.hold_steps == 0 {
             return Err(("pick.horizon_steps", "horizon_steps and hold_steps must be at least 1".into()));
         }
-        super::layout::check_range("pick.start_height_m", self.start_height_m)?;
+        self.start.validate(["pick.start.height_m", "pick.start.xy_range_m", "pick.start.yaw_range_rad"])?;
         for (field, value) in [
             ("pick.plate_radius_m", self.plate_radius_m),
             ("pick.plate_thickness_m", self.plate_thickness_m),
@@ -201,6 +195,7 @@ impl Pick {
             transport_clearance_m: 0.0,
             goal_align_tolerance_m: 0.03,
             release_tolerance_m: None,
+            hand_back_over_goal: false,
             placed_tolerance_m: 0.0,
         }
     }
@@ -283,7 +278,7 @@ impl Task for Pick {
         }
         self.banana_start_z_m = top + c.banana_radius_m;
         self.held_steps = 0;
-        let start = super::layout::start_pose(rng, plate_xy, c.start_xy_range_m, top, c.start_height_m, c.start_yaw_range_rad);
+        let start = c.start.draw(rng, plate_xy, top);
         self.last_reset = PickReset {
             plate_xy_in_base_m: plate_xy,
             banana: poses[0],

@@ -16,7 +16,7 @@ use rand::rngs::StdRng;
 use serde::{Deserialize, Serialize};
 
 use super::grasp::{self, ContactScan, Fingers, FreeObject, GRASP_FEATURE_NAMES, GraspStrategy};
-use super::layout;
+use super::layout::{self, StartRange};
 use super::{SceneFragments, Task, TaskName, TaskStatus};
 use crate::env::EnvError;
 use crate::workspace::tool_down_pose;
@@ -48,10 +48,8 @@ pub struct PickPlaceConfig {
     pub clear_height_m: f64,
     /// ... for this many consecutive steps.
     pub settle_steps: usize,
-    /// Start: TCP height above the table, drawn in [min, max], m.
-    pub start_height_m: [f64; 2],
-    /// Start: tool yaw within +- this, rad.
-    pub start_yaw_range_rad: f64,
+    /// Where the TCP starts: height above the table, x/y around the midpoint between the eggplant and the plate, tool yaw.
+    pub start: StartRange,
 }
 
 impl Default for PickPlaceConfig {
@@ -70,8 +68,7 @@ impl Default for PickPlaceConfig {
             rest_speed_m_per_s: 0.02,
             clear_height_m: 0.04,
             settle_steps: 2,
-            start_height_m: [0.08, 0.14],
-            start_yaw_range_rad: 0.3,
+            start: StartRange { height_m: [0.08, 0.14], xy_range_m: [0.03, 0.03], yaw_range_rad: 0.3 },
         }
     }
 }
@@ -83,7 +80,7 @@ impl PickPlaceConfig {
         if self.horizon_steps == 0 || self.settle_steps == 0 {
             return Err(("pick_place.horizon_steps", "horizon_steps and settle_steps must be at least 1".into()));
         }
-        layout::check_range("pick_place.start_height_m", self.start_height_m)?;
+        self.start.validate(["pick_place.start.height_m", "pick_place.start.xy_range_m", "pick_place.start.yaw_range_rad"])?;
         layout::check_positive(&[
             ("pick_place.plate_radius_m", self.plate_radius_m),
             ("pick_place.plate_thickness_m", self.plate_thickness_m),
@@ -192,6 +189,7 @@ impl PickPlace {
             transport_clearance_m: 0.05,
             goal_align_tolerance_m: 0.015,
             release_tolerance_m: Some(0.008),
+            hand_back_over_goal: true,
             placed_tolerance_m: 0.04,
         }
     }
@@ -292,7 +290,7 @@ impl Task for PickPlace {
         // The TCP starts above the midpoint between the two, so the operator must go to one
         // then the other.
         let middle = [0.5 * (plate[0] + egg[0]), 0.5 * (plate[1] + egg[1])];
-        let start = layout::start_pose(rng, middle, [0.03, 0.03], 0.0, c.start_height_m, c.start_yaw_range_rad);
+        let start = c.start.draw(rng, middle, 0.0);
         self.last_reset = PickPlaceReset {
             plate_xy_in_base_m: plate,
             eggplant: [egg[0], egg[1], egg_yaw],

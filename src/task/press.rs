@@ -16,7 +16,7 @@ use rand::rngs::StdRng;
 use serde::{Deserialize, Serialize};
 
 use super::grasp::{self, Fingers};
-use super::layout;
+use super::layout::{self, StartRange};
 use super::{SceneFragments, Task, TaskExpert, TaskName, TaskStatus};
 use crate::config::{ControlConfig, OperatorConfig};
 use crate::env::{ACTION_DIM, Action, EnvError, Observation};
@@ -45,12 +45,8 @@ pub struct PressConfig {
     pub lever_damping_n_s_per_m: f64,
     /// Success: lever travel at least this (latched), m.
     pub success_travel_m: f64,
-    /// Start: TCP height above the lever's top, drawn in [min, max], m.
-    pub start_height_m: [f64; 2],
-    /// Start: TCP within +- this of the press point, per axis, m.
-    pub start_xy_range_m: [f64; 2],
-    /// Start: tool yaw within +- this, rad.
-    pub start_yaw_range_rad: f64,
+    /// Where the TCP starts: height above the lever's top at rest, x/y around the press point, tool yaw.
+    pub start: StartRange,
 }
 
 impl Default for PressConfig {
@@ -65,9 +61,7 @@ impl Default for PressConfig {
             lever_stiffness_n_per_m: 250.0,
             lever_damping_n_s_per_m: 3.0,
             success_travel_m: 0.034,
-            start_height_m: [0.04, 0.08],
-            start_xy_range_m: [0.05, 0.06],
-            start_yaw_range_rad: 0.3,
+            start: StartRange { height_m: [0.04, 0.08], xy_range_m: [0.05, 0.06], yaw_range_rad: 0.3 },
         }
     }
 }
@@ -79,7 +73,7 @@ impl PressConfig {
         if self.horizon_steps == 0 {
             return Err(("press.horizon_steps", "must be at least 1".into()));
         }
-        layout::check_range("press.start_height_m", self.start_height_m)?;
+        self.start.validate(["press.start.height_m", "press.start.xy_range_m", "press.start.yaw_range_rad"])?;
         layout::check_positive(&[
             ("press.lever_rest_height_m", self.lever_rest_height_m),
             ("press.lever_travel_m", self.lever_travel_m),
@@ -210,7 +204,7 @@ impl Task for Press {
         // The press point at rest, from the toaster pose (the model is not forwarded yet).
         let out = TOASTER_HALF_M[0] + PADDLE_HALF_M[0] + PRESS_POINT_OUT_M;
         let press = [xy[0] - out * yaw.cos(), xy[1] - out * yaw.sin()];
-        let start = layout::start_pose(rng, press, c.start_xy_range_m, c.lever_rest_height_m, c.start_height_m, c.start_yaw_range_rad);
+        let start = c.start.draw(rng, press, c.lever_rest_height_m);
         self.last_reset = PressReset { toaster_xy_in_base_m: xy, toaster_yaw_rad: yaw, tcp_start_in_base_m: start.0.into(), tool_start_yaw_rad: start.1 };
         tool_down_pose(start.0, start.1)
     }
