@@ -66,6 +66,19 @@ fn checkpoint_state(config: &Config, learner: &Learner) -> CheckpointState {
     }
 }
 
+/// A learner after five steps, saved as `checkpoint` in a fresh temporary directory.
+fn saved_after_five_steps(config: &Config) -> (Learner, tempfile::TempDir, std::path::PathBuf, CheckpointState) {
+    let mut original = learner(config);
+    for _ in 0..5 {
+        original.step().unwrap();
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("checkpoint");
+    let state = checkpoint_state(config, &original);
+    checkpoint::save(&path, &original, &state).unwrap();
+    (original, dir, path, state)
+}
+
 /// A learner for a task with a learned gripper: it carries a grasp critic.
 fn grasp_config() -> Config {
     let mut config = small_config();
@@ -152,14 +165,7 @@ fn learner_steps_reduce_the_critic_loss_on_fixed_data() {
 #[test]
 fn a_checkpoint_round_trips_bit_identically() {
     let config = small_config();
-    let mut original = learner(&config);
-    for _ in 0..5 {
-        original.step().unwrap();
-    }
-    let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("checkpoint");
-    let state = checkpoint_state(&config, &original);
-    checkpoint::save(&path, &original, &state).unwrap();
+    let (mut original, dir, path, state) = saved_after_five_steps(&config);
     // Saving again replaces it atomically and leaves nothing beside it.
     checkpoint::save(&path, &original, &state).unwrap();
     let mut names: Vec<_> = std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name()).collect();
@@ -272,19 +278,12 @@ fn learner_steps_train_the_grasp_critic_on_every_critic_step() {
 #[test]
 fn a_checkpoint_with_a_grasp_critic_round_trips() {
     let config = grasp_config();
-    let mut original = learner(&config);
-    for _ in 0..5 {
-        original.step().unwrap();
-    }
-    let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("checkpoint");
-    let state = checkpoint_state(&config, &original);
-    checkpoint::save(&path, &original, &state).unwrap();
+    let (mut original, _dir, path, state) = saved_after_five_steps(&config);
     for file in ["grasp_critic.bpk", "grasp_target.bpk", "grasp_critic_optimizer.bpk"] {
         assert!(path.join(file).is_file(), "{file} missing");
     }
     let mut restored = Learner::new(&config, STATE_DIM, ACTION_DIM, &[], &Backend::Flex.device()).unwrap();
-    checkpoint::load(&path, &mut restored).unwrap();
+    assert_eq!(checkpoint::load(&path, &mut restored).unwrap(), state);
     let (a, b) = (restored.sac.grasp.as_ref().unwrap(), original.sac.grasp.as_ref().unwrap());
     assert_eq!(params(&a.network), params(&b.network));
     assert_eq!(params(&a.target), params(&b.target));
