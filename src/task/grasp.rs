@@ -419,14 +419,9 @@ impl super::TaskExpert for GraspExpert {
     }
 
     /// The gripper the policy's command leaves is not the one the operator wants here: closed
-    /// while still lining up or on nothing, open while carrying, still closed at the goal.
+    /// before the grasp height or on nothing, open while carrying, still closed at the goal.
     /// A state, not an event, so it lasts until corrected and the reaction delay applies.
-    /// Lined up over the object a person lets the policy choose its moment: closing a little
-    /// early may still grasp, and not closing yet is a stall if it lasts.
     fn gripper_deviation(&self, observation: &Observation, policy_action: &Action) -> bool {
-        if self.phase(observation) == GraspPhase::Descend {
-            return false;
-        }
         let resulting_closed = GripperCommand::from_action(policy_action.gripper()).apply(observation.gripper_closed);
         let (_, want_closed) = self.plan(observation);
         resulting_closed != want_closed
