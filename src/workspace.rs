@@ -42,10 +42,15 @@ pub fn tool_down_pose(position_m: Vector3<f64>, yaw_rad: f64) -> Isometry3<f64> 
     Isometry3::from_parts(Translation3::from(position_m), rotation)
 }
 
+/// Wraps an angle into [-period/2, period/2): the yaw error of a shape that looks the same
+/// after turning by `period_rad`.
+pub fn wrap_symmetric(angle_rad: f64, period_rad: f64) -> f64 {
+    (angle_rad + period_rad / 2.0).rem_euclid(period_rad) - period_rad / 2.0
+}
+
 /// Wraps an angle into [-pi/4, pi/4): the yaw error of a square peg in a square hole.
 pub fn wrap_quarter_turn(angle_rad: f64) -> f64 {
-    let quarter = std::f64::consts::FRAC_PI_2;
-    (angle_rad + quarter / 2.0).rem_euclid(quarter) - quarter / 2.0
+    wrap_symmetric(angle_rad, std::f64::consts::FRAC_PI_2)
 }
 
 /// What clipping changed, counted by the env and logged.

@@ -232,7 +232,8 @@ impl SimEnv {
     }
 }
 
-fn site_pose(data: &MjData<Arc<MjModel>>, site: usize) -> Isometry3<f64> {
+/// A site's pose in the base frame, from MuJoCo's current kinematics.
+pub(crate) fn site_pose(data: &MjData<Arc<MjModel>>, site: usize) -> Isometry3<f64> {
     let position = Vector3::from(data.site_xpos()[site]);
     let rotation = Rotation3::from_matrix_unchecked(Matrix3::from_row_slice(&data.site_xmat()[site]));
     Isometry3::from_parts(Translation3::from(position), UnitQuaternion::from_rotation_matrix(&rotation))

@@ -11,12 +11,12 @@
 use std::sync::Arc;
 
 use mujoco_rs::prelude::*;
-use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Matrix3, UnitQuaternion, Vector3};
 
 use crate::config::{ControlConfig, OperatorConfig};
 use crate::env::gripper::GripperCommand;
-use crate::env::{ACTION_DIM, Action, EnvError, Observation};
-use crate::workspace::{tilt_correction_rad, tool_yaw_rad};
+use crate::env::{Action, EnvError, Observation};
+use crate::workspace::{tilt_correction_rad, tool_yaw_rad, wrap_symmetric};
 
 /// The common head of every grasp task's feature vector (see the module docs).
 pub const GRASP_FEATURE_NAMES: [&str; 8] = [
@@ -123,9 +123,7 @@ impl Fingers {
     }
 
     pub fn tcp_in_base(&self, data: &MjData<Arc<MjModel>>) -> Isometry3<f64> {
-        let position = Vector3::from(data.site_xpos()[self.tcp_site]);
-        let rotation = Rotation3::from_matrix_unchecked(Matrix3::from_row_slice(&data.site_xmat()[self.tcp_site]));
-        Isometry3::from_parts(Translation3::from(position), UnitQuaternion::from_rotation_matrix(&rotation))
+        crate::env::sim::site_pose(data, self.tcp_site)
     }
 }
 
@@ -134,8 +132,6 @@ impl Fingers {
 pub struct ContactScan {
     /// Each finger touches the object.
     pub finger_on_object: [bool; 2],
-    /// Any arm geom touches the object.
-    pub arm_on_object: bool,
     /// Normal force between arm geoms and the `obstacles` (N), summed.
     pub arm_on_obstacles_n: f64,
 }
@@ -156,7 +152,6 @@ pub fn scan_contacts(data: &MjData<Arc<MjModel>>, fingers: &Fingers, object: &[u
                 for (finger, pad) in fingers.pads.iter().enumerate() {
                     scan.finger_on_object[finger] |= a == *pad;
                 }
-                scan.arm_on_object |= fingers.arm_geoms.contains(&a);
             }
             if fingers.arm_geoms.contains(&a) && obstacles.contains(&b) {
                 scan.arm_on_obstacles_n += data.contact_force(index)[0].abs();
@@ -164,11 +159,6 @@ pub fn scan_contacts(data: &MjData<Arc<MjModel>>, fingers: &Fingers, object: &[u
         }
     }
     scan
-}
-
-/// Wraps an angle into [-period/2, period/2).
-pub fn wrap_symmetric(angle_rad: f64, period_rad: f64) -> f64 {
-    (angle_rad + period_rad / 2.0).rem_euclid(period_rad) - period_rad / 2.0
 }
 
 /// The common feature head (see the module docs). `grasp_yaw_rad` is the tool yaw at which
@@ -264,8 +254,8 @@ pub struct GraspExpert {
     strategy: GraspStrategy,
     translation_gain: f64,
     rotation_gain: f64,
-    max_translation_m_per_step: f64,
-    max_rotation_rad_per_step: f64,
+    /// The action scaling (per-step maxima).
+    control: ControlConfig,
 }
 
 /// The phase a grasp task is in, as the operator reads it.
@@ -293,13 +283,8 @@ impl GraspExpert {
             strategy,
             translation_gain: operator.translation_gain,
             rotation_gain: operator.rotation_gain,
-            max_translation_m_per_step: control.max_translation_m_per_step,
-            max_rotation_rad_per_step: control.max_rotation_rad_per_step,
+            control: control.clone(),
         }
-    }
-
-    pub fn strategy(&self) -> &GraspStrategy {
-        &self.strategy
     }
 
     fn at_goal(&self, f: &GraspFeatures) -> bool {
@@ -379,13 +364,7 @@ impl super::TaskExpert for GraspExpert {
         };
         let rotation_rad = (tilt_correction_rad(&observation.tcp_in_base.rotation) + Vector3::new(0.0, 0.0, yaw)) * self.rotation_gain;
         let translation_m = translation_m * self.translation_gain;
-        let mut action = [0.0; ACTION_DIM];
-        for i in 0..3 {
-            action[i] = (translation_m[i] / self.max_translation_m_per_step).clamp(-1.0, 1.0);
-            action[3 + i] = (rotation_rad[i] / self.max_rotation_rad_per_step).clamp(-1.0, 1.0);
-        }
-        action[ACTION_DIM - 1] = GripperCommand::towards(observation.gripper_closed, want_closed).action_value();
-        Action(action)
+        super::scaled_action(&translation_m, &rotation_rad, GripperCommand::towards(observation.gripper_closed, want_closed), &self.control)
     }
 
     fn goal_distance_m(&self, observation: &Observation) -> f64 {

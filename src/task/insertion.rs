@@ -17,6 +17,7 @@ use rand::rngs::StdRng;
 
 use super::{SceneFragments, Task, TaskExpert, TaskName, TaskStatus};
 use crate::config::{ControlConfig, InsertionConfig, OperatorConfig};
+use crate::env::gripper::GripperCommand;
 use crate::env::{Action, EnvError, Observation};
 use crate::workspace::{tilt_correction_rad, tool_down_pose, tool_yaw_rad, wrap_quarter_turn};
 
@@ -238,8 +239,8 @@ pub struct InsertionExpert {
     on_track_yaw_rad: f64,
     translation_gain: f64,
     rotation_gain: f64,
-    max_translation_m_per_step: f64,
-    max_rotation_rad_per_step: f64,
+    /// The action scaling (per-step maxima).
+    control: ControlConfig,
 }
 
 /// Yaw error below which the operator lets the peg descend.
@@ -278,8 +279,7 @@ impl InsertionExpert {
             on_track_yaw_rad: operator.on_track_yaw_rad,
             translation_gain: operator.translation_gain,
             rotation_gain: operator.rotation_gain,
-            max_translation_m_per_step: control.max_translation_m_per_step,
-            max_rotation_rad_per_step: control.max_rotation_rad_per_step,
+            control: control.clone(),
         }
     }
 }
@@ -296,13 +296,7 @@ impl TaskExpert for InsertionExpert {
         let translation_m = Vector3::new(-f.dx, -f.dy, target_dz - f.dz) * self.translation_gain;
         let tilt_correction = tilt_correction_rad(&observation.tcp_in_base.rotation);
         let rotation_rad = (tilt_correction + Vector3::new(0.0, 0.0, -f.yaw_error)) * self.rotation_gain;
-        let mut action = [0.0; crate::env::ACTION_DIM];
-        for i in 0..3 {
-            action[i] = (translation_m[i] / self.max_translation_m_per_step).clamp(-1.0, 1.0);
-            action[3 + i] = (rotation_rad[i] / self.max_rotation_rad_per_step).clamp(-1.0, 1.0);
-        }
-        action[6] = -1.0;
-        Action(action)
+        super::scaled_action(&translation_m, &rotation_rad, GripperCommand::Close, &self.control)
     }
 
     fn goal_distance_m(&self, observation: &Observation) -> f64 {

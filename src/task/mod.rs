@@ -149,6 +149,24 @@ pub trait TaskExpert: Send {
     }
 }
 
+/// An expert's action from the displacement it wants this step: translation (m) and rotation
+/// (axis times angle, rad), both in the base frame, each component scaled by the per-step
+/// maxima and clamped to [-1, 1], then the gripper command.
+pub(crate) fn scaled_action(
+    translation_m: &nalgebra::Vector3<f64>,
+    rotation_rad: &nalgebra::Vector3<f64>,
+    gripper: crate::env::gripper::GripperCommand,
+    control: &crate::config::ControlConfig,
+) -> Action {
+    let mut action = [0.0; crate::env::ACTION_DIM];
+    for i in 0..3 {
+        action[i] = (translation_m[i] / control.max_translation_m_per_step).clamp(-1.0, 1.0);
+        action[3 + i] = (rotation_rad[i] / control.max_rotation_rad_per_step).clamp(-1.0, 1.0);
+    }
+    action[crate::env::ACTION_DIM - 1] = gripper.action_value();
+    Action(action)
+}
+
 /// A simulated task and its expert, built together from one config.
 pub type TaskWithExpert = (Box<dyn Task>, Box<dyn TaskExpert>);
 

@@ -19,7 +19,8 @@ use super::grasp::{self, Fingers};
 use super::layout::{self, StartRange};
 use super::{SceneFragments, Task, TaskExpert, TaskName, TaskStatus};
 use crate::config::{ControlConfig, OperatorConfig};
-use crate::env::{ACTION_DIM, Action, EnvError, Observation};
+use crate::env::gripper::GripperCommand;
+use crate::env::{Action, EnvError, Observation};
 use crate::workspace::{tilt_correction_rad, tool_down_pose};
 
 pub const FEATURE_NAMES: [&str; 4] = ["press_point_dx_from_tcp_m", "press_point_dy_from_tcp_m", "press_point_dz_from_tcp_m", "lever_travel_m"];
@@ -248,8 +249,8 @@ pub struct PressExpert {
     lever_travel_m: f64,
     translation_gain: f64,
     rotation_gain: f64,
-    max_translation_m_per_step: f64,
-    max_rotation_rad_per_step: f64,
+    /// The action scaling (per-step maxima).
+    control: ControlConfig,
 }
 
 struct Features {
@@ -282,8 +283,7 @@ impl PressExpert {
             lever_travel_m: config.lever_travel_m,
             translation_gain: operator.translation_gain,
             rotation_gain: operator.rotation_gain,
-            max_translation_m_per_step: control.max_translation_m_per_step,
-            max_rotation_rad_per_step: control.max_rotation_rad_per_step,
+            control: control.clone(),
         }
     }
 }
@@ -300,13 +300,7 @@ impl TaskExpert for PressExpert {
         }
         let translation = translation * self.translation_gain;
         let rotation = tilt_correction_rad(&observation.tcp_in_base.rotation) * self.rotation_gain;
-        let mut action = [0.0; ACTION_DIM];
-        for i in 0..3 {
-            action[i] = (translation[i] / self.max_translation_m_per_step).clamp(-1.0, 1.0);
-            action[3 + i] = (rotation[i] / self.max_rotation_rad_per_step).clamp(-1.0, 1.0);
-        }
-        action[ACTION_DIM - 1] = -1.0;
-        Action(action)
+        super::scaled_action(&translation, &rotation, GripperCommand::Close, &self.control)
     }
 
     fn goal_distance_m(&self, observation: &Observation) -> f64 {
