@@ -21,6 +21,7 @@ pub mod recording;
 pub mod replay;
 pub mod robot;
 pub mod rollout;
+pub mod run_dir;
 pub mod safety;
 pub mod sac;
 pub mod task;

@@ -19,6 +19,28 @@ impl MetricsLog {
         Ok(Self { path: path.to_path_buf(), writer: BufWriter::new(file) })
     }
 
+    /// Opens a resumed run's log after dropping every row the checkpoint does not cover: rows
+    /// past `checkpoint_env_steps`, and everything from the first such row (or the final
+    /// evaluation) on, so env steps and episode numbers stay monotone across the resume.
+    /// Returns the log and the number of rows dropped.
+    pub fn open_resumed(path: &Path, checkpoint_env_steps: u64) -> std::io::Result<(Self, usize)> {
+        let dropped = if path.exists() {
+            let text = std::fs::read_to_string(path)?;
+            let lines: Vec<&str> = text.lines().collect();
+            let keep = lines.iter().position(|line| !covered_by(line, checkpoint_env_steps)).unwrap_or(lines.len());
+            if keep < lines.len() {
+                let kept: String = lines[..keep].iter().flat_map(|line| [*line, "\n"]).collect();
+                let tmp = path.with_extension("jsonl.tmp");
+                std::fs::write(&tmp, kept)?;
+                std::fs::rename(&tmp, path)?;
+            }
+            lines.len() - keep
+        } else {
+            0
+        };
+        Ok((Self::open(path)?, dropped))
+    }
+
     pub fn path(&self) -> &Path {
         &self.path
     }
@@ -32,5 +54,49 @@ impl MetricsLog {
         serde_json::to_writer(&mut self.writer, &value).map_err(std::io::Error::other)?;
         self.writer.write_all(b"\n")?;
         self.writer.flush()
+    }
+}
+
+/// Whether a metrics line belongs to the run up to a checkpoint at `env_steps`. A line that
+/// does not parse (a crash mid-write) does not.
+fn covered_by(line: &str, env_steps: u64) -> bool {
+    let Ok(serde_json::Value::Object(row)) = serde_json::from_str::<serde_json::Value>(line) else {
+        return false;
+    };
+    if row.get("kind").and_then(|k| k.as_str()) == Some("eval") {
+        return false;
+    }
+    row.get("env_steps").and_then(|s| s.as_u64()).is_none_or(|s| s <= env_steps)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_resume_drops_the_rows_after_its_checkpoint() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("metrics.jsonl");
+        let rows = [
+            r#"{"kind":"episode","episode":0,"env_steps":100}"#,
+            r#"{"kind":"update","env_steps":150}"#,
+            r#"{"kind":"episode","episode":1,"env_steps":200}"#,
+            r#"{"kind":"episode","episode":2,"env_steps":300}"#,
+            r#"{"kind":"update","env_steps":250}"#,
+            r#"{"kind":"eval","success_rate":1.0}"#,
+        ];
+        std::fs::write(&path, rows.join("\n") + "\n").unwrap();
+        let (mut log, dropped) = MetricsLog::open_resumed(&path, 200).unwrap();
+        assert_eq!(dropped, 3);
+        log.write("episode", &serde_json::json!({"episode": 2, "env_steps": 290})).unwrap();
+        let text = std::fs::read_to_string(&path).unwrap();
+        let kept: Vec<&str> = text.lines().collect();
+        assert_eq!(kept[..3], rows[..3]);
+        assert_eq!(kept[3], r#"{"env_steps":290,"episode":2,"kind":"episode"}"#);
+        // A checkpoint covering everything but the final evaluation drops only that row, and
+        // a torn last line goes too.
+        std::fs::write(&path, format!("{}\n{}\n{{\"kind\":\"epi", rows[0], rows[5])).unwrap();
+        assert_eq!(MetricsLog::open_resumed(&path, 1000).unwrap().1, 2);
+        assert_eq!(std::fs::read_to_string(&path).unwrap(), format!("{}\n", rows[0]));
     }
 }

@@ -32,6 +32,7 @@ use crate::env::Env;
 use crate::env::sim::SimEnv;
 use crate::learner::{Learner, PolicySnapshot};
 use crate::metrics::MetricsLog;
+use crate::run_dir::{Claim, RunDir};
 use crate::pact::progress::{ProgressError, ProgressModel};
 use crate::pact::segments::SegmentKind;
 use crate::pact::{self, Algo, EpisodeAnnotation};
@@ -71,6 +72,9 @@ pub struct TrainSettings {
     pub demos: Option<PathBuf>,
     /// Continue from this checkpoint directory.
     pub resume: Option<PathBuf>,
+    /// Start over in a `run_dir` that already holds a run, moving its content aside (without
+    /// this, such a directory is refused unless resuming).
+    pub replace_existing: bool,
     /// A trained progress model (directory from `pact progress train`); else the run's own
     /// (`run_dir/progress`), trained on the demonstrations when absent.
     pub progress_model: Option<PathBuf>,
@@ -94,6 +98,8 @@ pub enum TrainError {
     Checkpoint(#[from] checkpoint::CheckpointError),
     #[error(transparent)]
     Progress(#[from] ProgressError),
+    #[error(transparent)]
+    RunDir(#[from] crate::run_dir::RunDirError),
     #[error("{path}: {source}")]
     Io { path: PathBuf, source: std::io::Error },
     #[error("demonstrations: {0}")]
@@ -275,6 +281,7 @@ fn demonstrations(settings: &TrainSettings, observer: &mut dyn TrainObserver, sh
             recording.episodes.into_iter().filter(|e| e.summary.success).collect()
         }
         None => {
+            // Only a finished recording is ever named demos.mcap (see `record_demos`).
             let path = settings.run_dir.join("demos.mcap");
             if path.exists() {
                 observer.on_message(&format!("using the demonstrations already in {}", path.display()));
@@ -320,10 +327,22 @@ fn progress_model(settings: &TrainSettings, demos: &[Episode], observer: &mut dy
     Ok(model)
 }
 
+/// Records into `<path stem>.partial.mcap` and renames it to `path` once the recording is
+/// finished (all wanted demonstrations, or every attempt made), so an interrupted recording is
+/// never taken for a complete one.
 fn record_demos(config: &Config, path: &Path, observer: &mut dyn TrainObserver, should_stop: &dyn Fn() -> bool) -> Result<Vec<Episode>, TrainError> {
     let wanted = config.training.demo_episodes;
     let attempts = config.demo.max_attempts.max(wanted);
-    let demos = demos::record(config, path, false, wanted, attempts, &mut |_, _, _| {}, should_stop)?;
+    let partial = path.with_extension("partial.mcap");
+    let demos = demos::record(config, &partial, true, wanted, attempts, &mut |_, _, _| {}, should_stop)?;
+    if demos.interrupted {
+        return Err(TrainError::Demos(format!(
+            "interrupted while recording: {} of {wanted} kept in {} (not used; the run starts over when run again)",
+            demos.episodes.len(),
+            partial.display()
+        )));
+    }
+    std::fs::rename(&partial, path).map_err(io_error(path))?;
     observer.on_message(&format!(
         "recorded {} demonstrations in {} attempts -> {}",
         demos.episodes.len(),
@@ -457,7 +476,18 @@ const UPDATE_LOG_INTERVAL: u64 = 50;
 /// Trains until `max_env_steps` or until `should_stop` turns true; always leaves a checkpoint.
 pub fn train(settings: &TrainSettings, observer: &mut dyn TrainObserver, should_stop: &(dyn Fn() -> bool + Sync)) -> Result<TrainReport, TrainError> {
     let config = settings.config.clone();
-    std::fs::create_dir_all(&settings.run_dir).map_err(io_error(&settings.run_dir))?;
+    let claim = match (&settings.resume, settings.replace_existing) {
+        (Some(_), _) => Claim::Resume,
+        (None, true) => Claim::Replace,
+        (None, false) => Claim::New,
+    };
+    // Held to the end of this function: no other process writes this run meanwhile.
+    let run_dir = RunDir::claim(&settings.run_dir, claim)?;
+    if let Some(aside) = run_dir.replaced() {
+        observer.on_message(&format!("--force: the run that was in {} is now in {}", settings.run_dir.display(), aside.display()));
+    }
+    // A resume needs its checkpoint before anything is recorded or trained for it.
+    let resumed_state = settings.resume.as_deref().map(checkpoint::read_state).transpose()?;
     let config_path = settings.run_dir.join("config.toml");
     std::fs::write(&config_path, config.to_toml()).map_err(io_error(&config_path))?;
 
@@ -469,6 +499,21 @@ pub fn train(settings: &TrainSettings, observer: &mut dyn TrainObserver, should_
     let mut learner = Learner::new(&config, state_dim, AGENT_ACTION_DIM, &demos, &settings.device)?;
     let checkpoint_dir = settings.run_dir.join("checkpoint");
     let mut progress = Progress::default();
+    let metrics_path = settings.run_dir.join("metrics.jsonl");
+    let metrics = match &resumed_state {
+        Some(state) => {
+            let (log, dropped) = MetricsLog::open_resumed(&metrics_path, state.env_steps).map_err(io_error(&metrics_path))?;
+            if dropped > 0 {
+                observer.on_message(&format!(
+                    "dropped {dropped} metrics rows past the checkpoint ({} env steps) from {}",
+                    state.env_steps,
+                    metrics_path.display()
+                ));
+            }
+            log
+        }
+        None => MetricsLog::open(&metrics_path).map_err(io_error(&metrics_path))?,
+    };
     if let Some(resume) = &settings.resume {
         let state = checkpoint::load(resume, &mut learner)?;
         progress.env_steps = state.env_steps;
@@ -484,7 +529,7 @@ pub fn train(settings: &TrainSettings, observer: &mut dyn TrainObserver, should_
     }
     let episodes_path = fresh_path(&settings.run_dir, "episodes", Some("mcap"));
     let mut run = Run {
-        metrics: MetricsLog::open(&settings.run_dir.join("metrics.jsonl")).map_err(io_error(&settings.run_dir))?,
+        metrics,
         episodes_log: Some(RecordingWriter::create(&episodes_path, &RunHeader::new("train", &config, env.spec()), false)?),
         recent: Recent::new(config.training.recent_episodes),
         started: Instant::now(),
@@ -507,14 +552,25 @@ pub fn train(settings: &TrainSettings, observer: &mut dyn TrainObserver, should_
     run.checkpoint(&learner)?;
     run.episodes_log.take().expect("open until here").finish()?;
 
+    let mut stopped = stopped;
     let final_eval = if stopped || config.training.final_eval_episodes == 0 {
         None
     } else {
         observer.on_message(&format!("evaluating on {} held-out seeds", config.training.final_eval_episodes));
-        let report = evaluate(&config, &learner.snapshot(), config.training.final_eval_episodes, None, should_stop)?;
-        let metrics_path = run.metrics.path().to_path_buf();
-        run.metrics.write("eval", &report).map_err(io_error(&metrics_path))?;
-        Some(report)
+        match evaluate(&config, &learner.snapshot(), config.training.final_eval_episodes, None, should_stop) {
+            Ok(report) => {
+                let metrics_path = run.metrics.path().to_path_buf();
+                run.metrics.write("eval", &report).map_err(io_error(&metrics_path))?;
+                Some(report)
+            }
+            // Interrupted during the final evaluation: the training is complete and saved;
+            // the report says the run was stopped and carries no evaluation.
+            Err(TrainError::Rollout(RolloutError::Interrupted)) => {
+                stopped = true;
+                None
+            }
+            Err(error) => return Err(error),
+        }
     };
     let report = TrainReport {
         env_steps: run.progress.env_steps,

@@ -39,7 +39,7 @@ fn tiny() -> Config {
 }
 
 fn settings(run_dir: &Path, config: Config, mode: RuntimeMode) -> TrainSettings {
-    TrainSettings { config, run_dir: run_dir.to_path_buf(), demos: None, resume: None, progress_model: None, mode, device: Backend::Flex.device() }
+    TrainSettings { config, run_dir: run_dir.to_path_buf(), demos: None, resume: None, replace_existing: false, progress_model: None, mode, device: Backend::Flex.device() }
 }
 
 #[derive(Default)]
@@ -109,6 +109,59 @@ fn resume_continues_the_counters() {
     assert!(dir.path().join("episodes.mcap").exists() && dir.path().join("episodes-1.mcap").exists());
 }
 
+/// Env steps of the episode rows of a run's metrics.jsonl, in file order.
+fn episode_env_steps(dir: &Path) -> Vec<u64> {
+    std::fs::read_to_string(dir.join("metrics.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap())
+        .filter(|row| row["kind"] == "episode")
+        .map(|row| row["env_steps"].as_u64().unwrap())
+        .collect()
+}
+
+#[test]
+fn a_resume_after_a_crash_keeps_the_metrics_monotone() {
+    let dir = tempfile::tempdir().unwrap();
+    let first = train(&settings(dir.path(), tiny(), RuntimeMode::Sync), &mut Quiet, &|| false).unwrap();
+    // What a crash after the checkpoint leaves: rows the checkpoint does not cover, the last
+    // one torn.
+    let metrics = dir.path().join("metrics.jsonl");
+    let mut text = std::fs::read_to_string(&metrics).unwrap();
+    text.push_str(&format!("{{\"kind\":\"episode\",\"episode\":999,\"env_steps\":{}}}\n{{\"kind\":\"epi", first.env_steps + 500));
+    std::fs::write(&metrics, text).unwrap();
+    let mut config = tiny();
+    config.training.max_env_steps = 240;
+    let mut resumed = settings(dir.path(), config, RuntimeMode::Sync);
+    resumed.resume = Some(dir.path().join("checkpoint"));
+    train(&resumed, &mut Quiet, &|| false).unwrap();
+    let steps = episode_env_steps(dir.path());
+    assert!(steps.windows(2).all(|w| w[0] < w[1]), "env steps go backwards: {steps:?}");
+    assert!(!std::fs::read_to_string(&metrics).unwrap().contains("\"episode\":999"));
+}
+
+#[test]
+fn a_run_directory_in_use_or_already_used_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let _holder = pact::run_dir::RunDir::claim(dir.path(), pact::run_dir::Claim::New).unwrap();
+    let err = train(&settings(dir.path(), tiny(), RuntimeMode::Sync), &mut Quiet, &|| false).unwrap_err().to_string();
+    assert!(err.contains("in use by another pact process"), "{err}");
+    drop(_holder);
+    train(&settings(dir.path(), tiny(), RuntimeMode::Sync), &mut Quiet, &|| false).unwrap();
+    let err = train(&settings(dir.path(), tiny(), RuntimeMode::Sync), &mut Quiet, &|| false).unwrap_err().to_string();
+    assert!(err.contains("already holds a run") && err.contains("--force"), "{err}");
+}
+
+#[test]
+fn demonstrations_interrupted_mid_recording_are_never_used() {
+    let dir = tempfile::tempdir().unwrap();
+    let err = train(&settings(dir.path(), tiny(), RuntimeMode::Sync), &mut Quiet, &|| true).unwrap_err().to_string();
+    assert!(err.contains("interrupted while recording") && err.contains("demos.partial.mcap"), "{err}");
+    assert!(!dir.path().join("demos.mcap").exists());
+    assert!(dir.path().join("demos.partial.mcap").exists());
+    assert!(!dir.path().join("checkpoint").exists(), "nothing was trained on them");
+}
+
 #[test]
 fn an_async_run_trains_and_checkpoints() {
     let dir = tempfile::tempdir().unwrap();
@@ -141,10 +194,20 @@ fn pact_train_then_eval_on_a_tiny_budget() {
     let out = pact(&["eval", "--checkpoint", "nowhere"], dir.path());
     assert!(!out.status.success());
     assert!(text(&out).contains("nowhere"), "{}", text(&out));
+    // The same run directory again: refused, then replaced with --force, the old run kept.
+    let again = ["train", "--task", "insertion", "--config", "tiny.toml", "--steps", "100", "--run-dir", "run"];
+    let out = pact(&again, dir.path());
+    assert!(!out.status.success() && text(&out).contains("already holds a run"), "{}", text(&out));
+    let out = pact(&[&again[..], &["--force"]].concat(), dir.path());
+    assert!(out.status.success(), "{}", text(&out));
+    assert!(dir.path().join("run-replaced/checkpoint").is_dir() && dir.path().join("run/checkpoint").is_dir());
+    let out = pact(&["experiment", "--seeds", "0,1,0", "--steps", "10"], dir.path());
+    assert!(!out.status.success() && text(&out).contains("--seeds names 0 twice"), "{}", text(&out));
 }
 
-#[test]
-fn ctrl_c_during_training_saves_a_checkpoint() {
+/// Starts a long `pact train`, waits for two episodes, sends `signal`, and checks the run
+/// stopped as an interrupted run: exit 130, a checkpoint, a finished episode log.
+fn signal_during_training_saves_a_checkpoint(signal: &str) {
     let dir = tempfile::tempdir().unwrap();
     std::fs::write(dir.path().join("tiny.toml"), TINY).unwrap();
     let child = Command::new(env!("CARGO_BIN_EXE_pact"))
@@ -160,13 +223,24 @@ fn ctrl_c_during_training_saves_a_checkpoint() {
         assert!(std::time::Instant::now() < deadline, "training produced no episodes");
         std::thread::sleep(std::time::Duration::from_millis(50));
     }
-    assert!(Command::new("kill").args(["-INT", &child.id().to_string()]).status().unwrap().success());
+    assert!(Command::new("kill").args([signal, &child.id().to_string()]).status().unwrap().success());
     let output = child.wait_with_output().unwrap();
-    assert_eq!(output.status.code(), Some(130), "{}", text(&output));
+    assert_eq!(output.status.code(), Some(130), "{signal}: {}", text(&output));
     let (_, state) = checkpoint_actor(&dir.path().join("run"), &tiny());
     assert!(state.episodes >= 2);
     // The episode log was finished, not left truncated.
     assert!(pact::recording::read(&dir.path().join("run/episodes.mcap"), false).is_ok());
+}
+
+#[test]
+fn ctrl_c_during_training_saves_a_checkpoint() {
+    signal_during_training_saves_a_checkpoint("-INT");
+}
+
+/// What a scheduler or `docker stop` sends: handled as Ctrl-C.
+#[test]
+fn sigterm_during_training_saves_a_checkpoint() {
+    signal_during_training_saves_a_checkpoint("-TERM");
 }
 
 #[test]
@@ -226,6 +300,13 @@ fn an_experiment_runs_every_pair_and_tabulates_them() {
     // Run again: nothing is retrained.
     let out = pact(&args, dir.path());
     assert!(out.status.success() && text(&out).contains("(4 already finished)"), "{}", text(&out));
+    // A half-finished run (no report.json) is started over, its old content moved aside.
+    std::fs::remove_file(dir.path().join("exp/insertion/pact-seed0/report.json")).unwrap();
+    let out = pact(&args, dir.path());
+    assert!(out.status.success() && text(&out).contains("(3 already finished)"), "{}", text(&out));
+    assert!(dir.path().join("exp/insertion/pact-seed0-replaced/checkpoint").is_dir());
+    assert!(dir.path().join("exp/insertion/pact-seed0/report.json").is_file());
+    assert!(dir.path().join("exp/insertion/pact-seed0.log").is_file());
 }
 
 #[test]

@@ -114,6 +114,10 @@ pub struct TrainArgs {
     /// Continue the run whose checkpoint this is (a run directory or its checkpoint/).
     #[arg(long, value_name = "DIR", conflicts_with_all = ["config", "task"])]
     pub resume: Option<PathBuf>,
+    /// Start over in a --run-dir that already holds a run: its content is moved aside to
+    /// <DIR>-replaced (never deleted). Without it such a directory is refused.
+    #[arg(long, conflicts_with = "resume")]
+    pub force: bool,
     #[arg(long, value_enum, default_value = "async")]
     pub runtime: RuntimeArg,
     #[arg(long, value_enum, default_value = "flex")]

@@ -91,6 +91,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 run_dir,
                 demos: train.demos,
                 resume,
+                replace_existing: train.force,
                 progress_model: train.progress_model.map(|dir| progress_dir(&dir)),
                 mode: match train.runtime {
                     RuntimeArg::Async => RuntimeMode::Async,
@@ -160,6 +161,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             }
             if experiment.seeds.is_empty() || experiment.algos.is_empty() {
                 anyhow::bail!("--algos and --seeds must each name at least one");
+            }
+            if let Some(seed) = repeated(&experiment.seeds) {
+                anyhow::bail!("--seeds names {seed} twice: each (task, algorithm, seed) run has one directory");
+            }
+            if let Some(algo) = repeated(&experiment.algos) {
+                anyhow::bail!("--algos names {} twice: each (task, algorithm, seed) run has one directory", self::algo(*algo));
             }
             if experiment.steps == Some(0) || experiment.jobs == 0 {
                 anyhow::bail!("--steps and --jobs must be positive");
@@ -245,3 +252,7 @@ fn checkpoint_config(checkpoint: &Path) -> anyhow::Result<Config> {
     Ok(Config::from_toml_str(&state.config_toml, &format!("{}/state.json", checkpoint.display()))?)
 }
 
+/// The first value that appears twice.
+fn repeated<T: PartialEq>(values: &[T]) -> Option<&T> {
+    values.iter().enumerate().find(|(i, v)| values[..*i].contains(v)).map(|(_, v)| v)
+}

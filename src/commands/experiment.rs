@@ -184,7 +184,7 @@ pub fn run(settings: &ExperimentSettings) -> anyhow::Result<()> {
                 Some(status) if status.success() && finished(&job.dir) => println!("finished {} {} seed {}", job.task, job.algo, job.seed),
                 Some(status) => {
                     if !stop.load(Ordering::SeqCst) {
-                        eprintln!("{} {} seed {} failed ({status}); see {}", job.task, job.algo, job.seed, job.dir.join("train.log").display());
+                        eprintln!("{} {} seed {} failed ({status}); see {}", job.task, job.algo, job.seed, log_path(job).display());
                     }
                     failed.push(format!("{}/{}-seed{}", job.task, job.algo, job.seed));
                 }
@@ -243,9 +243,15 @@ pub fn run(settings: &ExperimentSettings) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// A run's log, beside its directory (inside, it would count as a run already there).
+fn log_path(job: &Job) -> PathBuf {
+    job.dir.with_extension("log")
+}
+
 fn spawn(exe: &Path, settings: &ExperimentSettings, job: &Job) -> anyhow::Result<Child> {
-    std::fs::create_dir_all(&job.dir).with_context(|| format!("cannot create {}", job.dir.display()))?;
-    let log_path = job.dir.join("train.log");
+    let parent = job.dir.parent().unwrap_or(Path::new("."));
+    std::fs::create_dir_all(parent).with_context(|| format!("cannot create {}", parent.display()))?;
+    let log_path = log_path(job);
     let log = std::fs::File::create(&log_path).with_context(|| format!("cannot create {}", log_path.display()))?;
     let mut command = Command::new(exe);
     command.args(["train", "--task", job.task.as_str(), "--algo", job.algo.name(), "--runtime", "sync"]);
@@ -257,14 +263,9 @@ fn spawn(exe: &Path, settings: &ExperimentSettings, job: &Job) -> anyhow::Result
         command.arg("--config").arg(config);
     }
     // A half-finished run from an interrupted experiment starts over (its checkpoint's
-    // counters would mix two runs' timings).
-    for stale in ["checkpoint", "metrics.jsonl"] {
-        let path = job.dir.join(stale);
-        if path.is_dir() {
-            std::fs::remove_dir_all(&path).ok();
-        } else if path.is_file() {
-            std::fs::remove_file(&path).ok();
-        }
+    // counters would mix two runs' timings); `--force` moves it aside, whole.
+    if job.dir.exists() {
+        command.arg("--force");
     }
     command.stdout(log.try_clone()?).stderr(log).stdin(Stdio::null());
     command.spawn().with_context(|| format!("cannot start {}", exe.display()))
