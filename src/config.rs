@@ -34,6 +34,22 @@ pub enum ConfigError {
     Parse { origin: String, message: String },
     #[error("invalid config {origin}: `{field}` {problem}")]
     Invalid { origin: String, field: &'static str, problem: String },
+    #[error("invalid config {origin}: `{field}` must be a finite number, got {value}")]
+    NotFinite { origin: String, field: String, value: f64 },
+}
+
+/// The first non-finite float anywhere in `value`, with its dotted path (array entries as
+/// `field[i]`). TOML has `nan` and `inf` literals, and no field of a config means either.
+fn first_non_finite(value: &toml::Value, path: &str) -> Option<(String, f64)> {
+    match value {
+        toml::Value::Float(x) if !x.is_finite() => Some((path.to_string(), *x)),
+        toml::Value::Table(table) => table.iter().find_map(|(key, v)| {
+            let child = if path.is_empty() { key.clone() } else { format!("{path}.{key}") };
+            first_non_finite(v, &child)
+        }),
+        toml::Value::Array(items) => items.iter().enumerate().find_map(|(i, v)| first_non_finite(v, &format!("{path}[{i}]"))),
+        _ => None,
+    }
 }
 
 /// Everything a run needs. Sections map one-to-one to TOML tables.
@@ -63,6 +79,15 @@ pub struct Config {
     pub spacemouse: crate::teleop::spacemouse::SpaceMouseConfig,
     pub safety: crate::safety::SafetyConfig,
 }
+
+/// Upper bounds that keep a typo from passing as a setting (a learning rate of 3 instead of
+/// 3e-4) or from asking for more memory than any machine has.
+const MAX_LEARNING_RATE: f64 = 1.0;
+const MAX_TEMPERATURE: f64 = 100.0;
+const MAX_LOSS_WEIGHT: f64 = 1000.0;
+const MAX_BATCH_SIZE: usize = 65_536;
+const MAX_WIDTH: usize = 8192;
+const MAX_REPLAY_CAPACITY: usize = 50_000_000;
 
 impl Default for Config {
     fn default() -> Self {
@@ -620,9 +645,14 @@ impl Config {
         let invalid = |field: &'static str, problem: String| {
             Err(ConfigError::Invalid { origin: origin.to_string(), field, problem })
         };
+        // One rule for every float field, before any range check can be fooled by a NaN.
+        let tree = toml::Value::try_from(self).map_err(|e| ConfigError::Parse { origin: origin.to_string(), message: e.to_string() })?;
+        if let Some((field, value)) = first_non_finite(&tree, "") {
+            return Err(ConfigError::NotFinite { origin: origin.to_string(), field, value });
+        }
         let c = &self.control;
-        if !(c.control_hz > 0.0 && c.control_hz.is_finite()) {
-            return invalid("control.control_hz", format!("must be positive, got {}", c.control_hz));
+        if !(1.0..=1000.0).contains(&c.control_hz) {
+            return invalid("control.control_hz", format!("must be in [1, 1000] Hz, got {}", c.control_hz));
         }
         if !(c.physics_timestep_s > 0.0 && c.physics_timestep_s <= 0.01) {
             return invalid("control.physics_timestep_s", format!("must be in (0, 0.01], got {}", c.physics_timestep_s));
@@ -684,8 +714,11 @@ impl Config {
             }
         }
         let o = &self.operator;
-        if !(o.speed_range[0] > 0.0 && o.speed_range[0] <= o.speed_range[1]) {
-            return invalid("operator.speed_range", "must be [min, max] with 0 < min <= max".into());
+        if !(o.speed_range[0] > 0.0 && o.speed_range[0] <= o.speed_range[1] && o.speed_range[1] <= 1.0) {
+            return invalid("operator.speed_range", "must be [min, max] with 0 < min <= max <= 1 (a fraction of full speed)".into());
+        }
+        if !(o.noise_std >= 0.0 && o.fine_noise_std >= 0.0 && o.noise_std <= 1.0 && o.fine_noise_std <= 1.0) {
+            return invalid("operator.noise_std", "noise_std and fine_noise_std must be in [0, 1] (action units)".into());
         }
         if o.hesitation_steps[0] > o.hesitation_steps[1] {
             return invalid("operator.hesitation_steps", "must be [min, max] with min <= max".into());
@@ -712,8 +745,31 @@ impl Config {
         if sac.critic_ensemble_size == 0 || sac.critic_actor_ratio == 0 {
             return invalid("sac.critic_ensemble_size", "ensemble size and critic_actor_ratio must be at least 1".into());
         }
-        if !(sac.initial_temperature > 0.0) {
-            return invalid("sac.initial_temperature", "must be positive".into());
+        if !(sac.initial_temperature > 0.0 && sac.initial_temperature <= MAX_TEMPERATURE) {
+            return invalid("sac.initial_temperature", format!("must be in (0, {MAX_TEMPERATURE}], got {}", sac.initial_temperature));
+        }
+        for (field, lr) in [
+            ("sac.actor_lr", sac.actor_lr),
+            ("sac.critic_lr", sac.critic_lr),
+            ("sac.temperature_lr", sac.temperature_lr),
+            ("sac.grasp_critic_lr", sac.grasp_critic_lr),
+            ("pact.progress.learning_rate", self.pact.progress.learning_rate),
+        ] {
+            if !(lr > 0.0 && lr <= MAX_LEARNING_RATE) {
+                return invalid(field, format!("must be in (0, {MAX_LEARNING_RATE}], got {lr}"));
+            }
+        }
+        if !(sac.adam_epsilon > 0.0 && sac.adam_epsilon <= 1.0) {
+            return invalid("sac.adam_epsilon", format!("must be in (0, 1], got {}", sac.adam_epsilon));
+        }
+        if !(sac.target_entropy_per_action_dim.abs() <= 10.0) {
+            return invalid("sac.target_entropy_per_action_dim", format!("must be in [-10, 10], got {}", sac.target_entropy_per_action_dim));
+        }
+        if sac.batch_size > MAX_BATCH_SIZE || sac.hidden_dims.iter().any(|&w| w > MAX_WIDTH) || sac.critic_ensemble_size > 16 {
+            return invalid(
+                "sac.batch_size",
+                format!("batch_size at most {MAX_BATCH_SIZE}, hidden widths at most {MAX_WIDTH} and critic_ensemble_size at most 16 (larger would not fit in memory)"),
+            );
         }
         if !(sac.grasp_penalty <= 0.0 && sac.grasp_penalty > -1.0) {
             return invalid("sac.grasp_penalty", format!("must be in (-1, 0] (a small cost per gripper toggle), got {}", sac.grasp_penalty));
@@ -728,6 +784,21 @@ impl Config {
         if training.param_sync_interval == 0 || training.channel_capacity == 0 || training.replay_capacity == 0 {
             return invalid("training", "param_sync_interval, channel_capacity and replay_capacity must be positive".into());
         }
+        if training.learner_steps_per_env_step == 0 {
+            return invalid("training.learner_steps_per_env_step", "must be at least 1 (with 0 the sync runtime never learns)".into());
+        }
+        if training.replay_capacity < training.training_starts.max(self.sac.batch_size) {
+            return invalid(
+                "training.replay_capacity",
+                format!(
+                    "must hold at least training_starts ({}) and a batch ({}) of transitions, got {}",
+                    training.training_starts, self.sac.batch_size, training.replay_capacity
+                ),
+            );
+        }
+        if training.replay_capacity > MAX_REPLAY_CAPACITY || self.pact.preference_capacity > MAX_REPLAY_CAPACITY {
+            return invalid("training.replay_capacity", format!("replay and preference capacities must be at most {MAX_REPLAY_CAPACITY}"));
+        }
         if training.demo_episodes == 0 {
             return invalid("training.demo_episodes", "RLPD needs demonstrations: at least 1".into());
         }
@@ -741,8 +812,8 @@ impl Config {
         if !(pact.preference_epsilon > 0.0 && pact.preference_epsilon.is_finite()) {
             return invalid("pact.preference_epsilon", format!("must be positive (it bounds the repulsion), got {}", pact.preference_epsilon));
         }
-        if !(pact.preference_weight >= 0.0 && pact.preference_weight.is_finite()) {
-            return invalid("pact.preference_weight", format!("must be finite and >= 0, got {}", pact.preference_weight));
+        if !(0.0..=MAX_LOSS_WEIGHT).contains(&pact.preference_weight) {
+            return invalid("pact.preference_weight", format!("must be in [0, {MAX_LOSS_WEIGHT}], got {}", pact.preference_weight));
         }
         if pact.preference_batch_size == 0 || pact.preference_capacity == 0 {
             return invalid("pact.preference_batch_size", "preference_batch_size and preference_capacity must be at least 1".into());
@@ -754,8 +825,11 @@ impl Config {
         if !(progress.terminal_fraction > 0.0 && progress.terminal_fraction <= 1.0) {
             return invalid("pact.progress.terminal_fraction", format!("must be in (0, 1], got {}", progress.terminal_fraction));
         }
-        if !(progress.learning_rate > 0.0) || progress.progress_weight < 0.0 || progress.mc_weight < 0.0 {
-            return invalid("pact.progress.learning_rate", "the learning rate must be positive and the loss weights >= 0".into());
+        if !((0.0..=MAX_LOSS_WEIGHT).contains(&progress.progress_weight) && (0.0..=MAX_LOSS_WEIGHT).contains(&progress.mc_weight)) {
+            return invalid("pact.progress.progress_weight", format!("the loss weights must be in [0, {MAX_LOSS_WEIGHT}]"));
+        }
+        if progress.hidden_dims.iter().chain([&progress.proprio_embedding_dim, &progress.task_embedding_dim]).any(|&w| w > MAX_WIDTH) {
+            return invalid("pact.progress.hidden_dims", format!("widths must be at most {MAX_WIDTH}"));
         }
         let seg = &pact.segments;
         if seg.regression_window_steps == 0 || seg.recovery_steps == 0 {
@@ -799,6 +873,72 @@ impl Config {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Every numeric leaf of `value` (array entries included), as paths of keys and indices.
+    fn numeric_leaves(value: &toml::Value, path: &mut Vec<String>, out: &mut Vec<Vec<String>>) {
+        match value {
+            toml::Value::Integer(_) | toml::Value::Float(_) => out.push(path.clone()),
+            toml::Value::Table(table) => {
+                for (key, v) in table {
+                    path.push(key.clone());
+                    numeric_leaves(v, path, out);
+                    path.pop();
+                }
+            }
+            toml::Value::Array(items) => {
+                for (i, v) in items.iter().enumerate() {
+                    path.push(i.to_string());
+                    numeric_leaves(v, path, out);
+                    path.pop();
+                }
+            }
+            _ => {}
+        }
+    }
+
+    fn leaf_mut<'a>(value: &'a mut toml::Value, path: &[String]) -> &'a mut toml::Value {
+        path.iter().fold(value, |v, key| match v {
+            toml::Value::Table(t) => t.get_mut(key).unwrap(),
+            toml::Value::Array(a) => &mut a[key.parse::<usize>().unwrap()],
+            _ => unreachable!("leaves are reached through tables and arrays"),
+        })
+    }
+
+    /// Every numeric field of every task's config, set to NaN, infinities, negative, zero and
+    /// huge values: a clean error or an accepted config, never a panic; a non-finite float is
+    /// always an error that names the field.
+    #[test]
+    fn every_numeric_field_with_absurd_values_is_an_error_or_accepted_never_a_panic() {
+        for task in TaskName::ALL {
+            let base = toml::Value::try_from(Config::for_task(task).unwrap()).unwrap();
+            let mut leaves = Vec::new();
+            numeric_leaves(&base, &mut Vec::new(), &mut leaves);
+            assert!(leaves.len() > 100, "{task}: {} numeric fields", leaves.len());
+            for path in &leaves {
+                let is_float = matches!(leaf_mut(&mut base.clone(), path), toml::Value::Float(_));
+                let candidates: Vec<toml::Value> = if is_float {
+                    [f64::NAN, f64::INFINITY, f64::NEG_INFINITY, -1.0, 0.0, 1e30].map(toml::Value::Float).to_vec()
+                } else {
+                    [0, -1, 1 << 40, i64::MAX].map(toml::Value::Integer).to_vec()
+                };
+                for candidate in candidates {
+                    let mut mutated = base.clone();
+                    *leaf_mut(&mut mutated, path) = candidate.clone();
+                    let text = toml::to_string(&mutated).unwrap();
+                    let field = path.join(".");
+                    let result = std::panic::catch_unwind(|| Config::from_toml_str(&text, "walk"));
+                    let result = result.unwrap_or_else(|_| panic!("{task}: {field} = {candidate} panicked"));
+                    if let toml::Value::Float(x) = candidate
+                        && !x.is_finite()
+                    {
+                        let err = result.expect_err(&format!("{task}: {field} = {x} was accepted")).to_string();
+                        let named = path.iter().filter(|k| k.parse::<usize>().is_err()).next_back().unwrap();
+                        assert!(err.contains(named.as_str()), "{task}: {field} = {x}: {err}");
+                    }
+                }
+            }
+        }
+    }
 
     #[test]
     fn defaults_file_matches_serde_defaults() {
