@@ -81,6 +81,34 @@ pub struct PolicySnapshot {
     pub device: Device,
 }
 
+#[derive(Debug, thiserror::Error)]
+pub enum StepError {
+    #[error(transparent)]
+    Replay(#[from] ReplayError),
+    #[error(
+        "the learner diverged at learner step {step}: the {network}'s {metric} is {value}; last finite step: {last_finite}. Nothing after the last checkpoint was saved; lower the learning rates or check the rewards and observations for absurd values"
+    )]
+    Diverged { step: u64, network: &'static str, metric: &'static str, value: f32, last_finite: String },
+}
+
+/// The first non-finite number a learner step measured: (network, metric, value).
+pub fn first_non_finite(m: &UpdateMetrics) -> Option<(&'static str, &'static str, f32)> {
+    let mut values = vec![
+        ("critic", "loss", m.critic.critic_loss),
+        ("critic", "mean Q", m.critic.q_mean),
+        ("critic", "mean target Q", m.critic.target_q_mean),
+        ("actor", "loss", m.actor.actor_loss),
+        ("actor", "entropy", m.actor.entropy),
+        ("actor", "preference loss", m.actor.preference_loss),
+        ("temperature", "loss", m.temperature.temperature_loss),
+        ("temperature", "alpha", m.temperature.alpha),
+    ];
+    if let Some(g) = &m.grasp {
+        values.extend([("grasp critic", "loss", g.grasp_loss), ("grasp critic", "mean Q", g.grasp_q_mean)]);
+    }
+    values.into_iter().find(|(_, _, v)| !v.is_finite())
+}
+
 pub struct Learner {
     pub sac: Sac,
     pub online: ReplayBuffer,
@@ -89,6 +117,8 @@ pub struct Learner {
     pub preferences: PreferenceBuffer,
     pub normalizer: Normalizer,
     pub steps: u64,
+    /// The last step's metrics while they were all finite (for a divergence's message).
+    last_finite: Option<UpdateMetrics>,
     pact: PactConfig,
     seed: u64,
     batch_size: usize,
@@ -126,6 +156,7 @@ impl Learner {
             preferences: PreferenceBuffer::new(config.pact.preference_capacity),
             normalizer,
             steps: 0,
+            last_finite: None,
             pact: config.pact.clone(),
             seed,
             batch_size: config.sac.batch_size,
@@ -207,8 +238,10 @@ impl Learner {
         self.normalizer = Normalizer::fit(online.chain(demo), dim);
     }
 
-    /// One learner step (see `Sac::update`). The first one fits the normaliser.
-    pub fn step(&mut self) -> Result<UpdateMetrics, ReplayError> {
+    /// One learner step (see `Sac::update`). The first one fits the normaliser. A step whose
+    /// losses or estimates are not finite is an error ([`StepError::Diverged`]): the networks
+    /// are then unusable, and the caller must not save them.
+    pub fn step(&mut self) -> Result<UpdateMetrics, StepError> {
         if self.steps == 0 {
             self.fit_normalizer();
         }
@@ -237,6 +270,21 @@ impl Learner {
         let mut batches = batches.into_iter();
         let metrics = self.sac.update(|| batches.next().expect("one batch per critic step"));
         self.steps += 1;
+        if let Some((network, metric, value)) = first_non_finite(&metrics) {
+            return Err(StepError::Diverged {
+                step: self.steps,
+                network,
+                metric,
+                value,
+                last_finite: self.last_finite.map_or("none (the first step)".into(), |m| {
+                    format!(
+                        "critic loss {:.4}, Q {:.3}, target Q {:.3}, actor loss {:.4}, alpha {:.4}",
+                        m.critic.critic_loss, m.critic.q_mean, m.critic.target_q_mean, m.actor.actor_loss, m.temperature.alpha
+                    )
+                }),
+            });
+        }
+        self.last_finite = Some(metrics);
         Ok(metrics)
     }
 

@@ -95,6 +95,8 @@ pub enum TrainError {
     #[error(transparent)]
     Replay(#[from] crate::replay::ReplayError),
     #[error(transparent)]
+    Learner(#[from] crate::learner::StepError),
+    #[error(transparent)]
     Checkpoint(#[from] checkpoint::CheckpointError),
     #[error(transparent)]
     Progress(#[from] ProgressError),
@@ -545,9 +547,20 @@ pub fn train(settings: &TrainSettings, observer: &mut dyn TrainObserver, should_
     observer.on_message(&format!("algorithm: {}", Algo::of(&config.pact)));
     observer.on_start(config.training.max_env_steps, &run.progress);
 
-    let stopped = match settings.mode {
-        RuntimeMode::Sync => train_sync(&mut run, &mut learner, &progress_model, observer, should_stop)?,
-        RuntimeMode::Async => train_async(&mut run, &mut learner, &progress_model, observer, should_stop)?,
+    let trained = match settings.mode {
+        RuntimeMode::Sync => train_sync(&mut run, &mut learner, &progress_model, observer, should_stop),
+        RuntimeMode::Async => train_async(&mut run, &mut learner, &progress_model, observer, should_stop),
+    };
+    let stopped = match trained {
+        Ok(stopped) => stopped,
+        // A failed run (a divergence, a lost device) keeps its last checkpoint as it is (the
+        // networks now may be unusable) and its episode log readable to the end.
+        Err(error) => {
+            if let Some(log) = run.episodes_log.take() {
+                let _ = log.finish();
+            }
+            return Err(error);
+        }
     };
     run.checkpoint(&learner)?;
     run.episodes_log.take().expect("open until here").finish()?;

@@ -163,6 +163,19 @@ fn learner_steps_reduce_the_critic_loss_on_fixed_data() {
 }
 
 #[test]
+fn a_non_finite_step_is_a_divergence_error_naming_network_and_step() {
+    let mut learner = learner(&small_config());
+    learner.step().unwrap();
+    learner.step().unwrap();
+    // A poisoned input (what a NaN observation or a diverged statistic would do).
+    learner.normalizer.mean[0] = f32::NAN;
+    let err = learner.step().unwrap_err();
+    assert!(matches!(err, pact::learner::StepError::Diverged { step: 3, network: "critic", .. }), "{err}");
+    let text = err.to_string();
+    assert!(text.contains("learner step 3") && text.contains("last finite step: critic loss"), "{text}");
+}
+
+#[test]
 fn a_checkpoint_round_trips_bit_identically() {
     let config = small_config();
     let (mut original, dir, path, state) = saved_after_five_steps(&config);

@@ -46,6 +46,10 @@ pub enum ProgressError {
     Input { episode: u64, detail: String },
     #[error("progress model {path}: {detail}")]
     File { path: PathBuf, detail: String },
+    #[error(
+        "the progress model diverged at fit step {step}: its loss is {loss} (last finite: {last_finite}); nothing was saved. Lower pact.progress.learning_rate or check the demonstrations for absurd values"
+    )]
+    Diverged { step: usize, loss: f32, last_finite: f32 },
 }
 
 /// The raw (unstandardised) inputs of one episode, one row per step.
@@ -284,7 +288,11 @@ impl ProgressModel {
             let p = net.forward(input.clone());
             let loss = ((p.clone() - labels.clone()).powf_scalar(2.0) * w_prog.clone()).sum()
                 + ((p - returns.clone()).powf_scalar(2.0) * w_mc.clone()).sum();
-            final_loss = scalar(loss.clone().inner());
+            let value = scalar(loss.clone().inner());
+            if !value.is_finite() {
+                return Err(ProgressError::Diverged { step, loss: value, last_finite: final_loss });
+            }
+            final_loss = value;
             if step == 0 {
                 initial_loss = final_loss;
             }
