@@ -932,7 +932,7 @@ mod tests {
                         && !x.is_finite()
                     {
                         let err = result.expect_err(&format!("{task}: {field} = {x} was accepted")).to_string();
-                        let named = path.iter().filter(|k| k.parse::<usize>().is_err()).next_back().unwrap();
+                        let named = path.iter().rfind(|k| k.parse::<usize>().is_err()).unwrap();
                         assert!(err.contains(named.as_str()), "{task}: {field} = {x}: {err}");
                     }
                 }
