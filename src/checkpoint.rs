@@ -5,7 +5,10 @@
 //! and the config.
 //!
 //! Written atomically: into `<dir>.partial`, then renamed over `<dir>` (the previous checkpoint
-//! is moved aside first and removed last), so at any instant one complete checkpoint exists.
+//! is moved aside to `<dir>.old` first and removed last), so at any instant one complete
+//! checkpoint exists; when a crash between the two renames leaves only `<dir>.old`, loading
+//! uses it. Every file's size and CRC-32 are in `manifest.json`, written last; loading checks
+//! each file against it before reading anything, and names the one that differs.
 
 use std::path::{Path, PathBuf};
 
@@ -33,6 +36,83 @@ pub struct CheckpointState {
     pub episodes: u64,
     pub learner_steps: u64,
     pub normalizer: Normalizer,
+}
+
+/// The checkpoint's table of contents (manifest.json).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Manifest {
+    pub pact_version: String,
+    /// File name -> its size and checksum.
+    pub files: std::collections::BTreeMap<String, FileDigest>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct FileDigest {
+    pub bytes: u64,
+    pub crc32: u32,
+}
+
+const MANIFEST: &str = "manifest.json";
+
+fn digest(path: &Path) -> Result<FileDigest, CheckpointError> {
+    use std::io::Read;
+    let mut file = std::fs::File::open(path).map_err(|e| invalid(path, format!("cannot read: {e}")))?;
+    let mut hasher = crc32fast::Hasher::new();
+    let mut buffer = vec![0u8; 1 << 20];
+    let mut bytes = 0u64;
+    loop {
+        let n = file.read(&mut buffer).map_err(|e| invalid(path, format!("cannot read: {e}")))?;
+        if n == 0 {
+            break;
+        }
+        hasher.update(&buffer[..n]);
+        bytes += n as u64;
+    }
+    Ok(FileDigest { bytes, crc32: hasher.finalize() })
+}
+
+/// Writes the manifest of every file now in `dir`.
+fn write_manifest(dir: &Path) -> Result<(), CheckpointError> {
+    let mut files = std::collections::BTreeMap::new();
+    for entry in std::fs::read_dir(dir).map_err(io(dir))? {
+        let path = entry.map_err(io(dir))?.path();
+        let name = path.file_name().expect("a directory entry has a name").to_string_lossy().into_owned();
+        files.insert(name, digest(&path)?);
+    }
+    write_json(&dir.join(MANIFEST), &Manifest { pact_version: env!("CARGO_PKG_VERSION").into(), files })
+}
+
+/// Checks every file the manifest lists (and that nothing it needs is missing).
+pub fn verify(dir: &Path) -> Result<Manifest, CheckpointError> {
+    let path = dir.join(MANIFEST);
+    if !path.is_file() {
+        return Err(invalid(dir, "no manifest.json: not a complete checkpoint (or one from a pact before checksums)"));
+    }
+    let manifest: Manifest = read_json(&path)?;
+    for (name, expected) in &manifest.files {
+        let file = dir.join(name);
+        if !file.is_file() {
+            return Err(invalid(&file, "listed in manifest.json but missing"));
+        }
+        let found = digest(&file)?;
+        if found != *expected {
+            return Err(invalid(
+                &file,
+                format!(
+                    "corrupt: {} bytes with CRC-32 {:08x}, manifest.json says {} bytes with {:08x}",
+                    found.bytes, found.crc32, expected.bytes, expected.crc32
+                ),
+            ));
+        }
+    }
+    Ok(manifest)
+}
+
+/// The checkpoint to read at `dir`: `dir` itself, or the `.old` a save interrupted between
+/// its two renames left behind.
+pub fn resolve(dir: &Path) -> PathBuf {
+    let old = dir.with_extension("old");
+    if !dir.is_dir() && old.is_dir() { old } else { dir.to_path_buf() }
 }
 
 const NETWORKS: [&str; 4] = ["actor", "critics", "target_critics", "temperature"];
@@ -90,6 +170,7 @@ pub fn save(dir: &Path, learner: &Learner, state: &CheckpointState) -> Result<()
     write_json(&partial.join("replay_demo.json"), &learner.demo)?;
     write_json(&partial.join("preferences.json"), &learner.preferences)?;
     write_json(&partial.join("state.json"), state)?;
+    write_manifest(&partial)?;
 
     if old.exists() {
         std::fs::remove_dir_all(&old).map_err(io(&old))?;
@@ -106,15 +187,18 @@ pub fn save(dir: &Path, learner: &Learner, state: &CheckpointState) -> Result<()
 
 /// Reads the counters of a checkpoint (no networks).
 pub fn read_state(dir: &Path) -> Result<CheckpointState, CheckpointError> {
+    let dir = resolve(dir);
     if !dir.is_dir() {
-        return Err(invalid(dir, "no such checkpoint directory"));
+        return Err(invalid(&dir, "no such checkpoint directory"));
     }
     read_json(&dir.join("state.json"))
 }
 
 /// Loads a checkpoint into `learner` (built from the checkpoint's config, same shapes).
 pub fn load(dir: &Path, learner: &mut Learner) -> Result<CheckpointState, CheckpointError> {
+    let dir = &resolve(dir);
     let state = read_state(dir)?;
+    verify(dir)?;
     for name in NETWORKS {
         let path = dir.join(format!("{name}.bpk"));
         if !path.is_file() {

@@ -230,6 +230,35 @@ fn a_damaged_checkpoint_is_a_clear_error() {
 }
 
 #[test]
+fn a_flipped_byte_in_any_checkpoint_file_is_caught_and_named() {
+    let config = small_config();
+    let (_, dir, path, _) = saved_after_five_steps(&config);
+    let mut names: Vec<String> =
+        std::fs::read_dir(&path).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
+    names.retain(|n| n != "manifest.json");
+    names.sort();
+    assert!(names.len() >= 10, "{names:?}");
+    for name in &names {
+        let file = path.join(name);
+        let original = std::fs::read(&file).unwrap();
+        let mut flipped = original.clone();
+        let middle = flipped.len() / 2;
+        flipped[middle] ^= 0x10;
+        std::fs::write(&file, &flipped).unwrap();
+        let mut restored = Learner::new(&config, STATE_DIM, ACTION_DIM, &[], &Backend::Flex.device()).unwrap();
+        let err = checkpoint::load(&path, &mut restored).err().unwrap_or_else(|| panic!("{name} flipped was accepted")).to_string();
+        assert!(err.contains(name.as_str()) && err.contains("corrupt"), "{name}: {err}");
+        std::fs::write(&file, &original).unwrap();
+    }
+    // A save interrupted between its two renames leaves only the previous checkpoint, as
+    // `<dir>.old`: loading uses it.
+    std::fs::rename(&path, path.with_extension("old")).unwrap();
+    let mut restored = Learner::new(&config, STATE_DIM, ACTION_DIM, &[], &Backend::Flex.device()).unwrap();
+    assert_eq!(checkpoint::load(&path, &mut restored).unwrap().learner_steps, 5);
+    drop(dir);
+}
+
+#[test]
 fn only_learned_gripper_tasks_get_a_grasp_critic() {
     assert!(learner(&small_config()).sac.grasp.is_none());
     let learner = learner(&grasp_config());
