@@ -106,6 +106,10 @@ pub enum TrainError {
     Io { path: PathBuf, source: std::io::Error },
     #[error("demonstrations: {0}")]
     Demos(String),
+    /// Stopped (Ctrl-C, SIGTERM) before the first env step of training: nothing to
+    /// checkpoint yet; says what was kept.
+    #[error("interrupted before training began: {0}")]
+    InterruptedBeforeTraining(String),
     #[error("the {0} thread stopped unexpectedly")]
     ThreadDied(&'static str),
     #[error("actor: {0}")]
@@ -303,7 +307,12 @@ fn demonstrations(settings: &TrainSettings, observer: &mut dyn TrainObserver, sh
 
 /// The progress model: the one given, else the run's own (`run_dir/progress`), else trained
 /// now on the demonstrations and saved there.
-fn progress_model(settings: &TrainSettings, demos: &[Episode], observer: &mut dyn TrainObserver) -> Result<ProgressModel, TrainError> {
+fn progress_model(
+    settings: &TrainSettings,
+    demos: &[Episode],
+    observer: &mut dyn TrainObserver,
+    should_stop: &dyn Fn() -> bool,
+) -> Result<ProgressModel, TrainError> {
     let own = settings.run_dir.join("progress");
     let dir = settings.progress_model.clone().unwrap_or(own.clone());
     if ProgressModel::exists(&dir) {
@@ -315,7 +324,21 @@ fn progress_model(settings: &TrainSettings, demos: &[Episode], observer: &mut dy
     }
     let config = &settings.config;
     let episodes: Vec<&[recording::StepRecord]> = demos.iter().map(|e| e.steps.as_slice()).collect();
-    let model = ProgressModel::train(&episodes, &config.pact.progress, config.sac.gamma, derive_seed(config.seed, 0x9A06), &settings.device)?;
+    let model = ProgressModel::train_until(
+        &episodes,
+        &config.pact.progress,
+        config.sac.gamma,
+        derive_seed(config.seed, 0x9A06),
+        &settings.device,
+        should_stop,
+    )
+    .map_err(|error| match error {
+        ProgressError::Interrupted { step } => TrainError::InterruptedBeforeTraining(format!(
+            "while fitting the progress model (step {step} of {}); the demonstrations are kept in the run directory",
+            config.pact.progress.train_steps
+        )),
+        error => error.into(),
+    })?;
     model.save(&own)?;
     let r = &model.meta.report;
     observer.on_message(&format!(
@@ -338,8 +361,8 @@ fn record_demos(config: &Config, path: &Path, observer: &mut dyn TrainObserver, 
     let partial = path.with_extension("partial.mcap");
     let demos = demos::record(config, &partial, true, wanted, attempts, &mut |_, _, _| {}, should_stop)?;
     if demos.interrupted {
-        return Err(TrainError::Demos(format!(
-            "interrupted while recording: {} of {wanted} kept in {} (not used; the run starts over when run again)",
+        return Err(TrainError::InterruptedBeforeTraining(format!(
+            "while recording demonstrations: {} of {wanted} kept in {} (not used; the run starts over when run again)",
             demos.episodes.len(),
             partial.display()
         )));
@@ -497,7 +520,7 @@ pub fn train(settings: &TrainSettings, observer: &mut dyn TrainObserver, should_
     let state_dim = env.spec().state_dim();
     let demo_episodes = demonstrations(settings, observer, should_stop)?;
     let demos: Vec<Transition> = demo_episodes.iter().flat_map(|e| e.steps.iter().map(actor::transition)).collect();
-    let progress_model = progress_model(settings, &demo_episodes, observer)?;
+    let progress_model = progress_model(settings, &demo_episodes, observer, should_stop)?;
     let mut learner = Learner::new(&config, state_dim, AGENT_ACTION_DIM, &demos, &settings.device)?;
     let checkpoint_dir = settings.run_dir.join("checkpoint");
     let mut progress = Progress::default();

@@ -156,7 +156,7 @@ fn a_run_directory_in_use_or_already_used_is_refused() {
 fn demonstrations_interrupted_mid_recording_are_never_used() {
     let dir = tempfile::tempdir().unwrap();
     let err = train(&settings(dir.path(), tiny(), RuntimeMode::Sync), &mut Quiet, &|| true).unwrap_err().to_string();
-    assert!(err.contains("interrupted while recording") && err.contains("demos.partial.mcap"), "{err}");
+    assert!(err.contains("while recording demonstrations") && err.contains("demos.partial.mcap"), "{err}");
     assert!(!dir.path().join("demos.mcap").exists());
     assert!(dir.path().join("demos.partial.mcap").exists());
     assert!(!dir.path().join("checkpoint").exists(), "nothing was trained on them");
@@ -230,6 +230,33 @@ fn signal_during_training_saves_a_checkpoint(signal: &str) {
     assert!(state.episodes >= 2);
     // The episode log was finished, not left truncated.
     assert!(pact::recording::read(&dir.path().join("run/episodes.mcap"), false).is_ok());
+}
+
+#[test]
+fn ctrl_c_during_a_long_progress_model_fit_stops_it_promptly() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("tiny.toml"), TINY.replace("train_steps = 100", "train_steps = 100000000")).unwrap();
+    let child = Command::new(env!("CARGO_BIN_EXE_pact"))
+        .args(["train", "--config", "tiny.toml", "--run-dir", "run"])
+        .current_dir(dir.path())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // demos.mcap appears (renamed from the partial file) when the recording is done and the
+    // fit begins.
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(120);
+    while !dir.path().join("run/demos.mcap").exists() {
+        assert!(std::time::Instant::now() < deadline, "no demonstrations recorded");
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    std::thread::sleep(std::time::Duration::from_millis(500));
+    let sent = std::time::Instant::now();
+    assert!(Command::new("kill").args(["-INT", &child.id().to_string()]).status().unwrap().success());
+    let output = child.wait_with_output().unwrap();
+    assert!(sent.elapsed() < std::time::Duration::from_secs(10), "took {:?} to stop", sent.elapsed());
+    assert_eq!(output.status.code(), Some(130), "{}", text(&output));
+    assert!(text(&output).contains("while fitting the progress model"), "{}", text(&output));
 }
 
 #[test]

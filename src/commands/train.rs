@@ -23,7 +23,14 @@ pub fn run(settings: &TrainSettings) -> anyhow::Result<()> {
         settings.device,
         settings.run_dir.display()
     );
-    let report = training::train(settings, &mut bar, &|| stop.load(Ordering::SeqCst))?;
+    let report = match training::train(settings, &mut bar, &|| stop.load(Ordering::SeqCst)) {
+        Ok(report) => report,
+        Err(training::TrainError::InterruptedBeforeTraining(what)) => {
+            bar.bar.finish_and_clear();
+            return Err(Interrupted { saved: format!("nothing was trained yet (stopped {what})") }.into());
+        }
+        Err(error) => return Err(error.into()),
+    };
     bar.bar.finish_and_clear();
     println!(
         "{} env steps, {} episodes, {} learner steps in {:.1} min ({:.0} env steps/s, {:.1} learner steps/s)",

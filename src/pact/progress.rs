@@ -38,6 +38,9 @@ use crate::sac::scalar;
 /// Camera slots in the image part of o_t (wrist and side).
 pub const CAMERAS: usize = 2;
 
+/// Fit steps between checks for an interruption.
+pub const STOP_CHECK_INTERVAL: usize = 10;
+
 #[derive(Debug, thiserror::Error)]
 pub enum ProgressError {
     #[error("no demonstration episodes to train the progress model on")]
@@ -46,6 +49,8 @@ pub enum ProgressError {
     Input { episode: u64, detail: String },
     #[error("progress model {path}: {detail}")]
     File { path: PathBuf, detail: String },
+    #[error("interrupted at fit step {step} of the progress model; nothing was saved")]
+    Interrupted { step: usize },
     #[error(
         "the progress model diverged at fit step {step}: its loss is {loss} (last finite: {last_finite}); nothing was saved. Lower pact.progress.learning_rate or check the demonstrations for absurd values"
     )]
@@ -250,6 +255,19 @@ fn loss_weights(targets: &[ProgressTargets], progress_weight: f64, mc_weight: f6
 impl ProgressModel {
     /// Trains f_psi on successful demonstration episodes (full batch, Adam).
     pub fn train(episodes: &[&[StepRecord]], config: &ProgressConfig, gamma: f64, seed: u64, device: &Device) -> Result<Self, ProgressError> {
+        Self::train_until(episodes, config, gamma, seed, device, &|| false)
+    }
+
+    /// [`ProgressModel::train`], checking `should_stop` every [`STOP_CHECK_INTERVAL`] fit
+    /// steps (well under a second), so Ctrl-C ends a long fit promptly.
+    pub fn train_until(
+        episodes: &[&[StepRecord]],
+        config: &ProgressConfig,
+        gamma: f64,
+        seed: u64,
+        device: &Device,
+        should_stop: &dyn Fn() -> bool,
+    ) -> Result<Self, ProgressError> {
         let episodes: Vec<&[StepRecord]> = episodes.iter().copied().filter(|e| !e.is_empty()).collect();
         let first = episodes.first().ok_or(ProgressError::NoEpisodes)?;
         let dims = InputDims {
@@ -285,6 +303,9 @@ impl ProgressModel {
         let mut optimizer = AdamConfig::new().with_epsilon(1e-8).init();
         let (mut loss_curve, mut initial_loss, mut final_loss) = (Vec::new(), f32::NAN, f32::NAN);
         for step in 0..config.train_steps {
+            if step % STOP_CHECK_INTERVAL == 0 && should_stop() {
+                return Err(ProgressError::Interrupted { step });
+            }
             let p = net.forward(input.clone());
             let loss = ((p.clone() - labels.clone()).powf_scalar(2.0) * w_prog.clone()).sum()
                 + ((p - returns.clone()).powf_scalar(2.0) * w_mc.clone()).sum();
