@@ -54,7 +54,8 @@ pub struct FileDigest {
 
 const MANIFEST: &str = "manifest.json";
 
-fn digest(path: &Path) -> Result<FileDigest, CheckpointError> {
+/// A file's size and CRC-32.
+pub fn digest_file(path: &Path) -> Result<FileDigest, CheckpointError> {
     use std::io::Read;
     let mut file = std::fs::File::open(path).map_err(|e| invalid(path, format!("cannot read: {e}")))?;
     let mut hasher = crc32fast::Hasher::new();
@@ -77,7 +78,7 @@ fn write_manifest(dir: &Path) -> Result<(), CheckpointError> {
     for entry in std::fs::read_dir(dir).map_err(io(dir))? {
         let path = entry.map_err(io(dir))?.path();
         let name = path.file_name().expect("a directory entry has a name").to_string_lossy().into_owned();
-        files.insert(name, digest(&path)?);
+        files.insert(name, digest_file(&path)?);
     }
     write_json(&dir.join(MANIFEST), &Manifest { pact_version: env!("CARGO_PKG_VERSION").into(), files })
 }
@@ -94,7 +95,7 @@ pub fn verify(dir: &Path) -> Result<Manifest, CheckpointError> {
         if !file.is_file() {
             return Err(invalid(&file, "listed in manifest.json but missing"));
         }
-        let found = digest(&file)?;
+        let found = digest_file(&file)?;
         if found != *expected {
             return Err(invalid(
                 &file,

@@ -11,7 +11,35 @@ use std::fs::{File, OpenOptions, TryLockError};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
+use serde::{Deserialize, Serialize};
+
+use crate::checkpoint::{FileDigest, digest_file};
 use crate::training::fresh_path;
+
+/// What a run was started from (`run_dir/run.json`), written once the inputs are settled and
+/// checked by every resume, so a resumed run trains on exactly what it began with.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Provenance {
+    pub pact_version: String,
+    pub demos: Source,
+    pub progress_model: Source,
+}
+
+/// An input file and its size and checksum at the start of the run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Source {
+    pub path: PathBuf,
+    pub digest: FileDigest,
+}
+
+impl Source {
+    pub fn of(path: &Path) -> Result<Self, RunDirError> {
+        let digest = digest_file(path).map_err(|e| RunDirError::Input { detail: e.to_string() })?;
+        Ok(Self { path: path.to_path_buf(), digest })
+    }
+}
+
+pub const PROVENANCE_FILE: &str = "run.json";
 
 /// The lock file inside a run directory.
 pub const LOCK_FILE: &str = ".lock";
@@ -37,6 +65,12 @@ pub enum RunDirError {
     Locked { path: PathBuf, holder: String },
     #[error("{path}: {source}")]
     Io { path: PathBuf, source: std::io::Error },
+    #[error("{detail}")]
+    Input { detail: String },
+    #[error(
+        "--resume: the {what} is not the one this run started with: {now} is {now_bytes} bytes with CRC-32 {now_crc:08x}, run.json recorded {then} with {then_bytes} bytes and {then_crc:08x}"
+    )]
+    Changed { what: &'static str, now: PathBuf, now_bytes: u64, now_crc: u32, then: PathBuf, then_bytes: u64, then_crc: u32 },
 }
 
 /// A claimed run directory; the claim (the lock) lasts as long as this value.
@@ -82,6 +116,44 @@ impl RunDir {
 
     pub fn replaced(&self) -> Option<&Path> {
         self.replaced.as_deref()
+    }
+
+    /// The run's recorded provenance, if it has one.
+    pub fn provenance(&self) -> Result<Option<Provenance>, RunDirError> {
+        let path = self.path.join(PROVENANCE_FILE);
+        if !path.is_file() {
+            return Ok(None);
+        }
+        let text = std::fs::read(&path).map_err(|source| RunDirError::Io { path: path.clone(), source })?;
+        serde_json::from_slice(&text)
+            .map(Some)
+            .map_err(|e| RunDirError::Input { detail: format!("{}: not a valid run record: {e}", path.display()) })
+    }
+
+    pub fn write_provenance(&self, provenance: &Provenance) -> Result<(), RunDirError> {
+        let path = self.path.join(PROVENANCE_FILE);
+        let text = serde_json::to_string_pretty(provenance).expect("provenance serialises");
+        std::fs::write(&path, text).map_err(|source| RunDirError::Io { path, source })
+    }
+}
+
+impl Provenance {
+    /// Whether `now` (a resume's inputs) matches what the run started with.
+    pub fn check(&self, now: &Provenance) -> Result<(), RunDirError> {
+        for (what, then, now) in [("demonstrations file", &self.demos, &now.demos), ("progress model", &self.progress_model, &now.progress_model)] {
+            if then.digest != now.digest {
+                return Err(RunDirError::Changed {
+                    what,
+                    now: now.path.clone(),
+                    now_bytes: now.digest.bytes,
+                    now_crc: now.digest.crc32,
+                    then: then.path.clone(),
+                    then_bytes: then.digest.bytes,
+                    then_crc: then.digest.crc32,
+                });
+            }
+        }
+        Ok(())
     }
 }
 

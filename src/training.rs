@@ -32,7 +32,7 @@ use crate::env::Env;
 use crate::env::sim::SimEnv;
 use crate::learner::{Learner, PolicySnapshot};
 use crate::metrics::MetricsLog;
-use crate::run_dir::{Claim, RunDir};
+use crate::run_dir::{Claim, Provenance, RunDir, Source};
 use crate::pact::progress::{ProgressError, ProgressModel};
 use crate::pact::segments::SegmentKind;
 use crate::pact::{self, Algo, EpisodeAnnotation};
@@ -271,9 +271,14 @@ fn io_error(path: &Path) -> impl FnOnce(std::io::Error) -> TrainError + '_ {
 
 /// Demonstration episodes: read from a recording, or recorded now with the operator into
 /// `run_dir/demos.mcap`.
-fn demonstrations(settings: &TrainSettings, observer: &mut dyn TrainObserver, should_stop: &dyn Fn() -> bool) -> Result<Vec<Episode>, TrainError> {
+fn demonstrations(
+    settings: &TrainSettings,
+    demos: Option<&Path>,
+    observer: &mut dyn TrainObserver,
+    should_stop: &dyn Fn() -> bool,
+) -> Result<Vec<Episode>, TrainError> {
     let config = &settings.config;
-    let episodes: Vec<Episode> = match &settings.demos {
+    let episodes: Vec<Episode> = match demos {
         Some(path) => {
             let recording = recording::read(path, false)?;
             if recording.header.task != config.task.as_str() {
@@ -309,17 +314,18 @@ fn demonstrations(settings: &TrainSettings, observer: &mut dyn TrainObserver, sh
 /// now on the demonstrations and saved there.
 fn progress_model(
     settings: &TrainSettings,
+    given: Option<&Path>,
     demos: &[Episode],
     observer: &mut dyn TrainObserver,
     should_stop: &dyn Fn() -> bool,
 ) -> Result<ProgressModel, TrainError> {
     let own = settings.run_dir.join("progress");
-    let dir = settings.progress_model.clone().unwrap_or(own.clone());
+    let dir = given.map(Path::to_path_buf).unwrap_or(own.clone());
     if ProgressModel::exists(&dir) {
         observer.on_message(&format!("progress model: {}", dir.display()));
         return Ok(ProgressModel::load(&dir, &settings.device)?);
     }
-    if settings.progress_model.is_some() {
+    if given.is_some() {
         return Err(ProgressError::File { path: dir, detail: "no progress_model.json / progress_model.bpk here".into() }.into());
     }
     let config = &settings.config;
@@ -518,9 +524,26 @@ pub fn train(settings: &TrainSettings, observer: &mut dyn TrainObserver, should_
 
     let (env, _) = SimEnv::with_expert(&config)?;
     let state_dim = env.spec().state_dim();
-    let demo_episodes = demonstrations(settings, observer, should_stop)?;
+    // A resume trains on the demonstrations and progress model the run started with: the
+    // recorded ones unless others are named, and those are checked against the record.
+    let recorded = if settings.resume.is_some() { run_dir.provenance()? } else { None };
+    let demos_path = settings.demos.clone().or_else(|| recorded.as_ref().map(|p| p.demos.path.clone()));
+    let demo_episodes = demonstrations(settings, demos_path.as_deref(), observer, should_stop)?;
     let demos: Vec<Transition> = demo_episodes.iter().flat_map(|e| e.steps.iter().map(actor::transition)).collect();
-    let progress_model = progress_model(settings, &demo_episodes, observer, should_stop)?;
+    let given_progress = settings
+        .progress_model
+        .clone()
+        .or_else(|| recorded.as_ref().and_then(|p| p.progress_model.path.parent().map(Path::to_path_buf)));
+    let progress_model = progress_model(settings, given_progress.as_deref(), &demo_episodes, observer, should_stop)?;
+    let provenance = Provenance {
+        pact_version: env!("CARGO_PKG_VERSION").into(),
+        demos: Source::of(&demos_path.unwrap_or_else(|| settings.run_dir.join("demos.mcap")))?,
+        progress_model: Source::of(&given_progress.unwrap_or(settings.run_dir.join("progress")).join("progress_model.bpk"))?,
+    };
+    match &recorded {
+        Some(recorded) => recorded.check(&provenance)?,
+        None => run_dir.write_provenance(&provenance)?,
+    }
     let mut learner = Learner::new(&config, state_dim, AGENT_ACTION_DIM, &demos, &settings.device)?;
     let checkpoint_dir = settings.run_dir.join("checkpoint");
     let mut progress = Progress::default();

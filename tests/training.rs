@@ -141,6 +141,27 @@ fn a_resume_after_a_crash_keeps_the_metrics_monotone() {
 }
 
 #[test]
+fn a_resume_refuses_demonstrations_other_than_the_runs_own() {
+    let dir = tempfile::tempdir().unwrap();
+    train(&settings(dir.path(), tiny(), RuntimeMode::Sync), &mut Quiet, &|| false).unwrap();
+    assert!(dir.path().join("run.json").is_file());
+    let mut other_config = tiny();
+    other_config.seed = 99;
+    let other = dir.path().join("other-demos.mcap");
+    pact::demos::record(&other_config, &other, false, 2, 10, &mut |_, _, _| {}, &|| false).unwrap();
+    let mut config = tiny();
+    config.training.max_env_steps = 240;
+    let mut resumed = settings(dir.path(), config, RuntimeMode::Sync);
+    resumed.resume = Some(dir.path().join("checkpoint"));
+    resumed.demos = Some(other.clone());
+    let err = train(&resumed, &mut Quiet, &|| false).unwrap_err().to_string();
+    assert!(err.contains("demonstrations file is not the one this run started with") && err.contains("other-demos.mcap"), "{err}");
+    // Without --demos, the resume takes the run's own and goes on.
+    resumed.demos = None;
+    assert!(train(&resumed, &mut Quiet, &|| false).unwrap().env_steps >= 240);
+}
+
+#[test]
 fn a_run_directory_in_use_or_already_used_is_refused() {
     let dir = tempfile::tempdir().unwrap();
     let _holder = pact::run_dir::RunDir::claim(dir.path(), pact::run_dir::Claim::New).unwrap();
