@@ -76,7 +76,7 @@ proptest! {
 
 proptest! {
     // Each case writes and reads a file: fewer cases.
-    #![proptest_config(ProptestConfig { cases: 48, ..ProptestConfig::default() })]
+    #![proptest_config(ProptestConfig { cases: 96, ..ProptestConfig::default() })]
 
     #[test]
     fn a_mutated_recording_reads_or_is_an_error(edits in prop::collection::vec((0.0..1.0f64, any::<u8>()), 0..8), keep in 0.0..=1.0f64) {

@@ -122,6 +122,30 @@ fn a_corrupt_file_is_an_error_naming_the_file() {
     }
 }
 
+/// Found by tests/fuzz.rs: a damaged uncompressed-size field in a chunk header made the mcap
+/// crate reserve exabytes and abort the process.
+#[test]
+fn a_chunk_claiming_an_absurd_uncompressed_size_is_an_error_not_an_abort() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("huge.mcap");
+    let (header, episodes) = episodes(2);
+    write(&path, &header, &episodes).finish().unwrap();
+    let mut bytes = std::fs::read(&path).unwrap();
+    // The first chunk record (opcode 0x06) after the magic and the header record.
+    let mut pos = 8;
+    while bytes[pos] != 0x06 {
+        let len = u64::from_le_bytes(bytes[pos + 1..pos + 9].try_into().unwrap()) as usize;
+        pos += 9 + len;
+    }
+    // Its uncompressed size: content offset 16 (after the start and end times).
+    bytes[pos + 9 + 16..pos + 9 + 24].copy_from_slice(&0x2c79_f3a8_0000_0000u64.to_le_bytes());
+    std::fs::write(&path, &bytes).unwrap();
+    for recover in [false, true] {
+        let err = recording::read(&path, recover).unwrap_err().to_string();
+        assert!(err.contains("huge.mcap") && err.contains("uncompressed"), "{err}");
+    }
+}
+
 #[test]
 fn a_file_that_is_not_mcap_is_named_as_such() {
     let dir = tempfile::tempdir().unwrap();

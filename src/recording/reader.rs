@@ -7,6 +7,89 @@ use super::{EPISODE_TOPIC, EpisodeSummary, RUN_TOPIC, RecordingError, RunHeader,
 
 const MCAP_MAGIC: &[u8] = b"\x89MCAP0\r\n";
 
+/// MCAP record opcodes this reader looks at before the mcap crate does.
+const OP_FOOTER: u8 = 0x02;
+const OP_CHUNK: u8 = 0x06;
+/// The largest decompression ratio a chunk may claim. JSON steps compress 5-10x; a claim far
+/// beyond is a damaged size field.
+const MAX_CHUNK_RATIO: u64 = 1000;
+
+/// Walks the top-level records and refuses a chunk whose claimed uncompressed size is out of
+/// all proportion to its compressed size: the mcap crate reserves that size before checking
+/// anything, so one damaged field would abort the process on a failed allocation instead of
+/// giving an error. A record that runs past the end (a truncated file) ends the walk; the
+/// reader proper handles truncation.
+fn check_chunk_sizes(bytes: &[u8]) -> Result<(), String> {
+    let u64_at = |b: &[u8], at: usize| b.get(at..at + 8).map(|s| u64::from_le_bytes(s.try_into().expect("8 bytes")));
+    let mut pos = MCAP_MAGIC.len();
+    while let (Some(&opcode), Some(len)) = (bytes.get(pos), u64_at(bytes, pos + 1)) {
+        let start = pos + 9;
+        let Some(end) = usize::try_from(len).ok().and_then(|len| start.checked_add(len)).filter(|&end| end <= bytes.len()) else {
+            break;
+        };
+        let content = &bytes[start..end];
+        if opcode == OP_CHUNK {
+            check_chunk(content).map_err(|problem| format!("the chunk at byte {pos}: {problem}"))?;
+        }
+        if opcode == OP_FOOTER {
+            break;
+        }
+        pos = end;
+    }
+    Ok(())
+}
+
+/// One chunk record's content: its claimed sizes in proportion, and its records' checksum
+/// right, before anything parses them (the mcap crate parses records while it decompresses
+/// and checks the checksum at the end, so damaged compressed bytes could reach its parser as
+/// record lengths of any size).
+fn check_chunk(content: &[u8]) -> Result<(), String> {
+    use std::io::Read;
+    let u64_at = |at: usize| content.get(at..at + 8).map(|s| u64::from_le_bytes(s.try_into().expect("8 bytes")));
+    let (Some(uncompressed), Some(crc_bytes), Some(name_len)) = (u64_at(16), content.get(24..28), content.get(28..32)) else {
+        return Err("header cut short".into());
+    };
+    let crc = u32::from_le_bytes(crc_bytes.try_into().expect("4 bytes"));
+    let name_len = u32::from_le_bytes(name_len.try_into().expect("4 bytes")) as usize;
+    let name = content.get(32..32 + name_len).ok_or("header cut short")?;
+    let compressed = u64_at(32 + name_len).ok_or("header cut short")?;
+    let data = usize::try_from(compressed)
+        .ok()
+        .and_then(|n| content.get(40 + name_len..(40 + name_len).checked_add(n)?))
+        .ok_or_else(|| format!("claims {compressed} compressed bytes, more than the record holds"))?;
+    if uncompressed > compressed.max(1).saturating_mul(MAX_CHUNK_RATIO) {
+        return Err(format!("claims {uncompressed} bytes uncompressed from {compressed} compressed (a damaged size field)"));
+    }
+    let mut hasher = crc32fast::Hasher::new();
+    let mut produced = 0u64;
+    let mut feed = |reader: &mut dyn Read| -> Result<(), String> {
+        let mut buffer = [0u8; 64 * 1024];
+        // One byte past the claim, to tell "too long" from "exactly right".
+        let mut limited = reader.take(uncompressed + 1);
+        loop {
+            let n = limited.read(&mut buffer).map_err(|e| format!("cannot decompress: {e}"))?;
+            if n == 0 {
+                return Ok(());
+            }
+            hasher.update(&buffer[..n]);
+            produced += n as u64;
+        }
+    };
+    match name {
+        b"" => feed(&mut &data[..])?,
+        b"zstd" => feed(&mut zstd::stream::read::Decoder::new(data).map_err(|e| format!("cannot decompress: {e}"))?)?,
+        // Other compressions are not built in; the mcap reader names them.
+        _ => return Ok(()),
+    }
+    if produced != uncompressed {
+        return Err(format!("decompresses to {produced} bytes, its header says {uncompressed}"));
+    }
+    if crc != 0 && hasher.finalize() != crc {
+        return Err("its records do not match their checksum".into());
+    }
+    Ok(())
+}
+
 /// One complete episode.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Episode {
@@ -43,6 +126,7 @@ pub fn read(path: &Path, recover: bool) -> Result<Recording, RecordingError> {
     let complete = bytes.len() >= 2 * MCAP_MAGIC.len() && bytes.ends_with(MCAP_MAGIC);
     let corrupt = |detail: String| RecordingError::Corrupt { path: path.to_path_buf(), detail };
 
+    check_chunk_sizes(&bytes).map_err(corrupt)?;
     let stream = mcap::MessageStream::new_with_options(&bytes, Options::IgnoreEndMagic | Options::ValidateChunkCrcs)
         .map_err(|e| corrupt(e.to_string()))?;
     let mut header: Option<RunHeader> = None;
