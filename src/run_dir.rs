@@ -110,10 +110,6 @@ impl RunDir {
         Ok(Self { path: path.to_path_buf(), replaced, _lock: lock })
     }
 
-    pub fn path(&self) -> &Path {
-        &self.path
-    }
-
     pub fn replaced(&self) -> Option<&Path> {
         self.replaced.as_deref()
     }

@@ -269,15 +269,17 @@ fn io_error(path: &Path) -> impl FnOnce(std::io::Error) -> TrainError + '_ {
     move |source| TrainError::Io { path: path.to_path_buf(), source }
 }
 
-/// Demonstration episodes: read from a recording, or recorded now with the operator into
-/// `run_dir/demos.mcap`.
+/// Demonstration episodes and the file they are in: read from a recording, or recorded now
+/// with the operator into `run_dir/demos.mcap`.
 fn demonstrations(
     settings: &TrainSettings,
     demos: Option<&Path>,
     observer: &mut dyn TrainObserver,
     should_stop: &dyn Fn() -> bool,
-) -> Result<Vec<Episode>, TrainError> {
+) -> Result<(Vec<Episode>, PathBuf), TrainError> {
     let config = &settings.config;
+    // Only a finished recording is ever named demos.mcap (see `record_demos`).
+    let path = demos.map(Path::to_path_buf).unwrap_or_else(|| settings.run_dir.join("demos.mcap"));
     let episodes: Vec<Episode> = match demos {
         Some(path) => {
             let recording = recording::read(path, false)?;
@@ -292,8 +294,6 @@ fn demonstrations(
             recording.episodes.into_iter().filter(|e| e.summary.success).collect()
         }
         None => {
-            // Only a finished recording is ever named demos.mcap (see `record_demos`).
-            let path = settings.run_dir.join("demos.mcap");
             if path.exists() {
                 observer.on_message(&format!("using the demonstrations already in {}", path.display()));
                 recording::read(&path, false)?.episodes
@@ -307,23 +307,24 @@ fn demonstrations(
     }
     let transitions: usize = episodes.iter().map(|e| e.steps.len()).sum();
     observer.on_message(&format!("{} demonstrations, {transitions} transitions in the demo buffer", episodes.len()));
-    Ok(episodes)
+    Ok((episodes, path))
 }
 
-/// The progress model: the one given, else the run's own (`run_dir/progress`), else trained
-/// now on the demonstrations and saved there.
+/// The progress model and its directory: the one given, else the run's own
+/// (`run_dir/progress`), else trained now on the demonstrations and saved there.
 fn progress_model(
     settings: &TrainSettings,
     given: Option<&Path>,
     demos: &[Episode],
     observer: &mut dyn TrainObserver,
     should_stop: &dyn Fn() -> bool,
-) -> Result<ProgressModel, TrainError> {
+) -> Result<(ProgressModel, PathBuf), TrainError> {
     let own = settings.run_dir.join("progress");
     let dir = given.map(Path::to_path_buf).unwrap_or(own.clone());
     if ProgressModel::exists(&dir) {
         observer.on_message(&format!("progress model: {}", dir.display()));
-        return Ok(ProgressModel::load(&dir, &settings.device)?);
+        let model = ProgressModel::load(&dir, &settings.device)?;
+        return Ok((model, dir));
     }
     if given.is_some() {
         return Err(ProgressError::File { path: dir, detail: "no progress_model.json / progress_model.bpk here".into() }.into());
@@ -355,7 +356,7 @@ fn progress_model(
         r.final_loss,
         own.display()
     ));
-    Ok(model)
+    Ok((model, own))
 }
 
 /// Records into `<path stem>.partial.mcap` and renames it to `path` once the recording is
@@ -528,17 +529,17 @@ pub fn train(settings: &TrainSettings, observer: &mut dyn TrainObserver, should_
     // recorded ones unless others are named, and those are checked against the record.
     let recorded = if settings.resume.is_some() { run_dir.provenance()? } else { None };
     let demos_path = settings.demos.clone().or_else(|| recorded.as_ref().map(|p| p.demos.path.clone()));
-    let demo_episodes = demonstrations(settings, demos_path.as_deref(), observer, should_stop)?;
+    let (demo_episodes, demos_path) = demonstrations(settings, demos_path.as_deref(), observer, should_stop)?;
     let demos: Vec<Transition> = demo_episodes.iter().flat_map(|e| e.steps.iter().map(actor::transition)).collect();
     let given_progress = settings
         .progress_model
         .clone()
         .or_else(|| recorded.as_ref().and_then(|p| p.progress_model.path.parent().map(Path::to_path_buf)));
-    let progress_model = progress_model(settings, given_progress.as_deref(), &demo_episodes, observer, should_stop)?;
+    let (progress_model, progress_dir) = progress_model(settings, given_progress.as_deref(), &demo_episodes, observer, should_stop)?;
     let provenance = Provenance {
         pact_version: env!("CARGO_PKG_VERSION").into(),
-        demos: Source::of(&demos_path.unwrap_or_else(|| settings.run_dir.join("demos.mcap")))?,
-        progress_model: Source::of(&given_progress.unwrap_or(settings.run_dir.join("progress")).join("progress_model.bpk"))?,
+        demos: Source::of(&demos_path)?,
+        progress_model: Source::of(&progress_dir.join("progress_model.bpk"))?,
     };
     match &recorded {
         Some(recorded) => recorded.check(&provenance)?,
@@ -597,7 +598,7 @@ pub fn train(settings: &TrainSettings, observer: &mut dyn TrainObserver, should_
         RuntimeMode::Sync => train_sync(&mut run, &mut learner, &progress_model, observer, should_stop),
         RuntimeMode::Async => train_async(&mut run, &mut learner, &progress_model, observer, should_stop),
     };
-    let stopped = match trained {
+    let mut stopped = match trained {
         Ok(stopped) => stopped,
         // A failed run (a divergence, a lost device) keeps its last checkpoint as it is (the
         // networks now may be unusable) and its episode log readable to the end.
@@ -611,7 +612,6 @@ pub fn train(settings: &TrainSettings, observer: &mut dyn TrainObserver, should_
     run.checkpoint(&learner)?;
     run.episodes_log.take().expect("open until here").finish()?;
 
-    let mut stopped = stopped;
     let final_eval = if stopped || config.training.final_eval_episodes == 0 {
         None
     } else {

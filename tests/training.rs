@@ -226,25 +226,42 @@ fn pact_train_then_eval_on_a_tiny_budget() {
     assert!(!out.status.success() && text(&out).contains("--seeds names 0 twice"), "{}", text(&out));
 }
 
+/// `pact train` in `dir` with `config` as tiny.toml and `args`, its output captured.
+fn spawn_train(dir: &Path, config: &str, args: &[&str]) -> std::process::Child {
+    std::fs::write(dir.join("tiny.toml"), config).unwrap();
+    Command::new(env!("CARGO_BIN_EXE_pact"))
+        .args(["train", "--config", "tiny.toml", "--run-dir", "run"])
+        .args(args)
+        .current_dir(dir)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
+/// Polls `ready` until it holds, failing with `what` after two minutes.
+fn wait_for(what: &str, ready: impl Fn() -> bool) {
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(120);
+    while !ready() {
+        assert!(std::time::Instant::now() < deadline, "{what}");
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+}
+
+fn send(signal: &str, child: &std::process::Child) {
+    assert!(Command::new("kill").args([signal, &child.id().to_string()]).status().unwrap().success());
+}
+
 /// Starts a long `pact train`, waits for two episodes, sends `signal`, and checks the run
 /// stopped as an interrupted run: exit 130, a checkpoint, a finished episode log.
 fn signal_during_training_saves_a_checkpoint(signal: &str) {
     let dir = tempfile::tempdir().unwrap();
-    std::fs::write(dir.path().join("tiny.toml"), TINY).unwrap();
-    let child = Command::new(env!("CARGO_BIN_EXE_pact"))
-        .args(["train", "--config", "tiny.toml", "--steps", "1000000", "--run-dir", "run"])
-        .current_dir(dir.path())
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
+    let child = spawn_train(dir.path(), TINY, &["--steps", "1000000"]);
     let metrics = dir.path().join("run/metrics.jsonl");
-    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(120);
-    while std::fs::read_to_string(&metrics).map(|t| t.matches("\"kind\":\"episode\"").count()).unwrap_or(0) < 2 {
-        assert!(std::time::Instant::now() < deadline, "training produced no episodes");
-        std::thread::sleep(std::time::Duration::from_millis(50));
-    }
-    assert!(Command::new("kill").args([signal, &child.id().to_string()]).status().unwrap().success());
+    wait_for("training produced no episodes", || {
+        std::fs::read_to_string(&metrics).map(|t| t.matches("\"kind\":\"episode\"").count()).unwrap_or(0) >= 2
+    });
+    send(signal, &child);
     let output = child.wait_with_output().unwrap();
     assert_eq!(output.status.code(), Some(130), "{signal}: {}", text(&output));
     let (_, state) = checkpoint_actor(&dir.path().join("run"), &tiny());
@@ -256,24 +273,13 @@ fn signal_during_training_saves_a_checkpoint(signal: &str) {
 #[test]
 fn ctrl_c_during_a_long_progress_model_fit_stops_it_promptly() {
     let dir = tempfile::tempdir().unwrap();
-    std::fs::write(dir.path().join("tiny.toml"), TINY.replace("train_steps = 100", "train_steps = 100000000")).unwrap();
-    let child = Command::new(env!("CARGO_BIN_EXE_pact"))
-        .args(["train", "--config", "tiny.toml", "--run-dir", "run"])
-        .current_dir(dir.path())
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
+    let child = spawn_train(dir.path(), &TINY.replace("train_steps = 100", "train_steps = 100000000"), &[]);
     // demos.mcap appears (renamed from the partial file) when the recording is done and the
     // fit begins.
-    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(120);
-    while !dir.path().join("run/demos.mcap").exists() {
-        assert!(std::time::Instant::now() < deadline, "no demonstrations recorded");
-        std::thread::sleep(std::time::Duration::from_millis(50));
-    }
+    wait_for("no demonstrations recorded", || dir.path().join("run/demos.mcap").exists());
     std::thread::sleep(std::time::Duration::from_millis(500));
     let sent = std::time::Instant::now();
-    assert!(Command::new("kill").args(["-INT", &child.id().to_string()]).status().unwrap().success());
+    send("-INT", &child);
     let output = child.wait_with_output().unwrap();
     assert!(sent.elapsed() < std::time::Duration::from_secs(10), "took {:?} to stop", sent.elapsed());
     assert_eq!(output.status.code(), Some(130), "{}", text(&output));

@@ -14,15 +14,19 @@ const OP_CHUNK: u8 = 0x06;
 /// beyond is a damaged size field.
 const MAX_CHUNK_RATIO: u64 = 1000;
 
+/// The little-endian u64 at `at`, if `bytes` holds it.
+fn u64_le(bytes: &[u8], at: usize) -> Option<u64> {
+    bytes.get(at..at.checked_add(8)?).map(|s| u64::from_le_bytes(s.try_into().expect("8 bytes")))
+}
+
 /// Walks the top-level records and refuses a chunk whose claimed uncompressed size is out of
 /// all proportion to its compressed size: the mcap crate reserves that size before checking
 /// anything, so one damaged field would abort the process on a failed allocation instead of
 /// giving an error. A record that runs past the end (a truncated file) ends the walk; the
 /// reader proper handles truncation.
 fn check_chunk_sizes(bytes: &[u8]) -> Result<(), String> {
-    let u64_at = |b: &[u8], at: usize| b.get(at..at + 8).map(|s| u64::from_le_bytes(s.try_into().expect("8 bytes")));
     let mut pos = MCAP_MAGIC.len();
-    while let (Some(&opcode), Some(len)) = (bytes.get(pos), u64_at(bytes, pos + 1)) {
+    while let (Some(&opcode), Some(len)) = (bytes.get(pos), u64_le(bytes, pos + 1)) {
         let start = pos + 9;
         let Some(end) = usize::try_from(len).ok().and_then(|len| start.checked_add(len)).filter(|&end| end <= bytes.len()) else {
             break;
@@ -45,14 +49,13 @@ fn check_chunk_sizes(bytes: &[u8]) -> Result<(), String> {
 /// record lengths of any size).
 fn check_chunk(content: &[u8]) -> Result<(), String> {
     use std::io::Read;
-    let u64_at = |at: usize| content.get(at..at + 8).map(|s| u64::from_le_bytes(s.try_into().expect("8 bytes")));
-    let (Some(uncompressed), Some(crc_bytes), Some(name_len)) = (u64_at(16), content.get(24..28), content.get(28..32)) else {
+    let (Some(uncompressed), Some(crc_bytes), Some(name_len)) = (u64_le(content, 16), content.get(24..28), content.get(28..32)) else {
         return Err("header cut short".into());
     };
     let crc = u32::from_le_bytes(crc_bytes.try_into().expect("4 bytes"));
     let name_len = u32::from_le_bytes(name_len.try_into().expect("4 bytes")) as usize;
     let name = content.get(32..32 + name_len).ok_or("header cut short")?;
-    let compressed = u64_at(32 + name_len).ok_or("header cut short")?;
+    let compressed = u64_le(content, 32 + name_len).ok_or("header cut short")?;
     let data = usize::try_from(compressed)
         .ok()
         .and_then(|n| content.get(40 + name_len..(40 + name_len).checked_add(n)?))
