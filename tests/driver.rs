@@ -110,8 +110,11 @@ fn dropped_feedback_trips_the_watchdog_and_the_driver_holds_until_reset() {
     emulator.inject(None);
     eventually("a reset on fresh feedback", || driver.reset().is_ok());
     assert_eq!(driver.health().state, DriverState::Enabled);
-    driver.stream_joint_targets(away, Duration::from_millis(50)).unwrap();
+    // A step target: the reading has not changed since before the dropout (the arm held
+    // still), which is no sign of a frozen arm once it is told to move.
+    driver.stream_joint_targets(away, Duration::ZERO).unwrap();
     eventually("the arm to move again", || (emulator.state().q_rad[0] - away[0]).abs() < 2e-3);
+    assert_eq!(driver.health().fault, None);
 }
 
 #[test]

@@ -15,7 +15,10 @@
 //! - **offsets both ways**: q = reading - offset going up, p_des = q + offset going down;
 //! - **a frozen arm is a fault**: feedback whose payload has not changed for
 //!   `frozen_feedback_ms` while the setpoint is more than `FROZEN_GAP_RAD` away from it (a
-//!   released arm keeps sending its last reading) faults like a silent one.
+//!   released arm keeps sending its last reading) faults like a silent one. The time counts
+//!   from the later of the last change and the start of the current move: a still arm's
+//!   reading does not change, so time spent holding (or silent, before a `reset`) is no
+//!   evidence against it.
 
 pub mod codec;
 
@@ -54,6 +57,8 @@ struct Shared {
     /// What is streamed: None sends nothing (before enable), Some(hold) or a motion.
     hold: Option<[f64; ARM_DOF]>,
     motion: Option<Motion>,
+    /// When the driver last went from holding to following targets (None while holding).
+    moving_since: Option<Instant>,
     /// The last setpoint sent (offset-corrected).
     last_setpoint: Option<[f64; ARM_DOF]>,
     functions: VecDeque<Function>,
@@ -78,6 +83,7 @@ impl A1xDriver {
             feedback: None,
             hold: None,
             motion: None,
+            moving_since: None,
             last_setpoint: None,
             functions: VecDeque::new(),
             gripper: None,
@@ -125,6 +131,7 @@ fn stream(config: A1xConfig, mut transport: Box<dyn Transport>, shared: Arc<Mute
         }
         s.state = DriverState::Faulted;
         s.motion = None;
+        s.moving_since = None;
         s.hold = s.feedback.map(|f| f.q_rad).or(s.hold);
     };
     while !stop.load(Ordering::SeqCst) {
@@ -193,8 +200,9 @@ fn stream(config: A1xConfig, mut transport: Box<dyn Transport>, shared: Arc<Mute
                 (true, Some(p), Some(f)) => (0..ARM_DOF).map(|j| (p[j] - f.q_rad[j]).abs()).fold(0.0, f64::max),
                 _ => 0.0,
             };
+            let since = s.moving_since.map_or(payload_changed, |m| m.max(payload_changed));
             drop(s);
-            let unchanged_ms = (now - payload_changed).as_secs_f64() * 1e3;
+            let unchanged_ms = (now - since).as_secs_f64() * 1e3;
             if gap > FROZEN_GAP_RAD && unchanged_ms > config.frozen_feedback_ms {
                 fail(&shared, Fault::FrozenFeedback { unchanged_ms });
             }
@@ -304,7 +312,9 @@ impl ArmDriver for A1xDriver {
             return Err(DriverError::WrongState { operation: "stream_joint_targets", needed: "enabled", state: s.state });
         }
         let from = s.motion.map(|m| m.at(Instant::now())).or(s.last_setpoint).or(s.hold).expect("enabled drivers stream");
-        s.motion = Some(Motion { from, to: q_target_rad, start: Instant::now(), over });
+        let now = Instant::now();
+        s.motion = Some(Motion { from, to: q_target_rad, start: now, over });
+        s.moving_since.get_or_insert(now);
         s.hold = None;
         Ok(())
     }
@@ -330,6 +340,7 @@ impl ArmDriver for A1xDriver {
         let q = self.measured()?;
         let mut s = self.shared();
         s.motion = None;
+        s.moving_since = None;
         s.hold = Some(q);
         Ok(())
     }
@@ -337,6 +348,7 @@ impl ArmDriver for A1xDriver {
     fn release(&mut self) -> Result<(), DriverError> {
         let mut s = self.shared();
         s.motion = None;
+        s.moving_since = None;
         s.hold = None;
         s.functions.push_back(Function::Release);
         s.setpoints_sent = s.setpoints_sent.max(self.config.enable_hold_frames as u64);
@@ -365,6 +377,7 @@ impl ArmDriver for A1xDriver {
         let mut s = self.shared();
         s.fault = None;
         s.motion = None;
+        s.moving_since = None;
         s.hold = Some(q);
         s.state = DriverState::Enabled;
         Ok(())
