@@ -229,9 +229,10 @@ pub fn load(dir: &Path, learner: &mut Learner) -> Result<CheckpointState, Checkp
         let path = dir.join(format!("{name}_optimizer.bpk"));
         optimizer.load(&path).map_err(|e| invalid(&path, e))
     })?;
-    let online: ReplayBuffer = read_json(&dir.join("replay_online.json"))?;
-    let demo: ReplayBuffer = read_json(&dir.join("replay_demo.json"))?;
-    for (name, buffer) in [("replay_online.json", &online), ("replay_demo.json", &demo)] {
+    let mut online: ReplayBuffer = read_json(&dir.join("replay_online.json"))?;
+    let mut demo: ReplayBuffer = read_json(&dir.join("replay_demo.json"))?;
+    for (name, buffer) in [("replay_online.json", &mut online), ("replay_demo.json", &mut demo)] {
+        buffer.check_loaded().map_err(|e| invalid(&dir.join(name), e))?;
         if buffer.state_dim() != sac.state_dim() {
             return Err(invalid(&dir.join(name), format!("state size {} does not match {}", buffer.state_dim(), sac.state_dim())));
         }

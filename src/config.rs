@@ -408,6 +408,14 @@ pub struct PactConfig {
     pub preference_epsilon: f64,
     /// Preference pairs kept (oldest dropped first).
     pub preference_capacity: usize,
+    /// Weight lambda_g of the grasp critic's margin loss on operator steps whose gripper
+    /// command had another effect than the policy's proposal (our extension: the paper's
+    /// preference loss covers the continuous action only). Applied with `preference_loss`, for
+    /// tasks with a learned gripper; 0 only measures it.
+    pub gripper_preference_weight: f64,
+    /// The margin m by which the operator's gripper command is to outrank the dispreferred
+    /// ones in Q (the returns are in [0, 1]).
+    pub gripper_preference_margin: f64,
     pub progress: ProgressConfig,
     pub segments: SegmentConfig,
 }
@@ -422,6 +430,8 @@ impl Default for PactConfig {
             preference_weight: 0.2,
             preference_epsilon: 1.0,
             preference_capacity: 100_000,
+            gripper_preference_weight: 1.0,
+            gripper_preference_margin: 0.05,
             progress: ProgressConfig::default(),
             segments: SegmentConfig::default(),
         }
@@ -814,6 +824,12 @@ impl Config {
         }
         if !(0.0..=MAX_LOSS_WEIGHT).contains(&pact.preference_weight) {
             return invalid("pact.preference_weight", format!("must be in [0, {MAX_LOSS_WEIGHT}], got {}", pact.preference_weight));
+        }
+        if !(0.0..=MAX_LOSS_WEIGHT).contains(&pact.gripper_preference_weight) {
+            return invalid("pact.gripper_preference_weight", format!("must be in [0, {MAX_LOSS_WEIGHT}], got {}", pact.gripper_preference_weight));
+        }
+        if !(0.0..=1.0).contains(&pact.gripper_preference_margin) {
+            return invalid("pact.gripper_preference_margin", format!("must be in [0, 1] (returns lie in [0, 1]), got {}", pact.gripper_preference_margin));
         }
         if pact.preference_batch_size == 0 || pact.preference_capacity == 0 {
             return invalid("pact.preference_batch_size", "preference_batch_size and preference_capacity must be at least 1".into());

@@ -104,7 +104,11 @@ pub fn first_non_finite(m: &UpdateMetrics) -> Option<(&'static str, &'static str
         ("temperature", "alpha", m.temperature.alpha),
     ];
     if let Some(g) = &m.grasp {
-        values.extend([("grasp critic", "loss", g.grasp_loss), ("grasp critic", "mean Q", g.grasp_q_mean)]);
+        values.extend([
+            ("grasp critic", "loss", g.grasp_loss),
+            ("grasp critic", "mean Q", g.grasp_q_mean),
+            ("grasp critic", "preference loss", g.grasp_preference_loss),
+        ]);
     }
     values.into_iter().find(|(_, _, v)| !v.is_finite())
 }
@@ -260,6 +264,10 @@ impl Learner {
                     toggled: batch.gripper_toggles.clone(),
                     rewards: batch.rewards.clone(),
                     terminals: batch.terminals.clone(),
+                    dispreferred: batch.dispreferred_grasp_actions.clone(),
+                    // Measured always, applied with the preference loss (off for HIL-SERL).
+                    preference_weight: if self.pact.preference_loss { self.pact.gripper_preference_weight } else { 0.0 },
+                    preference_margin: self.pact.gripper_preference_margin,
                 });
             }
             if draw + 1 == draws {

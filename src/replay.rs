@@ -30,6 +30,10 @@ pub struct Transition {
     pub grasp_action: u8,
     /// The command changed the gripper's state (HIL-SERL's grasp penalty applies).
     pub gripper_toggled: bool,
+    /// On an operator step where the policy proposed a gripper command with another effect:
+    /// the commands the operator's is preferred to, a bit mask over the grasp critic's
+    /// indices (`pact::preference::dispreferred_gripper_commands`); 0 elsewhere.
+    pub dispreferred_grasp_actions: u8,
 }
 
 /// A ring buffer of transitions with fixed state and action sizes.
@@ -50,6 +54,9 @@ pub struct ReplayBuffer {
     has_policy_action: Vec<bool>,
     grasp_actions: Vec<u8>,
     gripper_toggles: Vec<bool>,
+    /// Absent in buffers saved before it existed: [`ReplayBuffer::repair`] fills it with 0.
+    #[serde(default)]
+    dispreferred_grasp_actions: Vec<u8>,
     /// PACT: the segment (takeover id) each slot lies in, `NO_SEGMENT` outside every segment.
     segment_ids: Vec<u64>,
     /// PACT: omega(t) of each slot, 0 outside segments.
@@ -75,6 +82,8 @@ pub struct Batch {
     /// the gripper.
     pub grasp_actions: Vec<u8>,
     pub gripper_toggles: Vec<bool>,
+    /// The commands each row's operator command is preferred to (bit mask; 0 = none).
+    pub dispreferred_grasp_actions: Vec<u8>,
     /// PACT: the segment each row lies in.
     pub segment_ids: Vec<Option<u64>>,
     /// PACT: omega(t) per row, 0 outside segments.
@@ -113,6 +122,7 @@ impl ReplayBuffer {
             has_policy_action: Vec::new(),
             grasp_actions: Vec::new(),
             gripper_toggles: Vec::new(),
+            dispreferred_grasp_actions: Vec::new(),
             segment_ids: Vec::new(),
             omegas: Vec::new(),
             cursor: 0,
@@ -159,6 +169,10 @@ impl ReplayBuffer {
         if usize::from(t.grasp_action) >= crate::env::gripper::GripperCommand::COUNT {
             return Err(ReplayError::Shape { field: "grasp_action", expected: crate::env::gripper::GripperCommand::COUNT, got: usize::from(t.grasp_action) });
         }
+        // A mask over the three commands that never names the row's own command.
+        if t.dispreferred_grasp_actions >> crate::env::gripper::GripperCommand::COUNT != 0 || t.dispreferred_grasp_actions & (1 << t.grasp_action) != 0 {
+            return Err(ReplayError::Shape { field: "dispreferred_grasp_actions", expected: 0b111 & !(1 << t.grasp_action), got: usize::from(t.dispreferred_grasp_actions) });
+        }
         let policy_action = t.policy_action.clone().unwrap_or_else(|| vec![0.0; self.action_dim]);
         if self.len() < self.capacity {
             self.states.extend(&t.state);
@@ -173,6 +187,7 @@ impl ReplayBuffer {
             self.has_policy_action.push(t.policy_action.is_some());
             self.grasp_actions.push(t.grasp_action);
             self.gripper_toggles.push(t.gripper_toggled);
+            self.dispreferred_grasp_actions.push(t.dispreferred_grasp_actions);
             self.segment_ids.push(NO_SEGMENT);
             self.omegas.push(0.0);
         } else {
@@ -190,11 +205,47 @@ impl ReplayBuffer {
             self.has_policy_action[i] = t.policy_action.is_some();
             self.grasp_actions[i] = t.grasp_action;
             self.gripper_toggles[i] = t.gripper_toggled;
+            self.dispreferred_grasp_actions[i] = t.dispreferred_grasp_actions;
             self.segment_ids[i] = NO_SEGMENT;
             self.omegas[i] = 0.0;
             self.cursor = (self.cursor + 1) % self.capacity;
         }
         self.pushed += 1;
+        Ok(())
+    }
+
+    /// Checks a buffer read from a checkpoint: every column as long as the buffer. A column
+    /// saved before it existed (the gripper preferences) is filled with its empty value.
+    pub fn check_loaded(&mut self) -> Result<(), String> {
+        let len = self.len();
+        if self.dispreferred_grasp_actions.is_empty() {
+            self.dispreferred_grasp_actions = vec![0; len];
+        }
+        let (s, a) = (self.state_dim, self.action_dim);
+        let columns = [
+            ("states", self.states.len(), len * s),
+            ("actions", self.actions.len(), len * a),
+            ("next_states", self.next_states.len(), len * s),
+            ("terminals", self.terminals.len(), len),
+            ("episodes", self.episodes.len(), len),
+            ("steps", self.steps.len(), len),
+            ("interventions", self.interventions.len(), len),
+            ("policy_actions", self.policy_actions.len(), len * a),
+            ("has_policy_action", self.has_policy_action.len(), len),
+            ("grasp_actions", self.grasp_actions.len(), len),
+            ("gripper_toggles", self.gripper_toggles.len(), len),
+            ("dispreferred_grasp_actions", self.dispreferred_grasp_actions.len(), len),
+            ("segment_ids", self.segment_ids.len(), len),
+            ("omegas", self.omegas.len(), len),
+        ];
+        for (name, got, expected) in columns {
+            if got != expected {
+                return Err(format!("column {name} holds {got} values, {expected} expected for {len} transitions"));
+            }
+        }
+        if len > self.capacity || self.cursor >= self.capacity.max(1) {
+            return Err(format!("{len} transitions and cursor {} in a buffer of {}", self.cursor, self.capacity));
+        }
         Ok(())
     }
 
@@ -218,6 +269,7 @@ impl ReplayBuffer {
             policy_action: self.has_policy_action[index].then(|| self.policy_actions[index * a..(index + 1) * a].to_vec()),
             grasp_action: self.grasp_actions[index],
             gripper_toggled: self.gripper_toggles[index],
+            dispreferred_grasp_actions: self.dispreferred_grasp_actions[index],
         }
     }
 
@@ -267,6 +319,7 @@ impl ReplayBuffer {
             batch.from_demo.push(from_demo);
             batch.grasp_actions.push(self.grasp_actions[i]);
             batch.gripper_toggles.push(self.gripper_toggles[i]);
+            batch.dispreferred_grasp_actions.push(self.dispreferred_grasp_actions[i]);
             batch.segment_ids.push((self.segment_ids[i] != NO_SEGMENT).then_some(self.segment_ids[i]));
             batch.omegas.push(self.omegas[i]);
         }
@@ -318,7 +371,32 @@ mod tests {
             policy_action: None,
             grasp_action: 1,
             gripper_toggled: false,
+            dispreferred_grasp_actions: 0,
         }
+    }
+
+    #[test]
+    fn gripper_preferences_are_kept_checked_and_filled_in_old_buffers() {
+        let mut buffer = ReplayBuffer::new(4, 3, 2);
+        let mut t = transition(1.0);
+        (t.grasp_action, t.dispreferred_grasp_actions) = (0, 0b110);
+        buffer.push(&t).unwrap();
+        assert_eq!(buffer.get(0).dispreferred_grasp_actions, 0b110);
+        // A mask naming the row's own command, or a fourth command, is refused.
+        t.dispreferred_grasp_actions = 0b001;
+        assert!(matches!(buffer.push(&t), Err(ReplayError::Shape { field: "dispreferred_grasp_actions", .. })));
+        t.dispreferred_grasp_actions = 0b1000;
+        assert!(buffer.push(&t).is_err());
+        // A buffer saved before the column existed loads with no preferences.
+        let mut json: serde_json::Value = serde_json::to_value(&buffer).unwrap();
+        json.as_object_mut().unwrap().remove("dispreferred_grasp_actions");
+        let mut old: ReplayBuffer = serde_json::from_value(json.clone()).unwrap();
+        old.check_loaded().unwrap();
+        assert_eq!(old.get(0).dispreferred_grasp_actions, 0);
+        // A column cut short is an error naming it.
+        json["terminals"] = serde_json::json!([1.0, 0.0]);
+        let mut cut: ReplayBuffer = serde_json::from_value(json).unwrap();
+        assert!(cut.check_loaded().unwrap_err().contains("terminals"), "{:?}", cut.check_loaded());
     }
 
     #[test]

@@ -113,6 +113,7 @@ pub fn run_episode_with(
             contact_force_n: observation.contact_force_n,
             workspace_clipped: outcome.workspace_clipped,
             gripper_toggled: observation.gripper_closed != outcome.observation.gripper_closed,
+            gripper_closed: observation.gripper_closed,
         });
         on_step(steps.last().expect("just pushed"));
         let done = outcome.done();

@@ -88,6 +88,11 @@ fn grasp_config() -> Config {
 
 /// A batch with the grasp critic's inputs, as the learner builds them.
 fn grasp_batch(learner: &Learner) -> TensorBatch {
+    grasp_batch_with(learner, 1.0)
+}
+
+/// The same, with the gripper-preference margin loss at weight `preference_weight`.
+fn grasp_batch_with(learner: &Learner, preference_weight: f64) -> TensorBatch {
     let sampled = learner.sample(0).unwrap();
     let mut batch = TensorBatch::new(&sampled, STATE_DIM, ACTION_DIM, learner.sac.inner_device());
     batch.grasp = Some(pact::sac::grasp::GraspInputs {
@@ -95,6 +100,9 @@ fn grasp_batch(learner: &Learner) -> TensorBatch {
         toggled: sampled.gripper_toggles.clone(),
         rewards: sampled.rewards.clone(),
         terminals: sampled.terminals.clone(),
+        dispreferred: sampled.dispreferred_grasp_actions.clone(),
+        preference_weight,
+        preference_margin: 0.05,
     });
     batch
 }
@@ -300,6 +308,31 @@ fn a_grasp_critic_step_moves_its_target_by_exactly_tau() {
         let expected = tau * online + (1.0 - tau) * before;
         assert!((after - expected).abs() < 1e-6, "{after} vs {expected}");
     }
+}
+
+/// The margin loss makes the grasp critic rank the operator's command first on the rows that
+/// carry a gripper preference; at weight 0 it is only measured and the ranking is left to TD.
+#[test]
+fn the_gripper_preference_ranks_the_operators_command_first() {
+    let mut config = grasp_config();
+    config.sac.batch_size = 64;
+    let run = |weight: f64| {
+        let mut learner = learner(&config);
+        let batch = grasp_batch_with(&learner, weight);
+        let first = learner.sac.update_grasp_critic(&batch).unwrap();
+        let mut last = first;
+        for _ in 0..300 {
+            last = learner.sac.update_grasp_critic(&batch).unwrap();
+        }
+        (first, last)
+    };
+    let (first, applied) = run(1.0);
+    assert!(first.grasp_preference_ratio > 0.1, "the synthetic batch has preference rows: {first:?}");
+    assert!(first.grasp_preference_loss > 0.0, "{first:?}");
+    assert_eq!(applied.grasp_preference_agreement, 1.0, "{applied:?}");
+    assert!(applied.grasp_preference_loss < 0.1 * first.grasp_preference_loss, "{first:?} -> {applied:?}");
+    let (_, measured) = run(0.0);
+    assert!(measured.grasp_preference_loss > applied.grasp_preference_loss, "{measured:?} vs {applied:?}");
 }
 
 #[test]

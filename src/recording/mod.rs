@@ -112,6 +112,10 @@ pub struct StepRecord {
     /// closed): the steps HIL-SERL's grasp penalty falls on. Absent in older recordings.
     #[serde(default)]
     pub gripper_toggled: bool,
+    /// The gripper's commanded state at s_t (true = closed). Absent (false) in older
+    /// recordings.
+    #[serde(default)]
+    pub gripper_closed: bool,
 }
 
 /// How an episode was driven.

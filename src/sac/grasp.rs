@@ -6,6 +6,13 @@
 //! [`GraspCritic::update`] one MSE step towards it, then a Polyak step of its own target
 //! network. It shares nothing with the continuous critics and the actor but the batch: an
 //! update of one never moves the other (tested).
+//!
+//! Beyond HIL-SERL (our extension of PACT's preference idea to the gripper): rows where the
+//! operator's gripper command had another effect than the policy's proposal may carry a
+//! large-margin loss ([`crate::pact::preference::gripper_margin_loss`]), so that the critic
+//! ranks the operator's command above the policy's at the states where they disagreed. The
+//! TD target alone cannot: it credits the policy's wrong command with the value of the help it
+//! summoned.
 
 use burn::module::Module;
 use burn::nn::Linear;
@@ -17,6 +24,7 @@ use serde::Serialize;
 use super::networks::{Mlp, linear};
 use super::{polyak_module, scalar};
 use crate::env::gripper::GripperCommand;
+use crate::pact::preference::gripper_margin_loss;
 
 /// Q(s, .) over the gripper commands: the actor/critic MLP shape on the state, 3 outputs.
 #[derive(Module, Debug)]
@@ -88,6 +96,14 @@ pub struct GraspCriticMetrics {
     pub grasp_target_mean: f32,
     /// Fraction of the batch whose command toggled the gripper (penalised).
     pub grasp_toggle_ratio: f32,
+    /// The margin loss on the rows with a gripper preference (measured whether or not it is
+    /// applied; 0 without such rows).
+    pub grasp_preference_loss: f32,
+    /// Fraction of the batch with a gripper preference.
+    pub grasp_preference_ratio: f32,
+    /// Of those rows, the fraction whose greedy command has the operator's effect (is not
+    /// dispreferred); 1 without such rows.
+    pub grasp_preference_agreement: f32,
 }
 
 /// A batch's grasp-critic inputs: next to the states the continuous critics see, the
@@ -97,6 +113,11 @@ pub struct GraspInputs {
     pub toggled: Vec<bool>,
     pub rewards: Vec<f32>,
     pub terminals: Vec<f32>,
+    /// Per row, the commands the operator's is preferred to (bit mask; 0 = no preference).
+    pub dispreferred: Vec<u8>,
+    /// The margin loss: applied (weight lambda_g > 0) or only measured (weight 0).
+    pub preference_weight: f64,
+    pub preference_margin: f64,
 }
 
 /// The grasp critic, its target network and optimiser.
@@ -151,10 +172,25 @@ impl GraspCritic {
         // Constants on the inner device, as every batch tensor is.
         let one_hot = Tensor::<2>::from_data(TensorData::new(one_hot, [rows, n]), &inner);
         let y = Tensor::<2>::from_data(TensorData::new(targets.clone(), [rows, 1]), &inner);
-        let q = (self.network.forward(states) * one_hot).sum_dim(1);
+        let q_all = self.network.forward(states);
+        let q = (q_all.clone() * one_hot.clone()).sum_dim(1);
         let grasp_q_mean = scalar(q.clone().inner().mean());
-        let loss = (q - y).powf_scalar(2.0).mean();
+        let mut loss = (q - y).powf_scalar(2.0).mean();
         let grasp_loss = scalar(loss.clone().inner());
+        let preferred_rows: Vec<usize> = (0..rows).filter(|&r| inputs.dispreferred[r] != 0).collect();
+        let (mut grasp_preference_loss, mut grasp_preference_agreement) = (0.0, 1.0);
+        if !preferred_rows.is_empty() {
+            let mask: Vec<f32> = inputs.dispreferred.iter().flat_map(|m| (0..n).map(move |i| f32::from((m >> i) & 1))).collect();
+            let dispreferred = Tensor::<2>::from_data(TensorData::new(mask, [rows, n]), &inner);
+            let margin = gripper_margin_loss(q_all.clone(), one_hot, dispreferred, inputs.preference_margin, preferred_rows.len());
+            grasp_preference_loss = scalar(margin.clone().inner());
+            let q_host = host(q_all.clone().inner());
+            let agree = preferred_rows.iter().filter(|&&r| inputs.dispreferred[r] & (1 << argmax(&q_host[r * n..(r + 1) * n])) == 0).count();
+            grasp_preference_agreement = agree as f32 / preferred_rows.len() as f32;
+            if inputs.preference_weight > 0.0 {
+                loss = loss + margin * inputs.preference_weight;
+            }
+        }
         let mut grads = loss.backward();
         let grads = GradientsParams::from_module(&mut grads, &self.network);
         self.network = self.optimizer.step(self.learning_rate, self.network.clone(), grads);
@@ -164,6 +200,9 @@ impl GraspCritic {
             grasp_q_mean,
             grasp_target_mean: targets.iter().sum::<f32>() / rows.max(1) as f32,
             grasp_toggle_ratio: inputs.toggled.iter().filter(|t| **t).count() as f32 / rows.max(1) as f32,
+            grasp_preference_loss,
+            grasp_preference_ratio: preferred_rows.len() as f32 / rows.max(1) as f32,
+            grasp_preference_agreement,
         }
     }
 }

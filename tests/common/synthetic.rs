@@ -36,6 +36,8 @@ pub fn transitions(shape: &Shape, n: usize, seed: u64) -> Vec<Transition> {
                 // A gripper command cycling close, stay, open; toggling on every third step.
                 grasp_action: (i % 3) as u8,
                 gripper_toggled: i % 3 == 0,
+                // Every intervention step prefers its command to the next one round.
+                dispreferred_grasp_actions: if shape.intervention_every.is_some_and(|k| i % k == 0) { 1 << ((i + 1) % 3) } else { 0 },
             }
         })
         .collect()
