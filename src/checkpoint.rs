@@ -198,8 +198,10 @@ pub fn read_state(dir: &Path) -> Result<CheckpointState, CheckpointError> {
 /// Loads a checkpoint into `learner` (built from the checkpoint's config, same shapes).
 pub fn load(dir: &Path, learner: &mut Learner) -> Result<CheckpointState, CheckpointError> {
     let dir = &resolve(dir);
-    let state = read_state(dir)?;
+    // Checksums first: a damaged file is reported as damaged, not as whatever its parser
+    // makes of it.
     verify(dir)?;
+    let state = read_state(dir)?;
     for name in NETWORKS {
         let path = dir.join(format!("{name}.bpk"));
         if !path.is_file() {

@@ -226,10 +226,12 @@ fn a_damaged_checkpoint_is_a_clear_error() {
         normalizer: original.normalizer.clone(),
     };
     checkpoint::save(&path, &original, &state).unwrap();
+    let critics = std::fs::read(path.join("critics.bpk")).unwrap();
     std::fs::write(path.join("critics.bpk"), b"not a network").unwrap();
     let mut restored = Learner::new(&config, STATE_DIM, ACTION_DIM, &[], &Backend::Flex.device()).unwrap();
     let err = checkpoint::load(&path, &mut restored).err().unwrap().to_string();
     assert!(err.contains("critics.bpk"), "{err}");
+    std::fs::write(path.join("critics.bpk"), critics).unwrap();
     std::fs::write(path.join("state.json"), b"{").unwrap();
     let err = checkpoint::load(&path, &mut restored).err().unwrap().to_string();
     assert!(err.contains("state.json"), "{err}");
