@@ -525,8 +525,13 @@ pub struct A1xConfig {
     pub joint_offsets_rad: [f64; 6],
     /// Setpoint frames streamed at the current position before the enable sequence.
     pub enable_hold_frames: u32,
-    /// How long a reset's move to the start pose takes.
+    /// How long a reset's move to the start pose takes (one leg of it: a longer move goes in
+    /// several legs, each within the safety layer's joint-step and TCP-speed limits).
     pub reset_duration_s: f64,
+    /// Attempts at reaching the start pose (recovering a driver fault in between) before the
+    /// reset is handed to the operator (real arm: hold, and wait for Enter) or fails
+    /// (emulated arm: nobody to hand it to).
+    pub reset_attempts: u32,
 }
 
 impl Default for A1xConfig {
@@ -544,6 +549,7 @@ impl Default for A1xConfig {
             joint_offsets_rad: [0.0, 0.0, 0.026, 0.0, 0.0, 0.0],
             enable_hold_frames: 10,
             reset_duration_s: 2.0,
+            reset_attempts: 3,
         }
     }
 }
@@ -579,6 +585,13 @@ pub struct TrainingConfig {
     pub eval_interval_env_steps: u64,
     /// Episodes per periodic evaluation.
     pub eval_episodes: usize,
+    /// Reward taken off the policy's last step before each takeover (RLIF's intervention
+    /// reward, added to the task reward; in neither HIL-SERL nor the paper; 0 = off). With a
+    /// sparse task reward and an operator who finishes what the policy leaves, a stall that
+    /// summons the operator is otherwise worth as much as doing the work (see the pick &
+    /// place notes in docs/). Applied by the learner once the episode has ended, for every
+    /// algorithm alike.
+    pub takeover_penalty: f64,
 }
 
 impl Default for TrainingConfig {
@@ -597,6 +610,7 @@ impl Default for TrainingConfig {
             compute_threads: 1,
             eval_interval_env_steps: 1_000,
             eval_episodes: 20,
+            takeover_penalty: 0.0,
         }
     }
 }
@@ -791,6 +805,9 @@ impl Config {
             return invalid("sac.log_std_range", "must be [min, max] with min < max".into());
         }
         let training = &self.training;
+        if !(0.0..=1.0).contains(&training.takeover_penalty) {
+            return invalid("training.takeover_penalty", format!("must be in [0, 1] (the task reward is 1 on success), got {}", training.takeover_penalty));
+        }
         if training.param_sync_interval == 0 || training.channel_capacity == 0 || training.replay_capacity == 0 {
             return invalid("training", "param_sync_interval, channel_capacity and replay_capacity must be positive".into());
         }
@@ -870,6 +887,12 @@ impl Config {
         }
         if !(a1x.feedback_timeout_ms > 0.0) {
             return invalid("a1x.feedback_timeout_ms", "must be positive".into());
+        }
+        if !(a1x.reset_duration_s > 0.0 && a1x.reset_duration_s <= 60.0) {
+            return invalid("a1x.reset_duration_s", format!("must be in (0, 60], got {}", a1x.reset_duration_s));
+        }
+        if !(1..=100).contains(&a1x.reset_attempts) {
+            return invalid("a1x.reset_attempts", format!("must be in [1, 100], got {}", a1x.reset_attempts));
         }
         if a1x.joint_offsets_rad.iter().any(|o| !o.is_finite() || o.abs() > 0.5) {
             return invalid("a1x.joint_offsets_rad", "each offset must be finite and within 0.5 rad".into());

@@ -9,7 +9,7 @@ use pact::arm;
 use pact::config::Config;
 use pact::driver::ArmDriver;
 use pact::driver::a1x::A1xDriver;
-use pact::driver::emulator::{Emulator, EmulatorConfig};
+use pact::driver::emulator::{Emulator, EmulatorConfig, InjectedFault};
 use pact::driver::transport::channel_pair;
 use pact::env::real::{RealArmEnv, SuccessSource};
 use pact::env::sim::SimEnv;
@@ -73,4 +73,55 @@ fn the_real_arm_env_moves_observes_like_the_simulation_and_holds_on_estop() {
     env.step(&push).unwrap();
     let resumed = settled_tcp(&emulator);
     assert!(resumed.translation.x > last.tcp_in_base.translation.x + 0.01, "the arm did not move again after the e-stop");
+}
+
+/// An env over the emulated arm with short reset legs and a watchdog a loaded machine does not
+/// trip by descheduling.
+fn emulated_env(reset_attempts: u32) -> (RealArmEnv, Emulator) {
+    let mut config = Config::default();
+    config.a1x.reset_duration_s = 0.3;
+    config.a1x.feedback_timeout_ms = 250.0;
+    config.a1x.reset_attempts = reset_attempts;
+    let (sim, _) = SimEnv::with_expert(&config).unwrap();
+    let (host, arm) = channel_pair(4096);
+    let emulator = Emulator::spawn(EmulatorConfig { reading_offset_rad: config.a1x.joint_offsets_rad, ..EmulatorConfig::default() }, arm);
+    let mut driver = A1xDriver::new(config.a1x.clone(), Box::new(host));
+    driver.connect().unwrap();
+    (RealArmEnv::new(Box::new(driver), &config, sim.spec().clone(), SuccessSource::Geometry).unwrap(), emulator)
+}
+
+#[test]
+fn a_reset_whose_feedback_drops_out_recovers_and_arrives() {
+    let (mut env, emulator) = emulated_env(5);
+    let observation = std::thread::scope(|scope| {
+        scope.spawn(|| {
+            // Mid-move: the feedback stops for longer than the watchdog allows, then returns.
+            std::thread::sleep(Duration::from_millis(120));
+            emulator.inject(Some(InjectedFault::DropFeedback));
+            std::thread::sleep(Duration::from_millis(600));
+            emulator.inject(None);
+        });
+        env.reset(7)
+    });
+    let observation = observation.expect("the reset recovers");
+    let attempts = env.reset_summary()["reset_attempts"].as_u64().unwrap();
+    assert!(attempts >= 2, "the dropout should have cost an attempt, took {attempts}");
+    // It is where a clean reset of the same seed puts it: tool down above the board.
+    assert!(observation.task_features[2] > 0.0, "{:?}", observation.task_features);
+    // Every leg went through the safety layer.
+    assert!(env.safety_counts().unwrap().commands >= attempts);
+}
+
+#[test]
+fn a_reset_the_safety_layer_holds_fails_after_its_attempts_and_the_arm_stays() {
+    let (mut env, emulator) = emulated_env(2);
+    let before = emulator.state().q_rad;
+    env.estop().store(true, Ordering::SeqCst);
+    let error = env.reset(7).unwrap_err().to_string();
+    assert!(error.contains("2 attempts") && error.contains("safety layer"), "{error}");
+    let after = emulator.state().q_rad;
+    for j in 0..6 {
+        assert!((after[j] - before[j]).abs() < 1e-3, "joint {j} moved under e-stop: {} -> {}", before[j], after[j]);
+    }
+    assert_eq!(env.safety_counts().unwrap().estop, 2);
 }

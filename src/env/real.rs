@@ -94,6 +94,8 @@ pub fn spawn_operator_keys(success: Arc<AtomicBool>, estop: Arc<AtomicBool>) {
 const IK_ITERATIONS: usize = 30;
 /// Joint error (rad) under which the reset move counts as arrived.
 const ARRIVED_RAD: f64 = 2e-3;
+/// Legs a reset may take (each up to the safety layer's joint step): ample for any start pose.
+const MAX_RESET_LEGS: usize = 20;
 
 pub struct RealArmEnv {
     driver: Box<dyn ArmDriver>,
@@ -105,6 +107,7 @@ pub struct RealArmEnv {
     spec: EnvSpec,
     success: SuccessSource,
     reset_duration: Duration,
+    reset_attempts: u32,
     step_index: Option<usize>,
     next_tick: Instant,
     last_tcp: Option<(Instant, Isometry3<f64>)>,
@@ -127,6 +130,7 @@ impl RealArmEnv {
             spec,
             success,
             reset_duration: Duration::from_secs_f64(config.a1x.reset_duration_s),
+            reset_attempts: config.a1x.reset_attempts,
             step_index: None,
             next_tick: Instant::now(),
             last_tcp: None,
@@ -185,6 +189,63 @@ impl RealArmEnv {
         })
     }
 
+    /// Moves to `start` in legs, each passed through the safety layer over one
+    /// `reset_duration` and waited out until the arm is there. Errs with the reason when a leg
+    /// is not reached in time, the driver faults, or the safety layer lets the arm move no
+    /// further (e-stop, limits) before the start.
+    fn move_to(&mut self, start: &Isometry3<f64>) -> Result<(), String> {
+        let measured = self.driver.joint_state().map_err(|e| e.to_string())?.q_rad;
+        let (q_start, _) = self.ik(measured, start);
+        let leg_s = self.reset_duration.as_secs_f64();
+        let max_gap = |a: &[f64; ARM_DOF], b: &[f64; ARM_DOF]| (0..ARM_DOF).map(|j| (a[j] - b[j]).abs()).fold(0.0, f64::max);
+        for _ in 0..MAX_RESET_LEGS {
+            let measured = self.driver.joint_state().map_err(|e| e.to_string())?.q_rad;
+            if max_gap(&measured, &q_start) < ARRIVED_RAD {
+                return Ok(());
+            }
+            let q_leg = self.safety.filter(&measured, &q_start, leg_s);
+            if max_gap(&q_leg, &measured) < ARRIVED_RAD / 2.0 {
+                return Err(format!("the safety layer holds the arm {:.3} rad from the start pose (e-stop or a limit)", max_gap(&measured, &q_start)));
+            }
+            self.driver.stream_joint_targets(q_leg, self.reset_duration).map_err(|e| e.to_string())?;
+            let deadline = Instant::now() + self.reset_duration * 3 + Duration::from_secs(1);
+            loop {
+                if let Some(fault) = self.driver.health().fault {
+                    return Err(format!("the driver faulted on the way: {fault}"));
+                }
+                let q = self.driver.joint_state().map_err(|e| e.to_string())?.q_rad;
+                if max_gap(&q, &q_leg) < ARRIVED_RAD {
+                    break;
+                }
+                if Instant::now() > deadline {
+                    return Err(format!("a leg was not reached within {:.1} s ({:.4} rad off)", (self.reset_duration * 3).as_secs_f64() + 1.0, max_gap(&q, &q_leg)));
+                }
+                std::thread::sleep(Duration::from_millis(5));
+            }
+        }
+        Err(format!("the start pose was not reached in {MAX_RESET_LEGS} legs"))
+    }
+
+    /// Between reset attempts: holds, and clears a driver fault once fresh feedback is back
+    /// (waiting up to one reset leg and a second for it).
+    fn recover_driver(&mut self) {
+        if self.driver.health().fault.is_none() {
+            let _ = self.driver.hold();
+            return;
+        }
+        let deadline = Instant::now() + self.reset_duration + Duration::from_secs(1);
+        loop {
+            match self.driver.reset() {
+                Ok(()) => return,
+                Err(e) if Instant::now() > deadline => {
+                    tracing::warn!("the driver's fault did not clear: {e}");
+                    return;
+                }
+                Err(_) => std::thread::sleep(Duration::from_millis(20)),
+            }
+        }
+    }
+
     fn succeeded(&self, observation: &Observation) -> bool {
         match &self.success {
             SuccessSource::Operator(flag) => flag.load(Ordering::SeqCst),
@@ -223,19 +284,40 @@ impl Env for RealArmEnv {
         if let SuccessSource::Operator(flag) = &self.success {
             flag.store(false, Ordering::SeqCst);
         }
-        let measured = self.driver.joint_state().map_err(driver_error)?.q_rad;
-        let (q_start, _) = self.ik(measured, &start);
-        self.driver.stream_joint_targets(q_start, self.reset_duration).map_err(driver_error)?;
-        let deadline = Instant::now() + self.reset_duration * 3 + Duration::from_secs(1);
+        let mut attempts = 0;
         loop {
-            let q = self.driver.joint_state().map_err(driver_error)?.q_rad;
-            if (0..ARM_DOF).all(|j| (q[j] - q_start[j]).abs() < ARRIVED_RAD) {
-                break;
+            attempts += 1;
+            match self.move_to(&start) {
+                Ok(()) => break,
+                Err(why) if attempts < self.reset_attempts => {
+                    tracing::warn!("reset, attempt {attempts} of {}: {why}; recovering and trying again", self.reset_attempts);
+                    self.recover_driver();
+                }
+                Err(why) => {
+                    let _ = self.driver.hold();
+                    match &self.success {
+                        // A person is there: the arm holds until they have looked at it.
+                        SuccessSource::Operator(flag) => {
+                            tracing::error!(
+                                "reset failed {attempts} times (last: {why}). The arm holds where it is. Check it (clear the \
+                                 workspace, release the e-stop), then press Enter to try again."
+                            );
+                            flag.store(false, Ordering::SeqCst);
+                            while !flag.swap(false, Ordering::SeqCst) {
+                                std::thread::sleep(Duration::from_millis(50));
+                            }
+                            self.recover_driver();
+                            attempts = 0;
+                        }
+                        SuccessSource::Geometry => {
+                            return Err(EnvError::Driver(format!("the arm did not reach the start pose in {attempts} attempts (last: {why})")));
+                        }
+                    }
+                }
             }
-            if Instant::now() > deadline {
-                return Err(EnvError::Driver(format!("the arm did not reach the start pose within {:.1} s", (self.reset_duration * 3).as_secs_f64() + 1.0)));
-            }
-            std::thread::sleep(Duration::from_millis(5));
+        }
+        if let Some(summary) = self.last_reset.as_object_mut() {
+            summary.insert("reset_attempts".into(), attempts.into());
         }
         self.step_index = Some(0);
         self.last_tcp = None;
