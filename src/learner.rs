@@ -14,6 +14,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::{Config, PactConfig};
 use crate::pact::EpisodeAnnotation;
+use crate::recording::StepRecord;
 use crate::pact::preference::{PreferenceBuffer, PreferencePair};
 use crate::replay::{self, Batch, ReplayBuffer, ReplayError, Transition};
 use crate::rollout::derive_seed;
@@ -126,6 +127,7 @@ pub struct Learner {
     pact: PactConfig,
     seed: u64,
     batch_size: usize,
+    takeover_penalty: f32,
 }
 
 /// Q(s, a) - G_t over one episode (the paper's critic bias), split by where the step lies.
@@ -164,6 +166,7 @@ impl Learner {
             pact: config.pact.clone(),
             seed,
             batch_size: config.sac.batch_size,
+            takeover_penalty: config.training.takeover_penalty as f32,
         })
     }
 
@@ -175,6 +178,17 @@ impl Learner {
         }
         let beta = self.pact.correction_decay_rate;
         self.online.annotate_episode(annotation.episode, |step| annotation.weight(step as usize, beta))
+    }
+
+    /// Takes `training.takeover_penalty` off the reward of the policy's last step before each
+    /// takeover of a finished episode (in the online buffer, where the policy's steps are).
+    /// Returns the number of transitions penalised.
+    pub fn penalise_takeovers(&mut self, steps: &[StepRecord]) -> usize {
+        if self.takeover_penalty == 0.0 {
+            return 0;
+        }
+        let before = steps.windows(2).filter(|w| w[1].takeover_start && !w[0].intervention && w[0].policy_action.is_some());
+        before.filter(|w| self.online.add_reward(w[0].episode, w[0].step, -self.takeover_penalty)).count()
     }
 
     /// The critic bias of one finished episode: mean ensemble Q(s_t, a_t) minus the discounted

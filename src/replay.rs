@@ -308,6 +308,33 @@ impl ReplayBuffer {
         labelled
     }
 
+    /// Adds `delta` to the reward of (`episode`, `step`), one of the most recent transitions
+    /// (scanned back from the newest slot as [`Self::annotate_episode`] does). Returns whether
+    /// the transition was found.
+    pub fn add_reward(&mut self, episode: u64, step: u32, delta: f32) -> bool {
+        let len = self.len();
+        let newest = if len < self.capacity { len } else { self.cursor };
+        let mut seen = false;
+        for back in 1..=len {
+            let i = (newest + self.capacity - back) % self.capacity;
+            if i >= len {
+                break;
+            }
+            if self.episodes[i] != episode {
+                if seen {
+                    break;
+                }
+                continue;
+            }
+            seen = true;
+            if self.steps[i] == step {
+                self.rewards[i] += delta;
+                return true;
+            }
+        }
+        false
+    }
+
     fn gather_into(&self, batch: &mut Batch, indices: &[usize], from_demo: bool) {
         let (s, a) = (self.state_dim, self.action_dim);
         for &i in indices {
@@ -373,6 +400,22 @@ mod tests {
             gripper_toggled: false,
             dispreferred_grasp_actions: 0,
         }
+    }
+
+    #[test]
+    fn a_reward_is_changed_on_the_named_transition_only() {
+        let mut buffer = ReplayBuffer::new(4, 3, 2);
+        for (episode, step) in [(1, 0), (2, 0), (2, 1), (2, 2), (3, 0)] {
+            let mut t = transition(0.0);
+            (t.episode, t.step) = (episode, step);
+            buffer.push(&t).unwrap();
+        }
+        // (1, 0) has left the ring; (2, 1) is there.
+        assert!(!buffer.add_reward(1, 0, -0.1));
+        assert!(buffer.add_reward(2, 1, -0.1));
+        assert!(!buffer.add_reward(2, 7, -0.1));
+        let rewards: Vec<(u64, u32, f32)> = (0..4).map(|i| buffer.get(i)).map(|t| (t.episode, t.step, t.reward)).collect();
+        assert!(rewards.contains(&(2, 1, -0.1)) && rewards.iter().filter(|r| r.2 != 0.0).count() == 1, "{rewards:?}");
     }
 
     #[test]

@@ -747,6 +747,7 @@ fn finish_episode(
     if let Some(annotation) = annotation {
         learner.annotate(annotation);
     }
+    learner.penalise_takeovers(&episode.steps);
     let transitions: Vec<Transition> = episode.steps.iter().map(actor::transition).collect();
     let bias = learner.critic_bias(&transitions, annotation);
     run.on_episode(episode, annotation, bias, safety, learner.steps, observer)?;
