@@ -187,8 +187,9 @@ impl Learner {
         if self.takeover_penalty == 0.0 {
             return 0;
         }
-        let before = steps.windows(2).filter(|w| w[1].takeover_start && !w[0].intervention && w[0].policy_action.is_some());
-        before.filter(|w| self.online.add_reward(w[0].episode, w[0].step, -self.takeover_penalty)).count()
+        let flags: Vec<(bool, bool, bool)> = steps.iter().map(|s| (s.intervention, s.takeover_start, s.policy_action.is_some())).collect();
+        let penalty = self.takeover_penalty;
+        steps_before_takeovers(&flags).into_iter().filter(|&t| self.online.add_reward(steps[t].episode, steps[t].step, -penalty)).count()
     }
 
     /// The critic bias of one finished episode: mean ensemble Q(s_t, a_t) minus the discounted
@@ -386,6 +387,14 @@ impl Learner {
     }
 }
 
+/// The indices of the policy's last steps before takeovers, from per-step flags
+/// (intervention, takeover start, a policy ran): step t where t + 1 starts a takeover and t was
+/// the policy's own. A takeover at step 0 has no such step.
+pub fn steps_before_takeovers(flags: &[(bool, bool, bool)]) -> Vec<usize> {
+    (0..flags.len().saturating_sub(1)).filter(|&t| flags[t + 1].1 && !flags[t].0 && flags[t].2).collect()
+}
+
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -399,5 +408,19 @@ mod tests {
         let mut s = [3.0f32, 5.5];
         n.apply(&mut s);
         assert_eq!(s, [1.0, NORMALISED_CLIP]);
+    }
+
+    #[test]
+    fn the_step_before_each_takeover_is_found() {
+        // (intervention, takeover start, policy ran)
+        let p = (false, false, true);
+        let start = (true, true, true);
+        let held = (true, false, true);
+        // Takeovers at 0 (no step before), 3 and 6.
+        let flags = [start, held, p, start, held, p, start, p];
+        assert_eq!(steps_before_takeovers(&flags), vec![2, 5]);
+        // A demonstration (no policy) has none.
+        assert!(steps_before_takeovers(&[(true, true, false), (true, false, false)]).is_empty());
+        assert!(steps_before_takeovers(&[]).is_empty());
     }
 }
