@@ -411,7 +411,8 @@ pub struct PactConfig {
     /// Weight lambda_g of the grasp critic's margin loss on operator steps whose gripper
     /// command had another effect than the policy's proposal (our extension: the paper's
     /// preference loss covers the continuous action only). Applied with `preference_loss`, for
-    /// tasks with a learned gripper; 0 only measures it.
+    /// tasks with a learned gripper; 0 (the default: one pick & place run with it at 1.0 did
+    /// no better, docs/pick-place-2026-12-16.md) only measures it.
     pub gripper_preference_weight: f64,
     /// The margin m by which the operator's gripper command is to outrank the dispreferred
     /// ones in Q (the returns are in [0, 1]).
@@ -430,7 +431,7 @@ impl Default for PactConfig {
             preference_weight: 0.2,
             preference_epsilon: 1.0,
             preference_capacity: 100_000,
-            gripper_preference_weight: 1.0,
+            gripper_preference_weight: 0.0,
             gripper_preference_margin: 0.05,
             progress: ProgressConfig::default(),
             segments: SegmentConfig::default(),
