@@ -278,27 +278,32 @@ impl ReplayBuffer {
         (self.segment_ids[index] != NO_SEGMENT).then(|| (self.segment_ids[index], self.omegas[index]))
     }
 
-    /// Writes segment labels into the most recent transitions of `episode`: `label(step)`
-    /// gives (segment id, omega) for the steps inside a segment. Scans back from the newest
-    /// slot over the episode's contiguous run (the actor annotates an episode right after its
-    /// last transition). Returns how many slots were labelled.
-    pub fn annotate_episode(&mut self, episode: u64, label: impl Fn(u32) -> Option<(u64, f32)>) -> usize {
+    /// The slots of `episode`'s most recent contiguous run, newest first: scanned back from
+    /// the newest slot, skipping later episodes, stopping where the run ends.
+    fn recent_slots_of(&self, episode: u64) -> Vec<usize> {
         let len = self.len();
         let newest = if len < self.capacity { len } else { self.cursor };
-        let mut labelled = 0;
-        let mut seen = false;
+        let mut slots = Vec::new();
         for back in 1..=len {
             let i = (newest + self.capacity - back) % self.capacity;
             if i >= len {
                 break;
             }
-            if self.episodes[i] != episode {
-                if seen {
-                    break;
-                }
-                continue;
+            if self.episodes[i] == episode {
+                slots.push(i);
+            } else if !slots.is_empty() {
+                break;
             }
-            seen = true;
+        }
+        slots
+    }
+
+    /// Writes segment labels into the most recent transitions of `episode`: `label(step)`
+    /// gives (segment id, omega) for the steps inside a segment (the actor annotates an
+    /// episode right after its last transition). Returns how many slots were labelled.
+    pub fn annotate_episode(&mut self, episode: u64, label: impl Fn(u32) -> Option<(u64, f32)>) -> usize {
+        let mut labelled = 0;
+        for i in self.recent_slots_of(episode) {
             if let Some((id, omega)) = label(self.steps[i]) {
                 self.segment_ids[i] = id;
                 self.omegas[i] = omega;
@@ -308,31 +313,16 @@ impl ReplayBuffer {
         labelled
     }
 
-    /// Adds `delta` to the reward of (`episode`, `step`), one of the most recent transitions
-    /// (scanned back from the newest slot as [`Self::annotate_episode`] does). Returns whether
-    /// the transition was found.
+    /// Adds `delta` to the reward of (`episode`, `step`), one of the episode's most recent
+    /// transitions. Returns whether the transition was found.
     pub fn add_reward(&mut self, episode: u64, step: u32, delta: f32) -> bool {
-        let len = self.len();
-        let newest = if len < self.capacity { len } else { self.cursor };
-        let mut seen = false;
-        for back in 1..=len {
-            let i = (newest + self.capacity - back) % self.capacity;
-            if i >= len {
-                break;
-            }
-            if self.episodes[i] != episode {
-                if seen {
-                    break;
-                }
-                continue;
-            }
-            seen = true;
-            if self.steps[i] == step {
+        match self.recent_slots_of(episode).into_iter().find(|&i| self.steps[i] == step) {
+            Some(i) => {
                 self.rewards[i] += delta;
-                return true;
+                true
             }
+            None => false,
         }
-        false
     }
 
     fn gather_into(&self, batch: &mut Batch, indices: &[usize], from_demo: bool) {
