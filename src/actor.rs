@@ -100,11 +100,20 @@ pub struct SacPolicy {
     rng: StdRng,
     /// Uniform random actions until this many `act` calls (the initial random transitions).
     random_actions_left: usize,
+    /// In `Sample` mode, the chance of a uniformly random gripper command (`sac.grasp_epsilon`).
+    grasp_epsilon: f64,
 }
 
 impl SacPolicy {
     pub fn new(snapshot: Arc<PolicySnapshot>, device: Device, mode: ActionMode) -> Self {
-        Self { snapshot, updates: None, device, mode, rng: StdRng::seed_from_u64(0), random_actions_left: 0 }
+        Self { snapshot, updates: None, device, mode, rng: StdRng::seed_from_u64(0), random_actions_left: 0, grasp_epsilon: 0.0 }
+    }
+
+    /// Explores the gripper: in `Sample` mode, a uniformly random command with probability
+    /// `epsilon` per step.
+    pub fn with_grasp_epsilon(mut self, epsilon: f64) -> Self {
+        self.grasp_epsilon = epsilon;
+        self
     }
 
     /// Follows the learner: takes each newly published snapshot before the next action.
@@ -155,6 +164,9 @@ impl Policy for SacPolicy {
         // The gripper: the grasp critic's greedy command (HIL-SERL acts greedily on it, in
         // training and evaluation alike); "close" for tasks that lock the gripper.
         let gripper = match &self.snapshot.grasp_critic {
+            Some(_) if self.mode == ActionMode::Sample && self.grasp_epsilon > 0.0 && self.rng.random_bool(self.grasp_epsilon) => {
+                GripperCommand::ALL[self.rng.random_range(0..GripperCommand::COUNT)]
+            }
             Some(critic) => critic.greedy(states.clone())[0],
             None => GripperCommand::Close,
         };
@@ -220,5 +232,44 @@ mod tests {
         assert_eq!(transition(&step(false, Some(Open), Open, true)).dispreferred_grasp_actions, 0);
         assert_eq!(transition(&step(true, None, Close, false)).dispreferred_grasp_actions, 0);
         assert_eq!(transition(&step(true, Some(Close), Close, false)).dispreferred_grasp_actions, 0);
+    }
+
+    /// A policy over a fresh learner for a learned-gripper task, acting on one observation.
+    fn commands(mode: ActionMode, epsilon: f64, steps: usize) -> Vec<GripperCommand> {
+        let mut config = crate::config::Config::default();
+        config.task = crate::task::TaskName::Pick;
+        config.sac.hidden_dims = vec![16, 16];
+        let observation = Observation {
+            tcp_in_base: nalgebra::Isometry3::identity(),
+            tcp_velocity_in_base: [0.0; 6],
+            gripper_width_m: 0.04,
+            gripper_closed: false,
+            joint_positions_rad: [0.0; 6],
+            task_features: vec![0.1, 0.2],
+            contact_force_n: 0.0,
+        };
+        let dim = observation.state_vector().len();
+        let learner = crate::learner::Learner::new(&config, dim, AGENT_ACTION_DIM, &[], &crate::device::Backend::Flex.device()).unwrap();
+        let mut policy = SacPolicy::new(Arc::new(learner.snapshot()), learner.sac.inner_device().clone(), mode).with_grasp_epsilon(epsilon);
+        policy.reset(5);
+        (0..steps).map(|_| GripperCommand::from_action(policy.act(&observation).gripper())).collect()
+    }
+
+    #[test]
+    fn the_gripper_explores_only_in_training_and_only_with_epsilon() {
+        let count = |commands: &[GripperCommand], c: GripperCommand| commands.iter().filter(|x| **x == c).count();
+        // Greedy: one command, whatever the critic's argmax is, in either mode.
+        for mode in [ActionMode::Sample, ActionMode::Mean] {
+            let greedy = commands(mode, 0.0, 50);
+            assert!(greedy.iter().all(|c| *c == greedy[0]), "{mode:?}: {greedy:?}");
+        }
+        // Evaluation ignores epsilon.
+        let mean = commands(ActionMode::Mean, 1.0, 50);
+        assert!(mean.iter().all(|c| *c == mean[0]));
+        // Epsilon 1 in training: uniform over the three (300 draws, each about 100).
+        let explored = commands(ActionMode::Sample, 1.0, 300);
+        for c in GripperCommand::ALL {
+            assert!((70..=130).contains(&count(&explored, c)), "{c:?}: {}", count(&explored, c));
+        }
     }
 }

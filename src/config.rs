@@ -359,6 +359,10 @@ pub struct SacConfig {
     pub grasp_penalty: f64,
     /// Grasp critic learning rate (Adam, the critics' epsilon; target rate tau as above).
     pub grasp_critic_lr: f64,
+    /// Exploration of the gripper in training: with this probability per step the agent's
+    /// gripper command is drawn uniformly from close / stay / open instead of the grasp
+    /// critic's argmax (HIL-SERL acts greedily: 0). Evaluation is always greedy.
+    pub grasp_epsilon: f64,
 }
 
 impl Default for SacConfig {
@@ -380,6 +384,7 @@ impl Default for SacConfig {
             backup_entropy: true,
             grasp_penalty: -0.02,
             grasp_critic_lr: 3e-4,
+            grasp_epsilon: 0.0,
         }
     }
 }
@@ -795,6 +800,9 @@ impl Config {
                 "sac.batch_size",
                 format!("batch_size at most {MAX_BATCH_SIZE}, hidden widths at most {MAX_WIDTH} and critic_ensemble_size at most 16 (larger would not fit in memory)"),
             );
+        }
+        if !(0.0..=1.0).contains(&sac.grasp_epsilon) {
+            return invalid("sac.grasp_epsilon", format!("must be a probability in [0, 1], got {}", sac.grasp_epsilon));
         }
         if !(sac.grasp_penalty <= 0.0 && sac.grasp_penalty > -1.0) {
             return invalid("sac.grasp_penalty", format!("must be in (-1, 0] (a small cost per gripper toggle), got {}", sac.grasp_penalty));

@@ -678,7 +678,8 @@ fn train_sync(
     let warmup = config.training.training_starts.saturating_sub(learner.online.len());
     let mut policy = SacPolicy::new(Arc::new(learner.snapshot()), inner, ActionMode::Sample)
         .following(updates)
-        .with_random_warmup(warmup);
+        .with_random_warmup(warmup)
+        .with_grasp_epsilon(config.sac.grasp_epsilon);
     while run.progress.env_steps < config.training.max_env_steps {
         if should_stop() {
             return Ok(true);
@@ -913,7 +914,10 @@ fn actor_loop(
     let (mut env, expert) = crate::robot::make_env(config)?;
     let mut operator = crate::robot::make_operator(config, expert, Mode::Supervise)?;
     let first = updates.borrow().clone();
-    let mut policy = SacPolicy::new(first, start.device, ActionMode::Sample).following(updates).with_random_warmup(start.warmup);
+    let mut policy = SacPolicy::new(first, start.device, ActionMode::Sample)
+        .following(updates)
+        .with_random_warmup(start.warmup)
+        .with_grasp_epsilon(config.sac.grasp_epsilon);
     let (mut env_steps, mut index) = (start.env_steps, start.episodes);
     while env_steps < config.training.max_env_steps && !should_stop() {
         let mut learner_gone = false;
