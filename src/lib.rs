@@ -13,6 +13,7 @@ pub mod device;
 pub mod driver;
 pub mod env;
 pub mod learner;
+pub mod memory;
 pub mod metrics;
 pub mod pact;
 pub mod ik;

@@ -102,6 +102,8 @@ pub enum TrainError {
     Progress(#[from] ProgressError),
     #[error(transparent)]
     RunDir(#[from] crate::run_dir::RunDirError),
+    #[error(transparent)]
+    Memory(#[from] crate::memory::MemoryError),
     #[error("{path}: {source}")]
     Io { path: PathBuf, source: std::io::Error },
     #[error("demonstrations: {0}")]
@@ -525,6 +527,11 @@ pub fn train(settings: &TrainSettings, observer: &mut dyn TrainObserver, should_
 
     let (env, _) = SimEnv::with_expert(&config)?;
     let state_dim = env.spec().state_dim();
+    // Before anything is recorded: a run the machine cannot hold is refused now, not killed
+    // for memory hours in.
+    if let Some(available) = crate::memory::available_bytes() {
+        crate::memory::MemoryPlan::of(&config, state_dim, AGENT_ACTION_DIM).check(available)?;
+    }
     // A resume trains on the demonstrations and progress model the run started with: the
     // recorded ones unless others are named, and those are checked against the record.
     let recorded = if settings.resume.is_some() { run_dir.provenance()? } else { None };
