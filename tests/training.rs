@@ -382,3 +382,62 @@ fn pact_train_drives_the_emulated_a1x_through_the_real_arm_path() {
     let demos = pact::recording::read(&dir.path().join("run/demos.mcap"), false).unwrap();
     assert_eq!(demos.episodes.len(), 2, "the operator demonstrated on the emulated arm");
 }
+
+/// Every recorded episode of a run directory's episode logs, recovering a crash-truncated one.
+fn recorded_episodes(run: &Path) -> Vec<pact::recording::Episode> {
+    let mut files: Vec<_> = std::fs::read_dir(run)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.file_name().unwrap().to_string_lossy().starts_with("episodes") && p.extension().is_some_and(|x| x == "mcap"))
+        .collect();
+    files.sort();
+    files.iter().flat_map(|f| pact::recording::read(f, true).unwrap_or_else(|e| panic!("{}: {e}", f.display())).episodes).collect()
+}
+
+/// The crash test: a real `pact train` (sync runtime, a checkpoint every 30 env steps) killed
+/// with SIGKILL at seeded random moments, one of them inside a checkpoint write, then resumed.
+/// Nothing the run had logged as finished is missing from its recording, the checkpoint on
+/// disk loads, and the resumed run reaches its budget with monotone metrics whose episode
+/// count matches the checkpoint's.
+#[test]
+fn a_run_killed_at_random_points_resumes_without_losing_episodes() {
+    use rand::{Rng, SeedableRng};
+    let config = TINY.replace("checkpoint_interval_env_steps = 100000", "checkpoint_interval_env_steps = 30");
+    let mut rng = rand::rngs::StdRng::seed_from_u64(11);
+    for round in 0..3 {
+        let dir = tempfile::tempdir().unwrap();
+        let run = dir.path().join("run");
+        let child = spawn_train(dir.path(), &config, &["--steps", "1000000", "--runtime", "sync"]);
+        let manifest = run.join("checkpoint/manifest.json");
+        wait_for("no first checkpoint", || manifest.exists());
+        if round == 2 {
+            // Inside a checkpoint write: the next `.partial` directory.
+            let partial = run.join("checkpoint.partial");
+            let deadline = std::time::Instant::now() + std::time::Duration::from_secs(60);
+            while !partial.exists() && std::time::Instant::now() < deadline {
+                std::thread::sleep(std::time::Duration::from_micros(200));
+            }
+        } else {
+            std::thread::sleep(std::time::Duration::from_millis(rng.random_range(0..1500)));
+        }
+        send("-KILL", &child);
+        child.wait_with_output().unwrap();
+
+        // What the crash left: every episode with a metrics row is in the (recovered) log, and
+        // the checkpoint (or the `.old` a half-done save left) passes its checksums.
+        let logged = episode_env_steps(&run).len();
+        assert!(recorded_episodes(&run).len() >= logged, "round {round}: {logged} episodes logged, fewer recorded");
+        let state = checkpoint::read_state(&run.join("checkpoint")).unwrap();
+        checkpoint::verify(&checkpoint::resolve(&run.join("checkpoint"))).unwrap();
+
+        let budget = state.env_steps + 60;
+        let out = pact(&["train", "--resume", "run", "--steps", &budget.to_string(), "--runtime", "sync"], dir.path());
+        assert!(out.status.success(), "round {round}: {}", text(&out));
+        let resumed = checkpoint::read_state(&run.join("checkpoint")).unwrap();
+        assert!(resumed.env_steps >= budget && resumed.episodes > state.episodes, "round {round}: {state:?} -> {resumed:?}");
+        let steps = episode_env_steps(&run);
+        assert!(steps.windows(2).all(|w| w[0] < w[1]), "round {round}: env steps go backwards: {steps:?}");
+        assert_eq!(steps.len() as u64, resumed.episodes, "round {round}: metrics rows and checkpoint disagree");
+        assert!(recorded_episodes(&run).len() as u64 >= resumed.episodes, "round {round}");
+    }
+}
