@@ -200,3 +200,26 @@ fn proposition_1_the_mean_space_gradient_is_bounded_the_log_prob_one_is_not() {
     }
     assert!(previous > (4.0 + 4.0 / 1.0) * 100.0, "at sigma 0.01 the log-prob gradient dwarfs the mean-space bound");
 }
+
+/// Absurd but finite readings in the demonstrations (two steps at f32::MAX) neither crash the
+/// fit nor poison it: the inputs are standardised and the loss is bounded (a sigmoid against
+/// targets in [0, 1]), so the fit stays finite and every prediction a progress value. (Its
+/// divergence guard cannot be reached from valid inputs; a non-finite input is refused
+/// before the fit, by episode.)
+#[test]
+fn absurd_demonstration_readings_leave_the_progress_fit_finite() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut episodes = demos(3, dir.path());
+    episodes[1].steps[4].proprio[0] = f32::MAX;
+    episodes[2].steps[4].proprio[0] = f32::MAX;
+    let mut config = Config::default().pact.progress;
+    config.train_steps = 20;
+    let model = ProgressModel::train(&steps(&episodes), &config, 0.98, 7, &Backend::Flex.device()).unwrap();
+    assert!(model.meta.report.final_loss.is_finite());
+    for e in &episodes {
+        assert!(model.predict(&e.steps).unwrap().iter().all(|p| (0.0..=1.0).contains(p)));
+    }
+    episodes[0].steps[2].proprio[1] = f32::NAN;
+    let err = ProgressModel::train(&steps(&episodes), &config, 0.98, 7, &Backend::Flex.device()).err().expect("refused").to_string();
+    assert!(err.contains("episode 0") && err.contains("non-finite"), "{err}");
+}
