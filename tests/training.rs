@@ -441,3 +441,30 @@ fn a_run_killed_at_random_points_resumes_without_losing_episodes() {
         assert!(recorded_episodes(&run).len() as u64 >= resumed.episodes, "round {round}");
     }
 }
+
+/// Ctrl-C during the final evaluation: the training is already complete and saved, so the
+/// run exits as interrupted (130) with its checkpoint, and report.json says it was stopped
+/// and carries no evaluation.
+#[test]
+fn ctrl_c_during_the_final_evaluation_keeps_the_finished_training() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = TINY
+        .replace("max_env_steps = 120", "max_env_steps = 60")
+        .replace("final_eval_episodes = 2", "final_eval_episodes = 100000")
+        .replace("eval_interval_env_steps = 60", "eval_interval_env_steps = 0");
+    let child = spawn_train(dir.path(), &config, &["--runtime", "sync"]);
+    let run = dir.path().join("run");
+    // The final checkpoint (at the budget) and a finished episode log: the evaluation is next.
+    wait_for("training did not finish", || {
+        checkpoint::read_state(&run.join("checkpoint")).is_ok_and(|s| s.env_steps >= 60)
+            && pact::recording::read(&run.join("episodes.mcap"), false).is_ok()
+    });
+    std::thread::sleep(std::time::Duration::from_millis(500));
+    send("-INT", &child);
+    let output = child.wait_with_output().unwrap();
+    assert_eq!(output.status.code(), Some(130), "{}", text(&output));
+    let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(run.join("report.json")).unwrap()).unwrap();
+    assert_eq!(report["stopped_early"], true, "{report}");
+    assert!(report["final_eval"].is_null(), "{report}");
+    assert!(report["env_steps"].as_u64().unwrap() >= 60, "{report}");
+}
