@@ -468,3 +468,42 @@ fn ctrl_c_during_the_final_evaluation_keeps_the_finished_training() {
     assert!(report["final_eval"].is_null(), "{report}");
     assert!(report["env_steps"].as_u64().unwrap() >= 60, "{report}");
 }
+
+/// Resident memory of a process, from /proc (Linux), in bytes.
+fn rss_bytes(pid: u32) -> Option<u64> {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmRSS:"))?;
+    line.split_whitespace().nth(1)?.parse::<u64>().ok().map(|kb| kb * 1024)
+}
+
+/// The soak run (opt-in: `PACT_SOAK_MINUTES=60 cargo test --release --test training soak --
+/// --ignored --nocapture`, default 60 minutes): a real `pact train` on insertion with a replay
+/// small enough to fill in the first minutes, its resident memory sampled every 10 s. Once the
+/// buffers are full nothing should grow: the peak of the second half stays within 10% (and
+/// 32 MiB) of the peak of the first half after warm-up.
+#[test]
+#[ignore = "takes an hour; run by hand"]
+fn soak_resident_memory_stays_flat() {
+    let minutes: f64 = std::env::var("PACT_SOAK_MINUTES").ok().and_then(|m| m.parse().ok()).unwrap_or(60.0);
+    let dir = tempfile::tempdir().unwrap();
+    let config = "[training]\nreplay_capacity = 5000\nfinal_eval_episodes = 0\ncheckpoint_interval_env_steps = 5000\n";
+    let mut child = spawn_train(dir.path(), config, &["--steps", "100000000"]);
+    let pid = child.id();
+    let started = std::time::Instant::now();
+    let mut samples: Vec<(f64, u64)> = Vec::new();
+    while started.elapsed().as_secs_f64() < minutes * 60.0 {
+        std::thread::sleep(std::time::Duration::from_secs(10));
+        let Some(rss) = rss_bytes(pid) else { panic!("pact train exited early: {:?}", child.try_wait()) };
+        let minute = started.elapsed().as_secs_f64() / 60.0;
+        eprintln!("soak: {minute:6.1} min  RSS {:7.1} MiB", rss as f64 / (1 << 20) as f64);
+        samples.push((minute, rss));
+    }
+    send("-INT", &child);
+    let _ = child.wait();
+    // Warm-up: the first fifth (demos, the progress fit, the replay filling).
+    let warm: Vec<u64> = samples.iter().filter(|(m, _)| *m > minutes / 5.0).map(|(_, r)| *r).collect();
+    let (first, second) = warm.split_at(warm.len() / 2);
+    let (first_peak, second_peak) = (*first.iter().max().unwrap(), *second.iter().max().unwrap());
+    let allowed = (first_peak as f64 * 1.1) as u64 + (32 << 20);
+    assert!(second_peak <= allowed, "RSS grew: first-half peak {first_peak} B, second-half peak {second_peak} B");
+}
