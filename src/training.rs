@@ -888,16 +888,29 @@ struct Pacing {
 
 impl Pacing {
     fn wait(&self, collected_this_run: u64, should_stop: &dyn Fn() -> bool) {
-        let collected = self.collected_before + collected_this_run;
-        while collected > self.training_starts && !should_stop() {
+        while !should_stop() {
             let learned = self.learner_steps.load(Ordering::SeqCst) - self.start_learner_steps;
-            let allowed = (learned as f64 * self.env_steps_per_learner_step) as u64 + self.slack;
-            if collected - self.training_starts <= allowed {
+            if may_act(self.collected_before, collected_this_run, self.training_starts, learned, self.env_steps_per_learner_step, self.slack) {
                 return;
             }
             std::thread::sleep(std::time::Duration::from_micros(200));
         }
     }
+}
+
+/// Whether the actor may take its next env step: always during the warm-up (until
+/// `training_starts` transitions are held); after it, while the env steps collected since
+/// learning began *in this process* are at most `slack` beyond `learned` (the learner steps of
+/// this process) times `env_steps_per_learner_step`. A resumed run starts with its replay full
+/// of earlier transitions (`collected_before`), which its learner stepped through before the
+/// checkpoint: they are not owed again.
+fn may_act(collected_before: u64, collected_this_run: u64, training_starts: u64, learned: u64, env_steps_per_learner_step: f64, slack: u64) -> bool {
+    let learning_began_at = training_starts.max(collected_before);
+    let collected = collected_before + collected_this_run;
+    if collected <= learning_began_at {
+        return true;
+    }
+    collected - learning_began_at <= (learned as f64 * env_steps_per_learner_step) as u64 + slack
 }
 
 struct ActorStart {
@@ -992,7 +1005,28 @@ pub fn evaluate(
 
 #[cfg(test)]
 mod tests {
-    use super::next_eval_after;
+    use super::{may_act, next_eval_after};
+
+    #[test]
+    fn pacing_lets_a_resumed_actor_go_on_at_once() {
+        // A fresh run, training_starts 100, slack 50, one env step per learner step: free
+        // during the warm-up, then at most 50 steps ahead of the learner.
+        assert!(may_act(0, 100, 100, 0, 1.0, 50));
+        assert!(may_act(0, 150, 100, 0, 1.0, 50));
+        assert!(!may_act(0, 151, 100, 0, 1.0, 50));
+        assert!(may_act(0, 151, 100, 1, 1.0, 50));
+        // Resumed with 30,000 transitions in the replay and no learner step yet in this
+        // process: the slack is free, beyond it the learner must keep up, as in a fresh run
+        // (before the fix the actor waited for 30,000 learner steps).
+        assert!(may_act(30_000, 0, 100, 0, 1.0, 50));
+        assert!(may_act(30_000, 50, 100, 0, 1.0, 50));
+        assert!(!may_act(30_000, 51, 100, 0, 1.0, 50));
+        assert!(may_act(30_000, 1_050, 100, 1_000, 1.0, 50));
+        // Resumed inside the warm-up (60 held): free up to training_starts.
+        assert!(may_act(60, 40, 100, 0, 1.0, 50));
+        assert!(may_act(60, 90, 100, 0, 1.0, 50));
+        assert!(!may_act(60, 91, 100, 0, 1.0, 50));
+    }
 
     #[test]
     fn periodic_evaluations_fall_on_multiples_of_the_interval() {
