@@ -93,7 +93,7 @@
                     <inertial pos="-0.031 0 0" mass="0.604" diaginertia="0.0006 0.0008 0.0008"/>
                     <geom name="gripper_body" type="box" pos="-0.01 0 0" size="0.025 0.035 0.025"/>
                     <site name="tcp" pos="0.045 0 0" size="0.004" rgba="1 0.2 0.2 1"/>
-                    <camera name="wrist" pos="-0.02 0 0.05" xyaxes="0 -1 0 0.7 0 0.7"/>
+                    <camera name="wrist" pos="0 0 0.08" xyaxes="0 -1 0 0.82 0 0.57" fovy="58"/>
 
                     <body name="gripper_finger1" pos="0.03689 0.013453 0.00012" gravcomp="1">
                       <joint name="gripper_finger_joint1" type="slide" axis="0 1 0" range="0 0.05" damping="2"/>

@@ -4,6 +4,7 @@
 
 pub mod actor;
 pub mod arm;
+pub mod camera;
 pub mod checkpoint;
 pub mod cli;
 pub mod commands;

@@ -138,3 +138,18 @@ fn teleop_names_the_missing_device_and_a1x_names_the_missing_feature() {
         assert!(text(&out).contains("--features socketcan"), "{}", text(&out));
     }
 }
+
+#[cfg(feature = "render")]
+#[test]
+fn render_writes_both_cameras_frames() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = pact(&["render", "--task", "pick", "--every", "40", "--size", "64", "--out", "frames"], dir.path());
+    assert!(out.status.success(), "{}", text(&out));
+    for camera in ["wrist", "side"] {
+        let frame = image::open(dir.path().join(format!("frames/{camera}-0000.png"))).unwrap();
+        assert_eq!((frame.width(), frame.height()), (64, 64));
+    }
+    assert!(text(&out).contains("frames/s per camera"), "{}", text(&out));
+    let out = pact(&["render", "--every", "0"], dir.path());
+    assert!(!out.status.success() && text(&out).contains("--every"), "{}", text(&out));
+}

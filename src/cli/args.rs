@@ -32,6 +32,23 @@ pub enum CommandArgs {
     Experiment(ExperimentArgs),
     /// Drive the arm by hand with a teleoperation device, to check a setup.
     Teleop(TeleopArgs),
+    /// Render the simulated wrist and side cameras over one expert episode, as PNG files.
+    Render(RenderArgs),
+}
+
+#[derive(Debug, clap::Args)]
+pub struct RenderArgs {
+    #[command(flatten)]
+    pub config: ConfigArgs,
+    /// Frame size in pixels (square).
+    #[arg(long, default_value_t = 128)]
+    pub size: u32,
+    /// Write the frames of every this many env steps.
+    #[arg(long, default_value_t = 10)]
+    pub every: usize,
+    /// Output directory (default: runs/<task>-frames, or a fresh -N suffix).
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
 }
 
 #[derive(Debug, clap::Args)]

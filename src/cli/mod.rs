@@ -12,7 +12,7 @@ use args::{AlgoArg, BackendArg, CommandArgs, ConfigArgs, PolicyArg, ProgressArgs
 use crate::robot::Robot;
 
 use crate::commands::{
-    self, DemoSettings, EvalSettings, ExperimentSettings, InspectSettings, Output, ProgressInspectSettings, ProgressTrainSettings,
+    self, DemoSettings, EvalSettings, ExperimentSettings, InspectSettings, Output, ProgressInspectSettings, ProgressTrainSettings, RenderSettings,
     RolloutSettings, TrainSettings,
 };
 use crate::pact::Algo;
@@ -27,6 +27,14 @@ pub const EXIT_INTERRUPTED: u8 = 130;
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     match args.command {
+        CommandArgs::Render(render) => {
+            let config = resolve_config(&render.config)?;
+            if render.size == 0 || render.every == 0 {
+                anyhow::bail!("--size and --every must be at least 1");
+            }
+            let out = render.out.unwrap_or_else(|| fresh_path(Path::new("runs"), &format!("{}-frames", config.task), None));
+            commands::render::run(&RenderSettings { config, size: render.size, every: render.every, out })
+        }
         CommandArgs::Demo(demo) => {
             let mut config = resolve_config(&demo.run.config)?;
             if let Some(episodes) = demo.episodes {

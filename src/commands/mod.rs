@@ -5,6 +5,7 @@ pub mod eval;
 pub mod experiment;
 pub mod inspect;
 pub mod progress;
+pub mod render;
 pub mod rollout;
 pub mod teleop;
 pub mod train;
@@ -51,6 +52,16 @@ pub struct EvalSettings {
     pub episodes: usize,
     pub record: Option<Output>,
     pub device: burn::tensor::Device,
+}
+
+#[derive(Debug, Clone)]
+pub struct RenderSettings {
+    pub config: Config,
+    /// Square frame size, pixels.
+    pub size: u32,
+    /// Frames of every this many env steps are written.
+    pub every: usize,
+    pub out: PathBuf,
 }
 
 #[derive(Debug, Clone)]

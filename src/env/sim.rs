@@ -222,6 +222,12 @@ impl SimEnv {
     }
 
     /// The MuJoCo state, for tests and tools that inspect the scene (read only).
+    /// The current scene through `cameras` (built for this env's model, on this thread).
+    #[cfg(feature = "render")]
+    pub fn render(&mut self, cameras: &mut crate::camera::sim::SimCameras) -> Result<Vec<(crate::camera::CameraName, crate::camera::Frame)>, crate::camera::CameraError> {
+        cameras.capture(&mut self.data)
+    }
+
     pub fn data(&self) -> &MjData<Arc<MjModel>> {
         &self.data
     }

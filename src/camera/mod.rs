@@ -1,0 +1,92 @@
+//! Cameras: the wrist and side views the paper's policy sees (two RealSense D435i on the real
+//! platform), as RGB frames.
+//!
+//! - [`Frame`]: one RGB image, row-major, top row first, 3 bytes per pixel;
+//! - [`convert`]: the pure conversions between what a device delivers and what the encoders
+//!   take (YUYV to RGB, centre crop, resize), tested on constructed frames;
+//! - `sim` (feature `render`): MuJoCo's offscreen renderer on the env's thread (its OpenGL
+//!   context is neither `Send` nor `Sync`), one renderer switching between the model's
+//!   cameras.
+//!
+//! The [`Camera`] trait is what a real camera offers: a V4L2 device (the D435i's colour
+//! stream is UVC) implements it; nothing here has been run against hardware.
+
+pub mod convert;
+#[cfg(feature = "render")]
+pub mod sim;
+
+use serde::{Deserialize, Serialize};
+
+/// The two views, as named in the MJCF (`assets/a1x.xml`) and in recordings.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CameraName {
+    /// On the gripper, looking along the tool between the fingers.
+    Wrist,
+    /// Beside the table, looking at the workspace.
+    Side,
+}
+
+impl CameraName {
+    pub const ALL: [CameraName; 2] = [CameraName::Wrist, CameraName::Side];
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            CameraName::Wrist => "wrist",
+            CameraName::Side => "side",
+        }
+    }
+}
+
+/// One RGB image: `rgb.len() == 3 * width * height`, rows top to bottom.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Frame {
+    pub width: u32,
+    pub height: u32,
+    pub rgb: Vec<u8>,
+}
+
+impl Frame {
+    /// A frame from its bytes, checking the size.
+    pub fn new(width: u32, height: u32, rgb: Vec<u8>) -> Result<Self, CameraError> {
+        let expected = 3 * width as usize * height as usize;
+        if rgb.len() != expected || width == 0 || height == 0 {
+            return Err(CameraError::Size { width, height, bytes: rgb.len(), expected });
+        }
+        Ok(Self { width, height, rgb })
+    }
+
+    /// The pixel at column `x`, row `y`.
+    pub fn pixel(&self, x: u32, y: u32) -> [u8; 3] {
+        let i = 3 * (y as usize * self.width as usize + x as usize);
+        [self.rgb[i], self.rgb[i + 1], self.rgb[i + 2]]
+    }
+
+    /// Writes the frame as a PNG file.
+    pub fn save_png(&self, path: &std::path::Path) -> Result<(), CameraError> {
+        image::save_buffer(path, &self.rgb, self.width, self.height, image::ExtendedColorType::Rgb8)
+            .map_err(|e| CameraError::Write { path: path.to_path_buf(), detail: e.to_string() })
+    }
+}
+
+/// A source of frames: a real camera. (The simulation's cameras render from the env's data
+/// instead: see `sim`.)
+pub trait Camera {
+    fn name(&self) -> CameraName;
+    /// The latest frame, converted to RGB.
+    fn capture(&mut self) -> Result<Frame, CameraError>;
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum CameraError {
+    #[error("a {width} x {height} RGB frame needs {expected} bytes, got {bytes}")]
+    Size { width: u32, height: u32, bytes: usize, expected: usize },
+    #[error("camera {camera}: not in the model (the MJCF names its cameras `wrist` and `side`)")]
+    NotInModel { camera: &'static str },
+    #[error("camera {camera}: {size} x {size} is larger than the model's offscreen buffer ({limit} x {limit}, <visual><global offwidth offheight>)")]
+    TooLarge { camera: &'static str, size: u32, limit: u32 },
+    #[error("offscreen rendering: {0} (it needs EGL: Mesa's libEGL and its software driver are enough)")]
+    Render(String),
+    #[error("{path}: cannot write the frame: {detail}")]
+    Write { path: std::path::PathBuf, detail: String },
+}
