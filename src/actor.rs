@@ -236,8 +236,7 @@ mod tests {
 
     /// A policy over a fresh learner for a learned-gripper task, acting on one observation.
     fn commands(mode: ActionMode, epsilon: f64, steps: usize) -> Vec<GripperCommand> {
-        let mut config = crate::config::Config::default();
-        config.task = crate::task::TaskName::Pick;
+        let mut config = crate::config::Config { task: crate::task::TaskName::Pick, ..Default::default() };
         config.sac.hidden_dims = vec![16, 16];
         let observation = Observation {
             tcp_in_base: nalgebra::Isometry3::identity(),

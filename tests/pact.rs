@@ -220,6 +220,6 @@ fn absurd_demonstration_readings_leave_the_progress_fit_finite() {
         assert!(model.predict(&e.steps).unwrap().iter().all(|p| (0.0..=1.0).contains(p)));
     }
     episodes[0].steps[2].proprio[1] = f32::NAN;
-    let err = ProgressModel::train(&steps(&episodes), &config, 0.98, 7, &Backend::Flex.device()).err().expect("refused").to_string();
+    let err = ProgressModel::train(&steps(&episodes), &config, 0.98, 7, &Backend::Flex.device()).expect_err("refused").to_string();
     assert!(err.contains("episode 0") && err.contains("non-finite"), "{err}");
 }

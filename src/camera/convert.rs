@@ -7,7 +7,7 @@ use super::{CameraError, Frame};
 /// to RGB.
 pub fn yuyv_to_rgb(yuyv: &[u8], width: u32, height: u32) -> Result<Frame, CameraError> {
     let pixels = width as usize * height as usize;
-    if width % 2 != 0 || yuyv.len() != 2 * pixels {
+    if !width.is_multiple_of(2) || yuyv.len() != 2 * pixels {
         return Err(CameraError::Size { width, height, bytes: yuyv.len(), expected: 2 * pixels });
     }
     let mut rgb = Vec::with_capacity(3 * pixels);

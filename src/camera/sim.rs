@@ -31,8 +31,7 @@ impl SimCameras {
             return Err(CameraError::TooLarge { camera: cameras.first().map_or("any", |c| c.as_str()), size, limit });
         }
         // What a real camera sees: no sites (the TCP marker and the like are for people).
-        let mut options = MjvOption::default();
-        options.sitegroup = [0; 6];
+        let options = MjvOption { sitegroup: [0; 6], ..Default::default() };
         let renderer = MjRenderer::builder()
             .width(size)
             .height(size)
