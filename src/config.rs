@@ -1010,20 +1010,19 @@ mod tests {
             if task != TaskName::Pick {
                 assert_eq!(config.pick, default.pick, "{task}");
             }
-            // The paper's SAC hyperparameters for every task; pick & place adds gripper
-            // exploration, which the paper's table does not cover.
+            // The paper's SAC hyperparameters for every task; pick & place and assembly add
+            // gripper exploration, which the paper's table does not cover.
             let sac = SacConfig { grasp_epsilon: default.sac.grasp_epsilon, ..config.sac.clone() };
             assert_eq!(sac, default.sac, "{task}: the SAC hyperparameters are the paper's for every task");
         }
-        // Pick & place's three options beyond the paper (docs/pick-place-2026-12-16.md), the
-        // rest of its PACT section as the paper's.
-        let pick_place = Config::for_task(TaskName::PickPlace).unwrap();
-        assert_eq!(
-            (pick_place.training.takeover_penalty, pick_place.sac.grasp_epsilon, pick_place.pact.gripper_preference_weight),
-            (0.1, 0.03, 1.0)
-        );
-        assert_eq!(PactConfig { gripper_preference_weight: 0.0, ..pick_place.pact.clone() }, Config::default().pact);
-        let others = [TaskName::Press, TaskName::Insertion, TaskName::Pick, TaskName::Assembly].map(|t| Config::for_task(t).unwrap());
+        // The three options beyond the paper (docs/pick-place-2026-12-16.md) for pick & place
+        // and assembly, the rest of their PACT sections as the paper's.
+        for task in [TaskName::PickPlace, TaskName::Assembly] {
+            let config = Config::for_task(task).unwrap();
+            assert_eq!((config.training.takeover_penalty, config.sac.grasp_epsilon, config.pact.gripper_preference_weight), (0.1, 0.03, 1.0), "{task}");
+            assert_eq!(PactConfig { gripper_preference_weight: 0.0, ..config.pact.clone() }, Config::default().pact, "{task}");
+        }
+        let others = [TaskName::Press, TaskName::Insertion, TaskName::Pick].map(|t| Config::for_task(t).unwrap());
         assert!(others.iter().all(|c| c.training.takeover_penalty == 0.0 && c.sac.grasp_epsilon == 0.0 && c.pact.gripper_preference_weight == 0.0));
     }
 
