@@ -416,8 +416,9 @@ pub struct PactConfig {
     /// Weight lambda_g of the grasp critic's margin loss on operator steps whose gripper
     /// command had another effect than the policy's proposal (our extension: the paper's
     /// preference loss covers the continuous action only). Applied with `preference_loss`, for
-    /// tasks with a learned gripper; 0 (the default: one pick & place run with it at 1.0 did
-    /// no better, docs/pick-place-2026-12-16.md) only measures it.
+    /// tasks with a learned gripper; 0 (the default) only measures it. Alone it did not help
+    /// pick & place; pick & place and assembly set it to 1.0 together with
+    /// `training.takeover_penalty` and `sac.grasp_epsilon` (docs/pick-place-2026-12-16.md).
     pub gripper_preference_weight: f64,
     /// The margin m by which the operator's gripper command is to outrank the dispreferred
     /// ones in Q (the returns are in [0, 1]).

@@ -14,8 +14,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::{Config, PactConfig};
 use crate::pact::EpisodeAnnotation;
-use crate::recording::StepRecord;
 use crate::pact::preference::{PreferenceBuffer, PreferencePair};
+use crate::recording::StepRecord;
 use crate::replay::{self, Batch, ReplayBuffer, ReplayError, Transition};
 use crate::rollout::derive_seed;
 use crate::sac::grasp::{GraspInputs, GraspQNetwork};
@@ -393,7 +393,6 @@ impl Learner {
 pub fn steps_before_takeovers(flags: &[(bool, bool, bool)]) -> Vec<usize> {
     (0..flags.len().saturating_sub(1)).filter(|&t| flags[t + 1].1 && !flags[t].0 && flags[t].2).collect()
 }
-
 
 #[cfg(test)]
 mod tests {

@@ -54,7 +54,7 @@ pub struct ReplayBuffer {
     has_policy_action: Vec<bool>,
     grasp_actions: Vec<u8>,
     gripper_toggles: Vec<bool>,
-    /// Absent in buffers saved before it existed: [`ReplayBuffer::repair`] fills it with 0.
+    /// Absent in buffers saved before it existed: [`ReplayBuffer::check_loaded`] fills it with 0.
     #[serde(default)]
     dispreferred_grasp_actions: Vec<u8>,
     /// PACT: the segment (takeover id) each slot lies in, `NO_SEGMENT` outside every segment.

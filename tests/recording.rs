@@ -41,6 +41,13 @@ fn write(path: &Path, header: &RunHeader, episodes: &[Episode]) -> RecordingWrit
     writer
 }
 
+/// The bytes of a finished recording of `count` episodes written to `path`.
+fn finished_bytes(path: &Path, count: u64) -> Vec<u8> {
+    let (header, episodes) = episodes(count);
+    write(path, &header, &episodes).finish().unwrap();
+    std::fs::read(path).unwrap()
+}
+
 #[test]
 fn a_recording_round_trips_exactly() {
     let dir = tempfile::tempdir().unwrap();
@@ -107,9 +114,7 @@ fn a_file_cut_anywhere_recovers_a_prefix_of_whole_episodes() {
 fn a_corrupt_file_is_an_error_naming_the_file() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("damaged.mcap");
-    let (header, episodes) = episodes(2);
-    write(&path, &header, &episodes).finish().unwrap();
-    let mut bytes = std::fs::read(&path).unwrap();
+    let mut bytes = finished_bytes(&path, 2);
     let middle = bytes.len() / 2;
     for b in &mut bytes[middle..middle + 16] {
         *b ^= 0x5a;
@@ -128,9 +133,7 @@ fn a_corrupt_file_is_an_error_naming_the_file() {
 fn a_chunk_claiming_an_absurd_uncompressed_size_is_an_error_not_an_abort() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("huge.mcap");
-    let (header, episodes) = episodes(2);
-    write(&path, &header, &episodes).finish().unwrap();
-    let mut bytes = std::fs::read(&path).unwrap();
+    let mut bytes = finished_bytes(&path, 2);
     // The first chunk record (opcode 0x06) after the magic and the header record.
     let mut pos = 8;
     while bytes[pos] != 0x06 {

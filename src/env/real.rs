@@ -194,12 +194,11 @@ impl RealArmEnv {
     /// is not reached in time, the driver faults, or the safety layer lets the arm move no
     /// further (e-stop, limits) before the start.
     fn move_to(&mut self, start: &Isometry3<f64>) -> Result<(), String> {
-        let measured = self.driver.joint_state().map_err(|e| e.to_string())?.q_rad;
+        let mut measured = self.driver.joint_state().map_err(|e| e.to_string())?.q_rad;
         let (q_start, _) = self.ik(measured, start);
         let leg_s = self.reset_duration.as_secs_f64();
         let max_gap = |a: &[f64; ARM_DOF], b: &[f64; ARM_DOF]| (0..ARM_DOF).map(|j| (a[j] - b[j]).abs()).fold(0.0, f64::max);
         for _ in 0..MAX_RESET_LEGS {
-            let measured = self.driver.joint_state().map_err(|e| e.to_string())?.q_rad;
             if max_gap(&measured, &q_start) < ARRIVED_RAD {
                 return Ok(());
             }
@@ -213,12 +212,16 @@ impl RealArmEnv {
                 if let Some(fault) = self.driver.health().fault {
                     return Err(format!("the driver faulted on the way: {fault}"));
                 }
-                let q = self.driver.joint_state().map_err(|e| e.to_string())?.q_rad;
-                if max_gap(&q, &q_leg) < ARRIVED_RAD {
+                measured = self.driver.joint_state().map_err(|e| e.to_string())?.q_rad;
+                if max_gap(&measured, &q_leg) < ARRIVED_RAD {
                     break;
                 }
                 if Instant::now() > deadline {
-                    return Err(format!("a leg was not reached within {:.1} s ({:.4} rad off)", (self.reset_duration * 3).as_secs_f64() + 1.0, max_gap(&q, &q_leg)));
+                    return Err(format!(
+                        "a leg was not reached within {:.1} s ({:.4} rad off)",
+                        (self.reset_duration * 3).as_secs_f64() + 1.0,
+                        max_gap(&measured, &q_leg)
+                    ));
                 }
                 std::thread::sleep(Duration::from_millis(5));
             }

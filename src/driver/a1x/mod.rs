@@ -67,6 +67,15 @@ struct Shared {
     bad_frames: u64,
 }
 
+impl Shared {
+    /// Stops following targets (the caller says what to stream instead); the frozen-feedback
+    /// clock of the next move starts afresh.
+    fn stop_motion(&mut self) {
+        self.motion = None;
+        self.moving_since = None;
+    }
+}
+
 pub struct A1xDriver {
     config: A1xConfig,
     transport: Option<Box<dyn Transport>>,
@@ -130,8 +139,7 @@ fn stream(config: A1xConfig, mut transport: Box<dyn Transport>, shared: Arc<Mute
             s.fault = Some(fault);
         }
         s.state = DriverState::Faulted;
-        s.motion = None;
-        s.moving_since = None;
+        s.stop_motion();
         s.hold = s.feedback.map(|f| f.q_rad).or(s.hold);
     };
     while !stop.load(Ordering::SeqCst) {
@@ -282,7 +290,7 @@ impl ArmDriver for A1xDriver {
         let q = self.measured()?;
         {
             let mut s = self.shared();
-            s.motion = None;
+            s.stop_motion();
             s.hold = Some(q);
             s.setpoints_sent = 0;
             s.functions.extend(Function::ENABLE_SEQUENCE);
@@ -339,16 +347,14 @@ impl ArmDriver for A1xDriver {
     fn hold(&mut self) -> Result<(), DriverError> {
         let q = self.measured()?;
         let mut s = self.shared();
-        s.motion = None;
-        s.moving_since = None;
+        s.stop_motion();
         s.hold = Some(q);
         Ok(())
     }
 
     fn release(&mut self) -> Result<(), DriverError> {
         let mut s = self.shared();
-        s.motion = None;
-        s.moving_since = None;
+        s.stop_motion();
         s.hold = None;
         s.functions.push_back(Function::Release);
         s.setpoints_sent = s.setpoints_sent.max(self.config.enable_hold_frames as u64);
@@ -376,8 +382,7 @@ impl ArmDriver for A1xDriver {
         let q = self.measured()?;
         let mut s = self.shared();
         s.fault = None;
-        s.motion = None;
-        s.moving_since = None;
+        s.stop_motion();
         s.hold = Some(q);
         s.state = DriverState::Enabled;
         Ok(())
@@ -389,7 +394,7 @@ impl Drop for A1xDriver {
     fn drop(&mut self) {
         if let Ok(q) = self.measured() {
             let mut s = self.shared();
-            s.motion = None;
+            s.stop_motion();
             s.hold = Some(q);
         }
         std::thread::sleep(self.period() * 3);
