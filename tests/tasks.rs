@@ -72,10 +72,17 @@ fn pick_place_success_needs_placed_released_and_clear() {
 #[test]
 fn assembly_success_needs_seated_released_and_still() {
     let c = AssemblyConfig::default();
-    let seated = SeatState { lateral_from_peg_m: 0.001, height_above_seat_m: 0.0005, speed_m_per_s: 0.0, gripper_closed: false, fingers_touching: false };
+    let seated = SeatState { peg_in_ring_m: [0.001, 0.0], height_above_seat_m: 0.0005, speed_m_per_s: 0.0, gripper_closed: false, fingers_touching: false };
     assert!(Assembly::seated(&seated, &c));
+    // Default geometry: hole half width 21 - 10 = 11 mm, peg radius 6 mm, so 5 mm of play
+    // each way, 6 mm with the contact slack; a ring pushed into a corner of its hole (5 mm
+    // along both axes, 7.1 mm from the axis) is still seated.
+    assert!((Assembly::hole_clearance_m(&c) - 0.005).abs() < 1e-12);
+    assert!(Assembly::seated(&SeatState { peg_in_ring_m: [0.005, -0.005], ..seated }, &c), "in a corner of the hole");
+    assert!(Assembly::seated(&SeatState { peg_in_ring_m: [0.0, 0.0058], ..seated }, &c), "against a wall");
     for (what, state) in [
-        ("beside the peg", SeatState { lateral_from_peg_m: c.seat_tolerance_m + 1e-3, ..seated }),
+        ("peg outside the hole", SeatState { peg_in_ring_m: [0.0062, 0.0], ..seated }),
+        ("on the board beside the peg", SeatState { peg_in_ring_m: [0.0, -0.027], ..seated }),
         ("resting on the peg top", SeatState { height_above_seat_m: 0.035, ..seated }),
         ("moving", SeatState { speed_m_per_s: 0.05, ..seated }),
         ("still held", SeatState { gripper_closed: true, fingers_touching: true, ..seated }),

@@ -4,9 +4,9 @@
 //!
 //! The board and its pegs are one mocap body (the fixture); the component is a free square
 //! ring built from four boxes (MuJoCo collides a mesh by its convex hull, which would fill the
-//! hole). The gripper is learned. Success: the ring seated on the second peg (its centre within
-//! `seat_tolerance_m` of the peg axis and of the seated height), released (gripper open, no
-//! finger touching it), still, for `stable_steps` consecutive steps.
+//! hole). The gripper is learned. Success: the ring seated on the second peg (the peg inside
+//! the ring's hole, the ring within `seat_tolerance_m` of its seated height), released (gripper
+//! open, no finger touching it), still, for `stable_steps` consecutive steps.
 //!
 //! Task features: [`GRASP_FEATURE_NAMES`] (the ring's centre as grasp point, the goal just
 //! above its seat on the second peg), then the ring centre's offset from the third peg's axis
@@ -62,7 +62,9 @@ pub struct AssemblyConfig {
     pub ring_mass_kg: f64,
     /// The ring's yaw on its start peg, relative to the board, within +- this, rad.
     pub ring_yaw_range_rad: f64,
-    /// Success: ring centre within this of the second peg's axis and of the seated height, m ...
+    /// Success: the second peg inside the ring's hole (which a seated ring's play allows up to
+    /// the hole clearance, ring half width less wall less peg radius, per axis of the ring),
+    /// the ring centre within this of its seated height, m ...
     pub seat_tolerance_m: f64,
     /// ... slower than this ...
     pub rest_speed_m_per_s: f64,
@@ -128,6 +130,9 @@ impl AssemblyConfig {
 const BOARD_THICKNESS_M: f64 = 0.01;
 /// The ring is released this far above its seat.
 const RELEASE_HEIGHT_M: f64 = 0.006;
+/// How far past the hole clearance the peg may read inside the ring: soft contacts let the
+/// peg press about a millimetre into a wall.
+const SEAT_CONTACT_SLACK_M: f64 = 0.001;
 
 #[derive(Debug, Clone)]
 struct Ids {
@@ -150,8 +155,8 @@ pub struct AssemblyReset {
 /// The measured quantities the success rule reads.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SeatState {
-    /// Ring centre from the target peg's axis, horizontal, m.
-    pub lateral_from_peg_m: f64,
+    /// The target peg's axis from the ring centre, along the ring's own x and y axes, m.
+    pub peg_in_ring_m: [f64; 2],
     /// Ring centre height above its seated height, m.
     pub height_above_seat_m: f64,
     pub speed_m_per_s: f64,
@@ -190,16 +195,28 @@ impl Assembly {
     }
 
     /// Seated this step (before the stability count).
+    ///
+    /// The ring's hole is square and wider than the peg, so a seated ring sits anywhere the
+    /// hole's walls allow: up to the clearance along each of its axes (further along its
+    /// diagonal). At the seated height the peg is either inside the hole or the ring is on the
+    /// board beside it, a ring half width plus a peg radius away; the clearance test tells them
+    /// apart, and the height test tells a seated ring from one resting on the peg top.
     pub fn seated(state: &SeatState, config: &AssemblyConfig) -> bool {
-        state.lateral_from_peg_m < config.seat_tolerance_m
+        let play_m = Self::hole_clearance_m(config) + SEAT_CONTACT_SLACK_M;
+        state.peg_in_ring_m.iter().all(|offset| offset.abs() < play_m)
             && state.height_above_seat_m.abs() < config.seat_tolerance_m
             && state.speed_m_per_s < config.rest_speed_m_per_s
             && !state.gripper_closed
             && !state.fingers_touching
     }
 
+    /// How far the ring can slide on a peg along each of its axes from centred, m.
+    pub fn hole_clearance_m(config: &AssemblyConfig) -> f64 {
+        config.ring_half_width_m - config.ring_wall_m - config.peg_radius_m
+    }
+
     pub fn strategy(config: &AssemblyConfig) -> GraspStrategy {
-        let hole_clearance_m = config.ring_half_width_m - config.ring_wall_m - config.peg_radius_m;
+        let hole_clearance_m = Self::hole_clearance_m(config);
         GraspStrategy {
             hover_height_m: 0.05,
             grasp_height_m: 0.008,
@@ -218,8 +235,10 @@ impl Assembly {
     fn seat_state(&self, data: &MjData<Arc<MjModel>>, scan: &ContactScan, gripper_closed: bool) -> SeatState {
         let ring = self.ids().ring.position(data);
         let seat = self.seat(data, 2);
+        let (sin, cos) = self.ids().ring.heading_rad(data).sin_cos();
+        let peg = seat.xy() - ring.xy();
         SeatState {
-            lateral_from_peg_m: (ring.xy() - seat.xy()).norm(),
+            peg_in_ring_m: [cos * peg.x + sin * peg.y, -sin * peg.x + cos * peg.y],
             height_above_seat_m: ring.z - seat.z,
             speed_m_per_s: self.ids().ring.speed_m_per_s(data),
             gripper_closed,
