@@ -29,4 +29,5 @@ pub mod sac;
 pub mod task;
 pub mod teleop;
 pub mod training;
+pub mod vision;
 pub mod workspace;
