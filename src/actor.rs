@@ -215,6 +215,7 @@ mod tests {
             workspace_clipped: false,
             gripper_toggled: executed.toggles(closed),
             gripper_closed: closed,
+            frames: Default::default(),
         }
     }
 
@@ -246,6 +247,7 @@ mod tests {
             joint_positions_rad: [0.0; 6],
             task_features: vec![0.1, 0.2],
             contact_force_n: 0.0,
+            frames: Default::default(),
         };
         let dim = observation.state_vector().len();
         let learner = crate::learner::Learner::new(&config, dim, AGENT_ACTION_DIM, &[], &crate::device::Backend::Flex.device()).unwrap();

@@ -78,6 +78,7 @@ pub struct Config {
     pub a1x: A1xConfig,
     pub spacemouse: crate::teleop::spacemouse::SpaceMouseConfig,
     pub safety: crate::safety::SafetyConfig,
+    pub vision: crate::vision::VisionConfig,
 }
 
 /// Upper bounds that keep a typo from passing as a setting (a learning rate of 3 instead of
@@ -110,6 +111,7 @@ impl Default for Config {
             a1x: A1xConfig::default(),
             spacemouse: crate::teleop::spacemouse::SpaceMouseConfig::default(),
             safety: crate::safety::SafetyConfig::default(),
+            vision: crate::vision::VisionConfig::default(),
         }
     }
 }
@@ -739,7 +741,7 @@ impl Config {
         if !(t.start_tip_height_m[0] <= t.start_tip_height_m[1] && t.start_tip_height_m[0] > 0.0) {
             return invalid("insertion.start_tip_height_m", "must be [min, max] with 0 < min <= max".into());
         }
-        for check in [self.press.validate(), self.pick.validate(), self.pick_place.validate(), self.assembly.validate()] {
+        for check in [self.press.validate(), self.pick.validate(), self.pick_place.validate(), self.assembly.validate(), self.vision.validate()] {
             if let Err((field, problem)) = check {
                 return invalid(field, problem);
             }

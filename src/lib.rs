@@ -13,6 +13,7 @@ pub mod demos;
 pub mod device;
 pub mod driver;
 pub mod env;
+pub mod evaluation;
 pub mod learner;
 pub mod memory;
 pub mod metrics;

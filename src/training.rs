@@ -30,6 +30,7 @@ use crate::config::Config;
 use crate::demos;
 use crate::env::Env;
 use crate::env::sim::SimEnv;
+use crate::evaluation::{EvalError, EvalOutputs, EvalReport, evaluate};
 use crate::learner::{Learner, PolicySnapshot};
 use crate::metrics::MetricsLog;
 use crate::run_dir::{Claim, Provenance, RunDir, Source};
@@ -40,7 +41,7 @@ use crate::learner::CriticBias;
 use crate::safety::SafetyCounts;
 use crate::recording::{self, Episode, EpisodeSummary, RecordingWriter, RunHeader};
 use crate::replay::Transition;
-use crate::rollout::{RolloutError, derive_seed, run_episode, run_episode_with};
+use crate::rollout::{RolloutError, derive_seed, run_episode_with};
 use crate::sac::UpdateMetrics;
 use crate::teleop::scripted::Mode;
 
@@ -88,6 +89,8 @@ pub enum TrainError {
     Env(#[from] crate::env::EnvError),
     #[error(transparent)]
     Rollout(#[from] RolloutError),
+    #[error("evaluation: {0}")]
+    Eval(#[from] EvalError),
     #[error(transparent)]
     Demo(#[from] crate::demos::DemoError),
     #[error(transparent)]
@@ -144,15 +147,6 @@ pub trait TrainObserver: Send {
 /// Observes nothing (tests).
 pub struct Quiet;
 impl TrainObserver for Quiet {}
-
-#[derive(Debug, Clone, Serialize, serde::Deserialize)]
-pub struct EvalReport {
-    pub episodes: usize,
-    pub successes: usize,
-    pub success_rate: f64,
-    pub mean_length: f64,
-    pub mean_success_length: f64,
-}
 
 #[derive(Debug, Clone, Serialize, serde::Deserialize)]
 pub struct TrainReport {
@@ -470,8 +464,8 @@ impl Run {
             return Ok(());
         }
         self.next_eval_env_steps = next_eval_after(self.progress.env_steps, self.config.training.eval_interval_env_steps);
-        let report = match evaluate(&self.config, &learner.snapshot(), self.config.training.eval_episodes, None, should_stop) {
-            Err(TrainError::Rollout(RolloutError::Interrupted)) => return Ok(()),
+        let report = match evaluate(&self.config, &learner.snapshot(), self.config.training.eval_episodes, EvalOutputs::default(), should_stop) {
+            Err(EvalError::Rollout(RolloutError::Interrupted)) => return Ok(()),
             other => other?,
         };
         let point = EvalPoint { env_steps: self.progress.env_steps, learner_steps: learner.steps, wall_s: self.started.elapsed().as_secs_f64(), report };
@@ -623,7 +617,7 @@ pub fn train(settings: &TrainSettings, observer: &mut dyn TrainObserver, should_
         None
     } else {
         observer.on_message(&format!("evaluating on {} held-out seeds", config.training.final_eval_episodes));
-        match evaluate(&config, &learner.snapshot(), config.training.final_eval_episodes, None, should_stop) {
+        match evaluate(&config, &learner.snapshot(), config.training.final_eval_episodes, EvalOutputs::default(), should_stop) {
             Ok(report) => {
                 let metrics_path = run.metrics.path().to_path_buf();
                 run.metrics.write("eval", &report).map_err(io_error(&metrics_path))?;
@@ -631,11 +625,11 @@ pub fn train(settings: &TrainSettings, observer: &mut dyn TrainObserver, should_
             }
             // Interrupted during the final evaluation: the training is complete and saved;
             // the report says the run was stopped and carries no evaluation.
-            Err(TrainError::Rollout(RolloutError::Interrupted)) => {
+            Err(EvalError::Rollout(RolloutError::Interrupted)) => {
                 stopped = true;
                 None
             }
-            Err(error) => return Err(error),
+            Err(error) => return Err(error.into()),
         }
     };
     let report = TrainReport {
@@ -968,39 +962,6 @@ fn actor_loop(
         index += 1;
     }
     Ok(())
-}
-
-/// Runs the policy's mean action (no exploration, no operator) on held-out seeds. Optionally
-/// records the episodes.
-pub fn evaluate(
-    config: &Config,
-    snapshot: &PolicySnapshot,
-    episodes: usize,
-    record: Option<&mut RecordingWriter>,
-    should_stop: &dyn Fn() -> bool,
-) -> Result<EvalReport, TrainError> {
-    let (mut env, _) = crate::robot::make_env(config)?;
-    let mut policy = SacPolicy::new(Arc::new(snapshot.clone()), snapshot.device.clone(), ActionMode::Mean);
-    let mut record = record;
-    let (mut successes, mut steps, mut success_steps) = (0usize, 0usize, 0usize);
-    for index in 0..episodes {
-        let episode = run_episode(env.as_mut(), Some(&mut policy), None, index as u64, eval_seed(config.seed, index as u64), should_stop)?;
-        steps += episode.steps.len();
-        if episode.summary.success {
-            successes += 1;
-            success_steps += episode.steps.len();
-        }
-        if let Some(writer) = record.as_deref_mut() {
-            writer.write_episode(&episode.steps, &episode.summary)?;
-        }
-    }
-    Ok(EvalReport {
-        episodes,
-        successes,
-        success_rate: successes as f64 / episodes.max(1) as f64,
-        mean_length: steps as f64 / episodes.max(1) as f64,
-        mean_success_length: success_steps as f64 / successes.max(1) as f64,
-    })
 }
 
 #[cfg(test)]

@@ -212,6 +212,8 @@ fn pact_train_then_eval_on_a_tiny_budget() {
     assert!(out.status.success(), "{}", text(&out));
     assert!(text(&out).contains("success rate"), "{}", text(&out));
     assert_eq!(pact::recording::read(&dir.path().join("eval.mcap"), false).unwrap().episodes.len(), 2);
+    #[cfg(feature = "render")]
+    eval_writes_camera_frames_and_a_video(dir.path());
     let out = pact(&["eval", "--checkpoint", "nowhere"], dir.path());
     assert!(!out.status.success());
     assert!(text(&out).contains("nowhere"), "{}", text(&out));
@@ -224,6 +226,33 @@ fn pact_train_then_eval_on_a_tiny_budget() {
     assert!(dir.path().join("run-replaced/checkpoint").is_dir() && dir.path().join("run/checkpoint").is_dir());
     let out = pact(&["experiment", "--seeds", "0,1,0", "--steps", "10"], dir.path());
     assert!(!out.status.success() && text(&out).contains("--seeds names 0 twice"), "{}", text(&out));
+}
+
+/// `pact eval --video --record` on the run in `dir`: a GIF with every step's side-camera frame
+/// and episode gaps, and JPEG frames of both cameras on their own MCAP channels, one per step.
+#[cfg(feature = "render")]
+fn eval_writes_camera_frames_and_a_video(dir: &Path) {
+    use image::AnimationDecoder;
+    let out = pact(&["eval", "--checkpoint", "run", "--episodes", "2", "--record", "eval.mcap", "--video", "eval.gif", "--force"], dir);
+    assert!(out.status.success(), "{}", text(&out));
+    let recording = pact::recording::read(&dir.join("eval.mcap"), false).unwrap();
+    let steps: usize = recording.episodes.iter().map(|e| e.steps.len()).sum();
+    let bytes = std::fs::read(dir.join("eval.mcap")).unwrap();
+    let mut per_topic = std::collections::BTreeMap::<String, usize>::new();
+    for message in mcap::MessageStream::new(&bytes).unwrap() {
+        let message = message.unwrap();
+        if message.channel.topic.starts_with("/pact/camera/") {
+            assert_eq!(message.channel.schema.as_ref().unwrap().name, "foxglove.CompressedImage");
+            let value: serde_json::Value = serde_json::from_slice(&message.data).unwrap();
+            assert_eq!(value["format"], "jpeg");
+        }
+        *per_topic.entry(message.channel.topic.clone()).or_default() += 1;
+    }
+    assert_eq!(per_topic.get("/pact/camera/side"), Some(&steps), "{per_topic:?}");
+    assert_eq!(per_topic.get("/pact/camera/wrist"), Some(&steps), "{per_topic:?}");
+    let gif = image::codecs::gif::GifDecoder::new(std::io::BufReader::new(std::fs::File::open(dir.join("eval.gif")).unwrap())).unwrap();
+    assert_eq!(gif.into_frames().count(), steps + 2 * 3, "every step, and a 3-frame gap after each episode");
+    assert!(text(&out).contains("video: eval.gif"), "{}", text(&out));
 }
 
 /// `pact train` in `dir` with `config` as tiny.toml and `args`, its output captured.

@@ -151,13 +151,29 @@ pub struct EvalArgs {
     /// Master seed of the evaluation seeds (default: the run's; never a training seed).
     #[arg(long)]
     pub seed: Option<u64>,
-    /// Record the evaluation episodes to this MCAP file.
+    /// Record the evaluation episodes to this MCAP file (with the cameras' frames as
+    /// foxglove.CompressedImage, every `vision.record_frames_every_steps` steps).
     #[arg(long, value_name = "FILE")]
     pub record: Option<PathBuf>,
+    /// Write the evaluation episodes as an animated GIF from one camera.
+    #[arg(long, value_name = "FILE")]
+    pub video: Option<PathBuf>,
+    /// The camera the video shows.
+    #[arg(long, value_enum, default_value = "side")]
+    pub video_camera: CameraArg,
+    /// Overwrite existing --record / --video files.
     #[arg(long)]
     pub force: bool,
     #[arg(long, value_enum, default_value = "flex")]
     pub backend: BackendArg,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum CameraArg {
+    /// On the gripper, looking along the tool.
+    Wrist,
+    /// Beside the table, looking at the workspace.
+    Side,
 }
 
 /// Where a run's config comes from: the options `cli::resolve_config` reads.

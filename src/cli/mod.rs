@@ -8,11 +8,12 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 
 pub use args::Args;
-use args::{AlgoArg, BackendArg, CommandArgs, ConfigArgs, PolicyArg, ProgressArgs, RobotArg, RunArgs, RuntimeArg};
+use args::{AlgoArg, BackendArg, CameraArg, CommandArgs, ConfigArgs, PolicyArg, ProgressArgs, RobotArg, RunArgs, RuntimeArg};
+use crate::camera::CameraName;
 use crate::robot::Robot;
 
 use crate::commands::{
-    self, DemoSettings, EvalSettings, ExperimentSettings, InspectSettings, Output, ProgressInspectSettings, ProgressTrainSettings, RenderSettings,
+    self, DemoSettings, EvalSettings, ExperimentSettings, InspectSettings, Output, ProgressInspectSettings, ProgressTrainSettings, RenderSettings, VideoOutput,
     RolloutSettings, TrainSettings,
 };
 use crate::pact::Algo;
@@ -119,6 +120,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 checkpoint,
                 episodes: eval.episodes,
                 record: eval.record.map(|path| Output { path, overwrite: eval.force }),
+                video: eval.video.map(|path| VideoOutput {
+                    output: Output { path, overwrite: eval.force },
+                    camera: match eval.video_camera {
+                        CameraArg::Wrist => CameraName::Wrist,
+                        CameraArg::Side => CameraName::Side,
+                    },
+                }),
                 device: backend(eval.backend).device(),
             })
         }

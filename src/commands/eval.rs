@@ -7,9 +7,10 @@ use crate::actor::AGENT_ACTION_DIM;
 use crate::checkpoint;
 use crate::env::Env;
 use crate::env::sim::SimEnv;
+use crate::evaluation::{EvalOutputs, evaluate};
 use crate::learner::Learner;
+use crate::recording::video::GifWriter;
 use crate::recording::{RecordingWriter, RunHeader};
-use crate::training::evaluate;
 
 pub fn run(settings: &EvalSettings) -> anyhow::Result<()> {
     let config = &settings.config;
@@ -24,13 +25,26 @@ pub fn run(settings: &EvalSettings) -> anyhow::Result<()> {
         settings.episodes
     );
     let mut writer = match &settings.record {
-        Some(output) => Some(RecordingWriter::create(&output.path, &RunHeader::new("eval", config, env.spec()), output.overwrite)?),
+        Some(output) => Some(
+            RecordingWriter::create(&output.path, &RunHeader::new("eval", config, env.spec()), output.overwrite)?
+                .with_frames(config.vision.frame_recording()),
+        ),
+        None => None,
+    };
+    let mut video = match &settings.video {
+        Some(video) => Some((GifWriter::create(&video.output.path, config.control.control_hz, video.output.overwrite)?, video.camera)),
         None => None,
     };
     let stop = interrupt_flag();
-    let report = evaluate(config, &learner.snapshot(), settings.episodes, writer.as_mut(), &|| stop.load(Ordering::SeqCst))?;
+    let outputs = EvalOutputs { record: writer.as_mut(), video: video.as_mut().map(|(gif, camera)| (gif, *camera)) };
+    let report = evaluate(config, &learner.snapshot(), settings.episodes, outputs, &|| stop.load(Ordering::SeqCst))?;
     if let Some(writer) = writer {
         writer.finish()?;
+    }
+    if let Some((gif, camera)) = video {
+        let frames = gif.frames();
+        let path = gif.finish()?;
+        println!("video: {} ({frames} frames of the {} camera)", path.display(), camera.as_str());
     }
     println!(
         "success rate {:.1}% ({}/{}), mean episode length {:.1} steps ({:.1} on successes)",

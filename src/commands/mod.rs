@@ -51,7 +51,15 @@ pub struct EvalSettings {
     pub checkpoint: PathBuf,
     pub episodes: usize,
     pub record: Option<Output>,
+    pub video: Option<VideoOutput>,
     pub device: burn::tensor::Device,
+}
+
+/// A GIF of one camera's view.
+#[derive(Debug, Clone)]
+pub struct VideoOutput {
+    pub output: Output,
+    pub camera: crate::camera::CameraName,
 }
 
 #[derive(Debug, Clone)]

@@ -17,6 +17,7 @@ use nalgebra::{Isometry3, Vector3};
 use serde::{Deserialize, Serialize};
 
 use crate::arm::ARM_DOF;
+use crate::camera::{CameraName, Frame};
 use crate::task::TaskName;
 
 /// Action components: 3 translation, 3 rotation, 1 gripper.
@@ -106,7 +107,13 @@ pub struct Observation {
     /// Contact normal force on the held object (N). A diagnostic and an operator cue, not part
     /// of the state vector (the real A1X has no force sensor).
     pub contact_force_n: f64,
+    /// What the attached cameras saw at this step ([`Env::attach_cameras`]), in the order
+    /// attached; empty when none are. Shared, so cloning an observation copies no pixels.
+    pub frames: Frames,
 }
+
+/// One control step's camera frames.
+pub type Frames = std::sync::Arc<[(CameraName, Frame)]>;
 
 impl Observation {
     /// The policy's state vector: [`ROBOT_STATE_NAMES`] then the task features.
@@ -206,6 +213,10 @@ pub enum EnvError {
          task features come from the arm's kinematics and a known board pose); use --robot sim"
     )]
     NoRealArmTask(TaskName),
+    #[error("camera: {0}")]
+    Camera(#[from] crate::camera::CameraError),
+    #[error("this env has no cameras to attach (the simulation renders them with the `render` feature)")]
+    NoCameras,
 }
 
 /// An environment: the simulated arm or the real one.
@@ -219,6 +230,11 @@ pub trait Env {
     /// What the safety layer in front of the arm has changed so far, if the env has one.
     fn safety_counts(&self) -> Option<crate::safety::SafetyCounts> {
         None
+    }
+    /// From the next reset on, every observation carries a `size_px` x `size_px` frame of each
+    /// of `cameras`.
+    fn attach_cameras(&mut self, _cameras: &[CameraName], _size_px: u32) -> Result<(), EnvError> {
+        Err(EnvError::NoCameras)
     }
 }
 
@@ -248,6 +264,7 @@ mod tests {
             joint_positions_rad: [0.1, 0.2, 0.3, 0.4, 0.5, 0.6],
             task_features: vec![7.0, 8.0],
             contact_force_n: 9.0,
+            frames: Frames::default(),
         };
         let a = observation(rotation).state_vector();
         assert_eq!(a.len(), ROBOT_STATE_DIM + 2);

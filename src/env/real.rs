@@ -186,6 +186,9 @@ impl RealArmEnv {
             joint_positions_rad: state.q_rad,
             task_features: vec![d.x, d.y, d.z, yaw_error],
             contact_force_n: 0.0,
+            // A camera driver for the real arm is not attached yet (the V4L2 `Camera` is the
+            // seam): `attach_cameras` refuses.
+            frames: Default::default(),
         })
     }
 

@@ -84,6 +84,10 @@ pub struct SimEnv {
     control_period_s: f64,
     /// The gripper's commanded state (true = closed); fixed closed for tasks that lock it.
     gripper_closed: bool,
+    /// Cameras rendered into every observation, once attached (the renderer lives here, on
+    /// the thread that steps the env, since its OpenGL context may not move).
+    #[cfg(feature = "render")]
+    cameras: Option<crate::camera::sim::SimCameras>,
 }
 
 impl SimEnv {
@@ -120,6 +124,8 @@ impl SimEnv {
             safety: SafetyLayer::new(config.safety.clone(), config.workspace.clone()),
             control_period_s: 1.0 / config.control.control_hz,
             gripper_closed: true,
+            #[cfg(feature = "render")]
+            cameras: None,
         };
         Ok((env, expert))
     }
@@ -198,10 +204,11 @@ impl SimEnv {
 
     /// The observation, given the task status already computed for this state (the contact
     /// scan behind it is the costliest part of observing).
-    fn observe(&self, status: &TaskStatus) -> Observation {
+    fn observe(&mut self, status: &TaskStatus) -> Result<Observation, EnvError> {
+        let frames = self.capture()?;
         let qpos = self.data.qpos();
         let velocity = self.data.object_velocity(MjtObjBase::mjOBJ_SITE, self.ids.tcp_site, false);
-        Observation {
+        Ok(Observation {
             tcp_in_base: site_pose(&self.data, self.ids.tcp_site),
             // mj_objectVelocity gives (angular, linear); the state vector wants linear first.
             tcp_velocity_in_base: [velocity[3], velocity[4], velocity[5], velocity[0], velocity[1], velocity[2]],
@@ -210,7 +217,17 @@ impl SimEnv {
             joint_positions_rad: self.measured_joints(),
             task_features: self.task.features(&self.data),
             contact_force_n: status.contact_force_n,
+            frames,
+        })
+    }
+
+    /// One frame per attached camera of the current scene (none attached: no frames).
+    fn capture(&mut self) -> Result<super::Frames, EnvError> {
+        #[cfg(feature = "render")]
+        if let Some(cameras) = &mut self.cameras {
+            return Ok(cameras.capture(&mut self.data)?.into());
         }
+        Ok(super::Frames::default())
     }
 
     /// Drives the fingers to the commanded state: closed is the servo's closed end (the
@@ -221,13 +238,13 @@ impl SimEnv {
         self.data.ctrl_mut()[self.ids.gripper_actuator] = if closed { 0.0 } else { FINGER_TRAVEL_M };
     }
 
-    /// The MuJoCo state, for tests and tools that inspect the scene (read only).
     /// The current scene through `cameras` (built for this env's model, on this thread).
     #[cfg(feature = "render")]
     pub fn render(&mut self, cameras: &mut crate::camera::sim::SimCameras) -> Result<Vec<(crate::camera::CameraName, crate::camera::Frame)>, crate::camera::CameraError> {
         cameras.capture(&mut self.data)
     }
 
+    /// The MuJoCo state, for tests and tools that inspect the scene (read only).
     pub fn data(&self) -> &MjData<Arc<MjModel>> {
         &self.data
     }
@@ -248,6 +265,13 @@ pub(crate) fn site_pose(data: &MjData<Arc<MjModel>>, site: usize) -> Isometry3<f
 impl Env for SimEnv {
     fn spec(&self) -> &EnvSpec {
         &self.spec
+    }
+
+    #[cfg(feature = "render")]
+    fn attach_cameras(&mut self, cameras: &[crate::camera::CameraName], size_px: u32) -> Result<(), EnvError> {
+        let attached = crate::camera::sim::SimCameras::new(self.model(), cameras, size_px)?;
+        self.cameras = Some(attached);
+        Ok(())
     }
 
     fn reset(&mut self, seed: u64) -> Result<Observation, EnvError> {
@@ -275,7 +299,7 @@ impl Env for SimEnv {
         self.data.forward();
         self.step_index = Some(0);
         let status = self.task.status(&self.data, self.gripper_closed);
-        Ok(self.observe(&status))
+        self.observe(&status)
     }
 
     fn step(&mut self, action: &Action) -> Result<StepOutcome, EnvError> {
@@ -307,7 +331,7 @@ impl Env for SimEnv {
         let step_index = step_index + 1;
         self.step_index = Some(step_index);
         let status = self.task.status(&self.data, self.gripper_closed);
-        Ok(StepOutcome::sparse(self.observe(&status), status.success, step_index, self.spec.horizon_steps, clipped.any(), joint_clipped))
+        Ok(StepOutcome::sparse(self.observe(&status)?, status.success, step_index, self.spec.horizon_steps, clipped.any(), joint_clipped))
     }
 
     fn reset_summary(&self) -> serde_json::Value {

@@ -1,18 +1,24 @@
 //! Episode recordings in MCAP: demonstrations, rollouts, and later training logs.
 //!
-//! A file holds three JSON channels (JSON Schema encoding, so Foxglove and the official MCAP
+//! A file holds JSON channels (JSON Schema encoding, so Foxglove and the official MCAP
 //! readers open them without our code):
 //! - `/pact/run`: one [`RunHeader`] first: task, command, env spec and the resolved config;
 //! - `/pact/step`: one [`StepRecord`] per env step;
 //! - `/pact/episode`: one [`EpisodeSummary`] after the steps of each episode;
-//! - `/pact/metrics`: training metrics (learner updates, rolling rates), when a run logs them.
+//! - `/pact/metrics`: training metrics (learner updates, rolling rates), when a run logs them;
+//! - `/pact/camera/<name>`: `foxglove.CompressedImage` JPEG frames, when the env has cameras
+//!   attached ([`images`]).
+//!
+//! `pact eval --video` writes one camera's frames as a GIF beside ([`video`]).
 //!
 //! Invariant: an episode is written whole (its steps, then its summary) and the chunk is closed
 //! and flushed before `write_episode` returns. A crash therefore loses at most the episode in
 //! progress, and the reader recovers every complete episode from a truncated file.
 
+pub mod images;
 mod reader;
 mod schema;
+pub mod video;
 mod writer;
 
 use std::path::PathBuf;
@@ -116,6 +122,10 @@ pub struct StepRecord {
     /// recordings.
     #[serde(default)]
     pub gripper_closed: bool,
+    /// The camera frames at s_t, when cameras are attached. Not in the step message: the
+    /// writer puts them on their own `foxglove.CompressedImage` channels.
+    #[serde(skip)]
+    pub frames: crate::env::Frames,
 }
 
 /// How an episode was driven.

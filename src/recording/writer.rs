@@ -5,6 +5,7 @@ use std::path::{Path, PathBuf};
 
 use mcap::records::MessageHeader;
 
+use super::images::{self, FrameRecording};
 use super::{EPISODE_TOPIC, EpisodeSummary, METRICS_TOPIC, RUN_TOPIC, RecordingError, RunHeader, STEP_TOPIC, StepRecord, schema};
 
 /// Writes a recording, one whole episode at a time (see the module invariant).
@@ -19,6 +20,10 @@ pub struct RecordingWriter {
     step_period_ns: u64,
     time_ns: u64,
     episodes_written: usize,
+    frames: FrameRecording,
+    /// The CompressedImage schema and each camera's channel, added with the first frame.
+    image_schema: Option<u16>,
+    camera_channels: Vec<(crate::camera::CameraName, u16)>,
 }
 
 impl RecordingWriter {
@@ -60,10 +65,20 @@ impl RecordingWriter {
             step_period_ns: (1e9 / header.control_hz).round() as u64,
             time_ns: 0,
             episodes_written: 0,
+            frames: FrameRecording::default(),
+            image_schema: None,
+            camera_channels: Vec::new(),
         };
         this.write_json(run_channel, header)?;
         this.flush()?;
         Ok(this)
+    }
+
+    /// How the steps' camera frames are recorded from now on (default: every step, JPEG
+    /// quality 90). Steps without frames record none either way.
+    pub fn with_frames(mut self, frames: FrameRecording) -> Self {
+        self.frames = frames;
+        self
     }
 
     pub fn path(&self) -> &Path {
@@ -78,6 +93,13 @@ impl RecordingWriter {
     pub fn write_episode(&mut self, steps: &[StepRecord], summary: &EpisodeSummary) -> Result<(), RecordingError> {
         for step in steps {
             self.write_json(self.step_channel, step)?;
+            if self.frames.records(step.step) {
+                for (camera, frame) in step.frames.iter() {
+                    let channel = self.camera_channel(*camera)?;
+                    let message = images::compressed_image(*camera, &images::jpeg(frame, self.frames.jpeg_quality), self.time_ns);
+                    self.write_json(channel, &message)?;
+                }
+            }
             self.time_ns += self.step_period_ns;
         }
         self.write_json(self.episode_channel, summary)?;
@@ -108,6 +130,23 @@ impl RecordingWriter {
         let header = MessageHeader { channel_id, sequence: self.sequence, log_time: self.time_ns, publish_time: self.time_ns };
         self.sequence = self.sequence.wrapping_add(1);
         self.writer.write_to_known_channel(&header, &data).map_err(|e| self.error(e))
+    }
+
+    fn camera_channel(&mut self, camera: crate::camera::CameraName) -> Result<u16, RecordingError> {
+        if let Some(&(_, channel)) = self.camera_channels.iter().find(|(c, _)| *c == camera) {
+            return Ok(channel);
+        }
+        let schema = match self.image_schema {
+            Some(id) => id,
+            None => {
+                let schema = images::compressed_image_schema().to_string();
+                let id = self.writer.add_schema("foxglove.CompressedImage", "jsonschema", schema.as_bytes()).map_err(|e| self.error(e))?;
+                *self.image_schema.insert(id)
+            }
+        };
+        let channel = self.writer.add_channel(schema, &images::topic(camera), "json", &BTreeMap::new()).map_err(|e| self.error(e))?;
+        self.camera_channels.push((camera, channel));
+        Ok(channel)
     }
 
     fn flush(&mut self) -> Result<(), RecordingError> {

@@ -392,6 +392,7 @@ mod tests {
             joint_positions_rad: [0.0; 6],
             task_features: Vec::new(),
             contact_force_n: 0.0,
+            frames: Default::default(),
         };
         let first = loop {
             if let Some(a) = op.intervene(&obs, &Action::ZERO) {

@@ -9,3 +9,71 @@
 pub mod pooling;
 pub mod resnet;
 pub mod weights;
+
+use serde::{Deserialize, Serialize};
+
+use crate::camera::CameraName;
+use crate::recording::images::FrameRecording;
+
+/// Cameras and their frames (`[vision]` in a config file).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct VisionConfig {
+    /// The views, in the order the encoders concatenate them (the paper's platform: a wrist
+    /// and a side RealSense D435i).
+    pub cameras: Vec<CameraName>,
+    /// Square frame size, pixels (HIL-SERL's 128; the paper's 256 is selectable).
+    pub image_size_px: u32,
+    /// Recordings keep every this many steps' frames as JPEG (0: none), when cameras are on.
+    pub record_frames_every_steps: u32,
+    /// JPEG quality of recorded frames, 1-100.
+    pub jpeg_quality: u8,
+}
+
+impl Default for VisionConfig {
+    fn default() -> Self {
+        Self { cameras: CameraName::ALL.to_vec(), image_size_px: 128, record_frames_every_steps: 1, jpeg_quality: 90 }
+    }
+}
+
+impl VisionConfig {
+    /// Checks the table's own rules; the error names the field.
+    pub fn validate(&self) -> Result<(), (&'static str, String)> {
+        if self.cameras.is_empty() {
+            return Err(("vision.cameras", "must name at least one camera (wrist, side)".into()));
+        }
+        if let Some(camera) = self.cameras.iter().enumerate().find_map(|(i, c)| self.cameras[..i].contains(c).then_some(c)) {
+            return Err(("vision.cameras", format!("names `{}` twice", camera.as_str())));
+        }
+        if !(16..=1024).contains(&self.image_size_px) {
+            return Err(("vision.image_size_px", format!("must be in [16, 1024] pixels, got {}", self.image_size_px)));
+        }
+        if !(1..=100).contains(&self.jpeg_quality) {
+            return Err(("vision.jpeg_quality", format!("must be in [1, 100], got {}", self.jpeg_quality)));
+        }
+        Ok(())
+    }
+
+    pub fn frame_recording(&self) -> FrameRecording {
+        FrameRecording { every_steps: self.record_frames_every_steps, jpeg_quality: self.jpeg_quality }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn bad_vision_tables_name_their_field() {
+        assert!(VisionConfig::default().validate().is_ok());
+        let cases = [
+            (VisionConfig { cameras: vec![], ..Default::default() }, "vision.cameras"),
+            (VisionConfig { cameras: vec![CameraName::Side, CameraName::Side], ..Default::default() }, "vision.cameras"),
+            (VisionConfig { image_size_px: 8, ..Default::default() }, "vision.image_size_px"),
+            (VisionConfig { jpeg_quality: 0, ..Default::default() }, "vision.jpeg_quality"),
+        ];
+        for (config, field) in cases {
+            assert_eq!(config.validate().unwrap_err().0, field);
+        }
+    }
+}

@@ -1,0 +1,127 @@
+//! The pixel pipeline's speed: frames rendered per second per camera, and the frozen encoders'
+//! images/s, burn against PyTorch eager CPU on the identical network and input, in one run.
+//!
+//! Encoders: ResNet-10 (HIL-SERL's policy backbone) and ResNet-18 (the progress model's), to the
+//! feature map, BatchNorm folded (burn) / eval mode under `inference_mode` (PyTorch), at batch 1
+//! (the actor's step) and batch 64 (encoding a demo or a replay chunk), 128 x 128 RGB, on one
+//! thread (the learner's setting: the second core runs the actor) and PyTorch's default
+//! threads. PyTorch runs `benches/vision_torch.py` with `python3` (or `$PACT_TORCH_PYTHON`,
+//! needing torch and torchvision); when it cannot, the baseline is reported as missing.
+
+use std::process::Command;
+use std::time::Instant;
+
+use burn::tensor::{Device, Distribution, Tensor};
+use pact::vision::resnet::{FrozenResNet, ResNetConfig};
+
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
+const IMAGE_SIZE_PX: usize = 128;
+const ROUNDS: usize = 3;
+const SECONDS_PER_MEASUREMENT: f64 = 2.0;
+
+fn burn_images_per_s(net: &FrozenResNet, batch: usize, device: &Device) -> f64 {
+    let x = Tensor::<4>::random([batch, 3, IMAGE_SIZE_PX, IMAGE_SIZE_PX], Distribution::Normal(0.0, 1.0), device);
+    for _ in 0..2 {
+        let _ = net.forward(x.clone()).into_data();
+    }
+    let (mut images, start) = (0, Instant::now());
+    while start.elapsed().as_secs_f64() < SECONDS_PER_MEASUREMENT {
+        let _ = net.forward(x.clone()).into_data();
+        images += batch;
+    }
+    images as f64 / start.elapsed().as_secs_f64()
+}
+
+fn torch_images_per_s(blocks: usize, batch: usize, threads: usize) -> Result<f64, String> {
+    let python = std::env::var("PACT_TORCH_PYTHON").unwrap_or_else(|_| "python3".into());
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/benches/vision_torch.py");
+    let output = Command::new(&python)
+        .args([script, "--blocks", &blocks.to_string(), "--batch", &batch.to_string(), "--size", &IMAGE_SIZE_PX.to_string()])
+        .args(["--threads", &threads.to_string(), "--seconds", &SECONDS_PER_MEASUREMENT.to_string()])
+        .output()
+        .map_err(|e| format!("cannot run {python}: {e}"))?;
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    if !output.status.success() {
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        return Err(format!("{python} {script} failed: {}", stderr.lines().last().unwrap_or("")));
+    }
+    stdout
+        .lines()
+        .find_map(|l| l.strip_prefix("images_per_s ").and_then(|v| v.trim().parse().ok()))
+        .ok_or_else(|| format!("no images_per_s line in: {stdout}"))
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+#[cfg(feature = "render")]
+fn render_frames_per_s() -> Result<f64, String> {
+    use pact::camera::CameraName;
+    use pact::camera::sim::SimCameras;
+    use pact::config::Config;
+    use pact::env::Env;
+    use pact::env::sim::SimEnv;
+    use pact::task::TaskName;
+
+    let config = Config::for_task(TaskName::PickPlace).map_err(|e| e.to_string())?;
+    let (mut env, expert) = SimEnv::with_expert(&config).map_err(|e| e.to_string())?;
+    let mut cameras = SimCameras::new(env.model(), &CameraName::ALL, IMAGE_SIZE_PX as u32).map_err(|e| e.to_string())?;
+    let mut observation = env.reset(0).map_err(|e| e.to_string())?;
+    let (mut frames, mut render_s) = (0usize, 0.0);
+    for _ in 0..100 {
+        let start = Instant::now();
+        frames += env.render(&mut cameras).map_err(|e| e.to_string())?.len();
+        render_s += start.elapsed().as_secs_f64();
+        let outcome = env.step(&expert.action(&observation)).map_err(|e| e.to_string())?;
+        observation = if outcome.done() { env.reset(frames as u64).map_err(|e| e.to_string())? } else { outcome.observation };
+    }
+    Ok(frames as f64 / render_s)
+}
+
+#[cfg(not(feature = "render"))]
+fn render_frames_per_s() -> Result<f64, String> {
+    Err("built without the `render` feature".into())
+}
+
+fn main() {
+    println!("vision benchmark: {IMAGE_SIZE_PX} x {IMAGE_SIZE_PX} RGB, medians of {ROUNDS} interleaved rounds");
+    match render_frames_per_s() {
+        Ok(fps) => println!("  rendering (MuJoCo offscreen, pick-place scene): {fps:.0} frames/s per camera"),
+        Err(e) => println!("  rendering: not measured ({e})"),
+    }
+    // One rayon thread for burn, as the learner runs; PyTorch at 1 thread and at its default.
+    pact::device::set_compute_threads(1);
+    let device = Device::flex();
+    println!("  {:<10} {:>5} {:>14} {:>14} {:>8} {:>18} {:>8}", "encoder", "batch", "burn 1 thr", "torch 1 thr", "ratio", "torch all threads", "ratio");
+    for (name, config) in [("resnet-10", ResNetConfig::RESNET10), ("resnet-18", ResNetConfig::RESNET18)] {
+        let net = config.init(&device).fold_batch_norm();
+        let blocks = config.blocks_per_stage[0];
+        for batch in [1, 64] {
+            let (mut ours, mut torch1, mut torch_all, mut error) = (Vec::new(), Vec::new(), Vec::new(), None);
+            for _ in 0..ROUNDS {
+                ours.push(burn_images_per_s(&net, batch, &device));
+                if error.is_none() {
+                    match torch_images_per_s(blocks, batch, 1).and_then(|one| torch_images_per_s(blocks, batch, 0).map(|all| (one, all))) {
+                        Ok((one, all)) => {
+                            torch1.push(one);
+                            torch_all.push(all);
+                        }
+                        Err(e) => error = Some(e),
+                    }
+                }
+            }
+            let ours = median(ours);
+            match error {
+                None => {
+                    let (one, all) = (median(torch1), median(torch_all));
+                    println!("  {name:<10} {batch:>5} {ours:>10.1} im/s {one:>10.1} im/s {:>7.2}x {all:>14.1} im/s {:>7.2}x", ours / one, ours / all);
+                }
+                Some(e) => println!("  {name:<10} {batch:>5} {ours:>10.1} im/s   PyTorch baseline missing: {e}"),
+            }
+        }
+    }
+}
