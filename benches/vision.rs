@@ -12,6 +12,7 @@ use std::process::Command;
 use std::time::Instant;
 
 use burn::tensor::{Device, Distribution, Tensor};
+use pact::vision::inference::CpuResNet;
 use pact::vision::resnet::{FrozenResNet, ResNetConfig};
 
 #[global_allocator]
@@ -29,6 +30,20 @@ fn burn_images_per_s(net: &FrozenResNet, batch: usize, device: &Device) -> f64 {
     let (mut images, start) = (0, Instant::now());
     while start.elapsed().as_secs_f64() < SECONDS_PER_MEASUREMENT {
         let _ = net.forward(x.clone()).into_data();
+        images += batch;
+    }
+    images as f64 / start.elapsed().as_secs_f64()
+}
+
+/// The actor's path: frames one at a time through the channels-last network, normalisation
+/// included.
+fn cpu_images_per_s(net: &CpuResNet, batch: usize) -> f64 {
+    let frames: Vec<Vec<u8>> = (0..batch).map(|b| (0..3 * IMAGE_SIZE_PX * IMAGE_SIZE_PX).map(|i| ((i * 31 + b * 7) % 256) as u8).collect()).collect();
+    let run = || frames.iter().map(|f| net.forward_frame(f, IMAGE_SIZE_PX).0[0]).sum::<f32>();
+    std::hint::black_box(run());
+    let (mut images, start) = (0, Instant::now());
+    while start.elapsed().as_secs_f64() < SECONDS_PER_MEASUREMENT {
+        std::hint::black_box(run());
         images += batch;
     }
     images as f64 / start.elapsed().as_secs_f64()
@@ -96,14 +111,19 @@ fn main() {
     // One rayon thread for burn, as the learner runs; PyTorch at 1 thread and at its default.
     pact::device::set_compute_threads(1);
     let device = Device::flex();
-    println!("  {:<10} {:>5} {:>14} {:>14} {:>8} {:>18} {:>8}", "encoder", "batch", "burn 1 thr", "torch 1 thr", "ratio", "torch all threads", "ratio");
+    println!(
+        "  {:<10} {:>5} {:>13} {:>13} {:>13} {:>9} {:>9} {:>15} {:>9}",
+        "encoder", "batch", "burn", "pact NHWC", "torch", "burn/t", "NHWC/t", "torch all thr", "NHWC/all"
+    );
     for (name, config) in [("resnet-10", ResNetConfig::RESNET10), ("resnet-18", ResNetConfig::RESNET18)] {
         let net = config.init(&device).fold_batch_norm();
+        let fast = CpuResNet::new(&net);
         let blocks = config.blocks_per_stage[0];
         for batch in [1, 64] {
-            let (mut ours, mut torch1, mut torch_all, mut error) = (Vec::new(), Vec::new(), Vec::new(), None);
+            let (mut ours, mut nhwc, mut torch1, mut torch_all, mut error) = (Vec::new(), Vec::new(), Vec::new(), Vec::new(), None);
             for _ in 0..ROUNDS {
                 ours.push(burn_images_per_s(&net, batch, &device));
+                nhwc.push(cpu_images_per_s(&fast, batch));
                 if error.is_none() {
                     match torch_images_per_s(blocks, batch, 1).and_then(|one| torch_images_per_s(blocks, batch, 0).map(|all| (one, all))) {
                         Ok((one, all)) => {
@@ -114,14 +134,21 @@ fn main() {
                     }
                 }
             }
-            let ours = median(ours);
+            let (ours, nhwc) = (median(ours), median(nhwc));
             match error {
                 None => {
                     let (one, all) = (median(torch1), median(torch_all));
-                    println!("  {name:<10} {batch:>5} {ours:>10.1} im/s {one:>10.1} im/s {:>7.2}x {all:>14.1} im/s {:>7.2}x", ours / one, ours / all);
+                    println!(
+                        "  {name:<10} {batch:>5} {ours:>8.1} im/s {nhwc:>8.1} im/s {one:>8.1} im/s {:>8.2}x {:>8.2}x {all:>10.1} im/s {:>8.2}x",
+                        ours / one,
+                        nhwc / one,
+                        nhwc / all
+                    );
                 }
-                Some(e) => println!("  {name:<10} {batch:>5} {ours:>10.1} im/s   PyTorch baseline missing: {e}"),
+                Some(e) => println!("  {name:<10} {batch:>5} {ours:>8.1} im/s {nhwc:>8.1} im/s   PyTorch baseline missing: {e}"),
             }
         }
     }
+    println!("  all on one thread (burn's rayon pool, torch.set_num_threads(1)) except the last two columns;");
+    println!("  pact NHWC = vision::inference::CpuResNet, the actor's path (frames in, normalisation included)");
 }

@@ -6,6 +6,7 @@ use std::collections::BTreeMap;
 use std::path::PathBuf;
 
 use burn::tensor::{Device, Tensor, TensorData, Tolerance};
+use pact::vision::inference::CpuResNet;
 use pact::vision::resnet::{ResNet, ResNetConfig};
 use pact::vision::weights::{WeightsError, load_resnet};
 use serde::Deserialize;
@@ -53,8 +54,18 @@ fn check_against_pytorch(name: &str, file: &str, blocks_per_stage: [usize; 4]) {
     let input = reference_input(reference.input.shape, &device);
     let with_batch_norm = net.forward(input.clone()).into_data();
     with_batch_norm.assert_approx_eq::<f32>(&expected, Tolerance::absolute(1e-4));
-    let folded = net.fold_batch_norm().forward(input).into_data();
-    folded.assert_approx_eq::<f32>(&expected, Tolerance::absolute(1e-4));
+    let folded = net.fold_batch_norm();
+    folded.forward(input.clone()).into_data().assert_approx_eq::<f32>(&expected, Tolerance::absolute(1e-4));
+    // The actor's channels-last path, one image at a time.
+    let fast = CpuResNet::new(&folded);
+    let [batch, _, height, width] = reference.input.shape;
+    let pixels = 3 * height * width;
+    let input = input.into_data().try_into_vec::<f32>().unwrap();
+    let mut values = Vec::new();
+    for image in 0..batch {
+        values.extend(fast.forward_chw(&input[image * pixels..(image + 1) * pixels], height, width).0);
+    }
+    TensorData::new(values, expected.shape().to_vec()).assert_approx_eq::<f32>(&expected, Tolerance::absolute(1e-4));
 }
 
 #[test]

@@ -212,7 +212,15 @@ pub struct FrozenResNet {
     blocks: Vec<FoldedBlock>,
 }
 
+/// A block's convolutions: first, second, and the shortcut's (if any).
+pub type BlockConvs<'a> = (&'a Conv2d, &'a Conv2d, Option<&'a Conv2d>);
+
 impl FrozenResNet {
+    /// The stem convolution and each block's convolutions, in order (BatchNorm folded in).
+    pub fn layers(&self) -> (&Conv2d, Vec<BlockConvs<'_>>) {
+        (&self.conv1, self.blocks.iter().map(|b| (&b.conv1, &b.conv2, b.downsample.as_ref())).collect())
+    }
+
     /// The feature map of normalised images `[batch, 3, H, W]`.
     pub fn forward(&self, images: Tensor<4>) -> Tensor<4> {
         let mut x = max_pool().forward(relu(self.conv1.forward(images)));

@@ -1,0 +1,292 @@
+//! The frozen backbone's CPU inference path: the same function as [`FrozenResNet::forward`],
+//! computed channels-last (NHWC) from end to end.
+//!
+//! Camera frames arrive as rows of RGB pixels, which is already channels-last, so the frames
+//! are normalised straight into the layout the convolutions want, and no layer converts
+//! between layouts: each convolution is one im2col into a scratch buffer and one `gemm` call
+//! (the crate burn's CPU backend multiplies with), whose output buffer starts as the bias (plus
+//! the block's shortcut, for a block's second convolution), with the ReLU applied in the same
+//! pass that reads it back. A 1x1 stride-1 convolution multiplies the map itself. Burn's own
+//! convolution converts NCHW to NHWC and back around every layer and measured about half of
+//! PyTorch's speed on one thread (`cargo bench --bench vision`); this path is what the actor
+//! runs on every frame.
+//!
+//! The output is the feature map in burn's NCHW order (`[C, H, W]` per image), so the pooling
+//! heads read it exactly as they read the burn network's.
+
+use burn::nn::conv::Conv2d;
+
+use super::resnet::{FrozenResNet, IMAGENET_MEAN, IMAGENET_STD};
+
+/// One image's activations, channels-last: `data[(y * width + x) * channels + c]`.
+#[derive(Debug, Clone, PartialEq)]
+struct Map {
+    height: usize,
+    width: usize,
+    channels: usize,
+    data: Vec<f32>,
+}
+
+/// A convolution with its BatchNorm folded in, weights as the `[kernel * kernel * c_in, c_out]`
+/// matrix that multiplies an im2col row (row index `(ky * kernel + kx) * c_in + c`).
+#[derive(Debug, Clone)]
+struct ConvLayer {
+    kernel: usize,
+    stride: usize,
+    padding: usize,
+    in_channels: usize,
+    out_channels: usize,
+    weight: Vec<f32>,
+    bias: Vec<f32>,
+}
+
+impl ConvLayer {
+    fn from_burn(conv: &Conv2d, stride: usize, padding: usize) -> Self {
+        let [out_channels, in_channels, kernel, kernel_w] = conv.weight.dims();
+        assert_eq!(kernel, kernel_w, "square kernels only");
+        let oihw = conv.weight.val().into_data().convert::<f32>().try_into_vec::<f32>().expect("float weights");
+        let mut weight = vec![0.0f32; kernel * kernel * in_channels * out_channels];
+        for o in 0..out_channels {
+            for i in 0..in_channels {
+                for ky in 0..kernel {
+                    for kx in 0..kernel {
+                        let row = (ky * kernel + kx) * in_channels + i;
+                        weight[row * out_channels + o] = oihw[((o * in_channels + i) * kernel + ky) * kernel + kx];
+                    }
+                }
+            }
+        }
+        let bias = match &conv.bias {
+            Some(bias) => bias.val().into_data().convert::<f32>().try_into_vec::<f32>().expect("float bias"),
+            None => vec![0.0; out_channels],
+        };
+        Self { kernel, stride, padding, in_channels, out_channels, weight, bias }
+    }
+
+    fn output_size(&self, size: usize) -> usize {
+        (size + 2 * self.padding - self.kernel) / self.stride + 1
+    }
+
+    /// `relu(conv(x) + bias + shortcut)` (ReLU when `relu`), one gemm.
+    fn forward(&self, x: &Map, shortcut: Option<&Map>, relu: bool, scratch: &mut Vec<f32>) -> Map {
+        debug_assert_eq!(x.channels, self.in_channels);
+        let (height, width) = (self.output_size(x.height), self.output_size(x.width));
+        let pixels = height * width;
+        let mut out = Vec::with_capacity(pixels * self.out_channels);
+        match shortcut {
+            Some(s) => {
+                debug_assert_eq!((s.height, s.width, s.channels), (height, width, self.out_channels));
+                out.extend(s.data.chunks_exact(self.out_channels).flat_map(|px| px.iter().zip(&self.bias).map(|(a, b)| a + b)));
+            }
+            None => (0..pixels).for_each(|_| out.extend_from_slice(&self.bias)),
+        }
+        let depth = self.kernel * self.kernel * self.in_channels;
+        let lhs: &[f32] = if self.kernel == 1 && self.stride == 1 && self.padding == 0 {
+            &x.data
+        } else {
+            self.im2col(x, height, width, scratch);
+            scratch
+        };
+        // SAFETY: every pointer covers its matrix: out is pixels x c_out (row-major, row
+        // stride c_out), lhs pixels x depth (row stride depth), weight depth x c_out.
+        unsafe {
+            gemm::gemm(
+                pixels,
+                self.out_channels,
+                depth,
+                out.as_mut_ptr(),
+                1,
+                self.out_channels as isize,
+                true,
+                lhs.as_ptr(),
+                1,
+                depth as isize,
+                self.weight.as_ptr(),
+                1,
+                self.out_channels as isize,
+                1.0,
+                1.0,
+                false,
+                false,
+                false,
+                gemm::Parallelism::None,
+            );
+        }
+        if relu {
+            out.iter_mut().for_each(|v| *v = v.max(0.0));
+        }
+        Map { height, width, channels: self.out_channels, data: out }
+    }
+
+    /// Rows of `kernel * kernel * c_in` input values under each output pixel, zero outside.
+    fn im2col(&self, x: &Map, height: usize, width: usize, scratch: &mut Vec<f32>) {
+        let (c, k) = (x.channels, self.kernel);
+        scratch.clear();
+        scratch.resize(height * width * k * k * c, 0.0);
+        let mut row = 0;
+        for oy in 0..height {
+            for ox in 0..width {
+                for ky in 0..k {
+                    let iy = (oy * self.stride + ky) as isize - self.padding as isize;
+                    for kx in 0..k {
+                        let ix = (ox * self.stride + kx) as isize - self.padding as isize;
+                        let dst = row + (ky * k + kx) * c;
+                        if iy >= 0 && ix >= 0 && (iy as usize) < x.height && (ix as usize) < x.width {
+                            let src = (iy as usize * x.width + ix as usize) * c;
+                            scratch[dst..dst + c].copy_from_slice(&x.data[src..src + c]);
+                        }
+                    }
+                }
+                row += k * k * c;
+            }
+        }
+    }
+}
+
+/// 3x3 max pool, stride 2, padding 1 (padding never wins).
+fn max_pool(x: &Map) -> Map {
+    let out_size = |n: usize| (n + 2 - 3) / 2 + 1;
+    let (height, width, c) = (out_size(x.height), out_size(x.width), x.channels);
+    let mut data = vec![f32::NEG_INFINITY; height * width * c];
+    for oy in 0..height {
+        for ox in 0..width {
+            let dst = (oy * width + ox) * c;
+            for ky in 0..3 {
+                let iy = (oy * 2 + ky) as isize - 1;
+                for kx in 0..3 {
+                    let ix = (ox * 2 + kx) as isize - 1;
+                    if iy >= 0 && ix >= 0 && (iy as usize) < x.height && (ix as usize) < x.width {
+                        let src = (iy as usize * x.width + ix as usize) * c;
+                        for (d, s) in data[dst..dst + c].iter_mut().zip(&x.data[src..src + c]) {
+                            *d = d.max(*s);
+                        }
+                    }
+                }
+            }
+        }
+    }
+    Map { height, width, channels: c, data }
+}
+
+#[derive(Debug, Clone)]
+struct Block {
+    conv1: ConvLayer,
+    conv2: ConvLayer,
+    downsample: Option<ConvLayer>,
+}
+
+/// A [`FrozenResNet`] as plain buffers, run channels-last on the calling thread.
+#[derive(Debug, Clone)]
+pub struct CpuResNet {
+    stem: ConvLayer,
+    blocks: Vec<Block>,
+}
+
+impl CpuResNet {
+    pub fn new(net: &FrozenResNet) -> Self {
+        let (stem, blocks) = net.layers();
+        let blocks = blocks
+            .iter()
+            .map(|(conv1, conv2, downsample)| {
+                let stride = conv1.stride[0];
+                Block {
+                    conv1: ConvLayer::from_burn(conv1, stride, 1),
+                    conv2: ConvLayer::from_burn(conv2, 1, 1),
+                    downsample: downsample.map(|d| ConvLayer::from_burn(d, stride, 0)),
+                }
+            })
+            .collect();
+        Self { stem: ConvLayer::from_burn(stem, 2, 3), blocks }
+    }
+
+    /// Channels of the feature map.
+    pub fn output_channels(&self) -> usize {
+        self.blocks.last().map_or(self.stem.out_channels, |b| b.conv2.out_channels)
+    }
+
+    fn forward_map(&self, image: Map) -> Map {
+        let mut scratch = Vec::new();
+        let mut x = max_pool(&self.stem.forward(&image, None, true, &mut scratch));
+        for block in &self.blocks {
+            let out = block.conv1.forward(&x, None, true, &mut scratch);
+            let shortcut = match &block.downsample {
+                Some(conv) => conv.forward(&x, None, false, &mut scratch),
+                None => x,
+            };
+            x = block.conv2.forward(&out, Some(&shortcut), true, &mut scratch);
+        }
+        x
+    }
+
+    /// One normalised image given channels-first (`[3, H, W]`, as burn's input), its feature
+    /// map channels-first (`[C, H', W']`). For checks against the burn network.
+    pub fn forward_chw(&self, image: &[f32], height: usize, width: usize) -> (Vec<f32>, [usize; 3]) {
+        let pixels = height * width;
+        assert_eq!(image.len(), 3 * pixels, "a [3, {height}, {width}] image");
+        let data = (0..pixels).flat_map(|p| (0..3).map(move |c| image[c * pixels + p])).collect();
+        to_chw(&self.forward_map(Map { height, width, channels: 3, data }))
+    }
+
+    /// One RGB frame (rows of RGB bytes, `size_px` square), ImageNet-normalised on the way in:
+    /// its feature map channels-first (`[C, H', W']` flattened), with that shape.
+    pub fn forward_frame(&self, rgb: &[u8], size_px: usize) -> (Vec<f32>, [usize; 3]) {
+        assert_eq!(rgb.len(), 3 * size_px * size_px, "a {size_px} x {size_px} RGB frame");
+        let scale: [f32; 3] = std::array::from_fn(|c| 1.0 / (255.0 * IMAGENET_STD[c]));
+        let offset: [f32; 3] = std::array::from_fn(|c| IMAGENET_MEAN[c] / IMAGENET_STD[c]);
+        let data = rgb.chunks_exact(3).flat_map(|px| (0..3).map(move |c| f32::from(px[c]) * scale[c] - offset[c])).collect();
+        to_chw(&self.forward_map(Map { height: size_px, width: size_px, channels: 3, data }))
+    }
+}
+
+fn to_chw(map: &Map) -> (Vec<f32>, [usize; 3]) {
+    let pixels = map.height * map.width;
+    let mut out = vec![0.0; map.data.len()];
+    for (p, px) in map.data.chunks_exact(map.channels).enumerate() {
+        for (c, v) in px.iter().enumerate() {
+            out[c * pixels + p] = *v;
+        }
+    }
+    (out, [map.channels, map.height, map.width])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::vision::resnet::{ResNetConfig, normalise_frames};
+    use burn::tensor::{Device, Distribution, Tensor, TensorData, Tolerance};
+
+    fn compare(config: ResNetConfig, size: usize) {
+        let device = Device::flex();
+        let frozen = config.init(&device).fold_batch_norm();
+        let fast = CpuResNet::new(&frozen);
+        let image = Tensor::<4>::random([1, 3, size, size], Distribution::Normal(0.0, 1.0), &device);
+        let expected = frozen.forward(image.clone()).into_data();
+        let input = image.into_data().try_into_vec::<f32>().unwrap();
+        let (values, shape) = fast.forward_chw(&input, size, size);
+        assert_eq!(expected.shape().to_vec(), [1, shape[0], shape[1], shape[2]]);
+        TensorData::new(values, expected.shape().to_vec()).assert_approx_eq::<f32>(&expected, Tolerance::absolute(1e-4));
+    }
+
+    #[test]
+    fn matches_burn_on_a_narrow_resnet18_layout() {
+        compare(ResNetConfig { blocks_per_stage: [2, 2, 2, 2], widths: [4, 8, 16, 32] }, 48);
+    }
+
+    #[test]
+    fn matches_burn_on_odd_sizes_and_unequal_widths() {
+        // 37 px: every stride-2 layer sees an odd size; widths change at every stage.
+        compare(ResNetConfig { blocks_per_stage: [1, 1, 2, 1], widths: [8, 12, 20, 24] }, 37);
+    }
+
+    #[test]
+    fn frames_are_normalised_as_the_burn_path_does() {
+        let device = Device::flex();
+        let frozen = ResNetConfig { blocks_per_stage: [1, 1, 1, 1], widths: [4, 8, 8, 16] }.init(&device).fold_batch_norm();
+        let fast = CpuResNet::new(&frozen);
+        let frame: Vec<u8> = (0..32 * 32 * 3).map(|i| (i * 37 % 256) as u8).collect();
+        let expected = frozen.forward(normalise_frames(&[&frame], 32, &device)).into_data();
+        let (values, _) = fast.forward_frame(&frame, 32);
+        TensorData::new(values, expected.shape().to_vec()).assert_approx_eq::<f32>(&expected, Tolerance::absolute(1e-4));
+        assert_eq!(fast.output_channels(), 16);
+    }
+}
