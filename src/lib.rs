@@ -19,6 +19,7 @@ pub mod memory;
 pub mod metrics;
 pub mod pact;
 pub mod ik;
+pub mod interrupt;
 pub mod policy;
 pub mod recording;
 pub mod replay;

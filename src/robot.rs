@@ -97,7 +97,9 @@ fn real_a1x(config: &Config, spec: EnvSpec) -> Result<Box<dyn Env>, EnvError> {
     let mut driver = A1xDriver::new(config.a1x.clone(), Box::new(transport));
     driver.connect().map_err(|e| EnvError::Driver(e.to_string()))?;
     let success = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
-    let env = RealArmEnv::new(Box::new(driver), config, spec, SuccessSource::Operator(success.clone())).map_err(|e| EnvError::Driver(e.to_string()))?;
+    let env = RealArmEnv::new(Box::new(driver), config, spec, SuccessSource::Operator(success.clone()))
+        .map_err(|e| EnvError::Driver(e.to_string()))?
+        .with_stop(crate::interrupt::flag());
     crate::env::real::spawn_operator_keys(success, env.estop());
     Ok(Box::new(env))
 }

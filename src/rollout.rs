@@ -60,7 +60,13 @@ pub fn run_episode_with(
         (Some(_), Some(_)) => EpisodeMode::Supervised,
         (Some(_), None) => EpisodeMode::Autonomous,
     };
-    let env_error = |step: u32| move |source| RolloutError::Env { episode, step, source };
+    let env_error = |step: u32| {
+        move |source| match source {
+            // Ctrl-C inside the env (a real-arm reset waiting for a person): the same as between steps.
+            EnvError::Interrupted => RolloutError::Interrupted,
+            source => RolloutError::Env { episode, step, source },
+        }
+    };
     let mut observation = env.reset(seed).map_err(env_error(0))?;
     if let Some(policy) = policy.as_deref_mut() {
         policy.reset(derive_seed(seed, POLICY_STREAM));

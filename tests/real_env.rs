@@ -1,7 +1,8 @@
 //! RealArmEnv over the A1X driver and the emulated arm: the observation layout of the
 //! simulation, real moves, and the e-stop holding the arm.
 
-use std::sync::atomic::Ordering;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use nalgebra::Isometry3;
@@ -13,7 +14,7 @@ use pact::driver::emulator::{Emulator, EmulatorConfig, InjectedFault};
 use pact::driver::transport::channel_pair;
 use pact::env::real::{RealArmEnv, SuccessSource};
 use pact::env::sim::SimEnv;
-use pact::env::{Action, Env};
+use pact::env::{Action, Env, EnvError};
 
 /// The emulated arm's true TCP once it has stopped moving (it follows its target with a lag, in
 /// real time). How far it got within one control period depends on scheduling, which a loaded
@@ -124,4 +125,43 @@ fn a_reset_the_safety_layer_holds_fails_after_its_attempts_and_the_arm_stays() {
         assert!((after[j] - before[j]).abs() < 1e-3, "joint {j} moved under e-stop: {} -> {}", before[j], after[j]);
     }
     assert_eq!(env.safety_counts().unwrap().estop, 2);
+}
+
+/// The real arm after its reset attempts: the arm holds and the env waits for the operator's
+/// Enter; Ctrl-C ends that wait with `Interrupted` (not a hang), the arm still where it was.
+#[test]
+fn ctrl_c_ends_a_reset_waiting_for_the_operator() {
+    let mut config = Config::default();
+    config.a1x.reset_duration_s = 0.3;
+    config.a1x.feedback_timeout_ms = 250.0;
+    config.a1x.reset_attempts = 1;
+    let (sim, _) = SimEnv::with_expert(&config).unwrap();
+    let (host, arm) = channel_pair(4096);
+    let emulator = Emulator::spawn(EmulatorConfig { reading_offset_rad: config.a1x.joint_offsets_rad, ..EmulatorConfig::default() }, arm);
+    let mut driver = A1xDriver::new(config.a1x.clone(), Box::new(host));
+    driver.connect().unwrap();
+    let enter = Arc::new(AtomicBool::new(false));
+    let stop = Arc::new(AtomicBool::new(false));
+    let mut env = RealArmEnv::new(Box::new(driver), &config, sim.spec().clone(), SuccessSource::Operator(enter.clone()))
+        .unwrap()
+        .with_stop(stop.clone());
+    // The e-stop keeps every reset leg from moving, so the attempt fails and the env waits.
+    env.estop().store(true, Ordering::SeqCst);
+    let before = emulator.state().q_rad;
+    let started = Instant::now();
+    let result = std::thread::scope(|scope| {
+        scope.spawn(|| {
+            std::thread::sleep(Duration::from_millis(1500));
+            stop.store(true, Ordering::SeqCst);
+        });
+        env.reset(3)
+    });
+    let waited = started.elapsed();
+    assert!(matches!(result, Err(EnvError::Interrupted)), "{:?}", result.map(|_| ()));
+    assert!(waited >= Duration::from_millis(1500) && waited < Duration::from_secs(10), "returned after {waited:?}");
+    assert!(!enter.load(Ordering::SeqCst));
+    let after = emulator.state().q_rad;
+    for j in 0..6 {
+        assert!((after[j] - before[j]).abs() < 1e-3, "joint {j} moved: {} -> {}", before[j], after[j]);
+    }
 }

@@ -12,8 +12,7 @@ pub mod train;
 
 use std::path::PathBuf;
 use std::sync::Arc;
-use std::sync::OnceLock;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::AtomicBool;
 
 use crate::config::Config;
 use crate::policy::ScriptedPolicy;
@@ -126,18 +125,9 @@ pub struct Interrupted {
     pub saved: String,
 }
 
-/// Set once Ctrl-C is pressed. The first call installs the handler.
+/// Set once Ctrl-C is pressed (`crate::interrupt`). The first call installs the handler.
 fn interrupt_flag() -> Arc<AtomicBool> {
-    static FLAG: OnceLock<Arc<AtomicBool>> = OnceLock::new();
-    FLAG.get_or_init(|| {
-        let flag = Arc::new(AtomicBool::new(false));
-        let handler_flag = flag.clone();
-        if let Err(error) = ctrlc::set_handler(move || handler_flag.store(true, Ordering::SeqCst)) {
-            tracing::warn!("cannot install the Ctrl-C handler ({error}); Ctrl-C will kill the process");
-        }
-        flag
-    })
-    .clone()
+    crate::interrupt::flag()
 }
 
 fn percent(part: usize, whole: usize) -> f64 {

@@ -215,6 +215,8 @@ pub enum EnvError {
     NoRealArmTask(TaskName),
     #[error("camera: {0}")]
     Camera(#[from] crate::camera::CameraError),
+    #[error("interrupted (Ctrl-C) while the env waited for the operator; the arm holds where it is")]
+    Interrupted,
     #[error("this env has no cameras to attach (the simulation renders them with the `render` feature)")]
     NoCameras,
 }

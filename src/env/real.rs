@@ -114,6 +114,8 @@ pub struct RealArmEnv {
     /// The gripper's commanded state (true = closed); insertion starts closed on its peg.
     gripper_closed: bool,
     last_reset: serde_json::Value,
+    /// Ctrl-C: ends a reset that waits for the operator (the arm holding).
+    stop: Arc<AtomicBool>,
 }
 
 impl RealArmEnv {
@@ -136,7 +138,15 @@ impl RealArmEnv {
             last_tcp: None,
             gripper_closed: true,
             last_reset: serde_json::Value::Null,
+            stop: Arc::new(AtomicBool::new(false)),
         })
+    }
+
+    /// The flag that ends a reset waiting for the operator (the process's Ctrl-C flag, for
+    /// the real arm).
+    pub fn with_stop(mut self, stop: Arc<AtomicBool>) -> Self {
+        self.stop = stop;
+        self
     }
 
     /// The safety layer's e-stop input.
@@ -310,6 +320,10 @@ impl Env for RealArmEnv {
                             );
                             flag.store(false, Ordering::SeqCst);
                             while !flag.swap(false, Ordering::SeqCst) {
+                                if self.stop.load(Ordering::SeqCst) {
+                                    tracing::warn!("interrupted while waiting for the operator; the arm holds where it is");
+                                    return Err(EnvError::Interrupted);
+                                }
                                 std::thread::sleep(Duration::from_millis(50));
                             }
                             self.recover_driver();
