@@ -30,6 +30,18 @@ pub use writer::RecordingWriter;
 
 use crate::teleop::TakeoverReason;
 
+/// Creates `path` and its folder, refusing to replace an existing file unless `overwrite`.
+fn create_file(path: &std::path::Path, overwrite: bool) -> Result<std::fs::File, RecordingError> {
+    if path.exists() && !overwrite {
+        return Err(RecordingError::Exists { path: path.to_path_buf() });
+    }
+    let io_error = |source| RecordingError::Io { path: path.to_path_buf(), source };
+    if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(parent).map_err(io_error)?;
+    }
+    std::fs::File::create(path).map_err(io_error)
+}
+
 pub const RUN_TOPIC: &str = "/pact/run";
 pub const STEP_TOPIC: &str = "/pact/step";
 pub const EPISODE_TOPIC: &str = "/pact/episode";

@@ -26,14 +26,7 @@ impl GifWriter {
     /// Creates `path` (refusing to replace a file unless `overwrite`); frames last one control
     /// period each.
     pub fn create(path: &Path, control_hz: f64, overwrite: bool) -> Result<Self, RecordingError> {
-        if path.exists() && !overwrite {
-            return Err(RecordingError::Exists { path: path.to_path_buf() });
-        }
-        let io_error = |source| RecordingError::Io { path: path.to_path_buf(), source };
-        if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
-            std::fs::create_dir_all(parent).map_err(io_error)?;
-        }
-        let file = File::create(path).map_err(io_error)?;
+        let file = super::create_file(path, overwrite)?;
         // Speed 10 of 1-30: the colour quantiser's default trade of quality for time.
         let mut encoder = GifEncoder::new_with_speed(BufWriter::new(file), 10);
         encoder.set_repeat(Repeat::Infinite).map_err(|e| RecordingError::Write { path: path.to_path_buf(), detail: e.to_string() })?;

@@ -30,14 +30,7 @@ impl RecordingWriter {
     /// Creates `path` (refusing to replace an existing file unless `overwrite`) and writes the
     /// run header.
     pub fn create(path: &Path, header: &RunHeader, overwrite: bool) -> Result<Self, RecordingError> {
-        if path.exists() && !overwrite {
-            return Err(RecordingError::Exists { path: path.to_path_buf() });
-        }
-        let io_error = |source| RecordingError::Io { path: path.to_path_buf(), source };
-        if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
-            std::fs::create_dir_all(parent).map_err(io_error)?;
-        }
-        let file = File::create(path).map_err(io_error)?;
+        let file = super::create_file(path, overwrite)?;
         let mcap_error = |e: mcap::McapError| RecordingError::Write { path: path.to_path_buf(), detail: e.to_string() };
         let mut writer = mcap::WriteOptions::new()
             .compression(Some(mcap::Compression::Zstd))
