@@ -16,7 +16,7 @@ use crate::learner::PolicySnapshot;
 use crate::recording::video::GifWriter;
 use crate::recording::{RecordingError, RecordingWriter};
 use crate::rollout::{RolloutError, run_episode};
-use crate::training::eval_seed;
+use crate::training::{eval_seed, validation_seed};
 
 #[derive(Debug, thiserror::Error)]
 pub enum EvalError {
@@ -37,6 +37,24 @@ pub struct EvalReport {
     pub success_rate: f64,
     pub mean_length: f64,
     pub mean_success_length: f64,
+}
+
+/// Which held-out seeds an evaluation runs on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum EvalSeeds {
+    /// The periodic evaluations during training, which choose the best checkpoint.
+    Validation,
+    /// The final evaluation and `pact eval`: never used to choose anything.
+    Test,
+}
+
+impl EvalSeeds {
+    pub fn seed(self, master: u64, index: u64) -> u64 {
+        match self {
+            EvalSeeds::Validation => validation_seed(master, index),
+            EvalSeeds::Test => eval_seed(master, index),
+        }
+    }
 }
 
 /// Where an evaluation writes besides its report.
@@ -69,6 +87,7 @@ pub fn evaluate(
     config: &Config,
     snapshot: &PolicySnapshot,
     episodes: usize,
+    seeds: EvalSeeds,
     mut outputs: EvalOutputs<'_>,
     should_stop: &dyn Fn() -> bool,
 ) -> Result<EvalReport, EvalError> {
@@ -84,7 +103,7 @@ pub fn evaluate(
     let mut policy = SacPolicy::new(Arc::new(snapshot.clone()), snapshot.device.clone(), ActionMode::Mean);
     let (mut successes, mut steps, mut success_steps) = (0usize, 0usize, 0usize);
     for index in 0..episodes {
-        let episode = run_episode(env.as_mut(), Some(&mut policy), None, index as u64, eval_seed(config.seed, index as u64), should_stop)?;
+        let episode = run_episode(env.as_mut(), Some(&mut policy), None, index as u64, seeds.seed(config.seed, index as u64), should_stop)?;
         steps += episode.steps.len();
         if episode.summary.success {
             successes += 1;

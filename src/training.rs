@@ -30,7 +30,7 @@ use crate::config::Config;
 use crate::demos;
 use crate::env::Env;
 use crate::env::sim::SimEnv;
-use crate::evaluation::{EvalError, EvalOutputs, EvalReport, evaluate};
+use crate::evaluation::{EvalError, EvalOutputs, EvalReport, EvalSeeds, evaluate};
 use crate::learner::{Learner, PolicySnapshot};
 use crate::metrics::MetricsLog;
 use crate::run_dir::{Claim, Provenance, RunDir, Source};
@@ -45,10 +45,13 @@ use crate::rollout::{RolloutError, derive_seed, run_episode_with};
 use crate::sac::UpdateMetrics;
 use crate::teleop::scripted::Mode;
 
-/// Seed streams: demos (`demos::demo_seed`), training episodes and evaluation episodes never
-/// share a seed.
+/// Seed streams: demos (`demos::demo_seed`), training episodes, validation episodes (the
+/// periodic evaluations, which pick the best checkpoint) and test episodes (the final
+/// evaluation and `pact eval`) never share a seed, so the reported test success is not the
+/// one the best checkpoint was chosen on.
 const TRAIN_SEEDS: u64 = 0x78A1;
 const EVAL_SEEDS: u64 = 0xE7A1;
+const VALIDATION_SEEDS: u64 = 0x7A11;
 
 pub fn train_seed(master: u64, index: u64) -> u64 {
     derive_seed(derive_seed(master, TRAIN_SEEDS), index)
@@ -57,6 +60,37 @@ pub fn train_seed(master: u64, index: u64) -> u64 {
 pub fn eval_seed(master: u64, index: u64) -> u64 {
     derive_seed(derive_seed(master, EVAL_SEEDS), index)
 }
+
+pub fn validation_seed(master: u64, index: u64) -> u64 {
+    derive_seed(derive_seed(master, VALIDATION_SEEDS), index)
+}
+
+/// The best periodic evaluation so far, whose checkpoint is in `<run>/best/` (`best.json`
+/// there).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, serde::Deserialize)]
+pub struct BestPoint {
+    pub env_steps: u64,
+    pub learner_steps: u64,
+    pub validation_success_rate: f64,
+    pub validation_episodes: usize,
+}
+
+/// A periodic evaluation replaces the best checkpoint when it is strictly better (the first of
+/// equal ones is kept: fewer rewrites, and no later equal point is known to be better).
+pub fn improves_on(best: Option<&BestPoint>, success_rate: f64) -> bool {
+    best.is_none_or(|b| success_rate > b.validation_success_rate)
+}
+
+/// The best checkpoint, evaluated on the test seeds at the end of training.
+#[derive(Debug, Clone, Serialize, serde::Deserialize)]
+pub struct BestEval {
+    #[serde(flatten)]
+    pub point: BestPoint,
+    pub checkpoint: PathBuf,
+    pub test: EvalReport,
+}
+
+const BEST_FILE: &str = "best.json";
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum RuntimeMode {
@@ -157,6 +191,9 @@ pub struct TrainReport {
     pub stopped_early: bool,
     pub checkpoint: PathBuf,
     pub final_eval: Option<EvalReport>,
+    /// The best periodic evaluation's checkpoint on the final evaluation's seeds.
+    #[serde(default)]
+    pub best_eval: Option<BestEval>,
     /// The first periodic evaluation that reached 90% success.
     pub reached_90: Option<Milestone>,
 }
@@ -396,6 +433,8 @@ struct Run {
     /// Env steps of the next periodic evaluation.
     next_eval_env_steps: u64,
     reached_90: Option<Milestone>,
+    best_dir: PathBuf,
+    best: Option<BestPoint>,
 }
 
 impl Run {
@@ -444,17 +483,38 @@ impl Run {
         self.metrics.write("update", &record).map_err(io_error(&metrics_path))
     }
 
-    fn checkpoint(&mut self, learner: &Learner) -> Result<(), TrainError> {
-        let state = CheckpointState {
+    fn checkpoint_state(&self, learner: &Learner) -> CheckpointState {
+        CheckpointState {
             pact_version: env!("CARGO_PKG_VERSION").to_string(),
             config_toml: self.config.to_toml(),
             env_steps: self.progress.env_steps,
             episodes: self.progress.episodes,
             learner_steps: learner.steps,
             normalizer: learner.normalizer.clone(),
-        };
-        checkpoint::save(&self.checkpoint_dir, learner, &state)?;
+        }
+    }
+
+    fn checkpoint(&mut self, learner: &Learner) -> Result<(), TrainError> {
+        checkpoint::save(&self.checkpoint_dir, learner, &self.checkpoint_state(learner))?;
         self.last_checkpoint_env_steps = self.progress.env_steps;
+        Ok(())
+    }
+
+    /// Keeps `learner` as the best checkpoint when `report` improves on the best so far.
+    fn maybe_keep_best(&mut self, learner: &Learner, report: &EvalReport) -> Result<(), TrainError> {
+        if !improves_on(self.best.as_ref(), report.success_rate) {
+            return Ok(());
+        }
+        checkpoint::save(&self.best_dir, learner, &self.checkpoint_state(learner))?;
+        let best = BestPoint {
+            env_steps: self.progress.env_steps,
+            learner_steps: learner.steps,
+            validation_success_rate: report.success_rate,
+            validation_episodes: report.episodes,
+        };
+        let path = self.best_dir.join(BEST_FILE);
+        std::fs::write(&path, serde_json::to_string_pretty(&best).expect("serialises")).map_err(io_error(&path))?;
+        self.best = Some(best);
         Ok(())
     }
 
@@ -464,10 +524,12 @@ impl Run {
             return Ok(());
         }
         self.next_eval_env_steps = next_eval_after(self.progress.env_steps, self.config.training.eval_interval_env_steps);
-        let report = match evaluate(&self.config, &learner.snapshot(), self.config.training.eval_episodes, EvalOutputs::default(), should_stop) {
+        let episodes = self.config.training.eval_episodes;
+        let report = match evaluate(&self.config, &learner.snapshot(), episodes, EvalSeeds::Validation, EvalOutputs::default(), should_stop) {
             Err(EvalError::Rollout(RolloutError::Interrupted)) => return Ok(()),
             other => other?,
         };
+        self.maybe_keep_best(learner, &report)?;
         let point = EvalPoint { env_steps: self.progress.env_steps, learner_steps: learner.steps, wall_s: self.started.elapsed().as_secs_f64(), report };
         if point.report.success_rate >= 0.9 && self.reached_90.is_none() {
             self.reached_90 = Some(Milestone { env_steps: point.env_steps, wall_s: point.wall_s });
@@ -578,6 +640,8 @@ pub fn train(settings: &TrainSettings, observer: &mut dyn TrainObserver, should_
         ));
     }
     let episodes_path = fresh_path(&settings.run_dir, "episodes", Some("mcap"));
+    // A fresh run never inherits a best checkpoint (a replaced run's was moved aside with it).
+    let best_dir = settings.run_dir.join("best");
     let mut run = Run {
         metrics,
         episodes_log: Some(RecordingWriter::create(&episodes_path, &RunHeader::new("train", &config, env.spec()), false)?),
@@ -590,6 +654,8 @@ pub fn train(settings: &TrainSettings, observer: &mut dyn TrainObserver, should_
         reached_90: None,
         progress,
         checkpoint_dir,
+        best: read_best(&best_dir)?,
+        best_dir,
         config: config.clone(),
     };
     observer.on_message(&format!("algorithm: {}", Algo::of(&config.pact)));
@@ -617,7 +683,7 @@ pub fn train(settings: &TrainSettings, observer: &mut dyn TrainObserver, should_
         None
     } else {
         observer.on_message(&format!("evaluating on {} held-out seeds", config.training.final_eval_episodes));
-        match evaluate(&config, &learner.snapshot(), config.training.final_eval_episodes, EvalOutputs::default(), should_stop) {
+        match evaluate(&config, &learner.snapshot(), config.training.final_eval_episodes, EvalSeeds::Test, EvalOutputs::default(), should_stop) {
             Ok(report) => {
                 let metrics_path = run.metrics.path().to_path_buf();
                 run.metrics.write("eval", &report).map_err(io_error(&metrics_path))?;
@@ -632,6 +698,32 @@ pub fn train(settings: &TrainSettings, observer: &mut dyn TrainObserver, should_
             Err(error) => return Err(error.into()),
         }
     };
+    let best_eval = match (&run.best, &final_eval) {
+        (Some(best), Some(_)) if !stopped => {
+            observer.on_message(&format!(
+                "evaluating the best checkpoint ({:.0}% on validation seeds at {} env steps) on the same {} held-out seeds",
+                100.0 * best.validation_success_rate,
+                best.env_steps,
+                config.training.final_eval_episodes
+            ));
+            let mut best_learner = Learner::new(&config, state_dim, AGENT_ACTION_DIM, &[], &settings.device)?;
+            checkpoint::load(&run.best_dir, &mut best_learner)?;
+            match evaluate(&config, &best_learner.snapshot(), config.training.final_eval_episodes, EvalSeeds::Test, EvalOutputs::default(), should_stop) {
+                Ok(test) => {
+                    let best_eval = BestEval { point: *best, checkpoint: run.best_dir.clone(), test };
+                    let metrics_path = run.metrics.path().to_path_buf();
+                    run.metrics.write("best_eval", &best_eval).map_err(io_error(&metrics_path))?;
+                    Some(best_eval)
+                }
+                Err(EvalError::Rollout(RolloutError::Interrupted)) => {
+                    stopped = true;
+                    None
+                }
+                Err(error) => return Err(error.into()),
+            }
+        }
+        _ => None,
+    };
     let report = TrainReport {
         env_steps: run.progress.env_steps,
         episodes: run.progress.episodes,
@@ -640,12 +732,23 @@ pub fn train(settings: &TrainSettings, observer: &mut dyn TrainObserver, should_
         stopped_early: stopped,
         checkpoint: run.checkpoint_dir.clone(),
         final_eval,
+        best_eval,
         reached_90: run.reached_90,
     };
     let report_path = settings.run_dir.join("report.json");
     let text = serde_json::to_string_pretty(&report).expect("the report serialises");
     std::fs::write(&report_path, text).map_err(io_error(&report_path))?;
     Ok(report)
+}
+
+/// The best point a resumed run had kept, if any.
+fn read_best(best_dir: &Path) -> Result<Option<BestPoint>, TrainError> {
+    let path = best_dir.join(BEST_FILE);
+    if !path.exists() {
+        return Ok(None);
+    }
+    let text = std::fs::read_to_string(&path).map_err(io_error(&path))?;
+    serde_json::from_str(&text).map(Some).map_err(|e| TrainError::Io { path: path.clone(), source: std::io::Error::new(std::io::ErrorKind::InvalidData, e) })
 }
 
 /// `dir/name`, or `dir/stem-N.ext` (`dir/stem-N` without `ext`) for the first N that does not
@@ -966,7 +1069,28 @@ fn actor_loop(
 
 #[cfg(test)]
 mod tests {
-    use super::{may_act, next_eval_after};
+    use super::{BestPoint, improves_on, may_act, next_eval_after, train_seed, validation_seed, eval_seed};
+
+    #[test]
+    fn the_best_checkpoint_moves_only_on_a_strictly_better_evaluation() {
+        let best = BestPoint { env_steps: 5_000, learner_steps: 4_900, validation_success_rate: 0.6, validation_episodes: 20 };
+        assert!(improves_on(None, 0.0), "the first evaluation is the best so far, even at 0%");
+        assert!(improves_on(Some(&best), 0.65));
+        assert!(!improves_on(Some(&best), 0.6), "the first of equals is kept");
+        assert!(!improves_on(Some(&best), 0.55));
+    }
+
+    #[test]
+    fn training_validation_and_test_seeds_differ() {
+        for index in 0..200 {
+            let (train, validation, test) = (train_seed(0, index), validation_seed(0, index), eval_seed(0, index));
+            for other in 0..200 {
+                assert_ne!(validation, eval_seed(0, other));
+                assert_ne!(validation, train_seed(0, other));
+            }
+            assert_ne!(train, test);
+        }
+    }
 
     #[test]
     fn pacing_lets_a_resumed_actor_go_on_at_once() {

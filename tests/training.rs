@@ -191,6 +191,17 @@ fn an_async_run_trains_and_checkpoints() {
     assert!(report.learner_steps > 0);
     let (_, state) = checkpoint_actor(dir.path(), &tiny());
     assert_eq!(state.env_steps, report.env_steps);
+    // The periodic evaluations (every 60 env steps) kept their best checkpoint, which the
+    // final evaluation's seeds then tested.
+    let best = report.best_eval.as_ref().expect("a best checkpoint was kept and tested");
+    assert!(best.point.env_steps >= 60 && best.point.env_steps <= report.env_steps, "{best:?}");
+    assert_eq!(best.test.episodes, 2);
+    let (env, _) = SimEnv::with_expert(&tiny()).unwrap();
+    let mut learner = Learner::new(&tiny(), env.spec().state_dim(), AGENT_ACTION_DIM, &[], &Backend::Flex.device()).unwrap();
+    let kept = checkpoint::load(&dir.path().join("best"), &mut learner).unwrap();
+    assert_eq!(kept.env_steps, best.point.env_steps);
+    let on_disk: pact::training::BestPoint = serde_json::from_str(&std::fs::read_to_string(dir.path().join("best/best.json")).unwrap()).unwrap();
+    assert_eq!(on_disk, best.point);
 }
 
 fn pact(args: &[&str], cwd: &Path) -> Output {

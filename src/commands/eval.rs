@@ -7,7 +7,7 @@ use crate::actor::AGENT_ACTION_DIM;
 use crate::checkpoint;
 use crate::env::Env;
 use crate::env::sim::SimEnv;
-use crate::evaluation::{EvalOutputs, evaluate};
+use crate::evaluation::{EvalOutputs, EvalSeeds, evaluate};
 use crate::learner::Learner;
 use crate::recording::video::GifWriter;
 use crate::recording::{RecordingWriter, RunHeader};
@@ -37,7 +37,7 @@ pub fn run(settings: &EvalSettings) -> anyhow::Result<()> {
     };
     let stop = interrupt_flag();
     let outputs = EvalOutputs { record: writer.as_mut(), video: video.as_mut().map(|(gif, camera)| (gif, *camera)) };
-    let report = evaluate(config, &learner.snapshot(), settings.episodes, outputs, &|| stop.load(Ordering::SeqCst))?;
+    let report = evaluate(config, &learner.snapshot(), settings.episodes, EvalSeeds::Test, outputs, &|| stop.load(Ordering::SeqCst))?;
     if let Some(writer) = writer {
         writer.finish()?;
     }

@@ -59,6 +59,18 @@ pub fn run(settings: &TrainSettings) -> anyhow::Result<()> {
             eval.mean_length
         );
     }
+    if let Some(best) = &report.best_eval {
+        println!(
+            "best checkpoint ({:.0}% on {} validation seeds at {} env steps): {:.1}% ({}/{}) on the same held-out seeds -> {}",
+            100.0 * best.point.validation_success_rate,
+            best.point.validation_episodes,
+            best.point.env_steps,
+            100.0 * best.test.success_rate,
+            best.test.successes,
+            best.test.episodes,
+            best.checkpoint.display()
+        );
+    }
     if let Some(m) = &report.reached_90 {
         println!("first periodic evaluation at >= 90% success: {} env steps, {:.1} min", m.env_steps, m.wall_s / 60.0);
     }
