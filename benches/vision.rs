@@ -116,7 +116,7 @@ fn main() {
         "encoder", "batch", "burn", "pact NHWC", "torch", "burn/t", "NHWC/t", "torch all thr", "NHWC/all"
     );
     for (name, config) in [("resnet-10", ResNetConfig::RESNET10), ("resnet-18", ResNetConfig::RESNET18)] {
-        let net = config.init(&device).fold_batch_norm();
+        let net = config.init_seeded(0, &device).fold_batch_norm();
         let fast = CpuResNet::new(&net);
         let blocks = config.blocks_per_stage[0];
         for batch in [1, 64] {

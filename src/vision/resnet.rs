@@ -19,7 +19,10 @@ use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::nn::pool::{MaxPool2d, MaxPool2dConfig};
 use burn::nn::{BatchNorm, BatchNormConfig, PaddingConfig2d};
 use burn::tensor::activation::relu;
-use burn::tensor::{Device, Tensor};
+use burn::tensor::{Device, Tensor, TensorData};
+use rand::SeedableRng;
+use rand::rngs::StdRng;
+use rand_distr::{Distribution as _, Normal};
 
 /// ImageNet channel means and standard deviations (RGB, for pixel values in [0, 1]): what
 /// torchvision's and HIL-SERL's pretrained weights expect.
@@ -54,9 +57,34 @@ impl ResNetConfig {
         (0..5).fold(image_size_px, |n, _| n.div_ceil(2))
     }
 
+    /// torchvision's ResNet init, reproducible from `seed`: convolutions Kaiming-normal over
+    /// their fan-out (std sqrt(2 / (c_out k^2))), BatchNorm at identity. A frozen random
+    /// encoder (no weights given) must be the same network every time it is built.
+    pub fn init_seeded(&self, seed: u64, device: &Device) -> ResNet {
+        let mut net = self.init(device);
+        let mut rng = StdRng::seed_from_u64(seed);
+        let mut draw = |conv: &mut Conv2d| {
+            let [out_channels, in_channels, k, k_w] = conv.weight.dims();
+            let normal = Normal::new(0.0, (2.0 / (out_channels * k * k_w) as f64).sqrt()).expect("positive std");
+            let values: Vec<f32> = (0..out_channels * in_channels * k * k_w).map(|_| normal.sample(&mut rng) as f32).collect();
+            conv.weight = Param::from_tensor(Tensor::from_data(TensorData::new(values, [out_channels, in_channels, k, k_w]), device));
+        };
+        draw(&mut net.conv1);
+        for stage in [&mut net.layer1, &mut net.layer2, &mut net.layer3, &mut net.layer4] {
+            for block in stage.iter_mut() {
+                draw(&mut block.conv1);
+                draw(&mut block.conv2);
+                if let Some(d) = &mut block.downsample {
+                    draw(&mut d.conv);
+                }
+            }
+        }
+        net
+    }
+
     /// A network with BatchNorm at identity (gamma 1, beta 0, running mean 0, var 1) and
-    /// convolutions drawn as PyTorch's default init does (Kaiming uniform), from burn's
-    /// generator: the starting point for loading weights or for self-supervised pretraining.
+    /// convolutions drawn as burn's default init does, from burn's process-wide generator:
+    /// the starting point for loading weights, which replace every tensor.
     pub fn init(&self, device: &Device) -> ResNet {
         let mut in_channels = self.widths[0];
         let mut stages = Vec::with_capacity(4);
@@ -309,6 +337,20 @@ mod tests {
         assert!(net.layer1[0].downsample.is_none(), "stage 1 keeps the stem's width and resolution");
         assert!(net.layer2[0].downsample.is_some(), "a stage's first block halves and widens");
         assert!(net.layer2[1].downsample.is_none());
+    }
+
+    #[test]
+    fn seeded_init_is_reproducible_and_scaled_by_fan_out() {
+        let device = device();
+        let config = ResNetConfig { blocks_per_stage: [1, 1, 1, 1], widths: [8, 16, 16, 32] };
+        let flat = |net: &ResNet| net.layer2[0].conv2.weight.val().into_data().try_to_vec::<f32>().unwrap();
+        let (a, b, c) = (config.init_seeded(7, &device), config.init_seeded(7, &device), config.init_seeded(8, &device));
+        assert_eq!(flat(&a), flat(&b));
+        assert_ne!(flat(&a), flat(&c));
+        // layer2's second conv: 16 -> 16 channels, 3x3: std sqrt(2 / 144) = 0.118.
+        let w = flat(&a);
+        let std = (w.iter().map(|v| (v * v) as f64).sum::<f64>() / w.len() as f64).sqrt();
+        assert!((std - (2.0f64 / 144.0).sqrt()).abs() < 0.015, "std {std}");
     }
 
     #[test]
