@@ -5,11 +5,14 @@
 //! - [`inference`]: the same frozen network run channels-last with one gemm per convolution,
 //!   what the actor runs on each frame (faster than burn's convolutions on the CPU);
 //! - [`weights`]: loading torchvision `.pth` state dicts and safetensors files into them;
+//! - [`projection`]: a frozen principal-component reduction of the feature map's channels,
+//!   fitted on demonstration frames (what makes the heads and the replay affordable on a CPU);
 //! - [`pooling`]: HIL-SERL's learned spatial-embedding pooling and bottleneck per camera, and
 //!   the proprioception projection: the trainable heads over the frozen backbone.
 
 pub mod inference;
 pub mod pooling;
+pub mod projection;
 pub mod resnet;
 pub mod weights;
 
