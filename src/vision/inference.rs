@@ -238,6 +238,37 @@ impl CpuResNet {
     }
 }
 
+impl CpuResNet {
+    /// The progress model's image feature (paper Eq. 2, g_res(I_t - I_0)): the residual of two
+    /// frames of one camera, scaled as the normalised frames' difference (the ImageNet means
+    /// cancel: (I_t - I_0) / (255 std) per channel), through the network, averaged over the
+    /// feature map's positions (torchvision's global pooling): `output_channels` values.
+    pub fn residual_feature(&self, frame_t: &[u8], frame_0: &[u8], size_px: usize) -> Vec<f32> {
+        assert_eq!(frame_t.len(), frame_0.len(), "two frames of one camera");
+        assert_eq!(frame_t.len(), 3 * size_px * size_px, "a {size_px} x {size_px} RGB frame");
+        let scale: [f32; 3] = std::array::from_fn(|c| 1.0 / (255.0 * IMAGENET_STD[c]));
+        let data = frame_t
+            .chunks_exact(3)
+            .zip(frame_0.chunks_exact(3))
+            .flat_map(|(a, b)| (0..3).map(move |c| (f32::from(a[c]) - f32::from(b[c])) * scale[c]))
+            .collect();
+        let map = self.forward_map(Map { height: size_px, width: size_px, channels: 3, data });
+        global_average(&map)
+    }
+}
+
+/// Per-channel mean over the map's positions.
+fn global_average(map: &Map) -> Vec<f32> {
+    let mut sums = vec![0.0f32; map.channels];
+    for px in map.data.chunks_exact(map.channels) {
+        for (s, v) in sums.iter_mut().zip(px) {
+            *s += v;
+        }
+    }
+    let positions = (map.height * map.width) as f32;
+    sums.iter().map(|s| s / positions).collect()
+}
+
 fn to_chw(map: &Map) -> (Vec<f32>, [usize; 3]) {
     let pixels = map.height * map.width;
     let mut out = vec![0.0; map.data.len()];
@@ -276,6 +307,33 @@ mod tests {
     fn matches_burn_on_odd_sizes_and_unequal_widths() {
         // 37 px: every stride-2 layer sees an odd size; widths change at every stage.
         compare(ResNetConfig { blocks_per_stage: [1, 1, 2, 1], widths: [8, 12, 20, 24] }, 37);
+    }
+
+    #[test]
+    fn residual_features_pool_the_residual_image_through_the_network() {
+        let device = Device::flex();
+        let frozen = ResNetConfig { blocks_per_stage: [1, 1, 1, 1], widths: [4, 8, 8, 16] }.init_seeded(3, &device).fold_batch_norm();
+        let fast = CpuResNet::new(&frozen);
+        let frame_0: Vec<u8> = (0..32 * 32 * 3).map(|i| (i * 37 % 256) as u8).collect();
+        let frame_t: Vec<u8> = (0..32 * 32 * 3).map(|i| (i * 11 % 256) as u8).collect();
+        // The same by hand: the residual image, channels first, through the network, then the
+        // mean of each channel over the map's positions.
+        let pixels = 32 * 32;
+        let mut image = vec![0.0f32; 3 * pixels];
+        for p in 0..pixels {
+            for c in 0..3 {
+                image[c * pixels + p] = (f32::from(frame_t[3 * p + c]) - f32::from(frame_0[3 * p + c])) / (255.0 * IMAGENET_STD[c]);
+            }
+        }
+        let (map, [channels, h, w]) = fast.forward_chw(&image, 32, 32);
+        let expected: Vec<f32> = (0..channels).map(|c| map[c * h * w..(c + 1) * h * w].iter().sum::<f32>() / (h * w) as f32).collect();
+        let got = fast.residual_feature(&frame_t, &frame_0, 32);
+        assert_eq!(got.len(), 16);
+        for (g, e) in got.iter().zip(&expected) {
+            assert!((g - e).abs() < 1e-5, "{got:?} vs {expected:?}");
+        }
+        // No change since the first frame: the residual image is zero, whatever the frame.
+        assert_eq!(fast.residual_feature(&frame_t, &frame_t, 32), fast.residual_feature(&frame_0, &frame_0, 32));
     }
 
     #[test]
