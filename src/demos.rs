@@ -43,8 +43,13 @@ pub fn record(
     should_stop: &dyn Fn() -> bool,
 ) -> Result<Demonstrations, DemoError> {
     let (mut env, expert) = crate::robot::make_env(config)?;
+    if config.vision.observations == crate::vision::ObservationMode::Pixels {
+        // Pixel models learn from what the cameras saw: the episodes keep the frames (and
+        // the recording their JPEGs).
+        env.attach_cameras(&config.vision.cameras, config.vision.image_size_px)?;
+    }
     let mut operator = crate::robot::make_operator(config, expert, Mode::Demonstrate)?;
-    let mut writer = RecordingWriter::create(path, &RunHeader::new("demo", config, env.spec()), overwrite)?;
+    let mut writer = RecordingWriter::create(path, &RunHeader::new("demo", config, env.spec()), overwrite)?.with_frames(config.vision.frame_recording());
     let mut out = Demonstrations { episodes: Vec::new(), attempts: 0, interrupted: false };
     while out.episodes.len() < wanted && out.attempts < max_attempts {
         let seed = demo_seed(config.seed, out.attempts as u64);

@@ -153,3 +153,22 @@ fn render_writes_both_cameras_frames() {
     let out = pact(&["render", "--every", "0"], dir.path());
     assert!(!out.status.success() && text(&out).contains("--every"), "{}", text(&out));
 }
+
+/// `pact progress train --obs pixels`: demonstrations recorded with the cameras, the model
+/// fitted on their residual image features and proprioception, its fit reported on held-out
+/// demos; a --demos file (no frames it can read) is refused.
+#[cfg(feature = "render")]
+#[test]
+fn progress_train_on_pixels() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = "[demo]\nepisodes = 3\n[vision]\nimage_size_px = 32\n[pact.progress]\ntrain_steps = 50\n";
+    std::fs::write(dir.path().join("tiny.toml"), config).unwrap();
+    let out = pact(&["progress", "train", "--task", "press", "--config", "tiny.toml", "--obs", "pixels", "--holdout", "1", "--out", "model"], dir.path());
+    assert!(out.status.success(), "{}", text(&out));
+    let report = text(&out);
+    assert!(report.contains("encoded") && report.contains("pixel progress model: 2 demonstrations"), "{report}");
+    assert!(report.contains("held-out demos: Spearman"), "{report}");
+    assert!(dir.path().join("model/progress_model.bpk").exists());
+    let out = pact(&["progress", "train", "--obs", "pixels", "--demos", "model/demos.mcap", "--out", "again"], dir.path());
+    assert!(!out.status.success() && text(&out).contains("--demos"), "{}", text(&out));
+}

@@ -169,6 +169,14 @@ pub struct EvalArgs {
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum ObsArg {
+    /// The privileged task state.
+    State,
+    /// Camera frames and proprioception only.
+    Pixels,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum CameraArg {
     /// On the gripper, looking along the tool.
     Wrist,
@@ -262,6 +270,10 @@ pub struct ProgressTrainArgs {
     /// Keep the last N demonstrations out of training and report the fit on them.
     #[arg(long, default_value_t = 0)]
     pub holdout: usize,
+    /// What the model observes: the task state, or the cameras' frames and proprioception
+    /// (demos are then recorded with the cameras, and --demos is refused).
+    #[arg(long, value_enum)]
+    pub obs: Option<ObsArg>,
     /// Output directory (default: runs/<task>-progress, or a fresh -N suffix).
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,

@@ -8,8 +8,9 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 
 pub use args::Args;
-use args::{AlgoArg, BackendArg, CameraArg, CommandArgs, ConfigArgs, PolicyArg, ProgressArgs, RobotArg, RunArgs, RuntimeArg};
+use args::{AlgoArg, BackendArg, CameraArg, CommandArgs, ObsArg, ConfigArgs, PolicyArg, ProgressArgs, RobotArg, RunArgs, RuntimeArg};
 use crate::camera::CameraName;
+use crate::vision::ObservationMode;
 use crate::robot::Robot;
 
 use crate::commands::{
@@ -136,7 +137,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             episode: inspect.episode,
         }),
         CommandArgs::Progress(ProgressArgs::Train(progress)) => {
-            let config = resolve_config(&progress.config)?;
+            let mut config = resolve_config(&progress.config)?;
+            if let Some(obs) = progress.obs {
+                config.vision.observations = match obs {
+                    ObsArg::State => ObservationMode::State,
+                    ObsArg::Pixels => ObservationMode::Pixels,
+                };
+            }
+            if config.vision.observations == ObservationMode::Pixels && progress.demos.is_some() {
+                anyhow::bail!("--obs pixels records its demonstrations with the cameras; --demos files do not carry frames the model can read yet");
+            }
             let out = progress.out.unwrap_or_else(|| fresh_path(Path::new("runs"), &format!("{}-progress", config.task), None));
             commands::progress::train(&ProgressTrainSettings { config, demos: progress.demos, holdout: progress.holdout, out })
         }

@@ -8,7 +8,8 @@ use plotters::prelude::*;
 
 use super::{ProgressInspectSettings, ProgressTrainSettings, interrupt_flag};
 use crate::demos;
-use crate::pact::progress::{ProgressModel, spearman};
+use crate::pact::progress::{CAMERAS, ProgressModel, residual_features, spearman};
+use crate::vision::ObservationMode;
 use crate::pact::segments::{Segment, localise};
 use crate::recording::{self, Episode, StepRecord};
 use crate::rollout::derive_seed;
@@ -38,7 +39,11 @@ pub fn train(settings: &ProgressTrainSettings) -> anyhow::Result<()> {
         e.iter().map(|e| e.steps.as_slice()).collect()
     }
     let gamma = config.sac.gamma;
-    let model = ProgressModel::train(&steps(train), &config.pact.progress, gamma, derive_seed(config.seed, 0x9A06), &burn::tensor::Device::flex())?;
+    let seed = derive_seed(config.seed, 0x9A06);
+    if config.vision.observations == ObservationMode::Pixels {
+        return train_on_pixels(settings, train, held, seed);
+    }
+    let model = ProgressModel::train(&steps(train), &config.pact.progress, gamma, seed, &burn::tensor::Device::flex())?;
     model.save(&settings.out)?;
     let r = &model.meta.report;
     println!(
@@ -58,6 +63,67 @@ pub fn train(settings: &ProgressTrainSettings) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// The pixel model: ResNet-18 residual features of both cameras and proprioception. The
+/// encoder is the seeded torchvision-init ResNet-18 (no pretrained weights can be fetched
+/// here; `PIXEL_ENCODER_SEED` makes it the same network every time).
+fn train_on_pixels(settings: &ProgressTrainSettings, train: &[Episode], held: &[Episode], seed: u64) -> anyhow::Result<()> {
+    use std::time::Instant;
+
+    use crate::vision::inference::CpuResNet;
+    use crate::vision::resnet::ResNetConfig;
+
+    let config = &settings.config;
+    let device = burn::tensor::Device::flex();
+    let encoder = CpuResNet::new(&ResNetConfig::RESNET18.init_seeded(PIXEL_ENCODER_SEED, &device).fold_batch_norm());
+    let started = Instant::now();
+    let features = |episodes: &[Episode]| -> anyhow::Result<Vec<Vec<Vec<f32>>>> {
+        Ok(episodes.iter().map(|e| residual_features(&e.steps, &encoder)).collect::<Result<_, _>>()?)
+    };
+    let (train_images, held_images) = (features(train)?, features(held)?);
+    let frames: usize = train.iter().chain(held).map(|e| e.steps.len()).sum::<usize>() * CAMERAS;
+    println!("encoded {frames} frames (ResNet-18, seeded init) in {:.1} s", started.elapsed().as_secs_f64());
+    let train_steps: Vec<&[StepRecord]> = train.iter().map(|e| e.steps.as_slice()).collect();
+    let stop = interrupt_flag();
+    let model = ProgressModel::train_on_images(&train_steps, &train_images, &config.pact.progress, config.sac.gamma, seed, &device, &|| {
+        stop.load(Ordering::SeqCst)
+    })?;
+    model.save(&settings.out)?;
+    let r = &model.meta.report;
+    println!(
+        "pixel progress model: {} demonstrations, {} steps; loss {:.5} -> {:.5} over {} full-batch steps -> {}",
+        r.episodes,
+        r.transitions,
+        r.initial_loss,
+        r.final_loss,
+        r.steps,
+        settings.out.display()
+    );
+    let fit = |what: &str, episodes: &[Episode], images: &[Vec<Vec<f32>>]| -> anyhow::Result<()> {
+        let mut rhos = Vec::new();
+        for (e, im) in episodes.iter().zip(images) {
+            let p = model.predict_with_images(&e.steps, im)?;
+            let t: Vec<f32> = (0..p.len()).map(|t| t as f32).collect();
+            rhos.push(spearman(&p, &t));
+        }
+        print_rhos(what, &rhos);
+        Ok(())
+    };
+    fit("training demos", train, &train_images)?;
+    if !held.is_empty() {
+        fit("held-out demos", held, &held_images)?;
+    }
+    Ok(())
+}
+
+/// The pixel progress model's frozen ResNet-18 (seeded torchvision init).
+pub const PIXEL_ENCODER_SEED: u64 = 18;
+
+fn print_rhos(what: &str, rhos: &[f64]) {
+    let mean = rhos.iter().sum::<f64>() / rhos.len().max(1) as f64;
+    let min = rhos.iter().copied().fold(f64::INFINITY, f64::min);
+    println!("{what}: Spearman rho(predicted progress, t/T) mean {mean:.3}, min {min:.3} over {} episodes", rhos.len());
+}
+
 /// Spearman's rho between the predicted curve and t/T, per episode.
 fn print_fit(what: &str, model: &ProgressModel, episodes: &[Episode]) -> anyhow::Result<()> {
     let mut rhos = Vec::new();
@@ -66,9 +132,7 @@ fn print_fit(what: &str, model: &ProgressModel, episodes: &[Episode]) -> anyhow:
         let t: Vec<f32> = (0..p.len()).map(|t| t as f32).collect();
         rhos.push(spearman(&p, &t));
     }
-    let mean = rhos.iter().sum::<f64>() / rhos.len().max(1) as f64;
-    let min = rhos.iter().copied().fold(f64::INFINITY, f64::min);
-    println!("{what}: Spearman rho(predicted progress, t/T) mean {mean:.3}, min {min:.3} over {} episodes", rhos.len());
+    print_rhos(what, &rhos);
     Ok(())
 }
 

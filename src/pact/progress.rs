@@ -93,7 +93,8 @@ pub fn episode_inputs(steps: &[StepRecord], image_features: Option<&[Vec<f32>]>,
     if first.proprio.len() != dims.proprio {
         return Err(input_error(format!("proprio has {} entries, the model expects {}", first.proprio.len(), dims.proprio)));
     }
-    if first.state.len() != ROBOT_STATE_DIM + dims.task {
+    // A pixel model (dims.task 0) reads no task features, whatever the state holds.
+    if dims.task > 0 && first.state.len() != ROBOT_STATE_DIM + dims.task {
         return Err(input_error(format!(
             "state has {} task features, the model expects {}",
             first.state.len().saturating_sub(ROBOT_STATE_DIM),
@@ -114,13 +115,47 @@ pub fn episode_inputs(steps: &[StepRecord], image_features: Option<&[Vec<f32>]>,
             rows.extend(&features[t]);
         }
         rows.extend(step.proprio.iter().zip(&first.proprio).map(|(q, q0)| q - q0));
-        let task = &step.state[ROBOT_STATE_DIM..];
-        rows.extend(task.iter().zip(&first.state[ROBOT_STATE_DIM..]).map(|(x, x0)| x - x0));
+        if dims.task > 0 {
+            let task = &step.state[ROBOT_STATE_DIM..];
+            rows.extend(task.iter().zip(&first.state[ROBOT_STATE_DIM..]).map(|(x, x0)| x - x0));
+        }
     }
     if rows.iter().any(|v| !v.is_finite()) {
         return Err(input_error("non-finite progress input".into()));
     }
     Ok(ProgressInputs { steps: steps.len(), rows })
+}
+
+/// Both cameras' `g_res(I_t - I_0)` for every step of an episode (wrist then side, the
+/// encoder's `output_channels` each): the pixel model's image slot. The steps must carry the
+/// frames of both cameras (an env with cameras attached).
+pub fn residual_features(steps: &[StepRecord], encoder: &crate::vision::inference::CpuResNet) -> Result<Vec<Vec<f32>>, ProgressError> {
+    use crate::camera::CameraName;
+    let Some(first) = steps.first() else { return Ok(Vec::new()) };
+    let frame_of = |step: &StepRecord, camera: CameraName| {
+        step.frames.iter().find(|(c, _)| *c == camera).map(|(_, f)| f.clone()).ok_or_else(|| ProgressError::Input {
+            episode: step.episode,
+            detail: format!("step {} has no {} camera frame (record with cameras attached)", step.step, camera.as_str()),
+        })
+    };
+    let cameras = [CameraName::Wrist, CameraName::Side];
+    debug_assert_eq!(cameras.len(), CAMERAS);
+    let firsts = cameras.map(|c| frame_of(first, c));
+    let firsts: Vec<crate::camera::Frame> = firsts.into_iter().collect::<Result<_, _>>()?;
+    steps
+        .iter()
+        .map(|step| {
+            let mut row = Vec::with_capacity(CAMERAS * encoder.output_channels());
+            for (camera, frame_0) in cameras.iter().zip(&firsts) {
+                let frame = frame_of(step, *camera)?;
+                if frame.width != frame.height || (frame.width, frame.height) != (frame_0.width, frame_0.height) {
+                    return Err(ProgressError::Input { episode: step.episode, detail: format!("{} frames must be square and of one size", camera.as_str()) });
+                }
+                row.extend(encoder.residual_feature(&frame.rgb, &frame_0.rgb, frame.width as usize));
+            }
+            Ok(row)
+        })
+        .collect()
 }
 
 /// f_psi's network.
@@ -268,20 +303,64 @@ impl ProgressModel {
         device: &Device,
         should_stop: &dyn Fn() -> bool,
     ) -> Result<Self, ProgressError> {
-        let episodes: Vec<&[StepRecord]> = episodes.iter().copied().filter(|e| !e.is_empty()).collect();
+        Self::fit(episodes, None, config, gamma, seed, device, should_stop)
+    }
+
+    /// The pixel model: trained on each step's image features (`images[e][t]`, both cameras'
+    /// `g_res(I_t - I_0)` of episode e, [`residual_features`]) and proprioception, and no task
+    /// features: what the policy's cameras see, nothing the simulation alone knows.
+    pub fn train_on_images(
+        episodes: &[&[StepRecord]],
+        images: &[Vec<Vec<f32>>],
+        config: &ProgressConfig,
+        gamma: f64,
+        seed: u64,
+        device: &Device,
+        should_stop: &dyn Fn() -> bool,
+    ) -> Result<Self, ProgressError> {
+        Self::fit(episodes, Some(images), config, gamma, seed, device, should_stop)
+    }
+
+    fn fit(
+        episodes: &[&[StepRecord]],
+        images: Option<&[Vec<Vec<f32>>]>,
+        config: &ProgressConfig,
+        gamma: f64,
+        seed: u64,
+        device: &Device,
+        should_stop: &dyn Fn() -> bool,
+    ) -> Result<Self, ProgressError> {
+        if let Some(images) = images
+            && images.len() != episodes.len()
+        {
+            return Err(ProgressError::Input { episode: 0, detail: format!("{} episodes but image features for {}", episodes.len(), images.len()) });
+        }
+        let pairs: Vec<(&[StepRecord], Option<&[Vec<f32>]>)> = episodes
+            .iter()
+            .enumerate()
+            .filter(|(_, e)| !e.is_empty())
+            .map(|(i, e)| (*e, images.map(|im| im[i].as_slice())))
+            .collect();
+        let episodes: Vec<&[StepRecord]> = pairs.iter().map(|(e, _)| *e).collect();
         let first = episodes.first().ok_or(ProgressError::NoEpisodes)?;
-        let dims = InputDims {
-            image: config.image_feature_dim,
-            proprio: first[0].proprio.len(),
-            task: first[0].state.len().saturating_sub(ROBOT_STATE_DIM),
+        let dims = match images {
+            Some(_) => {
+                let image = pairs[0].1.and_then(|f| f.first()).map_or(0, |row| row.len() / CAMERAS);
+                InputDims { image, proprio: first[0].proprio.len(), task: 0 }
+            }
+            None => InputDims {
+                image: config.image_feature_dim,
+                proprio: first[0].proprio.len(),
+                task: first[0].state.len().saturating_sub(ROBOT_STATE_DIM),
+            },
         };
         if dims.proprio != PROPRIO_DIM {
             return Err(ProgressError::Input { episode: first[0].episode, detail: format!("proprio must have {PROPRIO_DIM} entries") });
         }
         let mut rows = Vec::new();
         let mut targets = Vec::new();
-        for steps in &episodes {
-            rows.extend(episode_inputs(steps, None, dims)?.rows);
+        for (steps, features) in &pairs {
+            rows.extend(episode_inputs(steps, *features, dims)?.rows);
             let rewards: Vec<f64> = steps.iter().map(|s| s.reward).collect();
             targets.push(progress_targets(&rewards, gamma, config.terminal_fraction));
         }
@@ -358,6 +437,12 @@ impl ProgressModel {
     /// p_t for every step of an episode.
     pub fn predict(&self, steps: &[StepRecord]) -> Result<Vec<f32>, ProgressError> {
         let inputs = episode_inputs(steps, None, self.meta.dims)?;
+        self.predict_inputs(inputs)
+    }
+
+    /// p_t for every step of an episode, for a pixel model (`images[t]` as in training).
+    pub fn predict_with_images(&self, steps: &[StepRecord], images: &[Vec<f32>]) -> Result<Vec<f32>, ProgressError> {
+        let inputs = episode_inputs(steps, Some(images), self.meta.dims)?;
         self.predict_inputs(inputs)
     }
 
@@ -467,6 +552,61 @@ mod tests {
         let (w_prog, w_mc) = loss_weights(&[a, b], 1.0, 0.1);
         assert_eq!(w_prog, vec![0.25, 0.25, 0.125, 0.125, 0.125, 0.125]);
         assert_eq!(w_mc, vec![0.0, 0.05, 0.0, 0.0, 0.0, 0.05]);
+    }
+
+    fn step(t: u32, task: [f32; 3], q: f32) -> StepRecord {
+        let mut state = vec![0.0; ROBOT_STATE_DIM];
+        state.extend(task);
+        StepRecord {
+            episode: 4,
+            step: t,
+            state: state.clone(),
+            proprio: vec![q; PROPRIO_DIM],
+            policy_action: None,
+            executed_action: vec![0.0; 7],
+            intervention: false,
+            takeover_start: false,
+            takeover_reason: None,
+            reward: 0.0,
+            terminated: false,
+            truncated: false,
+            next_state: state,
+            next_proprio: vec![q; PROPRIO_DIM],
+            tcp_in_base: crate::recording::PoseRecord { position_m: [0.0; 3], quaternion_wxyz: [1.0, 0.0, 0.0, 0.0] },
+            contact_force_n: 0.0,
+            workspace_clipped: false,
+            gripper_toggled: false,
+            gripper_closed: false,
+            frames: Default::default(),
+        }
+    }
+
+    /// A pixel model's rows are the image features and q_t - q_0 only: the task features in
+    /// the state (the simulation's geometry) never reach it.
+    #[test]
+    fn pixel_inputs_carry_no_task_features() {
+        let steps = [step(0, [100.0, 200.0, 300.0], 1.0), step(1, [101.0, 205.0, 309.0], 1.5)];
+        let images = vec![vec![0.1, 0.2, 0.3, 0.4], vec![0.5, 0.6, 0.7, 0.8]];
+        let dims = InputDims { image: 2, proprio: PROPRIO_DIM, task: 0 };
+        let inputs = episode_inputs(&steps, Some(&images), dims).unwrap();
+        assert_eq!(inputs.rows.len(), 2 * dims.total());
+        assert_eq!(dims.total(), 4 + PROPRIO_DIM);
+        let mut expected = vec![0.1, 0.2, 0.3, 0.4];
+        expected.extend([0.0; PROPRIO_DIM]);
+        expected.extend([0.5, 0.6, 0.7, 0.8]);
+        expected.extend([0.5; PROPRIO_DIM]);
+        assert_eq!(inputs.rows, expected);
+        // The state model of the same episode reads x_t - x_0 = (1, 5, 9) after q.
+        let state = episode_inputs(&steps, None, InputDims { image: 0, proprio: PROPRIO_DIM, task: 3 }).unwrap();
+        assert_eq!(&state.rows[state.rows.len() - 3..], &[1.0, 5.0, 9.0]);
+        // Frames are required for the image slot.
+        let encoder = crate::vision::inference::CpuResNet::new(
+            &crate::vision::resnet::ResNetConfig { blocks_per_stage: [1, 1, 1, 1], widths: [4, 4, 4, 4] }
+                .init_seeded(0, &burn::tensor::Device::flex())
+                .fold_batch_norm(),
+        );
+        let err = residual_features(&steps, &encoder).unwrap_err().to_string();
+        assert!(err.contains("no wrist camera frame"), "{err}");
     }
 
     #[test]

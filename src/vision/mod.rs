@@ -21,10 +21,24 @@ use serde::{Deserialize, Serialize};
 use crate::camera::CameraName;
 use crate::recording::images::FrameRecording;
 
+/// What the learned models observe.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ObservationMode {
+    /// The privileged state vector (the task's geometry): fast, simulation only.
+    #[default]
+    State,
+    /// Camera frames and proprioception only, as the paper. So far only the progress model
+    /// (`pact progress train --obs pixels`) takes it; the policy does not yet.
+    Pixels,
+}
+
 /// Cameras and their frames (`[vision]` in a config file).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct VisionConfig {
+    /// What the learned models observe (`--obs`).
+    pub observations: ObservationMode,
     /// The views, in the order the encoders concatenate them (the paper's platform: a wrist
     /// and a side RealSense D435i).
     pub cameras: Vec<CameraName>,
@@ -38,7 +52,7 @@ pub struct VisionConfig {
 
 impl Default for VisionConfig {
     fn default() -> Self {
-        Self { cameras: CameraName::ALL.to_vec(), image_size_px: 128, record_frames_every_steps: 1, jpeg_quality: 90 }
+        Self { observations: ObservationMode::State, cameras: CameraName::ALL.to_vec(), image_size_px: 128, record_frames_every_steps: 1, jpeg_quality: 90 }
     }
 }
 
