@@ -683,20 +683,13 @@ pub fn train(settings: &TrainSettings, observer: &mut dyn TrainObserver, should_
         None
     } else {
         observer.on_message(&format!("evaluating on {} held-out seeds", config.training.final_eval_episodes));
-        match evaluate(&config, &learner.snapshot(), config.training.final_eval_episodes, EvalSeeds::Test, EvalOutputs::default(), should_stop) {
-            Ok(report) => {
-                let metrics_path = run.metrics.path().to_path_buf();
-                run.metrics.write("eval", &report).map_err(io_error(&metrics_path))?;
-                Some(report)
-            }
-            // Interrupted during the final evaluation: the training is complete and saved;
-            // the report says the run was stopped and carries no evaluation.
-            Err(EvalError::Rollout(RolloutError::Interrupted)) => {
-                stopped = true;
-                None
-            }
-            Err(error) => return Err(error.into()),
+        let report = final_test(&config, &learner.snapshot(), should_stop)?;
+        stopped |= report.is_none();
+        if let Some(report) = &report {
+            let metrics_path = run.metrics.path().to_path_buf();
+            run.metrics.write("eval", report).map_err(io_error(&metrics_path))?;
         }
+        report
     };
     let best_eval = match (&run.best, &final_eval) {
         (Some(best), Some(_)) if !stopped => {
@@ -708,18 +701,16 @@ pub fn train(settings: &TrainSettings, observer: &mut dyn TrainObserver, should_
             ));
             let mut best_learner = Learner::new(&config, state_dim, AGENT_ACTION_DIM, &[], &settings.device)?;
             checkpoint::load(&run.best_dir, &mut best_learner)?;
-            match evaluate(&config, &best_learner.snapshot(), config.training.final_eval_episodes, EvalSeeds::Test, EvalOutputs::default(), should_stop) {
-                Ok(test) => {
+            let test = final_test(&config, &best_learner.snapshot(), should_stop)?;
+            stopped |= test.is_none();
+            match test {
+                Some(test) => {
                     let best_eval = BestEval { point: *best, checkpoint: run.best_dir.clone(), test };
                     let metrics_path = run.metrics.path().to_path_buf();
                     run.metrics.write("best_eval", &best_eval).map_err(io_error(&metrics_path))?;
                     Some(best_eval)
                 }
-                Err(EvalError::Rollout(RolloutError::Interrupted)) => {
-                    stopped = true;
-                    None
-                }
-                Err(error) => return Err(error.into()),
+                None => None,
             }
         }
         _ => None,
@@ -739,6 +730,16 @@ pub fn train(settings: &TrainSettings, observer: &mut dyn TrainObserver, should_
     let text = serde_json::to_string_pretty(&report).expect("the report serialises");
     std::fs::write(&report_path, text).map_err(io_error(&report_path))?;
     Ok(report)
+}
+
+/// A final evaluation on the test seeds; `None` when Ctrl-C interrupted it (the training is
+/// complete and saved; the report then says the run was stopped and carries no evaluation).
+fn final_test(config: &Config, snapshot: &PolicySnapshot, should_stop: &dyn Fn() -> bool) -> Result<Option<EvalReport>, TrainError> {
+    match evaluate(config, snapshot, config.training.final_eval_episodes, EvalSeeds::Test, EvalOutputs::default(), should_stop) {
+        Ok(report) => Ok(Some(report)),
+        Err(EvalError::Rollout(RolloutError::Interrupted)) => Ok(None),
+        Err(error) => Err(error.into()),
+    }
 }
 
 /// The best point a resumed run had kept, if any.

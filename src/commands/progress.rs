@@ -45,16 +45,7 @@ pub fn train(settings: &ProgressTrainSettings) -> anyhow::Result<()> {
     }
     let model = ProgressModel::train(&steps(train), &config.pact.progress, gamma, seed, &burn::tensor::Device::flex())?;
     model.save(&settings.out)?;
-    let r = &model.meta.report;
-    println!(
-        "progress model: {} demonstrations, {} steps; loss {:.5} -> {:.5} over {} full-batch steps -> {}",
-        r.episodes,
-        r.transitions,
-        r.initial_loss,
-        r.final_loss,
-        r.steps,
-        settings.out.display()
-    );
+    print_model("progress model", &model, &settings.out);
     print_fit("training demos", &model, train)?;
     if !held.is_empty() {
         println!("held-out loss (Eq. 3): {:.5}", model.loss(&steps(held), gamma)?);
@@ -88,16 +79,7 @@ fn train_on_pixels(settings: &ProgressTrainSettings, train: &[Episode], held: &[
         stop.load(Ordering::SeqCst)
     })?;
     model.save(&settings.out)?;
-    let r = &model.meta.report;
-    println!(
-        "pixel progress model: {} demonstrations, {} steps; loss {:.5} -> {:.5} over {} full-batch steps -> {}",
-        r.episodes,
-        r.transitions,
-        r.initial_loss,
-        r.final_loss,
-        r.steps,
-        settings.out.display()
-    );
+    print_model("pixel progress model", &model, &settings.out);
     let fit = |what: &str, episodes: &[Episode], images: &[Vec<Vec<f32>>]| -> anyhow::Result<()> {
         let mut rhos = Vec::new();
         for (e, im) in episodes.iter().zip(images) {
@@ -113,6 +95,19 @@ fn train_on_pixels(settings: &ProgressTrainSettings, train: &[Episode], held: &[
         fit("held-out demos", held, &held_images)?;
     }
     Ok(())
+}
+
+fn print_model(what: &str, model: &ProgressModel, out: &Path) {
+    let r = &model.meta.report;
+    println!(
+        "{what}: {} demonstrations, {} steps; loss {:.5} -> {:.5} over {} full-batch steps -> {}",
+        r.episodes,
+        r.transitions,
+        r.initial_loss,
+        r.final_loss,
+        r.steps,
+        out.display()
+    );
 }
 
 /// The pixel progress model's frozen ResNet-18 (seeded torchvision init).
