@@ -1,5 +1,8 @@
 //! The pixel pipeline's speed: frames rendered per second per camera, and the frozen encoders'
-//! images/s, burn against PyTorch eager CPU on the identical network and input, in one run.
+//! images/s, burn against PyTorch eager CPU on the identical network and input, in one run;
+//! then what the learner's heads would cost over the frozen map (HIL-SERL's head on all 512
+//! channels against the same on channels projected to 64), and how much of the maps' variance
+//! the projection keeps on held-out expert frames.
 //!
 //! Encoders: ResNet-10 (HIL-SERL's policy backbone) and ResNet-18 (the progress model's), to the
 //! feature map, BatchNorm folded (burn) / eval mode under `inference_mode` (PyTorch), at batch 1
@@ -102,6 +105,84 @@ fn render_frames_per_s() -> Result<f64, String> {
     Err("built without the `render` feature".into())
 }
 
+/// One camera head's forward + backward at batch 256 (what a learner update pays per camera
+/// and network), ms.
+fn head_ms(channels: usize) -> f64 {
+    use pact::vision::pooling::CameraHeadConfig;
+    use rand::SeedableRng;
+    let device = Device::flex().autodiff();
+    let mut rng = rand::rngs::StdRng::seed_from_u64(0);
+    let head = CameraHeadConfig { channels, feature_map_size: 4, spatial_features: 8, bottleneck_dim: 256, dropout: 0.0 }.init(&mut rng, &device);
+    let x = Tensor::<4>::random([256, channels, 4, 4], Distribution::Normal(0.0, 1.0), &device);
+    let time = |f: &dyn Fn()| {
+        f();
+        let (mut n, start) = (0, Instant::now());
+        while start.elapsed().as_secs_f64() < SECONDS_PER_MEASUREMENT {
+            f();
+            n += 1;
+        }
+        1e3 * start.elapsed().as_secs_f64() / n as f64
+    };
+    time(&|| drop(head.forward(x.clone()).sum().backward()))
+}
+
+/// Held-out share of variance that `components` principal channels keep, per camera, on the
+/// frozen ResNet-10 maps of expert episodes (10 fitted, 2 held out, every third step).
+#[cfg(feature = "render")]
+fn projection_kept(net: &CpuResNet, task: pact::task::TaskName, components: usize) -> Result<Vec<(&'static str, f64)>, String> {
+    use pact::camera::CameraName;
+    use pact::config::Config;
+    use pact::env::Env;
+    use pact::env::sim::SimEnv;
+    use pact::vision::projection::ChannelProjection;
+
+    let config = Config::for_task(task).map_err(|e| e.to_string())?;
+    let (mut env, expert) = SimEnv::with_expert(&config).map_err(|e| e.to_string())?;
+    env.attach_cameras(&CameraName::ALL, IMAGE_SIZE_PX as u32).map_err(|e| e.to_string())?;
+    let channels = net.output_channels();
+    let (mut fit, mut held) = (vec![Vec::new(); 2], vec![Vec::new(); 2]);
+    for episode in 0..12u64 {
+        let mut observation = env.reset(episode).map_err(|e| e.to_string())?;
+        for t in 0..config_horizon(&env) {
+            if t % 3 == 0 {
+                for (camera, (_, frame)) in observation.frames.iter().enumerate() {
+                    let (map, [c, h, w]) = net.forward_frame(&frame.rgb, IMAGE_SIZE_PX);
+                    let rows = if episode < 10 { &mut fit[camera] } else { &mut held[camera] };
+                    for p in 0..h * w {
+                        rows.extend((0..c).map(|ch| map[ch * h * w + p]));
+                    }
+                }
+            }
+            let outcome = env.step(&expert.action(&observation)).map_err(|e| e.to_string())?;
+            if outcome.done() {
+                break;
+            }
+            observation = outcome.observation;
+        }
+    }
+    let mut kept = Vec::new();
+    for (camera, name) in ["wrist", "side"].into_iter().enumerate() {
+        let p = ChannelProjection::fit(&fit[camera], channels, components).map_err(|e| e.to_string())?;
+        let (mut total, mut residual) = (0.0f64, 0.0f64);
+        for x in held[camera].chunks_exact(channels) {
+            let y = p.apply_chw(x, 1);
+            for c in 0..channels {
+                let recon = p.mean[c] + (0..components).map(|k| p.basis[c * components + k] * y[k]).sum::<f32>();
+                total += f64::from(x[c] - p.mean[c]).powi(2);
+                residual += f64::from(x[c] - recon).powi(2);
+            }
+        }
+        kept.push((name, 1.0 - residual / total));
+    }
+    Ok(kept)
+}
+
+#[cfg(feature = "render")]
+fn config_horizon(env: &pact::env::sim::SimEnv) -> usize {
+    use pact::env::Env;
+    env.spec().horizon_steps
+}
+
 fn main() {
     println!("vision benchmark: {IMAGE_SIZE_PX} x {IMAGE_SIZE_PX} RGB, medians of {ROUNDS} interleaved rounds");
     match render_frames_per_s() {
@@ -151,4 +232,24 @@ fn main() {
     }
     println!("  all on one thread (burn's rayon pool, torch.set_num_threads(1)) except the last two columns;");
     println!("  pact NHWC = vision::inference::CpuResNet, the actor's path (frames in, normalisation included)");
+
+    // The learner's side: one camera head (spatial embeddings x 8, bottleneck 256) at batch 256.
+    for channels in [512, 64] {
+        println!("  camera head over {channels:>3} x 4 x 4 channels, batch 256: forward + backward {:.1} ms", head_ms(channels));
+    }
+    #[cfg(feature = "render")]
+    {
+        let net = CpuResNet::new(&ResNetConfig::RESNET10.init_seeded(0, &device).fold_batch_norm());
+        for task in [pact::task::TaskName::Insertion, pact::task::TaskName::PickPlace] {
+            for components in [64, 128] {
+                match projection_kept(&net, task, components) {
+                    Ok(kept) => println!(
+                        "  {task}: {components} principal channels keep {} of the held-out ResNet-10 (seeded init) map variance",
+                        kept.iter().map(|(c, v)| format!("{:.1}% ({c})", 100.0 * v)).collect::<Vec<_>>().join(", ")
+                    ),
+                    Err(e) => println!("  {task}: projection not measured ({e})"),
+                }
+            }
+        }
+    }
 }
