@@ -166,10 +166,10 @@ fn projection_kept(net: &CpuResNet, task: pact::task::TaskName, components: usiz
         let (mut total, mut residual) = (0.0f64, 0.0f64);
         for x in held[camera].chunks_exact(channels) {
             let y = p.apply_chw(x, 1);
-            for c in 0..channels {
-                let recon = p.mean[c] + (0..components).map(|k| p.basis[c * components + k] * y[k]).sum::<f32>();
-                total += f64::from(x[c] - p.mean[c]).powi(2);
-                residual += f64::from(x[c] - recon).powi(2);
+            for (c, (value, mean)) in x.iter().zip(&p.mean).enumerate() {
+                let recon = mean + (0..components).map(|k| p.basis[c * components + k] * y[k]).sum::<f32>();
+                total += f64::from(value - mean).powi(2);
+                residual += f64::from(value - recon).powi(2);
             }
         }
         kept.push((name, 1.0 - residual / total));

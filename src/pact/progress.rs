@@ -158,6 +158,9 @@ pub fn residual_features(steps: &[StepRecord], encoder: &crate::vision::inferenc
         .collect()
 }
 
+/// An episode's steps and, for a pixel model, their image features.
+type EpisodeWithImages<'a> = (&'a [StepRecord], Option<&'a [Vec<f32>]>);
+
 /// f_psi's network.
 #[derive(Module, Debug)]
 pub struct ProgressNet {
@@ -335,7 +338,7 @@ impl ProgressModel {
         {
             return Err(ProgressError::Input { episode: 0, detail: format!("{} episodes but image features for {}", episodes.len(), images.len()) });
         }
-        let pairs: Vec<(&[StepRecord], Option<&[Vec<f32>]>)> = episodes
+        let pairs: Vec<EpisodeWithImages> = episodes
             .iter()
             .enumerate()
             .filter(|(_, e)| !e.is_empty())
