@@ -77,7 +77,7 @@ fn assembly_success_needs_seated_released_and_still() {
     // Default geometry: hole half width 21 - 10 = 11 mm, peg radius 6 mm, so 5 mm of play
     // each way, 6 mm with the contact slack; a ring pushed into a corner of its hole (5 mm
     // along both axes, 7.1 mm from the axis) is still seated.
-    assert!((Assembly::hole_clearance_m(&c) - 0.005).abs() < 1e-12);
+    assert!((c.hole_clearance_m() - 0.005).abs() < 1e-12);
     assert!(Assembly::seated(&SeatState { peg_in_ring_m: [0.005, -0.005], ..seated }, &c), "in a corner of the hole");
     assert!(Assembly::seated(&SeatState { peg_in_ring_m: [0.0, 0.0058], ..seated }, &c), "against a wall");
     for (what, state) in [

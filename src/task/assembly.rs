@@ -116,13 +116,19 @@ impl AssemblyConfig {
             ("assembly.seat_tolerance_m", self.seat_tolerance_m),
             ("assembly.rest_speed_m_per_s", self.rest_speed_m_per_s),
         ])?;
-        if !(self.ring_half_width_m - self.ring_wall_m > self.peg_radius_m) {
+        if !(self.hole_clearance_m() > 0.0) {
             return Err(("assembly.ring_wall_m", "the ring's hole (half width less wall) must be wider than the peg radius".into()));
         }
         if !(self.peg_spacing_m > 2.0 * self.ring_half_width_m) {
             return Err(("assembly.peg_spacing_m", "pegs must be further apart than the ring is wide".into()));
         }
         Ok(())
+    }
+
+    /// How far the ring can slide on a peg along each of its axes from centred: the hole's
+    /// half width (ring half width less wall) less the peg radius, m.
+    pub fn hole_clearance_m(&self) -> f64 {
+        self.ring_half_width_m - self.ring_wall_m - self.peg_radius_m
     }
 }
 
@@ -202,7 +208,7 @@ impl Assembly {
     /// board beside it, a ring half width plus a peg radius away; the clearance test tells them
     /// apart, and the height test tells a seated ring from one resting on the peg top.
     pub fn seated(state: &SeatState, config: &AssemblyConfig) -> bool {
-        let play_m = Self::hole_clearance_m(config) + SEAT_CONTACT_SLACK_M;
+        let play_m = config.hole_clearance_m() + SEAT_CONTACT_SLACK_M;
         state.peg_in_ring_m.iter().all(|offset| offset.abs() < play_m)
             && state.height_above_seat_m.abs() < config.seat_tolerance_m
             && state.speed_m_per_s < config.rest_speed_m_per_s
@@ -210,13 +216,8 @@ impl Assembly {
             && !state.fingers_touching
     }
 
-    /// How far the ring can slide on a peg along each of its axes from centred, m.
-    pub fn hole_clearance_m(config: &AssemblyConfig) -> f64 {
-        config.ring_half_width_m - config.ring_wall_m - config.peg_radius_m
-    }
-
     pub fn strategy(config: &AssemblyConfig) -> GraspStrategy {
-        let hole_clearance_m = Self::hole_clearance_m(config);
+        let hole_clearance_m = config.hole_clearance_m();
         GraspStrategy {
             hover_height_m: 0.05,
             grasp_height_m: 0.008,
