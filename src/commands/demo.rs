@@ -4,12 +4,12 @@ use std::sync::atomic::Ordering;
 
 use anyhow::bail;
 
-use super::{DemoSettings, Interrupted, interrupt_flag, percent};
+use super::{DemoSettings, Interrupted, percent};
 use crate::demos;
 
 pub fn run(settings: &DemoSettings) -> anyhow::Result<()> {
     let config = &settings.config;
-    let stop = interrupt_flag();
+    let stop = crate::interrupt::flag();
     let wanted = config.demo.episodes;
     println!(
         "recording {wanted} {} demonstrations (seed {}) -> {}",

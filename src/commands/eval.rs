@@ -2,7 +2,7 @@
 
 use std::sync::atomic::Ordering;
 
-use super::{EvalSettings, interrupt_flag};
+use super::EvalSettings;
 use crate::actor::AGENT_ACTION_DIM;
 use crate::checkpoint;
 use crate::env::Env;
@@ -35,7 +35,7 @@ pub fn run(settings: &EvalSettings) -> anyhow::Result<()> {
         Some(video) => Some((GifWriter::create(&video.output.path, config.control.control_hz, video.output.overwrite)?, video.camera)),
         None => None,
     };
-    let stop = interrupt_flag();
+    let stop = crate::interrupt::flag();
     let outputs = EvalOutputs { record: writer.as_mut(), video: video.as_mut().map(|(gif, camera)| (gif, *camera)) };
     let report = evaluate(config, &learner.snapshot(), settings.episodes, EvalSeeds::Test, outputs, &|| stop.load(Ordering::SeqCst))?;
     if let Some(writer) = writer {

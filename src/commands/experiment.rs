@@ -17,7 +17,7 @@ use anyhow::{Context, bail};
 use serde::Serialize;
 use serde_json::Value;
 
-use super::{ExperimentSettings, Interrupted, interrupt_flag};
+use super::{ExperimentSettings, Interrupted};
 use crate::pact::Algo;
 use crate::task::TaskName;
 use crate::training::TrainReport;
@@ -164,7 +164,7 @@ pub fn run(settings: &ExperimentSettings) -> anyhow::Result<()> {
             }
         }
     }
-    let stop = interrupt_flag();
+    let stop = crate::interrupt::flag();
     let mut pending: Vec<&Job> = jobs.iter().filter(|j| !finished(&j.dir)).collect();
     pending.reverse();
     let budget = settings.steps.map_or("each task's default budget".to_string(), |s| format!("{s} env steps each"));

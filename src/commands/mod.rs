@@ -11,8 +11,6 @@ pub mod teleop;
 pub mod train;
 
 use std::path::PathBuf;
-use std::sync::Arc;
-use std::sync::atomic::AtomicBool;
 
 use crate::config::Config;
 use crate::policy::ScriptedPolicy;
@@ -123,11 +121,6 @@ pub struct TeleopSettings {
 #[error("interrupted by Ctrl-C; {saved}")]
 pub struct Interrupted {
     pub saved: String,
-}
-
-/// Set once Ctrl-C is pressed (`crate::interrupt`). The first call installs the handler.
-fn interrupt_flag() -> Arc<AtomicBool> {
-    crate::interrupt::flag()
 }
 
 fn percent(part: usize, whole: usize) -> f64 {

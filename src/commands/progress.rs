@@ -6,7 +6,7 @@ use std::sync::atomic::Ordering;
 use anyhow::{Context, anyhow, bail};
 use plotters::prelude::*;
 
-use super::{ProgressInspectSettings, ProgressTrainSettings, interrupt_flag};
+use super::{ProgressInspectSettings, ProgressTrainSettings};
 use crate::demos;
 use crate::pact::progress::{CAMERAS, ProgressModel, residual_features, spearman};
 use crate::vision::ObservationMode;
@@ -24,7 +24,7 @@ pub fn train(settings: &ProgressTrainSettings) -> anyhow::Result<()> {
         Some(path) => recording::read(path, false)?.episodes.into_iter().filter(|e| e.summary.success).collect(),
         None => {
             let path = settings.out.join("demos.mcap");
-            let stop = interrupt_flag();
+            let stop = crate::interrupt::flag();
             let wanted = config.demo.episodes;
             let recorded = demos::record(config, &path, true, wanted, config.demo.max_attempts, &mut |_, _, _| {}, &|| stop.load(Ordering::SeqCst))?;
             println!("recorded {} demonstrations -> {}", recorded.episodes.len(), path.display());
@@ -46,10 +46,10 @@ pub fn train(settings: &ProgressTrainSettings) -> anyhow::Result<()> {
     let model = ProgressModel::train(&steps(train), &config.pact.progress, gamma, seed, &burn::tensor::Device::flex())?;
     model.save(&settings.out)?;
     print_model("progress model", &model, &settings.out);
-    print_fit("training demos", &model, train)?;
+    print_fit("training demos", train, |_, e| model.predict(&e.steps))?;
     if !held.is_empty() {
         println!("held-out loss (Eq. 3): {:.5}", model.loss(&steps(held), gamma)?);
-        print_fit("held-out demos", &model, held)?;
+        print_fit("held-out demos", held, |_, e| model.predict(&e.steps))?;
     }
     Ok(())
 }
@@ -74,25 +74,15 @@ fn train_on_pixels(settings: &ProgressTrainSettings, train: &[Episode], held: &[
     let frames: usize = train.iter().chain(held).map(|e| e.steps.len()).sum::<usize>() * CAMERAS;
     println!("encoded {frames} frames (ResNet-18, seeded init) in {:.1} s", started.elapsed().as_secs_f64());
     let train_steps: Vec<&[StepRecord]> = train.iter().map(|e| e.steps.as_slice()).collect();
-    let stop = interrupt_flag();
+    let stop = crate::interrupt::flag();
     let model = ProgressModel::train_on_images(&train_steps, &train_images, &config.pact.progress, config.sac.gamma, seed, &device, &|| {
         stop.load(Ordering::SeqCst)
     })?;
     model.save(&settings.out)?;
     print_model("pixel progress model", &model, &settings.out);
-    let fit = |what: &str, episodes: &[Episode], images: &[Vec<Vec<f32>>]| -> anyhow::Result<()> {
-        let mut rhos = Vec::new();
-        for (e, im) in episodes.iter().zip(images) {
-            let p = model.predict_with_images(&e.steps, im)?;
-            let t: Vec<f32> = (0..p.len()).map(|t| t as f32).collect();
-            rhos.push(spearman(&p, &t));
-        }
-        print_rhos(what, &rhos);
-        Ok(())
-    };
-    fit("training demos", train, &train_images)?;
+    print_fit("training demos", train, |i, e| model.predict_with_images(&e.steps, &train_images[i]))?;
     if !held.is_empty() {
-        fit("held-out demos", held, &held_images)?;
+        print_fit("held-out demos", held, |i, e| model.predict_with_images(&e.steps, &held_images[i]))?;
     }
     Ok(())
 }
@@ -113,21 +103,22 @@ fn print_model(what: &str, model: &ProgressModel, out: &Path) {
 /// The pixel progress model's frozen ResNet-18 (seeded torchvision init).
 pub const PIXEL_ENCODER_SEED: u64 = 18;
 
-fn print_rhos(what: &str, rhos: &[f64]) {
-    let mean = rhos.iter().sum::<f64>() / rhos.len().max(1) as f64;
-    let min = rhos.iter().copied().fold(f64::INFINITY, f64::min);
-    println!("{what}: Spearman rho(predicted progress, t/T) mean {mean:.3}, min {min:.3} over {} episodes", rhos.len());
-}
-
-/// Spearman's rho between the predicted curve and t/T, per episode.
-fn print_fit(what: &str, model: &ProgressModel, episodes: &[Episode]) -> anyhow::Result<()> {
+/// Spearman's rho between the predicted curve (`predict(index, episode)`) and t/T, per
+/// episode.
+fn print_fit(
+    what: &str,
+    episodes: &[Episode],
+    predict: impl Fn(usize, &Episode) -> Result<Vec<f32>, crate::pact::progress::ProgressError>,
+) -> anyhow::Result<()> {
     let mut rhos = Vec::new();
-    for e in episodes {
-        let p = model.predict(&e.steps)?;
+    for (i, e) in episodes.iter().enumerate() {
+        let p = predict(i, e)?;
         let t: Vec<f32> = (0..p.len()).map(|t| t as f32).collect();
         rhos.push(spearman(&p, &t));
     }
-    print_rhos(what, &rhos);
+    let mean = rhos.iter().sum::<f64>() / rhos.len().max(1) as f64;
+    let min = rhos.iter().copied().fold(f64::INFINITY, f64::min);
+    println!("{what}: Spearman rho(predicted progress, t/T) mean {mean:.3}, min {min:.3} over {} episodes", rhos.len());
     Ok(())
 }
 

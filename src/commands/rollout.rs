@@ -4,7 +4,7 @@
 
 use std::sync::atomic::Ordering;
 
-use super::{Interrupted, RolloutSettings, interrupt_flag, percent};
+use super::{Interrupted, RolloutSettings, percent};
 use crate::recording::{RecordingWriter, RunHeader};
 use crate::rollout::{RolloutError, derive_seed, run_episode};
 use crate::teleop::InterventionSource;
@@ -17,7 +17,7 @@ pub fn run(settings: &RolloutSettings) -> anyhow::Result<()> {
     let mut policy = settings.policy.build();
     let header = RunHeader::new("rollout", config, env.spec());
     let mut writer = RecordingWriter::create(&settings.output.path, &header, settings.output.overwrite)?;
-    let stop = interrupt_flag();
+    let stop = crate::interrupt::flag();
     println!(
         "{} episodes of a {:?} policy on {}{} -> {}",
         settings.episodes,

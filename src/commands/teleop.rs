@@ -5,7 +5,7 @@
 use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
-use super::{TeleopSettings, interrupt_flag};
+use super::TeleopSettings;
 use crate::env::Action;
 use crate::teleop::InterventionSource;
 use crate::teleop::spacemouse::SpaceMouseOperator;
@@ -14,7 +14,7 @@ pub fn run(settings: &TeleopSettings) -> anyhow::Result<()> {
     let config = &settings.config;
     let mut device = SpaceMouseOperator::open(config.spacemouse.clone())?.demonstrating(true);
     let (mut env, _) = crate::robot::make_env(config)?;
-    let stop = interrupt_flag();
+    let stop = crate::interrupt::flag();
     let period = Duration::from_secs_f64(1.0 / config.control.control_hz);
     let started = Instant::now();
     let out_of_time = || settings.seconds.is_some_and(|s| started.elapsed().as_secs_f64() >= s);

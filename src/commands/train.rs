@@ -5,7 +5,7 @@ use std::sync::atomic::Ordering;
 
 use indicatif::{ProgressBar, ProgressStyle};
 
-use super::{Interrupted, interrupt_flag};
+use super::Interrupted;
 use crate::pact::Algo;
 use crate::training::{self, Progress, TrainObserver, TrainSettings};
 
@@ -13,7 +13,7 @@ pub fn run(settings: &TrainSettings) -> anyhow::Result<()> {
     if settings.config.training.compute_threads > 0 {
         crate::device::set_compute_threads(settings.config.training.compute_threads);
     }
-    let stop = interrupt_flag();
+    let stop = crate::interrupt::flag();
     let mut bar = Bar::new();
     println!(
         "training {} with {} ({:?} runtime, device {:?}) -> {}",

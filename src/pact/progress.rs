@@ -132,21 +132,20 @@ pub fn episode_inputs(steps: &[StepRecord], image_features: Option<&[Vec<f32>]>,
 pub fn residual_features(steps: &[StepRecord], encoder: &crate::vision::inference::CpuResNet) -> Result<Vec<Vec<f32>>, ProgressError> {
     use crate::camera::CameraName;
     let Some(first) = steps.first() else { return Ok(Vec::new()) };
-    let frame_of = |step: &StepRecord, camera: CameraName| {
-        step.frames.iter().find(|(c, _)| *c == camera).map(|(_, f)| f.clone()).ok_or_else(|| ProgressError::Input {
+    fn frame_of(step: &StepRecord, camera: CameraName) -> Result<&crate::camera::Frame, ProgressError> {
+        step.frames.iter().find(|(c, _)| *c == camera).map(|(_, f)| f).ok_or_else(|| ProgressError::Input {
             episode: step.episode,
             detail: format!("step {} has no {} camera frame (record with cameras attached)", step.step, camera.as_str()),
         })
-    };
+    }
     let cameras = [CameraName::Wrist, CameraName::Side];
     debug_assert_eq!(cameras.len(), CAMERAS);
-    let firsts = cameras.map(|c| frame_of(first, c));
-    let firsts: Vec<crate::camera::Frame> = firsts.into_iter().collect::<Result<_, _>>()?;
+    let firsts: Vec<&crate::camera::Frame> = cameras.iter().map(|c| frame_of(first, *c)).collect::<Result<_, _>>()?;
     steps
         .iter()
         .map(|step| {
             let mut row = Vec::with_capacity(CAMERAS * encoder.output_channels());
-            for (camera, frame_0) in cameras.iter().zip(&firsts) {
+            for (camera, frame_0) in cameras.iter().zip(firsts.iter().copied()) {
                 let frame = frame_of(step, *camera)?;
                 if frame.width != frame.height || (frame.width, frame.height) != (frame_0.width, frame_0.height) {
                     return Err(ProgressError::Input { episode: step.episode, detail: format!("{} frames must be square and of one size", camera.as_str()) });
