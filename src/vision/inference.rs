@@ -14,6 +14,7 @@
 //! The output is the feature map in burn's NCHW order (`[C, H, W]` per image), so the pooling
 //! heads read it exactly as they read the burn network's.
 
+use burn::nn::PaddingConfig2d;
 use burn::nn::conv::Conv2d;
 
 use super::resnet::{FrozenResNet, IMAGENET_MEAN, IMAGENET_STD};
@@ -41,9 +42,17 @@ struct ConvLayer {
 }
 
 impl ConvLayer {
-    fn from_burn(conv: &Conv2d, stride: usize, padding: usize) -> Self {
+    /// The convolution's own geometry: its stride and (symmetric, explicit) padding.
+    fn from_burn(conv: &Conv2d) -> Self {
         let [out_channels, in_channels, kernel, kernel_w] = conv.weight.dims();
         assert_eq!(kernel, kernel_w, "square kernels only");
+        let [stride, stride_w] = conv.stride;
+        assert_eq!(stride, stride_w, "equal strides only");
+        let padding = match conv.padding {
+            PaddingConfig2d::Explicit(top, left, bottom, right) if top == left && top == bottom && top == right => top,
+            PaddingConfig2d::Valid => 0,
+            ref other => panic!("symmetric explicit padding only, got {other:?}"),
+        };
         let oihw = conv.weight.val().into_data().convert::<f32>().try_into_vec::<f32>().expect("float weights");
         let mut weight = vec![0.0f32; kernel * kernel * in_channels * out_channels];
         for o in 0..out_channels {
@@ -187,16 +196,13 @@ impl CpuResNet {
         let (stem, blocks) = net.layers();
         let blocks = blocks
             .iter()
-            .map(|(conv1, conv2, downsample)| {
-                let stride = conv1.stride[0];
-                Block {
-                    conv1: ConvLayer::from_burn(conv1, stride, 1),
-                    conv2: ConvLayer::from_burn(conv2, 1, 1),
-                    downsample: downsample.map(|d| ConvLayer::from_burn(d, stride, 0)),
-                }
+            .map(|(conv1, conv2, downsample)| Block {
+                conv1: ConvLayer::from_burn(conv1),
+                conv2: ConvLayer::from_burn(conv2),
+                downsample: downsample.map(ConvLayer::from_burn),
             })
             .collect();
-        Self { stem: ConvLayer::from_burn(stem, 2, 3), blocks }
+        Self { stem: ConvLayer::from_burn(stem), blocks }
     }
 
     /// Channels of the feature map.
