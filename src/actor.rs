@@ -216,6 +216,7 @@ mod tests {
             gripper_toggled: executed.toggles(closed),
             gripper_closed: closed,
             frames: Default::default(),
+            next_frames: Default::default(),
         }
     }
 
@@ -248,6 +249,7 @@ mod tests {
             task_features: vec![0.1, 0.2],
             contact_force_n: 0.0,
             frames: Default::default(),
+            image_features: None,
         };
         let dim = observation.state_vector().len();
         let learner = crate::learner::Learner::new(&config, dim, AGENT_ACTION_DIM, &[], &crate::device::Backend::Flex.device()).unwrap();

@@ -2,7 +2,8 @@
 //! (online actor, critics, target critics, temperature; plus the grasp critic and its target
 //! for learned-gripper tasks), the optimiser states (three, four with a grasp critic), both replay
 //! buffers (with their PACT segment labels), the preference buffer, the normaliser, the counters
-//! and the config.
+//! and the config; in pixel mode also the frozen pixel encoder the states came from
+//! (`pixel_encoder.json`), so an evaluation sees what training saw.
 //!
 //! Written atomically: into `<dir>.partial`, then renamed over `<dir>` (the previous checkpoint
 //! is moved aside to `<dir>.old` first and removed last), so at any instant one complete
@@ -11,13 +12,16 @@
 //! each file against it before reading anything, and names the one that differs.
 
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use burn::module::Module;
 use serde::{Deserialize, Serialize};
 
 use crate::learner::{Learner, Normalizer};
 use crate::pact::preference::PreferenceBuffer;
+use crate::env::ROBOT_STATE_DIM;
 use crate::replay::ReplayBuffer;
+use crate::vision::observation::{ENCODER_FILE, PixelEncoder};
 
 #[derive(Debug, thiserror::Error)]
 pub enum CheckpointError {
@@ -171,6 +175,10 @@ pub fn save(dir: &Path, learner: &Learner, state: &CheckpointState) -> Result<()
     write_json(&partial.join("replay_demo.json"), &learner.demo)?;
     write_json(&partial.join("preferences.json"), &learner.preferences)?;
     write_json(&partial.join("state.json"), state)?;
+    if let Some(encoder) = &learner.pixel_encoder {
+        let path = partial.join(ENCODER_FILE);
+        encoder.save(&path).map_err(|e| invalid(&path, e))?;
+    }
     write_manifest(&partial)?;
 
     if old.exists() {
@@ -184,6 +192,15 @@ pub fn save(dir: &Path, learner: &Learner, state: &CheckpointState) -> Result<()
         std::fs::remove_dir_all(&old).map_err(io(&old))?;
     }
     Ok(())
+}
+
+/// The frozen pixel encoder a pixel-mode checkpoint was trained through (None in state mode).
+pub fn read_pixel_encoder(dir: &Path) -> Result<Option<PixelEncoder>, CheckpointError> {
+    let path = resolve(dir).join(ENCODER_FILE);
+    if !path.is_file() {
+        return Ok(None);
+    }
+    PixelEncoder::load(&path).map(Some).map_err(|e| invalid(&path, e))
 }
 
 /// Reads the counters of a checkpoint (no networks).
@@ -240,6 +257,12 @@ pub fn load(dir: &Path, learner: &mut Learner) -> Result<CheckpointState, Checkp
         }
     }
     let preferences: PreferenceBuffer = read_json(&dir.join("preferences.json"))?;
+    let pixel_encoder = read_pixel_encoder(dir)?;
+    let expected_dim = pixel_encoder.as_ref().map(|e| ROBOT_STATE_DIM + e.feature_dim());
+    if let Some(dim) = expected_dim.filter(|&d| d != sac.state_dim()) {
+        return Err(invalid(&dir.join(ENCODER_FILE), format!("gives states of {dim} values, the networks take {}", sac.state_dim())));
+    }
+    learner.pixel_encoder = pixel_encoder.map(Arc::new);
     learner.online = online;
     learner.demo = demo;
     learner.preferences = preferences;

@@ -10,6 +10,7 @@ use serde::Serialize;
 
 use crate::actor::{ActionMode, SacPolicy};
 use crate::camera::CameraName;
+use crate::vision::observation::PixelEnv;
 use crate::config::Config;
 use crate::env::EnvError;
 use crate::learner::PolicySnapshot;
@@ -91,7 +92,8 @@ pub fn evaluate(
     mut outputs: EvalOutputs<'_>,
     should_stop: &dyn Fn() -> bool,
 ) -> Result<EvalReport, EvalError> {
-    let (mut env, _) = crate::robot::make_env(config)?;
+    // A pixel policy sees what it was trained on: its encoder's cameras and features.
+    let mut env = PixelEnv::wrap(crate::robot::make_env(config)?.0, snapshot.pixel_encoder.as_ref())?;
     let cameras = cameras_wanted(config, &outputs);
     if !cameras.is_empty() {
         match env.attach_cameras(&cameras, config.vision.image_size_px) {

@@ -6,6 +6,8 @@
 //! their segments and stores its preference pairs; [`Learner::step`] hands the segment rows
 //! and a preference batch to the SAC update (see `sac` for how they are used).
 
+use std::sync::Arc;
+
 use burn::module::Module;
 use burn::tensor::{Device, Tensor};
 use rand::SeedableRng;
@@ -21,6 +23,7 @@ use crate::rollout::derive_seed;
 use crate::sac::grasp::{GraspInputs, GraspQNetwork};
 use crate::sac::networks::Actor;
 use crate::sac::{CorrectionInputs, PreferenceInputs, Sac, TensorBatch, UpdateMetrics, matrix};
+use crate::vision::observation::PixelEncoder;
 
 /// Largest magnitude of a normalised state entry.
 const NORMALISED_CLIP: f32 = 10.0;
@@ -80,6 +83,9 @@ pub struct PolicySnapshot {
     pub learner_steps: u64,
     /// The (inner) device the actor network lives on.
     pub device: Device,
+    /// In pixel mode, the frozen encoder the state vectors' image part comes from: whoever
+    /// runs this policy wraps its env in a [`crate::vision::observation::PixelEnv`] with it.
+    pub pixel_encoder: Option<Arc<PixelEncoder>>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -128,6 +134,9 @@ pub struct Learner {
     seed: u64,
     batch_size: usize,
     takeover_penalty: f32,
+    /// In pixel mode, the frozen encoder of the states in the buffers (saved with every
+    /// checkpoint).
+    pub pixel_encoder: Option<Arc<PixelEncoder>>,
 }
 
 /// Q(s, a) - G_t over one episode (the paper's critic bias), split by where the step lies.
@@ -167,6 +176,7 @@ impl Learner {
             seed,
             batch_size: config.sac.batch_size,
             takeover_penalty: config.training.takeover_penalty as f32,
+            pixel_encoder: None,
         })
     }
 
@@ -383,6 +393,7 @@ impl Learner {
             normalizer: self.normalizer.clone(),
             learner_steps: self.steps,
             device: self.sac.inner_device().clone(),
+            pixel_encoder: self.pixel_encoder.clone(),
         }
     }
 }

@@ -42,14 +42,20 @@ pub struct ReplayBuffer {
     capacity: usize,
     state_dim: usize,
     action_dim: usize,
+    #[serde(with = "packed_f32")]
     states: Vec<f32>,
+    #[serde(with = "packed_f32")]
     actions: Vec<f32>,
+    #[serde(with = "packed_f32")]
     rewards: Vec<f32>,
+    #[serde(with = "packed_f32")]
     next_states: Vec<f32>,
+    #[serde(with = "packed_f32")]
     terminals: Vec<f32>,
     episodes: Vec<u64>,
     steps: Vec<u32>,
     interventions: Vec<bool>,
+    #[serde(with = "packed_f32")]
     policy_actions: Vec<f32>,
     has_policy_action: Vec<bool>,
     grasp_actions: Vec<u8>,
@@ -60,11 +66,45 @@ pub struct ReplayBuffer {
     /// PACT: the segment (takeover id) each slot lies in, `NO_SEGMENT` outside every segment.
     segment_ids: Vec<u64>,
     /// PACT: omega(t) of each slot, 0 outside segments.
+    #[serde(with = "packed_f32")]
     omegas: Vec<f32>,
     /// Next slot to write once full.
     cursor: usize,
     /// Transitions ever pushed.
     pushed: u64,
+}
+
+/// A buffer's float columns as saved: base64 of their little-endian bytes (exact, and about a
+/// third of the size of decimal JSON, which matters for pixel states of a thousand values).
+/// Reading also takes the plain JSON arrays of buffers saved before.
+mod packed_f32 {
+    use base64::Engine;
+    use base64::engine::general_purpose::STANDARD;
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(values: &[f32], serializer: S) -> Result<S::Ok, S::Error> {
+        let bytes: Vec<u8> = values.iter().flat_map(|v| v.to_le_bytes()).collect();
+        serializer.serialize_str(&STANDARD.encode(bytes))
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(deserializer: D) -> Result<Vec<f32>, D::Error> {
+        #[derive(Deserialize)]
+        #[serde(untagged)]
+        enum Saved {
+            Packed(String),
+            Values(Vec<f32>),
+        }
+        match Saved::deserialize(deserializer)? {
+            Saved::Values(values) => Ok(values),
+            Saved::Packed(text) => {
+                let bytes = STANDARD.decode(text).map_err(|e| serde::de::Error::custom(format!("a float column is not base64: {e}")))?;
+                if !bytes.len().is_multiple_of(4) {
+                    return Err(serde::de::Error::custom(format!("a float column has {} bytes, not whole f32s", bytes.len())));
+                }
+                Ok(bytes.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect())
+            }
+        }
+    }
 }
 
 /// A sampled batch, flat and row-major, ready for tensors.
@@ -430,6 +470,30 @@ mod tests {
         json["terminals"] = serde_json::json!([1.0, 0.0]);
         let mut cut: ReplayBuffer = serde_json::from_value(json).unwrap();
         assert!(cut.check_loaded().unwrap_err().contains("terminals"), "{:?}", cut.check_loaded());
+    }
+
+    #[test]
+    fn float_columns_are_saved_packed_exactly_and_old_arrays_still_load() {
+        let mut buffer = ReplayBuffer::new(4, 3, 2);
+        let mut t = transition(0.1);
+        t.state = vec![f32::MIN_POSITIVE, -0.0, 1.0e-7];
+        buffer.push(&t).unwrap();
+        let json = serde_json::to_value(&buffer).unwrap();
+        // 3 floats, 12 bytes, 16 base64 characters.
+        assert_eq!(json["states"].as_str().map(str::len), Some(16), "{}", json["states"]);
+        let back: ReplayBuffer = serde_json::from_value(json.clone()).unwrap();
+        assert_eq!(back.get(0).state.iter().map(|v| v.to_bits()).collect::<Vec<_>>(), t.state.iter().map(|v| v.to_bits()).collect::<Vec<_>>());
+        assert_eq!(back, buffer);
+        // A buffer saved as plain arrays (before packing) reads the same.
+        let mut old = json.clone();
+        old["states"] = serde_json::json!(t.state);
+        let old: ReplayBuffer = serde_json::from_value(old).unwrap();
+        assert_eq!(old.get(0).state, t.state);
+        // Text that is not whole f32s is refused, naming why.
+        let mut bad = json;
+        bad["states"] = serde_json::json!("AAAA=");
+        let err = serde_json::from_value::<ReplayBuffer>(bad).unwrap_err().to_string();
+        assert!(err.contains("base64") || err.contains("f32"), "{err}");
     }
 
     #[test]

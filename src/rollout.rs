@@ -121,6 +121,7 @@ pub fn run_episode_with(
             gripper_toggled: observation.gripper_closed != outcome.observation.gripper_closed,
             gripper_closed: observation.gripper_closed,
             frames: observation.frames.clone(),
+            next_frames: outcome.observation.frames.clone(),
         });
         on_step(steps.last().expect("just pushed"));
         let done = outcome.done();

@@ -28,8 +28,8 @@ use crate::actor::{self, AGENT_ACTION_DIM, ActionMode, SacPolicy};
 use crate::checkpoint::{self, CheckpointState};
 use crate::config::Config;
 use crate::demos;
-use crate::env::Env;
 use crate::env::sim::SimEnv;
+use crate::env::{Env, ROBOT_STATE_DIM};
 use crate::evaluation::{EvalError, EvalOutputs, EvalReport, EvalSeeds, evaluate};
 use crate::learner::{Learner, PolicySnapshot};
 use crate::metrics::MetricsLog;
@@ -44,6 +44,8 @@ use crate::replay::Transition;
 use crate::rollout::{RolloutError, derive_seed, run_episode_with};
 use crate::sac::UpdateMetrics;
 use crate::teleop::scripted::Mode;
+use crate::vision::ObservationMode;
+use crate::vision::observation::{ENCODER_FILE, PixelEncoder, PixelEnv};
 
 /// Seed streams: demos (`demos::demo_seed`), training episodes, validation episodes (the
 /// periodic evaluations, which pick the best checkpoint) and test episodes (the final
@@ -141,6 +143,8 @@ pub enum TrainError {
     RunDir(#[from] crate::run_dir::RunDirError),
     #[error(transparent)]
     Memory(#[from] crate::memory::MemoryError),
+    #[error(transparent)]
+    Pixels(#[from] crate::vision::observation::PixelError),
     #[error("{path}: {source}")]
     Io { path: PathBuf, source: std::io::Error },
     #[error("demonstrations: {0}")]
@@ -364,14 +368,13 @@ fn progress_model(
     }
     let config = &settings.config;
     let episodes: Vec<&[recording::StepRecord]> = demos.iter().map(|e| e.steps.as_slice()).collect();
-    let model = ProgressModel::train_until(
-        &episodes,
-        &config.pact.progress,
-        config.sac.gamma,
-        derive_seed(config.seed, 0x9A06),
-        &settings.device,
-        should_stop,
-    )
+    let (progress, gamma, seed) = (&config.pact.progress, config.sac.gamma, derive_seed(config.seed, 0x9A06));
+    let fitted = match config.vision.observations {
+        // Eq. 2 as the paper: ResNet-18 residuals of both cameras and proprioception.
+        ObservationMode::Pixels => ProgressModel::train_on_frames(&episodes, progress, gamma, seed, &settings.device, should_stop),
+        ObservationMode::State => ProgressModel::train_until(&episodes, progress, gamma, seed, &settings.device, should_stop),
+    };
+    let model = fitted
     .map_err(|error| match error {
         ProgressError::Interrupted { step } => TrainError::InterruptedBeforeTraining(format!(
             "while fitting the progress model (step {step} of {}); the demonstrations are kept in the run directory",
@@ -390,6 +393,43 @@ fn progress_model(
         own.display()
     ));
     Ok((model, own))
+}
+
+/// The run's frozen pixel encoder: the one in the run directory (a resumed run), else fitted
+/// now on the demonstrations' frames and saved there. A fitted encoder rewrites the
+/// demonstrations' states as pixel states (their frames are in memory only while recorded).
+fn pixel_encoder(settings: &TrainSettings, demos: &mut [Episode], observer: &mut dyn TrainObserver) -> Result<PixelEncoder, TrainError> {
+    let vision = &settings.config.vision;
+    let path = settings.run_dir.join(ENCODER_FILE);
+    if path.is_file() {
+        observer.on_message(&format!("pixel encoder: {}", path.display()));
+        return Ok(PixelEncoder::load(&path)?);
+    }
+    let started = Instant::now();
+    let episodes: Vec<&[recording::StepRecord]> = demos.iter().map(|e| e.steps.as_slice()).collect();
+    let encoder = PixelEncoder::fit(vision.policy_backbone(), &vision.cameras, vision.image_size_px, vision.policy_components, &episodes)?;
+    for episode in demos.iter_mut() {
+        encoder.restate(&mut episode.steps)?;
+    }
+    encoder.save(&path)?;
+    let kept: Vec<String> = encoder.spec.cameras.iter().zip(&encoder.spec.projections).map(|(c, p)| format!("{} {:.1}%", c.as_str(), 100.0 * p.explained_variance_ratio)).collect();
+    observer.on_message(&format!(
+        "pixel encoder fitted on the demonstrations' frames in {:.1} s: {} features per state, variance kept {} -> {}",
+        started.elapsed().as_secs_f64(),
+        encoder.feature_dim(),
+        kept.join(", "),
+        path.display()
+    ));
+    Ok(encoder)
+}
+
+/// The env spec a policy through `encoder` observes (its state names).
+fn policy_spec(spec: &crate::env::EnvSpec, encoder: Option<&PixelEncoder>) -> crate::env::EnvSpec {
+    let mut spec = spec.clone();
+    if let Some(encoder) = encoder {
+        spec.state_names = encoder.state_names();
+    }
+    spec
 }
 
 /// Records into `<path stem>.partial.mcap` and renames it to `path` once the recording is
@@ -582,7 +622,9 @@ pub fn train(settings: &TrainSettings, observer: &mut dyn TrainObserver, should_
     std::fs::write(&config_path, config.to_toml()).map_err(io_error(&config_path))?;
 
     let (env, _) = SimEnv::with_expert(&config)?;
-    let state_dim = env.spec().state_dim();
+    let pixels = config.vision.observations == ObservationMode::Pixels;
+    // Pixel mode: the robot's state, then the encoder's features in place of the task's.
+    let state_dim = if pixels { ROBOT_STATE_DIM + config.vision.policy_feature_dim() } else { env.spec().state_dim() };
     // Before anything is recorded: a run the machine cannot hold is refused now, not killed
     // for memory hours in.
     if let Some(available) = crate::memory::available_bytes() {
@@ -592,8 +634,14 @@ pub fn train(settings: &TrainSettings, observer: &mut dyn TrainObserver, should_
     // recorded ones unless others are named, and those are checked against the record.
     let recorded = if settings.resume.is_some() { run_dir.provenance()? } else { None };
     let demos_path = settings.demos.clone().or_else(|| recorded.as_ref().map(|p| p.demos.path.clone()));
-    let (demo_episodes, demos_path) = demonstrations(settings, demos_path.as_deref(), observer, should_stop)?;
-    let demos: Vec<Transition> = demo_episodes.iter().flat_map(|e| e.steps.iter().map(actor::transition)).collect();
+    let (mut demo_episodes, demos_path) = demonstrations(settings, demos_path.as_deref(), observer, should_stop)?;
+    let pixel_encoder = if pixels { Some(Arc::new(pixel_encoder(settings, &mut demo_episodes, observer)?)) } else { None };
+    // A pixel run resumed reads its demonstrations without their frames: its demo buffer, in
+    // pixel states, comes from the checkpoint alone.
+    let demos: Vec<Transition> = match (pixels, &settings.resume) {
+        (true, Some(_)) => Vec::new(),
+        _ => demo_episodes.iter().flat_map(|e| e.steps.iter().map(actor::transition)).collect(),
+    };
     let given_progress = settings
         .progress_model
         .clone()
@@ -609,6 +657,7 @@ pub fn train(settings: &TrainSettings, observer: &mut dyn TrainObserver, should_
         None => run_dir.write_provenance(&provenance)?,
     }
     let mut learner = Learner::new(&config, state_dim, AGENT_ACTION_DIM, &demos, &settings.device)?;
+    learner.pixel_encoder = pixel_encoder.clone();
     let checkpoint_dir = settings.run_dir.join("checkpoint");
     let mut progress = Progress::default();
     let metrics_path = settings.run_dir.join("metrics.jsonl");
@@ -644,7 +693,7 @@ pub fn train(settings: &TrainSettings, observer: &mut dyn TrainObserver, should_
     let best_dir = settings.run_dir.join("best");
     let mut run = Run {
         metrics,
-        episodes_log: Some(RecordingWriter::create(&episodes_path, &RunHeader::new("train", &config, env.spec()), false)?),
+        episodes_log: Some(RecordingWriter::create(&episodes_path, &RunHeader::new("train", &config, &policy_spec(env.spec(), pixel_encoder.as_deref())), false)?),
         recent: Recent::new(config.training.recent_episodes),
         started: Instant::now(),
         start_env_steps: progress.env_steps,
@@ -776,7 +825,8 @@ fn train_sync(
     should_stop: &dyn Fn() -> bool,
 ) -> Result<bool, TrainError> {
     let config = run.config.clone();
-    let (mut env, expert) = crate::robot::make_env(&config)?;
+    let (env, expert) = crate::robot::make_env(&config)?;
+    let mut env = PixelEnv::wrap(env, learner.pixel_encoder.as_ref())?;
     let mut operator = crate::robot::make_operator(&config, expert, Mode::Supervise)?;
     let inner = learner.sac.inner_device().clone();
     let (publish, updates) = watch::channel(Arc::new(learner.snapshot()));
@@ -898,6 +948,7 @@ fn train_async(
         warmup: config.training.training_starts.saturating_sub(learner.online.len()),
         env_steps: run.progress.env_steps,
         episodes: run.progress.episodes,
+        pixel_encoder: learner.pixel_encoder.clone(),
     };
 
     std::thread::scope(|scope| -> Result<bool, TrainError> {
@@ -1016,6 +1067,7 @@ struct ActorStart {
     warmup: usize,
     env_steps: u64,
     episodes: u64,
+    pixel_encoder: Option<Arc<PixelEncoder>>,
 }
 
 /// The actor thread: episodes with the learned policy and the supervising operator, every step
@@ -1029,7 +1081,8 @@ fn actor_loop(
     pacing: Pacing,
     should_stop: &(dyn Fn() -> bool + Sync),
 ) -> Result<(), TrainError> {
-    let (mut env, expert) = crate::robot::make_env(config)?;
+    let (env, expert) = crate::robot::make_env(config)?;
+    let mut env = PixelEnv::wrap(env, start.pixel_encoder.as_ref())?;
     let mut operator = crate::robot::make_operator(config, expert, Mode::Supervise)?;
     let first = updates.borrow().clone();
     let mut policy = SacPolicy::new(first, start.device, ActionMode::Sample)

@@ -154,6 +154,36 @@ fn render_writes_both_cameras_frames() {
     assert!(!out.status.success() && text(&out).contains("--every"), "{}", text(&out));
 }
 
+/// `train --obs pixels` end to end on a tiny budget: the encoder is fitted on the demos'
+/// frames and kept in the run and its checkpoint, the episode log reads back, and `eval`
+/// runs the checkpoint through the same encoder. --demos and --resume with --obs
+/// are refused.
+#[cfg(feature = "render")]
+#[test]
+fn train_and_eval_on_pixels() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = "[training]\ndemo_episodes = 2\ntraining_starts = 20\neval_interval_env_steps = 0\nfinal_eval_episodes = 1\n\
+                  [vision]\nimage_size_px = 32\npolicy_components = 4\n[pact.progress]\ntrain_steps = 20\n";
+    std::fs::write(dir.path().join("tiny.toml"), config).unwrap();
+    let out = pact(&["train", "--config", "tiny.toml", "--obs", "pixels", "--steps", "40", "--run-dir", "run"], dir.path());
+    assert!(out.status.success(), "{}", text(&out));
+    let report = text(&out);
+    // 32 px: a 1 x 1 map, so 2 cameras x 4 components.
+    assert!(report.contains("pixel encoder fitted") && report.contains("8 features per state"), "{report}");
+    for file in ["run/pixel_encoder.json", "run/checkpoint/pixel_encoder.json"] {
+        assert!(dir.path().join(file).is_file(), "{file}");
+    }
+    let out = pact(&["inspect", "run/episodes.mcap"], dir.path());
+    assert!(out.status.success(), "{}", text(&out));
+    let out = pact(&["eval", "--checkpoint", "run", "--episodes", "1"], dir.path());
+    assert!(out.status.success(), "{}", text(&out));
+    assert!(text(&out).contains("success rate"), "{}", text(&out));
+    let out = pact(&["train", "--obs", "pixels", "--demos", "run/demos.mcap", "--run-dir", "again"], dir.path());
+    assert!(!out.status.success() && text(&out).contains("--demos"), "{}", text(&out));
+    let out = pact(&["train", "--obs", "state", "--resume", "run"], dir.path());
+    assert!(!out.status.success() && text(&out).contains("--obs"), "{}", text(&out));
+}
+
 /// `pact progress train --obs pixels`: demonstrations recorded with the cameras, the model
 /// fitted on their residual image features and proprioception, its fit reported on held-out
 /// demos; a --demos file (no frames it can read) is refused.

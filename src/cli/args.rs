@@ -119,6 +119,11 @@ pub struct TrainArgs {
     /// A trained progress model (from `pact progress train`); trained on the demos when absent.
     #[arg(long, value_name = "DIR")]
     pub progress_model: Option<PathBuf>,
+    /// What the policy, critics and progress model observe: the task state, or the cameras'
+    /// frames and proprioception (default: the config's vision.observations). Not with
+    /// --resume (a run keeps what it observes) or --demos (files carry no frames to encode).
+    #[arg(long, value_enum)]
+    pub obs: Option<ObsArg>,
     /// Env steps to train for (default: training.max_env_steps).
     #[arg(long)]
     pub steps: Option<u64>,

@@ -78,6 +78,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             if let Some(steps) = train.steps {
                 config.training.max_env_steps = steps;
             }
+            if let Some(obs) = train.obs {
+                if resume.is_some() {
+                    anyhow::bail!("--resume continues the checkpoint's observations ({:?}); --obs cannot change them", config.vision.observations);
+                }
+                config.vision.observations = observation_mode(obs);
+            }
+            if config.vision.observations == ObservationMode::Pixels && train.demos.is_some() {
+                anyhow::bail!("--obs pixels records its demonstrations with the cameras; --demos files do not carry frames the encoder can read yet");
+            }
             if let Some(arg) = train.robot {
                 config.robot = robot(arg);
             }
@@ -139,10 +148,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         CommandArgs::Progress(ProgressArgs::Train(progress)) => {
             let mut config = resolve_config(&progress.config)?;
             if let Some(obs) = progress.obs {
-                config.vision.observations = match obs {
-                    ObsArg::State => ObservationMode::State,
-                    ObsArg::Pixels => ObservationMode::Pixels,
-                };
+                config.vision.observations = observation_mode(obs);
             }
             if config.vision.observations == ObservationMode::Pixels && progress.demos.is_some() {
                 anyhow::bail!("--obs pixels records its demonstrations with the cameras; --demos files do not carry frames the model can read yet");
@@ -281,4 +287,11 @@ fn checkpoint_config(checkpoint: &Path) -> anyhow::Result<Config> {
 /// The first value that appears twice.
 fn repeated<T: PartialEq>(values: &[T]) -> Option<&T> {
     values.iter().enumerate().find(|(i, v)| values[..*i].contains(v)).map(|(_, v)| v)
+}
+
+fn observation_mode(arg: ObsArg) -> ObservationMode {
+    match arg {
+        ObsArg::State => ObservationMode::State,
+        ObsArg::Pixels => ObservationMode::Pixels,
+    }
 }

@@ -15,7 +15,12 @@ use crate::recording::{RecordingWriter, RunHeader};
 pub fn run(settings: &EvalSettings) -> anyhow::Result<()> {
     let config = &settings.config;
     let (env, _) = SimEnv::with_expert(config)?;
-    let mut learner = Learner::new(config, env.spec().state_dim(), AGENT_ACTION_DIM, &[], &settings.device)?;
+    // A pixel checkpoint carries its encoder, and with it the size of its states.
+    let mut spec = env.spec().clone();
+    if let Some(encoder) = checkpoint::read_pixel_encoder(&settings.checkpoint)? {
+        spec.state_names = encoder.state_names();
+    }
+    let mut learner = Learner::new(config, spec.state_dim(), AGENT_ACTION_DIM, &[], &settings.device)?;
     let state = checkpoint::load(&settings.checkpoint, &mut learner)?;
     println!(
         "evaluating {} ({} env steps, {} learner steps) on {} held-out seeds",
@@ -26,7 +31,7 @@ pub fn run(settings: &EvalSettings) -> anyhow::Result<()> {
     );
     let mut writer = match &settings.record {
         Some(output) => Some(
-            RecordingWriter::create(&output.path, &RunHeader::new("eval", config, env.spec()), output.overwrite)?
+            RecordingWriter::create(&output.path, &RunHeader::new("eval", config, &spec), output.overwrite)?
                 .with_frames(config.vision.frame_recording()),
         ),
         None => None,

@@ -8,7 +8,7 @@ use plotters::prelude::*;
 
 use super::{ProgressInspectSettings, ProgressTrainSettings};
 use crate::demos;
-use crate::pact::progress::{CAMERAS, ProgressModel, residual_features, spearman};
+use crate::pact::progress::{CAMERAS, ProgressModel, spearman};
 use crate::vision::ObservationMode;
 use crate::pact::segments::{Segment, localise};
 use crate::recording::{self, Episode, StepRecord};
@@ -58,31 +58,20 @@ pub fn train(settings: &ProgressTrainSettings) -> anyhow::Result<()> {
 /// encoder is the seeded torchvision-init ResNet-18 (no pretrained weights can be fetched
 /// here; `PIXEL_ENCODER_SEED` makes it the same network every time).
 fn train_on_pixels(settings: &ProgressTrainSettings, train: &[Episode], held: &[Episode], seed: u64) -> anyhow::Result<()> {
-    use std::time::Instant;
-
-    use crate::vision::inference::CpuResNet;
-    use crate::vision::resnet::ResNetConfig;
-
     let config = &settings.config;
-    let device = burn::tensor::Device::flex();
-    let encoder = CpuResNet::new(&ResNetConfig::RESNET18.init_seeded(PIXEL_ENCODER_SEED, &device).fold_batch_norm());
-    let started = Instant::now();
-    let features = |episodes: &[Episode]| -> anyhow::Result<Vec<Vec<Vec<f32>>>> {
-        Ok(episodes.iter().map(|e| residual_features(&e.steps, &encoder)).collect::<Result<_, _>>()?)
-    };
-    let (train_images, held_images) = (features(train)?, features(held)?);
-    let frames: usize = train.iter().chain(held).map(|e| e.steps.len()).sum::<usize>() * CAMERAS;
-    println!("encoded {frames} frames (ResNet-18, seeded init) in {:.1} s", started.elapsed().as_secs_f64());
+    let started = std::time::Instant::now();
     let train_steps: Vec<&[StepRecord]> = train.iter().map(|e| e.steps.as_slice()).collect();
     let stop = crate::interrupt::flag();
-    let model = ProgressModel::train_on_images(&train_steps, &train_images, &config.pact.progress, config.sac.gamma, seed, &device, &|| {
+    let model = ProgressModel::train_on_frames(&train_steps, &config.pact.progress, config.sac.gamma, seed, &burn::tensor::Device::flex(), &|| {
         stop.load(Ordering::SeqCst)
     })?;
+    let frames: usize = train_steps.iter().map(|e| e.len()).sum::<usize>() * CAMERAS;
+    println!("encoded {frames} frames (ResNet-18, seeded init) and fitted in {:.1} s", started.elapsed().as_secs_f64());
     model.save(&settings.out)?;
     print_model("pixel progress model", &model, &settings.out);
-    print_fit("training demos", train, |i, e| model.predict_with_images(&e.steps, &train_images[i]))?;
+    print_fit("training demos", train, |_, e| model.predict(&e.steps))?;
     if !held.is_empty() {
-        print_fit("held-out demos", held, |i, e| model.predict_with_images(&e.steps, &held_images[i]))?;
+        print_fit("held-out demos", held, |_, e| model.predict(&e.steps))?;
     }
     Ok(())
 }
@@ -99,9 +88,6 @@ fn print_model(what: &str, model: &ProgressModel, out: &Path) {
         out.display()
     );
 }
-
-/// The pixel progress model's frozen ResNet-18 (seeded torchvision init).
-pub const PIXEL_ENCODER_SEED: u64 = 18;
 
 /// Spearman's rho between the predicted curve (`predict(index, episode)`) and t/T, per
 /// episode.

@@ -110,25 +110,34 @@ pub struct Observation {
     /// What the attached cameras saw at this step ([`Env::attach_cameras`]), in the order
     /// attached; empty when none are. Shared, so cloning an observation copies no pixels.
     pub frames: Frames,
+    /// In pixel mode, the frozen encoder's features of `frames`
+    /// ([`crate::vision::observation::PixelEnv`]): they take the task features' place in the
+    /// state vector, so the learned models see only images and proprioception. `None` in state
+    /// mode.
+    pub image_features: Option<std::sync::Arc<[f32]>>,
 }
 
 /// One control step's camera frames.
 pub type Frames = std::sync::Arc<[(CameraName, Frame)]>;
 
 impl Observation {
-    /// The policy's state vector: [`ROBOT_STATE_NAMES`] then the task features.
+    /// The policy's state vector: [`ROBOT_STATE_NAMES`] then the task features, or in pixel
+    /// mode the image features instead (never both: the task's geometry is privileged).
     /// The quaternion is (w, x, y, z) with w >= 0, so equal rotations give equal vectors.
     pub fn state_vector(&self) -> Vec<f32> {
         let p = self.tcp_in_base.translation.vector;
         let q = self.tcp_in_base.rotation.quaternion();
         let sign = if q.w < 0.0 { -1.0 } else { 1.0 };
-        let mut state = Vec::with_capacity(ROBOT_STATE_DIM + self.task_features.len());
-        state.extend([p.x, p.y, p.z, sign * q.w, sign * q.i, sign * q.j, sign * q.k]);
-        state.extend(self.tcp_velocity_in_base);
-        state.push(self.gripper_width_m);
-        state.extend(self.joint_positions_rad);
-        state.extend(&self.task_features);
-        state.into_iter().map(|v| v as f32).collect()
+        let mut robot = Vec::with_capacity(ROBOT_STATE_DIM);
+        robot.extend([p.x, p.y, p.z, sign * q.w, sign * q.i, sign * q.j, sign * q.k]);
+        robot.extend(self.tcp_velocity_in_base);
+        robot.push(self.gripper_width_m);
+        robot.extend(self.joint_positions_rad);
+        let robot = robot.into_iter().map(|v| v as f32);
+        match &self.image_features {
+            Some(images) => robot.chain(images.iter().copied()).collect(),
+            None => robot.chain(self.task_features.iter().map(|&v| v as f32)).collect(),
+        }
     }
 
     /// q_t of Eq. 2: the six joint positions and the gripper width.
@@ -219,6 +228,8 @@ pub enum EnvError {
     Interrupted,
     #[error("this env has no cameras to attach (the simulation renders them with the `render` feature)")]
     NoCameras,
+    #[error("pixel observations: {0}")]
+    Encoder(String),
 }
 
 /// An environment: the simulated arm or the real one.
@@ -267,6 +278,7 @@ mod tests {
             task_features: vec![7.0, 8.0],
             contact_force_n: 9.0,
             frames: Frames::default(),
+            image_features: None,
         };
         let a = observation(rotation).state_vector();
         assert_eq!(a.len(), ROBOT_STATE_DIM + 2);
@@ -276,5 +288,16 @@ mod tests {
         assert_eq!(a[13], 0.04);
         assert_eq!(&a[20..], &[7.0, 8.0]);
         assert_eq!(observation(rotation).proprio(), [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.04]);
+        // Pixel mode: the image features replace the task features, which then reach nothing.
+        let pixels = |task_features: Vec<f64>| Observation {
+            task_features,
+            image_features: Some(vec![0.5f32, -0.5, 0.25].into()),
+            ..observation(rotation)
+        };
+        let p = pixels(vec![7.0, 8.0]).state_vector();
+        assert_eq!(p.len(), ROBOT_STATE_DIM + 3);
+        assert_eq!(&p[..ROBOT_STATE_DIM], &a[..ROBOT_STATE_DIM]);
+        assert_eq!(&p[ROBOT_STATE_DIM..], &[0.5, -0.5, 0.25]);
+        assert_eq!(p, pixels(vec![-70.0, 80.0, 1.0]).state_vector(), "another task state, the same vector");
     }
 }

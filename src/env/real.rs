@@ -199,6 +199,7 @@ impl RealArmEnv {
             // A camera driver for the real arm is not attached yet (the V4L2 `Camera` is the
             // seam): `attach_cameras` refuses.
             frames: Default::default(),
+            image_features: None,
         })
     }
 

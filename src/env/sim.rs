@@ -218,6 +218,7 @@ impl SimEnv {
             task_features: self.task.features(&self.data),
             contact_force_n: status.contact_force_n,
             frames,
+            image_features: None,
         })
     }
 

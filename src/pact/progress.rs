@@ -233,6 +233,20 @@ pub struct ProgressModel {
     pub net: ProgressNet,
     pub meta: ProgressMeta,
     pub device: Device,
+    /// A pixel model's frozen ResNet-18 ([`image_encoder`]), which [`ProgressModel::predict`]
+    /// runs over an episode's frames; None for a state model.
+    pub image_encoder: Option<std::sync::Arc<crate::vision::inference::CpuResNet>>,
+}
+
+/// The seed of the pixel progress model's frozen ResNet-18 (torchvision's initialisation; no
+/// pretrained weights can be fetched here): the same network every time it is built.
+pub const PIXEL_ENCODER_SEED: u64 = 18;
+
+/// The pixel progress model's frozen ResNet-18, channels-last.
+pub fn image_encoder() -> crate::vision::inference::CpuResNet {
+    use crate::vision::resnet::ResNetConfig;
+    let device = Device::flex();
+    crate::vision::inference::CpuResNet::new(&ResNetConfig::RESNET18.init_seeded(PIXEL_ENCODER_SEED, &device).fold_batch_norm())
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -321,6 +335,24 @@ impl ProgressModel {
         should_stop: &dyn Fn() -> bool,
     ) -> Result<Self, ProgressError> {
         Self::fit(episodes, Some(images), config, gamma, seed, device, should_stop)
+    }
+
+    /// The pixel model from the episodes' own frames (both cameras at every step): their
+    /// residual features through [`image_encoder`], which the model then keeps for
+    /// [`ProgressModel::predict`].
+    pub fn train_on_frames(
+        episodes: &[&[StepRecord]],
+        config: &ProgressConfig,
+        gamma: f64,
+        seed: u64,
+        device: &Device,
+        should_stop: &dyn Fn() -> bool,
+    ) -> Result<Self, ProgressError> {
+        let encoder = std::sync::Arc::new(image_encoder());
+        let images: Vec<Vec<Vec<f32>>> = episodes.iter().map(|e| residual_features(e, &encoder)).collect::<Result<_, _>>()?;
+        let mut model = Self::fit(episodes, Some(&images), config, gamma, seed, device, should_stop)?;
+        model.image_encoder = Some(encoder);
+        Ok(model)
     }
 
     fn fit(
@@ -414,7 +446,7 @@ impl ProgressModel {
             loss_curve,
         };
         let meta = ProgressMeta { pact_version: env!("CARGO_PKG_VERSION").into(), dims, config: config.clone(), input_normalizer, report };
-        Ok(Self { net: net.valid(), meta, device: inner })
+        Ok(Self { net: net.valid(), meta, device: inner, image_encoder: None })
     }
 
     /// The Eq. 3 loss of this model on `episodes` (for held-out checks).
@@ -438,6 +470,10 @@ impl ProgressModel {
 
     /// p_t for every step of an episode.
     pub fn predict(&self, steps: &[StepRecord]) -> Result<Vec<f32>, ProgressError> {
+        if let Some(encoder) = &self.image_encoder {
+            let images = residual_features(steps, encoder)?;
+            return self.predict_with_images(steps, &images);
+        }
         let inputs = episode_inputs(steps, None, self.meta.dims)?;
         self.predict_inputs(inputs)
     }
@@ -492,7 +528,13 @@ impl ProgressModel {
         let net = ProgressNet::new(meta.dims, &meta.config, &mut StdRng::seed_from_u64(0), &inner);
         let net_path = dir.join("progress_model.bpk");
         let net = net.try_load_file(&net_path).map_err(|e| file_error(&net_path, format!("cannot load ({e})")))?;
-        Ok(Self { net, meta, device: inner })
+        let image_encoder = (meta.dims.image > 0).then(|| std::sync::Arc::new(image_encoder()));
+        if let Some(encoder) = &image_encoder
+            && encoder.output_channels() != meta.dims.image
+        {
+            return Err(file_error(&meta_path, format!("takes {} image features per camera, its ResNet-18 gives {}", meta.dims.image, encoder.output_channels())));
+        }
+        Ok(Self { net, meta, device: inner, image_encoder })
     }
 }
 
@@ -580,6 +622,7 @@ mod tests {
             gripper_toggled: false,
             gripper_closed: false,
             frames: Default::default(),
+            next_frames: Default::default(),
         }
     }
 

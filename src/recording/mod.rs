@@ -138,6 +138,10 @@ pub struct StepRecord {
     /// writer puts them on their own `foxglove.CompressedImage` channels.
     #[serde(skip)]
     pub frames: crate::env::Frames,
+    /// The frames at s_{t+1} (the next step's `frames`; for the last step, those of the
+    /// observation the episode ended on), so a pixel state s_{t+1} can be encoded. Not recorded.
+    #[serde(skip)]
+    pub next_frames: crate::env::Frames,
 }
 
 /// How an episode was driven.

@@ -393,6 +393,7 @@ mod tests {
             task_features: Vec::new(),
             contact_force_n: 0.0,
             frames: Default::default(),
+            image_features: None,
         };
         let first = loop {
             if let Some(a) = op.intervene(&obs, &Action::ZERO) {

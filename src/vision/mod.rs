@@ -7,10 +7,13 @@
 //! - [`weights`]: loading torchvision `.pth` state dicts and safetensors files into them;
 //! - [`projection`]: a frozen principal-component reduction of the feature map's channels,
 //!   fitted on demonstration frames (what makes the heads and the replay affordable on a CPU);
+//! - [`observation`]: the policy's pixel observations: the fitted frozen encoder from frames to
+//!   the state vector's image part, and the env wrapper that adds them to every observation;
 //! - [`pooling`]: HIL-SERL's learned spatial-embedding pooling and bottleneck per camera, and
 //!   the proprioception projection: the trainable heads over the frozen backbone.
 
 pub mod inference;
+pub mod observation;
 pub mod pooling;
 pub mod projection;
 pub mod resnet;
@@ -28,8 +31,9 @@ pub enum ObservationMode {
     /// The privileged state vector (the task's geometry): fast, simulation only.
     #[default]
     State,
-    /// Camera frames and proprioception only, as the paper. So far only the progress model
-    /// (`pact progress train --obs pixels`) takes it; the policy does not yet.
+    /// Camera frames and proprioception only, as the paper: the policy, the critics and the
+    /// grasp critic see the robot's own state and the frozen ResNet-10's projected feature
+    /// maps ([`observation`]); the progress model the ResNet-18 residuals of Eq. 2.
     Pixels,
 }
 
@@ -48,11 +52,27 @@ pub struct VisionConfig {
     pub record_frames_every_steps: u32,
     /// JPEG quality of recorded frames, 1-100.
     pub jpeg_quality: u8,
+    /// Principal components kept per camera of the policy encoder's 512 channels, at every
+    /// position of its feature map ([`projection`]); the state vector's image part is
+    /// cameras x components x positions long (2 x 32 x 16 = 1,024 at 128 px).
+    pub policy_components: usize,
+    /// A torchvision-layout ResNet-10 state dict (`.pth` / `.safetensors`) for the policy
+    /// encoder; unset, the seeded torchvision initialisation (no pretrained weights are
+    /// shipped).
+    pub policy_encoder_weights: Option<std::path::PathBuf>,
 }
 
 impl Default for VisionConfig {
     fn default() -> Self {
-        Self { observations: ObservationMode::State, cameras: CameraName::ALL.to_vec(), image_size_px: 128, record_frames_every_steps: 1, jpeg_quality: 90 }
+        Self {
+            observations: ObservationMode::State,
+            cameras: CameraName::ALL.to_vec(),
+            image_size_px: 128,
+            record_frames_every_steps: 1,
+            jpeg_quality: 90,
+            policy_components: 32,
+            policy_encoder_weights: None,
+        }
     }
 }
 
@@ -68,10 +88,27 @@ impl VisionConfig {
         if !(16..=1024).contains(&self.image_size_px) {
             return Err(("vision.image_size_px", format!("must be in [16, 1024] pixels, got {}", self.image_size_px)));
         }
+        if !(1..=512).contains(&self.policy_components) {
+            return Err(("vision.policy_components", format!("must be in [1, 512] (the encoder's channels), got {}", self.policy_components)));
+        }
         if !(1..=100).contains(&self.jpeg_quality) {
             return Err(("vision.jpeg_quality", format!("must be in [1, 100], got {}", self.jpeg_quality)));
         }
         Ok(())
+    }
+
+    /// The policy encoder's backbone.
+    pub fn policy_backbone(&self) -> observation::BackboneSource {
+        match &self.policy_encoder_weights {
+            Some(path) => observation::BackboneSource::Weights { path: path.clone() },
+            None => observation::BackboneSource::Seeded { seed: observation::POLICY_ENCODER_SEED },
+        }
+    }
+
+    /// The length of the state vector's image part in pixel mode.
+    pub fn policy_feature_dim(&self) -> usize {
+        let map = resnet::ResNetConfig::RESNET10.output_size(self.image_size_px as usize);
+        self.cameras.len() * self.policy_components * map * map
     }
 
     pub fn frame_recording(&self) -> FrameRecording {
@@ -91,6 +128,8 @@ mod tests {
             (VisionConfig { cameras: vec![CameraName::Side, CameraName::Side], ..Default::default() }, "vision.cameras"),
             (VisionConfig { image_size_px: 8, ..Default::default() }, "vision.image_size_px"),
             (VisionConfig { jpeg_quality: 0, ..Default::default() }, "vision.jpeg_quality"),
+            (VisionConfig { policy_components: 0, ..Default::default() }, "vision.policy_components"),
+            (VisionConfig { policy_components: 513, ..Default::default() }, "vision.policy_components"),
         ];
         for (config, field) in cases {
             assert_eq!(config.validate().unwrap_err().0, field);

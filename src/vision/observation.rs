@@ -1,0 +1,357 @@
+//! Pixel observations for the policy, the critics and the grasp critic (`--obs pixels`).
+//!
+//! What they see in pixel mode is the robot's own state (TCP pose and velocity from the joint
+//! encoders, gripper width, joint positions) and, per camera, the frozen ResNet-10's feature map
+//! of the frame, its channels projected onto their leading principal components
+//! ([`ChannelProjection`], fitted once on the demonstrations' frames), flattened
+//! channel-major (`c * positions + p`). The task's geometry (object poses, offsets) never
+//! reaches them: [`PixelEnv`] puts these features where the state vector had the task
+//! features ([`Observation::image_features`]).
+//!
+//! The learned part of HIL-SERL's image head (spatial-embedding pooling, dense bottleneck,
+//! LayerNorm, tanh, per network) is here each network's first layer over the flattened map
+//! (dense, LayerNorm, tanh): the pooling and the bottleneck are both linear, so their
+//! composition is one linear map of this input, of which a dense layer is the unconstrained
+//! form. The backbone and the projection are frozen, so every frame is encoded once, on the
+//! actor's thread, and the replay keeps the features (4 bytes x cameras x components x
+//! positions per state), not the frames.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use burn::tensor::Device;
+use serde::{Deserialize, Serialize};
+
+use crate::camera::CameraName;
+use crate::env::{Env, EnvError, EnvSpec, Frames, Observation, ROBOT_STATE_NAMES, StepOutcome};
+use crate::recording::StepRecord;
+use crate::vision::inference::CpuResNet;
+use crate::vision::projection::{ChannelProjection, ProjectionError};
+use crate::vision::resnet::ResNetConfig;
+use crate::vision::weights::{WeightsError, load_resnet};
+
+/// The file a fitted encoder is kept in (in a run directory and in every checkpoint).
+pub const ENCODER_FILE: &str = "pixel_encoder.json";
+
+#[derive(Debug, thiserror::Error)]
+pub enum PixelError {
+    #[error("episode {episode} step {step} has no {camera} camera frame (pixel observations need the cameras attached when recording)")]
+    MissingFrame { episode: u64, step: u32, camera: &'static str },
+    #[error("a {camera} frame is {width} x {height}, the encoder takes {size_px} x {size_px}")]
+    FrameSize { camera: &'static str, width: u32, height: u32, size_px: u32 },
+    #[error("no frame of the {0} camera in this observation")]
+    NoFrame(&'static str),
+    #[error("fitting the {camera} camera's channel projection: {source}")]
+    Projection { camera: &'static str, source: ProjectionError },
+    #[error(transparent)]
+    Weights(#[from] WeightsError),
+    #[error("{path}: {detail}")]
+    File { path: PathBuf, detail: String },
+}
+
+/// Where the frozen ResNet-10 comes from.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BackboneSource {
+    /// torchvision's initialisation from this seed (no pretrained weights are at hand).
+    Seeded { seed: u64 },
+    /// A torchvision-layout ResNet-10 state dict (`.pth` or `.safetensors`).
+    Weights { path: PathBuf },
+}
+
+impl BackboneSource {
+    fn build(&self) -> Result<CpuResNet, PixelError> {
+        let device = Device::flex();
+        let net = match self {
+            BackboneSource::Seeded { seed } => ResNetConfig::RESNET10.init_seeded(*seed, &device),
+            BackboneSource::Weights { path } => load_resnet(ResNetConfig::RESNET10, path, &device)?,
+        };
+        Ok(CpuResNet::new(&net.fold_batch_norm()))
+    }
+}
+
+/// The seed of the policy's frozen ResNet-10 when no weights file is given.
+pub const POLICY_ENCODER_SEED: u64 = 10;
+
+/// What a fitted encoder is, as saved.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PixelEncoderSpec {
+    pub backbone: BackboneSource,
+    /// In the order their features are concatenated.
+    pub cameras: Vec<CameraName>,
+    pub image_size_px: u32,
+    /// The backbone's feature map is `feature_map_size` x `feature_map_size`.
+    pub feature_map_size: usize,
+    /// One per camera, in `cameras` order.
+    pub projections: Vec<ChannelProjection>,
+}
+
+/// The frozen encoder from frames to the state vector's image part.
+#[derive(Debug, Clone)]
+pub struct PixelEncoder {
+    pub spec: PixelEncoderSpec,
+    backbone: CpuResNet,
+}
+
+impl PixelEncoder {
+    /// Fits each camera's projection (`components` channels) on every frame of `episodes`.
+    pub fn fit(backbone: BackboneSource, cameras: &[CameraName], image_size_px: u32, components: usize, episodes: &[&[StepRecord]]) -> Result<Self, PixelError> {
+        let steps = episodes.iter().flat_map(|e| e.iter());
+        for step in steps.clone() {
+            if let Some(camera) = cameras.iter().find(|c| !step.frames.iter().any(|(name, _)| name == *c)) {
+                return Err(PixelError::MissingFrame { episode: step.episode, step: step.step, camera: camera.as_str() });
+            }
+        }
+        let frames: Vec<&Frames> = steps.map(|s| &s.frames).collect();
+        Self::fit_frames(backbone, cameras, image_size_px, components, &frames)
+    }
+
+    /// Fits each camera's projection on its frame in each of `frames`.
+    pub fn fit_frames(backbone: BackboneSource, cameras: &[CameraName], image_size_px: u32, components: usize, frames: &[&Frames]) -> Result<Self, PixelError> {
+        let net = backbone.build()?;
+        let feature_map_size = ResNetConfig::RESNET10.output_size(image_size_px as usize);
+        let positions = feature_map_size * feature_map_size;
+        let channels = net.output_channels();
+        let mut projections = Vec::with_capacity(cameras.len());
+        for &camera in cameras {
+            // One row of `channels` per position of every map.
+            let mut rows = Vec::with_capacity(frames.len() * positions * channels);
+            for step_frames in frames {
+                let (map, _) = net.forward_frame(frame_of(step_frames, camera, image_size_px)?, image_size_px as usize);
+                rows.extend((0..positions).flat_map(|p| (0..channels).map(move |c| (c, p))).map(|(c, p)| map[c * positions + p]));
+            }
+            let projection = ChannelProjection::fit(&rows, channels, components).map_err(|source| PixelError::Projection { camera: camera.as_str(), source })?;
+            projections.push(projection);
+        }
+        let spec = PixelEncoderSpec { backbone, cameras: cameras.to_vec(), image_size_px, feature_map_size, projections };
+        Ok(Self { spec, backbone: net })
+    }
+
+    /// Features per state: cameras x components x positions.
+    pub fn feature_dim(&self) -> usize {
+        let positions = self.spec.feature_map_size * self.spec.feature_map_size;
+        self.spec.projections.iter().map(|p| p.components * positions).sum()
+    }
+
+    /// The whole pixel state vector's names: the robot's, then [`PixelEncoder::feature_names`].
+    pub fn state_names(&self) -> Vec<String> {
+        ROBOT_STATE_NAMES.iter().map(|s| s.to_string()).chain(self.feature_names()).collect()
+    }
+
+    /// `<camera>_pc<k>_r<row>c<col>`, in the features' order.
+    pub fn feature_names(&self) -> Vec<String> {
+        let n = self.spec.feature_map_size;
+        let mut names = Vec::with_capacity(self.feature_dim());
+        for (camera, projection) in self.spec.cameras.iter().zip(&self.spec.projections) {
+            for k in 0..projection.components {
+                for p in 0..n * n {
+                    names.push(format!("{}_pc{k:02}_r{}c{}", camera.as_str(), p / n, p % n));
+                }
+            }
+        }
+        names
+    }
+
+    /// The image features of one step's frames.
+    pub fn encode(&self, frames: &Frames) -> Result<Vec<f32>, PixelError> {
+        let positions = self.spec.feature_map_size * self.spec.feature_map_size;
+        let mut out = Vec::with_capacity(self.feature_dim());
+        for (&camera, projection) in self.spec.cameras.iter().zip(&self.spec.projections) {
+            let frame = frame_of(frames, camera, self.spec.image_size_px)?;
+            let (map, _) = self.backbone.forward_frame(frame, self.spec.image_size_px as usize);
+            out.extend(projection.apply_chw(&map, positions));
+        }
+        Ok(out)
+    }
+
+    /// Rewrites recorded steps' s_t and s_{t+1} as pixel states: the robot part as recorded,
+    /// then the features of `frames` and `next_frames` in place of the task features.
+    pub fn restate(&self, steps: &mut [StepRecord]) -> Result<(), PixelError> {
+        let robot = ROBOT_STATE_NAMES.len();
+        for step in steps {
+            let missing = |camera| PixelError::MissingFrame { episode: step.episode, step: step.step, camera };
+            let state = self.encode(&step.frames).map_err(|e| if let PixelError::NoFrame(c) = e { missing(c) } else { e })?;
+            let next = self.encode(&step.next_frames).map_err(|e| if let PixelError::NoFrame(c) = e { missing(c) } else { e })?;
+            step.state.truncate(robot);
+            step.state.extend(state);
+            step.next_state.truncate(robot);
+            step.next_state.extend(next);
+        }
+        Ok(())
+    }
+
+    pub fn save(&self, path: &Path) -> Result<(), PixelError> {
+        let text = serde_json::to_string(&self.spec).expect("an encoder spec serialises");
+        // Whole or not at all: written beside, then renamed over.
+        let partial = path.with_extension("json.partial");
+        let write_error = |e: std::io::Error| PixelError::File { path: path.to_path_buf(), detail: format!("cannot write: {e}") };
+        std::fs::write(&partial, text).map_err(write_error)?;
+        std::fs::rename(&partial, path).map_err(write_error)
+    }
+
+    pub fn load(path: &Path) -> Result<Self, PixelError> {
+        let file_error = |detail: String| PixelError::File { path: path.to_path_buf(), detail };
+        let text = std::fs::read(path).map_err(|e| file_error(format!("cannot read: {e}")))?;
+        let spec: PixelEncoderSpec = serde_json::from_slice(&text).map_err(|e| file_error(format!("not a pixel encoder file: {e}")))?;
+        let backbone = spec.backbone.build()?;
+        let consistent = spec.projections.len() == spec.cameras.len()
+            && spec.projections.iter().all(|p| p.channels == backbone.output_channels() && p.mean.len() == p.channels && p.basis.len() == p.channels * p.components)
+            && spec.feature_map_size == ResNetConfig::RESNET10.output_size(spec.image_size_px as usize);
+        if !consistent {
+            return Err(file_error("its projections do not fit its cameras, backbone or image size".into()));
+        }
+        Ok(Self { spec, backbone })
+    }
+}
+
+fn frame_of(frames: &Frames, camera: CameraName, size_px: u32) -> Result<&[u8], PixelError> {
+    let (_, frame) = frames.iter().find(|(c, _)| *c == camera).ok_or(PixelError::NoFrame(camera.as_str()))?;
+    if frame.width != size_px || frame.height != size_px {
+        return Err(PixelError::FrameSize { camera: camera.as_str(), width: frame.width, height: frame.height, size_px });
+    }
+    Ok(&frame.rgb)
+}
+
+/// An env whose observations carry the encoder's image features (and whose spec names them in
+/// place of the task features). The cameras are attached at construction.
+pub struct PixelEnv {
+    inner: Box<dyn Env>,
+    encoder: Arc<PixelEncoder>,
+    spec: EnvSpec,
+}
+
+impl PixelEnv {
+    pub fn new(mut inner: Box<dyn Env>, encoder: Arc<PixelEncoder>) -> Result<Self, EnvError> {
+        inner.attach_cameras(&encoder.spec.cameras, encoder.spec.image_size_px)?;
+        let mut spec = inner.spec().clone();
+        spec.state_names = encoder.state_names();
+        Ok(Self { inner, encoder, spec })
+    }
+
+    /// `env` as a policy through `encoder` sees it: wrapped when there is one (pixel mode).
+    pub fn wrap(env: Box<dyn Env>, encoder: Option<&Arc<PixelEncoder>>) -> Result<Box<dyn Env>, EnvError> {
+        match encoder {
+            Some(encoder) => Ok(Box::new(PixelEnv::new(env, encoder.clone())?)),
+            None => Ok(env),
+        }
+    }
+
+    fn observe(&self, mut observation: Observation) -> Result<Observation, EnvError> {
+        let features = self.encoder.encode(&observation.frames).map_err(|e| EnvError::Encoder(e.to_string()))?;
+        observation.image_features = Some(features.into());
+        Ok(observation)
+    }
+}
+
+impl Env for PixelEnv {
+    fn spec(&self) -> &EnvSpec {
+        &self.spec
+    }
+
+    fn reset(&mut self, seed: u64) -> Result<Observation, EnvError> {
+        let observation = self.inner.reset(seed)?;
+        self.observe(observation)
+    }
+
+    fn step(&mut self, action: &crate::env::Action) -> Result<StepOutcome, EnvError> {
+        let mut outcome = self.inner.step(action)?;
+        outcome.observation = self.observe(outcome.observation)?;
+        Ok(outcome)
+    }
+
+    fn reset_summary(&self) -> serde_json::Value {
+        self.inner.reset_summary()
+    }
+
+    fn safety_counts(&self) -> Option<crate::safety::SafetyCounts> {
+        self.inner.safety_counts()
+    }
+
+    /// The encoder's cameras are attached already: asking for any of them at its size is
+    /// granted (an evaluation video of the side camera); others would change what the encoder
+    /// sees and are refused.
+    fn attach_cameras(&mut self, cameras: &[CameraName], size_px: u32) -> Result<(), EnvError> {
+        let ours = &self.encoder.spec;
+        if size_px == ours.image_size_px && cameras.iter().all(|c| ours.cameras.contains(c)) {
+            return Ok(());
+        }
+        Err(EnvError::Encoder(format!(
+            "the pixel encoder's cameras are {:?} at {} px; cannot attach {:?} at {size_px} px as well",
+            ours.cameras.iter().map(|c| c.as_str()).collect::<Vec<_>>(),
+            ours.image_size_px,
+            cameras.iter().map(|c| c.as_str()).collect::<Vec<_>>()
+        )))
+    }
+}
+
+#[cfg(all(test, feature = "render"))]
+mod tests {
+    use super::*;
+    use crate::config::Config;
+    use crate::env::ROBOT_STATE_DIM;
+    use crate::env::sim::SimEnv;
+
+    const SIZE_PX: u32 = 64;
+
+    /// An encoder fitted on three reset frames of insertion (64 px: a 2 x 2 map).
+    fn fitted(config: &Config) -> PixelEncoder {
+        let (mut env, _) = SimEnv::with_expert(config).unwrap();
+        env.attach_cameras(&CameraName::ALL, SIZE_PX).unwrap();
+        let frames: Vec<Frames> = (0..3).map(|seed| env.reset(seed).unwrap().frames).collect();
+        let frames: Vec<&Frames> = frames.iter().collect();
+        PixelEncoder::fit_frames(BackboneSource::Seeded { seed: POLICY_ENCODER_SEED }, &CameraName::ALL, SIZE_PX, 4, &frames).unwrap()
+    }
+
+    #[test]
+    fn a_pixel_env_shows_the_learner_only_the_robot_and_the_frames() {
+        let config = Config::default();
+        let encoder = Arc::new(fitted(&config));
+        assert_eq!(encoder.feature_dim(), 2 * 4 * 4);
+        let (sim, _) = SimEnv::with_expert(&config).unwrap();
+        let task_names: Vec<String> = sim.spec().state_names[ROBOT_STATE_DIM..].to_vec();
+        assert!(!task_names.is_empty());
+        let mut env = PixelEnv::new(Box::new(sim), encoder.clone()).unwrap();
+        assert_eq!(env.spec().state_dim(), ROBOT_STATE_DIM + encoder.feature_dim());
+        assert!(env.spec().state_names.iter().all(|n| !task_names.contains(n)), "{:?}", env.spec().state_names);
+        // Every state is a function of the robot's own state and the frames: the robot part,
+        // then the encoder's features of this step's frames, after a reset and after a step.
+        let check = |observation: &Observation| {
+            let state = observation.state_vector();
+            assert_eq!(state.len(), ROBOT_STATE_DIM + encoder.feature_dim());
+            let robot = Observation { image_features: None, task_features: Vec::new(), ..observation.clone() }.state_vector();
+            assert_eq!(&state[..ROBOT_STATE_DIM], robot.as_slice());
+            assert_eq!(&state[ROBOT_STATE_DIM..], encoder.encode(&observation.frames).unwrap().as_slice());
+        };
+        let first = env.reset(11).unwrap();
+        check(&first);
+        let outcome = env.step(&crate::env::Action([0.3, 0.0, -0.2, 0.0, 0.0, 0.0, -1.0])).unwrap();
+        check(&outcome.observation);
+        assert_ne!(first.state_vector()[ROBOT_STATE_DIM..], outcome.observation.state_vector()[ROBOT_STATE_DIM..], "the arm moved in view");
+        // Its cameras may be asked for again (a video); others, or another size, may not.
+        assert!(env.attach_cameras(&[CameraName::Side], SIZE_PX).is_ok());
+        assert!(env.attach_cameras(&[CameraName::Side], 128).is_err());
+    }
+
+    #[test]
+    fn a_saved_encoder_loads_to_the_same_features_and_a_bad_file_is_named() {
+        let config = Config::default();
+        let encoder = fitted(&config);
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join(ENCODER_FILE);
+        encoder.save(&path).unwrap();
+        let loaded = PixelEncoder::load(&path).unwrap();
+        let (mut env, _) = SimEnv::with_expert(&config).unwrap();
+        env.attach_cameras(&CameraName::ALL, SIZE_PX).unwrap();
+        let frames = env.reset(5).unwrap().frames;
+        assert_eq!(encoder.encode(&frames).unwrap(), loaded.encode(&frames).unwrap());
+        // A projection that does not fit the backbone is refused, naming the file.
+        let mut spec = encoder.spec.clone();
+        spec.projections[0].channels = 7;
+        std::fs::write(&path, serde_json::to_string(&spec).unwrap()).unwrap();
+        let err = PixelEncoder::load(&path).unwrap_err().to_string();
+        assert!(err.contains(ENCODER_FILE) && err.contains("projections"), "{err}");
+        // Frames without a camera the encoder reads are an error naming it.
+        let wrist_only: Frames = frames.iter().filter(|(c, _)| *c == CameraName::Wrist).cloned().collect::<Vec<_>>().into();
+        assert!(encoder.encode(&wrist_only).unwrap_err().to_string().contains("side"));
+    }
+}
