@@ -18,6 +18,9 @@ use burn::tensor::{Device, Distribution, Tensor};
 use pact::vision::inference::CpuResNet;
 use pact::vision::resnet::{FrozenResNet, ResNetConfig};
 
+#[path = "../tests/common/synthetic.rs"]
+mod synthetic;
+
 #[global_allocator]
 static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
@@ -183,6 +186,76 @@ fn config_horizon(env: &pact::env::sim::SimEnv) -> usize {
     env.spec().horizon_steps
 }
 
+/// Learner updates/s (one update: critic, actor and temperature steps, batch 256) on states of
+/// `state_dim` values, with its replay's bytes per transition in memory and in a checkpoint.
+fn learner_updates_per_s(state_dim: usize) -> (f64, f64, f64) {
+    use pact::config::Config;
+    use pact::learner::Learner;
+    let config = Config::default();
+    let shape = synthetic::Shape { state_dim, action_dim: 6, episode_steps: 20, intervention_every: None };
+    let (demos, online) = (synthetic::transitions(&shape, 1_000, 1), synthetic::transitions(&shape, 1_000, 2));
+    let mut learner = Learner::new(&config, state_dim, 6, &demos, &Device::flex()).expect("a learner");
+    for t in &online {
+        learner.add(t).expect("a transition");
+    }
+    learner.step().expect("warm-up");
+    let (mut updates, start) = (0, Instant::now());
+    while start.elapsed().as_secs_f64() < SECONDS_PER_MEASUREMENT {
+        learner.step().expect("an update");
+        updates += 1;
+    }
+    let rate = updates as f64 / start.elapsed().as_secs_f64();
+    let saved = serde_json::to_vec(&learner.online).expect("serialises").len() as f64 / learner.online.len() as f64;
+    // s and s' per transition, f32, plus the action, the policy's and the bookkeeping.
+    let in_memory = (2 * state_dim + 2 * 6) as f64 * 4.0 + 40.0;
+    (rate, in_memory, saved)
+}
+
+/// The actor's step in pixel mode, insertion at 128 px: the policy's action on the last
+/// observation, then the env step (physics, rendering both cameras, encoding both frames):
+/// (p50, p99) ms over `steps` steps.
+#[cfg(feature = "render")]
+fn pixel_actor_step_ms(components: usize, steps: usize) -> Result<(f64, f64), String> {
+    use std::sync::Arc;
+
+    use pact::actor::{ActionMode, SacPolicy};
+    use pact::camera::CameraName;
+    use pact::config::Config;
+    use pact::env::Env;
+    use pact::env::sim::SimEnv;
+    use pact::learner::Learner;
+    use pact::policy::Policy;
+    use pact::vision::observation::{BackboneSource, POLICY_ENCODER_SEED, PixelEncoder, PixelEnv};
+
+    let config = Config::default();
+    let (mut env, _) = SimEnv::with_expert(&config).map_err(|e| e.to_string())?;
+    env.attach_cameras(&CameraName::ALL, IMAGE_SIZE_PX as u32).map_err(|e| e.to_string())?;
+    let frames: Vec<_> = (0..8).map(|seed| env.reset(seed).map(|o| o.frames)).collect::<Result<_, _>>().map_err(|e| e.to_string())?;
+    let frames: Vec<_> = frames.iter().collect();
+    let backbone = BackboneSource::Seeded { seed: POLICY_ENCODER_SEED };
+    let encoder = PixelEncoder::fit_frames(backbone, &CameraName::ALL, IMAGE_SIZE_PX as u32, components, &frames).map_err(|e| e.to_string())?;
+    let mut env = PixelEnv::new(Box::new(env), Arc::new(encoder)).map_err(|e| e.to_string())?;
+    let learner = Learner::new(&config, env.spec().state_dim(), 6, &[], &Device::flex()).map_err(|e| e.to_string())?;
+    let mut policy = SacPolicy::new(Arc::new(learner.snapshot()), learner.sac.inner_device().clone(), ActionMode::Sample);
+    policy.reset(0);
+    let mut observation = env.reset(0).map_err(|e| e.to_string())?;
+    let mut times = Vec::with_capacity(steps);
+    for i in 0..steps {
+        let start = Instant::now();
+        let action = policy.act(&observation);
+        let outcome = env.step(&action).map_err(|e| e.to_string())?;
+        times.push(1e3 * start.elapsed().as_secs_f64());
+        observation = if outcome.done() { env.reset(i as u64).map_err(|e| e.to_string())? } else { outcome.observation };
+    }
+    times.sort_by(f64::total_cmp);
+    Ok((times[steps / 2], times[steps * 99 / 100]))
+}
+
+#[cfg(not(feature = "render"))]
+fn pixel_actor_step_ms(_components: usize, _steps: usize) -> Result<(f64, f64), String> {
+    Err("built without the `render` feature".into())
+}
+
 fn main() {
     println!("vision benchmark: {IMAGE_SIZE_PX} x {IMAGE_SIZE_PX} RGB, medians of {ROUNDS} interleaved rounds");
     match render_frames_per_s() {
@@ -233,6 +306,25 @@ fn main() {
     println!("  all on one thread (burn's rayon pool, torch.set_num_threads(1)) except the last two columns;");
     println!("  pact NHWC = vision::inference::CpuResNet, the actor's path (frames in, normalisation included)");
 
+    // Pixel mode end to end: the actor's step and the learner's update at pixel state sizes.
+    match pixel_actor_step_ms(16, 300) {
+        Ok((p50, p99)) => println!("  pixel-mode actor step (policy + physics + 2 cameras rendered + 2 frames encoded, 16 components): p50 {p50:.1} ms, p99 {p99:.1} ms (10 Hz control: 100 ms)"),
+        Err(e) => println!("  pixel-mode actor step: not measured ({e})"),
+    }
+    let map = ResNetConfig::RESNET10.output_size(IMAGE_SIZE_PX);
+    let (state_rate, _, _) = learner_updates_per_s(24);
+    println!("  learner updates/s, batch 256, burn-flex, 1 thread: state mode (24 values) {state_rate:.1}");
+    for components in [16, 32, 64] {
+        let dim = pact::env::ROBOT_STATE_DIM + 2 * components * map * map;
+        let (rate, memory, saved) = learner_updates_per_s(dim);
+        println!(
+            "    pixel mode, {components:>2} components ({dim} values): {rate:>6.1} updates/s ({:.2}x state mode); replay {:.1} KB per transition in memory, {:.1} KB in a checkpoint",
+            rate / state_rate,
+            memory / 1e3,
+            saved / 1e3
+        );
+    }
+
     // The learner's side: one camera head (spatial embeddings x 8, bottleneck 256) at batch 256.
     for channels in [512, 64] {
         println!("  camera head over {channels:>3} x 4 x 4 channels, batch 256: forward + backward {:.1} ms", head_ms(channels));
@@ -241,7 +333,7 @@ fn main() {
     {
         let net = CpuResNet::new(&ResNetConfig::RESNET10.init_seeded(0, &device).fold_batch_norm());
         for task in [pact::task::TaskName::Insertion, pact::task::TaskName::PickPlace] {
-            for components in [64, 128] {
+            for components in [16, 32, 64] {
                 match projection_kept(&net, task, components) {
                     Ok(kept) => println!(
                         "  {task}: {components} principal channels keep {} of the held-out ResNet-10 (seeded init) map variance",

@@ -54,7 +54,7 @@ pub struct VisionConfig {
     pub jpeg_quality: u8,
     /// Principal components kept per camera of the policy encoder's 512 channels, at every
     /// position of its feature map ([`projection`]); the state vector's image part is
-    /// cameras x components x positions long (2 x 32 x 16 = 1,024 at 128 px).
+    /// cameras x components x positions long (2 x 16 x 16 = 512 at 128 px).
     pub policy_components: usize,
     /// A torchvision-layout ResNet-10 state dict (`.pth` / `.safetensors`) for the policy
     /// encoder; unset, the seeded torchvision initialisation (no pretrained weights are
@@ -70,7 +70,7 @@ impl Default for VisionConfig {
             image_size_px: 128,
             record_frames_every_steps: 1,
             jpeg_quality: 90,
-            policy_components: 32,
+            policy_components: 16,
             policy_encoder_weights: None,
         }
     }
