@@ -155,8 +155,9 @@ fn render_writes_both_cameras_frames() {
 }
 
 /// `train --obs pixels` end to end on a tiny budget: the encoder is fitted on the demos'
-/// frames and kept in the run and its checkpoint, the episode log reads back, and `eval`
-/// runs the checkpoint through the same encoder. --demos and --resume with --obs
+/// frames and kept in the run and its checkpoint, the episode log reads back (and
+/// `progress inspect` runs the pixel progress model on its frames), and `eval` runs the
+/// checkpoint through the same encoder. --demos and --resume with --obs
 /// are refused.
 #[cfg(feature = "render")]
 #[test]
@@ -175,6 +176,10 @@ fn train_and_eval_on_pixels() {
     }
     let out = pact(&["inspect", "run/episodes.mcap"], dir.path());
     assert!(out.status.success(), "{}", text(&out));
+    // The pixel progress model reads an episode's frames back from the log's camera channels.
+    let out = pact(&["progress", "inspect", "run/episodes.mcap", "--model", "run", "--out", "curve.png"], dir.path());
+    assert!(out.status.success(), "{}", text(&out));
+    assert!(dir.path().join("curve.png").is_file());
     let out = pact(&["eval", "--checkpoint", "run", "--episodes", "1"], dir.path());
     assert!(out.status.success(), "{}", text(&out));
     assert!(text(&out).contains("success rate"), "{}", text(&out));

@@ -131,6 +131,17 @@ pub fn inspect(settings: &ProgressInspectSettings) -> anyhow::Result<()> {
             eprintln!("warning: {e}; localising segments with the default [pact.segments]");
             crate::config::Config::default()
         });
+    // A pixel model reads the episode's frames, decoded from the recording's camera channels
+    // (JPEG, so close to, not equal to, what the run saw).
+    let with_frames;
+    let episode = match model.image_encoder {
+        Some(_) => {
+            let id = episode.summary.episode;
+            with_frames = recording::read_with_frames(&settings.file, settings.recover, &[id])?;
+            with_frames.episodes.iter().find(|e| e.summary.episode == id).expect("the same file holds the same episodes")
+        }
+        None => episode,
+    };
     let progress = model.predict(&episode.steps)?;
     let intervening: Vec<bool> = episode.steps.iter().map(|s| s.intervention).collect();
     let segments = localise(&progress, &intervening, &config.pact.segments);

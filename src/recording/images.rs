@@ -30,8 +30,32 @@ impl FrameRecording {
     }
 }
 
+/// Every camera channel's topic starts so: `/pact/camera/<name>`.
+pub const CAMERA_TOPIC_PREFIX: &str = "/pact/camera/";
+
 pub fn topic(camera: CameraName) -> String {
-    format!("/pact/camera/{}", camera.as_str())
+    format!("{CAMERA_TOPIC_PREFIX}{}", camera.as_str())
+}
+
+/// A recorded `foxglove.CompressedImage` message back to its camera and RGB frame (JPEG is
+/// lossy: the frame is close to, not equal to, what the camera saw).
+pub fn decode_compressed_image(message: &[u8]) -> Result<(CameraName, Frame), String> {
+    #[derive(serde::Deserialize)]
+    struct Message {
+        frame_id: String,
+        data: String,
+        format: String,
+    }
+    let message: Message = serde_json::from_slice(message).map_err(|e| format!("not a CompressedImage message: {e}"))?;
+    let camera = CameraName::ALL.into_iter().find(|c| c.as_str() == message.frame_id).ok_or_else(|| format!("unknown camera `{}`", message.frame_id))?;
+    if message.format != "jpeg" {
+        return Err(format!("image format `{}`, expected jpeg", message.format));
+    }
+    let bytes = base64::engine::general_purpose::STANDARD.decode(&message.data).map_err(|e| format!("image data is not base64: {e}"))?;
+    let image = image::load_from_memory_with_format(&bytes, image::ImageFormat::Jpeg).map_err(|e| format!("not a JPEG image: {e}"))?.into_rgb8();
+    let (width, height) = image.dimensions();
+    let frame = Frame::new(width, height, image.into_raw()).map_err(|e| e.to_string())?;
+    Ok((camera, frame))
 }
 
 /// The frame as a JPEG file's bytes.
@@ -104,6 +128,25 @@ mod tests {
         assert_eq!(message["format"], "jpeg");
         assert_eq!(message["data"], "AQID/w==");
         assert_eq!(topic(CameraName::Wrist), "/pact/camera/wrist");
+    }
+
+    #[test]
+    fn a_recorded_message_decodes_back_to_its_camera_and_frame() {
+        let frame = gradient(32, 24);
+        let message = serde_json::to_vec(&compressed_image(CameraName::Wrist, &jpeg(&frame, 95), 0)).unwrap();
+        let (camera, decoded) = decode_compressed_image(&message).unwrap();
+        assert_eq!((camera, decoded.width, decoded.height), (CameraName::Wrist, 32, 24));
+        let max_error = decoded.rgb.iter().zip(&frame.rgb).map(|(a, b)| a.abs_diff(*b)).max().unwrap();
+        assert!(max_error <= 12, "{max_error}");
+        // A bad camera, format or payload is named.
+        let bad = |edit: &dyn Fn(&mut Value)| {
+            let mut m = compressed_image(CameraName::Side, &jpeg(&frame, 95), 0);
+            edit(&mut m);
+            decode_compressed_image(&serde_json::to_vec(&m).unwrap()).unwrap_err()
+        };
+        assert!(bad(&|m| m["frame_id"] = "top".into()).contains("`top`"));
+        assert!(bad(&|m| m["format"] = "png".into()).contains("png"));
+        assert!(bad(&|m| m["data"] = "AQID/w==".into()).contains("JPEG"));
     }
 
     #[test]

@@ -3,7 +3,9 @@ use std::path::{Path, PathBuf};
 
 use mcap::read::Options;
 
+use super::images::{self, CAMERA_TOPIC_PREFIX};
 use super::{EPISODE_TOPIC, EpisodeSummary, RUN_TOPIC, RecordingError, RunHeader, STEP_TOPIC, StepRecord};
+use crate::camera::{CameraName, Frame};
 
 const MCAP_MAGIC: &[u8] = b"\x89MCAP0\r\n";
 
@@ -122,6 +124,19 @@ pub struct Recording {
 /// `recover`, in which case its complete episodes are returned and `truncation` says what was
 /// dropped. Damage anywhere else is always an error naming the file and what is wrong.
 pub fn read(path: &Path, recover: bool) -> Result<Recording, RecordingError> {
+    read_inner(path, recover, &[])
+}
+
+/// [`read`], with the camera frames of the episodes in `frames_of` decoded into their steps'
+/// `frames` (and `next_frames`: the next step's, and for the last step its own, as the frame
+/// after the end is not recorded). Steps recorded without frames (a camera-less run, or
+/// `vision.record_frames_every_steps` skipping them) have none. Decoding is per episode asked
+/// for, since a long run's every frame would not fit in memory.
+pub fn read_with_frames(path: &Path, recover: bool, frames_of: &[u64]) -> Result<Recording, RecordingError> {
+    read_inner(path, recover, frames_of)
+}
+
+fn read_inner(path: &Path, recover: bool, frames_of: &[u64]) -> Result<Recording, RecordingError> {
     let bytes = std::fs::read(path).map_err(|source| RecordingError::Io { path: path.to_path_buf(), source })?;
     if !bytes.starts_with(MCAP_MAGIC) {
         return Err(RecordingError::NotMcap { path: path.to_path_buf() });
@@ -135,6 +150,9 @@ pub fn read(path: &Path, recover: bool) -> Result<Recording, RecordingError> {
     let mut header: Option<RunHeader> = None;
     let mut episodes = Vec::new();
     let mut pending: BTreeMap<u64, Vec<StepRecord>> = BTreeMap::new();
+    // Frames follow their step's message; decoded ones wait here until the episode ends.
+    let mut last_step: Option<(u64, u32)> = None;
+    let mut frames: BTreeMap<(u64, u32), Vec<(CameraName, Frame)>> = BTreeMap::new();
     for (index, message) in stream.enumerate() {
         let message = match message {
             Ok(message) => message,
@@ -157,7 +175,13 @@ pub fn read(path: &Path, recover: bool) -> Result<Recording, RecordingError> {
                         steps.len()
                     )));
                 }
+                last_step = Some((step.episode, step.step));
                 steps.push(step);
+            }
+            camera if camera.starts_with(CAMERA_TOPIC_PREFIX) => {
+                let Some(key) = last_step.filter(|(episode, _)| frames_of.contains(episode)) else { continue };
+                let (name, frame) = images::decode_compressed_image(&message.data).map_err(|e| corrupt(format!("message {index} on {topic}: {e}")))?;
+                frames.entry(key).or_default().push((name, frame));
             }
             EPISODE_TOPIC => {
                 let summary: EpisodeSummary = serde_json::from_slice(&message.data).map_err(parse_error)?;
@@ -169,6 +193,10 @@ pub fn read(path: &Path, recover: bool) -> Result<Recording, RecordingError> {
                         summary.steps,
                         steps.len()
                     )));
+                }
+                let mut steps = steps;
+                if frames_of.contains(&summary.episode) {
+                    attach_frames(&mut steps, &mut frames);
                 }
                 episodes.push(Episode { summary, steps });
             }
@@ -188,4 +216,17 @@ pub fn read(path: &Path, recover: bool) -> Result<Recording, RecordingError> {
         return Err(RecordingError::Truncated { path: path.to_path_buf(), file_bytes, complete_episodes: episodes.len() });
     }
     Ok(Recording { path: path.to_path_buf(), header, episodes, truncation: Some(Truncation { file_bytes, dropped_steps }) })
+}
+
+/// Moves an episode's decoded frames into its steps (`frames`, and `next_frames` from the step
+/// after; the last step's own).
+fn attach_frames(steps: &mut [StepRecord], frames: &mut BTreeMap<(u64, u32), Vec<(CameraName, Frame)>>) {
+    for step in steps.iter_mut() {
+        if let Some(f) = frames.remove(&(step.episode, step.step)) {
+            step.frames = f.into();
+        }
+    }
+    for t in 0..steps.len() {
+        steps[t].next_frames = steps.get(t + 1).unwrap_or(&steps[t]).frames.clone();
+    }
 }
