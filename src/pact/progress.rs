@@ -322,24 +322,10 @@ impl ProgressModel {
         Self::fit(episodes, None, config, gamma, seed, device, should_stop)
     }
 
-    /// The pixel model: trained on each step's image features (`images[e][t]`, both cameras'
-    /// `g_res(I_t - I_0)` of episode e, [`residual_features`]) and proprioception, and no task
-    /// features: what the policy's cameras see, nothing the simulation alone knows.
-    pub fn train_on_images(
-        episodes: &[&[StepRecord]],
-        images: &[Vec<Vec<f32>>],
-        config: &ProgressConfig,
-        gamma: f64,
-        seed: u64,
-        device: &Device,
-        should_stop: &dyn Fn() -> bool,
-    ) -> Result<Self, ProgressError> {
-        Self::fit(episodes, Some(images), config, gamma, seed, device, should_stop)
-    }
-
-    /// The pixel model from the episodes' own frames (both cameras at every step): their
-    /// residual features through [`image_encoder`], which the model then keeps for
-    /// [`ProgressModel::predict`].
+    /// The pixel model from the episodes' own frames (both cameras at every step): trained on
+    /// their residual features through [`image_encoder`] (`g_res(I_t - I_0)`,
+    /// [`residual_features`]) and proprioception, no task features; the model keeps the
+    /// encoder for [`ProgressModel::predict`].
     pub fn train_on_frames(
         episodes: &[&[StepRecord]],
         config: &ProgressConfig,
