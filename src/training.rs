@@ -371,7 +371,7 @@ fn progress_model(
     let (progress, gamma, seed) = (&config.pact.progress, config.sac.gamma, derive_seed(config.seed, 0x9A06));
     let fitted = match config.vision.observations {
         // Eq. 2 as the paper: ResNet-18 residuals of both cameras and proprioception.
-        ObservationMode::Pixels => ProgressModel::train_on_frames(&episodes, progress, gamma, seed, &settings.device, should_stop),
+        ObservationMode::Pixels => ProgressModel::train_on_frames(&episodes, &config.vision.progress_backbone(), progress, gamma, seed, &settings.device, should_stop),
         ObservationMode::State => ProgressModel::train_until(&episodes, progress, gamma, seed, &settings.device, should_stop),
     };
     let model = fitted

@@ -62,7 +62,7 @@ fn train_on_pixels(settings: &ProgressTrainSettings, train: &[Episode], held: &[
     let started = std::time::Instant::now();
     let train_steps: Vec<&[StepRecord]> = train.iter().map(|e| e.steps.as_slice()).collect();
     let stop = crate::interrupt::flag();
-    let model = ProgressModel::train_on_frames(&train_steps, &config.pact.progress, config.sac.gamma, seed, &burn::tensor::Device::flex(), &|| {
+    let model = ProgressModel::train_on_frames(&train_steps, &config.vision.progress_backbone(), &config.pact.progress, config.sac.gamma, seed, &burn::tensor::Device::flex(), &|| {
         stop.load(Ordering::SeqCst)
     })?;
     let frames: usize = train_steps.iter().map(|e| e.len()).sum::<usize>() * CAMERAS;

@@ -29,6 +29,7 @@ use rand::rngs::StdRng;
 use serde::{Deserialize, Serialize};
 
 use crate::config::ProgressConfig;
+use crate::vision::observation::BackboneSource;
 use crate::env::{PROPRIO_DIM, ROBOT_STATE_DIM};
 use crate::learner::Normalizer;
 use crate::recording::StepRecord;
@@ -49,6 +50,8 @@ pub enum ProgressError {
     Input { episode: u64, detail: String },
     #[error("progress model {path}: {detail}")]
     File { path: PathBuf, detail: String },
+    #[error("the pixel progress model's encoder: {0}")]
+    Encoder(String),
     #[error("interrupted at fit step {step} of the progress model; nothing was saved")]
     Interrupted { step: usize },
     #[error(
@@ -225,6 +228,10 @@ pub struct ProgressMeta {
     /// Standardisation of the raw input rows.
     pub input_normalizer: Normalizer,
     pub report: ProgressTrainReport,
+    /// A pixel model's ResNet-18 (absent in state models, and in pixel models saved before it
+    /// was recorded, whose encoder is the seeded one).
+    #[serde(default)]
+    pub image_backbone: Option<BackboneSource>,
 }
 
 /// The trained model: network (inner device) plus what its inputs need.
@@ -238,15 +245,14 @@ pub struct ProgressModel {
     pub image_encoder: Option<std::sync::Arc<crate::vision::inference::CpuResNet>>,
 }
 
-/// The seed of the pixel progress model's frozen ResNet-18 (torchvision's initialisation; no
-/// pretrained weights can be fetched here): the same network every time it is built.
+/// The seed of the pixel progress model's frozen ResNet-18 when no weights are given
+/// (torchvision's initialisation; no pretrained weights can be fetched here): the same network
+/// every time it is built.
 pub const PIXEL_ENCODER_SEED: u64 = 18;
 
-/// The pixel progress model's frozen ResNet-18, channels-last.
-pub fn image_encoder() -> crate::vision::inference::CpuResNet {
-    use crate::vision::resnet::ResNetConfig;
-    let device = Device::flex();
-    crate::vision::inference::CpuResNet::new(&ResNetConfig::RESNET18.init_seeded(PIXEL_ENCODER_SEED, &device).fold_batch_norm())
+/// The pixel progress model's frozen ResNet-18 from `source`, channels-last.
+fn image_encoder(source: &BackboneSource) -> Result<crate::vision::inference::CpuResNet, ProgressError> {
+    source.build(crate::vision::resnet::ResNetConfig::RESNET18).map_err(|e| ProgressError::Encoder(e.to_string()))
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -323,21 +329,23 @@ impl ProgressModel {
     }
 
     /// The pixel model from the episodes' own frames (both cameras at every step): trained on
-    /// their residual features through [`image_encoder`] (`g_res(I_t - I_0)`,
+    /// their residual features through the ResNet-18 from `backbone` (`g_res(I_t - I_0)`,
     /// [`residual_features`]) and proprioception, no task features; the model keeps the
-    /// encoder for [`ProgressModel::predict`].
+    /// encoder for [`ProgressModel::predict`], and its source in its description.
     pub fn train_on_frames(
         episodes: &[&[StepRecord]],
+        backbone: &BackboneSource,
         config: &ProgressConfig,
         gamma: f64,
         seed: u64,
         device: &Device,
         should_stop: &dyn Fn() -> bool,
     ) -> Result<Self, ProgressError> {
-        let encoder = std::sync::Arc::new(image_encoder());
+        let encoder = std::sync::Arc::new(image_encoder(backbone)?);
         let images: Vec<Vec<Vec<f32>>> = episodes.iter().map(|e| residual_features(e, &encoder)).collect::<Result<_, _>>()?;
         let mut model = Self::fit(episodes, Some(&images), config, gamma, seed, device, should_stop)?;
         model.image_encoder = Some(encoder);
+        model.meta.image_backbone = Some(backbone.clone());
         Ok(model)
     }
 
@@ -431,7 +439,7 @@ impl ProgressModel {
             final_loss,
             loss_curve,
         };
-        let meta = ProgressMeta { pact_version: env!("CARGO_PKG_VERSION").into(), dims, config: config.clone(), input_normalizer, report };
+        let meta = ProgressMeta { pact_version: env!("CARGO_PKG_VERSION").into(), dims, config: config.clone(), input_normalizer, report, image_backbone: None };
         Ok(Self { net: net.valid(), meta, device: inner, image_encoder: None })
     }
 
@@ -514,7 +522,11 @@ impl ProgressModel {
         let net = ProgressNet::new(meta.dims, &meta.config, &mut StdRng::seed_from_u64(0), &inner);
         let net_path = dir.join("progress_model.bpk");
         let net = net.try_load_file(&net_path).map_err(|e| file_error(&net_path, format!("cannot load ({e})")))?;
-        let image_encoder = (meta.dims.image > 0).then(|| std::sync::Arc::new(image_encoder()));
+        let seeded = BackboneSource::Seeded { seed: PIXEL_ENCODER_SEED };
+        let image_encoder = match meta.dims.image {
+            0 => None,
+            _ => Some(std::sync::Arc::new(image_encoder(meta.image_backbone.as_ref().unwrap_or(&seeded))?)),
+        };
         if let Some(encoder) = &image_encoder
             && encoder.output_channels() != meta.dims.image
         {
@@ -638,6 +650,15 @@ mod tests {
         );
         let err = residual_features(&steps, &encoder).unwrap_err().to_string();
         assert!(err.contains("no wrist camera frame"), "{err}");
+    }
+
+    #[test]
+    fn a_missing_progress_encoder_weights_file_is_named_before_any_work() {
+        let source = BackboneSource::Weights { path: "no/such/resnet18.pth".into() };
+        let steps = [step(0, [0.0; 3], 0.0)];
+        let config = ProgressConfig::default();
+        let err = ProgressModel::train_on_frames(&[&steps], &source, &config, 0.99, 0, &Device::flex(), &|| false).unwrap_err().to_string();
+        assert!(err.contains("no/such/resnet18.pth") && err.contains("encoder"), "{err}");
     }
 
     #[test]

@@ -60,6 +60,10 @@ pub struct VisionConfig {
     /// encoder; unset, the seeded torchvision initialisation (no pretrained weights are
     /// shipped).
     pub policy_encoder_weights: Option<std::path::PathBuf>,
+    /// A torchvision `resnet18` state dict (`.pth` / `.safetensors`, such as torchvision's
+    /// public ImageNet weights) for the pixel progress model's encoder (Eq. 2's g_res); unset,
+    /// the seeded torchvision initialisation.
+    pub progress_encoder_weights: Option<std::path::PathBuf>,
 }
 
 impl Default for VisionConfig {
@@ -72,6 +76,7 @@ impl Default for VisionConfig {
             jpeg_quality: 90,
             policy_components: 16,
             policy_encoder_weights: None,
+            progress_encoder_weights: None,
         }
     }
 }
@@ -102,6 +107,14 @@ impl VisionConfig {
         match &self.policy_encoder_weights {
             Some(path) => observation::BackboneSource::Weights { path: path.clone() },
             None => observation::BackboneSource::Seeded { seed: observation::POLICY_ENCODER_SEED },
+        }
+    }
+
+    /// The pixel progress model's backbone.
+    pub fn progress_backbone(&self) -> observation::BackboneSource {
+        match &self.progress_encoder_weights {
+            Some(path) => observation::BackboneSource::Weights { path: path.clone() },
+            None => observation::BackboneSource::Seeded { seed: crate::pact::progress::PIXEL_ENCODER_SEED },
         }
     }
 

@@ -49,22 +49,23 @@ pub enum PixelError {
     File { path: PathBuf, detail: String },
 }
 
-/// Where the frozen ResNet-10 comes from.
+/// Where a frozen backbone comes from (the policy's ResNet-10, the progress model's ResNet-18).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum BackboneSource {
     /// torchvision's initialisation from this seed (no pretrained weights are at hand).
     Seeded { seed: u64 },
-    /// A torchvision-layout ResNet-10 state dict (`.pth` or `.safetensors`).
+    /// A torchvision-layout state dict (`.pth` or `.safetensors`) of the network's shape.
     Weights { path: PathBuf },
 }
 
 impl BackboneSource {
-    fn build(&self) -> Result<CpuResNet, PixelError> {
+    /// The frozen `shape` network, BatchNorm folded, channels-last.
+    pub fn build(&self, shape: ResNetConfig) -> Result<CpuResNet, WeightsError> {
         let device = Device::flex();
         let net = match self {
-            BackboneSource::Seeded { seed } => ResNetConfig::RESNET10.init_seeded(*seed, &device),
-            BackboneSource::Weights { path } => load_resnet(ResNetConfig::RESNET10, path, &device)?,
+            BackboneSource::Seeded { seed } => shape.init_seeded(*seed, &device),
+            BackboneSource::Weights { path } => load_resnet(shape, path, &device)?,
         };
         Ok(CpuResNet::new(&net.fold_batch_norm()))
     }
@@ -108,7 +109,7 @@ impl PixelEncoder {
 
     /// Fits each camera's projection on its frame in each of `frames`.
     pub fn fit_frames(backbone: BackboneSource, cameras: &[CameraName], image_size_px: u32, components: usize, frames: &[&Frames]) -> Result<Self, PixelError> {
-        let net = backbone.build()?;
+        let net = backbone.build(ResNetConfig::RESNET10)?;
         let feature_map_size = ResNetConfig::RESNET10.output_size(image_size_px as usize);
         let positions = feature_map_size * feature_map_size;
         let channels = net.output_channels();
@@ -193,7 +194,7 @@ impl PixelEncoder {
         let file_error = |detail: String| PixelError::File { path: path.to_path_buf(), detail };
         let text = std::fs::read(path).map_err(|e| file_error(format!("cannot read: {e}")))?;
         let spec: PixelEncoderSpec = serde_json::from_slice(&text).map_err(|e| file_error(format!("not a pixel encoder file: {e}")))?;
-        let backbone = spec.backbone.build()?;
+        let backbone = spec.backbone.build(ResNetConfig::RESNET10)?;
         let consistent = spec.projections.len() == spec.cameras.len()
             && spec.projections.iter().all(|p| p.channels == backbone.output_channels() && p.mean.len() == p.channels && p.basis.len() == p.channels * p.components)
             && spec.feature_map_size == ResNetConfig::RESNET10.output_size(spec.image_size_px as usize);
