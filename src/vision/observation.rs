@@ -166,13 +166,25 @@ impl PixelEncoder {
     }
 
     /// Rewrites recorded steps' s_t and s_{t+1} as pixel states: the robot part as recorded,
-    /// then the features of `frames` and `next_frames` in place of the task features.
+    /// then the features of `frames` and `next_frames` in place of the task features. A step's
+    /// `next_frames` are usually the next step's `frames` (the same shared frames), encoded once.
     pub fn restate(&self, steps: &mut [StepRecord]) -> Result<(), PixelError> {
+        let encode = |frames: &Frames, step: &StepRecord| {
+            self.encode(frames).map_err(|e| match e {
+                PixelError::NoFrame(camera) => PixelError::MissingFrame { episode: step.episode, step: step.step, camera },
+                e => e,
+            })
+        };
+        let states: Vec<Vec<f32>> = steps.iter().map(|step| encode(&step.frames, step)).collect::<Result<_, _>>()?;
+        let mut nexts = Vec::with_capacity(steps.len());
+        for (t, step) in steps.iter().enumerate() {
+            match steps.get(t + 1) {
+                Some(after) if Arc::ptr_eq(&step.next_frames, &after.frames) => nexts.push(states[t + 1].clone()),
+                _ => nexts.push(encode(&step.next_frames, step)?),
+            }
+        }
         let robot = ROBOT_STATE_NAMES.len();
-        for step in steps {
-            let missing = |camera| PixelError::MissingFrame { episode: step.episode, step: step.step, camera };
-            let state = self.encode(&step.frames).map_err(|e| if let PixelError::NoFrame(c) = e { missing(c) } else { e })?;
-            let next = self.encode(&step.next_frames).map_err(|e| if let PixelError::NoFrame(c) = e { missing(c) } else { e })?;
+        for ((step, state), next) in steps.iter_mut().zip(states).zip(nexts) {
             step.state.truncate(robot);
             step.state.extend(state);
             step.next_state.truncate(robot);
@@ -331,6 +343,30 @@ mod tests {
         // Its cameras may be asked for again (a video); others, or another size, may not.
         assert!(env.attach_cameras(&[CameraName::Side], SIZE_PX).is_ok());
         assert!(env.attach_cameras(&[CameraName::Side], 128).is_err());
+    }
+
+    #[test]
+    fn restating_a_demonstration_gives_each_state_the_features_of_its_frames() {
+        let config = Config::default();
+        let encoder = fitted(&config);
+        let (mut env, expert) = SimEnv::with_expert(&config).unwrap();
+        env.attach_cameras(&CameraName::ALL, SIZE_PX).unwrap();
+        let mut operator = crate::robot::make_operator(&config, expert, crate::teleop::scripted::Mode::Demonstrate).unwrap();
+        let mut episode = crate::rollout::run_episode(&mut env, None, Some(operator.as_mut()), 0, 3, &|| false).unwrap();
+        assert!(episode.steps.len() > 2);
+        let recorded = episode.steps.clone();
+        encoder.restate(&mut episode.steps).unwrap();
+        for (before, after) in recorded.iter().zip(&episode.steps) {
+            assert_eq!(after.state[..ROBOT_STATE_DIM], before.state[..ROBOT_STATE_DIM]);
+            assert_eq!(after.state[ROBOT_STATE_DIM..], encoder.encode(&before.frames).unwrap()[..]);
+            assert_eq!(after.next_state[..ROBOT_STATE_DIM], before.next_state[..ROBOT_STATE_DIM]);
+            assert_eq!(after.next_state[ROBOT_STATE_DIM..], encoder.encode(&before.next_frames).unwrap()[..]);
+        }
+        // A step recorded without frames is named.
+        let mut bare = recorded[..1].to_vec();
+        bare[0].frames = Frames::default();
+        let err = encoder.restate(&mut bare).unwrap_err().to_string();
+        assert!(err.contains("episode 0 step 0") && err.contains("wrist"), "{err}");
     }
 
     #[test]
