@@ -406,11 +406,7 @@ fn pixel_encoder(settings: &TrainSettings, demos: &mut [Episode], observer: &mut
         return Ok(PixelEncoder::load(&path)?);
     }
     let started = Instant::now();
-    let episodes: Vec<&[recording::StepRecord]> = demos.iter().map(|e| e.steps.as_slice()).collect();
-    let encoder = PixelEncoder::fit(vision.policy_backbone(), &vision.cameras, vision.image_size_px, vision.policy_components, &episodes)?;
-    for episode in demos.iter_mut() {
-        encoder.restate(&mut episode.steps)?;
-    }
+    let encoder = PixelEncoder::fit_and_restate(vision.policy_backbone(), &vision.cameras, vision.image_size_px, vision.policy_components, demos)?;
     encoder.save(&path)?;
     let kept: Vec<String> = encoder.spec.cameras.iter().zip(&encoder.spec.projections).map(|(c, p)| format!("{} {:.1}%", c.as_str(), 100.0 * p.explained_variance_ratio)).collect();
     observer.on_message(&format!(
@@ -421,15 +417,6 @@ fn pixel_encoder(settings: &TrainSettings, demos: &mut [Episode], observer: &mut
         path.display()
     ));
     Ok(encoder)
-}
-
-/// The env spec a policy through `encoder` observes (its state names).
-fn policy_spec(spec: &crate::env::EnvSpec, encoder: Option<&PixelEncoder>) -> crate::env::EnvSpec {
-    let mut spec = spec.clone();
-    if let Some(encoder) = encoder {
-        spec.state_names = encoder.state_names();
-    }
-    spec
 }
 
 /// Records into `<path stem>.partial.mcap` and renames it to `path` once the recording is
@@ -693,7 +680,7 @@ pub fn train(settings: &TrainSettings, observer: &mut dyn TrainObserver, should_
     let best_dir = settings.run_dir.join("best");
     let mut run = Run {
         metrics,
-        episodes_log: Some(RecordingWriter::create(&episodes_path, &RunHeader::new("train", &config, &policy_spec(env.spec(), pixel_encoder.as_deref())), false)?),
+        episodes_log: Some(RecordingWriter::create(&episodes_path, &RunHeader::new("train", &config, &pixel_encoder.as_ref().map_or_else(|| env.spec().clone(), |e| e.env_spec(env.spec()))), false)?),
         recent: Recent::new(config.training.recent_episodes),
         started: Instant::now(),
         start_env_steps: progress.env_steps,

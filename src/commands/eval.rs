@@ -16,10 +16,10 @@ pub fn run(settings: &EvalSettings) -> anyhow::Result<()> {
     let config = &settings.config;
     let (env, _) = SimEnv::with_expert(config)?;
     // A pixel checkpoint carries its encoder, and with it the size of its states.
-    let mut spec = env.spec().clone();
-    if let Some(encoder) = checkpoint::read_pixel_encoder(&settings.checkpoint)? {
-        spec.state_names = encoder.state_names();
-    }
+    let spec = match checkpoint::read_pixel_encoder(&settings.checkpoint)? {
+        Some(encoder) => encoder.env_spec(env.spec()),
+        None => env.spec().clone(),
+    };
     let mut learner = Learner::new(config, spec.state_dim(), AGENT_ACTION_DIM, &[], &settings.device)?;
     let state = checkpoint::load(&settings.checkpoint, &mut learner)?;
     println!(

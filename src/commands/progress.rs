@@ -46,10 +46,10 @@ pub fn train(settings: &ProgressTrainSettings) -> anyhow::Result<()> {
     let model = ProgressModel::train(&steps(train), &config.pact.progress, gamma, seed, &burn::tensor::Device::flex())?;
     model.save(&settings.out)?;
     print_model("progress model", &model, &settings.out);
-    print_fit("training demos", train, |_, e| model.predict(&e.steps))?;
+    print_fit("training demos", &model, train)?;
     if !held.is_empty() {
         println!("held-out loss (Eq. 3): {:.5}", model.loss(&steps(held), gamma)?);
-        print_fit("held-out demos", held, |_, e| model.predict(&e.steps))?;
+        print_fit("held-out demos", &model, held)?;
     }
     Ok(())
 }
@@ -69,9 +69,9 @@ fn train_on_pixels(settings: &ProgressTrainSettings, train: &[Episode], held: &[
     println!("encoded {frames} frames (ResNet-18, seeded init) and fitted in {:.1} s", started.elapsed().as_secs_f64());
     model.save(&settings.out)?;
     print_model("pixel progress model", &model, &settings.out);
-    print_fit("training demos", train, |_, e| model.predict(&e.steps))?;
+    print_fit("training demos", &model, train)?;
     if !held.is_empty() {
-        print_fit("held-out demos", held, |_, e| model.predict(&e.steps))?;
+        print_fit("held-out demos", &model, held)?;
     }
     Ok(())
 }
@@ -89,16 +89,11 @@ fn print_model(what: &str, model: &ProgressModel, out: &Path) {
     );
 }
 
-/// Spearman's rho between the predicted curve (`predict(index, episode)`) and t/T, per
-/// episode.
-fn print_fit(
-    what: &str,
-    episodes: &[Episode],
-    predict: impl Fn(usize, &Episode) -> Result<Vec<f32>, crate::pact::progress::ProgressError>,
-) -> anyhow::Result<()> {
+/// Spearman's rho between the model's predicted curve and t/T, per episode.
+fn print_fit(what: &str, model: &ProgressModel, episodes: &[Episode]) -> anyhow::Result<()> {
     let mut rhos = Vec::new();
-    for (i, e) in episodes.iter().enumerate() {
-        let p = predict(i, e)?;
+    for e in episodes {
+        let p = model.predict(&e.steps)?;
         let t: Vec<f32> = (0..p.len()).map(|t| t as f32).collect();
         rhos.push(spearman(&p, &t));
     }

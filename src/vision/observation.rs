@@ -24,7 +24,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::camera::CameraName;
 use crate::env::{Env, EnvError, EnvSpec, Frames, Observation, ROBOT_STATE_NAMES, StepOutcome};
-use crate::recording::StepRecord;
+use crate::recording::{Episode, StepRecord};
 use crate::vision::inference::CpuResNet;
 use crate::vision::projection::{ChannelProjection, ProjectionError};
 use crate::vision::resnet::ResNetConfig;
@@ -95,30 +95,44 @@ pub struct PixelEncoder {
 }
 
 impl PixelEncoder {
-    /// Fits each camera's projection (`components` channels) on every frame of `episodes`.
-    pub fn fit(backbone: BackboneSource, cameras: &[CameraName], image_size_px: u32, components: usize, episodes: &[&[StepRecord]]) -> Result<Self, PixelError> {
-        let steps = episodes.iter().flat_map(|e| e.iter());
-        for step in steps.clone() {
+    /// Fits each camera's projection (`components` channels) on every frame of `episodes` and
+    /// rewrites their states as [`PixelEncoder::restate`] does, running each frame through the
+    /// backbone once for both.
+    pub fn fit_and_restate(backbone: BackboneSource, cameras: &[CameraName], image_size_px: u32, components: usize, episodes: &mut [Episode]) -> Result<Self, PixelError> {
+        for step in episodes.iter().flat_map(|e| &e.steps) {
             if let Some(camera) = cameras.iter().find(|c| !step.frames.iter().any(|(name, _)| name == *c)) {
                 return Err(PixelError::MissingFrame { episode: step.episode, step: step.step, camera: camera.as_str() });
             }
         }
-        let frames: Vec<&Frames> = steps.map(|s| &s.frames).collect();
-        Self::fit_frames(backbone, cameras, image_size_px, components, &frames)
+        let frames: Vec<&Frames> = episodes.iter().flat_map(|e| &e.steps).map(|s| &s.frames).collect();
+        let net = backbone.build(ResNetConfig::RESNET10)?;
+        let maps = backbone_maps(&net, cameras, image_size_px, &frames)?;
+        let encoder = Self::fit_maps(backbone, net, cameras, image_size_px, components, &maps)?;
+        let mut states = maps.iter().map(|m| encoder.project(m));
+        for episode in episodes.iter_mut() {
+            let own: Vec<Vec<f32>> = states.by_ref().take(episode.steps.len()).collect();
+            encoder.restate_with(&mut episode.steps, own)?;
+        }
+        Ok(encoder)
     }
 
     /// Fits each camera's projection on its frame in each of `frames`.
     pub fn fit_frames(backbone: BackboneSource, cameras: &[CameraName], image_size_px: u32, components: usize, frames: &[&Frames]) -> Result<Self, PixelError> {
         let net = backbone.build(ResNetConfig::RESNET10)?;
+        let maps = backbone_maps(&net, cameras, image_size_px, frames)?;
+        Self::fit_maps(backbone, net, cameras, image_size_px, components, &maps)
+    }
+
+    /// The projections fitted on `maps[frame][camera]` (channels-first maps).
+    fn fit_maps(backbone: BackboneSource, net: CpuResNet, cameras: &[CameraName], image_size_px: u32, components: usize, maps: &[Vec<Vec<f32>>]) -> Result<Self, PixelError> {
         let feature_map_size = ResNetConfig::RESNET10.output_size(image_size_px as usize);
         let positions = feature_map_size * feature_map_size;
         let channels = net.output_channels();
         let mut projections = Vec::with_capacity(cameras.len());
-        for &camera in cameras {
+        for (index, &camera) in cameras.iter().enumerate() {
             // One row of `channels` per position of every map.
-            let mut rows = Vec::with_capacity(frames.len() * positions * channels);
-            for step_frames in frames {
-                let (map, _) = net.forward_frame(frame_of(step_frames, camera, image_size_px)?, image_size_px as usize);
+            let mut rows = Vec::with_capacity(maps.len() * positions * channels);
+            for map in maps.iter().map(|m| &m[index]) {
                 rows.extend((0..positions).flat_map(|p| (0..channels).map(move |c| (c, p))).map(|(c, p)| map[c * positions + p]));
             }
             let projection = ChannelProjection::fit(&rows, channels, components).map_err(|source| PixelError::Projection { camera: camera.as_str(), source })?;
@@ -139,6 +153,12 @@ impl PixelEncoder {
         ROBOT_STATE_NAMES.iter().map(|s| s.to_string()).chain(self.feature_names()).collect()
     }
 
+    /// `spec` as a policy through this encoder observes it: its state names are the pixel
+    /// state's.
+    pub fn env_spec(&self, spec: &EnvSpec) -> EnvSpec {
+        EnvSpec { state_names: self.state_names(), ..spec.clone() }
+    }
+
     /// `<camera>_pc<k>_r<row>c<col>`, in the features' order.
     pub fn feature_names(&self) -> Vec<String> {
         let n = self.spec.feature_map_size;
@@ -155,32 +175,31 @@ impl PixelEncoder {
 
     /// The image features of one step's frames.
     pub fn encode(&self, frames: &Frames) -> Result<Vec<f32>, PixelError> {
+        let maps = backbone_maps(&self.backbone, &self.spec.cameras, self.spec.image_size_px, &[frames])?;
+        Ok(self.project(&maps[0]))
+    }
+
+    /// The features of one step's backbone maps, one per camera: each projected, concatenated.
+    fn project(&self, maps: &[Vec<f32>]) -> Vec<f32> {
         let positions = self.spec.feature_map_size * self.spec.feature_map_size;
-        let mut out = Vec::with_capacity(self.feature_dim());
-        for (&camera, projection) in self.spec.cameras.iter().zip(&self.spec.projections) {
-            let frame = frame_of(frames, camera, self.spec.image_size_px)?;
-            let (map, _) = self.backbone.forward_frame(frame, self.spec.image_size_px as usize);
-            out.extend(projection.apply_chw(&map, positions));
-        }
-        Ok(out)
+        self.spec.projections.iter().zip(maps).flat_map(|(projection, map)| projection.apply_chw(map, positions)).collect()
     }
 
     /// Rewrites recorded steps' s_t and s_{t+1} as pixel states: the robot part as recorded,
     /// then the features of `frames` and `next_frames` in place of the task features. A step's
     /// `next_frames` are usually the next step's `frames` (the same shared frames), encoded once.
     pub fn restate(&self, steps: &mut [StepRecord]) -> Result<(), PixelError> {
-        let encode = |frames: &Frames, step: &StepRecord| {
-            self.encode(frames).map_err(|e| match e {
-                PixelError::NoFrame(camera) => PixelError::MissingFrame { episode: step.episode, step: step.step, camera },
-                e => e,
-            })
-        };
-        let states: Vec<Vec<f32>> = steps.iter().map(|step| encode(&step.frames, step)).collect::<Result<_, _>>()?;
+        let states: Vec<Vec<f32>> = steps.iter().map(|step| self.encode(&step.frames).map_err(|e| named(e, step))).collect::<Result<_, _>>()?;
+        self.restate_with(steps, states)
+    }
+
+    /// [`PixelEncoder::restate`] given the features of each step's own frames.
+    fn restate_with(&self, steps: &mut [StepRecord], states: Vec<Vec<f32>>) -> Result<(), PixelError> {
         let mut nexts = Vec::with_capacity(steps.len());
         for (t, step) in steps.iter().enumerate() {
             match steps.get(t + 1) {
                 Some(after) if Arc::ptr_eq(&step.next_frames, &after.frames) => nexts.push(states[t + 1].clone()),
-                _ => nexts.push(encode(&step.next_frames, step)?),
+                _ => nexts.push(self.encode(&step.next_frames).map_err(|e| named(e, step))?),
             }
         }
         let robot = ROBOT_STATE_NAMES.len();
@@ -217,6 +236,23 @@ impl PixelEncoder {
     }
 }
 
+/// A missing frame named by the step it is missing from.
+fn named(error: PixelError, step: &StepRecord) -> PixelError {
+    match error {
+        PixelError::NoFrame(camera) => PixelError::MissingFrame { episode: step.episode, step: step.step, camera },
+        e => e,
+    }
+}
+
+/// `maps[frame][camera]`: each of `cameras`' frame in each of `frames` through the backbone,
+/// channels-first.
+fn backbone_maps(net: &CpuResNet, cameras: &[CameraName], size_px: u32, frames: &[&Frames]) -> Result<Vec<Vec<Vec<f32>>>, PixelError> {
+    frames
+        .iter()
+        .map(|step| cameras.iter().map(|&camera| Ok(net.forward_frame(frame_of(step, camera, size_px)?, size_px as usize).0)).collect())
+        .collect()
+}
+
 fn frame_of(frames: &Frames, camera: CameraName, size_px: u32) -> Result<&[u8], PixelError> {
     let (_, frame) = frames.iter().find(|(c, _)| *c == camera).ok_or(PixelError::NoFrame(camera.as_str()))?;
     if frame.width != size_px || frame.height != size_px {
@@ -236,8 +272,7 @@ pub struct PixelEnv {
 impl PixelEnv {
     pub fn new(mut inner: Box<dyn Env>, encoder: Arc<PixelEncoder>) -> Result<Self, EnvError> {
         inner.attach_cameras(&encoder.spec.cameras, encoder.spec.image_size_px)?;
-        let mut spec = inner.spec().clone();
-        spec.state_names = encoder.state_names();
+        let spec = encoder.env_spec(inner.spec());
         Ok(Self { inner, encoder, spec })
     }
 
@@ -362,6 +397,14 @@ mod tests {
             assert_eq!(after.next_state[..ROBOT_STATE_DIM], before.next_state[..ROBOT_STATE_DIM]);
             assert_eq!(after.next_state[ROBOT_STATE_DIM..], encoder.encode(&before.next_frames).unwrap()[..]);
         }
+        // Fitting and restating in one pass (each frame through the backbone once) gives the
+        // states its own encoder's `restate` gives.
+        let mut fitted_here = vec![crate::recording::Episode { summary: episode.summary.clone(), steps: recorded.clone() }];
+        let backbone = BackboneSource::Seeded { seed: POLICY_ENCODER_SEED };
+        let own = PixelEncoder::fit_and_restate(backbone, &CameraName::ALL, SIZE_PX, 4, &mut fitted_here).unwrap();
+        let mut by_restate = recorded.clone();
+        own.restate(&mut by_restate).unwrap();
+        assert_eq!(fitted_here[0].steps, by_restate);
         // A step recorded without frames is named.
         let mut bare = recorded[..1].to_vec();
         bare[0].frames = Frames::default();
