@@ -1,6 +1,6 @@
 //! Checkpoints: everything a run needs to continue exactly where it stopped: the four networks
 //! (online actor, critics, target critics, temperature; plus the grasp critic and its target
-//! for learned-gripper tasks), the optimiser states (three, four with a grasp critic), both replay
+//! for learned-gripper tasks; plus the policy average where `sac.policy_average_rate` keeps one), the optimiser states (three, four with a grasp critic), both replay
 //! buffers (with their PACT segment labels), the preference buffer, the normaliser, the counters
 //! and the config; in pixel mode also the frozen pixel encoder the states came from
 //! (`pixel_encoder.json`), so an evaluation sees what training saw.
@@ -167,6 +167,12 @@ pub fn save(dir: &Path, learner: &Learner, state: &CheckpointState) -> Result<()
         grasp.network.clone().save_file(network("grasp_critic")).map_err(record_error(network("grasp_critic")))?;
         grasp.target.clone().save_file(network("grasp_target")).map_err(record_error(network("grasp_target")))?;
     }
+    if let Some(average) = &sac.policy_average {
+        average.actor.clone().save_file(network("actor_average")).map_err(record_error(network("actor_average")))?;
+        if let Some(grasp) = &average.grasp {
+            grasp.clone().save_file(network("grasp_average")).map_err(record_error(network("grasp_average")))?;
+        }
+    }
     for (name, optimizer) in sac.optimizers() {
         let path = partial.join(format!("{name}_optimizer.bpk"));
         optimizer.save(&path).map_err(record_error(path.clone()))?;
@@ -243,6 +249,19 @@ pub fn load(dir: &Path, learner: &mut Learner) -> Result<CheckpointState, Checkp
         }
         grasp.network = grasp.network.clone().try_load_file(dir.join("grasp_critic.bpk")).map_err(load_error("grasp_critic"))?;
         grasp.target = grasp.target.clone().try_load_file(dir.join("grasp_target.bpk")).map_err(load_error("grasp_target"))?;
+    }
+    // The policy average; a checkpoint from a run without one starts it at the online networks.
+    if let Some(mut average) = sac.policy_average.take() {
+        average.actor = match dir.join("actor_average.bpk") {
+            path if path.is_file() => average.actor.try_load_file(path).map_err(load_error("actor_average"))?,
+            _ => sac.actor.valid(),
+        };
+        average.grasp = match (average.grasp, &sac.grasp, dir.join("grasp_average.bpk")) {
+            (Some(avg), _, path) if path.is_file() => Some(avg.try_load_file(path).map_err(load_error("grasp_average"))?),
+            (Some(_), Some(grasp), _) => Some(grasp.network.valid()),
+            (avg, _, _) => avg,
+        };
+        sac.policy_average = Some(average);
     }
     sac.load_optimizers(|name, optimizer| {
         let path = dir.join(format!("{name}_optimizer.bpk"));

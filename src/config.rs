@@ -365,6 +365,12 @@ pub struct SacConfig {
     /// gripper command is drawn uniformly from close / stay / open instead of the grasp
     /// critic's argmax (HIL-SERL acts greedily: 0). Evaluation is always greedy.
     pub grasp_epsilon: f64,
+    /// Rate of the exponential moving average of the actor's (and the grasp critic's)
+    /// parameters, `avg <- rate * online + (1 - rate) * avg` after every actor step, which
+    /// evaluations, the best checkpoint and `pact eval` run instead of the online networks
+    /// (training still acts with the online ones). Not in the paper (0: off, as the paper
+    /// and HIL-SERL deploy the online actor).
+    pub policy_average_rate: f64,
 }
 
 impl Default for SacConfig {
@@ -387,6 +393,7 @@ impl Default for SacConfig {
             grasp_penalty: -0.02,
             grasp_critic_lr: 3e-4,
             grasp_epsilon: 0.0,
+            policy_average_rate: 0.0,
         }
     }
 }
@@ -807,6 +814,9 @@ impl Config {
         if !(0.0..=1.0).contains(&sac.grasp_epsilon) {
             return invalid("sac.grasp_epsilon", format!("must be a probability in [0, 1], got {}", sac.grasp_epsilon));
         }
+        if !(0.0..1.0).contains(&sac.policy_average_rate) {
+            return invalid("sac.policy_average_rate", format!("must be in [0, 1) (0: evaluate the online actor), got {}", sac.policy_average_rate));
+        }
         if !(sac.grasp_penalty <= 0.0 && sac.grasp_penalty > -1.0) {
             return invalid("sac.grasp_penalty", format!("must be in (-1, 0] (a small cost per gripper toggle), got {}", sac.grasp_penalty));
         }
@@ -1082,6 +1092,15 @@ mod tests {
         let config = Config::from_toml_str("[insertion]\nclearance_m = 0.005\n", "x.toml").unwrap();
         assert_eq!(config.insertion.clearance_m, 0.005);
         assert_eq!(config.control, ControlConfig::default());
+    }
+
+    #[test]
+    fn the_policy_average_rate_is_a_fraction_below_one() {
+        for bad in ["-0.1", "1.0", "nan"] {
+            let err = Config::from_toml_str(&format!("[sac]\npolicy_average_rate = {bad}\n"), "x.toml").unwrap_err().to_string();
+            assert!(err.contains("sac.policy_average_rate"), "{bad}: {err}");
+        }
+        assert_eq!(Config::from_toml_str("[sac]\npolicy_average_rate = 0.001\n", "x.toml").unwrap().sac.policy_average_rate, 0.001);
     }
 
     #[test]

@@ -386,10 +386,22 @@ impl Learner {
         })
     }
 
+    /// The online policy, which training acts with.
     pub fn snapshot(&self) -> PolicySnapshot {
+        self.snapshot_of(self.sac.actor.valid(), self.sac.grasp.as_ref().map(|g| g.network.valid()))
+    }
+
+    /// The policy evaluations and `pact eval` run: the policy average when
+    /// `sac.policy_average_rate` keeps one, else the online policy.
+    pub fn deployed_snapshot(&self) -> PolicySnapshot {
+        let (actor, grasp_critic) = self.sac.deployed_policy();
+        self.snapshot_of(actor, grasp_critic)
+    }
+
+    fn snapshot_of(&self, actor: Actor, grasp_critic: Option<GraspQNetwork>) -> PolicySnapshot {
         PolicySnapshot {
-            actor: self.sac.actor.valid(),
-            grasp_critic: self.sac.grasp.as_ref().map(|g| g.network.valid()),
+            actor,
+            grasp_critic,
             normalizer: self.normalizer.clone(),
             learner_steps: self.steps,
             device: self.sac.inner_device().clone(),

@@ -216,6 +216,10 @@ pub struct EvalPoint {
     pub wall_s: f64,
     #[serde(flatten)]
     pub report: EvalReport,
+    /// With a policy average (which `report` evaluates), the online policy's success rate on
+    /// the same seeds: what the averaging changed.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub online_success_rate: Option<f64>,
 }
 
 /// PACT's per-episode diagnostics, logged with every episode.
@@ -552,17 +556,32 @@ impl Run {
         }
         self.next_eval_env_steps = next_eval_after(self.progress.env_steps, self.config.training.eval_interval_env_steps);
         let episodes = self.config.training.eval_episodes;
-        let report = match evaluate(&self.config, &learner.snapshot(), episodes, EvalSeeds::Validation, EvalOutputs::default(), should_stop) {
-            Err(EvalError::Rollout(RolloutError::Interrupted)) => return Ok(()),
-            other => other?,
+        let validate = |snapshot: &PolicySnapshot| match evaluate(&self.config, snapshot, episodes, EvalSeeds::Validation, EvalOutputs::default(), should_stop) {
+            Err(EvalError::Rollout(RolloutError::Interrupted)) => Ok(None),
+            other => other.map(Some),
+        };
+        let Some(report) = validate(&learner.deployed_snapshot())? else { return Ok(()) };
+        let online_success_rate = match learner.sac.policy_average {
+            Some(_) => match validate(&learner.snapshot())? {
+                Some(online) => Some(online.success_rate),
+                None => return Ok(()),
+            },
+            None => None,
         };
         self.maybe_keep_best(learner, &report)?;
-        let point = EvalPoint { env_steps: self.progress.env_steps, learner_steps: learner.steps, wall_s: self.started.elapsed().as_secs_f64(), report };
+        let point = EvalPoint {
+            env_steps: self.progress.env_steps,
+            learner_steps: learner.steps,
+            wall_s: self.started.elapsed().as_secs_f64(),
+            report,
+            online_success_rate,
+        };
         if point.report.success_rate >= 0.9 && self.reached_90.is_none() {
             self.reached_90 = Some(Milestone { env_steps: point.env_steps, wall_s: point.wall_s });
         }
+        let online = online_success_rate.map_or(String::new(), |r| format!(" (online policy {:.0}%)", 100.0 * r));
         observer.on_message(&format!(
-            "eval at {} env steps: success {:.0}% over {} held-out episodes",
+            "eval at {} env steps: success {:.0}% over {} held-out episodes{online}",
             point.env_steps,
             100.0 * point.report.success_rate,
             point.report.episodes
@@ -719,7 +738,7 @@ pub fn train(settings: &TrainSettings, observer: &mut dyn TrainObserver, should_
         None
     } else {
         observer.on_message(&format!("evaluating on {} held-out seeds", config.training.final_eval_episodes));
-        let report = final_test(&config, &learner.snapshot(), should_stop)?;
+        let report = final_test(&config, &learner.deployed_snapshot(), should_stop)?;
         stopped |= report.is_none();
         if let Some(report) = &report {
             let metrics_path = run.metrics.path().to_path_buf();
@@ -737,7 +756,7 @@ pub fn train(settings: &TrainSettings, observer: &mut dyn TrainObserver, should_
             ));
             let mut best_learner = Learner::new(&config, state_dim, AGENT_ACTION_DIM, &[], &settings.device)?;
             checkpoint::load(&run.best_dir, &mut best_learner)?;
-            let test = final_test(&config, &best_learner.snapshot(), should_stop)?;
+            let test = final_test(&config, &best_learner.deployed_snapshot(), should_stop)?;
             stopped |= test.is_none();
             match test {
                 Some(test) => {

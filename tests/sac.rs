@@ -374,3 +374,78 @@ fn a_checkpoint_with_a_grasp_critic_round_trips() {
     let err = checkpoint::load(&path, &mut fresh).err().unwrap().to_string();
     assert!(err.contains("grasp_critic.bpk"), "{err}");
 }
+
+/// A learner for a learned-gripper task that keeps a policy average at `rate`.
+fn averaged_config(rate: f64) -> Config {
+    let mut config = grasp_config();
+    config.sac.policy_average_rate = rate;
+    config
+}
+
+#[test]
+fn without_a_policy_average_evaluations_run_the_online_policy() {
+    let mut learner = learner(&grasp_config());
+    learner.step().unwrap();
+    assert!(learner.sac.policy_average.is_none());
+    let deployed = learner.deployed_snapshot();
+    assert_eq!(params(&deployed.actor), params(&learner.sac.actor.valid()));
+    assert_eq!(params(deployed.grasp_critic.as_ref().unwrap()), params(&learner.sac.grasp.as_ref().unwrap().network.valid()));
+}
+
+/// After one learner step the average is (1 - rate) * initial + rate * online, for the actor
+/// and the grasp critic alike; training keeps acting with the online networks.
+#[test]
+fn a_learner_step_moves_the_policy_average_by_exactly_its_rate() {
+    let rate = 0.25;
+    let mut learner = learner(&averaged_config(rate));
+    let (actor_0, grasp_0) = (params(&learner.sac.actor), params(&learner.sac.grasp.as_ref().unwrap().network));
+    let deployed = learner.deployed_snapshot();
+    assert_eq!((params(&deployed.actor), params(deployed.grasp_critic.as_ref().unwrap())), (actor_0.clone(), grasp_0.clone()), "the average starts at the online networks");
+    learner.step().unwrap();
+    let (actor_1, grasp_1) = (params(&learner.sac.actor), params(&learner.sac.grasp.as_ref().unwrap().network));
+    assert_ne!(actor_1, actor_0);
+    assert_ne!(grasp_1, grasp_0);
+    let deployed = learner.deployed_snapshot();
+    let expect = |average: &[f32], before: &[f32], online: &[f32]| {
+        for ((a, b), o) in average.iter().zip(before).zip(online) {
+            let expected = rate as f32 * o + (1.0 - rate as f32) * b;
+            assert!((a - expected).abs() < 1e-6, "{a} vs {expected}");
+        }
+    };
+    expect(&params(&deployed.actor), &actor_0, &actor_1);
+    expect(&params(deployed.grasp_critic.as_ref().unwrap()), &grasp_0, &grasp_1);
+    assert_eq!(params(&learner.snapshot().actor), actor_1, "training acts with the online actor");
+}
+
+#[test]
+fn a_checkpoint_keeps_the_policy_average() {
+    let config = averaged_config(0.1);
+    let (mut original, _dir, path, state) = saved_after_five_steps(&config);
+    for file in ["actor_average.bpk", "grasp_average.bpk"] {
+        assert!(path.join(file).is_file(), "{file} missing");
+    }
+    let mut restored = Learner::new(&config, STATE_DIM, ACTION_DIM, &[], &Backend::Flex.device()).unwrap();
+    assert_eq!(checkpoint::load(&path, &mut restored).unwrap(), state);
+    let (a, b) = (restored.deployed_snapshot(), original.deployed_snapshot());
+    assert_eq!(params(&a.actor), params(&b.actor));
+    assert_eq!(params(a.grasp_critic.as_ref().unwrap()), params(b.grasp_critic.as_ref().unwrap()));
+    assert_ne!(params(&a.actor), params(&restored.sac.actor), "five steps at 0.1 leave the average behind the online actor");
+    // Both go on identically after the restore.
+    for _ in 0..2 {
+        assert_eq!(restored.step().unwrap(), original.step().unwrap());
+    }
+    assert_eq!(params(&restored.deployed_snapshot().actor), params(&original.deployed_snapshot().actor));
+    // A checkpoint of a run without an average starts one at its online networks.
+    std::fs::remove_file(path.join("actor_average.bpk")).unwrap();
+    std::fs::remove_file(path.join("grasp_average.bpk")).unwrap();
+    let manifest = path.join("manifest.json");
+    let mut listed: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&manifest).unwrap()).unwrap();
+    for file in ["actor_average.bpk", "grasp_average.bpk"] {
+        listed["files"].as_object_mut().unwrap().remove(file);
+    }
+    std::fs::write(&manifest, listed.to_string()).unwrap();
+    let mut fresh = Learner::new(&config, STATE_DIM, ACTION_DIM, &[], &Backend::Flex.device()).unwrap();
+    checkpoint::load(&path, &mut fresh).unwrap();
+    assert_eq!(params(&fresh.deployed_snapshot().actor), params(&fresh.sac.actor));
+    assert_eq!(params(fresh.deployed_snapshot().grasp_critic.as_ref().unwrap()), params(&fresh.sac.grasp.as_ref().unwrap().network));
+}

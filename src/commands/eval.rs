@@ -42,7 +42,7 @@ pub fn run(settings: &EvalSettings) -> anyhow::Result<()> {
     };
     let stop = crate::interrupt::flag();
     let outputs = EvalOutputs { record: writer.as_mut(), video: video.as_mut().map(|(gif, camera)| (gif, *camera)) };
-    let report = evaluate(config, &learner.snapshot(), settings.episodes, EvalSeeds::Test, outputs, &|| stop.load(Ordering::SeqCst))?;
+    let report = evaluate(config, &learner.deployed_snapshot(), settings.episodes, EvalSeeds::Test, outputs, &|| stop.load(Ordering::SeqCst))?;
     if let Some(writer) = writer {
         writer.finish()?;
     }

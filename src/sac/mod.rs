@@ -34,7 +34,7 @@ use serde::Serialize;
 use crate::config::SacConfig;
 use crate::pact::{correction, preference};
 use crate::replay::Batch;
-use grasp::{GraspCritic, GraspCriticMetrics, GraspInputs};
+use grasp::{GraspCritic, GraspCriticMetrics, GraspInputs, GraspQNetwork};
 use networks::{Actor, CriticEnsemble, Temperature};
 
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
@@ -154,6 +154,15 @@ impl TensorBatch {
     }
 }
 
+/// An exponential moving average of the actor's and the grasp critic's parameters (inner
+/// device, the online networks' parameter ids): `avg <- rate * online + (1 - rate) * avg`
+/// after every actor step.
+#[derive(Clone)]
+pub struct PolicyAverage {
+    pub actor: Actor,
+    pub grasp: Option<GraspQNetwork>,
+}
+
 pub struct Sac {
     pub config: SacConfig,
     state_dim: usize,
@@ -168,6 +177,9 @@ pub struct Sac {
     pub temperature: Temperature,
     /// HIL-SERL's grasp critic, for tasks whose gripper the policy learns.
     pub grasp: Option<GraspCritic>,
+    /// The moving average of the policy's networks that evaluations run, when
+    /// `policy_average_rate` > 0.
+    pub policy_average: Option<PolicyAverage>,
     actor_optimizer: ModuleOptimizer,
     critic_optimizer: ModuleOptimizer,
     temperature_optimizer: ModuleOptimizer,
@@ -184,6 +196,7 @@ impl Sac {
         let actor = Actor::new(state_dim, action_dim, &hidden, config.log_std_range, &mut init_rng, &ad);
         let critics = CriticEnsemble::new(config.critic_ensemble_size, state_dim, action_dim, &hidden, &mut init_rng, &ad);
         let target_critics = critics.valid();
+        let policy_average = (config.policy_average_rate > 0.0).then(|| PolicyAverage { actor: actor.valid(), grasp: None });
         let temperature = Temperature::new(config.initial_temperature, &ad);
         let adam = |lr_eps: f64| AdamConfig::new().with_epsilon(lr_eps as f32).init();
         Self {
@@ -196,6 +209,7 @@ impl Sac {
             target_critics,
             temperature,
             grasp: None,
+            policy_average,
             actor_optimizer: adam(config.adam_epsilon),
             critic_optimizer: adam(config.adam_epsilon),
             temperature_optimizer: adam(config.adam_epsilon),
@@ -208,7 +222,11 @@ impl Sac {
     /// the same with or without it).
     pub fn with_grasp_critic(mut self, seed: u64) -> Self {
         let mut rng = StdRng::seed_from_u64(seed ^ 0x6_4A5B);
-        self.grasp = Some(GraspCritic::new(self.state_dim, &self.config, &mut rng, &self.device));
+        let critic = GraspCritic::new(self.state_dim, &self.config, &mut rng, &self.device);
+        if let Some(average) = &mut self.policy_average {
+            average.grasp = Some(critic.network.valid());
+        }
+        self.grasp = Some(critic);
         self
     }
 
@@ -264,7 +282,30 @@ impl Sac {
         let batch = batch.expect("critic_actor_ratio >= 1");
         let (actor, log_prob) = self.update_actor(&batch);
         let temperature = self.update_temperature(log_prob);
+        self.update_policy_average();
         UpdateMetrics { critic, actor, temperature, grasp }
+    }
+
+    /// One step of the policy average towards the online actor and grasp critic (none
+    /// without `policy_average_rate`).
+    pub fn update_policy_average(&mut self) {
+        let rate = self.config.policy_average_rate;
+        let Some(average) = self.policy_average.take() else { return };
+        let actor = polyak_module(average.actor, &self.actor.valid(), rate);
+        let grasp = match (average.grasp, &self.grasp) {
+            (Some(avg), Some(critic)) => Some(polyak_module(avg, &critic.network.valid(), rate)),
+            (avg, _) => avg,
+        };
+        self.policy_average = Some(PolicyAverage { actor, grasp });
+    }
+
+    /// The networks evaluations and deployment run (inner device): the policy average where
+    /// there is one, else the online actor and grasp critic.
+    pub fn deployed_policy(&self) -> (Actor, Option<GraspQNetwork>) {
+        match &self.policy_average {
+            Some(average) => (average.actor.clone(), average.grasp.clone()),
+            None => (self.actor.valid(), self.grasp.as_ref().map(|g| g.network.valid())),
+        }
     }
 
     /// One grasp-critic step on the batch (double DQN, MSE, then Polyak on its target), when
