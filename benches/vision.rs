@@ -41,11 +41,13 @@ fn burn_images_per_s(net: &FrozenResNet, batch: usize, device: &Device) -> f64 {
     images as f64 / start.elapsed().as_secs_f64()
 }
 
-/// The actor's path: frames one at a time through the channels-last network, normalisation
-/// included.
+/// The channels-last network, normalisation included: batch 1 is the actor's path (a frame
+/// per step), a larger batch one batched pass as the progress model and the demonstrations'
+/// encoding run it.
 fn cpu_images_per_s(net: &CpuResNet, batch: usize) -> f64 {
     let frames: Vec<Vec<u8>> = (0..batch).map(|b| (0..3 * IMAGE_SIZE_PX * IMAGE_SIZE_PX).map(|i| ((i * 31 + b * 7) % 256) as u8).collect()).collect();
-    let run = || frames.iter().map(|f| net.forward_frame(f, IMAGE_SIZE_PX).0[0]).sum::<f32>();
+    let refs: Vec<&[u8]> = frames.iter().map(Vec::as_slice).collect();
+    let run = || net.forward_frames(&refs, IMAGE_SIZE_PX).0.iter().map(|m| m[0]).sum::<f32>();
     std::hint::black_box(run());
     let (mut images, start) = (0, Instant::now());
     while start.elapsed().as_secs_f64() < SECONDS_PER_MEASUREMENT {

@@ -143,21 +143,23 @@ pub fn residual_features(steps: &[StepRecord], encoder: &crate::vision::inferenc
     }
     let cameras = [CameraName::Wrist, CameraName::Side];
     debug_assert_eq!(cameras.len(), CAMERAS);
-    let firsts: Vec<&crate::camera::Frame> = cameras.iter().map(|c| frame_of(first, *c)).collect::<Result<_, _>>()?;
-    steps
-        .iter()
-        .map(|step| {
-            let mut row = Vec::with_capacity(CAMERAS * encoder.output_channels());
-            for (camera, frame_0) in cameras.iter().zip(firsts.iter().copied()) {
-                let frame = frame_of(step, *camera)?;
-                if frame.width != frame.height || (frame.width, frame.height) != (frame_0.width, frame_0.height) {
-                    return Err(ProgressError::Input { episode: step.episode, detail: format!("{} frames must be square and of one size", camera.as_str()) });
-                }
-                row.extend(encoder.residual_feature(&frame.rgb, &frame_0.rgb, frame.width as usize));
+    let mut rows: Vec<Vec<f32>> = steps.iter().map(|_| Vec::with_capacity(CAMERAS * encoder.output_channels())).collect();
+    for camera in cameras {
+        let frame_0 = frame_of(first, camera)?;
+        let mut frames = Vec::with_capacity(steps.len());
+        for step in steps {
+            let frame = frame_of(step, camera)?;
+            if frame.width != frame.height || (frame.width, frame.height) != (frame_0.width, frame_0.height) {
+                return Err(ProgressError::Input { episode: step.episode, detail: format!("{} frames must be square and of one size", camera.as_str()) });
             }
-            Ok(row)
-        })
-        .collect()
+            frames.push(frame.rgb.as_slice());
+        }
+        // One batched pass per camera over the whole episode.
+        for (row, feature) in rows.iter_mut().zip(encoder.residual_features(&frames, &frame_0.rgb, frame_0.width as usize)) {
+            row.extend(feature);
+        }
+    }
+    Ok(rows)
 }
 
 /// An episode's steps and, for a pixel model, their image features.

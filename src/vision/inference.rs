@@ -4,9 +4,11 @@
 //! Camera frames arrive as rows of RGB pixels, which is already channels-last, so the frames
 //! are normalised straight into the layout the convolutions want, and no layer converts
 //! between layouts: each convolution is one im2col into a scratch buffer and one `gemm` call
-//! (the crate burn's CPU backend multiplies with), whose output buffer starts as the bias (plus
-//! the block's shortcut, for a block's second convolution), with the ReLU applied in the same
-//! pass that reads it back. A 1x1 stride-1 convolution multiplies the map itself. Burn's own
+//! (the crate burn's CPU backend multiplies with) per run of consecutive images of a batch
+//! with at least [`MIN_GEMM_ROWS`] output pixels (one image early on, many in the 4 x 4 late
+//! layers, whose large weight matrices would otherwise be streamed once per image), whose
+//! output buffer starts as the bias (plus the block's shortcut, for a block's second
+//! convolution), with the ReLU applied in the same pass that reads it back. A 1x1 stride-1 convolution multiplies the map itself. Burn's own
 //! convolution converts NCHW to NHWC and back around every layer and measured about half of
 //! PyTorch's speed on one thread (`cargo bench --bench vision`); this path is what the actor
 //! runs on every frame.
@@ -19,14 +21,33 @@ use burn::nn::conv::Conv2d;
 
 use super::resnet::{FrozenResNet, IMAGENET_MEAN, IMAGENET_STD};
 
-/// One image's activations, channels-last: `data[(y * width + x) * channels + c]`.
+/// A batch of images' activations, channels-last, image after image:
+/// `data[((i * height + y) * width + x) * channels + c]`.
 #[derive(Debug, Clone, PartialEq)]
 struct Map {
+    images: usize,
     height: usize,
     width: usize,
     channels: usize,
     data: Vec<f32>,
 }
+
+impl Map {
+    fn pixels(&self) -> usize {
+        self.height * self.width
+    }
+
+    /// Image `i`'s values.
+    fn image(&self, i: usize) -> &[f32] {
+        let len = self.pixels() * self.channels;
+        &self.data[i * len..(i + 1) * len]
+    }
+}
+
+/// The fewest im2col rows one gemm call multiplies: a convolution batches that many output
+/// pixels of consecutive images into one call, so a late layer's weight matrix (up to
+/// 4,608 x 512 in ResNet-18) is read once per ~1,000 rows rather than once per image's 16.
+const MIN_GEMM_ROWS: usize = 1024;
 
 /// A convolution with its BatchNorm folded in, weights as the `[kernel * kernel * c_in, c_out]`
 /// matrix that multiplies an im2col row (row index `(ky * kernel + kx) * c_in + c`).
@@ -76,105 +97,120 @@ impl ConvLayer {
         (size + 2 * self.padding - self.kernel) / self.stride + 1
     }
 
-    /// `relu(conv(x) + bias + shortcut)` (ReLU when `relu`), one gemm.
+    /// `relu(conv(x) + bias + shortcut)` (ReLU when `relu`) for every image of the batch: one
+    /// gemm per run of consecutive images with at least [`MIN_GEMM_ROWS`] output pixels.
     fn forward(&self, x: &Map, shortcut: Option<&Map>, relu: bool, scratch: &mut Vec<f32>) -> Map {
         debug_assert_eq!(x.channels, self.in_channels);
         let (height, width) = (self.output_size(x.height), self.output_size(x.width));
         let pixels = height * width;
-        let mut out = Vec::with_capacity(pixels * self.out_channels);
+        let mut out = Vec::with_capacity(x.images * pixels * self.out_channels);
         match shortcut {
             Some(s) => {
-                debug_assert_eq!((s.height, s.width, s.channels), (height, width, self.out_channels));
+                debug_assert_eq!((s.images, s.height, s.width, s.channels), (x.images, height, width, self.out_channels));
                 out.extend(s.data.chunks_exact(self.out_channels).flat_map(|px| px.iter().zip(&self.bias).map(|(a, b)| a + b)));
             }
-            None => (0..pixels).for_each(|_| out.extend_from_slice(&self.bias)),
+            None => (0..x.images * pixels).for_each(|_| out.extend_from_slice(&self.bias)),
         }
         let depth = self.kernel * self.kernel * self.in_channels;
-        let lhs: &[f32] = if self.kernel == 1 && self.stride == 1 && self.padding == 0 {
-            &x.data
-        } else {
-            self.im2col(x, height, width, scratch);
-            scratch
-        };
-        // SAFETY: every pointer covers its matrix: out is pixels x c_out (row-major, row
-        // stride c_out), lhs pixels x depth (row stride depth), weight depth x c_out.
-        unsafe {
-            gemm::gemm(
-                pixels,
-                self.out_channels,
-                depth,
-                out.as_mut_ptr(),
-                1,
-                self.out_channels as isize,
-                true,
-                lhs.as_ptr(),
-                1,
-                depth as isize,
-                self.weight.as_ptr(),
-                1,
-                self.out_channels as isize,
-                1.0,
-                1.0,
-                false,
-                false,
-                false,
-                gemm::Parallelism::None,
-            );
+        let pointwise = self.kernel == 1 && self.stride == 1 && self.padding == 0;
+        let per_gemm = if pointwise { x.images } else { MIN_GEMM_ROWS.div_ceil(pixels).min(x.images) };
+        for first in (0..x.images).step_by(per_gemm.max(1)) {
+            let images = per_gemm.min(x.images - first);
+            let rows = images * pixels;
+            let lhs: &[f32] = if pointwise {
+                &x.data[first * pixels * depth..(first + images) * pixels * depth]
+            } else {
+                self.im2col(x, first..first + images, height, width, scratch);
+                scratch
+            };
+            let dst = &mut out[first * pixels * self.out_channels..(first + images) * pixels * self.out_channels];
+            // SAFETY: every pointer covers its matrix: dst is rows x c_out (row-major, row
+            // stride c_out), lhs rows x depth (row stride depth), weight depth x c_out.
+            unsafe {
+                gemm::gemm(
+                    rows,
+                    self.out_channels,
+                    depth,
+                    dst.as_mut_ptr(),
+                    1,
+                    self.out_channels as isize,
+                    true,
+                    lhs.as_ptr(),
+                    1,
+                    depth as isize,
+                    self.weight.as_ptr(),
+                    1,
+                    self.out_channels as isize,
+                    1.0,
+                    1.0,
+                    false,
+                    false,
+                    false,
+                    gemm::Parallelism::None,
+                );
+            }
         }
         if relu {
             out.iter_mut().for_each(|v| *v = v.max(0.0));
         }
-        Map { height, width, channels: self.out_channels, data: out }
+        Map { images: x.images, height, width, channels: self.out_channels, data: out }
     }
 
-    /// Rows of `kernel * kernel * c_in` input values under each output pixel, zero outside.
-    fn im2col(&self, x: &Map, height: usize, width: usize, scratch: &mut Vec<f32>) {
+    /// Rows of `kernel * kernel * c_in` input values under each output pixel of the images in
+    /// `images`, image after image, zero outside.
+    fn im2col(&self, x: &Map, images: std::ops::Range<usize>, height: usize, width: usize, scratch: &mut Vec<f32>) {
         let (c, k) = (x.channels, self.kernel);
         scratch.clear();
-        scratch.resize(height * width * k * k * c, 0.0);
+        scratch.resize(images.len() * height * width * k * k * c, 0.0);
         let mut row = 0;
-        for oy in 0..height {
-            for ox in 0..width {
-                for ky in 0..k {
-                    let iy = (oy * self.stride + ky) as isize - self.padding as isize;
-                    for kx in 0..k {
-                        let ix = (ox * self.stride + kx) as isize - self.padding as isize;
-                        let dst = row + (ky * k + kx) * c;
-                        if iy >= 0 && ix >= 0 && (iy as usize) < x.height && (ix as usize) < x.width {
-                            let src = (iy as usize * x.width + ix as usize) * c;
-                            scratch[dst..dst + c].copy_from_slice(&x.data[src..src + c]);
+        for image in images {
+            let input = x.image(image);
+            for oy in 0..height {
+                for ox in 0..width {
+                    for ky in 0..k {
+                        let iy = (oy * self.stride + ky) as isize - self.padding as isize;
+                        for kx in 0..k {
+                            let ix = (ox * self.stride + kx) as isize - self.padding as isize;
+                            let dst = row + (ky * k + kx) * c;
+                            if iy >= 0 && ix >= 0 && (iy as usize) < x.height && (ix as usize) < x.width {
+                                let src = (iy as usize * x.width + ix as usize) * c;
+                                scratch[dst..dst + c].copy_from_slice(&input[src..src + c]);
+                            }
                         }
                     }
+                    row += k * k * c;
                 }
-                row += k * k * c;
             }
         }
     }
 }
 
-/// 3x3 max pool, stride 2, padding 1 (padding never wins).
+/// 3x3 max pool, stride 2, padding 1 (padding never wins), image by image.
 fn max_pool(x: &Map) -> Map {
     let out_size = |n: usize| (n + 2 - 3) / 2 + 1;
     let (height, width, c) = (out_size(x.height), out_size(x.width), x.channels);
-    let mut data = vec![f32::NEG_INFINITY; height * width * c];
-    for oy in 0..height {
-        for ox in 0..width {
-            let dst = (oy * width + ox) * c;
-            for ky in 0..3 {
-                let iy = (oy * 2 + ky) as isize - 1;
-                for kx in 0..3 {
-                    let ix = (ox * 2 + kx) as isize - 1;
-                    if iy >= 0 && ix >= 0 && (iy as usize) < x.height && (ix as usize) < x.width {
-                        let src = (iy as usize * x.width + ix as usize) * c;
-                        for (d, s) in data[dst..dst + c].iter_mut().zip(&x.data[src..src + c]) {
-                            *d = d.max(*s);
+    let mut data = vec![f32::NEG_INFINITY; x.images * height * width * c];
+    for (image, out) in data.chunks_exact_mut(height * width * c).enumerate() {
+        let input = x.image(image);
+        for oy in 0..height {
+            for ox in 0..width {
+                let dst = (oy * width + ox) * c;
+                for ky in 0..3 {
+                    let iy = (oy * 2 + ky) as isize - 1;
+                    for kx in 0..3 {
+                        let ix = (ox * 2 + kx) as isize - 1;
+                        if iy >= 0 && ix >= 0 && (iy as usize) < x.height && (ix as usize) < x.width {
+                            let src = (iy as usize * x.width + ix as usize) * c;
+                            for (d, s) in out[dst..dst + c].iter_mut().zip(&input[src..src + c]) {
+                                *d = d.max(*s);
+                            }
                         }
                     }
                 }
             }
         }
     }
-    Map { height, width, channels: c, data }
+    Map { images: x.images, height, width, channels: c, data }
 }
 
 #[derive(Debug, Clone)]
@@ -210,9 +246,9 @@ impl CpuResNet {
         self.blocks.last().map_or(self.stem.out_channels, |b| b.conv2.out_channels)
     }
 
-    fn forward_map(&self, image: Map) -> Map {
+    fn forward_map(&self, images: Map) -> Map {
         let mut scratch = Vec::new();
-        let mut x = max_pool(&self.stem.forward(&image, None, true, &mut scratch));
+        let mut x = max_pool(&self.stem.forward(&images, None, true, &mut scratch));
         for block in &self.blocks {
             let out = block.conv1.forward(&x, None, true, &mut scratch);
             let shortcut = match &block.downsample {
@@ -224,25 +260,58 @@ impl CpuResNet {
         x
     }
 
+    /// The network over `inputs` (each one image's channels-last values, made by `pixel`
+    /// from its index), [`FRAMES_PER_PASS`] images per pass: the feature maps, image by image.
+    fn forward_batches<T>(&self, inputs: &[T], size_px: usize, mut image: impl FnMut(&T, &mut Vec<f32>)) -> Vec<Map> {
+        inputs
+            .chunks(FRAMES_PER_PASS)
+            .map(|group| {
+                let mut data = Vec::with_capacity(group.len() * 3 * size_px * size_px);
+                for input in group {
+                    image(input, &mut data);
+                }
+                self.forward_map(Map { images: group.len(), height: size_px, width: size_px, channels: 3, data })
+            })
+            .collect()
+    }
+
     /// One normalised image given channels-first (`[3, H, W]`, as burn's input), its feature
     /// map channels-first (`[C, H', W']`). For checks against the burn network.
     pub fn forward_chw(&self, image: &[f32], height: usize, width: usize) -> (Vec<f32>, [usize; 3]) {
         let pixels = height * width;
         assert_eq!(image.len(), 3 * pixels, "a [3, {height}, {width}] image");
         let data = (0..pixels).flat_map(|p| (0..3).map(move |c| image[c * pixels + p])).collect();
-        to_chw(&self.forward_map(Map { height, width, channels: 3, data }))
+        let map = self.forward_map(Map { images: 1, height, width, channels: 3, data });
+        (to_chw(&map, 0), map_shape(&map))
     }
 
     /// One RGB frame (rows of RGB bytes, `size_px` square), ImageNet-normalised on the way in:
     /// its feature map channels-first (`[C, H', W']` flattened), with that shape.
     pub fn forward_frame(&self, rgb: &[u8], size_px: usize) -> (Vec<f32>, [usize; 3]) {
-        assert_eq!(rgb.len(), 3 * size_px * size_px, "a {size_px} x {size_px} RGB frame");
+        let (mut maps, shape) = self.forward_frames(&[rgb], size_px);
+        (maps.pop().expect("one frame, one map"), shape)
+    }
+
+    /// Many RGB frames of one size, batched ([`FRAMES_PER_PASS`] per pass, so the late layers'
+    /// gemms see many images' rows at once): each frame's feature map as [`Self::forward_frame`]
+    /// gives it, and their shape.
+    pub fn forward_frames(&self, frames: &[&[u8]], size_px: usize) -> (Vec<Vec<f32>>, [usize; 3]) {
         let scale: [f32; 3] = std::array::from_fn(|c| 1.0 / (255.0 * IMAGENET_STD[c]));
         let offset: [f32; 3] = std::array::from_fn(|c| IMAGENET_MEAN[c] / IMAGENET_STD[c]);
-        let data = rgb.chunks_exact(3).flat_map(|px| (0..3).map(move |c| f32::from(px[c]) * scale[c] - offset[c])).collect();
-        to_chw(&self.forward_map(Map { height: size_px, width: size_px, channels: 3, data }))
+        let maps = self.forward_batches(frames, size_px, |rgb, data| {
+            assert_eq!(rgb.len(), 3 * size_px * size_px, "a {size_px} x {size_px} RGB frame");
+            data.extend(rgb.chunks_exact(3).flat_map(|px| (0..3).map(move |c| f32::from(px[c]) * scale[c] - offset[c])));
+        });
+        let shape = maps.first().map_or([self.output_channels(), 0, 0], map_shape);
+        (maps.iter().flat_map(|m| (0..m.images).map(move |i| to_chw(m, i))).collect(), shape)
     }
 }
+
+/// Images per batched pass of [`CpuResNet::forward_frames`] and
+/// [`CpuResNet::residual_features`]: enough that a 4 x 4 late layer's gemm gets
+/// [`MIN_GEMM_ROWS`] rows, few enough that a 128 px pass's largest buffer (the stem's
+/// output) stays near 70 MB.
+pub const FRAMES_PER_PASS: usize = 64;
 
 impl CpuResNet {
     /// The progress model's image feature (paper Eq. 2, g_res(I_t - I_0)): the residual of two
@@ -250,40 +319,50 @@ impl CpuResNet {
     /// cancel: (I_t - I_0) / (255 std) per channel), through the network, averaged over the
     /// feature map's positions (torchvision's global pooling): `output_channels` values.
     pub fn residual_feature(&self, frame_t: &[u8], frame_0: &[u8], size_px: usize) -> Vec<f32> {
-        assert_eq!(frame_t.len(), frame_0.len(), "two frames of one camera");
-        assert_eq!(frame_t.len(), 3 * size_px * size_px, "a {size_px} x {size_px} RGB frame");
+        self.residual_features(&[frame_t], frame_0, size_px).pop().expect("one frame, one feature")
+    }
+
+    /// [`Self::residual_feature`] of every frame against `frame_0`, batched.
+    pub fn residual_features(&self, frames_t: &[&[u8]], frame_0: &[u8], size_px: usize) -> Vec<Vec<f32>> {
+        assert_eq!(frame_0.len(), 3 * size_px * size_px, "a {size_px} x {size_px} RGB frame");
         let scale: [f32; 3] = std::array::from_fn(|c| 1.0 / (255.0 * IMAGENET_STD[c]));
-        let data = frame_t
-            .chunks_exact(3)
-            .zip(frame_0.chunks_exact(3))
-            .flat_map(|(a, b)| (0..3).map(move |c| (f32::from(a[c]) - f32::from(b[c])) * scale[c]))
-            .collect();
-        let map = self.forward_map(Map { height: size_px, width: size_px, channels: 3, data });
-        global_average(&map)
+        let maps = self.forward_batches(frames_t, size_px, |frame_t, data| {
+            assert_eq!(frame_t.len(), frame_0.len(), "two frames of one camera");
+            data.extend(
+                frame_t.chunks_exact(3).zip(frame_0.chunks_exact(3)).flat_map(|(a, b)| (0..3).map(move |c| (f32::from(a[c]) - f32::from(b[c])) * scale[c])),
+            );
+        });
+        maps.iter().flat_map(|m| (0..m.images).map(move |i| global_average(m, i))).collect()
     }
 }
 
-/// Per-channel mean over the map's positions.
-fn global_average(map: &Map) -> Vec<f32> {
+/// Per-channel mean over image `i`'s positions.
+fn global_average(map: &Map, i: usize) -> Vec<f32> {
     let mut sums = vec![0.0f32; map.channels];
-    for px in map.data.chunks_exact(map.channels) {
+    for px in map.image(i).chunks_exact(map.channels) {
         for (s, v) in sums.iter_mut().zip(px) {
             *s += v;
         }
     }
-    let positions = (map.height * map.width) as f32;
+    let positions = map.pixels() as f32;
     sums.iter().map(|s| s / positions).collect()
 }
 
-fn to_chw(map: &Map) -> (Vec<f32>, [usize; 3]) {
-    let pixels = map.height * map.width;
-    let mut out = vec![0.0; map.data.len()];
-    for (p, px) in map.data.chunks_exact(map.channels).enumerate() {
+fn map_shape(map: &Map) -> [usize; 3] {
+    [map.channels, map.height, map.width]
+}
+
+/// Image `i`'s map channels-first (`[C, H, W]` flattened).
+fn to_chw(map: &Map, i: usize) -> Vec<f32> {
+    let pixels = map.pixels();
+    let image = map.image(i);
+    let mut out = vec![0.0; image.len()];
+    for (p, px) in image.chunks_exact(map.channels).enumerate() {
         for (c, v) in px.iter().enumerate() {
             out[c * pixels + p] = *v;
         }
     }
-    (out, [map.channels, map.height, map.width])
+    out
 }
 
 #[cfg(test)]
@@ -340,6 +419,33 @@ mod tests {
         }
         // No change since the first frame: the residual image is zero, whatever the frame.
         assert_eq!(fast.residual_feature(&frame_t, &frame_t, 32), fast.residual_feature(&frame_0, &frame_0, 32));
+    }
+
+    /// A batched pass gives every frame the map (and residual feature) of its own pass (within
+    /// float rounding), across a pass boundary and on sizes where the late layers' rows per image differ.
+    #[test]
+    fn batched_frames_match_frames_one_at_a_time() {
+        let device = Device::flex();
+        let frozen = ResNetConfig { blocks_per_stage: [1, 1, 2, 1], widths: [8, 12, 20, 24] }.init_seeded(5, &device).fold_batch_norm();
+        let fast = CpuResNet::new(&frozen);
+        let size = 37;
+        let frames: Vec<Vec<u8>> = (0..FRAMES_PER_PASS + 3).map(|f| (0..3 * size * size).map(|i| ((i * 31 + f * 17) % 256) as u8).collect()).collect();
+        let refs: Vec<&[u8]> = frames.iter().map(Vec::as_slice).collect();
+        let (batched, shape) = fast.forward_frames(&refs, size);
+        assert_eq!(batched.len(), frames.len());
+        for (frame, map) in frames.iter().zip(&batched) {
+            let (single, single_shape) = fast.forward_frame(frame, size);
+            assert_eq!(single_shape, shape);
+            let worst = single.iter().zip(map).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+            assert!(worst < 1e-5, "batched and single maps differ by {worst}");
+        }
+        let residuals = fast.residual_features(&refs, &frames[0], size);
+        for (frame, feature) in frames.iter().zip(&residuals) {
+            let single = fast.residual_feature(frame, &frames[0], size);
+            let worst = single.iter().zip(feature).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+            assert!(worst < 1e-5, "batched and single residual features differ by {worst}");
+        }
+        assert!(fast.forward_frames(&[], size).0.is_empty());
     }
 
     #[test]

@@ -245,12 +245,16 @@ fn named(error: PixelError, step: &StepRecord) -> PixelError {
 }
 
 /// `maps[frame][camera]`: each of `cameras`' frame in each of `frames` through the backbone,
-/// channels-first.
+/// channels-first, a camera's frames batched.
 fn backbone_maps(net: &CpuResNet, cameras: &[CameraName], size_px: u32, frames: &[&Frames]) -> Result<Vec<Vec<Vec<f32>>>, PixelError> {
-    frames
-        .iter()
-        .map(|step| cameras.iter().map(|&camera| Ok(net.forward_frame(frame_of(step, camera, size_px)?, size_px as usize).0)).collect())
-        .collect()
+    let mut maps: Vec<Vec<Vec<f32>>> = frames.iter().map(|_| Vec::with_capacity(cameras.len())).collect();
+    for &camera in cameras {
+        let images: Vec<&[u8]> = frames.iter().map(|step| frame_of(step, camera, size_px)).collect::<Result<_, _>>()?;
+        for (step, map) in maps.iter_mut().zip(net.forward_frames(&images, size_px as usize).0) {
+            step.push(map);
+        }
+    }
+    Ok(maps)
 }
 
 fn frame_of(frames: &Frames, camera: CameraName, size_px: u32) -> Result<&[u8], PixelError> {
