@@ -1024,8 +1024,9 @@ mod tests {
                 assert_eq!(config.pick, default.pick, "{task}");
             }
             // The paper's SAC hyperparameters for every task; pick & place and assembly add
-            // gripper exploration, which the paper's table does not cover.
-            let sac = SacConfig { grasp_epsilon: default.sac.grasp_epsilon, ..config.sac.clone() };
+            // gripper exploration and pick & place a policy average, which the paper's table
+            // does not cover.
+            let sac = SacConfig { grasp_epsilon: default.sac.grasp_epsilon, policy_average_rate: default.sac.policy_average_rate, ..config.sac.clone() };
             assert_eq!(sac, default.sac, "{task}: the SAC hyperparameters are the paper's for every task");
         }
         // The three options beyond the paper (docs/pick-place-2026-12-16.md) for pick & place
@@ -1035,6 +1036,7 @@ mod tests {
             assert_eq!((config.training.takeover_penalty, config.sac.grasp_epsilon, config.pact.gripper_preference_weight), (0.1, 0.03, 1.0), "{task}");
             assert_eq!(PactConfig { gripper_preference_weight: 0.0, ..config.pact.clone() }, Config::default().pact, "{task}");
         }
+        assert_eq!(Config::for_task(TaskName::PickPlace).unwrap().sac.policy_average_rate, 0.001);
         let others = [TaskName::Press, TaskName::Insertion, TaskName::Pick].map(|t| Config::for_task(t).unwrap());
         assert!(others.iter().all(|c| c.training.takeover_penalty == 0.0 && c.sac.grasp_epsilon == 0.0 && c.pact.gripper_preference_weight == 0.0));
     }
