@@ -517,33 +517,62 @@ fn rss_bytes(pid: u32) -> Option<u64> {
 }
 
 /// The soak run (opt-in: `PACT_SOAK_MINUTES=60 cargo test --release --test training soak --
-/// --ignored --nocapture`, default 60 minutes): a real `pact train` on insertion with a replay
-/// small enough to fill in the first minutes, its resident memory sampled every 10 s. Once the
-/// buffers are full nothing should grow: the peak of the second half stays within 10% (and
-/// 32 MiB) of the peak of the first half after warm-up.
+/// --ignored --nocapture`, default 60 minutes): a real async `pact train` on insertion with a
+/// replay small enough to fill in the first minutes and a checkpoint every 2,000 env steps,
+/// interrupted with Ctrl-C and resumed three times (four segments of a quarter each), its
+/// resident memory sampled every 10 s. Each resume continues the counters where the last
+/// checkpoint left them; once the buffers are full nothing grows: the peak of every later
+/// stretch stays within 10% (and 32 MiB) of the peak of the first segment after its warm-up.
 #[test]
 #[ignore = "takes an hour; run by hand"]
 fn soak_resident_memory_stays_flat() {
+    const SEGMENTS: usize = 4;
     let minutes: f64 = std::env::var("PACT_SOAK_MINUTES").ok().and_then(|m| m.parse().ok()).unwrap_or(60.0);
+    let segment_s = minutes * 60.0 / SEGMENTS as f64;
     let dir = tempfile::tempdir().unwrap();
-    let config = "[training]\nreplay_capacity = 5000\nfinal_eval_episodes = 0\ncheckpoint_interval_env_steps = 5000\n";
-    let mut child = spawn_train(dir.path(), config, &["--steps", "100000000"]);
-    let pid = child.id();
-    let started = std::time::Instant::now();
-    let mut samples: Vec<(f64, u64)> = Vec::new();
-    while started.elapsed().as_secs_f64() < minutes * 60.0 {
-        std::thread::sleep(std::time::Duration::from_secs(10));
-        let Some(rss) = rss_bytes(pid) else { panic!("pact train exited early: {:?}", child.try_wait()) };
-        let minute = started.elapsed().as_secs_f64() / 60.0;
-        eprintln!("soak: {minute:6.1} min  RSS {:7.1} MiB", rss as f64 / (1 << 20) as f64);
-        samples.push((minute, rss));
+    let config = "[training]\nreplay_capacity = 5000\nfinal_eval_episodes = 0\ncheckpoint_interval_env_steps = 2000\n";
+    std::fs::write(dir.path().join("soak.toml"), config).unwrap();
+    let mut peaks: Vec<(u64, u64)> = Vec::new();
+    let mut env_steps = 0;
+    for segment in 0..SEGMENTS {
+        // Output to a file: a pipe nobody reads would fill and stall the run.
+        let log = std::fs::File::create(dir.path().join(format!("segment-{segment}.log"))).unwrap();
+        let mut command = Command::new(env!("CARGO_BIN_EXE_pact"));
+        match segment {
+            0 => command.args(["train", "--config", "soak.toml", "--run-dir", "run"]),
+            _ => command.args(["train", "--resume", "run"]),
+        };
+        let child = command
+            .args(["--steps", "100000000"])
+            .current_dir(dir.path())
+            .stdout(log.try_clone().unwrap())
+            .stderr(log)
+            .spawn()
+            .unwrap();
+        let started = std::time::Instant::now();
+        let mut samples: Vec<(f64, u64)> = Vec::new();
+        while started.elapsed().as_secs_f64() < segment_s {
+            std::thread::sleep(std::time::Duration::from_secs(10));
+            let rss = rss_bytes(child.id()).unwrap_or_else(|| panic!("segment {segment}: pact train exited early; see its log"));
+            let minute = started.elapsed().as_secs_f64() / 60.0;
+            eprintln!("soak: segment {segment} {minute:6.1} min  RSS {:7.1} MiB", rss as f64 / (1 << 20) as f64);
+            samples.push((minute, rss));
+        }
+        send("-INT", &child);
+        let status = child.wait_with_output().unwrap().status;
+        assert_eq!(status.code(), Some(130), "segment {segment}: an interrupted run exits 130");
+        let state = checkpoint::read_state(&dir.path().join("run/checkpoint")).unwrap();
+        assert!(state.env_steps > env_steps, "segment {segment}: env steps {} after {env_steps}", state.env_steps);
+        eprintln!("soak: segment {segment} ends at {} env steps, {} learner steps", state.env_steps, state.learner_steps);
+        env_steps = state.env_steps;
+        // Warm-up: a segment's first fifth (start-up, loading or filling the replay).
+        let warm: Vec<u64> = samples.iter().filter(|(m, _)| *m > segment_s / 60.0 / 5.0).map(|(_, r)| *r).collect();
+        let (first, second) = warm.split_at(warm.len() / 2);
+        peaks.push((*first.iter().max().unwrap(), *second.iter().max().unwrap()));
     }
-    send("-INT", &child);
-    let _ = child.wait();
-    // Warm-up: the first fifth (demos, the progress fit, the replay filling).
-    let warm: Vec<u64> = samples.iter().filter(|(m, _)| *m > minutes / 5.0).map(|(_, r)| *r).collect();
-    let (first, second) = warm.split_at(warm.len() / 2);
-    let (first_peak, second_peak) = (*first.iter().max().unwrap(), *second.iter().max().unwrap());
-    let allowed = (first_peak as f64 * 1.1) as u64 + (32 << 20);
-    assert!(second_peak <= allowed, "RSS grew: first-half peak {first_peak} B, second-half peak {second_peak} B");
+    let reference = peaks[0].0;
+    let allowed = (reference as f64 * 1.1) as u64 + (32 << 20);
+    for (segment, (first, second)) in peaks.iter().enumerate() {
+        assert!(first.max(second) <= &allowed, "RSS grew: segment {segment} peaks {first} B / {second} B against {reference} B in segment 0");
+    }
 }
