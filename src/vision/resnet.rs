@@ -2,7 +2,8 @@
 //!
 //! One network type covers both encoders the paper uses: ResNet-18 (two basic blocks per
 //! stage, torchvision's `resnet18`) for the progress model and ResNet-10 (one basic block per
-//! stage, HIL-SERL's `resnetv1-10`) for the policy. Field names follow torchvision's state dict
+//! stage, HIL-SERL's `resnetv1-10` shape, with BatchNorm where HIL-SERL's has GroupNorm) for
+//! the policy. Field names follow torchvision's state dict
 //! (`conv1`, `bn1`, `layer1.0.conv1`, ..., with `downsample.conv` / `downsample.bn` where
 //! torchvision writes `downsample.0` / `downsample.1`), so its files load with one key remap
 //! (see [`super::weights`]).

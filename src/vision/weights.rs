@@ -1,6 +1,7 @@
 //! Pretrained encoder weights from files: PyTorch state dicts (`.pth` / `.pt`, as torchvision
 //! publishes `resnet18`) and safetensors (`.safetensors`, in the same torchvision naming and
-//! OIHW layout; HIL-SERL's ResNet-10 converts to it, see README).
+//! OIHW layout; HIL-SERL's Flax ResNet-10 does not: its GroupNorm cannot be folded, see
+//! README).
 //!
 //! burn's store API reads both; the PyTorch-to-burn adapter renames BatchNorm's `weight` /
 //! `bias` to `gamma` / `beta`, and one remap turns torchvision's `downsample.0` / `downsample.1`
