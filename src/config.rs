@@ -601,6 +601,10 @@ pub struct TrainingConfig {
     pub eval_interval_env_steps: u64,
     /// Episodes per periodic evaluation.
     pub eval_episodes: usize,
+    /// With a policy average (`sac.policy_average_rate` > 0), also evaluate the online
+    /// policy at every periodic evaluation, on the same seeds (`online_success_rate` in the
+    /// eval curve): what the averaging changes, at twice the evaluation time.
+    pub evaluate_online_policy: bool,
     /// Reward taken off the policy's last step before each takeover (RLIF's intervention
     /// reward, added to the task reward; in neither HIL-SERL nor the paper; 0 = off). With a
     /// sparse task reward and an operator who finishes what the policy leaves, a stall that
@@ -626,6 +630,7 @@ impl Default for TrainingConfig {
             compute_threads: 1,
             eval_interval_env_steps: 1_000,
             eval_episodes: 20,
+            evaluate_online_policy: false,
             takeover_penalty: 0.0,
         }
     }

@@ -561,12 +561,12 @@ impl Run {
             other => other.map(Some),
         };
         let Some(report) = validate(&learner.deployed_snapshot())? else { return Ok(()) };
-        let online_success_rate = match learner.sac.policy_average {
-            Some(_) => match validate(&learner.snapshot())? {
+        let online_success_rate = match (&learner.sac.policy_average, self.config.training.evaluate_online_policy) {
+            (Some(_), true) => match validate(&learner.snapshot())? {
                 Some(online) => Some(online.success_rate),
                 None => return Ok(()),
             },
-            None => None,
+            _ => None,
         };
         self.maybe_keep_best(learner, &report)?;
         let point = EvalPoint {

@@ -362,6 +362,34 @@ fn hil_serl_measures_but_never_applies_the_pact_parts() {
     assert!(report["learner_steps"].as_u64().unwrap() > 0, "the learner ran: {report}");
 }
 
+/// With a policy average the periodic evaluations run it (and, when asked, the online policy
+/// on the same seeds beside it); the run's checkpoint keeps the average.
+#[test]
+fn a_policy_average_is_what_periodic_evaluations_run() {
+    let eval_rows = |dir: &Path| -> Vec<serde_json::Value> {
+        std::fs::read_to_string(dir.join("metrics.jsonl"))
+            .unwrap()
+            .lines()
+            .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap())
+            .filter(|v| v["kind"] == "eval_curve")
+            .collect()
+    };
+    let mut config = tiny();
+    config.sac.policy_average_rate = 0.05;
+    config.training.evaluate_online_policy = true;
+    let dir = tempfile::tempdir().unwrap();
+    train(&settings(dir.path(), config.clone(), RuntimeMode::Sync), &mut Quiet, &|| false).unwrap();
+    let rows = eval_rows(dir.path());
+    assert!(!rows.is_empty());
+    assert!(rows.iter().all(|r| r["online_success_rate"].is_number() && r["success_rate"].is_number()), "{rows:?}");
+    assert!(dir.path().join("checkpoint/actor_average.bpk").is_file());
+    // Without the comparison asked for, one evaluation per point.
+    config.training.evaluate_online_policy = false;
+    let dir = tempfile::tempdir().unwrap();
+    train(&settings(dir.path(), config, RuntimeMode::Sync), &mut Quiet, &|| false).unwrap();
+    assert!(eval_rows(dir.path()).iter().all(|r| r.get("online_success_rate").is_none()));
+}
+
 #[test]
 fn progress_train_then_inspect_draws_the_curve() {
     let dir = tempfile::tempdir().unwrap();
