@@ -216,8 +216,8 @@ pub struct EvalPoint {
     pub wall_s: f64,
     #[serde(flatten)]
     pub report: EvalReport,
-    /// With a policy average (which `report` evaluates), the online policy's success rate on
-    /// the same seeds: what the averaging changed.
+    /// With a policy average (which `report` evaluates) and `training.evaluate_online_policy`,
+    /// the online policy's success rate on the same seeds: what the averaging changed.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub online_success_rate: Option<f64>,
 }

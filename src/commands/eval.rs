@@ -22,8 +22,12 @@ pub fn run(settings: &EvalSettings) -> anyhow::Result<()> {
     };
     let mut learner = Learner::new(config, spec.state_dim(), AGENT_ACTION_DIM, &[], &settings.device)?;
     let state = checkpoint::load(&settings.checkpoint, &mut learner)?;
+    let policy = match learner.sac.policy_average {
+        Some(_) => format!(", its policy average at rate {}", config.sac.policy_average_rate),
+        None => String::new(),
+    };
     println!(
-        "evaluating {} ({} env steps, {} learner steps) on {} held-out seeds",
+        "evaluating {} ({} env steps, {} learner steps{policy}) on {} held-out seeds",
         settings.checkpoint.display(),
         state.env_steps,
         state.learner_steps,
