@@ -260,8 +260,8 @@ impl CpuResNet {
         x
     }
 
-    /// The network over `inputs` (each one image's channels-last values, made by `pixel`
-    /// from its index), [`FRAMES_PER_PASS`] images per pass: the feature maps, image by image.
+    /// The network over `inputs`, [`FRAMES_PER_PASS`] images per pass: `image` appends one
+    /// input's channels-last values to the pass's buffer. The maps, one batch per pass.
     fn forward_batches<T>(&self, inputs: &[T], size_px: usize, mut image: impl FnMut(&T, &mut Vec<f32>)) -> Vec<Map> {
         inputs
             .chunks(FRAMES_PER_PASS)
