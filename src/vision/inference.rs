@@ -49,6 +49,37 @@ impl Map {
 /// 4,608 x 512 in ResNet-18) is read once per ~1,000 rows rather than once per image's 16.
 const MIN_GEMM_ROWS: usize = 1024;
 
+/// `dst += lhs * rhs` for row-major `lhs` (`rows` x `depth`), `rhs` (`depth` x `cols`) and
+/// `dst` (`rows` x `cols`), on the calling thread.
+pub(crate) fn gemm_accumulate(dst: &mut [f32], lhs: &[f32], rhs: &[f32], rows: usize, depth: usize, cols: usize) {
+    assert!(dst.len() >= rows * cols && lhs.len() >= rows * depth && rhs.len() >= depth * cols, "matrices smaller than their sizes");
+    // SAFETY: the assert above: every pointer covers its matrix with the strides given (dst
+    // row stride `cols`, lhs `depth`, rhs `cols`, unit column strides).
+    unsafe {
+        gemm::gemm(
+            rows,
+            cols,
+            depth,
+            dst.as_mut_ptr(),
+            1,
+            cols as isize,
+            true,
+            lhs.as_ptr(),
+            1,
+            depth as isize,
+            rhs.as_ptr(),
+            1,
+            cols as isize,
+            1.0,
+            1.0,
+            false,
+            false,
+            false,
+            gemm::Parallelism::None,
+        );
+    }
+}
+
 /// A convolution with its BatchNorm folded in, weights as the `[kernel * kernel * c_in, c_out]`
 /// matrix that multiplies an im2col row (row index `(ky * kernel + kx) * c_in + c`).
 #[derive(Debug, Clone)]
@@ -124,31 +155,7 @@ impl ConvLayer {
                 scratch
             };
             let dst = &mut out[first * pixels * self.out_channels..(first + images) * pixels * self.out_channels];
-            // SAFETY: every pointer covers its matrix: dst is rows x c_out (row-major, row
-            // stride c_out), lhs rows x depth (row stride depth), weight depth x c_out.
-            unsafe {
-                gemm::gemm(
-                    rows,
-                    self.out_channels,
-                    depth,
-                    dst.as_mut_ptr(),
-                    1,
-                    self.out_channels as isize,
-                    true,
-                    lhs.as_ptr(),
-                    1,
-                    depth as isize,
-                    self.weight.as_ptr(),
-                    1,
-                    self.out_channels as isize,
-                    1.0,
-                    1.0,
-                    false,
-                    false,
-                    false,
-                    gemm::Parallelism::None,
-                );
-            }
+            gemm_accumulate(dst, lhs, &self.weight, rows, depth, self.out_channels);
         }
         if relu {
             out.iter_mut().for_each(|v| *v = v.max(0.0));
@@ -241,6 +248,18 @@ impl CpuResNet {
         Self { stem: ConvLayer::from_burn(stem), blocks }
     }
 
+    /// The same network cut after its first `blocks` residual blocks (stage 2 of ResNet-10
+    /// is `truncated(2)`): a finer, earlier feature map.
+    pub fn truncated(&self, blocks: usize) -> Self {
+        assert!(blocks <= self.blocks.len(), "the network has {} blocks, cannot keep {blocks}", self.blocks.len());
+        Self { stem: self.stem.clone(), blocks: self.blocks[..blocks].to_vec() }
+    }
+
+    /// Residual blocks in the network.
+    pub fn block_count(&self) -> usize {
+        self.blocks.len()
+    }
+
     /// Channels of the feature map.
     pub fn output_channels(&self) -> usize {
         self.blocks.last().map_or(self.stem.out_channels, |b| b.conv2.out_channels)
@@ -296,14 +315,27 @@ impl CpuResNet {
     /// gemms see many images' rows at once): each frame's feature map as [`Self::forward_frame`]
     /// gives it, and their shape.
     pub fn forward_frames(&self, frames: &[&[u8]], size_px: usize) -> (Vec<Vec<f32>>, [usize; 3]) {
-        let scale: [f32; 3] = std::array::from_fn(|c| 1.0 / (255.0 * IMAGENET_STD[c]));
-        let offset: [f32; 3] = std::array::from_fn(|c| IMAGENET_MEAN[c] / IMAGENET_STD[c]);
-        let maps = self.forward_batches(frames, size_px, |rgb, data| {
-            assert_eq!(rgb.len(), 3 * size_px * size_px, "a {size_px} x {size_px} RGB frame");
-            data.extend(rgb.chunks_exact(3).flat_map(|px| (0..3).map(move |c| f32::from(px[c]) * scale[c] - offset[c])));
-        });
+        let maps = self.frame_maps(frames, size_px);
         let shape = maps.first().map_or([self.output_channels(), 0, 0], map_shape);
         (maps.iter().flat_map(|m| (0..m.images).map(move |i| to_chw(m, i))).collect(), shape)
+    }
+
+    /// [`Self::forward_frames`] with each map channels-last (`[H', W', C]` flattened: one row
+    /// of C values per position), as computed, and its shape `[C, H', W']`.
+    pub fn forward_frames_channels_last(&self, frames: &[&[u8]], size_px: usize) -> (Vec<Vec<f32>>, [usize; 3]) {
+        let maps = self.frame_maps(frames, size_px);
+        let shape = maps.first().map_or([self.output_channels(), 0, 0], map_shape);
+        (maps.iter().flat_map(|m| (0..m.images).map(move |i| m.image(i).to_vec())).collect(), shape)
+    }
+
+    /// RGB frames ImageNet-normalised on the way in, through the network, in passes.
+    fn frame_maps(&self, frames: &[&[u8]], size_px: usize) -> Vec<Map> {
+        let scale: [f32; 3] = std::array::from_fn(|c| 1.0 / (255.0 * IMAGENET_STD[c]));
+        let offset: [f32; 3] = std::array::from_fn(|c| IMAGENET_MEAN[c] / IMAGENET_STD[c]);
+        self.forward_batches(frames, size_px, |rgb, data| {
+            assert_eq!(rgb.len(), 3 * size_px * size_px, "a {size_px} x {size_px} RGB frame");
+            data.extend(rgb.chunks_exact(3).flat_map(|px| (0..3).map(move |c| f32::from(px[c]) * scale[c] - offset[c])));
+        })
     }
 }
 

@@ -53,9 +53,15 @@ impl ResNetConfig {
     /// Height and width of the feature map for an input of `image_size_px` (square), as the
     /// strided convolutions and the max pool round it (ceil at each halving).
     pub fn output_size(&self, image_size_px: usize) -> usize {
-        // conv1 (k7 s2 p3), max pool (k3 s2 p1) and each 3x3 stride-2 conv (p1) map n to
-        // ceil(n / 2).
-        (0..5).fold(image_size_px, |n, _| n.div_ceil(2))
+        self.stage_output_size(image_size_px, 4)
+    }
+
+    /// [`Self::output_size`] of the network cut after its first `stages` stages (1-4).
+    pub fn stage_output_size(&self, image_size_px: usize, stages: usize) -> usize {
+        assert!((1..=4).contains(&stages), "a ResNet has stages 1-4, not {stages}");
+        // conv1 (k7 s2 p3), max pool (k3 s2 p1) and the first 3x3 conv (p1) of stages 2-4,
+        // stride 2, each map n to ceil(n / 2).
+        (0..stages + 1).fold(image_size_px, |n, _| n.div_ceil(2))
     }
 
     /// torchvision's ResNet init, reproducible from `seed`: convolutions Kaiming-normal over
