@@ -44,7 +44,8 @@ use crate::replay::Transition;
 use crate::rollout::{RolloutError, derive_seed, run_episode_with};
 use crate::sac::UpdateMetrics;
 use crate::teleop::scripted::Mode;
-use crate::vision::ObservationMode;
+use crate::vision::keypoints::KeypointError;
+use crate::vision::{ObservationMode, PolicyFeatures, pretrain};
 use crate::vision::observation::{ENCODER_FILE, PixelEncoder, PixelEnv};
 
 /// Seed streams: demos (`demos::demo_seed`), training episodes, validation episodes (the
@@ -145,6 +146,8 @@ pub enum TrainError {
     Memory(#[from] crate::memory::MemoryError),
     #[error(transparent)]
     Pixels(#[from] crate::vision::observation::PixelError),
+    #[error(transparent)]
+    Pretrain(#[from] crate::vision::pretrain::PretrainError),
     #[error("{path}: {source}")]
     Io { path: PathBuf, source: std::io::Error },
     #[error("demonstrations: {0}")]
@@ -399,10 +402,11 @@ fn progress_model(
     Ok((model, own))
 }
 
-/// The run's frozen pixel encoder: the one in the run directory (a resumed run), else fitted
-/// now on the demonstrations' frames and saved there. A fitted encoder rewrites the
+/// The run's frozen pixel encoder: the one in the run directory (a resumed run), else made now
+/// and saved there: the pretrained keypoint heads (from the cache, or pretrained once into it),
+/// or principal components fitted on the demonstrations' frames. It rewrites the
 /// demonstrations' states as pixel states (their frames are in memory only while recorded).
-fn pixel_encoder(settings: &TrainSettings, demos: &mut [Episode], observer: &mut dyn TrainObserver) -> Result<PixelEncoder, TrainError> {
+fn pixel_encoder(settings: &TrainSettings, demos: &mut [Episode], observer: &mut dyn TrainObserver, should_stop: &dyn Fn() -> bool) -> Result<PixelEncoder, TrainError> {
     let vision = &settings.config.vision;
     let path = settings.run_dir.join(ENCODER_FILE);
     if path.is_file() {
@@ -410,16 +414,22 @@ fn pixel_encoder(settings: &TrainSettings, demos: &mut [Episode], observer: &mut
         return Ok(PixelEncoder::load(&path)?);
     }
     let started = Instant::now();
-    let encoder = PixelEncoder::fit_and_restate(vision.policy_backbone(), &vision.cameras, vision.image_size_px, vision.policy_components, demos)?;
+    let encoder = match vision.policy_features {
+        PolicyFeatures::Keypoints => {
+            let pretrained = pretrain::cached_or_pretrain(vision, &settings.device, &mut |line| observer.on_message(line), should_stop).map_err(|error| match error {
+                pretrain::PretrainError::Keypoints { source: KeypointError::Interrupted { step }, camera } => {
+                    TrainError::InterruptedBeforeTraining(format!("while pretraining the {camera} camera's keypoints (step {step}); nothing was cached"))
+                }
+                error => error.into(),
+            })?;
+            let encoder = PixelEncoder::from_pretrained(&pretrained)?;
+            encoder.restate_episodes(demos)?;
+            encoder
+        }
+        PolicyFeatures::Components => PixelEncoder::fit_and_restate(vision.policy_backbone(), &vision.cameras, vision.image_size_px, vision.policy_components, demos)?,
+    };
     encoder.save(&path)?;
-    let kept: Vec<String> = encoder.spec.cameras.iter().zip(&encoder.spec.projections).map(|(c, p)| format!("{} {:.1}%", c.as_str(), 100.0 * p.explained_variance_ratio)).collect();
-    observer.on_message(&format!(
-        "pixel encoder fitted on the demonstrations' frames in {:.1} s: {} features per state, variance kept {} -> {}",
-        started.elapsed().as_secs_f64(),
-        encoder.feature_dim(),
-        kept.join(", "),
-        path.display()
-    ));
+    observer.on_message(&format!("pixel encoder ready in {:.1} s: {} -> {}", started.elapsed().as_secs_f64(), encoder.describe(), path.display()));
     Ok(encoder)
 }
 
@@ -641,7 +651,7 @@ pub fn train(settings: &TrainSettings, observer: &mut dyn TrainObserver, should_
     let recorded = if settings.resume.is_some() { run_dir.provenance()? } else { None };
     let demos_path = settings.demos.clone().or_else(|| recorded.as_ref().map(|p| p.demos.path.clone()));
     let (mut demo_episodes, demos_path) = demonstrations(settings, demos_path.as_deref(), observer, should_stop)?;
-    let pixel_encoder = if pixels { Some(Arc::new(pixel_encoder(settings, &mut demo_episodes, observer)?)) } else { None };
+    let pixel_encoder = if pixels { Some(Arc::new(pixel_encoder(settings, &mut demo_episodes, observer, should_stop)?)) } else { None };
     // A pixel run resumed reads its demonstrations without their frames: its demo buffer, in
     // pixel states, comes from the checkpoint alone.
     let demos: Vec<Transition> = match (pixels, &settings.resume) {

@@ -154,23 +154,38 @@ fn render_writes_both_cameras_frames() {
     assert!(!out.status.success() && text(&out).contains("--every"), "{}", text(&out));
 }
 
-/// `train --obs pixels` end to end on a tiny budget: the encoder is fitted on the demos'
-/// frames and kept in the run and its checkpoint, the episode log reads back (and
-/// `progress inspect` runs the pixel progress model on its frames), and `eval` runs the
-/// checkpoint through the same encoder. --demos and --resume with --obs
-/// are refused.
+/// `train --obs pixels` end to end on a tiny budget: the keypoint encoder pretrained once by
+/// `encoder pretrain` into the cache and found there by `train`, kept in the run and its
+/// checkpoint; the episode log reads back (and `progress inspect` runs the pixel progress model
+/// on its frames), and `eval` runs the checkpoint through the same encoder. The principal
+/// components are fitted on the demos' frames instead when asked. --demos and --resume with
+/// --obs are refused.
 #[cfg(feature = "render")]
 #[test]
 fn train_and_eval_on_pixels() {
     let dir = tempfile::tempdir().unwrap();
     let config = "[training]\ndemo_episodes = 2\ntraining_starts = 20\neval_interval_env_steps = 0\nfinal_eval_episodes = 1\n\
-                  [vision]\nimage_size_px = 32\npolicy_components = 4\n[pact.progress]\ntrain_steps = 20\n";
+                  [vision]\nimage_size_px = 32\npolicy_components = 4\nencoder_cache_dir = \"cache\"\n\
+                  [vision.pretrain]\ntasks = [\"press\", \"pick\"]\ndemos_per_task = 1\nrollouts_per_task = 1\n\
+                  [vision.keypoints]\nkeypoints = 4\nhidden_dim = 8\ntarget_size_px = 8\ntrain_steps = 20\nbatch_size = 8\n\
+                  [pact.progress]\ntrain_steps = 20\n";
     std::fs::write(dir.path().join("tiny.toml"), config).unwrap();
+    let out = pact(&["encoder", "pretrain", "--config", "tiny.toml"], dir.path());
+    assert!(out.status.success(), "{}", text(&out));
+    let report = text(&out);
+    assert!(report.contains("filmed press") && report.contains("filmed pick") && report.contains("reconstruction error"), "{report}");
+    let entries: Vec<_> = std::fs::read_dir(dir.path().join("cache/encoders")).unwrap().map(|e| e.unwrap().path()).collect();
+    assert_eq!(entries.len(), 1, "{entries:?}");
+    for file in ["keypoints.safetensors", "pretrain.json", "keypoints-insertion.png"] {
+        assert!(entries[0].join(file).is_file(), "{file}");
+    }
+    let again = pact(&["encoder", "pretrain", "--config", "tiny.toml"], dir.path());
+    assert!(again.status.success() && text(&again).contains("already pretrained"), "{}", text(&again));
     let out = pact(&["train", "--config", "tiny.toml", "--obs", "pixels", "--steps", "40", "--run-dir", "run"], dir.path());
     assert!(out.status.success(), "{}", text(&out));
     let report = text(&out);
-    // 32 px: a 1 x 1 map, so 2 cameras x 4 components.
-    assert!(report.contains("pixel encoder fitted") && report.contains("8 features per state"), "{report}");
+    // 32 px: a 4 x 4 block-2 map; 2 cameras x 4 keypoints x (x, y).
+    assert!(report.contains("(cached)") && report.contains("16 features per state"), "{report}");
     for file in ["run/pixel_encoder.json", "run/checkpoint/pixel_encoder.json"] {
         assert!(dir.path().join(file).is_file(), "{file}");
     }
@@ -183,6 +198,12 @@ fn train_and_eval_on_pixels() {
     let out = pact(&["eval", "--checkpoint", "run", "--episodes", "1"], dir.path());
     assert!(out.status.success(), "{}", text(&out));
     assert!(text(&out).contains("success rate"), "{}", text(&out));
+    // Principal components instead: 32 px gives a 1 x 1 last map, so 2 cameras x 4 components.
+    let components = config.replace("policy_components = 4", "policy_components = 4\npolicy_features = \"components\"");
+    std::fs::write(dir.path().join("components.toml"), components).unwrap();
+    let out = pact(&["train", "--config", "components.toml", "--obs", "pixels", "--steps", "25", "--run-dir", "pc"], dir.path());
+    assert!(out.status.success(), "{}", text(&out));
+    assert!(text(&out).contains("8 principal-component features per state"), "{}", text(&out));
     let out = pact(&["train", "--obs", "pixels", "--demos", "run/demos.mcap", "--run-dir", "again"], dir.path());
     assert!(!out.status.success() && text(&out).contains("--demos"), "{}", text(&out));
     let out = pact(&["train", "--obs", "state", "--resume", "run"], dir.path());

@@ -28,6 +28,9 @@ pub enum CommandArgs {
     /// The PACT progress model: train it on demonstrations, or plot it over an episode.
     #[command(subcommand)]
     Progress(ProgressArgs),
+    /// The pixel encoder: pretrain its keypoint heads on simulated frames (cached).
+    #[command(subcommand)]
+    Encoder(EncoderArgs),
     /// Train every (algorithm, seed) pair on one budget and tabulate the results.
     Experiment(ExperimentArgs),
     /// Drive the arm by hand with a teleoperation device, to check a setup.
@@ -263,6 +266,28 @@ pub enum ProgressArgs {
     /// Plot f_psi's predicted progress over one episode of a recording, with the detected
     /// segments and the interventions marked (PNG).
     Inspect(ProgressInspectArgs),
+}
+
+#[derive(Debug, Subcommand)]
+pub enum EncoderArgs {
+    /// Train the keypoint heads once on simulated frames of every task (no labels, no
+    /// simulator state), into the cache `pact train --obs pixels` reads, and draw their
+    /// keypoints on an expert episode of --task.
+    Pretrain(EncoderPretrainArgs),
+}
+
+#[derive(Debug, clap::Args)]
+pub struct EncoderPretrainArgs {
+    #[command(flatten)]
+    pub config: ConfigArgs,
+    /// Output directory (default: the cache's entry for these settings).
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Train again even if the entry exists.
+    #[arg(long)]
+    pub force: bool,
+    #[arg(long, value_enum, default_value = "flex")]
+    pub backend: BackendArg,
 }
 
 #[derive(Debug, clap::Args)]

@@ -8,13 +8,13 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 
 pub use args::Args;
-use args::{AlgoArg, BackendArg, CameraArg, CommandArgs, ObsArg, ConfigArgs, PolicyArg, ProgressArgs, RobotArg, RunArgs, RuntimeArg};
+use args::{AlgoArg, BackendArg, CameraArg, CommandArgs, EncoderArgs, ObsArg, ConfigArgs, PolicyArg, ProgressArgs, RobotArg, RunArgs, RuntimeArg};
 use crate::camera::CameraName;
 use crate::vision::ObservationMode;
 use crate::robot::Robot;
 
 use crate::commands::{
-    self, DemoSettings, EvalSettings, ExperimentSettings, InspectSettings, Output, ProgressInspectSettings, ProgressTrainSettings, RenderSettings, VideoOutput,
+    self, DemoSettings, EncoderPretrainSettings, EvalSettings, ExperimentSettings, InspectSettings, Output, ProgressInspectSettings, ProgressTrainSettings, RenderSettings, VideoOutput,
     RolloutSettings, TrainSettings,
 };
 use crate::pact::Algo;
@@ -155,6 +155,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             }
             let out = progress.out.unwrap_or_else(|| fresh_path(Path::new("runs"), &format!("{}-progress", config.task), None));
             commands::progress::train(&ProgressTrainSettings { config, demos: progress.demos, holdout: progress.holdout, out })
+        }
+        CommandArgs::Encoder(EncoderArgs::Pretrain(pretrain)) => {
+            let config = resolve_config(&pretrain.config)?;
+            commands::encoder::pretrain(&EncoderPretrainSettings { config, out: pretrain.out, force: pretrain.force, device: backend(pretrain.backend).device() })
         }
         CommandArgs::Progress(ProgressArgs::Inspect(inspect)) => {
             let out = inspect.out.unwrap_or_else(|| {

@@ -1,6 +1,7 @@
 //! The commands, each run from validated settings (never from clap types).
 
 pub mod demo;
+pub mod encoder;
 pub mod eval;
 pub mod experiment;
 pub mod inspect;
@@ -74,6 +75,16 @@ pub struct InspectSettings {
     pub file: PathBuf,
     pub recover: bool,
     pub episode: Option<u64>,
+}
+
+#[derive(Debug, Clone)]
+pub struct EncoderPretrainSettings {
+    pub config: Config,
+    /// The entry to write; unset, the cache's entry for the config's key.
+    pub out: Option<PathBuf>,
+    /// Train again even if the entry exists.
+    pub force: bool,
+    pub device: burn::tensor::Device,
 }
 
 #[derive(Debug, Clone)]

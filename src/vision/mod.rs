@@ -5,6 +5,10 @@
 //! - [`inference`]: the same frozen network run channels-last with one gemm per convolution,
 //!   what the actor runs on each frame (faster than burn's convolutions on the CPU);
 //! - [`weights`]: loading torchvision `.pth` state dicts and safetensors files into them;
+//! - [`keypoints`]: spatial-softmax keypoints over the backbone's stage-2 map, trained as a
+//!   spatial autoencoder on frames alone (the default image features);
+//! - [`pretrain`]: `pact encoder pretrain`: the keypoint heads trained once on simulated
+//!   frames of every task, saved as safetensors, cached;
 //! - [`projection`]: a frozen principal-component reduction of the feature map's channels,
 //!   fitted on demonstration frames (what makes the heads and the replay affordable on a CPU);
 //! - [`observation`]: the policy's pixel observations: the fitted frozen encoder from frames to
@@ -13,8 +17,10 @@
 //!   the proprioception projection: the trainable heads over the frozen backbone.
 
 pub mod inference;
+pub mod keypoints;
 pub mod observation;
 pub mod pooling;
+pub mod pretrain;
 pub mod projection;
 pub mod resnet;
 pub mod weights;
@@ -37,6 +43,19 @@ pub enum ObservationMode {
     Pixels,
 }
 
+/// What the policy encoder makes of each camera's feature map (`vision.policy_features`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PolicyFeatures {
+    /// Spatial-softmax keypoints over the stage-2 map, pretrained self-supervised
+    /// ([`keypoints`], [`pretrain`]): 2 x `keypoints.keypoints` values per camera.
+    #[default]
+    Keypoints,
+    /// The last map's channels projected onto `policy_components` principal components fitted
+    /// on the run's demonstrations, at every position ([`projection`]).
+    Components,
+}
+
 /// Cameras and their frames (`[vision]` in a config file).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -52,7 +71,16 @@ pub struct VisionConfig {
     pub record_frames_every_steps: u32,
     /// JPEG quality of recorded frames, 1-100.
     pub jpeg_quality: u8,
-    /// Principal components kept per camera of the policy encoder's 512 channels, at every
+    /// Keypoints (the default) or principal components.
+    pub policy_features: PolicyFeatures,
+    /// The keypoint heads' sizes and training (`[vision.keypoints]`).
+    pub keypoints: keypoints::KeypointConfig,
+    /// Where the keypoint heads' training frames come from (`[vision.pretrain]`).
+    pub pretrain: pretrain::PretrainConfig,
+    /// The pretrained encoders' cache; unset, `$PACT_CACHE_DIR`, else `$XDG_CACHE_HOME/pact`,
+    /// else `~/.cache/pact`.
+    pub encoder_cache_dir: Option<std::path::PathBuf>,
+    /// With `policy_features = "components"`: principal components kept per camera of the policy encoder's 512 channels, at every
     /// position of its feature map ([`projection`]); the state vector's image part is
     /// cameras x components x positions long (2 x 16 x 16 = 512 at 128 px).
     pub policy_components: usize,
@@ -74,6 +102,10 @@ impl Default for VisionConfig {
             image_size_px: 128,
             record_frames_every_steps: 1,
             jpeg_quality: 90,
+            policy_features: PolicyFeatures::Keypoints,
+            keypoints: keypoints::KeypointConfig::default(),
+            pretrain: pretrain::PretrainConfig::default(),
+            encoder_cache_dir: None,
             policy_components: 16,
             policy_encoder_weights: None,
             progress_encoder_weights: None,
@@ -95,6 +127,29 @@ impl VisionConfig {
         }
         if !(1..=512).contains(&self.policy_components) {
             return Err(("vision.policy_components", format!("must be in [1, 512] (the encoder's channels), got {}", self.policy_components)));
+        }
+        let k = &self.keypoints;
+        if !(1..=256).contains(&k.keypoints) {
+            return Err(("vision.keypoints.keypoints", format!("must be in [1, 256], got {}", k.keypoints)));
+        }
+        if !(1..=4096).contains(&k.hidden_dim) {
+            return Err(("vision.keypoints.hidden_dim", format!("must be in [1, 4096], got {}", k.hidden_dim)));
+        }
+        if k.target_size_px == 0 || self.image_size_px as usize % k.target_size_px != 0 {
+            return Err(("vision.keypoints.target_size_px", format!("must divide vision.image_size_px ({}), got {}", self.image_size_px, k.target_size_px)));
+        }
+        if k.train_steps == 0 || k.batch_size == 0 {
+            return Err(("vision.keypoints.train_steps", format!("train_steps and batch_size must be at least 1, got {} and {}", k.train_steps, k.batch_size)));
+        }
+        if !(k.learning_rate > 0.0 && k.learning_rate <= 1.0) {
+            return Err(("vision.keypoints.learning_rate", format!("must be in (0, 1], got {}", k.learning_rate)));
+        }
+        let p = &self.pretrain;
+        if p.tasks.is_empty() {
+            return Err(("vision.pretrain.tasks", "must name at least one task".into()));
+        }
+        if p.demos_per_task + p.rollouts_per_task == 0 {
+            return Err(("vision.pretrain.demos_per_task", "demos_per_task and rollouts_per_task cannot both be 0".into()));
         }
         if !(1..=100).contains(&self.jpeg_quality) {
             return Err(("vision.jpeg_quality", format!("must be in [1, 100], got {}", self.jpeg_quality)));
@@ -120,8 +175,13 @@ impl VisionConfig {
 
     /// The length of the state vector's image part in pixel mode.
     pub fn policy_feature_dim(&self) -> usize {
-        let map = resnet::ResNetConfig::RESNET10.output_size(self.image_size_px as usize);
-        self.cameras.len() * self.policy_components * map * map
+        match self.policy_features {
+            PolicyFeatures::Keypoints => self.cameras.len() * 2 * self.keypoints.keypoints,
+            PolicyFeatures::Components => {
+                let map = resnet::ResNetConfig::RESNET10.output_size(self.image_size_px as usize);
+                self.cameras.len() * self.policy_components * map * map
+            }
+        }
     }
 
     pub fn frame_recording(&self) -> FrameRecording {
@@ -143,6 +203,10 @@ mod tests {
             (VisionConfig { jpeg_quality: 0, ..Default::default() }, "vision.jpeg_quality"),
             (VisionConfig { policy_components: 0, ..Default::default() }, "vision.policy_components"),
             (VisionConfig { policy_components: 513, ..Default::default() }, "vision.policy_components"),
+            (VisionConfig { keypoints: keypoints::KeypointConfig { keypoints: 0, ..Default::default() }, ..Default::default() }, "vision.keypoints.keypoints"),
+            (VisionConfig { keypoints: keypoints::KeypointConfig { target_size_px: 48, ..Default::default() }, ..Default::default() }, "vision.keypoints.target_size_px"),
+            (VisionConfig { keypoints: keypoints::KeypointConfig { learning_rate: 0.0, ..Default::default() }, ..Default::default() }, "vision.keypoints.learning_rate"),
+            (VisionConfig { pretrain: pretrain::PretrainConfig { tasks: vec![], ..Default::default() }, ..Default::default() }, "vision.pretrain.tasks"),
         ];
         for (config, field) in cases {
             assert_eq!(config.validate().unwrap_err().0, field);

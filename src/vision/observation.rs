@@ -26,6 +26,8 @@ use crate::camera::CameraName;
 use crate::env::{Env, EnvError, EnvSpec, Frames, Observation, ROBOT_STATE_NAMES, StepOutcome};
 use crate::recording::{Episode, StepRecord};
 use crate::vision::inference::CpuResNet;
+use crate::vision::keypoints::KeypointHead;
+use crate::vision::pretrain::Pretrained;
 use crate::vision::projection::{ChannelProjection, ProjectionError};
 use crate::vision::resnet::ResNetConfig;
 use crate::vision::weights::{WeightsError, load_resnet};
@@ -81,16 +83,37 @@ pub struct PixelEncoderSpec {
     /// In the order their features are concatenated.
     pub cameras: Vec<CameraName>,
     pub image_size_px: u32,
-    /// The backbone's feature map is `feature_map_size` x `feature_map_size`.
-    pub feature_map_size: usize,
-    /// One per camera, in `cameras` order.
-    pub projections: Vec<ChannelProjection>,
+    pub features: ImageFeatures,
+}
+
+/// What the encoder makes of the backbone's map, per camera.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ImageFeatures {
+    /// The last map's channels projected onto their principal components at every position
+    /// (`vision.policy_features = "components"`).
+    Components {
+        /// The backbone's feature map is `feature_map_size` x `feature_map_size`.
+        feature_map_size: usize,
+        /// One per camera, in `cameras` order.
+        projections: Vec<ChannelProjection>,
+    },
+    /// Spatial-softmax keypoints over the map after `map_blocks` residual blocks
+    /// ([`crate::vision::keypoints`], the default).
+    Keypoints {
+        map_blocks: usize,
+        /// One per camera, in `cameras` order.
+        heads: Vec<KeypointHead>,
+        /// The pretraining's key digest (its cache entry).
+        pretrained: String,
+    },
 }
 
 /// The frozen encoder from frames to the state vector's image part.
 #[derive(Debug, Clone)]
 pub struct PixelEncoder {
     pub spec: PixelEncoderSpec,
+    /// The backbone as far as the features read it (cut after `map_blocks` for keypoints).
     backbone: CpuResNet,
 }
 
@@ -99,28 +122,74 @@ impl PixelEncoder {
     /// rewrites their states as [`PixelEncoder::restate`] does, running each frame through the
     /// backbone once for both.
     pub fn fit_and_restate(backbone: BackboneSource, cameras: &[CameraName], image_size_px: u32, components: usize, episodes: &mut [Episode]) -> Result<Self, PixelError> {
-        for step in episodes.iter().flat_map(|e| &e.steps) {
-            if let Some(camera) = cameras.iter().find(|c| !step.frames.iter().any(|(name, _)| name == *c)) {
-                return Err(PixelError::MissingFrame { episode: step.episode, step: step.step, camera: camera.as_str() });
-            }
-        }
-        let frames: Vec<&Frames> = episodes.iter().flat_map(|e| &e.steps).map(|s| &s.frames).collect();
+        let frames = episode_frames(cameras, episodes)?;
         let net = backbone.build(ResNetConfig::RESNET10)?;
-        let maps = backbone_maps(&net, cameras, image_size_px, &frames)?;
+        let maps = backbone_maps(&net, cameras, image_size_px, &frames, Layout::ChannelsFirst)?;
         let encoder = Self::fit_maps(backbone, net, cameras, image_size_px, components, &maps)?;
-        let mut states = maps.iter().map(|m| encoder.project(m));
-        for episode in episodes.iter_mut() {
-            let own: Vec<Vec<f32>> = states.by_ref().take(episode.steps.len()).collect();
-            encoder.restate_with(&mut episode.steps, own)?;
-        }
+        let states: Vec<Vec<f32>> = maps.iter().map(|m| encoder.features_of_maps(m)).collect();
+        encoder.restate_episodes_with(episodes, states)?;
         Ok(encoder)
     }
 
     /// Fits each camera's projection on its frame in each of `frames`.
     pub fn fit_frames(backbone: BackboneSource, cameras: &[CameraName], image_size_px: u32, components: usize, frames: &[&Frames]) -> Result<Self, PixelError> {
         let net = backbone.build(ResNetConfig::RESNET10)?;
-        let maps = backbone_maps(&net, cameras, image_size_px, frames)?;
+        let maps = backbone_maps(&net, cameras, image_size_px, frames, Layout::ChannelsFirst)?;
         Self::fit_maps(backbone, net, cameras, image_size_px, components, &maps)
+    }
+
+    /// The encoder of pretrained keypoint heads ([`crate::vision::pretrain`]).
+    pub fn from_pretrained(pretrained: &Pretrained) -> Result<Self, PixelError> {
+        let key = &pretrained.meta.key;
+        let spec = PixelEncoderSpec {
+            backbone: key.backbone.clone(),
+            cameras: key.cameras.clone(),
+            image_size_px: key.image_size_px,
+            features: ImageFeatures::Keypoints { map_blocks: key.map_blocks, heads: pretrained.heads.clone(), pretrained: key.digest() },
+        };
+        Self::from_spec(spec).map_err(|detail| PixelError::File { path: pretrained.dir.clone(), detail })
+    }
+
+    /// The encoder a spec describes, its backbone built; an inconsistent spec is refused.
+    fn from_spec(spec: PixelEncoderSpec) -> Result<Self, String> {
+        let full = spec.backbone.build(ResNetConfig::RESNET10).map_err(|e| e.to_string())?;
+        let backbone = match &spec.features {
+            ImageFeatures::Components { feature_map_size, projections } => {
+                let consistent = projections.len() == spec.cameras.len()
+                    && projections.iter().all(|p| p.channels == full.output_channels() && p.mean.len() == p.channels && p.basis.len() == p.channels * p.components)
+                    && *feature_map_size == ResNetConfig::RESNET10.output_size(spec.image_size_px as usize);
+                if !consistent {
+                    return Err("its projections do not fit its cameras, backbone or image size".into());
+                }
+                full
+            }
+            ImageFeatures::Keypoints { map_blocks, heads, .. } => {
+                if !(1..=full.block_count()).contains(map_blocks) {
+                    return Err(format!("its keypoints read block {map_blocks} of a {}-block backbone", full.block_count()));
+                }
+                let cut = full.truncated(*map_blocks);
+                let map_size = ResNetConfig::RESNET10.stage_output_size(spec.image_size_px as usize, *map_blocks);
+                if heads.len() != spec.cameras.len() {
+                    return Err(format!("it has {} keypoint heads for {} cameras", heads.len(), spec.cameras.len()));
+                }
+                for (camera, head) in spec.cameras.iter().zip(heads) {
+                    head.check().map_err(|e| format!("{} camera: {e}", camera.as_str()))?;
+                    if head.channels != cut.output_channels() || head.map_size != map_size {
+                        return Err(format!(
+                            "the {} camera's keypoint head reads a {} x {} x {} map; the backbone gives {map_size} x {map_size} x {} at {} px",
+                            camera.as_str(),
+                            head.map_size,
+                            head.map_size,
+                            head.channels,
+                            cut.output_channels(),
+                            spec.image_size_px
+                        ));
+                    }
+                }
+                cut
+            }
+        };
+        Ok(Self { spec, backbone })
     }
 
     /// The projections fitted on `maps[frame][camera]` (channels-first maps).
@@ -138,14 +207,16 @@ impl PixelEncoder {
             let projection = ChannelProjection::fit(&rows, channels, components).map_err(|source| PixelError::Projection { camera: camera.as_str(), source })?;
             projections.push(projection);
         }
-        let spec = PixelEncoderSpec { backbone, cameras: cameras.to_vec(), image_size_px, feature_map_size, projections };
+        let spec = PixelEncoderSpec { backbone, cameras: cameras.to_vec(), image_size_px, features: ImageFeatures::Components { feature_map_size, projections } };
         Ok(Self { spec, backbone: net })
     }
 
-    /// Features per state: cameras x components x positions.
+    /// Features per state: cameras x components x positions, or cameras x 2 x keypoints.
     pub fn feature_dim(&self) -> usize {
-        let positions = self.spec.feature_map_size * self.spec.feature_map_size;
-        self.spec.projections.iter().map(|p| p.components * positions).sum()
+        match &self.spec.features {
+            ImageFeatures::Components { feature_map_size, projections } => projections.iter().map(|p| p.components * feature_map_size * feature_map_size).sum(),
+            ImageFeatures::Keypoints { heads, .. } => heads.iter().map(KeypointHead::feature_dim).sum(),
+        }
     }
 
     /// The whole pixel state vector's names: the robot's, then [`PixelEncoder::feature_names`].
@@ -159,30 +230,70 @@ impl PixelEncoder {
         EnvSpec { state_names: self.state_names(), ..spec.clone() }
     }
 
-    /// `<camera>_pc<k>_r<row>c<col>`, in the features' order.
+    /// `<camera>_pc<k>_r<row>c<col>` (components) or `<camera>_kp<k>_<x|y>` (keypoints), in
+    /// the features' order.
     pub fn feature_names(&self) -> Vec<String> {
-        let n = self.spec.feature_map_size;
         let mut names = Vec::with_capacity(self.feature_dim());
-        for (camera, projection) in self.spec.cameras.iter().zip(&self.spec.projections) {
-            for k in 0..projection.components {
-                for p in 0..n * n {
-                    names.push(format!("{}_pc{k:02}_r{}c{}", camera.as_str(), p / n, p % n));
+        match &self.spec.features {
+            ImageFeatures::Components { feature_map_size: n, projections } => {
+                for (camera, projection) in self.spec.cameras.iter().zip(projections) {
+                    for k in 0..projection.components {
+                        for p in 0..n * n {
+                            names.push(format!("{}_pc{k:02}_r{}c{}", camera.as_str(), p / n, p % n));
+                        }
+                    }
+                }
+            }
+            ImageFeatures::Keypoints { heads, .. } => {
+                for (camera, head) in self.spec.cameras.iter().zip(heads) {
+                    for k in 0..head.keypoints {
+                        names.extend(["x", "y"].map(|axis| format!("{}_kp{k:02}_{axis}", camera.as_str())));
+                    }
                 }
             }
         }
         names
     }
 
-    /// The image features of one step's frames.
-    pub fn encode(&self, frames: &Frames) -> Result<Vec<f32>, PixelError> {
-        let maps = backbone_maps(&self.backbone, &self.spec.cameras, self.spec.image_size_px, &[frames])?;
-        Ok(self.project(&maps[0]))
+    /// One line on what the features are, for logs.
+    pub fn describe(&self) -> String {
+        match &self.spec.features {
+            ImageFeatures::Components { projections, .. } => {
+                let kept: Vec<String> = self.spec.cameras.iter().zip(projections).map(|(c, p)| format!("{} {:.1}%", c.as_str(), 100.0 * p.explained_variance_ratio)).collect();
+                format!("{} principal-component features per state, map variance kept {}", self.feature_dim(), kept.join(", "))
+            }
+            ImageFeatures::Keypoints { heads, map_blocks, pretrained } => format!(
+                "{} keypoints per camera ({} features per state) over the backbone's block-{map_blocks} map, pretrained {pretrained}",
+                heads.first().map_or(0, |h| h.keypoints),
+                self.feature_dim()
+            ),
+        }
     }
 
-    /// The features of one step's backbone maps, one per camera: each projected, concatenated.
-    fn project(&self, maps: &[Vec<f32>]) -> Vec<f32> {
-        let positions = self.spec.feature_map_size * self.spec.feature_map_size;
-        self.spec.projections.iter().zip(maps).flat_map(|(projection, map)| projection.apply_chw(map, positions)).collect()
+    /// The image features of one step's frames.
+    pub fn encode(&self, frames: &Frames) -> Result<Vec<f32>, PixelError> {
+        Ok(self.encode_many(&[frames])?.pop().expect("one step, one state"))
+    }
+
+    /// The image features of many steps' frames, each camera's frames in batched passes.
+    pub fn encode_many(&self, frames: &[&Frames]) -> Result<Vec<Vec<f32>>, PixelError> {
+        let layout = match self.spec.features {
+            ImageFeatures::Components { .. } => Layout::ChannelsFirst,
+            ImageFeatures::Keypoints { .. } => Layout::ChannelsLast,
+        };
+        let maps = backbone_maps(&self.backbone, &self.spec.cameras, self.spec.image_size_px, frames, layout)?;
+        Ok(maps.iter().map(|m| self.features_of_maps(m)).collect())
+    }
+
+    /// The features of one step's backbone maps (one per camera, in the features' layout).
+    fn features_of_maps(&self, maps: &[Vec<f32>]) -> Vec<f32> {
+        match &self.spec.features {
+            ImageFeatures::Components { feature_map_size, projections } => {
+                let positions = feature_map_size * feature_map_size;
+                projections.iter().zip(maps).flat_map(|(projection, map)| projection.apply_chw(map, positions)).collect()
+            }
+            ImageFeatures::Keypoints { heads, .. } => heads.iter().zip(maps).flat_map(|(head, map)| head.keypoints(map)).collect(),
+        }
     }
 
     /// Rewrites recorded steps' s_t and s_{t+1} as pixel states: the robot part as recorded,
@@ -191,6 +302,23 @@ impl PixelEncoder {
     pub fn restate(&self, steps: &mut [StepRecord]) -> Result<(), PixelError> {
         let states: Vec<Vec<f32>> = steps.iter().map(|step| self.encode(&step.frames).map_err(|e| named(e, step))).collect::<Result<_, _>>()?;
         self.restate_with(steps, states)
+    }
+
+    /// [`PixelEncoder::restate`] of every episode, all their frames encoded in batched passes.
+    pub fn restate_episodes(&self, episodes: &mut [Episode]) -> Result<(), PixelError> {
+        let frames = episode_frames(&self.spec.cameras, episodes)?;
+        let states = self.encode_many(&frames)?;
+        self.restate_episodes_with(episodes, states)
+    }
+
+    /// Restates each episode given the features of each of its steps' own frames, in order.
+    fn restate_episodes_with(&self, episodes: &mut [Episode], states: Vec<Vec<f32>>) -> Result<(), PixelError> {
+        let mut states = states.into_iter();
+        for episode in episodes.iter_mut() {
+            let own: Vec<Vec<f32>> = states.by_ref().take(episode.steps.len()).collect();
+            self.restate_with(&mut episode.steps, own)?;
+        }
+        Ok(())
     }
 
     /// [`PixelEncoder::restate`] given the features of each step's own frames.
@@ -225,15 +353,18 @@ impl PixelEncoder {
         let file_error = |detail: String| PixelError::File { path: path.to_path_buf(), detail };
         let text = std::fs::read(path).map_err(|e| file_error(format!("cannot read: {e}")))?;
         let spec: PixelEncoderSpec = serde_json::from_slice(&text).map_err(|e| file_error(format!("not a pixel encoder file: {e}")))?;
-        let backbone = spec.backbone.build(ResNetConfig::RESNET10)?;
-        let consistent = spec.projections.len() == spec.cameras.len()
-            && spec.projections.iter().all(|p| p.channels == backbone.output_channels() && p.mean.len() == p.channels && p.basis.len() == p.channels * p.components)
-            && spec.feature_map_size == ResNetConfig::RESNET10.output_size(spec.image_size_px as usize);
-        if !consistent {
-            return Err(file_error("its projections do not fit its cameras, backbone or image size".into()));
-        }
-        Ok(Self { spec, backbone })
+        Self::from_spec(spec).map_err(file_error)
     }
+}
+
+/// Every step's frames of `episodes`, each checked to have every camera's frame.
+fn episode_frames<'a>(cameras: &[CameraName], episodes: &'a [Episode]) -> Result<Vec<&'a Frames>, PixelError> {
+    for step in episodes.iter().flat_map(|e| &e.steps) {
+        if let Some(camera) = cameras.iter().find(|c| !step.frames.iter().any(|(name, _)| name == *c)) {
+            return Err(PixelError::MissingFrame { episode: step.episode, step: step.step, camera: camera.as_str() });
+        }
+    }
+    Ok(episodes.iter().flat_map(|e| &e.steps).map(|s| &s.frames).collect())
 }
 
 /// A missing frame named by the step it is missing from.
@@ -244,13 +375,26 @@ fn named(error: PixelError, step: &StepRecord) -> PixelError {
     }
 }
 
+/// How a feature map is laid out.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Layout {
+    /// `[C, H, W]`
+    ChannelsFirst,
+    /// `[H, W, C]`
+    ChannelsLast,
+}
+
 /// `maps[frame][camera]`: each of `cameras`' frame in each of `frames` through the backbone,
-/// channels-first, a camera's frames batched.
-fn backbone_maps(net: &CpuResNet, cameras: &[CameraName], size_px: u32, frames: &[&Frames]) -> Result<Vec<Vec<Vec<f32>>>, PixelError> {
+/// a camera's frames batched.
+fn backbone_maps(net: &CpuResNet, cameras: &[CameraName], size_px: u32, frames: &[&Frames], layout: Layout) -> Result<Vec<Vec<Vec<f32>>>, PixelError> {
     let mut maps: Vec<Vec<Vec<f32>>> = frames.iter().map(|_| Vec::with_capacity(cameras.len())).collect();
     for &camera in cameras {
         let images: Vec<&[u8]> = frames.iter().map(|step| frame_of(step, camera, size_px)).collect::<Result<_, _>>()?;
-        for (step, map) in maps.iter_mut().zip(net.forward_frames(&images, size_px as usize).0) {
+        let computed = match layout {
+            Layout::ChannelsFirst => net.forward_frames(&images, size_px as usize).0,
+            Layout::ChannelsLast => net.forward_frames_channels_last(&images, size_px as usize).0,
+        };
+        for (step, map) in maps.iter_mut().zip(computed) {
             step.push(map);
         }
     }
@@ -354,34 +498,84 @@ mod tests {
         PixelEncoder::fit_frames(BackboneSource::Seeded { seed: POLICY_ENCODER_SEED }, &CameraName::ALL, SIZE_PX, 4, &frames).unwrap()
     }
 
+    /// An encoder of untrained keypoint heads (8 per camera) over the block-2 map (64 px: 8 x 8).
+    fn keypoint_encoder() -> PixelEncoder {
+        use crate::vision::keypoints::{KeypointConfig, KeypointNet};
+        use rand::SeedableRng;
+        let backbone = BackboneSource::Seeded { seed: POLICY_ENCODER_SEED };
+        let channels = backbone.build(ResNetConfig::RESNET10).unwrap().truncated(2).output_channels();
+        let config = KeypointConfig { keypoints: 8, hidden_dim: 8, ..Default::default() };
+        let mut rng = rand::rngs::StdRng::seed_from_u64(4);
+        let heads = CameraName::ALL.iter().map(|_| KeypointNet::new(channels, 8, &config, &mut rng, &Device::flex()).head(8)).collect();
+        let spec = PixelEncoderSpec {
+            backbone,
+            cameras: CameraName::ALL.to_vec(),
+            image_size_px: SIZE_PX,
+            features: ImageFeatures::Keypoints { map_blocks: 2, heads, pretrained: "test".into() },
+        };
+        PixelEncoder::from_spec(spec).unwrap()
+    }
+
     #[test]
     fn a_pixel_env_shows_the_learner_only_the_robot_and_the_frames() {
         let config = Config::default();
-        let encoder = Arc::new(fitted(&config));
-        assert_eq!(encoder.feature_dim(), 2 * 4 * 4);
-        let (sim, _) = SimEnv::with_expert(&config).unwrap();
-        let task_names: Vec<String> = sim.spec().state_names[ROBOT_STATE_DIM..].to_vec();
-        assert!(!task_names.is_empty());
-        let mut env = PixelEnv::new(Box::new(sim), encoder.clone()).unwrap();
-        assert_eq!(env.spec().state_dim(), ROBOT_STATE_DIM + encoder.feature_dim());
-        assert!(env.spec().state_names.iter().all(|n| !task_names.contains(n)), "{:?}", env.spec().state_names);
-        // Every state is a function of the robot's own state and the frames: the robot part,
-        // then the encoder's features of this step's frames, after a reset and after a step.
-        let check = |observation: &Observation| {
-            let state = observation.state_vector();
-            assert_eq!(state.len(), ROBOT_STATE_DIM + encoder.feature_dim());
-            let robot = Observation { image_features: None, task_features: Vec::new(), ..observation.clone() }.state_vector();
-            assert_eq!(&state[..ROBOT_STATE_DIM], robot.as_slice());
-            assert_eq!(&state[ROBOT_STATE_DIM..], encoder.encode(&observation.frames).unwrap().as_slice());
-        };
-        let first = env.reset(11).unwrap();
-        check(&first);
-        let outcome = env.step(&crate::env::Action([0.3, 0.0, -0.2, 0.0, 0.0, 0.0, -1.0])).unwrap();
-        check(&outcome.observation);
-        assert_ne!(first.state_vector()[ROBOT_STATE_DIM..], outcome.observation.state_vector()[ROBOT_STATE_DIM..], "the arm moved in view");
-        // Its cameras may be asked for again (a video); others, or another size, may not.
-        assert!(env.attach_cameras(&[CameraName::Side], SIZE_PX).is_ok());
-        assert!(env.attach_cameras(&[CameraName::Side], 128).is_err());
+        // Principal components (2 cameras x 4 x a 2 x 2 map) and keypoints (2 cameras x 8 x (x, y)).
+        for encoder in [fitted(&config), keypoint_encoder()] {
+            let encoder = Arc::new(encoder);
+            assert_eq!(encoder.feature_dim(), 2 * 4 * 4);
+            assert_eq!(encoder.feature_names().len(), encoder.feature_dim());
+            let (sim, _) = SimEnv::with_expert(&config).unwrap();
+            let task_names: Vec<String> = sim.spec().state_names[ROBOT_STATE_DIM..].to_vec();
+            assert!(!task_names.is_empty());
+            let mut env = PixelEnv::new(Box::new(sim), encoder.clone()).unwrap();
+            assert_eq!(env.spec().state_dim(), ROBOT_STATE_DIM + encoder.feature_dim());
+            assert!(env.spec().state_names.iter().all(|n| !task_names.contains(n)), "{:?}", env.spec().state_names);
+            // Every state is a function of the robot's own state and the frames: the robot part,
+            // then the encoder's features of this step's frames, after a reset and after a step.
+            let check = |observation: &Observation| {
+                let state = observation.state_vector();
+                assert_eq!(state.len(), ROBOT_STATE_DIM + encoder.feature_dim());
+                let robot = Observation { image_features: None, task_features: Vec::new(), ..observation.clone() }.state_vector();
+                assert_eq!(&state[..ROBOT_STATE_DIM], robot.as_slice());
+                assert_eq!(&state[ROBOT_STATE_DIM..], encoder.encode(&observation.frames).unwrap().as_slice());
+            };
+            let first = env.reset(11).unwrap();
+            check(&first);
+            let outcome = env.step(&crate::env::Action([0.3, 0.0, -0.2, 0.0, 0.0, 0.0, -1.0])).unwrap();
+            check(&outcome.observation);
+            assert_ne!(first.state_vector()[ROBOT_STATE_DIM..], outcome.observation.state_vector()[ROBOT_STATE_DIM..], "the arm moved in view");
+            // Its cameras may be asked for again (a video); others, or another size, may not.
+            assert!(env.attach_cameras(&[CameraName::Side], SIZE_PX).is_ok());
+            assert!(env.attach_cameras(&[CameraName::Side], 128).is_err());
+        }
+    }
+
+    #[test]
+    fn keypoint_features_are_image_places_and_survive_a_save() {
+        let config = Config::default();
+        let encoder = keypoint_encoder();
+        let (mut env, _) = SimEnv::with_expert(&config).unwrap();
+        env.attach_cameras(&CameraName::ALL, SIZE_PX).unwrap();
+        let frames: Vec<Frames> = (0..3).map(|seed| env.reset(seed).unwrap().frames).collect();
+        let refs: Vec<&Frames> = frames.iter().collect();
+        let batched = encoder.encode_many(&refs).unwrap();
+        for (one, many) in refs.iter().map(|f| encoder.encode(f).unwrap()).zip(&batched) {
+            assert_eq!(&one, many, "batched encoding is the one-at-a-time encoding");
+            assert!(one.iter().all(|v| (-1.0..=1.0).contains(v)), "{one:?}");
+        }
+        assert_eq!(encoder.feature_names()[..2], ["wrist_kp00_x".to_string(), "wrist_kp00_y".to_string()]);
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join(ENCODER_FILE);
+        encoder.save(&path).unwrap();
+        let loaded = PixelEncoder::load(&path).unwrap();
+        assert_eq!(loaded.encode(&frames[0]).unwrap(), batched[0]);
+        // A head that reads another map than the backbone gives is refused, naming the camera.
+        let mut spec = encoder.spec.clone();
+        let ImageFeatures::Keypoints { map_blocks, .. } = &mut spec.features else { unreachable!() };
+        *map_blocks = 3;
+        std::fs::write(&path, serde_json::to_string(&spec).unwrap()).unwrap();
+        let err = PixelEncoder::load(&path).unwrap_err().to_string();
+        assert!(err.contains(ENCODER_FILE) && err.contains("wrist camera's keypoint head"), "{err}");
     }
 
     #[test]
@@ -430,7 +624,8 @@ mod tests {
         assert_eq!(encoder.encode(&frames).unwrap(), loaded.encode(&frames).unwrap());
         // A projection that does not fit the backbone is refused, naming the file.
         let mut spec = encoder.spec.clone();
-        spec.projections[0].channels = 7;
+        let ImageFeatures::Components { projections, .. } = &mut spec.features else { panic!("fitted components") };
+        projections[0].channels = 7;
         std::fs::write(&path, serde_json::to_string(&spec).unwrap()).unwrap();
         let err = PixelEncoder::load(&path).unwrap_err().to_string();
         assert!(err.contains(ENCODER_FILE) && err.contains("projections"), "{err}");
