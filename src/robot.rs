@@ -61,6 +61,9 @@ impl Env for EmulatedArmEnv {
     fn safety_counts(&self) -> Option<crate::safety::SafetyCounts> {
         self.env.safety_counts()
     }
+    fn attach_cameras(&mut self, cameras: &[crate::camera::CameraName], size_px: u32) -> Result<(), EnvError> {
+        self.env.attach_cameras(cameras, size_px)
+    }
 }
 
 /// An env and its task's expert, built together from one config.

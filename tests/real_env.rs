@@ -165,3 +165,58 @@ fn ctrl_c_ends_a_reset_waiting_for_the_operator() {
         assert!((after[j] - before[j]).abs() < 1e-3, "joint {j} moved: {} -> {}", before[j], after[j]);
     }
 }
+
+/// A camera that delivers 64 x 48 frames of one colour, a little brighter each capture, and
+/// fails (a device gone) once `fail_after` frames are taken.
+struct SyntheticCamera {
+    name: pact::camera::CameraName,
+    frames: u8,
+    fail_after: u8,
+}
+
+impl pact::camera::Camera for SyntheticCamera {
+    fn name(&self) -> pact::camera::CameraName {
+        self.name
+    }
+
+    fn capture(&mut self) -> Result<pact::camera::Frame, pact::camera::CameraError> {
+        if self.frames >= self.fail_after {
+            return Err(pact::camera::CameraError::Device { camera: self.name.as_str(), path: "/dev/video9".into(), detail: "the device went away".into() });
+        }
+        self.frames += 1;
+        // Left and right 8 columns red (cropped away: a 48 x 48 centre square remains), the rest grey.
+        let rgb = (0..48 * 64).flat_map(|i| if i % 64 < 8 || i % 64 >= 56 { [255, 0, 0] } else { [10 * self.frames; 3] }).collect();
+        pact::camera::Frame::new(64, 48, rgb)
+    }
+}
+
+#[test]
+fn the_real_arm_env_captures_its_cameras_at_every_observation_and_names_one_that_fails() {
+    use pact::camera::CameraName;
+    let (env, _emulator) = emulated_env(1);
+    let cameras: Vec<Box<dyn pact::camera::Camera + Send>> = vec![
+        Box::new(SyntheticCamera { name: CameraName::Side, frames: 0, fail_after: 3 }),
+        Box::new(SyntheticCamera { name: CameraName::Wrist, frames: 0, fail_after: 100 }),
+    ];
+    let mut env = env.with_cameras(cameras, 16);
+    // Attaching views already open keeps them, in the order asked for.
+    env.attach_cameras(&[CameraName::Wrist, CameraName::Side], 16).unwrap();
+    let first = env.reset(1).unwrap();
+    let names: Vec<CameraName> = first.frames.iter().map(|(c, _)| *c).collect();
+    assert_eq!(names, [CameraName::Wrist, CameraName::Side]);
+    for (_, frame) in first.frames.iter() {
+        assert_eq!((frame.width, frame.height), (16, 16));
+        // The centre square only: no red from the cropped edges.
+        assert!(frame.rgb.chunks_exact(3).all(|px| px[0] == px[1] && px[1] == px[2] && px[0] == 10), "{:?}", &frame.rgb[..12]);
+    }
+    let next = env.step(&Action([0.0; 7])).unwrap().observation;
+    assert!(next.frames.iter().all(|(_, f)| f.rgb[0] == 20), "a new frame per observation");
+    env.step(&Action([0.0; 7])).unwrap();
+    // The side camera's fourth capture fails: the step errs, naming the camera and its device.
+    let err = env.step(&Action([0.0; 7])).err().unwrap().to_string();
+    assert!(err.contains("side") && err.contains("/dev/video9") && err.contains("went away"), "{err}");
+    // A view that is not open is opened from vision.devices, which names none here.
+    let (mut bare, _emulator) = emulated_env(1);
+    let err = bare.attach_cameras(&[CameraName::Wrist], 16).unwrap_err().to_string();
+    assert!(err.contains("wrist"), "{err}");
+}

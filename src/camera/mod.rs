@@ -8,12 +8,18 @@
 //!   context is neither `Send` nor `Sync`), one renderer switching between the model's
 //!   cameras.
 //!
-//! The [`Camera`] trait is what a real camera offers: a V4L2 device (the D435i's colour
-//! stream is UVC) implements it; nothing here has been run against hardware.
+//! - `v4l2` (Linux): a V4L2 capture device (the D435i's colour stream is UVC),
+//!   YUYV through memory-mapped buffers, the newest frame per capture.
+//!
+//! The [`Camera`] trait is what a real camera offers; the real arm's env captures from one per
+//! view ([`CameraDevices`] names them) at every observation. Nothing here has been run against
+//! hardware.
 
 pub mod convert;
 #[cfg(feature = "render")]
 pub mod sim;
+#[cfg(target_os = "linux")]
+pub mod v4l2;
 
 use serde::{Deserialize, Serialize};
 
@@ -77,8 +83,55 @@ pub trait Camera {
     fn capture(&mut self) -> Result<Frame, CameraError>;
 }
 
+/// The real arm's capture devices (`[vision.devices]`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct CameraDevices {
+    /// The wrist camera's V4L2 device (`/dev/videoN`).
+    pub wrist: Option<std::path::PathBuf>,
+    /// The side camera's V4L2 device.
+    pub side: Option<std::path::PathBuf>,
+    /// The size the devices are asked to stream (the driver may round it); frames are then
+    /// centre-cropped to a square and resized to `vision.image_size_px`.
+    pub capture_width_px: u32,
+    pub capture_height_px: u32,
+}
+
+impl Default for CameraDevices {
+    fn default() -> Self {
+        Self { wrist: None, side: None, capture_width_px: 640, capture_height_px: 480 }
+    }
+}
+
+impl CameraDevices {
+    pub fn path(&self, camera: CameraName) -> Option<&std::path::Path> {
+        match camera {
+            CameraName::Wrist => self.wrist.as_deref(),
+            CameraName::Side => self.side.as_deref(),
+        }
+    }
+
+    /// Opens `camera`'s device.
+    #[cfg(target_os = "linux")]
+    pub fn open(&self, camera: CameraName) -> Result<Box<dyn Camera + Send>, CameraError> {
+        let path = self.path(camera).ok_or(CameraError::NoDevice { camera: camera.as_str() })?;
+        Ok(Box::new(v4l2::V4l2Camera::open(camera, path, self.capture_width_px, self.capture_height_px)?))
+    }
+
+    #[cfg(not(target_os = "linux"))]
+    pub fn open(&self, camera: CameraName) -> Result<Box<dyn Camera + Send>, CameraError> {
+        Err(CameraError::NoV4l2 { camera: camera.as_str() })
+    }
+}
+
 #[derive(Debug, thiserror::Error)]
 pub enum CameraError {
+    #[error("camera {camera} ({path}): {detail}")]
+    Device { camera: &'static str, path: std::path::PathBuf, detail: String },
+    #[error("camera {camera}: no device named (set vision.devices.{camera} to its /dev/videoN)")]
+    NoDevice { camera: &'static str },
+    #[error("camera {camera}: real cameras are V4L2 devices, which only Linux has")]
+    NoV4l2 { camera: &'static str },
     #[error("a {width} x {height} RGB frame needs {expected} bytes, got {bytes}")]
     Size { width: u32, height: u32, bytes: usize, expected: usize },
     #[error("camera {camera}: not in the model (the MJCF names its cameras `wrist` and `side`)")]

@@ -23,7 +23,8 @@ use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 
 use super::gripper::GripperCommand;
-use super::{Action, Env, EnvError, EnvSpec, Observation, StepOutcome};
+use super::{Action, Env, EnvError, EnvSpec, Frames, Observation, StepOutcome};
+use crate::camera::{Camera, CameraDevices, CameraName, Frame, convert};
 use crate::arm::{self, ARM_DOF, FINGER_TRAVEL_M};
 use crate::config::{Config, ControlConfig, InsertionConfig};
 use crate::driver::{ArmDriver, DriverError};
@@ -116,6 +117,11 @@ pub struct RealArmEnv {
     last_reset: serde_json::Value,
     /// Ctrl-C: ends a reset that waits for the operator (the arm holding).
     stop: Arc<AtomicBool>,
+    /// Where `attach_cameras` opens the views.
+    camera_devices: CameraDevices,
+    /// The views captured at every observation, and the square size their frames are made.
+    cameras: Vec<Box<dyn Camera + Send>>,
+    frame_size_px: u32,
 }
 
 impl RealArmEnv {
@@ -139,7 +145,30 @@ impl RealArmEnv {
             gripper_closed: true,
             last_reset: serde_json::Value::Null,
             stop: Arc::new(AtomicBool::new(false)),
+            camera_devices: config.vision.devices.clone(),
+            cameras: Vec::new(),
+            frame_size_px: config.vision.image_size_px,
         })
+    }
+
+    /// Views already open (a test's synthetic cameras, or devices opened elsewhere): every
+    /// observation from the next reset on carries their frames at `size_px`.
+    pub fn with_cameras(mut self, cameras: Vec<Box<dyn Camera + Send>>, size_px: u32) -> Self {
+        self.cameras = cameras;
+        self.frame_size_px = size_px;
+        self
+    }
+
+    /// One frame of every attached view, centre-cropped and resized to the frame size.
+    fn capture_frames(&mut self) -> Result<Frames, EnvError> {
+        let size = self.frame_size_px;
+        let frames: Vec<(CameraName, Frame)> = self
+            .cameras
+            .iter_mut()
+            .map(|camera| camera.capture().map(|frame| (camera.name(), convert::prepare(&frame, size))))
+            .collect::<Result<_, _>>()
+            .map_err(EnvError::Camera)?;
+        Ok(frames.into())
     }
 
     /// The flag that ends a reset waiting for the operator (the process's Ctrl-C flag, for
@@ -196,9 +225,7 @@ impl RealArmEnv {
             joint_positions_rad: state.q_rad,
             task_features: vec![d.x, d.y, d.z, yaw_error],
             contact_force_n: 0.0,
-            // A camera driver for the real arm is not attached yet (the V4L2 `Camera` is the
-            // seam): `attach_cameras` refuses.
-            frames: Default::default(),
+            frames: self.capture_frames()?,
             image_features: None,
         })
     }
@@ -375,6 +402,23 @@ impl Env for RealArmEnv {
 
     fn safety_counts(&self) -> Option<crate::safety::SafetyCounts> {
         Some(self.safety.counts())
+    }
+
+    /// Opens each view's device (`vision.devices`) unless it is attached already; a device that
+    /// cannot be opened is an error naming the camera and its path.
+    fn attach_cameras(&mut self, cameras: &[CameraName], size_px: u32) -> Result<(), EnvError> {
+        // The new devices first, so a failure leaves the attached views as they were.
+        let mut opened: Vec<Box<dyn Camera + Send>> = Vec::new();
+        for &name in cameras.iter().filter(|&&name| !self.cameras.iter().any(|c| c.name() == name)) {
+            opened.push(self.camera_devices.open(name)?);
+        }
+        let mut pool: Vec<Box<dyn Camera + Send>> = self.cameras.drain(..).chain(opened).collect();
+        for &name in cameras {
+            let index = pool.iter().position(|c| c.name() == name).expect("attached or opened above");
+            self.cameras.push(pool.remove(index));
+        }
+        self.frame_size_px = size_px;
+        Ok(())
     }
 }
 

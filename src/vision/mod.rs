@@ -67,6 +67,8 @@ pub struct VisionConfig {
     pub cameras: Vec<CameraName>,
     /// Square frame size, pixels (HIL-SERL's 128; the paper's 256 is selectable).
     pub image_size_px: u32,
+    /// The real arm's capture devices (`[vision.devices]`); the simulation renders instead.
+    pub devices: crate::camera::CameraDevices,
     /// Recordings keep every this many steps' frames as JPEG (0: none), when cameras are on.
     pub record_frames_every_steps: u32,
     /// JPEG quality of recorded frames, 1-100.
@@ -100,6 +102,7 @@ impl Default for VisionConfig {
             observations: ObservationMode::State,
             cameras: CameraName::ALL.to_vec(),
             image_size_px: 128,
+            devices: crate::camera::CameraDevices::default(),
             record_frames_every_steps: 1,
             jpeg_quality: 90,
             policy_features: PolicyFeatures::Keypoints,
