@@ -213,11 +213,20 @@ fn learner_updates_per_s(state_dim: usize) -> (f64, f64, f64) {
     (rate, in_memory, saved)
 }
 
+/// What the pixel encoder makes of the maps, for the actor-step measurement.
+#[derive(Debug, Clone, Copy)]
+enum Features {
+    /// The default: 32 keypoints per camera over the block-2 map (untrained heads of the
+    /// default size: the cost is the trained ones').
+    Keypoints,
+    Components(usize),
+}
+
 /// The actor's step in pixel mode, insertion at 128 px: the policy's action on the last
 /// observation, then the env step (physics, rendering both cameras, encoding both frames):
 /// (p50, p99) ms over `steps` steps.
 #[cfg(feature = "render")]
-fn pixel_actor_step_ms(components: usize, steps: usize) -> Result<(f64, f64), String> {
+fn pixel_actor_step_ms(features: Features, steps: usize) -> Result<(f64, f64), String> {
     use std::sync::Arc;
 
     use pact::actor::{ActionMode, SacPolicy};
@@ -227,15 +236,30 @@ fn pixel_actor_step_ms(components: usize, steps: usize) -> Result<(f64, f64), St
     use pact::env::sim::SimEnv;
     use pact::learner::Learner;
     use pact::policy::Policy;
-    use pact::vision::observation::{BackboneSource, POLICY_ENCODER_SEED, PixelEncoder, PixelEnv};
+    use pact::vision::keypoints::{KEYPOINT_MAP_BLOCKS, KeypointConfig, KeypointNet};
+    use pact::vision::observation::{BackboneSource, ImageFeatures, POLICY_ENCODER_SEED, PixelEncoder, PixelEncoderSpec, PixelEnv};
+    use rand::SeedableRng;
 
     let config = Config::default();
     let (mut env, _) = SimEnv::with_expert(&config).map_err(|e| e.to_string())?;
     env.attach_cameras(&CameraName::ALL, IMAGE_SIZE_PX as u32).map_err(|e| e.to_string())?;
-    let frames: Vec<_> = (0..8).map(|seed| env.reset(seed).map(|o| o.frames)).collect::<Result<_, _>>().map_err(|e| e.to_string())?;
-    let frames: Vec<_> = frames.iter().collect();
     let backbone = BackboneSource::Seeded { seed: POLICY_ENCODER_SEED };
-    let encoder = PixelEncoder::fit_frames(backbone, &CameraName::ALL, IMAGE_SIZE_PX as u32, components, &frames).map_err(|e| e.to_string())?;
+    let encoder = match features {
+        Features::Components(components) => {
+            let frames: Vec<_> = (0..8).map(|seed| env.reset(seed).map(|o| o.frames)).collect::<Result<_, _>>().map_err(|e| e.to_string())?;
+            let frames: Vec<_> = frames.iter().collect();
+            PixelEncoder::fit_frames(backbone, &CameraName::ALL, IMAGE_SIZE_PX as u32, components, &frames).map_err(|e| e.to_string())?
+        }
+        Features::Keypoints => {
+            let channels = backbone.build(ResNetConfig::RESNET10).map_err(|e| e.to_string())?.truncated(KEYPOINT_MAP_BLOCKS).output_channels();
+            let map = pact::vision::pretrain::map_size(IMAGE_SIZE_PX as u32);
+            let mut rng = rand::rngs::StdRng::seed_from_u64(0);
+            let keypoints = KeypointConfig::default();
+            let heads = CameraName::ALL.iter().map(|_| KeypointNet::new(channels, keypoints.target_size_px, &keypoints, &mut rng, &Device::flex()).head(map)).collect();
+            let features = ImageFeatures::Keypoints { map_blocks: KEYPOINT_MAP_BLOCKS, heads, pretrained: "bench".into() };
+            PixelEncoder::from_spec(PixelEncoderSpec { backbone, cameras: CameraName::ALL.to_vec(), image_size_px: IMAGE_SIZE_PX as u32, features })?
+        }
+    };
     let mut env = PixelEnv::new(Box::new(env), Arc::new(encoder)).map_err(|e| e.to_string())?;
     let learner = Learner::new(&config, env.spec().state_dim(), 6, &[], &Device::flex()).map_err(|e| e.to_string())?;
     let mut policy = SacPolicy::new(Arc::new(learner.snapshot()), learner.sac.inner_device().clone(), ActionMode::Sample);
@@ -254,7 +278,7 @@ fn pixel_actor_step_ms(components: usize, steps: usize) -> Result<(f64, f64), St
 }
 
 #[cfg(not(feature = "render"))]
-fn pixel_actor_step_ms(_components: usize, _steps: usize) -> Result<(f64, f64), String> {
+fn pixel_actor_step_ms(_features: Features, _steps: usize) -> Result<(f64, f64), String> {
     Err("built without the `render` feature".into())
 }
 
@@ -309,18 +333,21 @@ fn main() {
     println!("  pact NHWC = vision::inference::CpuResNet, the actor's path (frames in, normalisation included)");
 
     // Pixel mode end to end: the actor's step and the learner's update at pixel state sizes.
-    match pixel_actor_step_ms(16, 300) {
-        Ok((p50, p99)) => println!("  pixel-mode actor step (policy + physics + 2 cameras rendered + 2 frames encoded, 16 components): p50 {p50:.1} ms, p99 {p99:.1} ms (10 Hz control: 100 ms)"),
-        Err(e) => println!("  pixel-mode actor step: not measured ({e})"),
+    for (features, label) in [(Features::Keypoints, "32 keypoints per camera (the default)"), (Features::Components(16), "16 components")] {
+        match pixel_actor_step_ms(features, 300) {
+            Ok((p50, p99)) => println!("  pixel-mode actor step (policy + physics + 2 cameras rendered + 2 frames encoded, {label}): p50 {p50:.1} ms, p99 {p99:.1} ms (10 Hz control: 100 ms)"),
+            Err(e) => println!("  pixel-mode actor step ({label}): not measured ({e})"),
+        }
     }
     let map = ResNetConfig::RESNET10.output_size(IMAGE_SIZE_PX);
     let (state_rate, _, _) = learner_updates_per_s(24);
     println!("  learner updates/s, batch 256, burn-flex, 1 thread: state mode (24 values) {state_rate:.1}");
-    for components in [16, 32, 64] {
-        let dim = pact::env::ROBOT_STATE_DIM + 2 * components * map * map;
+    let keypoint_dim = pact::env::ROBOT_STATE_DIM + 2 * 2 * pact::vision::keypoints::KeypointConfig::default().keypoints;
+    let sizes = std::iter::once((keypoint_dim, "32 keypoints per camera".to_string())).chain([16, 32, 64].map(|c| (pact::env::ROBOT_STATE_DIM + 2 * c * map * map, format!("{c} components"))));
+    for (dim, label) in sizes {
         let (rate, memory, saved) = learner_updates_per_s(dim);
         println!(
-            "    pixel mode, {components:>2} components ({dim} values): {rate:>6.1} updates/s ({:.2}x state mode); replay {:.1} KB per transition in memory, {:.1} KB in a checkpoint",
+            "    pixel mode, {label} ({dim} values): {rate:>6.1} updates/s ({:.2}x state mode); replay {:.1} KB per transition in memory, {:.1} KB in a checkpoint",
             rate / state_rate,
             memory / 1e3,
             saved / 1e3

@@ -150,8 +150,9 @@ impl PixelEncoder {
         Self::from_spec(spec).map_err(|detail| PixelError::File { path: pretrained.dir.clone(), detail })
     }
 
-    /// The encoder a spec describes, its backbone built; an inconsistent spec is refused.
-    fn from_spec(spec: PixelEncoderSpec) -> Result<Self, String> {
+    /// The encoder a spec describes, its backbone built; an inconsistent spec is refused, saying
+    /// what does not fit.
+    pub fn from_spec(spec: PixelEncoderSpec) -> Result<Self, String> {
         let full = spec.backbone.build(ResNetConfig::RESNET10).map_err(|e| e.to_string())?;
         let backbone = match &spec.features {
             ImageFeatures::Components { feature_map_size, projections } => {

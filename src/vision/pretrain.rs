@@ -151,6 +151,7 @@ pub fn pretrain(vision: &VisionConfig, device: &Device, log: &mut dyn FnMut(&str
     let mut data: Vec<KeypointData> = vision.cameras.iter().map(|_| KeypointData::new(map, backbone.output_channels(), vision.keypoints.target_size_px)).collect();
     let mut frames_per_task = Vec::new();
     for (index, &task) in key.pretrain.tasks.iter().enumerate() {
+        let filming = Instant::now();
         let episodes = film(task, vision, derive_seed(key.pretrain.seed, 0xE4C0 + index as u64), should_stop)?;
         let mut count = 0;
         for (camera_index, &camera) in vision.cameras.iter().enumerate() {
@@ -161,22 +162,24 @@ pub fn pretrain(vision: &VisionConfig, device: &Device, log: &mut dyn FnMut(&str
             }
             count = frames.len();
         }
-        log(&format!("filmed {task}: {count} frames per camera"));
+        log(&format!("filmed {task}: {count} frames per camera, encoded ({:.1} s)", filming.elapsed().as_secs_f64()));
         frames_per_task.push((task, count));
     }
     let mut nets = Vec::new();
     let mut reports = Vec::new();
     for (index, (&camera, data)) in vision.cameras.iter().zip(&data).enumerate() {
         let seed = derive_seed(key.pretrain.seed, 0x4B90 + index as u64);
+        let training = Instant::now();
         let (net, report) = keypoints::train(data, &vision.keypoints, seed, device, should_stop).map_err(|source| PretrainError::Keypoints { camera: camera.as_str(), source })?;
         log(&format!(
-            "{} camera: {} keypoints on {} frames, reconstruction error {:.5} -> {:.5} (the mean image's: {:.5})",
+            "{} camera: {} keypoints on {} frames, reconstruction error {:.5} -> {:.5} (the mean image's: {:.5}) in {:.1} s",
             camera.as_str(),
             vision.keypoints.keypoints,
             report.frames,
             report.initial_loss,
             report.final_loss,
-            report.mean_image_loss
+            report.mean_image_loss,
+            training.elapsed().as_secs_f64()
         ));
         nets.push(net);
         reports.push(report);
