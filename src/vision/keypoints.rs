@@ -254,7 +254,7 @@ impl KeypointData {
 /// A square RGB frame averaged over `size_px / target_px` square blocks (which must divide it).
 pub fn box_downsample(rgb: &[u8], size_px: usize, target_px: usize) -> Vec<u8> {
     assert_eq!(rgb.len(), 3 * size_px * size_px, "a {size_px} x {size_px} RGB frame");
-    assert!(target_px > 0 && size_px % target_px == 0, "{target_px} px does not divide {size_px} px");
+    assert!(target_px > 0 && size_px.is_multiple_of(target_px), "{target_px} px does not divide {size_px} px");
     let factor = size_px / target_px;
     let mut out = Vec::with_capacity(3 * target_px * target_px);
     for ty in 0..target_px {

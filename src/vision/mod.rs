@@ -138,7 +138,7 @@ impl VisionConfig {
         if !(1..=4096).contains(&k.hidden_dim) {
             return Err(("vision.keypoints.hidden_dim", format!("must be in [1, 4096], got {}", k.hidden_dim)));
         }
-        if k.target_size_px == 0 || self.image_size_px as usize % k.target_size_px != 0 {
+        if k.target_size_px == 0 || !(self.image_size_px as usize).is_multiple_of(k.target_size_px) {
             return Err(("vision.keypoints.target_size_px", format!("must divide vision.image_size_px ({}), got {}", self.image_size_px, k.target_size_px)));
         }
         if k.train_steps == 0 || k.batch_size == 0 {
