@@ -576,6 +576,9 @@ impl Default for A1xConfig {
 pub struct TrainingConfig {
     /// Env steps to train for (the default budget of `pact train`).
     pub max_env_steps: u64,
+    /// The budget instead when the models observe pixels (`--obs pixels`), for tasks that need
+    /// more env steps from cameras than from the state; unset, `max_env_steps`.
+    pub pixel_max_env_steps: Option<u64>,
     /// Initial transitions collected before learning starts.
     pub training_starts: usize,
     /// The actor takes the learner's parameters every this many learner steps.
@@ -618,6 +621,7 @@ impl Default for TrainingConfig {
     fn default() -> Self {
         Self {
             max_env_steps: 15_000,
+            pixel_max_env_steps: None,
             training_starts: 100,
             param_sync_interval: 50,
             demo_episodes: 20,
@@ -1042,6 +1046,10 @@ mod tests {
             assert_eq!(PactConfig { gripper_preference_weight: 0.0, ..config.pact.clone() }, Config::default().pact, "{task}");
         }
         assert_eq!(Config::for_task(TaskName::PickPlace).unwrap().sac.policy_average_rate, 0.001);
+        // Pick from pixels: its own budget and the average.
+        let pick = Config::for_task(TaskName::Pick).unwrap();
+        assert_eq!((pick.training.pixel_max_env_steps, pick.sac.policy_average_rate), (Some(50_000), 0.001));
+        assert!(TaskName::ALL.iter().filter(|&&t| t != TaskName::Pick).all(|&t| Config::for_task(t).unwrap().training.pixel_max_env_steps.is_none()));
         let others = [TaskName::Press, TaskName::Insertion, TaskName::Pick].map(|t| Config::for_task(t).unwrap());
         assert!(others.iter().all(|c| c.training.takeover_penalty == 0.0 && c.sac.grasp_epsilon == 0.0 && c.pact.gripper_preference_weight == 0.0));
     }

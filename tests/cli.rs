@@ -199,11 +199,16 @@ fn train_and_eval_on_pixels() {
     assert!(out.status.success(), "{}", text(&out));
     assert!(text(&out).contains("success rate"), "{}", text(&out));
     // Principal components instead: 32 px gives a 1 x 1 last map, so 2 cameras x 4 components.
-    let components = config.replace("policy_components = 4", "policy_components = 4\npolicy_features = \"components\"");
+    // And a pixel budget of its own (training.pixel_max_env_steps) in place of max_env_steps.
+    let components = config
+        .replace("policy_components = 4", "policy_components = 4\npolicy_features = \"components\"")
+        .replace("[training]\n", "[training]\npixel_max_env_steps = 25\n");
     std::fs::write(dir.path().join("components.toml"), components).unwrap();
-    let out = pact(&["train", "--config", "components.toml", "--obs", "pixels", "--steps", "25", "--run-dir", "pc"], dir.path());
+    let out = pact(&["train", "--config", "components.toml", "--obs", "pixels", "--run-dir", "pc"], dir.path());
     assert!(out.status.success(), "{}", text(&out));
     assert!(text(&out).contains("8 principal-component features per state"), "{}", text(&out));
+    let resolved = std::fs::read_to_string(dir.path().join("pc/config.toml")).unwrap();
+    assert!(resolved.contains("\nmax_env_steps = 25\n"), "{resolved}");
     let out = pact(&["train", "--obs", "pixels", "--demos", "run/demos.mcap", "--run-dir", "again"], dir.path());
     assert!(!out.status.success() && text(&out).contains("--demos"), "{}", text(&out));
     let out = pact(&["train", "--obs", "state", "--resume", "run"], dir.path());

@@ -75,14 +75,18 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 }
                 None => resolve_config(&train.config)?,
             };
-            if let Some(steps) = train.steps {
-                config.training.max_env_steps = steps;
-            }
             if let Some(obs) = train.obs {
                 if resume.is_some() {
                     anyhow::bail!("--resume continues the checkpoint's observations ({:?}); --obs cannot change them", config.vision.observations);
                 }
                 config.vision.observations = observation_mode(obs);
+            }
+            // A fresh pixel run takes the task's pixel budget; a resumed one its checkpoint's.
+            if let (None, ObservationMode::Pixels, Some(steps)) = (&resume, config.vision.observations, config.training.pixel_max_env_steps) {
+                config.training.max_env_steps = steps;
+            }
+            if let Some(steps) = train.steps {
+                config.training.max_env_steps = steps;
             }
             if config.vision.observations == ObservationMode::Pixels && train.demos.is_some() {
                 anyhow::bail!("--obs pixels records its demonstrations with the cameras; --demos files do not carry frames the encoder can read yet");
