@@ -21,7 +21,7 @@ pub fn pretrain(settings: &EncoderPretrainSettings) -> anyhow::Result<()> {
     let dir = match &settings.out {
         Some(dir) => dir.clone(),
         None => {
-            let root = pretrain::cache_root(vision).context("no cache directory: set vision.encoder_cache_dir, PACT_CACHE_DIR or HOME, or give --out")?;
+            let root = pretrain::cache_root(vision).context("finding where to write the encoder (--out DIR names a place)")?;
             pretrain::entry_dir(&root, vision)
         }
     };

@@ -240,7 +240,12 @@ pub fn load(dir: &Path) -> Result<Pretrained, PretrainError> {
     let meta: PretrainMeta = serde_json::from_slice(&text).map_err(|e| file_error(format!("{META_FILE} is not a pretrain record: {e}")))?;
     let key = &meta.key;
     let device = Device::flex();
-    let channels = key.backbone.build(ResNetConfig::RESNET10)?.truncated(key.map_blocks).output_channels();
+    // ResNet-10 has one block per stage: the heads read stage `map_blocks`'s channels (known
+    // from the shape alone, so the backbone is not built here; the encoder builds it once).
+    if !(1..=4).contains(&key.map_blocks) {
+        return Err(file_error(format!("{META_FILE}: its heads read block {} of a 4-block backbone", key.map_blocks)));
+    }
+    let channels = ResNetConfig::RESNET10.stage_channels(key.map_blocks);
     let mut rng = StdRng::seed_from_u64(0);
     let mut nets = CameraNets {
         cameras: key.cameras.iter().map(|_| KeypointNet::new(channels, key.keypoints.target_size_px, &key.keypoints, &mut rng, &device)).collect(),
@@ -260,7 +265,7 @@ pub fn load(dir: &Path) -> Result<Pretrained, PretrainError> {
 }
 
 /// The cache's root (see the module's docs).
-pub fn cache_root(vision: &VisionConfig) -> Option<PathBuf> {
+pub fn cache_root(vision: &VisionConfig) -> Result<PathBuf, PretrainError> {
     let env = |name: &str| std::env::var_os(name).filter(|v| !v.is_empty()).map(PathBuf::from);
     vision
         .encoder_cache_dir
@@ -268,6 +273,10 @@ pub fn cache_root(vision: &VisionConfig) -> Option<PathBuf> {
         .or_else(|| env("PACT_CACHE_DIR"))
         .or_else(|| env("XDG_CACHE_HOME").map(|p| p.join("pact")))
         .or_else(|| env("HOME").map(|p| p.join(".cache").join("pact")))
+        .ok_or_else(|| PretrainError::File {
+            path: PathBuf::from("~/.cache/pact"),
+            detail: "no cache directory: set vision.encoder_cache_dir, PACT_CACHE_DIR or HOME".into(),
+        })
 }
 
 /// The cache entry for `vision`'s key under `root`.
@@ -277,11 +286,7 @@ pub fn entry_dir(root: &Path, vision: &VisionConfig) -> PathBuf {
 
 /// The cached heads for `vision`, else pretrained now and cached (`log` hears which).
 pub fn cached_or_pretrain(vision: &VisionConfig, device: &Device, log: &mut dyn FnMut(&str), should_stop: &dyn Fn() -> bool) -> Result<Pretrained, PretrainError> {
-    let root = cache_root(vision).ok_or_else(|| PretrainError::File {
-        path: PathBuf::from("~/.cache/pact"),
-        detail: "no cache directory: set vision.encoder_cache_dir, PACT_CACHE_DIR or HOME".into(),
-    })?;
-    let dir = entry_dir(&root, vision);
+    let dir = entry_dir(&cache_root(vision)?, vision);
     if dir.join(META_FILE).is_file() {
         let pretrained = load(&dir)?;
         if pretrained.meta.key == PretrainKey::of(vision) {

@@ -47,7 +47,13 @@ impl ResNetConfig {
 
     /// Channels of the feature map.
     pub fn output_channels(&self) -> usize {
-        self.widths[3]
+        self.stage_channels(4)
+    }
+
+    /// Channels of the map after the first `stages` stages (1-4).
+    pub fn stage_channels(&self, stages: usize) -> usize {
+        assert!((1..=4).contains(&stages), "a ResNet has stages 1-4, not {stages}");
+        self.widths[stages - 1]
     }
 
     /// Height and width of the feature map for an input of `image_size_px` (square), as the
