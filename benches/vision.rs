@@ -296,7 +296,7 @@ fn main() {
         "encoder", "batch", "burn", "pact NHWC", "torch", "burn/t", "NHWC/t", "torch all thr", "NHWC/all"
     );
     for (name, config) in [("resnet-10", ResNetConfig::RESNET10), ("resnet-18", ResNetConfig::RESNET18)] {
-        let net = config.init_seeded(0, &device).fold_batch_norm();
+        let net = config.init_seeded(0, &device).to_frozen();
         let fast = CpuResNet::new(&net);
         let blocks = config.blocks_per_stage[0];
         for batch in [1, 64] {
@@ -360,7 +360,7 @@ fn main() {
     }
     #[cfg(feature = "render")]
     {
-        let net = CpuResNet::new(&ResNetConfig::RESNET10.init_seeded(0, &device).fold_batch_norm());
+        let net = CpuResNet::new(&ResNetConfig::RESNET10.init_seeded(0, &device).to_frozen());
         for task in [pact::task::TaskName::Insertion, pact::task::TaskName::PickPlace] {
             for components in [16, 32, 64] {
                 match projection_kept(&net, task, components) {

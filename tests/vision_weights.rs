@@ -7,7 +7,7 @@ use std::path::PathBuf;
 
 use burn::tensor::{Device, Tensor, TensorData, Tolerance};
 use pact::vision::inference::CpuResNet;
-use pact::vision::resnet::{ResNet, ResNetConfig};
+use pact::vision::resnet::{ResNet, ResNetConfig, ResNetLayout};
 use pact::vision::weights::{WeightsError, load_resnet};
 use serde::Deserialize;
 
@@ -44,17 +44,17 @@ fn reference_input(shape: [usize; 4], device: &Device) -> Tensor<4> {
     Tensor::from_data(TensorData::new(values, shape), device)
 }
 
-fn check_against_pytorch(name: &str, file: &str, blocks_per_stage: [usize; 4]) {
+fn check_against_pytorch(name: &str, file: &str, blocks_per_stage: [usize; 4], layout: ResNetLayout) {
     let device = Device::flex();
     let reference = reference();
-    let config = ResNetConfig { blocks_per_stage, widths: reference.widths };
+    let config = ResNetConfig::new(blocks_per_stage, reference.widths).with_layout(layout);
     let net = load_resnet(config, &fixture(file), &device).unwrap_or_else(|e| panic!("{e}"));
     let expected = &reference.outputs[name];
     let expected = TensorData::new(expected.values.clone(), expected.shape.clone());
     let input = reference_input(reference.input.shape, &device);
     let with_batch_norm = net.forward(input.clone()).into_data();
     with_batch_norm.assert_approx_eq::<f32>(&expected, Tolerance::absolute(1e-4));
-    let folded = net.fold_batch_norm();
+    let folded = net.to_frozen();
     folded.forward(input.clone()).into_data().assert_approx_eq::<f32>(&expected, Tolerance::absolute(1e-4));
     // The actor's channels-last path, one image at a time.
     let fast = CpuResNet::new(&folded);
@@ -70,16 +70,36 @@ fn check_against_pytorch(name: &str, file: &str, blocks_per_stage: [usize; 4]) {
 
 #[test]
 fn torchvision_state_dict_reproduces_pytorch() {
-    check_against_pytorch("resnet18_narrow", "resnet18_narrow.pth", [2, 2, 2, 2]);
+    check_against_pytorch("resnet18_narrow", "resnet18_narrow.pth", [2, 2, 2, 2], ResNetLayout::Torchvision);
 }
 
 #[test]
 fn resnet10_safetensors_reproduces_pytorch() {
-    check_against_pytorch("resnet10_narrow", "resnet10_narrow.safetensors", [1, 1, 1, 1]);
+    check_against_pytorch("resnet10_narrow", "resnet10_narrow.safetensors", [1, 1, 1, 1], ResNetLayout::Torchvision);
+}
+
+/// HIL-SERL's Flax ResNet-10 (GroupNorm, "SAME" padding), converted by
+/// assets/weights/convert_hil_serl_resnet10.py, computes the Flax network's function.
+#[test]
+fn hil_serl_resnet10_converted_from_flax_reproduces_its_function() {
+    check_against_pytorch("resnet10_hil_serl_narrow", "resnet10_hil_serl_narrow.safetensors", [1, 1, 1, 1], ResNetLayout::HilSerl);
+}
+
+#[test]
+fn a_file_read_in_the_wrong_layout_is_refused_with_the_fix() {
+    let device = Device::flex();
+    // A BatchNorm file read as GroupNorm would load (the scales fit) and compute another function.
+    let err = load_resnet(narrow_resnet10().with_layout(ResNetLayout::HilSerl), &fixture("resnet10_narrow.safetensors"), &device).unwrap_err();
+    assert!(matches!(&err, WeightsError::BatchNormInGroupNormLayout { tensor, .. } if tensor.ends_with("running_mean") || tensor.ends_with("running_var")), "{err}");
+    assert!(err.to_string().contains("torchvision"), "{err}");
+    // A GroupNorm file read as BatchNorm lacks only the running statistics, and says so.
+    let err = load_resnet(narrow_resnet10(), &fixture("resnet10_hil_serl_narrow.safetensors"), &device).unwrap_err();
+    assert!(matches!(&err, WeightsError::Missing { tensor, .. } if tensor.ends_with("running_mean") || tensor.ends_with("running_var")), "{err}");
+    assert!(err.to_string().contains("policy_encoder_layout = \"hil_serl\""), "{err}");
 }
 
 fn narrow_resnet10() -> ResNetConfig {
-    ResNetConfig { blocks_per_stage: [1, 1, 1, 1], widths: reference().widths }
+    ResNetConfig::new([1, 1, 1, 1], reference().widths)
 }
 
 #[test]
@@ -105,7 +125,7 @@ fn a_misshaped_tensor_is_named_with_both_shapes() {
 fn a_file_for_another_network_is_refused() {
     // The ResNet-18 file has two blocks per stage: a ResNet-10 reads layer1.0 fine but a
     // wider network does not fit.
-    let wider = ResNetConfig { blocks_per_stage: [2, 2, 2, 2], widths: [8, 16, 32, 64] };
+    let wider = ResNetConfig::new([2, 2, 2, 2], [8, 16, 32, 64]);
     let err = load_resnet(wider, &fixture("resnet18_narrow.pth"), &Device::flex()).unwrap_err();
     assert!(matches!(err, WeightsError::Shape { ref tensor, .. } if tensor == "conv1.weight" || tensor.starts_with("layer") || tensor.starts_with("bn1")), "{err}");
 }
@@ -142,7 +162,7 @@ fn full_resnet18_matches_torchvision_layout() {
 
 fn collect_shapes(net: &ResNet, out: &mut BTreeMap<String, Vec<usize>>) {
     use burn::store::ModuleSnapshot;
-    for snapshot in net.collect(None, None, false) {
+    for snapshot in net.collect(None, None, true) {
         let name = snapshot
             .name
             .replace(".downsample.conv.", ".downsample.0.")

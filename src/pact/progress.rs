@@ -646,9 +646,9 @@ mod tests {
         assert_eq!(&state.rows[state.rows.len() - 3..], &[1.0, 5.0, 9.0]);
         // Frames are required for the image slot.
         let encoder = crate::vision::inference::CpuResNet::new(
-            &crate::vision::resnet::ResNetConfig { blocks_per_stage: [1, 1, 1, 1], widths: [4, 4, 4, 4] }
+            &crate::vision::resnet::ResNetConfig::new([1, 1, 1, 1], [4, 4, 4, 4])
                 .init_seeded(0, &burn::tensor::Device::flex())
-                .fold_batch_norm(),
+                .to_frozen(),
         );
         let err = residual_features(&steps, &encoder).unwrap_err().to_string();
         assert!(err.contains("no wrist camera frame"), "{err}");
@@ -656,7 +656,7 @@ mod tests {
 
     #[test]
     fn a_missing_progress_encoder_weights_file_is_named_before_any_work() {
-        let source = BackboneSource::Weights { path: "no/such/resnet18.pth".into() };
+        let source = BackboneSource::Weights { path: "no/such/resnet18.pth".into(), layout: Default::default() };
         let steps = [step(0, [0.0; 3], 0.0)];
         let config = ProgressConfig::default();
         let err = ProgressModel::train_on_frames(&[&steps], &source, &config, 0.99, 0, &Device::flex(), &|| false).unwrap_err().to_string();

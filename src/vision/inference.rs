@@ -13,13 +13,15 @@
 //! PyTorch's speed on one thread (`cargo bench --bench vision`); this path is what the actor
 //! runs on every frame.
 //!
+//! A GroupNorm layer (HIL-SERL's layout) normalises each image's gemm output in place before
+//! the shortcut and the ReLU; "SAME" padding is computed per input size, as burn's.
+//!
 //! The output is the feature map in burn's NCHW order (`[C, H, W]` per image), so the pooling
 //! heads read it exactly as they read the burn network's.
 
-use burn::nn::PaddingConfig2d;
-use burn::nn::conv::Conv2d;
+use burn::nn::{GroupNorm, PaddingConfig2d};
 
-use super::resnet::{FrozenResNet, IMAGENET_MEAN, IMAGENET_STD};
+use super::resnet::{FrozenConv, FrozenResNet, IMAGENET_MEAN, IMAGENET_STD};
 
 /// A batch of images' activations, channels-last, image after image:
 /// `data[((i * height + y) * width + x) * channels + c]`.
@@ -80,31 +82,115 @@ pub(crate) fn gemm_accumulate(dst: &mut [f32], lhs: &[f32], rhs: &[f32], rows: u
     }
 }
 
-/// A convolution with its BatchNorm folded in, weights as the `[kernel * kernel * c_in, c_out]`
-/// matrix that multiplies an im2col row (row index `(ky * kernel + kx) * c_in + c`).
+/// How a layer pads each edge of its input.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Padding {
+    /// The same number of pixels on every side (torchvision).
+    Symmetric(usize),
+    /// Flax's / TensorFlow's "SAME": just enough for `ceil(n / stride)` outputs, the odd pixel
+    /// after (bottom, right) rather than before.
+    Same,
+}
+
+impl Padding {
+    fn of(padding: &PaddingConfig2d) -> Self {
+        match *padding {
+            PaddingConfig2d::Explicit(top, left, bottom, right) if top == left && top == bottom && top == right => Padding::Symmetric(top),
+            PaddingConfig2d::Valid => Padding::Symmetric(0),
+            PaddingConfig2d::Same => Padding::Same,
+            ref other => panic!("symmetric or SAME padding only, got {other:?}"),
+        }
+    }
+
+    /// (before, after) for an input of `size` under a `kernel`-wide window moving by `stride`.
+    fn pairs(&self, size: usize, kernel: usize, stride: usize) -> (usize, usize) {
+        match *self {
+            Padding::Symmetric(p) => (p, p),
+            Padding::Same => {
+                let total = ((size.div_ceil(stride) - 1) * stride + kernel).saturating_sub(size);
+                (total / 2, total - total / 2)
+            }
+        }
+    }
+
+    /// Outputs of a `kernel`-wide window moving by `stride` over `size` inputs, and the
+    /// padding before the first.
+    fn output(&self, size: usize, kernel: usize, stride: usize) -> (usize, usize) {
+        let (before, after) = self.pairs(size, kernel, stride);
+        ((size + before + after - kernel) / stride + 1, before)
+    }
+}
+
+/// GroupNorm's parameters: each image's channels in `groups` consecutive groups, each group
+/// normalised by its own mean and variance over positions and channels, then scaled per channel.
+#[derive(Debug, Clone)]
+struct GroupNormLayer {
+    groups: usize,
+    epsilon: f64,
+    gamma: Vec<f32>,
+    beta: Vec<f32>,
+}
+
+impl GroupNormLayer {
+    fn from_burn(gn: &GroupNorm) -> Self {
+        let values = |p: &Option<burn::module::Param<burn::tensor::Tensor<1>>>, fill: f32| match p {
+            Some(p) => p.val().into_data().convert::<f32>().try_into_vec::<f32>().expect("float parameters"),
+            None => vec![fill; gn.num_channels],
+        };
+        Self { groups: gn.num_groups, epsilon: gn.epsilon, gamma: values(&gn.gamma, 1.0), beta: values(&gn.beta, 0.0) }
+    }
+
+    /// Normalises one image's channels-last values in place.
+    fn apply(&self, image: &mut [f32]) {
+        let channels = self.gamma.len();
+        let per_group = channels / self.groups;
+        let count = (image.len() / channels * per_group) as f64;
+        for g in 0..self.groups {
+            let span = g * per_group..(g + 1) * per_group;
+            let (mut sum, mut squares) = (0.0f64, 0.0f64);
+            for px in image.chunks_exact(channels) {
+                for &v in &px[span.clone()] {
+                    sum += f64::from(v);
+                    squares += f64::from(v) * f64::from(v);
+                }
+            }
+            let mean = sum / count;
+            let inv_std = 1.0 / ((squares / count - mean * mean).max(0.0) + self.epsilon).sqrt();
+            let scale: Vec<f32> = span.clone().map(|c| (f64::from(self.gamma[c]) * inv_std) as f32).collect();
+            let shift: Vec<f32> = span.clone().map(|c| (f64::from(self.beta[c]) - mean * f64::from(self.gamma[c]) * inv_std) as f32).collect();
+            for px in image.chunks_exact_mut(channels) {
+                for ((v, a), b) in px[span.clone()].iter_mut().zip(&scale).zip(&shift) {
+                    *v = *v * a + b;
+                }
+            }
+        }
+    }
+}
+
+/// A frozen convolution (BatchNorm folded in, or followed by its GroupNorm), weights as the
+/// `[kernel * kernel * c_in, c_out]` matrix that multiplies an im2col row (row index
+/// `(ky * kernel + kx) * c_in + c`).
 #[derive(Debug, Clone)]
 struct ConvLayer {
     kernel: usize,
     stride: usize,
-    padding: usize,
+    padding: Padding,
     in_channels: usize,
     out_channels: usize,
     weight: Vec<f32>,
     bias: Vec<f32>,
+    group_norm: Option<GroupNormLayer>,
 }
 
 impl ConvLayer {
-    /// The convolution's own geometry: its stride and (symmetric, explicit) padding.
-    fn from_burn(conv: &Conv2d) -> Self {
+    /// The convolution's own geometry: its stride and (symmetric or SAME) padding.
+    fn from_frozen(frozen: &FrozenConv) -> Self {
+        let conv = &frozen.conv;
         let [out_channels, in_channels, kernel, kernel_w] = conv.weight.dims();
         assert_eq!(kernel, kernel_w, "square kernels only");
         let [stride, stride_w] = conv.stride;
         assert_eq!(stride, stride_w, "equal strides only");
-        let padding = match conv.padding {
-            PaddingConfig2d::Explicit(top, left, bottom, right) if top == left && top == bottom && top == right => top,
-            PaddingConfig2d::Valid => 0,
-            ref other => panic!("symmetric explicit padding only, got {other:?}"),
-        };
+        let padding = Padding::of(&conv.padding);
         let oihw = conv.weight.val().into_data().convert::<f32>().try_into_vec::<f32>().expect("float weights");
         let mut weight = vec![0.0f32; kernel * kernel * in_channels * out_channels];
         for o in 0..out_channels {
@@ -121,21 +207,27 @@ impl ConvLayer {
             Some(bias) => bias.val().into_data().convert::<f32>().try_into_vec::<f32>().expect("float bias"),
             None => vec![0.0; out_channels],
         };
-        Self { kernel, stride, padding, in_channels, out_channels, weight, bias }
+        let group_norm = frozen.group_norm.as_ref().map(GroupNormLayer::from_burn);
+        Self { kernel, stride, padding, in_channels, out_channels, weight, bias, group_norm }
     }
 
-    fn output_size(&self, size: usize) -> usize {
-        (size + 2 * self.padding - self.kernel) / self.stride + 1
+    /// Outputs along an axis of `size` inputs, and the padding before the first.
+    fn output(&self, size: usize) -> (usize, usize) {
+        self.padding.output(size, self.kernel, self.stride)
     }
 
-    /// `relu(conv(x) + bias + shortcut)` (ReLU when `relu`) for every image of the batch: one
-    /// gemm per run of consecutive images with at least [`MIN_GEMM_ROWS`] output pixels.
+    /// `relu(norm(conv(x) + bias) + shortcut)` (ReLU when `relu`, the norm when GroupNorm
+    /// follows) for every image of the batch: one gemm per run of consecutive images with at
+    /// least [`MIN_GEMM_ROWS`] output pixels.
     fn forward(&self, x: &Map, shortcut: Option<&Map>, relu: bool, scratch: &mut Vec<f32>) -> Map {
         debug_assert_eq!(x.channels, self.in_channels);
-        let (height, width) = (self.output_size(x.height), self.output_size(x.width));
+        let (height, width) = (self.output(x.height).0, self.output(x.width).0);
         let pixels = height * width;
         let mut out = Vec::with_capacity(x.images * pixels * self.out_channels);
-        match shortcut {
+        // Without a norm the shortcut starts in the output buffer; a norm must see the
+        // convolution alone, so the shortcut is added after it.
+        let (initial_shortcut, late_shortcut) = if self.group_norm.is_some() { (None, shortcut) } else { (shortcut, None) };
+        match initial_shortcut {
             Some(s) => {
                 debug_assert_eq!((s.images, s.height, s.width, s.channels), (x.images, height, width, self.out_channels));
                 out.extend(s.data.chunks_exact(self.out_channels).flat_map(|px| px.iter().zip(&self.bias).map(|(a, b)| a + b)));
@@ -143,7 +235,7 @@ impl ConvLayer {
             None => (0..x.images * pixels).for_each(|_| out.extend_from_slice(&self.bias)),
         }
         let depth = self.kernel * self.kernel * self.in_channels;
-        let pointwise = self.kernel == 1 && self.stride == 1 && self.padding == 0;
+        let pointwise = self.kernel == 1 && self.stride == 1 && self.output(x.height).1 == 0 && self.output(x.width).1 == 0;
         let per_gemm = if pointwise { x.images } else { MIN_GEMM_ROWS.div_ceil(pixels).min(x.images) };
         for first in (0..x.images).step_by(per_gemm.max(1)) {
             let images = per_gemm.min(x.images - first);
@@ -157,6 +249,13 @@ impl ConvLayer {
             let dst = &mut out[first * pixels * self.out_channels..(first + images) * pixels * self.out_channels];
             gemm_accumulate(dst, lhs, &self.weight, rows, depth, self.out_channels);
         }
+        if let Some(norm) = &self.group_norm {
+            out.chunks_exact_mut(pixels * self.out_channels).for_each(|image| norm.apply(image));
+        }
+        if let Some(s) = late_shortcut {
+            debug_assert_eq!((s.images, s.height, s.width, s.channels), (x.images, height, width, self.out_channels));
+            out.iter_mut().zip(&s.data).for_each(|(v, s)| *v += s);
+        }
         if relu {
             out.iter_mut().for_each(|v| *v = v.max(0.0));
         }
@@ -167,6 +266,7 @@ impl ConvLayer {
     /// `images`, image after image, zero outside.
     fn im2col(&self, x: &Map, images: std::ops::Range<usize>, height: usize, width: usize, scratch: &mut Vec<f32>) {
         let (c, k) = (x.channels, self.kernel);
+        let (pad_y, pad_x) = (self.output(x.height).1 as isize, self.output(x.width).1 as isize);
         scratch.clear();
         scratch.resize(images.len() * height * width * k * k * c, 0.0);
         let mut row = 0;
@@ -175,9 +275,9 @@ impl ConvLayer {
             for oy in 0..height {
                 for ox in 0..width {
                     for ky in 0..k {
-                        let iy = (oy * self.stride + ky) as isize - self.padding as isize;
+                        let iy = (oy * self.stride + ky) as isize - pad_y;
                         for kx in 0..k {
-                            let ix = (ox * self.stride + kx) as isize - self.padding as isize;
+                            let ix = (ox * self.stride + kx) as isize - pad_x;
                             let dst = row + (ky * k + kx) * c;
                             if iy >= 0 && ix >= 0 && (iy as usize) < x.height && (ix as usize) < x.width {
                                 let src = (iy as usize * x.width + ix as usize) * c;
@@ -192,10 +292,10 @@ impl ConvLayer {
     }
 }
 
-/// 3x3 max pool, stride 2, padding 1 (padding never wins), image by image.
-fn max_pool(x: &Map) -> Map {
-    let out_size = |n: usize| (n + 2 - 3) / 2 + 1;
-    let (height, width, c) = (out_size(x.height), out_size(x.width), x.channels);
+/// 3x3 max pool, stride 2, padded as `padding` says (padding never wins), image by image.
+fn max_pool(x: &Map, padding: Padding) -> Map {
+    let ((height, pad_y), (width, pad_x)) = (padding.output(x.height, 3, 2), padding.output(x.width, 3, 2));
+    let (pad_y, pad_x, c) = (pad_y as isize, pad_x as isize, x.channels);
     let mut data = vec![f32::NEG_INFINITY; x.images * height * width * c];
     for (image, out) in data.chunks_exact_mut(height * width * c).enumerate() {
         let input = x.image(image);
@@ -203,9 +303,9 @@ fn max_pool(x: &Map) -> Map {
             for ox in 0..width {
                 let dst = (oy * width + ox) * c;
                 for ky in 0..3 {
-                    let iy = (oy * 2 + ky) as isize - 1;
+                    let iy = (oy * 2 + ky) as isize - pad_y;
                     for kx in 0..3 {
-                        let ix = (ox * 2 + kx) as isize - 1;
+                        let ix = (ox * 2 + kx) as isize - pad_x;
                         if iy >= 0 && ix >= 0 && (iy as usize) < x.height && (ix as usize) < x.width {
                             let src = (iy as usize * x.width + ix as usize) * c;
                             for (d, s) in out[dst..dst + c].iter_mut().zip(&input[src..src + c]) {
@@ -231,28 +331,31 @@ struct Block {
 #[derive(Debug, Clone)]
 pub struct CpuResNet {
     stem: ConvLayer,
+    pool_padding: Padding,
     blocks: Vec<Block>,
 }
 
 impl CpuResNet {
     pub fn new(net: &FrozenResNet) -> Self {
-        let (stem, blocks) = net.layers();
+        let (stem, pool, blocks) = net.layers();
+        let [kernel, kernel_w] = pool.kernel_size;
+        assert!(kernel == 3 && kernel_w == 3 && pool.stride == [2, 2], "a ResNet's 3x3 stride-2 max pool");
         let blocks = blocks
             .iter()
             .map(|(conv1, conv2, downsample)| Block {
-                conv1: ConvLayer::from_burn(conv1),
-                conv2: ConvLayer::from_burn(conv2),
-                downsample: downsample.map(ConvLayer::from_burn),
+                conv1: ConvLayer::from_frozen(conv1),
+                conv2: ConvLayer::from_frozen(conv2),
+                downsample: downsample.map(ConvLayer::from_frozen),
             })
             .collect();
-        Self { stem: ConvLayer::from_burn(stem), blocks }
+        Self { stem: ConvLayer::from_frozen(stem), pool_padding: Padding::of(&pool.padding), blocks }
     }
 
     /// The same network cut after its first `blocks` residual blocks (stage 2 of ResNet-10
     /// is `truncated(2)`): a finer, earlier feature map.
     pub fn truncated(&self, blocks: usize) -> Self {
         assert!(blocks <= self.blocks.len(), "the network has {} blocks, cannot keep {blocks}", self.blocks.len());
-        Self { stem: self.stem.clone(), blocks: self.blocks[..blocks].to_vec() }
+        Self { stem: self.stem.clone(), pool_padding: self.pool_padding, blocks: self.blocks[..blocks].to_vec() }
     }
 
     /// Residual blocks in the network.
@@ -267,7 +370,7 @@ impl CpuResNet {
 
     fn forward_map(&self, images: Map) -> Map {
         let mut scratch = Vec::new();
-        let mut x = max_pool(&self.stem.forward(&images, None, true, &mut scratch));
+        let mut x = max_pool(&self.stem.forward(&images, None, true, &mut scratch), self.pool_padding);
         for block in &self.blocks {
             let out = block.conv1.forward(&x, None, true, &mut scratch);
             let shortcut = match &block.downsample {
@@ -400,12 +503,12 @@ fn to_chw(map: &Map, i: usize) -> Vec<f32> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::vision::resnet::{ResNetConfig, normalise_frames};
+    use crate::vision::resnet::{ResNetConfig, ResNetLayout, normalise_frames};
     use burn::tensor::{Device, Distribution, Tensor, TensorData, Tolerance};
 
     fn compare(config: ResNetConfig, size: usize) {
         let device = Device::flex();
-        let frozen = config.init(&device).fold_batch_norm();
+        let frozen = config.init(&device).to_frozen();
         let fast = CpuResNet::new(&frozen);
         let image = Tensor::<4>::random([1, 3, size, size], Distribution::Normal(0.0, 1.0), &device);
         let expected = frozen.forward(image.clone()).into_data();
@@ -417,19 +520,27 @@ mod tests {
 
     #[test]
     fn matches_burn_on_a_narrow_resnet18_layout() {
-        compare(ResNetConfig { blocks_per_stage: [2, 2, 2, 2], widths: [4, 8, 16, 32] }, 48);
+        compare(ResNetConfig::new([2, 2, 2, 2], [4, 8, 16, 32]), 48);
     }
 
     #[test]
     fn matches_burn_on_odd_sizes_and_unequal_widths() {
         // 37 px: every stride-2 layer sees an odd size; widths change at every stage.
-        compare(ResNetConfig { blocks_per_stage: [1, 1, 2, 1], widths: [8, 12, 20, 24] }, 37);
+        compare(ResNetConfig::new([1, 1, 2, 1], [8, 12, 20, 24]), 37);
+    }
+
+    #[test]
+    fn matches_burn_with_group_norm_and_same_padding() {
+        // HIL-SERL's layout: even sizes pad strided layers after only, odd ones on both sides.
+        for size in [48, 37] {
+            compare(ResNetConfig::new([1, 1, 1, 1], [8, 12, 16, 24]).with_layout(ResNetLayout::HilSerl), size);
+        }
     }
 
     #[test]
     fn residual_features_pool_the_residual_image_through_the_network() {
         let device = Device::flex();
-        let frozen = ResNetConfig { blocks_per_stage: [1, 1, 1, 1], widths: [4, 8, 8, 16] }.init_seeded(3, &device).fold_batch_norm();
+        let frozen = ResNetConfig::new([1, 1, 1, 1], [4, 8, 8, 16]).init_seeded(3, &device).to_frozen();
         let fast = CpuResNet::new(&frozen);
         let frame_0: Vec<u8> = (0..32 * 32 * 3).map(|i| (i * 37 % 256) as u8).collect();
         let frame_t: Vec<u8> = (0..32 * 32 * 3).map(|i| (i * 11 % 256) as u8).collect();
@@ -458,8 +569,15 @@ mod tests {
     #[test]
     fn batched_frames_match_frames_one_at_a_time() {
         let device = Device::flex();
-        let frozen = ResNetConfig { blocks_per_stage: [1, 1, 2, 1], widths: [8, 12, 20, 24] }.init_seeded(5, &device).fold_batch_norm();
-        let fast = CpuResNet::new(&frozen);
+        let config = ResNetConfig::new([1, 1, 2, 1], [8, 12, 20, 24]);
+        for layout in [ResNetLayout::Torchvision, ResNetLayout::HilSerl] {
+            let fast = CpuResNet::new(&config.with_layout(layout).init_seeded(5, &device).to_frozen());
+            check_batched_against_single(&fast);
+        }
+    }
+
+    /// GroupNorm normalises each image by its own statistics: batching must not mix them.
+    fn check_batched_against_single(fast: &CpuResNet) {
         let size = 37;
         let frames: Vec<Vec<u8>> = (0..FRAMES_PER_PASS + 3).map(|f| (0..3 * size * size).map(|i| ((i * 31 + f * 17) % 256) as u8).collect()).collect();
         let refs: Vec<&[u8]> = frames.iter().map(Vec::as_slice).collect();
@@ -483,7 +601,7 @@ mod tests {
     #[test]
     fn frames_are_normalised_as_the_burn_path_does() {
         let device = Device::flex();
-        let frozen = ResNetConfig { blocks_per_stage: [1, 1, 1, 1], widths: [4, 8, 8, 16] }.init(&device).fold_batch_norm();
+        let frozen = ResNetConfig::new([1, 1, 1, 1], [4, 8, 8, 16]).init(&device).to_frozen();
         let fast = CpuResNet::new(&frozen);
         let frame: Vec<u8> = (0..32 * 32 * 3).map(|i| (i * 37 % 256) as u8).collect();
         let expected = frozen.forward(normalise_frames(&[&frame], 32, &device)).into_data();

@@ -1,7 +1,7 @@
 //! Vision: the frozen image encoders of the pixel pipeline and their weights.
 //!
 //! - [`resnet`]: ResNet-10 (HIL-SERL's policy encoder) and ResNet-18 (the paper's progress
-//!   model encoder) in torchvision's layout, with BatchNorm folded away for frozen use;
+//!   model encoder) in torchvision's layout or HIL-SERL's (GroupNorm), BatchNorm folded away for frozen use;
 //! - [`inference`]: the same frozen network run channels-last with one gemm per convolution,
 //!   what the actor runs on each frame (faster than burn's convolutions on the CPU);
 //! - [`weights`]: loading torchvision `.pth` state dicts and safetensors files into them;
@@ -86,10 +86,13 @@ pub struct VisionConfig {
     /// position of its feature map ([`projection`]); the state vector's image part is
     /// cameras x components x positions long (2 x 16 x 16 = 512 at 128 px).
     pub policy_components: usize,
-    /// A torchvision-layout ResNet-10 state dict (`.pth` / `.safetensors`) for the policy
+    /// A ResNet-10 state dict (`.pth` / `.safetensors`, torchvision's names) for the policy
     /// encoder; unset, the seeded torchvision initialisation (no pretrained weights are
     /// shipped).
     pub policy_encoder_weights: Option<std::path::PathBuf>,
+    /// The layout of `policy_encoder_weights`: `torchvision` (BatchNorm) or `hil_serl`
+    /// (HIL-SERL's GroupNorm ResNet-10, converted by `assets/weights/convert_hil_serl_resnet10.py`).
+    pub policy_encoder_layout: resnet::ResNetLayout,
     /// A torchvision `resnet18` state dict (`.pth` / `.safetensors`, such as torchvision's
     /// public ImageNet weights) for the pixel progress model's encoder (Eq. 2's g_res); unset,
     /// the seeded torchvision initialisation.
@@ -111,6 +114,7 @@ impl Default for VisionConfig {
             encoder_cache_dir: None,
             policy_components: 16,
             policy_encoder_weights: None,
+            policy_encoder_layout: resnet::ResNetLayout::Torchvision,
             progress_encoder_weights: None,
         }
     }
@@ -154,6 +158,12 @@ impl VisionConfig {
         if p.demos_per_task + p.rollouts_per_task == 0 {
             return Err(("vision.pretrain.demos_per_task", "demos_per_task and rollouts_per_task cannot both be 0".into()));
         }
+        if self.policy_encoder_layout != resnet::ResNetLayout::Torchvision && self.policy_encoder_weights.is_none() {
+            return Err((
+                "vision.policy_encoder_layout",
+                format!("`{}` describes a weights file: set vision.policy_encoder_weights too (the seeded encoder is torchvision's)", self.policy_encoder_layout.as_str()),
+            ));
+        }
         if !(1..=100).contains(&self.jpeg_quality) {
             return Err(("vision.jpeg_quality", format!("must be in [1, 100], got {}", self.jpeg_quality)));
         }
@@ -163,7 +173,7 @@ impl VisionConfig {
     /// The policy encoder's backbone.
     pub fn policy_backbone(&self) -> observation::BackboneSource {
         match &self.policy_encoder_weights {
-            Some(path) => observation::BackboneSource::Weights { path: path.clone() },
+            Some(path) => observation::BackboneSource::Weights { path: path.clone(), layout: self.policy_encoder_layout },
             None => observation::BackboneSource::Seeded { seed: observation::POLICY_ENCODER_SEED },
         }
     }
@@ -171,7 +181,7 @@ impl VisionConfig {
     /// The pixel progress model's backbone.
     pub fn progress_backbone(&self) -> observation::BackboneSource {
         match &self.progress_encoder_weights {
-            Some(path) => observation::BackboneSource::Weights { path: path.clone() },
+            Some(path) => observation::BackboneSource::Weights { path: path.clone(), layout: resnet::ResNetLayout::Torchvision },
             None => observation::BackboneSource::Seeded { seed: crate::pact::progress::PIXEL_ENCODER_SEED },
         }
     }
@@ -204,6 +214,7 @@ mod tests {
             (VisionConfig { cameras: vec![CameraName::Side, CameraName::Side], ..Default::default() }, "vision.cameras"),
             (VisionConfig { image_size_px: 8, ..Default::default() }, "vision.image_size_px"),
             (VisionConfig { jpeg_quality: 0, ..Default::default() }, "vision.jpeg_quality"),
+            (VisionConfig { policy_encoder_layout: resnet::ResNetLayout::HilSerl, ..Default::default() }, "vision.policy_encoder_layout"),
             (VisionConfig { policy_components: 0, ..Default::default() }, "vision.policy_components"),
             (VisionConfig { policy_components: 513, ..Default::default() }, "vision.policy_components"),
             (VisionConfig { keypoints: keypoints::KeypointConfig { keypoints: 0, ..Default::default() }, ..Default::default() }, "vision.keypoints.keypoints"),

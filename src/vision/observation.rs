@@ -29,7 +29,7 @@ use crate::vision::inference::CpuResNet;
 use crate::vision::keypoints::KeypointHead;
 use crate::vision::pretrain::Pretrained;
 use crate::vision::projection::{ChannelProjection, ProjectionError};
-use crate::vision::resnet::ResNetConfig;
+use crate::vision::resnet::{ResNetConfig, ResNetLayout};
 use crate::vision::weights::{WeightsError, load_resnet};
 
 /// The file a fitted encoder is kept in (in a run directory and in every checkpoint).
@@ -57,8 +57,19 @@ pub enum PixelError {
 pub enum BackboneSource {
     /// torchvision's initialisation from this seed (no pretrained weights are at hand).
     Seeded { seed: u64 },
-    /// A torchvision-layout state dict (`.pth` or `.safetensors`) of the network's shape.
-    Weights { path: PathBuf },
+    /// A state dict (`.pth` or `.safetensors`, torchvision's names) of the network's shape, in
+    /// `layout` (torchvision's, unless it is HIL-SERL's converted ResNet-10).
+    Weights {
+        path: PathBuf,
+        #[serde(default, skip_serializing_if = "is_torchvision")]
+        layout: ResNetLayout,
+    },
+}
+
+/// Torchvision's layout is left out of saved specs, so the specs (and the encoder cache keys
+/// digested from them) written before layouts existed stay what they were.
+fn is_torchvision(layout: &ResNetLayout) -> bool {
+    *layout == ResNetLayout::Torchvision
 }
 
 impl BackboneSource {
@@ -67,9 +78,9 @@ impl BackboneSource {
         let device = Device::flex();
         let net = match self {
             BackboneSource::Seeded { seed } => shape.init_seeded(*seed, &device),
-            BackboneSource::Weights { path } => load_resnet(shape, path, &device)?,
+            BackboneSource::Weights { path, layout } => load_resnet(shape.with_layout(*layout), path, &device)?,
         };
-        Ok(CpuResNet::new(&net.fold_batch_norm()))
+        Ok(CpuResNet::new(&net.to_frozen()))
     }
 }
 

@@ -319,6 +319,9 @@ mod tests {
             VisionConfig { keypoints: KeypointConfig { keypoints: 8, ..Default::default() }, ..vision.clone() },
             VisionConfig { policy_encoder_weights: Some("r10.safetensors".into()), ..vision.clone() },
         ];
+        let weights = VisionConfig { policy_encoder_weights: Some("r10.safetensors".into()), ..vision.clone() };
+        let group_norm = VisionConfig { policy_encoder_layout: crate::vision::resnet::ResNetLayout::HilSerl, ..weights.clone() };
+        assert_ne!(PretrainKey::of(&weights).digest(), PretrainKey::of(&group_norm).digest(), "the layout is part of the function");
         for other in changed {
             assert_ne!(PretrainKey::of(&other).digest(), base, "{other:?}");
         }

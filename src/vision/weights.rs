@@ -1,20 +1,23 @@
 //! Pretrained encoder weights from files: PyTorch state dicts (`.pth` / `.pt`, as torchvision
-//! publishes `resnet18`) and safetensors (`.safetensors`, in the same torchvision naming and
-//! OIHW layout; HIL-SERL's Flax ResNet-10 does not: its GroupNorm cannot be folded, see
-//! README).
+//! publishes `resnet18`) and safetensors (`.safetensors`), in torchvision's naming and OIHW
+//! layout. HIL-SERL's Flax ResNet-10 parameters (HWIO kernels, GroupNorm, Flax's module names)
+//! become such a file through `assets/weights/convert_hil_serl_resnet10.py` and load into the
+//! [`ResNetLayout::HilSerl`] network.
 //!
-//! burn's store API reads both; the PyTorch-to-burn adapter renames BatchNorm's `weight` /
-//! `bias` to `gamma` / `beta`, and one remap turns torchvision's `downsample.0` / `downsample.1`
-//! into this crate's `downsample.conv` / `downsample.bn`. Tensors the backbone does not use
-//! (`fc.*`, `num_batches_tracked`) are ignored; a tensor the backbone needs that is missing or
-//! of another shape refuses the file, naming the tensor as the file spells it.
+//! burn's store API reads both; the PyTorch-to-burn adapter renames the normalisation layers'
+//! `weight` / `bias` to `gamma` / `beta`, and one remap turns torchvision's `downsample.0` /
+//! `downsample.1` into this crate's `downsample.conv` / `downsample.bn`. Tensors the backbone
+//! does not use (`fc.*`, `num_batches_tracked`) are ignored; a tensor the backbone needs that is
+//! missing or of another shape refuses the file, naming the tensor as the file spells it, and
+//! so does a layout mismatch (BatchNorm statistics in a file read as GroupNorm, or none where
+//! BatchNorm needs them), which would otherwise load as a different function.
 
 use std::path::{Path, PathBuf};
 
 use burn::store::{ApplyError, ApplyResult, ModuleSnapshot, PyTorchToBurnAdapter, PytorchStore, SafetensorsStore};
 use burn::tensor::Device;
 
-use super::resnet::{ResNet, ResNetConfig};
+use super::resnet::{ResNet, ResNetConfig, ResNetLayout};
 
 #[derive(Debug, thiserror::Error)]
 pub enum WeightsError {
@@ -22,8 +25,12 @@ pub enum WeightsError {
     UnknownFormat { path: PathBuf },
     #[error("encoder weights {path}: cannot read: {message}")]
     Read { path: PathBuf, message: String },
-    #[error("encoder weights {path}: tensor `{tensor}` is missing (and {more} more)")]
-    Missing { path: PathBuf, tensor: String, more: usize },
+    #[error("encoder weights {path}: tensor `{tensor}` is missing (and {more} more){hint}")]
+    Missing { path: PathBuf, tensor: String, more: usize, hint: &'static str },
+    #[error(
+        "encoder weights {path}: tensor `{tensor}` is BatchNorm's running statistic, but the network is read in HIL-SERL's GroupNorm layout (vision.policy_encoder_layout = \"hil_serl\"); a torchvision-layout file needs \"torchvision\""
+    )]
+    BatchNormInGroupNormLayout { path: PathBuf, tensor: String },
     #[error("encoder weights {path}: tensor `{tensor}` has shape {found:?}, the network needs {expected:?}")]
     Shape { path: PathBuf, tensor: String, expected: Vec<usize>, found: Vec<usize> },
     #[error("encoder weights {path}: tensor `{tensor}`: {message}")]
@@ -50,8 +57,10 @@ impl WeightsFormat {
 /// torchvision's shortcut names -> this crate's (regex, replacement).
 const REMAP: [(&str, &str); 2] = [(r"^(.*)\.downsample\.0\.(.*)$", "$1.downsample.conv.$2"), (r"^(.*)\.downsample\.1\.(.*)$", "$1.downsample.bn.$2")];
 
-/// A module path as torchvision's file spells it (for error messages).
+/// A module path as torchvision's file spells it (for error messages): no enum variant
+/// segments (`bn1.Batch.gamma` is `bn1.weight`).
 fn torchvision_name(path: &str) -> String {
+    let path = path.replace(".Batch.", ".").replace(".Group.", ".");
     path.replace(".downsample.conv.", ".downsample.0.")
         .replace(".downsample.bn.", ".downsample.1.")
         .replace(".gamma", ".weight")
@@ -59,7 +68,7 @@ fn torchvision_name(path: &str) -> String {
 }
 
 /// A `config`-shaped ResNet with the file's weights (BatchNorm as stored, eval mode when run
-/// off an autodiff device).
+/// off an autodiff device; GroupNorm in `config.layout`'s HIL-SERL layout).
 pub fn load_resnet(config: ResNetConfig, path: &Path, device: &Device) -> Result<ResNet, WeightsError> {
     let read_error = |message: String| WeightsError::Read { path: path.to_path_buf(), message };
     if !path.is_file() {
@@ -77,6 +86,7 @@ pub fn load_resnet(config: ResNetConfig, path: &Path, device: &Device) -> Result
         WeightsFormat::Safetensors => {
             let mut store = SafetensorsStore::from_file(path)
                 .with_from_adapter(PyTorchToBurnAdapter)
+                .skip_enum_variants(true)
                 .validate(false)
                 .allow_partial(true);
             for (from, to) in REMAP {
@@ -85,12 +95,18 @@ pub fn load_resnet(config: ResNetConfig, path: &Path, device: &Device) -> Result
             net.load_from(&mut store).map_err(|e| read_error(e.to_string()))?
         }
     };
-    check(&result, path)?;
+    check(&result, path, config.layout)?;
     Ok(net)
 }
 
-/// Refuses a load that left a tensor unset or met one it could not use.
-fn check(result: &ApplyResult, path: &Path) -> Result<(), WeightsError> {
+/// Refuses a load that left a tensor unset, met one it could not use, or read a file of the
+/// other layout.
+fn check(result: &ApplyResult, path: &Path, layout: ResNetLayout) -> Result<(), WeightsError> {
+    if layout == ResNetLayout::HilSerl
+        && let Some(tensor) = result.unused.iter().find(|t| t.ends_with(".running_mean") || t.ends_with(".running_var"))
+    {
+        return Err(WeightsError::BatchNormInGroupNormLayout { path: path.to_path_buf(), tensor: tensor.clone() });
+    }
     if let Some(error) = result.errors.first() {
         return Err(match error {
             ApplyError::ShapeMismatch { path: tensor, expected, found } => WeightsError::Shape {
@@ -103,7 +119,13 @@ fn check(result: &ApplyResult, path: &Path) -> Result<(), WeightsError> {
         });
     }
     if let Some((tensor, _)) = result.missing.first() {
-        return Err(WeightsError::Missing { path: path.to_path_buf(), tensor: torchvision_name(tensor), more: result.missing.len() - 1 });
+        let statistics_missing = result.missing.iter().all(|(t, _)| t.ends_with("running_mean") || t.ends_with("running_var"));
+        let hint = if layout == ResNetLayout::Torchvision && statistics_missing {
+            "; only BatchNorm's running statistics are missing: a GroupNorm file (HIL-SERL's converted ResNet-10) needs vision.policy_encoder_layout = \"hil_serl\""
+        } else {
+            ""
+        };
+        return Err(WeightsError::Missing { path: path.to_path_buf(), tensor: torchvision_name(tensor), more: result.missing.len() - 1, hint });
     }
     Ok(())
 }
@@ -129,6 +151,7 @@ mod tests {
         assert_eq!(torchvision_name("layer2.0.downsample.bn.gamma"), "layer2.0.downsample.1.weight");
         assert_eq!(torchvision_name("bn1.beta"), "bn1.bias");
         assert_eq!(torchvision_name("layer1.1.bn2.running_var"), "layer1.1.bn2.running_var");
+        assert_eq!(torchvision_name("layer2.0.downsample.bn.Group.beta"), "layer2.0.downsample.1.bias");
     }
 
     #[test]
