@@ -354,7 +354,10 @@ pub struct SacConfig {
     pub critic_actor_ratio: usize,
     /// Bounds of the actor's log standard deviation.
     pub log_std_range: [f64; 2],
-    /// Subtract alpha log pi(a'|s') in the Bellman target (soft backup).
+    /// Subtract alpha log pi(a'|s') in the Bellman target (soft backup). Off, as the paper's
+    /// Eq. 1 (r + gamma Q_tgt(s', a'), no entropy term) and HIL-SERL's agents
+    /// (`backup_entropy=False`): the soft term would also shift Q away from the Monte Carlo
+    /// return the critic-bias diagnostics compare it with.
     pub backup_entropy: bool,
     /// Grasp critic (learned-gripper tasks): reward added on steps whose gripper command
     /// changes the gripper's state (HIL-SERL's grasp_penalty).
@@ -389,7 +392,7 @@ impl Default for SacConfig {
             hidden_dims: vec![256, 256],
             critic_actor_ratio: 2,
             log_std_range: [-20.0, 2.0],
-            backup_entropy: true,
+            backup_entropy: false,
             grasp_penalty: -0.02,
             grasp_critic_lr: 3e-4,
             grasp_epsilon: 0.0,
@@ -432,8 +435,24 @@ pub struct PactConfig {
     /// The margin m by which the operator's gripper command is to outrank the dispreferred
     /// ones in Q (the returns are in [0, 1]).
     pub gripper_preference_margin: f64,
+    /// Which episodes the progress model localises segments in: the paper's section 3.2 says
+    /// intervention-containing *successful* ones, its Algorithm 1 every episode with an
+    /// intervention. Default: Algorithm 1's (`any_intervention`). Preference pairs are taken at
+    /// every takeover either way.
+    pub localise_in: LocaliseIn,
     pub progress: ProgressConfig,
     pub segments: SegmentConfig,
+}
+
+/// `pact.localise_in`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LocaliseIn {
+    /// Every episode with a takeover (Algorithm 1).
+    #[default]
+    AnyIntervention,
+    /// Only episodes with a takeover that end in success (section 3.2).
+    Successful,
 }
 
 impl Default for PactConfig {
@@ -448,6 +467,7 @@ impl Default for PactConfig {
             preference_capacity: 100_000,
             gripper_preference_weight: 0.0,
             gripper_preference_margin: 0.05,
+            localise_in: LocaliseIn::AnyIntervention,
             progress: ProgressConfig::default(),
             segments: SegmentConfig::default(),
         }

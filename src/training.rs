@@ -231,6 +231,9 @@ pub struct EpisodeDiagnostics {
     /// Detected segments and their lengths (steps), by how their anchor was found.
     pub segments: u32,
     pub segment_lengths: Vec<u32>,
+    /// Each segment as [t_a, t_r, t_h] (steps of the episode; `pact report` measures the TCP
+    /// path over them).
+    pub segment_windows: Vec<[u32; 3]>,
     pub recovered_segments: u32,
     pub unrecovered_segments: u32,
     pub fallback_segments: u32,
@@ -250,6 +253,7 @@ impl EpisodeDiagnostics {
             d.preference_pairs = a.pairs.len() as u32;
             for s in &a.segments {
                 d.segment_lengths.push(s.segment.len() as u32);
+                d.segment_windows.push([s.segment.start as u32, s.segment.end as u32, s.segment.intervention_step as u32]);
                 match s.segment.kind {
                     SegmentKind::Recovered => d.recovered_segments += 1,
                     SegmentKind::Unrecovered => d.unrecovered_segments += 1,

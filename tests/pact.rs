@@ -4,7 +4,7 @@
 
 use burn::tensor::{Device, Tensor, TensorData};
 use pact::actor::{self, AGENT_ACTION_DIM};
-use pact::config::Config;
+use pact::config::{Config, LocaliseIn};
 use pact::device::Backend;
 use pact::env::sim::SimEnv;
 use pact::learner::Learner;
@@ -87,6 +87,18 @@ fn an_intervention_episode_is_annotated_and_its_transitions_labelled() {
         assert_eq!(pair.human, actor::agent_action(&step.executed_action));
         assert_eq!(pair.policy, actor::agent_action(step.policy_action.as_ref().unwrap()));
     }
+    // Section 3.2's reading localises in successful episodes only; the pairs stay.
+    let mut only_successful = config.pact.clone();
+    only_successful.localise_in = LocaliseIn::Successful;
+    let mut failed = episode.steps.clone();
+    failed.last_mut().unwrap().terminated = false;
+    let a = annotate(&failed, &model, &only_successful).unwrap().unwrap();
+    assert!(a.segments.is_empty() && a.pairs.len() == annotation.pairs.len());
+    let mut succeeded = episode.steps.clone();
+    succeeded.last_mut().unwrap().terminated = true;
+    let with_default = annotate(&succeeded, &model, &config.pact).unwrap().unwrap();
+    assert_eq!(annotate(&succeeded, &model, &only_successful).unwrap().unwrap().segments, with_default.segments);
+    assert!(!with_default.segments.is_empty(), "the progress model finds a segment before every takeover (a fallback at least)");
     // Segments hold only policy steps, end before their t_h and carry their takeover's id.
     for s in &annotation.segments {
         assert!(s.segment.end < s.segment.intervention_step);

@@ -19,7 +19,7 @@ pub mod segments;
 use serde::{Deserialize, Serialize};
 
 use crate::actor::agent_action;
-use crate::config::PactConfig;
+use crate::config::{LocaliseIn, PactConfig};
 use crate::recording::StepRecord;
 use preference::{PreferencePair, takeover_id};
 use progress::{ProgressError, ProgressModel};
@@ -109,7 +109,8 @@ impl EpisodeAnnotation {
     }
 }
 
-/// Runs f_psi over an episode and localises its segments; `None` for an episode without a
+/// Runs f_psi over an episode and localises its segments (in every episode with a takeover,
+/// or only in successful ones, as `config.localise_in` says); `None` for an episode without a
 /// takeover (nothing to annotate).
 pub fn annotate(steps: &[StepRecord], model: &ProgressModel, config: &PactConfig) -> Result<Option<EpisodeAnnotation>, ProgressError> {
     let intervening: Vec<bool> = steps.iter().map(|s| s.intervention).collect();
@@ -120,7 +121,13 @@ pub fn annotate(steps: &[StepRecord], model: &ProgressModel, config: &PactConfig
     let episode = steps[0].episode;
     let progress = model.predict(steps)?;
     let index_of = |t_h: usize| points.iter().position(|&p| p == t_h).expect("segments start at intervention points") as u32;
-    let segments = localise(&progress, &intervening, &config.segments)
+    let successful = steps.last().is_some_and(|s| s.terminated);
+    let localised = match config.localise_in {
+        LocaliseIn::AnyIntervention => true,
+        LocaliseIn::Successful => successful,
+    };
+    let segments = if localised { localise(&progress, &intervening, &config.segments) } else { Vec::new() };
+    let segments = segments
         .into_iter()
         .map(|segment| LabelledSegment { id: takeover_id(episode, index_of(segment.intervention_step)), segment })
         .collect();

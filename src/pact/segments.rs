@@ -8,7 +8,11 @@
 //!   W_reg steps, never looking past t_h: `exists w in 1..=min(W_reg, t_h - t)` with
 //!   `p[t + w] < p[t] - delta_reg`;
 //! - an **anomaly start** is an anomalous step whose predecessor in the window is not
-//!   anomalous; the anchor t_a is the nearest (latest) anomaly start before t_h;
+//!   anomalous; the anchor t_a is the nearest (latest) anomaly start before t_h. The paper
+//!   reads two ways here: Eq. 4 takes the *earliest* anomalous step of the window (the min
+//!   over it), the appendix the anomaly start nearest before the intervention. This uses the
+//!   appendix's reading: in a long window with an early, recovered dip, the earliest one would
+//!   stretch the segment over policy steps that were fine by the progress model's own account;
 //! - the **recovery point** t_r is the first t > t_a followed by K consecutive increases that
 //!   are all observed before the operator acts (`t + K <= t_h`); without one, t_r = t_h - 1;
 //! - with **no anomaly** in the window, the segment falls back to the W_fb steps before t_h
