@@ -23,6 +23,7 @@ pub mod interrupt;
 pub mod policy;
 pub mod recording;
 pub mod replay;
+pub mod report;
 pub mod robot;
 pub mod rollout;
 pub mod run_dir;

@@ -235,8 +235,10 @@ fn pact_train_then_eval_on_a_tiny_budget() {
     let out = pact(&[&again[..], &["--force"]].concat(), dir.path());
     assert!(out.status.success(), "{}", text(&out));
     assert!(dir.path().join("run-replaced/checkpoint").is_dir() && dir.path().join("run/checkpoint").is_dir());
-    let out = pact(&["experiment", "--seeds", "0,1,0", "--steps", "10"], dir.path());
-    assert!(!out.status.success() && text(&out).contains("--seeds names 0 twice"), "{}", text(&out));
+    let out = pact(&["report", "--algos", "pact,hil-serl,pact", "--steps", "10"], dir.path());
+    assert!(!out.status.success() && text(&out).contains("--algos names pact twice"), "{}", text(&out));
+    let out = pact(&["report", "--tasks", "insertion,nowhere"], dir.path());
+    assert!(!out.status.success() && text(&out).contains("nowhere"), "{}", text(&out));
 }
 
 /// `pact eval --video --record` on the run in `dir`: a GIF with every step's side-camera frame
@@ -409,26 +411,44 @@ fn progress_train_then_inspect_draws_the_curve() {
     assert!(!out.status.success() && text(&out).contains("nowhere"), "{}", text(&out));
 }
 
+/// `pact report` on a tiny grid: every run, then every table and figure; resumable.
 #[test]
-fn an_experiment_runs_every_pair_and_tabulates_them() {
+fn a_report_runs_its_grid_and_writes_every_table_and_figure() {
     let dir = tempfile::tempdir().unwrap();
     std::fs::write(dir.path().join("tiny.toml"), TINY).unwrap();
-    let args = ["experiment", "--config", "tiny.toml", "--algos", "pact,hil-serl", "--seeds", "0,1", "--steps", "60", "--out", "exp"];
+    let args = [
+        "report", "--tasks", "insertion,press", "--config", "tiny.toml", "--algos", "pact,hil-serl,pact-no-correction", "--seeds", "2", "--steps", "60", "--out", "rep",
+    ];
     let out = pact(&args, dir.path());
     assert!(out.status.success(), "{}", text(&out));
-    let results = std::fs::read_to_string(dir.path().join("exp/results.md")).unwrap();
-    assert!(results.contains("| pact | 2 |") && results.contains("| hil-serl | 2 |"), "{results}");
-    assert!(results.contains("pact experiment --tasks insertion --algos pact,hil-serl --seeds 0,1 --steps 60"), "{results}");
+    // The ablation runs on insertion only: 3 + 2 arms, 2 seeds each.
+    assert!(text(&out).contains("10 runs (0 already finished)"), "{}", text(&out));
+    assert!(dir.path().join("rep/insertion/pact-no-correction-seed1/report.json").is_file());
+    assert!(!dir.path().join("rep/press/pact-no-correction-seed0").exists());
+    let report = std::fs::read_to_string(dir.path().join("rep/report.md")).unwrap();
+    for section in ["## The paper's claims", "## Table 1", "### insertion (60 env steps per run)", "### press", "## Table 2", "## Table 3", "## Table 4", "## Figures"] {
+        assert!(report.contains(section), "no {section:?} in\n{report}");
+    }
+    assert!(report.contains("| pact | 2 |") && report.contains("| hil-serl | 2 |") && report.contains("| pact-no-correction | 2 |"), "{report}");
+    assert!(report.contains("pact report --tasks insertion,press --algos pact,hil-serl,pact-no-correction --ablation-tasks insertion --seeds 2 --steps 60"), "{report}");
+    for figure in ["curves-insertion.png", "target-q-insertion.png", "curves-press.png", "target-q-press.png"] {
+        let png = std::fs::read(dir.path().join("rep").join(figure)).unwrap();
+        assert!(png.starts_with(b"\x89PNG") && png.len() > 5_000, "{figure}");
+        assert!(report.contains(figure), "{figure} is not linked");
+    }
+    let results: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.path().join("rep/results.json")).unwrap()).unwrap();
+    assert_eq!(results["tasks"].as_array().unwrap().len(), 2);
+    assert!(results["claims"].as_array().unwrap().iter().any(|c| c["table"] == "Table 1" && c["task"] == "insertion"), "{results}");
     // Run again: nothing is retrained.
     let out = pact(&args, dir.path());
-    assert!(out.status.success() && text(&out).contains("(4 already finished)"), "{}", text(&out));
+    assert!(out.status.success() && text(&out).contains("(10 already finished)"), "{}", text(&out));
     // A half-finished run (no report.json) is started over, its old content moved aside.
-    std::fs::remove_file(dir.path().join("exp/insertion/pact-seed0/report.json")).unwrap();
+    std::fs::remove_file(dir.path().join("rep/insertion/pact-seed0/report.json")).unwrap();
     let out = pact(&args, dir.path());
-    assert!(out.status.success() && text(&out).contains("(3 already finished)"), "{}", text(&out));
-    assert!(dir.path().join("exp/insertion/pact-seed0-replaced/checkpoint").is_dir());
-    assert!(dir.path().join("exp/insertion/pact-seed0/report.json").is_file());
-    assert!(dir.path().join("exp/insertion/pact-seed0.log").is_file());
+    assert!(out.status.success() && text(&out).contains("(9 already finished)"), "{}", text(&out));
+    assert!(dir.path().join("rep/insertion/pact-seed0-replaced/checkpoint").is_dir());
+    assert!(dir.path().join("rep/insertion/pact-seed0/report.json").is_file());
+    assert!(dir.path().join("rep/insertion/pact-seed0.log").is_file());
 }
 
 #[test]

@@ -31,8 +31,9 @@ pub enum CommandArgs {
     /// The pixel encoder: pretrain its keypoint heads on simulated frames (cached).
     #[command(subcommand)]
     Encoder(EncoderArgs),
-    /// Train every (algorithm, seed) pair on one budget and tabulate the results.
-    Experiment(ExperimentArgs),
+    /// The paper's experiments in simulation: run (or reuse) the grid of trainings, then write
+    /// report.md, results.json and figures with intervals over seeds.
+    Report(ReportArgs),
     /// Drive the arm by hand with a teleoperation device, to check a setup.
     Teleop(TeleopArgs),
     /// Render the simulated wrist and side cameras over one expert episode, as PNG files.
@@ -327,8 +328,8 @@ pub struct ProgressInspectArgs {
 }
 
 #[derive(Debug, clap::Args)]
-pub struct ExperimentArgs {
-    /// Tasks to run the grid on, comma-separated (default: insertion).
+pub struct ReportArgs {
+    /// Tasks, comma-separated (default: all five).
     #[arg(long = "tasks", alias = "task", value_delimiter = ',')]
     pub tasks: Vec<String>,
     /// TOML config file every run starts from (layered over each task's embedded config).
@@ -337,18 +338,26 @@ pub struct ExperimentArgs {
     /// Algorithms to compare.
     #[arg(long, value_enum, value_delimiter = ',', default_value = "pact,hil-serl,pact-no-correction,pact-no-preference")]
     pub algos: Vec<AlgoArg>,
-    /// Master seeds, one run per task, algorithm and seed.
-    #[arg(long, value_delimiter = ',', default_value = "0,1,2")]
-    pub seeds: Vec<u64>,
-    /// Env steps per run, the same for every algorithm (default: each task's
-    /// training.max_env_steps).
+    /// Tasks the ablations (pact-no-correction, pact-no-preference) run on (Table 4).
+    #[arg(long, value_delimiter = ',', default_value = "insertion")]
+    pub ablation_tasks: Vec<String>,
+    /// Seeds per (task, algorithm): 0 to N - 1 (default 10; 2 with --quick).
+    #[arg(long, value_name = "N")]
+    pub seeds: Option<u64>,
+    /// Env steps per run, every task (default: the report's budget per task).
     #[arg(long)]
     pub steps: Option<u64>,
+    /// A small grid (2 seeds, short budgets) that writes every table and figure in minutes.
+    #[arg(long)]
+    pub quick: bool,
+    /// What the learned models observe.
+    #[arg(long, value_enum, default_value = "state")]
+    pub obs: ObsArg,
     /// Runs at once (each is one process on one core, in the reproducible sync runtime).
     #[arg(long, default_value_t = 2)]
     pub jobs: usize,
-    /// Output directory: one run directory per pair, and results.md.
-    #[arg(long, value_name = "DIR", default_value = "runs/experiment")]
+    /// Output directory: one run directory per (task, algorithm, seed), the report beside.
+    #[arg(long, value_name = "DIR", default_value = "runs/report")]
     pub out: PathBuf,
 }
 

@@ -14,7 +14,7 @@ use crate::vision::ObservationMode;
 use crate::robot::Robot;
 
 use crate::commands::{
-    self, DemoSettings, EncoderPretrainSettings, EvalSettings, ExperimentSettings, InspectSettings, Output, ProgressInspectSettings, ProgressTrainSettings, RenderSettings, VideoOutput,
+    self, DemoSettings, EncoderPretrainSettings, EvalSettings, ReportSettings, InspectSettings, Output, ProgressInspectSettings, ProgressTrainSettings, RenderSettings, VideoOutput,
     RolloutSettings, TrainSettings,
 };
 use crate::pact::Algo;
@@ -189,36 +189,43 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             }
             commands::teleop::run(&commands::TeleopSettings { config, seconds: teleop.seconds })
         }
-        CommandArgs::Experiment(experiment) => {
-            let names = if experiment.tasks.is_empty() { vec![TaskName::Insertion.to_string()] } else { experiment.tasks.clone() };
-            let mut tasks = Vec::new();
-            for name in names {
-                // Resolved once here, so a bad task or config fails before any run starts.
-                let base = resolve_config(&ConfigArgs { task: Some(name), file: experiment.config.clone(), seed: None })?;
-                if !tasks.contains(&base.task) {
+        CommandArgs::Report(report) => {
+            let resolve_tasks = |names: &[String], flag: &str| -> anyhow::Result<Vec<TaskName>> {
+                let mut tasks = Vec::new();
+                for name in names {
+                    // Resolved once here, so a bad task or config fails before any run starts.
+                    let base = resolve_config(&ConfigArgs { task: Some(name.clone()), file: report.config.clone(), seed: None })?;
+                    if tasks.contains(&base.task) {
+                        anyhow::bail!("{flag} names {} twice", base.task);
+                    }
                     tasks.push(base.task);
                 }
+                Ok(tasks)
+            };
+            let names: Vec<String> = if report.tasks.is_empty() { TaskName::ALL.iter().map(|t| t.to_string()).collect() } else { report.tasks.clone() };
+            let tasks = resolve_tasks(&names, "--tasks")?;
+            let ablation_tasks = resolve_tasks(&report.ablation_tasks, "--ablation-tasks")?;
+            if report.algos.is_empty() {
+                anyhow::bail!("--algos must name at least one");
             }
-            if experiment.seeds.is_empty() || experiment.algos.is_empty() {
-                anyhow::bail!("--algos and --seeds must each name at least one");
-            }
-            if let Some(seed) = repeated(&experiment.seeds) {
-                anyhow::bail!("--seeds names {seed} twice: each (task, algorithm, seed) run has one directory");
-            }
-            if let Some(algo) = repeated(&experiment.algos) {
+            if let Some(algo) = repeated(&report.algos) {
                 anyhow::bail!("--algos names {} twice: each (task, algorithm, seed) run has one directory", self::algo(*algo));
             }
-            if experiment.steps == Some(0) || experiment.jobs == 0 {
-                anyhow::bail!("--steps and --jobs must be positive");
+            let seeds = report.seeds.unwrap_or(if report.quick { commands::report::QUICK_SEEDS } else { 10 });
+            if seeds == 0 || report.steps == Some(0) || report.jobs == 0 {
+                anyhow::bail!("--seeds, --steps and --jobs must be positive");
             }
-            commands::experiment::run(&ExperimentSettings {
+            commands::report::run(&ReportSettings {
                 tasks,
-                config: experiment.config,
-                algos: experiment.algos.into_iter().map(algo).collect(),
-                seeds: experiment.seeds,
-                steps: experiment.steps,
-                jobs: experiment.jobs,
-                out: experiment.out,
+                config: report.config,
+                algos: report.algos.into_iter().map(algo).collect(),
+                ablation_tasks,
+                seeds,
+                steps: report.steps,
+                quick: report.quick,
+                observations: observation_mode(report.obs),
+                jobs: report.jobs,
+                out: report.out,
             })
         }
     }

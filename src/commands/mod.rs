@@ -3,10 +3,10 @@
 pub mod demo;
 pub mod encoder;
 pub mod eval;
-pub mod experiment;
 pub mod inspect;
 pub mod progress;
 pub mod render;
+pub mod report;
 pub mod rollout;
 pub mod teleop;
 pub mod train;
@@ -108,14 +108,20 @@ pub struct ProgressInspectSettings {
 }
 
 #[derive(Debug, Clone)]
-pub struct ExperimentSettings {
+pub struct ReportSettings {
     pub tasks: Vec<crate::task::TaskName>,
     /// Config file every run starts from (passed on to `pact train`).
     pub config: Option<PathBuf>,
     pub algos: Vec<crate::pact::Algo>,
-    pub seeds: Vec<u64>,
-    /// Env steps per run; `None`: each task's `training.max_env_steps`.
+    /// Where the ablations (C1, C2) run; the other algorithms run on every task.
+    pub ablation_tasks: Vec<crate::task::TaskName>,
+    /// Seeds 0..seeds per (task, algorithm).
+    pub seeds: u64,
+    /// Env steps per run for every task; `None`: the report's budget per task.
     pub steps: Option<u64>,
+    /// The small grid.
+    pub quick: bool,
+    pub observations: crate::vision::ObservationMode,
     pub jobs: usize,
     pub out: PathBuf,
 }

@@ -1,0 +1,233 @@
+//! `pact report`: the grid of training runs behind the paper's experiments, run (or reused)
+//! and turned into `report.md`, `results.json` and figures ([`crate::report`]).
+//!
+//! Each (task, algorithm, seed) triple is one `pact train --runtime sync` child process
+//! (reproducible from its seed; one core each, `--jobs` at a time) writing
+//! `OUT/<task>/<algo>-seed<S>/`. A run whose directory already holds a finished `report.json`
+//! is not run again, so an interrupted report continues where it stopped, and a grid can be
+//! run in parts. The ablations (C1, C2) run on the ablation tasks only (Table 4: insertion).
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::atomic::Ordering;
+use std::time::Duration;
+
+use anyhow::{Context, bail};
+
+use super::{Interrupted, ReportSettings};
+use crate::pact::Algo;
+use crate::report::TaskRuns;
+use crate::report::runs::Run;
+use crate::task::TaskName;
+use crate::vision::ObservationMode;
+
+/// Env steps per run of the full report, per task. Sized so the default grid (PACT and
+/// HIL-SERL on five tasks, C1 and C2 on insertion, 10 seeds: 120 runs) fits about six hours
+/// of a 2-core machine at two sync runs at a time; the grasping tasks get most of it, as
+/// their learning takes longest.
+pub const FULL_BUDGETS: [(TaskName, u64); 5] =
+    [(TaskName::Press, 4_000), (TaskName::Insertion, 6_000), (TaskName::Pick, 20_000), (TaskName::PickPlace, 20_000), (TaskName::Assembly, 20_000)];
+/// `--quick`: a grid that shows every table and figure in minutes, too short to learn much.
+pub const QUICK_BUDGET: u64 = 1_200;
+pub const QUICK_SEEDS: u64 = 2;
+
+/// The env steps each run of `task` gets.
+pub fn budget(settings: &ReportSettings, task: TaskName) -> u64 {
+    settings.steps.unwrap_or_else(|| {
+        if settings.quick {
+            QUICK_BUDGET
+        } else {
+            FULL_BUDGETS.iter().find(|(t, _)| *t == task).map_or(FULL_BUDGETS[1].1, |(_, b)| *b)
+        }
+    })
+}
+
+struct Job {
+    task: TaskName,
+    algo: Algo,
+    seed: u64,
+    steps: u64,
+    dir: PathBuf,
+}
+
+fn finished(dir: &Path) -> bool {
+    dir.join("report.json").is_file()
+}
+
+/// The grid: every algorithm on every task, except the ablations, which run on the ablation
+/// tasks only.
+fn jobs(settings: &ReportSettings) -> Vec<Job> {
+    let mut jobs = Vec::new();
+    for &task in &settings.tasks {
+        for &algo in &settings.algos {
+            let ablation = matches!(algo, Algo::PactNoCorrection | Algo::PactNoPreference);
+            if ablation && !settings.ablation_tasks.contains(&task) {
+                continue;
+            }
+            for seed in 0..settings.seeds {
+                let dir = settings.out.join(task.as_str()).join(format!("{}-seed{seed}", algo.name()));
+                jobs.push(Job { task, algo, seed, steps: budget(settings, task), dir });
+            }
+        }
+    }
+    jobs
+}
+
+pub fn run(settings: &ReportSettings) -> anyhow::Result<()> {
+    std::fs::create_dir_all(&settings.out).with_context(|| format!("cannot create {}", settings.out.display()))?;
+    let exe = std::env::current_exe().context("cannot find the pact executable to run the trainings")?;
+    let jobs = jobs(settings);
+    let stop = crate::interrupt::flag();
+    let mut pending: Vec<&Job> = jobs.iter().filter(|j| !finished(&j.dir)).collect();
+    pending.reverse();
+    println!("{} runs ({} already finished), {} at a time -> {}", jobs.len(), jobs.len() - pending.len(), settings.jobs, settings.out.display());
+    let started = std::time::Instant::now();
+    let mut running: Vec<(&Job, Child)> = Vec::new();
+    let mut failed = Vec::new();
+    while !pending.is_empty() || !running.is_empty() {
+        while running.len() < settings.jobs && !stop.load(Ordering::SeqCst) {
+            let Some(job) = pending.pop() else { break };
+            running.push((job, spawn(&exe, settings, job)?));
+            println!("started {} {} seed {} ({} env steps)", job.task, job.algo, job.seed, job.steps);
+        }
+        std::thread::sleep(Duration::from_millis(500));
+        let mut still = Vec::new();
+        for (job, mut child) in running {
+            match child.try_wait()? {
+                Some(status) if status.success() && finished(&job.dir) => {
+                    println!("finished {} {} seed {} ({:.1} min into the report)", job.task, job.algo, job.seed, started.elapsed().as_secs_f64() / 60.0)
+                }
+                Some(status) => {
+                    if !stop.load(Ordering::SeqCst) {
+                        eprintln!("{} {} seed {} failed ({status}); see {}", job.task, job.algo, job.seed, log_path(job).display());
+                    }
+                    failed.push(format!("{}/{}-seed{}", job.task, job.algo, job.seed));
+                }
+                None => still.push((job, child)),
+            }
+        }
+        running = still;
+        if stop.load(Ordering::SeqCst) && running.is_empty() {
+            return Err(Interrupted { saved: "finished runs are kept; run the same command to continue".into() }.into());
+        }
+    }
+    let mut tasks = Vec::new();
+    for &task in &settings.tasks {
+        let runs = jobs.iter().filter(|j| j.task == task && finished(&j.dir)).map(|j| Run::read(&j.dir, j.algo, j.seed)).collect::<Result<Vec<_>, _>>()?;
+        tasks.push(TaskRuns { task, budget: budget(settings, task), runs });
+    }
+    let results = crate::report::write(&settings.out, &tasks, &settings.algos, &command(settings), &notes(settings))?;
+    println!("\n| table | task | claim | verdict | estimate |\n|---|---|---|---|---|");
+    for c in &results.claims {
+        println!("| {} | {} | {} | {} | {} |", c.table, c.task, c.claim, c.verdict.as_str(), c.evidence);
+    }
+    println!("-> {}", settings.out.join("report.md").display());
+    if !failed.is_empty() {
+        bail!("{} runs failed: {}", failed.len(), failed.join(", "));
+    }
+    Ok(())
+}
+
+/// The command line that regenerates this report.
+fn command(settings: &ReportSettings) -> String {
+    let names = |tasks: &[TaskName]| tasks.iter().map(|t| t.as_str()).collect::<Vec<_>>().join(",");
+    let mut command = format!(
+        "pact report --tasks {} --algos {} --ablation-tasks {} --seeds {}",
+        names(&settings.tasks),
+        settings.algos.iter().map(|a| a.name()).collect::<Vec<_>>().join(","),
+        names(&settings.ablation_tasks),
+        settings.seeds
+    );
+    if settings.quick {
+        command += " --quick";
+    }
+    if let Some(steps) = settings.steps {
+        command += &format!(" --steps {steps}");
+    }
+    if settings.observations == ObservationMode::Pixels {
+        command += " --obs pixels";
+    }
+    if let Some(config) = &settings.config {
+        command += &format!(" --config {}", config.display());
+    }
+    command + &format!(" --out {}", settings.out.display())
+}
+
+fn notes(settings: &ReportSettings) -> String {
+    let budgets: Vec<String> = settings.tasks.iter().map(|&t| format!("{t} {}", budget(settings, t))).collect();
+    format!(
+        "Grid: {} seeds (0-{}) per arm; env steps per run: {}; observations: {}; the simulated operator of each task's config (its expert controller's corrections); every run `pact train --runtime sync`, one core each, {} at a time on this machine. The ablations (C1: pact-no-correction, C2: pact-no-preference) run on {} only.",
+        settings.seeds,
+        settings.seeds.saturating_sub(1),
+        budgets.join(", "),
+        match settings.observations {
+            ObservationMode::State => "privileged state",
+            ObservationMode::Pixels => "camera frames and proprioception",
+        },
+        settings.jobs,
+        settings.ablation_tasks.iter().map(|t| t.as_str()).collect::<Vec<_>>().join(", ")
+    )
+}
+
+/// A run's log, beside its directory (inside, it would count as a run already there).
+fn log_path(job: &Job) -> PathBuf {
+    job.dir.with_extension("log")
+}
+
+fn spawn(exe: &Path, settings: &ReportSettings, job: &Job) -> anyhow::Result<Child> {
+    let parent = job.dir.parent().unwrap_or(Path::new("."));
+    std::fs::create_dir_all(parent).with_context(|| format!("cannot create {}", parent.display()))?;
+    let log_path = log_path(job);
+    let log = std::fs::File::create(&log_path).with_context(|| format!("cannot create {}", log_path.display()))?;
+    let mut command = Command::new(exe);
+    command.args(["train", "--task", job.task.as_str(), "--algo", job.algo.name(), "--runtime", "sync"]);
+    command.arg("--seed").arg(job.seed.to_string()).arg("--run-dir").arg(&job.dir);
+    command.arg("--steps").arg(job.steps.to_string());
+    if settings.observations == ObservationMode::Pixels {
+        command.args(["--obs", "pixels"]);
+    }
+    if let Some(config) = &settings.config {
+        command.arg("--config").arg(config);
+    }
+    // A half-finished run from an interrupted report starts over (its checkpoint's counters
+    // would mix two runs' timings); `--force` moves it aside, whole.
+    if job.dir.exists() {
+        command.arg("--force");
+    }
+    command.stdout(log.try_clone()?).stderr(log).stdin(Stdio::null());
+    command.spawn().with_context(|| format!("cannot start {}", exe.display()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn settings() -> ReportSettings {
+        ReportSettings {
+            tasks: vec![TaskName::Press, TaskName::Insertion],
+            config: None,
+            algos: Algo::ALL.to_vec(),
+            ablation_tasks: vec![TaskName::Insertion],
+            seeds: 3,
+            steps: None,
+            quick: false,
+            observations: ObservationMode::State,
+            jobs: 2,
+            out: "out".into(),
+        }
+    }
+
+    #[test]
+    fn ablations_run_on_their_tasks_only_and_budgets_follow_the_mode() {
+        let s = settings();
+        let grid = jobs(&s);
+        // press: pact and hil-serl; insertion: all four; 3 seeds each.
+        assert_eq!(grid.len(), (2 + 4) * 3);
+        assert!(grid.iter().filter(|j| j.task == TaskName::Press).all(|j| matches!(j.algo, Algo::Pact | Algo::HilSerl)));
+        assert_eq!(grid[0].dir, Path::new("out/press/pact-seed0"));
+        assert_eq!(budget(&s, TaskName::Insertion), 6_000);
+        assert_eq!(budget(&ReportSettings { quick: true, ..settings() }, TaskName::Pick), QUICK_BUDGET);
+        assert_eq!(budget(&ReportSettings { quick: true, steps: Some(99), ..settings() }, TaskName::Pick), 99);
+        assert!(command(&s).starts_with("pact report --tasks press,insertion --algos pact,hil-serl,pact-no-correction,pact-no-preference --ablation-tasks insertion --seeds 3"));
+    }
+}

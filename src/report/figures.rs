@@ -1,0 +1,176 @@
+//! The report's figures (PNG, plotters): per task, success and intervention rate over training
+//! with a band over seeds (the paper's Fig. 2), and the critics' Bellman targets over training
+//! (its Fig. 4a).
+
+use std::path::Path;
+
+use plotters::prelude::*;
+
+use super::runs::Run;
+use super::stats::bootstrap_mean;
+use crate::pact::Algo;
+
+/// DejaVu Sans (assets/fonts, with its licence): plot text without depending on system fonts.
+const FONT: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");
+/// Points along each curve.
+pub const CURVE_BINS: usize = 20;
+
+#[derive(Debug, thiserror::Error)]
+#[error("cannot draw {path}: {detail}")]
+pub struct FigureError {
+    path: String,
+    detail: String,
+}
+
+/// One colour per algorithm, the same in every figure.
+fn colour(algo: Algo) -> RGBColor {
+    match algo {
+        Algo::Pact => RGBColor(200, 60, 40),
+        Algo::HilSerl => RGBColor(40, 90, 170),
+        Algo::PactNoCorrection => RGBColor(230, 150, 30),
+        Algo::PactNoPreference => RGBColor(60, 150, 70),
+    }
+}
+
+/// (x, mean, low, high) of `value(run, bin end)` over the runs, at `CURVE_BINS` even steps of
+/// [0, budget].
+fn banded(runs: &[&Run], budget: u64, value: impl Fn(&Run, u64, u64) -> Option<f64>) -> Vec<(f64, f64, f64, f64)> {
+    let width = budget.div_ceil(CURVE_BINS as u64).max(1);
+    (1..=CURVE_BINS as u64)
+        .filter_map(|i| {
+            let (from, to) = ((i - 1) * width, i * width);
+            let values: Vec<f64> = runs.iter().filter_map(|r| value(r, from, to)).collect();
+            bootstrap_mean(&values).map(|e| (to as f64, e.mean, e.low, e.high))
+        })
+        .collect()
+}
+
+/// The operator's share of the steps of the episodes that ended in (from, to].
+fn intervention_in(run: &Run, from: u64, to: u64) -> Option<f64> {
+    let episodes: Vec<_> = run.episodes.iter().filter(|e| e.env_steps > from && e.env_steps <= to).collect();
+    let steps: u32 = episodes.iter().map(|e| e.steps).sum();
+    (steps > 0).then(|| episodes.iter().map(|e| e.intervention_steps).sum::<u32>() as f64 / steps as f64)
+}
+
+/// The mean Bellman target of the updates logged in (from, to] (on detected segments when
+/// `segments`).
+fn target_in(run: &Run, from: u64, to: u64, segments: bool) -> Option<f64> {
+    let values: Vec<f64> = run
+        .targets
+        .iter()
+        .filter(|p| p.env_steps > from && p.env_steps <= to)
+        .filter_map(|p| if segments { p.segment_target_q } else { Some(p.target_q_mean) })
+        .collect();
+    super::stats::mean(&values)
+}
+
+/// `curves-<task>.png`: success (left) and intervention rate (right) over env steps.
+pub fn learning_curves(path: &Path, task: &str, runs: &[Run], algos: &[Algo], budget: u64) -> Result<(), FigureError> {
+    // Legends where the curves are not: success rises to the upper right, operator share falls
+    // to the lower right.
+    type Value = Box<dyn Fn(&Run, u64, u64) -> Option<f64>>;
+    let panels: [(&str, &str, Value, SeriesLabelPosition); 2] = [
+        ("success rate (periodic evaluation on held-out seeds)", "success rate", Box::new(|r: &Run, _, to| Some(r.success_at(to))), SeriesLabelPosition::LowerRight),
+        ("intervention rate (operator steps / steps, per bin)", "intervention rate", Box::new(intervention_in), SeriesLabelPosition::UpperRight),
+    ];
+    draw(path, (1400, 560), &format!("{task}: training dynamics, mean and 95% interval over seeds"), |root| {
+        let areas = root.split_evenly((1, 2));
+        for (area, (title, y_desc, value, legend)) in areas.iter().zip(panels.iter()) {
+            let series: Vec<(Algo, Vec<(f64, f64, f64, f64)>)> = algos
+                .iter()
+                .map(|&algo| (algo, banded(&runs.iter().filter(|r| r.algo == algo).collect::<Vec<_>>(), budget, value)))
+                .filter(|(_, s)| !s.is_empty())
+                .collect();
+            panel(area, title, y_desc, (budget as f64, (0.0, 1.0)), &series, legend.clone())?;
+        }
+        Ok(())
+    })
+}
+
+/// `target-q-<task>.png`: the critics' mean Bellman target over training, all rows (left) and
+/// rows in detected segments (right), per algorithm.
+pub fn target_q(path: &Path, task: &str, runs: &[Run], algos: &[Algo], budget: u64) -> Result<(), FigureError> {
+    let series_of = |segments: bool| -> Vec<(Algo, Vec<(f64, f64, f64, f64)>)> {
+        algos
+            .iter()
+            .map(|&algo| {
+                let rs: Vec<&Run> = runs.iter().filter(|r| r.algo == algo).collect();
+                (algo, banded(&rs, budget, |r, from, to| target_in(r, from, to, segments)))
+            })
+            .filter(|(_, s)| !s.is_empty())
+            .collect()
+    };
+    let (all, on_segments) = (series_of(false), series_of(true));
+    let range = |s: &[(Algo, Vec<(f64, f64, f64, f64)>)]| {
+        let values = s.iter().flat_map(|(_, p)| p.iter().flat_map(|q| [q.2, q.3]));
+        let (lo, hi) = values.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| (a.min(v), b.max(v)));
+        if !lo.is_finite() {
+            return (0.0, 1.0);
+        }
+        let pad = 0.05 * (hi - lo).max(1e-3);
+        (lo - pad, hi + pad)
+    };
+    draw(path, (1400, 560), &format!("{task}: critic Bellman targets over training, mean and 95% interval over seeds"), |root| {
+        let areas = root.split_evenly((1, 2));
+        panel(&areas[0], "mean target y over each batch", "target Q", (budget as f64, range(&all)), &all, SeriesLabelPosition::LowerRight)?;
+        panel(&areas[1], "mean uncorrected target on detected-segment rows", "target Q", (budget as f64, range(&on_segments)), &on_segments, SeriesLabelPosition::LowerRight)
+    })
+}
+
+type Area<'a> = DrawingArea<BitMapBackend<'a>, plotters::coord::Shift>;
+
+fn draw(path: &Path, size: (u32, u32), caption: &str, body: impl FnOnce(&Area) -> Result<(), FigureError>) -> Result<(), FigureError> {
+    let error = |detail: String| FigureError { path: path.display().to_string(), detail };
+    plotters::style::register_font("sans-serif", FontStyle::Normal, FONT).map_err(|_| error("the embedded font is invalid".into()))?;
+    let root = BitMapBackend::new(path, size).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| error(e.to_string()))?;
+    let (title, rest) = root.split_vertically(40);
+    title.titled(caption, ("sans-serif", 22)).map_err(|e| error(e.to_string()))?;
+    body(&rest).map_err(|e| FigureError { path: path.display().to_string(), detail: e.detail })?;
+    root.present().map_err(|e| error(e.to_string()))
+}
+
+/// One chart over env steps in [0, `x_max`] and `y`: a line and a band per algorithm.
+fn panel(
+    area: &Area,
+    title: &str,
+    y_desc: &str,
+    (x_max, y): (f64, (f64, f64)),
+    series: &[(Algo, Vec<(f64, f64, f64, f64)>)],
+    legend: SeriesLabelPosition,
+) -> Result<(), FigureError> {
+    let error = |e: &dyn std::fmt::Display| FigureError { path: title.to_string(), detail: e.to_string() };
+    let mut chart = ChartBuilder::on(area)
+        .caption(title, ("sans-serif", 17))
+        .margin(14)
+        .x_label_area_size(40)
+        .y_label_area_size(56)
+        .build_cartesian_2d(0f64..x_max.max(1.0), y.0..y.1)
+        .map_err(|e| error(&e))?;
+    chart
+        .configure_mesh()
+        .x_desc("env steps")
+        .y_desc(y_desc)
+        .x_label_formatter(&|x| format!("{x:.0}"))
+        .label_style(("sans-serif", 14))
+        .draw()
+        .map_err(|e| error(&e))?;
+    for (algo, points) in series {
+        let c = colour(*algo);
+        let band: Vec<(f64, f64)> = points.iter().map(|p| (p.0, p.3)).chain(points.iter().rev().map(|p| (p.0, p.2))).collect();
+        chart.draw_series(std::iter::once(Polygon::new(band, c.mix(0.18).filled()))).map_err(|e| error(&e))?;
+        chart
+            .draw_series(LineSeries::new(points.iter().map(|p| (p.0, p.1)), c.stroke_width(2)))
+            .map_err(|e| error(&e))?
+            .label(algo.name())
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(3)));
+    }
+    chart
+        .configure_series_labels()
+        .position(legend)
+        .label_font(("sans-serif", 14))
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()
+        .map_err(|e| error(&e))
+}

@@ -1,0 +1,277 @@
+//! `pact report`'s analysis: the paper's experiment tables and figures computed from finished
+//! training runs, with intervals over seeds, and a verdict on each of the paper's claims.
+//!
+//! - [`stats`]: bootstrap intervals, paired differences, permutation and sign tests;
+//! - [`kinematics`]: path efficiency and direction deviation of TCP segments (section 4.3);
+//! - [`runs`]: what one run directory holds, read back;
+//! - [`tables`]: Tables 1-4 and the verdicts;
+//! - [`figures`]: learning curves and Bellman targets over training.
+//!
+//! [`write`] turns the runs of every task into `report.md`, `results.json` and the PNGs; the
+//! grid of runs itself is `crate::commands::report`'s.
+
+pub mod figures;
+pub mod kinematics;
+pub mod runs;
+pub mod stats;
+pub mod tables;
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use serde::Serialize;
+
+use crate::pact::Algo;
+use crate::task::TaskName;
+use runs::{Paths, Run, RunReadError};
+use stats::{Estimate, PairedComparison};
+use tables::{ArmComparison, ArmRow, CriticBiasRow, MotionQualityRow, Verdict};
+
+#[derive(Debug, thiserror::Error)]
+pub enum ReportError {
+    #[error(transparent)]
+    Run(#[from] RunReadError),
+    #[error(transparent)]
+    Figure(#[from] figures::FigureError),
+    #[error("{path}: cannot write: {source}")]
+    Write { path: String, source: std::io::Error },
+}
+
+/// One task's finished runs and the env steps each was given.
+pub struct TaskRuns {
+    pub task: TaskName,
+    pub budget: u64,
+    pub runs: Vec<Run>,
+}
+
+/// Everything computed for one task (`results.json`).
+#[derive(Debug, Clone, Serialize)]
+pub struct TaskResults {
+    pub task: String,
+    pub budget_env_steps: u64,
+    pub arms: Vec<ArmRow>,
+    pub comparisons: Vec<ArmComparison>,
+    pub motion_quality: Vec<MotionQualityRow>,
+    pub critic_bias: Vec<CriticBiasRow>,
+    /// Paired over seeds: PACT's end-of-training critic bias minus HIL-SERL's.
+    pub critic_bias_difference: Option<PairedComparison>,
+}
+
+/// A claim of the paper and what the runs say of it.
+#[derive(Debug, Clone, Serialize)]
+pub struct Claim {
+    pub table: &'static str,
+    pub task: String,
+    pub claim: String,
+    pub verdict: Verdict,
+    /// The estimate the verdict reads, as printed.
+    pub evidence: String,
+    /// Its two-sided permutation p-value.
+    pub p_value: f64,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Results {
+    pub command: String,
+    /// The runs' final evaluation sizes, as printed (one number when all agree).
+    pub eval_episodes: String,
+    pub tasks: Vec<TaskResults>,
+    pub claims: Vec<Claim>,
+}
+
+/// Computes every table, draws every figure and writes `report.md` and `results.json` into
+/// `out`. `command`: how to regenerate it; `notes`: the grid's description (budgets, seeds,
+/// operator), printed at the top.
+pub fn write(out: &Path, tasks: &[TaskRuns], algos: &[Algo], command: &str, notes: &str) -> Result<Results, ReportError> {
+    let mut results = Vec::new();
+    let mut figures = Vec::new();
+    for t in tasks {
+        let name = t.task.as_str();
+        let curves = format!("curves-{name}.png");
+        figures::learning_curves(&out.join(&curves), name, &t.runs, algos, t.budget)?;
+        let targets = format!("target-q-{name}.png");
+        figures::target_q(&out.join(&targets), name, &t.runs, algos, t.budget)?;
+        figures.push((name.to_string(), curves, targets));
+        results.push(task_results(t, algos)?);
+    }
+    let claims = claims(&results);
+    let mut sizes: Vec<usize> = tasks.iter().flat_map(|t| t.runs.iter().map(|r| r.eval_episodes)).collect();
+    sizes.sort_unstable();
+    sizes.dedup();
+    let eval_episodes = sizes.iter().map(|n| n.to_string()).collect::<Vec<_>>().join(" or ");
+    let results = Results { command: command.to_string(), eval_episodes, tasks: results, claims };
+    let json = out.join("results.json");
+    std::fs::write(&json, serde_json::to_string_pretty(&results).expect("results serialise"))
+        .map_err(|source| ReportError::Write { path: json.display().to_string(), source })?;
+    let md = out.join("report.md");
+    std::fs::write(&md, markdown(&results, &figures, notes)).map_err(|source| ReportError::Write { path: md.display().to_string(), source })?;
+    Ok(results)
+}
+
+fn task_results(t: &TaskRuns, algos: &[Algo]) -> Result<TaskResults, ReportError> {
+    let mut motion_quality = Vec::new();
+    for &algo in algos.iter().filter(|a| matches!(a, Algo::Pact | Algo::HilSerl)) {
+        let runs: Vec<&Run> = t.runs.iter().filter(|r| r.algo == algo).collect();
+        let window = tables::median_segment_steps(&runs);
+        let mut measured = Vec::new();
+        for run in &runs {
+            let paths = Paths::read(&run.dir)?;
+            if let Some(m) = tables::run_motion(run, &paths, window) {
+                measured.push((run.seed, m));
+            }
+        }
+        motion_quality.extend(tables::motion_row(algo, &measured, window));
+    }
+    let bias_of = |algo: Algo| t.runs.iter().filter(|r| r.algo == algo).filter_map(|r| r.critic_bias(tables::END_OF_TRAINING_EPISODES).0.map(|b| (r.seed, b))).collect::<Vec<_>>();
+    Ok(TaskResults {
+        task: t.task.as_str().to_string(),
+        budget_env_steps: t.budget,
+        arms: tables::arm_rows(&t.runs, algos, t.budget),
+        comparisons: tables::comparisons(&t.runs, algos, t.budget),
+        motion_quality,
+        critic_bias: tables::critic_bias_rows(&t.runs, algos),
+        critic_bias_difference: stats::paired(&bias_of(Algo::Pact), &bias_of(Algo::HilSerl)),
+    })
+}
+
+fn comparison<'a>(r: &'a TaskResults, metric: &str, other: Algo) -> Option<&'a ArmComparison> {
+    r.comparisons.iter().find(|c| c.metric == metric && c.other == other.name())
+}
+
+/// The paper's claims, each read off a paired difference or an estimate.
+fn claims(results: &[TaskResults]) -> Vec<Claim> {
+    let mut out = Vec::new();
+    let mut claim = |table: &'static str, task: &str, text: &str, e: &Estimate, p: f64, positive: bool, scale: f64, digits: usize| {
+        out.push(Claim { table, task: task.to_string(), claim: text.to_string(), verdict: Verdict::of(e, p, positive), evidence: e.format(scale, digits), p_value: p });
+    };
+    for r in results {
+        let task = r.task.as_str();
+        let paired = [
+            ("success_rate", Algo::HilSerl, "PACT's final success rate is above HIL-SERL's (difference, points)", true, "Table 1"),
+            ("intervention_rate", Algo::HilSerl, "PACT's intervention rate is below HIL-SERL's (difference, points)", false, "Table 1"),
+            ("success_area", Algo::HilSerl, "PACT learns faster: a larger area under the success curve (difference, points)", true, "Table 1"),
+            ("robot_minutes_to_90", Algo::HilSerl, "PACT trains faster: fewer robot minutes to 90% success (difference; unreached runs count their budget)", false, "Table 1"),
+            ("success_rate", Algo::PactNoCorrection, "removing C1 (the critic correction) costs success (PACT minus C1, points)", true, "Table 4"),
+            ("success_rate", Algo::PactNoPreference, "removing C2 (the preference loss) costs success (PACT minus C2, points)", true, "Table 4"),
+            ("intervention_rate", Algo::PactNoPreference, "removing C2 raises the intervention rate (PACT minus C2, points)", false, "Table 4"),
+        ];
+        for (metric, other, text, positive, table) in paired {
+            if let Some(c) = comparison(r, metric, other) {
+                let scale = if metric == "robot_minutes_to_90" { 1.0 } else { 100.0 };
+                claim(table, task, text, &c.comparison.difference, c.comparison.permutation_p, positive, scale, 1);
+            }
+        }
+        for m in r.motion_quality.iter().filter(|m| m.algo == Algo::Pact.name()) {
+            let (eta, deviation) = (&m.eta_difference, &m.deviation_difference);
+            claim("Table 2", task, "detected segments have a lower path efficiency than normal ones (segments minus normal)", &eta.difference, eta.permutation_p, false, 1.0, 3);
+            claim("Table 2", task, "detected segments deviate more from the demonstrations' direction (segments minus normal, degrees)", &deviation.difference, deviation.permutation_p, true, 1.0, 1);
+        }
+        if let Some(h) = r.critic_bias.iter().find(|b| b.algo == Algo::HilSerl.name()) {
+            claim("Table 3", task, "HIL-SERL overestimates Q on detected segments at the end of training (Q - G_t)", &h.end_of_training, h.end_of_training_p, true, 1.0, 3);
+        }
+        if let Some(d) = &r.critic_bias_difference {
+            claim("Table 3", task, "PACT's critic bias on segments is below HIL-SERL's (PACT minus HIL-SERL)", &d.difference, d.permutation_p, false, 1.0, 3);
+        }
+    }
+    out
+}
+
+fn markdown(results: &Results, figures: &[(String, String, String)], notes: &str) -> String {
+    let mut md = String::new();
+    let _ = writeln!(md, "# PACT in simulation: the paper's experiments\n\nRegenerate: `{}`\n\n{notes}\n", results.command);
+    let _ = writeln!(
+        md,
+        "Every cell is a mean over seeds with its 95% percentile-bootstrap interval in brackets. A paired difference is over the seeds both arms ran; p_perm is the two-sided sign-flip permutation test, p_sign the two-sided sign test. A claim **holds** when the difference's interval lies wholly on the claimed side of 0 and p_perm < 0.05, is **reversed** when both say the other side, and is **not shown** otherwise (with n seeds p_perm cannot go below 2 / 2^n, so fewer than 6 seeds never show a claim).\n"
+    );
+    let _ = writeln!(md, "## The paper's claims\n\n| table | task | claim | verdict | estimate | p_perm |\n|---|---|---|---|---|---|");
+    for c in &results.claims {
+        let _ = writeln!(md, "| {} | {} | {} | **{}** | {} | {:.3} |", c.table, c.task, c.claim, c.verdict.as_str(), c.evidence, c.p_value);
+    }
+    let _ = writeln!(
+        md,
+        "\n## Table 1: success, intervention and training time\n\nFinal success on each run's held-out evaluation episodes ({}); intervention rate: operator steps over all training steps; robot time: env steps at the control rate (the operator's steps included; simulated resets take no time), minutes, in all and to the first periodic evaluation at >= 90% success (a run that never reached it counts its whole budget; reached: how many did); wall: this machine's minutes; area: the success curve's normalised area over the budget.\n",
+        results.eval_episodes
+    );
+    for r in &results.tasks {
+        let _ = writeln!(md, "### {} ({} env steps per run)\n", r.task, r.budget_env_steps);
+        let fractions: Vec<String> = r.arms.first().map(|a| a.success_at.iter().map(|(s, _)| format!("SR@{s}")).collect()).unwrap_or_default();
+        let _ = writeln!(md, "| algorithm | seeds | final SR % | IR % | IR % last quarter | robot min | robot min to 90% (reached) | wall min | area % | {} |", fractions.join(" | "));
+        let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|{}", "---|".repeat(fractions.len()));
+        for a in &r.arms {
+            let along: Vec<String> = a.success_at.iter().map(|(_, e)| e.format(100.0, 0)).collect();
+            let _ = writeln!(
+                md,
+                "| {} | {} | {} | {} | {} | {} | {} ({}/{}) | {} | {} | {} |",
+                a.algo,
+                a.seeds.len(),
+                a.success_rate.format(100.0, 1),
+                a.intervention_rate.format(100.0, 1),
+                a.final_intervention_rate.format(100.0, 1),
+                a.robot_minutes.format(1.0, 1),
+                a.robot_minutes_to_90.format(1.0, 1),
+                a.reached_90,
+                a.seeds.len(),
+                a.wall_minutes.format(1.0, 1),
+                a.success_area.format(100.0, 1),
+                along.join(" | ")
+            );
+        }
+        if !r.comparisons.is_empty() {
+            let _ = writeln!(md, "\nPACT minus each other arm, paired by seed:\n\n| other | metric | difference | p_perm | p_sign |\n|---|---|---|---|---|");
+            for c in &r.comparisons {
+                let scale = if c.metric == "robot_minutes_to_90" { 1.0 } else { 100.0 };
+                let _ = writeln!(md, "| {} | {} | {} | {:.3} | {:.3} |", c.other, c.metric, c.comparison.difference.format(scale, 1), c.comparison.permutation_p, c.comparison.sign_p);
+            }
+        }
+        md.push('\n');
+    }
+    let _ = writeln!(
+        md,
+        "## Table 2: motion quality of detected segments\n\nPath efficiency eta (net TCP displacement over path length) and direction deviation (degrees between the segment's displacement and the nearest demonstration's over as many steps), on the progress model's detected segments [t_a, t_r] against normal policy windows (the same episodes' policy steps outside any segment, cut into windows of the median segment length). One value per run (its segments pooled), intervals over seeds.\n\n| task | algorithm | eta segments | eta normal | deviation segments | deviation normal | segments / windows | window steps |\n|---|---|---|---|---|---|---|---|"
+    );
+    for r in &results.tasks {
+        for m in &r.motion_quality {
+            let _ = writeln!(
+                md,
+                "| {} | {} | {} | {} | {} | {} | {} / {} | {} |",
+                r.task,
+                m.algo,
+                m.eta_segments.format(1.0, 3),
+                m.eta_normal.format(1.0, 3),
+                m.deviation_deg_segments.format(1.0, 1),
+                m.deviation_deg_normal.format(1.0, 1),
+                m.segments_measured,
+                m.normal_measured,
+                m.window_steps
+            );
+        }
+    }
+    let _ = writeln!(
+        md,
+        "\n## Table 3: critic bias on detected segments\n\nQ(s, a) - G_t averaged over the steps of detected segments (returns are in [0, 1], so this is already on the normalised scale), over the last {} successful intervention episodes of each run (the paper's end-of-training protocol) and over all of them.\n\n| task | algorithm | end of training | whole run |\n|---|---|---|---|",
+        tables::END_OF_TRAINING_EPISODES
+    );
+    for r in &results.tasks {
+        for b in &r.critic_bias {
+            let _ = writeln!(md, "| {} | {} | {} | {} |", r.task, b.algo, b.end_of_training.format(1.0, 3), b.whole_run.format(1.0, 3));
+        }
+    }
+    let _ = writeln!(
+        md,
+        "\n## Table 4: ablations\n\nC1 is the critic-side correction (segment localisation with the counterfactual Bellman correction), C2 the actor-side preference loss; `pact-no-correction` is PACT without C1, `pact-no-preference` without C2. Success along the way stands in for the paper's SR@30min and IR@30min.\n"
+    );
+    for r in results.tasks.iter().filter(|r| r.arms.iter().any(|a| a.algo == Algo::PactNoCorrection.name() || a.algo == Algo::PactNoPreference.name())) {
+        let fractions: Vec<String> = r.arms[0].success_at.iter().map(|(s, _)| format!("SR@{s}")).collect();
+        let _ = writeln!(md, "### {}\n\n| setting | seeds | final SR % | IR % | {} |\n|---|---|---|---|{}", r.task, fractions.join(" | "), "---|".repeat(fractions.len()));
+        for a in r.arms.iter().filter(|a| a.algo != Algo::HilSerl.name()) {
+            let along: Vec<String> = a.success_at.iter().map(|(_, e)| e.format(100.0, 0)).collect();
+            let _ = writeln!(md, "| {} | {} | {} | {} | {} |", a.algo, a.seeds.len(), a.success_rate.format(100.0, 1), a.intervention_rate.format(100.0, 1), along.join(" | "));
+        }
+        md.push('\n');
+    }
+    let _ = writeln!(md, "## Figures\n");
+    for (task, curves, targets) in figures {
+        let _ = writeln!(md, "### {task}\n\n![{task}: success and intervention rate over training]({curves})\n\n![{task}: Bellman targets over training]({targets})\n");
+    }
+    md
+}

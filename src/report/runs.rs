@@ -1,0 +1,252 @@
+//! What the report reads from one finished training run's directory: `report.json` (the final
+//! evaluation), `config.toml` (the control rate), `metrics.jsonl` (episodes, the learning curve,
+//! learner updates) and, for the motion-quality table, the TCP paths in `episodes.mcap` and
+//! `demos.mcap`. Nothing else: a report can be rebuilt from copied run directories.
+
+use std::path::{Path, PathBuf};
+
+use serde_json::Value;
+
+use crate::config::Config;
+use crate::pact::Algo;
+use crate::recording;
+use crate::training::TrainReport;
+
+#[derive(Debug, thiserror::Error)]
+pub enum RunReadError {
+    #[error("{path}: cannot read: {source}")]
+    Io { path: PathBuf, source: std::io::Error },
+    #[error("{path}: {detail}")]
+    Format { path: PathBuf, detail: String },
+    #[error(transparent)]
+    Recording(#[from] recording::RecordingError),
+}
+
+/// One training episode as its metrics line gives it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EpisodeRow {
+    /// The episode's number (as its recording names it).
+    pub episode: u64,
+    /// Env steps when it ended (cumulative).
+    pub env_steps: u64,
+    pub steps: u32,
+    pub intervention_steps: u32,
+    pub takeovers: u32,
+    pub success: bool,
+    /// Detected segments as (t_a, t_r, t_h).
+    pub segments: Vec<(usize, usize, usize)>,
+    pub critic_bias_on_segments: Option<f64>,
+    pub critic_bias_elsewhere: Option<f64>,
+}
+
+/// A periodic evaluation.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CurvePoint {
+    pub env_steps: u64,
+    pub success_rate: f64,
+    pub wall_s: f64,
+}
+
+/// A logged learner update's critic targets.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TargetPoint {
+    pub env_steps: u64,
+    /// Mean Bellman target over the batch.
+    pub target_q_mean: f64,
+    /// Mean uncorrected target over the batch's rows in detected segments, when any.
+    pub segment_target_q: Option<f64>,
+}
+
+/// A finished run.
+#[derive(Debug, Clone)]
+pub struct Run {
+    pub dir: PathBuf,
+    pub algo: Algo,
+    pub seed: u64,
+    pub control_hz: f64,
+    pub env_steps: u64,
+    pub wall_s: f64,
+    /// Final evaluation on the held-out seeds.
+    pub success_rate: f64,
+    pub eval_episodes: usize,
+    /// Env steps at the first periodic evaluation at >= 90% success.
+    pub steps_to_90: Option<u64>,
+    pub episodes: Vec<EpisodeRow>,
+    pub curve: Vec<CurvePoint>,
+    pub targets: Vec<TargetPoint>,
+}
+
+impl Run {
+    pub fn read(dir: &Path, algo: Algo, seed: u64) -> Result<Self, RunReadError> {
+        let report_path = dir.join("report.json");
+        let report: TrainReport = serde_json::from_str(&read(&report_path)?).map_err(|e| format(&report_path, format!("not a training report: {e}")))?;
+        let config_path = dir.join("config.toml");
+        let config = Config::from_toml_str(&read(&config_path)?, &config_path.display().to_string()).map_err(|e| format(&config_path, e.to_string()))?;
+        let metrics_path = dir.join("metrics.jsonl");
+        let (mut episodes, mut curve, mut targets) = (Vec::new(), Vec::new(), Vec::new());
+        for (number, line) in read(&metrics_path)?.lines().enumerate() {
+            let at = |detail: String| format(&metrics_path, format!("line {}: {detail}", number + 1));
+            let v: Value = serde_json::from_str(line).map_err(|e| at(format!("not JSON: {e}")))?;
+            match v["kind"].as_str() {
+                Some("episode") => episodes.push(episode_row(&v).ok_or_else(|| at("an episode line without its counts".into()))?),
+                Some("eval_curve") => curve.push(CurvePoint {
+                    env_steps: v["env_steps"].as_u64().ok_or_else(|| at("eval_curve without env_steps".into()))?,
+                    success_rate: v["success_rate"].as_f64().ok_or_else(|| at("eval_curve without success_rate".into()))?,
+                    wall_s: v["wall_s"].as_f64().unwrap_or(0.0),
+                }),
+                Some("update") => {
+                    if let (Some(env_steps), Some(target)) = (v["env_steps"].as_u64(), v["critic"]["target_q_mean"].as_f64()) {
+                        targets.push(TargetPoint { env_steps, target_q_mean: target, segment_target_q: v["critic"]["segment_target_q"].as_f64() });
+                    }
+                }
+                _ => {}
+            }
+        }
+        let final_eval = report.final_eval.ok_or_else(|| format(&report_path, "no final evaluation (the run did not finish)".into()))?;
+        Ok(Self {
+            dir: dir.to_path_buf(),
+            algo,
+            seed,
+            control_hz: config.control.control_hz,
+            env_steps: report.env_steps,
+            wall_s: report.wall_s,
+            success_rate: final_eval.success_rate,
+            eval_episodes: final_eval.episodes,
+            steps_to_90: report.reached_90.map(|m| m.env_steps),
+            episodes,
+            curve,
+            targets,
+        })
+    }
+
+    /// Operator-executed steps over all training steps.
+    pub fn intervention_rate(&self) -> f64 {
+        rate(&self.episodes)
+    }
+
+    /// [`Self::intervention_rate`] over the last quarter of the episodes.
+    pub fn final_intervention_rate(&self) -> f64 {
+        rate(&self.episodes[self.episodes.len() - self.episodes.len() / 4..])
+    }
+
+    /// Robot time as the paper counts training time: every env step at the control rate
+    /// (the operator's steps included), minutes. Resets are instant in simulation and not
+    /// counted.
+    pub fn robot_minutes(&self) -> f64 {
+        self.env_steps as f64 / self.control_hz / 60.0
+    }
+
+    /// Robot minutes to the first periodic evaluation at >= 90% success; a run that never got
+    /// there counts its whole `budget` (censored: the true time is longer).
+    pub fn robot_minutes_to_90(&self, budget: u64) -> f64 {
+        self.steps_to_90.unwrap_or(budget.max(self.env_steps)) as f64 / self.control_hz / 60.0
+    }
+
+    /// The success rate at `env_steps`: the last periodic evaluation at or before it (0 before
+    /// the first).
+    pub fn success_at(&self, env_steps: u64) -> f64 {
+        self.curve.iter().take_while(|p| p.env_steps <= env_steps).last().map_or(0.0, |p| p.success_rate)
+    }
+
+    /// The normalised area under the learning curve over [0, `budget`] env steps: the curve as
+    /// a step function (each evaluation holds until the next, 0 before the first), integrated
+    /// and divided by the budget. 1 is success from the first step on.
+    pub fn success_area(&self, budget: u64) -> f64 {
+        area_under_steps(&self.curve.iter().map(|p| (p.env_steps, p.success_rate)).collect::<Vec<_>>(), budget)
+    }
+
+    /// The mean critic bias on detected segments over the last `count` successful episodes
+    /// with a takeover (the paper's end-of-training protocol), and over all such episodes.
+    pub fn critic_bias(&self, count: usize) -> (Option<f64>, Option<f64>) {
+        let eligible: Vec<f64> = self.episodes.iter().filter(|e| e.success && e.takeovers > 0).filter_map(|e| e.critic_bias_on_segments).collect();
+        let last = &eligible[eligible.len().saturating_sub(count)..];
+        (super::stats::mean(last), super::stats::mean(&eligible))
+    }
+}
+
+fn rate(episodes: &[EpisodeRow]) -> f64 {
+    let steps: u64 = episodes.iter().map(|e| u64::from(e.steps)).sum();
+    let operator: u64 = episodes.iter().map(|e| u64::from(e.intervention_steps)).sum();
+    if steps == 0 { 0.0 } else { operator as f64 / steps as f64 }
+}
+
+/// (x, y) points of a step function (y holds from each x to the next; 0 before the first),
+/// integrated over [0, budget] and divided by budget.
+pub fn area_under_steps(points: &[(u64, f64)], budget: u64) -> f64 {
+    if budget == 0 {
+        return 0.0;
+    }
+    let mut area = 0.0;
+    for (i, &(x, y)) in points.iter().enumerate() {
+        if x >= budget {
+            break;
+        }
+        let next = points.get(i + 1).map_or(budget, |p| p.0.min(budget));
+        area += y * (next - x) as f64;
+    }
+    area / budget as f64
+}
+
+fn episode_row(v: &Value) -> Option<EpisodeRow> {
+    let u32_of = |key: &str| v[key].as_u64().map(|x| x as u32);
+    let segments = v["segment_windows"]
+        .as_array()
+        .map(|w| w.iter().filter_map(|s| Some((s[0].as_u64()? as usize, s[1].as_u64()? as usize, s[2].as_u64()? as usize))).collect())
+        .unwrap_or_default();
+    Some(EpisodeRow {
+        episode: v["episode"].as_u64()?,
+        env_steps: v["env_steps"].as_u64()?,
+        steps: u32_of("steps")?,
+        intervention_steps: u32_of("intervention_steps")?,
+        takeovers: u32_of("takeovers").unwrap_or(0),
+        success: v["success"].as_bool()?,
+        segments,
+        critic_bias_on_segments: v["critic_bias_on_segments"].as_f64(),
+        critic_bias_elsewhere: v["critic_bias_elsewhere"].as_f64(),
+    })
+}
+
+fn read(path: &Path) -> Result<String, RunReadError> {
+    std::fs::read_to_string(path).map_err(|source| RunReadError::Io { path: path.to_path_buf(), source })
+}
+
+fn format(path: &Path, detail: String) -> RunReadError {
+    RunReadError::Format { path: path.to_path_buf(), detail }
+}
+
+/// The TCP paths of a run's training episodes (episode number -> positions per step, with
+/// the operator's flags) and of its demonstrations, for path efficiency and direction
+/// deviation.
+pub struct Paths {
+    pub episodes: Vec<(u64, Vec<[f64; 3]>, Vec<bool>)>,
+    pub demos: Vec<Vec<[f64; 3]>>,
+}
+
+impl Paths {
+    pub fn read(run: &Path) -> Result<Self, RunReadError> {
+        let positions = |e: &recording::Episode| e.steps.iter().map(|s| s.tcp_in_base.position_m).collect::<Vec<_>>();
+        let episodes = recording::read(&run.join("episodes.mcap"), true)?
+            .episodes
+            .iter()
+            .map(|e| (e.summary.episode, positions(e), e.steps.iter().map(|s| s.intervention).collect()))
+            .collect();
+        let demos = recording::read(&run.join("demos.mcap"), false)?.episodes.iter().map(positions).collect();
+        Ok(Self { episodes, demos })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_area_under_a_step_curve_is_normalised_by_the_budget() {
+        // 0 until 100, 0.5 until 300, 1 until the budget 400: (0.5 * 200 + 1 * 100) / 400.
+        let points = [(100, 0.5), (300, 1.0)];
+        assert!((area_under_steps(&points, 400) - 0.5).abs() < 1e-12);
+        // Points past the budget do not count; nothing is 0.
+        assert!((area_under_steps(&points, 200) - 0.25).abs() < 1e-12);
+        assert_eq!(area_under_steps(&[], 100), 0.0);
+        assert_eq!(area_under_steps(&[(0, 1.0)], 50), 1.0);
+    }
+}
