@@ -205,6 +205,7 @@ mod tests {
             intervention: intervening,
             takeover_start: false,
             takeover_reason: None,
+            deviation_onset_step: None,
             reward: 0.0,
             terminated: false,
             truncated: false,

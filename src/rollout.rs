@@ -84,12 +84,12 @@ pub fn run_episode_with(
             return Err(RolloutError::Interrupted);
         }
         let policy_action = policy.as_deref_mut().map(|p| p.act(&observation));
-        let (operator_action, reason) = match operator.as_deref_mut() {
+        let (operator_action, reason, onset_before) = match operator.as_deref_mut() {
             Some(op) => {
                 let action = op.intervene(&observation, &policy_action.unwrap_or(Action::ZERO));
-                (action, op.takeover_reason())
+                (action, op.takeover_reason(), op.deviation_onset_steps_before())
             }
-            None => (None, None),
+            None => (None, None, None),
         };
         let executed = operator_action.or(policy_action).ok_or(RolloutError::NoAction { episode, step })?;
         let intervention = operator_action.is_some() && policy_action.is_some();
@@ -110,6 +110,7 @@ pub fn run_episode_with(
             intervention,
             takeover_start,
             takeover_reason: if takeover_start { reason } else { None },
+            deviation_onset_step: if takeover_start { onset_before.map(|before| step.saturating_sub(before)) } else { None },
             reward: outcome.reward,
             terminated: outcome.terminated,
             truncated: outcome.truncated,

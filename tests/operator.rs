@@ -57,6 +57,8 @@ fn a_biased_policy_is_taken_over_after_the_reaction_delay() {
     let handover = &episode.steps[first];
     assert!(handover.takeover_start);
     assert_eq!(handover.takeover_reason, Some(TakeoverReason::Away));
+    assert_eq!(handover.deviation_onset_step, Some(0), "the ground truth: the deviation began at step 0");
+    assert!(episode.steps.iter().filter(|s| !s.takeover_start).all(|s| s.deviation_onset_step.is_none()));
     assert_eq!(handover.policy_action.as_deref(), Some(&rising_policy().0.0[..]), "the policy's action at the handover is kept");
     assert_ne!(handover.executed_action, handover.policy_action.clone().unwrap());
     for step in &episode.steps[..first] {
@@ -72,6 +74,10 @@ fn the_reaction_delay_is_configurable() {
     config.operator.reaction_delay_steps = 6;
     let episode = supervised(&config, &mut rising_policy(), 22);
     assert_eq!(episode.steps.iter().position(|s| s.intervention), Some(6));
+    // Every takeover waits out the delay after its deviation's first step.
+    for s in episode.steps.iter().filter(|s| s.takeover_start) {
+        assert_eq!(s.deviation_onset_step, Some(s.step - 6), "takeover at {}", s.step);
+    }
 }
 
 #[test]

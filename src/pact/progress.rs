@@ -611,6 +611,7 @@ mod tests {
             intervention: false,
             takeover_start: false,
             takeover_reason: None,
+            deviation_onset_step: None,
             reward: 0.0,
             terminated: false,
             truncated: false,

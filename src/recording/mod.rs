@@ -113,6 +113,11 @@ pub struct StepRecord {
     /// First step of a continuous takeover (the intervention point t_h).
     pub takeover_start: bool,
     pub takeover_reason: Option<TakeoverReason>,
+    /// On a takeover's first step: the step at which the deviation the (scripted) operator
+    /// reacted to began, the ground truth the detected segment is scored against. Absent for
+    /// a person's takeover, a needless one, and in older recordings.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub deviation_onset_step: Option<u32>,
     pub reward: f64,
     /// Ended by success.
     pub terminated: bool,

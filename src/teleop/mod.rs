@@ -37,4 +37,10 @@ pub trait InterventionSource {
     fn takeover_reason(&self) -> Option<TakeoverReason> {
         None
     }
+    /// For the takeover that began at the last `intervene` call: how many steps before it the
+    /// deviation the operator reacted to began (0: at the takeover step itself). `None` when
+    /// no takeover began, or when the source cannot know (a person; a needless takeover).
+    fn deviation_onset_steps_before(&self) -> Option<u32> {
+        None
+    }
 }

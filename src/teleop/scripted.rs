@@ -49,6 +49,8 @@ pub struct ScriptedOperator {
     /// Goal distance over the last `stall_window_steps + 1` watched steps.
     goal_history_m: VecDeque<f64>,
     started: Option<TakeoverReason>,
+    /// With `started`: steps between the deviation's first step and the takeover.
+    onset_steps_before: Option<u32>,
 }
 
 impl ScriptedOperator {
@@ -64,6 +66,7 @@ impl ScriptedOperator {
             takeover_steps: None,
             goal_history_m: VecDeque::new(),
             started: None,
+            onset_steps_before: None,
         }
     }
 
@@ -138,10 +141,12 @@ impl InterventionSource for ScriptedOperator {
         self.takeover_steps = None;
         self.goal_history_m.clear();
         self.started = None;
+        self.onset_steps_before = None;
     }
 
     fn intervene(&mut self, observation: &Observation, policy_action: &Action) -> Option<Action> {
         self.started = None;
+        self.onset_steps_before = None;
         if self.mode == Mode::Demonstrate {
             return Some(self.human_action(observation));
         }
@@ -161,6 +166,8 @@ impl InterventionSource for ScriptedOperator {
                 if self.deviation_steps > self.config.reaction_delay_steps {
                     self.takeover_steps = Some(1);
                     self.started = Some(reason);
+                    // The deviation has lasted `deviation_steps` steps, this one included.
+                    self.onset_steps_before = Some(self.deviation_steps as u32 - 1);
                     self.hesitation_left = 0;
                     return Some(self.human_action(observation));
                 }
@@ -175,5 +182,9 @@ impl InterventionSource for ScriptedOperator {
 
     fn takeover_reason(&self) -> Option<TakeoverReason> {
         self.started
+    }
+
+    fn deviation_onset_steps_before(&self) -> Option<u32> {
+        self.onset_steps_before
     }
 }
