@@ -426,7 +426,7 @@ fn a_report_runs_its_grid_and_writes_every_table_and_figure() {
     assert!(dir.path().join("rep/insertion/pact-no-correction-seed1/report.json").is_file());
     assert!(!dir.path().join("rep/press/pact-no-correction-seed0").exists());
     let report = std::fs::read_to_string(dir.path().join("rep/report.md")).unwrap();
-    for section in ["## The paper's claims", "## Table 1", "### insertion (60 env steps per run)", "### press", "## Table 2", "## Table 3", "## Table 4", "## Figures"] {
+    for section in ["## The paper's claims", "## Table 1", "### insertion (60 env steps per run)", "### press", "## Table 2", "## Table 3", "## Segment localisation against ground truth", "| insertion | W_reg = 8 |", "## Table 4", "## Figures"] {
         assert!(report.contains(section), "no {section:?} in\n{report}");
     }
     assert!(report.contains("| pact | 2 |") && report.contains("| hil-serl | 2 |") && report.contains("| pact-no-correction | 2 |"), "{report}");

@@ -12,6 +12,7 @@
 
 pub mod figures;
 pub mod kinematics;
+pub mod localisation;
 pub mod runs;
 pub mod stats;
 pub mod tables;
@@ -23,7 +24,9 @@ use serde::Serialize;
 
 use crate::pact::Algo;
 use crate::task::TaskName;
-use runs::{Paths, Run, RunReadError};
+use crate::pact::progress::{ProgressError, ProgressModel};
+use localisation::{LabelledCurve, Scores, SensitivityRow};
+use runs::{Paths, Recorded, Run, RunReadError};
 use stats::{Estimate, PairedComparison};
 use tables::{ArmComparison, ArmRow, CriticBiasRow, MotionQualityRow, Verdict};
 
@@ -33,6 +36,8 @@ pub enum ReportError {
     Run(#[from] RunReadError),
     #[error(transparent)]
     Figure(#[from] figures::FigureError),
+    #[error("{run}: the progress model: {source}")]
+    Progress { run: String, source: ProgressError },
     #[error("{path}: cannot write: {source}")]
     Write { path: String, source: std::io::Error },
 }
@@ -55,6 +60,23 @@ pub struct TaskResults {
     pub critic_bias: Vec<CriticBiasRow>,
     /// Paired over seeds: PACT's end-of-training critic bias minus HIL-SERL's.
     pub critic_bias_difference: Option<PairedComparison>,
+    /// The logged segments against the operator's true deviation onsets, per algorithm.
+    pub localisation: Vec<LocalisationRow>,
+    /// PACT's progress curves re-localised under other W_reg, delta_reg, K, W_fb (state runs;
+    /// a pixel model needs the frames).
+    pub sensitivity: Vec<SensitivityRow>,
+}
+
+/// Localisation against ground truth for one algorithm on one task.
+#[derive(Debug, Clone, Serialize)]
+pub struct LocalisationRow {
+    pub algo: String,
+    /// Per-seed means, intervals over seeds.
+    pub precision: Estimate,
+    pub recall: Estimate,
+    pub iou: Estimate,
+    /// Takeovers scored over all seeds.
+    pub takeovers: usize,
 }
 
 /// A claim of the paper and what the runs say of it.
@@ -110,18 +132,34 @@ pub fn write(out: &Path, tasks: &[TaskRuns], algos: &[Algo], command: &str, note
 
 fn task_results(t: &TaskRuns, algos: &[Algo]) -> Result<TaskResults, ReportError> {
     let mut motion_quality = Vec::new();
+    let mut localisation = Vec::new();
+    let mut sensitivity_curves = Vec::new();
+    let mut segment_config = None;
     for &algo in algos.iter().filter(|a| matches!(a, Algo::Pact | Algo::HilSerl)) {
         let runs: Vec<&Run> = t.runs.iter().filter(|r| r.algo == algo).collect();
         let window = tables::median_segment_steps(&runs);
-        let mut measured = Vec::new();
+        let (mut measured, mut scored) = (Vec::new(), Vec::new());
         for run in &runs {
-            let paths = Paths::read(&run.dir)?;
+            let recorded = Recorded::read(&run.dir)?;
+            let paths = recorded.paths();
             if let Some(m) = tables::run_motion(run, &paths, window) {
                 measured.push((run.seed, m));
             }
+            if let Some(s) = logged_scores(run, &paths) {
+                scored.push(s);
+            }
+            if algo == Algo::Pact && run.observations == crate::vision::ObservationMode::State {
+                sensitivity_curves.extend(curves(run, &recorded, &paths)?);
+                segment_config.get_or_insert_with(|| run.segments.clone());
+            }
         }
         motion_quality.extend(tables::motion_row(algo, &measured, window));
+        let of = |f: fn(&Scores) -> f64| stats::bootstrap_mean(&scored.iter().map(f).collect::<Vec<_>>());
+        if let (Some(precision), Some(recall), Some(iou)) = (of(|s| s.precision), of(|s| s.recall), of(|s| s.iou)) {
+            localisation.push(LocalisationRow { algo: algo.name().to_string(), precision, recall, iou, takeovers: scored.iter().map(|s| s.takeovers).sum() });
+        }
     }
+    let sensitivity = segment_config.map(|base| localisation::sensitivity(&sensitivity_curves, &base)).unwrap_or_default();
     let bias_of = |algo: Algo| t.runs.iter().filter(|r| r.algo == algo).filter_map(|r| r.critic_bias(tables::END_OF_TRAINING_EPISODES).0.map(|b| (r.seed, b))).collect::<Vec<_>>();
     Ok(TaskResults {
         task: t.task.as_str().to_string(),
@@ -131,7 +169,39 @@ fn task_results(t: &TaskRuns, algos: &[Algo]) -> Result<TaskResults, ReportError
         motion_quality,
         critic_bias: tables::critic_bias_rows(&t.runs, algos),
         critic_bias_difference: stats::paired(&bias_of(Algo::Pact), &bias_of(Algo::HilSerl)),
+        localisation,
+        sensitivity,
     })
+}
+
+/// The run's logged segments scored against the onsets its recording holds.
+fn logged_scores(run: &Run, paths: &Paths) -> Option<Scores> {
+    let overlaps: Vec<localisation::Overlap> = run
+        .episodes
+        .iter()
+        .flat_map(|row| {
+            let onsets = paths.episodes.iter().find(|p| p.episode == row.episode).map(|p| p.onsets.as_slice()).unwrap_or_default();
+            row.segments
+                .iter()
+                .filter_map(|&(a, r, t_h)| onsets.iter().find(|(h, _)| *h == t_h).map(|&(_, onset)| localisation::overlap((a, r), onset, t_h)))
+                .collect::<Vec<_>>()
+        })
+        .collect();
+    localisation::mean_scores(&overlaps)
+}
+
+/// The run's progress model over every recorded episode with a known onset.
+fn curves(run: &Run, recorded: &Recorded, paths: &Paths) -> Result<Vec<LabelledCurve>, ReportError> {
+    let progress_error = |source| ReportError::Progress { run: run.dir.display().to_string(), source };
+    let model = ProgressModel::load(&run.dir.join("progress"), &crate::device::Backend::Flex.device()).map_err(progress_error)?;
+    let mut out = Vec::new();
+    for (episode, path) in recorded.episodes.iter().zip(&paths.episodes) {
+        if path.onsets.is_empty() {
+            continue;
+        }
+        out.push(LabelledCurve { progress: model.predict(&episode.steps).map_err(progress_error)?, intervening: path.intervening.clone(), onsets: path.onsets.clone() });
+    }
+    Ok(out)
 }
 
 fn comparison<'a>(r: &'a TaskResults, metric: &str, other: Algo) -> Option<&'a ArmComparison> {
@@ -254,6 +324,29 @@ fn markdown(results: &Results, figures: &[(String, String, String)], notes: &str
     for r in &results.tasks {
         for b in &r.critic_bias {
             let _ = writeln!(md, "| {} | {} | {} | {} |", r.task, b.algo, b.end_of_training.format(1.0, 3), b.whole_run.format(1.0, 3));
+        }
+    }
+    let _ = writeln!(
+        md,
+        "\n## Segment localisation against ground truth\n\nBeyond the paper: the simulated operator logs when the deviation behind each takeover began, so the true window before an intervention point t_h is [onset, t_h - 1]. Each detected segment [t_a, t_r] is scored by precision, recall and IoU over steps (per-seed means, intervals over seeds). Time scale: steps of the 10 Hz control loop; the defaults keep the paper's W_reg = 4, delta_reg = 0.045, K = 3, W_fb = 5 in steps (its episodes run about 400 steps, ours 10-100), and the sensitivity rows re-localise PACT's recorded progress curves with one parameter changed at a time (all seeds' takeovers pooled).\n\n| task | algorithm | precision | recall | IoU | takeovers |\n|---|---|---|---|---|---|"
+    );
+    for r in &results.tasks {
+        for l in &r.localisation {
+            let _ = writeln!(md, "| {} | {} | {} | {} | {} | {} |", r.task, l.algo, l.precision.format(1.0, 2), l.recall.format(1.0, 2), l.iou.format(1.0, 2), l.takeovers);
+        }
+    }
+    let _ = writeln!(md, "\n| task | setting | precision | recall | IoU | takeovers |\n|---|---|---|---|---|---|");
+    for r in &results.tasks {
+        for row in &r.sensitivity {
+            let setting = if row.parameter == "default" { "defaults".to_string() } else { format!("{} = {}", row.parameter, row.value) };
+            match &row.scores {
+                Some(s) => {
+                    let _ = writeln!(md, "| {} | {setting} | {:.2} | {:.2} | {:.2} | {} |", r.task, s.precision, s.recall, s.iou, s.takeovers);
+                }
+                None => {
+                    let _ = writeln!(md, "| {} | {setting} | – | – | – | 0 |", r.task);
+                }
+            }
         }
     }
     let _ = writeln!(

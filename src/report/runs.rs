@@ -64,6 +64,9 @@ pub struct Run {
     pub algo: Algo,
     pub seed: u64,
     pub control_hz: f64,
+    pub observations: crate::vision::ObservationMode,
+    /// The run's segment localisation settings.
+    pub segments: crate::config::SegmentConfig,
     pub env_steps: u64,
     pub wall_s: f64,
     /// Final evaluation on the held-out seeds.
@@ -108,6 +111,8 @@ impl Run {
             algo,
             seed,
             control_hz: config.control.control_hz,
+            observations: config.vision.observations,
+            segments: config.pact.segments.clone(),
             env_steps: report.env_steps,
             wall_s: report.wall_s,
             success_rate: final_eval.success_rate,
@@ -214,24 +219,51 @@ fn format(path: &Path, detail: String) -> RunReadError {
     RunReadError::Format { path: path.to_path_buf(), detail }
 }
 
-/// The TCP paths of a run's training episodes (episode number -> positions per step, with
-/// the operator's flags) and of its demonstrations, for path efficiency and direction
-/// deviation.
+/// One training episode's TCP path (base frame, metres, per step), who executed each step,
+/// and the true deviation onset of each takeover as (t_h, onset).
+#[derive(Debug, Clone, PartialEq)]
+pub struct EpisodePath {
+    pub episode: u64,
+    pub positions: Vec<[f64; 3]>,
+    pub intervening: Vec<bool>,
+    pub onsets: Vec<(usize, usize)>,
+}
+
+/// The TCP paths of a run's training episodes and of its demonstrations, for path efficiency,
+/// direction deviation and localisation against the onsets.
 pub struct Paths {
-    pub episodes: Vec<(u64, Vec<[f64; 3]>, Vec<bool>)>,
+    pub episodes: Vec<EpisodePath>,
     pub demos: Vec<Vec<[f64; 3]>>,
 }
 
-impl Paths {
+/// A run's recordings: its training episodes (a crashed run's complete ones) and its
+/// demonstrations.
+pub struct Recorded {
+    pub episodes: Vec<recording::Episode>,
+    pub demos: Vec<recording::Episode>,
+}
+
+impl Recorded {
     pub fn read(run: &Path) -> Result<Self, RunReadError> {
+        Ok(Self {
+            episodes: recording::read(&run.join("episodes.mcap"), true)?.episodes,
+            demos: recording::read(&run.join("demos.mcap"), false)?.episodes,
+        })
+    }
+
+    pub fn paths(&self) -> Paths {
         let positions = |e: &recording::Episode| e.steps.iter().map(|s| s.tcp_in_base.position_m).collect::<Vec<_>>();
-        let episodes = recording::read(&run.join("episodes.mcap"), true)?
+        let episodes = self
             .episodes
             .iter()
-            .map(|e| (e.summary.episode, positions(e), e.steps.iter().map(|s| s.intervention).collect()))
+            .map(|e| EpisodePath {
+                episode: e.summary.episode,
+                positions: positions(e),
+                intervening: e.steps.iter().map(|s| s.intervention).collect(),
+                onsets: e.steps.iter().filter(|s| s.takeover_start).filter_map(|s| Some((s.step as usize, s.deviation_onset_step? as usize))).collect(),
+            })
             .collect();
-        let demos = recording::read(&run.join("demos.mcap"), false)?.episodes.iter().map(positions).collect();
-        Ok(Self { episodes, demos })
+        Paths { episodes, demos: self.demos.iter().map(positions).collect() }
     }
 }
 

@@ -138,7 +138,8 @@ pub fn run_motion(run: &Run, paths: &Paths, window_steps: usize) -> Option<RunMo
     let mut seg = (Vec::new(), Vec::new());
     let mut normal = (Vec::new(), Vec::new());
     for row in run.episodes.iter().filter(|e| !e.segments.is_empty()) {
-        let Some((_, positions, intervening)) = paths.episodes.iter().find(|(n, _, _)| *n == row.episode) else { continue };
+        let Some(path) = paths.episodes.iter().find(|p| p.episode == row.episode) else { continue };
+        let (positions, intervening) = (&path.positions, &path.intervening);
         let spans: Vec<(usize, usize)> = row.segments.iter().map(|&(a, r, _)| (a, r)).filter(|&(_, r)| r < positions.len()).collect();
         let measure = |span: (usize, usize), into: &mut (Vec<f64>, Vec<f64>)| {
             let path = &positions[span.0..=span.1];
@@ -267,7 +268,7 @@ impl Verdict {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::report::runs::{CurvePoint, EpisodeRow};
+    use crate::report::runs::{CurvePoint, EpisodePath, EpisodeRow};
 
     fn run(algo: Algo, seed: u64, success_rate: f64, operator_steps: u32) -> Run {
         let episodes = (0..4)
@@ -288,6 +289,8 @@ mod tests {
             algo,
             seed,
             control_hz: 10.0,
+            observations: Default::default(),
+            segments: Default::default(),
             env_steps: 100,
             wall_s: 120.0,
             success_rate,
@@ -354,7 +357,7 @@ mod tests {
         let positions: Vec<[f64; 3]> = (0..10).map(|t| [0.01 * t as f64, if (3..=5).contains(&t) && t % 2 == 0 { 0.01 } else { 0.0 }, 0.0]).collect();
         let intervening: Vec<bool> = (0..10).map(|t| (6..8).contains(&t)).collect();
         let demo: Vec<[f64; 3]> = (0..10).map(|t| [0.01 * t as f64, 0.0, 0.0]).collect();
-        let paths = Paths { episodes: vec![(0, positions, intervening)], demos: vec![demo] };
+        let paths = Paths { episodes: vec![EpisodePath { episode: 0, positions, intervening, onsets: vec![(6, 3)] }], demos: vec![demo] };
         let m = run_motion(&r, &paths, 3).unwrap();
         // The segment 3-5: y goes 0, 0.01, 0 while x advances 0.02: net 0.02 over
         // 2 * sqrt(0.01^2 + 0.01^2) = 0.02828: eta 0.7071; its net direction is +x: 0 degrees.
