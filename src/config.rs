@@ -281,6 +281,10 @@ pub struct OperatorConfig {
     pub on_track_lateral_m: f64,
     /// ... and yaw error below this.
     pub on_track_yaw_rad: f64,
+    /// `expert`: the task expert's corrections, a takeover exactly `reaction_delay_steps`
+    /// after each deviation began; `human_like`: a fallible person (`[operator.human_like]`).
+    pub profile: crate::teleop::scripted::OperatorProfile,
+    pub human_like: crate::teleop::scripted::HumanLikeConfig,
 }
 
 impl Default for OperatorConfig {
@@ -304,6 +308,8 @@ impl Default for OperatorConfig {
             max_contact_force_n: 20.0,
             on_track_lateral_m: 0.004,
             on_track_yaw_rad: 0.06,
+            profile: crate::teleop::scripted::OperatorProfile::Expert,
+            human_like: crate::teleop::scripted::HumanLikeConfig::default(),
         }
     }
 }
@@ -797,6 +803,9 @@ impl Config {
         }
         if o.stall_window_steps == 0 {
             return invalid("operator.stall_window_steps", "must be at least 1".into());
+        }
+        if let Err((field, problem)) = o.human_like.validate() {
+            return invalid(field, problem);
         }
         let sac = &self.sac;
         if !(0.0..1.0).contains(&sac.gamma) {

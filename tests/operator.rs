@@ -155,3 +155,112 @@ fn a_good_policy_is_left_alone() {
     assert!(episode.summary.success);
     assert_eq!(episode.summary.takeovers, 0);
 }
+
+/// The task expert driving as the policy: nothing for a supervising operator to correct.
+struct ExpertPolicy(Box<dyn pact::task::TaskExpert>);
+
+impl Policy for ExpertPolicy {
+    fn reset(&mut self, _seed: u64) {}
+    fn act(&mut self, observation: &Observation) -> Action {
+        self.0.action(observation)
+    }
+}
+
+fn human_like(configure: impl FnOnce(&mut pact::teleop::scripted::HumanLikeConfig)) -> Config {
+    let mut config = Config::default();
+    config.operator.profile = pact::teleop::scripted::OperatorProfile::HumanLike;
+    let h = &mut config.operator.human_like;
+    (h.late_probability, h.miss_probability, h.false_alarm_probability, h.early_handback_probability) = (0.0, 0.0, 0.0, 0.0);
+    configure(h);
+    config.validate("test").unwrap();
+    config
+}
+
+#[test]
+fn the_human_like_operator_draws_its_reaction_delay_per_deviation() {
+    // The rising policy deviates from step 0, so the first takeover comes after the drawn delay.
+    let config = human_like(|h| h.reaction_delay_steps = [2, 6]);
+    let mut counts = [0usize; 7];
+    for seed in 0..300 {
+        let episode = supervised(&config, &mut rising_policy(), seed);
+        let first = episode.steps.iter().find(|s| s.takeover_start).expect("every deviation is caught when none is missed");
+        assert_eq!(first.deviation_onset_step, Some(0));
+        counts[first.step as usize] += 1;
+    }
+    // Uniform on 2..=6: 60 each of 300, give or take sampling noise (binomial std 6.9).
+    assert_eq!(counts[..2], [0, 0]);
+    for (delay, n) in counts.iter().enumerate().skip(2) {
+        assert!((35..=85).contains(n), "delay {delay}: {n} of 300 ({counts:?})");
+    }
+    // Late reactions add their extra steps; a missed deviation is never taken over.
+    let late = human_like(|h| {
+        h.reaction_delay_steps = [2, 2];
+        h.late_probability = 1.0;
+        h.late_extra_steps = [4, 4];
+    });
+    assert_eq!(supervised(&late, &mut rising_policy(), 1).steps.iter().position(|s| s.takeover_start), Some(6));
+    let missed = human_like(|h| h.miss_probability = 1.0);
+    assert!(supervised(&missed, &mut rising_policy(), 2).steps.iter().all(|s| !s.intervention), "the rising policy deviates throughout: one deviation, missed");
+}
+
+#[test]
+fn the_human_like_operator_raises_false_alarms_at_its_configured_rate() {
+    let p = 0.05;
+    let config = human_like(|h| h.false_alarm_probability = p);
+    let (mut false_alarms, mut watched) = (0usize, 0usize);
+    // The expert finishes in about 8 steps: 150 episodes watch over a thousand.
+    for seed in 0..150 {
+        let (mut env, mut operator) = operator(&config, Mode::Supervise);
+        let (_, expert) = SimEnv::with_expert(&config).unwrap();
+        let episode = run_episode(&mut env, Some(&mut ExpertPolicy(expert)), Some(&mut operator), 0, derive_seed(7, seed), &|| false).unwrap();
+        for s in &episode.steps {
+            if s.takeover_start && s.takeover_reason == Some(TakeoverReason::FalseAlarm) {
+                assert_eq!(s.deviation_onset_step, None, "a needless takeover has no deviation behind it");
+                false_alarms += 1;
+            }
+            // A false alarm can start on any step the operator watches.
+            watched += (!s.intervention || s.takeover_start) as usize;
+        }
+    }
+    let rate = false_alarms as f64 / watched as f64;
+    // Within about three binomial standard deviations of p.
+    let std = (p * (1.0 - p) / watched as f64).sqrt();
+    assert!(watched > 1000 && (rate - p).abs() < 3.5 * std + 0.002, "{false_alarms} false alarms in {watched} watched steps: {rate:.4} vs {p}");
+}
+
+#[test]
+fn human_like_corrections_are_not_the_experts() {
+    let expert_config = Config::default();
+    let noisy = human_like(|h| {
+        h.correction_noise_std = 0.3;
+        h.correction_suboptimality = 0.5;
+    });
+    // The same seed: the expert profile's corrections against the human-like one's.
+    let a = supervised(&expert_config, &mut rising_policy(), 5);
+    let b = supervised(&noisy, &mut rising_policy(), 5);
+    let corrections = |e: &Episode| e.steps.iter().filter(|s| s.intervention).map(|s| s.executed_action.clone()).collect::<Vec<_>>();
+    assert!(!corrections(&a).is_empty() && !corrections(&b).is_empty());
+    assert_ne!(corrections(&a)[0], corrections(&b)[0]);
+    // Early handbacks: with probability 1 every takeover lasts exactly min_takeover_steps.
+    let early = human_like(|h| h.early_handback_probability = 1.0);
+    let e = supervised(&early, &mut rising_policy(), 6);
+    let flags: Vec<bool> = e.steps.iter().map(|s| s.intervention).collect();
+    let first = flags.iter().position(|f| *f).unwrap();
+    let len = flags[first..].iter().take_while(|f| **f).count();
+    assert!(len == early.operator.min_takeover_steps || first + len == flags.len(), "takeover of {len} steps");
+}
+
+#[test]
+fn a_bad_human_like_table_names_its_field() {
+    for (edit, field) in [
+        ("late_extra_steps = [5, 2]", "operator.human_like.late_extra_steps"),
+        ("miss_probability = 1.5", "operator.human_like.miss_probability"),
+        ("correction_noise_std = -0.1", "operator.human_like.correction_noise_std"),
+    ] {
+        let text = format!("[operator]\nprofile = \"human_like\"\n\n[operator.human_like]\n{edit}\n");
+        let err = Config::from_toml_str(&text, "op.toml").unwrap_err().to_string();
+        assert!(err.contains(field) && err.contains("op.toml"), "{err}");
+    }
+    let err = Config::from_toml_str("[operator]\nprofile = \"sloppy\"\n", "op.toml").unwrap_err().to_string();
+    assert!(err.contains("sloppy") || err.contains("profile"), "{err}");
+}

@@ -128,6 +128,10 @@ pub struct TrainArgs {
     /// --resume (a run keeps what it observes) or --demos (files carry no frames to encode).
     #[arg(long, value_enum)]
     pub obs: Option<ObsArg>,
+    /// Who supervises the simulated runs: the expert operator, or the fallible human-like one
+    /// (default: the config's operator.profile). Not with --resume.
+    #[arg(long, value_enum)]
+    pub operator: Option<OperatorArg>,
     /// Env steps to train for (default: training.max_env_steps).
     #[arg(long)]
     pub steps: Option<u64>,
@@ -175,6 +179,15 @@ pub struct EvalArgs {
     pub force: bool,
     #[arg(long, value_enum, default_value = "flex")]
     pub backend: BackendArg,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum OperatorArg {
+    /// The task expert's corrections, every deviation caught after the reaction delay.
+    Expert,
+    /// Variable and missed reactions, needless takeovers, noisy partly misdirected
+    /// corrections, early handbacks (`[operator.human_like]`).
+    HumanLike,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -353,6 +366,9 @@ pub struct ReportArgs {
     /// What the learned models observe.
     #[arg(long, value_enum, default_value = "state")]
     pub obs: ObsArg,
+    /// Who supervises the runs (default: each task config's operator.profile, the expert).
+    #[arg(long, value_enum)]
+    pub operator: Option<OperatorArg>,
     /// Runs at once (each is one process on one core, in the reproducible sync runtime).
     #[arg(long, default_value_t = 2)]
     pub jobs: usize,

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 
 pub use args::Args;
-use args::{AlgoArg, BackendArg, CameraArg, CommandArgs, EncoderArgs, ObsArg, ConfigArgs, PolicyArg, ProgressArgs, RobotArg, RunArgs, RuntimeArg};
+use args::{AlgoArg, BackendArg, CameraArg, CommandArgs, EncoderArgs, ObsArg, OperatorArg, ConfigArgs, PolicyArg, ProgressArgs, RobotArg, RunArgs, RuntimeArg};
 use crate::camera::CameraName;
 use crate::vision::ObservationMode;
 use crate::robot::Robot;
@@ -80,6 +80,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                     anyhow::bail!("--resume continues the checkpoint's observations ({:?}); --obs cannot change them", config.vision.observations);
                 }
                 config.vision.observations = observation_mode(obs);
+            }
+            if let Some(operator) = train.operator {
+                if resume.is_some() {
+                    anyhow::bail!("--resume continues with the checkpoint's operator; --operator cannot change it");
+                }
+                config.operator.profile = operator_profile(operator);
             }
             // A fresh pixel run takes the task's pixel budget; a resumed one its checkpoint's.
             if let (None, ObservationMode::Pixels, Some(steps)) = (&resume, config.vision.observations, config.training.pixel_max_env_steps) {
@@ -224,6 +230,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 steps: report.steps,
                 quick: report.quick,
                 observations: observation_mode(report.obs),
+                operator: report.operator.map(operator_profile),
                 jobs: report.jobs,
                 out: report.out,
             })
@@ -302,6 +309,13 @@ fn checkpoint_config(checkpoint: &Path) -> anyhow::Result<Config> {
 /// The first value that appears twice.
 fn repeated<T: PartialEq>(values: &[T]) -> Option<&T> {
     values.iter().enumerate().find(|(i, v)| values[..*i].contains(v)).map(|(_, v)| v)
+}
+
+fn operator_profile(arg: OperatorArg) -> crate::teleop::scripted::OperatorProfile {
+    match arg {
+        OperatorArg::Expert => crate::teleop::scripted::OperatorProfile::Expert,
+        OperatorArg::HumanLike => crate::teleop::scripted::OperatorProfile::HumanLike,
+    }
 }
 
 fn observation_mode(arg: ObsArg) -> ObservationMode {

@@ -122,6 +122,8 @@ pub struct ReportSettings {
     /// The small grid.
     pub quick: bool,
     pub observations: crate::vision::ObservationMode,
+    /// Overrides every run's operator profile.
+    pub operator: Option<crate::teleop::scripted::OperatorProfile>,
     pub jobs: usize,
     pub out: PathBuf,
 }

@@ -19,6 +19,7 @@ use crate::pact::Algo;
 use crate::report::TaskRuns;
 use crate::report::runs::Run;
 use crate::task::TaskName;
+use crate::teleop::scripted::OperatorProfile;
 use crate::vision::ObservationMode;
 
 /// Env steps per run of the full report, per task. Sized so the default grid (PACT and
@@ -147,6 +148,9 @@ fn command(settings: &ReportSettings) -> String {
     if settings.observations == ObservationMode::Pixels {
         command += " --obs pixels";
     }
+    if let Some(profile) = settings.operator {
+        command += &format!(" --operator {}", operator_name(profile));
+    }
     if let Some(config) = &settings.config {
         command += &format!(" --config {}", config.display());
     }
@@ -156,7 +160,7 @@ fn command(settings: &ReportSettings) -> String {
 fn notes(settings: &ReportSettings) -> String {
     let budgets: Vec<String> = settings.tasks.iter().map(|&t| format!("{t} {}", budget(settings, t))).collect();
     format!(
-        "Grid: {} seeds (0-{}) per arm; env steps per run: {}; observations: {}; the simulated operator of each task's config (its expert controller's corrections); every run `pact train --runtime sync`, one core each, {} at a time on this machine. The ablations (C1: pact-no-correction, C2: pact-no-preference) run on {} only.",
+        "Grid: {} seeds (0-{}) per arm; env steps per run: {}; observations: {}; operator: {}; every run `pact train --runtime sync`, one core each, {} at a time on this machine. The ablations (C1: pact-no-correction, C2: pact-no-preference) run on {} only.",
         settings.seeds,
         settings.seeds.saturating_sub(1),
         budgets.join(", "),
@@ -164,9 +168,20 @@ fn notes(settings: &ReportSettings) -> String {
             ObservationMode::State => "privileged state",
             ObservationMode::Pixels => "camera frames and proprioception",
         },
+        match settings.operator {
+            None | Some(OperatorProfile::Expert) => "the simulated expert (the task expert's corrections, every deviation caught after the reaction delay)",
+            Some(OperatorProfile::HumanLike) => "the simulated human-like operator (variable and missed reactions, needless takeovers, noisy partly misdirected corrections, early handbacks)",
+        },
         settings.jobs,
         settings.ablation_tasks.iter().map(|t| t.as_str()).collect::<Vec<_>>().join(", ")
     )
+}
+
+fn operator_name(profile: OperatorProfile) -> &'static str {
+    match profile {
+        OperatorProfile::Expert => "expert",
+        OperatorProfile::HumanLike => "human-like",
+    }
 }
 
 /// A run's log, beside its directory (inside, it would count as a run already there).
@@ -185,6 +200,9 @@ fn spawn(exe: &Path, settings: &ReportSettings, job: &Job) -> anyhow::Result<Chi
     command.arg("--steps").arg(job.steps.to_string());
     if settings.observations == ObservationMode::Pixels {
         command.args(["--obs", "pixels"]);
+    }
+    if let Some(profile) = settings.operator {
+        command.args(["--operator", operator_name(profile)]);
     }
     if let Some(config) = &settings.config {
         command.arg("--config").arg(config);
@@ -212,6 +230,7 @@ mod tests {
             steps: None,
             quick: false,
             observations: ObservationMode::State,
+            operator: None,
             jobs: 2,
             out: "out".into(),
         }

@@ -24,6 +24,9 @@ pub enum TakeoverReason {
     Grasp,
     /// The person grabbed the device (real operator: no reason is known).
     Manual,
+    /// A needless takeover: the human-like simulated operator stepped in while the policy was
+    /// doing fine.
+    FalseAlarm,
 }
 
 /// Anything that can override the policy.

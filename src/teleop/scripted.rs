@@ -12,12 +12,21 @@
 //!   deviation starting at step t0 and persisting, the takeover begins at t0 + delay;
 //! - it keeps control for at least `min_takeover_steps` and until the task is back on track,
 //!   then hands back and starts watching afresh.
+//!
+//! That is the `expert` profile: every deviation is caught after exactly the delay, and the
+//! corrections are the task expert's. The `human_like` profile ([`HumanLikeConfig`]) makes
+//! the person fallible, so the corrective actions PACT learns from are not an oracle's: a
+//! reaction delay drawn per deviation, some reactions late and some deviations missed,
+//! needless takeovers while the policy is fine, noisier and partly misdirected corrections,
+//! and some handbacks before the task is back on track.
 
 use std::collections::VecDeque;
 
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 use rand_distr::{Distribution, Normal};
+
+use serde::{Deserialize, Serialize};
 
 use super::{InterventionSource, TakeoverReason};
 use crate::config::OperatorConfig;
@@ -33,6 +42,84 @@ const MIN_EXPERT_SPEED: f64 = 0.1;
 pub enum Mode {
     Demonstrate,
     Supervise,
+}
+
+/// `operator.profile`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum OperatorProfile {
+    /// The task expert's corrections after exactly `reaction_delay_steps`.
+    #[default]
+    Expert,
+    /// A fallible person ([`HumanLikeConfig`]).
+    HumanLike,
+}
+
+/// `[operator.human_like]`: how a supervising person falls short of the expert. Probabilities
+/// are per deviation, per watched step or per takeover, as each field says.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct HumanLikeConfig {
+    /// Reaction delay, steps, drawn uniformly in [min, max] for every deviation (replaces
+    /// `operator.reaction_delay_steps`).
+    pub reaction_delay_steps: [usize; 2],
+    /// Chance per deviation that the reaction comes late, by extra steps drawn uniformly in
+    /// `late_extra_steps`.
+    pub late_probability: f64,
+    pub late_extra_steps: [usize; 2],
+    /// Chance per deviation that it is missed: no takeover until it ends.
+    pub miss_probability: f64,
+    /// Chance per watched step without a deviation of a needless takeover.
+    pub false_alarm_probability: f64,
+    /// Extra Gaussian noise on every corrective action component (action units).
+    pub correction_noise_std: f64,
+    /// Fraction by which each takeover's translations are bent towards a direction drawn at
+    /// random for that takeover (0: the expert's direction).
+    pub correction_suboptimality: f64,
+    /// Chance per takeover of handing back as soon as `min_takeover_steps` have passed,
+    /// whether or not the task is back on track.
+    pub early_handback_probability: f64,
+}
+
+impl Default for HumanLikeConfig {
+    fn default() -> Self {
+        Self {
+            reaction_delay_steps: [2, 6],
+            late_probability: 0.15,
+            late_extra_steps: [3, 8],
+            miss_probability: 0.1,
+            false_alarm_probability: 0.01,
+            correction_noise_std: 0.15,
+            correction_suboptimality: 0.3,
+            early_handback_probability: 0.15,
+        }
+    }
+}
+
+impl HumanLikeConfig {
+    /// The table's own rules; the error names the field.
+    pub fn validate(&self) -> Result<(), (&'static str, String)> {
+        for (field, [lo, hi]) in [("operator.human_like.reaction_delay_steps", self.reaction_delay_steps), ("operator.human_like.late_extra_steps", self.late_extra_steps)] {
+            if lo > hi {
+                return Err((field, format!("must be [min, max] with min <= max, got [{lo}, {hi}]")));
+            }
+        }
+        for (field, p) in [
+            ("operator.human_like.late_probability", self.late_probability),
+            ("operator.human_like.miss_probability", self.miss_probability),
+            ("operator.human_like.false_alarm_probability", self.false_alarm_probability),
+            ("operator.human_like.correction_suboptimality", self.correction_suboptimality),
+            ("operator.human_like.early_handback_probability", self.early_handback_probability),
+        ] {
+            if !(0.0..=1.0).contains(&p) {
+                return Err((field, format!("must be in [0, 1], got {p}")));
+            }
+        }
+        if !(0.0..=1.0).contains(&self.correction_noise_std) {
+            return Err(("operator.human_like.correction_noise_std", format!("must be in [0, 1] (action units), got {}", self.correction_noise_std)));
+        }
+        Ok(())
+    }
 }
 
 pub struct ScriptedOperator {
@@ -51,6 +138,11 @@ pub struct ScriptedOperator {
     started: Option<TakeoverReason>,
     /// With `started`: steps between the deviation's first step and the takeover.
     onset_steps_before: Option<u32>,
+    /// How long the current deviation must last before a takeover (`None`: it is missed).
+    reaction_steps: Option<usize>,
+    /// The current takeover's misdirection (unit vector) and whether it hands back early.
+    takeover_direction: Option<[f64; 3]>,
+    hand_back_early: bool,
 }
 
 impl ScriptedOperator {
@@ -67,7 +159,60 @@ impl ScriptedOperator {
             goal_history_m: VecDeque::new(),
             started: None,
             onset_steps_before: None,
+            reaction_steps: None,
+            takeover_direction: None,
+            hand_back_early: false,
         }
+    }
+
+    fn human_like(&self) -> Option<&HumanLikeConfig> {
+        (self.config.profile == OperatorProfile::HumanLike).then_some(&self.config.human_like)
+    }
+
+    /// A new deviation began: how long it must last before this operator takes over.
+    fn draw_reaction(&mut self) -> Option<usize> {
+        let Some(h) = self.human_like().cloned() else { return Some(self.config.reaction_delay_steps) };
+        if self.rng.random_bool(h.miss_probability) {
+            return None;
+        }
+        let [lo, hi] = h.reaction_delay_steps;
+        let mut delay = self.rng.random_range(lo..=hi);
+        if self.rng.random_bool(h.late_probability) {
+            let [lo, hi] = h.late_extra_steps;
+            delay += self.rng.random_range(lo..=hi);
+        }
+        Some(delay)
+    }
+
+    /// Takes control now, for `reason`; `onset_steps_before` as the trait describes.
+    fn take_over(&mut self, reason: TakeoverReason, onset_steps_before: Option<u32>) {
+        self.takeover_steps = Some(1);
+        self.started = Some(reason);
+        self.onset_steps_before = onset_steps_before;
+        self.hesitation_left = 0;
+        if let Some(h) = self.human_like().cloned() {
+            let normal = Normal::new(0.0, 1.0).expect("unit normal");
+            let v: [f64; 3] = std::array::from_fn(|_| normal.sample(&mut self.rng));
+            let n = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt().max(1e-9);
+            self.takeover_direction = Some([v[0] / n, v[1] / n, v[2] / n]);
+            self.hand_back_early = self.rng.random_bool(h.early_handback_probability);
+        }
+    }
+
+    /// The person's action while correcting: the expert's as [`Self::human_action`] gives it,
+    /// and for a human-like operator bent towards the takeover's direction and noisier.
+    fn corrective_action(&mut self, observation: &Observation) -> Action {
+        let mut action = self.human_action(observation);
+        let (Some(h), Some(direction)) = (self.human_like().cloned(), self.takeover_direction) else { return action };
+        let speed = action.translation().norm();
+        let noise = Normal::new(0.0, h.correction_noise_std.max(1e-12)).expect("validated noise std");
+        for (i, value) in action.0[..ACTION_DIM - 1].iter_mut().enumerate() {
+            if i < 3 {
+                *value = (1.0 - h.correction_suboptimality) * *value + h.correction_suboptimality * speed * direction[i];
+            }
+            *value = (*value + noise.sample(&mut self.rng)).clamp(-1.0, 1.0);
+        }
+        action
     }
 
     pub fn mode(&self) -> Mode {
@@ -142,6 +287,9 @@ impl InterventionSource for ScriptedOperator {
         self.goal_history_m.clear();
         self.started = None;
         self.onset_steps_before = None;
+        self.reaction_steps = None;
+        self.takeover_direction = None;
+        self.hand_back_early = false;
     }
 
     fn intervene(&mut self, observation: &Observation, policy_action: &Action) -> Option<Action> {
@@ -151,30 +299,37 @@ impl InterventionSource for ScriptedOperator {
             return Some(self.human_action(observation));
         }
         if let Some(steps) = self.takeover_steps {
-            if steps >= self.config.min_takeover_steps && self.expert.on_track(observation) {
+            if steps >= self.config.min_takeover_steps && (self.hand_back_early || self.expert.on_track(observation)) {
                 self.takeover_steps = None;
                 self.deviation_steps = 0;
                 self.goal_history_m.clear();
+                self.takeover_direction = None;
+                self.hand_back_early = false;
             } else {
                 self.takeover_steps = Some(steps + 1);
-                return Some(self.human_action(observation));
+                return Some(self.corrective_action(observation));
             }
         }
         match self.deviation(observation, policy_action) {
             Some(reason) => {
                 self.deviation_steps += 1;
-                if self.deviation_steps > self.config.reaction_delay_steps {
-                    self.takeover_steps = Some(1);
-                    self.started = Some(reason);
+                if self.deviation_steps == 1 {
+                    self.reaction_steps = self.draw_reaction();
+                }
+                if self.reaction_steps.is_some_and(|delay| self.deviation_steps > delay) {
                     // The deviation has lasted `deviation_steps` steps, this one included.
-                    self.onset_steps_before = Some(self.deviation_steps as u32 - 1);
-                    self.hesitation_left = 0;
-                    return Some(self.human_action(observation));
+                    self.take_over(reason, Some(self.deviation_steps as u32 - 1));
+                    return Some(self.corrective_action(observation));
                 }
                 None
             }
             None => {
                 self.deviation_steps = 0;
+                let false_alarm = self.human_like().map_or(0.0, |h| h.false_alarm_probability);
+                if false_alarm > 0.0 && self.rng.random_bool(false_alarm) {
+                    self.take_over(TakeoverReason::FalseAlarm, None);
+                    return Some(self.corrective_action(observation));
+                }
                 None
             }
         }
