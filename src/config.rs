@@ -419,6 +419,11 @@ pub struct PactConfig {
     /// Actor side: the mean-space preference loss lambda_pref L_pref (Eq. 9-10). Off is
     /// ablation C2.
     pub preference_loss: bool,
+    /// The repulsion term 1 / (||tanh(mu) - a_pi||^2 + epsilon) of L_pref. Off, the loss is
+    /// its attraction term alone: behaviour cloning of the operator's action at takeover
+    /// states (`--algo hil-serl-bc`, the control that separates imitation from preference),
+    /// and the gripper preference margin is off too.
+    pub preference_repulsion: bool,
     /// Correction decay rate beta in omega(t) = exp(-beta (t_r - t) / (t_r - t_a)).
     pub correction_decay_rate: f64,
     /// Preference batch size.
@@ -466,6 +471,7 @@ impl Default for PactConfig {
         Self {
             critic_correction: true,
             preference_loss: true,
+            preference_repulsion: true,
             correction_decay_rate: 3.0,
             preference_batch_size: 16,
             preference_weight: 0.2,

@@ -291,7 +291,7 @@ impl Learner {
                     terminals: batch.terminals.clone(),
                     dispreferred: batch.dispreferred_grasp_actions.clone(),
                     // Measured always, applied with the preference loss (off for HIL-SERL).
-                    preference_weight: if self.pact.preference_loss { self.pact.gripper_preference_weight } else { 0.0 },
+                    preference_weight: if self.pact.preference_loss && self.pact.preference_repulsion { self.pact.gripper_preference_weight } else { 0.0 },
                     preference_margin: self.pact.gripper_preference_margin,
                 });
             }
@@ -383,6 +383,7 @@ impl Learner {
             policy,
             weight: self.pact.preference_weight,
             epsilon: self.pact.preference_epsilon,
+            repulsion: self.pact.preference_repulsion,
         })
     }
 

@@ -78,6 +78,9 @@ pub enum AlgoArg {
     PactNoCorrection,
     /// Ablation C2: PACT without the actor-side preference loss.
     PactNoPreference,
+    /// HIL-SERL plus behaviour cloning of the operator's action at takeover states: the
+    /// control that separates imitation from preference.
+    HilSerlBc,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -349,9 +352,10 @@ pub struct ReportArgs {
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
     /// Algorithms to compare.
-    #[arg(long, value_enum, value_delimiter = ',', default_value = "pact,hil-serl,pact-no-correction,pact-no-preference")]
+    #[arg(long, value_enum, value_delimiter = ',', default_value = "pact,hil-serl,pact-no-correction,pact-no-preference,hil-serl-bc")]
     pub algos: Vec<AlgoArg>,
-    /// Tasks the ablations (pact-no-correction, pact-no-preference) run on (Table 4).
+    /// Tasks the ablations (pact-no-correction, pact-no-preference) and hil-serl-bc run on
+    /// (Table 4).
     #[arg(long, value_delimiter = ',', default_value = "insertion")]
     pub ablation_tasks: Vec<String>,
     /// Seeds per (task, algorithm): 0 to N - 1 (default 10; 2 with --quick).

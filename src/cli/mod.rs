@@ -252,6 +252,7 @@ fn algo(arg: AlgoArg) -> Algo {
         AlgoArg::HilSerl => Algo::HilSerl,
         AlgoArg::PactNoCorrection => Algo::PactNoCorrection,
         AlgoArg::PactNoPreference => Algo::PactNoPreference,
+        AlgoArg::HilSerlBc => Algo::HilSerlBc,
     }
 }
 

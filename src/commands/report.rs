@@ -5,7 +5,8 @@
 //! (reproducible from its seed; one core each, `--jobs` at a time) writing
 //! `OUT/<task>/<algo>-seed<S>/`. A run whose directory already holds a finished `report.json`
 //! is not run again, so an interrupted report continues where it stopped, and a grid can be
-//! run in parts. The ablations (C1, C2) run on the ablation tasks only (Table 4: insertion).
+//! run in parts. The ablations (C1, C2) and the imitation control (hil-serl-bc) run on the
+//! ablation tasks only (Table 4: insertion).
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -23,7 +24,7 @@ use crate::teleop::scripted::OperatorProfile;
 use crate::vision::ObservationMode;
 
 /// Env steps per run of the full report, per task. Sized so the default grid (PACT and
-/// HIL-SERL on five tasks, C1 and C2 on insertion, 10 seeds: 120 runs) fits about six hours
+/// HIL-SERL on five tasks, C1, C2 and hil-serl-bc on insertion, 10 seeds: 130 runs) fits about six hours
 /// of a 2-core machine at two sync runs at a time; the grasping tasks get most of it, as
 /// their learning takes longest.
 pub const FULL_BUDGETS: [(TaskName, u64); 5] =
@@ -61,7 +62,7 @@ fn jobs(settings: &ReportSettings) -> Vec<Job> {
     let mut jobs = Vec::new();
     for &task in &settings.tasks {
         for &algo in &settings.algos {
-            let ablation = matches!(algo, Algo::PactNoCorrection | Algo::PactNoPreference);
+            let ablation = matches!(algo, Algo::PactNoCorrection | Algo::PactNoPreference | Algo::HilSerlBc);
             if ablation && !settings.ablation_tasks.contains(&task) {
                 continue;
             }
@@ -160,7 +161,7 @@ fn command(settings: &ReportSettings) -> String {
 fn notes(settings: &ReportSettings) -> String {
     let budgets: Vec<String> = settings.tasks.iter().map(|&t| format!("{t} {}", budget(settings, t))).collect();
     format!(
-        "Grid: {} seeds (0-{}) per arm; env steps per run: {}; observations: {}; operator: {}; every run `pact train --runtime sync`, one core each, {} at a time on this machine. The ablations (C1: pact-no-correction, C2: pact-no-preference) run on {} only.",
+        "Grid: {} seeds (0-{}) per arm; env steps per run: {}; observations: {}; operator: {}; every run `pact train --runtime sync`, one core each, {} at a time on this machine. The ablations (C1: pact-no-correction, C2: pact-no-preference) and the imitation control (hil-serl-bc: HIL-SERL plus behaviour cloning of the operator at takeover states) run on {} only.",
         settings.seeds,
         settings.seeds.saturating_sub(1),
         budgets.join(", "),
@@ -240,13 +241,13 @@ mod tests {
     fn ablations_run_on_their_tasks_only_and_budgets_follow_the_mode() {
         let s = settings();
         let grid = jobs(&s);
-        // press: pact and hil-serl; insertion: all four; 3 seeds each.
-        assert_eq!(grid.len(), (2 + 4) * 3);
+        // press: pact and hil-serl; insertion: all five; 3 seeds each.
+        assert_eq!(grid.len(), (2 + 5) * 3);
         assert!(grid.iter().filter(|j| j.task == TaskName::Press).all(|j| matches!(j.algo, Algo::Pact | Algo::HilSerl)));
         assert_eq!(grid[0].dir, Path::new("out/press/pact-seed0"));
         assert_eq!(budget(&s, TaskName::Insertion), 6_000);
         assert_eq!(budget(&ReportSettings { quick: true, ..settings() }, TaskName::Pick), QUICK_BUDGET);
         assert_eq!(budget(&ReportSettings { quick: true, steps: Some(99), ..settings() }, TaskName::Pick), 99);
-        assert!(command(&s).starts_with("pact report --tasks press,insertion --algos pact,hil-serl,pact-no-correction,pact-no-preference --ablation-tasks insertion --seeds 3"));
+        assert!(command(&s).starts_with("pact report --tasks press,insertion --algos pact,hil-serl,pact-no-correction,pact-no-preference,hil-serl-bc --ablation-tasks insertion --seeds 3"));
     }
 }

@@ -37,10 +37,14 @@ pub enum Algo {
     PactNoCorrection,
     /// C2: PACT without the actor-side preference loss.
     PactNoPreference,
+    /// The control that separates imitation from preference: HIL-SERL plus behaviour cloning
+    /// of the operator's action at takeover states (the preference loss's attraction term
+    /// alone, no repulsion from the policy's action, no critic correction).
+    HilSerlBc,
 }
 
 impl Algo {
-    pub const ALL: [Algo; 4] = [Algo::Pact, Algo::HilSerl, Algo::PactNoCorrection, Algo::PactNoPreference];
+    pub const ALL: [Algo; 5] = [Algo::Pact, Algo::HilSerl, Algo::PactNoCorrection, Algo::PactNoPreference, Algo::HilSerlBc];
 
     pub fn name(self) -> &'static str {
         match self {
@@ -48,26 +52,30 @@ impl Algo {
             Algo::Pact => "pact",
             Algo::PactNoCorrection => "pact-no-correction",
             Algo::PactNoPreference => "pact-no-preference",
+            Algo::HilSerlBc => "hil-serl-bc",
         }
     }
 
-    /// Sets the two switches.
+    /// Sets the three switches.
     pub fn apply(self, config: &mut PactConfig) {
-        (config.critic_correction, config.preference_loss) = match self {
-            Algo::HilSerl => (false, false),
-            Algo::Pact => (true, true),
-            Algo::PactNoCorrection => (false, true),
-            Algo::PactNoPreference => (true, false),
+        (config.critic_correction, config.preference_loss, config.preference_repulsion) = match self {
+            Algo::HilSerl => (false, false, true),
+            Algo::Pact => (true, true, true),
+            Algo::PactNoCorrection => (false, true, true),
+            Algo::PactNoPreference => (true, false, true),
+            Algo::HilSerlBc => (false, true, false),
         };
     }
 
-    /// The algorithm a config's switches describe.
+    /// The algorithm a config's switches describe (the critic correction with behaviour
+    /// cloning, which no arm names, reads as PACT with its preference loss reduced).
     pub fn of(config: &PactConfig) -> Self {
-        match (config.critic_correction, config.preference_loss) {
-            (false, false) => Algo::HilSerl,
-            (true, true) => Algo::Pact,
-            (false, true) => Algo::PactNoCorrection,
-            (true, false) => Algo::PactNoPreference,
+        match (config.critic_correction, config.preference_loss, config.preference_repulsion) {
+            (false, false, _) => Algo::HilSerl,
+            (true, true, _) => Algo::Pact,
+            (false, true, true) => Algo::PactNoCorrection,
+            (false, true, false) => Algo::HilSerlBc,
+            (true, false, _) => Algo::PactNoPreference,
         }
     }
 }
@@ -147,4 +155,25 @@ pub fn annotate(steps: &[StepRecord], model: &ProgressModel, config: &PactConfig
         })
         .collect();
     Ok(Some(EpisodeAnnotation { episode, progress, segments, pairs }))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_algorithm_sets_its_switches_and_is_read_back() {
+        for algo in Algo::ALL {
+            let mut config = PactConfig::default();
+            algo.apply(&mut config);
+            assert_eq!(Algo::of(&config), algo, "{algo}");
+        }
+        let mut config = PactConfig::default();
+        Algo::HilSerlBc.apply(&mut config);
+        // Behaviour cloning: the preference loss's attraction alone, no critic correction.
+        assert_eq!((config.critic_correction, config.preference_loss, config.preference_repulsion), (false, true, false));
+        // Switching back to PACT restores the repulsion.
+        Algo::Pact.apply(&mut config);
+        assert!(config.preference_repulsion);
+    }
 }

@@ -110,6 +110,12 @@ pub fn preference_loss(mean_action: Tensor<2>, human: Tensor<2>, policy: Tensor<
     (attraction + repulsion).mean()
 }
 
+/// Eq. 9's attraction term alone: `mean_i ||tanh(mu(s_i)) - a_h,i||^2`, behaviour cloning of
+/// the operator's action at the takeover states (`pact.preference_repulsion = false`).
+pub fn imitation_loss(mean_action: Tensor<2>, human: Tensor<2>) -> Tensor<1> {
+    (mean_action - human).powf_scalar(2.0).sum_dim(1).mean()
+}
+
 /// The gripper counterpart of the preference pairs (our extension; the paper's pairs are on
 /// the continuous action only). At an operator step where the policy proposed a gripper
 /// command with a different *effect* (the state the gripper ends in), the commands with the
@@ -164,6 +170,9 @@ mod tests {
         let loss = preference_loss(t([0.5, 0.0, 0.0, 1.0]), t([1.0, 0.0, 0.0, 1.0]), t([0.0, 0.0, 0.0, -1.0]), 1.0);
         let value = loss.into_data().try_to_vec::<f32>().unwrap()[0];
         assert!((value - 0.625).abs() < 1e-6, "{value}");
+        // Behaviour cloning keeps the attraction terms only: (0.25 + 0) / 2.
+        let bc = imitation_loss(t([0.5, 0.0, 0.0, 1.0]), t([1.0, 0.0, 0.0, 1.0])).into_data().try_to_vec::<f32>().unwrap()[0];
+        assert!((bc - 0.125).abs() < 1e-6, "{bc}");
     }
 
     #[test]

@@ -29,6 +29,7 @@ fn colour(algo: Algo) -> RGBColor {
         Algo::HilSerl => RGBColor(40, 90, 170),
         Algo::PactNoCorrection => RGBColor(230, 150, 30),
         Algo::PactNoPreference => RGBColor(60, 150, 70),
+        Algo::HilSerlBc => RGBColor(130, 70, 160),
     }
 }
 

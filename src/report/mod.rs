@@ -224,6 +224,7 @@ fn claims(results: &[TaskResults]) -> Vec<Claim> {
             ("success_rate", Algo::PactNoCorrection, "removing C1 (the critic correction) costs success (PACT minus C1, points)", true, "Table 4"),
             ("success_rate", Algo::PactNoPreference, "removing C2 (the preference loss) costs success (PACT minus C2, points)", true, "Table 4"),
             ("intervention_rate", Algo::PactNoPreference, "removing C2 raises the intervention rate (PACT minus C2, points)", false, "Table 4"),
+            ("success_rate", Algo::HilSerlBc, "PACT is more than imitation: above HIL-SERL plus behaviour cloning of the operator (PACT minus hil-serl-bc, points)", true, "Table 4"),
         ];
         for (metric, other, text, positive, table) in paired {
             if let Some(c) = comparison(r, metric, other) {
@@ -351,9 +352,10 @@ fn markdown(results: &Results, figures: &[(String, String, String)], notes: &str
     }
     let _ = writeln!(
         md,
-        "\n## Table 4: ablations\n\nC1 is the critic-side correction (segment localisation with the counterfactual Bellman correction), C2 the actor-side preference loss; `pact-no-correction` is PACT without C1, `pact-no-preference` without C2. Success along the way stands in for the paper's SR@30min and IR@30min.\n"
+        "\n## Table 4: ablations\n\nC1 is the critic-side correction (segment localisation with the counterfactual Bellman correction), C2 the actor-side preference loss; `pact-no-correction` is PACT without C1, `pact-no-preference` without C2, and `hil-serl-bc` the control that separates imitation from preference: HIL-SERL plus behaviour cloning of the operator's action at takeover states (C2's attraction term alone, no repulsion from the policy's action, no C1). Success along the way stands in for the paper's SR@30min and IR@30min.\n"
     );
-    for r in results.tasks.iter().filter(|r| r.arms.iter().any(|a| a.algo == Algo::PactNoCorrection.name() || a.algo == Algo::PactNoPreference.name())) {
+    let ablations = [Algo::PactNoCorrection.name(), Algo::PactNoPreference.name(), Algo::HilSerlBc.name()];
+    for r in results.tasks.iter().filter(|r| r.arms.iter().any(|a| ablations.contains(&a.algo.as_str()))) {
         let fractions: Vec<String> = r.arms[0].success_at.iter().map(|(s, _)| format!("SR@{s}")).collect();
         let _ = writeln!(md, "### {}\n\n| setting | seeds | final SR % | IR % | {} |\n|---|---|---|---|{}", r.task, fractions.join(" | "), "---|".repeat(fractions.len()));
         for a in r.arms.iter().filter(|a| a.algo != Algo::HilSerl.name()) {

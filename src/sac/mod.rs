@@ -131,6 +131,8 @@ pub struct PreferenceInputs {
     pub policy: Tensor<2>,
     pub weight: f64,
     pub epsilon: f64,
+    /// L_pref's repulsion term; without it, behaviour cloning ([`preference::imitation_loss`]).
+    pub repulsion: bool,
 }
 
 /// Rows (each `cols` wide) as a [rows, cols] tensor.
@@ -403,7 +405,11 @@ impl Sac {
         let mut preference_loss = 0.0;
         if let Some(p) = &batch.preference {
             let mean_action = networks::tanh(self.actor.forward(p.states.clone()).0);
-            let l_pref = preference::preference_loss(mean_action, p.human.clone(), p.policy.clone(), p.epsilon);
+            let l_pref = if p.repulsion {
+                preference::preference_loss(mean_action, p.human.clone(), p.policy.clone(), p.epsilon)
+            } else {
+                preference::imitation_loss(mean_action, p.human.clone())
+            };
             preference_loss = scalar(l_pref.clone().inner());
             loss = loss + l_pref * p.weight;
         }
