@@ -139,6 +139,13 @@ pub struct Learner {
     pub pixel_encoder: Option<Arc<PixelEncoder>>,
 }
 
+/// Q(s_t, a_t) and the Monte Carlo return G_t at every step of one episode.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct QProfile {
+    pub q: Vec<f32>,
+    pub returns: Vec<f32>,
+}
+
 /// Q(s, a) - G_t over one episode (the paper's critic bias), split by where the step lies.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
 pub struct CriticBias {
@@ -202,29 +209,34 @@ impl Learner {
         steps_before_takeovers(&flags).into_iter().filter(|&t| self.online.add_reward(steps[t].episode, steps[t].step, -penalty)).count()
     }
 
-    /// The critic bias of one finished episode: mean ensemble Q(s_t, a_t) minus the discounted
-    /// return G_t actually observed from t, on the detected segments and on the other policy
-    /// steps.
-    pub fn critic_bias(&self, transitions: &[Transition], annotation: Option<&EpisodeAnnotation>) -> CriticBias {
+    /// Mean ensemble Q(s_t, a_t) of the executed actions over one finished episode, beside the
+    /// discounted return G_t actually observed from each t.
+    pub fn q_profile(&self, transitions: &[Transition]) -> QProfile {
         if transitions.is_empty() {
-            return CriticBias::default();
+            return QProfile::default();
         }
         let gamma = self.sac.config.gamma;
-        let mut returns = vec![0.0f64; transitions.len()];
-        let mut g = 0.0;
+        let mut returns = vec![0.0f32; transitions.len()];
+        let mut g = 0.0f64;
         for (t, tr) in transitions.iter().enumerate().rev() {
             g = tr.reward as f64 + gamma * g;
-            returns[t] = g;
+            returns[t] = g as f32;
         }
         let mut states: Vec<f32> = transitions.iter().flat_map(|t| t.state.iter().copied()).collect();
         self.normalizer.apply_rows(&mut states);
         let actions: Vec<f32> = transitions.iter().flat_map(|t| t.action.iter().copied()).collect();
         let device = self.sac.inner_device();
         let q = self.sac.critics.valid().mean(matrix(states, self.sac.state_dim(), device), matrix(actions, self.sac.action_dim(), device));
-        let q = q.into_data().try_to_vec::<f32>().expect("float q");
+        QProfile { q: q.into_data().try_to_vec::<f32>().expect("float q"), returns }
+    }
+
+    /// The critic bias of one finished episode from its [`Self::q_profile`]: Q(s_t, a_t) minus
+    /// G_t, averaged on the detected segments and on the other policy steps.
+    pub fn critic_bias(profile: &QProfile, transitions: &[Transition], annotation: Option<&EpisodeAnnotation>) -> CriticBias {
+        let (q, returns) = (&profile.q, &profile.returns);
         let (mut on, mut off) = (Vec::new(), Vec::new());
-        for (t, tr) in transitions.iter().enumerate() {
-            let bias = q[t] - returns[t] as f32;
+        for (t, tr) in transitions.iter().enumerate().take(q.len()) {
+            let bias = q[t] - returns[t];
             let in_segment = annotation.is_some_and(|a| a.segment_at(tr.step as usize).is_some());
             if in_segment {
                 on.push(bias);

@@ -37,7 +37,7 @@ use crate::run_dir::{Claim, Provenance, RunDir, Source};
 use crate::pact::progress::{ProgressError, ProgressModel};
 use crate::pact::segments::SegmentKind;
 use crate::pact::{self, Algo, EpisodeAnnotation};
-use crate::learner::CriticBias;
+use crate::learner::{CriticBias, QProfile};
 use crate::safety::SafetyCounts;
 use crate::recording::{self, Episode, EpisodeSummary, RecordingWriter, RunHeader};
 use crate::replay::Transition;
@@ -243,6 +243,9 @@ pub struct EpisodeDiagnostics {
     pub safety_interventions: Option<u64>,
     #[serde(flatten)]
     pub critic_bias: CriticBias,
+    /// Q(s_t, a_t) and G_t per step, on successful episodes with a takeover.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub q_profile: Option<QProfile>,
 }
 
 impl EpisodeDiagnostics {
@@ -490,6 +493,7 @@ impl Run {
         episode: &Episode,
         annotation: Option<&EpisodeAnnotation>,
         critic_bias: CriticBias,
+        q_profile: Option<QProfile>,
         safety: Option<SafetyCounts>,
         learner_steps: u64,
         observer: &mut dyn TrainObserver,
@@ -499,7 +503,8 @@ impl Run {
         if let Some(annotation) = annotation {
             log.write_metrics("annotation", annotation)?;
         }
-        let diagnostics = EpisodeDiagnostics::new(annotation, critic_bias, safety);
+        let mut diagnostics = EpisodeDiagnostics::new(annotation, critic_bias, safety);
+        diagnostics.q_profile = q_profile;
         self.recent.push(&episode.summary);
         self.progress.episodes += 1;
         self.progress.learner_steps = learner_steps;
@@ -925,8 +930,12 @@ fn finish_episode(
     }
     learner.penalise_takeovers(&episode.steps);
     let transitions: Vec<Transition> = episode.steps.iter().map(actor::transition).collect();
-    let bias = learner.critic_bias(&transitions, annotation);
-    run.on_episode(episode, annotation, bias, safety, learner.steps, observer)?;
+    let profile = learner.q_profile(&transitions);
+    let bias = Learner::critic_bias(&profile, &transitions, annotation);
+    // The report draws Q against G_t on intervention-containing successful episodes (the
+    // paper's case studies); only those carry the profile, to keep the log small.
+    let profile = (episode.summary.success && episode.summary.takeovers > 0).then_some(profile);
+    run.on_episode(episode, annotation, bias, profile, safety, learner.steps, observer)?;
     run.maybe_evaluate(learner, observer, should_stop)?;
     if run.checkpoint_due() {
         run.checkpoint(learner)?;

@@ -175,3 +175,186 @@ fn panel(
         .draw()
         .map_err(|e| error(&e))
 }
+
+/// One intervention-containing successful training episode, as the case-study figure shows it.
+pub struct CaseEpisode {
+    pub algo: Algo,
+    pub seed: u64,
+    pub episode: u64,
+    pub q: Vec<f64>,
+    pub returns: Vec<f64>,
+    pub intervening: Vec<bool>,
+    /// Detected [t_a, t_r].
+    pub segments: Vec<(usize, usize)>,
+    /// TCP positions, base frame, metres.
+    pub positions: Vec<[f64; 3]>,
+    /// f_psi over the episode (state runs).
+    pub progress: Option<Vec<f32>>,
+}
+
+/// Runs of consecutive true flags as [start, end) ranges.
+fn runs_of(flags: &[bool]) -> Vec<(usize, usize)> {
+    let mut out = Vec::new();
+    let mut start = None;
+    for (t, &f) in flags.iter().chain(std::iter::once(&false)).enumerate() {
+        match (f, start) {
+            (true, None) => start = Some(t),
+            (false, Some(s)) => {
+                out.push((s, t));
+                start = None;
+            }
+            _ => {}
+        }
+    }
+    out
+}
+
+const OPERATOR: RGBColor = RGBColor(70, 130, 180);
+const SEGMENT: RGBColor = RGBColor(230, 120, 20);
+
+/// `case-<task>.png`: the paper's appendix case study and its Fig. 3. Top: Q(s_t, a_t) against
+/// the Monte Carlo return G_t over one episode per algorithm (HIL-SERL, PACT), the operator's
+/// steps and the detected segments shaded. Bottom: PACT's episode as a TCP path in 3D with its
+/// segments in orange and the operator's steps in blue, and its predicted progress.
+pub fn case_study(path: &Path, task: &str, cases: &[CaseEpisode]) -> Result<(), FigureError> {
+    draw(path, (1400, 1000), &format!("{task}: case study, one successful training episode with takeovers per algorithm (late in each run)"), |root| {
+        let (top, bottom) = root.split_vertically(480);
+        let top_areas = top.split_evenly((1, cases.len().max(1)));
+        for (area, case) in top_areas.iter().zip(cases) {
+            q_panel(area, case)?;
+        }
+        if let Some(case) = cases.iter().find(|c| c.algo == Algo::Pact).or(cases.first()) {
+            let bottom_areas = bottom.split_evenly((1, 2));
+            path_panel(&bottom_areas[0], case)?;
+            if let Some(progress) = &case.progress {
+                progress_panel(&bottom_areas[1], case, progress)?;
+            }
+        }
+        Ok(())
+    })
+}
+
+fn shade<DB: DrawingBackend>(case: &CaseEpisode, y: (f64, f64), chart: &mut ChartContext<DB, Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>>) -> Result<(), FigureError> {
+    let error = |e: &dyn std::fmt::Display| FigureError { path: "case study".into(), detail: e.to_string() };
+    let span = |(a, b): (f64, f64), c: RGBColor| Rectangle::new([(a - 0.5, y.0), (b - 0.5, y.1)], c.mix(0.22).filled());
+    chart
+        .draw_series(runs_of(&case.intervening).into_iter().map(|(a, b)| span((a as f64, b as f64), OPERATOR)))
+        .map_err(|e| error(&e))?
+        .label("operator in control")
+        .legend(|(x, y)| Rectangle::new([(x, y - 6), (x + 16, y + 6)], OPERATOR.mix(0.4).filled()));
+    chart
+        .draw_series(case.segments.iter().map(|&(a, r)| span((a as f64, r as f64 + 1.0), SEGMENT)))
+        .map_err(|e| error(&e))?
+        .label("detected segment [t_a, t_r]")
+        .legend(|(x, y)| Rectangle::new([(x, y - 6), (x + 16, y + 6)], SEGMENT.mix(0.5).filled()));
+    Ok(())
+}
+
+fn q_panel(area: &Area, case: &CaseEpisode) -> Result<(), FigureError> {
+    let error = |e: &dyn std::fmt::Display| FigureError { path: "case study".into(), detail: e.to_string() };
+    let values = case.q.iter().chain(&case.returns);
+    let (lo, hi) = values.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| (a.min(*v), b.max(*v)));
+    let pad = 0.05 * (hi - lo).max(1e-3);
+    let y = (lo.min(0.0) - pad, hi + pad);
+    let mut chart = ChartBuilder::on(area)
+        .caption(format!("{} (seed {}, episode {}): Q against the MC return", case.algo, case.seed, case.episode), ("sans-serif", 17))
+        .margin(14)
+        .x_label_area_size(40)
+        .y_label_area_size(56)
+        .build_cartesian_2d(-0.5f64..case.q.len().max(2) as f64 - 0.5, y.0..y.1)
+        .map_err(|e| error(&e))?;
+    chart.configure_mesh().x_desc("step t").y_desc("value").x_label_formatter(&|x| format!("{x:.0}")).label_style(("sans-serif", 14)).draw().map_err(|e| error(&e))?;
+    shade(case, y, &mut chart)?;
+    let q_colour = colour(case.algo);
+    chart
+        .draw_series(LineSeries::new(case.q.iter().enumerate().map(|(t, v)| (t as f64, *v)), q_colour.stroke_width(2)))
+        .map_err(|e| error(&e))?
+        .label("Q(s_t, a_t), critic ensemble mean")
+        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], q_colour.stroke_width(2)));
+    chart
+        .draw_series(LineSeries::new(case.returns.iter().enumerate().map(|(t, v)| (t as f64, *v)), BLACK.stroke_width(2)))
+        .map_err(|e| error(&e))?
+        .label("Monte Carlo return G_t")
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], BLACK.stroke_width(2)));
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperLeft)
+        .label_font(("sans-serif", 13))
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()
+        .map_err(|e| error(&e))
+}
+
+fn path_panel(area: &Area, case: &CaseEpisode) -> Result<(), FigureError> {
+    let error = |e: &dyn std::fmt::Display| FigureError { path: "case study".into(), detail: e.to_string() };
+    let range = |axis: usize| {
+        let (lo, hi) = case.positions.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p[axis]), b.max(p[axis])));
+        let pad = 0.05 * (hi - lo).max(1e-3);
+        (lo - pad)..(hi + pad)
+    };
+    let mut chart = ChartBuilder::on(area)
+        .caption(format!("{} episode {}: TCP path, base frame, m (x across, z up, y into the page)", case.algo, case.episode), ("sans-serif", 17))
+        .margin(14)
+        .build_cartesian_3d(range(0), range(2), range(1))
+        .map_err(|e| error(&e))?;
+    chart.with_projection(|mut p| {
+        p.yaw = 0.6;
+        p.pitch = 0.35;
+        p.scale = 0.85;
+        p.into_matrix()
+    });
+    chart.configure_axes().label_style(("sans-serif", 12)).draw().map_err(|e| error(&e))?;
+    let point = |t: usize| {
+        let p = case.positions[t];
+        (p[0], p[2], p[1])
+    };
+    let in_segment = |t: usize| case.segments.iter().any(|&(a, r)| (a..=r).contains(&t));
+    let colour_of = |t: usize| if case.intervening[t] { OPERATOR } else if in_segment(t) { SEGMENT } else { RGBColor(120, 120, 120) };
+    for t in 1..case.positions.len() {
+        chart.draw_series(std::iter::once(PathElement::new(vec![point(t - 1), point(t)], colour_of(t - 1).stroke_width(3)))).map_err(|e| error(&e))?;
+    }
+    let labels = [("policy", RGBColor(120, 120, 120)), ("detected segment", SEGMENT), ("operator", OPERATOR)];
+    for (label, c) in labels {
+        chart
+            .draw_series(std::iter::empty::<PathElement<(f64, f64, f64)>>())
+            .map_err(|e| error(&e))?
+            .label(label)
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], c.stroke_width(3)));
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
+        .label_font(("sans-serif", 13))
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()
+        .map_err(|e| error(&e))
+}
+
+fn progress_panel(area: &Area, case: &CaseEpisode, progress: &[f32]) -> Result<(), FigureError> {
+    let error = |e: &dyn std::fmt::Display| FigureError { path: "case study".into(), detail: e.to_string() };
+    let y = (0.0, 1.05);
+    let mut chart = ChartBuilder::on(area)
+        .caption(format!("{} episode {}: predicted progress f_psi", case.algo, case.episode), ("sans-serif", 17))
+        .margin(14)
+        .x_label_area_size(40)
+        .y_label_area_size(56)
+        .build_cartesian_2d(-0.5f64..progress.len().max(2) as f64 - 0.5, y.0..y.1)
+        .map_err(|e| error(&e))?;
+    chart.configure_mesh().x_desc("step t").y_desc("progress").x_label_formatter(&|x| format!("{x:.0}")).label_style(("sans-serif", 14)).draw().map_err(|e| error(&e))?;
+    shade(case, y, &mut chart)?;
+    chart
+        .draw_series(LineSeries::new(progress.iter().enumerate().map(|(t, p)| (t as f64, f64::from(*p))), BLACK.stroke_width(2)))
+        .map_err(|e| error(&e))?
+        .label("f_psi(o_t)")
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], BLACK.stroke_width(2)));
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperLeft)
+        .label_font(("sans-serif", 13))
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()
+        .map_err(|e| error(&e))
+}

@@ -113,8 +113,16 @@ pub fn write(out: &Path, tasks: &[TaskRuns], algos: &[Algo], command: &str, note
         figures::learning_curves(&out.join(&curves), name, &t.runs, algos, t.budget)?;
         let targets = format!("target-q-{name}.png");
         figures::target_q(&out.join(&targets), name, &t.runs, algos, t.budget)?;
-        figures.push((name.to_string(), curves, targets));
-        results.push(task_results(t, algos)?);
+        let (task_result, cases) = task_results(t, algos)?;
+        let case = format!("case-{name}.png");
+        let case = if cases.is_empty() {
+            None
+        } else {
+            figures::case_study(&out.join(&case), name, &cases)?;
+            Some(case)
+        };
+        figures.push((name.to_string(), curves, targets, case));
+        results.push(task_result);
     }
     let claims = claims(&results);
     let mut sizes: Vec<usize> = tasks.iter().flat_map(|t| t.runs.iter().map(|r| r.eval_episodes)).collect();
@@ -130,8 +138,11 @@ pub fn write(out: &Path, tasks: &[TaskRuns], algos: &[Algo], command: &str, note
     Ok(results)
 }
 
-fn task_results(t: &TaskRuns, algos: &[Algo]) -> Result<TaskResults, ReportError> {
+/// The task's results, and its case-study episodes (one per algorithm of HIL-SERL and PACT:
+/// the lowest seed's last successful episode with a takeover and a detected segment).
+fn task_results(t: &TaskRuns, algos: &[Algo]) -> Result<(TaskResults, Vec<figures::CaseEpisode>), ReportError> {
     let mut motion_quality = Vec::new();
+    let mut cases = Vec::new();
     let mut localisation = Vec::new();
     let mut sensitivity_curves = Vec::new();
     let mut segment_config = None;
@@ -152,6 +163,9 @@ fn task_results(t: &TaskRuns, algos: &[Algo]) -> Result<TaskResults, ReportError
                 sensitivity_curves.extend(curves(run, &recorded, &paths)?);
                 segment_config.get_or_insert_with(|| run.segments.clone());
             }
+            if !cases.iter().any(|c: &figures::CaseEpisode| c.algo == algo) {
+                cases.extend(case_episode(run, &recorded, &paths)?);
+            }
         }
         motion_quality.extend(tables::motion_row(algo, &measured, window));
         let of = |f: fn(&Scores) -> f64| stats::bootstrap_mean(&scored.iter().map(f).collect::<Vec<_>>());
@@ -161,7 +175,7 @@ fn task_results(t: &TaskRuns, algos: &[Algo]) -> Result<TaskResults, ReportError
     }
     let sensitivity = segment_config.map(|base| localisation::sensitivity(&sensitivity_curves, &base)).unwrap_or_default();
     let bias_of = |algo: Algo| t.runs.iter().filter(|r| r.algo == algo).filter_map(|r| r.critic_bias(tables::END_OF_TRAINING_EPISODES).0.map(|b| (r.seed, b))).collect::<Vec<_>>();
-    Ok(TaskResults {
+    let results = TaskResults {
         task: t.task.as_str().to_string(),
         budget_env_steps: t.budget,
         arms: tables::arm_rows(&t.runs, algos, t.budget),
@@ -171,7 +185,38 @@ fn task_results(t: &TaskRuns, algos: &[Algo]) -> Result<TaskResults, ReportError
         critic_bias_difference: stats::paired(&bias_of(Algo::Pact), &bias_of(Algo::HilSerl)),
         localisation,
         sensitivity,
-    })
+    };
+    cases.sort_by_key(|c| c.algo != Algo::HilSerl);
+    Ok((results, cases))
+}
+
+/// The run's last successful episode with a takeover, a logged Q profile and a detected
+/// segment, with what the case-study figure draws of it.
+fn case_episode(run: &Run, recorded: &Recorded, paths: &Paths) -> Result<Option<figures::CaseEpisode>, ReportError> {
+    let Some(row) = run.episodes.iter().rev().find(|e| e.success && e.q_profile.is_some() && !e.segments.is_empty()) else { return Ok(None) };
+    let (Some(path), Some(episode)) = (paths.episodes.iter().find(|p| p.episode == row.episode), recorded.episodes.iter().find(|e| e.summary.episode == row.episode)) else {
+        return Ok(None);
+    };
+    let (q, returns) = row.q_profile.clone().expect("found with a profile");
+    let progress = match run.observations {
+        crate::vision::ObservationMode::State => {
+            let progress_error = |source| ReportError::Progress { run: run.dir.display().to_string(), source };
+            let model = ProgressModel::load(&run.dir.join("progress"), &crate::device::Backend::Flex.device()).map_err(progress_error)?;
+            Some(model.predict(&episode.steps).map_err(progress_error)?)
+        }
+        crate::vision::ObservationMode::Pixels => None,
+    };
+    Ok(Some(figures::CaseEpisode {
+        algo: run.algo,
+        seed: run.seed,
+        episode: row.episode,
+        q,
+        returns,
+        intervening: path.intervening.clone(),
+        segments: row.segments.iter().map(|&(a, r, _)| (a, r)).collect(),
+        positions: path.positions.clone(),
+        progress,
+    }))
 }
 
 /// The run's logged segments scored against the onsets its recording holds.
@@ -247,7 +292,7 @@ fn claims(results: &[TaskResults]) -> Vec<Claim> {
     out
 }
 
-fn markdown(results: &Results, figures: &[(String, String, String)], notes: &str) -> String {
+fn markdown(results: &Results, figures: &[(String, String, String, Option<String>)], notes: &str) -> String {
     let mut md = String::new();
     let _ = writeln!(md, "# PACT in simulation: the paper's experiments\n\nRegenerate: `{}`\n\n{notes}\n", results.command);
     let _ = writeln!(
@@ -365,8 +410,11 @@ fn markdown(results: &Results, figures: &[(String, String, String)], notes: &str
         md.push('\n');
     }
     let _ = writeln!(md, "## Figures\n");
-    for (task, curves, targets) in figures {
+    for (task, curves, targets, case) in figures {
         let _ = writeln!(md, "### {task}\n\n![{task}: success and intervention rate over training]({curves})\n\n![{task}: Bellman targets over training]({targets})\n");
+        if let Some(case) = case {
+            let _ = writeln!(md, "![{task}: Q against the Monte Carlo return on one episode per algorithm, and PACT's TCP path and progress]({case})\n");
+        }
     }
     md
 }

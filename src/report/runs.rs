@@ -37,6 +37,8 @@ pub struct EpisodeRow {
     pub segments: Vec<(usize, usize, usize)>,
     pub critic_bias_on_segments: Option<f64>,
     pub critic_bias_elsewhere: Option<f64>,
+    /// Q(s_t, a_t) and G_t per step (logged on successful episodes with a takeover).
+    pub q_profile: Option<(Vec<f64>, Vec<f64>)>,
 }
 
 /// A periodic evaluation.
@@ -208,6 +210,10 @@ fn episode_row(v: &Value) -> Option<EpisodeRow> {
         segments,
         critic_bias_on_segments: v["critic_bias_on_segments"].as_f64(),
         critic_bias_elsewhere: v["critic_bias_elsewhere"].as_f64(),
+        q_profile: {
+            let values = |key: &str| v["q_profile"][key].as_array().map(|a| a.iter().filter_map(Value::as_f64).collect::<Vec<_>>());
+            values("q").zip(values("returns"))
+        },
     })
 }
 

@@ -282,6 +282,7 @@ mod tests {
                 segments: vec![(2, 5, 8)],
                 critic_bias_on_segments: Some(0.1 * seed as f64),
                 critic_bias_elsewhere: None,
+                q_profile: None,
             })
             .collect();
         Run {
