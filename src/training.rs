@@ -492,8 +492,7 @@ impl Run {
         &mut self,
         episode: &Episode,
         annotation: Option<&EpisodeAnnotation>,
-        critic_bias: CriticBias,
-        q_profile: Option<QProfile>,
+        (critic_bias, q_profile): (CriticBias, Option<QProfile>),
         safety: Option<SafetyCounts>,
         learner_steps: u64,
         observer: &mut dyn TrainObserver,
@@ -935,7 +934,7 @@ fn finish_episode(
     // The report draws Q against G_t on intervention-containing successful episodes (the
     // paper's case studies); only those carry the profile, to keep the log small.
     let profile = (episode.summary.success && episode.summary.takeovers > 0).then_some(profile);
-    run.on_episode(episode, annotation, bias, profile, safety, learner.steps, observer)?;
+    run.on_episode(episode, annotation, (bias, profile), safety, learner.steps, observer)?;
     run.maybe_evaluate(learner, observer, should_stop)?;
     if run.checkpoint_due() {
         run.checkpoint(learner)?;

@@ -33,15 +33,26 @@ fn colour(algo: Algo) -> RGBColor {
     }
 }
 
-/// (x, mean, low, high) of `value(run, bin end)` over the runs, at `CURVE_BINS` even steps of
-/// [0, budget].
-fn banded(runs: &[&Run], budget: u64, value: impl Fn(&Run, u64, u64) -> Option<f64>) -> Vec<(f64, f64, f64, f64)> {
+/// One point of a curve over seeds: at env steps `x`, the mean and its 95% interval.
+#[derive(Debug, Clone, Copy)]
+struct BandPoint {
+    x: f64,
+    mean: f64,
+    low: f64,
+    high: f64,
+}
+
+/// An algorithm's curve.
+type Series = (Algo, Vec<BandPoint>);
+
+/// `value(run, bin start, bin end)` over the runs, at `CURVE_BINS` even steps of [0, budget].
+fn banded(runs: &[&Run], budget: u64, value: impl Fn(&Run, u64, u64) -> Option<f64>) -> Vec<BandPoint> {
     let width = budget.div_ceil(CURVE_BINS as u64).max(1);
     (1..=CURVE_BINS as u64)
         .filter_map(|i| {
             let (from, to) = ((i - 1) * width, i * width);
             let values: Vec<f64> = runs.iter().filter_map(|r| value(r, from, to)).collect();
-            bootstrap_mean(&values).map(|e| (to as f64, e.mean, e.low, e.high))
+            bootstrap_mean(&values).map(|e| BandPoint { x: to as f64, mean: e.mean, low: e.low, high: e.high })
         })
         .collect()
 }
@@ -77,7 +88,7 @@ pub fn learning_curves(path: &Path, task: &str, runs: &[Run], algos: &[Algo], bu
     draw(path, (1400, 560), &format!("{task}: training dynamics, mean and 95% interval over seeds"), |root| {
         let areas = root.split_evenly((1, 2));
         for (area, (title, y_desc, value, legend)) in areas.iter().zip(panels.iter()) {
-            let series: Vec<(Algo, Vec<(f64, f64, f64, f64)>)> = algos
+            let series: Vec<Series> = algos
                 .iter()
                 .map(|&algo| (algo, banded(&runs.iter().filter(|r| r.algo == algo).collect::<Vec<_>>(), budget, value)))
                 .filter(|(_, s)| !s.is_empty())
@@ -91,7 +102,7 @@ pub fn learning_curves(path: &Path, task: &str, runs: &[Run], algos: &[Algo], bu
 /// `target-q-<task>.png`: the critics' mean Bellman target over training, all rows (left) and
 /// rows in detected segments (right), per algorithm.
 pub fn target_q(path: &Path, task: &str, runs: &[Run], algos: &[Algo], budget: u64) -> Result<(), FigureError> {
-    let series_of = |segments: bool| -> Vec<(Algo, Vec<(f64, f64, f64, f64)>)> {
+    let series_of = |segments: bool| -> Vec<Series> {
         algos
             .iter()
             .map(|&algo| {
@@ -102,8 +113,8 @@ pub fn target_q(path: &Path, task: &str, runs: &[Run], algos: &[Algo], budget: u
             .collect()
     };
     let (all, on_segments) = (series_of(false), series_of(true));
-    let range = |s: &[(Algo, Vec<(f64, f64, f64, f64)>)]| {
-        let values = s.iter().flat_map(|(_, p)| p.iter().flat_map(|q| [q.2, q.3]));
+    let range = |s: &[Series]| {
+        let values = s.iter().flat_map(|(_, p)| p.iter().flat_map(|q| [q.low, q.high]));
         let (lo, hi) = values.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| (a.min(v), b.max(v)));
         if !lo.is_finite() {
             return (0.0, 1.0);
@@ -137,7 +148,7 @@ fn panel(
     title: &str,
     y_desc: &str,
     (x_max, y): (f64, (f64, f64)),
-    series: &[(Algo, Vec<(f64, f64, f64, f64)>)],
+    series: &[Series],
     legend: SeriesLabelPosition,
 ) -> Result<(), FigureError> {
     let error = |e: &dyn std::fmt::Display| FigureError { path: title.to_string(), detail: e.to_string() };
@@ -158,10 +169,10 @@ fn panel(
         .map_err(|e| error(&e))?;
     for (algo, points) in series {
         let c = colour(*algo);
-        let band: Vec<(f64, f64)> = points.iter().map(|p| (p.0, p.3)).chain(points.iter().rev().map(|p| (p.0, p.2))).collect();
+        let band: Vec<(f64, f64)> = points.iter().map(|p| (p.x, p.high)).chain(points.iter().rev().map(|p| (p.x, p.low))).collect();
         chart.draw_series(std::iter::once(Polygon::new(band, c.mix(0.18).filled()))).map_err(|e| error(&e))?;
         chart
-            .draw_series(LineSeries::new(points.iter().map(|p| (p.0, p.1)), c.stroke_width(2)))
+            .draw_series(LineSeries::new(points.iter().map(|p| (p.x, p.mean)), c.stroke_width(2)))
             .map_err(|e| error(&e))?
             .label(algo.name())
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(3)));

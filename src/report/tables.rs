@@ -80,8 +80,11 @@ pub fn arm_rows(runs: &[Run], algos: &[Algo], budget: u64) -> Vec<ArmRow> {
         .collect()
 }
 
+/// A run's value of a metric, given the budget.
+pub type RunMetric = fn(&Run, u64) -> f64;
+
 /// The metrics Table 1 and Table 4 compare, and how a run gives each.
-pub const COMPARED_METRICS: [(&str, fn(&Run, u64) -> f64); 4] = [
+pub const COMPARED_METRICS: [(&str, RunMetric); 4] = [
     ("success_rate", |r, _| r.success_rate),
     ("intervention_rate", |r, _| r.intervention_rate()),
     ("success_area", |r, budget| r.success_area(budget)),
@@ -90,7 +93,7 @@ pub const COMPARED_METRICS: [(&str, fn(&Run, u64) -> f64); 4] = [
 
 /// PACT against each other algorithm with runs, per compared metric.
 pub fn comparisons(runs: &[Run], algos: &[Algo], budget: u64) -> Vec<ArmComparison> {
-    let of = |algo: Algo, metric: fn(&Run, u64) -> f64| runs.iter().filter(|r| r.algo == algo).map(|r| (r.seed, metric(r, budget))).collect::<Vec<_>>();
+    let of = |algo: Algo, metric: RunMetric| runs.iter().filter(|r| r.algo == algo).map(|r| (r.seed, metric(r, budget))).collect::<Vec<_>>();
     let mut out = Vec::new();
     for &other in algos.iter().filter(|a| **a != Algo::Pact) {
         for (name, metric) in COMPARED_METRICS {
