@@ -131,6 +131,21 @@ pub fn target_q(path: &Path, task: &str, runs: &[Run], algos: &[Algo], budget: u
 
 type Area<'a> = DrawingArea<BitMapBackend<'a>, plotters::coord::Shift>;
 
+/// The series' legend in a framed, half-transparent box at `position`.
+fn legend<'a, 'b: 'a, CT>(chart: &mut ChartContext<'a, BitMapBackend<'b>, CT>, position: SeriesLabelPosition) -> Result<(), FigureError>
+where
+    CT: plotters::coord::CoordTranslate,
+{
+    chart
+        .configure_series_labels()
+        .position(position)
+        .label_font(("sans-serif", 14))
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()
+        .map_err(|e| FigureError { path: "legend".into(), detail: e.to_string() })
+}
+
 fn draw(path: &Path, size: (u32, u32), caption: &str, body: impl FnOnce(&Area) -> Result<(), FigureError>) -> Result<(), FigureError> {
     let error = |detail: String| FigureError { path: path.display().to_string(), detail };
     plotters::style::register_font("sans-serif", FontStyle::Normal, FONT).map_err(|_| error("the embedded font is invalid".into()))?;
@@ -149,7 +164,7 @@ fn panel(
     y_desc: &str,
     (x_max, y): (f64, (f64, f64)),
     series: &[Series],
-    legend: SeriesLabelPosition,
+    legend_at: SeriesLabelPosition,
 ) -> Result<(), FigureError> {
     let error = |e: &dyn std::fmt::Display| FigureError { path: title.to_string(), detail: e.to_string() };
     let mut chart = ChartBuilder::on(area)
@@ -177,14 +192,7 @@ fn panel(
             .label(algo.name())
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(3)));
     }
-    chart
-        .configure_series_labels()
-        .position(legend)
-        .label_font(("sans-serif", 14))
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .draw()
-        .map_err(|e| error(&e))
+    legend(&mut chart, legend_at)
 }
 
 /// One intervention-containing successful training episode, as the case-study figure shows it.
@@ -287,14 +295,7 @@ fn q_panel(area: &Area, case: &CaseEpisode) -> Result<(), FigureError> {
         .map_err(|e| error(&e))?
         .label("Monte Carlo return G_t")
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], BLACK.stroke_width(2)));
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperLeft)
-        .label_font(("sans-serif", 13))
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .draw()
-        .map_err(|e| error(&e))
+    legend(&mut chart, SeriesLabelPosition::UpperLeft)
 }
 
 fn path_panel(area: &Area, case: &CaseEpisode) -> Result<(), FigureError> {
@@ -333,14 +334,7 @@ fn path_panel(area: &Area, case: &CaseEpisode) -> Result<(), FigureError> {
             .label(label)
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], c.stroke_width(3)));
     }
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperRight)
-        .label_font(("sans-serif", 13))
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .draw()
-        .map_err(|e| error(&e))
+    legend(&mut chart, SeriesLabelPosition::UpperRight)
 }
 
 fn progress_panel(area: &Area, case: &CaseEpisode, progress: &[f32]) -> Result<(), FigureError> {
@@ -360,12 +354,5 @@ fn progress_panel(area: &Area, case: &CaseEpisode, progress: &[f32]) -> Result<(
         .map_err(|e| error(&e))?
         .label("f_psi(o_t)")
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], BLACK.stroke_width(2)));
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperLeft)
-        .label_font(("sans-serif", 13))
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .draw()
-        .map_err(|e| error(&e))
+    legend(&mut chart, SeriesLabelPosition::UpperLeft)
 }
