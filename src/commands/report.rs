@@ -32,6 +32,8 @@ pub const FULL_BUDGETS: [(TaskName, u64); 5] =
 /// `--quick`: a grid that shows every table and figure in minutes, too short to learn much.
 pub const QUICK_BUDGET: u64 = 1_200;
 pub const QUICK_SEEDS: u64 = 2;
+/// What `--quick` layers over each task's config (without `--config`): shorter evaluations.
+const QUICK_CONFIG: &str = "# pact report --quick: shorter evaluations than a real run's.\n[training]\nfinal_eval_episodes = 20\neval_episodes = 5\neval_interval_env_steps = 400\n";
 
 /// The env steps each run of `task` gets.
 pub fn budget(settings: &ReportSettings, task: TaskName) -> u64 {
@@ -78,6 +80,7 @@ fn jobs(settings: &ReportSettings) -> Vec<Job> {
 pub fn run(settings: &ReportSettings) -> anyhow::Result<()> {
     std::fs::create_dir_all(&settings.out).with_context(|| format!("cannot create {}", settings.out.display()))?;
     let exe = std::env::current_exe().context("cannot find the pact executable to run the trainings")?;
+    let settings = &quick_config(settings)?;
     let jobs = jobs(settings);
     let stop = crate::interrupt::flag();
     let mut pending: Vec<&Job> = jobs.iter().filter(|j| !finished(&j.dir)).collect();
@@ -130,6 +133,16 @@ pub fn run(settings: &ReportSettings) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// With `--quick` and no `--config`: the settings with `OUT/quick.toml` as every run's config.
+fn quick_config(settings: &ReportSettings) -> anyhow::Result<ReportSettings> {
+    if !settings.quick || settings.config.is_some() {
+        return Ok(settings.clone());
+    }
+    let path = settings.out.join("quick.toml");
+    std::fs::write(&path, QUICK_CONFIG).with_context(|| format!("cannot write {}", path.display()))?;
+    Ok(ReportSettings { config: Some(path), ..settings.clone() })
+}
+
 /// The command line that regenerates this report.
 fn command(settings: &ReportSettings) -> String {
     let names = |tasks: &[TaskName]| tasks.iter().map(|t| t.as_str()).collect::<Vec<_>>().join(",");
@@ -152,7 +165,7 @@ fn command(settings: &ReportSettings) -> String {
     if let Some(profile) = settings.operator {
         command += &format!(" --operator {}", operator_name(profile));
     }
-    if let Some(config) = &settings.config {
+    if let Some(config) = settings.config.as_ref().filter(|c| !settings.quick || c.file_name() != Some("quick.toml".as_ref())) {
         command += &format!(" --config {}", config.display());
     }
     command + &format!(" --out {}", settings.out.display())
@@ -160,8 +173,9 @@ fn command(settings: &ReportSettings) -> String {
 
 fn notes(settings: &ReportSettings) -> String {
     let budgets: Vec<String> = settings.tasks.iter().map(|&t| format!("{t} {}", budget(settings, t))).collect();
+    let quick = if settings.quick { " A quick grid: too short for anything to learn, and its evaluations shorter (final 20 held-out episodes, periodic 5 every 400 env steps) unless --config set them; it shows the report's form, not results." } else { "" };
     format!(
-        "Grid: {} seeds (0-{}) per arm; env steps per run: {}; observations: {}; operator: {}; every run `pact train --runtime sync`, one core each, {} at a time on this machine. The ablations (C1: pact-no-correction, C2: pact-no-preference) and the imitation control (hil-serl-bc: HIL-SERL plus behaviour cloning of the operator at takeover states) run on {} only.",
+        "Grid: {} seeds (0-{}) per arm; env steps per run: {}; observations: {}; operator: {}; every run `pact train --runtime sync`, one core each, {} at a time on this machine. The ablations (C1: pact-no-correction, C2: pact-no-preference) and the imitation control (hil-serl-bc: HIL-SERL plus behaviour cloning of the operator at takeover states) run on {} only.{}",
         settings.seeds,
         settings.seeds.saturating_sub(1),
         budgets.join(", "),
@@ -174,7 +188,8 @@ fn notes(settings: &ReportSettings) -> String {
             Some(OperatorProfile::HumanLike) => "the simulated human-like operator (variable and missed reactions, needless takeovers, noisy partly misdirected corrections, early handbacks)",
         },
         settings.jobs,
-        settings.ablation_tasks.iter().map(|t| t.as_str()).collect::<Vec<_>>().join(", ")
+        settings.ablation_tasks.iter().map(|t| t.as_str()).collect::<Vec<_>>().join(", "),
+        quick
     )
 }
 
@@ -248,6 +263,14 @@ mod tests {
         assert_eq!(budget(&s, TaskName::Insertion), 6_000);
         assert_eq!(budget(&ReportSettings { quick: true, ..settings() }, TaskName::Pick), QUICK_BUDGET);
         assert_eq!(budget(&ReportSettings { quick: true, steps: Some(99), ..settings() }, TaskName::Pick), 99);
+        // --quick shortens the evaluations through a config of its own, unless one is given.
+        let dir = tempfile::tempdir().unwrap();
+        let quick = quick_config(&ReportSettings { quick: true, out: dir.path().to_path_buf(), ..settings() }).unwrap();
+        let overlay = crate::config::Config::from_file(quick.config.as_ref().unwrap(), Some(TaskName::Pick)).unwrap();
+        assert_eq!((overlay.training.final_eval_episodes, overlay.training.eval_episodes), (20, 5));
+        assert!(!command(&quick).contains("--config"), "the overlay is --quick's own");
+        let given = ReportSettings { quick: true, config: Some("mine.toml".into()), ..settings() };
+        assert_eq!(quick_config(&given).unwrap().config, Some("mine.toml".into()));
         assert!(command(&s).starts_with("pact report --tasks press,insertion --algos pact,hil-serl,pact-no-correction,pact-no-preference,hil-serl-bc --ablation-tasks insertion --seeds 3"));
     }
 }
