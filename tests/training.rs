@@ -449,6 +449,15 @@ fn a_report_runs_its_grid_and_writes_every_table_and_figure() {
     assert!(dir.path().join("rep/insertion/pact-seed0-replaced/checkpoint").is_dir());
     assert!(dir.path().join("rep/insertion/pact-seed0/report.json").is_file());
     assert!(dir.path().join("rep/insertion/pact-seed0.log").is_file());
+    // A run stopped early (Ctrl-C or a kill also write report.json, without a final
+    // evaluation) is not finished either.
+    let report_path = dir.path().join("rep/press/hil-serl-seed1/report.json");
+    let mut stopped: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&report_path).unwrap()).unwrap();
+    stopped["stopped_early"] = serde_json::Value::Bool(true);
+    stopped["final_eval"] = serde_json::Value::Null;
+    std::fs::write(&report_path, stopped.to_string()).unwrap();
+    let out = pact(&args, dir.path());
+    assert!(out.status.success() && text(&out).contains("(9 already finished)"), "{}", text(&out));
 }
 
 #[test]

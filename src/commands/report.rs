@@ -3,8 +3,8 @@
 //!
 //! Each (task, algorithm, seed) triple is one `pact train --runtime sync` child process
 //! (reproducible from its seed; one core each, `--jobs` at a time) writing
-//! `OUT/<task>/<algo>-seed<S>/`. A run whose directory already holds a finished `report.json`
-//! is not run again, so an interrupted report continues where it stopped, and a grid can be
+//! `OUT/<task>/<algo>-seed<S>/`. A run whose directory already holds the `report.json` of a
+//! run that ended by itself (with its final evaluation) is not run again, so an interrupted report continues where it stopped, and a grid can be
 //! run in parts. The ablations (C1, C2) and the imitation control (hil-serl-bc) run on the
 //! ablation tasks only (Table 4: insertion).
 
@@ -54,8 +54,11 @@ struct Job {
     dir: PathBuf,
 }
 
+/// A run that ended by itself: its `report.json` holds a final evaluation. One stopped early
+/// (Ctrl-C or a kill writes the report too, without one) is not finished and starts over.
 fn finished(dir: &Path) -> bool {
-    dir.join("report.json").is_file()
+    let Ok(text) = std::fs::read_to_string(dir.join("report.json")) else { return false };
+    serde_json::from_str::<crate::training::TrainReport>(&text).is_ok_and(|r| !r.stopped_early && r.final_eval.is_some())
 }
 
 /// The grid: every algorithm on every task, except the ablations, which run on the ablation
