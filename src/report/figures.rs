@@ -295,7 +295,8 @@ fn q_panel(area: &Area, case: &CaseEpisode) -> Result<(), FigureError> {
         .map_err(|e| error(&e))?
         .label("Monte Carlo return G_t")
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], BLACK.stroke_width(2)));
-    legend(&mut chart, SeriesLabelPosition::UpperLeft)
+    // G_t rises to its end at the upper right and Q follows it: the lower right is free.
+    legend(&mut chart, SeriesLabelPosition::LowerRight)
 }
 
 fn path_panel(area: &Area, case: &CaseEpisode) -> Result<(), FigureError> {
