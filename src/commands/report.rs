@@ -83,6 +83,8 @@ fn jobs(settings: &ReportSettings) -> Vec<Job> {
 pub fn run(settings: &ReportSettings) -> anyhow::Result<()> {
     std::fs::create_dir_all(&settings.out).with_context(|| format!("cannot create {}", settings.out.display()))?;
     let exe = std::env::current_exe().context("cannot find the pact executable to run the trainings")?;
+    // The command that regenerates the report is the one given, not its quick overlay.
+    let regenerate = command(settings);
     let settings = &quick_config(settings)?;
     let jobs = jobs(settings);
     let stop = crate::interrupt::flag();
@@ -124,7 +126,7 @@ pub fn run(settings: &ReportSettings) -> anyhow::Result<()> {
         let runs = jobs.iter().filter(|j| j.task == task && finished(&j.dir)).map(|j| Run::read(&j.dir, j.algo, j.seed)).collect::<Result<Vec<_>, _>>()?;
         tasks.push(TaskRuns { task, budget: budget(settings, task), runs });
     }
-    let results = crate::report::write(&settings.out, &tasks, &settings.algos, &command(settings), &notes(settings))?;
+    let results = crate::report::write(&settings.out, &tasks, &settings.algos, &regenerate, &notes(settings))?;
     println!("\n| table | task | claim | verdict | estimate |\n|---|---|---|---|---|");
     for c in &results.claims {
         println!("| {} | {} | {} | {} | {} |", c.table, c.task, c.claim, c.verdict.as_str(), c.evidence);
@@ -168,7 +170,7 @@ fn command(settings: &ReportSettings) -> String {
     if let Some(profile) = settings.operator {
         command += &format!(" --operator {}", operator_name(profile));
     }
-    if let Some(config) = settings.config.as_ref().filter(|c| !settings.quick || c.file_name() != Some("quick.toml".as_ref())) {
+    if let Some(config) = &settings.config {
         command += &format!(" --config {}", config.display());
     }
     command + &format!(" --out {}", settings.out.display())
@@ -271,7 +273,11 @@ mod tests {
         let quick = quick_config(&ReportSettings { quick: true, out: dir.path().to_path_buf(), ..settings() }).unwrap();
         let overlay = crate::config::Config::from_file(quick.config.as_ref().unwrap(), Some(TaskName::Pick)).unwrap();
         assert_eq!((overlay.training.final_eval_episodes, overlay.training.eval_episodes), (20, 5));
-        assert!(!command(&quick).contains("--config"), "the overlay is --quick's own");
+        let quick_given = ReportSettings { quick: true, out: dir.path().to_path_buf(), ..settings() };
+        assert!(!command(&quick_given).contains("--config"), "the overlay is --quick's own");
+        // A config of the user's own is passed on and printed, whatever its name.
+        let own = ReportSettings { quick: true, config: Some("quick.toml".into()), ..settings() };
+        assert!(command(&own).contains("--config quick.toml"));
         let given = ReportSettings { quick: true, config: Some("mine.toml".into()), ..settings() };
         assert_eq!(quick_config(&given).unwrap().config, Some("mine.toml".into()));
         assert!(command(&s).starts_with("pact report --tasks press,insertion --algos pact,hil-serl,pact-no-correction,pact-no-preference,hil-serl-bc --ablation-tasks insertion --seeds 3"));

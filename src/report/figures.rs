@@ -6,7 +6,7 @@ use std::path::Path;
 
 use plotters::prelude::*;
 
-use super::runs::Run;
+use super::runs::{Run, operator_share};
 use super::stats::bootstrap_mean;
 use crate::pact::Algo;
 
@@ -59,9 +59,7 @@ fn banded(runs: &[&Run], budget: u64, value: impl Fn(&Run, u64, u64) -> Option<f
 
 /// The operator's share of the steps of the episodes that ended in (from, to].
 fn intervention_in(run: &Run, from: u64, to: u64) -> Option<f64> {
-    let episodes: Vec<_> = run.episodes.iter().filter(|e| e.env_steps > from && e.env_steps <= to).collect();
-    let steps: u32 = episodes.iter().map(|e| e.steps).sum();
-    (steps > 0).then(|| episodes.iter().map(|e| e.intervention_steps).sum::<u32>() as f64 / steps as f64)
+    operator_share(run.episodes.iter().filter(|e| e.env_steps > from && e.env_steps <= to))
 }
 
 /// The mean Bellman target of the updates logged in (from, to] (on detected segments when
@@ -143,7 +141,12 @@ where
         .background_style(WHITE.mix(0.85))
         .border_style(BLACK)
         .draw()
-        .map_err(|e| FigureError { path: "legend".into(), detail: e.to_string() })
+        .map_err(drawing)
+}
+
+/// A drawing error inside a figure; [`draw`] names the file it was drawing.
+fn drawing(e: impl std::fmt::Display) -> FigureError {
+    FigureError { path: String::new(), detail: e.to_string() }
 }
 
 fn draw(path: &Path, size: (u32, u32), caption: &str, body: impl FnOnce(&Area) -> Result<(), FigureError>) -> Result<(), FigureError> {
@@ -166,14 +169,13 @@ fn panel(
     series: &[Series],
     legend_at: SeriesLabelPosition,
 ) -> Result<(), FigureError> {
-    let error = |e: &dyn std::fmt::Display| FigureError { path: title.to_string(), detail: e.to_string() };
     let mut chart = ChartBuilder::on(area)
         .caption(title, ("sans-serif", 17))
         .margin(14)
         .x_label_area_size(40)
         .y_label_area_size(56)
         .build_cartesian_2d(0f64..x_max.max(1.0), y.0..y.1)
-        .map_err(|e| error(&e))?;
+        .map_err(drawing)?;
     chart
         .configure_mesh()
         .x_desc("env steps")
@@ -181,14 +183,14 @@ fn panel(
         .x_label_formatter(&|x| format!("{x:.0}"))
         .label_style(("sans-serif", 14))
         .draw()
-        .map_err(|e| error(&e))?;
+        .map_err(drawing)?;
     for (algo, points) in series {
         let c = colour(*algo);
         let band: Vec<(f64, f64)> = points.iter().map(|p| (p.x, p.high)).chain(points.iter().rev().map(|p| (p.x, p.low))).collect();
-        chart.draw_series(std::iter::once(Polygon::new(band, c.mix(0.18).filled()))).map_err(|e| error(&e))?;
+        chart.draw_series(std::iter::once(Polygon::new(band, c.mix(0.18).filled()))).map_err(drawing)?;
         chart
             .draw_series(LineSeries::new(points.iter().map(|p| (p.x, p.mean)), c.stroke_width(2)))
-            .map_err(|e| error(&e))?
+            .map_err(drawing)?
             .label(algo.name())
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(3)));
     }
@@ -254,23 +256,21 @@ pub fn case_study(path: &Path, task: &str, cases: &[CaseEpisode]) -> Result<(), 
 }
 
 fn shade<DB: DrawingBackend>(case: &CaseEpisode, y: (f64, f64), chart: &mut ChartContext<DB, Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>>) -> Result<(), FigureError> {
-    let error = |e: &dyn std::fmt::Display| FigureError { path: "case study".into(), detail: e.to_string() };
     let span = |(a, b): (f64, f64), c: RGBColor| Rectangle::new([(a - 0.5, y.0), (b - 0.5, y.1)], c.mix(0.22).filled());
     chart
         .draw_series(runs_of(&case.intervening).into_iter().map(|(a, b)| span((a as f64, b as f64), OPERATOR)))
-        .map_err(|e| error(&e))?
+        .map_err(drawing)?
         .label("operator in control")
         .legend(|(x, y)| Rectangle::new([(x, y - 6), (x + 16, y + 6)], OPERATOR.mix(0.4).filled()));
     chart
         .draw_series(case.segments.iter().map(|&(a, r)| span((a as f64, r as f64 + 1.0), SEGMENT)))
-        .map_err(|e| error(&e))?
+        .map_err(drawing)?
         .label("detected segment [t_a, t_r]")
         .legend(|(x, y)| Rectangle::new([(x, y - 6), (x + 16, y + 6)], SEGMENT.mix(0.5).filled()));
     Ok(())
 }
 
 fn q_panel(area: &Area, case: &CaseEpisode) -> Result<(), FigureError> {
-    let error = |e: &dyn std::fmt::Display| FigureError { path: "case study".into(), detail: e.to_string() };
     let values = case.q.iter().chain(&case.returns);
     let (lo, hi) = values.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| (a.min(*v), b.max(*v)));
     let pad = 0.05 * (hi - lo).max(1e-3);
@@ -281,18 +281,18 @@ fn q_panel(area: &Area, case: &CaseEpisode) -> Result<(), FigureError> {
         .x_label_area_size(40)
         .y_label_area_size(56)
         .build_cartesian_2d(-0.5f64..case.q.len().max(2) as f64 - 0.5, y.0..y.1)
-        .map_err(|e| error(&e))?;
-    chart.configure_mesh().x_desc("step t").y_desc("value").x_label_formatter(&|x| format!("{x:.0}")).label_style(("sans-serif", 14)).draw().map_err(|e| error(&e))?;
+        .map_err(drawing)?;
+    chart.configure_mesh().x_desc("step t").y_desc("value").x_label_formatter(&|x| format!("{x:.0}")).label_style(("sans-serif", 14)).draw().map_err(drawing)?;
     shade(case, y, &mut chart)?;
     let q_colour = colour(case.algo);
     chart
         .draw_series(LineSeries::new(case.q.iter().enumerate().map(|(t, v)| (t as f64, *v)), q_colour.stroke_width(2)))
-        .map_err(|e| error(&e))?
+        .map_err(drawing)?
         .label("Q(s_t, a_t), critic ensemble mean")
         .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], q_colour.stroke_width(2)));
     chart
         .draw_series(LineSeries::new(case.returns.iter().enumerate().map(|(t, v)| (t as f64, *v)), BLACK.stroke_width(2)))
-        .map_err(|e| error(&e))?
+        .map_err(drawing)?
         .label("Monte Carlo return G_t")
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], BLACK.stroke_width(2)));
     // G_t rises to its end at the upper right and Q follows it: the lower right is free.
@@ -300,7 +300,6 @@ fn q_panel(area: &Area, case: &CaseEpisode) -> Result<(), FigureError> {
 }
 
 fn path_panel(area: &Area, case: &CaseEpisode) -> Result<(), FigureError> {
-    let error = |e: &dyn std::fmt::Display| FigureError { path: "case study".into(), detail: e.to_string() };
     let range = |axis: usize| {
         let (lo, hi) = case.positions.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p[axis]), b.max(p[axis])));
         let pad = 0.05 * (hi - lo).max(1e-3);
@@ -310,14 +309,14 @@ fn path_panel(area: &Area, case: &CaseEpisode) -> Result<(), FigureError> {
         .caption(format!("{} episode {}: TCP path, base frame, m (x across, z up, y into the page)", case.algo, case.episode), ("sans-serif", 17))
         .margin(14)
         .build_cartesian_3d(range(0), range(2), range(1))
-        .map_err(|e| error(&e))?;
+        .map_err(drawing)?;
     chart.with_projection(|mut p| {
         p.yaw = 0.6;
         p.pitch = 0.35;
         p.scale = 0.85;
         p.into_matrix()
     });
-    chart.configure_axes().label_style(("sans-serif", 12)).draw().map_err(|e| error(&e))?;
+    chart.configure_axes().label_style(("sans-serif", 12)).draw().map_err(drawing)?;
     let point = |t: usize| {
         let p = case.positions[t];
         (p[0], p[2], p[1])
@@ -325,13 +324,13 @@ fn path_panel(area: &Area, case: &CaseEpisode) -> Result<(), FigureError> {
     let in_segment = |t: usize| case.segments.iter().any(|&(a, r)| (a..=r).contains(&t));
     let colour_of = |t: usize| if case.intervening[t] { OPERATOR } else if in_segment(t) { SEGMENT } else { RGBColor(120, 120, 120) };
     for t in 1..case.positions.len() {
-        chart.draw_series(std::iter::once(PathElement::new(vec![point(t - 1), point(t)], colour_of(t - 1).stroke_width(3)))).map_err(|e| error(&e))?;
+        chart.draw_series(std::iter::once(PathElement::new(vec![point(t - 1), point(t)], colour_of(t - 1).stroke_width(3)))).map_err(drawing)?;
     }
     let labels = [("policy", RGBColor(120, 120, 120)), ("detected segment", SEGMENT), ("operator", OPERATOR)];
     for (label, c) in labels {
         chart
             .draw_series(std::iter::empty::<PathElement<(f64, f64, f64)>>())
-            .map_err(|e| error(&e))?
+            .map_err(drawing)?
             .label(label)
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], c.stroke_width(3)));
     }
@@ -339,7 +338,6 @@ fn path_panel(area: &Area, case: &CaseEpisode) -> Result<(), FigureError> {
 }
 
 fn progress_panel(area: &Area, case: &CaseEpisode, progress: &[f32]) -> Result<(), FigureError> {
-    let error = |e: &dyn std::fmt::Display| FigureError { path: "case study".into(), detail: e.to_string() };
     let y = (0.0, 1.05);
     let mut chart = ChartBuilder::on(area)
         .caption(format!("{} episode {}: predicted progress f_psi", case.algo, case.episode), ("sans-serif", 17))
@@ -347,12 +345,12 @@ fn progress_panel(area: &Area, case: &CaseEpisode, progress: &[f32]) -> Result<(
         .x_label_area_size(40)
         .y_label_area_size(56)
         .build_cartesian_2d(-0.5f64..progress.len().max(2) as f64 - 0.5, y.0..y.1)
-        .map_err(|e| error(&e))?;
-    chart.configure_mesh().x_desc("step t").y_desc("progress").x_label_formatter(&|x| format!("{x:.0}")).label_style(("sans-serif", 14)).draw().map_err(|e| error(&e))?;
+        .map_err(drawing)?;
+    chart.configure_mesh().x_desc("step t").y_desc("progress").x_label_formatter(&|x| format!("{x:.0}")).label_style(("sans-serif", 14)).draw().map_err(drawing)?;
     shade(case, y, &mut chart)?;
     chart
         .draw_series(LineSeries::new(progress.iter().enumerate().map(|(t, p)| (t as f64, f64::from(*p))), BLACK.stroke_width(2)))
-        .map_err(|e| error(&e))?
+        .map_err(drawing)?
         .label("f_psi(o_t)")
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], BLACK.stroke_width(2)));
     legend(&mut chart, SeriesLabelPosition::UpperLeft)

@@ -159,12 +159,18 @@ fn task_results(t: &TaskRuns, algos: &[Algo]) -> Result<(TaskResults, Vec<figure
             if let Some(s) = logged_scores(run, &paths) {
                 scored.push(s);
             }
-            if algo == Algo::Pact && run.observations == crate::vision::ObservationMode::State {
-                sensitivity_curves.extend(curves(run, &recorded, &paths)?);
+            // A state run's progress model, loaded once for what needs it: PACT's sensitivity
+            // curves, and the progress panel of a case study not yet found. (A pixel model
+            // needs the frames, which the report does not decode.)
+            let state = run.observations == crate::vision::ObservationMode::State;
+            let wants_case = !cases.iter().any(|c: &figures::CaseEpisode| c.algo == algo);
+            let model = if state && (algo == Algo::Pact || wants_case) { Some(progress_model(run)?) } else { None };
+            if let (Algo::Pact, Some(model)) = (algo, &model) {
+                sensitivity_curves.extend(curves(run, model, &recorded, &paths)?);
                 segment_config.get_or_insert_with(|| run.segments.clone());
             }
-            if !cases.iter().any(|c: &figures::CaseEpisode| c.algo == algo) {
-                cases.extend(case_episode(run, &recorded, &paths)?);
+            if wants_case {
+                cases.extend(case_episode(run, model.as_ref(), &recorded, &paths)?);
             }
         }
         motion_quality.extend(tables::motion_row(algo, &measured, window));
@@ -191,21 +197,14 @@ fn task_results(t: &TaskRuns, algos: &[Algo]) -> Result<(TaskResults, Vec<figure
 }
 
 /// The run's last successful episode with a takeover, a logged Q profile and a detected
-/// segment, with what the case-study figure draws of it.
-fn case_episode(run: &Run, recorded: &Recorded, paths: &Paths) -> Result<Option<figures::CaseEpisode>, ReportError> {
+/// segment, with what the case-study figure draws of it (its progress when `model` is given).
+fn case_episode(run: &Run, model: Option<&ProgressModel>, recorded: &Recorded, paths: &Paths) -> Result<Option<figures::CaseEpisode>, ReportError> {
     let Some(row) = run.episodes.iter().rev().find(|e| e.success && e.q_profile.is_some() && !e.segments.is_empty()) else { return Ok(None) };
-    let (Some(path), Some(episode)) = (paths.episodes.iter().find(|p| p.episode == row.episode), recorded.episodes.iter().find(|e| e.summary.episode == row.episode)) else {
+    let (Some(path), Some(episode)) = (paths.episode(row.episode), recorded.episodes.iter().find(|e| e.summary.episode == row.episode)) else {
         return Ok(None);
     };
     let (q, returns) = row.q_profile.clone().expect("found with a profile");
-    let progress = match run.observations {
-        crate::vision::ObservationMode::State => {
-            let progress_error = |source| ReportError::Progress { run: run.dir.display().to_string(), source };
-            let model = ProgressModel::load(&run.dir.join("progress"), &crate::device::Backend::Flex.device()).map_err(progress_error)?;
-            Some(model.predict(&episode.steps).map_err(progress_error)?)
-        }
-        crate::vision::ObservationMode::Pixels => None,
-    };
+    let progress = model.map(|m| m.predict(&episode.steps)).transpose().map_err(|source| progress_error(run, source))?;
     Ok(Some(figures::CaseEpisode {
         algo: run.algo,
         seed: run.seed,
@@ -219,13 +218,22 @@ fn case_episode(run: &Run, recorded: &Recorded, paths: &Paths) -> Result<Option<
     }))
 }
 
+fn progress_error(run: &Run, source: ProgressError) -> ReportError {
+    ReportError::Progress { run: run.dir.display().to_string(), source }
+}
+
+/// The progress model a run trained (`<run>/progress`).
+fn progress_model(run: &Run) -> Result<ProgressModel, ReportError> {
+    ProgressModel::load(&run.dir.join("progress"), &crate::device::Backend::Flex.device()).map_err(|source| progress_error(run, source))
+}
+
 /// The run's logged segments scored against the onsets its recording holds.
 fn logged_scores(run: &Run, paths: &Paths) -> Option<Scores> {
     let overlaps: Vec<localisation::Overlap> = run
         .episodes
         .iter()
         .flat_map(|row| {
-            let onsets = paths.episodes.iter().find(|p| p.episode == row.episode).map(|p| p.onsets.as_slice()).unwrap_or_default();
+            let onsets = paths.episode(row.episode).map(|p| p.onsets.as_slice()).unwrap_or_default();
             row.segments
                 .iter()
                 .filter_map(|&(a, r, t_h)| onsets.iter().find(|(h, _)| *h == t_h).map(|&(_, onset)| localisation::overlap((a, r), onset, t_h)))
@@ -236,15 +244,14 @@ fn logged_scores(run: &Run, paths: &Paths) -> Option<Scores> {
 }
 
 /// The run's progress model over every recorded episode with a known onset.
-fn curves(run: &Run, recorded: &Recorded, paths: &Paths) -> Result<Vec<LabelledCurve>, ReportError> {
-    let progress_error = |source| ReportError::Progress { run: run.dir.display().to_string(), source };
-    let model = ProgressModel::load(&run.dir.join("progress"), &crate::device::Backend::Flex.device()).map_err(progress_error)?;
+fn curves(run: &Run, model: &ProgressModel, recorded: &Recorded, paths: &Paths) -> Result<Vec<LabelledCurve>, ReportError> {
     let mut out = Vec::new();
     for (episode, path) in recorded.episodes.iter().zip(&paths.episodes) {
         if path.onsets.is_empty() {
             continue;
         }
-        out.push(LabelledCurve { progress: model.predict(&episode.steps).map_err(progress_error)?, intervening: path.intervening.clone(), onsets: path.onsets.clone() });
+        let progress = model.predict(&episode.steps).map_err(|source| progress_error(run, source))?;
+        out.push(LabelledCurve { progress, intervening: path.intervening.clone(), onsets: path.onsets.clone() });
     }
     Ok(out)
 }

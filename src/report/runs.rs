@@ -128,12 +128,12 @@ impl Run {
 
     /// Operator-executed steps over all training steps.
     pub fn intervention_rate(&self) -> f64 {
-        rate(&self.episodes)
+        operator_share(&self.episodes).unwrap_or(0.0)
     }
 
     /// [`Self::intervention_rate`] over the last quarter of the episodes.
     pub fn final_intervention_rate(&self) -> f64 {
-        rate(&self.episodes[self.episodes.len() - self.episodes.len() / 4..])
+        operator_share(&self.episodes[self.episodes.len() - self.episodes.len() / 4..]).unwrap_or(0.0)
     }
 
     /// Robot time as the paper counts training time: every env step at the control rate
@@ -171,10 +171,10 @@ impl Run {
     }
 }
 
-fn rate(episodes: &[EpisodeRow]) -> f64 {
-    let steps: u64 = episodes.iter().map(|e| u64::from(e.steps)).sum();
-    let operator: u64 = episodes.iter().map(|e| u64::from(e.intervention_steps)).sum();
-    if steps == 0 { 0.0 } else { operator as f64 / steps as f64 }
+/// Operator-executed steps over all steps of `episodes`; `None` without a step.
+pub fn operator_share<'a>(episodes: impl IntoIterator<Item = &'a EpisodeRow>) -> Option<f64> {
+    let (steps, operator) = episodes.into_iter().fold((0u64, 0u64), |(s, o), e| (s + u64::from(e.steps), o + u64::from(e.intervention_steps)));
+    (steps > 0).then(|| operator as f64 / steps as f64)
 }
 
 /// (x, y) points of a step function (y holds from each x to the next; 0 before the first),
@@ -240,6 +240,13 @@ pub struct EpisodePath {
 pub struct Paths {
     pub episodes: Vec<EpisodePath>,
     pub demos: Vec<Vec<[f64; 3]>>,
+}
+
+impl Paths {
+    /// The training episode numbered `episode`, if the recording holds it.
+    pub fn episode(&self, episode: u64) -> Option<&EpisodePath> {
+        self.episodes.iter().find(|p| p.episode == episode)
+    }
 }
 
 /// A run's recordings: its training episodes (a crashed run's complete ones) and its

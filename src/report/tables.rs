@@ -141,7 +141,7 @@ pub fn run_motion(run: &Run, paths: &Paths, window_steps: usize) -> Option<RunMo
     let mut seg = (Vec::new(), Vec::new());
     let mut normal = (Vec::new(), Vec::new());
     for row in run.episodes.iter().filter(|e| !e.segments.is_empty()) {
-        let Some(path) = paths.episodes.iter().find(|p| p.episode == row.episode) else { continue };
+        let Some(path) = paths.episode(row.episode) else { continue };
         let (positions, intervening) = (&path.positions, &path.intervening);
         let spans: Vec<(usize, usize)> = row.segments.iter().map(|&(a, r, _)| (a, r)).filter(|&(_, r)| r < positions.len()).collect();
         let measure = |span: (usize, usize), into: &mut (Vec<f64>, Vec<f64>)| {

@@ -57,7 +57,7 @@ pub enum OperatorProfile {
 
 /// `[operator.human_like]`: how a supervising person falls short of the expert. Probabilities
 /// are per deviation, per watched step or per takeover, as each field says.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct HumanLikeConfig {
     /// Reaction delay, steps, drawn uniformly in [min, max] for every deviation (replaces
@@ -171,7 +171,7 @@ impl ScriptedOperator {
 
     /// A new deviation began: how long it must last before this operator takes over.
     fn draw_reaction(&mut self) -> Option<usize> {
-        let Some(h) = self.human_like().cloned() else { return Some(self.config.reaction_delay_steps) };
+        let Some(h) = self.human_like().copied() else { return Some(self.config.reaction_delay_steps) };
         if self.rng.random_bool(h.miss_probability) {
             return None;
         }
@@ -190,7 +190,7 @@ impl ScriptedOperator {
         self.started = Some(reason);
         self.onset_steps_before = onset_steps_before;
         self.hesitation_left = 0;
-        if let Some(h) = self.human_like().cloned() {
+        if let Some(h) = self.human_like().copied() {
             let normal = Normal::new(0.0, 1.0).expect("unit normal");
             let v: [f64; 3] = std::array::from_fn(|_| normal.sample(&mut self.rng));
             let n = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt().max(1e-9);
@@ -203,7 +203,7 @@ impl ScriptedOperator {
     /// and for a human-like operator bent towards the takeover's direction and noisier.
     fn corrective_action(&mut self, observation: &Observation) -> Action {
         let mut action = self.human_action(observation);
-        let (Some(h), Some(direction)) = (self.human_like().cloned(), self.takeover_direction) else { return action };
+        let (Some(h), Some(direction)) = (self.human_like().copied(), self.takeover_direction) else { return action };
         let speed = action.translation().norm();
         let noise = Normal::new(0.0, h.correction_noise_std.max(1e-12)).expect("validated noise std");
         for (i, value) in action.0[..ACTION_DIM - 1].iter_mut().enumerate() {
