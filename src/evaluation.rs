@@ -17,7 +17,7 @@ use crate::learner::PolicySnapshot;
 use crate::recording::video::GifWriter;
 use crate::recording::{RecordingError, RecordingWriter};
 use crate::rollout::{RolloutError, run_episode};
-use crate::training::{eval_seed, validation_seed};
+use crate::rollout::{eval_seed, validation_seed};
 
 #[derive(Debug, thiserror::Error)]
 pub enum EvalError {

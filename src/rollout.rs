@@ -25,6 +25,26 @@ pub fn derive_seed(master: u64, stream: u64) -> u64 {
     z ^ (z >> 31)
 }
 
+/// Seed streams: demos (`demos::demo_seed`), training episodes, validation episodes (the
+/// periodic evaluations, which pick the best checkpoint) and test episodes (the final
+/// evaluation and `pact eval`) never share a seed, so the reported test success is not the
+/// one the best checkpoint was chosen on.
+const TRAIN_SEEDS: u64 = 0x78A1;
+const EVAL_SEEDS: u64 = 0xE7A1;
+const VALIDATION_SEEDS: u64 = 0x7A11;
+
+pub fn train_seed(master: u64, index: u64) -> u64 {
+    derive_seed(derive_seed(master, TRAIN_SEEDS), index)
+}
+
+pub fn eval_seed(master: u64, index: u64) -> u64 {
+    derive_seed(derive_seed(master, EVAL_SEEDS), index)
+}
+
+pub fn validation_seed(master: u64, index: u64) -> u64 {
+    derive_seed(derive_seed(master, VALIDATION_SEEDS), index)
+}
+
 /// Salts that keep the env, policy and operator random streams apart.
 const POLICY_STREAM: u64 = 1;
 const OPERATOR_STREAM: u64 = 2;
@@ -148,6 +168,18 @@ pub fn run_episode_with(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn training_validation_and_test_seeds_differ() {
+        for index in 0..200 {
+            let (train, validation, test) = (train_seed(0, index), validation_seed(0, index), eval_seed(0, index));
+            for other in 0..200 {
+                assert_ne!(validation, eval_seed(0, other));
+                assert_ne!(validation, train_seed(0, other));
+            }
+            assert_ne!(train, test);
+        }
+    }
 
     #[test]
     fn derived_seeds_differ_per_stream_and_master() {

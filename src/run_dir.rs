@@ -14,7 +14,6 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 use crate::checkpoint::{FileDigest, digest_file};
-use crate::training::fresh_path;
 
 /// What a run was started from (`run_dir/run.json`), written once the inputs are settled and
 /// checked by every resume, so a resumed run trains on exactly what it began with.
@@ -194,6 +193,22 @@ fn lock(dir: &Path) -> Result<File, RunDirError> {
     write!(file, "{}", std::process::id()).map_err(io)?;
     Ok(file)
 }
+
+/// `dir/name`, or `dir/stem-N.ext` (`dir/stem-N` without `ext`) for the first N that does not
+/// exist yet: runs, logs and recordings never overwrite one another (a resumed run keeps its
+/// old log).
+pub fn fresh_path(dir: &Path, stem: &str, ext: Option<&str>) -> PathBuf {
+    let name = |suffix: String| match ext {
+        Some(ext) => dir.join(format!("{stem}{suffix}.{ext}")),
+        None => dir.join(format!("{stem}{suffix}")),
+    };
+    std::iter::once(String::new())
+        .chain((1..).map(|n| format!("-{n}")))
+        .map(name)
+        .find(|path| !path.exists())
+        .expect("some suffix is free")
+}
+
 
 #[cfg(test)]
 mod tests {

@@ -19,7 +19,8 @@ use crate::commands::{
 };
 use crate::pact::Algo;
 use crate::device::Backend;
-use crate::training::{RuntimeMode, fresh_path};
+use crate::run_dir::fresh_path;
+use crate::training::RuntimeMode;
 use crate::config::Config;
 use crate::policy::ScriptedPolicy;
 use crate::task::TaskName;

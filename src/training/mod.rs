@@ -1,0 +1,402 @@
+//! HIL-SERL training: the actor (env + learned policy + intervening operator) and the learner
+//! (RLPD-SAC), run either
+//! - **asynchronously**, as in HIL-SERL: a named actor thread streams
+//!   transitions over a bounded channel to a named learner thread, which publishes parameters
+//!   back every `param_sync_interval` learner steps; or
+//! - **synchronously**: one thread, `learner_steps_per_env_step` updates after every env step,
+//!   parameters published on the same schedule. A run is then reproducible from its seed.
+//!
+//! Both share everything else: demonstrations first (recorded with the operator unless given),
+//! then the progress model f_psi trained on them (or loaded), `training_starts` random
+//! transitions, every episode written to the run's MCAP log, metrics to `metrics.jsonl`,
+//! PACT's episode annotation (segments, preference pairs) made on the acting side after every
+//! episode with a takeover and applied by the learner, periodic evaluations (the learning
+//! curve), checkpoints every `checkpoint_interval_env_steps` and at the end (or on stop), and a
+//! final evaluation on seeds the run never trained on.
+
+mod actor_loop;
+mod inputs;
+mod learner_loop;
+pub mod link;
+mod run;
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::AtomicU64;
+
+use burn::tensor::Device;
+use serde::Serialize;
+use tokio::sync::{mpsc, watch};
+
+use crate::actor::{self, AGENT_ACTION_DIM};
+use crate::checkpoint;
+use crate::config::Config;
+use crate::env::sim::SimEnv;
+use crate::env::{Env, ROBOT_STATE_DIM};
+use crate::evaluation::{EvalError, EvalOutputs, EvalReport, EvalSeeds, evaluate};
+use crate::learner::{Learner, PolicySnapshot};
+use crate::metrics::MetricsLog;
+use crate::pact::progress::{ProgressError, ProgressModel};
+use crate::pact::Algo;
+use crate::recording::{self, RecordingWriter, RunHeader};
+use crate::replay::Transition;
+use crate::rollout::RolloutError;
+use crate::run_dir::{Claim, Provenance, RunDir, Source, fresh_path};
+use crate::vision::ObservationMode;
+
+use actor_loop::ActorStart;
+use learner_loop::LearnerLoop;
+use link::{Channel, Inline, Pacing, Upward};
+pub use run::{BestEval, BestPoint, EpisodeDiagnostics, EvalPoint, Progress, improves_on};
+use run::Run;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RuntimeMode {
+    Async,
+    Sync,
+}
+
+#[derive(Debug, Clone)]
+pub struct TrainSettings {
+    pub config: Config,
+    /// Where the run writes (created if missing).
+    pub run_dir: PathBuf,
+    /// Demonstrations to use instead of recording new ones.
+    pub demos: Option<PathBuf>,
+    /// Continue from this checkpoint directory.
+    pub resume: Option<PathBuf>,
+    /// Start over in a `run_dir` that already holds a run, moving its content aside (without
+    /// this, such a directory is refused unless resuming).
+    pub replace_existing: bool,
+    /// A trained progress model (directory from `pact progress train`); else the run's own
+    /// (`run_dir/progress`), trained on the demonstrations when absent.
+    pub progress_model: Option<PathBuf>,
+    pub mode: RuntimeMode,
+    pub device: Device,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum TrainError {
+    #[error(transparent)]
+    Env(#[from] crate::env::EnvError),
+    #[error(transparent)]
+    Rollout(#[from] RolloutError),
+    #[error("evaluation: {0}")]
+    Eval(#[from] EvalError),
+    #[error(transparent)]
+    Demo(#[from] crate::demos::DemoError),
+    #[error(transparent)]
+    Recording(#[from] recording::RecordingError),
+    #[error(transparent)]
+    Replay(#[from] crate::replay::ReplayError),
+    #[error(transparent)]
+    Learner(#[from] crate::learner::StepError),
+    #[error(transparent)]
+    Checkpoint(#[from] checkpoint::CheckpointError),
+    #[error(transparent)]
+    Progress(#[from] ProgressError),
+    #[error(transparent)]
+    RunDir(#[from] crate::run_dir::RunDirError),
+    #[error(transparent)]
+    Memory(#[from] crate::memory::MemoryError),
+    #[error(transparent)]
+    Pixels(#[from] crate::vision::observation::PixelError),
+    #[error(transparent)]
+    Pretrain(#[from] crate::vision::pretrain::PretrainError),
+    #[error("{path}: {source}")]
+    Io { path: PathBuf, source: std::io::Error },
+    #[error("demonstrations: {0}")]
+    Demos(String),
+    /// Stopped (Ctrl-C, SIGTERM) before the first env step of training: nothing to
+    /// checkpoint yet; says what was kept.
+    #[error("interrupted before training began: {0}")]
+    InterruptedBeforeTraining(String),
+    #[error("the {0} thread stopped unexpectedly")]
+    ThreadDied(&'static str),
+    #[error("actor: {0}")]
+    Actor(String),
+}
+
+/// What the command layer is told as training goes (progress bar, console).
+pub trait TrainObserver: Send {
+    fn on_start(&mut self, _total_env_steps: u64, _start: &Progress) {}
+    fn on_progress(&mut self, _progress: &Progress) {}
+    fn on_message(&mut self, _message: &str) {}
+}
+
+/// Observes nothing (tests).
+pub struct Quiet;
+impl TrainObserver for Quiet {}
+
+#[derive(Debug, Clone, Serialize, serde::Deserialize)]
+pub struct TrainReport {
+    pub env_steps: u64,
+    pub episodes: u64,
+    pub learner_steps: u64,
+    pub wall_s: f64,
+    pub stopped_early: bool,
+    pub checkpoint: PathBuf,
+    pub final_eval: Option<EvalReport>,
+    /// The best periodic evaluation's checkpoint on the final evaluation's seeds.
+    #[serde(default)]
+    pub best_eval: Option<BestEval>,
+    /// The first periodic evaluation that reached 90% success.
+    pub reached_90: Option<Milestone>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, serde::Deserialize)]
+pub struct Milestone {
+    pub env_steps: u64,
+    pub wall_s: f64,
+}
+
+fn io_error(path: &Path) -> impl FnOnce(std::io::Error) -> TrainError + '_ {
+    move |source| TrainError::Io { path: path.to_path_buf(), source }
+}
+/// Trains until `max_env_steps` or until `should_stop` turns true; always leaves a checkpoint.
+pub fn train(settings: &TrainSettings, observer: &mut dyn TrainObserver, should_stop: &(dyn Fn() -> bool + Sync)) -> Result<TrainReport, TrainError> {
+    let config = settings.config.clone();
+    let claim = match (&settings.resume, settings.replace_existing) {
+        (Some(_), _) => Claim::Resume,
+        (None, true) => Claim::Replace,
+        (None, false) => Claim::New,
+    };
+    // Held to the end of this function: no other process writes this run meanwhile.
+    let run_dir = RunDir::claim(&settings.run_dir, claim)?;
+    if let Some(aside) = run_dir.replaced() {
+        observer.on_message(&format!("--force: the run that was in {} is now in {}", settings.run_dir.display(), aside.display()));
+    }
+    // A resume needs its checkpoint before anything is recorded or trained for it.
+    let resumed_state = settings.resume.as_deref().map(checkpoint::read_state).transpose()?;
+    let config_path = settings.run_dir.join("config.toml");
+    std::fs::write(&config_path, config.to_toml()).map_err(io_error(&config_path))?;
+
+    let (env, _) = SimEnv::with_expert(&config)?;
+    let pixels = config.vision.observations == ObservationMode::Pixels;
+    // Pixel mode: the robot's state, then the encoder's features in place of the task's.
+    let state_dim = if pixels { ROBOT_STATE_DIM + config.vision.policy_feature_dim() } else { env.spec().state_dim() };
+    // Before anything is recorded: a run the machine cannot hold is refused now, not killed
+    // for memory hours in.
+    if let Some(available) = crate::memory::available_bytes() {
+        crate::memory::MemoryPlan::of(&config, state_dim, AGENT_ACTION_DIM).check(available)?;
+    }
+    // A resume trains on the demonstrations and progress model the run started with: the
+    // recorded ones unless others are named, and those are checked against the record.
+    let recorded = if settings.resume.is_some() { run_dir.provenance()? } else { None };
+    let demos_path = settings.demos.clone().or_else(|| recorded.as_ref().map(|p| p.demos.path.clone()));
+    let (mut demo_episodes, demos_path) = inputs::demonstrations(settings, demos_path.as_deref(), observer, should_stop)?;
+    let pixel_encoder = if pixels { Some(Arc::new(inputs::pixel_encoder(settings, &mut demo_episodes, observer, should_stop)?)) } else { None };
+    // A pixel run resumed reads its demonstrations without their frames: its demo buffer, in
+    // pixel states, comes from the checkpoint alone.
+    let demos: Vec<Transition> = match (pixels, &settings.resume) {
+        (true, Some(_)) => Vec::new(),
+        _ => demo_episodes.iter().flat_map(|e| e.steps.iter().map(actor::transition)).collect(),
+    };
+    let given_progress = settings
+        .progress_model
+        .clone()
+        .or_else(|| recorded.as_ref().and_then(|p| p.progress_model.path.parent().map(Path::to_path_buf)));
+    let (progress_model, progress_dir) = inputs::progress_model(settings, given_progress.as_deref(), &demo_episodes, observer, should_stop)?;
+    let provenance = Provenance {
+        pact_version: env!("CARGO_PKG_VERSION").into(),
+        demos: Source::of(&demos_path)?,
+        progress_model: Source::of(&progress_dir.join("progress_model.bpk"))?,
+    };
+    match &recorded {
+        Some(recorded) => recorded.check(&provenance)?,
+        None => run_dir.write_provenance(&provenance)?,
+    }
+    let mut learner = Learner::new(&config, state_dim, AGENT_ACTION_DIM, &demos, &settings.device)?;
+    learner.pixel_encoder = pixel_encoder.clone();
+    let mut progress = Progress::default();
+    let metrics_path = settings.run_dir.join("metrics.jsonl");
+    let metrics = match &resumed_state {
+        Some(state) => {
+            let (log, dropped) = MetricsLog::open_resumed(&metrics_path, state.env_steps).map_err(io_error(&metrics_path))?;
+            if dropped > 0 {
+                observer.on_message(&format!(
+                    "dropped {dropped} metrics rows past the checkpoint ({} env steps) from {}",
+                    state.env_steps,
+                    metrics_path.display()
+                ));
+            }
+            log
+        }
+        None => MetricsLog::open(&metrics_path).map_err(io_error(&metrics_path))?,
+    };
+    if let Some(resume) = &settings.resume {
+        let state = checkpoint::load(resume, &mut learner)?;
+        progress.env_steps = state.env_steps;
+        progress.episodes = state.episodes;
+        progress.learner_steps = state.learner_steps;
+        observer.on_message(&format!(
+            "resumed from {} at {} env steps, {} episodes, {} learner steps",
+            resume.display(),
+            state.env_steps,
+            state.episodes,
+            state.learner_steps
+        ));
+    }
+    let episodes_path = fresh_path(&settings.run_dir, "episodes", Some("mcap"));
+    let header = RunHeader::new("train", &config, &pixel_encoder.as_ref().map_or_else(|| env.spec().clone(), |e| e.env_spec(env.spec())));
+    let episodes_log = RecordingWriter::create(&episodes_path, &header, false)?;
+    let mut run = Run::open(&config, &settings.run_dir, metrics, episodes_log, progress)?;
+    observer.on_message(&format!("algorithm: {}", Algo::of(&config.pact)));
+    observer.on_start(config.training.max_env_steps, &run.progress);
+
+    let trained = match settings.mode {
+        RuntimeMode::Sync => train_sync(&mut run, &mut learner, &progress_model, observer, should_stop),
+        RuntimeMode::Async => train_async(&mut run, &mut learner, &progress_model, observer, should_stop),
+    };
+    let mut stopped = match trained {
+        Ok(stopped) => stopped,
+        // A failed run (a divergence, a lost device) keeps its last checkpoint as it is (the
+        // networks now may be unusable) and its episode log readable to the end.
+        Err(error) => {
+            if let Some(log) = run.episodes_log.take() {
+                let _ = log.finish();
+            }
+            return Err(error);
+        }
+    };
+    run.checkpoint(&learner)?;
+    run.episodes_log.take().expect("open until here").finish()?;
+
+    let final_eval = if stopped || config.training.final_eval_episodes == 0 {
+        None
+    } else {
+        observer.on_message(&format!("evaluating on {} held-out seeds", config.training.final_eval_episodes));
+        let report = final_test(&config, &learner.deployed_snapshot(), should_stop)?;
+        stopped |= report.is_none();
+        if let Some(report) = &report {
+            let metrics_path = run.metrics.path().to_path_buf();
+            run.metrics.write("eval", report).map_err(io_error(&metrics_path))?;
+        }
+        report
+    };
+    let best_eval = match (&run.best, &final_eval) {
+        (Some(best), Some(_)) if !stopped => {
+            observer.on_message(&format!(
+                "evaluating the best checkpoint ({:.0}% on validation seeds at {} env steps) on the same {} held-out seeds",
+                100.0 * best.validation_success_rate,
+                best.env_steps,
+                config.training.final_eval_episodes
+            ));
+            let mut best_learner = Learner::new(&config, state_dim, AGENT_ACTION_DIM, &[], &settings.device)?;
+            checkpoint::load(&run.best_dir, &mut best_learner)?;
+            let test = final_test(&config, &best_learner.deployed_snapshot(), should_stop)?;
+            stopped |= test.is_none();
+            match test {
+                Some(test) => {
+                    let best_eval = BestEval { point: *best, checkpoint: run.best_dir.clone(), test };
+                    let metrics_path = run.metrics.path().to_path_buf();
+                    run.metrics.write("best_eval", &best_eval).map_err(io_error(&metrics_path))?;
+                    Some(best_eval)
+                }
+                None => None,
+            }
+        }
+        _ => None,
+    };
+    let report = TrainReport {
+        env_steps: run.progress.env_steps,
+        episodes: run.progress.episodes,
+        learner_steps: learner.steps,
+        wall_s: run.started.elapsed().as_secs_f64(),
+        stopped_early: stopped,
+        checkpoint: run.checkpoint_dir.clone(),
+        final_eval,
+        best_eval,
+        reached_90: run.reached_90,
+    };
+    let report_path = settings.run_dir.join("report.json");
+    let text = serde_json::to_string_pretty(&report).expect("the report serialises");
+    std::fs::write(&report_path, text).map_err(io_error(&report_path))?;
+    Ok(report)
+}
+
+/// One thread: the actor loop sends into the learner loop inline, an env step then
+/// `learner_steps_per_env_step` updates. Returns whether it was stopped early.
+fn train_sync(
+    run: &mut Run,
+    learner: &mut Learner,
+    progress: &ProgressModel,
+    observer: &mut dyn TrainObserver,
+    should_stop: &dyn Fn() -> bool,
+) -> Result<bool, TrainError> {
+    let config = run.config.clone();
+    let start = actor_start(run, learner);
+    let (publish, policies) = watch::channel(Arc::new(learner.snapshot()));
+    let mut learner = LearnerLoop::new(run, learner, observer, publish);
+    let mut link = Inline { learner: &mut learner, policies, should_stop };
+    actor_loop::act(&config, progress, &mut link, start, should_stop)
+}
+
+/// An actor thread and a learner thread, HIL-SERL style, over a bounded channel. Returns
+/// whether it was stopped early.
+fn train_async(
+    run: &mut Run,
+    learner: &mut Learner,
+    progress: &ProgressModel,
+    observer: &mut dyn TrainObserver,
+    should_stop: &(dyn Fn() -> bool + Sync),
+) -> Result<bool, TrainError> {
+    let config = run.config.clone();
+    let start = actor_start(run, learner);
+    let (sender, receiver) = mpsc::channel::<Upward>(config.training.channel_capacity);
+    let (publish, policies) = watch::channel(Arc::new(learner.snapshot()));
+    let learner_steps = Arc::new(AtomicU64::new(learner.steps));
+    let pacing = Pacing {
+        learner_steps: learner_steps.clone(),
+        start_learner_steps: learner.steps,
+        collected_before: learner.online.len() as u64,
+        training_starts: config.training.training_starts as u64,
+        env_steps_per_learner_step: 1.0 / config.training.learner_steps_per_env_step.max(1) as f64,
+        slack: config.training.param_sync_interval,
+    };
+    let mut link = Channel { sender, policies, pacing, should_stop, sent: 0 };
+    let learner = LearnerLoop::new(run, learner, observer, publish);
+
+    std::thread::scope(|scope| -> Result<bool, TrainError> {
+        let actor = std::thread::Builder::new()
+            .name("pact-actor".into())
+            // Stepping the env is blocking work, so the actor is a plain thread on tokio's
+            // bounded mpsc and watch channels (their blocking ends).
+            // The link moves in: the actor hangs up when it returns, and the learner drains what
+            // is left and returns too.
+            .spawn_scoped(scope, move || actor_loop::act(&config, progress, &mut link, start, should_stop))
+            .expect("spawn the actor thread");
+        let learner_thread = std::thread::Builder::new()
+            .name("pact-learner".into())
+            .spawn_scoped(scope, move || learner.serve(receiver, &learner_steps, should_stop))
+            .expect("spawn the learner thread");
+        let learned = learner_thread.join().map_err(|_| TrainError::ThreadDied("learner"))?;
+        let acted = actor.join().map_err(|_| TrainError::ThreadDied("actor"))?;
+        // A learner failure explains an actor that lost its channel, so report it first.
+        let stopped = learned?;
+        acted?;
+        Ok(stopped)
+    })
+}
+
+/// Where the actor starts: the run's counts and the learner's device, warm-up and encoder.
+fn actor_start(run: &Run, learner: &Learner) -> ActorStart {
+    ActorStart {
+        device: learner.sac.inner_device().clone(),
+        warmup: run.config.training.training_starts.saturating_sub(learner.online.len()),
+        env_steps: run.progress.env_steps,
+        episodes: run.progress.episodes,
+        pixel_encoder: learner.pixel_encoder.clone(),
+    }
+}
+
+/// A final evaluation on the test seeds; `None` when Ctrl-C interrupted it (the training is
+/// complete and saved; the report then says the run was stopped and carries no evaluation).
+fn final_test(config: &Config, snapshot: &PolicySnapshot, should_stop: &dyn Fn() -> bool) -> Result<Option<EvalReport>, TrainError> {
+    match evaluate(config, snapshot, config.training.final_eval_episodes, EvalSeeds::Test, EvalOutputs::default(), should_stop) {
+        Ok(report) => Ok(Some(report)),
+        Err(EvalError::Rollout(RolloutError::Interrupted)) => Ok(None),
+        Err(error) => Err(error.into()),
+    }
+}
+

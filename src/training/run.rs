@@ -1,0 +1,393 @@
+//! The record one training run keeps as it goes, on the learner's side: the rolling
+//! progress, the episode log (MCAP) and `metrics.jsonl`, periodic evaluations on validation
+//! seeds (the learning curve), the best checkpoint and the regular ones.
+//!
+//! Everything here is written once per finished episode or logged update, in the order the
+//! learner loop sees them, whichever runtime feeds it.
+
+use std::collections::VecDeque;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use serde::Serialize;
+
+use crate::checkpoint::{self, CheckpointState};
+use crate::config::Config;
+use crate::evaluation::{EvalError, EvalOutputs, EvalReport, EvalSeeds, evaluate};
+use crate::learner::{CriticBias, Learner, PolicySnapshot, QProfile};
+use crate::metrics::MetricsLog;
+use crate::pact::EpisodeAnnotation;
+use crate::pact::segments::SegmentKind;
+use crate::recording::{Episode, EpisodeSummary, RecordingWriter};
+use crate::rollout::RolloutError;
+use crate::safety::SafetyCounts;
+use crate::sac::UpdateMetrics;
+
+use super::{Milestone, TrainError, TrainObserver, io_error};
+
+/// The best periodic evaluation so far, whose checkpoint is in `<run>/best/` (`best.json`
+/// there).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, serde::Deserialize)]
+pub struct BestPoint {
+    pub env_steps: u64,
+    pub learner_steps: u64,
+    pub validation_success_rate: f64,
+    pub validation_episodes: usize,
+}
+
+/// A periodic evaluation replaces the best checkpoint when it is strictly better (the first of
+/// equal ones is kept: fewer rewrites, and no later equal point is known to be better).
+pub fn improves_on(best: Option<&BestPoint>, success_rate: f64) -> bool {
+    best.is_none_or(|b| success_rate > b.validation_success_rate)
+}
+
+/// The best checkpoint, evaluated on the test seeds at the end of training.
+#[derive(Debug, Clone, Serialize, serde::Deserialize)]
+pub struct BestEval {
+    #[serde(flatten)]
+    pub point: BestPoint,
+    pub checkpoint: PathBuf,
+    pub test: EvalReport,
+}
+
+const BEST_FILE: &str = "best.json";
+
+/// Rolling statistics over the most recent episodes.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct Progress {
+    pub env_steps: u64,
+    pub episodes: u64,
+    pub learner_steps: u64,
+    /// Success rate over the recent episodes.
+    pub success_rate: f64,
+    /// Fraction of recent steps under operator control.
+    pub intervention_rate: f64,
+    /// Takeovers per recent episode.
+    pub takeovers_per_episode: f64,
+    pub env_steps_per_s: f64,
+    pub learner_steps_per_s: f64,
+}
+
+
+/// One point of the learning curve.
+#[derive(Debug, Clone, Serialize)]
+pub struct EvalPoint {
+    pub env_steps: u64,
+    pub learner_steps: u64,
+    pub wall_s: f64,
+    #[serde(flatten)]
+    pub report: EvalReport,
+    /// With a policy average (which `report` evaluates) and `training.evaluate_online_policy`,
+    /// the online policy's success rate on the same seeds: what the averaging changed.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub online_success_rate: Option<f64>,
+}
+
+/// PACT's per-episode diagnostics, logged with every episode.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct EpisodeDiagnostics {
+    /// Detected segments and their lengths (steps), by how their anchor was found.
+    pub segments: u32,
+    pub segment_lengths: Vec<u32>,
+    /// Each segment as [t_a, t_r, t_h] (steps of the episode; `pact report` measures the TCP
+    /// path over them).
+    pub segment_windows: Vec<[u32; 3]>,
+    pub recovered_segments: u32,
+    pub unrecovered_segments: u32,
+    pub fallback_segments: u32,
+    /// Preference pairs stored.
+    pub preference_pairs: u32,
+    /// Commands the safety layer has changed since the actor's env was made (cumulative).
+    pub safety_interventions: Option<u64>,
+    #[serde(flatten)]
+    pub critic_bias: CriticBias,
+    /// Q(s_t, a_t) and G_t per step, on successful episodes with a takeover.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub q_profile: Option<QProfile>,
+}
+
+impl EpisodeDiagnostics {
+    fn new(annotation: Option<&EpisodeAnnotation>, critic_bias: CriticBias, safety: Option<SafetyCounts>) -> Self {
+        let mut d = Self { critic_bias, safety_interventions: safety.map(|c| c.interventions()), ..Self::default() };
+        if let Some(a) = annotation {
+            d.segments = a.segments.len() as u32;
+            d.preference_pairs = a.pairs.len() as u32;
+            for s in &a.segments {
+                d.segment_lengths.push(s.segment.len() as u32);
+                d.segment_windows.push([s.segment.start as u32, s.segment.end as u32, s.segment.intervention_step as u32]);
+                match s.segment.kind {
+                    SegmentKind::Recovered => d.recovered_segments += 1,
+                    SegmentKind::Unrecovered => d.unrecovered_segments += 1,
+                    SegmentKind::Fallback => d.fallback_segments += 1,
+                }
+            }
+        }
+        d
+    }
+}
+
+/// One learner step's metrics, as logged.
+#[derive(Serialize)]
+struct UpdateRecord<'a> {
+    learner_steps: u64,
+    env_steps: u64,
+    #[serde(flatten)]
+    metrics: &'a UpdateMetrics,
+}
+
+#[derive(Serialize)]
+struct EpisodeRecord<'a> {
+    env_steps: u64,
+    learner_steps: u64,
+    #[serde(flatten)]
+    summary: &'a EpisodeSummary,
+    #[serde(flatten)]
+    progress: &'a Progress,
+    #[serde(flatten)]
+    diagnostics: &'a EpisodeDiagnostics,
+}
+
+/// Recent-episode window behind `Progress`.
+struct Recent {
+    window: usize,
+    episodes: VecDeque<(bool, u32, u32, u32)>,
+}
+
+impl Recent {
+    fn new(window: usize) -> Self {
+        Self { window: window.max(1), episodes: VecDeque::new() }
+    }
+
+    fn push(&mut self, s: &EpisodeSummary) {
+        self.episodes.push_back((s.success, s.steps, s.intervention_steps, s.takeovers));
+        while self.episodes.len() > self.window {
+            self.episodes.pop_front();
+        }
+    }
+
+    fn fill(&self, progress: &mut Progress) {
+        let n = self.episodes.len().max(1) as f64;
+        let steps: u32 = self.episodes.iter().map(|e| e.1).sum();
+        progress.success_rate = self.episodes.iter().filter(|e| e.0).count() as f64 / n;
+        progress.intervention_rate = self.episodes.iter().map(|e| e.2).sum::<u32>() as f64 / steps.max(1) as f64;
+        progress.takeovers_per_episode = self.episodes.iter().map(|e| e.3).sum::<u32>() as f64 / n;
+    }
+}
+
+
+/// The state one run carries between its parts.
+pub(super) struct Run {
+    pub(super) config: Config,
+    pub(super) checkpoint_dir: PathBuf,
+    pub(super) metrics: MetricsLog,
+    /// The run's episode log; taken to be finished at the end.
+    pub(super) episodes_log: Option<RecordingWriter>,
+    recent: Recent,
+    pub(super) progress: Progress,
+    pub(super) started: Instant,
+    start_env_steps: u64,
+    start_learner_steps: u64,
+    last_checkpoint_env_steps: u64,
+    /// Env steps of the next periodic evaluation.
+    next_eval_env_steps: u64,
+    pub(super) reached_90: Option<Milestone>,
+    pub(super) best_dir: PathBuf,
+    pub(super) best: Option<BestPoint>,
+}
+
+impl Run {
+    /// Opens the run's record at `progress` (zeros, or a resumed checkpoint's counts), logging
+    /// to `metrics` and `episodes_log`; a resumed run keeps the best checkpoint it had (a fresh
+    /// one never inherits one: a replaced run's was moved aside with it).
+    pub(super) fn open(config: &Config, run_dir: &Path, metrics: MetricsLog, episodes_log: RecordingWriter, progress: Progress) -> Result<Self, TrainError> {
+        let best_dir = run_dir.join("best");
+        Ok(Self {
+            metrics,
+            episodes_log: Some(episodes_log),
+            recent: Recent::new(config.training.recent_episodes),
+            started: Instant::now(),
+            start_env_steps: progress.env_steps,
+            start_learner_steps: progress.learner_steps,
+            last_checkpoint_env_steps: progress.env_steps,
+            next_eval_env_steps: next_eval_after(progress.env_steps, config.training.eval_interval_env_steps),
+            reached_90: None,
+            progress,
+            checkpoint_dir: run_dir.join("checkpoint"),
+            best: read_best(&best_dir)?,
+            best_dir,
+            config: config.clone(),
+        })
+    }
+
+    /// Logs a finished episode: to the MCAP log (with its annotation, if any), the metrics
+    /// file and the observer.
+    pub(super) fn on_episode(
+        &mut self,
+        episode: &Episode,
+        annotation: Option<&EpisodeAnnotation>,
+        (critic_bias, q_profile): (CriticBias, Option<QProfile>),
+        safety: Option<SafetyCounts>,
+        learner_steps: u64,
+        observer: &mut dyn TrainObserver,
+    ) -> Result<(), TrainError> {
+        let log = self.episodes_log.as_mut().expect("open while training");
+        log.write_episode(&episode.steps, &episode.summary)?;
+        if let Some(annotation) = annotation {
+            log.write_metrics("annotation", annotation)?;
+        }
+        let mut diagnostics = EpisodeDiagnostics::new(annotation, critic_bias, safety);
+        diagnostics.q_profile = q_profile;
+        self.recent.push(&episode.summary);
+        self.progress.episodes += 1;
+        self.progress.learner_steps = learner_steps;
+        self.recent.fill(&mut self.progress);
+        let elapsed = self.started.elapsed().as_secs_f64().max(1e-9);
+        self.progress.env_steps_per_s = (self.progress.env_steps - self.start_env_steps) as f64 / elapsed;
+        self.progress.learner_steps_per_s = (learner_steps - self.start_learner_steps) as f64 / elapsed;
+        let record = EpisodeRecord {
+            env_steps: self.progress.env_steps,
+            learner_steps,
+            summary: &episode.summary,
+            progress: &self.progress,
+            diagnostics: &diagnostics,
+        };
+        let metrics_path = self.metrics.path().to_path_buf();
+        self.metrics.write("episode", &record).map_err(io_error(&metrics_path))?;
+        self.episodes_log.as_mut().expect("open while training").write_metrics("progress", &self.progress)?;
+        observer.on_progress(&self.progress);
+        Ok(())
+    }
+
+    pub(super) fn log_update(&mut self, learner_steps: u64, metrics: &UpdateMetrics) -> Result<(), TrainError> {
+        let record = UpdateRecord { learner_steps, env_steps: self.progress.env_steps, metrics };
+        self.episodes_log.as_mut().expect("open while training").write_metrics("update", &record)?;
+        let metrics_path = self.metrics.path().to_path_buf();
+        self.metrics.write("update", &record).map_err(io_error(&metrics_path))
+    }
+
+    fn checkpoint_state(&self, learner: &Learner) -> CheckpointState {
+        CheckpointState {
+            pact_version: env!("CARGO_PKG_VERSION").to_string(),
+            config_toml: self.config.to_toml(),
+            env_steps: self.progress.env_steps,
+            episodes: self.progress.episodes,
+            learner_steps: learner.steps,
+            normalizer: learner.normalizer.clone(),
+        }
+    }
+
+    pub(super) fn checkpoint(&mut self, learner: &Learner) -> Result<(), TrainError> {
+        checkpoint::save(&self.checkpoint_dir, learner, &self.checkpoint_state(learner))?;
+        self.last_checkpoint_env_steps = self.progress.env_steps;
+        Ok(())
+    }
+
+    /// Keeps `learner` as the best checkpoint when `report` improves on the best so far.
+    fn maybe_keep_best(&mut self, learner: &Learner, report: &EvalReport) -> Result<(), TrainError> {
+        if !improves_on(self.best.as_ref(), report.success_rate) {
+            return Ok(());
+        }
+        checkpoint::save(&self.best_dir, learner, &self.checkpoint_state(learner))?;
+        let best = BestPoint {
+            env_steps: self.progress.env_steps,
+            learner_steps: learner.steps,
+            validation_success_rate: report.success_rate,
+            validation_episodes: report.episodes,
+        };
+        let path = self.best_dir.join(BEST_FILE);
+        std::fs::write(&path, serde_json::to_string_pretty(&best).expect("serialises")).map_err(io_error(&path))?;
+        self.best = Some(best);
+        Ok(())
+    }
+
+    /// The periodic evaluation, when due: the policy alone on held-out seeds.
+    pub(super) fn maybe_evaluate(&mut self, learner: &Learner, observer: &mut dyn TrainObserver, should_stop: &dyn Fn() -> bool) -> Result<(), TrainError> {
+        if self.progress.env_steps < self.next_eval_env_steps {
+            return Ok(());
+        }
+        self.next_eval_env_steps = next_eval_after(self.progress.env_steps, self.config.training.eval_interval_env_steps);
+        let episodes = self.config.training.eval_episodes;
+        let validate = |snapshot: &PolicySnapshot| match evaluate(&self.config, snapshot, episodes, EvalSeeds::Validation, EvalOutputs::default(), should_stop) {
+            Err(EvalError::Rollout(RolloutError::Interrupted)) => Ok(None),
+            other => other.map(Some),
+        };
+        let Some(report) = validate(&learner.deployed_snapshot())? else { return Ok(()) };
+        let online_success_rate = match (&learner.sac.policy_average, self.config.training.evaluate_online_policy) {
+            (Some(_), true) => match validate(&learner.snapshot())? {
+                Some(online) => Some(online.success_rate),
+                None => return Ok(()),
+            },
+            _ => None,
+        };
+        self.maybe_keep_best(learner, &report)?;
+        let point = EvalPoint {
+            env_steps: self.progress.env_steps,
+            learner_steps: learner.steps,
+            wall_s: self.started.elapsed().as_secs_f64(),
+            report,
+            online_success_rate,
+        };
+        if point.report.success_rate >= 0.9 && self.reached_90.is_none() {
+            self.reached_90 = Some(Milestone { env_steps: point.env_steps, wall_s: point.wall_s });
+        }
+        let online = online_success_rate.map_or(String::new(), |r| format!(" (online policy {:.0}%)", 100.0 * r));
+        observer.on_message(&format!(
+            "eval at {} env steps: success {:.0}% over {} held-out episodes{online}",
+            point.env_steps,
+            100.0 * point.report.success_rate,
+            point.report.episodes
+        ));
+        let metrics_path = self.metrics.path().to_path_buf();
+        self.metrics.write("eval_curve", &point).map_err(io_error(&metrics_path))?;
+        self.episodes_log.as_mut().expect("open while training").write_metrics("eval_curve", &point)?;
+        Ok(())
+    }
+
+    pub(super) fn checkpoint_due(&self) -> bool {
+        self.progress.env_steps - self.last_checkpoint_env_steps >= self.config.training.checkpoint_interval_env_steps
+    }
+}
+
+/// The env-step count of the first periodic evaluation after `env_steps`: the next multiple of
+/// `interval` (never, for 0).
+fn next_eval_after(env_steps: u64, interval: u64) -> u64 {
+    match interval {
+        0 => u64::MAX,
+        interval => (env_steps / interval + 1) * interval,
+    }
+}
+
+
+/// The best point a resumed run had kept, if any.
+fn read_best(best_dir: &Path) -> Result<Option<BestPoint>, TrainError> {
+    let path = best_dir.join(BEST_FILE);
+    if !path.exists() {
+        return Ok(None);
+    }
+    let text = std::fs::read_to_string(&path).map_err(io_error(&path))?;
+    serde_json::from_str(&text).map(Some).map_err(|e| TrainError::Io { path: path.clone(), source: std::io::Error::new(std::io::ErrorKind::InvalidData, e) })
+}
+
+
+#[cfg(test)]
+mod tests {
+    use super::{BestPoint, improves_on, next_eval_after};
+
+    #[test]
+    fn the_best_checkpoint_moves_only_on_a_strictly_better_evaluation() {
+        let best = BestPoint { env_steps: 5_000, learner_steps: 4_900, validation_success_rate: 0.6, validation_episodes: 20 };
+        assert!(improves_on(None, 0.0), "the first evaluation is the best so far, even at 0%");
+        assert!(improves_on(Some(&best), 0.65));
+        assert!(!improves_on(Some(&best), 0.6), "the first of equals is kept");
+        assert!(!improves_on(Some(&best), 0.55));
+    }
+
+    #[test]
+    fn periodic_evaluations_fall_on_multiples_of_the_interval() {
+        assert_eq!(next_eval_after(0, 1000), 1000);
+        assert_eq!(next_eval_after(999, 1000), 1000);
+        // An episode that ends past a multiple evaluates then; the next is the following one.
+        assert_eq!(next_eval_after(1003, 1000), 2000);
+        assert_eq!(next_eval_after(5000, 0), u64::MAX);
+    }
+}
