@@ -41,6 +41,22 @@ pub struct CheckpointState {
     pub episodes: u64,
     pub learner_steps: u64,
     pub normalizer: Normalizer,
+    /// Episodes received from each actor (by actor id), so a resumed run's actors go on where
+    /// theirs left off, without repeating or skipping an episode. Empty in checkpoints from
+    /// before several actors: all `episodes` were actor 0's.
+    #[serde(default)]
+    pub receipts: std::collections::BTreeMap<u32, u64>,
+}
+
+impl CheckpointState {
+    /// Episodes received per actor; a checkpoint from before several actors counts all its
+    /// episodes as actor 0's.
+    pub fn receipts(&self) -> std::collections::BTreeMap<u32, u64> {
+        match (self.receipts.is_empty(), self.episodes) {
+            (true, episodes) if episodes > 0 => [(0, episodes)].into(),
+            _ => self.receipts.clone(),
+        }
+    }
 }
 
 /// The checkpoint's table of contents (manifest.json).

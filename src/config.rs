@@ -623,6 +623,9 @@ pub struct TrainingConfig {
     pub learner_steps_per_env_step: usize,
     /// Bounded actor -> learner channel, transitions.
     pub channel_capacity: usize,
+    /// Simulated actors feeding the one learner (async runtime), each its own env, operator
+    /// and episode seeds; the env-step budget is theirs together.
+    pub actors: usize,
     /// Save a checkpoint every this many env steps (and at the end, and on Ctrl-C).
     pub checkpoint_interval_env_steps: u64,
     /// Episodes that the success and intervention rates on the progress bar average over.
@@ -660,6 +663,7 @@ impl Default for TrainingConfig {
             replay_capacity: 200_000,
             learner_steps_per_env_step: 1,
             channel_capacity: 1024,
+            actors: 1,
             checkpoint_interval_env_steps: 5_000,
             recent_episodes: 20,
             final_eval_episodes: 50,
@@ -873,6 +877,9 @@ impl Config {
         let training = &self.training;
         if !(0.0..=1.0).contains(&training.takeover_penalty) {
             return invalid("training.takeover_penalty", format!("must be in [0, 1] (the task reward is 1 on success), got {}", training.takeover_penalty));
+        }
+        if !(1..=64).contains(&training.actors) {
+            return invalid("training.actors", format!("must be 1 to 64, got {}", training.actors));
         }
         if training.param_sync_interval == 0 || training.channel_capacity == 0 || training.replay_capacity == 0 {
             return invalid("training", "param_sync_interval, channel_capacity and replay_capacity must be positive".into());

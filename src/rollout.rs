@@ -45,6 +45,19 @@ pub fn validation_seed(master: u64, index: u64) -> u64 {
     derive_seed(derive_seed(master, VALIDATION_SEEDS), index)
 }
 
+/// The run-wide index of actor `actor`'s `local`-th episode: the actor in the high 32 bits, so
+/// actor 0's episodes are numbered 0, 1, 2, ... as a one-actor run's, and no two actors' ever
+/// share an index (nor, through [`train_seed`], a reset seed). The learner keys an episode's
+/// transitions, segments and receipts by it.
+pub fn actor_episode_index(actor: u32, local: u64) -> u64 {
+    (u64::from(actor) << 32) | local
+}
+
+/// The actor and its own episode count back from [`actor_episode_index`].
+pub fn split_episode_index(index: u64) -> (u32, u64) {
+    ((index >> 32) as u32, index & 0xFFFF_FFFF)
+}
+
 /// Salts that keep the env, policy and operator random streams apart.
 const POLICY_STREAM: u64 = 1;
 const OPERATOR_STREAM: u64 = 2;
@@ -179,6 +192,16 @@ mod tests {
             }
             assert_ne!(train, test);
         }
+    }
+
+    #[test]
+    fn actors_number_their_episodes_apart() {
+        assert_eq!(actor_episode_index(0, 7), 7, "actor 0 numbers as a one-actor run");
+        assert_eq!(actor_episode_index(2, 7), (2 << 32) + 7);
+        assert_eq!(split_episode_index(actor_episode_index(3, 41)), (3, 41));
+        let seeds: std::collections::HashSet<u64> =
+            (0..4).flat_map(|actor| (0..100).map(move |e| train_seed(0, actor_episode_index(actor, e)))).collect();
+        assert_eq!(seeds.len(), 400, "no two actors reset to the same seed");
     }
 
     #[test]

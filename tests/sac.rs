@@ -63,6 +63,7 @@ fn checkpoint_state(config: &Config, learner: &Learner) -> CheckpointState {
         episodes: 8,
         learner_steps: learner.steps,
         normalizer: learner.normalizer.clone(),
+        receipts: Default::default(),
     }
 }
 
@@ -224,6 +225,7 @@ fn a_damaged_checkpoint_is_a_clear_error() {
         episodes: 0,
         learner_steps: 0,
         normalizer: original.normalizer.clone(),
+        receipts: Default::default(),
     };
     checkpoint::save(&path, &original, &state).unwrap();
     let critics = std::fs::read(path.join("critics.bpk")).unwrap();

@@ -109,6 +109,62 @@ fn resume_continues_the_counters() {
     assert!(dir.path().join("episodes.mcap").exists() && dir.path().join("episodes-1.mcap").exists());
 }
 
+#[test]
+fn several_actors_feed_one_learner_and_a_resume_continues_each() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut config = tiny();
+    config.training.actors = 3;
+    config.training.max_env_steps = 240;
+    let first = train(&settings(dir.path(), config.clone(), RuntimeMode::Async), &mut Quiet, &|| false).unwrap();
+    assert!(first.env_steps >= 240);
+    let state = checkpoint::read_state(&dir.path().join("checkpoint")).unwrap();
+    assert_eq!(state.receipts.len(), 3, "every actor sent episodes: {:?}", state.receipts);
+    assert_eq!(state.receipts.values().sum::<u64>(), first.episodes);
+    // Every actor's episodes are numbered apart, consecutively from 0, with their own seeds.
+    let episodes = recorded_episodes(dir.path());
+    let mut by_actor = std::collections::BTreeMap::<u32, Vec<u64>>::new();
+    for e in &episodes {
+        let (actor, local) = pact::rollout::split_episode_index(e.summary.episode);
+        by_actor.entry(actor).or_default().push(local);
+    }
+    for (actor, locals) in &by_actor {
+        assert_eq!(locals, &(0..locals.len() as u64).collect::<Vec<_>>(), "actor {actor}");
+    }
+    let seeds: std::collections::HashSet<u64> = episodes.iter().map(|e| e.summary.seed).collect();
+    assert_eq!(seeds.len(), episodes.len(), "no reset seed is used twice");
+    // The metrics carry each actor's own rates.
+    let metrics = std::fs::read_to_string(dir.path().join("metrics.jsonl")).unwrap();
+    let row = metrics.lines().find(|l| l.contains("\"kind\":\"episode\"")).unwrap();
+    assert!(row.contains("\"actor_success_rate\"") && row.contains("\"actor_intervention_rate\""), "{row}");
+
+    // Resumed, each actor goes on from its own count; totals add up.
+    config.training.max_env_steps = 400;
+    let mut resumed = settings(dir.path(), config, RuntimeMode::Async);
+    resumed.resume = Some(dir.path().join("checkpoint"));
+    let second = train(&resumed, &mut Quiet, &|| false).unwrap();
+    assert!(second.env_steps >= 400);
+    let later = checkpoint::read_state(&dir.path().join("checkpoint")).unwrap();
+    assert_eq!(later.receipts.values().sum::<u64>(), second.episodes);
+    for (actor, count) in &state.receipts {
+        assert!(later.receipts[actor] >= *count, "actor {actor}: {count} -> {}", later.receipts[actor]);
+    }
+    let resumed_log = pact::recording::read(&dir.path().join("episodes-1.mcap"), false).unwrap();
+    for e in &resumed_log.episodes {
+        let (actor, local) = pact::rollout::split_episode_index(e.summary.episode);
+        assert!(local >= state.receipts.get(&actor).copied().unwrap_or(0), "actor {actor} repeated episode {local}");
+    }
+}
+
+#[test]
+fn the_sync_runtime_refuses_several_actors_before_recording_anything() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut config = tiny();
+    config.training.actors = 2;
+    let error = train(&settings(dir.path(), config, RuntimeMode::Sync), &mut Quiet, &|| false).unwrap_err().to_string();
+    assert!(error.contains("training.actors") && error.contains("--runtime async"), "{error}");
+    assert!(!dir.path().join("demos.mcap").exists());
+}
+
 /// Env steps of the episode rows of a run's metrics.jsonl, in file order.
 fn episode_env_steps(dir: &Path) -> Vec<u64> {
     std::fs::read_to_string(dir.join("metrics.jsonl"))

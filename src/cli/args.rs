@@ -138,6 +138,10 @@ pub struct TrainArgs {
     /// Env steps to train for (default: training.max_env_steps).
     #[arg(long)]
     pub steps: Option<u64>,
+    /// Simulated actors feeding the learner, each with its own env and seeds; the env steps
+    /// are their total (async runtime; default: training.actors).
+    #[arg(long)]
+    pub actors: Option<usize>,
     /// Demonstrations (MCAP from `pact demo`); recorded with the operator when absent.
     #[arg(long, value_name = "FILE")]
     pub demos: Option<PathBuf>,

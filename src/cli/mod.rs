@@ -95,6 +95,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             if let Some(steps) = train.steps {
                 config.training.max_env_steps = steps;
             }
+            if let Some(actors) = train.actors {
+                config.training.actors = actors;
+            }
             if config.vision.observations == ObservationMode::Pixels && train.demos.is_some() {
                 anyhow::bail!("--obs pixels records its demonstrations with the cameras; --demos files do not carry frames the encoder can read yet");
             }

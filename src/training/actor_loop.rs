@@ -11,7 +11,7 @@ use crate::actor::{self, ActionMode, SacPolicy};
 use crate::config::Config;
 use crate::pact::{self, progress::ProgressModel};
 use crate::recording::StepRecord;
-use crate::rollout::{RolloutError, run_episode_with, train_seed};
+use crate::rollout::{RolloutError, actor_episode_index, run_episode_with, train_seed};
 use crate::teleop::scripted::Mode;
 use crate::vision::observation::{PixelEncoder, PixelEnv};
 
@@ -26,12 +26,15 @@ pub(super) struct ActorStart {
     /// Random actions still owed before the policy acts (`training_starts` minus what the
     /// replay already holds).
     pub(super) warmup: usize,
-    pub(super) env_steps: u64,
+    /// This actor's id: its episodes are numbered `rollout::actor_episode_index(actor, n)`.
+    pub(super) actor: u32,
+    /// Episodes the learner already has from this actor (a resumed run's count).
     pub(super) episodes: u64,
     pub(super) pixel_encoder: Option<Arc<PixelEncoder>>,
 }
 
-/// Acts until `max_env_steps` or until `should_stop`; returns whether it was stopped early.
+/// Acts until the run has `max_env_steps` (all actors together, as the link counts them) or
+/// until `should_stop`; returns whether it was stopped early.
 /// An env or annotation failure is sent up the link as `Failed` and returned.
 pub(super) fn act(
     config: &Config,
@@ -49,8 +52,8 @@ pub(super) fn act(
         .following(policies)
         .with_random_warmup(start.warmup)
         .with_grasp_epsilon(config.sac.grasp_epsilon);
-    let (mut env_steps, mut index) = (start.env_steps, start.episodes);
-    while env_steps < config.training.max_env_steps {
+    let mut local = start.episodes;
+    while link.env_steps() < config.training.max_env_steps {
         if should_stop() {
             return Ok(true);
         }
@@ -58,13 +61,13 @@ pub(super) fn act(
         // its end (the env is left as an episode end leaves it).
         let mut failure: Option<TrainError> = None;
         let mut on_step = |step: &StepRecord| {
-            env_steps += 1;
             if failure.is_none()
                 && let Err(e) = link.send(Upward::Transition(actor::transition(step)))
             {
                 failure = Some(e);
             }
         };
+        let index = actor_episode_index(start.actor, local);
         let result = run_episode_with(env.as_mut(), Some(&mut policy), Some(operator.as_mut()), index, train_seed(config.seed, index), should_stop, &mut on_step);
         if let Some(e) = failure {
             return Err(e);
@@ -85,7 +88,7 @@ pub(super) fn act(
             }
         };
         link.send(Upward::Episode(Box::new(FinishedEpisode { episode, annotation, safety: env.safety_counts() })))?;
-        index += 1;
+        local += 1;
     }
     Ok(false)
 }
@@ -125,6 +128,10 @@ mod tests {
     }
 
     impl ActorEnd for Recorder {
+        fn env_steps(&self) -> u64 {
+            self.log.iter().filter(|s| **s == Sent::Transition).count() as u64
+        }
+
         fn policies(&self) -> watch::Receiver<Arc<PolicySnapshot>> {
             self.policies.clone()
         }
@@ -155,7 +162,7 @@ mod tests {
         let (env, _) = SimEnv::with_expert(&config).unwrap();
         let learner = Learner::new(&config, env.spec().state_dim(), AGENT_ACTION_DIM, &[], &device).unwrap();
         let (_, policies) = watch::channel(Arc::new(learner.snapshot()));
-        let start = ActorStart { device: learner.sac.inner_device().clone(), warmup: 1_000, env_steps: 0, episodes: 0, pixel_encoder: None };
+        let start = ActorStart { device: learner.sac.inner_device().clone(), warmup: 1_000, actor: 0, episodes: 0, pixel_encoder: None };
         (config, model, Recorder { policies, log: Vec::new(), fail_at: None, refused: 0 }, start)
     }
 

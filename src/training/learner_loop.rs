@@ -47,6 +47,11 @@ impl<'a> LearnerLoop<'a> {
         }
     }
 
+    /// Env steps received so far (the resumed run's included).
+    pub(super) fn env_steps(&self) -> u64 {
+        self.run.progress.env_steps
+    }
+
     /// Whether the replay holds enough online transitions (`training_starts`) to learn from.
     pub(super) fn ready(&self) -> bool {
         self.learner.online.len() >= self.run.config.training.training_starts

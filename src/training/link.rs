@@ -44,6 +44,8 @@ pub struct FinishedEpisode {
 
 /// An actor's end of the link.
 pub trait ActorEnd {
+    /// Env steps the run has so far, every actor's (the budget `max_env_steps` is the run's).
+    fn env_steps(&self) -> u64;
     /// The learner's policy snapshots, newest first to be read.
     fn policies(&self) -> watch::Receiver<Arc<PolicySnapshot>>;
     /// Delivers `message`. An error means the learner cannot take more: it failed (inline, its
@@ -60,6 +62,10 @@ pub(super) struct Inline<'l, 'a> {
 }
 
 impl ActorEnd for Inline<'_, '_> {
+    fn env_steps(&self) -> u64 {
+        self.learner.env_steps()
+    }
+
     fn policies(&self) -> watch::Receiver<Arc<PolicySnapshot>> {
         self.policies.clone()
     }
@@ -80,11 +86,17 @@ pub(super) struct Channel<'s> {
     pub(super) policies: watch::Receiver<Arc<PolicySnapshot>>,
     pub(super) pacing: Pacing,
     pub(super) should_stop: &'s (dyn Fn() -> bool + Sync),
-    /// Transitions sent by this process.
-    pub(super) sent: u64,
+    /// The run's env steps when this process began.
+    pub(super) start_env_steps: u64,
+    /// Transitions sent by this process, every actor's (each actor's end holds a clone).
+    pub(super) sent: Arc<AtomicU64>,
 }
 
 impl ActorEnd for Channel<'_> {
+    fn env_steps(&self) -> u64 {
+        self.start_env_steps + self.sent.load(Ordering::SeqCst)
+    }
+
     fn policies(&self) -> watch::Receiver<Arc<PolicySnapshot>> {
         self.policies.clone()
     }
@@ -93,8 +105,8 @@ impl ActorEnd for Channel<'_> {
         let env_step = matches!(message, Upward::Transition(_));
         self.sender.blocking_send(message).map_err(|_| TrainError::ThreadDied("learner"))?;
         if env_step {
-            self.sent += 1;
-            self.pacing.wait(self.sent, self.should_stop);
+            let sent = self.sent.fetch_add(1, Ordering::SeqCst) + 1;
+            self.pacing.wait(sent, self.should_stop);
         }
         Ok(())
     }
@@ -103,6 +115,7 @@ impl ActorEnd for Channel<'_> {
 /// Keeps a simulated actor from running ahead of the learner: past the warm-up, at most
 /// `slack` env steps beyond `learner_steps_per_env_step`. (On the real arm the control rate
 /// paces the actor and the learner simply keeps up.)
+#[derive(Clone)]
 pub(super) struct Pacing {
     pub(super) learner_steps: Arc<AtomicU64>,
     pub(super) start_learner_steps: u64,

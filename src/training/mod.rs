@@ -20,6 +20,7 @@ mod learner_loop;
 pub mod link;
 mod run;
 
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::AtomicU64;
@@ -115,6 +116,8 @@ pub enum TrainError {
     ThreadDied(&'static str),
     #[error("actor: {0}")]
     Actor(String),
+    #[error("the sync runtime runs one actor, `training.actors` is {0}: use the async runtime (`--runtime async`) for several")]
+    SyncActors(usize),
 }
 
 /// What the command layer is told as training goes (progress bar, console).
@@ -156,6 +159,9 @@ fn io_error(path: &Path) -> impl FnOnce(std::io::Error) -> TrainError + '_ {
 /// Trains until `max_env_steps` or until `should_stop` turns true; always leaves a checkpoint.
 pub fn train(settings: &TrainSettings, observer: &mut dyn TrainObserver, should_stop: &(dyn Fn() -> bool + Sync)) -> Result<TrainReport, TrainError> {
     let config = settings.config.clone();
+    if settings.mode == RuntimeMode::Sync && config.training.actors > 1 {
+        return Err(TrainError::SyncActors(config.training.actors));
+    }
     let claim = match (&settings.resume, settings.replace_existing) {
         (Some(_), _) => Claim::Resume,
         (None, true) => Claim::Replace,
@@ -224,8 +230,10 @@ pub fn train(settings: &TrainSettings, observer: &mut dyn TrainObserver, should_
         }
         None => MetricsLog::open(&metrics_path).map_err(io_error(&metrics_path))?,
     };
+    let mut receipts = BTreeMap::new();
     if let Some(resume) = &settings.resume {
         let state = checkpoint::load(resume, &mut learner)?;
+        receipts = state.receipts();
         progress.env_steps = state.env_steps;
         progress.episodes = state.episodes;
         progress.learner_steps = state.learner_steps;
@@ -240,7 +248,7 @@ pub fn train(settings: &TrainSettings, observer: &mut dyn TrainObserver, should_
     let episodes_path = fresh_path(&settings.run_dir, "episodes", Some("mcap"));
     let header = RunHeader::new("train", &config, &pixel_encoder.as_ref().map_or_else(|| env.spec().clone(), |e| e.env_spec(env.spec())));
     let episodes_log = RecordingWriter::create(&episodes_path, &header, false)?;
-    let mut run = Run::open(&config, &settings.run_dir, metrics, episodes_log, progress)?;
+    let mut run = Run::open(&config, &settings.run_dir, metrics, episodes_log, progress, receipts)?;
     observer.on_message(&format!("algorithm: {}", Algo::of(&config.pact)));
     observer.on_start(config.training.max_env_steps, &run.progress);
 
@@ -325,7 +333,7 @@ fn train_sync(
     should_stop: &dyn Fn() -> bool,
 ) -> Result<bool, TrainError> {
     let config = run.config.clone();
-    let start = actor_start(run, learner);
+    let start = actor_start(run, learner, 0);
     let (publish, policies) = watch::channel(Arc::new(learner.snapshot()));
     let mut learner = LearnerLoop::new(run, learner, observer, publish);
     let mut link = Inline { learner: &mut learner, policies, should_stop };
@@ -342,7 +350,8 @@ fn train_async(
     should_stop: &(dyn Fn() -> bool + Sync),
 ) -> Result<bool, TrainError> {
     let config = run.config.clone();
-    let start = actor_start(run, learner);
+    let actors = config.training.actors as u32;
+    let starts: Vec<ActorStart> = (0..actors).map(|actor| actor_start(run, learner, actor)).collect();
     let (sender, receiver) = mpsc::channel::<Upward>(config.training.channel_capacity);
     let (publish, policies) = watch::channel(Arc::new(learner.snapshot()));
     let learner_steps = Arc::new(AtomicU64::new(learner.steps));
@@ -354,38 +363,62 @@ fn train_async(
         env_steps_per_learner_step: 1.0 / config.training.learner_steps_per_env_step.max(1) as f64,
         slack: config.training.param_sync_interval,
     };
-    let mut link = Channel { sender, policies, pacing, should_stop, sent: 0 };
+    let sent = Arc::new(AtomicU64::new(0));
+    let links: Vec<Channel> = (0..actors)
+        .map(|_| Channel {
+            sender: sender.clone(),
+            policies: policies.clone(),
+            pacing: pacing.clone(),
+            should_stop,
+            start_env_steps: run.progress.env_steps,
+            sent: sent.clone(),
+        })
+        .collect();
+    // The learner returns once every actor's end has hung up.
+    drop(sender);
     let learner = LearnerLoop::new(run, learner, observer, publish);
 
     std::thread::scope(|scope| -> Result<bool, TrainError> {
-        let actor = std::thread::Builder::new()
-            .name("pact-actor".into())
-            // Stepping the env is blocking work, so the actor is a plain thread on tokio's
-            // bounded mpsc and watch channels (their blocking ends).
-            // The link moves in: the actor hangs up when it returns, and the learner drains what
-            // is left and returns too.
-            .spawn_scoped(scope, move || actor_loop::act(&config, progress, &mut link, start, should_stop))
-            .expect("spawn the actor thread");
+        let config = &config;
+        let mut threads = Vec::new();
+        for (mut link, start) in links.into_iter().zip(starts) {
+            let name = match actors {
+                1 => "pact-actor".to_string(),
+                _ => format!("pact-actor-{}", start.actor),
+            };
+            // Stepping the env is blocking work, so an actor is a plain thread on tokio's
+            // bounded mpsc and watch channels (their blocking ends). Its link moves in: it
+            // hangs up when the actor returns.
+            let thread = std::thread::Builder::new()
+                .name(name)
+                .spawn_scoped(scope, move || actor_loop::act(config, progress, &mut link, start, should_stop))
+                .map_err(|_| TrainError::ThreadDied("actor"))?;
+            threads.push(thread);
+        }
         let learner_thread = std::thread::Builder::new()
             .name("pact-learner".into())
             .spawn_scoped(scope, move || learner.serve(receiver, &learner_steps, should_stop))
             .expect("spawn the learner thread");
         let learned = learner_thread.join().map_err(|_| TrainError::ThreadDied("learner"))?;
-        let acted = actor.join().map_err(|_| TrainError::ThreadDied("actor"))?;
+        let acted: Vec<_> = threads.into_iter().map(|t| t.join().map_err(|_| TrainError::ThreadDied("actor"))).collect();
         // A learner failure explains an actor that lost its channel, so report it first.
         let stopped = learned?;
-        acted?;
+        for result in acted {
+            result??;
+        }
         Ok(stopped)
     })
 }
 
-/// Where the actor starts: the run's counts and the learner's device, warm-up and encoder.
-fn actor_start(run: &Run, learner: &Learner) -> ActorStart {
+/// Where actor `actor` starts: its episode count, its share of the random warm-up, and the
+/// learner's device and encoder.
+fn actor_start(run: &Run, learner: &Learner, actor: u32) -> ActorStart {
+    let actors = run.config.training.actors.max(1);
     ActorStart {
         device: learner.sac.inner_device().clone(),
-        warmup: run.config.training.training_starts.saturating_sub(learner.online.len()),
-        env_steps: run.progress.env_steps,
-        episodes: run.progress.episodes,
+        warmup: run.config.training.training_starts.saturating_sub(learner.online.len()).div_ceil(actors),
+        actor,
+        episodes: run.receipts.get(&actor).copied().unwrap_or(0),
         pixel_encoder: learner.pixel_encoder.clone(),
     }
 }

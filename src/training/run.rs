@@ -5,7 +5,7 @@
 //! Everything here is written once per finished episode or logged update, in the order the
 //! learner loop sees them, whichever runtime feeds it.
 
-use std::collections::VecDeque;
+use std::collections::{BTreeMap, VecDeque};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -19,7 +19,7 @@ use crate::metrics::MetricsLog;
 use crate::pact::EpisodeAnnotation;
 use crate::pact::segments::SegmentKind;
 use crate::recording::{Episode, EpisodeSummary, RecordingWriter};
-use crate::rollout::RolloutError;
+use crate::rollout::{RolloutError, split_episode_index};
 use crate::safety::SafetyCounts;
 use crate::sac::UpdateMetrics;
 
@@ -145,6 +145,18 @@ struct EpisodeRecord<'a> {
     progress: &'a Progress,
     #[serde(flatten)]
     diagnostics: &'a EpisodeDiagnostics,
+    /// The actor that ran it (`rollout::actor_episode_index` holds it in `episode` too).
+    actor: u32,
+    /// With several actors, that actor's own recent rates.
+    #[serde(flatten)]
+    actor_rates: Option<ActorRates>,
+}
+
+/// One actor's success and intervention rates over its recent episodes.
+#[derive(Debug, Clone, Copy, Serialize)]
+struct ActorRates {
+    actor_success_rate: f64,
+    actor_intervention_rate: f64,
 }
 
 /// Recent-episode window behind `Progress`.
@@ -193,13 +205,24 @@ pub(super) struct Run {
     pub(super) reached_90: Option<Milestone>,
     pub(super) best_dir: PathBuf,
     pub(super) best: Option<BestPoint>,
+    /// Episodes received per actor (checkpointed: a resumed actor goes on from its count).
+    pub(super) receipts: BTreeMap<u32, u64>,
+    /// With several actors, each one's recent episodes.
+    per_actor: BTreeMap<u32, Recent>,
 }
 
 impl Run {
     /// Opens the run's record at `progress` (zeros, or a resumed checkpoint's counts), logging
     /// to `metrics` and `episodes_log`; a resumed run keeps the best checkpoint it had (a fresh
     /// one never inherits one: a replaced run's was moved aside with it).
-    pub(super) fn open(config: &Config, run_dir: &Path, metrics: MetricsLog, episodes_log: RecordingWriter, progress: Progress) -> Result<Self, TrainError> {
+    pub(super) fn open(
+        config: &Config,
+        run_dir: &Path,
+        metrics: MetricsLog,
+        episodes_log: RecordingWriter,
+        progress: Progress,
+        receipts: BTreeMap<u32, u64>,
+    ) -> Result<Self, TrainError> {
         let best_dir = run_dir.join("best");
         Ok(Self {
             metrics,
@@ -215,6 +238,8 @@ impl Run {
             checkpoint_dir: run_dir.join("checkpoint"),
             best: read_best(&best_dir)?,
             best_dir,
+            receipts,
+            per_actor: BTreeMap::new(),
             config: config.clone(),
         })
     }
@@ -238,6 +263,15 @@ impl Run {
         let mut diagnostics = EpisodeDiagnostics::new(annotation, critic_bias, safety);
         diagnostics.q_profile = q_profile;
         self.recent.push(&episode.summary);
+        let (actor, local) = split_episode_index(episode.summary.episode);
+        self.receipts.insert(actor, local + 1);
+        let actor_rates = (self.config.training.actors > 1).then(|| {
+            let recent = self.per_actor.entry(actor).or_insert_with(|| Recent::new(self.config.training.recent_episodes));
+            recent.push(&episode.summary);
+            let mut rates = Progress::default();
+            recent.fill(&mut rates);
+            ActorRates { actor_success_rate: rates.success_rate, actor_intervention_rate: rates.intervention_rate }
+        });
         self.progress.episodes += 1;
         self.progress.learner_steps = learner_steps;
         self.recent.fill(&mut self.progress);
@@ -250,6 +284,8 @@ impl Run {
             summary: &episode.summary,
             progress: &self.progress,
             diagnostics: &diagnostics,
+            actor,
+            actor_rates,
         };
         let metrics_path = self.metrics.path().to_path_buf();
         self.metrics.write("episode", &record).map_err(io_error(&metrics_path))?;
@@ -273,6 +309,7 @@ impl Run {
             episodes: self.progress.episodes,
             learner_steps: learner.steps,
             normalizer: learner.normalizer.clone(),
+            receipts: self.receipts.clone(),
         }
     }
 
