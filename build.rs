@@ -25,6 +25,7 @@ const LIB_SHA256: &str = "23496b023ee80fb61ab71167e94bc649f9941710fde96b18bb8204
 
 fn main() {
     println!("cargo:rerun-if-changed=build.rs");
+    compile_link_protocol();
     println!("cargo:rerun-if-env-changed=PACT_MUJOCO_LIB_DIR");
     println!("cargo:rerun-if-env-changed=PACT_MUJOCO_WHEEL");
 
@@ -49,6 +50,17 @@ fn main() {
             .unwrap_or_else(|e| panic!("pact build: cannot create {}: {e}", link_name.display()));
     }
     println!("cargo:rustc-link-arg=-Wl,-rpath,{}", lib_dir.display());
+}
+
+/// The gRPC protocol of `pact learner` / `pact actor`: parsed by protox (pure Rust), then
+/// turned into prost messages and the tonic client and server by tonic-prost-build.
+fn compile_link_protocol() {
+    const PROTO: &str = "src/training/grpc/link.proto";
+    println!("cargo:rerun-if-changed={PROTO}");
+    let descriptors = protox::compile([PROTO], ["src/training/grpc"]).unwrap_or_else(|e| panic!("pact build: {PROTO}: {e}"));
+    tonic_prost_build::configure()
+        .compile_fds(descriptors)
+        .unwrap_or_else(|e| panic!("pact build: generating the code of {PROTO}: {e}"));
 }
 
 fn install(lib_dir: &Path) -> Result<(), String> {

@@ -42,7 +42,7 @@ impl Default for SafetyConfig {
 }
 
 /// Rejections and clips, by rule, since the layer was made.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct SafetyCounts {
     pub commands: u64,
     pub estop: u64,

@@ -21,6 +21,13 @@ pub enum CommandArgs {
     /// Train a policy (PACT by default, or HIL-SERL / an ablation), the simulated operator
     /// intervening.
     Train(TrainArgs),
+    /// Train as `pact train` does, with the actors in other processes or on other machines
+    /// (`pact actor`), over gRPC.
+    Learner(LearnerArgs),
+    /// Act for a learner started with `pact learner`: the simulation or a real arm, the
+    /// operator intervening; episodes are spooled to disk until the learner has checkpointed
+    /// them.
+    Actor(ActorArgs),
     /// Evaluate a checkpoint's policy alone on held-out seeds.
     Eval(EvalArgs),
     /// Summarise a recording: episodes, steps, success and interventions.
@@ -155,8 +162,69 @@ pub struct TrainArgs {
     /// <DIR>-replaced (never deleted). Without it such a directory is refused.
     #[arg(long, conflicts_with = "resume")]
     pub force: bool,
-    #[arg(long, value_enum, default_value = "async")]
-    pub runtime: RuntimeArg,
+    /// Actor and learner threads in this process (async, the default) or one reproducible
+    /// thread (sync).
+    #[arg(long, value_enum)]
+    pub runtime: Option<RuntimeArg>,
+    #[arg(long, value_enum, default_value = "flex")]
+    pub backend: BackendArg,
+}
+
+#[derive(Debug, clap::Args)]
+pub struct LearnerArgs {
+    #[command(flatten)]
+    pub train: TrainArgs,
+    /// Address to serve actors on.
+    #[arg(long, value_name = "ADDR", default_value = "127.0.0.1:50051")]
+    pub listen: std::net::SocketAddr,
+    /// The run's token, which every actor must present (else --token-file, else PACT_TOKEN).
+    #[arg(long)]
+    pub token: Option<String>,
+    /// A file whose first line is the token.
+    #[arg(long, value_name = "FILE")]
+    pub token_file: Option<PathBuf>,
+    /// TLS: the server's certificate chain, PEM (with --tls-key); plaintext without.
+    #[arg(long, value_name = "FILE")]
+    pub tls_cert: Option<PathBuf>,
+    /// TLS: the server's private key, PEM.
+    #[arg(long, value_name = "FILE")]
+    pub tls_key: Option<PathBuf>,
+}
+
+#[derive(Debug, clap::Args)]
+pub struct ActorArgs {
+    /// The learner's URL: http://HOST:PORT, or https:// with TLS.
+    #[arg(long, value_name = "URL")]
+    pub learner: String,
+    /// The run's token (else --token-file, else PACT_TOKEN).
+    #[arg(long)]
+    pub token: Option<String>,
+    /// A file whose first line is the token.
+    #[arg(long, value_name = "FILE")]
+    pub token_file: Option<PathBuf>,
+    /// What this actor drives (default: the learner's config's robot).
+    #[arg(long, value_enum)]
+    pub robot: Option<RobotArg>,
+    /// Rejoin as this actor id (a restarted actor with its spool); default: a new id.
+    #[arg(long)]
+    pub actor_id: Option<u32>,
+    /// A config file this actor expects: refused by the learner if it differs (the learner's
+    /// config is used either way).
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Where episodes wait until the learner has checkpointed them (one folder per actor id).
+    #[arg(long, value_name = "DIR")]
+    pub spool: Option<PathBuf>,
+    /// With a real arm, episodes spooled while the learner is unreachable before the actor
+    /// stops acting too.
+    #[arg(long, default_value_t = 200)]
+    pub spool_max_episodes: usize,
+    /// TLS: the CA certificate the learner's is checked against, PEM.
+    #[arg(long, value_name = "FILE")]
+    pub tls_ca: Option<PathBuf>,
+    /// TLS: the name the learner's certificate must carry (default: the URL's host).
+    #[arg(long)]
+    pub tls_domain: Option<String>,
     #[arg(long, value_enum, default_value = "flex")]
     pub backend: BackendArg,
 }

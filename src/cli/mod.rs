@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 
 pub use args::Args;
-use args::{AlgoArg, BackendArg, CameraArg, CommandArgs, EncoderArgs, ObsArg, OperatorArg, ConfigArgs, PolicyArg, ProgressArgs, RobotArg, RunArgs, RuntimeArg};
+use args::{AlgoArg, BackendArg, CameraArg, CommandArgs, EncoderArgs, ObsArg, OperatorArg, ConfigArgs, PolicyArg, ProgressArgs, RobotArg, RunArgs, RuntimeArg, TrainArgs};
 use crate::camera::CameraName;
 use crate::vision::ObservationMode;
 use crate::robot::Robot;
@@ -21,6 +21,8 @@ use crate::pact::Algo;
 use crate::device::Backend;
 use crate::run_dir::fresh_path;
 use crate::training::RuntimeMode;
+use crate::training::grpc::client::ActorSettings;
+use crate::training::grpc::{ServeSettings, Timing, TlsIdentity};
 use crate::config::Config;
 use crate::policy::ScriptedPolicy;
 use crate::task::TaskName;
@@ -64,73 +66,43 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             })
         }
         CommandArgs::Train(train) => {
-            let resume = train.resume.as_deref().map(checkpoint_dir);
-            let mut config = match &resume {
-                // A resumed run keeps its config, but may go on under a new seed.
-                Some(dir) => {
-                    let mut config = checkpoint_config(dir)?;
-                    if let Some(seed) = train.config.seed {
-                        config.seed = seed;
-                    }
-                    config
-                }
-                None => resolve_config(&train.config)?,
+            let mode = match train.runtime.unwrap_or(RuntimeArg::Async) {
+                RuntimeArg::Async => RuntimeMode::Async,
+                RuntimeArg::Sync => RuntimeMode::Sync,
             };
-            if let Some(obs) = train.obs {
-                if resume.is_some() {
-                    anyhow::bail!("--resume continues the checkpoint's observations ({:?}); --obs cannot change them", config.vision.observations);
-                }
-                config.vision.observations = observation_mode(obs);
+            commands::train::run(&train_settings(train, mode)?)
+        }
+        CommandArgs::Learner(learner) => {
+            if learner.train.runtime.is_some() || learner.train.actors.is_some() {
+                anyhow::bail!("pact learner serves actors started with `pact actor`; --runtime and --actors are pact train's");
             }
-            if let Some(operator) = train.operator {
-                if resume.is_some() {
-                    anyhow::bail!("--resume continues with the checkpoint's operator; --operator cannot change it");
-                }
-                config.operator.profile = operator_profile(operator);
-            }
-            // A fresh pixel run takes the task's pixel budget; a resumed one its checkpoint's.
-            if let (None, ObservationMode::Pixels, Some(steps)) = (&resume, config.vision.observations, config.training.pixel_max_env_steps) {
-                config.training.max_env_steps = steps;
-            }
-            if let Some(steps) = train.steps {
-                config.training.max_env_steps = steps;
-            }
-            if let Some(actors) = train.actors {
-                config.training.actors = actors;
-            }
-            if config.vision.observations == ObservationMode::Pixels && train.demos.is_some() {
-                anyhow::bail!("--obs pixels records its demonstrations with the cameras; --demos files do not carry frames the encoder can read yet");
-            }
-            if let Some(arg) = train.robot {
-                config.robot = robot(arg);
-            }
-            if resume.is_none() {
-                algo(train.algo).apply(&mut config.pact);
-            } else if Algo::of(&config.pact) != algo(train.algo) && train.algo != AlgoArg::Pact {
-                anyhow::bail!(
-                    "--resume continues the checkpoint's algorithm ({}); --algo {} cannot change it",
-                    Algo::of(&config.pact),
-                    algo(train.algo)
-                );
-            }
-            config.validate("command line")?;
-            let run_dir = match (&train.run_dir, &resume) {
-                (Some(dir), _) => dir.clone(),
-                (None, Some(checkpoint)) => checkpoint.parent().map(Path::to_path_buf).unwrap_or_else(|| PathBuf::from(".")),
-                (None, None) => fresh_path(Path::new("runs"), &format!("{}-train", config.task), None),
+            let token = resolve_token(learner.token.as_deref(), learner.token_file.as_deref())?;
+            let tls = match (learner.tls_cert, learner.tls_key) {
+                (Some(cert_pem), Some(key_pem)) => Some(TlsIdentity { cert_pem, key_pem }),
+                (None, None) => None,
+                _ => anyhow::bail!("TLS needs both --tls-cert and --tls-key"),
             };
-            commands::train::run(&TrainSettings {
+            let serve = ServeSettings { listen: learner.listen, token, tls };
+            commands::train::run(&train_settings(learner.train, RuntimeMode::Remote(serve))?)
+        }
+        CommandArgs::Actor(actor) => {
+            let token = resolve_token(actor.token.as_deref(), actor.token_file.as_deref())?;
+            let config = actor.config.as_deref().map(|path| Config::from_file(path, None)).transpose()?;
+            if actor.spool_max_episodes == 0 {
+                anyhow::bail!("--spool-max-episodes must be at least 1");
+            }
+            commands::actor::run(&ActorSettings {
+                learner: actor.learner,
+                token,
+                tls_ca_pem: actor.tls_ca,
+                tls_domain: actor.tls_domain,
+                actor_id: actor.actor_id,
+                robot: actor.robot.map(robot),
                 config,
-                run_dir,
-                demos: train.demos,
-                resume,
-                replace_existing: train.force,
-                progress_model: train.progress_model.map(|dir| progress_dir(&dir)),
-                mode: match train.runtime {
-                    RuntimeArg::Async => RuntimeMode::Async,
-                    RuntimeArg::Sync => RuntimeMode::Sync,
-                },
-                device: backend(train.backend).device(),
+                spool_dir: actor.spool.unwrap_or_else(|| PathBuf::from("runs/actor-spool")),
+                spool_max_episodes: actor.spool_max_episodes,
+                timing: Timing::default(),
+                device: backend(actor.backend).device(),
             })
         }
         CommandArgs::Eval(eval) => {
@@ -240,6 +212,94 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             })
         }
     }
+}
+
+/// The validated settings of a training run (`pact train`, `pact learner`).
+fn train_settings(train: TrainArgs, mode: RuntimeMode) -> anyhow::Result<TrainSettings> {
+    let resume = train.resume.as_deref().map(checkpoint_dir);
+    let mut config = match &resume {
+        // A resumed run keeps its config, but may go on under a new seed.
+        Some(dir) => {
+            let mut config = checkpoint_config(dir)?;
+            if let Some(seed) = train.config.seed {
+                config.seed = seed;
+            }
+            config
+        }
+        None => resolve_config(&train.config)?,
+    };
+    if let Some(obs) = train.obs {
+        if resume.is_some() {
+            anyhow::bail!("--resume continues the checkpoint's observations ({:?}); --obs cannot change them", config.vision.observations);
+        }
+        config.vision.observations = observation_mode(obs);
+    }
+    if let Some(operator) = train.operator {
+        if resume.is_some() {
+            anyhow::bail!("--resume continues with the checkpoint's operator; --operator cannot change it");
+        }
+        config.operator.profile = operator_profile(operator);
+    }
+    // A fresh pixel run takes the task's pixel budget; a resumed one its checkpoint's.
+    if let (None, ObservationMode::Pixels, Some(steps)) = (&resume, config.vision.observations, config.training.pixel_max_env_steps) {
+        config.training.max_env_steps = steps;
+    }
+    if let Some(steps) = train.steps {
+        config.training.max_env_steps = steps;
+    }
+    if let Some(actors) = train.actors {
+        config.training.actors = actors;
+    }
+    if config.vision.observations == ObservationMode::Pixels && train.demos.is_some() {
+        anyhow::bail!("--obs pixels records its demonstrations with the cameras; --demos files do not carry frames the encoder can read yet");
+    }
+    if let Some(arg) = train.robot {
+        config.robot = robot(arg);
+    }
+    if resume.is_none() {
+        algo(train.algo).apply(&mut config.pact);
+    } else if Algo::of(&config.pact) != algo(train.algo) && train.algo != AlgoArg::Pact {
+        anyhow::bail!(
+            "--resume continues the checkpoint's algorithm ({}); --algo {} cannot change it",
+            Algo::of(&config.pact),
+            algo(train.algo)
+        );
+    }
+    config.validate("command line")?;
+    let run_dir = match (&train.run_dir, &resume) {
+        (Some(dir), _) => dir.clone(),
+        (None, Some(checkpoint)) => checkpoint.parent().map(Path::to_path_buf).unwrap_or_else(|| PathBuf::from(".")),
+        (None, None) => fresh_path(Path::new("runs"), &format!("{}-train", config.task), None),
+    };
+    Ok(TrainSettings {
+        config,
+        run_dir,
+        demos: train.demos,
+        resume,
+        replace_existing: train.force,
+        progress_model: train.progress_model.map(|dir| progress_dir(&dir)),
+        mode,
+        device: backend(train.backend).device(),
+    })
+}
+
+/// The run's token: `--token`, else the first line of `--token-file`, else `PACT_TOKEN`.
+fn resolve_token(token: Option<&str>, file: Option<&Path>) -> anyhow::Result<String> {
+    let token = match (token, file) {
+        (Some(token), _) => token.to_string(),
+        (None, Some(path)) => std::fs::read_to_string(path)
+            .with_context(|| format!("reading the token from {}", path.display()))?
+            .lines()
+            .next()
+            .unwrap_or_default()
+            .trim()
+            .to_string(),
+        (None, None) => std::env::var("PACT_TOKEN").map_err(|_| anyhow::anyhow!("no token: pass --token, --token-file or set PACT_TOKEN (the learner admits only actors that present it)"))?,
+    };
+    if token.len() < 8 || !token.bytes().all(|b| b.is_ascii_graphic()) {
+        anyhow::bail!("the token must be at least 8 printable ASCII characters without spaces");
+    }
+    Ok(token)
 }
 
 fn robot(arg: RobotArg) -> Robot {

@@ -1,5 +1,6 @@
 //! The commands, each run from validated settings (never from clap types).
 
+pub mod actor;
 pub mod demo;
 pub mod encoder;
 pub mod eval;

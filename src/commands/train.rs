@@ -16,7 +16,7 @@ pub fn run(settings: &TrainSettings) -> anyhow::Result<()> {
     let stop = crate::interrupt::flag();
     let mut bar = Bar::new();
     println!(
-        "training {} with {} ({:?} runtime, device {:?}) -> {}",
+        "training {} with {} ({}, device {:?}) -> {}",
         settings.config.task,
         Algo::of(&settings.config.pact),
         settings.mode,

@@ -35,10 +35,12 @@ pub(super) struct ActorStart {
 
 /// Acts until the run has `max_env_steps` (all actors together, as the link counts them) or
 /// until `should_stop`; returns whether it was stopped early.
-/// An env or annotation failure is sent up the link as `Failed` and returned.
+/// An env or annotation failure is sent up the link as `Failed` and returned. With a
+/// `progress` model the actor annotates its episodes (in process); without one the learner
+/// does (a remote actor).
 pub(super) fn act(
     config: &Config,
-    progress: &ProgressModel,
+    progress: Option<&ProgressModel>,
     link: &mut dyn ActorEnd,
     start: ActorStart,
     should_stop: &dyn Fn() -> bool,
@@ -80,7 +82,7 @@ pub(super) fn act(
                 return Err(e.into());
             }
         };
-        let annotation = match pact::annotate(&episode.steps, progress, &config.pact) {
+        let annotation = match progress.map(|progress| pact::annotate(&episode.steps, progress, &config.pact)).transpose().map(Option::flatten) {
             Ok(annotation) => annotation,
             Err(e) => {
                 let _ = link.send(Upward::Failed(e.to_string()));
@@ -170,7 +172,7 @@ mod tests {
     fn each_episode_is_sent_after_all_its_transitions_until_the_budget() {
         let dir = tempfile::tempdir().unwrap();
         let (config, model, mut link, start) = setup(dir.path());
-        let stopped = act(&config, &model, &mut link, start, &|| false).unwrap();
+        let stopped = act(&config, Some(&model), &mut link, start, &|| false).unwrap();
         assert!(!stopped);
         let mut transitions_since_episode = 0;
         let mut total = 0;
@@ -195,7 +197,7 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let (config, model, mut link, start) = setup(dir.path());
         link.fail_at = Some(10);
-        let error = act(&config, &model, &mut link, start, &|| false).unwrap_err();
+        let error = act(&config, Some(&model), &mut link, start, &|| false).unwrap_err();
         assert!(matches!(error, TrainError::ThreadDied("learner")), "{error}");
         assert_eq!(link.log, (0..10).map(|_| Sent::Transition).collect::<Vec<_>>());
         assert_eq!(link.refused, 1, "the actor stops sending at the first refusal");
@@ -205,7 +207,7 @@ mod tests {
     fn a_stop_before_the_first_step_sends_nothing() {
         let dir = tempfile::tempdir().unwrap();
         let (config, model, mut link, start) = setup(dir.path());
-        assert!(act(&config, &model, &mut link, start, &|| true).unwrap());
+        assert!(act(&config, Some(&model), &mut link, start, &|| true).unwrap());
         assert!(link.log.is_empty());
     }
 }

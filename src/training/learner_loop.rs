@@ -6,6 +6,7 @@
 //! inline from the actor's link; the async runtime runs [`LearnerLoop::serve`] on its own
 //! thread, draining a bounded channel between updates.
 
+use std::collections::BTreeMap;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 
@@ -27,11 +28,20 @@ pub(super) struct LearnerLoop<'a> {
     learner: &'a mut Learner,
     observer: &'a mut dyn TrainObserver,
     publish: watch::Sender<Arc<PolicySnapshot>>,
+    /// Told each actor's episode count at every checkpoint (remote actors forget what is in
+    /// one).
+    committed: Option<watch::Sender<BTreeMap<u32, u64>>>,
 }
 
 impl<'a> LearnerLoop<'a> {
     pub(super) fn new(run: &'a mut Run, learner: &'a mut Learner, observer: &'a mut dyn TrainObserver, publish: watch::Sender<Arc<PolicySnapshot>>) -> Self {
-        Self { run, learner, observer, publish }
+        Self { run, learner, observer, publish, committed: None }
+    }
+
+    /// Reports each checkpoint's per-actor episode counts on `committed`.
+    pub(super) fn reporting_commits(mut self, committed: watch::Sender<BTreeMap<u32, u64>>) -> Self {
+        self.committed = Some(committed);
+        self
     }
 
     /// Takes one message from an actor.
@@ -100,6 +110,9 @@ impl<'a> LearnerLoop<'a> {
         self.run.maybe_evaluate(learner, self.observer, should_stop)?;
         if self.run.checkpoint_due() {
             self.run.checkpoint(learner)?;
+            if let Some(committed) = &self.committed {
+                committed.send_replace(self.run.receipts.clone());
+            }
         }
         Ok(())
     }

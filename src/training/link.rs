@@ -126,12 +126,14 @@ pub(super) struct Pacing {
 }
 
 impl Pacing {
+    /// Whether an actor may go on, `collected_this_run` env steps into this process.
+    pub(super) fn allows(&self, collected_this_run: u64) -> bool {
+        let learned = self.learner_steps.load(Ordering::SeqCst).saturating_sub(self.start_learner_steps);
+        may_act(self.collected_before, collected_this_run, self.training_starts, learned, self.env_steps_per_learner_step, self.slack)
+    }
+
     fn wait(&self, collected_this_run: u64, should_stop: &dyn Fn() -> bool) {
-        while !should_stop() {
-            let learned = self.learner_steps.load(Ordering::SeqCst) - self.start_learner_steps;
-            if may_act(self.collected_before, collected_this_run, self.training_starts, learned, self.env_steps_per_learner_step, self.slack) {
-                return;
-            }
+        while !should_stop() && !self.allows(collected_this_run) {
             std::thread::sleep(std::time::Duration::from_micros(200));
         }
     }

@@ -15,6 +15,7 @@
 //! final evaluation on seeds the run never trained on.
 
 mod actor_loop;
+pub mod grpc;
 mod inputs;
 mod learner_loop;
 pub mod link;
@@ -51,10 +52,24 @@ use link::{Channel, Inline, Pacing, Upward};
 pub use run::{BestEval, BestPoint, EpisodeDiagnostics, EvalPoint, Progress, improves_on};
 use run::Run;
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone)]
 pub enum RuntimeMode {
+    /// Actor threads and a learner thread in this process (HIL-SERL's layout).
     Async,
+    /// One thread, reproducible from the seed.
     Sync,
+    /// The learner here, serving actors in other processes over gRPC (`pact learner`).
+    Remote(grpc::ServeSettings),
+}
+
+impl std::fmt::Display for RuntimeMode {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            RuntimeMode::Async => f.write_str("async runtime"),
+            RuntimeMode::Sync => f.write_str("sync runtime"),
+            RuntimeMode::Remote(serve) => write!(f, "actors over gRPC on {}", serve.listen),
+        }
+    }
 }
 
 #[derive(Debug, Clone)]
@@ -116,6 +131,10 @@ pub enum TrainError {
     ThreadDied(&'static str),
     #[error("actor: {0}")]
     Actor(String),
+    #[error("serving actors: {0}")]
+    Serve(String),
+    #[error("link to the learner: {0}")]
+    Link(String),
     #[error("the sync runtime runs one actor, `training.actors` is {0}: use the async runtime (`--runtime async`) for several")]
     SyncActors(usize),
 }
@@ -159,7 +178,7 @@ fn io_error(path: &Path) -> impl FnOnce(std::io::Error) -> TrainError + '_ {
 /// Trains until `max_env_steps` or until `should_stop` turns true; always leaves a checkpoint.
 pub fn train(settings: &TrainSettings, observer: &mut dyn TrainObserver, should_stop: &(dyn Fn() -> bool + Sync)) -> Result<TrainReport, TrainError> {
     let config = settings.config.clone();
-    if settings.mode == RuntimeMode::Sync && config.training.actors > 1 {
+    if matches!(settings.mode, RuntimeMode::Sync) && config.training.actors > 1 {
         return Err(TrainError::SyncActors(config.training.actors));
     }
     let claim = match (&settings.resume, settings.replace_existing) {
@@ -252,9 +271,15 @@ pub fn train(settings: &TrainSettings, observer: &mut dyn TrainObserver, should_
     observer.on_message(&format!("algorithm: {}", Algo::of(&config.pact)));
     observer.on_start(config.training.max_env_steps, &run.progress);
 
-    let trained = match settings.mode {
+    // A remote run's server answers actors (the run is done) until this function returns.
+    let mut _server = None;
+    let trained = match &settings.mode {
         RuntimeMode::Sync => train_sync(&mut run, &mut learner, &progress_model, observer, should_stop),
         RuntimeMode::Async => train_async(&mut run, &mut learner, &progress_model, observer, should_stop),
+        RuntimeMode::Remote(serve) => train_remote(&mut run, &mut learner, &progress_model, observer, should_stop, serve).map(|(stopped, server)| {
+            _server = Some(server);
+            stopped
+        }),
     };
     let mut stopped = match trained {
         Ok(stopped) => stopped,
@@ -337,7 +362,7 @@ fn train_sync(
     let (publish, policies) = watch::channel(Arc::new(learner.snapshot()));
     let mut learner = LearnerLoop::new(run, learner, observer, publish);
     let mut link = Inline { learner: &mut learner, policies, should_stop };
-    actor_loop::act(&config, progress, &mut link, start, should_stop)
+    actor_loop::act(&config, Some(progress), &mut link, start, should_stop)
 }
 
 /// An actor thread and a learner thread, HIL-SERL style, over a bounded channel. Returns
@@ -355,14 +380,7 @@ fn train_async(
     let (sender, receiver) = mpsc::channel::<Upward>(config.training.channel_capacity);
     let (publish, policies) = watch::channel(Arc::new(learner.snapshot()));
     let learner_steps = Arc::new(AtomicU64::new(learner.steps));
-    let pacing = Pacing {
-        learner_steps: learner_steps.clone(),
-        start_learner_steps: learner.steps,
-        collected_before: learner.online.len() as u64,
-        training_starts: config.training.training_starts as u64,
-        env_steps_per_learner_step: 1.0 / config.training.learner_steps_per_env_step.max(1) as f64,
-        slack: config.training.param_sync_interval,
-    };
+    let pacing = Pacing::of(&config, learner, learner_steps.clone());
     let sent = Arc::new(AtomicU64::new(0));
     let links: Vec<Channel> = (0..actors)
         .map(|_| Channel {
@@ -391,7 +409,7 @@ fn train_async(
             // hangs up when the actor returns.
             let thread = std::thread::Builder::new()
                 .name(name)
-                .spawn_scoped(scope, move || actor_loop::act(config, progress, &mut link, start, should_stop))
+                .spawn_scoped(scope, move || actor_loop::act(config, Some(progress), &mut link, start, should_stop))
                 .map_err(|_| TrainError::ThreadDied("actor"))?;
             threads.push(thread);
         }
@@ -408,6 +426,74 @@ fn train_async(
         }
         Ok(stopped)
     })
+}
+
+/// The learner here, its actors elsewhere: a gRPC server (`grpc::server`) stores their
+/// episodes onto the learner loop's bounded channel. Returns whether it was stopped early, and
+/// the server, which goes on answering actors until dropped.
+fn train_remote(
+    run: &mut Run,
+    learner: &mut Learner,
+    progress: &ProgressModel,
+    observer: &mut dyn TrainObserver,
+    should_stop: &(dyn Fn() -> bool + Sync),
+    serve: &grpc::ServeSettings,
+) -> Result<(bool, grpc::server::Running), TrainError> {
+    let config = run.config.clone();
+    let (sender, receiver) = mpsc::channel::<Upward>(config.training.channel_capacity);
+    let (publish, policies) = watch::channel(Arc::new(learner.snapshot()));
+    // A resumed run's receipts are its checkpoint's: committed from the start.
+    let (committed, commits) = watch::channel(run.receipts.clone());
+    let learner_steps = Arc::new(AtomicU64::new(learner.steps));
+    let start = grpc::server::Start {
+        config: config.clone(),
+        state_dim: learner.sac.state_dim(),
+        progress: progress.clone(),
+        env_steps: run.progress.env_steps,
+        receipts: run.receipts.clone(),
+        queue: sender,
+        committed: commits,
+        policies,
+        pacing: Pacing::of(&config, learner, learner_steps.clone()),
+    };
+    let server = grpc::server::start(serve, grpc::Timing::default(), start)?;
+    observer.on_message(&format!(
+        "serving actors on {} ({}); waiting for episodes",
+        serve.listen,
+        if serve.tls.is_some() { "TLS" } else { "plaintext, token only" }
+    ));
+    let learner = LearnerLoop::new(run, learner, observer, publish).reporting_commits(committed);
+    let finished = std::sync::atomic::AtomicBool::new(false);
+    let stopped = std::thread::scope(|scope| {
+        // On Ctrl-C the server stops taking episodes, so the learner loop drains and returns.
+        scope.spawn(|| {
+            while !should_stop() && !finished.load(std::sync::atomic::Ordering::SeqCst) {
+                std::thread::sleep(std::time::Duration::from_millis(50));
+            }
+            if should_stop() {
+                server.close_queue();
+            }
+        });
+        let served = learner.serve(receiver, &learner_steps, should_stop);
+        finished.store(true, std::sync::atomic::Ordering::SeqCst);
+        served
+    })?;
+    Ok((stopped, server))
+}
+
+impl Pacing {
+    /// Paces simulated actors to `learner_steps_per_env_step` (with `param_sync_interval` env
+    /// steps of slack) against `learner_steps`, which the learner loop advances.
+    fn of(config: &Config, learner: &Learner, learner_steps: Arc<AtomicU64>) -> Self {
+        Pacing {
+            learner_steps,
+            start_learner_steps: learner.steps,
+            collected_before: learner.online.len() as u64,
+            training_starts: config.training.training_starts as u64,
+            env_steps_per_learner_step: 1.0 / config.training.learner_steps_per_env_step.max(1) as f64,
+            slack: config.training.param_sync_interval,
+        }
+    }
 }
 
 /// Where actor `actor` starts: its episode count, its share of the random warm-up, and the

@@ -1,0 +1,30 @@
+//! `pact actor`: acts for a learner started with `pact learner` (see `training::grpc`).
+
+use std::sync::atomic::Ordering;
+
+use super::Interrupted;
+use crate::training::grpc::client::{self, ActorSettings};
+
+pub fn run(settings: &ActorSettings) -> anyhow::Result<()> {
+    let stop = crate::interrupt::flag();
+    let report = client::run(settings, &mut |line| println!("{line}"), &|| stop.load(Ordering::SeqCst))?;
+    let plural = |n: u64, what: &str| format!("{n} {what}{}", if n == 1 { "" } else { "s" });
+    println!(
+        "actor {}: the learner stored {} this session, the run is at {}",
+        report.actor_id,
+        plural(report.episodes_stored, "episode"),
+        plural(report.env_steps, "env step")
+    );
+    if report.spooled > 0 {
+        println!(
+            "{} not yet confirmed in a learner checkpoint, kept in {} (a later `pact actor --actor-id {}` resends or forgets them)",
+            plural(report.spooled as u64, "episode"),
+            report.spool_dir.display(),
+            report.actor_id
+        );
+    }
+    if report.stopped_early {
+        return Err(Interrupted { saved: format!("unsent episodes stay in {} for the next `pact actor --actor-id {}`", report.spool_dir.display(), report.actor_id) }.into());
+    }
+    Ok(())
+}

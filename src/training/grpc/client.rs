@@ -1,0 +1,412 @@
+//! The actor's end: `pact actor`. It joins the learner (handshake: token, version, config,
+//! its id and where its episodes continue), follows the policy stream, and runs the one actor
+//! loop with a link end that spools each finished episode and delivers it until acknowledged.
+//!
+//! When the learner cannot be reached, a simulated actor pauses (it waits in `send`, retrying
+//! with backoff) and a real arm's actor keeps acting on its last parameters, the operator
+//! watching, spooling episodes up to `spool_max_episodes` before it too waits.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use burn::tensor::Device;
+use tokio::sync::watch;
+use tonic::metadata::{Ascii, MetadataValue};
+use tonic::service::Interceptor;
+use tonic::service::interceptor::InterceptedService;
+use tonic::transport::{Channel, Endpoint};
+use tonic::{Code, Request, Status};
+
+use crate::actor::AGENT_ACTION_DIM;
+use crate::config::Config;
+use crate::learner::{Learner, PolicySnapshot};
+use crate::robot::Robot;
+use crate::rollout::split_episode_index;
+use crate::training::TrainError;
+use crate::training::actor_loop::{self, ActorStart};
+use crate::training::link::{ActorEnd, Upward};
+use crate::vision::ObservationMode;
+
+use super::proto::learner_client::LearnerClient;
+use super::proto::{EpisodeUpload, HandshakeReply, HandshakeRequest, PolicyRequest};
+use super::spool::Spool;
+use super::{AUTHORIZATION, MAX_MESSAGE_BYTES, Timing, decode_policy, encode_episode};
+
+/// How `pact actor` reaches its learner and what it drives.
+#[derive(Debug, Clone)]
+pub struct ActorSettings {
+    /// `http://host:port`, or `https://` with TLS.
+    pub learner: String,
+    pub token: String,
+    /// TLS: the CA certificate (PEM) the learner's certificate is checked against, and the
+    /// name it must carry (default: the URL's host).
+    pub tls_ca_pem: Option<PathBuf>,
+    pub tls_domain: Option<String>,
+    /// The id to rejoin as (a restarted actor with its spool); default: a new one.
+    pub actor_id: Option<u32>,
+    /// What this actor drives (default: the learner's config's robot).
+    pub robot: Option<Robot>,
+    /// A config to check against the learner's (refused if it differs); default: none.
+    pub config: Option<Config>,
+    /// Where episodes wait until checkpointed: `<spool_dir>/actor-<id>/`.
+    pub spool_dir: PathBuf,
+    /// A real arm's actor acts on while the learner is away until this many are spooled.
+    pub spool_max_episodes: usize,
+    pub timing: Timing,
+    pub device: Device,
+}
+
+/// How an actor's session ended.
+#[derive(Debug, Clone)]
+pub struct ActorReport {
+    pub actor_id: u32,
+    /// Episodes the learner stored from this actor in this session.
+    pub episodes_stored: u64,
+    /// The run's env steps as last heard.
+    pub env_steps: u64,
+    pub stopped_early: bool,
+    /// Episodes still waiting in the spool (not yet in a learner checkpoint).
+    pub spooled: usize,
+    pub spool_dir: PathBuf,
+}
+
+#[derive(Clone)]
+struct Token(MetadataValue<Ascii>);
+
+impl Interceptor for Token {
+    fn call(&mut self, mut request: Request<()>) -> Result<Request<()>, Status> {
+        request.metadata_mut().insert(AUTHORIZATION, self.0.clone());
+        Ok(request)
+    }
+}
+
+type Client = LearnerClient<InterceptedService<Channel, Token>>;
+
+fn link_error(what: impl std::fmt::Display) -> TrainError {
+    TrainError::Link(what.to_string())
+}
+
+/// A call that may succeed if tried again: the learner is down, restarting, stalled, or the
+/// link dropped. Everything else (a wrong token, another config, a bad upload) is final.
+fn transient(status: &Status) -> bool {
+    matches!(status.code(), Code::Unavailable | Code::DeadlineExceeded | Code::Cancelled | Code::Unknown | Code::ResourceExhausted | Code::Aborted)
+}
+
+fn refused(what: &str, status: &Status) -> TrainError {
+    let advice = match status.code() {
+        Code::Unauthenticated => " (check --token, --token-file or PACT_TOKEN against the learner's)",
+        _ if status.message().contains("h2 protocol error") => " (does the learner serve TLS? then use an https:// URL and --tls-ca)",
+        _ => "",
+    };
+    link_error(format!("the learner refused {what}: {}{advice}", status.message()))
+}
+
+struct Backoff {
+    next: Duration,
+    timing: Timing,
+}
+
+impl Backoff {
+    fn new(timing: Timing) -> Self {
+        Self { next: timing.backoff_min, timing }
+    }
+
+    fn wait(&mut self, should_stop: &dyn Fn() -> bool) {
+        let until = Instant::now() + self.next;
+        while Instant::now() < until && !should_stop() {
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        self.next = (self.next * 2).min(self.timing.backoff_max);
+    }
+
+    fn reset(&mut self) {
+        self.next = self.timing.backoff_min;
+    }
+}
+
+fn unary<T>(message: T, timing: Timing) -> Request<T> {
+    let mut request = Request::new(message);
+    request.set_timeout(timing.call_timeout);
+    request
+}
+
+fn connect(settings: &ActorSettings) -> Result<Client, TrainError> {
+    let token = MetadataValue::try_from(format!("Bearer {}", settings.token)).map_err(|_| link_error("the token must be printable ASCII"))?;
+    let timing = settings.timing;
+    let mut endpoint = Endpoint::from_shared(settings.learner.clone())
+        .map_err(|e| link_error(format!("--learner {}: {e}", settings.learner)))?
+        .connect_timeout(timing.call_timeout)
+        .http2_keep_alive_interval(timing.keepalive_interval)
+        .keep_alive_timeout(timing.keepalive_timeout)
+        .keep_alive_while_idle(true);
+    if settings.learner.starts_with("https://") || settings.tls_ca_pem.is_some() {
+        let mut tls = tonic::transport::ClientTlsConfig::new();
+        if let Some(path) = &settings.tls_ca_pem {
+            let pem = std::fs::read(path).map_err(|e| link_error(format!("{}: {e}", path.display())))?;
+            tls = tls.ca_certificate(tonic::transport::Certificate::from_pem(pem));
+        }
+        if let Some(domain) = &settings.tls_domain {
+            tls = tls.domain_name(domain.clone());
+        }
+        endpoint = endpoint.tls_config(tls).map_err(|e| link_error(format!("TLS: {e}")))?;
+    }
+    let client = LearnerClient::with_interceptor(endpoint.connect_lazy(), Token(token))
+        .max_decoding_message_size(MAX_MESSAGE_BYTES)
+        .max_encoding_message_size(MAX_MESSAGE_BYTES);
+    Ok(client)
+}
+
+/// Runs one actor until the run has its env steps or `should_stop`.
+pub fn run(settings: &ActorSettings, say: &mut dyn FnMut(&str), should_stop: &(dyn Fn() -> bool + Sync)) -> Result<ActorReport, TrainError> {
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .thread_name("pact-grpc")
+        .enable_all()
+        .build()
+        .map_err(|e| link_error(format!("cannot start the gRPC runtime: {e}")))?;
+    // The endpoint's connection is made (and remade) inside the runtime.
+    let client = {
+        let _entered = runtime.enter();
+        connect(settings)?
+    };
+    let timing = settings.timing;
+
+    say(&format!("joining the learner at {}", settings.learner));
+    let request = HandshakeRequest {
+        pact_version: env!("CARGO_PKG_VERSION").into(),
+        actor_id: settings.actor_id,
+        config_toml: settings.config.as_ref().map(Config::to_toml),
+        robot: settings.robot.map_or("", Robot::name).into(),
+    };
+    let mut backoff = Backoff::new(timing);
+    let reply: HandshakeReply = loop {
+        if should_stop() {
+            return Ok(ActorReport { actor_id: settings.actor_id.unwrap_or(0), episodes_stored: 0, env_steps: 0, stopped_early: true, spooled: 0, spool_dir: settings.spool_dir.clone() });
+        }
+        match runtime.block_on(client.clone().handshake(unary(request.clone(), timing))) {
+            Ok(reply) => break reply.into_inner(),
+            Err(status) if transient(&status) => {
+                tracing::warn!("the learner at {} is not answering ({}); retrying", settings.learner, status.message());
+                backoff.wait(should_stop);
+            }
+            Err(status) => return Err(refused("this actor", &status)),
+        }
+    };
+    let actor = reply.actor_id;
+    let mut config = Config::from_toml_str(&reply.config_toml, "the learner's config").map_err(|e| link_error(e.to_string()))?;
+    if let Some(robot) = settings.robot {
+        config.robot = robot;
+    }
+    if config.vision.observations == ObservationMode::Pixels {
+        return Err(link_error("the learner trains from pixels; remote actors send the task state only so far"));
+    }
+    let spool_dir = settings.spool_dir.join(format!("actor-{actor}"));
+    let mut spool = Spool::open(&spool_dir).map_err(link_error)?;
+    spool.forget_before(reply.committed).map_err(link_error)?;
+    say(&format!(
+        "actor {actor}: {} {} on {}; the learner holds {} of its episodes, the run {} of {} env steps; spool {} ({} waiting)",
+        config.task,
+        crate::pact::Algo::of(&config.pact),
+        config.robot.name(),
+        reply.episodes_received,
+        reply.env_steps,
+        config.training.max_env_steps,
+        spool_dir.display(),
+        spool.len()
+    ));
+
+    let template = Learner::new(&config, reply.state_dim as usize, AGENT_ACTION_DIM, &[], &settings.device)
+        .map_err(|e| link_error(format!("the learner's config: {e}")))?
+        .snapshot();
+    let (publish, policies) = watch::channel(Arc::new(template.clone()));
+    let done = Arc::new(AtomicBool::new(reply.done));
+    let follower = runtime.spawn(follow_policy(client.clone(), actor, template, publish, done.clone(), timing));
+
+    let mut end = RemoteEnd {
+        runtime: &runtime,
+        client,
+        actor,
+        next_to_send: reply.episodes_received,
+        env_steps: reply.env_steps,
+        done: done.clone(),
+        policies,
+        real_arm: config.robot != Robot::Sim,
+        spool_max: settings.spool_max_episodes,
+        spool,
+        timing,
+        should_stop,
+        stored: 0,
+        deferred_since: None,
+    };
+    // What an earlier session left unsent goes first.
+    end.deliver(false)?;
+    let outcome = if end.done.load(Ordering::SeqCst) {
+        Ok(false)
+    } else {
+        end.wait_for_first_policy();
+        let start = ActorStart {
+            device: settings.device.clone(),
+            warmup: config.training.training_starts.saturating_sub(end.env_steps as usize),
+            actor,
+            episodes: end.spool.last().map_or(0, |last| last + 1).max(end.next_to_send),
+            pixel_encoder: None,
+        };
+        actor_loop::act(&config, None, &mut end, start, should_stop)
+    };
+    // A real arm's actor delivers what it deferred before it says it is done.
+    let stopped = outcome?;
+    if !stopped {
+        end.deliver(false)?;
+    }
+    done.store(true, Ordering::SeqCst);
+    follower.abort();
+    Ok(ActorReport {
+        actor_id: actor,
+        episodes_stored: end.stored,
+        env_steps: end.env_steps,
+        stopped_early: stopped || should_stop(),
+        spooled: end.spool.len(),
+        spool_dir: end.spool.dir().to_path_buf(),
+    })
+}
+
+/// Follows the learner's policy versions into `publish`, reconnecting until `done`.
+async fn follow_policy(client: Client, actor: u32, template: PolicySnapshot, publish: watch::Sender<Arc<PolicySnapshot>>, done: Arc<AtomicBool>, timing: Timing) {
+    let mut have = 0;
+    let mut backoff = timing.backoff_min;
+    while !done.load(Ordering::SeqCst) {
+        if let Ok(response) = client.clone().follow_policy(PolicyRequest { actor_id: actor, have_learner_steps: have }).await {
+            let mut stream = response.into_inner();
+            while let Ok(Some(update)) = stream.message().await {
+                backoff = timing.backoff_min;
+                let template = template.clone();
+                let decoded = tokio::task::spawn_blocking(move || decode_policy(&update, &template)).await;
+                match decoded {
+                    Ok(Ok(snapshot)) => {
+                        have = snapshot.learner_steps;
+                        publish.send_replace(Arc::new(snapshot));
+                    }
+                    Ok(Err(e)) => tracing::error!("a policy update from the learner does not fit this actor: {e}"),
+                    Err(e) => tracing::error!("decoding a policy update: {e}"),
+                }
+            }
+        }
+        tokio::time::sleep(backoff).await;
+        backoff = (backoff * 2).min(timing.backoff_max);
+    }
+}
+
+/// The actor's link end over gRPC.
+struct RemoteEnd<'r> {
+    runtime: &'r tokio::runtime::Runtime,
+    client: Client,
+    actor: u32,
+    /// The index the learner stores next for this actor, as last heard.
+    next_to_send: u64,
+    /// The run's env steps as last heard, plus this actor's since.
+    env_steps: u64,
+    done: Arc<AtomicBool>,
+    policies: watch::Receiver<Arc<PolicySnapshot>>,
+    real_arm: bool,
+    spool_max: usize,
+    spool: Spool,
+    timing: Timing,
+    should_stop: &'r (dyn Fn() -> bool + Sync),
+    stored: u64,
+    /// When a real arm's actor began acting on without the learner.
+    deferred_since: Option<Instant>,
+}
+
+impl RemoteEnd<'_> {
+    /// Sends every spooled episode from the one the learner expects on, in order, until each
+    /// is acknowledged. A real arm's actor (`may_defer`) returns instead of waiting while the
+    /// spool has room; everything else waits, retrying, until delivered or stopped.
+    fn deliver(&mut self, may_defer: bool) -> Result<(), TrainError> {
+        let mut backoff = Backoff::new(self.timing);
+        while !self.done.load(Ordering::SeqCst) {
+            let Some(index) = self.spool.first_from(self.next_to_send) else { return Ok(()) };
+            if index != self.next_to_send {
+                return Err(link_error(format!(
+                    "the learner expects episode {} of actor {}, which the spool {} no longer holds (was the learner restored from an older checkpoint?)",
+                    self.next_to_send,
+                    self.actor,
+                    self.spool.dir().display()
+                )));
+            }
+            let upload = EpisodeUpload { actor_id: self.actor, episode: index, episode_json: self.spool.read(index).map_err(link_error)? };
+            match self.runtime.block_on(self.client.clone().send_episode(unary(upload, self.timing))) {
+                Ok(ack) => {
+                    let ack = ack.into_inner();
+                    if let Some(since) = self.deferred_since.take() {
+                        tracing::info!("the learner is back after {:.0} s", since.elapsed().as_secs_f64());
+                    }
+                    backoff.reset();
+                    self.stored += u64::from(ack.stored);
+                    self.next_to_send = ack.expected_next;
+                    self.env_steps = ack.env_steps;
+                    self.done.fetch_or(ack.done, Ordering::SeqCst);
+                    self.spool.forget_before(ack.committed).map_err(link_error)?;
+                }
+                Err(status) if transient(&status) => {
+                    if may_defer && self.real_arm && self.spool.len() < self.spool_max {
+                        if self.deferred_since.is_none() {
+                            tracing::warn!("the learner is unreachable ({}): acting on with the last policy, spooling episodes", status.message());
+                            self.deferred_since = Some(Instant::now());
+                        }
+                        return Ok(());
+                    }
+                    if (self.should_stop)() {
+                        return Ok(());
+                    }
+                    tracing::warn!("the learner is unreachable ({}): paused, {} episodes spooled", status.message(), self.spool.len());
+                    backoff.wait(self.should_stop);
+                }
+                Err(status) => return Err(refused(&format!("episode {index}"), &status)),
+            }
+        }
+        Ok(())
+    }
+
+    /// Blocks until the learner's first policy has arrived (or a stop).
+    fn wait_for_first_policy(&mut self) {
+        let started = Instant::now();
+        let mut warned = false;
+        while !self.policies.has_changed().unwrap_or(true) && !(self.should_stop)() {
+            if !warned && started.elapsed() > Duration::from_secs(10) {
+                tracing::warn!("still waiting for the learner's policy stream");
+                warned = true;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+}
+
+impl ActorEnd for RemoteEnd<'_> {
+    fn env_steps(&self) -> u64 {
+        if self.done.load(Ordering::SeqCst) { u64::MAX } else { self.env_steps }
+    }
+
+    fn policies(&self) -> watch::Receiver<Arc<PolicySnapshot>> {
+        self.policies.clone()
+    }
+
+    fn send(&mut self, message: Upward) -> Result<(), TrainError> {
+        match message {
+            Upward::Transition(_) => {
+                self.env_steps += 1;
+                Ok(())
+            }
+            Upward::Episode(finished) => {
+                let (_, index) = split_episode_index(finished.episode.summary.episode);
+                self.spool.put(index, &encode_episode(&finished.episode, finished.safety)).map_err(link_error)?;
+                self.deliver(true)
+            }
+            Upward::Failed(message) => {
+                tracing::error!("actor {} stopped: {message}", self.actor);
+                Ok(())
+            }
+        }
+    }
+}

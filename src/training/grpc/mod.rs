@@ -1,0 +1,208 @@
+//! The link over the network: `pact learner` serves it (gRPC, tonic), `pact actor` drives a
+//! robot at the other end. The protocol is `link.proto` beside this file; its comments are the
+//! contract (token, at-least-once delivery with de-duplication, spooling until checkpointed).
+//!
+//! What crosses it: upward, whole finished episodes (the learner localises PACT's segments on
+//! them with its own progress model, so actors need no model of their own); downward, the
+//! actor network and grasp critic as burn records with the normaliser, one version per
+//! `param_sync_interval` learner steps. The learner turns each stored episode into the same
+//! [`Upward`](super::link::Upward) messages an in-process actor sends, on the same bounded
+//! channel, so its learner loop does not know where episodes come from.
+
+pub mod client;
+pub(super) mod server;
+mod spool;
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::time::Duration;
+
+use burn::module::Module;
+use burn::store::ModuleRecord;
+use serde::{Deserialize, Serialize};
+
+use crate::learner::{Normalizer, PolicySnapshot};
+use crate::recording::{Episode, EpisodeSummary, StepRecord};
+use crate::safety::SafetyCounts;
+
+/// The generated messages, client and server of `link.proto`.
+pub mod proto {
+    tonic::include_proto!("pact.link.v1");
+}
+
+/// The metadata key of the run's token (`Bearer <token>`).
+const AUTHORIZATION: &str = "authorization";
+
+/// Largest message either end takes: an episode as JSON, a policy's records.
+const MAX_MESSAGE_BYTES: usize = 256 << 20;
+
+/// How the learner serves actors.
+#[derive(Debug, Clone)]
+pub struct ServeSettings {
+    pub listen: SocketAddr,
+    /// The run's token: actors that do not present it are refused.
+    pub token: String,
+    /// TLS (rustls): the server's certificate chain and private key, PEM; plaintext without.
+    pub tls: Option<TlsIdentity>,
+}
+
+#[derive(Debug, Clone)]
+pub struct TlsIdentity {
+    pub cert_pem: PathBuf,
+    pub key_pem: PathBuf,
+}
+
+/// Deadlines and retries, the same on both ends.
+#[derive(Debug, Clone, Copy)]
+pub struct Timing {
+    /// Deadline of every unary call.
+    pub call_timeout: Duration,
+    /// HTTP/2 keepalive pings, and how long a ping may go unanswered.
+    pub keepalive_interval: Duration,
+    pub keepalive_timeout: Duration,
+    /// Reconnect backoff: doubles from `backoff_min` up to `backoff_max`.
+    pub backoff_min: Duration,
+    pub backoff_max: Duration,
+}
+
+impl Default for Timing {
+    fn default() -> Self {
+        Self {
+            call_timeout: Duration::from_secs(20),
+            keepalive_interval: Duration::from_secs(10),
+            keepalive_timeout: Duration::from_secs(20),
+            backoff_min: Duration::from_millis(100),
+            backoff_max: Duration::from_secs(5),
+        }
+    }
+}
+
+/// An episode on the wire.
+#[derive(Serialize, Deserialize)]
+struct WireEpisode {
+    summary: EpisodeSummary,
+    steps: Vec<StepRecord>,
+    safety: Option<SafetyCounts>,
+}
+
+fn encode_episode(episode: &Episode, safety: Option<SafetyCounts>) -> Vec<u8> {
+    #[derive(Serialize)]
+    struct Borrowed<'a> {
+        summary: &'a EpisodeSummary,
+        steps: &'a [StepRecord],
+        safety: Option<SafetyCounts>,
+    }
+    serde_json::to_vec(&Borrowed { summary: &episode.summary, steps: &episode.steps, safety }).expect("episodes serialise")
+}
+
+/// An episode from the wire, checked whole: its steps are consecutive from 0, belong to it and
+/// are as many as its summary says.
+fn decode_episode(bytes: &[u8]) -> Result<(Episode, Option<SafetyCounts>), String> {
+    let wire: WireEpisode = serde_json::from_slice(bytes).map_err(|e| format!("not an episode: {e}"))?;
+    if wire.steps.len() != wire.summary.steps as usize {
+        return Err(format!("the summary says {} steps, the upload holds {}", wire.summary.steps, wire.steps.len()));
+    }
+    if let Some((i, step)) = wire.steps.iter().enumerate().find(|(i, s)| s.step as usize != *i || s.episode != wire.summary.episode) {
+        return Err(format!("step {i} is step {} of episode {} (expected step {i} of episode {})", step.step, step.episode, wire.summary.episode));
+    }
+    Ok((Episode { summary: wire.summary, steps: wire.steps }, wire.safety))
+}
+
+fn encode_policy(snapshot: &PolicySnapshot) -> Result<proto::PolicyUpdate, String> {
+    let bytes = |record: ModuleRecord| record.into_bytes().map(|b| b.to_vec()).map_err(|e| format!("cannot record the policy: {e}"));
+    Ok(proto::PolicyUpdate {
+        learner_steps: snapshot.learner_steps,
+        actor: bytes(snapshot.actor.clone().into_record())?,
+        grasp_critic: match &snapshot.grasp_critic {
+            Some(grasp) => bytes(grasp.clone().into_record())?,
+            None => Vec::new(),
+        },
+        normalizer_json: serde_json::to_vec(&snapshot.normalizer).expect("the normaliser serialises"),
+    })
+}
+
+/// `update` loaded into the networks of `template` (same config and shapes).
+fn decode_policy(update: &proto::PolicyUpdate, template: &PolicySnapshot) -> Result<PolicySnapshot, String> {
+    let record = |bytes: &[u8], what: &str| {
+        ModuleRecord::from_bytes(burn::tensor::Bytes::from_bytes_vec(bytes.to_vec())).map_err(|e| format!("the {what} record: {e}"))
+    };
+    let actor = template.actor.clone().try_load_record(record(&update.actor, "actor")?).map_err(|e| format!("the actor record does not fit: {e}"))?;
+    let grasp_critic = match (&template.grasp_critic, update.grasp_critic.is_empty()) {
+        (Some(grasp), false) => Some(grasp.clone().try_load_record(record(&update.grasp_critic, "grasp critic")?).map_err(|e| format!("the grasp critic record does not fit: {e}"))?),
+        (None, true) => None,
+        (Some(_), true) => return Err("the task learns its gripper but the update has no grasp critic".into()),
+        (None, false) => return Err("the update has a grasp critic this task does not learn".into()),
+    };
+    let normalizer: Normalizer = serde_json::from_slice(&update.normalizer_json).map_err(|e| format!("the normaliser: {e}"))?;
+    Ok(PolicySnapshot { actor, normalizer, grasp_critic, learner_steps: update.learner_steps, ..template.clone() })
+}
+
+/// Whether `presented` (the metadata value) carries `token`, compared in constant time.
+fn token_matches(presented: Option<&str>, token: &str) -> bool {
+    let Some(presented) = presented.and_then(|v| v.strip_prefix("Bearer ")) else { return false };
+    presented.len() == token.len() && presented.bytes().zip(token.bytes()).fold(0u8, |acc, (a, b)| acc | (a ^ b)) == 0
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::actor::AGENT_ACTION_DIM;
+    use crate::config::Config;
+    use crate::env::Env;
+    use crate::env::sim::SimEnv;
+    use crate::learner::Learner;
+
+    fn episode() -> Episode {
+        let config = Config::default();
+        let (mut env, _) = SimEnv::with_expert(&config).unwrap();
+        let mut policy = crate::policy::ScriptedPolicy::Random.build();
+        crate::rollout::run_episode(&mut env, Some(policy.as_mut()), None, 3, 11, &|| false).unwrap()
+    }
+
+    #[test]
+    fn an_episode_crosses_whole_and_a_damaged_one_is_refused_by_what_is_wrong() {
+        let episode = episode();
+        let safety = Some(SafetyCounts { commands: 7, ..SafetyCounts::default() });
+        let bytes = encode_episode(&episode, safety);
+        assert_eq!(decode_episode(&bytes).unwrap(), (episode.clone(), safety));
+        let mut short = episode.clone();
+        short.steps.pop();
+        let error = decode_episode(&encode_episode(&short, None)).unwrap_err();
+        assert!(error.contains("summary says"), "{error}");
+        let mut shuffled = episode.clone();
+        shuffled.steps.swap(0, 1);
+        let error = decode_episode(&encode_episode(&shuffled, None)).unwrap_err();
+        assert!(error.contains("step 0 is step 1"), "{error}");
+        assert!(decode_episode(b"{").unwrap_err().contains("not an episode"));
+    }
+
+    #[test]
+    fn a_policy_crosses_into_a_fresh_actor_and_a_mismatched_one_is_refused() {
+        let config = Config::default();
+        let device = crate::device::Backend::Flex.device();
+        let (env, _) = SimEnv::with_expert(&config).unwrap();
+        let dim = env.spec().state_dim();
+        let trained = Learner::new(&config, dim, AGENT_ACTION_DIM, &[], &device).unwrap().snapshot();
+        let mut other = config.clone();
+        other.seed += 1;
+        let fresh = Learner::new(&other, dim, AGENT_ACTION_DIM, &[], &device).unwrap().snapshot();
+        let update = encode_policy(&trained).unwrap();
+        assert_ne!(encode_policy(&fresh).unwrap().actor, update.actor, "different seeds, different networks");
+        let received = decode_policy(&update, &fresh).unwrap();
+        assert_eq!(encode_policy(&received).unwrap(), update, "the received policy is the sent one");
+        let mut narrow = config.clone();
+        narrow.sac.hidden_dims = vec![8, 8];
+        let mismatched = Learner::new(&narrow, dim, AGENT_ACTION_DIM, &[], &device).unwrap().snapshot();
+        let Err(error) = decode_policy(&update, &mismatched) else { panic!("a 256-wide policy loaded into an 8-wide actor") };
+        assert!(error.contains("does not fit"), "{error}");
+    }
+
+    #[test]
+    fn a_token_matches_only_itself_as_a_bearer() {
+        assert!(token_matches(Some("Bearer s3cret"), "s3cret"));
+        assert!(!token_matches(Some("Bearer s3cre"), "s3cret"));
+        assert!(!token_matches(Some("Bearer s3creT"), "s3cret"));
+        assert!(!token_matches(Some("s3cret"), "s3cret"), "the scheme is required");
+        assert!(!token_matches(None, "s3cret"));
+    }
+}

@@ -1,0 +1,389 @@
+//! The learner's end: a tonic server on its own tokio runtime (threads `pact-grpc`) that
+//! admits actors presenting the run's token, stores each actor's episodes in order exactly
+//! once onto the learner loop's bounded channel, and streams policy versions.
+//!
+//! Invariants:
+//! - **Whole or absent**: an episode is decoded and checked before anything of it is queued,
+//!   and its messages (every transition, then the episode) are queued together under one lock,
+//!   by a task the client's going away cannot cancel. A killed actor's episode in progress was
+//!   never sent.
+//! - **Once per (actor, episode)**: an actor's episode n is stored only when the learner holds
+//!   exactly n of that actor's; a repeat or an episode past a gap is answered with the index
+//!   expected next and not stored. At most one store per actor runs at a time, so a retry
+//!   that overlaps a slow store waits for it and is then answered as a repeat.
+//! - **Bounded**: a store waits on the channel (the learner's backpressure) while holding one
+//!   episode; a waiting retry holds nothing the client's deadline does not free.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::pin::Pin;
+use std::sync::{Arc, Mutex as StdMutex};
+
+use tokio::sync::{Mutex, mpsc, oneshot, watch};
+use tokio_stream::{Stream, StreamExt};
+use tonic::{Request, Response, Status};
+
+use crate::actor;
+use crate::config::{Config, PactConfig};
+use crate::learner::PolicySnapshot;
+use crate::pact::{self, progress::ProgressModel};
+use crate::rollout::{actor_episode_index, split_episode_index};
+
+use super::proto::learner_server::{Learner as LearnerService, LearnerServer};
+use super::proto::{EpisodeAck, EpisodeUpload, HandshakeReply, HandshakeRequest, PolicyRequest, PolicyUpdate};
+use super::{AUTHORIZATION, MAX_MESSAGE_BYTES, ServeSettings, Timing, decode_episode, encode_policy, token_matches};
+use crate::training::TrainError;
+use crate::training::link::{FinishedEpisode, Pacing, Upward};
+
+/// Who has sent what.
+#[derive(Debug, Default)]
+struct Registry {
+    /// Episodes stored per actor: the next index each may store.
+    stored: BTreeMap<u32, u64>,
+    /// The run's env steps, every actor's (the resumed checkpoint's included).
+    env_steps: u64,
+    /// The run has its env steps; the queue is closed.
+    done: bool,
+}
+
+struct Shared {
+    config: Config,
+    config_toml: String,
+    state_dim: u32,
+    token: String,
+    progress: ProgressModel,
+    pact: PactConfig,
+    registry: StdMutex<Registry>,
+    /// The learner loop's channel; `None` once the run has its env steps or is stopping.
+    queue: Mutex<Option<mpsc::Sender<Upward>>>,
+    /// One store at a time per actor.
+    storing: StdMutex<BTreeMap<u32, Arc<Mutex<()>>>>,
+    /// Episodes per actor in the learner's last checkpoint.
+    committed: watch::Receiver<BTreeMap<u32, u64>>,
+    policies: watch::Receiver<Arc<PolicySnapshot>>,
+    /// The latest policy, encoded once for every follower.
+    encoded: StdMutex<Option<Arc<PolicyUpdate>>>,
+    pacing: Pacing,
+    /// The run's env steps when this process began.
+    start_env_steps: u64,
+    /// Actors that drive the simulation (paced; a real arm's control rate paces itself).
+    simulated: StdMutex<BTreeSet<u32>>,
+}
+
+/// What the learner thread needs from the running server.
+pub(in crate::training) struct Running {
+    /// Closes the queue (Ctrl-C): the learner loop then drains and returns.
+    shared: Arc<Shared>,
+    shutdown: Option<oneshot::Sender<()>>,
+    runtime: Option<tokio::runtime::Runtime>,
+}
+
+/// Where the server starts: the run's counts and its learner's channels.
+pub(in crate::training) struct Start {
+    pub config: Config,
+    pub state_dim: usize,
+    pub progress: ProgressModel,
+    pub env_steps: u64,
+    pub receipts: BTreeMap<u32, u64>,
+    pub queue: mpsc::Sender<Upward>,
+    pub committed: watch::Receiver<BTreeMap<u32, u64>>,
+    pub policies: watch::Receiver<Arc<PolicySnapshot>>,
+    /// Simulated actors wait for the learner as in-process ones do.
+    pub pacing: Pacing,
+}
+
+impl Running {
+    /// Stops taking episodes: the learner loop's channel closes once the store in progress
+    /// (if any) is queued.
+    pub(in crate::training) fn close_queue(&self) {
+        if let Some(runtime) = &self.runtime {
+            runtime.block_on(async { self.shared.queue.lock().await.take() });
+        }
+    }
+}
+
+impl Drop for Running {
+    fn drop(&mut self) {
+        if let Some(shutdown) = self.shutdown.take() {
+            let _ = shutdown.send(());
+        }
+        if let Some(runtime) = self.runtime.take() {
+            runtime.shutdown_timeout(std::time::Duration::from_secs(2));
+        }
+    }
+}
+
+/// Binds `settings.listen` and serves until the returned handle is dropped.
+pub(in crate::training) fn start(settings: &ServeSettings, timing: Timing, start: Start) -> Result<Running, TrainError> {
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .thread_name("pact-grpc")
+        .enable_all()
+        .build()
+        .map_err(|e| TrainError::Serve(format!("cannot start the gRPC runtime: {e}")))?;
+    let max_env_steps = start.config.training.max_env_steps;
+    let done = start.env_steps >= max_env_steps;
+    let shared = Arc::new(Shared {
+        config_toml: start.config.to_toml(),
+        pact: start.config.pact.clone(),
+        config: start.config,
+        state_dim: start.state_dim as u32,
+        token: settings.token.clone(),
+        progress: start.progress,
+        registry: StdMutex::new(Registry { stored: start.receipts, env_steps: start.env_steps, done }),
+        queue: Mutex::new((!done).then_some(start.queue)),
+        storing: StdMutex::new(BTreeMap::new()),
+        committed: start.committed,
+        policies: start.policies,
+        encoded: StdMutex::new(None),
+        pacing: start.pacing,
+        start_env_steps: start.env_steps,
+        simulated: StdMutex::new(BTreeSet::new()),
+    });
+    let mut builder = tonic::transport::Server::builder()
+        .timeout(timing.call_timeout)
+        .http2_keepalive_interval(Some(timing.keepalive_interval))
+        .http2_keepalive_timeout(Some(timing.keepalive_timeout));
+    if let Some(tls) = &settings.tls {
+        let read = |path: &std::path::Path| std::fs::read(path).map_err(|e| TrainError::Serve(format!("{}: {e}", path.display())));
+        let identity = tonic::transport::Identity::from_pem(read(&tls.cert_pem)?, read(&tls.key_pem)?);
+        builder = builder
+            .tls_config(tonic::transport::ServerTlsConfig::new().identity(identity))
+            .map_err(|e| TrainError::Serve(format!("TLS with {} and {}: {e}", tls.cert_pem.display(), tls.key_pem.display())))?;
+    }
+    let listener = runtime
+        .block_on(tokio::net::TcpListener::bind(settings.listen))
+        .map_err(|e| TrainError::Serve(format!("cannot listen on {}: {e}", settings.listen)))?;
+    let service = LearnerServer::new(Service { shared: shared.clone() })
+        .max_decoding_message_size(MAX_MESSAGE_BYTES)
+        .max_encoding_message_size(MAX_MESSAGE_BYTES);
+    let (shutdown, stop) = oneshot::channel::<()>();
+    let incoming = tokio_stream::wrappers::TcpListenerStream::new(listener);
+    let router = builder.add_service(service);
+    runtime.spawn(async move {
+        if let Err(e) = router.serve_with_incoming_shutdown(incoming, async { stop.await.ok(); }).await {
+            tracing::error!("the gRPC server stopped: {e}");
+        }
+    });
+    Ok(Running { shared, shutdown: Some(shutdown), runtime: Some(runtime) })
+}
+
+struct Service {
+    shared: Arc<Shared>,
+}
+
+type PolicyStream = Pin<Box<dyn Stream<Item = Result<PolicyUpdate, Status>> + Send>>;
+
+impl Shared {
+    fn admit<T>(&self, request: &Request<T>, call: &str) -> Result<(), Status> {
+        let presented = request.metadata().get(AUTHORIZATION).and_then(|v| v.to_str().ok());
+        if token_matches(presented, &self.token) {
+            return Ok(());
+        }
+        let peer = request.remote_addr().map_or_else(|| "an unknown peer".to_string(), |a| a.to_string());
+        let what = if presented.is_some() { "a wrong token" } else { "no token" };
+        tracing::warn!("refused {call} from {peer}: {what}");
+        Err(Status::unauthenticated(what))
+    }
+
+    fn ack(&self, actor: u32, stored: bool) -> EpisodeAck {
+        let registry = self.registry.lock().expect("registry lock");
+        EpisodeAck {
+            stored,
+            expected_next: registry.stored.get(&actor).copied().unwrap_or(0),
+            committed: self.committed.borrow().get(&actor).copied().unwrap_or(0),
+            env_steps: registry.env_steps,
+            done: registry.done,
+        }
+    }
+
+    /// Stores `upload` if it is the next episode of its actor (see the module's invariants).
+    async fn store(&self, upload: EpisodeUpload) -> Result<EpisodeAck, Status> {
+        let actor = upload.actor_id;
+        let expected = {
+            let registry = self.registry.lock().expect("registry lock");
+            if registry.done {
+                return Ok(self.ack(actor, false));
+            }
+            registry.stored.get(&actor).copied().unwrap_or(0)
+        };
+        if upload.episode != expected {
+            return Ok(self.ack(actor, false));
+        }
+        let (episode, safety) = decode_episode(&upload.episode_json).map_err(|e| Status::invalid_argument(format!("actor {actor} episode {}: {e}", upload.episode)))?;
+        let index = actor_episode_index(actor, upload.episode);
+        if episode.summary.episode != index {
+            let (claimed_actor, claimed) = split_episode_index(episode.summary.episode);
+            return Err(Status::invalid_argument(format!(
+                "actor {actor} uploaded its episode {} as actor {claimed_actor}'s episode {claimed}",
+                upload.episode
+            )));
+        }
+        // PACT's segments, on the learner's progress model (off the async workers).
+        let annotation = {
+            let steps = episode.steps.clone();
+            let (progress, pact) = (self.progress.clone(), self.pact.clone());
+            tokio::task::spawn_blocking(move || pact::annotate(&steps, &progress, &pact))
+                .await
+                .map_err(|e| Status::internal(format!("annotating: {e}")))?
+                .map_err(|e| Status::internal(format!("actor {actor} episode {}: {e}", upload.episode)))?
+        };
+        let steps = episode.steps.len() as u64;
+        let mut queue = self.queue.lock().await;
+        let Some(sender) = queue.as_ref() else { return Ok(self.ack(actor, false)) };
+        let gone = || Status::unavailable("the learner is stopping");
+        for step in &episode.steps {
+            sender.send(Upward::Transition(actor::transition(step))).await.map_err(|_| gone())?;
+        }
+        sender.send(Upward::Episode(Box::new(FinishedEpisode { episode, annotation, safety }))).await.map_err(|_| gone())?;
+        let done = {
+            let mut registry = self.registry.lock().expect("registry lock");
+            registry.stored.insert(actor, expected + 1);
+            registry.env_steps += steps;
+            registry.done = registry.env_steps >= self.config.training.max_env_steps;
+            registry.done
+        };
+        if done {
+            // The learner loop drains what is queued and returns.
+            queue.take();
+        }
+        drop(queue);
+        // A simulated actor runs no further ahead of the learner than an in-process one.
+        if !done && self.simulated.lock().expect("simulated lock").contains(&actor) {
+            loop {
+                let collected = self.registry.lock().expect("registry lock").env_steps - self.start_env_steps;
+                if self.pacing.allows(collected) || self.queue.lock().await.is_none() {
+                    break;
+                }
+                tokio::time::sleep(std::time::Duration::from_millis(2)).await;
+            }
+        }
+        Ok(self.ack(actor, true))
+    }
+
+    fn policy(&self, snapshot: &PolicySnapshot) -> Result<Arc<PolicyUpdate>, Status> {
+        let mut cache = self.encoded.lock().expect("policy cache lock");
+        if let Some(update) = cache.as_ref().filter(|u| u.learner_steps == snapshot.learner_steps) {
+            return Ok(update.clone());
+        }
+        let update = Arc::new(encode_policy(snapshot).map_err(Status::internal)?);
+        *cache = Some(update.clone());
+        Ok(update)
+    }
+}
+
+#[tonic::async_trait]
+impl LearnerService for Service {
+    async fn handshake(&self, request: Request<HandshakeRequest>) -> Result<Response<HandshakeReply>, Status> {
+        let shared = &self.shared;
+        shared.admit(&request, "a handshake")?;
+        let peer = request.remote_addr();
+        let request = request.into_inner();
+        let version = env!("CARGO_PKG_VERSION");
+        if request.pact_version != version {
+            return Err(Status::failed_precondition(format!("the learner runs pact {version}, this actor {}", request.pact_version)));
+        }
+        if let Some(toml) = &request.config_toml {
+            check_same_config(&shared.config, toml).map_err(Status::failed_precondition)?;
+        }
+        let mut registry = shared.registry.lock().expect("registry lock");
+        let actor_id = match request.actor_id {
+            Some(id) => id,
+            None => registry.stored.keys().next_back().map_or(0, |last| last + 1),
+        };
+        let episodes_received = *registry.stored.entry(actor_id).or_insert(0);
+        let robot = match request.robot.as_str() {
+            "" => shared.config.robot.name(),
+            name => name,
+        };
+        let simulated = robot == crate::robot::Robot::Sim.name();
+        let mut paced = shared.simulated.lock().expect("simulated lock");
+        if simulated {
+            paced.insert(actor_id);
+        } else {
+            paced.remove(&actor_id);
+        }
+        drop(paced);
+        let reply = HandshakeReply {
+            actor_id,
+            config_toml: shared.config_toml.clone(),
+            state_dim: shared.state_dim,
+            episodes_received,
+            committed: shared.committed.borrow().get(&actor_id).copied().unwrap_or(0),
+            env_steps: registry.env_steps,
+            done: registry.done,
+        };
+        tracing::info!(
+            "actor {actor_id} ({robot}, {}) joined: {episodes_received} of its episodes held",
+            peer.map_or_else(|| "unknown address".into(), |a| a.to_string())
+        );
+        Ok(Response::new(reply))
+    }
+
+    async fn send_episode(&self, request: Request<EpisodeUpload>) -> Result<Response<EpisodeAck>, Status> {
+        self.shared.admit(&request, "an episode")?;
+        let upload = request.into_inner();
+        let lock = self.shared.storing.lock().expect("storing lock").entry(upload.actor_id).or_default().clone();
+        // Waiting here is cancelled with the call; the store below is not.
+        let guard = lock.lock_owned().await;
+        let shared = self.shared.clone();
+        let stored = tokio::spawn(async move {
+            let _one_at_a_time = guard;
+            shared.store(upload).await
+        });
+        let ack = stored.await.map_err(|e| Status::internal(format!("storing: {e}")))??;
+        Ok(Response::new(ack))
+    }
+
+    type FollowPolicyStream = PolicyStream;
+
+    async fn follow_policy(&self, request: Request<PolicyRequest>) -> Result<Response<PolicyStream>, Status> {
+        self.shared.admit(&request, "a policy stream")?;
+        let have = request.into_inner().have_learner_steps;
+        let shared = self.shared.clone();
+        let updates = tokio_stream::wrappers::WatchStream::new(shared.policies.clone())
+            .filter(move |snapshot| have == 0 || snapshot.learner_steps != have)
+            .map(move |snapshot| shared.policy(&snapshot).map(|update| (*update).clone()));
+        Ok(Response::new(Box::pin(updates)))
+    }
+}
+
+/// Refuses an actor whose config differs from the learner's, naming the first difference
+/// (`robot` is the actor's own: a real arm's actor feeds a learner that evaluates in
+/// simulation).
+fn check_same_config(learner: &Config, actor_toml: &str) -> Result<(), String> {
+    let mut actor = Config::from_toml_str(actor_toml, "the actor's config").map_err(|e| e.to_string())?;
+    actor.robot = learner.robot;
+    let (ours, theirs) = (learner.to_toml(), actor.to_toml());
+    if ours == theirs {
+        return Ok(());
+    }
+    let (line, ours_line, theirs_line) = ours
+        .lines()
+        .zip(theirs.lines())
+        .enumerate()
+        .find(|(_, (a, b))| a != b)
+        .map(|(i, (a, b))| (i + 1, a.to_string(), b.to_string()))
+        .unwrap_or((ours.lines().count().min(theirs.lines().count()) + 1, "(end)".into(), "(end)".into()));
+    Err(format!(
+        "the actor's config differs from the learner's (line {line} of the resolved config: learner `{ours_line}`, actor `{theirs_line}`); start the actor without --config to take the learner's"
+    ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::check_same_config;
+    use crate::config::Config;
+
+    #[test]
+    fn an_actor_config_must_match_the_learners_but_for_the_robot() {
+        let learner = Config::default();
+        assert!(check_same_config(&learner, &learner.to_toml()).is_ok());
+        let mut real_arm = learner.clone();
+        real_arm.robot = crate::robot::Robot::A1xEmulated;
+        assert!(check_same_config(&learner, &real_arm.to_toml()).is_ok(), "the robot is the actor's own");
+        let mut other = learner.clone();
+        other.sac.gamma = 0.9;
+        let error = check_same_config(&learner, &other.to_toml()).unwrap_err();
+        assert!(error.contains("gamma") && error.contains("without --config"), "{error}");
+    }
+}

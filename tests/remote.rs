@@ -1,0 +1,269 @@
+//! `pact learner` and `pact actor` as real processes on loopback, and the faults the link
+//! must survive: an actor killed mid-episode, the learner killed and restarted from its
+//! checkpoint, a stalled learner, a wrong token.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+const TOKEN: &str = "loopback-test-token";
+
+/// Small networks and budgets; a checkpoint every 60 env steps so a restarted learner has one.
+const TINY: &str = r#"
+[sac]
+hidden_dims = [16, 16]
+batch_size = 16
+
+[training]
+max_env_steps = 480
+training_starts = 30
+demo_episodes = 2
+final_eval_episodes = 2
+param_sync_interval = 10
+checkpoint_interval_env_steps = 60
+eval_interval_env_steps = 100000
+eval_episodes = 2
+
+[pact.progress]
+train_steps = 100
+"#;
+
+struct Fixture {
+    dir: tempfile::TempDir,
+    port: u16,
+}
+
+impl Fixture {
+    fn new(config: &str) -> Self {
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::write(dir.path().join("tiny.toml"), config).unwrap();
+        let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+        Self { dir, port }
+    }
+
+    fn path(&self) -> &Path {
+        self.dir.path()
+    }
+
+    fn run_dir(&self) -> PathBuf {
+        self.path().join("run")
+    }
+
+    /// Spawns `pact <args>`, its stdout and stderr into `<log>.out` and `<log>.err`.
+    fn spawn(&self, log: &str, args: &[&str]) -> Child {
+        let out = std::fs::File::create(self.path().join(format!("{log}.out"))).unwrap();
+        let err = std::fs::File::create(self.path().join(format!("{log}.err"))).unwrap();
+        Command::new(env!("CARGO_BIN_EXE_pact"))
+            .args(args)
+            .current_dir(self.path())
+            .env("RUST_LOG", "info")
+            .stdout(Stdio::from(out))
+            .stderr(Stdio::from(err))
+            .spawn()
+            .unwrap()
+    }
+
+    fn learner(&self, log: &str, extra: &[&str]) -> Child {
+        let listen = format!("127.0.0.1:{}", self.port);
+        let mut args = vec!["learner", "--listen", &listen, "--token", TOKEN];
+        args.extend_from_slice(extra);
+        self.spawn(log, &args)
+    }
+
+    fn fresh_learner(&self) -> Child {
+        self.learner("learner", &["--task", "insertion", "--config", "tiny.toml", "--run-dir", "run"])
+    }
+
+    fn actor(&self, log: &str, token: &str, extra: &[&str]) -> Child {
+        let url = format!("http://127.0.0.1:{}", self.port);
+        let mut args = vec!["actor", "--learner", &url, "--token", token, "--spool", "spool"];
+        args.extend_from_slice(extra);
+        self.spawn(log, &args)
+    }
+
+    fn log(&self, log: &str) -> String {
+        let read = |ext: &str| std::fs::read_to_string(self.path().join(format!("{log}.{ext}"))).unwrap_or_default();
+        format!("--- {log} stdout ---\n{}\n--- {log} stderr ---\n{}", read("out"), read("err"))
+    }
+
+    /// (actor, its episode index) of every episode row in the learner's metrics, in order.
+    fn episode_rows(&self) -> Vec<(u32, u64)> {
+        let text = std::fs::read_to_string(self.run_dir().join("metrics.jsonl")).unwrap_or_default();
+        text.lines()
+            .filter(|l| l.contains("\"kind\":\"episode\""))
+            .map(|l| {
+                let row: serde_json::Value = serde_json::from_str(l).unwrap();
+                pact::rollout::split_episode_index(row["episode"].as_u64().unwrap())
+            })
+            .collect()
+    }
+}
+
+fn wait_for(what: &str, timeout: Duration, ready: impl Fn() -> bool) {
+    let deadline = Instant::now() + timeout;
+    while !ready() {
+        assert!(Instant::now() < deadline, "timed out waiting for {what}");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+fn wait_exit(child: &mut Child, what: &str, fixture: &Fixture, log: &str) -> std::process::ExitStatus {
+    let deadline = Instant::now() + Duration::from_secs(240);
+    loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            return status;
+        }
+        if Instant::now() > deadline {
+            let _ = child.kill();
+            panic!("{what} did not finish\n{}", fixture.log(log));
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
+fn signal(signal: &str, child: &Child) {
+    assert!(Command::new("kill").args([signal, &child.id().to_string()]).status().unwrap().success());
+}
+
+/// Every actor's episodes in `rows` are 0, 1, 2, ... each exactly once; returns the counts.
+fn each_once(rows: &[(u32, u64)]) -> BTreeMap<u32, u64> {
+    let mut by_actor = BTreeMap::<u32, Vec<u64>>::new();
+    for &(actor, local) in rows {
+        by_actor.entry(actor).or_default().push(local);
+    }
+    by_actor
+        .into_iter()
+        .map(|(actor, mut locals)| {
+            locals.sort_unstable();
+            assert_eq!(locals, (0..locals.len() as u64).collect::<Vec<_>>(), "actor {actor}'s episodes: lost or doubled");
+            (actor, locals.len() as u64)
+        })
+        .collect()
+}
+
+#[test]
+fn two_actors_train_one_learner_and_an_actor_killed_mid_episode_leaves_no_trace_of_it() {
+    let fixture = Fixture::new(TINY);
+    let mut learner = fixture.fresh_learner();
+    let mut steady = fixture.actor("steady", TOKEN, &[]);
+    let mut doomed = fixture.actor("doomed", TOKEN, &[]);
+    // Once each has delivered an episode, kill one at an arbitrary point of its next.
+    wait_for("both actors' first episodes", Duration::from_secs(180), || {
+        let rows = fixture.episode_rows();
+        rows.iter().any(|r| r.0 == 0) && rows.iter().any(|r| r.0 == 1)
+    });
+    std::thread::sleep(Duration::from_millis(300));
+    signal("-KILL", &doomed);
+    doomed.wait().unwrap();
+    let status = wait_exit(&mut learner, "the learner", &fixture, "learner");
+    assert!(status.success(), "{}", fixture.log("learner"));
+    let status = wait_exit(&mut steady, "the steady actor", &fixture, "steady");
+    assert!(status.success(), "{}", fixture.log("steady"));
+
+    let counts = each_once(&fixture.episode_rows());
+    assert_eq!(counts.len(), 2, "{counts:?}");
+    // The learner's recording holds only whole episodes (the reader checks each against its
+    // summary), the same ones as its metrics.
+    let recording = pact::recording::read(&fixture.run_dir().join("episodes.mcap"), false).unwrap();
+    assert_eq!(recording.episodes.len() as u64, counts.values().sum::<u64>());
+    let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(fixture.run_dir().join("report.json")).unwrap()).unwrap();
+    assert!(report["env_steps"].as_u64().unwrap() >= 480, "{report}");
+    assert!(report["final_eval"].is_object(), "{report}");
+    let state = pact::checkpoint::read_state(&fixture.run_dir().join("checkpoint")).unwrap();
+    assert_eq!(state.receipts, counts);
+    assert!(fixture.log("learner").contains("actor 1"), "{}", fixture.log("learner"));
+}
+
+#[test]
+fn a_learner_killed_and_restarted_from_its_checkpoint_loses_and_doubles_no_episode() {
+    let fixture = Fixture::new(TINY);
+    let mut learner = fixture.fresh_learner();
+    let mut actor = fixture.actor("actor", TOKEN, &[]);
+    // Kill the learner once it has checkpointed and stored more episodes after that.
+    let checkpointed = || pact::checkpoint::read_state(&fixture.run_dir().join("checkpoint")).ok().map(|s| s.episodes);
+    wait_for("a checkpoint with episodes in it and more after it", Duration::from_secs(180), || {
+        checkpointed().is_some_and(|held| held >= 1 && fixture.episode_rows().len() as u64 > held)
+    });
+    signal("-KILL", &learner);
+    learner.wait().unwrap();
+    let lost_from_replay = fixture.episode_rows().len() as u64 - checkpointed().unwrap();
+    assert!(lost_from_replay >= 1);
+    // The actor waits (paused, retrying); the learner comes back on the same port.
+    std::thread::sleep(Duration::from_secs(1));
+    let mut learner = fixture.learner("learner-2", &["--resume", "run/checkpoint"]);
+    let status = wait_exit(&mut learner, "the restarted learner", &fixture, "learner-2");
+    assert!(status.success(), "{}", fixture.log("learner-2"));
+    let status = wait_exit(&mut actor, "the actor", &fixture, "actor");
+    assert!(status.success(), "{}\n{}", fixture.log("actor"), fixture.log("learner-2"));
+
+    // The resumed metrics drop what the checkpoint did not hold; the actor sent it again, so
+    // every episode is there exactly once, and the checkpoint counts them all.
+    let counts = each_once(&fixture.episode_rows());
+    let state = pact::checkpoint::read_state(&fixture.run_dir().join("checkpoint")).unwrap();
+    assert_eq!(state.receipts, counts);
+    assert_eq!(state.episodes, counts.values().sum::<u64>());
+    assert!(state.env_steps >= 480);
+    let actor_log = fixture.log("actor");
+    assert!(actor_log.contains("unreachable"), "the actor noticed the learner go: {actor_log}");
+}
+
+#[test]
+fn a_stalled_learner_pauses_its_actor_and_a_wrong_token_is_refused() {
+    let fixture = Fixture::new(TINY);
+    let mut learner = fixture.fresh_learner();
+    // A wrong token: refused at once, the learner says so.
+    let mut intruder = fixture.actor("intruder", "not-the-run-token", &[]);
+    let status = wait_exit(&mut intruder, "the refused actor", &fixture, "intruder");
+    assert!(!status.success());
+    let log = fixture.log("intruder");
+    assert!(log.contains("refused") && log.contains("token"), "{log}");
+    wait_for("the learner to log the refusal", Duration::from_secs(10), || fixture.log("learner").contains("a wrong token"));
+
+    let mut actor = fixture.actor("actor", TOKEN, &[]);
+    wait_for("the actor's first episodes", Duration::from_secs(180), || fixture.episode_rows().len() >= 2);
+    // Stall the learner: the actor may finish the episode in hand, then waits; nothing piles up.
+    signal("-STOP", &learner);
+    std::thread::sleep(Duration::from_secs(1));
+    let spooled = || std::fs::read_dir(fixture.path().join("spool/actor-0")).map(|d| d.count()).unwrap_or(0);
+    let before = spooled();
+    std::thread::sleep(Duration::from_secs(4));
+    let after = spooled();
+    assert!(after <= before + 1, "a simulated actor pauses while the learner stalls: spool {before} -> {after}");
+    signal("-CONT", &learner);
+    let status = wait_exit(&mut learner, "the learner", &fixture, "learner");
+    assert!(status.success(), "{}", fixture.log("learner"));
+    let status = wait_exit(&mut actor, "the actor", &fixture, "actor");
+    assert!(status.success(), "{}", fixture.log("actor"));
+    each_once(&fixture.episode_rows());
+}
+
+#[test]
+fn over_tls_an_actor_trusting_the_learners_certificate_trains_and_a_plaintext_one_is_refused() {
+    let mut config = TINY.replace("max_env_steps = 480", "max_env_steps = 200");
+    config.push('\n');
+    let fixture = Fixture::new(&config);
+    let made = Command::new("openssl")
+        .args(["req", "-x509", "-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:prime256v1", "-nodes", "-days", "2"])
+        .args(["-keyout", "key.pem", "-out", "cert.pem", "-subj", "/CN=localhost"])
+        .args(["-addext", "subjectAltName=DNS:localhost,IP:127.0.0.1", "-addext", "basicConstraints=critical,CA:FALSE"])
+        .current_dir(fixture.path())
+        .output()
+        .expect("the TLS test makes its certificate with the openssl command");
+    assert!(made.status.success(), "{}", String::from_utf8_lossy(&made.stderr));
+    let mut learner = fixture.learner("learner", &["--task", "insertion", "--config", "tiny.toml", "--run-dir", "run", "--tls-cert", "cert.pem", "--tls-key", "key.pem"]);
+    let url = format!("https://localhost:{}", fixture.port);
+    let mut actor = fixture.spawn("actor", &["actor", "--learner", &url, "--tls-ca", "cert.pem", "--token", TOKEN, "--spool", "spool"]);
+    wait_for("the TLS actor's first episode", Duration::from_secs(180), || !fixture.episode_rows().is_empty());
+    // Plaintext to a TLS learner: refused, with what to do.
+    let mut plain = fixture.actor("plain", TOKEN, &[]);
+    let status = wait_exit(&mut plain, "the plaintext actor", &fixture, "plain");
+    assert!(!status.success());
+    assert!(fixture.log("plain").contains("--tls-ca"), "{}", fixture.log("plain"));
+    let status = wait_exit(&mut learner, "the TLS learner", &fixture, "learner");
+    assert!(status.success(), "{}", fixture.log("learner"));
+    let status = wait_exit(&mut actor, "the TLS actor", &fixture, "actor");
+    assert!(status.success(), "{}", fixture.log("actor"));
+    assert!(fixture.log("learner").contains("(TLS)"), "{}", fixture.log("learner"));
+    assert!(!fixture.episode_rows().is_empty());
+}
