@@ -266,4 +266,7 @@ fn over_tls_an_actor_trusting_the_learners_certificate_trains_and_a_plaintext_on
     assert!(status.success(), "{}", fixture.log("actor"));
     assert!(fixture.log("learner").contains("(TLS)"), "{}", fixture.log("learner"));
     assert!(!fixture.episode_rows().is_empty());
+    // The learner's final checkpoint holds everything, so the actor's spool is empty.
+    let spooled = std::fs::read_dir(fixture.path().join("spool/actor-0")).unwrap().count();
+    assert_eq!(spooled, 0, "{}", fixture.log("actor"));
 }

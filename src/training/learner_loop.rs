@@ -30,7 +30,7 @@ pub(super) struct LearnerLoop<'a> {
     publish: watch::Sender<Arc<PolicySnapshot>>,
     /// Told each actor's episode count at every checkpoint (remote actors forget what is in
     /// one).
-    committed: Option<watch::Sender<BTreeMap<u32, u64>>>,
+    committed: Option<Arc<watch::Sender<BTreeMap<u32, u64>>>>,
 }
 
 impl<'a> LearnerLoop<'a> {
@@ -39,7 +39,7 @@ impl<'a> LearnerLoop<'a> {
     }
 
     /// Reports each checkpoint's per-actor episode counts on `committed`.
-    pub(super) fn reporting_commits(mut self, committed: watch::Sender<BTreeMap<u32, u64>>) -> Self {
+    pub(super) fn reporting_commits(mut self, committed: Arc<watch::Sender<BTreeMap<u32, u64>>>) -> Self {
         self.committed = Some(committed);
         self
     }

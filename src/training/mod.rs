@@ -293,6 +293,10 @@ pub fn train(settings: &TrainSettings, observer: &mut dyn TrainObserver, should_
         }
     };
     run.checkpoint(&learner)?;
+    if let Some(server) = &_server {
+        // Remote actors may now forget every episode they sent.
+        server.report_committed(run.receipts.clone());
+    }
     run.episodes_log.take().expect("open until here").finish()?;
 
     let final_eval = if stopped || config.training.final_eval_episodes == 0 {
@@ -444,6 +448,7 @@ fn train_remote(
     let (publish, policies) = watch::channel(Arc::new(learner.snapshot()));
     // A resumed run's receipts are its checkpoint's: committed from the start.
     let (committed, commits) = watch::channel(run.receipts.clone());
+    let committed = Arc::new(committed);
     let learner_steps = Arc::new(AtomicU64::new(learner.steps));
     let start = grpc::server::Start {
         config: config.clone(),
@@ -456,7 +461,7 @@ fn train_remote(
         policies,
         pacing: Pacing::of(&config, learner, learner_steps.clone()),
     };
-    let server = grpc::server::start(serve, grpc::Timing::default(), start)?;
+    let server = grpc::server::start(serve, grpc::Timing::default(), start, committed.clone())?;
     observer.on_message(&format!(
         "serving actors on {} ({}); waiting for episodes",
         serve.listen,

@@ -84,6 +84,9 @@ impl Interceptor for Token {
 
 type Client = LearnerClient<InterceptedService<Channel, Token>>;
 
+/// How long a finished actor waits for the learner's final checkpoint.
+const FINAL_CHECKPOINT_WAIT: Duration = Duration::from_secs(30);
+
 fn link_error(what: impl std::fmt::Display) -> TrainError {
     TrainError::Link(what.to_string())
 }
@@ -255,10 +258,12 @@ pub fn run(settings: &ActorSettings, say: &mut dyn FnMut(&str), should_stop: &(d
         };
         actor_loop::act(&config, None, &mut end, start, should_stop)
     };
-    // A real arm's actor delivers what it deferred before it says it is done.
+    // A real arm's actor delivers what it deferred before it says it is done; then, the run
+    // done, it waits briefly for the learner's final checkpoint to empty its spool.
     let stopped = outcome?;
     if !stopped {
         end.deliver(false)?;
+        end.await_final_checkpoint(&request);
     }
     done.store(true, Ordering::SeqCst);
     follower.abort();
@@ -367,6 +372,22 @@ impl RemoteEnd<'_> {
             }
         }
         Ok(())
+    }
+
+    /// Once the run is done: asks the learner (for up to `FINAL_CHECKPOINT_WAIT`) until its
+    /// checkpoint holds everything this actor sent, forgetting the spool as it goes. A learner
+    /// that has gone leaves the spool as it is.
+    fn await_final_checkpoint(&mut self, handshake: &HandshakeRequest) {
+        let deadline = Instant::now() + FINAL_CHECKPOINT_WAIT;
+        let request = HandshakeRequest { actor_id: Some(self.actor), ..handshake.clone() };
+        while Instant::now() < deadline && !(self.should_stop)() && self.spool.len() > 0 {
+            let Ok(reply) = self.runtime.block_on(self.client.clone().handshake(unary(request.clone(), self.timing))) else { return };
+            let reply = reply.into_inner();
+            if self.spool.forget_before(reply.committed).is_err() || reply.committed >= reply.episodes_received {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(200));
+        }
     }
 
     /// Blocks until the learner's first policy has arrived (or a stop).

@@ -73,6 +73,8 @@ struct Shared {
 pub(in crate::training) struct Running {
     /// Closes the queue (Ctrl-C): the learner loop then drains and returns.
     shared: Arc<Shared>,
+    /// Where the learner loop reports its checkpoints; the final one is reported here.
+    committed: Arc<watch::Sender<BTreeMap<u32, u64>>>,
     shutdown: Option<oneshot::Sender<()>>,
     runtime: Option<tokio::runtime::Runtime>,
 }
@@ -92,6 +94,11 @@ pub(in crate::training) struct Start {
 }
 
 impl Running {
+    /// Reports a checkpoint's per-actor episode counts to the actors.
+    pub(in crate::training) fn report_committed(&self, receipts: BTreeMap<u32, u64>) {
+        self.committed.send_replace(receipts);
+    }
+
     /// Stops taking episodes: the learner loop's channel closes once the store in progress
     /// (if any) is queued.
     pub(in crate::training) fn close_queue(&self) {
@@ -113,7 +120,12 @@ impl Drop for Running {
 }
 
 /// Binds `settings.listen` and serves until the returned handle is dropped.
-pub(in crate::training) fn start(settings: &ServeSettings, timing: Timing, start: Start) -> Result<Running, TrainError> {
+pub(in crate::training) fn start(
+    settings: &ServeSettings,
+    timing: Timing,
+    start: Start,
+    committed: Arc<watch::Sender<BTreeMap<u32, u64>>>,
+) -> Result<Running, TrainError> {
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .thread_name("pact-grpc")
@@ -164,7 +176,7 @@ pub(in crate::training) fn start(settings: &ServeSettings, timing: Timing, start
             tracing::error!("the gRPC server stopped: {e}");
         }
     });
-    Ok(Running { shared, shutdown: Some(shutdown), runtime: Some(runtime) })
+    Ok(Running { shared, committed, shutdown: Some(shutdown), runtime: Some(runtime) })
 }
 
 struct Service {
