@@ -23,10 +23,11 @@ use crate::task::TaskName;
 use crate::teleop::scripted::OperatorProfile;
 use crate::vision::ObservationMode;
 
-/// Env steps per run of the full report, per task. Sized so the default grid (PACT and
-/// HIL-SERL on five tasks, C1, C2 and hil-serl-bc on insertion, 10 seeds: 130 runs) fits about six hours
-/// of a 2-core machine at two sync runs at a time; the grasping tasks get most of it, as
-/// their learning takes longest.
+/// Env steps per run of the full report, per task. The default grid (PACT and HIL-SERL on five
+/// tasks, C1, C2 and hil-serl-bc on insertion, 10 seeds: 130 runs) takes about 7.5 hours of a
+/// 2-core machine at two sync runs at a time (measured: a press run about 1 minute, insertion
+/// 2, a grasping task 13); the grasping tasks get most of it, as their learning takes longest,
+/// and shorter grasping budgets would leave HIL-SERL further from converging, not nearer.
 pub const FULL_BUDGETS: [(TaskName, u64); 5] =
     [(TaskName::Press, 4_000), (TaskName::Insertion, 6_000), (TaskName::Pick, 20_000), (TaskName::PickPlace, 20_000), (TaskName::Assembly, 20_000)];
 /// `--quick`: a grid that shows every table and figure in minutes, too short to learn much.
