@@ -116,12 +116,19 @@ impl Backoff {
         Self { next: timing.backoff_min, timing }
     }
 
+    /// The pause to take now; the next one is twice as long, up to `backoff_max`.
+    fn step(&mut self) -> Duration {
+        let pause = self.next;
+        self.next = (self.next * 2).min(self.timing.backoff_max);
+        pause
+    }
+
+    /// Sleeps [`Self::step`] on this thread, waking early when `should_stop`.
     fn wait(&mut self, should_stop: &dyn Fn() -> bool) {
-        let until = Instant::now() + self.next;
+        let until = Instant::now() + self.step();
         while Instant::now() < until && !should_stop() {
             std::thread::sleep(Duration::from_millis(20));
         }
-        self.next = (self.next * 2).min(self.timing.backoff_max);
     }
 
     fn reset(&mut self) {
@@ -280,12 +287,12 @@ pub fn run(settings: &ActorSettings, say: &mut dyn FnMut(&str), should_stop: &(d
 /// Follows the learner's policy versions into `publish`, reconnecting until `done`.
 async fn follow_policy(client: Client, actor: u32, template: PolicySnapshot, publish: watch::Sender<Arc<PolicySnapshot>>, done: Arc<AtomicBool>, timing: Timing) {
     let mut have = 0;
-    let mut backoff = timing.backoff_min;
+    let mut backoff = Backoff::new(timing);
     while !done.load(Ordering::SeqCst) {
         if let Ok(response) = client.clone().follow_policy(PolicyRequest { actor_id: actor, have_learner_steps: have }).await {
             let mut stream = response.into_inner();
             while let Ok(Some(update)) = stream.message().await {
-                backoff = timing.backoff_min;
+                backoff.reset();
                 let template = template.clone();
                 let decoded = tokio::task::spawn_blocking(move || decode_policy(&update, &template)).await;
                 match decoded {
@@ -298,8 +305,7 @@ async fn follow_policy(client: Client, actor: u32, template: PolicySnapshot, pub
                 }
             }
         }
-        tokio::time::sleep(backoff).await;
-        backoff = (backoff * 2).min(timing.backoff_max);
+        tokio::time::sleep(backoff.step()).await;
     }
 }
 

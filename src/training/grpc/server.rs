@@ -50,8 +50,9 @@ struct Shared {
     config_toml: String,
     state_dim: u32,
     token: String,
-    progress: ProgressModel,
-    pact: PactConfig,
+    /// The learner's progress model and PACT settings, for annotating uploads off the async
+    /// workers without copying them per episode.
+    annotator: Arc<(ProgressModel, PactConfig)>,
     registry: StdMutex<Registry>,
     /// The learner loop's channel; `None` once the run has its env steps or is stopping.
     queue: Mutex<Option<mpsc::Sender<Upward>>>,
@@ -136,11 +137,10 @@ pub(in crate::training) fn start(
     let done = start.env_steps >= max_env_steps;
     let shared = Arc::new(Shared {
         config_toml: start.config.to_toml(),
-        pact: start.config.pact.clone(),
+        annotator: Arc::new((start.progress, start.config.pact.clone())),
         config: start.config,
         state_dim: start.state_dim as u32,
         token: settings.token.clone(),
-        progress: start.progress,
         registry: StdMutex::new(Registry { stored: start.receipts, env_steps: start.env_steps, done }),
         queue: Mutex::new((!done).then_some(start.queue)),
         storing: StdMutex::new(BTreeMap::new()),
@@ -231,14 +231,16 @@ impl Shared {
             )));
         }
         // PACT's segments, on the learner's progress model (off the async workers).
-        let annotation = {
-            let steps = episode.steps.clone();
-            let (progress, pact) = (self.progress.clone(), self.pact.clone());
-            tokio::task::spawn_blocking(move || pact::annotate(&steps, &progress, &pact))
-                .await
-                .map_err(|e| Status::internal(format!("annotating: {e}")))?
-                .map_err(|e| Status::internal(format!("actor {actor} episode {}: {e}", upload.episode)))?
+        let (episode, annotation) = {
+            let annotator = self.annotator.clone();
+            tokio::task::spawn_blocking(move || {
+                let annotation = pact::annotate(&episode.steps, &annotator.0, &annotator.1);
+                (episode, annotation)
+            })
+            .await
+            .map_err(|e| Status::internal(format!("annotating: {e}")))?
         };
+        let annotation = annotation.map_err(|e| Status::internal(format!("actor {actor} episode {}: {e}", upload.episode)))?;
         let steps = episode.steps.len() as u64;
         let mut queue = self.queue.lock().await;
         let Some(sender) = queue.as_ref() else { return Ok(self.ack(actor, false)) };
