@@ -98,7 +98,7 @@ impl SafetyLayer {
     fn count(count: &mut u64, rule: &str) {
         *count += 1;
         let n = *count;
-        if n == 1 || (n >= 10 && n.to_string().trim_start_matches('1').chars().all(|c| c == '0')) {
+        if is_power_of_ten(n) {
             tracing::warn!("safety layer: {rule} changed a command ({n} so far)");
         }
     }
@@ -153,6 +153,15 @@ impl SafetyLayer {
     }
 }
 
+/// Whether `n` is 1, 10, 100, ...: the occurrences of a safety event that are logged.
+fn is_power_of_ten(n: u64) -> bool {
+    let mut m = n;
+    while m >= 10 && m % 10 == 0 {
+        m /= 10;
+    }
+    m == 1
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -161,6 +170,14 @@ mod tests {
 
     fn layer() -> SafetyLayer {
         SafetyLayer::new(SafetyConfig::default(), WorkspaceConfig::default())
+    }
+
+    #[test]
+    fn safety_events_are_logged_at_powers_of_ten_only() {
+        let logged: Vec<u64> = (0..=2_000).filter(|&n| is_power_of_ten(n)).collect();
+        assert_eq!(logged, [1, 10, 100, 1_000]);
+        assert!(is_power_of_ten(10_000_000_000));
+        assert!(!is_power_of_ten(110) && !is_power_of_ten(111) && !is_power_of_ten(11));
     }
 
     #[test]
