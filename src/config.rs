@@ -7,6 +7,8 @@
 //!
 //! `configs/defaults.toml` spells out every default; a test keeps it equal to `Config::default()`.
 
+pub mod annotated;
+
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};

@@ -28,6 +28,17 @@ impl Backend {
             Backend::NdArray => "ndarray",
         }
     }
+
+    /// The compiled-in backend `device` belongs to.
+    pub fn of(device: &burn::tensor::Device) -> Option<Self> {
+        [Backend::Flex, Backend::NdArray].into_iter().find(|b| &b.device() == device)
+    }
+}
+
+impl std::fmt::Display for Backend {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
 }
 
 /// Sizes the process-wide rayon pool the CPU backends run their kernels on. At this model's

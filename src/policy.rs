@@ -61,6 +61,15 @@ pub enum ScriptedPolicy {
     Biased,
 }
 
+impl std::fmt::Display for ScriptedPolicy {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            ScriptedPolicy::Random => "random",
+            ScriptedPolicy::Biased => "biased",
+        })
+    }
+}
+
 impl ScriptedPolicy {
     pub fn build(self) -> Box<dyn Policy> {
         match self {

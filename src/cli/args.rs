@@ -45,6 +45,27 @@ pub enum CommandArgs {
     Teleop(TeleopArgs),
     /// Render the simulated wrist and side cameras over one expert episode, as PNG files.
     Render(RenderArgs),
+    /// The configuration: print it resolved, with every field's comment.
+    #[command(subcommand)]
+    Config(ConfigCommandArgs),
+    /// Print a completion script for SHELL to stdout (e.g. `pact completions bash >
+    /// ~/.local/share/bash-completion/completions/pact`).
+    Completions(CompletionsArgs),
+}
+
+#[derive(Debug, Subcommand)]
+pub enum ConfigCommandArgs {
+    /// Print the resolved configuration (shared defaults, the task's file, --config) as TOML
+    /// with the comments that document each field; a value that differs from the shared
+    /// default names the layer that set it. The output is itself a valid --config file.
+    Show(ConfigArgs),
+}
+
+#[derive(Debug, clap::Args)]
+pub struct CompletionsArgs {
+    /// The shell to complete for.
+    #[arg(value_enum)]
+    pub shell: clap_complete::Shell,
 }
 
 #[derive(Debug, clap::Args)]
@@ -254,6 +275,9 @@ pub struct EvalArgs {
     pub force: bool,
     #[arg(long, value_enum, default_value = "flex")]
     pub backend: BackendArg,
+    /// What to evaluate on (default: the robot the checkpoint was trained on).
+    #[arg(long, value_enum)]
+    pub robot: Option<RobotArg>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -300,6 +324,10 @@ pub struct ConfigArgs {
 pub struct RunArgs {
     #[command(flatten)]
     pub config: ConfigArgs,
+    /// What to drive: the MuJoCo simulation, the real-arm path against the emulated arm, or
+    /// the real A1X with a SpaceMouse operator (default: the config's robot).
+    #[arg(long, value_enum)]
+    pub robot: Option<RobotArg>,
     /// Output MCAP file (default: runs/<task>-<command>.mcap, never overwriting).
     #[arg(long, value_name = "FILE")]
     pub out: Option<PathBuf>,

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 
 pub use args::Args;
-use args::{AlgoArg, BackendArg, CameraArg, CommandArgs, EncoderArgs, ObsArg, OperatorArg, ConfigArgs, PolicyArg, ProgressArgs, RobotArg, RunArgs, RuntimeArg, TrainArgs};
+use args::{AlgoArg, BackendArg, CameraArg, CommandArgs, ConfigCommandArgs, EncoderArgs, ObsArg, OperatorArg, ConfigArgs, PolicyArg, ProgressArgs, RobotArg, RunArgs, RuntimeArg, TrainArgs};
 use crate::camera::CameraName;
 use crate::vision::ObservationMode;
 use crate::robot::Robot;
@@ -42,6 +42,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
         CommandArgs::Demo(demo) => {
             let mut config = resolve_config(&demo.run.config)?;
+            if let Some(arg) = demo.run.robot {
+                config.robot = robot(arg);
+            }
             if let Some(episodes) = demo.episodes {
                 config.demo.episodes = episodes;
                 config.demo.max_attempts = config.demo.max_attempts.max(episodes);
@@ -51,7 +54,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             commands::demo::run(&DemoSettings { config, output })
         }
         CommandArgs::Rollout(rollout) => {
-            let config = resolve_config(&rollout.run.config)?;
+            let mut config = resolve_config(&rollout.run.config)?;
+            if let Some(arg) = rollout.run.robot {
+                config.robot = robot(arg);
+            }
             let output = resolve_output(&rollout.run, &config, "rollout");
             let policy = match rollout.policy {
                 PolicyArg::Random => ScriptedPolicy::Random,
@@ -110,6 +116,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             let mut config = checkpoint_config(&checkpoint)?;
             if let Some(seed) = eval.seed {
                 config.seed = seed;
+            }
+            if let Some(arg) = eval.robot {
+                config.robot = robot(arg);
             }
             commands::eval::run(&EvalSettings {
                 config,
@@ -171,6 +180,20 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             }
             commands::teleop::run(&commands::TeleopSettings { config, seconds: teleop.seconds })
         }
+        CommandArgs::Config(ConfigCommandArgs::Show(args)) => {
+            let config = resolve_config(&args)?;
+            let user = match &args.file {
+                Some(path) => Some((path.display().to_string(), std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?)),
+                None => None,
+            };
+            print!("{}", crate::config::annotated::annotated_toml(&config, user.as_ref().map(|(p, t)| (p.as_str(), t.as_str()))));
+            Ok(())
+        }
+        CommandArgs::Completions(args) => {
+            use clap::CommandFactory;
+            clap_complete::generate(args.shell, &mut Args::command(), "pact", &mut std::io::stdout());
+            Ok(())
+        }
         CommandArgs::Report(report) => {
             let resolve_tasks = |names: &[String], flag: &str| -> anyhow::Result<Vec<TaskName>> {
                 let mut tasks = Vec::new();
@@ -230,7 +253,7 @@ fn train_settings(train: TrainArgs, mode: RuntimeMode) -> anyhow::Result<TrainSe
     };
     if let Some(obs) = train.obs {
         if resume.is_some() {
-            anyhow::bail!("--resume continues the checkpoint's observations ({:?}); --obs cannot change them", config.vision.observations);
+            anyhow::bail!("--resume continues the checkpoint's observations ({}); --obs cannot change them", config.vision.observations);
         }
         config.vision.observations = observation_mode(obs);
     }

@@ -37,7 +37,7 @@ pub fn run(settings: &InspectSettings) -> anyhow::Result<()> {
             "{:>7}  {:>20}  {:<13}  {:>5}  {:>7}  {:>6.1}  {:>9}  {:>10}  {}",
             s.episode,
             s.seed,
-            format!("{:?}", s.mode).to_lowercase(),
+            s.mode.to_string(),
             s.steps,
             if s.success { "yes" } else { "no" },
             s.episode_return,

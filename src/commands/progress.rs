@@ -142,13 +142,14 @@ pub fn inspect(settings: &ProgressInspectSettings) -> anyhow::Result<()> {
     let segments = localise(&progress, &intervening, &config.pact.segments);
     plot(&settings.out, episode, &progress, &intervening, &segments)?;
     println!(
-        "episode {} ({} steps, {}, {} takeovers): {} segments {:?} -> {}",
+        "episode {} ({} steps, {}, {} takeovers): {} {}{} -> {}",
         episode.summary.episode,
         episode.steps.len(),
         if episode.summary.success { "success" } else { "failure" },
         episode.summary.takeovers,
         segments.len(),
-        segments.iter().map(|s| (s.start, s.end, s.intervention_step)).collect::<Vec<_>>(),
+        if segments.len() == 1 { "segment" } else { "segments" },
+        segments.iter().map(|s| format!(" [{}, {}] before {}", s.start, s.end, s.intervention_step)).collect::<String>(),
         settings.out.display()
     );
     Ok(())

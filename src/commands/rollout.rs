@@ -1,6 +1,7 @@
-//! `pact rollout`: a scripted policy drives, the simulated operator supervises. This is the
-//! training-time intervention path without a learner: it shows when and why the operator
-//! takes over, with the policy's action at each handover beside the operator's.
+//! `pact rollout`: a scripted policy drives, the operator supervises (the simulated one, or a
+//! person with the SpaceMouse on the real arm). This is the training-time intervention path
+//! without a learner: it shows when and why the operator takes over, with the policy's action
+//! at each handover beside the operator's.
 
 use std::sync::atomic::Ordering;
 
@@ -8,18 +9,18 @@ use super::{Interrupted, RolloutSettings, percent};
 use crate::recording::{RecordingWriter, RunHeader};
 use crate::rollout::{RolloutError, derive_seed, run_episode};
 use crate::teleop::InterventionSource;
-use crate::teleop::scripted::{Mode, ScriptedOperator};
+use crate::teleop::scripted::Mode;
 
 pub fn run(settings: &RolloutSettings) -> anyhow::Result<()> {
     let config = &settings.config;
     let (mut env, expert) = crate::robot::make_env(config)?;
-    let mut operator = ScriptedOperator::new(config.operator.clone(), Mode::Supervise, expert);
+    let mut operator = settings.supervised.then(|| crate::robot::make_operator(config, expert, Mode::Supervise)).transpose()?;
     let mut policy = settings.policy.build();
     let header = RunHeader::new("rollout", config, env.spec());
     let mut writer = RecordingWriter::create(&settings.output.path, &header, settings.output.overwrite)?;
     let stop = crate::interrupt::flag();
     println!(
-        "{} episodes of a {:?} policy on {}{} -> {}",
+        "{} episodes of a {} policy on {}{} -> {}",
         settings.episodes,
         settings.policy,
         config.task,
@@ -30,7 +31,7 @@ pub fn run(settings: &RolloutSettings) -> anyhow::Result<()> {
     let (mut successes, mut steps, mut intervention_steps, mut takeovers) = (0, 0, 0, 0);
     for index in 0..settings.episodes {
         let seed = derive_seed(config.seed, index as u64);
-        let operator = settings.supervised.then_some(&mut operator as &mut dyn InterventionSource);
+        let operator: Option<&mut dyn InterventionSource> = operator.as_deref_mut().map(|o| o as _);
         let episode = match run_episode(env.as_mut(), Some(policy.as_mut()), operator, index as u64, seed, &|| {
             stop.load(Ordering::SeqCst)
         }) {
@@ -60,9 +61,9 @@ pub fn run(settings: &RolloutSettings) -> anyhow::Result<()> {
         );
         for step in episode.steps.iter().filter(|step| step.takeover_start) {
             println!(
-                "      takeover at step {:>3} ({:?}): policy {} -> operator {}",
+                "      takeover at step {:>3} ({}): policy {} -> operator {}",
                 step.step,
-                step.takeover_reason,
+                step.takeover_reason.map_or("no reason recorded", |r| r.as_str()),
                 format_action(step.policy_action.as_deref().unwrap_or(&[])),
                 format_action(&step.executed_action)
             );

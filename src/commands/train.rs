@@ -16,11 +16,11 @@ pub fn run(settings: &TrainSettings) -> anyhow::Result<()> {
     let stop = crate::interrupt::flag();
     let mut bar = Bar::new();
     println!(
-        "training {} with {} ({}, device {:?}) -> {}",
+        "training {} with {} ({}, backend {}) -> {}",
         settings.config.task,
         Algo::of(&settings.config.pact),
         settings.mode,
-        settings.device,
+        crate::device::Backend::of(&settings.device).map_or("other", |b| b.as_str()),
         settings.run_dir.display()
     );
     let report = match training::train(settings, &mut bar, &|| stop.load(Ordering::SeqCst)) {

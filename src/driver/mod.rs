@@ -39,6 +39,18 @@ pub enum DriverState {
     Released,
 }
 
+impl std::fmt::Display for DriverState {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            DriverState::Disconnected => "disconnected",
+            DriverState::Connected => "connected",
+            DriverState::Enabled => "enabled",
+            DriverState::Faulted => "faulted",
+            DriverState::Released => "released",
+        })
+    }
+}
+
 /// Why a driver faulted.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, thiserror::Error)]
 pub enum Fault {
@@ -56,7 +68,7 @@ pub enum Fault {
 
 #[derive(Debug, thiserror::Error)]
 pub enum DriverError {
-    #[error("{operation} needs the driver {needed}, it is {state:?}")]
+    #[error("{operation} needs the driver {needed}, it is {state}")]
     WrongState { operation: &'static str, needed: &'static str, state: DriverState },
     #[error("driver faulted ({0}); it holds the last measured position until reset")]
     Faulted(Fault),

@@ -161,6 +161,16 @@ pub enum EpisodeMode {
     Autonomous,
 }
 
+impl std::fmt::Display for EpisodeMode {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            EpisodeMode::Demonstration => "demonstration",
+            EpisodeMode::Supervised => "supervised",
+            EpisodeMode::Autonomous => "autonomous",
+        })
+    }
+}
+
 /// Written after the steps of each episode.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct EpisodeSummary {

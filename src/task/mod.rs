@@ -51,6 +51,14 @@ impl TaskName {
         }
     }
 
+    /// The name of the task's own table in a config (`[pick_place]` for pick-place).
+    pub fn config_table(self) -> &'static str {
+        match self {
+            TaskName::PickPlace => "pick_place",
+            other => other.as_str(),
+        }
+    }
+
     /// The embedded `configs/<task>.toml`: (its name, its text).
     pub fn embedded_config(self) -> (&'static str, &'static str) {
         match self {

@@ -29,6 +29,26 @@ pub enum TakeoverReason {
     FalseAlarm,
 }
 
+impl TakeoverReason {
+    /// Its name as recordings spell it.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            TakeoverReason::Away => "away",
+            TakeoverReason::Stall => "stall",
+            TakeoverReason::Force => "force",
+            TakeoverReason::Grasp => "grasp",
+            TakeoverReason::Manual => "manual",
+            TakeoverReason::FalseAlarm => "false_alarm",
+        }
+    }
+}
+
+impl std::fmt::Display for TakeoverReason {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
 /// Anything that can override the policy.
 pub trait InterventionSource {
     /// A new episode starts (seeded, so a scripted operator is reproducible).

@@ -43,6 +43,15 @@ pub enum ObservationMode {
     Pixels,
 }
 
+impl std::fmt::Display for ObservationMode {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            ObservationMode::State => "state",
+            ObservationMode::Pixels => "pixels",
+        })
+    }
+}
+
 /// What the policy encoder makes of each camera's feature map (`vision.policy_features`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]

@@ -484,10 +484,10 @@ impl Env for PixelEnv {
             return Ok(());
         }
         Err(EnvError::Encoder(format!(
-            "the pixel encoder's cameras are {:?} at {} px; cannot attach {:?} at {size_px} px as well",
-            ours.cameras.iter().map(|c| c.as_str()).collect::<Vec<_>>(),
+            "the pixel encoder's cameras are {} at {} px; cannot attach {} at {size_px} px as well",
+            ours.cameras.iter().map(|c| c.as_str()).collect::<Vec<_>>().join(", "),
             ours.image_size_px,
-            cameras.iter().map(|c| c.as_str()).collect::<Vec<_>>()
+            cameras.iter().map(|c| c.as_str()).collect::<Vec<_>>().join(", ")
         )))
     }
 }
