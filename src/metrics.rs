@@ -1,5 +1,9 @@
 //! Training metrics: one JSON object per line (`metrics.jsonl`), flushed as written, so a
-//! crash keeps everything up to the last line and any tool (jq, pandas) reads it.
+//! crash keeps everything up to the last line and any tool (jq, pandas) reads it. Every row
+//! carries its `kind` and `wall_time_s` (Unix time, s); the same numbers go to TensorBoard
+//! event files in `tensorboard/` beside it ([`tensorboard`]).
+
+pub mod tensorboard;
 
 use std::fs::File;
 use std::io::{BufWriter, Write};
@@ -10,13 +14,21 @@ use serde::Serialize;
 pub struct MetricsLog {
     path: PathBuf,
     writer: BufWriter<File>,
+    events: tensorboard::EventWriter,
 }
 
 impl MetricsLog {
-    /// Appends to `path` (a resumed run continues the same file).
+    /// Appends to `path` (a resumed run continues the same file), with a new TensorBoard
+    /// event file in `tensorboard/` beside it.
     pub fn open(path: &Path) -> std::io::Result<Self> {
+        Self::open_with_events(path, None)
+    }
+
+    fn open_with_events(path: &Path, resumed_after: Option<u64>) -> std::io::Result<Self> {
         let file = std::fs::OpenOptions::new().create(true).append(true).open(path)?;
-        Ok(Self { path: path.to_path_buf(), writer: BufWriter::new(file) })
+        let dir = path.parent().unwrap_or(Path::new(".")).join(tensorboard::DIR);
+        let events = tensorboard::EventWriter::create(&dir, resumed_after)?;
+        Ok(Self { path: path.to_path_buf(), writer: BufWriter::new(file), events })
     }
 
     /// Opens a resumed run's log after dropping every row the checkpoint does not cover: rows
@@ -38,22 +50,26 @@ impl MetricsLog {
         } else {
             0
         };
-        Ok((Self::open(path)?, dropped))
+        Ok((Self::open_with_events(path, Some(checkpoint_env_steps))?, dropped))
     }
 
     pub fn path(&self) -> &Path {
         &self.path
     }
 
-    /// Writes `{"kind": kind, ...record}` as one line and flushes it.
+    /// Writes `{"kind": kind, "wall_time_s": now, ...record}` as one line and flushes it, and
+    /// its numbers to the event file.
     pub fn write<T: Serialize>(&mut self, kind: &str, record: &T) -> std::io::Result<()> {
         let mut value = serde_json::to_value(record).map_err(std::io::Error::other)?;
         if let serde_json::Value::Object(map) = &mut value {
             map.insert("kind".into(), kind.into());
+            let now = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0.0, |d| d.as_secs_f64());
+            map.insert("wall_time_s".into(), now.into());
         }
         serde_json::to_writer(&mut self.writer, &value).map_err(std::io::Error::other)?;
         self.writer.write_all(b"\n")?;
-        self.writer.flush()
+        self.writer.flush()?;
+        self.events.write_row(kind, &value)
     }
 }
 
@@ -92,7 +108,11 @@ mod tests {
         let text = std::fs::read_to_string(&path).unwrap();
         let kept: Vec<&str> = text.lines().collect();
         assert_eq!(kept[..3], rows[..3]);
-        assert_eq!(kept[3], r#"{"env_steps":290,"episode":2,"kind":"episode"}"#);
+        let written: serde_json::Value = serde_json::from_str(kept[3]).unwrap();
+        assert_eq!((written["env_steps"].as_u64(), written["episode"].as_u64(), written["kind"].as_str()), (Some(290), Some(2), Some("episode")));
+        assert!(written["wall_time_s"].as_f64().unwrap() > 1.7e9, "Unix time");
+        // Each open started an event file; the resumed one opens with a session start.
+        assert_eq!(std::fs::read_dir(dir.path().join(tensorboard::DIR)).unwrap().count(), 1);
         // A checkpoint covering everything but the final evaluation drops only that row, and
         // a torn last line goes too.
         std::fs::write(&path, format!("{}\n{}\n{{\"kind\":\"epi", rows[0], rows[5])).unwrap();

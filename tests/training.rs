@@ -60,12 +60,17 @@ fn checkpoint_actor(dir: &Path, config: &Config) -> (Vec<f32>, checkpoint::Check
     (flat.0, state)
 }
 
+/// The learner's update rows, without their wall-clock time (the one field a rerun changes).
 fn update_lines(dir: &Path) -> Vec<String> {
     std::fs::read_to_string(dir.join("metrics.jsonl"))
         .unwrap()
         .lines()
         .filter(|l| l.contains("\"kind\":\"update\""))
-        .map(str::to_string)
+        .map(|l| {
+            let mut row: serde_json::Value = serde_json::from_str(l).unwrap();
+            assert!(row.as_object_mut().unwrap().remove("wall_time_s").is_some(), "every row has its wall time: {l}");
+            row.to_string()
+        })
         .collect()
 }
 
@@ -135,7 +140,7 @@ fn several_actors_feed_one_learner_and_a_resume_continues_each() {
     // The metrics carry each actor's own rates.
     let metrics = std::fs::read_to_string(dir.path().join("metrics.jsonl")).unwrap();
     let row = metrics.lines().find(|l| l.contains("\"kind\":\"episode\"")).unwrap();
-    assert!(row.contains("\"actor_success_rate\"") && row.contains("\"actor_intervention_rate\""), "{row}");
+    assert!(row.contains("\"actor_success_rate_last20\"") && row.contains("\"actor_intervention_rate_last20\""), "{row}");
 
     // Resumed, each actor goes on from its own count; totals add up.
     config.training.max_env_steps = 400;

@@ -171,11 +171,36 @@ impl std::fmt::Display for EpisodeMode {
     }
 }
 
+/// A u64 as a JSON string, read from a string or a number.
+mod seed_as_string {
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(seed: &u64, serializer: S) -> Result<S::Ok, S::Error> {
+        serializer.collect_str(seed)
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(deserializer: D) -> Result<u64, D::Error> {
+        #[derive(Deserialize)]
+        #[serde(untagged)]
+        enum Seed {
+            Number(u64),
+            Text(String),
+        }
+        match Seed::deserialize(deserializer)? {
+            Seed::Number(n) => Ok(n),
+            Seed::Text(s) => s.parse().map_err(|_| serde::de::Error::custom(format!("seed {s:?} is not a 64-bit unsigned integer"))),
+        }
+    }
+}
+
 /// Written after the steps of each episode.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct EpisodeSummary {
     pub episode: u64,
-    /// The env reset seed.
+    /// The env reset seed. Written as a string: seeds use all 64 bits, and JSON readers that
+    /// hold numbers as doubles (JavaScript, Foxglove, pandas) would round them; recordings
+    /// that wrote it as a number still read.
+    #[serde(with = "seed_as_string")]
     pub seed: u64,
     pub mode: EpisodeMode,
     pub steps: u32,
@@ -209,4 +234,32 @@ pub enum RecordingError {
     Corrupt { path: PathBuf, detail: String },
     #[error("{path}: cannot write MCAP: {detail}")]
     Write { path: PathBuf, detail: String },
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_seed_is_written_as_a_string_and_read_from_either_form() {
+        let summary = EpisodeSummary {
+            episode: 3,
+            seed: u64::MAX - 1,
+            mode: EpisodeMode::Supervised,
+            steps: 10,
+            success: true,
+            episode_return: 1.0,
+            takeovers: 1,
+            intervention_steps: 4,
+            reset: serde_json::Value::Null,
+        };
+        let json = serde_json::to_value(&summary).unwrap();
+        assert_eq!(json["seed"], serde_json::json!("18446744073709551614"));
+        assert_eq!(serde_json::from_value::<EpisodeSummary>(json.clone()).unwrap(), summary);
+        let mut old = json;
+        old["seed"] = serde_json::json!(42u64);
+        assert_eq!(serde_json::from_value::<EpisodeSummary>(old.clone()).unwrap().seed, 42);
+        old["seed"] = serde_json::json!("-1");
+        assert!(serde_json::from_value::<EpisodeSummary>(old).unwrap_err().to_string().contains("not a 64-bit unsigned integer"));
+    }
 }

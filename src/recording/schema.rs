@@ -68,7 +68,7 @@ pub fn episode() -> Value {
         "type": "object",
         "properties": {
             "episode": { "type": "integer" },
-            "seed": { "type": "integer", "description": "env reset seed" },
+            "seed": { "type": "string", "pattern": "^[0-9]+$", "description": "env reset seed (a string: 64-bit values do not survive JSON doubles)" },
             "mode": { "type": "string", "enum": ["demonstration", "supervised", "autonomous"] },
             "steps": { "type": "integer" },
             "success": { "type": "boolean" },

@@ -100,8 +100,10 @@ impl Run {
                     wall_s: v["wall_s"].as_f64().unwrap_or(0.0),
                 }),
                 Some("update") => {
-                    if let (Some(env_steps), Some(target)) = (v["env_steps"].as_u64(), v["critic"]["target_q_mean"].as_f64()) {
-                        targets.push(TargetPoint { env_steps, target_q_mean: target, segment_target_q: v["critic"]["segment_target_q"].as_f64() });
+                    // Flat since the metrics rows were flattened; nested under "critic" before.
+                    let field = |key: &str| v[key].as_f64().or_else(|| v["critic"][key].as_f64());
+                    if let (Some(env_steps), Some(target)) = (v["env_steps"].as_u64(), field("target_q_mean")) {
+                        targets.push(TargetPoint { env_steps, target_q_mean: target, segment_target_q: field("segment_target_q") });
                     }
                 }
                 _ => {}

@@ -84,13 +84,18 @@ pub struct TemperatureMetrics {
     pub alpha: f32,
 }
 
-/// Everything one learner step measured.
+/// Everything one learner step measured. Serialised flat (`critic_loss`, `actor_loss`,
+/// `alpha`, `grasp_loss`, ...): the parts' field names never collide.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
 pub struct UpdateMetrics {
+    #[serde(flatten)]
     pub critic: CriticMetrics,
+    #[serde(flatten)]
     pub actor: ActorMetrics,
+    #[serde(flatten)]
     pub temperature: TemperatureMetrics,
     /// The grasp critic's last step (tasks with a learned gripper).
+    #[serde(flatten)]
     pub grasp: Option<GraspCriticMetrics>,
 }
 

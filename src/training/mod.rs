@@ -152,6 +152,21 @@ impl TrainObserver for Quiet {}
 
 #[derive(Debug, Clone, Serialize, serde::Deserialize)]
 pub struct TrainReport {
+    /// What ran, so a report read on its own says so (reports written before these fields
+    /// existed read as `None`).
+    #[serde(default)]
+    pub task: Option<crate::task::TaskName>,
+    #[serde(default)]
+    pub algorithm: Option<String>,
+    /// The master seed, as a string (64-bit seeds do not survive JSON doubles).
+    #[serde(default)]
+    pub seed: Option<String>,
+    /// The pact version that trained it.
+    #[serde(default)]
+    pub version: Option<String>,
+    /// The run directory, absolute.
+    #[serde(default)]
+    pub run_dir: Option<PathBuf>,
     pub env_steps: u64,
     pub episodes: u64,
     pub learner_steps: u64,
@@ -335,13 +350,19 @@ pub fn train(settings: &TrainSettings, observer: &mut dyn TrainObserver, should_
         }
         _ => None,
     };
+    let absolute = |path: &Path| std::path::absolute(path).unwrap_or_else(|_| path.to_path_buf());
     let report = TrainReport {
+        task: Some(config.task),
+        algorithm: Some(crate::pact::Algo::of(&config.pact).name().to_string()),
+        seed: Some(config.seed.to_string()),
+        version: Some(env!("CARGO_PKG_VERSION").to_string()),
+        run_dir: Some(absolute(&settings.run_dir)),
         env_steps: run.progress.env_steps,
         episodes: run.progress.episodes,
         learner_steps: learner.steps,
         wall_s: run.started.elapsed().as_secs_f64(),
         stopped_early: stopped,
-        checkpoint: run.checkpoint_dir.clone(),
+        checkpoint: absolute(&run.checkpoint_dir),
         final_eval,
         best_eval,
         reached_90: run.reached_90,

@@ -52,12 +52,17 @@ pub struct BestEval {
 
 const BEST_FILE: &str = "best.json";
 
-/// Rolling statistics over the most recent episodes.
-#[derive(Debug, Clone, Default, Serialize)]
+/// Rolling statistics over the most recent episodes. Serialised with the window in the
+/// rolling fields' names (`success_rate_last20`), so a log never passes a window's rate off
+/// as the run's.
+#[derive(Debug, Clone, Default)]
 pub struct Progress {
     pub env_steps: u64,
     pub episodes: u64,
     pub learner_steps: u64,
+    /// Episodes the rolling rates below average over (`training.recent_episodes`; the ones
+    /// there are until that many have ended).
+    pub window: usize,
     /// Success rate over the recent episodes.
     pub success_rate: f64,
     /// Fraction of recent steps under operator control.
@@ -66,6 +71,23 @@ pub struct Progress {
     pub takeovers_per_episode: f64,
     pub env_steps_per_s: f64,
     pub learner_steps_per_s: f64,
+}
+
+impl Serialize for Progress {
+    fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        use serde::ser::SerializeMap;
+        let mut map = serializer.serialize_map(Some(9))?;
+        map.serialize_entry("env_steps", &self.env_steps)?;
+        map.serialize_entry("episodes", &self.episodes)?;
+        map.serialize_entry("learner_steps", &self.learner_steps)?;
+        map.serialize_entry(&format!("success_rate_last{}", self.window), &self.success_rate)?;
+        map.serialize_entry(&format!("intervention_rate_last{}", self.window), &self.intervention_rate)?;
+        map.serialize_entry(&format!("takeovers_per_episode_last{}", self.window), &self.takeovers_per_episode)?;
+        map.serialize_entry("recent_episodes", &self.window)?;
+        map.serialize_entry("env_steps_per_s", &self.env_steps_per_s)?;
+        map.serialize_entry("learner_steps_per_s", &self.learner_steps_per_s)?;
+        map.end()
+    }
 }
 
 
@@ -152,11 +174,23 @@ struct EpisodeRecord<'a> {
     actor_rates: Option<ActorRates>,
 }
 
-/// One actor's success and intervention rates over its recent episodes.
-#[derive(Debug, Clone, Copy, Serialize)]
+/// One actor's success and intervention rates over its recent episodes, named with the
+/// window like [`Progress`]'s.
+#[derive(Debug, Clone, Copy)]
 struct ActorRates {
+    window: usize,
     actor_success_rate: f64,
     actor_intervention_rate: f64,
+}
+
+impl Serialize for ActorRates {
+    fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        use serde::ser::SerializeMap;
+        let mut map = serializer.serialize_map(Some(2))?;
+        map.serialize_entry(&format!("actor_success_rate_last{}", self.window), &self.actor_success_rate)?;
+        map.serialize_entry(&format!("actor_intervention_rate_last{}", self.window), &self.actor_intervention_rate)?;
+        map.end()
+    }
 }
 
 /// Recent-episode window behind `Progress`.
@@ -178,6 +212,7 @@ impl Recent {
     }
 
     fn fill(&self, progress: &mut Progress) {
+        progress.window = self.window;
         let n = self.episodes.len().max(1) as f64;
         let steps: u32 = self.episodes.iter().map(|e| e.1).sum();
         progress.success_rate = self.episodes.iter().filter(|e| e.0).count() as f64 / n;
@@ -270,7 +305,7 @@ impl Run {
             recent.push(&episode.summary);
             let mut rates = Progress::default();
             recent.fill(&mut rates);
-            ActorRates { actor_success_rate: rates.success_rate, actor_intervention_rate: rates.intervention_rate }
+            ActorRates { window: rates.window, actor_success_rate: rates.success_rate, actor_intervention_rate: rates.intervention_rate }
         });
         self.progress.episodes += 1;
         self.progress.learner_steps = learner_steps;
