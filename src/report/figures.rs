@@ -8,19 +8,12 @@ use plotters::prelude::*;
 
 use super::runs::{Run, operator_share};
 use super::stats::bootstrap_mean;
+pub use crate::figure::FigureError;
+use crate::figure::{Area, BandPoint, Series, draw, drawing, legend, panel, y_range};
 use crate::pact::Algo;
 
-/// DejaVu Sans (assets/fonts, with its licence): plot text without depending on system fonts.
-const FONT: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");
 /// Points along each curve.
 pub const CURVE_BINS: usize = 20;
-
-#[derive(Debug, thiserror::Error)]
-#[error("cannot draw {path}: {detail}")]
-pub struct FigureError {
-    path: String,
-    detail: String,
-}
 
 /// One colour per algorithm, the same in every figure.
 fn colour(algo: Algo) -> RGBColor {
@@ -33,17 +26,10 @@ fn colour(algo: Algo) -> RGBColor {
     }
 }
 
-/// One point of a curve over seeds: at env steps `x`, the mean and its 95% interval.
-#[derive(Debug, Clone, Copy)]
-struct BandPoint {
-    x: f64,
-    mean: f64,
-    low: f64,
-    high: f64,
+/// An algorithm's curve, in its colour.
+fn series(algo: Algo, points: Vec<BandPoint>) -> Series {
+    Series { label: algo.name().to_string(), colour: colour(algo), points }
 }
-
-/// An algorithm's curve.
-type Series = (Algo, Vec<BandPoint>);
 
 /// `value(run, bin start, bin end)` over the runs, at `CURVE_BINS` even steps of [0, budget].
 fn banded(runs: &[&Run], budget: u64, value: impl Fn(&Run, u64, u64) -> Option<f64>) -> Vec<BandPoint> {
@@ -88,8 +74,8 @@ pub fn learning_curves(path: &Path, task: &str, runs: &[Run], algos: &[Algo], bu
         for (area, (title, y_desc, value, legend)) in areas.iter().zip(panels.iter()) {
             let series: Vec<Series> = algos
                 .iter()
-                .map(|&algo| (algo, banded(&runs.iter().filter(|r| r.algo == algo).collect::<Vec<_>>(), budget, value)))
-                .filter(|(_, s)| !s.is_empty())
+                .map(|&algo| series(algo, banded(&runs.iter().filter(|r| r.algo == algo).collect::<Vec<_>>(), budget, value)))
+                .filter(|s| !s.points.is_empty())
                 .collect();
             panel(area, title, y_desc, (budget as f64, (0.0, 1.0)), &series, legend.clone())?;
         }
@@ -105,96 +91,17 @@ pub fn target_q(path: &Path, task: &str, runs: &[Run], algos: &[Algo], budget: u
             .iter()
             .map(|&algo| {
                 let rs: Vec<&Run> = runs.iter().filter(|r| r.algo == algo).collect();
-                (algo, banded(&rs, budget, |r, from, to| target_in(r, from, to, segments)))
+                series(algo, banded(&rs, budget, |r, from, to| target_in(r, from, to, segments)))
             })
-            .filter(|(_, s)| !s.is_empty())
+            .filter(|s| !s.points.is_empty())
             .collect()
     };
     let (all, on_segments) = (series_of(false), series_of(true));
-    let range = |s: &[Series]| {
-        let values = s.iter().flat_map(|(_, p)| p.iter().flat_map(|q| [q.low, q.high]));
-        let (lo, hi) = values.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| (a.min(v), b.max(v)));
-        if !lo.is_finite() {
-            return (0.0, 1.0);
-        }
-        let pad = 0.05 * (hi - lo).max(1e-3);
-        (lo - pad, hi + pad)
-    };
     draw(path, (1400, 560), &format!("{task}: critic Bellman targets over training, mean and 95% interval over seeds"), |root| {
         let areas = root.split_evenly((1, 2));
-        panel(&areas[0], "mean target y over each batch", "target Q", (budget as f64, range(&all)), &all, SeriesLabelPosition::LowerRight)?;
-        panel(&areas[1], "mean uncorrected target on detected-segment rows", "target Q", (budget as f64, range(&on_segments)), &on_segments, SeriesLabelPosition::LowerRight)
+        panel(&areas[0], "mean target y over each batch", "target Q", (budget as f64, y_range(&all)), &all, SeriesLabelPosition::LowerRight)?;
+        panel(&areas[1], "mean uncorrected target on detected-segment rows", "target Q", (budget as f64, y_range(&on_segments)), &on_segments, SeriesLabelPosition::LowerRight)
     })
-}
-
-type Area<'a> = DrawingArea<BitMapBackend<'a>, plotters::coord::Shift>;
-
-/// The series' legend in a framed, half-transparent box at `position`.
-fn legend<'a, 'b: 'a, CT>(chart: &mut ChartContext<'a, BitMapBackend<'b>, CT>, position: SeriesLabelPosition) -> Result<(), FigureError>
-where
-    CT: plotters::coord::CoordTranslate,
-{
-    chart
-        .configure_series_labels()
-        .position(position)
-        .label_font(("sans-serif", 14))
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .draw()
-        .map_err(drawing)
-}
-
-/// A drawing error inside a figure; [`draw`] names the file it was drawing.
-fn drawing(e: impl std::fmt::Display) -> FigureError {
-    FigureError { path: String::new(), detail: e.to_string() }
-}
-
-fn draw(path: &Path, size: (u32, u32), caption: &str, body: impl FnOnce(&Area) -> Result<(), FigureError>) -> Result<(), FigureError> {
-    let error = |detail: String| FigureError { path: path.display().to_string(), detail };
-    plotters::style::register_font("sans-serif", FontStyle::Normal, FONT).map_err(|_| error("the embedded font is invalid".into()))?;
-    let root = BitMapBackend::new(path, size).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| error(e.to_string()))?;
-    let (title, rest) = root.split_vertically(40);
-    title.titled(caption, ("sans-serif", 22)).map_err(|e| error(e.to_string()))?;
-    body(&rest).map_err(|e| FigureError { path: path.display().to_string(), detail: e.detail })?;
-    root.present().map_err(|e| error(e.to_string()))
-}
-
-/// One chart over env steps in [0, `x_max`] and `y`: a line and a band per algorithm.
-fn panel(
-    area: &Area,
-    title: &str,
-    y_desc: &str,
-    (x_max, y): (f64, (f64, f64)),
-    series: &[Series],
-    legend_at: SeriesLabelPosition,
-) -> Result<(), FigureError> {
-    let mut chart = ChartBuilder::on(area)
-        .caption(title, ("sans-serif", 17))
-        .margin(14)
-        .x_label_area_size(40)
-        .y_label_area_size(56)
-        .build_cartesian_2d(0f64..x_max.max(1.0), y.0..y.1)
-        .map_err(drawing)?;
-    chart
-        .configure_mesh()
-        .x_desc("env steps")
-        .y_desc(y_desc)
-        .x_label_formatter(&|x| format!("{x:.0}"))
-        .label_style(("sans-serif", 14))
-        .draw()
-        .map_err(drawing)?;
-    for (algo, points) in series {
-        let c = colour(*algo);
-        let band: Vec<(f64, f64)> = points.iter().map(|p| (p.x, p.high)).chain(points.iter().rev().map(|p| (p.x, p.low))).collect();
-        chart.draw_series(std::iter::once(Polygon::new(band, c.mix(0.18).filled()))).map_err(drawing)?;
-        chart
-            .draw_series(LineSeries::new(points.iter().map(|p| (p.x, p.mean)), c.stroke_width(2)))
-            .map_err(drawing)?
-            .label(algo.name())
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(3)));
-    }
-    legend(&mut chart, legend_at)
 }
 
 /// One intervention-containing successful training episode, as the case-study figure shows it.
