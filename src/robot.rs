@@ -13,9 +13,11 @@ use crate::env::real::{RealArmEnv, SuccessSource};
 use crate::env::sim::SimEnv;
 use crate::env::{Env, EnvError, EnvSpec, Observation, StepOutcome, Action};
 use crate::task::TaskExpert;
-use crate::teleop::InterventionSource;
+use crate::teleop::gamepad::GamepadOperator;
+use crate::teleop::keyboard::KeyboardOperator;
 use crate::teleop::scripted::{Mode, ScriptedOperator};
 use crate::teleop::spacemouse::SpaceMouseOperator;
+use crate::teleop::{InterventionDevice, InterventionSource};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -99,7 +101,7 @@ fn real_a1x(config: &Config, spec: EnvSpec) -> Result<Box<dyn Env>, EnvError> {
     let transport = crate::driver::socketcan::SocketCanTransport::open(&config.a1x.interface).map_err(|e| EnvError::Driver(e.to_string()))?;
     let mut driver = A1xDriver::new(config.a1x.clone(), Box::new(transport));
     driver.connect().map_err(|e| EnvError::Driver(e.to_string()))?;
-    let success = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let success = crate::env::real::operator_success();
     let env = RealArmEnv::new(Box::new(driver), config, spec, SuccessSource::Operator(success.clone()))
         .map_err(|e| EnvError::Driver(e.to_string()))?
         .with_stop(crate::interrupt::flag());
@@ -113,14 +115,31 @@ fn real_a1x(_config: &Config, _spec: EnvSpec) -> Result<Box<dyn Env>, EnvError> 
 }
 
 /// Who may take the arm: the scripted operator in simulation and on the emulated arm, a person
-/// with a SpaceMouse on the real one. `mode` says whether it demonstrates (always in control)
-/// or supervises a policy.
+/// with the configured device on the real one. `mode` says whether it demonstrates (always in
+/// control) or supervises a policy.
 pub fn make_operator(config: &Config, expert: Box<dyn TaskExpert>, mode: Mode) -> Result<Box<dyn InterventionSource>, EnvError> {
     match config.robot {
         Robot::Sim | Robot::A1xEmulated => Ok(Box::new(ScriptedOperator::new(config.operator.clone(), mode, expert))),
-        Robot::A1x => {
-            let operator = SpaceMouseOperator::open(config.spacemouse.clone()).map_err(|e| EnvError::Driver(e.to_string()))?;
-            Ok(Box::new(operator.demonstrating(mode == Mode::Demonstrate)))
+        Robot::A1x => person(config, mode == Mode::Demonstrate),
+    }
+}
+
+/// The person's device (`intervention_device`); `demonstrating`: always in control, an
+/// untouched device holding the arm. A gamepad's success button marks success as Enter does.
+pub fn person(config: &Config, demonstrating: bool) -> Result<Box<dyn InterventionSource>, EnvError> {
+    let driver = |e: String| EnvError::Driver(e);
+    match config.intervention_device {
+        InterventionDevice::Spacemouse => {
+            let operator = SpaceMouseOperator::open(config.spacemouse.clone()).map_err(|e| driver(e.to_string()))?;
+            Ok(Box::new(operator.demonstrating(demonstrating)))
+        }
+        InterventionDevice::Gamepad => {
+            let operator = GamepadOperator::open(config.gamepad.clone()).map_err(|e| driver(e.to_string()))?;
+            Ok(Box::new(operator.demonstrating(demonstrating).marking_success(crate::env::real::operator_success())))
+        }
+        InterventionDevice::Keyboard => {
+            let operator = KeyboardOperator::open(config.keyboard.clone()).map_err(|e| driver(format!("the terminal on standard input cannot be read key by key: {e}")))?;
+            Ok(Box::new(operator.demonstrating(demonstrating)))
         }
     }
 }

@@ -1,18 +1,17 @@
-//! `pact teleop`: drive the arm (simulated, emulated or real) by hand with the SpaceMouse, at
-//! the control rate, through the same env, IK and safety layer as training. For checking a
-//! setup: axis directions, dead-band, gripper buttons, workspace limits.
+//! `pact teleop`: drive the arm (simulated, emulated or real) by hand with the SpaceMouse or a
+//! gamepad (`intervention_device`, `--device`), at the control rate, through the same env, IK
+//! and safety layer as training. For checking a setup: axis directions, dead-band, gripper
+//! buttons, workspace limits.
 
 use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
 use super::TeleopSettings;
 use crate::env::Action;
-use crate::teleop::InterventionSource;
-use crate::teleop::spacemouse::SpaceMouseOperator;
 
 pub fn run(settings: &TeleopSettings) -> anyhow::Result<()> {
     let config = &settings.config;
-    let mut device = SpaceMouseOperator::open(config.spacemouse.clone())?.demonstrating(true);
+    let mut device = crate::robot::person(config, true)?;
     let (mut env, _) = crate::robot::make_env(config)?;
     let stop = crate::interrupt::flag();
     let period = Duration::from_secs_f64(1.0 / config.control.control_hz);

@@ -63,6 +63,13 @@ impl KeyCommand {
     }
 }
 
+/// The real arm's success flag for this process: the Enter key and a gamepad's success
+/// button raise it, the env reads and clears it at each step.
+pub fn operator_success() -> Arc<AtomicBool> {
+    static FLAG: std::sync::OnceLock<Arc<AtomicBool>> = std::sync::OnceLock::new();
+    FLAG.get_or_init(|| Arc::new(AtomicBool::new(false))).clone()
+}
+
 /// Reads the operator's keys from standard input on a named thread: Enter marks success (the
 /// key HIL-SERL's users asked for; a learned reward classifier can replace it at
 /// [`SuccessSource`]), `e` + Enter is the e-stop, `r` + Enter releases it.

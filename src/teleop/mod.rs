@@ -4,8 +4,24 @@
 //! arm a person with a SpaceMouse ([`spacemouse::SpaceMouseOperator`]). Both implement [`InterventionSource`], so the
 //! rollout loop never knows which one it has.
 
+pub mod gamepad;
+pub mod keyboard;
 pub mod scripted;
 pub mod spacemouse;
+
+/// The device a person intervenes with on the real arm (and in `pact teleop`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum InterventionDevice {
+    /// A 3Dconnexion SpaceMouse (hidraw), as the paper's operators used.
+    #[default]
+    Spacemouse,
+    /// A gamepad (evdev): sticks, triggers and d-pad for the twist, buttons for the gripper
+    /// and for marking success.
+    Gamepad,
+    /// The terminal's keyboard: simulation and the emulated arm only.
+    Keyboard,
+}
 
 use crate::env::{Action, Observation};
 

@@ -1,0 +1,586 @@
+//! A gamepad as the person's intervention device, through Linux's evdev interface
+//! (`/dev/input/eventN`), with the SpaceMouse's takeover semantics.
+//!
+//! - **Discovery**: the first input device whose key capabilities include `BTN_GAMEPAD`
+//!   (0x130, the kernel's mark of a gamepad), unless `gamepad.device` names one.
+//! - **Events**: the kernel's `struct input_event` records, 24 bytes on 64-bit Linux:
+//!   a `timeval` (16 bytes), `u16 type`, `u16 code`, `i32 value`, native-endian. `EV_ABS`
+//!   moves an axis, `EV_KEY` a button; the rest is ignored.
+//! - **Axes**: the kernel's gamepad layout (Documentation/input/gamepad.rst): left stick
+//!   `ABS_X/ABS_Y`, right stick `ABS_RX/ABS_RY`, analog triggers `ABS_Z/ABS_RZ`, d-pad
+//!   `ABS_HAT0X/ABS_HAT0Y`. Each is normalised by the range the device reports (`EVIOCGABS`):
+//!   sticks and d-pad to [-1, 1] about their centre, triggers to [0, 1].
+//! - **Mapping** (`[gamepad]`): each twist component (dx, dy, dz, rx, ry, rz) reads a named
+//!   input, `-` to flip it; `triggers` is the right trigger minus the left. One button closes
+//!   the gripper, one opens it, one marks the episode a success on the real arm (as Enter does).
+//! - **Intervention**: a mapped axis beyond the dead-band, or a gripper button, means the
+//!   person has the arm. A device that disappears ends the takeover, warns once, and from then
+//!   on asks the arm to hold until it is back.
+
+use std::io::Read;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+
+use serde::{Deserialize, Serialize};
+
+use super::{InterventionSource, TakeoverReason};
+use crate::env::{ACTION_DIM, Action, Observation};
+
+/// Bytes of one `struct input_event` on 64-bit Linux.
+pub const EVENT_BYTES: usize = 24;
+const EV_KEY: u16 = 0x01;
+const EV_ABS: u16 = 0x03;
+/// `BTN_GAMEPAD` = `BTN_SOUTH`.
+pub const BTN_GAMEPAD: u16 = 0x130;
+/// Absolute axis codes go up to `ABS_MAX`.
+const ABS_COUNT: usize = 0x40;
+
+/// One evdev event.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct InputEvent {
+    pub kind: u16,
+    pub code: u16,
+    pub value: i32,
+}
+
+impl InputEvent {
+    /// The kernel's record of this event (a zero timestamp), as a device node delivers it.
+    pub fn to_bytes(self) -> [u8; EVENT_BYTES] {
+        let mut out = [0u8; EVENT_BYTES];
+        out[16..18].copy_from_slice(&self.kind.to_ne_bytes());
+        out[18..20].copy_from_slice(&self.code.to_ne_bytes());
+        out[20..24].copy_from_slice(&self.value.to_ne_bytes());
+        out
+    }
+
+    pub fn from_bytes(record: &[u8; EVENT_BYTES]) -> Self {
+        Self {
+            kind: u16::from_ne_bytes([record[16], record[17]]),
+            code: u16::from_ne_bytes([record[18], record[19]]),
+            value: i32::from_ne_bytes([record[20], record[21], record[22], record[23]]),
+        }
+    }
+}
+
+/// A named analog input of the kernel's gamepad layout.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Input {
+    LeftX,
+    LeftY,
+    RightX,
+    RightY,
+    LeftTrigger,
+    RightTrigger,
+    /// The right trigger minus the left one.
+    Triggers,
+    HatX,
+    HatY,
+}
+
+impl Input {
+    const ALL: [Input; 9] =
+        [Input::LeftX, Input::LeftY, Input::RightX, Input::RightY, Input::LeftTrigger, Input::RightTrigger, Input::Triggers, Input::HatX, Input::HatY];
+
+    fn name(self) -> &'static str {
+        match self {
+            Input::LeftX => "left_x",
+            Input::LeftY => "left_y",
+            Input::RightX => "right_x",
+            Input::RightY => "right_y",
+            Input::LeftTrigger => "left_trigger",
+            Input::RightTrigger => "right_trigger",
+            Input::Triggers => "triggers",
+            Input::HatX => "hat_x",
+            Input::HatY => "hat_y",
+        }
+    }
+}
+
+/// A named button of the kernel's gamepad layout.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Button {
+    /// A on Xbox pads, cross on PlayStation ones.
+    South,
+    East,
+    North,
+    West,
+    LeftShoulder,
+    RightShoulder,
+    Select,
+    Start,
+    Mode,
+}
+
+impl Button {
+    pub fn code(self) -> u16 {
+        match self {
+            Button::South => 0x130,
+            Button::East => 0x131,
+            Button::North => 0x133,
+            Button::West => 0x134,
+            Button::LeftShoulder => 0x136,
+            Button::RightShoulder => 0x137,
+            Button::Select => 0x13a,
+            Button::Start => 0x13b,
+            Button::Mode => 0x13c,
+        }
+    }
+}
+
+/// Gamepad settings (`[gamepad]` in the config).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct GamepadConfig {
+    /// The evdev node (`/dev/input/eventN`, or a stable udev name); unset, the first gamepad.
+    pub device: Option<PathBuf>,
+    /// Normalised deflection below which an axis reads 0 (and does not take over). Sticks
+    /// rest less precisely than a SpaceMouse: 0.15.
+    pub dead_band: f64,
+    /// Gain on the mapped twist (1: full deflection = full action).
+    pub gain: f64,
+    /// For each twist component (dx, dy, dz, rx, ry, rz): the input it reads, `-` in front to
+    /// flip it. The default: left stick forward = +x and left = +y, the triggers up and down,
+    /// the right stick roll and pitch, the d-pad yaw.
+    pub axis_map: [String; 6],
+    pub close_button: Button,
+    pub open_button: Button,
+    /// Marks the episode a success on the real arm (the Enter key's job).
+    pub success_button: Button,
+}
+
+impl Default for GamepadConfig {
+    fn default() -> Self {
+        Self {
+            device: None,
+            dead_band: 0.15,
+            gain: 1.0,
+            axis_map: ["-left_y", "-left_x", "triggers", "right_x", "-right_y", "-hat_x"].map(String::from),
+            close_button: Button::South,
+            open_button: Button::East,
+            success_button: Button::Start,
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum GamepadError {
+    #[error("gamepad.axis_map entry {0:?} is not an input (one of {1}, optionally with a leading -)")]
+    BadAxis(String, String),
+    #[error("no gamepad among the input devices ({0}); is it plugged in, and readable (udev rule)?")]
+    NotFound(String),
+    #[error("{path}: {detail}")]
+    Io { path: PathBuf, detail: String },
+}
+
+/// A signed input of `axis_map`.
+fn parse_axis(entry: &str) -> Result<(Input, f64), GamepadError> {
+    let (sign, name) = match entry.strip_prefix('-') {
+        Some(rest) => (-1.0, rest),
+        None => (1.0, entry),
+    };
+    Input::ALL.iter().find(|i| i.name() == name).map(|&i| (i, sign)).ok_or_else(|| {
+        GamepadError::BadAxis(entry.to_string(), Input::ALL.iter().map(|i| i.name()).collect::<Vec<_>>().join(", "))
+    })
+}
+
+/// An axis's range as the device reports it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct AbsRange {
+    pub min: i32,
+    pub max: i32,
+}
+
+impl AbsRange {
+    /// `raw` in [-1, 1] about the centre, or, for a trigger (`from_zero`), in [0, 1] from `min`.
+    pub fn normalise(self, raw: i32, from_zero: bool) -> f64 {
+        let span = f64::from(self.max) - f64::from(self.min);
+        if span <= 0.0 {
+            return 0.0;
+        }
+        let unit = (f64::from(raw) - f64::from(self.min)) / span;
+        if from_zero { unit.clamp(0.0, 1.0) } else { (2.0 * unit - 1.0).clamp(-1.0, 1.0) }
+    }
+}
+
+/// The kernel's default ranges where the device reports none: xpad's sticks and triggers.
+fn default_range(code: usize) -> AbsRange {
+    match code {
+        0x02 | 0x05 => AbsRange { min: 0, max: 1023 },
+        0x10..=0x17 => AbsRange { min: -1, max: 1 },
+        _ => AbsRange { min: -32768, max: 32767 },
+    }
+}
+
+/// The device's latest state.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Readings {
+    /// Raw value per absolute axis code; `None` until the axis has moved.
+    pub abs: [Option<i32>; ABS_COUNT],
+    /// Reported ranges per axis code.
+    pub ranges: [Option<AbsRange>; ABS_COUNT],
+    /// Buttons held, as bits from `BTN_GAMEPAD` (bit i = code 0x130 + i).
+    pub buttons: u16,
+}
+
+impl Default for Readings {
+    fn default() -> Self {
+        Self { abs: [None; ABS_COUNT], ranges: [None; ABS_COUNT], buttons: 0 }
+    }
+}
+
+impl Readings {
+    pub fn apply(&mut self, event: InputEvent) {
+        match event.kind {
+            EV_ABS if (event.code as usize) < ABS_COUNT => self.abs[event.code as usize] = Some(event.value),
+            EV_KEY if (BTN_GAMEPAD..BTN_GAMEPAD + 16).contains(&event.code) => {
+                let bit = 1u16 << (event.code - BTN_GAMEPAD);
+                if event.value != 0 { self.buttons |= bit } else { self.buttons &= !bit }
+            }
+            _ => {}
+        }
+    }
+
+    pub fn pressed(&self, button: Button) -> bool {
+        self.buttons & (1 << (button.code() - BTN_GAMEPAD)) != 0
+    }
+
+    fn axis(&self, code: usize, from_zero: bool) -> f64 {
+        let range = self.ranges[code].unwrap_or_else(|| default_range(code));
+        // An axis that has not moved sits at rest: centred, or a released trigger.
+        self.abs[code].map_or(0.0, |raw| range.normalise(raw, from_zero))
+    }
+
+    /// The named input, normalised.
+    pub fn input(&self, input: Input) -> f64 {
+        match input {
+            Input::LeftX => self.axis(0x00, false),
+            Input::LeftY => self.axis(0x01, false),
+            Input::RightX => self.axis(0x03, false),
+            Input::RightY => self.axis(0x04, false),
+            Input::LeftTrigger => self.axis(0x02, true),
+            Input::RightTrigger => self.axis(0x05, true),
+            Input::Triggers => self.axis(0x05, true) - self.axis(0x02, true),
+            Input::HatX => self.axis(0x10, false),
+            Input::HatY => self.axis(0x11, false),
+        }
+    }
+}
+
+impl GamepadConfig {
+    pub fn validate(&self) -> Result<(), GamepadError> {
+        self.axis_map.iter().try_for_each(|entry| parse_axis(entry).map(|_| ()))
+    }
+
+    fn dead_banded(&self, v: f64) -> f64 {
+        if v.abs() < self.dead_band { 0.0 } else { (v - self.dead_band * v.signum()) / (1.0 - self.dead_band) }
+    }
+
+    /// The TCP twist (action units) the readings ask for: normalised, dead-banded, mapped.
+    pub fn twist(&self, r: &Readings) -> [f64; 6] {
+        std::array::from_fn(|i| {
+            let (input, sign) = parse_axis(&self.axis_map[i]).expect("validated");
+            (self.dead_banded(r.input(input)) * sign * self.gain).clamp(-1.0, 1.0)
+        })
+    }
+
+    /// Whether the person is using the pad: a mapped axis beyond the dead-band, or a gripper
+    /// button.
+    pub fn engaged(&self, r: &Readings) -> bool {
+        r.pressed(self.close_button)
+            || r.pressed(self.open_button)
+            || self.axis_map.iter().any(|entry| parse_axis(entry).is_ok_and(|(input, _)| r.input(input).abs() >= self.dead_band))
+    }
+}
+
+/// Whether bit `bit` is set in a sysfs capability bitmap (`capabilities/key`: hex words, most
+/// significant first, each as wide as the kernel's `long`, 64 bits here).
+pub fn capability_bit(bitmap: &str, bit: usize) -> bool {
+    let words: Vec<u64> = bitmap.split_whitespace().rev().filter_map(|w| u64::from_str_radix(w, 16).ok()).collect();
+    words.get(bit / 64).is_some_and(|w| w >> (bit % 64) & 1 == 1)
+}
+
+/// Gamepads among `sys_class_input` (normally /sys/class/input): their /dev/input nodes and
+/// names.
+pub fn discover(sys_class_input: &Path) -> Result<Vec<(PathBuf, String)>, GamepadError> {
+    let entries = std::fs::read_dir(sys_class_input).map_err(|e| GamepadError::Io { path: sys_class_input.to_path_buf(), detail: e.to_string() })?;
+    let mut found = Vec::new();
+    for entry in entries.flatten() {
+        let name = entry.file_name().to_string_lossy().into_owned();
+        if !name.starts_with("event") {
+            continue;
+        }
+        let Ok(keys) = std::fs::read_to_string(entry.path().join("device/capabilities/key")) else { continue };
+        if capability_bit(&keys, BTN_GAMEPAD as usize) {
+            let label = std::fs::read_to_string(entry.path().join("device/name")).map(|n| n.trim().to_string()).unwrap_or_default();
+            found.push((Path::new("/dev/input").join(&name), label));
+        }
+    }
+    found.sort();
+    Ok(found)
+}
+
+/// The ranges the device reports for each axis (`EVIOCGABS`); axes it lacks stay `None`.
+#[cfg(target_os = "linux")]
+fn axis_ranges(file: &std::fs::File) -> [Option<AbsRange>; ABS_COUNT] {
+    use std::os::fd::AsRawFd;
+    /// `struct input_absinfo`: value, minimum, maximum, fuzz, flat, resolution.
+    #[repr(C)]
+    #[derive(Default)]
+    struct AbsInfo([i32; 6]);
+    std::array::from_fn(|code| {
+        // _IOR('E', 0x40 + code, struct input_absinfo): read, 24 bytes, type 'E'.
+        let request = (2u64 << 30) | ((std::mem::size_of::<AbsInfo>() as u64) << 16) | (u64::from(b'E') << 8) | (0x40 + code as u64);
+        let mut info = AbsInfo::default();
+        // SAFETY: EVIOCGABS writes one input_absinfo into `info`, which is exactly that size
+        // and lives for the call; a device without the axis returns an error and writes nothing.
+        let status = unsafe { libc::ioctl(file.as_raw_fd(), request as _, &mut info as *mut AbsInfo) };
+        (status >= 0 && info.0[2] > info.0[1]).then_some(AbsRange { min: info.0[1], max: info.0[2] })
+    })
+}
+
+#[cfg(not(target_os = "linux"))]
+fn axis_ranges(_file: &std::fs::File) -> [Option<AbsRange>; ABS_COUNT] {
+    [None; ABS_COUNT]
+}
+
+/// The person with a gamepad, as an [`InterventionSource`].
+pub struct GamepadOperator {
+    config: GamepadConfig,
+    readings: Arc<Mutex<Readings>>,
+    connected: Arc<AtomicBool>,
+    in_control: bool,
+    warned: bool,
+    started: Option<TakeoverReason>,
+    gripper: f64,
+    demonstrating: bool,
+    /// Raised while the success button is held (the real arm's success key).
+    success: Option<Arc<AtomicBool>>,
+}
+
+impl GamepadOperator {
+    /// Reads events from `source` (an evdev node, or recorded bytes in tests) on a named
+    /// thread, with the axis ranges `ranges`; an error or end-of-file is a disconnect.
+    pub fn spawn(config: GamepadConfig, ranges: [Option<AbsRange>; ABS_COUNT], mut source: Box<dyn Read + Send>) -> Result<Self, GamepadError> {
+        config.validate()?;
+        let readings = Arc::new(Mutex::new(Readings { ranges, ..Readings::default() }));
+        let connected = Arc::new(AtomicBool::new(true));
+        let (r, c) = (readings.clone(), connected.clone());
+        std::thread::Builder::new()
+            .name("pact-gamepad".into())
+            .spawn(move || {
+                let mut record = [0u8; EVENT_BYTES];
+                while source.read_exact(&mut record).is_ok() {
+                    r.lock().expect("gamepad readings").apply(InputEvent::from_bytes(&record));
+                }
+                c.store(false, Ordering::SeqCst);
+            })
+            .expect("spawn the gamepad reader");
+        Ok(Self { config, readings, connected, in_control: false, warned: false, started: None, gripper: -1.0, demonstrating: false, success: None })
+    }
+
+    /// Opens `gamepad.device`, or the first gamepad `discover` finds.
+    pub fn open(config: GamepadConfig) -> Result<Self, GamepadError> {
+        let path = match &config.device {
+            Some(path) => path.clone(),
+            None => discover(Path::new("/sys/class/input"))?.into_iter().next().map(|(p, _)| p).ok_or_else(|| GamepadError::NotFound("/sys/class/input".into()))?,
+        };
+        let file = std::fs::File::open(&path).map_err(|e| GamepadError::Io { path: path.clone(), detail: e.to_string() })?;
+        let ranges = axis_ranges(&file);
+        Self::spawn(config, ranges, Box::new(file))
+    }
+
+    /// Always in control (recording demonstrations, `pact teleop`): an untouched pad holds.
+    pub fn demonstrating(mut self, on: bool) -> Self {
+        self.demonstrating = on;
+        self
+    }
+
+    /// Raise `flag` while the success button is held.
+    pub fn marking_success(mut self, flag: Arc<AtomicBool>) -> Self {
+        self.success = Some(flag);
+        self
+    }
+
+    pub fn connected(&self) -> bool {
+        self.connected.load(Ordering::SeqCst)
+    }
+}
+
+impl InterventionSource for GamepadOperator {
+    fn reset(&mut self, _seed: u64) {
+        self.in_control = false;
+        self.started = None;
+    }
+
+    fn intervene(&mut self, _observation: &Observation, _policy_action: &Action) -> Option<Action> {
+        self.started = None;
+        if !self.connected() {
+            if !self.warned {
+                tracing::warn!("the gamepad disconnected: the takeover ends and the arm holds until it is back");
+                self.warned = true;
+            }
+            self.in_control = false;
+            let mut hold = [0.0; ACTION_DIM];
+            hold[ACTION_DIM - 1] = self.gripper;
+            return Some(Action(hold));
+        }
+        let readings = self.readings.lock().expect("gamepad readings").clone();
+        if let Some(flag) = &self.success
+            && readings.pressed(self.config.success_button)
+        {
+            flag.store(true, Ordering::SeqCst);
+        }
+        if !self.config.engaged(&readings) && !self.demonstrating {
+            self.in_control = false;
+            return None;
+        }
+        if !self.in_control {
+            self.started = Some(TakeoverReason::Manual);
+            self.in_control = true;
+        }
+        if readings.pressed(self.config.close_button) {
+            self.gripper = -1.0;
+        } else if readings.pressed(self.config.open_button) {
+            self.gripper = 1.0;
+        }
+        let mut action = [0.0; ACTION_DIM];
+        action[..6].copy_from_slice(&self.config.twist(&readings));
+        action[ACTION_DIM - 1] = self.gripper;
+        Some(Action(action))
+    }
+
+    fn takeover_reason(&self) -> Option<TakeoverReason> {
+        self.started
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn abs(code: u16, value: i32) -> InputEvent {
+        InputEvent { kind: EV_ABS, code, value }
+    }
+
+    fn key(code: u16, down: bool) -> InputEvent {
+        InputEvent { kind: EV_KEY, code, value: i32::from(down) }
+    }
+
+    #[test]
+    fn ranges_normalise_sticks_about_the_centre_and_triggers_from_zero() {
+        let stick = AbsRange { min: -32768, max: 32767 };
+        assert!((stick.normalise(32767, false) - 1.0).abs() < 1e-12);
+        assert!((stick.normalise(-32768, false) + 1.0).abs() < 1e-12);
+        // A DualShock's 0..255 stick: 128 is (2 * 128/255 - 1) = 0.00392 from centre.
+        assert!((AbsRange { min: 0, max: 255 }.normalise(128, false) - 1.0 / 255.0).abs() < 1e-12);
+        assert_eq!(AbsRange { min: 0, max: 1023 }.normalise(1023, true), 1.0);
+        assert!((AbsRange { min: 0, max: 1023 }.normalise(512, true) - 512.0 / 1023.0).abs() < 1e-12);
+        assert_eq!(AbsRange { min: 5, max: 5 }.normalise(5, false), 0.0);
+    }
+
+    #[test]
+    fn events_round_trip_through_the_kernel_record_and_update_the_readings() {
+        let event = abs(0x01, -20000);
+        assert_eq!(InputEvent::from_bytes(&event.to_bytes()), event);
+        let mut r = Readings::default();
+        for e in [abs(0x01, -32768), key(0x130, true), key(0x13b, true), key(0x13b, false), InputEvent { kind: 0, code: 0, value: 0 }] {
+            r.apply(e);
+        }
+        assert!(r.pressed(Button::South) && !r.pressed(Button::Start));
+        assert!((r.input(Input::LeftY) + 1.0).abs() < 1e-12);
+        // Untouched inputs rest at 0; a trigger at rest is released.
+        assert_eq!((r.input(Input::RightX), r.input(Input::Triggers)), (0.0, 0.0));
+    }
+
+    #[test]
+    fn the_default_map_with_its_dead_band() {
+        let config = GamepadConfig::default();
+        let mut r = Readings::default();
+        // Left stick fully forward (negative y): +x at full speed. Right trigger half in:
+        // (0.5 - 0.15) / 0.85 up. A stick resting at 10% deflection reads nothing.
+        r.apply(abs(0x01, -32768));
+        r.apply(abs(0x05, 512));
+        r.apply(abs(0x03, 3277));
+        let twist = config.twist(&r);
+        assert!((twist[0] - 1.0).abs() < 1e-9, "{twist:?}");
+        let up = (512.0 / 1023.0 - 0.15) / 0.85;
+        assert!((twist[2] - up).abs() < 1e-9, "{twist:?}");
+        assert_eq!((twist[1], twist[3], twist[4], twist[5]), (0.0, 0.0, 0.0, 0.0));
+        assert!(config.engaged(&r));
+        assert!(!config.engaged(&Readings { abs: { let mut a = [None; ABS_COUNT]; a[0x03] = Some(3277); a }, ..Readings::default() }));
+    }
+
+    #[test]
+    fn a_bad_axis_name_is_refused_by_name() {
+        let config = GamepadConfig { axis_map: ["-left_y", "-left_x", "triggers", "right_x", "-right_y", "dpad"].map(String::from), ..GamepadConfig::default() };
+        let err = config.validate().unwrap_err().to_string();
+        assert!(err.contains("\"dpad\"") && err.contains("hat_x"), "{err}");
+    }
+
+    #[test]
+    fn capability_bitmaps_name_gamepads() {
+        // An Xbox pad's key bitmap (sysfs, most significant word first): bits 0x130.. set in
+        // the fifth 64-bit word.
+        // 0x7cdb = 0b0111_1100_1101_1011 from bit 48: BTN_SOUTH (0x130), EAST (0x131) and
+        // START (0x13b) set, BTN_C (0x132) clear.
+        let xpad = "7cdb000000000000 0 0 0 0";
+        assert!(capability_bit(xpad, BTN_GAMEPAD as usize) && capability_bit(xpad, 0x131) && capability_bit(xpad, 0x13b));
+        assert!(!capability_bit(xpad, 0x132));
+        assert!(capability_bit("1 0 0 0 0", 256));
+        assert!(!capability_bit("120013 100000000", 0x130), "a keyboard");
+    }
+
+    #[test]
+    fn a_push_takes_over_a_button_marks_success_and_a_disconnect_holds() {
+        struct Recorded(std::io::Cursor<Vec<u8>>, Arc<AtomicBool>);
+        impl Read for Recorded {
+            fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+                let n = self.0.read(buf)?;
+                if n == 0 {
+                                // Hold the device open until the test lets it go.
+                    while !self.1.load(Ordering::SeqCst) {
+                        std::thread::sleep(std::time::Duration::from_millis(2));
+                    }
+                }
+                Ok(n)
+            }
+        }
+        let bytes: Vec<u8> = [abs(0x00, 32767), key(0x130, true), key(0x13b, true)].iter().flat_map(|e| e.to_bytes()).collect();
+        let unplug = Arc::new(AtomicBool::new(false));
+        let success = Arc::new(AtomicBool::new(false));
+        let mut operator = GamepadOperator::spawn(GamepadConfig::default(), [None; ABS_COUNT], Box::new(Recorded(std::io::Cursor::new(bytes), unplug.clone())))
+            .unwrap()
+            .marking_success(success.clone());
+        let observation = Observation {
+            tcp_in_base: nalgebra::Isometry3::identity(),
+            tcp_velocity_in_base: [0.0; 6],
+            gripper_width_m: 0.0,
+            gripper_closed: true,
+            joint_positions_rad: [0.0; 6],
+            task_features: Vec::new(),
+            contact_force_n: 0.0,
+            frames: Default::default(),
+            image_features: None,
+        };
+        let deadline = std::time::Instant::now() + std::time::Duration::from_secs(5);
+        let action = loop {
+            if let Some(a) = operator.intervene(&observation, &Action::ZERO) {
+                break a;
+            }
+            assert!(std::time::Instant::now() < deadline, "no takeover");
+        };
+        // Left stick fully right: -left_x -> dy = -1; A held closes the gripper.
+        assert!((action.0[1] + 1.0).abs() < 1e-9 && action.0[ACTION_DIM - 1] == -1.0, "{action:?}");
+        assert_eq!(operator.takeover_reason(), Some(TakeoverReason::Manual));
+        assert!(success.load(Ordering::SeqCst), "start marked success");
+        unplug.store(true, Ordering::SeqCst);
+        while operator.connected() {
+            std::thread::sleep(std::time::Duration::from_millis(2));
+        }
+        let hold = operator.intervene(&observation, &Action::ZERO).unwrap();
+        assert_eq!(hold.0[..6], [0.0; 6]);
+    }
+}

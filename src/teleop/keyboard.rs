@@ -1,0 +1,319 @@
+//! The terminal's keyboard as an intervention device, for the simulation (`pact teleop --device
+//! keyboard`): no hardware needed to feel the task, check axis directions or record a few
+//! demonstrations by hand. Not offered on the real arm: a terminal reports presses, not
+//! releases, so it has no dead-man behaviour worth trusting near hardware.
+//!
+//! Keys: `w`/`s` move the tool +x/-x, `a`/`d` +y/-y, `r`/`f` up/down, `j`/`l` roll, `i`/`k`
+//! pitch, `q`/`e` yaw, space toggles the gripper. A terminal repeats a held key (after a
+//! delay of a few hundred ms, then some 30 times a second), so a key keeps its motion for
+//! `hold_ms` after each press: holding a key moves steadily, letting go stops within that.
+//! Any motion key held, or the gripper toggled, takes over from the policy.
+
+use std::io::Read;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use serde::{Deserialize, Serialize};
+
+use super::{InterventionSource, TakeoverReason};
+use crate::env::{ACTION_DIM, Action, Observation};
+
+/// Keyboard settings (`[keyboard]` in the config).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct KeyboardConfig {
+    /// Action magnitude of a held key (1 = the full per-step translation or rotation).
+    pub speed: f64,
+    /// How long one press keeps its motion, ms: longer than the terminal's repeat interval.
+    pub hold_ms: u64,
+}
+
+impl Default for KeyboardConfig {
+    fn default() -> Self {
+        Self { speed: 0.5, hold_ms: 150 }
+    }
+}
+
+/// What a byte from the terminal asks for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Key {
+    /// Twist component 0-5 (dx, dy, dz, roll, pitch, yaw), positive or negative.
+    Move { component: usize, positive: bool },
+    ToggleGripper,
+}
+
+/// The key a byte is, if any.
+pub fn key_of(byte: u8) -> Option<Key> {
+    let mv = |component, positive| Some(Key::Move { component, positive });
+    match byte.to_ascii_lowercase() {
+        b'w' => mv(0, true),
+        b's' => mv(0, false),
+        b'a' => mv(1, true),
+        b'd' => mv(1, false),
+        b'r' => mv(2, true),
+        b'f' => mv(2, false),
+        b'l' => mv(3, true),
+        b'j' => mv(3, false),
+        b'i' => mv(4, true),
+        b'k' => mv(4, false),
+        b'q' => mv(5, true),
+        b'e' => mv(5, false),
+        b' ' => Some(Key::ToggleGripper),
+        _ => None,
+    }
+}
+
+/// The last press of each motion key (component, sign), and gripper toggles not yet taken.
+#[derive(Debug, Clone, Default)]
+pub struct Presses {
+    last: [[Option<Instant>; 2]; 6],
+    toggles: u32,
+}
+
+impl Presses {
+    pub fn press(&mut self, key: Key, at: Instant) {
+        match key {
+            Key::Move { component, positive } => self.last[component][usize::from(positive)] = Some(at),
+            Key::ToggleGripper => self.toggles += 1,
+        }
+    }
+
+    /// The twist at `now`: each component the speed in the direction pressed within `hold`
+    /// (both directions at once cancel).
+    pub fn twist(&self, now: Instant, hold: Duration, speed: f64) -> [f64; 6] {
+        let live = |at: Option<Instant>| at.is_some_and(|t| now.saturating_duration_since(t) <= hold);
+        std::array::from_fn(|c| speed * (f64::from(u8::from(live(self.last[c][1]))) - f64::from(u8::from(live(self.last[c][0])))))
+    }
+}
+
+/// Puts the terminal on standard input into raw mode (bytes as typed, no echo; Ctrl-C still
+/// interrupts) and restores it when dropped.
+#[cfg(unix)]
+struct RawTerminal {
+    saved: libc::termios,
+}
+
+#[cfg(unix)]
+impl RawTerminal {
+    fn enter() -> std::io::Result<Self> {
+        // SAFETY: tcgetattr/tcsetattr on fd 0 with a termios we own; a zeroed termios is a
+        // valid value for tcgetattr to overwrite.
+        unsafe {
+            let mut saved: libc::termios = std::mem::zeroed();
+            if libc::tcgetattr(0, &mut saved) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            let mut raw = saved;
+            raw.c_lflag &= !(libc::ICANON | libc::ECHO);
+            raw.c_cc[libc::VMIN] = 1;
+            raw.c_cc[libc::VTIME] = 0;
+            if libc::tcsetattr(0, libc::TCSANOW, &raw) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            Ok(Self { saved })
+        }
+    }
+}
+
+#[cfg(unix)]
+impl Drop for RawTerminal {
+    fn drop(&mut self) {
+        // SAFETY: restores the attributes read in `enter` on the same fd.
+        unsafe {
+            libc::tcsetattr(0, libc::TCSANOW, &self.saved);
+        }
+    }
+}
+
+/// The person at the keyboard, as an [`InterventionSource`].
+pub struct KeyboardOperator {
+    config: KeyboardConfig,
+    presses: Arc<Mutex<Presses>>,
+    connected: Arc<AtomicBool>,
+    in_control: bool,
+    started: Option<TakeoverReason>,
+    gripper: f64,
+    toggles_taken: u32,
+    demonstrating: bool,
+    #[cfg(unix)]
+    _terminal: Option<RawTerminal>,
+}
+
+impl KeyboardOperator {
+    /// Reads key bytes from `source` on a named thread (standard input, or recorded bytes in
+    /// tests); end-of-file or an error is a disconnect.
+    pub fn spawn(config: KeyboardConfig, mut source: Box<dyn Read + Send>) -> Self {
+        let presses = Arc::new(Mutex::new(Presses::default()));
+        let connected = Arc::new(AtomicBool::new(true));
+        let (p, c) = (presses.clone(), connected.clone());
+        std::thread::Builder::new()
+            .name("pact-keyboard".into())
+            .spawn(move || {
+                let mut byte = [0u8; 1];
+                while source.read_exact(&mut byte).is_ok() {
+                    if let Some(key) = key_of(byte[0]) {
+                        p.lock().expect("keyboard presses").press(key, Instant::now());
+                    }
+                }
+                c.store(false, Ordering::SeqCst);
+            })
+            .expect("spawn the keyboard reader");
+        Self {
+            config,
+            presses,
+            connected,
+            in_control: false,
+            started: None,
+            gripper: -1.0,
+            toggles_taken: 0,
+            demonstrating: false,
+            #[cfg(unix)]
+            _terminal: None,
+        }
+    }
+
+    /// The terminal on standard input, in raw mode while this lives.
+    pub fn open(config: KeyboardConfig) -> std::io::Result<Self> {
+        #[cfg(unix)]
+        let terminal = RawTerminal::enter()?;
+        let mut operator = Self::spawn(config, Box::new(std::io::stdin()));
+        #[cfg(unix)]
+        {
+            operator._terminal = Some(terminal);
+        }
+        tracing::info!("keys: w/s x, a/d y, r/f z, j/l roll, i/k pitch, q/e yaw, space gripper; Ctrl-C stops");
+        Ok(operator)
+    }
+
+    /// Always in control (`pact teleop`, demonstrations): no key held holds the arm.
+    pub fn demonstrating(mut self, on: bool) -> Self {
+        self.demonstrating = on;
+        self
+    }
+}
+
+impl InterventionSource for KeyboardOperator {
+    fn reset(&mut self, _seed: u64) {
+        self.in_control = false;
+        self.started = None;
+    }
+
+    fn intervene(&mut self, _observation: &Observation, _policy_action: &Action) -> Option<Action> {
+        self.started = None;
+        let presses = self.presses.lock().expect("keyboard presses").clone();
+        let twist = presses.twist(Instant::now(), Duration::from_millis(self.config.hold_ms), self.config.speed.clamp(0.0, 1.0));
+        let toggled = presses.toggles != self.toggles_taken;
+        if toggled {
+            self.gripper = if (presses.toggles - self.toggles_taken) % 2 == 1 { -self.gripper } else { self.gripper };
+            self.toggles_taken = presses.toggles;
+        }
+        let engaged = toggled || twist.iter().any(|v| *v != 0.0);
+        if !engaged && !self.demonstrating {
+            self.in_control = false;
+            return None;
+        }
+        if !self.in_control {
+            self.started = Some(TakeoverReason::Manual);
+            self.in_control = true;
+        }
+        let mut action = [0.0; ACTION_DIM];
+        if self.connected.load(Ordering::SeqCst) {
+            action[..6].copy_from_slice(&twist);
+        }
+        action[ACTION_DIM - 1] = self.gripper;
+        Some(Action(action))
+    }
+
+    fn takeover_reason(&self) -> Option<TakeoverReason> {
+        self.started
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn keys_map_to_signed_components_and_a_press_lasts_its_hold() {
+        assert_eq!(key_of(b'W'), Some(Key::Move { component: 0, positive: true }));
+        assert_eq!(key_of(b'e'), Some(Key::Move { component: 5, positive: false }));
+        assert_eq!(key_of(b' '), Some(Key::ToggleGripper));
+        assert_eq!(key_of(b'x'), None);
+        let t0 = Instant::now();
+        let mut presses = Presses::default();
+        for byte in *b"wd" {
+            presses.press(key_of(byte).unwrap(), t0);
+        }
+        let hold = Duration::from_millis(150);
+        assert_eq!(presses.twist(t0 + Duration::from_millis(100), hold, 0.5), [0.5, -0.5, 0.0, 0.0, 0.0, 0.0]);
+        assert_eq!(presses.twist(t0 + Duration::from_millis(200), hold, 0.5), [0.0; 6], "released");
+        // Both directions of one axis at once cancel.
+        presses.press(key_of(b's').unwrap(), t0);
+        assert_eq!(presses.twist(t0, hold, 0.5)[0], 0.0);
+    }
+
+    #[test]
+    fn typing_takes_over_toggles_the_gripper_and_holds_after_end_of_input() {
+        let mut operator = KeyboardOperator::spawn(KeyboardConfig { hold_ms: 60_000, ..KeyboardConfig::default() }, Box::new(std::io::Cursor::new(b"r ".to_vec())));
+        let observation = Observation {
+            tcp_in_base: nalgebra::Isometry3::identity(),
+            tcp_velocity_in_base: [0.0; 6],
+            gripper_width_m: 0.0,
+            gripper_closed: true,
+            joint_positions_rad: [0.0; 6],
+            task_features: Vec::new(),
+            contact_force_n: 0.0,
+            frames: Default::default(),
+            image_features: None,
+        };
+        while operator.connected.load(Ordering::SeqCst) {
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        // Input ended after "r " (a closed terminal): the press is still recorded, but a
+        // disconnected keyboard moves nothing; the gripper toggle (closed -> open) stands.
+        let action = operator.intervene(&observation, &Action::ZERO).expect("in control");
+        assert_eq!(operator.takeover_reason(), Some(TakeoverReason::Manual));
+        assert_eq!(action.0[..6], [0.0; 6]);
+        assert_eq!(action.0[ACTION_DIM - 1], 1.0);
+    }
+
+    #[test]
+    fn a_held_key_moves_while_connected() {
+        struct Open(Vec<u8>, Arc<AtomicBool>);
+        impl Read for Open {
+            fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+                if let Some(b) = self.0.pop() {
+                    buf[0] = b;
+                    return Ok(1);
+                }
+                while !self.1.load(Ordering::SeqCst) {
+                    std::thread::sleep(Duration::from_millis(2));
+                }
+                Ok(0)
+            }
+        }
+        let close = Arc::new(AtomicBool::new(false));
+        let mut operator = KeyboardOperator::spawn(KeyboardConfig { hold_ms: 60_000, speed: 0.25 }, Box::new(Open(vec![b'r'], close.clone())));
+        let observation = Observation {
+            tcp_in_base: nalgebra::Isometry3::identity(),
+            tcp_velocity_in_base: [0.0; 6],
+            gripper_width_m: 0.0,
+            gripper_closed: true,
+            joint_positions_rad: [0.0; 6],
+            task_features: Vec::new(),
+            contact_force_n: 0.0,
+            frames: Default::default(),
+            image_features: None,
+        };
+        let deadline = Instant::now() + Duration::from_secs(5);
+        let action = loop {
+            if let Some(a) = operator.intervene(&observation, &Action::ZERO) {
+                break a;
+            }
+            assert!(Instant::now() < deadline, "no takeover");
+        };
+        assert_eq!(action.0[2], 0.25, "{action:?}");
+        close.store(true, Ordering::SeqCst);
+    }
+}
