@@ -65,6 +65,8 @@ pub struct Config {
     /// What the env drives: the MuJoCo simulation, or the A1X path (driver, CAN frames,
     /// safety layer) against the emulated arm. Overridden by `--robot`.
     pub robot: crate::robot::Robot,
+    /// The person's device on the real arm and in `pact teleop` (`--device`).
+    pub intervention_device: crate::teleop::InterventionDevice,
     pub control: ControlConfig,
     pub workspace: WorkspaceConfig,
     pub insertion: InsertionConfig,
@@ -79,6 +81,8 @@ pub struct Config {
     pub training: TrainingConfig,
     pub a1x: A1xConfig,
     pub spacemouse: crate::teleop::spacemouse::SpaceMouseConfig,
+    pub gamepad: crate::teleop::gamepad::GamepadConfig,
+    pub keyboard: crate::teleop::keyboard::KeyboardConfig,
     pub safety: crate::safety::SafetyConfig,
     pub vision: crate::vision::VisionConfig,
 }
@@ -98,6 +102,7 @@ impl Default for Config {
             task: TaskName::Insertion,
             seed: 0,
             robot: crate::robot::Robot::Sim,
+            intervention_device: crate::teleop::InterventionDevice::Spacemouse,
             control: ControlConfig::default(),
             workspace: WorkspaceConfig::default(),
             insertion: InsertionConfig::default(),
@@ -112,6 +117,8 @@ impl Default for Config {
             training: TrainingConfig::default(),
             a1x: A1xConfig::default(),
             spacemouse: crate::teleop::spacemouse::SpaceMouseConfig::default(),
+            gamepad: crate::teleop::gamepad::GamepadConfig::default(),
+            keyboard: crate::teleop::keyboard::KeyboardConfig::default(),
             safety: crate::safety::SafetyConfig::default(),
             vision: crate::vision::VisionConfig::default(),
         }
@@ -951,6 +958,18 @@ impl Config {
         }
         if !(self.spacemouse.full_scale > 0.0 && (0.0..1.0).contains(&self.spacemouse.dead_band)) {
             return invalid("spacemouse.dead_band", "full_scale must be positive and dead_band in [0, 1)".into());
+        }
+        if let Err(e) = self.gamepad.validate() {
+            return invalid("gamepad.axis_map", e.to_string());
+        }
+        if !((0.0..1.0).contains(&self.gamepad.dead_band) && self.gamepad.gain.is_finite() && self.gamepad.gain > 0.0) {
+            return invalid("gamepad.dead_band", "dead_band must be in [0, 1) and gain positive".into());
+        }
+        if !((0.0..=1.0).contains(&self.keyboard.speed) && (1..=5_000).contains(&self.keyboard.hold_ms)) {
+            return invalid("keyboard.speed", format!("speed must be in [0, 1] and hold_ms in 1..=5000, got {} and {}", self.keyboard.speed, self.keyboard.hold_ms));
+        }
+        if self.intervention_device == crate::teleop::InterventionDevice::Keyboard && self.robot == crate::robot::Robot::A1x {
+            return invalid("intervention_device", "the keyboard has no dead-man behaviour (a terminal reports presses, not releases): use the SpaceMouse or a gamepad on the real arm".into());
         }
         let safety = &self.safety;
         if !(safety.max_joint_step_rad > 0.0 && safety.max_tcp_speed_m_per_s > 0.0 && safety.workspace_tolerance_m >= 0.0) {

@@ -49,7 +49,28 @@ fn a_biased_rollout_shows_the_handover() {
     assert!(text(&out).contains("takeover at step"), "{}", text(&out));
     let out = pact(&["inspect", "r.mcap", "--episode", "0"], dir.path());
     assert!(out.status.success(), "{}", text(&out));
-    assert!(text(&out).contains("TAKE"), "{}", text(&out));
+    let shown = text(&out);
+    // That episode only, each takeover with its reason, the TCP per step.
+    assert!(shown.contains("episode 0, step by step") && !shown.contains("successes ("), "{shown}");
+    let take = shown.lines().find(|l| l.split_whitespace().nth(1) == Some("TAKE")).unwrap_or_else(|| panic!("{shown}"));
+    assert!(["away", "stall", "force", "grasp"].iter().any(|r| take.contains(r)), "{take}");
+    let out = pact(&["inspect", "r.mcap", "--episode", "7"], dir.path());
+    assert!(!out.status.success() && text(&out).contains("has no episode 7 (1 episode)"), "{}", text(&out));
+}
+
+#[test]
+fn config_show_prints_a_config_that_reads_back_and_completions_print() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = pact(&["config", "show", "--task", "press", "--seed", "4"], dir.path());
+    assert!(out.status.success(), "{}", text(&out));
+    let shown = String::from_utf8_lossy(&out.stdout).to_string();
+    assert!(shown.contains("seed = 4  # set by the command line; shared default 0"), "{shown}");
+    std::fs::write(dir.path().join("shown.toml"), &shown).unwrap();
+    let again = pact(&["config", "show", "--config", "shown.toml"], dir.path());
+    assert!(again.status.success(), "{}", text(&again));
+    assert!(String::from_utf8_lossy(&again.stdout).contains("seed = 4  # set by shown.toml"), "{}", text(&again));
+    let out = pact(&["completions", "bash"], dir.path());
+    assert!(out.status.success() && String::from_utf8_lossy(&out.stdout).contains("_pact()"), "{}", text(&out));
 }
 
 #[test]
@@ -209,6 +230,15 @@ fn train_and_eval_on_pixels() {
     assert!(text(&out).contains("8 principal-component features per state"), "{}", text(&out));
     let resolved = std::fs::read_to_string(dir.path().join("pc/config.toml")).unwrap();
     assert!(resolved.contains("\nmax_env_steps = 25\n"), "{resolved}");
+    // Both runs' curves in one figure; their configs differ, so each is its own line.
+    let out = pact(&["plot", "run", "pc", "--out", "curves.png"], dir.path());
+    assert!(out.status.success(), "{}", text(&out));
+    assert!(text(&out).contains("insertion pact (config 1), 1 run") && text(&out).contains("insertion pact (config 2), 1 run"), "{}", text(&out));
+    assert!(std::fs::read(dir.path().join("curves.png")).unwrap().starts_with(b"\x89PNG"));
+    let out = pact(&["plot", "run", "pc", "--out", "curves.png"], dir.path());
+    assert!(!out.status.success() && text(&out).contains("--force"), "{}", text(&out));
+    // The metrics went to TensorBoard too.
+    assert!(std::fs::read_dir(dir.path().join("run/tensorboard")).unwrap().count() >= 1);
     let out = pact(&["train", "--obs", "pixels", "--demos", "run/demos.mcap", "--run-dir", "again"], dir.path());
     assert!(!out.status.success() && text(&out).contains("--demos"), "{}", text(&out));
     let out = pact(&["train", "--obs", "state", "--resume", "run"], dir.path());

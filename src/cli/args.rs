@@ -45,12 +45,30 @@ pub enum CommandArgs {
     Teleop(TeleopArgs),
     /// Render the simulated wrist and side cameras over one expert episode, as PNG files.
     Render(RenderArgs),
+    /// Learning curves of run directories as one PNG: success and intervention rate, Q and
+    /// target Q, losses, temperature and entropy over env steps; runs that differ only in the
+    /// seed drawn as a mean with a 95% band.
+    Plot(PlotArgs),
     /// The configuration: print it resolved, with every field's comment.
     #[command(subcommand)]
     Config(ConfigCommandArgs),
     /// Print a completion script for SHELL to stdout (e.g. `pact completions bash >
     /// ~/.local/share/bash-completion/completions/pact`).
     Completions(CompletionsArgs),
+}
+
+#[derive(Debug, clap::Args)]
+pub struct PlotArgs {
+    /// Run directories (each with its config.toml and metrics.jsonl; running or crashed runs
+    /// too).
+    #[arg(required = true, value_name = "RUN_DIR")]
+    pub runs: Vec<PathBuf>,
+    /// The PNG to write (default: RUN_DIR/curves.png for one run, curves.png here for several).
+    #[arg(long, value_name = "FILE")]
+    pub out: Option<PathBuf>,
+    /// Replace --out if it exists.
+    #[arg(long)]
+    pub force: bool,
 }
 
 #[derive(Debug, Subcommand)]
@@ -85,10 +103,13 @@ pub struct RenderArgs {
 
 #[derive(Debug, clap::Args)]
 pub struct TeleopArgs {
-    #[arg(long, value_enum, default_value = "spacemouse")]
-    pub device: DeviceArg,
+    /// The teleoperation device (default: the config's intervention_device).
+    #[arg(long, value_enum)]
+    pub device: Option<DeviceArg>,
+    /// What to drive: the simulation, the emulated arm, or the real A1X.
     #[arg(long, value_enum, default_value = "sim")]
     pub robot: RobotArg,
+    /// TOML config file (the [spacemouse], [safety] and [a1x] settings, say).
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
     /// Stop after this many seconds (default: until Ctrl-C).
@@ -125,11 +146,17 @@ pub enum RobotArg {
 pub enum DeviceArg {
     /// A 3Dconnexion SpaceMouse (hidraw).
     Spacemouse,
+    /// A gamepad (evdev; `[gamepad]` in the config maps it).
+    Gamepad,
+    /// The terminal's keyboard (simulation and the emulated arm only).
+    Keyboard,
 }
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
 pub enum BackendArg {
+    /// burn-flex (the faster here, measured by `cargo bench --bench learner`).
     Flex,
+    /// burn-ndarray.
     Ndarray,
 }
 
@@ -145,6 +172,7 @@ pub enum RuntimeArg {
 pub struct TrainArgs {
     #[command(flatten)]
     pub config: ConfigArgs,
+    /// The algorithm: PACT, the HIL-SERL baseline, an ablation, or the imitation control.
     #[arg(long, value_enum, default_value = "pact")]
     pub algo: AlgoArg,
     /// What to drive: the MuJoCo simulation, or the real-arm path (A1X driver, CAN frames,
@@ -173,8 +201,9 @@ pub struct TrainArgs {
     /// Demonstrations (MCAP from `pact demo`); recorded with the operator when absent.
     #[arg(long, value_name = "FILE")]
     pub demos: Option<PathBuf>,
-    /// Run directory (default: runs/<task>-train, or a fresh -N suffix).
-    #[arg(long, value_name = "DIR")]
+    /// Run directory (default: runs/<task>-train, or a fresh -N suffix); `--out` names it too,
+    /// as every other command's output.
+    #[arg(long, value_name = "DIR", visible_alias = "out")]
     pub run_dir: Option<PathBuf>,
     /// Continue the run whose checkpoint this is (a run directory or its checkpoint/).
     #[arg(long, value_name = "DIR", conflicts_with_all = ["config", "task"])]
@@ -187,6 +216,7 @@ pub struct TrainArgs {
     /// thread (sync).
     #[arg(long, value_enum)]
     pub runtime: Option<RuntimeArg>,
+    /// The burn backend the networks run on.
     #[arg(long, value_enum, default_value = "flex")]
     pub backend: BackendArg,
 }
@@ -246,6 +276,7 @@ pub struct ActorArgs {
     /// TLS: the name the learner's certificate must carry (default: the URL's host).
     #[arg(long)]
     pub tls_domain: Option<String>,
+    /// The burn backend the networks run on.
     #[arg(long, value_enum, default_value = "flex")]
     pub backend: BackendArg,
 }
@@ -255,6 +286,7 @@ pub struct EvalArgs {
     /// A checkpoint directory (or the run directory holding checkpoint/).
     #[arg(long, value_name = "DIR")]
     pub checkpoint: PathBuf,
+    /// Evaluation episodes, each on its own held-out seed.
     #[arg(long, default_value_t = 50)]
     pub episodes: usize,
     /// Master seed of the evaluation seeds (default: the run's; never a training seed).
@@ -273,6 +305,7 @@ pub struct EvalArgs {
     /// Overwrite existing --record / --video files.
     #[arg(long)]
     pub force: bool,
+    /// The burn backend the networks run on.
     #[arg(long, value_enum, default_value = "flex")]
     pub backend: BackendArg,
     /// What to evaluate on (default: the robot the checkpoint was trained on).
@@ -347,7 +380,9 @@ pub struct DemoArgs {
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
 pub enum PolicyArg {
+    /// Uniform random actions.
     Random,
+    /// Drifts sideways and up, so the operator has to take over.
     Biased,
 }
 
@@ -355,8 +390,10 @@ pub enum PolicyArg {
 pub struct RolloutArgs {
     #[command(flatten)]
     pub run: RunArgs,
+    /// The scripted policy that drives.
     #[arg(long, value_enum, default_value = "random")]
     pub policy: PolicyArg,
+    /// Episodes to run.
     #[arg(long, default_value_t = 5)]
     pub episodes: usize,
     /// Let the policy run alone (no operator).
@@ -403,6 +440,7 @@ pub struct EncoderPretrainArgs {
     /// Train again even if the entry exists.
     #[arg(long)]
     pub force: bool,
+    /// The burn backend the networks run on.
     #[arg(long, value_enum, default_value = "flex")]
     pub backend: BackendArg,
 }
@@ -439,6 +477,7 @@ pub struct ProgressInspectArgs {
     /// Output PNG (default: next to the recording, <stem>-episode-<N>-progress.png).
     #[arg(long, value_name = "FILE")]
     pub out: Option<PathBuf>,
+    /// Read a truncated recording (crash mid-recording) up to its last complete episode.
     #[arg(long)]
     pub recover: bool,
 }

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 
 pub use args::Args;
-use args::{AlgoArg, BackendArg, CameraArg, CommandArgs, ConfigCommandArgs, EncoderArgs, ObsArg, OperatorArg, ConfigArgs, PolicyArg, ProgressArgs, RobotArg, RunArgs, RuntimeArg, TrainArgs};
+use args::{AlgoArg, BackendArg, CameraArg, CommandArgs, ConfigCommandArgs, DeviceArg, EncoderArgs, ObsArg, OperatorArg, ConfigArgs, PolicyArg, ProgressArgs, RobotArg, RunArgs, RuntimeArg, TrainArgs};
 use crate::camera::CameraName;
 use crate::vision::ObservationMode;
 use crate::robot::Robot;
@@ -175,10 +175,25 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         CommandArgs::Teleop(teleop) => {
             let mut config = resolve_config(&ConfigArgs { file: teleop.config.clone(), ..ConfigArgs::default() })?;
             config.robot = robot(teleop.robot);
+            if let Some(device) = teleop.device {
+                config.intervention_device = match device {
+                    DeviceArg::Spacemouse => crate::teleop::InterventionDevice::Spacemouse,
+                    DeviceArg::Gamepad => crate::teleop::InterventionDevice::Gamepad,
+                    DeviceArg::Keyboard => crate::teleop::InterventionDevice::Keyboard,
+                };
+            }
+            config.validate("command line")?;
             if teleop.seconds.is_some_and(|s| !(s > 0.0 && s.is_finite())) {
                 anyhow::bail!("--seconds must be positive");
             }
             commands::teleop::run(&commands::TeleopSettings { config, seconds: teleop.seconds })
+        }
+        CommandArgs::Plot(plot) => {
+            let path = plot.out.unwrap_or_else(|| match plot.runs.as_slice() {
+                [one] => one.join("curves.png"),
+                _ => PathBuf::from("curves.png"),
+            });
+            commands::plot::run(&commands::PlotSettings { runs: plot.runs, output: Output { path, overwrite: plot.force } })
         }
         CommandArgs::Config(ConfigCommandArgs::Show(args)) => {
             let config = resolve_config(&args)?;

@@ -4,7 +4,7 @@ use anyhow::bail;
 
 use super::demo::board_pose;
 use super::rollout::format_action;
-use super::{InspectSettings, percent};
+use super::{InspectSettings, count, percent};
 use crate::recording;
 
 pub fn run(settings: &InspectSettings) -> anyhow::Result<()> {
@@ -26,12 +26,19 @@ pub fn run(settings: &InspectSettings) -> anyhow::Result<()> {
             truncation.file_bytes, truncation.dropped_steps
         );
     }
+    let episodes: Vec<&recording::Episode> = match settings.episode {
+        Some(wanted) => match recording.episodes.iter().find(|e| e.summary.episode == wanted) {
+            Some(episode) => vec![episode],
+            None => bail!("{} has no episode {wanted} ({})", settings.file.display(), count(recording.episodes.len() as u64, "episode")),
+        },
+        None => recording.episodes.iter().collect(),
+    };
     println!(
         "{:>7}  {:>20}  {:<13}  {:>5}  {:>7}  {:>6}  {:>9}  {:>10}  board",
         "episode", "seed", "mode", "steps", "success", "return", "takeovers", "interv.st"
     );
-    let (mut steps, mut successes, mut takeovers, mut intervention_steps) = (0, 0, 0, 0);
-    for episode in &recording.episodes {
+    let (mut steps, mut successes, mut takeovers, mut intervention_steps) = (0u64, 0u64, 0u64, 0u64);
+    for episode in &episodes {
         let s = &episode.summary;
         println!(
             "{:>7}  {:>20}  {:<13}  {:>5}  {:>7}  {:>6.1}  {:>9}  {:>10}  {}",
@@ -45,25 +52,33 @@ pub fn run(settings: &InspectSettings) -> anyhow::Result<()> {
             s.intervention_steps,
             board_pose(&s.reset)
         );
-        steps += s.steps as usize;
-        successes += s.success as usize;
-        takeovers += s.takeovers as usize;
-        intervention_steps += s.intervention_steps as usize;
+        steps += u64::from(s.steps);
+        successes += u64::from(s.success);
+        takeovers += u64::from(s.takeovers);
+        intervention_steps += u64::from(s.intervention_steps);
     }
-    let episodes = recording.episodes.len();
-    println!(
-        "{episodes} episodes, {steps} steps, {successes} successes ({:.1}%), {takeovers} takeovers, \
-         {intervention_steps} intervention steps ({:.1}% of steps)",
-        percent(successes, episodes),
-        percent(intervention_steps, steps)
-    );
+    if settings.episode.is_none() {
+        let n = episodes.len();
+        println!(
+            "{}, {}, {} ({:.1}%), {}, {} ({:.1}% of steps)",
+            count(n as u64, "episode"),
+            count(steps, "step"),
+            count(successes, "success"),
+            percent(successes as usize, n),
+            count(takeovers, "takeover"),
+            count(intervention_steps, "intervention step"),
+            percent(intervention_steps as usize, steps as usize)
+        );
+    }
 
-    if let Some(wanted) = settings.episode {
-        let Some(episode) = recording.episodes.iter().find(|e| e.summary.episode == wanted) else {
-            bail!("{} has no episode {wanted}", settings.file.display());
-        };
-        println!("\nepisode {wanted}:");
-        println!("{:>4}  {:<6}  {:<44}  {:<44}  {:>7}  {:>6}", "step", "source", "policy action", "executed action", "force_n", "reward");
+    if let [episode] = episodes.as_slice()
+        && settings.episode.is_some()
+    {
+        println!("\nepisode {}, step by step (TCP in the base frame, m; TAKE: a takeover begins, with its reason):", episode.summary.episode);
+        println!(
+            "{:>4}  {:<6}  {:<12}  {:<23}  {:<44}  {:<44}  {:>7}  {:>6}",
+            "step", "source", "reason", "tcp x, y, z (m)", "policy action", "executed action", "force_n", "reward"
+        );
         for step in &episode.steps {
             let source = match (step.intervention, step.takeover_start) {
                 (true, true) => "TAKE",
@@ -71,10 +86,14 @@ pub fn run(settings: &InspectSettings) -> anyhow::Result<()> {
                 (false, _) if step.policy_action.is_none() => "demo",
                 (false, _) => "policy",
             };
+            let reason = if step.takeover_start { step.takeover_reason.map_or("unknown", |r| r.as_str()) } else { "" };
+            let [x, y, z] = step.tcp_in_base.position_m;
             println!(
-                "{:>4}  {:<6}  {:<44}  {:<44}  {:>7.2}  {:>6.1}",
+                "{:>4}  {:<6}  {:<12}  {:<23}  {:<44}  {:<44}  {:>7.2}  {:>6.1}",
                 step.step,
                 source,
+                reason,
+                format!("{x:.3}, {y:.3}, {z:.3}"),
                 step.policy_action.as_deref().map(format_action).unwrap_or_else(|| "-".into()),
                 format_action(&step.executed_action),
                 step.contact_force_n,

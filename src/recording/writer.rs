@@ -56,7 +56,9 @@ impl RecordingWriter {
             metrics_channel,
             sequence: 0,
             step_period_ns: (1e9 / header.control_hz).round() as u64,
-            time_ns: 0,
+            // Message times are the recording's start on the wall clock plus run time at the
+            // control rate, so viewers (Foxglove) show when it was recorded, not 1970.
+            time_ns: std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64),
             episodes_written: 0,
             frames: FrameRecording::default(),
             image_schema: None,
