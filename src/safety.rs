@@ -156,7 +156,7 @@ impl SafetyLayer {
 /// Whether `n` is 1, 10, 100, ...: the occurrences of a safety event that are logged.
 fn is_power_of_ten(n: u64) -> bool {
     let mut m = n;
-    while m >= 10 && m % 10 == 0 {
+    while m >= 10 && m.is_multiple_of(10) {
         m /= 10;
     }
     m == 1
