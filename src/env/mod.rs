@@ -117,6 +117,24 @@ pub struct Observation {
     pub image_features: Option<std::sync::Arc<[f32]>>,
 }
 
+#[cfg(test)]
+impl Observation {
+    /// An observation of nothing in particular, for tests of devices that ignore it.
+    pub(crate) fn at_rest() -> Self {
+        Self {
+            tcp_in_base: nalgebra::Isometry3::identity(),
+            tcp_velocity_in_base: [0.0; 6],
+            gripper_width_m: 0.0,
+            gripper_closed: true,
+            joint_positions_rad: [0.0; 6],
+            task_features: Vec::new(),
+            contact_force_n: 0.0,
+            frames: Default::default(),
+            image_features: None,
+        }
+    }
+}
+
 /// One control step's camera frames.
 pub type Frames = std::sync::Arc<[(CameraName, Frame)]>;
 

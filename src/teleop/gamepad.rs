@@ -24,8 +24,10 @@ use std::sync::{Arc, Mutex};
 
 use serde::{Deserialize, Serialize};
 
-use super::{InterventionSource, TakeoverReason};
-use crate::env::{ACTION_DIM, Action, Observation};
+use super::{Hand, InterventionSource, TakeoverReason};
+use crate::env::{Action, Observation};
+#[cfg(test)]
+use crate::env::ACTION_DIM;
 
 /// Bytes of one `struct input_event` on 64-bit Linux.
 pub const EVENT_BYTES: usize = 24;
@@ -351,11 +353,7 @@ pub struct GamepadOperator {
     config: GamepadConfig,
     readings: Arc<Mutex<Readings>>,
     connected: Arc<AtomicBool>,
-    in_control: bool,
-    warned: bool,
-    started: Option<TakeoverReason>,
-    gripper: f64,
-    demonstrating: bool,
+    hand: Hand,
     /// Raised while the success button is held (the real arm's success key).
     success: Option<Arc<AtomicBool>>,
 }
@@ -378,7 +376,7 @@ impl GamepadOperator {
                 c.store(false, Ordering::SeqCst);
             })
             .expect("spawn the gamepad reader");
-        Ok(Self { config, readings, connected, in_control: false, warned: false, started: None, gripper: -1.0, demonstrating: false, success: None })
+        Ok(Self { config, readings, connected, hand: Hand::new("gamepad"), success: None })
     }
 
     /// Opens `gamepad.device`, or the first gamepad `discover` finds.
@@ -394,7 +392,7 @@ impl GamepadOperator {
 
     /// Always in control (recording demonstrations, `pact teleop`): an untouched pad holds.
     pub fn demonstrating(mut self, on: bool) -> Self {
-        self.demonstrating = on;
+        self.hand.demonstrating(on);
         self
     }
 
@@ -411,49 +409,28 @@ impl GamepadOperator {
 
 impl InterventionSource for GamepadOperator {
     fn reset(&mut self, _seed: u64) {
-        self.in_control = false;
-        self.started = None;
+        self.hand.reset();
     }
 
     fn intervene(&mut self, _observation: &Observation, _policy_action: &Action) -> Option<Action> {
-        self.started = None;
-        if !self.connected() {
-            if !self.warned {
-                tracing::warn!("the gamepad disconnected: the takeover ends and the arm holds until it is back");
-                self.warned = true;
-            }
-            self.in_control = false;
-            let mut hold = [0.0; ACTION_DIM];
-            hold[ACTION_DIM - 1] = self.gripper;
-            return Some(Action(hold));
-        }
         let readings = self.readings.lock().expect("gamepad readings").clone();
         if let Some(flag) = &self.success
             && readings.pressed(self.config.success_button)
         {
             flag.store(true, Ordering::SeqCst);
         }
-        if !self.config.engaged(&readings) && !self.demonstrating {
-            self.in_control = false;
-            return None;
-        }
-        if !self.in_control {
-            self.started = Some(TakeoverReason::Manual);
-            self.in_control = true;
-        }
-        if readings.pressed(self.config.close_button) {
-            self.gripper = -1.0;
+        let gripper = if readings.pressed(self.config.close_button) {
+            Some(-1.0)
         } else if readings.pressed(self.config.open_button) {
-            self.gripper = 1.0;
-        }
-        let mut action = [0.0; ACTION_DIM];
-        action[..6].copy_from_slice(&self.config.twist(&readings));
-        action[ACTION_DIM - 1] = self.gripper;
-        Some(Action(action))
+            Some(1.0)
+        } else {
+            None
+        };
+        self.hand.tick(self.connected(), self.config.engaged(&readings), gripper, self.config.twist(&readings))
     }
 
     fn takeover_reason(&self) -> Option<TakeoverReason> {
-        self.started
+        self.hand.takeover_reason()
     }
 }
 
@@ -554,24 +531,14 @@ mod tests {
         let mut operator = GamepadOperator::spawn(GamepadConfig::default(), [None; ABS_COUNT], Box::new(Recorded(std::io::Cursor::new(bytes), unplug.clone())))
             .unwrap()
             .marking_success(success.clone());
-        let observation = Observation {
-            tcp_in_base: nalgebra::Isometry3::identity(),
-            tcp_velocity_in_base: [0.0; 6],
-            gripper_width_m: 0.0,
-            gripper_closed: true,
-            joint_positions_rad: [0.0; 6],
-            task_features: Vec::new(),
-            contact_force_n: 0.0,
-            frames: Default::default(),
-            image_features: None,
-        };
+        let observation = Observation::at_rest();
+        // Let the reader apply all three events first.
         let deadline = std::time::Instant::now() + std::time::Duration::from_secs(5);
-        let action = loop {
-            if let Some(a) = operator.intervene(&observation, &Action::ZERO) {
-                break a;
-            }
-            assert!(std::time::Instant::now() < deadline, "no takeover");
-        };
+        while !operator.readings.lock().unwrap().pressed(Button::Start) {
+            assert!(std::time::Instant::now() < deadline, "the events were not read");
+            std::thread::sleep(std::time::Duration::from_millis(1));
+        }
+        let action = operator.intervene(&observation, &Action::ZERO).expect("a takeover");
         // Left stick fully right: -left_x -> dy = -1; A held closes the gripper.
         assert!((action.0[1] + 1.0).abs() < 1e-9 && action.0[ACTION_DIM - 1] == -1.0, "{action:?}");
         assert_eq!(operator.takeover_reason(), Some(TakeoverReason::Manual));

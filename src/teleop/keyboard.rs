@@ -16,8 +16,10 @@ use std::time::{Duration, Instant};
 
 use serde::{Deserialize, Serialize};
 
-use super::{InterventionSource, TakeoverReason};
-use crate::env::{ACTION_DIM, Action, Observation};
+use super::{Hand, InterventionSource, TakeoverReason};
+use crate::env::{Action, Observation};
+#[cfg(test)]
+use crate::env::ACTION_DIM;
 
 /// Keyboard settings (`[keyboard]` in the config).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -131,11 +133,8 @@ pub struct KeyboardOperator {
     config: KeyboardConfig,
     presses: Arc<Mutex<Presses>>,
     connected: Arc<AtomicBool>,
-    in_control: bool,
-    started: Option<TakeoverReason>,
-    gripper: f64,
+    hand: Hand,
     toggles_taken: u32,
-    demonstrating: bool,
     #[cfg(unix)]
     _terminal: Option<RawTerminal>,
 }
@@ -163,11 +162,8 @@ impl KeyboardOperator {
             config,
             presses,
             connected,
-            in_control: false,
-            started: None,
-            gripper: -1.0,
+            hand: Hand::new("keyboard"),
             toggles_taken: 0,
-            demonstrating: false,
             #[cfg(unix)]
             _terminal: None,
         }
@@ -188,45 +184,28 @@ impl KeyboardOperator {
 
     /// Always in control (`pact teleop`, demonstrations): no key held holds the arm.
     pub fn demonstrating(mut self, on: bool) -> Self {
-        self.demonstrating = on;
+        self.hand.demonstrating(on);
         self
     }
 }
 
 impl InterventionSource for KeyboardOperator {
     fn reset(&mut self, _seed: u64) {
-        self.in_control = false;
-        self.started = None;
+        self.hand.reset();
     }
 
     fn intervene(&mut self, _observation: &Observation, _policy_action: &Action) -> Option<Action> {
-        self.started = None;
         let presses = self.presses.lock().expect("keyboard presses").clone();
         let twist = presses.twist(Instant::now(), Duration::from_millis(self.config.hold_ms), self.config.speed.clamp(0.0, 1.0));
-        let toggled = presses.toggles != self.toggles_taken;
-        if toggled {
-            self.gripper = if (presses.toggles - self.toggles_taken) % 2 == 1 { -self.gripper } else { self.gripper };
-            self.toggles_taken = presses.toggles;
-        }
-        let engaged = toggled || twist.iter().any(|v| *v != 0.0);
-        if !engaged && !self.demonstrating {
-            self.in_control = false;
-            return None;
-        }
-        if !self.in_control {
-            self.started = Some(TakeoverReason::Manual);
-            self.in_control = true;
-        }
-        let mut action = [0.0; ACTION_DIM];
-        if self.connected.load(Ordering::SeqCst) {
-            action[..6].copy_from_slice(&twist);
-        }
-        action[ACTION_DIM - 1] = self.gripper;
-        Some(Action(action))
+        let toggles = presses.toggles - self.toggles_taken;
+        self.toggles_taken = presses.toggles;
+        let gripper = (toggles % 2 == 1).then(|| -self.hand.gripper());
+        let engaged = toggles > 0 || twist.iter().any(|v| *v != 0.0);
+        self.hand.tick(self.connected.load(Ordering::SeqCst), engaged, gripper, twist)
     }
 
     fn takeover_reason(&self) -> Option<TakeoverReason> {
-        self.started
+        self.hand.takeover_reason()
     }
 }
 
@@ -254,37 +233,12 @@ mod tests {
     }
 
     #[test]
-    fn typing_takes_over_toggles_the_gripper_and_holds_after_end_of_input() {
-        let mut operator = KeyboardOperator::spawn(KeyboardConfig { hold_ms: 60_000, ..KeyboardConfig::default() }, Box::new(std::io::Cursor::new(b"r ".to_vec())));
-        let observation = Observation {
-            tcp_in_base: nalgebra::Isometry3::identity(),
-            tcp_velocity_in_base: [0.0; 6],
-            gripper_width_m: 0.0,
-            gripper_closed: true,
-            joint_positions_rad: [0.0; 6],
-            task_features: Vec::new(),
-            contact_force_n: 0.0,
-            frames: Default::default(),
-            image_features: None,
-        };
-        while operator.connected.load(Ordering::SeqCst) {
-            std::thread::sleep(Duration::from_millis(1));
-        }
-        // Input ended after "r " (a closed terminal): the press is still recorded, but a
-        // disconnected keyboard moves nothing; the gripper toggle (closed -> open) stands.
-        let action = operator.intervene(&observation, &Action::ZERO).expect("in control");
-        assert_eq!(operator.takeover_reason(), Some(TakeoverReason::Manual));
-        assert_eq!(action.0[..6], [0.0; 6]);
-        assert_eq!(action.0[ACTION_DIM - 1], 1.0);
-    }
-
-    #[test]
-    fn a_held_key_moves_while_connected() {
-        struct Open(Vec<u8>, Arc<AtomicBool>);
-        impl Read for Open {
+    fn a_held_key_takes_over_space_toggles_the_gripper_and_a_closed_input_holds() {
+        struct Typed(Vec<u8>, Arc<AtomicBool>);
+        impl Read for Typed {
             fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
-                if let Some(b) = self.0.pop() {
-                    buf[0] = b;
+                if !self.0.is_empty() {
+                    buf[0] = self.0.remove(0);
                     return Ok(1);
                 }
                 while !self.1.load(Ordering::SeqCst) {
@@ -294,26 +248,23 @@ mod tests {
             }
         }
         let close = Arc::new(AtomicBool::new(false));
-        let mut operator = KeyboardOperator::spawn(KeyboardConfig { hold_ms: 60_000, speed: 0.25 }, Box::new(Open(vec![b'r'], close.clone())));
-        let observation = Observation {
-            tcp_in_base: nalgebra::Isometry3::identity(),
-            tcp_velocity_in_base: [0.0; 6],
-            gripper_width_m: 0.0,
-            gripper_closed: true,
-            joint_positions_rad: [0.0; 6],
-            task_features: Vec::new(),
-            contact_force_n: 0.0,
-            frames: Default::default(),
-            image_features: None,
-        };
+        let mut operator = KeyboardOperator::spawn(KeyboardConfig { hold_ms: 60_000, speed: 0.25 }, Box::new(Typed(b"r ".to_vec(), close.clone())));
+        let observation = Observation::at_rest();
         let deadline = Instant::now() + Duration::from_secs(5);
-        let action = loop {
-            if let Some(a) = operator.intervene(&observation, &Action::ZERO) {
-                break a;
-            }
-            assert!(Instant::now() < deadline, "no takeover");
-        };
-        assert_eq!(action.0[2], 0.25, "{action:?}");
+        // Wait until both bytes are read: the toggle is then part of the first action.
+        while operator.presses.lock().unwrap().toggles == 0 {
+            assert!(Instant::now() < deadline, "nothing read");
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        let action = operator.intervene(&observation, &Action::ZERO).expect("in control");
+        assert_eq!(operator.takeover_reason(), Some(TakeoverReason::Manual));
+        assert_eq!((action.0[2], action.0[ACTION_DIM - 1]), (0.25, 1.0), "r moves up; space opens the closed gripper: {action:?}");
+        // The terminal goes away: the arm holds, the gripper as last commanded.
         close.store(true, Ordering::SeqCst);
+        while operator.connected.load(Ordering::SeqCst) {
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        let hold = operator.intervene(&observation, &Action::ZERO).unwrap();
+        assert_eq!((hold.0[..6].to_vec(), hold.0[ACTION_DIM - 1]), (vec![0.0; 6], 1.0));
     }
 }

@@ -1,8 +1,10 @@
 //! Human intervention: whoever can take the arm from the policy.
 //!
 //! In simulation that is the scripted operator ([`scripted::ScriptedOperator`]); on the real
-//! arm a person with a SpaceMouse ([`spacemouse::SpaceMouseOperator`]). Both implement [`InterventionSource`], so the
-//! rollout loop never knows which one it has.
+//! arm a person with a SpaceMouse ([`spacemouse::SpaceMouseOperator`]) or a gamepad
+//! ([`gamepad::GamepadOperator`]), and in simulation also the terminal's keyboard
+//! ([`keyboard::KeyboardOperator`]). All implement [`InterventionSource`], so the rollout loop
+//! never knows which one it has; the person's devices share their takeover rules ([`Hand`]).
 
 pub mod gamepad;
 pub mod keyboard;
@@ -23,7 +25,7 @@ pub enum InterventionDevice {
     Keyboard,
 }
 
-use crate::env::{Action, Observation};
+use crate::env::{ACTION_DIM, Action, Observation};
 
 /// Why an operator took over, logged at the first step of each takeover.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -81,5 +83,76 @@ pub trait InterventionSource {
     /// no takeover began, or when the source cannot know (a person; a needless takeover).
     fn deviation_onset_steps_before(&self) -> Option<u32> {
         None
+    }
+}
+
+/// The takeover rules every device a person holds shares: any input past the device's
+/// dead-band (`engaged`) takes over, letting go hands back (unless demonstrating, when the
+/// person always has the arm and an untouched device holds it), the gripper keeps its last
+/// command, and a device that goes away ends the takeover, warns once and holds the arm.
+#[derive(Debug, Clone)]
+pub struct Hand {
+    device: &'static str,
+    in_control: bool,
+    warned: bool,
+    started: Option<TakeoverReason>,
+    /// -1 closed, +1 open.
+    gripper: f64,
+    demonstrating: bool,
+}
+
+impl Hand {
+    /// `device` names it in the disconnect warning.
+    pub fn new(device: &'static str) -> Self {
+        Self { device, in_control: false, warned: false, started: None, gripper: -1.0, demonstrating: false }
+    }
+
+    pub fn demonstrating(&mut self, on: bool) {
+        self.demonstrating = on;
+    }
+
+    pub fn reset(&mut self) {
+        self.in_control = false;
+        self.started = None;
+    }
+
+    /// One control tick: the action the person commands, or `None` to let the policy's through.
+    /// `gripper`: a new gripper command this tick (-1 close, +1 open), if any.
+    pub fn tick(&mut self, connected: bool, engaged: bool, gripper: Option<f64>, twist: [f64; 6]) -> Option<Action> {
+        self.started = None;
+        let mut action = [0.0; ACTION_DIM];
+        if !connected {
+            if !self.warned {
+                tracing::warn!("the {} disconnected: the takeover ends and the arm holds until it is back", self.device);
+                self.warned = true;
+            }
+            self.in_control = false;
+            action[ACTION_DIM - 1] = self.gripper;
+            return Some(Action(action));
+        }
+        if !engaged && !self.demonstrating {
+            self.in_control = false;
+            return None;
+        }
+        if !self.in_control {
+            self.started = Some(TakeoverReason::Manual);
+            self.in_control = true;
+        }
+        if let Some(command) = gripper {
+            self.gripper = command;
+        }
+        action[..6].copy_from_slice(&twist);
+        action[ACTION_DIM - 1] = self.gripper;
+        Some(Action(action))
+    }
+
+    /// The gripper's last command.
+    pub fn gripper(&self) -> f64 {
+        self.gripper
+    }
+
+    /// `Manual` on the tick a takeover began.
+    pub fn takeover_reason(&self) -> Option<TakeoverReason> {
+        self.started
     }
 }

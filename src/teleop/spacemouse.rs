@@ -19,8 +19,8 @@ use std::sync::{Arc, Mutex};
 
 use serde::{Deserialize, Serialize};
 
-use super::{InterventionSource, TakeoverReason};
-use crate::env::{ACTION_DIM, Action, Observation};
+use super::{Hand, InterventionSource, TakeoverReason};
+use crate::env::{Action, Observation};
 
 pub const VENDOR_IDS: [u16; 2] = [0x046D, 0x256F];
 pub const WIRELESS: [(u16, u16); 2] = [(0x256F, 0xC62E), (0x256F, 0xC652)];
@@ -187,12 +187,7 @@ pub struct SpaceMouseOperator {
     config: SpaceMouseConfig,
     shared: Arc<Mutex<Shared>>,
     connected: Arc<AtomicBool>,
-    in_control: bool,
-    warned: bool,
-    started: Option<TakeoverReason>,
-    gripper: f64,
-    /// Recording demonstrations: the person is always in control (an untouched device holds).
-    demonstrating: bool,
+    hand: Hand,
 }
 
 impl SpaceMouseOperator {
@@ -221,12 +216,12 @@ impl SpaceMouseOperator {
                 c.store(false, Ordering::SeqCst);
             })
             .expect("spawn the SpaceMouse reader");
-        Ok(Self { config, shared, connected, in_control: false, warned: false, started: None, gripper: -1.0, demonstrating: false })
+        Ok(Self { config, shared, connected, hand: Hand::new("SpaceMouse") })
     }
 
     /// Always in control (recording demonstrations, `pact teleop`): an untouched device holds.
     pub fn demonstrating(mut self, on: bool) -> Self {
-        self.demonstrating = on;
+        self.hand.demonstrating(on);
         self
     }
 
@@ -245,45 +240,21 @@ impl SpaceMouseOperator {
 
 impl InterventionSource for SpaceMouseOperator {
     fn reset(&mut self, _seed: u64) {
-        self.in_control = false;
-        self.started = None;
+        self.hand.reset();
     }
 
     fn intervene(&mut self, _observation: &Observation, _policy_action: &Action) -> Option<Action> {
-        self.started = None;
-        if !self.connected() {
-            if !self.warned {
-                tracing::warn!("the SpaceMouse disconnected: the takeover ends and the arm holds until it is back");
-                self.warned = true;
-            }
-            self.in_control = false;
-            let mut hold = [0.0; ACTION_DIM];
-            hold[ACTION_DIM - 1] = self.gripper;
-            return Some(Action(hold));
-        }
         let readings = self.shared.lock().expect("spacemouse readings").readings;
-        if !self.config.engaged(&readings) && !self.demonstrating {
-            self.in_control = false;
-            return None;
-        }
-        if !self.in_control {
-            self.started = Some(TakeoverReason::Manual);
-            self.in_control = true;
-        }
-        if readings.buttons & 1 != 0 {
-            self.gripper = -1.0;
-        } else if readings.buttons & 2 != 0 {
-            self.gripper = 1.0;
-        }
-        let twist = self.config.twist(&readings);
-        let mut action = [0.0; ACTION_DIM];
-        action[..6].copy_from_slice(&twist);
-        action[ACTION_DIM - 1] = self.gripper;
-        Some(Action(action))
+        let gripper = match readings.buttons {
+            b if b & 1 != 0 => Some(-1.0),
+            b if b & 2 != 0 => Some(1.0),
+            _ => None,
+        };
+        self.hand.tick(self.connected(), self.config.engaged(&readings), gripper, self.config.twist(&readings))
     }
 
     fn takeover_reason(&self) -> Option<TakeoverReason> {
-        self.started
+        self.hand.takeover_reason()
     }
 }
 
@@ -384,17 +355,7 @@ mod tests {
     fn a_push_takes_over_and_a_disconnect_ends_it_and_holds() {
         let reports = vec![wired_translation(0, 300, 0), vec![3, 1]].into();
         let mut op = SpaceMouseOperator::spawn(SpaceMouseConfig::default(), ReportLayout::Wired, Box::new(Fixture(reports))).unwrap();
-        let obs = Observation {
-            tcp_in_base: nalgebra::Isometry3::identity(),
-            tcp_velocity_in_base: [0.0; 6],
-            gripper_width_m: 0.0,
-            gripper_closed: true,
-            joint_positions_rad: [0.0; 6],
-            task_features: Vec::new(),
-            contact_force_n: 0.0,
-            frames: Default::default(),
-            image_features: None,
-        };
+        let obs = Observation::at_rest();
         let first = loop {
             if let Some(a) = op.intervene(&obs, &Action::ZERO) {
                 break a;
