@@ -12,7 +12,7 @@ use serde_json::Value;
 use crate::config::Config;
 use crate::figure::{BandPoint, FigureError, Series, draw, panel, y_range};
 use crate::pact::Algo;
-use crate::report::stats::bootstrap_mean;
+use crate::report::figures::binned_band;
 
 /// Bins along env steps.
 pub const BINS: usize = 40;
@@ -163,18 +163,10 @@ pub fn configurations(dirs: &[PathBuf]) -> Result<Vec<Configuration>, CurvesErro
         .collect())
 }
 
-/// `metric` of a configuration in `BINS` even bins of [0, x_max]: the mean over its runs with
-/// a 95% bootstrap interval (a single run: the run itself).
+/// `metric` of a configuration in `BINS` even bins of [0, x_max]: the mean over its runs that
+/// got that far, with a 95% bootstrap interval (a single run: the run itself).
 pub fn banded(configuration: &Configuration, metric: Metric, x_max: u64) -> Vec<BandPoint> {
-    let width = x_max.div_ceil(BINS as u64).max(1);
-    (1..=BINS as u64)
-        .filter_map(|i| {
-            let (from, to) = ((i - 1) * width, i * width);
-            let values: Vec<f64> = configuration.runs.iter().filter(|r| r.env_steps() > from).filter_map(|r| r.value_in(metric, from, to)).collect();
-            let estimate = bootstrap_mean(&values)?;
-            Some(BandPoint { x: to as f64, mean: estimate.mean, low: estimate.low, high: estimate.high })
-        })
-        .collect()
+    binned_band(&configuration.runs, BINS, x_max, |r, from, to| if r.env_steps() > from { r.value_in(metric, from, to) } else { None })
 }
 
 /// Distinct colours, in order of configuration.

@@ -31,16 +31,23 @@ fn series(algo: Algo, points: Vec<BandPoint>) -> Series {
     Series { label: algo.name().to_string(), colour: colour(algo), points }
 }
 
-/// `value(run, bin start, bin end)` over the runs, at `CURVE_BINS` even steps of [0, budget].
-fn banded(runs: &[&Run], budget: u64, value: impl Fn(&Run, u64, u64) -> Option<f64>) -> Vec<BandPoint> {
-    let width = budget.div_ceil(CURVE_BINS as u64).max(1);
-    (1..=CURVE_BINS as u64)
+/// `value(run, bin start, bin end)` over `runs` in `bins` even bins of [0, x_max]: per bin, the
+/// mean over the runs that have a value there with its 95% bootstrap interval (one run: the
+/// run itself), at the bin's end. `pact report` and `pact plot` both draw these.
+pub fn binned_band<R>(runs: &[R], bins: usize, x_max: u64, value: impl Fn(&R, u64, u64) -> Option<f64>) -> Vec<BandPoint> {
+    let width = x_max.div_ceil(bins as u64).max(1);
+    (1..=bins as u64)
         .filter_map(|i| {
             let (from, to) = ((i - 1) * width, i * width);
             let values: Vec<f64> = runs.iter().filter_map(|r| value(r, from, to)).collect();
             bootstrap_mean(&values).map(|e| BandPoint { x: to as f64, mean: e.mean, low: e.low, high: e.high })
         })
         .collect()
+}
+
+/// [`binned_band`] of report runs at `CURVE_BINS` bins of [0, budget].
+fn banded(runs: &[&Run], budget: u64, value: impl Fn(&Run, u64, u64) -> Option<f64>) -> Vec<BandPoint> {
+    binned_band(runs, CURVE_BINS, budget, |r, from, to| value(r, from, to))
 }
 
 /// The operator's share of the steps of the episodes that ended in (from, to].
