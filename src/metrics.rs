@@ -63,14 +63,18 @@ impl MetricsLog {
         let mut value = serde_json::to_value(record).map_err(std::io::Error::other)?;
         if let serde_json::Value::Object(map) = &mut value {
             map.insert("kind".into(), kind.into());
-            let now = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0.0, |d| d.as_secs_f64());
-            map.insert("wall_time_s".into(), now.into());
+            map.insert("wall_time_s".into(), unix_s().into());
         }
         serde_json::to_writer(&mut self.writer, &value).map_err(std::io::Error::other)?;
         self.writer.write_all(b"\n")?;
         self.writer.flush()?;
         self.events.write_row(kind, &value)
     }
+}
+
+/// Now, as Unix time in seconds.
+fn unix_s() -> f64 {
+    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0.0, |d| d.as_secs_f64())
 }
 
 /// Whether a metrics line belongs to the run up to a checkpoint at `env_steps`. A line that

@@ -17,9 +17,10 @@
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
-use std::time::{SystemTime, UNIX_EPOCH};
 
 use prost::Message;
+
+use super::unix_s;
 
 /// Subdirectory of a run directory that holds the event files.
 pub const DIR: &str = "tensorboard";
@@ -181,7 +182,9 @@ impl EventWriter {
         }
         let step = step_of(row).unwrap_or(self.last_step);
         self.last_step = step;
-        self.write_event(Event { wall_time: unix_s(), step, what: Some(What::Summary(Summary { value })) })?;
+        // The row's own time (MetricsLog stamps it), so both files agree.
+        let wall_time = row.get("wall_time_s").and_then(serde_json::Value::as_f64).unwrap_or_else(unix_s);
+        self.write_event(Event { wall_time, step, what: Some(What::Summary(Summary { value })) })?;
         self.writer.flush()
     }
 
@@ -190,9 +193,6 @@ impl EventWriter {
     }
 }
 
-fn unix_s() -> f64 {
-    SystemTime::now().duration_since(UNIX_EPOCH).map_or(0.0, |d| d.as_secs_f64())
-}
 
 #[cfg(test)]
 mod tests {
