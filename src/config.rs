@@ -959,9 +959,6 @@ impl Config {
         if !(self.spacemouse.full_scale > 0.0 && (0.0..1.0).contains(&self.spacemouse.dead_band)) {
             return invalid("spacemouse.dead_band", "full_scale must be positive and dead_band in [0, 1)".into());
         }
-        if let Err(e) = self.gamepad.validate() {
-            return invalid("gamepad.axis_map", e.to_string());
-        }
         if !((0.0..1.0).contains(&self.gamepad.dead_band) && self.gamepad.gain.is_finite() && self.gamepad.gain > 0.0) {
             return invalid("gamepad.dead_band", "dead_band must be in [0, 1) and gain positive".into());
         }

@@ -24,7 +24,7 @@ use std::sync::{Arc, Mutex};
 
 use serde::{Deserialize, Serialize};
 
-use super::{Hand, InterventionSource, TakeoverReason};
+use super::{Hand, InterventionSource, TakeoverReason, spawn_reader};
 use crate::env::{Action, Observation};
 #[cfg(test)]
 use crate::env::ACTION_DIM;
@@ -146,7 +146,7 @@ pub struct GamepadConfig {
     /// For each twist component (dx, dy, dz, rx, ry, rz): the input it reads, `-` in front to
     /// flip it. The default: left stick forward = +x and left = +y, the triggers up and down,
     /// the right stick roll and pitch, the d-pad yaw.
-    pub axis_map: [String; 6],
+    pub axis_map: [SignedInput; 6],
     pub close_button: Button,
     pub open_button: Button,
     /// Marks the episode a success on the real arm (the Enter key's job).
@@ -159,7 +159,7 @@ impl Default for GamepadConfig {
             device: None,
             dead_band: 0.15,
             gain: 1.0,
-            axis_map: ["-left_y", "-left_x", "triggers", "right_x", "-right_y", "-hat_x"].map(String::from),
+            axis_map: ["-left_y", "-left_x", "triggers", "right_x", "-right_y", "-hat_x"].map(|entry| SignedInput::parse(entry).expect("the default map names inputs")),
             close_button: Button::South,
             open_button: Button::East,
             success_button: Button::Start,
@@ -177,15 +177,42 @@ pub enum GamepadError {
     Io { path: PathBuf, detail: String },
 }
 
-/// A signed input of `axis_map`.
-fn parse_axis(entry: &str) -> Result<(Input, f64), GamepadError> {
-    let (sign, name) = match entry.strip_prefix('-') {
-        Some(rest) => (-1.0, rest),
-        None => (1.0, entry),
-    };
-    Input::ALL.iter().find(|i| i.name() == name).map(|&i| (i, sign)).ok_or_else(|| {
-        GamepadError::BadAxis(entry.to_string(), Input::ALL.iter().map(|i| i.name()).collect::<Vec<_>>().join(", "))
-    })
+/// An entry of `axis_map`: an input, flipped when written with a leading `-`. Parsed once,
+/// when the config is read (a bad name is a config error naming it).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(try_from = "String", into = "String")]
+pub struct SignedInput {
+    pub input: Input,
+    pub flipped: bool,
+}
+
+impl SignedInput {
+    pub fn parse(entry: &str) -> Result<Self, GamepadError> {
+        let (flipped, name) = match entry.strip_prefix('-') {
+            Some(rest) => (true, rest),
+            None => (false, entry),
+        };
+        Input::ALL.iter().find(|i| i.name() == name).map(|&input| Self { input, flipped }).ok_or_else(|| {
+            GamepadError::BadAxis(entry.to_string(), Input::ALL.iter().map(|i| i.name()).collect::<Vec<_>>().join(", "))
+        })
+    }
+
+    fn sign(self) -> f64 {
+        if self.flipped { -1.0 } else { 1.0 }
+    }
+}
+
+impl TryFrom<String> for SignedInput {
+    type Error = GamepadError;
+    fn try_from(entry: String) -> Result<Self, GamepadError> {
+        Self::parse(&entry)
+    }
+}
+
+impl From<SignedInput> for String {
+    fn from(axis: SignedInput) -> String {
+        format!("{}{}", if axis.flipped { "-" } else { "" }, axis.input.name())
+    }
 }
 
 /// An axis's range as the device reports it.
@@ -272,20 +299,13 @@ impl Readings {
 }
 
 impl GamepadConfig {
-    pub fn validate(&self) -> Result<(), GamepadError> {
-        self.axis_map.iter().try_for_each(|entry| parse_axis(entry).map(|_| ()))
-    }
-
     fn dead_banded(&self, v: f64) -> f64 {
         if v.abs() < self.dead_band { 0.0 } else { (v - self.dead_band * v.signum()) / (1.0 - self.dead_band) }
     }
 
     /// The TCP twist (action units) the readings ask for: normalised, dead-banded, mapped.
     pub fn twist(&self, r: &Readings) -> [f64; 6] {
-        std::array::from_fn(|i| {
-            let (input, sign) = parse_axis(&self.axis_map[i]).expect("validated");
-            (self.dead_banded(r.input(input)) * sign * self.gain).clamp(-1.0, 1.0)
-        })
+        self.axis_map.map(|axis| (self.dead_banded(r.input(axis.input)) * axis.sign() * self.gain).clamp(-1.0, 1.0))
     }
 
     /// Whether the person is using the pad: a mapped axis beyond the dead-band, or a gripper
@@ -293,7 +313,7 @@ impl GamepadConfig {
     pub fn engaged(&self, r: &Readings) -> bool {
         r.pressed(self.close_button)
             || r.pressed(self.open_button)
-            || self.axis_map.iter().any(|entry| parse_axis(entry).is_ok_and(|(input, _)| r.input(input).abs() >= self.dead_band))
+            || self.axis_map.iter().any(|axis| r.input(axis.input).abs() >= self.dead_band)
     }
 }
 
@@ -361,22 +381,18 @@ pub struct GamepadOperator {
 impl GamepadOperator {
     /// Reads events from `source` (an evdev node, or recorded bytes in tests) on a named
     /// thread, with the axis ranges `ranges`; an error or end-of-file is a disconnect.
-    pub fn spawn(config: GamepadConfig, ranges: [Option<AbsRange>; ABS_COUNT], mut source: Box<dyn Read + Send>) -> Result<Self, GamepadError> {
-        config.validate()?;
+    pub fn spawn(config: GamepadConfig, ranges: [Option<AbsRange>; ABS_COUNT], mut source: Box<dyn Read + Send>) -> Self {
         let readings = Arc::new(Mutex::new(Readings { ranges, ..Readings::default() }));
-        let connected = Arc::new(AtomicBool::new(true));
-        let (r, c) = (readings.clone(), connected.clone());
-        std::thread::Builder::new()
-            .name("pact-gamepad".into())
-            .spawn(move || {
-                let mut record = [0u8; EVENT_BYTES];
-                while source.read_exact(&mut record).is_ok() {
-                    r.lock().expect("gamepad readings").apply(InputEvent::from_bytes(&record));
-                }
-                c.store(false, Ordering::SeqCst);
-            })
-            .expect("spawn the gamepad reader");
-        Ok(Self { config, readings, connected, hand: Hand::new("gamepad"), success: None })
+        let r = readings.clone();
+        let mut record = [0u8; EVENT_BYTES];
+        let connected = spawn_reader("gamepad", move || {
+            let read = source.read_exact(&mut record).is_ok();
+            if read {
+                r.lock().expect("gamepad readings").apply(InputEvent::from_bytes(&record));
+            }
+            read
+        });
+        Self { config, readings, connected, hand: Hand::new("gamepad"), success: None }
     }
 
     /// Opens `gamepad.device`, or the first gamepad `discover` finds.
@@ -387,7 +403,7 @@ impl GamepadOperator {
         };
         let file = std::fs::File::open(&path).map_err(|e| GamepadError::Io { path: path.clone(), detail: e.to_string() })?;
         let ranges = axis_ranges(&file);
-        Self::spawn(config, ranges, Box::new(file))
+        Ok(Self::spawn(config, ranges, Box::new(file)))
     }
 
     /// Always in control (recording demonstrations, `pact teleop`): an untouched pad holds.
@@ -492,9 +508,12 @@ mod tests {
 
     #[test]
     fn a_bad_axis_name_is_refused_by_name() {
-        let config = GamepadConfig { axis_map: ["-left_y", "-left_x", "triggers", "right_x", "-right_y", "dpad"].map(String::from), ..GamepadConfig::default() };
-        let err = config.validate().unwrap_err().to_string();
+        let text = "[gamepad]\naxis_map = [\"-left_y\", \"-left_x\", \"triggers\", \"right_x\", \"-right_y\", \"dpad\"]\n";
+        let err = crate::config::Config::from_toml_str(text, "pad.toml").unwrap_err().to_string();
         assert!(err.contains("\"dpad\"") && err.contains("hat_x"), "{err}");
+        // And a good map reads back as it was written.
+        let pad = crate::config::Config::from_toml_str(&text.replace("dpad", "-hat_x"), "pad.toml").unwrap().gamepad;
+        assert_eq!(pad.axis_map, GamepadConfig::default().axis_map);
     }
 
     #[test]
@@ -529,7 +548,6 @@ mod tests {
         let unplug = Arc::new(AtomicBool::new(false));
         let success = Arc::new(AtomicBool::new(false));
         let mut operator = GamepadOperator::spawn(GamepadConfig::default(), [None; ABS_COUNT], Box::new(Recorded(std::io::Cursor::new(bytes), unplug.clone())))
-            .unwrap()
             .marking_success(success.clone());
         let observation = Observation::at_rest();
         // Let the reader apply all three events first.

@@ -16,7 +16,7 @@ use std::time::{Duration, Instant};
 
 use serde::{Deserialize, Serialize};
 
-use super::{Hand, InterventionSource, TakeoverReason};
+use super::{Hand, InterventionSource, TakeoverReason, spawn_reader};
 use crate::env::{Action, Observation};
 #[cfg(test)]
 use crate::env::ACTION_DIM;
@@ -144,20 +144,15 @@ impl KeyboardOperator {
     /// tests); end-of-file or an error is a disconnect.
     pub fn spawn(config: KeyboardConfig, mut source: Box<dyn Read + Send>) -> Self {
         let presses = Arc::new(Mutex::new(Presses::default()));
-        let connected = Arc::new(AtomicBool::new(true));
-        let (p, c) = (presses.clone(), connected.clone());
-        std::thread::Builder::new()
-            .name("pact-keyboard".into())
-            .spawn(move || {
-                let mut byte = [0u8; 1];
-                while source.read_exact(&mut byte).is_ok() {
-                    if let Some(key) = key_of(byte[0]) {
-                        p.lock().expect("keyboard presses").press(key, Instant::now());
-                    }
-                }
-                c.store(false, Ordering::SeqCst);
-            })
-            .expect("spawn the keyboard reader");
+        let p = presses.clone();
+        let mut byte = [0u8; 1];
+        let connected = spawn_reader("keyboard", move || {
+            let read = source.read_exact(&mut byte).is_ok();
+            if let Some(key) = key_of(byte[0]).filter(|_| read) {
+                p.lock().expect("keyboard presses").press(key, Instant::now());
+            }
+            read
+        });
         Self {
             config,
             presses,

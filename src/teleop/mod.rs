@@ -156,3 +156,20 @@ impl Hand {
         self.started
     }
 }
+
+/// Runs `read_once` on a thread named `pact-<device>` until it returns false (the device's end
+/// of file or an error); the returned flag is true until then. Each person-held device reads
+/// its node this way, so a device that goes away always looks the same to [`Hand`].
+pub fn spawn_reader(device: &str, mut read_once: impl FnMut() -> bool + Send + 'static) -> std::sync::Arc<std::sync::atomic::AtomicBool> {
+    use std::sync::atomic::{AtomicBool, Ordering};
+    let connected = std::sync::Arc::new(AtomicBool::new(true));
+    let flag = connected.clone();
+    std::thread::Builder::new()
+        .name(format!("pact-{device}"))
+        .spawn(move || {
+            while read_once() {}
+            flag.store(false, Ordering::SeqCst);
+        })
+        .unwrap_or_else(|e| panic!("spawn the {device} reader: {e}"));
+    connected
+}

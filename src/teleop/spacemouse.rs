@@ -19,7 +19,7 @@ use std::sync::{Arc, Mutex};
 
 use serde::{Deserialize, Serialize};
 
-use super::{Hand, InterventionSource, TakeoverReason};
+use super::{Hand, InterventionSource, TakeoverReason, spawn_reader};
 use crate::env::{Action, Observation};
 
 pub const VENDOR_IDS: [u16; 2] = [0x046D, 0x256F];
@@ -196,26 +196,17 @@ impl SpaceMouseOperator {
     pub fn spawn(config: SpaceMouseConfig, layout: ReportLayout, mut source: Box<dyn Read + Send>) -> Result<Self, SpaceMouseError> {
         config.validate()?;
         let shared = Arc::new(Mutex::new(Shared::default()));
-        let connected = Arc::new(AtomicBool::new(true));
-        let (s, c) = (shared.clone(), connected.clone());
-        std::thread::Builder::new()
-            .name("pact-spacemouse".into())
-            .spawn(move || {
-                let mut buffer = [0u8; 64];
-                loop {
-                    match source.read(&mut buffer) {
-                        Ok(0) | Err(_) => break,
-                        Ok(n) => {
-                            let mut shared = s.lock().expect("spacemouse readings");
-                            if let Err(e) = apply_report(layout, &buffer[..n], &mut shared.readings) {
-                                tracing::warn!("SpaceMouse: {e}");
-                            }
-                        }
-                    }
+        let s = shared.clone();
+        let mut buffer = [0u8; 64];
+        let connected = spawn_reader("spacemouse", move || match source.read(&mut buffer) {
+            Ok(0) | Err(_) => false,
+            Ok(n) => {
+                if let Err(e) = apply_report(layout, &buffer[..n], &mut s.lock().expect("spacemouse readings").readings) {
+                    tracing::warn!("SpaceMouse: {e}");
                 }
-                c.store(false, Ordering::SeqCst);
-            })
-            .expect("spawn the SpaceMouse reader");
+                true
+            }
+        });
         Ok(Self { config, shared, connected, hand: Hand::new("SpaceMouse") })
     }
 
