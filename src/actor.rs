@@ -218,6 +218,7 @@ mod tests {
             gripper_closed: closed,
             frames: Default::default(),
             next_frames: Default::default(),
+            body_poses_in_world: None,
         }
     }
 

@@ -94,16 +94,69 @@ pub const HOME_POSE_RAD: [f64; ARM_DOF] = [0.0, 1.0, -1.6, 0.6, 0.0, 0.0];
 /// solving start poses of table-top tasks (j2 + j3 + j4 = pi/2 points the tool's +x down).
 pub const TOOL_DOWN_POSE_RAD: [f64; ARM_DOF] = [0.0, 1.963, -1.325, 0.933, 0.0, 0.0];
 
-/// Pose of the TCP in the base frame for joint positions `q_rad`, from the joint table alone.
-pub fn tcp_in_base(q_rad: &[f64; ARM_DOF]) -> Isometry3<f64> {
+/// The links forward kinematics places, base to tool: `arm_link1` .. `arm_link6`, then
+/// `gripper_link` (the MJCF's and the URDF's body names).
+pub const LINK_NAMES: [&str; ARM_DOF + 1] = ["arm_link1", "arm_link2", "arm_link3", "arm_link4", "arm_link5", "arm_link6", "gripper_link"];
+
+/// The base frame's name (the world frame of the simulation).
+pub const BASE_LINK: &str = "base_link";
+
+/// Pose of each of [`LINK_NAMES`] in the base frame for joint positions `q_rad`, from the
+/// joint table alone.
+pub fn link_poses_in_base(q_rad: &[f64; ARM_DOF]) -> [Isometry3<f64>; ARM_DOF + 1] {
+    let mut links = [Isometry3::identity(); ARM_DOF + 1];
     let mut pose = Isometry3::identity();
-    for (joint, &q) in JOINTS.iter().zip(q_rad) {
+    for (i, (joint, &q)) in JOINTS.iter().zip(q_rad).enumerate() {
         let origin = Translation3::from(Vector3::from(joint.origin_in_parent_m));
         let axis = nalgebra::Unit::new_normalize(Vector3::from(joint.axis));
         pose *= Isometry3::from_parts(origin, UnitQuaternion::from_axis_angle(&axis, q));
+        links[i] = pose;
     }
-    let tcp = Vector3::from(GRIPPER_IN_LINK6_M) + Vector3::from(TCP_IN_GRIPPER_M);
-    pose * Isometry3::from_parts(Translation3::from(tcp), UnitQuaternion::identity())
+    links[ARM_DOF] = pose * Translation3::from(Vector3::from(GRIPPER_IN_LINK6_M));
+    links
+}
+
+/// Pose of the TCP in the base frame for joint positions `q_rad`, from the joint table alone.
+pub fn tcp_in_base(q_rad: &[f64; ARM_DOF]) -> Isometry3<f64> {
+    link_poses_in_base(q_rad)[ARM_DOF] * Translation3::from(Vector3::from(TCP_IN_GRIPPER_M))
+}
+
+/// The arm as a kinematic URDF, written from the joint table: links, revolute joints with
+/// their axes and limits, the fixed gripper link. No meshes or inertials (the table has
+/// none); the `<mujoco>` element lets MuJoCo load it as it is (it bounds the missing masses)
+/// and other URDF readers skip it. Recordings carry it so viewers can draw the frame tree.
+pub fn urdf() -> String {
+    let mut xml = String::from("<?xml version=\"1.0\"?>\n<robot name=\"a1x\">\n");
+    xml.push_str("  <mujoco><compiler boundmass=\"0.001\" boundinertia=\"0.000001\" discardvisual=\"false\"/></mujoco>\n");
+    xml.push_str(&format!("  <link name=\"{BASE_LINK}\"/>\n"));
+    for name in LINK_NAMES {
+        xml.push_str(&format!("  <link name=\"{name}\"/>\n"));
+    }
+    let xyz = |v: [f64; 3]| format!("{} {} {}", v[0], v[1], v[2]);
+    for (i, joint) in JOINTS.iter().enumerate() {
+        let parent = if i == 0 { BASE_LINK } else { LINK_NAMES[i - 1] };
+        xml.push_str(&format!(
+            "  <joint name=\"{}\" type=\"revolute\">\n    <parent link=\"{parent}\"/>\n    <child link=\"{}\"/>\n    \
+             <origin xyz=\"{}\" rpy=\"0 0 0\"/>\n    <axis xyz=\"{}\"/>\n    \
+             <limit lower=\"{}\" upper=\"{}\" effort=\"{}\" velocity=\"{}\"/>\n  </joint>\n",
+            joint.name,
+            LINK_NAMES[i],
+            xyz(joint.origin_in_parent_m),
+            xyz(joint.axis),
+            joint.lower_rad,
+            joint.upper_rad,
+            joint.effort_limit_nm,
+            joint.velocity_limit_rad_per_s,
+        ));
+    }
+    xml.push_str(&format!(
+        "  <joint name=\"gripper_fixed\" type=\"fixed\">\n    <parent link=\"{}\"/>\n    <child link=\"{}\"/>\n    \
+         <origin xyz=\"{}\" rpy=\"0 0 0\"/>\n  </joint>\n</robot>\n",
+        LINK_NAMES[ARM_DOF - 1],
+        LINK_NAMES[ARM_DOF],
+        xyz(GRIPPER_IN_LINK6_M)
+    ));
+    xml
 }
 
 /// Clamps joint positions to the limits shrunk by `margin_rad`; returns whether any moved.

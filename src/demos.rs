@@ -50,6 +50,7 @@ pub fn record(
     }
     let mut operator = crate::robot::make_operator(config, expert, Mode::Demonstrate)?;
     let mut writer = RecordingWriter::create(path, &RunHeader::new("demo", config, env.spec()), overwrite)?.with_frames(config.vision.frame_recording());
+    writer.set_scene(env.body_shapes())?;
     let mut out = Demonstrations { episodes: Vec::new(), attempts: 0, interrupted: false };
     while out.episodes.len() < wanted && out.attempts < max_attempts {
         let seed = demo_seed(config.seed, out.attempts as u64);

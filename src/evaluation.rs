@@ -102,6 +102,9 @@ pub fn evaluate(
             Err(e) => tracing::warn!("recording the evaluation without camera frames: {e}"),
         }
     }
+    if let Some(writer) = outputs.record.as_deref_mut() {
+        writer.set_scene(env.body_shapes())?;
+    }
     let mut policy = SacPolicy::new(Arc::new(snapshot.clone()), snapshot.device.clone(), ActionMode::Mean);
     let (mut successes, mut steps, mut success_steps) = (0usize, 0usize, 0usize);
     for index in 0..episodes {

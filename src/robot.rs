@@ -66,6 +66,12 @@ impl Env for EmulatedArmEnv {
     fn attach_cameras(&mut self, cameras: &[crate::camera::CameraName], size_px: u32) -> Result<(), EnvError> {
         self.env.attach_cameras(cameras, size_px)
     }
+    fn body_shapes(&self) -> Option<std::sync::Arc<crate::env::bodies::BodyShapes>> {
+        self.env.body_shapes()
+    }
+    fn body_poses_in_world(&self) -> Option<crate::env::bodies::BodyPoses> {
+        self.env.body_poses_in_world()
+    }
 }
 
 /// An env and its task's expert, built together from one config.

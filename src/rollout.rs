@@ -131,6 +131,7 @@ pub fn run_episode_with(
         takeovers += takeover_start as u32;
         intervention_steps += intervention as u32;
 
+        let body_poses_in_world = env.body_poses_in_world();
         let outcome = env.step(&executed).map_err(env_error(step))?;
         episode_return += outcome.reward;
         steps.push(StepRecord {
@@ -156,6 +157,7 @@ pub fn run_episode_with(
             gripper_closed: observation.gripper_closed,
             frames: observation.frames.clone(),
             next_frames: outcome.observation.frames.clone(),
+            body_poses_in_world,
         });
         on_step(steps.last().expect("just pushed"));
         let done = outcome.done();

@@ -44,3 +44,49 @@ fn model_joint_limits_and_axes_follow_the_table() {
         assert_eq!(model.jnt_axis()[id], joint.axis, "{}", joint.name);
     }
 }
+
+#[test]
+fn the_generated_urdf_places_every_link_where_the_table_does() {
+    use mujoco_rs::prelude::*;
+    let model = std::sync::Arc::new(MjModel::from_xml_string(&arm::urdf()).expect("MuJoCo loads the URDF"));
+    let mut data = MjData::new(model.clone());
+    let mut rng = StdRng::seed_from_u64(11);
+    for _ in 0..50 {
+        let q: [f64; ARM_DOF] = std::array::from_fn(|i| rng.random_range(JOINTS[i].lower_rad..=JOINTS[i].upper_rad));
+        for (i, joint) in JOINTS.iter().enumerate() {
+            let j = model.name_to_id(MjtObjBase::mjOBJ_JOINT, joint.name).unwrap();
+            data.qpos_mut()[model.jnt_qposadr()[j] as usize] = q[i];
+        }
+        data.forward();
+        let poses = pact::env::bodies::poses_from_data(&data);
+        for (name, table) in arm::LINK_NAMES.iter().zip(arm::link_poses_in_base(&q)) {
+            // MuJoCo fuses a fixed joint's child into its parent: gripper_link is arm_link6
+            // plus the fixed offset.
+            let (body, offset) = match model.name_to_id(MjtObjBase::mjOBJ_BODY, name) {
+                Some(b) => (b, nalgebra::Isometry3::identity()),
+                None => (model.name_to_id(MjtObjBase::mjOBJ_BODY, arm::LINK_NAMES[ARM_DOF - 1]).unwrap(), nalgebra::Isometry3::translation(arm::GRIPPER_IN_LINK6_M[0], arm::GRIPPER_IN_LINK6_M[1], arm::GRIPPER_IN_LINK6_M[2])),
+            };
+            let urdf = poses[body] * offset;
+            assert!((urdf.translation.vector - table.translation.vector).norm() < 1e-9, "{name} at q = {q:?}");
+            assert!(urdf.rotation.angle_to(&table.rotation) < 1e-9, "{name} at q = {q:?}");
+        }
+    }
+}
+
+#[test]
+fn the_simulation_reports_each_link_where_the_table_puts_it() {
+    let config = Config::default();
+    let mut env = SimEnv::new(&config).unwrap();
+    let observation = pact::env::Env::reset(&mut env, 5).unwrap();
+    let shapes = pact::env::Env::body_shapes(&env).unwrap();
+    let poses = pact::env::Env::body_poses_in_world(&env).unwrap();
+    assert_eq!(poses.len(), shapes.names.len());
+    assert_eq!(shapes.names[0], pact::env::bodies::WORLD_FRAME);
+    let table = arm::link_poses_in_base(&observation.joint_positions_rad);
+    for (name, table) in arm::LINK_NAMES.iter().zip(table) {
+        let body = shapes.names.iter().position(|n| n == name).unwrap_or_else(|| panic!("no body {name}"));
+        assert!((poses[body].translation.vector - table.translation.vector).norm() < 1e-6, "{name}");
+    }
+    assert!(shapes.geoms.iter().any(|g| shapes.names[g.body] == "gripper_link"), "the gripper has a shape");
+    assert!(shapes.mjcf.as_deref().is_some_and(|x| x.contains("<mujoco")), "the composed scene is kept");
+}

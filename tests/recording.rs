@@ -10,6 +10,16 @@ use pact::recording::{self, Episode, RecordingError, RecordingWriter, RunHeader}
 use pact::rollout::{derive_seed, run_episode};
 use pact::teleop::scripted::{Mode, ScriptedOperator};
 
+/// The episodes as the reader returns them: body poses go to the 3D channels, not back into
+/// step records.
+fn as_read(episodes: &[Episode]) -> Vec<Episode> {
+    let mut episodes = episodes.to_vec();
+    for step in episodes.iter_mut().flat_map(|e| e.steps.iter_mut()) {
+        step.body_poses_in_world = None;
+    }
+    episodes
+}
+
 fn episodes(count: u64) -> (RunHeader, Vec<Episode>) {
     let config = Config::default();
     let (mut env, expert) = SimEnv::with_expert(&config).unwrap();
@@ -35,6 +45,9 @@ fn episodes(count: u64) -> (RunHeader, Vec<Episode>) {
 
 fn write(path: &Path, header: &RunHeader, episodes: &[Episode]) -> RecordingWriter {
     let mut writer = RecordingWriter::create(path, header, false).unwrap();
+    // With the 3D scene, so crash recovery is tested on files with attachments and the
+    // Foxglove channels too.
+    writer.set_scene(SimEnv::new(&Config::default()).unwrap().body_shapes()).unwrap();
     for episode in episodes {
         writer.write_episode(&episode.steps, &episode.summary).unwrap();
     }
@@ -56,7 +69,7 @@ fn a_recording_round_trips_exactly() {
     write(&path, &header, &episodes).finish().unwrap();
     let read = recording::read(&path, false).unwrap();
     assert_eq!(read.header, header);
-    assert_eq!(read.episodes, episodes);
+    assert_eq!(read.episodes, as_read(&episodes));
     assert!(read.truncation.is_none());
     // Supervised random-policy episodes carry both actions and the intervention flags.
     assert!(read.episodes.iter().flat_map(|e| &e.steps).any(|s| s.intervention && s.policy_action.is_some()));
@@ -79,7 +92,7 @@ fn a_crash_mid_recording_loses_at_most_the_episode_in_progress() {
     assert!(message.contains("copy.mcap") && message.contains("--recover"), "{message}");
 
     let recovered = recording::read(&crashed, true).unwrap();
-    assert_eq!(recovered.episodes, episodes);
+    assert_eq!(recovered.episodes, as_read(&episodes));
     assert!(recovered.truncation.is_some());
 }
 
@@ -98,7 +111,7 @@ fn a_file_cut_anywhere_recovers_a_prefix_of_whole_episodes() {
         match recording::read(&cut_path, true) {
             Ok(recording) => {
                 let n = recording.episodes.len();
-                assert_eq!(recording.episodes[..], episodes[..n], "cut at {fraction}");
+                assert_eq!(recording.episodes[..], as_read(&episodes)[..n], "cut at {fraction}");
                 recovered_counts.push(n);
             }
             Err(RecordingError::Corrupt { .. }) => panic!("a cut file must be recoverable, not corrupt (cut at {fraction})"),

@@ -18,6 +18,7 @@ pub fn run(settings: &RolloutSettings) -> anyhow::Result<()> {
     let mut policy = settings.policy.build();
     let header = RunHeader::new("rollout", config, env.spec());
     let mut writer = RecordingWriter::create(&settings.output.path, &header, settings.output.overwrite)?;
+    writer.set_scene(env.body_shapes())?;
     let stop = crate::interrupt::flag();
     println!(
         "{} episodes of a {} policy on {}{} -> {}",

@@ -9,6 +9,7 @@
 //!   reach the arm, and the step reports that it clipped;
 //! - the state vector layout is [`Observation::state_vector`], documented there.
 
+pub mod bodies;
 pub mod gripper;
 pub mod real;
 pub mod sim;
@@ -266,6 +267,15 @@ pub trait Env {
     /// of `cameras`.
     fn attach_cameras(&mut self, _cameras: &[CameraName], _size_px: u32) -> Result<(), EnvError> {
         Err(EnvError::NoCameras)
+    }
+    /// The bodies and shapes a 3D viewer draws ([`bodies`]); `None` where the env cannot say.
+    fn body_shapes(&self) -> Option<std::sync::Arc<bodies::BodyShapes>> {
+        None
+    }
+    /// Every body's pose in the world frame as of the last reset or step, in
+    /// [`body_shapes`](Env::body_shapes)' order; `None` where the env cannot say.
+    fn body_poses_in_world(&self) -> Option<bodies::BodyPoses> {
+        None
     }
 }
 

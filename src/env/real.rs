@@ -22,6 +22,7 @@ use nalgebra::{Isometry3, Vector3};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 
+use super::bodies::{self, BodyPoses, BodyShapes};
 use super::gripper::GripperCommand;
 use super::{Action, Env, EnvError, EnvSpec, Frames, Observation, StepOutcome};
 use crate::camera::{Camera, CameraDevices, CameraName, Frame, convert};
@@ -105,6 +106,15 @@ const ARRIVED_RAD: f64 = 2e-3;
 /// Legs a reset may take (each up to the safety layer's joint step): ample for any start pose.
 const MAX_RESET_LEGS: usize = 20;
 
+/// The arm's links and their shapes, compiled from the arm's MJCF the first time a recording
+/// asks (`None`, with a warning, if that fails: recordings then carry no 3D scene).
+static ARM_LINK_SHAPES: std::sync::LazyLock<Option<Arc<BodyShapes>>> = std::sync::LazyLock::new(|| {
+    BodyShapes::arm_links(crate::task::scene::ARM_MJCF)
+        .map(Arc::new)
+        .map_err(|e| tracing::warn!("the arm's shapes for recordings: {e}"))
+        .ok()
+});
+
 pub struct RealArmEnv {
     driver: Box<dyn ArmDriver>,
     safety: SafetyLayer,
@@ -119,6 +129,8 @@ pub struct RealArmEnv {
     step_index: Option<usize>,
     next_tick: Instant,
     last_tcp: Option<(Instant, Isometry3<f64>)>,
+    /// The joints of the last observation, for the links' poses.
+    last_q_rad: Option<[f64; ARM_DOF]>,
     /// The gripper's commanded state (true = closed); insertion starts closed on its peg.
     gripper_closed: bool,
     last_reset: serde_json::Value,
@@ -149,6 +161,7 @@ impl RealArmEnv {
             step_index: None,
             next_tick: Instant::now(),
             last_tcp: None,
+            last_q_rad: None,
             gripper_closed: true,
             last_reset: serde_json::Value::Null,
             stop: Arc::new(AtomicBool::new(false)),
@@ -222,6 +235,7 @@ impl RealArmEnv {
             _ => [0.0; 6],
         };
         self.last_tcp = Some((now, tcp));
+        self.last_q_rad = Some(state.q_rad);
         let d = self.tip_in_base(&tcp) - self.hole_top_in_base();
         let yaw_error = wrap_quarter_turn(tool_yaw_rad(&tcp.rotation));
         Ok(Observation {
@@ -316,6 +330,15 @@ fn driver_error(e: DriverError) -> EnvError {
 impl Env for RealArmEnv {
     fn spec(&self) -> &EnvSpec {
         &self.spec
+    }
+
+    /// The links forward kinematics places; the task's objects are not measured.
+    fn body_shapes(&self) -> Option<Arc<BodyShapes>> {
+        ARM_LINK_SHAPES.clone()
+    }
+
+    fn body_poses_in_world(&self) -> Option<BodyPoses> {
+        self.last_q_rad.as_ref().map(bodies::arm_link_poses)
     }
 
     /// Moves to a start pose drawn from the seed (as in simulation: the peg tip above the

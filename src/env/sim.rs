@@ -12,6 +12,7 @@ use nalgebra::{Isometry3, Matrix3, Matrix6, Rotation3, Translation3, UnitQuatern
 use rand::SeedableRng;
 use rand::rngs::StdRng;
 
+use super::bodies::{self, BodyPoses, BodyShapes};
 use super::gripper::GripperCommand;
 use super::{Action, Env, EnvError, EnvSpec, Observation, PROPRIO_DIM, ROBOT_STATE_NAMES, StepOutcome};
 use crate::arm::{self, ARM_DOF, FINGER_TRAVEL_M, JOINTS};
@@ -84,6 +85,8 @@ pub struct SimEnv {
     control_period_s: f64,
     /// The gripper's commanded state (true = closed); fixed closed for tasks that lock it.
     gripper_closed: bool,
+    /// The compiled scene's bodies and shapes, with the composed MJCF.
+    body_shapes: Arc<BodyShapes>,
     /// Cameras rendered into every observation, once attached (the renderer lives here, on
     /// the thread that steps the env, since its OpenGL context may not move).
     #[cfg(feature = "render")]
@@ -99,6 +102,7 @@ impl SimEnv {
             .map_err(EnvError::Model)?;
         let model = Arc::new(MjModel::from_xml_string(&xml).map_err(|e| EnvError::Model(e.to_string()))?);
         task.bind(&model)?;
+        let body_shapes = Arc::new(BodyShapes::from_model(&model, Some(xml)));
         let ids = ArmIds::find(&model)?;
         let mut state_names: Vec<String> = ROBOT_STATE_NAMES.iter().map(|s| s.to_string()).collect();
         state_names.extend(task.feature_names().iter().map(|s| s.to_string()));
@@ -124,6 +128,7 @@ impl SimEnv {
             safety: SafetyLayer::new(config.safety.clone(), config.workspace.clone()),
             control_period_s: 1.0 / config.control.control_hz,
             gripper_closed: true,
+            body_shapes,
             #[cfg(feature = "render")]
             cameras: None,
         };
@@ -341,5 +346,13 @@ impl Env for SimEnv {
 
     fn safety_counts(&self) -> Option<SafetyCounts> {
         Some(self.safety.counts())
+    }
+
+    fn body_shapes(&self) -> Option<Arc<BodyShapes>> {
+        Some(self.body_shapes.clone())
+    }
+
+    fn body_poses_in_world(&self) -> Option<BodyPoses> {
+        Some(bodies::poses_from_data(&self.data))
     }
 }

@@ -624,6 +624,7 @@ mod tests {
             gripper_closed: false,
             frames: Default::default(),
             next_frames: Default::default(),
+            body_poses_in_world: None,
         }
     }
 

@@ -39,6 +39,16 @@ pub enum SegmentKind {
     Fallback,
 }
 
+impl SegmentKind {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            SegmentKind::Recovered => "recovered",
+            SegmentKind::Unrecovered => "unrecovered",
+            SegmentKind::Fallback => "fallback",
+        }
+    }
+}
+
 /// A candidate suboptimal segment [start, end] (t_a, t_r, inclusive) before the intervention
 /// point `intervention_step` (t_h).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]

@@ -77,28 +77,6 @@ pub fn compressed_image(camera: CameraName, jpeg: &[u8], time_ns: u64) -> Value 
     })
 }
 
-/// Foxglove's `foxglove.CompressedImage` JSON schema.
-pub fn compressed_image_schema() -> Value {
-    json!({
-        "title": "foxglove.CompressedImage",
-        "description": "A compressed image",
-        "type": "object",
-        "properties": {
-            "timestamp": {
-                "type": "object",
-                "title": "time",
-                "properties": {
-                    "sec": { "type": "integer", "minimum": 0 },
-                    "nsec": { "type": "integer", "minimum": 0, "maximum": 999999999 }
-                }
-            },
-            "frame_id": { "type": "string" },
-            "data": { "type": "string", "contentEncoding": "base64" },
-            "format": { "type": "string" }
-        }
-    })
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -15,6 +15,7 @@
 //! and flushed before `write_episode` returns. A crash therefore loses at most the episode in
 //! progress, and the reader recovers every complete episode from a truncated file.
 
+pub mod foxglove;
 pub mod images;
 mod reader;
 mod schema;
@@ -85,6 +86,14 @@ pub struct PoseRecord {
     pub quaternion_wxyz: [f64; 4],
 }
 
+impl PoseRecord {
+    pub fn isometry(&self) -> nalgebra::Isometry3<f64> {
+        let [w, x, y, z] = self.quaternion_wxyz;
+        let rotation = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z));
+        nalgebra::Isometry3::from_parts(nalgebra::Translation3::from(nalgebra::Vector3::from(self.position_m)), rotation)
+    }
+}
+
 impl From<&nalgebra::Isometry3<f64>> for PoseRecord {
     fn from(pose: &nalgebra::Isometry3<f64>) -> Self {
         let p = pose.translation.vector;
@@ -147,6 +156,10 @@ pub struct StepRecord {
     /// observation the episode ended on), so a pixel state s_{t+1} can be encoded. Not recorded.
     #[serde(skip)]
     pub next_frames: crate::env::Frames,
+    /// Every body's pose in the world frame at s_t (the env's `body_poses_in_world`), for the
+    /// recording's 3D channels ([`foxglove`]). Not in the step message.
+    #[serde(skip)]
+    pub body_poses_in_world: Option<crate::env::bodies::BodyPoses>,
 }
 
 /// How an episode was driven.

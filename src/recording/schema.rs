@@ -82,11 +82,73 @@ pub fn episode() -> Value {
 }
 
 pub fn metrics() -> Value {
+    metrics_declared(&[])
+}
+
+/// The `pact.Metrics` schema with each kind's fields declared, inferred from one sample record
+/// of each kind (`(kind, record)`), so viewers can offer the fields by name (Foxglove's plot
+/// panel autocompletes message paths from the schema). Only `kind` is required: rows of
+/// different kinds carry different fields.
+pub fn metrics_declared(samples: &[(&str, Value)]) -> Value {
+    let mut properties = serde_json::Map::new();
+    let kinds: Vec<&str> = samples.iter().map(|(kind, _)| *kind).collect();
+    let mut kind = json!({ "type": "string", "description": "which record: update, progress, annotation, eval_curve, ..." });
+    if !kinds.is_empty() {
+        kind["enum"] = json!(kinds);
+    }
+    properties.insert("kind".into(), kind);
+    for (_, sample) in samples {
+        if let Value::Object(fields) = sample {
+            for (name, value) in fields {
+                properties.entry(name.clone()).or_insert_with(|| infer(value));
+            }
+        }
+    }
     json!({
         "title": "pact.Metrics",
         "type": "object",
-        "description": "one training metrics record; `kind` says which (update, episode, eval)",
-        "properties": { "kind": { "type": "string" } },
+        "description": "one training metrics record; `kind` says which",
+        "properties": properties,
         "required": ["kind"]
     })
+}
+
+/// The JSON Schema type of a sample value (a null, an `Option` that was `None`, allows any).
+fn infer(value: &Value) -> Value {
+    match value {
+        Value::Null => json!({}),
+        Value::Bool(_) => json!({ "type": "boolean" }),
+        Value::Number(n) if n.is_f64() => json!({ "type": "number" }),
+        Value::Number(_) => json!({ "type": "integer" }),
+        Value::String(_) => json!({ "type": "string" }),
+        Value::Array(items) => match items.first() {
+            Some(first) => json!({ "type": "array", "items": infer(first) }),
+            None => json!({ "type": "array" }),
+        },
+        Value::Object(fields) => {
+            let properties: serde_json::Map<String, Value> = fields.iter().map(|(k, v)| (k.clone(), infer(v))).collect();
+            json!({ "type": "object", "properties": properties })
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn declared_metrics_fields_take_their_types_from_the_samples() {
+        let schema = metrics_declared(&[
+            ("update", json!({ "critic_loss": 0.0, "learner_steps": 3u64, "kind": "update" })),
+            ("progress", json!({ "success_rate_last20": 0.5, "learner_steps": 1u64, "eval": null, "segments": [{ "start": 1u64 }] })),
+        ]);
+        let p = &schema["properties"];
+        assert_eq!(p["kind"]["enum"], json!(["update", "progress"]));
+        assert_eq!(p["critic_loss"]["type"], "number", "a float field is a number even at 0.0");
+        assert_eq!(p["learner_steps"]["type"], "integer");
+        assert_eq!(p["success_rate_last20"]["type"], "number");
+        assert_eq!(p["eval"], json!({}), "a None sample allows anything");
+        assert_eq!(p["segments"]["items"]["properties"]["start"]["type"], "integer");
+        assert_eq!(schema["required"], json!(["kind"]));
+    }
 }

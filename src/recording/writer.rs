@@ -5,6 +5,7 @@ use std::path::{Path, PathBuf};
 
 use mcap::records::MessageHeader;
 
+use super::foxglove::{self, StepNote};
 use super::images::{self, FrameRecording};
 use super::{EPISODE_TOPIC, EpisodeSummary, METRICS_TOPIC, RUN_TOPIC, RecordingError, RunHeader, STEP_TOPIC, StepRecord, schema};
 
@@ -14,7 +15,8 @@ pub struct RecordingWriter {
     writer: mcap::Writer<BufWriter<File>>,
     step_channel: u16,
     episode_channel: u16,
-    metrics_channel: u16,
+    /// Added with the first metrics record, or by [`Self::declare_metrics`].
+    metrics_channel: Option<u16>,
     sequence: u32,
     /// Message time: run time at the control rate, so recordings are deterministic.
     step_period_ns: u64,
@@ -24,6 +26,16 @@ pub struct RecordingWriter {
     /// The CompressedImage schema and each camera's channel, added with the first frame.
     image_schema: Option<u16>,
     camera_channels: Vec<(crate::camera::CameraName, u16)>,
+    tcp_channel: u16,
+    log_channel: u16,
+    /// The env's bodies and the transforms and scene channels, once [`Self::with_scene`] gave them.
+    scene: Option<SceneChannels>,
+}
+
+struct SceneChannels {
+    shapes: std::sync::Arc<crate::env::bodies::BodyShapes>,
+    transforms: u16,
+    scene: u16,
 }
 
 impl RecordingWriter {
@@ -38,22 +50,21 @@ impl RecordingWriter {
             .library(format!("pact {}", env!("CARGO_PKG_VERSION")))
             .create(BufWriter::new(file))
             .map_err(mcap_error)?;
-        let mut channel = |topic: &str, name: &str, schema: serde_json::Value| -> Result<u16, RecordingError> {
-            let schema_id = writer
-                .add_schema(name, "jsonschema", schema.to_string().as_bytes())
-                .map_err(mcap_error)?;
+        let mut channel = |topic: &str, name: &str, schema: &str| -> Result<u16, RecordingError> {
+            let schema_id = writer.add_schema(name, "jsonschema", schema.as_bytes()).map_err(mcap_error)?;
             writer.add_channel(schema_id, topic, "json", &BTreeMap::new()).map_err(mcap_error)
         };
-        let run_channel = channel(RUN_TOPIC, "pact.RunHeader", schema::run_header())?;
-        let step_channel = channel(STEP_TOPIC, "pact.Step", schema::step())?;
-        let episode_channel = channel(EPISODE_TOPIC, "pact.Episode", schema::episode())?;
-        let metrics_channel = channel(METRICS_TOPIC, "pact.Metrics", schema::metrics())?;
+        let run_channel = channel(RUN_TOPIC, "pact.RunHeader", &schema::run_header().to_string())?;
+        let step_channel = channel(STEP_TOPIC, "pact.Step", &schema::step().to_string())?;
+        let episode_channel = channel(EPISODE_TOPIC, "pact.Episode", &schema::episode().to_string())?;
+        let tcp_channel = channel(foxglove::TCP_TOPIC, foxglove::POSE_IN_FRAME.0, foxglove::POSE_IN_FRAME.1)?;
+        let log_channel = channel(foxglove::LOG_TOPIC, foxglove::LOG.0, foxglove::LOG.1)?;
         let mut this = Self {
             path: path.to_path_buf(),
             writer,
             step_channel,
             episode_channel,
-            metrics_channel,
+            metrics_channel: None,
             sequence: 0,
             step_period_ns: (1e9 / header.control_hz).round() as u64,
             // Message times are the recording's start on the wall clock plus run time at the
@@ -63,6 +74,9 @@ impl RecordingWriter {
             frames: FrameRecording::default(),
             image_schema: None,
             camera_channels: Vec::new(),
+            tcp_channel,
+            log_channel,
+            scene: None,
         };
         this.write_json(run_channel, header)?;
         this.flush()?;
@@ -76,6 +90,42 @@ impl RecordingWriter {
         self
     }
 
+    /// From now on each episode also carries the env's 3D scene: every body's pose per step
+    /// (from the steps' `body_poses_in_world`) and the bodies' shapes at its start. The scene's
+    /// MJCF (a simulated task) and the arm's URDF are attached to the file. `None` or an empty
+    /// scene (an env that cannot say) records the TCP and log channels only. Once set, later
+    /// calls keep the first scene (one file, one env).
+    pub fn set_scene(&mut self, shapes: Option<std::sync::Arc<crate::env::bodies::BodyShapes>>) -> Result<(), RecordingError> {
+        let Some(shapes) = shapes.filter(|s| !s.is_empty() && self.scene.is_none()) else {
+            return Ok(());
+        };
+        let (transforms, scene) = Self::add_scene(&mut self.writer, &shapes, self.time_ns).map_err(|e| self.error(e))?;
+        self.scene = Some(SceneChannels { shapes, transforms, scene });
+        self.flush()
+    }
+
+    /// The attachments and the two scene channels of [`Self::with_scene`].
+    fn add_scene(writer: &mut mcap::Writer<BufWriter<File>>, shapes: &crate::env::bodies::BodyShapes, now_ns: u64) -> Result<(u16, u16), mcap::McapError> {
+        let mut attach = |name: &str, data: &[u8]| {
+            writer.attach(&mcap::Attachment {
+                log_time: now_ns,
+                create_time: now_ns,
+                name: name.to_string(),
+                media_type: "application/xml".to_string(),
+                data: std::borrow::Cow::Borrowed(data),
+            })
+        };
+        if let Some(mjcf) = &shapes.mjcf {
+            attach("scene.xml", mjcf.as_bytes())?;
+        }
+        attach("a1x.urdf", crate::arm::urdf().as_bytes())?;
+        let mut channel = |topic: &str, (name, schema): (&str, &str)| {
+            let id = writer.add_schema(name, "jsonschema", schema.as_bytes())?;
+            writer.add_channel(id, topic, "json", &BTreeMap::new())
+        };
+        Ok((channel(foxglove::TRANSFORMS_TOPIC, foxglove::FRAME_TRANSFORMS)?, channel(foxglove::SCENE_TOPIC, foxglove::SCENE_UPDATE)?))
+    }
+
     pub fn path(&self) -> &Path {
         &self.path
     }
@@ -86,8 +136,33 @@ impl RecordingWriter {
 
     /// Writes an episode's steps and summary, then closes the chunk and flushes the file.
     pub fn write_episode(&mut self, steps: &[StepRecord], summary: &EpisodeSummary) -> Result<(), RecordingError> {
+        self.write_episode_with_notes(steps, summary, &[])
+    }
+
+    /// [`Self::write_episode`], with `notes` on the log channel at their steps beside the lines
+    /// the steps imply ([`foxglove::step_notes`]).
+    pub fn write_episode_with_notes(&mut self, steps: &[StepRecord], summary: &EpisodeSummary, notes: &[StepNote]) -> Result<(), RecordingError> {
+        if let Some(scene) = &self.scene {
+            let message = foxglove::scene_update(&scene.shapes, self.time_ns);
+            self.write_json(scene.scene, &message)?;
+        }
+        let mut notes: Vec<StepNote> = foxglove::step_notes(steps).into_iter().chain(notes.iter().cloned()).collect();
+        notes.sort_by_key(|n| n.step);
+        let mut notes = notes.into_iter().peekable();
         for step in steps {
+            while let Some(note) = notes.next_if(|n| n.step <= step.step) {
+                let message = foxglove::log(note.level, &note.message, self.time_ns);
+                self.write_json(self.log_channel, &message)?;
+            }
             self.write_json(self.step_channel, step)?;
+            let tcp = foxglove::pose_in_frame(crate::env::bodies::WORLD_FRAME, &step.tcp_in_base.isometry(), self.time_ns);
+            self.write_json(self.tcp_channel, &tcp)?;
+            if let (Some(scene), Some(poses)) = (&self.scene, &step.body_poses_in_world)
+                && poses.len() == scene.shapes.names.len()
+            {
+                let message = foxglove::frame_transforms(&scene.shapes, poses, self.time_ns);
+                self.write_json(scene.transforms, &message)?;
+            }
             if self.frames.records(step.step) {
                 for (camera, frame) in step.frames.iter() {
                     let channel = self.camera_channel(*camera)?;
@@ -103,6 +178,23 @@ impl RecordingWriter {
         Ok(())
     }
 
+    /// Declares the fields of the metrics records this file will carry, from one sample record
+    /// of each kind, in the metrics channel's schema ([`schema::metrics_declared`]). Call it
+    /// before the first metrics record: the channel's schema is fixed once a record uses it.
+    pub fn declare_metrics(&mut self, samples: &[(&str, serde_json::Value)]) -> Result<(), RecordingError> {
+        if self.metrics_channel.is_some() {
+            return Err(RecordingError::Write { path: self.path.clone(), detail: "metrics declared after the first metrics record".into() });
+        }
+        self.add_metrics_channel(&schema::metrics_declared(samples)).map(|_| ())
+    }
+
+    fn add_metrics_channel(&mut self, schema: &serde_json::Value) -> Result<u16, RecordingError> {
+        let id = self.writer.add_schema("pact.Metrics", "jsonschema", schema.to_string().as_bytes()).map_err(|e| self.error(e))?;
+        let channel = self.writer.add_channel(id, METRICS_TOPIC, "json", &BTreeMap::new()).map_err(|e| self.error(e))?;
+        self.metrics_channel = Some(channel);
+        Ok(channel)
+    }
+
     /// Writes one metrics record (a JSON object; `kind` is added) at the current run time. It
     /// reaches the disk with the next episode.
     pub fn write_metrics<T: serde::Serialize>(&mut self, kind: &str, record: &T) -> Result<(), RecordingError> {
@@ -110,7 +202,11 @@ impl RecordingWriter {
         if let serde_json::Value::Object(map) = &mut value {
             map.insert("kind".into(), kind.into());
         }
-        self.write_json(self.metrics_channel, &value)
+        let channel = match self.metrics_channel {
+            Some(channel) => channel,
+            None => self.add_metrics_channel(&schema::metrics())?,
+        };
+        self.write_json(channel, &value)
     }
 
     /// Writes the summary section and footer. Without it the file still holds every episode
@@ -134,8 +230,8 @@ impl RecordingWriter {
         let schema = match self.image_schema {
             Some(id) => id,
             None => {
-                let schema = images::compressed_image_schema().to_string();
-                let id = self.writer.add_schema("foxglove.CompressedImage", "jsonschema", schema.as_bytes()).map_err(|e| self.error(e))?;
+                let (name, schema) = foxglove::COMPRESSED_IMAGE;
+                let id = self.writer.add_schema(name, "jsonschema", schema.as_bytes()).map_err(|e| self.error(e))?;
                 *self.image_schema.insert(id)
             }
         };

@@ -281,7 +281,8 @@ pub fn train(settings: &TrainSettings, observer: &mut dyn TrainObserver, should_
     }
     let episodes_path = fresh_path(&settings.run_dir, "episodes", Some("mcap"));
     let header = RunHeader::new("train", &config, &pixel_encoder.as_ref().map_or_else(|| env.spec().clone(), |e| e.env_spec(env.spec())));
-    let episodes_log = RecordingWriter::create(&episodes_path, &header, false)?;
+    let mut episodes_log = RecordingWriter::create(&episodes_path, &header, false)?;
+    episodes_log.set_scene(env.body_shapes())?;
     let mut run = Run::open(&config, &settings.run_dir, metrics, episodes_log, progress, receipts)?;
     observer.on_message(&format!("algorithm: {}", Algo::of(&config.pact)));
     observer.on_start(config.training.max_env_steps, &run.progress);

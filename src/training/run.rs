@@ -246,6 +246,43 @@ pub(super) struct Run {
     per_actor: BTreeMap<u32, Recent>,
 }
 
+/// A log line at the start t_a of each detected segment, for the recording's log channel.
+fn segment_notes(annotation: &EpisodeAnnotation) -> Vec<crate::recording::foxglove::StepNote> {
+    annotation
+        .segments
+        .iter()
+        .map(|s| crate::recording::foxglove::StepNote {
+            step: s.segment.start as u32,
+            level: crate::recording::foxglove::LogLevel::Info,
+            message: format!(
+                "episode {}: {} suboptimal segment [{}, {}] before the takeover at step {}",
+                annotation.episode,
+                s.segment.kind.as_str(),
+                s.segment.start,
+                s.segment.end,
+                s.segment.intervention_step
+            ),
+        })
+        .collect()
+}
+
+/// One sample record of each kind a run writes to its recording's metrics channel, so the
+/// channel's schema names their fields.
+fn metrics_samples(window: usize) -> Vec<(&'static str, serde_json::Value)> {
+    fn value<T: Serialize>(record: &T) -> serde_json::Value {
+        serde_json::to_value(record).expect("metrics serialise")
+    }
+    let report = EvalReport { episodes: 0, successes: 0, success_rate: 0.0, mean_length: 0.0, mean_success_length: 0.0 };
+    let eval = EvalPoint { env_steps: 0, learner_steps: 0, wall_s: 0.0, report, online_success_rate: Some(0.0) };
+    let annotation = EpisodeAnnotation { episode: 0, progress: vec![0.0], segments: Vec::new(), pairs: Vec::new() };
+    vec![
+        ("update", value(&UpdateRecord { learner_steps: 0, env_steps: 0, metrics: &UpdateMetrics::default() })),
+        ("progress", value(&Progress { window, ..Progress::default() })),
+        ("eval_curve", value(&eval)),
+        ("annotation", value(&annotation)),
+    ]
+}
+
 impl Run {
     /// Opens the run's record at `progress` (zeros, or a resumed checkpoint's counts), logging
     /// to `metrics` and `episodes_log`; a resumed run keeps the best checkpoint it had (a fresh
@@ -254,10 +291,11 @@ impl Run {
         config: &Config,
         run_dir: &Path,
         metrics: MetricsLog,
-        episodes_log: RecordingWriter,
+        mut episodes_log: RecordingWriter,
         progress: Progress,
         receipts: BTreeMap<u32, u64>,
     ) -> Result<Self, TrainError> {
+        episodes_log.declare_metrics(&metrics_samples(config.training.recent_episodes))?;
         let best_dir = run_dir.join("best");
         Ok(Self {
             metrics,
@@ -291,7 +329,8 @@ impl Run {
         observer: &mut dyn TrainObserver,
     ) -> Result<(), TrainError> {
         let log = self.episodes_log.as_mut().expect("open while training");
-        log.write_episode(&episode.steps, &episode.summary)?;
+        let notes = annotation.map(segment_notes).unwrap_or_default();
+        log.write_episode_with_notes(&episode.steps, &episode.summary, &notes)?;
         if let Some(annotation) = annotation {
             log.write_metrics("annotation", annotation)?;
         }

@@ -475,6 +475,14 @@ impl Env for PixelEnv {
         self.inner.safety_counts()
     }
 
+    fn body_shapes(&self) -> Option<Arc<crate::env::bodies::BodyShapes>> {
+        self.inner.body_shapes()
+    }
+
+    fn body_poses_in_world(&self) -> Option<crate::env::bodies::BodyPoses> {
+        self.inner.body_poses_in_world()
+    }
+
     /// The encoder's cameras are attached already: asking for any of them at its size is
     /// granted (an evaluation video of the side camera); others would change what the encoder
     /// sees and are refused.
