@@ -34,5 +34,7 @@ pub mod sac;
 pub mod task;
 pub mod teleop;
 pub mod training;
+#[cfg(feature = "viewer")]
+pub mod viewer;
 pub mod vision;
 pub mod workspace;

@@ -51,6 +51,35 @@ impl Policy for ConstantPolicy {
     }
 }
 
+/// Recorded actions played back in order (a replay), then zero actions if the episode runs on.
+pub struct ReplayPolicy {
+    actions: Vec<Vec<f64>>,
+    next: usize,
+}
+
+impl ReplayPolicy {
+    pub fn new(actions: Vec<Vec<f64>>) -> Self {
+        Self { actions, next: 0 }
+    }
+}
+
+impl Policy for ReplayPolicy {
+    fn reset(&mut self, _seed: u64) {
+        self.next = 0;
+    }
+
+    fn act(&mut self, _observation: &Observation) -> Action {
+        let mut action = [0.0; ACTION_DIM];
+        if let Some(recorded) = self.actions.get(self.next) {
+            for (a, r) in action.iter_mut().zip(recorded) {
+                *a = *r;
+            }
+        }
+        self.next += 1;
+        Action(action)
+    }
+}
+
 /// The scripted policies `pact rollout` offers.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -82,5 +111,21 @@ impl ScriptedPolicy {
                 Box::new(ConstantPolicy(Action(action)))
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_replay_plays_its_actions_then_holds_still_and_restarts_on_reset() {
+        let mut replay = ReplayPolicy::new(vec![vec![0.5; ACTION_DIM], vec![-1.0, 0.25, 0.0, 0.0, 0.0, 0.0, 1.0]]);
+        let observation = Observation::at_rest();
+        assert_eq!(replay.act(&observation).0, [0.5; ACTION_DIM]);
+        assert_eq!(replay.act(&observation).0, [-1.0, 0.25, 0.0, 0.0, 0.0, 0.0, 1.0]);
+        assert_eq!(replay.act(&observation).0, [0.0; ACTION_DIM]);
+        replay.reset(0);
+        assert_eq!(replay.act(&observation).0, [0.5; ACTION_DIM]);
     }
 }

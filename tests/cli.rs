@@ -263,3 +263,24 @@ fn progress_train_on_pixels() {
     let out = pact(&["progress", "train", "--obs", "pixels", "--demos", "model/demos.mcap", "--out", "again"], dir.path());
     assert!(!out.status.success() && text(&out).contains("--demos"), "{}", text(&out));
 }
+
+#[cfg(not(feature = "viewer"))]
+#[test]
+fn view_without_the_viewer_feature_says_how_to_get_it() {
+    let dir = tempfile::tempdir().unwrap();
+    for args in [&["view", "--task", "press"][..], &["teleop", "--view", "--seconds", "1"][..]] {
+        let out = pact(args, dir.path());
+        assert!(!out.status.success(), "{args:?}");
+        assert!(text(&out).contains("--features viewer"), "{args:?}: {}", text(&out));
+    }
+}
+
+#[test]
+fn view_refuses_a_non_positive_speed_and_a_replay_of_a_missing_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = pact(&["view", "--speed", "0"], dir.path());
+    assert!(!out.status.success());
+    assert!(text(&out).contains("--speed must be a positive number"), "{}", text(&out));
+    let out = pact(&["view", "--episode", "1"], dir.path());
+    assert!(!out.status.success(), "--episode needs --replay");
+}

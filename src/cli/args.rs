@@ -45,6 +45,10 @@ pub enum CommandArgs {
     Teleop(TeleopArgs),
     /// Render the simulated wrist and side cameras over one expert episode, as PNG files.
     Render(RenderArgs),
+    /// Watch the simulation in MuJoCo's viewer: a checkpoint's policy acting, a recording
+    /// replayed, or a scripted policy; the operator supervising or not (build with
+    /// `--features viewer`).
+    View(ViewArgs),
     /// Learning curves of run directories as one PNG: success and intervention rate, Q and
     /// target Q, losses, temperature and entropy over env steps; runs that differ only in the
     /// seed drawn as a mean with a 95% band.
@@ -55,6 +59,42 @@ pub enum CommandArgs {
     /// Print a completion script for SHELL to stdout (e.g. `pact completions bash >
     /// ~/.local/share/bash-completion/completions/pact`).
     Completions(CompletionsArgs),
+}
+
+#[derive(Debug, clap::Args)]
+pub struct ViewArgs {
+    #[command(flatten)]
+    pub config: ConfigArgs,
+    /// Watch this checkpoint's policy (its mean action) act; a checkpoint directory or the run
+    /// directory holding checkpoint/. Its config is used (--task and --config are ignored).
+    #[arg(long, value_name = "DIR", conflicts_with = "replay")]
+    pub checkpoint: Option<PathBuf>,
+    /// Replay a recording: each episode reset to its seed and driven by its executed actions,
+    /// under the config it was recorded with.
+    #[arg(long, value_name = "FILE.mcap")]
+    pub replay: Option<PathBuf>,
+    /// With --replay: only this episode.
+    #[arg(long, value_name = "N", requires = "replay")]
+    pub episode: Option<u64>,
+    /// Without --checkpoint or --replay: the scripted policy that drives.
+    #[arg(long, value_enum, default_value = "random")]
+    pub policy: PolicyArg,
+    /// The scripted operator supervises and takes over (a checkpoint's policy runs alone
+    /// unless this is given; a scripted policy is supervised unless --no-operator is).
+    #[arg(long, conflicts_with = "no_operator")]
+    pub operator: bool,
+    /// A scripted policy runs alone.
+    #[arg(long)]
+    pub no_operator: bool,
+    /// Episodes to show (default: every episode of a replay, else 3).
+    #[arg(long)]
+    pub episodes: Option<usize>,
+    /// Playback speed relative to the control rate (2 = twice as fast as the arm would move).
+    #[arg(long, default_value_t = 1.0)]
+    pub speed: f64,
+    /// The burn backend a checkpoint's networks run on.
+    #[arg(long, value_enum, default_value = "flex")]
+    pub backend: BackendArg,
 }
 
 #[derive(Debug, clap::Args)]
@@ -115,6 +155,9 @@ pub struct TeleopArgs {
     /// Stop after this many seconds (default: until Ctrl-C).
     #[arg(long)]
     pub seconds: Option<f64>,
+    /// Show the simulation in MuJoCo's viewer while driving it (build with `--features viewer`).
+    #[arg(long)]
+    pub view: bool,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]

@@ -32,6 +32,36 @@ pub const EXIT_INTERRUPTED: u8 = 130;
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     match args.command {
+        CommandArgs::View(view) => {
+            if !view.speed.is_finite() || view.speed <= 0.0 {
+                anyhow::bail!("--speed must be a positive number, not {}", view.speed);
+            }
+            let (config, source) = match (view.checkpoint, view.replay) {
+                (Some(dir), _) => {
+                    let dir = checkpoint_dir(&dir);
+                    let mut config = checkpoint_config(&dir)?;
+                    if let Some(seed) = view.config.seed {
+                        config.seed = seed;
+                    }
+                    (config, commands::ViewSource::Checkpoint { dir, device: backend(view.backend).device() })
+                }
+                // The replay reads its config from the recording.
+                (None, Some(path)) => (Config::default(), commands::ViewSource::Replay { path, episode: view.episode }),
+                (None, None) => {
+                    let policy = match view.policy {
+                        PolicyArg::Random => ScriptedPolicy::Random,
+                        PolicyArg::Biased => ScriptedPolicy::Biased,
+                    };
+                    (resolve_config(&view.config)?, commands::ViewSource::Scripted(policy))
+                }
+            };
+            let supervised = match &source {
+                commands::ViewSource::Checkpoint { .. } => view.operator,
+                commands::ViewSource::Replay { .. } => false,
+                commands::ViewSource::Scripted(_) => !view.no_operator,
+            };
+            commands::view::run(&commands::ViewSettings { config, source, supervised, episodes: view.episodes, speed: view.speed })
+        }
         CommandArgs::Render(render) => {
             let config = resolve_config(&render.config)?;
             if render.size == 0 || render.every == 0 {
@@ -186,7 +216,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             if teleop.seconds.is_some_and(|s| !(s > 0.0 && s.is_finite())) {
                 anyhow::bail!("--seconds must be positive");
             }
-            commands::teleop::run(&commands::TeleopSettings { config, seconds: teleop.seconds })
+            if teleop.view && config.robot != crate::robot::Robot::Sim {
+                anyhow::bail!("--view shows the simulation; it cannot be combined with --robot {}", config.robot.name());
+            }
+            commands::teleop::run(&commands::TeleopSettings { config, seconds: teleop.seconds, view: teleop.view })
         }
         CommandArgs::Plot(plot) => {
             let path = plot.out.unwrap_or_else(|| match plot.runs.as_slice() {

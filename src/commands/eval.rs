@@ -1,27 +1,36 @@
 //! `pact eval`: the trained policy alone (mean action, no operator) on held-out seeds.
 
+use std::path::Path;
 use std::sync::atomic::Ordering;
 
 use super::EvalSettings;
 use crate::actor::AGENT_ACTION_DIM;
-use crate::checkpoint;
-use crate::env::Env;
+use crate::checkpoint::{self, CheckpointState};
+use crate::config::Config;
+use crate::env::{Env, EnvSpec};
 use crate::env::sim::SimEnv;
 use crate::evaluation::{EvalOutputs, EvalSeeds, evaluate};
 use crate::learner::Learner;
 use crate::recording::video::GifWriter;
 use crate::recording::{RecordingWriter, RunHeader};
 
-pub fn run(settings: &EvalSettings) -> anyhow::Result<()> {
-    let config = &settings.config;
+/// A checkpoint's networks in a learner built for them, the checkpoint's counts, and the spec
+/// of the env its policy sees (a pixel checkpoint's states are its encoder's features).
+pub(super) fn load_learner(config: &Config, dir: &Path, device: &burn::tensor::Device) -> anyhow::Result<(Learner, CheckpointState, EnvSpec)> {
     let (env, _) = SimEnv::with_expert(config)?;
     // A pixel checkpoint carries its encoder, and with it the size of its states.
-    let spec = match checkpoint::read_pixel_encoder(&settings.checkpoint)? {
+    let spec = match checkpoint::read_pixel_encoder(dir)? {
         Some(encoder) => encoder.env_spec(env.spec()),
         None => env.spec().clone(),
     };
-    let mut learner = Learner::new(config, spec.state_dim(), AGENT_ACTION_DIM, &[], &settings.device)?;
-    let state = checkpoint::load(&settings.checkpoint, &mut learner)?;
+    let mut learner = Learner::new(config, spec.state_dim(), AGENT_ACTION_DIM, &[], device)?;
+    let state = checkpoint::load(dir, &mut learner)?;
+    Ok((learner, state, spec))
+}
+
+pub fn run(settings: &EvalSettings) -> anyhow::Result<()> {
+    let config = &settings.config;
+    let (learner, state, spec) = load_learner(config, &settings.checkpoint, &settings.device)?;
     let policy = match learner.sac.policy_average {
         Some(_) => format!(", its policy average at rate {}", config.sac.policy_average_rate),
         None => String::new(),

@@ -12,6 +12,7 @@ pub mod report;
 pub mod rollout;
 pub mod teleop;
 pub mod train;
+pub mod view;
 
 use std::path::PathBuf;
 
@@ -50,6 +51,27 @@ pub struct RolloutSettings {
 }
 
 pub use crate::training::TrainSettings;
+
+/// What `pact view` shows.
+#[derive(Debug, Clone)]
+pub enum ViewSource {
+    /// A checkpoint's policy, its mean action.
+    Checkpoint { dir: PathBuf, device: burn::tensor::Device },
+    /// A recording's episodes (all, or one), re-simulated from their seeds and actions.
+    Replay { path: PathBuf, episode: Option<u64> },
+    /// A scripted policy.
+    Scripted(ScriptedPolicy),
+}
+
+#[derive(Debug, Clone)]
+pub struct ViewSettings {
+    pub config: Config,
+    pub source: ViewSource,
+    /// The scripted operator supervises (not for replays).
+    pub supervised: bool,
+    pub episodes: Option<usize>,
+    pub speed: f64,
+}
 
 #[derive(Debug, Clone)]
 pub struct EvalSettings {
@@ -142,6 +164,8 @@ pub struct TeleopSettings {
     /// With `robot` set to what to drive.
     pub config: Config,
     pub seconds: Option<f64>,
+    /// Show the simulation in MuJoCo's viewer (feature `viewer`; simulation only).
+    pub view: bool,
 }
 
 /// A command stopped by Ctrl-C after saving what it had.

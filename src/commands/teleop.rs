@@ -9,10 +9,27 @@ use std::time::{Duration, Instant};
 use super::TeleopSettings;
 use crate::env::Action;
 
+/// The simulation in MuJoCo's viewer.
+#[cfg(feature = "viewer")]
+fn viewed_sim(config: &crate::config::Config) -> anyhow::Result<Box<dyn crate::env::Env>> {
+    let sim = crate::env::sim::SimEnv::new(config)?;
+    Ok(Box::new(crate::viewer::ViewedEnv::open(sim, &format!("pact teleop: {}", config.task), 1.0)?))
+}
+
+#[cfg(not(feature = "viewer"))]
+fn viewed_sim(_config: &crate::config::Config) -> anyhow::Result<Box<dyn crate::env::Env>> {
+    anyhow::bail!("this pact was built without the viewer; rebuild with `cargo build --release --features viewer`")
+}
+
 pub fn run(settings: &TeleopSettings) -> anyhow::Result<()> {
     let config = &settings.config;
+    // The device is opened before the arm is enabled: no device, no moving arm.
+    let viewed = if settings.view { Some(viewed_sim(config)?) } else { None };
     let mut device = crate::robot::person(config, true)?;
-    let (mut env, _) = crate::robot::make_env(config)?;
+    let mut env = match viewed {
+        Some(env) => env,
+        None => crate::robot::make_env(config)?.0,
+    };
     let stop = crate::interrupt::flag();
     let period = Duration::from_secs_f64(1.0 / config.control.control_hz);
     let started = Instant::now();

@@ -255,6 +255,12 @@ impl SimEnv {
         &self.data
     }
 
+    /// The MuJoCo state, for the viewer (which draws it and applies its mouse perturbations).
+    #[cfg(feature = "viewer")]
+    pub(crate) fn data_mut(&mut self) -> &mut MjData<Arc<MjModel>> {
+        &mut self.data
+    }
+
     /// The task, for tests that read its geometry.
     pub fn task(&self) -> &dyn Task {
         self.task.as_ref()
