@@ -130,21 +130,29 @@ pub fn make_operator(config: &Config, expert: Box<dyn TaskExpert>, mode: Mode) -
     }
 }
 
+/// An error opening the operator's `device`, named as such.
+fn device_error<E: std::fmt::Display>(device: &'static str) -> impl Fn(E) -> EnvError {
+    move |e| EnvError::InterventionDevice { device, detail: e.to_string() }
+}
+
 /// The person's device (`intervention_device`); `demonstrating`: always in control, an
 /// untouched device holding the arm. A gamepad's success button marks success as Enter does.
+
 pub fn person(config: &Config, demonstrating: bool) -> Result<Box<dyn InterventionSource>, EnvError> {
     match config.intervention_device {
         InterventionDevice::Spacemouse => {
-            let operator = SpaceMouseOperator::open(config.spacemouse.clone()).map_err(|e| EnvError::Driver(e.to_string()))?;
+            let operator = SpaceMouseOperator::open(config.spacemouse.clone()).map_err(device_error("spacemouse"))?;
             Ok(Box::new(operator.demonstrating(demonstrating)))
         }
         InterventionDevice::Gamepad => {
-            let operator = GamepadOperator::open(config.gamepad.clone()).map_err(|e| EnvError::Driver(e.to_string()))?;
+            let operator = GamepadOperator::open(config.gamepad.clone()).map_err(device_error("gamepad"))?;
             Ok(Box::new(operator.demonstrating(demonstrating).marking_success(crate::env::real::operator_success())))
         }
         InterventionDevice::Keyboard => {
-            let operator = KeyboardOperator::open(config.keyboard.clone())
-                .map_err(|e| EnvError::Driver(format!("the terminal on standard input cannot be read key by key: {e}")))?;
+            let operator = KeyboardOperator::open(config.keyboard.clone()).map_err(|e| EnvError::InterventionDevice {
+                device: "keyboard",
+                detail: format!("the terminal on standard input cannot be read key by key: {e}"),
+            })?;
             Ok(Box::new(operator.demonstrating(demonstrating)))
         }
     }

@@ -236,6 +236,9 @@ pub enum EnvError {
     NotReset,
     #[error("arm driver: {0}")]
     Driver(String),
+    /// The operator's device (SpaceMouse, gamepad, keyboard) could not be opened.
+    #[error("intervention device ({device}): {detail}")]
+    InterventionDevice { device: &'static str, detail: String },
     #[error(
         "task `{0}` has no real-arm implementation yet: the real-arm path runs insertion only (its \
          task features come from the arm's kinematics and a known board pose); use --robot sim"
