@@ -164,7 +164,10 @@ mod tests {
         let episode = episode();
         let safety = Some(SafetyCounts { commands: 7, ..SafetyCounts::default() });
         let bytes = encode_episode(&episode, safety);
-        assert_eq!(decode_episode(&bytes).unwrap(), (episode.clone(), safety));
+        // Body poses (for the recording's 3D channels) stay with the actor.
+        let mut crossed = episode.clone();
+        crossed.steps.iter_mut().for_each(|s| s.body_poses_in_world = None);
+        assert_eq!(decode_episode(&bytes).unwrap(), (crossed, safety));
         let mut short = episode.clone();
         short.steps.pop();
         let error = decode_episode(&encode_episode(&short, None)).unwrap_err();
