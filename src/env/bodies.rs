@@ -136,8 +136,8 @@ pub fn arm_link_poses(q_rad: &[f64; ARM_DOF]) -> BodyPoses {
     poses.into()
 }
 
-/// A pose from a MuJoCo position and (w, x, y, z) quaternion.
-fn pose(position: [f64; 3], wxyz: [f64; 4]) -> Isometry3<f64> {
+/// A pose from a position and a (w, x, y, z) quaternion (MuJoCo's order, and the recordings').
+pub fn pose(position: [f64; 3], wxyz: [f64; 4]) -> Isometry3<f64> {
     let rotation = UnitQuaternion::from_quaternion(Quaternion::new(wxyz[0], wxyz[1], wxyz[2], wxyz[3]));
     Isometry3::from_parts(Translation3::from(Vector3::from(position)), rotation)
 }

@@ -70,7 +70,7 @@ pub fn jpeg(frame: &Frame, quality: u8) -> Vec<u8> {
 /// One `foxglove.CompressedImage` message.
 pub fn compressed_image(camera: CameraName, jpeg: &[u8], time_ns: u64) -> Value {
     json!({
-        "timestamp": { "sec": time_ns / 1_000_000_000, "nsec": time_ns % 1_000_000_000 },
+        "timestamp": super::foxglove::time(time_ns),
         "frame_id": camera.as_str(),
         "data": base64::engine::general_purpose::STANDARD.encode(jpeg),
         "format": "jpeg",

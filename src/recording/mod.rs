@@ -88,9 +88,7 @@ pub struct PoseRecord {
 
 impl PoseRecord {
     pub fn isometry(&self) -> nalgebra::Isometry3<f64> {
-        let [w, x, y, z] = self.quaternion_wxyz;
-        let rotation = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z));
-        nalgebra::Isometry3::from_parts(nalgebra::Translation3::from(nalgebra::Vector3::from(self.position_m)), rotation)
+        crate::env::bodies::pose(self.position_m, self.quaternion_wxyz)
     }
 }
 

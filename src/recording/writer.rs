@@ -28,7 +28,7 @@ pub struct RecordingWriter {
     camera_channels: Vec<(crate::camera::CameraName, u16)>,
     tcp_channel: u16,
     log_channel: u16,
-    /// The env's bodies and the transforms and scene channels, once [`Self::with_scene`] gave them.
+    /// The env's bodies and the transforms and scene channels, once [`Self::set_scene`] gave them.
     scene: Option<SceneChannels>,
 }
 
@@ -50,10 +50,7 @@ impl RecordingWriter {
             .library(format!("pact {}", env!("CARGO_PKG_VERSION")))
             .create(BufWriter::new(file))
             .map_err(mcap_error)?;
-        let mut channel = |topic: &str, name: &str, schema: &str| -> Result<u16, RecordingError> {
-            let schema_id = writer.add_schema(name, "jsonschema", schema.as_bytes()).map_err(mcap_error)?;
-            writer.add_channel(schema_id, topic, "json", &BTreeMap::new()).map_err(mcap_error)
-        };
+        let mut channel = |topic: &str, name: &str, schema: &str| add_json_channel(&mut writer, topic, name, schema).map_err(mcap_error);
         let run_channel = channel(RUN_TOPIC, "pact.RunHeader", &schema::run_header().to_string())?;
         let step_channel = channel(STEP_TOPIC, "pact.Step", &schema::step().to_string())?;
         let episode_channel = channel(EPISODE_TOPIC, "pact.Episode", &schema::episode().to_string())?;
@@ -104,7 +101,7 @@ impl RecordingWriter {
         self.flush()
     }
 
-    /// The attachments and the two scene channels of [`Self::with_scene`].
+    /// The attachments and the two scene channels of [`Self::set_scene`].
     fn add_scene(writer: &mut mcap::Writer<BufWriter<File>>, shapes: &crate::env::bodies::BodyShapes, now_ns: u64) -> Result<(u16, u16), mcap::McapError> {
         let mut attach = |name: &str, data: &[u8]| {
             writer.attach(&mcap::Attachment {
@@ -119,11 +116,11 @@ impl RecordingWriter {
             attach("scene.xml", mjcf.as_bytes())?;
         }
         attach("a1x.urdf", crate::arm::urdf().as_bytes())?;
-        let mut channel = |topic: &str, (name, schema): (&str, &str)| {
-            let id = writer.add_schema(name, "jsonschema", schema.as_bytes())?;
-            writer.add_channel(id, topic, "json", &BTreeMap::new())
-        };
-        Ok((channel(foxglove::TRANSFORMS_TOPIC, foxglove::FRAME_TRANSFORMS)?, channel(foxglove::SCENE_TOPIC, foxglove::SCENE_UPDATE)?))
+        let (transforms, scene) = (foxglove::FRAME_TRANSFORMS, foxglove::SCENE_UPDATE);
+        Ok((
+            add_json_channel(writer, foxglove::TRANSFORMS_TOPIC, transforms.0, transforms.1)?,
+            add_json_channel(writer, foxglove::SCENE_TOPIC, scene.0, scene.1)?,
+        ))
     }
 
     pub fn path(&self) -> &Path {
@@ -189,8 +186,7 @@ impl RecordingWriter {
     }
 
     fn add_metrics_channel(&mut self, schema: &serde_json::Value) -> Result<u16, RecordingError> {
-        let id = self.writer.add_schema("pact.Metrics", "jsonschema", schema.to_string().as_bytes()).map_err(|e| self.error(e))?;
-        let channel = self.writer.add_channel(id, METRICS_TOPIC, "json", &BTreeMap::new()).map_err(|e| self.error(e))?;
+        let channel = add_json_channel(&mut self.writer, METRICS_TOPIC, "pact.Metrics", &schema.to_string()).map_err(|e| self.error(e))?;
         self.metrics_channel = Some(channel);
         Ok(channel)
     }
@@ -247,4 +243,10 @@ impl RecordingWriter {
     fn error(&self, e: mcap::McapError) -> RecordingError {
         RecordingError::Write { path: self.path.clone(), detail: e.to_string() }
     }
+}
+
+/// A JSON channel on `topic` with its own JSON Schema (`name`, `schema`).
+fn add_json_channel(writer: &mut mcap::Writer<BufWriter<File>>, topic: &str, name: &str, schema: &str) -> Result<u16, mcap::McapError> {
+    let id = writer.add_schema(name, "jsonschema", schema.as_bytes())?;
+    writer.add_channel(id, topic, "json", &BTreeMap::new())
 }

@@ -189,10 +189,9 @@ impl Assembly {
     /// Peg `index` (1, 2 or 3) at the ring's seated height, base frame.
     fn seat(&self, data: &MjData<Arc<MjModel>>, index: usize) -> Vector3<f64> {
         let mocap = self.ids().board_mocap;
-        let q = data.mocap_quat()[mocap];
-        let rotation = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(q[0], q[1], q[2], q[3]));
-        let local = Vector3::new((index as f64 - 2.0) * self.config.peg_spacing_m, 0.0, BOARD_THICKNESS_M + self.config.ring_half_height_m);
-        Vector3::from(data.mocap_pos()[mocap]) + rotation * local
+        let board = crate::env::bodies::pose(data.mocap_pos()[mocap], data.mocap_quat()[mocap]);
+        let local = nalgebra::Point3::new((index as f64 - 2.0) * self.config.peg_spacing_m, 0.0, BOARD_THICKNESS_M + self.config.ring_half_height_m);
+        (board * local).coords
     }
 
     fn scan(&self, data: &MjData<Arc<MjModel>>) -> ContactScan {
