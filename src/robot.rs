@@ -137,7 +137,6 @@ fn device_error<E: std::fmt::Display>(device: &'static str) -> impl Fn(E) -> Env
 
 /// The person's device (`intervention_device`); `demonstrating`: always in control, an
 /// untouched device holding the arm. A gamepad's success button marks success as Enter does.
-
 pub fn person(config: &Config, demonstrating: bool) -> Result<Box<dyn InterventionSource>, EnvError> {
     match config.intervention_device {
         InterventionDevice::Spacemouse => {

@@ -48,11 +48,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 // The replay reads its config from the recording.
                 (None, Some(path)) => (Config::default(), commands::ViewSource::Replay { path, episode: view.episode }),
                 (None, None) => {
-                    let policy = match view.policy {
-                        PolicyArg::Random => ScriptedPolicy::Random,
-                        PolicyArg::Biased => ScriptedPolicy::Biased,
-                    };
-                    (resolve_config(&view.config)?, commands::ViewSource::Scripted(policy))
+                    (resolve_config(&view.config)?, commands::ViewSource::Scripted(scripted_policy(view.policy)))
                 }
             };
             let supervised = match &source {
@@ -89,14 +85,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 config.robot = robot(arg);
             }
             let output = resolve_output(&rollout.run, &config, "rollout");
-            let policy = match rollout.policy {
-                PolicyArg::Random => ScriptedPolicy::Random,
-                PolicyArg::Biased => ScriptedPolicy::Biased,
-            };
             commands::rollout::run(&RolloutSettings {
                 config,
                 output,
-                policy,
+                policy: scripted_policy(rollout.policy),
                 episodes: rollout.episodes,
                 supervised: !rollout.no_operator,
             })
@@ -420,6 +412,13 @@ fn resolve_output(run: &RunArgs, config: &Config, what: &str) -> Output {
     match &run.out {
         Some(path) => Output { path: path.clone(), overwrite: run.force },
         None => Output { path: fresh_path(Path::new("runs"), &format!("{}-{what}", config.task), Some("mcap")), overwrite: false },
+    }
+}
+
+fn scripted_policy(arg: PolicyArg) -> ScriptedPolicy {
+    match arg {
+        PolicyArg::Random => ScriptedPolicy::Random,
+        PolicyArg::Biased => ScriptedPolicy::Biased,
     }
 }
 

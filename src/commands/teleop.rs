@@ -18,7 +18,7 @@ fn viewed_sim(config: &crate::config::Config) -> anyhow::Result<Box<dyn crate::e
 
 #[cfg(not(feature = "viewer"))]
 fn viewed_sim(_config: &crate::config::Config) -> anyhow::Result<Box<dyn crate::env::Env>> {
-    anyhow::bail!("this pact was built without the viewer; rebuild with `cargo build --release --features viewer`")
+    Err(super::view::no_viewer())
 }
 
 pub fn run(settings: &TeleopSettings) -> anyhow::Result<()> {
