@@ -15,6 +15,7 @@ pub mod device;
 pub mod driver;
 pub mod env;
 pub mod evaluation;
+pub mod export;
 pub mod figure;
 pub mod learner;
 pub mod memory;

@@ -28,6 +28,15 @@ fn demo_then_inspect() {
     let out = pact(&["demo", "--episodes", "1", "--out", "demos.mcap"], dir.path());
     assert!(!out.status.success());
     assert!(text(&out).contains("already exists"), "{}", text(&out));
+
+    // Exported for LeRobot beside the recording; again only with --force.
+    let out = pact(&["export", "demos.mcap"], dir.path());
+    assert!(out.status.success(), "{}", text(&out));
+    assert!(text(&out).contains("3 episodes") && text(&out).contains("LeRobotDataset v3.0"), "{}", text(&out));
+    assert!(dir.path().join("demos/meta/info.json").is_file());
+    let out = pact(&["export", "demos.mcap"], dir.path());
+    assert!(!out.status.success() && text(&out).contains("--force"), "{}", text(&out));
+    assert!(pact(&["export", "demos.mcap", "--force"], dir.path()).status.success());
 }
 
 #[test]
@@ -113,6 +122,9 @@ fn a_corrupt_recording_is_named_in_the_error() {
     let out = pact(&["inspect", "junk.mcap"], dir.path());
     assert!(!out.status.success());
     assert!(text(&out).contains("junk.mcap"), "{}", text(&out));
+    let out = pact(&["export", "junk.mcap", "--out", "set"], dir.path());
+    assert!(!out.status.success() && text(&out).contains("junk.mcap"), "{}", text(&out));
+    assert!(!dir.path().join("set").exists() && !dir.path().join(".set.partial").exists(), "no dataset from a corrupt file");
 }
 
 #[test]

@@ -24,7 +24,7 @@ pub mod v4l2;
 use serde::{Deserialize, Serialize};
 
 /// The two views, as named in the MJCF (`assets/a1x.xml`) and in recordings.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum CameraName {
     /// On the gripper, looking along the tool between the fingers.

@@ -53,6 +53,9 @@ pub enum CommandArgs {
     /// target Q, losses, temperature and entropy over env steps; runs that differ only in the
     /// seed drawn as a mean with a 95% band.
     Plot(PlotArgs),
+    /// Convert a recording to another tool's dataset format: LeRobot's LeRobotDataset v3.0
+    /// (parquet data and metadata, MP4 videos of the recorded cameras).
+    Export(ExportArgs),
     /// The configuration: print it resolved, with every field's comment.
     #[command(subcommand)]
     Config(ConfigCommandArgs),
@@ -109,6 +112,56 @@ pub struct PlotArgs {
     /// Replace --out if it exists.
     #[arg(long)]
     pub force: bool,
+}
+
+#[derive(Debug, clap::Args)]
+pub struct ExportArgs {
+    /// The MCAP recording (`pact demo`, `pact rollout`, `pact eval --record`, a training run's
+    /// episodes.mcap).
+    #[arg(value_name = "FILE.mcap")]
+    pub file: PathBuf,
+    /// The dataset format.
+    #[arg(long, value_enum, default_value_t = ExportFormatArg::Lerobot)]
+    pub format: ExportFormatArg,
+    /// The dataset folder to write (default: the recording's name without .mcap, beside it).
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Replace --out if it holds an earlier export.
+    #[arg(long)]
+    pub force: bool,
+    /// Recorded camera frames: MP4 videos (needs FFmpeg), PNG images in the data files, or none.
+    #[arg(long, value_enum, default_value_t = CameraExportArg::Video)]
+    pub cameras: CameraExportArg,
+    /// The video codec for --cameras video.
+    #[arg(long, value_enum, default_value_t = VideoCodecArg::Av1)]
+    pub video_codec: VideoCodecArg,
+    /// Export a truncated recording's (crash mid-recording) complete episodes.
+    #[arg(long)]
+    pub recover: bool,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum ExportFormatArg {
+    /// LeRobot's LeRobotDataset, format v3.0 (lerobot 0.4).
+    Lerobot,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum CameraExportArg {
+    /// One MP4 per camera, the episodes back to back (LeRobot's video features).
+    Video,
+    /// PNG images in the data rows (LeRobot's image features); no encoder needed.
+    Images,
+    /// Leave the frames out.
+    None,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum VideoCodecArg {
+    /// AV1 (SVT-AV1), LeRobot's default.
+    Av1,
+    /// H.264 (x264).
+    H264,
 }
 
 #[derive(Debug, Subcommand)]

@@ -8,8 +8,10 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 
 pub use args::Args;
-use args::{AlgoArg, BackendArg, CameraArg, CommandArgs, ConfigCommandArgs, DeviceArg, EncoderArgs, ObsArg, OperatorArg, ConfigArgs, PolicyArg, ProgressArgs, RobotArg, RunArgs, RuntimeArg, TrainArgs};
+use args::{AlgoArg, BackendArg, CameraArg, CameraExportArg, CommandArgs, ExportFormatArg, VideoCodecArg, ConfigCommandArgs, DeviceArg, EncoderArgs, ObsArg, OperatorArg, ConfigArgs, PolicyArg, ProgressArgs, RobotArg, RunArgs, RuntimeArg, TrainArgs};
 use crate::camera::CameraName;
+use crate::export::lerobot::{CameraExport, LeRobotOptions};
+use crate::export::mp4::VideoCodec;
 use crate::vision::ObservationMode;
 use crate::robot::Robot;
 
@@ -219,6 +221,25 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 _ => PathBuf::from("curves.png"),
             });
             commands::plot::run(&commands::PlotSettings { runs: plot.runs, output: Output { path, overwrite: plot.force } })
+        }
+        CommandArgs::Export(export) => {
+            let out = export.out.unwrap_or_else(|| export.file.with_extension(""));
+            if out == export.file {
+                anyhow::bail!("{} has no .mcap extension to drop: name the dataset folder with --out", export.file.display());
+            }
+            let ExportFormatArg::Lerobot = export.format;
+            let cameras = match export.cameras {
+                CameraExportArg::Video => CameraExport::Video(match export.video_codec {
+                    VideoCodecArg::Av1 => VideoCodec::Av1,
+                    VideoCodecArg::H264 => VideoCodec::H264,
+                }),
+                CameraExportArg::Images => CameraExport::Images,
+                CameraExportArg::None => CameraExport::Skip,
+            };
+            commands::export::run(&commands::ExportSettings {
+                file: export.file,
+                options: LeRobotOptions { out, overwrite: export.force, recover: export.recover, cameras },
+            })
         }
         CommandArgs::Config(ConfigCommandArgs::Show(args)) => {
             let config = resolve_config(&args)?;

@@ -4,6 +4,7 @@ pub mod actor;
 pub mod demo;
 pub mod encoder;
 pub mod eval;
+pub mod export;
 pub mod inspect;
 pub mod plot;
 pub mod progress;
@@ -99,6 +100,13 @@ pub struct RenderSettings {
     /// Frames of every this many env steps are written.
     pub every: usize,
     pub out: PathBuf,
+}
+
+/// `pact export`: the recording and where its dataset goes.
+#[derive(Debug, Clone)]
+pub struct ExportSettings {
+    pub file: PathBuf,
+    pub options: crate::export::lerobot::LeRobotOptions,
 }
 
 #[derive(Debug, Clone)]

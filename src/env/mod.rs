@@ -23,6 +23,10 @@ use crate::task::TaskName;
 
 /// Action components: 3 translation, 3 rotation, 1 gripper.
 pub const ACTION_DIM: usize = 7;
+/// Names of the action components, in order (each in [-1, 1], scaled by the control config's
+/// per-step maxima; see the module docs).
+pub const ACTION_NAMES: [&str; ACTION_DIM] =
+    ["tcp_dx_in_base", "tcp_dy_in_base", "tcp_dz_in_base", "tcp_drx_in_base", "tcp_dry_in_base", "tcp_drz_in_base", "gripper"];
 /// Length of the proprioceptive vector q_t fed to the progress model (Eq. 2).
 pub const PROPRIO_DIM: usize = 7;
 /// Entries of the state vector before the task's own features.

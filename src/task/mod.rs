@@ -70,6 +70,17 @@ impl TaskName {
         }
     }
 
+    /// The task in one sentence, as a language-conditioned dataset names it (LeRobot's `task`).
+    pub fn instruction(self) -> &'static str {
+        match self {
+            TaskName::Press => "Press the toaster's lever fully down.",
+            TaskName::Insertion => "Insert the square peg into the hole in the board.",
+            TaskName::Pick => "Grasp the banana on the plate and lift it.",
+            TaskName::PickPlace => "Pick up the eggplant and place it on the plate.",
+            TaskName::Assembly => "Lift the red component off the third peg and seat it on the middle peg.",
+        }
+    }
+
     /// Whether the task learns the gripper (HIL-SERL's grasp critic) or keeps it locked.
     pub fn learned_gripper(self) -> bool {
         matches!(self, TaskName::Pick | TaskName::PickPlace | TaskName::Assembly)
