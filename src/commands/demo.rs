@@ -4,7 +4,7 @@ use std::sync::atomic::Ordering;
 
 use anyhow::bail;
 
-use super::{DemoSettings, Interrupted, percent};
+use super::{DemoSettings, Interrupted, count, percent};
 use crate::demos;
 
 pub fn run(settings: &DemoSettings) -> anyhow::Result<()> {
@@ -12,7 +12,8 @@ pub fn run(settings: &DemoSettings) -> anyhow::Result<()> {
     let stop = crate::interrupt::flag();
     let wanted = config.demo.episodes;
     println!(
-        "recording {wanted} {} demonstrations (seed {}) -> {}",
+        "recording {} of {} (seed {}) -> {}",
+        count(wanted as u64, "demonstration"),
         config.task,
         config.seed,
         settings.output.path.display()
@@ -49,17 +50,18 @@ pub fn run(settings: &DemoSettings) -> anyhow::Result<()> {
     );
     if !recorded.is_empty() {
         println!(
-            "recorded {} demonstrations, {steps} steps (mean {:.1} steps per episode) -> {path}",
-            recorded.len(),
+            "recorded {}, {} (mean {:.1} steps per episode) -> {path}",
+            count(recorded.len() as u64, "demonstration"),
+            count(steps as u64, "step"),
             steps as f64 / recorded.len() as f64,
         );
     }
     if recorded.len() < wanted {
         bail!(
-            "the operator succeeded only {} times in {} attempts (demo.max_attempts); {} demonstrations were saved to {path}",
-            recorded.len(),
-            demos.attempts,
-            recorded.len(),
+            "the operator succeeded only {} in {} (demo.max_attempts); {} saved to {path}",
+            count(recorded.len() as u64, "time"),
+            count(demos.attempts as u64, "attempt"),
+            count(recorded.len() as u64, "demonstration"),
         );
     }
     Ok(())

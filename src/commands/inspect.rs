@@ -22,8 +22,9 @@ pub fn run(settings: &InspectSettings) -> anyhow::Result<()> {
     );
     if let Some(truncation) = recording.truncation {
         println!(
-            "warning: the file is truncated ({} bytes, no footer); {} steps of an unfinished episode were dropped",
-            truncation.file_bytes, truncation.dropped_steps
+            "warning: the file is truncated ({} bytes, no footer); {} of an unfinished episode were dropped",
+            truncation.file_bytes,
+            count(truncation.dropped_steps as u64, "step")
         );
     }
     let episodes: Vec<&recording::Episode> = match settings.episode {

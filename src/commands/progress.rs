@@ -6,7 +6,7 @@ use std::sync::atomic::Ordering;
 use anyhow::{Context, anyhow, bail};
 use plotters::prelude::*;
 
-use super::{ProgressInspectSettings, ProgressTrainSettings};
+use super::{ProgressInspectSettings, ProgressTrainSettings, count};
 use crate::demos;
 use crate::pact::progress::{CAMERAS, ProgressModel, spearman};
 use crate::vision::ObservationMode;
@@ -142,11 +142,11 @@ pub fn inspect(settings: &ProgressInspectSettings) -> anyhow::Result<()> {
     let segments = localise(&progress, &intervening, &config.pact.segments);
     plot(&settings.out, episode, &progress, &intervening, &segments)?;
     println!(
-        "episode {} ({} steps, {}, {} takeovers): {} {}{} -> {}",
+        "episode {} ({}, {}, {}): {} {}{} -> {}",
         episode.summary.episode,
-        episode.steps.len(),
+        count(episode.steps.len() as u64, "step"),
         if episode.summary.success { "success" } else { "failure" },
-        episode.summary.takeovers,
+        count(episode.summary.takeovers, "takeover"),
         segments.len(),
         if segments.len() == 1 { "segment" } else { "segments" },
         segments.iter().map(|s| format!(" [{}, {}] before {}", s.start, s.end, s.intervention_step)).collect::<String>(),

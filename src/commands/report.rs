@@ -15,7 +15,7 @@ use std::time::Duration;
 
 use anyhow::{Context, bail};
 
-use super::{Interrupted, ReportSettings};
+use super::{Interrupted, ReportSettings, count};
 use crate::pact::Algo;
 use crate::report::TaskRuns;
 use crate::report::runs::Run;
@@ -94,7 +94,7 @@ pub fn run(settings: &ReportSettings) -> anyhow::Result<()> {
     let stop = crate::interrupt::flag();
     let mut pending: Vec<&Job> = jobs.iter().filter(|j| !finished(&j.dir)).collect();
     pending.reverse();
-    println!("{} runs ({} already finished), {} at a time -> {}", jobs.len(), jobs.len() - pending.len(), settings.jobs, settings.out.display());
+    println!("{} ({} already finished), {} at a time -> {}", count(jobs.len() as u64, "run"), jobs.len() - pending.len(), settings.jobs, settings.out.display());
     let started = std::time::Instant::now();
     let mut running: Vec<(&Job, Child)> = Vec::new();
     let mut failed = Vec::new();
@@ -137,7 +137,7 @@ pub fn run(settings: &ReportSettings) -> anyhow::Result<()> {
     }
     println!("-> {}", settings.out.join("report.md").display());
     if !failed.is_empty() {
-        bail!("{} runs failed: {}", failed.len(), failed.join(", "));
+        bail!("{} failed: {}", count(failed.len() as u64, "run"), failed.join(", "));
     }
     Ok(())
 }

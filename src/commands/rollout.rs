@@ -5,7 +5,7 @@
 
 use std::sync::atomic::Ordering;
 
-use super::{Interrupted, RolloutSettings, percent};
+use super::{Interrupted, RolloutSettings, count, percent};
 use crate::recording::{RecordingWriter, RunHeader};
 use crate::rollout::{RolloutError, derive_seed, run_episode};
 use crate::teleop::InterventionSource;
@@ -21,8 +21,8 @@ pub fn run(settings: &RolloutSettings) -> anyhow::Result<()> {
     writer.set_scene(env.body_shapes())?;
     let stop = crate::interrupt::flag();
     println!(
-        "{} episodes of a {} policy on {}{} -> {}",
-        settings.episodes,
+        "{} of a {} policy on {}{} -> {}",
+        count(settings.episodes as u64, "episode"),
         settings.policy,
         config.task,
         if settings.supervised { ", operator supervising" } else { "" },
@@ -54,11 +54,11 @@ pub fn run(settings: &RolloutSettings) -> anyhow::Result<()> {
         intervention_steps += s.intervention_steps as usize;
         takeovers += s.takeovers as usize;
         println!(
-            "  episode {index:>3}  {}  {:>3} steps  {} takeovers  {} intervention steps",
+            "  episode {index:>3}  {}  {:>3} steps  {}  {}",
             if s.success { "success" } else { "failure" },
             s.steps,
-            s.takeovers,
-            s.intervention_steps
+            count(s.takeovers, "takeover"),
+            count(s.intervention_steps, "intervention step")
         );
         for step in episode.steps.iter().filter(|step| step.takeover_start) {
             println!(
@@ -72,10 +72,12 @@ pub fn run(settings: &RolloutSettings) -> anyhow::Result<()> {
     }
     writer.finish()?;
     println!(
-        "success {successes}/{} ({:.1}%), {takeovers} takeovers, intervention rate {:.1}% of {steps} steps",
+        "success {successes}/{} ({:.1}%), {}, intervention rate {:.1}% of {}",
         settings.episodes,
         percent(successes, settings.episodes),
-        percent(intervention_steps, steps)
+        count(takeovers as u64, "takeover"),
+        percent(intervention_steps, steps),
+        count(steps as u64, "step")
     );
     Ok(())
 }

@@ -5,7 +5,7 @@ use std::sync::atomic::Ordering;
 
 use indicatif::{ProgressBar, ProgressStyle};
 
-use super::Interrupted;
+use super::{Interrupted, count};
 use crate::pact::Algo;
 use crate::training::{self, Progress, TrainObserver, TrainSettings};
 
@@ -33,17 +33,17 @@ pub fn run(settings: &TrainSettings) -> anyhow::Result<()> {
     };
     bar.bar.finish_and_clear();
     println!(
-        "{} env steps, {} episodes, {} learner steps in {:.1} min ({:.0} env steps/s, {:.1} learner steps/s)",
+        "{} env steps, {}, {} learner steps in {:.1} min ({:.0} env steps/s, {:.1} learner steps/s)",
         report.env_steps,
-        report.episodes,
+        count(report.episodes, "episode"),
         report.learner_steps,
         report.wall_s / 60.0,
         bar.last.env_steps_per_s,
         bar.last.learner_steps_per_s
     );
     println!(
-        "last {} episodes: success {:.0}%, intervention rate {:.1}%, {:.2} takeovers per episode",
-        settings.config.training.recent_episodes,
+        "last {}: success {:.0}%, intervention rate {:.1}%, {:.2} takeovers per episode",
+        count(settings.config.training.recent_episodes as u64, "episode"),
         100.0 * bar.last.success_rate,
         100.0 * bar.last.intervention_rate,
         bar.last.takeovers_per_episode

@@ -2,7 +2,7 @@
 //! acting, a recording replayed, or a scripted policy, with or without the scripted operator.
 //! Built with `--features viewer`; without it the command says so.
 
-use super::ViewSettings;
+use super::{ViewSettings, count};
 
 /// What a command that needs the viewer says in a build without it.
 #[cfg(not(feature = "viewer"))]
@@ -79,7 +79,7 @@ mod shown {
                 return Ok(());
             };
             let s = &episode.summary;
-            println!("episode {index}: {} in {} steps, {} takeovers", if s.success { "success" } else { "failure" }, s.steps, s.takeovers);
+            println!("episode {index}: {} in {}, {}", if s.success { "success" } else { "failure" }, count(s.steps, "step"), count(s.takeovers, "takeover"));
         }
         Ok(())
     }
