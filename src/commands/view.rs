@@ -2,7 +2,7 @@
 //! acting, a recording replayed, or a scripted policy, with or without the scripted operator.
 //! Built with `--features viewer`; without it the command says so.
 
-use super::{ViewSettings, count};
+use super::ViewSettings;
 
 /// What a command that needs the viewer says in a build without it.
 #[cfg(not(feature = "viewer"))]
@@ -26,6 +26,7 @@ mod shown {
 
     use super::super::ViewSource;
     use super::ViewSettings;
+    use super::super::count;
     use crate::actor::{ActionMode, SacPolicy};
     use crate::config::Config;
     use crate::env::Env;
