@@ -1,6 +1,6 @@
 //! `pact learner` and `pact actor` as real processes on loopback, and the faults the link
 //! must survive: an actor killed mid-episode, the learner killed and restarted from its
-//! checkpoint, a stalled learner, a wrong token.
+//! checkpoint, a stalled learner, a wrong token, a second actor with a live actor's id.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -209,7 +209,7 @@ fn a_learner_killed_and_restarted_from_its_checkpoint_loses_and_doubles_no_episo
 }
 
 #[test]
-fn a_stalled_learner_pauses_its_actor_and_a_wrong_token_is_refused() {
+fn a_stalled_learner_pauses_its_actor_and_a_wrong_token_and_a_live_actors_id_are_refused() {
     let fixture = Fixture::new(TINY);
     let mut learner = fixture.fresh_learner();
     // A wrong token: refused at once, the learner says so.
@@ -222,6 +222,12 @@ fn a_stalled_learner_pauses_its_actor_and_a_wrong_token_is_refused() {
 
     let mut actor = fixture.actor("actor", TOKEN, &[]);
     wait_for("the actor's first episodes", Duration::from_secs(180), || fixture.episode_rows().len() >= 2);
+    // A second process claiming the live actor's id is refused; the live one goes on.
+    let mut twin = fixture.actor("twin", TOKEN, &["--actor-id", "0"]);
+    let status = wait_exit(&mut twin, "the actor with a live actor's id", &fixture, "twin");
+    assert!(!status.success());
+    let log = fixture.log("twin");
+    assert!(log.contains("actor id 0 is held by a live actor"), "{log}");
     // Stall the learner: the actor may finish the episode in hand, then waits; nothing piles up.
     signal("-STOP", &learner);
     std::thread::sleep(Duration::from_secs(1));

@@ -189,6 +189,8 @@ pub fn run(settings: &ActorSettings, say: &mut dyn FnMut(&str), should_stop: &(d
         actor_id: settings.actor_id,
         config_toml: settings.config.as_ref().map(Config::to_toml),
         robot: settings.robot.map_or("", Robot::name).into(),
+        // This process's: it may rejoin under its id while its old policy stream lingers.
+        session: rand::random::<u64>() | 1,
     };
     let mut backoff = Backoff::new(timing);
     let reply: HandshakeReply = loop {
@@ -232,7 +234,7 @@ pub fn run(settings: &ActorSettings, say: &mut dyn FnMut(&str), should_stop: &(d
         .snapshot();
     let (publish, policies) = watch::channel(Arc::new(template.clone()));
     let done = Arc::new(AtomicBool::new(reply.done));
-    let follower = runtime.spawn(follow_policy(client.clone(), actor, template, publish, done.clone(), timing));
+    let follower = runtime.spawn(follow_policy(client.clone(), actor, request.session, template, publish, done.clone(), timing));
 
     let mut end = RemoteEnd {
         runtime: &runtime,
@@ -284,12 +286,13 @@ pub fn run(settings: &ActorSettings, say: &mut dyn FnMut(&str), should_stop: &(d
     })
 }
 
-/// Follows the learner's policy versions into `publish`, reconnecting until `done`.
-async fn follow_policy(client: Client, actor: u32, template: PolicySnapshot, publish: watch::Sender<Arc<PolicySnapshot>>, done: Arc<AtomicBool>, timing: Timing) {
+/// Follows the learner's policy versions into `publish`, reconnecting until `done`; the open
+/// stream is what makes `actor` live to the learner (under `session`).
+async fn follow_policy(client: Client, actor: u32, session: u64, template: PolicySnapshot, publish: watch::Sender<Arc<PolicySnapshot>>, done: Arc<AtomicBool>, timing: Timing) {
     let mut have = 0;
     let mut backoff = Backoff::new(timing);
     while !done.load(Ordering::SeqCst) {
-        if let Ok(response) = client.clone().follow_policy(PolicyRequest { actor_id: actor, have_learner_steps: have }).await {
+        if let Ok(response) = client.clone().follow_policy(PolicyRequest { actor_id: actor, have_learner_steps: have, session }).await {
             let mut stream = response.into_inner();
             while let Ok(Some(update)) = stream.message().await {
                 backoff.reset();

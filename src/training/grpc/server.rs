@@ -68,6 +68,33 @@ struct Shared {
     start_env_steps: u64,
     /// Actors that drive the simulation (paced; a real arm's control rate paces itself).
     simulated: StdMutex<BTreeSet<u32>>,
+    /// The live actors: ids with an open policy stream, and the session that opened it.
+    followers: StdMutex<BTreeMap<u32, Follower>>,
+}
+
+/// An actor id's open policy streams.
+#[derive(Debug, Clone, Copy)]
+struct Follower {
+    session: u64,
+    streams: usize,
+}
+
+/// Held by a policy stream; its drop (the stream ends or its connection dies) releases the id.
+struct FollowerGuard {
+    shared: Arc<Shared>,
+    actor: u32,
+}
+
+impl Drop for FollowerGuard {
+    fn drop(&mut self) {
+        let mut followers = self.shared.followers.lock().expect("followers lock");
+        if let Some(follower) = followers.get_mut(&self.actor) {
+            follower.streams -= 1;
+            if follower.streams == 0 {
+                followers.remove(&self.actor);
+            }
+        }
+    }
 }
 
 /// What the learner thread needs from the running server.
@@ -150,6 +177,7 @@ pub(in crate::training) fn start(
         pacing: start.pacing,
         start_env_steps: start.env_steps,
         simulated: StdMutex::new(BTreeSet::new()),
+        followers: StdMutex::new(BTreeMap::new()),
     });
     let mut builder = tonic::transport::Server::builder()
         .timeout(timing.call_timeout)
@@ -299,6 +327,15 @@ impl LearnerService for Service {
         if let Some(toml) = &request.config_toml {
             check_same_config(&shared.config, toml).map_err(Status::failed_precondition)?;
         }
+        if let Some(id) = request.actor_id {
+            let live = shared.followers.lock().expect("followers lock").get(&id).copied();
+            if let Some(follower) = live.filter(|f| f.session != request.session) {
+                tracing::warn!("refused a second actor with id {id}: {} policy stream(s) of a live actor {id} are open", follower.streams);
+                return Err(Status::already_exists(format!(
+                    "actor id {id} is held by a live actor (its policy stream is open); start this actor with another --actor-id, or without one to be given a free id"
+                )));
+            }
+        }
         let mut registry = shared.registry.lock().expect("registry lock");
         let actor_id = match request.actor_id {
             Some(id) => id,
@@ -352,11 +389,22 @@ impl LearnerService for Service {
 
     async fn follow_policy(&self, request: Request<PolicyRequest>) -> Result<Response<PolicyStream>, Status> {
         self.shared.admit(&request, "a policy stream")?;
-        let have = request.into_inner().have_learner_steps;
+        let request = request.into_inner();
+        let have = request.have_learner_steps;
         let shared = self.shared.clone();
+        {
+            let mut followers = shared.followers.lock().expect("followers lock");
+            let follower = followers.entry(request.actor_id).or_insert(Follower { session: request.session, streams: 0 });
+            follower.session = request.session;
+            follower.streams += 1;
+        }
+        let guard = FollowerGuard { shared: shared.clone(), actor: request.actor_id };
         let updates = tokio_stream::wrappers::WatchStream::new(shared.policies.clone())
             .filter(move |snapshot| have == 0 || snapshot.learner_steps != have)
-            .map(move |snapshot| shared.policy(&snapshot).map(|update| (*update).clone()));
+            .map(move |snapshot| {
+                let _live = &guard;
+                shared.policy(&snapshot).map(|update| (*update).clone())
+            });
         Ok(Response::new(Box::pin(updates)))
     }
 }
