@@ -6,8 +6,11 @@
 //! `cargo bench --bench learner` prints updates/s per side and the burn/PyTorch ratio, and the
 //! cost of PACT's terms: the same update with a quarter of the online rows inside detected
 //! segments (A_cf from the target critics, corrected targets) and a preference batch of 16.
-//! PyTorch runs `benches/sac_update_torch.py` with `python3` (or `$PACT_TORCH_PYTHON`); if torch
-//! is not importable the baseline is reported as missing, never invented.
+//! PyTorch runs `benches/sac_update_torch.py` with `python3` (or `$PACT_TORCH_PYTHON`) in each
+//! formulation of [`TORCH`]: the separate-critic one, the batched ensemble with fused and with
+//! multi-tensor Adam (the strongest eager CPU formulations we could write), and one thread;
+//! burn's ratio is to the fastest multi-threaded one. If torch is not importable the baselines
+//! are reported as missing, never invented.
 
 use std::process::Command;
 use std::time::Instant;
@@ -72,12 +75,33 @@ fn burn_updates_per_s(learner: &mut Learner) -> f64 {
     UPDATES_PER_ROUND as f64 / start.elapsed().as_secs_f64()
 }
 
-/// PyTorch's updates/s with `threads` intra-op threads (0: its default, one per core).
-fn torch_updates_per_s(threads: usize) -> Result<f64, String> {
+/// One way of writing the update in PyTorch (`benches/sac_update_torch.py`'s options).
+struct TorchFormulation {
+    /// The bench line's name.
+    name: &'static str,
+    what: &'static str,
+    args: &'static [&'static str],
+    /// Intra-op threads (0: PyTorch's default, one per core).
+    threads: usize,
+}
+
+/// The baselines: the straightforward one (separate critics, Adam's default loop), the fastest
+/// eager formulation (a batched ensemble, fused or multi-tensor Adam), and the straightforward
+/// one on one thread.
+const TORCH: [TorchFormulation; 4] = [
+    TorchFormulation { name: "pytorch-cpu", what: "separate critics, default Adam", args: &["--formulation", "separate"], threads: 0 },
+    TorchFormulation { name: "pytorch-batched", what: "baddbmm ensemble, fused Adam", args: &["--formulation", "batched", "--adam", "fused"], threads: 0 },
+    TorchFormulation { name: "pytorch-foreach", what: "baddbmm ensemble, foreach Adam", args: &["--formulation", "batched", "--adam", "foreach"], threads: 0 },
+    TorchFormulation { name: "pytorch-cpu-1t", what: "separate critics, 1 thread", args: &["--formulation", "separate"], threads: 1 },
+];
+
+/// PyTorch's updates/s for one formulation.
+fn torch_updates_per_s(formulation: &TorchFormulation) -> Result<f64, String> {
     let python = std::env::var("PACT_TORCH_PYTHON").unwrap_or_else(|_| "python3".into());
     let script = concat!(env!("CARGO_MANIFEST_DIR"), "/benches/sac_update_torch.py");
     let output = Command::new(&python)
-        .args([script, "--updates", &UPDATES_PER_ROUND.to_string(), "--threads", &threads.to_string()])
+        .args([script, "--updates", &UPDATES_PER_ROUND.to_string(), "--threads", &formulation.threads.to_string()])
+        .args(formulation.args)
         .output()
         .map_err(|e| format!("cannot run {python}: {e}"))?;
     if !output.status.success() {
@@ -124,8 +148,7 @@ fn main() {
 
     let mut burn: Vec<Vec<f64>> = vec![Vec::new(); learners.len()];
     let mut pact_rounds = Vec::new();
-    let mut torch = Vec::new();
-    let mut torch_one_thread = Vec::new();
+    let mut torch: Vec<Vec<f64>> = vec![Vec::new(); TORCH.len()];
     let mut torch_error = None;
     for _ in 0..ROUNDS {
         for (i, (_, learner)) in learners.iter_mut().enumerate() {
@@ -133,35 +156,40 @@ fn main() {
         }
         pact_rounds.push(burn_updates_per_s(&mut pact_learner));
         if torch_error.is_none() {
-            match torch_updates_per_s(0).and_then(|default| torch_updates_per_s(1).map(|one| (default, one))) {
-                Ok((default, one)) => {
-                    torch.push(default);
-                    torch_one_thread.push(one);
-                }
+            match TORCH.iter().map(torch_updates_per_s).collect::<Result<Vec<f64>, String>>() {
+                Ok(round) => round.into_iter().enumerate().for_each(|(i, v)| torch[i].push(v)),
                 Err(e) => torch_error = Some(e),
             }
         }
     }
     println!("learner update benchmark: batch 256, state {STATE_DIM}, action {ACTION_DIM}, {ROUNDS} interleaved rounds of {UPDATES_PER_ROUND} updates, medians");
-    println!("  burn compute threads: {} (training.compute_threads); ratios against PyTorch with its default threads (one per core)", if threads > 0 { threads.to_string() } else { "rayon default".into() });
-    let torch_median = (!torch.is_empty()).then(|| median(torch.clone()));
+    println!(
+        "  burn compute threads: {} (training.compute_threads); ratios against the strongest PyTorch formulation with its default threads (one per core)",
+        if threads > 0 { threads.to_string() } else { "rayon default".into() }
+    );
+    let torch_medians: Option<Vec<f64>> = torch_error.is_none().then(|| torch.iter().map(|v| median(v.clone())).collect());
+    // The strongest multi-threaded formulation (the 1-thread line is a reference, not a rival).
+    let strongest = torch_medians.as_ref().map(|m| {
+        let (i, v) = m.iter().enumerate().filter(|(i, _)| TORCH[*i].threads == 0).fold((0, 0.0), |best, (i, &v)| if v > best.1 { (i, v) } else { best });
+        (TORCH[i].name, v)
+    });
     for (i, (backend, _)) in learners.iter().enumerate() {
         let v = median(burn[i].clone());
-        match torch_median {
-            Some(t) => println!("  burn-{:<8} {v:>8.1} updates/s   {:.2}x PyTorch", backend.as_str(), v / t),
-            None => println!("  burn-{:<8} {v:>8.1} updates/s", backend.as_str()),
+        match strongest {
+            Some((name, t)) => println!("  burn-{:<10} {v:>8.1} updates/s   {:.2}x {name}", backend.as_str(), v / t),
+            None => println!("  burn-{:<10} {v:>8.1} updates/s", backend.as_str()),
         }
     }
     let plain = median(burn[0].clone());
     let with_pact = median(pact_rounds);
-    println!("  burn-flex PACT {with_pact:>8.1} updates/s   {:.2}x the plain burn-flex update (25% of online rows in segments, 16 preference pairs)", with_pact / plain);
-    match (torch_median, torch_error) {
-        (Some(t), _) => {
-            println!("  pytorch-cpu    {t:>8.1} updates/s   (eager, benches/sac_update_torch.py, default threads)");
-            let one = median(torch_one_thread);
-            println!("  pytorch-cpu-1t {one:>8.1} updates/s   (1 thread; burn-flex is {:.2}x of it)", plain / one);
+    println!("  burn-flex PACT   {with_pact:>8.1} updates/s   {:.2}x the plain burn-flex update (25% of online rows in segments, 16 preference pairs)", with_pact / plain);
+    match (torch_medians, torch_error) {
+        (Some(medians), _) => {
+            for (formulation, t) in TORCH.iter().zip(medians) {
+                println!("  {:<16} {t:>8.1} updates/s   ({}; burn-flex is {:.2}x of it)", formulation.name, formulation.what, plain / t);
+            }
         }
-        (None, Some(e)) => println!("  pytorch-cpu    not measured: {e} (pip install torch)"),
+        (None, Some(e)) => println!("  pytorch          not measured: {e} (pip install torch)"),
         (None, None) => {}
     }
 }

@@ -69,7 +69,18 @@ impl ComponentStats {
 
 /// A vector feature's statistics as LeRobot's JSON: each statistic a list over components.
 pub fn vector_json(components: &[ComponentStats], count: u64) -> Value {
-    let list = |f: &dyn Fn(&ComponentStats) -> f64| Value::from(components.iter().map(f).collect::<Vec<f64>>());
+    stats_json(components, count, Value::from)
+}
+
+/// A camera feature's statistics as LeRobot's JSON: each statistic (3, 1, 1), one per colour
+/// channel; `count` is the number of frames.
+pub fn image_json(channels: &[ComponentStats; 3], frames: u64) -> Value {
+    stats_json(channels, frames, |v| json!([[v]]))
+}
+
+/// Each statistic as a list over `components`, every value passed through `wrap`.
+fn stats_json(components: &[ComponentStats], count: u64, wrap: impl Fn(f64) -> Value) -> Value {
+    let list = |f: &dyn Fn(&ComponentStats) -> f64| Value::from(components.iter().map(|c| wrap(f(c))).collect::<Vec<_>>());
     let mut stats = json!({
         "min": list(&|c| c.min),
         "max": list(&|c| c.max),
@@ -79,23 +90,6 @@ pub fn vector_json(components: &[ComponentStats], count: u64) -> Value {
     });
     for (k, (key, _)) in QUANTILES.iter().enumerate() {
         stats[*key] = list(&|c| c.quantiles[k]);
-    }
-    stats
-}
-
-/// A camera feature's statistics as LeRobot's JSON: each statistic (3, 1, 1), one per colour
-/// channel; `count` is the number of frames.
-pub fn image_json(channels: &[ComponentStats; 3], frames: u64) -> Value {
-    let nested = |f: &dyn Fn(&ComponentStats) -> f64| Value::from(channels.iter().map(|c| json!([[f(c)]])).collect::<Vec<_>>());
-    let mut stats = json!({
-        "min": nested(&|c| c.min),
-        "max": nested(&|c| c.max),
-        "mean": nested(&|c| c.mean),
-        "std": nested(&|c| c.std),
-        "count": [frames],
-    });
-    for (k, (key, _)) in QUANTILES.iter().enumerate() {
-        stats[*key] = nested(&|c| c.quantiles[k]);
     }
     stats
 }
