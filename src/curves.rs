@@ -6,11 +6,11 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use plotters::prelude::{RGBColor, SeriesLabelPosition};
+use plotters::prelude::RGBColor;
 use serde_json::Value;
 
 use crate::config::Config;
-use crate::figure::{BandPoint, FigureError, Series, draw, panel, y_range};
+use crate::figure::{BandPoint, FigureError, Series, clearest_corner, draw, panel, y_range};
 use crate::pact::Algo;
 use crate::report::figures::binned_band;
 
@@ -198,10 +198,8 @@ pub fn plot(path: &Path, configurations: &[Configuration]) -> Result<(), CurvesE
                 Metric::SuccessRate | Metric::InterventionRate => (0.0, 1.0),
                 Metric::Update(_) => y_range(&series),
             };
-            // Success rises to the upper right; the other curves mostly settle: legends go
-            // where the lines are not.
-            let at = if metric == Metric::SuccessRate { SeriesLabelPosition::LowerRight } else { SeriesLabelPosition::UpperRight };
-            panel(area, title, y_desc, (x_max as f64, y), &series, at)?;
+            // The legend where the lines and bands are not.
+            panel(area, title, y_desc, (x_max as f64, y), &series, clearest_corner(&series, x_max as f64, y))?;
         }
         Ok(())
     })?;

@@ -77,6 +77,25 @@ pub fn y_range(series: &[Series]) -> (f64, f64) {
     (lo - pad, hi + pad)
 }
 
+/// The legend's corner that the curves and bands cross least: each corner's box (the outer 35%
+/// of the width, 30% of the height) counts the points whose band overlaps it. Ties go to the
+/// upper right, then lower right, upper left, lower left.
+pub fn clearest_corner(series: &[Series], x_max: f64, (y_low, y_high): (f64, f64)) -> SeriesLabelPosition {
+    let (box_w, box_h) = (0.35 * x_max, 0.30 * (y_high - y_low));
+    let corners = [
+        (SeriesLabelPosition::UpperRight, true, true),
+        (SeriesLabelPosition::LowerRight, true, false),
+        (SeriesLabelPosition::UpperLeft, false, true),
+        (SeriesLabelPosition::LowerLeft, false, false),
+    ];
+    let crossings = |right: bool, upper: bool| {
+        let in_x = |x: f64| if right { x >= x_max - box_w } else { x <= box_w };
+        let (from, to) = if upper { (y_high - box_h, y_high) } else { (y_low, y_low + box_h) };
+        series.iter().flat_map(|s| &s.points).filter(|p| in_x(p.x) && p.high >= from && p.low <= to).count()
+    };
+    corners.into_iter().min_by_key(|&(_, right, upper)| crossings(right, upper)).map(|(at, _, _)| at).expect("four corners")
+}
+
 /// One chart over env steps in [0, `x_max`] and `y`: a line and a band per series.
 pub fn panel(area: &Area, title: &str, y_desc: &str, (x_max, y): (f64, (f64, f64)), series: &[Series], legend_at: SeriesLabelPosition) -> Result<(), FigureError> {
     let mut chart = ChartBuilder::on(area)
@@ -105,4 +124,27 @@ pub fn panel(area: &Area, title: &str, y_desc: &str, (x_max, y): (f64, (f64, f64
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(3)));
     }
     legend(&mut chart, legend_at)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn series(points: &[(f64, f64)]) -> Series {
+        Series { label: "s".into(), colour: BLACK, points: points.iter().map(|&(x, y)| BandPoint { x, mean: y, low: y - 0.05, high: y + 0.05 }).collect() }
+    }
+
+    #[test]
+    fn the_legend_goes_to_the_corner_the_curves_leave_free() {
+        let corner = |points: &[(f64, f64)]| clearest_corner(&[series(points)], 100.0, (0.0, 1.0));
+        // Success that stays low and rises a little at the end: not the lower right.
+        let low_then_rising = [(0.0, 0.0), (50.0, 0.0), (80.0, 0.05), (100.0, 0.15)];
+        assert!(matches!(corner(&low_then_rising), SeriesLabelPosition::UpperRight));
+        // A curve that climbs to the upper right: the lower right is free.
+        let climbing = [(0.0, 0.0), (30.0, 0.2), (70.0, 0.9), (100.0, 1.0)];
+        assert!(matches!(corner(&climbing), SeriesLabelPosition::LowerRight));
+        // High on the right and low on the left: the upper left.
+        let crossing = [(0.0, 0.1), (20.0, 0.1), (70.0, 0.2), (80.0, 0.5), (100.0, 0.95), (90.0, 0.05)];
+        assert!(matches!(corner(&crossing), SeriesLabelPosition::UpperLeft));
+    }
 }

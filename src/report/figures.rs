@@ -9,7 +9,7 @@ use plotters::prelude::*;
 use super::runs::{Run, operator_share};
 use super::stats::bootstrap_mean;
 pub use crate::figure::FigureError;
-use crate::figure::{Area, BandPoint, Series, draw, drawing, legend, panel, y_range};
+use crate::figure::{Area, BandPoint, Series, clearest_corner, draw, drawing, legend, panel, y_range};
 use crate::pact::Algo;
 
 /// Points along each curve.
@@ -69,22 +69,22 @@ fn target_in(run: &Run, from: u64, to: u64, segments: bool) -> Option<f64> {
 
 /// `curves-<task>.png`: success (left) and intervention rate (right) over env steps.
 pub fn learning_curves(path: &Path, task: &str, runs: &[Run], algos: &[Algo], budget: u64) -> Result<(), FigureError> {
-    // Legends where the curves are not: success rises to the upper right, operator share falls
-    // to the lower right.
     type Value = Box<dyn Fn(&Run, u64, u64) -> Option<f64>>;
-    let panels: [(&str, &str, Value, SeriesLabelPosition); 2] = [
-        ("success rate (periodic evaluation on held-out seeds)", "success rate", Box::new(|r: &Run, _, to| Some(r.success_at(to))), SeriesLabelPosition::LowerRight),
-        ("intervention rate (operator steps / steps, per bin)", "intervention rate", Box::new(intervention_in), SeriesLabelPosition::UpperRight),
+    let panels: [(&str, &str, Value); 2] = [
+        ("success rate (periodic evaluation on held-out seeds)", "success rate", Box::new(|r: &Run, _, to| Some(r.success_at(to)))),
+        ("intervention rate (operator steps / steps, per bin)", "intervention rate", Box::new(intervention_in)),
     ];
     draw(path, (1400, 560), &format!("{task}: training dynamics, mean and 95% interval over seeds"), |root| {
         let areas = root.split_evenly((1, 2));
-        for (area, (title, y_desc, value, legend)) in areas.iter().zip(panels.iter()) {
+        for (area, (title, y_desc, value)) in areas.iter().zip(panels.iter()) {
             let series: Vec<Series> = algos
                 .iter()
                 .map(|&algo| series(algo, banded(&runs.iter().filter(|r| r.algo == algo).collect::<Vec<_>>(), budget, value)))
                 .filter(|s| !s.points.is_empty())
                 .collect();
-            panel(area, title, y_desc, (budget as f64, (0.0, 1.0)), &series, legend.clone())?;
+            // The legend where the curves are not (success may rise anywhere, or stay low).
+            let legend = clearest_corner(&series, budget as f64, (0.0, 1.0));
+            panel(area, title, y_desc, (budget as f64, (0.0, 1.0)), &series, legend)?;
         }
         Ok(())
     })
@@ -106,8 +106,9 @@ pub fn target_q(path: &Path, task: &str, runs: &[Run], algos: &[Algo], budget: u
     let (all, on_segments) = (series_of(false), series_of(true));
     draw(path, (1400, 560), &format!("{task}: critic Bellman targets over training, mean and 95% interval over seeds"), |root| {
         let areas = root.split_evenly((1, 2));
-        panel(&areas[0], "mean target y over each batch", "target Q", (budget as f64, y_range(&all)), &all, SeriesLabelPosition::LowerRight)?;
-        panel(&areas[1], "mean uncorrected target on detected-segment rows", "target Q", (budget as f64, y_range(&on_segments)), &on_segments, SeriesLabelPosition::LowerRight)
+        let (x_max, y_all, y_segments) = (budget as f64, y_range(&all), y_range(&on_segments));
+        panel(&areas[0], "mean target y over each batch", "target Q", (x_max, y_all), &all, clearest_corner(&all, x_max, y_all))?;
+        panel(&areas[1], "mean uncorrected target on detected-segment rows", "target Q", (x_max, y_segments), &on_segments, clearest_corner(&on_segments, x_max, y_segments))
     })
 }
 
