@@ -165,12 +165,16 @@ fn chunk_file_path(dir: &Path, prefix: &str, n: usize, extension: &str) -> PathB
     dir.join(format!("{prefix}/chunk-{chunk:03}/file-{file:03}.{extension}"))
 }
 
-/// The cameras every frame of the first episode's first step holds, with their frame sizes.
-fn recorded_cameras(recording: &Recording) -> Result<Vec<(CameraName, u32, u32)>, ExportError> {
-    let first = recording.episodes[0].summary.episode;
-    let with_frames = recording::read_with_frames(&recording.path, recording.truncation.is_some(), &[first])?;
-    let step = with_frames.episodes.iter().find(|e| e.summary.episode == first).and_then(|e| e.steps.first());
-    Ok(step.map(|s| s.frames.iter().map(|(name, frame)| (*name, frame.width, frame.height)).collect()).unwrap_or_default())
+/// The recording read again with the frames of the episodes at `batch` (positions) decoded.
+fn read_framed(recording: &Recording, batch: &[usize]) -> Result<Recording, ExportError> {
+    let wanted: Vec<u64> = batch.iter().map(|&i| recording.episodes[i].summary.episode).collect();
+    Ok(recording::read_with_frames(&recording.path, recording.truncation.is_some(), &wanted)?)
+}
+
+/// The cameras the first step of `framed`'s first episode holds, with their frame sizes.
+fn recorded_cameras(framed: &Recording) -> Vec<(CameraName, u32, u32)> {
+    let step = framed.episodes.first().and_then(|e| e.steps.first());
+    step.map(|s| s.frames.iter().map(|(name, frame)| (*name, frame.width, frame.height)).collect()).unwrap_or_default()
 }
 
 /// The data rows of the file being filled.
@@ -270,10 +274,14 @@ struct EpisodeRow {
 
 fn write_dataset(recording: &Recording, fps: u32, dir: &Path, options: &LeRobotOptions) -> Result<ExportSummary, ExportError> {
     let header = &recording.header;
-    let cameras = match options.cameras {
-        CameraExport::Skip => Vec::new(),
-        _ => recorded_cameras(recording)?,
+    let batches = batches(recording);
+    // The first batch's frames show which cameras were recorded; a camera-less recording is
+    // then read no more than once again.
+    let mut first_framed = match options.cameras {
+        CameraExport::Skip => None,
+        _ => Some(read_framed(recording, &batches[0])?),
     };
+    let cameras = first_framed.as_ref().map(recorded_cameras).unwrap_or_default();
     let with_policy_action = recording.episodes.iter().all(|e| e.steps.iter().all(|s| s.policy_action.is_some()));
     let mut videos = Vec::new();
     if let CameraExport::Video(codec) = options.cameras {
@@ -289,14 +297,13 @@ fn write_dataset(recording: &Recording, fps: u32, dir: &Path, options: &LeRobotO
     let mut data_files = 0;
     let mut index = 0usize;
 
-    for batch in batches(recording) {
-        let framed = if cameras.is_empty() {
-            None
-        } else {
-            let wanted: Vec<u64> = batch.iter().map(|&i| recording.episodes[i].summary.episode).collect();
-            Some(recording::read_with_frames(&recording.path, recording.truncation.is_some(), &wanted)?)
+    for (b, batch) in batches.iter().enumerate() {
+        let framed = match (cameras.is_empty(), b) {
+            (true, _) => None,
+            (false, 0) => first_framed.take(),
+            (false, _) => Some(read_framed(recording, batch)?),
         };
-        for &i in &batch {
+        for &i in batch {
             let episode = &recording.episodes[i];
             let steps = match &framed {
                 // The same file read again: the same episodes in the same order.

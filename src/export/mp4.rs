@@ -113,7 +113,6 @@ impl Mp4Writer {
 
     /// Closes the input and waits for the encoder; the file is complete when this returns Ok.
     pub fn finish(mut self) -> Result<u64, ExportError> {
-        drop(self.stdin.take());
         match self.wait_message() {
             None => Ok(self.frames),
             Some(detail) => Err(self.error(detail)),
