@@ -1,5 +1,5 @@
-//! Learner update throughput: burn (each compiled CPU backend) against PyTorch eager CPU on the
-//! identical update, in the same run.
+//! Learner update throughput: burn (each backend compiled in: the CPU ones always, wgpu and cuda
+//! with their features) against PyTorch eager CPU on the identical update, in the same run.
 //!
 //! One update = 2 critic steps + 1 actor step + 1 temperature step, batch 256 (128 online + 128
 //! demo), state 24 (insertion), action 6, MLP 256x2 LayerNorm + tanh, 2 critics, Adam.
@@ -18,9 +18,6 @@ use std::time::Instant;
 use pact::config::Config;
 use pact::device::Backend;
 use pact::learner::Learner;
-use pact::pact::preference::{PreferencePair, takeover_id};
-use pact::pact::segments::{Segment, SegmentKind};
-use pact::pact::{EpisodeAnnotation, LabelledSegment};
 use pact::replay::Transition;
 
 #[path = "../tests/common/synthetic.rs"]
@@ -41,32 +38,6 @@ fn transitions(n: usize, seed: u64) -> Vec<Transition> {
     synthetic::transitions(&shape, n, seed)
 }
 
-/// Online episodes of 20 steps, each with one takeover at step 10 and its segment [5, 9], added
-/// and annotated as the actor would.
-fn add_annotated(learner: &mut Learner, online: &[Transition]) {
-    for episode in online.chunks(20) {
-        for t in episode {
-            learner.add(t).unwrap();
-        }
-        let id = episode[0].episode;
-        let at = &episode[10.min(episode.len() - 1)];
-        learner.annotate(&EpisodeAnnotation {
-            episode: id,
-            progress: Vec::new(),
-            segments: vec![LabelledSegment {
-                id: takeover_id(id, 0),
-                segment: Segment { start: 5, end: 9, intervention_step: 10, kind: SegmentKind::Unrecovered },
-            }],
-            pairs: vec![PreferencePair {
-                id: takeover_id(id, 0),
-                state: at.state.clone(),
-                human: at.action.clone(),
-                policy: at.action.iter().map(|a| -a).collect(),
-            }],
-        });
-    }
-}
-
 fn burn_updates_per_s(learner: &mut Learner) -> f64 {
     let start = Instant::now();
     for _ in 0..UPDATES_PER_ROUND {
@@ -83,16 +54,21 @@ struct TorchFormulation {
     args: &'static [&'static str],
     /// Intra-op threads (0: PyTorch's default, one per core).
     threads: usize,
+    /// On a CUDA GPU (`--device cuda`): the baseline of burn's GPU backends, measured only when
+    /// one of them is.
+    gpu: bool,
 }
 
 /// The baselines: the straightforward one (separate critics, Adam's default loop), the fastest
 /// eager formulation (a batched ensemble, fused or multi-tensor Adam), and the straightforward
-/// one on one thread.
-const TORCH: [TorchFormulation; 4] = [
-    TorchFormulation { name: "pytorch-cpu", what: "separate critics, default Adam", args: &["--formulation", "separate"], threads: 0 },
-    TorchFormulation { name: "pytorch-batched", what: "baddbmm ensemble, fused Adam", args: &["--formulation", "batched", "--adam", "fused"], threads: 0 },
-    TorchFormulation { name: "pytorch-foreach", what: "baddbmm ensemble, foreach Adam", args: &["--formulation", "batched", "--adam", "foreach"], threads: 0 },
-    TorchFormulation { name: "pytorch-cpu-1t", what: "separate critics, 1 thread", args: &["--formulation", "separate"], threads: 1 },
+/// one on one thread; on a GPU, the straightforward and the batched one.
+const TORCH: [TorchFormulation; 6] = [
+    TorchFormulation { name: "pytorch-cpu", what: "separate critics, default Adam", args: &["--formulation", "separate"], threads: 0, gpu: false },
+    TorchFormulation { name: "pytorch-batched", what: "baddbmm ensemble, fused Adam", args: &["--formulation", "batched", "--adam", "fused"], threads: 0, gpu: false },
+    TorchFormulation { name: "pytorch-foreach", what: "baddbmm ensemble, foreach Adam", args: &["--formulation", "batched", "--adam", "foreach"], threads: 0, gpu: false },
+    TorchFormulation { name: "pytorch-cpu-1t", what: "separate critics, 1 thread", args: &["--formulation", "separate"], threads: 1, gpu: false },
+    TorchFormulation { name: "pytorch-cuda", what: "separate critics, default Adam, CUDA", args: &["--formulation", "separate", "--device", "cuda"], threads: 0, gpu: true },
+    TorchFormulation { name: "pytorch-cuda-bat", what: "baddbmm ensemble, fused Adam, CUDA", args: &["--formulation", "batched", "--adam", "fused", "--device", "cuda"], threads: 0, gpu: true },
 ];
 
 /// PyTorch's updates/s for one formulation.
@@ -130,10 +106,15 @@ fn main() {
     }
     let demos = transitions(2_000, 1);
     let online = transitions(2_000, 2);
-    let mut learners: Vec<(Backend, Learner)> = [Backend::Flex, Backend::NdArray]
+    // Every backend compiled in (the GPU ones with `--features wgpu` / `cuda`); one whose device
+    // does not open is reported as such, not measured.
+    let mut unavailable = Vec::new();
+    let mut learners: Vec<(Backend, Learner)> = Backend::ALL
         .into_iter()
-        .map(|backend| {
-            let mut learner = Learner::new(&config, STATE_DIM, ACTION_DIM, &demos, &backend.device()).unwrap();
+        .filter(|backend| backend.is_compiled())
+        .filter_map(|backend| backend.open().map_err(|e| unavailable.push(e)).ok().map(|device| (backend, device)))
+        .map(|(backend, device)| {
+            let mut learner = Learner::new(&config, STATE_DIM, ACTION_DIM, &demos, &device).unwrap();
             for t in &online {
                 learner.add(t).unwrap();
             }
@@ -142,54 +123,64 @@ fn main() {
         })
         .collect();
 
-    let mut pact_learner = Learner::new(&config, STATE_DIM, ACTION_DIM, &demos, &Backend::Flex.device()).unwrap();
-    add_annotated(&mut pact_learner, &online);
+    let mut pact_learner = Learner::new(&config, STATE_DIM, ACTION_DIM, &demos, &pact::device::cpu()).unwrap();
+    synthetic::add_annotated(&mut pact_learner, &online);
     pact_learner.step().unwrap();
 
     let mut burn: Vec<Vec<f64>> = vec![Vec::new(); learners.len()];
     let mut pact_rounds = Vec::new();
-    let mut torch: Vec<Vec<f64>> = vec![Vec::new(); TORCH.len()];
-    let mut torch_error = None;
+    // A formulation that fails once (no torch, no CUDA GPU) is not tried again.
+    let measure_gpu = learners.iter().any(|(backend, _)| !backend.is_cpu());
+    let mut torch: Vec<Result<Vec<f64>, String>> = TORCH.iter().map(|f| if f.gpu && !measure_gpu { Err(String::new()) } else { Ok(Vec::new()) }).collect();
     for _ in 0..ROUNDS {
         for (i, (_, learner)) in learners.iter_mut().enumerate() {
             burn[i].push(burn_updates_per_s(learner));
         }
         pact_rounds.push(burn_updates_per_s(&mut pact_learner));
-        if torch_error.is_none() {
-            match TORCH.iter().map(torch_updates_per_s).collect::<Result<Vec<f64>, String>>() {
-                Ok(round) => round.into_iter().enumerate().for_each(|(i, v)| torch[i].push(v)),
-                Err(e) => torch_error = Some(e),
+        for (formulation, rounds) in TORCH.iter().zip(torch.iter_mut()) {
+            if let Ok(values) = rounds {
+                match torch_updates_per_s(formulation) {
+                    Ok(v) => values.push(v),
+                    Err(e) => *rounds = Err(e),
+                }
             }
         }
     }
     println!("learner update benchmark: batch 256, state {STATE_DIM}, action {ACTION_DIM}, {ROUNDS} interleaved rounds of {UPDATES_PER_ROUND} updates, medians");
     println!(
-        "  burn compute threads: {} (training.compute_threads); ratios against the strongest PyTorch formulation with its default threads (one per core)",
+        "  burn compute threads: {} (training.compute_threads); ratios against the strongest PyTorch formulation on the same kind of device, with its default threads (one per core)",
         if threads > 0 { threads.to_string() } else { "rayon default".into() }
     );
-    let torch_medians: Option<Vec<f64>> = torch_error.is_none().then(|| torch.iter().map(|v| median(v.clone())).collect());
-    // The strongest multi-threaded formulation (the 1-thread line is a reference, not a rival).
-    let strongest = torch_medians.as_ref().map(|m| {
-        let (i, v) = m.iter().enumerate().filter(|(i, _)| TORCH[*i].threads == 0).fold((0, 0.0), |best, (i, &v)| if v > best.1 { (i, v) } else { best });
-        (TORCH[i].name, v)
-    });
+    let torch_medians: Vec<Option<f64>> = torch.iter().map(|r| r.as_ref().ok().map(|v| median(v.clone()))).collect();
+    // The strongest multi-threaded formulation on CPU or GPU (the 1-thread line is a reference,
+    // not a rival).
+    let strongest = |gpu: bool| {
+        TORCH
+            .iter()
+            .zip(&torch_medians)
+            .filter(|(f, _)| f.threads == 0 && f.gpu == gpu)
+            .filter_map(|(f, m)| m.map(|v| (f.name, v)))
+            .fold(None, |best: Option<(&str, f64)>, (name, v)| if best.is_none_or(|(_, b)| v > b) { Some((name, v)) } else { best })
+    };
     for (i, (backend, _)) in learners.iter().enumerate() {
         let v = median(burn[i].clone());
-        match strongest {
+        match strongest(!backend.is_cpu()) {
             Some((name, t)) => println!("  burn-{:<10} {v:>8.1} updates/s   {:.2}x {name}", backend.as_str(), v / t),
             None => println!("  burn-{:<10} {v:>8.1} updates/s", backend.as_str()),
         }
     }
+    for e in &unavailable {
+        println!("  not measured: {e}");
+    }
     let plain = median(burn[0].clone());
     let with_pact = median(pact_rounds);
     println!("  burn-flex PACT   {with_pact:>8.1} updates/s   {:.2}x the plain burn-flex update (25% of online rows in segments, 16 preference pairs)", with_pact / plain);
-    match (torch_medians, torch_error) {
-        (Some(medians), _) => {
-            for (formulation, t) in TORCH.iter().zip(medians) {
-                println!("  {:<16} {t:>8.1} updates/s   ({}; burn-flex is {:.2}x of it)", formulation.name, formulation.what, plain / t);
-            }
+    for ((formulation, median), rounds) in TORCH.iter().zip(&torch_medians).zip(&torch) {
+        match (median, rounds) {
+            (Some(t), _) if formulation.gpu => println!("  {:<16} {t:>8.1} updates/s   ({})", formulation.name, formulation.what),
+            (Some(t), _) => println!("  {:<16} {t:>8.1} updates/s   ({}; burn-flex is {:.2}x of it)", formulation.name, formulation.what, plain / t),
+            (None, Err(e)) if !e.is_empty() => println!("  {:<16} not measured: {e}{}", formulation.name, if formulation.gpu { "" } else { " (pip install torch)" }),
+            _ => {}
         }
-        (None, Some(e)) => println!("  pytorch          not measured: {e} (pip install torch)"),
-        (None, None) => {}
     }
 }

@@ -14,6 +14,9 @@ Two formulations of the same maths (`--formulation`):
 `--check` runs one critic step of both from the same weights and batch and asserts the losses
 and updated weights agree.
 
+`--device cuda` runs it on a CUDA GPU (the baseline for burn's cuda and wgpu backends), the
+clock synchronised with the GPU at both ends.
+
 Prints one line: `updates_per_s <float>`.
 """
 
@@ -118,7 +121,12 @@ def main():
     p.add_argument("--formulation", choices=["separate", "batched"], default="separate")
     p.add_argument("--adam", choices=["fused", "foreach"], default="fused", help="the batched formulation's Adam path")
     p.add_argument("--check", action="store_true", help="assert the two formulations compute the same critic step")
+    p.add_argument("--device", default="cpu", help="where tensors live: cpu, or cuda for the GPU baseline")
     args = p.parse_args()
+    if args.device != "cpu":
+        if args.device.startswith("cuda") and not torch.cuda.is_available():
+            raise SystemExit(f"--device {args.device}: this PyTorch sees no CUDA GPU")
+        torch.set_default_device(args.device)
     if args.threads > 0:
         torch.set_num_threads(args.threads)
     torch.manual_seed(0)
@@ -168,10 +176,18 @@ def time_updates(update, args):
     """Prints the updates/s of `update` over `args.updates` calls after `args.warmup`."""
     for _ in range(args.warmup):
         update()
+    synchronize(args.device)
     start = time.perf_counter()
     for _ in range(args.updates):
         update()
+    # A GPU runs the updates asynchronously: the clock stops when they have run, not when queued.
+    synchronize(args.device)
     print(f"updates_per_s {args.updates / (time.perf_counter() - start):.3f}")
+
+
+def synchronize(device):
+    if device.startswith("cuda"):
+        torch.cuda.synchronize()
 
 
 def actor_and_temperature_step(actor, s, mean_q, critics, log_alpha, opt_a, opt_t, target_entropy):

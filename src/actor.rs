@@ -254,7 +254,7 @@ mod tests {
             image_features: None,
         };
         let dim = observation.state_vector().len();
-        let learner = crate::learner::Learner::new(&config, dim, AGENT_ACTION_DIM, &[], &crate::device::Backend::Flex.device()).unwrap();
+        let learner = crate::learner::Learner::new(&config, dim, AGENT_ACTION_DIM, &[], &crate::device::cpu()).unwrap();
         let mut policy = SacPolicy::new(Arc::new(learner.snapshot()), learner.sac.inner_device().clone(), mode).with_grasp_epsilon(epsilon);
         policy.reset(5);
         (0..steps).map(|_| GripperCommand::from_action(policy.act(&observation).gripper())).collect()

@@ -5,7 +5,7 @@
 use burn::tensor::{Device, Tensor, TensorData};
 use pact::actor::{self, AGENT_ACTION_DIM};
 use pact::config::{Config, LocaliseIn};
-use pact::device::Backend;
+use pact::device;
 use pact::env::sim::SimEnv;
 use pact::learner::Learner;
 use pact::pact::annotate;
@@ -34,7 +34,7 @@ fn the_progress_model_fits_the_demos_and_generalises_to_held_out_ones() {
     let (train, held) = episodes.split_at(15);
     let mut config = Config::default().pact.progress;
     config.train_steps = 600;
-    let model = ProgressModel::train(&steps(train), &config, 0.98, 7, &Backend::Flex.device()).unwrap();
+    let model = ProgressModel::train(&steps(train), &config, 0.98, 7, &device::cpu()).unwrap();
     let r = &model.meta.report;
     assert!(r.final_loss < 0.25 * r.initial_loss, "loss {} -> {}", r.initial_loss, r.final_loss);
     let held_loss = model.loss(&steps(held), 0.98).unwrap();
@@ -50,11 +50,11 @@ fn the_progress_model_fits_the_demos_and_generalises_to_held_out_ones() {
     assert!(mean > 0.8, "held-out Spearman {rhos:?}");
     // Saved and loaded, it predicts the same curve.
     model.save(dir.path()).unwrap();
-    let loaded = ProgressModel::load(dir.path(), &Backend::Flex.device()).unwrap();
+    let loaded = ProgressModel::load(dir.path(), &device::cpu()).unwrap();
     assert_eq!(loaded.predict(&held[0].steps).unwrap(), model.predict(&held[0].steps).unwrap());
     // A corrupt description is refused by name.
     std::fs::write(dir.path().join("progress_model.json"), "{").unwrap();
-    let err = ProgressModel::load(dir.path(), &Backend::Flex.device()).unwrap_err().to_string();
+    let err = ProgressModel::load(dir.path(), &device::cpu()).unwrap_err().to_string();
     assert!(err.contains("progress_model.json"), "{err}");
 }
 
@@ -73,7 +73,7 @@ fn an_intervention_episode_is_annotated_and_its_transitions_labelled() {
     let demo_episodes = demos(6, dir.path());
     let mut progress_config = Config::default().pact.progress;
     progress_config.train_steps = 300;
-    let model = ProgressModel::train(&steps(&demo_episodes), &progress_config, 0.98, 1, &Backend::Flex.device()).unwrap();
+    let model = ProgressModel::train(&steps(&demo_episodes), &progress_config, 0.98, 1, &device::cpu()).unwrap();
     let config = Config::default();
     let episode = (0..20).map(supervised_episode).find(|e| e.summary.takeovers >= 1).expect("the biased policy gets taken over");
     let annotation = annotate(&episode.steps, &model, &config.pact).unwrap().expect("it has a takeover");
@@ -107,7 +107,7 @@ fn an_intervention_episode_is_annotated_and_its_transitions_labelled() {
     }
     // The learner writes them into the episode's online transitions.
     let demo_transitions: Vec<_> = demo_episodes.iter().flat_map(|e| e.steps.iter().map(actor::transition)).collect();
-    let mut learner = Learner::new(&config, demo_transitions[0].state.len(), AGENT_ACTION_DIM, &demo_transitions, &Backend::Flex.device()).unwrap();
+    let mut learner = Learner::new(&config, demo_transitions[0].state.len(), AGENT_ACTION_DIM, &demo_transitions, &device::cpu()).unwrap();
     for step in &episode.steps {
         learner.add(&actor::transition(step)).unwrap();
     }
@@ -125,7 +125,7 @@ fn an_intervention_episode_is_annotated_and_its_transitions_labelled() {
 fn the_corrected_target_uses_the_clipped_min_target_critic_at_t_h() {
     let mut config = Config::default().sac;
     config.hidden_dims = vec![8, 8];
-    let device = Backend::Flex.device();
+    let device = device::cpu();
     let sac = Sac::new(config, 3, 2, &device, 11);
     let inner = sac.inner_device().clone();
     // Two pairs; rows: outside, pair 0 at omega 1, pair 1 at omega 0.25, pair 0 at omega 0.5.
@@ -226,12 +226,12 @@ fn absurd_demonstration_readings_leave_the_progress_fit_finite() {
     episodes[2].steps[4].proprio[0] = f32::MAX;
     let mut config = Config::default().pact.progress;
     config.train_steps = 20;
-    let model = ProgressModel::train(&steps(&episodes), &config, 0.98, 7, &Backend::Flex.device()).unwrap();
+    let model = ProgressModel::train(&steps(&episodes), &config, 0.98, 7, &device::cpu()).unwrap();
     assert!(model.meta.report.final_loss.is_finite());
     for e in &episodes {
         assert!(model.predict(&e.steps).unwrap().iter().all(|p| (0.0..=1.0).contains(p)));
     }
     episodes[0].steps[2].proprio[1] = f32::NAN;
-    let err = ProgressModel::train(&steps(&episodes), &config, 0.98, 7, &Backend::Flex.device()).expect_err("refused").to_string();
+    let err = ProgressModel::train(&steps(&episodes), &config, 0.98, 7, &device::cpu()).expect_err("refused").to_string();
     assert!(err.contains("episode 0") && err.contains("non-finite"), "{err}");
 }

@@ -4,7 +4,7 @@ use burn::module::{Module, ModuleVisitor, Param};
 use burn::tensor::Tensor;
 use pact::checkpoint::{self, CheckpointState};
 use pact::config::Config;
-use pact::device::Backend;
+use pact::device;
 use pact::learner::Learner;
 use pact::replay::Transition;
 use pact::sac::TensorBatch;
@@ -28,7 +28,7 @@ fn transitions(n: usize, seed: u64) -> Vec<Transition> {
 }
 
 fn learner(config: &Config) -> Learner {
-    let mut learner = Learner::new(config, STATE_DIM, ACTION_DIM, &transitions(40, 1), &Backend::Flex.device()).unwrap();
+    let mut learner = Learner::new(config, STATE_DIM, ACTION_DIM, &transitions(40, 1), &device::cpu()).unwrap();
     for t in transitions(40, 2) {
         learner.add(&t).unwrap();
     }
@@ -194,7 +194,7 @@ fn a_checkpoint_round_trips_bit_identically() {
     names.sort();
     assert_eq!(names, vec![std::ffi::OsString::from("checkpoint")]);
 
-    let mut restored = Learner::new(&config, STATE_DIM, ACTION_DIM, &[], &Backend::Flex.device()).unwrap();
+    let mut restored = Learner::new(&config, STATE_DIM, ACTION_DIM, &[], &device::cpu()).unwrap();
     let loaded = checkpoint::load(&path, &mut restored).unwrap();
     assert_eq!(loaded, state);
     assert_eq!(params(&restored.sac.actor), params(&original.sac.actor));
@@ -230,7 +230,7 @@ fn a_damaged_checkpoint_is_a_clear_error() {
     checkpoint::save(&path, &original, &state).unwrap();
     let critics = std::fs::read(path.join("critics.bpk")).unwrap();
     std::fs::write(path.join("critics.bpk"), b"not a network").unwrap();
-    let mut restored = Learner::new(&config, STATE_DIM, ACTION_DIM, &[], &Backend::Flex.device()).unwrap();
+    let mut restored = Learner::new(&config, STATE_DIM, ACTION_DIM, &[], &device::cpu()).unwrap();
     let err = checkpoint::load(&path, &mut restored).err().unwrap().to_string();
     assert!(err.contains("critics.bpk"), "{err}");
     std::fs::write(path.join("critics.bpk"), critics).unwrap();
@@ -257,7 +257,7 @@ fn a_flipped_byte_in_any_checkpoint_file_is_caught_and_named() {
         let middle = flipped.len() / 2;
         flipped[middle] ^= 0x10;
         std::fs::write(&file, &flipped).unwrap();
-        let mut restored = Learner::new(&config, STATE_DIM, ACTION_DIM, &[], &Backend::Flex.device()).unwrap();
+        let mut restored = Learner::new(&config, STATE_DIM, ACTION_DIM, &[], &device::cpu()).unwrap();
         let err = checkpoint::load(&path, &mut restored).err().unwrap_or_else(|| panic!("{name} flipped was accepted")).to_string();
         assert!(err.contains(name.as_str()) && err.contains("corrupt"), "{name}: {err}");
         std::fs::write(&file, &original).unwrap();
@@ -265,7 +265,7 @@ fn a_flipped_byte_in_any_checkpoint_file_is_caught_and_named() {
     // A save interrupted between its two renames leaves only the previous checkpoint, as
     // `<dir>.old`: loading uses it.
     std::fs::rename(&path, path.with_extension("old")).unwrap();
-    let mut restored = Learner::new(&config, STATE_DIM, ACTION_DIM, &[], &Backend::Flex.device()).unwrap();
+    let mut restored = Learner::new(&config, STATE_DIM, ACTION_DIM, &[], &device::cpu()).unwrap();
     assert_eq!(checkpoint::load(&path, &mut restored).unwrap().learner_steps, 5);
     drop(dir);
 }
@@ -361,7 +361,7 @@ fn a_checkpoint_with_a_grasp_critic_round_trips() {
     for file in ["grasp_critic.bpk", "grasp_target.bpk", "grasp_critic_optimizer.bpk"] {
         assert!(path.join(file).is_file(), "{file} missing");
     }
-    let mut restored = Learner::new(&config, STATE_DIM, ACTION_DIM, &[], &Backend::Flex.device()).unwrap();
+    let mut restored = Learner::new(&config, STATE_DIM, ACTION_DIM, &[], &device::cpu()).unwrap();
     assert_eq!(checkpoint::load(&path, &mut restored).unwrap(), state);
     let (a, b) = (restored.sac.grasp.as_ref().unwrap(), original.sac.grasp.as_ref().unwrap());
     assert_eq!(params(&a.network), params(&b.network));
@@ -372,7 +372,7 @@ fn a_checkpoint_with_a_grasp_critic_round_trips() {
     }
     // A checkpoint without the grasp critic is refused by a learner that needs one.
     std::fs::remove_file(path.join("grasp_critic.bpk")).unwrap();
-    let mut fresh = Learner::new(&config, STATE_DIM, ACTION_DIM, &[], &Backend::Flex.device()).unwrap();
+    let mut fresh = Learner::new(&config, STATE_DIM, ACTION_DIM, &[], &device::cpu()).unwrap();
     let err = checkpoint::load(&path, &mut fresh).err().unwrap().to_string();
     assert!(err.contains("grasp_critic.bpk"), "{err}");
 }
@@ -426,7 +426,7 @@ fn a_checkpoint_keeps_the_policy_average() {
     for file in ["actor_average.bpk", "grasp_average.bpk"] {
         assert!(path.join(file).is_file(), "{file} missing");
     }
-    let mut restored = Learner::new(&config, STATE_DIM, ACTION_DIM, &[], &Backend::Flex.device()).unwrap();
+    let mut restored = Learner::new(&config, STATE_DIM, ACTION_DIM, &[], &device::cpu()).unwrap();
     assert_eq!(checkpoint::load(&path, &mut restored).unwrap(), state);
     let (a, b) = (restored.deployed_snapshot(), original.deployed_snapshot());
     assert_eq!(params(&a.actor), params(&b.actor));
@@ -446,7 +446,7 @@ fn a_checkpoint_keeps_the_policy_average() {
         listed["files"].as_object_mut().unwrap().remove(file);
     }
     std::fs::write(&manifest, listed.to_string()).unwrap();
-    let mut fresh = Learner::new(&config, STATE_DIM, ACTION_DIM, &[], &Backend::Flex.device()).unwrap();
+    let mut fresh = Learner::new(&config, STATE_DIM, ACTION_DIM, &[], &device::cpu()).unwrap();
     checkpoint::load(&path, &mut fresh).unwrap();
     assert_eq!(params(&fresh.deployed_snapshot().actor), params(&fresh.sac.actor));
     assert_eq!(params(fresh.deployed_snapshot().grasp_critic.as_ref().unwrap()), params(&fresh.sac.grasp.as_ref().unwrap().network));

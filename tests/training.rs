@@ -8,7 +8,7 @@ use burn::tensor::Tensor;
 use pact::actor::AGENT_ACTION_DIM;
 use pact::checkpoint;
 use pact::config::Config;
-use pact::device::Backend;
+use pact::device;
 use pact::env::Env;
 use pact::env::sim::SimEnv;
 use pact::learner::Learner;
@@ -39,7 +39,7 @@ fn tiny() -> Config {
 }
 
 fn settings(run_dir: &Path, config: Config, mode: RuntimeMode) -> TrainSettings {
-    TrainSettings { config, run_dir: run_dir.to_path_buf(), demos: None, resume: None, replace_existing: false, progress_model: None, mode, device: Backend::Flex.device() }
+    TrainSettings { config, run_dir: run_dir.to_path_buf(), demos: None, resume: None, replace_existing: false, progress_model: None, mode, device: device::cpu() }
 }
 
 #[derive(Default)]
@@ -53,7 +53,7 @@ impl ModuleVisitor for Flatten {
 
 fn checkpoint_actor(dir: &Path, config: &Config) -> (Vec<f32>, checkpoint::CheckpointState) {
     let (env, _) = SimEnv::with_expert(config).unwrap();
-    let mut learner = Learner::new(config, env.spec().state_dim(), AGENT_ACTION_DIM, &[], &Backend::Flex.device()).unwrap();
+    let mut learner = Learner::new(config, env.spec().state_dim(), AGENT_ACTION_DIM, &[], &device::cpu()).unwrap();
     let state = checkpoint::load(&dir.join("checkpoint"), &mut learner).unwrap();
     let mut flat = Flatten::default();
     learner.sac.actor.visit(&mut flat);
@@ -258,7 +258,7 @@ fn an_async_run_trains_and_checkpoints() {
     assert!(best.point.env_steps >= 60 && best.point.env_steps <= report.env_steps, "{best:?}");
     assert_eq!(best.test.episodes, 2);
     let (env, _) = SimEnv::with_expert(&tiny()).unwrap();
-    let mut learner = Learner::new(&tiny(), env.spec().state_dim(), AGENT_ACTION_DIM, &[], &Backend::Flex.device()).unwrap();
+    let mut learner = Learner::new(&tiny(), env.spec().state_dim(), AGENT_ACTION_DIM, &[], &device::cpu()).unwrap();
     let kept = checkpoint::load(&dir.path().join("best"), &mut learner).unwrap();
     assert_eq!(kept.env_steps, best.point.env_steps);
     let on_disk: pact::training::BestPoint = serde_json::from_str(&std::fs::read_to_string(dir.path().join("best/best.json")).unwrap()).unwrap();

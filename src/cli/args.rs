@@ -254,6 +254,10 @@ pub enum BackendArg {
     Flex,
     /// burn-ndarray.
     Ndarray,
+    /// burn-wgpu on the default GPU adapter (Vulkan on Linux); needs a build with `--features wgpu`.
+    Wgpu,
+    /// burn-cuda on the first CUDA GPU; needs a build with `--features cuda`.
+    Cuda,
 }
 
 #[derive(Debug, Clone, Copy, ValueEnum)]

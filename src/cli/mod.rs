@@ -45,7 +45,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                     if let Some(seed) = view.config.seed {
                         config.seed = seed;
                     }
-                    (config, commands::ViewSource::Checkpoint { dir, device: backend(view.backend).device() })
+                    (config, commands::ViewSource::Checkpoint { dir, device: backend(view.backend).open()? })
                 }
                 // The replay reads its config from the recording.
                 (None, Some(path)) => (Config::default(), commands::ViewSource::Replay { path, episode: view.episode }),
@@ -132,7 +132,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 spool_dir: actor.spool.unwrap_or_else(|| PathBuf::from("runs/actor-spool")),
                 spool_max_episodes: actor.spool_max_episodes,
                 timing: Timing::default(),
-                device: backend(actor.backend).device(),
+                device: backend(actor.backend).open()?,
             })
         }
         CommandArgs::Eval(eval) => {
@@ -156,7 +156,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                         CameraArg::Side => CameraName::Side,
                     },
                 }),
-                device: backend(eval.backend).device(),
+                device: backend(eval.backend).open()?,
             })
         }
         CommandArgs::Inspect(inspect) => commands::inspect::run(&InspectSettings {
@@ -177,7 +177,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
         CommandArgs::Encoder(EncoderArgs::Pretrain(pretrain)) => {
             let config = resolve_config(&pretrain.config)?;
-            commands::encoder::pretrain(&EncoderPretrainSettings { config, out: pretrain.out, force: pretrain.force, device: backend(pretrain.backend).device() })
+            commands::encoder::pretrain(&EncoderPretrainSettings { config, out: pretrain.out, force: pretrain.force, device: backend(pretrain.backend).open()? })
         }
         CommandArgs::Progress(ProgressArgs::Inspect(inspect)) => {
             let out = inspect.out.unwrap_or_else(|| {
@@ -363,7 +363,7 @@ fn train_settings(train: TrainArgs, mode: RuntimeMode) -> anyhow::Result<TrainSe
         replace_existing: train.force,
         progress_model: train.progress_model.map(|dir| progress_dir(&dir)),
         mode,
-        device: backend(train.backend).device(),
+        device: backend(train.backend).open()?,
     })
 }
 
@@ -447,6 +447,8 @@ fn backend(arg: BackendArg) -> Backend {
     match arg {
         BackendArg::Flex => Backend::Flex,
         BackendArg::Ndarray => Backend::NdArray,
+        BackendArg::Wgpu => Backend::Wgpu,
+        BackendArg::Cuda => Backend::Cuda,
     }
 }
 

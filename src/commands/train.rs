@@ -20,7 +20,7 @@ pub fn run(settings: &TrainSettings) -> anyhow::Result<()> {
         settings.config.task,
         Algo::of(&settings.config.pact),
         settings.mode,
-        crate::device::Backend::of(&settings.device).map_or("other", |b| b.as_str()),
+        crate::device::describe(&settings.device),
         settings.run_dir.display()
     );
     let report = match training::train(settings, &mut bar, &|| stop.load(Ordering::SeqCst)) {

@@ -224,7 +224,7 @@ fn progress_error(run: &Run, source: ProgressError) -> ReportError {
 
 /// The progress model a run trained (`<run>/progress`).
 fn progress_model(run: &Run) -> Result<ProgressModel, ReportError> {
-    ProgressModel::load(&run.dir.join("progress"), &crate::device::Backend::Flex.device()).map_err(|source| progress_error(run, source))
+    ProgressModel::load(&run.dir.join("progress"), &crate::device::cpu()).map_err(|source| progress_error(run, source))
 }
 
 /// The run's logged segments scored against the onsets its recording holds.

@@ -159,7 +159,7 @@ mod tests {
         let steps: Vec<&[StepRecord]> = demos.iter().map(|e| e.steps.as_slice()).collect();
         let mut progress = config.pact.progress.clone();
         progress.train_steps = 20;
-        let device = crate::device::Backend::Flex.device();
+        let device = crate::device::cpu();
         let model = ProgressModel::train(&steps, &progress, config.sac.gamma, 1, &device).unwrap();
         let (env, _) = SimEnv::with_expert(&config).unwrap();
         let learner = Learner::new(&config, env.spec().state_dim(), AGENT_ACTION_DIM, &[], &device).unwrap();

@@ -1,7 +1,13 @@
 //! Synthetic replay data for tests and benchmarks: random states and actions in [-1, 1],
 //! episodes of a fixed length whose last step is a terminal with reward 1. Shared by
-//! `tests/sac.rs` and `benches/learner.rs` (included by path; not a test target itself).
+//! `tests/sac.rs`, `tests/gpu.rs` and `benches/learner.rs` (included by path; not a test
+//! target itself, and not every includer uses every function).
+#![allow(dead_code)]
 
+use pact::learner::Learner;
+use pact::pact::preference::{PreferencePair, takeover_id};
+use pact::pact::segments::{Segment, SegmentKind};
+use pact::pact::{EpisodeAnnotation, LabelledSegment};
 use pact::replay::Transition;
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
@@ -41,4 +47,30 @@ pub fn transitions(shape: &Shape, n: usize, seed: u64) -> Vec<Transition> {
             }
         })
         .collect()
+}
+
+/// Online episodes of 20 steps, each with one takeover at step 10 and its segment [5, 9], added
+/// and annotated as the actor would.
+pub fn add_annotated(learner: &mut Learner, online: &[Transition]) {
+    for episode in online.chunks(20) {
+        for t in episode {
+            learner.add(t).unwrap();
+        }
+        let id = episode[0].episode;
+        let at = &episode[10.min(episode.len() - 1)];
+        learner.annotate(&EpisodeAnnotation {
+            episode: id,
+            progress: Vec::new(),
+            segments: vec![LabelledSegment {
+                id: takeover_id(id, 0),
+                segment: Segment { start: 5, end: 9, intervention_step: 10, kind: SegmentKind::Unrecovered },
+            }],
+            pairs: vec![PreferencePair {
+                id: takeover_id(id, 0),
+                state: at.state.clone(),
+                human: at.action.clone(),
+                policy: at.action.iter().map(|a| -a).collect(),
+            }],
+        });
+    }
 }

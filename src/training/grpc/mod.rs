@@ -182,7 +182,7 @@ mod tests {
     #[test]
     fn a_policy_crosses_into_a_fresh_actor_and_a_mismatched_one_is_refused() {
         let config = Config::default();
-        let device = crate::device::Backend::Flex.device();
+        let device = crate::device::cpu();
         let (env, _) = SimEnv::with_expert(&config).unwrap();
         let dim = env.spec().state_dim();
         let trained = Learner::new(&config, dim, AGENT_ACTION_DIM, &[], &device).unwrap().snapshot();
