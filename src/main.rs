@@ -10,7 +10,9 @@ static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 fn main() -> ExitCode {
     tracing_subscriber::fmt()
         .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
+            // The GPU runtimes log each autotuned kernel and every adapter probe at info; a
+            // user sees their warnings and errors unless RUST_LOG asks for more.
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info,cubecl_runtime=warn,cubecl_wgpu=warn,wgpu_core=warn,wgpu_hal=warn,naga=warn".into()),
         )
         .with_writer(std::io::stderr)
         // Colour only for a person at a terminal, and never under NO_COLOR (no-color.org).
