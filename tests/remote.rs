@@ -82,6 +82,17 @@ impl Fixture {
         self.spawn(log, &args)
     }
 
+    /// The logs of every process spawned here but `except`'s.
+    fn other_logs(&self, except: &str) -> String {
+        let mut names: Vec<String> = std::fs::read_dir(self.path())
+            .unwrap()
+            .filter_map(|e| e.ok()?.file_name().to_str()?.strip_suffix(".out").map(str::to_string))
+            .filter(|name| name != except)
+            .collect();
+        names.sort();
+        names.iter().map(|name| self.log(name)).collect::<Vec<_>>().join("\n")
+    }
+
     fn log(&self, log: &str) -> String {
         let read = |ext: &str| std::fs::read_to_string(self.path().join(format!("{log}.{ext}"))).unwrap_or_default();
         format!("--- {log} stdout ---\n{}\n--- {log} stderr ---\n{}", read("out"), read("err"))
@@ -116,7 +127,8 @@ fn wait_exit(child: &mut Child, what: &str, fixture: &Fixture, log: &str) -> std
         }
         if Instant::now() > deadline {
             let _ = child.kill();
-            panic!("{what} did not finish\n{}", fixture.log(log));
+            // A process that hangs waits on another: every process's log, not only its own.
+            panic!("{what} did not finish\n{}\n{}", fixture.log(log), fixture.other_logs(log));
         }
         std::thread::sleep(Duration::from_millis(100));
     }
