@@ -129,15 +129,17 @@ fn main() {
 
     let mut burn: Vec<Vec<f64>> = vec![Vec::new(); learners.len()];
     let mut pact_rounds = Vec::new();
-    // A formulation that fails once (no torch, no CUDA GPU) is not tried again.
+    // The GPU baselines only beside a GPU backend; a formulation that fails once (no torch, no
+    // CUDA GPU) is not tried again.
     let measure_gpu = learners.iter().any(|(backend, _)| !backend.is_cpu());
-    let mut torch: Vec<Result<Vec<f64>, String>> = TORCH.iter().map(|f| if f.gpu && !measure_gpu { Err(String::new()) } else { Ok(Vec::new()) }).collect();
+    let formulations: Vec<&TorchFormulation> = TORCH.iter().filter(|f| !f.gpu || measure_gpu).collect();
+    let mut torch: Vec<Result<Vec<f64>, String>> = formulations.iter().map(|_| Ok(Vec::new())).collect();
     for _ in 0..ROUNDS {
         for (i, (_, learner)) in learners.iter_mut().enumerate() {
             burn[i].push(burn_updates_per_s(learner));
         }
         pact_rounds.push(burn_updates_per_s(&mut pact_learner));
-        for (formulation, rounds) in TORCH.iter().zip(torch.iter_mut()) {
+        for (formulation, rounds) in formulations.iter().zip(torch.iter_mut()) {
             if let Ok(values) = rounds {
                 match torch_updates_per_s(formulation) {
                     Ok(v) => values.push(v),
@@ -155,7 +157,7 @@ fn main() {
     // The strongest multi-threaded formulation on CPU or GPU (the 1-thread line is a reference,
     // not a rival).
     let strongest = |gpu: bool| {
-        TORCH
+        formulations
             .iter()
             .zip(&torch_medians)
             .filter(|(f, _)| f.threads == 0 && f.gpu == gpu)
@@ -175,12 +177,16 @@ fn main() {
     let plain = median(burn[0].clone());
     let with_pact = median(pact_rounds);
     println!("  burn-flex PACT   {with_pact:>8.1} updates/s   {:.2}x the plain burn-flex update (25% of online rows in segments, 16 preference pairs)", with_pact / plain);
-    for ((formulation, median), rounds) in TORCH.iter().zip(&torch_medians).zip(&torch) {
-        match (median, rounds) {
-            (Some(t), _) if formulation.gpu => println!("  {:<16} {t:>8.1} updates/s   ({})", formulation.name, formulation.what),
-            (Some(t), _) => println!("  {:<16} {t:>8.1} updates/s   ({}; burn-flex is {:.2}x of it)", formulation.name, formulation.what, plain / t),
-            (None, Err(e)) if !e.is_empty() => println!("  {:<16} not measured: {e}{}", formulation.name, if formulation.gpu { "" } else { " (pip install torch)" }),
-            _ => {}
+    for (formulation, rounds) in formulations.iter().zip(&torch) {
+        match rounds {
+            Ok(values) => {
+                let t = median(values.clone());
+                match formulation.gpu {
+                    true => println!("  {:<16} {t:>8.1} updates/s   ({})", formulation.name, formulation.what),
+                    false => println!("  {:<16} {t:>8.1} updates/s   ({}; burn-flex is {:.2}x of it)", formulation.name, formulation.what, plain / t),
+                }
+            }
+            Err(e) => println!("  {:<16} not measured: {e}{}", formulation.name, if formulation.gpu { "" } else { " (pip install torch)" }),
         }
     }
 }

@@ -127,8 +127,8 @@ impl std::fmt::Display for Backend {
     }
 }
 
-/// The CPU device everything but the learner runs on (the actor's policy copy, progress
-/// models read back for a report, the frozen encoder's head): burn-flex.
+/// The CPU device of what no `--backend` chooses (progress models read back for a report,
+/// tests): burn-flex.
 pub fn cpu() -> Device {
     Device::flex()
 }
