@@ -189,18 +189,36 @@ fn two_actors_train_one_learner_and_an_actor_killed_mid_episode_leaves_no_trace_
 
 #[test]
 fn a_learner_killed_and_restarted_from_its_checkpoint_loses_and_doubles_no_episode() {
+    // Killed once it has checkpointed and stored more episodes after that.
+    kill_and_restart_the_learner("a checkpoint with episodes in it and more after it", |fixture, checkpointed| {
+        checkpointed.is_some_and(|held| held >= 1 && fixture.episode_rows().len() as u64 > held)
+    });
+}
+
+#[test]
+fn a_learner_killed_as_its_run_ends_and_restarted_gets_its_actor_back() {
+    // Killed as soon as its actor has heard that the run is done: mostly before the episodes
+    // that completed the run are in a checkpoint, so the restarted learner is not done and the
+    // finished actor must come back for it (an actor that left had stranded it, waiting).
+    kill_and_restart_the_learner("the actor to hear that the run is done", |fixture, checkpointed| {
+        checkpointed.is_some() && fixture.log("actor").contains("the run is done")
+    });
+}
+
+/// Starts a learner and an actor, SIGKILLs the learner once `kill_when` (given the episodes in
+/// its checkpoint), restarts it from its checkpoint on the same port, and checks that the two
+/// finish with every episode stored exactly once and counted in the final checkpoint.
+fn kill_and_restart_the_learner(what: &str, kill_when: impl Fn(&Fixture, Option<u64>) -> bool) {
     let fixture = Fixture::new(TINY);
     let mut learner = fixture.fresh_learner();
     let mut actor = fixture.actor("actor", TOKEN, &[]);
-    // Kill the learner once it has checkpointed and stored more episodes after that.
     let checkpointed = || pact::checkpoint::read_state(&fixture.run_dir().join("checkpoint")).ok().map(|s| s.episodes);
-    wait_for("a checkpoint with episodes in it and more after it", Duration::from_secs(180), || {
-        checkpointed().is_some_and(|held| held >= 1 && fixture.episode_rows().len() as u64 > held)
-    });
+    wait_for(what, Duration::from_secs(180), || kill_when(&fixture, checkpointed()));
     signal("-KILL", &learner);
     learner.wait().unwrap();
-    let lost_from_replay = fixture.episode_rows().len() as u64 - checkpointed().unwrap();
-    assert!(lost_from_replay >= 1);
+    let (rows, held) = (fixture.episode_rows().len() as u64, checkpointed().unwrap());
+    assert!(rows >= held);
+    eprintln!("the learner killed with {held} of its {rows} episodes in its checkpoint");
     // The actor waits (paused, retrying); the learner comes back on the same port.
     std::thread::sleep(Duration::from_secs(1));
     let mut learner = fixture.learner("learner-2", &["--resume", "run/checkpoint"]);
@@ -218,6 +236,10 @@ fn a_learner_killed_and_restarted_from_its_checkpoint_loses_and_doubles_no_episo
     assert!(state.env_steps >= 480);
     let actor_log = fixture.log("actor");
     assert!(actor_log.contains("unreachable"), "the actor noticed the learner go: {actor_log}");
+    assert!(actor_log.contains("the learner is back") || actor_log.contains("acting again"), "the actor rejoined: {actor_log}");
+    if actor_log.contains("acting again") {
+        eprintln!("the actor had finished and acted again for the restarted learner");
+    }
 }
 
 #[test]

@@ -288,12 +288,12 @@ pub fn train(settings: &TrainSettings, observer: &mut dyn TrainObserver, should_
     observer.on_start(config.training.max_env_steps, &run.progress);
 
     // A remote run's server answers actors (the run is done) until this function returns.
-    let mut _server = None;
+    let mut server = None;
     let trained = match &settings.mode {
         RuntimeMode::Sync => train_sync(&mut run, &mut learner, &progress_model, observer, should_stop),
         RuntimeMode::Async => train_async(&mut run, &mut learner, &progress_model, observer, should_stop),
-        RuntimeMode::Remote(serve) => train_remote(&mut run, &mut learner, &progress_model, observer, should_stop, serve).map(|(stopped, server)| {
-            _server = Some(server);
+        RuntimeMode::Remote(serve) => train_remote(&mut run, &mut learner, &progress_model, observer, should_stop, serve).map(|(stopped, running)| {
+            server = Some(running);
             stopped
         }),
     };
@@ -309,7 +309,7 @@ pub fn train(settings: &TrainSettings, observer: &mut dyn TrainObserver, should_
         }
     };
     run.checkpoint(&learner)?;
-    if let Some(server) = &_server {
+    if let Some(server) = &server {
         // Remote actors may now forget every episode they sent.
         server.report_committed(run.receipts.clone());
     }
@@ -371,8 +371,22 @@ pub fn train(settings: &TrainSettings, observer: &mut dyn TrainObserver, should_
     let report_path = settings.run_dir.join("report.json");
     let text = serde_json::to_string_pretty(&report).expect("the report serialises");
     std::fs::write(&report_path, text).map_err(io_error(&report_path))?;
+    if let Some(server) = &server
+        && !stopped
+    {
+        let unheard = server.release_actors(RELEASE_ACTORS_WAIT);
+        if !unheard.is_empty() {
+            observer.on_message(&format!(
+                "actor(s) {unheard:?} did not ask for the final checkpoint within {} s; they keep their unconfirmed episodes spooled",
+                RELEASE_ACTORS_WAIT.as_secs()
+            ));
+        }
+    }
     Ok(report)
 }
+
+/// How long a finished remote learner serves on for its actors to hear its final checkpoint.
+const RELEASE_ACTORS_WAIT: std::time::Duration = std::time::Duration::from_secs(10);
 
 /// One thread: the actor loop sends into the learner loop inline, an env step then
 /// `learner_steps_per_env_step` updates. Returns whether it was stopped early.

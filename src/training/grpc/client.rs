@@ -4,7 +4,13 @@
 //!
 //! When the learner cannot be reached, a simulated actor pauses (it waits in `send`, retrying
 //! with backoff) and a real arm's actor keeps acting on its last parameters, the operator
-//! watching, spooling episodes up to `spool_max_episodes` before it too waits.
+//! watching, spooling episodes up to `spool_max_episodes` before it too waits. Whichever, it
+//! rejoins (the handshake again, under its id and session) before it sends again: a learner
+//! restarted from its checkpoint says there where this actor's episodes continue.
+//!
+//! The run done, the actor stays until the learner's final checkpoint holds every episode it
+//! sent; a learner that dies before that and is restarted from an earlier checkpoint is not
+//! done, and the actor goes back to acting for it.
 
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -84,8 +90,9 @@ impl Interceptor for Token {
 
 type Client = LearnerClient<InterceptedService<Channel, Token>>;
 
-/// How long a finished actor waits for the learner's final checkpoint.
-const FINAL_CHECKPOINT_WAIT: Duration = Duration::from_secs(30);
+/// How long a finished actor waits for the learner's final checkpoint (and, should the learner
+/// go meanwhile, for it to come back).
+const FINAL_CHECKPOINT_WAIT: Duration = Duration::from_secs(120);
 
 fn link_error(what: impl std::fmt::Display) -> TrainError {
     TrainError::Link(what.to_string())
@@ -140,6 +147,21 @@ fn unary<T>(message: T, timing: Timing) -> Request<T> {
     let mut request = Request::new(message);
     request.set_timeout(timing.call_timeout);
     request
+}
+
+/// How much longer than `call_timeout` the actor waits for an answer before it gives a call up
+/// itself: the learner ends a call at its deadline, so this only fires when no answer can come.
+const CLIENT_DEADLINE_GRACE: Duration = Duration::from_secs(5);
+
+/// Runs one call to the learner under the deadline on this side too. tonic sends
+/// `call_timeout` as the `grpc-timeout` header, which only the server enforces: a call whose
+/// answer never comes (a learner gone without the connection noticing) would otherwise wait
+/// for ever, and with it the actor's retry loop. Given up, it is a transient failure.
+async fn within_deadline<T>(timing: Timing, call: impl Future<Output = Result<T, Status>>) -> Result<T, Status> {
+    let deadline = timing.call_timeout + CLIENT_DEADLINE_GRACE;
+    tokio::time::timeout(deadline, call)
+        .await
+        .unwrap_or_else(|_| Err(Status::deadline_exceeded(format!("no answer from the learner within {:.0} s", deadline.as_secs_f64()))))
 }
 
 fn connect(settings: &ActorSettings) -> Result<Client, TrainError> {
@@ -197,7 +219,7 @@ pub fn run(settings: &ActorSettings, say: &mut dyn FnMut(&str), should_stop: &(d
         if should_stop() {
             return Ok(ActorReport { actor_id: settings.actor_id.unwrap_or(0), episodes_stored: 0, env_steps: 0, stopped_early: true, spooled: 0, spool_dir: settings.spool_dir.clone() });
         }
-        match runtime.block_on(client.clone().handshake(unary(request.clone(), timing))) {
+        match runtime.block_on(within_deadline(timing, client.clone().handshake(unary(request.clone(), timing)))) {
             Ok(reply) => break reply.into_inner(),
             Err(status) if transient(&status) => {
                 tracing::warn!("the learner at {} is not answering ({}); retrying", settings.learner, status.message());
@@ -234,15 +256,18 @@ pub fn run(settings: &ActorSettings, say: &mut dyn FnMut(&str), should_stop: &(d
         .snapshot();
     let (publish, policies) = watch::channel(Arc::new(template.clone()));
     let done = Arc::new(AtomicBool::new(reply.done));
-    let follower = runtime.spawn(follow_policy(client.clone(), actor, request.session, template, publish, done.clone(), timing));
+    let follow = || runtime.spawn(follow_policy(client.clone(), actor, request.session, template.clone(), publish.clone(), done.clone(), timing));
+    let mut follower = follow();
 
     let mut end = RemoteEnd {
         runtime: &runtime,
-        client,
+        client: client.clone(),
+        rejoin: HandshakeRequest { actor_id: Some(actor), ..request.clone() },
         actor,
         next_to_send: reply.episodes_received,
         env_steps: reply.env_steps,
         done: done.clone(),
+        learner_lost: false,
         policies,
         real_arm: config.robot != Robot::Sim,
         spool_max: settings.spool_max_episodes,
@@ -252,28 +277,34 @@ pub fn run(settings: &ActorSettings, say: &mut dyn FnMut(&str), should_stop: &(d
         stored: 0,
         deferred_since: None,
     };
-    // What an earlier session left unsent goes first.
-    end.deliver(false)?;
-    let outcome = if end.done.load(Ordering::SeqCst) {
-        Ok(false)
-    } else {
-        end.wait_for_first_policy();
-        let start = ActorStart {
-            device: settings.device.clone(),
-            warmup: config.training.training_starts.saturating_sub(end.env_steps as usize),
-            actor,
-            episodes: end.spool.last().map_or(0, |last| last + 1).max(end.next_to_send),
-            pixel_encoder: None,
-        };
-        actor_loop::act(&config, None, &mut end, start, should_stop)
-    };
-    // A real arm's actor delivers what it deferred before it says it is done; then, the run
-    // done, it waits briefly for the learner's final checkpoint to empty its spool.
-    let stopped = outcome?;
-    if !stopped {
+    let stopped = loop {
+        // What an earlier session left unsent (or a restarted learner lost) goes first.
         end.deliver(false)?;
-        end.await_final_checkpoint(&request);
-    }
+        if !end.done.load(Ordering::SeqCst) {
+            end.wait_for_first_policy();
+            let start = ActorStart {
+                device: settings.device.clone(),
+                warmup: config.training.training_starts.saturating_sub(end.env_steps as usize),
+                actor,
+                episodes: end.spool.last().map_or(0, |last| last + 1).max(end.next_to_send),
+                pixel_encoder: None,
+            };
+            if actor_loop::act(&config, None, &mut end, start, should_stop)? {
+                break true;
+            }
+            // A real arm's actor delivers what it deferred before it says it is done.
+            end.deliver(false)?;
+        }
+        // The run done, the actor waits for the learner's final checkpoint to empty its spool.
+        // A learner killed before that and restarted from an earlier checkpoint is not done:
+        // it expects this actor's episodes from that checkpoint on, and more.
+        if !end.await_final_checkpoint()? {
+            break false;
+        }
+        tracing::info!("the restarted learner is at {} env steps and expects episode {} of this actor: acting again", end.env_steps, end.next_to_send);
+        follower.abort();
+        follower = follow();
+    };
     done.store(true, Ordering::SeqCst);
     follower.abort();
     Ok(ActorReport {
@@ -292,7 +323,7 @@ async fn follow_policy(client: Client, actor: u32, session: u64, template: Polic
     let mut have = 0;
     let mut backoff = Backoff::new(timing);
     while !done.load(Ordering::SeqCst) {
-        if let Ok(response) = client.clone().follow_policy(PolicyRequest { actor_id: actor, have_learner_steps: have, session }).await {
+        if let Ok(response) = within_deadline(timing, client.clone().follow_policy(PolicyRequest { actor_id: actor, have_learner_steps: have, session })).await {
             let mut stream = response.into_inner();
             while let Ok(Some(update)) = stream.message().await {
                 backoff.reset();
@@ -316,12 +347,16 @@ async fn follow_policy(client: Client, actor: u32, session: u64, template: Polic
 struct RemoteEnd<'r> {
     runtime: &'r tokio::runtime::Runtime,
     client: Client,
+    /// The handshake under this actor's id and session, to rejoin a learner that went away.
+    rejoin: HandshakeRequest,
     actor: u32,
     /// The index the learner stores next for this actor, as last heard.
     next_to_send: u64,
     /// The run's env steps as last heard, plus this actor's since.
     env_steps: u64,
     done: Arc<AtomicBool>,
+    /// A call failed as if the learner were gone: rejoin before the next send.
+    learner_lost: bool,
     policies: watch::Receiver<Arc<PolicySnapshot>>,
     real_arm: bool,
     spool_max: usize,
@@ -336,10 +371,31 @@ struct RemoteEnd<'r> {
 impl RemoteEnd<'_> {
     /// Sends every spooled episode from the one the learner expects on, in order, until each
     /// is acknowledged. A real arm's actor (`may_defer`) returns instead of waiting while the
-    /// spool has room; everything else waits, retrying, until delivered or stopped.
+    /// spool has room; everything else waits, retrying, until delivered or stopped. After a
+    /// failed call the actor rejoins first: a learner restarted from its checkpoint learns this
+    /// actor's kind again (pacing) and says where its episodes continue.
     fn deliver(&mut self, may_defer: bool) -> Result<(), TrainError> {
         let mut backoff = Backoff::new(self.timing);
         while !self.done.load(Ordering::SeqCst) {
+            if self.learner_lost {
+                match self.rejoin()? {
+                    Ok(reply) => {
+                        self.adopt(&reply)?;
+                        self.learner_lost = false;
+                        backoff.reset();
+                        match self.deferred_since.take() {
+                            Some(since) => tracing::info!("the learner is back after {:.0} s; it holds {} of this actor's episodes", since.elapsed().as_secs_f64(), reply.episodes_received),
+                            None => tracing::info!("the learner is back; it holds {} of this actor's episodes", reply.episodes_received),
+                        }
+                    }
+                    Err(status) => {
+                        if self.unreachable(&status, may_defer, &mut backoff) {
+                            return Ok(());
+                        }
+                    }
+                }
+                continue;
+            }
             let Some(index) = self.spool.first_from(self.next_to_send) else { return Ok(()) };
             if index != self.next_to_send {
                 return Err(link_error(format!(
@@ -350,12 +406,9 @@ impl RemoteEnd<'_> {
                 )));
             }
             let upload = EpisodeUpload { actor_id: self.actor, episode: index, episode_json: self.spool.read(index).map_err(link_error)? };
-            match self.runtime.block_on(self.client.clone().send_episode(unary(upload, self.timing))) {
+            match self.runtime.block_on(within_deadline(self.timing, self.client.clone().send_episode(unary(upload, self.timing)))) {
                 Ok(ack) => {
                     let ack = ack.into_inner();
-                    if let Some(since) = self.deferred_since.take() {
-                        tracing::info!("the learner is back after {:.0} s", since.elapsed().as_secs_f64());
-                    }
                     backoff.reset();
                     self.stored += u64::from(ack.stored);
                     self.next_to_send = ack.expected_next;
@@ -364,18 +417,10 @@ impl RemoteEnd<'_> {
                     self.spool.forget_before(ack.committed).map_err(link_error)?;
                 }
                 Err(status) if transient(&status) => {
-                    if may_defer && self.real_arm && self.spool.len() < self.spool_max {
-                        if self.deferred_since.is_none() {
-                            tracing::warn!("the learner is unreachable ({}): acting on with the last policy, spooling episodes", status.message());
-                            self.deferred_since = Some(Instant::now());
-                        }
+                    self.learner_lost = true;
+                    if self.unreachable(&status, may_defer, &mut backoff) {
                         return Ok(());
                     }
-                    if (self.should_stop)() {
-                        return Ok(());
-                    }
-                    tracing::warn!("the learner is unreachable ({}): paused, {} episodes spooled", status.message(), self.spool.len());
-                    backoff.wait(self.should_stop);
                 }
                 Err(status) => return Err(refused(&format!("episode {index}"), &status)),
             }
@@ -383,20 +428,81 @@ impl RemoteEnd<'_> {
         Ok(())
     }
 
-    /// Once the run is done: asks the learner (for up to `FINAL_CHECKPOINT_WAIT`) until its
-    /// checkpoint holds everything this actor sent, forgetting the spool as it goes. A learner
-    /// that has gone leaves the spool as it is.
-    fn await_final_checkpoint(&mut self, handshake: &HandshakeRequest) {
-        let deadline = Instant::now() + FINAL_CHECKPOINT_WAIT;
-        let request = HandshakeRequest { actor_id: Some(self.actor), ..handshake.clone() };
-        while Instant::now() < deadline && !(self.should_stop)() && self.spool.len() > 0 {
-            let Ok(reply) = self.runtime.block_on(self.client.clone().handshake(unary(request.clone(), self.timing))) else { return };
-            let reply = reply.into_inner();
-            if self.spool.forget_before(reply.committed).is_err() || reply.committed >= reply.episodes_received {
-                return;
+    /// What a call that did not reach the learner leads to: true to return from `deliver` now
+    /// (a real arm's actor acting on while its spool has room, or a stop); otherwise it has
+    /// waited its backoff and `deliver` tries again.
+    fn unreachable(&mut self, status: &Status, may_defer: bool, backoff: &mut Backoff) -> bool {
+        if may_defer && self.real_arm && self.spool.len() < self.spool_max {
+            if self.deferred_since.is_none() {
+                tracing::warn!("the learner is unreachable ({}): acting on with the last policy, spooling episodes", status.message());
+                self.deferred_since = Some(Instant::now());
             }
-            std::thread::sleep(Duration::from_millis(200));
+            return true;
         }
+        if (self.should_stop)() {
+            return true;
+        }
+        tracing::warn!("the learner is unreachable ({}): paused, {} episodes spooled", status.message(), self.spool.len());
+        backoff.wait(self.should_stop);
+        false
+    }
+
+    /// One handshake under this actor's id and session: the learner's view of this actor now,
+    /// or the transient failure to try again after. A refusal is final.
+    fn rejoin(&mut self) -> Result<Result<HandshakeReply, Status>, TrainError> {
+        match self.runtime.block_on(within_deadline(self.timing, self.client.clone().handshake(unary(self.rejoin.clone(), self.timing)))) {
+            Ok(reply) => Ok(Ok(reply.into_inner())),
+            Err(status) if transient(&status) => Ok(Err(status)),
+            Err(status) => Err(refused("this actor", &status)),
+        }
+    }
+
+    /// Takes the learner's view from a handshake: where this actor's episodes continue, the
+    /// run's env steps, whether it is done, and what its checkpoint holds.
+    fn adopt(&mut self, reply: &HandshakeReply) -> Result<(), TrainError> {
+        self.next_to_send = reply.episodes_received;
+        self.env_steps = reply.env_steps;
+        self.done.store(reply.done, Ordering::SeqCst);
+        self.spool.forget_before(reply.committed).map_err(link_error)
+    }
+
+    /// Once the run is done: asks the learner (for up to `FINAL_CHECKPOINT_WAIT`, retrying
+    /// while it does not answer) until its checkpoint holds everything this actor sent,
+    /// forgetting the spool as it goes. Returns true when the learner answering is not done
+    /// (restarted from an earlier checkpoint; its view adopted: act again). A learner gone for
+    /// longer leaves the spool as it is, for a later `pact actor --actor-id`.
+    fn await_final_checkpoint(&mut self) -> Result<bool, TrainError> {
+        let deadline = Instant::now() + FINAL_CHECKPOINT_WAIT;
+        let mut backoff = Backoff::new(self.timing);
+        if self.spool.len() > 0 {
+            tracing::info!("the run is done at {} env steps; waiting for the learner's final checkpoint ({} episodes spooled)", self.env_steps, self.spool.len());
+        }
+        while Instant::now() < deadline && !(self.should_stop)() && self.spool.len() > 0 {
+            match self.rejoin()? {
+                Ok(reply) if !reply.done => {
+                    self.adopt(&reply)?;
+                    self.learner_lost = false;
+                    return Ok(true);
+                }
+                Ok(reply) => {
+                    self.spool.forget_before(reply.committed).map_err(link_error)?;
+                    if reply.committed >= reply.episodes_received {
+                        return Ok(false);
+                    }
+                    std::thread::sleep(Duration::from_millis(200));
+                }
+                Err(status) => {
+                    tracing::warn!(
+                        "the learner is unreachable ({}) before its final checkpoint: retrying for up to {:.0} s, {} episodes spooled",
+                        status.message(),
+                        deadline.saturating_duration_since(Instant::now()).as_secs_f64(),
+                        self.spool.len()
+                    );
+                    backoff.wait(self.should_stop);
+                }
+            }
+        }
+        Ok(false)
     }
 
     /// Blocks until the learner's first policy has arrived (or a stop).

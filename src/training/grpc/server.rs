@@ -70,6 +70,9 @@ struct Shared {
     simulated: StdMutex<BTreeSet<u32>>,
     /// The live actors: ids with an open policy stream, and the session that opened it.
     followers: StdMutex<BTreeMap<u32, Follower>>,
+    /// Every actor that joined this server, and whether its last handshake told it that the
+    /// run is done and its every episode in a checkpoint (it may then forget its spool).
+    joined: StdMutex<BTreeMap<u32, bool>>,
 }
 
 /// An actor id's open policy streams.
@@ -127,6 +130,22 @@ impl Running {
         self.committed.send_replace(receipts);
     }
 
+    /// After the final checkpoint is reported: serves on until every actor that joined has
+    /// heard that its episodes are all in it (finished actors ask every 200 ms), for at most
+    /// `limit`. Without this a learner that exits at once (no final evaluation) could leave
+    /// its actors waiting, retrying, for a learner that is not coming back. Returns the actors
+    /// that did not hear it (they keep their unconfirmed episodes spooled).
+    pub(in crate::training) fn release_actors(&self, limit: std::time::Duration) -> Vec<u32> {
+        let until = std::time::Instant::now() + limit;
+        loop {
+            let waiting: Vec<u32> = self.shared.joined.lock().expect("joined lock").iter().filter(|(_, released)| !**released).map(|(actor, _)| *actor).collect();
+            if waiting.is_empty() || std::time::Instant::now() >= until {
+                return waiting;
+            }
+            std::thread::sleep(std::time::Duration::from_millis(20));
+        }
+    }
+
     /// Stops taking episodes: the learner loop's channel closes once the store in progress
     /// (if any) is queued.
     pub(in crate::training) fn close_queue(&self) {
@@ -178,6 +197,7 @@ pub(in crate::training) fn start(
         start_env_steps: start.env_steps,
         simulated: StdMutex::new(BTreeSet::new()),
         followers: StdMutex::new(BTreeMap::new()),
+        joined: StdMutex::new(BTreeMap::new()),
     });
     let mut builder = tonic::transport::Server::builder()
         .timeout(timing.call_timeout)
@@ -363,6 +383,8 @@ impl LearnerService for Service {
             env_steps: registry.env_steps,
             done: registry.done,
         };
+        let released = reply.done && reply.committed >= reply.episodes_received;
+        shared.joined.lock().expect("joined lock").insert(actor_id, released);
         tracing::info!(
             "actor {actor_id} ({robot}, {}) joined: {episodes_received} of its episodes held",
             peer.map_or_else(|| "unknown address".into(), |a| a.to_string())
