@@ -24,13 +24,15 @@ use crate::teleop::scripted::OperatorProfile;
 use crate::vision::ObservationMode;
 
 /// Env steps per run of the full report, per task. The default grid (PACT and HIL-SERL on five
-/// tasks, C1, C2 and hil-serl-bc on insertion, 10 seeds: 130 runs) takes about 6 hours of a
-/// 2-core machine at two sync runs at a time, as the report is asked to (measured: a press run
-/// about 1 minute, insertion 2, a grasping run about 28 env steps/s, the learner's update
-/// being most of it: about 10 minutes at 15,000). The grasping tasks get most of it, as their
-/// learning takes longest; at 20,000 each the grid took 7.5 hours. HIL-SERL does not converge
-/// on them at either budget (0% on pick at 20,000 in the tasks measurements), so their
-/// learning curves and areas carry the comparison more than their final figures.
+/// tasks, C1, C2 and hil-serl-bc on insertion, 10 seeds: 130 runs) takes about 11 hours of a
+/// 2-core machine at two sync runs at a time (measured in the committed grid: a press run about
+/// 2 minutes, insertion 2, a grasping run about 20, each of the two sharing the cores; the
+/// learner's update is most of it). That is about twice the six hours the report was asked
+/// to fit: the grasping tasks get most of it, as their learning takes longest, and at half
+/// their budget neither arm learned enough on them to compare. HIL-SERL does not converge on
+/// them even at 20,000 (0% on pick in the tasks measurements), so their learning curves and
+/// areas carry the comparison more than their final figures. The grid runs resumably in parts
+/// (`--tasks`, `--algos`, `--seeds`).
 pub const FULL_BUDGETS: [(TaskName, u64); 5] =
     [(TaskName::Press, 4_000), (TaskName::Insertion, 6_000), (TaskName::Pick, 15_000), (TaskName::PickPlace, 15_000), (TaskName::Assembly, 15_000)];
 /// `--quick`: a grid that shows every table and figure in minutes, too short to learn much.
