@@ -1,6 +1,7 @@
 //! `pact learner` and `pact actor` as real processes on loopback, and the faults the link
-//! must survive: an actor killed mid-episode, the learner killed and restarted from its
-//! checkpoint, a stalled learner, a wrong token, a second actor with a live actor's id.
+//! must survive: an actor killed mid-episode, the learner killed (mid-run, as the run ends,
+//! under a real arm's actor acting on) and restarted from its checkpoint, a stalled learner,
+//! a wrong token, a second actor with a live actor's id.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -240,6 +241,36 @@ fn kill_and_restart_the_learner(what: &str, kill_when: impl Fn(&Fixture, Option<
     if actor_log.contains("acting again") {
         eprintln!("the actor had finished and acted again for the restarted learner");
     }
+}
+
+#[test]
+fn a_real_arms_actor_acts_on_while_its_learner_is_down_and_delivers_everything_once_it_is_back() {
+    // The emulated A1X runs in real time at 10 Hz: short episodes, quick resets.
+    let config = TINY.replace("max_env_steps = 480", "max_env_steps = 300");
+    let config = format!("{config}\n[insertion]\nhorizon_steps = 25\n\n[a1x]\nreset_duration_s = 0.3\nfeedback_timeout_ms = 250.0\n");
+    let fixture = Fixture::new(&config);
+    let mut learner = fixture.fresh_learner();
+    let mut actor = fixture.actor("actor", TOKEN, &["--robot", "a1x-emulated"]);
+    let checkpointed = || pact::checkpoint::read_state(&fixture.run_dir().join("checkpoint")).ok().map(|s| s.episodes);
+    wait_for("a checkpoint with an episode in it", Duration::from_secs(180), || checkpointed().is_some_and(|held| held >= 1));
+    signal("-KILL", &learner);
+    learner.wait().unwrap();
+    // Where a simulated actor pauses, the arm goes on with its last policy, spooling.
+    let spooled = || std::fs::read_dir(fixture.path().join("spool/actor-0")).map(|d| d.count()).unwrap_or(0);
+    let before = spooled();
+    wait_for("the arm's actor to act on and spool three more episodes", Duration::from_secs(60), || spooled() >= before + 3);
+    let mut learner = fixture.learner("learner-2", &["--resume", "run/checkpoint"]);
+    let status = wait_exit(&mut learner, "the restarted learner", &fixture, "learner-2");
+    assert!(status.success(), "{}", fixture.log("learner-2"));
+    let status = wait_exit(&mut actor, "the arm's actor", &fixture, "actor");
+    assert!(status.success(), "{}\n{}", fixture.log("actor"), fixture.log("learner-2"));
+
+    let counts = each_once(&fixture.episode_rows());
+    let state = pact::checkpoint::read_state(&fixture.run_dir().join("checkpoint")).unwrap();
+    assert_eq!(state.receipts, counts);
+    assert!(state.env_steps >= 300);
+    let actor_log = fixture.log("actor");
+    assert!(actor_log.contains("acting on with the last policy") && actor_log.contains("the learner is back"), "{actor_log}");
 }
 
 #[test]

@@ -4,7 +4,11 @@
 //!
 //! When the learner cannot be reached, a simulated actor pauses (it waits in `send`, retrying
 //! with backoff) and a real arm's actor keeps acting on its last parameters, the operator
-//! watching, spooling episodes up to `spool_max_episodes` before it too waits. Whichever, it
+//! watching, spooling episodes up to `spool_max_episodes` before it too waits. A learner that
+//! is down is noticed at once (refused connections); one that stalls or a link that drops
+//! silently, within a call's deadline; after that, the arm's actor asks for the learner for at
+//! most `PROBE_TIMEOUT` at each episode's end (measured on the emulated A1X with the learner
+//! SIGSTOPped: three episodes spooled in 31 s, the first call's deadline most of it). Whichever, it
 //! rejoins (the handshake again, under its id and session) before it sends again: a learner
 //! restarted from its checkpoint says there where this actor's episodes continue.
 //!
@@ -149,6 +153,12 @@ fn unary<T>(message: T, timing: Timing) -> Request<T> {
     request
 }
 
+/// How long a real arm's actor, acting on without its learner, waits for the learner to answer
+/// at an episode's end before it goes on with the next episode: a learner that stalls (or a
+/// link that drops without a reset) answers nothing, and the arm should not wait a full call
+/// deadline between episodes for it.
+const PROBE_TIMEOUT: Duration = Duration::from_secs(2);
+
 /// How much longer than `call_timeout` the actor waits for an answer before it gives a call up
 /// itself: the learner ends a call at its deadline, so this only fires when no answer can come.
 const CLIENT_DEADLINE_GRACE: Duration = Duration::from_secs(5);
@@ -158,7 +168,10 @@ const CLIENT_DEADLINE_GRACE: Duration = Duration::from_secs(5);
 /// answer never comes (a learner gone without the connection noticing) would otherwise wait
 /// for ever, and with it the actor's retry loop. Given up, it is a transient failure.
 async fn within_deadline<T>(timing: Timing, call: impl Future<Output = Result<T, Status>>) -> Result<T, Status> {
-    let deadline = timing.call_timeout + CLIENT_DEADLINE_GRACE;
+    within(timing.call_timeout + CLIENT_DEADLINE_GRACE, call).await
+}
+
+async fn within<T>(deadline: Duration, call: impl Future<Output = Result<T, Status>>) -> Result<T, Status> {
     tokio::time::timeout(deadline, call)
         .await
         .unwrap_or_else(|_| Err(Status::deadline_exceeded(format!("no answer from the learner within {:.0} s", deadline.as_secs_f64()))))
@@ -378,7 +391,8 @@ impl RemoteEnd<'_> {
         let mut backoff = Backoff::new(self.timing);
         while !self.done.load(Ordering::SeqCst) {
             if self.learner_lost {
-                match self.rejoin()? {
+                let acting_on = may_defer && self.real_arm && self.spool.len() < self.spool_max;
+                match self.rejoin(if acting_on { Some(PROBE_TIMEOUT) } else { None })? {
                     Ok(reply) => {
                         self.adopt(&reply)?;
                         self.learner_lost = false;
@@ -447,10 +461,20 @@ impl RemoteEnd<'_> {
         false
     }
 
-    /// One handshake under this actor's id and session: the learner's view of this actor now,
-    /// or the transient failure to try again after. A refusal is final.
-    fn rejoin(&mut self) -> Result<Result<HandshakeReply, Status>, TrainError> {
-        match self.runtime.block_on(within_deadline(self.timing, self.client.clone().handshake(unary(self.rejoin.clone(), self.timing)))) {
+    /// One handshake under this actor's id and session (within `probe`, or the call deadline):
+    /// the learner's view of this actor now, or the transient failure to try again after. A
+    /// refusal is final.
+    fn rejoin(&mut self, probe: Option<Duration>) -> Result<Result<HandshakeReply, Status>, TrainError> {
+        let mut client = self.client.clone();
+        let answer = match probe {
+            Some(deadline) => {
+                let mut request = Request::new(self.rejoin.clone());
+                request.set_timeout(deadline);
+                self.runtime.block_on(within(deadline, client.handshake(request)))
+            }
+            None => self.runtime.block_on(within_deadline(self.timing, client.handshake(unary(self.rejoin.clone(), self.timing)))),
+        };
+        match answer {
             Ok(reply) => Ok(Ok(reply.into_inner())),
             Err(status) if transient(&status) => Ok(Err(status)),
             Err(status) => Err(refused("this actor", &status)),
@@ -478,7 +502,7 @@ impl RemoteEnd<'_> {
             tracing::info!("the run is done at {} env steps; waiting for the learner's final checkpoint ({} episodes spooled)", self.env_steps, self.spool.len());
         }
         while Instant::now() < deadline && !(self.should_stop)() && self.spool.len() > 0 {
-            match self.rejoin()? {
+            match self.rejoin(None)? {
                 Ok(reply) if !reply.done => {
                     self.adopt(&reply)?;
                     self.learner_lost = false;
