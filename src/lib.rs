@@ -21,6 +21,7 @@ pub mod learner;
 pub mod memory;
 pub mod metrics;
 pub mod pact;
+pub mod plural;
 pub mod ik;
 pub mod interrupt;
 pub mod policy;

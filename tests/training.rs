@@ -533,7 +533,7 @@ fn pact_train_drives_the_emulated_a1x_through_the_real_arm_path() {
         dir.path(),
     );
     assert!(out.status.success(), "{}", text(&out));
-    assert!(text(&out).contains("evaluation on 1 held-out seeds"), "{}", text(&out));
+    assert!(text(&out).contains("evaluation on 1 held-out seed:"), "{}", text(&out));
     let run = pact::recording::read(&dir.path().join("run/episodes.mcap"), false).unwrap();
     assert!(run.header.config_toml.contains("robot = \"a1x-emulated\""));
     assert!(run.episodes.iter().map(|e| e.steps.len()).sum::<usize>() >= 40);

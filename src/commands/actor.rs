@@ -2,23 +2,22 @@
 
 use std::sync::atomic::Ordering;
 
-use super::Interrupted;
+use super::{Interrupted, count};
 use crate::training::grpc::client::{self, ActorSettings};
 
 pub fn run(settings: &ActorSettings) -> anyhow::Result<()> {
     let stop = crate::interrupt::flag();
     let report = client::run(settings, &mut |line| println!("{line}"), &|| stop.load(Ordering::SeqCst))?;
-    let plural = |n: u64, what: &str| format!("{n} {what}{}", if n == 1 { "" } else { "s" });
     println!(
         "actor {}: the learner stored {} this session, the run is at {}",
         report.actor_id,
-        plural(report.episodes_stored, "episode"),
-        plural(report.env_steps, "env step")
+        count(report.episodes_stored, "episode"),
+        count(report.env_steps, "env step")
     );
     if report.spooled > 0 {
         println!(
             "{} not yet confirmed in a learner checkpoint, kept in {} (a later `pact actor --actor-id {}` resends or forgets them)",
-            plural(report.spooled as u64, "episode"),
+            count(report.spooled, "episode"),
             report.spool_dir.display(),
             report.actor_id
         );

@@ -3,7 +3,7 @@
 use std::path::Path;
 use std::sync::atomic::Ordering;
 
-use super::EvalSettings;
+use super::{EvalSettings, count};
 use crate::actor::AGENT_ACTION_DIM;
 use crate::checkpoint::{self, CheckpointState};
 use crate::config::Config;
@@ -36,11 +36,11 @@ pub fn run(settings: &EvalSettings) -> anyhow::Result<()> {
         None => String::new(),
     };
     println!(
-        "evaluating {} ({} env steps, {} learner steps{policy}) on {} held-out seeds",
+        "evaluating {} ({} env steps, {} learner steps{policy}) on {}",
         settings.checkpoint.display(),
         state.env_steps,
         state.learner_steps,
-        settings.episodes
+        count(settings.episodes, "held-out seed")
     );
     let mut writer = match &settings.record {
         Some(output) => Some(

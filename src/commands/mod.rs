@@ -17,6 +17,7 @@ pub mod view;
 
 use std::path::PathBuf;
 
+pub(crate) use crate::plural::count;
 use crate::config::Config;
 use crate::policy::ScriptedPolicy;
 
@@ -185,25 +186,4 @@ pub struct Interrupted {
 
 fn percent(part: usize, whole: usize) -> f64 {
     if whole == 0 { 0.0 } else { 100.0 * part as f64 / whole as f64 }
-}
-
-/// `n` and `noun`, plural unless n is 1: "1 episode", "3 episodes", "2 successes".
-pub fn count(n: impl Into<u64>, noun: &str) -> String {
-    let n = n.into();
-    match (n, noun.ends_with('s')) {
-        (1, _) => format!("1 {noun}"),
-        (_, true) => format!("{n} {noun}es"),
-        (_, false) => format!("{n} {noun}s"),
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    #[test]
-    fn counts_are_plural_unless_one() {
-        assert_eq!(super::count(1u32, "episode"), "1 episode");
-        assert_eq!(super::count(0u32, "episode"), "0 episodes");
-        assert_eq!(super::count(2u64, "success"), "2 successes");
-        assert_eq!(super::count(1u64, "success"), "1 success");
-    }
 }

@@ -27,7 +27,7 @@ pub fn train(settings: &ProgressTrainSettings) -> anyhow::Result<()> {
             let stop = crate::interrupt::flag();
             let wanted = config.demo.episodes;
             let recorded = demos::record(config, &path, true, wanted, config.demo.max_attempts, &mut |_, _, _| {}, &|| stop.load(Ordering::SeqCst))?;
-            println!("recorded {} demonstrations -> {}", recorded.episodes.len(), path.display());
+            println!("recorded {} -> {}", count(recorded.episodes.len(), "demonstration"), path.display());
             recorded.episodes
         }
     };
@@ -79,9 +79,9 @@ fn train_on_pixels(settings: &ProgressTrainSettings, train: &[Episode], held: &[
 fn print_model(what: &str, model: &ProgressModel, out: &Path) {
     let r = &model.meta.report;
     println!(
-        "{what}: {} demonstrations, {} steps; loss {:.5} -> {:.5} over {} full-batch steps -> {}",
-        r.episodes,
-        r.transitions,
+        "{what}: {}, {}; loss {:.5} -> {:.5} over {} full-batch steps -> {}",
+        count(r.episodes, "demonstration"),
+        count(r.transitions, "step"),
         r.initial_loss,
         r.final_loss,
         r.steps,
@@ -99,7 +99,7 @@ fn print_fit(what: &str, model: &ProgressModel, episodes: &[Episode]) -> anyhow:
     }
     let mean = rhos.iter().sum::<f64>() / rhos.len().max(1) as f64;
     let min = rhos.iter().copied().fold(f64::INFINITY, f64::min);
-    println!("{what}: Spearman rho(predicted progress, t/T) mean {mean:.3}, min {min:.3} over {} episodes", rhos.len());
+    println!("{what}: Spearman rho(predicted progress, t/T) mean {mean:.3}, min {min:.3} over {}", count(rhos.len(), "episode"));
     Ok(())
 }
 
@@ -180,11 +180,11 @@ fn plot(path: &Path, episode: &Episode, progress: &[f32], intervening: &[bool], 
     root.fill(&WHITE).map_err(|e| draw_error(&e))?;
     let t_max = progress.len().max(2) as f64 - 0.5;
     let title = format!(
-        "episode {}: predicted progress ({} steps, {}, {} takeovers)",
+        "episode {}: predicted progress ({}, {}, {})",
         episode.summary.episode,
-        progress.len(),
+        count(progress.len(), "step"),
         if episode.summary.success { "success" } else { "failure" },
-        episode.summary.takeovers
+        count(episode.summary.takeovers, "takeover")
     );
     let mut chart = ChartBuilder::on(&root)
         .caption(title, ("sans-serif", 22))

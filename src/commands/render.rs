@@ -23,7 +23,7 @@ pub fn run(settings: &RenderSettings) -> anyhow::Result<()> {
     let (mut env, expert) = SimEnv::with_expert(config)?;
     let mut cameras = SimCameras::new(env.model(), &CameraName::ALL, settings.size)?;
     std::fs::create_dir_all(&settings.out).with_context(|| format!("creating {}", settings.out.display()))?;
-    println!("rendering {} (seed {}), {} x {} frames every {} steps -> {}", config.task, config.seed, settings.size, settings.size, settings.every, settings.out.display());
+    println!("rendering {} (seed {}), {} x {} frames every {} -> {}", config.task, config.seed, settings.size, settings.size, if settings.every == 1 { "step".to_string() } else { format!("{} steps", settings.every) }, settings.out.display());
     let mut observation = env.reset(config.seed)?;
     let (mut rendered, mut render_s, mut written) = (0usize, 0.0f64, 0usize);
     for step in 0.. {

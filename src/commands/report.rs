@@ -25,8 +25,8 @@ use crate::vision::ObservationMode;
 
 /// Env steps per run of the full report, per task. The default grid (PACT and HIL-SERL on five
 /// tasks, C1, C2 and hil-serl-bc on insertion, 10 seeds: 130 runs) takes about 11 hours of a
-/// 2-core machine at two sync runs at a time (measured in the committed grid: a press run about
-/// 2 minutes, insertion 2, a grasping run about 20, each of the two sharing the cores; the
+/// 2-core machine at two sync runs at a time, one core each (measured in the committed grid: a
+/// press or insertion run about 2 minutes, a grasping run about 20, about 12 env steps/s; the
 /// learner's update is most of it). That is about twice the six hours the report was asked
 /// to fit: the grasping tasks get most of it, as their learning takes longest, and at half
 /// their budget neither arm learned enough on them to compare. HIL-SERL does not converge on
@@ -186,9 +186,9 @@ fn notes(settings: &ReportSettings) -> String {
     let budgets: Vec<String> = settings.tasks.iter().map(|&t| format!("{t} {}", budget(settings, t))).collect();
     let quick = if settings.quick { " A quick grid: too short for anything to learn, and its evaluations shorter (final 20 held-out episodes, periodic 5 every 400 env steps) unless --config set them; it shows the report's form, not results." } else { "" };
     format!(
-        "Grid: {} seeds (0-{}) per arm; env steps per run: {}; observations: {}; operator: {}; every run `pact train --runtime sync`, one core each, {} at a time on this machine. The ablations (C1: pact-no-correction, C2: pact-no-preference) and the imitation control (hil-serl-bc: HIL-SERL plus behaviour cloning of the operator at takeover states) run on {} only.{}",
-        settings.seeds,
-        settings.seeds.saturating_sub(1),
+        "Grid: {} ({}) per arm; env steps per run: {}; observations: {}; operator: {}; every run `pact train --runtime sync`, one core each, {} at a time on this machine. The ablations (C1: pact-no-correction, C2: pact-no-preference) and the imitation control (hil-serl-bc: HIL-SERL plus behaviour cloning of the operator at takeover states) run on {} only.{}",
+        count(settings.seeds, "seed"),
+        if settings.seeds == 1 { "0".to_string() } else { format!("0-{}", settings.seeds - 1) },
         budgets.join(", "),
         match settings.observations {
             ObservationMode::State => "privileged state",

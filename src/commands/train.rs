@@ -51,8 +51,8 @@ pub fn run(settings: &TrainSettings) -> anyhow::Result<()> {
     println!("checkpoint: {}", report.checkpoint.display());
     if let Some(eval) = &report.final_eval {
         println!(
-            "evaluation on {} held-out seeds: success rate {:.1}% ({}/{}), mean episode length {:.1} steps",
-            eval.episodes,
+            "evaluation on {}: success rate {:.1}% ({}/{}), mean episode length {:.1} steps",
+            count(eval.episodes, "held-out seed"),
             100.0 * eval.success_rate,
             eval.successes,
             eval.episodes,
@@ -61,9 +61,9 @@ pub fn run(settings: &TrainSettings) -> anyhow::Result<()> {
     }
     if let Some(best) = &report.best_eval {
         println!(
-            "best checkpoint ({:.0}% on {} validation seeds at {} env steps): {:.1}% ({}/{}) on the same held-out seeds -> {}",
+            "best checkpoint ({:.0}% on {} at {} env steps): {:.1}% ({}/{}) on the same held-out seeds -> {}",
             100.0 * best.point.validation_success_rate,
-            best.point.validation_episodes,
+            count(best.point.validation_episodes, "validation seed"),
             best.point.env_steps,
             100.0 * best.test.success_rate,
             best.test.successes,

@@ -103,12 +103,12 @@ mod shown {
             };
             let (was, now) = (recorded.summary.success, replayed.summary.success);
             println!(
-                "episode {}: recorded {} in {} steps, replayed {} in {} steps{}",
+                "episode {}: recorded {} in {}, replayed {} in {}{}",
                 recorded.summary.episode,
                 if was { "success" } else { "failure" },
-                recorded.steps.len(),
+                count(recorded.steps.len(), "step"),
                 if now { "success" } else { "failure" },
-                replayed.steps.len(),
+                count(replayed.steps.len(), "step"),
                 if was != now || recorded.steps.len() != replayed.steps.len() { " (diverged: another build or config?)" } else { "" }
             );
         }

@@ -54,7 +54,7 @@ pub(super) fn demonstrations(
         return Err(TrainError::Demos("no successful demonstration episodes".into()));
     }
     let transitions: usize = episodes.iter().map(|e| e.steps.len()).sum();
-    observer.on_message(&format!("{} demonstrations, {transitions} transitions in the demo buffer", episodes.len()));
+    observer.on_message(&format!("{}, {} in the demo buffer", crate::plural::count(episodes.len(), "demonstration"), crate::plural::count(transitions, "transition")));
     Ok((episodes, path))
 }
 
@@ -96,9 +96,9 @@ pub(super) fn progress_model(
     model.save(&own)?;
     let r = &model.meta.report;
     observer.on_message(&format!(
-        "progress model trained on {} demos ({} steps): loss {:.4} -> {:.4} -> {}",
-        r.episodes,
-        r.transitions,
+        "progress model trained on {} ({}): loss {:.4} -> {:.4} -> {}",
+        crate::plural::count(r.episodes, "demo"),
+        crate::plural::count(r.transitions, "step"),
         r.initial_loss,
         r.final_loss,
         own.display()
@@ -154,9 +154,9 @@ fn record_demos(config: &Config, path: &Path, observer: &mut dyn TrainObserver, 
     }
     std::fs::rename(&partial, path).map_err(io_error(path))?;
     observer.on_message(&format!(
-        "recorded {} demonstrations in {} attempts -> {}",
-        demos.episodes.len(),
-        demos.attempts,
+        "recorded {} in {} -> {}",
+        crate::plural::count(demos.episodes.len(), "demonstration"),
+        crate::plural::count(demos.attempts, "attempt"),
         path.display()
     ));
     Ok(demos.episodes)

@@ -255,8 +255,9 @@ pub fn train(settings: &TrainSettings, observer: &mut dyn TrainObserver, should_
             let (log, dropped) = MetricsLog::open_resumed(&metrics_path, state.env_steps).map_err(io_error(&metrics_path))?;
             if dropped > 0 {
                 observer.on_message(&format!(
-                    "dropped {dropped} metrics rows past the checkpoint ({} env steps) from {}",
-                    state.env_steps,
+                    "dropped {} past the checkpoint ({}) from {}",
+                    crate::plural::count(dropped, "metrics row"),
+                    crate::plural::count(state.env_steps, "env step"),
                     metrics_path.display()
                 ));
             }
@@ -272,11 +273,11 @@ pub fn train(settings: &TrainSettings, observer: &mut dyn TrainObserver, should_
         progress.episodes = state.episodes;
         progress.learner_steps = state.learner_steps;
         observer.on_message(&format!(
-            "resumed from {} at {} env steps, {} episodes, {} learner steps",
+            "resumed from {} at {}, {}, {}",
             resume.display(),
-            state.env_steps,
-            state.episodes,
-            state.learner_steps
+            crate::plural::count(state.env_steps, "env step"),
+            crate::plural::count(state.episodes, "episode"),
+            crate::plural::count(state.learner_steps, "learner step")
         ));
     }
     let episodes_path = fresh_path(&settings.run_dir, "episodes", Some("mcap"));
@@ -318,7 +319,7 @@ pub fn train(settings: &TrainSettings, observer: &mut dyn TrainObserver, should_
     let final_eval = if stopped || config.training.final_eval_episodes == 0 {
         None
     } else {
-        observer.on_message(&format!("evaluating on {} held-out seeds", config.training.final_eval_episodes));
+        observer.on_message(&format!("evaluating on {}", crate::plural::count(config.training.final_eval_episodes, "held-out seed")));
         let report = final_test(&config, &learner.deployed_snapshot(), should_stop)?;
         stopped |= report.is_none();
         if let Some(report) = &report {
@@ -330,10 +331,10 @@ pub fn train(settings: &TrainSettings, observer: &mut dyn TrainObserver, should_
     let best_eval = match (&run.best, &final_eval) {
         (Some(best), Some(_)) if !stopped => {
             observer.on_message(&format!(
-                "evaluating the best checkpoint ({:.0}% on validation seeds at {} env steps) on the same {} held-out seeds",
+                "evaluating the best checkpoint ({:.0}% on validation seeds at {} env steps) on the same {}",
                 100.0 * best.validation_success_rate,
                 best.env_steps,
-                config.training.final_eval_episodes
+                crate::plural::count(config.training.final_eval_episodes, "held-out seed")
             ));
             let mut best_learner = Learner::new(&config, state_dim, AGENT_ACTION_DIM, &[], &settings.device)?;
             checkpoint::load(&run.best_dir, &mut best_learner)?;

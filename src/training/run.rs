@@ -443,10 +443,10 @@ impl Run {
         }
         let online = online_success_rate.map_or(String::new(), |r| format!(" (online policy {:.0}%)", 100.0 * r));
         observer.on_message(&format!(
-            "eval at {} env steps: success {:.0}% over {} held-out episodes{online}",
+            "eval at {} env steps: success {:.0}% over {}{online}",
             point.env_steps,
             100.0 * point.report.success_rate,
-            point.report.episodes
+            crate::plural::count(point.report.episodes, "held-out episode")
         ));
         let metrics_path = self.metrics.path().to_path_buf();
         self.metrics.write("eval_curve", &point).map_err(io_error(&metrics_path))?;

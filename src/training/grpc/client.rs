@@ -456,7 +456,7 @@ impl RemoteEnd<'_> {
         if (self.should_stop)() {
             return true;
         }
-        tracing::warn!("the learner is unreachable ({}): paused, {} episodes spooled", status.message(), self.spool.len());
+        tracing::warn!("the learner is unreachable ({}): paused, {} spooled", status.message(), crate::plural::count(self.spool.len(), "episode"));
         backoff.wait(self.should_stop);
         false
     }
@@ -499,7 +499,7 @@ impl RemoteEnd<'_> {
         let deadline = Instant::now() + FINAL_CHECKPOINT_WAIT;
         let mut backoff = Backoff::new(self.timing);
         if self.spool.len() > 0 {
-            tracing::info!("the run is done at {} env steps; waiting for the learner's final checkpoint ({} episodes spooled)", self.env_steps, self.spool.len());
+            tracing::info!("the run is done at {}; waiting for the learner's final checkpoint ({} spooled)", crate::plural::count(self.env_steps, "env step"), crate::plural::count(self.spool.len(), "episode"));
         }
         while Instant::now() < deadline && !(self.should_stop)() && self.spool.len() > 0 {
             match self.rejoin(None)? {
@@ -517,10 +517,10 @@ impl RemoteEnd<'_> {
                 }
                 Err(status) => {
                     tracing::warn!(
-                        "the learner is unreachable ({}) before its final checkpoint: retrying for up to {:.0} s, {} episodes spooled",
+                        "the learner is unreachable ({}) before its final checkpoint: retrying for up to {:.0} s, {} spooled",
                         status.message(),
                         deadline.saturating_duration_since(Instant::now()).as_secs_f64(),
-                        self.spool.len()
+                        crate::plural::count(self.spool.len(), "episode")
                     );
                     backoff.wait(self.should_stop);
                 }
