@@ -222,18 +222,7 @@ fn kill_and_restart_the_learner(what: &str, kill_when: impl Fn(&Fixture, Option<
     eprintln!("the learner killed with {held} of its {rows} episodes in its checkpoint");
     // The actor waits (paused, retrying); the learner comes back on the same port.
     std::thread::sleep(Duration::from_secs(1));
-    let mut learner = fixture.learner("learner-2", &["--resume", "run/checkpoint"]);
-    let status = wait_exit(&mut learner, "the restarted learner", &fixture, "learner-2");
-    assert!(status.success(), "{}", fixture.log("learner-2"));
-    let status = wait_exit(&mut actor, "the actor", &fixture, "actor");
-    assert!(status.success(), "{}\n{}", fixture.log("actor"), fixture.log("learner-2"));
-
-    // The resumed metrics drop what the checkpoint did not hold; the actor sent it again, so
-    // every episode is there exactly once, and the checkpoint counts them all.
-    let counts = each_once(&fixture.episode_rows());
-    let state = pact::checkpoint::read_state(&fixture.run_dir().join("checkpoint")).unwrap();
-    assert_eq!(state.receipts, counts);
-    assert_eq!(state.episodes, counts.values().sum::<u64>());
+    let state = restart_the_learner_and_finish(&fixture, &mut actor);
     assert!(state.env_steps >= 480);
     let actor_log = fixture.log("actor");
     assert!(actor_log.contains("unreachable"), "the actor noticed the learner go: {actor_log}");
@@ -241,6 +230,23 @@ fn kill_and_restart_the_learner(what: &str, kill_when: impl Fn(&Fixture, Option<
     if actor_log.contains("acting again") {
         eprintln!("the actor had finished and acted again for the restarted learner");
     }
+}
+
+/// Restarts the killed learner from its checkpoint on the same port and waits for it and
+/// `actor` to finish. The resumed metrics drop what the checkpoint did not hold; the actor
+/// sent it again, so every episode is there exactly once, and the final checkpoint counts
+/// them all. Returns that checkpoint's state.
+fn restart_the_learner_and_finish(fixture: &Fixture, actor: &mut Child) -> pact::checkpoint::CheckpointState {
+    let mut learner = fixture.learner("learner-2", &["--resume", "run/checkpoint"]);
+    let status = wait_exit(&mut learner, "the restarted learner", fixture, "learner-2");
+    assert!(status.success(), "{}", fixture.log("learner-2"));
+    let status = wait_exit(actor, "the actor", fixture, "actor");
+    assert!(status.success(), "{}\n{}", fixture.log("actor"), fixture.log("learner-2"));
+    let counts = each_once(&fixture.episode_rows());
+    let state = pact::checkpoint::read_state(&fixture.run_dir().join("checkpoint")).unwrap();
+    assert_eq!(state.receipts, counts);
+    assert_eq!(state.episodes, counts.values().sum::<u64>());
+    state
 }
 
 #[test]
@@ -259,15 +265,7 @@ fn a_real_arms_actor_acts_on_while_its_learner_is_down_and_delivers_everything_o
     let spooled = || std::fs::read_dir(fixture.path().join("spool/actor-0")).map(|d| d.count()).unwrap_or(0);
     let before = spooled();
     wait_for("the arm's actor to act on and spool three more episodes", Duration::from_secs(60), || spooled() >= before + 3);
-    let mut learner = fixture.learner("learner-2", &["--resume", "run/checkpoint"]);
-    let status = wait_exit(&mut learner, "the restarted learner", &fixture, "learner-2");
-    assert!(status.success(), "{}", fixture.log("learner-2"));
-    let status = wait_exit(&mut actor, "the arm's actor", &fixture, "actor");
-    assert!(status.success(), "{}\n{}", fixture.log("actor"), fixture.log("learner-2"));
-
-    let counts = each_once(&fixture.episode_rows());
-    let state = pact::checkpoint::read_state(&fixture.run_dir().join("checkpoint")).unwrap();
-    assert_eq!(state.receipts, counts);
+    let state = restart_the_learner_and_finish(&fixture, &mut actor);
     assert!(state.env_steps >= 300);
     let actor_log = fixture.log("actor");
     assert!(actor_log.contains("acting on with the last policy") && actor_log.contains("the learner is back"), "{actor_log}");
