@@ -263,11 +263,17 @@ fn comparison<'a>(r: &'a TaskResults, metric: &str, other: Algo) -> Option<&'a A
 /// The paper's claims, each read off a paired difference or an estimate.
 fn claims(results: &[TaskResults]) -> Vec<Claim> {
     let mut out = Vec::new();
-    let mut claim = |table: &'static str, task: &str, text: &str, e: &Estimate, p: f64, positive: bool, scale: f64, digits: usize| {
-        out.push(Claim { table, task: task.to_string(), claim: text.to_string(), verdict: Verdict::of(e, p, positive), evidence: e.format(scale, digits), p_value: p });
+    let claim = |table: &'static str, task: &str, text: &str, e: &Estimate, p: f64, positive: bool, scale: f64, digits: usize| Claim {
+        table,
+        task: task.to_string(),
+        claim: text.to_string(),
+        verdict: Verdict::of(e, p, positive),
+        evidence: e.format(scale, digits),
+        p_value: p,
     };
     for r in results {
         let task = r.task.as_str();
+        let reached_90 = |algo: Algo| r.arms.iter().find(|a| a.algo == algo.name()).map_or(0, |a| a.reached_90);
         let paired = [
             ("success_rate", Algo::HilSerl, "PACT's final success rate is above HIL-SERL's (difference, points)", true, "Table 1"),
             ("intervention_rate", Algo::HilSerl, "PACT's intervention rate is below HIL-SERL's (difference, points)", false, "Table 1"),
@@ -281,19 +287,26 @@ fn claims(results: &[TaskResults]) -> Vec<Claim> {
         for (metric, other, text, positive, table) in paired {
             if let Some(c) = comparison(r, metric, other) {
                 let scale = if metric == "robot_minutes_to_90" { 1.0 } else { 100.0 };
-                claim(table, task, text, &c.comparison.difference, c.comparison.permutation_p, positive, scale, 1);
+                let mut read = claim(table, task, text, &c.comparison.difference, c.comparison.permutation_p, positive, scale, 1);
+                // No run of either arm at 90%: every run counts its budget, and the difference
+                // is only how far each run's last episode overshot it.
+                if metric == "robot_minutes_to_90" && reached_90(Algo::Pact) + reached_90(other) == 0 {
+                    read.verdict = Verdict::NotShown;
+                    read.evidence.push_str(" (no run reached 90%)");
+                }
+                out.push(read);
             }
         }
         for m in r.motion_quality.iter().filter(|m| m.algo == Algo::Pact.name()) {
             let (eta, deviation) = (&m.eta_difference, &m.deviation_difference);
-            claim("Table 2", task, "detected segments have a lower path efficiency than normal ones (segments minus normal)", &eta.difference, eta.permutation_p, false, 1.0, 3);
-            claim("Table 2", task, "detected segments deviate more from the demonstrations' direction (segments minus normal, degrees)", &deviation.difference, deviation.permutation_p, true, 1.0, 1);
+            out.push(claim("Table 2", task, "detected segments have a lower path efficiency than normal ones (segments minus normal)", &eta.difference, eta.permutation_p, false, 1.0, 3));
+            out.push(claim("Table 2", task, "detected segments deviate more from the demonstrations' direction (segments minus normal, degrees)", &deviation.difference, deviation.permutation_p, true, 1.0, 1));
         }
         if let Some(h) = r.critic_bias.iter().find(|b| b.algo == Algo::HilSerl.name()) {
-            claim("Table 3", task, "HIL-SERL overestimates Q on detected segments at the end of training (Q - G_t)", &h.end_of_training, h.end_of_training_p, true, 1.0, 3);
+            out.push(claim("Table 3", task, "HIL-SERL overestimates Q on detected segments at the end of training (Q - G_t)", &h.end_of_training, h.end_of_training_p, true, 1.0, 3));
         }
         if let Some(d) = &r.critic_bias_difference {
-            claim("Table 3", task, "PACT's critic bias on segments is below HIL-SERL's (PACT minus HIL-SERL)", &d.difference, d.permutation_p, false, 1.0, 3);
+            out.push(claim("Table 3", task, "PACT's critic bias on segments is below HIL-SERL's (PACT minus HIL-SERL)", &d.difference, d.permutation_p, false, 1.0, 3));
         }
     }
     out
@@ -424,4 +437,63 @@ fn markdown(results: &Results, figures: &[(String, String, String, Option<String
         }
     }
     md
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{ArmComparison, ArmRow, TaskResults, Verdict, claims};
+    use crate::report::stats::{Estimate, PairedComparison};
+
+    fn estimate(mean: f64) -> Estimate {
+        Estimate { mean, low: mean - 0.01, high: mean + 0.01, n: 10 }
+    }
+
+    fn arm(algo: &str, reached_90: usize) -> ArmRow {
+        ArmRow {
+            algo: algo.into(),
+            seeds: (0..10).collect(),
+            success_rate: estimate(0.4),
+            intervention_rate: estimate(0.6),
+            final_intervention_rate: estimate(0.5),
+            robot_minutes: estimate(25.0),
+            robot_minutes_to_90: estimate(25.0),
+            reached_90,
+            wall_minutes: estimate(20.0),
+            success_area: estimate(0.1),
+            success_at: Vec::new(),
+        }
+    }
+
+    /// PACT's robot minutes to 90% above HIL-SERL's by 0.05 (p = 0.002), with `reached` runs
+    /// of each arm at 90%.
+    fn task(reached: usize) -> TaskResults {
+        TaskResults {
+            task: "assembly".into(),
+            budget_env_steps: 15_000,
+            arms: vec![arm("pact", reached), arm("hil-serl", reached)],
+            comparisons: vec![ArmComparison {
+                metric: "robot_minutes_to_90",
+                other: "hil-serl".into(),
+                comparison: PairedComparison { difference: Estimate { mean: 0.05, low: 0.02, high: 0.08, n: 10 }, permutation_p: 0.002, sign_p: 0.002 },
+            }],
+            motion_quality: Vec::new(),
+            critic_bias: Vec::new(),
+            critic_bias_difference: None,
+            localisation: Vec::new(),
+            sensitivity: Vec::new(),
+        }
+    }
+
+    #[test]
+    fn time_to_90_is_read_only_where_some_run_reached_90() {
+        // Nobody reached 90%: the difference is the budgets' overshoot, not a finding.
+        let unreached = claims(&[task(0)]);
+        assert_eq!(unreached.len(), 1);
+        assert_eq!(unreached[0].verdict, Verdict::NotShown);
+        assert!(unreached[0].evidence.ends_with("(no run reached 90%)"), "{}", unreached[0].evidence);
+        // Some did: the same difference reads as PACT being slower.
+        let reached = claims(&[task(3)]);
+        assert_eq!(reached[0].verdict, Verdict::Reversed);
+        assert_eq!(reached[0].evidence, "0.1 [0.0, 0.1]");
+    }
 }
