@@ -167,7 +167,7 @@ fn probe(device: &Device) -> Result<(), String> {
     let result = panic::catch_unwind(AssertUnwindSafe(|| Tensor::<1>::from_floats([1.0, 2.0], device).sum().into_scalar::<f32>()));
     panic::set_hook(hook);
     match result {
-        Ok(sum) if sum == 3.0 => Ok(()),
+        Ok(3.0) => Ok(()),
         Ok(sum) => Err(format!("a test sum of 1 and 2 gave {sum}")),
         Err(payload) => Err(panic_message(payload.as_ref())),
     }

@@ -36,8 +36,7 @@ fn gpu_backends() -> Vec<(Backend, Device)> {
 /// PACT with every term live: a learned gripper (the grasp critic and its preference term),
 /// segments (the counterfactual correction) and preference pairs (the actor's preference loss).
 fn config() -> Config {
-    let mut config = Config::default();
-    config.task = TaskName::Pick;
+    let mut config = Config { task: TaskName::Pick, ..Config::default() };
     config.sac.hidden_dims = vec![32, 32];
     config.sac.batch_size = 16;
     config
