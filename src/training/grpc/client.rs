@@ -395,7 +395,6 @@ impl RemoteEnd<'_> {
                 match self.rejoin(if acting_on { Some(PROBE_TIMEOUT) } else { None })? {
                     Ok(reply) => {
                         self.adopt(&reply)?;
-                        self.learner_lost = false;
                         backoff.reset();
                         match self.deferred_since.take() {
                             Some(since) => tracing::info!("the learner is back after {:.0} s; it holds {} of this actor's episodes", since.elapsed().as_secs_f64(), reply.episodes_received),
@@ -465,15 +464,10 @@ impl RemoteEnd<'_> {
     /// the learner's view of this actor now, or the transient failure to try again after. A
     /// refusal is final.
     fn rejoin(&mut self, probe: Option<Duration>) -> Result<Result<HandshakeReply, Status>, TrainError> {
-        let mut client = self.client.clone();
-        let answer = match probe {
-            Some(deadline) => {
-                let mut request = Request::new(self.rejoin.clone());
-                request.set_timeout(deadline);
-                self.runtime.block_on(within(deadline, client.handshake(request)))
-            }
-            None => self.runtime.block_on(within_deadline(self.timing, client.handshake(unary(self.rejoin.clone(), self.timing)))),
-        };
+        let (header, limit) = probe.map_or((self.timing.call_timeout, self.timing.call_timeout + CLIENT_DEADLINE_GRACE), |deadline| (deadline, deadline));
+        let mut request = Request::new(self.rejoin.clone());
+        request.set_timeout(header);
+        let answer = self.runtime.block_on(within(limit, self.client.clone().handshake(request)));
         match answer {
             Ok(reply) => Ok(Ok(reply.into_inner())),
             Err(status) if transient(&status) => Ok(Err(status)),
@@ -481,9 +475,11 @@ impl RemoteEnd<'_> {
         }
     }
 
-    /// Takes the learner's view from a handshake: where this actor's episodes continue, the
-    /// run's env steps, whether it is done, and what its checkpoint holds.
+    /// Takes the learner's view from a handshake (so it is reachable again): where this
+    /// actor's episodes continue, the run's env steps, whether it is done, and what its
+    /// checkpoint holds.
     fn adopt(&mut self, reply: &HandshakeReply) -> Result<(), TrainError> {
+        self.learner_lost = false;
         self.next_to_send = reply.episodes_received;
         self.env_steps = reply.env_steps;
         self.done.store(reply.done, Ordering::SeqCst);
@@ -505,10 +501,12 @@ impl RemoteEnd<'_> {
             match self.rejoin(None)? {
                 Ok(reply) if !reply.done => {
                     self.adopt(&reply)?;
-                    self.learner_lost = false;
                     return Ok(true);
                 }
                 Ok(reply) => {
+                    if std::mem::take(&mut self.learner_lost) {
+                        tracing::info!("the learner is back; it holds {} of this actor's episodes", reply.episodes_received);
+                    }
                     self.spool.forget_before(reply.committed).map_err(link_error)?;
                     if reply.committed >= reply.episodes_received {
                         return Ok(false);
@@ -516,6 +514,7 @@ impl RemoteEnd<'_> {
                     std::thread::sleep(Duration::from_millis(200));
                 }
                 Err(status) => {
+                    self.learner_lost = true;
                     tracing::warn!(
                         "the learner is unreachable ({}) before its final checkpoint: retrying for up to {:.0} s, {} spooled",
                         status.message(),
