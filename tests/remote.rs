@@ -190,10 +190,16 @@ fn two_actors_train_one_learner_and_an_actor_killed_mid_episode_leaves_no_trace_
 
 #[test]
 fn a_learner_killed_and_restarted_from_its_checkpoint_loses_and_doubles_no_episode() {
-    // Killed once it has checkpointed and stored more episodes after that.
-    kill_and_restart_the_learner("a checkpoint with episodes in it and more after it", |fixture, checkpointed| {
+    // Killed once it has checkpointed and stored more episodes after that. A checkpoint about
+    // every other episode, not after each: episodes stored past the last checkpoint then stay
+    // so for an episode's length, which a 50 ms poll catches on an idle machine too (with one
+    // after each episode the window was a checkpoint write, and was missed there).
+    let config = TINY.replace("checkpoint_interval_env_steps = 60", "checkpoint_interval_env_steps = 150");
+    let kill_when = |fixture: &Fixture, checkpointed: Option<u64>| {
         checkpointed.is_some_and(|held| held >= 1 && fixture.episode_rows().len() as u64 > held)
-    });
+    };
+    let what = "a checkpoint with episodes in it and more after it";
+    assert!((0..ATTEMPTS).any(|_| kill_and_restart_the_learner(&config, what, &kill_when)), "every attempt's kill came after the run's end");
 }
 
 #[test]
@@ -201,16 +207,18 @@ fn a_learner_killed_as_its_run_ends_and_restarted_gets_its_actor_back() {
     // Killed as soon as its actor has heard that the run is done: mostly before the episodes
     // that completed the run are in a checkpoint, so the restarted learner is not done and the
     // finished actor must come back for it (an actor that left had stranded it, waiting).
-    kill_and_restart_the_learner("the actor to hear that the run is done", |fixture, checkpointed| {
+    let kill_when = |fixture: &Fixture, checkpointed: Option<u64>| {
         checkpointed.is_some() && fixture.log("actor").contains("the run is done")
-    });
+    };
+    let what = "the actor to hear that the run is done";
+    assert!((0..ATTEMPTS).any(|_| kill_and_restart_the_learner(TINY, what, &kill_when)), "every attempt's kill came after the run's end");
 }
 
 /// Starts a learner and an actor, SIGKILLs the learner once `kill_when` (given the episodes in
 /// its checkpoint), restarts it from its checkpoint on the same port, and checks that the two
 /// finish with every episode stored exactly once and counted in the final checkpoint.
-fn kill_and_restart_the_learner(what: &str, kill_when: impl Fn(&Fixture, Option<u64>) -> bool) {
-    let fixture = Fixture::new(TINY);
+fn kill_and_restart_the_learner(config: &str, what: &str, kill_when: &dyn Fn(&Fixture, Option<u64>) -> bool) -> bool {
+    let fixture = Fixture::new(config);
     let mut learner = fixture.fresh_learner();
     let mut actor = fixture.actor("actor", TOKEN, &[]);
     let checkpointed = || pact::checkpoint::read_state(&fixture.run_dir().join("checkpoint")).ok().map(|s| s.episodes);
@@ -222,6 +230,12 @@ fn kill_and_restart_the_learner(what: &str, kill_when: impl Fn(&Fixture, Option<
     eprintln!("the learner killed with {held} of its {rows} episodes in its checkpoint");
     // The actor waits (paused, retrying); the learner comes back on the same port.
     std::thread::sleep(Duration::from_secs(1));
+    if actor.try_wait().unwrap().is_some_and(|status| status.success()) {
+        // The kill came after the run had ended for the actor too: nothing of the restart to
+        // test in this attempt.
+        eprintln!("the actor had finished before the kill");
+        return false;
+    }
     let state = restart_the_learner_and_finish(&fixture, &mut actor);
     assert!(state.env_steps >= 480);
     let actor_log = fixture.log("actor");
@@ -230,7 +244,12 @@ fn kill_and_restart_the_learner(what: &str, kill_when: impl Fn(&Fixture, Option<
     if actor_log.contains("acting again") {
         eprintln!("the actor had finished and acted again for the restarted learner");
     }
+    true
 }
+
+/// The kill's moment is a race with the run's end: up to this many fresh attempts, one of
+/// which must restart a learner its actor was still waiting for.
+const ATTEMPTS: usize = 3;
 
 /// Restarts the killed learner from its checkpoint on the same port and waits for it and
 /// `actor` to finish. The resumed metrics drop what the checkpoint did not hold; the actor

@@ -70,8 +70,9 @@ struct Shared {
     simulated: StdMutex<BTreeSet<u32>>,
     /// The live actors: ids with an open policy stream, and the session that opened it.
     followers: StdMutex<BTreeMap<u32, Follower>>,
-    /// Every actor that joined this server, and whether its last handshake told it that the
-    /// run is done and its every episode in a checkpoint (it may then forget its spool).
+    /// Every actor that joined this server or that the resumed checkpoint holds episodes of
+    /// (it may be waiting to hear of them), and whether its last handshake here told it that
+    /// the run is done and its every episode in a checkpoint (it may then forget its spool).
     joined: StdMutex<BTreeMap<u32, bool>>,
 }
 
@@ -181,6 +182,7 @@ pub(in crate::training) fn start(
         .map_err(|e| TrainError::Serve(format!("cannot start the gRPC runtime: {e}")))?;
     let max_env_steps = start.config.training.max_env_steps;
     let done = start.env_steps >= max_env_steps;
+    let joined = start.receipts.keys().map(|&actor| (actor, false)).collect();
     let shared = Arc::new(Shared {
         config_toml: start.config.to_toml(),
         annotator: Arc::new((start.progress, start.config.pact.clone())),
@@ -197,7 +199,7 @@ pub(in crate::training) fn start(
         start_env_steps: start.env_steps,
         simulated: StdMutex::new(BTreeSet::new()),
         followers: StdMutex::new(BTreeMap::new()),
-        joined: StdMutex::new(BTreeMap::new()),
+        joined: StdMutex::new(joined),
     });
     let mut builder = tonic::transport::Server::builder()
         .timeout(timing.call_timeout)
