@@ -1,8 +1,9 @@
 //! Which burn backend the learner runs on. In burn 0.22 the backend is a runtime property of
 //! the device, so the learner is generic over backends by taking a `Device`.
 //!
-//! Two CPU backends are always compiled in; the GPU ones are cargo features (`wgpu`, `cuda`),
-//! so a default build neither compiles their runtimes nor needs their drivers. Every backend
+//! burn-flex is always compiled in; burn-ndarray (deprecated in burn 0.22, slower here) and the
+//! GPU backends are cargo features (`ndarray`, `wgpu`, `cuda`), so a default build neither
+//! compiles them nor needs the GPUs' drivers. Every backend
 //! is a variant here whether compiled or not, so `--backend cuda` on a build without the
 //! feature is told which feature to build with, not that the word is unknown.
 
@@ -18,6 +19,7 @@ use serde::{Deserialize, Serialize};
 pub enum Backend {
     #[default]
     Flex,
+    /// burn-ndarray (cargo feature `ndarray`).
     NdArray,
     /// burn-wgpu: Vulkan on Linux, Metal on macOS, DirectX 12 on Windows (cargo feature `wgpu`).
     Wgpu,
@@ -49,7 +51,8 @@ impl Backend {
     /// The cargo feature that compiles this backend in (`None`: always compiled).
     pub fn feature(self) -> Option<&'static str> {
         match self {
-            Backend::Flex | Backend::NdArray => None,
+            Backend::Flex => None,
+            Backend::NdArray => Some("ndarray"),
             Backend::Wgpu => Some("wgpu"),
             Backend::Cuda => Some("cuda"),
         }
@@ -57,7 +60,8 @@ impl Backend {
 
     pub fn is_compiled(self) -> bool {
         match self {
-            Backend::Flex | Backend::NdArray => true,
+            Backend::Flex => true,
+            Backend::NdArray => cfg!(feature = "ndarray"),
             Backend::Wgpu => cfg!(feature = "wgpu"),
             Backend::Cuda => cfg!(feature = "cuda"),
         }
@@ -75,8 +79,13 @@ impl Backend {
     pub fn open(self) -> Result<Device, BackendError> {
         match self {
             Backend::Flex => Ok(cpu()),
-            #[allow(deprecated)]
-            Backend::NdArray => Ok(Device::ndarray()),
+            Backend::NdArray => {
+                #[cfg(feature = "ndarray")]
+                #[allow(deprecated)]
+                return Ok(Device::ndarray());
+                #[cfg(not(feature = "ndarray"))]
+                return Err(BackendError::NotCompiled { backend: self, feature: "ndarray" });
+            }
             Backend::Wgpu => {
                 #[cfg(feature = "wgpu")]
                 return open_wgpu().and_then(|device| checked(self, device));
@@ -97,6 +106,7 @@ impl Backend {
         use burn::backend::DispatchDevice;
         match device.clone().without_autodiff().as_dispatch() {
             DispatchDevice::Flex(_) => Some(Backend::Flex),
+            #[cfg(feature = "ndarray")]
             DispatchDevice::NdArray(_) => Some(Backend::NdArray),
             #[cfg(any(feature = "wgpu", feature = "cuda"))]
             DispatchDevice::Cube(cube) => match cube.runtime() {
@@ -197,7 +207,7 @@ mod tests {
 
     #[test]
     fn cpu_backends_open_and_are_recognised() {
-        for backend in [Backend::Flex, Backend::NdArray] {
+        for backend in Backend::ALL.into_iter().filter(|b| b.is_cpu() && b.is_compiled()) {
             let device = backend.open().unwrap();
             assert_eq!(Backend::of(&device), Some(backend));
             assert_eq!(Backend::of(&device.clone().autodiff()), Some(backend), "autodiff wraps {backend}");

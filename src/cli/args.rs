@@ -252,7 +252,7 @@ pub enum DeviceArg {
 pub enum BackendArg {
     /// burn-flex (the faster here, measured by `cargo bench --bench learner`).
     Flex,
-    /// burn-ndarray.
+    /// burn-ndarray (deprecated in burn 0.22); needs a build with `--features ndarray`.
     Ndarray,
     /// burn-wgpu on the default GPU adapter (Vulkan on Linux); needs a build with `--features wgpu`.
     Wgpu,

@@ -1,6 +1,6 @@
 //! Synthetic replay data for tests and benchmarks: random states and actions in [-1, 1],
 //! episodes of a fixed length whose last step is a terminal with reward 1. Shared by
-//! `tests/sac.rs`, `tests/gpu.rs` and `benches/learner.rs` (included by path; not a test
+//! `tests/sac.rs`, `tests/backends.rs` and `benches/learner.rs` (included by path; not a test
 //! target itself, and not every includer uses every function).
 #![allow(dead_code)]
 

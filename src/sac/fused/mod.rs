@@ -253,9 +253,12 @@ mod tests {
     fn fused_runs_on_flex_only() {
         assert!(is_fused(&Device::flex()));
         assert!(is_fused(&Device::flex().autodiff()));
+        // The other CPU backend, where compiled in (the GPU ones: tests/backends.rs).
+        #[cfg(feature = "ndarray")]
         #[allow(deprecated)]
-        let ndarray = Device::ndarray();
-        assert!(!is_fused(&ndarray));
+        {
+            assert!(!is_fused(&Device::ndarray()));
+        }
     }
 
     /// Values and every gradient (x, W, b, gamma, beta) of sum(c * layer(x)) agree between the
