@@ -358,3 +358,45 @@ fn over_tls_an_actor_trusting_the_learners_certificate_trains_and_a_plaintext_on
     let spooled = std::fs::read_dir(fixture.path().join("spool/actor-0")).unwrap().count();
     assert_eq!(spooled, 0, "{}", fixture.log("actor"));
 }
+
+/// A pixel run over the link: the actor acts through the learner's frozen pixel encoder
+/// (handed over at the handshake) and sends each step's camera frames up with its episodes;
+/// the learner localises segments on them with its pixel progress model (an episode with a
+/// takeover gives preference pairs only once annotated) and records them as an in-process run
+/// does.
+#[cfg(feature = "render")]
+#[test]
+fn a_pixel_run_trains_over_the_link_with_the_frames_crossing() {
+    let config = TINY.replace("max_env_steps = 480", "max_env_steps = 150").replace("training_starts = 30", "training_starts = 20")
+        + "\n[vision]\nobservations = \"pixels\"\nimage_size_px = 32\npolicy_features = \"components\"\npolicy_components = 4\n";
+    let config = config.replace("[pact.progress]\ntrain_steps = 100", "[pact.progress]\ntrain_steps = 20");
+    let fixture = Fixture::new(&config);
+    let mut learner = fixture.fresh_learner();
+    let mut actor = fixture.actor("actor", TOKEN, &[]);
+    let status = wait_exit(&mut learner, "the pixel learner", &fixture, "learner");
+    assert!(status.success(), "{}", fixture.log("learner"));
+    let status = wait_exit(&mut actor, "the pixel actor", &fixture, "actor");
+    assert!(status.success(), "{}", fixture.log("actor"));
+    let rows = fixture.episode_rows();
+    assert_eq!(each_once(&rows).get(&0).copied(), Some(rows.len() as u64));
+    let metrics = std::fs::read_to_string(fixture.run_dir().join("metrics.jsonl")).unwrap();
+    let pairs: u64 = metrics
+        .lines()
+        .filter(|l| l.contains("\"kind\":\"episode\""))
+        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap()["preference_pairs"].as_u64().unwrap())
+        .sum();
+    assert!(pairs > 0, "the operator took over and the learner annotated those episodes\n{metrics}");
+    // The learner's recording holds the actor's frames, both cameras at the run's size.
+    let recorded = pact::recording::read(&fixture.run_dir().join("episodes.mcap"), false).unwrap();
+    let online: Vec<u64> = recorded.episodes.iter().map(|e| e.summary.episode).collect();
+    assert_eq!(online.len(), rows.len());
+    let recording = pact::recording::read_with_frames(&fixture.run_dir().join("episodes.mcap"), false, &online).unwrap();
+    for episode in &recording.episodes {
+        for step in &episode.steps {
+            let sizes: Vec<_> = step.frames.iter().map(|(camera, frame)| (camera.as_str(), frame.width, frame.height)).collect();
+            assert_eq!(sizes, [("wrist", 32, 32), ("side", 32, 32)], "episode {} step {}", episode.summary.episode, step.step);
+        }
+    }
+    let state = pact::checkpoint::read_state(&fixture.run_dir().join("checkpoint")).unwrap();
+    assert_eq!(state.receipts.get(&0).copied(), Some(rows.len() as u64));
+}

@@ -51,11 +51,20 @@ pub fn decode_compressed_image(message: &[u8]) -> Result<(CameraName, Frame), St
     if message.format != "jpeg" {
         return Err(format!("image format `{}`, expected jpeg", message.format));
     }
-    let bytes = base64::engine::general_purpose::STANDARD.decode(&message.data).map_err(|e| format!("image data is not base64: {e}"))?;
+    Ok((camera, decode_jpeg_base64(&message.data)?))
+}
+
+/// A frame from base64 JPEG bytes, as [`compressed_image`] and the actor link carry them.
+pub fn decode_jpeg_base64(data: &str) -> Result<Frame, String> {
+    let bytes = base64::engine::general_purpose::STANDARD.decode(data).map_err(|e| format!("image data is not base64: {e}"))?;
     let image = image::load_from_memory_with_format(&bytes, image::ImageFormat::Jpeg).map_err(|e| format!("not a JPEG image: {e}"))?.into_rgb8();
     let (width, height) = image.dimensions();
-    let frame = Frame::new(width, height, image.into_raw()).map_err(|e| e.to_string())?;
-    Ok((camera, frame))
+    Frame::new(width, height, image.into_raw()).map_err(|e| e.to_string())
+}
+
+/// The frame as JPEG of `quality`, base64 (standard alphabet, padded).
+pub fn jpeg_base64(frame: &Frame, quality: u8) -> String {
+    base64::engine::general_purpose::STANDARD.encode(jpeg(frame, quality))
 }
 
 /// The frame as a JPEG file's bytes.

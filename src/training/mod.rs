@@ -490,6 +490,7 @@ fn train_remote(
     let start = grpc::server::Start {
         config: config.clone(),
         state_dim: learner.sac.state_dim(),
+        pixel_encoder: learner.pixel_encoder.clone(),
         progress: progress.clone(),
         env_steps: run.progress.env_steps,
         receipts: run.receipts.clone(),

@@ -38,6 +38,7 @@ use crate::training::TrainError;
 use crate::training::actor_loop::{self, ActorStart};
 use crate::training::link::{ActorEnd, Upward};
 use crate::vision::ObservationMode;
+use crate::vision::observation::{PixelEncoder, PixelEncoderSpec};
 
 use super::proto::learner_client::LearnerClient;
 use super::proto::{EpisodeUpload, HandshakeReply, HandshakeRequest, PolicyRequest};
@@ -246,9 +247,11 @@ pub fn run(settings: &ActorSettings, say: &mut dyn FnMut(&str), should_stop: &(d
     if let Some(robot) = settings.robot {
         config.robot = robot;
     }
-    if config.vision.observations == ObservationMode::Pixels {
-        return Err(link_error("the learner trains from pixels; remote actors send the task state only so far"));
-    }
+    // A pixel run's policy reads the cameras through the learner's frozen encoder.
+    let pixel_encoder = match config.vision.observations {
+        ObservationMode::Pixels => Some(Arc::new(pixel_encoder(&reply.pixel_encoder_json)?)),
+        ObservationMode::State => None,
+    };
     let spool_dir = settings.spool_dir.join(format!("actor-{actor}"));
     let mut spool = Spool::open(&spool_dir).map_err(link_error)?;
     spool.forget_before(reply.committed).map_err(link_error)?;
@@ -283,6 +286,7 @@ pub fn run(settings: &ActorSettings, say: &mut dyn FnMut(&str), should_stop: &(d
         learner_lost: false,
         policies,
         real_arm: config.robot != Robot::Sim,
+        jpeg_quality: config.vision.jpeg_quality,
         spool_max: settings.spool_max_episodes,
         spool,
         timing,
@@ -300,7 +304,7 @@ pub fn run(settings: &ActorSettings, say: &mut dyn FnMut(&str), should_stop: &(d
                 warmup: config.training.training_starts.saturating_sub(end.env_steps as usize),
                 actor,
                 episodes: end.spool.last().map_or(0, |last| last + 1).max(end.next_to_send),
-                pixel_encoder: None,
+                pixel_encoder: pixel_encoder.clone(),
             };
             if actor_loop::act(&config, None, &mut end, start, should_stop)? {
                 break true;
@@ -328,6 +332,15 @@ pub fn run(settings: &ActorSettings, say: &mut dyn FnMut(&str), should_stop: &(d
         spooled: end.spool.len(),
         spool_dir: end.spool.dir().to_path_buf(),
     })
+}
+
+/// The pixel encoder a learner's handshake carries (its spec, as JSON), its backbone built.
+fn pixel_encoder(spec_json: &[u8]) -> Result<PixelEncoder, TrainError> {
+    if spec_json.is_empty() {
+        return Err(link_error("the learner trains from pixels but sent no pixel encoder"));
+    }
+    let spec: PixelEncoderSpec = serde_json::from_slice(spec_json).map_err(|e| link_error(format!("the learner's pixel encoder is not an encoder spec: {e}")))?;
+    PixelEncoder::from_spec(spec).map_err(|e| link_error(format!("the learner's pixel encoder: {e}")))
 }
 
 /// Follows the learner's policy versions into `publish`, reconnecting until `done`; the open
@@ -372,6 +385,8 @@ struct RemoteEnd<'r> {
     learner_lost: bool,
     policies: watch::Receiver<Arc<PolicySnapshot>>,
     real_arm: bool,
+    /// Of the camera frames an episode carries up (a pixel run).
+    jpeg_quality: u8,
     spool_max: usize,
     spool: Spool,
     timing: Timing,
@@ -559,7 +574,7 @@ impl ActorEnd for RemoteEnd<'_> {
             }
             Upward::Episode(finished) => {
                 let (_, index) = split_episode_index(finished.episode.summary.episode);
-                self.spool.put(index, &encode_episode(&finished.episode, finished.safety)).map_err(link_error)?;
+                self.spool.put(index, &encode_episode(&finished.episode, finished.safety, self.jpeg_quality)).map_err(link_error)?;
                 self.deliver(true)
             }
             Upward::Failed(message) => {

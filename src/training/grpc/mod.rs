@@ -2,10 +2,12 @@
 //! robot at the other end. The protocol is `link.proto` beside this file; its comments are the
 //! contract (token, at-least-once delivery with de-duplication, spooling until checkpointed).
 //!
-//! What crosses it: upward, whole finished episodes (the learner localises PACT's segments on
-//! them with its own progress model, so actors need no model of their own); downward, the
-//! actor network and grasp critic as burn records with the normaliser, one version per
-//! `param_sync_interval` learner steps. The learner turns each stored episode into the same
+//! What crosses it: upward, whole finished episodes, with their camera frames in a pixel run
+//! (the learner localises PACT's segments on them with its own progress model, so actors need
+//! no model of their own); downward, the actor network and grasp critic as burn records with
+//! the normaliser, one version per `param_sync_interval` learner steps, and at the handshake
+//! the run's config and, in a pixel run, the frozen pixel encoder the policy reads frames
+//! through. The learner turns each stored episode into the same
 //! [`Upward`](super::link::Upward) messages an in-process actor sends, on the same bounded
 //! channel, so its learner loop does not know where episodes come from.
 
@@ -21,8 +23,9 @@ use burn::module::Module;
 use burn::store::ModuleRecord;
 use serde::{Deserialize, Serialize};
 
+use crate::camera::{CameraName, Frame};
 use crate::learner::{Normalizer, PolicySnapshot};
-use crate::recording::{Episode, EpisodeSummary, StepRecord};
+use crate::recording::{Episode, EpisodeSummary, StepRecord, images};
 use crate::safety::SafetyCounts;
 
 /// The generated messages, client and server of `link.proto`.
@@ -83,20 +86,44 @@ struct WireEpisode {
     summary: EpisodeSummary,
     steps: Vec<StepRecord>,
     safety: Option<SafetyCounts>,
+    /// Each step's camera frames, where the actor's env has cameras (a pixel run): the
+    /// learner's progress model reads them to localise segments, and its recording keeps them
+    /// as an in-process run's does. One entry per step; absent without cameras.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    frames: Vec<Vec<WireFrame>>,
 }
 
-fn encode_episode(episode: &Episode, safety: Option<SafetyCounts>) -> Vec<u8> {
+/// One camera frame on the wire: JPEG, base64, as the recording keeps frames (JPEG is lossy:
+/// the learner sees the frame close to, not equal to, what the actor's camera saw).
+#[derive(Serialize, Deserialize)]
+struct WireFrame {
+    camera: CameraName,
+    jpeg: String,
+}
+
+/// `episode` as JSON; its frames, if any, as JPEG of `jpeg_quality`.
+fn encode_episode(episode: &Episode, safety: Option<SafetyCounts>, jpeg_quality: u8) -> Vec<u8> {
     #[derive(Serialize)]
     struct Borrowed<'a> {
         summary: &'a EpisodeSummary,
         steps: &'a [StepRecord],
         safety: Option<SafetyCounts>,
+        #[serde(skip_serializing_if = "Vec::is_empty")]
+        frames: Vec<Vec<WireFrame>>,
     }
-    serde_json::to_vec(&Borrowed { summary: &episode.summary, steps: &episode.steps, safety }).expect("episodes serialise")
+    let frames = if episode.steps.iter().any(|s| !s.frames.is_empty()) {
+        let wire = |(camera, frame): &(CameraName, Frame)| WireFrame { camera: *camera, jpeg: images::jpeg_base64(frame, jpeg_quality) };
+        episode.steps.iter().map(|s| s.frames.iter().map(wire).collect()).collect()
+    } else {
+        Vec::new()
+    };
+    serde_json::to_vec(&Borrowed { summary: &episode.summary, steps: &episode.steps, safety, frames }).expect("episodes serialise")
 }
 
 /// An episode from the wire, checked whole: its steps are consecutive from 0, belong to it and
-/// are as many as its summary says.
+/// are as many as its summary says, and its frames, if any, are one entry per step. A step's
+/// `next_frames` are the next step's frames (the last step's its own, as a recording reads
+/// back: the frame after the end does not cross).
 fn decode_episode(bytes: &[u8]) -> Result<(Episode, Option<SafetyCounts>), String> {
     let wire: WireEpisode = serde_json::from_slice(bytes).map_err(|e| format!("not an episode: {e}"))?;
     if wire.steps.len() != wire.summary.steps as usize {
@@ -105,7 +132,25 @@ fn decode_episode(bytes: &[u8]) -> Result<(Episode, Option<SafetyCounts>), Strin
     if let Some((i, step)) = wire.steps.iter().enumerate().find(|(i, s)| s.step as usize != *i || s.episode != wire.summary.episode) {
         return Err(format!("step {i} is step {} of episode {} (expected step {i} of episode {})", step.step, step.episode, wire.summary.episode));
     }
-    Ok((Episode { summary: wire.summary, steps: wire.steps }, wire.safety))
+    let mut steps = wire.steps;
+    if !wire.frames.is_empty() {
+        if wire.frames.len() != steps.len() {
+            return Err(format!("{} steps carry the frames of {}", steps.len(), wire.frames.len()));
+        }
+        for (t, frames) in wire.frames.into_iter().enumerate() {
+            let decoded = frames
+                .into_iter()
+                .map(|f| images::decode_jpeg_base64(&f.jpeg).map(|frame| (f.camera, frame)).map_err(|e| format!("step {t}'s {} frame: {e}", f.camera.as_str())))
+                .collect::<Result<Vec<_>, _>>()?;
+            steps[t].frames = decoded.into();
+        }
+        let last = steps.len() - 1;
+        let nexts: Vec<_> = (0..steps.len()).map(|t| steps[(t + 1).min(last)].frames.clone()).collect();
+        for (step, next) in steps.iter_mut().zip(nexts) {
+            step.next_frames = next;
+        }
+    }
+    Ok((Episode { summary: wire.summary, steps }, wire.safety))
 }
 
 fn encode_policy(snapshot: &PolicySnapshot) -> Result<proto::PolicyUpdate, String> {
@@ -163,20 +208,52 @@ mod tests {
     fn an_episode_crosses_whole_and_a_damaged_one_is_refused_by_what_is_wrong() {
         let episode = episode();
         let safety = Some(SafetyCounts { commands: 7, ..SafetyCounts::default() });
-        let bytes = encode_episode(&episode, safety);
+        let bytes = encode_episode(&episode, safety, 90);
         // Body poses (for the recording's 3D channels) stay with the actor.
         let mut crossed = episode.clone();
         crossed.steps.iter_mut().for_each(|s| s.body_poses_in_world = None);
         assert_eq!(decode_episode(&bytes).unwrap(), (crossed, safety));
         let mut short = episode.clone();
         short.steps.pop();
-        let error = decode_episode(&encode_episode(&short, None)).unwrap_err();
+        let error = decode_episode(&encode_episode(&short, None, 90)).unwrap_err();
         assert!(error.contains("summary says"), "{error}");
         let mut shuffled = episode.clone();
         shuffled.steps.swap(0, 1);
-        let error = decode_episode(&encode_episode(&shuffled, None)).unwrap_err();
+        let error = decode_episode(&encode_episode(&shuffled, None, 90)).unwrap_err();
         assert!(error.contains("step 0 is step 1"), "{error}");
         assert!(decode_episode(b"{").unwrap_err().contains("not an episode"));
+    }
+
+    /// A pixel run's episode carries each step's frames as JPEG: they come back the same size,
+    /// from the same cameras, within JPEG's loss, and each step's next frames are the next
+    /// step's. Frames for fewer steps than the episode has are refused.
+    #[test]
+    fn a_pixel_episode_carries_its_frames_and_a_step_without_them_is_refused() {
+        let mut episode = episode();
+        // A smooth gradient, its shade by step and camera (JPEG keeps those close).
+        let frame = |shade: u8| Frame::new(16, 16, (0..256u16).flat_map(|i| [(i % 16) as u8 * 4 + shade / 2, (i / 16) as u8 * 4, shade]).collect()).unwrap();
+        for step in &mut episode.steps {
+            let shade = (step.step % 50) as u8 * 4;
+            step.frames = vec![(CameraName::Wrist, frame(shade)), (CameraName::Side, frame(shade + 1))].into();
+        }
+        let bytes = encode_episode(&episode, None, 95);
+        let (crossed, _) = decode_episode(&bytes).unwrap();
+        for (sent, got) in episode.steps.iter().zip(&crossed.steps) {
+            assert_eq!(got.frames.len(), 2);
+            for ((camera, a), (came, b)) in sent.frames.iter().zip(got.frames.iter()) {
+                assert_eq!((camera, a.width, a.height), (came, b.width, b.height));
+                let mean_error = a.rgb.iter().zip(&b.rgb).map(|(x, y)| (*x as f64 - *y as f64).abs()).sum::<f64>() / a.rgb.len() as f64;
+                assert!(mean_error < 4.0, "step {}, {}: mean error {mean_error}", sent.step, camera.as_str());
+            }
+            let next = crossed.steps.get(got.step as usize + 1).unwrap_or(got);
+            assert!(std::sync::Arc::ptr_eq(&got.next_frames, &next.frames), "step {}'s next frames", got.step);
+        }
+        // Without cameras the episode crosses as before: no frames field at all.
+        assert!(!String::from_utf8(encode_episode(&self::episode(), None, 95)).unwrap().contains("\"frames\""));
+        let mut wire: serde_json::Value = serde_json::from_slice(&bytes).unwrap();
+        wire["frames"].as_array_mut().unwrap().pop();
+        let error = decode_episode(&serde_json::to_vec(&wire).unwrap()).unwrap_err();
+        assert!(error.contains("carry the frames of"), "{error}");
     }
 
     #[test]

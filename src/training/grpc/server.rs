@@ -27,6 +27,7 @@ use crate::config::{Config, PactConfig};
 use crate::learner::PolicySnapshot;
 use crate::pact::{self, progress::ProgressModel};
 use crate::rollout::{actor_episode_index, split_episode_index};
+use crate::vision::observation::PixelEncoder;
 
 use super::proto::learner_server::{Learner as LearnerService, LearnerServer};
 use super::proto::{EpisodeAck, EpisodeUpload, HandshakeReply, HandshakeRequest, PolicyRequest, PolicyUpdate};
@@ -49,6 +50,8 @@ struct Shared {
     config: Config,
     config_toml: String,
     state_dim: u32,
+    /// A pixel run's encoder spec, as the handshake hands it to actors (empty: a state run).
+    pixel_encoder_json: Vec<u8>,
     token: String,
     /// The learner's progress model and PACT settings, for annotating uploads off the async
     /// workers without copying them per episode.
@@ -115,6 +118,8 @@ pub(in crate::training) struct Running {
 pub(in crate::training) struct Start {
     pub config: Config,
     pub state_dim: usize,
+    /// A pixel run's frozen encoder, for the actors to act through.
+    pub pixel_encoder: Option<Arc<PixelEncoder>>,
     pub progress: ProgressModel,
     pub env_steps: u64,
     pub receipts: BTreeMap<u32, u64>,
@@ -188,6 +193,7 @@ pub(in crate::training) fn start(
         annotator: Arc::new((start.progress, start.config.pact.clone())),
         config: start.config,
         state_dim: start.state_dim as u32,
+        pixel_encoder_json: start.pixel_encoder.map(|e| serde_json::to_vec(&e.spec).expect("an encoder spec serialises")).unwrap_or_default(),
         token: settings.token.clone(),
         registry: StdMutex::new(Registry { stored: start.receipts, env_steps: start.env_steps, done }),
         queue: Mutex::new((!done).then_some(start.queue)),
@@ -384,6 +390,7 @@ impl LearnerService for Service {
             committed: shared.committed.borrow().get(&actor_id).copied().unwrap_or(0),
             env_steps: registry.env_steps,
             done: registry.done,
+            pixel_encoder_json: shared.pixel_encoder_json.clone(),
         };
         let released = reply.done && reply.committed >= reply.episodes_received;
         shared.joined.lock().expect("joined lock").insert(actor_id, released);
