@@ -36,12 +36,18 @@ use crate::vision::ObservationMode;
 pub const FULL_BUDGETS: [(TaskName, u64); 5] =
     [(TaskName::Press, 4_000), (TaskName::Insertion, 6_000), (TaskName::Pick, 15_000), (TaskName::PickPlace, 15_000), (TaskName::Assembly, 15_000)];
 /// `--quick`: a grid that shows every table and figure in minutes, too short to learn much:
-/// 2 seeds (the fewest a paired interval takes) at 500 env steps, about 4 minutes on 2 cores
-/// once built, so that a fresh clone's release build and the quick report fit in 15.
-pub const QUICK_BUDGET: u64 = 500;
+/// 2 seeds (the fewest a paired interval takes) at 300 env steps, with [`QUICK_CONFIG`]'s
+/// shorter evaluations and inputs, so that a fresh clone's release build (10.5 minutes on the
+/// 2-core machine) and the quick report fit in 15 minutes together. Measured there at 500
+/// steps with 10 final and 3 periodic evaluation episodes: 5.7 minutes, the grasping tasks'
+/// runs 30-45 s each, most of it their learner updates.
+pub const QUICK_BUDGET: u64 = 300;
 pub const QUICK_SEEDS: u64 = 2;
-/// What `--quick` layers over each task's config (without `--config`): shorter evaluations.
-const QUICK_CONFIG: &str = "# pact report --quick: shorter evaluations than a real run's.\n[training]\nfinal_eval_episodes = 10\neval_episodes = 3\neval_interval_env_steps = 250\n";
+/// What `--quick` layers over each task's config (without `--config`): shorter evaluations,
+/// half the demonstrations and a shorter progress-model fit.
+const QUICK_CONFIG: &str = "# pact report --quick: shorter evaluations and inputs than a real run's.\n\
+[training]\nfinal_eval_episodes = 5\neval_episodes = 2\neval_interval_env_steps = 150\ndemo_episodes = 10\n\
+[pact.progress]\ntrain_steps = 500\n";
 
 /// The env steps each run of `task` gets.
 pub fn budget(settings: &ReportSettings, task: TaskName) -> u64 {
@@ -186,7 +192,7 @@ fn command(settings: &ReportSettings) -> String {
 
 fn notes(settings: &ReportSettings) -> String {
     let budgets: Vec<String> = settings.tasks.iter().map(|&t| format!("{t} {}", budget(settings, t))).collect();
-    let quick = if settings.quick { " A quick grid: too short for anything to learn, and its evaluations shorter (final 10 held-out episodes, periodic 3 every 250 env steps) unless --config set them; it shows the report's form, not results." } else { "" };
+    let quick = if settings.quick { " A quick grid: too short for anything to learn, and its evaluations and inputs shorter (final 5 held-out episodes, periodic 2 every 150 env steps, 10 demonstrations, a 500-step progress-model fit) unless --config set them; it shows the report's form, not results." } else { "" };
     format!(
         "Grid: {} ({}) per arm; env steps per run: {}; observations: {}; operator: {}; every run `pact train --runtime sync`, one core each, {} at a time on this machine. The ablations (C1: pact-no-correction, C2: pact-no-preference) and the imitation control (hil-serl-bc: HIL-SERL plus behaviour cloning of the operator at takeover states) run on {} only.{}",
         count(settings.seeds, "seed"),
@@ -280,7 +286,9 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let quick = quick_config(&ReportSettings { quick: true, out: dir.path().to_path_buf(), ..settings() }).unwrap();
         let overlay = crate::config::Config::from_file(quick.config.as_ref().unwrap(), Some(TaskName::Pick)).unwrap();
-        assert_eq!((overlay.training.final_eval_episodes, overlay.training.eval_episodes, overlay.training.eval_interval_env_steps), (10, 3, 250));
+        let t = &overlay.training;
+        assert_eq!((t.final_eval_episodes, t.eval_episodes, t.eval_interval_env_steps, t.demo_episodes), (5, 2, 150, 10));
+        assert_eq!(overlay.pact.progress.train_steps, 500);
         let quick_given = ReportSettings { quick: true, out: dir.path().to_path_buf(), ..settings() };
         assert!(!command(&quick_given).contains("--config"), "the overlay is --quick's own");
         // A config of the user's own is passed on and printed, whatever its name.
