@@ -432,8 +432,14 @@ fn markdown(results: &Results, figures: &[(String, String, String, Option<String
     let _ = writeln!(md, "## Figures\n");
     for (task, curves, targets, case) in figures {
         let _ = writeln!(md, "### {task}\n\n![{task}: success and intervention rate over training]({curves})\n\n![{task}: Bellman targets over training]({targets})\n");
-        if let Some(case) = case {
-            let _ = writeln!(md, "![{task}: Q against the Monte Carlo return on one episode per algorithm, and PACT's TCP path and progress]({case})\n");
+        match case {
+            Some(case) => {
+                let _ = writeln!(md, "![{task}: Q against the Monte Carlo return on one episode per algorithm, and PACT's TCP path and progress]({case})\n");
+            }
+            // Said, not left out silently: a reader looks for the figure the other tasks have.
+            None => {
+                let _ = writeln!(md, "No case study for {task}: no run of PACT or HIL-SERL has a successful training episode with a takeover, a logged Q profile and a detected segment (the runs are too short, or none succeeded).\n");
+            }
         }
     }
     md
@@ -441,7 +447,7 @@ fn markdown(results: &Results, figures: &[(String, String, String, Option<String
 
 #[cfg(test)]
 mod tests {
-    use super::{ArmComparison, ArmRow, TaskResults, Verdict, claims};
+    use super::{ArmComparison, ArmRow, Results, TaskResults, Verdict, claims, markdown};
     use crate::report::stats::{Estimate, PairedComparison};
 
     fn estimate(mean: f64) -> Estimate {
@@ -495,5 +501,17 @@ mod tests {
         let reached = claims(&[task(3)]);
         assert_eq!(reached[0].verdict, Verdict::Reversed);
         assert_eq!(reached[0].evidence, "0.1 [0.0, 0.1]");
+    }
+
+    /// A task without a case-study episode says so where its figure would be.
+    #[test]
+    fn a_missing_case_study_is_said_not_left_out() {
+        let results = Results { command: "pact report".into(), eval_episodes: "50".into(), tasks: vec![task(0)], claims: claims(&[task(0)]) };
+        let figure = |case: Option<&str>| vec![("assembly".to_string(), "curves-assembly.png".to_string(), "target-q-assembly.png".to_string(), case.map(str::to_string))];
+        let with = markdown(&results, &figure(Some("case-assembly.png")), "");
+        assert!(with.contains("](case-assembly.png)") && !with.contains("No case study"), "{with}");
+        let without = markdown(&results, &figure(None), "");
+        assert!(without.contains("No case study for assembly") && !without.contains("case-assembly.png"), "{without}");
+        assert!(without.contains("](curves-assembly.png)") && without.contains("](target-q-assembly.png)"));
     }
 }
