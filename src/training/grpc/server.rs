@@ -225,7 +225,14 @@ pub(in crate::training) fn start(
         .max_decoding_message_size(MAX_MESSAGE_BYTES)
         .max_encoding_message_size(MAX_MESSAGE_BYTES);
     let (shutdown, stop) = oneshot::channel::<()>();
-    let incoming = tokio_stream::wrappers::TcpListenerStream::new(listener);
+    // Every connection without Nagle's algorithm: an acknowledgement or a policy update is a
+    // small write after a read, which Nagle holds back for the peer's delayed ACK (measured by
+    // `cargo bench --bench link`: about 20 ms a call on loopback with it, under 2 without).
+    let incoming = tokio_stream::wrappers::TcpListenerStream::new(listener).map(|stream| {
+        let stream = stream?;
+        stream.set_nodelay(true)?;
+        Ok::<_, std::io::Error>(stream)
+    });
     let router = builder.add_service(service);
     runtime.spawn(async move {
         if let Err(e) = router.serve_with_incoming_shutdown(incoming, async { stop.await.ok(); }).await {
