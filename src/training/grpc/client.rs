@@ -84,7 +84,7 @@ pub struct ActorReport {
 }
 
 #[derive(Clone)]
-struct Token(MetadataValue<Ascii>);
+pub(super) struct Token(MetadataValue<Ascii>);
 
 impl Interceptor for Token {
     fn call(&mut self, mut request: Request<()>) -> Result<Request<()>, Status> {
@@ -93,7 +93,7 @@ impl Interceptor for Token {
     }
 }
 
-type Client = LearnerClient<InterceptedService<Channel, Token>>;
+pub(super) type Client = LearnerClient<InterceptedService<Channel, Token>>;
 
 /// How long a finished actor waits for the learner's final checkpoint (and, should the learner
 /// go meanwhile, for it to come back).
@@ -178,7 +178,7 @@ async fn within<T>(deadline: Duration, call: impl Future<Output = Result<T, Stat
         .unwrap_or_else(|_| Err(Status::deadline_exceeded(format!("no answer from the learner within {:.0} s", deadline.as_secs_f64()))))
 }
 
-fn connect(settings: &ActorSettings) -> Result<Client, TrainError> {
+pub(super) fn connect(settings: &ActorSettings) -> Result<Client, TrainError> {
     let token = MetadataValue::try_from(format!("Bearer {}", settings.token)).map_err(|_| link_error("the token must be printable ASCII"))?;
     let timing = settings.timing;
     let mut endpoint = Endpoint::from_shared(settings.learner.clone())

@@ -12,6 +12,7 @@
 //! channel, so its learner loop does not know where episodes come from.
 
 pub mod client;
+pub mod loopback;
 pub(super) mod server;
 mod spool;
 
