@@ -160,6 +160,15 @@ pub struct StepRecord {
     pub body_poses_in_world: Option<crate::env::bodies::BodyPoses>,
 }
 
+/// Sets each step's `next_frames` to the next step's `frames` (shared, not copied), and the
+/// last step's to its own: what an episode read back without its live env (from a recording,
+/// or from the actor link) knows of s_{t+1}'s frames, as the frame after the end is not kept.
+pub(crate) fn link_next_frames(steps: &mut [StepRecord]) {
+    for t in 0..steps.len() {
+        steps[t].next_frames = steps.get(t + 1).unwrap_or(&steps[t]).frames.clone();
+    }
+}
+
 /// How an episode was driven.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]

@@ -226,7 +226,5 @@ fn attach_frames(steps: &mut [StepRecord], frames: &mut BTreeMap<(u64, u32), Vec
             step.frames = f.into();
         }
     }
-    for t in 0..steps.len() {
-        steps[t].next_frames = steps.get(t + 1).unwrap_or(&steps[t]).frames.clone();
-    }
+    super::link_next_frames(steps);
 }

@@ -122,9 +122,9 @@ fn encode_episode(episode: &Episode, safety: Option<SafetyCounts>, jpeg_quality:
 }
 
 /// An episode from the wire, checked whole: its steps are consecutive from 0, belong to it and
-/// are as many as its summary says, and its frames, if any, are one entry per step. A step's
-/// `next_frames` are the next step's frames (the last step's its own, as a recording reads
-/// back: the frame after the end does not cross).
+/// are as many as its summary says, and its frames, if any, are one entry per step. Its
+/// `next_frames` are linked as a recording's are read back (the frame after the end does not
+/// cross).
 fn decode_episode(bytes: &[u8]) -> Result<(Episode, Option<SafetyCounts>), String> {
     let wire: WireEpisode = serde_json::from_slice(bytes).map_err(|e| format!("not an episode: {e}"))?;
     if wire.steps.len() != wire.summary.steps as usize {
@@ -145,11 +145,7 @@ fn decode_episode(bytes: &[u8]) -> Result<(Episode, Option<SafetyCounts>), Strin
                 .collect::<Result<Vec<_>, _>>()?;
             steps[t].frames = decoded.into();
         }
-        let last = steps.len() - 1;
-        let nexts: Vec<_> = (0..steps.len()).map(|t| steps[(t + 1).min(last)].frames.clone()).collect();
-        for (step, next) in steps.iter_mut().zip(nexts) {
-            step.next_frames = next;
-        }
+        crate::recording::link_next_frames(&mut steps);
     }
     Ok((Episode { summary: wire.summary, steps }, wire.safety))
 }
