@@ -42,10 +42,6 @@ fn percentile(mut v: Vec<f64>, p: f64) -> f64 {
     v[((v.len() - 1) as f64 * p).round() as usize]
 }
 
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
-}
-
 fn main() {
     let config = Config::for_task(TaskName::Insertion).unwrap();
     let device = pact::device::cpu();
@@ -75,7 +71,7 @@ fn main() {
         let inproc = loopback::in_process(&config, &episode, &snapshot, EPISODES_PER_ROUND, VERSIONS_PER_ROUND);
         channel.push(inproc.transitions_per_s);
         channel_latency.extend(inproc.policy_latency_s);
-        let remote = loopback::over_grpc(&config, progress.clone(), &episode, &snapshot, EPISODES_PER_ROUND, VERSIONS_PER_ROUND, free_port()).unwrap();
+        let remote = loopback::over_grpc(&config, progress.clone(), &episode, &snapshot, EPISODES_PER_ROUND, VERSIONS_PER_ROUND).unwrap();
         grpc.push(remote.transitions_per_s);
         grpc_latency.extend(remote.policy_latency_s);
         encode.push(remote.encode_s);

@@ -56,18 +56,24 @@ fn as_episode(episode: &Episode, actor: u32, n: u64) -> Episode {
     copy
 }
 
-/// `episode` sent `episodes` times through the in-process runtime's bounded channel (of
-/// `config.training.channel_capacity`), drained by a learner thread that only counts; then
-/// `versions` policy versions through its watch channel to an actor thread.
-pub fn in_process(config: &Config, episode: &Episode, snapshot: &PolicySnapshot, episodes: u64, versions: usize) -> LinkMeasurement {
-    let (sender, mut receiver) = mpsc::channel::<Upward>(config.training.channel_capacity);
-    let learner = std::thread::spawn(move || {
+/// A learner that only counts: drains `receiver` until every sender is gone, returning the
+/// transitions it took.
+fn counting_learner(mut receiver: mpsc::Receiver<Upward>) -> std::thread::JoinHandle<u64> {
+    std::thread::spawn(move || {
         let mut transitions = 0u64;
         while let Some(message) = receiver.blocking_recv() {
             transitions += matches!(message, Upward::Transition(_)) as u64;
         }
         transitions
-    });
+    })
+}
+
+/// `episode` sent `episodes` times through the in-process runtime's bounded channel (of
+/// `config.training.channel_capacity`), drained by a learner thread that only counts; then
+/// `versions` policy versions through its watch channel to an actor thread.
+pub fn in_process(config: &Config, episode: &Episode, snapshot: &PolicySnapshot, episodes: u64, versions: usize) -> LinkMeasurement {
+    let (sender, receiver) = mpsc::channel::<Upward>(config.training.channel_capacity);
+    let learner = counting_learner(receiver);
     let start = Instant::now();
     for n in 0..episodes {
         let episode = as_episode(episode, 0, n);
@@ -91,20 +97,18 @@ pub fn in_process(config: &Config, episode: &Episode, snapshot: &PolicySnapshot,
             let _ = seen.send((held, Instant::now()));
         }
     });
-    let latency = publish_versions(snapshot, versions, |s| {
-        publish.send_replace(Arc::new(s));
-    }, &arrivals);
+    let latency = publish_versions(&publish, snapshot, versions, &arrivals);
     actor.join().expect("the watching actor");
     LinkMeasurement { transitions_per_s: transitions as f64 / elapsed, episodes, policy_latency_s: latency, encode_s: 0.0, spool_s: 0.0, call_s: 0.0 }
 }
 
-/// Publishes versions 1, 2, ... of `snapshot` one at a time, each once the last has arrived
-/// (as `arrivals` reports), and returns their latencies.
-fn publish_versions(snapshot: &PolicySnapshot, versions: usize, mut publish: impl FnMut(PolicySnapshot), arrivals: &std::sync::mpsc::Receiver<(u64, Instant)>) -> Vec<f64> {
+/// Publishes versions 1, 2, ... of `snapshot` on `publish` one at a time, each once the last
+/// has arrived (as `arrivals` reports), and returns their latencies.
+fn publish_versions(publish: &watch::Sender<Arc<PolicySnapshot>>, snapshot: &PolicySnapshot, versions: usize, arrivals: &std::sync::mpsc::Receiver<(u64, Instant)>) -> Vec<f64> {
     let mut latency = Vec::with_capacity(versions);
     for version in 1..=versions as u64 {
         let sent = Instant::now();
-        publish(PolicySnapshot { learner_steps: version, ..snapshot.clone() });
+        publish.send_replace(Arc::new(PolicySnapshot { learner_steps: version, ..snapshot.clone() }));
         loop {
             let (held, at) = arrivals.recv_timeout(Duration::from_secs(30)).expect("a policy version arrives within 30 s");
             if held == version {
@@ -116,16 +120,16 @@ fn publish_versions(snapshot: &PolicySnapshot, versions: usize, mut publish: imp
     latency
 }
 
-/// `episode` uploaded `episodes` times by one actor to a learner server on `127.0.0.1:port`
-/// whose queue a thread drains, then `versions` policy versions streamed to it. `progress`
-/// annotates the uploads as a remote learner's does; `snapshot` is the policy (its shapes
-/// are the actor's too).
-pub fn over_grpc(config: &Config, progress: ProgressModel, episode: &Episode, snapshot: &PolicySnapshot, episodes: u64, versions: usize, port: u16) -> Result<LinkMeasurement, TrainError> {
+/// `episode` uploaded `episodes` times by one actor to a learner server on a free loopback
+/// port whose queue a thread drains, then `versions` policy versions streamed to it.
+/// `progress` annotates the uploads as a remote learner's does; `snapshot` is the policy (its
+/// shapes are the actor's too).
+pub fn over_grpc(config: &Config, progress: ProgressModel, episode: &Episode, snapshot: &PolicySnapshot, episodes: u64, versions: usize) -> Result<LinkMeasurement, TrainError> {
     let mut config = config.clone();
     config.training.max_env_steps = u64::MAX;
     let token = "loopback-measurement".to_string();
-    let serve = ServeSettings { listen: std::net::SocketAddr::from(([127, 0, 0, 1], port)), token: token.clone(), tls: None };
-    let (queue, mut receiver) = mpsc::channel::<Upward>(config.training.channel_capacity);
+    let serve = ServeSettings { listen: std::net::SocketAddr::from(([127, 0, 0, 1], 0)), token: token.clone(), tls: None };
+    let (queue, receiver) = mpsc::channel::<Upward>(config.training.channel_capacity);
     let (publish, policies) = watch::channel(Arc::new(snapshot.clone()));
     let (committed, commits) = watch::channel(BTreeMap::new());
     // Never paced: the warm-up never ends.
@@ -144,17 +148,11 @@ pub fn over_grpc(config: &Config, progress: ProgressModel, episode: &Episode, sn
     };
     let timing = Timing::default();
     let running = server::start(&serve, timing, start, Arc::new(committed))?;
-    let learner = std::thread::spawn(move || {
-        let mut transitions = 0u64;
-        while let Some(message) = receiver.blocking_recv() {
-            transitions += matches!(message, Upward::Transition(_)) as u64;
-        }
-        transitions
-    });
+    let learner = counting_learner(receiver);
 
     let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(2).thread_name("pact-grpc").enable_all().build().map_err(|e| TrainError::Link(e.to_string()))?;
     let settings = ActorSettings {
-        learner: format!("http://127.0.0.1:{port}"),
+        learner: format!("http://{}", running.local_addr()),
         token,
         tls_ca_pem: None,
         tls_domain: None,
@@ -216,9 +214,7 @@ pub fn over_grpc(config: &Config, progress: ProgressModel, episode: &Episode, sn
     });
     // The stream opens with the current version (0).
     let _ = arrivals.recv_timeout(Duration::from_secs(30));
-    let latency = publish_versions(snapshot, versions, |s| {
-        publish.send_replace(Arc::new(s));
-    }, &arrivals);
+    let latency = publish_versions(&publish, snapshot, versions, &arrivals);
     stream.abort();
     running.close_queue();
     drop(running);
@@ -256,10 +252,9 @@ mod tests {
         let mut progress_config = config.pact.progress.clone();
         progress_config.train_steps = 5;
         let progress = ProgressModel::train(&[&episode.steps], &progress_config, config.sac.gamma, 0, &device).unwrap();
-        let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
         for (link, measured) in [
             ("in process", in_process(&config, &episode, &snapshot, 3, 2)),
-            ("gRPC", over_grpc(&config, progress, &episode, &snapshot, 3, 2, port).unwrap()),
+            ("gRPC", over_grpc(&config, progress, &episode, &snapshot, 3, 2).unwrap()),
         ] {
             assert_eq!(measured.episodes, 3, "{link}");
             assert!(measured.transitions_per_s.is_finite() && measured.transitions_per_s > 0.0, "{link}: {measured:?}");

@@ -112,6 +112,8 @@ pub(in crate::training) struct Running {
     committed: Arc<watch::Sender<BTreeMap<u32, u64>>>,
     shutdown: Option<oneshot::Sender<()>>,
     runtime: Option<tokio::runtime::Runtime>,
+    /// The address it listens on (the port chosen by the system when asked for port 0).
+    local_addr: std::net::SocketAddr,
 }
 
 /// Where the server starts: the run's counts and its learner's channels.
@@ -131,6 +133,10 @@ pub(in crate::training) struct Start {
 }
 
 impl Running {
+    pub(in crate::training) fn local_addr(&self) -> std::net::SocketAddr {
+        self.local_addr
+    }
+
     /// Reports a checkpoint's per-actor episode counts to the actors.
     pub(in crate::training) fn report_committed(&self, receipts: BTreeMap<u32, u64>) {
         self.committed.send_replace(receipts);
@@ -221,6 +227,7 @@ pub(in crate::training) fn start(
     let listener = runtime
         .block_on(tokio::net::TcpListener::bind(settings.listen))
         .map_err(|e| TrainError::Serve(format!("cannot listen on {}: {e}", settings.listen)))?;
+    let local_addr = listener.local_addr().map_err(|e| TrainError::Serve(format!("listening on {}: {e}", settings.listen)))?;
     let service = LearnerServer::new(Service { shared: shared.clone() })
         .max_decoding_message_size(MAX_MESSAGE_BYTES)
         .max_encoding_message_size(MAX_MESSAGE_BYTES);
@@ -239,7 +246,7 @@ pub(in crate::training) fn start(
             tracing::error!("the gRPC server stopped: {e}");
         }
     });
-    Ok(Running { shared, committed, shutdown: Some(shutdown), runtime: Some(runtime) })
+    Ok(Running { shared, committed, shutdown: Some(shutdown), runtime: Some(runtime), local_addr })
 }
 
 struct Service {
