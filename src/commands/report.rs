@@ -192,7 +192,7 @@ fn command(settings: &ReportSettings) -> String {
 
 fn notes(settings: &ReportSettings) -> String {
     let budgets: Vec<String> = settings.tasks.iter().map(|&t| format!("{t} {}", budget(settings, t))).collect();
-    let quick = if settings.quick { " A quick grid: too short for anything to learn, and its evaluations and inputs shorter (final 5 held-out episodes, periodic 2 every 150 env steps, 10 demonstrations, a 500-step progress-model fit) unless --config set them; it shows the report's form, not results." } else { "" };
+    let quick = if settings.quick { quick_note() } else { String::new() };
     format!(
         "Grid: {} ({}) per arm; env steps per run: {}; observations: {}; operator: {}; every run `pact train --runtime sync`, one core each, {} at a time on this machine. The ablations (C1: pact-no-correction, C2: pact-no-preference) and the imitation control (hil-serl-bc: HIL-SERL plus behaviour cloning of the operator at takeover states) run on {} only.{}",
         count(settings.seeds, "seed"),
@@ -209,6 +209,20 @@ fn notes(settings: &ReportSettings) -> String {
         settings.jobs,
         settings.ablation_tasks.iter().map(|t| t.as_str()).collect::<Vec<_>>().join(", "),
         quick
+    )
+}
+
+/// What the quick grid's overlay shortens, read from [`QUICK_CONFIG`] itself.
+fn quick_note() -> String {
+    let quick = crate::config::Config::from_toml_str(QUICK_CONFIG, "report --quick's overlay").expect("the quick overlay is a valid config");
+    let t = &quick.training;
+    format!(
+        " A quick grid: too short for anything to learn, and its evaluations and inputs shorter (final {} held-out episodes, periodic {} every {} env steps, {}, a {}-step progress-model fit) unless --config set them; it shows the report's form, not results.",
+        t.final_eval_episodes,
+        t.eval_episodes,
+        t.eval_interval_env_steps,
+        count(t.demo_episodes as u64, "demonstration"),
+        quick.pact.progress.train_steps
     )
 }
 
@@ -289,6 +303,7 @@ mod tests {
         let t = &overlay.training;
         assert_eq!((t.final_eval_episodes, t.eval_episodes, t.eval_interval_env_steps, t.demo_episodes), (5, 2, 150, 10));
         assert_eq!(overlay.pact.progress.train_steps, 500);
+        assert!(quick_note().contains("(final 5 held-out episodes, periodic 2 every 150 env steps, 10 demonstrations, a 500-step progress-model fit)"), "{}", quick_note());
         let quick_given = ReportSettings { quick: true, out: dir.path().to_path_buf(), ..settings() };
         assert!(!command(&quick_given).contains("--config"), "the overlay is --quick's own");
         // A config of the user's own is passed on and printed, whatever its name.
