@@ -10,8 +10,7 @@
 //! skipped itself would pass on a machine that cannot run what it tests.
 #![cfg(any(feature = "ndarray", feature = "wgpu", feature = "cuda"))]
 
-use burn::module::{Module, ModuleVisitor, Param};
-use burn::tensor::{Device, Tensor};
+use burn::tensor::Device;
 use pact::checkpoint::{self, CheckpointState};
 use pact::config::Config;
 use pact::device::{self, Backend};
@@ -19,8 +18,12 @@ use pact::learner::Learner;
 use pact::replay::Transition;
 use pact::task::TaskName;
 
+#[path = "common/params.rs"]
+mod params;
 #[path = "common/synthetic.rs"]
 mod synthetic;
+
+use params::flatten as params;
 
 const STATE_DIM: usize = 7;
 const ACTION_DIM: usize = 3;
@@ -53,21 +56,6 @@ fn learner(config: &Config, device: &Device) -> Learner {
     let mut learner = Learner::new(config, STATE_DIM, ACTION_DIM, &transitions(60, 1), device).unwrap();
     synthetic::add_annotated(&mut learner, &transitions(60, 2));
     learner
-}
-
-#[derive(Default)]
-struct Flatten(Vec<f32>);
-
-impl ModuleVisitor for Flatten {
-    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
-        self.0.extend(param.val().into_data().convert::<f32>().try_to_vec::<f32>().unwrap());
-    }
-}
-
-fn params<M: Module>(module: &M) -> Vec<f32> {
-    let mut flat = Flatten::default();
-    module.visit(&mut flat);
-    flat.0
 }
 
 /// The largest difference relative to the values' scale (1 for values below 1).

@@ -1,7 +1,6 @@
 //! The SAC agent's invariants and checkpoints, on small synthetic data.
 
-use burn::module::{Module, ModuleVisitor, Param};
-use burn::tensor::Tensor;
+use burn::module::Module;
 use pact::checkpoint::{self, CheckpointState};
 use pact::config::Config;
 use pact::device;
@@ -9,8 +8,12 @@ use pact::learner::Learner;
 use pact::replay::Transition;
 use pact::sac::TensorBatch;
 
+#[path = "common/params.rs"]
+mod params;
 #[path = "common/synthetic.rs"]
 mod synthetic;
+
+use params::flatten as params;
 
 const STATE_DIM: usize = 5;
 const ACTION_DIM: usize = 3;
@@ -33,21 +36,6 @@ fn learner(config: &Config) -> Learner {
         learner.add(&t).unwrap();
     }
     learner
-}
-
-#[derive(Default)]
-struct Flatten(Vec<f32>);
-
-impl ModuleVisitor for Flatten {
-    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
-        self.0.extend(param.val().into_data().try_to_vec::<f32>().unwrap());
-    }
-}
-
-fn params<M: Module>(module: &M) -> Vec<f32> {
-    let mut flat = Flatten::default();
-    module.visit(&mut flat);
-    flat.0
 }
 
 fn batch(learner: &Learner) -> TensorBatch {

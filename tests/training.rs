@@ -3,8 +3,6 @@
 use std::path::Path;
 use std::process::{Command, Output};
 
-use burn::module::{Module, ModuleVisitor, Param};
-use burn::tensor::Tensor;
 use pact::actor::AGENT_ACTION_DIM;
 use pact::checkpoint;
 use pact::config::Config;
@@ -13,6 +11,9 @@ use pact::env::Env;
 use pact::env::sim::SimEnv;
 use pact::learner::Learner;
 use pact::training::{Quiet, RuntimeMode, TrainSettings, train};
+
+#[path = "common/params.rs"]
+mod params;
 
 /// Small networks and budgets: seconds, not minutes.
 const TINY: &str = r#"
@@ -42,22 +43,11 @@ fn settings(run_dir: &Path, config: Config, mode: RuntimeMode) -> TrainSettings 
     TrainSettings { config, run_dir: run_dir.to_path_buf(), demos: None, resume: None, replace_existing: false, progress_model: None, mode, device: device::cpu() }
 }
 
-#[derive(Default)]
-struct Flatten(Vec<f32>);
-
-impl ModuleVisitor for Flatten {
-    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
-        self.0.extend(param.val().into_data().try_to_vec::<f32>().unwrap());
-    }
-}
-
 fn checkpoint_actor(dir: &Path, config: &Config) -> (Vec<f32>, checkpoint::CheckpointState) {
     let (env, _) = SimEnv::with_expert(config).unwrap();
     let mut learner = Learner::new(config, env.spec().state_dim(), AGENT_ACTION_DIM, &[], &device::cpu()).unwrap();
     let state = checkpoint::load(&dir.join("checkpoint"), &mut learner).unwrap();
-    let mut flat = Flatten::default();
-    learner.sac.actor.visit(&mut flat);
-    (flat.0, state)
+    (params::flatten(&learner.sac.actor), state)
 }
 
 /// The learner's update rows, without their wall-clock time (the one field a rerun changes).
