@@ -178,8 +178,14 @@ fn two_actors_train_one_learner_and_an_actor_killed_mid_episode_leaves_no_trace_
     assert_eq!(counts.len(), 2, "{counts:?}");
     // The learner's recording holds only whole episodes (the reader checks each against its
     // summary), the same ones as its metrics.
-    let recording = pact::recording::read(&fixture.run_dir().join("episodes.mcap"), false).unwrap();
+    let recording_path = fixture.run_dir().join("episodes.mcap");
+    let recording = pact::recording::read(&recording_path, false).unwrap();
     assert_eq!(recording.episodes.len() as u64, counts.values().sum::<u64>());
+    // Every step the actors took carries every body's pose into the recording's 3D scene, as
+    // an in-process run's does.
+    let bytes = std::fs::read(&recording_path).unwrap();
+    let transforms = mcap::MessageStream::new(&bytes).unwrap().filter(|m| m.as_ref().unwrap().channel.topic == pact::recording::foxglove::TRANSFORMS_TOPIC).count();
+    assert_eq!(transforms, recording.episodes.iter().map(|e| e.steps.len()).sum::<usize>());
     let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(fixture.run_dir().join("report.json")).unwrap()).unwrap();
     assert!(report["env_steps"].as_u64().unwrap() >= 480, "{report}");
     assert!(report["final_eval"].is_object(), "{report}");

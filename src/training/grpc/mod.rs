@@ -4,7 +4,8 @@
 //!
 //! What crosses it: upward, whole finished episodes, with their camera frames in a pixel run
 //! (the learner localises PACT's segments on them with its own progress model, so actors need
-//! no model of their own); downward, the actor network and grasp critic as burn records with
+//! no model of their own) and, where the env can say, every body's pose for the recording's
+//! 3D scene; downward, the actor network and grasp critic as burn records with
 //! the normaliser, one version per `param_sync_interval` learner steps, and at the handshake
 //! the run's config and, in a pixel run, the frozen pixel encoder the policy reads frames
 //! through. The learner turns each stored episode into the same
@@ -20,11 +21,14 @@ use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::time::Duration;
 
+use base64::Engine;
 use burn::module::Module;
 use burn::store::ModuleRecord;
+use nalgebra::Isometry3;
 use serde::{Deserialize, Serialize};
 
 use crate::camera::{CameraName, Frame};
+use crate::env::bodies::{self, BodyPoses};
 use crate::learner::{Normalizer, PolicySnapshot};
 use crate::recording::{Episode, EpisodeSummary, StepRecord, images};
 use crate::safety::SafetyCounts;
@@ -92,6 +96,11 @@ struct WireEpisode {
     /// as an in-process run's does. One entry per step; absent without cameras.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     frames: Vec<Vec<WireFrame>>,
+    /// Each step's body poses in the world frame ([`encode_poses`]), where the actor's env can
+    /// say where its bodies are: the learner's recording draws the scene from them as an
+    /// in-process run's does. One entry per step; absent where the env cannot say.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    body_poses: Vec<String>,
 }
 
 /// One camera frame on the wire: JPEG, base64, as the recording keeps frames (JPEG is lossy:
@@ -111,6 +120,8 @@ fn encode_episode(episode: &Episode, safety: Option<SafetyCounts>, jpeg_quality:
         safety: Option<SafetyCounts>,
         #[serde(skip_serializing_if = "Vec::is_empty")]
         frames: Vec<Vec<WireFrame>>,
+        #[serde(skip_serializing_if = "Vec::is_empty")]
+        body_poses: Vec<String>,
     }
     let frames = if episode.steps.iter().any(|s| !s.frames.is_empty()) {
         let wire = |(camera, frame): &(CameraName, Frame)| WireFrame { camera: *camera, jpeg: images::jpeg_base64(frame, jpeg_quality) };
@@ -118,11 +129,54 @@ fn encode_episode(episode: &Episode, safety: Option<SafetyCounts>, jpeg_quality:
     } else {
         Vec::new()
     };
-    serde_json::to_vec(&Borrowed { summary: &episode.summary, steps: &episode.steps, safety, frames }).expect("episodes serialise")
+    // Every step or none: an env says where its bodies are at every step or never.
+    let body_poses = episode.steps.iter().map(|s| s.body_poses_in_world.as_deref().map(encode_poses)).collect::<Option<Vec<_>>>().unwrap_or_default();
+    serde_json::to_vec(&Borrowed { summary: &episode.summary, steps: &episode.steps, safety, frames, body_poses }).expect("episodes serialise")
+}
+
+/// Floats per body on the wire: x, y, z (m), then the quaternion w, x, y, z.
+const POSE_FLOATS: usize = 7;
+
+/// One step's body poses as little-endian `f32` (x, y, z, qw, qx, qy, qz per body, in the env's
+/// body order), base64: 37 characters a body where JSON numbers take about 130, and f32 keeps
+/// a position to under a micrometre within a few metres of the origin, far below what a
+/// recording shows. Insertion's 13 bodies add about a third to a state episode's upload.
+fn encode_poses(poses: &[Isometry3<f64>]) -> String {
+    let bytes: Vec<u8> = poses
+        .iter()
+        .flat_map(|pose| {
+            let (p, q) = (pose.translation.vector, pose.rotation.quaternion());
+            [p.x, p.y, p.z, q.w, q.i, q.j, q.k]
+        })
+        .flat_map(|v| (v as f32).to_le_bytes())
+        .collect();
+    base64::engine::general_purpose::STANDARD.encode(bytes)
+}
+
+/// [`encode_poses`]' inverse; poses that are not whole, not finite or without a rotation
+/// (a zero quaternion) are refused.
+fn decode_poses(text: &str) -> Result<BodyPoses, String> {
+    let bytes = base64::engine::general_purpose::STANDARD.decode(text).map_err(|e| format!("not base64: {e}"))?;
+    if bytes.len() % (POSE_FLOATS * 4) != 0 {
+        return Err(format!("{} bytes are not whole poses of {} bytes", bytes.len(), POSE_FLOATS * 4));
+    }
+    let floats: Vec<f64> = bytes.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]) as f64).collect();
+    floats
+        .chunks_exact(POSE_FLOATS)
+        .enumerate()
+        .map(|(body, v)| {
+            let quaternion_norm = v[3..].iter().map(|x| x * x).sum::<f64>().sqrt();
+            if v.iter().any(|x| !x.is_finite()) || quaternion_norm < 0.5 {
+                return Err(format!("body {body}'s pose {v:?} is not a pose"));
+            }
+            Ok(bodies::pose([v[0], v[1], v[2]], [v[3], v[4], v[5], v[6]]))
+        })
+        .collect()
 }
 
 /// An episode from the wire, checked whole: its steps are consecutive from 0, belong to it and
-/// are as many as its summary says, and its frames, if any, are one entry per step. Its
+/// are as many as its summary says, and its frames and body poses, if any, are one entry per
+/// step. Its
 /// `next_frames` are linked as a recording's are read back (the frame after the end does not
 /// cross).
 fn decode_episode(bytes: &[u8]) -> Result<(Episode, Option<SafetyCounts>), String> {
@@ -146,6 +200,14 @@ fn decode_episode(bytes: &[u8]) -> Result<(Episode, Option<SafetyCounts>), Strin
             steps[t].frames = decoded.into();
         }
         crate::recording::link_next_frames(&mut steps);
+    }
+    if !wire.body_poses.is_empty() {
+        if wire.body_poses.len() != steps.len() {
+            return Err(format!("{} steps carry the body poses of {}", steps.len(), wire.body_poses.len()));
+        }
+        for (t, poses) in wire.body_poses.iter().enumerate() {
+            steps[t].body_poses_in_world = Some(decode_poses(poses).map_err(|e| format!("step {t}'s body poses: {e}"))?);
+        }
     }
     Ok((Episode { summary: wire.summary, steps }, wire.safety))
 }
@@ -206,10 +268,36 @@ mod tests {
         let episode = episode();
         let safety = Some(SafetyCounts { commands: 7, ..SafetyCounts::default() });
         let bytes = encode_episode(&episode, safety, 90);
-        // Body poses (for the recording's 3D channels) stay with the actor.
-        let mut crossed = episode.clone();
-        crossed.steps.iter_mut().for_each(|s| s.body_poses_in_world = None);
-        assert_eq!(decode_episode(&bytes).unwrap(), (crossed, safety));
+        let (mut crossed, crossed_safety) = decode_episode(&bytes).unwrap();
+        assert_eq!(crossed_safety, safety);
+        // Body poses (the recording's 3D scene) cross as f32: within a micrometre and a
+        // microradian of the env's, every body at every step.
+        for (sent, got) in episode.steps.iter().zip(&mut crossed.steps) {
+            let (sent_poses, got_poses) = (sent.body_poses_in_world.as_ref().unwrap(), got.body_poses_in_world.take().unwrap());
+            assert_eq!(sent_poses.len(), got_poses.len());
+            assert!(sent_poses.len() > 10, "the insertion scene has its bodies");
+            for (a, b) in sent_poses.iter().zip(got_poses.iter()) {
+                assert!((a.translation.vector - b.translation.vector).norm() < 1e-6, "step {}: {a} against {b}", sent.step);
+                assert!(a.rotation.angle_to(&b.rotation) < 1e-6, "step {}: {a} against {b}", sent.step);
+            }
+        }
+        let mut without_poses = episode.clone();
+        without_poses.steps.iter_mut().for_each(|s| s.body_poses_in_world = None);
+        assert_eq!(crossed, without_poses);
+        // An env that cannot say sends none, and none come back.
+        assert!(!String::from_utf8(encode_episode(&without_poses, None, 90)).unwrap().contains("body_poses"));
+        assert_eq!(decode_episode(&encode_episode(&without_poses, None, 90)).unwrap().0, without_poses);
+        // Damaged poses are refused by step and body.
+        let mut wire: serde_json::Value = serde_json::from_slice(&bytes).unwrap();
+        let zero_body = base64::engine::general_purpose::STANDARD.encode([0u8; 28]);
+        wire["body_poses"][2] = zero_body.into();
+        let error = decode_episode(&serde_json::to_vec(&wire).unwrap()).unwrap_err();
+        assert!(error.contains("step 2's body poses: body 0's pose"), "{error}");
+        wire["body_poses"][2] = "AAAA".into();
+        let error = decode_episode(&serde_json::to_vec(&wire).unwrap()).unwrap_err();
+        assert!(error.contains("step 2's body poses: 3 bytes are not whole poses"), "{error}");
+        wire["body_poses"].as_array_mut().unwrap().pop();
+        assert!(decode_episode(&serde_json::to_vec(&wire).unwrap()).unwrap_err().contains("carry the body poses of"));
         let mut short = episode.clone();
         short.steps.pop();
         let error = decode_episode(&encode_episode(&short, None, 90)).unwrap_err();
