@@ -30,7 +30,7 @@ use serde::{Deserialize, Serialize};
 use crate::camera::{CameraName, Frame};
 use crate::env::bodies::{self, BodyPoses};
 use crate::learner::{Normalizer, PolicySnapshot};
-use crate::recording::{Episode, EpisodeSummary, StepRecord, images};
+use crate::recording::{Episode, EpisodeSummary, PoseRecord, StepRecord, images};
 use crate::safety::SafetyCounts;
 
 /// The generated messages, client and server of `link.proto`.
@@ -144,10 +144,8 @@ const POSE_FLOATS: usize = 7;
 fn encode_poses(poses: &[Isometry3<f64>]) -> String {
     let bytes: Vec<u8> = poses
         .iter()
-        .flat_map(|pose| {
-            let (p, q) = (pose.translation.vector, pose.rotation.quaternion());
-            [p.x, p.y, p.z, q.w, q.i, q.j, q.k]
-        })
+        .map(PoseRecord::from)
+        .flat_map(|pose| pose.position_m.into_iter().chain(pose.quaternion_wxyz))
         .flat_map(|v| (v as f32).to_le_bytes())
         .collect();
     base64::engine::general_purpose::STANDARD.encode(bytes)
@@ -176,9 +174,8 @@ fn decode_poses(text: &str) -> Result<BodyPoses, String> {
 
 /// An episode from the wire, checked whole: its steps are consecutive from 0, belong to it and
 /// are as many as its summary says, and its frames and body poses, if any, are one entry per
-/// step. Its
-/// `next_frames` are linked as a recording's are read back (the frame after the end does not
-/// cross).
+/// step. Its `next_frames` are linked as a recording's are read back (the frame after the end
+/// does not cross).
 fn decode_episode(bytes: &[u8]) -> Result<(Episode, Option<SafetyCounts>), String> {
     let wire: WireEpisode = serde_json::from_slice(bytes).map_err(|e| format!("not an episode: {e}"))?;
     if wire.steps.len() != wire.summary.steps as usize {
