@@ -15,7 +15,7 @@ use std::hint::black_box;
 use std::time::Instant;
 
 use pact::config::Config;
-use pact::env::sim::SimEnv;
+use pact::world::sim::SimEnv;
 use pact::env::{ACTION_DIM, Action, Env};
 use pact::rollout::run_episode;
 use pact::task::TaskName;

@@ -16,9 +16,9 @@ use std::process::Command;
 use std::time::Instant;
 
 use pact::config::Config;
-use pact::device::Backend;
-use pact::learner::Learner;
-use pact::replay::Transition;
+use pact::nn::device::Backend;
+use pact::training::learner::Learner;
+use pact::rl::replay::Transition;
 
 #[path = "../tests/common/synthetic.rs"]
 mod synthetic;
@@ -102,7 +102,7 @@ fn main() {
     let config = Config::default();
     let threads = config.training.compute_threads;
     if threads > 0 {
-        pact::device::set_compute_threads(threads);
+        pact::nn::device::set_compute_threads(threads);
     }
     let demos = transitions(2_000, 1);
     let online = transitions(2_000, 2);
@@ -123,7 +123,7 @@ fn main() {
         })
         .collect();
 
-    let mut pact_learner = Learner::new(&config, STATE_DIM, ACTION_DIM, &demos, &pact::device::cpu()).unwrap();
+    let mut pact_learner = Learner::new(&config, STATE_DIM, ACTION_DIM, &demos, &pact::nn::device::cpu()).unwrap();
     synthetic::add_annotated(&mut pact_learner, &online);
     pact_learner.step().unwrap();
 

@@ -14,9 +14,10 @@
 
 use std::time::Instant;
 
-use pact::actor::{AGENT_ACTION_DIM, ActionMode, SacPolicy};
+use pact::env::action::AGENT_ACTION_DIM;
+use pact::training::actor::{ActionMode, SacPolicy};
 use pact::config::Config;
-use pact::learner::Learner;
+use pact::training::learner::Learner;
 use pact::pact::progress::ProgressModel;
 use pact::rollout::{run_episode, train_seed};
 use pact::task::TaskName;
@@ -44,11 +45,11 @@ fn percentile(mut v: Vec<f64>, p: f64) -> f64 {
 
 fn main() {
     let config = Config::for_task(TaskName::Insertion).unwrap();
-    let device = pact::device::cpu();
-    let (mut env, expert) = pact::robot::make_env(&config).unwrap();
+    let device = pact::nn::device::cpu();
+    let (mut env, expert) = pact::world::make_env(&config).unwrap();
     let state_dim = env.spec().state_dim();
     let snapshot = std::sync::Arc::new(Learner::new(&config, state_dim, AGENT_ACTION_DIM, &[], &device).unwrap().snapshot());
-    let mut operator = pact::robot::make_operator(&config, expert, Mode::Supervise).unwrap();
+    let mut operator = pact::world::make_operator(&config, expert, Mode::Supervise).unwrap();
     let mut policy = SacPolicy::new(snapshot.clone(), device.clone(), ActionMode::Sample);
     // The episode every link carries: a fresh policy supervised, so it has takeovers (the
     // server annotates it as a remote learner does).

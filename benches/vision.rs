@@ -21,6 +21,11 @@ use pact::vision::resnet::{FrozenResNet, ResNetConfig};
 #[path = "../tests/common/synthetic.rs"]
 mod synthetic;
 
+/// HIL-SERL's pooling head, measured here against the learner's dense first layer (ARCHITECTURE.md,
+/// "Pixel mode sees no task state"); its tests run as `tests/vision_pooling.rs`.
+#[path = "vision/pooling.rs"]
+mod pooling;
+
 #[global_allocator]
 static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
@@ -87,7 +92,7 @@ fn render_frames_per_s() -> Result<f64, String> {
     use pact::camera::sim::SimCameras;
     use pact::config::Config;
     use pact::env::Env;
-    use pact::env::sim::SimEnv;
+    use pact::world::sim::SimEnv;
     use pact::task::TaskName;
 
     let config = Config::for_task(TaskName::PickPlace).map_err(|e| e.to_string())?;
@@ -113,7 +118,7 @@ fn render_frames_per_s() -> Result<f64, String> {
 /// One camera head's forward + backward at batch 256 (what a learner update pays per camera
 /// and network), ms.
 fn head_ms(channels: usize) -> f64 {
-    use pact::vision::pooling::CameraHeadConfig;
+    use crate::pooling::CameraHeadConfig;
     use rand::SeedableRng;
     let device = Device::flex().autodiff();
     let mut rng = rand::rngs::StdRng::seed_from_u64(0);
@@ -138,7 +143,7 @@ fn projection_kept(net: &CpuResNet, task: pact::task::TaskName, components: usiz
     use pact::camera::CameraName;
     use pact::config::Config;
     use pact::env::Env;
-    use pact::env::sim::SimEnv;
+    use pact::world::sim::SimEnv;
     use pact::vision::projection::ChannelProjection;
 
     let config = Config::for_task(task).map_err(|e| e.to_string())?;
@@ -183,7 +188,7 @@ fn projection_kept(net: &CpuResNet, task: pact::task::TaskName, components: usiz
 }
 
 #[cfg(feature = "render")]
-fn config_horizon(env: &pact::env::sim::SimEnv) -> usize {
+fn config_horizon(env: &pact::world::sim::SimEnv) -> usize {
     use pact::env::Env;
     env.spec().horizon_steps
 }
@@ -192,7 +197,7 @@ fn config_horizon(env: &pact::env::sim::SimEnv) -> usize {
 /// `state_dim` values, with its replay's bytes per transition in memory and in a checkpoint.
 fn learner_updates_per_s(state_dim: usize) -> (f64, f64, f64) {
     use pact::config::Config;
-    use pact::learner::Learner;
+    use pact::training::learner::Learner;
     let config = Config::default();
     let shape = synthetic::Shape { state_dim, action_dim: 6, episode_steps: 20, intervention_every: None };
     let (demos, online) = (synthetic::transitions(&shape, 1_000, 1), synthetic::transitions(&shape, 1_000, 2));
@@ -229,13 +234,13 @@ enum Features {
 fn pixel_actor_step_ms(features: Features, steps: usize) -> Result<(f64, f64), String> {
     use std::sync::Arc;
 
-    use pact::actor::{ActionMode, SacPolicy};
+    use pact::training::actor::{ActionMode, SacPolicy};
     use pact::camera::CameraName;
     use pact::config::Config;
     use pact::env::Env;
-    use pact::env::sim::SimEnv;
-    use pact::learner::Learner;
-    use pact::policy::Policy;
+    use pact::world::sim::SimEnv;
+    use pact::training::learner::Learner;
+    use pact::rollout::policy::Policy;
     use pact::vision::keypoints::{KEYPOINT_MAP_BLOCKS, KeypointConfig, KeypointNet};
     use pact::vision::observation::{BackboneSource, ImageFeatures, POLICY_ENCODER_SEED, PixelEncoder, PixelEncoderSpec, PixelEnv};
     use rand::SeedableRng;
@@ -289,7 +294,7 @@ fn main() {
         Err(e) => println!("  rendering: not measured ({e})"),
     }
     // One rayon thread for burn, as the learner runs; PyTorch at 1 thread and at its default.
-    pact::device::set_compute_threads(1);
+    pact::nn::device::set_compute_threads(1);
     let device = Device::flex();
     println!(
         "  {:<10} {:>5} {:>13} {:>13} {:>13} {:>9} {:>9} {:>15} {:>9}",

@@ -11,11 +11,11 @@
 #![cfg(any(feature = "ndarray", feature = "wgpu", feature = "cuda"))]
 
 use burn::tensor::Device;
-use pact::checkpoint::{self, CheckpointState};
+use pact::training::checkpoint::{self, CheckpointState};
 use pact::config::Config;
-use pact::device::{self, Backend};
-use pact::learner::Learner;
-use pact::replay::Transition;
+use pact::nn::device::{self, Backend};
+use pact::training::learner::Learner;
+use pact::rl::replay::Transition;
 use pact::task::TaskName;
 
 #[path = "common/params.rs"]
@@ -71,7 +71,7 @@ fn learner_steps_on_every_backend_match_burn_flex() {
         let mut flex = learner(&config, &device::cpu());
         let mut other = learner(&config, &device);
         assert_eq!(Backend::of(other.sac.inner_device()), Some(backend));
-        assert!(!pact::sac::fused::is_fused(&device), "{backend} takes burn's composed layer");
+        assert!(!pact::nn::fused::is_fused(&device), "{backend} takes burn's composed layer");
         // A GPU's log line names the adapter (lavapipe in CI: "llvmpipe (LLVM ...)").
         let described = device::describe(&device);
         if backend.is_cpu() {

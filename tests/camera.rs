@@ -5,7 +5,7 @@
 use pact::camera::sim::SimCameras;
 use pact::camera::{CameraError, CameraName, Frame};
 use pact::config::Config;
-use pact::env::sim::SimEnv;
+use pact::world::sim::SimEnv;
 use pact::env::{Action, Env};
 
 /// Distinct colours in a frame (a blank or failed render has one or two).

@@ -2,11 +2,11 @@
 
 use std::time::Duration;
 
-use pact::config::A1xConfig;
-use pact::driver::a1x::A1xDriver;
-use pact::driver::emulator::{Emulator, EmulatorConfig, InjectedFault};
-use pact::driver::transport::channel_pair;
-use pact::driver::{ArmDriver, DriverError, DriverState, Fault};
+use pact::robot::driver::a1x::A1xConfig;
+use pact::robot::driver::a1x::A1xDriver;
+use pact::robot::driver::emulator::{Emulator, EmulatorConfig, InjectedFault};
+use pact::robot::driver::transport::channel_pair;
+use pact::robot::driver::{ArmDriver, DriverError, DriverState, Fault};
 
 /// The defaults, with a watchdog limit that a loaded 2-core CI machine cannot trip by merely
 /// descheduling the emulator's thread (the real arm's default is 50 ms).
@@ -181,7 +181,7 @@ fn a_frozen_reading_during_a_commanded_move_is_a_fault() {
 
 #[test]
 fn the_simulated_arm_offers_the_same_lifecycle() {
-    use pact::driver::sim::SimArmDriver;
+    use pact::world::sim_arm::SimArmDriver;
     let mut driver = SimArmDriver::new(0.002);
     assert!(driver.joint_state().is_err(), "no state before connect");
     driver.connect().unwrap();

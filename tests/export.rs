@@ -8,11 +8,11 @@ use std::path::Path;
 use pact::camera::CameraName;
 use pact::config::Config;
 use pact::env::Env;
-use pact::env::sim::SimEnv;
+use pact::world::sim::SimEnv;
 use pact::export::ExportError;
 use pact::export::lerobot::{self, CameraExport, LeRobotOptions};
 use pact::export::mp4::VideoCodec;
-use pact::policy::RandomPolicy;
+use pact::rollout::policy::RandomPolicy;
 use pact::recording::{self, RecordingWriter, RunHeader};
 use pact::rollout::{derive_seed, run_episode};
 use pact::teleop::scripted::{Mode, ScriptedOperator};
@@ -30,7 +30,7 @@ fn record(path: &Path) {
     env.attach_cameras(&CameraName::ALL, IMAGE_PX).unwrap();
     let mut operator = ScriptedOperator::new(config.operator.clone(), Mode::Supervise, expert);
     let mut policy = RandomPolicy::new();
-    let mut writer = RecordingWriter::create(path, &RunHeader::new("test", &config, env.spec()), false).unwrap();
+    let mut writer = RecordingWriter::create(path, &RunHeader::new("test", config.to_toml(), env.spec()), false).unwrap();
     for i in 0..2 {
         let episode = run_episode(&mut env, Some(&mut policy), Some(&mut operator), i, derive_seed(5, i), &|| false).unwrap();
         writer.write_episode(&episode.steps, &episode.summary).unwrap();

@@ -5,11 +5,11 @@
 use std::collections::{BTreeMap, HashMap};
 
 use mujoco_rs::prelude::*;
-use pact::arm;
+use pact::robot::arm;
 use pact::config::Config;
 use pact::env::Env;
-use pact::env::sim::SimEnv;
-use pact::policy::RandomPolicy;
+use pact::world::sim::SimEnv;
+use pact::rollout::policy::RandomPolicy;
 use pact::recording::{RecordingWriter, RunHeader, foxglove};
 use pact::rollout::{derive_seed, run_episode};
 use pact::teleop::scripted::{Mode, ScriptedOperator};
@@ -24,7 +24,7 @@ fn record() -> (Vec<u8>, Vec<usize>, Vec<String>) {
     let mut policy = RandomPolicy::new();
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("run.mcap");
-    let mut writer = RecordingWriter::create(&path, &RunHeader::new("test", &config, env.spec()), false).unwrap();
+    let mut writer = RecordingWriter::create(&path, &RunHeader::new("test", config.to_toml(), env.spec()), false).unwrap();
     writer.set_scene(env.body_shapes()).unwrap();
     let mut steps = Vec::new();
     for i in 0..2 {

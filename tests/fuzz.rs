@@ -7,8 +7,8 @@ use std::sync::OnceLock;
 use proptest::prelude::*;
 
 use pact::config::Config;
-use pact::driver::a1x::codec;
-use pact::driver::transport::CanFrame;
+use pact::robot::driver::a1x::codec;
+use pact::robot::driver::transport::CanFrame;
 use pact::task::TaskName;
 use pact::teleop::spacemouse::{ReportLayout, Readings, apply_report};
 
@@ -25,7 +25,7 @@ fn recording_bytes() -> &'static [u8] {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("demo.mcap");
         let config = Config::for_task(TaskName::Insertion).unwrap();
-        pact::demos::record(&config, &path, false, 1, 5, &mut |_, _, _| {}, &|| false).unwrap();
+        pact::training::demos::record(&config, &path, false, 1, 5, &mut |_, _, _| {}, &|| false).unwrap();
         std::fs::read(&path).unwrap()
     })
 }
@@ -101,6 +101,6 @@ proptest! {
         let dir = tempfile::tempdir().unwrap();
         std::fs::write(dir.path().join("manifest.json"), &text).unwrap();
         std::fs::write(dir.path().join("state.json"), "{}").unwrap();
-        let _ = pact::checkpoint::verify(dir.path());
+        let _ = pact::training::checkpoint::verify(dir.path());
     }
 }

@@ -1,9 +1,9 @@
 //! The hand-written MJCF (assets/a1x.xml) against forward kinematics computed independently
 //! from the A1X joint table (src/arm.rs, nalgebra only).
 
-use pact::arm::{self, ARM_DOF, JOINTS};
+use pact::robot::arm::{self, ARM_DOF, JOINTS};
 use pact::config::Config;
-use pact::env::sim::SimEnv;
+use pact::world::sim::SimEnv;
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 

@@ -3,9 +3,9 @@
 use std::collections::HashSet;
 
 use pact::config::Config;
-use pact::env::sim::SimEnv;
+use pact::world::sim::SimEnv;
 use pact::env::{ACTION_DIM, Action, Observation};
-use pact::policy::{ConstantPolicy, Policy, RandomPolicy};
+use pact::rollout::policy::{ConstantPolicy, Policy, RandomPolicy};
 use pact::recording::Episode;
 use pact::rollout::{derive_seed, run_episode};
 use pact::teleop::TakeoverReason;
@@ -166,9 +166,9 @@ impl Policy for ExpertPolicy {
     }
 }
 
-fn human_like(configure: impl FnOnce(&mut pact::teleop::scripted::HumanLikeConfig)) -> Config {
+fn human_like(configure: impl FnOnce(&mut pact::task::operator::HumanLikeConfig)) -> Config {
     let mut config = Config::default();
-    config.operator.profile = pact::teleop::scripted::OperatorProfile::HumanLike;
+    config.operator.profile = pact::task::operator::OperatorProfile::HumanLike;
     let h = &mut config.operator.human_like;
     (h.late_probability, h.miss_probability, h.false_alarm_probability, h.early_handback_probability) = (0.0, 0.0, 0.0, 0.0);
     configure(h);

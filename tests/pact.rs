@@ -3,24 +3,27 @@
 //! it, and Proposition 1 (the bounded mean-space preference gradient).
 
 use burn::tensor::{Device, Tensor, TensorData};
-use pact::actor::{self, AGENT_ACTION_DIM};
-use pact::config::{Config, LocaliseIn};
-use pact::device;
-use pact::env::sim::SimEnv;
-use pact::learner::Learner;
+use pact::env::action::{AGENT_ACTION_DIM, agent_action};
+use pact::rl::transitions;
+use pact::config::Config;
+use pact::pact::config::LocaliseIn;
+use pact::nn::device;
+use pact::world::sim::SimEnv;
+use pact::training::learner::Learner;
 use pact::pact::annotate;
 use pact::pact::preference::preference_loss;
 use pact::pact::progress::{ProgressModel, spearman};
-use pact::policy::ScriptedPolicy;
+use pact::rollout::policy::ScriptedPolicy;
 use pact::recording::{Episode, StepRecord};
 use pact::rollout::run_episode;
-use pact::sac::networks::tanh;
-use pact::sac::{CorrectionInputs, Sac, matrix};
+use pact::nn::tanh;
+use pact::rl::sac::{CorrectionInputs, Sac};
+use pact::nn::matrix;
 use pact::teleop::scripted::{Mode, ScriptedOperator};
 
 fn demos(count: usize, dir: &std::path::Path) -> Vec<Episode> {
     let config = Config::default();
-    pact::demos::record(&config, &dir.join("demos.mcap"), false, count, count * 3, &mut |_, _, _| {}, &|| false).unwrap().episodes
+    pact::training::demos::record(&config, &dir.join("demos.mcap"), false, count, count * 3, &mut |_, _, _| {}, &|| false).unwrap().episodes
 }
 
 fn steps(episodes: &[Episode]) -> Vec<&[StepRecord]> {
@@ -84,8 +87,8 @@ fn an_intervention_episode_is_annotated_and_its_transitions_labelled() {
     assert_eq!(annotation.pairs.len(), starts.len());
     for (pair, step) in annotation.pairs.iter().zip(&starts) {
         assert_eq!(pair.state, step.state);
-        assert_eq!(pair.human, actor::agent_action(&step.executed_action));
-        assert_eq!(pair.policy, actor::agent_action(step.policy_action.as_ref().unwrap()));
+        assert_eq!(pair.human, agent_action(&step.executed_action));
+        assert_eq!(pair.policy, agent_action(step.policy_action.as_ref().unwrap()));
     }
     // Section 3.2's reading localises in successful episodes only; the pairs stay.
     let mut only_successful = config.pact.clone();
@@ -106,13 +109,13 @@ fn an_intervention_episode_is_annotated_and_its_transitions_labelled() {
         assert!(annotation.pairs.iter().any(|p| p.id == s.id));
     }
     // The learner writes them into the episode's online transitions.
-    let demo_transitions: Vec<_> = demo_episodes.iter().flat_map(|e| e.steps.iter().map(actor::transition)).collect();
+    let demo_transitions: Vec<_> = demo_episodes.iter().flat_map(|e| e.steps.iter().map(transitions::transition)).collect();
     let mut learner = Learner::new(&config, demo_transitions[0].state.len(), AGENT_ACTION_DIM, &demo_transitions, &device::cpu()).unwrap();
     for step in &episode.steps {
-        learner.add(&actor::transition(step)).unwrap();
+        learner.add(&transitions::transition(step)).unwrap();
     }
     let labelled = learner.annotate(&annotation);
-    assert_eq!(labelled, annotation.segments.iter().map(|s| s.segment.len()).sum::<usize>());
+    assert_eq!(labelled, annotation.segments.iter().map(|s| s.segment.steps()).sum::<usize>());
     assert_eq!(learner.preferences.len(), annotation.pairs.len());
     for i in 0..learner.online.len() {
         let t = learner.online.get(i);

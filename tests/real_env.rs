@@ -6,14 +6,14 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use nalgebra::Isometry3;
-use pact::arm;
+use pact::robot::arm;
 use pact::config::Config;
-use pact::driver::ArmDriver;
-use pact::driver::a1x::A1xDriver;
-use pact::driver::emulator::{Emulator, EmulatorConfig, InjectedFault};
-use pact::driver::transport::channel_pair;
-use pact::env::real::{RealArmEnv, SuccessSource};
-use pact::env::sim::SimEnv;
+use pact::robot::driver::ArmDriver;
+use pact::robot::driver::a1x::A1xDriver;
+use pact::robot::driver::emulator::{Emulator, EmulatorConfig, InjectedFault};
+use pact::robot::driver::transport::channel_pair;
+use pact::world::real::{RealArmEnv, SuccessSource};
+use pact::world::sim::SimEnv;
 use pact::env::{Action, Env, EnvError};
 
 /// The emulated arm's true TCP once it has stopped moving (it follows its target with a lag, in

@@ -4,8 +4,8 @@ use std::path::Path;
 
 use pact::config::Config;
 use pact::env::Env;
-use pact::env::sim::SimEnv;
-use pact::policy::RandomPolicy;
+use pact::world::sim::SimEnv;
+use pact::rollout::policy::RandomPolicy;
 use pact::recording::{self, Episode, RecordingError, RecordingWriter, RunHeader};
 use pact::rollout::{derive_seed, run_episode};
 use pact::teleop::scripted::{Mode, ScriptedOperator};

@@ -189,7 +189,7 @@ fn two_actors_train_one_learner_and_an_actor_killed_mid_episode_leaves_no_trace_
     let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(fixture.run_dir().join("report.json")).unwrap()).unwrap();
     assert!(report["env_steps"].as_u64().unwrap() >= 480, "{report}");
     assert!(report["final_eval"].is_object(), "{report}");
-    let state = pact::checkpoint::read_state(&fixture.run_dir().join("checkpoint")).unwrap();
+    let state = pact::training::checkpoint::read_state(&fixture.run_dir().join("checkpoint")).unwrap();
     assert_eq!(state.receipts, counts);
     assert!(fixture.log("learner").contains("actor 1"), "{}", fixture.log("learner"));
 }
@@ -227,7 +227,7 @@ fn kill_and_restart_the_learner(config: &str, what: &str, kill_when: &dyn Fn(&Fi
     let fixture = Fixture::new(config);
     let mut learner = fixture.fresh_learner();
     let mut actor = fixture.actor("actor", TOKEN, &[]);
-    let checkpointed = || pact::checkpoint::read_state(&fixture.run_dir().join("checkpoint")).ok().map(|s| s.episodes);
+    let checkpointed = || pact::training::checkpoint::read_state(&fixture.run_dir().join("checkpoint")).ok().map(|s| s.episodes);
     wait_for(what, Duration::from_secs(180), || kill_when(&fixture, checkpointed()));
     signal("-KILL", &learner);
     learner.wait().unwrap();
@@ -261,14 +261,14 @@ const ATTEMPTS: usize = 3;
 /// `actor` to finish. The resumed metrics drop what the checkpoint did not hold; the actor
 /// sent it again, so every episode is there exactly once, and the final checkpoint counts
 /// them all. Returns that checkpoint's state.
-fn restart_the_learner_and_finish(fixture: &Fixture, actor: &mut Child) -> pact::checkpoint::CheckpointState {
+fn restart_the_learner_and_finish(fixture: &Fixture, actor: &mut Child) -> pact::training::checkpoint::CheckpointState {
     let mut learner = fixture.learner("learner-2", &["--resume", "run/checkpoint"]);
     let status = wait_exit(&mut learner, "the restarted learner", fixture, "learner-2");
     assert!(status.success(), "{}", fixture.log("learner-2"));
     let status = wait_exit(actor, "the actor", fixture, "actor");
     assert!(status.success(), "{}\n{}", fixture.log("actor"), fixture.log("learner-2"));
     let counts = each_once(&fixture.episode_rows());
-    let state = pact::checkpoint::read_state(&fixture.run_dir().join("checkpoint")).unwrap();
+    let state = pact::training::checkpoint::read_state(&fixture.run_dir().join("checkpoint")).unwrap();
     assert_eq!(state.receipts, counts);
     assert_eq!(state.episodes, counts.values().sum::<u64>());
     state
@@ -282,7 +282,7 @@ fn a_real_arms_actor_acts_on_while_its_learner_is_down_and_delivers_everything_o
     let fixture = Fixture::new(&config);
     let mut learner = fixture.fresh_learner();
     let mut actor = fixture.actor("actor", TOKEN, &["--robot", "a1x-emulated"]);
-    let checkpointed = || pact::checkpoint::read_state(&fixture.run_dir().join("checkpoint")).ok().map(|s| s.episodes);
+    let checkpointed = || pact::training::checkpoint::read_state(&fixture.run_dir().join("checkpoint")).ok().map(|s| s.episodes);
     wait_for("a checkpoint with an episode in it", Duration::from_secs(180), || checkpointed().is_some_and(|held| held >= 1));
     signal("-KILL", &learner);
     learner.wait().unwrap();
@@ -403,6 +403,6 @@ fn a_pixel_run_trains_over_the_link_with_the_frames_crossing() {
             assert_eq!(sizes, [("wrist", 32, 32), ("side", 32, 32)], "episode {} step {}", episode.summary.episode, step.step);
         }
     }
-    let state = pact::checkpoint::read_state(&fixture.run_dir().join("checkpoint")).unwrap();
+    let state = pact::training::checkpoint::read_state(&fixture.run_dir().join("checkpoint")).unwrap();
     assert_eq!(state.receipts.get(&0).copied(), Some(rows.len() as u64));
 }

@@ -1,12 +1,12 @@
 //! The SAC agent's invariants and checkpoints, on small synthetic data.
 
 use burn::module::Module;
-use pact::checkpoint::{self, CheckpointState};
+use pact::training::checkpoint::{self, CheckpointState};
 use pact::config::Config;
-use pact::device;
-use pact::learner::Learner;
-use pact::replay::Transition;
-use pact::sac::TensorBatch;
+use pact::nn::device;
+use pact::training::learner::Learner;
+use pact::rl::replay::Transition;
+use pact::rl::sac::TensorBatch;
 
 #[path = "common/params.rs"]
 mod params;
@@ -84,7 +84,7 @@ fn grasp_batch(learner: &Learner) -> TensorBatch {
 fn grasp_batch_with(learner: &Learner, preference_weight: f64) -> TensorBatch {
     let sampled = learner.sample(0).unwrap();
     let mut batch = TensorBatch::new(&sampled, STATE_DIM, ACTION_DIM, learner.sac.inner_device());
-    batch.grasp = Some(pact::sac::grasp::GraspInputs {
+    batch.grasp = Some(pact::rl::sac::grasp::GraspInputs {
         actions: sampled.grasp_actions.clone(),
         toggled: sampled.gripper_toggles.clone(),
         rewards: sampled.rewards.clone(),
@@ -167,7 +167,7 @@ fn a_non_finite_step_is_a_divergence_error_naming_network_and_step() {
     // A poisoned input (what a NaN observation or a diverged statistic would do).
     learner.normalizer.mean[0] = f32::NAN;
     let err = learner.step().unwrap_err();
-    assert!(matches!(err, pact::learner::StepError::Diverged { step: 3, network: "critic", .. }), "{err}");
+    assert!(matches!(err, pact::training::learner::StepError::Diverged { step: 3, network: "critic", .. }), "{err}");
     let text = err.to_string();
     assert!(text.contains("learner step 3") && text.contains("last finite step: critic loss"), "{text}");
 }

@@ -1,9 +1,9 @@
 //! The simulated env: IK tracking, workspace clipping, success detection, reset randomisation.
 
 use pact::config::Config;
-use pact::env::sim::SimEnv;
+use pact::world::sim::SimEnv;
 use pact::env::{ACTION_DIM, Action, Env, EnvError, Observation};
-use pact::workspace::tool_yaw_rad;
+use pact::robot::workspace::tool_yaw_rad;
 
 fn env() -> SimEnv {
     SimEnv::new(&Config::default()).unwrap()
@@ -96,7 +96,7 @@ fn tilting_is_limited() {
     for _ in 0..20 {
         observation = env.step(&action(&[(3, 1.0)])).unwrap().observation;
     }
-    let tilt = pact::workspace::tilt_from_down_rad(&observation.tcp_in_base.rotation);
+    let tilt = pact::robot::workspace::tilt_from_down_rad(&observation.tcp_in_base.rotation);
     assert!(tilt <= config.workspace.max_tilt_rad + 0.02, "tilt {tilt}");
     assert!(tilt >= config.workspace.max_tilt_rad - 0.05, "tilt {tilt}: the arm did not tilt to the limit");
 }

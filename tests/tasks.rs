@@ -6,7 +6,7 @@
 use nalgebra::Vector3;
 use pact::config::Config;
 use pact::env::gripper::GripperCommand;
-use pact::env::sim::SimEnv;
+use pact::world::sim::SimEnv;
 use pact::env::{ACTION_DIM, Action, Env, Observation};
 use pact::task::assembly::{Assembly, AssemblyConfig, SeatState};
 use pact::task::grasp::{GraspExpert, GraspFeatures, GraspPhase};

@@ -3,13 +3,13 @@
 use std::path::Path;
 use std::process::{Command, Output};
 
-use pact::actor::AGENT_ACTION_DIM;
-use pact::checkpoint;
+use pact::env::action::AGENT_ACTION_DIM;
+use pact::training::checkpoint;
 use pact::config::Config;
-use pact::device;
+use pact::nn::device;
 use pact::env::Env;
-use pact::env::sim::SimEnv;
-use pact::learner::Learner;
+use pact::world::sim::SimEnv;
+use pact::training::learner::Learner;
 use pact::training::{Quiet, RuntimeMode, TrainSettings, train};
 
 #[path = "common/params.rs"]
@@ -199,7 +199,7 @@ fn a_resume_refuses_demonstrations_other_than_the_runs_own() {
     let mut other_config = tiny();
     other_config.seed = 99;
     let other = dir.path().join("other-demos.mcap");
-    pact::demos::record(&other_config, &other, false, 2, 10, &mut |_, _, _| {}, &|| false).unwrap();
+    pact::training::demos::record(&other_config, &other, false, 2, 10, &mut |_, _, _| {}, &|| false).unwrap();
     let mut config = tiny();
     config.training.max_env_steps = 240;
     let mut resumed = settings(dir.path(), config, RuntimeMode::Sync);
@@ -215,7 +215,7 @@ fn a_resume_refuses_demonstrations_other_than_the_runs_own() {
 #[test]
 fn a_run_directory_in_use_or_already_used_is_refused() {
     let dir = tempfile::tempdir().unwrap();
-    let _holder = pact::run_dir::RunDir::claim(dir.path(), pact::run_dir::Claim::New).unwrap();
+    let _holder = pact::training::run_dir::RunDir::claim(dir.path(), pact::training::run_dir::Claim::New).unwrap();
     let err = train(&settings(dir.path(), tiny(), RuntimeMode::Sync), &mut Quiet, &|| false).unwrap_err().to_string();
     assert!(err.contains("in use by another pact process"), "{err}");
     drop(_holder);

@@ -20,13 +20,13 @@ use crate::commands::{
     RolloutSettings, TrainSettings,
 };
 use crate::pact::Algo;
-use crate::device::Backend;
-use crate::run_dir::fresh_path;
+use crate::nn::device::Backend;
+use crate::training::run_dir::fresh_path;
 use crate::training::RuntimeMode;
 use crate::training::grpc::client::ActorSettings;
 use crate::training::grpc::{ServeSettings, Timing, TlsIdentity};
 use crate::config::Config;
-use crate::policy::ScriptedPolicy;
+use crate::rollout::policy::ScriptedPolicy;
 use crate::task::TaskName;
 
 /// Exit code for a run stopped by Ctrl-C (128 + SIGINT), after its data was saved.
@@ -460,7 +460,7 @@ fn checkpoint_dir(path: &Path) -> PathBuf {
 
 /// The config a checkpoint was trained with.
 fn checkpoint_config(checkpoint: &Path) -> anyhow::Result<Config> {
-    let state = crate::checkpoint::read_state(checkpoint)?;
+    let state = crate::training::checkpoint::read_state(checkpoint)?;
     Ok(Config::from_toml_str(&state.config_toml, &format!("{}/state.json", checkpoint.display()))?)
 }
 
@@ -469,10 +469,10 @@ fn repeated<T: PartialEq>(values: &[T]) -> Option<&T> {
     values.iter().enumerate().find(|(i, v)| values[..*i].contains(v)).map(|(_, v)| v)
 }
 
-fn operator_profile(arg: OperatorArg) -> crate::teleop::scripted::OperatorProfile {
+fn operator_profile(arg: OperatorArg) -> crate::task::operator::OperatorProfile {
     match arg {
-        OperatorArg::Expert => crate::teleop::scripted::OperatorProfile::Expert,
-        OperatorArg::HumanLike => crate::teleop::scripted::OperatorProfile::HumanLike,
+        OperatorArg::Expert => crate::task::operator::OperatorProfile::Expert,
+        OperatorArg::HumanLike => crate::task::operator::OperatorProfile::HumanLike,
     }
 }
 

@@ -6,7 +6,7 @@ use super::{Interrupted, count};
 use crate::training::grpc::client::{self, ActorSettings};
 
 pub fn run(settings: &ActorSettings) -> anyhow::Result<()> {
-    let stop = crate::interrupt::flag();
+    let stop = crate::util::interrupt::flag();
     let report = client::run(settings, &mut |line| println!("{line}"), &|| stop.load(Ordering::SeqCst))?;
     println!(
         "actor {}: the learner stored {} this session, the run is at {}",

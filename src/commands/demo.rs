@@ -5,11 +5,11 @@ use std::sync::atomic::Ordering;
 use anyhow::bail;
 
 use super::{DemoSettings, Interrupted, count, percent};
-use crate::demos;
+use crate::training::demos;
 
 pub fn run(settings: &DemoSettings) -> anyhow::Result<()> {
     let config = &settings.config;
-    let stop = crate::interrupt::flag();
+    let stop = crate::util::interrupt::flag();
     let wanted = config.demo.episodes;
     println!(
         "recording {} of {} (seed {}) -> {}",

@@ -38,9 +38,11 @@ pub fn pretrain(settings: &EncoderPretrainSettings) -> anyhow::Result<()> {
             pretrained
         }
         false => {
-            let stop = crate::interrupt::flag();
+            let stop = crate::util::interrupt::flag();
             println!("pretraining the keypoint encoder on simulated frames of {} -> {}", task_list(vision), dir.display());
-            let (meta, nets) = pretrain::pretrain(vision, &settings.device, &mut |line| println!("{line}"), &|| stop.load(Ordering::SeqCst))?;
+            let should_stop = || stop.load(Ordering::SeqCst);
+            let mut film = |task, vision: &_, seed| crate::training::demos::film(task, vision, seed, &should_stop);
+            let (meta, nets) = pretrain::pretrain(vision, &settings.device, &mut film, &mut |line| println!("{line}"), &should_stop)?;
             pretrain::save(&dir, &meta, &nets)?;
             println!("pretrained in {:.1} s -> {}", meta.seconds, dir.display());
             pretrain::load(&dir)?
@@ -70,7 +72,7 @@ fn task_list(vision: &crate::vision::VisionConfig) -> String {
 mod overlays {
     use super::*;
     use crate::env::Env;
-    use crate::env::sim::SimEnv;
+    use crate::world::sim::SimEnv;
     use crate::vision::observation::PixelEncoder;
     use crate::vision::pretrain::Pretrained;
 

@@ -4,13 +4,13 @@ use std::path::Path;
 use std::sync::atomic::Ordering;
 
 use super::{EvalSettings, count};
-use crate::actor::AGENT_ACTION_DIM;
-use crate::checkpoint::{self, CheckpointState};
+use crate::env::action::AGENT_ACTION_DIM;
+use crate::training::checkpoint::{self, CheckpointState};
 use crate::config::Config;
 use crate::env::{Env, EnvSpec};
-use crate::env::sim::SimEnv;
-use crate::evaluation::{EvalOutputs, EvalSeeds, evaluate};
-use crate::learner::Learner;
+use crate::world::sim::SimEnv;
+use crate::training::evaluation::{EvalOutputs, EvalSeeds, evaluate};
+use crate::training::learner::Learner;
 use crate::recording::video::GifWriter;
 use crate::recording::{RecordingWriter, RunHeader};
 
@@ -44,7 +44,7 @@ pub fn run(settings: &EvalSettings) -> anyhow::Result<()> {
     );
     let mut writer = match &settings.record {
         Some(output) => Some(
-            RecordingWriter::create(&output.path, &RunHeader::new("eval", config, &spec), output.overwrite)?
+            RecordingWriter::create(&output.path, &RunHeader::new("eval", config.to_toml(), &spec), output.overwrite)?
                 .with_frames(config.vision.frame_recording()),
         ),
         None => None,
@@ -53,7 +53,7 @@ pub fn run(settings: &EvalSettings) -> anyhow::Result<()> {
         Some(video) => Some((GifWriter::create(&video.output.path, config.control.control_hz, video.output.overwrite)?, video.camera)),
         None => None,
     };
-    let stop = crate::interrupt::flag();
+    let stop = crate::util::interrupt::flag();
     let outputs = EvalOutputs { record: writer.as_mut(), video: video.as_mut().map(|(gif, camera)| (gif, *camera)) };
     let report = evaluate(config, &learner.deployed_snapshot(), settings.episodes, EvalSeeds::Test, outputs, &|| stop.load(Ordering::SeqCst))?;
     if let Some(writer) = writer {

@@ -17,9 +17,9 @@ pub mod view;
 
 use std::path::PathBuf;
 
-pub(crate) use crate::plural::count;
+pub(crate) use crate::util::plural::count;
 use crate::config::Config;
-use crate::policy::ScriptedPolicy;
+use crate::rollout::policy::ScriptedPolicy;
 
 /// Where a command writes its recording.
 #[derive(Debug, Clone)]
@@ -163,7 +163,7 @@ pub struct ReportSettings {
     pub quick: bool,
     pub observations: crate::vision::ObservationMode,
     /// Overrides every run's operator profile.
-    pub operator: Option<crate::teleop::scripted::OperatorProfile>,
+    pub operator: Option<crate::task::operator::OperatorProfile>,
     pub jobs: usize,
     pub out: PathBuf,
 }

@@ -1,7 +1,7 @@
 //! `pact plot`: learning curves of one or more run directories as one PNG.
 
 use super::PlotSettings;
-use crate::curves;
+use crate::report::curves;
 
 pub fn run(settings: &PlotSettings) -> anyhow::Result<()> {
     let out = &settings.output;

@@ -7,7 +7,7 @@ use anyhow::{Context, anyhow, bail};
 use plotters::prelude::*;
 
 use super::{ProgressInspectSettings, ProgressTrainSettings, count};
-use crate::demos;
+use crate::training::demos;
 use crate::pact::progress::{CAMERAS, ProgressModel, spearman};
 use crate::vision::ObservationMode;
 use crate::pact::segments::{Segment, localise};
@@ -24,7 +24,7 @@ pub fn train(settings: &ProgressTrainSettings) -> anyhow::Result<()> {
         Some(path) => recording::read(path, false)?.episodes.into_iter().filter(|e| e.summary.success).collect(),
         None => {
             let path = settings.out.join("demos.mcap");
-            let stop = crate::interrupt::flag();
+            let stop = crate::util::interrupt::flag();
             let wanted = config.demo.episodes;
             let recorded = demos::record(config, &path, true, wanted, config.demo.max_attempts, &mut |_, _, _| {}, &|| stop.load(Ordering::SeqCst))?;
             println!("recorded {} -> {}", count(recorded.episodes.len(), "demonstration"), path.display());
@@ -61,7 +61,7 @@ fn train_on_pixels(settings: &ProgressTrainSettings, train: &[Episode], held: &[
     let config = &settings.config;
     let started = std::time::Instant::now();
     let train_steps: Vec<&[StepRecord]> = train.iter().map(|e| e.steps.as_slice()).collect();
-    let stop = crate::interrupt::flag();
+    let stop = crate::util::interrupt::flag();
     let model = ProgressModel::train_on_frames(&train_steps, &config.vision.progress_backbone(), &config.pact.progress, config.sac.gamma, seed, &burn::tensor::Device::flex(), &|| {
         stop.load(Ordering::SeqCst)
     })?;

@@ -17,7 +17,7 @@ pub fn run(settings: &RenderSettings) -> anyhow::Result<()> {
     use crate::camera::CameraName;
     use crate::camera::sim::SimCameras;
     use crate::env::Env;
-    use crate::env::sim::SimEnv;
+    use crate::world::sim::SimEnv;
 
     let config = &settings.config;
     let (mut env, expert) = SimEnv::with_expert(config)?;

@@ -20,7 +20,7 @@ use crate::pact::Algo;
 use crate::report::TaskRuns;
 use crate::report::runs::Run;
 use crate::task::TaskName;
-use crate::teleop::scripted::OperatorProfile;
+use crate::task::operator::OperatorProfile;
 use crate::vision::ObservationMode;
 
 /// Env steps per run of the full report, per task. The default grid (PACT and HIL-SERL on five
@@ -101,7 +101,7 @@ pub fn run(settings: &ReportSettings) -> anyhow::Result<()> {
     let regenerate = command(settings);
     let settings = &quick_config(settings)?;
     let jobs = jobs(settings);
-    let stop = crate::interrupt::flag();
+    let stop = crate::util::interrupt::flag();
     let mut pending: Vec<&Job> = jobs.iter().filter(|j| !finished(&j.dir)).collect();
     pending.reverse();
     println!("{} ({} already finished), {} at a time -> {}", count(jobs.len() as u64, "run"), jobs.len() - pending.len(), settings.jobs, settings.out.display());

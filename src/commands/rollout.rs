@@ -13,13 +13,13 @@ use crate::teleop::scripted::Mode;
 
 pub fn run(settings: &RolloutSettings) -> anyhow::Result<()> {
     let config = &settings.config;
-    let (mut env, expert) = crate::robot::make_env(config)?;
-    let mut operator = settings.supervised.then(|| crate::robot::make_operator(config, expert, Mode::Supervise)).transpose()?;
+    let (mut env, expert) = crate::world::make_env(config)?;
+    let mut operator = settings.supervised.then(|| crate::world::make_operator(config, expert, Mode::Supervise)).transpose()?;
     let mut policy = settings.policy.build();
-    let header = RunHeader::new("rollout", config, env.spec());
+    let header = RunHeader::new("rollout", config.to_toml(), env.spec());
     let mut writer = RecordingWriter::create(&settings.output.path, &header, settings.output.overwrite)?;
     writer.set_scene(env.body_shapes())?;
-    let stop = crate::interrupt::flag();
+    let stop = crate::util::interrupt::flag();
     println!(
         "{} of a {} policy on {}{} -> {}",
         count(settings.episodes as u64, "episode"),

@@ -12,8 +12,8 @@ use crate::env::Action;
 /// The simulation in MuJoCo's viewer.
 #[cfg(feature = "viewer")]
 fn viewed_sim(config: &crate::config::Config) -> anyhow::Result<Box<dyn crate::env::Env>> {
-    let sim = crate::env::sim::SimEnv::new(config)?;
-    Ok(Box::new(crate::viewer::ViewedEnv::open(sim, &format!("pact teleop: {}", config.task), 1.0)?))
+    let sim = crate::world::sim::SimEnv::new(config)?;
+    Ok(Box::new(crate::world::viewer::ViewedEnv::open(sim, &format!("pact teleop: {}", config.task), 1.0)?))
 }
 
 #[cfg(not(feature = "viewer"))]
@@ -25,12 +25,12 @@ pub fn run(settings: &TeleopSettings) -> anyhow::Result<()> {
     let config = &settings.config;
     // The device is opened before the arm is enabled: no device, no moving arm.
     let viewed = if settings.view { Some(viewed_sim(config)?) } else { None };
-    let mut device = crate::robot::person(config, true)?;
+    let mut device = crate::world::person(config, true)?;
     let mut env = match viewed {
         Some(env) => env,
-        None => crate::robot::make_env(config)?.0,
+        None => crate::world::make_env(config)?.0,
     };
-    let stop = crate::interrupt::flag();
+    let stop = crate::util::interrupt::flag();
     let period = Duration::from_secs_f64(1.0 / config.control.control_hz);
     let started = Instant::now();
     let out_of_time = || settings.seconds.is_some_and(|s| started.elapsed().as_secs_f64() >= s);

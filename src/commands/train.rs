@@ -11,16 +11,16 @@ use crate::training::{self, Progress, TrainObserver, TrainSettings};
 
 pub fn run(settings: &TrainSettings) -> anyhow::Result<()> {
     if settings.config.training.compute_threads > 0 {
-        crate::device::set_compute_threads(settings.config.training.compute_threads);
+        crate::nn::device::set_compute_threads(settings.config.training.compute_threads);
     }
-    let stop = crate::interrupt::flag();
+    let stop = crate::util::interrupt::flag();
     let mut bar = Bar::new();
     println!(
         "training {} with {} ({}, backend {}) -> {}",
         settings.config.task,
         Algo::of(&settings.config.pact),
         settings.mode,
-        crate::device::describe(&settings.device),
+        crate::nn::device::describe(&settings.device),
         settings.run_dir.display()
     );
     let report = match training::train(settings, &mut bar, &|| stop.load(Ordering::SeqCst)) {

@@ -1,4 +1,4 @@
-//! `pact view`: the simulation in MuJoCo's viewer ([`crate::viewer`]): a checkpoint's policy
+//! `pact view`: the simulation in MuJoCo's viewer ([`crate::world::viewer`]): a checkpoint's policy
 //! acting, a recording replayed, or a scripted policy, with or without the scripted operator.
 //! Built with `--features viewer`; without it the command says so.
 
@@ -27,15 +27,15 @@ mod shown {
     use super::super::ViewSource;
     use super::ViewSettings;
     use super::super::count;
-    use crate::actor::{ActionMode, SacPolicy};
+    use crate::training::actor::{ActionMode, SacPolicy};
     use crate::config::Config;
     use crate::env::Env;
-    use crate::env::sim::SimEnv;
-    use crate::policy::{Policy, ReplayPolicy};
+    use crate::world::sim::SimEnv;
+    use crate::rollout::policy::{Policy, ReplayPolicy};
     use crate::recording::Episode;
     use crate::rollout::{RolloutError, eval_seed, run_episode, train_seed};
     use crate::teleop::scripted::Mode;
-    use crate::viewer::ViewedEnv;
+    use crate::world::viewer::ViewedEnv;
     use crate::vision::observation::PixelEnv;
 
     fn title(config: &Config, what: &str) -> String {
@@ -52,7 +52,7 @@ mod shown {
     }
 
     pub fn run(settings: &ViewSettings) -> anyhow::Result<()> {
-        let stop = crate::interrupt::flag();
+        let stop = crate::util::interrupt::flag();
         let config = &settings.config;
         if config.robot != crate::robot::Robot::Sim {
             anyhow::bail!("pact view shows the simulation; the config's robot is {}", config.robot.name());
@@ -70,7 +70,7 @@ mod shown {
         let (sim, expert) = SimEnv::with_expert(config)?;
         let viewed: Box<dyn Env> = Box::new(ViewedEnv::open(sim, &title(config, &what), settings.speed)?);
         let mut env = PixelEnv::wrap(viewed, snapshot.as_ref().and_then(|s| s.pixel_encoder.as_ref()))?;
-        let mut operator = settings.supervised.then(|| crate::robot::make_operator(config, expert, Mode::Supervise)).transpose()?;
+        let mut operator = settings.supervised.then(|| crate::world::make_operator(config, expert, Mode::Supervise)).transpose()?;
         println!("{what} on {}{}; close the window or Ctrl-C to stop", config.task, if settings.supervised { ", the scripted operator supervising" } else { "" });
         for index in 0..settings.episodes.unwrap_or(3) as u64 {
             // Held-out seeds for a checkpoint, as `pact eval` draws them; training's otherwise.

@@ -3,7 +3,7 @@
 //! [`Env::body_poses_in_world`](super::Env::body_poses_in_world)).
 //!
 //! The simulation reads both off its compiled MuJoCo model and data. The real arm knows its
-//! links' poses from forward kinematics of the measured joints ([`crate::arm`]) and takes their
+//! links' poses from forward kinematics of the measured joints ([`crate::robot::arm`]) and takes their
 //! shapes from the arm's MJCF; it knows nothing of the task's objects (nothing measures them).
 //!
 //! Frames: the world frame is the arm's base frame (`base_link` sits at the world origin in
@@ -14,7 +14,7 @@ use std::sync::Arc;
 use mujoco_rs::prelude::*;
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion, Vector3};
 
-use crate::arm::{self, ARM_DOF};
+use crate::robot::arm::{self, ARM_DOF};
 
 /// The name MuJoCo gives the world body, and the root of the recorded frame tree.
 pub const WORLD_FRAME: &str = "world";
@@ -141,3 +141,11 @@ pub fn pose(position: [f64; 3], wxyz: [f64; 4]) -> Isometry3<f64> {
     let rotation = UnitQuaternion::from_quaternion(Quaternion::new(wxyz[0], wxyz[1], wxyz[2], wxyz[3]));
     Isometry3::from_parts(Translation3::from(Vector3::from(position)), rotation)
 }
+
+/// A site's pose in the base frame, from MuJoCo's current kinematics.
+pub fn site_pose(data: &MjData<Arc<MjModel>>, site: usize) -> Isometry3<f64> {
+    let position = Vector3::from(data.site_xpos()[site]);
+    let rotation = nalgebra::Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_row_slice(&data.site_xmat()[site]));
+    Isometry3::from_parts(Translation3::from(position), UnitQuaternion::from_rotation_matrix(&rotation))
+}
+

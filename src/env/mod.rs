@@ -9,17 +9,19 @@
 //!   reach the arm, and the step reports that it clipped;
 //! - the state vector layout is [`Observation::state_vector`], documented there.
 
+pub mod action;
 pub mod bodies;
+pub mod control;
 pub mod gripper;
-pub mod real;
-pub mod sim;
+mod task_name;
+
+pub use task_name::TaskName;
 
 use nalgebra::{Isometry3, Vector3};
 use serde::{Deserialize, Serialize};
 
-use crate::arm::ARM_DOF;
+use crate::robot::arm::ARM_DOF;
 use crate::camera::{CameraName, Frame};
-use crate::task::TaskName;
 
 /// Action components: 3 translation, 3 rotation, 1 gripper.
 pub const ACTION_DIM: usize = 7;
@@ -91,7 +93,7 @@ impl Action {
 
 /// The TCP target an action asks for from `current`: the twist scaled per step, translation and
 /// rotation both in the base frame. Shared by the simulation and the real arm.
-pub fn twist_target(current: &Isometry3<f64>, action: &Action, control: &crate::config::ControlConfig) -> Isometry3<f64> {
+pub fn twist_target(current: &Isometry3<f64>, action: &Action, control: &crate::env::control::ControlConfig) -> Isometry3<f64> {
     let translation = action.translation() * control.max_translation_m_per_step;
     let rotation = nalgebra::UnitQuaternion::from_scaled_axis(action.rotation() * control.max_rotation_rad_per_step);
     Isometry3::from_parts(nalgebra::Translation3::from(current.translation.vector + translation), rotation * current.rotation)
@@ -267,7 +269,7 @@ pub trait Env {
     /// What was randomised at the last reset (object poses), for logs.
     fn reset_summary(&self) -> serde_json::Value;
     /// What the safety layer in front of the arm has changed so far, if the env has one.
-    fn safety_counts(&self) -> Option<crate::safety::SafetyCounts> {
+    fn safety_counts(&self) -> Option<crate::robot::safety::SafetyCounts> {
         None
     }
     /// From the next reset on, every observation carries a `size_px` x `size_px` frame of each

@@ -11,6 +11,7 @@
 //! and weights into that episode's replay transitions and the pairs into the preference
 //! buffer; its critic step corrects targets on segment rows, its actor step adds L_pref.
 
+pub mod config;
 pub mod correction;
 pub mod preference;
 pub mod progress;
@@ -18,8 +19,8 @@ pub mod segments;
 
 use serde::{Deserialize, Serialize};
 
-use crate::actor::agent_action;
-use crate::config::{LocaliseIn, PactConfig};
+use crate::env::action::agent_action;
+use crate::pact::config::{LocaliseIn, PactConfig};
 use crate::recording::StepRecord;
 use preference::{PreferencePair, takeover_id};
 use progress::{ProgressError, ProgressModel};

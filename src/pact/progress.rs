@@ -5,7 +5,7 @@
 //! Input (Eq. 2), every part a residual against the episode's first step:
 //! `o_t = [h(g_res(I_w,t - I_w,0)), h(g_res(I_s,t - I_s,0)), g_prop(q_t - q_0), g_task(x_t - x_0)]`
 //! - the image slot: frozen-encoder features of the two cameras, projected by a learnable h;
-//!   its size is `image_feature_dim` (0 until the vision path provides features);
+//!   a pixel model's features come from its frozen ResNet-18, a state model has none;
 //! - g_prop: linear, proprio q (7) to `proprio_embedding_dim` (64);
 //! - g_task: linear, the simulation's task features x (for insertion: the peg's offset and
 //!   yaw error to the hole) to `task_embedding_dim` (64); in place of images in simulation.
@@ -28,13 +28,13 @@ use rand::SeedableRng;
 use rand::rngs::StdRng;
 use serde::{Deserialize, Serialize};
 
-use crate::config::ProgressConfig;
+use crate::pact::config::ProgressConfig;
 use crate::vision::observation::BackboneSource;
 use crate::env::{PROPRIO_DIM, ROBOT_STATE_DIM};
-use crate::learner::Normalizer;
+use crate::nn::Normalizer;
 use crate::recording::StepRecord;
-use crate::sac::networks::linear;
-use crate::sac::scalar;
+use crate::nn::linear;
+use crate::nn::scalar;
 
 /// Camera slots in the image part of o_t (wrist and side).
 pub const CAMERAS: usize = 2;
@@ -85,8 +85,8 @@ impl InputDims {
 
 /// The model's inputs for an episode's steps (states s_0 .. s_{T-1}).
 ///
-/// Image features are per step and camera, already residual (g_res(I_t - I_0)); the vision
-/// path will pass them here. Without them `dims.image` must be 0.
+/// Image features are per step and camera, already residual (g_res(I_t - I_0)), as a pixel
+/// model's encoder computes them. Without them `dims.image` must be 0.
 pub fn episode_inputs(steps: &[StepRecord], image_features: Option<&[Vec<f32>]>, dims: InputDims) -> Result<ProgressInputs, ProgressError> {
     let Some(first) = steps.first() else {
         return Ok(ProgressInputs { steps: 0, rows: Vec::new() });
@@ -247,11 +247,6 @@ pub struct ProgressModel {
     pub image_encoder: Option<std::sync::Arc<crate::vision::inference::CpuResNet>>,
 }
 
-/// The seed of the pixel progress model's frozen ResNet-18 when no weights are given
-/// (torchvision's initialisation; no pretrained weights can be fetched here): the same network
-/// every time it is built.
-pub const PIXEL_ENCODER_SEED: u64 = 18;
-
 /// The pixel progress model's frozen ResNet-18 from `source`, channels-last.
 fn image_encoder(source: &BackboneSource) -> Result<crate::vision::inference::CpuResNet, ProgressError> {
     source.build(crate::vision::resnet::ResNetConfig::RESNET18).map_err(|e| ProgressError::Encoder(e.to_string()))
@@ -379,7 +374,7 @@ impl ProgressModel {
                 InputDims { image, proprio: first[0].proprio.len(), task: 0 }
             }
             None => InputDims {
-                image: config.image_feature_dim,
+                image: 0,
                 proprio: first[0].proprio.len(),
                 task: first[0].state.len().saturating_sub(ROBOT_STATE_DIM),
             },
@@ -524,7 +519,7 @@ impl ProgressModel {
         let net = ProgressNet::new(meta.dims, &meta.config, &mut StdRng::seed_from_u64(0), &inner);
         let net_path = dir.join("progress_model.bpk");
         let net = net.try_load_file(&net_path).map_err(|e| file_error(&net_path, format!("cannot load ({e})")))?;
-        let seeded = BackboneSource::Seeded { seed: PIXEL_ENCODER_SEED };
+        let seeded = BackboneSource::Seeded { seed: crate::vision::PIXEL_ENCODER_SEED };
         let image_encoder = match meta.dims.image {
             0 => None,
             _ => Some(std::sync::Arc::new(image_encoder(meta.image_backbone.as_ref().unwrap_or(&seeded))?)),

@@ -25,7 +25,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::config::SegmentConfig;
+use crate::pact::config::SegmentConfig;
 
 /// How a segment's anchor was found.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -63,12 +63,9 @@ pub struct Segment {
 }
 
 impl Segment {
-    pub fn len(&self) -> usize {
+    /// Its number of steps (at least 1: a segment holds its start and its end).
+    pub fn steps(&self) -> usize {
         self.end - self.start + 1
-    }
-
-    pub fn is_empty(&self) -> bool {
-        false
     }
 
     pub fn contains(&self, t: usize) -> bool {

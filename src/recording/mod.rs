@@ -64,8 +64,9 @@ pub struct RunHeader {
 }
 
 impl RunHeader {
-    /// The header for a file written by `command` with this config on an env with this spec.
-    pub fn new(command: &str, config: &crate::config::Config, spec: &crate::env::EnvSpec) -> Self {
+    /// The header for a file written by `command` with this resolved config (as TOML) on an
+    /// env with this spec.
+    pub fn new(command: &str, config_toml: String, spec: &crate::env::EnvSpec) -> Self {
         Self {
             pact_version: env!("CARGO_PKG_VERSION").to_string(),
             command: command.to_string(),
@@ -73,7 +74,7 @@ impl RunHeader {
             control_hz: spec.control_hz,
             state_names: spec.state_names.clone(),
             action_dim: spec.action_dim,
-            config_toml: config.to_toml(),
+            config_toml,
         }
     }
 }

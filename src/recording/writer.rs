@@ -115,7 +115,7 @@ impl RecordingWriter {
         if let Some(mjcf) = &shapes.mjcf {
             attach("scene.xml", mjcf.as_bytes())?;
         }
-        attach("a1x.urdf", crate::arm::urdf().as_bytes())?;
+        attach("a1x.urdf", crate::robot::arm::urdf().as_bytes())?;
         let (transforms, scene) = (foxglove::FRAME_TRANSFORMS, foxglove::SCENE_UPDATE);
         Ok((
             add_json_channel(writer, foxglove::TRANSFORMS_TOPIC, transforms.0, transforms.1)?,

@@ -8,8 +8,8 @@ use plotters::prelude::*;
 
 use super::runs::{Run, operator_share};
 use super::stats::bootstrap_mean;
-pub use crate::figure::FigureError;
-use crate::figure::{Area, BandPoint, Series, clearest_corner, draw, drawing, legend, panel, y_range};
+pub use crate::plot::FigureError;
+use crate::plot::{Area, BandPoint, Series, clearest_corner, draw, drawing, legend, panel, y_range};
 use crate::pact::Algo;
 
 /// Points along each curve.

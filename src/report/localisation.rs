@@ -17,7 +17,7 @@
 
 use serde::Serialize;
 
-use crate::config::SegmentConfig;
+use crate::pact::config::SegmentConfig;
 use crate::pact::segments::localise;
 
 /// One takeover's scores.

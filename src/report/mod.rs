@@ -10,6 +10,7 @@
 //! [`write`] turns the runs of every task into `report.md`, `results.json` and the PNGs; the
 //! grid of runs itself is `crate::commands::report`'s.
 
+pub mod curves;
 pub mod figures;
 pub mod kinematics;
 pub mod localisation;
@@ -224,7 +225,7 @@ fn progress_error(run: &Run, source: ProgressError) -> ReportError {
 
 /// The progress model a run trained (`<run>/progress`).
 fn progress_model(run: &Run) -> Result<ProgressModel, ReportError> {
-    ProgressModel::load(&run.dir.join("progress"), &crate::device::cpu()).map_err(|source| progress_error(run, source))
+    ProgressModel::load(&run.dir.join("progress"), &crate::nn::device::cpu()).map_err(|source| progress_error(run, source))
 }
 
 /// The run's logged segments scored against the onsets its recording holds.

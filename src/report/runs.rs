@@ -68,7 +68,7 @@ pub struct Run {
     pub control_hz: f64,
     pub observations: crate::vision::ObservationMode,
     /// The run's segment localisation settings.
-    pub segments: crate::config::SegmentConfig,
+    pub segments: crate::pact::config::SegmentConfig,
     pub env_steps: u64,
     pub wall_s: f64,
     /// Final evaluation on the held-out seeds.

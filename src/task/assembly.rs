@@ -23,7 +23,7 @@ use super::grasp::{self, ContactScan, Fingers, FreeObject, GRASP_FEATURE_NAMES, 
 use super::layout::{self, StartRange};
 use super::{SceneFragments, Task, TaskName, TaskStatus};
 use crate::env::EnvError;
-use crate::workspace::tool_down_pose;
+use crate::robot::workspace::tool_down_pose;
 
 pub const FEATURE_NAMES: [&str; 10] = [
     GRASP_FEATURE_NAMES[0],

@@ -13,10 +13,11 @@ use std::sync::Arc;
 use mujoco_rs::prelude::*;
 use nalgebra::{Isometry3, Matrix3, UnitQuaternion, Vector3};
 
-use crate::config::{ControlConfig, OperatorConfig};
+use crate::env::control::ControlConfig;
+use crate::task::operator::OperatorConfig;
 use crate::env::gripper::GripperCommand;
 use crate::env::{Action, EnvError, Observation};
-use crate::workspace::{tilt_correction_rad, tool_yaw_rad, wrap_symmetric};
+use crate::robot::workspace::{tilt_correction_rad, tool_yaw_rad, wrap_symmetric};
 
 /// The common head of every grasp task's feature vector (see the module docs).
 pub const GRASP_FEATURE_NAMES: [&str; 8] = [
@@ -123,7 +124,7 @@ impl Fingers {
     }
 
     pub fn tcp_in_base(&self, data: &MjData<Arc<MjModel>>) -> Isometry3<f64> {
-        crate::env::sim::site_pose(data, self.tcp_site)
+        crate::env::bodies::site_pose(data, self.tcp_site)
     }
 }
 

@@ -8,6 +8,7 @@
 //! `peg_tip - hole_top_centre` (x, y, z, m) and the peg's yaw error about the vertical (rad,
 //! wrapped to [-pi/4, pi/4) by the square's symmetry).
 
+use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 
 use mujoco_rs::prelude::*;
@@ -16,10 +17,11 @@ use rand::Rng;
 use rand::rngs::StdRng;
 
 use super::{SceneFragments, Task, TaskExpert, TaskName, TaskStatus};
-use crate::config::{ControlConfig, InsertionConfig, OperatorConfig};
+use crate::env::control::ControlConfig;
+use crate::task::operator::OperatorConfig;
 use crate::env::gripper::GripperCommand;
 use crate::env::{Action, EnvError, Observation};
-use crate::workspace::{tilt_correction_rad, tool_down_pose, tool_yaw_rad, wrap_quarter_turn};
+use crate::robot::workspace::{tilt_correction_rad, tool_down_pose, tool_yaw_rad, wrap_quarter_turn};
 
 pub const FEATURE_NAMES: [&str; 4] =
     ["peg_tip_dx_from_hole_m", "peg_tip_dy_from_hole_m", "peg_tip_dz_from_board_top_m", "peg_yaw_error_rad"];
@@ -89,7 +91,7 @@ impl Task for Insertion {
         let b = c.board_half_size_m;
         let t = 0.5 * c.board_thickness_m;
         let peg_half = 0.5 * c.peg_side_m;
-        let tip_x = crate::arm::TCP_IN_GRIPPER_M[0] + c.peg_tip_beyond_tcp_m;
+        let tip_x = crate::robot::arm::TCP_IN_GRIPPER_M[0] + c.peg_tip_beyond_tcp_m;
         let peg_center_x = tip_x - 0.5 * c.peg_length_m;
         let side_center = 0.5 * (h + b);
         let side_half = 0.5 * (b - h);
@@ -311,5 +313,85 @@ impl TaskExpert for InsertionExpert {
 
     fn fine_phase(&self, observation: &Observation) -> bool {
         Features::of(observation).dz < self.approach_height_m + 0.015
+    }
+}
+
+/// The peg-in-hole task (paper appendix, "Insertion").
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct InsertionConfig {
+    /// Episode horizon T_max in env steps (10 s at 10 Hz; the paper's 400 is at its own rate).
+    pub horizon_steps: usize,
+    /// Side of the square peg.
+    pub peg_side_m: f64,
+    /// Length of the peg; it sticks out `peg_length_m - peg_grasp_depth_m` beyond the finger base.
+    pub peg_length_m: f64,
+    /// How far the peg tip sits beyond the TCP along the tool axis.
+    pub peg_tip_beyond_tcp_m: f64,
+    /// Hole side minus peg side (total, not per side).
+    pub clearance_m: f64,
+    /// Board thickness = hole depth.
+    pub board_thickness_m: f64,
+    /// Half width of the square board.
+    pub board_half_size_m: f64,
+    /// Success: peg tip at least this far below the board's top face, inside the hole.
+    pub insertion_depth_m: f64,
+    /// Nominal board centre on the table, base frame.
+    pub board_center_in_base_m: [f64; 2],
+    /// Board centre is drawn uniformly within +- this of nominal, per axis.
+    pub board_xy_range_m: [f64; 2],
+    /// Board yaw is drawn uniformly within +- this.
+    pub board_yaw_range_rad: f64,
+    /// Start: peg tip is this far above the board's top face, drawn uniformly in [min, max].
+    pub start_tip_height_m: [f64; 2],
+    /// Start: peg tip is within +- this of the nominal board centre, per axis.
+    pub start_xy_range_m: [f64; 2],
+    /// Start: tool yaw drawn uniformly within +- this.
+    pub start_yaw_range_rad: f64,
+}
+
+impl Default for InsertionConfig {
+    fn default() -> Self {
+        Self {
+            horizon_steps: 100,
+            peg_side_m: 0.02,
+            peg_length_m: 0.07,
+            peg_tip_beyond_tcp_m: 0.055,
+            clearance_m: 0.003,
+            board_thickness_m: 0.04,
+            board_half_size_m: 0.06,
+            insertion_depth_m: 0.025,
+            board_center_in_base_m: [0.30, 0.0],
+            board_xy_range_m: [0.04, 0.05],
+            board_yaw_range_rad: 0.3,
+            start_tip_height_m: [0.06, 0.10],
+            start_xy_range_m: [0.05, 0.06],
+            start_yaw_range_rad: 0.25,
+        }
+    }
+}
+
+
+impl InsertionConfig {
+    /// The section's rules; the error names the field.
+    #[allow(clippy::neg_cmp_op_on_partial_ord, reason = "`!(x >= 0.0)` rejects NaN along with the values out of range")]
+    pub fn validate(&self) -> crate::util::validate::FieldCheck {
+        crate::util::validate::at_least_one("insertion.horizon_steps", self.horizon_steps)?;
+        if !(self.clearance_m >= 0.0) {
+            return Err(("insertion.clearance_m", format!("must not be negative, got {}", self.clearance_m)));
+        }
+        if !(self.insertion_depth_m > 0.0 && self.insertion_depth_m < self.board_thickness_m) {
+            return Err((
+                "insertion.insertion_depth_m",
+                format!("must be in (0, board_thickness_m = {}), got {}", self.board_thickness_m, self.insertion_depth_m),
+            ));
+        }
+        if !(self.peg_side_m + self.clearance_m < 2.0 * self.board_half_size_m) {
+            return Err(("insertion.board_half_size_m", "the hole must fit inside the board".into()));
+        }
+        if !(self.start_tip_height_m[0] <= self.start_tip_height_m[1] && self.start_tip_height_m[0] > 0.0) {
+            return Err(("insertion.start_tip_height_m", "must be [min, max] with 0 < min <= max".into()));
+        }
+        Ok(())
     }
 }

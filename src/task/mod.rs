@@ -11,98 +11,20 @@ pub mod assembly;
 pub mod grasp;
 pub mod insertion;
 pub mod layout;
+pub mod operator;
 pub mod pick;
 pub mod pick_place;
 pub mod press;
 pub mod scene;
 
-use std::fmt;
 use std::sync::Arc;
 
 use mujoco_rs::prelude::{MjData, MjModel};
 use nalgebra::Isometry3;
 use rand::rngs::StdRng;
-use serde::{Deserialize, Serialize};
 
+pub use crate::env::TaskName;
 use crate::env::{Action, Observation};
-
-/// The paper's tasks (appendix, "Task Description").
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum TaskName {
-    Press,
-    Insertion,
-    Pick,
-    PickPlace,
-    Assembly,
-}
-
-impl TaskName {
-    pub const ALL: [TaskName; 5] =
-        [TaskName::Press, TaskName::Insertion, TaskName::Pick, TaskName::PickPlace, TaskName::Assembly];
-
-    pub fn as_str(self) -> &'static str {
-        match self {
-            TaskName::Press => "press",
-            TaskName::Insertion => "insertion",
-            TaskName::Pick => "pick",
-            TaskName::PickPlace => "pick-place",
-            TaskName::Assembly => "assembly",
-        }
-    }
-
-    /// The name of the task's own table in a config (`[pick_place]` for pick-place).
-    pub fn config_table(self) -> &'static str {
-        match self {
-            TaskName::PickPlace => "pick_place",
-            other => other.as_str(),
-        }
-    }
-
-    /// The embedded `configs/<task>.toml`: (its name, its text).
-    pub fn embedded_config(self) -> (&'static str, &'static str) {
-        match self {
-            TaskName::Press => ("configs/press.toml (embedded)", include_str!("../../configs/press.toml")),
-            TaskName::Insertion => ("configs/insertion.toml (embedded)", include_str!("../../configs/insertion.toml")),
-            TaskName::Pick => ("configs/pick.toml (embedded)", include_str!("../../configs/pick.toml")),
-            TaskName::PickPlace => ("configs/pick-place.toml (embedded)", include_str!("../../configs/pick-place.toml")),
-            TaskName::Assembly => ("configs/assembly.toml (embedded)", include_str!("../../configs/assembly.toml")),
-        }
-    }
-
-    /// The task in one sentence, as a language-conditioned dataset names it (LeRobot's `task`).
-    pub fn instruction(self) -> &'static str {
-        match self {
-            TaskName::Press => "Press the toaster's lever fully down.",
-            TaskName::Insertion => "Insert the square peg into the hole in the board.",
-            TaskName::Pick => "Grasp the banana on the plate and lift it.",
-            TaskName::PickPlace => "Pick up the eggplant and place it on the plate.",
-            TaskName::Assembly => "Lift the red component off the third peg and seat it on the middle peg.",
-        }
-    }
-
-    /// Whether the task learns the gripper (HIL-SERL's grasp critic) or keeps it locked.
-    pub fn learned_gripper(self) -> bool {
-        matches!(self, TaskName::Pick | TaskName::PickPlace | TaskName::Assembly)
-    }
-}
-
-impl fmt::Display for TaskName {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.as_str())
-    }
-}
-
-impl std::str::FromStr for TaskName {
-    type Err = String;
-
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        Self::ALL.into_iter().find(|task| task.as_str() == s).ok_or_else(|| {
-            let names: Vec<_> = Self::ALL.iter().map(|t| t.as_str()).collect();
-            format!("unknown task `{s}`; the tasks are: {}", names.join(", "))
-        })
-    }
-}
 
 /// MJCF text a task adds to `assets/a1x.xml` at its two markers.
 #[derive(Debug, Clone, Default)]
@@ -175,7 +97,7 @@ pub(crate) fn scaled_action(
     translation_m: &nalgebra::Vector3<f64>,
     rotation_rad: &nalgebra::Vector3<f64>,
     gripper: crate::env::gripper::GripperCommand,
-    control: &crate::config::ControlConfig,
+    control: &crate::env::control::ControlConfig,
 ) -> Action {
     let mut action = [0.0; crate::env::ACTION_DIM];
     for i in 0..3 {
@@ -188,22 +110,6 @@ pub(crate) fn scaled_action(
 
 /// A simulated task and its expert, built together from one config.
 pub type TaskWithExpert = (Box<dyn Task>, Box<dyn TaskExpert>);
-
-/// Builds the simulated task and its expert from the config.
-pub fn build(config: &crate::config::Config) -> Result<TaskWithExpert, crate::env::EnvError> {
-    let (operator, control) = (&config.operator, &config.control);
-    let grasp_expert = |strategy| Box::new(grasp::GraspExpert::new(strategy, operator, control));
-    Ok(match config.task {
-        TaskName::Press => (Box::new(press::Press::new(config.press.clone())), Box::new(press::PressExpert::new(&config.press, operator, control))),
-        TaskName::Insertion => (
-            Box::new(insertion::Insertion::new(config.insertion.clone())),
-            Box::new(insertion::InsertionExpert::new(&config.insertion, operator, control)),
-        ),
-        TaskName::Pick => (Box::new(pick::Pick::new(config.pick.clone())), grasp_expert(pick::Pick::strategy())),
-        TaskName::PickPlace => (Box::new(pick_place::PickPlace::new(config.pick_place.clone())), grasp_expert(pick_place::PickPlace::strategy())),
-        TaskName::Assembly => (Box::new(assembly::Assembly::new(config.assembly.clone())), grasp_expert(assembly::Assembly::strategy(&config.assembly))),
-    })
-}
 
 #[cfg(test)]
 mod tests {

@@ -20,7 +20,7 @@ use super::grasp::{self, ContactScan, Fingers, FreeObject, GRASP_FEATURE_NAMES, 
 use super::layout::{Footprint, StartRange, place_apart};
 use super::{SceneFragments, Task, TaskName, TaskStatus};
 use crate::env::EnvError;
-use crate::workspace::tool_down_pose;
+use crate::robot::workspace::tool_down_pose;
 
 pub const FEATURE_NAMES: [&str; 13] = [
     GRASP_FEATURE_NAMES[0],

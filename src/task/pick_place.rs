@@ -19,7 +19,7 @@ use super::grasp::{self, ContactScan, Fingers, FreeObject, GRASP_FEATURE_NAMES, 
 use super::layout::{self, StartRange};
 use super::{SceneFragments, Task, TaskName, TaskStatus};
 use crate::env::EnvError;
-use crate::workspace::tool_down_pose;
+use crate::robot::workspace::tool_down_pose;
 
 /// The pick & place task's table (`[pick_place]` in a config file).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

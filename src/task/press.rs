@@ -18,10 +18,11 @@ use serde::{Deserialize, Serialize};
 use super::grasp::{self, Fingers};
 use super::layout::{self, StartRange};
 use super::{SceneFragments, Task, TaskExpert, TaskName, TaskStatus};
-use crate::config::{ControlConfig, OperatorConfig};
+use crate::env::control::ControlConfig;
+use crate::task::operator::OperatorConfig;
 use crate::env::gripper::GripperCommand;
 use crate::env::{Action, EnvError, Observation};
-use crate::workspace::{tilt_correction_rad, tool_down_pose};
+use crate::robot::workspace::{tilt_correction_rad, tool_down_pose};
 
 pub const FEATURE_NAMES: [&str; 4] = ["press_point_dx_from_tcp_m", "press_point_dy_from_tcp_m", "press_point_dz_from_tcp_m", "lever_travel_m"];
 

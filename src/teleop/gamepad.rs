@@ -26,6 +26,20 @@ use serde::{Deserialize, Serialize};
 
 use super::{Hand, InterventionSource, TakeoverReason, spawn_reader};
 use crate::env::{Action, Observation};
+
+impl GamepadConfig {
+    /// The section's rules; the error names the field.
+    #[allow(clippy::neg_cmp_op_on_partial_ord, reason = "`!(x > 0.0)` rejects NaN along with the values out of range")]
+    pub fn validate(&self) -> crate::util::validate::FieldCheck {
+        if !(0.0..1.0).contains(&self.dead_band) {
+            return Err(("gamepad.dead_band", format!("must be in [0, 1), got {}", self.dead_band)));
+        }
+        if !(self.gain > 0.0 && self.gain.is_finite()) {
+            return Err(("gamepad.gain", format!("must be positive, got {}", self.gain)));
+        }
+        Ok(())
+    }
+}
 #[cfg(test)]
 use crate::env::ACTION_DIM;
 

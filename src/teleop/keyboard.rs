@@ -18,6 +18,19 @@ use serde::{Deserialize, Serialize};
 
 use super::{Hand, InterventionSource, TakeoverReason, spawn_reader};
 use crate::env::{Action, Observation};
+
+impl KeyboardConfig {
+    /// The section's rules; the error names the field.
+    pub fn validate(&self) -> crate::util::validate::FieldCheck {
+        if !(0.0..=1.0).contains(&self.speed) {
+            return Err(("keyboard.speed", format!("must be in [0, 1], got {}", self.speed)));
+        }
+        if !(1..=5_000).contains(&self.hold_ms) {
+            return Err(("keyboard.hold_ms", format!("must be in 1..=5000, got {}", self.hold_ms)));
+        }
+        Ok(())
+    }
+}
 #[cfg(test)]
 use crate::env::ACTION_DIM;
 

@@ -26,10 +26,10 @@ use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 use rand_distr::{Distribution, Normal};
 
-use serde::{Deserialize, Serialize};
+
 
 use super::{InterventionSource, TakeoverReason};
-use crate::config::OperatorConfig;
+use crate::task::operator::{HumanLikeConfig, OperatorConfig, OperatorProfile};
 use crate::env::{ACTION_DIM, Action, Observation};
 use crate::task::TaskExpert;
 
@@ -42,84 +42,6 @@ const MIN_EXPERT_SPEED: f64 = 0.1;
 pub enum Mode {
     Demonstrate,
     Supervise,
-}
-
-/// `operator.profile`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum OperatorProfile {
-    /// The task expert's corrections after exactly `reaction_delay_steps`.
-    #[default]
-    Expert,
-    /// A fallible person ([`HumanLikeConfig`]).
-    HumanLike,
-}
-
-/// `[operator.human_like]`: how a supervising person falls short of the expert. Probabilities
-/// are per deviation, per watched step or per takeover, as each field says.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct HumanLikeConfig {
-    /// Reaction delay, steps, drawn uniformly in [min, max] for every deviation (replaces
-    /// `operator.reaction_delay_steps`).
-    pub reaction_delay_steps: [usize; 2],
-    /// Chance per deviation that the reaction comes late, by extra steps drawn uniformly in
-    /// `late_extra_steps`.
-    pub late_probability: f64,
-    pub late_extra_steps: [usize; 2],
-    /// Chance per deviation that it is missed: no takeover until it ends.
-    pub miss_probability: f64,
-    /// Chance per watched step without a deviation of a needless takeover.
-    pub false_alarm_probability: f64,
-    /// Extra Gaussian noise on every corrective action component (action units).
-    pub correction_noise_std: f64,
-    /// Fraction by which each takeover's translations are bent towards a direction drawn at
-    /// random for that takeover (0: the expert's direction).
-    pub correction_suboptimality: f64,
-    /// Chance per takeover of handing back as soon as `min_takeover_steps` have passed,
-    /// whether or not the task is back on track.
-    pub early_handback_probability: f64,
-}
-
-impl Default for HumanLikeConfig {
-    fn default() -> Self {
-        Self {
-            reaction_delay_steps: [2, 6],
-            late_probability: 0.15,
-            late_extra_steps: [3, 8],
-            miss_probability: 0.1,
-            false_alarm_probability: 0.01,
-            correction_noise_std: 0.15,
-            correction_suboptimality: 0.3,
-            early_handback_probability: 0.15,
-        }
-    }
-}
-
-impl HumanLikeConfig {
-    /// The table's own rules; the error names the field.
-    pub fn validate(&self) -> Result<(), (&'static str, String)> {
-        for (field, [lo, hi]) in [("operator.human_like.reaction_delay_steps", self.reaction_delay_steps), ("operator.human_like.late_extra_steps", self.late_extra_steps)] {
-            if lo > hi {
-                return Err((field, format!("must be [min, max] with min <= max, got [{lo}, {hi}]")));
-            }
-        }
-        for (field, p) in [
-            ("operator.human_like.late_probability", self.late_probability),
-            ("operator.human_like.miss_probability", self.miss_probability),
-            ("operator.human_like.false_alarm_probability", self.false_alarm_probability),
-            ("operator.human_like.correction_suboptimality", self.correction_suboptimality),
-            ("operator.human_like.early_handback_probability", self.early_handback_probability),
-        ] {
-            if !(0.0..=1.0).contains(&p) {
-                return Err((field, format!("must be in [0, 1], got {p}")));
-            }
-        }
-        if !(0.0..=1.0).contains(&self.correction_noise_std) {
-            return Err(("operator.human_like.correction_noise_std", format!("must be in [0, 1] (action units), got {}", self.correction_noise_std)));
-        }
-        Ok(())
-    }
 }
 
 pub struct ScriptedOperator {

@@ -249,6 +249,21 @@ impl InterventionSource for SpaceMouseOperator {
     }
 }
 
+
+impl SpaceMouseConfig {
+    /// The section's rules as config validation reports them; the error names the field.
+    #[allow(clippy::neg_cmp_op_on_partial_ord, reason = "`!(x > 0.0)` rejects NaN along with the values out of range")]
+    pub fn validate_section(&self) -> crate::util::validate::FieldCheck {
+        self.validate().map_err(|e| ("spacemouse.axis_map", e.to_string()))?;
+        if !(self.full_scale > 0.0) {
+            return Err(("spacemouse.full_scale", format!("must be positive, got {}", self.full_scale)));
+        }
+        if !(0.0..1.0).contains(&self.dead_band) {
+            return Err(("spacemouse.dead_band", format!("must be in [0, 1), got {}", self.dead_band)));
+        }
+        Ok(())
+    }
+}
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -7,7 +7,8 @@ use std::sync::Arc;
 
 use burn::tensor::Device;
 
-use crate::actor::{self, ActionMode, SacPolicy};
+use crate::rl::transitions;
+use crate::training::actor::{ActionMode, SacPolicy};
 use crate::config::Config;
 use crate::pact::{self, progress::ProgressModel};
 use crate::recording::StepRecord;
@@ -45,9 +46,9 @@ pub(super) fn act(
     start: ActorStart,
     should_stop: &dyn Fn() -> bool,
 ) -> Result<bool, TrainError> {
-    let (env, expert) = crate::robot::make_env(config)?;
+    let (env, expert) = crate::world::make_env(config)?;
     let mut env = PixelEnv::wrap(env, start.pixel_encoder.as_ref())?;
-    let mut operator = crate::robot::make_operator(config, expert, Mode::Supervise)?;
+    let mut operator = crate::world::make_operator(config, expert, Mode::Supervise)?;
     let policies = link.policies();
     let first = policies.borrow().clone();
     let mut policy = SacPolicy::new(first, start.device, ActionMode::Sample)
@@ -64,7 +65,7 @@ pub(super) fn act(
         let mut failure: Option<TrainError> = None;
         let mut on_step = |step: &StepRecord| {
             if failure.is_none()
-                && let Err(e) = link.send(Upward::Transition(actor::transition(step)))
+                && let Err(e) = link.send(Upward::Transition(transitions::transition(step)))
             {
                 failure = Some(e);
             }
@@ -102,11 +103,11 @@ mod tests {
     use tokio::sync::watch;
 
     use super::{ActorStart, act};
-    use crate::actor::AGENT_ACTION_DIM;
+    use crate::env::action::AGENT_ACTION_DIM;
     use crate::config::Config;
     use crate::env::Env;
-    use crate::env::sim::SimEnv;
-    use crate::learner::{Learner, PolicySnapshot};
+    use crate::world::sim::SimEnv;
+    use crate::training::learner::{Learner, PolicySnapshot};
     use crate::pact::progress::ProgressModel;
     use crate::recording::StepRecord;
     use crate::training::TrainError;
@@ -155,11 +156,11 @@ mod tests {
     fn setup(dir: &std::path::Path) -> (Config, ProgressModel, Recorder, ActorStart) {
         let mut config = Config::default();
         config.training.max_env_steps = 150;
-        let demos = crate::demos::record(&config, &dir.join("demos.mcap"), false, 2, 6, &mut |_, _, _| {}, &|| false).unwrap().episodes;
+        let demos = crate::training::demos::record(&config, &dir.join("demos.mcap"), false, 2, 6, &mut |_, _, _| {}, &|| false).unwrap().episodes;
         let steps: Vec<&[StepRecord]> = demos.iter().map(|e| e.steps.as_slice()).collect();
         let mut progress = config.pact.progress.clone();
         progress.train_steps = 20;
-        let device = crate::device::cpu();
+        let device = crate::nn::device::cpu();
         let model = ProgressModel::train(&steps, &progress, config.sac.gamma, 1, &device).unwrap();
         let (env, _) = SimEnv::with_expert(&config).unwrap();
         let learner = Learner::new(&config, env.spec().state_dim(), AGENT_ACTION_DIM, &[], &device).unwrap();

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use crate::config::Config;
-use crate::demos;
+use crate::training::demos;
 use crate::pact::progress::{ProgressError, ProgressModel};
 use crate::recording::{self, Episode};
 use crate::rollout::derive_seed;
@@ -54,7 +54,7 @@ pub(super) fn demonstrations(
         return Err(TrainError::Demos("no successful demonstration episodes".into()));
     }
     let transitions: usize = episodes.iter().map(|e| e.steps.len()).sum();
-    observer.on_message(&format!("{}, {} in the demo buffer", crate::plural::count(episodes.len(), "demonstration"), crate::plural::count(transitions, "transition")));
+    observer.on_message(&format!("{}, {} in the demo buffer", crate::util::plural::count(episodes.len(), "demonstration"), crate::util::plural::count(transitions, "transition")));
     Ok((episodes, path))
 }
 
@@ -97,8 +97,8 @@ pub(super) fn progress_model(
     let r = &model.meta.report;
     observer.on_message(&format!(
         "progress model trained on {} ({}): loss {:.4} -> {:.4} -> {}",
-        crate::plural::count(r.episodes, "demo"),
-        crate::plural::count(r.transitions, "step"),
+        crate::util::plural::count(r.episodes, "demo"),
+        crate::util::plural::count(r.transitions, "step"),
         r.initial_loss,
         r.final_loss,
         own.display()
@@ -120,7 +120,13 @@ pub(super) fn pixel_encoder(settings: &TrainSettings, demos: &mut [Episode], obs
     let started = Instant::now();
     let encoder = match vision.policy_features {
         PolicyFeatures::Keypoints => {
-            let pretrained = pretrain::cached_or_pretrain(vision, &settings.device, &mut |line| observer.on_message(line), should_stop).map_err(|error| match error {
+            let pretrained = pretrain::cached_or_pretrain(
+                vision,
+                &settings.device,
+                &mut |task, vision, seed| crate::training::demos::film(task, vision, seed, should_stop),
+                &mut |line| observer.on_message(line),
+                should_stop,
+            ).map_err(|error| match error {
                 pretrain::PretrainError::Keypoints { source: KeypointError::Interrupted { step }, camera } => {
                     TrainError::InterruptedBeforeTraining(format!("while pretraining the {camera} camera's keypoints (step {step}); nothing was cached"))
                 }
@@ -155,8 +161,8 @@ fn record_demos(config: &Config, path: &Path, observer: &mut dyn TrainObserver, 
     std::fs::rename(&partial, path).map_err(io_error(path))?;
     observer.on_message(&format!(
         "recorded {} in {} -> {}",
-        crate::plural::count(demos.episodes.len(), "demonstration"),
-        crate::plural::count(demos.attempts, "attempt"),
+        crate::util::plural::count(demos.episodes.len(), "demonstration"),
+        crate::util::plural::count(demos.attempts, "attempt"),
         path.display()
     ));
     Ok(demos.episodes)

@@ -12,9 +12,9 @@ use std::sync::atomic::{AtomicU64, Ordering};
 
 use tokio::sync::{mpsc, watch};
 
-use crate::actor;
-use crate::learner::{Learner, PolicySnapshot};
-use crate::replay::Transition;
+use crate::rl::transitions;
+use crate::training::learner::{Learner, PolicySnapshot};
+use crate::rl::replay::Transition;
 
 use super::link::{FinishedEpisode, Upward};
 use super::run::Run;
@@ -100,7 +100,7 @@ impl<'a> LearnerLoop<'a> {
             learner.annotate(annotation);
         }
         learner.penalise_takeovers(&episode.steps);
-        let transitions: Vec<Transition> = episode.steps.iter().map(actor::transition).collect();
+        let transitions: Vec<Transition> = episode.steps.iter().map(transitions::transition).collect();
         let profile = learner.q_profile(&transitions);
         let bias = Learner::critic_bias(&profile, &transitions, annotation.as_ref());
         // The report draws Q against G_t on intervention-containing successful episodes (the

@@ -15,11 +15,11 @@ use std::sync::atomic::{AtomicU64, Ordering};
 
 use tokio::sync::{mpsc, watch};
 
-use crate::learner::PolicySnapshot;
+use crate::training::learner::PolicySnapshot;
 use crate::pact::EpisodeAnnotation;
 use crate::recording::Episode;
-use crate::replay::Transition;
-use crate::safety::SafetyCounts;
+use crate::rl::replay::Transition;
+use crate::robot::safety::SafetyCounts;
 
 use super::TrainError;
 use super::learner_loop::LearnerLoop;

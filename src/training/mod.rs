@@ -14,12 +14,20 @@
 //! curve), checkpoints every `checkpoint_interval_env_steps` and at the end (or on stop), and a
 //! final evaluation on seeds the run never trained on.
 
+pub mod actor;
 mod actor_loop;
+pub mod checkpoint;
+pub mod demos;
+pub mod evaluation;
 pub mod grpc;
 mod inputs;
+pub mod learner;
 mod learner_loop;
 pub mod link;
+pub mod memory;
+pub mod metrics;
 mod run;
+pub mod run_dir;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -30,20 +38,21 @@ use burn::tensor::Device;
 use serde::Serialize;
 use tokio::sync::{mpsc, watch};
 
-use crate::actor::{self, AGENT_ACTION_DIM};
-use crate::checkpoint;
+use crate::env::action::AGENT_ACTION_DIM;
+use crate::rl::transitions;
+
 use crate::config::Config;
-use crate::env::sim::SimEnv;
+use crate::world::sim::SimEnv;
 use crate::env::{Env, ROBOT_STATE_DIM};
-use crate::evaluation::{EvalError, EvalOutputs, EvalReport, EvalSeeds, evaluate};
-use crate::learner::{Learner, PolicySnapshot};
-use crate::metrics::MetricsLog;
+use crate::training::evaluation::{EvalError, EvalOutputs, EvalReport, EvalSeeds, evaluate};
+use crate::training::learner::{Learner, PolicySnapshot};
+use crate::training::metrics::MetricsLog;
 use crate::pact::progress::{ProgressError, ProgressModel};
 use crate::pact::Algo;
 use crate::recording::{self, RecordingWriter, RunHeader};
-use crate::replay::Transition;
+use crate::rl::replay::Transition;
 use crate::rollout::RolloutError;
-use crate::run_dir::{Claim, Provenance, RunDir, Source, fresh_path};
+use crate::training::run_dir::{Claim, Provenance, RunDir, Source, fresh_path};
 use crate::vision::ObservationMode;
 
 use actor_loop::ActorStart;
@@ -100,21 +109,21 @@ pub enum TrainError {
     #[error("evaluation: {0}")]
     Eval(#[from] EvalError),
     #[error(transparent)]
-    Demo(#[from] crate::demos::DemoError),
+    Demo(#[from] crate::training::demos::DemoError),
     #[error(transparent)]
     Recording(#[from] recording::RecordingError),
     #[error(transparent)]
-    Replay(#[from] crate::replay::ReplayError),
+    Replay(#[from] crate::rl::replay::ReplayError),
     #[error(transparent)]
-    Learner(#[from] crate::learner::StepError),
+    Learner(#[from] crate::training::learner::StepError),
     #[error(transparent)]
     Checkpoint(#[from] checkpoint::CheckpointError),
     #[error(transparent)]
     Progress(#[from] ProgressError),
     #[error(transparent)]
-    RunDir(#[from] crate::run_dir::RunDirError),
+    RunDir(#[from] crate::training::run_dir::RunDirError),
     #[error(transparent)]
-    Memory(#[from] crate::memory::MemoryError),
+    Memory(#[from] crate::training::memory::MemoryError),
     #[error(transparent)]
     Pixels(#[from] crate::vision::observation::PixelError),
     #[error(transparent)]
@@ -217,8 +226,8 @@ pub fn train(settings: &TrainSettings, observer: &mut dyn TrainObserver, should_
     let state_dim = if pixels { ROBOT_STATE_DIM + config.vision.policy_feature_dim() } else { env.spec().state_dim() };
     // Before anything is recorded: a run the machine cannot hold is refused now, not killed
     // for memory hours in.
-    if let Some(available) = crate::memory::available_bytes() {
-        crate::memory::MemoryPlan::of(&config, state_dim, AGENT_ACTION_DIM).check(available)?;
+    if let Some(available) = crate::training::memory::available_bytes() {
+        crate::training::memory::MemoryPlan::of(&config, state_dim, AGENT_ACTION_DIM).check(available)?;
     }
     // A resume trains on the demonstrations and progress model the run started with: the
     // recorded ones unless others are named, and those are checked against the record.
@@ -230,7 +239,7 @@ pub fn train(settings: &TrainSettings, observer: &mut dyn TrainObserver, should_
     // pixel states, comes from the checkpoint alone.
     let demos: Vec<Transition> = match (pixels, &settings.resume) {
         (true, Some(_)) => Vec::new(),
-        _ => demo_episodes.iter().flat_map(|e| e.steps.iter().map(actor::transition)).collect(),
+        _ => demo_episodes.iter().flat_map(|e| e.steps.iter().map(transitions::transition)).collect(),
     };
     let given_progress = settings
         .progress_model
@@ -256,8 +265,8 @@ pub fn train(settings: &TrainSettings, observer: &mut dyn TrainObserver, should_
             if dropped > 0 {
                 observer.on_message(&format!(
                     "dropped {} past the checkpoint ({}) from {}",
-                    crate::plural::count(dropped, "metrics row"),
-                    crate::plural::count(state.env_steps, "env step"),
+                    crate::util::plural::count(dropped, "metrics row"),
+                    crate::util::plural::count(state.env_steps, "env step"),
                     metrics_path.display()
                 ));
             }
@@ -275,13 +284,13 @@ pub fn train(settings: &TrainSettings, observer: &mut dyn TrainObserver, should_
         observer.on_message(&format!(
             "resumed from {} at {}, {}, {}",
             resume.display(),
-            crate::plural::count(state.env_steps, "env step"),
-            crate::plural::count(state.episodes, "episode"),
-            crate::plural::count(state.learner_steps, "learner step")
+            crate::util::plural::count(state.env_steps, "env step"),
+            crate::util::plural::count(state.episodes, "episode"),
+            crate::util::plural::count(state.learner_steps, "learner step")
         ));
     }
     let episodes_path = fresh_path(&settings.run_dir, "episodes", Some("mcap"));
-    let header = RunHeader::new("train", &config, &pixel_encoder.as_ref().map_or_else(|| env.spec().clone(), |e| e.env_spec(env.spec())));
+    let header = RunHeader::new("train", config.to_toml(), &pixel_encoder.as_ref().map_or_else(|| env.spec().clone(), |e| e.env_spec(env.spec())));
     let mut episodes_log = RecordingWriter::create(&episodes_path, &header, false)?;
     episodes_log.set_scene(env.body_shapes())?;
     let mut run = Run::open(&config, &settings.run_dir, metrics, episodes_log, progress, receipts)?;
@@ -319,7 +328,7 @@ pub fn train(settings: &TrainSettings, observer: &mut dyn TrainObserver, should_
     let final_eval = if stopped || config.training.final_eval_episodes == 0 {
         None
     } else {
-        observer.on_message(&format!("evaluating on {}", crate::plural::count(config.training.final_eval_episodes, "held-out seed")));
+        observer.on_message(&format!("evaluating on {}", crate::util::plural::count(config.training.final_eval_episodes, "held-out seed")));
         let report = final_test(&config, &learner.deployed_snapshot(), should_stop)?;
         stopped |= report.is_none();
         if let Some(report) = &report {
@@ -334,7 +343,7 @@ pub fn train(settings: &TrainSettings, observer: &mut dyn TrainObserver, should_
                 "evaluating the best checkpoint ({:.0}% on validation seeds at {} env steps) on the same {}",
                 100.0 * best.validation_success_rate,
                 best.env_steps,
-                crate::plural::count(config.training.final_eval_episodes, "held-out seed")
+                crate::util::plural::count(config.training.final_eval_episodes, "held-out seed")
             ));
             let mut best_learner = Learner::new(&config, state_dim, AGENT_ACTION_DIM, &[], &settings.device)?;
             checkpoint::load(&run.best_dir, &mut best_learner)?;

@@ -11,17 +11,17 @@ use std::time::Instant;
 
 use serde::Serialize;
 
-use crate::checkpoint::{self, CheckpointState};
+use crate::training::checkpoint::{self, CheckpointState};
 use crate::config::Config;
-use crate::evaluation::{EvalError, EvalOutputs, EvalReport, EvalSeeds, evaluate};
-use crate::learner::{CriticBias, Learner, PolicySnapshot, QProfile};
-use crate::metrics::MetricsLog;
+use crate::training::evaluation::{EvalError, EvalOutputs, EvalReport, EvalSeeds, evaluate};
+use crate::training::learner::{CriticBias, Learner, PolicySnapshot, QProfile};
+use crate::training::metrics::MetricsLog;
 use crate::pact::EpisodeAnnotation;
 use crate::pact::segments::SegmentKind;
 use crate::recording::{Episode, EpisodeSummary, RecordingWriter};
 use crate::rollout::{RolloutError, split_episode_index};
-use crate::safety::SafetyCounts;
-use crate::sac::UpdateMetrics;
+use crate::robot::safety::SafetyCounts;
+use crate::rl::sac::UpdateMetrics;
 
 use super::{Milestone, TrainError, TrainObserver, io_error};
 
@@ -135,7 +135,7 @@ impl EpisodeDiagnostics {
             d.segments = a.segments.len() as u32;
             d.preference_pairs = a.pairs.len() as u32;
             for s in &a.segments {
-                d.segment_lengths.push(s.segment.len() as u32);
+                d.segment_lengths.push(s.segment.steps() as u32);
                 d.segment_windows.push([s.segment.start as u32, s.segment.end as u32, s.segment.intervention_step as u32]);
                 match s.segment.kind {
                     SegmentKind::Recovered => d.recovered_segments += 1,
@@ -446,7 +446,7 @@ impl Run {
             "eval at {} env steps: success {:.0}% over {}{online}",
             point.env_steps,
             100.0 * point.report.success_rate,
-            crate::plural::count(point.report.episodes, "held-out episode")
+            crate::util::plural::count(point.report.episodes, "held-out episode")
         ));
         let metrics_path = self.metrics.path().to_path_buf();
         self.metrics.write("eval_curve", &point).map_err(io_error(&metrics_path))?;

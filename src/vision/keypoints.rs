@@ -30,8 +30,8 @@ use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 use serde::{Deserialize, Serialize};
 
-use crate::sac::networks::linear;
-use crate::sac::scalar;
+use crate::nn::linear;
+use crate::nn::scalar;
 use crate::vision::inference::gemm_accumulate;
 
 /// Residual blocks of the frozen ResNet-10 before the keypoint head (its second stage).

@@ -13,13 +13,10 @@
 //!   fitted on demonstration frames (what makes the heads and the replay affordable on a CPU);
 //! - [`observation`]: the policy's pixel observations: the fitted frozen encoder from frames to
 //!   the state vector's image part, and the env wrapper that adds them to every observation;
-//! - [`pooling`]: HIL-SERL's learned spatial-embedding pooling and bottleneck per camera, and
-//!   the proprioception projection: the trainable heads over the frozen backbone.
 
 pub mod inference;
 pub mod keypoints;
 pub mod observation;
-pub mod pooling;
 pub mod pretrain;
 pub mod projection;
 pub mod resnet;
@@ -29,6 +26,11 @@ use serde::{Deserialize, Serialize};
 
 use crate::camera::CameraName;
 use crate::recording::images::FrameRecording;
+
+
+/// The seed of the pixel progress model's frozen ResNet-18 when no weights are given
+/// (torchvision's initialisation, seeded): the same network every time it is built.
+pub const PIXEL_ENCODER_SEED: u64 = 18;
 
 /// What the learned models observe.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -191,7 +193,7 @@ impl VisionConfig {
     pub fn progress_backbone(&self) -> observation::BackboneSource {
         match &self.progress_encoder_weights {
             Some(path) => observation::BackboneSource::Weights { path: path.clone(), layout: resnet::ResNetLayout::Torchvision },
-            None => observation::BackboneSource::Seeded { seed: crate::pact::progress::PIXEL_ENCODER_SEED },
+            None => observation::BackboneSource::Seeded { seed: PIXEL_ENCODER_SEED },
         }
     }
 

@@ -471,7 +471,7 @@ impl Env for PixelEnv {
         self.inner.reset_summary()
     }
 
-    fn safety_counts(&self) -> Option<crate::safety::SafetyCounts> {
+    fn safety_counts(&self) -> Option<crate::robot::safety::SafetyCounts> {
         self.inner.safety_counts()
     }
 
@@ -505,7 +505,7 @@ mod tests {
     use super::*;
     use crate::config::Config;
     use crate::env::ROBOT_STATE_DIM;
-    use crate::env::sim::SimEnv;
+    use crate::world::sim::SimEnv;
 
     const SIZE_PX: u32 = 64;
 
@@ -604,7 +604,7 @@ mod tests {
         let encoder = fitted(&config);
         let (mut env, expert) = SimEnv::with_expert(&config).unwrap();
         env.attach_cameras(&CameraName::ALL, SIZE_PX).unwrap();
-        let mut operator = crate::robot::make_operator(&config, expert, crate::teleop::scripted::Mode::Demonstrate).unwrap();
+        let mut operator = crate::world::make_operator(&config, expert, crate::teleop::scripted::Mode::Demonstrate).unwrap();
         let mut episode = crate::rollout::run_episode(&mut env, None, Some(operator.as_mut()), 0, 3, &|| false).unwrap();
         assert!(episode.steps.len() > 2);
         let recorded = episode.steps.clone();

@@ -25,13 +25,8 @@ use rand::rngs::StdRng;
 use serde::{Deserialize, Serialize};
 
 use crate::camera::CameraName;
-use crate::config::Config;
-use crate::env::Env;
-use crate::env::sim::SimEnv;
-use crate::policy::RandomPolicy;
-use crate::rollout::{derive_seed, run_episode};
+use crate::rollout::derive_seed;
 use crate::task::TaskName;
-use crate::teleop::scripted::Mode;
 use crate::vision::VisionConfig;
 use crate::vision::keypoints::{self, KEYPOINT_MAP_BLOCKS, KeypointConfig, KeypointData, KeypointError, KeypointHead, KeypointNet, KeypointTrainReport};
 use crate::vision::observation::BackboneSource;
@@ -142,8 +137,21 @@ pub fn map_size(image_size_px: u32) -> usize {
     ResNetConfig::RESNET10.stage_output_size(image_size_px as usize, KEYPOINT_MAP_BLOCKS)
 }
 
+/// Films one task for pretraining, with `vision`'s cameras at its frame size: every step's
+/// frames (the first observation's and each step's) of the task's demonstrations and
+/// random-policy rollouts (`vision.pretrain`'s counts), the episodes seeded from the seed given.
+/// It runs episodes in a world, which this layer cannot build: the caller supplies it
+/// (`training::demos::film`).
+pub type Film<'a> = dyn FnMut(TaskName, &VisionConfig, u64) -> Result<Vec<crate::env::Frames>, String> + 'a;
+
 /// Films the tasks and trains one head per camera.
-pub fn pretrain(vision: &VisionConfig, device: &Device, log: &mut dyn FnMut(&str), should_stop: &dyn Fn() -> bool) -> Result<(PretrainMeta, CameraNets), PretrainError> {
+pub fn pretrain(
+    vision: &VisionConfig,
+    device: &Device,
+    film: &mut Film,
+    log: &mut dyn FnMut(&str),
+    should_stop: &dyn Fn() -> bool,
+) -> Result<(PretrainMeta, CameraNets), PretrainError> {
     let started = Instant::now();
     let key = PretrainKey::of(vision);
     let backbone = key.backbone.build(ResNetConfig::RESNET10)?.truncated(KEYPOINT_MAP_BLOCKS);
@@ -152,7 +160,7 @@ pub fn pretrain(vision: &VisionConfig, device: &Device, log: &mut dyn FnMut(&str
     let mut frames_per_task = Vec::new();
     for (index, &task) in key.pretrain.tasks.iter().enumerate() {
         let filming = Instant::now();
-        let episodes = film(task, vision, derive_seed(key.pretrain.seed, 0xE4C0 + index as u64), should_stop)?;
+        let episodes = film(task, vision, derive_seed(key.pretrain.seed, 0xE4C0 + index as u64)).map_err(|e| PretrainError::Env(format!("{task}: {e}")))?;
         let mut count = 0;
         for (camera_index, &camera) in vision.cameras.iter().enumerate() {
             let frames: Vec<&[u8]> = episodes.iter().flat_map(|frames| frames.iter().filter(|(c, _)| *c == camera).map(|(_, f)| f.rgb.as_slice())).collect();
@@ -186,33 +194,6 @@ pub fn pretrain(vision: &VisionConfig, device: &Device, log: &mut dyn FnMut(&str
     }
     let meta = PretrainMeta { key, frames_per_task, reports, seconds: started.elapsed().as_secs_f64() };
     Ok((meta, CameraNets { cameras: nets }))
-}
-
-/// Every step's frames (the first observation's and each step's) of `task`'s demonstrations and
-/// random-policy rollouts.
-fn film(task: TaskName, vision: &VisionConfig, seed: u64, should_stop: &dyn Fn() -> bool) -> Result<Vec<crate::env::Frames>, PretrainError> {
-    let env_error = |e: &dyn std::fmt::Display| PretrainError::Env(format!("{task}: {e}"));
-    let mut config = Config::for_task(task).map_err(|e| env_error(&e))?;
-    config.vision.cameras = vision.cameras.clone();
-    config.vision.image_size_px = vision.image_size_px;
-    let pretrain = &vision.pretrain;
-    let mut frames = Vec::new();
-    for (mode, episodes) in [(Mode::Demonstrate, pretrain.demos_per_task), (Mode::Supervise, pretrain.rollouts_per_task)] {
-        let (mut env, expert) = SimEnv::with_expert(&config).map_err(|e| env_error(&e))?;
-        env.attach_cameras(&vision.cameras, vision.image_size_px).map_err(|e| env_error(&e))?;
-        let mut operator = crate::robot::make_operator(&config, expert, mode).map_err(|e| env_error(&e))?;
-        let mut policy = RandomPolicy::new();
-        for episode in 0..episodes {
-            let episode_seed = derive_seed(seed, (mode == Mode::Supervise) as u64 * 1_000_000 + episode as u64);
-            let policy = (mode == Mode::Supervise).then_some(&mut policy as &mut dyn crate::policy::Policy);
-            let recorded = run_episode(&mut env, policy, Some(operator.as_mut()), episode as u64, episode_seed, should_stop).map_err(|e| env_error(&e))?;
-            frames.extend(recorded.steps.iter().map(|s| s.frames.clone()));
-            if let Some(last) = recorded.steps.last() {
-                frames.push(last.next_frames.clone());
-            }
-        }
-    }
-    Ok(frames)
 }
 
 /// Writes `nets` and `meta` as the entry `dir` (replacing one there), whole or not at all.
@@ -285,7 +266,13 @@ pub fn entry_dir(root: &Path, vision: &VisionConfig) -> PathBuf {
 }
 
 /// The cached heads for `vision`, else pretrained now and cached (`log` hears which).
-pub fn cached_or_pretrain(vision: &VisionConfig, device: &Device, log: &mut dyn FnMut(&str), should_stop: &dyn Fn() -> bool) -> Result<Pretrained, PretrainError> {
+pub fn cached_or_pretrain(
+    vision: &VisionConfig,
+    device: &Device,
+    film: &mut Film,
+    log: &mut dyn FnMut(&str),
+    should_stop: &dyn Fn() -> bool,
+) -> Result<Pretrained, PretrainError> {
     let dir = entry_dir(&cache_root(vision)?, vision);
     if dir.join(META_FILE).is_file() {
         let pretrained = load(&dir)?;
@@ -296,7 +283,7 @@ pub fn cached_or_pretrain(vision: &VisionConfig, device: &Device, log: &mut dyn 
         log(&format!("{} was made from another key (a digest collision); pretraining again", dir.display()));
     }
     log(&format!("pretraining the keypoint encoder once on simulated frames of {} tasks -> {}", vision.pretrain.tasks.len(), dir.display()));
-    let (meta, nets) = pretrain(vision, device, log, should_stop)?;
+    let (meta, nets) = pretrain(vision, device, film, log, should_stop)?;
     save(&dir, &meta, &nets)?;
     log(&format!("pretrained in {:.1} s", meta.seconds));
     load(&dir)

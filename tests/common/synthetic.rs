@@ -4,11 +4,11 @@
 //! target itself, and not every includer uses every function).
 #![allow(dead_code)]
 
-use pact::learner::Learner;
+use pact::training::learner::Learner;
 use pact::pact::preference::{PreferencePair, takeover_id};
 use pact::pact::segments::{Segment, SegmentKind};
 use pact::pact::{EpisodeAnnotation, LabelledSegment};
-use pact::replay::Transition;
+use pact::rl::replay::Transition;
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 

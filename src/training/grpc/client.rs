@@ -29,9 +29,9 @@ use tonic::service::interceptor::InterceptedService;
 use tonic::transport::{Channel, Endpoint};
 use tonic::{Code, Request, Status};
 
-use crate::actor::AGENT_ACTION_DIM;
+use crate::env::action::AGENT_ACTION_DIM;
 use crate::config::Config;
-use crate::learner::{Learner, PolicySnapshot};
+use crate::training::learner::{Learner, PolicySnapshot};
 use crate::robot::Robot;
 use crate::rollout::split_episode_index;
 use crate::training::TrainError;
@@ -470,7 +470,7 @@ impl RemoteEnd<'_> {
         if (self.should_stop)() {
             return true;
         }
-        tracing::warn!("the learner is unreachable ({}): paused, {} spooled", status.message(), crate::plural::count(self.spool.len(), "episode"));
+        tracing::warn!("the learner is unreachable ({}): paused, {} spooled", status.message(), crate::util::plural::count(self.spool.len(), "episode"));
         backoff.wait(self.should_stop);
         false
     }
@@ -510,7 +510,7 @@ impl RemoteEnd<'_> {
         let deadline = Instant::now() + FINAL_CHECKPOINT_WAIT;
         let mut backoff = Backoff::new(self.timing);
         if self.spool.len() > 0 {
-            tracing::info!("the run is done at {}; waiting for the learner's final checkpoint ({} spooled)", crate::plural::count(self.env_steps, "env step"), crate::plural::count(self.spool.len(), "episode"));
+            tracing::info!("the run is done at {}; waiting for the learner's final checkpoint ({} spooled)", crate::util::plural::count(self.env_steps, "env step"), crate::util::plural::count(self.spool.len(), "episode"));
         }
         while Instant::now() < deadline && !(self.should_stop)() && self.spool.len() > 0 {
             match self.rejoin(None)? {
@@ -534,7 +534,7 @@ impl RemoteEnd<'_> {
                         "the learner is unreachable ({}) before its final checkpoint: retrying for up to {:.0} s, {} spooled",
                         status.message(),
                         deadline.saturating_duration_since(Instant::now()).as_secs_f64(),
-                        crate::plural::count(self.spool.len(), "episode")
+                        crate::util::plural::count(self.spool.len(), "episode")
                     );
                     backoff.wait(self.should_stop);
                 }

@@ -16,9 +16,9 @@ use std::time::{Duration, Instant};
 
 use tokio::sync::{mpsc, watch};
 
-use crate::actor;
+use crate::rl::transitions;
 use crate::config::Config;
-use crate::learner::PolicySnapshot;
+use crate::training::learner::PolicySnapshot;
 use crate::pact::progress::ProgressModel;
 use crate::recording::Episode;
 use crate::rollout::actor_episode_index;
@@ -78,7 +78,7 @@ pub fn in_process(config: &Config, episode: &Episode, snapshot: &PolicySnapshot,
     for n in 0..episodes {
         let episode = as_episode(episode, 0, n);
         for step in &episode.steps {
-            sender.blocking_send(Upward::Transition(actor::transition(step))).expect("the counting learner runs");
+            sender.blocking_send(Upward::Transition(transitions::transition(step))).expect("the counting learner runs");
         }
         sender.blocking_send(Upward::Episode(Box::new(FinishedEpisode { episode, annotation: None, safety: None }))).expect("the counting learner runs");
     }
@@ -162,7 +162,7 @@ pub fn over_grpc(config: &Config, progress: ProgressModel, episode: &Episode, sn
         spool_dir: std::env::temp_dir().join(format!("pact-link-measurement-{}", std::process::id())),
         spool_max_episodes: 1,
         timing,
-        device: crate::device::cpu(),
+        device: crate::nn::device::cpu(),
     };
     let client = {
         let _entered = runtime.enter();
@@ -232,10 +232,10 @@ pub fn over_grpc(config: &Config, progress: ProgressModel, episode: &Episode, sn
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::actor::AGENT_ACTION_DIM;
+    use crate::env::action::AGENT_ACTION_DIM;
     use crate::env::Env;
-    use crate::env::sim::SimEnv;
-    use crate::learner::Learner;
+    use crate::world::sim::SimEnv;
+    use crate::training::learner::Learner;
 
     /// Both measurements deliver every episode and every policy version (what the bench
     /// divides by), over a real server and client for gRPC.
@@ -243,10 +243,10 @@ mod tests {
     fn both_links_deliver_every_episode_and_policy_version() {
         let mut config = Config::default();
         config.sac.hidden_dims = vec![16, 16];
-        let device = crate::device::cpu();
+        let device = crate::nn::device::cpu();
         let (mut env, expert) = SimEnv::with_expert(&config).unwrap();
         let mut operator = crate::teleop::scripted::ScriptedOperator::new(config.operator.clone(), crate::teleop::scripted::Mode::Supervise, expert);
-        let mut policy = crate::policy::ScriptedPolicy::Random.build();
+        let mut policy = crate::rollout::policy::ScriptedPolicy::Random.build();
         let episode = crate::rollout::run_episode(&mut env, Some(policy.as_mut()), Some(&mut operator), 0, 5, &|| false).unwrap();
         let snapshot = Learner::new(&config, env.spec().state_dim(), AGENT_ACTION_DIM, &[], &device).unwrap().snapshot();
         let mut progress_config = config.pact.progress.clone();

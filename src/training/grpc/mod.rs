@@ -29,9 +29,10 @@ use serde::{Deserialize, Serialize};
 
 use crate::camera::{CameraName, Frame};
 use crate::env::bodies::{self, BodyPoses};
-use crate::learner::{Normalizer, PolicySnapshot};
+use crate::nn::Normalizer;
+use crate::training::learner::PolicySnapshot;
 use crate::recording::{Episode, EpisodeSummary, PoseRecord, StepRecord, images};
-use crate::safety::SafetyCounts;
+use crate::robot::safety::SafetyCounts;
 
 /// The generated messages, client and server of `link.proto`.
 pub mod proto {
@@ -247,16 +248,16 @@ fn token_matches(presented: Option<&str>, token: &str) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::actor::AGENT_ACTION_DIM;
+    use crate::env::action::AGENT_ACTION_DIM;
     use crate::config::Config;
     use crate::env::Env;
-    use crate::env::sim::SimEnv;
-    use crate::learner::Learner;
+    use crate::world::sim::SimEnv;
+    use crate::training::learner::Learner;
 
     fn episode() -> Episode {
         let config = Config::default();
         let (mut env, _) = SimEnv::with_expert(&config).unwrap();
-        let mut policy = crate::policy::ScriptedPolicy::Random.build();
+        let mut policy = crate::rollout::policy::ScriptedPolicy::Random.build();
         crate::rollout::run_episode(&mut env, Some(policy.as_mut()), None, 3, 11, &|| false).unwrap()
     }
 
@@ -341,7 +342,7 @@ mod tests {
     #[test]
     fn a_policy_crosses_into_a_fresh_actor_and_a_mismatched_one_is_refused() {
         let config = Config::default();
-        let device = crate::device::cpu();
+        let device = crate::nn::device::cpu();
         let (env, _) = SimEnv::with_expert(&config).unwrap();
         let dim = env.spec().state_dim();
         let trained = Learner::new(&config, dim, AGENT_ACTION_DIM, &[], &device).unwrap().snapshot();

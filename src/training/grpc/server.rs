@@ -22,9 +22,10 @@ use tokio::sync::{Mutex, mpsc, oneshot, watch};
 use tokio_stream::{Stream, StreamExt};
 use tonic::{Request, Response, Status};
 
-use crate::actor;
-use crate::config::{Config, PactConfig};
-use crate::learner::PolicySnapshot;
+use crate::rl::transitions;
+use crate::config::Config;
+use crate::pact::config::PactConfig;
+use crate::training::learner::PolicySnapshot;
 use crate::pact::{self, progress::ProgressModel};
 use crate::rollout::{actor_episode_index, split_episode_index};
 use crate::vision::observation::PixelEncoder;
@@ -316,7 +317,7 @@ impl Shared {
         let Some(sender) = queue.as_ref() else { return Ok(self.ack(actor, false)) };
         let gone = || Status::unavailable("the learner is stopping");
         for step in &episode.steps {
-            sender.send(Upward::Transition(actor::transition(step))).await.map_err(|_| gone())?;
+            sender.send(Upward::Transition(transitions::transition(step))).await.map_err(|_| gone())?;
         }
         sender.send(Upward::Episode(Box::new(FinishedEpisode { episode, annotation, safety }))).await.map_err(|_| gone())?;
         let done = {

@@ -1,0 +1,160 @@
+//! Evaluation: the policy's mean action alone (no exploration, no operator) on held-out seeds,
+//! for `pact eval`, the periodic learning-curve points and the final report of `pact train`.
+//!
+//! Optional outputs: the episodes as a recording (with camera frames when cameras are on) and
+//! one camera's view as a GIF.
+
+use std::sync::Arc;
+
+use serde::Serialize;
+
+use crate::training::actor::{ActionMode, SacPolicy};
+use crate::camera::CameraName;
+use crate::vision::observation::PixelEnv;
+use crate::config::Config;
+use crate::env::EnvError;
+use crate::training::learner::PolicySnapshot;
+use crate::recording::video::GifWriter;
+use crate::recording::{RecordingError, RecordingWriter};
+use crate::rollout::{RolloutError, run_episode};
+use crate::rollout::{eval_seed, validation_seed};
+
+#[derive(Debug, thiserror::Error)]
+pub enum EvalError {
+    #[error(transparent)]
+    Env(#[from] EnvError),
+    #[error(transparent)]
+    Rollout(#[from] RolloutError),
+    #[error(transparent)]
+    Recording(#[from] RecordingError),
+    #[error("--video needs the env's cameras: {0}")]
+    Cameras(EnvError),
+}
+
+#[derive(Debug, Clone, Serialize, serde::Deserialize)]
+pub struct EvalReport {
+    pub episodes: usize,
+    pub successes: usize,
+    pub success_rate: f64,
+    pub mean_length: f64,
+    pub mean_success_length: f64,
+}
+
+/// Which held-out seeds an evaluation runs on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum EvalSeeds {
+    /// The periodic evaluations during training, which choose the best checkpoint.
+    Validation,
+    /// The final evaluation and `pact eval`: never used to choose anything.
+    Test,
+}
+
+impl EvalSeeds {
+    pub fn seed(self, master: u64, index: u64) -> u64 {
+        match self {
+            EvalSeeds::Validation => validation_seed(master, index),
+            EvalSeeds::Test => eval_seed(master, index),
+        }
+    }
+}
+
+/// Where an evaluation writes besides its report.
+#[derive(Default)]
+pub struct EvalOutputs<'a> {
+    /// Every episode, steps and summaries (and camera frames when cameras are on).
+    pub record: Option<&'a mut RecordingWriter>,
+    /// This camera's frames, every step of every episode.
+    pub video: Option<(&'a mut GifWriter, CameraName)>,
+}
+
+/// The cameras an evaluation attaches: the config's, plus the video's if it is not among them;
+/// none when nothing would keep their frames.
+fn cameras_wanted(config: &Config, outputs: &EvalOutputs) -> Vec<CameraName> {
+    let recorded = outputs.record.is_some() && config.vision.record_frames_every_steps > 0;
+    let mut cameras = if recorded { config.vision.cameras.clone() } else { Vec::new() };
+    if let Some((_, camera)) = &outputs.video
+        && !cameras.contains(camera)
+    {
+        cameras.push(*camera);
+    }
+    cameras
+}
+
+/// Runs `episodes` evaluation episodes of the snapshot's mean action.
+///
+/// Cameras: attached for a video (an env without them is an error) or for a recording that
+/// keeps frames (an env without them records the steps only, with a warning).
+pub fn evaluate(
+    config: &Config,
+    snapshot: &PolicySnapshot,
+    episodes: usize,
+    seeds: EvalSeeds,
+    mut outputs: EvalOutputs<'_>,
+    should_stop: &dyn Fn() -> bool,
+) -> Result<EvalReport, EvalError> {
+    // A pixel policy sees what it was trained on: its encoder's cameras and features.
+    let mut env = PixelEnv::wrap(crate::world::make_env(config)?.0, snapshot.pixel_encoder.as_ref())?;
+    let cameras = cameras_wanted(config, &outputs);
+    if !cameras.is_empty() {
+        match env.attach_cameras(&cameras, config.vision.image_size_px) {
+            Ok(()) => {}
+            Err(e) if outputs.video.is_some() => return Err(EvalError::Cameras(e)),
+            Err(e) => tracing::warn!("recording the evaluation without camera frames: {e}"),
+        }
+    }
+    if let Some(writer) = outputs.record.as_deref_mut() {
+        writer.set_scene(env.body_shapes())?;
+    }
+    let mut policy = SacPolicy::new(Arc::new(snapshot.clone()), snapshot.device.clone(), ActionMode::Mean);
+    let (mut successes, mut steps, mut success_steps) = (0usize, 0usize, 0usize);
+    for index in 0..episodes {
+        let episode = run_episode(env.as_mut(), Some(&mut policy), None, index as u64, seeds.seed(config.seed, index as u64), should_stop)?;
+        steps += episode.steps.len();
+        if episode.summary.success {
+            successes += 1;
+            success_steps += episode.steps.len();
+        }
+        if let Some(writer) = outputs.record.as_deref_mut() {
+            writer.write_episode(&episode.steps, &episode.summary)?;
+        }
+        if let Some((video, camera)) = outputs.video.as_mut() {
+            for step in &episode.steps {
+                if let Some((_, frame)) = step.frames.iter().find(|(c, _)| c == camera) {
+                    video.push(frame)?;
+                }
+            }
+            video.end_episode()?;
+        }
+    }
+    Ok(EvalReport {
+        episodes,
+        successes,
+        success_rate: successes as f64 / episodes.max(1) as f64,
+        mean_length: steps as f64 / episodes.max(1) as f64,
+        mean_success_length: success_steps as f64 / successes.max(1) as f64,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::env::Env;
+
+    #[test]
+    fn cameras_attach_only_for_what_keeps_frames() {
+        let mut config = Config::default();
+        let dir = tempfile::tempdir().unwrap();
+        let header = crate::recording::RunHeader::new("eval", config.to_toml(), crate::world::sim::SimEnv::new(&config).unwrap().spec());
+        let mut writer = RecordingWriter::create(&dir.path().join("e.mcap"), &header, false).unwrap();
+        let mut gif = GifWriter::create(&dir.path().join("e.gif"), 10.0, false).unwrap();
+        assert!(cameras_wanted(&config, &EvalOutputs::default()).is_empty());
+        assert_eq!(cameras_wanted(&config, &EvalOutputs { record: Some(&mut writer), video: None }), CameraName::ALL);
+        config.vision.record_frames_every_steps = 0;
+        assert!(cameras_wanted(&config, &EvalOutputs { record: Some(&mut writer), video: None }).is_empty());
+        let outputs = EvalOutputs { record: Some(&mut writer), video: Some((&mut gif, CameraName::Side)) };
+        assert_eq!(cameras_wanted(&config, &outputs), [CameraName::Side]);
+        config.vision.record_frames_every_steps = 1;
+        config.vision.cameras = vec![CameraName::Wrist];
+        assert_eq!(cameras_wanted(&config, &outputs), [CameraName::Wrist, CameraName::Side]);
+    }
+}
