@@ -29,7 +29,8 @@ fn main() {
     println!("cargo:rerun-if-env-changed=PACT_MUJOCO_LIB_DIR");
     println!("cargo:rerun-if-env-changed=PACT_MUJOCO_WHEEL");
 
-    let manifest_dir = PathBuf::from(env::var("CARGO_MANIFEST_DIR").expect("cargo sets CARGO_MANIFEST_DIR"));
+    let manifest_dir =
+        PathBuf::from(env::var("CARGO_MANIFEST_DIR").expect("cargo sets CARGO_MANIFEST_DIR"));
     let lib_dir = manifest_dir.join("target").join(format!("mujoco-{MUJOCO_VERSION}")).join("lib");
     let lib_path = lib_dir.join(LIB_NAME);
     println!("cargo:rerun-if-changed={}", lib_path.display());
@@ -57,7 +58,8 @@ fn main() {
 fn compile_link_protocol() {
     const PROTO: &str = "src/training/grpc/link.proto";
     println!("cargo:rerun-if-changed={PROTO}");
-    let descriptors = protox::compile([PROTO], ["src/training/grpc"]).unwrap_or_else(|e| panic!("pact build: {PROTO}: {e}"));
+    let descriptors = protox::compile([PROTO], ["src/training/grpc"])
+        .unwrap_or_else(|e| panic!("pact build: {PROTO}: {e}"));
     tonic_prost_build::configure()
         .compile_fds(descriptors)
         .unwrap_or_else(|e| panic!("pact build: generating the code of {PROTO}: {e}"));
@@ -69,7 +71,8 @@ fn install(lib_dir: &Path) -> Result<(), String> {
 
     if let Ok(dir) = env::var("PACT_MUJOCO_LIB_DIR") {
         let source = Path::new(&dir).join(LIB_NAME);
-        fs::copy(&source, &staging).map_err(|e| format!("PACT_MUJOCO_LIB_DIR: cannot copy {}: {e}", source.display()))?;
+        fs::copy(&source, &staging)
+            .map_err(|e| format!("PACT_MUJOCO_LIB_DIR: cannot copy {}: {e}", source.display()))?;
     } else {
         let wheel = match env::var("PACT_MUJOCO_WHEEL") {
             Ok(path) => PathBuf::from(path),
@@ -81,14 +84,19 @@ fn install(lib_dir: &Path) -> Result<(), String> {
     let digest = sha256(&staging)?;
     if digest != LIB_SHA256 {
         let _ = fs::remove_file(&staging);
-        return Err(format!("{LIB_NAME} has SHA-256 {digest}, expected {LIB_SHA256} (wrong or damaged file)"));
+        return Err(format!(
+            "{LIB_NAME} has SHA-256 {digest}, expected {LIB_SHA256} (wrong or damaged file)"
+        ));
     }
-    fs::rename(&staging, lib_dir.join(LIB_NAME)).map_err(|e| format!("cannot move {LIB_NAME} into place: {e}"))
+    fs::rename(&staging, lib_dir.join(LIB_NAME))
+        .map_err(|e| format!("cannot move {LIB_NAME} into place: {e}"))
 }
 
 fn download_wheel() -> Result<PathBuf, String> {
-    let out_dir = PathBuf::from(env::var("OUT_DIR").expect("cargo sets OUT_DIR")).join("mujoco-wheel");
-    fs::create_dir_all(&out_dir).map_err(|e| format!("cannot create {}: {e}", out_dir.display()))?;
+    let out_dir =
+        PathBuf::from(env::var("OUT_DIR").expect("cargo sets OUT_DIR")).join("mujoco-wheel");
+    fs::create_dir_all(&out_dir)
+        .map_err(|e| format!("cannot create {}: {e}", out_dir.display()))?;
     let output = Command::new("python3")
         .args(["-m", "pip", "download", "--no-deps", "--only-binary=:all:"])
         .args(["--platform", "manylinux_2_28_x86_64", "--python-version", "3.11"])
@@ -97,7 +105,9 @@ fn download_wheel() -> Result<PathBuf, String> {
         .arg("-d")
         .arg(&out_dir)
         .output()
-        .map_err(|e| format!("cannot run `python3 -m pip download` (is python3 with pip installed?): {e}"))?;
+        .map_err(|e| {
+            format!("cannot run `python3 -m pip download` (is python3 with pip installed?): {e}")
+        })?;
     if !output.status.success() {
         return Err(format!(
             "`python3 -m pip download mujoco=={MUJOCO_VERSION}` failed:\n{}",
@@ -125,7 +135,8 @@ fn extract_from_wheel(wheel: &Path, destination: &Path) -> Result<(), String> {
 }
 
 fn sha256(path: &Path) -> Result<String, String> {
-    let script = "import hashlib, sys\nprint(hashlib.sha256(open(sys.argv[1], 'rb').read()).hexdigest())\n";
+    let script =
+        "import hashlib, sys\nprint(hashlib.sha256(open(sys.argv[1], 'rb').read()).hexdigest())\n";
     run_python(script, &[path.as_os_str()]).map(|out| out.trim().to_string())
 }
 

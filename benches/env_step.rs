@@ -15,11 +15,11 @@ use std::hint::black_box;
 use std::time::Instant;
 
 use pact::config::Config;
-use pact::world::sim::SimEnv;
 use pact::env::{ACTION_DIM, Action, Env};
 use pact::rollout::run_episode;
 use pact::task::TaskName;
 use pact::teleop::scripted::{Mode, ScriptedOperator};
+use pact::world::sim::SimEnv;
 
 /// The same allocator as the binary, so the figures are the binary's.
 #[global_allocator]
@@ -42,8 +42,11 @@ fn measure(task: TaskName) -> (f64, f64, f64) {
     // A recorded demonstration to replay (grasps and contacts included).
     let mut operator = ScriptedOperator::new(config.operator.clone(), Mode::Demonstrate, expert);
     let demo = run_episode(&mut env, None, Some(&mut operator), 0, 0, &|| false).unwrap();
-    let demo_actions: Vec<Action> =
-        demo.steps.iter().map(|s| Action(<[f64; ACTION_DIM]>::try_from(&s.executed_action[..]).unwrap())).collect();
+    let demo_actions: Vec<Action> = demo
+        .steps
+        .iter()
+        .map(|s| Action(<[f64; ACTION_DIM]>::try_from(&s.executed_action[..]).unwrap()))
+        .collect();
     let hold = Action::ZERO;
 
     let (mut physics, mut env_hold, mut env_demo) = (Vec::new(), Vec::new(), Vec::new());
@@ -77,8 +80,13 @@ fn measure(task: TaskName) -> (f64, f64, f64) {
 
 fn main() {
     let substeps = Config::default().control.substeps();
-    println!("env_step benchmark ({ROUNDS} interleaved rounds per task, medians; {substeps} physics steps per env step)");
-    println!("  {:<11} {:>14} {:>14} {:>16} {:>10} {:>10}", "task", "physics st/s", "env st/s hold", "env st/s replay", "overhead", "real-time");
+    println!(
+        "env_step benchmark ({ROUNDS} interleaved rounds per task, medians; {substeps} physics steps per env step)"
+    );
+    println!(
+        "  {:<11} {:>14} {:>14} {:>16} {:>10} {:>10}",
+        "task", "physics st/s", "env st/s hold", "env st/s replay", "overhead", "real-time"
+    );
     for task in TaskName::ALL {
         let (physics, env_hold, env_demo) = measure(task);
         let overhead = physics / (env_hold * substeps as f64) - 1.0;
@@ -90,5 +98,7 @@ fn main() {
             env_hold / control_hz
         );
     }
-    println!("  overhead: (env step time / substeps) / physics step time - 1, holding still (target <= +10%)");
+    println!(
+        "  overhead: (env step time / substeps) / physics step time - 1, holding still (target <= +10%)"
+    );
 }

@@ -17,8 +17,8 @@ use std::time::Instant;
 
 use pact::config::Config;
 use pact::nn::device::Backend;
-use pact::training::learner::Learner;
 use pact::rl::replay::Transition;
+use pact::training::learner::Learner;
 
 #[path = "../tests/common/synthetic.rs"]
 mod synthetic;
@@ -34,7 +34,12 @@ const ROUNDS: usize = 5;
 const UPDATES_PER_ROUND: usize = 60;
 
 fn transitions(n: usize, seed: u64) -> Vec<Transition> {
-    let shape = synthetic::Shape { state_dim: STATE_DIM, action_dim: ACTION_DIM, episode_steps: 20, intervention_every: None };
+    let shape = synthetic::Shape {
+        state_dim: STATE_DIM,
+        action_dim: ACTION_DIM,
+        episode_steps: 20,
+        intervention_every: None,
+    };
     synthetic::transitions(&shape, n, seed)
 }
 
@@ -63,12 +68,48 @@ struct TorchFormulation {
 /// eager formulation (a batched ensemble, fused or multi-tensor Adam), and the straightforward
 /// one on one thread; on a GPU, the straightforward and the batched one.
 const TORCH: [TorchFormulation; 6] = [
-    TorchFormulation { name: "pytorch-cpu", what: "separate critics, default Adam", args: &["--formulation", "separate"], threads: 0, gpu: false },
-    TorchFormulation { name: "pytorch-batched", what: "baddbmm ensemble, fused Adam", args: &["--formulation", "batched", "--adam", "fused"], threads: 0, gpu: false },
-    TorchFormulation { name: "pytorch-foreach", what: "baddbmm ensemble, foreach Adam", args: &["--formulation", "batched", "--adam", "foreach"], threads: 0, gpu: false },
-    TorchFormulation { name: "pytorch-cpu-1t", what: "separate critics, 1 thread", args: &["--formulation", "separate"], threads: 1, gpu: false },
-    TorchFormulation { name: "pytorch-cuda", what: "separate critics, default Adam, CUDA", args: &["--formulation", "separate", "--device", "cuda"], threads: 0, gpu: true },
-    TorchFormulation { name: "pytorch-cuda-bat", what: "baddbmm ensemble, fused Adam, CUDA", args: &["--formulation", "batched", "--adam", "fused", "--device", "cuda"], threads: 0, gpu: true },
+    TorchFormulation {
+        name: "pytorch-cpu",
+        what: "separate critics, default Adam",
+        args: &["--formulation", "separate"],
+        threads: 0,
+        gpu: false,
+    },
+    TorchFormulation {
+        name: "pytorch-batched",
+        what: "baddbmm ensemble, fused Adam",
+        args: &["--formulation", "batched", "--adam", "fused"],
+        threads: 0,
+        gpu: false,
+    },
+    TorchFormulation {
+        name: "pytorch-foreach",
+        what: "baddbmm ensemble, foreach Adam",
+        args: &["--formulation", "batched", "--adam", "foreach"],
+        threads: 0,
+        gpu: false,
+    },
+    TorchFormulation {
+        name: "pytorch-cpu-1t",
+        what: "separate critics, 1 thread",
+        args: &["--formulation", "separate"],
+        threads: 1,
+        gpu: false,
+    },
+    TorchFormulation {
+        name: "pytorch-cuda",
+        what: "separate critics, default Adam, CUDA",
+        args: &["--formulation", "separate", "--device", "cuda"],
+        threads: 0,
+        gpu: true,
+    },
+    TorchFormulation {
+        name: "pytorch-cuda-bat",
+        what: "baddbmm ensemble, fused Adam, CUDA",
+        args: &["--formulation", "batched", "--adam", "fused", "--device", "cuda"],
+        threads: 0,
+        gpu: true,
+    },
 ];
 
 /// PyTorch's updates/s for one formulation.
@@ -76,7 +117,13 @@ fn torch_updates_per_s(formulation: &TorchFormulation) -> Result<f64, String> {
     let python = std::env::var("PACT_TORCH_PYTHON").unwrap_or_else(|_| "python3".into());
     let script = concat!(env!("CARGO_MANIFEST_DIR"), "/benches/sac_update_torch.py");
     let output = Command::new(&python)
-        .args([script, "--updates", &UPDATES_PER_ROUND.to_string(), "--threads", &formulation.threads.to_string()])
+        .args([
+            script,
+            "--updates",
+            &UPDATES_PER_ROUND.to_string(),
+            "--threads",
+            &formulation.threads.to_string(),
+        ])
         .args(formulation.args)
         .output()
         .map_err(|e| format!("cannot run {python}: {e}"))?;
@@ -112,9 +159,12 @@ fn main() {
     let mut learners: Vec<(Backend, Learner)> = Backend::ALL
         .into_iter()
         .filter(|backend| backend.is_compiled())
-        .filter_map(|backend| backend.open().map_err(|e| unavailable.push(e)).ok().map(|device| (backend, device)))
+        .filter_map(|backend| {
+            backend.open().map_err(|e| unavailable.push(e)).ok().map(|device| (backend, device))
+        })
         .map(|(backend, device)| {
-            let mut learner = Learner::new(&config, STATE_DIM, ACTION_DIM, &demos, &device).unwrap();
+            let mut learner =
+                Learner::new(&config, STATE_DIM, ACTION_DIM, &demos, &device).unwrap();
             for t in &online {
                 learner.add(t).unwrap();
             }
@@ -123,7 +173,8 @@ fn main() {
         })
         .collect();
 
-    let mut pact_learner = Learner::new(&config, STATE_DIM, ACTION_DIM, &demos, &pact::nn::device::cpu()).unwrap();
+    let mut pact_learner =
+        Learner::new(&config, STATE_DIM, ACTION_DIM, &demos, &pact::nn::device::cpu()).unwrap();
     synthetic::add_annotated(&mut pact_learner, &online);
     pact_learner.step().unwrap();
 
@@ -132,8 +183,10 @@ fn main() {
     // The GPU baselines only beside a GPU backend; a formulation that fails once (no torch, no
     // CUDA GPU) is not tried again.
     let measure_gpu = learners.iter().any(|(backend, _)| !backend.is_cpu());
-    let formulations: Vec<&TorchFormulation> = TORCH.iter().filter(|f| !f.gpu || measure_gpu).collect();
-    let mut torch: Vec<Result<Vec<f64>, String>> = formulations.iter().map(|_| Ok(Vec::new())).collect();
+    let formulations: Vec<&TorchFormulation> =
+        TORCH.iter().filter(|f| !f.gpu || measure_gpu).collect();
+    let mut torch: Vec<Result<Vec<f64>, String>> =
+        formulations.iter().map(|_| Ok(Vec::new())).collect();
     for _ in 0..ROUNDS {
         for (i, (_, learner)) in learners.iter_mut().enumerate() {
             burn[i].push(burn_updates_per_s(learner));
@@ -148,12 +201,15 @@ fn main() {
             }
         }
     }
-    println!("learner update benchmark: batch 256, state {STATE_DIM}, action {ACTION_DIM}, {ROUNDS} interleaved rounds of {UPDATES_PER_ROUND} updates, medians");
+    println!(
+        "learner update benchmark: batch 256, state {STATE_DIM}, action {ACTION_DIM}, {ROUNDS} interleaved rounds of {UPDATES_PER_ROUND} updates, medians"
+    );
     println!(
         "  burn compute threads: {} (training.compute_threads); ratios against the strongest PyTorch formulation on the same kind of device, with its default threads (one per core)",
         if threads > 0 { threads.to_string() } else { "rayon default".into() }
     );
-    let torch_medians: Vec<Option<f64>> = torch.iter().map(|r| r.as_ref().ok().map(|v| median(v.clone()))).collect();
+    let torch_medians: Vec<Option<f64>> =
+        torch.iter().map(|r| r.as_ref().ok().map(|v| median(v.clone()))).collect();
     // The strongest multi-threaded formulation on CPU or GPU (the 1-thread line is a reference,
     // not a rival).
     let strongest = |gpu: bool| {
@@ -162,12 +218,21 @@ fn main() {
             .zip(&torch_medians)
             .filter(|(f, _)| f.threads == 0 && f.gpu == gpu)
             .filter_map(|(f, m)| m.map(|v| (f.name, v)))
-            .fold(None, |best: Option<(&str, f64)>, (name, v)| if best.is_none_or(|(_, b)| v > b) { Some((name, v)) } else { best })
+            .fold(
+                None,
+                |best: Option<(&str, f64)>, (name, v)| {
+                    if best.is_none_or(|(_, b)| v > b) { Some((name, v)) } else { best }
+                },
+            )
     };
     for (i, (backend, _)) in learners.iter().enumerate() {
         let v = median(burn[i].clone());
         match strongest(!backend.is_cpu()) {
-            Some((name, t)) => println!("  burn-{:<10} {v:>8.1} updates/s   {:.2}x {name}", backend.as_str(), v / t),
+            Some((name, t)) => println!(
+                "  burn-{:<10} {v:>8.1} updates/s   {:.2}x {name}",
+                backend.as_str(),
+                v / t
+            ),
             None => println!("  burn-{:<10} {v:>8.1} updates/s", backend.as_str()),
         }
     }
@@ -176,17 +241,32 @@ fn main() {
     }
     let plain = median(burn[0].clone());
     let with_pact = median(pact_rounds);
-    println!("  burn-flex PACT   {with_pact:>8.1} updates/s   {:.2}x the plain burn-flex update (25% of online rows in segments, 16 preference pairs)", with_pact / plain);
+    println!(
+        "  burn-flex PACT   {with_pact:>8.1} updates/s   {:.2}x the plain burn-flex update (25% of online rows in segments, 16 preference pairs)",
+        with_pact / plain
+    );
     for (formulation, rounds) in formulations.iter().zip(&torch) {
         match rounds {
             Ok(values) => {
                 let t = median(values.clone());
                 match formulation.gpu {
-                    true => println!("  {:<16} {t:>8.1} updates/s   ({})", formulation.name, formulation.what),
-                    false => println!("  {:<16} {t:>8.1} updates/s   ({}; burn-flex is {:.2}x of it)", formulation.name, formulation.what, plain / t),
+                    true => println!(
+                        "  {:<16} {t:>8.1} updates/s   ({})",
+                        formulation.name, formulation.what
+                    ),
+                    false => println!(
+                        "  {:<16} {t:>8.1} updates/s   ({}; burn-flex is {:.2}x of it)",
+                        formulation.name,
+                        formulation.what,
+                        plain / t
+                    ),
                 }
             }
-            Err(e) => println!("  {:<16} not measured: {e}{}", formulation.name, if formulation.gpu { "" } else { " (pip install torch)" }),
+            Err(e) => println!(
+                "  {:<16} not measured: {e}{}",
+                formulation.name,
+                if formulation.gpu { "" } else { " (pip install torch)" }
+            ),
         }
     }
 }

@@ -34,7 +34,11 @@ const ROUNDS: usize = 3;
 const SECONDS_PER_MEASUREMENT: f64 = 2.0;
 
 fn burn_images_per_s(net: &FrozenResNet, batch: usize, device: &Device) -> f64 {
-    let x = Tensor::<4>::random([batch, 3, IMAGE_SIZE_PX, IMAGE_SIZE_PX], Distribution::Normal(0.0, 1.0), device);
+    let x = Tensor::<4>::random(
+        [batch, 3, IMAGE_SIZE_PX, IMAGE_SIZE_PX],
+        Distribution::Normal(0.0, 1.0),
+        device,
+    );
     for _ in 0..2 {
         let _ = net.forward(x.clone()).into_data();
     }
@@ -50,7 +54,11 @@ fn burn_images_per_s(net: &FrozenResNet, batch: usize, device: &Device) -> f64 {
 /// per step), a larger batch one batched pass as the progress model and the demonstrations'
 /// encoding run it.
 fn cpu_images_per_s(net: &CpuResNet, batch: usize) -> f64 {
-    let frames: Vec<Vec<u8>> = (0..batch).map(|b| (0..3 * IMAGE_SIZE_PX * IMAGE_SIZE_PX).map(|i| ((i * 31 + b * 7) % 256) as u8).collect()).collect();
+    let frames: Vec<Vec<u8>> = (0..batch)
+        .map(|b| {
+            (0..3 * IMAGE_SIZE_PX * IMAGE_SIZE_PX).map(|i| ((i * 31 + b * 7) % 256) as u8).collect()
+        })
+        .collect();
     let refs: Vec<&[u8]> = frames.iter().map(Vec::as_slice).collect();
     let run = || net.forward_frames(&refs, IMAGE_SIZE_PX).0.iter().map(|m| m[0]).sum::<f32>();
     std::hint::black_box(run());
@@ -66,8 +74,21 @@ fn torch_images_per_s(blocks: usize, batch: usize, threads: usize) -> Result<f64
     let python = std::env::var("PACT_TORCH_PYTHON").unwrap_or_else(|_| "python3".into());
     let script = concat!(env!("CARGO_MANIFEST_DIR"), "/benches/vision_torch.py");
     let output = Command::new(&python)
-        .args([script, "--blocks", &blocks.to_string(), "--batch", &batch.to_string(), "--size", &IMAGE_SIZE_PX.to_string()])
-        .args(["--threads", &threads.to_string(), "--seconds", &SECONDS_PER_MEASUREMENT.to_string()])
+        .args([
+            script,
+            "--blocks",
+            &blocks.to_string(),
+            "--batch",
+            &batch.to_string(),
+            "--size",
+            &IMAGE_SIZE_PX.to_string(),
+        ])
+        .args([
+            "--threads",
+            &threads.to_string(),
+            "--seconds",
+            &SECONDS_PER_MEASUREMENT.to_string(),
+        ])
         .output()
         .map_err(|e| format!("cannot run {python}: {e}"))?;
     let stdout = String::from_utf8_lossy(&output.stdout);
@@ -92,12 +113,13 @@ fn render_frames_per_s() -> Result<f64, String> {
     use pact::camera::sim::SimCameras;
     use pact::config::Config;
     use pact::env::Env;
-    use pact::world::sim::SimEnv;
     use pact::task::TaskName;
+    use pact::world::sim::SimEnv;
 
     let config = Config::for_task(TaskName::PickPlace).map_err(|e| e.to_string())?;
     let (mut env, expert) = SimEnv::with_expert(&config).map_err(|e| e.to_string())?;
-    let mut cameras = SimCameras::new(env.model(), &CameraName::ALL, IMAGE_SIZE_PX as u32).map_err(|e| e.to_string())?;
+    let mut cameras = SimCameras::new(env.model(), &CameraName::ALL, IMAGE_SIZE_PX as u32)
+        .map_err(|e| e.to_string())?;
     let mut observation = env.reset(0).map_err(|e| e.to_string())?;
     let (mut frames, mut render_s) = (0usize, 0.0);
     for _ in 0..100 {
@@ -105,7 +127,11 @@ fn render_frames_per_s() -> Result<f64, String> {
         frames += env.render(&mut cameras).map_err(|e| e.to_string())?.len();
         render_s += start.elapsed().as_secs_f64();
         let outcome = env.step(&expert.action(&observation)).map_err(|e| e.to_string())?;
-        observation = if outcome.done() { env.reset(frames as u64).map_err(|e| e.to_string())? } else { outcome.observation };
+        observation = if outcome.done() {
+            env.reset(frames as u64).map_err(|e| e.to_string())?
+        } else {
+            outcome.observation
+        };
     }
     Ok(frames as f64 / render_s)
 }
@@ -122,7 +148,14 @@ fn head_ms(channels: usize) -> f64 {
     use rand::SeedableRng;
     let device = Device::flex().autodiff();
     let mut rng = rand::rngs::StdRng::seed_from_u64(0);
-    let head = CameraHeadConfig { channels, feature_map_size: 4, spatial_features: 8, bottleneck_dim: 256, dropout: 0.0 }.init(&mut rng, &device);
+    let head = CameraHeadConfig {
+        channels,
+        feature_map_size: 4,
+        spatial_features: 8,
+        bottleneck_dim: 256,
+        dropout: 0.0,
+    }
+    .init(&mut rng, &device);
     let x = Tensor::<4>::random([256, channels, 4, 4], Distribution::Normal(0.0, 1.0), &device);
     let time = |f: &dyn Fn()| {
         f();
@@ -139,12 +172,16 @@ fn head_ms(channels: usize) -> f64 {
 /// Held-out share of variance that `components` principal channels keep, per camera, on the
 /// frozen ResNet-10 maps of expert episodes (10 fitted, 2 held out, every third step).
 #[cfg(feature = "render")]
-fn projection_kept(net: &CpuResNet, task: pact::task::TaskName, components: usize) -> Result<Vec<(&'static str, f64)>, String> {
+fn projection_kept(
+    net: &CpuResNet,
+    task: pact::task::TaskName,
+    components: usize,
+) -> Result<Vec<(&'static str, f64)>, String> {
     use pact::camera::CameraName;
     use pact::config::Config;
     use pact::env::Env;
-    use pact::world::sim::SimEnv;
     use pact::vision::projection::ChannelProjection;
+    use pact::world::sim::SimEnv;
 
     let config = Config::for_task(task).map_err(|e| e.to_string())?;
     let (mut env, expert) = SimEnv::with_expert(&config).map_err(|e| e.to_string())?;
@@ -172,12 +209,14 @@ fn projection_kept(net: &CpuResNet, task: pact::task::TaskName, components: usiz
     }
     let mut kept = Vec::new();
     for (camera, name) in ["wrist", "side"].into_iter().enumerate() {
-        let p = ChannelProjection::fit(&fit[camera], channels, components).map_err(|e| e.to_string())?;
+        let p = ChannelProjection::fit(&fit[camera], channels, components)
+            .map_err(|e| e.to_string())?;
         let (mut total, mut residual) = (0.0f64, 0.0f64);
         for x in held[camera].chunks_exact(channels) {
             let y = p.apply_chw(x, 1);
             for (c, (value, mean)) in x.iter().zip(&p.mean).enumerate() {
-                let recon = mean + (0..components).map(|k| p.basis[c * components + k] * y[k]).sum::<f32>();
+                let recon =
+                    mean + (0..components).map(|k| p.basis[c * components + k] * y[k]).sum::<f32>();
                 total += f64::from(value - mean).powi(2);
                 residual += f64::from(value - recon).powi(2);
             }
@@ -199,9 +238,12 @@ fn learner_updates_per_s(state_dim: usize) -> (f64, f64, f64) {
     use pact::config::Config;
     use pact::training::learner::Learner;
     let config = Config::default();
-    let shape = synthetic::Shape { state_dim, action_dim: 6, episode_steps: 20, intervention_every: None };
-    let (demos, online) = (synthetic::transitions(&shape, 1_000, 1), synthetic::transitions(&shape, 1_000, 2));
-    let mut learner = Learner::new(&config, state_dim, 6, &demos, &Device::flex()).expect("a learner");
+    let shape =
+        synthetic::Shape { state_dim, action_dim: 6, episode_steps: 20, intervention_every: None };
+    let (demos, online) =
+        (synthetic::transitions(&shape, 1_000, 1), synthetic::transitions(&shape, 1_000, 2));
+    let mut learner =
+        Learner::new(&config, state_dim, 6, &demos, &Device::flex()).expect("a learner");
     for t in &online {
         learner.add(t).expect("a transition");
     }
@@ -212,7 +254,8 @@ fn learner_updates_per_s(state_dim: usize) -> (f64, f64, f64) {
         updates += 1;
     }
     let rate = updates as f64 / start.elapsed().as_secs_f64();
-    let saved = serde_json::to_vec(&learner.online).expect("serialises").len() as f64 / learner.online.len() as f64;
+    let saved = serde_json::to_vec(&learner.online).expect("serialises").len() as f64
+        / learner.online.len() as f64;
     // s and s' per transition, f32, plus the action, the policy's and the bookkeeping.
     let in_memory = (2 * state_dim + 2 * 6) as f64 * 4.0 + 40.0;
     (rate, in_memory, saved)
@@ -234,15 +277,18 @@ enum Features {
 fn pixel_actor_step_ms(features: Features, steps: usize) -> Result<(f64, f64), String> {
     use std::sync::Arc;
 
-    use pact::training::actor::{ActionMode, SacPolicy};
     use pact::camera::CameraName;
     use pact::config::Config;
     use pact::env::Env;
-    use pact::world::sim::SimEnv;
-    use pact::training::learner::Learner;
     use pact::rollout::policy::Policy;
+    use pact::training::actor::{ActionMode, SacPolicy};
+    use pact::training::learner::Learner;
     use pact::vision::keypoints::{KEYPOINT_MAP_BLOCKS, KeypointConfig, KeypointNet};
-    use pact::vision::observation::{BackboneSource, ImageFeatures, POLICY_ENCODER_SEED, PixelEncoder, PixelEncoderSpec, PixelEnv};
+    use pact::vision::observation::{
+        BackboneSource, ImageFeatures, POLICY_ENCODER_SEED, PixelEncoder, PixelEncoderSpec,
+        PixelEnv,
+    };
+    use pact::world::sim::SimEnv;
     use rand::SeedableRng;
 
     let config = Config::default();
@@ -251,23 +297,63 @@ fn pixel_actor_step_ms(features: Features, steps: usize) -> Result<(f64, f64), S
     let backbone = BackboneSource::Seeded { seed: POLICY_ENCODER_SEED };
     let encoder = match features {
         Features::Components(components) => {
-            let frames: Vec<_> = (0..8).map(|seed| env.reset(seed).map(|o| o.frames)).collect::<Result<_, _>>().map_err(|e| e.to_string())?;
+            let frames: Vec<_> = (0..8)
+                .map(|seed| env.reset(seed).map(|o| o.frames))
+                .collect::<Result<_, _>>()
+                .map_err(|e| e.to_string())?;
             let frames: Vec<_> = frames.iter().collect();
-            PixelEncoder::fit_frames(backbone, &CameraName::ALL, IMAGE_SIZE_PX as u32, components, &frames).map_err(|e| e.to_string())?
+            PixelEncoder::fit_frames(
+                backbone,
+                &CameraName::ALL,
+                IMAGE_SIZE_PX as u32,
+                components,
+                &frames,
+            )
+            .map_err(|e| e.to_string())?
         }
         Features::Keypoints => {
-            let channels = backbone.build(ResNetConfig::RESNET10).map_err(|e| e.to_string())?.truncated(KEYPOINT_MAP_BLOCKS).output_channels();
+            let channels = backbone
+                .build(ResNetConfig::RESNET10)
+                .map_err(|e| e.to_string())?
+                .truncated(KEYPOINT_MAP_BLOCKS)
+                .output_channels();
             let map = pact::vision::pretrain::map_size(IMAGE_SIZE_PX as u32);
             let mut rng = rand::rngs::StdRng::seed_from_u64(0);
             let keypoints = KeypointConfig::default();
-            let heads = CameraName::ALL.iter().map(|_| KeypointNet::new(channels, keypoints.target_size_px, &keypoints, &mut rng, &Device::flex()).head(map)).collect();
-            let features = ImageFeatures::Keypoints { map_blocks: KEYPOINT_MAP_BLOCKS, heads, pretrained: "bench".into() };
-            PixelEncoder::from_spec(PixelEncoderSpec { backbone, cameras: CameraName::ALL.to_vec(), image_size_px: IMAGE_SIZE_PX as u32, features })?
+            let heads = CameraName::ALL
+                .iter()
+                .map(|_| {
+                    KeypointNet::new(
+                        channels,
+                        keypoints.target_size_px,
+                        &keypoints,
+                        &mut rng,
+                        &Device::flex(),
+                    )
+                    .head(map)
+                })
+                .collect();
+            let features = ImageFeatures::Keypoints {
+                map_blocks: KEYPOINT_MAP_BLOCKS,
+                heads,
+                pretrained: "bench".into(),
+            };
+            PixelEncoder::from_spec(PixelEncoderSpec {
+                backbone,
+                cameras: CameraName::ALL.to_vec(),
+                image_size_px: IMAGE_SIZE_PX as u32,
+                features,
+            })?
         }
     };
     let mut env = PixelEnv::new(Box::new(env), Arc::new(encoder)).map_err(|e| e.to_string())?;
-    let learner = Learner::new(&config, env.spec().state_dim(), 6, &[], &Device::flex()).map_err(|e| e.to_string())?;
-    let mut policy = SacPolicy::new(Arc::new(learner.snapshot()), learner.sac.inner_device().clone(), ActionMode::Sample);
+    let learner = Learner::new(&config, env.spec().state_dim(), 6, &[], &Device::flex())
+        .map_err(|e| e.to_string())?;
+    let mut policy = SacPolicy::new(
+        Arc::new(learner.snapshot()),
+        learner.sac.inner_device().clone(),
+        ActionMode::Sample,
+    );
     policy.reset(0);
     let mut observation = env.reset(0).map_err(|e| e.to_string())?;
     let mut times = Vec::with_capacity(steps);
@@ -276,7 +362,11 @@ fn pixel_actor_step_ms(features: Features, steps: usize) -> Result<(f64, f64), S
         let action = policy.act(&observation);
         let outcome = env.step(&action).map_err(|e| e.to_string())?;
         times.push(1e3 * start.elapsed().as_secs_f64());
-        observation = if outcome.done() { env.reset(i as u64).map_err(|e| e.to_string())? } else { outcome.observation };
+        observation = if outcome.done() {
+            env.reset(i as u64).map_err(|e| e.to_string())?
+        } else {
+            outcome.observation
+        };
     }
     times.sort_by(f64::total_cmp);
     Ok((times[steps / 2], times[steps * 99 / 100]))
@@ -288,9 +378,13 @@ fn pixel_actor_step_ms(_features: Features, _steps: usize) -> Result<(f64, f64),
 }
 
 fn main() {
-    println!("vision benchmark: {IMAGE_SIZE_PX} x {IMAGE_SIZE_PX} RGB, medians of {ROUNDS} interleaved rounds");
+    println!(
+        "vision benchmark: {IMAGE_SIZE_PX} x {IMAGE_SIZE_PX} RGB, medians of {ROUNDS} interleaved rounds"
+    );
     match render_frames_per_s() {
-        Ok(fps) => println!("  rendering (MuJoCo offscreen, pick-place scene): {fps:.0} frames/s per camera"),
+        Ok(fps) => println!(
+            "  rendering (MuJoCo offscreen, pick-place scene): {fps:.0} frames/s per camera"
+        ),
         Err(e) => println!("  rendering: not measured ({e})"),
     }
     // One rayon thread for burn, as the learner runs; PyTorch at 1 thread and at its default.
@@ -298,19 +392,32 @@ fn main() {
     let device = Device::flex();
     println!(
         "  {:<10} {:>5} {:>13} {:>13} {:>13} {:>9} {:>9} {:>15} {:>9}",
-        "encoder", "batch", "burn", "pact NHWC", "torch", "burn/t", "NHWC/t", "torch all thr", "NHWC/all"
+        "encoder",
+        "batch",
+        "burn",
+        "pact NHWC",
+        "torch",
+        "burn/t",
+        "NHWC/t",
+        "torch all thr",
+        "NHWC/all"
     );
-    for (name, config) in [("resnet-10", ResNetConfig::RESNET10), ("resnet-18", ResNetConfig::RESNET18)] {
+    for (name, config) in
+        [("resnet-10", ResNetConfig::RESNET10), ("resnet-18", ResNetConfig::RESNET18)]
+    {
         let net = config.init_seeded(0, &device).to_frozen();
         let fast = CpuResNet::new(&net);
         let blocks = config.blocks_per_stage[0];
         for batch in [1, 64] {
-            let (mut ours, mut nhwc, mut torch1, mut torch_all, mut error) = (Vec::new(), Vec::new(), Vec::new(), Vec::new(), None);
+            let (mut ours, mut nhwc, mut torch1, mut torch_all, mut error) =
+                (Vec::new(), Vec::new(), Vec::new(), Vec::new(), None);
             for _ in 0..ROUNDS {
                 ours.push(burn_images_per_s(&net, batch, &device));
                 nhwc.push(cpu_images_per_s(&fast, batch));
                 if error.is_none() {
-                    match torch_images_per_s(blocks, batch, 1).and_then(|one| torch_images_per_s(blocks, batch, 0).map(|all| (one, all))) {
+                    match torch_images_per_s(blocks, batch, 1)
+                        .and_then(|one| torch_images_per_s(blocks, batch, 0).map(|all| (one, all)))
+                    {
                         Ok((one, all)) => {
                             torch1.push(one);
                             torch_all.push(all);
@@ -330,25 +437,42 @@ fn main() {
                         nhwc / all
                     );
                 }
-                Some(e) => println!("  {name:<10} {batch:>5} {ours:>8.1} im/s {nhwc:>8.1} im/s   PyTorch baseline missing: {e}"),
+                Some(e) => println!(
+                    "  {name:<10} {batch:>5} {ours:>8.1} im/s {nhwc:>8.1} im/s   PyTorch baseline missing: {e}"
+                ),
             }
         }
     }
-    println!("  all on one thread (burn's rayon pool, torch.set_num_threads(1)) except the last two columns;");
-    println!("  pact NHWC = vision::inference::CpuResNet, the actor's path (frames in, normalisation included)");
+    println!(
+        "  all on one thread (burn's rayon pool, torch.set_num_threads(1)) except the last two columns;"
+    );
+    println!(
+        "  pact NHWC = vision::inference::CpuResNet, the actor's path (frames in, normalisation included)"
+    );
 
     // Pixel mode end to end: the actor's step and the learner's update at pixel state sizes.
-    for (features, label) in [(Features::Keypoints, "32 keypoints per camera (the default)"), (Features::Components(16), "16 components")] {
+    for (features, label) in [
+        (Features::Keypoints, "32 keypoints per camera (the default)"),
+        (Features::Components(16), "16 components"),
+    ] {
         match pixel_actor_step_ms(features, 300) {
-            Ok((p50, p99)) => println!("  pixel-mode actor step (policy + physics + 2 cameras rendered + 2 frames encoded, {label}): p50 {p50:.1} ms, p99 {p99:.1} ms (10 Hz control: 100 ms)"),
+            Ok((p50, p99)) => println!(
+                "  pixel-mode actor step (policy + physics + 2 cameras rendered + 2 frames encoded, {label}): p50 {p50:.1} ms, p99 {p99:.1} ms (10 Hz control: 100 ms)"
+            ),
             Err(e) => println!("  pixel-mode actor step ({label}): not measured ({e})"),
         }
     }
     let map = ResNetConfig::RESNET10.output_size(IMAGE_SIZE_PX);
     let (state_rate, _, _) = learner_updates_per_s(24);
-    println!("  learner updates/s, batch 256, burn-flex, 1 thread: state mode (24 values) {state_rate:.1}");
-    let keypoint_dim = pact::env::ROBOT_STATE_DIM + 2 * 2 * pact::vision::keypoints::KeypointConfig::default().keypoints;
-    let sizes = std::iter::once((keypoint_dim, "32 keypoints per camera".to_string())).chain([16, 32, 64].map(|c| (pact::env::ROBOT_STATE_DIM + 2 * c * map * map, format!("{c} components"))));
+    println!(
+        "  learner updates/s, batch 256, burn-flex, 1 thread: state mode (24 values) {state_rate:.1}"
+    );
+    let keypoint_dim = pact::env::ROBOT_STATE_DIM
+        + 2 * 2 * pact::vision::keypoints::KeypointConfig::default().keypoints;
+    let sizes = std::iter::once((keypoint_dim, "32 keypoints per camera".to_string())).chain(
+        [16, 32, 64]
+            .map(|c| (pact::env::ROBOT_STATE_DIM + 2 * c * map * map, format!("{c} components"))),
+    );
     for (dim, label) in sizes {
         let (rate, memory, saved) = learner_updates_per_s(dim);
         println!(
@@ -361,7 +485,10 @@ fn main() {
 
     // The learner's side: one camera head (spatial embeddings x 8, bottleneck 256) at batch 256.
     for channels in [512, 64] {
-        println!("  camera head over {channels:>3} x 4 x 4 channels, batch 256: forward + backward {:.1} ms", head_ms(channels));
+        println!(
+            "  camera head over {channels:>3} x 4 x 4 channels, batch 256: forward + backward {:.1} ms",
+            head_ms(channels)
+        );
     }
     #[cfg(feature = "render")]
     {
@@ -371,7 +498,10 @@ fn main() {
                 match projection_kept(&net, task, components) {
                     Ok(kept) => println!(
                         "  {task}: {components} principal channels keep {} of the held-out ResNet-10 (seeded init) map variance",
-                        kept.iter().map(|(c, v)| format!("{:.1}% ({c})", 100.0 * v)).collect::<Vec<_>>().join(", ")
+                        kept.iter()
+                            .map(|(c, v)| format!("{:.1}% ({c})", 100.0 * v))
+                            .collect::<Vec<_>>()
+                            .join(", ")
                     ),
                     Err(e) => println!("  {task}: projection not measured ({e})"),
                 }

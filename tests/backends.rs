@@ -11,12 +11,12 @@
 #![cfg(any(feature = "ndarray", feature = "wgpu", feature = "cuda"))]
 
 use burn::tensor::Device;
-use pact::training::checkpoint::{self, CheckpointState};
 use pact::config::Config;
 use pact::nn::device::{self, Backend};
-use pact::training::learner::Learner;
 use pact::rl::replay::Transition;
 use pact::task::TaskName;
+use pact::training::checkpoint::{self, CheckpointState};
+use pact::training::learner::Learner;
 
 #[path = "common/params.rs"]
 mod params;
@@ -48,12 +48,18 @@ fn config() -> Config {
 }
 
 fn transitions(n: usize, seed: u64) -> Vec<Transition> {
-    let shape = synthetic::Shape { state_dim: STATE_DIM, action_dim: ACTION_DIM, episode_steps: 20, intervention_every: Some(4) };
+    let shape = synthetic::Shape {
+        state_dim: STATE_DIM,
+        action_dim: ACTION_DIM,
+        episode_steps: 20,
+        intervention_every: Some(4),
+    };
     synthetic::transitions(&shape, n, seed)
 }
 
 fn learner(config: &Config, device: &Device) -> Learner {
-    let mut learner = Learner::new(config, STATE_DIM, ACTION_DIM, &transitions(60, 1), device).unwrap();
+    let mut learner =
+        Learner::new(config, STATE_DIM, ACTION_DIM, &transitions(60, 1), device).unwrap();
     synthetic::add_annotated(&mut learner, &transitions(60, 2));
     learner
 }
@@ -77,19 +83,34 @@ fn learner_steps_on_every_backend_match_burn_flex() {
         if backend.is_cpu() {
             assert_eq!(described, backend.as_str());
         } else {
-            assert!(described.starts_with(&format!("{backend} on ")) && described.len() > backend.as_str().len() + 4, "{described}");
+            assert!(
+                described.starts_with(&format!("{backend} on "))
+                    && described.len() > backend.as_str().len() + 4,
+                "{described}"
+            );
         }
-        assert_eq!(params(&flex.sac.actor), params(&other.sac.actor), "{backend}: same initial actor");
+        assert_eq!(
+            params(&flex.sac.actor),
+            params(&other.sac.actor),
+            "{backend}: same initial actor"
+        );
         for step in 0..STEPS {
             let on_flex = serde_json::to_value(flex.step().unwrap()).unwrap();
             let on_other = serde_json::to_value(other.step().unwrap()).unwrap();
             let (on_flex, on_other) = (on_flex.as_object().unwrap(), on_other.as_object().unwrap());
-            assert!(on_flex.contains_key("grasp_loss") && on_flex["preference_loss"].as_f64().unwrap() > 0.0, "every PACT term is live: {on_flex:?}");
+            assert!(
+                on_flex.contains_key("grasp_loss")
+                    && on_flex["preference_loss"].as_f64().unwrap() > 0.0,
+                "every PACT term is live: {on_flex:?}"
+            );
             for (name, value) in on_flex {
                 match (value.as_f64(), on_other[name].as_f64()) {
                     (Some(a), Some(b)) => {
                         let (a, b) = (a as f32, b as f32);
-                        assert!(worst_relative(&[a], &[b]) < 2e-3, "step {step}: {name} is {b} on {backend}, {a} on burn-flex");
+                        assert!(
+                            worst_relative(&[a], &[b]) < 2e-3,
+                            "step {step}: {name} is {b} on {backend}, {a} on burn-flex"
+                        );
                     }
                     // Flags (whether the correction applied): equal.
                     _ => assert_eq!(value, &on_other[name], "{backend}, step {step}: {name}"),

@@ -5,8 +5,8 @@
 use pact::camera::sim::SimCameras;
 use pact::camera::{CameraError, CameraName, Frame};
 use pact::config::Config;
-use pact::world::sim::SimEnv;
 use pact::env::{Action, Env};
+use pact::world::sim::SimEnv;
 
 /// Distinct colours in a frame (a blank or failed render has one or two).
 fn colours(frame: &Frame) -> usize {
@@ -17,7 +17,8 @@ fn colours(frame: &Frame) -> usize {
 }
 
 fn mean_abs_difference(a: &Frame, b: &Frame) -> f64 {
-    a.rgb.iter().zip(&b.rgb).map(|(x, y)| (*x as f64 - *y as f64).abs()).sum::<f64>() / a.rgb.len() as f64
+    a.rgb.iter().zip(&b.rgb).map(|(x, y)| (*x as f64 - *y as f64).abs()).sum::<f64>()
+        / a.rgb.len() as f64
 }
 
 #[test]
@@ -32,7 +33,10 @@ fn both_cameras_render_the_scene_and_see_the_arm_move() {
         assert_eq!((frame.width, frame.height, frame.rgb.len()), (128, 128, 128 * 128 * 3));
         assert!(colours(frame) > 20, "{camera:?}: a flat image ({} colours)", colours(frame));
     }
-    assert!(mean_abs_difference(&before[0].1, &before[1].1) > 5.0, "wrist and side show the same picture");
+    assert!(
+        mean_abs_difference(&before[0].1, &before[1].1) > 5.0,
+        "wrist and side show the same picture"
+    );
     // The same state renders the same frames.
     let again = env.render(&mut cameras).unwrap();
     assert_eq!(again, before);

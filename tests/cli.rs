@@ -4,17 +4,28 @@ use std::path::Path;
 use std::process::{Command, Output};
 
 fn pact(args: &[&str], cwd: &Path) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_pact")).args(args).current_dir(cwd).output().expect("the binary runs")
+    Command::new(env!("CARGO_BIN_EXE_pact"))
+        .args(args)
+        .current_dir(cwd)
+        .output()
+        .expect("the binary runs")
 }
 
 fn text(output: &Output) -> String {
-    format!("{}{}", String::from_utf8_lossy(&output.stdout), String::from_utf8_lossy(&output.stderr))
+    format!(
+        "{}{}",
+        String::from_utf8_lossy(&output.stdout),
+        String::from_utf8_lossy(&output.stderr)
+    )
 }
 
 #[test]
 fn demo_then_inspect() {
     let dir = tempfile::tempdir().unwrap();
-    let out = pact(&["demo", "--task", "insertion", "--episodes", "3", "--seed", "0", "--out", "demos.mcap"], dir.path());
+    let out = pact(
+        &["demo", "--task", "insertion", "--episodes", "3", "--seed", "0", "--out", "demos.mcap"],
+        dir.path(),
+    );
     assert!(out.status.success(), "{}", text(&out));
     assert!(text(&out).contains("operator success rate: 3/3"), "{}", text(&out));
 
@@ -32,7 +43,11 @@ fn demo_then_inspect() {
     // Exported for LeRobot beside the recording; again only with --force.
     let out = pact(&["export", "demos.mcap"], dir.path());
     assert!(out.status.success(), "{}", text(&out));
-    assert!(text(&out).contains("3 episodes") && text(&out).contains("LeRobotDataset v3.0"), "{}", text(&out));
+    assert!(
+        text(&out).contains("3 episodes") && text(&out).contains("LeRobotDataset v3.0"),
+        "{}",
+        text(&out)
+    );
     assert!(dir.path().join("demos/meta/info.json").is_file());
     let out = pact(&["export", "demos.mcap"], dir.path());
     assert!(!out.status.success() && text(&out).contains("--force"), "{}", text(&out));
@@ -53,7 +68,8 @@ fn without_out_a_fresh_file_is_chosen_each_time() {
 #[test]
 fn a_biased_rollout_shows_the_handover() {
     let dir = tempfile::tempdir().unwrap();
-    let out = pact(&["rollout", "--policy", "biased", "--episodes", "1", "--out", "r.mcap"], dir.path());
+    let out =
+        pact(&["rollout", "--policy", "biased", "--episodes", "1", "--out", "r.mcap"], dir.path());
     assert!(out.status.success(), "{}", text(&out));
     assert!(text(&out).contains("takeover at step"), "{}", text(&out));
     let out = pact(&["inspect", "r.mcap", "--episode", "0"], dir.path());
@@ -61,10 +77,17 @@ fn a_biased_rollout_shows_the_handover() {
     let shown = text(&out);
     // That episode only, each takeover with its reason, the TCP per step.
     assert!(shown.contains("episode 0, step by step") && !shown.contains("successes ("), "{shown}");
-    let take = shown.lines().find(|l| l.split_whitespace().nth(1) == Some("TAKE")).unwrap_or_else(|| panic!("{shown}"));
+    let take = shown
+        .lines()
+        .find(|l| l.split_whitespace().nth(1) == Some("TAKE"))
+        .unwrap_or_else(|| panic!("{shown}"));
     assert!(["away", "stall", "force", "grasp"].iter().any(|r| take.contains(r)), "{take}");
     let out = pact(&["inspect", "r.mcap", "--episode", "7"], dir.path());
-    assert!(!out.status.success() && text(&out).contains("has no episode 7 (1 episode)"), "{}", text(&out));
+    assert!(
+        !out.status.success() && text(&out).contains("has no episode 7 (1 episode)"),
+        "{}",
+        text(&out)
+    );
 }
 
 #[test]
@@ -77,9 +100,17 @@ fn config_show_prints_a_config_that_reads_back_and_completions_print() {
     std::fs::write(dir.path().join("shown.toml"), &shown).unwrap();
     let again = pact(&["config", "show", "--config", "shown.toml"], dir.path());
     assert!(again.status.success(), "{}", text(&again));
-    assert!(String::from_utf8_lossy(&again.stdout).contains("seed = 4  # set by shown.toml"), "{}", text(&again));
+    assert!(
+        String::from_utf8_lossy(&again.stdout).contains("seed = 4  # set by shown.toml"),
+        "{}",
+        text(&again)
+    );
     let out = pact(&["completions", "bash"], dir.path());
-    assert!(out.status.success() && String::from_utf8_lossy(&out.stdout).contains("_pact()"), "{}", text(&out));
+    assert!(
+        out.status.success() && String::from_utf8_lossy(&out.stdout).contains("_pact()"),
+        "{}",
+        text(&out)
+    );
 }
 
 #[test]
@@ -97,8 +128,13 @@ fn unknown_tasks_and_tasks_without_a_real_arm_path_are_clear_errors() {
     let dir = tempfile::tempdir().unwrap();
     let out = pact(&["demo", "--task", "juggling"], dir.path());
     assert!(!out.status.success());
-    assert!(text(&out).contains("unknown task `juggling`") && text(&out).contains("pick-place"), "{}", text(&out));
-    let out = pact(&["train", "--task", "pick", "--robot", "a1x-emulated", "--steps", "10"], dir.path());
+    assert!(
+        text(&out).contains("unknown task `juggling`") && text(&out).contains("pick-place"),
+        "{}",
+        text(&out)
+    );
+    let out =
+        pact(&["train", "--task", "pick", "--robot", "a1x-emulated", "--steps", "10"], dir.path());
     assert!(!out.status.success());
     assert!(text(&out).contains("task `pick` has no real-arm implementation"), "{}", text(&out));
 }
@@ -124,7 +160,10 @@ fn a_corrupt_recording_is_named_in_the_error() {
     assert!(text(&out).contains("junk.mcap"), "{}", text(&out));
     let out = pact(&["export", "junk.mcap", "--out", "set"], dir.path());
     assert!(!out.status.success() && text(&out).contains("junk.mcap"), "{}", text(&out));
-    assert!(!dir.path().join("set").exists() && !dir.path().join(".set.partial").exists(), "no dataset from a corrupt file");
+    assert!(
+        !dir.path().join("set").exists() && !dir.path().join(".set.partial").exists(),
+        "no dataset from a corrupt file"
+    );
 }
 
 #[test]
@@ -157,8 +196,12 @@ fn ctrl_c_during_a_demo_saves_a_complete_file() {
 #[test]
 fn teleop_names_the_missing_device_and_a1x_names_the_missing_feature() {
     let dir = tempfile::tempdir().unwrap();
-    let devices = pact::teleop::spacemouse::discover(Path::new("/sys/class/hidraw")).unwrap_or_default();
-    let out = pact(&["teleop", "--device", "spacemouse", "--robot", "sim", "--seconds", "0.5"], dir.path());
+    let devices =
+        pact::teleop::spacemouse::discover(Path::new("/sys/class/hidraw")).unwrap_or_default();
+    let out = pact(
+        &["teleop", "--device", "spacemouse", "--robot", "sim", "--seconds", "0.5"],
+        dir.path(),
+    );
     if devices.is_empty() {
         assert!(!out.status.success());
         assert!(text(&out).contains("/sys/class/hidraw"), "{}", text(&out));
@@ -166,7 +209,8 @@ fn teleop_names_the_missing_device_and_a1x_names_the_missing_feature() {
         assert!(out.status.success(), "a SpaceMouse is plugged in: {}", text(&out));
     }
     if !cfg!(feature = "socketcan") {
-        let out = pact(&["train", "--robot", "a1x", "--steps", "10", "--run-dir", "run"], dir.path());
+        let out =
+            pact(&["train", "--robot", "a1x", "--steps", "10", "--run-dir", "run"], dir.path());
         assert!(!out.status.success());
         assert!(text(&out).contains("--features socketcan"), "{}", text(&out));
     }
@@ -176,7 +220,10 @@ fn teleop_names_the_missing_device_and_a1x_names_the_missing_feature() {
 #[test]
 fn render_writes_both_cameras_frames() {
     let dir = tempfile::tempdir().unwrap();
-    let out = pact(&["render", "--task", "pick", "--every", "40", "--size", "64", "--out", "frames"], dir.path());
+    let out = pact(
+        &["render", "--task", "pick", "--every", "40", "--size", "64", "--out", "frames"],
+        dir.path(),
+    );
     assert!(out.status.success(), "{}", text(&out));
     for camera in ["wrist", "side"] {
         let frame = image::open(dir.path().join(format!("frames/{camera}-0000.png"))).unwrap();
@@ -206,15 +253,30 @@ fn train_and_eval_on_pixels() {
     let out = pact(&["encoder", "pretrain", "--config", "tiny.toml"], dir.path());
     assert!(out.status.success(), "{}", text(&out));
     let report = text(&out);
-    assert!(report.contains("filmed press") && report.contains("filmed pick") && report.contains("reconstruction error"), "{report}");
-    let entries: Vec<_> = std::fs::read_dir(dir.path().join("cache/encoders")).unwrap().map(|e| e.unwrap().path()).collect();
+    assert!(
+        report.contains("filmed press")
+            && report.contains("filmed pick")
+            && report.contains("reconstruction error"),
+        "{report}"
+    );
+    let entries: Vec<_> = std::fs::read_dir(dir.path().join("cache/encoders"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
     assert_eq!(entries.len(), 1, "{entries:?}");
     for file in ["keypoints.safetensors", "pretrain.json", "keypoints-insertion.png"] {
         assert!(entries[0].join(file).is_file(), "{file}");
     }
     let again = pact(&["encoder", "pretrain", "--config", "tiny.toml"], dir.path());
-    assert!(again.status.success() && text(&again).contains("already pretrained"), "{}", text(&again));
-    let out = pact(&["train", "--config", "tiny.toml", "--obs", "pixels", "--steps", "40", "--run-dir", "run"], dir.path());
+    assert!(
+        again.status.success() && text(&again).contains("already pretrained"),
+        "{}",
+        text(&again)
+    );
+    let out = pact(
+        &["train", "--config", "tiny.toml", "--obs", "pixels", "--steps", "40", "--run-dir", "run"],
+        dir.path(),
+    );
     assert!(out.status.success(), "{}", text(&out));
     let report = text(&out);
     // 32 px: a 4 x 4 block-2 map; 2 cameras x 4 keypoints x (x, y).
@@ -225,7 +287,10 @@ fn train_and_eval_on_pixels() {
     let out = pact(&["inspect", "run/episodes.mcap"], dir.path());
     assert!(out.status.success(), "{}", text(&out));
     // The pixel progress model reads an episode's frames back from the log's camera channels.
-    let out = pact(&["progress", "inspect", "run/episodes.mcap", "--model", "run", "--out", "curve.png"], dir.path());
+    let out = pact(
+        &["progress", "inspect", "run/episodes.mcap", "--model", "run", "--out", "curve.png"],
+        dir.path(),
+    );
     assert!(out.status.success(), "{}", text(&out));
     assert!(dir.path().join("curve.png").is_file());
     let out = pact(&["eval", "--checkpoint", "run", "--episodes", "1"], dir.path());
@@ -237,7 +302,10 @@ fn train_and_eval_on_pixels() {
         .replace("policy_components = 4", "policy_components = 4\npolicy_features = \"components\"")
         .replace("[training]\n", "[training]\npixel_max_env_steps = 25\n");
     std::fs::write(dir.path().join("components.toml"), components).unwrap();
-    let out = pact(&["train", "--config", "components.toml", "--obs", "pixels", "--run-dir", "pc"], dir.path());
+    let out = pact(
+        &["train", "--config", "components.toml", "--obs", "pixels", "--run-dir", "pc"],
+        dir.path(),
+    );
     assert!(out.status.success(), "{}", text(&out));
     assert!(text(&out).contains("8 principal-component features per state"), "{}", text(&out));
     let resolved = std::fs::read_to_string(dir.path().join("pc/config.toml")).unwrap();
@@ -245,13 +313,21 @@ fn train_and_eval_on_pixels() {
     // Both runs' curves in one figure; their configs differ, so each is its own line.
     let out = pact(&["plot", "run", "pc", "--out", "curves.png"], dir.path());
     assert!(out.status.success(), "{}", text(&out));
-    assert!(text(&out).contains("insertion pact (config 1), 1 run") && text(&out).contains("insertion pact (config 2), 1 run"), "{}", text(&out));
+    assert!(
+        text(&out).contains("insertion pact (config 1), 1 run")
+            && text(&out).contains("insertion pact (config 2), 1 run"),
+        "{}",
+        text(&out)
+    );
     assert!(std::fs::read(dir.path().join("curves.png")).unwrap().starts_with(b"\x89PNG"));
     let out = pact(&["plot", "run", "pc", "--out", "curves.png"], dir.path());
     assert!(!out.status.success() && text(&out).contains("--force"), "{}", text(&out));
     // The metrics went to TensorBoard too.
     assert!(std::fs::read_dir(dir.path().join("run/tensorboard")).unwrap().count() >= 1);
-    let out = pact(&["train", "--obs", "pixels", "--demos", "run/demos.mcap", "--run-dir", "again"], dir.path());
+    let out = pact(
+        &["train", "--obs", "pixels", "--demos", "run/demos.mcap", "--run-dir", "again"],
+        dir.path(),
+    );
     assert!(!out.status.success() && text(&out).contains("--demos"), "{}", text(&out));
     let out = pact(&["train", "--obs", "state", "--resume", "run"], dir.path());
     assert!(!out.status.success() && text(&out).contains("--obs"), "{}", text(&out));
@@ -264,15 +340,38 @@ fn train_and_eval_on_pixels() {
 #[test]
 fn progress_train_on_pixels() {
     let dir = tempfile::tempdir().unwrap();
-    let config = "[demo]\nepisodes = 3\n[vision]\nimage_size_px = 32\n[pact.progress]\ntrain_steps = 50\n";
+    let config =
+        "[demo]\nepisodes = 3\n[vision]\nimage_size_px = 32\n[pact.progress]\ntrain_steps = 50\n";
     std::fs::write(dir.path().join("tiny.toml"), config).unwrap();
-    let out = pact(&["progress", "train", "--task", "press", "--config", "tiny.toml", "--obs", "pixels", "--holdout", "1", "--out", "model"], dir.path());
+    let out = pact(
+        &[
+            "progress",
+            "train",
+            "--task",
+            "press",
+            "--config",
+            "tiny.toml",
+            "--obs",
+            "pixels",
+            "--holdout",
+            "1",
+            "--out",
+            "model",
+        ],
+        dir.path(),
+    );
     assert!(out.status.success(), "{}", text(&out));
     let report = text(&out);
-    assert!(report.contains("encoded") && report.contains("pixel progress model: 2 demonstrations"), "{report}");
+    assert!(
+        report.contains("encoded") && report.contains("pixel progress model: 2 demonstrations"),
+        "{report}"
+    );
     assert!(report.contains("held-out demos: Spearman"), "{report}");
     assert!(dir.path().join("model/progress_model.bpk").exists());
-    let out = pact(&["progress", "train", "--obs", "pixels", "--demos", "model/demos.mcap", "--out", "again"], dir.path());
+    let out = pact(
+        &["progress", "train", "--obs", "pixels", "--demos", "model/demos.mcap", "--out", "again"],
+        dir.path(),
+    );
     assert!(!out.status.success() && text(&out).contains("--demos"), "{}", text(&out));
 }
 

@@ -53,7 +53,11 @@ fn enable_streams_the_current_position_before_the_enable_sequence() {
     }
     // The function frames come after enable_hold_frames setpoints, in the order 1, 5, 6.
     let first_function = s.first_frames.iter().position(|id| *id == 0x053).unwrap();
-    assert!(first_function >= A1xConfig::default().enable_hold_frames as usize, "{:?}", s.first_frames);
+    assert!(
+        first_function >= A1xConfig::default().enable_hold_frames as usize,
+        "{:?}",
+        s.first_frames
+    );
     assert!(s.first_frames[..first_function].iter().all(|id| *id == 0x050));
     assert_eq!(s.functions, vec![1, 5, 6]);
     assert!(s.enabled);
@@ -73,7 +77,9 @@ fn targets_are_reached_and_offsets_apply_both_ways() {
     target[0] += 0.2;
     target[2] -= 0.1;
     driver.stream_joint_targets(target, Duration::from_millis(100)).unwrap();
-    eventually("the arm to reach the target", || (emulator.state().q_rad[0] - target[0]).abs() < 1e-3);
+    eventually("the arm to reach the target", || {
+        (emulator.state().q_rad[0] - target[0]).abs() < 1e-3
+    });
     wait(100);
     // Down: the arm's true angles reach the target itself, not target + offset.
     let truth = emulator.state().q_rad;
@@ -98,7 +104,10 @@ fn dropped_feedback_trips_the_watchdog_and_the_driver_holds_until_reset() {
     // Motion is refused, and the arm is still streamed the last measured position.
     let mut away = held;
     away[0] += 0.3;
-    assert!(matches!(driver.stream_joint_targets(away, Duration::ZERO), Err(DriverError::Faulted(_))));
+    assert!(matches!(
+        driver.stream_joint_targets(away, Duration::ZERO),
+        Err(DriverError::Faulted(_))
+    ));
     let commands = emulator.state().joint_commands;
     wait(50);
     let s = emulator.state();
@@ -126,14 +135,21 @@ fn malformed_and_out_of_range_feedback_are_faults_not_data() {
     eventually("the watchdog", || driver.health().fault.is_some());
     let health = driver.health();
     assert!(health.bad_frames > 5, "{health:?}");
-    assert!(matches!(health.fault, Some(Fault::FeedbackTimeout { .. })), "12-byte frames are no feedback: {health:?}");
+    assert!(
+        matches!(health.fault, Some(Fault::FeedbackTimeout { .. })),
+        "12-byte frames are no feedback: {health:?}"
+    );
 
     let (mut driver, emulator, _) = rig();
     driver.connect().unwrap();
     driver.enable().unwrap();
     emulator.inject(Some(InjectedFault::OutOfRange));
     eventually("the range check", || driver.health().fault.is_some());
-    assert!(matches!(driver.health().fault, Some(Fault::OutOfRange { joint: 0, .. })), "{:?}", driver.health());
+    assert!(
+        matches!(driver.health().fault, Some(Fault::OutOfRange { joint: 0, .. })),
+        "{:?}",
+        driver.health()
+    );
 }
 
 #[test]
@@ -144,7 +160,10 @@ fn release_then_enable_again_resends_the_whole_sequence() {
     driver.release().unwrap();
     eventually("the release", || emulator.state().released);
     assert_eq!(driver.health().state, DriverState::Released);
-    assert!(driver.stream_joint_targets([0.0; 6], Duration::ZERO).is_err(), "no motion while released");
+    assert!(
+        driver.stream_joint_targets([0.0; 6], Duration::ZERO).is_err(),
+        "no motion while released"
+    );
     driver.enable().unwrap();
     eventually("the arm to enable again", || emulator.state().enabled);
     let s = emulator.state();
@@ -156,7 +175,13 @@ fn release_then_enable_again_resends_the_whole_sequence() {
 fn connecting_to_a_silent_arm_is_a_clear_error() {
     let (host, arm) = channel_pair(4096);
     // Silent from its first frame (an `inject` after spawning races with the frames sent at start).
-    let _emulator = Emulator::spawn(EmulatorConfig { initial_fault: Some(InjectedFault::DropFeedback), ..EmulatorConfig::default() }, arm);
+    let _emulator = Emulator::spawn(
+        EmulatorConfig {
+            initial_fault: Some(InjectedFault::DropFeedback),
+            ..EmulatorConfig::default()
+        },
+        arm,
+    );
     let config = A1xConfig { connect_timeout_ms: 100, ..config() };
     let mut driver = A1xDriver::new(config, Box::new(host));
     let err = driver.connect().unwrap_err().to_string();
@@ -176,7 +201,11 @@ fn a_frozen_reading_during_a_commanded_move_is_a_fault() {
     away[0] += 0.3;
     driver.stream_joint_targets(away, Duration::from_millis(50)).unwrap();
     eventually("the frozen-feedback check", || driver.health().fault.is_some());
-    assert!(matches!(driver.health().fault, Some(Fault::FrozenFeedback { .. })), "{:?}", driver.health());
+    assert!(
+        matches!(driver.health().fault, Some(Fault::FrozenFeedback { .. })),
+        "{:?}",
+        driver.health()
+    );
 }
 
 #[test]
@@ -185,7 +214,10 @@ fn the_simulated_arm_offers_the_same_lifecycle() {
     let mut driver = SimArmDriver::new(0.002);
     assert!(driver.joint_state().is_err(), "no state before connect");
     driver.connect().unwrap();
-    assert!(driver.stream_joint_targets([0.0; 6], Duration::ZERO).is_err(), "no motion before enable");
+    assert!(
+        driver.stream_joint_targets([0.0; 6], Duration::ZERO).is_err(),
+        "no motion before enable"
+    );
     driver.enable().unwrap();
     let start = driver.joint_state().unwrap().q_rad;
     let mut target = start;

@@ -8,14 +8,14 @@ use std::path::Path;
 use pact::camera::CameraName;
 use pact::config::Config;
 use pact::env::Env;
-use pact::world::sim::SimEnv;
 use pact::export::ExportError;
 use pact::export::lerobot::{self, CameraExport, LeRobotOptions};
 use pact::export::mp4::VideoCodec;
-use pact::rollout::policy::RandomPolicy;
 use pact::recording::{self, RecordingWriter, RunHeader};
+use pact::rollout::policy::RandomPolicy;
 use pact::rollout::{derive_seed, run_episode};
 use pact::teleop::scripted::{Mode, ScriptedOperator};
+use pact::world::sim::SimEnv;
 use parquet::file::reader::{FileReader, SerializedFileReader};
 use parquet::record::{ListAccessor, Row, RowAccessor};
 use serde_json::Value;
@@ -30,9 +30,19 @@ fn record(path: &Path) {
     env.attach_cameras(&CameraName::ALL, IMAGE_PX).unwrap();
     let mut operator = ScriptedOperator::new(config.operator.clone(), Mode::Supervise, expert);
     let mut policy = RandomPolicy::new();
-    let mut writer = RecordingWriter::create(path, &RunHeader::new("test", config.to_toml(), env.spec()), false).unwrap();
+    let mut writer =
+        RecordingWriter::create(path, &RunHeader::new("test", config.to_toml(), env.spec()), false)
+            .unwrap();
     for i in 0..2 {
-        let episode = run_episode(&mut env, Some(&mut policy), Some(&mut operator), i, derive_seed(5, i), &|| false).unwrap();
+        let episode = run_episode(
+            &mut env,
+            Some(&mut policy),
+            Some(&mut operator),
+            i,
+            derive_seed(5, i),
+            &|| false,
+        )
+        .unwrap();
         writer.write_episode(&episode.steps, &episode.summary).unwrap();
     }
     writer.finish().unwrap();
@@ -64,7 +74,12 @@ fn an_export_holds_every_step_of_the_recording_as_lerobot_lays_it_out() {
     record(&mcap);
     let recording = recording::read_with_frames(&mcap, false, &[0, 1]).unwrap();
     let out = dir.path().join("dataset");
-    let options = LeRobotOptions { out: out.clone(), overwrite: false, recover: false, cameras: CameraExport::Images };
+    let options = LeRobotOptions {
+        out: out.clone(),
+        overwrite: false,
+        recover: false,
+        cameras: CameraExport::Images,
+    };
     let summary = lerobot::export(&mcap, &options).unwrap();
     let steps: Vec<_> = recording.episodes.iter().flat_map(|e| &e.steps).collect();
     assert_eq!((summary.episodes, summary.frames, summary.fps), (2, steps.len(), 10));
@@ -75,10 +90,16 @@ fn an_export_holds_every_step_of_the_recording_as_lerobot_lays_it_out() {
     assert_eq!(info["codebase_version"], "v3.0");
     assert_eq!(info["total_frames"], steps.len());
     assert_eq!(info["splits"]["train"], "0:2");
-    assert_eq!(info["features"]["observation.state"]["names"], serde_json::json!(recording.header.state_names));
+    assert_eq!(
+        info["features"]["observation.state"]["names"],
+        serde_json::json!(recording.header.state_names)
+    );
     assert_eq!(info["features"]["action"]["shape"], serde_json::json!([7]));
     assert_eq!(info["features"]["observation.images.wrist"]["dtype"], "image");
-    assert_eq!(info["features"]["observation.images.side"]["shape"], serde_json::json!([IMAGE_PX, IMAGE_PX, 3]));
+    assert_eq!(
+        info["features"]["observation.images.side"]["shape"],
+        serde_json::json!([IMAGE_PX, IMAGE_PX, 3])
+    );
     assert!(info["video_path"].is_null(), "images, not videos");
 
     // The data rows are the recording's steps in order.
@@ -91,41 +112,74 @@ fn an_export_holds_every_step_of_the_recording_as_lerobot_lays_it_out() {
         assert_eq!(floats(row, "observation.state"), step.state, "row {i}");
         let action: Vec<f32> = step.executed_action.iter().map(|&a| a as f32).collect();
         assert_eq!(floats(row, "action"), action, "row {i}");
-        let proposed: Vec<f32> = step.policy_action.as_ref().unwrap().iter().map(|&a| a as f32).collect();
+        let proposed: Vec<f32> =
+            step.policy_action.as_ref().unwrap().iter().map(|&a| a as f32).collect();
         assert_eq!(floats(row, "complementary_info.policy_action"), proposed);
-        assert_eq!(row.get_bool(column(row, "complementary_info.is_intervention")).unwrap(), step.intervention);
-        assert_eq!(row.get_bool(column(row, "complementary_info.takeover_start")).unwrap(), step.takeover_start);
-        assert_eq!(row.get_bool(column(row, "next.done")).unwrap(), step.terminated || step.truncated);
+        assert_eq!(
+            row.get_bool(column(row, "complementary_info.is_intervention")).unwrap(),
+            step.intervention
+        );
+        assert_eq!(
+            row.get_bool(column(row, "complementary_info.takeover_start")).unwrap(),
+            step.takeover_start
+        );
+        assert_eq!(
+            row.get_bool(column(row, "next.done")).unwrap(),
+            step.terminated || step.truncated
+        );
         assert_eq!(row.get_float(column(row, "next.reward")).unwrap(), step.reward as f32);
         assert_eq!(row.get_long(column(row, "frame_index")).unwrap(), i64::from(step.step));
         assert_eq!(row.get_long(column(row, "episode_index")).unwrap(), step.episode as i64);
         assert_eq!(row.get_long(column(row, "index")).unwrap(), i as i64);
-        assert!((row.get_float(column(row, "timestamp")).unwrap() - step.step as f32 / 10.0).abs() < 1e-6);
+        assert!(
+            (row.get_float(column(row, "timestamp")).unwrap() - step.step as f32 / 10.0).abs()
+                < 1e-6
+        );
         // The PNG decodes to the recorded frame exactly (the recording's JPEG, decoded once).
         let image = row.get_group(column(row, "observation.images.wrist")).unwrap();
         let png = image::load_from_memory(image.get_bytes(0).unwrap().data()).unwrap().into_rgb8();
-        assert_eq!(png.as_raw(), &step.frames.iter().find(|(c, _)| *c == CameraName::Wrist).unwrap().1.rgb, "row {i}");
+        assert_eq!(
+            png.as_raw(),
+            &step.frames.iter().find(|(c, _)| *c == CameraName::Wrist).unwrap().1.rgb,
+            "row {i}"
+        );
     }
-    assert!(steps.iter().any(|s| s.intervention), "the operator took over somewhere (else the flags went untested)");
+    assert!(
+        steps.iter().any(|s| s.intervention),
+        "the operator took over somewhere (else the flags went untested)"
+    );
 
     // One episode row per episode, spanning its frames.
     let episodes = rows(&out.join("meta/episodes/chunk-000/file-000.parquet"));
     assert_eq!(episodes.len(), 2);
     let first = recording.episodes[0].steps.len() as i64;
     let long = |row: &Row, name: &str| row.get_long(column(row, name)).unwrap();
-    assert_eq!((long(&episodes[0], "dataset_from_index"), long(&episodes[0], "dataset_to_index")), (0, first));
-    assert_eq!((long(&episodes[1], "dataset_from_index"), long(&episodes[1], "length")), (first, recording.episodes[1].steps.len() as i64));
-    assert_eq!(episodes[1].get_string(column(&episodes[1], "pact/seed")).unwrap(), &recording.episodes[1].summary.seed.to_string());
+    assert_eq!(
+        (long(&episodes[0], "dataset_from_index"), long(&episodes[0], "dataset_to_index")),
+        (0, first)
+    );
+    assert_eq!(
+        (long(&episodes[1], "dataset_from_index"), long(&episodes[1], "length")),
+        (first, recording.episodes[1].steps.len() as i64)
+    );
+    assert_eq!(
+        episodes[1].get_string(column(&episodes[1], "pact/seed")).unwrap(),
+        &recording.episodes[1].summary.seed.to_string()
+    );
     let tasks = episodes[0].get_list(column(&episodes[0], "tasks")).unwrap();
     assert_eq!(tasks.get_string(0).unwrap(), pact::task::TaskName::Insertion.instruction());
 
     // tasks.parquet is indexed by the instruction, as pandas writes it.
     let tasks = rows(&out.join("meta/tasks.parquet"));
-    assert_eq!(tasks[0].get_string(column(&tasks[0], "__index_level_0__")).unwrap(), pact::task::TaskName::Insertion.instruction());
+    assert_eq!(
+        tasks[0].get_string(column(&tasks[0], "__index_level_0__")).unwrap(),
+        pact::task::TaskName::Insertion.instruction()
+    );
 
     // stats.json: the mean action over every step; pixel means in [0, 1] per channel.
     let stats = json(&out.join("meta/stats.json"));
-    let mean_x = steps.iter().map(|s| f64::from(s.executed_action[0] as f32)).sum::<f64>() / steps.len() as f64;
+    let mean_x = steps.iter().map(|s| f64::from(s.executed_action[0] as f32)).sum::<f64>()
+        / steps.len() as f64;
     assert!((stats["action"]["mean"][0].as_f64().unwrap() - mean_x).abs() < 1e-9);
     assert_eq!(stats["action"]["count"], serde_json::json!([steps.len()]));
     let red = stats["observation.images.side"]["mean"][0][0][0].as_f64().unwrap();
@@ -136,7 +190,9 @@ fn an_export_holds_every_step_of_the_recording_as_lerobot_lays_it_out() {
     assert!(matches!(lerobot::export(&mcap, &options), Err(ExportError::Exists { .. })));
     let skip = LeRobotOptions { overwrite: true, cameras: CameraExport::Skip, ..options };
     assert!(lerobot::export(&mcap, &skip).unwrap().cameras.is_empty());
-    assert!(json(&out.join("meta/info.json"))["features"].get("observation.images.wrist").is_none());
+    assert!(
+        json(&out.join("meta/info.json"))["features"].get("observation.images.wrist").is_none()
+    );
 }
 
 #[test]
@@ -147,8 +203,18 @@ fn a_missing_encoder_is_named_and_leaves_no_partial_dataset() {
     let out = dir.path().join("dataset");
     // SAFETY: this test binary's other test does not read PACT_FFMPEG.
     unsafe { std::env::set_var("PACT_FFMPEG", dir.path().join("no-such-ffmpeg")) };
-    let options = LeRobotOptions { out: out.clone(), overwrite: false, recover: false, cameras: CameraExport::Video(VideoCodec::Av1) };
+    let options = LeRobotOptions {
+        out: out.clone(),
+        overwrite: false,
+        recover: false,
+        cameras: CameraExport::Video(VideoCodec::Av1),
+    };
     let error = lerobot::export(&mcap, &options).unwrap_err().to_string();
-    assert!(error.contains("no-such-ffmpeg") && error.contains("not found") && error.contains("--cameras images"), "{error}");
+    assert!(
+        error.contains("no-such-ffmpeg")
+            && error.contains("not found")
+            && error.contains("--cameras images"),
+        "{error}"
+    );
     assert!(!out.exists() && !dir.path().join(".dataset.partial").exists());
 }

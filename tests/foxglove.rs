@@ -5,14 +5,14 @@
 use std::collections::{BTreeMap, HashMap};
 
 use mujoco_rs::prelude::*;
-use pact::robot::arm;
 use pact::config::Config;
 use pact::env::Env;
-use pact::world::sim::SimEnv;
-use pact::rollout::policy::RandomPolicy;
 use pact::recording::{RecordingWriter, RunHeader, foxglove};
+use pact::robot::arm;
+use pact::rollout::policy::RandomPolicy;
 use pact::rollout::{derive_seed, run_episode};
 use pact::teleop::scripted::{Mode, ScriptedOperator};
+use pact::world::sim::SimEnv;
 use serde_json::Value;
 
 /// Two supervised episodes of a random policy (the scripted operator takes over) recorded with
@@ -24,11 +24,24 @@ fn record() -> (Vec<u8>, Vec<usize>, Vec<String>) {
     let mut policy = RandomPolicy::new();
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("run.mcap");
-    let mut writer = RecordingWriter::create(&path, &RunHeader::new("test", config.to_toml(), env.spec()), false).unwrap();
+    let mut writer = RecordingWriter::create(
+        &path,
+        &RunHeader::new("test", config.to_toml(), env.spec()),
+        false,
+    )
+    .unwrap();
     writer.set_scene(env.body_shapes()).unwrap();
     let mut steps = Vec::new();
     for i in 0..2 {
-        let episode = run_episode(&mut env, Some(&mut policy), Some(&mut operator), i, derive_seed(3, i), &|| false).unwrap();
+        let episode = run_episode(
+            &mut env,
+            Some(&mut policy),
+            Some(&mut operator),
+            i,
+            derive_seed(3, i),
+            &|| false,
+        )
+        .unwrap();
         steps.push(episode.steps.len());
         writer.write_episode(&episode.steps, &episode.summary).unwrap();
     }
@@ -54,17 +67,26 @@ fn every_foxglove_message_validates_against_foxglove_s_published_schema() {
         assert_eq!(message.channel.message_encoding, "json");
         let validator = validators.entry(schema.id).or_insert_with(|| {
             let schema_json: Value = serde_json::from_slice(&schema.data).unwrap();
-            assert_eq!(schema_json["title"], schema.name.as_str(), "the embedded schema is Foxglove's for its name");
+            assert_eq!(
+                schema_json["title"],
+                schema.name.as_str(),
+                "the embedded schema is Foxglove's for its name"
+            );
             jsonschema::validator_for(&schema_json).unwrap()
         });
         let value: Value = serde_json::from_slice(&message.data).unwrap();
         if let Err(e) = validator.validate(&value) {
-            panic!("{} message on {} does not validate: {e}\n{value}", schema.name, message.channel.topic);
+            panic!(
+                "{} message on {} does not validate: {e}\n{value}",
+                schema.name, message.channel.topic
+            );
         }
         *counts.entry(message.channel.topic.clone()).or_default() += 1;
         match message.channel.topic.as_str() {
             foxglove::LOG_TOPIC => log_lines.push(value["message"].as_str().unwrap().to_string()),
-            foxglove::TRANSFORMS_TOPIC if first_transforms.is_none() => first_transforms = Some(value),
+            foxglove::TRANSFORMS_TOPIC if first_transforms.is_none() => {
+                first_transforms = Some(value)
+            }
             foxglove::TCP_TOPIC if first_tcp.is_none() => first_tcp = Some(value),
             _ => {}
         }
@@ -73,22 +95,36 @@ fn every_foxglove_message_validates_against_foxglove_s_published_schema() {
     assert_eq!(counts.get(foxglove::TRANSFORMS_TOPIC), Some(&total_steps), "{counts:?}");
     assert_eq!(counts.get(foxglove::TCP_TOPIC), Some(&total_steps), "{counts:?}");
     assert_eq!(counts.get(foxglove::SCENE_TOPIC), Some(&2), "one scene per episode: {counts:?}");
-    assert_eq!(log_lines.iter().filter(|l| l.contains("ended at step")).count(), 2, "{log_lines:?}");
-    assert!(log_lines.iter().any(|l| l.contains("takeover")), "the scripted operator takes over a random policy: {log_lines:?}");
+    assert_eq!(
+        log_lines.iter().filter(|l| l.contains("ended at step")).count(),
+        2,
+        "{log_lines:?}"
+    );
+    assert!(
+        log_lines.iter().any(|l| l.contains("takeover")),
+        "the scripted operator takes over a random policy: {log_lines:?}"
+    );
 
     // Every body but the world is a frame; gripper_link's frame carries the TCP where the step
     // record has it.
     let transforms = first_transforms.unwrap();
     let transforms = transforms["transforms"].as_array().unwrap();
     assert_eq!(transforms.len(), bodies.len() - 1);
-    let gripper = transforms.iter().find(|t| t["child_frame_id"] == arm::LINK_NAMES[arm::ARM_DOF]).unwrap();
+    let gripper =
+        transforms.iter().find(|t| t["child_frame_id"] == arm::LINK_NAMES[arm::ARM_DOF]).unwrap();
     let v = |x: &Value, k: &str| x[k].as_f64().unwrap();
     let (t, r) = (&gripper["translation"], &gripper["rotation"]);
     let gripper_pose = nalgebra::Isometry3::from_parts(
         nalgebra::Translation3::new(v(t, "x"), v(t, "y"), v(t, "z")),
-        nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(v(r, "w"), v(r, "x"), v(r, "y"), v(r, "z"))),
+        nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+            v(r, "w"),
+            v(r, "x"),
+            v(r, "y"),
+            v(r, "z"),
+        )),
     );
-    let tcp_from_frames = gripper_pose * nalgebra::Point3::from(nalgebra::Vector3::from(arm::TCP_IN_GRIPPER_M));
+    let tcp_from_frames =
+        gripper_pose * nalgebra::Point3::from(nalgebra::Vector3::from(arm::TCP_IN_GRIPPER_M));
     let tcp = &first_tcp.unwrap()["pose"]["position"];
     let tcp = nalgebra::Point3::new(v(tcp, "x"), v(tcp, "y"), v(tcp, "z"));
     assert!((tcp_from_frames - tcp).norm() < 1e-9, "{tcp_from_frames} vs {tcp}");
@@ -113,7 +149,11 @@ fn the_attached_scene_and_urdf_rebuild_the_recorded_bodies() {
     let (bytes, _, bodies) = record();
     let summary = mcap::Summary::read(&bytes).unwrap().expect("a finished file has a summary");
     let attachment = |name: &str| {
-        let index = summary.attachment_indexes.iter().find(|a| a.name == name).unwrap_or_else(|| panic!("no attachment {name}"));
+        let index = summary
+            .attachment_indexes
+            .iter()
+            .find(|a| a.name == name)
+            .unwrap_or_else(|| panic!("no attachment {name}"));
         let attachment = mcap::read::attachment(&bytes, index).unwrap();
         String::from_utf8(attachment.data.into_owned()).unwrap()
     };

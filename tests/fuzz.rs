@@ -10,7 +10,7 @@ use pact::config::Config;
 use pact::robot::driver::a1x::codec;
 use pact::robot::driver::transport::CanFrame;
 use pact::task::TaskName;
-use pact::teleop::spacemouse::{ReportLayout, Readings, apply_report};
+use pact::teleop::spacemouse::{Readings, ReportLayout, apply_report};
 
 /// A valid config's text (insertion's embedded defaults, resolved).
 fn config_text() -> &'static str {
@@ -25,7 +25,8 @@ fn recording_bytes() -> &'static [u8] {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("demo.mcap");
         let config = Config::for_task(TaskName::Insertion).unwrap();
-        pact::training::demos::record(&config, &path, false, 1, 5, &mut |_, _, _| {}, &|| false).unwrap();
+        pact::training::demos::record(&config, &path, false, 1, 5, &mut |_, _, _| {}, &|| false)
+            .unwrap();
         std::fs::read(&path).unwrap()
     })
 }

@@ -102,7 +102,9 @@ fn code_only(text: &str) -> String {
             }
             out.push(b' ');
             i += 1;
-        } else if let Some(len) = (bytes[i] == b'\'').then(|| char_literal_len(&text[i..])).flatten() {
+        } else if let Some(len) =
+            (bytes[i] == b'\'').then(|| char_literal_len(&text[i..])).flatten()
+        {
             out.extend(std::iter::repeat_n(b' ', len));
             i += len;
         } else {
@@ -115,7 +117,13 @@ fn code_only(text: &str) -> String {
 
 /// `r"..."`, `r#"..."#`, `br"..."`: the literal's length in bytes.
 fn raw_string_len(rest: &[u8]) -> Option<usize> {
-    let start = if rest.starts_with(b"br") { 2 } else if rest.starts_with(b"r") { 1 } else { return None };
+    let start = if rest.starts_with(b"br") {
+        2
+    } else if rest.starts_with(b"r") {
+        1
+    } else {
+        return None;
+    };
     let hashes = rest[start..].iter().take_while(|&&b| b == b'#').count();
     if rest.get(start + hashes) != Some(&b'"') {
         return None;
@@ -143,7 +151,9 @@ fn char_literal_len(rest: &str) -> Option<usize> {
 fn next_test_attribute(code: &str) -> Option<(usize, usize)> {
     ["#[cfg(test)]", "#[cfg(all(test,"]
         .iter()
-        .filter_map(|a| code.find(a).map(|at| (at, code[at..].find(']').map_or(a.len(), |end| end + 1))))
+        .filter_map(|a| {
+            code.find(a).map(|at| (at, code[at..].find(']').map_or(a.len(), |end| end + 1)))
+        })
         .min()
 }
 
@@ -184,10 +194,14 @@ fn without_test_items(code: &str) -> String {
 /// groups included.
 fn crate_imports(code: &str, modules: &BTreeSet<String>) -> BTreeSet<String> {
     let mut found = BTreeSet::new();
-    let ident = |s: &str| -> String { s.chars().take_while(|c| c.is_alphanumeric() || *c == '_').collect() };
+    let ident = |s: &str| -> String {
+        s.chars().take_while(|c| c.is_alphanumeric() || *c == '_').collect()
+    };
     for (at, _) in code.match_indices("crate::") {
-        let preceded_by_ident =
-            code[..at].chars().next_back().is_some_and(|c| c.is_alphanumeric() || c == '_' || c == '$');
+        let preceded_by_ident = code[..at]
+            .chars()
+            .next_back()
+            .is_some_and(|c| c.is_alphanumeric() || c == '_' || c == '$');
         if preceded_by_ident {
             continue;
         }
@@ -246,7 +260,11 @@ fn import_graph(src: &Path) -> BTreeMap<String, BTreeMap<String, PathBuf>> {
         let text = std::fs::read_to_string(&file).unwrap();
         for imported in crate_imports(&without_test_items(&code_only(&text)), &modules) {
             if imported != module {
-                graph.get_mut(&module).unwrap().entry(imported).or_insert_with(|| relative.to_path_buf());
+                graph
+                    .get_mut(&module)
+                    .unwrap()
+                    .entry(imported)
+                    .or_insert_with(|| relative.to_path_buf());
             }
         }
     }
@@ -292,7 +310,13 @@ fn cycles(graph: &BTreeMap<String, BTreeMap<String, PathBuf>>) -> Vec<Vec<String
             }
         }
     }
-    let mut state = State { graph, index: BTreeMap::new(), low: BTreeMap::new(), stack: Vec::new(), found: Vec::new() };
+    let mut state = State {
+        graph,
+        index: BTreeMap::new(),
+        low: BTreeMap::new(),
+        stack: Vec::new(),
+        found: Vec::new(),
+    };
     for v in graph.keys() {
         if !state.index.contains_key(v.as_str()) {
             visit(v, &mut state);
@@ -307,11 +331,18 @@ fn src() -> PathBuf {
 
 #[test]
 fn every_top_level_module_has_a_layer() {
-    let missing: Vec<_> = top_level_modules(&src()).into_iter().filter(|m| layer_of(m).is_none()).collect();
-    assert!(missing.is_empty(), "modules without a layer in tests/layering.rs (and ARCHITECTURE.md): {missing:?}");
+    let missing: Vec<_> =
+        top_level_modules(&src()).into_iter().filter(|m| layer_of(m).is_none()).collect();
+    assert!(
+        missing.is_empty(),
+        "modules without a layer in tests/layering.rs (and ARCHITECTURE.md): {missing:?}"
+    );
     for (_, modules) in LAYERS {
         for module in *modules {
-            assert!(top_level_modules(&src()).contains(*module), "the layer table names `{module}`, which src/ does not have");
+            assert!(
+                top_level_modules(&src()).contains(*module),
+                "the layer table names `{module}`, which src/ does not have"
+            );
         }
     }
 }
@@ -361,7 +392,8 @@ fn no_import_cycle_between_top_level_modules() {
 
 #[test]
 fn the_reader_finds_imports_and_ignores_comments_strings_and_tests() {
-    let modules: BTreeSet<String> = ["env", "task", "rl", "plot"].iter().map(|s| s.to_string()).collect();
+    let modules: BTreeSet<String> =
+        ["env", "task", "rl", "plot"].iter().map(|s| s.to_string()).collect();
     let code = r##"
         use crate::env::Action;
         use crate::{rl::sac::Sac, task::{self, Task}};

@@ -3,13 +3,13 @@
 use std::collections::HashSet;
 
 use pact::config::Config;
-use pact::world::sim::SimEnv;
 use pact::env::{ACTION_DIM, Action, Observation};
-use pact::rollout::policy::{ConstantPolicy, Policy, RandomPolicy};
 use pact::recording::Episode;
+use pact::rollout::policy::{ConstantPolicy, Policy, RandomPolicy};
 use pact::rollout::{derive_seed, run_episode};
 use pact::teleop::TakeoverReason;
 use pact::teleop::scripted::{Mode, ScriptedOperator};
+use pact::world::sim::SimEnv;
 
 fn operator(config: &Config, mode: Mode) -> (SimEnv, ScriptedOperator) {
     let (env, expert) = SimEnv::with_expert(config).unwrap();
@@ -37,7 +37,15 @@ fn the_operator_demonstrates_successfully_at_least_95_percent_of_the_time() {
     let mut successes = 0;
     let mut boards = HashSet::new();
     for attempt in 0..50 {
-        let episode = run_episode(&mut env, None, Some(&mut operator), attempt, derive_seed(0, attempt), &|| false).unwrap();
+        let episode = run_episode(
+            &mut env,
+            None,
+            Some(&mut operator),
+            attempt,
+            derive_seed(0, attempt),
+            &|| false,
+        )
+        .unwrap();
         successes += episode.summary.success as usize;
         assert!(episode.steps.iter().all(|s| s.policy_action.is_none() && !s.intervention));
         boards.insert(episode.summary.reset["board_xy_in_base_m"].to_string());
@@ -51,21 +59,39 @@ fn a_biased_policy_is_taken_over_after_the_reaction_delay() {
     let config = Config::default();
     let delay = config.operator.reaction_delay_steps;
     let episode = supervised(&config, &mut rising_policy(), 21);
-    let first = episode.steps.iter().position(|s| s.intervention).expect("the operator must take over");
+    let first =
+        episode.steps.iter().position(|s| s.intervention).expect("the operator must take over");
     // The drift is a deviation from step 0, so the takeover comes exactly `delay` steps later.
     assert_eq!(first, delay);
     let handover = &episode.steps[first];
     assert!(handover.takeover_start);
     assert_eq!(handover.takeover_reason, Some(TakeoverReason::Away));
-    assert_eq!(handover.deviation_onset_step, Some(0), "the ground truth: the deviation began at step 0");
-    assert!(episode.steps.iter().filter(|s| !s.takeover_start).all(|s| s.deviation_onset_step.is_none()));
-    assert_eq!(handover.policy_action.as_deref(), Some(&rising_policy().0.0[..]), "the policy's action at the handover is kept");
+    assert_eq!(
+        handover.deviation_onset_step,
+        Some(0),
+        "the ground truth: the deviation began at step 0"
+    );
+    assert!(
+        episode
+            .steps
+            .iter()
+            .filter(|s| !s.takeover_start)
+            .all(|s| s.deviation_onset_step.is_none())
+    );
+    assert_eq!(
+        handover.policy_action.as_deref(),
+        Some(&rising_policy().0.0[..]),
+        "the policy's action at the handover is kept"
+    );
     assert_ne!(handover.executed_action, handover.policy_action.clone().unwrap());
     for step in &episode.steps[..first] {
         assert!(!step.intervention);
         assert_eq!(step.executed_action, step.policy_action.clone().unwrap());
     }
-    assert_eq!(episode.summary.takeovers as usize, episode.steps.iter().filter(|s| s.takeover_start).count());
+    assert_eq!(
+        episode.summary.takeovers as usize,
+        episode.steps.iter().filter(|s| s.takeover_start).count()
+    );
 }
 
 #[test]
@@ -97,13 +123,22 @@ fn takeovers_last_at_least_the_minimum_and_hand_back() {
             _ => {}
         }
     }
-    assert!(runs.len() >= 2, "a random policy should be taken over and handed back repeatedly: {flags:?}");
+    assert!(
+        runs.len() >= 2,
+        "a random policy should be taken over and handed back repeatedly: {flags:?}"
+    );
     for (start, length) in runs {
-        assert!(length >= config.operator.min_takeover_steps, "takeover at {start} lasted {length} steps");
+        assert!(
+            length >= config.operator.min_takeover_steps,
+            "takeover at {start} lasted {length} steps"
+        );
         // The policy had the arm for at least the reaction delay before each takeover.
         if start > 0 {
             let watched = &flags[start.saturating_sub(config.operator.reaction_delay_steps)..start];
-            assert!(watched.iter().all(|on| !on), "takeover at {start} came without a reaction delay");
+            assert!(
+                watched.iter().all(|on| !on),
+                "takeover at {start} came without a reaction delay"
+            );
         }
     }
 }
@@ -129,13 +164,21 @@ impl Policy for PressBesideTheHole {
 fn pressing_into_the_board_makes_the_operator_take_over() {
     let config = Config::default();
     let episode = supervised(&config, &mut PressBesideTheHole, 24);
-    let handover = episode.steps.iter().find(|s| s.takeover_start).expect("the operator must take over");
+    let handover =
+        episode.steps.iter().find(|s| s.takeover_start).expect("the operator must take over");
     assert_eq!(handover.takeover_reason, Some(TakeoverReason::Force), "at step {}", handover.step);
     // Heading down while misaligned is already a deviation, so the operator may react up to
     // the reaction delay after the first pressing step, and no later.
     let t_h = handover.step as usize;
-    let pressing_from = episode.steps.iter().position(|s| s.contact_force_n > config.operator.max_contact_force_n).unwrap();
-    assert!(t_h >= pressing_from && t_h <= pressing_from + config.operator.reaction_delay_steps, "pressing from {pressing_from}, takeover at {t_h}");
+    let pressing_from = episode
+        .steps
+        .iter()
+        .position(|s| s.contact_force_n > config.operator.max_contact_force_n)
+        .unwrap();
+    assert!(
+        t_h >= pressing_from && t_h <= pressing_from + config.operator.reaction_delay_steps,
+        "pressing from {pressing_from}, takeover at {t_h}"
+    );
     assert!(handover.contact_force_n > config.operator.max_contact_force_n);
 }
 
@@ -170,7 +213,12 @@ fn human_like(configure: impl FnOnce(&mut pact::task::operator::HumanLikeConfig)
     let mut config = Config::default();
     config.operator.profile = pact::task::operator::OperatorProfile::HumanLike;
     let h = &mut config.operator.human_like;
-    (h.late_probability, h.miss_probability, h.false_alarm_probability, h.early_handback_probability) = (0.0, 0.0, 0.0, 0.0);
+    (
+        h.late_probability,
+        h.miss_probability,
+        h.false_alarm_probability,
+        h.early_handback_probability,
+    ) = (0.0, 0.0, 0.0, 0.0);
     configure(h);
     config.validate("test").unwrap();
     config
@@ -183,7 +231,11 @@ fn the_human_like_operator_draws_its_reaction_delay_per_deviation() {
     let mut counts = [0usize; 7];
     for seed in 0..300 {
         let episode = supervised(&config, &mut rising_policy(), seed);
-        let first = episode.steps.iter().find(|s| s.takeover_start).expect("every deviation is caught when none is missed");
+        let first = episode
+            .steps
+            .iter()
+            .find(|s| s.takeover_start)
+            .expect("every deviation is caught when none is missed");
         assert_eq!(first.deviation_onset_step, Some(0));
         counts[first.step as usize] += 1;
     }
@@ -198,9 +250,15 @@ fn the_human_like_operator_draws_its_reaction_delay_per_deviation() {
         h.late_probability = 1.0;
         h.late_extra_steps = [4, 4];
     });
-    assert_eq!(supervised(&late, &mut rising_policy(), 1).steps.iter().position(|s| s.takeover_start), Some(6));
+    assert_eq!(
+        supervised(&late, &mut rising_policy(), 1).steps.iter().position(|s| s.takeover_start),
+        Some(6)
+    );
     let missed = human_like(|h| h.miss_probability = 1.0);
-    assert!(supervised(&missed, &mut rising_policy(), 2).steps.iter().all(|s| !s.intervention), "the rising policy deviates throughout: one deviation, missed");
+    assert!(
+        supervised(&missed, &mut rising_policy(), 2).steps.iter().all(|s| !s.intervention),
+        "the rising policy deviates throughout: one deviation, missed"
+    );
 }
 
 #[test]
@@ -212,10 +270,21 @@ fn the_human_like_operator_raises_false_alarms_at_its_configured_rate() {
     for seed in 0..150 {
         let (mut env, mut operator) = operator(&config, Mode::Supervise);
         let (_, expert) = SimEnv::with_expert(&config).unwrap();
-        let episode = run_episode(&mut env, Some(&mut ExpertPolicy(expert)), Some(&mut operator), 0, derive_seed(7, seed), &|| false).unwrap();
+        let episode = run_episode(
+            &mut env,
+            Some(&mut ExpertPolicy(expert)),
+            Some(&mut operator),
+            0,
+            derive_seed(7, seed),
+            &|| false,
+        )
+        .unwrap();
         for s in &episode.steps {
             if s.takeover_start && s.takeover_reason == Some(TakeoverReason::FalseAlarm) {
-                assert_eq!(s.deviation_onset_step, None, "a needless takeover has no deviation behind it");
+                assert_eq!(
+                    s.deviation_onset_step, None,
+                    "a needless takeover has no deviation behind it"
+                );
                 false_alarms += 1;
             }
             // A false alarm can start on any step the operator watches.
@@ -225,7 +294,10 @@ fn the_human_like_operator_raises_false_alarms_at_its_configured_rate() {
     let rate = false_alarms as f64 / watched as f64;
     // Within about three binomial standard deviations of p.
     let std = (p * (1.0 - p) / watched as f64).sqrt();
-    assert!(watched > 1000 && (rate - p).abs() < 3.5 * std + 0.002, "{false_alarms} false alarms in {watched} watched steps: {rate:.4} vs {p}");
+    assert!(
+        watched > 1000 && (rate - p).abs() < 3.5 * std + 0.002,
+        "{false_alarms} false alarms in {watched} watched steps: {rate:.4} vs {p}"
+    );
 }
 
 #[test]
@@ -238,7 +310,13 @@ fn human_like_corrections_are_not_the_experts() {
     // The same seed: the expert profile's corrections against the human-like one's.
     let a = supervised(&expert_config, &mut rising_policy(), 5);
     let b = supervised(&noisy, &mut rising_policy(), 5);
-    let corrections = |e: &Episode| e.steps.iter().filter(|s| s.intervention).map(|s| s.executed_action.clone()).collect::<Vec<_>>();
+    let corrections = |e: &Episode| {
+        e.steps
+            .iter()
+            .filter(|s| s.intervention)
+            .map(|s| s.executed_action.clone())
+            .collect::<Vec<_>>()
+    };
     assert!(!corrections(&a).is_empty() && !corrections(&b).is_empty());
     assert_ne!(corrections(&a)[0], corrections(&b)[0]);
     // Early handbacks: with probability 1 every takeover lasts exactly min_takeover_steps.
@@ -247,7 +325,10 @@ fn human_like_corrections_are_not_the_experts() {
     let flags: Vec<bool> = e.steps.iter().map(|s| s.intervention).collect();
     let first = flags.iter().position(|f| *f).unwrap();
     let len = flags[first..].iter().take_while(|f| **f).count();
-    assert!(len == early.operator.min_takeover_steps || first + len == flags.len(), "takeover of {len} steps");
+    assert!(
+        len == early.operator.min_takeover_steps || first + len == flags.len(),
+        "takeover of {len} steps"
+    );
 }
 
 #[test]
@@ -257,10 +338,13 @@ fn a_bad_human_like_table_names_its_field() {
         ("miss_probability = 1.5", "operator.human_like.miss_probability"),
         ("correction_noise_std = -0.1", "operator.human_like.correction_noise_std"),
     ] {
-        let text = format!("[operator]\nprofile = \"human_like\"\n\n[operator.human_like]\n{edit}\n");
+        let text =
+            format!("[operator]\nprofile = \"human_like\"\n\n[operator.human_like]\n{edit}\n");
         let err = Config::from_toml_str(&text, "op.toml").unwrap_err().to_string();
         assert!(err.contains(field) && err.contains("op.toml"), "{err}");
     }
-    let err = Config::from_toml_str("[operator]\nprofile = \"sloppy\"\n", "op.toml").unwrap_err().to_string();
+    let err = Config::from_toml_str("[operator]\nprofile = \"sloppy\"\n", "op.toml")
+        .unwrap_err()
+        .to_string();
     assert!(err.contains("sloppy") || err.contains("profile"), "{err}");
 }

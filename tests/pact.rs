@@ -3,27 +3,37 @@
 //! it, and Proposition 1 (the bounded mean-space preference gradient).
 
 use burn::tensor::{Device, Tensor, TensorData};
-use pact::env::action::{AGENT_ACTION_DIM, agent_action};
-use pact::rl::transitions;
 use pact::config::Config;
-use pact::pact::config::LocaliseIn;
+use pact::env::action::{AGENT_ACTION_DIM, agent_action};
 use pact::nn::device;
-use pact::world::sim::SimEnv;
-use pact::training::learner::Learner;
+use pact::nn::matrix;
+use pact::nn::tanh;
 use pact::pact::annotate;
+use pact::pact::config::LocaliseIn;
 use pact::pact::preference::preference_loss;
 use pact::pact::progress::{ProgressModel, spearman};
-use pact::rollout::policy::ScriptedPolicy;
 use pact::recording::{Episode, StepRecord};
-use pact::rollout::run_episode;
-use pact::nn::tanh;
 use pact::rl::sac::{CorrectionInputs, Sac};
-use pact::nn::matrix;
+use pact::rl::transitions;
+use pact::rollout::policy::ScriptedPolicy;
+use pact::rollout::run_episode;
 use pact::teleop::scripted::{Mode, ScriptedOperator};
+use pact::training::learner::Learner;
+use pact::world::sim::SimEnv;
 
 fn demos(count: usize, dir: &std::path::Path) -> Vec<Episode> {
     let config = Config::default();
-    pact::training::demos::record(&config, &dir.join("demos.mcap"), false, count, count * 3, &mut |_, _, _| {}, &|| false).unwrap().episodes
+    pact::training::demos::record(
+        &config,
+        &dir.join("demos.mcap"),
+        false,
+        count,
+        count * 3,
+        &mut |_, _, _| {},
+        &|| false,
+    )
+    .unwrap()
+    .episodes
 }
 
 fn steps(episodes: &[Episode]) -> Vec<&[StepRecord]> {
@@ -41,7 +51,11 @@ fn the_progress_model_fits_the_demos_and_generalises_to_held_out_ones() {
     let r = &model.meta.report;
     assert!(r.final_loss < 0.25 * r.initial_loss, "loss {} -> {}", r.initial_loss, r.final_loss);
     let held_loss = model.loss(&steps(held), 0.98).unwrap();
-    assert!(held_loss < 0.5 * r.initial_loss, "held-out loss {held_loss} vs initial {}", r.initial_loss);
+    assert!(
+        held_loss < 0.5 * r.initial_loss,
+        "held-out loss {held_loss} vs initial {}",
+        r.initial_loss
+    );
     let mut rhos = Vec::new();
     for e in held {
         let p = model.predict(&e.steps).unwrap();
@@ -76,10 +90,16 @@ fn an_intervention_episode_is_annotated_and_its_transitions_labelled() {
     let demo_episodes = demos(6, dir.path());
     let mut progress_config = Config::default().pact.progress;
     progress_config.train_steps = 300;
-    let model = ProgressModel::train(&steps(&demo_episodes), &progress_config, 0.98, 1, &device::cpu()).unwrap();
+    let model =
+        ProgressModel::train(&steps(&demo_episodes), &progress_config, 0.98, 1, &device::cpu())
+            .unwrap();
     let config = Config::default();
-    let episode = (0..20).map(supervised_episode).find(|e| e.summary.takeovers >= 1).expect("the biased policy gets taken over");
-    let annotation = annotate(&episode.steps, &model, &config.pact).unwrap().expect("it has a takeover");
+    let episode = (0..20)
+        .map(supervised_episode)
+        .find(|e| e.summary.takeovers >= 1)
+        .expect("the biased policy gets taken over");
+    let annotation =
+        annotate(&episode.steps, &model, &config.pact).unwrap().expect("it has a takeover");
     assert_eq!(annotation.progress.len(), episode.steps.len());
     // One pair per takeover, at the takeover's first step, with the operator's and the policy's
     // actions of that step.
@@ -100,8 +120,14 @@ fn an_intervention_episode_is_annotated_and_its_transitions_labelled() {
     let mut succeeded = episode.steps.clone();
     succeeded.last_mut().unwrap().terminated = true;
     let with_default = annotate(&succeeded, &model, &config.pact).unwrap().unwrap();
-    assert_eq!(annotate(&succeeded, &model, &only_successful).unwrap().unwrap().segments, with_default.segments);
-    assert!(!with_default.segments.is_empty(), "the progress model finds a segment before every takeover (a fallback at least)");
+    assert_eq!(
+        annotate(&succeeded, &model, &only_successful).unwrap().unwrap().segments,
+        with_default.segments
+    );
+    assert!(
+        !with_default.segments.is_empty(),
+        "the progress model finds a segment before every takeover (a fallback at least)"
+    );
     // Segments hold only policy steps, end before their t_h and carry their takeover's id.
     for s in &annotation.segments {
         assert!(s.segment.end < s.segment.intervention_step);
@@ -109,8 +135,16 @@ fn an_intervention_episode_is_annotated_and_its_transitions_labelled() {
         assert!(annotation.pairs.iter().any(|p| p.id == s.id));
     }
     // The learner writes them into the episode's online transitions.
-    let demo_transitions: Vec<_> = demo_episodes.iter().flat_map(|e| e.steps.iter().map(transitions::transition)).collect();
-    let mut learner = Learner::new(&config, demo_transitions[0].state.len(), AGENT_ACTION_DIM, &demo_transitions, &device::cpu()).unwrap();
+    let demo_transitions: Vec<_> =
+        demo_episodes.iter().flat_map(|e| e.steps.iter().map(transitions::transition)).collect();
+    let mut learner = Learner::new(
+        &config,
+        demo_transitions[0].state.len(),
+        AGENT_ACTION_DIM,
+        &demo_transitions,
+        &device::cpu(),
+    )
+    .unwrap();
     for step in &episode.steps {
         learner.add(&transitions::transition(step)).unwrap();
     }
@@ -146,7 +180,9 @@ fn the_corrected_target_uses_the_clipped_min_target_critic_at_t_h() {
     let y = vec![1.0f32, 2.0, 3.0, 4.0];
     // A_cf by hand from the target critics' clipped minimum.
     let q = |actions: &[f32]| {
-        let v = sac.target_critics.min(matrix(pair_states.clone(), 3, &inner), matrix(actions.to_vec(), 2, &inner));
+        let v = sac
+            .target_critics
+            .min(matrix(pair_states.clone(), 3, &inner), matrix(actions.to_vec(), 2, &inner));
         v.into_data().try_to_vec::<f32>().unwrap()
     };
     let (q_pi, q_h) = (q(&pair_policy), q(&pair_human));
@@ -169,7 +205,8 @@ fn the_corrected_target_uses_the_clipped_min_target_critic_at_t_h() {
 /// d/dmu of L over a single [1, D] mean, by autodiff.
 fn gradient(mu: &[f32], loss: impl Fn(Tensor<2>) -> Tensor<1>) -> Vec<f32> {
     let device = Device::flex().autodiff();
-    let mu = Tensor::<2>::from_data(TensorData::new(mu.to_vec(), [1, mu.len()]), &device).require_grad();
+    let mu =
+        Tensor::<2>::from_data(TensorData::new(mu.to_vec(), [1, mu.len()]), &device).require_grad();
     let grads = loss(mu.clone()).backward();
     mu.grad(&grads).expect("mu is tracked").into_data().try_to_vec::<f32>().unwrap()
 }
@@ -177,9 +214,11 @@ fn gradient(mu: &[f32], loss: impl Fn(Tensor<2>) -> Tensor<1>) -> Vec<f32> {
 #[test]
 fn proposition_1_the_mean_space_gradient_is_bounded_the_log_prob_one_is_not() {
     let device = Device::flex().autodiff();
-    let constant = |v: &[f32]| Tensor::<2>::from_data(TensorData::new(v.to_vec(), [1, v.len()]), &device);
+    let constant =
+        |v: &[f32]| Tensor::<2>::from_data(TensorData::new(v.to_vec(), [1, v.len()]), &device);
     let (a_h, a_pi) = ([0.6f32, -0.2, 0.1], [-0.4f32, 0.3, 0.1]);
-    let (u_h, u_pi): (Vec<f32>, Vec<f32>) = (a_h.iter().map(|a| a.atanh()).collect(), a_pi.iter().map(|a| a.atanh()).collect());
+    let (u_h, u_pi): (Vec<f32>, Vec<f32>) =
+        (a_h.iter().map(|a| a.atanh()).collect(), a_pi.iter().map(|a| a.atanh()).collect());
     for epsilon in [1.0f64, 0.1] {
         let bound = 4.0 + 4.0 / (epsilon * epsilon);
         // Over a grid of means, including tanh(mu) = a_pi where the repulsion peaks.
@@ -187,7 +226,9 @@ fn proposition_1_the_mean_space_gradient_is_bounded_the_log_prob_one_is_not() {
         for m in -30..=30 {
             let shift = m as f32 * 0.1;
             let mu: Vec<f32> = u_pi.iter().map(|u| u + shift).collect();
-            let g = gradient(&mu, |mu| preference_loss(tanh(mu), constant(&a_h), constant(&a_pi), epsilon));
+            let g = gradient(&mu, |mu| {
+                preference_loss(tanh(mu), constant(&a_h), constant(&a_pi), epsilon)
+            });
             largest = g.iter().fold(largest, |acc, v| acc.max(v.abs()));
         }
         assert!(largest as f64 <= bound, "max |dL/dmu| {largest} > {bound}");
@@ -206,14 +247,23 @@ fn proposition_1_the_mean_space_gradient_is_bounded_the_log_prob_one_is_not() {
         };
         // log(1 + e^-d) written out: the stable softplus has a kink exactly at d = 0, where the
         // midpoint puts it, and its subgradient there is not the derivative.
-        let g = gradient(&midpoint, |mu| ((log_prob(&u_h, mu.clone()) - log_prob(&u_pi, mu)).neg().exp() + 1.0).log().sum());
+        let g = gradient(&midpoint, |mu| {
+            ((log_prob(&u_h, mu.clone()) - log_prob(&u_pi, mu)).neg().exp() + 1.0).log().sum()
+        });
         let delta = (u_h[0] - u_pi[0]).abs();
         let expected = delta / (2.0 * sigma * sigma);
-        assert!((g[0].abs() - expected).abs() < 1e-3 * expected, "sigma {sigma}: {} vs {expected}", g[0]);
+        assert!(
+            (g[0].abs() - expected).abs() < 1e-3 * expected,
+            "sigma {sigma}: {} vs {expected}",
+            g[0]
+        );
         assert!(g[0].abs() > previous);
         previous = g[0].abs();
     }
-    assert!(previous > (4.0 + 4.0 / 1.0) * 100.0, "at sigma 0.01 the log-prob gradient dwarfs the mean-space bound");
+    assert!(
+        previous > (4.0 + 4.0 / 1.0) * 100.0,
+        "at sigma 0.01 the log-prob gradient dwarfs the mean-space bound"
+    );
 }
 
 /// Absurd but finite readings in the demonstrations (two steps at f32::MAX) neither crash the
@@ -235,6 +285,8 @@ fn absurd_demonstration_readings_leave_the_progress_fit_finite() {
         assert!(model.predict(&e.steps).unwrap().iter().all(|p| (0.0..=1.0).contains(p)));
     }
     episodes[0].steps[2].proprio[1] = f32::NAN;
-    let err = ProgressModel::train(&steps(&episodes), &config, 0.98, 7, &device::cpu()).expect_err("refused").to_string();
+    let err = ProgressModel::train(&steps(&episodes), &config, 0.98, 7, &device::cpu())
+        .expect_err("refused")
+        .to_string();
     assert!(err.contains("episode 0") && err.contains("non-finite"), "{err}");
 }

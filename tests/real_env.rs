@@ -6,15 +6,15 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use nalgebra::Isometry3;
-use pact::robot::arm;
 use pact::config::Config;
+use pact::env::{Action, Env, EnvError};
+use pact::robot::arm;
 use pact::robot::driver::ArmDriver;
 use pact::robot::driver::a1x::A1xDriver;
 use pact::robot::driver::emulator::{Emulator, EmulatorConfig, InjectedFault};
 use pact::robot::driver::transport::channel_pair;
 use pact::world::real::{RealArmEnv, SuccessSource};
 use pact::world::sim::SimEnv;
-use pact::env::{Action, Env, EnvError};
 
 /// The emulated arm's true TCP once it has stopped moving (it follows its target with a lag, in
 /// real time). How far it got within one control period depends on scheduling, which a loaded
@@ -25,7 +25,9 @@ fn settled_tcp(emulator: &Emulator) -> Isometry3<f64> {
     loop {
         std::thread::sleep(Duration::from_millis(50));
         let now = arm::tcp_in_base(&emulator.state().q_rad);
-        if (now.translation.vector - last.translation.vector).norm() < 1e-5 || Instant::now() > deadline {
+        if (now.translation.vector - last.translation.vector).norm() < 1e-5
+            || Instant::now() > deadline
+        {
             return now;
         }
         last = now;
@@ -40,10 +42,17 @@ fn the_real_arm_env_moves_observes_like_the_simulation_and_holds_on_estop() {
     let (sim, _) = SimEnv::with_expert(&config).unwrap();
     let spec = sim.spec().clone();
     let (host, arm) = channel_pair(4096);
-    let emulator = Emulator::spawn(EmulatorConfig { reading_offset_rad: config.a1x.joint_offsets_rad, ..EmulatorConfig::default() }, arm);
+    let emulator = Emulator::spawn(
+        EmulatorConfig {
+            reading_offset_rad: config.a1x.joint_offsets_rad,
+            ..EmulatorConfig::default()
+        },
+        arm,
+    );
     let mut driver = A1xDriver::new(config.a1x.clone(), Box::new(host));
     driver.connect().unwrap();
-    let mut env = RealArmEnv::new(Box::new(driver), &config, spec.clone(), SuccessSource::Geometry).unwrap();
+    let mut env =
+        RealArmEnv::new(Box::new(driver), &config, spec.clone(), SuccessSource::Geometry).unwrap();
     let start = env.reset(7).unwrap();
     // Same layout as the simulation's state vector.
     assert_eq!(start.state_vector().len(), spec.state_dim());
@@ -73,7 +82,10 @@ fn the_real_arm_env_moves_observes_like_the_simulation_and_holds_on_estop() {
     env.estop().store(false, Ordering::SeqCst);
     env.step(&push).unwrap();
     let resumed = settled_tcp(&emulator);
-    assert!(resumed.translation.x > last.tcp_in_base.translation.x + 0.01, "the arm did not move again after the e-stop");
+    assert!(
+        resumed.translation.x > last.tcp_in_base.translation.x + 0.01,
+        "the arm did not move again after the e-stop"
+    );
 }
 
 /// An env over the emulated arm with short reset legs and a watchdog a loaded machine does not
@@ -85,10 +97,20 @@ fn emulated_env(reset_attempts: u32) -> (RealArmEnv, Emulator) {
     config.a1x.reset_attempts = reset_attempts;
     let (sim, _) = SimEnv::with_expert(&config).unwrap();
     let (host, arm) = channel_pair(4096);
-    let emulator = Emulator::spawn(EmulatorConfig { reading_offset_rad: config.a1x.joint_offsets_rad, ..EmulatorConfig::default() }, arm);
+    let emulator = Emulator::spawn(
+        EmulatorConfig {
+            reading_offset_rad: config.a1x.joint_offsets_rad,
+            ..EmulatorConfig::default()
+        },
+        arm,
+    );
     let mut driver = A1xDriver::new(config.a1x.clone(), Box::new(host));
     driver.connect().unwrap();
-    (RealArmEnv::new(Box::new(driver), &config, sim.spec().clone(), SuccessSource::Geometry).unwrap(), emulator)
+    (
+        RealArmEnv::new(Box::new(driver), &config, sim.spec().clone(), SuccessSource::Geometry)
+            .unwrap(),
+        emulator,
+    )
 }
 
 #[test]
@@ -122,7 +144,12 @@ fn a_reset_the_safety_layer_holds_fails_after_its_attempts_and_the_arm_stays() {
     assert!(error.contains("2 attempts") && error.contains("safety layer"), "{error}");
     let after = emulator.state().q_rad;
     for j in 0..6 {
-        assert!((after[j] - before[j]).abs() < 1e-3, "joint {j} moved under e-stop: {} -> {}", before[j], after[j]);
+        assert!(
+            (after[j] - before[j]).abs() < 1e-3,
+            "joint {j} moved under e-stop: {} -> {}",
+            before[j],
+            after[j]
+        );
     }
     assert_eq!(env.safety_counts().unwrap().estop, 2);
 }
@@ -137,14 +164,25 @@ fn ctrl_c_ends_a_reset_waiting_for_the_operator() {
     config.a1x.reset_attempts = 1;
     let (sim, _) = SimEnv::with_expert(&config).unwrap();
     let (host, arm) = channel_pair(4096);
-    let emulator = Emulator::spawn(EmulatorConfig { reading_offset_rad: config.a1x.joint_offsets_rad, ..EmulatorConfig::default() }, arm);
+    let emulator = Emulator::spawn(
+        EmulatorConfig {
+            reading_offset_rad: config.a1x.joint_offsets_rad,
+            ..EmulatorConfig::default()
+        },
+        arm,
+    );
     let mut driver = A1xDriver::new(config.a1x.clone(), Box::new(host));
     driver.connect().unwrap();
     let enter = Arc::new(AtomicBool::new(false));
     let stop = Arc::new(AtomicBool::new(false));
-    let mut env = RealArmEnv::new(Box::new(driver), &config, sim.spec().clone(), SuccessSource::Operator(enter.clone()))
-        .unwrap()
-        .with_stop(stop.clone());
+    let mut env = RealArmEnv::new(
+        Box::new(driver),
+        &config,
+        sim.spec().clone(),
+        SuccessSource::Operator(enter.clone()),
+    )
+    .unwrap()
+    .with_stop(stop.clone());
     // The e-stop keeps every reset leg from moving, so the attempt fails and the env waits.
     env.estop().store(true, Ordering::SeqCst);
     let before = emulator.state().q_rad;
@@ -158,11 +196,19 @@ fn ctrl_c_ends_a_reset_waiting_for_the_operator() {
     });
     let waited = started.elapsed();
     assert!(matches!(result, Err(EnvError::Interrupted)), "{:?}", result.map(|_| ()));
-    assert!(waited >= Duration::from_millis(1500) && waited < Duration::from_secs(10), "returned after {waited:?}");
+    assert!(
+        waited >= Duration::from_millis(1500) && waited < Duration::from_secs(10),
+        "returned after {waited:?}"
+    );
     assert!(!enter.load(Ordering::SeqCst));
     let after = emulator.state().q_rad;
     for j in 0..6 {
-        assert!((after[j] - before[j]).abs() < 1e-3, "joint {j} moved: {} -> {}", before[j], after[j]);
+        assert!(
+            (after[j] - before[j]).abs() < 1e-3,
+            "joint {j} moved: {} -> {}",
+            before[j],
+            after[j]
+        );
     }
 }
 
@@ -181,11 +227,19 @@ impl pact::camera::Camera for SyntheticCamera {
 
     fn capture(&mut self) -> Result<pact::camera::Frame, pact::camera::CameraError> {
         if self.frames >= self.fail_after {
-            return Err(pact::camera::CameraError::Device { camera: self.name.as_str(), path: "/dev/video9".into(), detail: "the device went away".into() });
+            return Err(pact::camera::CameraError::Device {
+                camera: self.name.as_str(),
+                path: "/dev/video9".into(),
+                detail: "the device went away".into(),
+            });
         }
         self.frames += 1;
         // Left and right 8 columns red (cropped away: a 48 x 48 centre square remains), the rest grey.
-        let rgb = (0..48 * 64).flat_map(|i| if i % 64 < 8 || i % 64 >= 56 { [255, 0, 0] } else { [10 * self.frames; 3] }).collect();
+        let rgb = (0..48 * 64)
+            .flat_map(
+                |i| if i % 64 < 8 || i % 64 >= 56 { [255, 0, 0] } else { [10 * self.frames; 3] },
+            )
+            .collect();
         pact::camera::Frame::new(64, 48, rgb)
     }
 }
@@ -207,14 +261,21 @@ fn the_real_arm_env_captures_its_cameras_at_every_observation_and_names_one_that
     for (_, frame) in first.frames.iter() {
         assert_eq!((frame.width, frame.height), (16, 16));
         // The centre square only: no red from the cropped edges.
-        assert!(frame.rgb.chunks_exact(3).all(|px| px[0] == px[1] && px[1] == px[2] && px[0] == 10), "{:?}", &frame.rgb[..12]);
+        assert!(
+            frame.rgb.chunks_exact(3).all(|px| px[0] == px[1] && px[1] == px[2] && px[0] == 10),
+            "{:?}",
+            &frame.rgb[..12]
+        );
     }
     let next = env.step(&Action([0.0; 7])).unwrap().observation;
     assert!(next.frames.iter().all(|(_, f)| f.rgb[0] == 20), "a new frame per observation");
     env.step(&Action([0.0; 7])).unwrap();
     // The side camera's fourth capture fails: the step errs, naming the camera and its device.
     let err = env.step(&Action([0.0; 7])).err().unwrap().to_string();
-    assert!(err.contains("side") && err.contains("/dev/video9") && err.contains("went away"), "{err}");
+    assert!(
+        err.contains("side") && err.contains("/dev/video9") && err.contains("went away"),
+        "{err}"
+    );
     // A view that is not open is opened from vision.devices, which names none here.
     let (mut bare, _emulator) = emulated_env(1);
     let err = bare.attach_cameras(&[CameraName::Wrist], 16).unwrap_err().to_string();

@@ -4,11 +4,11 @@ use std::path::Path;
 
 use pact::config::Config;
 use pact::env::Env;
-use pact::world::sim::SimEnv;
-use pact::rollout::policy::RandomPolicy;
 use pact::recording::{self, Episode, RecordingError, RecordingWriter, RunHeader};
+use pact::rollout::policy::RandomPolicy;
 use pact::rollout::{derive_seed, run_episode};
 use pact::teleop::scripted::{Mode, ScriptedOperator};
+use pact::world::sim::SimEnv;
 
 /// The episodes as the reader returns them: body poses go to the 3D channels, not back into
 /// step records.
@@ -27,7 +27,15 @@ fn episodes(count: u64) -> (RunHeader, Vec<Episode>) {
     let mut policy = RandomPolicy::new();
     let mut out = Vec::new();
     for i in 0..count {
-        let ep = run_episode(&mut env, Some(&mut policy), Some(&mut operator), i, derive_seed(1, i), &|| false).unwrap();
+        let ep = run_episode(
+            &mut env,
+            Some(&mut policy),
+            Some(&mut operator),
+            i,
+            derive_seed(1, i),
+            &|| false,
+        )
+        .unwrap();
         out.push(ep);
     }
     let spec = env.spec();
@@ -72,7 +80,12 @@ fn a_recording_round_trips_exactly() {
     assert_eq!(read.episodes, as_read(&episodes));
     assert!(read.truncation.is_none());
     // Supervised random-policy episodes carry both actions and the intervention flags.
-    assert!(read.episodes.iter().flat_map(|e| &e.steps).any(|s| s.intervention && s.policy_action.is_some()));
+    assert!(
+        read.episodes
+            .iter()
+            .flat_map(|e| &e.steps)
+            .any(|s| s.intervention && s.policy_action.is_some())
+    );
 }
 
 #[test]
@@ -114,12 +127,17 @@ fn a_file_cut_anywhere_recovers_a_prefix_of_whole_episodes() {
                 assert_eq!(recording.episodes[..], as_read(&episodes)[..n], "cut at {fraction}");
                 recovered_counts.push(n);
             }
-            Err(RecordingError::Corrupt { .. }) => panic!("a cut file must be recoverable, not corrupt (cut at {fraction})"),
+            Err(RecordingError::Corrupt { .. }) => {
+                panic!("a cut file must be recoverable, not corrupt (cut at {fraction})")
+            }
             Err(e) => panic!("cut at {fraction}: {e}"),
         }
     }
     assert!(recovered_counts.windows(2).all(|w| w[0] <= w[1]), "{recovered_counts:?}");
-    assert!(recovered_counts[0] < 3, "a cut in the data loses the episode it falls in: {recovered_counts:?}");
+    assert!(
+        recovered_counts[0] < 3,
+        "a cut in the data loses the episode it falls in: {recovered_counts:?}"
+    );
     assert_eq!(*recovered_counts.last().unwrap(), 3, "a cut in the summary loses no episode");
 }
 
@@ -173,7 +191,10 @@ fn a_file_that_is_not_mcap_is_named_as_such() {
     std::fs::write(&path, b"").unwrap();
     assert!(matches!(recording::read(&path, true), Err(RecordingError::NotMcap { .. })));
     let missing = recording::read(&dir.path().join("missing.mcap"), false).unwrap_err();
-    assert!(matches!(missing, RecordingError::Io { .. }) && missing.to_string().contains("missing.mcap"));
+    assert!(
+        matches!(missing, RecordingError::Io { .. })
+            && missing.to_string().contains("missing.mcap")
+    );
 }
 
 #[test]

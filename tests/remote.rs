@@ -73,7 +73,10 @@ impl Fixture {
     }
 
     fn fresh_learner(&self) -> Child {
-        self.learner("learner", &["--task", "insertion", "--config", "tiny.toml", "--run-dir", "run"])
+        self.learner(
+            "learner",
+            &["--task", "insertion", "--config", "tiny.toml", "--run-dir", "run"],
+        )
     }
 
     fn actor(&self, log: &str, token: &str, extra: &[&str]) -> Child {
@@ -95,13 +98,16 @@ impl Fixture {
     }
 
     fn log(&self, log: &str) -> String {
-        let read = |ext: &str| std::fs::read_to_string(self.path().join(format!("{log}.{ext}"))).unwrap_or_default();
+        let read = |ext: &str| {
+            std::fs::read_to_string(self.path().join(format!("{log}.{ext}"))).unwrap_or_default()
+        };
         format!("--- {log} stdout ---\n{}\n--- {log} stderr ---\n{}", read("out"), read("err"))
     }
 
     /// (actor, its episode index) of every episode row in the learner's metrics, in order.
     fn episode_rows(&self) -> Vec<(u32, u64)> {
-        let text = std::fs::read_to_string(self.run_dir().join("metrics.jsonl")).unwrap_or_default();
+        let text =
+            std::fs::read_to_string(self.run_dir().join("metrics.jsonl")).unwrap_or_default();
         text.lines()
             .filter(|l| l.contains("\"kind\":\"episode\""))
             .map(|l| {
@@ -120,7 +126,12 @@ fn wait_for(what: &str, timeout: Duration, ready: impl Fn() -> bool) {
     }
 }
 
-fn wait_exit(child: &mut Child, what: &str, fixture: &Fixture, log: &str) -> std::process::ExitStatus {
+fn wait_exit(
+    child: &mut Child,
+    what: &str,
+    fixture: &Fixture,
+    log: &str,
+) -> std::process::ExitStatus {
     let deadline = Instant::now() + Duration::from_secs(240);
     loop {
         if let Some(status) = child.try_wait().unwrap() {
@@ -136,7 +147,9 @@ fn wait_exit(child: &mut Child, what: &str, fixture: &Fixture, log: &str) -> std
 }
 
 fn signal(signal: &str, child: &Child) {
-    assert!(Command::new("kill").args([signal, &child.id().to_string()]).status().unwrap().success());
+    assert!(
+        Command::new("kill").args([signal, &child.id().to_string()]).status().unwrap().success()
+    );
 }
 
 /// Every actor's episodes in `rows` are 0, 1, 2, ... each exactly once; returns the counts.
@@ -149,7 +162,11 @@ fn each_once(rows: &[(u32, u64)]) -> BTreeMap<u32, u64> {
         .into_iter()
         .map(|(actor, mut locals)| {
             locals.sort_unstable();
-            assert_eq!(locals, (0..locals.len() as u64).collect::<Vec<_>>(), "actor {actor}'s episodes: lost or doubled");
+            assert_eq!(
+                locals,
+                (0..locals.len() as u64).collect::<Vec<_>>(),
+                "actor {actor}'s episodes: lost or doubled"
+            );
             (actor, locals.len() as u64)
         })
         .collect()
@@ -184,12 +201,21 @@ fn two_actors_train_one_learner_and_an_actor_killed_mid_episode_leaves_no_trace_
     // Every step the actors took carries every body's pose into the recording's 3D scene, as
     // an in-process run's does.
     let bytes = std::fs::read(&recording_path).unwrap();
-    let transforms = mcap::MessageStream::new(&bytes).unwrap().filter(|m| m.as_ref().unwrap().channel.topic == pact::recording::foxglove::TRANSFORMS_TOPIC).count();
+    let transforms = mcap::MessageStream::new(&bytes)
+        .unwrap()
+        .filter(|m| {
+            m.as_ref().unwrap().channel.topic == pact::recording::foxglove::TRANSFORMS_TOPIC
+        })
+        .count();
     assert_eq!(transforms, recording.episodes.iter().map(|e| e.steps.len()).sum::<usize>());
-    let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(fixture.run_dir().join("report.json")).unwrap()).unwrap();
+    let report: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(fixture.run_dir().join("report.json")).unwrap(),
+    )
+    .unwrap();
     assert!(report["env_steps"].as_u64().unwrap() >= 480, "{report}");
     assert!(report["final_eval"].is_object(), "{report}");
-    let state = pact::training::checkpoint::read_state(&fixture.run_dir().join("checkpoint")).unwrap();
+    let state =
+        pact::training::checkpoint::read_state(&fixture.run_dir().join("checkpoint")).unwrap();
     assert_eq!(state.receipts, counts);
     assert!(fixture.log("learner").contains("actor 1"), "{}", fixture.log("learner"));
 }
@@ -200,12 +226,16 @@ fn a_learner_killed_and_restarted_from_its_checkpoint_loses_and_doubles_no_episo
     // every other episode, not after each: episodes stored past the last checkpoint then stay
     // so for an episode's length, which a 50 ms poll catches on an idle machine too (with one
     // after each episode the window was a checkpoint write, and was missed there).
-    let config = TINY.replace("checkpoint_interval_env_steps = 60", "checkpoint_interval_env_steps = 150");
+    let config =
+        TINY.replace("checkpoint_interval_env_steps = 60", "checkpoint_interval_env_steps = 150");
     let kill_when = |fixture: &Fixture, checkpointed: Option<u64>| {
         checkpointed.is_some_and(|held| held >= 1 && fixture.episode_rows().len() as u64 > held)
     };
     let what = "a checkpoint with episodes in it and more after it";
-    assert!((0..ATTEMPTS).any(|_| kill_and_restart_the_learner(&config, what, &kill_when)), "every attempt's kill came after the run's end");
+    assert!(
+        (0..ATTEMPTS).any(|_| kill_and_restart_the_learner(&config, what, &kill_when)),
+        "every attempt's kill came after the run's end"
+    );
 }
 
 #[test]
@@ -217,17 +247,28 @@ fn a_learner_killed_as_its_run_ends_and_restarted_gets_its_actor_back() {
         checkpointed.is_some() && fixture.log("actor").contains("the run is done")
     };
     let what = "the actor to hear that the run is done";
-    assert!((0..ATTEMPTS).any(|_| kill_and_restart_the_learner(TINY, what, &kill_when)), "every attempt's kill came after the run's end");
+    assert!(
+        (0..ATTEMPTS).any(|_| kill_and_restart_the_learner(TINY, what, &kill_when)),
+        "every attempt's kill came after the run's end"
+    );
 }
 
 /// Starts a learner and an actor, SIGKILLs the learner once `kill_when` (given the episodes in
 /// its checkpoint), restarts it from its checkpoint on the same port, and checks that the two
 /// finish with every episode stored exactly once and counted in the final checkpoint.
-fn kill_and_restart_the_learner(config: &str, what: &str, kill_when: &dyn Fn(&Fixture, Option<u64>) -> bool) -> bool {
+fn kill_and_restart_the_learner(
+    config: &str,
+    what: &str,
+    kill_when: &dyn Fn(&Fixture, Option<u64>) -> bool,
+) -> bool {
     let fixture = Fixture::new(config);
     let mut learner = fixture.fresh_learner();
     let mut actor = fixture.actor("actor", TOKEN, &[]);
-    let checkpointed = || pact::training::checkpoint::read_state(&fixture.run_dir().join("checkpoint")).ok().map(|s| s.episodes);
+    let checkpointed = || {
+        pact::training::checkpoint::read_state(&fixture.run_dir().join("checkpoint"))
+            .ok()
+            .map(|s| s.episodes)
+    };
     wait_for(what, Duration::from_secs(180), || kill_when(&fixture, checkpointed()));
     signal("-KILL", &learner);
     learner.wait().unwrap();
@@ -246,7 +287,10 @@ fn kill_and_restart_the_learner(config: &str, what: &str, kill_when: &dyn Fn(&Fi
     assert!(state.env_steps >= 480);
     let actor_log = fixture.log("actor");
     assert!(actor_log.contains("unreachable"), "the actor noticed the learner go: {actor_log}");
-    assert!(actor_log.contains("the learner is back") || actor_log.contains("acting again"), "the actor rejoined: {actor_log}");
+    assert!(
+        actor_log.contains("the learner is back") || actor_log.contains("acting again"),
+        "the actor rejoined: {actor_log}"
+    );
     if actor_log.contains("acting again") {
         eprintln!("the actor had finished and acted again for the restarted learner");
     }
@@ -261,14 +305,18 @@ const ATTEMPTS: usize = 3;
 /// `actor` to finish. The resumed metrics drop what the checkpoint did not hold; the actor
 /// sent it again, so every episode is there exactly once, and the final checkpoint counts
 /// them all. Returns that checkpoint's state.
-fn restart_the_learner_and_finish(fixture: &Fixture, actor: &mut Child) -> pact::training::checkpoint::CheckpointState {
+fn restart_the_learner_and_finish(
+    fixture: &Fixture,
+    actor: &mut Child,
+) -> pact::training::checkpoint::CheckpointState {
     let mut learner = fixture.learner("learner-2", &["--resume", "run/checkpoint"]);
     let status = wait_exit(&mut learner, "the restarted learner", fixture, "learner-2");
     assert!(status.success(), "{}", fixture.log("learner-2"));
     let status = wait_exit(actor, "the actor", fixture, "actor");
     assert!(status.success(), "{}\n{}", fixture.log("actor"), fixture.log("learner-2"));
     let counts = each_once(&fixture.episode_rows());
-    let state = pact::training::checkpoint::read_state(&fixture.run_dir().join("checkpoint")).unwrap();
+    let state =
+        pact::training::checkpoint::read_state(&fixture.run_dir().join("checkpoint")).unwrap();
     assert_eq!(state.receipts, counts);
     assert_eq!(state.episodes, counts.values().sum::<u64>());
     state
@@ -278,22 +326,39 @@ fn restart_the_learner_and_finish(fixture: &Fixture, actor: &mut Child) -> pact:
 fn a_real_arms_actor_acts_on_while_its_learner_is_down_and_delivers_everything_once_it_is_back() {
     // The emulated A1X runs in real time at 10 Hz: short episodes, quick resets.
     let config = TINY.replace("max_env_steps = 480", "max_env_steps = 300");
-    let config = format!("{config}\n[insertion]\nhorizon_steps = 25\n\n[a1x]\nreset_duration_s = 0.3\nfeedback_timeout_ms = 250.0\n");
+    let config = format!(
+        "{config}\n[insertion]\nhorizon_steps = 25\n\n[a1x]\nreset_duration_s = 0.3\nfeedback_timeout_ms = 250.0\n"
+    );
     let fixture = Fixture::new(&config);
     let mut learner = fixture.fresh_learner();
     let mut actor = fixture.actor("actor", TOKEN, &["--robot", "a1x-emulated"]);
-    let checkpointed = || pact::training::checkpoint::read_state(&fixture.run_dir().join("checkpoint")).ok().map(|s| s.episodes);
-    wait_for("a checkpoint with an episode in it", Duration::from_secs(180), || checkpointed().is_some_and(|held| held >= 1));
+    let checkpointed = || {
+        pact::training::checkpoint::read_state(&fixture.run_dir().join("checkpoint"))
+            .ok()
+            .map(|s| s.episodes)
+    };
+    wait_for("a checkpoint with an episode in it", Duration::from_secs(180), || {
+        checkpointed().is_some_and(|held| held >= 1)
+    });
     signal("-KILL", &learner);
     learner.wait().unwrap();
     // Where a simulated actor pauses, the arm goes on with its last policy, spooling.
-    let spooled = || std::fs::read_dir(fixture.path().join("spool/actor-0")).map(|d| d.count()).unwrap_or(0);
+    let spooled =
+        || std::fs::read_dir(fixture.path().join("spool/actor-0")).map(|d| d.count()).unwrap_or(0);
     let before = spooled();
-    wait_for("the arm's actor to act on and spool three more episodes", Duration::from_secs(60), || spooled() >= before + 3);
+    wait_for(
+        "the arm's actor to act on and spool three more episodes",
+        Duration::from_secs(60),
+        || spooled() >= before + 3,
+    );
     let state = restart_the_learner_and_finish(&fixture, &mut actor);
     assert!(state.env_steps >= 300);
     let actor_log = fixture.log("actor");
-    assert!(actor_log.contains("acting on with the last policy") && actor_log.contains("the learner is back"), "{actor_log}");
+    assert!(
+        actor_log.contains("acting on with the last policy")
+            && actor_log.contains("the learner is back"),
+        "{actor_log}"
+    );
 }
 
 #[test]
@@ -306,10 +371,14 @@ fn a_stalled_learner_pauses_its_actor_and_a_wrong_token_and_a_live_actors_id_are
     assert!(!status.success());
     let log = fixture.log("intruder");
     assert!(log.contains("refused") && log.contains("token"), "{log}");
-    wait_for("the learner to log the refusal", Duration::from_secs(10), || fixture.log("learner").contains("a wrong token"));
+    wait_for("the learner to log the refusal", Duration::from_secs(10), || {
+        fixture.log("learner").contains("a wrong token")
+    });
 
     let mut actor = fixture.actor("actor", TOKEN, &[]);
-    wait_for("the actor's first episodes", Duration::from_secs(180), || fixture.episode_rows().len() >= 2);
+    wait_for("the actor's first episodes", Duration::from_secs(180), || {
+        fixture.episode_rows().len() >= 2
+    });
     // A second process claiming the live actor's id is refused; the live one goes on.
     let mut twin = fixture.actor("twin", TOKEN, &["--actor-id", "0"]);
     let status = wait_exit(&mut twin, "the actor with a live actor's id", &fixture, "twin");
@@ -319,11 +388,15 @@ fn a_stalled_learner_pauses_its_actor_and_a_wrong_token_and_a_live_actors_id_are
     // Stall the learner: the actor may finish the episode in hand, then waits; nothing piles up.
     signal("-STOP", &learner);
     std::thread::sleep(Duration::from_secs(1));
-    let spooled = || std::fs::read_dir(fixture.path().join("spool/actor-0")).map(|d| d.count()).unwrap_or(0);
+    let spooled =
+        || std::fs::read_dir(fixture.path().join("spool/actor-0")).map(|d| d.count()).unwrap_or(0);
     let before = spooled();
     std::thread::sleep(Duration::from_secs(4));
     let after = spooled();
-    assert!(after <= before + 1, "a simulated actor pauses while the learner stalls: spool {before} -> {after}");
+    assert!(
+        after <= before + 1,
+        "a simulated actor pauses while the learner stalls: spool {before} -> {after}"
+    );
     signal("-CONT", &learner);
     let status = wait_exit(&mut learner, "the learner", &fixture, "learner");
     assert!(status.success(), "{}", fixture.log("learner"));
@@ -338,17 +411,51 @@ fn over_tls_an_actor_trusting_the_learners_certificate_trains_and_a_plaintext_on
     config.push('\n');
     let fixture = Fixture::new(&config);
     let made = Command::new("openssl")
-        .args(["req", "-x509", "-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:prime256v1", "-nodes", "-days", "2"])
+        .args([
+            "req",
+            "-x509",
+            "-newkey",
+            "ec",
+            "-pkeyopt",
+            "ec_paramgen_curve:prime256v1",
+            "-nodes",
+            "-days",
+            "2",
+        ])
         .args(["-keyout", "key.pem", "-out", "cert.pem", "-subj", "/CN=localhost"])
-        .args(["-addext", "subjectAltName=DNS:localhost,IP:127.0.0.1", "-addext", "basicConstraints=critical,CA:FALSE"])
+        .args([
+            "-addext",
+            "subjectAltName=DNS:localhost,IP:127.0.0.1",
+            "-addext",
+            "basicConstraints=critical,CA:FALSE",
+        ])
         .current_dir(fixture.path())
         .output()
         .expect("the TLS test makes its certificate with the openssl command");
     assert!(made.status.success(), "{}", String::from_utf8_lossy(&made.stderr));
-    let mut learner = fixture.learner("learner", &["--task", "insertion", "--config", "tiny.toml", "--run-dir", "run", "--tls-cert", "cert.pem", "--tls-key", "key.pem"]);
+    let mut learner = fixture.learner(
+        "learner",
+        &[
+            "--task",
+            "insertion",
+            "--config",
+            "tiny.toml",
+            "--run-dir",
+            "run",
+            "--tls-cert",
+            "cert.pem",
+            "--tls-key",
+            "key.pem",
+        ],
+    );
     let url = format!("https://localhost:{}", fixture.port);
-    let mut actor = fixture.spawn("actor", &["actor", "--learner", &url, "--tls-ca", "cert.pem", "--token", TOKEN, "--spool", "spool"]);
-    wait_for("the TLS actor's first episode", Duration::from_secs(180), || !fixture.episode_rows().is_empty());
+    let mut actor = fixture.spawn(
+        "actor",
+        &["actor", "--learner", &url, "--tls-ca", "cert.pem", "--token", TOKEN, "--spool", "spool"],
+    );
+    wait_for("the TLS actor's first episode", Duration::from_secs(180), || {
+        !fixture.episode_rows().is_empty()
+    });
     // Plaintext to a TLS learner: refused, with what to do.
     let mut plain = fixture.actor("plain", TOKEN, &[]);
     let status = wait_exit(&mut plain, "the plaintext actor", &fixture, "plain");
@@ -373,9 +480,12 @@ fn over_tls_an_actor_trusting_the_learners_certificate_trains_and_a_plaintext_on
 #[cfg(feature = "render")]
 #[test]
 fn a_pixel_run_trains_over_the_link_with_the_frames_crossing() {
-    let config = TINY.replace("max_env_steps = 480", "max_env_steps = 150").replace("training_starts = 30", "training_starts = 20")
+    let config = TINY
+        .replace("max_env_steps = 480", "max_env_steps = 150")
+        .replace("training_starts = 30", "training_starts = 20")
         + "\n[vision]\nobservations = \"pixels\"\nimage_size_px = 32\npolicy_features = \"components\"\npolicy_components = 4\n";
-    let config = config.replace("[pact.progress]\ntrain_steps = 100", "[pact.progress]\ntrain_steps = 20");
+    let config =
+        config.replace("[pact.progress]\ntrain_steps = 100", "[pact.progress]\ntrain_steps = 20");
     let fixture = Fixture::new(&config);
     let mut learner = fixture.fresh_learner();
     let mut actor = fixture.actor("actor", TOKEN, &[]);
@@ -389,20 +499,40 @@ fn a_pixel_run_trains_over_the_link_with_the_frames_crossing() {
     let pairs: u64 = metrics
         .lines()
         .filter(|l| l.contains("\"kind\":\"episode\""))
-        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap()["preference_pairs"].as_u64().unwrap())
+        .map(|l| {
+            serde_json::from_str::<serde_json::Value>(l).unwrap()["preference_pairs"]
+                .as_u64()
+                .unwrap()
+        })
         .sum();
-    assert!(pairs > 0, "the operator took over and the learner annotated those episodes\n{metrics}");
+    assert!(
+        pairs > 0,
+        "the operator took over and the learner annotated those episodes\n{metrics}"
+    );
     // The learner's recording holds the actor's frames, both cameras at the run's size.
     let recorded = pact::recording::read(&fixture.run_dir().join("episodes.mcap"), false).unwrap();
     let online: Vec<u64> = recorded.episodes.iter().map(|e| e.summary.episode).collect();
     assert_eq!(online.len(), rows.len());
-    let recording = pact::recording::read_with_frames(&fixture.run_dir().join("episodes.mcap"), false, &online).unwrap();
+    let recording =
+        pact::recording::read_with_frames(&fixture.run_dir().join("episodes.mcap"), false, &online)
+            .unwrap();
     for episode in &recording.episodes {
         for step in &episode.steps {
-            let sizes: Vec<_> = step.frames.iter().map(|(camera, frame)| (camera.as_str(), frame.width, frame.height)).collect();
-            assert_eq!(sizes, [("wrist", 32, 32), ("side", 32, 32)], "episode {} step {}", episode.summary.episode, step.step);
+            let sizes: Vec<_> = step
+                .frames
+                .iter()
+                .map(|(camera, frame)| (camera.as_str(), frame.width, frame.height))
+                .collect();
+            assert_eq!(
+                sizes,
+                [("wrist", 32, 32), ("side", 32, 32)],
+                "episode {} step {}",
+                episode.summary.episode,
+                step.step
+            );
         }
     }
-    let state = pact::training::checkpoint::read_state(&fixture.run_dir().join("checkpoint")).unwrap();
+    let state =
+        pact::training::checkpoint::read_state(&fixture.run_dir().join("checkpoint")).unwrap();
     assert_eq!(state.receipts.get(&0).copied(), Some(rows.len() as u64));
 }

@@ -1,12 +1,12 @@
 //! The SAC agent's invariants and checkpoints, on small synthetic data.
 
 use burn::module::Module;
-use pact::training::checkpoint::{self, CheckpointState};
 use pact::config::Config;
 use pact::nn::device;
-use pact::training::learner::Learner;
 use pact::rl::replay::Transition;
 use pact::rl::sac::TensorBatch;
+use pact::training::checkpoint::{self, CheckpointState};
+use pact::training::learner::Learner;
 
 #[path = "common/params.rs"]
 mod params;
@@ -26,12 +26,18 @@ fn small_config() -> Config {
 }
 
 fn transitions(n: usize, seed: u64) -> Vec<Transition> {
-    let shape = synthetic::Shape { state_dim: STATE_DIM, action_dim: ACTION_DIM, episode_steps: 10, intervention_every: Some(3) };
+    let shape = synthetic::Shape {
+        state_dim: STATE_DIM,
+        action_dim: ACTION_DIM,
+        episode_steps: 10,
+        intervention_every: Some(3),
+    };
     synthetic::transitions(&shape, n, seed)
 }
 
 fn learner(config: &Config) -> Learner {
-    let mut learner = Learner::new(config, STATE_DIM, ACTION_DIM, &transitions(40, 1), &device::cpu()).unwrap();
+    let mut learner =
+        Learner::new(config, STATE_DIM, ACTION_DIM, &transitions(40, 1), &device::cpu()).unwrap();
     for t in transitions(40, 2) {
         learner.add(&t).unwrap();
     }
@@ -56,7 +62,9 @@ fn checkpoint_state(config: &Config, learner: &Learner) -> CheckpointState {
 }
 
 /// A learner after five steps, saved as `checkpoint` in a fresh temporary directory.
-fn saved_after_five_steps(config: &Config) -> (Learner, tempfile::TempDir, std::path::PathBuf, CheckpointState) {
+fn saved_after_five_steps(
+    config: &Config,
+) -> (Learner, tempfile::TempDir, std::path::PathBuf, CheckpointState) {
     let mut original = learner(config);
     for _ in 0..5 {
         original.step().unwrap();
@@ -167,9 +175,18 @@ fn a_non_finite_step_is_a_divergence_error_naming_network_and_step() {
     // A poisoned input (what a NaN observation or a diverged statistic would do).
     learner.normalizer.mean[0] = f32::NAN;
     let err = learner.step().unwrap_err();
-    assert!(matches!(err, pact::training::learner::StepError::Diverged { step: 3, network: "critic", .. }), "{err}");
+    assert!(
+        matches!(
+            err,
+            pact::training::learner::StepError::Diverged { step: 3, network: "critic", .. }
+        ),
+        "{err}"
+    );
     let text = err.to_string();
-    assert!(text.contains("learner step 3") && text.contains("last finite step: critic loss"), "{text}");
+    assert!(
+        text.contains("learner step 3") && text.contains("last finite step: critic loss"),
+        "{text}"
+    );
 }
 
 #[test]
@@ -178,7 +195,8 @@ fn a_checkpoint_round_trips_bit_identically() {
     let (mut original, dir, path, state) = saved_after_five_steps(&config);
     // Saving again replaces it atomically and leaves nothing beside it.
     checkpoint::save(&path, &original, &state).unwrap();
-    let mut names: Vec<_> = std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name()).collect();
+    let mut names: Vec<_> =
+        std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name()).collect();
     names.sort();
     assert_eq!(names, vec![std::ffi::OsString::from("checkpoint")]);
 
@@ -233,8 +251,10 @@ fn a_damaged_checkpoint_is_a_clear_error() {
 fn a_flipped_byte_in_any_checkpoint_file_is_caught_and_named() {
     let config = small_config();
     let (_, dir, path, _) = saved_after_five_steps(&config);
-    let mut names: Vec<String> =
-        std::fs::read_dir(&path).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
+    let mut names: Vec<String> = std::fs::read_dir(&path)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
     names.retain(|n| n != "manifest.json");
     names.sort();
     assert!(names.len() >= 10, "{names:?}");
@@ -245,8 +265,12 @@ fn a_flipped_byte_in_any_checkpoint_file_is_caught_and_named() {
         let middle = flipped.len() / 2;
         flipped[middle] ^= 0x10;
         std::fs::write(&file, &flipped).unwrap();
-        let mut restored = Learner::new(&config, STATE_DIM, ACTION_DIM, &[], &device::cpu()).unwrap();
-        let err = checkpoint::load(&path, &mut restored).err().unwrap_or_else(|| panic!("{name} flipped was accepted")).to_string();
+        let mut restored =
+            Learner::new(&config, STATE_DIM, ACTION_DIM, &[], &device::cpu()).unwrap();
+        let err = checkpoint::load(&path, &mut restored)
+            .err()
+            .unwrap_or_else(|| panic!("{name} flipped was accepted"))
+            .to_string();
         assert!(err.contains(name.as_str()) && err.contains("corrupt"), "{name}: {err}");
         std::fs::write(&file, &original).unwrap();
     }
@@ -272,20 +296,37 @@ fn only_learned_gripper_tasks_get_a_grasp_critic() {
 fn a_grasp_critic_step_leaves_the_actor_and_critics_alone_and_the_reverse() {
     let mut learner = learner(&grasp_config());
     let batch = grasp_batch(&learner);
-    let (actor, critics, targets) = (params(&learner.sac.actor), params(&learner.sac.critics), params(&learner.sac.target_critics));
+    let (actor, critics, targets) = (
+        params(&learner.sac.actor),
+        params(&learner.sac.critics),
+        params(&learner.sac.target_critics),
+    );
     let grasp_before = params(&learner.sac.grasp.as_ref().unwrap().network);
     let metrics = learner.sac.update_grasp_critic(&batch).expect("a grasp critic and its inputs");
     assert!(metrics.grasp_loss.is_finite() && metrics.grasp_loss > 0.0);
-    assert_ne!(params(&learner.sac.grasp.as_ref().unwrap().network), grasp_before, "the grasp critic learned nothing");
+    assert_ne!(
+        params(&learner.sac.grasp.as_ref().unwrap().network),
+        grasp_before,
+        "the grasp critic learned nothing"
+    );
     assert_eq!(params(&learner.sac.actor), actor);
     assert_eq!(params(&learner.sac.critics), critics);
     assert_eq!(params(&learner.sac.target_critics), targets);
 
-    let grasp = (params(&learner.sac.grasp.as_ref().unwrap().network), params(&learner.sac.grasp.as_ref().unwrap().target));
+    let grasp = (
+        params(&learner.sac.grasp.as_ref().unwrap().network),
+        params(&learner.sac.grasp.as_ref().unwrap().target),
+    );
     learner.sac.update_critic(&batch);
     learner.sac.update_actor(&batch);
     assert_ne!(params(&learner.sac.critics), critics);
-    assert_eq!((params(&learner.sac.grasp.as_ref().unwrap().network), params(&learner.sac.grasp.as_ref().unwrap().target)), grasp);
+    assert_eq!(
+        (
+            params(&learner.sac.grasp.as_ref().unwrap().network),
+            params(&learner.sac.grasp.as_ref().unwrap().target)
+        ),
+        grasp
+    );
 }
 
 #[test]
@@ -296,7 +337,9 @@ fn a_grasp_critic_step_moves_its_target_by_exactly_tau() {
     learner.sac.update_grasp_critic(&batch).unwrap();
     let grasp = learner.sac.grasp.as_ref().unwrap();
     let tau = learner.sac.config.tau as f32;
-    for ((after, before), online) in params(&grasp.target).iter().zip(&target_before).zip(params(&grasp.network.valid())) {
+    for ((after, before), online) in
+        params(&grasp.target).iter().zip(&target_before).zip(params(&grasp.network.valid()))
+    {
         let expected = tau * online + (1.0 - tau) * before;
         assert!((after - expected).abs() < 1e-6, "{after} vs {expected}");
     }
@@ -319,12 +362,21 @@ fn the_gripper_preference_ranks_the_operators_command_first() {
         (first, last)
     };
     let (first, applied) = run(1.0);
-    assert!(first.grasp_preference_ratio > 0.1, "the synthetic batch has preference rows: {first:?}");
+    assert!(
+        first.grasp_preference_ratio > 0.1,
+        "the synthetic batch has preference rows: {first:?}"
+    );
     assert!(first.grasp_preference_loss > 0.0, "{first:?}");
     assert_eq!(applied.grasp_preference_agreement, 1.0, "{applied:?}");
-    assert!(applied.grasp_preference_loss < 0.1 * first.grasp_preference_loss, "{first:?} -> {applied:?}");
+    assert!(
+        applied.grasp_preference_loss < 0.1 * first.grasp_preference_loss,
+        "{first:?} -> {applied:?}"
+    );
     let (_, measured) = run(0.0);
-    assert!(measured.grasp_preference_loss > applied.grasp_preference_loss, "{measured:?} vs {applied:?}");
+    assert!(
+        measured.grasp_preference_loss > applied.grasp_preference_loss,
+        "{measured:?} vs {applied:?}"
+    );
 }
 
 #[test]
@@ -338,7 +390,9 @@ fn learner_steps_train_the_grasp_critic_on_every_critic_step() {
     assert!(last < first, "grasp loss {first} -> {last}");
     // The synthetic data toggles the gripper on every third transition: the batches see it
     // about a third of the time (8-row batches, so averaged over many).
-    let ratio = (0..40).map(|_| learner.step().unwrap().grasp.unwrap().grasp_toggle_ratio).sum::<f32>() / 40.0;
+    let ratio =
+        (0..40).map(|_| learner.step().unwrap().grasp.unwrap().grasp_toggle_ratio).sum::<f32>()
+            / 40.0;
     assert!(ratio > 0.2 && ratio < 0.47, "toggle ratio {ratio}");
 }
 
@@ -379,7 +433,10 @@ fn without_a_policy_average_evaluations_run_the_online_policy() {
     assert!(learner.sac.policy_average.is_none());
     let deployed = learner.deployed_snapshot();
     assert_eq!(params(&deployed.actor), params(&learner.sac.actor.valid()));
-    assert_eq!(params(deployed.grasp_critic.as_ref().unwrap()), params(&learner.sac.grasp.as_ref().unwrap().network.valid()));
+    assert_eq!(
+        params(deployed.grasp_critic.as_ref().unwrap()),
+        params(&learner.sac.grasp.as_ref().unwrap().network.valid())
+    );
 }
 
 /// After one learner step the average is (1 - rate) * initial + rate * online, for the actor
@@ -388,11 +445,17 @@ fn without_a_policy_average_evaluations_run_the_online_policy() {
 fn a_learner_step_moves_the_policy_average_by_exactly_its_rate() {
     let rate = 0.25;
     let mut learner = learner(&averaged_config(rate));
-    let (actor_0, grasp_0) = (params(&learner.sac.actor), params(&learner.sac.grasp.as_ref().unwrap().network));
+    let (actor_0, grasp_0) =
+        (params(&learner.sac.actor), params(&learner.sac.grasp.as_ref().unwrap().network));
     let deployed = learner.deployed_snapshot();
-    assert_eq!((params(&deployed.actor), params(deployed.grasp_critic.as_ref().unwrap())), (actor_0.clone(), grasp_0.clone()), "the average starts at the online networks");
+    assert_eq!(
+        (params(&deployed.actor), params(deployed.grasp_critic.as_ref().unwrap())),
+        (actor_0.clone(), grasp_0.clone()),
+        "the average starts at the online networks"
+    );
     learner.step().unwrap();
-    let (actor_1, grasp_1) = (params(&learner.sac.actor), params(&learner.sac.grasp.as_ref().unwrap().network));
+    let (actor_1, grasp_1) =
+        (params(&learner.sac.actor), params(&learner.sac.grasp.as_ref().unwrap().network));
     assert_ne!(actor_1, actor_0);
     assert_ne!(grasp_1, grasp_0);
     let deployed = learner.deployed_snapshot();
@@ -419,17 +482,25 @@ fn a_checkpoint_keeps_the_policy_average() {
     let (a, b) = (restored.deployed_snapshot(), original.deployed_snapshot());
     assert_eq!(params(&a.actor), params(&b.actor));
     assert_eq!(params(a.grasp_critic.as_ref().unwrap()), params(b.grasp_critic.as_ref().unwrap()));
-    assert_ne!(params(&a.actor), params(&restored.sac.actor), "five steps at 0.1 leave the average behind the online actor");
+    assert_ne!(
+        params(&a.actor),
+        params(&restored.sac.actor),
+        "five steps at 0.1 leave the average behind the online actor"
+    );
     // Both go on identically after the restore.
     for _ in 0..2 {
         assert_eq!(restored.step().unwrap(), original.step().unwrap());
     }
-    assert_eq!(params(&restored.deployed_snapshot().actor), params(&original.deployed_snapshot().actor));
+    assert_eq!(
+        params(&restored.deployed_snapshot().actor),
+        params(&original.deployed_snapshot().actor)
+    );
     // A checkpoint of a run without an average starts one at its online networks.
     std::fs::remove_file(path.join("actor_average.bpk")).unwrap();
     std::fs::remove_file(path.join("grasp_average.bpk")).unwrap();
     let manifest = path.join("manifest.json");
-    let mut listed: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&manifest).unwrap()).unwrap();
+    let mut listed: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&manifest).unwrap()).unwrap();
     for file in ["actor_average.bpk", "grasp_average.bpk"] {
         listed["files"].as_object_mut().unwrap().remove(file);
     }
@@ -437,5 +508,8 @@ fn a_checkpoint_keeps_the_policy_average() {
     let mut fresh = Learner::new(&config, STATE_DIM, ACTION_DIM, &[], &device::cpu()).unwrap();
     checkpoint::load(&path, &mut fresh).unwrap();
     assert_eq!(params(&fresh.deployed_snapshot().actor), params(&fresh.sac.actor));
-    assert_eq!(params(fresh.deployed_snapshot().grasp_critic.as_ref().unwrap()), params(&fresh.sac.grasp.as_ref().unwrap().network));
+    assert_eq!(
+        params(fresh.deployed_snapshot().grasp_critic.as_ref().unwrap()),
+        params(&fresh.sac.grasp.as_ref().unwrap().network)
+    );
 }

@@ -1,9 +1,9 @@
 //! The simulated env: IK tracking, workspace clipping, success detection, reset randomisation.
 
 use pact::config::Config;
-use pact::world::sim::SimEnv;
 use pact::env::{ACTION_DIM, Action, Env, EnvError, Observation};
 use pact::robot::workspace::tool_yaw_rad;
+use pact::world::sim::SimEnv;
 
 fn env() -> SimEnv {
     SimEnv::new(&Config::default()).unwrap()
@@ -56,13 +56,20 @@ fn ik_tracks_commanded_yaw_and_zero_action_holds_still() {
         let turned = tool_yaw_rad(&observation.tcp_in_base.rotation) - before;
         let expected = 0.5 * config.control.max_rotation_rad_per_step;
         assert!((turned - expected).abs() < 0.2 * expected, "turned {turned}, expected {expected}");
-        assert!((tcp(&observation) - position_before).norm() < 2e-3, "a pure rotation moved the TCP");
+        assert!(
+            (tcp(&observation) - position_before).norm() < 2e-3,
+            "a pure rotation moved the TCP"
+        );
     }
     let held = tcp(&observation);
     for _ in 0..10 {
         observation = env.step(&action(&[])).unwrap().observation;
     }
-    assert!((tcp(&observation) - held).norm() < 1e-3, "zero action drifted {} m", (tcp(&observation) - held).norm());
+    assert!(
+        (tcp(&observation) - held).norm() < 1e-3,
+        "zero action drifted {} m",
+        (tcp(&observation) - held).norm()
+    );
 }
 
 #[test]
@@ -98,11 +105,19 @@ fn tilting_is_limited() {
     }
     let tilt = pact::robot::workspace::tilt_from_down_rad(&observation.tcp_in_base.rotation);
     assert!(tilt <= config.workspace.max_tilt_rad + 0.02, "tilt {tilt}");
-    assert!(tilt >= config.workspace.max_tilt_rad - 0.05, "tilt {tilt}: the arm did not tilt to the limit");
+    assert!(
+        tilt >= config.workspace.max_tilt_rad - 0.05,
+        "tilt {tilt}: the arm did not tilt to the limit"
+    );
 }
 
 /// Drives the tip to a point `offset` from the hole (x, y) at a height, then presses down.
-fn press_at_offset(env: &mut SimEnv, seed: u64, offset_m: [f64; 2], steps: usize) -> (bool, f64, Observation) {
+fn press_at_offset(
+    env: &mut SimEnv,
+    seed: u64,
+    offset_m: [f64; 2],
+    steps: usize,
+) -> (bool, f64, Observation) {
     let mut observation = env.reset(seed).unwrap();
     let step_m = Config::default().control.max_translation_m_per_step;
     let mut max_force = 0.0f64;
@@ -112,7 +127,13 @@ fn press_at_offset(env: &mut SimEnv, seed: u64, offset_m: [f64; 2], steps: usize
         let lateral = [(offset_m[0] - f[0]) / step_m, (offset_m[1] - f[1]) / step_m];
         // Line up first, then push down hard.
         let down = if t > 12 { -1.0 } else { 0.0 };
-        let outcome = env.step(&action(&[(0, lateral[0].clamp(-1.0, 1.0)), (1, lateral[1].clamp(-1.0, 1.0)), (2, down)])).unwrap();
+        let outcome = env
+            .step(&action(&[
+                (0, lateral[0].clamp(-1.0, 1.0)),
+                (1, lateral[1].clamp(-1.0, 1.0)),
+                (2, down),
+            ]))
+            .unwrap();
         any_success |= outcome.success;
         max_force = max_force.max(outcome.observation.contact_force_n);
         let done = outcome.done();
@@ -148,9 +169,14 @@ fn a_peg_pushed_into_the_hole_succeeds_with_reward_and_termination() {
         let aligned = f[0].hypot(f[1]) < 1e-3 && f[3].abs() < 0.03;
         let down = if aligned || f[2] < 0.0 { -0.5 } else { 0.0 };
         let yaw = (-f[3] / config.control.max_rotation_rad_per_step).clamp(-1.0, 1.0);
-        let outcome =
-            env.step(&action(&[(0, (-f[0] / step_m).clamp(-1.0, 1.0)), (1, (-f[1] / step_m).clamp(-1.0, 1.0)), (2, down), (5, yaw)]))
-                .unwrap();
+        let outcome = env
+            .step(&action(&[
+                (0, (-f[0] / step_m).clamp(-1.0, 1.0)),
+                (1, (-f[1] / step_m).clamp(-1.0, 1.0)),
+                (2, down),
+                (5, yaw),
+            ]))
+            .unwrap();
         if outcome.done() {
             finished = Some((t, outcome));
             break;
@@ -195,17 +221,24 @@ fn reset_randomisation_stays_within_the_configured_ranges_and_varies() {
         }
         assert!(yaw.abs() <= c.board_yaw_range_rad + 1e-12);
         let height = tip[2] - c.board_thickness_m;
-        assert!(height >= c.start_tip_height_m[0] - 1e-12 && height <= c.start_tip_height_m[1] + 1e-12);
+        assert!(
+            height >= c.start_tip_height_m[0] - 1e-12 && height <= c.start_tip_height_m[1] + 1e-12
+        );
         // The IK reached the drawn start: the tip sits where the reset put it.
         let f = &observation.task_features;
         let tip_measured = [xy[0] + f[0], xy[1] + f[1], c.board_thickness_m + f[2]];
         for i in 0..3 {
-            assert!((tip_measured[i] - tip[i]).abs() < 1e-3, "seed {seed}: tip {tip_measured:?} vs drawn {tip:?}");
+            assert!(
+                (tip_measured[i] - tip[i]).abs() < 1e-3,
+                "seed {seed}: tip {tip_measured:?} vs drawn {tip:?}"
+            );
         }
         board_x.push(xy[0]);
         board_yaw.push(yaw);
     }
-    let spread = |v: &[f64]| v.iter().cloned().fold(f64::MIN, f64::max) - v.iter().cloned().fold(f64::MAX, f64::min);
+    let spread = |v: &[f64]| {
+        v.iter().cloned().fold(f64::MIN, f64::max) - v.iter().cloned().fold(f64::MAX, f64::min)
+    };
     assert!(spread(&board_x) > c.board_xy_range_m[0], "board x barely varies");
     assert!(spread(&board_yaw) > c.board_yaw_range_rad, "board yaw barely varies");
 }

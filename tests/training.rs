@@ -3,14 +3,14 @@
 use std::path::Path;
 use std::process::{Command, Output};
 
-use pact::env::action::AGENT_ACTION_DIM;
-use pact::training::checkpoint;
 use pact::config::Config;
-use pact::nn::device;
 use pact::env::Env;
-use pact::world::sim::SimEnv;
+use pact::env::action::AGENT_ACTION_DIM;
+use pact::nn::device;
+use pact::training::checkpoint;
 use pact::training::learner::Learner;
 use pact::training::{Quiet, RuntimeMode, TrainSettings, train};
+use pact::world::sim::SimEnv;
 
 #[path = "common/params.rs"]
 mod params;
@@ -40,12 +40,23 @@ fn tiny() -> Config {
 }
 
 fn settings(run_dir: &Path, config: Config, mode: RuntimeMode) -> TrainSettings {
-    TrainSettings { config, run_dir: run_dir.to_path_buf(), demos: None, resume: None, replace_existing: false, progress_model: None, mode, device: device::cpu() }
+    TrainSettings {
+        config,
+        run_dir: run_dir.to_path_buf(),
+        demos: None,
+        resume: None,
+        replace_existing: false,
+        progress_model: None,
+        mode,
+        device: device::cpu(),
+    }
 }
 
 fn checkpoint_actor(dir: &Path, config: &Config) -> (Vec<f32>, checkpoint::CheckpointState) {
     let (env, _) = SimEnv::with_expert(config).unwrap();
-    let mut learner = Learner::new(config, env.spec().state_dim(), AGENT_ACTION_DIM, &[], &device::cpu()).unwrap();
+    let mut learner =
+        Learner::new(config, env.spec().state_dim(), AGENT_ACTION_DIM, &[], &device::cpu())
+            .unwrap();
     let state = checkpoint::load(&dir.join("checkpoint"), &mut learner).unwrap();
     (params::flatten(&learner.sac.actor), state)
 }
@@ -58,7 +69,10 @@ fn update_lines(dir: &Path) -> Vec<String> {
         .filter(|l| l.contains("\"kind\":\"update\""))
         .map(|l| {
             let mut row: serde_json::Value = serde_json::from_str(l).unwrap();
-            assert!(row.as_object_mut().unwrap().remove("wall_time_s").is_some(), "every row has its wall time: {l}");
+            assert!(
+                row.as_object_mut().unwrap().remove("wall_time_s").is_some(),
+                "every row has its wall time: {l}"
+            );
             row.to_string()
         })
         .collect()
@@ -70,7 +84,10 @@ fn a_sync_run_is_reproducible_from_its_seed() {
     let b = tempfile::tempdir().unwrap();
     let ra = train(&settings(a.path(), tiny(), RuntimeMode::Sync), &mut Quiet, &|| false).unwrap();
     let rb = train(&settings(b.path(), tiny(), RuntimeMode::Sync), &mut Quiet, &|| false).unwrap();
-    assert_eq!((ra.env_steps, ra.episodes, ra.learner_steps), (rb.env_steps, rb.episodes, rb.learner_steps));
+    assert_eq!(
+        (ra.env_steps, ra.episodes, ra.learner_steps),
+        (rb.env_steps, rb.episodes, rb.learner_steps)
+    );
     assert!(ra.learner_steps > 0);
     let lines = update_lines(a.path());
     assert!(!lines.is_empty());
@@ -86,9 +103,13 @@ fn a_sync_run_is_reproducible_from_its_seed() {
 #[test]
 fn resume_continues_the_counters() {
     let dir = tempfile::tempdir().unwrap();
-    let first = train(&settings(dir.path(), tiny(), RuntimeMode::Sync), &mut Quiet, &|| false).unwrap();
+    let first =
+        train(&settings(dir.path(), tiny(), RuntimeMode::Sync), &mut Quiet, &|| false).unwrap();
     let (_, state) = checkpoint_actor(dir.path(), &tiny());
-    assert_eq!((state.env_steps, state.episodes, state.learner_steps), (first.env_steps, first.episodes, first.learner_steps));
+    assert_eq!(
+        (state.env_steps, state.episodes, state.learner_steps),
+        (first.env_steps, first.episodes, first.learner_steps)
+    );
 
     let mut config = tiny();
     config.training.max_env_steps = 240;
@@ -101,7 +122,9 @@ fn resume_continues_the_counters() {
     let (_, state) = checkpoint_actor(dir.path(), &config);
     assert_eq!(state.env_steps, second.env_steps);
     // The resumed run logs to a new file and keeps the first one.
-    assert!(dir.path().join("episodes.mcap").exists() && dir.path().join("episodes-1.mcap").exists());
+    assert!(
+        dir.path().join("episodes.mcap").exists() && dir.path().join("episodes-1.mcap").exists()
+    );
 }
 
 #[test]
@@ -110,7 +133,9 @@ fn several_actors_feed_one_learner_and_a_resume_continues_each() {
     let mut config = tiny();
     config.training.actors = 3;
     config.training.max_env_steps = 240;
-    let first = train(&settings(dir.path(), config.clone(), RuntimeMode::Async), &mut Quiet, &|| false).unwrap();
+    let first =
+        train(&settings(dir.path(), config.clone(), RuntimeMode::Async), &mut Quiet, &|| false)
+            .unwrap();
     assert!(first.env_steps >= 240);
     let state = checkpoint::read_state(&dir.path().join("checkpoint")).unwrap();
     assert_eq!(state.receipts.len(), 3, "every actor sent episodes: {:?}", state.receipts);
@@ -130,7 +155,11 @@ fn several_actors_feed_one_learner_and_a_resume_continues_each() {
     // The metrics carry each actor's own rates.
     let metrics = std::fs::read_to_string(dir.path().join("metrics.jsonl")).unwrap();
     let row = metrics.lines().find(|l| l.contains("\"kind\":\"episode\"")).unwrap();
-    assert!(row.contains("\"actor_success_rate_last20\"") && row.contains("\"actor_intervention_rate_last20\""), "{row}");
+    assert!(
+        row.contains("\"actor_success_rate_last20\"")
+            && row.contains("\"actor_intervention_rate_last20\""),
+        "{row}"
+    );
 
     // Resumed, each actor goes on from its own count; totals add up.
     config.training.max_env_steps = 400;
@@ -141,12 +170,19 @@ fn several_actors_feed_one_learner_and_a_resume_continues_each() {
     let later = checkpoint::read_state(&dir.path().join("checkpoint")).unwrap();
     assert_eq!(later.receipts.values().sum::<u64>(), second.episodes);
     for (actor, count) in &state.receipts {
-        assert!(later.receipts[actor] >= *count, "actor {actor}: {count} -> {}", later.receipts[actor]);
+        assert!(
+            later.receipts[actor] >= *count,
+            "actor {actor}: {count} -> {}",
+            later.receipts[actor]
+        );
     }
     let resumed_log = pact::recording::read(&dir.path().join("episodes-1.mcap"), false).unwrap();
     for e in &resumed_log.episodes {
         let (actor, local) = pact::rollout::split_episode_index(e.summary.episode);
-        assert!(local >= state.receipts.get(&actor).copied().unwrap_or(0), "actor {actor} repeated episode {local}");
+        assert!(
+            local >= state.receipts.get(&actor).copied().unwrap_or(0),
+            "actor {actor} repeated episode {local}"
+        );
     }
 }
 
@@ -155,7 +191,9 @@ fn the_sync_runtime_refuses_several_actors_before_recording_anything() {
     let dir = tempfile::tempdir().unwrap();
     let mut config = tiny();
     config.training.actors = 2;
-    let error = train(&settings(dir.path(), config, RuntimeMode::Sync), &mut Quiet, &|| false).unwrap_err().to_string();
+    let error = train(&settings(dir.path(), config, RuntimeMode::Sync), &mut Quiet, &|| false)
+        .unwrap_err()
+        .to_string();
     assert!(error.contains("training.actors") && error.contains("--runtime async"), "{error}");
     assert!(!dir.path().join("demos.mcap").exists());
 }
@@ -174,12 +212,16 @@ fn episode_env_steps(dir: &Path) -> Vec<u64> {
 #[test]
 fn a_resume_after_a_crash_keeps_the_metrics_monotone() {
     let dir = tempfile::tempdir().unwrap();
-    let first = train(&settings(dir.path(), tiny(), RuntimeMode::Sync), &mut Quiet, &|| false).unwrap();
+    let first =
+        train(&settings(dir.path(), tiny(), RuntimeMode::Sync), &mut Quiet, &|| false).unwrap();
     // What a crash after the checkpoint leaves: rows the checkpoint does not cover, the last
     // one torn.
     let metrics = dir.path().join("metrics.jsonl");
     let mut text = std::fs::read_to_string(&metrics).unwrap();
-    text.push_str(&format!("{{\"kind\":\"episode\",\"episode\":999,\"env_steps\":{}}}\n{{\"kind\":\"epi", first.env_steps + 500));
+    text.push_str(&format!(
+        "{{\"kind\":\"episode\",\"episode\":999,\"env_steps\":{}}}\n{{\"kind\":\"epi",
+        first.env_steps + 500
+    ));
     std::fs::write(&metrics, text).unwrap();
     let mut config = tiny();
     config.training.max_env_steps = 240;
@@ -199,14 +241,21 @@ fn a_resume_refuses_demonstrations_other_than_the_runs_own() {
     let mut other_config = tiny();
     other_config.seed = 99;
     let other = dir.path().join("other-demos.mcap");
-    pact::training::demos::record(&other_config, &other, false, 2, 10, &mut |_, _, _| {}, &|| false).unwrap();
+    pact::training::demos::record(&other_config, &other, false, 2, 10, &mut |_, _, _| {}, &|| {
+        false
+    })
+    .unwrap();
     let mut config = tiny();
     config.training.max_env_steps = 240;
     let mut resumed = settings(dir.path(), config, RuntimeMode::Sync);
     resumed.resume = Some(dir.path().join("checkpoint"));
     resumed.demos = Some(other.clone());
     let err = train(&resumed, &mut Quiet, &|| false).unwrap_err().to_string();
-    assert!(err.contains("demonstrations file is not the one this run started with") && err.contains("other-demos.mcap"), "{err}");
+    assert!(
+        err.contains("demonstrations file is not the one this run started with")
+            && err.contains("other-demos.mcap"),
+        "{err}"
+    );
     // Without --demos, the resume takes the run's own and goes on.
     resumed.demos = None;
     assert!(train(&resumed, &mut Quiet, &|| false).unwrap().env_steps >= 240);
@@ -215,20 +264,31 @@ fn a_resume_refuses_demonstrations_other_than_the_runs_own() {
 #[test]
 fn a_run_directory_in_use_or_already_used_is_refused() {
     let dir = tempfile::tempdir().unwrap();
-    let _holder = pact::training::run_dir::RunDir::claim(dir.path(), pact::training::run_dir::Claim::New).unwrap();
-    let err = train(&settings(dir.path(), tiny(), RuntimeMode::Sync), &mut Quiet, &|| false).unwrap_err().to_string();
+    let _holder =
+        pact::training::run_dir::RunDir::claim(dir.path(), pact::training::run_dir::Claim::New)
+            .unwrap();
+    let err = train(&settings(dir.path(), tiny(), RuntimeMode::Sync), &mut Quiet, &|| false)
+        .unwrap_err()
+        .to_string();
     assert!(err.contains("in use by another pact process"), "{err}");
     drop(_holder);
     train(&settings(dir.path(), tiny(), RuntimeMode::Sync), &mut Quiet, &|| false).unwrap();
-    let err = train(&settings(dir.path(), tiny(), RuntimeMode::Sync), &mut Quiet, &|| false).unwrap_err().to_string();
+    let err = train(&settings(dir.path(), tiny(), RuntimeMode::Sync), &mut Quiet, &|| false)
+        .unwrap_err()
+        .to_string();
     assert!(err.contains("already holds a run") && err.contains("--force"), "{err}");
 }
 
 #[test]
 fn demonstrations_interrupted_mid_recording_are_never_used() {
     let dir = tempfile::tempdir().unwrap();
-    let err = train(&settings(dir.path(), tiny(), RuntimeMode::Sync), &mut Quiet, &|| true).unwrap_err().to_string();
-    assert!(err.contains("while recording demonstrations") && err.contains("demos.partial.mcap"), "{err}");
+    let err = train(&settings(dir.path(), tiny(), RuntimeMode::Sync), &mut Quiet, &|| true)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("while recording demonstrations") && err.contains("demos.partial.mcap"),
+        "{err}"
+    );
     assert!(!dir.path().join("demos.mcap").exists());
     assert!(dir.path().join("demos.partial.mcap").exists());
     assert!(!dir.path().join("checkpoint").exists(), "nothing was trained on them");
@@ -237,7 +297,8 @@ fn demonstrations_interrupted_mid_recording_are_never_used() {
 #[test]
 fn an_async_run_trains_and_checkpoints() {
     let dir = tempfile::tempdir().unwrap();
-    let report = train(&settings(dir.path(), tiny(), RuntimeMode::Async), &mut Quiet, &|| false).unwrap();
+    let report =
+        train(&settings(dir.path(), tiny(), RuntimeMode::Async), &mut Quiet, &|| false).unwrap();
     assert!(report.env_steps >= 120);
     assert!(report.learner_steps > 0);
     let (_, state) = checkpoint_actor(dir.path(), &tiny());
@@ -248,10 +309,14 @@ fn an_async_run_trains_and_checkpoints() {
     assert!(best.point.env_steps >= 60 && best.point.env_steps <= report.env_steps, "{best:?}");
     assert_eq!(best.test.episodes, 2);
     let (env, _) = SimEnv::with_expert(&tiny()).unwrap();
-    let mut learner = Learner::new(&tiny(), env.spec().state_dim(), AGENT_ACTION_DIM, &[], &device::cpu()).unwrap();
+    let mut learner =
+        Learner::new(&tiny(), env.spec().state_dim(), AGENT_ACTION_DIM, &[], &device::cpu())
+            .unwrap();
     let kept = checkpoint::load(&dir.path().join("best"), &mut learner).unwrap();
     assert_eq!(kept.env_steps, best.point.env_steps);
-    let on_disk: pact::training::BestPoint = serde_json::from_str(&std::fs::read_to_string(dir.path().join("best/best.json")).unwrap()).unwrap();
+    let on_disk: pact::training::BestPoint =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("best/best.json")).unwrap())
+            .unwrap();
     assert_eq!(on_disk, best.point);
 }
 
@@ -260,34 +325,74 @@ fn pact(args: &[&str], cwd: &Path) -> Output {
 }
 
 fn text(output: &Output) -> String {
-    format!("{}{}", String::from_utf8_lossy(&output.stdout), String::from_utf8_lossy(&output.stderr))
+    format!(
+        "{}{}",
+        String::from_utf8_lossy(&output.stdout),
+        String::from_utf8_lossy(&output.stderr)
+    )
 }
 
 #[test]
 fn pact_train_then_eval_on_a_tiny_budget() {
     let dir = tempfile::tempdir().unwrap();
     std::fs::write(dir.path().join("tiny.toml"), TINY).unwrap();
-    let out = pact(&["train", "--task", "insertion", "--config", "tiny.toml", "--steps", "100", "--run-dir", "run"], dir.path());
+    let out = pact(
+        &[
+            "train",
+            "--task",
+            "insertion",
+            "--config",
+            "tiny.toml",
+            "--steps",
+            "100",
+            "--run-dir",
+            "run",
+        ],
+        dir.path(),
+    );
     assert!(out.status.success(), "{}", text(&out));
     assert!(text(&out).contains("evaluation on 2 held-out seeds"), "{}", text(&out));
-    let out = pact(&["eval", "--checkpoint", "run", "--episodes", "2", "--record", "eval.mcap"], dir.path());
+    let out = pact(
+        &["eval", "--checkpoint", "run", "--episodes", "2", "--record", "eval.mcap"],
+        dir.path(),
+    );
     assert!(out.status.success(), "{}", text(&out));
     assert!(text(&out).contains("success rate"), "{}", text(&out));
-    assert_eq!(pact::recording::read(&dir.path().join("eval.mcap"), false).unwrap().episodes.len(), 2);
+    assert_eq!(
+        pact::recording::read(&dir.path().join("eval.mcap"), false).unwrap().episodes.len(),
+        2
+    );
     #[cfg(feature = "render")]
     eval_writes_camera_frames_and_a_video(dir.path());
     let out = pact(&["eval", "--checkpoint", "nowhere"], dir.path());
     assert!(!out.status.success());
     assert!(text(&out).contains("nowhere"), "{}", text(&out));
     // The same run directory again: refused, then replaced with --force, the old run kept.
-    let again = ["train", "--task", "insertion", "--config", "tiny.toml", "--steps", "100", "--run-dir", "run"];
+    let again = [
+        "train",
+        "--task",
+        "insertion",
+        "--config",
+        "tiny.toml",
+        "--steps",
+        "100",
+        "--run-dir",
+        "run",
+    ];
     let out = pact(&again, dir.path());
     assert!(!out.status.success() && text(&out).contains("already holds a run"), "{}", text(&out));
     let out = pact(&[&again[..], &["--force"]].concat(), dir.path());
     assert!(out.status.success(), "{}", text(&out));
-    assert!(dir.path().join("run-replaced/checkpoint").is_dir() && dir.path().join("run/checkpoint").is_dir());
+    assert!(
+        dir.path().join("run-replaced/checkpoint").is_dir()
+            && dir.path().join("run/checkpoint").is_dir()
+    );
     let out = pact(&["report", "--algos", "pact,hil-serl,pact", "--steps", "10"], dir.path());
-    assert!(!out.status.success() && text(&out).contains("--algos names pact twice"), "{}", text(&out));
+    assert!(
+        !out.status.success() && text(&out).contains("--algos names pact twice"),
+        "{}",
+        text(&out)
+    );
     let out = pact(&["report", "--tasks", "insertion,nowhere"], dir.path());
     assert!(!out.status.success() && text(&out).contains("nowhere"), "{}", text(&out));
 }
@@ -297,7 +402,21 @@ fn pact_train_then_eval_on_a_tiny_budget() {
 #[cfg(feature = "render")]
 fn eval_writes_camera_frames_and_a_video(dir: &Path) {
     use image::AnimationDecoder;
-    let out = pact(&["eval", "--checkpoint", "run", "--episodes", "2", "--record", "eval.mcap", "--video", "eval.gif", "--force"], dir);
+    let out = pact(
+        &[
+            "eval",
+            "--checkpoint",
+            "run",
+            "--episodes",
+            "2",
+            "--record",
+            "eval.mcap",
+            "--video",
+            "eval.gif",
+            "--force",
+        ],
+        dir,
+    );
     assert!(out.status.success(), "{}", text(&out));
     let recording = pact::recording::read(&dir.join("eval.mcap"), false).unwrap();
     let steps: usize = recording.episodes.iter().map(|e| e.steps.len()).sum();
@@ -314,8 +433,15 @@ fn eval_writes_camera_frames_and_a_video(dir: &Path) {
     }
     assert_eq!(per_topic.get("/pact/camera/side"), Some(&steps), "{per_topic:?}");
     assert_eq!(per_topic.get("/pact/camera/wrist"), Some(&steps), "{per_topic:?}");
-    let gif = image::codecs::gif::GifDecoder::new(std::io::BufReader::new(std::fs::File::open(dir.join("eval.gif")).unwrap())).unwrap();
-    assert_eq!(gif.into_frames().count(), steps + 2 * 3, "every step, and a 3-frame gap after each episode");
+    let gif = image::codecs::gif::GifDecoder::new(std::io::BufReader::new(
+        std::fs::File::open(dir.join("eval.gif")).unwrap(),
+    ))
+    .unwrap();
+    assert_eq!(
+        gif.into_frames().count(),
+        steps + 2 * 3,
+        "every step, and a 3-frame gap after each episode"
+    );
     assert!(text(&out).contains("video: eval.gif"), "{}", text(&out));
 }
 
@@ -342,7 +468,9 @@ fn wait_for(what: &str, ready: impl Fn() -> bool) {
 }
 
 fn send(signal: &str, child: &std::process::Child) {
-    assert!(Command::new("kill").args([signal, &child.id().to_string()]).status().unwrap().success());
+    assert!(
+        Command::new("kill").args([signal, &child.id().to_string()]).status().unwrap().success()
+    );
 }
 
 /// Starts a long `pact train`, waits for two episodes, sends `signal`, and checks the run
@@ -352,7 +480,10 @@ fn signal_during_training_saves_a_checkpoint(signal: &str) {
     let child = spawn_train(dir.path(), TINY, &["--steps", "1000000"]);
     let metrics = dir.path().join("run/metrics.jsonl");
     wait_for("training produced no episodes", || {
-        std::fs::read_to_string(&metrics).map(|t| t.matches("\"kind\":\"episode\"").count()).unwrap_or(0) >= 2
+        std::fs::read_to_string(&metrics)
+            .map(|t| t.matches("\"kind\":\"episode\"").count())
+            .unwrap_or(0)
+            >= 2
     });
     send(signal, &child);
     let output = child.wait_with_output().unwrap();
@@ -366,7 +497,8 @@ fn signal_during_training_saves_a_checkpoint(signal: &str) {
 #[test]
 fn ctrl_c_during_a_long_progress_model_fit_stops_it_promptly() {
     let dir = tempfile::tempdir().unwrap();
-    let child = spawn_train(dir.path(), &TINY.replace("train_steps = 100", "train_steps = 100000000"), &[]);
+    let child =
+        spawn_train(dir.path(), &TINY.replace("train_steps = 100", "train_steps = 100000000"), &[]);
     // demos.mcap appears (renamed from the partial file) when the recording is done and the
     // fit begins.
     wait_for("no demonstrations recorded", || dir.path().join("run/demos.mcap").exists());
@@ -374,7 +506,11 @@ fn ctrl_c_during_a_long_progress_model_fit_stops_it_promptly() {
     let sent = std::time::Instant::now();
     send("-INT", &child);
     let output = child.wait_with_output().unwrap();
-    assert!(sent.elapsed() < std::time::Duration::from_secs(10), "took {:?} to stop", sent.elapsed());
+    assert!(
+        sent.elapsed() < std::time::Duration::from_secs(10),
+        "took {:?} to stop",
+        sent.elapsed()
+    );
     assert_eq!(output.status.code(), Some(130), "{}", text(&output));
     assert!(text(&output).contains("while fitting the progress model"), "{}", text(&output));
 }
@@ -399,19 +535,27 @@ fn hil_serl_measures_but_never_applies_the_pact_parts() {
     let lines = update_lines(dir.path());
     assert!(!lines.is_empty());
     for line in &lines {
-        assert!(line.contains("\"applied\":false") && line.contains("\"preference_loss\":0.0"), "{line}");
+        assert!(
+            line.contains("\"applied\":false") && line.contains("\"preference_loss\":0.0"),
+            "{line}"
+        );
     }
     // PACT, same seed: the operator took over, so segments were corrected and preferences used.
     let dir = tempfile::tempdir().unwrap();
     train(&settings(dir.path(), tiny(), RuntimeMode::Sync), &mut Quiet, &|| false).unwrap();
     let lines = update_lines(dir.path());
-    assert!(lines.iter().any(|l| l.contains("\"applied\":true") && !l.contains("\"segment_rows\":0,")), "{lines:?}");
+    assert!(
+        lines.iter().any(|l| l.contains("\"applied\":true") && !l.contains("\"segment_rows\":0,")),
+        "{lines:?}"
+    );
     assert!(lines.iter().any(|l| !l.contains("\"preference_loss\":0.0")), "{lines:?}");
     let metrics = std::fs::read_to_string(dir.path().join("metrics.jsonl")).unwrap();
     assert!(metrics.contains("\"kind\":\"eval_curve\""), "periodic evaluations are logged");
     assert!(metrics.contains("\"segment_lengths\":["), "episodes log their segments");
     assert!(pact::pact::progress::ProgressModel::exists(&dir.path().join("progress")));
-    let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.path().join("report.json")).unwrap()).unwrap();
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("report.json")).unwrap())
+            .unwrap();
     assert!(report["learner_steps"].as_u64().unwrap() > 0, "the learner ran: {report}");
 }
 
@@ -434,7 +578,10 @@ fn a_policy_average_is_what_periodic_evaluations_run() {
     train(&settings(dir.path(), config.clone(), RuntimeMode::Sync), &mut Quiet, &|| false).unwrap();
     let rows = eval_rows(dir.path());
     assert!(!rows.is_empty());
-    assert!(rows.iter().all(|r| r["online_success_rate"].is_number() && r["success_rate"].is_number()), "{rows:?}");
+    assert!(
+        rows.iter().all(|r| r["online_success_rate"].is_number() && r["success_rate"].is_number()),
+        "{rows:?}"
+    );
     assert!(dir.path().join("checkpoint/actor_average.bpk").is_file());
     // Without the comparison asked for, one evaluation per point.
     config.training.evaluate_online_policy = false;
@@ -446,14 +593,27 @@ fn a_policy_average_is_what_periodic_evaluations_run() {
 #[test]
 fn progress_train_then_inspect_draws_the_curve() {
     let dir = tempfile::tempdir().unwrap();
-    std::fs::write(dir.path().join("tiny.toml"), format!("{TINY}\n[demo]\nepisodes = 4\nmax_attempts = 12\n")).unwrap();
-    let out = pact(&["progress", "train", "--config", "tiny.toml", "--holdout", "1", "--out", "progress"], dir.path());
+    std::fs::write(
+        dir.path().join("tiny.toml"),
+        format!("{TINY}\n[demo]\nepisodes = 4\nmax_attempts = 12\n"),
+    )
+    .unwrap();
+    let out = pact(
+        &["progress", "train", "--config", "tiny.toml", "--holdout", "1", "--out", "progress"],
+        dir.path(),
+    );
     assert!(out.status.success(), "{}", text(&out));
     assert!(text(&out).contains("held-out demos: Spearman"), "{}", text(&out));
     // A supervised rollout of the drifting policy: takeovers to mark.
-    let out = pact(&["rollout", "--policy", "biased", "--episodes", "2", "--out", "biased.mcap"], dir.path());
+    let out = pact(
+        &["rollout", "--policy", "biased", "--episodes", "2", "--out", "biased.mcap"],
+        dir.path(),
+    );
     assert!(out.status.success(), "{}", text(&out));
-    let out = pact(&["progress", "inspect", "biased.mcap", "--model", "progress", "--out", "curve.png"], dir.path());
+    let out = pact(
+        &["progress", "inspect", "biased.mcap", "--model", "progress", "--out", "curve.png"],
+        dir.path(),
+    );
     assert!(out.status.success(), "{}", text(&out));
     assert!(text(&out).contains("segments"), "{}", text(&out));
     let png = std::fs::read(dir.path().join("curve.png")).unwrap();
@@ -468,7 +628,19 @@ fn a_report_runs_its_grid_and_writes_every_table_and_figure() {
     let dir = tempfile::tempdir().unwrap();
     std::fs::write(dir.path().join("tiny.toml"), TINY).unwrap();
     let args = [
-        "report", "--tasks", "insertion,press", "--config", "tiny.toml", "--algos", "pact,hil-serl,pact-no-correction", "--seeds", "2", "--steps", "60", "--out", "rep",
+        "report",
+        "--tasks",
+        "insertion,press",
+        "--config",
+        "tiny.toml",
+        "--algos",
+        "pact,hil-serl,pact-no-correction",
+        "--seeds",
+        "2",
+        "--steps",
+        "60",
+        "--out",
+        "rep",
     ];
     let out = pact(&args, dir.path());
     assert!(out.status.success(), "{}", text(&out));
@@ -477,19 +649,47 @@ fn a_report_runs_its_grid_and_writes_every_table_and_figure() {
     assert!(dir.path().join("rep/insertion/pact-no-correction-seed1/report.json").is_file());
     assert!(!dir.path().join("rep/press/pact-no-correction-seed0").exists());
     let report = std::fs::read_to_string(dir.path().join("rep/report.md")).unwrap();
-    for section in ["## The paper's claims", "## Table 1", "### insertion (60 env steps per run)", "### press", "## Table 2", "## Table 3", "## Segment localisation against ground truth", "| insertion | W_reg = 8 |", "## Table 4", "## Figures"] {
+    for section in [
+        "## The paper's claims",
+        "## Table 1",
+        "### insertion (60 env steps per run)",
+        "### press",
+        "## Table 2",
+        "## Table 3",
+        "## Segment localisation against ground truth",
+        "| insertion | W_reg = 8 |",
+        "## Table 4",
+        "## Figures",
+    ] {
         assert!(report.contains(section), "no {section:?} in\n{report}");
     }
-    assert!(report.contains("| pact | 2 |") && report.contains("| hil-serl | 2 |") && report.contains("| pact-no-correction | 2 |"), "{report}");
+    assert!(
+        report.contains("| pact | 2 |")
+            && report.contains("| hil-serl | 2 |")
+            && report.contains("| pact-no-correction | 2 |"),
+        "{report}"
+    );
     assert!(report.contains("pact report --tasks insertion,press --algos pact,hil-serl,pact-no-correction --ablation-tasks insertion --seeds 2 --steps 60"), "{report}");
-    for figure in ["curves-insertion.png", "target-q-insertion.png", "curves-press.png", "target-q-press.png"] {
+    for figure in
+        ["curves-insertion.png", "target-q-insertion.png", "curves-press.png", "target-q-press.png"]
+    {
         let png = std::fs::read(dir.path().join("rep").join(figure)).unwrap();
         assert!(png.starts_with(b"\x89PNG") && png.len() > 5_000, "{figure}");
         assert!(report.contains(figure), "{figure} is not linked");
     }
-    let results: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.path().join("rep/results.json")).unwrap()).unwrap();
+    let results: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.path().join("rep/results.json")).unwrap(),
+    )
+    .unwrap();
     assert_eq!(results["tasks"].as_array().unwrap().len(), 2);
-    assert!(results["claims"].as_array().unwrap().iter().any(|c| c["table"] == "Table 1" && c["task"] == "insertion"), "{results}");
+    assert!(
+        results["claims"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|c| c["table"] == "Table 1" && c["task"] == "insertion"),
+        "{results}"
+    );
     // Run again: nothing is retrained.
     let out = pact(&args, dir.path());
     assert!(out.status.success() && text(&out).contains("(10 already finished)"), "{}", text(&out));
@@ -503,7 +703,8 @@ fn a_report_runs_its_grid_and_writes_every_table_and_figure() {
     // A run stopped early (Ctrl-C or a kill also write report.json, without a final
     // evaluation) is not finished either.
     let report_path = dir.path().join("rep/press/hil-serl-seed1/report.json");
-    let mut stopped: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&report_path).unwrap()).unwrap();
+    let mut stopped: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report_path).unwrap()).unwrap();
     stopped["stopped_early"] = serde_json::Value::Bool(true);
     stopped["final_eval"] = serde_json::Value::Null;
     std::fs::write(&report_path, stopped.to_string()).unwrap();
@@ -515,11 +716,27 @@ fn a_report_runs_its_grid_and_writes_every_table_and_figure() {
 fn pact_train_drives_the_emulated_a1x_through_the_real_arm_path() {
     // Real time at 10 Hz: a short horizon, quick resets, few demos.
     let dir = tempfile::tempdir().unwrap();
-    let config = format!("{TINY}\n[insertion]\nhorizon_steps = 25\n\n[a1x]\nreset_duration_s = 0.3\nfeedback_timeout_ms = 250.0\n");
-    let config = config.replace("final_eval_episodes = 2", "final_eval_episodes = 1").replace("max_env_steps = 120", "max_env_steps = 40");
+    let config = format!(
+        "{TINY}\n[insertion]\nhorizon_steps = 25\n\n[a1x]\nreset_duration_s = 0.3\nfeedback_timeout_ms = 250.0\n"
+    );
+    let config = config
+        .replace("final_eval_episodes = 2", "final_eval_episodes = 1")
+        .replace("max_env_steps = 120", "max_env_steps = 40");
     std::fs::write(dir.path().join("emulated.toml"), config).unwrap();
     let out = pact(
-        &["train", "--robot", "a1x-emulated", "--config", "emulated.toml", "--steps", "40", "--runtime", "sync", "--run-dir", "run"],
+        &[
+            "train",
+            "--robot",
+            "a1x-emulated",
+            "--config",
+            "emulated.toml",
+            "--steps",
+            "40",
+            "--runtime",
+            "sync",
+            "--run-dir",
+            "run",
+        ],
         dir.path(),
     );
     assert!(out.status.success(), "{}", text(&out));
@@ -536,10 +753,20 @@ fn recorded_episodes(run: &Path) -> Vec<pact::recording::Episode> {
     let mut files: Vec<_> = std::fs::read_dir(run)
         .unwrap()
         .map(|e| e.unwrap().path())
-        .filter(|p| p.file_name().unwrap().to_string_lossy().starts_with("episodes") && p.extension().is_some_and(|x| x == "mcap"))
+        .filter(|p| {
+            p.file_name().unwrap().to_string_lossy().starts_with("episodes")
+                && p.extension().is_some_and(|x| x == "mcap")
+        })
         .collect();
     files.sort();
-    files.iter().flat_map(|f| pact::recording::read(f, true).unwrap_or_else(|e| panic!("{}: {e}", f.display())).episodes).collect()
+    files
+        .iter()
+        .flat_map(|f| {
+            pact::recording::read(f, true)
+                .unwrap_or_else(|e| panic!("{}: {e}", f.display()))
+                .episodes
+        })
+        .collect()
 }
 
 /// The crash test: a real `pact train` (sync runtime, a checkpoint every 30 env steps) killed
@@ -550,7 +777,8 @@ fn recorded_episodes(run: &Path) -> Vec<pact::recording::Episode> {
 #[test]
 fn a_run_killed_at_random_points_resumes_without_losing_episodes() {
     use rand::{Rng, SeedableRng};
-    let config = TINY.replace("checkpoint_interval_env_steps = 100000", "checkpoint_interval_env_steps = 30");
+    let config = TINY
+        .replace("checkpoint_interval_env_steps = 100000", "checkpoint_interval_env_steps = 30");
     let mut rng = rand::rngs::StdRng::seed_from_u64(11);
     for round in 0..3 {
         let dir = tempfile::tempdir().unwrap();
@@ -574,18 +802,34 @@ fn a_run_killed_at_random_points_resumes_without_losing_episodes() {
         // What the crash left: every episode with a metrics row is in the (recovered) log, and
         // the checkpoint (or the `.old` a half-done save left) passes its checksums.
         let logged = episode_env_steps(&run).len();
-        assert!(recorded_episodes(&run).len() >= logged, "round {round}: {logged} episodes logged, fewer recorded");
+        assert!(
+            recorded_episodes(&run).len() >= logged,
+            "round {round}: {logged} episodes logged, fewer recorded"
+        );
         let state = checkpoint::read_state(&run.join("checkpoint")).unwrap();
         checkpoint::verify(&checkpoint::resolve(&run.join("checkpoint"))).unwrap();
 
         let budget = state.env_steps + 60;
-        let out = pact(&["train", "--resume", "run", "--steps", &budget.to_string(), "--runtime", "sync"], dir.path());
+        let out = pact(
+            &["train", "--resume", "run", "--steps", &budget.to_string(), "--runtime", "sync"],
+            dir.path(),
+        );
         assert!(out.status.success(), "round {round}: {}", text(&out));
         let resumed = checkpoint::read_state(&run.join("checkpoint")).unwrap();
-        assert!(resumed.env_steps >= budget && resumed.episodes > state.episodes, "round {round}: {state:?} -> {resumed:?}");
+        assert!(
+            resumed.env_steps >= budget && resumed.episodes > state.episodes,
+            "round {round}: {state:?} -> {resumed:?}"
+        );
         let steps = episode_env_steps(&run);
-        assert!(steps.windows(2).all(|w| w[0] < w[1]), "round {round}: env steps go backwards: {steps:?}");
-        assert_eq!(steps.len() as u64, resumed.episodes, "round {round}: metrics rows and checkpoint disagree");
+        assert!(
+            steps.windows(2).all(|w| w[0] < w[1]),
+            "round {round}: env steps go backwards: {steps:?}"
+        );
+        assert_eq!(
+            steps.len() as u64,
+            resumed.episodes,
+            "round {round}: metrics rows and checkpoint disagree"
+        );
         assert!(recorded_episodes(&run).len() as u64 >= resumed.episodes, "round {round}");
     }
 }
@@ -611,7 +855,8 @@ fn ctrl_c_during_the_final_evaluation_keeps_the_finished_training() {
     send("-INT", &child);
     let output = child.wait_with_output().unwrap();
     assert_eq!(output.status.code(), Some(130), "{}", text(&output));
-    let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(run.join("report.json")).unwrap()).unwrap();
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("report.json")).unwrap()).unwrap();
     assert_eq!(report["stopped_early"], true, "{report}");
     assert!(report["final_eval"].is_null(), "{report}");
     assert!(report["env_steps"].as_u64().unwrap() >= 60, "{report}");
@@ -635,7 +880,8 @@ fn rss_bytes(pid: u32) -> Option<u64> {
 #[ignore = "takes an hour; run by hand"]
 fn soak_resident_memory_stays_flat() {
     const SEGMENTS: usize = 4;
-    let minutes: f64 = std::env::var("PACT_SOAK_MINUTES").ok().and_then(|m| m.parse().ok()).unwrap_or(60.0);
+    let minutes: f64 =
+        std::env::var("PACT_SOAK_MINUTES").ok().and_then(|m| m.parse().ok()).unwrap_or(60.0);
     let segment_s = minutes * 60.0 / SEGMENTS as f64;
     let dir = tempfile::tempdir().unwrap();
     let config = "[training]\nreplay_capacity = 5000\nfinal_eval_episodes = 0\ncheckpoint_interval_env_steps = 2000\n";
@@ -661,26 +907,42 @@ fn soak_resident_memory_stays_flat() {
         let mut samples: Vec<(f64, u64)> = Vec::new();
         while started.elapsed().as_secs_f64() < segment_s {
             std::thread::sleep(std::time::Duration::from_secs(10));
-            let rss = rss_bytes(child.id()).unwrap_or_else(|| panic!("segment {segment}: pact train exited early; see its log"));
+            let rss = rss_bytes(child.id()).unwrap_or_else(|| {
+                panic!("segment {segment}: pact train exited early; see its log")
+            });
             let minute = started.elapsed().as_secs_f64() / 60.0;
-            eprintln!("soak: segment {segment} {minute:6.1} min  RSS {:7.1} MiB", rss as f64 / (1 << 20) as f64);
+            eprintln!(
+                "soak: segment {segment} {minute:6.1} min  RSS {:7.1} MiB",
+                rss as f64 / (1 << 20) as f64
+            );
             samples.push((minute, rss));
         }
         send("-INT", &child);
         let status = child.wait_with_output().unwrap().status;
         assert_eq!(status.code(), Some(130), "segment {segment}: an interrupted run exits 130");
         let state = checkpoint::read_state(&dir.path().join("run/checkpoint")).unwrap();
-        assert!(state.env_steps > env_steps, "segment {segment}: env steps {} after {env_steps}", state.env_steps);
-        eprintln!("soak: segment {segment} ends at {} env steps, {} learner steps", state.env_steps, state.learner_steps);
+        assert!(
+            state.env_steps > env_steps,
+            "segment {segment}: env steps {} after {env_steps}",
+            state.env_steps
+        );
+        eprintln!(
+            "soak: segment {segment} ends at {} env steps, {} learner steps",
+            state.env_steps, state.learner_steps
+        );
         env_steps = state.env_steps;
         // Warm-up: a segment's first fifth (start-up, loading or filling the replay).
-        let warm: Vec<u64> = samples.iter().filter(|(m, _)| *m > segment_s / 60.0 / 5.0).map(|(_, r)| *r).collect();
+        let warm: Vec<u64> =
+            samples.iter().filter(|(m, _)| *m > segment_s / 60.0 / 5.0).map(|(_, r)| *r).collect();
         let (first, second) = warm.split_at(warm.len() / 2);
         peaks.push((*first.iter().max().unwrap(), *second.iter().max().unwrap()));
     }
     let reference = peaks[0].0;
     let allowed = (reference as f64 * 1.1) as u64 + (32 << 20);
     for (segment, (first, second)) in peaks.iter().enumerate() {
-        assert!(first.max(second) <= &allowed, "RSS grew: segment {segment} peaks {first} B / {second} B against {reference} B in segment 0");
+        assert!(
+            first.max(second) <= &allowed,
+            "RSS grew: segment {segment} peaks {first} B / {second} B against {reference} B in segment 0"
+        );
     }
 }

@@ -25,11 +25,19 @@ pub struct SpatialEmbeddings {
 
 impl SpatialEmbeddings {
     /// LeCun-normal init, as HIL-SERL's: std = 1 / sqrt(fan_in), fan_in = H * W * C.
-    pub fn new(channels: usize, positions: usize, features: usize, rng: &mut StdRng, device: &Device) -> Self {
+    pub fn new(
+        channels: usize,
+        positions: usize,
+        features: usize,
+        rng: &mut StdRng,
+        device: &Device,
+    ) -> Self {
         let std = (1.0 / (channels * positions) as f64).sqrt();
         let normal = Normal::new(0.0, std).expect("std is positive and finite");
-        let values: Vec<f32> = (0..channels * positions * features).map(|_| normal.sample(rng) as f32).collect();
-        let kernel = Tensor::from_data(TensorData::new(values, [channels, positions, features]), device);
+        let values: Vec<f32> =
+            (0..channels * positions * features).map(|_| normal.sample(rng) as f32).collect();
+        let kernel =
+            Tensor::from_data(TensorData::new(values, [channels, positions, features]), device);
         Self { kernel: Param::from_tensor(kernel) }
     }
 
@@ -70,9 +78,20 @@ impl CameraHeadConfig {
     pub fn init(&self, rng: &mut StdRng, device: &Device) -> CameraHead {
         let positions = self.feature_map_size * self.feature_map_size;
         CameraHead {
-            pooling: SpatialEmbeddings::new(self.channels, positions, self.spatial_features, rng, device),
+            pooling: SpatialEmbeddings::new(
+                self.channels,
+                positions,
+                self.spatial_features,
+                rng,
+                device,
+            ),
             dropout: DropoutConfig::new(self.dropout).init(),
-            bottleneck: linear(self.channels * self.spatial_features, self.bottleneck_dim, rng, device),
+            bottleneck: linear(
+                self.channels * self.spatial_features,
+                self.bottleneck_dim,
+                rng,
+                device,
+            ),
             norm: LayerNormConfig::new(self.bottleneck_dim).init(device),
         }
     }
@@ -95,7 +114,10 @@ pub struct ProprioHead {
 
 impl ProprioHead {
     pub fn new(proprio_dim: usize, latent_dim: usize, rng: &mut StdRng, device: &Device) -> Self {
-        Self { dense: linear(proprio_dim, latent_dim, rng, device), norm: LayerNormConfig::new(latent_dim).init(device) }
+        Self {
+            dense: linear(proprio_dim, latent_dim, rng, device),
+            norm: LayerNormConfig::new(latent_dim).init(device),
+        }
     }
 
     pub fn forward(&self, proprio: Tensor<2>) -> Tensor<2> {
@@ -115,11 +137,15 @@ mod tests {
         // 2 channels, a 1 x 2 map, 2 features; x[b=0] = [[1, 2], [3, 4]] (c, p).
         let x = Tensor::<1>::from_floats([1.0, 2.0, 3.0, 4.0], &device).reshape([1, 2, 1, 2]);
         // K[c, p, f]: channel 0: p0 -> (1, 0), p1 -> (0, 1); channel 1: p0 -> (2, 1), p1 -> (-1, 1).
-        let kernel = Tensor::<1>::from_floats([1.0, 0.0, 0.0, 1.0, 2.0, 1.0, -1.0, 1.0], &device).reshape([2, 2, 2]);
+        let kernel = Tensor::<1>::from_floats([1.0, 0.0, 0.0, 1.0, 2.0, 1.0, -1.0, 1.0], &device)
+            .reshape([2, 2, 2]);
         let pooling = SpatialEmbeddings { kernel: Param::from_tensor(kernel) };
         // y[0, 0, :] = 1 * (1, 0) + 2 * (0, 1) = (1, 2); y[0, 1, :] = 3 * (2, 1) + 4 * (-1, 1) = (2, 7).
         let y = pooling.forward(x).into_data();
-        y.assert_approx_eq::<f32>(&TensorData::new(vec![1.0f32, 2.0, 2.0, 7.0], [1, 4]), Tolerance::absolute(1e-6));
+        y.assert_approx_eq::<f32>(
+            &TensorData::new(vec![1.0f32, 2.0, 2.0, 7.0], [1, 4]),
+            Tolerance::absolute(1e-6),
+        );
     }
 
     #[test]
@@ -128,7 +154,11 @@ mod tests {
         let mut rng = StdRng::seed_from_u64(1);
         let pooling = SpatialEmbeddings::new(3, 4, 2, &mut rng, &device);
         let a = Tensor::<1>::from_floats([0.5f32; 12].as_slice(), &device).reshape([1, 3, 2, 2]);
-        let b = Tensor::<1>::from_floats((0..12).map(|i| i as f32).collect::<Vec<_>>().as_slice(), &device).reshape([1, 3, 2, 2]);
+        let b = Tensor::<1>::from_floats(
+            (0..12).map(|i| i as f32).collect::<Vec<_>>().as_slice(),
+            &device,
+        )
+        .reshape([1, 3, 2, 2]);
         let both = pooling.forward(Tensor::cat(vec![a.clone(), b.clone()], 0)).into_data();
         let one_by_one = Tensor::cat(vec![pooling.forward(a), pooling.forward(b)], 0).into_data();
         both.assert_approx_eq::<f32>(&one_by_one, Tolerance::absolute(1e-5));
@@ -138,9 +168,19 @@ mod tests {
     fn camera_head_output_is_bounded_and_sized() {
         let device = Device::flex();
         let mut rng = StdRng::seed_from_u64(2);
-        let config = CameraHeadConfig { channels: 8, feature_map_size: 2, spatial_features: 4, bottleneck_dim: 16, dropout: 0.1 };
+        let config = CameraHeadConfig {
+            channels: 8,
+            feature_map_size: 2,
+            spatial_features: 4,
+            bottleneck_dim: 16,
+            dropout: 0.1,
+        };
         let head = config.init(&mut rng, &device);
-        let x = Tensor::<4>::random([3, 8, 2, 2], burn::tensor::Distribution::Normal(0.0, 3.0), &device);
+        let x = Tensor::<4>::random(
+            [3, 8, 2, 2],
+            burn::tensor::Distribution::Normal(0.0, 3.0),
+            &device,
+        );
         let y = head.forward(x);
         assert_eq!(y.dims(), [3, 16]);
         assert!(y.into_data().try_to_vec::<f32>().unwrap().iter().all(|v| v.abs() < 1.0));

@@ -16,7 +16,11 @@ pub fn yuyv_to_rgb(yuyv: &[u8], width: u32, height: u32) -> Result<Frame, Camera
         for y in [quad[0], quad[2]] {
             let y = y as f32;
             let clamp = |c: f32| c.round().clamp(0.0, 255.0) as u8;
-            rgb.extend([clamp(y + 1.402 * v), clamp(y - 0.344_136 * u - 0.714_136 * v), clamp(y + 1.772 * u)]);
+            rgb.extend([
+                clamp(y + 1.402 * v),
+                clamp(y - 0.344_136 * u - 0.714_136 * v),
+                clamp(y + 1.772 * u),
+            ]);
         }
     }
     Frame::new(width, height, rgb)
@@ -40,8 +44,10 @@ pub fn resize(frame: &Frame, width: u32, height: u32) -> Frame {
     if frame.width == width && frame.height == height {
         return frame.clone();
     }
-    let image = image::RgbImage::from_raw(frame.width, frame.height, frame.rgb.clone()).expect("Frame sizes are checked");
-    let resized = image::imageops::resize(&image, width, height, image::imageops::FilterType::Triangle);
+    let image = image::RgbImage::from_raw(frame.width, frame.height, frame.rgb.clone())
+        .expect("Frame sizes are checked");
+    let resized =
+        image::imageops::resize(&image, width, height, image::imageops::FilterType::Triangle);
     Frame { width, height, rgb: resized.into_raw() }
 }
 

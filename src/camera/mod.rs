@@ -115,7 +115,12 @@ impl CameraDevices {
     #[cfg(target_os = "linux")]
     pub fn open(&self, camera: CameraName) -> Result<Box<dyn Camera + Send>, CameraError> {
         let path = self.path(camera).ok_or(CameraError::NoDevice { camera: camera.as_str() })?;
-        Ok(Box::new(v4l2::V4l2Camera::open(camera, path, self.capture_width_px, self.capture_height_px)?))
+        Ok(Box::new(v4l2::V4l2Camera::open(
+            camera,
+            path,
+            self.capture_width_px,
+            self.capture_height_px,
+        )?))
     }
 
     #[cfg(not(target_os = "linux"))]
@@ -136,9 +141,13 @@ pub enum CameraError {
     Size { width: u32, height: u32, bytes: usize, expected: usize },
     #[error("camera {camera}: not in the model (the MJCF names its cameras `wrist` and `side`)")]
     NotInModel { camera: &'static str },
-    #[error("camera {camera}: {size} x {size} is larger than the model's offscreen buffer ({limit} x {limit}, <visual><global offwidth offheight>)")]
+    #[error(
+        "camera {camera}: {size} x {size} is larger than the model's offscreen buffer ({limit} x {limit}, <visual><global offwidth offheight>)"
+    )]
     TooLarge { camera: &'static str, size: u32, limit: u32 },
-    #[error("offscreen rendering: {0} (it needs EGL: Mesa's libEGL and its software driver are enough)")]
+    #[error(
+        "offscreen rendering: {0} (it needs EGL: Mesa's libEGL and its software driver are enough)"
+    )]
     Render(String),
     #[error("{path}: cannot write the frame: {detail}")]
     Write { path: std::path::PathBuf, detail: String },

@@ -22,13 +22,19 @@ impl SimCameras {
     pub fn new(model: &MjModel, cameras: &[CameraName], size: u32) -> Result<Self, CameraError> {
         let mut ids = Vec::with_capacity(cameras.len());
         for &camera in cameras {
-            let id = model.name_to_id(MjtObjBase::mjOBJ_CAMERA, camera.as_str()).ok_or(CameraError::NotInModel { camera: camera.as_str() })?;
+            let id = model
+                .name_to_id(MjtObjBase::mjOBJ_CAMERA, camera.as_str())
+                .ok_or(CameraError::NotInModel { camera: camera.as_str() })?;
             ids.push((camera, id));
         }
         let global = &model.vis().global;
         let limit = global.offwidth.min(global.offheight).max(0) as u32;
         if size > limit {
-            return Err(CameraError::TooLarge { camera: cameras.first().map_or("any", |c| c.as_str()), size, limit });
+            return Err(CameraError::TooLarge {
+                camera: cameras.first().map_or("any", |c| c.as_str()),
+                size,
+                limit,
+            });
         }
         // What a real camera sees: no sites (the TCP marker and the like are for people).
         let options = MjvOption { sitegroup: [0; 6], ..Default::default() };
@@ -44,13 +50,20 @@ impl SimCameras {
     }
 
     /// One frame per camera, in the order given to [`SimCameras::new`], of the scene in `data`.
-    pub fn capture(&mut self, data: &mut MjData<Arc<MjModel>>) -> Result<Vec<(CameraName, Frame)>, CameraError> {
+    pub fn capture(
+        &mut self,
+        data: &mut MjData<Arc<MjModel>>,
+    ) -> Result<Vec<(CameraName, Frame)>, CameraError> {
         let mut frames = Vec::with_capacity(self.ids.len());
         for &(camera, id) in &self.ids {
             self.renderer.set_camera(MjvCamera::new_fixed(id));
             self.renderer.sync_data(data).map_err(|e| CameraError::Render(format!("{e:?}")))?;
             self.renderer.render().map_err(|e| CameraError::Render(format!("{e:?}")))?;
-            let rgb = self.renderer.rgb_flat().ok_or_else(|| CameraError::Render("no RGB buffer".into()))?.to_vec();
+            let rgb = self
+                .renderer
+                .rgb_flat()
+                .ok_or_else(|| CameraError::Render("no RGB buffer".into()))?
+                .to_vec();
             frames.push((camera, Frame::new(self.size, self.size, rgb)?));
         }
         Ok(frames)

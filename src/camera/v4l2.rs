@@ -176,15 +176,28 @@ unsafe impl Send for V4l2Camera {}
 
 impl V4l2Camera {
     /// Opens `path` as the `name` camera, YUYV at `width` x `height`, streaming.
-    pub fn open(name: CameraName, path: &Path, width: u32, height: u32) -> Result<Self, CameraError> {
-        let device_error = |detail: String| CameraError::Device { camera: name.as_str(), path: path.to_path_buf(), detail };
-        let c_path = CString::new(path.as_os_str().as_bytes()).map_err(|_| device_error("the path holds a NUL byte".into()))?;
+    pub fn open(
+        name: CameraName,
+        path: &Path,
+        width: u32,
+        height: u32,
+    ) -> Result<Self, CameraError> {
+        let device_error = |detail: String| CameraError::Device {
+            camera: name.as_str(),
+            path: path.to_path_buf(),
+            detail,
+        };
+        let c_path = CString::new(path.as_os_str().as_bytes())
+            .map_err(|_| device_error("the path holds a NUL byte".into()))?;
         // SAFETY: a valid C string; the descriptor is owned by the value built below.
-        let fd = unsafe { libc::open(c_path.as_ptr(), libc::O_RDWR | libc::O_NONBLOCK | libc::O_CLOEXEC) };
+        let fd = unsafe {
+            libc::open(c_path.as_ptr(), libc::O_RDWR | libc::O_NONBLOCK | libc::O_CLOEXEC)
+        };
         if fd < 0 {
             return Err(device_error(format!("cannot open: {}", std::io::Error::last_os_error())));
         }
-        let mut camera = Self { name, path: path.to_path_buf(), fd, width, height, mappings: Vec::new() };
+        let mut camera =
+            Self { name, path: path.to_path_buf(), fd, width, height, mappings: Vec::new() };
         camera.start().map_err(device_error)?;
         Ok(camera)
     }
@@ -206,15 +219,31 @@ impl V4l2Camera {
     /// Checks the device, sets the format, maps and queues the buffers, starts streaming.
     fn start(&mut self) -> Result<(), String> {
         let mut caps = Capability::default();
-        self.ioctl(QUERYCAP, &mut caps).map_err(|e| format!("not a V4L2 device (VIDIOC_QUERYCAP: {e})"))?;
-        let device_caps = if caps.capabilities & CAP_DEVICE_CAPS != 0 { caps.device_caps } else { caps.capabilities };
+        self.ioctl(QUERYCAP, &mut caps)
+            .map_err(|e| format!("not a V4L2 device (VIDIOC_QUERYCAP: {e})"))?;
+        let device_caps = if caps.capabilities & CAP_DEVICE_CAPS != 0 {
+            caps.device_caps
+        } else {
+            caps.capabilities
+        };
         if device_caps & CAP_VIDEO_CAPTURE == 0 || device_caps & CAP_STREAMING == 0 {
-            return Err(format!("{} cannot stream video capture (capabilities {device_caps:#x})", c_string(&caps.card)));
+            return Err(format!(
+                "{} cannot stream video capture (capabilities {device_caps:#x})",
+                c_string(&caps.card)
+            ));
         }
-        let pix = PixFormat { width: self.width, height: self.height, pixelformat: PIX_FMT_YUYV, field: FIELD_NONE, ..Default::default() };
+        let pix = PixFormat {
+            width: self.width,
+            height: self.height,
+            pixelformat: PIX_FMT_YUYV,
+            field: FIELD_NONE,
+            ..Default::default()
+        };
         let mut format = Format { kind: VIDEO_CAPTURE, fmt: FormatUnion { raw: [0; 200] } };
         format.fmt.pix = pix;
-        self.ioctl(S_FMT, &mut format).map_err(|e| format!("cannot set YUYV {} x {} (VIDIOC_S_FMT: {e})", self.width, self.height))?;
+        self.ioctl(S_FMT, &mut format).map_err(|e| {
+            format!("cannot set YUYV {} x {} (VIDIOC_S_FMT: {e})", self.width, self.height)
+        })?;
         // SAFETY: the driver filled the union's `pix` member for a capture type.
         let granted = unsafe { format.fmt.pix };
         if granted.pixelformat != PIX_FMT_YUYV {
@@ -222,24 +251,44 @@ impl V4l2Camera {
         }
         // The driver may round the size to one it has: take what it gives.
         (self.width, self.height) = (granted.width, granted.height);
-        let mut request = RequestBuffers { count: BUFFERS, kind: VIDEO_CAPTURE, memory: MEMORY_MMAP, ..Default::default() };
-        self.ioctl(REQBUFS, &mut request).map_err(|e| format!("cannot get capture buffers (VIDIOC_REQBUFS: {e})"))?;
+        let mut request = RequestBuffers {
+            count: BUFFERS,
+            kind: VIDEO_CAPTURE,
+            memory: MEMORY_MMAP,
+            ..Default::default()
+        };
+        self.ioctl(REQBUFS, &mut request)
+            .map_err(|e| format!("cannot get capture buffers (VIDIOC_REQBUFS: {e})"))?;
         if request.count == 0 {
             return Err("the device gave no capture buffers".into());
         }
         for index in 0..request.count {
             let mut buffer = Buffer::new(index);
-            self.ioctl(QUERYBUF, &mut buffer).map_err(|e| format!("VIDIOC_QUERYBUF {index}: {e}"))?;
+            self.ioctl(QUERYBUF, &mut buffer)
+                .map_err(|e| format!("VIDIOC_QUERYBUF {index}: {e}"))?;
             // SAFETY: maps the driver's buffer at the offset it gave; unmapped in Drop.
-            let ptr = unsafe { libc::mmap(std::ptr::null_mut(), buffer.length as usize, libc::PROT_READ, libc::MAP_SHARED, self.fd, buffer.m as libc::off_t) };
+            let ptr = unsafe {
+                libc::mmap(
+                    std::ptr::null_mut(),
+                    buffer.length as usize,
+                    libc::PROT_READ,
+                    libc::MAP_SHARED,
+                    self.fd,
+                    buffer.m as libc::off_t,
+                )
+            };
             if ptr == libc::MAP_FAILED {
-                return Err(format!("cannot map buffer {index}: {}", std::io::Error::last_os_error()));
+                return Err(format!(
+                    "cannot map buffer {index}: {}",
+                    std::io::Error::last_os_error()
+                ));
             }
             self.mappings.push(Mapping { ptr, len: buffer.length as usize });
             self.ioctl(QBUF, &mut buffer).map_err(|e| format!("VIDIOC_QBUF {index}: {e}"))?;
         }
         let mut kind = VIDEO_CAPTURE as i32;
-        self.ioctl(STREAMON, &mut kind).map_err(|e| format!("cannot start streaming (VIDIOC_STREAMON: {e})"))
+        self.ioctl(STREAMON, &mut kind)
+            .map_err(|e| format!("cannot start streaming (VIDIOC_STREAMON: {e})"))
     }
 
     fn error(&self, detail: String) -> CameraError {
@@ -254,11 +303,16 @@ impl V4l2Camera {
             match self.ioctl(DQBUF, &mut buffer) {
                 Ok(()) => {
                     if let Some(mut older) = newest.replace(buffer) {
-                        self.ioctl(QBUF, &mut older).map_err(|e| self.error(format!("VIDIOC_QBUF: {e}")))?;
+                        self.ioctl(QBUF, &mut older)
+                            .map_err(|e| self.error(format!("VIDIOC_QBUF: {e}")))?;
                     }
                 }
                 Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => return Ok(newest),
-                Err(e) => return Err(self.error(format!("the device stopped delivering frames (VIDIOC_DQBUF: {e})"))),
+                Err(e) => {
+                    return Err(self.error(format!(
+                        "the device stopped delivering frames (VIDIOC_DQBUF: {e})"
+                    )));
+                }
             }
         }
     }
@@ -289,7 +343,13 @@ impl Camera for V4l2Camera {
                 return Err(self.error("the device went away".into()));
             }
         };
-        let mapping = self.mappings.get(buffer.index as usize).ok_or_else(|| self.error(format!("the driver returned buffer {} of {}", buffer.index, self.mappings.len())))?;
+        let mapping = self.mappings.get(buffer.index as usize).ok_or_else(|| {
+            self.error(format!(
+                "the driver returned buffer {} of {}",
+                buffer.index,
+                self.mappings.len()
+            ))
+        })?;
         let used = (buffer.bytesused as usize).min(mapping.len);
         // SAFETY: the mapping is `len` bytes, readable, and the driver is done with this buffer
         // until it is queued again below.
@@ -345,11 +405,20 @@ mod tests {
 
     #[test]
     fn a_missing_or_wrong_device_is_named() {
-        let err = V4l2Camera::open(CameraName::Wrist, Path::new("/dev/no-such-video"), 640, 480).err().unwrap().to_string();
-        assert!(err.contains("wrist") && err.contains("/dev/no-such-video") && err.contains("cannot open"), "{err}");
+        let err = V4l2Camera::open(CameraName::Wrist, Path::new("/dev/no-such-video"), 640, 480)
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(
+            err.contains("wrist")
+                && err.contains("/dev/no-such-video")
+                && err.contains("cannot open"),
+            "{err}"
+        );
         // A file that is not a video device.
         let file = tempfile::NamedTempFile::new().unwrap();
-        let err = V4l2Camera::open(CameraName::Side, file.path(), 640, 480).err().unwrap().to_string();
+        let err =
+            V4l2Camera::open(CameraName::Side, file.path(), 640, 480).err().unwrap().to_string();
         assert!(err.contains("side") && err.contains("not a V4L2 device"), "{err}");
     }
 }

@@ -6,7 +6,11 @@ use std::path::PathBuf;
 use clap::{Parser, Subcommand, ValueEnum};
 
 #[derive(Debug, Parser)]
-#[command(name = "pact", version, about = "Human-in-the-loop RL (HIL-SERL + PACT) for the Galaxea A1X")]
+#[command(
+    name = "pact",
+    version,
+    about = "Human-in-the-loop RL (HIL-SERL + PACT) for the Galaxea A1X"
+)]
 pub struct Args {
     #[command(subcommand)]
     pub command: CommandArgs,
@@ -591,7 +595,12 @@ pub struct ReportArgs {
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
     /// Algorithms to compare.
-    #[arg(long, value_enum, value_delimiter = ',', default_value = "pact,hil-serl,pact-no-correction,pact-no-preference,hil-serl-bc")]
+    #[arg(
+        long,
+        value_enum,
+        value_delimiter = ',',
+        default_value = "pact,hil-serl,pact-no-correction,pact-no-preference,hil-serl-bc"
+    )]
     pub algos: Vec<AlgoArg>,
     /// Tasks the ablations (pact-no-correction, pact-no-preference) and hil-serl-bc run on
     /// (Table 4).
@@ -647,6 +656,9 @@ mod tests {
             assert_eq!(err.kind(), clap::error::ErrorKind::ArgumentConflict, "{other:?}");
         }
         let train = train(&["--resume", "runs/x", "--seed", "3"]).unwrap();
-        assert_eq!((train.resume.as_deref(), train.config.seed), (Some(std::path::Path::new("runs/x")), Some(3)));
+        assert_eq!(
+            (train.resume.as_deref(), train.config.seed),
+            (Some(std::path::Path::new("runs/x")), Some(3))
+        );
     }
 }

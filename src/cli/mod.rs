@@ -7,27 +7,32 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 
-pub use args::Args;
-use args::{AlgoArg, BackendArg, CameraArg, CameraExportArg, CommandArgs, ExportFormatArg, VideoCodecArg, ConfigCommandArgs, DeviceArg, EncoderArgs, ObsArg, OperatorArg, ConfigArgs, PolicyArg, ProgressArgs, RobotArg, RunArgs, RuntimeArg, TrainArgs};
 use crate::camera::CameraName;
 use crate::export::lerobot::{CameraExport, LeRobotOptions};
 use crate::export::mp4::VideoCodec;
-use crate::vision::ObservationMode;
 use crate::robot::Robot;
+use crate::vision::ObservationMode;
+pub use args::Args;
+use args::{
+    AlgoArg, BackendArg, CameraArg, CameraExportArg, CommandArgs, ConfigArgs, ConfigCommandArgs,
+    DeviceArg, EncoderArgs, ExportFormatArg, ObsArg, OperatorArg, PolicyArg, ProgressArgs,
+    RobotArg, RunArgs, RuntimeArg, TrainArgs, VideoCodecArg,
+};
 
 use crate::commands::{
-    self, DemoSettings, EncoderPretrainSettings, EvalSettings, ReportSettings, InspectSettings, Output, ProgressInspectSettings, ProgressTrainSettings, RenderSettings, VideoOutput,
-    RolloutSettings, TrainSettings,
+    self, DemoSettings, EncoderPretrainSettings, EvalSettings, InspectSettings, Output,
+    ProgressInspectSettings, ProgressTrainSettings, RenderSettings, ReportSettings,
+    RolloutSettings, TrainSettings, VideoOutput,
 };
-use crate::pact::Algo;
+use crate::config::Config;
 use crate::nn::device::Backend;
-use crate::training::run_dir::fresh_path;
+use crate::pact::Algo;
+use crate::rollout::policy::ScriptedPolicy;
+use crate::task::TaskName;
 use crate::training::RuntimeMode;
 use crate::training::grpc::client::ActorSettings;
 use crate::training::grpc::{ServeSettings, Timing, TlsIdentity};
-use crate::config::Config;
-use crate::rollout::policy::ScriptedPolicy;
-use crate::task::TaskName;
+use crate::training::run_dir::fresh_path;
 
 /// Exit code for a run stopped by Ctrl-C (128 + SIGINT), after its data was saved.
 pub const EXIT_INTERRUPTED: u8 = 130;
@@ -45,28 +50,51 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                     if let Some(seed) = view.config.seed {
                         config.seed = seed;
                     }
-                    (config, commands::ViewSource::Checkpoint { dir, device: backend(view.backend).open()? })
+                    (
+                        config,
+                        commands::ViewSource::Checkpoint {
+                            dir,
+                            device: backend(view.backend).open()?,
+                        },
+                    )
                 }
                 // The replay reads its config from the recording.
-                (None, Some(path)) => (Config::default(), commands::ViewSource::Replay { path, episode: view.episode }),
-                (None, None) => {
-                    (resolve_config(&view.config)?, commands::ViewSource::Scripted(scripted_policy(view.policy)))
-                }
+                (None, Some(path)) => (
+                    Config::default(),
+                    commands::ViewSource::Replay { path, episode: view.episode },
+                ),
+                (None, None) => (
+                    resolve_config(&view.config)?,
+                    commands::ViewSource::Scripted(scripted_policy(view.policy)),
+                ),
             };
             let supervised = match &source {
                 commands::ViewSource::Checkpoint { .. } => view.operator,
                 commands::ViewSource::Replay { .. } => false,
                 commands::ViewSource::Scripted(_) => !view.no_operator,
             };
-            commands::view::run(&commands::ViewSettings { config, source, supervised, episodes: view.episodes, speed: view.speed })
+            commands::view::run(&commands::ViewSettings {
+                config,
+                source,
+                supervised,
+                episodes: view.episodes,
+                speed: view.speed,
+            })
         }
         CommandArgs::Render(render) => {
             let config = resolve_config(&render.config)?;
             if render.size == 0 || render.every == 0 {
                 anyhow::bail!("--size and --every must be at least 1");
             }
-            let out = render.out.unwrap_or_else(|| fresh_path(Path::new("runs"), &format!("{}-frames", config.task), None));
-            commands::render::run(&RenderSettings { config, size: render.size, every: render.every, out })
+            let out = render.out.unwrap_or_else(|| {
+                fresh_path(Path::new("runs"), &format!("{}-frames", config.task), None)
+            });
+            commands::render::run(&RenderSettings {
+                config,
+                size: render.size,
+                every: render.every,
+                out,
+            })
         }
         CommandArgs::Demo(demo) => {
             let mut config = resolve_config(&demo.run.config)?;
@@ -104,7 +132,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
         CommandArgs::Learner(learner) => {
             if learner.train.runtime.is_some() || learner.train.actors.is_some() {
-                anyhow::bail!("pact learner serves actors started with `pact actor`; --runtime and --actors are pact train's");
+                anyhow::bail!(
+                    "pact learner serves actors started with `pact actor`; --runtime and --actors are pact train's"
+                );
             }
             let token = resolve_token(learner.token.as_deref(), learner.token_file.as_deref())?;
             let tls = match (learner.tls_cert, learner.tls_key) {
@@ -117,7 +147,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
         CommandArgs::Actor(actor) => {
             let token = resolve_token(actor.token.as_deref(), actor.token_file.as_deref())?;
-            let config = actor.config.as_deref().map(|path| Config::from_file(path, None)).transpose()?;
+            let config =
+                actor.config.as_deref().map(|path| Config::from_file(path, None)).transpose()?;
             if actor.spool_max_episodes == 0 {
                 anyhow::bail!("--spool-max-episodes must be at least 1");
             }
@@ -170,18 +201,36 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 config.vision.observations = observation_mode(obs);
             }
             if config.vision.observations == ObservationMode::Pixels && progress.demos.is_some() {
-                anyhow::bail!("--obs pixels records its demonstrations with the cameras; --demos files do not carry frames the model can read yet");
+                anyhow::bail!(
+                    "--obs pixels records its demonstrations with the cameras; --demos files do not carry frames the model can read yet"
+                );
             }
-            let out = progress.out.unwrap_or_else(|| fresh_path(Path::new("runs"), &format!("{}-progress", config.task), None));
-            commands::progress::train(&ProgressTrainSettings { config, demos: progress.demos, holdout: progress.holdout, out })
+            let out = progress.out.unwrap_or_else(|| {
+                fresh_path(Path::new("runs"), &format!("{}-progress", config.task), None)
+            });
+            commands::progress::train(&ProgressTrainSettings {
+                config,
+                demos: progress.demos,
+                holdout: progress.holdout,
+                out,
+            })
         }
         CommandArgs::Encoder(EncoderArgs::Pretrain(pretrain)) => {
             let config = resolve_config(&pretrain.config)?;
-            commands::encoder::pretrain(&EncoderPretrainSettings { config, out: pretrain.out, force: pretrain.force, device: backend(pretrain.backend).open()? })
+            commands::encoder::pretrain(&EncoderPretrainSettings {
+                config,
+                out: pretrain.out,
+                force: pretrain.force,
+                device: backend(pretrain.backend).open()?,
+            })
         }
         CommandArgs::Progress(ProgressArgs::Inspect(inspect)) => {
             let out = inspect.out.unwrap_or_else(|| {
-                let stem = inspect.file.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "episode".into());
+                let stem = inspect
+                    .file
+                    .file_stem()
+                    .map(|s| s.to_string_lossy().into_owned())
+                    .unwrap_or_else(|| "episode".into());
                 let name = match inspect.episode {
                     Some(n) => format!("{stem}-episode-{n}-progress.png"),
                     None => format!("{stem}-progress.png"),
@@ -197,7 +246,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             })
         }
         CommandArgs::Teleop(teleop) => {
-            let mut config = resolve_config(&ConfigArgs { file: teleop.config.clone(), ..ConfigArgs::default() })?;
+            let mut config = resolve_config(&ConfigArgs {
+                file: teleop.config.clone(),
+                ..ConfigArgs::default()
+            })?;
             config.robot = robot(teleop.robot);
             if let Some(device) = teleop.device {
                 config.intervention_device = match device {
@@ -211,21 +263,34 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 anyhow::bail!("--seconds must be positive");
             }
             if teleop.view && config.robot != crate::robot::Robot::Sim {
-                anyhow::bail!("--view shows the simulation; it cannot be combined with --robot {}", config.robot.name());
+                anyhow::bail!(
+                    "--view shows the simulation; it cannot be combined with --robot {}",
+                    config.robot.name()
+                );
             }
-            commands::teleop::run(&commands::TeleopSettings { config, seconds: teleop.seconds, view: teleop.view })
+            commands::teleop::run(&commands::TeleopSettings {
+                config,
+                seconds: teleop.seconds,
+                view: teleop.view,
+            })
         }
         CommandArgs::Plot(plot) => {
             let path = plot.out.unwrap_or_else(|| match plot.runs.as_slice() {
                 [one] => one.join("curves.png"),
                 _ => PathBuf::from("curves.png"),
             });
-            commands::plot::run(&commands::PlotSettings { runs: plot.runs, output: Output { path, overwrite: plot.force } })
+            commands::plot::run(&commands::PlotSettings {
+                runs: plot.runs,
+                output: Output { path, overwrite: plot.force },
+            })
         }
         CommandArgs::Export(export) => {
             let out = export.out.unwrap_or_else(|| export.file.with_extension(""));
             if out == export.file {
-                anyhow::bail!("{} has no .mcap extension to drop: name the dataset folder with --out", export.file.display());
+                anyhow::bail!(
+                    "{} has no .mcap extension to drop: name the dataset folder with --out",
+                    export.file.display()
+                );
             }
             let ExportFormatArg::Lerobot = export.format;
             let cameras = match export.cameras {
@@ -238,21 +303,41 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             };
             commands::export::run(&commands::ExportSettings {
                 file: export.file,
-                options: LeRobotOptions { out, overwrite: export.force, recover: export.recover, cameras },
+                options: LeRobotOptions {
+                    out,
+                    overwrite: export.force,
+                    recover: export.recover,
+                    cameras,
+                },
             })
         }
         CommandArgs::Config(ConfigCommandArgs::Show(args)) => {
             let config = resolve_config(&args)?;
             let user = match &args.file {
-                Some(path) => Some((path.display().to_string(), std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?)),
+                Some(path) => Some((
+                    path.display().to_string(),
+                    std::fs::read_to_string(path)
+                        .with_context(|| format!("reading {}", path.display()))?,
+                )),
                 None => None,
             };
-            print!("{}", crate::config::annotated::annotated_toml(&config, user.as_ref().map(|(p, t)| (p.as_str(), t.as_str()))));
+            print!(
+                "{}",
+                crate::config::annotated::annotated_toml(
+                    &config,
+                    user.as_ref().map(|(p, t)| (p.as_str(), t.as_str()))
+                )
+            );
             Ok(())
         }
         CommandArgs::Completions(args) => {
             use clap::CommandFactory;
-            clap_complete::generate(args.shell, &mut Args::command(), "pact", &mut std::io::stdout());
+            clap_complete::generate(
+                args.shell,
+                &mut Args::command(),
+                "pact",
+                &mut std::io::stdout(),
+            );
             Ok(())
         }
         CommandArgs::Report(report) => {
@@ -260,7 +345,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 let mut tasks = Vec::new();
                 for name in names {
                     // Resolved once here, so a bad task or config fails before any run starts.
-                    let base = resolve_config(&ConfigArgs { task: Some(name.clone()), file: report.config.clone(), seed: None })?;
+                    let base = resolve_config(&ConfigArgs {
+                        task: Some(name.clone()),
+                        file: report.config.clone(),
+                        seed: None,
+                    })?;
                     if tasks.contains(&base.task) {
                         anyhow::bail!("{flag} names {} twice", base.task);
                     }
@@ -268,16 +357,27 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 }
                 Ok(tasks)
             };
-            let names: Vec<String> = if report.tasks.is_empty() { TaskName::ALL.iter().map(|t| t.to_string()).collect() } else { report.tasks.clone() };
+            let names: Vec<String> = if report.tasks.is_empty() {
+                TaskName::ALL.iter().map(|t| t.to_string()).collect()
+            } else {
+                report.tasks.clone()
+            };
             let tasks = resolve_tasks(&names, "--tasks")?;
             let ablation_tasks = resolve_tasks(&report.ablation_tasks, "--ablation-tasks")?;
             if report.algos.is_empty() {
                 anyhow::bail!("--algos must name at least one");
             }
             if let Some(algo) = repeated(&report.algos) {
-                anyhow::bail!("--algos names {} twice: each (task, algorithm, seed) run has one directory", self::algo(*algo));
+                anyhow::bail!(
+                    "--algos names {} twice: each (task, algorithm, seed) run has one directory",
+                    self::algo(*algo)
+                );
             }
-            let seeds = report.seeds.unwrap_or(if report.quick { commands::report::QUICK_SEEDS } else { 10 });
+            let seeds = report.seeds.unwrap_or(if report.quick {
+                commands::report::QUICK_SEEDS
+            } else {
+                10
+            });
             if seeds == 0 || report.steps == Some(0) || report.jobs == 0 {
                 anyhow::bail!("--seeds, --steps and --jobs must be positive");
             }
@@ -314,18 +414,25 @@ fn train_settings(train: TrainArgs, mode: RuntimeMode) -> anyhow::Result<TrainSe
     };
     if let Some(obs) = train.obs {
         if resume.is_some() {
-            anyhow::bail!("--resume continues the checkpoint's observations ({}); --obs cannot change them", config.vision.observations);
+            anyhow::bail!(
+                "--resume continues the checkpoint's observations ({}); --obs cannot change them",
+                config.vision.observations
+            );
         }
         config.vision.observations = observation_mode(obs);
     }
     if let Some(operator) = train.operator {
         if resume.is_some() {
-            anyhow::bail!("--resume continues with the checkpoint's operator; --operator cannot change it");
+            anyhow::bail!(
+                "--resume continues with the checkpoint's operator; --operator cannot change it"
+            );
         }
         config.operator.profile = operator_profile(operator);
     }
     // A fresh pixel run takes the task's pixel budget; a resumed one its checkpoint's.
-    if let (None, ObservationMode::Pixels, Some(steps)) = (&resume, config.vision.observations, config.training.pixel_max_env_steps) {
+    if let (None, ObservationMode::Pixels, Some(steps)) =
+        (&resume, config.vision.observations, config.training.pixel_max_env_steps)
+    {
         config.training.max_env_steps = steps;
     }
     if let Some(steps) = train.steps {
@@ -335,7 +442,9 @@ fn train_settings(train: TrainArgs, mode: RuntimeMode) -> anyhow::Result<TrainSe
         config.training.actors = actors;
     }
     if config.vision.observations == ObservationMode::Pixels && train.demos.is_some() {
-        anyhow::bail!("--obs pixels records its demonstrations with the cameras; --demos files do not carry frames the encoder can read yet");
+        anyhow::bail!(
+            "--obs pixels records its demonstrations with the cameras; --demos files do not carry frames the encoder can read yet"
+        );
     }
     if let Some(arg) = train.robot {
         config.robot = robot(arg);
@@ -352,7 +461,9 @@ fn train_settings(train: TrainArgs, mode: RuntimeMode) -> anyhow::Result<TrainSe
     config.validate("command line")?;
     let run_dir = match (&train.run_dir, &resume) {
         (Some(dir), _) => dir.clone(),
-        (None, Some(checkpoint)) => checkpoint.parent().map(Path::to_path_buf).unwrap_or_else(|| PathBuf::from(".")),
+        (None, Some(checkpoint)) => {
+            checkpoint.parent().map(Path::to_path_buf).unwrap_or_else(|| PathBuf::from("."))
+        }
         (None, None) => fresh_path(Path::new("runs"), &format!("{}-train", config.task), None),
     };
     Ok(TrainSettings {
@@ -413,7 +524,8 @@ fn progress_dir(path: &Path) -> PathBuf {
 /// The config a run starts from: --config FILE over the defaults, or the task's embedded
 /// config; then --task and --seed on top.
 fn resolve_config(args: &ConfigArgs) -> anyhow::Result<Config> {
-    let task: Option<TaskName> = args.task.as_deref().map(str::parse).transpose().map_err(anyhow::Error::msg)?;
+    let task: Option<TaskName> =
+        args.task.as_deref().map(str::parse).transpose().map_err(anyhow::Error::msg)?;
     let mut config = match (&args.file, task) {
         (Some(path), task) => Config::from_file(path, task)?,
         (None, Some(task)) => Config::for_task(task)?,
@@ -432,7 +544,10 @@ fn resolve_config(args: &ConfigArgs) -> anyhow::Result<Config> {
 fn resolve_output(run: &RunArgs, config: &Config, what: &str) -> Output {
     match &run.out {
         Some(path) => Output { path: path.clone(), overwrite: run.force },
-        None => Output { path: fresh_path(Path::new("runs"), &format!("{}-{what}", config.task), Some("mcap")), overwrite: false },
+        None => Output {
+            path: fresh_path(Path::new("runs"), &format!("{}-{what}", config.task), Some("mcap")),
+            overwrite: false,
+        },
     }
 }
 

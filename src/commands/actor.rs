@@ -7,7 +7,8 @@ use crate::training::grpc::client::{self, ActorSettings};
 
 pub fn run(settings: &ActorSettings) -> anyhow::Result<()> {
     let stop = crate::util::interrupt::flag();
-    let report = client::run(settings, &mut |line| println!("{line}"), &|| stop.load(Ordering::SeqCst))?;
+    let report =
+        client::run(settings, &mut |line| println!("{line}"), &|| stop.load(Ordering::SeqCst))?;
     println!(
         "actor {}: the learner stored {} this session, the run is at {}",
         report.actor_id,
@@ -23,7 +24,14 @@ pub fn run(settings: &ActorSettings) -> anyhow::Result<()> {
         );
     }
     if report.stopped_early {
-        return Err(Interrupted { saved: format!("unsent episodes stay in {} for the next `pact actor --actor-id {}`", report.spool_dir.display(), report.actor_id) }.into());
+        return Err(Interrupted {
+            saved: format!(
+                "unsent episodes stay in {} for the next `pact actor --actor-id {}`",
+                report.spool_dir.display(),
+                report.actor_id
+            ),
+        }
+        .into());
     }
     Ok(())
 }

@@ -39,7 +39,10 @@ pub fn run(settings: &DemoSettings) -> anyhow::Result<()> {
     let recorded = &demos.episodes;
     let path = settings.output.path.display();
     if demos.interrupted {
-        return Err(Interrupted { saved: format!("{} complete demonstrations saved to {path}", recorded.len()) }.into());
+        return Err(Interrupted {
+            saved: format!("{} complete demonstrations saved to {path}", recorded.len()),
+        }
+        .into());
     }
     let steps: usize = recorded.iter().map(|e| e.steps.len()).sum();
     println!(

@@ -12,7 +12,9 @@ use crate::vision::pretrain::{self, PretrainKey};
 
 #[cfg(not(feature = "render"))]
 pub fn pretrain(_settings: &EncoderPretrainSettings) -> anyhow::Result<()> {
-    anyhow::bail!("this pact was built without the `render` feature (on by default): pretraining films the simulated cameras")
+    anyhow::bail!(
+        "this pact was built without the `render` feature (on by default): pretraining films the simulated cameras"
+    )
 }
 
 #[cfg(feature = "render")]
@@ -21,7 +23,8 @@ pub fn pretrain(settings: &EncoderPretrainSettings) -> anyhow::Result<()> {
     let dir = match &settings.out {
         Some(dir) => dir.clone(),
         None => {
-            let root = pretrain::cache_root(vision).context("finding where to write the encoder (--out DIR names a place)")?;
+            let root = pretrain::cache_root(vision)
+                .context("finding where to write the encoder (--out DIR names a place)")?;
             pretrain::entry_dir(&root, vision)
         }
     };
@@ -39,10 +42,22 @@ pub fn pretrain(settings: &EncoderPretrainSettings) -> anyhow::Result<()> {
         }
         false => {
             let stop = crate::util::interrupt::flag();
-            println!("pretraining the keypoint encoder on simulated frames of {} -> {}", task_list(vision), dir.display());
+            println!(
+                "pretraining the keypoint encoder on simulated frames of {} -> {}",
+                task_list(vision),
+                dir.display()
+            );
             let should_stop = || stop.load(Ordering::SeqCst);
-            let mut film = |task, vision: &_, seed| crate::training::demos::film(task, vision, seed, &should_stop);
-            let (meta, nets) = pretrain::pretrain(vision, &settings.device, &mut film, &mut |line| println!("{line}"), &should_stop)?;
+            let mut film = |task, vision: &_, seed| {
+                crate::training::demos::film(task, vision, seed, &should_stop)
+            };
+            let (meta, nets) = pretrain::pretrain(
+                vision,
+                &settings.device,
+                &mut film,
+                &mut |line| println!("{line}"),
+                &should_stop,
+            )?;
             pretrain::save(&dir, &meta, &nets)?;
             println!("pretrained in {:.1} s -> {}", meta.seconds, dir.display());
             pretrain::load(&dir)?
@@ -59,7 +74,11 @@ pub fn pretrain(settings: &EncoderPretrainSettings) -> anyhow::Result<()> {
         );
     }
     let written = overlays::write(settings, &pretrained, &dir)?;
-    println!("keypoints drawn on an expert episode of {}: {}", settings.config.task, written.display());
+    println!(
+        "keypoints drawn on an expert episode of {}: {}",
+        settings.config.task,
+        written.display()
+    );
     Ok(())
 }
 
@@ -72,16 +91,20 @@ fn task_list(vision: &crate::vision::VisionConfig) -> String {
 mod overlays {
     use super::*;
     use crate::env::Env;
-    use crate::world::sim::SimEnv;
     use crate::vision::observation::PixelEncoder;
     use crate::vision::pretrain::Pretrained;
+    use crate::world::sim::SimEnv;
 
     /// Frames of the picture (one row per camera, every few steps of one expert episode).
     const COLUMNS: usize = 4;
 
     /// Draws each camera's keypoints on frames of one expert episode of the configured task:
     /// `<dir>/keypoints-<task>.png`.
-    pub fn write(settings: &EncoderPretrainSettings, pretrained: &Pretrained, dir: &Path) -> anyhow::Result<std::path::PathBuf> {
+    pub fn write(
+        settings: &EncoderPretrainSettings,
+        pretrained: &Pretrained,
+        dir: &Path,
+    ) -> anyhow::Result<std::path::PathBuf> {
         let config = &settings.config;
         let encoder = PixelEncoder::from_pretrained(pretrained)?;
         let cameras = encoder.spec.cameras.clone();
@@ -98,7 +121,9 @@ mod overlays {
             }
             observation = outcome.observation;
         }
-        let picked: Vec<_> = (0..COLUMNS).map(|i| frames[i * (frames.len() - 1) / (COLUMNS - 1).max(1)].clone()).collect();
+        let picked: Vec<_> = (0..COLUMNS)
+            .map(|i| frames[i * (frames.len() - 1) / (COLUMNS - 1).max(1)].clone())
+            .collect();
         let scale = 2u32;
         let cell = size * scale;
         let mut canvas = image::RgbImage::new(cell * COLUMNS as u32, cell * cameras.len() as u32);
@@ -106,14 +131,31 @@ mod overlays {
             let features = encoder.encode(step_frames)?;
             let per_camera = features.len() / cameras.len();
             for (row, camera) in cameras.iter().enumerate() {
-                let (_, frame) = step_frames.iter().find(|(c, _)| c == camera).context("a frame per camera")?;
-                let image = image::RgbImage::from_raw(frame.width, frame.height, frame.rgb.clone()).context("an RGB frame")?;
-                let image = image::imageops::resize(&image, cell, cell, image::imageops::FilterType::Nearest);
-                image::imageops::replace(&mut canvas, &image, i64::from(column as u32 * cell), i64::from(row as u32 * cell));
+                let (_, frame) =
+                    step_frames.iter().find(|(c, _)| c == camera).context("a frame per camera")?;
+                let image = image::RgbImage::from_raw(frame.width, frame.height, frame.rgb.clone())
+                    .context("an RGB frame")?;
+                let image = image::imageops::resize(
+                    &image,
+                    cell,
+                    cell,
+                    image::imageops::FilterType::Nearest,
+                );
+                image::imageops::replace(
+                    &mut canvas,
+                    &image,
+                    i64::from(column as u32 * cell),
+                    i64::from(row as u32 * cell),
+                );
                 let keypoints = &features[row * per_camera..(row + 1) * per_camera];
                 for (k, xy) in keypoints.chunks_exact(2).enumerate() {
                     let px = |v: f32| ((v + 1.0) / 2.0 * cell as f32) as i64;
-                    cross(&mut canvas, column as i64 * i64::from(cell) + px(xy[0]), row as i64 * i64::from(cell) + px(xy[1]), colour(k));
+                    cross(
+                        &mut canvas,
+                        column as i64 * i64::from(cell) + px(xy[0]),
+                        row as i64 * i64::from(cell) + px(xy[1]),
+                        colour(k),
+                    );
                 }
             }
         }
@@ -140,7 +182,11 @@ mod overlays {
     fn cross(canvas: &mut image::RgbImage, x: i64, y: i64, colour: image::Rgb<u8>) {
         for d in -3i64..=3 {
             for (px, py) in [(x + d, y), (x, y + d)] {
-                if px >= 0 && py >= 0 && (px as u32) < canvas.width() && (py as u32) < canvas.height() {
+                if px >= 0
+                    && py >= 0
+                    && (px as u32) < canvas.width()
+                    && (py as u32) < canvas.height()
+                {
                     canvas.put_pixel(px as u32, py as u32, colour);
                 }
             }

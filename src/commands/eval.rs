@@ -4,19 +4,23 @@ use std::path::Path;
 use std::sync::atomic::Ordering;
 
 use super::{EvalSettings, count};
-use crate::env::action::AGENT_ACTION_DIM;
-use crate::training::checkpoint::{self, CheckpointState};
 use crate::config::Config;
+use crate::env::action::AGENT_ACTION_DIM;
 use crate::env::{Env, EnvSpec};
-use crate::world::sim::SimEnv;
-use crate::training::evaluation::{EvalOutputs, EvalSeeds, evaluate};
-use crate::training::learner::Learner;
 use crate::recording::video::GifWriter;
 use crate::recording::{RecordingWriter, RunHeader};
+use crate::training::checkpoint::{self, CheckpointState};
+use crate::training::evaluation::{EvalOutputs, EvalSeeds, evaluate};
+use crate::training::learner::Learner;
+use crate::world::sim::SimEnv;
 
 /// A checkpoint's networks in a learner built for them, the checkpoint's counts, and the spec
 /// of the env its policy sees (a pixel checkpoint's states are its encoder's features).
-pub(super) fn load_learner(config: &Config, dir: &Path, device: &burn::tensor::Device) -> anyhow::Result<(Learner, CheckpointState, EnvSpec)> {
+pub(super) fn load_learner(
+    config: &Config,
+    dir: &Path,
+    device: &burn::tensor::Device,
+) -> anyhow::Result<(Learner, CheckpointState, EnvSpec)> {
     let (env, _) = SimEnv::with_expert(config)?;
     // A pixel checkpoint carries its encoder, and with it the size of its states.
     let spec = match checkpoint::read_pixel_encoder(dir)? {
@@ -44,18 +48,39 @@ pub fn run(settings: &EvalSettings) -> anyhow::Result<()> {
     );
     let mut writer = match &settings.record {
         Some(output) => Some(
-            RecordingWriter::create(&output.path, &RunHeader::new("eval", config.to_toml(), &spec), output.overwrite)?
-                .with_frames(config.vision.frame_recording()),
+            RecordingWriter::create(
+                &output.path,
+                &RunHeader::new("eval", config.to_toml(), &spec),
+                output.overwrite,
+            )?
+            .with_frames(config.vision.frame_recording()),
         ),
         None => None,
     };
     let mut video = match &settings.video {
-        Some(video) => Some((GifWriter::create(&video.output.path, config.control.control_hz, video.output.overwrite)?, video.camera)),
+        Some(video) => Some((
+            GifWriter::create(
+                &video.output.path,
+                config.control.control_hz,
+                video.output.overwrite,
+            )?,
+            video.camera,
+        )),
         None => None,
     };
     let stop = crate::util::interrupt::flag();
-    let outputs = EvalOutputs { record: writer.as_mut(), video: video.as_mut().map(|(gif, camera)| (gif, *camera)) };
-    let report = evaluate(config, &learner.deployed_snapshot(), settings.episodes, EvalSeeds::Test, outputs, &|| stop.load(Ordering::SeqCst))?;
+    let outputs = EvalOutputs {
+        record: writer.as_mut(),
+        video: video.as_mut().map(|(gif, camera)| (gif, *camera)),
+    };
+    let report = evaluate(
+        config,
+        &learner.deployed_snapshot(),
+        settings.episodes,
+        EvalSeeds::Test,
+        outputs,
+        &|| stop.load(Ordering::SeqCst),
+    )?;
     if let Some(writer) = writer {
         writer.finish()?;
     }

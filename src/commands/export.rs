@@ -14,7 +14,9 @@ pub fn run(settings: &ExportSettings) -> anyhow::Result<()> {
     }
     let cameras = match summary.cameras.as_slice() {
         [] => "no cameras".to_string(),
-        names => format!("cameras {}", names.iter().map(|c| c.as_str()).collect::<Vec<_>>().join(", ")),
+        names => {
+            format!("cameras {}", names.iter().map(|c| c.as_str()).collect::<Vec<_>>().join(", "))
+        }
     };
     println!(
         "{}: {}, {} at {} fps, {cameras}, in {} (LeRobotDataset v{})",

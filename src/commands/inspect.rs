@@ -30,7 +30,11 @@ pub fn run(settings: &InspectSettings) -> anyhow::Result<()> {
     let episodes: Vec<&recording::Episode> = match settings.episode {
         Some(wanted) => match recording.episodes.iter().find(|e| e.summary.episode == wanted) {
             Some(episode) => vec![episode],
-            None => bail!("{} has no episode {wanted} ({})", settings.file.display(), count(recording.episodes.len() as u64, "episode")),
+            None => bail!(
+                "{} has no episode {wanted} ({})",
+                settings.file.display(),
+                count(recording.episodes.len() as u64, "episode")
+            ),
         },
         None => recording.episodes.iter().collect(),
     };
@@ -38,7 +42,8 @@ pub fn run(settings: &InspectSettings) -> anyhow::Result<()> {
         "{:>7}  {:>20}  {:<13}  {:>5}  {:>7}  {:>6}  {:>9}  {:>10}  board",
         "episode", "seed", "mode", "steps", "success", "return", "takeovers", "interv.st"
     );
-    let (mut steps, mut successes, mut takeovers, mut intervention_steps) = (0u64, 0u64, 0u64, 0u64);
+    let (mut steps, mut successes, mut takeovers, mut intervention_steps) =
+        (0u64, 0u64, 0u64, 0u64);
     for episode in &episodes {
         let s = &episode.summary;
         println!(
@@ -75,10 +80,20 @@ pub fn run(settings: &InspectSettings) -> anyhow::Result<()> {
     if let [episode] = episodes.as_slice()
         && settings.episode.is_some()
     {
-        println!("\nepisode {}, step by step (TCP in the base frame, m; TAKE: a takeover begins, with its reason):", episode.summary.episode);
+        println!(
+            "\nepisode {}, step by step (TCP in the base frame, m; TAKE: a takeover begins, with its reason):",
+            episode.summary.episode
+        );
         println!(
             "{:>4}  {:<6}  {:<12}  {:<23}  {:<44}  {:<44}  {:>7}  {:>6}",
-            "step", "source", "reason", "tcp x, y, z (m)", "policy action", "executed action", "force_n", "reward"
+            "step",
+            "source",
+            "reason",
+            "tcp x, y, z (m)",
+            "policy action",
+            "executed action",
+            "force_n",
+            "reward"
         );
         for step in &episode.steps {
             let source = match (step.intervention, step.takeover_start) {
@@ -87,7 +102,11 @@ pub fn run(settings: &InspectSettings) -> anyhow::Result<()> {
                 (false, _) if step.policy_action.is_none() => "demo",
                 (false, _) => "policy",
             };
-            let reason = if step.takeover_start { step.takeover_reason.map_or("unknown", |r| r.as_str()) } else { "" };
+            let reason = if step.takeover_start {
+                step.takeover_reason.map_or("unknown", |r| r.as_str())
+            } else {
+                ""
+            };
             let [x, y, z] = step.tcp_in_base.position_m;
             println!(
                 "{:>4}  {:<6}  {:<12}  {:<23}  {:<44}  {:<44}  {:>7.2}  {:>6.1}",

@@ -17,9 +17,9 @@ pub mod view;
 
 use std::path::PathBuf;
 
-pub(crate) use crate::util::plural::count;
 use crate::config::Config;
 use crate::rollout::policy::ScriptedPolicy;
+pub(crate) use crate::util::plural::count;
 
 /// Where a command writes its recording.
 #[derive(Debug, Clone)]

@@ -6,7 +6,10 @@ use crate::report::curves;
 pub fn run(settings: &PlotSettings) -> anyhow::Result<()> {
     let out = &settings.output;
     if out.path.exists() && !out.overwrite {
-        anyhow::bail!("{} already exists; pass --force to overwrite it or choose another --out", out.path.display());
+        anyhow::bail!(
+            "{} already exists; pass --force to overwrite it or choose another --out",
+            out.path.display()
+        );
     }
     let configurations = curves::configurations(&settings.runs)?;
     curves::plot(&out.path, &configurations)?;

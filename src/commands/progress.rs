@@ -7,32 +7,53 @@ use anyhow::{Context, anyhow, bail};
 use plotters::prelude::*;
 
 use super::{ProgressInspectSettings, ProgressTrainSettings, count};
-use crate::training::demos;
 use crate::pact::progress::{CAMERAS, ProgressModel, spearman};
-use crate::vision::ObservationMode;
 use crate::pact::segments::{Segment, localise};
 use crate::recording::{self, Episode, StepRecord};
 use crate::rollout::derive_seed;
+use crate::training::demos;
+use crate::vision::ObservationMode;
 
 /// DejaVu Sans (assets/fonts, with its licence): plot text without depending on system fonts.
 const FONT: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");
 
 pub fn train(settings: &ProgressTrainSettings) -> anyhow::Result<()> {
     let config = &settings.config;
-    std::fs::create_dir_all(&settings.out).with_context(|| format!("cannot create {}", settings.out.display()))?;
+    std::fs::create_dir_all(&settings.out)
+        .with_context(|| format!("cannot create {}", settings.out.display()))?;
     let episodes: Vec<Episode> = match &settings.demos {
-        Some(path) => recording::read(path, false)?.episodes.into_iter().filter(|e| e.summary.success).collect(),
+        Some(path) => recording::read(path, false)?
+            .episodes
+            .into_iter()
+            .filter(|e| e.summary.success)
+            .collect(),
         None => {
             let path = settings.out.join("demos.mcap");
             let stop = crate::util::interrupt::flag();
             let wanted = config.demo.episodes;
-            let recorded = demos::record(config, &path, true, wanted, config.demo.max_attempts, &mut |_, _, _| {}, &|| stop.load(Ordering::SeqCst))?;
-            println!("recorded {} -> {}", count(recorded.episodes.len(), "demonstration"), path.display());
+            let recorded = demos::record(
+                config,
+                &path,
+                true,
+                wanted,
+                config.demo.max_attempts,
+                &mut |_, _, _| {},
+                &|| stop.load(Ordering::SeqCst),
+            )?;
+            println!(
+                "recorded {} -> {}",
+                count(recorded.episodes.len(), "demonstration"),
+                path.display()
+            );
             recorded.episodes
         }
     };
     if episodes.len() <= settings.holdout {
-        bail!("{} successful demonstrations cannot spare {} for --holdout", episodes.len(), settings.holdout);
+        bail!(
+            "{} successful demonstrations cannot spare {} for --holdout",
+            episodes.len(),
+            settings.holdout
+        );
     }
     let (train, held) = episodes.split_at(episodes.len() - settings.holdout);
     fn steps(e: &[Episode]) -> Vec<&[StepRecord]> {
@@ -43,7 +64,13 @@ pub fn train(settings: &ProgressTrainSettings) -> anyhow::Result<()> {
     if config.vision.observations == ObservationMode::Pixels {
         return train_on_pixels(settings, train, held, seed);
     }
-    let model = ProgressModel::train(&steps(train), &config.pact.progress, gamma, seed, &burn::tensor::Device::flex())?;
+    let model = ProgressModel::train(
+        &steps(train),
+        &config.pact.progress,
+        gamma,
+        seed,
+        &burn::tensor::Device::flex(),
+    )?;
     model.save(&settings.out)?;
     print_model("progress model", &model, &settings.out);
     print_fit("training demos", &model, train)?;
@@ -57,16 +84,30 @@ pub fn train(settings: &ProgressTrainSettings) -> anyhow::Result<()> {
 /// The pixel model: ResNet-18 residual features of both cameras and proprioception. The
 /// encoder is the seeded torchvision-init ResNet-18 (no pretrained weights can be fetched
 /// here; `PIXEL_ENCODER_SEED` makes it the same network every time).
-fn train_on_pixels(settings: &ProgressTrainSettings, train: &[Episode], held: &[Episode], seed: u64) -> anyhow::Result<()> {
+fn train_on_pixels(
+    settings: &ProgressTrainSettings,
+    train: &[Episode],
+    held: &[Episode],
+    seed: u64,
+) -> anyhow::Result<()> {
     let config = &settings.config;
     let started = std::time::Instant::now();
     let train_steps: Vec<&[StepRecord]> = train.iter().map(|e| e.steps.as_slice()).collect();
     let stop = crate::util::interrupt::flag();
-    let model = ProgressModel::train_on_frames(&train_steps, &config.vision.progress_backbone(), &config.pact.progress, config.sac.gamma, seed, &burn::tensor::Device::flex(), &|| {
-        stop.load(Ordering::SeqCst)
-    })?;
+    let model = ProgressModel::train_on_frames(
+        &train_steps,
+        &config.vision.progress_backbone(),
+        &config.pact.progress,
+        config.sac.gamma,
+        seed,
+        &burn::tensor::Device::flex(),
+        &|| stop.load(Ordering::SeqCst),
+    )?;
     let frames: usize = train_steps.iter().map(|e| e.len()).sum::<usize>() * CAMERAS;
-    println!("encoded {frames} frames (ResNet-18, seeded init) and fitted in {:.1} s", started.elapsed().as_secs_f64());
+    println!(
+        "encoded {frames} frames (ResNet-18, seeded init) and fitted in {:.1} s",
+        started.elapsed().as_secs_f64()
+    );
     model.save(&settings.out)?;
     print_model("pixel progress model", &model, &settings.out);
     print_fit("training demos", &model, train)?;
@@ -99,7 +140,10 @@ fn print_fit(what: &str, model: &ProgressModel, episodes: &[Episode]) -> anyhow:
     }
     let mean = rhos.iter().sum::<f64>() / rhos.len().max(1) as f64;
     let min = rhos.iter().copied().fold(f64::INFINITY, f64::min);
-    println!("{what}: Spearman rho(predicted progress, t/T) mean {mean:.3}, min {min:.3} over {}", count(rhos.len(), "episode"));
+    println!(
+        "{what}: Spearman rho(predicted progress, t/T) mean {mean:.3}, min {min:.3} over {}",
+        count(rhos.len(), "episode")
+    );
     Ok(())
 }
 
@@ -121,11 +165,14 @@ pub fn inspect(settings: &ProgressInspectSettings) -> anyhow::Result<()> {
     };
     // The segment rules the recording's run used; a header this version cannot read (another
     // pact version) falls back to the defaults, said out loud.
-    let config = crate::config::Config::from_toml_str(&recording.header.config_toml, &format!("{} (run header)", settings.file.display()))
-        .unwrap_or_else(|e| {
-            eprintln!("warning: {e}; localising segments with the default [pact.segments]");
-            crate::config::Config::default()
-        });
+    let config = crate::config::Config::from_toml_str(
+        &recording.header.config_toml,
+        &format!("{} (run header)", settings.file.display()),
+    )
+    .unwrap_or_else(|e| {
+        eprintln!("warning: {e}; localising segments with the default [pact.segments]");
+        crate::config::Config::default()
+    });
     // A pixel model reads the episode's frames, decoded from the recording's camera channels
     // (JPEG, so close to, not equal to, what the run saw).
     let with_frames;
@@ -133,7 +180,11 @@ pub fn inspect(settings: &ProgressInspectSettings) -> anyhow::Result<()> {
         Some(_) => {
             let id = episode.summary.episode;
             with_frames = recording::read_with_frames(&settings.file, settings.recover, &[id])?;
-            with_frames.episodes.iter().find(|e| e.summary.episode == id).expect("the same file holds the same episodes")
+            with_frames
+                .episodes
+                .iter()
+                .find(|e| e.summary.episode == id)
+                .expect("the same file holds the same episodes")
         }
         None => episode,
     };
@@ -149,7 +200,10 @@ pub fn inspect(settings: &ProgressInspectSettings) -> anyhow::Result<()> {
         count(episode.summary.takeovers, "takeover"),
         segments.len(),
         if segments.len() == 1 { "segment" } else { "segments" },
-        segments.iter().map(|s| format!(" [{}, {}] before {}", s.start, s.end, s.intervention_step)).collect::<String>(),
+        segments
+            .iter()
+            .map(|s| format!(" [{}, {}] before {}", s.start, s.end, s.intervention_step))
+            .collect::<String>(),
         settings.out.display()
     );
     Ok(())
@@ -173,9 +227,16 @@ fn runs(flags: &[bool]) -> Vec<(usize, usize)> {
     out
 }
 
-fn plot(path: &Path, episode: &Episode, progress: &[f32], intervening: &[bool], segments: &[Segment]) -> anyhow::Result<()> {
+fn plot(
+    path: &Path,
+    episode: &Episode,
+    progress: &[f32],
+    intervening: &[bool],
+    segments: &[Segment],
+) -> anyhow::Result<()> {
     let draw_error = |e: &dyn std::fmt::Display| anyhow!("cannot draw {}: {e}", path.display());
-    plotters::style::register_font("sans-serif", FontStyle::Normal, FONT).map_err(|_| anyhow!("the embedded font is invalid"))?;
+    plotters::style::register_font("sans-serif", FontStyle::Normal, FONT)
+        .map_err(|_| anyhow!("the embedded font is invalid"))?;
     let root = BitMapBackend::new(path, (1100, 520)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| draw_error(&e))?;
     let t_max = progress.len().max(2) as f64 - 0.5;
@@ -203,17 +264,25 @@ fn plot(path: &Path, episode: &Episode, progress: &[f32], intervening: &[bool], 
         .map_err(|e| draw_error(&e))?;
     let operator = RGBColor(70, 130, 180);
     let segment = RGBColor(230, 120, 20);
-    let span = |(a, b): (f64, f64), color: RGBColor| Rectangle::new([(a - 0.5, 0.0), (b - 0.5, 1.05)], color.mix(0.22).filled());
+    let span = |(a, b): (f64, f64), color: RGBColor| {
+        Rectangle::new([(a - 0.5, 0.0), (b - 0.5, 1.05)], color.mix(0.22).filled())
+    };
     chart
-        .draw_series(runs(intervening).into_iter().map(|(a, b)| span((a as f64, b as f64), operator)))
+        .draw_series(
+            runs(intervening).into_iter().map(|(a, b)| span((a as f64, b as f64), operator)),
+        )
         .map_err(|e| draw_error(&e))?
         .label("operator in control")
-        .legend(move |(x, y)| Rectangle::new([(x, y - 6), (x + 16, y + 6)], operator.mix(0.4).filled()));
+        .legend(move |(x, y)| {
+            Rectangle::new([(x, y - 6), (x + 16, y + 6)], operator.mix(0.4).filled())
+        });
     chart
         .draw_series(segments.iter().map(|s| span((s.start as f64, s.end as f64 + 1.0), segment)))
         .map_err(|e| draw_error(&e))?
         .label("detected segment [t_a, t_r]")
-        .legend(move |(x, y)| Rectangle::new([(x, y - 6), (x + 16, y + 6)], segment.mix(0.5).filled()));
+        .legend(move |(x, y)| {
+            Rectangle::new([(x, y - 6), (x + 16, y + 6)], segment.mix(0.5).filled())
+        });
     chart
         .draw_series(segments.iter().map(|s| {
             let t = s.intervention_step as f64 - 0.5;
@@ -223,12 +292,20 @@ fn plot(path: &Path, episode: &Episode, progress: &[f32], intervening: &[bool], 
         .label("intervention point t_h")
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], RED.stroke_width(2)));
     chart
-        .draw_series(LineSeries::new(progress.iter().enumerate().map(|(t, p)| (t as f64, *p as f64)), BLACK.stroke_width(2)))
+        .draw_series(LineSeries::new(
+            progress.iter().enumerate().map(|(t, p)| (t as f64, *p as f64)),
+            BLACK.stroke_width(2),
+        ))
         .map_err(|e| draw_error(&e))?
         .label("predicted progress")
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], BLACK.stroke_width(2)));
     chart
-        .draw_series(progress.iter().enumerate().map(|(t, p)| Circle::new((t as f64, *p as f64), 3, BLACK.filled())))
+        .draw_series(
+            progress
+                .iter()
+                .enumerate()
+                .map(|(t, p)| Circle::new((t as f64, *p as f64), 3, BLACK.filled())),
+        )
         .map_err(|e| draw_error(&e))?;
     chart
         .configure_series_labels()
@@ -248,7 +325,10 @@ mod tests {
 
     #[test]
     fn runs_of_flags() {
-        assert_eq!(runs(&[true, true, false, true, false, false, true]), vec![(0, 2), (3, 4), (6, 7)]);
+        assert_eq!(
+            runs(&[true, true, false, true, false, false, true]),
+            vec![(0, 2), (3, 4), (6, 7)]
+        );
         assert!(runs(&[false, false]).is_empty());
     }
 }

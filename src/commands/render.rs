@@ -5,7 +5,9 @@ use super::RenderSettings;
 
 #[cfg(not(feature = "render"))]
 pub fn run(_settings: &RenderSettings) -> anyhow::Result<()> {
-    anyhow::bail!("this pact was built without the `render` feature (on by default): rebuild without --no-default-features")
+    anyhow::bail!(
+        "this pact was built without the `render` feature (on by default): rebuild without --no-default-features"
+    )
 }
 
 #[cfg(feature = "render")]
@@ -22,8 +24,17 @@ pub fn run(settings: &RenderSettings) -> anyhow::Result<()> {
     let config = &settings.config;
     let (mut env, expert) = SimEnv::with_expert(config)?;
     let mut cameras = SimCameras::new(env.model(), &CameraName::ALL, settings.size)?;
-    std::fs::create_dir_all(&settings.out).with_context(|| format!("creating {}", settings.out.display()))?;
-    println!("rendering {} (seed {}), {} x {} frames every {} -> {}", config.task, config.seed, settings.size, settings.size, if settings.every == 1 { "step".to_string() } else { format!("{} steps", settings.every) }, settings.out.display());
+    std::fs::create_dir_all(&settings.out)
+        .with_context(|| format!("creating {}", settings.out.display()))?;
+    println!(
+        "rendering {} (seed {}), {} x {} frames every {} -> {}",
+        config.task,
+        config.seed,
+        settings.size,
+        settings.size,
+        if settings.every == 1 { "step".to_string() } else { format!("{} steps", settings.every) },
+        settings.out.display()
+    );
     let mut observation = env.reset(config.seed)?;
     let (mut rendered, mut render_s, mut written) = (0usize, 0.0f64, 0usize);
     for step in 0.. {
@@ -40,7 +51,11 @@ pub fn run(settings: &RenderSettings) -> anyhow::Result<()> {
         }
         let outcome = env.step(&expert.action(&observation))?;
         if outcome.done() {
-            println!("episode ended at step {} ({})", step + 1, if outcome.success { "success" } else { "not a success" });
+            println!(
+                "episode ended at step {} ({})",
+                step + 1,
+                if outcome.success { "success" } else { "not a success" }
+            );
             break;
         }
         observation = outcome.observation;

@@ -33,8 +33,13 @@ use crate::vision::ObservationMode;
 /// them even at 20,000 (0% on pick in the tasks measurements), so their learning curves and
 /// areas carry the comparison more than their final figures. The grid runs resumably in parts
 /// (`--tasks`, `--algos`, `--seeds`).
-pub const FULL_BUDGETS: [(TaskName, u64); 5] =
-    [(TaskName::Press, 4_000), (TaskName::Insertion, 6_000), (TaskName::Pick, 15_000), (TaskName::PickPlace, 15_000), (TaskName::Assembly, 15_000)];
+pub const FULL_BUDGETS: [(TaskName, u64); 5] = [
+    (TaskName::Press, 4_000),
+    (TaskName::Insertion, 6_000),
+    (TaskName::Pick, 15_000),
+    (TaskName::PickPlace, 15_000),
+    (TaskName::Assembly, 15_000),
+];
 /// `--quick`: a grid that shows every table and figure in minutes, too short to learn much:
 /// 2 seeds (the fewest a paired interval takes) at 300 env steps, with [`QUICK_CONFIG`]'s
 /// shorter evaluations and inputs, so that a fresh clone's release build (10.5 minutes on the
@@ -72,7 +77,8 @@ struct Job {
 /// (Ctrl-C or a kill writes the report too, without one) is not finished and starts over.
 fn finished(dir: &Path) -> bool {
     let Ok(text) = std::fs::read_to_string(dir.join("report.json")) else { return false };
-    serde_json::from_str::<crate::training::TrainReport>(&text).is_ok_and(|r| !r.stopped_early && r.final_eval.is_some())
+    serde_json::from_str::<crate::training::TrainReport>(&text)
+        .is_ok_and(|r| !r.stopped_early && r.final_eval.is_some())
 }
 
 /// The grid: every algorithm on every task, except the ablations, which run on the ablation
@@ -81,12 +87,14 @@ fn jobs(settings: &ReportSettings) -> Vec<Job> {
     let mut jobs = Vec::new();
     for &task in &settings.tasks {
         for &algo in &settings.algos {
-            let ablation = matches!(algo, Algo::PactNoCorrection | Algo::PactNoPreference | Algo::HilSerlBc);
+            let ablation =
+                matches!(algo, Algo::PactNoCorrection | Algo::PactNoPreference | Algo::HilSerlBc);
             if ablation && !settings.ablation_tasks.contains(&task) {
                 continue;
             }
             for seed in 0..settings.seeds {
-                let dir = settings.out.join(task.as_str()).join(format!("{}-seed{seed}", algo.name()));
+                let dir =
+                    settings.out.join(task.as_str()).join(format!("{}-seed{seed}", algo.name()));
                 jobs.push(Job { task, algo, seed, steps: budget(settings, task), dir });
             }
         }
@@ -95,8 +103,10 @@ fn jobs(settings: &ReportSettings) -> Vec<Job> {
 }
 
 pub fn run(settings: &ReportSettings) -> anyhow::Result<()> {
-    std::fs::create_dir_all(&settings.out).with_context(|| format!("cannot create {}", settings.out.display()))?;
-    let exe = std::env::current_exe().context("cannot find the pact executable to run the trainings")?;
+    std::fs::create_dir_all(&settings.out)
+        .with_context(|| format!("cannot create {}", settings.out.display()))?;
+    let exe =
+        std::env::current_exe().context("cannot find the pact executable to run the trainings")?;
     // The command that regenerates the report is the one given, not its quick overlay.
     let regenerate = command(settings);
     let settings = &quick_config(settings)?;
@@ -104,7 +114,13 @@ pub fn run(settings: &ReportSettings) -> anyhow::Result<()> {
     let stop = crate::util::interrupt::flag();
     let mut pending: Vec<&Job> = jobs.iter().filter(|j| !finished(&j.dir)).collect();
     pending.reverse();
-    println!("{} ({} already finished), {} at a time -> {}", count(jobs.len() as u64, "run"), jobs.len() - pending.len(), settings.jobs, settings.out.display());
+    println!(
+        "{} ({} already finished), {} at a time -> {}",
+        count(jobs.len() as u64, "run"),
+        jobs.len() - pending.len(),
+        settings.jobs,
+        settings.out.display()
+    );
     let started = std::time::Instant::now();
     let mut running: Vec<(&Job, Child)> = Vec::new();
     let mut failed = Vec::new();
@@ -112,18 +128,33 @@ pub fn run(settings: &ReportSettings) -> anyhow::Result<()> {
         while running.len() < settings.jobs && !stop.load(Ordering::SeqCst) {
             let Some(job) = pending.pop() else { break };
             running.push((job, spawn(&exe, settings, job)?));
-            println!("started {} {} seed {} ({} env steps)", job.task, job.algo, job.seed, job.steps);
+            println!(
+                "started {} {} seed {} ({} env steps)",
+                job.task, job.algo, job.seed, job.steps
+            );
         }
         std::thread::sleep(Duration::from_millis(500));
         let mut still = Vec::new();
         for (job, mut child) in running {
             match child.try_wait()? {
                 Some(status) if status.success() && finished(&job.dir) => {
-                    println!("finished {} {} seed {} ({:.1} min into the report)", job.task, job.algo, job.seed, started.elapsed().as_secs_f64() / 60.0)
+                    println!(
+                        "finished {} {} seed {} ({:.1} min into the report)",
+                        job.task,
+                        job.algo,
+                        job.seed,
+                        started.elapsed().as_secs_f64() / 60.0
+                    )
                 }
                 Some(status) => {
                     if !stop.load(Ordering::SeqCst) {
-                        eprintln!("{} {} seed {} failed ({status}); see {}", job.task, job.algo, job.seed, log_path(job).display());
+                        eprintln!(
+                            "{} {} seed {} failed ({status}); see {}",
+                            job.task,
+                            job.algo,
+                            job.seed,
+                            log_path(job).display()
+                        );
                     }
                     failed.push(format!("{}/{}-seed{}", job.task, job.algo, job.seed));
                 }
@@ -132,18 +163,38 @@ pub fn run(settings: &ReportSettings) -> anyhow::Result<()> {
         }
         running = still;
         if stop.load(Ordering::SeqCst) && running.is_empty() {
-            return Err(Interrupted { saved: "finished runs are kept; run the same command to continue".into() }.into());
+            return Err(Interrupted {
+                saved: "finished runs are kept; run the same command to continue".into(),
+            }
+            .into());
         }
     }
     let mut tasks = Vec::new();
     for &task in &settings.tasks {
-        let runs = jobs.iter().filter(|j| j.task == task && finished(&j.dir)).map(|j| Run::read(&j.dir, j.algo, j.seed)).collect::<Result<Vec<_>, _>>()?;
+        let runs = jobs
+            .iter()
+            .filter(|j| j.task == task && finished(&j.dir))
+            .map(|j| Run::read(&j.dir, j.algo, j.seed))
+            .collect::<Result<Vec<_>, _>>()?;
         tasks.push(TaskRuns { task, budget: budget(settings, task), runs });
     }
-    let results = crate::report::write(&settings.out, &tasks, &settings.algos, &regenerate, &notes(settings))?;
+    let results = crate::report::write(
+        &settings.out,
+        &tasks,
+        &settings.algos,
+        &regenerate,
+        &notes(settings),
+    )?;
     println!("\n| table | task | claim | verdict | estimate |\n|---|---|---|---|---|");
     for c in &results.claims {
-        println!("| {} | {} | {} | {} | {} |", c.table, c.task, c.claim, c.verdict.as_str(), c.evidence);
+        println!(
+            "| {} | {} | {} | {} | {} |",
+            c.table,
+            c.task,
+            c.claim,
+            c.verdict.as_str(),
+            c.evidence
+        );
     }
     println!("-> {}", settings.out.join("report.md").display());
     if !failed.is_empty() {
@@ -158,7 +209,8 @@ fn quick_config(settings: &ReportSettings) -> anyhow::Result<ReportSettings> {
         return Ok(settings.clone());
     }
     let path = settings.out.join("quick.toml");
-    std::fs::write(&path, QUICK_CONFIG).with_context(|| format!("cannot write {}", path.display()))?;
+    std::fs::write(&path, QUICK_CONFIG)
+        .with_context(|| format!("cannot write {}", path.display()))?;
     Ok(ReportSettings { config: Some(path), ..settings.clone() })
 }
 
@@ -191,7 +243,8 @@ fn command(settings: &ReportSettings) -> String {
 }
 
 fn notes(settings: &ReportSettings) -> String {
-    let budgets: Vec<String> = settings.tasks.iter().map(|&t| format!("{t} {}", budget(settings, t))).collect();
+    let budgets: Vec<String> =
+        settings.tasks.iter().map(|&t| format!("{t} {}", budget(settings, t))).collect();
     let quick = if settings.quick { quick_note() } else { String::new() };
     format!(
         "Grid: {} ({}) per arm; env steps per run: {}; observations: {}; operator: {}; every run `pact train --runtime sync`, one core each, {} at a time on this machine. The ablations (C1: pact-no-correction, C2: pact-no-preference) and the imitation control (hil-serl-bc: HIL-SERL plus behaviour cloning of the operator at takeover states) run on {} only.{}",
@@ -203,8 +256,10 @@ fn notes(settings: &ReportSettings) -> String {
             ObservationMode::Pixels => "camera frames and proprioception",
         },
         match settings.operator {
-            None | Some(OperatorProfile::Expert) => "the simulated expert (the task expert's corrections, every deviation caught after the reaction delay)",
-            Some(OperatorProfile::HumanLike) => "the simulated human-like operator (variable and missed reactions, needless takeovers, noisy partly misdirected corrections, early handbacks)",
+            None | Some(OperatorProfile::Expert) =>
+                "the simulated expert (the task expert's corrections, every deviation caught after the reaction delay)",
+            Some(OperatorProfile::HumanLike) =>
+                "the simulated human-like operator (variable and missed reactions, needless takeovers, noisy partly misdirected corrections, early handbacks)",
         },
         settings.jobs,
         settings.ablation_tasks.iter().map(|t| t.as_str()).collect::<Vec<_>>().join(", "),
@@ -214,7 +269,8 @@ fn notes(settings: &ReportSettings) -> String {
 
 /// What the quick grid's overlay shortens, read from [`QUICK_CONFIG`] itself.
 fn quick_note() -> String {
-    let quick = crate::config::Config::from_toml_str(QUICK_CONFIG, "report --quick's overlay").expect("the quick overlay is a valid config");
+    let quick = crate::config::Config::from_toml_str(QUICK_CONFIG, "report --quick's overlay")
+        .expect("the quick overlay is a valid config");
     let t = &quick.training;
     format!(
         " A quick grid: too short for anything to learn, and its evaluations and inputs shorter (final {} held-out episodes, periodic {} every {} env steps, {}, a {}-step progress-model fit) unless --config set them; it shows the report's form, not results.",
@@ -240,11 +296,21 @@ fn log_path(job: &Job) -> PathBuf {
 
 fn spawn(exe: &Path, settings: &ReportSettings, job: &Job) -> anyhow::Result<Child> {
     let parent = job.dir.parent().unwrap_or(Path::new("."));
-    std::fs::create_dir_all(parent).with_context(|| format!("cannot create {}", parent.display()))?;
+    std::fs::create_dir_all(parent)
+        .with_context(|| format!("cannot create {}", parent.display()))?;
     let log_path = log_path(job);
-    let log = std::fs::File::create(&log_path).with_context(|| format!("cannot create {}", log_path.display()))?;
+    let log = std::fs::File::create(&log_path)
+        .with_context(|| format!("cannot create {}", log_path.display()))?;
     let mut command = Command::new(exe);
-    command.args(["train", "--task", job.task.as_str(), "--algo", job.algo.name(), "--runtime", "sync"]);
+    command.args([
+        "train",
+        "--task",
+        job.task.as_str(),
+        "--algo",
+        job.algo.name(),
+        "--runtime",
+        "sync",
+    ]);
     command.arg("--seed").arg(job.seed.to_string()).arg("--run-dir").arg(&job.dir);
     command.arg("--steps").arg(job.steps.to_string());
     if settings.observations == ObservationMode::Pixels {
@@ -291,20 +357,41 @@ mod tests {
         let grid = jobs(&s);
         // press: pact and hil-serl; insertion: all five; 3 seeds each.
         assert_eq!(grid.len(), (2 + 5) * 3);
-        assert!(grid.iter().filter(|j| j.task == TaskName::Press).all(|j| matches!(j.algo, Algo::Pact | Algo::HilSerl)));
+        assert!(
+            grid.iter()
+                .filter(|j| j.task == TaskName::Press)
+                .all(|j| matches!(j.algo, Algo::Pact | Algo::HilSerl))
+        );
         assert_eq!(grid[0].dir, Path::new("out/press/pact-seed0"));
         assert_eq!(budget(&s, TaskName::Insertion), 6_000);
-        assert_eq!(budget(&ReportSettings { quick: true, ..settings() }, TaskName::Pick), QUICK_BUDGET);
-        assert_eq!(budget(&ReportSettings { quick: true, steps: Some(99), ..settings() }, TaskName::Pick), 99);
+        assert_eq!(
+            budget(&ReportSettings { quick: true, ..settings() }, TaskName::Pick),
+            QUICK_BUDGET
+        );
+        assert_eq!(
+            budget(&ReportSettings { quick: true, steps: Some(99), ..settings() }, TaskName::Pick),
+            99
+        );
         // --quick shortens the evaluations through a config of its own, unless one is given.
         let dir = tempfile::tempdir().unwrap();
-        let quick = quick_config(&ReportSettings { quick: true, out: dir.path().to_path_buf(), ..settings() }).unwrap();
-        let overlay = crate::config::Config::from_file(quick.config.as_ref().unwrap(), Some(TaskName::Pick)).unwrap();
+        let quick = quick_config(&ReportSettings {
+            quick: true,
+            out: dir.path().to_path_buf(),
+            ..settings()
+        })
+        .unwrap();
+        let overlay =
+            crate::config::Config::from_file(quick.config.as_ref().unwrap(), Some(TaskName::Pick))
+                .unwrap();
         let t = &overlay.training;
-        assert_eq!((t.final_eval_episodes, t.eval_episodes, t.eval_interval_env_steps, t.demo_episodes), (5, 2, 150, 10));
+        assert_eq!(
+            (t.final_eval_episodes, t.eval_episodes, t.eval_interval_env_steps, t.demo_episodes),
+            (5, 2, 150, 10)
+        );
         assert_eq!(overlay.pact.progress.train_steps, 500);
         assert!(quick_note().contains("(final 5 held-out episodes, periodic 2 every 150 env steps, 10 demonstrations, a 500-step progress-model fit)"), "{}", quick_note());
-        let quick_given = ReportSettings { quick: true, out: dir.path().to_path_buf(), ..settings() };
+        let quick_given =
+            ReportSettings { quick: true, out: dir.path().to_path_buf(), ..settings() };
         assert!(!command(&quick_given).contains("--config"), "the overlay is --quick's own");
         // A config of the user's own is passed on and printed, whatever its name.
         let own = ReportSettings { quick: true, config: Some("quick.toml".into()), ..settings() };

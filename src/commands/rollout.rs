@@ -14,10 +14,14 @@ use crate::teleop::scripted::Mode;
 pub fn run(settings: &RolloutSettings) -> anyhow::Result<()> {
     let config = &settings.config;
     let (mut env, expert) = crate::world::make_env(config)?;
-    let mut operator = settings.supervised.then(|| crate::world::make_operator(config, expert, Mode::Supervise)).transpose()?;
+    let mut operator = settings
+        .supervised
+        .then(|| crate::world::make_operator(config, expert, Mode::Supervise))
+        .transpose()?;
     let mut policy = settings.policy.build();
     let header = RunHeader::new("rollout", config.to_toml(), env.spec());
-    let mut writer = RecordingWriter::create(&settings.output.path, &header, settings.output.overwrite)?;
+    let mut writer =
+        RecordingWriter::create(&settings.output.path, &header, settings.output.overwrite)?;
     writer.set_scene(env.body_shapes())?;
     let stop = crate::util::interrupt::flag();
     println!(
@@ -33,14 +37,22 @@ pub fn run(settings: &RolloutSettings) -> anyhow::Result<()> {
     for index in 0..settings.episodes {
         let seed = derive_seed(config.seed, index as u64);
         let operator: Option<&mut dyn InterventionSource> = operator.as_deref_mut().map(|o| o as _);
-        let episode = match run_episode(env.as_mut(), Some(policy.as_mut()), operator, index as u64, seed, &|| {
-            stop.load(Ordering::SeqCst)
-        }) {
+        let episode = match run_episode(
+            env.as_mut(),
+            Some(policy.as_mut()),
+            operator,
+            index as u64,
+            seed,
+            &|| stop.load(Ordering::SeqCst),
+        ) {
             Ok(episode) => episode,
             Err(RolloutError::Interrupted) => {
                 let path = writer.path().display().to_string();
                 writer.finish()?;
-                return Err(Interrupted { saved: format!("{index} complete episodes saved to {path}") }.into());
+                return Err(Interrupted {
+                    saved: format!("{index} complete episodes saved to {path}"),
+                }
+                .into());
             }
             Err(error) => {
                 writer.finish()?;

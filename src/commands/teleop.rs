@@ -13,7 +13,11 @@ use crate::env::Action;
 #[cfg(feature = "viewer")]
 fn viewed_sim(config: &crate::config::Config) -> anyhow::Result<Box<dyn crate::env::Env>> {
     let sim = crate::world::sim::SimEnv::new(config)?;
-    Ok(Box::new(crate::world::viewer::ViewedEnv::open(sim, &format!("pact teleop: {}", config.task), 1.0)?))
+    Ok(Box::new(crate::world::viewer::ViewedEnv::open(
+        sim,
+        &format!("pact teleop: {}", config.task),
+        1.0,
+    )?))
 }
 
 #[cfg(not(feature = "viewer"))]
@@ -34,7 +38,11 @@ pub fn run(settings: &TeleopSettings) -> anyhow::Result<()> {
     let period = Duration::from_secs_f64(1.0 / config.control.control_hz);
     let started = Instant::now();
     let out_of_time = || settings.seconds.is_some_and(|s| started.elapsed().as_secs_f64() >= s);
-    println!("teleop on {} at {} Hz; Ctrl-C stops (the arm holds)", config.robot.name(), config.control.control_hz);
+    println!(
+        "teleop on {} at {} Hz; Ctrl-C stops (the arm holds)",
+        config.robot.name(),
+        config.control.control_hz
+    );
     let mut episode = 0u64;
     while !stop.load(Ordering::SeqCst) && !out_of_time() {
         let mut observation = env.reset(episode)?;
@@ -46,14 +54,18 @@ pub fn run(settings: &TeleopSettings) -> anyhow::Result<()> {
             }
             let action = device.intervene(&observation, &Action::ZERO).unwrap_or(Action::ZERO);
             let outcome = env.step(&action)?;
-            let (done, success, clipped) = (outcome.done(), outcome.success, outcome.workspace_clipped);
+            let (done, success, clipped) =
+                (outcome.done(), outcome.success, outcome.workspace_clipped);
             observation = outcome.observation;
             let p = observation.tcp_in_base.translation.vector;
             if clipped {
                 println!("workspace limit reached at TCP ({:.3}, {:.3}, {:.3}) m", p.x, p.y, p.z);
             }
             if done {
-                println!("episode {episode} ended ({})", if success { "success" } else { "horizon" });
+                println!(
+                    "episode {episode} ended ({})",
+                    if success { "success" } else { "horizon" }
+                );
                 break;
             }
             // The simulation runs faster than real time; a person needs the control rate.

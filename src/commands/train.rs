@@ -27,7 +27,9 @@ pub fn run(settings: &TrainSettings) -> anyhow::Result<()> {
         Ok(report) => report,
         Err(training::TrainError::InterruptedBeforeTraining(what)) => {
             bar.bar.finish_and_clear();
-            return Err(Interrupted { saved: format!("nothing was trained yet (stopped {what})") }.into());
+            return Err(
+                Interrupted { saved: format!("nothing was trained yet (stopped {what})") }.into()
+            );
         }
         Err(error) => return Err(error.into()),
     };
@@ -72,10 +74,17 @@ pub fn run(settings: &TrainSettings) -> anyhow::Result<()> {
         );
     }
     if let Some(m) = &report.reached_90 {
-        println!("first periodic evaluation at >= 90% success: {} env steps, {:.1} min", m.env_steps, m.wall_s / 60.0);
+        println!(
+            "first periodic evaluation at >= 90% success: {} env steps, {:.1} min",
+            m.env_steps,
+            m.wall_s / 60.0
+        );
     }
     if report.stopped_early {
-        return Err(Interrupted { saved: format!("checkpoint saved to {}", report.checkpoint.display()) }.into());
+        return Err(Interrupted {
+            saved: format!("checkpoint saved to {}", report.checkpoint.display()),
+        }
+        .into());
     }
     Ok(())
 }
@@ -95,9 +104,11 @@ impl TrainObserver for Bar {
     fn on_start(&mut self, total_env_steps: u64, start: &Progress) {
         self.bar = ProgressBar::new(total_env_steps);
         self.bar.set_style(
-            ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} env steps  {msg}")
-                .expect("a valid template")
-                .progress_chars("=> "),
+            ProgressStyle::with_template(
+                "{elapsed_precise} [{bar:30}] {pos}/{len} env steps  {msg}",
+            )
+            .expect("a valid template")
+            .progress_chars("=> "),
         );
         self.bar.set_position(start.env_steps);
     }

@@ -11,7 +11,8 @@ use super::Config;
 use crate::task::TaskName;
 
 /// The shared defaults, with the comments that document every field.
-const DEFAULTS: (&str, &str) = ("configs/defaults.toml", include_str!("../../configs/defaults.toml"));
+const DEFAULTS: (&str, &str) =
+    ("configs/defaults.toml", include_str!("../../configs/defaults.toml"));
 
 /// `config` as commented TOML. `user` is the user's file (its name and text) when one was
 /// given: a value it sets is marked as its.
@@ -25,7 +26,11 @@ pub fn annotated_toml(config: &Config, user: Option<(&str, &str)>) -> String {
         .collect();
     // The last layer that gives `path` the value it has; none: the command line did.
     let setter = |path: &[String], value: &toml::Value| {
-        layers.iter().rev().find(|(_, table)| lookup(table, path) == Some(value)).map_or("the command line", |(origin, _)| origin)
+        layers
+            .iter()
+            .rev()
+            .find(|(_, table)| lookup(table, path) == Some(value))
+            .map_or("the command line", |(origin, _)| origin)
     };
     let template = template(task_text);
     let sections = shown_sections(&template);
@@ -39,11 +44,21 @@ pub fn annotated_toml(config: &Config, user: Option<(&str, &str)>) -> String {
     let mut shown: BTreeSet<Vec<String>> = BTreeSet::new();
     // What the files leave out of a section, at its end, so nothing set is hidden.
     let finish_section = |section: &[String], shown: &BTreeSet<Vec<String>>, out: &mut String| {
-        let Some(table) = (if section.is_empty() { Some(&resolved) } else { lookup(&resolved, section).and_then(toml::Value::as_table) }) else { return };
+        let Some(table) = (if section.is_empty() {
+            Some(&resolved)
+        } else {
+            lookup(&resolved, section).and_then(toml::Value::as_table)
+        }) else {
+            return;
+        };
         for (key, value) in table {
             let path: Vec<String> = section.iter().cloned().chain([key.clone()]).collect();
             if !value.is_table() && !shown.contains(&path) {
-                let _ = writeln!(out, "{key} = {value}  # set by {}; not in the shared defaults", setter(&path, value));
+                let _ = writeln!(
+                    out,
+                    "{key} = {value}  # set by {}; not in the shared defaults",
+                    setter(&path, value)
+                );
             }
         }
         for (key, value) in table {
@@ -53,7 +68,12 @@ pub fn annotated_toml(config: &Config, user: Option<(&str, &str)>) -> String {
                 && !sub.is_empty()
                 && !(section.is_empty() && TaskName::ALL.iter().any(|t| t.config_table() == key))
             {
-                let _ = writeln!(out, "\n# Set by {}; not in the shared defaults:\n[{}]", setter(&path, value), path.join("."));
+                let _ = writeln!(
+                    out,
+                    "\n# Set by {}; not in the shared defaults:\n[{}]",
+                    setter(&path, value),
+                    path.join(".")
+                );
                 let _ = write!(out, "{}", toml::to_string(sub).expect("a config table serialises"));
             }
         }
@@ -78,7 +98,11 @@ pub fn annotated_toml(config: &Config, user: Option<(&str, &str)>) -> String {
                 let _ = write!(out, "{key} = {value}");
                 if Some(value) != default.as_ref() {
                     let default = default.map_or_else(|| "none".to_string(), |d| d.to_string());
-                    let _ = write!(out, "  # set by {}; shared default {default}", setter(&path, value));
+                    let _ = write!(
+                        out,
+                        "  # set by {}; shared default {default}",
+                        setter(&path, value)
+                    );
                 }
                 out.push('\n');
             }
@@ -102,7 +126,10 @@ fn template(task_text: &str) -> String {
     for line in task_text.lines() {
         let trimmed = line.trim();
         if let Some(header) = trimmed.strip_prefix('[').and_then(|h| h.strip_suffix(']')) {
-            keep = header.split('.').next().is_some_and(|root| !DEFAULTS.1.contains(&format!("[{root}]")));
+            keep = header
+                .split('.')
+                .next()
+                .is_some_and(|root| !DEFAULTS.1.contains(&format!("[{root}]")));
         }
         if trimmed.starts_with('#') || trimmed.is_empty() {
             // A comment block belongs to what follows it.
@@ -162,7 +189,8 @@ mod tests {
         for task in TaskName::ALL {
             let config = Config::for_task(task).unwrap();
             let text = annotated_toml(&config, None);
-            let back = Config::from_toml_str(&text, "shown").unwrap_or_else(|e| panic!("{task}: {e}\n{text}"));
+            let back = Config::from_toml_str(&text, "shown")
+                .unwrap_or_else(|e| panic!("{task}: {e}\n{text}"));
             assert_eq!(back, config, "{task}");
             // The shared comments are kept, and the task's own table is there with its own.
             assert!(text.contains("# Discount gamma and target update rate tau."), "{task}");
@@ -183,14 +211,22 @@ mod tests {
         let user = "task = \"pick\"\n[sac]\nbatch_size = 128\n";
         let config = Config::from_toml_str(user, "my.toml").unwrap();
         let text = annotated_toml(&config, Some(("my.toml", user)));
-        let line = |key: &str| text.lines().find(|l| l.starts_with(&format!("{key} ="))).unwrap().to_string();
+        let line = |key: &str| {
+            text.lines().find(|l| l.starts_with(&format!("{key} ="))).unwrap().to_string()
+        };
         assert_eq!(line("batch_size"), "batch_size = 128  # set by my.toml; shared default 256");
-        assert_eq!(line("max_env_steps"), "max_env_steps = 30000  # set by configs/pick.toml (embedded); shared default 15000");
+        assert_eq!(
+            line("max_env_steps"),
+            "max_env_steps = 30000  # set by configs/pick.toml (embedded); shared default 15000"
+        );
         assert_eq!(line("gamma"), "gamma = 0.98");
         assert_eq!(Config::from_toml_str(&text, "shown").unwrap(), config);
         // A seed from the command line is no file's.
         let mut seeded = config.clone();
         seeded.seed = 7;
-        assert!(annotated_toml(&seeded, Some(("my.toml", user))).contains("seed = 7  # set by the command line; shared default 0"));
+        assert!(
+            annotated_toml(&seeded, Some(("my.toml", user)))
+                .contains("seed = 7  # set by the command line; shared default 0")
+        );
     }
 }

@@ -17,7 +17,10 @@ enum Change {
 /// Old dotted key -> what became of it.
 const CHANGES: &[(&str, Change)] = &[(
     "pact.progress.image_feature_dim",
-    Change::Removed { only: 0, why: "a state progress model reads no image features; a pixel one takes them from its encoder" },
+    Change::Removed {
+        only: 0,
+        why: "a state progress model reads no image features; a pixel one takes them from its encoder",
+    },
 )];
 
 /// Rewrites `table` (one layer of config text, from `origin`) to today's keys.
@@ -30,7 +33,9 @@ pub(super) fn upgrade(table: &mut toml::Table, origin: &str) -> Result<(), Confi
                     return Err(ConfigError::Invalid {
                         origin: origin.to_string(),
                         field: old,
-                        problem: format!("is the old spelling of `{to}`, which the file also sets: keep one"),
+                        problem: format!(
+                            "is the old spelling of `{to}`, which the file also sets: keep one"
+                        ),
                     });
                 }
                 tracing::warn!("config {origin}: `{old}` is deprecated; read as `{to}`");
@@ -41,7 +46,9 @@ pub(super) fn upgrade(table: &mut toml::Table, origin: &str) -> Result<(), Confi
                     return Err(ConfigError::Invalid {
                         origin: origin.to_string(),
                         field: old,
-                        problem: format!("was removed ({why}); only {only} was ever valid, got {value}"),
+                        problem: format!(
+                            "was removed ({why}); only {only} was ever valid, got {value}"
+                        ),
                     });
                 }
                 tracing::warn!("config {origin}: `{old}` is deprecated and ignored ({why})");
@@ -57,7 +64,11 @@ fn split(key: &str) -> (Vec<&str>, &str) {
     (parts, last)
 }
 
-fn table_at<'a>(table: &'a mut toml::Table, path: &[&str], create: bool) -> Option<&'a mut toml::Table> {
+fn table_at<'a>(
+    table: &'a mut toml::Table,
+    path: &[&str],
+    create: bool,
+) -> Option<&'a mut toml::Table> {
     let mut here = table;
     for part in path {
         if create && !here.contains_key(*part) {
@@ -98,8 +109,15 @@ mod tests {
         let mut t = table("[pact.progress]\nimage_feature_dim = 0\ntrain_steps = 5\n");
         upgrade(&mut t, "old.toml").unwrap();
         assert_eq!(t, table("[pact.progress]\ntrain_steps = 5\n"));
-        let err = upgrade(&mut table("[pact.progress]\nimage_feature_dim = 8\n"), "old.toml").unwrap_err().to_string();
-        assert!(err.contains("old.toml") && err.contains("pact.progress.image_feature_dim") && err.contains("got 8"), "{err}");
+        let err = upgrade(&mut table("[pact.progress]\nimage_feature_dim = 8\n"), "old.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("old.toml")
+                && err.contains("pact.progress.image_feature_dim")
+                && err.contains("got 8"),
+            "{err}"
+        );
     }
 
     #[test]

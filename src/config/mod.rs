@@ -41,7 +41,9 @@ use run::{DemoConfig, TrainingConfig};
 fn merge_tables(base: &mut toml::Table, over: toml::Table) {
     for (key, value) in over {
         match (base.get_mut(&key), value) {
-            (Some(toml::Value::Table(base_table)), toml::Value::Table(over_table)) => merge_tables(base_table, over_table),
+            (Some(toml::Value::Table(base_table)), toml::Value::Table(over_table)) => {
+                merge_tables(base_table, over_table)
+            }
             (_, value) => {
                 base.insert(key, value);
             }
@@ -71,7 +73,9 @@ fn first_non_finite(value: &toml::Value, path: &str) -> Option<(String, f64)> {
             let child = if path.is_empty() { key.clone() } else { format!("{path}.{key}") };
             first_non_finite(v, &child)
         }),
-        toml::Value::Array(items) => items.iter().enumerate().find_map(|(i, v)| first_non_finite(v, &format!("{path}[{i}]"))),
+        toml::Value::Array(items) => {
+            items.iter().enumerate().find_map(|(i, v)| first_non_finite(v, &format!("{path}[{i}]")))
+        }
         _ => None,
     }
 }
@@ -158,8 +162,10 @@ impl Config {
     /// `--task insertion` needs no file on disk.
     pub fn for_task(task: TaskName) -> Result<Self, ConfigError> {
         let (origin, text) = task.embedded_config();
-        let config: Config =
-            toml::from_str(text).map_err(|e| ConfigError::Parse { origin: origin.to_string(), message: e.to_string() })?;
+        let config: Config = toml::from_str(text).map_err(|e| ConfigError::Parse {
+            origin: origin.to_string(),
+            message: e.to_string(),
+        })?;
         config.validate(origin)?;
         Ok(config)
     }
@@ -167,22 +173,27 @@ impl Config {
     /// `text` merged table by table over the task's embedded config, then deserialised (so
     /// unknown keys and bad values are still the text's errors) and validated.
     fn layered(text: &str, origin: &str, task: Option<TaskName>) -> Result<Self, ConfigError> {
-        let parse_error = |message: String| ConfigError::Parse { origin: origin.to_string(), message };
+        let parse_error =
+            |message: String| ConfigError::Parse { origin: origin.to_string(), message };
         let mut user: toml::Table = toml::from_str(text).map_err(|e| parse_error(e.to_string()))?;
         deprecated::upgrade(&mut user, origin)?;
         let task = match (task, user.get("task")) {
             (Some(task), _) => task,
             (None, Some(value)) => {
-                let name = value.as_str().ok_or_else(|| parse_error(format!("`task` must be a string, got {value}")))?;
+                let name = value
+                    .as_str()
+                    .ok_or_else(|| parse_error(format!("`task` must be a string, got {value}")))?;
                 name.parse().map_err(parse_error)?
             }
             (None, None) => TaskName::Insertion,
         };
         let (_, embedded) = task.embedded_config();
-        let mut merged: toml::Table = toml::from_str(embedded).expect("the embedded task configs parse (tested)");
+        let mut merged: toml::Table =
+            toml::from_str(embedded).expect("the embedded task configs parse (tested)");
         merge_tables(&mut merged, user);
         merged.insert("task".into(), toml::Value::String(task.as_str().into()));
-        let config: Config = merged.try_into().map_err(|e: toml::de::Error| parse_error(e.to_string()))?;
+        let config: Config =
+            merged.try_into().map_err(|e: toml::de::Error| parse_error(e.to_string()))?;
         config.validate(origin)?;
         Ok(config)
     }
@@ -190,7 +201,10 @@ impl Config {
     /// Checks every section's rules (each section's own `validate`, which names the exact
     /// field) and the rules across sections, after one rule for every float.
     pub fn validate(&self, origin: &str) -> Result<(), ConfigError> {
-        let tree = toml::Value::try_from(self).map_err(|e| ConfigError::Parse { origin: origin.to_string(), message: e.to_string() })?;
+        let tree = toml::Value::try_from(self).map_err(|e| ConfigError::Parse {
+            origin: origin.to_string(),
+            message: e.to_string(),
+        })?;
         if let Some((field, value)) = first_non_finite(&tree, "") {
             return Err(ConfigError::NotFinite { origin: origin.to_string(), field, value });
         }
@@ -216,7 +230,9 @@ impl Config {
             self.across_sections(),
         ];
         match sections.into_iter().find_map(Result::err) {
-            Some((field, problem)) => Err(ConfigError::Invalid { origin: origin.to_string(), field, problem }),
+            Some((field, problem)) => {
+                Err(ConfigError::Invalid { origin: origin.to_string(), field, problem })
+            }
             None => Ok(()),
         }
     }
@@ -295,7 +311,9 @@ mod tests {
             for path in &leaves {
                 let is_float = matches!(leaf_mut(&mut base.clone(), path), toml::Value::Float(_));
                 let candidates: Vec<toml::Value> = if is_float {
-                    [f64::NAN, f64::INFINITY, f64::NEG_INFINITY, -1.0, 0.0, 1e30].map(toml::Value::Float).to_vec()
+                    [f64::NAN, f64::INFINITY, f64::NEG_INFINITY, -1.0, 0.0, 1e30]
+                        .map(toml::Value::Float)
+                        .to_vec()
                 } else {
                     [0, -1, 1 << 40, i64::MAX].map(toml::Value::Integer).to_vec()
                 };
@@ -305,11 +323,14 @@ mod tests {
                     let text = toml::to_string(&mutated).unwrap();
                     let field = path.join(".");
                     let result = std::panic::catch_unwind(|| Config::from_toml_str(&text, "walk"));
-                    let result = result.unwrap_or_else(|_| panic!("{task}: {field} = {candidate} panicked"));
+                    let result =
+                        result.unwrap_or_else(|_| panic!("{task}: {field} = {candidate} panicked"));
                     if let toml::Value::Float(x) = candidate
                         && !x.is_finite()
                     {
-                        let err = result.expect_err(&format!("{task}: {field} = {x} was accepted")).to_string();
+                        let err = result
+                            .expect_err(&format!("{task}: {field} = {x} was accepted"))
+                            .to_string();
                         let named = path.iter().rfind(|k| k.parse::<usize>().is_err()).unwrap();
                         assert!(err.contains(named.as_str()), "{task}: {field} = {x}: {err}");
                     }
@@ -321,7 +342,10 @@ mod tests {
     #[test]
     fn defaults_file_matches_serde_defaults() {
         let text = include_str!("../../configs/defaults.toml");
-        assert_eq!(Config::from_toml_str(text, "configs/defaults.toml").unwrap(), Config::default());
+        assert_eq!(
+            Config::from_toml_str(text, "configs/defaults.toml").unwrap(),
+            Config::default()
+        );
     }
 
     #[test]
@@ -343,30 +367,65 @@ mod tests {
             // The paper's SAC hyperparameters for every task; pick & place and assembly add
             // gripper exploration and pick & place a policy average, which the paper's table
             // does not cover.
-            let sac = SacConfig { grasp_epsilon: default.sac.grasp_epsilon, policy_average_rate: default.sac.policy_average_rate, ..config.sac.clone() };
-            assert_eq!(sac, default.sac, "{task}: the SAC hyperparameters are the paper's for every task");
+            let sac = SacConfig {
+                grasp_epsilon: default.sac.grasp_epsilon,
+                policy_average_rate: default.sac.policy_average_rate,
+                ..config.sac.clone()
+            };
+            assert_eq!(
+                sac, default.sac,
+                "{task}: the SAC hyperparameters are the paper's for every task"
+            );
         }
         // The three options beyond the paper (docs/lab/pick-place-2026-12-16.md) for pick & place
         // and assembly, the rest of their PACT sections as the paper's.
         for task in [TaskName::PickPlace, TaskName::Assembly] {
             let config = Config::for_task(task).unwrap();
-            assert_eq!((config.training.takeover_penalty, config.sac.grasp_epsilon, config.pact.gripper_preference_weight), (0.1, 0.03, 1.0), "{task}");
-            assert_eq!(PactConfig { gripper_preference_weight: 0.0, ..config.pact.clone() }, Config::default().pact, "{task}");
+            assert_eq!(
+                (
+                    config.training.takeover_penalty,
+                    config.sac.grasp_epsilon,
+                    config.pact.gripper_preference_weight
+                ),
+                (0.1, 0.03, 1.0),
+                "{task}"
+            );
+            assert_eq!(
+                PactConfig { gripper_preference_weight: 0.0, ..config.pact.clone() },
+                Config::default().pact,
+                "{task}"
+            );
         }
         assert_eq!(Config::for_task(TaskName::PickPlace).unwrap().sac.policy_average_rate, 0.001);
         // Pick from pixels: its own budget and the average.
         let pick = Config::for_task(TaskName::Pick).unwrap();
-        assert_eq!((pick.training.pixel_max_env_steps, pick.sac.policy_average_rate), (Some(50_000), 0.001));
-        assert!(TaskName::ALL.iter().filter(|&&t| t != TaskName::Pick).all(|&t| Config::for_task(t).unwrap().training.pixel_max_env_steps.is_none()));
-        let others = [TaskName::Press, TaskName::Insertion, TaskName::Pick].map(|t| Config::for_task(t).unwrap());
-        assert!(others.iter().all(|c| c.training.takeover_penalty == 0.0 && c.sac.grasp_epsilon == 0.0 && c.pact.gripper_preference_weight == 0.0));
+        assert_eq!(
+            (pick.training.pixel_max_env_steps, pick.sac.policy_average_rate),
+            (Some(50_000), 0.001)
+        );
+        assert!(
+            TaskName::ALL.iter().filter(|&&t| t != TaskName::Pick).all(|&t| Config::for_task(t)
+                .unwrap()
+                .training
+                .pixel_max_env_steps
+                .is_none())
+        );
+        let others = [TaskName::Press, TaskName::Insertion, TaskName::Pick]
+            .map(|t| Config::for_task(t).unwrap());
+        assert!(others.iter().all(|c| c.training.takeover_penalty == 0.0
+            && c.sac.grasp_epsilon == 0.0
+            && c.pact.gripper_preference_weight == 0.0));
     }
 
     #[test]
     fn a_task_table_is_validated_by_name() {
-        let err = Config::from_toml_str("[pick]\nbanana_mass_kg = -1.0\n", "x.toml").unwrap_err().to_string();
+        let err = Config::from_toml_str("[pick]\nbanana_mass_kg = -1.0\n", "x.toml")
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("pick.banana_mass_kg"), "{err}");
-        let err = Config::from_toml_str("[press]\nsuccess_travel_m = 0.05\n", "x.toml").unwrap_err().to_string();
+        let err = Config::from_toml_str("[press]\nsuccess_travel_m = 0.05\n", "x.toml")
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("press.success_travel_m"), "{err}");
     }
 
@@ -374,14 +433,23 @@ mod tests {
     fn a_user_file_layers_over_its_tasks_embedded_config() {
         // The pick task's own workspace (lower, for grasping) survives a file that changes
         // something else, and the file's change is applied.
-        let config = Config::from_toml_str("task = \"pick\"\n[training]\nmax_env_steps = 123\n", "x.toml").unwrap();
+        let config =
+            Config::from_toml_str("task = \"pick\"\n[training]\nmax_env_steps = 123\n", "x.toml")
+                .unwrap();
         assert_eq!(config.workspace, Config::for_task(TaskName::Pick).unwrap().workspace);
         assert_eq!(config.training.max_env_steps, 123);
         assert_eq!(config.pick, Config::for_task(TaskName::Pick).unwrap().pick);
         // A file's value inside a task table replaces only that key.
-        let config = Config::from_toml_str("task = \"assembly\"\n[assembly]\npeg_height_m = 0.03\n", "x.toml").unwrap();
+        let config = Config::from_toml_str(
+            "task = \"assembly\"\n[assembly]\npeg_height_m = 0.03\n",
+            "x.toml",
+        )
+        .unwrap();
         assert_eq!(config.assembly.peg_height_m, 0.03);
-        assert_eq!(config.assembly.peg_spacing_m, Config::for_task(TaskName::Assembly).unwrap().assembly.peg_spacing_m);
+        assert_eq!(
+            config.assembly.peg_spacing_m,
+            Config::for_task(TaskName::Assembly).unwrap().assembly.peg_spacing_m
+        );
     }
 
     #[test]
@@ -420,10 +488,19 @@ mod tests {
     #[test]
     fn the_policy_average_rate_is_a_fraction_below_one() {
         for bad in ["-0.1", "1.0", "nan"] {
-            let err = Config::from_toml_str(&format!("[sac]\npolicy_average_rate = {bad}\n"), "x.toml").unwrap_err().to_string();
+            let err =
+                Config::from_toml_str(&format!("[sac]\npolicy_average_rate = {bad}\n"), "x.toml")
+                    .unwrap_err()
+                    .to_string();
             assert!(err.contains("sac.policy_average_rate"), "{bad}: {err}");
         }
-        assert_eq!(Config::from_toml_str("[sac]\npolicy_average_rate = 0.001\n", "x.toml").unwrap().sac.policy_average_rate, 0.001);
+        assert_eq!(
+            Config::from_toml_str("[sac]\npolicy_average_rate = 0.001\n", "x.toml")
+                .unwrap()
+                .sac
+                .policy_average_rate,
+            0.001
+        );
     }
 
     #[test]

@@ -95,13 +95,18 @@ impl Default for TrainingConfig {
     }
 }
 
-
 impl TrainingConfig {
     /// The section's own rules (those against `[sac]` are the config's); the error names the
     /// field.
     pub fn validate(&self) -> FieldCheck {
         if !(0.0..=1.0).contains(&self.takeover_penalty) {
-            return Err(("training.takeover_penalty", format!("must be in [0, 1] (the task reward is 1 on success), got {}", self.takeover_penalty)));
+            return Err((
+                "training.takeover_penalty",
+                format!(
+                    "must be in [0, 1] (the task reward is 1 on success), got {}",
+                    self.takeover_penalty
+                ),
+            ));
         }
         if !(1..=64).contains(&self.actors) {
             return Err(("training.actors", format!("must be 1 to 64, got {}", self.actors)));
@@ -111,16 +116,25 @@ impl TrainingConfig {
         }
         at_least_one("training.channel_capacity", self.channel_capacity)?;
         if !(1..=MAX_REPLAY_CAPACITY).contains(&self.replay_capacity) {
-            return Err(("training.replay_capacity", format!("must be 1 to {MAX_REPLAY_CAPACITY}, got {}", self.replay_capacity)));
+            return Err((
+                "training.replay_capacity",
+                format!("must be 1 to {MAX_REPLAY_CAPACITY}, got {}", self.replay_capacity),
+            ));
         }
         if self.learner_steps_per_env_step == 0 {
-            return Err(("training.learner_steps_per_env_step", "must be at least 1 (with 0 the sync runtime never learns)".into()));
+            return Err((
+                "training.learner_steps_per_env_step",
+                "must be at least 1 (with 0 the sync runtime never learns)".into(),
+            ));
         }
         if self.demo_episodes == 0 {
             return Err(("training.demo_episodes", "RLPD needs demonstrations: at least 1".into()));
         }
         if self.eval_interval_env_steps > 0 && self.eval_episodes == 0 {
-            return Err(("training.eval_episodes", "must be at least 1 when eval_interval_env_steps is set".into()));
+            return Err((
+                "training.eval_episodes",
+                "must be at least 1 when eval_interval_env_steps is set".into(),
+            ));
         }
         Ok(())
     }

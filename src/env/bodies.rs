@@ -23,15 +23,29 @@ pub const WORLD_FRAME: &str = "world";
 /// along the frame's z axis).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Shape {
-    Box { half_extents_m: [f64; 3] },
-    Sphere { radius_m: f64 },
-    Ellipsoid { radii_m: [f64; 3] },
-    Cylinder { radius_m: f64, half_length_m: f64 },
+    Box {
+        half_extents_m: [f64; 3],
+    },
+    Sphere {
+        radius_m: f64,
+    },
+    Ellipsoid {
+        radii_m: [f64; 3],
+    },
+    Cylinder {
+        radius_m: f64,
+        half_length_m: f64,
+    },
     /// A cylinder with hemispherical caps; `half_length_m` is the cylinder part's.
-    Capsule { radius_m: f64, half_length_m: f64 },
+    Capsule {
+        radius_m: f64,
+        half_length_m: f64,
+    },
     /// A plane drawn as a thin square of these half extents (an infinite MuJoCo plane, whose
     /// size is 0, gets a 1 m half extent).
-    Plane { half_extents_m: [f64; 2] },
+    Plane {
+        half_extents_m: [f64; 2],
+    },
 }
 
 /// One shape on one body.
@@ -66,7 +80,12 @@ impl BodyShapes {
     /// SDFs are left out: no scene of ours has one).
     pub fn from_model(model: &MjModel, mjcf: Option<String>) -> Self {
         let names = (0..model.nbody() as usize)
-            .map(|b| model.id_to_name(MjtObjBase::mjOBJ_BODY, b).filter(|n| !n.is_empty()).map_or_else(|| format!("body{b}"), str::to_string))
+            .map(|b| {
+                model
+                    .id_to_name(MjtObjBase::mjOBJ_BODY, b)
+                    .filter(|n| !n.is_empty())
+                    .map_or_else(|| format!("body{b}"), str::to_string)
+            })
             .collect::<Vec<_>>();
         let mut geoms = Vec::new();
         for g in 0..model.ngeom() as usize {
@@ -75,8 +94,12 @@ impl BodyShapes {
                 MjtGeomBase::mjGEOM_BOX => Shape::Box { half_extents_m: size },
                 MjtGeomBase::mjGEOM_SPHERE => Shape::Sphere { radius_m: size[0] },
                 MjtGeomBase::mjGEOM_ELLIPSOID => Shape::Ellipsoid { radii_m: size },
-                MjtGeomBase::mjGEOM_CYLINDER => Shape::Cylinder { radius_m: size[0], half_length_m: size[1] },
-                MjtGeomBase::mjGEOM_CAPSULE => Shape::Capsule { radius_m: size[0], half_length_m: size[1] },
+                MjtGeomBase::mjGEOM_CYLINDER => {
+                    Shape::Cylinder { radius_m: size[0], half_length_m: size[1] }
+                }
+                MjtGeomBase::mjGEOM_CAPSULE => {
+                    Shape::Capsule { radius_m: size[0], half_length_m: size[1] }
+                }
                 MjtGeomBase::mjGEOM_PLANE => {
                     let half = |s: f64| if s > 0.0 { s } else { 1.0 };
                     Shape::Plane { half_extents_m: [half(size[0]), half(size[1])] }
@@ -84,13 +107,17 @@ impl BodyShapes {
                 _ => continue,
             };
             let matid = model.geom_matid()[g];
-            let rgba = if matid >= 0 { model.mat_rgba()[matid as usize] } else { model.geom_rgba()[g] };
+            let rgba =
+                if matid >= 0 { model.mat_rgba()[matid as usize] } else { model.geom_rgba()[g] };
             if model.geom_group()[g] > 2 || rgba[3] <= 0.0 {
                 continue;
             }
             geoms.push(Geom {
                 body: model.geom_bodyid()[g] as usize,
-                name: model.id_to_name(MjtObjBase::mjOBJ_GEOM, g).filter(|n| !n.is_empty()).map_or_else(|| format!("geom{g}"), str::to_string),
+                name: model
+                    .id_to_name(MjtObjBase::mjOBJ_GEOM, g)
+                    .filter(|n| !n.is_empty())
+                    .map_or_else(|| format!("geom{g}"), str::to_string),
                 shape,
                 pose_in_body: pose(model.geom_pos()[g], model.geom_quat()[g]),
                 rgba,
@@ -138,14 +165,19 @@ pub fn arm_link_poses(q_rad: &[f64; ARM_DOF]) -> BodyPoses {
 
 /// A pose from a position and a (w, x, y, z) quaternion (MuJoCo's order, and the recordings').
 pub fn pose(position: [f64; 3], wxyz: [f64; 4]) -> Isometry3<f64> {
-    let rotation = UnitQuaternion::from_quaternion(Quaternion::new(wxyz[0], wxyz[1], wxyz[2], wxyz[3]));
+    let rotation =
+        UnitQuaternion::from_quaternion(Quaternion::new(wxyz[0], wxyz[1], wxyz[2], wxyz[3]));
     Isometry3::from_parts(Translation3::from(Vector3::from(position)), rotation)
 }
 
 /// A site's pose in the base frame, from MuJoCo's current kinematics.
 pub fn site_pose(data: &MjData<Arc<MjModel>>, site: usize) -> Isometry3<f64> {
     let position = Vector3::from(data.site_xpos()[site]);
-    let rotation = nalgebra::Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_row_slice(&data.site_xmat()[site]));
-    Isometry3::from_parts(Translation3::from(position), UnitQuaternion::from_rotation_matrix(&rotation))
+    let rotation = nalgebra::Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_row_slice(
+        &data.site_xmat()[site],
+    ));
+    Isometry3::from_parts(
+        Translation3::from(position),
+        UnitQuaternion::from_rotation_matrix(&rotation),
+    )
 }
-

@@ -47,22 +47,33 @@ impl ControlConfig {
     }
 }
 
-
 impl ControlConfig {
     /// The section's rules; the error names the field.
-    #[allow(clippy::neg_cmp_op_on_partial_ord, reason = "`!(x > 0.0)` rejects NaN along with the values out of range")]
+    #[allow(
+        clippy::neg_cmp_op_on_partial_ord,
+        reason = "`!(x > 0.0)` rejects NaN along with the values out of range"
+    )]
     pub fn validate(&self) -> FieldCheck {
         if !(1.0..=1000.0).contains(&self.control_hz) {
-            return Err(("control.control_hz", format!("must be in [1, 1000] Hz, got {}", self.control_hz)));
+            return Err((
+                "control.control_hz",
+                format!("must be in [1, 1000] Hz, got {}", self.control_hz),
+            ));
         }
         if !(self.physics_timestep_s > 0.0 && self.physics_timestep_s <= 0.01) {
-            return Err(("control.physics_timestep_s", format!("must be in (0, 0.01], got {}", self.physics_timestep_s)));
+            return Err((
+                "control.physics_timestep_s",
+                format!("must be in (0, 0.01], got {}", self.physics_timestep_s),
+            ));
         }
         let ratio = 1.0 / (self.control_hz * self.physics_timestep_s);
         if (ratio - ratio.round()).abs() > 1e-6 || ratio.round() < 1.0 {
             return Err((
                 "control.control_hz",
-                format!("1/control_hz must be a whole number of physics steps ({} s), got {ratio:.4}", self.physics_timestep_s),
+                format!(
+                    "1/control_hz must be a whole number of physics steps ({} s), got {ratio:.4}",
+                    self.physics_timestep_s
+                ),
             ));
         }
         for (field, value) in [

@@ -22,7 +22,8 @@ pub enum GripperCommand {
 impl GripperCommand {
     /// Discrete actions of the grasp critic.
     pub const COUNT: usize = 3;
-    pub const ALL: [GripperCommand; 3] = [GripperCommand::Close, GripperCommand::Stay, GripperCommand::Open];
+    pub const ALL: [GripperCommand; 3] =
+        [GripperCommand::Close, GripperCommand::Stay, GripperCommand::Open];
 
     /// The command an action's gripper component asks for: below -0.5 close, above 0.5 open,
     /// otherwise stay (so a continuous or noisy value still means one thing).
@@ -90,7 +91,11 @@ mod tests {
 
     #[test]
     fn commands_map_to_indices_and_back() {
-        for (value, index, command) in [(-1.0, 0, GripperCommand::Close), (0.0, 1, GripperCommand::Stay), (1.0, 2, GripperCommand::Open)] {
+        for (value, index, command) in [
+            (-1.0, 0, GripperCommand::Close),
+            (0.0, 1, GripperCommand::Stay),
+            (1.0, 2, GripperCommand::Open),
+        ] {
             assert_eq!(GripperCommand::from_action(value), command);
             assert_eq!(command.index(), index);
             assert_eq!(GripperCommand::from_index(index), Some(command));

@@ -20,15 +20,22 @@ pub use task_name::TaskName;
 use nalgebra::{Isometry3, Vector3};
 use serde::{Deserialize, Serialize};
 
-use crate::robot::arm::ARM_DOF;
 use crate::camera::{CameraName, Frame};
+use crate::robot::arm::ARM_DOF;
 
 /// Action components: 3 translation, 3 rotation, 1 gripper.
 pub const ACTION_DIM: usize = 7;
 /// Names of the action components, in order (each in [-1, 1], scaled by the control config's
 /// per-step maxima; see the module docs).
-pub const ACTION_NAMES: [&str; ACTION_DIM] =
-    ["tcp_dx_in_base", "tcp_dy_in_base", "tcp_dz_in_base", "tcp_drx_in_base", "tcp_dry_in_base", "tcp_drz_in_base", "gripper"];
+pub const ACTION_NAMES: [&str; ACTION_DIM] = [
+    "tcp_dx_in_base",
+    "tcp_dy_in_base",
+    "tcp_dz_in_base",
+    "tcp_drx_in_base",
+    "tcp_dry_in_base",
+    "tcp_drz_in_base",
+    "gripper",
+];
 /// Length of the proprioceptive vector q_t fed to the progress model (Eq. 2).
 pub const PROPRIO_DIM: usize = 7;
 /// Entries of the state vector before the task's own features.
@@ -93,10 +100,19 @@ impl Action {
 
 /// The TCP target an action asks for from `current`: the twist scaled per step, translation and
 /// rotation both in the base frame. Shared by the simulation and the real arm.
-pub fn twist_target(current: &Isometry3<f64>, action: &Action, control: &crate::env::control::ControlConfig) -> Isometry3<f64> {
+pub fn twist_target(
+    current: &Isometry3<f64>,
+    action: &Action,
+    control: &crate::env::control::ControlConfig,
+) -> Isometry3<f64> {
     let translation = action.translation() * control.max_translation_m_per_step;
-    let rotation = nalgebra::UnitQuaternion::from_scaled_axis(action.rotation() * control.max_rotation_rad_per_step);
-    Isometry3::from_parts(nalgebra::Translation3::from(current.translation.vector + translation), rotation * current.rotation)
+    let rotation = nalgebra::UnitQuaternion::from_scaled_axis(
+        action.rotation() * control.max_rotation_rad_per_step,
+    );
+    Isometry3::from_parts(
+        nalgebra::Translation3::from(current.translation.vector + translation),
+        rotation * current.rotation,
+    )
 }
 
 /// What the robot and task sensors report at one control step.
@@ -168,7 +184,9 @@ impl Observation {
     /// q_t of Eq. 2: the six joint positions and the gripper width.
     pub fn proprio(&self) -> [f32; PROPRIO_DIM] {
         let mut q = [0.0; PROPRIO_DIM];
-        for (out, value) in q.iter_mut().zip(self.joint_positions_rad.iter().chain([&self.gripper_width_m])) {
+        for (out, value) in
+            q.iter_mut().zip(self.joint_positions_rad.iter().chain([&self.gripper_width_m]))
+        {
             *out = *value as f32;
         }
         q
@@ -195,7 +213,14 @@ pub struct StepOutcome {
 impl StepOutcome {
     /// The outcome of step `step_index` (counted from 1) under the sparse reward: 1 on success,
     /// which terminates; otherwise 0, truncated at the horizon.
-    pub fn sparse(observation: Observation, success: bool, step_index: usize, horizon_steps: usize, workspace_clipped: bool, joint_clipped: bool) -> Self {
+    pub fn sparse(
+        observation: Observation,
+        success: bool,
+        step_index: usize,
+        horizon_steps: usize,
+        workspace_clipped: bool,
+        joint_clipped: bool,
+    ) -> Self {
         Self {
             observation,
             reward: if success { 1.0 } else { 0.0 },
@@ -236,7 +261,9 @@ pub enum EnvError {
     Model(String),
     #[error("action component {index} is {value}: actions must be finite")]
     NonFiniteAction { index: usize, value: f64 },
-    #[error("the simulation became unstable at step {step} (non-finite state); the episode cannot continue")]
+    #[error(
+        "the simulation became unstable at step {step} (non-finite state); the episode cannot continue"
+    )]
     Unstable { step: usize },
     #[error("step called before reset")]
     NotReset,
@@ -252,9 +279,13 @@ pub enum EnvError {
     NoRealArmTask(TaskName),
     #[error("camera: {0}")]
     Camera(#[from] crate::camera::CameraError),
-    #[error("interrupted (Ctrl-C) while the env waited for the operator; the arm holds where it is")]
+    #[error(
+        "interrupted (Ctrl-C) while the env waited for the operator; the arm holds where it is"
+    )]
     Interrupted,
-    #[error("this env has no cameras to attach (the simulation renders them with the `render` feature)")]
+    #[error(
+        "this env has no cameras to attach (the simulation renders them with the `render` feature)"
+    )]
     NoCameras,
     #[error("pixel observations: {0}")]
     Encoder(String),
@@ -335,6 +366,10 @@ mod tests {
         assert_eq!(p.len(), ROBOT_STATE_DIM + 3);
         assert_eq!(&p[..ROBOT_STATE_DIM], &a[..ROBOT_STATE_DIM]);
         assert_eq!(&p[ROBOT_STATE_DIM..], &[0.5, -0.5, 0.25]);
-        assert_eq!(p, pixels(vec![-70.0, 80.0, 1.0]).state_vector(), "another task state, the same vector");
+        assert_eq!(
+            p,
+            pixels(vec![-70.0, 80.0, 1.0]).state_vector(),
+            "another task state, the same vector"
+        );
     }
 }

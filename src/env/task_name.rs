@@ -17,8 +17,13 @@ pub enum TaskName {
 }
 
 impl TaskName {
-    pub const ALL: [TaskName; 5] =
-        [TaskName::Press, TaskName::Insertion, TaskName::Pick, TaskName::PickPlace, TaskName::Assembly];
+    pub const ALL: [TaskName; 5] = [
+        TaskName::Press,
+        TaskName::Insertion,
+        TaskName::Pick,
+        TaskName::PickPlace,
+        TaskName::Assembly,
+    ];
 
     pub fn as_str(self) -> &'static str {
         match self {
@@ -41,11 +46,22 @@ impl TaskName {
     /// The embedded `configs/<task>.toml`: (its name, its text).
     pub fn embedded_config(self) -> (&'static str, &'static str) {
         match self {
-            TaskName::Press => ("configs/press.toml (embedded)", include_str!("../../configs/press.toml")),
-            TaskName::Insertion => ("configs/insertion.toml (embedded)", include_str!("../../configs/insertion.toml")),
-            TaskName::Pick => ("configs/pick.toml (embedded)", include_str!("../../configs/pick.toml")),
-            TaskName::PickPlace => ("configs/pick-place.toml (embedded)", include_str!("../../configs/pick-place.toml")),
-            TaskName::Assembly => ("configs/assembly.toml (embedded)", include_str!("../../configs/assembly.toml")),
+            TaskName::Press => {
+                ("configs/press.toml (embedded)", include_str!("../../configs/press.toml"))
+            }
+            TaskName::Insertion => {
+                ("configs/insertion.toml (embedded)", include_str!("../../configs/insertion.toml"))
+            }
+            TaskName::Pick => {
+                ("configs/pick.toml (embedded)", include_str!("../../configs/pick.toml"))
+            }
+            TaskName::PickPlace => (
+                "configs/pick-place.toml (embedded)",
+                include_str!("../../configs/pick-place.toml"),
+            ),
+            TaskName::Assembly => {
+                ("configs/assembly.toml (embedded)", include_str!("../../configs/assembly.toml"))
+            }
         }
     }
 
@@ -56,7 +72,9 @@ impl TaskName {
             TaskName::Insertion => "Insert the square peg into the hole in the board.",
             TaskName::Pick => "Grasp the banana on the plate and lift it.",
             TaskName::PickPlace => "Pick up the eggplant and place it on the plate.",
-            TaskName::Assembly => "Lift the red component off the third peg and seat it on the middle peg.",
+            TaskName::Assembly => {
+                "Lift the red component off the third peg and seat it on the middle peg."
+            }
         }
     }
 

@@ -93,19 +93,26 @@ pub struct ExportSummary {
 }
 
 /// Writes the recording at `recording_path` as a LeRobot dataset at `options.out`.
-pub fn export(recording_path: &Path, options: &LeRobotOptions) -> Result<ExportSummary, ExportError> {
+pub fn export(
+    recording_path: &Path,
+    options: &LeRobotOptions,
+) -> Result<ExportSummary, ExportError> {
     let recording = recording::read(recording_path, options.recover)?;
     if recording.episodes.is_empty() {
         return Err(ExportError::Empty { path: recording_path.to_path_buf() });
     }
     let fps = whole_fps(recording.header.control_hz).ok_or_else(|| ExportError::Unsupported {
         path: recording_path.to_path_buf(),
-        detail: format!("recorded at {} Hz; LeRobot datasets have a whole number of frames per second", recording.header.control_hz),
+        detail: format!(
+            "recorded at {} Hz; LeRobot datasets have a whole number of frames per second",
+            recording.header.control_hz
+        ),
     })?;
     check_replaceable(&options.out, options.overwrite)?;
     let staging = staging_path(&options.out);
     if staging.exists() {
-        std::fs::remove_dir_all(&staging).map_err(|source| ExportError::Io { path: staging.clone(), source })?;
+        std::fs::remove_dir_all(&staging)
+            .map_err(|source| ExportError::Io { path: staging.clone(), source })?;
     }
     match write_dataset(&recording, fps, &staging, options) {
         Ok(mut summary) => {
@@ -127,7 +134,8 @@ pub fn export(recording_path: &Path, options: &LeRobotOptions) -> Result<ExportS
 /// The control rate as LeRobot's integer fps, if it is one.
 fn whole_fps(control_hz: f64) -> Option<u32> {
     let rounded = control_hz.round();
-    ((control_hz - rounded).abs() < 1e-9 && (1.0..=10_000.0).contains(&rounded)).then_some(rounded as u32)
+    ((control_hz - rounded).abs() < 1e-9 && (1.0..=10_000.0).contains(&rounded))
+        .then_some(rounded as u32)
 }
 
 /// `out` may be written: it does not exist, or `overwrite` and it is an earlier export (or an
@@ -151,7 +159,10 @@ fn check_replaceable(out: &Path, overwrite: bool) -> Result<(), ExportError> {
 
 /// The sibling folder an export is written into before it is renamed to `out`.
 fn staging_path(out: &Path) -> PathBuf {
-    let name = out.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "dataset".into());
+    let name = out
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "dataset".into());
     out.with_file_name(format!(".{name}.partial"))
 }
 
@@ -174,7 +185,8 @@ fn read_framed(recording: &Recording, batch: &[usize]) -> Result<Recording, Expo
 /// The cameras the first step of `framed`'s first episode holds, with their frame sizes.
 fn recorded_cameras(framed: &Recording) -> Vec<(CameraName, u32, u32)> {
     let step = framed.episodes.first().and_then(|e| e.steps.first());
-    step.map(|s| s.frames.iter().map(|(name, frame)| (*name, frame.width, frame.height)).collect()).unwrap_or_default()
+    step.map(|s| s.frames.iter().map(|(name, frame)| (*name, frame.width, frame.height)).collect())
+        .unwrap_or_default()
 }
 
 /// The data rows of the file being filled.
@@ -251,7 +263,8 @@ impl Samples {
             .into_iter()
             .map(|(feature, mut columns)| {
                 let count = columns.first().map_or(0, Vec::len) as u64;
-                let stats: Vec<ComponentStats> = columns.iter_mut().map(|c| ComponentStats::of(c)).collect();
+                let stats: Vec<ComponentStats> =
+                    columns.iter_mut().map(|c| ComponentStats::of(c)).collect();
                 (feature.to_string(), vector_json(&stats, count))
             })
             .collect()
@@ -272,7 +285,12 @@ struct EpisodeRow {
     takeovers: u32,
 }
 
-fn write_dataset(recording: &Recording, fps: u32, dir: &Path, options: &LeRobotOptions) -> Result<ExportSummary, ExportError> {
+fn write_dataset(
+    recording: &Recording,
+    fps: u32,
+    dir: &Path,
+    options: &LeRobotOptions,
+) -> Result<ExportSummary, ExportError> {
     let header = &recording.header;
     let batches = batches(recording);
     // The first batch's frames show which cameras were recorded; a camera-less recording is
@@ -282,7 +300,8 @@ fn write_dataset(recording: &Recording, fps: u32, dir: &Path, options: &LeRobotO
         _ => Some(read_framed(recording, &batches[0])?),
     };
     let cameras = first_framed.as_ref().map(recorded_cameras).unwrap_or_default();
-    let with_policy_action = recording.episodes.iter().all(|e| e.steps.iter().all(|s| s.policy_action.is_some()));
+    let with_policy_action =
+        recording.episodes.iter().all(|e| e.steps.iter().all(|s| s.policy_action.is_some()));
     let mut videos = Vec::new();
     if let CameraExport::Video(codec) = options.cameras {
         for &(camera, width, height) in &cameras {
@@ -290,7 +309,8 @@ fn write_dataset(recording: &Recording, fps: u32, dir: &Path, options: &LeRobotO
             videos.push(Mp4Writer::create(&path, width, height, fps, codec)?);
         }
     }
-    let mut histograms: Vec<PixelHistogram> = cameras.iter().map(|_| PixelHistogram::default()).collect();
+    let mut histograms: Vec<PixelHistogram> =
+        cameras.iter().map(|_| PixelHistogram::default()).collect();
     let mut samples = Samples::default();
     let mut rows = Rows::default();
     let mut episode_rows = Vec::new();
@@ -328,7 +348,15 @@ fn write_dataset(recording: &Recording, fps: u32, dir: &Path, options: &LeRobotO
                 takeovers: episode.summary.takeovers,
             });
             for step in steps {
-                add_row(&mut rows, &mut samples, step, episode_index, index, fps, with_policy_action);
+                add_row(
+                    &mut rows,
+                    &mut samples,
+                    step,
+                    episode_index,
+                    index,
+                    fps,
+                    with_policy_action,
+                );
                 for (c, &(camera, _, _)) in cameras.iter().enumerate() {
                     let frame = camera_frame(recording, step, camera)?;
                     histograms[c].add(&frame.rgb);
@@ -346,20 +374,27 @@ fn write_dataset(recording: &Recording, fps: u32, dir: &Path, options: &LeRobotO
             }
             // Files end at episode boundaries, once past LeRobot's size.
             if rows.bytes >= DATA_FILE_SIZE_MB << 20 {
-                std::mem::take(&mut rows).into_table(with_policy_action)?.write(&chunk_file_path(dir, "data", data_files, "parquet"))?;
+                std::mem::take(&mut rows)
+                    .into_table(with_policy_action)?
+                    .write(&chunk_file_path(dir, "data", data_files, "parquet"))?;
                 data_files += 1;
             }
         }
     }
     if rows.len() > 0 {
-        rows.into_table(with_policy_action)?.write(&chunk_file_path(dir, "data", data_files, "parquet"))?;
+        rows.into_table(with_policy_action)?
+            .write(&chunk_file_path(dir, "data", data_files, "parquet"))?;
         data_files += 1;
     }
     for video in videos {
         video.finish()?;
     }
 
-    let instruction = header.task.parse::<crate::task::TaskName>().map(|t| t.instruction().to_string()).unwrap_or_else(|_| header.task.clone());
+    let instruction = header
+        .task
+        .parse::<crate::task::TaskName>()
+        .map(|t| t.instruction().to_string())
+        .unwrap_or_else(|_| header.task.clone());
     write_episodes(dir, &episode_rows, &cameras, &instruction)?;
     write_tasks(dir, &instruction)?;
     let mut stats = samples.json();
@@ -367,7 +402,15 @@ fn write_dataset(recording: &Recording, fps: u32, dir: &Path, options: &LeRobotO
         stats.insert(camera_key(camera), histograms[c].json());
     }
     write_json(&dir.join("meta/stats.json"), &json!(stats))?;
-    let info = info_json(recording, fps, index, episode_rows.len(), &cameras, options.cameras, with_policy_action);
+    let info = info_json(
+        recording,
+        fps,
+        index,
+        episode_rows.len(),
+        &cameras,
+        options.cameras,
+        with_policy_action,
+    );
     write_json(&dir.join("meta/info.json"), &info)?;
     Ok(ExportSummary {
         out: dir.to_path_buf(),
@@ -395,7 +438,15 @@ fn batches(recording: &Recording) -> Vec<Vec<usize>> {
     batches
 }
 
-fn add_row(rows: &mut Rows, samples: &mut Samples, step: &StepRecord, episode_index: usize, index: usize, fps: u32, with_policy_action: bool) {
+fn add_row(
+    rows: &mut Rows,
+    samples: &mut Samples,
+    step: &StepRecord,
+    episode_index: usize,
+    index: usize,
+    fps: u32,
+    with_policy_action: bool,
+) {
     let action: Vec<f32> = step.executed_action.iter().map(|&a| a as f32).collect();
     let timestamp = step.step as f32 / fps as f32;
     let done = step.terminated || step.truncated;
@@ -434,7 +485,11 @@ fn add_row(rows: &mut Rows, samples: &mut Samples, step: &StepRecord, episode_in
 }
 
 /// The step's frame from `camera`, or an error saying why the recording lacks it.
-fn camera_frame<'s>(recording: &Recording, step: &'s StepRecord, camera: CameraName) -> Result<&'s Frame, ExportError> {
+fn camera_frame<'s>(
+    recording: &Recording,
+    step: &'s StepRecord,
+    camera: CameraName,
+) -> Result<&'s Frame, ExportError> {
     step.frames.iter().find(|(name, _)| *name == camera).map(|(_, frame)| frame).ok_or_else(|| ExportError::Unsupported {
         path: recording.path.clone(),
         detail: format!(
@@ -455,7 +510,12 @@ fn png(frame: &Frame) -> Vec<u8> {
         .expect("a checked RGB frame encodes into memory")
 }
 
-fn write_episodes(dir: &Path, episodes: &[EpisodeRow], cameras: &[(CameraName, u32, u32)], instruction: &str) -> Result<(), ExportError> {
+fn write_episodes(
+    dir: &Path,
+    episodes: &[EpisodeRow],
+    cameras: &[(CameraName, u32, u32)],
+    instruction: &str,
+) -> Result<(), ExportError> {
     let ints = |f: &dyn Fn(&EpisodeRow) -> i64| Column::I64(episodes.iter().map(f).collect());
     let mut table = Table::new();
     table.push("episode_index", Column::I64((0..episodes.len() as i64).collect()))?;
@@ -471,8 +531,14 @@ fn write_episodes(dir: &Path, episodes: &[EpisodeRow], cameras: &[(CameraName, u
             let key = camera_key(*camera);
             table.push(format!("videos/{key}/chunk_index"), ints(&|_| 0))?;
             table.push(format!("videos/{key}/file_index"), ints(&|_| 0))?;
-            table.push(format!("videos/{key}/from_timestamp"), Column::F64(episodes.iter().map(|e| e.video_span_s[c].0).collect()))?;
-            table.push(format!("videos/{key}/to_timestamp"), Column::F64(episodes.iter().map(|e| e.video_span_s[c].1).collect()))?;
+            table.push(
+                format!("videos/{key}/from_timestamp"),
+                Column::F64(episodes.iter().map(|e| e.video_span_s[c].0).collect()),
+            )?;
+            table.push(
+                format!("videos/{key}/to_timestamp"),
+                Column::F64(episodes.iter().map(|e| e.video_span_s[c].1).collect()),
+            )?;
         }
     }
     table.push("meta/episodes/chunk_index", ints(&|_| 0))?;
@@ -506,7 +572,15 @@ fn write_tasks(dir: &Path, instruction: &str) -> Result<(), ExportError> {
     table.write(&dir.join("meta/tasks.parquet"))
 }
 
-fn info_json(recording: &Recording, fps: u32, frames: usize, episodes: usize, cameras: &[(CameraName, u32, u32)], export: CameraExport, with_policy_action: bool) -> Value {
+fn info_json(
+    recording: &Recording,
+    fps: u32,
+    frames: usize,
+    episodes: usize,
+    cameras: &[(CameraName, u32, u32)],
+    export: CameraExport,
+    with_policy_action: bool,
+) -> Value {
     let header = &recording.header;
     let scalar = |dtype: &str| json!({"dtype": dtype, "shape": [1], "names": null});
     let action_names: Vec<String> = if header.action_dim == crate::env::ACTION_DIM {
@@ -516,12 +590,25 @@ fn info_json(recording: &Recording, fps: u32, frames: usize, episodes: usize, ca
     };
     let mut features = serde_json::Map::new();
     features.insert(STATE.into(), json!({"dtype": "float32", "shape": [header.state_names.len()], "names": header.state_names}));
-    features.insert(ACTION.into(), json!({"dtype": "float32", "shape": [header.action_dim], "names": action_names}));
-    for (key, dtype) in [(REWARD, "float32"), (DONE, "bool"), (SUCCESS, "bool"), (TRUNCATED, "bool"), (INTERVENTION, "bool"), (TAKEOVER_START, "bool")] {
+    features.insert(
+        ACTION.into(),
+        json!({"dtype": "float32", "shape": [header.action_dim], "names": action_names}),
+    );
+    for (key, dtype) in [
+        (REWARD, "float32"),
+        (DONE, "bool"),
+        (SUCCESS, "bool"),
+        (TRUNCATED, "bool"),
+        (INTERVENTION, "bool"),
+        (TAKEOVER_START, "bool"),
+    ] {
         features.insert(key.into(), scalar(dtype));
     }
     if with_policy_action {
-        features.insert(POLICY_ACTION.into(), json!({"dtype": "float32", "shape": [header.action_dim], "names": action_names}));
+        features.insert(
+            POLICY_ACTION.into(),
+            json!({"dtype": "float32", "shape": [header.action_dim], "names": action_names}),
+        );
     }
     for &(camera, width, height) in cameras {
         let feature = match export {
@@ -540,11 +627,19 @@ fn info_json(recording: &Recording, fps: u32, frames: usize, episodes: usize, ca
                     "has_audio": false,
                 },
             }),
-            _ => json!({"dtype": "image", "shape": [height, width, 3], "names": ["height", "width", "channels"]}),
+            _ => {
+                json!({"dtype": "image", "shape": [height, width, 3], "names": ["height", "width", "channels"]})
+            }
         };
         features.insert(camera_key(camera), feature);
     }
-    for (key, dtype) in [("timestamp", "float32"), ("frame_index", "int64"), ("episode_index", "int64"), ("index", "int64"), ("task_index", "int64")] {
+    for (key, dtype) in [
+        ("timestamp", "float32"),
+        ("frame_index", "int64"),
+        ("episode_index", "int64"),
+        ("index", "int64"),
+        ("task_index", "int64"),
+    ] {
         features.insert(key.into(), scalar(dtype));
     }
     let videos = matches!(export, CameraExport::Video(_)) && !cameras.is_empty();
@@ -571,7 +666,8 @@ fn write_json(path: &Path, value: &Value) -> Result<(), ExportError> {
     if let Some(parent) = path.parent() {
         std::fs::create_dir_all(parent).map_err(io_error)?;
     }
-    std::fs::write(path, serde_json::to_string_pretty(value).expect("JSON values serialise")).map_err(io_error)
+    std::fs::write(path, serde_json::to_string_pretty(value).expect("JSON values serialise"))
+        .map_err(io_error)
 }
 
 #[cfg(test)]
@@ -590,7 +686,10 @@ mod tests {
         assert_eq!(chunk_file(0), (0, 0));
         assert_eq!(chunk_file(999), (0, 999));
         assert_eq!(chunk_file(1000), (1, 0));
-        assert_eq!(chunk_file_path(Path::new("d"), "data", 1001, "parquet"), Path::new("d/data/chunk-001/file-001.parquet"));
+        assert_eq!(
+            chunk_file_path(Path::new("d"), "data", 1001, "parquet"),
+            Path::new("d/data/chunk-001/file-001.parquet")
+        );
     }
 
     #[test]
@@ -600,7 +699,10 @@ mod tests {
         assert!(check_replaceable(&out, false).is_ok(), "a new folder");
         std::fs::create_dir_all(out.join("notes")).unwrap();
         assert!(matches!(check_replaceable(&out, false), Err(ExportError::Exists { .. })));
-        assert!(matches!(check_replaceable(&out, true), Err(ExportError::Unsupported { .. })), "someone else's folder is kept");
+        assert!(
+            matches!(check_replaceable(&out, true), Err(ExportError::Unsupported { .. })),
+            "someone else's folder is kept"
+        );
         std::fs::create_dir_all(out.join("meta")).unwrap();
         std::fs::write(out.join("meta/info.json"), "{}").unwrap();
         assert!(check_replaceable(&out, true).is_ok());

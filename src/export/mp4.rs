@@ -54,14 +54,23 @@ pub struct Mp4Writer {
 
 impl Mp4Writer {
     /// Starts encoding `width` x `height` frames at `fps` into `path`.
-    pub fn create(path: &Path, width: u32, height: u32, fps: u32, codec: VideoCodec) -> Result<Self, ExportError> {
+    pub fn create(
+        path: &Path,
+        width: u32,
+        height: u32,
+        fps: u32,
+        codec: VideoCodec,
+    ) -> Result<Self, ExportError> {
         let program = ffmpeg_program();
         let video_error = |detail: String| ExportError::Video { program: program.clone(), detail };
         if !width.is_multiple_of(2) || !height.is_multiple_of(2) {
-            return Err(video_error(format!("frames of {width} x {height} pixels: yuv420p video needs even sizes (export with --cameras images)")));
+            return Err(video_error(format!(
+                "frames of {width} x {height} pixels: yuv420p video needs even sizes (export with --cameras images)"
+            )));
         }
         if let Some(parent) = path.parent() {
-            std::fs::create_dir_all(parent).map_err(|source| ExportError::Io { path: parent.to_path_buf(), source })?;
+            std::fs::create_dir_all(parent)
+                .map_err(|source| ExportError::Io { path: parent.to_path_buf(), source })?;
         }
         let mut child = Command::new(&program)
             .args(["-hide_banner", "-loglevel", "error", "-nostdin", "-y", "-f", "rawvideo", "-pix_fmt", "rgb24"])
@@ -89,7 +98,15 @@ impl Mp4Writer {
                 text
             })
             .map_err(|e| video_error(format!("cannot start its reader thread: {e}")))?;
-        Ok(Self { path: path.to_path_buf(), program, child, stdin, stderr: Some(stderr), size: (width, height), frames: 0 })
+        Ok(Self {
+            path: path.to_path_buf(),
+            program,
+            child,
+            stdin,
+            stderr: Some(stderr),
+            size: (width, height),
+            frames: 0,
+        })
     }
 
     pub fn frames(&self) -> u64 {
@@ -99,7 +116,10 @@ impl Mp4Writer {
     /// Appends one frame, of the size the file was created for.
     pub fn push(&mut self, frame: &Frame) -> Result<(), ExportError> {
         if (frame.width, frame.height) != self.size {
-            return Err(self.error(format!("a frame of {} x {} in a {} x {} video", frame.width, frame.height, self.size.0, self.size.1)));
+            return Err(self.error(format!(
+                "a frame of {} x {} in a {} x {} video",
+                frame.width, frame.height, self.size.0, self.size.1
+            )));
         }
         let stdin = self.stdin.as_mut().expect("open until finish");
         if let Err(e) = stdin.write_all(&frame.rgb) {
@@ -126,7 +146,9 @@ impl Mp4Writer {
         let stderr = self.stderr.take().and_then(|h| h.join().ok()).unwrap_or_default();
         match status {
             Ok(status) if status.success() => None,
-            Ok(status) => Some(format!("{status} writing {}: {}", self.path.display(), stderr.trim())),
+            Ok(status) => {
+                Some(format!("{status} writing {}: {}", self.path.display(), stderr.trim()))
+            }
             Err(e) => Some(format!("cannot wait for it: {e}")),
         }
     }

@@ -7,7 +7,8 @@
 use serde_json::{Value, json};
 
 /// LeRobot's percentile keys and fractions.
-pub const QUANTILES: [(&str, f64); 5] = [("q01", 0.01), ("q10", 0.10), ("q50", 0.50), ("q90", 0.90), ("q99", 0.99)];
+pub const QUANTILES: [(&str, f64); 5] =
+    [("q01", 0.01), ("q10", 0.10), ("q50", 0.50), ("q90", 0.90), ("q99", 0.99)];
 
 /// The q-quantile of an ascending sequence of n values given by `value_at(i)`, by linear
 /// interpolation between the order statistics at floor and ceil of q (n - 1) (numpy's default
@@ -39,16 +40,29 @@ impl ComponentStats {
         let n = values.len() as f64;
         let mean = values.iter().sum::<f64>() / n;
         let variance = values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n;
-        let quantiles = QUANTILES.map(|(_, q)| quantile(values.len() as u64, q, |i| values[i as usize]));
-        Self { min: values[0], max: values[values.len() - 1], mean, std: variance.sqrt(), quantiles }
+        let quantiles =
+            QUANTILES.map(|(_, q)| quantile(values.len() as u64, q, |i| values[i as usize]));
+        Self {
+            min: values[0],
+            max: values[values.len() - 1],
+            mean,
+            std: variance.sqrt(),
+            quantiles,
+        }
     }
 
     /// Of values 0..=255 counted in `histogram`, each divided by 255.
     pub fn of_histogram(histogram: &[u64; 256]) -> Self {
         let n: u64 = histogram.iter().sum();
         let scaled = |v: usize| v as f64 / 255.0;
-        let mean = histogram.iter().enumerate().map(|(v, &c)| scaled(v) * c as f64).sum::<f64>() / n as f64;
-        let variance = histogram.iter().enumerate().map(|(v, &c)| (scaled(v) - mean).powi(2) * c as f64).sum::<f64>() / n as f64;
+        let mean = histogram.iter().enumerate().map(|(v, &c)| scaled(v) * c as f64).sum::<f64>()
+            / n as f64;
+        let variance = histogram
+            .iter()
+            .enumerate()
+            .map(|(v, &c)| (scaled(v) - mean).powi(2) * c as f64)
+            .sum::<f64>()
+            / n as f64;
         // The i-th smallest value (from 0): the first bin whose running count passes i.
         let value_at = |i: u64| {
             let mut seen = 0;
@@ -63,7 +77,13 @@ impl ComponentStats {
         let present = |v: &(usize, &u64)| *v.1 > 0;
         let min = histogram.iter().enumerate().find(present).map_or(0.0, |(v, _)| scaled(v));
         let max = histogram.iter().enumerate().rev().find(present).map_or(0.0, |(v, _)| scaled(v));
-        Self { min, max, mean, std: variance.sqrt(), quantiles: QUANTILES.map(|(_, q)| quantile(n, q, value_at)) }
+        Self {
+            min,
+            max,
+            mean,
+            std: variance.sqrt(),
+            quantiles: QUANTILES.map(|(_, q)| quantile(n, q, value_at)),
+        }
     }
 }
 
@@ -80,7 +100,9 @@ pub fn image_json(channels: &[ComponentStats; 3], frames: u64) -> Value {
 
 /// Each statistic as a list over `components`, every value passed through `wrap`.
 fn stats_json(components: &[ComponentStats], count: u64, wrap: impl Fn(f64) -> Value) -> Value {
-    let list = |f: &dyn Fn(&ComponentStats) -> f64| Value::from(components.iter().map(|c| wrap(f(c))).collect::<Vec<_>>());
+    let list = |f: &dyn Fn(&ComponentStats) -> f64| {
+        Value::from(components.iter().map(|c| wrap(f(c))).collect::<Vec<_>>())
+    };
     let mut stats = json!({
         "min": list(&|c| c.min),
         "max": list(&|c| c.max),
@@ -162,13 +184,21 @@ mod tests {
         }
         let json = histogram.json();
         for channel in 0..3 {
-            let mut values: Vec<f64> = frames.iter().flat_map(|f| f.chunks_exact(3).map(move |p| p[channel] as f64 / 255.0)).collect();
+            let mut values: Vec<f64> = frames
+                .iter()
+                .flat_map(|f| f.chunks_exact(3).map(move |p| p[channel] as f64 / 255.0))
+                .collect();
             let expected = ComponentStats::of(&mut values);
             let got = |key: &str| json[key][channel][0][0].as_f64().unwrap();
             assert!(close(got("min"), expected.min) && close(got("max"), expected.max));
             assert!(close(got("mean"), expected.mean) && close(got("std"), expected.std));
             for (k, (key, _)) in QUANTILES.iter().enumerate() {
-                assert!(close(got(key), expected.quantiles[k]), "channel {channel} {key}: {} vs {}", got(key), expected.quantiles[k]);
+                assert!(
+                    close(got(key), expected.quantiles[k]),
+                    "channel {channel} {key}: {} vs {}",
+                    got(key),
+                    expected.quantiles[k]
+                );
             }
         }
         assert_eq!(json["count"], json!([2]));
@@ -178,7 +208,10 @@ mod tests {
 
     #[test]
     fn vector_json_lists_each_statistic_over_components() {
-        let json = vector_json(&[ComponentStats::of(&mut [1.0, 3.0]), ComponentStats::of(&mut [-2.0, -2.0])], 2);
+        let json = vector_json(
+            &[ComponentStats::of(&mut [1.0, 3.0]), ComponentStats::of(&mut [-2.0, -2.0])],
+            2,
+        );
         assert_eq!(json["mean"], json!([2.0, -2.0]));
         assert_eq!(json["std"], json!([1.0, 0.0]));
         assert_eq!(json["q50"], json!([2.0, -2.0]));

@@ -49,10 +49,17 @@ impl Column {
     /// The column's Parquet schema node.
     fn schema(&self, name: &str) -> parquet::errors::Result<TypePtr> {
         let leaf = |name: &str, physical: Physical, logical: Option<LogicalType>| {
-            Type::primitive_type_builder(name, physical).with_repetition(Repetition::OPTIONAL).with_logical_type(logical).build().map(Arc::new)
+            Type::primitive_type_builder(name, physical)
+                .with_repetition(Repetition::OPTIONAL)
+                .with_logical_type(logical)
+                .build()
+                .map(Arc::new)
         };
         let list = |element: TypePtr| -> parquet::errors::Result<TypePtr> {
-            let repeated = Type::group_type_builder("list").with_repetition(Repetition::REPEATED).with_fields(vec![element]).build()?;
+            let repeated = Type::group_type_builder("list")
+                .with_repetition(Repetition::REPEATED)
+                .with_fields(vec![element])
+                .build()?;
             Type::group_type_builder(name)
                 .with_repetition(Repetition::OPTIONAL)
                 .with_logical_type(Some(LogicalType::List))
@@ -67,10 +74,15 @@ impl Column {
             Column::Bool(_) => leaf(name, Physical::BOOLEAN, None),
             Column::Text(_) => leaf(name, Physical::BYTE_ARRAY, Some(LogicalType::String)),
             Column::F32List(_) => list(leaf("element", Physical::FLOAT, None)?),
-            Column::TextList(_) => list(leaf("element", Physical::BYTE_ARRAY, Some(LogicalType::String))?),
+            Column::TextList(_) => {
+                list(leaf("element", Physical::BYTE_ARRAY, Some(LogicalType::String))?)
+            }
             Column::Image(_) => Type::group_type_builder(name)
                 .with_repetition(Repetition::OPTIONAL)
-                .with_fields(vec![leaf("bytes", Physical::BYTE_ARRAY, None)?, leaf("path", Physical::BYTE_ARRAY, Some(LogicalType::String))?])
+                .with_fields(vec![
+                    leaf("bytes", Physical::BYTE_ARRAY, None)?,
+                    leaf("path", Physical::BYTE_ARRAY, Some(LogicalType::String))?,
+                ])
                 .build()
                 .map(Arc::new),
         }
@@ -113,7 +125,11 @@ impl Table {
     pub fn push(&mut self, name: impl Into<String>, column: Column) -> Result<(), ExportError> {
         let name = name.into();
         if !self.columns.is_empty() && column.len() != self.rows {
-            return Err(ExportError::Internal(format!("column {name} has {} rows, the table {}", column.len(), self.rows)));
+            return Err(ExportError::Internal(format!(
+                "column {name} has {} rows, the table {}",
+                column.len(),
+                self.rows
+            )));
         }
         if self.columns.iter().any(|(n, _)| *n == name) {
             return Err(ExportError::Internal(format!("column {name} twice")));
@@ -131,19 +147,33 @@ impl Table {
     /// Writes the table to `path` as one row group, zstd-compressed.
     pub fn write(&self, path: &Path) -> Result<(), ExportError> {
         let io_error = |source| ExportError::Io { path: path.to_path_buf(), source };
-        let parquet_error = |e: parquet::errors::ParquetError| ExportError::Parquet { path: path.to_path_buf(), detail: e.to_string() };
+        let parquet_error = |e: parquet::errors::ParquetError| ExportError::Parquet {
+            path: path.to_path_buf(),
+            detail: e.to_string(),
+        };
         if let Some(parent) = path.parent() {
             std::fs::create_dir_all(parent).map_err(io_error)?;
         }
-        let fields = self.columns.iter().map(|(name, column)| column.schema(name)).collect::<Result<Vec<_>, _>>().map_err(parquet_error)?;
-        let schema = Type::group_type_builder("schema").with_fields(fields).build().map_err(parquet_error)?;
+        let fields = self
+            .columns
+            .iter()
+            .map(|(name, column)| column.schema(name))
+            .collect::<Result<Vec<_>, _>>()
+            .map_err(parquet_error)?;
+        let schema = Type::group_type_builder("schema")
+            .with_fields(fields)
+            .build()
+            .map_err(parquet_error)?;
         let properties = WriterProperties::builder()
             .set_compression(Compression::ZSTD(ZstdLevel::default()))
             .set_created_by(format!("pact {}", env!("CARGO_PKG_VERSION")))
-            .set_key_value_metadata(Some(self.metadata.iter().map(|(k, v)| KeyValue::new(k.clone(), v.clone())).collect()))
+            .set_key_value_metadata(Some(
+                self.metadata.iter().map(|(k, v)| KeyValue::new(k.clone(), v.clone())).collect(),
+            ))
             .build();
         let file = std::fs::File::create(path).map_err(io_error)?;
-        let mut writer = SerializedFileWriter::new(file, Arc::new(schema), Arc::new(properties)).map_err(parquet_error)?;
+        let mut writer = SerializedFileWriter::new(file, Arc::new(schema), Arc::new(properties))
+            .map_err(parquet_error)?;
         let mut group = writer.next_row_group().map_err(parquet_error)?;
         for (_, column) in &self.columns {
             write_column(&mut group, column).map_err(parquet_error)?;
@@ -155,14 +185,22 @@ impl Table {
 }
 
 /// Writes one column's leaves (two for an image) into the row group, in schema order.
-fn write_column<W: std::io::Write + Send>(group: &mut parquet::file::writer::SerializedRowGroupWriter<'_, W>, column: &Column) -> parquet::errors::Result<()> {
+fn write_column<W: std::io::Write + Send>(
+    group: &mut parquet::file::writer::SerializedRowGroupWriter<'_, W>,
+    column: &Column,
+) -> parquet::errors::Result<()> {
     let text = |s: &String| ByteArray::from(s.as_bytes().to_vec());
     match column {
         Column::F32(v) => leaf::<FloatType>(next_leaf(group)?, v, &vec![1; v.len()], None),
         Column::F64(v) => leaf::<DoubleType>(next_leaf(group)?, v, &vec![1; v.len()], None),
         Column::I64(v) => leaf::<Int64Type>(next_leaf(group)?, v, &vec![1; v.len()], None),
         Column::Bool(v) => leaf::<BoolType>(next_leaf(group)?, v, &vec![1; v.len()], None),
-        Column::Text(v) => leaf::<ByteArrayType>(next_leaf(group)?, &v.iter().map(text).collect::<Vec<_>>(), &vec![1; v.len()], None),
+        Column::Text(v) => leaf::<ByteArrayType>(
+            next_leaf(group)?,
+            &v.iter().map(text).collect::<Vec<_>>(),
+            &vec![1; v.len()],
+            None,
+        ),
         Column::F32List(rows) => {
             let (definition, repetition) = list_levels(rows.iter().map(Vec::len));
             leaf::<FloatType>(next_leaf(group)?, &rows.concat(), &definition, Some(&repetition))
@@ -184,7 +222,11 @@ fn write_column<W: std::io::Write + Send>(group: &mut parquet::file::writer::Ser
 fn next_leaf<'a, W: std::io::Write + Send>(
     group: &'a mut parquet::file::writer::SerializedRowGroupWriter<'_, W>,
 ) -> parquet::errors::Result<parquet::file::writer::SerializedColumnWriter<'a>> {
-    group.next_column()?.ok_or_else(|| parquet::errors::ParquetError::General("the schema has fewer leaves than the columns".into()))
+    group.next_column()?.ok_or_else(|| {
+        parquet::errors::ParquetError::General(
+            "the schema has fewer leaves than the columns".into(),
+        )
+    })
 }
 
 fn leaf<T: parquet::data_type::DataType>(
@@ -216,23 +258,38 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("sub/t.parquet");
         let mut table = Table::new();
-        table.push("observation.state", Column::F32List(vec![vec![1.0, 2.0], vec![], vec![3.5]])).unwrap();
+        table
+            .push("observation.state", Column::F32List(vec![vec![1.0, 2.0], vec![], vec![3.5]]))
+            .unwrap();
         table.push("index", Column::I64(vec![0, 1, 2])).unwrap();
         table.push("next.done", Column::Bool(vec![false, false, true])).unwrap();
         table.push("timestamp", Column::F32(vec![0.0, 0.1, 0.2])).unwrap();
         table.push("from_s", Column::F64(vec![0.5, 1.5, 2.5])).unwrap();
         table.push("task", Column::Text(vec!["a".into(), "b".into(), "c".into()])).unwrap();
-        table.push("tasks", Column::TextList(vec![vec!["x".into(), "y".into()], vec!["z".into()], vec![]])).unwrap();
+        table
+            .push(
+                "tasks",
+                Column::TextList(vec![vec!["x".into(), "y".into()], vec!["z".into()], vec![]]),
+            )
+            .unwrap();
         table.push("image", Column::Image(vec![vec![1, 2], vec![3], vec![]])).unwrap();
-        assert!(table.push("short", Column::I64(vec![1])).is_err(), "a column of another length is refused");
-        assert!(table.push("index", Column::I64(vec![1, 2, 3])).is_err(), "a name twice is refused");
+        assert!(
+            table.push("short", Column::I64(vec![1])).is_err(),
+            "a column of another length is refused"
+        );
+        assert!(
+            table.push("index", Column::I64(vec![1, 2, 3])).is_err(),
+            "a name twice is refused"
+        );
         table.set_metadata("origin", "test");
         table.write(&path).unwrap();
 
         let reader = SerializedFileReader::new(std::fs::File::open(&path).unwrap()).unwrap();
         assert_eq!(reader.metadata().file_metadata().num_rows(), 3);
         let metadata = reader.metadata().file_metadata().key_value_metadata().unwrap();
-        assert!(metadata.iter().any(|kv| kv.key == "origin" && kv.value.as_deref() == Some("test")));
+        assert!(
+            metadata.iter().any(|kv| kv.key == "origin" && kv.value.as_deref() == Some("test"))
+        );
         let rows: Vec<_> = reader.get_row_iter(None).unwrap().map(Result::unwrap).collect();
         let floats = |row: &parquet::record::Row| {
             let list = row.get_list(0).unwrap();

@@ -30,7 +30,9 @@ pub enum Backend {
 /// Why a backend's device cannot be used.
 #[derive(Debug, thiserror::Error)]
 pub enum BackendError {
-    #[error("backend {backend} is not compiled into this binary: build it with `cargo build --release --features {feature}`")]
+    #[error(
+        "backend {backend} is not compiled into this binary: build it with `cargo build --release --features {feature}`"
+    )]
     NotCompiled { backend: Backend, feature: &'static str },
     #[error("backend {backend} has no usable device here: {reason}")]
     Unavailable { backend: Backend, reason: String },
@@ -174,7 +176,9 @@ fn probe(device: &Device) -> Result<(), String> {
     use std::panic::{self, AssertUnwindSafe};
     let hook = panic::take_hook();
     panic::set_hook(Box::new(|_| {}));
-    let result = panic::catch_unwind(AssertUnwindSafe(|| Tensor::<1>::from_floats([1.0, 2.0], device).sum().into_scalar::<f32>()));
+    let result = panic::catch_unwind(AssertUnwindSafe(|| {
+        Tensor::<1>::from_floats([1.0, 2.0], device).sum().into_scalar::<f32>()
+    }));
     panic::set_hook(hook);
     match result {
         Ok(3.0) => Ok(()),
@@ -210,7 +214,11 @@ mod tests {
         for backend in Backend::ALL.into_iter().filter(|b| b.is_cpu() && b.is_compiled()) {
             let device = backend.open().unwrap();
             assert_eq!(Backend::of(&device), Some(backend));
-            assert_eq!(Backend::of(&device.clone().autodiff()), Some(backend), "autodiff wraps {backend}");
+            assert_eq!(
+                Backend::of(&device.clone().autodiff()),
+                Some(backend),
+                "autodiff wraps {backend}"
+            );
             assert_eq!(describe(&device), backend.as_str());
         }
     }

@@ -24,7 +24,8 @@ pub fn linear(d_input: usize, d_output: usize, rng: &mut StdRng, device: &Device
         let values: Vec<f32> = (0..count).map(|_| rng.random_range(-bound..=bound)).collect();
         TensorData::new(values, shape)
     };
-    let mut layer = LinearConfig::new(d_input, d_output).with_initializer(Initializer::Zeros).init(device);
+    let mut layer =
+        LinearConfig::new(d_input, d_output).with_initializer(Initializer::Zeros).init(device);
     layer.weight = Param::from_tensor(Tensor::from_data(uniform(vec![d_input, d_output]), device));
     layer.bias = Some(Param::from_tensor(Tensor::from_data(uniform(vec![d_output]), device)));
     layer
@@ -52,7 +53,9 @@ impl Mlp {
         let mut width = input_dim;
         for &hidden in hidden_dims {
             layers.push(linear(width, hidden, rng, device));
-            norms.push(LayerNormConfig::new(hidden).with_epsilon(fused::LAYER_NORM_EPSILON).init(device));
+            norms.push(
+                LayerNormConfig::new(hidden).with_epsilon(fused::LAYER_NORM_EPSILON).init(device),
+            );
             width = hidden;
         }
         Self { layers, norms }
@@ -91,7 +94,11 @@ mod tests {
         let mlp = Mlp::new(10, &[64, 64], &mut rng, &device);
         let values: Vec<f32> = (0..32 * 10).map(|_| rng.random_range(-2.0..2.0)).collect();
         let x = Tensor::<2>::from_data(TensorData::new(values, [32, 10]), &device);
-        let composed = mlp.layers.iter().zip(&mlp.norms).fold(x.clone(), |x, (l, n)| fused::layer_unfused(x, l, n));
+        let composed = mlp
+            .layers
+            .iter()
+            .zip(&mlp.norms)
+            .fold(x.clone(), |x, (l, n)| fused::layer_unfused(x, l, n));
         let fused = mlp.forward(x);
         let difference = (fused - composed).abs().max().into_data().try_to_vec::<f32>().unwrap()[0];
         assert!(difference < 2e-6, "max difference {difference}");

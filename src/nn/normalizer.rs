@@ -26,7 +26,8 @@ impl Normalizer {
             return Self::identity(dim);
         }
         let n = rows.len() as f64;
-        let mean: Vec<f64> = (0..dim).map(|i| rows.iter().map(|r| r[i] as f64).sum::<f64>() / n).collect();
+        let mean: Vec<f64> =
+            (0..dim).map(|i| rows.iter().map(|r| r[i] as f64).sum::<f64>() / n).collect();
         let std = (0..dim)
             .map(|i| {
                 let var = rows.iter().map(|r| (r[i] as f64 - mean[i]).powi(2)).sum::<f64>() / n;

@@ -3,7 +3,10 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::util::validate::{FieldCheck, MAX_LEARNING_RATE, MAX_LOSS_WEIGHT, MAX_REPLAY_CAPACITY, MAX_WIDTH, at_least_one, in_open_closed};
+use crate::util::validate::{
+    FieldCheck, MAX_LEARNING_RATE, MAX_LOSS_WEIGHT, MAX_REPLAY_CAPACITY, MAX_WIDTH, at_least_one,
+    in_open_closed,
+};
 
 /// PACT on top of the HIL-SERL learner (paper sections 3.2-3.4 and the appendix table). With
 /// both switches off the learner is exactly HIL-SERL; the progress model and segment
@@ -138,32 +141,60 @@ pub struct SegmentConfig {
 
 impl Default for SegmentConfig {
     fn default() -> Self {
-        Self { regression_window_steps: 4, regression_threshold: 0.045, recovery_steps: 3, fallback_window_steps: 5 }
+        Self {
+            regression_window_steps: 4,
+            regression_threshold: 0.045,
+            recovery_steps: 3,
+            fallback_window_steps: 5,
+        }
     }
 }
 
-
 impl PactConfig {
     /// The section's rules and its tables'; the error names the field.
-    #[allow(clippy::neg_cmp_op_on_partial_ord, reason = "`!(x > 0.0)` rejects NaN along with the values out of range")]
+    #[allow(
+        clippy::neg_cmp_op_on_partial_ord,
+        reason = "`!(x > 0.0)` rejects NaN along with the values out of range"
+    )]
     pub fn validate(&self) -> FieldCheck {
         if !(self.correction_decay_rate >= 0.0 && self.correction_decay_rate.is_finite()) {
-            return Err(("pact.correction_decay_rate", format!("must be finite and >= 0, got {}", self.correction_decay_rate)));
+            return Err((
+                "pact.correction_decay_rate",
+                format!("must be finite and >= 0, got {}", self.correction_decay_rate),
+            ));
         }
         if !(self.preference_epsilon > 0.0 && self.preference_epsilon.is_finite()) {
-            return Err(("pact.preference_epsilon", format!("must be positive (it bounds the repulsion), got {}", self.preference_epsilon)));
+            return Err((
+                "pact.preference_epsilon",
+                format!(
+                    "must be positive (it bounds the repulsion), got {}",
+                    self.preference_epsilon
+                ),
+            ));
         }
-        for (field, weight) in [("pact.preference_weight", self.preference_weight), ("pact.gripper_preference_weight", self.gripper_preference_weight)] {
+        for (field, weight) in [
+            ("pact.preference_weight", self.preference_weight),
+            ("pact.gripper_preference_weight", self.gripper_preference_weight),
+        ] {
             if !(0.0..=MAX_LOSS_WEIGHT).contains(&weight) {
                 return Err((field, format!("must be in [0, {MAX_LOSS_WEIGHT}], got {weight}")));
             }
         }
         if !(0.0..=1.0).contains(&self.gripper_preference_margin) {
-            return Err(("pact.gripper_preference_margin", format!("must be in [0, 1] (returns lie in [0, 1]), got {}", self.gripper_preference_margin)));
+            return Err((
+                "pact.gripper_preference_margin",
+                format!(
+                    "must be in [0, 1] (returns lie in [0, 1]), got {}",
+                    self.gripper_preference_margin
+                ),
+            ));
         }
         at_least_one("pact.preference_batch_size", self.preference_batch_size)?;
         if !(1..=MAX_REPLAY_CAPACITY).contains(&self.preference_capacity) {
-            return Err(("pact.preference_capacity", format!("must be 1 to {MAX_REPLAY_CAPACITY}, got {}", self.preference_capacity)));
+            return Err((
+                "pact.preference_capacity",
+                format!("must be 1 to {MAX_REPLAY_CAPACITY}, got {}", self.preference_capacity),
+            ));
         }
         self.progress.validate()?;
         self.segments.validate()
@@ -172,21 +203,40 @@ impl PactConfig {
 
 impl ProgressConfig {
     /// The `[pact.progress]` table's rules; the error names the field.
-    #[allow(clippy::neg_cmp_op_on_partial_ord, reason = "`!(x > 0.0)` rejects NaN along with the values out of range")]
+    #[allow(
+        clippy::neg_cmp_op_on_partial_ord,
+        reason = "`!(x > 0.0)` rejects NaN along with the values out of range"
+    )]
     pub fn validate(&self) -> FieldCheck {
-        if self.hidden_dims.is_empty() || self.hidden_dims.iter().any(|&w| w == 0 || w > MAX_WIDTH) {
-            return Err(("pact.progress.hidden_dims", format!("must be one or more widths from 1 to {MAX_WIDTH}")));
+        if self.hidden_dims.is_empty() || self.hidden_dims.iter().any(|&w| w == 0 || w > MAX_WIDTH)
+        {
+            return Err((
+                "pact.progress.hidden_dims",
+                format!("must be one or more widths from 1 to {MAX_WIDTH}"),
+            ));
         }
         if !(1..=MAX_WIDTH).contains(&self.proprio_embedding_dim) {
-            return Err(("pact.progress.proprio_embedding_dim", format!("must be 1 to {MAX_WIDTH}, got {}", self.proprio_embedding_dim)));
+            return Err((
+                "pact.progress.proprio_embedding_dim",
+                format!("must be 1 to {MAX_WIDTH}, got {}", self.proprio_embedding_dim),
+            ));
         }
         if self.task_embedding_dim > MAX_WIDTH {
-            return Err(("pact.progress.task_embedding_dim", format!("must be at most {MAX_WIDTH}, got {}", self.task_embedding_dim)));
+            return Err((
+                "pact.progress.task_embedding_dim",
+                format!("must be at most {MAX_WIDTH}, got {}", self.task_embedding_dim),
+            ));
         }
         if !(self.terminal_fraction > 0.0 && self.terminal_fraction <= 1.0) {
-            return Err(("pact.progress.terminal_fraction", format!("must be in (0, 1], got {}", self.terminal_fraction)));
+            return Err((
+                "pact.progress.terminal_fraction",
+                format!("must be in (0, 1], got {}", self.terminal_fraction),
+            ));
         }
-        for (field, weight) in [("pact.progress.progress_weight", self.progress_weight), ("pact.progress.mc_weight", self.mc_weight)] {
+        for (field, weight) in [
+            ("pact.progress.progress_weight", self.progress_weight),
+            ("pact.progress.mc_weight", self.mc_weight),
+        ] {
             if !(0.0..=MAX_LOSS_WEIGHT).contains(&weight) {
                 return Err((field, format!("must be in [0, {MAX_LOSS_WEIGHT}], got {weight}")));
             }
@@ -197,12 +247,18 @@ impl ProgressConfig {
 
 impl SegmentConfig {
     /// The `[pact.segments]` table's rules; the error names the field.
-    #[allow(clippy::neg_cmp_op_on_partial_ord, reason = "`!(x >= 0.0)` rejects NaN along with the values out of range")]
+    #[allow(
+        clippy::neg_cmp_op_on_partial_ord,
+        reason = "`!(x >= 0.0)` rejects NaN along with the values out of range"
+    )]
     pub fn validate(&self) -> FieldCheck {
         at_least_one("pact.segments.regression_window_steps", self.regression_window_steps)?;
         at_least_one("pact.segments.recovery_steps", self.recovery_steps)?;
         if !(self.regression_threshold >= 0.0 && self.regression_threshold < 1.0) {
-            return Err(("pact.segments.regression_threshold", format!("must be in [0, 1), got {}", self.regression_threshold)));
+            return Err((
+                "pact.segments.regression_threshold",
+                format!("must be in [0, 1), got {}", self.regression_threshold),
+            ));
         }
         Ok(())
     }

@@ -45,7 +45,13 @@ pub enum Algo {
 }
 
 impl Algo {
-    pub const ALL: [Algo; 5] = [Algo::Pact, Algo::HilSerl, Algo::PactNoCorrection, Algo::PactNoPreference, Algo::HilSerlBc];
+    pub const ALL: [Algo; 5] = [
+        Algo::Pact,
+        Algo::HilSerl,
+        Algo::PactNoCorrection,
+        Algo::PactNoPreference,
+        Algo::HilSerlBc,
+    ];
 
     pub fn name(self) -> &'static str {
         match self {
@@ -59,7 +65,8 @@ impl Algo {
 
     /// Sets the three switches.
     pub fn apply(self, config: &mut PactConfig) {
-        (config.critic_correction, config.preference_loss, config.preference_repulsion) = match self {
+        (config.critic_correction, config.preference_loss, config.preference_repulsion) = match self
+        {
             Algo::HilSerl => (false, false, true),
             Algo::Pact => (true, true, true),
             Algo::PactNoCorrection => (false, true, true),
@@ -121,7 +128,11 @@ impl EpisodeAnnotation {
 /// Runs f_psi over an episode and localises its segments (in every episode with a takeover,
 /// or only in successful ones, as `config.localise_in` says); `None` for an episode without a
 /// takeover (nothing to annotate).
-pub fn annotate(steps: &[StepRecord], model: &ProgressModel, config: &PactConfig) -> Result<Option<EpisodeAnnotation>, ProgressError> {
+pub fn annotate(
+    steps: &[StepRecord],
+    model: &ProgressModel,
+    config: &PactConfig,
+) -> Result<Option<EpisodeAnnotation>, ProgressError> {
     let intervening: Vec<bool> = steps.iter().map(|s| s.intervention).collect();
     let points = intervention_points(&intervening);
     if points.is_empty() {
@@ -129,16 +140,22 @@ pub fn annotate(steps: &[StepRecord], model: &ProgressModel, config: &PactConfig
     }
     let episode = steps[0].episode;
     let progress = model.predict(steps)?;
-    let index_of = |t_h: usize| points.iter().position(|&p| p == t_h).expect("segments start at intervention points") as u32;
+    let index_of = |t_h: usize| {
+        points.iter().position(|&p| p == t_h).expect("segments start at intervention points") as u32
+    };
     let successful = steps.last().is_some_and(|s| s.terminated);
     let localised = match config.localise_in {
         LocaliseIn::AnyIntervention => true,
         LocaliseIn::Successful => successful,
     };
-    let segments = if localised { localise(&progress, &intervening, &config.segments) } else { Vec::new() };
+    let segments =
+        if localised { localise(&progress, &intervening, &config.segments) } else { Vec::new() };
     let segments = segments
         .into_iter()
-        .map(|segment| LabelledSegment { id: takeover_id(episode, index_of(segment.intervention_step)), segment })
+        .map(|segment| LabelledSegment {
+            id: takeover_id(episode, index_of(segment.intervention_step)),
+            segment,
+        })
         .collect();
     let pairs = points
         .iter()
@@ -172,7 +189,10 @@ mod tests {
         let mut config = PactConfig::default();
         Algo::HilSerlBc.apply(&mut config);
         // Behaviour cloning: the preference loss's attraction alone, no critic correction.
-        assert_eq!((config.critic_correction, config.preference_loss, config.preference_repulsion), (false, true, false));
+        assert_eq!(
+            (config.critic_correction, config.preference_loss, config.preference_repulsion),
+            (false, true, false)
+        );
         // Switching back to PACT restores the repulsion.
         Algo::Pact.apply(&mut config);
         assert!(config.preference_repulsion);

@@ -59,14 +59,29 @@ struct StoredPreferences {
 
 impl From<StoredPreferences> for PreferenceBuffer {
     fn from(stored: StoredPreferences) -> Self {
-        let positions = stored.pairs.iter().enumerate().map(|(i, p)| (p.id, stored.dropped + i as u64)).collect();
-        Self { capacity: stored.capacity.max(1), pairs: stored.pairs, dropped: stored.dropped, positions }
+        let positions = stored
+            .pairs
+            .iter()
+            .enumerate()
+            .map(|(i, p)| (p.id, stored.dropped + i as u64))
+            .collect();
+        Self {
+            capacity: stored.capacity.max(1),
+            pairs: stored.pairs,
+            dropped: stored.dropped,
+            positions,
+        }
     }
 }
 
 impl PreferenceBuffer {
     pub fn new(capacity: usize) -> Self {
-        Self { capacity: capacity.max(1), pairs: VecDeque::new(), dropped: 0, positions: HashMap::new() }
+        Self {
+            capacity: capacity.max(1),
+            pairs: VecDeque::new(),
+            dropped: 0,
+            positions: HashMap::new(),
+        }
     }
 
     pub fn len(&self) -> usize {
@@ -104,7 +119,12 @@ impl PreferenceBuffer {
 
 /// Eq. 9 over a batch: `mean_action` = tanh(mu(s)) [n, A] (the only tracked input), `human`
 /// and `policy` [n, A] constants. Returns the scalar loss [1].
-pub fn preference_loss(mean_action: Tensor<2>, human: Tensor<2>, policy: Tensor<2>, epsilon: f64) -> Tensor<1> {
+pub fn preference_loss(
+    mean_action: Tensor<2>,
+    human: Tensor<2>,
+    policy: Tensor<2>,
+    epsilon: f64,
+) -> Tensor<1> {
     let attraction = (mean_action.clone() - human).powf_scalar(2.0).sum_dim(1);
     let repulsion = ((mean_action - policy).powf_scalar(2.0).sum_dim(1) + epsilon).recip();
     (attraction + repulsion).mean()
@@ -125,12 +145,19 @@ pub fn imitation_loss(mean_action: Tensor<2>, human: Tensor<2>) -> Tensor<1> {
 /// The mask names every command with the other effect, not just the one the policy chose:
 /// while closed, "close" and "stay" both keep it closed, and the grasp critic is not to be
 /// pushed apart on two commands that do the same thing.
-pub fn dispreferred_gripper_commands(closed: bool, operator: GripperCommand, policy: GripperCommand) -> u8 {
+pub fn dispreferred_gripper_commands(
+    closed: bool,
+    operator: GripperCommand,
+    policy: GripperCommand,
+) -> u8 {
     let wanted = operator.apply(closed);
     if policy.apply(closed) == wanted {
         return 0;
     }
-    GripperCommand::ALL.iter().filter(|c| c.apply(closed) != wanted).fold(0, |mask, c| mask | 1 << c.index())
+    GripperCommand::ALL
+        .iter()
+        .filter(|c| c.apply(closed) != wanted)
+        .fold(0, |mask, c| mask | 1 << c.index())
 }
 
 /// The grasp critic's large-margin preference loss (DQfD's margin, on the dispreferred
@@ -139,7 +166,13 @@ pub fn dispreferred_gripper_commands(closed: bool, operator: GripperCommand, pol
 /// row i's dispreferred set and `a_h,i` the operator's command. `q` [n, 3] is tracked;
 /// `operator_one_hot` [n, 3] one-hot of a_h; `dispreferred` [n, 3] 1 on D_i (rows with an empty
 /// D_i contribute 0); `rows` the number of rows with a non-empty D_i. Returns [1].
-pub fn gripper_margin_loss(q: Tensor<2>, operator_one_hot: Tensor<2>, dispreferred: Tensor<2>, margin: f64, rows: usize) -> Tensor<1> {
+pub fn gripper_margin_loss(
+    q: Tensor<2>,
+    operator_one_hot: Tensor<2>,
+    dispreferred: Tensor<2>,
+    margin: f64,
+    rows: usize,
+) -> Tensor<1> {
     // Commands outside D_i are pushed far below every Q, so the max picks from D_i alone and
     // a row with an empty D_i clamps to 0.
     const OUTSIDE: f64 = 1e6;
@@ -167,11 +200,19 @@ mod tests {
         // Second row: mean = a_h = (0, 1), a_pi = (0, -1): 0 + 1 / (4 + 1) = 0.2. Mean 0.625.
         let d = Device::flex();
         let t = |v: [f32; 4]| Tensor::<2>::from_data(TensorData::new(v.to_vec(), [2, 2]), &d);
-        let loss = preference_loss(t([0.5, 0.0, 0.0, 1.0]), t([1.0, 0.0, 0.0, 1.0]), t([0.0, 0.0, 0.0, -1.0]), 1.0);
+        let loss = preference_loss(
+            t([0.5, 0.0, 0.0, 1.0]),
+            t([1.0, 0.0, 0.0, 1.0]),
+            t([0.0, 0.0, 0.0, -1.0]),
+            1.0,
+        );
         let value = loss.into_data().try_to_vec::<f32>().unwrap()[0];
         assert!((value - 0.625).abs() < 1e-6, "{value}");
         // Behaviour cloning keeps the attraction terms only: (0.25 + 0) / 2.
-        let bc = imitation_loss(t([0.5, 0.0, 0.0, 1.0]), t([1.0, 0.0, 0.0, 1.0])).into_data().try_to_vec::<f32>().unwrap()[0];
+        let bc = imitation_loss(t([0.5, 0.0, 0.0, 1.0]), t([1.0, 0.0, 0.0, 1.0]))
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap()[0];
         assert!((bc - 0.125).abs() < 1e-6, "{bc}");
     }
 
@@ -208,7 +249,10 @@ mod tests {
         let q = t([0.40, 0.45, 0.10, 0.20, 0.30, 0.90, 5.0, -5.0, 0.0]);
         let operator = t([1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 1.0, 0.0]);
         let dispreferred = t([0.0, 1.0, 1.0, 1.0, 1.0, 0.0, 0.0, 0.0, 0.0]);
-        let value = gripper_margin_loss(q, operator, dispreferred, 0.1, 2).into_data().try_to_vec::<f32>().unwrap()[0];
+        let value = gripper_margin_loss(q, operator, dispreferred, 0.1, 2)
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap()[0];
         assert!((value - 0.075).abs() < 1e-6, "{value}");
     }
 
@@ -222,7 +266,8 @@ mod tests {
         assert!(buffer.get(takeover_id(1, 0)).is_none());
         assert_eq!(buffer.get(takeover_id(2, 0)).unwrap().id, (2 << 16));
         // A round trip through serde rebuilds the index (and compares equal).
-        let loaded: PreferenceBuffer = serde_json::from_str(&serde_json::to_string(&buffer).unwrap()).unwrap();
+        let loaded: PreferenceBuffer =
+            serde_json::from_str(&serde_json::to_string(&buffer).unwrap()).unwrap();
         assert_eq!(loaded, buffer);
         assert_eq!(loaded.get(takeover_id(1, 1)).unwrap().id, (1 << 16) | 1);
         let sampled = loaded.sample(5, &mut rand::rngs::StdRng::seed_from_u64(0));

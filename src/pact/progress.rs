@@ -28,13 +28,13 @@ use rand::SeedableRng;
 use rand::rngs::StdRng;
 use serde::{Deserialize, Serialize};
 
-use crate::pact::config::ProgressConfig;
-use crate::vision::observation::BackboneSource;
 use crate::env::{PROPRIO_DIM, ROBOT_STATE_DIM};
 use crate::nn::Normalizer;
-use crate::recording::StepRecord;
 use crate::nn::linear;
 use crate::nn::scalar;
+use crate::pact::config::ProgressConfig;
+use crate::recording::StepRecord;
+use crate::vision::observation::BackboneSource;
 
 /// Camera slots in the image part of o_t (wrist and side).
 pub const CAMERAS: usize = 2;
@@ -87,14 +87,22 @@ impl InputDims {
 ///
 /// Image features are per step and camera, already residual (g_res(I_t - I_0)), as a pixel
 /// model's encoder computes them. Without them `dims.image` must be 0.
-pub fn episode_inputs(steps: &[StepRecord], image_features: Option<&[Vec<f32>]>, dims: InputDims) -> Result<ProgressInputs, ProgressError> {
+pub fn episode_inputs(
+    steps: &[StepRecord],
+    image_features: Option<&[Vec<f32>]>,
+    dims: InputDims,
+) -> Result<ProgressInputs, ProgressError> {
     let Some(first) = steps.first() else {
         return Ok(ProgressInputs { steps: 0, rows: Vec::new() });
     };
     let episode = first.episode;
     let input_error = |detail: String| ProgressError::Input { episode, detail };
     if first.proprio.len() != dims.proprio {
-        return Err(input_error(format!("proprio has {} entries, the model expects {}", first.proprio.len(), dims.proprio)));
+        return Err(input_error(format!(
+            "proprio has {} entries, the model expects {}",
+            first.proprio.len(),
+            dims.proprio
+        )));
     }
     // A pixel model (dims.task 0) reads no task features, whatever the state holds.
     if dims.task > 0 && first.state.len() != ROBOT_STATE_DIM + dims.task {
@@ -106,9 +114,17 @@ pub fn episode_inputs(steps: &[StepRecord], image_features: Option<&[Vec<f32>]>,
     }
     match (image_features, dims.image) {
         (None, 0) => {}
-        (None, n) => return Err(input_error(format!("the model expects {n} image features per camera and none were given"))),
+        (None, n) => {
+            return Err(input_error(format!(
+                "the model expects {n} image features per camera and none were given"
+            )));
+        }
         (Some(f), n) if f.len() != steps.len() || f.iter().any(|row| row.len() != CAMERAS * n) => {
-            return Err(input_error(format!("image features must be {} per step for each of {} steps", CAMERAS * n, steps.len())));
+            return Err(input_error(format!(
+                "image features must be {} per step for each of {} steps",
+                CAMERAS * n,
+                steps.len()
+            )));
         }
         (Some(_), _) => {}
     }
@@ -132,30 +148,52 @@ pub fn episode_inputs(steps: &[StepRecord], image_features: Option<&[Vec<f32>]>,
 /// Both cameras' `g_res(I_t - I_0)` for every step of an episode (wrist then side, the
 /// encoder's `output_channels` each): the pixel model's image slot. The steps must carry the
 /// frames of both cameras (an env with cameras attached).
-pub fn residual_features(steps: &[StepRecord], encoder: &crate::vision::inference::CpuResNet) -> Result<Vec<Vec<f32>>, ProgressError> {
+pub fn residual_features(
+    steps: &[StepRecord],
+    encoder: &crate::vision::inference::CpuResNet,
+) -> Result<Vec<Vec<f32>>, ProgressError> {
     use crate::camera::CameraName;
     let Some(first) = steps.first() else { return Ok(Vec::new()) };
-    fn frame_of(step: &StepRecord, camera: CameraName) -> Result<&crate::camera::Frame, ProgressError> {
-        step.frames.iter().find(|(c, _)| *c == camera).map(|(_, f)| f).ok_or_else(|| ProgressError::Input {
-            episode: step.episode,
-            detail: format!("step {} has no {} camera frame (record with cameras attached)", step.step, camera.as_str()),
+    fn frame_of(
+        step: &StepRecord,
+        camera: CameraName,
+    ) -> Result<&crate::camera::Frame, ProgressError> {
+        step.frames.iter().find(|(c, _)| *c == camera).map(|(_, f)| f).ok_or_else(|| {
+            ProgressError::Input {
+                episode: step.episode,
+                detail: format!(
+                    "step {} has no {} camera frame (record with cameras attached)",
+                    step.step,
+                    camera.as_str()
+                ),
+            }
         })
     }
     let cameras = [CameraName::Wrist, CameraName::Side];
     debug_assert_eq!(cameras.len(), CAMERAS);
-    let mut rows: Vec<Vec<f32>> = steps.iter().map(|_| Vec::with_capacity(CAMERAS * encoder.output_channels())).collect();
+    let mut rows: Vec<Vec<f32>> =
+        steps.iter().map(|_| Vec::with_capacity(CAMERAS * encoder.output_channels())).collect();
     for camera in cameras {
         let frame_0 = frame_of(first, camera)?;
         let mut frames = Vec::with_capacity(steps.len());
         for step in steps {
             let frame = frame_of(step, camera)?;
-            if frame.width != frame.height || (frame.width, frame.height) != (frame_0.width, frame_0.height) {
-                return Err(ProgressError::Input { episode: step.episode, detail: format!("{} frames must be square and of one size", camera.as_str()) });
+            if frame.width != frame.height
+                || (frame.width, frame.height) != (frame_0.width, frame_0.height)
+            {
+                return Err(ProgressError::Input {
+                    episode: step.episode,
+                    detail: format!("{} frames must be square and of one size", camera.as_str()),
+                });
             }
             frames.push(frame.rgb.as_slice());
         }
         // One batched pass per camera over the whole episode.
-        for (row, feature) in rows.iter_mut().zip(encoder.residual_features(&frames, &frame_0.rgb, frame_0.width as usize)) {
+        for (row, feature) in rows.iter_mut().zip(encoder.residual_features(
+            &frames,
+            &frame_0.rgb,
+            frame_0.width as usize,
+        )) {
             row.extend(feature);
         }
     }
@@ -183,10 +221,17 @@ pub struct ProgressNet {
 }
 
 impl ProgressNet {
-    pub fn new(dims: InputDims, config: &ProgressConfig, rng: &mut StdRng, device: &Device) -> Self {
-        let image = (dims.image > 0).then(|| linear(CAMERAS * dims.image, config.proprio_embedding_dim, rng, device));
+    pub fn new(
+        dims: InputDims,
+        config: &ProgressConfig,
+        rng: &mut StdRng,
+        device: &Device,
+    ) -> Self {
+        let image = (dims.image > 0)
+            .then(|| linear(CAMERAS * dims.image, config.proprio_embedding_dim, rng, device));
         let proprio = linear(dims.proprio, config.proprio_embedding_dim, rng, device);
-        let task = (dims.task > 0 && config.task_embedding_dim > 0).then(|| linear(dims.task, config.task_embedding_dim, rng, device));
+        let task = (dims.task > 0 && config.task_embedding_dim > 0)
+            .then(|| linear(dims.task, config.task_embedding_dim, rng, device));
         let mut width = config.proprio_embedding_dim
             + if image.is_some() { config.proprio_embedding_dim } else { 0 }
             + if task.is_some() { config.task_embedding_dim } else { 0 };
@@ -197,7 +242,17 @@ impl ProgressNet {
             width = h;
         }
         let output = linear(width, 1, rng, device);
-        Self { image, proprio, task, hidden, norms, output, image_dim: CAMERAS * dims.image, proprio_dim: dims.proprio, task_dim: dims.task }
+        Self {
+            image,
+            proprio,
+            task,
+            hidden,
+            norms,
+            output,
+            image_dim: CAMERAS * dims.image,
+            proprio_dim: dims.proprio,
+            task_dim: dims.task,
+        }
     }
 
     /// p = f_psi(o) for standardised input rows [n, input_dim]; returns [n, 1].
@@ -208,7 +263,9 @@ impl ProgressNet {
         if let Some(h) = &self.image {
             parts.push(h.forward(input.clone().slice([0..n, 0..image_dim])));
         }
-        parts.push(self.proprio.forward(input.clone().slice([0..n, image_dim..image_dim + proprio_dim])));
+        parts.push(
+            self.proprio.forward(input.clone().slice([0..n, image_dim..image_dim + proprio_dim])),
+        );
         if let Some(g) = &self.task {
             let start = image_dim + proprio_dim;
             parts.push(g.forward(input.slice([0..n, start..start + task_dim])));
@@ -248,8 +305,12 @@ pub struct ProgressModel {
 }
 
 /// The pixel progress model's frozen ResNet-18 from `source`, channels-last.
-fn image_encoder(source: &BackboneSource) -> Result<crate::vision::inference::CpuResNet, ProgressError> {
-    source.build(crate::vision::resnet::ResNetConfig::RESNET18).map_err(|e| ProgressError::Encoder(e.to_string()))
+fn image_encoder(
+    source: &BackboneSource,
+) -> Result<crate::vision::inference::CpuResNet, ProgressError> {
+    source
+        .build(crate::vision::resnet::ResNetConfig::RESNET18)
+        .map_err(|e| ProgressError::Encoder(e.to_string()))
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -286,13 +347,18 @@ pub fn progress_targets(rewards: &[f64], gamma: f64, terminal_fraction: f64) -> 
         g = rewards[t] + gamma * g;
         returns[t] = g as f32;
     }
-    let terminal_steps = ((terminal_fraction * t_len as f64).ceil() as usize).clamp(1.min(t_len), t_len);
+    let terminal_steps =
+        ((terminal_fraction * t_len as f64).ceil() as usize).clamp(1.min(t_len), t_len);
     ProgressTargets { labels, returns, terminal_steps }
 }
 
 /// Per-row weights that make one weighted sum equal Eq. 3 averaged over `lengths.len()`
 /// trajectories: (progress weight, MC weight) per row.
-fn loss_weights(targets: &[ProgressTargets], progress_weight: f64, mc_weight: f64) -> (Vec<f32>, Vec<f32>) {
+fn loss_weights(
+    targets: &[ProgressTargets],
+    progress_weight: f64,
+    mc_weight: f64,
+) -> (Vec<f32>, Vec<f32>) {
     let episodes = targets.len() as f64;
     let (mut w_prog, mut w_mc) = (Vec::new(), Vec::new());
     for tg in targets {
@@ -300,7 +366,11 @@ fn loss_weights(targets: &[ProgressTargets], progress_weight: f64, mc_weight: f6
         for t in 0..t_len {
             w_prog.push((progress_weight / (t_len as f64 * episodes)) as f32);
             let terminal = t >= t_len - tg.terminal_steps;
-            w_mc.push(if terminal { (mc_weight / (tg.terminal_steps as f64 * episodes)) as f32 } else { 0.0 });
+            w_mc.push(if terminal {
+                (mc_weight / (tg.terminal_steps as f64 * episodes)) as f32
+            } else {
+                0.0
+            });
         }
     }
     (w_prog, w_mc)
@@ -308,7 +378,13 @@ fn loss_weights(targets: &[ProgressTargets], progress_weight: f64, mc_weight: f6
 
 impl ProgressModel {
     /// Trains f_psi on successful demonstration episodes (full batch, Adam).
-    pub fn train(episodes: &[&[StepRecord]], config: &ProgressConfig, gamma: f64, seed: u64, device: &Device) -> Result<Self, ProgressError> {
+    pub fn train(
+        episodes: &[&[StepRecord]],
+        config: &ProgressConfig,
+        gamma: f64,
+        seed: u64,
+        device: &Device,
+    ) -> Result<Self, ProgressError> {
         Self::train_until(episodes, config, gamma, seed, device, &|| false)
     }
 
@@ -339,8 +415,10 @@ impl ProgressModel {
         should_stop: &dyn Fn() -> bool,
     ) -> Result<Self, ProgressError> {
         let encoder = std::sync::Arc::new(image_encoder(backbone)?);
-        let images: Vec<Vec<Vec<f32>>> = episodes.iter().map(|e| residual_features(e, &encoder)).collect::<Result<_, _>>()?;
-        let mut model = Self::fit(episodes, Some(&images), config, gamma, seed, device, should_stop)?;
+        let images: Vec<Vec<Vec<f32>>> =
+            episodes.iter().map(|e| residual_features(e, &encoder)).collect::<Result<_, _>>()?;
+        let mut model =
+            Self::fit(episodes, Some(&images), config, gamma, seed, device, should_stop)?;
         model.image_encoder = Some(encoder);
         model.meta.image_backbone = Some(backbone.clone());
         Ok(model)
@@ -358,7 +436,14 @@ impl ProgressModel {
         if let Some(images) = images
             && images.len() != episodes.len()
         {
-            return Err(ProgressError::Input { episode: 0, detail: format!("{} episodes but image features for {}", episodes.len(), images.len()) });
+            return Err(ProgressError::Input {
+                episode: 0,
+                detail: format!(
+                    "{} episodes but image features for {}",
+                    episodes.len(),
+                    images.len()
+                ),
+            });
         }
         let pairs: Vec<EpisodeWithImages> = episodes
             .iter()
@@ -380,7 +465,10 @@ impl ProgressModel {
             },
         };
         if dims.proprio != PROPRIO_DIM {
-            return Err(ProgressError::Input { episode: first[0].episode, detail: format!("proprio must have {PROPRIO_DIM} entries") });
+            return Err(ProgressError::Input {
+                episode: first[0].episode,
+                detail: format!("proprio must have {PROPRIO_DIM} entries"),
+            });
         }
         let mut rows = Vec::new();
         let mut targets = Vec::new();
@@ -402,7 +490,8 @@ impl ProgressModel {
         let ad = inner.clone().autodiff();
         let column = |v: Vec<f32>| Tensor::<2>::from_data(TensorData::new(v, [n, 1]), &ad);
         let input = Tensor::<2>::from_data(TensorData::new(rows, [n, dims.total()]), &ad);
-        let (labels, returns, w_prog, w_mc) = (column(labels), column(returns), column(w_prog), column(w_mc));
+        let (labels, returns, w_prog, w_mc) =
+            (column(labels), column(returns), column(w_prog), column(w_mc));
         let mut net = ProgressNet::new(dims, config, &mut StdRng::seed_from_u64(seed), &ad);
         let mut optimizer = AdamConfig::new().with_epsilon(1e-8).init();
         let (mut loss_curve, mut initial_loss, mut final_loss) = (Vec::new(), f32::NAN, f32::NAN);
@@ -436,7 +525,14 @@ impl ProgressModel {
             final_loss,
             loss_curve,
         };
-        let meta = ProgressMeta { pact_version: env!("CARGO_PKG_VERSION").into(), dims, config: config.clone(), input_normalizer, report, image_backbone: None };
+        let meta = ProgressMeta {
+            pact_version: env!("CARGO_PKG_VERSION").into(),
+            dims,
+            config: config.clone(),
+            input_normalizer,
+            report,
+            image_backbone: None,
+        };
         Ok(Self { net: net.valid(), meta, device: inner, image_encoder: None })
     }
 
@@ -445,14 +541,21 @@ impl ProgressModel {
         let c = &self.meta.config;
         let targets: Vec<ProgressTargets> = episodes
             .iter()
-            .map(|steps| progress_targets(&steps.iter().map(|s| s.reward).collect::<Vec<_>>(), gamma, c.terminal_fraction))
+            .map(|steps| {
+                progress_targets(
+                    &steps.iter().map(|s| s.reward).collect::<Vec<_>>(),
+                    gamma,
+                    c.terminal_fraction,
+                )
+            })
             .collect();
         let (w_prog, w_mc) = loss_weights(&targets, c.progress_weight, c.mc_weight);
         let mut loss = 0.0f64;
         let mut row = 0;
         for (steps, tg) in episodes.iter().zip(&targets) {
             for (t, p) in self.predict(steps)?.into_iter().enumerate() {
-                loss += w_prog[row] as f64 * (p - tg.labels[t]).powi(2) as f64 + w_mc[row] as f64 * (p - tg.returns[t]).powi(2) as f64;
+                loss += w_prog[row] as f64 * (p - tg.labels[t]).powi(2) as f64
+                    + w_mc[row] as f64 * (p - tg.returns[t]).powi(2) as f64;
                 row += 1;
             }
         }
@@ -470,7 +573,11 @@ impl ProgressModel {
     }
 
     /// p_t for every step of an episode, for a pixel model (`images[t]` as in training).
-    pub fn predict_with_images(&self, steps: &[StepRecord], images: &[Vec<f32>]) -> Result<Vec<f32>, ProgressError> {
+    pub fn predict_with_images(
+        &self,
+        steps: &[StepRecord],
+        images: &[Vec<f32>],
+    ) -> Result<Vec<f32>, ProgressError> {
         let inputs = episode_inputs(steps, Some(images), self.meta.dims)?;
         self.predict_inputs(inputs)
     }
@@ -483,7 +590,8 @@ impl ProgressModel {
         for row in inputs.rows.chunks_mut(dim) {
             self.meta.input_normalizer.apply(row);
         }
-        let x = Tensor::<2>::from_data(TensorData::new(inputs.rows, [inputs.steps, dim]), &self.device);
+        let x =
+            Tensor::<2>::from_data(TensorData::new(inputs.rows, [inputs.steps, dim]), &self.device);
         Ok(self.net.forward(x).into_data().try_to_vec::<f32>().expect("float progress"))
     }
 
@@ -509,25 +617,40 @@ impl ProgressModel {
     /// Loads what [`ProgressModel::save`] wrote.
     pub fn load(dir: &Path, device: &Device) -> Result<Self, ProgressError> {
         let meta_path = dir.join("progress_model.json");
-        let file_error = |path: &Path, detail: String| ProgressError::File { path: path.to_path_buf(), detail };
-        let text = std::fs::read_to_string(&meta_path).map_err(|e| file_error(&meta_path, format!("cannot read: {e}")))?;
-        let meta: ProgressMeta = serde_json::from_str(&text).map_err(|e| file_error(&meta_path, format!("not a progress model description: {e}")))?;
+        let file_error =
+            |path: &Path, detail: String| ProgressError::File { path: path.to_path_buf(), detail };
+        let text = std::fs::read_to_string(&meta_path)
+            .map_err(|e| file_error(&meta_path, format!("cannot read: {e}")))?;
+        let meta: ProgressMeta = serde_json::from_str(&text).map_err(|e| {
+            file_error(&meta_path, format!("not a progress model description: {e}"))
+        })?;
         if meta.input_normalizer.mean.len() != meta.dims.total() {
             return Err(file_error(&meta_path, "normaliser and input sizes disagree".into()));
         }
         let inner = device.clone().without_autodiff();
         let net = ProgressNet::new(meta.dims, &meta.config, &mut StdRng::seed_from_u64(0), &inner);
         let net_path = dir.join("progress_model.bpk");
-        let net = net.try_load_file(&net_path).map_err(|e| file_error(&net_path, format!("cannot load ({e})")))?;
+        let net = net
+            .try_load_file(&net_path)
+            .map_err(|e| file_error(&net_path, format!("cannot load ({e})")))?;
         let seeded = BackboneSource::Seeded { seed: crate::vision::PIXEL_ENCODER_SEED };
         let image_encoder = match meta.dims.image {
             0 => None,
-            _ => Some(std::sync::Arc::new(image_encoder(meta.image_backbone.as_ref().unwrap_or(&seeded))?)),
+            _ => Some(std::sync::Arc::new(image_encoder(
+                meta.image_backbone.as_ref().unwrap_or(&seeded),
+            )?)),
         };
         if let Some(encoder) = &image_encoder
             && encoder.output_channels() != meta.dims.image
         {
-            return Err(file_error(&meta_path, format!("takes {} image features per camera, its ResNet-18 gives {}", meta.dims.image, encoder.output_channels())));
+            return Err(file_error(
+                &meta_path,
+                format!(
+                    "takes {} image features per camera, its ResNet-18 gives {}",
+                    meta.dims.image,
+                    encoder.output_channels()
+                ),
+            ));
         }
         Ok(Self { net, meta, device: inner, image_encoder })
     }
@@ -612,7 +735,10 @@ mod tests {
             truncated: false,
             next_state: state,
             next_proprio: vec![q; PROPRIO_DIM],
-            tcp_in_base: crate::recording::PoseRecord { position_m: [0.0; 3], quaternion_wxyz: [1.0, 0.0, 0.0, 0.0] },
+            tcp_in_base: crate::recording::PoseRecord {
+                position_m: [0.0; 3],
+                quaternion_wxyz: [1.0, 0.0, 0.0, 0.0],
+            },
             contact_force_n: 0.0,
             workspace_clipped: false,
             gripper_toggled: false,
@@ -639,7 +765,9 @@ mod tests {
         expected.extend([0.5; PROPRIO_DIM]);
         assert_eq!(inputs.rows, expected);
         // The state model of the same episode reads x_t - x_0 = (1, 5, 9) after q.
-        let state = episode_inputs(&steps, None, InputDims { image: 0, proprio: PROPRIO_DIM, task: 3 }).unwrap();
+        let state =
+            episode_inputs(&steps, None, InputDims { image: 0, proprio: PROPRIO_DIM, task: 3 })
+                .unwrap();
         assert_eq!(&state.rows[state.rows.len() - 3..], &[1.0, 5.0, 9.0]);
         // Frames are required for the image slot.
         let encoder = crate::vision::inference::CpuResNet::new(
@@ -653,10 +781,23 @@ mod tests {
 
     #[test]
     fn a_missing_progress_encoder_weights_file_is_named_before_any_work() {
-        let source = BackboneSource::Weights { path: "no/such/resnet18.pth".into(), layout: Default::default() };
+        let source = BackboneSource::Weights {
+            path: "no/such/resnet18.pth".into(),
+            layout: Default::default(),
+        };
         let steps = [step(0, [0.0; 3], 0.0)];
         let config = ProgressConfig::default();
-        let err = ProgressModel::train_on_frames(&[&steps], &source, &config, 0.99, 0, &Device::flex(), &|| false).unwrap_err().to_string();
+        let err = ProgressModel::train_on_frames(
+            &[&steps],
+            &source,
+            &config,
+            0.99,
+            0,
+            &Device::flex(),
+            &|| false,
+        )
+        .unwrap_err()
+        .to_string();
         assert!(err.contains("no/such/resnet18.pth") && err.contains("encoder"), "{err}");
     }
 

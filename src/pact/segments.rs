@@ -90,7 +90,12 @@ pub fn localise(progress: &[f32], intervening: &[bool], config: &SegmentConfig) 
         .collect()
 }
 
-fn localise_one(p: &[f32], intervening: &[bool], t_h: usize, config: &SegmentConfig) -> Option<Segment> {
+fn localise_one(
+    p: &[f32],
+    intervening: &[bool],
+    t_h: usize,
+    config: &SegmentConfig,
+) -> Option<Segment> {
     // The policy-controlled run [window_start, t_h).
     let mut window_start = t_h;
     while window_start > 0 && !intervening[window_start - 1] {
@@ -104,22 +109,42 @@ fn localise_one(p: &[f32], intervening: &[bool], t_h: usize, config: &SegmentCon
         let reach = config.regression_window_steps.min(t_h - t);
         (1..=reach).any(|w| p[t + w] < p[t] - delta)
     };
-    let anchor = (window_start..t_h).rev().find(|&t| anomalous(t) && (t == window_start || !anomalous(t - 1)));
+    let anchor = (window_start..t_h)
+        .rev()
+        .find(|&t| anomalous(t) && (t == window_start || !anomalous(t - 1)));
     let Some(t_a) = anchor else {
         let start = t_h.saturating_sub(config.fallback_window_steps).max(window_start);
-        return Some(Segment { start, end: t_h - 1, intervention_step: t_h, kind: SegmentKind::Fallback });
+        return Some(Segment {
+            start,
+            end: t_h - 1,
+            intervention_step: t_h,
+            kind: SegmentKind::Fallback,
+        });
     };
     let k = config.recovery_steps;
-    let recovered = (t_a + 1..t_h).find(|&t| t + k <= t_h && (1..=k).all(|i| p[t + i] - p[t + i - 1] > 0.0));
+    let recovered =
+        (t_a + 1..t_h).find(|&t| t + k <= t_h && (1..=k).all(|i| p[t + i] - p[t + i - 1] > 0.0));
     Some(match recovered {
-        Some(t_r) => Segment { start: t_a, end: t_r, intervention_step: t_h, kind: SegmentKind::Recovered },
-        None => Segment { start: t_a, end: t_h - 1, intervention_step: t_h, kind: SegmentKind::Unrecovered },
+        Some(t_r) => {
+            Segment { start: t_a, end: t_r, intervention_step: t_h, kind: SegmentKind::Recovered }
+        }
+        None => Segment {
+            start: t_a,
+            end: t_h - 1,
+            intervention_step: t_h,
+            kind: SegmentKind::Unrecovered,
+        },
     })
 }
 
 /// omega(t) = exp(-beta (t_r - t) / (t_r - t_a)) for t in [t_a, t_r]; 1 when t_a = t_r.
 pub fn correction_weight(segment: &Segment, t: usize, beta: f64) -> f64 {
-    assert!(segment.contains(t), "step {t} is outside the segment [{}, {}]", segment.start, segment.end);
+    assert!(
+        segment.contains(t),
+        "step {t} is outside the segment [{}, {}]",
+        segment.start,
+        segment.end
+    );
     if segment.end == segment.start {
         return 1.0;
     }
@@ -127,12 +152,20 @@ pub fn correction_weight(segment: &Segment, t: usize, beta: f64) -> f64 {
 }
 
 #[cfg(test)]
-#[allow(clippy::single_range_in_vec_init, reason = "each test lists an episode's intervention ranges; often there is one")]
+#[allow(
+    clippy::single_range_in_vec_init,
+    reason = "each test lists an episode's intervention ranges; often there is one"
+)]
 mod tests {
     use super::*;
 
     fn config() -> SegmentConfig {
-        SegmentConfig { regression_window_steps: 4, regression_threshold: 0.045, recovery_steps: 3, fallback_window_steps: 5 }
+        SegmentConfig {
+            regression_window_steps: 4,
+            regression_threshold: 0.045,
+            recovery_steps: 3,
+            fallback_window_steps: 5,
+        }
     }
 
     /// Policy everywhere except the takeover steps listed.
@@ -178,7 +211,10 @@ mod tests {
     #[test]
     fn a_flat_curve_is_no_anomaly() {
         let p = [0.3f32; 10];
-        assert_eq!(localise(&p, &flags(10, &[8..10]), &config()), vec![seg(3, 7, 8, SegmentKind::Fallback)]);
+        assert_eq!(
+            localise(&p, &flags(10, &[8..10]), &config()),
+            vec![seg(3, 7, 8, SegmentKind::Fallback)]
+        );
     }
 
     #[test]
@@ -193,7 +229,10 @@ mod tests {
         // Recovery after 6 needs increases at t+1..t+3 <= 11: t=...: 7->8 up, 8->9 down;
         // 10->11 up but t=9 needs p[10]>p[9]: no. None -> t_r = 10.
         let got = localise(&p, &flags(14, &[3..5, 11..14]), &config());
-        assert_eq!(got, vec![seg(1, 2, 3, SegmentKind::Unrecovered), seg(6, 10, 11, SegmentKind::Unrecovered)]);
+        assert_eq!(
+            got,
+            vec![seg(1, 2, 3, SegmentKind::Unrecovered), seg(6, 10, 11, SegmentKind::Unrecovered)]
+        );
     }
 
     #[test]
@@ -212,10 +251,16 @@ mod tests {
     fn anomalies_at_the_first_and_the_last_policy_step() {
         // First step: p drops right after step 0; recovery at t=1 (three rises to t=4 <= 6).
         let p = [0.5, 0.4, 0.45, 0.5, 0.55, 0.6, 0.65];
-        assert_eq!(localise(&p, &flags(7, &[6..7]), &config()), vec![seg(0, 1, 6, SegmentKind::Recovered)]);
+        assert_eq!(
+            localise(&p, &flags(7, &[6..7]), &config()),
+            vec![seg(0, 1, 6, SegmentKind::Recovered)]
+        );
         // Last step: the only drop is into t_h itself (w = 1 = t_h - t): a single-step segment.
         let p = [0.1, 0.2, 0.3, 0.4, 0.5, 0.4];
-        assert_eq!(localise(&p, &flags(6, &[5..6]), &config()), vec![seg(4, 4, 5, SegmentKind::Unrecovered)]);
+        assert_eq!(
+            localise(&p, &flags(6, &[5..6]), &config()),
+            vec![seg(4, 4, 5, SegmentKind::Unrecovered)]
+        );
     }
 
     #[test]
@@ -224,10 +269,16 @@ mod tests {
         // t_h = 0: no policy step before it.
         assert!(localise(&p, &flags(4, &[0..2]), &config()).is_empty());
         // t_h = 1 with a drop 0 -> 1: anchor 0, t_r = 0.
-        assert_eq!(localise(&p, &flags(4, &[1..4]), &config()), vec![seg(0, 0, 1, SegmentKind::Unrecovered)]);
+        assert_eq!(
+            localise(&p, &flags(4, &[1..4]), &config()),
+            vec![seg(0, 0, 1, SegmentKind::Unrecovered)]
+        );
         // t_h = 1 without a drop: fallback [0, 0].
         let p = [0.1, 0.2, 0.3, 0.4];
-        assert_eq!(localise(&p, &flags(4, &[1..4]), &config()), vec![seg(0, 0, 1, SegmentKind::Fallback)]);
+        assert_eq!(
+            localise(&p, &flags(4, &[1..4]), &config()),
+            vec![seg(0, 0, 1, SegmentKind::Fallback)]
+        );
     }
 
     #[test]

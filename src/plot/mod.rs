@@ -40,9 +40,15 @@ pub fn drawing(e: impl std::fmt::Display) -> FigureError {
 }
 
 /// A `size` PNG at `path` with `caption` on top; `body` draws the rest.
-pub fn draw(path: &Path, size: (u32, u32), caption: &str, body: impl FnOnce(&Area) -> Result<(), FigureError>) -> Result<(), FigureError> {
+pub fn draw(
+    path: &Path,
+    size: (u32, u32),
+    caption: &str,
+    body: impl FnOnce(&Area) -> Result<(), FigureError>,
+) -> Result<(), FigureError> {
     let error = |detail: String| FigureError { path: path.display().to_string(), detail };
-    plotters::style::register_font("sans-serif", FontStyle::Normal, FONT).map_err(|_| error("the embedded font is invalid".into()))?;
+    plotters::style::register_font("sans-serif", FontStyle::Normal, FONT)
+        .map_err(|_| error("the embedded font is invalid".into()))?;
     let root = BitMapBackend::new(path, size).into_drawing_area();
     root.fill(&WHITE).map_err(|e| error(e.to_string()))?;
     let (title, rest) = root.split_vertically(40);
@@ -52,7 +58,10 @@ pub fn draw(path: &Path, size: (u32, u32), caption: &str, body: impl FnOnce(&Are
 }
 
 /// The series' legend in a framed, half-transparent box at `position`.
-pub fn legend<'a, 'b: 'a, CT>(chart: &mut ChartContext<'a, BitMapBackend<'b>, CT>, position: SeriesLabelPosition) -> Result<(), FigureError>
+pub fn legend<'a, 'b: 'a, CT>(
+    chart: &mut ChartContext<'a, BitMapBackend<'b>, CT>,
+    position: SeriesLabelPosition,
+) -> Result<(), FigureError>
 where
     CT: plotters::coord::CoordTranslate,
 {
@@ -69,7 +78,8 @@ where
 /// The y range that holds every band of `series`, padded by 5%; (0, 1) without any point.
 pub fn y_range(series: &[Series]) -> (f64, f64) {
     let values = series.iter().flat_map(|s| s.points.iter().flat_map(|q| [q.low, q.high]));
-    let (lo, hi) = values.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| (a.min(v), b.max(v)));
+    let (lo, hi) =
+        values.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| (a.min(v), b.max(v)));
     if !lo.is_finite() || !hi.is_finite() {
         return (0.0, 1.0);
     }
@@ -80,7 +90,11 @@ pub fn y_range(series: &[Series]) -> (f64, f64) {
 /// The legend's corner that the curves and bands cross least: each corner's box (the outer 35%
 /// of the width, 30% of the height) counts the points whose band overlaps it. Ties go to the
 /// upper right, then lower right, upper left, lower left.
-pub fn clearest_corner(series: &[Series], x_max: f64, (y_low, y_high): (f64, f64)) -> SeriesLabelPosition {
+pub fn clearest_corner(
+    series: &[Series],
+    x_max: f64,
+    (y_low, y_high): (f64, f64),
+) -> SeriesLabelPosition {
     let (box_w, box_h) = (0.35 * x_max, 0.30 * (y_high - y_low));
     let corners = [
         (SeriesLabelPosition::UpperRight, true, true),
@@ -91,13 +105,28 @@ pub fn clearest_corner(series: &[Series], x_max: f64, (y_low, y_high): (f64, f64
     let crossings = |right: bool, upper: bool| {
         let in_x = |x: f64| if right { x >= x_max - box_w } else { x <= box_w };
         let (from, to) = if upper { (y_high - box_h, y_high) } else { (y_low, y_low + box_h) };
-        series.iter().flat_map(|s| &s.points).filter(|p| in_x(p.x) && p.high >= from && p.low <= to).count()
+        series
+            .iter()
+            .flat_map(|s| &s.points)
+            .filter(|p| in_x(p.x) && p.high >= from && p.low <= to)
+            .count()
     };
-    corners.into_iter().min_by_key(|&(_, right, upper)| crossings(right, upper)).map(|(at, _, _)| at).expect("four corners")
+    corners
+        .into_iter()
+        .min_by_key(|&(_, right, upper)| crossings(right, upper))
+        .map(|(at, _, _)| at)
+        .expect("four corners")
 }
 
 /// One chart over env steps in [0, `x_max`] and `y`: a line and a band per series.
-pub fn panel(area: &Area, title: &str, y_desc: &str, (x_max, y): (f64, (f64, f64)), series: &[Series], legend_at: SeriesLabelPosition) -> Result<(), FigureError> {
+pub fn panel(
+    area: &Area,
+    title: &str,
+    y_desc: &str,
+    (x_max, y): (f64, (f64, f64)),
+    series: &[Series],
+    legend_at: SeriesLabelPosition,
+) -> Result<(), FigureError> {
     let mut chart = ChartBuilder::on(area)
         .caption(title, ("sans-serif", 17))
         .margin(14)
@@ -115,8 +144,15 @@ pub fn panel(area: &Area, title: &str, y_desc: &str, (x_max, y): (f64, (f64, f64
         .map_err(drawing)?;
     for s in series {
         let c = s.colour;
-        let band: Vec<(f64, f64)> = s.points.iter().map(|p| (p.x, p.high)).chain(s.points.iter().rev().map(|p| (p.x, p.low))).collect();
-        chart.draw_series(std::iter::once(Polygon::new(band, c.mix(0.18).filled()))).map_err(drawing)?;
+        let band: Vec<(f64, f64)> = s
+            .points
+            .iter()
+            .map(|p| (p.x, p.high))
+            .chain(s.points.iter().rev().map(|p| (p.x, p.low)))
+            .collect();
+        chart
+            .draw_series(std::iter::once(Polygon::new(band, c.mix(0.18).filled())))
+            .map_err(drawing)?;
         chart
             .draw_series(LineSeries::new(s.points.iter().map(|p| (p.x, p.mean)), c.stroke_width(2)))
             .map_err(drawing)?
@@ -131,7 +167,14 @@ mod tests {
     use super::*;
 
     fn series(points: &[(f64, f64)]) -> Series {
-        Series { label: "s".into(), colour: BLACK, points: points.iter().map(|&(x, y)| BandPoint { x, mean: y, low: y - 0.05, high: y + 0.05 }).collect() }
+        Series {
+            label: "s".into(),
+            colour: BLACK,
+            points: points
+                .iter()
+                .map(|&(x, y)| BandPoint { x, mean: y, low: y - 0.05, high: y + 0.05 })
+                .collect(),
+        }
     }
 
     #[test]
@@ -144,7 +187,8 @@ mod tests {
         let climbing = [(0.0, 0.0), (30.0, 0.2), (70.0, 0.9), (100.0, 1.0)];
         assert!(matches!(corner(&climbing), SeriesLabelPosition::LowerRight));
         // High on the right and low on the left: the upper left.
-        let crossing = [(0.0, 0.1), (20.0, 0.1), (70.0, 0.2), (80.0, 0.5), (100.0, 0.95), (90.0, 0.05)];
+        let crossing =
+            [(0.0, 0.1), (20.0, 0.1), (70.0, 0.2), (80.0, 0.5), (100.0, 0.95), (90.0, 0.05)];
         assert!(matches!(corner(&crossing), SeriesLabelPosition::UpperLeft));
     }
 }

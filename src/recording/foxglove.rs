@@ -22,11 +22,15 @@ pub const SCENE_TOPIC: &str = "/pact/scene";
 pub const LOG_TOPIC: &str = "/pact/log";
 
 /// (schema name, published JSON Schema) of each Foxglove type written.
-pub const FRAME_TRANSFORMS: (&str, &str) = ("foxglove.FrameTransforms", include_str!("../../assets/foxglove/FrameTransforms.json"));
-pub const POSE_IN_FRAME: (&str, &str) = ("foxglove.PoseInFrame", include_str!("../../assets/foxglove/PoseInFrame.json"));
-pub const SCENE_UPDATE: (&str, &str) = ("foxglove.SceneUpdate", include_str!("../../assets/foxglove/SceneUpdate.json"));
+pub const FRAME_TRANSFORMS: (&str, &str) =
+    ("foxglove.FrameTransforms", include_str!("../../assets/foxglove/FrameTransforms.json"));
+pub const POSE_IN_FRAME: (&str, &str) =
+    ("foxglove.PoseInFrame", include_str!("../../assets/foxglove/PoseInFrame.json"));
+pub const SCENE_UPDATE: (&str, &str) =
+    ("foxglove.SceneUpdate", include_str!("../../assets/foxglove/SceneUpdate.json"));
 pub const LOG: (&str, &str) = ("foxglove.Log", include_str!("../../assets/foxglove/Log.json"));
-pub const COMPRESSED_IMAGE: (&str, &str) = ("foxglove.CompressedImage", include_str!("../../assets/foxglove/CompressedImage.json"));
+pub const COMPRESSED_IMAGE: (&str, &str) =
+    ("foxglove.CompressedImage", include_str!("../../assets/foxglove/CompressedImage.json"));
 
 /// `foxglove.Log` levels.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -63,7 +67,11 @@ fn pose(pose: &Isometry3<f64>) -> Value {
 }
 
 /// Every body but the world, as a child of `world` at its world pose.
-pub fn frame_transforms(shapes: &BodyShapes, poses_in_world: &[Isometry3<f64>], time_ns: u64) -> Value {
+pub fn frame_transforms(
+    shapes: &BodyShapes,
+    poses_in_world: &[Isometry3<f64>],
+    time_ns: u64,
+) -> Value {
     let transforms: Vec<Value> = shapes
         .names
         .iter()
@@ -96,7 +104,9 @@ pub fn scene_update(shapes: &BodyShapes, time_ns: u64) -> Value {
         for geom in shapes.geoms.iter().filter(|g| g.body == body) {
             let [r, g, b, a] = geom.rgba.map(f64::from);
             let color = json!({ "r": r, "g": g, "b": b, "a": a });
-            let at = |offset_z_m: f64| pose(&(geom.pose_in_body * nalgebra::Translation3::new(0.0, 0.0, offset_z_m)));
+            let at = |offset_z_m: f64| {
+                pose(&(geom.pose_in_body * nalgebra::Translation3::new(0.0, 0.0, offset_z_m)))
+            };
             let size = |x: f64, y: f64, z: f64| json!({ "x": x, "y": y, "z": z });
             match geom.shape {
                 Shape::Box { half_extents_m: [x, y, z] } => cubes.push(json!({ "pose": at(0.0), "size": size(2.0 * x, 2.0 * y, 2.0 * z), "color": color })),
@@ -150,17 +160,33 @@ pub fn step_notes(steps: &[super::StepRecord]) -> Vec<StepNote> {
         let episode = step.episode;
         if step.takeover_start {
             let reason = step.takeover_reason.map_or_else(String::new, |r| format!(" ({r})"));
-            notes.push(StepNote { step: step.step, level: LogLevel::Info, message: format!("episode {episode}: takeover{reason}") });
+            notes.push(StepNote {
+                step: step.step,
+                level: LogLevel::Info,
+                message: format!("episode {episode}: takeover{reason}"),
+            });
         }
         if previous.is_some_and(|p| p.intervention) && !step.intervention {
-            notes.push(StepNote { step: step.step, level: LogLevel::Info, message: format!("episode {episode}: handback to the policy") });
+            notes.push(StepNote {
+                step: step.step,
+                level: LogLevel::Info,
+                message: format!("episode {episode}: handback to the policy"),
+            });
         }
         if step.workspace_clipped && !previous.is_some_and(|p| p.workspace_clipped) {
-            notes.push(StepNote { step: step.step, level: LogLevel::Warning, message: format!("episode {episode}: TCP target clipped to the workspace") });
+            notes.push(StepNote {
+                step: step.step,
+                level: LogLevel::Warning,
+                message: format!("episode {episode}: TCP target clipped to the workspace"),
+            });
         }
         if step.terminated || step.truncated {
             let how = if step.terminated { "success" } else { "horizon reached" };
-            notes.push(StepNote { step: step.step, level: LogLevel::Info, message: format!("episode {episode}: ended at step {} ({how})", step.step) });
+            notes.push(StepNote {
+                step: step.step,
+                level: LogLevel::Info,
+                message: format!("episode {episode}: ended at step {} ({how})", step.step),
+            });
         }
         previous = Some(step);
     }
@@ -174,16 +200,31 @@ mod tests {
     use nalgebra::{Translation3, UnitQuaternion, Vector3};
 
     fn shapes() -> BodyShapes {
-        let geom = |body, shape| Geom { body, name: "g".into(), shape, pose_in_body: Isometry3::identity(), rgba: [1.0, 0.5, 0.25, 1.0] };
+        let geom = |body, shape| Geom {
+            body,
+            name: "g".into(),
+            shape,
+            pose_in_body: Isometry3::identity(),
+            rgba: [1.0, 0.5, 0.25, 1.0],
+        };
         BodyShapes {
             names: vec!["world".into(), "link".into(), "bare".into()],
-            geoms: vec![geom(0, Shape::Box { half_extents_m: [0.5, 0.25, 0.02] }), geom(1, Shape::Capsule { radius_m: 0.04, half_length_m: 0.1 })],
+            geoms: vec![
+                geom(0, Shape::Box { half_extents_m: [0.5, 0.25, 0.02] }),
+                geom(1, Shape::Capsule { radius_m: 0.04, half_length_m: 0.1 }),
+            ],
             mjcf: None,
         }
     }
 
     /// A step with only the fields the notes read set.
-    fn step(t: u32, intervention: bool, takeover_start: bool, clipped: bool, last: bool) -> crate::recording::StepRecord {
+    fn step(
+        t: u32,
+        intervention: bool,
+        takeover_start: bool,
+        clipped: bool,
+        last: bool,
+    ) -> crate::recording::StepRecord {
         serde_json::from_value(json!({
             "episode": 4, "step": t, "state": [], "proprio": [], "policy_action": null, "executed_action": [],
             "intervention": intervention, "takeover_start": takeover_start,
@@ -204,14 +245,23 @@ mod tests {
             step(3, true, false, false, false),
             step(4, false, false, true, true),
         ];
-        let notes: Vec<(u32, LogLevel, String)> = step_notes(&steps).into_iter().map(|n| (n.step, n.level, n.message)).collect();
+        let notes: Vec<(u32, LogLevel, String)> =
+            step_notes(&steps).into_iter().map(|n| (n.step, n.level, n.message)).collect();
         assert_eq!(
             notes,
             [
-                (0, LogLevel::Warning, "episode 4: TCP target clipped to the workspace".to_string()),
+                (
+                    0,
+                    LogLevel::Warning,
+                    "episode 4: TCP target clipped to the workspace".to_string()
+                ),
                 (2, LogLevel::Info, "episode 4: takeover (stall)".to_string()),
                 (4, LogLevel::Info, "episode 4: handback to the policy".to_string()),
-                (4, LogLevel::Warning, "episode 4: TCP target clipped to the workspace".to_string()),
+                (
+                    4,
+                    LogLevel::Warning,
+                    "episode 4: TCP target clipped to the workspace".to_string()
+                ),
                 (4, LogLevel::Info, "episode 4: ended at step 4 (horizon reached)".to_string()),
             ]
         );
@@ -220,7 +270,11 @@ mod tests {
     #[test]
     fn transforms_skip_the_world_and_carry_each_pose() {
         let half_turn_z = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::PI);
-        let poses = [Isometry3::identity(), Isometry3::from_parts(Translation3::new(1.0, 2.0, 3.0), half_turn_z), Isometry3::identity()];
+        let poses = [
+            Isometry3::identity(),
+            Isometry3::from_parts(Translation3::new(1.0, 2.0, 3.0), half_turn_z),
+            Isometry3::identity(),
+        ];
         let message = frame_transforms(&shapes(), &poses, 2_500_000_001);
         let transforms = message["transforms"].as_array().unwrap();
         assert_eq!(transforms.len(), 2);
@@ -243,8 +297,16 @@ mod tests {
         let link = &entities[1];
         assert_eq!(link["frame_id"], "link");
         assert_eq!(link["cylinders"][0]["size"], json!({ "x": 0.08, "y": 0.08, "z": 0.2 }));
-        let ends: Vec<f64> = link["spheres"].as_array().unwrap().iter().map(|s| s["pose"]["position"]["z"].as_f64().unwrap()).collect();
+        let ends: Vec<f64> = link["spheres"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|s| s["pose"]["position"]["z"].as_f64().unwrap())
+            .collect();
         assert_eq!(ends, [-0.1, 0.1]);
-        assert_eq!(link["cylinders"][0]["color"], json!({ "r": 1.0, "g": 0.5, "b": 0.25, "a": 1.0 }));
+        assert_eq!(
+            link["cylinders"][0]["color"],
+            json!({ "r": 1.0, "g": 0.5, "b": 0.25, "a": 1.0 })
+        );
     }
 }

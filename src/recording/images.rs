@@ -46,8 +46,12 @@ pub fn decode_compressed_image(message: &[u8]) -> Result<(CameraName, Frame), St
         data: String,
         format: String,
     }
-    let message: Message = serde_json::from_slice(message).map_err(|e| format!("not a CompressedImage message: {e}"))?;
-    let camera = CameraName::ALL.into_iter().find(|c| c.as_str() == message.frame_id).ok_or_else(|| format!("unknown camera `{}`", message.frame_id))?;
+    let message: Message = serde_json::from_slice(message)
+        .map_err(|e| format!("not a CompressedImage message: {e}"))?;
+    let camera = CameraName::ALL
+        .into_iter()
+        .find(|c| c.as_str() == message.frame_id)
+        .ok_or_else(|| format!("unknown camera `{}`", message.frame_id))?;
     if message.format != "jpeg" {
         return Err(format!("image format `{}`, expected jpeg", message.format));
     }
@@ -56,8 +60,12 @@ pub fn decode_compressed_image(message: &[u8]) -> Result<(CameraName, Frame), St
 
 /// A frame from base64 JPEG bytes, as [`compressed_image`] and the actor link carry them.
 pub fn decode_jpeg_base64(data: &str) -> Result<Frame, String> {
-    let bytes = base64::engine::general_purpose::STANDARD.decode(data).map_err(|e| format!("image data is not base64: {e}"))?;
-    let image = image::load_from_memory_with_format(&bytes, image::ImageFormat::Jpeg).map_err(|e| format!("not a JPEG image: {e}"))?.into_rgb8();
+    let bytes = base64::engine::general_purpose::STANDARD
+        .decode(data)
+        .map_err(|e| format!("image data is not base64: {e}"))?;
+    let image = image::load_from_memory_with_format(&bytes, image::ImageFormat::Jpeg)
+        .map_err(|e| format!("not a JPEG image: {e}"))?
+        .into_rgb8();
     let (width, height) = image.dimensions();
     Frame::new(width, height, image.into_raw()).map_err(|e| e.to_string())
 }
@@ -91,7 +99,9 @@ mod tests {
     use super::*;
 
     fn gradient(width: u32, height: u32) -> Frame {
-        let rgb = (0..width * height).flat_map(|i| [(i % width * 255 / width) as u8, (i / width * 255 / height) as u8, 128]).collect();
+        let rgb = (0..width * height)
+            .flat_map(|i| [(i % width * 255 / width) as u8, (i / width * 255 / height) as u8, 128])
+            .collect();
         Frame::new(width, height, rgb).unwrap()
     }
 
@@ -100,10 +110,16 @@ mod tests {
         let frame = gradient(32, 24);
         let bytes = jpeg(&frame, 95);
         assert_eq!(&bytes[..2], &[0xFF, 0xD8], "JPEG start-of-image marker");
-        let decoded = image::load_from_memory_with_format(&bytes, image::ImageFormat::Jpeg).unwrap().to_rgb8();
+        let decoded = image::load_from_memory_with_format(&bytes, image::ImageFormat::Jpeg)
+            .unwrap()
+            .to_rgb8();
         assert_eq!((decoded.width(), decoded.height()), (32, 24));
-        let max_error = decoded.as_raw().iter().zip(&frame.rgb).map(|(a, b)| a.abs_diff(*b)).max().unwrap();
-        assert!(max_error <= 12, "quality 95 keeps a smooth gradient within a few levels, got {max_error}");
+        let max_error =
+            decoded.as_raw().iter().zip(&frame.rgb).map(|(a, b)| a.abs_diff(*b)).max().unwrap();
+        assert!(
+            max_error <= 12,
+            "quality 95 keeps a smooth gradient within a few levels, got {max_error}"
+        );
     }
 
     #[test]
@@ -120,10 +136,12 @@ mod tests {
     #[test]
     fn a_recorded_message_decodes_back_to_its_camera_and_frame() {
         let frame = gradient(32, 24);
-        let message = serde_json::to_vec(&compressed_image(CameraName::Wrist, &jpeg(&frame, 95), 0)).unwrap();
+        let message =
+            serde_json::to_vec(&compressed_image(CameraName::Wrist, &jpeg(&frame, 95), 0)).unwrap();
         let (camera, decoded) = decode_compressed_image(&message).unwrap();
         assert_eq!((camera, decoded.width, decoded.height), (CameraName::Wrist, 32, 24));
-        let max_error = decoded.rgb.iter().zip(&frame.rgb).map(|(a, b)| a.abs_diff(*b)).max().unwrap();
+        let max_error =
+            decoded.rgb.iter().zip(&frame.rgb).map(|(a, b)| a.abs_diff(*b)).max().unwrap();
         assert!(max_error <= 12, "{max_error}");
         // A bad camera, format or payload is named.
         let bad = |edit: &dyn Fn(&mut Value)| {

@@ -209,7 +209,9 @@ mod seed_as_string {
         }
         match Seed::deserialize(deserializer)? {
             Seed::Number(n) => Ok(n),
-            Seed::Text(s) => s.parse().map_err(|_| serde::de::Error::custom(format!("seed {s:?} is not a 64-bit unsigned integer"))),
+            Seed::Text(s) => s.parse().map_err(|_| {
+                serde::de::Error::custom(format!("seed {s:?} is not a 64-bit unsigned integer"))
+            }),
         }
     }
 }
@@ -281,6 +283,11 @@ mod tests {
         old["seed"] = serde_json::json!(42u64);
         assert_eq!(serde_json::from_value::<EpisodeSummary>(old.clone()).unwrap().seed, 42);
         old["seed"] = serde_json::json!("-1");
-        assert!(serde_json::from_value::<EpisodeSummary>(old).unwrap_err().to_string().contains("not a 64-bit unsigned integer"));
+        assert!(
+            serde_json::from_value::<EpisodeSummary>(old)
+                .unwrap_err()
+                .to_string()
+                .contains("not a 64-bit unsigned integer")
+        );
     }
 }

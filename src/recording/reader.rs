@@ -4,7 +4,9 @@ use std::path::{Path, PathBuf};
 use mcap::read::Options;
 
 use super::images::{self, CAMERA_TOPIC_PREFIX};
-use super::{EPISODE_TOPIC, EpisodeSummary, RUN_TOPIC, RecordingError, RunHeader, STEP_TOPIC, StepRecord};
+use super::{
+    EPISODE_TOPIC, EpisodeSummary, RUN_TOPIC, RecordingError, RunHeader, STEP_TOPIC, StepRecord,
+};
 use crate::camera::{CameraName, Frame};
 
 const MCAP_MAGIC: &[u8] = b"\x89MCAP0\r\n";
@@ -30,12 +32,17 @@ fn check_chunk_sizes(bytes: &[u8]) -> Result<(), String> {
     let mut pos = MCAP_MAGIC.len();
     while let (Some(&opcode), Some(len)) = (bytes.get(pos), u64_le(bytes, pos + 1)) {
         let start = pos + 9;
-        let Some(end) = usize::try_from(len).ok().and_then(|len| start.checked_add(len)).filter(|&end| end <= bytes.len()) else {
+        let Some(end) = usize::try_from(len)
+            .ok()
+            .and_then(|len| start.checked_add(len))
+            .filter(|&end| end <= bytes.len())
+        else {
             break;
         };
         let content = &bytes[start..end];
         if opcode == OP_CHUNK {
-            check_chunk(content).map_err(|problem| format!("the chunk at byte {pos}: {problem}"))?;
+            check_chunk(content)
+                .map_err(|problem| format!("the chunk at byte {pos}: {problem}"))?;
         }
         if opcode == OP_FOOTER {
             break;
@@ -51,7 +58,9 @@ fn check_chunk_sizes(bytes: &[u8]) -> Result<(), String> {
 /// record lengths of any size).
 fn check_chunk(content: &[u8]) -> Result<(), String> {
     use std::io::Read;
-    let (Some(uncompressed), Some(crc_bytes), Some(name_len)) = (u64_le(content, 16), content.get(24..28), content.get(28..32)) else {
+    let (Some(uncompressed), Some(crc_bytes), Some(name_len)) =
+        (u64_le(content, 16), content.get(24..28), content.get(28..32))
+    else {
         return Err("header cut short".into());
     };
     let crc = u32::from_le_bytes(crc_bytes.try_into().expect("4 bytes"));
@@ -61,9 +70,13 @@ fn check_chunk(content: &[u8]) -> Result<(), String> {
     let data = usize::try_from(compressed)
         .ok()
         .and_then(|n| content.get(40 + name_len..(40 + name_len).checked_add(n)?))
-        .ok_or_else(|| format!("claims {compressed} compressed bytes, more than the record holds"))?;
+        .ok_or_else(|| {
+            format!("claims {compressed} compressed bytes, more than the record holds")
+        })?;
     if uncompressed > compressed.max(1).saturating_mul(MAX_CHUNK_RATIO) {
-        return Err(format!("claims {uncompressed} bytes uncompressed from {compressed} compressed (a damaged size field)"));
+        return Err(format!(
+            "claims {uncompressed} bytes uncompressed from {compressed} compressed (a damaged size field)"
+        ));
     }
     let mut hasher = crc32fast::Hasher::new();
     let mut produced = 0u64;
@@ -82,7 +95,10 @@ fn check_chunk(content: &[u8]) -> Result<(), String> {
     };
     match name {
         b"" => feed(&mut &data[..])?,
-        b"zstd" => feed(&mut zstd::stream::read::Decoder::new(data).map_err(|e| format!("cannot decompress: {e}"))?)?,
+        b"zstd" => feed(
+            &mut zstd::stream::read::Decoder::new(data)
+                .map_err(|e| format!("cannot decompress: {e}"))?,
+        )?,
         // Other compressions are not built in; the mcap reader names them.
         _ => return Ok(()),
     }
@@ -132,12 +148,17 @@ pub fn read(path: &Path, recover: bool) -> Result<Recording, RecordingError> {
 /// after the end is not recorded). Steps recorded without frames (a camera-less run, or
 /// `vision.record_frames_every_steps` skipping them) have none. Decoding is per episode asked
 /// for, since a long run's every frame would not fit in memory.
-pub fn read_with_frames(path: &Path, recover: bool, frames_of: &[u64]) -> Result<Recording, RecordingError> {
+pub fn read_with_frames(
+    path: &Path,
+    recover: bool,
+    frames_of: &[u64],
+) -> Result<Recording, RecordingError> {
     read_inner(path, recover, frames_of)
 }
 
 fn read_inner(path: &Path, recover: bool, frames_of: &[u64]) -> Result<Recording, RecordingError> {
-    let bytes = std::fs::read(path).map_err(|source| RecordingError::Io { path: path.to_path_buf(), source })?;
+    let bytes = std::fs::read(path)
+        .map_err(|source| RecordingError::Io { path: path.to_path_buf(), source })?;
     if !bytes.starts_with(MCAP_MAGIC) {
         return Err(RecordingError::NotMcap { path: path.to_path_buf() });
     }
@@ -145,8 +166,11 @@ fn read_inner(path: &Path, recover: bool, frames_of: &[u64]) -> Result<Recording
     let corrupt = |detail: String| RecordingError::Corrupt { path: path.to_path_buf(), detail };
 
     check_chunk_sizes(&bytes).map_err(corrupt)?;
-    let stream = mcap::MessageStream::new_with_options(&bytes, Options::IgnoreEndMagic | Options::ValidateChunkCrcs)
-        .map_err(|e| corrupt(e.to_string()))?;
+    let stream = mcap::MessageStream::new_with_options(
+        &bytes,
+        Options::IgnoreEndMagic | Options::ValidateChunkCrcs,
+    )
+    .map_err(|e| corrupt(e.to_string()))?;
     let mut header: Option<RunHeader> = None;
     let mut episodes = Vec::new();
     let mut pending: BTreeMap<u64, Vec<StepRecord>> = BTreeMap::new();
@@ -161,11 +185,13 @@ fn read_inner(path: &Path, recover: bool, frames_of: &[u64]) -> Result<Recording
             Err(e) => return Err(corrupt(format!("record after message {index}: {e}"))),
         };
         let topic = message.channel.topic.as_str();
-        let parse_error = |e: serde_json::Error| corrupt(format!("message {index} on {topic}: {e}"));
+        let parse_error =
+            |e: serde_json::Error| corrupt(format!("message {index} on {topic}: {e}"));
         match topic {
             RUN_TOPIC => header = Some(serde_json::from_slice(&message.data).map_err(parse_error)?),
             STEP_TOPIC => {
-                let step: StepRecord = serde_json::from_slice(&message.data).map_err(parse_error)?;
+                let step: StepRecord =
+                    serde_json::from_slice(&message.data).map_err(parse_error)?;
                 let steps = pending.entry(step.episode).or_default();
                 if step.step as usize != steps.len() {
                     return Err(corrupt(format!(
@@ -179,12 +205,16 @@ fn read_inner(path: &Path, recover: bool, frames_of: &[u64]) -> Result<Recording
                 steps.push(step);
             }
             camera if camera.starts_with(CAMERA_TOPIC_PREFIX) => {
-                let Some(key) = last_step.filter(|(episode, _)| frames_of.contains(episode)) else { continue };
-                let (name, frame) = images::decode_compressed_image(&message.data).map_err(|e| corrupt(format!("message {index} on {topic}: {e}")))?;
+                let Some(key) = last_step.filter(|(episode, _)| frames_of.contains(episode)) else {
+                    continue;
+                };
+                let (name, frame) = images::decode_compressed_image(&message.data)
+                    .map_err(|e| corrupt(format!("message {index} on {topic}: {e}")))?;
                 frames.entry(key).or_default().push((name, frame));
             }
             EPISODE_TOPIC => {
-                let summary: EpisodeSummary = serde_json::from_slice(&message.data).map_err(parse_error)?;
+                let summary: EpisodeSummary =
+                    serde_json::from_slice(&message.data).map_err(parse_error)?;
                 let steps = pending.remove(&summary.episode).unwrap_or_default();
                 if steps.len() != summary.steps as usize {
                     return Err(corrupt(format!(
@@ -203,7 +233,11 @@ fn read_inner(path: &Path, recover: bool, frames_of: &[u64]) -> Result<Recording
             _ => {} // other channels (future additions) are not ours to check
         }
     }
-    let header = header.ok_or_else(|| corrupt(format!("no {RUN_TOPIC} header message: not a pact recording, or cut before its first record")))?;
+    let header = header.ok_or_else(|| {
+        corrupt(format!(
+            "no {RUN_TOPIC} header message: not a pact recording, or cut before its first record"
+        ))
+    })?;
     let dropped_steps: usize = pending.values().map(Vec::len).sum();
     if complete {
         if dropped_steps > 0 {
@@ -213,14 +247,26 @@ fn read_inner(path: &Path, recover: bool, frames_of: &[u64]) -> Result<Recording
     }
     let file_bytes = bytes.len() as u64;
     if !recover {
-        return Err(RecordingError::Truncated { path: path.to_path_buf(), file_bytes, complete_episodes: episodes.len() });
+        return Err(RecordingError::Truncated {
+            path: path.to_path_buf(),
+            file_bytes,
+            complete_episodes: episodes.len(),
+        });
     }
-    Ok(Recording { path: path.to_path_buf(), header, episodes, truncation: Some(Truncation { file_bytes, dropped_steps }) })
+    Ok(Recording {
+        path: path.to_path_buf(),
+        header,
+        episodes,
+        truncation: Some(Truncation { file_bytes, dropped_steps }),
+    })
 }
 
 /// Moves an episode's decoded frames into its steps (`frames`, and `next_frames` from the step
 /// after; the last step's own).
-fn attach_frames(steps: &mut [StepRecord], frames: &mut BTreeMap<(u64, u32), Vec<(CameraName, Frame)>>) {
+fn attach_frames(
+    steps: &mut [StepRecord],
+    frames: &mut BTreeMap<(u64, u32), Vec<(CameraName, Frame)>>,
+) {
     for step in steps.iter_mut() {
         if let Some(f) = frames.remove(&(step.episode, step.step)) {
             step.frames = f.into();

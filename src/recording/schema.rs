@@ -126,7 +126,8 @@ fn infer(value: &Value) -> Value {
             None => json!({ "type": "array" }),
         },
         Value::Object(fields) => {
-            let properties: serde_json::Map<String, Value> = fields.iter().map(|(k, v)| (k.clone(), infer(v))).collect();
+            let properties: serde_json::Map<String, Value> =
+                fields.iter().map(|(k, v)| (k.clone(), infer(v))).collect();
             json!({ "type": "object", "properties": properties })
         }
     }
@@ -140,7 +141,10 @@ mod tests {
     fn declared_metrics_fields_take_their_types_from_the_samples() {
         let schema = metrics_declared(&[
             ("update", json!({ "critic_loss": 0.0, "learner_steps": 3u64, "kind": "update" })),
-            ("progress", json!({ "success_rate_last20": 0.5, "learner_steps": 1u64, "eval": null, "segments": [{ "start": 1u64 }] })),
+            (
+                "progress",
+                json!({ "success_rate_last20": 0.5, "learner_steps": 1u64, "eval": null, "segments": [{ "start": 1u64 }] }),
+            ),
         ]);
         let p = &schema["properties"];
         assert_eq!(p["kind"]["enum"], json!(["update", "progress"]));

@@ -29,9 +29,18 @@ impl GifWriter {
         let file = super::create_file(path, overwrite)?;
         // Speed 10 of 1-30: the colour quantiser's default trade of quality for time.
         let mut encoder = GifEncoder::new_with_speed(BufWriter::new(file), 10);
-        encoder.set_repeat(Repeat::Infinite).map_err(|e| RecordingError::Write { path: path.to_path_buf(), detail: e.to_string() })?;
+        encoder.set_repeat(Repeat::Infinite).map_err(|e| RecordingError::Write {
+            path: path.to_path_buf(),
+            detail: e.to_string(),
+        })?;
         let period_ms = (1e3 / control_hz).round().max(10.0) as u32;
-        Ok(Self { path: path.to_path_buf(), encoder, delay: Delay::from_numer_denom_ms(period_ms, 1), size: None, frames: 0 })
+        Ok(Self {
+            path: path.to_path_buf(),
+            encoder,
+            delay: Delay::from_numer_denom_ms(period_ms, 1),
+            size: None,
+            frames: 0,
+        })
     }
 
     pub fn frames(&self) -> usize {
@@ -44,11 +53,20 @@ impl GifWriter {
         if *self.size.get_or_insert(size) != size {
             return Err(RecordingError::Write {
                 path: self.path.clone(),
-                detail: format!("frame of {} x {} in a {} x {} video", size.0, size.1, self.size.unwrap().0, self.size.unwrap().1),
+                detail: format!(
+                    "frame of {} x {} in a {} x {} video",
+                    size.0,
+                    size.1,
+                    self.size.unwrap().0,
+                    self.size.unwrap().1
+                ),
             });
         }
-        let rgba: Vec<u8> = frame.rgb.chunks_exact(3).flat_map(|p| [p[0], p[1], p[2], 255]).collect();
-        self.write(RgbaImage::from_raw(frame.width, frame.height, rgba).expect("a checked frame's size"))
+        let rgba: Vec<u8> =
+            frame.rgb.chunks_exact(3).flat_map(|p| [p[0], p[1], p[2], 255]).collect();
+        self.write(
+            RgbaImage::from_raw(frame.width, frame.height, rgba).expect("a checked frame's size"),
+        )
     }
 
     /// Marks the end of an episode with a few black frames.
@@ -62,9 +80,9 @@ impl GifWriter {
     }
 
     fn write(&mut self, image: RgbaImage) -> Result<(), RecordingError> {
-        self.encoder
-            .encode_frame(image::Frame::from_parts(image, 0, 0, self.delay))
-            .map_err(|e| RecordingError::Write { path: self.path.clone(), detail: e.to_string() })?;
+        self.encoder.encode_frame(image::Frame::from_parts(image, 0, 0, self.delay)).map_err(
+            |e| RecordingError::Write { path: self.path.clone(), detail: e.to_string() },
+        )?;
         self.frames += 1;
         Ok(())
     }
@@ -92,11 +110,17 @@ mod tests {
         gif.push(&red).unwrap();
         gif.push(&blue).unwrap();
         gif.end_episode().unwrap();
-        assert!(gif.push(&Frame::new(4, 4, vec![0; 48]).unwrap()).is_err(), "another size is refused");
+        assert!(
+            gif.push(&Frame::new(4, 4, vec![0; 48]).unwrap()).is_err(),
+            "another size is refused"
+        );
         assert_eq!(gif.frames(), 2 + GAP_FRAMES);
         gif.finish().unwrap();
 
-        let decoder = image::codecs::gif::GifDecoder::new(std::io::BufReader::new(File::open(&path).unwrap())).unwrap();
+        let decoder = image::codecs::gif::GifDecoder::new(std::io::BufReader::new(
+            File::open(&path).unwrap(),
+        ))
+        .unwrap();
         let frames = decoder.into_frames().collect_frames().unwrap();
         assert_eq!(frames.len(), 2 + GAP_FRAMES);
         assert_eq!(frames[0].delay().numer_denom_ms(), (100, 1), "10 Hz: 100 ms a frame");

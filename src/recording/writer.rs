@@ -7,7 +7,10 @@ use mcap::records::MessageHeader;
 
 use super::foxglove::{self, StepNote};
 use super::images::{self, FrameRecording};
-use super::{EPISODE_TOPIC, EpisodeSummary, METRICS_TOPIC, RUN_TOPIC, RecordingError, RunHeader, STEP_TOPIC, StepRecord, schema};
+use super::{
+    EPISODE_TOPIC, EpisodeSummary, METRICS_TOPIC, RUN_TOPIC, RecordingError, RunHeader, STEP_TOPIC,
+    StepRecord, schema,
+};
 
 /// Writes a recording, one whole episode at a time (see the module invariant).
 pub struct RecordingWriter {
@@ -41,20 +44,31 @@ struct SceneChannels {
 impl RecordingWriter {
     /// Creates `path` (refusing to replace an existing file unless `overwrite`) and writes the
     /// run header.
-    pub fn create(path: &Path, header: &RunHeader, overwrite: bool) -> Result<Self, RecordingError> {
+    pub fn create(
+        path: &Path,
+        header: &RunHeader,
+        overwrite: bool,
+    ) -> Result<Self, RecordingError> {
         let file = super::create_file(path, overwrite)?;
-        let mcap_error = |e: mcap::McapError| RecordingError::Write { path: path.to_path_buf(), detail: e.to_string() };
+        let mcap_error = |e: mcap::McapError| RecordingError::Write {
+            path: path.to_path_buf(),
+            detail: e.to_string(),
+        };
         let mut writer = mcap::WriteOptions::new()
             .compression(Some(mcap::Compression::Zstd))
             .profile("")
             .library(format!("pact {}", env!("CARGO_PKG_VERSION")))
             .create(BufWriter::new(file))
             .map_err(mcap_error)?;
-        let mut channel = |topic: &str, name: &str, schema: &str| add_json_channel(&mut writer, topic, name, schema).map_err(mcap_error);
+        let mut channel = |topic: &str, name: &str, schema: &str| {
+            add_json_channel(&mut writer, topic, name, schema).map_err(mcap_error)
+        };
         let run_channel = channel(RUN_TOPIC, "pact.RunHeader", &schema::run_header().to_string())?;
         let step_channel = channel(STEP_TOPIC, "pact.Step", &schema::step().to_string())?;
-        let episode_channel = channel(EPISODE_TOPIC, "pact.Episode", &schema::episode().to_string())?;
-        let tcp_channel = channel(foxglove::TCP_TOPIC, foxglove::POSE_IN_FRAME.0, foxglove::POSE_IN_FRAME.1)?;
+        let episode_channel =
+            channel(EPISODE_TOPIC, "pact.Episode", &schema::episode().to_string())?;
+        let tcp_channel =
+            channel(foxglove::TCP_TOPIC, foxglove::POSE_IN_FRAME.0, foxglove::POSE_IN_FRAME.1)?;
         let log_channel = channel(foxglove::LOG_TOPIC, foxglove::LOG.0, foxglove::LOG.1)?;
         let mut this = Self {
             path: path.to_path_buf(),
@@ -66,7 +80,9 @@ impl RecordingWriter {
             step_period_ns: (1e9 / header.control_hz).round() as u64,
             // Message times are the recording's start on the wall clock plus run time at the
             // control rate, so viewers (Foxglove) show when it was recorded, not 1970.
-            time_ns: std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64),
+            time_ns: std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map_or(0, |d| d.as_nanos() as u64),
             episodes_written: 0,
             frames: FrameRecording::default(),
             image_schema: None,
@@ -92,17 +108,25 @@ impl RecordingWriter {
     /// MJCF (a simulated task) and the arm's URDF are attached to the file. `None` or an empty
     /// scene (an env that cannot say) records the TCP and log channels only. Once set, later
     /// calls keep the first scene (one file, one env).
-    pub fn set_scene(&mut self, shapes: Option<std::sync::Arc<crate::env::bodies::BodyShapes>>) -> Result<(), RecordingError> {
+    pub fn set_scene(
+        &mut self,
+        shapes: Option<std::sync::Arc<crate::env::bodies::BodyShapes>>,
+    ) -> Result<(), RecordingError> {
         let Some(shapes) = shapes.filter(|s| !s.is_empty() && self.scene.is_none()) else {
             return Ok(());
         };
-        let (transforms, scene) = Self::add_scene(&mut self.writer, &shapes, self.time_ns).map_err(|e| self.error(e))?;
+        let (transforms, scene) =
+            Self::add_scene(&mut self.writer, &shapes, self.time_ns).map_err(|e| self.error(e))?;
         self.scene = Some(SceneChannels { shapes, transforms, scene });
         self.flush()
     }
 
     /// The attachments and the two scene channels of [`Self::set_scene`].
-    fn add_scene(writer: &mut mcap::Writer<BufWriter<File>>, shapes: &crate::env::bodies::BodyShapes, now_ns: u64) -> Result<(u16, u16), mcap::McapError> {
+    fn add_scene(
+        writer: &mut mcap::Writer<BufWriter<File>>,
+        shapes: &crate::env::bodies::BodyShapes,
+        now_ns: u64,
+    ) -> Result<(u16, u16), mcap::McapError> {
         let mut attach = |name: &str, data: &[u8]| {
             writer.attach(&mcap::Attachment {
                 log_time: now_ns,
@@ -132,18 +156,28 @@ impl RecordingWriter {
     }
 
     /// Writes an episode's steps and summary, then closes the chunk and flushes the file.
-    pub fn write_episode(&mut self, steps: &[StepRecord], summary: &EpisodeSummary) -> Result<(), RecordingError> {
+    pub fn write_episode(
+        &mut self,
+        steps: &[StepRecord],
+        summary: &EpisodeSummary,
+    ) -> Result<(), RecordingError> {
         self.write_episode_with_notes(steps, summary, &[])
     }
 
     /// [`Self::write_episode`], with `notes` on the log channel at their steps beside the lines
     /// the steps imply ([`foxglove::step_notes`]).
-    pub fn write_episode_with_notes(&mut self, steps: &[StepRecord], summary: &EpisodeSummary, notes: &[StepNote]) -> Result<(), RecordingError> {
+    pub fn write_episode_with_notes(
+        &mut self,
+        steps: &[StepRecord],
+        summary: &EpisodeSummary,
+        notes: &[StepNote],
+    ) -> Result<(), RecordingError> {
         if let Some(scene) = &self.scene {
             let message = foxglove::scene_update(&scene.shapes, self.time_ns);
             self.write_json(scene.scene, &message)?;
         }
-        let mut notes: Vec<StepNote> = foxglove::step_notes(steps).into_iter().chain(notes.iter().cloned()).collect();
+        let mut notes: Vec<StepNote> =
+            foxglove::step_notes(steps).into_iter().chain(notes.iter().cloned()).collect();
         notes.sort_by_key(|n| n.step);
         let mut notes = notes.into_iter().peekable();
         for step in steps {
@@ -152,7 +186,11 @@ impl RecordingWriter {
                 self.write_json(self.log_channel, &message)?;
             }
             self.write_json(self.step_channel, step)?;
-            let tcp = foxglove::pose_in_frame(crate::env::bodies::WORLD_FRAME, &step.tcp_in_base.isometry(), self.time_ns);
+            let tcp = foxglove::pose_in_frame(
+                crate::env::bodies::WORLD_FRAME,
+                &step.tcp_in_base.isometry(),
+                self.time_ns,
+            );
             self.write_json(self.tcp_channel, &tcp)?;
             if let (Some(scene), Some(poses)) = (&self.scene, &step.body_poses_in_world)
                 && poses.len() == scene.shapes.names.len()
@@ -163,7 +201,11 @@ impl RecordingWriter {
             if self.frames.records(step.step) {
                 for (camera, frame) in step.frames.iter() {
                     let channel = self.camera_channel(*camera)?;
-                    let message = images::compressed_image(*camera, &images::jpeg(frame, self.frames.jpeg_quality), self.time_ns);
+                    let message = images::compressed_image(
+                        *camera,
+                        &images::jpeg(frame, self.frames.jpeg_quality),
+                        self.time_ns,
+                    );
                     self.write_json(channel, &message)?;
                 }
             }
@@ -178,22 +220,34 @@ impl RecordingWriter {
     /// Declares the fields of the metrics records this file will carry, from one sample record
     /// of each kind, in the metrics channel's schema ([`schema::metrics_declared`]). Call it
     /// before the first metrics record: the channel's schema is fixed once a record uses it.
-    pub fn declare_metrics(&mut self, samples: &[(&str, serde_json::Value)]) -> Result<(), RecordingError> {
+    pub fn declare_metrics(
+        &mut self,
+        samples: &[(&str, serde_json::Value)],
+    ) -> Result<(), RecordingError> {
         if self.metrics_channel.is_some() {
-            return Err(RecordingError::Write { path: self.path.clone(), detail: "metrics declared after the first metrics record".into() });
+            return Err(RecordingError::Write {
+                path: self.path.clone(),
+                detail: "metrics declared after the first metrics record".into(),
+            });
         }
         self.add_metrics_channel(&schema::metrics_declared(samples)).map(|_| ())
     }
 
     fn add_metrics_channel(&mut self, schema: &serde_json::Value) -> Result<u16, RecordingError> {
-        let channel = add_json_channel(&mut self.writer, METRICS_TOPIC, "pact.Metrics", &schema.to_string()).map_err(|e| self.error(e))?;
+        let channel =
+            add_json_channel(&mut self.writer, METRICS_TOPIC, "pact.Metrics", &schema.to_string())
+                .map_err(|e| self.error(e))?;
         self.metrics_channel = Some(channel);
         Ok(channel)
     }
 
     /// Writes one metrics record (a JSON object; `kind` is added) at the current run time. It
     /// reaches the disk with the next episode.
-    pub fn write_metrics<T: serde::Serialize>(&mut self, kind: &str, record: &T) -> Result<(), RecordingError> {
+    pub fn write_metrics<T: serde::Serialize>(
+        &mut self,
+        kind: &str,
+        record: &T,
+    ) -> Result<(), RecordingError> {
         let mut value = serde_json::to_value(record).expect("metrics serialise");
         if let serde_json::Value::Object(map) = &mut value {
             map.insert("kind".into(), kind.into());
@@ -212,9 +266,18 @@ impl RecordingWriter {
         Ok(())
     }
 
-    fn write_json<T: serde::Serialize>(&mut self, channel_id: u16, value: &T) -> Result<(), RecordingError> {
+    fn write_json<T: serde::Serialize>(
+        &mut self,
+        channel_id: u16,
+        value: &T,
+    ) -> Result<(), RecordingError> {
         let data = serde_json::to_vec(value).expect("recording types always serialise");
-        let header = MessageHeader { channel_id, sequence: self.sequence, log_time: self.time_ns, publish_time: self.time_ns };
+        let header = MessageHeader {
+            channel_id,
+            sequence: self.sequence,
+            log_time: self.time_ns,
+            publish_time: self.time_ns,
+        };
         self.sequence = self.sequence.wrapping_add(1);
         self.writer.write_to_known_channel(&header, &data).map_err(|e| self.error(e))
     }
@@ -227,11 +290,17 @@ impl RecordingWriter {
             Some(id) => id,
             None => {
                 let (name, schema) = foxglove::COMPRESSED_IMAGE;
-                let id = self.writer.add_schema(name, "jsonschema", schema.as_bytes()).map_err(|e| self.error(e))?;
+                let id = self
+                    .writer
+                    .add_schema(name, "jsonschema", schema.as_bytes())
+                    .map_err(|e| self.error(e))?;
                 *self.image_schema.insert(id)
             }
         };
-        let channel = self.writer.add_channel(schema, &images::topic(camera), "json", &BTreeMap::new()).map_err(|e| self.error(e))?;
+        let channel = self
+            .writer
+            .add_channel(schema, &images::topic(camera), "json", &BTreeMap::new())
+            .map_err(|e| self.error(e))?;
         self.camera_channels.push((camera, channel));
         Ok(channel)
     }
@@ -246,7 +315,12 @@ impl RecordingWriter {
 }
 
 /// A JSON channel on `topic` with its own JSON Schema (`name`, `schema`).
-fn add_json_channel(writer: &mut mcap::Writer<BufWriter<File>>, topic: &str, name: &str, schema: &str) -> Result<u16, mcap::McapError> {
+fn add_json_channel(
+    writer: &mut mcap::Writer<BufWriter<File>>,
+    topic: &str,
+    name: &str,
+    schema: &str,
+) -> Result<u16, mcap::McapError> {
     let id = writer.add_schema(name, "jsonschema", schema.as_bytes())?;
     writer.add_channel(id, topic, "json", &BTreeMap::new())
 }

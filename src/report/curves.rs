@@ -10,8 +10,8 @@ use plotters::prelude::RGBColor;
 use serde_json::Value;
 
 use crate::config::Config;
-use crate::plot::{BandPoint, FigureError, Series, clearest_corner, draw, panel, y_range};
 use crate::pact::Algo;
+use crate::plot::{BandPoint, FigureError, Series, clearest_corner, draw, panel, y_range};
 use crate::report::figures::binned_band;
 
 /// Bins along env steps.
@@ -67,20 +67,30 @@ impl RunCurves {
     /// line that is not JSON is an error naming it.
     pub fn read(dir: &Path) -> Result<Self, CurvesError> {
         let path = dir.join("metrics.jsonl");
-        let text = std::fs::read_to_string(&path).map_err(|source| CurvesError::Io { path: path.clone(), source })?;
+        let text = std::fs::read_to_string(&path)
+            .map_err(|source| CurvesError::Io { path: path.clone(), source })?;
         let lines: Vec<&str> = text.lines().collect();
         let mut run = Self { dir: dir.to_path_buf(), ..Self::default() };
         for (i, line) in lines.iter().enumerate() {
             let row: Value = match serde_json::from_str(line) {
                 Ok(row) => row,
                 Err(_) if i + 1 == lines.len() && !text.ends_with('\n') => break,
-                Err(e) => return Err(CurvesError::Format { path, detail: format!("line {}: not JSON: {e}", i + 1) }),
+                Err(e) => {
+                    return Err(CurvesError::Format {
+                        path,
+                        detail: format!("line {}: not JSON: {e}", i + 1),
+                    });
+                }
             };
             let Some(env_steps) = row["env_steps"].as_u64() else { continue };
             match row["kind"].as_str() {
-                Some("eval_curve") => run.evals.extend(row["success_rate"].as_f64().map(|s| (env_steps, s))),
+                Some("eval_curve") => {
+                    run.evals.extend(row["success_rate"].as_f64().map(|s| (env_steps, s)))
+                }
                 Some("episode") => {
-                    if let (Some(steps), Some(operator)) = (row["steps"].as_u64(), row["intervention_steps"].as_u64()) {
+                    if let (Some(steps), Some(operator)) =
+                        (row["steps"].as_u64(), row["intervention_steps"].as_u64())
+                    {
                         run.episodes.push((env_steps, steps as u32, operator as u32));
                     }
                 }
@@ -94,7 +104,9 @@ impl RunCurves {
     /// The largest env-step count in the run's rows.
     pub fn env_steps(&self) -> u64 {
         let last = |xs: &mut dyn Iterator<Item = u64>| xs.max().unwrap_or(0);
-        last(&mut self.evals.iter().map(|e| e.0)).max(last(&mut self.episodes.iter().map(|e| e.0))).max(last(&mut self.updates.iter().map(|u| u.0)))
+        last(&mut self.evals.iter().map(|e| e.0))
+            .max(last(&mut self.episodes.iter().map(|e| e.0)))
+            .max(last(&mut self.updates.iter().map(|u| u.0)))
     }
 
     /// `metric` over env steps (from, to]; `None` where the run has nothing there.
@@ -102,11 +114,20 @@ impl RunCurves {
         match metric {
             Metric::SuccessRate => self.evals.iter().take_while(|e| e.0 <= to).last().map(|e| e.1),
             Metric::InterventionRate => {
-                let (steps, operator) = self.episodes.iter().filter(|e| e.0 > from && e.0 <= to).fold((0u64, 0u64), |(s, o), e| (s + u64::from(e.1), o + u64::from(e.2)));
+                let (steps, operator) = self
+                    .episodes
+                    .iter()
+                    .filter(|e| e.0 > from && e.0 <= to)
+                    .fold((0u64, 0u64), |(s, o), e| (s + u64::from(e.1), o + u64::from(e.2)));
                 (steps > 0).then(|| operator as f64 / steps as f64)
             }
             Metric::Update(field) => {
-                let values: Vec<f64> = self.updates.iter().filter(|u| u.0 > from && u.0 <= to).filter_map(|u| leaf(&u.1, field)).collect();
+                let values: Vec<f64> = self
+                    .updates
+                    .iter()
+                    .filter(|u| u.0 > from && u.0 <= to)
+                    .filter_map(|u| leaf(&u.1, field))
+                    .collect();
                 crate::report::stats::mean(&values)
             }
         }
@@ -116,7 +137,9 @@ impl RunCurves {
 /// A row's number `field`: top level, or (rows written before the metrics were flattened)
 /// in one of the update's parts.
 fn leaf(row: &Value, field: &str) -> Option<f64> {
-    let nested = ["critic", "actor", "temperature", "grasp"].iter().find_map(|part| row.get(part)?.get(field));
+    let nested = ["critic", "actor", "temperature", "grasp"]
+        .iter()
+        .find_map(|part| row.get(part)?.get(field));
     row.get(field).or(nested).and_then(Value::as_f64).filter(|x| x.is_finite())
 }
 
@@ -134,8 +157,10 @@ pub fn configurations(dirs: &[PathBuf]) -> Result<Vec<Configuration>, CurvesErro
     let mut groups: Vec<(String, String, Vec<RunCurves>)> = Vec::new();
     for dir in dirs {
         let path = dir.join("config.toml");
-        let text = std::fs::read_to_string(&path).map_err(|source| CurvesError::Io { path: path.clone(), source })?;
-        let config = Config::from_toml_str(&text, &path.display().to_string()).map_err(|e| CurvesError::Format { path: path.clone(), detail: e.to_string() })?;
+        let text = std::fs::read_to_string(&path)
+            .map_err(|source| CurvesError::Io { path: path.clone(), source })?;
+        let config = Config::from_toml_str(&text, &path.display().to_string())
+            .map_err(|e| CurvesError::Format { path: path.clone(), detail: e.to_string() })?;
         let mut table = toml::Table::try_from(&config).expect("Config always serialises");
         table.remove("seed");
         let key = table.to_string();
@@ -158,7 +183,10 @@ pub fn configurations(dirs: &[PathBuf]) -> Result<Vec<Configuration>, CurvesErro
             *n += 1;
             let label = if counts[&label] > 1 { format!("{label} (config {n})") } else { label };
             let seeds = runs.len();
-            Configuration { label: format!("{label}, {seeds} {}", if seeds == 1 { "run" } else { "seeds" }), runs }
+            Configuration {
+                label: format!("{label}, {seeds} {}", if seeds == 1 { "run" } else { "seeds" }),
+                runs,
+            }
         })
         .collect())
 }
@@ -166,7 +194,9 @@ pub fn configurations(dirs: &[PathBuf]) -> Result<Vec<Configuration>, CurvesErro
 /// `metric` of a configuration in `BINS` even bins of [0, x_max]: the mean over its runs that
 /// got that far, with a 95% bootstrap interval (a single run: the run itself).
 pub fn banded(configuration: &Configuration, metric: Metric, x_max: u64) -> Vec<BandPoint> {
-    binned_band(&configuration.runs, BINS, x_max, |r, from, to| if r.env_steps() > from { r.value_in(metric, from, to) } else { None })
+    binned_band(&configuration.runs, BINS, x_max, |r, from, to| {
+        if r.env_steps() > from { r.value_in(metric, from, to) } else { None }
+    })
 }
 
 /// Distinct colours, in order of configuration.
@@ -183,15 +213,28 @@ const PALETTE: [RGBColor; 8] = [
 
 /// Draws every panel of [`PANELS`] for `configurations` into `path` (PNG).
 pub fn plot(path: &Path, configurations: &[Configuration]) -> Result<(), CurvesError> {
-    let x_max = configurations.iter().flat_map(|c| c.runs.iter().map(RunCurves::env_steps)).max().unwrap_or(0).max(1);
-    let band = if configurations.iter().any(|c| c.runs.len() > 1) { ", mean and 95% interval over seeds" } else { "" };
+    let x_max = configurations
+        .iter()
+        .flat_map(|c| c.runs.iter().map(RunCurves::env_steps))
+        .max()
+        .unwrap_or(0)
+        .max(1);
+    let band = if configurations.iter().any(|c| c.runs.len() > 1) {
+        ", mean and 95% interval over seeds"
+    } else {
+        ""
+    };
     draw(path, (1800, 900), &format!("learning curves over env steps{band}"), |root| {
         let areas = root.split_evenly((2, 4));
         for (area, (title, y_desc, metric)) in areas.iter().zip(PANELS) {
             let series: Vec<Series> = configurations
                 .iter()
                 .enumerate()
-                .map(|(i, c)| Series { label: c.label.clone(), colour: PALETTE[i % PALETTE.len()], points: banded(c, metric, x_max) })
+                .map(|(i, c)| Series {
+                    label: c.label.clone(),
+                    colour: PALETTE[i % PALETTE.len()],
+                    points: banded(c, metric, x_max),
+                })
                 .filter(|s| !s.points.is_empty())
                 .collect();
             let y = match metric {
@@ -199,7 +242,14 @@ pub fn plot(path: &Path, configurations: &[Configuration]) -> Result<(), CurvesE
                 Metric::Update(_) => y_range(&series),
             };
             // The legend where the lines and bands are not.
-            panel(area, title, y_desc, (x_max as f64, y), &series, clearest_corner(&series, x_max as f64, y))?;
+            panel(
+                area,
+                title,
+                y_desc,
+                (x_max as f64, y),
+                &series,
+                clearest_corner(&series, x_max as f64, y),
+            )?;
         }
         Ok(())
     })?;
@@ -212,7 +262,11 @@ mod tests {
 
     fn write_run(dir: &Path, seed: u64, algo_toml: &str, rows: &[Value]) {
         std::fs::create_dir_all(dir).unwrap();
-        std::fs::write(dir.join("config.toml"), format!("task = \"press\"\nseed = {seed}\n{algo_toml}")).unwrap();
+        std::fs::write(
+            dir.join("config.toml"),
+            format!("task = \"press\"\nseed = {seed}\n{algo_toml}"),
+        )
+        .unwrap();
         let text: String = rows.iter().map(|r| format!("{r}\n")).collect();
         std::fs::write(dir.join("metrics.jsonl"), text).unwrap();
     }
@@ -234,9 +288,17 @@ mod tests {
         let (a, b, c) = (dir.path().join("a"), dir.path().join("b"), dir.path().join("c"));
         write_run(&a, 0, "", &rows(0.5, 1.0));
         write_run(&b, 1, "", &rows(1.0, 3.0));
-        write_run(&c, 0, "[pact]\ncritic_correction = false\npreference_loss = false\n", &rows(0.0, 0.0));
+        write_run(
+            &c,
+            0,
+            "[pact]\ncritic_correction = false\npreference_loss = false\n",
+            &rows(0.0, 0.0),
+        );
         let groups = configurations(&[a, b, c]).unwrap();
-        assert_eq!(groups.iter().map(|g| (g.label.as_str(), g.runs.len())).collect::<Vec<_>>(), [("press pact, 2 seeds", 2), ("press hil-serl, 1 run", 1)]);
+        assert_eq!(
+            groups.iter().map(|g| (g.label.as_str(), g.runs.len())).collect::<Vec<_>>(),
+            [("press pact, 2 seeds", 2), ("press hil-serl, 1 run", 1)]
+        );
         let run = &groups[0].runs[0];
         assert_eq!(run.env_steps(), 200);
         // Bins of 5 env steps over [0, 200]: the update at 50 falls in (45, 50].

@@ -8,9 +8,11 @@ use plotters::prelude::*;
 
 use super::runs::{Run, operator_share};
 use super::stats::bootstrap_mean;
-pub use crate::plot::FigureError;
-use crate::plot::{Area, BandPoint, Series, clearest_corner, draw, drawing, legend, panel, y_range};
 use crate::pact::Algo;
+pub use crate::plot::FigureError;
+use crate::plot::{
+    Area, BandPoint, Series, clearest_corner, draw, drawing, legend, panel, y_range,
+};
 
 /// Points along each curve.
 pub const CURVE_BINS: usize = 20;
@@ -34,19 +36,33 @@ fn series(algo: Algo, points: Vec<BandPoint>) -> Series {
 /// `value(run, bin start, bin end)` over `runs` in `bins` even bins of [0, x_max]: per bin, the
 /// mean over the runs that have a value there with its 95% bootstrap interval (one run: the
 /// run itself), at the bin's end. `pact report` and `pact plot` both draw these.
-pub fn binned_band<R>(runs: &[R], bins: usize, x_max: u64, value: impl Fn(&R, u64, u64) -> Option<f64>) -> Vec<BandPoint> {
+pub fn binned_band<R>(
+    runs: &[R],
+    bins: usize,
+    x_max: u64,
+    value: impl Fn(&R, u64, u64) -> Option<f64>,
+) -> Vec<BandPoint> {
     let width = x_max.div_ceil(bins as u64).max(1);
     (1..=bins as u64)
         .filter_map(|i| {
             let (from, to) = ((i - 1) * width, i * width);
             let values: Vec<f64> = runs.iter().filter_map(|r| value(r, from, to)).collect();
-            bootstrap_mean(&values).map(|e| BandPoint { x: to as f64, mean: e.mean, low: e.low, high: e.high })
+            bootstrap_mean(&values).map(|e| BandPoint {
+                x: to as f64,
+                mean: e.mean,
+                low: e.low,
+                high: e.high,
+            })
         })
         .collect()
 }
 
 /// [`binned_band`] of report runs at `CURVE_BINS` bins of [0, budget].
-fn banded(runs: &[&Run], budget: u64, value: impl Fn(&Run, u64, u64) -> Option<f64>) -> Vec<BandPoint> {
+fn banded(
+    runs: &[&Run],
+    budget: u64,
+    value: impl Fn(&Run, u64, u64) -> Option<f64>,
+) -> Vec<BandPoint> {
     binned_band(runs, CURVE_BINS, budget, |r, from, to| value(r, from, to))
 }
 
@@ -68,31 +84,65 @@ fn target_in(run: &Run, from: u64, to: u64, segments: bool) -> Option<f64> {
 }
 
 /// `curves-<task>.png`: success (left) and intervention rate (right) over env steps.
-pub fn learning_curves(path: &Path, task: &str, runs: &[Run], algos: &[Algo], budget: u64) -> Result<(), FigureError> {
+pub fn learning_curves(
+    path: &Path,
+    task: &str,
+    runs: &[Run],
+    algos: &[Algo],
+    budget: u64,
+) -> Result<(), FigureError> {
     type Value = Box<dyn Fn(&Run, u64, u64) -> Option<f64>>;
     let panels: [(&str, &str, Value); 2] = [
-        ("success rate (periodic evaluation on held-out seeds)", "success rate", Box::new(|r: &Run, _, to| Some(r.success_at(to)))),
-        ("intervention rate (operator steps / steps, per bin)", "intervention rate", Box::new(intervention_in)),
+        (
+            "success rate (periodic evaluation on held-out seeds)",
+            "success rate",
+            Box::new(|r: &Run, _, to| Some(r.success_at(to))),
+        ),
+        (
+            "intervention rate (operator steps / steps, per bin)",
+            "intervention rate",
+            Box::new(intervention_in),
+        ),
     ];
-    draw(path, (1400, 560), &format!("{task}: training dynamics, mean and 95% interval over seeds"), |root| {
-        let areas = root.split_evenly((1, 2));
-        for (area, (title, y_desc, value)) in areas.iter().zip(panels.iter()) {
-            let series: Vec<Series> = algos
-                .iter()
-                .map(|&algo| series(algo, banded(&runs.iter().filter(|r| r.algo == algo).collect::<Vec<_>>(), budget, value)))
-                .filter(|s| !s.points.is_empty())
-                .collect();
-            // The legend where the curves are not (success may rise anywhere, or stay low).
-            let legend = clearest_corner(&series, budget as f64, (0.0, 1.0));
-            panel(area, title, y_desc, (budget as f64, (0.0, 1.0)), &series, legend)?;
-        }
-        Ok(())
-    })
+    draw(
+        path,
+        (1400, 560),
+        &format!("{task}: training dynamics, mean and 95% interval over seeds"),
+        |root| {
+            let areas = root.split_evenly((1, 2));
+            for (area, (title, y_desc, value)) in areas.iter().zip(panels.iter()) {
+                let series: Vec<Series> = algos
+                    .iter()
+                    .map(|&algo| {
+                        series(
+                            algo,
+                            banded(
+                                &runs.iter().filter(|r| r.algo == algo).collect::<Vec<_>>(),
+                                budget,
+                                value,
+                            ),
+                        )
+                    })
+                    .filter(|s| !s.points.is_empty())
+                    .collect();
+                // The legend where the curves are not (success may rise anywhere, or stay low).
+                let legend = clearest_corner(&series, budget as f64, (0.0, 1.0));
+                panel(area, title, y_desc, (budget as f64, (0.0, 1.0)), &series, legend)?;
+            }
+            Ok(())
+        },
+    )
 }
 
 /// `target-q-<task>.png`: the critics' mean Bellman target over training, all rows (left) and
 /// rows in detected segments (right), per algorithm.
-pub fn target_q(path: &Path, task: &str, runs: &[Run], algos: &[Algo], budget: u64) -> Result<(), FigureError> {
+pub fn target_q(
+    path: &Path,
+    task: &str,
+    runs: &[Run],
+    algos: &[Algo],
+    budget: u64,
+) -> Result<(), FigureError> {
     let series_of = |segments: bool| -> Vec<Series> {
         algos
             .iter()
@@ -104,12 +154,31 @@ pub fn target_q(path: &Path, task: &str, runs: &[Run], algos: &[Algo], budget: u
             .collect()
     };
     let (all, on_segments) = (series_of(false), series_of(true));
-    draw(path, (1400, 560), &format!("{task}: critic Bellman targets over training, mean and 95% interval over seeds"), |root| {
-        let areas = root.split_evenly((1, 2));
-        let (x_max, y_all, y_segments) = (budget as f64, y_range(&all), y_range(&on_segments));
-        panel(&areas[0], "mean target y over each batch", "target Q", (x_max, y_all), &all, clearest_corner(&all, x_max, y_all))?;
-        panel(&areas[1], "mean uncorrected target on detected-segment rows", "target Q", (x_max, y_segments), &on_segments, clearest_corner(&on_segments, x_max, y_segments))
-    })
+    draw(
+        path,
+        (1400, 560),
+        &format!("{task}: critic Bellman targets over training, mean and 95% interval over seeds"),
+        |root| {
+            let areas = root.split_evenly((1, 2));
+            let (x_max, y_all, y_segments) = (budget as f64, y_range(&all), y_range(&on_segments));
+            panel(
+                &areas[0],
+                "mean target y over each batch",
+                "target Q",
+                (x_max, y_all),
+                &all,
+                clearest_corner(&all, x_max, y_all),
+            )?;
+            panel(
+                &areas[1],
+                "mean uncorrected target on detected-segment rows",
+                "target Q",
+                (x_max, y_segments),
+                &on_segments,
+                clearest_corner(&on_segments, x_max, y_segments),
+            )
+        },
+    )
 }
 
 /// One intervention-containing successful training episode, as the case-study figure shows it.
@@ -153,27 +222,47 @@ const SEGMENT: RGBColor = RGBColor(230, 120, 20);
 /// steps and the detected segments shaded. Bottom: PACT's episode as a TCP path in 3D with its
 /// segments in orange and the operator's steps in blue, and its predicted progress.
 pub fn case_study(path: &Path, task: &str, cases: &[CaseEpisode]) -> Result<(), FigureError> {
-    draw(path, (1400, 1000), &format!("{task}: case study, one successful training episode with takeovers per algorithm (late in each run)"), |root| {
-        let (top, bottom) = root.split_vertically(480);
-        let top_areas = top.split_evenly((1, cases.len().max(1)));
-        for (area, case) in top_areas.iter().zip(cases) {
-            q_panel(area, case)?;
-        }
-        if let Some(case) = cases.iter().find(|c| c.algo == Algo::Pact).or(cases.first()) {
-            let bottom_areas = bottom.split_evenly((1, 2));
-            path_panel(&bottom_areas[0], case)?;
-            if let Some(progress) = &case.progress {
-                progress_panel(&bottom_areas[1], case, progress)?;
+    draw(
+        path,
+        (1400, 1000),
+        &format!(
+            "{task}: case study, one successful training episode with takeovers per algorithm (late in each run)"
+        ),
+        |root| {
+            let (top, bottom) = root.split_vertically(480);
+            let top_areas = top.split_evenly((1, cases.len().max(1)));
+            for (area, case) in top_areas.iter().zip(cases) {
+                q_panel(area, case)?;
             }
-        }
-        Ok(())
-    })
+            if let Some(case) = cases.iter().find(|c| c.algo == Algo::Pact).or(cases.first()) {
+                let bottom_areas = bottom.split_evenly((1, 2));
+                path_panel(&bottom_areas[0], case)?;
+                if let Some(progress) = &case.progress {
+                    progress_panel(&bottom_areas[1], case, progress)?;
+                }
+            }
+            Ok(())
+        },
+    )
 }
 
-fn shade<DB: DrawingBackend>(case: &CaseEpisode, y: (f64, f64), chart: &mut ChartContext<DB, Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>>) -> Result<(), FigureError> {
-    let span = |(a, b): (f64, f64), c: RGBColor| Rectangle::new([(a - 0.5, y.0), (b - 0.5, y.1)], c.mix(0.22).filled());
+fn shade<DB: DrawingBackend>(
+    case: &CaseEpisode,
+    y: (f64, f64),
+    chart: &mut ChartContext<
+        DB,
+        Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
+    >,
+) -> Result<(), FigureError> {
+    let span = |(a, b): (f64, f64), c: RGBColor| {
+        Rectangle::new([(a - 0.5, y.0), (b - 0.5, y.1)], c.mix(0.22).filled())
+    };
     chart
-        .draw_series(runs_of(&case.intervening).into_iter().map(|(a, b)| span((a as f64, b as f64), OPERATOR)))
+        .draw_series(
+            runs_of(&case.intervening)
+                .into_iter()
+                .map(|(a, b)| span((a as f64, b as f64), OPERATOR)),
+        )
         .map_err(drawing)?
         .label("operator in control")
         .legend(|(x, y)| Rectangle::new([(x, y - 6), (x + 16, y + 6)], OPERATOR.mix(0.4).filled()));
@@ -187,26 +276,48 @@ fn shade<DB: DrawingBackend>(case: &CaseEpisode, y: (f64, f64), chart: &mut Char
 
 fn q_panel(area: &Area, case: &CaseEpisode) -> Result<(), FigureError> {
     let values = case.q.iter().chain(&case.returns);
-    let (lo, hi) = values.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| (a.min(*v), b.max(*v)));
+    let (lo, hi) =
+        values.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| (a.min(*v), b.max(*v)));
     let pad = 0.05 * (hi - lo).max(1e-3);
     let y = (lo.min(0.0) - pad, hi + pad);
     let mut chart = ChartBuilder::on(area)
-        .caption(format!("{} (seed {}, episode {}): Q against the MC return", case.algo, case.seed, case.episode), ("sans-serif", 17))
+        .caption(
+            format!(
+                "{} (seed {}, episode {}): Q against the MC return",
+                case.algo, case.seed, case.episode
+            ),
+            ("sans-serif", 17),
+        )
         .margin(14)
         .x_label_area_size(40)
         .y_label_area_size(56)
         .build_cartesian_2d(-0.5f64..case.q.len().max(2) as f64 - 0.5, y.0..y.1)
         .map_err(drawing)?;
-    chart.configure_mesh().x_desc("step t").y_desc("value").x_label_formatter(&|x| format!("{x:.0}")).label_style(("sans-serif", 14)).draw().map_err(drawing)?;
+    chart
+        .configure_mesh()
+        .x_desc("step t")
+        .y_desc("value")
+        .x_label_formatter(&|x| format!("{x:.0}"))
+        .label_style(("sans-serif", 14))
+        .draw()
+        .map_err(drawing)?;
     shade(case, y, &mut chart)?;
     let q_colour = colour(case.algo);
     chart
-        .draw_series(LineSeries::new(case.q.iter().enumerate().map(|(t, v)| (t as f64, *v)), q_colour.stroke_width(2)))
+        .draw_series(LineSeries::new(
+            case.q.iter().enumerate().map(|(t, v)| (t as f64, *v)),
+            q_colour.stroke_width(2),
+        ))
         .map_err(drawing)?
         .label("Q(s_t, a_t), critic ensemble mean")
-        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], q_colour.stroke_width(2)));
+        .legend(move |(x, y)| {
+            PathElement::new(vec![(x, y), (x + 16, y)], q_colour.stroke_width(2))
+        });
     chart
-        .draw_series(LineSeries::new(case.returns.iter().enumerate().map(|(t, v)| (t as f64, *v)), BLACK.stroke_width(2)))
+        .draw_series(LineSeries::new(
+            case.returns.iter().enumerate().map(|(t, v)| (t as f64, *v)),
+            BLACK.stroke_width(2),
+        ))
         .map_err(drawing)?
         .label("Monte Carlo return G_t")
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], BLACK.stroke_width(2)));
@@ -216,12 +327,21 @@ fn q_panel(area: &Area, case: &CaseEpisode) -> Result<(), FigureError> {
 
 fn path_panel(area: &Area, case: &CaseEpisode) -> Result<(), FigureError> {
     let range = |axis: usize| {
-        let (lo, hi) = case.positions.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p[axis]), b.max(p[axis])));
+        let (lo, hi) = case
+            .positions
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p[axis]), b.max(p[axis])));
         let pad = 0.05 * (hi - lo).max(1e-3);
         (lo - pad)..(hi + pad)
     };
     let mut chart = ChartBuilder::on(area)
-        .caption(format!("{} episode {}: TCP path, base frame, m (x across, z up, y into the page)", case.algo, case.episode), ("sans-serif", 17))
+        .caption(
+            format!(
+                "{} episode {}: TCP path, base frame, m (x across, z up, y into the page)",
+                case.algo, case.episode
+            ),
+            ("sans-serif", 17),
+        )
         .margin(14)
         .build_cartesian_3d(range(0), range(2), range(1))
         .map_err(drawing)?;
@@ -237,11 +357,28 @@ fn path_panel(area: &Area, case: &CaseEpisode) -> Result<(), FigureError> {
         (p[0], p[2], p[1])
     };
     let in_segment = |t: usize| case.segments.iter().any(|&(a, r)| (a..=r).contains(&t));
-    let colour_of = |t: usize| if case.intervening[t] { OPERATOR } else if in_segment(t) { SEGMENT } else { RGBColor(120, 120, 120) };
+    let colour_of = |t: usize| {
+        if case.intervening[t] {
+            OPERATOR
+        } else if in_segment(t) {
+            SEGMENT
+        } else {
+            RGBColor(120, 120, 120)
+        }
+    };
     for t in 1..case.positions.len() {
-        chart.draw_series(std::iter::once(PathElement::new(vec![point(t - 1), point(t)], colour_of(t - 1).stroke_width(3)))).map_err(drawing)?;
+        chart
+            .draw_series(std::iter::once(PathElement::new(
+                vec![point(t - 1), point(t)],
+                colour_of(t - 1).stroke_width(3),
+            )))
+            .map_err(drawing)?;
     }
-    let labels = [("policy", RGBColor(120, 120, 120)), ("detected segment", SEGMENT), ("operator", OPERATOR)];
+    let labels = [
+        ("policy", RGBColor(120, 120, 120)),
+        ("detected segment", SEGMENT),
+        ("operator", OPERATOR),
+    ];
     for (label, c) in labels {
         chart
             .draw_series(std::iter::empty::<PathElement<(f64, f64, f64)>>())
@@ -255,16 +392,29 @@ fn path_panel(area: &Area, case: &CaseEpisode) -> Result<(), FigureError> {
 fn progress_panel(area: &Area, case: &CaseEpisode, progress: &[f32]) -> Result<(), FigureError> {
     let y = (0.0, 1.05);
     let mut chart = ChartBuilder::on(area)
-        .caption(format!("{} episode {}: predicted progress f_psi", case.algo, case.episode), ("sans-serif", 17))
+        .caption(
+            format!("{} episode {}: predicted progress f_psi", case.algo, case.episode),
+            ("sans-serif", 17),
+        )
         .margin(14)
         .x_label_area_size(40)
         .y_label_area_size(56)
         .build_cartesian_2d(-0.5f64..progress.len().max(2) as f64 - 0.5, y.0..y.1)
         .map_err(drawing)?;
-    chart.configure_mesh().x_desc("step t").y_desc("progress").x_label_formatter(&|x| format!("{x:.0}")).label_style(("sans-serif", 14)).draw().map_err(drawing)?;
+    chart
+        .configure_mesh()
+        .x_desc("step t")
+        .y_desc("progress")
+        .x_label_formatter(&|x| format!("{x:.0}"))
+        .label_style(("sans-serif", 14))
+        .draw()
+        .map_err(drawing)?;
     shade(case, y, &mut chart)?;
     chart
-        .draw_series(LineSeries::new(progress.iter().enumerate().map(|(t, p)| (t as f64, f64::from(*p))), BLACK.stroke_width(2)))
+        .draw_series(LineSeries::new(
+            progress.iter().enumerate().map(|(t, p)| (t as f64, f64::from(*p))),
+            BLACK.stroke_width(2),
+        ))
         .map_err(drawing)?
         .label("f_psi(o_t)")
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], BLACK.stroke_width(2)));

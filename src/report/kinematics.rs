@@ -27,7 +27,9 @@ pub fn direction_deviation_deg(path: &[[f64; 3]], demos: &[Vec<[f64; 3]>]) -> Op
     let (demo, t_match) = demos
         .iter()
         .enumerate()
-        .flat_map(|(d, positions)| positions.iter().enumerate().map(move |(t, p)| (d, t, distance(p, start))))
+        .flat_map(|(d, positions)| {
+            positions.iter().enumerate().map(move |(t, p)| (d, t, distance(p, start)))
+        })
         .min_by(|a, b| a.2.total_cmp(&b.2))
         .map(|(d, t, _)| (&demos[d], t))?;
     let d_demo = sub(&demo[(t_match + n).min(demo.len() - 1)], &demo[t_match]);
@@ -56,7 +58,11 @@ fn distance(a: &[f64; 3], b: &[f64; 3]) -> f64 {
 /// policy-executed steps outside the detected segments, cut into consecutive windows of
 /// `length` steps (a shorter remainder dropped). `intervening[t]`: the operator executed step
 /// t; `segments`: the detected [t_a, t_r], inclusive.
-pub fn normal_windows(intervening: &[bool], segments: &[(usize, usize)], length: usize) -> Vec<(usize, usize)> {
+pub fn normal_windows(
+    intervening: &[bool],
+    segments: &[(usize, usize)],
+    length: usize,
+) -> Vec<(usize, usize)> {
     assert!(length >= 2, "a segment needs two positions for a direction");
     let normal = |t: usize| !intervening[t] && !segments.iter().any(|&(a, r)| (a..=r).contains(&t));
     let mut windows = Vec::new();
@@ -70,7 +76,9 @@ pub fn normal_windows(intervening: &[bool], segments: &[(usize, usize)], length:
         while t < intervening.len() && normal(t) {
             t += 1;
         }
-        windows.extend((start..t).step_by(length).filter(|w| w + length <= t).map(|w| (w, w + length - 1)));
+        windows.extend(
+            (start..t).step_by(length).filter(|w| w + length <= t).map(|w| (w, w + length - 1)),
+        );
     }
     windows
 }

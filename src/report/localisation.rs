@@ -34,7 +34,8 @@ pub fn overlap(detected: (usize, usize), onset: usize, t_h: usize) -> Overlap {
     let (a, r) = detected;
     let detected_len = r + 1 - a;
     let true_len = t_h.saturating_sub(onset);
-    let intersection = if true_len == 0 { 0 } else { (r.min(t_h - 1) + 1).saturating_sub(a.max(onset)) };
+    let intersection =
+        if true_len == 0 { 0 } else { (r.min(t_h - 1) + 1).saturating_sub(a.max(onset)) };
     let union = detected_len + true_len - intersection;
     Overlap {
         precision: intersection as f64 / detected_len as f64,
@@ -79,7 +80,12 @@ pub fn score(curves: &[LabelledCurve], config: &SegmentConfig) -> Vec<Overlap> {
         .flat_map(|c| {
             localise(&c.progress, &c.intervening, config)
                 .into_iter()
-                .filter_map(|s| c.onsets.iter().find(|(t_h, _)| *t_h == s.intervention_step).map(|&(t_h, onset)| overlap((s.start, s.end), onset, t_h)))
+                .filter_map(|s| {
+                    c.onsets
+                        .iter()
+                        .find(|(t_h, _)| *t_h == s.intervention_step)
+                        .map(|&(t_h, onset)| overlap((s.start, s.end), onset, t_h))
+                })
                 .collect::<Vec<_>>()
         })
         .collect()
@@ -115,7 +121,15 @@ pub fn variations(base: &SegmentConfig) -> Vec<(&'static str, f64, SegmentConfig
 
 /// Scores under every variation of `base`.
 pub fn sensitivity(curves: &[LabelledCurve], base: &SegmentConfig) -> Vec<SensitivityRow> {
-    variations(base).into_iter().map(|(parameter, value, config)| SensitivityRow { parameter, value, scores: mean_scores(&score(curves, &config)), config }).collect()
+    variations(base)
+        .into_iter()
+        .map(|(parameter, value, config)| SensitivityRow {
+            parameter,
+            value,
+            scores: mean_scores(&score(curves, &config)),
+            config,
+        })
+        .collect()
 }
 
 #[cfg(test)]
@@ -136,8 +150,13 @@ mod tests {
         // The operator reacted at once (onset = t_h): nothing true to find.
         let o = overlap((6, 8), 9, 9);
         assert_eq!((o.precision, o.recall, o.iou), (0.0, None, 0.0));
-        let s = mean_scores(&[overlap((3, 6), 5, 9), overlap((5, 8), 5, 9), overlap((6, 8), 9, 9)]).unwrap();
-        assert!((s.precision - 0.5).abs() < 1e-12 && (s.recall - 0.75).abs() < 1e-12 && s.takeovers == 3);
+        let s = mean_scores(&[overlap((3, 6), 5, 9), overlap((5, 8), 5, 9), overlap((6, 8), 9, 9)])
+            .unwrap();
+        assert!(
+            (s.precision - 0.5).abs() < 1e-12
+                && (s.recall - 0.75).abs() < 1e-12
+                && s.takeovers == 3
+        );
         assert_eq!(mean_scores(&[]), None);
     }
 
@@ -148,7 +167,12 @@ mod tests {
         let progress = vec![0.0, 0.1, 0.2, 0.3, 0.4, 0.33, 0.34, 0.35, 0.36, 0.38, 0.5, 0.6];
         let intervening: Vec<bool> = (0..12).map(|t| t >= 9).collect();
         let curve = LabelledCurve { progress, intervening, onsets: vec![(9, 4)] };
-        let base = SegmentConfig { regression_window_steps: 4, regression_threshold: 0.045, recovery_steps: 3, fallback_window_steps: 5 };
+        let base = SegmentConfig {
+            regression_window_steps: 4,
+            regression_threshold: 0.045,
+            recovery_steps: 3,
+            fallback_window_steps: 5,
+        };
         // Only step 4 is anomalous (p[5] = 0.33 < 0.4 - 0.045): the anchor; the recovery point
         // is 5 (steps 6, 7, 8 each increase): [4, 5] against the true [4, 8].
         let overlaps = score(std::slice::from_ref(&curve), &base);

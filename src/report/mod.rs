@@ -24,8 +24,8 @@ use std::path::Path;
 use serde::Serialize;
 
 use crate::pact::Algo;
-use crate::task::TaskName;
 use crate::pact::progress::{ProgressError, ProgressModel};
+use crate::task::TaskName;
 use localisation::{LabelledCurve, Scores, SensitivityRow};
 use runs::{Paths, Recorded, Run, RunReadError};
 use stats::{Estimate, PairedComparison};
@@ -105,7 +105,13 @@ pub struct Results {
 /// Computes every table, draws every figure and writes `report.md` and `results.json` into
 /// `out`. `command`: how to regenerate it; `notes`: the grid's description (budgets, seeds,
 /// operator), printed at the top.
-pub fn write(out: &Path, tasks: &[TaskRuns], algos: &[Algo], command: &str, notes: &str) -> Result<Results, ReportError> {
+pub fn write(
+    out: &Path,
+    tasks: &[TaskRuns],
+    algos: &[Algo],
+    command: &str,
+    notes: &str,
+) -> Result<Results, ReportError> {
     let mut results = Vec::new();
     let mut figures = Vec::new();
     for t in tasks {
@@ -126,7 +132,8 @@ pub fn write(out: &Path, tasks: &[TaskRuns], algos: &[Algo], command: &str, note
         results.push(task_result);
     }
     let claims = claims(&results);
-    let mut sizes: Vec<usize> = tasks.iter().flat_map(|t| t.runs.iter().map(|r| r.eval_episodes)).collect();
+    let mut sizes: Vec<usize> =
+        tasks.iter().flat_map(|t| t.runs.iter().map(|r| r.eval_episodes)).collect();
     sizes.sort_unstable();
     sizes.dedup();
     let eval_episodes = sizes.iter().map(|n| n.to_string()).collect::<Vec<_>>().join(" or ");
@@ -135,13 +142,17 @@ pub fn write(out: &Path, tasks: &[TaskRuns], algos: &[Algo], command: &str, note
     std::fs::write(&json, serde_json::to_string_pretty(&results).expect("results serialise"))
         .map_err(|source| ReportError::Write { path: json.display().to_string(), source })?;
     let md = out.join("report.md");
-    std::fs::write(&md, markdown(&results, &figures, notes)).map_err(|source| ReportError::Write { path: md.display().to_string(), source })?;
+    std::fs::write(&md, markdown(&results, &figures, notes))
+        .map_err(|source| ReportError::Write { path: md.display().to_string(), source })?;
     Ok(results)
 }
 
 /// The task's results, and its case-study episodes (one per algorithm of HIL-SERL and PACT:
 /// the lowest seed's last successful episode with a takeover and a detected segment).
-fn task_results(t: &TaskRuns, algos: &[Algo]) -> Result<(TaskResults, Vec<figures::CaseEpisode>), ReportError> {
+fn task_results(
+    t: &TaskRuns,
+    algos: &[Algo],
+) -> Result<(TaskResults, Vec<figures::CaseEpisode>), ReportError> {
     let mut motion_quality = Vec::new();
     let mut cases = Vec::new();
     let mut localisation = Vec::new();
@@ -165,7 +176,11 @@ fn task_results(t: &TaskRuns, algos: &[Algo]) -> Result<(TaskResults, Vec<figure
             // needs the frames, which the report does not decode.)
             let state = run.observations == crate::vision::ObservationMode::State;
             let wants_case = !cases.iter().any(|c: &figures::CaseEpisode| c.algo == algo);
-            let model = if state && (algo == Algo::Pact || wants_case) { Some(progress_model(run)?) } else { None };
+            let model = if state && (algo == Algo::Pact || wants_case) {
+                Some(progress_model(run)?)
+            } else {
+                None
+            };
             if let (Algo::Pact, Some(model)) = (algo, &model) {
                 sensitivity_curves.extend(curves(run, model, &recorded, &paths)?);
                 segment_config.get_or_insert_with(|| run.segments.clone());
@@ -175,13 +190,31 @@ fn task_results(t: &TaskRuns, algos: &[Algo]) -> Result<(TaskResults, Vec<figure
             }
         }
         motion_quality.extend(tables::motion_row(algo, &measured, window));
-        let of = |f: fn(&Scores) -> f64| stats::bootstrap_mean(&scored.iter().map(f).collect::<Vec<_>>());
-        if let (Some(precision), Some(recall), Some(iou)) = (of(|s| s.precision), of(|s| s.recall), of(|s| s.iou)) {
-            localisation.push(LocalisationRow { algo: algo.name().to_string(), precision, recall, iou, takeovers: scored.iter().map(|s| s.takeovers).sum() });
+        let of = |f: fn(&Scores) -> f64| {
+            stats::bootstrap_mean(&scored.iter().map(f).collect::<Vec<_>>())
+        };
+        if let (Some(precision), Some(recall), Some(iou)) =
+            (of(|s| s.precision), of(|s| s.recall), of(|s| s.iou))
+        {
+            localisation.push(LocalisationRow {
+                algo: algo.name().to_string(),
+                precision,
+                recall,
+                iou,
+                takeovers: scored.iter().map(|s| s.takeovers).sum(),
+            });
         }
     }
-    let sensitivity = segment_config.map(|base| localisation::sensitivity(&sensitivity_curves, &base)).unwrap_or_default();
-    let bias_of = |algo: Algo| t.runs.iter().filter(|r| r.algo == algo).filter_map(|r| r.critic_bias(tables::END_OF_TRAINING_EPISODES).0.map(|b| (r.seed, b))).collect::<Vec<_>>();
+    let sensitivity = segment_config
+        .map(|base| localisation::sensitivity(&sensitivity_curves, &base))
+        .unwrap_or_default();
+    let bias_of = |algo: Algo| {
+        t.runs
+            .iter()
+            .filter(|r| r.algo == algo)
+            .filter_map(|r| r.critic_bias(tables::END_OF_TRAINING_EPISODES).0.map(|b| (r.seed, b)))
+            .collect::<Vec<_>>()
+    };
     let results = TaskResults {
         task: t.task.as_str().to_string(),
         budget_env_steps: t.budget,
@@ -199,13 +232,31 @@ fn task_results(t: &TaskRuns, algos: &[Algo]) -> Result<(TaskResults, Vec<figure
 
 /// The run's last successful episode with a takeover, a logged Q profile and a detected
 /// segment, with what the case-study figure draws of it (its progress when `model` is given).
-fn case_episode(run: &Run, model: Option<&ProgressModel>, recorded: &Recorded, paths: &Paths) -> Result<Option<figures::CaseEpisode>, ReportError> {
-    let Some(row) = run.episodes.iter().rev().find(|e| e.success && e.q_profile.is_some() && !e.segments.is_empty()) else { return Ok(None) };
-    let (Some(path), Some(episode)) = (paths.episode(row.episode), recorded.episodes.iter().find(|e| e.summary.episode == row.episode)) else {
+fn case_episode(
+    run: &Run,
+    model: Option<&ProgressModel>,
+    recorded: &Recorded,
+    paths: &Paths,
+) -> Result<Option<figures::CaseEpisode>, ReportError> {
+    let Some(row) = run
+        .episodes
+        .iter()
+        .rev()
+        .find(|e| e.success && e.q_profile.is_some() && !e.segments.is_empty())
+    else {
+        return Ok(None);
+    };
+    let (Some(path), Some(episode)) = (
+        paths.episode(row.episode),
+        recorded.episodes.iter().find(|e| e.summary.episode == row.episode),
+    ) else {
         return Ok(None);
     };
     let (q, returns) = row.q_profile.clone().expect("found with a profile");
-    let progress = model.map(|m| m.predict(&episode.steps)).transpose().map_err(|source| progress_error(run, source))?;
+    let progress = model
+        .map(|m| m.predict(&episode.steps))
+        .transpose()
+        .map_err(|source| progress_error(run, source))?;
     Ok(Some(figures::CaseEpisode {
         algo: run.algo,
         seed: run.seed,
@@ -225,7 +276,8 @@ fn progress_error(run: &Run, source: ProgressError) -> ReportError {
 
 /// The progress model a run trained (`<run>/progress`).
 fn progress_model(run: &Run) -> Result<ProgressModel, ReportError> {
-    ProgressModel::load(&run.dir.join("progress"), &crate::nn::device::cpu()).map_err(|source| progress_error(run, source))
+    ProgressModel::load(&run.dir.join("progress"), &crate::nn::device::cpu())
+        .map_err(|source| progress_error(run, source))
 }
 
 /// The run's logged segments scored against the onsets its recording holds.
@@ -234,10 +286,16 @@ fn logged_scores(run: &Run, paths: &Paths) -> Option<Scores> {
         .episodes
         .iter()
         .flat_map(|row| {
-            let onsets = paths.episode(row.episode).map(|p| p.onsets.as_slice()).unwrap_or_default();
+            let onsets =
+                paths.episode(row.episode).map(|p| p.onsets.as_slice()).unwrap_or_default();
             row.segments
                 .iter()
-                .filter_map(|&(a, r, t_h)| onsets.iter().find(|(h, _)| *h == t_h).map(|&(_, onset)| localisation::overlap((a, r), onset, t_h)))
+                .filter_map(|&(a, r, t_h)| {
+                    onsets
+                        .iter()
+                        .find(|(h, _)| *h == t_h)
+                        .map(|&(_, onset)| localisation::overlap((a, r), onset, t_h))
+                })
                 .collect::<Vec<_>>()
         })
         .collect();
@@ -245,14 +303,24 @@ fn logged_scores(run: &Run, paths: &Paths) -> Option<Scores> {
 }
 
 /// The run's progress model over every recorded episode with a known onset.
-fn curves(run: &Run, model: &ProgressModel, recorded: &Recorded, paths: &Paths) -> Result<Vec<LabelledCurve>, ReportError> {
+fn curves(
+    run: &Run,
+    model: &ProgressModel,
+    recorded: &Recorded,
+    paths: &Paths,
+) -> Result<Vec<LabelledCurve>, ReportError> {
     let mut out = Vec::new();
     for (episode, path) in recorded.episodes.iter().zip(&paths.episodes) {
         if path.onsets.is_empty() {
             continue;
         }
-        let progress = model.predict(&episode.steps).map_err(|source| progress_error(run, source))?;
-        out.push(LabelledCurve { progress, intervening: path.intervening.clone(), onsets: path.onsets.clone() });
+        let progress =
+            model.predict(&episode.steps).map_err(|source| progress_error(run, source))?;
+        out.push(LabelledCurve {
+            progress,
+            intervening: path.intervening.clone(),
+            onsets: path.onsets.clone(),
+        });
     }
     Ok(out)
 }
@@ -264,7 +332,14 @@ fn comparison<'a>(r: &'a TaskResults, metric: &str, other: Algo) -> Option<&'a A
 /// The paper's claims, each read off a paired difference or an estimate.
 fn claims(results: &[TaskResults]) -> Vec<Claim> {
     let mut out = Vec::new();
-    let claim = |table: &'static str, task: &str, text: &str, e: &Estimate, p: f64, positive: bool, scale: f64, digits: usize| Claim {
+    let claim = |table: &'static str,
+                 task: &str,
+                 text: &str,
+                 e: &Estimate,
+                 p: f64,
+                 positive: bool,
+                 scale: f64,
+                 digits: usize| Claim {
         table,
         task: task.to_string(),
         claim: text.to_string(),
@@ -274,24 +349,84 @@ fn claims(results: &[TaskResults]) -> Vec<Claim> {
     };
     for r in results {
         let task = r.task.as_str();
-        let reached_90 = |algo: Algo| r.arms.iter().find(|a| a.algo == algo.name()).map_or(0, |a| a.reached_90);
+        let reached_90 =
+            |algo: Algo| r.arms.iter().find(|a| a.algo == algo.name()).map_or(0, |a| a.reached_90);
         let paired = [
-            ("success_rate", Algo::HilSerl, "PACT's final success rate is above HIL-SERL's (difference, points)", true, "Table 1"),
-            ("intervention_rate", Algo::HilSerl, "PACT's intervention rate is below HIL-SERL's (difference, points)", false, "Table 1"),
-            ("success_area", Algo::HilSerl, "PACT learns faster: a larger area under the success curve (difference, points)", true, "Table 1"),
-            ("robot_minutes_to_90", Algo::HilSerl, "PACT trains faster: fewer robot minutes to 90% success (difference; unreached runs count their budget)", false, "Table 1"),
-            ("success_rate", Algo::PactNoCorrection, "removing C1 (the critic correction) costs success (PACT minus C1, points)", true, "Table 4"),
-            ("success_rate", Algo::PactNoPreference, "removing C2 (the preference loss) costs success (PACT minus C2, points)", true, "Table 4"),
-            ("intervention_rate", Algo::PactNoPreference, "removing C2 raises the intervention rate (PACT minus C2, points)", false, "Table 4"),
-            ("success_rate", Algo::HilSerlBc, "PACT is more than imitation: above HIL-SERL plus behaviour cloning of the operator (PACT minus hil-serl-bc, points)", true, "Table 4"),
+            (
+                "success_rate",
+                Algo::HilSerl,
+                "PACT's final success rate is above HIL-SERL's (difference, points)",
+                true,
+                "Table 1",
+            ),
+            (
+                "intervention_rate",
+                Algo::HilSerl,
+                "PACT's intervention rate is below HIL-SERL's (difference, points)",
+                false,
+                "Table 1",
+            ),
+            (
+                "success_area",
+                Algo::HilSerl,
+                "PACT learns faster: a larger area under the success curve (difference, points)",
+                true,
+                "Table 1",
+            ),
+            (
+                "robot_minutes_to_90",
+                Algo::HilSerl,
+                "PACT trains faster: fewer robot minutes to 90% success (difference; unreached runs count their budget)",
+                false,
+                "Table 1",
+            ),
+            (
+                "success_rate",
+                Algo::PactNoCorrection,
+                "removing C1 (the critic correction) costs success (PACT minus C1, points)",
+                true,
+                "Table 4",
+            ),
+            (
+                "success_rate",
+                Algo::PactNoPreference,
+                "removing C2 (the preference loss) costs success (PACT minus C2, points)",
+                true,
+                "Table 4",
+            ),
+            (
+                "intervention_rate",
+                Algo::PactNoPreference,
+                "removing C2 raises the intervention rate (PACT minus C2, points)",
+                false,
+                "Table 4",
+            ),
+            (
+                "success_rate",
+                Algo::HilSerlBc,
+                "PACT is more than imitation: above HIL-SERL plus behaviour cloning of the operator (PACT minus hil-serl-bc, points)",
+                true,
+                "Table 4",
+            ),
         ];
         for (metric, other, text, positive, table) in paired {
             if let Some(c) = comparison(r, metric, other) {
                 let scale = if metric == "robot_minutes_to_90" { 1.0 } else { 100.0 };
-                let mut read = claim(table, task, text, &c.comparison.difference, c.comparison.permutation_p, positive, scale, 1);
+                let mut read = claim(
+                    table,
+                    task,
+                    text,
+                    &c.comparison.difference,
+                    c.comparison.permutation_p,
+                    positive,
+                    scale,
+                    1,
+                );
                 // No run of either arm at 90%: every run counts its budget, and the difference
                 // is only how far each run's last episode overshot it.
-                if metric == "robot_minutes_to_90" && reached_90(Algo::Pact) + reached_90(other) == 0 {
+                if metric == "robot_minutes_to_90"
+                    && reached_90(Algo::Pact) + reached_90(other) == 0
+                {
                     read.verdict = Verdict::NotShown;
                     read.evidence.push_str(" (no run reached 90%)");
                 }
@@ -304,25 +439,63 @@ fn claims(results: &[TaskResults]) -> Vec<Claim> {
             out.push(claim("Table 2", task, "detected segments deviate more from the demonstrations' direction (segments minus normal, degrees)", &deviation.difference, deviation.permutation_p, true, 1.0, 1));
         }
         if let Some(h) = r.critic_bias.iter().find(|b| b.algo == Algo::HilSerl.name()) {
-            out.push(claim("Table 3", task, "HIL-SERL overestimates Q on detected segments at the end of training (Q - G_t)", &h.end_of_training, h.end_of_training_p, true, 1.0, 3));
+            out.push(claim(
+                "Table 3",
+                task,
+                "HIL-SERL overestimates Q on detected segments at the end of training (Q - G_t)",
+                &h.end_of_training,
+                h.end_of_training_p,
+                true,
+                1.0,
+                3,
+            ));
         }
         if let Some(d) = &r.critic_bias_difference {
-            out.push(claim("Table 3", task, "PACT's critic bias on segments is below HIL-SERL's (PACT minus HIL-SERL)", &d.difference, d.permutation_p, false, 1.0, 3));
+            out.push(claim(
+                "Table 3",
+                task,
+                "PACT's critic bias on segments is below HIL-SERL's (PACT minus HIL-SERL)",
+                &d.difference,
+                d.permutation_p,
+                false,
+                1.0,
+                3,
+            ));
         }
     }
     out
 }
 
-fn markdown(results: &Results, figures: &[(String, String, String, Option<String>)], notes: &str) -> String {
+fn markdown(
+    results: &Results,
+    figures: &[(String, String, String, Option<String>)],
+    notes: &str,
+) -> String {
     let mut md = String::new();
-    let _ = writeln!(md, "# PACT in simulation: the paper's experiments\n\nRegenerate: `{}`\n\n{notes}\n", results.command);
+    let _ = writeln!(
+        md,
+        "# PACT in simulation: the paper's experiments\n\nRegenerate: `{}`\n\n{notes}\n",
+        results.command
+    );
     let _ = writeln!(
         md,
         "Every cell is a mean over seeds with its 95% percentile-bootstrap interval in brackets. A paired difference is over the seeds both arms ran; p_perm is the two-sided sign-flip permutation test, p_sign the two-sided sign test. A claim **holds** when the difference's interval lies wholly on the claimed side of 0 and p_perm < 0.05, is **reversed** when both say the other side, and is **not shown** otherwise (with n seeds p_perm cannot go below 2 / 2^n, so fewer than 6 seeds never show a claim).\n"
     );
-    let _ = writeln!(md, "## The paper's claims\n\n| table | task | claim | verdict | estimate | p_perm |\n|---|---|---|---|---|---|");
+    let _ = writeln!(
+        md,
+        "## The paper's claims\n\n| table | task | claim | verdict | estimate | p_perm |\n|---|---|---|---|---|---|"
+    );
     for c in &results.claims {
-        let _ = writeln!(md, "| {} | {} | {} | **{}** | {} | {:.3} |", c.table, c.task, c.claim, c.verdict.as_str(), c.evidence, c.p_value);
+        let _ = writeln!(
+            md,
+            "| {} | {} | {} | **{}** | {} | {:.3} |",
+            c.table,
+            c.task,
+            c.claim,
+            c.verdict.as_str(),
+            c.evidence,
+            c.p_value
+        );
     }
     let _ = writeln!(
         md,
@@ -331,9 +504,18 @@ fn markdown(results: &Results, figures: &[(String, String, String, Option<String
     );
     for r in &results.tasks {
         let _ = writeln!(md, "### {} ({} env steps per run)\n", r.task, r.budget_env_steps);
-        let fractions: Vec<String> = r.arms.first().map(|a| a.success_at.iter().map(|(s, _)| format!("SR@{s}")).collect()).unwrap_or_default();
-        let _ = writeln!(md, "| algorithm | seeds | final SR % | IR % | IR % last quarter | robot min | robot min to 90% (reached) | wall min | area % | {} |", fractions.join(" | "));
-        let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|{}", "---|".repeat(fractions.len()));
+        let fractions: Vec<String> = r
+            .arms
+            .first()
+            .map(|a| a.success_at.iter().map(|(s, _)| format!("SR@{s}")).collect())
+            .unwrap_or_default();
+        let _ = writeln!(
+            md,
+            "| algorithm | seeds | final SR % | IR % | IR % last quarter | robot min | robot min to 90% (reached) | wall min | area % | {} |",
+            fractions.join(" | ")
+        );
+        let _ =
+            writeln!(md, "|---|---|---|---|---|---|---|---|---|{}", "---|".repeat(fractions.len()));
         for a in &r.arms {
             let along: Vec<String> = a.success_at.iter().map(|(_, e)| e.format(100.0, 0)).collect();
             let _ = writeln!(
@@ -354,10 +536,21 @@ fn markdown(results: &Results, figures: &[(String, String, String, Option<String
             );
         }
         if !r.comparisons.is_empty() {
-            let _ = writeln!(md, "\nPACT minus each other arm, paired by seed:\n\n| other | metric | difference | p_perm | p_sign |\n|---|---|---|---|---|");
+            let _ = writeln!(
+                md,
+                "\nPACT minus each other arm, paired by seed:\n\n| other | metric | difference | p_perm | p_sign |\n|---|---|---|---|---|"
+            );
             for c in &r.comparisons {
                 let scale = if c.metric == "robot_minutes_to_90" { 1.0 } else { 100.0 };
-                let _ = writeln!(md, "| {} | {} | {} | {:.3} | {:.3} |", c.other, c.metric, c.comparison.difference.format(scale, 1), c.comparison.permutation_p, c.comparison.sign_p);
+                let _ = writeln!(
+                    md,
+                    "| {} | {} | {} | {:.3} | {:.3} |",
+                    c.other,
+                    c.metric,
+                    c.comparison.difference.format(scale, 1),
+                    c.comparison.permutation_p,
+                    c.comparison.sign_p
+                );
             }
         }
         md.push('\n');
@@ -390,7 +583,14 @@ fn markdown(results: &Results, figures: &[(String, String, String, Option<String
     );
     for r in &results.tasks {
         for b in &r.critic_bias {
-            let _ = writeln!(md, "| {} | {} | {} | {} |", r.task, b.algo, b.end_of_training.format(1.0, 3), b.whole_run.format(1.0, 3));
+            let _ = writeln!(
+                md,
+                "| {} | {} | {} | {} |",
+                r.task,
+                b.algo,
+                b.end_of_training.format(1.0, 3),
+                b.whole_run.format(1.0, 3)
+            );
         }
     }
     let _ = writeln!(
@@ -399,16 +599,36 @@ fn markdown(results: &Results, figures: &[(String, String, String, Option<String
     );
     for r in &results.tasks {
         for l in &r.localisation {
-            let _ = writeln!(md, "| {} | {} | {} | {} | {} | {} |", r.task, l.algo, l.precision.format(1.0, 2), l.recall.format(1.0, 2), l.iou.format(1.0, 2), l.takeovers);
+            let _ = writeln!(
+                md,
+                "| {} | {} | {} | {} | {} | {} |",
+                r.task,
+                l.algo,
+                l.precision.format(1.0, 2),
+                l.recall.format(1.0, 2),
+                l.iou.format(1.0, 2),
+                l.takeovers
+            );
         }
     }
-    let _ = writeln!(md, "\n| task | setting | precision | recall | IoU | takeovers |\n|---|---|---|---|---|---|");
+    let _ = writeln!(
+        md,
+        "\n| task | setting | precision | recall | IoU | takeovers |\n|---|---|---|---|---|---|"
+    );
     for r in &results.tasks {
         for row in &r.sensitivity {
-            let setting = if row.parameter == "default" { "defaults".to_string() } else { format!("{} = {}", row.parameter, row.value) };
+            let setting = if row.parameter == "default" {
+                "defaults".to_string()
+            } else {
+                format!("{} = {}", row.parameter, row.value)
+            };
             match &row.scores {
                 Some(s) => {
-                    let _ = writeln!(md, "| {} | {setting} | {:.2} | {:.2} | {:.2} | {} |", r.task, s.precision, s.recall, s.iou, s.takeovers);
+                    let _ = writeln!(
+                        md,
+                        "| {} | {setting} | {:.2} | {:.2} | {:.2} | {} |",
+                        r.task, s.precision, s.recall, s.iou, s.takeovers
+                    );
                 }
                 None => {
                     let _ = writeln!(md, "| {} | {setting} | – | – | – | 0 |", r.task);
@@ -420,26 +640,53 @@ fn markdown(results: &Results, figures: &[(String, String, String, Option<String
         md,
         "\n## Table 4: ablations\n\nC1 is the critic-side correction (segment localisation with the counterfactual Bellman correction), C2 the actor-side preference loss; `pact-no-correction` is PACT without C1, `pact-no-preference` without C2, and `hil-serl-bc` the control that separates imitation from preference: HIL-SERL plus behaviour cloning of the operator's action at takeover states (C2's attraction term alone, no repulsion from the policy's action, no C1). Success along the way stands in for the paper's SR@30min and IR@30min.\n"
     );
-    let ablations = [Algo::PactNoCorrection.name(), Algo::PactNoPreference.name(), Algo::HilSerlBc.name()];
-    for r in results.tasks.iter().filter(|r| r.arms.iter().any(|a| ablations.contains(&a.algo.as_str()))) {
-        let fractions: Vec<String> = r.arms[0].success_at.iter().map(|(s, _)| format!("SR@{s}")).collect();
-        let _ = writeln!(md, "### {}\n\n| setting | seeds | final SR % | IR % | {} |\n|---|---|---|---|{}", r.task, fractions.join(" | "), "---|".repeat(fractions.len()));
+    let ablations =
+        [Algo::PactNoCorrection.name(), Algo::PactNoPreference.name(), Algo::HilSerlBc.name()];
+    for r in
+        results.tasks.iter().filter(|r| r.arms.iter().any(|a| ablations.contains(&a.algo.as_str())))
+    {
+        let fractions: Vec<String> =
+            r.arms[0].success_at.iter().map(|(s, _)| format!("SR@{s}")).collect();
+        let _ = writeln!(
+            md,
+            "### {}\n\n| setting | seeds | final SR % | IR % | {} |\n|---|---|---|---|{}",
+            r.task,
+            fractions.join(" | "),
+            "---|".repeat(fractions.len())
+        );
         for a in r.arms.iter().filter(|a| a.algo != Algo::HilSerl.name()) {
             let along: Vec<String> = a.success_at.iter().map(|(_, e)| e.format(100.0, 0)).collect();
-            let _ = writeln!(md, "| {} | {} | {} | {} | {} |", a.algo, a.seeds.len(), a.success_rate.format(100.0, 1), a.intervention_rate.format(100.0, 1), along.join(" | "));
+            let _ = writeln!(
+                md,
+                "| {} | {} | {} | {} | {} |",
+                a.algo,
+                a.seeds.len(),
+                a.success_rate.format(100.0, 1),
+                a.intervention_rate.format(100.0, 1),
+                along.join(" | ")
+            );
         }
         md.push('\n');
     }
     let _ = writeln!(md, "## Figures\n");
     for (task, curves, targets, case) in figures {
-        let _ = writeln!(md, "### {task}\n\n![{task}: success and intervention rate over training]({curves})\n\n![{task}: Bellman targets over training]({targets})\n");
+        let _ = writeln!(
+            md,
+            "### {task}\n\n![{task}: success and intervention rate over training]({curves})\n\n![{task}: Bellman targets over training]({targets})\n"
+        );
         match case {
             Some(case) => {
-                let _ = writeln!(md, "![{task}: Q against the Monte Carlo return on one episode per algorithm, and PACT's TCP path and progress]({case})\n");
+                let _ = writeln!(
+                    md,
+                    "![{task}: Q against the Monte Carlo return on one episode per algorithm, and PACT's TCP path and progress]({case})\n"
+                );
             }
             // Said, not left out silently: a reader looks for the figure the other tasks have.
             None => {
-                let _ = writeln!(md, "No case study for {task}: no run of PACT or HIL-SERL has a successful training episode with a takeover, a logged Q profile and a detected segment (the runs are too short, or none succeeded).\n");
+                let _ = writeln!(
+                    md,
+                    "No case study for {task}: no run of PACT or HIL-SERL has a successful training episode with a takeover, a logged Q profile and a detected segment (the runs are too short, or none succeeded).\n"
+                );
             }
         }
     }
@@ -481,7 +728,11 @@ mod tests {
             comparisons: vec![ArmComparison {
                 metric: "robot_minutes_to_90",
                 other: "hil-serl".into(),
-                comparison: PairedComparison { difference: Estimate { mean: 0.05, low: 0.02, high: 0.08, n: 10 }, permutation_p: 0.002, sign_p: 0.002 },
+                comparison: PairedComparison {
+                    difference: Estimate { mean: 0.05, low: 0.02, high: 0.08, n: 10 },
+                    permutation_p: 0.002,
+                    sign_p: 0.002,
+                },
             }],
             motion_quality: Vec::new(),
             critic_bias: Vec::new(),
@@ -497,7 +748,11 @@ mod tests {
         let unreached = claims(&[task(0)]);
         assert_eq!(unreached.len(), 1);
         assert_eq!(unreached[0].verdict, Verdict::NotShown);
-        assert!(unreached[0].evidence.ends_with("(no run reached 90%)"), "{}", unreached[0].evidence);
+        assert!(
+            unreached[0].evidence.ends_with("(no run reached 90%)"),
+            "{}",
+            unreached[0].evidence
+        );
         // Some did: the same difference reads as PACT being slower.
         let reached = claims(&[task(3)]);
         assert_eq!(reached[0].verdict, Verdict::Reversed);
@@ -507,12 +762,31 @@ mod tests {
     /// A task without a case-study episode says so where its figure would be.
     #[test]
     fn a_missing_case_study_is_said_not_left_out() {
-        let results = Results { command: "pact report".into(), eval_episodes: "50".into(), tasks: vec![task(0)], claims: claims(&[task(0)]) };
-        let figure = |case: Option<&str>| vec![("assembly".to_string(), "curves-assembly.png".to_string(), "target-q-assembly.png".to_string(), case.map(str::to_string))];
+        let results = Results {
+            command: "pact report".into(),
+            eval_episodes: "50".into(),
+            tasks: vec![task(0)],
+            claims: claims(&[task(0)]),
+        };
+        let figure = |case: Option<&str>| {
+            vec![(
+                "assembly".to_string(),
+                "curves-assembly.png".to_string(),
+                "target-q-assembly.png".to_string(),
+                case.map(str::to_string),
+            )]
+        };
         let with = markdown(&results, &figure(Some("case-assembly.png")), "");
         assert!(with.contains("](case-assembly.png)") && !with.contains("No case study"), "{with}");
         let without = markdown(&results, &figure(None), "");
-        assert!(without.contains("No case study for assembly") && !without.contains("case-assembly.png"), "{without}");
-        assert!(without.contains("](curves-assembly.png)") && without.contains("](target-q-assembly.png)"));
+        assert!(
+            without.contains("No case study for assembly")
+                && !without.contains("case-assembly.png"),
+            "{without}"
+        );
+        assert!(
+            without.contains("](curves-assembly.png)")
+                && without.contains("](target-q-assembly.png)")
+        );
     }
 }

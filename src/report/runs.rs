@@ -84,32 +84,51 @@ pub struct Run {
 impl Run {
     pub fn read(dir: &Path, algo: Algo, seed: u64) -> Result<Self, RunReadError> {
         let report_path = dir.join("report.json");
-        let report: TrainReport = serde_json::from_str(&read(&report_path)?).map_err(|e| format(&report_path, format!("not a training report: {e}")))?;
+        let report: TrainReport = serde_json::from_str(&read(&report_path)?)
+            .map_err(|e| format(&report_path, format!("not a training report: {e}")))?;
         let config_path = dir.join("config.toml");
-        let config = Config::from_toml_str(&read(&config_path)?, &config_path.display().to_string()).map_err(|e| format(&config_path, e.to_string()))?;
+        let config =
+            Config::from_toml_str(&read(&config_path)?, &config_path.display().to_string())
+                .map_err(|e| format(&config_path, e.to_string()))?;
         let metrics_path = dir.join("metrics.jsonl");
         let (mut episodes, mut curve, mut targets) = (Vec::new(), Vec::new(), Vec::new());
         for (number, line) in read(&metrics_path)?.lines().enumerate() {
-            let at = |detail: String| format(&metrics_path, format!("line {}: {detail}", number + 1));
+            let at =
+                |detail: String| format(&metrics_path, format!("line {}: {detail}", number + 1));
             let v: Value = serde_json::from_str(line).map_err(|e| at(format!("not JSON: {e}")))?;
             match v["kind"].as_str() {
-                Some("episode") => episodes.push(episode_row(&v).ok_or_else(|| at("an episode line without its counts".into()))?),
+                Some("episode") => episodes.push(
+                    episode_row(&v)
+                        .ok_or_else(|| at("an episode line without its counts".into()))?,
+                ),
                 Some("eval_curve") => curve.push(CurvePoint {
-                    env_steps: v["env_steps"].as_u64().ok_or_else(|| at("eval_curve without env_steps".into()))?,
-                    success_rate: v["success_rate"].as_f64().ok_or_else(|| at("eval_curve without success_rate".into()))?,
+                    env_steps: v["env_steps"]
+                        .as_u64()
+                        .ok_or_else(|| at("eval_curve without env_steps".into()))?,
+                    success_rate: v["success_rate"]
+                        .as_f64()
+                        .ok_or_else(|| at("eval_curve without success_rate".into()))?,
                     wall_s: v["wall_s"].as_f64().unwrap_or(0.0),
                 }),
                 Some("update") => {
                     // Flat since the metrics rows were flattened; nested under "critic" before.
                     let field = |key: &str| v[key].as_f64().or_else(|| v["critic"][key].as_f64());
-                    if let (Some(env_steps), Some(target)) = (v["env_steps"].as_u64(), field("target_q_mean")) {
-                        targets.push(TargetPoint { env_steps, target_q_mean: target, segment_target_q: field("segment_target_q") });
+                    if let (Some(env_steps), Some(target)) =
+                        (v["env_steps"].as_u64(), field("target_q_mean"))
+                    {
+                        targets.push(TargetPoint {
+                            env_steps,
+                            target_q_mean: target,
+                            segment_target_q: field("segment_target_q"),
+                        });
                     }
                 }
                 _ => {}
             }
         }
-        let final_eval = report.final_eval.ok_or_else(|| format(&report_path, "no final evaluation (the run did not finish)".into()))?;
+        let final_eval = report.final_eval.ok_or_else(|| {
+            format(&report_path, "no final evaluation (the run did not finish)".into())
+        })?;
         Ok(Self {
             dir: dir.to_path_buf(),
             algo,
@@ -135,7 +154,8 @@ impl Run {
 
     /// [`Self::intervention_rate`] over the last quarter of the episodes.
     pub fn final_intervention_rate(&self) -> f64 {
-        operator_share(&self.episodes[self.episodes.len() - self.episodes.len() / 4..]).unwrap_or(0.0)
+        operator_share(&self.episodes[self.episodes.len() - self.episodes.len() / 4..])
+            .unwrap_or(0.0)
     }
 
     /// Robot time as the paper counts training time: every env step at the control rate
@@ -154,20 +174,32 @@ impl Run {
     /// The success rate at `env_steps`: the last periodic evaluation at or before it (0 before
     /// the first).
     pub fn success_at(&self, env_steps: u64) -> f64 {
-        self.curve.iter().take_while(|p| p.env_steps <= env_steps).last().map_or(0.0, |p| p.success_rate)
+        self.curve
+            .iter()
+            .take_while(|p| p.env_steps <= env_steps)
+            .last()
+            .map_or(0.0, |p| p.success_rate)
     }
 
     /// The normalised area under the learning curve over [0, `budget`] env steps: the curve as
     /// a step function (each evaluation holds until the next, 0 before the first), integrated
     /// and divided by the budget. 1 is success from the first step on.
     pub fn success_area(&self, budget: u64) -> f64 {
-        area_under_steps(&self.curve.iter().map(|p| (p.env_steps, p.success_rate)).collect::<Vec<_>>(), budget)
+        area_under_steps(
+            &self.curve.iter().map(|p| (p.env_steps, p.success_rate)).collect::<Vec<_>>(),
+            budget,
+        )
     }
 
     /// The mean critic bias on detected segments over the last `count` successful episodes
     /// with a takeover (the paper's end-of-training protocol), and over all such episodes.
     pub fn critic_bias(&self, count: usize) -> (Option<f64>, Option<f64>) {
-        let eligible: Vec<f64> = self.episodes.iter().filter(|e| e.success && e.takeovers > 0).filter_map(|e| e.critic_bias_on_segments).collect();
+        let eligible: Vec<f64> = self
+            .episodes
+            .iter()
+            .filter(|e| e.success && e.takeovers > 0)
+            .filter_map(|e| e.critic_bias_on_segments)
+            .collect();
         let last = &eligible[eligible.len().saturating_sub(count)..];
         (super::stats::mean(last), super::stats::mean(&eligible))
     }
@@ -175,7 +207,9 @@ impl Run {
 
 /// Operator-executed steps over all steps of `episodes`; `None` without a step.
 pub fn operator_share<'a>(episodes: impl IntoIterator<Item = &'a EpisodeRow>) -> Option<f64> {
-    let (steps, operator) = episodes.into_iter().fold((0u64, 0u64), |(s, o), e| (s + u64::from(e.steps), o + u64::from(e.intervention_steps)));
+    let (steps, operator) = episodes.into_iter().fold((0u64, 0u64), |(s, o), e| {
+        (s + u64::from(e.steps), o + u64::from(e.intervention_steps))
+    });
     (steps > 0).then(|| operator as f64 / steps as f64)
 }
 
@@ -200,7 +234,17 @@ fn episode_row(v: &Value) -> Option<EpisodeRow> {
     let u32_of = |key: &str| v[key].as_u64().map(|x| x as u32);
     let segments = v["segment_windows"]
         .as_array()
-        .map(|w| w.iter().filter_map(|s| Some((s[0].as_u64()? as usize, s[1].as_u64()? as usize, s[2].as_u64()? as usize))).collect())
+        .map(|w| {
+            w.iter()
+                .filter_map(|s| {
+                    Some((
+                        s[0].as_u64()? as usize,
+                        s[1].as_u64()? as usize,
+                        s[2].as_u64()? as usize,
+                    ))
+                })
+                .collect()
+        })
         .unwrap_or_default();
     Some(EpisodeRow {
         episode: v["episode"].as_u64()?,
@@ -213,14 +257,19 @@ fn episode_row(v: &Value) -> Option<EpisodeRow> {
         critic_bias_on_segments: v["critic_bias_on_segments"].as_f64(),
         critic_bias_elsewhere: v["critic_bias_elsewhere"].as_f64(),
         q_profile: {
-            let values = |key: &str| v["q_profile"][key].as_array().map(|a| a.iter().filter_map(Value::as_f64).collect::<Vec<_>>());
+            let values = |key: &str| {
+                v["q_profile"][key]
+                    .as_array()
+                    .map(|a| a.iter().filter_map(Value::as_f64).collect::<Vec<_>>())
+            };
             values("q").zip(values("returns"))
         },
     })
 }
 
 fn read(path: &Path) -> Result<String, RunReadError> {
-    std::fs::read_to_string(path).map_err(|source| RunReadError::Io { path: path.to_path_buf(), source })
+    std::fs::read_to_string(path)
+        .map_err(|source| RunReadError::Io { path: path.to_path_buf(), source })
 }
 
 fn format(path: &Path, detail: String) -> RunReadError {
@@ -267,7 +316,9 @@ impl Recorded {
     }
 
     pub fn paths(&self) -> Paths {
-        let positions = |e: &recording::Episode| e.steps.iter().map(|s| s.tcp_in_base.position_m).collect::<Vec<_>>();
+        let positions = |e: &recording::Episode| {
+            e.steps.iter().map(|s| s.tcp_in_base.position_m).collect::<Vec<_>>()
+        };
         let episodes = self
             .episodes
             .iter()
@@ -275,7 +326,12 @@ impl Recorded {
                 episode: e.summary.episode,
                 positions: positions(e),
                 intervening: e.steps.iter().map(|s| s.intervention).collect(),
-                onsets: e.steps.iter().filter(|s| s.takeover_start).filter_map(|s| Some((s.step as usize, s.deviation_onset_step? as usize))).collect(),
+                onsets: e
+                    .steps
+                    .iter()
+                    .filter(|s| s.takeover_start)
+                    .filter_map(|s| Some((s.step as usize, s.deviation_onset_step? as usize)))
+                    .collect(),
             })
             .collect();
         Paths { episodes, demos: self.demos.iter().map(positions).collect() }

@@ -31,7 +31,15 @@ pub struct Estimate {
 impl Estimate {
     /// `mean [low, high]` with `digits` decimals, values multiplied by `scale`.
     pub fn format(&self, scale: f64, digits: usize) -> String {
-        format!("{:.*} [{:.*}, {:.*}]", digits, self.mean * scale, digits, self.low * scale, digits, self.high * scale)
+        format!(
+            "{:.*} [{:.*}, {:.*}]",
+            digits,
+            self.mean * scale,
+            digits,
+            self.low * scale,
+            digits,
+            self.high * scale
+        )
     }
 }
 
@@ -46,7 +54,9 @@ pub fn bootstrap_mean(values: &[f64]) -> Option<Estimate> {
     let m = mean(values)?;
     let n = values.len();
     let mut rng = StdRng::seed_from_u64(RESAMPLING_SEED);
-    let mut means: Vec<f64> = (0..BOOTSTRAP_RESAMPLES).map(|_| (0..n).map(|_| values[rng.random_range(0..n)]).sum::<f64>() / n as f64).collect();
+    let mut means: Vec<f64> = (0..BOOTSTRAP_RESAMPLES)
+        .map(|_| (0..n).map(|_| values[rng.random_range(0..n)]).sum::<f64>() / n as f64)
+        .collect();
     means.sort_by(f64::total_cmp);
     Some(Estimate { mean: m, low: percentile(&means, 0.025), high: percentile(&means, 0.975), n })
 }
@@ -69,15 +79,21 @@ pub fn permutation_p_value(diffs: &[f64]) -> Option<f64> {
     let observed = diffs.iter().sum::<f64>().abs();
     // Sums equal up to float rounding count as "as extreme".
     let tolerance = 1e-9 * (1.0 + diffs.iter().map(|d| d.abs()).sum::<f64>());
-    let extreme = |signs: &mut dyn Iterator<Item = bool>| diffs.iter().zip(signs).map(|(d, flip)| if flip { -d } else { *d }).sum::<f64>().abs() >= observed - tolerance;
+    let extreme = |signs: &mut dyn Iterator<Item = bool>| {
+        diffs.iter().zip(signs).map(|(d, flip)| if flip { -d } else { *d }).sum::<f64>().abs()
+            >= observed - tolerance
+    };
     let n = diffs.len();
     if n <= EXACT_PERMUTATION_MAX_PAIRS {
         let patterns = 1u64 << n;
-        let hits = (0..patterns).filter(|mask| extreme(&mut (0..n).map(|i| mask >> i & 1 == 1))).count();
+        let hits =
+            (0..patterns).filter(|mask| extreme(&mut (0..n).map(|i| mask >> i & 1 == 1))).count();
         return Some(hits as f64 / patterns as f64);
     }
     let mut rng = StdRng::seed_from_u64(RESAMPLING_SEED);
-    let hits = (0..MONTE_CARLO_PERMUTATIONS).filter(|_| extreme(&mut (0..n).map(|_| rng.random_bool(0.5)))).count();
+    let hits = (0..MONTE_CARLO_PERMUTATIONS)
+        .filter(|_| extreme(&mut (0..n).map(|_| rng.random_bool(0.5))))
+        .count();
     // The observed pattern counts once: a Monte Carlo p-value is never 0.
     Some((hits + 1) as f64 / (MONTE_CARLO_PERMUTATIONS + 1) as f64)
 }
@@ -115,8 +131,15 @@ pub struct PairedComparison {
 
 /// `a` and `b` keyed by seed; only seeds in both count.
 pub fn paired(a: &[(u64, f64)], b: &[(u64, f64)]) -> Option<PairedComparison> {
-    let diffs: Vec<f64> = a.iter().filter_map(|(seed, x)| b.iter().find(|(s, _)| s == seed).map(|(_, y)| x - y)).collect();
-    Some(PairedComparison { difference: bootstrap_mean(&diffs)?, permutation_p: permutation_p_value(&diffs)?, sign_p: sign_test_p_value(&diffs) })
+    let diffs: Vec<f64> = a
+        .iter()
+        .filter_map(|(seed, x)| b.iter().find(|(s, _)| s == seed).map(|(_, y)| x - y))
+        .collect();
+    Some(PairedComparison {
+        difference: bootstrap_mean(&diffs)?,
+        permutation_p: permutation_p_value(&diffs)?,
+        sign_p: sign_test_p_value(&diffs),
+    })
 }
 
 #[cfg(test)]

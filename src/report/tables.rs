@@ -93,12 +93,21 @@ pub const COMPARED_METRICS: [(&str, RunMetric); 4] = [
 
 /// PACT against each other algorithm with runs, per compared metric.
 pub fn comparisons(runs: &[Run], algos: &[Algo], budget: u64) -> Vec<ArmComparison> {
-    let of = |algo: Algo, metric: RunMetric| runs.iter().filter(|r| r.algo == algo).map(|r| (r.seed, metric(r, budget))).collect::<Vec<_>>();
+    let of = |algo: Algo, metric: RunMetric| {
+        runs.iter()
+            .filter(|r| r.algo == algo)
+            .map(|r| (r.seed, metric(r, budget)))
+            .collect::<Vec<_>>()
+    };
     let mut out = Vec::new();
     for &other in algos.iter().filter(|a| **a != Algo::Pact) {
         for (name, metric) in COMPARED_METRICS {
             if let Some(comparison) = paired(&of(Algo::Pact, metric), &of(other, metric)) {
-                out.push(ArmComparison { metric: name, other: other.name().to_string(), comparison });
+                out.push(ArmComparison {
+                    metric: name,
+                    other: other.name().to_string(),
+                    comparison,
+                });
             }
         }
     }
@@ -143,7 +152,12 @@ pub fn run_motion(run: &Run, paths: &Paths, window_steps: usize) -> Option<RunMo
     for row in run.episodes.iter().filter(|e| !e.segments.is_empty()) {
         let Some(path) = paths.episode(row.episode) else { continue };
         let (positions, intervening) = (&path.positions, &path.intervening);
-        let spans: Vec<(usize, usize)> = row.segments.iter().map(|&(a, r, _)| (a, r)).filter(|&(_, r)| r < positions.len()).collect();
+        let spans: Vec<(usize, usize)> = row
+            .segments
+            .iter()
+            .map(|&(a, r, _)| (a, r))
+            .filter(|&(_, r)| r < positions.len())
+            .collect();
         let measure = |span: (usize, usize), into: &mut (Vec<f64>, Vec<f64>)| {
             let path = &positions[span.0..=span.1];
             if let Some(eta) = path_efficiency(path) {
@@ -173,15 +187,25 @@ pub fn run_motion(run: &Run, paths: &Paths, window_steps: usize) -> Option<RunMo
 
 /// The median length of the detected segments of `runs` (at least 2 steps).
 pub fn median_segment_steps(runs: &[&Run]) -> usize {
-    let mut lengths: Vec<usize> = runs.iter().flat_map(|r| r.episodes.iter().flat_map(|e| e.segments.iter().map(|&(a, r, _)| r - a + 1))).collect();
+    let mut lengths: Vec<usize> = runs
+        .iter()
+        .flat_map(|r| r.episodes.iter().flat_map(|e| e.segments.iter().map(|&(a, r, _)| r - a + 1)))
+        .collect();
     lengths.sort_unstable();
     lengths.get(lengths.len() / 2).copied().unwrap_or(2).max(2)
 }
 
 /// Table 2's row from the runs' per-seed measurements.
-pub fn motion_row(algo: Algo, measured: &[(u64, RunMotion)], window_steps: usize) -> Option<MotionQualityRow> {
-    let by_seed = |f: fn(&RunMotion) -> f64| measured.iter().map(|(s, m)| (*s, f(m))).collect::<Vec<_>>();
-    let values = |f: fn(&RunMotion) -> f64| bootstrap_mean(&measured.iter().map(|(_, m)| f(m)).collect::<Vec<_>>());
+pub fn motion_row(
+    algo: Algo,
+    measured: &[(u64, RunMotion)],
+    window_steps: usize,
+) -> Option<MotionQualityRow> {
+    let by_seed =
+        |f: fn(&RunMotion) -> f64| measured.iter().map(|(s, m)| (*s, f(m))).collect::<Vec<_>>();
+    let values = |f: fn(&RunMotion) -> f64| {
+        bootstrap_mean(&measured.iter().map(|(_, m)| f(m)).collect::<Vec<_>>())
+    };
     Some(MotionQualityRow {
         algo: algo.name().to_string(),
         eta_segments: values(|m| m.eta_segments)?,
@@ -189,7 +213,10 @@ pub fn motion_row(algo: Algo, measured: &[(u64, RunMotion)], window_steps: usize
         deviation_deg_segments: values(|m| m.deviation_segments)?,
         deviation_deg_normal: values(|m| m.deviation_normal)?,
         eta_difference: paired(&by_seed(|m| m.eta_segments), &by_seed(|m| m.eta_normal))?,
-        deviation_difference: paired(&by_seed(|m| m.deviation_segments), &by_seed(|m| m.deviation_normal))?,
+        deviation_difference: paired(
+            &by_seed(|m| m.deviation_segments),
+            &by_seed(|m| m.deviation_normal),
+        )?,
         segments_measured: measured.iter().map(|(_, m)| m.segments).sum(),
         normal_measured: measured.iter().map(|(_, m)| m.normal).sum(),
         window_steps,
@@ -213,7 +240,11 @@ pub fn critic_bias_rows(runs: &[Run], algos: &[Algo]) -> Vec<CriticBiasRow> {
     algos
         .iter()
         .filter_map(|&algo| {
-            let biases: Vec<(Option<f64>, Option<f64>)> = runs.iter().filter(|r| r.algo == algo).map(|r| r.critic_bias(END_OF_TRAINING_EPISODES)).collect();
+            let biases: Vec<(Option<f64>, Option<f64>)> = runs
+                .iter()
+                .filter(|r| r.algo == algo)
+                .map(|r| r.critic_bias(END_OF_TRAINING_EPISODES))
+                .collect();
             let end: Vec<f64> = biases.iter().filter_map(|b| b.0).collect();
             Some(CriticBiasRow {
                 algo: algo.name().to_string(),
@@ -247,7 +278,11 @@ impl Verdict {
     /// bootstrap interval is too narrow (2 seeds give an interval between their two values),
     /// while the permutation test cannot go below 2 / 2^n.
     pub fn of(difference: &Estimate, p: f64, expect_positive: bool) -> Self {
-        let (low, high) = if expect_positive { (difference.low, difference.high) } else { (-difference.high, -difference.low) };
+        let (low, high) = if expect_positive {
+            (difference.low, difference.high)
+        } else {
+            (-difference.high, -difference.low)
+        };
         if p >= ALPHA {
             Verdict::NotShown
         } else if low > 0.0 {
@@ -320,7 +355,10 @@ mod tests {
         assert!((rows[0].intervention_rate.mean - 0.2).abs() < 1e-12, "5 of 25 steps");
         assert!((rows[1].intervention_rate.mean - 0.4).abs() < 1e-12);
         // 100 steps at 10 Hz: 10 s of robot time; 120 s of wall time.
-        assert!((rows[0].robot_minutes.mean - 1.0 / 6.0).abs() < 1e-12 && (rows[0].wall_minutes.mean - 2.0).abs() < 1e-12);
+        assert!(
+            (rows[0].robot_minutes.mean - 1.0 / 6.0).abs() < 1e-12
+                && (rows[0].wall_minutes.mean - 2.0).abs() < 1e-12
+        );
         // The curve is 0 until step 50, then the success rate: half the budget's area.
         assert!((rows[0].success_area.mean - 0.4).abs() < 1e-12);
         assert_eq!(rows[0].success_at[0].0, 25);
@@ -332,20 +370,33 @@ mod tests {
         assert!((sr.comparison.difference.mean - 0.3).abs() < 1e-12);
         // Two seeds: the interval excludes 0, but the permutation test cannot reject (p = 0.5).
         assert_eq!(sr.comparison.permutation_p, 0.5);
-        assert_eq!(Verdict::of(&sr.comparison.difference, sr.comparison.permutation_p, true), Verdict::NotShown);
+        assert_eq!(
+            Verdict::of(&sr.comparison.difference, sr.comparison.permutation_p, true),
+            Verdict::NotShown
+        );
         assert_eq!(Verdict::of(&sr.comparison.difference, 0.01, true), Verdict::Holds);
         let ir = c.iter().find(|c| c.metric == "intervention_rate").unwrap();
-        assert_eq!(Verdict::of(&ir.comparison.difference, 0.01, false), Verdict::Holds, "PACT's rate is lower");
+        assert_eq!(
+            Verdict::of(&ir.comparison.difference, 0.01, false),
+            Verdict::Holds,
+            "PACT's rate is lower"
+        );
         assert_eq!(Verdict::of(&ir.comparison.difference, 0.01, true), Verdict::Reversed);
         // Neither run reached 90%: both count the whole budget, 100 steps at 10 Hz.
-        assert!((rows[0].robot_minutes_to_90.mean - 1.0 / 6.0).abs() < 1e-12 && rows[0].reached_90 == 0);
+        assert!(
+            (rows[0].robot_minutes_to_90.mean - 1.0 / 6.0).abs() < 1e-12 && rows[0].reached_90 == 0
+        );
     }
 
     #[test]
     fn verdicts_read_the_interval() {
         let e = |low, high| Estimate { mean: (low + high) / 2.0, low, high, n: 10 };
         assert_eq!(Verdict::of(&e(0.1, 0.3), 0.01, true), Verdict::Holds);
-        assert_eq!(Verdict::of(&e(0.1, 0.3), 0.2, true), Verdict::NotShown, "the test does not reject");
+        assert_eq!(
+            Verdict::of(&e(0.1, 0.3), 0.2, true),
+            Verdict::NotShown,
+            "the test does not reject"
+        );
         assert_eq!(Verdict::of(&e(-0.1, 0.3), 0.01, true), Verdict::NotShown);
         assert_eq!(Verdict::of(&e(-0.3, -0.1), 0.01, true), Verdict::Reversed);
         assert_eq!(Verdict::of(&e(-0.3, -0.1), 0.01, false), Verdict::Holds);
@@ -358,10 +409,22 @@ mod tests {
         let mut r = run(Algo::Pact, 0, 1.0, 2);
         r.episodes.truncate(1);
         r.episodes[0].segments = vec![(3, 5, 6)];
-        let positions: Vec<[f64; 3]> = (0..10).map(|t| [0.01 * t as f64, if (3..=5).contains(&t) && t % 2 == 0 { 0.01 } else { 0.0 }, 0.0]).collect();
+        let positions: Vec<[f64; 3]> = (0..10)
+            .map(|t| {
+                [0.01 * t as f64, if (3..=5).contains(&t) && t % 2 == 0 { 0.01 } else { 0.0 }, 0.0]
+            })
+            .collect();
         let intervening: Vec<bool> = (0..10).map(|t| (6..8).contains(&t)).collect();
         let demo: Vec<[f64; 3]> = (0..10).map(|t| [0.01 * t as f64, 0.0, 0.0]).collect();
-        let paths = Paths { episodes: vec![EpisodePath { episode: 0, positions, intervening, onsets: vec![(6, 3)] }], demos: vec![demo] };
+        let paths = Paths {
+            episodes: vec![EpisodePath {
+                episode: 0,
+                positions,
+                intervening,
+                onsets: vec![(6, 3)],
+            }],
+            demos: vec![demo],
+        };
         let m = run_motion(&r, &paths, 3).unwrap();
         // The segment 3-5: y goes 0, 0.01, 0 while x advances 0.02: net 0.02 over
         // 2 * sqrt(0.01^2 + 0.01^2) = 0.02828: eta 0.7071; its net direction is +x: 0 degrees.

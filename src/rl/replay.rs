@@ -97,11 +97,19 @@ mod packed_f32 {
         match Saved::deserialize(deserializer)? {
             Saved::Values(values) => Ok(values),
             Saved::Packed(text) => {
-                let bytes = STANDARD.decode(text).map_err(|e| serde::de::Error::custom(format!("a float column is not base64: {e}")))?;
+                let bytes = STANDARD.decode(text).map_err(|e| {
+                    serde::de::Error::custom(format!("a float column is not base64: {e}"))
+                })?;
                 if !bytes.len().is_multiple_of(4) {
-                    return Err(serde::de::Error::custom(format!("a float column has {} bytes, not whole f32s", bytes.len())));
+                    return Err(serde::de::Error::custom(format!(
+                        "a float column has {} bytes, not whole f32s",
+                        bytes.len()
+                    )));
                 }
-                Ok(bytes.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect())
+                Ok(bytes
+                    .chunks_exact(4)
+                    .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+                    .collect())
             }
         }
     }
@@ -198,7 +206,9 @@ impl ReplayBuffer {
         if let Some(p) = &t.policy_action {
             check("policy_action", self.action_dim, p.len())?;
         }
-        for (field, values) in [("state", &t.state), ("next_state", &t.next_state), ("action", &t.action)] {
+        for (field, values) in
+            [("state", &t.state), ("next_state", &t.next_state), ("action", &t.action)]
+        {
             if values.iter().any(|v| !v.is_finite()) {
                 return Err(ReplayError::NonFinite { field });
             }
@@ -207,11 +217,21 @@ impl ReplayBuffer {
             return Err(ReplayError::NonFinite { field: "reward" });
         }
         if usize::from(t.grasp_action) >= crate::env::gripper::GripperCommand::COUNT {
-            return Err(ReplayError::Shape { field: "grasp_action", expected: crate::env::gripper::GripperCommand::COUNT, got: usize::from(t.grasp_action) });
+            return Err(ReplayError::Shape {
+                field: "grasp_action",
+                expected: crate::env::gripper::GripperCommand::COUNT,
+                got: usize::from(t.grasp_action),
+            });
         }
         // A mask over the three commands that never names the row's own command.
-        if t.dispreferred_grasp_actions >> crate::env::gripper::GripperCommand::COUNT != 0 || t.dispreferred_grasp_actions & (1 << t.grasp_action) != 0 {
-            return Err(ReplayError::Shape { field: "dispreferred_grasp_actions", expected: 0b111 & !(1 << t.grasp_action), got: usize::from(t.dispreferred_grasp_actions) });
+        if t.dispreferred_grasp_actions >> crate::env::gripper::GripperCommand::COUNT != 0
+            || t.dispreferred_grasp_actions & (1 << t.grasp_action) != 0
+        {
+            return Err(ReplayError::Shape {
+                field: "dispreferred_grasp_actions",
+                expected: 0b111 & !(1 << t.grasp_action),
+                got: usize::from(t.dispreferred_grasp_actions),
+            });
         }
         let policy_action = t.policy_action.clone().unwrap_or_else(|| vec![0.0; self.action_dim]);
         if self.len() < self.capacity {
@@ -280,11 +300,16 @@ impl ReplayBuffer {
         ];
         for (name, got, expected) in columns {
             if got != expected {
-                return Err(format!("column {name} holds {got} values, {expected} expected for {len} transitions"));
+                return Err(format!(
+                    "column {name} holds {got} values, {expected} expected for {len} transitions"
+                ));
             }
         }
         if len > self.capacity || self.cursor >= self.capacity.max(1) {
-            return Err(format!("{len} transitions and cursor {} in a buffer of {}", self.cursor, self.capacity));
+            return Err(format!(
+                "{len} transitions and cursor {} in a buffer of {}",
+                self.cursor, self.capacity
+            ));
         }
         Ok(())
     }
@@ -306,7 +331,8 @@ impl ReplayBuffer {
             episode: self.episodes[index],
             step: self.steps[index],
             intervention: self.interventions[index],
-            policy_action: self.has_policy_action[index].then(|| self.policy_actions[index * a..(index + 1) * a].to_vec()),
+            policy_action: self.has_policy_action[index]
+                .then(|| self.policy_actions[index * a..(index + 1) * a].to_vec()),
             grasp_action: self.grasp_actions[index],
             gripper_toggled: self.gripper_toggles[index],
             dispreferred_grasp_actions: self.dispreferred_grasp_actions[index],
@@ -315,7 +341,8 @@ impl ReplayBuffer {
 
     /// The segment of slot `index`: (id, omega).
     pub fn segment(&self, index: usize) -> Option<(u64, f32)> {
-        (self.segment_ids[index] != NO_SEGMENT).then(|| (self.segment_ids[index], self.omegas[index]))
+        (self.segment_ids[index] != NO_SEGMENT)
+            .then(|| (self.segment_ids[index], self.omegas[index]))
     }
 
     /// The slots of `episode`'s most recent contiguous run, newest first: scanned back from
@@ -341,7 +368,11 @@ impl ReplayBuffer {
     /// Writes segment labels into the most recent transitions of `episode`: `label(step)`
     /// gives (segment id, omega) for the steps inside a segment (the actor annotates an
     /// episode right after its last transition). Returns how many slots were labelled.
-    pub fn annotate_episode(&mut self, episode: u64, label: impl Fn(u32) -> Option<(u64, f32)>) -> usize {
+    pub fn annotate_episode(
+        &mut self,
+        episode: u64,
+        label: impl Fn(u32) -> Option<(u64, f32)>,
+    ) -> usize {
         let mut labelled = 0;
         for i in self.recent_slots_of(episode) {
             if let Some((id, omega)) = label(self.steps[i]) {
@@ -377,7 +408,9 @@ impl ReplayBuffer {
             batch.grasp_actions.push(self.grasp_actions[i]);
             batch.gripper_toggles.push(self.gripper_toggles[i]);
             batch.dispreferred_grasp_actions.push(self.dispreferred_grasp_actions[i]);
-            batch.segment_ids.push((self.segment_ids[i] != NO_SEGMENT).then_some(self.segment_ids[i]));
+            batch
+                .segment_ids
+                .push((self.segment_ids[i] != NO_SEGMENT).then_some(self.segment_ids[i]));
             batch.omegas.push(self.omegas[i]);
         }
         batch.size += indices.len();
@@ -444,8 +477,12 @@ mod tests {
         assert!(!buffer.add_reward(1, 0, -0.1));
         assert!(buffer.add_reward(2, 1, -0.1));
         assert!(!buffer.add_reward(2, 7, -0.1));
-        let rewards: Vec<(u64, u32, f32)> = (0..4).map(|i| buffer.get(i)).map(|t| (t.episode, t.step, t.reward)).collect();
-        assert!(rewards.contains(&(2, 1, -0.1)) && rewards.iter().filter(|r| r.2 != 0.0).count() == 1, "{rewards:?}");
+        let rewards: Vec<(u64, u32, f32)> =
+            (0..4).map(|i| buffer.get(i)).map(|t| (t.episode, t.step, t.reward)).collect();
+        assert!(
+            rewards.contains(&(2, 1, -0.1)) && rewards.iter().filter(|r| r.2 != 0.0).count() == 1,
+            "{rewards:?}"
+        );
     }
 
     #[test]
@@ -457,7 +494,10 @@ mod tests {
         assert_eq!(buffer.get(0).dispreferred_grasp_actions, 0b110);
         // A mask naming the row's own command, or a fourth command, is refused.
         t.dispreferred_grasp_actions = 0b001;
-        assert!(matches!(buffer.push(&t), Err(ReplayError::Shape { field: "dispreferred_grasp_actions", .. })));
+        assert!(matches!(
+            buffer.push(&t),
+            Err(ReplayError::Shape { field: "dispreferred_grasp_actions", .. })
+        ));
         t.dispreferred_grasp_actions = 0b1000;
         assert!(buffer.push(&t).is_err());
         // A buffer saved before the column existed loads with no preferences.
@@ -482,7 +522,10 @@ mod tests {
         // 3 floats, 12 bytes, 16 base64 characters.
         assert_eq!(json["states"].as_str().map(str::len), Some(16), "{}", json["states"]);
         let back: ReplayBuffer = serde_json::from_value(json.clone()).unwrap();
-        assert_eq!(back.get(0).state.iter().map(|v| v.to_bits()).collect::<Vec<_>>(), t.state.iter().map(|v| v.to_bits()).collect::<Vec<_>>());
+        assert_eq!(
+            back.get(0).state.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+            t.state.iter().map(|v| v.to_bits()).collect::<Vec<_>>()
+        );
         assert_eq!(back, buffer);
         // A buffer saved as plain arrays (before packing) reads the same.
         let mut old = json.clone();
@@ -548,7 +591,9 @@ mod tests {
         // Ring of 5 now holds ep 2 steps 0..3 and ep 3 steps 0..2; label ep 3 step 1.
         assert_eq!(buffer.annotate_episode(3, |step| (step == 1).then_some((7, 0.5))), 1);
         assert_eq!(buffer.annotate_episode(2, |step| (step >= 1).then_some((9, 1.0))), 2);
-        let labels: Vec<_> = (0..5).map(|i| (buffer.get(i).episode, buffer.get(i).step, buffer.segment(i))).collect();
+        let labels: Vec<_> = (0..5)
+            .map(|i| (buffer.get(i).episode, buffer.get(i).step, buffer.segment(i)))
+            .collect();
         assert!(labels.contains(&(3, 1, Some((7, 0.5)))));
         assert!(labels.contains(&(3, 0, None)));
         assert!(labels.contains(&(2, 2, Some((9, 1.0)))));

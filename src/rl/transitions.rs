@@ -2,9 +2,9 @@
 //! and what the grasp critic learns from (its action, whether the step toggled the gripper,
 //! and the commands an operator's step preferred its own to).
 
+use crate::env::ACTION_DIM;
 use crate::env::action::agent_action;
 use crate::env::gripper::GripperCommand;
-use crate::env::ACTION_DIM;
 use crate::pact::preference::dispreferred_gripper_commands;
 use crate::recording::StepRecord;
 use crate::rl::replay::Transition;
@@ -57,7 +57,12 @@ mod tests {
 
     /// An open gripper at step `t`: the policy proposed `policy`, the operator (if `intervening`)
     /// executed `executed`.
-    fn step(intervening: bool, policy: Option<GripperCommand>, executed: GripperCommand, closed: bool) -> StepRecord {
+    fn step(
+        intervening: bool,
+        policy: Option<GripperCommand>,
+        executed: GripperCommand,
+        closed: bool,
+    ) -> StepRecord {
         let action = |g: GripperCommand| {
             let mut a = vec![0.1; ACTION_DIM];
             a[ACTION_DIM - 1] = g.action_value();
@@ -103,6 +108,9 @@ mod tests {
         // The policy's own step, a demonstration, and agreement: no preference.
         assert_eq!(transition(&step(false, Some(Open), Open, true)).dispreferred_grasp_actions, 0);
         assert_eq!(transition(&step(true, None, Close, false)).dispreferred_grasp_actions, 0);
-        assert_eq!(transition(&step(true, Some(Close), Close, false)).dispreferred_grasp_actions, 0);
+        assert_eq!(
+            transition(&step(true, Some(Close), Close, false)).dispreferred_grasp_actions,
+            0
+        );
     }
 }

@@ -24,7 +24,10 @@ pub struct JointSpec {
 }
 
 /// The six arm joints, base to wrist.
-#[allow(clippy::approx_constant, reason = "the vendor's limits as printed (notes/a1x.md), not pi rounded by us")]
+#[allow(
+    clippy::approx_constant,
+    reason = "the vendor's limits as printed (notes/a1x.md), not pi rounded by us"
+)]
 pub const JOINTS: [JointSpec; ARM_DOF] = [
     JointSpec {
         name: "arm_joint1",
@@ -96,7 +99,8 @@ pub const TOOL_DOWN_POSE_RAD: [f64; ARM_DOF] = [0.0, 1.963, -1.325, 0.933, 0.0, 
 
 /// The links forward kinematics places, base to tool: `arm_link1` .. `arm_link6`, then
 /// `gripper_link` (the MJCF's and the URDF's body names).
-pub const LINK_NAMES: [&str; ARM_DOF + 1] = ["arm_link1", "arm_link2", "arm_link3", "arm_link4", "arm_link5", "arm_link6", "gripper_link"];
+pub const LINK_NAMES: [&str; ARM_DOF + 1] =
+    ["arm_link1", "arm_link2", "arm_link3", "arm_link4", "arm_link5", "arm_link6", "gripper_link"];
 
 /// The base frame's name (the world frame of the simulation).
 pub const BASE_LINK: &str = "base_link";
@@ -190,7 +194,11 @@ mod tests {
         let pose = tcp_in_base(&TOOL_DOWN_POSE_RAD);
         let tool_axis = pose.rotation * Vector3::x();
         assert!((tool_axis - Vector3::new(0.0, 0.0, -1.0)).norm() < 1e-3, "{tool_axis}");
-        assert!((TOOL_DOWN_POSE_RAD[1] + TOOL_DOWN_POSE_RAD[2] + TOOL_DOWN_POSE_RAD[3] - FRAC_PI_2).abs() < 1e-3);
+        assert!(
+            (TOOL_DOWN_POSE_RAD[1] + TOOL_DOWN_POSE_RAD[2] + TOOL_DOWN_POSE_RAD[3] - FRAC_PI_2)
+                .abs()
+                < 1e-3
+        );
     }
 
     #[test]

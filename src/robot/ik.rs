@@ -24,7 +24,8 @@ pub fn dls_step(jacobian: &Matrix6<f64>, error: &Vector6<f64>, damping: f64) -> 
 
 /// Whether an error is within tolerance (rotation tolerance is 10x the position one, in rad).
 pub fn converged(error: &Vector6<f64>, tolerance_m: f64) -> bool {
-    error.fixed_rows::<3>(0).norm() < tolerance_m && error.fixed_rows::<3>(3).norm() < 10.0 * tolerance_m
+    error.fixed_rows::<3>(0).norm() < tolerance_m
+        && error.fixed_rows::<3>(3).norm() < 10.0 * tolerance_m
 }
 
 /// The Jacobian of `fk` at `q` by central differences (rows: linear then angular velocity, base
@@ -94,7 +95,8 @@ mod tests {
 
     #[test]
     fn pose_error_of_a_pure_rotation_is_its_rotation_vector() {
-        let current = Isometry3::from_parts(Translation3::new(0.1, 0.2, 0.3), UnitQuaternion::identity());
+        let current =
+            Isometry3::from_parts(Translation3::new(0.1, 0.2, 0.3), UnitQuaternion::identity());
         let target = Isometry3::from_parts(
             Translation3::new(0.1, 0.25, 0.3),
             UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.2),
@@ -113,7 +115,15 @@ mod tests {
         goal_q[0] += 0.05;
         goal_q[3] -= 0.04;
         let target = fk(&goal_q);
-        let (q, limited) = solve(&fk, &|q| crate::robot::arm::clamp_to_limits(q, 0.02), start, &target, 50, 1e-5, 0.01);
+        let (q, limited) = solve(
+            &fk,
+            &|q| crate::robot::arm::clamp_to_limits(q, 0.02),
+            start,
+            &target,
+            50,
+            1e-5,
+            0.01,
+        );
         assert!(!limited);
         assert!(converged(&pose_error(&fk(&q), &target), 1e-5), "{q:?}");
     }

@@ -55,7 +55,12 @@ pub struct SafetyCounts {
 
 impl SafetyCounts {
     pub fn interventions(&self) -> u64 {
-        self.estop + self.non_finite + self.joint_limit + self.joint_step + self.workspace + self.tcp_speed
+        self.estop
+            + self.non_finite
+            + self.joint_limit
+            + self.joint_step
+            + self.workspace
+            + self.tcp_speed
     }
 }
 
@@ -71,7 +76,12 @@ const BISECTION_STEPS: usize = 30;
 
 impl SafetyLayer {
     pub fn new(config: SafetyConfig, workspace: WorkspaceConfig) -> Self {
-        Self { config, workspace, estop: Arc::new(AtomicBool::new(false)), counts: SafetyCounts::default() }
+        Self {
+            config,
+            workspace,
+            estop: Arc::new(AtomicBool::new(false)),
+            counts: SafetyCounts::default(),
+        }
     }
 
     /// The e-stop input: set it (a button, a signal handler, a lost device) and every later
@@ -89,7 +99,11 @@ impl SafetyLayer {
         let p = arm::tcp_in_base(q).translation.vector;
         let tol = self.config.workspace_tolerance_m;
         (0..3)
-            .map(|i| (self.workspace.tcp_min_in_base_m[i] - tol - p[i]).max(p[i] - self.workspace.tcp_max_in_base_m[i] - tol).max(0.0))
+            .map(|i| {
+                (self.workspace.tcp_min_in_base_m[i] - tol - p[i])
+                    .max(p[i] - self.workspace.tcp_max_in_base_m[i] - tol)
+                    .max(0.0)
+            })
             .fold(0.0, f64::max)
     }
 
@@ -104,7 +118,12 @@ impl SafetyLayer {
     }
 
     /// The command that may be sent this tick (`dt_s` long) from `measured` towards `target`.
-    pub fn filter(&mut self, measured: &[f64; ARM_DOF], target: &[f64; ARM_DOF], dt_s: f64) -> [f64; ARM_DOF] {
+    pub fn filter(
+        &mut self,
+        measured: &[f64; ARM_DOF],
+        target: &[f64; ARM_DOF],
+        dt_s: f64,
+    ) -> [f64; ARM_DOF] {
         self.counts.commands += 1;
         if self.estop.load(Ordering::SeqCst) {
             Self::count(&mut self.counts.estop, "estop");
@@ -119,7 +138,13 @@ impl SafetyLayer {
             Self::count(&mut self.counts.joint_limit, "joint limit");
         }
         // s = 1 is the target itself, bit for bit (a command that breaks no rule passes as is).
-        let along = |s: f64| -> [f64; ARM_DOF] { if s == 1.0 { q } else { std::array::from_fn(|j| measured[j] + s * (q[j] - measured[j])) } };
+        let along = |s: f64| -> [f64; ARM_DOF] {
+            if s == 1.0 {
+                q
+            } else {
+                std::array::from_fn(|j| measured[j] + s * (q[j] - measured[j]))
+            }
+        };
         let mut s = 1.0f64;
         let largest_step = (0..ARM_DOF).map(|j| (q[j] - measured[j]).abs()).fold(0.0, f64::max);
         if largest_step > self.config.max_joint_step_rad {
@@ -144,7 +169,11 @@ impl SafetyLayer {
             let (mut ok, mut too_far) = (0.0, s);
             for _ in 0..BISECTION_STEPS {
                 let mid = (ok + too_far) / 2.0;
-                if (arm::tcp_in_base(&along(mid)).translation.vector - p0).norm() > limit { too_far = mid } else { ok = mid }
+                if (arm::tcp_in_base(&along(mid)).translation.vector - p0).norm() > limit {
+                    too_far = mid
+                } else {
+                    ok = mid
+                }
             }
             s = ok;
             Self::count(&mut self.counts.tcp_speed, "tcp speed");
@@ -162,18 +191,26 @@ fn is_power_of_ten(n: u64) -> bool {
     m == 1
 }
 
-
 impl SafetyConfig {
     /// The section's rules; the error names the field.
-    #[allow(clippy::neg_cmp_op_on_partial_ord, reason = "`!(x > 0.0)` rejects NaN along with the values out of range")]
+    #[allow(
+        clippy::neg_cmp_op_on_partial_ord,
+        reason = "`!(x > 0.0)` rejects NaN along with the values out of range"
+    )]
     pub fn validate(&self) -> crate::util::validate::FieldCheck {
-        for (field, value) in [("safety.max_joint_step_rad", self.max_joint_step_rad), ("safety.max_tcp_speed_m_per_s", self.max_tcp_speed_m_per_s)] {
+        for (field, value) in [
+            ("safety.max_joint_step_rad", self.max_joint_step_rad),
+            ("safety.max_tcp_speed_m_per_s", self.max_tcp_speed_m_per_s),
+        ] {
             if !(value > 0.0) {
                 return Err((field, format!("must be positive, got {value}")));
             }
         }
         if !(self.workspace_tolerance_m >= 0.0) {
-            return Err(("safety.workspace_tolerance_m", format!("must not be negative, got {}", self.workspace_tolerance_m)));
+            return Err((
+                "safety.workspace_tolerance_m",
+                format!("must not be negative, got {}", self.workspace_tolerance_m),
+            ));
         }
         Ok(())
     }
@@ -227,15 +264,22 @@ mod tests {
         let mut rng = rand::rngs::StdRng::seed_from_u64(3);
         let mut clipped = 0;
         for _ in 0..300 {
-            let target: [f64; ARM_DOF] = std::array::from_fn(|j| TOOL_DOWN_POSE_RAD[j] + rng.random_range(-0.45..0.45));
+            let target: [f64; ARM_DOF] =
+                std::array::from_fn(|j| TOOL_DOWN_POSE_RAD[j] + rng.random_range(-0.45..0.45));
             let before = l.counts().workspace;
             let q = l.filter(&TOOL_DOWN_POSE_RAD, &target, 0.1);
             let p = arm::tcp_in_base(&q).translation.vector;
             for i in 0..3 {
-                assert!(p[i] >= workspace.tcp_min_in_base_m[i] - 0.002 - 1e-6 && p[i] <= workspace.tcp_max_in_base_m[i] + 0.002 + 1e-6);
+                assert!(
+                    p[i] >= workspace.tcp_min_in_base_m[i] - 0.002 - 1e-6
+                        && p[i] <= workspace.tcp_max_in_base_m[i] + 0.002 + 1e-6
+                );
             }
             let raw = arm::tcp_in_base(&target).translation.vector;
-            let outside = (0..3).any(|i| raw[i] < workspace.tcp_min_in_base_m[i] - 0.002 || raw[i] > workspace.tcp_max_in_base_m[i] + 0.002);
+            let outside = (0..3).any(|i| {
+                raw[i] < workspace.tcp_min_in_base_m[i] - 0.002
+                    || raw[i] > workspace.tcp_max_in_base_m[i] + 0.002
+            });
             if outside && l.counts().workspace > before {
                 clipped += 1;
             }

@@ -4,9 +4,8 @@
 //! frame. Table-top tasks keep the tool within `max_tilt_rad` of pointing down; the yaw about
 //! the tool axis is free (joint 6 and the joint limits bound it).
 
-use serde::{Deserialize, Serialize};
 use nalgebra::{Isometry3, Translation3, Unit, UnitQuaternion, Vector3};
-
+use serde::{Deserialize, Serialize};
 
 /// The tool axis (+x of the TCP frame) in the base frame.
 pub fn tool_axis(rotation: &UnitQuaternion<f64>) -> Vector3<f64> {
@@ -25,7 +24,11 @@ pub fn tilt_from_down_rad(rotation: &UnitQuaternion<f64>) -> f64 {
 /// straight down: what an operator turns to level a tilted tool.
 pub fn tilt_correction_rad(rotation: &UnitQuaternion<f64>) -> Vector3<f64> {
     let tilt_axis = tool_axis(rotation).cross(&-Vector3::z());
-    if tilt_axis.norm() > 1e-9 { tilt_axis.normalize() * tilt_from_down_rad(rotation) } else { Vector3::zeros() }
+    if tilt_axis.norm() > 1e-9 {
+        tilt_axis.normalize() * tilt_from_down_rad(rotation)
+    } else {
+        Vector3::zeros()
+    }
 }
 
 /// Yaw of the tool about the vertical (rad): the heading of the tool's +y axis, measured so
@@ -89,9 +92,10 @@ impl Workspace {
     /// smallest rotation that does it, so the yaw about the tool axis is kept.
     pub fn clip(&self, target: &Isometry3<f64>) -> (Isometry3<f64>, Clipped) {
         let position = target.translation.vector;
-        let clipped_position = position.zip_zip_map(&self.tcp_min_in_base_m, &self.tcp_max_in_base_m, |p, lo, hi| {
-            p.clamp(lo, hi)
-        });
+        let clipped_position =
+            position.zip_zip_map(&self.tcp_min_in_base_m, &self.tcp_max_in_base_m, |p, lo, hi| {
+                p.clamp(lo, hi)
+            });
         let mut rotation = target.rotation;
         let tilt = tilt_from_down_rad(&rotation);
         let mut clipped = Clipped { position: clipped_position != position, tilt: false };
@@ -106,7 +110,9 @@ impl Workspace {
     }
 
     pub fn contains(&self, position_m: &Vector3<f64>) -> bool {
-        (0..3).all(|i| position_m[i] >= self.tcp_min_in_base_m[i] && position_m[i] <= self.tcp_max_in_base_m[i])
+        (0..3).all(|i| {
+            position_m[i] >= self.tcp_min_in_base_m[i] && position_m[i] <= self.tcp_max_in_base_m[i]
+        })
     }
 }
 
@@ -135,18 +141,26 @@ impl Default for WorkspaceConfig {
     }
 }
 
-
 impl WorkspaceConfig {
     /// The section's rules; the error names the field.
-    #[allow(clippy::neg_cmp_op_on_partial_ord, reason = "`!(x < y)` rejects NaN along with the values out of range")]
+    #[allow(
+        clippy::neg_cmp_op_on_partial_ord,
+        reason = "`!(x < y)` rejects NaN along with the values out of range"
+    )]
     pub fn validate(&self) -> crate::util::validate::FieldCheck {
         for axis in 0..3 {
             if !(self.tcp_min_in_base_m[axis] < self.tcp_max_in_base_m[axis]) {
-                return Err(("workspace.tcp_min_in_base_m", format!("must be below tcp_max_in_base_m on every axis (axis {axis})")));
+                return Err((
+                    "workspace.tcp_min_in_base_m",
+                    format!("must be below tcp_max_in_base_m on every axis (axis {axis})"),
+                ));
             }
         }
         if !(self.max_tilt_rad >= 0.0 && self.max_tilt_rad < std::f64::consts::FRAC_PI_2) {
-            return Err(("workspace.max_tilt_rad", format!("must be in [0, pi/2), got {}", self.max_tilt_rad)));
+            return Err((
+                "workspace.max_tilt_rad",
+                format!("must be in [0, pi/2), got {}", self.max_tilt_rad),
+            ));
         }
         Ok(())
     }

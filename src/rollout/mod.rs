@@ -5,8 +5,8 @@
 pub mod policy;
 
 use crate::env::{Action, Env, EnvError};
-use crate::rollout::policy::Policy;
 use crate::recording::{Episode, EpisodeMode, EpisodeSummary, PoseRecord, StepRecord};
+use crate::rollout::policy::Policy;
 use crate::teleop::InterventionSource;
 
 #[derive(Debug, thiserror::Error)]
@@ -21,7 +21,8 @@ pub enum RolloutError {
 
 /// SplitMix64: well-spread, independent seeds from one master seed.
 pub fn derive_seed(master: u64, stream: u64) -> u64 {
-    let mut z = master ^ stream.wrapping_mul(0x9E37_79B9_7F4A_7C15).wrapping_add(0x6A09_E667_F3BC_C909);
+    let mut z =
+        master ^ stream.wrapping_mul(0x9E37_79B9_7F4A_7C15).wrapping_add(0x6A09_E667_F3BC_C909);
     z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
     z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
     z ^ (z >> 31)
@@ -126,7 +127,8 @@ pub fn run_episode_with(
             }
             None => (None, None, None),
         };
-        let executed = operator_action.or(policy_action).ok_or(RolloutError::NoAction { episode, step })?;
+        let executed =
+            operator_action.or(policy_action).ok_or(RolloutError::NoAction { episode, step })?;
         let intervention = operator_action.is_some() && policy_action.is_some();
         let takeover_start = intervention && !was_intervening;
         was_intervening = intervention;
@@ -146,7 +148,11 @@ pub fn run_episode_with(
             intervention,
             takeover_start,
             takeover_reason: if takeover_start { reason } else { None },
-            deviation_onset_step: if takeover_start { onset_before.map(|before| step.saturating_sub(before)) } else { None },
+            deviation_onset_step: if takeover_start {
+                onset_before.map(|before| step.saturating_sub(before))
+            } else {
+                None
+            },
             reward: outcome.reward,
             terminated: outcome.terminated,
             truncated: outcome.truncated,
@@ -189,7 +195,8 @@ mod tests {
     #[test]
     fn training_validation_and_test_seeds_differ() {
         for index in 0..200 {
-            let (train, validation, test) = (train_seed(0, index), validation_seed(0, index), eval_seed(0, index));
+            let (train, validation, test) =
+                (train_seed(0, index), validation_seed(0, index), eval_seed(0, index));
             for other in 0..200 {
                 assert_ne!(validation, eval_seed(0, other));
                 assert_ne!(validation, train_seed(0, other));
@@ -203,8 +210,9 @@ mod tests {
         assert_eq!(actor_episode_index(0, 7), 7, "actor 0 numbers as a one-actor run");
         assert_eq!(actor_episode_index(2, 7), (2 << 32) + 7);
         assert_eq!(split_episode_index(actor_episode_index(3, 41)), (3, 41));
-        let seeds: std::collections::HashSet<u64> =
-            (0..4).flat_map(|actor| (0..100).map(move |e| train_seed(0, actor_episode_index(actor, e)))).collect();
+        let seeds: std::collections::HashSet<u64> = (0..4)
+            .flat_map(|actor| (0..100).map(move |e| train_seed(0, actor_episode_index(actor, e))))
+            .collect();
         assert_eq!(seeds.len(), 400, "no two actors reset to the same seed");
     }
 

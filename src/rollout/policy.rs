@@ -120,7 +120,10 @@ mod tests {
 
     #[test]
     fn a_replay_plays_its_actions_then_holds_still_and_restarts_on_reset() {
-        let mut replay = ReplayPolicy::new(vec![vec![0.5; ACTION_DIM], vec![-1.0, 0.25, 0.0, 0.0, 0.0, 0.0, 1.0]]);
+        let mut replay = ReplayPolicy::new(vec![
+            vec![0.5; ACTION_DIM],
+            vec![-1.0, 0.25, 0.0, 0.0, 0.0, 0.0, 1.0],
+        ]);
         let observation = Observation::at_rest();
         assert_eq!(replay.act(&observation).0, [0.5; ACTION_DIM]);
         assert_eq!(replay.act(&observation).0, [-1.0, 0.25, 0.0, 0.0, 0.0, 0.0, 1.0]);

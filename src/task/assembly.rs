@@ -92,19 +92,33 @@ impl Default for AssemblyConfig {
             seat_tolerance_m: 0.004,
             rest_speed_m_per_s: 0.02,
             stable_steps: 3,
-            start: StartRange { height_m: [0.07, 0.11], xy_range_m: [0.05, 0.05], yaw_range_rad: 0.25 },
+            start: StartRange {
+                height_m: [0.07, 0.11],
+                xy_range_m: [0.05, 0.05],
+                yaw_range_rad: 0.25,
+            },
         }
     }
 }
 
 impl AssemblyConfig {
     /// Checks the table's own rules; the error names the field.
-    #[allow(clippy::neg_cmp_op_on_partial_ord, reason = "`!(x > y)` rejects NaN along with the values out of range")]
+    #[allow(
+        clippy::neg_cmp_op_on_partial_ord,
+        reason = "`!(x > y)` rejects NaN along with the values out of range"
+    )]
     pub fn validate(&self) -> Result<(), (&'static str, String)> {
         if self.horizon_steps == 0 || self.stable_steps == 0 {
-            return Err(("assembly.horizon_steps", "horizon_steps and stable_steps must be at least 1".into()));
+            return Err((
+                "assembly.horizon_steps",
+                "horizon_steps and stable_steps must be at least 1".into(),
+            ));
         }
-        self.start.validate(["assembly.start.height_m", "assembly.start.xy_range_m", "assembly.start.yaw_range_rad"])?;
+        self.start.validate([
+            "assembly.start.height_m",
+            "assembly.start.xy_range_m",
+            "assembly.start.yaw_range_rad",
+        ])?;
         layout::check_positive(&[
             ("assembly.peg_spacing_m", self.peg_spacing_m),
             ("assembly.peg_radius_m", self.peg_radius_m),
@@ -117,10 +131,16 @@ impl AssemblyConfig {
             ("assembly.rest_speed_m_per_s", self.rest_speed_m_per_s),
         ])?;
         if !(self.hole_clearance_m() > 0.0) {
-            return Err(("assembly.ring_wall_m", "the ring's hole (half width less wall) must be wider than the peg radius".into()));
+            return Err((
+                "assembly.ring_wall_m",
+                "the ring's hole (half width less wall) must be wider than the peg radius".into(),
+            ));
         }
         if !(self.peg_spacing_m > 2.0 * self.ring_half_width_m) {
-            return Err(("assembly.peg_spacing_m", "pegs must be further apart than the ring is wide".into()));
+            return Err((
+                "assembly.peg_spacing_m",
+                "pegs must be further apart than the ring is wide".into(),
+            ));
         }
         Ok(())
     }
@@ -190,7 +210,11 @@ impl Assembly {
     fn seat(&self, data: &MjData<Arc<MjModel>>, index: usize) -> Vector3<f64> {
         let mocap = self.ids().board_mocap;
         let board = crate::env::bodies::pose(data.mocap_pos()[mocap], data.mocap_quat()[mocap]);
-        let local = nalgebra::Point3::new((index as f64 - 2.0) * self.config.peg_spacing_m, 0.0, BOARD_THICKNESS_M + self.config.ring_half_height_m);
+        let local = nalgebra::Point3::new(
+            (index as f64 - 2.0) * self.config.peg_spacing_m,
+            0.0,
+            BOARD_THICKNESS_M + self.config.ring_half_height_m,
+        );
         (board * local).coords
     }
 
@@ -232,7 +256,12 @@ impl Assembly {
         }
     }
 
-    fn seat_state(&self, data: &MjData<Arc<MjModel>>, scan: &ContactScan, gripper_closed: bool) -> SeatState {
+    fn seat_state(
+        &self,
+        data: &MjData<Arc<MjModel>>,
+        scan: &ContactScan,
+        gripper_closed: bool,
+    ) -> SeatState {
         let ring = self.ids().ring.position(data);
         let seat = self.seat(data, 2);
         let (sin, cos) = self.ids().ring.heading_rad(data).sin_cos();
@@ -294,9 +323,17 @@ impl Task for Assembly {
 
     fn bind(&mut self, model: &MjModel) -> Result<(), EnvError> {
         let task = "assembly";
-        let mut obstacles = vec![grasp::find(model, task, MjtObjBase::mjOBJ_GEOM, "table")?, grasp::find(model, task, MjtObjBase::mjOBJ_GEOM, "fixture_board")?];
+        let mut obstacles = vec![
+            grasp::find(model, task, MjtObjBase::mjOBJ_GEOM, "table")?,
+            grasp::find(model, task, MjtObjBase::mjOBJ_GEOM, "fixture_board")?,
+        ];
         for index in 1..=3 {
-            obstacles.push(grasp::find(model, task, MjtObjBase::mjOBJ_GEOM, &format!("peg{index}"))?);
+            obstacles.push(grasp::find(
+                model,
+                task,
+                MjtObjBase::mjOBJ_GEOM,
+                &format!("peg{index}"),
+            )?);
         }
         self.ids = Some(Ids {
             board_mocap: grasp::mocap(model, task, "fixture")?,
@@ -307,7 +344,11 @@ impl Task for Assembly {
         Ok(())
     }
 
-    fn reset(&mut self, data: &mut MjData<Arc<MjModel>>, rng: &mut StdRng) -> nalgebra::Isometry3<f64> {
+    fn reset(
+        &mut self,
+        data: &mut MjData<Arc<MjModel>>,
+        rng: &mut StdRng,
+    ) -> nalgebra::Isometry3<f64> {
         let c = self.config.clone();
         let board_xy = layout::jitter(rng, c.board_center_in_base_m, c.board_xy_range_m);
         let board_yaw = layout::symmetric(rng, c.board_yaw_range_rad);
@@ -356,9 +397,11 @@ impl Task for Assembly {
         let scan = self.scan(data);
         let seated = Self::seated(&self.seat_state(data, &scan, gripper_closed), &self.config);
         self.stable_steps = if seated { self.stable_steps + 1 } else { 0 };
-        TaskStatus { success: self.stable_steps >= self.config.stable_steps, contact_force_n: scan.arm_on_obstacles_n }
+        TaskStatus {
+            success: self.stable_steps >= self.config.stable_steps,
+            contact_force_n: scan.arm_on_obstacles_n,
+        }
     }
-
 
     fn reset_summary(&self) -> serde_json::Value {
         serde_json::to_value(self.last_reset).expect("the reset summary serialises")

@@ -14,10 +14,10 @@ use mujoco_rs::prelude::*;
 use nalgebra::{Isometry3, Matrix3, UnitQuaternion, Vector3};
 
 use crate::env::control::ControlConfig;
-use crate::task::operator::OperatorConfig;
 use crate::env::gripper::GripperCommand;
 use crate::env::{Action, EnvError, Observation};
 use crate::robot::workspace::{tilt_correction_rad, tool_yaw_rad, wrap_symmetric};
+use crate::task::operator::OperatorConfig;
 
 /// The common head of every grasp task's feature vector (see the module docs).
 pub const GRASP_FEATURE_NAMES: [&str; 8] = [
@@ -33,13 +33,16 @@ pub const GRASP_FEATURE_NAMES: [&str; 8] = [
 
 /// Looks up a named model element, with an error naming the task and the element.
 pub fn find(model: &MjModel, task: &str, kind: MjtObjBase, name: &str) -> Result<usize, EnvError> {
-    model.name_to_id(kind, name).ok_or_else(|| EnvError::Model(format!("{task} scene has no `{name}`")))
+    model
+        .name_to_id(kind, name)
+        .ok_or_else(|| EnvError::Model(format!("{task} scene has no `{name}`")))
 }
 
 /// The mocap index of a mocap body.
 pub fn mocap(model: &MjModel, task: &str, body_name: &str) -> Result<usize, EnvError> {
     let body = find(model, task, MjtObjBase::mjOBJ_BODY, body_name)?;
-    usize::try_from(model.body_mocapid()[body]).map_err(|_| EnvError::Model(format!("{task}: body `{body_name}` must be a mocap body")))
+    usize::try_from(model.body_mocapid()[body])
+        .map_err(|_| EnvError::Model(format!("{task}: body `{body_name}` must be a mocap body")))
 }
 
 /// Places a mocap body at `xy` on the table (z = 0), yawed by `yaw_rad`.
@@ -73,10 +76,18 @@ pub struct FreeObject {
 impl FreeObject {
     pub fn bind(model: &MjModel, task: &str, body_name: &str) -> Result<Self, EnvError> {
         let body = find(model, task, MjtObjBase::mjOBJ_BODY, body_name)?;
-        let joint = usize::try_from(model.body_jntadr()[body])
-            .map_err(|_| EnvError::Model(format!("{task}: body `{body_name}` needs a free joint")))?;
-        let geoms = (0..model.ngeom() as usize).filter(|&g| model.geom_bodyid()[g] as usize == body).collect();
-        Ok(Self { body, qpos: model.jnt_qposadr()[joint] as usize, qvel: model.jnt_dofadr()[joint] as usize, geoms })
+        let joint = usize::try_from(model.body_jntadr()[body]).map_err(|_| {
+            EnvError::Model(format!("{task}: body `{body_name}` needs a free joint"))
+        })?;
+        let geoms = (0..model.ngeom() as usize)
+            .filter(|&g| model.geom_bodyid()[g] as usize == body)
+            .collect();
+        Ok(Self {
+            body,
+            qpos: model.jnt_qposadr()[joint] as usize,
+            qvel: model.jnt_dofadr()[joint] as usize,
+            geoms,
+        })
     }
 
     /// Puts the object at `position_m` (its body origin), yawed by `yaw_rad`, at rest.
@@ -115,7 +126,10 @@ pub struct Fingers {
 
 impl Fingers {
     pub fn bind(model: &MjModel, task: &str) -> Result<Self, EnvError> {
-        let pads = [find(model, task, MjtObjBase::mjOBJ_GEOM, "finger1")?, find(model, task, MjtObjBase::mjOBJ_GEOM, "finger2")?];
+        let pads = [
+            find(model, task, MjtObjBase::mjOBJ_GEOM, "finger1")?,
+            find(model, task, MjtObjBase::mjOBJ_GEOM, "finger2")?,
+        ];
         // Arm geoms are the collision class with contype 1 / conaffinity 0 (assets/a1x.xml).
         let arm_geoms = (0..model.ngeom() as usize)
             .filter(|&g| model.geom_contype()[g] == 1 && model.geom_conaffinity()[g] == 0)
@@ -144,7 +158,12 @@ impl ContactScan {
 }
 
 /// Scans the contacts for `object`'s geoms against the fingers, and the arm against `obstacles`.
-pub fn scan_contacts(data: &MjData<Arc<MjModel>>, fingers: &Fingers, object: &[usize], obstacles: &[usize]) -> ContactScan {
+pub fn scan_contacts(
+    data: &MjData<Arc<MjModel>>,
+    fingers: &Fingers,
+    object: &[usize],
+    obstacles: &[usize],
+) -> ContactScan {
     let mut scan = ContactScan::default();
     for (index, contact) in data.contact().iter().enumerate() {
         let [g1, g2] = [contact.geom[0] as usize, contact.geom[1] as usize];
@@ -279,7 +298,11 @@ pub enum GraspPhase {
 }
 
 impl GraspExpert {
-    pub fn new(strategy: GraspStrategy, operator: &OperatorConfig, control: &ControlConfig) -> Self {
+    pub fn new(
+        strategy: GraspStrategy,
+        operator: &OperatorConfig,
+        control: &ControlConfig,
+    ) -> Self {
         Self {
             strategy,
             translation_gain: operator.translation_gain,
@@ -293,11 +316,13 @@ impl GraspExpert {
     }
 
     fn placed(&self, f: &GraspFeatures) -> bool {
-        self.strategy.release_tolerance_m.is_some() && f.goal.norm() < self.strategy.placed_tolerance_m
+        self.strategy.release_tolerance_m.is_some()
+            && f.goal.norm() < self.strategy.placed_tolerance_m
     }
 
     fn lined_up(&self, f: &GraspFeatures) -> bool {
-        f.object_lateral_m() < self.strategy.align_tolerance_m && f.yaw_error_rad.abs() < self.strategy.yaw_tolerance_rad
+        f.object_lateral_m() < self.strategy.align_tolerance_m
+            && f.yaw_error_rad.abs() < self.strategy.yaw_tolerance_rad
     }
 
     pub fn phase(&self, observation: &Observation) -> GraspPhase {
@@ -324,7 +349,9 @@ impl GraspExpert {
             GraspPhase::Approach => {
                 let rise = s.hover_height_m - f.tcp_height_m();
                 // Low and far off: rise before moving across, so as not to sweep the scene.
-                if f.tcp_height_m() < 0.5 * s.hover_height_m && f.object_lateral_m() > 2.0 * s.align_tolerance_m {
+                if f.tcp_height_m() < 0.5 * s.hover_height_m
+                    && f.object_lateral_m() > 2.0 * s.align_tolerance_m
+                {
                     (Vector3::new(0.0, 0.0, rise), false)
                 } else {
                     (Vector3::new(f.object.x, f.object.y, rise), false)
@@ -363,9 +390,16 @@ impl super::TaskExpert for GraspExpert {
             GraspPhase::Approach | GraspPhase::Descend => -f.yaw_error_rad,
             _ => 0.0,
         };
-        let rotation_rad = (tilt_correction_rad(&observation.tcp_in_base.rotation) + Vector3::new(0.0, 0.0, yaw)) * self.rotation_gain;
+        let rotation_rad = (tilt_correction_rad(&observation.tcp_in_base.rotation)
+            + Vector3::new(0.0, 0.0, yaw))
+            * self.rotation_gain;
         let translation_m = translation_m * self.translation_gain;
-        super::scaled_action(&translation_m, &rotation_rad, GripperCommand::towards(observation.gripper_closed, want_closed), &self.control)
+        super::scaled_action(
+            &translation_m,
+            &rotation_rad,
+            GripperCommand::towards(observation.gripper_closed, want_closed),
+            &self.control,
+        )
     }
 
     fn goal_distance_m(&self, observation: &Observation) -> f64 {
@@ -380,10 +414,17 @@ impl super::TaskExpert for GraspExpert {
         let s = &self.strategy;
         let f = GraspFeatures::of(observation);
         match self.phase(observation) {
-            GraspPhase::Approach | GraspPhase::Descend | GraspPhase::Close | GraspPhase::Regrasp => false,
+            GraspPhase::Approach
+            | GraspPhase::Descend
+            | GraspPhase::Close
+            | GraspPhase::Regrasp => false,
             // Pick: lifting is the task, so the operator finishes it. Carrying to a goal: back
             // once the object is over the goal, where the strategy allows it.
-            GraspPhase::Carry => s.release_tolerance_m.is_some() && s.hand_back_over_goal && f.goal_lateral_m() < s.goal_align_tolerance_m,
+            GraspPhase::Carry => {
+                s.release_tolerance_m.is_some()
+                    && s.hand_back_over_goal
+                    && f.goal_lateral_m() < s.goal_align_tolerance_m
+            }
             GraspPhase::Release | GraspPhase::Retreat => true,
         }
     }
@@ -402,7 +443,8 @@ impl super::TaskExpert for GraspExpert {
     /// before the grasp height or on nothing, open while carrying, still closed at the goal.
     /// A state, not an event, so it lasts until corrected and the reaction delay applies.
     fn gripper_deviation(&self, observation: &Observation, policy_action: &Action) -> bool {
-        let resulting_closed = GripperCommand::from_action(policy_action.gripper()).apply(observation.gripper_closed);
+        let resulting_closed =
+            GripperCommand::from_action(policy_action.gripper()).apply(observation.gripper_closed);
         let (_, want_closed) = self.plan(observation);
         resulting_closed != want_closed
     }
@@ -424,7 +466,17 @@ mod tests {
     fn heading_of_a_yawed_frame() {
         let r = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.7).to_rotation_matrix();
         let m = r.matrix();
-        let xmat = [m[(0, 0)], m[(0, 1)], m[(0, 2)], m[(1, 0)], m[(1, 1)], m[(1, 2)], m[(2, 0)], m[(2, 1)], m[(2, 2)]];
+        let xmat = [
+            m[(0, 0)],
+            m[(0, 1)],
+            m[(0, 2)],
+            m[(1, 0)],
+            m[(1, 1)],
+            m[(1, 2)],
+            m[(2, 0)],
+            m[(2, 1)],
+            m[(2, 2)],
+        ];
         assert!((heading_rad(&xmat) - 0.7).abs() < 1e-12);
     }
 }

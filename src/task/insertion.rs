@@ -18,13 +18,19 @@ use rand::rngs::StdRng;
 
 use super::{SceneFragments, Task, TaskExpert, TaskName, TaskStatus};
 use crate::env::control::ControlConfig;
-use crate::task::operator::OperatorConfig;
 use crate::env::gripper::GripperCommand;
 use crate::env::{Action, EnvError, Observation};
-use crate::robot::workspace::{tilt_correction_rad, tool_down_pose, tool_yaw_rad, wrap_quarter_turn};
+use crate::robot::workspace::{
+    tilt_correction_rad, tool_down_pose, tool_yaw_rad, wrap_quarter_turn,
+};
+use crate::task::operator::OperatorConfig;
 
-pub const FEATURE_NAMES: [&str; 4] =
-    ["peg_tip_dx_from_hole_m", "peg_tip_dy_from_hole_m", "peg_tip_dz_from_board_top_m", "peg_yaw_error_rad"];
+pub const FEATURE_NAMES: [&str; 4] = [
+    "peg_tip_dx_from_hole_m",
+    "peg_tip_dy_from_hole_m",
+    "peg_tip_dz_from_board_top_m",
+    "peg_yaw_error_rad",
+];
 
 const WALLS: [&str; 4] = ["board_wall_px", "board_wall_nx", "board_wall_py", "board_wall_ny"];
 
@@ -120,7 +126,9 @@ impl Task for Insertion {
 
     fn bind(&mut self, model: &MjModel) -> Result<(), EnvError> {
         let find = |kind, name: &str| {
-            model.name_to_id(kind, name).ok_or_else(|| EnvError::Model(format!("insertion scene has no `{name}`")))
+            model
+                .name_to_id(kind, name)
+                .ok_or_else(|| EnvError::Model(format!("insertion scene has no `{name}`")))
         };
         let board_body = find(MjtObjBase::mjOBJ_BODY, "board")?;
         let board_mocap = usize::try_from(model.body_mocapid()[board_body])
@@ -139,7 +147,11 @@ impl Task for Insertion {
         Ok(())
     }
 
-    fn reset(&mut self, data: &mut MjData<Arc<MjModel>>, rng: &mut StdRng) -> nalgebra::Isometry3<f64> {
+    fn reset(
+        &mut self,
+        data: &mut MjData<Arc<MjModel>>,
+        rng: &mut StdRng,
+    ) -> nalgebra::Isometry3<f64> {
         let c = &self.config;
         let symmetric = |rng: &mut StdRng, half_range: f64| {
             if half_range > 0.0 { rng.random_range(-half_range..=half_range) } else { 0.0 }
@@ -152,7 +164,8 @@ impl Task for Insertion {
         let tip_start = [
             c.board_center_in_base_m[0] + symmetric(rng, c.start_xy_range_m[0]),
             c.board_center_in_base_m[1] + symmetric(rng, c.start_xy_range_m[1]),
-            c.board_thickness_m + rng.random_range(c.start_tip_height_m[0]..=c.start_tip_height_m[1]),
+            c.board_thickness_m
+                + rng.random_range(c.start_tip_height_m[0]..=c.start_tip_height_m[1]),
         ];
         let tool_yaw = symmetric(rng, c.start_yaw_range_rad);
         let board_mocap = self.ids().board_mocap;
@@ -202,7 +215,6 @@ impl Task for Insertion {
         TaskStatus { success, contact_force_n }
     }
 
-
     fn reset_summary(&self) -> serde_json::Value {
         let r = self.last_reset;
         serde_json::json!({
@@ -228,7 +240,9 @@ pub fn inserted(tip_in_hole: &Vector3<f64>, config: &InsertionConfig) -> bool {
 }
 
 fn rotation_from_xmat(xmat: &[f64; 9]) -> UnitQuaternion<f64> {
-    UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(Matrix3::from_row_slice(xmat)))
+    UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(
+        Matrix3::from_row_slice(xmat),
+    ))
 }
 
 /// How a skilled operator inserts the peg: line up above the hole at the approach height
@@ -272,7 +286,11 @@ impl Features {
 }
 
 impl InsertionExpert {
-    pub fn new(insertion: &InsertionConfig, operator: &OperatorConfig, control: &ControlConfig) -> Self {
+    pub fn new(
+        insertion: &InsertionConfig,
+        operator: &OperatorConfig,
+        control: &ControlConfig,
+    ) -> Self {
         Self {
             insertion_depth_m: insertion.insertion_depth_m,
             approach_height_m: operator.approach_height_m,
@@ -289,7 +307,8 @@ impl InsertionExpert {
 impl TaskExpert for InsertionExpert {
     fn action(&self, observation: &Observation) -> Action {
         let f = Features::of(observation);
-        let misaligned = f.lateral_m() > self.align_tolerance_m || f.yaw_error.abs() > DESCEND_YAW_TOLERANCE_RAD;
+        let misaligned =
+            f.lateral_m() > self.align_tolerance_m || f.yaw_error.abs() > DESCEND_YAW_TOLERANCE_RAD;
         let target_dz = if f.above_hole() && misaligned {
             self.approach_height_m
         } else {
@@ -297,7 +316,8 @@ impl TaskExpert for InsertionExpert {
         };
         let translation_m = Vector3::new(-f.dx, -f.dy, target_dz - f.dz) * self.translation_gain;
         let tilt_correction = tilt_correction_rad(&observation.tcp_in_base.rotation);
-        let rotation_rad = (tilt_correction + Vector3::new(0.0, 0.0, -f.yaw_error)) * self.rotation_gain;
+        let rotation_rad =
+            (tilt_correction + Vector3::new(0.0, 0.0, -f.yaw_error)) * self.rotation_gain;
         super::scaled_action(&translation_m, &rotation_rad, GripperCommand::Close, &self.control)
     }
 
@@ -371,26 +391,42 @@ impl Default for InsertionConfig {
     }
 }
 
-
 impl InsertionConfig {
     /// The section's rules; the error names the field.
-    #[allow(clippy::neg_cmp_op_on_partial_ord, reason = "`!(x >= 0.0)` rejects NaN along with the values out of range")]
+    #[allow(
+        clippy::neg_cmp_op_on_partial_ord,
+        reason = "`!(x >= 0.0)` rejects NaN along with the values out of range"
+    )]
     pub fn validate(&self) -> crate::util::validate::FieldCheck {
         crate::util::validate::at_least_one("insertion.horizon_steps", self.horizon_steps)?;
         if !(self.clearance_m >= 0.0) {
-            return Err(("insertion.clearance_m", format!("must not be negative, got {}", self.clearance_m)));
+            return Err((
+                "insertion.clearance_m",
+                format!("must not be negative, got {}", self.clearance_m),
+            ));
         }
         if !(self.insertion_depth_m > 0.0 && self.insertion_depth_m < self.board_thickness_m) {
             return Err((
                 "insertion.insertion_depth_m",
-                format!("must be in (0, board_thickness_m = {}), got {}", self.board_thickness_m, self.insertion_depth_m),
+                format!(
+                    "must be in (0, board_thickness_m = {}), got {}",
+                    self.board_thickness_m, self.insertion_depth_m
+                ),
             ));
         }
         if !(self.peg_side_m + self.clearance_m < 2.0 * self.board_half_size_m) {
-            return Err(("insertion.board_half_size_m", "the hole must fit inside the board".into()));
+            return Err((
+                "insertion.board_half_size_m",
+                "the hole must fit inside the board".into(),
+            ));
         }
-        if !(self.start_tip_height_m[0] <= self.start_tip_height_m[1] && self.start_tip_height_m[0] > 0.0) {
-            return Err(("insertion.start_tip_height_m", "must be [min, max] with 0 < min <= max".into()));
+        if !(self.start_tip_height_m[0] <= self.start_tip_height_m[1]
+            && self.start_tip_height_m[0] > 0.0)
+        {
+            return Err((
+                "insertion.start_tip_height_m",
+                "must be [min, max] with 0 < min <= max".into(),
+            ));
         }
         Ok(())
     }

@@ -46,16 +46,28 @@ impl Footprint {
 /// least `gap_m` between footprints, random yaw. Rejection sampling; if a config leaves too
 /// little room for it to succeed, the objects are spread evenly around the centre instead (so
 /// a reset never fails, and the layout is still a function of the seed).
-pub fn place_apart(rng: &mut StdRng, center: [f64; 2], footprints: &[Footprint], disc_radius_m: f64, gap_m: f64) -> Vec<[f64; 3]> {
-    let yaws: Vec<f64> = footprints.iter().map(|_| rng.random_range(-std::f64::consts::PI..std::f64::consts::PI)).collect();
+pub fn place_apart(
+    rng: &mut StdRng,
+    center: [f64; 2],
+    footprints: &[Footprint],
+    disc_radius_m: f64,
+    gap_m: f64,
+) -> Vec<[f64; 3]> {
+    let yaws: Vec<f64> = footprints
+        .iter()
+        .map(|_| rng.random_range(-std::f64::consts::PI..std::f64::consts::PI))
+        .collect();
     'attempt: for _ in 0..PLACEMENT_TRIES {
         let mut placed: Vec<[f64; 3]> = Vec::with_capacity(footprints.len());
         for (i, footprint) in footprints.iter().enumerate() {
             let reach = (disc_radius_m - footprint.radius_m).max(0.0);
-            let (r, angle) = (reach * rng.random::<f64>().sqrt(), rng.random_range(0.0..std::f64::consts::TAU));
+            let (r, angle) =
+                (reach * rng.random::<f64>().sqrt(), rng.random_range(0.0..std::f64::consts::TAU));
             let p = [center[0] + r * angle.cos(), center[1] + r * angle.sin(), yaws[i]];
             for (j, q) in placed.iter().enumerate() {
-                if (p[0] - q[0]).hypot(p[1] - q[1]) < footprint.radius_m + footprints[j].radius_m + gap_m {
+                if (p[0] - q[0]).hypot(p[1] - q[1])
+                    < footprint.radius_m + footprints[j].radius_m + gap_m
+                {
                     continue 'attempt;
                 }
             }
@@ -102,7 +114,12 @@ impl Default for StartRange {
 impl StartRange {
     /// The TCP start position and tool yaw: within +- `xy_range_m` of `center`, `height_m`
     /// above `surface_z_m`.
-    pub fn draw(&self, rng: &mut StdRng, center: [f64; 2], surface_z_m: f64) -> (Vector3<f64>, f64) {
+    pub fn draw(
+        &self,
+        rng: &mut StdRng,
+        center: [f64; 2],
+        surface_z_m: f64,
+    ) -> (Vector3<f64>, f64) {
         let xy = jitter(rng, center, self.xy_range_m);
         let z = surface_z_m + rng.random_range(self.height_m[0]..=self.height_m[1]);
         (Vector3::new(xy[0], xy[1], z), symmetric(rng, self.yaw_range_rad))
@@ -111,7 +128,11 @@ impl StartRange {
     /// `fields` are the names of height_m, xy_range_m and yaw_range_rad in errors.
     pub fn validate(&self, fields: [&'static str; 3]) -> Result<(), (&'static str, String)> {
         check_range(fields[0], self.height_m)?;
-        for (field, value) in [(fields[1], self.xy_range_m[0]), (fields[1], self.xy_range_m[1]), (fields[2], self.yaw_range_rad)] {
+        for (field, value) in [
+            (fields[1], self.xy_range_m[0]),
+            (fields[1], self.xy_range_m[1]),
+            (fields[2], self.yaw_range_rad),
+        ] {
             if !(value >= 0.0 && value.is_finite()) {
                 return Err((field, format!("must be finite and >= 0, got {value}")));
             }
@@ -146,14 +167,24 @@ mod tests {
 
     #[test]
     fn placements_stay_on_the_disc_and_apart() {
-        let footprints = [Footprint::capsule(0.045, 0.016), Footprint::round(0.022), Footprint::rectangle(0.035, 0.022)];
+        let footprints = [
+            Footprint::capsule(0.045, 0.016),
+            Footprint::round(0.022),
+            Footprint::rectangle(0.035, 0.022),
+        ];
         for seed in 0..200 {
             let mut rng = StdRng::seed_from_u64(seed);
             let placed = place_apart(&mut rng, [0.3, 0.0], &footprints, 0.12, 0.02);
             for (i, p) in placed.iter().enumerate() {
-                assert!((p[0] - 0.3).hypot(p[1]) + footprints[i].radius_m <= 0.12 + 1e-9, "seed {seed}: {p:?}");
+                assert!(
+                    (p[0] - 0.3).hypot(p[1]) + footprints[i].radius_m <= 0.12 + 1e-9,
+                    "seed {seed}: {p:?}"
+                );
                 for (j, q) in placed.iter().enumerate().skip(i + 1) {
-                    assert!(apart(*p, footprints[i], *q, footprints[j], 0.02), "seed {seed}: {i} and {j} overlap");
+                    assert!(
+                        apart(*p, footprints[i], *q, footprints[j], 0.02),
+                        "seed {seed}: {i} and {j} overlap"
+                    );
                 }
             }
         }

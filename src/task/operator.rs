@@ -82,7 +82,6 @@ impl Default for OperatorConfig {
     }
 }
 
-
 /// `operator.profile`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -138,9 +137,15 @@ impl Default for HumanLikeConfig {
 impl HumanLikeConfig {
     /// The table's own rules; the error names the field.
     pub fn validate(&self) -> Result<(), (&'static str, String)> {
-        for (field, [lo, hi]) in [("operator.human_like.reaction_delay_steps", self.reaction_delay_steps), ("operator.human_like.late_extra_steps", self.late_extra_steps)] {
+        for (field, [lo, hi]) in [
+            ("operator.human_like.reaction_delay_steps", self.reaction_delay_steps),
+            ("operator.human_like.late_extra_steps", self.late_extra_steps),
+        ] {
             if lo > hi {
-                return Err((field, format!("must be [min, max] with min <= max, got [{lo}, {hi}]")));
+                return Err((
+                    field,
+                    format!("must be [min, max] with min <= max, got [{lo}, {hi}]"),
+                ));
             }
         }
         for (field, p) in [
@@ -155,21 +160,35 @@ impl HumanLikeConfig {
             }
         }
         if !(0.0..=1.0).contains(&self.correction_noise_std) {
-            return Err(("operator.human_like.correction_noise_std", format!("must be in [0, 1] (action units), got {}", self.correction_noise_std)));
+            return Err((
+                "operator.human_like.correction_noise_std",
+                format!("must be in [0, 1] (action units), got {}", self.correction_noise_std),
+            ));
         }
         Ok(())
     }
 }
 
-
 impl OperatorConfig {
     /// The section's rules and its `human_like` table's; the error names the field.
-    #[allow(clippy::neg_cmp_op_on_partial_ord, reason = "`!(x > 0.0)` rejects NaN along with the values out of range")]
+    #[allow(
+        clippy::neg_cmp_op_on_partial_ord,
+        reason = "`!(x > 0.0)` rejects NaN along with the values out of range"
+    )]
     pub fn validate(&self) -> FieldCheck {
-        if !(self.speed_range[0] > 0.0 && self.speed_range[0] <= self.speed_range[1] && self.speed_range[1] <= 1.0) {
-            return Err(("operator.speed_range", "must be [min, max] with 0 < min <= max <= 1 (a fraction of full speed)".into()));
+        if !(self.speed_range[0] > 0.0
+            && self.speed_range[0] <= self.speed_range[1]
+            && self.speed_range[1] <= 1.0)
+        {
+            return Err((
+                "operator.speed_range",
+                "must be [min, max] with 0 < min <= max <= 1 (a fraction of full speed)".into(),
+            ));
         }
-        for (field, std) in [("operator.noise_std", self.noise_std), ("operator.fine_noise_std", self.fine_noise_std)] {
+        for (field, std) in [
+            ("operator.noise_std", self.noise_std),
+            ("operator.fine_noise_std", self.fine_noise_std),
+        ] {
             if !(0.0..=1.0).contains(&std) {
                 return Err((field, format!("must be in [0, 1] (action units), got {std}")));
             }

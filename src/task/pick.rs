@@ -79,19 +79,33 @@ impl Default for PickConfig {
             min_gap_m: 0.02,
             lift_success_m: 0.05,
             hold_steps: 3,
-            start: StartRange { height_m: [0.08, 0.12], xy_range_m: [0.05, 0.06], yaw_range_rad: 0.3 },
+            start: StartRange {
+                height_m: [0.08, 0.12],
+                xy_range_m: [0.05, 0.06],
+                yaw_range_rad: 0.3,
+            },
         }
     }
 }
 
 impl PickConfig {
     /// Checks the table's own rules; the error names the field.
-    #[allow(clippy::neg_cmp_op_on_partial_ord, reason = "`!(x > y)` rejects NaN along with the values out of range")]
+    #[allow(
+        clippy::neg_cmp_op_on_partial_ord,
+        reason = "`!(x > y)` rejects NaN along with the values out of range"
+    )]
     pub fn validate(&self) -> Result<(), (&'static str, String)> {
         if self.horizon_steps == 0 || self.hold_steps == 0 {
-            return Err(("pick.horizon_steps", "horizon_steps and hold_steps must be at least 1".into()));
+            return Err((
+                "pick.horizon_steps",
+                "horizon_steps and hold_steps must be at least 1".into(),
+            ));
         }
-        self.start.validate(["pick.start.height_m", "pick.start.xy_range_m", "pick.start.yaw_range_rad"])?;
+        self.start.validate([
+            "pick.start.height_m",
+            "pick.start.xy_range_m",
+            "pick.start.yaw_range_rad",
+        ])?;
         for (field, value) in [
             ("pick.plate_radius_m", self.plate_radius_m),
             ("pick.plate_thickness_m", self.plate_thickness_m),
@@ -153,7 +167,13 @@ pub struct Pick {
 
 impl Pick {
     pub fn new(config: PickConfig) -> Self {
-        Self { config, ids: None, last_reset: PickReset::default(), banana_start_z_m: 0.0, held_steps: 0 }
+        Self {
+            config,
+            ids: None,
+            last_reset: PickReset::default(),
+            banana_start_z_m: 0.0,
+            held_steps: 0,
+        }
     }
 
     fn ids(&self) -> &Ids {
@@ -166,7 +186,12 @@ impl Pick {
 
     fn scan(&self, data: &MjData<Arc<MjModel>>) -> ContactScan {
         let ids = self.ids();
-        grasp::scan_contacts(data, &ids.fingers, &ids.banana.geoms, &[ids.plate_geom, ids.table_geom])
+        grasp::scan_contacts(
+            data,
+            &ids.fingers,
+            &ids.banana.geoms,
+            &[ids.plate_geom, ids.table_geom],
+        )
     }
 
     /// Both distractors are still on the plate: centre within its radius, not below its top.
@@ -175,12 +200,18 @@ impl Pick {
         let plate = Vector3::from(data.mocap_pos()[ids.plate_mocap]);
         [&ids.apple, &ids.bread].iter().all(|object| {
             let p = object.position(data);
-            (p.xy() - plate.xy()).norm() < self.config.plate_radius_m && p.z > self.plate_top_m() - 0.005
+            (p.xy() - plate.xy()).norm() < self.config.plate_radius_m
+                && p.z > self.plate_top_m() - 0.005
         })
     }
 
     /// The success rule on measured quantities (pure, so tests can construct states).
-    pub fn lifted_and_held(lift_m: f64, held_steps: usize, distractors_on_plate: bool, config: &PickConfig) -> bool {
+    pub fn lifted_and_held(
+        lift_m: f64,
+        held_steps: usize,
+        distractors_on_plate: bool,
+        config: &PickConfig,
+    ) -> bool {
         lift_m >= config.lift_success_m && held_steps >= config.hold_steps && distractors_on_plate
     }
 
@@ -260,7 +291,11 @@ impl Task for Pick {
         Ok(())
     }
 
-    fn reset(&mut self, data: &mut MjData<Arc<MjModel>>, rng: &mut StdRng) -> nalgebra::Isometry3<f64> {
+    fn reset(
+        &mut self,
+        data: &mut MjData<Arc<MjModel>>,
+        rng: &mut StdRng,
+    ) -> nalgebra::Isometry3<f64> {
         let c = self.config.clone();
         let plate_xy = super::layout::jitter(rng, c.plate_center_in_base_m, c.plate_xy_range_m);
         let footprints = [
@@ -273,7 +308,9 @@ impl Task for Pick {
         let ids = self.ids().clone();
         grasp::place_mocap(data, ids.plate_mocap, plate_xy, 0.0);
         let heights = [c.banana_radius_m, APPLE_HALF_HEIGHT_M, BREAD_HALF_SIZE_M[2]];
-        for ((object, pose), height) in [&ids.banana, &ids.apple, &ids.bread].into_iter().zip(&poses).zip(heights) {
+        for ((object, pose), height) in
+            [&ids.banana, &ids.apple, &ids.bread].into_iter().zip(&poses).zip(heights)
+        {
             object.place(data, [pose[0], pose[1], top + height], pose[2]);
         }
         self.banana_start_z_m = top + c.banana_radius_m;
@@ -298,7 +335,11 @@ impl Task for Pick {
         let ids = self.ids();
         let tcp = ids.fingers.tcp_in_base(data);
         let banana = ids.banana.position(data);
-        let start = Vector3::new(self.last_reset.banana[0], self.last_reset.banana[1], self.banana_start_z_m);
+        let start = Vector3::new(
+            self.last_reset.banana[0],
+            self.last_reset.banana[1],
+            self.banana_start_z_m,
+        );
         let goal = start + Vector3::new(0.0, 0.0, LIFT_GOAL_M);
         let head = grasp::grasp_features(
             &tcp.translation.vector,
@@ -320,10 +361,14 @@ impl Task for Pick {
         let scan = self.scan(data);
         let banana = self.ids().banana.position(data);
         self.held_steps = if scan.grasped() { self.held_steps + 1 } else { 0 };
-        let success = Self::lifted_and_held(banana.z - self.banana_start_z_m, self.held_steps, self.distractors_on_plate(data), &self.config);
+        let success = Self::lifted_and_held(
+            banana.z - self.banana_start_z_m,
+            self.held_steps,
+            self.distractors_on_plate(data),
+            &self.config,
+        );
         TaskStatus { success, contact_force_n: scan.arm_on_obstacles_n }
     }
-
 
     fn reset_summary(&self) -> serde_json::Value {
         serde_json::to_value(self.last_reset).expect("the reset summary serialises")

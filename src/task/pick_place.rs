@@ -68,19 +68,33 @@ impl Default for PickPlaceConfig {
             rest_speed_m_per_s: 0.02,
             clear_height_m: 0.04,
             settle_steps: 2,
-            start: StartRange { height_m: [0.08, 0.14], xy_range_m: [0.03, 0.03], yaw_range_rad: 0.3 },
+            start: StartRange {
+                height_m: [0.08, 0.14],
+                xy_range_m: [0.03, 0.03],
+                yaw_range_rad: 0.3,
+            },
         }
     }
 }
 
 impl PickPlaceConfig {
     /// Checks the table's own rules; the error names the field.
-    #[allow(clippy::neg_cmp_op_on_partial_ord, reason = "`!(x > y)` rejects NaN along with the values out of range")]
+    #[allow(
+        clippy::neg_cmp_op_on_partial_ord,
+        reason = "`!(x > y)` rejects NaN along with the values out of range"
+    )]
     pub fn validate(&self) -> Result<(), (&'static str, String)> {
         if self.horizon_steps == 0 || self.settle_steps == 0 {
-            return Err(("pick_place.horizon_steps", "horizon_steps and settle_steps must be at least 1".into()));
+            return Err((
+                "pick_place.horizon_steps",
+                "horizon_steps and settle_steps must be at least 1".into(),
+            ));
         }
-        self.start.validate(["pick_place.start.height_m", "pick_place.start.xy_range_m", "pick_place.start.yaw_range_rad"])?;
+        self.start.validate([
+            "pick_place.start.height_m",
+            "pick_place.start.xy_range_m",
+            "pick_place.start.yaw_range_rad",
+        ])?;
         layout::check_positive(&[
             ("pick_place.plate_radius_m", self.plate_radius_m),
             ("pick_place.plate_thickness_m", self.plate_thickness_m),
@@ -93,10 +107,18 @@ impl PickPlaceConfig {
         ])?;
         let (lo, hi) = (self.region_min_in_base_m, self.region_max_in_base_m);
         if !(lo[0] < hi[0] && lo[1] < hi[1]) {
-            return Err(("pick_place.region_min_in_base_m", "must be below region_max_in_base_m on both axes".into()));
+            return Err((
+                "pick_place.region_min_in_base_m",
+                "must be below region_max_in_base_m on both axes".into(),
+            ));
         }
-        if !(self.min_separation_m >= 0.0 && self.min_separation_m < (hi[0] - lo[0]).hypot(hi[1] - lo[1])) {
-            return Err(("pick_place.min_separation_m", "must be >= 0 and shorter than the region's diagonal".into()));
+        if !(self.min_separation_m >= 0.0
+            && self.min_separation_m < (hi[0] - lo[0]).hypot(hi[1] - lo[1]))
+        {
+            return Err((
+                "pick_place.min_separation_m",
+                "must be >= 0 and shorter than the region's diagonal".into(),
+            ));
         }
         Ok(())
     }
@@ -161,12 +183,18 @@ impl PickPlace {
 
     fn scan(&self, data: &MjData<Arc<MjModel>>) -> ContactScan {
         let ids = self.ids();
-        grasp::scan_contacts(data, &ids.fingers, &ids.eggplant.geoms, &[ids.plate_geom, ids.table_geom])
+        grasp::scan_contacts(
+            data,
+            &ids.fingers,
+            &ids.eggplant.geoms,
+            &[ids.plate_geom, ids.table_geom],
+        )
     }
 
     fn rest_center(&self, data: &MjData<Arc<MjModel>>) -> Vector3<f64> {
         let plate = Vector3::from(data.mocap_pos()[self.ids().plate_mocap]);
-        plate + Vector3::new(0.0, 0.0, self.config.plate_thickness_m + self.config.eggplant_radius_m)
+        plate
+            + Vector3::new(0.0, 0.0, self.config.plate_thickness_m + self.config.eggplant_radius_m)
     }
 
     /// Placed this step (before the settle count): on the plate, at rest, released, clear.
@@ -194,7 +222,12 @@ impl PickPlace {
         }
     }
 
-    fn place_state(&self, data: &MjData<Arc<MjModel>>, scan: &ContactScan, gripper_closed: bool) -> PlaceState {
+    fn place_state(
+        &self,
+        data: &MjData<Arc<MjModel>>,
+        scan: &ContactScan,
+        gripper_closed: bool,
+    ) -> PlaceState {
         let ids = self.ids();
         let egg = ids.eggplant.position(data);
         let rest = self.rest_center(data);
@@ -221,7 +254,8 @@ impl Task for PickPlace {
     fn scene(&self) -> SceneFragments {
         let c = &self.config;
         let mut rim = String::new();
-        let segment_half_length = c.plate_radius_m * (std::f64::consts::PI / RIM_SEGMENTS as f64).tan();
+        let segment_half_length =
+            c.plate_radius_m * (std::f64::consts::PI / RIM_SEGMENTS as f64).tan();
         for i in 0..RIM_SEGMENTS {
             let angle = std::f64::consts::TAU * i as f64 / RIM_SEGMENTS as f64;
             let r = c.plate_radius_m - 0.5 * RIM_WIDTH_M;
@@ -265,13 +299,24 @@ impl Task for PickPlace {
         Ok(())
     }
 
-    fn reset(&mut self, data: &mut MjData<Arc<MjModel>>, rng: &mut StdRng) -> nalgebra::Isometry3<f64> {
+    fn reset(
+        &mut self,
+        data: &mut MjData<Arc<MjModel>>,
+        rng: &mut StdRng,
+    ) -> nalgebra::Isometry3<f64> {
         let c = self.config.clone();
-        let center = [0.5 * (c.region_min_in_base_m[0] + c.region_max_in_base_m[0]), 0.5 * (c.region_min_in_base_m[1] + c.region_max_in_base_m[1])];
-        let half = [0.5 * (c.region_max_in_base_m[0] - c.region_min_in_base_m[0]), 0.5 * (c.region_max_in_base_m[1] - c.region_min_in_base_m[1])];
+        let center = [
+            0.5 * (c.region_min_in_base_m[0] + c.region_max_in_base_m[0]),
+            0.5 * (c.region_min_in_base_m[1] + c.region_max_in_base_m[1]),
+        ];
+        let half = [
+            0.5 * (c.region_max_in_base_m[0] - c.region_min_in_base_m[0]),
+            0.5 * (c.region_max_in_base_m[1] - c.region_min_in_base_m[1]),
+        ];
         // The two centres: uniform in the region, redrawn until far enough apart (the region
         // is validated to allow it; after many tries, the opposite corners).
-        let (mut plate, mut egg) = (layout::jitter(rng, center, half), layout::jitter(rng, center, half));
+        let (mut plate, mut egg) =
+            (layout::jitter(rng, center, half), layout::jitter(rng, center, half));
         let mut tries = 0;
         while (plate[0] - egg[0]).hypot(plate[1] - egg[1]) < c.min_separation_m {
             tries += 1;
@@ -324,9 +369,11 @@ impl Task for PickPlace {
         let scan = self.scan(data);
         let placed = Self::placed(&self.place_state(data, &scan, gripper_closed), &self.config);
         self.settled_steps = if placed { self.settled_steps + 1 } else { 0 };
-        TaskStatus { success: self.settled_steps >= self.config.settle_steps, contact_force_n: scan.arm_on_obstacles_n }
+        TaskStatus {
+            success: self.settled_steps >= self.config.settle_steps,
+            contact_force_n: scan.arm_on_obstacles_n,
+        }
     }
-
 
     fn reset_summary(&self) -> serde_json::Value {
         serde_json::to_value(self.last_reset).expect("the reset summary serialises")

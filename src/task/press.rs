@@ -19,12 +19,17 @@ use super::grasp::{self, Fingers};
 use super::layout::{self, StartRange};
 use super::{SceneFragments, Task, TaskExpert, TaskName, TaskStatus};
 use crate::env::control::ControlConfig;
-use crate::task::operator::OperatorConfig;
 use crate::env::gripper::GripperCommand;
 use crate::env::{Action, EnvError, Observation};
 use crate::robot::workspace::{tilt_correction_rad, tool_down_pose};
+use crate::task::operator::OperatorConfig;
 
-pub const FEATURE_NAMES: [&str; 4] = ["press_point_dx_from_tcp_m", "press_point_dy_from_tcp_m", "press_point_dz_from_tcp_m", "lever_travel_m"];
+pub const FEATURE_NAMES: [&str; 4] = [
+    "press_point_dx_from_tcp_m",
+    "press_point_dy_from_tcp_m",
+    "press_point_dz_from_tcp_m",
+    "lever_travel_m",
+];
 
 /// The press task's table (`[press]` in a config file).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -63,19 +68,30 @@ impl Default for PressConfig {
             lever_stiffness_n_per_m: 250.0,
             lever_damping_n_s_per_m: 3.0,
             success_travel_m: 0.034,
-            start: StartRange { height_m: [0.04, 0.08], xy_range_m: [0.05, 0.06], yaw_range_rad: 0.3 },
+            start: StartRange {
+                height_m: [0.04, 0.08],
+                xy_range_m: [0.05, 0.06],
+                yaw_range_rad: 0.3,
+            },
         }
     }
 }
 
 impl PressConfig {
     /// Checks the table's own rules; the error names the field.
-    #[allow(clippy::neg_cmp_op_on_partial_ord, reason = "`!(x > y)` rejects NaN along with the values out of range")]
+    #[allow(
+        clippy::neg_cmp_op_on_partial_ord,
+        reason = "`!(x > y)` rejects NaN along with the values out of range"
+    )]
     pub fn validate(&self) -> Result<(), (&'static str, String)> {
         if self.horizon_steps == 0 {
             return Err(("press.horizon_steps", "must be at least 1".into()));
         }
-        self.start.validate(["press.start.height_m", "press.start.xy_range_m", "press.start.yaw_range_rad"])?;
+        self.start.validate([
+            "press.start.height_m",
+            "press.start.xy_range_m",
+            "press.start.yaw_range_rad",
+        ])?;
         layout::check_positive(&[
             ("press.lever_rest_height_m", self.lever_rest_height_m),
             ("press.lever_travel_m", self.lever_travel_m),
@@ -84,10 +100,16 @@ impl PressConfig {
             ("press.success_travel_m", self.success_travel_m),
         ])?;
         if !(self.success_travel_m < self.lever_travel_m) {
-            return Err(("press.success_travel_m", format!("must be below lever_travel_m = {}", self.lever_travel_m)));
+            return Err((
+                "press.success_travel_m",
+                format!("must be below lever_travel_m = {}", self.lever_travel_m),
+            ));
         }
         if !(self.lever_travel_m + 0.02 < self.lever_rest_height_m) {
-            return Err(("press.lever_travel_m", "the pressed lever must stay 2 cm above the table".into()));
+            return Err((
+                "press.lever_travel_m",
+                "the pressed lever must stay 2 cm above the table".into(),
+            ));
         }
         Ok(())
     }
@@ -190,7 +212,10 @@ impl Task for Press {
             lever_qpos: model.jnt_qposadr()[joint] as usize,
             press_site: grasp::find(model, task, MjtObjBase::mjOBJ_SITE, "press_point")?,
             fingers: Fingers::bind(model, task)?,
-            obstacles: vec![grasp::find(model, task, MjtObjBase::mjOBJ_GEOM, "toaster_body")?, grasp::find(model, task, MjtObjBase::mjOBJ_GEOM, "table")?],
+            obstacles: vec![
+                grasp::find(model, task, MjtObjBase::mjOBJ_GEOM, "toaster_body")?,
+                grasp::find(model, task, MjtObjBase::mjOBJ_GEOM, "table")?,
+            ],
         });
         Ok(())
     }
@@ -207,7 +232,12 @@ impl Task for Press {
         let out = TOASTER_HALF_M[0] + PADDLE_HALF_M[0] + PRESS_POINT_OUT_M;
         let press = [xy[0] - out * yaw.cos(), xy[1] - out * yaw.sin()];
         let start = c.start.draw(rng, press, c.lever_rest_height_m);
-        self.last_reset = PressReset { toaster_xy_in_base_m: xy, toaster_yaw_rad: yaw, tcp_start_in_base_m: start.0.into(), tool_start_yaw_rad: start.1 };
+        self.last_reset = PressReset {
+            toaster_xy_in_base_m: xy,
+            toaster_yaw_rad: yaw,
+            tcp_start_in_base_m: start.0.into(),
+            tool_start_yaw_rad: start.1,
+        };
         tool_down_pose(start.0, start.1)
     }
 
@@ -230,7 +260,6 @@ impl Task for Press {
         let scan = grasp::scan_contacts(data, &ids.fingers, &[], &ids.obstacles);
         TaskStatus { success: self.latched, contact_force_n: scan.arm_on_obstacles_n }
     }
-
 
     fn reset_summary(&self) -> serde_json::Value {
         serde_json::to_value(self.last_reset).expect("the reset summary serialises")
@@ -293,9 +322,16 @@ impl TaskExpert for PressExpert {
     fn action(&self, observation: &Observation) -> Action {
         let f = Features::of(observation);
         // Off to the side and low: rise first rather than sweep into the paddle.
-        let target_tip_height = if f.lateral_m() > self.align_tolerance_m { self.hover_height_m } else { -self.push_depth_m };
-        let mut translation = Vector3::new(f.press.x, f.press.y, target_tip_height - f.tip_height_m());
-        if f.lateral_m() > 2.0 * self.align_tolerance_m && f.tip_height_m() < 0.5 * self.hover_height_m {
+        let target_tip_height = if f.lateral_m() > self.align_tolerance_m {
+            self.hover_height_m
+        } else {
+            -self.push_depth_m
+        };
+        let mut translation =
+            Vector3::new(f.press.x, f.press.y, target_tip_height - f.tip_height_m());
+        if f.lateral_m() > 2.0 * self.align_tolerance_m
+            && f.tip_height_m() < 0.5 * self.hover_height_m
+        {
             translation.x = 0.0;
             translation.y = 0.0;
         }

@@ -11,7 +11,11 @@ const PAYLOAD_MARKER: &str = "<!-- TASK_PAYLOAD -->";
 const TIMESTEP_ATTRIBUTE: &str = "timestep=\"0.002\"";
 
 /// The full scene MJCF. Fails if the arm file lost a marker (each must appear exactly once).
-pub fn compose(arm_mjcf: &str, fragments: &SceneFragments, physics_timestep_s: f64) -> Result<String, String> {
+pub fn compose(
+    arm_mjcf: &str,
+    fragments: &SceneFragments,
+    physics_timestep_s: f64,
+) -> Result<String, String> {
     let mut xml = arm_mjcf.to_string();
     for (marker, replacement) in [
         (WORLD_MARKER, fragments.world.as_str()),
@@ -20,7 +24,11 @@ pub fn compose(arm_mjcf: &str, fragments: &SceneFragments, physics_timestep_s: f
     ] {
         match xml.matches(marker).count() {
             1 => xml = xml.replacen(marker, replacement, 1),
-            n => return Err(format!("assets/a1x.xml must contain `{marker}` exactly once, found {n}")),
+            n => {
+                return Err(format!(
+                    "assets/a1x.xml must contain `{marker}` exactly once, found {n}"
+                ));
+            }
         }
     }
     Ok(xml)
@@ -32,12 +40,17 @@ mod tests {
 
     #[test]
     fn fragments_land_at_their_markers() {
-        let fragments = SceneFragments { world: "<body name=\"w\"/>".into(), payload: "<body name=\"p\"/>".into() };
+        let fragments = SceneFragments {
+            world: "<body name=\"w\"/>".into(),
+            payload: "<body name=\"p\"/>".into(),
+        };
         let xml = compose(ARM_MJCF, &fragments, 0.001).unwrap();
         assert!(xml.contains("<body name=\"w\"/>") && xml.contains("<body name=\"p\"/>"));
         assert!(xml.contains("timestep=\"0.001\""));
         // The payload goes inside gripper_link, the world fragment after the arm.
-        assert!(xml.find("name=\"gripper_link\"").unwrap() < xml.find("<body name=\"p\"/>").unwrap());
+        assert!(
+            xml.find("name=\"gripper_link\"").unwrap() < xml.find("<body name=\"p\"/>").unwrap()
+        );
         assert!(xml.find("<body name=\"p\"/>").unwrap() < xml.find("<body name=\"w\"/>").unwrap());
     }
 

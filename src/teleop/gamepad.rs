@@ -29,10 +29,16 @@ use crate::env::{Action, Observation};
 
 impl GamepadConfig {
     /// The section's rules; the error names the field.
-    #[allow(clippy::neg_cmp_op_on_partial_ord, reason = "`!(x > 0.0)` rejects NaN along with the values out of range")]
+    #[allow(
+        clippy::neg_cmp_op_on_partial_ord,
+        reason = "`!(x > 0.0)` rejects NaN along with the values out of range"
+    )]
     pub fn validate(&self) -> crate::util::validate::FieldCheck {
         if !(0.0..1.0).contains(&self.dead_band) {
-            return Err(("gamepad.dead_band", format!("must be in [0, 1), got {}", self.dead_band)));
+            return Err((
+                "gamepad.dead_band",
+                format!("must be in [0, 1), got {}", self.dead_band),
+            ));
         }
         if !(self.gain > 0.0 && self.gain.is_finite()) {
             return Err(("gamepad.gain", format!("must be positive, got {}", self.gain)));
@@ -96,8 +102,17 @@ pub enum Input {
 }
 
 impl Input {
-    const ALL: [Input; 9] =
-        [Input::LeftX, Input::LeftY, Input::RightX, Input::RightY, Input::LeftTrigger, Input::RightTrigger, Input::Triggers, Input::HatX, Input::HatY];
+    const ALL: [Input; 9] = [
+        Input::LeftX,
+        Input::LeftY,
+        Input::RightX,
+        Input::RightY,
+        Input::LeftTrigger,
+        Input::RightTrigger,
+        Input::Triggers,
+        Input::HatX,
+        Input::HatY,
+    ];
 
     fn name(self) -> &'static str {
         match self {
@@ -173,7 +188,8 @@ impl Default for GamepadConfig {
             device: None,
             dead_band: 0.15,
             gain: 1.0,
-            axis_map: ["-left_y", "-left_x", "triggers", "right_x", "-right_y", "-hat_x"].map(|entry| SignedInput::parse(entry).expect("the default map names inputs")),
+            axis_map: ["-left_y", "-left_x", "triggers", "right_x", "-right_y", "-hat_x"]
+                .map(|entry| SignedInput::parse(entry).expect("the default map names inputs")),
             close_button: Button::South,
             open_button: Button::East,
             success_button: Button::Start,
@@ -183,9 +199,13 @@ impl Default for GamepadConfig {
 
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum GamepadError {
-    #[error("gamepad.axis_map entry {0:?} is not an input (one of {1}, optionally with a leading -)")]
+    #[error(
+        "gamepad.axis_map entry {0:?} is not an input (one of {1}, optionally with a leading -)"
+    )]
     BadAxis(String, String),
-    #[error("no gamepad among the input devices ({0}); is it plugged in, and readable (udev rule)?")]
+    #[error(
+        "no gamepad among the input devices ({0}); is it plugged in, and readable (udev rule)?"
+    )]
     NotFound(String),
     #[error("{path}: {detail}")]
     Io { path: PathBuf, detail: String },
@@ -206,9 +226,16 @@ impl SignedInput {
             Some(rest) => (true, rest),
             None => (false, entry),
         };
-        Input::ALL.iter().find(|i| i.name() == name).map(|&input| Self { input, flipped }).ok_or_else(|| {
-            GamepadError::BadAxis(entry.to_string(), Input::ALL.iter().map(|i| i.name()).collect::<Vec<_>>().join(", "))
-        })
+        Input::ALL
+            .iter()
+            .find(|i| i.name() == name)
+            .map(|&input| Self { input, flipped })
+            .ok_or_else(|| {
+                GamepadError::BadAxis(
+                    entry.to_string(),
+                    Input::ALL.iter().map(|i| i.name()).collect::<Vec<_>>().join(", "),
+                )
+            })
     }
 
     fn sign(self) -> f64 {
@@ -277,7 +304,9 @@ impl Default for Readings {
 impl Readings {
     pub fn apply(&mut self, event: InputEvent) {
         match event.kind {
-            EV_ABS if (event.code as usize) < ABS_COUNT => self.abs[event.code as usize] = Some(event.value),
+            EV_ABS if (event.code as usize) < ABS_COUNT => {
+                self.abs[event.code as usize] = Some(event.value)
+            }
             EV_KEY if (BTN_GAMEPAD..BTN_GAMEPAD + 16).contains(&event.code) => {
                 let bit = 1u16 << (event.code - BTN_GAMEPAD);
                 if event.value != 0 { self.buttons |= bit } else { self.buttons &= !bit }
@@ -314,12 +343,18 @@ impl Readings {
 
 impl GamepadConfig {
     fn dead_banded(&self, v: f64) -> f64 {
-        if v.abs() < self.dead_band { 0.0 } else { (v - self.dead_band * v.signum()) / (1.0 - self.dead_band) }
+        if v.abs() < self.dead_band {
+            0.0
+        } else {
+            (v - self.dead_band * v.signum()) / (1.0 - self.dead_band)
+        }
     }
 
     /// The TCP twist (action units) the readings ask for: normalised, dead-banded, mapped.
     pub fn twist(&self, r: &Readings) -> [f64; 6] {
-        self.axis_map.map(|axis| (self.dead_banded(r.input(axis.input)) * axis.sign() * self.gain).clamp(-1.0, 1.0))
+        self.axis_map.map(|axis| {
+            (self.dead_banded(r.input(axis.input)) * axis.sign() * self.gain).clamp(-1.0, 1.0)
+        })
     }
 
     /// Whether the person is using the pad: a mapped axis beyond the dead-band, or a gripper
@@ -334,23 +369,31 @@ impl GamepadConfig {
 /// Whether bit `bit` is set in a sysfs capability bitmap (`capabilities/key`: hex words, most
 /// significant first, each as wide as the kernel's `long`, 64 bits here).
 pub fn capability_bit(bitmap: &str, bit: usize) -> bool {
-    let words: Vec<u64> = bitmap.split_whitespace().rev().filter_map(|w| u64::from_str_radix(w, 16).ok()).collect();
+    let words: Vec<u64> =
+        bitmap.split_whitespace().rev().filter_map(|w| u64::from_str_radix(w, 16).ok()).collect();
     words.get(bit / 64).is_some_and(|w| w >> (bit % 64) & 1 == 1)
 }
 
 /// Gamepads among `sys_class_input` (normally /sys/class/input): their /dev/input nodes and
 /// names.
 pub fn discover(sys_class_input: &Path) -> Result<Vec<(PathBuf, String)>, GamepadError> {
-    let entries = std::fs::read_dir(sys_class_input).map_err(|e| GamepadError::Io { path: sys_class_input.to_path_buf(), detail: e.to_string() })?;
+    let entries = std::fs::read_dir(sys_class_input).map_err(|e| GamepadError::Io {
+        path: sys_class_input.to_path_buf(),
+        detail: e.to_string(),
+    })?;
     let mut found = Vec::new();
     for entry in entries.flatten() {
         let name = entry.file_name().to_string_lossy().into_owned();
         if !name.starts_with("event") {
             continue;
         }
-        let Ok(keys) = std::fs::read_to_string(entry.path().join("device/capabilities/key")) else { continue };
+        let Ok(keys) = std::fs::read_to_string(entry.path().join("device/capabilities/key")) else {
+            continue;
+        };
         if capability_bit(&keys, BTN_GAMEPAD as usize) {
-            let label = std::fs::read_to_string(entry.path().join("device/name")).map(|n| n.trim().to_string()).unwrap_or_default();
+            let label = std::fs::read_to_string(entry.path().join("device/name"))
+                .map(|n| n.trim().to_string())
+                .unwrap_or_default();
             found.push((Path::new("/dev/input").join(&name), label));
         }
     }
@@ -368,12 +411,17 @@ fn axis_ranges(file: &std::fs::File) -> [Option<AbsRange>; ABS_COUNT] {
     struct AbsInfo([i32; 6]);
     std::array::from_fn(|code| {
         // _IOR('E', 0x40 + code, struct input_absinfo): read, 24 bytes, type 'E'.
-        let request = (2u64 << 30) | ((std::mem::size_of::<AbsInfo>() as u64) << 16) | (u64::from(b'E') << 8) | (0x40 + code as u64);
+        let request = (2u64 << 30)
+            | ((std::mem::size_of::<AbsInfo>() as u64) << 16)
+            | (u64::from(b'E') << 8)
+            | (0x40 + code as u64);
         let mut info = AbsInfo::default();
         // SAFETY: EVIOCGABS writes one input_absinfo into `info`, which is exactly that size
         // and lives for the call; a device without the axis returns an error and writes nothing.
-        let status = unsafe { libc::ioctl(file.as_raw_fd(), request as _, &mut info as *mut AbsInfo) };
-        (status >= 0 && info.0[2] > info.0[1]).then_some(AbsRange { min: info.0[1], max: info.0[2] })
+        let status =
+            unsafe { libc::ioctl(file.as_raw_fd(), request as _, &mut info as *mut AbsInfo) };
+        (status >= 0 && info.0[2] > info.0[1])
+            .then_some(AbsRange { min: info.0[1], max: info.0[2] })
     })
 }
 
@@ -395,7 +443,11 @@ pub struct GamepadOperator {
 impl GamepadOperator {
     /// Reads events from `source` (an evdev node, or recorded bytes in tests) on a named
     /// thread, with the axis ranges `ranges`; an error or end-of-file is a disconnect.
-    pub fn spawn(config: GamepadConfig, ranges: [Option<AbsRange>; ABS_COUNT], mut source: Box<dyn Read + Send>) -> Self {
+    pub fn spawn(
+        config: GamepadConfig,
+        ranges: [Option<AbsRange>; ABS_COUNT],
+        mut source: Box<dyn Read + Send>,
+    ) -> Self {
         let readings = Arc::new(Mutex::new(Readings { ranges, ..Readings::default() }));
         let r = readings.clone();
         let mut record = [0u8; EVENT_BYTES];
@@ -413,9 +465,14 @@ impl GamepadOperator {
     pub fn open(config: GamepadConfig) -> Result<Self, GamepadError> {
         let path = match &config.device {
             Some(path) => path.clone(),
-            None => discover(Path::new("/sys/class/input"))?.into_iter().next().map(|(p, _)| p).ok_or_else(|| GamepadError::NotFound("/sys/class/input".into()))?,
+            None => discover(Path::new("/sys/class/input"))?
+                .into_iter()
+                .next()
+                .map(|(p, _)| p)
+                .ok_or_else(|| GamepadError::NotFound("/sys/class/input".into()))?,
         };
-        let file = std::fs::File::open(&path).map_err(|e| GamepadError::Io { path: path.clone(), detail: e.to_string() })?;
+        let file = std::fs::File::open(&path)
+            .map_err(|e| GamepadError::Io { path: path.clone(), detail: e.to_string() })?;
         let ranges = axis_ranges(&file);
         Ok(Self::spawn(config, ranges, Box::new(file)))
     }
@@ -456,7 +513,12 @@ impl InterventionSource for GamepadOperator {
         } else {
             None
         };
-        self.hand.tick(self.connected(), self.config.engaged(&readings), gripper, self.config.twist(&readings))
+        self.hand.tick(
+            self.connected(),
+            self.config.engaged(&readings),
+            gripper,
+            self.config.twist(&readings),
+        )
     }
 
     fn takeover_reason(&self) -> Option<TakeoverReason> {
@@ -484,7 +546,9 @@ mod tests {
         // A DualShock's 0..255 stick: 128 is (2 * 128/255 - 1) = 0.00392 from centre.
         assert!((AbsRange { min: 0, max: 255 }.normalise(128, false) - 1.0 / 255.0).abs() < 1e-12);
         assert_eq!(AbsRange { min: 0, max: 1023 }.normalise(1023, true), 1.0);
-        assert!((AbsRange { min: 0, max: 1023 }.normalise(512, true) - 512.0 / 1023.0).abs() < 1e-12);
+        assert!(
+            (AbsRange { min: 0, max: 1023 }.normalise(512, true) - 512.0 / 1023.0).abs() < 1e-12
+        );
         assert_eq!(AbsRange { min: 5, max: 5 }.normalise(5, false), 0.0);
     }
 
@@ -493,7 +557,13 @@ mod tests {
         let event = abs(0x01, -20000);
         assert_eq!(InputEvent::from_bytes(&event.to_bytes()), event);
         let mut r = Readings::default();
-        for e in [abs(0x01, -32768), key(0x130, true), key(0x13b, true), key(0x13b, false), InputEvent { kind: 0, code: 0, value: 0 }] {
+        for e in [
+            abs(0x01, -32768),
+            key(0x130, true),
+            key(0x13b, true),
+            key(0x13b, false),
+            InputEvent { kind: 0, code: 0, value: 0 },
+        ] {
             r.apply(e);
         }
         assert!(r.pressed(Button::South) && !r.pressed(Button::Start));
@@ -517,7 +587,14 @@ mod tests {
         assert!((twist[2] - up).abs() < 1e-9, "{twist:?}");
         assert_eq!((twist[1], twist[3], twist[4], twist[5]), (0.0, 0.0, 0.0, 0.0));
         assert!(config.engaged(&r));
-        assert!(!config.engaged(&Readings { abs: { let mut a = [None; ABS_COUNT]; a[0x03] = Some(3277); a }, ..Readings::default() }));
+        assert!(!config.engaged(&Readings {
+            abs: {
+                let mut a = [None; ABS_COUNT];
+                a[0x03] = Some(3277);
+                a
+            },
+            ..Readings::default()
+        }));
     }
 
     #[test]
@@ -526,7 +603,9 @@ mod tests {
         let err = crate::config::Config::from_toml_str(text, "pad.toml").unwrap_err().to_string();
         assert!(err.contains("\"dpad\"") && err.contains("hat_x"), "{err}");
         // And a good map reads back as it was written.
-        let pad = crate::config::Config::from_toml_str(&text.replace("dpad", "-hat_x"), "pad.toml").unwrap().gamepad;
+        let pad = crate::config::Config::from_toml_str(&text.replace("dpad", "-hat_x"), "pad.toml")
+            .unwrap()
+            .gamepad;
         assert_eq!(pad.axis_map, GamepadConfig::default().axis_map);
     }
 
@@ -537,7 +616,11 @@ mod tests {
         // 0x7cdb = 0b0111_1100_1101_1011 from bit 48: BTN_SOUTH (0x130), EAST (0x131) and
         // START (0x13b) set, BTN_C (0x132) clear.
         let xpad = "7cdb000000000000 0 0 0 0";
-        assert!(capability_bit(xpad, BTN_GAMEPAD as usize) && capability_bit(xpad, 0x131) && capability_bit(xpad, 0x13b));
+        assert!(
+            capability_bit(xpad, BTN_GAMEPAD as usize)
+                && capability_bit(xpad, 0x131)
+                && capability_bit(xpad, 0x13b)
+        );
         assert!(!capability_bit(xpad, 0x132));
         assert!(capability_bit("1 0 0 0 0", 256));
         assert!(!capability_bit("120013 100000000", 0x130), "a keyboard");
@@ -550,7 +633,7 @@ mod tests {
             fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
                 let n = self.0.read(buf)?;
                 if n == 0 {
-                                // Hold the device open until the test lets it go.
+                    // Hold the device open until the test lets it go.
                     while !self.1.load(Ordering::SeqCst) {
                         std::thread::sleep(std::time::Duration::from_millis(2));
                     }
@@ -558,11 +641,18 @@ mod tests {
                 Ok(n)
             }
         }
-        let bytes: Vec<u8> = [abs(0x00, 32767), key(0x130, true), key(0x13b, true)].iter().flat_map(|e| e.to_bytes()).collect();
+        let bytes: Vec<u8> = [abs(0x00, 32767), key(0x130, true), key(0x13b, true)]
+            .iter()
+            .flat_map(|e| e.to_bytes())
+            .collect();
         let unplug = Arc::new(AtomicBool::new(false));
         let success = Arc::new(AtomicBool::new(false));
-        let mut operator = GamepadOperator::spawn(GamepadConfig::default(), [None; ABS_COUNT], Box::new(Recorded(std::io::Cursor::new(bytes), unplug.clone())))
-            .marking_success(success.clone());
+        let mut operator = GamepadOperator::spawn(
+            GamepadConfig::default(),
+            [None; ABS_COUNT],
+            Box::new(Recorded(std::io::Cursor::new(bytes), unplug.clone())),
+        )
+        .marking_success(success.clone());
         let observation = Observation::at_rest();
         // Let the reader apply all three events first.
         let deadline = std::time::Instant::now() + std::time::Duration::from_secs(5);

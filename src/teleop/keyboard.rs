@@ -54,7 +54,10 @@ impl Default for KeyboardConfig {
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Key {
     /// Twist component 0-5 (dx, dy, dz, roll, pitch, yaw), positive or negative.
-    Move { component: usize, positive: bool },
+    Move {
+        component: usize,
+        positive: bool,
+    },
     ToggleGripper,
 }
 
@@ -89,7 +92,9 @@ pub struct Presses {
 impl Presses {
     pub fn press(&mut self, key: Key, at: Instant) {
         match key {
-            Key::Move { component, positive } => self.last[component][usize::from(positive)] = Some(at),
+            Key::Move { component, positive } => {
+                self.last[component][usize::from(positive)] = Some(at)
+            }
             Key::ToggleGripper => self.toggles += 1,
         }
     }
@@ -97,8 +102,13 @@ impl Presses {
     /// The twist at `now`: each component the speed in the direction pressed within `hold`
     /// (both directions at once cancel).
     pub fn twist(&self, now: Instant, hold: Duration, speed: f64) -> [f64; 6] {
-        let live = |at: Option<Instant>| at.is_some_and(|t| now.saturating_duration_since(t) <= hold);
-        std::array::from_fn(|c| speed * (f64::from(u8::from(live(self.last[c][1]))) - f64::from(u8::from(live(self.last[c][0])))))
+        let live =
+            |at: Option<Instant>| at.is_some_and(|t| now.saturating_duration_since(t) <= hold);
+        std::array::from_fn(|c| {
+            speed
+                * (f64::from(u8::from(live(self.last[c][1])))
+                    - f64::from(u8::from(live(self.last[c][0]))))
+        })
     }
 }
 
@@ -186,7 +196,9 @@ impl KeyboardOperator {
         {
             operator._terminal = Some(terminal);
         }
-        tracing::info!("keys: w/s x, a/d y, r/f z, j/l roll, i/k pitch, q/e yaw, space gripper; Ctrl-C stops");
+        tracing::info!(
+            "keys: w/s x, a/d y, r/f z, j/l roll, i/k pitch, q/e yaw, space gripper; Ctrl-C stops"
+        );
         Ok(operator)
     }
 
@@ -204,7 +216,11 @@ impl InterventionSource for KeyboardOperator {
 
     fn intervene(&mut self, _observation: &Observation, _policy_action: &Action) -> Option<Action> {
         let presses = self.presses.lock().expect("keyboard presses").clone();
-        let twist = presses.twist(Instant::now(), Duration::from_millis(self.config.hold_ms), self.config.speed.clamp(0.0, 1.0));
+        let twist = presses.twist(
+            Instant::now(),
+            Duration::from_millis(self.config.hold_ms),
+            self.config.speed.clamp(0.0, 1.0),
+        );
         let toggles = presses.toggles - self.toggles_taken;
         self.toggles_taken = presses.toggles;
         let gripper = (toggles % 2 == 1).then(|| -self.hand.gripper());
@@ -233,7 +249,10 @@ mod tests {
             presses.press(key_of(byte).unwrap(), t0);
         }
         let hold = Duration::from_millis(150);
-        assert_eq!(presses.twist(t0 + Duration::from_millis(100), hold, 0.5), [0.5, -0.5, 0.0, 0.0, 0.0, 0.0]);
+        assert_eq!(
+            presses.twist(t0 + Duration::from_millis(100), hold, 0.5),
+            [0.5, -0.5, 0.0, 0.0, 0.0, 0.0]
+        );
         assert_eq!(presses.twist(t0 + Duration::from_millis(200), hold, 0.5), [0.0; 6], "released");
         // Both directions of one axis at once cancel.
         presses.press(key_of(b's').unwrap(), t0);
@@ -256,7 +275,10 @@ mod tests {
             }
         }
         let close = Arc::new(AtomicBool::new(false));
-        let mut operator = KeyboardOperator::spawn(KeyboardConfig { hold_ms: 60_000, speed: 0.25 }, Box::new(Typed(b"r ".to_vec(), close.clone())));
+        let mut operator = KeyboardOperator::spawn(
+            KeyboardConfig { hold_ms: 60_000, speed: 0.25 },
+            Box::new(Typed(b"r ".to_vec(), close.clone())),
+        );
         let observation = Observation::at_rest();
         let deadline = Instant::now() + Duration::from_secs(5);
         // Wait until both bytes are read: the toggle is then part of the first action.
@@ -266,7 +288,11 @@ mod tests {
         }
         let action = operator.intervene(&observation, &Action::ZERO).expect("in control");
         assert_eq!(operator.takeover_reason(), Some(TakeoverReason::Manual));
-        assert_eq!((action.0[2], action.0[ACTION_DIM - 1]), (0.25, 1.0), "r moves up; space opens the closed gripper: {action:?}");
+        assert_eq!(
+            (action.0[2], action.0[ACTION_DIM - 1]),
+            (0.25, 1.0),
+            "r moves up; space opens the closed gripper: {action:?}"
+        );
         // The terminal goes away: the arm holds, the gripper as last commanded.
         close.store(true, Ordering::SeqCst);
         while operator.connected.load(Ordering::SeqCst) {

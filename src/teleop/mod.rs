@@ -104,7 +104,14 @@ pub struct Hand {
 impl Hand {
     /// `device` names it in the disconnect warning.
     pub fn new(device: &'static str) -> Self {
-        Self { device, in_control: false, warned: false, started: None, gripper: -1.0, demonstrating: false }
+        Self {
+            device,
+            in_control: false,
+            warned: false,
+            started: None,
+            gripper: -1.0,
+            demonstrating: false,
+        }
     }
 
     pub fn demonstrating(&mut self, on: bool) {
@@ -118,12 +125,21 @@ impl Hand {
 
     /// One control tick: the action the person commands, or `None` to let the policy's through.
     /// `gripper`: a new gripper command this tick (-1 close, +1 open), if any.
-    pub fn tick(&mut self, connected: bool, engaged: bool, gripper: Option<f64>, twist: [f64; 6]) -> Option<Action> {
+    pub fn tick(
+        &mut self,
+        connected: bool,
+        engaged: bool,
+        gripper: Option<f64>,
+        twist: [f64; 6],
+    ) -> Option<Action> {
         self.started = None;
         let mut action = [0.0; ACTION_DIM];
         if !connected {
             if !self.warned {
-                tracing::warn!("the {} disconnected: the takeover ends and the arm holds until it is back", self.device);
+                tracing::warn!(
+                    "the {} disconnected: the takeover ends and the arm holds until it is back",
+                    self.device
+                );
                 self.warned = true;
             }
             self.in_control = false;
@@ -160,7 +176,10 @@ impl Hand {
 /// Runs `read_once` on a thread named `pact-<device>` until it returns false (the device's end
 /// of file or an error); the returned flag is true until then. Each person-held device reads
 /// its node this way, so a device that goes away always looks the same to [`Hand`].
-pub fn spawn_reader(device: &str, mut read_once: impl FnMut() -> bool + Send + 'static) -> std::sync::Arc<std::sync::atomic::AtomicBool> {
+pub fn spawn_reader(
+    device: &str,
+    mut read_once: impl FnMut() -> bool + Send + 'static,
+) -> std::sync::Arc<std::sync::atomic::AtomicBool> {
     use std::sync::atomic::{AtomicBool, Ordering};
     let connected = std::sync::Arc::new(AtomicBool::new(true));
     let flag = connected.clone();

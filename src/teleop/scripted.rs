@@ -26,12 +26,10 @@ use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 use rand_distr::{Distribution, Normal};
 
-
-
 use super::{InterventionSource, TakeoverReason};
-use crate::task::operator::{HumanLikeConfig, OperatorConfig, OperatorProfile};
 use crate::env::{ACTION_DIM, Action, Observation};
 use crate::task::TaskExpert;
+use crate::task::operator::{HumanLikeConfig, OperatorConfig, OperatorProfile};
 
 /// How much of a normal action a hesitating person still produces.
 const HESITATION_SCALE: f64 = 0.05;
@@ -93,7 +91,9 @@ impl ScriptedOperator {
 
     /// A new deviation began: how long it must last before this operator takes over.
     fn draw_reaction(&mut self) -> Option<usize> {
-        let Some(h) = self.human_like().copied() else { return Some(self.config.reaction_delay_steps) };
+        let Some(h) = self.human_like().copied() else {
+            return Some(self.config.reaction_delay_steps);
+        };
         if self.rng.random_bool(h.miss_probability) {
             return None;
         }
@@ -125,12 +125,17 @@ impl ScriptedOperator {
     /// and for a human-like operator bent towards the takeover's direction and noisier.
     fn corrective_action(&mut self, observation: &Observation) -> Action {
         let mut action = self.human_action(observation);
-        let (Some(h), Some(direction)) = (self.human_like().copied(), self.takeover_direction) else { return action };
+        let (Some(h), Some(direction)) = (self.human_like().copied(), self.takeover_direction)
+        else {
+            return action;
+        };
         let speed = action.translation().norm();
-        let noise = Normal::new(0.0, h.correction_noise_std.max(1e-12)).expect("validated noise std");
+        let noise =
+            Normal::new(0.0, h.correction_noise_std.max(1e-12)).expect("validated noise std");
         for (i, value) in action.0[..ACTION_DIM - 1].iter_mut().enumerate() {
             if i < 3 {
-                *value = (1.0 - h.correction_suboptimality) * *value + h.correction_suboptimality * speed * direction[i];
+                *value = (1.0 - h.correction_suboptimality) * *value
+                    + h.correction_suboptimality * speed * direction[i];
             }
             *value = (*value + noise.sample(&mut self.rng)).clamp(-1.0, 1.0);
         }
@@ -159,8 +164,11 @@ impl ScriptedOperator {
             self.hesitation_left = self.rng.random_range(lo..=hi).saturating_sub(1);
             scale *= HESITATION_SCALE;
         }
-        let noise_std =
-            if self.expert.fine_phase(observation) { self.config.fine_noise_std } else { self.config.noise_std };
+        let noise_std = if self.expert.fine_phase(observation) {
+            self.config.fine_noise_std
+        } else {
+            self.config.noise_std
+        };
         let noise = Normal::new(0.0, noise_std).expect("noise std is validated non-negative");
         for value in &mut action.0[..ACTION_DIM - 1] {
             *value = (*value * scale + noise.sample(&mut self.rng)).clamp(-1.0, 1.0);
@@ -169,7 +177,11 @@ impl ScriptedOperator {
     }
 
     /// The deviation the policy shows this step, if any.
-    fn deviation(&mut self, observation: &Observation, policy_action: &Action) -> Option<TakeoverReason> {
+    fn deviation(
+        &mut self,
+        observation: &Observation,
+        policy_action: &Action,
+    ) -> Option<TakeoverReason> {
         self.goal_history_m.push_back(self.expert.goal_distance_m(observation));
         while self.goal_history_m.len() > self.config.stall_window_steps + 1 {
             self.goal_history_m.pop_front();
@@ -184,12 +196,14 @@ impl ScriptedOperator {
         let proposed = policy_action.translation();
         if proposed.norm() >= self.config.deviation_min_speed
             && wanted.norm() >= MIN_EXPERT_SPEED
-            && proposed.dot(&wanted) / (proposed.norm() * wanted.norm()) < self.config.deviation_cos_threshold
+            && proposed.dot(&wanted) / (proposed.norm() * wanted.norm())
+                < self.config.deviation_cos_threshold
         {
             return Some(TakeoverReason::Away);
         }
         if self.goal_history_m.len() == self.config.stall_window_steps + 1 {
-            let progress_m = self.goal_history_m.front().unwrap() - self.goal_history_m.back().unwrap();
+            let progress_m =
+                self.goal_history_m.front().unwrap() - self.goal_history_m.back().unwrap();
             if progress_m < self.config.stall_min_progress_m {
                 return Some(TakeoverReason::Stall);
             }
@@ -221,7 +235,9 @@ impl InterventionSource for ScriptedOperator {
             return Some(self.human_action(observation));
         }
         if let Some(steps) = self.takeover_steps {
-            if steps >= self.config.min_takeover_steps && (self.hand_back_early || self.expert.on_track(observation)) {
+            if steps >= self.config.min_takeover_steps
+                && (self.hand_back_early || self.expert.on_track(observation))
+            {
                 self.takeover_steps = None;
                 self.deviation_steps = 0;
                 self.goal_history_m.clear();

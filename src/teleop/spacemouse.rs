@@ -59,7 +59,9 @@ impl Default for SpaceMouseConfig {
 pub enum SpaceMouseError {
     #[error("SpaceMouse report {id} has {got} bytes, at least {needed} expected")]
     ShortReport { id: u8, needed: usize, got: usize },
-    #[error("no 3Dconnexion device among the hidraw nodes ({0}); is it plugged in, and readable (udev rule)?")]
+    #[error(
+        "no 3Dconnexion device among the hidraw nodes ({0}); is it plugged in, and readable (udev rule)?"
+    )]
     NotFound(String),
     #[error("{path}: {detail}")]
     Io { path: PathBuf, detail: String },
@@ -82,9 +84,19 @@ fn axes_le(bytes: &[u8], count: usize) -> impl Iterator<Item = i16> + '_ {
 
 /// Applies one HID report to `readings`. Unknown report ids are ignored (the devices send a
 /// few that carry nothing for us).
-pub fn apply_report(layout: ReportLayout, report: &[u8], readings: &mut Readings) -> Result<(), SpaceMouseError> {
+pub fn apply_report(
+    layout: ReportLayout,
+    report: &[u8],
+    readings: &mut Readings,
+) -> Result<(), SpaceMouseError> {
     let Some(&id) = report.first() else { return Ok(()) };
-    let need = |needed: usize| if report.len() < needed { Err(SpaceMouseError::ShortReport { id, needed, got: report.len() }) } else { Ok(()) };
+    let need = |needed: usize| {
+        if report.len() < needed {
+            Err(SpaceMouseError::ShortReport { id, needed, got: report.len() })
+        } else {
+            Ok(())
+        }
+    };
     match (layout, id) {
         (ReportLayout::Wired, 1) => {
             need(7)?;
@@ -125,7 +137,11 @@ impl SpaceMouseConfig {
     pub fn twist(&self, r: &Readings) -> [f64; 6] {
         let normalised = r.axes.map(|raw| {
             let v = (raw as f64 / self.full_scale).clamp(-1.0, 1.0);
-            if v.abs() < self.dead_band { 0.0 } else { (v - self.dead_band * v.signum()) / (1.0 - self.dead_band) }
+            if v.abs() < self.dead_band {
+                0.0
+            } else {
+                (v - self.dead_band * v.signum()) / (1.0 - self.dead_band)
+            }
         });
         std::array::from_fn(|i| {
             let m = self.axis_map[i];
@@ -136,7 +152,8 @@ impl SpaceMouseConfig {
 
     /// Whether the person is using the device: an axis beyond the dead-band, or a button.
     pub fn engaged(&self, r: &Readings) -> bool {
-        r.buttons != 0 || r.axes.iter().any(|&raw| (raw as f64 / self.full_scale).abs() >= self.dead_band)
+        r.buttons != 0
+            || r.axes.iter().any(|&raw| (raw as f64 / self.full_scale).abs() >= self.dead_band)
     }
 }
 
@@ -161,15 +178,28 @@ pub fn parse_hid_id(uevent: &str) -> Option<(u16, u16)> {
 
 /// 3Dconnexion devices among `sys_class_hidraw` (normally /sys/class/hidraw).
 pub fn discover(sys_class_hidraw: &Path) -> Result<Vec<Device>, SpaceMouseError> {
-    let entries = std::fs::read_dir(sys_class_hidraw)
-        .map_err(|e| SpaceMouseError::Io { path: sys_class_hidraw.to_path_buf(), detail: e.to_string() })?;
+    let entries = std::fs::read_dir(sys_class_hidraw).map_err(|e| SpaceMouseError::Io {
+        path: sys_class_hidraw.to_path_buf(),
+        detail: e.to_string(),
+    })?;
     let mut found = Vec::new();
     for entry in entries.flatten() {
-        let Ok(uevent) = std::fs::read_to_string(entry.path().join("device/uevent")) else { continue };
+        let Ok(uevent) = std::fs::read_to_string(entry.path().join("device/uevent")) else {
+            continue;
+        };
         let Some((vendor, product)) = parse_hid_id(&uevent) else { continue };
         if VENDOR_IDS.contains(&vendor) {
-            let layout = if WIRELESS.contains(&(vendor, product)) { ReportLayout::Wireless } else { ReportLayout::Wired };
-            found.push(Device { path: Path::new("/dev").join(entry.file_name()), vendor, product, layout });
+            let layout = if WIRELESS.contains(&(vendor, product)) {
+                ReportLayout::Wireless
+            } else {
+                ReportLayout::Wired
+            };
+            found.push(Device {
+                path: Path::new("/dev").join(entry.file_name()),
+                vendor,
+                product,
+                layout,
+            });
         }
     }
     found.sort_by(|a, b| a.path.cmp(&b.path));
@@ -193,7 +223,11 @@ pub struct SpaceMouseOperator {
 impl SpaceMouseOperator {
     /// Reads reports from `source` (a hidraw node, or recorded bytes in tests) on a named
     /// thread. `source` returning an error or end-of-file is a disconnect.
-    pub fn spawn(config: SpaceMouseConfig, layout: ReportLayout, mut source: Box<dyn Read + Send>) -> Result<Self, SpaceMouseError> {
+    pub fn spawn(
+        config: SpaceMouseConfig,
+        layout: ReportLayout,
+        mut source: Box<dyn Read + Send>,
+    ) -> Result<Self, SpaceMouseError> {
         config.validate()?;
         let shared = Arc::new(Mutex::new(Shared::default()));
         let s = shared.clone();
@@ -201,7 +235,11 @@ impl SpaceMouseOperator {
         let connected = spawn_reader("spacemouse", move || match source.read(&mut buffer) {
             Ok(0) | Err(_) => false,
             Ok(n) => {
-                if let Err(e) = apply_report(layout, &buffer[..n], &mut s.lock().expect("spacemouse readings").readings) {
+                if let Err(e) = apply_report(
+                    layout,
+                    &buffer[..n],
+                    &mut s.lock().expect("spacemouse readings").readings,
+                ) {
                     tracing::warn!("SpaceMouse: {e}");
                 }
                 true
@@ -219,8 +257,14 @@ impl SpaceMouseOperator {
     /// Opens the first device `discover` finds.
     pub fn open(config: SpaceMouseConfig) -> Result<Self, SpaceMouseError> {
         let devices = discover(Path::new("/sys/class/hidraw"))?;
-        let device = devices.into_iter().next().ok_or_else(|| SpaceMouseError::NotFound("/sys/class/hidraw".into()))?;
-        let file = std::fs::File::open(&device.path).map_err(|e| SpaceMouseError::Io { path: device.path.clone(), detail: e.to_string() })?;
+        let device = devices
+            .into_iter()
+            .next()
+            .ok_or_else(|| SpaceMouseError::NotFound("/sys/class/hidraw".into()))?;
+        let file = std::fs::File::open(&device.path).map_err(|e| SpaceMouseError::Io {
+            path: device.path.clone(),
+            detail: e.to_string(),
+        })?;
         Self::spawn(config, device.layout, Box::new(file))
     }
 
@@ -241,7 +285,12 @@ impl InterventionSource for SpaceMouseOperator {
             b if b & 2 != 0 => Some(1.0),
             _ => None,
         };
-        self.hand.tick(self.connected(), self.config.engaged(&readings), gripper, self.config.twist(&readings))
+        self.hand.tick(
+            self.connected(),
+            self.config.engaged(&readings),
+            gripper,
+            self.config.twist(&readings),
+        )
     }
 
     fn takeover_reason(&self) -> Option<TakeoverReason> {
@@ -249,17 +298,25 @@ impl InterventionSource for SpaceMouseOperator {
     }
 }
 
-
 impl SpaceMouseConfig {
     /// The section's rules as config validation reports them; the error names the field.
-    #[allow(clippy::neg_cmp_op_on_partial_ord, reason = "`!(x > 0.0)` rejects NaN along with the values out of range")]
+    #[allow(
+        clippy::neg_cmp_op_on_partial_ord,
+        reason = "`!(x > 0.0)` rejects NaN along with the values out of range"
+    )]
     pub fn validate_section(&self) -> crate::util::validate::FieldCheck {
         self.validate().map_err(|e| ("spacemouse.axis_map", e.to_string()))?;
         if !(self.full_scale > 0.0) {
-            return Err(("spacemouse.full_scale", format!("must be positive, got {}", self.full_scale)));
+            return Err((
+                "spacemouse.full_scale",
+                format!("must be positive, got {}", self.full_scale),
+            ));
         }
         if !(0.0..1.0).contains(&self.dead_band) {
-            return Err(("spacemouse.dead_band", format!("must be in [0, 1), got {}", self.dead_band)));
+            return Err((
+                "spacemouse.dead_band",
+                format!("must be in [0, 1), got {}", self.dead_band),
+            ));
         }
         Ok(())
     }
@@ -282,7 +339,8 @@ mod tests {
         let mut r = Readings::default();
         apply_report(ReportLayout::Wired, &wired_translation(350, -175, 0), &mut r).unwrap();
         // Report 2: roll 0x0010 = 16, pitch -1 (0xFFFF), yaw 0x015E = 350, little endian.
-        apply_report(ReportLayout::Wired, &[2, 0x10, 0x00, 0xFF, 0xFF, 0x5E, 0x01], &mut r).unwrap();
+        apply_report(ReportLayout::Wired, &[2, 0x10, 0x00, 0xFF, 0xFF, 0x5E, 0x01], &mut r)
+            .unwrap();
         assert_eq!(r.axes, [350, -175, 0, 16, -1, 350]);
         apply_report(ReportLayout::Wired, &[3, 0b10], &mut r).unwrap();
         assert_eq!(r.buttons, 2);
@@ -328,16 +386,27 @@ mod tests {
 
     #[test]
     fn hid_ids_and_discovery() {
-        assert_eq!(parse_hid_id("DRIVER=hid-generic\nHID_ID=0003:0000256F:0000C62E\nHID_NAME=3Dconnexion"), Some((0x256F, 0xC62E)));
+        assert_eq!(
+            parse_hid_id("DRIVER=hid-generic\nHID_ID=0003:0000256F:0000C62E\nHID_NAME=3Dconnexion"),
+            Some((0x256F, 0xC62E))
+        );
         assert_eq!(parse_hid_id("HID_NAME=x"), None);
         let dir = tempfile::tempdir().unwrap();
-        for (node, id) in [("hidraw0", "0003:0000046A:00000001"), ("hidraw1", "0003:0000256F:0000C652"), ("hidraw2", "0003:0000046D:0000C626")] {
+        for (node, id) in [
+            ("hidraw0", "0003:0000046A:00000001"),
+            ("hidraw1", "0003:0000256F:0000C652"),
+            ("hidraw2", "0003:0000046D:0000C626"),
+        ] {
             std::fs::create_dir_all(dir.path().join(node).join("device")).unwrap();
-            std::fs::write(dir.path().join(node).join("device/uevent"), format!("HID_ID={id}\n")).unwrap();
+            std::fs::write(dir.path().join(node).join("device/uevent"), format!("HID_ID={id}\n"))
+                .unwrap();
         }
         let found = discover(dir.path()).unwrap();
         assert_eq!(found.len(), 2);
-        assert_eq!((found[0].path.clone(), found[0].layout), (PathBuf::from("/dev/hidraw1"), ReportLayout::Wireless));
+        assert_eq!(
+            (found[0].path.clone(), found[0].layout),
+            (PathBuf::from("/dev/hidraw1"), ReportLayout::Wireless)
+        );
         assert_eq!((found[1].product, found[1].layout), (0xC626, ReportLayout::Wired));
     }
 
@@ -360,7 +429,12 @@ mod tests {
     #[test]
     fn a_push_takes_over_and_a_disconnect_ends_it_and_holds() {
         let reports = vec![wired_translation(0, 300, 0), vec![3, 1]].into();
-        let mut op = SpaceMouseOperator::spawn(SpaceMouseConfig::default(), ReportLayout::Wired, Box::new(Fixture(reports))).unwrap();
+        let mut op = SpaceMouseOperator::spawn(
+            SpaceMouseConfig::default(),
+            ReportLayout::Wired,
+            Box::new(Fixture(reports)),
+        )
+        .unwrap();
         let obs = Observation::at_rest();
         let first = loop {
             if let Some(a) = op.intervene(&obs, &Action::ZERO) {

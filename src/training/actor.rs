@@ -13,9 +13,9 @@ use tokio::sync::watch;
 use crate::env::action::{AGENT_ACTION_DIM, env_action};
 use crate::env::gripper::GripperCommand;
 use crate::env::{Action, Observation};
-use crate::training::learner::PolicySnapshot;
-use crate::rollout::policy::Policy;
 use crate::rl::sac::Sac;
+use crate::rollout::policy::Policy;
+use crate::training::learner::PolicySnapshot;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum ActionMode {
@@ -40,7 +40,15 @@ pub struct SacPolicy {
 
 impl SacPolicy {
     pub fn new(snapshot: Arc<PolicySnapshot>, device: Device, mode: ActionMode) -> Self {
-        Self { snapshot, updates: None, device, mode, rng: StdRng::seed_from_u64(0), random_actions_left: 0, grasp_epsilon: 0.0 }
+        Self {
+            snapshot,
+            updates: None,
+            device,
+            mode,
+            rng: StdRng::seed_from_u64(0),
+            random_actions_left: 0,
+            grasp_epsilon: 0.0,
+        }
     }
 
     /// Explores the gripper: in `Sample` mode, a uniformly random command with probability
@@ -84,7 +92,8 @@ impl Policy for SacPolicy {
         self.refresh();
         if self.random_actions_left > 0 {
             self.random_actions_left -= 1;
-            let random: Vec<f32> = (0..AGENT_ACTION_DIM).map(|_| self.rng.random_range(-1.0..=1.0)).collect();
+            let random: Vec<f32> =
+                (0..AGENT_ACTION_DIM).map(|_| self.rng.random_range(-1.0..=1.0)).collect();
             let gripper = match self.snapshot.grasp_critic {
                 Some(_) => GripperCommand::ALL[self.rng.random_range(0..GripperCommand::COUNT)],
                 None => GripperCommand::Close,
@@ -98,7 +107,11 @@ impl Policy for SacPolicy {
         // The gripper: the grasp critic's greedy command (HIL-SERL acts greedily on it, in
         // training and evaluation alike); "close" for tasks that lock the gripper.
         let gripper = match &self.snapshot.grasp_critic {
-            Some(_) if self.mode == ActionMode::Sample && self.grasp_epsilon > 0.0 && self.rng.random_bool(self.grasp_epsilon) => {
+            Some(_)
+                if self.mode == ActionMode::Sample
+                    && self.grasp_epsilon > 0.0
+                    && self.rng.random_bool(self.grasp_epsilon) =>
+            {
                 GripperCommand::ALL[self.rng.random_range(0..GripperCommand::COUNT)]
             }
             Some(critic) => critic.greedy(states.clone())[0],
@@ -107,8 +120,12 @@ impl Policy for SacPolicy {
         let action = match self.mode {
             ActionMode::Mean => Sac::mean_action(&self.snapshot.actor, states),
             ActionMode::Sample => {
-                let noise: Vec<f32> = (0..AGENT_ACTION_DIM).map(|_| StandardNormal.sample(&mut self.rng)).collect();
-                let noise = Tensor::<2>::from_data(TensorData::new(noise, [1, AGENT_ACTION_DIM]), &self.device);
+                let noise: Vec<f32> =
+                    (0..AGENT_ACTION_DIM).map(|_| StandardNormal.sample(&mut self.rng)).collect();
+                let noise = Tensor::<2>::from_data(
+                    TensorData::new(noise, [1, AGENT_ACTION_DIM]),
+                    &self.device,
+                );
                 Sac::sample_action(&self.snapshot.actor, states, noise)
             }
         };
@@ -123,7 +140,8 @@ mod tests {
 
     /// A policy over a fresh learner for a learned-gripper task, acting on one observation.
     fn commands(mode: ActionMode, epsilon: f64, steps: usize) -> Vec<GripperCommand> {
-        let mut config = crate::config::Config { task: crate::task::TaskName::Pick, ..Default::default() };
+        let mut config =
+            crate::config::Config { task: crate::task::TaskName::Pick, ..Default::default() };
         config.sac.hidden_dims = vec![16, 16];
         let observation = Observation {
             tcp_in_base: nalgebra::Isometry3::identity(),
@@ -137,15 +155,28 @@ mod tests {
             image_features: None,
         };
         let dim = observation.state_vector().len();
-        let learner = crate::training::learner::Learner::new(&config, dim, AGENT_ACTION_DIM, &[], &crate::nn::device::cpu()).unwrap();
-        let mut policy = SacPolicy::new(Arc::new(learner.snapshot()), learner.sac.inner_device().clone(), mode).with_grasp_epsilon(epsilon);
+        let learner = crate::training::learner::Learner::new(
+            &config,
+            dim,
+            AGENT_ACTION_DIM,
+            &[],
+            &crate::nn::device::cpu(),
+        )
+        .unwrap();
+        let mut policy =
+            SacPolicy::new(Arc::new(learner.snapshot()), learner.sac.inner_device().clone(), mode)
+                .with_grasp_epsilon(epsilon);
         policy.reset(5);
-        (0..steps).map(|_| GripperCommand::from_action(policy.act(&observation).gripper())).collect()
+        (0..steps)
+            .map(|_| GripperCommand::from_action(policy.act(&observation).gripper()))
+            .collect()
     }
 
     #[test]
     fn the_gripper_explores_only_in_training_and_only_with_epsilon() {
-        let count = |commands: &[GripperCommand], c: GripperCommand| commands.iter().filter(|x| **x == c).count();
+        let count = |commands: &[GripperCommand], c: GripperCommand| {
+            commands.iter().filter(|x| **x == c).count()
+        };
         // Greedy: one command, whatever the critic's argmax is, in either mode.
         for mode in [ActionMode::Sample, ActionMode::Mean] {
             let greedy = commands(mode, 0.0, 50);

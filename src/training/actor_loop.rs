@@ -7,13 +7,13 @@ use std::sync::Arc;
 
 use burn::tensor::Device;
 
-use crate::rl::transitions;
-use crate::training::actor::{ActionMode, SacPolicy};
 use crate::config::Config;
 use crate::pact::{self, progress::ProgressModel};
 use crate::recording::StepRecord;
+use crate::rl::transitions;
 use crate::rollout::{RolloutError, actor_episode_index, run_episode_with, train_seed};
 use crate::teleop::scripted::Mode;
+use crate::training::actor::{ActionMode, SacPolicy};
 use crate::vision::observation::{PixelEncoder, PixelEnv};
 
 use super::TrainError;
@@ -71,7 +71,15 @@ pub(super) fn act(
             }
         };
         let index = actor_episode_index(start.actor, local);
-        let result = run_episode_with(env.as_mut(), Some(&mut policy), Some(operator.as_mut()), index, train_seed(config.seed, index), should_stop, &mut on_step);
+        let result = run_episode_with(
+            env.as_mut(),
+            Some(&mut policy),
+            Some(operator.as_mut()),
+            index,
+            train_seed(config.seed, index),
+            should_stop,
+            &mut on_step,
+        );
         if let Some(e) = failure {
             return Err(e);
         }
@@ -83,14 +91,22 @@ pub(super) fn act(
                 return Err(e.into());
             }
         };
-        let annotation = match progress.map(|progress| pact::annotate(&episode.steps, progress, &config.pact)).transpose().map(Option::flatten) {
+        let annotation = match progress
+            .map(|progress| pact::annotate(&episode.steps, progress, &config.pact))
+            .transpose()
+            .map(Option::flatten)
+        {
             Ok(annotation) => annotation,
             Err(e) => {
                 let _ = link.send(Upward::Failed(e.to_string()));
                 return Err(e.into());
             }
         };
-        link.send(Upward::Episode(Box::new(FinishedEpisode { episode, annotation, safety: env.safety_counts() })))?;
+        link.send(Upward::Episode(Box::new(FinishedEpisode {
+            episode,
+            annotation,
+            safety: env.safety_counts(),
+        })))?;
         local += 1;
     }
     Ok(false)
@@ -103,15 +119,15 @@ mod tests {
     use tokio::sync::watch;
 
     use super::{ActorStart, act};
-    use crate::env::action::AGENT_ACTION_DIM;
     use crate::config::Config;
     use crate::env::Env;
-    use crate::world::sim::SimEnv;
-    use crate::training::learner::{Learner, PolicySnapshot};
+    use crate::env::action::AGENT_ACTION_DIM;
     use crate::pact::progress::ProgressModel;
     use crate::recording::StepRecord;
     use crate::training::TrainError;
+    use crate::training::learner::{Learner, PolicySnapshot};
     use crate::training::link::{ActorEnd, Upward};
+    use crate::world::sim::SimEnv;
 
     /// A link that records what the actor sends, and refuses every send from `fail_at` on.
     struct Recorder {
@@ -156,16 +172,33 @@ mod tests {
     fn setup(dir: &std::path::Path) -> (Config, ProgressModel, Recorder, ActorStart) {
         let mut config = Config::default();
         config.training.max_env_steps = 150;
-        let demos = crate::training::demos::record(&config, &dir.join("demos.mcap"), false, 2, 6, &mut |_, _, _| {}, &|| false).unwrap().episodes;
+        let demos = crate::training::demos::record(
+            &config,
+            &dir.join("demos.mcap"),
+            false,
+            2,
+            6,
+            &mut |_, _, _| {},
+            &|| false,
+        )
+        .unwrap()
+        .episodes;
         let steps: Vec<&[StepRecord]> = demos.iter().map(|e| e.steps.as_slice()).collect();
         let mut progress = config.pact.progress.clone();
         progress.train_steps = 20;
         let device = crate::nn::device::cpu();
         let model = ProgressModel::train(&steps, &progress, config.sac.gamma, 1, &device).unwrap();
         let (env, _) = SimEnv::with_expert(&config).unwrap();
-        let learner = Learner::new(&config, env.spec().state_dim(), AGENT_ACTION_DIM, &[], &device).unwrap();
+        let learner =
+            Learner::new(&config, env.spec().state_dim(), AGENT_ACTION_DIM, &[], &device).unwrap();
         let (_, policies) = watch::channel(Arc::new(learner.snapshot()));
-        let start = ActorStart { device: learner.sac.inner_device().clone(), warmup: 1_000, actor: 0, episodes: 0, pixel_encoder: None };
+        let start = ActorStart {
+            device: learner.sac.inner_device().clone(),
+            warmup: 1_000,
+            actor: 0,
+            episodes: 0,
+            pixel_encoder: None,
+        };
         (config, model, Recorder { policies, log: Vec::new(), fail_at: None, refused: 0 }, start)
     }
 
@@ -181,7 +214,10 @@ mod tests {
             match sent {
                 Sent::Transition => transitions_since_episode += 1,
                 Sent::Episode { steps } => {
-                    assert_eq!(*steps, transitions_since_episode, "an episode follows exactly its own transitions");
+                    assert_eq!(
+                        *steps, transitions_since_episode,
+                        "an episode follows exactly its own transitions"
+                    );
                     total += transitions_since_episode;
                     transitions_since_episode = 0;
                 }

@@ -18,11 +18,11 @@ use std::sync::Arc;
 use burn::module::Module;
 use serde::{Deserialize, Serialize};
 
-use crate::nn::Normalizer;
-use crate::training::learner::Learner;
-use crate::pact::preference::PreferenceBuffer;
 use crate::env::ROBOT_STATE_DIM;
+use crate::nn::Normalizer;
+use crate::pact::preference::PreferenceBuffer;
 use crate::rl::replay::ReplayBuffer;
+use crate::training::learner::Learner;
 use crate::vision::observation::{ENCODER_FILE, PixelEncoder};
 
 #[derive(Debug, thiserror::Error)]
@@ -79,7 +79,8 @@ const MANIFEST: &str = "manifest.json";
 /// A file's size and CRC-32.
 pub fn digest_file(path: &Path) -> Result<FileDigest, CheckpointError> {
     use std::io::Read;
-    let mut file = std::fs::File::open(path).map_err(|e| invalid(path, format!("cannot read: {e}")))?;
+    let mut file =
+        std::fs::File::open(path).map_err(|e| invalid(path, format!("cannot read: {e}")))?;
     let mut hasher = crc32fast::Hasher::new();
     let mut buffer = vec![0u8; 1 << 20];
     let mut bytes = 0u64;
@@ -99,17 +100,24 @@ fn write_manifest(dir: &Path) -> Result<(), CheckpointError> {
     let mut files = std::collections::BTreeMap::new();
     for entry in std::fs::read_dir(dir).map_err(io(dir))? {
         let path = entry.map_err(io(dir))?.path();
-        let name = path.file_name().expect("a directory entry has a name").to_string_lossy().into_owned();
+        let name =
+            path.file_name().expect("a directory entry has a name").to_string_lossy().into_owned();
         files.insert(name, digest_file(&path)?);
     }
-    write_json(&dir.join(MANIFEST), &Manifest { pact_version: env!("CARGO_PKG_VERSION").into(), files })
+    write_json(
+        &dir.join(MANIFEST),
+        &Manifest { pact_version: env!("CARGO_PKG_VERSION").into(), files },
+    )
 }
 
 /// Checks every file the manifest lists (and that nothing it needs is missing).
 pub fn verify(dir: &Path) -> Result<Manifest, CheckpointError> {
     let path = dir.join(MANIFEST);
     if !path.is_file() {
-        return Err(invalid(dir, "no manifest.json: not a complete checkpoint (or one from a pact before checksums)"));
+        return Err(invalid(
+            dir,
+            "no manifest.json: not a complete checkpoint (or one from a pact before checksums)",
+        ));
     }
     let manifest: Manifest = read_json(&path)?;
     for (name, expected) in &manifest.files {
@@ -163,7 +171,8 @@ fn read_json<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<T, CheckpointE
         path: path.to_path_buf(),
         detail: format!("cannot read: {source}"),
     })?;
-    serde_json::from_slice(&text).map_err(|e| invalid(path, format!("not a valid checkpoint file: {e}")))
+    serde_json::from_slice(&text)
+        .map_err(|e| invalid(path, format!("not a valid checkpoint file: {e}")))
 }
 
 /// Saves `learner` and `state` as `dir`, atomically.
@@ -179,16 +188,37 @@ pub fn save(dir: &Path, learner: &Learner, state: &CheckpointState) -> Result<()
     let record_error = |path: PathBuf| move |e: burn::store::RecordError| invalid(&path, e);
     sac.actor.clone().save_file(network("actor")).map_err(record_error(network("actor")))?;
     sac.critics.clone().save_file(network("critics")).map_err(record_error(network("critics")))?;
-    sac.target_critics.clone().save_file(network("target_critics")).map_err(record_error(network("target_critics")))?;
-    sac.temperature.clone().save_file(network("temperature")).map_err(record_error(network("temperature")))?;
+    sac.target_critics
+        .clone()
+        .save_file(network("target_critics"))
+        .map_err(record_error(network("target_critics")))?;
+    sac.temperature
+        .clone()
+        .save_file(network("temperature"))
+        .map_err(record_error(network("temperature")))?;
     if let Some(grasp) = &sac.grasp {
-        grasp.network.clone().save_file(network("grasp_critic")).map_err(record_error(network("grasp_critic")))?;
-        grasp.target.clone().save_file(network("grasp_target")).map_err(record_error(network("grasp_target")))?;
+        grasp
+            .network
+            .clone()
+            .save_file(network("grasp_critic"))
+            .map_err(record_error(network("grasp_critic")))?;
+        grasp
+            .target
+            .clone()
+            .save_file(network("grasp_target"))
+            .map_err(record_error(network("grasp_target")))?;
     }
     if let Some(average) = &sac.policy_average {
-        average.actor.clone().save_file(network("actor_average")).map_err(record_error(network("actor_average")))?;
+        average
+            .actor
+            .clone()
+            .save_file(network("actor_average"))
+            .map_err(record_error(network("actor_average")))?;
         if let Some(grasp) = &average.grasp {
-            grasp.clone().save_file(network("grasp_average")).map_err(record_error(network("grasp_average")))?;
+            grasp
+                .clone()
+                .save_file(network("grasp_average"))
+                .map_err(record_error(network("grasp_average")))?;
         }
     }
     for (name, optimizer) in sac.optimizers() {
@@ -252,30 +282,61 @@ pub fn load(dir: &Path, learner: &mut Learner) -> Result<CheckpointState, Checkp
     let sac = &mut learner.sac;
     let load_error = |name: &str| {
         let path = dir.join(format!("{name}.bpk"));
-        move |e: burn::store::RecordError| invalid(&path, format!("cannot load ({e}); is it from this version and config?"))
+        move |e: burn::store::RecordError| {
+            invalid(&path, format!("cannot load ({e}); is it from this version and config?"))
+        }
     };
-    sac.actor = sac.actor.clone().try_load_file(dir.join("actor.bpk")).map_err(load_error("actor"))?;
-    sac.critics = sac.critics.clone().try_load_file(dir.join("critics.bpk")).map_err(load_error("critics"))?;
-    sac.target_critics =
-        sac.target_critics.clone().try_load_file(dir.join("target_critics.bpk")).map_err(load_error("target_critics"))?;
-    sac.temperature = sac.temperature.clone().try_load_file(dir.join("temperature.bpk")).map_err(load_error("temperature"))?;
+    sac.actor =
+        sac.actor.clone().try_load_file(dir.join("actor.bpk")).map_err(load_error("actor"))?;
+    sac.critics = sac
+        .critics
+        .clone()
+        .try_load_file(dir.join("critics.bpk"))
+        .map_err(load_error("critics"))?;
+    sac.target_critics = sac
+        .target_critics
+        .clone()
+        .try_load_file(dir.join("target_critics.bpk"))
+        .map_err(load_error("target_critics"))?;
+    sac.temperature = sac
+        .temperature
+        .clone()
+        .try_load_file(dir.join("temperature.bpk"))
+        .map_err(load_error("temperature"))?;
     if let Some(grasp) = &mut sac.grasp {
         for name in GRASP_NETWORKS {
             if !dir.join(format!("{name}.bpk")).is_file() {
-                return Err(invalid(dir, format!("missing {name}.bpk (this task learns its gripper: is the checkpoint from another task?)")));
+                return Err(invalid(
+                    dir,
+                    format!(
+                        "missing {name}.bpk (this task learns its gripper: is the checkpoint from another task?)"
+                    ),
+                ));
             }
         }
-        grasp.network = grasp.network.clone().try_load_file(dir.join("grasp_critic.bpk")).map_err(load_error("grasp_critic"))?;
-        grasp.target = grasp.target.clone().try_load_file(dir.join("grasp_target.bpk")).map_err(load_error("grasp_target"))?;
+        grasp.network = grasp
+            .network
+            .clone()
+            .try_load_file(dir.join("grasp_critic.bpk"))
+            .map_err(load_error("grasp_critic"))?;
+        grasp.target = grasp
+            .target
+            .clone()
+            .try_load_file(dir.join("grasp_target.bpk"))
+            .map_err(load_error("grasp_target"))?;
     }
     // The policy average; a checkpoint from a run without one starts it at the online networks.
     if let Some(mut average) = sac.policy_average.take() {
         average.actor = match dir.join("actor_average.bpk") {
-            path if path.is_file() => average.actor.try_load_file(path).map_err(load_error("actor_average"))?,
+            path if path.is_file() => {
+                average.actor.try_load_file(path).map_err(load_error("actor_average"))?
+            }
             _ => sac.actor.valid(),
         };
         average.grasp = match (average.grasp, &sac.grasp, dir.join("grasp_average.bpk")) {
-            (Some(avg), _, path) if path.is_file() => Some(avg.try_load_file(path).map_err(load_error("grasp_average"))?),
+            (Some(avg), _, path) if path.is_file() => {
+                Some(avg.try_load_file(path).map_err(load_error("grasp_average"))?)
+            }
             (Some(_), Some(grasp), _) => Some(grasp.network.valid()),
             (avg, _, _) => avg,
         };
@@ -290,14 +351,20 @@ pub fn load(dir: &Path, learner: &mut Learner) -> Result<CheckpointState, Checkp
     for (name, buffer) in [("replay_online.json", &mut online), ("replay_demo.json", &mut demo)] {
         buffer.check_loaded().map_err(|e| invalid(&dir.join(name), e))?;
         if buffer.state_dim() != sac.state_dim() {
-            return Err(invalid(&dir.join(name), format!("state size {} does not match {}", buffer.state_dim(), sac.state_dim())));
+            return Err(invalid(
+                &dir.join(name),
+                format!("state size {} does not match {}", buffer.state_dim(), sac.state_dim()),
+            ));
         }
     }
     let preferences: PreferenceBuffer = read_json(&dir.join("preferences.json"))?;
     let pixel_encoder = read_pixel_encoder(dir)?;
     let expected_dim = pixel_encoder.as_ref().map(|e| ROBOT_STATE_DIM + e.feature_dim());
     if let Some(dim) = expected_dim.filter(|&d| d != sac.state_dim()) {
-        return Err(invalid(&dir.join(ENCODER_FILE), format!("gives states of {dim} values, the networks take {}", sac.state_dim())));
+        return Err(invalid(
+            &dir.join(ENCODER_FILE),
+            format!("gives states of {dim} values, the networks take {}", sac.state_dim()),
+        ));
     }
     learner.pixel_encoder = pixel_encoder.map(Arc::new);
     learner.online = online;

@@ -5,14 +5,14 @@ use std::path::Path;
 
 use crate::config::Config;
 use crate::env::{Env, Frames};
+use crate::recording::{Episode, RecordingError, RecordingWriter, RunHeader};
 use crate::rollout::policy::{Policy, RandomPolicy};
+use crate::rollout::{RolloutError, derive_seed, run_episode};
 use crate::task::TaskName;
+use crate::teleop::scripted::Mode;
 use crate::vision::VisionConfig;
 use crate::world::make_operator;
 use crate::world::sim::SimEnv;
-use crate::recording::{Episode, RecordingError, RecordingWriter, RunHeader};
-use crate::rollout::{RolloutError, derive_seed, run_episode};
-use crate::teleop::scripted::Mode;
 
 /// Demonstration attempt `index` of a run with master seed `master` resets with this seed.
 pub fn demo_seed(master: u64, index: u64) -> u64 {
@@ -55,12 +55,24 @@ pub fn record(
         env.attach_cameras(&config.vision.cameras, config.vision.image_size_px)?;
     }
     let mut operator = crate::world::make_operator(config, expert, Mode::Demonstrate)?;
-    let mut writer = RecordingWriter::create(path, &RunHeader::new("demo", config.to_toml(), env.spec()), overwrite)?.with_frames(config.vision.frame_recording());
+    let mut writer = RecordingWriter::create(
+        path,
+        &RunHeader::new("demo", config.to_toml(), env.spec()),
+        overwrite,
+    )?
+    .with_frames(config.vision.frame_recording());
     writer.set_scene(env.body_shapes())?;
     let mut out = Demonstrations { episodes: Vec::new(), attempts: 0, interrupted: false };
     while out.episodes.len() < wanted && out.attempts < max_attempts {
         let seed = demo_seed(config.seed, out.attempts as u64);
-        match run_episode(env.as_mut(), None, Some(operator.as_mut()), out.episodes.len() as u64, seed, should_stop) {
+        match run_episode(
+            env.as_mut(),
+            None,
+            Some(operator.as_mut()),
+            out.episodes.len() as u64,
+            seed,
+            should_stop,
+        ) {
             Ok(episode) => {
                 out.attempts += 1;
                 on_attempt(out.attempts, seed, &episode);
@@ -86,22 +98,39 @@ pub fn record(
 /// `vision::pretrain`'s filming ([`crate::vision::pretrain::Film`]): every step's frames (the
 /// first observation's and each step's) of `task`'s demonstrations and random-policy rollouts
 /// under the scripted operator, in simulation.
-pub fn film(task: TaskName, vision: &VisionConfig, seed: u64, should_stop: &dyn Fn() -> bool) -> Result<Vec<Frames>, String> {
+pub fn film(
+    task: TaskName,
+    vision: &VisionConfig,
+    seed: u64,
+    should_stop: &dyn Fn() -> bool,
+) -> Result<Vec<Frames>, String> {
     let env_error = |e: &dyn std::fmt::Display| e.to_string();
     let mut config = Config::for_task(task).map_err(|e| env_error(&e))?;
     config.vision.cameras = vision.cameras.clone();
     config.vision.image_size_px = vision.image_size_px;
     let pretrain = &vision.pretrain;
     let mut frames = Vec::new();
-    for (mode, episodes) in [(Mode::Demonstrate, pretrain.demos_per_task), (Mode::Supervise, pretrain.rollouts_per_task)] {
+    for (mode, episodes) in [
+        (Mode::Demonstrate, pretrain.demos_per_task),
+        (Mode::Supervise, pretrain.rollouts_per_task),
+    ] {
         let (mut env, expert) = SimEnv::with_expert(&config).map_err(|e| env_error(&e))?;
         env.attach_cameras(&vision.cameras, vision.image_size_px).map_err(|e| env_error(&e))?;
         let mut operator = make_operator(&config, expert, mode).map_err(|e| env_error(&e))?;
         let mut policy = RandomPolicy::new();
         for episode in 0..episodes {
-            let episode_seed = derive_seed(seed, (mode == Mode::Supervise) as u64 * 1_000_000 + episode as u64);
+            let episode_seed =
+                derive_seed(seed, (mode == Mode::Supervise) as u64 * 1_000_000 + episode as u64);
             let policy = (mode == Mode::Supervise).then_some(&mut policy as &mut dyn Policy);
-            let recorded = run_episode(&mut env, policy, Some(operator.as_mut()), episode as u64, episode_seed, should_stop).map_err(|e| env_error(&e))?;
+            let recorded = run_episode(
+                &mut env,
+                policy,
+                Some(operator.as_mut()),
+                episode as u64,
+                episode_seed,
+                should_stop,
+            )
+            .map_err(|e| env_error(&e))?;
             frames.extend(recorded.steps.iter().map(|s| s.frames.clone()));
             if let Some(last) = recorded.steps.last() {
                 frames.push(last.next_frames.clone());
@@ -110,4 +139,3 @@ pub fn film(task: TaskName, vision: &VisionConfig, seed: u64, should_stop: &dyn 
     }
     Ok(frames)
 }
-

@@ -8,16 +8,16 @@ use std::sync::Arc;
 
 use serde::Serialize;
 
-use crate::training::actor::{ActionMode, SacPolicy};
 use crate::camera::CameraName;
-use crate::vision::observation::PixelEnv;
 use crate::config::Config;
 use crate::env::EnvError;
-use crate::training::learner::PolicySnapshot;
 use crate::recording::video::GifWriter;
 use crate::recording::{RecordingError, RecordingWriter};
 use crate::rollout::{RolloutError, run_episode};
 use crate::rollout::{eval_seed, validation_seed};
+use crate::training::actor::{ActionMode, SacPolicy};
+use crate::training::learner::PolicySnapshot;
+use crate::vision::observation::PixelEnv;
 
 #[derive(Debug, thiserror::Error)]
 pub enum EvalError {
@@ -93,7 +93,8 @@ pub fn evaluate(
     should_stop: &dyn Fn() -> bool,
 ) -> Result<EvalReport, EvalError> {
     // A pixel policy sees what it was trained on: its encoder's cameras and features.
-    let mut env = PixelEnv::wrap(crate::world::make_env(config)?.0, snapshot.pixel_encoder.as_ref())?;
+    let mut env =
+        PixelEnv::wrap(crate::world::make_env(config)?.0, snapshot.pixel_encoder.as_ref())?;
     let cameras = cameras_wanted(config, &outputs);
     if !cameras.is_empty() {
         match env.attach_cameras(&cameras, config.vision.image_size_px) {
@@ -105,10 +106,18 @@ pub fn evaluate(
     if let Some(writer) = outputs.record.as_deref_mut() {
         writer.set_scene(env.body_shapes())?;
     }
-    let mut policy = SacPolicy::new(Arc::new(snapshot.clone()), snapshot.device.clone(), ActionMode::Mean);
+    let mut policy =
+        SacPolicy::new(Arc::new(snapshot.clone()), snapshot.device.clone(), ActionMode::Mean);
     let (mut successes, mut steps, mut success_steps) = (0usize, 0usize, 0usize);
     for index in 0..episodes {
-        let episode = run_episode(env.as_mut(), Some(&mut policy), None, index as u64, seeds.seed(config.seed, index as u64), should_stop)?;
+        let episode = run_episode(
+            env.as_mut(),
+            Some(&mut policy),
+            None,
+            index as u64,
+            seeds.seed(config.seed, index as u64),
+            should_stop,
+        )?;
         steps += episode.steps.len();
         if episode.summary.success {
             successes += 1;
@@ -144,14 +153,26 @@ mod tests {
     fn cameras_attach_only_for_what_keeps_frames() {
         let mut config = Config::default();
         let dir = tempfile::tempdir().unwrap();
-        let header = crate::recording::RunHeader::new("eval", config.to_toml(), crate::world::sim::SimEnv::new(&config).unwrap().spec());
-        let mut writer = RecordingWriter::create(&dir.path().join("e.mcap"), &header, false).unwrap();
+        let header = crate::recording::RunHeader::new(
+            "eval",
+            config.to_toml(),
+            crate::world::sim::SimEnv::new(&config).unwrap().spec(),
+        );
+        let mut writer =
+            RecordingWriter::create(&dir.path().join("e.mcap"), &header, false).unwrap();
         let mut gif = GifWriter::create(&dir.path().join("e.gif"), 10.0, false).unwrap();
         assert!(cameras_wanted(&config, &EvalOutputs::default()).is_empty());
-        assert_eq!(cameras_wanted(&config, &EvalOutputs { record: Some(&mut writer), video: None }), CameraName::ALL);
+        assert_eq!(
+            cameras_wanted(&config, &EvalOutputs { record: Some(&mut writer), video: None }),
+            CameraName::ALL
+        );
         config.vision.record_frames_every_steps = 0;
-        assert!(cameras_wanted(&config, &EvalOutputs { record: Some(&mut writer), video: None }).is_empty());
-        let outputs = EvalOutputs { record: Some(&mut writer), video: Some((&mut gif, CameraName::Side)) };
+        assert!(
+            cameras_wanted(&config, &EvalOutputs { record: Some(&mut writer), video: None })
+                .is_empty()
+        );
+        let outputs =
+            EvalOutputs { record: Some(&mut writer), video: Some((&mut gif, CameraName::Side)) };
         assert_eq!(cameras_wanted(&config, &outputs), [CameraName::Side]);
         config.vision.record_frames_every_steps = 1;
         config.vision.cameras = vec![CameraName::Wrist];

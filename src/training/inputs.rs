@@ -6,16 +6,15 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use crate::config::Config;
-use crate::training::demos;
 use crate::pact::progress::{ProgressError, ProgressModel};
 use crate::recording::{self, Episode};
 use crate::rollout::derive_seed;
+use crate::training::demos;
 use crate::vision::keypoints::KeypointError;
 use crate::vision::observation::{ENCODER_FILE, PixelEncoder};
 use crate::vision::{ObservationMode, PolicyFeatures, pretrain};
 
 use super::{TrainError, TrainObserver, TrainSettings, io_error};
-
 
 /// Demonstration episodes and the file they are in: read from a recording, or recorded now
 /// with the operator into `run_dir/demos.mcap`.
@@ -43,7 +42,8 @@ pub(super) fn demonstrations(
         }
         None => {
             if path.exists() {
-                observer.on_message(&format!("using the demonstrations already in {}", path.display()));
+                observer
+                    .on_message(&format!("using the demonstrations already in {}", path.display()));
                 recording::read(&path, false)?.episodes
             } else {
                 record_demos(config, &path, observer, should_stop)?
@@ -54,7 +54,11 @@ pub(super) fn demonstrations(
         return Err(TrainError::Demos("no successful demonstration episodes".into()));
     }
     let transitions: usize = episodes.iter().map(|e| e.steps.len()).sum();
-    observer.on_message(&format!("{}, {} in the demo buffer", crate::util::plural::count(episodes.len(), "demonstration"), crate::util::plural::count(transitions, "transition")));
+    observer.on_message(&format!(
+        "{}, {} in the demo buffer",
+        crate::util::plural::count(episodes.len(), "demonstration"),
+        crate::util::plural::count(transitions, "transition")
+    ));
     Ok((episodes, path))
 }
 
@@ -75,15 +79,36 @@ pub(super) fn progress_model(
         return Ok((model, dir));
     }
     if given.is_some() {
-        return Err(ProgressError::File { path: dir, detail: "no progress_model.json / progress_model.bpk here".into() }.into());
+        return Err(ProgressError::File {
+            path: dir,
+            detail: "no progress_model.json / progress_model.bpk here".into(),
+        }
+        .into());
     }
     let config = &settings.config;
-    let episodes: Vec<&[recording::StepRecord]> = demos.iter().map(|e| e.steps.as_slice()).collect();
-    let (progress, gamma, seed) = (&config.pact.progress, config.sac.gamma, derive_seed(config.seed, 0x9A06));
+    let episodes: Vec<&[recording::StepRecord]> =
+        demos.iter().map(|e| e.steps.as_slice()).collect();
+    let (progress, gamma, seed) =
+        (&config.pact.progress, config.sac.gamma, derive_seed(config.seed, 0x9A06));
     let fitted = match config.vision.observations {
         // Eq. 2 as the paper: ResNet-18 residuals of both cameras and proprioception.
-        ObservationMode::Pixels => ProgressModel::train_on_frames(&episodes, &config.vision.progress_backbone(), progress, gamma, seed, &settings.device, should_stop),
-        ObservationMode::State => ProgressModel::train_until(&episodes, progress, gamma, seed, &settings.device, should_stop),
+        ObservationMode::Pixels => ProgressModel::train_on_frames(
+            &episodes,
+            &config.vision.progress_backbone(),
+            progress,
+            gamma,
+            seed,
+            &settings.device,
+            should_stop,
+        ),
+        ObservationMode::State => ProgressModel::train_until(
+            &episodes,
+            progress,
+            gamma,
+            seed,
+            &settings.device,
+            should_stop,
+        ),
     };
     let model = fitted
     .map_err(|error| match error {
@@ -110,7 +135,12 @@ pub(super) fn progress_model(
 /// and saved there: the pretrained keypoint heads (from the cache, or pretrained once into it),
 /// or principal components fitted on the demonstrations' frames. It rewrites the
 /// demonstrations' states as pixel states (their frames are in memory only while recorded).
-pub(super) fn pixel_encoder(settings: &TrainSettings, demos: &mut [Episode], observer: &mut dyn TrainObserver, should_stop: &dyn Fn() -> bool) -> Result<PixelEncoder, TrainError> {
+pub(super) fn pixel_encoder(
+    settings: &TrainSettings,
+    demos: &mut [Episode],
+    observer: &mut dyn TrainObserver,
+    should_stop: &dyn Fn() -> bool,
+) -> Result<PixelEncoder, TrainError> {
     let vision = &settings.config.vision;
     let path = settings.run_dir.join(ENCODER_FILE);
     if path.is_file() {
@@ -136,21 +166,38 @@ pub(super) fn pixel_encoder(settings: &TrainSettings, demos: &mut [Episode], obs
             encoder.restate_episodes(demos)?;
             encoder
         }
-        PolicyFeatures::Components => PixelEncoder::fit_and_restate(vision.policy_backbone(), &vision.cameras, vision.image_size_px, vision.policy_components, demos)?,
+        PolicyFeatures::Components => PixelEncoder::fit_and_restate(
+            vision.policy_backbone(),
+            &vision.cameras,
+            vision.image_size_px,
+            vision.policy_components,
+            demos,
+        )?,
     };
     encoder.save(&path)?;
-    observer.on_message(&format!("pixel encoder ready in {:.1} s: {} -> {}", started.elapsed().as_secs_f64(), encoder.describe(), path.display()));
+    observer.on_message(&format!(
+        "pixel encoder ready in {:.1} s: {} -> {}",
+        started.elapsed().as_secs_f64(),
+        encoder.describe(),
+        path.display()
+    ));
     Ok(encoder)
 }
 
 /// Records into `<path stem>.partial.mcap` and renames it to `path` once the recording is
 /// finished (all wanted demonstrations, or every attempt made), so an interrupted recording is
 /// never taken for a complete one.
-fn record_demos(config: &Config, path: &Path, observer: &mut dyn TrainObserver, should_stop: &dyn Fn() -> bool) -> Result<Vec<Episode>, TrainError> {
+fn record_demos(
+    config: &Config,
+    path: &Path,
+    observer: &mut dyn TrainObserver,
+    should_stop: &dyn Fn() -> bool,
+) -> Result<Vec<Episode>, TrainError> {
     let wanted = config.training.demo_episodes;
     let attempts = config.demo.max_attempts.max(wanted);
     let partial = path.with_extension("partial.mcap");
-    let demos = demos::record(config, &partial, true, wanted, attempts, &mut |_, _, _| {}, should_stop)?;
+    let demos =
+        demos::record(config, &partial, true, wanted, attempts, &mut |_, _, _| {}, should_stop)?;
     if demos.interrupted {
         return Err(TrainError::InterruptedBeforeTraining(format!(
             "while recording demonstrations: {} of {wanted} kept in {} (not used; the run starts over when run again)",
@@ -167,4 +214,3 @@ fn record_demos(config: &Config, path: &Path, observer: &mut dyn TrainObserver, 
     ));
     Ok(demos.episodes)
 }
-

@@ -14,18 +14,18 @@ use rand::SeedableRng;
 use rand::rngs::StdRng;
 use serde::Serialize;
 
-use crate::nn::Normalizer;
 use crate::config::Config;
-use crate::pact::config::PactConfig;
+use crate::nn::Normalizer;
+use crate::nn::matrix;
 use crate::pact::EpisodeAnnotation;
+use crate::pact::config::PactConfig;
 use crate::pact::preference::{PreferenceBuffer, PreferencePair};
 use crate::recording::StepRecord;
 use crate::rl::replay::{self, Batch, ReplayBuffer, ReplayError, Transition};
-use crate::rollout::derive_seed;
 use crate::rl::sac::grasp::{GraspInputs, GraspQNetwork};
 use crate::rl::sac::networks::Actor;
 use crate::rl::sac::{CorrectionInputs, PreferenceInputs, Sac, TensorBatch, UpdateMetrics};
-use crate::nn::matrix;
+use crate::rollout::derive_seed;
 use crate::vision::observation::PixelEncoder;
 
 /// What the actor needs to act: the actor network (inner device) and the normaliser.
@@ -51,7 +51,13 @@ pub enum StepError {
     #[error(
         "the learner diverged at learner step {step}: the {network}'s {metric} is {value}; last finite step: {last_finite}. Nothing after the last checkpoint was saved; lower the learning rates or check the rewards and observations for absurd values"
     )]
-    Diverged { step: u64, network: &'static str, metric: &'static str, value: f32, last_finite: String },
+    Diverged {
+        step: u64,
+        network: &'static str,
+        metric: &'static str,
+        value: f32,
+        last_finite: String,
+    },
 }
 
 /// The first non-finite number a learner step measured: (network, metric, value).
@@ -115,7 +121,13 @@ pub struct CriticBias {
 
 impl Learner {
     /// A fresh learner whose demo buffer holds `demos` and whose normaliser is fitted on them.
-    pub fn new(config: &Config, state_dim: usize, action_dim: usize, demos: &[Transition], device: &Device) -> Result<Self, ReplayError> {
+    pub fn new(
+        config: &Config,
+        state_dim: usize,
+        action_dim: usize,
+        demos: &[Transition],
+        device: &Device,
+    ) -> Result<Self, ReplayError> {
         let seed = derive_seed(config.seed, 0x1EA2);
         let mut sac = Sac::new(config.sac.clone(), state_dim, action_dim, device, seed);
         if config.task.learned_gripper() {
@@ -150,7 +162,8 @@ impl Learner {
             self.preferences.push(pair.clone());
         }
         let beta = self.pact.correction_decay_rate;
-        self.online.annotate_episode(annotation.episode, |step| annotation.weight(step as usize, beta))
+        self.online
+            .annotate_episode(annotation.episode, |step| annotation.weight(step as usize, beta))
     }
 
     /// Takes `training.takeover_penalty` off the reward of the policy's last step before each
@@ -160,9 +173,15 @@ impl Learner {
         if self.takeover_penalty == 0.0 {
             return 0;
         }
-        let flags: Vec<(bool, bool, bool)> = steps.iter().map(|s| (s.intervention, s.takeover_start, s.policy_action.is_some())).collect();
+        let flags: Vec<(bool, bool, bool)> = steps
+            .iter()
+            .map(|s| (s.intervention, s.takeover_start, s.policy_action.is_some()))
+            .collect();
         let penalty = self.takeover_penalty;
-        steps_before_takeovers(&flags).into_iter().filter(|&t| self.online.add_reward(steps[t].episode, steps[t].step, -penalty)).count()
+        steps_before_takeovers(&flags)
+            .into_iter()
+            .filter(|&t| self.online.add_reward(steps[t].episode, steps[t].step, -penalty))
+            .count()
     }
 
     /// Mean ensemble Q(s_t, a_t) of the executed actions over one finished episode, beside the
@@ -178,17 +197,25 @@ impl Learner {
             g = tr.reward as f64 + gamma * g;
             returns[t] = g as f32;
         }
-        let mut states: Vec<f32> = transitions.iter().flat_map(|t| t.state.iter().copied()).collect();
+        let mut states: Vec<f32> =
+            transitions.iter().flat_map(|t| t.state.iter().copied()).collect();
         self.normalizer.apply_rows(&mut states);
         let actions: Vec<f32> = transitions.iter().flat_map(|t| t.action.iter().copied()).collect();
         let device = self.sac.inner_device();
-        let q = self.sac.critics.valid().mean(matrix(states, self.sac.state_dim(), device), matrix(actions, self.sac.action_dim(), device));
+        let q = self.sac.critics.valid().mean(
+            matrix(states, self.sac.state_dim(), device),
+            matrix(actions, self.sac.action_dim(), device),
+        );
         QProfile { q: q.into_data().try_to_vec::<f32>().expect("float q"), returns }
     }
 
     /// The critic bias of one finished episode from its [`Self::q_profile`]: Q(s_t, a_t) minus
     /// G_t, averaged on the detected segments and on the other policy steps.
-    pub fn critic_bias(profile: &QProfile, transitions: &[Transition], annotation: Option<&EpisodeAnnotation>) -> CriticBias {
+    pub fn critic_bias(
+        profile: &QProfile,
+        transitions: &[Transition],
+        annotation: Option<&EpisodeAnnotation>,
+    ) -> CriticBias {
         let (q, returns) = (&profile.q, &profile.returns);
         let (mut on, mut off) = (Vec::new(), Vec::new());
         for (t, tr) in transitions.iter().enumerate().take(q.len()) {
@@ -217,8 +244,10 @@ impl Learner {
     /// A symmetric batch, normalised. Sampling is seeded per learner step and draw, so a
     /// resumed run samples what the uninterrupted one would have.
     pub fn sample(&self, draw: u64) -> Result<Batch, ReplayError> {
-        let mut rng = StdRng::seed_from_u64(derive_seed(self.seed ^ self.steps.rotate_left(17), draw));
-        let mut batch = replay::sample_symmetric(&self.online, &self.demo, self.batch_size, &mut rng)?;
+        let mut rng =
+            StdRng::seed_from_u64(derive_seed(self.seed ^ self.steps.rotate_left(17), draw));
+        let mut batch =
+            replay::sample_symmetric(&self.online, &self.demo, self.batch_size, &mut rng)?;
         self.normalizer.apply_rows(&mut batch.states);
         self.normalizer.apply_rows(&mut batch.next_states);
         Ok(batch)
@@ -259,7 +288,13 @@ impl Learner {
                     terminals: batch.terminals.clone(),
                     dispreferred: batch.dispreferred_grasp_actions.clone(),
                     // Measured always, applied with the preference loss (off for HIL-SERL).
-                    preference_weight: if self.pact.preference_loss && self.pact.preference_repulsion { self.pact.gripper_preference_weight } else { 0.0 },
+                    preference_weight: if self.pact.preference_loss
+                        && self.pact.preference_repulsion
+                    {
+                        self.pact.gripper_preference_weight
+                    } else {
+                        0.0
+                    },
                     preference_margin: self.pact.gripper_preference_margin,
                 });
             }
@@ -280,7 +315,11 @@ impl Learner {
                 last_finite: self.last_finite.map_or("none (the first step)".into(), |m| {
                     format!(
                         "critic loss {:.4}, Q {:.3}, target Q {:.3}, actor loss {:.4}, alpha {:.4}",
-                        m.critic.critic_loss, m.critic.q_mean, m.critic.target_q_mean, m.actor.actor_loss, m.temperature.alpha
+                        m.critic.critic_loss,
+                        m.critic.q_mean,
+                        m.critic.target_q_mean,
+                        m.actor.actor_loss,
+                        m.temperature.alpha
                     )
                 }),
             });
@@ -297,20 +336,26 @@ impl Learner {
         let mut row_pair = Vec::with_capacity(batch.size);
         let mut omega = Vec::with_capacity(batch.size);
         for (id, w) in batch.segment_ids.iter().zip(&batch.omegas) {
-            let index = id.filter(|id| self.preferences.get(*id).is_some()).map(|id| match pair_ids.iter().position(|p| *p == id) {
-                Some(i) => i,
-                None => {
-                    pair_ids.push(id);
-                    pair_ids.len() - 1
-                }
-            });
+            let index =
+                id.filter(|id| self.preferences.get(*id).is_some()).map(|id| {
+                    match pair_ids.iter().position(|p| *p == id) {
+                        Some(i) => i,
+                        None => {
+                            pair_ids.push(id);
+                            pair_ids.len() - 1
+                        }
+                    }
+                });
             omega.push(if index.is_some() { *w } else { 0.0 });
             row_pair.push(index);
         }
         if pair_ids.is_empty() {
             return None;
         }
-        let pairs: Vec<PreferencePair> = pair_ids.iter().map(|id| self.preferences.get(*id).expect("checked above").clone()).collect();
+        let pairs: Vec<PreferencePair> = pair_ids
+            .iter()
+            .map(|id| self.preferences.get(*id).expect("checked above").clone())
+            .collect();
         let (pair_states, pair_human, pair_policy) = self.pair_tensors(pairs.iter());
         Some(CorrectionInputs {
             omega,
@@ -323,7 +368,10 @@ impl Learner {
     }
 
     /// Pairs as tensors: s_th (normalised) [n, state], a_h and a_pi [n, action].
-    fn pair_tensors<'a>(&self, pairs: impl Iterator<Item = &'a PreferencePair>) -> (Tensor<2>, Tensor<2>, Tensor<2>) {
+    fn pair_tensors<'a>(
+        &self,
+        pairs: impl Iterator<Item = &'a PreferencePair>,
+    ) -> (Tensor<2>, Tensor<2>, Tensor<2>) {
         let (mut states, mut human, mut policy) = (Vec::new(), Vec::new(), Vec::new());
         for pair in pairs {
             let mut state = pair.state.clone();
@@ -344,7 +392,9 @@ impl Learner {
             return None;
         }
         let mut rng = StdRng::seed_from_u64(derive_seed(self.seed ^ 0x9EF, self.steps));
-        let (states, human, policy) = self.pair_tensors(self.preferences.sample(self.pact.preference_batch_size, &mut rng).into_iter());
+        let (states, human, policy) = self.pair_tensors(
+            self.preferences.sample(self.pact.preference_batch_size, &mut rng).into_iter(),
+        );
         Some(PreferenceInputs {
             states,
             human,
@@ -383,7 +433,9 @@ impl Learner {
 /// (intervention, takeover start, a policy ran): step t where t + 1 starts a takeover and t was
 /// the policy's own. A takeover at step 0 has no such step.
 pub fn steps_before_takeovers(flags: &[(bool, bool, bool)]) -> Vec<usize> {
-    (0..flags.len().saturating_sub(1)).filter(|&t| flags[t + 1].1 && !flags[t].0 && flags[t].2).collect()
+    (0..flags.len().saturating_sub(1))
+        .filter(|&t| flags[t + 1].1 && !flags[t].0 && flags[t].2)
+        .collect()
 }
 
 #[cfg(test)]

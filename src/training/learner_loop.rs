@@ -12,9 +12,9 @@ use std::sync::atomic::{AtomicU64, Ordering};
 
 use tokio::sync::{mpsc, watch};
 
+use crate::rl::replay::Transition;
 use crate::rl::transitions;
 use crate::training::learner::{Learner, PolicySnapshot};
-use crate::rl::replay::Transition;
 
 use super::link::{FinishedEpisode, Upward};
 use super::run::Run;
@@ -34,18 +34,30 @@ pub(super) struct LearnerLoop<'a> {
 }
 
 impl<'a> LearnerLoop<'a> {
-    pub(super) fn new(run: &'a mut Run, learner: &'a mut Learner, observer: &'a mut dyn TrainObserver, publish: watch::Sender<Arc<PolicySnapshot>>) -> Self {
+    pub(super) fn new(
+        run: &'a mut Run,
+        learner: &'a mut Learner,
+        observer: &'a mut dyn TrainObserver,
+        publish: watch::Sender<Arc<PolicySnapshot>>,
+    ) -> Self {
         Self { run, learner, observer, publish, committed: None }
     }
 
     /// Reports each checkpoint's per-actor episode counts on `committed`.
-    pub(super) fn reporting_commits(mut self, committed: Arc<watch::Sender<BTreeMap<u32, u64>>>) -> Self {
+    pub(super) fn reporting_commits(
+        mut self,
+        committed: Arc<watch::Sender<BTreeMap<u32, u64>>>,
+    ) -> Self {
         self.committed = Some(committed);
         self
     }
 
     /// Takes one message from an actor.
-    pub(super) fn receive(&mut self, message: Upward, should_stop: &dyn Fn() -> bool) -> Result<(), TrainError> {
+    pub(super) fn receive(
+        &mut self,
+        message: Upward,
+        should_stop: &dyn Fn() -> bool,
+    ) -> Result<(), TrainError> {
         match message {
             Upward::Transition(transition) => {
                 self.learner.add(&transition)?;
@@ -93,20 +105,32 @@ impl<'a> LearnerLoop<'a> {
 
     /// The learner's side of a finished episode: apply its annotation (segments, preference
     /// pairs), measure the critic bias, log, then evaluate and checkpoint when due.
-    fn finish_episode(&mut self, finished: FinishedEpisode, should_stop: &dyn Fn() -> bool) -> Result<(), TrainError> {
+    fn finish_episode(
+        &mut self,
+        finished: FinishedEpisode,
+        should_stop: &dyn Fn() -> bool,
+    ) -> Result<(), TrainError> {
         let FinishedEpisode { episode, annotation, safety } = finished;
         let learner = &mut *self.learner;
         if let Some(annotation) = &annotation {
             learner.annotate(annotation);
         }
         learner.penalise_takeovers(&episode.steps);
-        let transitions: Vec<Transition> = episode.steps.iter().map(transitions::transition).collect();
+        let transitions: Vec<Transition> =
+            episode.steps.iter().map(transitions::transition).collect();
         let profile = learner.q_profile(&transitions);
         let bias = Learner::critic_bias(&profile, &transitions, annotation.as_ref());
         // The report draws Q against G_t on intervention-containing successful episodes (the
         // paper's case studies); only those carry the profile, to keep the log small.
         let profile = (episode.summary.success && episode.summary.takeovers > 0).then_some(profile);
-        self.run.on_episode(&episode, annotation.as_ref(), (bias, profile), safety, learner.steps, self.observer)?;
+        self.run.on_episode(
+            &episode,
+            annotation.as_ref(),
+            (bias, profile),
+            safety,
+            learner.steps,
+            self.observer,
+        )?;
         self.run.maybe_evaluate(learner, self.observer, should_stop)?;
         if self.run.checkpoint_due() {
             self.run.checkpoint(learner)?;
@@ -120,7 +144,12 @@ impl<'a> LearnerLoop<'a> {
     /// The async runtime's learner thread: drain what has arrived, then update (once ready),
     /// until every actor has hung up; `learner_steps` tells the actors' pacing how far it is.
     /// Returns whether the run was stopped early.
-    pub(super) fn serve(mut self, mut receiver: mpsc::Receiver<Upward>, learner_steps: &AtomicU64, should_stop: &(dyn Fn() -> bool + Sync)) -> Result<bool, TrainError> {
+    pub(super) fn serve(
+        mut self,
+        mut receiver: mpsc::Receiver<Upward>,
+        learner_steps: &AtomicU64,
+        should_stop: &(dyn Fn() -> bool + Sync),
+    ) -> Result<bool, TrainError> {
         loop {
             let mut received = false;
             loop {

@@ -15,11 +15,11 @@ use std::sync::atomic::{AtomicU64, Ordering};
 
 use tokio::sync::{mpsc, watch};
 
-use crate::training::learner::PolicySnapshot;
 use crate::pact::EpisodeAnnotation;
 use crate::recording::Episode;
 use crate::rl::replay::Transition;
 use crate::robot::safety::SafetyCounts;
+use crate::training::learner::PolicySnapshot;
 
 use super::TrainError;
 use super::learner_loop::LearnerLoop;
@@ -128,8 +128,16 @@ pub(super) struct Pacing {
 impl Pacing {
     /// Whether an actor may go on, `collected_this_run` env steps into this process.
     pub(super) fn allows(&self, collected_this_run: u64) -> bool {
-        let learned = self.learner_steps.load(Ordering::SeqCst).saturating_sub(self.start_learner_steps);
-        may_act(self.collected_before, collected_this_run, self.training_starts, learned, self.env_steps_per_learner_step, self.slack)
+        let learned =
+            self.learner_steps.load(Ordering::SeqCst).saturating_sub(self.start_learner_steps);
+        may_act(
+            self.collected_before,
+            collected_this_run,
+            self.training_starts,
+            learned,
+            self.env_steps_per_learner_step,
+            self.slack,
+        )
     }
 
     fn wait(&self, collected_this_run: u64, should_stop: &dyn Fn() -> bool) {
@@ -145,7 +153,14 @@ impl Pacing {
 /// this process) times `env_steps_per_learner_step`. A resumed run starts with its replay full
 /// of earlier transitions (`collected_before`), which its learner stepped through before the
 /// checkpoint: they are not owed again.
-pub(super) fn may_act(collected_before: u64, collected_this_run: u64, training_starts: u64, learned: u64, env_steps_per_learner_step: f64, slack: u64) -> bool {
+pub(super) fn may_act(
+    collected_before: u64,
+    collected_this_run: u64,
+    training_starts: u64,
+    learned: u64,
+    env_steps_per_learner_step: f64,
+    slack: u64,
+) -> bool {
     let learning_began_at = training_starts.max(collected_before);
     let collected = collected_before + collected_this_run;
     if collected <= learning_began_at {
@@ -153,7 +168,6 @@ pub(super) fn may_act(collected_before: u64, collected_this_run: u64, training_s
     }
     collected - learning_began_at <= (learned as f64 * env_steps_per_learner_step) as u64 + slack
 }
-
 
 #[cfg(test)]
 mod tests {

@@ -44,11 +44,16 @@ pub struct MemoryPlan {
 impl MemoryPlan {
     pub fn of(config: &Config, state_dim: usize, action_dim: usize) -> Self {
         let capacity = config.training.replay_capacity as u64;
-        let replay = 2.0 * capacity as f64 * replay_bytes_per_transition(state_dim, action_dim) as f64 * REPLAY_HEADROOM;
+        let replay = 2.0
+            * capacity as f64
+            * replay_bytes_per_transition(state_dim, action_dim) as f64
+            * REPLAY_HEADROOM;
         let hidden = &config.sac.hidden_dims;
         let actor = mlp_parameters(state_dim, hidden, 2 * action_dim);
-        let critics = config.sac.critic_ensemble_size as u64 * mlp_parameters(state_dim + action_dim, hidden, 1);
-        let grasp = if config.task.learned_gripper() { mlp_parameters(state_dim, hidden, 3) } else { 0 };
+        let critics = config.sac.critic_ensemble_size as u64
+            * mlp_parameters(state_dim + action_dim, hidden, 1);
+        let grasp =
+            if config.task.learned_gripper() { mlp_parameters(state_dim, hidden, 3) } else { 0 };
         // Online networks: value + two Adam moments; critics and grasp critic: a target copy.
         let floats = 3 * (actor + critics + grasp) + critics + grasp;
         Self { replay_bytes: replay as u64, network_bytes: 4 * floats }
@@ -64,8 +69,17 @@ impl MemoryPlan {
         if self.total_bytes() <= usable {
             return Ok(());
         }
-        let field = if self.replay_bytes >= self.network_bytes { "training.replay_capacity" } else { "sac.hidden_dims" };
-        Err(MemoryError::TooLarge { needed_bytes: self.total_bytes(), usable_bytes: usable, field, plan: *self })
+        let field = if self.replay_bytes >= self.network_bytes {
+            "training.replay_capacity"
+        } else {
+            "sac.hidden_dims"
+        };
+        Err(MemoryError::TooLarge {
+            needed_bytes: self.total_bytes(),
+            usable_bytes: usable,
+            field,
+            plan: *self,
+        })
     }
 }
 

@@ -39,7 +39,10 @@ impl MetricsLog {
         let dropped = if path.exists() {
             let text = std::fs::read_to_string(path)?;
             let lines: Vec<&str> = text.lines().collect();
-            let keep = lines.iter().position(|line| !covered_by(line, checkpoint_env_steps)).unwrap_or(lines.len());
+            let keep = lines
+                .iter()
+                .position(|line| !covered_by(line, checkpoint_env_steps))
+                .unwrap_or(lines.len());
             if keep < lines.len() {
                 let kept: String = lines[..keep].iter().flat_map(|line| [*line, "\n"]).collect();
                 let tmp = path.with_extension("jsonl.tmp");
@@ -74,7 +77,9 @@ impl MetricsLog {
 
 /// Now, as Unix time in seconds.
 fn unix_s() -> f64 {
-    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0.0, |d| d.as_secs_f64())
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0.0, |d| d.as_secs_f64())
 }
 
 /// Whether a metrics line belongs to the run up to a checkpoint at `env_steps`. A line that
@@ -113,7 +118,10 @@ mod tests {
         let kept: Vec<&str> = text.lines().collect();
         assert_eq!(kept[..3], rows[..3]);
         let written: serde_json::Value = serde_json::from_str(kept[3]).unwrap();
-        assert_eq!((written["env_steps"].as_u64(), written["episode"].as_u64(), written["kind"].as_str()), (Some(290), Some(2), Some("episode")));
+        assert_eq!(
+            (written["env_steps"].as_u64(), written["episode"].as_u64(), written["kind"].as_str()),
+            (Some(290), Some(2), Some("episode"))
+        );
         assert!(written["wall_time_s"].as_f64().unwrap() > 1.7e9, "Unix time");
         // Each open started an event file; the resumed one opens with a session start.
         assert_eq!(std::fs::read_dir(dir.path().join(tensorboard::DIR)).unwrap().count(), 1);

@@ -42,24 +42,24 @@ use crate::env::action::AGENT_ACTION_DIM;
 use crate::rl::transitions;
 
 use crate::config::Config;
-use crate::world::sim::SimEnv;
 use crate::env::{Env, ROBOT_STATE_DIM};
-use crate::training::evaluation::{EvalError, EvalOutputs, EvalReport, EvalSeeds, evaluate};
-use crate::training::learner::{Learner, PolicySnapshot};
-use crate::training::metrics::MetricsLog;
-use crate::pact::progress::{ProgressError, ProgressModel};
 use crate::pact::Algo;
+use crate::pact::progress::{ProgressError, ProgressModel};
 use crate::recording::{self, RecordingWriter, RunHeader};
 use crate::rl::replay::Transition;
 use crate::rollout::RolloutError;
+use crate::training::evaluation::{EvalError, EvalOutputs, EvalReport, EvalSeeds, evaluate};
+use crate::training::learner::{Learner, PolicySnapshot};
+use crate::training::metrics::MetricsLog;
 use crate::training::run_dir::{Claim, Provenance, RunDir, Source, fresh_path};
 use crate::vision::ObservationMode;
+use crate::world::sim::SimEnv;
 
 use actor_loop::ActorStart;
 use learner_loop::LearnerLoop;
 use link::{Channel, Inline, Pacing, Upward};
-pub use run::{BestEval, BestPoint, EpisodeDiagnostics, EvalPoint, Progress, improves_on};
 use run::Run;
+pub use run::{BestEval, BestPoint, EpisodeDiagnostics, EvalPoint, Progress, improves_on};
 
 #[derive(Debug, Clone)]
 pub enum RuntimeMode {
@@ -144,7 +144,9 @@ pub enum TrainError {
     Serve(String),
     #[error("link to the learner: {0}")]
     Link(String),
-    #[error("the sync runtime runs one actor, `training.actors` is {0}: use the async runtime (`--runtime async`) for several")]
+    #[error(
+        "the sync runtime runs one actor, `training.actors` is {0}: use the async runtime (`--runtime async`) for several"
+    )]
     SyncActors(usize),
 }
 
@@ -200,7 +202,11 @@ fn io_error(path: &Path) -> impl FnOnce(std::io::Error) -> TrainError + '_ {
     move |source| TrainError::Io { path: path.to_path_buf(), source }
 }
 /// Trains until `max_env_steps` or until `should_stop` turns true; always leaves a checkpoint.
-pub fn train(settings: &TrainSettings, observer: &mut dyn TrainObserver, should_stop: &(dyn Fn() -> bool + Sync)) -> Result<TrainReport, TrainError> {
+pub fn train(
+    settings: &TrainSettings,
+    observer: &mut dyn TrainObserver,
+    should_stop: &(dyn Fn() -> bool + Sync),
+) -> Result<TrainReport, TrainError> {
     let config = settings.config.clone();
     if matches!(settings.mode, RuntimeMode::Sync) && config.training.actors > 1 {
         return Err(TrainError::SyncActors(config.training.actors));
@@ -213,7 +219,11 @@ pub fn train(settings: &TrainSettings, observer: &mut dyn TrainObserver, should_
     // Held to the end of this function: no other process writes this run meanwhile.
     let run_dir = RunDir::claim(&settings.run_dir, claim)?;
     if let Some(aside) = run_dir.replaced() {
-        observer.on_message(&format!("--force: the run that was in {} is now in {}", settings.run_dir.display(), aside.display()));
+        observer.on_message(&format!(
+            "--force: the run that was in {} is now in {}",
+            settings.run_dir.display(),
+            aside.display()
+        ));
     }
     // A resume needs its checkpoint before anything is recorded or trained for it.
     let resumed_state = settings.resume.as_deref().map(checkpoint::read_state).transpose()?;
@@ -223,29 +233,47 @@ pub fn train(settings: &TrainSettings, observer: &mut dyn TrainObserver, should_
     let (env, _) = SimEnv::with_expert(&config)?;
     let pixels = config.vision.observations == ObservationMode::Pixels;
     // Pixel mode: the robot's state, then the encoder's features in place of the task's.
-    let state_dim = if pixels { ROBOT_STATE_DIM + config.vision.policy_feature_dim() } else { env.spec().state_dim() };
+    let state_dim = if pixels {
+        ROBOT_STATE_DIM + config.vision.policy_feature_dim()
+    } else {
+        env.spec().state_dim()
+    };
     // Before anything is recorded: a run the machine cannot hold is refused now, not killed
     // for memory hours in.
     if let Some(available) = crate::training::memory::available_bytes() {
-        crate::training::memory::MemoryPlan::of(&config, state_dim, AGENT_ACTION_DIM).check(available)?;
+        crate::training::memory::MemoryPlan::of(&config, state_dim, AGENT_ACTION_DIM)
+            .check(available)?;
     }
     // A resume trains on the demonstrations and progress model the run started with: the
     // recorded ones unless others are named, and those are checked against the record.
     let recorded = if settings.resume.is_some() { run_dir.provenance()? } else { None };
-    let demos_path = settings.demos.clone().or_else(|| recorded.as_ref().map(|p| p.demos.path.clone()));
-    let (mut demo_episodes, demos_path) = inputs::demonstrations(settings, demos_path.as_deref(), observer, should_stop)?;
-    let pixel_encoder = if pixels { Some(Arc::new(inputs::pixel_encoder(settings, &mut demo_episodes, observer, should_stop)?)) } else { None };
+    let demos_path =
+        settings.demos.clone().or_else(|| recorded.as_ref().map(|p| p.demos.path.clone()));
+    let (mut demo_episodes, demos_path) =
+        inputs::demonstrations(settings, demos_path.as_deref(), observer, should_stop)?;
+    let pixel_encoder = if pixels {
+        Some(Arc::new(inputs::pixel_encoder(settings, &mut demo_episodes, observer, should_stop)?))
+    } else {
+        None
+    };
     // A pixel run resumed reads its demonstrations without their frames: its demo buffer, in
     // pixel states, comes from the checkpoint alone.
     let demos: Vec<Transition> = match (pixels, &settings.resume) {
         (true, Some(_)) => Vec::new(),
-        _ => demo_episodes.iter().flat_map(|e| e.steps.iter().map(transitions::transition)).collect(),
+        _ => {
+            demo_episodes.iter().flat_map(|e| e.steps.iter().map(transitions::transition)).collect()
+        }
     };
-    let given_progress = settings
-        .progress_model
-        .clone()
-        .or_else(|| recorded.as_ref().and_then(|p| p.progress_model.path.parent().map(Path::to_path_buf)));
-    let (progress_model, progress_dir) = inputs::progress_model(settings, given_progress.as_deref(), &demo_episodes, observer, should_stop)?;
+    let given_progress = settings.progress_model.clone().or_else(|| {
+        recorded.as_ref().and_then(|p| p.progress_model.path.parent().map(Path::to_path_buf))
+    });
+    let (progress_model, progress_dir) = inputs::progress_model(
+        settings,
+        given_progress.as_deref(),
+        &demo_episodes,
+        observer,
+        should_stop,
+    )?;
     let provenance = Provenance {
         pact_version: env!("CARGO_PKG_VERSION").into(),
         demos: Source::of(&demos_path)?,
@@ -261,7 +289,8 @@ pub fn train(settings: &TrainSettings, observer: &mut dyn TrainObserver, should_
     let metrics_path = settings.run_dir.join("metrics.jsonl");
     let metrics = match &resumed_state {
         Some(state) => {
-            let (log, dropped) = MetricsLog::open_resumed(&metrics_path, state.env_steps).map_err(io_error(&metrics_path))?;
+            let (log, dropped) = MetricsLog::open_resumed(&metrics_path, state.env_steps)
+                .map_err(io_error(&metrics_path))?;
             if dropped > 0 {
                 observer.on_message(&format!(
                     "dropped {} past the checkpoint ({}) from {}",
@@ -290,7 +319,11 @@ pub fn train(settings: &TrainSettings, observer: &mut dyn TrainObserver, should_
         ));
     }
     let episodes_path = fresh_path(&settings.run_dir, "episodes", Some("mcap"));
-    let header = RunHeader::new("train", config.to_toml(), &pixel_encoder.as_ref().map_or_else(|| env.spec().clone(), |e| e.env_spec(env.spec())));
+    let header = RunHeader::new(
+        "train",
+        config.to_toml(),
+        &pixel_encoder.as_ref().map_or_else(|| env.spec().clone(), |e| e.env_spec(env.spec())),
+    );
     let mut episodes_log = RecordingWriter::create(&episodes_path, &header, false)?;
     episodes_log.set_scene(env.body_shapes())?;
     let mut run = Run::open(&config, &settings.run_dir, metrics, episodes_log, progress, receipts)?;
@@ -300,12 +333,20 @@ pub fn train(settings: &TrainSettings, observer: &mut dyn TrainObserver, should_
     // A remote run's server answers actors (the run is done) until this function returns.
     let mut server = None;
     let trained = match &settings.mode {
-        RuntimeMode::Sync => train_sync(&mut run, &mut learner, &progress_model, observer, should_stop),
-        RuntimeMode::Async => train_async(&mut run, &mut learner, &progress_model, observer, should_stop),
-        RuntimeMode::Remote(serve) => train_remote(&mut run, &mut learner, &progress_model, observer, should_stop, serve).map(|(stopped, running)| {
-            server = Some(running);
-            stopped
-        }),
+        RuntimeMode::Sync => {
+            train_sync(&mut run, &mut learner, &progress_model, observer, should_stop)
+        }
+        RuntimeMode::Async => {
+            train_async(&mut run, &mut learner, &progress_model, observer, should_stop)
+        }
+        RuntimeMode::Remote(serve) => {
+            train_remote(&mut run, &mut learner, &progress_model, observer, should_stop, serve).map(
+                |(stopped, running)| {
+                    server = Some(running);
+                    stopped
+                },
+            )
+        }
     };
     let mut stopped = match trained {
         Ok(stopped) => stopped,
@@ -328,7 +369,10 @@ pub fn train(settings: &TrainSettings, observer: &mut dyn TrainObserver, should_
     let final_eval = if stopped || config.training.final_eval_episodes == 0 {
         None
     } else {
-        observer.on_message(&format!("evaluating on {}", crate::util::plural::count(config.training.final_eval_episodes, "held-out seed")));
+        observer.on_message(&format!(
+            "evaluating on {}",
+            crate::util::plural::count(config.training.final_eval_episodes, "held-out seed")
+        ));
         let report = final_test(&config, &learner.deployed_snapshot(), should_stop)?;
         stopped |= report.is_none();
         if let Some(report) = &report {
@@ -345,13 +389,15 @@ pub fn train(settings: &TrainSettings, observer: &mut dyn TrainObserver, should_
                 best.env_steps,
                 crate::util::plural::count(config.training.final_eval_episodes, "held-out seed")
             ));
-            let mut best_learner = Learner::new(&config, state_dim, AGENT_ACTION_DIM, &[], &settings.device)?;
+            let mut best_learner =
+                Learner::new(&config, state_dim, AGENT_ACTION_DIM, &[], &settings.device)?;
             checkpoint::load(&run.best_dir, &mut best_learner)?;
             let test = final_test(&config, &best_learner.deployed_snapshot(), should_stop)?;
             stopped |= test.is_none();
             match test {
                 Some(test) => {
-                    let best_eval = BestEval { point: *best, checkpoint: run.best_dir.clone(), test };
+                    let best_eval =
+                        BestEval { point: *best, checkpoint: run.best_dir.clone(), test };
                     let metrics_path = run.metrics.path().to_path_buf();
                     run.metrics.write("best_eval", &best_eval).map_err(io_error(&metrics_path))?;
                     Some(best_eval)
@@ -426,7 +472,8 @@ fn train_async(
 ) -> Result<bool, TrainError> {
     let config = run.config.clone();
     let actors = config.training.actors as u32;
-    let starts: Vec<ActorStart> = (0..actors).map(|actor| actor_start(run, learner, actor)).collect();
+    let starts: Vec<ActorStart> =
+        (0..actors).map(|actor| actor_start(run, learner, actor)).collect();
     let (sender, receiver) = mpsc::channel::<Upward>(config.training.channel_capacity);
     let (publish, policies) = watch::channel(Arc::new(learner.snapshot()));
     let learner_steps = Arc::new(AtomicU64::new(learner.steps));
@@ -459,7 +506,9 @@ fn train_async(
             // hangs up when the actor returns.
             let thread = std::thread::Builder::new()
                 .name(name)
-                .spawn_scoped(scope, move || actor_loop::act(config, Some(progress), &mut link, start, should_stop))
+                .spawn_scoped(scope, move || {
+                    actor_loop::act(config, Some(progress), &mut link, start, should_stop)
+                })
                 .map_err(|_| TrainError::ThreadDied("actor"))?;
             threads.push(thread);
         }
@@ -468,7 +517,10 @@ fn train_async(
             .spawn_scoped(scope, move || learner.serve(receiver, &learner_steps, should_stop))
             .expect("spawn the learner thread");
         let learned = learner_thread.join().map_err(|_| TrainError::ThreadDied("learner"))?;
-        let acted: Vec<_> = threads.into_iter().map(|t| t.join().map_err(|_| TrainError::ThreadDied("actor"))).collect();
+        let acted: Vec<_> = threads
+            .into_iter()
+            .map(|t| t.join().map_err(|_| TrainError::ThreadDied("actor")))
+            .collect();
         // A learner failure explains an actor that lost its channel, so report it first.
         let stopped = learned?;
         for result in acted {
@@ -542,7 +594,8 @@ impl Pacing {
             start_learner_steps: learner.steps,
             collected_before: learner.online.len() as u64,
             training_starts: config.training.training_starts as u64,
-            env_steps_per_learner_step: 1.0 / config.training.learner_steps_per_env_step.max(1) as f64,
+            env_steps_per_learner_step: 1.0
+                / config.training.learner_steps_per_env_step.max(1) as f64,
             slack: config.training.param_sync_interval,
         }
     }
@@ -554,7 +607,12 @@ fn actor_start(run: &Run, learner: &Learner, actor: u32) -> ActorStart {
     let actors = run.config.training.actors.max(1);
     ActorStart {
         device: learner.sac.inner_device().clone(),
-        warmup: run.config.training.training_starts.saturating_sub(learner.online.len()).div_ceil(actors),
+        warmup: run
+            .config
+            .training
+            .training_starts
+            .saturating_sub(learner.online.len())
+            .div_ceil(actors),
         actor,
         episodes: run.receipts.get(&actor).copied().unwrap_or(0),
         pixel_encoder: learner.pixel_encoder.clone(),
@@ -563,11 +621,21 @@ fn actor_start(run: &Run, learner: &Learner, actor: u32) -> ActorStart {
 
 /// A final evaluation on the test seeds; `None` when Ctrl-C interrupted it (the training is
 /// complete and saved; the report then says the run was stopped and carries no evaluation).
-fn final_test(config: &Config, snapshot: &PolicySnapshot, should_stop: &dyn Fn() -> bool) -> Result<Option<EvalReport>, TrainError> {
-    match evaluate(config, snapshot, config.training.final_eval_episodes, EvalSeeds::Test, EvalOutputs::default(), should_stop) {
+fn final_test(
+    config: &Config,
+    snapshot: &PolicySnapshot,
+    should_stop: &dyn Fn() -> bool,
+) -> Result<Option<EvalReport>, TrainError> {
+    match evaluate(
+        config,
+        snapshot,
+        config.training.final_eval_episodes,
+        EvalSeeds::Test,
+        EvalOutputs::default(),
+        should_stop,
+    ) {
         Ok(report) => Ok(Some(report)),
         Err(EvalError::Rollout(RolloutError::Interrupted)) => Ok(None),
         Err(error) => Err(error.into()),
     }
 }
-

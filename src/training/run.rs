@@ -11,17 +11,17 @@ use std::time::Instant;
 
 use serde::Serialize;
 
-use crate::training::checkpoint::{self, CheckpointState};
 use crate::config::Config;
-use crate::training::evaluation::{EvalError, EvalOutputs, EvalReport, EvalSeeds, evaluate};
-use crate::training::learner::{CriticBias, Learner, PolicySnapshot, QProfile};
-use crate::training::metrics::MetricsLog;
 use crate::pact::EpisodeAnnotation;
 use crate::pact::segments::SegmentKind;
 use crate::recording::{Episode, EpisodeSummary, RecordingWriter};
-use crate::rollout::{RolloutError, split_episode_index};
-use crate::robot::safety::SafetyCounts;
 use crate::rl::sac::UpdateMetrics;
+use crate::robot::safety::SafetyCounts;
+use crate::rollout::{RolloutError, split_episode_index};
+use crate::training::checkpoint::{self, CheckpointState};
+use crate::training::evaluation::{EvalError, EvalOutputs, EvalReport, EvalSeeds, evaluate};
+use crate::training::learner::{CriticBias, Learner, PolicySnapshot, QProfile};
+use crate::training::metrics::MetricsLog;
 
 use super::{Milestone, TrainError, TrainObserver, io_error};
 
@@ -81,15 +81,20 @@ impl Serialize for Progress {
         map.serialize_entry("episodes", &self.episodes)?;
         map.serialize_entry("learner_steps", &self.learner_steps)?;
         map.serialize_entry(&format!("success_rate_last{}", self.window), &self.success_rate)?;
-        map.serialize_entry(&format!("intervention_rate_last{}", self.window), &self.intervention_rate)?;
-        map.serialize_entry(&format!("takeovers_per_episode_last{}", self.window), &self.takeovers_per_episode)?;
+        map.serialize_entry(
+            &format!("intervention_rate_last{}", self.window),
+            &self.intervention_rate,
+        )?;
+        map.serialize_entry(
+            &format!("takeovers_per_episode_last{}", self.window),
+            &self.takeovers_per_episode,
+        )?;
         map.serialize_entry("recent_episodes", &self.window)?;
         map.serialize_entry("env_steps_per_s", &self.env_steps_per_s)?;
         map.serialize_entry("learner_steps_per_s", &self.learner_steps_per_s)?;
         map.end()
     }
 }
-
 
 /// One point of the learning curve.
 #[derive(Debug, Clone, Serialize)]
@@ -129,14 +134,26 @@ pub struct EpisodeDiagnostics {
 }
 
 impl EpisodeDiagnostics {
-    fn new(annotation: Option<&EpisodeAnnotation>, critic_bias: CriticBias, safety: Option<SafetyCounts>) -> Self {
-        let mut d = Self { critic_bias, safety_interventions: safety.map(|c| c.interventions()), ..Self::default() };
+    fn new(
+        annotation: Option<&EpisodeAnnotation>,
+        critic_bias: CriticBias,
+        safety: Option<SafetyCounts>,
+    ) -> Self {
+        let mut d = Self {
+            critic_bias,
+            safety_interventions: safety.map(|c| c.interventions()),
+            ..Self::default()
+        };
         if let Some(a) = annotation {
             d.segments = a.segments.len() as u32;
             d.preference_pairs = a.pairs.len() as u32;
             for s in &a.segments {
                 d.segment_lengths.push(s.segment.steps() as u32);
-                d.segment_windows.push([s.segment.start as u32, s.segment.end as u32, s.segment.intervention_step as u32]);
+                d.segment_windows.push([
+                    s.segment.start as u32,
+                    s.segment.end as u32,
+                    s.segment.intervention_step as u32,
+                ]);
                 match s.segment.kind {
                     SegmentKind::Recovered => d.recovered_segments += 1,
                     SegmentKind::Unrecovered => d.unrecovered_segments += 1,
@@ -187,8 +204,14 @@ impl Serialize for ActorRates {
     fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
         use serde::ser::SerializeMap;
         let mut map = serializer.serialize_map(Some(2))?;
-        map.serialize_entry(&format!("actor_success_rate_last{}", self.window), &self.actor_success_rate)?;
-        map.serialize_entry(&format!("actor_intervention_rate_last{}", self.window), &self.actor_intervention_rate)?;
+        map.serialize_entry(
+            &format!("actor_success_rate_last{}", self.window),
+            &self.actor_success_rate,
+        )?;
+        map.serialize_entry(
+            &format!("actor_intervention_rate_last{}", self.window),
+            &self.actor_intervention_rate,
+        )?;
         map.end()
     }
 }
@@ -216,11 +239,11 @@ impl Recent {
         let n = self.episodes.len().max(1) as f64;
         let steps: u32 = self.episodes.iter().map(|e| e.1).sum();
         progress.success_rate = self.episodes.iter().filter(|e| e.0).count() as f64 / n;
-        progress.intervention_rate = self.episodes.iter().map(|e| e.2).sum::<u32>() as f64 / steps.max(1) as f64;
+        progress.intervention_rate =
+            self.episodes.iter().map(|e| e.2).sum::<u32>() as f64 / steps.max(1) as f64;
         progress.takeovers_per_episode = self.episodes.iter().map(|e| e.3).sum::<u32>() as f64 / n;
     }
 }
-
 
 /// The state one run carries between its parts.
 pub(super) struct Run {
@@ -272,11 +295,35 @@ fn metrics_samples(window: usize) -> Vec<(&'static str, serde_json::Value)> {
     fn value<T: Serialize>(record: &T) -> serde_json::Value {
         serde_json::to_value(record).expect("metrics serialise")
     }
-    let report = EvalReport { episodes: 0, successes: 0, success_rate: 0.0, mean_length: 0.0, mean_success_length: 0.0 };
-    let eval = EvalPoint { env_steps: 0, learner_steps: 0, wall_s: 0.0, report, online_success_rate: Some(0.0) };
-    let annotation = EpisodeAnnotation { episode: 0, progress: vec![0.0], segments: Vec::new(), pairs: Vec::new() };
+    let report = EvalReport {
+        episodes: 0,
+        successes: 0,
+        success_rate: 0.0,
+        mean_length: 0.0,
+        mean_success_length: 0.0,
+    };
+    let eval = EvalPoint {
+        env_steps: 0,
+        learner_steps: 0,
+        wall_s: 0.0,
+        report,
+        online_success_rate: Some(0.0),
+    };
+    let annotation = EpisodeAnnotation {
+        episode: 0,
+        progress: vec![0.0],
+        segments: Vec::new(),
+        pairs: Vec::new(),
+    };
     vec![
-        ("update", value(&UpdateRecord { learner_steps: 0, env_steps: 0, metrics: &UpdateMetrics::default() })),
+        (
+            "update",
+            value(&UpdateRecord {
+                learner_steps: 0,
+                env_steps: 0,
+                metrics: &UpdateMetrics::default(),
+            }),
+        ),
         ("progress", value(&Progress { window, ..Progress::default() })),
         ("eval_curve", value(&eval)),
         ("annotation", value(&annotation)),
@@ -305,7 +352,10 @@ impl Run {
             start_env_steps: progress.env_steps,
             start_learner_steps: progress.learner_steps,
             last_checkpoint_env_steps: progress.env_steps,
-            next_eval_env_steps: next_eval_after(progress.env_steps, config.training.eval_interval_env_steps),
+            next_eval_env_steps: next_eval_after(
+                progress.env_steps,
+                config.training.eval_interval_env_steps,
+            ),
             reached_90: None,
             progress,
             checkpoint_dir: run_dir.join("checkpoint"),
@@ -340,18 +390,27 @@ impl Run {
         let (actor, local) = split_episode_index(episode.summary.episode);
         self.receipts.insert(actor, local + 1);
         let actor_rates = (self.config.training.actors > 1).then(|| {
-            let recent = self.per_actor.entry(actor).or_insert_with(|| Recent::new(self.config.training.recent_episodes));
+            let recent = self
+                .per_actor
+                .entry(actor)
+                .or_insert_with(|| Recent::new(self.config.training.recent_episodes));
             recent.push(&episode.summary);
             let mut rates = Progress::default();
             recent.fill(&mut rates);
-            ActorRates { window: rates.window, actor_success_rate: rates.success_rate, actor_intervention_rate: rates.intervention_rate }
+            ActorRates {
+                window: rates.window,
+                actor_success_rate: rates.success_rate,
+                actor_intervention_rate: rates.intervention_rate,
+            }
         });
         self.progress.episodes += 1;
         self.progress.learner_steps = learner_steps;
         self.recent.fill(&mut self.progress);
         let elapsed = self.started.elapsed().as_secs_f64().max(1e-9);
-        self.progress.env_steps_per_s = (self.progress.env_steps - self.start_env_steps) as f64 / elapsed;
-        self.progress.learner_steps_per_s = (learner_steps - self.start_learner_steps) as f64 / elapsed;
+        self.progress.env_steps_per_s =
+            (self.progress.env_steps - self.start_env_steps) as f64 / elapsed;
+        self.progress.learner_steps_per_s =
+            (learner_steps - self.start_learner_steps) as f64 / elapsed;
         let record = EpisodeRecord {
             env_steps: self.progress.env_steps,
             learner_steps,
@@ -363,14 +422,24 @@ impl Run {
         };
         let metrics_path = self.metrics.path().to_path_buf();
         self.metrics.write("episode", &record).map_err(io_error(&metrics_path))?;
-        self.episodes_log.as_mut().expect("open while training").write_metrics("progress", &self.progress)?;
+        self.episodes_log
+            .as_mut()
+            .expect("open while training")
+            .write_metrics("progress", &self.progress)?;
         observer.on_progress(&self.progress);
         Ok(())
     }
 
-    pub(super) fn log_update(&mut self, learner_steps: u64, metrics: &UpdateMetrics) -> Result<(), TrainError> {
+    pub(super) fn log_update(
+        &mut self,
+        learner_steps: u64,
+        metrics: &UpdateMetrics,
+    ) -> Result<(), TrainError> {
         let record = UpdateRecord { learner_steps, env_steps: self.progress.env_steps, metrics };
-        self.episodes_log.as_mut().expect("open while training").write_metrics("update", &record)?;
+        self.episodes_log
+            .as_mut()
+            .expect("open while training")
+            .write_metrics("update", &record)?;
         let metrics_path = self.metrics.path().to_path_buf();
         self.metrics.write("update", &record).map_err(io_error(&metrics_path))
     }
@@ -394,7 +463,11 @@ impl Run {
     }
 
     /// Keeps `learner` as the best checkpoint when `report` improves on the best so far.
-    fn maybe_keep_best(&mut self, learner: &Learner, report: &EvalReport) -> Result<(), TrainError> {
+    fn maybe_keep_best(
+        &mut self,
+        learner: &Learner,
+        report: &EvalReport,
+    ) -> Result<(), TrainError> {
         if !improves_on(self.best.as_ref(), report.success_rate) {
             return Ok(());
         }
@@ -406,30 +479,45 @@ impl Run {
             validation_episodes: report.episodes,
         };
         let path = self.best_dir.join(BEST_FILE);
-        std::fs::write(&path, serde_json::to_string_pretty(&best).expect("serialises")).map_err(io_error(&path))?;
+        std::fs::write(&path, serde_json::to_string_pretty(&best).expect("serialises"))
+            .map_err(io_error(&path))?;
         self.best = Some(best);
         Ok(())
     }
 
     /// The periodic evaluation, when due: the policy alone on held-out seeds.
-    pub(super) fn maybe_evaluate(&mut self, learner: &Learner, observer: &mut dyn TrainObserver, should_stop: &dyn Fn() -> bool) -> Result<(), TrainError> {
+    pub(super) fn maybe_evaluate(
+        &mut self,
+        learner: &Learner,
+        observer: &mut dyn TrainObserver,
+        should_stop: &dyn Fn() -> bool,
+    ) -> Result<(), TrainError> {
         if self.progress.env_steps < self.next_eval_env_steps {
             return Ok(());
         }
-        self.next_eval_env_steps = next_eval_after(self.progress.env_steps, self.config.training.eval_interval_env_steps);
+        self.next_eval_env_steps =
+            next_eval_after(self.progress.env_steps, self.config.training.eval_interval_env_steps);
         let episodes = self.config.training.eval_episodes;
-        let validate = |snapshot: &PolicySnapshot| match evaluate(&self.config, snapshot, episodes, EvalSeeds::Validation, EvalOutputs::default(), should_stop) {
+        let validate = |snapshot: &PolicySnapshot| match evaluate(
+            &self.config,
+            snapshot,
+            episodes,
+            EvalSeeds::Validation,
+            EvalOutputs::default(),
+            should_stop,
+        ) {
             Err(EvalError::Rollout(RolloutError::Interrupted)) => Ok(None),
             other => other.map(Some),
         };
         let Some(report) = validate(&learner.deployed_snapshot())? else { return Ok(()) };
-        let online_success_rate = match (&learner.sac.policy_average, self.config.training.evaluate_online_policy) {
-            (Some(_), true) => match validate(&learner.snapshot())? {
-                Some(online) => Some(online.success_rate),
-                None => return Ok(()),
-            },
-            _ => None,
-        };
+        let online_success_rate =
+            match (&learner.sac.policy_average, self.config.training.evaluate_online_policy) {
+                (Some(_), true) => match validate(&learner.snapshot())? {
+                    Some(online) => Some(online.success_rate),
+                    None => return Ok(()),
+                },
+                _ => None,
+            };
         self.maybe_keep_best(learner, &report)?;
         let point = EvalPoint {
             env_steps: self.progress.env_steps,
@@ -441,7 +529,8 @@ impl Run {
         if point.report.success_rate >= 0.9 && self.reached_90.is_none() {
             self.reached_90 = Some(Milestone { env_steps: point.env_steps, wall_s: point.wall_s });
         }
-        let online = online_success_rate.map_or(String::new(), |r| format!(" (online policy {:.0}%)", 100.0 * r));
+        let online = online_success_rate
+            .map_or(String::new(), |r| format!(" (online policy {:.0}%)", 100.0 * r));
         observer.on_message(&format!(
             "eval at {} env steps: success {:.0}% over {}{online}",
             point.env_steps,
@@ -450,12 +539,16 @@ impl Run {
         ));
         let metrics_path = self.metrics.path().to_path_buf();
         self.metrics.write("eval_curve", &point).map_err(io_error(&metrics_path))?;
-        self.episodes_log.as_mut().expect("open while training").write_metrics("eval_curve", &point)?;
+        self.episodes_log
+            .as_mut()
+            .expect("open while training")
+            .write_metrics("eval_curve", &point)?;
         Ok(())
     }
 
     pub(super) fn checkpoint_due(&self) -> bool {
-        self.progress.env_steps - self.last_checkpoint_env_steps >= self.config.training.checkpoint_interval_env_steps
+        self.progress.env_steps - self.last_checkpoint_env_steps
+            >= self.config.training.checkpoint_interval_env_steps
     }
 }
 
@@ -468,7 +561,6 @@ fn next_eval_after(env_steps: u64, interval: u64) -> u64 {
     }
 }
 
-
 /// The best point a resumed run had kept, if any.
 fn read_best(best_dir: &Path) -> Result<Option<BestPoint>, TrainError> {
     let path = best_dir.join(BEST_FILE);
@@ -476,9 +568,11 @@ fn read_best(best_dir: &Path) -> Result<Option<BestPoint>, TrainError> {
         return Ok(None);
     }
     let text = std::fs::read_to_string(&path).map_err(io_error(&path))?;
-    serde_json::from_str(&text).map(Some).map_err(|e| TrainError::Io { path: path.clone(), source: std::io::Error::new(std::io::ErrorKind::InvalidData, e) })
+    serde_json::from_str(&text).map(Some).map_err(|e| TrainError::Io {
+        path: path.clone(),
+        source: std::io::Error::new(std::io::ErrorKind::InvalidData, e),
+    })
 }
-
 
 #[cfg(test)]
 mod tests {
@@ -486,7 +580,12 @@ mod tests {
 
     #[test]
     fn the_best_checkpoint_moves_only_on_a_strictly_better_evaluation() {
-        let best = BestPoint { env_steps: 5_000, learner_steps: 4_900, validation_success_rate: 0.6, validation_episodes: 20 };
+        let best = BestPoint {
+            env_steps: 5_000,
+            learner_steps: 4_900,
+            validation_success_rate: 0.6,
+            validation_episodes: 20,
+        };
         assert!(improves_on(None, 0.0), "the first evaluation is the best so far, even at 0%");
         assert!(improves_on(Some(&best), 0.65));
         assert!(!improves_on(Some(&best), 0.6), "the first of equals is kept");

@@ -60,7 +60,9 @@ pub enum RunDirError {
         "{path} already holds a run ({found}); continue it with `--resume {path}`, or start over with `--force` (its content is then moved aside, not deleted)"
     )]
     Occupied { path: PathBuf, found: String },
-    #[error("{path} is in use by another pact process{holder}; wait for it to finish or choose another --run-dir")]
+    #[error(
+        "{path} is in use by another pact process{holder}; wait for it to finish or choose another --run-dir"
+    )]
     Locked { path: PathBuf, holder: String },
     #[error("{path}: {source}")]
     Io { path: PathBuf, source: std::io::Error },
@@ -69,7 +71,15 @@ pub enum RunDirError {
     #[error(
         "--resume: the {what} is not the one this run started with: {now} is {now_bytes} bytes with CRC-32 {now_crc:08x}, run.json recorded {then} with {then_bytes} bytes and {then_crc:08x}"
     )]
-    Changed { what: &'static str, now: PathBuf, now_bytes: u64, now_crc: u32, then: PathBuf, then_bytes: u64, then_crc: u32 },
+    Changed {
+        what: &'static str,
+        now: PathBuf,
+        now_bytes: u64,
+        now_crc: u32,
+        then: PathBuf,
+        then_bytes: u64,
+        then_crc: u32,
+    },
 }
 
 /// A claimed run directory; the claim (the lock) lasts as long as this value.
@@ -91,13 +101,22 @@ impl RunDir {
         let mut replaced = None;
         if let Some(found) = found {
             match claim {
-                Claim::New => return Err(RunDirError::Occupied { path: path.to_path_buf(), found }),
+                Claim::New => {
+                    return Err(RunDirError::Occupied { path: path.to_path_buf(), found });
+                }
                 Claim::Resume => {}
                 Claim::Replace => {
                     // Taking the lock first keeps a live run from being moved under its feet.
                     let lock = lock(path)?;
-                    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "run".into());
-                    let aside = fresh_path(path.parent().unwrap_or(Path::new(".")), &format!("{name}-replaced"), None);
+                    let name = path
+                        .file_name()
+                        .map(|n| n.to_string_lossy().into_owned())
+                        .unwrap_or_else(|| "run".into());
+                    let aside = fresh_path(
+                        path.parent().unwrap_or(Path::new(".")),
+                        &format!("{name}-replaced"),
+                        None,
+                    );
                     std::fs::rename(path, &aside).map_err(io(path))?;
                     drop(lock);
                     replaced = Some(aside);
@@ -119,10 +138,11 @@ impl RunDir {
         if !path.is_file() {
             return Ok(None);
         }
-        let text = std::fs::read(&path).map_err(|source| RunDirError::Io { path: path.clone(), source })?;
-        serde_json::from_slice(&text)
-            .map(Some)
-            .map_err(|e| RunDirError::Input { detail: format!("{}: not a valid run record: {e}", path.display()) })
+        let text = std::fs::read(&path)
+            .map_err(|source| RunDirError::Io { path: path.clone(), source })?;
+        serde_json::from_slice(&text).map(Some).map_err(|e| RunDirError::Input {
+            detail: format!("{}: not a valid run record: {e}", path.display()),
+        })
     }
 
     pub fn write_provenance(&self, provenance: &Provenance) -> Result<(), RunDirError> {
@@ -135,7 +155,10 @@ impl RunDir {
 impl Provenance {
     /// Whether `now` (a resume's inputs) matches what the run started with.
     pub fn check(&self, now: &Provenance) -> Result<(), RunDirError> {
-        for (what, then, now) in [("demonstrations file", &self.demos, &now.demos), ("progress model", &self.progress_model, &now.progress_model)] {
+        for (what, then, now) in [
+            ("demonstrations file", &self.demos, &now.demos),
+            ("progress model", &self.progress_model, &now.progress_model),
+        ] {
             if then.digest != now.digest {
                 return Err(RunDirError::Changed {
                     what,
@@ -177,11 +200,20 @@ fn existing_run(dir: &Path) -> std::io::Result<Option<String>> {
 fn lock(dir: &Path) -> Result<File, RunDirError> {
     let path = dir.join(LOCK_FILE);
     let io = |source| RunDirError::Io { path: path.clone(), source };
-    let mut file = OpenOptions::new().create(true).truncate(false).read(true).write(true).open(&path).map_err(io)?;
+    let mut file = OpenOptions::new()
+        .create(true)
+        .truncate(false)
+        .read(true)
+        .write(true)
+        .open(&path)
+        .map_err(io)?;
     match file.try_lock() {
         Ok(()) => {}
         Err(TryLockError::WouldBlock) => {
-            let holder = std::fs::read_to_string(&path).ok().map(|s| s.trim().to_string()).filter(|s| !s.is_empty());
+            let holder = std::fs::read_to_string(&path)
+                .ok()
+                .map(|s| s.trim().to_string())
+                .filter(|s| !s.is_empty());
             return Err(RunDirError::Locked {
                 path: dir.to_path_buf(),
                 holder: holder.map(|pid| format!(" (pid {pid})")).unwrap_or_default(),
@@ -209,7 +241,6 @@ pub fn fresh_path(dir: &Path, stem: &str, ext: Option<&str>) -> PathBuf {
         .expect("some suffix is free")
 }
 
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -222,7 +253,12 @@ mod tests {
         std::fs::write(dir.join("config.toml"), "seed = 0").unwrap();
         drop(claimed);
         let err = RunDir::claim(&dir, Claim::New).unwrap_err().to_string();
-        assert!(err.contains("already holds a run (config.toml)") && err.contains("--resume") && err.contains("--force"), "{err}");
+        assert!(
+            err.contains("already holds a run (config.toml)")
+                && err.contains("--resume")
+                && err.contains("--force"),
+            "{err}"
+        );
         // Resuming takes it as it is.
         let resumed = RunDir::claim(&dir, Claim::Resume).unwrap();
         assert!(dir.join("config.toml").exists());
@@ -236,7 +272,11 @@ mod tests {
         let _first = RunDir::claim(&dir, Claim::New).unwrap();
         for claim in [Claim::Resume, Claim::Replace] {
             let err = RunDir::claim(&dir, claim).unwrap_err().to_string();
-            assert!(err.contains("in use by another pact process") && err.contains(&format!("pid {}", std::process::id())), "{err}");
+            assert!(
+                err.contains("in use by another pact process")
+                    && err.contains(&format!("pid {}", std::process::id())),
+                "{err}"
+            );
         }
     }
 
@@ -250,10 +290,17 @@ mod tests {
         let aside = claimed.replaced().unwrap().to_path_buf();
         assert_eq!(aside, root.path().join("run-replaced"));
         assert!(aside.join("checkpoint").is_dir() && aside.join("metrics.jsonl").is_file());
-        assert_eq!(std::fs::read_dir(&dir).unwrap().count(), 1, "only the lock is in the fresh directory");
+        assert_eq!(
+            std::fs::read_dir(&dir).unwrap().count(),
+            1,
+            "only the lock is in the fresh directory"
+        );
         drop(claimed);
         // A second replacement picks the next free name.
         std::fs::write(dir.join("metrics.jsonl"), "{}\n").unwrap();
-        assert_eq!(RunDir::claim(&dir, Claim::Replace).unwrap().replaced().unwrap(), root.path().join("run-replaced-1"));
+        assert_eq!(
+            RunDir::claim(&dir, Claim::Replace).unwrap().replaced().unwrap(),
+            root.path().join("run-replaced-1")
+        );
     }
 }

@@ -11,7 +11,9 @@ pub fn flag() -> Arc<AtomicBool> {
         let flag = Arc::new(AtomicBool::new(false));
         let handler_flag = flag.clone();
         if let Err(error) = ctrlc::set_handler(move || handler_flag.store(true, Ordering::SeqCst)) {
-            tracing::warn!("cannot install the Ctrl-C handler ({error}); Ctrl-C will kill the process");
+            tracing::warn!(
+                "cannot install the Ctrl-C handler ({error}); Ctrl-C will kill the process"
+            );
         }
         flag
     })

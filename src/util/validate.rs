@@ -16,7 +16,11 @@ pub const MAX_REPLAY_CAPACITY: usize = 50_000_000;
 
 /// `Err` naming `field` unless `value` is in `(0, max]`.
 pub fn in_open_closed(field: &'static str, value: f64, max: f64) -> FieldCheck {
-    if value > 0.0 && value <= max { Ok(()) } else { Err((field, format!("must be in (0, {max}], got {value}"))) }
+    if value > 0.0 && value <= max {
+        Ok(())
+    } else {
+        Err((field, format!("must be in (0, {max}], got {value}")))
+    }
 }
 
 /// `Err` naming `field` unless `value` is at least 1.
@@ -32,7 +36,10 @@ mod tests {
     fn the_helpers_name_the_field_and_reject_nan() {
         assert!(in_open_closed("a.b", 0.5, 1.0).is_ok());
         assert!(in_open_closed("a.b", 1.0, 1.0).is_ok());
-        assert_eq!(in_open_closed("a.b", 0.0, 1.0), Err(("a.b", "must be in (0, 1], got 0".into())));
+        assert_eq!(
+            in_open_closed("a.b", 0.0, 1.0),
+            Err(("a.b", "must be in (0, 1], got 0".into()))
+        );
         assert!(in_open_closed("a.b", f64::NAN, 1.0).is_err());
         assert!(at_least_one("c", 1).is_ok());
         assert_eq!(at_least_one("c", 0), Err(("c", "must be at least 1".into())));

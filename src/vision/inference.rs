@@ -53,8 +53,18 @@ const MIN_GEMM_ROWS: usize = 1024;
 
 /// `dst += lhs * rhs` for row-major `lhs` (`rows` x `depth`), `rhs` (`depth` x `cols`) and
 /// `dst` (`rows` x `cols`), on the calling thread.
-pub(crate) fn gemm_accumulate(dst: &mut [f32], lhs: &[f32], rhs: &[f32], rows: usize, depth: usize, cols: usize) {
-    assert!(dst.len() >= rows * cols && lhs.len() >= rows * depth && rhs.len() >= depth * cols, "matrices smaller than their sizes");
+pub(crate) fn gemm_accumulate(
+    dst: &mut [f32],
+    lhs: &[f32],
+    rhs: &[f32],
+    rows: usize,
+    depth: usize,
+    cols: usize,
+) {
+    assert!(
+        dst.len() >= rows * cols && lhs.len() >= rows * depth && rhs.len() >= depth * cols,
+        "matrices smaller than their sizes"
+    );
     // SAFETY: the assert above: every pointer covers its matrix with the strides given (dst
     // row stride `cols`, lhs `depth`, rhs `cols`, unit column strides).
     unsafe {
@@ -95,7 +105,11 @@ enum Padding {
 impl Padding {
     fn of(padding: &PaddingConfig2d) -> Self {
         match *padding {
-            PaddingConfig2d::Explicit(top, left, bottom, right) if top == left && top == bottom && top == right => Padding::Symmetric(top),
+            PaddingConfig2d::Explicit(top, left, bottom, right)
+                if top == left && top == bottom && top == right =>
+            {
+                Padding::Symmetric(top)
+            }
             PaddingConfig2d::Valid => Padding::Symmetric(0),
             PaddingConfig2d::Same => Padding::Same,
             ref other => panic!("symmetric or SAME padding only, got {other:?}"),
@@ -134,10 +148,20 @@ struct GroupNormLayer {
 impl GroupNormLayer {
     fn from_burn(gn: &GroupNorm) -> Self {
         let values = |p: &Option<burn::module::Param<burn::tensor::Tensor<1>>>, fill: f32| match p {
-            Some(p) => p.val().into_data().convert::<f32>().try_into_vec::<f32>().expect("float parameters"),
+            Some(p) => p
+                .val()
+                .into_data()
+                .convert::<f32>()
+                .try_into_vec::<f32>()
+                .expect("float parameters"),
             None => vec![fill; gn.num_channels],
         };
-        Self { groups: gn.num_groups, epsilon: gn.epsilon, gamma: values(&gn.gamma, 1.0), beta: values(&gn.beta, 0.0) }
+        Self {
+            groups: gn.num_groups,
+            epsilon: gn.epsilon,
+            gamma: values(&gn.gamma, 1.0),
+            beta: values(&gn.beta, 0.0),
+        }
     }
 
     /// Normalises one image's channels-last values in place.
@@ -156,8 +180,14 @@ impl GroupNormLayer {
             }
             let mean = sum / count;
             let inv_std = 1.0 / ((squares / count - mean * mean).max(0.0) + self.epsilon).sqrt();
-            let scale: Vec<f32> = span.clone().map(|c| (f64::from(self.gamma[c]) * inv_std) as f32).collect();
-            let shift: Vec<f32> = span.clone().map(|c| (f64::from(self.beta[c]) - mean * f64::from(self.gamma[c]) * inv_std) as f32).collect();
+            let scale: Vec<f32> =
+                span.clone().map(|c| (f64::from(self.gamma[c]) * inv_std) as f32).collect();
+            let shift: Vec<f32> = span
+                .clone()
+                .map(|c| {
+                    (f64::from(self.beta[c]) - mean * f64::from(self.gamma[c]) * inv_std) as f32
+                })
+                .collect();
             for px in image.chunks_exact_mut(channels) {
                 for ((v, a), b) in px[span.clone()].iter_mut().zip(&scale).zip(&shift) {
                     *v = *v * a + b;
@@ -191,20 +221,29 @@ impl ConvLayer {
         let [stride, stride_w] = conv.stride;
         assert_eq!(stride, stride_w, "equal strides only");
         let padding = Padding::of(&conv.padding);
-        let oihw = conv.weight.val().into_data().convert::<f32>().try_into_vec::<f32>().expect("float weights");
+        let oihw = conv
+            .weight
+            .val()
+            .into_data()
+            .convert::<f32>()
+            .try_into_vec::<f32>()
+            .expect("float weights");
         let mut weight = vec![0.0f32; kernel * kernel * in_channels * out_channels];
         for o in 0..out_channels {
             for i in 0..in_channels {
                 for ky in 0..kernel {
                     for kx in 0..kernel {
                         let row = (ky * kernel + kx) * in_channels + i;
-                        weight[row * out_channels + o] = oihw[((o * in_channels + i) * kernel + ky) * kernel + kx];
+                        weight[row * out_channels + o] =
+                            oihw[((o * in_channels + i) * kernel + ky) * kernel + kx];
                     }
                 }
             }
         }
         let bias = match &conv.bias {
-            Some(bias) => bias.val().into_data().convert::<f32>().try_into_vec::<f32>().expect("float bias"),
+            Some(bias) => {
+                bias.val().into_data().convert::<f32>().try_into_vec::<f32>().expect("float bias")
+            }
             None => vec![0.0; out_channels],
         };
         let group_norm = frozen.group_norm.as_ref().map(GroupNormLayer::from_burn);
@@ -226,17 +265,29 @@ impl ConvLayer {
         let mut out = Vec::with_capacity(x.images * pixels * self.out_channels);
         // Without a norm the shortcut starts in the output buffer; a norm must see the
         // convolution alone, so the shortcut is added after it.
-        let (initial_shortcut, late_shortcut) = if self.group_norm.is_some() { (None, shortcut) } else { (shortcut, None) };
+        let (initial_shortcut, late_shortcut) =
+            if self.group_norm.is_some() { (None, shortcut) } else { (shortcut, None) };
         match initial_shortcut {
             Some(s) => {
-                debug_assert_eq!((s.images, s.height, s.width, s.channels), (x.images, height, width, self.out_channels));
-                out.extend(s.data.chunks_exact(self.out_channels).flat_map(|px| px.iter().zip(&self.bias).map(|(a, b)| a + b)));
+                debug_assert_eq!(
+                    (s.images, s.height, s.width, s.channels),
+                    (x.images, height, width, self.out_channels)
+                );
+                out.extend(
+                    s.data
+                        .chunks_exact(self.out_channels)
+                        .flat_map(|px| px.iter().zip(&self.bias).map(|(a, b)| a + b)),
+                );
             }
             None => (0..x.images * pixels).for_each(|_| out.extend_from_slice(&self.bias)),
         }
         let depth = self.kernel * self.kernel * self.in_channels;
-        let pointwise = self.kernel == 1 && self.stride == 1 && self.output(x.height).1 == 0 && self.output(x.width).1 == 0;
-        let per_gemm = if pointwise { x.images } else { MIN_GEMM_ROWS.div_ceil(pixels).min(x.images) };
+        let pointwise = self.kernel == 1
+            && self.stride == 1
+            && self.output(x.height).1 == 0
+            && self.output(x.width).1 == 0;
+        let per_gemm =
+            if pointwise { x.images } else { MIN_GEMM_ROWS.div_ceil(pixels).min(x.images) };
         for first in (0..x.images).step_by(per_gemm.max(1)) {
             let images = per_gemm.min(x.images - first);
             let rows = images * pixels;
@@ -246,14 +297,18 @@ impl ConvLayer {
                 self.im2col(x, first..first + images, height, width, scratch);
                 scratch
             };
-            let dst = &mut out[first * pixels * self.out_channels..(first + images) * pixels * self.out_channels];
+            let dst = &mut out
+                [first * pixels * self.out_channels..(first + images) * pixels * self.out_channels];
             gemm_accumulate(dst, lhs, &self.weight, rows, depth, self.out_channels);
         }
         if let Some(norm) = &self.group_norm {
             out.chunks_exact_mut(pixels * self.out_channels).for_each(|image| norm.apply(image));
         }
         if let Some(s) = late_shortcut {
-            debug_assert_eq!((s.images, s.height, s.width, s.channels), (x.images, height, width, self.out_channels));
+            debug_assert_eq!(
+                (s.images, s.height, s.width, s.channels),
+                (x.images, height, width, self.out_channels)
+            );
             out.iter_mut().zip(&s.data).for_each(|(v, s)| *v += s);
         }
         if relu {
@@ -264,7 +319,14 @@ impl ConvLayer {
 
     /// Rows of `kernel * kernel * c_in` input values under each output pixel of the images in
     /// `images`, image after image, zero outside.
-    fn im2col(&self, x: &Map, images: std::ops::Range<usize>, height: usize, width: usize, scratch: &mut Vec<f32>) {
+    fn im2col(
+        &self,
+        x: &Map,
+        images: std::ops::Range<usize>,
+        height: usize,
+        width: usize,
+        scratch: &mut Vec<f32>,
+    ) {
         let (c, k) = (x.channels, self.kernel);
         let (pad_y, pad_x) = (self.output(x.height).1 as isize, self.output(x.width).1 as isize);
         scratch.clear();
@@ -279,7 +341,11 @@ impl ConvLayer {
                         for kx in 0..k {
                             let ix = (ox * self.stride + kx) as isize - pad_x;
                             let dst = row + (ky * k + kx) * c;
-                            if iy >= 0 && ix >= 0 && (iy as usize) < x.height && (ix as usize) < x.width {
+                            if iy >= 0
+                                && ix >= 0
+                                && (iy as usize) < x.height
+                                && (ix as usize) < x.width
+                            {
                                 let src = (iy as usize * x.width + ix as usize) * c;
                                 scratch[dst..dst + c].copy_from_slice(&input[src..src + c]);
                             }
@@ -294,7 +360,8 @@ impl ConvLayer {
 
 /// 3x3 max pool, stride 2, padded as `padding` says (padding never wins), image by image.
 fn max_pool(x: &Map, padding: Padding) -> Map {
-    let ((height, pad_y), (width, pad_x)) = (padding.output(x.height, 3, 2), padding.output(x.width, 3, 2));
+    let ((height, pad_y), (width, pad_x)) =
+        (padding.output(x.height, 3, 2), padding.output(x.width, 3, 2));
     let (pad_y, pad_x, c) = (pad_y as isize, pad_x as isize, x.channels);
     let mut data = vec![f32::NEG_INFINITY; x.images * height * width * c];
     for (image, out) in data.chunks_exact_mut(height * width * c).enumerate() {
@@ -306,7 +373,8 @@ fn max_pool(x: &Map, padding: Padding) -> Map {
                     let iy = (oy * 2 + ky) as isize - pad_y;
                     for kx in 0..3 {
                         let ix = (ox * 2 + kx) as isize - pad_x;
-                        if iy >= 0 && ix >= 0 && (iy as usize) < x.height && (ix as usize) < x.width {
+                        if iy >= 0 && ix >= 0 && (iy as usize) < x.height && (ix as usize) < x.width
+                        {
                             let src = (iy as usize * x.width + ix as usize) * c;
                             for (d, s) in out[dst..dst + c].iter_mut().zip(&input[src..src + c]) {
                                 *d = d.max(*s);
@@ -339,7 +407,10 @@ impl CpuResNet {
     pub fn new(net: &FrozenResNet) -> Self {
         let (stem, pool, blocks) = net.layers();
         let [kernel, kernel_w] = pool.kernel_size;
-        assert!(kernel == 3 && kernel_w == 3 && pool.stride == [2, 2], "a ResNet's 3x3 stride-2 max pool");
+        assert!(
+            kernel == 3 && kernel_w == 3 && pool.stride == [2, 2],
+            "a ResNet's 3x3 stride-2 max pool"
+        );
         let blocks = blocks
             .iter()
             .map(|(conv1, conv2, downsample)| Block {
@@ -348,14 +419,26 @@ impl CpuResNet {
                 downsample: downsample.map(ConvLayer::from_frozen),
             })
             .collect();
-        Self { stem: ConvLayer::from_frozen(stem), pool_padding: Padding::of(&pool.padding), blocks }
+        Self {
+            stem: ConvLayer::from_frozen(stem),
+            pool_padding: Padding::of(&pool.padding),
+            blocks,
+        }
     }
 
     /// The same network cut after its first `blocks` residual blocks (stage 2 of ResNet-10
     /// is `truncated(2)`): a finer, earlier feature map.
     pub fn truncated(&self, blocks: usize) -> Self {
-        assert!(blocks <= self.blocks.len(), "the network has {} blocks, cannot keep {blocks}", self.blocks.len());
-        Self { stem: self.stem.clone(), pool_padding: self.pool_padding, blocks: self.blocks[..blocks].to_vec() }
+        assert!(
+            blocks <= self.blocks.len(),
+            "the network has {} blocks, cannot keep {blocks}",
+            self.blocks.len()
+        );
+        Self {
+            stem: self.stem.clone(),
+            pool_padding: self.pool_padding,
+            blocks: self.blocks[..blocks].to_vec(),
+        }
     }
 
     /// Residual blocks in the network.
@@ -370,7 +453,8 @@ impl CpuResNet {
 
     fn forward_map(&self, images: Map) -> Map {
         let mut scratch = Vec::new();
-        let mut x = max_pool(&self.stem.forward(&images, None, true, &mut scratch), self.pool_padding);
+        let mut x =
+            max_pool(&self.stem.forward(&images, None, true, &mut scratch), self.pool_padding);
         for block in &self.blocks {
             let out = block.conv1.forward(&x, None, true, &mut scratch);
             let shortcut = match &block.downsample {
@@ -384,7 +468,12 @@ impl CpuResNet {
 
     /// The network over `inputs`, [`FRAMES_PER_PASS`] images per pass: `image` appends one
     /// input's channels-last values to the pass's buffer. The maps, one batch per pass.
-    fn forward_batches<T>(&self, inputs: &[T], size_px: usize, mut image: impl FnMut(&T, &mut Vec<f32>)) -> Vec<Map> {
+    fn forward_batches<T>(
+        &self,
+        inputs: &[T],
+        size_px: usize,
+        mut image: impl FnMut(&T, &mut Vec<f32>),
+    ) -> Vec<Map> {
         inputs
             .chunks(FRAMES_PER_PASS)
             .map(|group| {
@@ -392,14 +481,25 @@ impl CpuResNet {
                 for input in group {
                     image(input, &mut data);
                 }
-                self.forward_map(Map { images: group.len(), height: size_px, width: size_px, channels: 3, data })
+                self.forward_map(Map {
+                    images: group.len(),
+                    height: size_px,
+                    width: size_px,
+                    channels: 3,
+                    data,
+                })
             })
             .collect()
     }
 
     /// One normalised image given channels-first (`[3, H, W]`, as burn's input), its feature
     /// map channels-first (`[C, H', W']`). For checks against the burn network.
-    pub fn forward_chw(&self, image: &[f32], height: usize, width: usize) -> (Vec<f32>, [usize; 3]) {
+    pub fn forward_chw(
+        &self,
+        image: &[f32],
+        height: usize,
+        width: usize,
+    ) -> (Vec<f32>, [usize; 3]) {
         let pixels = height * width;
         assert_eq!(image.len(), 3 * pixels, "a [3, {height}, {width}] image");
         let data = (0..pixels).flat_map(|p| (0..3).map(move |c| image[c * pixels + p])).collect();
@@ -425,7 +525,11 @@ impl CpuResNet {
 
     /// [`Self::forward_frames`] with each map channels-last (`[H', W', C]` flattened: one row
     /// of C values per position), as computed, and its shape `[C, H', W']`.
-    pub fn forward_frames_channels_last(&self, frames: &[&[u8]], size_px: usize) -> (Vec<Vec<f32>>, [usize; 3]) {
+    pub fn forward_frames_channels_last(
+        &self,
+        frames: &[&[u8]],
+        size_px: usize,
+    ) -> (Vec<Vec<f32>>, [usize; 3]) {
         let maps = self.frame_maps(frames, size_px);
         let shape = maps.first().map_or([self.output_channels(), 0, 0], map_shape);
         (maps.iter().flat_map(|m| (0..m.images).map(move |i| m.image(i).to_vec())).collect(), shape)
@@ -437,7 +541,10 @@ impl CpuResNet {
         let offset: [f32; 3] = std::array::from_fn(|c| IMAGENET_MEAN[c] / IMAGENET_STD[c]);
         self.forward_batches(frames, size_px, |rgb, data| {
             assert_eq!(rgb.len(), 3 * size_px * size_px, "a {size_px} x {size_px} RGB frame");
-            data.extend(rgb.chunks_exact(3).flat_map(|px| (0..3).map(move |c| f32::from(px[c]) * scale[c] - offset[c])));
+            data.extend(
+                rgb.chunks_exact(3)
+                    .flat_map(|px| (0..3).map(move |c| f32::from(px[c]) * scale[c] - offset[c])),
+            );
         })
     }
 }
@@ -458,14 +565,19 @@ impl CpuResNet {
     }
 
     /// [`Self::residual_feature`] of every frame against `frame_0`, batched.
-    pub fn residual_features(&self, frames_t: &[&[u8]], frame_0: &[u8], size_px: usize) -> Vec<Vec<f32>> {
+    pub fn residual_features(
+        &self,
+        frames_t: &[&[u8]],
+        frame_0: &[u8],
+        size_px: usize,
+    ) -> Vec<Vec<f32>> {
         assert_eq!(frame_0.len(), 3 * size_px * size_px, "a {size_px} x {size_px} RGB frame");
         let scale: [f32; 3] = std::array::from_fn(|c| 1.0 / (255.0 * IMAGENET_STD[c]));
         let maps = self.forward_batches(frames_t, size_px, |frame_t, data| {
             assert_eq!(frame_t.len(), frame_0.len(), "two frames of one camera");
-            data.extend(
-                frame_t.chunks_exact(3).zip(frame_0.chunks_exact(3)).flat_map(|(a, b)| (0..3).map(move |c| (f32::from(a[c]) - f32::from(b[c])) * scale[c])),
-            );
+            data.extend(frame_t.chunks_exact(3).zip(frame_0.chunks_exact(3)).flat_map(|(a, b)| {
+                (0..3).map(move |c| (f32::from(a[c]) - f32::from(b[c])) * scale[c])
+            }));
         });
         maps.iter().flat_map(|m| (0..m.images).map(move |i| global_average(m, i))).collect()
     }
@@ -510,12 +622,14 @@ mod tests {
         let device = Device::flex();
         let frozen = config.init(&device).to_frozen();
         let fast = CpuResNet::new(&frozen);
-        let image = Tensor::<4>::random([1, 3, size, size], Distribution::Normal(0.0, 1.0), &device);
+        let image =
+            Tensor::<4>::random([1, 3, size, size], Distribution::Normal(0.0, 1.0), &device);
         let expected = frozen.forward(image.clone()).into_data();
         let input = image.into_data().try_into_vec::<f32>().unwrap();
         let (values, shape) = fast.forward_chw(&input, size, size);
         assert_eq!(expected.shape().to_vec(), [1, shape[0], shape[1], shape[2]]);
-        TensorData::new(values, expected.shape().to_vec()).assert_approx_eq::<f32>(&expected, Tolerance::absolute(1e-4));
+        TensorData::new(values, expected.shape().to_vec())
+            .assert_approx_eq::<f32>(&expected, Tolerance::absolute(1e-4));
     }
 
     #[test]
@@ -533,14 +647,18 @@ mod tests {
     fn matches_burn_with_group_norm_and_same_padding() {
         // HIL-SERL's layout: even sizes pad strided layers after only, odd ones on both sides.
         for size in [48, 37] {
-            compare(ResNetConfig::new([1, 1, 1, 1], [8, 12, 16, 24]).with_layout(ResNetLayout::HilSerl), size);
+            compare(
+                ResNetConfig::new([1, 1, 1, 1], [8, 12, 16, 24]).with_layout(ResNetLayout::HilSerl),
+                size,
+            );
         }
     }
 
     #[test]
     fn residual_features_pool_the_residual_image_through_the_network() {
         let device = Device::flex();
-        let frozen = ResNetConfig::new([1, 1, 1, 1], [4, 8, 8, 16]).init_seeded(3, &device).to_frozen();
+        let frozen =
+            ResNetConfig::new([1, 1, 1, 1], [4, 8, 8, 16]).init_seeded(3, &device).to_frozen();
         let fast = CpuResNet::new(&frozen);
         let frame_0: Vec<u8> = (0..32 * 32 * 3).map(|i| (i * 37 % 256) as u8).collect();
         let frame_t: Vec<u8> = (0..32 * 32 * 3).map(|i| (i * 11 % 256) as u8).collect();
@@ -550,18 +668,25 @@ mod tests {
         let mut image = vec![0.0f32; 3 * pixels];
         for p in 0..pixels {
             for c in 0..3 {
-                image[c * pixels + p] = (f32::from(frame_t[3 * p + c]) - f32::from(frame_0[3 * p + c])) / (255.0 * IMAGENET_STD[c]);
+                image[c * pixels + p] = (f32::from(frame_t[3 * p + c])
+                    - f32::from(frame_0[3 * p + c]))
+                    / (255.0 * IMAGENET_STD[c]);
             }
         }
         let (map, [channels, h, w]) = fast.forward_chw(&image, 32, 32);
-        let expected: Vec<f32> = (0..channels).map(|c| map[c * h * w..(c + 1) * h * w].iter().sum::<f32>() / (h * w) as f32).collect();
+        let expected: Vec<f32> = (0..channels)
+            .map(|c| map[c * h * w..(c + 1) * h * w].iter().sum::<f32>() / (h * w) as f32)
+            .collect();
         let got = fast.residual_feature(&frame_t, &frame_0, 32);
         assert_eq!(got.len(), 16);
         for (g, e) in got.iter().zip(&expected) {
             assert!((g - e).abs() < 1e-5, "{got:?} vs {expected:?}");
         }
         // No change since the first frame: the residual image is zero, whatever the frame.
-        assert_eq!(fast.residual_feature(&frame_t, &frame_t, 32), fast.residual_feature(&frame_0, &frame_0, 32));
+        assert_eq!(
+            fast.residual_feature(&frame_t, &frame_t, 32),
+            fast.residual_feature(&frame_0, &frame_0, 32)
+        );
     }
 
     /// A batched pass gives every frame the map (and residual feature) of its own pass (within
@@ -571,7 +696,8 @@ mod tests {
         let device = Device::flex();
         let config = ResNetConfig::new([1, 1, 2, 1], [8, 12, 20, 24]);
         for layout in [ResNetLayout::Torchvision, ResNetLayout::HilSerl] {
-            let fast = CpuResNet::new(&config.with_layout(layout).init_seeded(5, &device).to_frozen());
+            let fast =
+                CpuResNet::new(&config.with_layout(layout).init_seeded(5, &device).to_frozen());
             check_batched_against_single(&fast);
         }
     }
@@ -579,7 +705,9 @@ mod tests {
     /// GroupNorm normalises each image by its own statistics: batching must not mix them.
     fn check_batched_against_single(fast: &CpuResNet) {
         let size = 37;
-        let frames: Vec<Vec<u8>> = (0..FRAMES_PER_PASS + 3).map(|f| (0..3 * size * size).map(|i| ((i * 31 + f * 17) % 256) as u8).collect()).collect();
+        let frames: Vec<Vec<u8>> = (0..FRAMES_PER_PASS + 3)
+            .map(|f| (0..3 * size * size).map(|i| ((i * 31 + f * 17) % 256) as u8).collect())
+            .collect();
         let refs: Vec<&[u8]> = frames.iter().map(Vec::as_slice).collect();
         let (batched, shape) = fast.forward_frames(&refs, size);
         assert_eq!(batched.len(), frames.len());
@@ -592,7 +720,8 @@ mod tests {
         let residuals = fast.residual_features(&refs, &frames[0], size);
         for (frame, feature) in frames.iter().zip(&residuals) {
             let single = fast.residual_feature(frame, &frames[0], size);
-            let worst = single.iter().zip(feature).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+            let worst =
+                single.iter().zip(feature).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
             assert!(worst < 1e-5, "batched and single residual features differ by {worst}");
         }
         assert!(fast.forward_frames(&[], size).0.is_empty());
@@ -606,7 +735,8 @@ mod tests {
         let frame: Vec<u8> = (0..32 * 32 * 3).map(|i| (i * 37 % 256) as u8).collect();
         let expected = frozen.forward(normalise_frames(&[&frame], 32, &device)).into_data();
         let (values, _) = fast.forward_frame(&frame, 32);
-        TensorData::new(values, expected.shape().to_vec()).assert_approx_eq::<f32>(&expected, Tolerance::absolute(1e-4));
+        TensorData::new(values, expected.shape().to_vec())
+            .assert_approx_eq::<f32>(&expected, Tolerance::absolute(1e-4));
         assert_eq!(fast.output_channels(), 16);
     }
 }

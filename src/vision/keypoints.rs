@@ -59,7 +59,14 @@ pub struct KeypointConfig {
 
 impl Default for KeypointConfig {
     fn default() -> Self {
-        Self { keypoints: 32, hidden_dim: 64, target_size_px: 32, train_steps: 2000, batch_size: 64, learning_rate: 1e-3 }
+        Self {
+            keypoints: 32,
+            hidden_dim: 64,
+            target_size_px: 32,
+            train_steps: 2000,
+            batch_size: 64,
+            learning_rate: 1e-3,
+        }
     }
 }
 
@@ -69,7 +76,9 @@ pub enum KeypointError {
     NoFrames,
     #[error("interrupted at fit step {step} of the keypoints; nothing was saved")]
     Interrupted { step: usize },
-    #[error("the keypoint autoencoder diverged at fit step {step} (loss {loss}); nothing was saved. Lower vision.pretrain.learning_rate")]
+    #[error(
+        "the keypoint autoencoder diverged at fit step {step} (loss {loss}); nothing was saved. Lower vision.pretrain.learning_rate"
+    )]
     Diverged { step: usize, loss: f32 },
     #[error("keypoint head: {0}")]
     Shape(String),
@@ -111,8 +120,12 @@ impl KeypointHead {
             (self.logit_bias.len(), self.keypoints, "logit_bias"),
         ];
         match sizes.iter().find(|(found, expected, _)| found != expected) {
-            Some((found, expected, name)) => Err(KeypointError::Shape(format!("{name} has {found} values, its sizes need {expected}"))),
-            None if self.map_size == 0 || self.keypoints == 0 => Err(KeypointError::Shape("an empty map or no keypoints".into())),
+            Some((found, expected, name)) => Err(KeypointError::Shape(format!(
+                "{name} has {found} values, its sizes need {expected}"
+            ))),
+            None if self.map_size == 0 || self.keypoints == 0 => {
+                Err(KeypointError::Shape("an empty map or no keypoints".into()))
+            }
             None => Ok(()),
         }
     }
@@ -121,12 +134,34 @@ impl KeypointHead {
     /// `[x_0, y_0, x_1, y_1, ...]`, each in [-1, 1].
     pub fn keypoints(&self, map_hwc: &[f32]) -> Vec<f32> {
         let positions = self.map_size * self.map_size;
-        assert_eq!(map_hwc.len(), positions * self.channels, "a {0} x {0} x {1} map", self.map_size, self.channels);
-        let mut hidden: Vec<f32> = (0..positions).flat_map(|_| self.hidden_bias.iter().copied()).collect();
-        gemm_accumulate(&mut hidden, map_hwc, &self.hidden_weight, positions, self.channels, self.hidden_dim);
+        assert_eq!(
+            map_hwc.len(),
+            positions * self.channels,
+            "a {0} x {0} x {1} map",
+            self.map_size,
+            self.channels
+        );
+        let mut hidden: Vec<f32> =
+            (0..positions).flat_map(|_| self.hidden_bias.iter().copied()).collect();
+        gemm_accumulate(
+            &mut hidden,
+            map_hwc,
+            &self.hidden_weight,
+            positions,
+            self.channels,
+            self.hidden_dim,
+        );
         hidden.iter_mut().for_each(|v| *v = v.max(0.0));
-        let mut logits: Vec<f32> = (0..positions).flat_map(|_| self.logit_bias.iter().copied()).collect();
-        gemm_accumulate(&mut logits, &hidden, &self.logit_weight, positions, self.hidden_dim, self.keypoints);
+        let mut logits: Vec<f32> =
+            (0..positions).flat_map(|_| self.logit_bias.iter().copied()).collect();
+        gemm_accumulate(
+            &mut logits,
+            &hidden,
+            &self.logit_weight,
+            positions,
+            self.hidden_dim,
+            self.keypoints,
+        );
         let mut out = Vec::with_capacity(self.feature_dim());
         for k in 0..self.keypoints {
             let score = |p: usize| logits[p * self.keypoints + k];
@@ -154,7 +189,13 @@ pub struct KeypointNet {
 }
 
 impl KeypointNet {
-    pub fn new(channels: usize, target_size_px: usize, config: &KeypointConfig, rng: &mut StdRng, device: &Device) -> Self {
+    pub fn new(
+        channels: usize,
+        target_size_px: usize,
+        config: &KeypointConfig,
+        rng: &mut StdRng,
+        device: &Device,
+    ) -> Self {
         Self {
             hidden: linear(channels, config.hidden_dim, rng, device),
             logits: linear(config.hidden_dim, config.keypoints, rng, device),
@@ -187,8 +228,19 @@ impl KeypointNet {
 
     /// The head as plain buffers.
     pub fn head(&self, map_size: usize) -> KeypointHead {
-        let values = |t: Tensor<2>| t.into_data().convert::<f32>().try_into_vec::<f32>().expect("float weights");
-        let bias = |l: &Linear| l.bias.as_ref().expect("layers are made with biases").val().into_data().convert::<f32>().try_into_vec::<f32>().expect("float bias");
+        let values = |t: Tensor<2>| {
+            t.into_data().convert::<f32>().try_into_vec::<f32>().expect("float weights")
+        };
+        let bias = |l: &Linear| {
+            l.bias
+                .as_ref()
+                .expect("layers are made with biases")
+                .val()
+                .into_data()
+                .convert::<f32>()
+                .try_into_vec::<f32>()
+                .expect("float bias")
+        };
         let [channels, hidden_dim] = self.hidden.weight.dims();
         KeypointHead {
             channels,
@@ -237,13 +289,21 @@ impl KeypointData {
 
     /// Adds one frame: its map (channels-last) and the frame itself (RGB rows, square).
     pub fn push(&mut self, map_hwc: &[f32], rgb: &[u8], frame_size_px: usize) {
-        assert_eq!(map_hwc.len(), self.map_len(), "a {0} x {0} x {1} map", self.map_size, self.channels);
+        assert_eq!(
+            map_hwc.len(),
+            self.map_len(),
+            "a {0} x {0} x {1} map",
+            self.map_size,
+            self.channels
+        );
         self.maps.extend(map_hwc.iter().map(|v| (v.to_bits() >> 16) as u16));
         self.targets.extend(box_downsample(rgb, frame_size_px, self.target_size_px));
     }
 
     fn map(&self, i: usize) -> impl Iterator<Item = f32> + '_ {
-        self.maps[i * self.map_len()..(i + 1) * self.map_len()].iter().map(|&b| f32::from_bits(u32::from(b) << 16))
+        self.maps[i * self.map_len()..(i + 1) * self.map_len()]
+            .iter()
+            .map(|&b| f32::from_bits(u32::from(b) << 16))
     }
 
     fn target(&self, i: usize) -> &[u8] {
@@ -254,14 +314,21 @@ impl KeypointData {
 /// A square RGB frame averaged over `size_px / target_px` square blocks (which must divide it).
 pub fn box_downsample(rgb: &[u8], size_px: usize, target_px: usize) -> Vec<u8> {
     assert_eq!(rgb.len(), 3 * size_px * size_px, "a {size_px} x {size_px} RGB frame");
-    assert!(target_px > 0 && size_px.is_multiple_of(target_px), "{target_px} px does not divide {size_px} px");
+    assert!(
+        target_px > 0 && size_px.is_multiple_of(target_px),
+        "{target_px} px does not divide {size_px} px"
+    );
     let factor = size_px / target_px;
     let mut out = Vec::with_capacity(3 * target_px * target_px);
     for ty in 0..target_px {
         for tx in 0..target_px {
             for c in 0..3 {
                 let sum: u32 = (0..factor)
-                    .flat_map(|dy| (0..factor).map(move |dx| ((ty * factor + dy) * size_px + tx * factor + dx) * 3 + c))
+                    .flat_map(|dy| {
+                        (0..factor).map(move |dx| {
+                            ((ty * factor + dy) * size_px + tx * factor + dx) * 3 + c
+                        })
+                    })
                     .map(|i| u32::from(rgb[i]))
                     .sum();
                 out.push(((sum as f32 / (factor * factor) as f32).round()) as u8);
@@ -285,7 +352,13 @@ pub struct KeypointTrainReport {
 }
 
 /// Trains a head and its decoder on `data` (minibatch Adam, frames drawn with replacement).
-pub fn train(data: &KeypointData, config: &KeypointConfig, seed: u64, device: &Device, should_stop: &dyn Fn() -> bool) -> Result<(KeypointNet, KeypointTrainReport), KeypointError> {
+pub fn train(
+    data: &KeypointData,
+    config: &KeypointConfig,
+    seed: u64,
+    device: &Device,
+    should_stop: &dyn Fn() -> bool,
+) -> Result<(KeypointNet, KeypointTrainReport), KeypointError> {
     if data.is_empty() {
         return Err(KeypointError::NoFrames);
     }
@@ -298,7 +371,13 @@ pub fn train(data: &KeypointData, config: &KeypointConfig, seed: u64, device: &D
     }
     mean.iter_mut().for_each(|m| *m /= n as f64);
     let mean_image_loss = (0..n)
-        .map(|i| data.target(i).iter().zip(&mean).map(|(&v, m)| (f64::from(v) / 255.0 - m).powi(2)).sum::<f64>())
+        .map(|i| {
+            data.target(i)
+                .iter()
+                .zip(&mean)
+                .map(|(&v, m)| (f64::from(v) / 255.0 - m).powi(2))
+                .sum::<f64>()
+        })
         .sum::<f64>()
         / (n * target_len) as f64;
     let ad = device.clone().without_autodiff().autodiff();
@@ -313,8 +392,14 @@ pub fn train(data: &KeypointData, config: &KeypointConfig, seed: u64, device: &D
         }
         let picks: Vec<usize> = (0..batch).map(|_| rng.random_range(0..n)).collect();
         let maps: Vec<f32> = picks.iter().flat_map(|&i| data.map(i)).collect();
-        let targets: Vec<f32> = picks.iter().flat_map(|&i| data.target(i).iter().zip(&mean).map(|(&v, m)| (f64::from(v) / 255.0 - m) as f32)).collect();
-        let maps = Tensor::<3>::from_data(TensorData::new(maps, [batch, positions, data.channels]), &ad);
+        let targets: Vec<f32> = picks
+            .iter()
+            .flat_map(|&i| {
+                data.target(i).iter().zip(&mean).map(|(&v, m)| (f64::from(v) / 255.0 - m) as f32)
+            })
+            .collect();
+        let maps =
+            Tensor::<3>::from_data(TensorData::new(maps, [batch, positions, data.channels]), &ad);
         let targets = Tensor::<2>::from_data(TensorData::new(targets, [batch, target_len]), &ad);
         let reconstruction = net.reconstruct(net.keypoints(maps, data.map_size));
         let loss = (reconstruction - targets).powf_scalar(2.0).mean();
@@ -333,7 +418,14 @@ pub fn train(data: &KeypointData, config: &KeypointConfig, seed: u64, device: &D
         let grads = GradientsParams::from_module(&mut grads, &net);
         net = optimizer.step(config.learning_rate, net, grads);
     }
-    let report = KeypointTrainReport { frames: n, steps: config.train_steps, initial_loss, final_loss, mean_image_loss: mean_image_loss as f32, loss_curve };
+    let report = KeypointTrainReport {
+        frames: n,
+        steps: config.train_steps,
+        initial_loss,
+        final_loss,
+        mean_image_loss: mean_image_loss as f32,
+        loss_curve,
+    };
     Ok((net.valid(), report))
 }
 
@@ -401,12 +493,21 @@ mod tests {
         let net = KeypointNet::new(4, 8, &config, &mut StdRng::seed_from_u64(1), &device);
         let (map_size, channels, batch) = (3, 4, 2);
         let mut rng = StdRng::seed_from_u64(2);
-        let maps: Vec<f32> = (0..batch * map_size * map_size * channels).map(|_| rng.random_range(-2.0..2.0)).collect();
-        let burn = net.keypoints(Tensor::<3>::from_data(TensorData::new(maps.clone(), [batch, map_size * map_size, channels]), &device), map_size);
+        let maps: Vec<f32> = (0..batch * map_size * map_size * channels)
+            .map(|_| rng.random_range(-2.0..2.0))
+            .collect();
+        let burn = net.keypoints(
+            Tensor::<3>::from_data(
+                TensorData::new(maps.clone(), [batch, map_size * map_size, channels]),
+                &device,
+            ),
+            map_size,
+        );
         let burn = burn.into_data().try_into_vec::<f32>().unwrap();
         let head = net.head(map_size);
         head.check().unwrap();
-        let plain: Vec<f32> = maps.chunks(map_size * map_size * channels).flat_map(|m| head.keypoints(m)).collect();
+        let plain: Vec<f32> =
+            maps.chunks(map_size * map_size * channels).flat_map(|m| head.keypoints(m)).collect();
         assert_eq!(plain.len(), batch * 6);
         for (a, b) in plain.iter().zip(&burn) {
             assert!((a - b).abs() < 1e-5, "{plain:?} vs {burn:?}");
@@ -427,26 +528,42 @@ mod tests {
             let mut frame = vec![20u8; 3 * frame_px * frame_px];
             for y in cy..cy + 4 {
                 for x in cx..cx + 4 {
-                    frame[(y * frame_px + x) * 3..(y * frame_px + x) * 3 + 3].copy_from_slice(&[250, 200, 30]);
+                    frame[(y * frame_px + x) * 3..(y * frame_px + x) * 3 + 3]
+                        .copy_from_slice(&[250, 200, 30]);
                 }
             }
             let small = box_downsample(&frame, frame_px, map_size);
             let map: Vec<f32> = small.iter().map(|&v| f32::from(v) / 255.0).collect();
             data.push(&map, &frame, frame_px);
             // The square's centre in [-1, 1].
-            centres.push(((cx as f32 + 2.0) / frame_px as f32 * 2.0 - 1.0, (cy as f32 + 2.0) / frame_px as f32 * 2.0 - 1.0));
+            centres.push((
+                (cx as f32 + 2.0) / frame_px as f32 * 2.0 - 1.0,
+                (cy as f32 + 2.0) / frame_px as f32 * 2.0 - 1.0,
+            ));
         }
-        let config = KeypointConfig { keypoints: 4, hidden_dim: 16, target_size_px: target_px, train_steps: 600, batch_size: 32, learning_rate: 3e-3 };
+        let config = KeypointConfig {
+            keypoints: 4,
+            hidden_dim: 16,
+            target_size_px: target_px,
+            train_steps: 600,
+            batch_size: 32,
+            learning_rate: 3e-3,
+        };
         let (net, report) = train(&data, &config, 3, &Device::flex(), &|| false).unwrap();
         // A linear decoder cannot redraw a square anywhere (only shift a blur): the error drops
         // well below the mean image's, not to zero.
         assert!(report.final_loss < 0.85 * report.mean_image_loss, "{report:?}");
         let head = net.head(map_size);
-        let keypoints: Vec<Vec<f32>> = (0..data.len()).map(|i| head.keypoints(&data.map(i).collect::<Vec<_>>())).collect();
+        let keypoints: Vec<Vec<f32>> =
+            (0..data.len()).map(|i| head.keypoints(&data.map(i).collect::<Vec<_>>())).collect();
         let correlation = |a: &[f32], b: &[f32]| {
-            let (ma, mb) = (a.iter().sum::<f32>() / a.len() as f32, b.iter().sum::<f32>() / b.len() as f32);
+            let (ma, mb) =
+                (a.iter().sum::<f32>() / a.len() as f32, b.iter().sum::<f32>() / b.len() as f32);
             let cov: f32 = a.iter().zip(b).map(|(x, y)| (x - ma) * (y - mb)).sum();
-            let (va, vb): (f32, f32) = (a.iter().map(|x| (x - ma).powi(2)).sum(), b.iter().map(|y| (y - mb).powi(2)).sum());
+            let (va, vb): (f32, f32) = (
+                a.iter().map(|x| (x - ma).powi(2)).sum(),
+                b.iter().map(|y| (y - mb).powi(2)).sum(),
+            );
             cov / (va * vb).sqrt().max(1e-12)
         };
         let xs: Vec<f32> = centres.iter().map(|c| c.0).collect();
@@ -460,6 +577,9 @@ mod tests {
             .fold(f32::NEG_INFINITY, f32::max);
         assert!(best > 0.9, "no keypoint follows the square: best correlation {best}, {report:?}");
         // Interrupted, it says where and keeps nothing.
-        assert!(matches!(train(&data, &config, 3, &Device::flex(), &|| true), Err(KeypointError::Interrupted { step: 0 })));
+        assert!(matches!(
+            train(&data, &config, 3, &Device::flex(), &|| true),
+            Err(KeypointError::Interrupted { step: 0 })
+        ));
     }
 }

@@ -27,7 +27,6 @@ use serde::{Deserialize, Serialize};
 use crate::camera::CameraName;
 use crate::recording::images::FrameRecording;
 
-
 /// The seed of the pixel progress model's frozen ResNet-18 when no weights are given
 /// (torchvision's initialisation, seeded): the same network every time it is built.
 pub const PIXEL_ENCODER_SEED: u64 = 18;
@@ -137,46 +136,93 @@ impl VisionConfig {
         if self.cameras.is_empty() {
             return Err(("vision.cameras", "must name at least one camera (wrist, side)".into()));
         }
-        if let Some(camera) = self.cameras.iter().enumerate().find_map(|(i, c)| self.cameras[..i].contains(c).then_some(c)) {
+        if let Some(camera) = self
+            .cameras
+            .iter()
+            .enumerate()
+            .find_map(|(i, c)| self.cameras[..i].contains(c).then_some(c))
+        {
             return Err(("vision.cameras", format!("names `{}` twice", camera.as_str())));
         }
         if !(16..=1024).contains(&self.image_size_px) {
-            return Err(("vision.image_size_px", format!("must be in [16, 1024] pixels, got {}", self.image_size_px)));
+            return Err((
+                "vision.image_size_px",
+                format!("must be in [16, 1024] pixels, got {}", self.image_size_px),
+            ));
         }
         if !(1..=512).contains(&self.policy_components) {
-            return Err(("vision.policy_components", format!("must be in [1, 512] (the encoder's channels), got {}", self.policy_components)));
+            return Err((
+                "vision.policy_components",
+                format!(
+                    "must be in [1, 512] (the encoder's channels), got {}",
+                    self.policy_components
+                ),
+            ));
         }
         let k = &self.keypoints;
         if !(1..=256).contains(&k.keypoints) {
-            return Err(("vision.keypoints.keypoints", format!("must be in [1, 256], got {}", k.keypoints)));
+            return Err((
+                "vision.keypoints.keypoints",
+                format!("must be in [1, 256], got {}", k.keypoints),
+            ));
         }
         if !(1..=4096).contains(&k.hidden_dim) {
-            return Err(("vision.keypoints.hidden_dim", format!("must be in [1, 4096], got {}", k.hidden_dim)));
+            return Err((
+                "vision.keypoints.hidden_dim",
+                format!("must be in [1, 4096], got {}", k.hidden_dim),
+            ));
         }
-        if k.target_size_px == 0 || !(self.image_size_px as usize).is_multiple_of(k.target_size_px) {
-            return Err(("vision.keypoints.target_size_px", format!("must divide vision.image_size_px ({}), got {}", self.image_size_px, k.target_size_px)));
+        if k.target_size_px == 0 || !(self.image_size_px as usize).is_multiple_of(k.target_size_px)
+        {
+            return Err((
+                "vision.keypoints.target_size_px",
+                format!(
+                    "must divide vision.image_size_px ({}), got {}",
+                    self.image_size_px, k.target_size_px
+                ),
+            ));
         }
         if k.train_steps == 0 || k.batch_size == 0 {
-            return Err(("vision.keypoints.train_steps", format!("train_steps and batch_size must be at least 1, got {} and {}", k.train_steps, k.batch_size)));
+            return Err((
+                "vision.keypoints.train_steps",
+                format!(
+                    "train_steps and batch_size must be at least 1, got {} and {}",
+                    k.train_steps, k.batch_size
+                ),
+            ));
         }
         if !(k.learning_rate > 0.0 && k.learning_rate <= 1.0) {
-            return Err(("vision.keypoints.learning_rate", format!("must be in (0, 1], got {}", k.learning_rate)));
+            return Err((
+                "vision.keypoints.learning_rate",
+                format!("must be in (0, 1], got {}", k.learning_rate),
+            ));
         }
         let p = &self.pretrain;
         if p.tasks.is_empty() {
             return Err(("vision.pretrain.tasks", "must name at least one task".into()));
         }
         if p.demos_per_task + p.rollouts_per_task == 0 {
-            return Err(("vision.pretrain.demos_per_task", "demos_per_task and rollouts_per_task cannot both be 0".into()));
+            return Err((
+                "vision.pretrain.demos_per_task",
+                "demos_per_task and rollouts_per_task cannot both be 0".into(),
+            ));
         }
-        if self.policy_encoder_layout != resnet::ResNetLayout::Torchvision && self.policy_encoder_weights.is_none() {
+        if self.policy_encoder_layout != resnet::ResNetLayout::Torchvision
+            && self.policy_encoder_weights.is_none()
+        {
             return Err((
                 "vision.policy_encoder_layout",
-                format!("`{}` describes a weights file: set vision.policy_encoder_weights too (the seeded encoder is torchvision's)", self.policy_encoder_layout.as_str()),
+                format!(
+                    "`{}` describes a weights file: set vision.policy_encoder_weights too (the seeded encoder is torchvision's)",
+                    self.policy_encoder_layout.as_str()
+                ),
             ));
         }
         if !(1..=100).contains(&self.jpeg_quality) {
-            return Err(("vision.jpeg_quality", format!("must be in [1, 100], got {}", self.jpeg_quality)));
+            return Err((
+                "vision.jpeg_quality",
+                format!("must be in [1, 100], got {}", self.jpeg_quality),
+            ));
         }
         Ok(())
     }
@@ -184,7 +230,10 @@ impl VisionConfig {
     /// The policy encoder's backbone.
     pub fn policy_backbone(&self) -> observation::BackboneSource {
         match &self.policy_encoder_weights {
-            Some(path) => observation::BackboneSource::Weights { path: path.clone(), layout: self.policy_encoder_layout },
+            Some(path) => observation::BackboneSource::Weights {
+                path: path.clone(),
+                layout: self.policy_encoder_layout,
+            },
             None => observation::BackboneSource::Seeded { seed: observation::POLICY_ENCODER_SEED },
         }
     }
@@ -192,7 +241,10 @@ impl VisionConfig {
     /// The pixel progress model's backbone.
     pub fn progress_backbone(&self) -> observation::BackboneSource {
         match &self.progress_encoder_weights {
-            Some(path) => observation::BackboneSource::Weights { path: path.clone(), layout: resnet::ResNetLayout::Torchvision },
+            Some(path) => observation::BackboneSource::Weights {
+                path: path.clone(),
+                layout: resnet::ResNetLayout::Torchvision,
+            },
             None => observation::BackboneSource::Seeded { seed: PIXEL_ENCODER_SEED },
         }
     }
@@ -209,7 +261,10 @@ impl VisionConfig {
     }
 
     pub fn frame_recording(&self) -> FrameRecording {
-        FrameRecording { every_steps: self.record_frames_every_steps, jpeg_quality: self.jpeg_quality }
+        FrameRecording {
+            every_steps: self.record_frames_every_steps,
+            jpeg_quality: self.jpeg_quality,
+        }
     }
 }
 
@@ -222,16 +277,64 @@ mod tests {
         assert!(VisionConfig::default().validate().is_ok());
         let cases = [
             (VisionConfig { cameras: vec![], ..Default::default() }, "vision.cameras"),
-            (VisionConfig { cameras: vec![CameraName::Side, CameraName::Side], ..Default::default() }, "vision.cameras"),
+            (
+                VisionConfig {
+                    cameras: vec![CameraName::Side, CameraName::Side],
+                    ..Default::default()
+                },
+                "vision.cameras",
+            ),
             (VisionConfig { image_size_px: 8, ..Default::default() }, "vision.image_size_px"),
             (VisionConfig { jpeg_quality: 0, ..Default::default() }, "vision.jpeg_quality"),
-            (VisionConfig { policy_encoder_layout: resnet::ResNetLayout::HilSerl, ..Default::default() }, "vision.policy_encoder_layout"),
-            (VisionConfig { policy_components: 0, ..Default::default() }, "vision.policy_components"),
-            (VisionConfig { policy_components: 513, ..Default::default() }, "vision.policy_components"),
-            (VisionConfig { keypoints: keypoints::KeypointConfig { keypoints: 0, ..Default::default() }, ..Default::default() }, "vision.keypoints.keypoints"),
-            (VisionConfig { keypoints: keypoints::KeypointConfig { target_size_px: 48, ..Default::default() }, ..Default::default() }, "vision.keypoints.target_size_px"),
-            (VisionConfig { keypoints: keypoints::KeypointConfig { learning_rate: 0.0, ..Default::default() }, ..Default::default() }, "vision.keypoints.learning_rate"),
-            (VisionConfig { pretrain: pretrain::PretrainConfig { tasks: vec![], ..Default::default() }, ..Default::default() }, "vision.pretrain.tasks"),
+            (
+                VisionConfig {
+                    policy_encoder_layout: resnet::ResNetLayout::HilSerl,
+                    ..Default::default()
+                },
+                "vision.policy_encoder_layout",
+            ),
+            (
+                VisionConfig { policy_components: 0, ..Default::default() },
+                "vision.policy_components",
+            ),
+            (
+                VisionConfig { policy_components: 513, ..Default::default() },
+                "vision.policy_components",
+            ),
+            (
+                VisionConfig {
+                    keypoints: keypoints::KeypointConfig { keypoints: 0, ..Default::default() },
+                    ..Default::default()
+                },
+                "vision.keypoints.keypoints",
+            ),
+            (
+                VisionConfig {
+                    keypoints: keypoints::KeypointConfig {
+                        target_size_px: 48,
+                        ..Default::default()
+                    },
+                    ..Default::default()
+                },
+                "vision.keypoints.target_size_px",
+            ),
+            (
+                VisionConfig {
+                    keypoints: keypoints::KeypointConfig {
+                        learning_rate: 0.0,
+                        ..Default::default()
+                    },
+                    ..Default::default()
+                },
+                "vision.keypoints.learning_rate",
+            ),
+            (
+                VisionConfig {
+                    pretrain: pretrain::PretrainConfig { tasks: vec![], ..Default::default() },
+                    ..Default::default()
+                },
+                "vision.pretrain.tasks",
+            ),
         ];
         for (config, field) in cases {
             assert_eq!(config.validate().unwrap_err().0, field);

@@ -37,7 +37,9 @@ pub const ENCODER_FILE: &str = "pixel_encoder.json";
 
 #[derive(Debug, thiserror::Error)]
 pub enum PixelError {
-    #[error("episode {episode} step {step} has no {camera} camera frame (pixel observations need the cameras attached when recording)")]
+    #[error(
+        "episode {episode} step {step} has no {camera} camera frame (pixel observations need the cameras attached when recording)"
+    )]
     MissingFrame { episode: u64, step: u32, camera: &'static str },
     #[error("a {camera} frame is {width} x {height}, the encoder takes {size_px} x {size_px}")]
     FrameSize { camera: &'static str, width: u32, height: u32, size_px: u32 },
@@ -78,7 +80,9 @@ impl BackboneSource {
         let device = Device::flex();
         let net = match self {
             BackboneSource::Seeded { seed } => shape.init_seeded(*seed, &device),
-            BackboneSource::Weights { path, layout } => load_resnet(shape.with_layout(*layout), path, &device)?,
+            BackboneSource::Weights { path, layout } => {
+                load_resnet(shape.with_layout(*layout), path, &device)?
+            }
         };
         Ok(CpuResNet::new(&net.to_frozen()))
     }
@@ -132,7 +136,13 @@ impl PixelEncoder {
     /// Fits each camera's projection (`components` channels) on every frame of `episodes` and
     /// rewrites their states as [`PixelEncoder::restate`] does, running each frame through the
     /// backbone once for both.
-    pub fn fit_and_restate(backbone: BackboneSource, cameras: &[CameraName], image_size_px: u32, components: usize, episodes: &mut [Episode]) -> Result<Self, PixelError> {
+    pub fn fit_and_restate(
+        backbone: BackboneSource,
+        cameras: &[CameraName],
+        image_size_px: u32,
+        components: usize,
+        episodes: &mut [Episode],
+    ) -> Result<Self, PixelError> {
         let frames = episode_frames(cameras, episodes)?;
         let net = backbone.build(ResNetConfig::RESNET10)?;
         let maps = backbone_maps(&net, cameras, image_size_px, &frames, Layout::ChannelsFirst)?;
@@ -143,7 +153,13 @@ impl PixelEncoder {
     }
 
     /// Fits each camera's projection on its frame in each of `frames`.
-    pub fn fit_frames(backbone: BackboneSource, cameras: &[CameraName], image_size_px: u32, components: usize, frames: &[&Frames]) -> Result<Self, PixelError> {
+    pub fn fit_frames(
+        backbone: BackboneSource,
+        cameras: &[CameraName],
+        image_size_px: u32,
+        components: usize,
+        frames: &[&Frames],
+    ) -> Result<Self, PixelError> {
         let net = backbone.build(ResNetConfig::RESNET10)?;
         let maps = backbone_maps(&net, cameras, image_size_px, frames, Layout::ChannelsFirst)?;
         Self::fit_maps(backbone, net, cameras, image_size_px, components, &maps)
@@ -156,9 +172,14 @@ impl PixelEncoder {
             backbone: key.backbone.clone(),
             cameras: key.cameras.clone(),
             image_size_px: key.image_size_px,
-            features: ImageFeatures::Keypoints { map_blocks: key.map_blocks, heads: pretrained.heads.clone(), pretrained: key.digest() },
+            features: ImageFeatures::Keypoints {
+                map_blocks: key.map_blocks,
+                heads: pretrained.heads.clone(),
+                pretrained: key.digest(),
+            },
         };
-        Self::from_spec(spec).map_err(|detail| PixelError::File { path: pretrained.dir.clone(), detail })
+        Self::from_spec(spec)
+            .map_err(|detail| PixelError::File { path: pretrained.dir.clone(), detail })
     }
 
     /// The encoder a spec describes, its backbone built; an inconsistent spec is refused, saying
@@ -168,21 +189,36 @@ impl PixelEncoder {
         let backbone = match &spec.features {
             ImageFeatures::Components { feature_map_size, projections } => {
                 let consistent = projections.len() == spec.cameras.len()
-                    && projections.iter().all(|p| p.channels == full.output_channels() && p.mean.len() == p.channels && p.basis.len() == p.channels * p.components)
-                    && *feature_map_size == ResNetConfig::RESNET10.output_size(spec.image_size_px as usize);
+                    && projections.iter().all(|p| {
+                        p.channels == full.output_channels()
+                            && p.mean.len() == p.channels
+                            && p.basis.len() == p.channels * p.components
+                    })
+                    && *feature_map_size
+                        == ResNetConfig::RESNET10.output_size(spec.image_size_px as usize);
                 if !consistent {
-                    return Err("its projections do not fit its cameras, backbone or image size".into());
+                    return Err(
+                        "its projections do not fit its cameras, backbone or image size".into()
+                    );
                 }
                 full
             }
             ImageFeatures::Keypoints { map_blocks, heads, .. } => {
                 if !(1..=full.block_count()).contains(map_blocks) {
-                    return Err(format!("its keypoints read block {map_blocks} of a {}-block backbone", full.block_count()));
+                    return Err(format!(
+                        "its keypoints read block {map_blocks} of a {}-block backbone",
+                        full.block_count()
+                    ));
                 }
                 let cut = full.truncated(*map_blocks);
-                let map_size = ResNetConfig::RESNET10.stage_output_size(spec.image_size_px as usize, *map_blocks);
+                let map_size = ResNetConfig::RESNET10
+                    .stage_output_size(spec.image_size_px as usize, *map_blocks);
                 if heads.len() != spec.cameras.len() {
-                    return Err(format!("it has {} keypoint heads for {} cameras", heads.len(), spec.cameras.len()));
+                    return Err(format!(
+                        "it has {} keypoint heads for {} cameras",
+                        heads.len(),
+                        spec.cameras.len()
+                    ));
                 }
                 for (camera, head) in spec.cameras.iter().zip(heads) {
                     head.check().map_err(|e| format!("{} camera: {e}", camera.as_str()))?;
@@ -205,7 +241,14 @@ impl PixelEncoder {
     }
 
     /// The projections fitted on `maps[frame][camera]` (channels-first maps).
-    fn fit_maps(backbone: BackboneSource, net: CpuResNet, cameras: &[CameraName], image_size_px: u32, components: usize, maps: &[Vec<Vec<f32>>]) -> Result<Self, PixelError> {
+    fn fit_maps(
+        backbone: BackboneSource,
+        net: CpuResNet,
+        cameras: &[CameraName],
+        image_size_px: u32,
+        components: usize,
+        maps: &[Vec<Vec<f32>>],
+    ) -> Result<Self, PixelError> {
         let feature_map_size = ResNetConfig::RESNET10.output_size(image_size_px as usize);
         let positions = feature_map_size * feature_map_size;
         let channels = net.output_channels();
@@ -214,20 +257,34 @@ impl PixelEncoder {
             // One row of `channels` per position of every map.
             let mut rows = Vec::with_capacity(maps.len() * positions * channels);
             for map in maps.iter().map(|m| &m[index]) {
-                rows.extend((0..positions).flat_map(|p| (0..channels).map(move |c| (c, p))).map(|(c, p)| map[c * positions + p]));
+                rows.extend(
+                    (0..positions)
+                        .flat_map(|p| (0..channels).map(move |c| (c, p)))
+                        .map(|(c, p)| map[c * positions + p]),
+                );
             }
-            let projection = ChannelProjection::fit(&rows, channels, components).map_err(|source| PixelError::Projection { camera: camera.as_str(), source })?;
+            let projection = ChannelProjection::fit(&rows, channels, components)
+                .map_err(|source| PixelError::Projection { camera: camera.as_str(), source })?;
             projections.push(projection);
         }
-        let spec = PixelEncoderSpec { backbone, cameras: cameras.to_vec(), image_size_px, features: ImageFeatures::Components { feature_map_size, projections } };
+        let spec = PixelEncoderSpec {
+            backbone,
+            cameras: cameras.to_vec(),
+            image_size_px,
+            features: ImageFeatures::Components { feature_map_size, projections },
+        };
         Ok(Self { spec, backbone: net })
     }
 
     /// Features per state: cameras x components x positions, or cameras x 2 x keypoints.
     pub fn feature_dim(&self) -> usize {
         match &self.spec.features {
-            ImageFeatures::Components { feature_map_size, projections } => projections.iter().map(|p| p.components * feature_map_size * feature_map_size).sum(),
-            ImageFeatures::Keypoints { heads, .. } => heads.iter().map(KeypointHead::feature_dim).sum(),
+            ImageFeatures::Components { feature_map_size, projections } => {
+                projections.iter().map(|p| p.components * feature_map_size * feature_map_size).sum()
+            }
+            ImageFeatures::Keypoints { heads, .. } => {
+                heads.iter().map(KeypointHead::feature_dim).sum()
+            }
         }
     }
 
@@ -251,7 +308,12 @@ impl PixelEncoder {
                 for (camera, projection) in self.spec.cameras.iter().zip(projections) {
                     for k in 0..projection.components {
                         for p in 0..n * n {
-                            names.push(format!("{}_pc{k:02}_r{}c{}", camera.as_str(), p / n, p % n));
+                            names.push(format!(
+                                "{}_pc{k:02}_r{}c{}",
+                                camera.as_str(),
+                                p / n,
+                                p % n
+                            ));
                         }
                     }
                 }
@@ -259,7 +321,9 @@ impl PixelEncoder {
             ImageFeatures::Keypoints { heads, .. } => {
                 for (camera, head) in self.spec.cameras.iter().zip(heads) {
                     for k in 0..head.keypoints {
-                        names.extend(["x", "y"].map(|axis| format!("{}_kp{k:02}_{axis}", camera.as_str())));
+                        names.extend(
+                            ["x", "y"].map(|axis| format!("{}_kp{k:02}_{axis}", camera.as_str())),
+                        );
                     }
                 }
             }
@@ -271,8 +335,20 @@ impl PixelEncoder {
     pub fn describe(&self) -> String {
         match &self.spec.features {
             ImageFeatures::Components { projections, .. } => {
-                let kept: Vec<String> = self.spec.cameras.iter().zip(projections).map(|(c, p)| format!("{} {:.1}%", c.as_str(), 100.0 * p.explained_variance_ratio)).collect();
-                format!("{} principal-component features per state, map variance kept {}", self.feature_dim(), kept.join(", "))
+                let kept: Vec<String> = self
+                    .spec
+                    .cameras
+                    .iter()
+                    .zip(projections)
+                    .map(|(c, p)| {
+                        format!("{} {:.1}%", c.as_str(), 100.0 * p.explained_variance_ratio)
+                    })
+                    .collect();
+                format!(
+                    "{} principal-component features per state, map variance kept {}",
+                    self.feature_dim(),
+                    kept.join(", ")
+                )
             }
             ImageFeatures::Keypoints { heads, map_blocks, pretrained } => format!(
                 "{} keypoints per camera ({} features per state) over the backbone's block-{map_blocks} map, pretrained {pretrained}",
@@ -293,7 +369,13 @@ impl PixelEncoder {
             ImageFeatures::Components { .. } => Layout::ChannelsFirst,
             ImageFeatures::Keypoints { .. } => Layout::ChannelsLast,
         };
-        let maps = backbone_maps(&self.backbone, &self.spec.cameras, self.spec.image_size_px, frames, layout)?;
+        let maps = backbone_maps(
+            &self.backbone,
+            &self.spec.cameras,
+            self.spec.image_size_px,
+            frames,
+            layout,
+        )?;
         Ok(maps.iter().map(|m| self.features_of_maps(m)).collect())
     }
 
@@ -302,9 +384,15 @@ impl PixelEncoder {
         match &self.spec.features {
             ImageFeatures::Components { feature_map_size, projections } => {
                 let positions = feature_map_size * feature_map_size;
-                projections.iter().zip(maps).flat_map(|(projection, map)| projection.apply_chw(map, positions)).collect()
+                projections
+                    .iter()
+                    .zip(maps)
+                    .flat_map(|(projection, map)| projection.apply_chw(map, positions))
+                    .collect()
             }
-            ImageFeatures::Keypoints { heads, .. } => heads.iter().zip(maps).flat_map(|(head, map)| head.keypoints(map)).collect(),
+            ImageFeatures::Keypoints { heads, .. } => {
+                heads.iter().zip(maps).flat_map(|(head, map)| head.keypoints(map)).collect()
+            }
         }
     }
 
@@ -312,7 +400,10 @@ impl PixelEncoder {
     /// then the features of `frames` and `next_frames` in place of the task features. A step's
     /// `next_frames` are usually the next step's `frames` (the same shared frames), encoded once.
     pub fn restate(&self, steps: &mut [StepRecord]) -> Result<(), PixelError> {
-        let states: Vec<Vec<f32>> = steps.iter().map(|step| self.encode(&step.frames).map_err(|e| named(e, step))).collect::<Result<_, _>>()?;
+        let states: Vec<Vec<f32>> = steps
+            .iter()
+            .map(|step| self.encode(&step.frames).map_err(|e| named(e, step)))
+            .collect::<Result<_, _>>()?;
         self.restate_with(steps, states)
     }
 
@@ -324,7 +415,11 @@ impl PixelEncoder {
     }
 
     /// Restates each episode given the features of each of its steps' own frames, in order.
-    fn restate_episodes_with(&self, episodes: &mut [Episode], states: Vec<Vec<f32>>) -> Result<(), PixelError> {
+    fn restate_episodes_with(
+        &self,
+        episodes: &mut [Episode],
+        states: Vec<Vec<f32>>,
+    ) -> Result<(), PixelError> {
         let mut states = states.into_iter();
         for episode in episodes.iter_mut() {
             let own: Vec<Vec<f32>> = states.by_ref().take(episode.steps.len()).collect();
@@ -334,11 +429,17 @@ impl PixelEncoder {
     }
 
     /// [`PixelEncoder::restate`] given the features of each step's own frames.
-    fn restate_with(&self, steps: &mut [StepRecord], states: Vec<Vec<f32>>) -> Result<(), PixelError> {
+    fn restate_with(
+        &self,
+        steps: &mut [StepRecord],
+        states: Vec<Vec<f32>>,
+    ) -> Result<(), PixelError> {
         let mut nexts = Vec::with_capacity(steps.len());
         for (t, step) in steps.iter().enumerate() {
             match steps.get(t + 1) {
-                Some(after) if Arc::ptr_eq(&step.next_frames, &after.frames) => nexts.push(states[t + 1].clone()),
+                Some(after) if Arc::ptr_eq(&step.next_frames, &after.frames) => {
+                    nexts.push(states[t + 1].clone())
+                }
                 _ => nexts.push(self.encode(&step.next_frames).map_err(|e| named(e, step))?),
             }
         }
@@ -356,7 +457,10 @@ impl PixelEncoder {
         let text = serde_json::to_string(&self.spec).expect("an encoder spec serialises");
         // Whole or not at all: written beside, then renamed over.
         let partial = path.with_extension("json.partial");
-        let write_error = |e: std::io::Error| PixelError::File { path: path.to_path_buf(), detail: format!("cannot write: {e}") };
+        let write_error = |e: std::io::Error| PixelError::File {
+            path: path.to_path_buf(),
+            detail: format!("cannot write: {e}"),
+        };
         std::fs::write(&partial, text).map_err(write_error)?;
         std::fs::rename(&partial, path).map_err(write_error)
     }
@@ -364,16 +468,26 @@ impl PixelEncoder {
     pub fn load(path: &Path) -> Result<Self, PixelError> {
         let file_error = |detail: String| PixelError::File { path: path.to_path_buf(), detail };
         let text = std::fs::read(path).map_err(|e| file_error(format!("cannot read: {e}")))?;
-        let spec: PixelEncoderSpec = serde_json::from_slice(&text).map_err(|e| file_error(format!("not a pixel encoder file: {e}")))?;
+        let spec: PixelEncoderSpec = serde_json::from_slice(&text)
+            .map_err(|e| file_error(format!("not a pixel encoder file: {e}")))?;
         Self::from_spec(spec).map_err(file_error)
     }
 }
 
 /// Every step's frames of `episodes`, each checked to have every camera's frame.
-fn episode_frames<'a>(cameras: &[CameraName], episodes: &'a [Episode]) -> Result<Vec<&'a Frames>, PixelError> {
+fn episode_frames<'a>(
+    cameras: &[CameraName],
+    episodes: &'a [Episode],
+) -> Result<Vec<&'a Frames>, PixelError> {
     for step in episodes.iter().flat_map(|e| &e.steps) {
-        if let Some(camera) = cameras.iter().find(|c| !step.frames.iter().any(|(name, _)| name == *c)) {
-            return Err(PixelError::MissingFrame { episode: step.episode, step: step.step, camera: camera.as_str() });
+        if let Some(camera) =
+            cameras.iter().find(|c| !step.frames.iter().any(|(name, _)| name == *c))
+        {
+            return Err(PixelError::MissingFrame {
+                episode: step.episode,
+                step: step.step,
+                camera: camera.as_str(),
+            });
         }
     }
     Ok(episodes.iter().flat_map(|e| &e.steps).map(|s| &s.frames).collect())
@@ -382,7 +496,9 @@ fn episode_frames<'a>(cameras: &[CameraName], episodes: &'a [Episode]) -> Result
 /// A missing frame named by the step it is missing from.
 fn named(error: PixelError, step: &StepRecord) -> PixelError {
     match error {
-        PixelError::NoFrame(camera) => PixelError::MissingFrame { episode: step.episode, step: step.step, camera },
+        PixelError::NoFrame(camera) => {
+            PixelError::MissingFrame { episode: step.episode, step: step.step, camera }
+        }
         e => e,
     }
 }
@@ -398,10 +514,18 @@ enum Layout {
 
 /// `maps[frame][camera]`: each of `cameras`' frame in each of `frames` through the backbone,
 /// a camera's frames batched.
-fn backbone_maps(net: &CpuResNet, cameras: &[CameraName], size_px: u32, frames: &[&Frames], layout: Layout) -> Result<Vec<Vec<Vec<f32>>>, PixelError> {
-    let mut maps: Vec<Vec<Vec<f32>>> = frames.iter().map(|_| Vec::with_capacity(cameras.len())).collect();
+fn backbone_maps(
+    net: &CpuResNet,
+    cameras: &[CameraName],
+    size_px: u32,
+    frames: &[&Frames],
+    layout: Layout,
+) -> Result<Vec<Vec<Vec<f32>>>, PixelError> {
+    let mut maps: Vec<Vec<Vec<f32>>> =
+        frames.iter().map(|_| Vec::with_capacity(cameras.len())).collect();
     for &camera in cameras {
-        let images: Vec<&[u8]> = frames.iter().map(|step| frame_of(step, camera, size_px)).collect::<Result<_, _>>()?;
+        let images: Vec<&[u8]> =
+            frames.iter().map(|step| frame_of(step, camera, size_px)).collect::<Result<_, _>>()?;
         let computed = match layout {
             Layout::ChannelsFirst => net.forward_frames(&images, size_px as usize).0,
             Layout::ChannelsLast => net.forward_frames_channels_last(&images, size_px as usize).0,
@@ -414,9 +538,15 @@ fn backbone_maps(net: &CpuResNet, cameras: &[CameraName], size_px: u32, frames: 
 }
 
 fn frame_of(frames: &Frames, camera: CameraName, size_px: u32) -> Result<&[u8], PixelError> {
-    let (_, frame) = frames.iter().find(|(c, _)| *c == camera).ok_or(PixelError::NoFrame(camera.as_str()))?;
+    let (_, frame) =
+        frames.iter().find(|(c, _)| *c == camera).ok_or(PixelError::NoFrame(camera.as_str()))?;
     if frame.width != size_px || frame.height != size_px {
-        return Err(PixelError::FrameSize { camera: camera.as_str(), width: frame.width, height: frame.height, size_px });
+        return Err(PixelError::FrameSize {
+            camera: camera.as_str(),
+            width: frame.width,
+            height: frame.height,
+            size_px,
+        });
     }
     Ok(&frame.rgb)
 }
@@ -437,7 +567,10 @@ impl PixelEnv {
     }
 
     /// `env` as a policy through `encoder` sees it: wrapped when there is one (pixel mode).
-    pub fn wrap(env: Box<dyn Env>, encoder: Option<&Arc<PixelEncoder>>) -> Result<Box<dyn Env>, EnvError> {
+    pub fn wrap(
+        env: Box<dyn Env>,
+        encoder: Option<&Arc<PixelEncoder>>,
+    ) -> Result<Box<dyn Env>, EnvError> {
         match encoder {
             Some(encoder) => Ok(Box::new(PixelEnv::new(env, encoder.clone())?)),
             None => Ok(env),
@@ -445,7 +578,10 @@ impl PixelEnv {
     }
 
     fn observe(&self, mut observation: Observation) -> Result<Observation, EnvError> {
-        let features = self.encoder.encode(&observation.frames).map_err(|e| EnvError::Encoder(e.to_string()))?;
+        let features = self
+            .encoder
+            .encode(&observation.frames)
+            .map_err(|e| EnvError::Encoder(e.to_string()))?;
         observation.image_features = Some(features.into());
         Ok(observation)
     }
@@ -515,7 +651,14 @@ mod tests {
         env.attach_cameras(&CameraName::ALL, SIZE_PX).unwrap();
         let frames: Vec<Frames> = (0..3).map(|seed| env.reset(seed).unwrap().frames).collect();
         let frames: Vec<&Frames> = frames.iter().collect();
-        PixelEncoder::fit_frames(BackboneSource::Seeded { seed: POLICY_ENCODER_SEED }, &CameraName::ALL, SIZE_PX, 4, &frames).unwrap()
+        PixelEncoder::fit_frames(
+            BackboneSource::Seeded { seed: POLICY_ENCODER_SEED },
+            &CameraName::ALL,
+            SIZE_PX,
+            4,
+            &frames,
+        )
+        .unwrap()
     }
 
     /// An encoder of untrained keypoint heads (8 per camera) over the block-2 map (64 px: 8 x 8).
@@ -523,10 +666,14 @@ mod tests {
         use crate::vision::keypoints::{KeypointConfig, KeypointNet};
         use rand::SeedableRng;
         let backbone = BackboneSource::Seeded { seed: POLICY_ENCODER_SEED };
-        let channels = backbone.build(ResNetConfig::RESNET10).unwrap().truncated(2).output_channels();
+        let channels =
+            backbone.build(ResNetConfig::RESNET10).unwrap().truncated(2).output_channels();
         let config = KeypointConfig { keypoints: 8, hidden_dim: 8, ..Default::default() };
         let mut rng = rand::rngs::StdRng::seed_from_u64(4);
-        let heads = CameraName::ALL.iter().map(|_| KeypointNet::new(channels, 8, &config, &mut rng, &Device::flex()).head(8)).collect();
+        let heads = CameraName::ALL
+            .iter()
+            .map(|_| KeypointNet::new(channels, 8, &config, &mut rng, &Device::flex()).head(8))
+            .collect();
         let spec = PixelEncoderSpec {
             backbone,
             cameras: CameraName::ALL.to_vec(),
@@ -549,21 +696,38 @@ mod tests {
             assert!(!task_names.is_empty());
             let mut env = PixelEnv::new(Box::new(sim), encoder.clone()).unwrap();
             assert_eq!(env.spec().state_dim(), ROBOT_STATE_DIM + encoder.feature_dim());
-            assert!(env.spec().state_names.iter().all(|n| !task_names.contains(n)), "{:?}", env.spec().state_names);
+            assert!(
+                env.spec().state_names.iter().all(|n| !task_names.contains(n)),
+                "{:?}",
+                env.spec().state_names
+            );
             // Every state is a function of the robot's own state and the frames: the robot part,
             // then the encoder's features of this step's frames, after a reset and after a step.
             let check = |observation: &Observation| {
                 let state = observation.state_vector();
                 assert_eq!(state.len(), ROBOT_STATE_DIM + encoder.feature_dim());
-                let robot = Observation { image_features: None, task_features: Vec::new(), ..observation.clone() }.state_vector();
+                let robot = Observation {
+                    image_features: None,
+                    task_features: Vec::new(),
+                    ..observation.clone()
+                }
+                .state_vector();
                 assert_eq!(&state[..ROBOT_STATE_DIM], robot.as_slice());
-                assert_eq!(&state[ROBOT_STATE_DIM..], encoder.encode(&observation.frames).unwrap().as_slice());
+                assert_eq!(
+                    &state[ROBOT_STATE_DIM..],
+                    encoder.encode(&observation.frames).unwrap().as_slice()
+                );
             };
             let first = env.reset(11).unwrap();
             check(&first);
-            let outcome = env.step(&crate::env::Action([0.3, 0.0, -0.2, 0.0, 0.0, 0.0, -1.0])).unwrap();
+            let outcome =
+                env.step(&crate::env::Action([0.3, 0.0, -0.2, 0.0, 0.0, 0.0, -1.0])).unwrap();
             check(&outcome.observation);
-            assert_ne!(first.state_vector()[ROBOT_STATE_DIM..], outcome.observation.state_vector()[ROBOT_STATE_DIM..], "the arm moved in view");
+            assert_ne!(
+                first.state_vector()[ROBOT_STATE_DIM..],
+                outcome.observation.state_vector()[ROBOT_STATE_DIM..],
+                "the arm moved in view"
+            );
             // Its cameras may be asked for again (a video); others, or another size, may not.
             assert!(env.attach_cameras(&[CameraName::Side], SIZE_PX).is_ok());
             assert!(env.attach_cameras(&[CameraName::Side], 128).is_err());
@@ -583,7 +747,10 @@ mod tests {
             assert_eq!(&one, many, "batched encoding is the one-at-a-time encoding");
             assert!(one.iter().all(|v| (-1.0..=1.0).contains(v)), "{one:?}");
         }
-        assert_eq!(encoder.feature_names()[..2], ["wrist_kp00_x".to_string(), "wrist_kp00_y".to_string()]);
+        assert_eq!(
+            encoder.feature_names()[..2],
+            ["wrist_kp00_x".to_string(), "wrist_kp00_y".to_string()]
+        );
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join(ENCODER_FILE);
         encoder.save(&path).unwrap();
@@ -591,11 +758,16 @@ mod tests {
         assert_eq!(loaded.encode(&frames[0]).unwrap(), batched[0]);
         // A head that reads another map than the backbone gives is refused, naming the camera.
         let mut spec = encoder.spec.clone();
-        let ImageFeatures::Keypoints { map_blocks, .. } = &mut spec.features else { unreachable!() };
+        let ImageFeatures::Keypoints { map_blocks, .. } = &mut spec.features else {
+            unreachable!()
+        };
         *map_blocks = 3;
         std::fs::write(&path, serde_json::to_string(&spec).unwrap()).unwrap();
         let err = PixelEncoder::load(&path).unwrap_err().to_string();
-        assert!(err.contains(ENCODER_FILE) && err.contains("wrist camera's keypoint head"), "{err}");
+        assert!(
+            err.contains(ENCODER_FILE) && err.contains("wrist camera's keypoint head"),
+            "{err}"
+        );
     }
 
     #[test]
@@ -604,8 +776,15 @@ mod tests {
         let encoder = fitted(&config);
         let (mut env, expert) = SimEnv::with_expert(&config).unwrap();
         env.attach_cameras(&CameraName::ALL, SIZE_PX).unwrap();
-        let mut operator = crate::world::make_operator(&config, expert, crate::teleop::scripted::Mode::Demonstrate).unwrap();
-        let mut episode = crate::rollout::run_episode(&mut env, None, Some(operator.as_mut()), 0, 3, &|| false).unwrap();
+        let mut operator = crate::world::make_operator(
+            &config,
+            expert,
+            crate::teleop::scripted::Mode::Demonstrate,
+        )
+        .unwrap();
+        let mut episode =
+            crate::rollout::run_episode(&mut env, None, Some(operator.as_mut()), 0, 3, &|| false)
+                .unwrap();
         assert!(episode.steps.len() > 2);
         let recorded = episode.steps.clone();
         encoder.restate(&mut episode.steps).unwrap();
@@ -613,13 +792,21 @@ mod tests {
             assert_eq!(after.state[..ROBOT_STATE_DIM], before.state[..ROBOT_STATE_DIM]);
             assert_eq!(after.state[ROBOT_STATE_DIM..], encoder.encode(&before.frames).unwrap()[..]);
             assert_eq!(after.next_state[..ROBOT_STATE_DIM], before.next_state[..ROBOT_STATE_DIM]);
-            assert_eq!(after.next_state[ROBOT_STATE_DIM..], encoder.encode(&before.next_frames).unwrap()[..]);
+            assert_eq!(
+                after.next_state[ROBOT_STATE_DIM..],
+                encoder.encode(&before.next_frames).unwrap()[..]
+            );
         }
         // Fitting and restating in one pass (each frame through the backbone once) gives the
         // states its own encoder's `restate` gives.
-        let mut fitted_here = vec![crate::recording::Episode { summary: episode.summary.clone(), steps: recorded.clone() }];
+        let mut fitted_here = vec![crate::recording::Episode {
+            summary: episode.summary.clone(),
+            steps: recorded.clone(),
+        }];
         let backbone = BackboneSource::Seeded { seed: POLICY_ENCODER_SEED };
-        let own = PixelEncoder::fit_and_restate(backbone, &CameraName::ALL, SIZE_PX, 4, &mut fitted_here).unwrap();
+        let own =
+            PixelEncoder::fit_and_restate(backbone, &CameraName::ALL, SIZE_PX, 4, &mut fitted_here)
+                .unwrap();
         let mut by_restate = recorded.clone();
         own.restate(&mut by_restate).unwrap();
         assert_eq!(fitted_here[0].steps, by_restate);
@@ -644,13 +831,20 @@ mod tests {
         assert_eq!(encoder.encode(&frames).unwrap(), loaded.encode(&frames).unwrap());
         // A projection that does not fit the backbone is refused, naming the file.
         let mut spec = encoder.spec.clone();
-        let ImageFeatures::Components { projections, .. } = &mut spec.features else { panic!("fitted components") };
+        let ImageFeatures::Components { projections, .. } = &mut spec.features else {
+            panic!("fitted components")
+        };
         projections[0].channels = 7;
         std::fs::write(&path, serde_json::to_string(&spec).unwrap()).unwrap();
         let err = PixelEncoder::load(&path).unwrap_err().to_string();
         assert!(err.contains(ENCODER_FILE) && err.contains("projections"), "{err}");
         // Frames without a camera the encoder reads are an error naming it.
-        let wrist_only: Frames = frames.iter().filter(|(c, _)| *c == CameraName::Wrist).cloned().collect::<Vec<_>>().into();
+        let wrist_only: Frames = frames
+            .iter()
+            .filter(|(c, _)| *c == CameraName::Wrist)
+            .cloned()
+            .collect::<Vec<_>>()
+            .into();
         assert!(encoder.encode(&wrist_only).unwrap_err().to_string().contains("side"));
     }
 }

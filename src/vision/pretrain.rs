@@ -28,7 +28,10 @@ use crate::camera::CameraName;
 use crate::rollout::derive_seed;
 use crate::task::TaskName;
 use crate::vision::VisionConfig;
-use crate::vision::keypoints::{self, KEYPOINT_MAP_BLOCKS, KeypointConfig, KeypointData, KeypointError, KeypointHead, KeypointNet, KeypointTrainReport};
+use crate::vision::keypoints::{
+    self, KEYPOINT_MAP_BLOCKS, KeypointConfig, KeypointData, KeypointError, KeypointHead,
+    KeypointNet, KeypointTrainReport,
+};
 use crate::vision::observation::BackboneSource;
 use crate::vision::resnet::ResNetConfig;
 
@@ -101,7 +104,9 @@ impl PretrainKey {
     /// hasher is not promised to be).
     pub fn digest(&self) -> String {
         let text = serde_json::to_string(self).expect("a key serialises");
-        let hash = text.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3));
+        let hash = text.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
+            (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3)
+        });
         format!("{hash:016x}")
     }
 }
@@ -142,7 +147,8 @@ pub fn map_size(image_size_px: u32) -> usize {
 /// random-policy rollouts (`vision.pretrain`'s counts), the episodes seeded from the seed given.
 /// It runs episodes in a world, which this layer cannot build: the caller supplies it
 /// (`training::demos::film`).
-pub type Film<'a> = dyn FnMut(TaskName, &VisionConfig, u64) -> Result<Vec<crate::env::Frames>, String> + 'a;
+pub type Film<'a> =
+    dyn FnMut(TaskName, &VisionConfig, u64) -> Result<Vec<crate::env::Frames>, String> + 'a;
 
 /// Films the tasks and trains one head per camera.
 pub fn pretrain(
@@ -156,21 +162,36 @@ pub fn pretrain(
     let key = PretrainKey::of(vision);
     let backbone = key.backbone.build(ResNetConfig::RESNET10)?.truncated(KEYPOINT_MAP_BLOCKS);
     let (size_px, map) = (vision.image_size_px as usize, map_size(vision.image_size_px));
-    let mut data: Vec<KeypointData> = vision.cameras.iter().map(|_| KeypointData::new(map, backbone.output_channels(), vision.keypoints.target_size_px)).collect();
+    let mut data: Vec<KeypointData> = vision
+        .cameras
+        .iter()
+        .map(|_| {
+            KeypointData::new(map, backbone.output_channels(), vision.keypoints.target_size_px)
+        })
+        .collect();
     let mut frames_per_task = Vec::new();
     for (index, &task) in key.pretrain.tasks.iter().enumerate() {
         let filming = Instant::now();
-        let episodes = film(task, vision, derive_seed(key.pretrain.seed, 0xE4C0 + index as u64)).map_err(|e| PretrainError::Env(format!("{task}: {e}")))?;
+        let episodes = film(task, vision, derive_seed(key.pretrain.seed, 0xE4C0 + index as u64))
+            .map_err(|e| PretrainError::Env(format!("{task}: {e}")))?;
         let mut count = 0;
         for (camera_index, &camera) in vision.cameras.iter().enumerate() {
-            let frames: Vec<&[u8]> = episodes.iter().flat_map(|frames| frames.iter().filter(|(c, _)| *c == camera).map(|(_, f)| f.rgb.as_slice())).collect();
+            let frames: Vec<&[u8]> = episodes
+                .iter()
+                .flat_map(|frames| {
+                    frames.iter().filter(|(c, _)| *c == camera).map(|(_, f)| f.rgb.as_slice())
+                })
+                .collect();
             let (maps, _) = backbone.forward_frames_channels_last(&frames, size_px);
             for (map_hwc, rgb) in maps.iter().zip(&frames) {
                 data[camera_index].push(map_hwc, rgb, size_px);
             }
             count = frames.len();
         }
-        log(&format!("filmed {task}: {count} frames per camera, encoded ({:.1} s)", filming.elapsed().as_secs_f64()));
+        log(&format!(
+            "filmed {task}: {count} frames per camera, encoded ({:.1} s)",
+            filming.elapsed().as_secs_f64()
+        ));
         frames_per_task.push((task, count));
     }
     let mut nets = Vec::new();
@@ -178,7 +199,8 @@ pub fn pretrain(
     for (index, (&camera, data)) in vision.cameras.iter().zip(&data).enumerate() {
         let seed = derive_seed(key.pretrain.seed, 0x4B90 + index as u64);
         let training = Instant::now();
-        let (net, report) = keypoints::train(data, &vision.keypoints, seed, device, should_stop).map_err(|source| PretrainError::Keypoints { camera: camera.as_str(), source })?;
+        let (net, report) = keypoints::train(data, &vision.keypoints, seed, device, should_stop)
+            .map_err(|source| PretrainError::Keypoints { camera: camera.as_str(), source })?;
         log(&format!(
             "{} camera: {} keypoints on {} frames, reconstruction error {:.5} -> {:.5} (the mean image's: {:.5}) in {:.1} s",
             camera.as_str(),
@@ -192,7 +214,8 @@ pub fn pretrain(
         nets.push(net);
         reports.push(report);
     }
-    let meta = PretrainMeta { key, frames_per_task, reports, seconds: started.elapsed().as_secs_f64() };
+    let meta =
+        PretrainMeta { key, frames_per_task, reports, seconds: started.elapsed().as_secs_f64() };
     Ok((meta, CameraNets { cameras: nets }))
 }
 
@@ -201,39 +224,63 @@ pub fn save(dir: &Path, meta: &PretrainMeta, nets: &CameraNets) -> Result<(), Pr
     let file_error = |detail: String| PretrainError::File { path: dir.to_path_buf(), detail };
     let partial = dir.with_extension("partial");
     if partial.exists() {
-        std::fs::remove_dir_all(&partial).map_err(|e| file_error(format!("cannot clear {}: {e}", partial.display())))?;
+        std::fs::remove_dir_all(&partial)
+            .map_err(|e| file_error(format!("cannot clear {}: {e}", partial.display())))?;
     }
-    std::fs::create_dir_all(&partial).map_err(|e| file_error(format!("cannot create {}: {e}", partial.display())))?;
-    let mut store = SafetensorsStore::from_file(partial.join(WEIGHTS_FILE)).metadata("pact_pretrain_key", meta.key.digest());
-    nets.save_into(&mut store).map_err(|e| file_error(format!("cannot write {WEIGHTS_FILE}: {e}")))?;
+    std::fs::create_dir_all(&partial)
+        .map_err(|e| file_error(format!("cannot create {}: {e}", partial.display())))?;
+    let mut store = SafetensorsStore::from_file(partial.join(WEIGHTS_FILE))
+        .metadata("pact_pretrain_key", meta.key.digest());
+    nets.save_into(&mut store)
+        .map_err(|e| file_error(format!("cannot write {WEIGHTS_FILE}: {e}")))?;
     let text = serde_json::to_string_pretty(meta).expect("a pretrain record serialises");
-    std::fs::write(partial.join(META_FILE), text).map_err(|e| file_error(format!("cannot write {META_FILE}: {e}")))?;
+    std::fs::write(partial.join(META_FILE), text)
+        .map_err(|e| file_error(format!("cannot write {META_FILE}: {e}")))?;
     if dir.exists() {
         std::fs::remove_dir_all(dir).map_err(|e| file_error(format!("cannot replace it: {e}")))?;
     }
-    std::fs::rename(&partial, dir).map_err(|e| file_error(format!("cannot move {} into place: {e}", partial.display())))
+    std::fs::rename(&partial, dir)
+        .map_err(|e| file_error(format!("cannot move {} into place: {e}", partial.display())))
 }
 
 /// Reads the entry `dir`: its record and its heads.
 pub fn load(dir: &Path) -> Result<Pretrained, PretrainError> {
     let file_error = |detail: String| PretrainError::File { path: dir.to_path_buf(), detail };
-    let text = std::fs::read(dir.join(META_FILE)).map_err(|e| file_error(format!("cannot read {META_FILE}: {e}")))?;
-    let meta: PretrainMeta = serde_json::from_slice(&text).map_err(|e| file_error(format!("{META_FILE} is not a pretrain record: {e}")))?;
+    let text = std::fs::read(dir.join(META_FILE))
+        .map_err(|e| file_error(format!("cannot read {META_FILE}: {e}")))?;
+    let meta: PretrainMeta = serde_json::from_slice(&text)
+        .map_err(|e| file_error(format!("{META_FILE} is not a pretrain record: {e}")))?;
     let key = &meta.key;
     let device = Device::flex();
     // ResNet-10 has one block per stage: the heads read stage `map_blocks`'s channels (known
     // from the shape alone, so the backbone is not built here; the encoder builds it once).
     if !(1..=4).contains(&key.map_blocks) {
-        return Err(file_error(format!("{META_FILE}: its heads read block {} of a 4-block backbone", key.map_blocks)));
+        return Err(file_error(format!(
+            "{META_FILE}: its heads read block {} of a 4-block backbone",
+            key.map_blocks
+        )));
     }
     let channels = ResNetConfig::RESNET10.stage_channels(key.map_blocks);
     let mut rng = StdRng::seed_from_u64(0);
     let mut nets = CameraNets {
-        cameras: key.cameras.iter().map(|_| KeypointNet::new(channels, key.keypoints.target_size_px, &key.keypoints, &mut rng, &device)).collect(),
+        cameras: key
+            .cameras
+            .iter()
+            .map(|_| {
+                KeypointNet::new(
+                    channels,
+                    key.keypoints.target_size_px,
+                    &key.keypoints,
+                    &mut rng,
+                    &device,
+                )
+            })
+            .collect(),
     };
     let path = dir.join(WEIGHTS_FILE);
     let mut store = SafetensorsStore::from_file(&path).validate(true).allow_partial(false);
-    let result = nets.load_from(&mut store).map_err(|e| file_error(format!("{WEIGHTS_FILE}: {e}")))?;
+    let result =
+        nets.load_from(&mut store).map_err(|e| file_error(format!("{WEIGHTS_FILE}: {e}")))?;
     if let Some(error) = result.errors.first() {
         return Err(file_error(format!("{WEIGHTS_FILE}: {error}")));
     }
@@ -256,7 +303,8 @@ pub fn cache_root(vision: &VisionConfig) -> Result<PathBuf, PretrainError> {
         .or_else(|| env("HOME").map(|p| p.join(".cache").join("pact")))
         .ok_or_else(|| PretrainError::File {
             path: PathBuf::from("~/.cache/pact"),
-            detail: "no cache directory: set vision.encoder_cache_dir, PACT_CACHE_DIR or HOME".into(),
+            detail: "no cache directory: set vision.encoder_cache_dir, PACT_CACHE_DIR or HOME"
+                .into(),
         })
 }
 
@@ -280,9 +328,16 @@ pub fn cached_or_pretrain(
             log(&format!("pretrained keypoint encoder (cached): {}", dir.display()));
             return Ok(pretrained);
         }
-        log(&format!("{} was made from another key (a digest collision); pretraining again", dir.display()));
+        log(&format!(
+            "{} was made from another key (a digest collision); pretraining again",
+            dir.display()
+        ));
     }
-    log(&format!("pretraining the keypoint encoder once on simulated frames of {} tasks -> {}", vision.pretrain.tasks.len(), dir.display()));
+    log(&format!(
+        "pretraining the keypoint encoder once on simulated frames of {} tasks -> {}",
+        vision.pretrain.tasks.len(),
+        dir.display()
+    ));
     let (meta, nets) = pretrain(vision, device, film, log, should_stop)?;
     save(&dir, &meta, &nets)?;
     log(&format!("pretrained in {:.1} s", meta.seconds));
@@ -302,35 +357,78 @@ mod tests {
         let changed = [
             VisionConfig { image_size_px: 64, ..vision.clone() },
             VisionConfig { cameras: vec![CameraName::Wrist], ..vision.clone() },
-            VisionConfig { pretrain: PretrainConfig { seed: 1, ..Default::default() }, ..vision.clone() },
-            VisionConfig { keypoints: KeypointConfig { keypoints: 8, ..Default::default() }, ..vision.clone() },
-            VisionConfig { policy_encoder_weights: Some("r10.safetensors".into()), ..vision.clone() },
+            VisionConfig {
+                pretrain: PretrainConfig { seed: 1, ..Default::default() },
+                ..vision.clone()
+            },
+            VisionConfig {
+                keypoints: KeypointConfig { keypoints: 8, ..Default::default() },
+                ..vision.clone()
+            },
+            VisionConfig {
+                policy_encoder_weights: Some("r10.safetensors".into()),
+                ..vision.clone()
+            },
         ];
-        let weights = VisionConfig { policy_encoder_weights: Some("r10.safetensors".into()), ..vision.clone() };
-        let group_norm = VisionConfig { policy_encoder_layout: crate::vision::resnet::ResNetLayout::HilSerl, ..weights.clone() };
-        assert_ne!(PretrainKey::of(&weights).digest(), PretrainKey::of(&group_norm).digest(), "the layout is part of the function");
+        let weights = VisionConfig {
+            policy_encoder_weights: Some("r10.safetensors".into()),
+            ..vision.clone()
+        };
+        let group_norm = VisionConfig {
+            policy_encoder_layout: crate::vision::resnet::ResNetLayout::HilSerl,
+            ..weights.clone()
+        };
+        assert_ne!(
+            PretrainKey::of(&weights).digest(),
+            PretrainKey::of(&group_norm).digest(),
+            "the layout is part of the function"
+        );
         for other in changed {
             assert_ne!(PretrainKey::of(&other).digest(), base, "{other:?}");
         }
         // What the weights do not depend on leaves it alone.
-        assert_eq!(PretrainKey::of(&VisionConfig { jpeg_quality: 50, ..vision.clone() }).digest(), base);
+        assert_eq!(
+            PretrainKey::of(&VisionConfig { jpeg_quality: 50, ..vision.clone() }).digest(),
+            base
+        );
     }
 
     #[test]
     fn a_saved_entry_loads_to_the_same_heads_and_a_damaged_one_is_named() {
-        let vision = VisionConfig { image_size_px: 32, keypoints: KeypointConfig { keypoints: 4, hidden_dim: 8, target_size_px: 8, ..Default::default() }, ..Default::default() };
+        let vision = VisionConfig {
+            image_size_px: 32,
+            keypoints: KeypointConfig {
+                keypoints: 4,
+                hidden_dim: 8,
+                target_size_px: 8,
+                ..Default::default()
+            },
+            ..Default::default()
+        };
         let key = PretrainKey::of(&vision);
         let device = Device::flex();
         let mut rng = StdRng::seed_from_u64(5);
-        let nets = CameraNets { cameras: vision.cameras.iter().map(|_| KeypointNet::new(128, 8, &vision.keypoints, &mut rng, &device)).collect() };
-        let meta = PretrainMeta { key, frames_per_task: vec![(TaskName::Press, 3)], reports: Vec::new(), seconds: 1.0 };
+        let nets = CameraNets {
+            cameras: vision
+                .cameras
+                .iter()
+                .map(|_| KeypointNet::new(128, 8, &vision.keypoints, &mut rng, &device))
+                .collect(),
+        };
+        let meta = PretrainMeta {
+            key,
+            frames_per_task: vec![(TaskName::Press, 3)],
+            reports: Vec::new(),
+            seconds: 1.0,
+        };
         let root = tempfile::tempdir().unwrap();
         let dir = entry_dir(root.path(), &vision);
         save(&dir, &meta, &nets).unwrap();
         assert!(!dir.with_extension("partial").exists(), "written beside, then moved into place");
         let loaded = load(&dir).unwrap();
         assert_eq!(loaded.meta, meta);
-        let expected: Vec<KeypointHead> = nets.cameras.iter().map(|n| n.head(map_size(32))).collect();
+        let expected: Vec<KeypointHead> =
+            nets.cameras.iter().map(|n| n.head(map_size(32))).collect();
         assert_eq!(loaded.heads, expected);
         assert_eq!(map_size(32), 4);
         // Saving again replaces the entry whole.

@@ -42,7 +42,11 @@ pub struct ChannelProjection {
 
 impl ChannelProjection {
     /// Fits on `samples`, row-major `[n, channels]` (one row per position of every map).
-    pub fn fit(samples: &[f32], channels: usize, components: usize) -> Result<Self, ProjectionError> {
+    pub fn fit(
+        samples: &[f32],
+        channels: usize,
+        components: usize,
+    ) -> Result<Self, ProjectionError> {
         if components == 0 || components > channels {
             return Err(ProjectionError::Components { components, channels });
         }
@@ -64,7 +68,8 @@ impl ChannelProjection {
         }
         mean.iter_mut().for_each(|m| *m /= n as f64);
         // Population covariance (1/n): the variance the projection keeps, not an estimate.
-        let centred = DMatrix::from_fn(n, channels, |r, c| f64::from(samples[r * channels + c]) - mean[c]);
+        let centred =
+            DMatrix::from_fn(n, channels, |r, c| f64::from(samples[r * channels + c]) - mean[c]);
         let covariance = (centred.transpose() * &centred) / n as f64;
         let eigen = SymmetricEigen::new(covariance);
         let mut order: Vec<usize> = (0..channels).collect();
@@ -74,7 +79,8 @@ impl ChannelProjection {
         let mut basis = vec![0.0f32; channels * components];
         for (k, &i) in order[..components].iter().enumerate() {
             let axis = eigen.eigenvectors.column(i);
-            let largest = axis.iter().copied().fold(0.0f64, |a, v| if v.abs() > a.abs() { v } else { a });
+            let largest =
+                axis.iter().copied().fold(0.0f64, |a, v| if v.abs() > a.abs() { v } else { a });
             let sign = if largest < 0.0 { -1.0 } else { 1.0 };
             for c in 0..channels {
                 basis[c * components + k] = (sign * axis[c]) as f32;
@@ -133,7 +139,11 @@ mod tests {
         for (got, want) in p.basis.iter().zip([s, s, 0.0]) {
             assert!((got - want).abs() < 1e-6, "{:?}", p.basis);
         }
-        assert!((p.explained_variance_ratio - 0.8).abs() < 1e-6, "4 of 5, got {}", p.explained_variance_ratio);
+        assert!(
+            (p.explained_variance_ratio - 0.8).abs() < 1e-6,
+            "4 of 5, got {}",
+            p.explained_variance_ratio
+        );
         let two = ChannelProjection::fit(&samples(), 3, 2).unwrap();
         assert!((two.explained_variance_ratio - 1.0).abs() < 1e-6);
         // Second axis e3, sign made positive.
@@ -156,12 +166,27 @@ mod tests {
 
     #[test]
     fn bad_inputs_are_refused() {
-        assert_eq!(ChannelProjection::fit(&samples(), 3, 4).unwrap_err(), ProjectionError::Components { components: 4, channels: 3 });
-        assert_eq!(ChannelProjection::fit(&samples(), 3, 0).unwrap_err(), ProjectionError::Components { components: 0, channels: 3 });
-        assert_eq!(ChannelProjection::fit(&[1.0, 2.0, 3.0], 3, 1).unwrap_err(), ProjectionError::TooFewSamples(1));
-        assert_eq!(ChannelProjection::fit(&[1.0; 7], 3, 1).unwrap_err(), ProjectionError::Shape { values: 7, channels: 3 });
+        assert_eq!(
+            ChannelProjection::fit(&samples(), 3, 4).unwrap_err(),
+            ProjectionError::Components { components: 4, channels: 3 }
+        );
+        assert_eq!(
+            ChannelProjection::fit(&samples(), 3, 0).unwrap_err(),
+            ProjectionError::Components { components: 0, channels: 3 }
+        );
+        assert_eq!(
+            ChannelProjection::fit(&[1.0, 2.0, 3.0], 3, 1).unwrap_err(),
+            ProjectionError::TooFewSamples(1)
+        );
+        assert_eq!(
+            ChannelProjection::fit(&[1.0; 7], 3, 1).unwrap_err(),
+            ProjectionError::Shape { values: 7, channels: 3 }
+        );
         let mut bad = samples();
         bad[4] = f32::NAN;
-        assert_eq!(ChannelProjection::fit(&bad, 3, 1).unwrap_err(), ProjectionError::NonFinite { sample: 1, channel: 1 });
+        assert_eq!(
+            ChannelProjection::fit(&bad, 3, 1).unwrap_err(),
+            ProjectionError::NonFinite { sample: 1, channel: 1 }
+        );
     }
 }

@@ -80,7 +80,9 @@ impl ResNetLayout {
         match self {
             ResNetLayout::Torchvision => Norm::Batch(BatchNormConfig::new(channels).init(device)),
             ResNetLayout::HilSerl => Norm::Group(
-                GroupNormConfig::new(HIL_SERL_GROUPS, channels).with_epsilon(HIL_SERL_GROUP_NORM_EPSILON).init(device),
+                GroupNormConfig::new(HIL_SERL_GROUPS, channels)
+                    .with_epsilon(HIL_SERL_GROUP_NORM_EPSILON)
+                    .init(device),
             ),
         }
     }
@@ -144,9 +146,15 @@ impl ResNetConfig {
         let mut rng = StdRng::seed_from_u64(seed);
         let mut draw = |conv: &mut Conv2d| {
             let [out_channels, in_channels, k, k_w] = conv.weight.dims();
-            let normal = Normal::new(0.0, (2.0 / (out_channels * k * k_w) as f64).sqrt()).expect("positive std");
-            let values: Vec<f32> = (0..out_channels * in_channels * k * k_w).map(|_| normal.sample(&mut rng) as f32).collect();
-            conv.weight = Param::from_tensor(Tensor::from_data(TensorData::new(values, [out_channels, in_channels, k, k_w]), device));
+            let normal = Normal::new(0.0, (2.0 / (out_channels * k * k_w) as f64).sqrt())
+                .expect("positive std");
+            let values: Vec<f32> = (0..out_channels * in_channels * k * k_w)
+                .map(|_| normal.sample(&mut rng) as f32)
+                .collect();
+            conv.weight = Param::from_tensor(Tensor::from_data(
+                TensorData::new(values, [out_channels, in_channels, k, k_w]),
+                device,
+            ));
         };
         draw(&mut net.conv1);
         for stage in [&mut net.layer1, &mut net.layer2, &mut net.layer3, &mut net.layer4] {
@@ -168,7 +176,8 @@ impl ResNetConfig {
     pub fn init(&self, device: &Device) -> ResNet {
         let mut in_channels = self.widths[0];
         let mut stages = Vec::with_capacity(4);
-        for (stage, (&blocks, &width)) in self.blocks_per_stage.iter().zip(&self.widths).enumerate() {
+        for (stage, (&blocks, &width)) in self.blocks_per_stage.iter().zip(&self.widths).enumerate()
+        {
             let mut layer = Vec::with_capacity(blocks);
             for block in 0..blocks {
                 let stride = if stage > 0 && block == 0 { 2 } else { 1 };
@@ -191,7 +200,14 @@ impl ResNetConfig {
     }
 }
 
-fn conv(in_channels: usize, out_channels: usize, kernel: usize, stride: usize, padding: PaddingConfig2d, device: &Device) -> Conv2d {
+fn conv(
+    in_channels: usize,
+    out_channels: usize,
+    kernel: usize,
+    stride: usize,
+    padding: PaddingConfig2d,
+    device: &Device,
+) -> Conv2d {
     Conv2dConfig::new([in_channels, out_channels], [kernel, kernel])
         .with_stride([stride, stride])
         .with_padding(padding)
@@ -239,7 +255,13 @@ pub struct BasicBlock {
 }
 
 impl BasicBlock {
-    fn new(in_channels: usize, out_channels: usize, stride: usize, layout: ResNetLayout, device: &Device) -> Self {
+    fn new(
+        in_channels: usize,
+        out_channels: usize,
+        stride: usize,
+        layout: ResNetLayout,
+        device: &Device,
+    ) -> Self {
         let downsample = (stride != 1 || in_channels != out_channels).then(|| Downsample {
             conv: conv(in_channels, out_channels, 1, stride, layout.padding(1, stride), device),
             bn: layout.norm(out_channels, device),
@@ -375,7 +397,11 @@ pub type BlockConvs<'a> = (&'a FrozenConv, &'a FrozenConv, Option<&'a FrozenConv
 impl FrozenResNet {
     /// The stem convolution, the max pool and each block's convolutions, in order.
     pub fn layers(&self) -> (&FrozenConv, &MaxPool2d, Vec<BlockConvs<'_>>) {
-        (&self.conv1, &self.max_pool, self.blocks.iter().map(|b| (&b.conv1, &b.conv2, b.downsample.as_ref())).collect())
+        (
+            &self.conv1,
+            &self.max_pool,
+            self.blocks.iter().map(|b| (&b.conv1, &b.conv2, b.downsample.as_ref())).collect(),
+        )
     }
 
     /// The feature map of normalised images `[batch, 3, H, W]`.
@@ -399,10 +425,16 @@ pub fn normalise_frames(frames: &[&[u8]], size_px: usize, device: &Device) -> Te
     let pixels = size_px * size_px;
     let mut values = vec![0.0f32; frames.len() * 3 * pixels];
     for (frame, out) in frames.iter().zip(values.chunks_exact_mut(3 * pixels)) {
-        assert_eq!(frame.len(), 3 * pixels, "a {size_px} x {size_px} RGB frame has {} bytes", 3 * pixels);
+        assert_eq!(
+            frame.len(),
+            3 * pixels,
+            "a {size_px} x {size_px} RGB frame has {} bytes",
+            3 * pixels
+        );
         for (p, rgb) in frame.chunks_exact(3).enumerate() {
             for c in 0..3 {
-                out[c * pixels + p] = (f32::from(rgb[c]) / 255.0 - IMAGENET_MEAN[c]) / IMAGENET_STD[c];
+                out[c * pixels + p] =
+                    (f32::from(rgb[c]) / 255.0 - IMAGENET_MEAN[c]) / IMAGENET_STD[c];
             }
         }
     }
@@ -437,8 +469,10 @@ mod tests {
         let randomise_stats = |norm: &mut Norm| {
             let Norm::Batch(bn) = norm else { return };
             let [n] = bn.gamma.dims();
-            bn.running_mean = RunningState::new(Tensor::random([n], Distribution::Uniform(-0.5, 0.5), device));
-            bn.running_var = RunningState::new(Tensor::random([n], Distribution::Uniform(0.5, 2.0), device));
+            bn.running_mean =
+                RunningState::new(Tensor::random([n], Distribution::Uniform(-0.5, 0.5), device));
+            bn.running_var =
+                RunningState::new(Tensor::random([n], Distribution::Uniform(0.5, 2.0), device));
         };
         randomise_stats(&mut net.bn1);
         for stage in [&mut net.layer1, &mut net.layer2, &mut net.layer3, &mut net.layer4] {
@@ -467,7 +501,10 @@ mod tests {
         assert_eq!(config.output_size(256), 8);
         assert_eq!(config.output_size(40), 2);
         // torchvision's block layout: a downsample where the stride or width changes only.
-        assert!(net.layer1[0].downsample.is_none(), "stage 1 keeps the stem's width and resolution");
+        assert!(
+            net.layer1[0].downsample.is_none(),
+            "stage 1 keeps the stem's width and resolution"
+        );
         assert!(net.layer2[0].downsample.is_some(), "a stage's first block halves and widens");
         assert!(net.layer2[1].downsample.is_none());
     }
@@ -476,8 +513,14 @@ mod tests {
     fn seeded_init_is_reproducible_and_scaled_by_fan_out() {
         let device = device();
         let config = ResNetConfig::new([1, 1, 1, 1], [8, 16, 16, 32]);
-        let flat = |net: &ResNet| net.layer2[0].conv2.weight.val().into_data().try_to_vec::<f32>().unwrap();
-        let (a, b, c) = (config.init_seeded(7, &device), config.init_seeded(7, &device), config.init_seeded(8, &device));
+        let flat = |net: &ResNet| {
+            net.layer2[0].conv2.weight.val().into_data().try_to_vec::<f32>().unwrap()
+        };
+        let (a, b, c) = (
+            config.init_seeded(7, &device),
+            config.init_seeded(7, &device),
+            config.init_seeded(8, &device),
+        );
         assert_eq!(flat(&a), flat(&b));
         assert_ne!(flat(&a), flat(&c));
         // layer2's second conv: 16 -> 16 channels, 3x3: std sqrt(2 / 144) = 0.118.
@@ -500,19 +543,32 @@ mod tests {
     #[test]
     fn hil_serl_layout_pads_strided_layers_same_and_keeps_group_norm_when_frozen() {
         let device = device();
-        let config = ResNetConfig::new([1, 1, 1, 1], [4, 8, 8, 16]).with_layout(ResNetLayout::HilSerl);
+        let config =
+            ResNetConfig::new([1, 1, 1, 1], [4, 8, 8, 16]).with_layout(ResNetLayout::HilSerl);
         let net = config.init(&device);
         assert!(matches!(net.bn1, Norm::Group(ref gn) if gn.num_groups == HIL_SERL_GROUPS));
         assert_eq!(net.layer2[0].conv1.padding, PaddingConfig2d::Same);
-        assert_eq!(net.layer1[0].conv1.padding, PaddingConfig2d::Explicit(1, 1, 1, 1), "stride 1: 1 each side either way");
-        assert_eq!(net.conv1.padding, PaddingConfig2d::Explicit(3, 3, 3, 3), "HIL-SERL pads its stem by 3, as torchvision");
+        assert_eq!(
+            net.layer1[0].conv1.padding,
+            PaddingConfig2d::Explicit(1, 1, 1, 1),
+            "stride 1: 1 each side either way"
+        );
+        assert_eq!(
+            net.conv1.padding,
+            PaddingConfig2d::Explicit(3, 3, 3, 3),
+            "HIL-SERL pads its stem by 3, as torchvision"
+        );
         let net = net.map(&mut Perturb(&device));
         for size in [32, 37, 48] {
-            let images = Tensor::random([2, 3, size, size], Distribution::Normal(0.0, 1.0), &device);
+            let images =
+                Tensor::random([2, 3, size, size], Distribution::Normal(0.0, 1.0), &device);
             let out = net.forward(images.clone());
             let n = config.output_size(size);
             assert_eq!(out.dims(), [2, 16, n, n], "input {size}");
-            net.to_frozen().forward(images).into_data().assert_approx_eq::<f32>(&out.into_data(), burn::tensor::Tolerance::absolute(1e-5));
+            net.to_frozen()
+                .forward(images)
+                .into_data()
+                .assert_approx_eq::<f32>(&out.into_data(), burn::tensor::Tolerance::absolute(1e-5));
         }
     }
 
@@ -529,10 +585,22 @@ mod tests {
         let black_g = -0.456 / 0.224;
         let white_b = (1.0 - 0.406) / 0.225;
         let expected = [
-            white_r, black_r, black_r, white_r, // R plane: pixels 0 and 3 are 255
-            (1.0 - 0.456) / 0.224, black_g, black_g, black_g, // G plane: pixel 0 only
-            white_b, -0.406 / 0.225, -0.406 / 0.225, -0.406 / 0.225, // B plane
+            white_r,
+            black_r,
+            black_r,
+            white_r, // R plane: pixels 0 and 3 are 255
+            (1.0 - 0.456) / 0.224,
+            black_g,
+            black_g,
+            black_g, // G plane: pixel 0 only
+            white_b,
+            -0.406 / 0.225,
+            -0.406 / 0.225,
+            -0.406 / 0.225, // B plane
         ];
-        TensorData::from(v.as_slice()).assert_approx_eq::<f32>(&TensorData::from(expected.as_slice()), burn::tensor::Tolerance::absolute(1e-6));
+        TensorData::from(v.as_slice()).assert_approx_eq::<f32>(
+            &TensorData::from(expected.as_slice()),
+            burn::tensor::Tolerance::absolute(1e-6),
+        );
     }
 }

@@ -14,7 +14,9 @@
 
 use std::path::{Path, PathBuf};
 
-use burn::store::{ApplyError, ApplyResult, ModuleSnapshot, PyTorchToBurnAdapter, PytorchStore, SafetensorsStore};
+use burn::store::{
+    ApplyError, ApplyResult, ModuleSnapshot, PyTorchToBurnAdapter, PytorchStore, SafetensorsStore,
+};
 use burn::tensor::Device;
 
 use super::resnet::{ResNet, ResNetConfig, ResNetLayout};
@@ -31,7 +33,9 @@ pub enum WeightsError {
         "encoder weights {path}: tensor `{tensor}` is BatchNorm's running statistic, but the network is read in HIL-SERL's GroupNorm layout (vision.policy_encoder_layout = \"hil_serl\"); a torchvision-layout file needs \"torchvision\""
     )]
     BatchNormInGroupNormLayout { path: PathBuf, tensor: String },
-    #[error("encoder weights {path}: tensor `{tensor}` has shape {found:?}, the network needs {expected:?}")]
+    #[error(
+        "encoder weights {path}: tensor `{tensor}` has shape {found:?}, the network needs {expected:?}"
+    )]
     Shape { path: PathBuf, tensor: String, expected: Vec<usize>, found: Vec<usize> },
     #[error("encoder weights {path}: tensor `{tensor}`: {message}")]
     Tensor { path: PathBuf, tensor: String, message: String },
@@ -55,7 +59,10 @@ impl WeightsFormat {
 }
 
 /// torchvision's shortcut names -> this crate's (regex, replacement).
-const REMAP: [(&str, &str); 2] = [(r"^(.*)\.downsample\.0\.(.*)$", "$1.downsample.conv.$2"), (r"^(.*)\.downsample\.1\.(.*)$", "$1.downsample.bn.$2")];
+const REMAP: [(&str, &str); 2] = [
+    (r"^(.*)\.downsample\.0\.(.*)$", "$1.downsample.conv.$2"),
+    (r"^(.*)\.downsample\.1\.(.*)$", "$1.downsample.bn.$2"),
+];
 
 /// A module path as torchvision's file spells it (for error messages): no enum variant
 /// segments (`bn1.Batch.gamma` is `bn1.weight`).
@@ -69,7 +76,11 @@ fn torchvision_name(path: &str) -> String {
 
 /// A `config`-shaped ResNet with the file's weights (BatchNorm as stored, eval mode when run
 /// off an autodiff device; GroupNorm in `config.layout`'s HIL-SERL layout).
-pub fn load_resnet(config: ResNetConfig, path: &Path, device: &Device) -> Result<ResNet, WeightsError> {
+pub fn load_resnet(
+    config: ResNetConfig,
+    path: &Path,
+    device: &Device,
+) -> Result<ResNet, WeightsError> {
     let read_error = |message: String| WeightsError::Read { path: path.to_path_buf(), message };
     if !path.is_file() {
         return Err(read_error("no such file".into()));
@@ -103,9 +114,15 @@ pub fn load_resnet(config: ResNetConfig, path: &Path, device: &Device) -> Result
 /// other layout.
 fn check(result: &ApplyResult, path: &Path, layout: ResNetLayout) -> Result<(), WeightsError> {
     if layout == ResNetLayout::HilSerl
-        && let Some(tensor) = result.unused.iter().find(|t| t.ends_with(".running_mean") || t.ends_with(".running_var"))
+        && let Some(tensor) = result
+            .unused
+            .iter()
+            .find(|t| t.ends_with(".running_mean") || t.ends_with(".running_var"))
     {
-        return Err(WeightsError::BatchNormInGroupNormLayout { path: path.to_path_buf(), tensor: tensor.clone() });
+        return Err(WeightsError::BatchNormInGroupNormLayout {
+            path: path.to_path_buf(),
+            tensor: tensor.clone(),
+        });
     }
     if let Some(error) = result.errors.first() {
         return Err(match error {
@@ -115,17 +132,29 @@ fn check(result: &ApplyResult, path: &Path, layout: ResNetLayout) -> Result<(), 
                 expected: expected.to_vec(),
                 found: found.to_vec(),
             },
-            other => WeightsError::Tensor { path: path.to_path_buf(), tensor: error_path(other), message: other.to_string() },
+            other => WeightsError::Tensor {
+                path: path.to_path_buf(),
+                tensor: error_path(other),
+                message: other.to_string(),
+            },
         });
     }
     if let Some((tensor, _)) = result.missing.first() {
-        let statistics_missing = result.missing.iter().all(|(t, _)| t.ends_with("running_mean") || t.ends_with("running_var"));
+        let statistics_missing = result
+            .missing
+            .iter()
+            .all(|(t, _)| t.ends_with("running_mean") || t.ends_with("running_var"));
         let hint = if layout == ResNetLayout::Torchvision && statistics_missing {
             "; only BatchNorm's running statistics are missing: a GroupNorm file (HIL-SERL's converted ResNet-10) needs vision.policy_encoder_layout = \"hil_serl\""
         } else {
             ""
         };
-        return Err(WeightsError::Missing { path: path.to_path_buf(), tensor: torchvision_name(tensor), more: result.missing.len() - 1, hint });
+        return Err(WeightsError::Missing {
+            path: path.to_path_buf(),
+            tensor: torchvision_name(tensor),
+            more: result.missing.len() - 1,
+            hint,
+        });
     }
     Ok(())
 }
@@ -147,18 +176,36 @@ mod tests {
 
     #[test]
     fn torchvision_names_round_trip_the_remap() {
-        assert_eq!(torchvision_name("layer2.0.downsample.conv.weight"), "layer2.0.downsample.0.weight");
-        assert_eq!(torchvision_name("layer2.0.downsample.bn.gamma"), "layer2.0.downsample.1.weight");
+        assert_eq!(
+            torchvision_name("layer2.0.downsample.conv.weight"),
+            "layer2.0.downsample.0.weight"
+        );
+        assert_eq!(
+            torchvision_name("layer2.0.downsample.bn.gamma"),
+            "layer2.0.downsample.1.weight"
+        );
         assert_eq!(torchvision_name("bn1.beta"), "bn1.bias");
         assert_eq!(torchvision_name("layer1.1.bn2.running_var"), "layer1.1.bn2.running_var");
-        assert_eq!(torchvision_name("layer2.0.downsample.bn.Group.beta"), "layer2.0.downsample.1.bias");
+        assert_eq!(
+            torchvision_name("layer2.0.downsample.bn.Group.beta"),
+            "layer2.0.downsample.1.bias"
+        );
     }
 
     #[test]
     fn formats_come_from_the_extension() {
-        assert_eq!(WeightsFormat::of(Path::new("a/resnet18-f37072fd.pth")).unwrap(), WeightsFormat::Pytorch);
+        assert_eq!(
+            WeightsFormat::of(Path::new("a/resnet18-f37072fd.pth")).unwrap(),
+            WeightsFormat::Pytorch
+        );
         assert_eq!(WeightsFormat::of(Path::new("r.pt")).unwrap(), WeightsFormat::Pytorch);
-        assert_eq!(WeightsFormat::of(Path::new("r10.safetensors")).unwrap(), WeightsFormat::Safetensors);
-        assert!(matches!(WeightsFormat::of(Path::new("r.onnx")), Err(WeightsError::UnknownFormat { .. })));
+        assert_eq!(
+            WeightsFormat::of(Path::new("r10.safetensors")).unwrap(),
+            WeightsFormat::Safetensors
+        );
+        assert!(matches!(
+            WeightsFormat::of(Path::new("r.onnx")),
+            Err(WeightsError::UnknownFormat { .. })
+        ));
     }
 }

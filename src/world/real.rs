@@ -22,18 +22,20 @@ use nalgebra::{Isometry3, Vector3};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 
+use crate::camera::{Camera, CameraDevices, CameraName, Frame, convert};
+use crate::config::Config;
 use crate::env::bodies::{self, BodyPoses, BodyShapes};
+use crate::env::control::ControlConfig;
 use crate::env::gripper::GripperCommand;
 use crate::env::{Action, Env, EnvError, EnvSpec, Frames, Observation, StepOutcome};
-use crate::camera::{Camera, CameraDevices, CameraName, Frame, convert};
 use crate::robot::arm::{self, ARM_DOF, FINGER_TRAVEL_M};
-use crate::config::Config;
-use crate::env::control::ControlConfig;
-use crate::task::insertion::InsertionConfig;
 use crate::robot::driver::{ArmDriver, DriverError};
 use crate::robot::ik;
 use crate::robot::safety::SafetyLayer;
-use crate::robot::workspace::{Workspace, tool_axis, tool_down_pose, tool_yaw_rad, wrap_quarter_turn};
+use crate::robot::workspace::{
+    Workspace, tool_axis, tool_down_pose, tool_yaw_rad, wrap_quarter_turn,
+};
+use crate::task::insertion::InsertionConfig;
 
 /// Where an episode's success comes from.
 #[derive(Debug, Clone)]
@@ -92,7 +94,10 @@ pub fn spawn_operator_keys(success: Arc<AtomicBool>, estop: Arc<AtomicBool>) {
                         estop.store(false, Ordering::SeqCst);
                         tracing::warn!("e-stop released");
                     }
-                    None => tracing::warn!("unknown key command {:?}: Enter = success, e = e-stop, r = resume", line.trim()),
+                    None => tracing::warn!(
+                        "unknown key command {:?}: Enter = success, e = e-stop, r = resume",
+                        line.trim()
+                    ),
                 }
                 line.clear();
             }
@@ -110,12 +115,13 @@ const MAX_RESET_LEGS: usize = 20;
 
 /// The arm's links and their shapes, compiled from the arm's MJCF the first time a recording
 /// asks (`None`, with a warning, if that fails: recordings then carry no 3D scene).
-static ARM_LINK_SHAPES: std::sync::LazyLock<Option<Arc<BodyShapes>>> = std::sync::LazyLock::new(|| {
-    BodyShapes::arm_links(crate::task::scene::ARM_MJCF)
-        .map(Arc::new)
-        .map_err(|e| tracing::warn!("the arm's shapes for recordings: {e}"))
-        .ok()
-});
+static ARM_LINK_SHAPES: std::sync::LazyLock<Option<Arc<BodyShapes>>> =
+    std::sync::LazyLock::new(|| {
+        BodyShapes::arm_links(crate::task::scene::ARM_MJCF)
+            .map(Arc::new)
+            .map_err(|e| tracing::warn!("the arm's shapes for recordings: {e}"))
+            .ok()
+    });
 
 pub struct RealArmEnv {
     driver: Box<dyn ArmDriver>,
@@ -147,7 +153,12 @@ pub struct RealArmEnv {
 
 impl RealArmEnv {
     /// Wraps a connected driver: enables it (streaming the current position first).
-    pub fn new(mut driver: Box<dyn ArmDriver>, config: &Config, spec: EnvSpec, success: SuccessSource) -> Result<Self, DriverError> {
+    pub fn new(
+        mut driver: Box<dyn ArmDriver>,
+        config: &Config,
+        spec: EnvSpec,
+        success: SuccessSource,
+    ) -> Result<Self, DriverError> {
         driver.enable()?;
         Ok(Self {
             driver,
@@ -187,7 +198,9 @@ impl RealArmEnv {
         let frames: Vec<(CameraName, Frame)> = self
             .cameras
             .iter_mut()
-            .map(|camera| camera.capture().map(|frame| (camera.name(), convert::prepare(&frame, size))))
+            .map(|camera| {
+                camera.capture().map(|frame| (camera.name(), convert::prepare(&frame, size)))
+            })
             .collect::<Result<_, _>>()
             .map_err(EnvError::Camera)?;
         Ok(frames.into())
@@ -220,7 +233,15 @@ impl RealArmEnv {
 
     fn ik(&self, seed: [f64; ARM_DOF], target: &Isometry3<f64>) -> ([f64; ARM_DOF], bool) {
         let margin = self.joint_limit_margin_rad;
-        ik::solve(&arm::tcp_in_base, &|q| arm::clamp_to_limits(q, margin), seed, target, IK_ITERATIONS, self.control.ik_tolerance_m, self.control.ik_damping)
+        ik::solve(
+            &arm::tcp_in_base,
+            &|q| arm::clamp_to_limits(q, margin),
+            seed,
+            target,
+            IK_ITERATIONS,
+            self.control.ik_tolerance_m,
+            self.control.ik_damping,
+        )
     }
 
     fn observe(&mut self) -> Result<Observation, EnvError> {
@@ -261,16 +282,23 @@ impl RealArmEnv {
         let mut measured = self.driver.joint_state().map_err(|e| e.to_string())?.q_rad;
         let (q_start, _) = self.ik(measured, start);
         let leg_s = self.reset_duration.as_secs_f64();
-        let max_gap = |a: &[f64; ARM_DOF], b: &[f64; ARM_DOF]| (0..ARM_DOF).map(|j| (a[j] - b[j]).abs()).fold(0.0, f64::max);
+        let max_gap = |a: &[f64; ARM_DOF], b: &[f64; ARM_DOF]| {
+            (0..ARM_DOF).map(|j| (a[j] - b[j]).abs()).fold(0.0, f64::max)
+        };
         for _ in 0..MAX_RESET_LEGS {
             if max_gap(&measured, &q_start) < ARRIVED_RAD {
                 return Ok(());
             }
             let q_leg = self.safety.filter(&measured, &q_start, leg_s);
             if max_gap(&q_leg, &measured) < ARRIVED_RAD / 2.0 {
-                return Err(format!("the safety layer holds the arm {:.3} rad from the start pose (e-stop or a limit)", max_gap(&measured, &q_start)));
+                return Err(format!(
+                    "the safety layer holds the arm {:.3} rad from the start pose (e-stop or a limit)",
+                    max_gap(&measured, &q_start)
+                ));
             }
-            self.driver.stream_joint_targets(q_leg, self.reset_duration).map_err(|e| e.to_string())?;
+            self.driver
+                .stream_joint_targets(q_leg, self.reset_duration)
+                .map_err(|e| e.to_string())?;
             let deadline = Instant::now() + self.reset_duration * 3 + Duration::from_secs(1);
             loop {
                 if let Some(fault) = self.driver.health().fault {
@@ -352,10 +380,13 @@ impl Env for RealArmEnv {
         let tip = Vector3::new(
             cx + rng.random_range(-c.start_xy_range_m[0]..=c.start_xy_range_m[0]),
             cy + rng.random_range(-c.start_xy_range_m[1]..=c.start_xy_range_m[1]),
-            c.board_thickness_m + rng.random_range(c.start_tip_height_m[0]..=c.start_tip_height_m[1]),
+            c.board_thickness_m
+                + rng.random_range(c.start_tip_height_m[0]..=c.start_tip_height_m[1]),
         );
         let yaw = rng.random_range(-c.start_yaw_range_rad..=c.start_yaw_range_rad);
-        let (start, _) = self.workspace.clip(&tool_down_pose(tip + Vector3::new(0.0, 0.0, c.peg_tip_beyond_tcp_m), yaw));
+        let (start, _) = self
+            .workspace
+            .clip(&tool_down_pose(tip + Vector3::new(0.0, 0.0, c.peg_tip_beyond_tcp_m), yaw));
         self.last_reset = serde_json::json!({ "tip_start_in_base_m": [tip.x, tip.y, tip.z], "tool_start_yaw_rad": yaw });
         if let SuccessSource::Operator(flag) = &self.success {
             flag.store(false, Ordering::SeqCst);
@@ -366,7 +397,10 @@ impl Env for RealArmEnv {
             match self.move_to(&start) {
                 Ok(()) => break,
                 Err(why) if attempts < self.reset_attempts => {
-                    tracing::warn!("reset, attempt {attempts} of {}: {why}; recovering and trying again", self.reset_attempts);
+                    tracing::warn!(
+                        "reset, attempt {attempts} of {}: {why}; recovering and trying again",
+                        self.reset_attempts
+                    );
                     self.recover_driver();
                 }
                 Err(why) => {
@@ -381,7 +415,9 @@ impl Env for RealArmEnv {
                             flag.store(false, Ordering::SeqCst);
                             while !flag.swap(false, Ordering::SeqCst) {
                                 if self.stop.load(Ordering::SeqCst) {
-                                    tracing::warn!("interrupted while waiting for the operator; the arm holds where it is");
+                                    tracing::warn!(
+                                        "interrupted while waiting for the operator; the arm holds where it is"
+                                    );
                                     return Err(EnvError::Interrupted);
                                 }
                                 std::thread::sleep(Duration::from_millis(50));
@@ -390,7 +426,9 @@ impl Env for RealArmEnv {
                             attempts = 0;
                         }
                         SuccessSource::Geometry => {
-                            return Err(EnvError::Driver(format!("the arm did not reach the start pose in {attempts} attempts (last: {why})")));
+                            return Err(EnvError::Driver(format!(
+                                "the arm did not reach the start pose in {attempts} attempts (last: {why})"
+                            )));
                         }
                     }
                 }
@@ -414,7 +452,8 @@ impl Env for RealArmEnv {
         let (q_target, joint_clipped) = self.ik(measured, &target);
         let q_safe = self.safety.filter(&measured, &q_target, self.period().as_secs_f64());
         self.driver.stream_joint_targets(q_safe, self.period()).map_err(driver_error)?;
-        self.gripper_closed = GripperCommand::from_action(action.gripper()).apply(self.gripper_closed);
+        self.gripper_closed =
+            GripperCommand::from_action(action.gripper()).apply(self.gripper_closed);
         self.driver.gripper(if self.gripper_closed { -1.0 } else { 1.0 }).map_err(driver_error)?;
         let now = Instant::now();
         if self.next_tick > now {
@@ -425,7 +464,14 @@ impl Env for RealArmEnv {
         let success = self.succeeded(&observation);
         let step_index = step_index + 1;
         self.step_index = Some(step_index);
-        Ok(StepOutcome::sparse(observation, success, step_index, self.spec.horizon_steps, clipped.any(), joint_clipped))
+        Ok(StepOutcome::sparse(
+            observation,
+            success,
+            step_index,
+            self.spec.horizon_steps,
+            clipped.any(),
+            joint_clipped,
+        ))
     }
 
     fn reset_summary(&self) -> serde_json::Value {
@@ -441,12 +487,14 @@ impl Env for RealArmEnv {
     fn attach_cameras(&mut self, cameras: &[CameraName], size_px: u32) -> Result<(), EnvError> {
         // The new devices first, so a failure leaves the attached views as they were.
         let mut opened: Vec<Box<dyn Camera + Send>> = Vec::new();
-        for &name in cameras.iter().filter(|&&name| !self.cameras.iter().any(|c| c.name() == name)) {
+        for &name in cameras.iter().filter(|&&name| !self.cameras.iter().any(|c| c.name() == name))
+        {
             opened.push(self.camera_devices.open(name)?);
         }
         let mut pool: Vec<Box<dyn Camera + Send>> = self.cameras.drain(..).chain(opened).collect();
         for &name in cameras {
-            let index = pool.iter().position(|c| c.name() == name).expect("attached or opened above");
+            let index =
+                pool.iter().position(|c| c.name() == name).expect("attached or opened above");
             self.cameras.push(pool.remove(index));
         }
         self.frame_size_px = size_px;

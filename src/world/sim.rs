@@ -12,16 +12,18 @@ use nalgebra::{Isometry3, Matrix6};
 use rand::SeedableRng;
 use rand::rngs::StdRng;
 
-use crate::env::bodies::{self, BodyPoses, BodyShapes, site_pose};
-use crate::env::gripper::GripperCommand;
-use crate::env::{Action, Env, EnvError, EnvSpec, Observation, PROPRIO_DIM, ROBOT_STATE_NAMES, StepOutcome};
-use crate::robot::arm::{self, ARM_DOF, FINGER_TRAVEL_M, JOINTS};
 use crate::config::Config;
+use crate::env::bodies::{self, BodyPoses, BodyShapes, site_pose};
 use crate::env::control::ControlConfig;
+use crate::env::gripper::GripperCommand;
+use crate::env::{
+    Action, Env, EnvError, EnvSpec, Observation, PROPRIO_DIM, ROBOT_STATE_NAMES, StepOutcome,
+};
+use crate::robot::arm::{self, ARM_DOF, FINGER_TRAVEL_M, JOINTS};
 use crate::robot::ik;
-use crate::task::{Task, TaskExpert, TaskStatus, scene};
 use crate::robot::safety::{SafetyCounts, SafetyLayer};
 use crate::robot::workspace::Workspace;
+use crate::task::{Task, TaskExpert, TaskStatus, scene};
 
 /// Most IK iterations when solving a start pose at reset (it starts far from the answer).
 const RESET_IK_ITERATIONS: usize = 300;
@@ -40,7 +42,9 @@ pub(crate) struct ArmIds {
 impl ArmIds {
     pub(crate) fn find(model: &MjModel) -> Result<Self, EnvError> {
         let id = |kind, name: &str| {
-            model.name_to_id(kind, name).ok_or_else(|| EnvError::Model(format!("arm model has no `{name}`")))
+            model
+                .name_to_id(kind, name)
+                .ok_or_else(|| EnvError::Model(format!("arm model has no `{name}`")))
         };
         let mut qpos = [0; ARM_DOF];
         let mut dof = [0; ARM_DOF];
@@ -51,7 +55,8 @@ impl ArmIds {
             dof[i] = model.jnt_dofadr()[j] as usize;
             actuators[i] = id(MjtObjBase::mjOBJ_ACTUATOR, &format!("act_joint{}", i + 1))?;
         }
-        let finger = |name| id(MjtObjBase::mjOBJ_JOINT, name).map(|j| model.jnt_qposadr()[j] as usize);
+        let finger =
+            |name| id(MjtObjBase::mjOBJ_JOINT, name).map(|j| model.jnt_qposadr()[j] as usize);
         Ok(Self {
             qpos,
             dof,
@@ -101,11 +106,13 @@ impl SimEnv {
         let (mut task, expert) = super::build_task(config)?;
         let xml = scene::compose(scene::ARM_MJCF, &task.scene(), config.control.physics_timestep_s)
             .map_err(EnvError::Model)?;
-        let model = Arc::new(MjModel::from_xml_string(&xml).map_err(|e| EnvError::Model(e.to_string()))?);
+        let model =
+            Arc::new(MjModel::from_xml_string(&xml).map_err(|e| EnvError::Model(e.to_string()))?);
         task.bind(&model)?;
         let body_shapes = Arc::new(BodyShapes::from_model(&model, Some(xml)));
         let ids = ArmIds::find(&model)?;
-        let mut state_names: Vec<String> = ROBOT_STATE_NAMES.iter().map(|s| s.to_string()).collect();
+        let mut state_names: Vec<String> =
+            ROBOT_STATE_NAMES.iter().map(|s| s.to_string()).collect();
         state_names.extend(task.feature_names().iter().map(|s| s.to_string()));
         let spec = EnvSpec {
             task: task.name(),
@@ -184,7 +191,12 @@ impl SimEnv {
 
     /// Damped-least-squares IK from `seed_rad` towards `target`; joint targets are kept inside
     /// the limits (less the margin). Returns the joints and whether any limit was hit.
-    fn solve_ik(&mut self, seed_rad: [f64; ARM_DOF], target: &Isometry3<f64>, iterations: usize) -> ([f64; ARM_DOF], bool) {
+    fn solve_ik(
+        &mut self,
+        seed_rad: [f64; ARM_DOF],
+        target: &Isometry3<f64>,
+        iterations: usize,
+    ) -> ([f64; ARM_DOF], bool) {
         let mut q = seed_rad;
         let mut limited = false;
         for _ in 0..iterations {
@@ -217,7 +229,14 @@ impl SimEnv {
         Ok(Observation {
             tcp_in_base: site_pose(&self.data, self.ids.tcp_site),
             // mj_objectVelocity gives (angular, linear); the state vector wants linear first.
-            tcp_velocity_in_base: [velocity[3], velocity[4], velocity[5], velocity[0], velocity[1], velocity[2]],
+            tcp_velocity_in_base: [
+                velocity[3],
+                velocity[4],
+                velocity[5],
+                velocity[0],
+                velocity[1],
+                velocity[2],
+            ],
             gripper_width_m: qpos[self.ids.finger_qpos[0]] - qpos[self.ids.finger_qpos[1]],
             gripper_closed: self.gripper_closed,
             joint_positions_rad: self.measured_joints(),
@@ -242,12 +261,17 @@ impl SimEnv {
     /// end. The actuator drives finger 1, the equality mirrors finger 2.
     fn set_gripper(&mut self, closed: bool) {
         self.gripper_closed = closed;
-        self.data.ctrl_mut()[self.ids.gripper_actuator] = if closed { 0.0 } else { FINGER_TRAVEL_M };
+        self.data.ctrl_mut()[self.ids.gripper_actuator] =
+            if closed { 0.0 } else { FINGER_TRAVEL_M };
     }
 
     /// The current scene through `cameras` (built for this env's model, on this thread).
     #[cfg(feature = "render")]
-    pub fn render(&mut self, cameras: &mut crate::camera::sim::SimCameras) -> Result<Vec<(crate::camera::CameraName, crate::camera::Frame)>, crate::camera::CameraError> {
+    pub fn render(
+        &mut self,
+        cameras: &mut crate::camera::sim::SimCameras,
+    ) -> Result<Vec<(crate::camera::CameraName, crate::camera::Frame)>, crate::camera::CameraError>
+    {
         cameras.capture(&mut self.data)
     }
 
@@ -274,7 +298,11 @@ impl Env for SimEnv {
     }
 
     #[cfg(feature = "render")]
-    fn attach_cameras(&mut self, cameras: &[crate::camera::CameraName], size_px: u32) -> Result<(), EnvError> {
+    fn attach_cameras(
+        &mut self,
+        cameras: &[crate::camera::CameraName],
+        size_px: u32,
+    ) -> Result<(), EnvError> {
         let attached = crate::camera::sim::SimCameras::new(self.model(), cameras, size_px)?;
         self.cameras = Some(attached);
         Ok(())
@@ -312,11 +340,16 @@ impl Env for SimEnv {
         let step_index = self.step_index.ok_or(EnvError::NotReset)?;
         let action = action.validated()?;
 
-        let target = crate::env::twist_target(&site_pose(&self.data, self.ids.tcp_site), &action, &self.control);
+        let target = crate::env::twist_target(
+            &site_pose(&self.data, self.ids.tcp_site),
+            &action,
+            &self.control,
+        );
         let (target, clipped) = self.workspace.clip(&target);
         let (q_target, joint_clipped) =
             self.solve_ik(self.measured_joints(), &target, self.control.ik_max_iterations);
-        let q_target = self.safety.filter(&self.measured_joints(), &q_target, self.control_period_s);
+        let q_target =
+            self.safety.filter(&self.measured_joints(), &q_target, self.control_period_s);
         for (actuator, value) in self.ids.actuators.iter().zip(q_target) {
             self.data.ctrl_mut()[*actuator] = value;
         }
@@ -337,7 +370,14 @@ impl Env for SimEnv {
         let step_index = step_index + 1;
         self.step_index = Some(step_index);
         let status = self.task.status(&self.data, self.gripper_closed);
-        Ok(StepOutcome::sparse(self.observe(&status)?, status.success, step_index, self.spec.horizon_steps, clipped.any(), joint_clipped))
+        Ok(StepOutcome::sparse(
+            self.observe(&status)?,
+            status.success,
+            step_index,
+            self.spec.horizon_steps,
+            clipped.any(),
+            joint_clipped,
+        ))
     }
 
     fn reset_summary(&self) -> serde_json::Value {

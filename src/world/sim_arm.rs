@@ -13,10 +13,10 @@ use std::time::{Duration, Instant};
 
 use mujoco_rs::prelude::*;
 
-use crate::robot::driver::{ArmDriver, DriverError, DriverState, Health, JointState, Motion};
 use crate::robot::arm::{ARM_DOF, FINGER_TRAVEL_M, HOME_POSE_RAD};
-use crate::world::sim::ArmIds;
+use crate::robot::driver::{ArmDriver, DriverError, DriverState, Health, JointState, Motion};
 use crate::task::{SceneFragments, scene};
+use crate::world::sim::ArmIds;
 
 /// Physics steps per streaming tick.
 const STEPS_PER_TICK: usize = 5;
@@ -54,7 +54,12 @@ impl SimArmDriver {
             gripper_m: 0.0,
             ticks: 0,
         };
-        Self { physics_timestep_s, shared: Arc::new(Mutex::new(shared)), stop: Arc::new(AtomicBool::new(false)), thread: None }
+        Self {
+            physics_timestep_s,
+            shared: Arc::new(Mutex::new(shared)),
+            stop: Arc::new(AtomicBool::new(false)),
+            thread: None,
+        }
     }
 
     fn shared(&self) -> MutexGuard<'_, Shared> {
@@ -62,7 +67,13 @@ impl SimArmDriver {
     }
 }
 
-fn physics(timestep_s: f64, model: Arc<MjModel>, ids: ArmIds, shared: Arc<Mutex<Shared>>, stop: Arc<AtomicBool>) {
+fn physics(
+    timestep_s: f64,
+    model: Arc<MjModel>,
+    ids: ArmIds,
+    shared: Arc<Mutex<Shared>>,
+    stop: Arc<AtomicBool>,
+) {
     let mut data = MjData::new(model);
     for (adr, q) in ids.qpos.iter().zip(HOME_POSE_RAD) {
         data.qpos_mut()[*adr] = q;
@@ -105,11 +116,18 @@ fn physics(timestep_s: f64, model: Arc<MjModel>, ids: ArmIds, shared: Arc<Mutex<
 impl ArmDriver for SimArmDriver {
     fn connect(&mut self) -> Result<(), DriverError> {
         if self.thread.is_none() {
-            let xml = scene::compose(scene::ARM_MJCF, &SceneFragments::default(), self.physics_timestep_s)
-                .map_err(|e| DriverError::Sim(e.to_string()))?;
-            let model = Arc::new(MjModel::from_xml_string(&xml).map_err(|e| DriverError::Sim(e.to_string()))?);
+            let xml = scene::compose(
+                scene::ARM_MJCF,
+                &SceneFragments::default(),
+                self.physics_timestep_s,
+            )
+            .map_err(|e| DriverError::Sim(e.to_string()))?;
+            let model = Arc::new(
+                MjModel::from_xml_string(&xml).map_err(|e| DriverError::Sim(e.to_string()))?,
+            );
             let ids = ArmIds::find(&model).map_err(|e| DriverError::Sim(e.to_string()))?;
-            let (shared, stop, dt) = (self.shared.clone(), self.stop.clone(), self.physics_timestep_s);
+            let (shared, stop, dt) =
+                (self.shared.clone(), self.stop.clone(), self.physics_timestep_s);
             self.thread = Some(
                 std::thread::Builder::new()
                     .name("pact-sim-arm".into())
@@ -130,7 +148,11 @@ impl ArmDriver for SimArmDriver {
     fn enable(&mut self) -> Result<(), DriverError> {
         let mut s = self.shared();
         if s.state == DriverState::Disconnected {
-            return Err(DriverError::WrongState { operation: "enable", needed: "connected", state: s.state });
+            return Err(DriverError::WrongState {
+                operation: "enable",
+                needed: "connected",
+                state: s.state,
+            });
         }
         s.setpoint = s.q_rad;
         s.motion = None;
@@ -138,13 +160,21 @@ impl ArmDriver for SimArmDriver {
         Ok(())
     }
 
-    fn stream_joint_targets(&mut self, q_target_rad: [f64; ARM_DOF], over: Duration) -> Result<(), DriverError> {
+    fn stream_joint_targets(
+        &mut self,
+        q_target_rad: [f64; ARM_DOF],
+        over: Duration,
+    ) -> Result<(), DriverError> {
         if let Some(joint) = q_target_rad.iter().position(|q| !q.is_finite()) {
             return Err(DriverError::NonFinite { joint });
         }
         let mut s = self.shared();
         if s.state != DriverState::Enabled {
-            return Err(DriverError::WrongState { operation: "stream_joint_targets", needed: "enabled", state: s.state });
+            return Err(DriverError::WrongState {
+                operation: "stream_joint_targets",
+                needed: "enabled",
+                state: s.state,
+            });
         }
         let from = s.motion.map(|m| m.at(Instant::now())).unwrap_or(s.setpoint);
         s.motion = Some(Motion { from, to: q_target_rad, start: Instant::now(), over });
@@ -153,8 +183,17 @@ impl ArmDriver for SimArmDriver {
 
     fn joint_state(&self) -> Result<JointState, DriverError> {
         let s = self.shared();
-        let stamp = s.stamp.ok_or(DriverError::WrongState { operation: "joint_state", needed: "connected", state: s.state })?;
-        Ok(JointState { q_rad: s.q_rad, dq_rad_per_s: s.dq_rad_per_s, effort: s.effort, age: stamp.elapsed() })
+        let stamp = s.stamp.ok_or(DriverError::WrongState {
+            operation: "joint_state",
+            needed: "connected",
+            state: s.state,
+        })?;
+        Ok(JointState {
+            q_rad: s.q_rad,
+            dq_rad_per_s: s.dq_rad_per_s,
+            effort: s.effort,
+            age: stamp.elapsed(),
+        })
     }
 
     fn gripper(&mut self, command: f64) -> Result<(), DriverError> {

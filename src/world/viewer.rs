@@ -9,8 +9,8 @@ use std::time::{Duration, Instant};
 use mujoco_rs::viewer::MjViewer;
 
 use crate::env::bodies::{BodyPoses, BodyShapes};
-use crate::world::sim::SimEnv;
 use crate::env::{Action, Env, EnvError, EnvSpec, Observation, StepOutcome};
+use crate::world::sim::SimEnv;
 
 #[derive(Debug, thiserror::Error)]
 #[error("cannot open the MuJoCo viewer (is there a display? DISPLAY={display}): {detail}")]
@@ -31,10 +31,13 @@ impl ViewedEnv {
     /// Opens a window titled `title` on `env`'s model. `speed` scales real time (2.0 shows an
     /// episode twice as fast as the arm would move).
     pub fn open(env: SimEnv, title: &str, speed: f64) -> Result<Self, ViewerError> {
-        let viewer = MjViewer::builder().window_name(title.to_string()).build_passive(env.model()).map_err(|e| ViewerError {
-            display: std::env::var("DISPLAY").unwrap_or_else(|_| "(unset)".into()),
-            detail: e.to_string(),
-        })?;
+        let viewer = MjViewer::builder()
+            .window_name(title.to_string())
+            .build_passive(env.model())
+            .map_err(|e| ViewerError {
+                display: std::env::var("DISPLAY").unwrap_or_else(|_| "(unset)".into()),
+                detail: e.to_string(),
+            })?;
         let period = Duration::from_secs_f64(1.0 / (env.spec().control_hz * speed.max(1e-3)));
         Ok(Self { env, viewer, period, next_frame: Instant::now() })
     }

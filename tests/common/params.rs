@@ -18,6 +18,8 @@ struct Flatten(Vec<f32>);
 
 impl ModuleVisitor for Flatten {
     fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
-        self.0.extend(param.val().into_data().convert::<f32>().try_to_vec::<f32>().expect("float parameter"));
+        self.0.extend(
+            param.val().into_data().convert::<f32>().try_to_vec::<f32>().expect("float parameter"),
+        );
     }
 }

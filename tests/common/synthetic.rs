@@ -4,11 +4,11 @@
 //! target itself, and not every includer uses every function).
 #![allow(dead_code)]
 
-use pact::training::learner::Learner;
 use pact::pact::preference::{PreferencePair, takeover_id};
 use pact::pact::segments::{Segment, SegmentKind};
 use pact::pact::{EpisodeAnnotation, LabelledSegment};
 use pact::rl::replay::Transition;
+use pact::training::learner::Learner;
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 
@@ -25,7 +25,8 @@ pub struct Shape {
 /// `n` transitions, the same for the same seed.
 pub fn transitions(shape: &Shape, n: usize, seed: u64) -> Vec<Transition> {
     let mut rng = StdRng::seed_from_u64(seed);
-    let mut uniform = |dim: usize| -> Vec<f32> { (0..dim).map(|_| rng.random_range(-1.0..1.0)).collect() };
+    let mut uniform =
+        |dim: usize| -> Vec<f32> { (0..dim).map(|_| rng.random_range(-1.0..1.0)).collect() };
     (0..n)
         .map(|i| {
             let last = i % shape.episode_steps == shape.episode_steps - 1;
@@ -43,7 +44,12 @@ pub fn transitions(shape: &Shape, n: usize, seed: u64) -> Vec<Transition> {
                 grasp_action: (i % 3) as u8,
                 gripper_toggled: i % 3 == 0,
                 // Every intervention step prefers its command to the next one round.
-                dispreferred_grasp_actions: if shape.intervention_every.is_some_and(|k| i % k == 0) { 1 << ((i + 1) % 3) } else { 0 },
+                dispreferred_grasp_actions: if shape.intervention_every.is_some_and(|k| i % k == 0)
+                {
+                    1 << ((i + 1) % 3)
+                } else {
+                    0
+                },
             }
         })
         .collect()
@@ -63,7 +69,12 @@ pub fn add_annotated(learner: &mut Learner, online: &[Transition]) {
             progress: Vec::new(),
             segments: vec![LabelledSegment {
                 id: takeover_id(id, 0),
-                segment: Segment { start: 5, end: 9, intervention_step: 10, kind: SegmentKind::Unrecovered },
+                segment: Segment {
+                    start: 5,
+                    end: 9,
+                    intervention_step: 10,
+                    kind: SegmentKind::Unrecovered,
+                },
             }],
             pairs: vec![PreferencePair {
                 id: takeover_id(id, 0),

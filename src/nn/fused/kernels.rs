@@ -116,10 +116,17 @@ fn forward_row<const FMA: bool>(z: &mut [f32], p: Affine, xhat: Option<&mut [f32
 }
 
 #[inline(always)]
-fn forward_generic<const FMA: bool>(z: &mut [f32], width: usize, p: Affine, mut saved: Option<(&mut [f32], &mut [f32])>) {
+fn forward_generic<const FMA: bool>(
+    z: &mut [f32],
+    width: usize,
+    p: Affine,
+    mut saved: Option<(&mut [f32], &mut [f32])>,
+) {
     for (r, row) in z.chunks_exact_mut(width).enumerate() {
         match saved.as_mut() {
-            Some((xhat, rstd)) => rstd[r] = forward_row::<FMA>(row, p, Some(&mut xhat[r * width..(r + 1) * width])),
+            Some((xhat, rstd)) => {
+                rstd[r] = forward_row::<FMA>(row, p, Some(&mut xhat[r * width..(r + 1) * width]))
+            }
             None => {
                 forward_row::<FMA>(row, p, None);
             }
@@ -135,15 +142,26 @@ pub struct ParamGrads {
 }
 
 #[inline(always)]
-fn backward_generic(dy: &mut [f32], y: &[f32], xhat: &[f32], rstd: &[f32], gamma: &[f32], grads: &mut ParamGrads) {
+fn backward_generic(
+    dy: &mut [f32],
+    y: &[f32],
+    xhat: &[f32],
+    rstd: &[f32],
+    gamma: &[f32],
+    grads: &mut ParamGrads,
+) {
     let width = gamma.len();
     let n = width as f32;
     for (r, d) in dy.chunks_exact_mut(width).enumerate() {
         let y = &y[r * width..(r + 1) * width];
         let h = &xhat[r * width..(r + 1) * width];
         // d <- dt = dy (1 - y^2); accumulate dgamma, dbeta; then d <- dxhat = dt gamma.
-        for ((((d, y), h), g), (dg, db)) in
-            d.iter_mut().zip(y).zip(h).zip(gamma).zip(grads.gamma.iter_mut().zip(grads.beta.iter_mut()))
+        for ((((d, y), h), g), (dg, db)) in d
+            .iter_mut()
+            .zip(y)
+            .zip(h)
+            .zip(gamma)
+            .zip(grads.gamma.iter_mut().zip(grads.beta.iter_mut()))
         {
             let dt = *d * (1.0 - y * y);
             *dg += dt * h;
@@ -173,7 +191,14 @@ fn forward_avx2(z: &mut [f32], width: usize, p: Affine, saved: Option<(&mut [f32
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-fn backward_avx2(dy: &mut [f32], y: &[f32], xhat: &[f32], rstd: &[f32], gamma: &[f32], grads: &mut ParamGrads) {
+fn backward_avx2(
+    dy: &mut [f32],
+    y: &[f32],
+    xhat: &[f32],
+    rstd: &[f32],
+    gamma: &[f32],
+    grads: &mut ParamGrads,
+) {
     backward_generic(dy, y, xhat, rstd, gamma, grads)
 }
 
@@ -181,10 +206,20 @@ fn backward_avx2(dy: &mut [f32], y: &[f32], xhat: &[f32], rstd: &[f32], gamma: &
 /// = (xhat [rows, width], rstd [rows]), also stores what the backward pass needs.
 pub fn forward(z: &mut [f32], p: Affine, saved: Option<(&mut [f32], &mut [f32])>) {
     let width = p.gamma.len();
-    assert!(width > 0 && z.len().is_multiple_of(width), "fused layer: {} values are not rows of {width}", z.len());
-    assert!(p.bias.len() == width && p.beta.len() == width, "fused layer: parameter widths differ from {width}");
+    assert!(
+        width > 0 && z.len().is_multiple_of(width),
+        "fused layer: {} values are not rows of {width}",
+        z.len()
+    );
+    assert!(
+        p.bias.len() == width && p.beta.len() == width,
+        "fused layer: parameter widths differ from {width}"
+    );
     if let Some((xhat, rstd)) = &saved {
-        assert!(xhat.len() == z.len() && rstd.len() * width == z.len(), "fused layer: saved buffers mis-sized");
+        assert!(
+            xhat.len() == z.len() && rstd.len() * width == z.len(),
+            "fused layer: saved buffers mis-sized"
+        );
     }
     #[cfg(target_arch = "x86_64")]
     if has_avx2_fma() {
@@ -196,11 +231,25 @@ pub fn forward(z: &mut [f32], p: Affine, saved: Option<(&mut [f32], &mut [f32])>
 
 /// Backward over all rows: `dy` ([rows, width]) becomes dz in place; returns the parameter
 /// gradients (sums over rows).
-pub fn backward(dy: &mut [f32], y: &[f32], xhat: &[f32], rstd: &[f32], gamma: &[f32]) -> ParamGrads {
+pub fn backward(
+    dy: &mut [f32],
+    y: &[f32],
+    xhat: &[f32],
+    rstd: &[f32],
+    gamma: &[f32],
+) -> ParamGrads {
     let width = gamma.len();
-    assert!(width > 0 && dy.len().is_multiple_of(width), "fused layer: {} gradients are not rows of {width}", dy.len());
-    assert!(y.len() == dy.len() && xhat.len() == dy.len() && rstd.len() * width == dy.len(), "fused layer: saved buffers mis-sized");
-    let mut grads = ParamGrads { bias: vec![0.0; width], gamma: vec![0.0; width], beta: vec![0.0; width] };
+    assert!(
+        width > 0 && dy.len().is_multiple_of(width),
+        "fused layer: {} gradients are not rows of {width}",
+        dy.len()
+    );
+    assert!(
+        y.len() == dy.len() && xhat.len() == dy.len() && rstd.len() * width == dy.len(),
+        "fused layer: saved buffers mis-sized"
+    );
+    let mut grads =
+        ParamGrads { bias: vec![0.0; width], gamma: vec![0.0; width], beta: vec![0.0; width] };
     #[cfg(target_arch = "x86_64")]
     if has_avx2_fma() {
         // SAFETY: the CPU has AVX2 and FMA (checked just above).
@@ -257,11 +306,20 @@ mod tests {
         let mut z = vec![1.0, 2.0, 3.0];
         let mut xhat = vec![0.0; 3];
         let mut rstd = vec![0.0; 1];
-        let p = Affine { bias: &[0.0, 0.0, 1.0], gamma: &[1.0, 2.0, 1.0], beta: &[0.0, 0.0, 0.5], epsilon: 0.0 };
+        let p = Affine {
+            bias: &[0.0, 0.0, 1.0],
+            gamma: &[1.0, 2.0, 1.0],
+            beta: &[0.0, 0.0, 0.5],
+            epsilon: 0.0,
+        };
         forward(&mut z, p, Some((&mut xhat, &mut rstd)));
         let s14 = 14f64.sqrt();
         let expected_xhat = [-4.0 / s14, -1.0 / s14, 5.0 / s14];
-        let expected_y = [expected_xhat[0].tanh(), (2.0 * expected_xhat[1]).tanh(), (expected_xhat[2] + 0.5).tanh()];
+        let expected_y = [
+            expected_xhat[0].tanh(),
+            (2.0 * expected_xhat[1]).tanh(),
+            (expected_xhat[2] + 0.5).tanh(),
+        ];
         for i in 0..3 {
             assert!((xhat[i] as f64 - expected_xhat[i]).abs() < 1e-6, "xhat {xhat:?}");
             assert!((z[i] as f64 - expected_y[i]).abs() < 1e-6, "y {z:?}");
@@ -322,7 +380,11 @@ mod tests {
         for (which, got) in [(1, &grads.bias), (2, &grads.gamma), (3, &grads.beta)] {
             assert_eq!(got.len(), 3);
             for (i, &g) in got.iter().enumerate() {
-                assert!((g as f64 - numeric(which, i)).abs() < 1e-4, "param {which}[{i}] {g} vs {}", numeric(which, i));
+                assert!(
+                    (g as f64 - numeric(which, i)).abs() < 1e-4,
+                    "param {which}[{i}] {g} vs {}",
+                    numeric(which, i)
+                );
             }
         }
     }

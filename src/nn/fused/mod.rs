@@ -24,7 +24,9 @@ use burn::backend::autodiff::grads::Gradients;
 use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
 use burn::backend::flex::FlexTensor;
 use burn::backend::tensor::FloatTensor;
-use burn::backend::{Autodiff, Backend, Dispatch, DispatchDevice, Flex, TensorMetadata, backend_extension};
+use burn::backend::{
+    Autodiff, Backend, Dispatch, DispatchDevice, Flex, TensorMetadata, backend_extension,
+};
 use burn::nn::{LayerNorm, Linear};
 use burn::tensor::{DType, Tensor, TensorData};
 
@@ -61,7 +63,10 @@ fn f32_copy(tensor: FlexTensor) -> Vec<f32> {
 /// Runs `f` on the tensor's values (f32, row-major) in place, with its shape. No copy when the
 /// tensor is f32, contiguous and unshared (a fresh matmul output, a consumed gradient);
 /// otherwise on a converted copy, returned in the tensor's own dtype.
-fn map_in_place<R>(mut tensor: FlexTensor, f: impl FnOnce(&mut [f32], &[usize]) -> R) -> (FlexTensor, R) {
+fn map_in_place<R>(
+    mut tensor: FlexTensor,
+    f: impl FnOnce(&mut [f32], &[usize]) -> R,
+) -> (FlexTensor, R) {
     let shape = tensor.shape().to_vec();
     let count: usize = shape.iter().product();
     let contiguous = tensor.layout().contiguous_offsets() == Some((0, count));
@@ -97,19 +102,36 @@ type Saved = Option<(Vec<f32>, Vec<f32>)>;
 
 /// The kernels' forward, z -> y in place; with `train`, also xhat and rstd for the backward
 /// pass.
-fn forward_on_host(z: FlexTensor, bias: &FlexTensor, gamma: &FlexTensor, beta: &FlexTensor, epsilon: f32, train: bool) -> (FlexTensor, Saved) {
+fn forward_on_host(
+    z: FlexTensor,
+    bias: &FlexTensor,
+    gamma: &FlexTensor,
+    beta: &FlexTensor,
+    epsilon: f32,
+    train: bool,
+) -> (FlexTensor, Saved) {
     let (bias, gamma, beta) = (host_values(bias), host_values(gamma), host_values(beta));
     map_in_place(z, |values, shape| {
         let (rows, width) = rows_and_width(shape);
         let mut saved = train.then(|| (vec![0.0; rows * width], vec![0.0; rows]));
         let affine = kernels::Affine { bias: &bias, gamma: &gamma, beta: &beta, epsilon };
-        kernels::forward(values, affine, saved.as_mut().map(|(x, r)| (x.as_mut_slice(), r.as_mut_slice())));
+        kernels::forward(
+            values,
+            affine,
+            saved.as_mut().map(|(x, r)| (x.as_mut_slice(), r.as_mut_slice())),
+        );
         saved
     })
 }
 
 impl FusedLayerOps for Flex {
-    fn bias_layer_norm_tanh(z: FlexTensor, bias: FlexTensor, gamma: FlexTensor, beta: FlexTensor, epsilon: f32) -> FlexTensor {
+    fn bias_layer_norm_tanh(
+        z: FlexTensor,
+        bias: FlexTensor,
+        gamma: FlexTensor,
+        beta: FlexTensor,
+        epsilon: f32,
+    ) -> FlexTensor {
         forward_on_host(z, &bias, &gamma, &beta, epsilon, false).0
     }
 }
@@ -129,15 +151,24 @@ struct BiasLayerNormTanhBackward;
 impl Backward<Flex, 4> for BiasLayerNormTanhBackward {
     type State = LayerState;
 
-    fn backward(self, ops: Ops<Self::State, 4>, grads: &mut Gradients, _checkpointer: &mut Checkpointer) {
+    fn backward(
+        self,
+        ops: Ops<Self::State, 4>,
+        grads: &mut Gradients,
+        _checkpointer: &mut Checkpointer,
+    ) {
         let LayerState { y, gamma, xhat, rstd } = ops.state;
         let gamma = host_values(&gamma);
-        let (dz, params) = map_in_place(grads.consume::<Flex>(&ops.node), |dy, _| kernels::backward(dy, &host_values(&y), &xhat, &rstd, &gamma));
+        let (dz, params) = map_in_place(grads.consume::<Flex>(&ops.node), |dy, _| {
+            kernels::backward(dy, &host_values(&y), &xhat, &rstd, &gamma)
+        });
         let [z_node, bias_node, gamma_node, beta_node] = ops.parents;
         if let Some(node) = z_node {
             grads.register::<Flex>(node.id, dz);
         }
-        for (node, values) in [(bias_node, params.bias), (gamma_node, params.gamma), (beta_node, params.beta)] {
+        for (node, values) in
+            [(bias_node, params.bias), (gamma_node, params.gamma), (beta_node, params.beta)]
+        {
             if let Some(node) = node {
                 grads.register::<Flex>(node.id, from_host(values, vec![gamma.len()], y.dtype()));
             }
@@ -157,13 +188,19 @@ impl<C: CheckpointStrategy> FusedLayerOps for Autodiff<Flex, C> {
         let (bias, bias_node) = bias.into_parts();
         let (gamma, gamma_node) = gamma.into_parts();
         let (beta, beta_node) = beta.into_parts();
-        match BiasLayerNormTanhBackward.prepare::<C>([z_node, bias_node, gamma_node, beta_node]).compute_bound().stateful() {
+        match BiasLayerNormTanhBackward
+            .prepare::<C>([z_node, bias_node, gamma_node, beta_node])
+            .compute_bound()
+            .stateful()
+        {
             OpsKind::Tracked(prep) => {
                 let (y, saved) = forward_on_host(z, &bias, &gamma, &beta, epsilon, true);
                 let (xhat, rstd) = saved.expect("training forward saves xhat and rstd");
                 prep.finish(LayerState { y: y.clone(), gamma, xhat, rstd }, y)
             }
-            OpsKind::UnTracked(prep) => prep.finish(forward_on_host(z, &bias, &gamma, &beta, epsilon, false).0),
+            OpsKind::UnTracked(prep) => {
+                prep.finish(forward_on_host(z, &bias, &gamma, &beta, epsilon, false).0)
+            }
         }
     }
 }
@@ -206,12 +243,18 @@ mod tests {
     use rand::{Rng, SeedableRng};
 
     fn random(shape: [usize; 2], rng: &mut StdRng, device: &Device) -> Tensor<2> {
-        let values: Vec<f32> = (0..shape[0] * shape[1]).map(|_| rng.random_range(-1.5..1.5)).collect();
+        let values: Vec<f32> =
+            (0..shape[0] * shape[1]).map(|_| rng.random_range(-1.5..1.5)).collect();
         Tensor::from_data(TensorData::new(values, shape), device)
     }
 
     /// A layer with random (not identity) LayerNorm parameters, so gamma and beta matter.
-    fn layer_parts(d_in: usize, width: usize, rng: &mut StdRng, device: &Device) -> (Linear, LayerNorm) {
+    fn layer_parts(
+        d_in: usize,
+        width: usize,
+        rng: &mut StdRng,
+        device: &Device,
+    ) -> (Linear, LayerNorm) {
         let mut linear = LinearConfig::new(d_in, width).init(device);
         linear.weight = Param::from_tensor(random([d_in, width], rng, device));
         linear.bias = Some(Param::from_tensor(random([1, width], rng, device).reshape([width])));
@@ -284,7 +327,9 @@ mod tests {
         };
         let fused = run(layer);
         let composed = run(layer_unfused);
-        for (what, (a, b)) in ["y", "dx", "dW", "db", "dgamma", "dbeta"].iter().zip(fused.iter().zip(&composed)) {
+        for (what, (a, b)) in
+            ["y", "dx", "dW", "db", "dgamma", "dbeta"].iter().zip(fused.iter().zip(&composed))
+        {
             assert_close(a, b, 2e-5 * (1.0 + b.iter().fold(0.0f32, |m, v| m.max(v.abs()))), what);
         }
     }
@@ -313,6 +358,11 @@ mod tests {
         let mut rng = StdRng::seed_from_u64(5);
         let (linear, norm) = layer_parts(8, 256, &mut rng, &device);
         let x = random([32, 8], &mut rng, &device);
-        assert_close(&values(layer(x.clone(), &linear, &norm)), &values(layer_unfused(x, &linear, &norm)), 2e-6, "y");
+        assert_close(
+            &values(layer(x.clone(), &linear, &norm)),
+            &values(layer_unfused(x, &linear, &norm)),
+            2e-6,
+            "y",
+        );
     }
 }

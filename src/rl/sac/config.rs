@@ -2,7 +2,10 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::util::validate::{FieldCheck, MAX_BATCH_SIZE, MAX_LEARNING_RATE, MAX_TEMPERATURE, MAX_WIDTH, at_least_one, in_open_closed};
+use crate::util::validate::{
+    FieldCheck, MAX_BATCH_SIZE, MAX_LEARNING_RATE, MAX_TEMPERATURE, MAX_WIDTH, at_least_one,
+    in_open_closed,
+};
 
 /// RLPD-style SAC, shared by HIL-SERL and PACT (paper appendix, hyperparameter table).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -81,23 +84,38 @@ impl Default for SacConfig {
     }
 }
 
-
 impl SacConfig {
     /// The section's rules; the error names the field.
-    #[allow(clippy::neg_cmp_op_on_partial_ord, reason = "`!(x > 0.0)` rejects NaN along with the values out of range")]
+    #[allow(
+        clippy::neg_cmp_op_on_partial_ord,
+        reason = "`!(x > 0.0)` rejects NaN along with the values out of range"
+    )]
     pub fn validate(&self) -> FieldCheck {
         if !(0.0..1.0).contains(&self.gamma) {
             return Err(("sac.gamma", format!("must be in [0, 1), got {}", self.gamma)));
         }
         in_open_closed("sac.tau", self.tau, 1.0)?;
         if !(2..=MAX_BATCH_SIZE).contains(&self.batch_size) {
-            return Err(("sac.batch_size", format!("must be 2 (half online, half demo) to {MAX_BATCH_SIZE}, got {}", self.batch_size)));
+            return Err((
+                "sac.batch_size",
+                format!(
+                    "must be 2 (half online, half demo) to {MAX_BATCH_SIZE}, got {}",
+                    self.batch_size
+                ),
+            ));
         }
-        if self.hidden_dims.is_empty() || self.hidden_dims.iter().any(|&w| w == 0 || w > MAX_WIDTH) {
-            return Err(("sac.hidden_dims", format!("must be one or more widths from 1 to {MAX_WIDTH}")));
+        if self.hidden_dims.is_empty() || self.hidden_dims.iter().any(|&w| w == 0 || w > MAX_WIDTH)
+        {
+            return Err((
+                "sac.hidden_dims",
+                format!("must be one or more widths from 1 to {MAX_WIDTH}"),
+            ));
         }
         if !(1..=16).contains(&self.critic_ensemble_size) {
-            return Err(("sac.critic_ensemble_size", format!("must be 1 to 16, got {}", self.critic_ensemble_size)));
+            return Err((
+                "sac.critic_ensemble_size",
+                format!("must be 1 to 16, got {}", self.critic_ensemble_size),
+            ));
         }
         at_least_one("sac.critic_actor_ratio", self.critic_actor_ratio)?;
         in_open_closed("sac.initial_temperature", self.initial_temperature, MAX_TEMPERATURE)?;
@@ -111,16 +129,34 @@ impl SacConfig {
         }
         in_open_closed("sac.adam_epsilon", self.adam_epsilon, 1.0)?;
         if !(self.target_entropy_per_action_dim.abs() <= 10.0) {
-            return Err(("sac.target_entropy_per_action_dim", format!("must be in [-10, 10], got {}", self.target_entropy_per_action_dim)));
+            return Err((
+                "sac.target_entropy_per_action_dim",
+                format!("must be in [-10, 10], got {}", self.target_entropy_per_action_dim),
+            ));
         }
         if !(0.0..=1.0).contains(&self.grasp_epsilon) {
-            return Err(("sac.grasp_epsilon", format!("must be a probability in [0, 1], got {}", self.grasp_epsilon)));
+            return Err((
+                "sac.grasp_epsilon",
+                format!("must be a probability in [0, 1], got {}", self.grasp_epsilon),
+            ));
         }
         if !(0.0..1.0).contains(&self.policy_average_rate) {
-            return Err(("sac.policy_average_rate", format!("must be in [0, 1) (0: evaluate the online actor), got {}", self.policy_average_rate)));
+            return Err((
+                "sac.policy_average_rate",
+                format!(
+                    "must be in [0, 1) (0: evaluate the online actor), got {}",
+                    self.policy_average_rate
+                ),
+            ));
         }
         if !(self.grasp_penalty <= 0.0 && self.grasp_penalty > -1.0) {
-            return Err(("sac.grasp_penalty", format!("must be in (-1, 0] (a small cost per gripper toggle), got {}", self.grasp_penalty)));
+            return Err((
+                "sac.grasp_penalty",
+                format!(
+                    "must be in (-1, 0] (a small cost per gripper toggle), got {}",
+                    self.grasp_penalty
+                ),
+            ));
         }
         if !(self.log_std_range[0] < self.log_std_range[1]) {
             return Err(("sac.log_std_range", "must be [min, max] with min < max".into()));

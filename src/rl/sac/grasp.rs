@@ -21,10 +21,10 @@ use burn::tensor::{Device, Tensor, TensorData};
 use rand::rngs::StdRng;
 use serde::Serialize;
 
-use crate::nn::{Mlp, linear};
 use super::polyak_module;
-use crate::nn::scalar;
 use crate::env::gripper::GripperCommand;
+use crate::nn::scalar;
+use crate::nn::{Mlp, linear};
 use crate::pact::preference::gripper_margin_loss;
 
 /// Q(s, .) over the gripper commands: the actor/critic MLP shape on the state, 3 outputs.
@@ -37,7 +37,10 @@ pub struct GraspQNetwork {
 impl GraspQNetwork {
     pub fn new(state_dim: usize, hidden: &[usize], rng: &mut StdRng, device: &Device) -> Self {
         let last = *hidden.last().expect("at least one hidden layer");
-        Self { trunk: Mlp::new(state_dim, hidden, rng, device), head: linear(last, GripperCommand::COUNT, rng, device) }
+        Self {
+            trunk: Mlp::new(state_dim, hidden, rng, device),
+            head: linear(last, GripperCommand::COUNT, rng, device),
+        }
     }
 
     /// [batch, 3]
@@ -48,7 +51,9 @@ impl GraspQNetwork {
     /// The greedy command per state row.
     pub fn greedy(&self, states: Tensor<2>) -> Vec<GripperCommand> {
         let q = self.forward(states).into_data().try_to_vec::<f32>().expect("float q");
-        q.chunks(GripperCommand::COUNT).map(|row| GripperCommand::from_index(argmax(row)).expect("three outputs")).collect()
+        q.chunks(GripperCommand::COUNT)
+            .map(|row| GripperCommand::from_index(argmax(row)).expect("three outputs"))
+            .collect()
     }
 }
 
@@ -81,7 +86,8 @@ pub fn double_dqn_targets(
         .map(|row| {
             let best = argmax(&next_online[row * n..(row + 1) * n]);
             let penalty = if toggled[row] { grasp_penalty } else { 0.0 };
-            let bootstrap = gamma * (1.0 - terminals[row] as f64) * next_target[row * n + best] as f64;
+            let bootstrap =
+                gamma * (1.0 - terminals[row] as f64) * next_target[row * n + best] as f64;
             (rewards[row] as f64 + penalty + bootstrap) as f32
         })
         .collect()
@@ -135,7 +141,12 @@ pub struct GraspCritic {
 }
 
 impl GraspCritic {
-    pub fn new(state_dim: usize, config: &crate::rl::sac::config::SacConfig, rng: &mut StdRng, device: &Device) -> Self {
+    pub fn new(
+        state_dim: usize,
+        config: &crate::rl::sac::config::SacConfig,
+        rng: &mut StdRng,
+        device: &Device,
+    ) -> Self {
         let network = GraspQNetwork::new(state_dim, &config.hidden_dims, rng, device);
         Self {
             target: network.valid(),
@@ -158,13 +169,26 @@ impl GraspCritic {
 
     /// One MSE step of Q(s, a) towards the double-DQN target, then Polyak on the target
     /// network. `states` and `next_states` are the batch's (normalised, inner device).
-    pub fn update(&mut self, states: Tensor<2>, next_states: Tensor<2>, inputs: &GraspInputs) -> GraspCriticMetrics {
+    pub fn update(
+        &mut self,
+        states: Tensor<2>,
+        next_states: Tensor<2>,
+        inputs: &GraspInputs,
+    ) -> GraspCriticMetrics {
         let rows = inputs.actions.len();
         let n = GripperCommand::COUNT;
         let host = |t: Tensor<2>| t.into_data().try_to_vec::<f32>().expect("float q");
         let next_online = host(self.network.valid().forward(next_states.clone()));
         let next_target = host(self.target.forward(next_states));
-        let targets = double_dqn_targets(&inputs.rewards, &inputs.toggled, &inputs.terminals, &next_online, &next_target, self.gamma, self.penalty);
+        let targets = double_dqn_targets(
+            &inputs.rewards,
+            &inputs.toggled,
+            &inputs.terminals,
+            &next_online,
+            &next_target,
+            self.gamma,
+            self.penalty,
+        );
         let inner = states.device();
         let mut one_hot = vec![0.0f32; rows * n];
         for (row, action) in inputs.actions.iter().enumerate() {
@@ -178,15 +202,31 @@ impl GraspCritic {
         let grasp_q_mean = scalar(q.clone().inner().mean());
         let mut loss = (q - y).powf_scalar(2.0).mean();
         let grasp_loss = scalar(loss.clone().inner());
-        let preferred_rows: Vec<usize> = (0..rows).filter(|&r| inputs.dispreferred[r] != 0).collect();
+        let preferred_rows: Vec<usize> =
+            (0..rows).filter(|&r| inputs.dispreferred[r] != 0).collect();
         let (mut grasp_preference_loss, mut grasp_preference_agreement) = (0.0, 1.0);
         if !preferred_rows.is_empty() {
-            let mask: Vec<f32> = inputs.dispreferred.iter().flat_map(|m| (0..n).map(move |i| f32::from((m >> i) & 1))).collect();
+            let mask: Vec<f32> = inputs
+                .dispreferred
+                .iter()
+                .flat_map(|m| (0..n).map(move |i| f32::from((m >> i) & 1)))
+                .collect();
             let dispreferred = Tensor::<2>::from_data(TensorData::new(mask, [rows, n]), &inner);
-            let margin = gripper_margin_loss(q_all.clone(), one_hot, dispreferred, inputs.preference_margin, preferred_rows.len());
+            let margin = gripper_margin_loss(
+                q_all.clone(),
+                one_hot,
+                dispreferred,
+                inputs.preference_margin,
+                preferred_rows.len(),
+            );
             grasp_preference_loss = scalar(margin.clone().inner());
             let q_host = host(q_all.clone().inner());
-            let agree = preferred_rows.iter().filter(|&&r| inputs.dispreferred[r] & (1 << argmax(&q_host[r * n..(r + 1) * n])) == 0).count();
+            let agree = preferred_rows
+                .iter()
+                .filter(|&&r| {
+                    inputs.dispreferred[r] & (1 << argmax(&q_host[r * n..(r + 1) * n])) == 0
+                })
+                .count();
             grasp_preference_agreement = agree as f32 / preferred_rows.len() as f32;
             if inputs.preference_weight > 0.0 {
                 loss = loss + margin * inputs.preference_weight;
@@ -200,7 +240,8 @@ impl GraspCritic {
             grasp_loss,
             grasp_q_mean,
             grasp_target_mean: targets.iter().sum::<f32>() / rows.max(1) as f32,
-            grasp_toggle_ratio: inputs.toggled.iter().filter(|t| **t).count() as f32 / rows.max(1) as f32,
+            grasp_toggle_ratio: inputs.toggled.iter().filter(|t| **t).count() as f32
+                / rows.max(1) as f32,
             grasp_preference_loss,
             grasp_preference_ratio: preferred_rows.len() as f32 / rows.max(1) as f32,
             grasp_preference_agreement,
@@ -228,7 +269,15 @@ mod tests {
     fn double_dqn_target_by_hand() {
         let next_online = [0.1, 0.2, 0.7, 1.0, 0.0, 0.5, 0.3, 0.3, 0.3];
         let next_target = [0.9, 0.1, 0.5, 0.2, 0.8, 0.8, 5.0, 5.0, 5.0];
-        let y = double_dqn_targets(&[0.0, 0.0, 1.0], &[false, true, true], &[0.0, 0.0, 1.0], &next_online, &next_target, 0.9, -0.02);
+        let y = double_dqn_targets(
+            &[0.0, 0.0, 1.0],
+            &[false, true, true],
+            &[0.0, 0.0, 1.0],
+            &next_online,
+            &next_target,
+            0.9,
+            -0.02,
+        );
         let expected = [0.45, 0.16, 0.98];
         for (a, b) in y.iter().zip(expected) {
             assert!((a - b).abs() < 1e-6, "{y:?} vs {expected:?}");

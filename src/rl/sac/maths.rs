@@ -16,7 +16,11 @@ pub fn softplus(x: Tensor<2>) -> Tensor<2> {
 /// `log pi(a|s) = sum_i [ log N(u_i; mu_i, sigma_i) - log(1 - tanh(u_i)^2) ]`, with the
 /// change-of-variables term in the stable form `log(1 - tanh(u)^2) = 2 (ln 2 - u - softplus(-2u))`.
 /// Returns (a [batch, dim], log pi [batch, 1]).
-pub fn squashed_gaussian_sample(mean: Tensor<2>, log_std: Tensor<2>, noise: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
+pub fn squashed_gaussian_sample(
+    mean: Tensor<2>,
+    log_std: Tensor<2>,
+    noise: Tensor<2>,
+) -> (Tensor<2>, Tensor<2>) {
     let u = mean + log_std.clone().exp() * noise.clone();
     let gaussian = noise.powf_scalar(2.0) * (-0.5) - log_std - HALF_LOG_TWO_PI;
     let log_det = (softplus(u.clone() * (-2.0)) + u.clone() - std::f64::consts::LN_2) * 2.0;
@@ -36,7 +40,8 @@ pub fn bellman_target(
     gamma: f64,
     backup_entropy: bool,
 ) -> Tensor<2> {
-    let soft_value = if backup_entropy { next_min_q - next_log_prob * alpha.unsqueeze() } else { next_min_q };
+    let soft_value =
+        if backup_entropy { next_min_q - next_log_prob * alpha.unsqueeze() } else { next_min_q };
     reward + (terminal.neg() + 1.0) * soft_value * gamma
 }
 
@@ -119,7 +124,15 @@ mod tests {
             true,
         );
         close(&values(y), &[5.096, 1.0], 1e-5);
-        let y = bellman_target(t2(&[&[0.5]]), t2(&[&[0.0]]), t2(&[&[5.0]]), t2(&[&[-2.0]]), alpha, 0.98, false);
+        let y = bellman_target(
+            t2(&[&[0.5]]),
+            t2(&[&[0.0]]),
+            t2(&[&[5.0]]),
+            t2(&[&[-2.0]]),
+            alpha,
+            0.98,
+            false,
+        );
         close(&values(y), &[0.5 + 0.98 * 5.0], 1e-5);
     }
 
@@ -141,6 +154,10 @@ mod tests {
 
     #[test]
     fn softplus_is_stable_both_ways() {
-        close(&values(softplus(t2(&[&[0.0, 100.0, -100.0, 1.0]]))), &[std::f64::consts::LN_2, 100.0, 0.0, 1.313_261_7], 1e-5);
+        close(
+            &values(softplus(t2(&[&[0.0, 100.0, -100.0, 1.0]]))),
+            &[std::f64::consts::LN_2, 100.0, 0.0, 1.313_261_7],
+            1e-5,
+        );
     }
 }

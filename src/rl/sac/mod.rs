@@ -31,10 +31,10 @@ use rand::rngs::StdRng;
 use rand_distr::{Distribution, StandardNormal};
 use serde::Serialize;
 
-use crate::rl::sac::config::SacConfig;
-use crate::pact::{correction, preference};
 use crate::nn::{matrix, scalar};
+use crate::pact::{correction, preference};
 use crate::rl::replay::Batch;
+use crate::rl::sac::config::SacConfig;
 use grasp::{GraspCritic, GraspCriticMetrics, GraspInputs, GraspQNetwork};
 use networks::{Actor, CriticEnsemble, Temperature};
 
@@ -190,15 +190,30 @@ pub struct Sac {
 
 impl Sac {
     /// New networks on `device` (a plain backend device; autodiff is added here).
-    pub fn new(config: SacConfig, state_dim: usize, action_dim: usize, device: &Device, seed: u64) -> Self {
+    pub fn new(
+        config: SacConfig,
+        state_dim: usize,
+        action_dim: usize,
+        device: &Device,
+        seed: u64,
+    ) -> Self {
         let inner = device.clone().without_autodiff();
         let ad = inner.clone().autodiff();
         let hidden = config.hidden_dims.clone();
         let mut init_rng = StdRng::seed_from_u64(seed);
-        let actor = Actor::new(state_dim, action_dim, &hidden, config.log_std_range, &mut init_rng, &ad);
-        let critics = CriticEnsemble::new(config.critic_ensemble_size, state_dim, action_dim, &hidden, &mut init_rng, &ad);
+        let actor =
+            Actor::new(state_dim, action_dim, &hidden, config.log_std_range, &mut init_rng, &ad);
+        let critics = CriticEnsemble::new(
+            config.critic_ensemble_size,
+            state_dim,
+            action_dim,
+            &hidden,
+            &mut init_rng,
+            &ad,
+        );
         let target_critics = critics.valid();
-        let policy_average = (config.policy_average_rate > 0.0).then(|| PolicyAverage { actor: actor.valid(), grasp: None });
+        let policy_average = (config.policy_average_rate > 0.0)
+            .then(|| PolicyAverage { actor: actor.valid(), grasp: None });
         let temperature = Temperature::new(config.initial_temperature, &ad);
         let adam = |lr_eps: f64| AdamConfig::new().with_epsilon(lr_eps as f32).init();
         Self {
@@ -260,8 +275,9 @@ impl Sac {
     }
 
     fn noise(&mut self, rows: usize) -> Tensor<2> {
-        let values: Vec<f32> =
-            (0..rows * self.action_dim).map(|_| StandardNormal.sample(&mut self.noise_rng)).collect();
+        let values: Vec<f32> = (0..rows * self.action_dim)
+            .map(|_| StandardNormal.sample(&mut self.noise_rng))
+            .collect();
         Tensor::from_data(TensorData::new(values, [rows, self.action_dim]), &self.inner)
     }
 
@@ -338,17 +354,29 @@ impl Sac {
     /// PACT's corrected target (Eq. 7): y - omega(t) A_cf on segment rows, with A_cf from the
     /// clipped-min target critic at each row's intervention point (Eq. 6). Returns the target
     /// to train on (corrected only when `apply`) and the diagnostics.
-    pub fn correct_target(&self, target: Tensor<2>, inputs: &CorrectionInputs) -> (Tensor<2>, CorrectionMetrics) {
-        let q_policy = self.target_critics.min(inputs.pair_states.clone(), inputs.pair_policy.clone());
-        let q_human = self.target_critics.min(inputs.pair_states.clone(), inputs.pair_human.clone());
+    pub fn correct_target(
+        &self,
+        target: Tensor<2>,
+        inputs: &CorrectionInputs,
+    ) -> (Tensor<2>, CorrectionMetrics) {
+        let q_policy =
+            self.target_critics.min(inputs.pair_states.clone(), inputs.pair_policy.clone());
+        let q_human =
+            self.target_critics.min(inputs.pair_states.clone(), inputs.pair_human.clone());
         let advantage = correction::counterfactual_advantage(q_policy, q_human);
         let per_pair = advantage.into_data().try_to_vec::<f32>().expect("float advantages");
-        let per_row: Vec<f32> = inputs.row_pair.iter().map(|p| p.map_or(0.0, |i| per_pair[i])).collect();
+        let per_row: Vec<f32> =
+            inputs.row_pair.iter().map(|p| p.map_or(0.0, |i| per_pair[i])).collect();
         let rows = per_row.len();
         let y = target.clone().into_data().try_to_vec::<f32>().expect("float targets");
-        let segment_rows: Vec<usize> = (0..rows).filter(|&r| inputs.row_pair[r].is_some()).collect();
+        let segment_rows: Vec<usize> =
+            (0..rows).filter(|&r| inputs.row_pair[r].is_some()).collect();
         let mean_over = |f: &dyn Fn(usize) -> f32| {
-            if segment_rows.is_empty() { 0.0 } else { segment_rows.iter().map(|&r| f(r)).sum::<f32>() / segment_rows.len() as f32 }
+            if segment_rows.is_empty() {
+                0.0
+            } else {
+                segment_rows.iter().map(|&r| f(r)).sum::<f32>() / segment_rows.len() as f32
+            }
         };
         let omega = &inputs.omega;
         let pairs = per_pair.len().max(1) as f32;
@@ -364,7 +392,9 @@ impl Sac {
         if !inputs.apply {
             return (target, metrics);
         }
-        let column = |values: Vec<f32>| Tensor::<2>::from_data(TensorData::new(values, [rows, 1]), &self.inner);
+        let column = |values: Vec<f32>| {
+            Tensor::<2>::from_data(TensorData::new(values, [rows, 1]), &self.inner)
+        };
         (correction::corrected_target(target, column(omega.clone()), column(per_row)), metrics)
     }
 
@@ -377,7 +407,8 @@ impl Sac {
         };
         let predictions = self.critics.forward(batch.states.clone(), batch.actions.clone());
         let members = predictions.len() as f64;
-        let q_mean = predictions.iter().map(|q| scalar(q.clone().inner().mean())).sum::<f32>() / members as f32;
+        let q_mean = predictions.iter().map(|q| scalar(q.clone().inner().mean())).sum::<f32>()
+            / members as f32;
         let loss = predictions
             .into_iter()
             .map(|q| (q - target.clone()).powf_scalar(2.0).mean())
@@ -387,7 +418,8 @@ impl Sac {
         let critic_loss = scalar(loss.clone().inner());
         let mut grads = loss.backward();
         let grads = GradientsParams::from_module(&mut grads, &self.critics);
-        self.critics = self.critic_optimizer.step(self.config.critic_lr, self.critics.clone(), grads);
+        self.critics =
+            self.critic_optimizer.step(self.config.critic_lr, self.critics.clone(), grads);
         self.polyak_update();
         CriticMetrics { critic_loss, q_mean, target_q_mean: scalar(target.mean()), correction }
     }
@@ -406,7 +438,12 @@ impl Sac {
         if let Some(p) = &batch.preference {
             let mean_action = crate::nn::tanh(self.actor.forward(p.states.clone()).0);
             let l_pref = if p.repulsion {
-                preference::preference_loss(mean_action, p.human.clone(), p.policy.clone(), p.epsilon)
+                preference::preference_loss(
+                    mean_action,
+                    p.human.clone(),
+                    p.policy.clone(),
+                    p.epsilon,
+                )
             } else {
                 preference::imitation_loss(mean_action, p.human.clone())
             };
@@ -427,17 +464,26 @@ impl Sac {
 
     /// One gradient step of log alpha towards the target entropy.
     pub fn update_temperature(&mut self, log_prob: Tensor<2>) -> TemperatureMetrics {
-        let loss = maths::temperature_loss(self.temperature.alpha(), log_prob, self.target_entropy());
+        let loss =
+            maths::temperature_loss(self.temperature.alpha(), log_prob, self.target_entropy());
         let temperature_loss = scalar(loss.clone().inner());
         let mut grads = loss.backward();
         let grads = GradientsParams::from_module(&mut grads, &self.temperature);
-        self.temperature = self.temperature_optimizer.step(self.config.temperature_lr, self.temperature.clone(), grads);
+        self.temperature = self.temperature_optimizer.step(
+            self.config.temperature_lr,
+            self.temperature.clone(),
+            grads,
+        );
         TemperatureMetrics { temperature_loss, alpha: self.alpha_value() }
     }
 
     /// The optimisers by name, for checkpoints (the grasp critic's where there is one).
     pub fn optimizers(&self) -> Vec<(&'static str, &ModuleOptimizer)> {
-        let mut optimizers = vec![("actor", &self.actor_optimizer), ("critic", &self.critic_optimizer), ("temperature", &self.temperature_optimizer)];
+        let mut optimizers = vec![
+            ("actor", &self.actor_optimizer),
+            ("critic", &self.critic_optimizer),
+            ("temperature", &self.temperature_optimizer),
+        ];
         if let Some(grasp) = &self.grasp {
             optimizers.push(("grasp_critic", grasp.optimizer()));
         }
@@ -445,7 +491,10 @@ impl Sac {
     }
 
     /// Replaces each optimiser with what `load` makes of it (checkpoint restore).
-    pub fn load_optimizers<E>(&mut self, mut load: impl FnMut(&str, ModuleOptimizer) -> Result<ModuleOptimizer, E>) -> Result<(), E> {
+    pub fn load_optimizers<E>(
+        &mut self,
+        mut load: impl FnMut(&str, ModuleOptimizer) -> Result<ModuleOptimizer, E>,
+    ) -> Result<(), E> {
         self.actor_optimizer = load("actor", self.actor_optimizer.clone())?;
         self.critic_optimizer = load("critic", self.critic_optimizer.clone())?;
         self.temperature_optimizer = load("temperature", self.temperature_optimizer.clone())?;
@@ -459,7 +508,8 @@ impl Sac {
     /// target <- tau * online + (1 - tau) * target, parameter by parameter (matched by ParamId:
     /// the target is a `.valid()` copy, so the ids are the online ones).
     fn polyak_update(&mut self) {
-        self.target_critics = polyak_module(self.target_critics.clone(), &self.critics.valid(), self.config.tau);
+        self.target_critics =
+            polyak_module(self.target_critics.clone(), &self.critics.valid(), self.config.tau);
     }
 
     /// The deterministic action tanh(mu(s)) for a batch of states (inner device): evaluation.
@@ -501,7 +551,8 @@ struct PolyakMapper {
 
 impl ModuleMapper for PolyakMapper {
     fn map_float<const D: usize>(&mut self, param: Param<Tensor<D>>) -> Param<Tensor<D>> {
-        let online = self.online.remove(&param.id).expect("target and online critics share parameter ids");
+        let online =
+            self.online.remove(&param.id).expect("target and online critics share parameter ids");
         let tau = self.tau;
         param.map(|target| {
             let shape = target.shape();

@@ -57,9 +57,18 @@ pub struct Critic {
 }
 
 impl Critic {
-    pub fn new(state_dim: usize, action_dim: usize, hidden: &[usize], rng: &mut StdRng, device: &Device) -> Self {
+    pub fn new(
+        state_dim: usize,
+        action_dim: usize,
+        hidden: &[usize],
+        rng: &mut StdRng,
+        device: &Device,
+    ) -> Self {
         let last = *hidden.last().expect("at least one hidden layer");
-        Self { trunk: Mlp::new(state_dim + action_dim, hidden, rng, device), head: linear(last, 1, rng, device) }
+        Self {
+            trunk: Mlp::new(state_dim + action_dim, hidden, rng, device),
+            head: linear(last, 1, rng, device),
+        }
     }
 
     /// [batch, 1]
@@ -80,8 +89,19 @@ pub struct CriticEnsemble {
 }
 
 impl CriticEnsemble {
-    pub fn new(size: usize, state_dim: usize, action_dim: usize, hidden: &[usize], rng: &mut StdRng, device: &Device) -> Self {
-        Self { members: (0..size).map(|_| Critic::new(state_dim, action_dim, hidden, rng, device)).collect() }
+    pub fn new(
+        size: usize,
+        state_dim: usize,
+        action_dim: usize,
+        hidden: &[usize],
+        rng: &mut StdRng,
+        device: &Device,
+    ) -> Self {
+        Self {
+            members: (0..size)
+                .map(|_| Critic::new(state_dim, action_dim, hidden, rng, device))
+                .collect(),
+        }
     }
 
     /// One [batch, 1] tensor per member.
@@ -92,13 +112,17 @@ impl CriticEnsemble {
 
     /// Element-wise minimum over members: [batch, 1].
     pub fn min(&self, state: Tensor<2>, action: Tensor<2>) -> Tensor<2> {
-        self.forward(state, action).into_iter().reduce(|a, b| a.min_pair(b)).expect("non-empty ensemble")
+        self.forward(state, action)
+            .into_iter()
+            .reduce(|a, b| a.min_pair(b))
+            .expect("non-empty ensemble")
     }
 
     /// Element-wise mean over members: [batch, 1].
     pub fn mean(&self, state: Tensor<2>, action: Tensor<2>) -> Tensor<2> {
         let n = self.members.len() as f64;
-        self.forward(state, action).into_iter().reduce(|a, b| a + b).expect("non-empty ensemble") / n
+        self.forward(state, action).into_iter().reduce(|a, b| a + b).expect("non-empty ensemble")
+            / n
     }
 }
 
@@ -110,7 +134,9 @@ pub struct Temperature {
 
 impl Temperature {
     pub fn new(initial_alpha: f64, device: &Device) -> Self {
-        Self { log_alpha: Param::from_tensor(Tensor::from_floats([initial_alpha.ln() as f32], device)) }
+        Self {
+            log_alpha: Param::from_tensor(Tensor::from_floats([initial_alpha.ln() as f32], device)),
+        }
     }
 
     /// alpha as a [1] tensor (with gradient to log_alpha on an autodiff device).

@@ -47,7 +47,13 @@ impl Default for EmulatorConfig {
     fn default() -> Self {
         let mut offset = [0.0; ARM_DOF];
         offset[2] = 0.026;
-        Self { initial_q_rad: HOME_POSE_RAD, reading_offset_rad: offset, time_constant_s: 0.03, feedback_hz: 200.0, initial_fault: None }
+        Self {
+            initial_q_rad: HOME_POSE_RAD,
+            reading_offset_rad: offset,
+            time_constant_s: 0.03,
+            feedback_hz: 200.0,
+            initial_fault: None,
+        }
     }
 }
 
@@ -120,7 +126,12 @@ impl Drop for Emulator {
     }
 }
 
-fn run(config: EmulatorConfig, mut bus: impl Transport, state: Arc<Mutex<EmulatorState>>, stop: Arc<AtomicBool>) {
+fn run(
+    config: EmulatorConfig,
+    mut bus: impl Transport,
+    state: Arc<Mutex<EmulatorState>>,
+    stop: Arc<AtomicBool>,
+) {
     let period = Duration::from_secs_f64(1.0 / config.feedback_hz);
     let dt_s = period.as_secs_f64();
     let mut next = Instant::now();
@@ -148,7 +159,8 @@ fn run(config: EmulatorConfig, mut bus: impl Transport, state: Arc<Mutex<Emulato
                         s.first_p_des_rad.get_or_insert(p);
                         s.joint_commands += 1;
                         // The arm's own frame: p_des is compared with what it reads.
-                        s.target_rad = Some(std::array::from_fn(|j| p[j] - config.reading_offset_rad[j]));
+                        s.target_rad =
+                            Some(std::array::from_fn(|j| p[j] - config.reading_offset_rad[j]));
                     }
                     Err(_) => s.bad_frames += 1,
                 },
@@ -214,7 +226,9 @@ fn run(config: EmulatorConfig, mut bus: impl Transport, state: Arc<Mutex<Emulato
                 bad.joints[0].position_rad = 6.9;
                 Some(codec::encode_feedback(&bad))
             }
-            Some(InjectedFault::WrongLength) => Some(CanFrame { id: codec::FEEDBACK_ID, data: frame.data[..12].to_vec() }),
+            Some(InjectedFault::WrongLength) => {
+                Some(CanFrame { id: codec::FEEDBACK_ID, data: frame.data[..12].to_vec() })
+            }
             _ => Some(frame),
         };
         drop(s);

@@ -55,7 +55,9 @@ impl std::fmt::Display for DriverState {
 pub enum Fault {
     #[error("no joint feedback for {age_ms:.0} ms (limit {limit_ms:.0} ms)")]
     FeedbackTimeout { age_ms: f64, limit_ms: f64 },
-    #[error("joint feedback has not changed for {unchanged_ms:.0} ms while the arm was commanded to move (a released or frozen arm)")]
+    #[error(
+        "joint feedback has not changed for {unchanged_ms:.0} ms while the arm was commanded to move (a released or frozen arm)"
+    )]
     FrozenFeedback { unchanged_ms: f64 },
     #[error("joint {joint} reports {value_rad:.3} rad, outside its limits")]
     OutOfRange { joint: usize, value_rad: f64 },
@@ -112,7 +114,11 @@ pub trait ArmDriver: Send {
     /// no brakes: a setpoint elsewhere would jump).
     fn enable(&mut self) -> Result<(), DriverError>;
     /// New joint targets, reached over `over` by interpolation from the current setpoint.
-    fn stream_joint_targets(&mut self, q_target_rad: [f64; ARM_DOF], over: Duration) -> Result<(), DriverError>;
+    fn stream_joint_targets(
+        &mut self,
+        q_target_rad: [f64; ARM_DOF],
+        over: Duration,
+    ) -> Result<(), DriverError>;
     /// The latest joint feedback.
     fn joint_state(&self) -> Result<JointState, DriverError>;
     /// Gripper command in [-1 closed, 1 open].
@@ -138,7 +144,11 @@ pub(crate) struct Motion {
 
 impl Motion {
     pub fn at(&self, now: Instant) -> [f64; ARM_DOF] {
-        let s = if self.over.is_zero() { 1.0 } else { ((now - self.start).as_secs_f64() / self.over.as_secs_f64()).min(1.0) };
+        let s = if self.over.is_zero() {
+            1.0
+        } else {
+            ((now - self.start).as_secs_f64() / self.over.as_secs_f64()).min(1.0)
+        };
         std::array::from_fn(|j| self.from[j] + s * (self.to[j] - self.from[j]))
     }
 }

@@ -20,7 +20,8 @@ pub struct SocketCanTransport {
 impl SocketCanTransport {
     pub fn open(interface: &str) -> Result<Self, TransportError> {
         let io = |detail: String| TransportError::Io { interface: interface.to_string(), detail };
-        let socket = CanFdSocket::open(interface).map_err(|e| io(format!("cannot open ({e}); is it up, in FD mode?")))?;
+        let socket = CanFdSocket::open(interface)
+            .map_err(|e| io(format!("cannot open ({e}); is it up, in FD mode?")))?;
         Ok(Self { interface: interface.to_string(), socket })
     }
 
@@ -31,9 +32,12 @@ impl SocketCanTransport {
 
 impl Transport for SocketCanTransport {
     fn send(&mut self, frame: &CanFrame) -> Result<(), TransportError> {
-        let id = StandardId::new(frame.id as u16).ok_or_else(|| self.io(format!("0x{:X} is not a standard id", frame.id)))?;
+        let id = StandardId::new(frame.id as u16)
+            .ok_or_else(|| self.io(format!("0x{:X} is not a standard id", frame.id)))?;
         // The frame's length is the real payload size; the kernel maps it to the FD DLC.
-        let fd = CanFdFrame::new(id, &frame.data).ok_or_else(|| self.io(format!("{} bytes do not fit a CAN-FD frame", frame.data.len())))?;
+        let fd = CanFdFrame::new(id, &frame.data).ok_or_else(|| {
+            self.io(format!("{} bytes do not fit a CAN-FD frame", frame.data.len()))
+        })?;
         // Linux errno values (asm-generic/errno.h): a full transmit queue, an unplugged adapter.
         const ENOBUFS: i32 = 105;
         const ENODEV: i32 = 19;
@@ -46,11 +50,22 @@ impl Transport for SocketCanTransport {
     }
 
     fn recv(&mut self, timeout: Duration) -> Result<Option<CanFrame>, TransportError> {
-        self.socket.set_read_timeout(timeout.max(Duration::from_micros(1))).map_err(|e| self.io(e.to_string()))?;
+        self.socket
+            .set_read_timeout(timeout.max(Duration::from_micros(1)))
+            .map_err(|e| self.io(e.to_string()))?;
         let frame = match self.socket.read_frame() {
             Ok(frame) => frame,
-            Err(e) if matches!(e.kind(), std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut) => return Ok(None),
-            Err(e) if matches!(e.raw_os_error(), Some(19) | Some(100)) => return Err(TransportError::Closed),
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                ) =>
+            {
+                return Ok(None);
+            }
+            Err(e) if matches!(e.raw_os_error(), Some(19) | Some(100)) => {
+                return Err(TransportError::Closed);
+            }
             Err(e) => return Err(self.io(e.to_string())),
         };
         let (id, data) = match frame {

@@ -29,13 +29,13 @@ use tonic::service::interceptor::InterceptedService;
 use tonic::transport::{Channel, Endpoint};
 use tonic::{Code, Request, Status};
 
-use crate::env::action::AGENT_ACTION_DIM;
 use crate::config::Config;
-use crate::training::learner::{Learner, PolicySnapshot};
+use crate::env::action::AGENT_ACTION_DIM;
 use crate::robot::Robot;
 use crate::rollout::split_episode_index;
 use crate::training::TrainError;
 use crate::training::actor_loop::{self, ActorStart};
+use crate::training::learner::{Learner, PolicySnapshot};
 use crate::training::link::{ActorEnd, Upward};
 use crate::vision::ObservationMode;
 use crate::vision::observation::{PixelEncoder, PixelEncoderSpec};
@@ -106,13 +106,25 @@ fn link_error(what: impl std::fmt::Display) -> TrainError {
 /// A call that may succeed if tried again: the learner is down, restarting, stalled, or the
 /// link dropped. Everything else (a wrong token, another config, a bad upload) is final.
 fn transient(status: &Status) -> bool {
-    matches!(status.code(), Code::Unavailable | Code::DeadlineExceeded | Code::Cancelled | Code::Unknown | Code::ResourceExhausted | Code::Aborted)
+    matches!(
+        status.code(),
+        Code::Unavailable
+            | Code::DeadlineExceeded
+            | Code::Cancelled
+            | Code::Unknown
+            | Code::ResourceExhausted
+            | Code::Aborted
+    )
 }
 
 fn refused(what: &str, status: &Status) -> TrainError {
     let advice = match status.code() {
-        Code::Unauthenticated => " (check --token, --token-file or PACT_TOKEN against the learner's)",
-        _ if status.message().contains("h2 protocol error") => " (does the learner serve TLS? then use an https:// URL and --tls-ca)",
+        Code::Unauthenticated => {
+            " (check --token, --token-file or PACT_TOKEN against the learner's)"
+        }
+        _ if status.message().contains("h2 protocol error") => {
+            " (does the learner serve TLS? then use an https:// URL and --tls-ca)"
+        }
         _ => "",
     };
     link_error(format!("the learner refused {what}: {}{advice}", status.message()))
@@ -168,18 +180,28 @@ const CLIENT_DEADLINE_GRACE: Duration = Duration::from_secs(5);
 /// `call_timeout` as the `grpc-timeout` header, which only the server enforces: a call whose
 /// answer never comes (a learner gone without the connection noticing) would otherwise wait
 /// for ever, and with it the actor's retry loop. Given up, it is a transient failure.
-async fn within_deadline<T>(timing: Timing, call: impl Future<Output = Result<T, Status>>) -> Result<T, Status> {
+async fn within_deadline<T>(
+    timing: Timing,
+    call: impl Future<Output = Result<T, Status>>,
+) -> Result<T, Status> {
     within(timing.call_timeout + CLIENT_DEADLINE_GRACE, call).await
 }
 
-async fn within<T>(deadline: Duration, call: impl Future<Output = Result<T, Status>>) -> Result<T, Status> {
-    tokio::time::timeout(deadline, call)
-        .await
-        .unwrap_or_else(|_| Err(Status::deadline_exceeded(format!("no answer from the learner within {:.0} s", deadline.as_secs_f64()))))
+async fn within<T>(
+    deadline: Duration,
+    call: impl Future<Output = Result<T, Status>>,
+) -> Result<T, Status> {
+    tokio::time::timeout(deadline, call).await.unwrap_or_else(|_| {
+        Err(Status::deadline_exceeded(format!(
+            "no answer from the learner within {:.0} s",
+            deadline.as_secs_f64()
+        )))
+    })
 }
 
 pub(super) fn connect(settings: &ActorSettings) -> Result<Client, TrainError> {
-    let token = MetadataValue::try_from(format!("Bearer {}", settings.token)).map_err(|_| link_error("the token must be printable ASCII"))?;
+    let token = MetadataValue::try_from(format!("Bearer {}", settings.token))
+        .map_err(|_| link_error("the token must be printable ASCII"))?;
     let timing = settings.timing;
     let mut endpoint = Endpoint::from_shared(settings.learner.clone())
         .map_err(|e| link_error(format!("--learner {}: {e}", settings.learner)))?
@@ -190,7 +212,8 @@ pub(super) fn connect(settings: &ActorSettings) -> Result<Client, TrainError> {
     if settings.learner.starts_with("https://") || settings.tls_ca_pem.is_some() {
         let mut tls = tonic::transport::ClientTlsConfig::new();
         if let Some(path) = &settings.tls_ca_pem {
-            let pem = std::fs::read(path).map_err(|e| link_error(format!("{}: {e}", path.display())))?;
+            let pem =
+                std::fs::read(path).map_err(|e| link_error(format!("{}: {e}", path.display())))?;
             tls = tls.ca_certificate(tonic::transport::Certificate::from_pem(pem));
         }
         if let Some(domain) = &settings.tls_domain {
@@ -205,7 +228,11 @@ pub(super) fn connect(settings: &ActorSettings) -> Result<Client, TrainError> {
 }
 
 /// Runs one actor until the run has its env steps or `should_stop`.
-pub fn run(settings: &ActorSettings, say: &mut dyn FnMut(&str), should_stop: &(dyn Fn() -> bool + Sync)) -> Result<ActorReport, TrainError> {
+pub fn run(
+    settings: &ActorSettings,
+    say: &mut dyn FnMut(&str),
+    should_stop: &(dyn Fn() -> bool + Sync),
+) -> Result<ActorReport, TrainError> {
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .thread_name("pact-grpc")
@@ -231,19 +258,34 @@ pub fn run(settings: &ActorSettings, say: &mut dyn FnMut(&str), should_stop: &(d
     let mut backoff = Backoff::new(timing);
     let reply: HandshakeReply = loop {
         if should_stop() {
-            return Ok(ActorReport { actor_id: settings.actor_id.unwrap_or(0), episodes_stored: 0, env_steps: 0, stopped_early: true, spooled: 0, spool_dir: settings.spool_dir.clone() });
+            return Ok(ActorReport {
+                actor_id: settings.actor_id.unwrap_or(0),
+                episodes_stored: 0,
+                env_steps: 0,
+                stopped_early: true,
+                spooled: 0,
+                spool_dir: settings.spool_dir.clone(),
+            });
         }
-        match runtime.block_on(within_deadline(timing, client.clone().handshake(unary(request.clone(), timing)))) {
+        match runtime.block_on(within_deadline(
+            timing,
+            client.clone().handshake(unary(request.clone(), timing)),
+        )) {
             Ok(reply) => break reply.into_inner(),
             Err(status) if transient(&status) => {
-                tracing::warn!("the learner at {} is not answering ({}); retrying", settings.learner, status.message());
+                tracing::warn!(
+                    "the learner at {} is not answering ({}); retrying",
+                    settings.learner,
+                    status.message()
+                );
                 backoff.wait(should_stop);
             }
             Err(status) => return Err(refused("this actor", &status)),
         }
     };
     let actor = reply.actor_id;
-    let mut config = Config::from_toml_str(&reply.config_toml, "the learner's config").map_err(|e| link_error(e.to_string()))?;
+    let mut config = Config::from_toml_str(&reply.config_toml, "the learner's config")
+        .map_err(|e| link_error(e.to_string()))?;
     if let Some(robot) = settings.robot {
         config.robot = robot;
     }
@@ -267,12 +309,23 @@ pub fn run(settings: &ActorSettings, say: &mut dyn FnMut(&str), should_stop: &(d
         spool.len()
     ));
 
-    let template = Learner::new(&config, reply.state_dim as usize, AGENT_ACTION_DIM, &[], &settings.device)
-        .map_err(|e| link_error(format!("the learner's config: {e}")))?
-        .snapshot();
+    let template =
+        Learner::new(&config, reply.state_dim as usize, AGENT_ACTION_DIM, &[], &settings.device)
+            .map_err(|e| link_error(format!("the learner's config: {e}")))?
+            .snapshot();
     let (publish, policies) = watch::channel(Arc::new(template.clone()));
     let done = Arc::new(AtomicBool::new(reply.done));
-    let follow = || runtime.spawn(follow_policy(client.clone(), actor, request.session, template.clone(), publish.clone(), done.clone(), timing));
+    let follow = || {
+        runtime.spawn(follow_policy(
+            client.clone(),
+            actor,
+            request.session,
+            template.clone(),
+            publish.clone(),
+            done.clone(),
+            timing,
+        ))
+    };
     let mut follower = follow();
 
     let mut end = RemoteEnd {
@@ -318,7 +371,11 @@ pub fn run(settings: &ActorSettings, say: &mut dyn FnMut(&str), should_stop: &(d
         if !end.await_final_checkpoint()? {
             break false;
         }
-        tracing::info!("the restarted learner is at {} env steps and expects episode {} of this actor: acting again", end.env_steps, end.next_to_send);
+        tracing::info!(
+            "the restarted learner is at {} env steps and expects episode {} of this actor: acting again",
+            end.env_steps,
+            end.next_to_send
+        );
         follower.abort();
         follower = follow();
     };
@@ -339,28 +396,51 @@ fn pixel_encoder(spec_json: &[u8]) -> Result<PixelEncoder, TrainError> {
     if spec_json.is_empty() {
         return Err(link_error("the learner trains from pixels but sent no pixel encoder"));
     }
-    let spec: PixelEncoderSpec = serde_json::from_slice(spec_json).map_err(|e| link_error(format!("the learner's pixel encoder is not an encoder spec: {e}")))?;
-    PixelEncoder::from_spec(spec).map_err(|e| link_error(format!("the learner's pixel encoder: {e}")))
+    let spec: PixelEncoderSpec = serde_json::from_slice(spec_json).map_err(|e| {
+        link_error(format!("the learner's pixel encoder is not an encoder spec: {e}"))
+    })?;
+    PixelEncoder::from_spec(spec)
+        .map_err(|e| link_error(format!("the learner's pixel encoder: {e}")))
 }
 
 /// Follows the learner's policy versions into `publish`, reconnecting until `done`; the open
 /// stream is what makes `actor` live to the learner (under `session`).
-async fn follow_policy(client: Client, actor: u32, session: u64, template: PolicySnapshot, publish: watch::Sender<Arc<PolicySnapshot>>, done: Arc<AtomicBool>, timing: Timing) {
+async fn follow_policy(
+    client: Client,
+    actor: u32,
+    session: u64,
+    template: PolicySnapshot,
+    publish: watch::Sender<Arc<PolicySnapshot>>,
+    done: Arc<AtomicBool>,
+    timing: Timing,
+) {
     let mut have = 0;
     let mut backoff = Backoff::new(timing);
     while !done.load(Ordering::SeqCst) {
-        if let Ok(response) = within_deadline(timing, client.clone().follow_policy(PolicyRequest { actor_id: actor, have_learner_steps: have, session })).await {
+        if let Ok(response) = within_deadline(
+            timing,
+            client.clone().follow_policy(PolicyRequest {
+                actor_id: actor,
+                have_learner_steps: have,
+                session,
+            }),
+        )
+        .await
+        {
             let mut stream = response.into_inner();
             while let Ok(Some(update)) = stream.message().await {
                 backoff.reset();
                 let template = template.clone();
-                let decoded = tokio::task::spawn_blocking(move || decode_policy(&update, &template)).await;
+                let decoded =
+                    tokio::task::spawn_blocking(move || decode_policy(&update, &template)).await;
                 match decoded {
                     Ok(Ok(snapshot)) => {
                         have = snapshot.learner_steps;
                         publish.send_replace(Arc::new(snapshot));
                     }
-                    Ok(Err(e)) => tracing::error!("a policy update from the learner does not fit this actor: {e}"),
+                    Ok(Err(e)) => tracing::error!(
+                        "a policy update from the learner does not fit this actor: {e}"
+                    ),
                     Err(e) => tracing::error!("decoding a policy update: {e}"),
                 }
             }
@@ -412,8 +492,15 @@ impl RemoteEnd<'_> {
                         self.adopt(&reply)?;
                         backoff.reset();
                         match self.deferred_since.take() {
-                            Some(since) => tracing::info!("the learner is back after {:.0} s; it holds {} of this actor's episodes", since.elapsed().as_secs_f64(), reply.episodes_received),
-                            None => tracing::info!("the learner is back; it holds {} of this actor's episodes", reply.episodes_received),
+                            Some(since) => tracing::info!(
+                                "the learner is back after {:.0} s; it holds {} of this actor's episodes",
+                                since.elapsed().as_secs_f64(),
+                                reply.episodes_received
+                            ),
+                            None => tracing::info!(
+                                "the learner is back; it holds {} of this actor's episodes",
+                                reply.episodes_received
+                            ),
                         }
                     }
                     Err(status) => {
@@ -433,8 +520,15 @@ impl RemoteEnd<'_> {
                     self.spool.dir().display()
                 )));
             }
-            let upload = EpisodeUpload { actor_id: self.actor, episode: index, episode_json: self.spool.read(index).map_err(link_error)? };
-            match self.runtime.block_on(within_deadline(self.timing, self.client.clone().send_episode(unary(upload, self.timing)))) {
+            let upload = EpisodeUpload {
+                actor_id: self.actor,
+                episode: index,
+                episode_json: self.spool.read(index).map_err(link_error)?,
+            };
+            match self.runtime.block_on(within_deadline(
+                self.timing,
+                self.client.clone().send_episode(unary(upload, self.timing)),
+            )) {
                 Ok(ack) => {
                     let ack = ack.into_inner();
                     backoff.reset();
@@ -462,7 +556,10 @@ impl RemoteEnd<'_> {
     fn unreachable(&mut self, status: &Status, may_defer: bool, backoff: &mut Backoff) -> bool {
         if may_defer && self.real_arm && self.spool.len() < self.spool_max {
             if self.deferred_since.is_none() {
-                tracing::warn!("the learner is unreachable ({}): acting on with the last policy, spooling episodes", status.message());
+                tracing::warn!(
+                    "the learner is unreachable ({}): acting on with the last policy, spooling episodes",
+                    status.message()
+                );
                 self.deferred_since = Some(Instant::now());
             }
             return true;
@@ -470,7 +567,11 @@ impl RemoteEnd<'_> {
         if (self.should_stop)() {
             return true;
         }
-        tracing::warn!("the learner is unreachable ({}): paused, {} spooled", status.message(), crate::util::plural::count(self.spool.len(), "episode"));
+        tracing::warn!(
+            "the learner is unreachable ({}): paused, {} spooled",
+            status.message(),
+            crate::util::plural::count(self.spool.len(), "episode")
+        );
         backoff.wait(self.should_stop);
         false
     }
@@ -478,8 +579,14 @@ impl RemoteEnd<'_> {
     /// One handshake under this actor's id and session (within `probe`, or the call deadline):
     /// the learner's view of this actor now, or the transient failure to try again after. A
     /// refusal is final.
-    fn rejoin(&mut self, probe: Option<Duration>) -> Result<Result<HandshakeReply, Status>, TrainError> {
-        let (header, limit) = probe.map_or((self.timing.call_timeout, self.timing.call_timeout + CLIENT_DEADLINE_GRACE), |deadline| (deadline, deadline));
+    fn rejoin(
+        &mut self,
+        probe: Option<Duration>,
+    ) -> Result<Result<HandshakeReply, Status>, TrainError> {
+        let (header, limit) = probe.map_or(
+            (self.timing.call_timeout, self.timing.call_timeout + CLIENT_DEADLINE_GRACE),
+            |deadline| (deadline, deadline),
+        );
         let mut request = Request::new(self.rejoin.clone());
         request.set_timeout(header);
         let answer = self.runtime.block_on(within(limit, self.client.clone().handshake(request)));
@@ -510,7 +617,11 @@ impl RemoteEnd<'_> {
         let deadline = Instant::now() + FINAL_CHECKPOINT_WAIT;
         let mut backoff = Backoff::new(self.timing);
         if self.spool.len() > 0 {
-            tracing::info!("the run is done at {}; waiting for the learner's final checkpoint ({} spooled)", crate::util::plural::count(self.env_steps, "env step"), crate::util::plural::count(self.spool.len(), "episode"));
+            tracing::info!(
+                "the run is done at {}; waiting for the learner's final checkpoint ({} spooled)",
+                crate::util::plural::count(self.env_steps, "env step"),
+                crate::util::plural::count(self.spool.len(), "episode")
+            );
         }
         while Instant::now() < deadline && !(self.should_stop)() && self.spool.len() > 0 {
             match self.rejoin(None)? {
@@ -520,7 +631,10 @@ impl RemoteEnd<'_> {
                 }
                 Ok(reply) => {
                     if std::mem::take(&mut self.learner_lost) {
-                        tracing::info!("the learner is back; it holds {} of this actor's episodes", reply.episodes_received);
+                        tracing::info!(
+                            "the learner is back; it holds {} of this actor's episodes",
+                            reply.episodes_received
+                        );
                     }
                     self.spool.forget_before(reply.committed).map_err(link_error)?;
                     if reply.committed >= reply.episodes_received {
@@ -574,7 +688,12 @@ impl ActorEnd for RemoteEnd<'_> {
             }
             Upward::Episode(finished) => {
                 let (_, index) = split_episode_index(finished.episode.summary.episode);
-                self.spool.put(index, &encode_episode(&finished.episode, finished.safety, self.jpeg_quality)).map_err(link_error)?;
+                self.spool
+                    .put(
+                        index,
+                        &encode_episode(&finished.episode, finished.safety, self.jpeg_quality),
+                    )
+                    .map_err(link_error)?;
                 self.deliver(true)
             }
             Upward::Failed(message) => {

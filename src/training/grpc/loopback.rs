@@ -16,13 +16,13 @@ use std::time::{Duration, Instant};
 
 use tokio::sync::{mpsc, watch};
 
-use crate::rl::transitions;
 use crate::config::Config;
-use crate::training::learner::PolicySnapshot;
 use crate::pact::progress::ProgressModel;
 use crate::recording::Episode;
+use crate::rl::transitions;
 use crate::rollout::actor_episode_index;
 use crate::training::TrainError;
+use crate::training::learner::PolicySnapshot;
 use crate::training::link::{FinishedEpisode, Pacing, Upward};
 
 use super::client::{self, ActorSettings};
@@ -71,16 +71,30 @@ fn counting_learner(mut receiver: mpsc::Receiver<Upward>) -> std::thread::JoinHa
 /// `episode` sent `episodes` times through the in-process runtime's bounded channel (of
 /// `config.training.channel_capacity`), drained by a learner thread that only counts; then
 /// `versions` policy versions through its watch channel to an actor thread.
-pub fn in_process(config: &Config, episode: &Episode, snapshot: &PolicySnapshot, episodes: u64, versions: usize) -> LinkMeasurement {
+pub fn in_process(
+    config: &Config,
+    episode: &Episode,
+    snapshot: &PolicySnapshot,
+    episodes: u64,
+    versions: usize,
+) -> LinkMeasurement {
     let (sender, receiver) = mpsc::channel::<Upward>(config.training.channel_capacity);
     let learner = counting_learner(receiver);
     let start = Instant::now();
     for n in 0..episodes {
         let episode = as_episode(episode, 0, n);
         for step in &episode.steps {
-            sender.blocking_send(Upward::Transition(transitions::transition(step))).expect("the counting learner runs");
+            sender
+                .blocking_send(Upward::Transition(transitions::transition(step)))
+                .expect("the counting learner runs");
         }
-        sender.blocking_send(Upward::Episode(Box::new(FinishedEpisode { episode, annotation: None, safety: None }))).expect("the counting learner runs");
+        sender
+            .blocking_send(Upward::Episode(Box::new(FinishedEpisode {
+                episode,
+                annotation: None,
+                safety: None,
+            })))
+            .expect("the counting learner runs");
     }
     drop(sender);
     let transitions = learner.join().expect("the counting learner");
@@ -99,18 +113,33 @@ pub fn in_process(config: &Config, episode: &Episode, snapshot: &PolicySnapshot,
     });
     let latency = publish_versions(&publish, snapshot, versions, &arrivals);
     actor.join().expect("the watching actor");
-    LinkMeasurement { transitions_per_s: transitions as f64 / elapsed, episodes, policy_latency_s: latency, encode_s: 0.0, spool_s: 0.0, call_s: 0.0 }
+    LinkMeasurement {
+        transitions_per_s: transitions as f64 / elapsed,
+        episodes,
+        policy_latency_s: latency,
+        encode_s: 0.0,
+        spool_s: 0.0,
+        call_s: 0.0,
+    }
 }
 
 /// Publishes versions 1, 2, ... of `snapshot` on `publish` one at a time, each once the last
 /// has arrived (as `arrivals` reports), and returns their latencies.
-fn publish_versions(publish: &watch::Sender<Arc<PolicySnapshot>>, snapshot: &PolicySnapshot, versions: usize, arrivals: &std::sync::mpsc::Receiver<(u64, Instant)>) -> Vec<f64> {
+fn publish_versions(
+    publish: &watch::Sender<Arc<PolicySnapshot>>,
+    snapshot: &PolicySnapshot,
+    versions: usize,
+    arrivals: &std::sync::mpsc::Receiver<(u64, Instant)>,
+) -> Vec<f64> {
     let mut latency = Vec::with_capacity(versions);
     for version in 1..=versions as u64 {
         let sent = Instant::now();
-        publish.send_replace(Arc::new(PolicySnapshot { learner_steps: version, ..snapshot.clone() }));
+        publish
+            .send_replace(Arc::new(PolicySnapshot { learner_steps: version, ..snapshot.clone() }));
         loop {
-            let (held, at) = arrivals.recv_timeout(Duration::from_secs(30)).expect("a policy version arrives within 30 s");
+            let (held, at) = arrivals
+                .recv_timeout(Duration::from_secs(30))
+                .expect("a policy version arrives within 30 s");
             if held == version {
                 latency.push(at.duration_since(sent).as_secs_f64());
                 break;
@@ -124,16 +153,34 @@ fn publish_versions(publish: &watch::Sender<Arc<PolicySnapshot>>, snapshot: &Pol
 /// port whose queue a thread drains, then `versions` policy versions streamed to it.
 /// `progress` annotates the uploads as a remote learner's does; `snapshot` is the policy (its
 /// shapes are the actor's too).
-pub fn over_grpc(config: &Config, progress: ProgressModel, episode: &Episode, snapshot: &PolicySnapshot, episodes: u64, versions: usize) -> Result<LinkMeasurement, TrainError> {
+pub fn over_grpc(
+    config: &Config,
+    progress: ProgressModel,
+    episode: &Episode,
+    snapshot: &PolicySnapshot,
+    episodes: u64,
+    versions: usize,
+) -> Result<LinkMeasurement, TrainError> {
     let mut config = config.clone();
     config.training.max_env_steps = u64::MAX;
     let token = "loopback-measurement".to_string();
-    let serve = ServeSettings { listen: std::net::SocketAddr::from(([127, 0, 0, 1], 0)), token: token.clone(), tls: None };
+    let serve = ServeSettings {
+        listen: std::net::SocketAddr::from(([127, 0, 0, 1], 0)),
+        token: token.clone(),
+        tls: None,
+    };
     let (queue, receiver) = mpsc::channel::<Upward>(config.training.channel_capacity);
     let (publish, policies) = watch::channel(Arc::new(snapshot.clone()));
     let (committed, commits) = watch::channel(BTreeMap::new());
     // Never paced: the warm-up never ends.
-    let pacing = Pacing { learner_steps: Arc::new(AtomicU64::new(0)), start_learner_steps: 0, collected_before: 0, training_starts: u64::MAX, env_steps_per_learner_step: 1.0, slack: 0 };
+    let pacing = Pacing {
+        learner_steps: Arc::new(AtomicU64::new(0)),
+        start_learner_steps: 0,
+        collected_before: 0,
+        training_starts: u64::MAX,
+        env_steps_per_learner_step: 1.0,
+        slack: 0,
+    };
     let start = server::Start {
         config: config.clone(),
         state_dim: episode.steps.first().map_or(0, |s| s.state.len()),
@@ -150,7 +197,12 @@ pub fn over_grpc(config: &Config, progress: ProgressModel, episode: &Episode, sn
     let running = server::start(&serve, timing, start, Arc::new(committed))?;
     let learner = counting_learner(receiver);
 
-    let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(2).thread_name("pact-grpc").enable_all().build().map_err(|e| TrainError::Link(e.to_string()))?;
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .thread_name("pact-grpc")
+        .enable_all()
+        .build()
+        .map_err(|e| TrainError::Link(e.to_string()))?;
     let settings = ActorSettings {
         learner: format!("http://{}", running.local_addr()),
         token,
@@ -159,7 +211,8 @@ pub fn over_grpc(config: &Config, progress: ProgressModel, episode: &Episode, sn
         actor_id: None,
         robot: None,
         config: None,
-        spool_dir: std::env::temp_dir().join(format!("pact-link-measurement-{}", std::process::id())),
+        spool_dir: std::env::temp_dir()
+            .join(format!("pact-link-measurement-{}", std::process::id())),
         spool_max_episodes: 1,
         timing,
         device: crate::nn::device::cpu(),
@@ -171,8 +224,17 @@ pub fn over_grpc(config: &Config, progress: ProgressModel, episode: &Episode, sn
     fn failed(what: &'static str) -> impl Fn(tonic::Status) -> TrainError {
         move |status| TrainError::Link(format!("{what}: {}", status.message()))
     }
-    let handshake = HandshakeRequest { pact_version: env!("CARGO_PKG_VERSION").into(), actor_id: None, config_toml: None, robot: String::new(), session: 1 };
-    let reply = runtime.block_on(client.clone().handshake(handshake)).map_err(failed("the handshake"))?.into_inner();
+    let handshake = HandshakeRequest {
+        pact_version: env!("CARGO_PKG_VERSION").into(),
+        actor_id: None,
+        config_toml: None,
+        robot: String::new(),
+        session: 1,
+    };
+    let reply = runtime
+        .block_on(client.clone().handshake(handshake))
+        .map_err(failed("the handshake"))?
+        .into_inner();
     let actor = reply.actor_id;
     let spool_dir = settings.spool_dir.join(format!("actor-{actor}"));
     let mut spool = Spool::open(&spool_dir).map_err(|e| TrainError::Link(e.to_string()))?;
@@ -181,14 +243,25 @@ pub fn over_grpc(config: &Config, progress: ProgressModel, episode: &Episode, sn
     let started = Instant::now();
     for n in 0..episodes {
         let at = Instant::now();
-        let bytes = encode_episode(&as_episode(episode, actor, n), None, config.vision.jpeg_quality);
+        let bytes =
+            encode_episode(&as_episode(episode, actor, n), None, config.vision.jpeg_quality);
         let encoded = Instant::now();
         spool.put(n, &bytes).map_err(|e| TrainError::Link(e.to_string()))?;
-        let upload = EpisodeUpload { actor_id: actor, episode: n, episode_json: spool.read(n).map_err(|e| TrainError::Link(e.to_string()))? };
+        let upload = EpisodeUpload {
+            actor_id: actor,
+            episode: n,
+            episode_json: spool.read(n).map_err(|e| TrainError::Link(e.to_string()))?,
+        };
         let spooled = Instant::now();
-        let ack = runtime.block_on(client.clone().send_episode(upload)).map_err(failed("an upload"))?.into_inner();
+        let ack = runtime
+            .block_on(client.clone().send_episode(upload))
+            .map_err(failed("an upload"))?
+            .into_inner();
         if !ack.stored {
-            return Err(TrainError::Link(format!("episode {n} was not stored (the learner expects {})", ack.expected_next)));
+            return Err(TrainError::Link(format!(
+                "episode {n} was not stored (the learner expects {})",
+                ack.expected_next
+            )));
         }
         let called = Instant::now();
         spool.forget_before(n + 1).map_err(|e| TrainError::Link(e.to_string()))?;
@@ -205,9 +278,13 @@ pub fn over_grpc(config: &Config, progress: ProgressModel, episode: &Episode, sn
     let template = snapshot.clone();
     let mut follower = client.clone();
     let stream = runtime.spawn(async move {
-        let mut stream = follower.follow_policy(PolicyRequest { actor_id: actor, have_learner_steps: 0, session: 1 }).await?.into_inner();
+        let mut stream = follower
+            .follow_policy(PolicyRequest { actor_id: actor, have_learner_steps: 0, session: 1 })
+            .await?
+            .into_inner();
         while let Some(update) = stream.message().await? {
-            let held = decode_policy(&update, &template).map_err(tonic::Status::internal)?.learner_steps;
+            let held =
+                decode_policy(&update, &template).map_err(tonic::Status::internal)?.learner_steps;
             let _ = seen.send((held, Instant::now()));
         }
         Ok::<(), tonic::Status>(())
@@ -232,10 +309,10 @@ pub fn over_grpc(config: &Config, progress: ProgressModel, episode: &Episode, sn
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::env::action::AGENT_ACTION_DIM;
     use crate::env::Env;
-    use crate::world::sim::SimEnv;
+    use crate::env::action::AGENT_ACTION_DIM;
     use crate::training::learner::Learner;
+    use crate::world::sim::SimEnv;
 
     /// Both measurements deliver every episode and every policy version (what the bench
     /// divides by), over a real server and client for gRPC.
@@ -245,21 +322,44 @@ mod tests {
         config.sac.hidden_dims = vec![16, 16];
         let device = crate::nn::device::cpu();
         let (mut env, expert) = SimEnv::with_expert(&config).unwrap();
-        let mut operator = crate::teleop::scripted::ScriptedOperator::new(config.operator.clone(), crate::teleop::scripted::Mode::Supervise, expert);
+        let mut operator = crate::teleop::scripted::ScriptedOperator::new(
+            config.operator.clone(),
+            crate::teleop::scripted::Mode::Supervise,
+            expert,
+        );
         let mut policy = crate::rollout::policy::ScriptedPolicy::Random.build();
-        let episode = crate::rollout::run_episode(&mut env, Some(policy.as_mut()), Some(&mut operator), 0, 5, &|| false).unwrap();
-        let snapshot = Learner::new(&config, env.spec().state_dim(), AGENT_ACTION_DIM, &[], &device).unwrap().snapshot();
+        let episode = crate::rollout::run_episode(
+            &mut env,
+            Some(policy.as_mut()),
+            Some(&mut operator),
+            0,
+            5,
+            &|| false,
+        )
+        .unwrap();
+        let snapshot =
+            Learner::new(&config, env.spec().state_dim(), AGENT_ACTION_DIM, &[], &device)
+                .unwrap()
+                .snapshot();
         let mut progress_config = config.pact.progress.clone();
         progress_config.train_steps = 5;
-        let progress = ProgressModel::train(&[&episode.steps], &progress_config, config.sac.gamma, 0, &device).unwrap();
+        let progress =
+            ProgressModel::train(&[&episode.steps], &progress_config, config.sac.gamma, 0, &device)
+                .unwrap();
         for (link, measured) in [
             ("in process", in_process(&config, &episode, &snapshot, 3, 2)),
             ("gRPC", over_grpc(&config, progress, &episode, &snapshot, 3, 2).unwrap()),
         ] {
             assert_eq!(measured.episodes, 3, "{link}");
-            assert!(measured.transitions_per_s.is_finite() && measured.transitions_per_s > 0.0, "{link}: {measured:?}");
+            assert!(
+                measured.transitions_per_s.is_finite() && measured.transitions_per_s > 0.0,
+                "{link}: {measured:?}"
+            );
             assert_eq!(measured.policy_latency_s.len(), 2, "{link}");
-            assert!(measured.policy_latency_s.iter().all(|s| (0.0..30.0).contains(s)), "{link}: {measured:?}");
+            assert!(
+                measured.policy_latency_s.iter().all(|s| (0.0..30.0).contains(s)),
+                "{link}: {measured:?}"
+            );
         }
     }
 }

@@ -30,9 +30,9 @@ use serde::{Deserialize, Serialize};
 use crate::camera::{CameraName, Frame};
 use crate::env::bodies::{self, BodyPoses};
 use crate::nn::Normalizer;
-use crate::training::learner::PolicySnapshot;
 use crate::recording::{Episode, EpisodeSummary, PoseRecord, StepRecord, images};
 use crate::robot::safety::SafetyCounts;
+use crate::training::learner::PolicySnapshot;
 
 /// The generated messages, client and server of `link.proto`.
 pub mod proto {
@@ -125,14 +125,29 @@ fn encode_episode(episode: &Episode, safety: Option<SafetyCounts>, jpeg_quality:
         body_poses: Vec<String>,
     }
     let frames = if episode.steps.iter().any(|s| !s.frames.is_empty()) {
-        let wire = |(camera, frame): &(CameraName, Frame)| WireFrame { camera: *camera, jpeg: images::jpeg_base64(frame, jpeg_quality) };
+        let wire = |(camera, frame): &(CameraName, Frame)| WireFrame {
+            camera: *camera,
+            jpeg: images::jpeg_base64(frame, jpeg_quality),
+        };
         episode.steps.iter().map(|s| s.frames.iter().map(wire).collect()).collect()
     } else {
         Vec::new()
     };
     // Every step or none: an env says where its bodies are at every step or never.
-    let body_poses = episode.steps.iter().map(|s| s.body_poses_in_world.as_deref().map(encode_poses)).collect::<Option<Vec<_>>>().unwrap_or_default();
-    serde_json::to_vec(&Borrowed { summary: &episode.summary, steps: &episode.steps, safety, frames, body_poses }).expect("episodes serialise")
+    let body_poses = episode
+        .steps
+        .iter()
+        .map(|s| s.body_poses_in_world.as_deref().map(encode_poses))
+        .collect::<Option<Vec<_>>>()
+        .unwrap_or_default();
+    serde_json::to_vec(&Borrowed {
+        summary: &episode.summary,
+        steps: &episode.steps,
+        safety,
+        frames,
+        body_poses,
+    })
+    .expect("episodes serialise")
 }
 
 /// Floats per body on the wire: x, y, z (m), then the quaternion w, x, y, z.
@@ -155,11 +170,20 @@ fn encode_poses(poses: &[Isometry3<f64>]) -> String {
 /// [`encode_poses`]' inverse; poses that are not whole, not finite or without a rotation
 /// (a zero quaternion) are refused.
 fn decode_poses(text: &str) -> Result<BodyPoses, String> {
-    let bytes = base64::engine::general_purpose::STANDARD.decode(text).map_err(|e| format!("not base64: {e}"))?;
+    let bytes = base64::engine::general_purpose::STANDARD
+        .decode(text)
+        .map_err(|e| format!("not base64: {e}"))?;
     if bytes.len() % (POSE_FLOATS * 4) != 0 {
-        return Err(format!("{} bytes are not whole poses of {} bytes", bytes.len(), POSE_FLOATS * 4));
+        return Err(format!(
+            "{} bytes are not whole poses of {} bytes",
+            bytes.len(),
+            POSE_FLOATS * 4
+        ));
     }
-    let floats: Vec<f64> = bytes.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]) as f64).collect();
+    let floats: Vec<f64> = bytes
+        .chunks_exact(4)
+        .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]) as f64)
+        .collect();
     floats
         .chunks_exact(POSE_FLOATS)
         .enumerate()
@@ -178,12 +202,25 @@ fn decode_poses(text: &str) -> Result<BodyPoses, String> {
 /// step. Its `next_frames` are linked as a recording's are read back (the frame after the end
 /// does not cross).
 fn decode_episode(bytes: &[u8]) -> Result<(Episode, Option<SafetyCounts>), String> {
-    let wire: WireEpisode = serde_json::from_slice(bytes).map_err(|e| format!("not an episode: {e}"))?;
+    let wire: WireEpisode =
+        serde_json::from_slice(bytes).map_err(|e| format!("not an episode: {e}"))?;
     if wire.steps.len() != wire.summary.steps as usize {
-        return Err(format!("the summary says {} steps, the upload holds {}", wire.summary.steps, wire.steps.len()));
+        return Err(format!(
+            "the summary says {} steps, the upload holds {}",
+            wire.summary.steps,
+            wire.steps.len()
+        ));
     }
-    if let Some((i, step)) = wire.steps.iter().enumerate().find(|(i, s)| s.step as usize != *i || s.episode != wire.summary.episode) {
-        return Err(format!("step {i} is step {} of episode {} (expected step {i} of episode {})", step.step, step.episode, wire.summary.episode));
+    if let Some((i, step)) = wire
+        .steps
+        .iter()
+        .enumerate()
+        .find(|(i, s)| s.step as usize != *i || s.episode != wire.summary.episode)
+    {
+        return Err(format!(
+            "step {i} is step {} of episode {} (expected step {i} of episode {})",
+            step.step, step.episode, wire.summary.episode
+        ));
     }
     let mut steps = wire.steps;
     if !wire.frames.is_empty() {
@@ -193,7 +230,11 @@ fn decode_episode(bytes: &[u8]) -> Result<(Episode, Option<SafetyCounts>), Strin
         for (t, frames) in wire.frames.into_iter().enumerate() {
             let decoded = frames
                 .into_iter()
-                .map(|f| images::decode_jpeg_base64(&f.jpeg).map(|frame| (f.camera, frame)).map_err(|e| format!("step {t}'s {} frame: {e}", f.camera.as_str())))
+                .map(|f| {
+                    images::decode_jpeg_base64(&f.jpeg)
+                        .map(|frame| (f.camera, frame))
+                        .map_err(|e| format!("step {t}'s {} frame: {e}", f.camera.as_str()))
+                })
                 .collect::<Result<Vec<_>, _>>()?;
             steps[t].frames = decoded.into();
         }
@@ -201,17 +242,27 @@ fn decode_episode(bytes: &[u8]) -> Result<(Episode, Option<SafetyCounts>), Strin
     }
     if !wire.body_poses.is_empty() {
         if wire.body_poses.len() != steps.len() {
-            return Err(format!("{} steps carry the body poses of {}", steps.len(), wire.body_poses.len()));
+            return Err(format!(
+                "{} steps carry the body poses of {}",
+                steps.len(),
+                wire.body_poses.len()
+            ));
         }
         for (t, poses) in wire.body_poses.iter().enumerate() {
-            steps[t].body_poses_in_world = Some(decode_poses(poses).map_err(|e| format!("step {t}'s body poses: {e}"))?);
+            steps[t].body_poses_in_world =
+                Some(decode_poses(poses).map_err(|e| format!("step {t}'s body poses: {e}"))?);
         }
     }
     Ok((Episode { summary: wire.summary, steps }, wire.safety))
 }
 
 fn encode_policy(snapshot: &PolicySnapshot) -> Result<proto::PolicyUpdate, String> {
-    let bytes = |record: ModuleRecord| record.into_bytes().map(|b| b.to_vec()).map_err(|e| format!("cannot record the policy: {e}"));
+    let bytes = |record: ModuleRecord| {
+        record
+            .into_bytes()
+            .map(|b| b.to_vec())
+            .map_err(|e| format!("cannot record the policy: {e}"))
+    };
     Ok(proto::PolicyUpdate {
         learner_steps: snapshot.learner_steps,
         actor: bytes(snapshot.actor.clone().into_record())?,
@@ -219,46 +270,73 @@ fn encode_policy(snapshot: &PolicySnapshot) -> Result<proto::PolicyUpdate, Strin
             Some(grasp) => bytes(grasp.clone().into_record())?,
             None => Vec::new(),
         },
-        normalizer_json: serde_json::to_vec(&snapshot.normalizer).expect("the normaliser serialises"),
+        normalizer_json: serde_json::to_vec(&snapshot.normalizer)
+            .expect("the normaliser serialises"),
     })
 }
 
 /// `update` loaded into the networks of `template` (same config and shapes).
-fn decode_policy(update: &proto::PolicyUpdate, template: &PolicySnapshot) -> Result<PolicySnapshot, String> {
+fn decode_policy(
+    update: &proto::PolicyUpdate,
+    template: &PolicySnapshot,
+) -> Result<PolicySnapshot, String> {
     let record = |bytes: &[u8], what: &str| {
-        ModuleRecord::from_bytes(burn::tensor::Bytes::from_bytes_vec(bytes.to_vec())).map_err(|e| format!("the {what} record: {e}"))
+        ModuleRecord::from_bytes(burn::tensor::Bytes::from_bytes_vec(bytes.to_vec()))
+            .map_err(|e| format!("the {what} record: {e}"))
     };
-    let actor = template.actor.clone().try_load_record(record(&update.actor, "actor")?).map_err(|e| format!("the actor record does not fit: {e}"))?;
+    let actor = template
+        .actor
+        .clone()
+        .try_load_record(record(&update.actor, "actor")?)
+        .map_err(|e| format!("the actor record does not fit: {e}"))?;
     let grasp_critic = match (&template.grasp_critic, update.grasp_critic.is_empty()) {
-        (Some(grasp), false) => Some(grasp.clone().try_load_record(record(&update.grasp_critic, "grasp critic")?).map_err(|e| format!("the grasp critic record does not fit: {e}"))?),
+        (Some(grasp), false) => Some(
+            grasp
+                .clone()
+                .try_load_record(record(&update.grasp_critic, "grasp critic")?)
+                .map_err(|e| format!("the grasp critic record does not fit: {e}"))?,
+        ),
         (None, true) => None,
-        (Some(_), true) => return Err("the task learns its gripper but the update has no grasp critic".into()),
-        (None, false) => return Err("the update has a grasp critic this task does not learn".into()),
+        (Some(_), true) => {
+            return Err("the task learns its gripper but the update has no grasp critic".into());
+        }
+        (None, false) => {
+            return Err("the update has a grasp critic this task does not learn".into());
+        }
     };
-    let normalizer: Normalizer = serde_json::from_slice(&update.normalizer_json).map_err(|e| format!("the normaliser: {e}"))?;
-    Ok(PolicySnapshot { actor, normalizer, grasp_critic, learner_steps: update.learner_steps, ..template.clone() })
+    let normalizer: Normalizer = serde_json::from_slice(&update.normalizer_json)
+        .map_err(|e| format!("the normaliser: {e}"))?;
+    Ok(PolicySnapshot {
+        actor,
+        normalizer,
+        grasp_critic,
+        learner_steps: update.learner_steps,
+        ..template.clone()
+    })
 }
 
 /// Whether `presented` (the metadata value) carries `token`, compared in constant time.
 fn token_matches(presented: Option<&str>, token: &str) -> bool {
     let Some(presented) = presented.and_then(|v| v.strip_prefix("Bearer ")) else { return false };
-    presented.len() == token.len() && presented.bytes().zip(token.bytes()).fold(0u8, |acc, (a, b)| acc | (a ^ b)) == 0
+    presented.len() == token.len()
+        && presented.bytes().zip(token.bytes()).fold(0u8, |acc, (a, b)| acc | (a ^ b)) == 0
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::env::action::AGENT_ACTION_DIM;
     use crate::config::Config;
     use crate::env::Env;
-    use crate::world::sim::SimEnv;
+    use crate::env::action::AGENT_ACTION_DIM;
     use crate::training::learner::Learner;
+    use crate::world::sim::SimEnv;
 
     fn episode() -> Episode {
         let config = Config::default();
         let (mut env, _) = SimEnv::with_expert(&config).unwrap();
         let mut policy = crate::rollout::policy::ScriptedPolicy::Random.build();
-        crate::rollout::run_episode(&mut env, Some(policy.as_mut()), None, 3, 11, &|| false).unwrap()
+        crate::rollout::run_episode(&mut env, Some(policy.as_mut()), None, 3, 11, &|| false)
+            .unwrap()
     }
 
     #[test]
@@ -271,20 +349,38 @@ mod tests {
         // Body poses (the recording's 3D scene) cross as f32: within a micrometre and a
         // microradian of the env's, every body at every step.
         for (sent, got) in episode.steps.iter().zip(&mut crossed.steps) {
-            let (sent_poses, got_poses) = (sent.body_poses_in_world.as_ref().unwrap(), got.body_poses_in_world.take().unwrap());
+            let (sent_poses, got_poses) = (
+                sent.body_poses_in_world.as_ref().unwrap(),
+                got.body_poses_in_world.take().unwrap(),
+            );
             assert_eq!(sent_poses.len(), got_poses.len());
             assert!(sent_poses.len() > 10, "the insertion scene has its bodies");
             for (a, b) in sent_poses.iter().zip(got_poses.iter()) {
-                assert!((a.translation.vector - b.translation.vector).norm() < 1e-6, "step {}: {a} against {b}", sent.step);
-                assert!(a.rotation.angle_to(&b.rotation) < 1e-6, "step {}: {a} against {b}", sent.step);
+                assert!(
+                    (a.translation.vector - b.translation.vector).norm() < 1e-6,
+                    "step {}: {a} against {b}",
+                    sent.step
+                );
+                assert!(
+                    a.rotation.angle_to(&b.rotation) < 1e-6,
+                    "step {}: {a} against {b}",
+                    sent.step
+                );
             }
         }
         let mut without_poses = episode.clone();
         without_poses.steps.iter_mut().for_each(|s| s.body_poses_in_world = None);
         assert_eq!(crossed, without_poses);
         // An env that cannot say sends none, and none come back.
-        assert!(!String::from_utf8(encode_episode(&without_poses, None, 90)).unwrap().contains("body_poses"));
-        assert_eq!(decode_episode(&encode_episode(&without_poses, None, 90)).unwrap().0, without_poses);
+        assert!(
+            !String::from_utf8(encode_episode(&without_poses, None, 90))
+                .unwrap()
+                .contains("body_poses")
+        );
+        assert_eq!(
+            decode_episode(&encode_episode(&without_poses, None, 90)).unwrap().0,
+            without_poses
+        );
         // Damaged poses are refused by step and body.
         let mut wire: serde_json::Value = serde_json::from_slice(&bytes).unwrap();
         let zero_body = base64::engine::general_purpose::STANDARD.encode([0u8; 28]);
@@ -295,7 +391,11 @@ mod tests {
         let error = decode_episode(&serde_json::to_vec(&wire).unwrap()).unwrap_err();
         assert!(error.contains("step 2's body poses: 3 bytes are not whole poses"), "{error}");
         wire["body_poses"].as_array_mut().unwrap().pop();
-        assert!(decode_episode(&serde_json::to_vec(&wire).unwrap()).unwrap_err().contains("carry the body poses of"));
+        assert!(
+            decode_episode(&serde_json::to_vec(&wire).unwrap())
+                .unwrap_err()
+                .contains("carry the body poses of")
+        );
         let mut short = episode.clone();
         short.steps.pop();
         let error = decode_episode(&encode_episode(&short, None, 90)).unwrap_err();
@@ -314,10 +414,21 @@ mod tests {
     fn a_pixel_episode_carries_its_frames_and_a_step_without_them_is_refused() {
         let mut episode = episode();
         // A smooth gradient, its shade by step and camera (JPEG keeps those close).
-        let frame = |shade: u8| Frame::new(16, 16, (0..256u16).flat_map(|i| [(i % 16) as u8 * 4 + shade / 2, (i / 16) as u8 * 4, shade]).collect()).unwrap();
+        let frame = |shade: u8| {
+            Frame::new(
+                16,
+                16,
+                (0..256u16)
+                    .flat_map(|i| [(i % 16) as u8 * 4 + shade / 2, (i / 16) as u8 * 4, shade])
+                    .collect(),
+            )
+            .unwrap()
+        };
         for step in &mut episode.steps {
             let shade = (step.step % 50) as u8 * 4;
-            step.frames = vec![(CameraName::Wrist, frame(shade)), (CameraName::Side, frame(shade + 1))].into();
+            step.frames =
+                vec![(CameraName::Wrist, frame(shade)), (CameraName::Side, frame(shade + 1))]
+                    .into();
         }
         let bytes = encode_episode(&episode, None, 95);
         let (crossed, _) = decode_episode(&bytes).unwrap();
@@ -325,14 +436,33 @@ mod tests {
             assert_eq!(got.frames.len(), 2);
             for ((camera, a), (came, b)) in sent.frames.iter().zip(got.frames.iter()) {
                 assert_eq!((camera, a.width, a.height), (came, b.width, b.height));
-                let mean_error = a.rgb.iter().zip(&b.rgb).map(|(x, y)| (*x as f64 - *y as f64).abs()).sum::<f64>() / a.rgb.len() as f64;
-                assert!(mean_error < 4.0, "step {}, {}: mean error {mean_error}", sent.step, camera.as_str());
+                let mean_error = a
+                    .rgb
+                    .iter()
+                    .zip(&b.rgb)
+                    .map(|(x, y)| (*x as f64 - *y as f64).abs())
+                    .sum::<f64>()
+                    / a.rgb.len() as f64;
+                assert!(
+                    mean_error < 4.0,
+                    "step {}, {}: mean error {mean_error}",
+                    sent.step,
+                    camera.as_str()
+                );
             }
             let next = crossed.steps.get(got.step as usize + 1).unwrap_or(got);
-            assert!(std::sync::Arc::ptr_eq(&got.next_frames, &next.frames), "step {}'s next frames", got.step);
+            assert!(
+                std::sync::Arc::ptr_eq(&got.next_frames, &next.frames),
+                "step {}'s next frames",
+                got.step
+            );
         }
         // Without cameras the episode crosses as before: no frames field at all.
-        assert!(!String::from_utf8(encode_episode(&self::episode(), None, 95)).unwrap().contains("\"frames\""));
+        assert!(
+            !String::from_utf8(encode_episode(&self::episode(), None, 95))
+                .unwrap()
+                .contains("\"frames\"")
+        );
         let mut wire: serde_json::Value = serde_json::from_slice(&bytes).unwrap();
         wire["frames"].as_array_mut().unwrap().pop();
         let error = decode_episode(&serde_json::to_vec(&wire).unwrap()).unwrap_err();
@@ -345,18 +475,30 @@ mod tests {
         let device = crate::nn::device::cpu();
         let (env, _) = SimEnv::with_expert(&config).unwrap();
         let dim = env.spec().state_dim();
-        let trained = Learner::new(&config, dim, AGENT_ACTION_DIM, &[], &device).unwrap().snapshot();
+        let trained =
+            Learner::new(&config, dim, AGENT_ACTION_DIM, &[], &device).unwrap().snapshot();
         let mut other = config.clone();
         other.seed += 1;
         let fresh = Learner::new(&other, dim, AGENT_ACTION_DIM, &[], &device).unwrap().snapshot();
         let update = encode_policy(&trained).unwrap();
-        assert_ne!(encode_policy(&fresh).unwrap().actor, update.actor, "different seeds, different networks");
+        assert_ne!(
+            encode_policy(&fresh).unwrap().actor,
+            update.actor,
+            "different seeds, different networks"
+        );
         let received = decode_policy(&update, &fresh).unwrap();
-        assert_eq!(encode_policy(&received).unwrap(), update, "the received policy is the sent one");
+        assert_eq!(
+            encode_policy(&received).unwrap(),
+            update,
+            "the received policy is the sent one"
+        );
         let mut narrow = config.clone();
         narrow.sac.hidden_dims = vec![8, 8];
-        let mismatched = Learner::new(&narrow, dim, AGENT_ACTION_DIM, &[], &device).unwrap().snapshot();
-        let Err(error) = decode_policy(&update, &mismatched) else { panic!("a 256-wide policy loaded into an 8-wide actor") };
+        let mismatched =
+            Learner::new(&narrow, dim, AGENT_ACTION_DIM, &[], &device).unwrap().snapshot();
+        let Err(error) = decode_policy(&update, &mismatched) else {
+            panic!("a 256-wide policy loaded into an 8-wide actor")
+        };
         assert!(error.contains("does not fit"), "{error}");
     }
 

@@ -22,17 +22,22 @@ use tokio::sync::{Mutex, mpsc, oneshot, watch};
 use tokio_stream::{Stream, StreamExt};
 use tonic::{Request, Response, Status};
 
-use crate::rl::transitions;
 use crate::config::Config;
 use crate::pact::config::PactConfig;
-use crate::training::learner::PolicySnapshot;
 use crate::pact::{self, progress::ProgressModel};
+use crate::rl::transitions;
 use crate::rollout::{actor_episode_index, split_episode_index};
+use crate::training::learner::PolicySnapshot;
 use crate::vision::observation::PixelEncoder;
 
 use super::proto::learner_server::{Learner as LearnerService, LearnerServer};
-use super::proto::{EpisodeAck, EpisodeUpload, HandshakeReply, HandshakeRequest, PolicyRequest, PolicyUpdate};
-use super::{AUTHORIZATION, MAX_MESSAGE_BYTES, ServeSettings, Timing, decode_episode, encode_policy, token_matches};
+use super::proto::{
+    EpisodeAck, EpisodeUpload, HandshakeReply, HandshakeRequest, PolicyRequest, PolicyUpdate,
+};
+use super::{
+    AUTHORIZATION, MAX_MESSAGE_BYTES, ServeSettings, Timing, decode_episode, encode_policy,
+    token_matches,
+};
 use crate::training::TrainError;
 use crate::training::link::{FinishedEpisode, Pacing, Upward};
 
@@ -151,7 +156,15 @@ impl Running {
     pub(in crate::training) fn release_actors(&self, limit: std::time::Duration) -> Vec<u32> {
         let until = std::time::Instant::now() + limit;
         loop {
-            let waiting: Vec<u32> = self.shared.joined.lock().expect("joined lock").iter().filter(|(_, released)| !**released).map(|(actor, _)| *actor).collect();
+            let waiting: Vec<u32> = self
+                .shared
+                .joined
+                .lock()
+                .expect("joined lock")
+                .iter()
+                .filter(|(_, released)| !**released)
+                .map(|(actor, _)| *actor)
+                .collect();
             if waiting.is_empty() || std::time::Instant::now() >= until {
                 return waiting;
             }
@@ -200,9 +213,16 @@ pub(in crate::training) fn start(
         annotator: Arc::new((start.progress, start.config.pact.clone())),
         config: start.config,
         state_dim: start.state_dim as u32,
-        pixel_encoder_json: start.pixel_encoder.map(|e| serde_json::to_vec(&e.spec).expect("an encoder spec serialises")).unwrap_or_default(),
+        pixel_encoder_json: start
+            .pixel_encoder
+            .map(|e| serde_json::to_vec(&e.spec).expect("an encoder spec serialises"))
+            .unwrap_or_default(),
         token: settings.token.clone(),
-        registry: StdMutex::new(Registry { stored: start.receipts, env_steps: start.env_steps, done }),
+        registry: StdMutex::new(Registry {
+            stored: start.receipts,
+            env_steps: start.env_steps,
+            done,
+        }),
         queue: Mutex::new((!done).then_some(start.queue)),
         storing: StdMutex::new(BTreeMap::new()),
         committed: start.committed,
@@ -219,16 +239,27 @@ pub(in crate::training) fn start(
         .http2_keepalive_interval(Some(timing.keepalive_interval))
         .http2_keepalive_timeout(Some(timing.keepalive_timeout));
     if let Some(tls) = &settings.tls {
-        let read = |path: &std::path::Path| std::fs::read(path).map_err(|e| TrainError::Serve(format!("{}: {e}", path.display())));
-        let identity = tonic::transport::Identity::from_pem(read(&tls.cert_pem)?, read(&tls.key_pem)?);
+        let read = |path: &std::path::Path| {
+            std::fs::read(path).map_err(|e| TrainError::Serve(format!("{}: {e}", path.display())))
+        };
+        let identity =
+            tonic::transport::Identity::from_pem(read(&tls.cert_pem)?, read(&tls.key_pem)?);
         builder = builder
             .tls_config(tonic::transport::ServerTlsConfig::new().identity(identity))
-            .map_err(|e| TrainError::Serve(format!("TLS with {} and {}: {e}", tls.cert_pem.display(), tls.key_pem.display())))?;
+            .map_err(|e| {
+            TrainError::Serve(format!(
+                "TLS with {} and {}: {e}",
+                tls.cert_pem.display(),
+                tls.key_pem.display()
+            ))
+        })?;
     }
     let listener = runtime
         .block_on(tokio::net::TcpListener::bind(settings.listen))
         .map_err(|e| TrainError::Serve(format!("cannot listen on {}: {e}", settings.listen)))?;
-    let local_addr = listener.local_addr().map_err(|e| TrainError::Serve(format!("listening on {}: {e}", settings.listen)))?;
+    let local_addr = listener
+        .local_addr()
+        .map_err(|e| TrainError::Serve(format!("listening on {}: {e}", settings.listen)))?;
     let service = LearnerServer::new(Service { shared: shared.clone() })
         .max_decoding_message_size(MAX_MESSAGE_BYTES)
         .max_encoding_message_size(MAX_MESSAGE_BYTES);
@@ -243,7 +274,12 @@ pub(in crate::training) fn start(
     });
     let router = builder.add_service(service);
     runtime.spawn(async move {
-        if let Err(e) = router.serve_with_incoming_shutdown(incoming, async { stop.await.ok(); }).await {
+        if let Err(e) = router
+            .serve_with_incoming_shutdown(incoming, async {
+                stop.await.ok();
+            })
+            .await
+        {
             tracing::error!("the gRPC server stopped: {e}");
         }
     });
@@ -262,7 +298,8 @@ impl Shared {
         if token_matches(presented, &self.token) {
             return Ok(());
         }
-        let peer = request.remote_addr().map_or_else(|| "an unknown peer".to_string(), |a| a.to_string());
+        let peer =
+            request.remote_addr().map_or_else(|| "an unknown peer".to_string(), |a| a.to_string());
         let what = if presented.is_some() { "a wrong token" } else { "no token" };
         tracing::warn!("refused {call} from {peer}: {what}");
         Err(Status::unauthenticated(what))
@@ -292,7 +329,9 @@ impl Shared {
         if upload.episode != expected {
             return Ok(self.ack(actor, false));
         }
-        let (episode, safety) = decode_episode(&upload.episode_json).map_err(|e| Status::invalid_argument(format!("actor {actor} episode {}: {e}", upload.episode)))?;
+        let (episode, safety) = decode_episode(&upload.episode_json).map_err(|e| {
+            Status::invalid_argument(format!("actor {actor} episode {}: {e}", upload.episode))
+        })?;
         let index = actor_episode_index(actor, upload.episode);
         if episode.summary.episode != index {
             let (claimed_actor, claimed) = split_episode_index(episode.summary.episode);
@@ -311,15 +350,23 @@ impl Shared {
             .await
             .map_err(|e| Status::internal(format!("annotating: {e}")))?
         };
-        let annotation = annotation.map_err(|e| Status::internal(format!("actor {actor} episode {}: {e}", upload.episode)))?;
+        let annotation = annotation.map_err(|e| {
+            Status::internal(format!("actor {actor} episode {}: {e}", upload.episode))
+        })?;
         let steps = episode.steps.len() as u64;
         let mut queue = self.queue.lock().await;
         let Some(sender) = queue.as_ref() else { return Ok(self.ack(actor, false)) };
         let gone = || Status::unavailable("the learner is stopping");
         for step in &episode.steps {
-            sender.send(Upward::Transition(transitions::transition(step))).await.map_err(|_| gone())?;
+            sender
+                .send(Upward::Transition(transitions::transition(step)))
+                .await
+                .map_err(|_| gone())?;
         }
-        sender.send(Upward::Episode(Box::new(FinishedEpisode { episode, annotation, safety }))).await.map_err(|_| gone())?;
+        sender
+            .send(Upward::Episode(Box::new(FinishedEpisode { episode, annotation, safety })))
+            .await
+            .map_err(|_| gone())?;
         let done = {
             let mut registry = self.registry.lock().expect("registry lock");
             registry.stored.insert(actor, expected + 1);
@@ -335,7 +382,8 @@ impl Shared {
         // A simulated actor runs no further ahead of the learner than an in-process one.
         if !done && self.simulated.lock().expect("simulated lock").contains(&actor) {
             loop {
-                let collected = self.registry.lock().expect("registry lock").env_steps - self.start_env_steps;
+                let collected =
+                    self.registry.lock().expect("registry lock").env_steps - self.start_env_steps;
                 if self.pacing.allows(collected) || self.queue.lock().await.is_none() {
                     break;
                 }
@@ -358,14 +406,20 @@ impl Shared {
 
 #[tonic::async_trait]
 impl LearnerService for Service {
-    async fn handshake(&self, request: Request<HandshakeRequest>) -> Result<Response<HandshakeReply>, Status> {
+    async fn handshake(
+        &self,
+        request: Request<HandshakeRequest>,
+    ) -> Result<Response<HandshakeReply>, Status> {
         let shared = &self.shared;
         shared.admit(&request, "a handshake")?;
         let peer = request.remote_addr();
         let request = request.into_inner();
         let version = env!("CARGO_PKG_VERSION");
         if request.pact_version != version {
-            return Err(Status::failed_precondition(format!("the learner runs pact {version}, this actor {}", request.pact_version)));
+            return Err(Status::failed_precondition(format!(
+                "the learner runs pact {version}, this actor {}",
+                request.pact_version
+            )));
         }
         if let Some(toml) = &request.config_toml {
             check_same_config(&shared.config, toml).map_err(Status::failed_precondition)?;
@@ -373,7 +427,10 @@ impl LearnerService for Service {
         if let Some(id) = request.actor_id {
             let live = shared.followers.lock().expect("followers lock").get(&id).copied();
             if let Some(follower) = live.filter(|f| f.session != request.session) {
-                tracing::warn!("refused a second actor with id {id}: {} policy stream(s) of a live actor {id} are open", follower.streams);
+                tracing::warn!(
+                    "refused a second actor with id {id}: {} policy stream(s) of a live actor {id} are open",
+                    follower.streams
+                );
                 return Err(Status::already_exists(format!(
                     "actor id {id} is held by a live actor (its policy stream is open); start this actor with another --actor-id, or without one to be given a free id"
                 )));
@@ -416,10 +473,20 @@ impl LearnerService for Service {
         Ok(Response::new(reply))
     }
 
-    async fn send_episode(&self, request: Request<EpisodeUpload>) -> Result<Response<EpisodeAck>, Status> {
+    async fn send_episode(
+        &self,
+        request: Request<EpisodeUpload>,
+    ) -> Result<Response<EpisodeAck>, Status> {
         self.shared.admit(&request, "an episode")?;
         let upload = request.into_inner();
-        let lock = self.shared.storing.lock().expect("storing lock").entry(upload.actor_id).or_default().clone();
+        let lock = self
+            .shared
+            .storing
+            .lock()
+            .expect("storing lock")
+            .entry(upload.actor_id)
+            .or_default()
+            .clone();
         // Waiting here is cancelled with the call; the store below is not.
         let guard = lock.lock_owned().await;
         let shared = self.shared.clone();
@@ -433,14 +500,19 @@ impl LearnerService for Service {
 
     type FollowPolicyStream = PolicyStream;
 
-    async fn follow_policy(&self, request: Request<PolicyRequest>) -> Result<Response<PolicyStream>, Status> {
+    async fn follow_policy(
+        &self,
+        request: Request<PolicyRequest>,
+    ) -> Result<Response<PolicyStream>, Status> {
         self.shared.admit(&request, "a policy stream")?;
         let request = request.into_inner();
         let have = request.have_learner_steps;
         let shared = self.shared.clone();
         {
             let mut followers = shared.followers.lock().expect("followers lock");
-            let follower = followers.entry(request.actor_id).or_insert(Follower { session: request.session, streams: 0 });
+            let follower = followers
+                .entry(request.actor_id)
+                .or_insert(Follower { session: request.session, streams: 0 });
             follower.session = request.session;
             follower.streams += 1;
         }
@@ -459,7 +531,8 @@ impl LearnerService for Service {
 /// (`robot` is the actor's own: a real arm's actor feeds a learner that evaluates in
 /// simulation).
 fn check_same_config(learner: &Config, actor_toml: &str) -> Result<(), String> {
-    let mut actor = Config::from_toml_str(actor_toml, "the actor's config").map_err(|e| e.to_string())?;
+    let mut actor =
+        Config::from_toml_str(actor_toml, "the actor's config").map_err(|e| e.to_string())?;
     actor.robot = learner.robot;
     let (ours, theirs) = (learner.to_toml(), actor.to_toml());
     if ours == theirs {
@@ -471,7 +544,11 @@ fn check_same_config(learner: &Config, actor_toml: &str) -> Result<(), String> {
         .enumerate()
         .find(|(_, (a, b))| a != b)
         .map(|(i, (a, b))| (i + 1, a.to_string(), b.to_string()))
-        .unwrap_or((ours.lines().count().min(theirs.lines().count()) + 1, "(end)".into(), "(end)".into()));
+        .unwrap_or((
+            ours.lines().count().min(theirs.lines().count()) + 1,
+            "(end)".into(),
+            "(end)".into(),
+        ));
     Err(format!(
         "the actor's config differs from the learner's (line {line} of the resolved config: learner `{ours_line}`, actor `{theirs_line}`); start the actor without --config to take the learner's"
     ))
@@ -488,7 +565,10 @@ mod tests {
         assert!(check_same_config(&learner, &learner.to_toml()).is_ok());
         let mut real_arm = learner.clone();
         real_arm.robot = crate::robot::Robot::A1xEmulated;
-        assert!(check_same_config(&learner, &real_arm.to_toml()).is_ok(), "the robot is the actor's own");
+        assert!(
+            check_same_config(&learner, &real_arm.to_toml()).is_ok(),
+            "the robot is the actor's own"
+        );
         let mut other = learner.clone();
         other.sac.gamma = 0.9;
         let error = check_same_config(&learner, &other.to_toml()).unwrap_err();

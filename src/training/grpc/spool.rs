@@ -29,8 +29,11 @@ impl Spool {
             let path = entry.map_err(error)?.path();
             let name = path.file_name().and_then(|n| n.to_str()).unwrap_or_default();
             if name.ends_with(".partial") {
-                std::fs::remove_file(&path).map_err(|source| SpoolError { path: path.clone(), source })?;
-            } else if let Some(index) = name.strip_suffix(".json").and_then(|n| n.parse::<u64>().ok()) {
+                std::fs::remove_file(&path)
+                    .map_err(|source| SpoolError { path: path.clone(), source })?;
+            } else if let Some(index) =
+                name.strip_suffix(".json").and_then(|n| n.parse::<u64>().ok())
+            {
                 held.insert(index);
             }
         }
@@ -49,7 +52,8 @@ impl Spool {
         let mut file = std::fs::File::create(&partial).map_err(error)?;
         file.write_all(bytes).map_err(error)?;
         file.sync_all().map_err(error)?;
-        std::fs::rename(&partial, &path).map_err(|source| SpoolError { path: path.clone(), source })?;
+        std::fs::rename(&partial, &path)
+            .map_err(|source| SpoolError { path: path.clone(), source })?;
         self.held.insert(index);
         Ok(())
     }

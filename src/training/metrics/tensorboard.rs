@@ -92,13 +92,21 @@ pub fn read_records(bytes: &[u8]) -> Result<Vec<Vec<u8>>, String> {
     let mut records = Vec::new();
     let mut at = 0;
     while at < bytes.len() {
-        let header = bytes.get(at..at + 12).ok_or_else(|| format!("record {}: truncated header", records.len()))?;
+        let header = bytes
+            .get(at..at + 12)
+            .ok_or_else(|| format!("record {}: truncated header", records.len()))?;
         let length = u64::from_le_bytes(header[..8].try_into().expect("8 bytes")) as usize;
-        if u32::from_le_bytes(header[8..12].try_into().expect("4 bytes")) != masked_crc32c(&header[..8]) {
+        if u32::from_le_bytes(header[8..12].try_into().expect("4 bytes"))
+            != masked_crc32c(&header[..8])
+        {
             return Err(format!("record {}: length CRC mismatch", records.len()));
         }
-        let data = bytes.get(at + 12..at + 12 + length).ok_or_else(|| format!("record {}: truncated data", records.len()))?;
-        let crc = bytes.get(at + 12 + length..at + 16 + length).ok_or_else(|| format!("record {}: truncated CRC", records.len()))?;
+        let data = bytes
+            .get(at + 12..at + 12 + length)
+            .ok_or_else(|| format!("record {}: truncated data", records.len()))?;
+        let crc = bytes
+            .get(at + 12 + length..at + 16 + length)
+            .ok_or_else(|| format!("record {}: truncated CRC", records.len()))?;
         if u32::from_le_bytes(crc.try_into().expect("4 bytes")) != masked_crc32c(data) {
             return Err(format!("record {}: data CRC mismatch", records.len()));
         }
@@ -135,7 +143,10 @@ pub fn scalars(kind: &str, row: &serde_json::Value) -> Vec<(String, f32)> {
 
 /// The step a row is logged at.
 fn step_of(row: &serde_json::Value) -> Option<i64> {
-    row.get("env_steps").or_else(|| row.get("learner_steps")).and_then(serde_json::Value::as_u64).map(|s| s as i64)
+    row.get("env_steps")
+        .or_else(|| row.get("learner_steps"))
+        .and_then(serde_json::Value::as_u64)
+        .map(|s| s as i64)
 }
 
 pub struct EventWriter {
@@ -151,18 +162,33 @@ impl EventWriter {
     pub fn create(dir: &Path, resumed_after: Option<u64>) -> std::io::Result<Self> {
         std::fs::create_dir_all(dir)?;
         let now = unix_s();
-        let host = std::env::var("HOSTNAME").ok().filter(|h| !h.is_empty() && !h.contains('/')).unwrap_or_else(|| "pact".into());
+        let host = std::env::var("HOSTNAME")
+            .ok()
+            .filter(|h| !h.is_empty() && !h.contains('/'))
+            .unwrap_or_else(|| "pact".into());
         // The name TensorBoard looks for; the pid and a per-process count keep two files of
         // one second apart.
         static OPENED: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::new(0);
         let n = OPENED.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-        let path = dir.join(format!("events.out.tfevents.{}.{host}.{}.{n}", now as u64, std::process::id()));
+        let path = dir.join(format!(
+            "events.out.tfevents.{}.{host}.{}.{n}",
+            now as u64,
+            std::process::id()
+        ));
         let file = std::fs::OpenOptions::new().create_new(true).write(true).open(&path)?;
         let mut writer = Self { path, writer: BufWriter::new(file), last_step: 0 };
-        writer.write_event(Event { wall_time: now, step: 0, what: Some(What::FileVersion("brain.Event:2".into())) })?;
+        writer.write_event(Event {
+            wall_time: now,
+            step: 0,
+            what: Some(What::FileVersion("brain.Event:2".into())),
+        })?;
         if let Some(env_steps) = resumed_after {
             let step = env_steps as i64 + 1;
-            writer.write_event(Event { wall_time: now, step, what: Some(What::SessionLog(SessionLog { status: SESSION_START })) })?;
+            writer.write_event(Event {
+                wall_time: now,
+                step,
+                what: Some(What::SessionLog(SessionLog { status: SESSION_START })),
+            })?;
             writer.last_step = step;
         }
         writer.writer.flush()?;
@@ -175,15 +201,18 @@ impl EventWriter {
 
     /// Logs the scalars of one metrics row and flushes.
     pub fn write_row(&mut self, kind: &str, row: &serde_json::Value) -> std::io::Result<()> {
-        let value: Vec<SummaryValue> =
-            scalars(kind, row).into_iter().map(|(tag, v)| SummaryValue { tag, simple_value: Some(v) }).collect();
+        let value: Vec<SummaryValue> = scalars(kind, row)
+            .into_iter()
+            .map(|(tag, v)| SummaryValue { tag, simple_value: Some(v) })
+            .collect();
         if value.is_empty() {
             return Ok(());
         }
         let step = step_of(row).unwrap_or(self.last_step);
         self.last_step = step;
         // The row's own time (MetricsLog stamps it), so both files agree.
-        let wall_time = row.get("wall_time_s").and_then(serde_json::Value::as_f64).unwrap_or_else(unix_s);
+        let wall_time =
+            row.get("wall_time_s").and_then(serde_json::Value::as_f64).unwrap_or_else(unix_s);
         self.write_event(Event { wall_time, step, what: Some(What::Summary(Summary { value })) })?;
         self.writer.flush()
     }
@@ -192,7 +221,6 @@ impl EventWriter {
         self.writer.write_all(&record(&event.encode_to_vec()))
     }
 }
-
 
 #[cfg(test)]
 mod tests {
@@ -214,15 +242,30 @@ mod tests {
         writer.write_row("update", &row).unwrap();
         writer.write_row("note", &serde_json::json!({"text": "no numbers"})).unwrap();
         let bytes = std::fs::read(writer.path()).unwrap();
-        let events: Vec<Event> = read_records(&bytes).unwrap().iter().map(|r| Event::decode(r.as_slice()).unwrap()).collect();
+        let events: Vec<Event> = read_records(&bytes)
+            .unwrap()
+            .iter()
+            .map(|r| Event::decode(r.as_slice()).unwrap())
+            .collect();
         assert_eq!(events.len(), 2, "a row without a number writes nothing");
         assert_eq!(events[0].what, Some(What::FileVersion("brain.Event:2".into())));
         assert_eq!(events[1].step, 300);
         let Some(What::Summary(summary)) = &events[1].what else { panic!("a summary") };
-        let tags: Vec<(&str, f32)> = summary.value.iter().map(|v| (v.tag.as_str(), v.simple_value.unwrap())).collect();
-        assert_eq!(tags, [("update/critic/applied", 1.0), ("update/critic/critic_loss", 0.5), ("update/env_steps", 300.0), ("update/q", 0.0)]);
+        let tags: Vec<(&str, f32)> =
+            summary.value.iter().map(|v| (v.tag.as_str(), v.simple_value.unwrap())).collect();
+        assert_eq!(
+            tags,
+            [
+                ("update/critic/applied", 1.0),
+                ("update/critic/critic_loss", 0.5),
+                ("update/env_steps", 300.0),
+                ("update/q", 0.0)
+            ]
+        );
         // A zero is on the wire (proto3 would drop a plain 0.0 float).
-        assert!(SummaryValue { tag: "q".into(), simple_value: Some(0.0) }.encode_to_vec().len() > 3);
+        assert!(
+            SummaryValue { tag: "q".into(), simple_value: Some(0.0) }.encode_to_vec().len() > 3
+        );
     }
 
     #[test]
@@ -230,8 +273,15 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let writer = EventWriter::create(dir.path(), Some(5_000)).unwrap();
         let mut bytes = std::fs::read(writer.path()).unwrap();
-        let events: Vec<Event> = read_records(&bytes).unwrap().iter().map(|r| Event::decode(r.as_slice()).unwrap()).collect();
-        assert_eq!((events[1].step, events[1].what.clone()), (5_001, Some(What::SessionLog(SessionLog { status: 1 }))));
+        let events: Vec<Event> = read_records(&bytes)
+            .unwrap()
+            .iter()
+            .map(|r| Event::decode(r.as_slice()).unwrap())
+            .collect();
+        assert_eq!(
+            (events[1].step, events[1].what.clone()),
+            (5_001, Some(What::SessionLog(SessionLog { status: 1 })))
+        );
         let last = bytes.len() - 6;
         bytes[last] ^= 0xff;
         assert_eq!(read_records(&bytes).unwrap_err(), "record 1: data CRC mismatch");

@@ -81,7 +81,11 @@ impl MotorCommand {
 /// Field values clamped while encoding (the safety layer should make this zero).
 pub type ClampedFields = usize;
 
-fn encode_motor(command: &MotorCommand, joint: usize, out: &mut [u8]) -> Result<ClampedFields, CodecError> {
+fn encode_motor(
+    command: &MotorCommand,
+    joint: usize,
+    out: &mut [u8],
+) -> Result<ClampedFields, CodecError> {
     let mut clamped = 0;
     for (k, (field, value)) in FIELDS.iter().zip(command.values()).enumerate() {
         if !value.is_finite() {
@@ -96,7 +100,9 @@ fn encode_motor(command: &MotorCommand, joint: usize, out: &mut [u8]) -> Result<
 }
 
 /// 0x050: the six joints' commands (60 bytes).
-pub fn encode_joint_command(commands: &[MotorCommand; JOINTS]) -> Result<(CanFrame, ClampedFields), CodecError> {
+pub fn encode_joint_command(
+    commands: &[MotorCommand; JOINTS],
+) -> Result<(CanFrame, ClampedFields), CodecError> {
     let mut data = vec![0u8; JOINT_COMMAND_LEN];
     let mut clamped = 0;
     for (j, command) in commands.iter().enumerate() {
@@ -106,7 +112,9 @@ pub fn encode_joint_command(commands: &[MotorCommand; JOINTS]) -> Result<(CanFra
 }
 
 /// 0x051: the gripper's command (10 bytes: a frame built longer is ignored by the arm).
-pub fn encode_gripper_command(command: &MotorCommand) -> Result<(CanFrame, ClampedFields), CodecError> {
+pub fn encode_gripper_command(
+    command: &MotorCommand,
+) -> Result<(CanFrame, ClampedFields), CodecError> {
     let mut data = vec![0u8; GRIPPER_COMMAND_LEN];
     let clamped = encode_motor(command, JOINTS, &mut data)?;
     Ok((CanFrame { id: GRIPPER_COMMAND_ID, data }, clamped))
@@ -154,7 +162,8 @@ pub enum Function {
 
 impl Function {
     /// Recovering from a release (and enabling from power-on) takes 1 -> 5 -> 6.
-    pub const ENABLE_SEQUENCE: [Function; 3] = [Function::Enable, Function::ClearDisconnect, Function::EnableAfterClear];
+    pub const ENABLE_SEQUENCE: [Function; 3] =
+        [Function::Enable, Function::ClearDisconnect, Function::EnableAfterClear];
 
     pub fn encode(self) -> CanFrame {
         CanFrame { id: FUNCTION_ID, data: vec![self as u8] }
@@ -204,7 +213,9 @@ pub const FEEDBACK_FOOTER: [u8; 6] = [0; 6];
 /// Encodes feedback (the emulator's side), clamping to the int16 range.
 pub fn encode_feedback(feedback: &Feedback) -> CanFrame {
     let mut data = vec![0u8; FEEDBACK_LEN];
-    let raw = |v: f64, divisor: f64| ((v * divisor).round().clamp(i16::MIN as f64, i16::MAX as f64) as i16).to_be_bytes();
+    let raw = |v: f64, divisor: f64| {
+        ((v * divisor).round().clamp(i16::MIN as f64, i16::MAX as f64) as i16).to_be_bytes()
+    };
     for (g, m) in feedback.joints.iter().chain(std::iter::once(&feedback.group7)).enumerate() {
         data[6 * g..6 * g + 2].copy_from_slice(&raw(m.position_rad, POSITION_DIVISOR));
         data[6 * g + 2..6 * g + 4].copy_from_slice(&raw(m.velocity_rad_per_s, VELOCITY_DIVISOR));
@@ -222,7 +233,11 @@ pub struct Status {
 
 pub fn decode_status(frame: &CanFrame) -> Result<Status, CodecError> {
     check(frame, STATUS_ID, STATUS_LEN)?;
-    Ok(Status { words: std::array::from_fn(|i| u16::from_be_bytes([frame.data[2 * i], frame.data[2 * i + 1]])) })
+    Ok(Status {
+        words: std::array::from_fn(|i| {
+            u16::from_be_bytes([frame.data[2 * i], frame.data[2 * i + 1]])
+        }),
+    })
 }
 
 /// 0x055 at 1 Hz: version/serial ASCII; byte 7 tells whether the arm has seen a host command.
@@ -269,26 +284,45 @@ mod tests {
         // 0x04B0; kd 1 -> 150 = 0x0096; t_ff 0.5 -> 300 = 0x012C. Joint 5 p = -0.026 ->
         // round(-122.2) = -122 = 0xFF86 at byte 50.
         let mut commands = zero();
-        commands[0] = MotorCommand { p_des_rad: 1.0, v_des_rad_per_s: -0.5, kp: 20.0, kd: 1.0, t_ff: 0.5 };
+        commands[0] =
+            MotorCommand { p_des_rad: 1.0, v_des_rad_per_s: -0.5, kp: 20.0, kd: 1.0, t_ff: 0.5 };
         commands[5].p_des_rad = -0.026;
         let (frame, clamped) = encode_joint_command(&commands).unwrap();
         assert_eq!((frame.id, frame.data.len(), clamped), (0x050, 60, 0));
-        assert_eq!(&frame.data[0..10], &[0x12, 0x5C, 0xFE, 0x89, 0x04, 0xB0, 0x00, 0x96, 0x01, 0x2C]);
+        assert_eq!(
+            &frame.data[0..10],
+            &[0x12, 0x5C, 0xFE, 0x89, 0x04, 0xB0, 0x00, 0x96, 0x01, 0x2C]
+        );
         assert_eq!(&frame.data[50..52], &[0xFF, 0x86]);
         assert!(frame.data[10..50].iter().all(|b| *b == 0));
     }
 
     #[test]
     fn every_field_is_clamped_at_its_limits() {
-        let over = MotorCommand { p_des_rad: 7.0, v_des_rad_per_s: -41.0, kp: 600.0, kd: -1.0, t_ff: 51.0 };
+        let over = MotorCommand {
+            p_des_rad: 7.0,
+            v_des_rad_per_s: -41.0,
+            kp: 600.0,
+            kd: -1.0,
+            t_ff: 51.0,
+        };
         let (frame, clamped) = encode_gripper_command(&over).unwrap();
         assert_eq!((frame.id, frame.data.len(), clamped), (0x051, 10, 5));
         let back = decode_gripper_command(&frame).unwrap();
         // 6.5 x 4700 = 30550, -40 x 750 = -30000, 500 x 60 = 30000, 0, 50 x 600 = 30000.
         assert_eq!(&frame.data, &[0x77, 0x56, 0x8A, 0xD0, 0x75, 0x30, 0x00, 0x00, 0x75, 0x30]);
-        assert_eq!(back, MotorCommand { p_des_rad: 6.5, v_des_rad_per_s: -40.0, kp: 500.0, kd: 0.0, t_ff: 50.0 });
+        assert_eq!(
+            back,
+            MotorCommand { p_des_rad: 6.5, v_des_rad_per_s: -40.0, kp: 500.0, kd: 0.0, t_ff: 50.0 }
+        );
         // At the limits exactly: nothing counts as clamped.
-        let at = MotorCommand { p_des_rad: -6.5, v_des_rad_per_s: 40.0, kp: 0.0, kd: 200.0, t_ff: -50.0 };
+        let at = MotorCommand {
+            p_des_rad: -6.5,
+            v_des_rad_per_s: 40.0,
+            kp: 0.0,
+            kd: 200.0,
+            t_ff: -50.0,
+        };
         assert_eq!(encode_gripper_command(&at).unwrap().1, 0);
     }
 
@@ -296,7 +330,13 @@ mod tests {
     fn commands_round_trip_to_the_field_resolution() {
         let mut commands = zero();
         for (j, c) in commands.iter_mut().enumerate() {
-            *c = MotorCommand { p_des_rad: 0.3 * j as f64 - 1.0, v_des_rad_per_s: 0.1, kp: 20.0, kd: 1.0, t_ff: -0.2 };
+            *c = MotorCommand {
+                p_des_rad: 0.3 * j as f64 - 1.0,
+                v_des_rad_per_s: 0.1,
+                kp: 20.0,
+                kd: 1.0,
+                t_ff: -0.2,
+            };
         }
         let back = decode_joint_command(&encode_joint_command(&commands).unwrap().0).unwrap();
         for (a, b) in commands.iter().zip(&back) {
@@ -317,7 +357,10 @@ mod tests {
         data[4..6].copy_from_slice(&600i16.to_be_bytes());
         data[12..14].copy_from_slice(&122i16.to_be_bytes());
         let f = decode_feedback(&CanFrame { id: 0x052, data }).unwrap();
-        assert_eq!(f.joints[0], MotorFeedback { position_rad: 1.0, velocity_rad_per_s: -1.0, effort: 1.0 });
+        assert_eq!(
+            f.joints[0],
+            MotorFeedback { position_rad: 1.0, velocity_rad_per_s: -1.0, effort: 1.0 }
+        );
         assert!((f.joints[2].position_rad - 122.0 / 4700.0).abs() < 1e-12);
         let again = decode_feedback(&encode_feedback(&f)).unwrap();
         assert_eq!(again, f);
@@ -330,13 +373,22 @@ mod tests {
         assert_eq!(err, CodecError::WrongLength { id: 0x052, expected: 48, got: 12 });
         assert!(err.to_string().contains("0x052") && err.to_string().contains("48"));
         let gripper_as_12 = CanFrame { id: GRIPPER_COMMAND_ID, data: vec![0; 12] };
-        assert!(matches!(decode_gripper_command(&gripper_as_12), Err(CodecError::WrongLength { expected: 10, .. })));
+        assert!(matches!(
+            decode_gripper_command(&gripper_as_12),
+            Err(CodecError::WrongLength { expected: 10, .. })
+        ));
         let err = decode_feedback(&CanFrame { id: 0x054, data: vec![0; 48] }).unwrap_err();
         assert_eq!(err, CodecError::WrongId { expected: 0x052, got: 0x054 });
-        assert_eq!(Function::decode(&CanFrame { id: FUNCTION_ID, data: vec![9] }), Err(CodecError::UnknownFunction(9)));
+        assert_eq!(
+            Function::decode(&CanFrame { id: FUNCTION_ID, data: vec![9] }),
+            Err(CodecError::UnknownFunction(9))
+        );
         let mut nan = zero();
         nan[3].kd = f64::NAN;
-        assert_eq!(encode_joint_command(&nan).unwrap_err(), CodecError::NonFinite { field: "kd", joint: 3 });
+        assert_eq!(
+            encode_joint_command(&nan).unwrap_err(),
+            CodecError::NonFinite { field: "kd", joint: 3 }
+        );
     }
 
     #[test]

@@ -100,7 +100,13 @@ impl A1xDriver {
             setpoints_sent: 0,
             bad_frames: 0,
         };
-        Self { config, transport: Some(transport), shared: Arc::new(Mutex::new(shared)), stop: Arc::new(AtomicBool::new(false)), thread: None }
+        Self {
+            config,
+            transport: Some(transport),
+            shared: Arc::new(Mutex::new(shared)),
+            stop: Arc::new(AtomicBool::new(false)),
+            thread: None,
+        }
     }
 
     fn shared(&self) -> MutexGuard<'_, Shared> {
@@ -128,7 +134,12 @@ impl A1xDriver {
 }
 
 /// The streaming thread's body.
-fn stream(config: A1xConfig, mut transport: Box<dyn Transport>, shared: Arc<Mutex<Shared>>, stop: Arc<AtomicBool>) {
+fn stream(
+    config: A1xConfig,
+    mut transport: Box<dyn Transport>,
+    shared: Arc<Mutex<Shared>>,
+    stop: Arc<AtomicBool>,
+) {
     let period = Duration::from_secs_f64(1.0 / config.stream_hz);
     let offsets = config.joint_offsets_rad;
     let mut next = Instant::now();
@@ -147,36 +158,43 @@ fn stream(config: A1xConfig, mut transport: Box<dyn Transport>, shared: Arc<Mute
         // Receive everything pending.
         loop {
             match transport.recv(Duration::ZERO) {
-                Ok(Some(frame)) if frame.id == codec::FEEDBACK_ID => match codec::decode_feedback(&frame) {
-                    Ok(feedback) => {
-                        if frame.data != last_payload {
-                            last_payload = frame.data.clone();
-                            payload_changed = Instant::now();
+                Ok(Some(frame)) if frame.id == codec::FEEDBACK_ID => {
+                    match codec::decode_feedback(&frame) {
+                        Ok(feedback) => {
+                            if frame.data != last_payload {
+                                last_payload = frame.data.clone();
+                                payload_changed = Instant::now();
+                            }
+                            let q: [f64; ARM_DOF] = std::array::from_fn(|j| {
+                                feedback.joints[j].position_rad - offsets[j]
+                            });
+                            let out = (0..ARM_DOF).find(|&j| {
+                                q[j] < JOINT_SPECS[j].lower_rad - OUT_OF_RANGE_MARGIN_RAD
+                                    || q[j] > JOINT_SPECS[j].upper_rad + OUT_OF_RANGE_MARGIN_RAD
+                            });
+                            if let Some(joint) = out {
+                                fail(&shared, Fault::OutOfRange { joint, value_rad: q[joint] });
+                                continue;
+                            }
+                            let mut s = shared.lock().expect("driver state");
+                            s.feedback = Some(Reading {
+                                arrival: Instant::now(),
+                                q_rad: q,
+                                dq_rad_per_s: std::array::from_fn(|j| {
+                                    feedback.joints[j].velocity_rad_per_s
+                                }),
+                                effort: std::array::from_fn(|j| feedback.joints[j].effort),
+                            });
+                            if s.state == DriverState::Disconnected {
+                                s.state = DriverState::Connected;
+                            }
                         }
-                        let q: [f64; ARM_DOF] = std::array::from_fn(|j| feedback.joints[j].position_rad - offsets[j]);
-                        let out = (0..ARM_DOF).find(|&j| {
-                            q[j] < JOINT_SPECS[j].lower_rad - OUT_OF_RANGE_MARGIN_RAD || q[j] > JOINT_SPECS[j].upper_rad + OUT_OF_RANGE_MARGIN_RAD
-                        });
-                        if let Some(joint) = out {
-                            fail(&shared, Fault::OutOfRange { joint, value_rad: q[joint] });
-                            continue;
-                        }
-                        let mut s = shared.lock().expect("driver state");
-                        s.feedback = Some(Reading {
-                            arrival: Instant::now(),
-                            q_rad: q,
-                            dq_rad_per_s: std::array::from_fn(|j| feedback.joints[j].velocity_rad_per_s),
-                            effort: std::array::from_fn(|j| feedback.joints[j].effort),
-                        });
-                        if s.state == DriverState::Disconnected {
-                            s.state = DriverState::Connected;
+                        Err(e) => {
+                            tracing::warn!("A1X: {e}");
+                            shared.lock().expect("driver state").bad_frames += 1;
                         }
                     }
-                    Err(e) => {
-                        tracing::warn!("A1X: {e}");
-                        shared.lock().expect("driver state").bad_frames += 1;
-                    }
-                },
+                }
                 Ok(Some(frame)) => {
                     let known = match frame.id {
                         codec::STATUS_ID => codec::decode_status(&frame).is_ok(),
@@ -202,11 +220,19 @@ fn stream(config: A1xConfig, mut transport: Box<dyn Transport>, shared: Arc<Mute
             let age_ms = s.feedback.map(|f| (now - f.arrival).as_secs_f64() * 1e3);
             drop(s);
             if streaming && age_ms.is_none_or(|a| a > config.feedback_timeout_ms) {
-                fail(&shared, Fault::FeedbackTimeout { age_ms: age_ms.unwrap_or(f64::INFINITY), limit_ms: config.feedback_timeout_ms });
+                fail(
+                    &shared,
+                    Fault::FeedbackTimeout {
+                        age_ms: age_ms.unwrap_or(f64::INFINITY),
+                        limit_ms: config.feedback_timeout_ms,
+                    },
+                );
             }
             let s = shared.lock().expect("driver state");
             let gap = match (s.motion.is_some(), s.last_setpoint, s.feedback) {
-                (true, Some(p), Some(f)) => (0..ARM_DOF).map(|j| (p[j] - f.q_rad[j]).abs()).fold(0.0, f64::max),
+                (true, Some(p), Some(f)) => {
+                    (0..ARM_DOF).map(|j| (p[j] - f.q_rad[j]).abs()).fold(0.0, f64::max)
+                }
                 _ => 0.0,
             };
             let since = s.moving_since.map_or(payload_changed, |m| m.max(payload_changed));
@@ -228,12 +254,18 @@ fn stream(config: A1xConfig, mut transport: Box<dyn Transport>, shared: Arc<Mute
                 s.last_setpoint = Some(p);
             }
             // Functions only go out after the position has been streamed for a while.
-            let function = if s.setpoints_sent >= config.enable_hold_frames as u64 { s.functions.pop_front() } else { None };
+            let function = if s.setpoints_sent >= config.enable_hold_frames as u64 {
+                s.functions.pop_front()
+            } else {
+                None
+            };
             (setpoint, function, s.gripper.take())
         };
         let mut sent = Ok(());
         if let Some(p) = setpoint {
-            let commands: [MotorCommand; ARM_DOF] = std::array::from_fn(|j| MotorCommand::position(p[j] + offsets[j], config.kp, config.kd));
+            let commands: [MotorCommand; ARM_DOF] = std::array::from_fn(|j| {
+                MotorCommand::position(p[j] + offsets[j], config.kp, config.kd)
+            });
             match codec::encode_joint_command(&commands) {
                 Ok((frame, _)) => sent = transport.send(&frame),
                 Err(e) => tracing::error!("A1X: {e}"),
@@ -264,7 +296,8 @@ fn stream(config: A1xConfig, mut transport: Box<dyn Transport>, shared: Arc<Mute
 impl ArmDriver for A1xDriver {
     fn connect(&mut self) -> Result<(), DriverError> {
         if let Some(transport) = self.transport.take() {
-            let (config, shared, stop) = (self.config.clone(), self.shared.clone(), self.stop.clone());
+            let (config, shared, stop) =
+                (self.config.clone(), self.shared.clone(), self.stop.clone());
             self.thread = Some(
                 std::thread::Builder::new()
                     .name("pact-a1x-stream".into())
@@ -286,7 +319,11 @@ impl ArmDriver for A1xDriver {
             return Err(DriverError::Faulted(fault));
         }
         if !matches!(state, DriverState::Connected | DriverState::Released | DriverState::Enabled) {
-            return Err(DriverError::WrongState { operation: "enable", needed: "connected", state });
+            return Err(DriverError::WrongState {
+                operation: "enable",
+                needed: "connected",
+                state,
+            });
         }
         let q = self.measured()?;
         {
@@ -309,7 +346,11 @@ impl ArmDriver for A1xDriver {
         Ok(())
     }
 
-    fn stream_joint_targets(&mut self, q_target_rad: [f64; ARM_DOF], over: Duration) -> Result<(), DriverError> {
+    fn stream_joint_targets(
+        &mut self,
+        q_target_rad: [f64; ARM_DOF],
+        over: Duration,
+    ) -> Result<(), DriverError> {
         if let Some(joint) = q_target_rad.iter().position(|q| !q.is_finite()) {
             return Err(DriverError::NonFinite { joint });
         }
@@ -318,9 +359,18 @@ impl ArmDriver for A1xDriver {
             return Err(DriverError::Faulted(fault));
         }
         if s.state != DriverState::Enabled {
-            return Err(DriverError::WrongState { operation: "stream_joint_targets", needed: "enabled", state: s.state });
+            return Err(DriverError::WrongState {
+                operation: "stream_joint_targets",
+                needed: "enabled",
+                state: s.state,
+            });
         }
-        let from = s.motion.map(|m| m.at(Instant::now())).or(s.last_setpoint).or(s.hold).expect("enabled drivers stream");
+        let from = s
+            .motion
+            .map(|m| m.at(Instant::now()))
+            .or(s.last_setpoint)
+            .or(s.hold)
+            .expect("enabled drivers stream");
         let now = Instant::now();
         s.motion = Some(Motion { from, to: q_target_rad, start: now, over });
         s.moving_since.get_or_insert(now);
@@ -330,8 +380,17 @@ impl ArmDriver for A1xDriver {
 
     fn joint_state(&self) -> Result<JointState, DriverError> {
         let s = self.shared();
-        let f = s.feedback.ok_or(DriverError::WrongState { operation: "joint_state", needed: "connected", state: s.state })?;
-        Ok(JointState { q_rad: f.q_rad, dq_rad_per_s: f.dq_rad_per_s, effort: f.effort, age: f.arrival.elapsed() })
+        let f = s.feedback.ok_or(DriverError::WrongState {
+            operation: "joint_state",
+            needed: "connected",
+            state: s.state,
+        })?;
+        Ok(JointState {
+            q_rad: f.q_rad,
+            dq_rad_per_s: f.dq_rad_per_s,
+            effort: f.effort,
+            age: f.arrival.elapsed(),
+        })
     }
 
     fn gripper(&mut self, command: f64) -> Result<(), DriverError> {
@@ -341,7 +400,8 @@ impl ArmDriver for A1xDriver {
         // Finger travel 0..0.05 m mapped from [-1 closed, 1 open] (gripper feedback is unresolved
         // on the real arm, so this is open loop).
         let opening_m = (command.clamp(-1.0, 1.0) + 1.0) / 2.0 * crate::robot::arm::FINGER_TRAVEL_M;
-        self.shared().gripper = Some(MotorCommand::position(opening_m, self.config.kp, self.config.kd));
+        self.shared().gripper =
+            Some(MotorCommand::position(opening_m, self.config.kp, self.config.kd));
         Ok(())
     }
 
@@ -375,9 +435,14 @@ impl ArmDriver for A1xDriver {
     }
 
     fn reset(&mut self) -> Result<(), DriverError> {
-        let fresh = self.joint_state().is_ok_and(|j| j.age.as_secs_f64() * 1e3 <= self.config.feedback_timeout_ms);
+        let fresh = self
+            .joint_state()
+            .is_ok_and(|j| j.age.as_secs_f64() * 1e3 <= self.config.feedback_timeout_ms);
         if !fresh {
-            let fault = self.shared().fault.clone().unwrap_or(Fault::FeedbackTimeout { age_ms: f64::INFINITY, limit_ms: self.config.feedback_timeout_ms });
+            let fault = self.shared().fault.clone().unwrap_or(Fault::FeedbackTimeout {
+                age_ms: f64::INFINITY,
+                limit_ms: self.config.feedback_timeout_ms,
+            });
             return Err(DriverError::Faulted(fault));
         }
         let q = self.measured()?;
@@ -461,25 +526,39 @@ impl Default for A1xConfig {
     }
 }
 
-
 impl A1xConfig {
     /// The section's rules; the error names the field.
-    #[allow(clippy::neg_cmp_op_on_partial_ord, reason = "`!(x > 0.0)` rejects NaN along with the values out of range")]
+    #[allow(
+        clippy::neg_cmp_op_on_partial_ord,
+        reason = "`!(x > 0.0)` rejects NaN along with the values out of range"
+    )]
     pub fn validate(&self) -> crate::util::validate::FieldCheck {
         if !(self.stream_hz >= 10.0 && self.stream_hz <= 1000.0) {
-            return Err(("a1x.stream_hz", format!("must be in [10, 1000], got {}", self.stream_hz)));
+            return Err((
+                "a1x.stream_hz",
+                format!("must be in [10, 1000], got {}", self.stream_hz),
+            ));
         }
         if !(self.feedback_timeout_ms > 0.0) {
             return Err(("a1x.feedback_timeout_ms", "must be positive".into()));
         }
         if !(self.reset_duration_s > 0.0 && self.reset_duration_s <= 60.0) {
-            return Err(("a1x.reset_duration_s", format!("must be in (0, 60], got {}", self.reset_duration_s)));
+            return Err((
+                "a1x.reset_duration_s",
+                format!("must be in (0, 60], got {}", self.reset_duration_s),
+            ));
         }
         if !(1..=100).contains(&self.reset_attempts) {
-            return Err(("a1x.reset_attempts", format!("must be in [1, 100], got {}", self.reset_attempts)));
+            return Err((
+                "a1x.reset_attempts",
+                format!("must be in [1, 100], got {}", self.reset_attempts),
+            ));
         }
         if self.joint_offsets_rad.iter().any(|o| !o.is_finite() || o.abs() > 0.5) {
-            return Err(("a1x.joint_offsets_rad", "each offset must be finite and within 0.5 rad".into()));
+            return Err((
+                "a1x.joint_offsets_rad",
+                "each offset must be finite and within 0.5 rad".into(),
+            ));
         }
         Ok(())
     }
