@@ -85,11 +85,13 @@ pub trait Camera {
 
 /// The real arm's capture devices (`[vision.devices]`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
+#[serde(deny_unknown_fields)]
 pub struct CameraDevices {
     /// The wrist camera's V4L2 device (`/dev/videoN`).
+    #[serde(default)]
     pub wrist: Option<std::path::PathBuf>,
     /// The side camera's V4L2 device.
+    #[serde(default)]
     pub side: Option<std::path::PathBuf>,
     /// The size the devices are asked to stream (the driver may round it); frames are then
     /// centre-cropped to a square and resized to `vision.image_size_px`.
@@ -98,8 +100,9 @@ pub struct CameraDevices {
 }
 
 impl Default for CameraDevices {
+    /// `[vision.devices]` of `configs/defaults.toml`, where its defaults are written.
     fn default() -> Self {
-        Self { wrist: None, side: None, capture_width_px: 640, capture_height_px: 480 }
+        crate::util::defaults::section(crate::util::defaults::SHARED, "vision.devices")
     }
 }
 

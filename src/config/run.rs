@@ -7,7 +7,7 @@ use crate::util::validate::{FieldCheck, MAX_REPLAY_CAPACITY, at_least_one};
 
 /// `pact demo`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
+#[serde(deny_unknown_fields)]
 pub struct DemoConfig {
     /// Successful demonstrations to record (the paper uses 20 per task).
     pub episodes: usize,
@@ -16,19 +16,21 @@ pub struct DemoConfig {
 }
 
 impl Default for DemoConfig {
+    /// `[demo]` of `configs/defaults.toml`, where its defaults are written.
     fn default() -> Self {
-        Self { episodes: 20, max_attempts: 60 }
+        crate::util::defaults::section(crate::util::defaults::SHARED, "demo")
     }
 }
 
 /// The actor/learner loop (paper appendix, "Training framework").
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
+#[serde(deny_unknown_fields)]
 pub struct TrainingConfig {
     /// Env steps to train for (the default budget of `pact train`).
     pub max_env_steps: u64,
     /// The budget instead when the models observe pixels (`--obs pixels`), for tasks that need
     /// more env steps from cameras than from the state; unset, `max_env_steps`.
+    #[serde(default)]
     pub pixel_max_env_steps: Option<u64>,
     /// Initial transitions collected before learning starts.
     pub training_starts: usize,
@@ -72,26 +74,9 @@ pub struct TrainingConfig {
 }
 
 impl Default for TrainingConfig {
+    /// `[training]` of `configs/defaults.toml`, where its defaults are written.
     fn default() -> Self {
-        Self {
-            max_env_steps: 15_000,
-            pixel_max_env_steps: None,
-            training_starts: 100,
-            param_sync_interval: 50,
-            demo_episodes: 20,
-            replay_capacity: 200_000,
-            learner_steps_per_env_step: 1,
-            channel_capacity: 1024,
-            actors: 1,
-            checkpoint_interval_env_steps: 5_000,
-            recent_episodes: 20,
-            final_eval_episodes: 50,
-            compute_threads: 1,
-            eval_interval_env_steps: 1_000,
-            eval_episodes: 20,
-            evaluate_online_policy: false,
-            takeover_penalty: 0.0,
-        }
+        crate::util::defaults::section(crate::util::defaults::SHARED, "training")
     }
 }
 

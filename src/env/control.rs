@@ -7,7 +7,7 @@ use crate::util::validate::{FieldCheck, at_least_one};
 
 /// Control loop and action scaling, shared by the simulation and the real arm.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
+#[serde(deny_unknown_fields)]
 pub struct ControlConfig {
     /// Policy (env step) rate. The paper's table lists 500 Hz for its real-robot stack; a
     /// SpaceMouse-driven end-effector policy here runs at HIL-SERL's 10 Hz.
@@ -27,16 +27,9 @@ pub struct ControlConfig {
 }
 
 impl Default for ControlConfig {
+    /// `[control]` of `configs/defaults.toml`, where its defaults are written.
     fn default() -> Self {
-        Self {
-            control_hz: 10.0,
-            physics_timestep_s: 0.002,
-            max_translation_m_per_step: 0.015,
-            max_rotation_rad_per_step: 0.1,
-            ik_damping: 0.02,
-            ik_max_iterations: 8,
-            ik_tolerance_m: 1e-4,
-        }
+        crate::util::defaults::section(crate::util::defaults::SHARED, "control")
     }
 }
 

@@ -12,7 +12,7 @@ use crate::util::validate::{
 /// both switches off the learner is exactly HIL-SERL; the progress model and segment
 /// localisation still run then, as diagnostics (they only label data).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
+#[serde(deny_unknown_fields)]
 pub struct PactConfig {
     /// Critic side: the counterfactual Bellman correction y - omega(t) A_cf (Eq. 6-8).
     /// Off is ablation C1.
@@ -57,22 +57,9 @@ pub struct PactConfig {
 }
 
 impl Default for PactConfig {
+    /// `[pact]` of `configs/defaults.toml`, where its defaults are written.
     fn default() -> Self {
-        Self {
-            critic_correction: true,
-            preference_loss: true,
-            preference_repulsion: true,
-            correction_decay_rate: 3.0,
-            preference_batch_size: 16,
-            preference_weight: 0.2,
-            preference_epsilon: 1.0,
-            preference_capacity: 100_000,
-            gripper_preference_weight: 0.0,
-            gripper_preference_margin: 0.05,
-            localise_in: LocaliseIn::AnyIntervention,
-            progress: ProgressConfig::default(),
-            segments: SegmentConfig::default(),
-        }
+        crate::util::defaults::section(crate::util::defaults::SHARED, "pact")
     }
 }
 
@@ -89,7 +76,7 @@ pub enum LocaliseIn {
 
 /// The progress model f_psi (Eq. 2-3, appendix "Progress Model Training").
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
+#[serde(deny_unknown_fields)]
 pub struct ProgressConfig {
     /// Output size d_p of the proprioceptive encoder g_prop (linear, on q_t - q_0).
     pub proprio_embedding_dim: usize,
@@ -111,23 +98,15 @@ pub struct ProgressConfig {
 }
 
 impl Default for ProgressConfig {
+    /// `[pact.progress]` of `configs/defaults.toml`, where its defaults are written.
     fn default() -> Self {
-        Self {
-            proprio_embedding_dim: 64,
-            task_embedding_dim: 64,
-            hidden_dims: vec![128, 64],
-            progress_weight: 1.0,
-            mc_weight: 0.1,
-            terminal_fraction: 0.1,
-            learning_rate: 3e-4,
-            train_steps: 2000,
-        }
+        crate::util::defaults::section(crate::util::defaults::SHARED, "pact.progress")
     }
 }
 
 /// Suboptimal segment localisation (Eq. 4-5, appendix "Suboptimal Segment Localization").
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
+#[serde(deny_unknown_fields)]
 pub struct SegmentConfig {
     /// Regression window W_reg, steps.
     pub regression_window_steps: usize,
@@ -140,13 +119,9 @@ pub struct SegmentConfig {
 }
 
 impl Default for SegmentConfig {
+    /// `[pact.segments]` of `configs/defaults.toml`, where its defaults are written.
     fn default() -> Self {
-        Self {
-            regression_window_steps: 4,
-            regression_threshold: 0.045,
-            recovery_steps: 3,
-            fallback_window_steps: 5,
-        }
+        crate::util::defaults::section(crate::util::defaults::SHARED, "pact.segments")
     }
 }
 

@@ -24,7 +24,7 @@ use crate::robot::arm::{self, ARM_DOF};
 use crate::robot::workspace::WorkspaceConfig;
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
+#[serde(deny_unknown_fields)]
 pub struct SafetyConfig {
     /// Largest change of any joint target in one control tick.
     pub max_joint_step_rad: f64,
@@ -36,8 +36,9 @@ pub struct SafetyConfig {
 }
 
 impl Default for SafetyConfig {
+    /// `[safety]` of `configs/defaults.toml`, where its defaults are written.
     fn default() -> Self {
-        Self { max_joint_step_rad: 0.5, max_tcp_speed_m_per_s: 0.5, workspace_tolerance_m: 0.002 }
+        crate::util::defaults::section(crate::util::defaults::SHARED, "safety")
     }
 }
 

@@ -118,7 +118,7 @@ impl Workspace {
 
 /// Where the TCP may go. Targets outside are clipped before IK, never passed through.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
+#[serde(deny_unknown_fields)]
 pub struct WorkspaceConfig {
     /// Lower corner of the TCP box, base frame.
     pub tcp_min_in_base_m: [f64; 3],
@@ -131,13 +131,9 @@ pub struct WorkspaceConfig {
 }
 
 impl Default for WorkspaceConfig {
+    /// `[workspace]` of `configs/defaults.toml`, where its defaults are written.
     fn default() -> Self {
-        Self {
-            tcp_min_in_base_m: [0.18, -0.17, 0.05],
-            tcp_max_in_base_m: [0.44, 0.17, 0.26],
-            max_tilt_rad: 0.35,
-            joint_limit_margin_rad: 0.02,
-        }
+        crate::util::defaults::section(crate::util::defaults::SHARED, "workspace")
     }
 }
 

@@ -40,7 +40,7 @@ pub const FEATURE_NAMES: [&str; 10] = [
 
 /// The assembly task's table (`[assembly]` in a config file).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
+#[serde(deny_unknown_fields)]
 pub struct AssemblyConfig {
     /// Episode horizon T_max, env steps.
     pub horizon_steps: usize,
@@ -75,29 +75,9 @@ pub struct AssemblyConfig {
 }
 
 impl Default for AssemblyConfig {
+    /// `[assembly]` of the task's embedded config file, where its defaults are written.
     fn default() -> Self {
-        Self {
-            horizon_steps: 150,
-            board_center_in_base_m: [0.31, 0.0],
-            board_xy_range_m: [0.03, 0.04],
-            board_yaw_range_rad: 0.3,
-            peg_spacing_m: 0.065,
-            peg_radius_m: 0.006,
-            peg_height_m: 0.035,
-            ring_half_width_m: 0.021,
-            ring_wall_m: 0.01,
-            ring_half_height_m: 0.01,
-            ring_mass_kg: 0.06,
-            ring_yaw_range_rad: 0.2,
-            seat_tolerance_m: 0.004,
-            rest_speed_m_per_s: 0.02,
-            stable_steps: 3,
-            start: StartRange {
-                height_m: [0.07, 0.11],
-                xy_range_m: [0.05, 0.05],
-                yaw_range_rad: 0.25,
-            },
-        }
+        crate::util::defaults::section(crate::env::TaskName::Assembly.embedded_config(), "assembly")
     }
 }
 

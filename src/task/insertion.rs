@@ -338,7 +338,7 @@ impl TaskExpert for InsertionExpert {
 
 /// The peg-in-hole task (paper appendix, "Insertion").
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
+#[serde(deny_unknown_fields)]
 pub struct InsertionConfig {
     /// Episode horizon T_max in env steps (10 s at 10 Hz; the paper's 400 is at its own rate).
     pub horizon_steps: usize,
@@ -371,23 +371,12 @@ pub struct InsertionConfig {
 }
 
 impl Default for InsertionConfig {
+    /// `[insertion]` of the task's embedded config file, where its defaults are written.
     fn default() -> Self {
-        Self {
-            horizon_steps: 100,
-            peg_side_m: 0.02,
-            peg_length_m: 0.07,
-            peg_tip_beyond_tcp_m: 0.055,
-            clearance_m: 0.003,
-            board_thickness_m: 0.04,
-            board_half_size_m: 0.06,
-            insertion_depth_m: 0.025,
-            board_center_in_base_m: [0.30, 0.0],
-            board_xy_range_m: [0.04, 0.05],
-            board_yaw_range_rad: 0.3,
-            start_tip_height_m: [0.06, 0.10],
-            start_xy_range_m: [0.05, 0.06],
-            start_yaw_range_rad: 0.25,
-        }
+        crate::util::defaults::section(
+            crate::env::TaskName::Insertion.embedded_config(),
+            "insertion",
+        )
     }
 }
 

@@ -95,7 +95,7 @@ pub fn apart(a: [f64; 3], fa: Footprint, b: [f64; 3], fb: Footprint, gap_m: f64)
 /// Where the TCP starts an episode (`[<task>.start]` in a config file), drawn at every reset
 /// around the task's reference point and above its reference surface.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
+#[serde(deny_unknown_fields)]
 pub struct StartRange {
     /// TCP height above the task's reference surface, drawn uniformly in [min, max], m.
     pub height_m: [f64; 2],
@@ -103,12 +103,6 @@ pub struct StartRange {
     pub xy_range_m: [f64; 2],
     /// Tool yaw within +- this, rad.
     pub yaw_range_rad: f64,
-}
-
-impl Default for StartRange {
-    fn default() -> Self {
-        Self { height_m: [0.08, 0.12], xy_range_m: [0.05, 0.05], yaw_range_rad: 0.3 }
-    }
 }
 
 impl StartRange {

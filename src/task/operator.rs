@@ -9,7 +9,7 @@ use crate::util::validate::{FieldCheck, at_least_one};
 /// The simulated operator: a task-aware controller with human-like imperfection that records
 /// demonstrations and, during training, takes over from the policy as a person would.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
+#[serde(deny_unknown_fields)]
 pub struct OperatorConfig {
     /// Fraction of the remaining position error the operator tries to close per step (the
     /// action still saturates at `control.max_translation_m_per_step`).
@@ -56,29 +56,9 @@ pub struct OperatorConfig {
 }
 
 impl Default for OperatorConfig {
+    /// `[operator]` of `configs/defaults.toml`, where its defaults are written.
     fn default() -> Self {
-        Self {
-            translation_gain: 0.8,
-            rotation_gain: 0.6,
-            speed_range: [0.4, 0.7],
-            noise_std: 0.15,
-            fine_noise_std: 0.04,
-            hesitation_probability: 0.05,
-            hesitation_steps: [2, 5],
-            align_tolerance_m: 0.0015,
-            approach_height_m: 0.012,
-            reaction_delay_steps: 3,
-            min_takeover_steps: 6,
-            deviation_cos_threshold: 0.0,
-            deviation_min_speed: 0.25,
-            stall_window_steps: 10,
-            stall_min_progress_m: 0.005,
-            max_contact_force_n: 20.0,
-            on_track_lateral_m: 0.004,
-            on_track_yaw_rad: 0.06,
-            profile: crate::task::operator::OperatorProfile::Expert,
-            human_like: crate::task::operator::HumanLikeConfig::default(),
-        }
+        crate::util::defaults::section(crate::util::defaults::SHARED, "operator")
     }
 }
 
@@ -96,7 +76,7 @@ pub enum OperatorProfile {
 /// `[operator.human_like]`: how a supervising person falls short of the expert. Probabilities
 /// are per deviation, per watched step or per takeover, as each field says.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
+#[serde(deny_unknown_fields)]
 pub struct HumanLikeConfig {
     /// Reaction delay, steps, drawn uniformly in [min, max] for every deviation (replaces
     /// `operator.reaction_delay_steps`).
@@ -120,17 +100,9 @@ pub struct HumanLikeConfig {
 }
 
 impl Default for HumanLikeConfig {
+    /// `[operator.human_like]` of `configs/defaults.toml`, where its defaults are written.
     fn default() -> Self {
-        Self {
-            reaction_delay_steps: [2, 6],
-            late_probability: 0.15,
-            late_extra_steps: [3, 8],
-            miss_probability: 0.1,
-            false_alarm_probability: 0.01,
-            correction_noise_std: 0.15,
-            correction_suboptimality: 0.3,
-            early_handback_probability: 0.15,
-        }
+        crate::util::defaults::section(crate::util::defaults::SHARED, "operator.human_like")
     }
 }
 

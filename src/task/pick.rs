@@ -40,7 +40,7 @@ pub const FEATURE_NAMES: [&str; 13] = [
 
 /// The pick task's table (`[pick]` in a config file).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
+#[serde(deny_unknown_fields)]
 pub struct PickConfig {
     /// Episode horizon T_max, env steps.
     pub horizon_steps: usize,
@@ -66,25 +66,9 @@ pub struct PickConfig {
 }
 
 impl Default for PickConfig {
+    /// `[pick]` of the task's embedded config file, where its defaults are written.
     fn default() -> Self {
-        Self {
-            horizon_steps: 100,
-            plate_center_in_base_m: [0.31, 0.0],
-            plate_xy_range_m: [0.03, 0.04],
-            plate_radius_m: 0.12,
-            plate_thickness_m: 0.01,
-            banana_radius_m: 0.016,
-            banana_half_length_m: 0.045,
-            banana_mass_kg: 0.08,
-            min_gap_m: 0.02,
-            lift_success_m: 0.05,
-            hold_steps: 3,
-            start: StartRange {
-                height_m: [0.08, 0.12],
-                xy_range_m: [0.05, 0.06],
-                yaw_range_rad: 0.3,
-            },
-        }
+        crate::util::defaults::section(crate::env::TaskName::Pick.embedded_config(), "pick")
     }
 }
 

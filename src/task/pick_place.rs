@@ -23,7 +23,7 @@ use crate::robot::workspace::tool_down_pose;
 
 /// The pick & place task's table (`[pick_place]` in a config file).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
+#[serde(deny_unknown_fields)]
 pub struct PickPlaceConfig {
     /// Episode horizon T_max, env steps.
     pub horizon_steps: usize,
@@ -53,27 +53,12 @@ pub struct PickPlaceConfig {
 }
 
 impl Default for PickPlaceConfig {
+    /// `[pick_place]` of the task's embedded config file, where its defaults are written.
     fn default() -> Self {
-        Self {
-            horizon_steps: 150,
-            region_min_in_base_m: [0.23, -0.13],
-            region_max_in_base_m: [0.39, 0.13],
-            min_separation_m: 0.15,
-            plate_radius_m: 0.08,
-            plate_thickness_m: 0.01,
-            eggplant_radius_m: 0.02,
-            eggplant_half_length_m: 0.035,
-            eggplant_mass_kg: 0.1,
-            place_radius_m: 0.05,
-            rest_speed_m_per_s: 0.02,
-            clear_height_m: 0.04,
-            settle_steps: 2,
-            start: StartRange {
-                height_m: [0.08, 0.14],
-                xy_range_m: [0.03, 0.03],
-                yaw_range_rad: 0.3,
-            },
-        }
+        crate::util::defaults::section(
+            crate::env::TaskName::PickPlace.embedded_config(),
+            "pick_place",
+        )
     }
 }
 

@@ -33,7 +33,7 @@ pub const FEATURE_NAMES: [&str; 4] = [
 
 /// The press task's table (`[press]` in a config file).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
+#[serde(deny_unknown_fields)]
 pub struct PressConfig {
     /// Episode horizon T_max, env steps.
     pub horizon_steps: usize,
@@ -57,23 +57,9 @@ pub struct PressConfig {
 }
 
 impl Default for PressConfig {
+    /// `[press]` of the task's embedded config file, where its defaults are written.
     fn default() -> Self {
-        Self {
-            horizon_steps: 60,
-            toaster_center_in_base_m: [0.37, 0.0],
-            toaster_xy_range_m: [0.03, 0.05],
-            toaster_yaw_range_rad: 0.3,
-            lever_rest_height_m: 0.08,
-            lever_travel_m: 0.04,
-            lever_stiffness_n_per_m: 250.0,
-            lever_damping_n_s_per_m: 3.0,
-            success_travel_m: 0.034,
-            start: StartRange {
-                height_m: [0.04, 0.08],
-                xy_range_m: [0.05, 0.06],
-                yaw_range_rad: 0.3,
-            },
-        }
+        crate::util::defaults::section(crate::env::TaskName::Press.embedded_config(), "press")
     }
 }
 

@@ -163,9 +163,10 @@ impl Button {
 
 /// Gamepad settings (`[gamepad]` in the config).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
+#[serde(deny_unknown_fields)]
 pub struct GamepadConfig {
     /// The evdev node (`/dev/input/eventN`, or a stable udev name); unset, the first gamepad.
+    #[serde(default)]
     pub device: Option<PathBuf>,
     /// Normalised deflection below which an axis reads 0 (and does not take over). Sticks
     /// rest less precisely than a SpaceMouse: 0.15.
@@ -183,17 +184,9 @@ pub struct GamepadConfig {
 }
 
 impl Default for GamepadConfig {
+    /// `[gamepad]` of `configs/defaults.toml`, where its defaults are written.
     fn default() -> Self {
-        Self {
-            device: None,
-            dead_band: 0.15,
-            gain: 1.0,
-            axis_map: ["-left_y", "-left_x", "triggers", "right_x", "-right_y", "-hat_x"]
-                .map(|entry| SignedInput::parse(entry).expect("the default map names inputs")),
-            close_button: Button::South,
-            open_button: Button::East,
-            success_button: Button::Start,
-        }
+        crate::util::defaults::section(crate::util::defaults::SHARED, "gamepad")
     }
 }
 

@@ -36,7 +36,7 @@ use crate::env::ACTION_DIM;
 
 /// Keyboard settings (`[keyboard]` in the config).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
+#[serde(deny_unknown_fields)]
 pub struct KeyboardConfig {
     /// Action magnitude of a held key (1 = the full per-step translation or rotation).
     pub speed: f64,
@@ -45,8 +45,9 @@ pub struct KeyboardConfig {
 }
 
 impl Default for KeyboardConfig {
+    /// `[keyboard]` of `configs/defaults.toml`, where its defaults are written.
     fn default() -> Self {
-        Self { speed: 0.5, hold_ms: 150 }
+        crate::util::defaults::section(crate::util::defaults::SHARED, "keyboard")
     }
 }
 

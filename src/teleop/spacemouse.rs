@@ -36,7 +36,7 @@ pub enum ReportLayout {
 
 /// SpaceMouse settings ([spacemouse] in the config).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
+#[serde(deny_unknown_fields)]
 pub struct SpaceMouseConfig {
     /// Raw count at full deflection (about 350).
     pub full_scale: f64,
@@ -50,8 +50,9 @@ pub struct SpaceMouseConfig {
 }
 
 impl Default for SpaceMouseConfig {
+    /// `[spacemouse]` of `configs/defaults.toml`, where its defaults are written.
     fn default() -> Self {
-        Self { full_scale: 350.0, dead_band: 0.08, gain: 1.0, axis_map: [-2, 1, 3, -4, -5, -6] }
+        crate::util::defaults::section(crate::util::defaults::SHARED, "spacemouse")
     }
 }
 

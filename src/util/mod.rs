@@ -1,6 +1,7 @@
-//! Helpers every layer may use: the process's Ctrl-C / SIGTERM flag, the wording of counts, and
-//! what a config section's validation returns.
+//! Helpers every layer may use: the process's Ctrl-C / SIGTERM flag, the wording of counts, the
+//! embedded config defaults, and what a config section's validation returns.
 
+pub mod defaults;
 pub mod interrupt;
 pub mod plural;
 pub mod validate;

@@ -42,7 +42,7 @@ const LOG_INTERVAL: usize = 50;
 
 /// The keypoint head's sizes and how it is trained (`[vision.pretrain]`, with the data).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
+#[serde(deny_unknown_fields)]
 pub struct KeypointConfig {
     /// K, keypoints per camera: the image part of the state is 2K values per camera.
     pub keypoints: usize,
@@ -58,15 +58,9 @@ pub struct KeypointConfig {
 }
 
 impl Default for KeypointConfig {
+    /// `[vision.keypoints]` of `configs/defaults.toml`, where its defaults are written.
     fn default() -> Self {
-        Self {
-            keypoints: 32,
-            hidden_dim: 64,
-            target_size_px: 32,
-            train_steps: 2000,
-            batch_size: 64,
-            learning_rate: 1e-3,
-        }
+        crate::util::defaults::section(crate::util::defaults::SHARED, "vision.keypoints")
     }
 }
 

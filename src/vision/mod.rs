@@ -68,7 +68,7 @@ pub enum PolicyFeatures {
 
 /// Cameras and their frames (`[vision]` in a config file).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
+#[serde(deny_unknown_fields)]
 pub struct VisionConfig {
     /// What the learned models observe (`--obs`).
     pub observations: ObservationMode,
@@ -91,6 +91,7 @@ pub struct VisionConfig {
     pub pretrain: pretrain::PretrainConfig,
     /// The pretrained encoders' cache; unset, `$PACT_CACHE_DIR`, else `$XDG_CACHE_HOME/pact`,
     /// else `~/.cache/pact`.
+    #[serde(default)]
     pub encoder_cache_dir: Option<std::path::PathBuf>,
     /// With `policy_features = "components"`: principal components kept per camera of the policy encoder's 512 channels, at every
     /// position of its feature map ([`projection`]); the state vector's image part is
@@ -99,6 +100,7 @@ pub struct VisionConfig {
     /// A ResNet-10 state dict (`.pth` / `.safetensors`, torchvision's names) for the policy
     /// encoder; unset, the seeded torchvision initialisation (no pretrained weights are
     /// shipped).
+    #[serde(default)]
     pub policy_encoder_weights: Option<std::path::PathBuf>,
     /// The layout of `policy_encoder_weights`: `torchvision` (BatchNorm) or `hil_serl`
     /// (HIL-SERL's GroupNorm ResNet-10, converted by `assets/weights/convert_hil_serl_resnet10.py`).
@@ -106,27 +108,14 @@ pub struct VisionConfig {
     /// A torchvision `resnet18` state dict (`.pth` / `.safetensors`, such as torchvision's
     /// public ImageNet weights) for the pixel progress model's encoder (Eq. 2's g_res); unset,
     /// the seeded torchvision initialisation.
+    #[serde(default)]
     pub progress_encoder_weights: Option<std::path::PathBuf>,
 }
 
 impl Default for VisionConfig {
+    /// `[vision]` of `configs/defaults.toml`, where its defaults are written.
     fn default() -> Self {
-        Self {
-            observations: ObservationMode::State,
-            cameras: CameraName::ALL.to_vec(),
-            image_size_px: 128,
-            devices: crate::camera::CameraDevices::default(),
-            record_frames_every_steps: 1,
-            jpeg_quality: 90,
-            policy_features: PolicyFeatures::Keypoints,
-            keypoints: keypoints::KeypointConfig::default(),
-            pretrain: pretrain::PretrainConfig::default(),
-            encoder_cache_dir: None,
-            policy_components: 16,
-            policy_encoder_weights: None,
-            policy_encoder_layout: resnet::ResNetLayout::Torchvision,
-            progress_encoder_weights: None,
-        }
+        crate::util::defaults::section(crate::util::defaults::SHARED, "vision")
     }
 }
 

@@ -43,7 +43,7 @@ pub const META_FILE: &str = "pretrain.json";
 
 /// Where the pretraining frames come from (`[vision.pretrain]`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
+#[serde(deny_unknown_fields)]
 pub struct PretrainConfig {
     /// The tasks whose scenes are filmed (each with its embedded config).
     pub tasks: Vec<TaskName>,
@@ -57,8 +57,9 @@ pub struct PretrainConfig {
 }
 
 impl Default for PretrainConfig {
+    /// `[vision.pretrain]` of `configs/defaults.toml`, where its defaults are written.
     fn default() -> Self {
-        Self { tasks: TaskName::ALL.to_vec(), demos_per_task: 8, rollouts_per_task: 8, seed: 0 }
+        crate::util::defaults::section(crate::util::defaults::SHARED, "vision.pretrain")
     }
 }
 

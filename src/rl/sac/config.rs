@@ -9,7 +9,7 @@ use crate::util::validate::{
 
 /// RLPD-style SAC, shared by HIL-SERL and PACT (paper appendix, hyperparameter table).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
+#[serde(deny_unknown_fields)]
 pub struct SacConfig {
     /// Discount factor gamma.
     pub gamma: f64,
@@ -60,27 +60,9 @@ pub struct SacConfig {
 }
 
 impl Default for SacConfig {
+    /// `[sac]` of `configs/defaults.toml`, where its defaults are written.
     fn default() -> Self {
-        Self {
-            gamma: 0.98,
-            tau: 0.005,
-            batch_size: 256,
-            actor_lr: 3e-4,
-            critic_lr: 3e-4,
-            temperature_lr: 3e-4,
-            adam_epsilon: 1e-8,
-            initial_temperature: 1e-2,
-            target_entropy_per_action_dim: -0.5,
-            critic_ensemble_size: 2,
-            hidden_dims: vec![256, 256],
-            critic_actor_ratio: 2,
-            log_std_range: [-20.0, 2.0],
-            backup_entropy: false,
-            grasp_penalty: -0.02,
-            grasp_critic_lr: 3e-4,
-            grasp_epsilon: 0.0,
-            policy_average_rate: 0.0,
-        }
+        crate::util::defaults::section(crate::util::defaults::SHARED, "sac")
     }
 }
 

@@ -473,7 +473,7 @@ impl Drop for A1xDriver {
 
 /// The real Galaxea A1X over CAN-FD.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
+#[serde(deny_unknown_fields)]
 pub struct A1xConfig {
     /// SocketCAN interface (the vendor's stack expects can0).
     pub interface: String,
@@ -507,22 +507,9 @@ pub struct A1xConfig {
 }
 
 impl Default for A1xConfig {
+    /// `[a1x]` of `configs/defaults.toml`, where its defaults are written.
     fn default() -> Self {
-        Self {
-            interface: "can0".into(),
-            nominal_bitrate: 1_000_000,
-            data_bitrate: 5_000_000,
-            stream_hz: 200.0,
-            feedback_timeout_ms: 50.0,
-            connect_timeout_ms: 1000,
-            frozen_feedback_ms: 200.0,
-            kp: 20.0,
-            kd: 1.0,
-            joint_offsets_rad: [0.0, 0.0, 0.026, 0.0, 0.0, 0.0],
-            enable_hold_frames: 10,
-            reset_duration_s: 2.0,
-            reset_attempts: 3,
-        }
+        crate::util::defaults::section(crate::util::defaults::SHARED, "a1x")
     }
 }
 
