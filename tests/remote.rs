@@ -448,6 +448,12 @@ fn over_tls_an_actor_trusting_the_learners_certificate_trains_and_a_plaintext_on
             "key.pem",
         ],
     );
+    // Plaintext to a TLS learner: refused, with what to do. It starts first, so it meets the
+    // learner while it serves (the run cannot end before the TLS actor's steps).
+    let mut plain = fixture.actor("plain", TOKEN, &[]);
+    let status = wait_exit(&mut plain, "the plaintext actor", &fixture, "plain");
+    assert!(!status.success());
+    assert!(fixture.log("plain").contains("--tls-ca"), "{}", fixture.log("plain"));
     let url = format!("https://localhost:{}", fixture.port);
     let mut actor = fixture.spawn(
         "actor",
@@ -456,11 +462,6 @@ fn over_tls_an_actor_trusting_the_learners_certificate_trains_and_a_plaintext_on
     wait_for("the TLS actor's first episode", Duration::from_secs(180), || {
         !fixture.episode_rows().is_empty()
     });
-    // Plaintext to a TLS learner: refused, with what to do.
-    let mut plain = fixture.actor("plain", TOKEN, &[]);
-    let status = wait_exit(&mut plain, "the plaintext actor", &fixture, "plain");
-    assert!(!status.success());
-    assert!(fixture.log("plain").contains("--tls-ca"), "{}", fixture.log("plain"));
     let status = wait_exit(&mut learner, "the TLS learner", &fixture, "learner");
     assert!(status.success(), "{}", fixture.log("learner"));
     let status = wait_exit(&mut actor, "the TLS actor", &fixture, "actor");

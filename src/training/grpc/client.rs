@@ -199,6 +199,15 @@ async fn within<T>(
     })
 }
 
+/// The `host:port` of an `http://` learner URL (a plaintext link), else None.
+fn plaintext_authority(settings: &ActorSettings) -> Option<&str> {
+    if settings.tls_ca_pem.is_some() {
+        return None;
+    }
+    let rest = settings.learner.strip_prefix("http://")?;
+    Some(rest.split('/').next().unwrap_or(rest))
+}
+
 pub(super) fn connect(settings: &ActorSettings) -> Result<Client, TrainError> {
     let token = MetadataValue::try_from(format!("Bearer {}", settings.token))
         .map_err(|_| link_error("the token must be printable ASCII"))?;
@@ -273,6 +282,14 @@ pub fn run(
         )) {
             Ok(reply) => break reply.into_inner(),
             Err(status) if transient(&status) => {
+                if let Some(authority) = plaintext_authority(settings)
+                    && super::tls_probe::speaks_tls(authority, timing.call_timeout)
+                {
+                    return Err(link_error(format!(
+                        "the learner at {} serves TLS and this actor speaks plaintext: use an https:// URL and --tls-ca (the learner's certificate)",
+                        settings.learner
+                    )));
+                }
                 tracing::warn!(
                     "the learner at {} is not answering ({}); retrying",
                     settings.learner,
@@ -300,7 +317,7 @@ pub fn run(
     say(&format!(
         "actor {actor}: {} {} on {}; the learner holds {} of its episodes, the run {} of {} env steps; spool {} ({} waiting)",
         config.task,
-        crate::pact::Algo::of(&config.pact),
+        config.pact.algo,
         config.robot.name(),
         reply.episodes_received,
         reply.env_steps,

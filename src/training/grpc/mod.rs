@@ -16,6 +16,7 @@ pub mod client;
 pub mod loopback;
 pub(super) mod server;
 mod spool;
+mod tls_probe;
 
 use std::net::SocketAddr;
 use std::path::PathBuf;
