@@ -69,6 +69,19 @@ fn the_progress_model_fits_the_demos_and_generalises_to_held_out_ones() {
     model.save(dir.path()).unwrap();
     let loaded = ProgressModel::load(dir.path(), &device::cpu()).unwrap();
     assert_eq!(loaded.predict(&held[0].steps).unwrap(), model.predict(&held[0].steps).unwrap());
+    // A model saved before `image_feature_dim` went away (it wrote the key, at 0) still loads;
+    // another value is refused by name.
+    let json = dir.path().join("progress_model.json");
+    let mut old: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    old["config"]["image_feature_dim"] = 0.into();
+    std::fs::write(&json, old.to_string()).unwrap();
+    let loaded = ProgressModel::load(dir.path(), &device::cpu()).unwrap();
+    assert_eq!(loaded.predict(&held[0].steps).unwrap(), model.predict(&held[0].steps).unwrap());
+    old["config"]["image_feature_dim"] = 8.into();
+    std::fs::write(&json, old.to_string()).unwrap();
+    let err = ProgressModel::load(dir.path(), &device::cpu()).unwrap_err().to_string();
+    assert!(err.contains("image_feature_dim is 8"), "{err}");
     // A corrupt description is refused by name.
     std::fs::write(dir.path().join("progress_model.json"), "{").unwrap();
     let err = ProgressModel::load(dir.path(), &device::cpu()).unwrap_err().to_string();

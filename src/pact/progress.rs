@@ -621,7 +621,21 @@ impl ProgressModel {
             |path: &Path, detail: String| ProgressError::File { path: path.to_path_buf(), detail };
         let text = std::fs::read_to_string(&meta_path)
             .map_err(|e| file_error(&meta_path, format!("cannot read: {e}")))?;
-        let meta: ProgressMeta = serde_json::from_str(&text).map_err(|e| {
+        let mut value: serde_json::Value = serde_json::from_str(&text).map_err(|e| {
+            file_error(&meta_path, format!("not a progress model description: {e}"))
+        })?;
+        // Models saved before `image_feature_dim` went away carry it, at 0 (the only value
+        // that worked); their inputs are what they were.
+        if let Some(config) = value.get_mut("config").and_then(serde_json::Value::as_object_mut)
+            && let Some(dim) = config.remove("image_feature_dim")
+            && dim.as_u64() != Some(0)
+        {
+            return Err(file_error(
+                &meta_path,
+                format!("image_feature_dim is {dim}; only 0 was ever valid"),
+            ));
+        }
+        let meta: ProgressMeta = serde_json::from_value(value).map_err(|e| {
             file_error(&meta_path, format!("not a progress model description: {e}"))
         })?;
         if meta.input_normalizer.mean.len() != meta.dims.total() {
