@@ -24,6 +24,11 @@ mod synthetic;
 /// HIL-SERL's pooling head, measured here against the learner's dense first layer (ARCHITECTURE.md,
 /// "Pixel mode sees no task state"); its tests run as `tests/vision_pooling.rs`.
 #[path = "vision/pooling.rs"]
+#[allow(
+    dead_code,
+    unused_imports,
+    reason = "the bench measures the camera head only; the tests run as tests/vision_pooling.rs"
+)]
 mod pooling;
 
 #[global_allocator]

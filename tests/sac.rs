@@ -422,7 +422,7 @@ fn a_checkpoint_with_a_grasp_critic_round_trips() {
 /// A learner for a learned-gripper task that keeps a policy average at `rate`.
 fn averaged_config(rate: f64) -> Config {
     let mut config = grasp_config();
-    config.sac.policy_average_rate = rate;
+    config.extensions.policy_average_rate = rate;
     config
 }
 

@@ -530,7 +530,7 @@ fn sigterm_during_training_saves_a_checkpoint() {
 fn hil_serl_measures_but_never_applies_the_pact_parts() {
     let dir = tempfile::tempdir().unwrap();
     let mut config = tiny();
-    pact::pact::Algo::HilSerl.apply(&mut config.pact);
+    config.pact.algo = pact::pact::Algo::HilSerl;
     train(&settings(dir.path(), config, RuntimeMode::Sync), &mut Quiet, &|| false).unwrap();
     let lines = update_lines(dir.path());
     assert!(!lines.is_empty());
@@ -572,8 +572,8 @@ fn a_policy_average_is_what_periodic_evaluations_run() {
             .collect()
     };
     let mut config = tiny();
-    config.sac.policy_average_rate = 0.05;
-    config.training.evaluate_online_policy = true;
+    config.extensions.policy_average_rate = 0.05;
+    config.extensions.evaluate_online_policy = true;
     let dir = tempfile::tempdir().unwrap();
     train(&settings(dir.path(), config.clone(), RuntimeMode::Sync), &mut Quiet, &|| false).unwrap();
     let rows = eval_rows(dir.path());
@@ -584,7 +584,7 @@ fn a_policy_average_is_what_periodic_evaluations_run() {
     );
     assert!(dir.path().join("checkpoint/actor_average.bpk").is_file());
     // Without the comparison asked for, one evaluation per point.
-    config.training.evaluate_online_policy = false;
+    config.extensions.evaluate_online_policy = false;
     let dir = tempfile::tempdir().unwrap();
     train(&settings(dir.path(), config, RuntimeMode::Sync), &mut Quiet, &|| false).unwrap();
     assert!(eval_rows(dir.path()).iter().all(|r| r.get("online_success_rate").is_none()));

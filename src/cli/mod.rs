@@ -19,11 +19,15 @@ use args::{
     RobotArg, RunArgs, RuntimeArg, TrainArgs, VideoCodecArg,
 };
 
-use crate::commands::{
-    self, DemoSettings, EncoderPretrainSettings, EvalSettings, InspectSettings, Output,
-    ProgressInspectSettings, ProgressTrainSettings, RenderSettings, ReportSettings,
-    RolloutSettings, TrainSettings, VideoOutput,
-};
+use crate::commands::demo::DemoSettings;
+use crate::commands::encoder::EncoderPretrainSettings;
+use crate::commands::eval::{EvalSettings, VideoOutput};
+use crate::commands::inspect::InspectSettings;
+use crate::commands::progress::{ProgressInspectSettings, ProgressTrainSettings};
+use crate::commands::render::RenderSettings;
+use crate::commands::report::ReportSettings;
+use crate::commands::rollout::RolloutSettings;
+use crate::commands::{self, Output, TrainSettings};
 use crate::config::Config;
 use crate::nn::device::Backend;
 use crate::pact::Algo;
@@ -39,363 +43,391 @@ pub const EXIT_INTERRUPTED: u8 = 130;
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     match args.command {
-        CommandArgs::View(view) => {
-            if !view.speed.is_finite() || view.speed <= 0.0 {
-                anyhow::bail!("--speed must be a positive number, not {}", view.speed);
-            }
-            let (config, source) = match (view.checkpoint, view.replay) {
-                (Some(dir), _) => {
-                    let dir = checkpoint_dir(&dir);
-                    let mut config = checkpoint_config(&dir)?;
-                    if let Some(seed) = view.config.seed {
-                        config.seed = seed;
-                    }
-                    (
-                        config,
-                        commands::ViewSource::Checkpoint {
-                            dir,
-                            device: backend(view.backend).open()?,
-                        },
-                    )
-                }
-                // The replay reads its config from the recording.
-                (None, Some(path)) => (
-                    Config::default(),
-                    commands::ViewSource::Replay { path, episode: view.episode },
-                ),
-                (None, None) => (
-                    resolve_config(&view.config)?,
-                    commands::ViewSource::Scripted(scripted_policy(view.policy)),
-                ),
-            };
-            let supervised = match &source {
-                commands::ViewSource::Checkpoint { .. } => view.operator,
-                commands::ViewSource::Replay { .. } => false,
-                commands::ViewSource::Scripted(_) => !view.no_operator,
-            };
-            commands::view::run(&commands::ViewSettings {
-                config,
-                source,
-                supervised,
-                episodes: view.episodes,
-                speed: view.speed,
-            })
-        }
-        CommandArgs::Render(render) => {
-            let config = resolve_config(&render.config)?;
-            if render.size == 0 || render.every == 0 {
-                anyhow::bail!("--size and --every must be at least 1");
-            }
-            let out = render.out.unwrap_or_else(|| {
-                fresh_path(Path::new("runs"), &format!("{}-frames", config.task), None)
-            });
-            commands::render::run(&RenderSettings {
-                config,
-                size: render.size,
-                every: render.every,
-                out,
-            })
-        }
-        CommandArgs::Demo(demo) => {
-            let mut config = resolve_config(&demo.run.config)?;
-            if let Some(arg) = demo.run.robot {
-                config.robot = robot(arg);
-            }
-            if let Some(episodes) = demo.episodes {
-                config.demo.episodes = episodes;
-                config.demo.max_attempts = config.demo.max_attempts.max(episodes);
-            }
-            config.validate("command line")?;
-            let output = resolve_output(&demo.run, &config, "demos");
-            commands::demo::run(&DemoSettings { config, output })
-        }
-        CommandArgs::Rollout(rollout) => {
-            let mut config = resolve_config(&rollout.run.config)?;
-            if let Some(arg) = rollout.run.robot {
-                config.robot = robot(arg);
-            }
-            let output = resolve_output(&rollout.run, &config, "rollout");
-            commands::rollout::run(&RolloutSettings {
-                config,
-                output,
-                policy: scripted_policy(rollout.policy),
-                episodes: rollout.episodes,
-                supervised: !rollout.no_operator,
-            })
-        }
-        CommandArgs::Train(train) => {
-            let mode = match train.runtime.unwrap_or(RuntimeArg::Async) {
-                RuntimeArg::Async => RuntimeMode::Async,
-                RuntimeArg::Sync => RuntimeMode::Sync,
-            };
-            commands::train::run(&train_settings(train, mode)?)
-        }
-        CommandArgs::Learner(learner) => {
-            if learner.train.runtime.is_some() || learner.train.actors.is_some() {
-                anyhow::bail!(
-                    "pact learner serves actors started with `pact actor`; --runtime and --actors are pact train's"
-                );
-            }
-            let token = resolve_token(learner.token.as_deref(), learner.token_file.as_deref())?;
-            let tls = match (learner.tls_cert, learner.tls_key) {
-                (Some(cert_pem), Some(key_pem)) => Some(TlsIdentity { cert_pem, key_pem }),
-                (None, None) => None,
-                _ => anyhow::bail!("TLS needs both --tls-cert and --tls-key"),
-            };
-            let serve = ServeSettings { listen: learner.listen, token, tls };
-            commands::train::run(&train_settings(learner.train, RuntimeMode::Remote(serve))?)
-        }
-        CommandArgs::Actor(actor) => {
-            let token = resolve_token(actor.token.as_deref(), actor.token_file.as_deref())?;
-            let config =
-                actor.config.as_deref().map(|path| Config::from_file(path, None)).transpose()?;
-            if actor.spool_max_episodes == 0 {
-                anyhow::bail!("--spool-max-episodes must be at least 1");
-            }
-            commands::actor::run(&ActorSettings {
-                learner: actor.learner,
-                token,
-                tls_ca_pem: actor.tls_ca,
-                tls_domain: actor.tls_domain,
-                actor_id: actor.actor_id,
-                robot: actor.robot.map(robot),
-                config,
-                spool_dir: actor.spool.unwrap_or_else(|| PathBuf::from("runs/actor-spool")),
-                spool_max_episodes: actor.spool_max_episodes,
-                timing: Timing::default(),
-                device: backend(actor.backend).open()?,
-            })
-        }
-        CommandArgs::Eval(eval) => {
-            let checkpoint = checkpoint_dir(&eval.checkpoint);
-            let mut config = checkpoint_config(&checkpoint)?;
-            if let Some(seed) = eval.seed {
+        CommandArgs::View(a) => view(a),
+        CommandArgs::Render(a) => render(a),
+        CommandArgs::Demo(a) => demo(a),
+        CommandArgs::Rollout(a) => rollout(a),
+        CommandArgs::Train(a) => train(a),
+        CommandArgs::Learner(a) => learner(a),
+        CommandArgs::Actor(a) => actor(a),
+        CommandArgs::Eval(a) => eval(a),
+        CommandArgs::Inspect(a) => commands::inspect::run(&InspectSettings {
+            file: a.file,
+            recover: a.recover,
+            episode: a.episode,
+        }),
+        CommandArgs::Progress(ProgressArgs::Train(a)) => progress_train(a),
+        CommandArgs::Encoder(EncoderArgs::Pretrain(a)) => encoder_pretrain(a),
+        CommandArgs::Progress(ProgressArgs::Inspect(a)) => progress_inspect(a),
+        CommandArgs::Teleop(a) => teleop(a),
+        CommandArgs::Plot(a) => plot(a),
+        CommandArgs::Export(a) => export(a),
+        CommandArgs::Config(ConfigCommandArgs::Show(a)) => config_show(a),
+        CommandArgs::Completions(a) => completions(a),
+        CommandArgs::Report(a) => report(a),
+    }
+}
+
+/// `pact view`: its arguments resolved into settings, then run.
+fn view(view: args::ViewArgs) -> anyhow::Result<()> {
+    if !view.speed.is_finite() || view.speed <= 0.0 {
+        anyhow::bail!("--speed must be a positive number, not {}", view.speed);
+    }
+    let (config, source) = match (view.checkpoint, view.replay) {
+        (Some(dir), _) => {
+            let dir = checkpoint_dir(&dir);
+            let mut config = checkpoint_config(&dir)?;
+            if let Some(seed) = view.config.seed {
                 config.seed = seed;
             }
-            if let Some(arg) = eval.robot {
-                config.robot = robot(arg);
-            }
-            commands::eval::run(&EvalSettings {
+            (
                 config,
-                checkpoint,
-                episodes: eval.episodes,
-                record: eval.record.map(|path| Output { path, overwrite: eval.force }),
-                video: eval.video.map(|path| VideoOutput {
-                    output: Output { path, overwrite: eval.force },
-                    camera: match eval.video_camera {
-                        CameraArg::Wrist => CameraName::Wrist,
-                        CameraArg::Side => CameraName::Side,
-                    },
-                }),
-                device: backend(eval.backend).open()?,
-            })
-        }
-        CommandArgs::Inspect(inspect) => commands::inspect::run(&InspectSettings {
-            file: inspect.file,
-            recover: inspect.recover,
-            episode: inspect.episode,
-        }),
-        CommandArgs::Progress(ProgressArgs::Train(progress)) => {
-            let mut config = resolve_config(&progress.config)?;
-            if let Some(obs) = progress.obs {
-                config.vision.observations = observation_mode(obs);
-            }
-            if config.vision.observations == ObservationMode::Pixels && progress.demos.is_some() {
-                anyhow::bail!(
-                    "--obs pixels records its demonstrations with the cameras; --demos files do not carry frames the model can read yet"
-                );
-            }
-            let out = progress.out.unwrap_or_else(|| {
-                fresh_path(Path::new("runs"), &format!("{}-progress", config.task), None)
-            });
-            commands::progress::train(&ProgressTrainSettings {
-                config,
-                demos: progress.demos,
-                holdout: progress.holdout,
-                out,
-            })
-        }
-        CommandArgs::Encoder(EncoderArgs::Pretrain(pretrain)) => {
-            let config = resolve_config(&pretrain.config)?;
-            commands::encoder::pretrain(&EncoderPretrainSettings {
-                config,
-                out: pretrain.out,
-                force: pretrain.force,
-                device: backend(pretrain.backend).open()?,
-            })
-        }
-        CommandArgs::Progress(ProgressArgs::Inspect(inspect)) => {
-            let out = inspect.out.unwrap_or_else(|| {
-                let stem = inspect
-                    .file
-                    .file_stem()
-                    .map(|s| s.to_string_lossy().into_owned())
-                    .unwrap_or_else(|| "episode".into());
-                let name = match inspect.episode {
-                    Some(n) => format!("{stem}-episode-{n}-progress.png"),
-                    None => format!("{stem}-progress.png"),
-                };
-                inspect.file.with_file_name(name)
-            });
-            commands::progress::inspect(&ProgressInspectSettings {
-                file: inspect.file,
-                model: progress_dir(&inspect.model),
-                episode: inspect.episode,
-                out,
-                recover: inspect.recover,
-            })
-        }
-        CommandArgs::Teleop(teleop) => {
-            let mut config = resolve_config(&ConfigArgs {
-                file: teleop.config.clone(),
-                ..ConfigArgs::default()
-            })?;
-            config.robot = robot(teleop.robot);
-            if let Some(device) = teleop.device {
-                config.intervention_device = match device {
-                    DeviceArg::Spacemouse => crate::teleop::InterventionDevice::Spacemouse,
-                    DeviceArg::Gamepad => crate::teleop::InterventionDevice::Gamepad,
-                    DeviceArg::Keyboard => crate::teleop::InterventionDevice::Keyboard,
-                };
-            }
-            config.validate("command line")?;
-            if teleop.seconds.is_some_and(|s| !(s > 0.0 && s.is_finite())) {
-                anyhow::bail!("--seconds must be positive");
-            }
-            if teleop.view && config.robot != crate::robot::Robot::Sim {
-                anyhow::bail!(
-                    "--view shows the simulation; it cannot be combined with --robot {}",
-                    config.robot.name()
-                );
-            }
-            commands::teleop::run(&commands::TeleopSettings {
-                config,
-                seconds: teleop.seconds,
-                view: teleop.view,
-            })
-        }
-        CommandArgs::Plot(plot) => {
-            let path = plot.out.unwrap_or_else(|| match plot.runs.as_slice() {
-                [one] => one.join("curves.png"),
-                _ => PathBuf::from("curves.png"),
-            });
-            commands::plot::run(&commands::PlotSettings {
-                runs: plot.runs,
-                output: Output { path, overwrite: plot.force },
-            })
-        }
-        CommandArgs::Export(export) => {
-            let out = export.out.unwrap_or_else(|| export.file.with_extension(""));
-            if out == export.file {
-                anyhow::bail!(
-                    "{} has no .mcap extension to drop: name the dataset folder with --out",
-                    export.file.display()
-                );
-            }
-            let ExportFormatArg::Lerobot = export.format;
-            let cameras = match export.cameras {
-                CameraExportArg::Video => CameraExport::Video(match export.video_codec {
-                    VideoCodecArg::Av1 => VideoCodec::Av1,
-                    VideoCodecArg::H264 => VideoCodec::H264,
-                }),
-                CameraExportArg::Images => CameraExport::Images,
-                CameraExportArg::None => CameraExport::Skip,
-            };
-            commands::export::run(&commands::ExportSettings {
-                file: export.file,
-                options: LeRobotOptions {
-                    out,
-                    overwrite: export.force,
-                    recover: export.recover,
-                    cameras,
+                commands::view::ViewSource::Checkpoint {
+                    dir,
+                    device: backend(view.backend).open()?,
                 },
-            })
+            )
         }
-        CommandArgs::Config(ConfigCommandArgs::Show(args)) => {
-            let config = resolve_config(&args)?;
-            let user = match &args.file {
-                Some(path) => Some((
-                    path.display().to_string(),
-                    std::fs::read_to_string(path)
-                        .with_context(|| format!("reading {}", path.display()))?,
-                )),
-                None => None,
-            };
-            print!(
-                "{}",
-                crate::config::annotated::annotated_toml(
-                    &config,
-                    user.as_ref().map(|(p, t)| (p.as_str(), t.as_str()))
-                )
-            );
-            Ok(())
+        // The replay reads its config from the recording.
+        (None, Some(path)) => {
+            (Config::default(), commands::view::ViewSource::Replay { path, episode: view.episode })
         }
-        CommandArgs::Completions(args) => {
-            use clap::CommandFactory;
-            clap_complete::generate(
-                args.shell,
-                &mut Args::command(),
-                "pact",
-                &mut std::io::stdout(),
-            );
-            Ok(())
-        }
-        CommandArgs::Report(report) => {
-            let resolve_tasks = |names: &[String], flag: &str| -> anyhow::Result<Vec<TaskName>> {
-                let mut tasks = Vec::new();
-                for name in names {
-                    // Resolved once here, so a bad task or config fails before any run starts.
-                    let base = resolve_config(&ConfigArgs {
-                        task: Some(name.clone()),
-                        file: report.config.clone(),
-                        seed: None,
-                    })?;
-                    if tasks.contains(&base.task) {
-                        anyhow::bail!("{flag} names {} twice", base.task);
-                    }
-                    tasks.push(base.task);
-                }
-                Ok(tasks)
-            };
-            let names: Vec<String> = if report.tasks.is_empty() {
-                TaskName::ALL.iter().map(|t| t.to_string()).collect()
-            } else {
-                report.tasks.clone()
-            };
-            let tasks = resolve_tasks(&names, "--tasks")?;
-            let ablation_tasks = resolve_tasks(&report.ablation_tasks, "--ablation-tasks")?;
-            if report.algos.is_empty() {
-                anyhow::bail!("--algos must name at least one");
-            }
-            if let Some(algo) = repeated(&report.algos) {
-                anyhow::bail!(
-                    "--algos names {} twice: each (task, algorithm, seed) run has one directory",
-                    self::algo(*algo)
-                );
-            }
-            let seeds = report.seeds.unwrap_or(if report.quick {
-                commands::report::QUICK_SEEDS
-            } else {
-                10
-            });
-            if seeds == 0 || report.steps == Some(0) || report.jobs == 0 {
-                anyhow::bail!("--seeds, --steps and --jobs must be positive");
-            }
-            commands::report::run(&ReportSettings {
-                tasks,
-                config: report.config,
-                algos: report.algos.into_iter().map(algo).collect(),
-                ablation_tasks,
-                seeds,
-                steps: report.steps,
-                quick: report.quick,
-                observations: observation_mode(report.obs),
-                operator: report.operator.map(operator_profile),
-                jobs: report.jobs,
-                out: report.out,
-            })
-        }
+        (None, None) => (
+            resolve_config(&view.config)?,
+            commands::view::ViewSource::Scripted(scripted_policy(view.policy)),
+        ),
+    };
+    let supervised = match &source {
+        commands::view::ViewSource::Checkpoint { .. } => view.operator,
+        commands::view::ViewSource::Replay { .. } => false,
+        commands::view::ViewSource::Scripted(_) => !view.no_operator,
+    };
+    commands::view::run(&commands::view::ViewSettings {
+        config,
+        source,
+        supervised,
+        episodes: view.episodes,
+        speed: view.speed,
+    })
+}
+
+/// `pact render`: its arguments resolved into settings, then run.
+fn render(render: args::RenderArgs) -> anyhow::Result<()> {
+    let config = resolve_config(&render.config)?;
+    if render.size == 0 || render.every == 0 {
+        anyhow::bail!("--size and --every must be at least 1");
     }
+    let out = render
+        .out
+        .unwrap_or_else(|| fresh_path(Path::new("runs"), &format!("{}-frames", config.task), None));
+    commands::render::run(&RenderSettings { config, size: render.size, every: render.every, out })
+}
+
+/// `pact demo`: its arguments resolved into settings, then run.
+fn demo(demo: args::DemoArgs) -> anyhow::Result<()> {
+    let mut config = resolve_config(&demo.run.config)?;
+    if let Some(arg) = demo.run.robot {
+        config.robot = robot(arg);
+    }
+    if let Some(episodes) = demo.episodes {
+        config.demo.episodes = episodes;
+        config.demo.max_attempts = config.demo.max_attempts.max(episodes);
+    }
+    config.validate("command line")?;
+    let output = resolve_output(&demo.run, &config, "demos");
+    commands::demo::run(&DemoSettings { config, output })
+}
+
+/// `pact rollout`: its arguments resolved into settings, then run.
+fn rollout(rollout: args::RolloutArgs) -> anyhow::Result<()> {
+    let mut config = resolve_config(&rollout.run.config)?;
+    if let Some(arg) = rollout.run.robot {
+        config.robot = robot(arg);
+    }
+    let output = resolve_output(&rollout.run, &config, "rollout");
+    commands::rollout::run(&RolloutSettings {
+        config,
+        output,
+        policy: scripted_policy(rollout.policy),
+        episodes: rollout.episodes,
+        supervised: !rollout.no_operator,
+    })
+}
+
+/// `pact train`: its arguments resolved into settings, then run.
+fn train(train: args::TrainArgs) -> anyhow::Result<()> {
+    let mode = match train.runtime.unwrap_or(RuntimeArg::Async) {
+        RuntimeArg::Async => RuntimeMode::Async,
+        RuntimeArg::Sync => RuntimeMode::Sync,
+    };
+    commands::train::run(&train_settings(train, mode)?)
+}
+
+/// `pact learner`: its arguments resolved into settings, then run.
+fn learner(learner: args::LearnerArgs) -> anyhow::Result<()> {
+    if learner.train.runtime.is_some() || learner.train.actors.is_some() {
+        anyhow::bail!(
+            "pact learner serves actors started with `pact actor`; --runtime and --actors are pact train's"
+        );
+    }
+    let token = resolve_token(learner.token.as_deref(), learner.token_file.as_deref())?;
+    let tls = match (learner.tls_cert, learner.tls_key) {
+        (Some(cert_pem), Some(key_pem)) => Some(TlsIdentity { cert_pem, key_pem }),
+        (None, None) => None,
+        _ => anyhow::bail!("TLS needs both --tls-cert and --tls-key"),
+    };
+    let serve = ServeSettings { listen: learner.listen, token, tls };
+    commands::train::run(&train_settings(learner.train, RuntimeMode::Remote(serve))?)
+}
+
+/// `pact actor`: its arguments resolved into settings, then run.
+fn actor(actor: args::ActorArgs) -> anyhow::Result<()> {
+    let token = resolve_token(actor.token.as_deref(), actor.token_file.as_deref())?;
+    let config = actor.config.as_deref().map(|path| Config::from_file(path, None)).transpose()?;
+    if actor.spool_max_episodes == 0 {
+        anyhow::bail!("--spool-max-episodes must be at least 1");
+    }
+    commands::actor::run(&ActorSettings {
+        learner: actor.learner,
+        token,
+        tls_ca_pem: actor.tls_ca,
+        tls_domain: actor.tls_domain,
+        actor_id: actor.actor_id,
+        robot: actor.robot.map(robot),
+        config,
+        spool_dir: actor.spool.unwrap_or_else(|| PathBuf::from("runs/actor-spool")),
+        spool_max_episodes: actor.spool_max_episodes,
+        timing: Timing::default(),
+        device: backend(actor.backend).open()?,
+    })
+}
+
+/// `pact eval`: its arguments resolved into settings, then run.
+fn eval(eval: args::EvalArgs) -> anyhow::Result<()> {
+    let checkpoint = checkpoint_dir(&eval.checkpoint);
+    let mut config = checkpoint_config(&checkpoint)?;
+    if let Some(seed) = eval.seed {
+        config.seed = seed;
+    }
+    if let Some(arg) = eval.robot {
+        config.robot = robot(arg);
+    }
+    commands::eval::run(&EvalSettings {
+        config,
+        checkpoint,
+        episodes: eval.episodes,
+        record: eval.record.map(|path| Output { path, overwrite: eval.force }),
+        video: eval.video.map(|path| VideoOutput {
+            output: Output { path, overwrite: eval.force },
+            camera: match eval.video_camera {
+                CameraArg::Wrist => CameraName::Wrist,
+                CameraArg::Side => CameraName::Side,
+            },
+        }),
+        device: backend(eval.backend).open()?,
+    })
+}
+
+/// `pact progress train`: its arguments resolved into settings, then run.
+fn progress_train(progress: args::ProgressTrainArgs) -> anyhow::Result<()> {
+    let mut config = resolve_config(&progress.config)?;
+    if let Some(obs) = progress.obs {
+        config.vision.observations = observation_mode(obs);
+    }
+    if config.vision.observations == ObservationMode::Pixels && progress.demos.is_some() {
+        anyhow::bail!(
+            "--obs pixels records its demonstrations with the cameras; --demos files do not carry frames the model can read yet"
+        );
+    }
+    let out = progress.out.unwrap_or_else(|| {
+        fresh_path(Path::new("runs"), &format!("{}-progress", config.task), None)
+    });
+    commands::progress::train(&ProgressTrainSettings {
+        config,
+        demos: progress.demos,
+        holdout: progress.holdout,
+        out,
+    })
+}
+
+/// `pact encoder pretrain`: its arguments resolved into settings, then run.
+fn encoder_pretrain(pretrain: args::EncoderPretrainArgs) -> anyhow::Result<()> {
+    let config = resolve_config(&pretrain.config)?;
+    commands::encoder::pretrain(&EncoderPretrainSettings {
+        config,
+        out: pretrain.out,
+        force: pretrain.force,
+        device: backend(pretrain.backend).open()?,
+    })
+}
+
+/// `pact progress inspect`: its arguments resolved into settings, then run.
+fn progress_inspect(inspect: args::ProgressInspectArgs) -> anyhow::Result<()> {
+    let out = inspect.out.unwrap_or_else(|| {
+        let stem = inspect
+            .file
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "episode".into());
+        let name = match inspect.episode {
+            Some(n) => format!("{stem}-episode-{n}-progress.png"),
+            None => format!("{stem}-progress.png"),
+        };
+        inspect.file.with_file_name(name)
+    });
+    commands::progress::inspect(&ProgressInspectSettings {
+        file: inspect.file,
+        model: progress_dir(&inspect.model),
+        episode: inspect.episode,
+        out,
+        recover: inspect.recover,
+    })
+}
+
+/// `pact teleop`: its arguments resolved into settings, then run.
+fn teleop(teleop: args::TeleopArgs) -> anyhow::Result<()> {
+    let mut config =
+        resolve_config(&ConfigArgs { file: teleop.config.clone(), ..ConfigArgs::default() })?;
+    config.robot = robot(teleop.robot);
+    if let Some(device) = teleop.device {
+        config.intervention_device = match device {
+            DeviceArg::Spacemouse => crate::teleop::InterventionDevice::Spacemouse,
+            DeviceArg::Gamepad => crate::teleop::InterventionDevice::Gamepad,
+            DeviceArg::Keyboard => crate::teleop::InterventionDevice::Keyboard,
+        };
+    }
+    config.validate("command line")?;
+    if teleop.seconds.is_some_and(|s| !(s > 0.0 && s.is_finite())) {
+        anyhow::bail!("--seconds must be positive");
+    }
+    if teleop.view && config.robot != crate::robot::Robot::Sim {
+        anyhow::bail!(
+            "--view shows the simulation; it cannot be combined with --robot {}",
+            config.robot.name()
+        );
+    }
+    commands::teleop::run(&commands::teleop::TeleopSettings {
+        config,
+        seconds: teleop.seconds,
+        view: teleop.view,
+    })
+}
+
+/// `pact plot`: its arguments resolved into settings, then run.
+fn plot(plot: args::PlotArgs) -> anyhow::Result<()> {
+    let path = plot.out.unwrap_or_else(|| match plot.runs.as_slice() {
+        [one] => one.join("curves.png"),
+        _ => PathBuf::from("curves.png"),
+    });
+    commands::plot::run(&commands::plot::PlotSettings {
+        runs: plot.runs,
+        output: Output { path, overwrite: plot.force },
+    })
+}
+
+/// `pact export`: its arguments resolved into settings, then run.
+fn export(export: args::ExportArgs) -> anyhow::Result<()> {
+    let out = export.out.unwrap_or_else(|| export.file.with_extension(""));
+    if out == export.file {
+        anyhow::bail!(
+            "{} has no .mcap extension to drop: name the dataset folder with --out",
+            export.file.display()
+        );
+    }
+    let ExportFormatArg::Lerobot = export.format;
+    let cameras = match export.cameras {
+        CameraExportArg::Video => CameraExport::Video(match export.video_codec {
+            VideoCodecArg::Av1 => VideoCodec::Av1,
+            VideoCodecArg::H264 => VideoCodec::H264,
+        }),
+        CameraExportArg::Images => CameraExport::Images,
+        CameraExportArg::None => CameraExport::Skip,
+    };
+    commands::export::run(&commands::export::ExportSettings {
+        file: export.file,
+        options: LeRobotOptions { out, overwrite: export.force, recover: export.recover, cameras },
+    })
+}
+
+/// `pact config show`: its arguments resolved into settings, then run.
+fn config_show(args: args::ConfigArgs) -> anyhow::Result<()> {
+    let config = resolve_config(&args)?;
+    let user = match &args.file {
+        Some(path) => Some((
+            path.display().to_string(),
+            std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?,
+        )),
+        None => None,
+    };
+    print!(
+        "{}",
+        crate::config::annotated::annotated_toml(
+            &config,
+            user.as_ref().map(|(p, t)| (p.as_str(), t.as_str()))
+        )
+    );
+    Ok(())
+}
+
+/// `pact completions`: its arguments resolved into settings, then run.
+fn completions(args: args::CompletionsArgs) -> anyhow::Result<()> {
+    use clap::CommandFactory;
+    clap_complete::generate(args.shell, &mut Args::command(), "pact", &mut std::io::stdout());
+    Ok(())
+}
+
+/// `pact report`: its arguments resolved into settings, then run.
+fn report(report: args::ReportArgs) -> anyhow::Result<()> {
+    let resolve_tasks = |names: &[String], flag: &str| -> anyhow::Result<Vec<TaskName>> {
+        let mut tasks = Vec::new();
+        for name in names {
+            // Resolved once here, so a bad task or config fails before any run starts.
+            let base = resolve_config(&ConfigArgs {
+                task: Some(name.clone()),
+                file: report.config.clone(),
+                seed: None,
+            })?;
+            if tasks.contains(&base.task) {
+                anyhow::bail!("{flag} names {} twice", base.task);
+            }
+            tasks.push(base.task);
+        }
+        Ok(tasks)
+    };
+    let names: Vec<String> = if report.tasks.is_empty() {
+        TaskName::ALL.iter().map(|t| t.to_string()).collect()
+    } else {
+        report.tasks.clone()
+    };
+    let tasks = resolve_tasks(&names, "--tasks")?;
+    let ablation_tasks = resolve_tasks(&report.ablation_tasks, "--ablation-tasks")?;
+    if report.algos.is_empty() {
+        anyhow::bail!("--algos must name at least one");
+    }
+    if let Some(algo) = repeated(&report.algos) {
+        anyhow::bail!(
+            "--algos names {} twice: each (task, algorithm, seed) run has one directory",
+            self::algo(*algo)
+        );
+    }
+    let seeds =
+        report.seeds.unwrap_or(if report.quick { commands::report::QUICK_SEEDS } else { 10 });
+    if seeds == 0 || report.steps == Some(0) || report.jobs == 0 {
+        anyhow::bail!("--seeds, --steps and --jobs must be positive");
+    }
+    commands::report::run(&ReportSettings {
+        tasks,
+        config: report.config,
+        algos: report.algos.into_iter().map(algo).collect(),
+        ablation_tasks,
+        seeds,
+        steps: report.steps,
+        quick: report.quick,
+        observations: observation_mode(report.obs),
+        operator: report.operator.map(operator_profile),
+        jobs: report.jobs,
+        out: report.out,
+    })
 }
 
 /// The validated settings of a training run (`pact train`, `pact learner`).
@@ -450,11 +482,11 @@ fn train_settings(train: TrainArgs, mode: RuntimeMode) -> anyhow::Result<TrainSe
         config.robot = robot(arg);
     }
     if resume.is_none() {
-        algo(train.algo).apply(&mut config.pact);
-    } else if Algo::of(&config.pact) != algo(train.algo) && train.algo != AlgoArg::Pact {
+        config.pact.algo = algo(train.algo);
+    } else if config.pact.algo != algo(train.algo) && train.algo != AlgoArg::Pact {
         anyhow::bail!(
             "--resume continues the checkpoint's algorithm ({}); --algo {} cannot change it",
-            Algo::of(&config.pact),
+            config.pact.algo,
             algo(train.algo)
         );
     }

@@ -4,8 +4,16 @@ use std::sync::atomic::Ordering;
 
 use anyhow::bail;
 
-use super::{DemoSettings, Interrupted, count, percent};
+use super::Output;
+use super::{Interrupted, count, percent};
+use crate::config::Config;
 use crate::training::demos;
+
+#[derive(Debug, Clone)]
+pub struct DemoSettings {
+    pub config: Config,
+    pub output: Output,
+}
 
 pub fn run(settings: &DemoSettings) -> anyhow::Result<()> {
     let config = &settings.config;

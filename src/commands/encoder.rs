@@ -3,12 +3,23 @@
 //! has none), with pictures of where the keypoints land.
 
 use std::path::Path;
+use std::path::PathBuf;
 use std::sync::atomic::Ordering;
 
 use anyhow::Context;
 
-use super::EncoderPretrainSettings;
+use crate::config::Config;
 use crate::vision::pretrain::{self, PretrainKey};
+
+#[derive(Debug, Clone)]
+pub struct EncoderPretrainSettings {
+    pub config: Config,
+    /// The entry to write; unset, the cache's entry for the config's key.
+    pub out: Option<PathBuf>,
+    /// Train again even if the entry exists.
+    pub force: bool,
+    pub device: burn::tensor::Device,
+}
 
 #[cfg(not(feature = "render"))]
 pub fn pretrain(_settings: &EncoderPretrainSettings) -> anyhow::Result<()> {

@@ -1,9 +1,11 @@
 //! `pact eval`: the trained policy alone (mean action, no operator) on held-out seeds.
 
 use std::path::Path;
+use std::path::PathBuf;
 use std::sync::atomic::Ordering;
 
-use super::{EvalSettings, count};
+use super::Output;
+use super::count;
 use crate::config::Config;
 use crate::env::action::AGENT_ACTION_DIM;
 use crate::env::{Env, EnvSpec};
@@ -13,6 +15,24 @@ use crate::training::checkpoint::{self, CheckpointState};
 use crate::training::evaluation::{EvalOutputs, EvalSeeds, evaluate};
 use crate::training::learner::Learner;
 use crate::world::sim::SimEnv;
+
+#[derive(Debug, Clone)]
+pub struct EvalSettings {
+    /// The checkpoint's own config (with any --seed applied).
+    pub config: Config,
+    pub checkpoint: PathBuf,
+    pub episodes: usize,
+    pub record: Option<Output>,
+    pub video: Option<VideoOutput>,
+    pub device: burn::tensor::Device,
+}
+
+/// A GIF of one camera's view.
+#[derive(Debug, Clone)]
+pub struct VideoOutput {
+    pub output: Output,
+    pub camera: crate::camera::CameraName,
+}
 
 /// A checkpoint's networks in a learner built for them, the checkpoint's counts, and the spec
 /// of the env its policy sees (a pixel checkpoint's states are its encoder's features).
@@ -36,7 +56,9 @@ pub fn run(settings: &EvalSettings) -> anyhow::Result<()> {
     let config = &settings.config;
     let (learner, state, spec) = load_learner(config, &settings.checkpoint, &settings.device)?;
     let policy = match learner.sac.policy_average {
-        Some(_) => format!(", its policy average at rate {}", config.sac.policy_average_rate),
+        Some(_) => {
+            format!(", its policy average at rate {}", config.extensions.policy_average_rate)
+        }
         None => String::new(),
     };
     println!(

@@ -1,7 +1,16 @@
 //! `pact export FILE.mcap --format lerobot`: a recording as a LeRobot dataset.
 
-use super::{ExportSettings, count};
+use std::path::PathBuf;
+
+use super::count;
 use crate::export::lerobot;
+
+/// `pact export`: the recording and where its dataset goes.
+#[derive(Debug, Clone)]
+pub struct ExportSettings {
+    pub file: PathBuf,
+    pub options: crate::export::lerobot::LeRobotOptions,
+}
 
 pub fn run(settings: &ExportSettings) -> anyhow::Result<()> {
     let summary = lerobot::export(&settings.file, &settings.options)?;

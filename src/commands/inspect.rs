@@ -1,11 +1,20 @@
 //! `pact inspect FILE.mcap`: what a recording holds.
 
+use std::path::PathBuf;
+
 use anyhow::bail;
 
 use super::demo::board_pose;
 use super::rollout::format_action;
-use super::{InspectSettings, count, percent};
+use super::{count, percent};
 use crate::recording;
+
+#[derive(Debug, Clone)]
+pub struct InspectSettings {
+    pub file: PathBuf,
+    pub recover: bool,
+    pub episode: Option<u64>,
+}
 
 pub fn run(settings: &InspectSettings) -> anyhow::Result<()> {
     let recording = recording::read(&settings.file, settings.recover)?;

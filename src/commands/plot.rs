@@ -1,7 +1,16 @@
 //! `pact plot`: learning curves of one or more run directories as one PNG.
 
-use super::PlotSettings;
+use std::path::PathBuf;
+
+use super::Output;
 use crate::report::curves;
+
+/// `pact plot`: the run directories and the PNG to write.
+#[derive(Debug, Clone)]
+pub struct PlotSettings {
+    pub runs: Vec<PathBuf>,
+    pub output: Output,
+}
 
 pub fn run(settings: &PlotSettings) -> anyhow::Result<()> {
     let out = &settings.output;

@@ -1,18 +1,40 @@
 //! `pact progress train` and `pact progress inspect`: the PACT progress model on its own.
 
 use std::path::Path;
+use std::path::PathBuf;
 use std::sync::atomic::Ordering;
 
 use anyhow::{Context, anyhow, bail};
 use plotters::prelude::*;
 
-use super::{ProgressInspectSettings, ProgressTrainSettings, count};
+use super::count;
+use crate::config::Config;
 use crate::pact::progress::{CAMERAS, ProgressModel, spearman};
 use crate::pact::segments::{Segment, localise};
 use crate::recording::{self, Episode, StepRecord};
 use crate::rollout::derive_seed;
 use crate::training::demos;
 use crate::vision::ObservationMode;
+
+#[derive(Debug, Clone)]
+pub struct ProgressTrainSettings {
+    pub config: Config,
+    /// Demonstrations; recorded into `out/demos.mcap` when absent.
+    pub demos: Option<PathBuf>,
+    /// The last `holdout` demonstrations are kept out of training and evaluated on.
+    pub holdout: usize,
+    pub out: PathBuf,
+}
+
+#[derive(Debug, Clone)]
+pub struct ProgressInspectSettings {
+    pub file: PathBuf,
+    /// The progress model's directory.
+    pub model: PathBuf,
+    pub episode: Option<u64>,
+    pub out: PathBuf,
+    pub recover: bool,
+}
 
 /// DejaVu Sans (assets/fonts, with its licence): plot text without depending on system fonts.
 const FONT: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");

@@ -1,7 +1,19 @@
 //! `pact render`: the simulated wrist and side cameras over one expert episode, as PNG files,
 //! and how fast they render (to check camera placement, and the renderer on a machine).
 
-use super::RenderSettings;
+use std::path::PathBuf;
+
+use crate::config::Config;
+
+#[derive(Debug, Clone)]
+pub struct RenderSettings {
+    pub config: Config,
+    /// Square frame size, pixels.
+    pub size: u32,
+    /// Frames of every this many env steps are written.
+    pub every: usize,
+    pub out: PathBuf,
+}
 
 #[cfg(not(feature = "render"))]
 pub fn run(_settings: &RenderSettings) -> anyhow::Result<()> {

@@ -15,13 +15,34 @@ use std::time::Duration;
 
 use anyhow::{Context, bail};
 
-use super::{Interrupted, ReportSettings, count};
+use super::{Interrupted, count};
 use crate::pact::Algo;
 use crate::report::TaskRuns;
 use crate::report::runs::Run;
 use crate::task::TaskName;
 use crate::task::operator::OperatorProfile;
 use crate::vision::ObservationMode;
+
+#[derive(Debug, Clone)]
+pub struct ReportSettings {
+    pub tasks: Vec<crate::task::TaskName>,
+    /// Config file every run starts from (passed on to `pact train`).
+    pub config: Option<PathBuf>,
+    pub algos: Vec<crate::pact::Algo>,
+    /// Where the ablations (C1, C2) run; the other algorithms run on every task.
+    pub ablation_tasks: Vec<crate::task::TaskName>,
+    /// Seeds 0..seeds per (task, algorithm).
+    pub seeds: u64,
+    /// Env steps per run for every task; `None`: the report's budget per task.
+    pub steps: Option<u64>,
+    /// The small grid.
+    pub quick: bool,
+    pub observations: crate::vision::ObservationMode,
+    /// Overrides every run's operator profile.
+    pub operator: Option<crate::task::operator::OperatorProfile>,
+    pub jobs: usize,
+    pub out: PathBuf,
+}
 
 /// Env steps per run of the full report, per task. The default grid (PACT and HIL-SERL on five
 /// tasks, C1, C2 and hil-serl-bc on insertion, 10 seeds: 130 runs) takes about 11 hours of a

@@ -5,11 +5,24 @@
 
 use std::sync::atomic::Ordering;
 
-use super::{Interrupted, RolloutSettings, count, percent};
+use super::Output;
+use super::{Interrupted, count, percent};
+use crate::config::Config;
 use crate::recording::{RecordingWriter, RunHeader};
+use crate::rollout::policy::ScriptedPolicy;
 use crate::rollout::{RolloutError, derive_seed, run_episode};
 use crate::teleop::InterventionSource;
 use crate::teleop::scripted::Mode;
+
+#[derive(Debug, Clone)]
+pub struct RolloutSettings {
+    pub config: Config,
+    pub output: Output,
+    pub policy: ScriptedPolicy,
+    pub episodes: usize,
+    /// The scripted operator watches and may take over.
+    pub supervised: bool,
+}
 
 pub fn run(settings: &RolloutSettings) -> anyhow::Result<()> {
     let config = &settings.config;

@@ -6,8 +6,17 @@
 use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
-use super::TeleopSettings;
+use crate::config::Config;
 use crate::env::Action;
+
+#[derive(Debug, Clone)]
+pub struct TeleopSettings {
+    /// With `robot` set to what to drive.
+    pub config: Config,
+    pub seconds: Option<f64>,
+    /// Show the simulation in MuJoCo's viewer (feature `viewer`; simulation only).
+    pub view: bool,
+}
 
 /// The simulation in MuJoCo's viewer.
 #[cfg(feature = "viewer")]

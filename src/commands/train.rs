@@ -6,7 +6,6 @@ use std::sync::atomic::Ordering;
 use indicatif::{ProgressBar, ProgressStyle};
 
 use super::{Interrupted, count};
-use crate::pact::Algo;
 use crate::training::{self, Progress, TrainObserver, TrainSettings};
 
 pub fn run(settings: &TrainSettings) -> anyhow::Result<()> {
@@ -18,7 +17,7 @@ pub fn run(settings: &TrainSettings) -> anyhow::Result<()> {
     println!(
         "training {} with {} ({}, backend {}) -> {}",
         settings.config.task,
-        Algo::of(&settings.config.pact),
+        settings.config.pact.algo,
         settings.mode,
         crate::nn::device::describe(&settings.device),
         settings.run_dir.display()

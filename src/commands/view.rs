@@ -2,7 +2,31 @@
 //! acting, a recording replayed, or a scripted policy, with or without the scripted operator.
 //! Built with `--features viewer`; without it the command says so.
 
-use super::ViewSettings;
+use std::path::PathBuf;
+
+use crate::config::Config;
+use crate::rollout::policy::ScriptedPolicy;
+
+/// What `pact view` shows.
+#[derive(Debug, Clone)]
+pub enum ViewSource {
+    /// A checkpoint's policy, its mean action.
+    Checkpoint { dir: PathBuf, device: burn::tensor::Device },
+    /// A recording's episodes (all, or one), re-simulated from their seeds and actions.
+    Replay { path: PathBuf, episode: Option<u64> },
+    /// A scripted policy.
+    Scripted(ScriptedPolicy),
+}
+
+#[derive(Debug, Clone)]
+pub struct ViewSettings {
+    pub config: Config,
+    pub source: ViewSource,
+    /// The scripted operator supervises (not for replays).
+    pub supervised: bool,
+    pub episodes: Option<usize>,
+    pub speed: f64,
+}
 
 /// What a command that needs the viewer says in a build without it.
 #[cfg(not(feature = "viewer"))]
@@ -26,9 +50,9 @@ mod shown {
     use std::sync::Arc;
     use std::sync::atomic::{AtomicBool, Ordering};
 
-    use super::super::ViewSource;
     use super::super::count;
     use super::ViewSettings;
+    use super::ViewSource;
     use crate::config::Config;
     use crate::env::Env;
     use crate::recording::Episode;

@@ -15,16 +15,34 @@ enum Change {
 }
 
 /// Old dotted key -> what became of it.
-const CHANGES: &[(&str, Change)] = &[(
-    "pact.progress.image_feature_dim",
-    Change::Removed {
-        only: 0,
-        why: "a state progress model reads no image features; a pixel one takes them from its encoder",
-    },
-)];
+const CHANGES: &[(&str, Change)] = &[
+    (
+        "pact.progress.image_feature_dim",
+        Change::Removed {
+            only: 0,
+            why: "a state progress model reads no image features; a pixel one takes them from its encoder",
+        },
+    ),
+    ("sac.policy_average_rate", Change::Moved { to: "extensions.policy_average_rate" }),
+    ("sac.grasp_epsilon", Change::Moved { to: "extensions.grasp_epsilon" }),
+    ("training.evaluate_online_policy", Change::Moved { to: "extensions.evaluate_online_policy" }),
+    ("training.takeover_penalty", Change::Moved { to: "extensions.takeover_penalty" }),
+    (
+        "pact.gripper_preference_weight",
+        Change::Moved { to: "extensions.gripper_preference_weight" },
+    ),
+    (
+        "pact.gripper_preference_margin",
+        Change::Moved { to: "extensions.gripper_preference_margin" },
+    ),
+];
+
+/// The three switches `pact.algo` replaced, in their table, each `true` where a file left it out.
+const SWITCHES: [&str; 3] = ["critic_correction", "preference_loss", "preference_repulsion"];
 
 /// Rewrites `table` (one layer of config text, from `origin`) to today's keys.
 pub(super) fn upgrade(table: &mut toml::Table, origin: &str) -> Result<(), ConfigError> {
+    upgrade_switches(table, origin)?;
     for (old, change) in CHANGES {
         let Some(value) = take(table, old) else { continue };
         match change {
@@ -55,6 +73,44 @@ pub(super) fn upgrade(table: &mut toml::Table, origin: &str) -> Result<(), Confi
             }
         }
     }
+    Ok(())
+}
+
+/// `pact.critic_correction`, `pact.preference_loss` and `pact.preference_repulsion` read as
+/// the `pact.algo` they describe.
+fn upgrade_switches(table: &mut toml::Table, origin: &str) -> Result<(), ConfigError> {
+    let invalid = |field: &'static str, problem: String| ConfigError::Invalid {
+        origin: origin.to_string(),
+        field,
+        problem,
+    };
+    let Some(pact) = table.get_mut("pact").and_then(toml::Value::as_table_mut) else {
+        return Ok(());
+    };
+    if !SWITCHES.iter().any(|key| pact.contains_key(*key)) {
+        return Ok(());
+    }
+    if pact.contains_key("algo") {
+        return Err(invalid("pact.algo", "is set beside the old switches (critic_correction, preference_loss, preference_repulsion), which it replaced: keep `algo`".into()));
+    }
+    let mut on = [true; 3];
+    for (key, value) in SWITCHES.iter().zip(&mut on) {
+        if let Some(given) = pact.remove(*key) {
+            *value = given.as_bool().ok_or_else(|| {
+                invalid(
+                    "pact.algo",
+                    format!("the old switch `pact.{key}` must be true or false, got {given}"),
+                )
+            })?;
+        }
+    }
+    let algo = crate::pact::Algo::from_switches(on[0], on[1], on[2]).ok_or_else(|| {
+        invalid("pact.algo", "the old switches ask for the critic correction with behaviour cloning (no repulsion), which no algorithm is".into())
+    })?;
+    tracing::warn!(
+        "config {origin}: `pact.critic_correction`, `pact.preference_loss` and `pact.preference_repulsion` are deprecated; read as `pact.algo = \"{algo}\"`"
+    );
+    pact.insert("algo".into(), toml::Value::String(algo.name().into()));
     Ok(())
 }
 
@@ -118,6 +174,44 @@ mod tests {
                 && err.contains("got 8"),
             "{err}"
         );
+    }
+
+    #[test]
+    fn a_moved_key_is_read_at_its_new_place_unless_both_are_set() {
+        let mut t = table("[sac]\ngamma = 0.9\npolicy_average_rate = 0.01\n");
+        upgrade(&mut t, "old.toml").unwrap();
+        assert_eq!(t, table("[sac]\ngamma = 0.9\n[extensions]\npolicy_average_rate = 0.01\n"));
+        let mut both =
+            table("[sac]\npolicy_average_rate = 0.01\n[extensions]\npolicy_average_rate = 0.02\n");
+        let err = upgrade(&mut both, "old.toml").unwrap_err().to_string();
+        assert!(err.contains("sac.policy_average_rate") && err.contains("keep one"), "{err}");
+    }
+
+    #[test]
+    fn the_old_switches_read_as_the_algorithm_they_name() {
+        let read = |text: &str| {
+            let mut t = table(text);
+            upgrade(&mut t, "old.toml").map(|()| t["pact"]["algo"].as_str().unwrap().to_string())
+        };
+        assert_eq!(
+            read("[pact]\ncritic_correction = false\npreference_loss = false\n").unwrap(),
+            "hil-serl"
+        );
+        assert_eq!(read("[pact]\ncritic_correction = false\n").unwrap(), "pact-no-correction");
+        assert_eq!(read("[pact]\npreference_loss = false\n").unwrap(), "pact-no-preference");
+        assert_eq!(
+            read("[pact]\ncritic_correction = false\npreference_repulsion = false\n").unwrap(),
+            "hil-serl-bc"
+        );
+        assert_eq!(read("[pact]\ncritic_correction = true\npreference_loss = true\npreference_repulsion = true\n").unwrap(), "pact");
+        let err = read("[pact]\npreference_repulsion = false\n").unwrap_err().to_string();
+        assert!(err.contains("old.toml") && err.contains("no algorithm"), "{err}");
+        let err =
+            read("[pact]\nalgo = \"pact\"\npreference_loss = false\n").unwrap_err().to_string();
+        assert!(err.contains("keep `algo`"), "{err}");
+        let mut untouched = table("[pact]\nalgo = \"hil-serl\"\n");
+        upgrade(&mut untouched, "new.toml").unwrap();
+        assert_eq!(untouched, table("[pact]\nalgo = \"hil-serl\"\n"));
     }
 
     #[test]

@@ -19,6 +19,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::env::control::ControlConfig;
 use crate::pact::config::PactConfig;
+use crate::rl::extensions::ExtensionsConfig;
 use crate::rl::sac::config::SacConfig;
 use crate::robot::Robot;
 use crate::robot::driver::a1x::A1xConfig;
@@ -134,6 +135,8 @@ pub struct Config {
     pub keyboard: KeyboardConfig,
     pub safety: SafetyConfig,
     pub vision: VisionConfig,
+    /// The options beyond the paper and HIL-SERL (`rl::extensions`).
+    pub extensions: ExtensionsConfig,
 }
 
 impl Default for Config {
@@ -222,6 +225,7 @@ impl Config {
             self.safety.validate(),
             self.a1x.validate(),
             self.demo.validate(),
+            self.extensions.validate(),
             self.across_sections(),
         ];
         match sections.into_iter().find_map(Result::err) {

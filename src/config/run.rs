@@ -60,17 +60,6 @@ pub struct TrainingConfig {
     pub eval_interval_env_steps: u64,
     /// Episodes per periodic evaluation.
     pub eval_episodes: usize,
-    /// With a policy average (`sac.policy_average_rate` > 0), also evaluate the online
-    /// policy at every periodic evaluation, on the same seeds (`online_success_rate` in the
-    /// eval curve): what the averaging changes, at twice the evaluation time.
-    pub evaluate_online_policy: bool,
-    /// Reward taken off the policy's last step before each takeover (RLIF's intervention
-    /// reward, added to the task reward; in neither HIL-SERL nor the paper; 0 = off). With a
-    /// sparse task reward and an operator who finishes what the policy leaves, a stall that
-    /// summons the operator is otherwise worth as much as doing the work (see the pick &
-    /// place notes in docs/). Applied by the learner once the episode has ended, for every
-    /// algorithm alike.
-    pub takeover_penalty: f64,
 }
 
 impl Default for TrainingConfig {
@@ -84,15 +73,6 @@ impl TrainingConfig {
     /// The section's own rules (those against `[sac]` are the config's); the error names the
     /// field.
     pub fn validate(&self) -> FieldCheck {
-        if !(0.0..=1.0).contains(&self.takeover_penalty) {
-            return Err((
-                "training.takeover_penalty",
-                format!(
-                    "must be in [0, 1] (the task reward is 1 on success), got {}",
-                    self.takeover_penalty
-                ),
-            ));
-        }
         if !(1..=64).contains(&self.actors) {
             return Err(("training.actors", format!("must be 1 to 64, got {}", self.actors)));
         }

@@ -124,43 +124,33 @@ fn every_task_has_an_embedded_config_naming_it() {
         if task != TaskName::Pick {
             assert_eq!(config.pick, default.pick, "{task}");
         }
-        // The paper's SAC hyperparameters for every task; pick & place and assembly add
-        // gripper exploration and pick & place a policy average, which the paper's table
-        // does not cover.
-        let sac = SacConfig {
-            grasp_epsilon: default.sac.grasp_epsilon,
-            policy_average_rate: default.sac.policy_average_rate,
-            ..config.sac.clone()
-        };
-        assert_eq!(
-            sac, default.sac,
-            "{task}: the SAC hyperparameters are the paper's for every task"
-        );
+        // The paper's SAC and PACT hyperparameters for every task: what a task adds beyond
+        // the paper is in its [extensions].
+        assert_eq!(config.sac, default.sac, "{task}: the SAC hyperparameters are the paper's");
+        assert_eq!(config.pact, default.pact, "{task}: the PACT hyperparameters are the paper's");
     }
-    // The three options beyond the paper (docs/lab/pick-place-2026-12-16.md) for pick & place
-    // and assembly, the rest of their PACT sections as the paper's.
+    // The options beyond the paper (docs/lab/pick-place-2026-12-16.md) for pick & place and
+    // assembly.
     for task in [TaskName::PickPlace, TaskName::Assembly] {
         let config = Config::for_task(task).unwrap();
         assert_eq!(
             (
-                config.training.takeover_penalty,
-                config.sac.grasp_epsilon,
-                config.pact.gripper_preference_weight
+                config.extensions.takeover_penalty,
+                config.extensions.grasp_epsilon,
+                config.extensions.gripper_preference_weight
             ),
             (0.1, 0.03, 1.0),
             "{task}"
         );
-        assert_eq!(
-            PactConfig { gripper_preference_weight: 0.0, ..config.pact.clone() },
-            Config::default().pact,
-            "{task}"
-        );
     }
-    assert_eq!(Config::for_task(TaskName::PickPlace).unwrap().sac.policy_average_rate, 0.001);
+    assert_eq!(
+        Config::for_task(TaskName::PickPlace).unwrap().extensions.policy_average_rate,
+        0.001
+    );
     // Pick from pixels: its own budget and the average.
     let pick = Config::for_task(TaskName::Pick).unwrap();
     assert_eq!(
-        (pick.training.pixel_max_env_steps, pick.sac.policy_average_rate),
+        (pick.training.pixel_max_env_steps, pick.extensions.policy_average_rate),
         (Some(50_000), 0.001)
     );
     assert!(
@@ -172,9 +162,9 @@ fn every_task_has_an_embedded_config_naming_it() {
     );
     let others = [TaskName::Press, TaskName::Insertion, TaskName::Pick]
         .map(|t| Config::for_task(t).unwrap());
-    assert!(others.iter().all(|c| c.training.takeover_penalty == 0.0
-        && c.sac.grasp_epsilon == 0.0
-        && c.pact.gripper_preference_weight == 0.0));
+    assert!(others.iter().all(|c| c.extensions.takeover_penalty == 0.0
+        && c.extensions.grasp_epsilon == 0.0
+        && c.extensions.gripper_preference_weight == 0.0));
 }
 
 #[test]
@@ -245,18 +235,17 @@ fn partial_file_overrides_only_what_it_names() {
 #[test]
 fn the_policy_average_rate_is_a_fraction_below_one() {
     for bad in ["-0.1", "1.0", "nan"] {
-        let err = Config::from_toml_str(&format!("[sac]\npolicy_average_rate = {bad}\n"), "x.toml")
-            .unwrap_err()
-            .to_string();
-        assert!(err.contains("sac.policy_average_rate"), "{bad}: {err}");
+        let text = format!("[extensions]\npolicy_average_rate = {bad}\n");
+        let err = Config::from_toml_str(&text, "x.toml").unwrap_err().to_string();
+        assert!(err.contains("extensions.policy_average_rate"), "{bad}: {err}");
     }
-    assert_eq!(
-        Config::from_toml_str("[sac]\npolicy_average_rate = 0.001\n", "x.toml")
-            .unwrap()
-            .sac
-            .policy_average_rate,
-        0.001
-    );
+    // The old spelling, as recorded runs carry it, still reads (deprecated).
+    for text in
+        ["[extensions]\npolicy_average_rate = 0.001\n", "[sac]\npolicy_average_rate = 0.001\n"]
+    {
+        let config = Config::from_toml_str(text, "x.toml").unwrap();
+        assert_eq!(config.extensions.policy_average_rate, 0.001, "{text}");
+    }
 }
 
 #[test]

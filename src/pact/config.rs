@@ -3,6 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use super::Algo;
 use crate::util::validate::{
     FieldCheck, MAX_LEARNING_RATE, MAX_LOSS_WEIGHT, MAX_REPLAY_CAPACITY, MAX_WIDTH, at_least_one,
     in_open_closed,
@@ -14,17 +15,10 @@ use crate::util::validate::{
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PactConfig {
-    /// Critic side: the counterfactual Bellman correction y - omega(t) A_cf (Eq. 6-8).
-    /// Off is ablation C1.
-    pub critic_correction: bool,
-    /// Actor side: the mean-space preference loss lambda_pref L_pref (Eq. 9-10). Off is
-    /// ablation C2.
-    pub preference_loss: bool,
-    /// The repulsion term 1 / (||tanh(mu) - a_pi||^2 + epsilon) of L_pref. Off, the loss is
-    /// its attraction term alone: behaviour cloning of the operator's action at takeover
-    /// states (`--algo hil-serl-bc`, the control that separates imitation from preference),
-    /// and the gripper preference margin is off too.
-    pub preference_repulsion: bool,
+    /// Which learner runs (`--algo`): PACT, HIL-SERL, or one of the ablations. It decides the
+    /// three switches ([`Algo::critic_correction`], [`Algo::preference_loss`],
+    /// [`Algo::preference_repulsion`]); nothing else sets them.
+    pub algo: Algo,
     /// Correction decay rate beta in omega(t) = exp(-beta (t_r - t) / (t_r - t_a)).
     pub correction_decay_rate: f64,
     /// Preference batch size.
@@ -37,16 +31,6 @@ pub struct PactConfig {
     pub preference_epsilon: f64,
     /// Preference pairs kept (oldest dropped first).
     pub preference_capacity: usize,
-    /// Weight lambda_g of the grasp critic's margin loss on operator steps whose gripper
-    /// command had another effect than the policy's proposal (our extension: the paper's
-    /// preference loss covers the continuous action only). Applied with `preference_loss`, for
-    /// tasks with a learned gripper; 0 (the default) only measures it. Alone it did not help
-    /// pick & place; pick & place and assembly set it to 1.0 together with
-    /// `training.takeover_penalty` and `sac.grasp_epsilon` (docs/lab/pick-place-2026-12-16.md).
-    pub gripper_preference_weight: f64,
-    /// The margin m by which the operator's gripper command is to outrank the dispreferred
-    /// ones in Q (the returns are in [0, 1]).
-    pub gripper_preference_margin: f64,
     /// Which episodes the progress model localises segments in: the paper's section 3.2 says
     /// intervention-containing *successful* ones, its Algorithm 1 every episode with an
     /// intervention. Default: Algorithm 1's (`any_intervention`). Preference pairs are taken at
@@ -147,21 +131,10 @@ impl PactConfig {
                 ),
             ));
         }
-        for (field, weight) in [
-            ("pact.preference_weight", self.preference_weight),
-            ("pact.gripper_preference_weight", self.gripper_preference_weight),
-        ] {
-            if !(0.0..=MAX_LOSS_WEIGHT).contains(&weight) {
-                return Err((field, format!("must be in [0, {MAX_LOSS_WEIGHT}], got {weight}")));
-            }
-        }
-        if !(0.0..=1.0).contains(&self.gripper_preference_margin) {
+        if !(0.0..=MAX_LOSS_WEIGHT).contains(&self.preference_weight) {
             return Err((
-                "pact.gripper_preference_margin",
-                format!(
-                    "must be in [0, 1] (returns lie in [0, 1]), got {}",
-                    self.gripper_preference_margin
-                ),
+                "pact.preference_weight",
+                format!("must be in [0, {MAX_LOSS_WEIGHT}], got {}", self.preference_weight),
             ));
         }
         at_least_one("pact.preference_batch_size", self.preference_batch_size)?;

@@ -13,6 +13,7 @@
 
 pub mod config;
 pub mod correction;
+pub mod gripper;
 pub mod preference;
 pub mod progress;
 pub mod segments;
@@ -63,27 +64,52 @@ impl Algo {
         }
     }
 
-    /// Sets the three switches.
-    pub fn apply(self, config: &mut PactConfig) {
-        (config.critic_correction, config.preference_loss, config.preference_repulsion) = match self
-        {
+    /// (critic correction, preference loss, its repulsion term) for this algorithm.
+    fn switches(self) -> (bool, bool, bool) {
+        match self {
             Algo::HilSerl => (false, false, true),
             Algo::Pact => (true, true, true),
             Algo::PactNoCorrection => (false, true, true),
             Algo::PactNoPreference => (true, false, true),
             Algo::HilSerlBc => (false, true, false),
-        };
+        }
     }
 
-    /// The algorithm a config's switches describe (the critic correction with behaviour
-    /// cloning, which no arm names, reads as PACT with its preference loss reduced).
-    pub fn of(config: &PactConfig) -> Self {
-        match (config.critic_correction, config.preference_loss, config.preference_repulsion) {
-            (false, false, _) => Algo::HilSerl,
-            (true, true, _) => Algo::Pact,
-            (false, true, true) => Algo::PactNoCorrection,
-            (false, true, false) => Algo::HilSerlBc,
-            (true, false, _) => Algo::PactNoPreference,
+    /// Critic side: the counterfactual Bellman correction y - omega(t) A_cf (Eq. 6-8); off is
+    /// ablation C1.
+    pub fn critic_correction(self) -> bool {
+        self.switches().0
+    }
+
+    /// Actor side: the mean-space preference loss lambda_pref L_pref (Eq. 9-10); off is
+    /// ablation C2.
+    pub fn preference_loss(self) -> bool {
+        self.switches().1
+    }
+
+    /// The repulsion term 1 / (||tanh(mu) - a_pi||^2 + epsilon) of L_pref. Off, the loss is its
+    /// attraction term alone: behaviour cloning of the operator's action at takeover states
+    /// (`hil-serl-bc`, the control that separates imitation from preference), and the gripper
+    /// preference margin is off too.
+    pub fn preference_repulsion(self) -> bool {
+        self.switches().2
+    }
+
+    /// The algorithm three switches describe, as configs before `pact.algo` spelt it; None for
+    /// the critic correction with behaviour cloning, which no arm names. A switch off makes the
+    /// ones it disables irrelevant (no preference loss, no repulsion to speak of).
+    pub fn from_switches(
+        critic_correction: bool,
+        preference_loss: bool,
+        repulsion: bool,
+    ) -> Option<Self> {
+        match (critic_correction, preference_loss, repulsion) {
+            (false, false, _) => Some(Algo::HilSerl),
+            (true, true, true) => Some(Algo::Pact),
+            (false, true, true) => Some(Algo::PactNoCorrection),
+            (false, true, false) => Some(Algo::HilSerlBc),
+            (true, false, _) => Some(Algo::PactNoPreference),
+            (true, true, false) => None,
         }
     }
 }
@@ -180,21 +206,25 @@ mod tests {
     use super::*;
 
     #[test]
-    fn every_algorithm_sets_its_switches_and_is_read_back() {
-        for algo in Algo::ALL {
-            let mut config = PactConfig::default();
-            algo.apply(&mut config);
-            assert_eq!(Algo::of(&config), algo, "{algo}");
-        }
-        let mut config = PactConfig::default();
-        Algo::HilSerlBc.apply(&mut config);
-        // Behaviour cloning: the preference loss's attraction alone, no critic correction.
+    fn every_algorithm_has_its_switches_and_is_read_back_from_them() {
+        let switches =
+            |a: Algo| (a.critic_correction(), a.preference_loss(), a.preference_repulsion());
+        assert_eq!(switches(Algo::Pact), (true, true, true));
+        assert_eq!((switches(Algo::HilSerl).0, switches(Algo::HilSerl).1), (false, false));
+        assert_eq!(switches(Algo::PactNoCorrection), (false, true, true));
         assert_eq!(
-            (config.critic_correction, config.preference_loss, config.preference_repulsion),
-            (false, true, false)
+            (switches(Algo::PactNoPreference).0, switches(Algo::PactNoPreference).1),
+            (true, false)
         );
-        // Switching back to PACT restores the repulsion.
-        Algo::Pact.apply(&mut config);
-        assert!(config.preference_repulsion);
+        // Behaviour cloning: the preference loss's attraction alone, no critic correction.
+        assert_eq!(switches(Algo::HilSerlBc), (false, true, false));
+        for algo in Algo::ALL {
+            let (c, p, r) = switches(algo);
+            assert_eq!(Algo::from_switches(c, p, r), Some(algo), "{algo}");
+        }
+        // The switches a disabled part makes irrelevant, and the one state no arm names.
+        assert_eq!(Algo::from_switches(false, false, false), Some(Algo::HilSerl));
+        assert_eq!(Algo::from_switches(true, false, false), Some(Algo::PactNoPreference));
+        assert_eq!(Algo::from_switches(true, true, false), None);
     }
 }

@@ -10,7 +10,6 @@ use plotters::prelude::RGBColor;
 use serde_json::Value;
 
 use crate::config::Config;
-use crate::pact::Algo;
 use crate::plot::{BandPoint, FigureError, Series, clearest_corner, draw, panel, y_range};
 use crate::report::figures::binned_band;
 
@@ -164,7 +163,7 @@ pub fn configurations(dirs: &[PathBuf]) -> Result<Vec<Configuration>, CurvesErro
         let mut table = toml::Table::try_from(&config).expect("Config always serialises");
         table.remove("seed");
         let key = table.to_string();
-        let label = format!("{} {}", config.task, Algo::of(&config.pact));
+        let label = format!("{} {}", config.task, config.pact.algo);
         let run = RunCurves::read(dir)?;
         match groups.iter_mut().find(|g| g.0 == key) {
             Some(group) => group.2.push(run),
@@ -288,12 +287,7 @@ mod tests {
         let (a, b, c) = (dir.path().join("a"), dir.path().join("b"), dir.path().join("c"));
         write_run(&a, 0, "", &rows(0.5, 1.0));
         write_run(&b, 1, "", &rows(1.0, 3.0));
-        write_run(
-            &c,
-            0,
-            "[pact]\ncritic_correction = false\npreference_loss = false\n",
-            &rows(0.0, 0.0),
-        );
+        write_run(&c, 0, "[pact]\nalgo = \"hil-serl\"\n", &rows(0.0, 0.0));
         let groups = configurations(&[a, b, c]).unwrap();
         assert_eq!(
             groups.iter().map(|g| (g.label.as_str(), g.runs.len())).collect::<Vec<_>>(),

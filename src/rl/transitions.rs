@@ -5,7 +5,7 @@
 use crate::env::ACTION_DIM;
 use crate::env::action::agent_action;
 use crate::env::gripper::GripperCommand;
-use crate::pact::preference::dispreferred_gripper_commands;
+use crate::pact::gripper::dispreferred_gripper_commands;
 use crate::recording::StepRecord;
 use crate::rl::replay::Transition;
 

@@ -34,7 +34,7 @@ pub struct SacPolicy {
     rng: StdRng,
     /// Uniform random actions until this many `act` calls (the initial random transitions).
     random_actions_left: usize,
-    /// In `Sample` mode, the chance of a uniformly random gripper command (`sac.grasp_epsilon`).
+    /// In `Sample` mode, the chance of a uniformly random gripper command (`extensions.grasp_epsilon`).
     grasp_epsilon: f64,
 }
 

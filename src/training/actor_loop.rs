@@ -54,7 +54,7 @@ pub(super) fn act(
     let mut policy = SacPolicy::new(first, start.device, ActionMode::Sample)
         .following(policies)
         .with_random_warmup(start.warmup)
-        .with_grasp_epsilon(config.sac.grasp_epsilon);
+        .with_grasp_epsilon(config.extensions.grasp_epsilon);
     let mut local = start.episodes;
     while link.env_steps() < config.training.max_env_steps {
         if should_stop() {

@@ -1,6 +1,6 @@
 //! Checkpoints: everything a run needs to continue exactly where it stopped: the four networks
 //! (online actor, critics, target critics, temperature; plus the grasp critic and its target
-//! for learned-gripper tasks, and the policy average where `sac.policy_average_rate` keeps
+//! for learned-gripper tasks, and the policy average where `extensions.policy_average_rate` keeps
 //! one), the optimiser states (three, four with a grasp critic), both replay buffers (with
 //! their PACT segment labels), the preference buffer, the normaliser, the counters
 //! and the config; in pixel mode also the frozen pixel encoder the states came from

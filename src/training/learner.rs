@@ -96,6 +96,9 @@ pub struct Learner {
     seed: u64,
     batch_size: usize,
     takeover_penalty: f32,
+    /// The grasp critic's margin loss on the operator's gripper commands (weight, margin;
+    /// `extensions.gripper_preference_*`), applied with PACT's preference loss.
+    gripper_preference: (f64, f64),
     /// In pixel mode, the frozen encoder of the states in the buffers (saved with every
     /// checkpoint).
     pub pixel_encoder: Option<Arc<PixelEncoder>>,
@@ -133,6 +136,7 @@ impl Learner {
         if config.task.learned_gripper() {
             sac = sac.with_grasp_critic(seed);
         }
+        sac = sac.with_policy_average(config.extensions.policy_average_rate);
         let online = ReplayBuffer::new(config.training.replay_capacity, state_dim, action_dim);
         let mut demo = ReplayBuffer::new(config.training.replay_capacity, state_dim, action_dim);
         for t in demos {
@@ -150,7 +154,11 @@ impl Learner {
             pact: config.pact.clone(),
             seed,
             batch_size: config.sac.batch_size,
-            takeover_penalty: config.training.takeover_penalty as f32,
+            takeover_penalty: config.extensions.takeover_penalty as f32,
+            gripper_preference: (
+                config.extensions.gripper_preference_weight,
+                config.extensions.gripper_preference_margin,
+            ),
             pixel_encoder: None,
         })
     }
@@ -166,7 +174,7 @@ impl Learner {
             .annotate_episode(annotation.episode, |step| annotation.weight(step as usize, beta))
     }
 
-    /// Takes `training.takeover_penalty` off the reward of the policy's last step before each
+    /// Takes `extensions.takeover_penalty` off the reward of the policy's last step before each
     /// takeover of a finished episode (in the online buffer, where the policy's steps are).
     /// Returns the number of transitions penalised.
     pub fn penalise_takeovers(&mut self, steps: &[StepRecord]) -> usize {
@@ -288,14 +296,14 @@ impl Learner {
                     terminals: batch.terminals.clone(),
                     dispreferred: batch.dispreferred_grasp_actions.clone(),
                     // Measured always, applied with the preference loss (off for HIL-SERL).
-                    preference_weight: if self.pact.preference_loss
-                        && self.pact.preference_repulsion
+                    preference_weight: if self.pact.algo.preference_loss()
+                        && self.pact.algo.preference_repulsion()
                     {
-                        self.pact.gripper_preference_weight
+                        self.gripper_preference.0
                     } else {
                         0.0
                     },
-                    preference_margin: self.pact.gripper_preference_margin,
+                    preference_margin: self.gripper_preference.1,
                 });
             }
             if draw + 1 == draws {
@@ -363,7 +371,7 @@ impl Learner {
             pair_states,
             pair_human,
             pair_policy,
-            apply: self.pact.critic_correction,
+            apply: self.pact.algo.critic_correction(),
         })
     }
 
@@ -388,7 +396,7 @@ impl Learner {
     /// A preference batch of `preference_batch_size` pairs, when the loss is on and D_pref
     /// holds any.
     fn preference_inputs(&self) -> Option<PreferenceInputs> {
-        if !self.pact.preference_loss || self.preferences.is_empty() {
+        if !self.pact.algo.preference_loss() || self.preferences.is_empty() {
             return None;
         }
         let mut rng = StdRng::seed_from_u64(derive_seed(self.seed ^ 0x9EF, self.steps));
@@ -401,7 +409,7 @@ impl Learner {
             policy,
             weight: self.pact.preference_weight,
             epsilon: self.pact.preference_epsilon,
-            repulsion: self.pact.preference_repulsion,
+            repulsion: self.pact.algo.preference_repulsion(),
         })
     }
 
@@ -411,7 +419,7 @@ impl Learner {
     }
 
     /// The policy evaluations and `pact eval` run: the policy average when
-    /// `sac.policy_average_rate` keeps one, else the online policy.
+    /// `extensions.policy_average_rate` keeps one, else the online policy.
     pub fn deployed_snapshot(&self) -> PolicySnapshot {
         let (actor, grasp_critic) = self.sac.deployed_policy();
         self.snapshot_of(actor, grasp_critic)

@@ -43,7 +43,6 @@ use crate::rl::transitions;
 
 use crate::config::Config;
 use crate::env::{Env, ROBOT_STATE_DIM};
-use crate::pact::Algo;
 use crate::pact::progress::{ProgressError, ProgressModel};
 use crate::recording::{self, RecordingWriter, RunHeader};
 use crate::rl::replay::Transition;
@@ -327,7 +326,7 @@ pub fn train(
     let mut episodes_log = RecordingWriter::create(&episodes_path, &header, false)?;
     episodes_log.set_scene(env.body_shapes())?;
     let mut run = Run::open(&config, &settings.run_dir, metrics, episodes_log, progress, receipts)?;
-    observer.on_message(&format!("algorithm: {}", Algo::of(&config.pact)));
+    observer.on_message(&format!("algorithm: {}", config.pact.algo));
     observer.on_start(config.training.max_env_steps, &run.progress);
 
     // A remote run's server answers actors (the run is done) until this function returns.
@@ -410,7 +409,7 @@ pub fn train(
     let absolute = |path: &Path| std::path::absolute(path).unwrap_or_else(|_| path.to_path_buf());
     let report = TrainReport {
         task: Some(config.task),
-        algorithm: Some(crate::pact::Algo::of(&config.pact).name().to_string()),
+        algorithm: Some(config.pact.algo.name().to_string()),
         seed: Some(config.seed.to_string()),
         version: Some(env!("CARGO_PKG_VERSION").to_string()),
         run_dir: Some(absolute(&settings.run_dir)),

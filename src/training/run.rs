@@ -104,7 +104,7 @@ pub struct EvalPoint {
     pub wall_s: f64,
     #[serde(flatten)]
     pub report: EvalReport,
-    /// With a policy average (which `report` evaluates) and `training.evaluate_online_policy`,
+    /// With a policy average (which `report` evaluates) and `extensions.evaluate_online_policy`,
     /// the online policy's success rate on the same seeds: what the averaging changed.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub online_success_rate: Option<f64>,
@@ -511,7 +511,7 @@ impl Run {
         };
         let Some(report) = validate(&learner.deployed_snapshot())? else { return Ok(()) };
         let online_success_rate =
-            match (&learner.sac.policy_average, self.config.training.evaluate_online_policy) {
+            match (&learner.sac.policy_average, self.config.extensions.evaluate_online_policy) {
                 (Some(_), true) => match validate(&learner.snapshot())? {
                     Some(online) => Some(online.success_rate),
                     None => return Ok(()),

@@ -47,16 +47,6 @@ pub struct SacConfig {
     pub grasp_penalty: f64,
     /// Grasp critic learning rate (Adam, the critics' epsilon; target rate tau as above).
     pub grasp_critic_lr: f64,
-    /// Exploration of the gripper in training: with this probability per step the agent's
-    /// gripper command is drawn uniformly from close / stay / open instead of the grasp
-    /// critic's argmax (HIL-SERL acts greedily: 0). Evaluation is always greedy.
-    pub grasp_epsilon: f64,
-    /// Rate of the exponential moving average of the actor's (and the grasp critic's)
-    /// parameters, `avg <- rate * online + (1 - rate) * avg` after every actor step, which
-    /// evaluations, the best checkpoint and `pact eval` run instead of the online networks
-    /// (training still acts with the online ones). Not in the paper (0: off, as the paper
-    /// and HIL-SERL deploy the online actor).
-    pub policy_average_rate: f64,
 }
 
 impl Default for SacConfig {
@@ -114,21 +104,6 @@ impl SacConfig {
             return Err((
                 "sac.target_entropy_per_action_dim",
                 format!("must be in [-10, 10], got {}", self.target_entropy_per_action_dim),
-            ));
-        }
-        if !(0.0..=1.0).contains(&self.grasp_epsilon) {
-            return Err((
-                "sac.grasp_epsilon",
-                format!("must be a probability in [0, 1], got {}", self.grasp_epsilon),
-            ));
-        }
-        if !(0.0..1.0).contains(&self.policy_average_rate) {
-            return Err((
-                "sac.policy_average_rate",
-                format!(
-                    "must be in [0, 1) (0: evaluate the online actor), got {}",
-                    self.policy_average_rate
-                ),
             ));
         }
         if !(self.grasp_penalty <= 0.0 && self.grasp_penalty > -1.0) {

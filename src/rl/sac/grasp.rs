@@ -9,7 +9,7 @@
 //!
 //! Beyond HIL-SERL (our extension of PACT's preference idea to the gripper): rows where the
 //! operator's gripper command had another effect than the policy's proposal may carry a
-//! large-margin loss ([`crate::pact::preference::gripper_margin_loss`]), so that the critic
+//! large-margin loss ([`crate::pact::gripper::gripper_margin_loss`]), so that the critic
 //! ranks the operator's command above the policy's at the states where they disagreed. The
 //! TD target alone cannot: it credits the policy's wrong command with the value of the help it
 //! summoned.
@@ -25,7 +25,7 @@ use super::polyak_module;
 use crate::env::gripper::GripperCommand;
 use crate::nn::scalar;
 use crate::nn::{Mlp, linear};
-use crate::pact::preference::gripper_margin_loss;
+use crate::pact::gripper::gripper_margin_loss;
 
 /// Q(s, .) over the gripper commands: the actor/critic MLP shape on the state, 3 outputs.
 #[derive(Module, Debug)]

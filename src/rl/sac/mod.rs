@@ -16,6 +16,7 @@
 //! Devices: the online networks live on an autodiff device; batches, target critics and every
 //! frozen copy (`.valid()`) on its inner device, where they act as constants in the graph.
 
+pub mod average;
 pub mod config;
 pub mod grasp;
 pub mod maths;
@@ -35,7 +36,8 @@ use crate::nn::{matrix, scalar};
 use crate::pact::{correction, preference};
 use crate::rl::replay::Batch;
 use crate::rl::sac::config::SacConfig;
-use grasp::{GraspCritic, GraspCriticMetrics, GraspInputs, GraspQNetwork};
+use average::PolicyAverage;
+use grasp::{GraspCritic, GraspCriticMetrics, GraspInputs};
 use networks::{Actor, CriticEnsemble, Temperature};
 
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
@@ -156,15 +158,6 @@ impl TensorBatch {
     }
 }
 
-/// An exponential moving average of the actor's and the grasp critic's parameters (inner
-/// device, the online networks' parameter ids): `avg <- rate * online + (1 - rate) * avg`
-/// after every actor step.
-#[derive(Clone)]
-pub struct PolicyAverage {
-    pub actor: Actor,
-    pub grasp: Option<GraspQNetwork>,
-}
-
 pub struct Sac {
     pub config: SacConfig,
     state_dim: usize,
@@ -179,8 +172,8 @@ pub struct Sac {
     pub temperature: Temperature,
     /// HIL-SERL's grasp critic, for tasks whose gripper the policy learns.
     pub grasp: Option<GraspCritic>,
-    /// The moving average of the policy's networks that evaluations run, when
-    /// `policy_average_rate` > 0.
+    /// The moving average of the policy's networks that evaluations run, where the run keeps
+    /// one (an extension beyond the paper: `average`).
     pub policy_average: Option<PolicyAverage>,
     actor_optimizer: ModuleOptimizer,
     critic_optimizer: ModuleOptimizer,
@@ -212,8 +205,6 @@ impl Sac {
             &ad,
         );
         let target_critics = critics.valid();
-        let policy_average = (config.policy_average_rate > 0.0)
-            .then(|| PolicyAverage { actor: actor.valid(), grasp: None });
         let temperature = Temperature::new(config.initial_temperature, &ad);
         let adam = |lr_eps: f64| AdamConfig::new().with_epsilon(lr_eps as f32).init();
         Self {
@@ -226,7 +217,7 @@ impl Sac {
             target_critics,
             temperature,
             grasp: None,
-            policy_average,
+            policy_average: None,
             actor_optimizer: adam(config.adam_epsilon),
             critic_optimizer: adam(config.adam_epsilon),
             temperature_optimizer: adam(config.adam_epsilon),
@@ -240,9 +231,6 @@ impl Sac {
     pub fn with_grasp_critic(mut self, seed: u64) -> Self {
         let mut rng = StdRng::seed_from_u64(seed ^ 0x6_4A5B);
         let critic = GraspCritic::new(self.state_dim, &self.config, &mut rng, &self.device);
-        if let Some(average) = &mut self.policy_average {
-            average.grasp = Some(critic.network.valid());
-        }
         self.grasp = Some(critic);
         self
     }
@@ -302,28 +290,6 @@ impl Sac {
         let temperature = self.update_temperature(log_prob);
         self.update_policy_average();
         UpdateMetrics { critic, actor, temperature, grasp }
-    }
-
-    /// One step of the policy average towards the online actor and grasp critic (none
-    /// without `policy_average_rate`).
-    pub fn update_policy_average(&mut self) {
-        let rate = self.config.policy_average_rate;
-        let Some(average) = self.policy_average.take() else { return };
-        let actor = polyak_module(average.actor, &self.actor.valid(), rate);
-        let grasp = match (average.grasp, &self.grasp) {
-            (Some(avg), Some(critic)) => Some(polyak_module(avg, &critic.network.valid(), rate)),
-            (avg, _) => avg,
-        };
-        self.policy_average = Some(PolicyAverage { actor, grasp });
-    }
-
-    /// The networks evaluations and deployment run (inner device): the policy average where
-    /// there is one, else the online actor and grasp critic.
-    pub fn deployed_policy(&self) -> (Actor, Option<GraspQNetwork>) {
-        match &self.policy_average {
-            Some(average) => (average.actor.clone(), average.grasp.clone()),
-            None => (self.actor.valid(), self.grasp.as_ref().map(|g| g.network.valid())),
-        }
     }
 
     /// One grasp-critic step on the batch (double DQN, MSE, then Polyak on its target), when
