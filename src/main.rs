@@ -3,7 +3,7 @@ use std::process::ExitCode;
 use clap::Parser;
 
 /// burn allocates a fresh buffer for nearly every tensor op; mimalloc serves those faster than
-/// glibc's malloc (about +10% learner throughput in the notes' measurements).
+/// glibc's malloc (about +10% learner throughput, `cargo bench --bench learner`).
 #[global_allocator]
 static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 

@@ -1,4 +1,4 @@
-//! The environment interface shared by the simulation and (later) the real arm.
+//! The environment interface shared by the simulation and the real arm.
 //!
 //! Invariants every `Env` keeps:
 //! - the action is [`ACTION_DIM`] numbers in [-1, 1]: a TCP twist in the base frame

@@ -32,8 +32,8 @@ pub fn linear(d_input: usize, d_output: usize, rng: &mut StdRng, device: &Device
 }
 
 /// tanh as 1 - 2 / (exp(2x) + 1): the same function, built from ops that are vectorised on
-/// the CPU backends (their native tanh is scalar libm, the notes' biggest cost). Exact limits:
-/// exp overflow gives 1, underflow gives -1.
+/// the CPU backends (their native tanh is scalar libm, the learner's biggest cost when
+/// profiled). Exact limits: exp overflow gives 1, underflow gives -1.
 pub fn tanh(x: Tensor<2>) -> Tensor<2> {
     let e = (x * 2.0).exp();
     (e + 1.0).recip() * (-2.0) + 1.0

@@ -1,6 +1,6 @@
 //! Runs episodes: the policy proposes, the intervention source may override, the env steps,
-//! and every step is recorded with both actions. Shared by `pact demo`, `pact rollout` and
-//! (later) the actor of the training loop.
+//! and every step is recorded with both actions. Shared by `pact demo`, `pact rollout`,
+//! evaluation and the actor of the training loop.
 
 pub mod policy;
 

@@ -183,7 +183,7 @@ mod tests {
         assert!(may_act(0, 151, 100, 1, 1.0, 50));
         // Resumed with 30,000 transitions in the replay and no learner step yet in this
         // process: the slack is free, beyond it the learner must keep up, as in a fresh run
-        // (before the fix the actor waited for 30,000 learner steps).
+        // (the actor does not wait for the learner to catch up with the whole replay).
         assert!(may_act(30_000, 0, 100, 0, 1.0, 50));
         assert!(may_act(30_000, 50, 100, 0, 1.0, 50));
         assert!(!may_act(30_000, 51, 100, 0, 1.0, 50));
