@@ -206,6 +206,51 @@ pub fn train(
     observer: &mut dyn TrainObserver,
     should_stop: &(dyn Fn() -> bool + Sync),
 ) -> Result<TrainReport, TrainError> {
+    // The run directory's claim is held to the end: no other process writes this run meanwhile.
+    let (_run_dir, mut prepared) = prepare(settings, observer, should_stop)?;
+    let (stopped, server) = run_training(settings, &mut prepared, observer, should_stop)?;
+    let Prepared { config, state_dim, learner, mut run, .. } = prepared;
+    let (final_eval, best_eval, stopped) = evaluate_finished(
+        settings,
+        &config,
+        state_dim,
+        &learner,
+        &mut run,
+        stopped,
+        observer,
+        should_stop,
+    )?;
+    write_report(
+        settings,
+        &config,
+        &learner,
+        &run,
+        final_eval,
+        best_eval,
+        stopped,
+        server.as_ref(),
+        observer,
+    )
+}
+
+/// What a run trains with once it is set up.
+struct Prepared {
+    config: Config,
+    /// The policy's state size (pixel runs: the robot's state and the encoder's features).
+    state_dim: usize,
+    learner: Learner,
+    progress_model: ProgressModel,
+    run: Run,
+}
+
+/// Claims the run directory, checks the memory, finds or makes the demonstrations, the pixel
+/// encoder and the progress model, builds the learner (from the checkpoint on a resume) and
+/// opens the metrics and the episode recording.
+fn prepare(
+    settings: &TrainSettings,
+    observer: &mut dyn TrainObserver,
+    should_stop: &(dyn Fn() -> bool + Sync),
+) -> Result<(RunDir, Prepared), TrainError> {
     let config = settings.config.clone();
     if matches!(settings.mode, RuntimeMode::Sync) && config.training.actors > 1 {
         return Err(TrainError::SyncActors(config.training.actors));
@@ -325,21 +370,29 @@ pub fn train(
     );
     let mut episodes_log = RecordingWriter::create(&episodes_path, &header, false)?;
     episodes_log.set_scene(env.body_shapes())?;
-    let mut run = Run::open(&config, &settings.run_dir, metrics, episodes_log, progress, receipts)?;
+    let run = Run::open(&config, &settings.run_dir, metrics, episodes_log, progress, receipts)?;
     observer.on_message(&format!("algorithm: {}", config.pact.algo));
     observer.on_start(config.training.max_env_steps, &run.progress);
+    Ok((run_dir, Prepared { config, state_dim, learner, progress_model, run }))
+}
 
-    // A remote run's server answers actors (the run is done) until this function returns.
+/// Runs the chosen runtime to the budget or a stop, then takes the final checkpoint. Returns
+/// whether it stopped early, and a remote run's server, which answers actors until the report
+/// is written.
+fn run_training(
+    settings: &TrainSettings,
+    prepared: &mut Prepared,
+    observer: &mut dyn TrainObserver,
+    should_stop: &(dyn Fn() -> bool + Sync),
+) -> Result<(bool, Option<grpc::server::Running>), TrainError> {
+    let Prepared { learner, progress_model, run, .. } = prepared;
+    // A remote run's server answers actors (the run is done) until the report is written.
     let mut server = None;
     let trained = match &settings.mode {
-        RuntimeMode::Sync => {
-            train_sync(&mut run, &mut learner, &progress_model, observer, should_stop)
-        }
-        RuntimeMode::Async => {
-            train_async(&mut run, &mut learner, &progress_model, observer, should_stop)
-        }
+        RuntimeMode::Sync => train_sync(run, learner, progress_model, observer, should_stop),
+        RuntimeMode::Async => train_async(run, learner, progress_model, observer, should_stop),
         RuntimeMode::Remote(serve) => {
-            train_remote(&mut run, &mut learner, &progress_model, observer, should_stop, serve).map(
+            train_remote(run, learner, progress_model, observer, should_stop, serve).map(
                 |(stopped, running)| {
                     server = Some(running);
                     stopped
@@ -347,7 +400,7 @@ pub fn train(
             )
         }
     };
-    let mut stopped = match trained {
+    let stopped = match trained {
         Ok(stopped) => stopped,
         // A failed run (a divergence, a lost device) keeps its last checkpoint as it is (the
         // networks now may be unusable) and its episode log readable to the end.
@@ -358,13 +411,28 @@ pub fn train(
             return Err(error);
         }
     };
-    run.checkpoint(&learner)?;
+    run.checkpoint(learner)?;
     if let Some(server) = &server {
         // Remote actors may now forget every episode they sent.
         server.report_committed(run.receipts.clone());
     }
     run.episodes_log.take().expect("open until here").finish()?;
+    Ok((stopped, server))
+}
 
+/// The final test of the deployed policy and of the best checkpoint on held-out seeds (none
+/// after a stop). Returns them and whether a stop came during them.
+#[allow(clippy::too_many_arguments, reason = "the run's parts, each used once")]
+fn evaluate_finished(
+    settings: &TrainSettings,
+    config: &Config,
+    state_dim: usize,
+    learner: &Learner,
+    run: &mut Run,
+    mut stopped: bool,
+    observer: &mut dyn TrainObserver,
+    should_stop: &(dyn Fn() -> bool + Sync),
+) -> Result<(Option<EvalReport>, Option<BestEval>, bool), TrainError> {
     let final_eval = if stopped || config.training.final_eval_episodes == 0 {
         None
     } else {
@@ -372,7 +440,7 @@ pub fn train(
             "evaluating on {}",
             crate::util::plural::count(config.training.final_eval_episodes, "held-out seed")
         ));
-        let report = final_test(&config, &learner.deployed_snapshot(), should_stop)?;
+        let report = final_test(config, &learner.deployed_snapshot(), should_stop)?;
         stopped |= report.is_none();
         if let Some(report) = &report {
             let metrics_path = run.metrics.path().to_path_buf();
@@ -389,9 +457,9 @@ pub fn train(
                 crate::util::plural::count(config.training.final_eval_episodes, "held-out seed")
             ));
             let mut best_learner =
-                Learner::new(&config, state_dim, AGENT_ACTION_DIM, &[], &settings.device)?;
+                Learner::new(config, state_dim, AGENT_ACTION_DIM, &[], &settings.device)?;
             checkpoint::load(&run.best_dir, &mut best_learner)?;
-            let test = final_test(&config, &best_learner.deployed_snapshot(), should_stop)?;
+            let test = final_test(config, &best_learner.deployed_snapshot(), should_stop)?;
             stopped |= test.is_none();
             match test {
                 Some(test) => {
@@ -406,6 +474,22 @@ pub fn train(
         }
         _ => None,
     };
+    Ok((final_eval, best_eval, stopped))
+}
+
+/// `report.json`, then (a remote run) the actors' release.
+#[allow(clippy::too_many_arguments, reason = "the run's parts, each used once")]
+fn write_report(
+    settings: &TrainSettings,
+    config: &Config,
+    learner: &Learner,
+    run: &Run,
+    final_eval: Option<EvalReport>,
+    best_eval: Option<BestEval>,
+    stopped: bool,
+    server: Option<&grpc::server::Running>,
+    observer: &mut dyn TrainObserver,
+) -> Result<TrainReport, TrainError> {
     let absolute = |path: &Path| std::path::absolute(path).unwrap_or_else(|_| path.to_path_buf());
     let report = TrainReport {
         task: Some(config.task),
