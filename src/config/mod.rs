@@ -60,18 +60,24 @@ fn embedded_table(task: TaskName) -> toml::Table {
     toml::from_str(task.embedded_config().1).expect("the embedded task configs parse (tested)")
 }
 
-/// Every default: `configs/defaults.toml`, and each task's own section from its file (a run of
-/// one task still carries the others' sections, at their defaults).
-fn embedded_defaults() -> toml::Table {
+/// The embedded layers for `task`: `configs/defaults.toml`, each task's own section from its
+/// file (a run of one task still carries the others' sections, at their defaults), then
+/// `task`'s whole file. Each file is parsed once.
+fn embedded_layers(task: TaskName) -> toml::Table {
     let mut table: toml::Table =
         toml::from_str(defaults::SHARED.1).expect("the embedded defaults parse (tested)");
-    for task in TaskName::ALL {
-        let key = task.as_str().replace('-', "_");
-        let section = embedded_table(task)
-            .remove(&key)
-            .expect("every task's file has its own section (tested)");
+    let mut chosen = None;
+    for each in TaskName::ALL {
+        let file = embedded_table(each);
+        let key = each.as_str().replace('-', "_");
+        let section =
+            file.get(&key).cloned().expect("every task's file has its own section (tested)");
         table.insert(key, section);
+        if each == task {
+            chosen = Some(file);
+        }
     }
+    merge_tables(&mut table, chosen.expect("TaskName::ALL holds every task"));
     table
 }
 
@@ -186,8 +192,7 @@ impl Config {
             }
             (None, None) => TaskName::Insertion,
         };
-        let mut merged = embedded_defaults();
-        merge_tables(&mut merged, embedded_table(task));
+        let mut merged = embedded_layers(task);
         merge_tables(&mut merged, user);
         merged.insert("task".into(), toml::Value::String(task.as_str().into()));
         let config: Config =

@@ -3,7 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::util::validate::{FieldCheck, at_least_one};
+use crate::util::validate::{FieldCheck, at_least_one, in_open_closed};
 
 /// Control loop and action scaling, shared by the simulation and the real arm.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -53,12 +53,7 @@ impl ControlConfig {
                 format!("must be in [1, 1000] Hz, got {}", self.control_hz),
             ));
         }
-        if !(self.physics_timestep_s > 0.0 && self.physics_timestep_s <= 0.01) {
-            return Err((
-                "control.physics_timestep_s",
-                format!("must be in (0, 0.01], got {}", self.physics_timestep_s),
-            ));
-        }
+        in_open_closed("control.physics_timestep_s", self.physics_timestep_s, 0.01)?;
         let ratio = 1.0 / (self.control_hz * self.physics_timestep_s);
         if (ratio - ratio.round()).abs() > 1e-6 || ratio.round() < 1.0 {
             return Err((

@@ -175,12 +175,7 @@ impl ProgressConfig {
                 format!("must be at most {MAX_WIDTH}, got {}", self.task_embedding_dim),
             ));
         }
-        if !(self.terminal_fraction > 0.0 && self.terminal_fraction <= 1.0) {
-            return Err((
-                "pact.progress.terminal_fraction",
-                format!("must be in (0, 1], got {}", self.terminal_fraction),
-            ));
-        }
+        in_open_closed("pact.progress.terminal_fraction", self.terminal_fraction, 1.0)?;
         for (field, weight) in [
             ("pact.progress.progress_weight", self.progress_weight),
             ("pact.progress.mc_weight", self.mc_weight),

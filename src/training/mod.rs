@@ -209,28 +209,9 @@ pub fn train(
     // The run directory's claim is held to the end: no other process writes this run meanwhile.
     let (_run_dir, mut prepared) = prepare(settings, observer, should_stop)?;
     let (stopped, server) = run_training(settings, &mut prepared, observer, should_stop)?;
-    let Prepared { config, state_dim, learner, mut run, .. } = prepared;
-    let (final_eval, best_eval, stopped) = evaluate_finished(
-        settings,
-        &config,
-        state_dim,
-        &learner,
-        &mut run,
-        stopped,
-        observer,
-        should_stop,
-    )?;
-    write_report(
-        settings,
-        &config,
-        &learner,
-        &run,
-        final_eval,
-        best_eval,
-        stopped,
-        server.as_ref(),
-        observer,
-    )
+    let (final_eval, best_eval, stopped) =
+        evaluate_finished(settings, &mut prepared, stopped, observer, should_stop)?;
+    write_report(settings, &prepared, final_eval, best_eval, stopped, server.as_ref(), observer)
 }
 
 /// What a run trains with once it is set up.
@@ -422,17 +403,15 @@ fn run_training(
 
 /// The final test of the deployed policy and of the best checkpoint on held-out seeds (none
 /// after a stop). Returns them and whether a stop came during them.
-#[allow(clippy::too_many_arguments, reason = "the run's parts, each used once")]
 fn evaluate_finished(
     settings: &TrainSettings,
-    config: &Config,
-    state_dim: usize,
-    learner: &Learner,
-    run: &mut Run,
+    prepared: &mut Prepared,
     mut stopped: bool,
     observer: &mut dyn TrainObserver,
     should_stop: &(dyn Fn() -> bool + Sync),
 ) -> Result<(Option<EvalReport>, Option<BestEval>, bool), TrainError> {
+    let Prepared { config, state_dim, learner, run, .. } = prepared;
+    let (config, state_dim, learner) = (&*config, *state_dim, &*learner);
     let final_eval = if stopped || config.training.final_eval_episodes == 0 {
         None
     } else {
@@ -478,18 +457,16 @@ fn evaluate_finished(
 }
 
 /// `report.json`, then (a remote run) the actors' release.
-#[allow(clippy::too_many_arguments, reason = "the run's parts, each used once")]
 fn write_report(
     settings: &TrainSettings,
-    config: &Config,
-    learner: &Learner,
-    run: &Run,
+    prepared: &Prepared,
     final_eval: Option<EvalReport>,
     best_eval: Option<BestEval>,
     stopped: bool,
     server: Option<&grpc::server::Running>,
     observer: &mut dyn TrainObserver,
 ) -> Result<TrainReport, TrainError> {
+    let Prepared { config, learner, run, .. } = prepared;
     let absolute = |path: &Path| std::path::absolute(path).unwrap_or_else(|_| path.to_path_buf());
     let report = TrainReport {
         task: Some(config.task),

@@ -529,12 +529,7 @@ impl A1xConfig {
         if !(self.feedback_timeout_ms > 0.0) {
             return Err(("a1x.feedback_timeout_ms", "must be positive".into()));
         }
-        if !(self.reset_duration_s > 0.0 && self.reset_duration_s <= 60.0) {
-            return Err((
-                "a1x.reset_duration_s",
-                format!("must be in (0, 60], got {}", self.reset_duration_s),
-            ));
-        }
+        crate::util::validate::in_open_closed("a1x.reset_duration_s", self.reset_duration_s, 60.0)?;
         if !(1..=100).contains(&self.reset_attempts) {
             return Err((
                 "a1x.reset_attempts",
