@@ -395,3 +395,77 @@ fn view_refuses_a_non_positive_speed_and_a_replay_of_a_missing_file() {
     let out = pact(&["view", "--episode", "1"], dir.path());
     assert!(!out.status.success(), "--episode needs --replay");
 }
+
+/// What no retry mends ends `pact actor` and `pact learner` at once, before any work, with what
+/// is wrong: the learner URL, the token, files that never end, a port in use, a bad
+/// certificate. None of these needs a learner to be up.
+#[test]
+fn permanent_link_errors_end_at_once_naming_what_is_wrong() {
+    let dir = tempfile::tempdir().unwrap();
+    let token = "a-token-of-the-run";
+    let long_token = "x".repeat(20_000);
+    let fails = |args: &[&str], says: &str| {
+        let started = std::time::Instant::now();
+        let out = pact(args, dir.path());
+        assert!(!out.status.success(), "{args:?}: {}", text(&out));
+        assert!(text(&out).contains(says), "{args:?}: {}", text(&out));
+        assert!(!text(&out).contains("panicked"), "{}", text(&out));
+        // Refused up front: no backoff, no demonstrations.
+        assert!(started.elapsed() < std::time::Duration::from_secs(30), "{args:?}");
+    };
+    for (url, says) in [
+        ("localhost:50051", "no scheme: write http://localhost:50051"),
+        ("ftp://127.0.0.1:21", "the scheme is `ftp`"),
+        ("http://127.0.0.1:99999", "port 99999 is not in 1..=65535"),
+    ] {
+        fails(&["actor", "--learner", url, "--token", token], says);
+    }
+    let url = "http://127.0.0.1:9";
+    fails(&["actor", "--learner", url, "--token", &long_token], "at most 1024 fit");
+    if Path::new("/dev/zero").exists() {
+        let limit = "longer than the 64 KiB this file may be";
+        fails(&["actor", "--learner", url, "--token-file", "/dev/zero"], limit);
+        fails(&["train", "--config", "/dev/zero"], "longer than the 1 MiB this file may be");
+    }
+    // Each cause once.
+    let out = pact(&["train", "--config", "missing.toml"], dir.path());
+    assert_eq!(text(&out).matches("(os error 2)").count(), 1, "{}", text(&out));
+
+    // The learner binds (and reads its certificate) before anything else: a failure leaves no
+    // run directory behind.
+    let taken = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let listen = taken.local_addr().unwrap().to_string();
+    let learner = |extra: &[&str], says: &str| {
+        let mut args = vec!["learner", "--listen", &listen, "--token", token, "--run-dir", "run"];
+        args.extend_from_slice(extra);
+        fails(&args, says);
+        assert!(!dir.path().join("run").exists(), "{args:?} left a run directory");
+    };
+    learner(&[], &format!("cannot listen on {listen}"));
+    std::fs::write(dir.path().join("bad.pem"), "not a certificate").unwrap();
+    drop(taken);
+    let bad = ["--tls-cert", "bad.pem", "--tls-key", "bad.pem"];
+    learner(&bad, "--tls-cert bad.pem: no PEM certificate");
+}
+
+/// A first start that fails before its first checkpoint leaves a directory that a rerun, or
+/// a resume, takes without `--force`, keeping what the failed start wrote.
+#[test]
+fn a_start_that_failed_before_its_first_checkpoint_can_be_run_again() {
+    let dir = tempfile::tempdir().unwrap();
+    let failing = ["train", "--task", "pick", "--robot", "a1x-emulated", "--run-dir", "run"];
+    let out = pact(&failing, dir.path());
+    assert!(text(&out).contains("no real-arm implementation"), "{}", text(&out));
+    // What the failed start left, plus a record a longer failed start would have written.
+    std::fs::write(dir.path().join("run/metrics.jsonl"), "{}\n").unwrap();
+    for args in [&failing[..], &["train", "--resume", "run"]] {
+        let out = pact(args, dir.path());
+        let said = text(&out);
+        assert!(!said.contains("already holds a run") && !said.contains("state.json"), "{said}");
+        assert!(said.contains("no real-arm implementation"), "{said}");
+    }
+    let out = pact(&failing, dir.path());
+    assert!(!text(&out).contains("already holds a run"), "{}", text(&out));
+    // The record was moved aside once, never deleted.
+    assert!(dir.path().join("run-unstarted/metrics.jsonl").is_file());
+}

@@ -1,7 +1,8 @@
 //! `pact learner` and `pact actor` as real processes on loopback, and the faults the link
 //! must survive: an actor killed mid-episode, the learner killed (mid-run, as the run ends,
 //! under a real arm's actor acting on) and restarted from its checkpoint, a stalled learner,
-//! a wrong token, a second actor with a live actor's id.
+//! a wrong token, a TLS actor of a plaintext learner, silent connections past the learner's
+//! limit, a second actor with a live actor's id.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -374,11 +375,28 @@ fn a_stalled_learner_pauses_its_actor_and_a_wrong_token_and_a_live_actors_id_are
     wait_for("the learner to log the refusal", Duration::from_secs(10), || {
         fixture.log("learner").contains("a wrong token")
     });
+    // TLS to a plaintext learner: ended with the fix, not retried.
+    let url = format!("https://127.0.0.1:{}", fixture.port);
+    let mut tls = fixture.spawn("tls", &["actor", "--learner", &url, "--token", TOKEN]);
+    let status = wait_exit(&mut tls, "the TLS actor of a plaintext learner", &fixture, "tls");
+    assert!(!status.success());
+    assert!(fixture.log("tls").contains("serves plaintext"), "{}", fixture.log("tls"));
 
+    // More silent connections than the learner holds: those past its limit are closed at
+    // once, the rest at the handshake deadline, and the actor that speaks gets in.
+    let silent: Vec<std::net::TcpStream> = (0..300)
+        .map(|_| std::net::TcpStream::connect(("127.0.0.1", fixture.port)).unwrap())
+        .collect();
     let mut actor = fixture.actor("actor", TOKEN, &[]);
     wait_for("the actor's first episodes", Duration::from_secs(180), || {
         fixture.episode_rows().len() >= 2
     });
+    drop(silent);
+    assert!(
+        fixture.log("learner").contains("connections are open, the most this learner serves"),
+        "{}",
+        fixture.log("learner")
+    );
     // A second process claiming the live actor's id is refused; the live one goes on.
     let mut twin = fixture.actor("twin", TOKEN, &["--actor-id", "0"]);
     let status = wait_exit(&mut twin, "the actor with a live actor's id", &fixture, "twin");

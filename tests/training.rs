@@ -264,9 +264,11 @@ fn a_resume_refuses_demonstrations_other_than_the_runs_own() {
 #[test]
 fn a_run_directory_in_use_or_already_used_is_refused() {
     let dir = tempfile::tempdir().unwrap();
-    let _holder =
-        pact::training::run_dir::RunDir::claim(dir.path(), pact::training::run_dir::Claim::New)
-            .unwrap();
+    let _holder = pact::training::run_dir::RunDir::claim(
+        dir.path(),
+        pact::training::run_dir::Claim::New { config_toml: "" },
+    )
+    .unwrap();
     let err = train(&settings(dir.path(), tiny(), RuntimeMode::Sync), &mut Quiet, &|| false)
         .unwrap_err()
         .to_string();

@@ -176,7 +176,7 @@ fn learner(learner: args::LearnerArgs) -> anyhow::Result<()> {
         (None, None) => None,
         _ => anyhow::bail!("TLS needs both --tls-cert and --tls-key"),
     };
-    let serve = ServeSettings { listen: learner.listen, token, tls };
+    let serve = ServeSettings { listen: learner.listen, token, tls, limits: Default::default() };
     commands::train::run(&train_settings(learner.train, RuntimeMode::Remote(serve))?)
 }
 
@@ -431,18 +431,35 @@ fn report(report: args::ReportArgs) -> anyhow::Result<()> {
 }
 
 /// The validated settings of a training run (`pact train`, `pact learner`).
-fn train_settings(train: TrainArgs, mode: RuntimeMode) -> anyhow::Result<TrainSettings> {
+fn train_settings(mut train: TrainArgs, mode: RuntimeMode) -> anyhow::Result<TrainSettings> {
+    // A run that never reached its first checkpoint has nothing to resume: it starts again in
+    // its directory from the config it was started with (see `run_dir`'s invariants).
+    let mut restarted = None;
+    if let Some(dir) = train.resume.take_if(|dir| never_checkpointed(dir)) {
+        tracing::warn!(
+            "{} has no checkpoint yet (its first start ended before one): starting it again from its config.toml",
+            dir.display()
+        );
+        restarted = Some(Config::from_file(&dir.join("config.toml"), None)?);
+        train.run_dir = Some(dir);
+    }
     let resume = train.resume.as_deref().map(checkpoint_dir);
-    let mut config = match &resume {
+    let mut config = match (&resume, restarted) {
         // A resumed run keeps its config, but may go on under a new seed.
-        Some(dir) => {
+        (Some(dir), _) => {
             let mut config = checkpoint_config(dir)?;
             if let Some(seed) = train.config.seed {
                 config.seed = seed;
             }
             config
         }
-        None => resolve_config(&train.config)?,
+        (None, Some(mut config)) => {
+            if let Some(seed) = train.config.seed {
+                config.seed = seed;
+            }
+            config
+        }
+        (None, None) => resolve_config(&train.config)?,
     };
     if let Some(obs) = train.obs {
         if resume.is_some() {
@@ -514,7 +531,7 @@ fn train_settings(train: TrainArgs, mode: RuntimeMode) -> anyhow::Result<TrainSe
 fn resolve_token(token: Option<&str>, file: Option<&Path>) -> anyhow::Result<String> {
     let token = match (token, file) {
         (Some(token), _) => token.to_string(),
-        (None, Some(path)) => std::fs::read_to_string(path)
+        (None, Some(path)) => crate::util::bounded::read_to_string(path, MAX_TOKEN_FILE_BYTES)
             .with_context(|| format!("reading the token from {}", path.display()))?
             .lines()
             .next()
@@ -526,8 +543,12 @@ fn resolve_token(token: Option<&str>, file: Option<&Path>) -> anyhow::Result<Str
     if token.len() < 8 || !token.bytes().all(|b| b.is_ascii_graphic()) {
         anyhow::bail!("the token must be at least 8 printable ASCII characters without spaces");
     }
+    crate::training::grpc::error::check_token(&token)?;
     Ok(token)
 }
+
+/// The largest token file read: its first line is the token, the rest may be a comment.
+const MAX_TOKEN_FILE_BYTES: u64 = 64 << 10;
 
 fn robot(arg: RobotArg) -> Robot {
     match arg {
@@ -599,9 +620,16 @@ fn backend(arg: BackendArg) -> Backend {
     }
 }
 
+/// A run directory whose first start ended before its first checkpoint.
+fn never_checkpointed(dir: &Path) -> bool {
+    dir.join("config.toml").is_file()
+        && !crate::training::run_dir::has_checkpoint(dir)
+        && !dir.join("state.json").is_file()
+}
+
 /// A run directory stands for its checkpoint.
 fn checkpoint_dir(path: &Path) -> PathBuf {
-    let inner = path.join("checkpoint");
+    let inner = path.join(crate::training::run_dir::CHECKPOINT_DIR);
     if inner.is_dir() { inner } else { path.to_path_buf() }
 }
 

@@ -152,6 +152,9 @@ impl Default for Config {
     }
 }
 
+/// The largest config file read (the full annotated config is about 30 KiB).
+pub const MAX_CONFIG_BYTES: u64 = 1 << 20;
+
 impl Config {
     /// Parses a user's TOML text and validates it. What the text leaves out comes from its
     /// task's embedded `configs/<task>.toml` (the task the text names, else `task`, else
@@ -163,7 +166,7 @@ impl Config {
     /// Reads and validates a TOML file (see [`Config::from_toml_str`]); `task`, when given,
     /// replaces the file's task and chooses the embedded task config under it.
     pub fn from_file(path: &Path, task: Option<TaskName>) -> Result<Self, ConfigError> {
-        let text = std::fs::read_to_string(path)
+        let text = crate::util::bounded::read_to_string(path, MAX_CONFIG_BYTES)
             .map_err(|source| ConfigError::Read { path: path.to_path_buf(), source })?;
         Self::layered(&text, &path.display().to_string(), task)
     }

@@ -278,7 +278,7 @@ pub enum EnvError {
     )]
     NoRealArmTask(TaskName),
     #[error("camera: {0}")]
-    Camera(#[from] crate::camera::CameraError),
+    Camera(crate::camera::CameraError),
     #[error(
         "interrupted (Ctrl-C) while the env waited for the operator; the arm holds where it is"
     )]
@@ -289,6 +289,14 @@ pub enum EnvError {
     NoCameras,
     #[error("pixel observations: {0}")]
     Encoder(String),
+}
+
+/// By hand, not `#[from]`: that would also make the camera's error this one's `source`, and the
+/// command line, which prints an error with its chain of sources, would say it twice.
+impl From<crate::camera::CameraError> for EnvError {
+    fn from(error: crate::camera::CameraError) -> Self {
+        Self::Camera(error)
+    }
 }
 
 /// An environment: the simulated arm or the real one.

@@ -18,8 +18,8 @@ pub const BINS: usize = 40;
 
 #[derive(Debug, thiserror::Error)]
 pub enum CurvesError {
-    #[error("{path}: cannot read: {source}")]
-    Io { path: PathBuf, source: std::io::Error },
+    #[error("{path}: cannot read: {cause}")]
+    Io { path: PathBuf, cause: std::io::Error },
     #[error("{path}: {detail}")]
     Format { path: PathBuf, detail: String },
     #[error(transparent)]
@@ -67,7 +67,7 @@ impl RunCurves {
     pub fn read(dir: &Path) -> Result<Self, CurvesError> {
         let path = dir.join("metrics.jsonl");
         let text = std::fs::read_to_string(&path)
-            .map_err(|source| CurvesError::Io { path: path.clone(), source })?;
+            .map_err(|source| CurvesError::Io { path: path.clone(), cause: source })?;
         let lines: Vec<&str> = text.lines().collect();
         let mut run = Self { dir: dir.to_path_buf(), ..Self::default() };
         for (i, line) in lines.iter().enumerate() {
@@ -157,7 +157,7 @@ pub fn configurations(dirs: &[PathBuf]) -> Result<Vec<Configuration>, CurvesErro
     for dir in dirs {
         let path = dir.join("config.toml");
         let text = std::fs::read_to_string(&path)
-            .map_err(|source| CurvesError::Io { path: path.clone(), source })?;
+            .map_err(|source| CurvesError::Io { path: path.clone(), cause: source })?;
         let config = Config::from_toml_str(&text, &path.display().to_string())
             .map_err(|e| CurvesError::Format { path: path.clone(), detail: e.to_string() })?;
         let mut table = toml::Table::try_from(&config).expect("Config always serialises");

@@ -37,10 +37,10 @@ pub enum ReportError {
     Run(#[from] RunReadError),
     #[error(transparent)]
     Figure(#[from] figures::FigureError),
-    #[error("{run}: the progress model: {source}")]
-    Progress { run: String, source: ProgressError },
-    #[error("{path}: cannot write: {source}")]
-    Write { path: String, source: std::io::Error },
+    #[error("{run}: the progress model: {cause}")]
+    Progress { run: String, cause: ProgressError },
+    #[error("{path}: cannot write: {cause}")]
+    Write { path: String, cause: std::io::Error },
 }
 
 /// One task's finished runs and the env steps each was given.
@@ -140,10 +140,10 @@ pub fn write(
     let results = Results { command: command.to_string(), eval_episodes, tasks: results, claims };
     let json = out.join("results.json");
     std::fs::write(&json, serde_json::to_string_pretty(&results).expect("results serialise"))
-        .map_err(|source| ReportError::Write { path: json.display().to_string(), source })?;
+        .map_err(|source| ReportError::Write { path: json.display().to_string(), cause: source })?;
     let md = out.join("report.md");
     std::fs::write(&md, markdown(&results, &figures, notes))
-        .map_err(|source| ReportError::Write { path: md.display().to_string(), source })?;
+        .map_err(|source| ReportError::Write { path: md.display().to_string(), cause: source })?;
     Ok(results)
 }
 
@@ -271,7 +271,7 @@ fn case_episode(
 }
 
 fn progress_error(run: &Run, source: ProgressError) -> ReportError {
-    ReportError::Progress { run: run.dir.display().to_string(), source }
+    ReportError::Progress { run: run.dir.display().to_string(), cause: source }
 }
 
 /// The progress model a run trained (`<run>/progress`).

@@ -14,8 +14,8 @@ use crate::training::TrainReport;
 
 #[derive(Debug, thiserror::Error)]
 pub enum RunReadError {
-    #[error("{path}: cannot read: {source}")]
-    Io { path: PathBuf, source: std::io::Error },
+    #[error("{path}: cannot read: {cause}")]
+    Io { path: PathBuf, cause: std::io::Error },
     #[error("{path}: {detail}")]
     Format { path: PathBuf, detail: String },
     #[error(transparent)]
@@ -269,7 +269,7 @@ fn episode_row(v: &Value) -> Option<EpisodeRow> {
 
 fn read(path: &Path) -> Result<String, RunReadError> {
     std::fs::read_to_string(path)
-        .map_err(|source| RunReadError::Io { path: path.to_path_buf(), source })
+        .map_err(|source| RunReadError::Io { path: path.to_path_buf(), cause: source })
 }
 
 fn format(path: &Path, detail: String) -> RunReadError {

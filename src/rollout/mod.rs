@@ -11,8 +11,8 @@ use crate::teleop::InterventionSource;
 
 #[derive(Debug, thiserror::Error)]
 pub enum RolloutError {
-    #[error("episode {episode}, step {step}: {source}")]
-    Env { episode: u64, step: u32, source: EnvError },
+    #[error("episode {episode}, step {step}: {cause}")]
+    Env { episode: u64, step: u32, cause: EnvError },
     #[error("episode {episode}, step {step}: no policy is running and the operator did not act")]
     NoAction { episode: u64, step: u32 },
     #[error("interrupted")]
@@ -100,7 +100,7 @@ pub fn run_episode_with(
         move |source| match source {
             // Ctrl-C inside the env (a real-arm reset waiting for a person): the same as between steps.
             EnvError::Interrupted => RolloutError::Interrupted,
-            source => RolloutError::Env { episode, step, source },
+            source => RolloutError::Env { episode, step, cause: source },
         }
     };
     let mut observation = env.reset(seed).map_err(env_error(0))?;

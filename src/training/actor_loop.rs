@@ -87,7 +87,7 @@ pub(super) fn act(
             Ok(episode) => episode,
             Err(RolloutError::Interrupted) => return Ok(true),
             Err(e) => {
-                let _ = link.send(Upward::Failed(e.to_string()));
+                let _ = link.send(Upward::Failed { actor: start.actor, message: e.to_string() });
                 return Err(e.into());
             }
         };
@@ -98,7 +98,7 @@ pub(super) fn act(
         {
             Ok(annotation) => annotation,
             Err(e) => {
-                let _ = link.send(Upward::Failed(e.to_string()));
+                let _ = link.send(Upward::Failed { actor: start.actor, message: e.to_string() });
                 return Err(e.into());
             }
         };
@@ -163,7 +163,7 @@ mod tests {
             self.log.push(match message {
                 Upward::Transition(_) => Sent::Transition,
                 Upward::Episode(finished) => Sent::Episode { steps: finished.episode.steps.len() },
-                Upward::Failed(_) => Sent::Failed,
+                Upward::Failed { .. } => Sent::Failed,
             });
             Ok(())
         }

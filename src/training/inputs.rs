@@ -16,6 +16,43 @@ use crate::vision::{ObservationMode, PolicyFeatures, pretrain};
 
 use super::{TrainError, TrainObserver, TrainSettings, io_error};
 
+/// Why the demonstrations a run was given cannot train it.
+#[derive(Debug, thiserror::Error)]
+pub enum DemoInputError {
+    #[error("--demos {path}: it holds `{holds}` episodes, this run trains `{trains}`")]
+    OtherTask { path: PathBuf, holds: String, trains: crate::task::TaskName },
+    #[error("{path}: no successful demonstration episode in it")]
+    NoSuccess { path: PathBuf },
+}
+
+/// What a run was preparing when it was stopped, and what of it was kept.
+#[derive(Debug)]
+pub enum Preparing {
+    Demonstrations { kept: usize, wanted: usize, partial: PathBuf },
+    Keypoints { camera: &'static str, step: usize },
+    ProgressModel { step: usize, of: usize },
+}
+
+impl std::fmt::Display for Preparing {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Demonstrations { kept, wanted, partial } => write!(
+                f,
+                "while recording demonstrations: {kept} of {wanted} kept in {} (not used; the run starts over when run again)",
+                partial.display()
+            ),
+            Self::Keypoints { camera, step } => write!(
+                f,
+                "while pretraining the {camera} camera's keypoints (step {step}); nothing was cached"
+            ),
+            Self::ProgressModel { step, of } => write!(
+                f,
+                "while fitting the progress model (step {step} of {of}); the demonstrations are kept in the run directory"
+            ),
+        }
+    }
+}
+
 /// Demonstration episodes and the file they are in: read from a recording, or recorded now
 /// with the operator into `run_dir/demos.mcap`.
 pub(super) fn demonstrations(
@@ -31,12 +68,12 @@ pub(super) fn demonstrations(
         Some(path) => {
             let recording = recording::read(path, false)?;
             if recording.header.task != config.task.as_str() {
-                return Err(TrainError::Demos(format!(
-                    "{} holds `{}` episodes, this run trains `{}`",
-                    path.display(),
-                    recording.header.task,
-                    config.task
-                )));
+                return Err(DemoInputError::OtherTask {
+                    path: path.to_path_buf(),
+                    holds: recording.header.task,
+                    trains: config.task,
+                }
+                .into());
             }
             recording.episodes.into_iter().filter(|e| e.summary.success).collect()
         }
@@ -51,7 +88,7 @@ pub(super) fn demonstrations(
         }
     };
     if episodes.is_empty() {
-        return Err(TrainError::Demos("no successful demonstration episodes".into()));
+        return Err(DemoInputError::NoSuccess { path }.into());
     }
     let transitions: usize = episodes.iter().map(|e| e.steps.len()).sum();
     observer.on_message(&format!(
@@ -110,12 +147,13 @@ pub(super) fn progress_model(
             should_stop,
         ),
     };
-    let model = fitted
-    .map_err(|error| match error {
-        ProgressError::Interrupted { step } => TrainError::InterruptedBeforeTraining(format!(
-            "while fitting the progress model (step {step} of {}); the demonstrations are kept in the run directory",
-            config.pact.progress.train_steps
-        )),
+    let model = fitted.map_err(|error| match error {
+        ProgressError::Interrupted { step } => {
+            TrainError::InterruptedBeforeTraining(Preparing::ProgressModel {
+                step,
+                of: config.pact.progress.train_steps,
+            })
+        }
         error => error.into(),
     })?;
     model.save(&own)?;
@@ -153,13 +191,17 @@ pub(super) fn pixel_encoder(
             let pretrained = pretrain::cached_or_pretrain(
                 vision,
                 &settings.device,
-                &mut |task, vision, seed| crate::training::demos::film(task, vision, seed, should_stop),
+                &mut |task, vision, seed| {
+                    crate::training::demos::film(task, vision, seed, should_stop)
+                },
                 &mut |line| observer.on_message(line),
                 should_stop,
-            ).map_err(|error| match error {
-                pretrain::PretrainError::Keypoints { source: KeypointError::Interrupted { step }, camera } => {
-                    TrainError::InterruptedBeforeTraining(format!("while pretraining the {camera} camera's keypoints (step {step}); nothing was cached"))
-                }
+            )
+            .map_err(|error| match error {
+                pretrain::PretrainError::Keypoints {
+                    cause: KeypointError::Interrupted { step },
+                    camera,
+                } => TrainError::InterruptedBeforeTraining(Preparing::Keypoints { camera, step }),
                 error => error.into(),
             })?;
             let encoder = PixelEncoder::from_pretrained(&pretrained)?;
@@ -199,11 +241,11 @@ fn record_demos(
     let demos =
         demos::record(config, &partial, true, wanted, attempts, &mut |_, _, _| {}, should_stop)?;
     if demos.interrupted {
-        return Err(TrainError::InterruptedBeforeTraining(format!(
-            "while recording demonstrations: {} of {wanted} kept in {} (not used; the run starts over when run again)",
-            demos.episodes.len(),
-            partial.display()
-        )));
+        return Err(TrainError::InterruptedBeforeTraining(Preparing::Demonstrations {
+            kept: demos.episodes.len(),
+            wanted,
+            partial,
+        }));
     }
     std::fs::rename(&partial, path).map_err(io_error(path))?;
     observer.on_message(&format!(

@@ -65,7 +65,7 @@ impl<'a> LearnerLoop<'a> {
                 Ok(())
             }
             Upward::Episode(finished) => self.finish_episode(*finished, should_stop),
-            Upward::Failed(message) => Err(TrainError::Actor(message)),
+            Upward::Failed { actor, message } => Err(TrainError::ActorFailed { actor, message }),
         }
     }
 

@@ -29,8 +29,12 @@ pub enum Upward {
     Transition(Transition),
     /// A finished episode, sent after all its transitions.
     Episode(Box<FinishedEpisode>),
-    /// The actor stopped on this error.
-    Failed(String),
+    /// The actor stopped on this error (its message: the error itself stays with the actor's
+    /// thread, which returns it).
+    Failed {
+        actor: u32,
+        message: String,
+    },
 }
 
 /// A finished episode with what the actor worked out about it.

@@ -106,7 +106,7 @@ pub enum TrainError {
     #[error(transparent)]
     Rollout(#[from] RolloutError),
     #[error("evaluation: {0}")]
-    Eval(#[from] EvalError),
+    Eval(EvalError),
     #[error(transparent)]
     Demo(#[from] crate::training::demos::DemoError),
     #[error(transparent)]
@@ -127,26 +127,34 @@ pub enum TrainError {
     Pixels(#[from] crate::vision::observation::PixelError),
     #[error(transparent)]
     Pretrain(#[from] crate::vision::pretrain::PretrainError),
-    #[error("{path}: {source}")]
-    Io { path: PathBuf, source: std::io::Error },
-    #[error("demonstrations: {0}")]
-    Demos(String),
+    #[error("{path}: {cause}")]
+    Io { path: PathBuf, cause: std::io::Error },
+    #[error(transparent)]
+    Demos(#[from] inputs::DemoInputError),
     /// Stopped (Ctrl-C, SIGTERM) before the first env step of training: nothing to
     /// checkpoint yet; says what was kept.
-    #[error("interrupted before training began: {0}")]
-    InterruptedBeforeTraining(String),
+    #[error("interrupted before training began, {0}")]
+    InterruptedBeforeTraining(inputs::Preparing),
     #[error("the {0} thread stopped unexpectedly")]
     ThreadDied(&'static str),
-    #[error("actor: {0}")]
-    Actor(String),
-    #[error("serving actors: {0}")]
-    Serve(String),
-    #[error("link to the learner: {0}")]
-    Link(String),
+    #[error("actor {actor} stopped: {message}")]
+    ActorFailed { actor: u32, message: String },
+    #[error(transparent)]
+    Serve(#[from] grpc::error::ServeError),
+    #[error(transparent)]
+    Link(#[from] grpc::error::LinkError),
     #[error(
         "the sync runtime runs one actor, `training.actors` is {0}: use the async runtime (`--runtime async`) for several"
     )]
     SyncActors(usize),
+}
+
+/// By hand, not `#[from]`: that would also make the evaluation's error this one's `source`, and
+/// the command line, which prints an error with its chain of sources, would say it twice.
+impl From<EvalError> for TrainError {
+    fn from(error: EvalError) -> Self {
+        Self::Eval(error)
+    }
 }
 
 /// What the command layer is told as training goes (progress bar, console).
@@ -198,7 +206,7 @@ pub struct Milestone {
 }
 
 fn io_error(path: &Path) -> impl FnOnce(std::io::Error) -> TrainError + '_ {
-    move |source| TrainError::Io { path: path.to_path_buf(), source }
+    move |source| TrainError::Io { path: path.to_path_buf(), cause: source }
 }
 /// Trains until `max_env_steps` or until `should_stop` turns true; always leaves a checkpoint.
 pub fn train(
@@ -222,6 +230,8 @@ struct Prepared {
     learner: Learner,
     progress_model: ProgressModel,
     run: Run,
+    /// A remote run's port, bound before anything else was done.
+    bound: Option<grpc::server::Bound>,
 }
 
 /// Claims the run directory, checks the memory, finds or makes the demonstrations, the pixel
@@ -236,10 +246,21 @@ fn prepare(
     if matches!(settings.mode, RuntimeMode::Sync) && config.training.actors > 1 {
         return Err(TrainError::SyncActors(config.training.actors));
     }
+    // Before any work: a port in use or a bad certificate is said now, not after the
+    // demonstrations and the progress model were made.
+    let bound = match &settings.mode {
+        RuntimeMode::Remote(serve) => {
+            let bound = grpc::server::bind(serve)?;
+            observer.on_message(&format!("listening on {} for actors", bound.local_addr()));
+            Some(bound)
+        }
+        _ => None,
+    };
+    let config_toml = config.to_toml();
     let claim = match (&settings.resume, settings.replace_existing) {
         (Some(_), _) => Claim::Resume,
         (None, true) => Claim::Replace,
-        (None, false) => Claim::New,
+        (None, false) => Claim::New { config_toml: &config_toml },
     };
     // Held to the end of this function: no other process writes this run meanwhile.
     let run_dir = RunDir::claim(&settings.run_dir, claim)?;
@@ -250,10 +271,22 @@ fn prepare(
             aside.display()
         ));
     }
+    if let Some((aside, kept)) = run_dir.restarted() {
+        observer.on_message(&format!(
+            "{} held a start that never reached its first checkpoint: what it wrote is now in {}{}",
+            settings.run_dir.display(),
+            aside.display(),
+            if kept.is_empty() {
+                String::new()
+            } else {
+                format!(", and this start reuses its {} (same config)", kept.join(", "))
+            }
+        ));
+    }
     // A resume needs its checkpoint before anything is recorded or trained for it.
     let resumed_state = settings.resume.as_deref().map(checkpoint::read_state).transpose()?;
     let config_path = settings.run_dir.join("config.toml");
-    std::fs::write(&config_path, config.to_toml()).map_err(io_error(&config_path))?;
+    std::fs::write(&config_path, &config_toml).map_err(io_error(&config_path))?;
 
     let (env, _) = SimEnv::with_expert(&config)?;
     let pixels = config.vision.observations == ObservationMode::Pixels;
@@ -354,7 +387,7 @@ fn prepare(
     let run = Run::open(&config, &settings.run_dir, metrics, episodes_log, progress, receipts)?;
     observer.on_message(&format!("algorithm: {}", config.pact.algo));
     observer.on_start(config.training.max_env_steps, &run.progress);
-    Ok((run_dir, Prepared { config, state_dim, learner, progress_model, run }))
+    Ok((run_dir, Prepared { config, state_dim, learner, progress_model, run, bound }))
 }
 
 /// Runs the chosen runtime to the budget or a stop, then takes the final checkpoint. Returns
@@ -366,20 +399,21 @@ fn run_training(
     observer: &mut dyn TrainObserver,
     should_stop: &(dyn Fn() -> bool + Sync),
 ) -> Result<(bool, Option<grpc::server::Running>), TrainError> {
-    let Prepared { learner, progress_model, run, .. } = prepared;
+    let Prepared { learner, progress_model, run, bound, .. } = prepared;
     // A remote run's server answers actors (the run is done) until the report is written.
     let mut server = None;
-    let trained = match &settings.mode {
-        RuntimeMode::Sync => train_sync(run, learner, progress_model, observer, should_stop),
-        RuntimeMode::Async => train_async(run, learner, progress_model, observer, should_stop),
-        RuntimeMode::Remote(serve) => {
-            train_remote(run, learner, progress_model, observer, should_stop, serve).map(
+    let trained = match (&settings.mode, bound.take()) {
+        (RuntimeMode::Sync, _) => train_sync(run, learner, progress_model, observer, should_stop),
+        (RuntimeMode::Async, _) => train_async(run, learner, progress_model, observer, should_stop),
+        (RuntimeMode::Remote(serve), Some(bound)) => {
+            train_remote(run, learner, progress_model, observer, should_stop, serve, bound).map(
                 |(stopped, running)| {
                     server = Some(running);
                     stopped
                 },
             )
         }
+        (RuntimeMode::Remote(_), None) => unreachable!("a remote run's port is bound in prepare"),
     };
     let stopped = match trained {
         Ok(stopped) => stopped,
@@ -600,6 +634,7 @@ fn train_remote(
     observer: &mut dyn TrainObserver,
     should_stop: &(dyn Fn() -> bool + Sync),
     serve: &grpc::ServeSettings,
+    bound: grpc::server::Bound,
 ) -> Result<(bool, grpc::server::Running), TrainError> {
     let config = run.config.clone();
     let (sender, receiver) = mpsc::channel::<Upward>(config.training.channel_capacity);
@@ -620,10 +655,10 @@ fn train_remote(
         policies,
         pacing: Pacing::of(&config, learner, learner_steps.clone()),
     };
-    let server = grpc::server::start(serve, grpc::Timing::default(), start, committed.clone())?;
+    let local_addr = bound.local_addr();
+    let server = grpc::server::start(bound, grpc::Timing::default(), start, committed.clone())?;
     observer.on_message(&format!(
-        "serving actors on {} ({}); waiting for episodes",
-        serve.listen,
+        "serving actors on {local_addr} ({}); waiting for episodes",
         if serve.tls.is_some() { "TLS" } else { "plaintext, token only" }
     ));
     let learner = LearnerLoop::new(run, learner, observer, publish).reporting_commits(committed);

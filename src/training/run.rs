@@ -358,7 +358,7 @@ impl Run {
             ),
             reached_90: None,
             progress,
-            checkpoint_dir: run_dir.join("checkpoint"),
+            checkpoint_dir: run_dir.join(crate::training::run_dir::CHECKPOINT_DIR),
             best: read_best(&best_dir)?,
             best_dir,
             receipts,
@@ -570,7 +570,7 @@ fn read_best(best_dir: &Path) -> Result<Option<BestPoint>, TrainError> {
     let text = std::fs::read_to_string(&path).map_err(io_error(&path))?;
     serde_json::from_str(&text).map(Some).map_err(|e| TrainError::Io {
         path: path.clone(),
-        source: std::io::Error::new(std::io::ErrorKind::InvalidData, e),
+        cause: std::io::Error::new(std::io::ErrorKind::InvalidData, e),
     })
 }
 

@@ -5,7 +5,12 @@
 //!   (the OS drops it when the process dies, so a crash never leaves a stale lock);
 //! - a directory that already holds a run is only ever continued (`--resume`) or replaced as a
 //!   whole (`--force`: the old content is moved aside to a fresh `<name>-replaced[-N]` beside
-//!   it, never deleted and never mixed with the new run's files).
+//!   it, never deleted and never mixed with the new run's files);
+//! - a start that failed before its first checkpoint (a port in use, a full disk, a crash)
+//!   holds no run to continue: a new start takes the directory without `--force`, moving what
+//!   the failed one wrote aside to `<name>-unstarted[-N]` and keeping its demonstrations,
+//!   progress model and pixel encoder when the config is the same (they are what it would make
+//!   again).
 
 use std::fs::{File, OpenOptions, TryLockError};
 use std::io::Write;
@@ -43,11 +48,19 @@ pub const PROVENANCE_FILE: &str = "run.json";
 /// The lock file inside a run directory.
 pub const LOCK_FILE: &str = ".lock";
 
+/// The checkpoint inside a run directory; a run that has one can be resumed.
+pub const CHECKPOINT_DIR: &str = "checkpoint";
+
+/// What a failed start made that a new start with the same config would make again.
+const REUSABLE_INPUTS: [&str; 3] =
+    ["demos.mcap", "progress", crate::vision::observation::ENCODER_FILE];
+
 /// How a run takes its directory.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Claim {
-    /// A new run: the directory must be missing or empty.
-    New,
+pub enum Claim<'a> {
+    /// A new run (its config as TOML): the directory must be missing, empty, or hold a start
+    /// that never reached its first checkpoint.
+    New { config_toml: &'a str },
     /// Continue the run already there.
     Resume,
     /// Start over: whatever is there is moved aside first.
@@ -64,8 +77,8 @@ pub enum RunDirError {
         "{path} is in use by another pact process{holder}; wait for it to finish or choose another --run-dir"
     )]
     Locked { path: PathBuf, holder: String },
-    #[error("{path}: {source}")]
-    Io { path: PathBuf, source: std::io::Error },
+    #[error("{path}: {cause}")]
+    Io { path: PathBuf, cause: std::io::Error },
     #[error("{detail}")]
     Input { detail: String },
     #[error(
@@ -88,6 +101,8 @@ pub struct RunDir {
     path: PathBuf,
     /// Where `Claim::Replace` moved the previous content, if there was any.
     replaced: Option<PathBuf>,
+    /// Where a new claim moved a failed start's content, and the inputs it kept of it.
+    restarted: Option<(PathBuf, Vec<&'static str>)>,
     _lock: File,
 }
 
@@ -95,37 +110,48 @@ impl RunDir {
     pub fn claim(path: &Path, claim: Claim) -> Result<Self, RunDirError> {
         let io = |path: &Path| {
             let path = path.to_path_buf();
-            move |source| RunDirError::Io { path, source }
+            move |source| RunDirError::Io { path, cause: source }
         };
         let found = existing_run(path).map_err(io(path))?;
-        let mut replaced = None;
+        let (mut replaced, mut restarted) = (None, None);
         if let Some(found) = found {
             match claim {
-                Claim::New => {
+                Claim::New { config_toml } if !has_checkpoint(path) => {
+                    let previous = std::fs::read_to_string(path.join("config.toml")).ok();
+                    let keep: &[&'static str] = if previous.as_deref() == Some(config_toml) {
+                        &REUSABLE_INPUTS
+                    } else {
+                        &[]
+                    };
+                    // A start that made nothing but its config is simply taken over.
+                    let made_more = std::fs::read_dir(path).map_err(io(path))?.any(|entry| {
+                        entry.is_ok_and(|entry| {
+                            let name = entry.file_name();
+                            let name = name.to_string_lossy();
+                            name != LOCK_FILE
+                                && name != "config.toml"
+                                && !keep.contains(&name.as_ref())
+                        })
+                    });
+                    if made_more {
+                        restarted = Some(move_aside(path, "unstarted", keep)?);
+                    }
+                }
+                Claim::New { .. } => {
                     return Err(RunDirError::Occupied { path: path.to_path_buf(), found });
                 }
                 Claim::Resume => {}
-                Claim::Replace => {
-                    // Taking the lock first keeps a live run from being moved under its feet.
-                    let lock = lock(path)?;
-                    let name = path
-                        .file_name()
-                        .map(|n| n.to_string_lossy().into_owned())
-                        .unwrap_or_else(|| "run".into());
-                    let aside = fresh_path(
-                        path.parent().unwrap_or(Path::new(".")),
-                        &format!("{name}-replaced"),
-                        None,
-                    );
-                    std::fs::rename(path, &aside).map_err(io(path))?;
-                    drop(lock);
-                    replaced = Some(aside);
-                }
+                Claim::Replace => replaced = Some(move_aside(path, "replaced", &[])?.0),
             }
         }
         std::fs::create_dir_all(path).map_err(io(path))?;
         let lock = lock(path)?;
-        Ok(Self { path: path.to_path_buf(), replaced, _lock: lock })
+        Ok(Self { path: path.to_path_buf(), replaced, restarted, _lock: lock })
+    }
+
+    /// Where a new claim moved a start that never checkpointed, and what it kept of it.
+    pub fn restarted(&self) -> Option<(&Path, &[&'static str])> {
+        self.restarted.as_ref().map(|(aside, kept)| (aside.as_path(), kept.as_slice()))
     }
 
     pub fn replaced(&self) -> Option<&Path> {
@@ -139,7 +165,7 @@ impl RunDir {
             return Ok(None);
         }
         let text = std::fs::read(&path)
-            .map_err(|source| RunDirError::Io { path: path.clone(), source })?;
+            .map_err(|source| RunDirError::Io { path: path.clone(), cause: source })?;
         serde_json::from_slice(&text).map(Some).map_err(|e| RunDirError::Input {
             detail: format!("{}: not a valid run record: {e}", path.display()),
         })
@@ -148,7 +174,7 @@ impl RunDir {
     pub fn write_provenance(&self, provenance: &Provenance) -> Result<(), RunDirError> {
         let path = self.path.join(PROVENANCE_FILE);
         let text = serde_json::to_string_pretty(provenance).expect("provenance serialises");
-        std::fs::write(&path, text).map_err(|source| RunDirError::Io { path, source })
+        std::fs::write(&path, text).map_err(|source| RunDirError::Io { path, cause: source })
     }
 }
 
@@ -175,6 +201,42 @@ impl Provenance {
     }
 }
 
+/// Whether `dir` holds a checkpoint (a run that reached one).
+pub fn has_checkpoint(dir: &Path) -> bool {
+    dir.join(CHECKPOINT_DIR).join("state.json").is_file()
+}
+
+/// Moves `dir` whole to a fresh `<name>-<suffix>[-N]` beside it (under its lock, so a live run
+/// is never moved under its feet), then moves the entries named in `keep` that it held back
+/// into a fresh `dir`. Returns where it went and what came back.
+fn move_aside(
+    dir: &Path,
+    suffix: &str,
+    keep: &[&'static str],
+) -> Result<(PathBuf, Vec<&'static str>), RunDirError> {
+    let io = |path: &Path| {
+        let path = path.to_path_buf();
+        move |source| RunDirError::Io { path, cause: source }
+    };
+    let lock = lock(dir)?;
+    let name =
+        dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "run".into());
+    let aside =
+        fresh_path(dir.parent().unwrap_or(Path::new(".")), &format!("{name}-{suffix}"), None);
+    std::fs::rename(dir, &aside).map_err(io(dir))?;
+    drop(lock);
+    let mut kept = Vec::new();
+    for &entry in keep {
+        let from = aside.join(entry);
+        if from.exists() {
+            std::fs::create_dir_all(dir).map_err(io(dir))?;
+            std::fs::rename(&from, dir.join(entry)).map_err(io(&from))?;
+            kept.push(entry);
+        }
+    }
+    Ok((aside, kept))
+}
+
 /// What in `dir` says a run lives there (None: missing or empty of run files).
 fn existing_run(dir: &Path) -> std::io::Result<Option<String>> {
     if !dir.exists() {
@@ -199,7 +261,7 @@ fn existing_run(dir: &Path) -> std::io::Result<Option<String>> {
 /// another process gets.
 fn lock(dir: &Path) -> Result<File, RunDirError> {
     let path = dir.join(LOCK_FILE);
-    let io = |source| RunDirError::Io { path: path.clone(), source };
+    let io = |source| RunDirError::Io { path: path.clone(), cause: source };
     let mut file = OpenOptions::new()
         .create(true)
         .truncate(false)
@@ -245,16 +307,56 @@ pub fn fresh_path(dir: &Path, stem: &str, ext: Option<&str>) -> PathBuf {
 mod tests {
     use super::*;
 
+    const NEW: Claim<'static> = Claim::New { config_toml: "seed = 0" };
+
+    #[test]
+    fn a_start_that_never_checkpointed_is_moved_aside_keeping_its_inputs_under_the_same_config() {
+        let root = tempfile::tempdir().unwrap();
+        let dir = root.path().join("run");
+        std::fs::create_dir_all(dir.join("progress")).unwrap();
+        std::fs::write(dir.join("config.toml"), "seed = 0").unwrap();
+        std::fs::write(dir.join("demos.mcap"), "demos").unwrap();
+        std::fs::write(dir.join("progress/progress_model.bpk"), "model").unwrap();
+        std::fs::write(dir.join("metrics.jsonl"), "{}\n").unwrap();
+        std::fs::write(dir.join("episodes.mcap"), "episodes").unwrap();
+        let claimed = RunDir::claim(&dir, NEW).unwrap();
+        let (aside, kept) = claimed.restarted().unwrap();
+        assert_eq!(aside, root.path().join("run-unstarted"));
+        assert_eq!(kept, ["demos.mcap", "progress"]);
+        assert_eq!(std::fs::read_to_string(dir.join("demos.mcap")).unwrap(), "demos");
+        assert!(dir.join("progress/progress_model.bpk").is_file());
+        assert!(!dir.join("metrics.jsonl").exists() && !dir.join("episodes.mcap").exists());
+        // Nothing is deleted: the failed start's own records are beside it.
+        assert!(aside.join("metrics.jsonl").is_file() && aside.join("config.toml").is_file());
+        drop(claimed);
+
+        // Another config: nothing is reused (the inputs were made for the old one).
+        std::fs::write(dir.join("config.toml"), "seed = 0").unwrap();
+        let other = RunDir::claim(&dir, Claim::New { config_toml: "seed = 1" }).unwrap();
+        let (aside, kept) = other.restarted().unwrap();
+        assert_eq!(aside, root.path().join("run-unstarted-1"));
+        assert!(kept.is_empty());
+        assert!(aside.join("demos.mcap").is_file() && !dir.join("demos.mcap").exists());
+        drop(other);
+
+        // A start that wrote only its config is taken over where it is.
+        std::fs::write(dir.join("config.toml"), "seed = 0").unwrap();
+        let again = RunDir::claim(&dir, NEW).unwrap();
+        assert!(again.restarted().is_none() && dir.join("config.toml").is_file());
+    }
+
     #[test]
     fn a_new_run_takes_a_missing_or_empty_directory_and_refuses_a_used_one() {
         let root = tempfile::tempdir().unwrap();
         let dir = root.path().join("run");
-        let claimed = RunDir::claim(&dir, Claim::New).unwrap();
+        let claimed = RunDir::claim(&dir, NEW).unwrap();
         std::fs::write(dir.join("config.toml"), "seed = 0").unwrap();
+        std::fs::create_dir_all(dir.join(CHECKPOINT_DIR)).unwrap();
+        std::fs::write(dir.join(CHECKPOINT_DIR).join("state.json"), "{}").unwrap();
         drop(claimed);
-        let err = RunDir::claim(&dir, Claim::New).unwrap_err().to_string();
+        let err = RunDir::claim(&dir, NEW).unwrap_err().to_string();
         assert!(
-            err.contains("already holds a run (config.toml)")
+            err.contains("already holds a run (checkpoint, config.toml)")
                 && err.contains("--resume")
                 && err.contains("--force"),
             "{err}"
@@ -269,7 +371,7 @@ mod tests {
     fn a_second_claim_while_the_first_lives_is_refused_with_the_holder() {
         let root = tempfile::tempdir().unwrap();
         let dir = root.path().join("run");
-        let _first = RunDir::claim(&dir, Claim::New).unwrap();
+        let _first = RunDir::claim(&dir, NEW).unwrap();
         for claim in [Claim::Resume, Claim::Replace] {
             let err = RunDir::claim(&dir, claim).unwrap_err().to_string();
             assert!(

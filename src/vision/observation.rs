@@ -45,8 +45,8 @@ pub enum PixelError {
     FrameSize { camera: &'static str, width: u32, height: u32, size_px: u32 },
     #[error("no frame of the {0} camera in this observation")]
     NoFrame(&'static str),
-    #[error("fitting the {camera} camera's channel projection: {source}")]
-    Projection { camera: &'static str, source: ProjectionError },
+    #[error("fitting the {camera} camera's channel projection: {cause}")]
+    Projection { camera: &'static str, cause: ProjectionError },
     #[error(transparent)]
     Weights(#[from] WeightsError),
     #[error("{path}: {detail}")]
@@ -263,8 +263,10 @@ impl PixelEncoder {
                         .map(|(c, p)| map[c * positions + p]),
                 );
             }
-            let projection = ChannelProjection::fit(&rows, channels, components)
-                .map_err(|source| PixelError::Projection { camera: camera.as_str(), source })?;
+            let projection =
+                ChannelProjection::fit(&rows, channels, components).map_err(|source| {
+                    PixelError::Projection { camera: camera.as_str(), cause: source }
+                })?;
             projections.push(projection);
         }
         let spec = PixelEncoderSpec {

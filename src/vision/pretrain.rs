@@ -67,8 +67,8 @@ impl Default for PretrainConfig {
 pub enum PretrainError {
     #[error("pretraining the encoder: {0}")]
     Env(String),
-    #[error("pretraining the {camera} camera's keypoints: {source}")]
-    Keypoints { camera: &'static str, source: KeypointError },
+    #[error("pretraining the {camera} camera's keypoints: {cause}")]
+    Keypoints { camera: &'static str, cause: KeypointError },
     #[error(transparent)]
     Weights(#[from] crate::vision::weights::WeightsError),
     #[error("pretrained encoder {path}: {detail}")]
@@ -200,8 +200,10 @@ pub fn pretrain(
     for (index, (&camera, data)) in vision.cameras.iter().zip(&data).enumerate() {
         let seed = derive_seed(key.pretrain.seed, 0x4B90 + index as u64);
         let training = Instant::now();
-        let (net, report) = keypoints::train(data, &vision.keypoints, seed, device, should_stop)
-            .map_err(|source| PretrainError::Keypoints { camera: camera.as_str(), source })?;
+        let (net, report) =
+            keypoints::train(data, &vision.keypoints, seed, device, should_stop).map_err(
+                |source| PretrainError::Keypoints { camera: camera.as_str(), cause: source },
+            )?;
         log(&format!(
             "{} camera: {} keypoints on {} frames, reconstruction error {:.5} -> {:.5} (the mean image's: {:.5}) in {:.1} s",
             camera.as_str(),

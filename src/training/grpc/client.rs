@@ -27,7 +27,7 @@ use tonic::metadata::{Ascii, MetadataValue};
 use tonic::service::Interceptor;
 use tonic::service::interceptor::InterceptedService;
 use tonic::transport::{Channel, Endpoint};
-use tonic::{Code, Request, Status};
+use tonic::{Request, Status};
 
 use crate::config::Config;
 use crate::env::action::AGENT_ACTION_DIM;
@@ -40,6 +40,7 @@ use crate::training::link::{ActorEnd, Upward};
 use crate::vision::ObservationMode;
 use crate::vision::observation::{PixelEncoder, PixelEncoderSpec};
 
+use super::error::{LinkError, check_learner_url, check_token, transient};
 use super::proto::learner_client::LearnerClient;
 use super::proto::{EpisodeUpload, HandshakeReply, HandshakeRequest, PolicyRequest};
 use super::spool::Spool;
@@ -98,37 +99,6 @@ pub(super) type Client = LearnerClient<InterceptedService<Channel, Token>>;
 /// How long a finished actor waits for the learner's final checkpoint (and, should the learner
 /// go meanwhile, for it to come back).
 const FINAL_CHECKPOINT_WAIT: Duration = Duration::from_secs(120);
-
-fn link_error(what: impl std::fmt::Display) -> TrainError {
-    TrainError::Link(what.to_string())
-}
-
-/// A call that may succeed if tried again: the learner is down, restarting, stalled, or the
-/// link dropped. Everything else (a wrong token, another config, a bad upload) is final.
-fn transient(status: &Status) -> bool {
-    matches!(
-        status.code(),
-        Code::Unavailable
-            | Code::DeadlineExceeded
-            | Code::Cancelled
-            | Code::Unknown
-            | Code::ResourceExhausted
-            | Code::Aborted
-    )
-}
-
-fn refused(what: &str, status: &Status) -> TrainError {
-    let advice = match status.code() {
-        Code::Unauthenticated => {
-            " (check --token, --token-file or PACT_TOKEN against the learner's)"
-        }
-        _ if status.message().contains("h2 protocol error") => {
-            " (does the learner serve TLS? then use an https:// URL and --tls-ca)"
-        }
-        _ => "",
-    };
-    link_error(format!("the learner refused {what}: {}{advice}", status.message()))
-}
 
 struct Backoff {
     next: Duration,
@@ -199,41 +169,70 @@ async fn within<T>(
     })
 }
 
-/// The `host:port` of an `http://` learner URL (a plaintext link), else None.
-fn plaintext_authority(settings: &ActorSettings) -> Option<&str> {
-    if settings.tls_ca_pem.is_some() {
-        return None;
-    }
-    let rest = settings.learner.strip_prefix("http://")?;
-    Some(rest.split('/').next().unwrap_or(rest))
-}
-
-pub(super) fn connect(settings: &ActorSettings) -> Result<Client, TrainError> {
+/// The client of `settings.learner`, its connection made lazily (inside the runtime). The URL
+/// and token are checked first: nothing about them gets better by retrying.
+pub(super) fn connect(settings: &ActorSettings) -> Result<Client, LinkError> {
+    check_learner_url(&settings.learner)?;
+    check_token(&settings.token)?;
     let token = MetadataValue::try_from(format!("Bearer {}", settings.token))
-        .map_err(|_| link_error("the token must be printable ASCII"))?;
+        .map_err(|_| LinkError::TokenNotAscii)?;
     let timing = settings.timing;
     let mut endpoint = Endpoint::from_shared(settings.learner.clone())
-        .map_err(|e| link_error(format!("--learner {}: {e}", settings.learner)))?
+        .map_err(|e| LinkError::Url { url: settings.learner.clone(), problem: e.to_string() })?
         .connect_timeout(timing.call_timeout)
         .http2_keep_alive_interval(timing.keepalive_interval)
         .keep_alive_timeout(timing.keepalive_timeout)
         .keep_alive_while_idle(true);
-    if settings.learner.starts_with("https://") || settings.tls_ca_pem.is_some() {
+    if uses_tls(settings) {
         let mut tls = tonic::transport::ClientTlsConfig::new();
         if let Some(path) = &settings.tls_ca_pem {
-            let pem =
-                std::fs::read(path).map_err(|e| link_error(format!("{}: {e}", path.display())))?;
+            let pem = crate::util::bounded::read(path, MAX_PEM_BYTES)
+                .map_err(|source| LinkError::TlsCa { path: path.clone(), cause: source })?;
+            if !pem_holds_certificate(&pem) {
+                return Err(LinkError::TlsCaContent {
+                    path: path.clone(),
+                    problem: "no PEM certificate (-----BEGIN CERTIFICATE-----) in it".into(),
+                });
+            }
             tls = tls.ca_certificate(tonic::transport::Certificate::from_pem(pem));
         }
         if let Some(domain) = &settings.tls_domain {
             tls = tls.domain_name(domain.clone());
         }
-        endpoint = endpoint.tls_config(tls).map_err(|e| link_error(format!("TLS: {e}")))?;
+        endpoint = endpoint.tls_config(tls).map_err(|e| LinkError::Tls(super::chain(&e)))?;
     }
     let client = LearnerClient::with_interceptor(endpoint.connect_lazy(), Token(token))
         .max_decoding_message_size(MAX_MESSAGE_BYTES)
         .max_encoding_message_size(MAX_MESSAGE_BYTES);
     Ok(client)
+}
+
+/// The largest PEM file either end reads (a CA bundle is a few hundred KiB).
+pub(super) const MAX_PEM_BYTES: u64 = 4 << 20;
+
+fn uses_tls(settings: &ActorSettings) -> bool {
+    settings.learner.starts_with("https://") || settings.tls_ca_pem.is_some()
+}
+
+/// Whether `pem` holds at least one well-formed certificate.
+fn pem_holds_certificate(pem: &[u8]) -> bool {
+    use rustls::pki_types::CertificateDer;
+    use rustls::pki_types::pem::PemObject;
+    let mut certificates = CertificateDer::pem_slice_iter(pem);
+    matches!(certificates.next(), Some(Ok(_))) && certificates.all(|c| c.is_ok())
+}
+
+/// After a transient failure to join: whether the learner's port speaks the other protocol
+/// (TLS to a plaintext actor, plaintext to a TLS one), which no retry mends.
+fn scheme_mismatch(settings: &ActorSettings, timeout: Duration) -> Option<LinkError> {
+    let authority = check_learner_url(&settings.learner).ok()?;
+    let url = settings.learner.clone();
+    if uses_tls(settings) {
+        super::probe::speaks_plaintext_http2(&authority, timeout)
+            .then_some(LinkError::LearnerSpeaksPlaintext { url })
+    } else {
+        super::probe::speaks_tls(&authority, timeout).then_some(LinkError::LearnerSpeaksTls { url })
+    }
 }
 
 /// Runs one actor until the run has its env steps or `should_stop`.
@@ -247,7 +246,7 @@ pub fn run(
         .thread_name("pact-grpc")
         .enable_all()
         .build()
-        .map_err(|e| link_error(format!("cannot start the gRPC runtime: {e}")))?;
+        .map_err(LinkError::Runtime)?;
     // The endpoint's connection is made (and remade) inside the runtime.
     let client = {
         let _entered = runtime.enter();
@@ -282,13 +281,8 @@ pub fn run(
         )) {
             Ok(reply) => break reply.into_inner(),
             Err(status) if transient(&status) => {
-                if let Some(authority) = plaintext_authority(settings)
-                    && super::tls_probe::speaks_tls(authority, timing.call_timeout)
-                {
-                    return Err(link_error(format!(
-                        "the learner at {} serves TLS and this actor speaks plaintext: use an https:// URL and --tls-ca (the learner's certificate)",
-                        settings.learner
-                    )));
+                if let Some(mismatch) = scheme_mismatch(settings, timing.call_timeout) {
+                    return Err(mismatch.into());
                 }
                 tracing::warn!(
                     "the learner at {} is not answering ({}); retrying",
@@ -297,12 +291,12 @@ pub fn run(
                 );
                 backoff.wait(should_stop);
             }
-            Err(status) => return Err(refused("this actor", &status)),
+            Err(status) => return Err(LinkError::refused("this actor", &status).into()),
         }
     };
     let actor = reply.actor_id;
     let mut config = Config::from_toml_str(&reply.config_toml, "the learner's config")
-        .map_err(|e| link_error(e.to_string()))?;
+        .map_err(|e| LinkError::LearnerConfig(e.to_string()))?;
     if let Some(robot) = settings.robot {
         config.robot = robot;
     }
@@ -312,8 +306,8 @@ pub fn run(
         ObservationMode::State => None,
     };
     let spool_dir = settings.spool_dir.join(format!("actor-{actor}"));
-    let mut spool = Spool::open(&spool_dir).map_err(link_error)?;
-    spool.forget_before(reply.committed).map_err(link_error)?;
+    let mut spool = Spool::open(&spool_dir).map_err(LinkError::from)?;
+    spool.forget_before(reply.committed).map_err(LinkError::from)?;
     say(&format!(
         "actor {actor}: {} {} on {}; the learner holds {} of its episodes, the run {} of {} env steps; spool {} ({} waiting)",
         config.task,
@@ -328,7 +322,7 @@ pub fn run(
 
     let template =
         Learner::new(&config, reply.state_dim as usize, AGENT_ACTION_DIM, &[], &settings.device)
-            .map_err(|e| link_error(format!("the learner's config: {e}")))?
+            .map_err(|e| LinkError::LearnerConfig(e.to_string()))?
             .snapshot();
     let (publish, policies) = watch::channel(Arc::new(template.clone()));
     let done = Arc::new(AtomicBool::new(reply.done));
@@ -409,15 +403,13 @@ pub fn run(
 }
 
 /// The pixel encoder a learner's handshake carries (its spec, as JSON), its backbone built.
-fn pixel_encoder(spec_json: &[u8]) -> Result<PixelEncoder, TrainError> {
+fn pixel_encoder(spec_json: &[u8]) -> Result<PixelEncoder, LinkError> {
     if spec_json.is_empty() {
-        return Err(link_error("the learner trains from pixels but sent no pixel encoder"));
+        return Err(LinkError::PixelEncoder("the learner trains from pixels but sent none".into()));
     }
-    let spec: PixelEncoderSpec = serde_json::from_slice(spec_json).map_err(|e| {
-        link_error(format!("the learner's pixel encoder is not an encoder spec: {e}"))
-    })?;
-    PixelEncoder::from_spec(spec)
-        .map_err(|e| link_error(format!("the learner's pixel encoder: {e}")))
+    let spec: PixelEncoderSpec = serde_json::from_slice(spec_json)
+        .map_err(|e| LinkError::PixelEncoder(format!("not an encoder spec: {e}")))?;
+    PixelEncoder::from_spec(spec).map_err(|e| LinkError::PixelEncoder(e.to_string()))
 }
 
 /// Follows the learner's policy versions into `publish`, reconnecting until `done`; the open
@@ -530,17 +522,17 @@ impl RemoteEnd<'_> {
             }
             let Some(index) = self.spool.first_from(self.next_to_send) else { return Ok(()) };
             if index != self.next_to_send {
-                return Err(link_error(format!(
-                    "the learner expects episode {} of actor {}, which the spool {} no longer holds (was the learner restored from an older checkpoint?)",
-                    self.next_to_send,
-                    self.actor,
-                    self.spool.dir().display()
-                )));
+                return Err(LinkError::SpoolGap {
+                    expected: self.next_to_send,
+                    actor: self.actor,
+                    dir: self.spool.dir().to_path_buf(),
+                }
+                .into());
             }
             let upload = EpisodeUpload {
                 actor_id: self.actor,
                 episode: index,
-                episode_json: self.spool.read(index).map_err(link_error)?,
+                episode_json: self.spool.read(index).map_err(LinkError::from)?,
             };
             match self.runtime.block_on(within_deadline(
                 self.timing,
@@ -553,7 +545,7 @@ impl RemoteEnd<'_> {
                     self.next_to_send = ack.expected_next;
                     self.env_steps = ack.env_steps;
                     self.done.fetch_or(ack.done, Ordering::SeqCst);
-                    self.spool.forget_before(ack.committed).map_err(link_error)?;
+                    self.spool.forget_before(ack.committed).map_err(LinkError::from)?;
                 }
                 Err(status) if transient(&status) => {
                     self.learner_lost = true;
@@ -561,7 +553,9 @@ impl RemoteEnd<'_> {
                         return Ok(());
                     }
                 }
-                Err(status) => return Err(refused(&format!("episode {index}"), &status)),
+                Err(status) => {
+                    return Err(LinkError::refused(format!("episode {index}"), &status).into());
+                }
             }
         }
         Ok(())
@@ -610,7 +604,7 @@ impl RemoteEnd<'_> {
         match answer {
             Ok(reply) => Ok(Ok(reply.into_inner())),
             Err(status) if transient(&status) => Ok(Err(status)),
-            Err(status) => Err(refused("this actor", &status)),
+            Err(status) => Err(LinkError::refused("this actor", &status).into()),
         }
     }
 
@@ -622,7 +616,7 @@ impl RemoteEnd<'_> {
         self.next_to_send = reply.episodes_received;
         self.env_steps = reply.env_steps;
         self.done.store(reply.done, Ordering::SeqCst);
-        self.spool.forget_before(reply.committed).map_err(link_error)
+        Ok(self.spool.forget_before(reply.committed).map_err(LinkError::from)?)
     }
 
     /// Once the run is done: asks the learner (for up to `FINAL_CHECKPOINT_WAIT`, retrying
@@ -653,7 +647,7 @@ impl RemoteEnd<'_> {
                             reply.episodes_received
                         );
                     }
-                    self.spool.forget_before(reply.committed).map_err(link_error)?;
+                    self.spool.forget_before(reply.committed).map_err(LinkError::from)?;
                     if reply.committed >= reply.episodes_received {
                         return Ok(false);
                     }
@@ -710,11 +704,11 @@ impl ActorEnd for RemoteEnd<'_> {
                         index,
                         &encode_episode(&finished.episode, finished.safety, self.jpeg_quality),
                     )
-                    .map_err(link_error)?;
+                    .map_err(LinkError::from)?;
                 self.deliver(true)
             }
-            Upward::Failed(message) => {
-                tracing::error!("actor {} stopped: {message}", self.actor);
+            Upward::Failed { actor, message } => {
+                tracing::error!("actor {actor} stopped: {message}");
                 Ok(())
             }
         }

@@ -22,6 +22,8 @@ use crate::recording::Episode;
 use crate::rl::transitions;
 use crate::rollout::actor_episode_index;
 use crate::training::TrainError;
+
+use super::error::LinkError;
 use crate::training::learner::PolicySnapshot;
 use crate::training::link::{FinishedEpisode, Pacing, Upward};
 
@@ -168,6 +170,7 @@ pub fn over_grpc(
         listen: std::net::SocketAddr::from(([127, 0, 0, 1], 0)),
         token: token.clone(),
         tls: None,
+        limits: Default::default(),
     };
     let (queue, receiver) = mpsc::channel::<Upward>(config.training.channel_capacity);
     let (publish, policies) = watch::channel(Arc::new(snapshot.clone()));
@@ -194,7 +197,7 @@ pub fn over_grpc(
         pacing,
     };
     let timing = Timing::default();
-    let running = server::start(&serve, timing, start, Arc::new(committed))?;
+    let running = server::start(server::bind(&serve)?, timing, start, Arc::new(committed))?;
     let learner = counting_learner(receiver);
 
     let runtime = tokio::runtime::Builder::new_multi_thread()
@@ -202,7 +205,7 @@ pub fn over_grpc(
         .thread_name("pact-grpc")
         .enable_all()
         .build()
-        .map_err(|e| TrainError::Link(e.to_string()))?;
+        .map_err(LinkError::Runtime)?;
     let settings = ActorSettings {
         learner: format!("http://{}", running.local_addr()),
         token,
@@ -221,8 +224,8 @@ pub fn over_grpc(
         let _entered = runtime.enter();
         client::connect(&settings)?
     };
-    fn failed(what: &'static str) -> impl Fn(tonic::Status) -> TrainError {
-        move |status| TrainError::Link(format!("{what}: {}", status.message()))
+    fn failed(what: &'static str) -> impl Fn(tonic::Status) -> LinkError {
+        move |status| LinkError::refused(what, &status)
     }
     let handshake = HandshakeRequest {
         pact_version: env!("CARGO_PKG_VERSION").into(),
@@ -237,7 +240,7 @@ pub fn over_grpc(
         .into_inner();
     let actor = reply.actor_id;
     let spool_dir = settings.spool_dir.join(format!("actor-{actor}"));
-    let mut spool = Spool::open(&spool_dir).map_err(|e| TrainError::Link(e.to_string()))?;
+    let mut spool = Spool::open(&spool_dir).map_err(LinkError::from)?;
 
     let (mut encode_s, mut spool_s, mut call_s) = (0.0, 0.0, 0.0);
     let started = Instant::now();
@@ -246,11 +249,11 @@ pub fn over_grpc(
         let bytes =
             encode_episode(&as_episode(episode, actor, n), None, config.vision.jpeg_quality);
         let encoded = Instant::now();
-        spool.put(n, &bytes).map_err(|e| TrainError::Link(e.to_string()))?;
+        spool.put(n, &bytes).map_err(LinkError::from)?;
         let upload = EpisodeUpload {
             actor_id: actor,
             episode: n,
-            episode_json: spool.read(n).map_err(|e| TrainError::Link(e.to_string()))?,
+            episode_json: spool.read(n).map_err(LinkError::from)?,
         };
         let spooled = Instant::now();
         let ack = runtime
@@ -258,13 +261,10 @@ pub fn over_grpc(
             .map_err(failed("an upload"))?
             .into_inner();
         if !ack.stored {
-            return Err(TrainError::Link(format!(
-                "episode {n} was not stored (the learner expects {})",
-                ack.expected_next
-            )));
+            return Err(LinkError::NotStored { episode: n, expected: ack.expected_next }.into());
         }
         let called = Instant::now();
-        spool.forget_before(n + 1).map_err(|e| TrainError::Link(e.to_string()))?;
+        spool.forget_before(n + 1).map_err(LinkError::from)?;
         encode_s += encoded.duration_since(at).as_secs_f64();
         spool_s += spooled.duration_since(encoded).as_secs_f64() + called.elapsed().as_secs_f64();
         call_s += called.duration_since(spooled).as_secs_f64();

@@ -12,13 +12,17 @@
 //! [`Upward`](super::link::Upward) messages an in-process actor sends, on the same bounded
 //! channel, so its learner loop does not know where episodes come from.
 
+mod admission;
 pub mod client;
+pub mod error;
 pub mod loopback;
+mod probe;
 pub(super) mod server;
 mod spool;
-mod tls_probe;
 
 use std::net::SocketAddr;
+
+pub use admission::Limits;
 use std::path::PathBuf;
 use std::time::Duration;
 
@@ -46,6 +50,21 @@ const AUTHORIZATION: &str = "authorization";
 /// Largest message either end takes: an episode as JSON, a policy's records.
 const MAX_MESSAGE_BYTES: usize = 256 << 20;
 
+/// An error and its chain of sources in one line, each cause once (tonic's transport error
+/// says only "transport error"; what went wrong is in its sources).
+fn chain(error: &dyn std::error::Error) -> String {
+    let mut said: Vec<String> = vec![error.to_string()];
+    let mut source = error.source();
+    while let Some(cause) = source {
+        let text = cause.to_string();
+        if !said.iter().any(|s| s.contains(&text)) {
+            said.push(text);
+        }
+        source = cause.source();
+    }
+    said.join(": ")
+}
+
 /// How the learner serves actors.
 #[derive(Debug, Clone)]
 pub struct ServeSettings {
@@ -54,6 +73,8 @@ pub struct ServeSettings {
     pub token: String,
     /// TLS (rustls): the server's certificate chain and private key, PEM; plaintext without.
     pub tls: Option<TlsIdentity>,
+    /// How many connections it holds at once, and how long each may take to handshake.
+    pub limits: Limits,
 }
 
 #[derive(Debug, Clone)]

@@ -15,6 +15,7 @@
 //!   episode; a waiting retry holds nothing the client's deadline does not free.
 
 use std::collections::{BTreeMap, BTreeSet};
+use std::net::SocketAddr;
 use std::pin::Pin;
 use std::sync::{Arc, Mutex as StdMutex};
 
@@ -30,13 +31,15 @@ use crate::rollout::{actor_episode_index, split_episode_index};
 use crate::training::learner::PolicySnapshot;
 use crate::vision::observation::PixelEncoder;
 
+use super::admission::{Admission, Limits};
+use super::error::ServeError;
 use super::proto::learner_server::{Learner as LearnerService, LearnerServer};
 use super::proto::{
     EpisodeAck, EpisodeUpload, HandshakeReply, HandshakeRequest, PolicyRequest, PolicyUpdate,
 };
 use super::{
-    AUTHORIZATION, MAX_MESSAGE_BYTES, ServeSettings, Timing, decode_episode, encode_policy,
-    token_matches,
+    AUTHORIZATION, MAX_MESSAGE_BYTES, ServeSettings, Timing, TlsIdentity, decode_episode,
+    encode_policy, token_matches,
 };
 use crate::training::TrainError;
 use crate::training::link::{FinishedEpisode, Pacing, Upward};
@@ -192,9 +195,83 @@ impl Drop for Running {
     }
 }
 
-/// Binds `settings.listen` and serves until the returned handle is dropped.
+/// The learner's port, bound, and its TLS identity read and checked: made before any of the
+/// run's work, so that a port in use or a bad certificate is said at once.
+pub(in crate::training) struct Bound {
+    listener: std::net::TcpListener,
+    local_addr: SocketAddr,
+    tls: Option<(tonic::transport::ServerTlsConfig, TlsIdentity)>,
+    token: String,
+    limits: Limits,
+}
+
+impl Bound {
+    /// The address it listens on (the port the system chose when asked for port 0).
+    pub(in crate::training) fn local_addr(&self) -> SocketAddr {
+        self.local_addr
+    }
+}
+
+/// Binds `settings.listen` and reads its TLS identity.
+pub(in crate::training) fn bind(settings: &ServeSettings) -> Result<Bound, ServeError> {
+    let tls = match &settings.tls {
+        Some(identity) => Some((tls_config(identity)?, identity.clone())),
+        None => None,
+    };
+    let bind_error = |source| ServeError::Bind { addr: settings.listen, cause: source };
+    let listener = std::net::TcpListener::bind(settings.listen).map_err(bind_error)?;
+    listener.set_nonblocking(true).map_err(bind_error)?;
+    let local_addr = listener.local_addr().map_err(bind_error)?;
+    Ok(Bound { listener, local_addr, tls, token: settings.token.clone(), limits: settings.limits })
+}
+
+/// The server's TLS settings from its PEM files, each checked on its own so that an error
+/// names the file (rustls's would not).
+fn tls_config(tls: &TlsIdentity) -> Result<tonic::transport::ServerTlsConfig, ServeError> {
+    use rustls::pki_types::pem::PemObject;
+    use rustls::pki_types::{CertificateDer, PrivateKeyDer};
+    let read = |flag: &'static str, path: &std::path::Path| {
+        crate::util::bounded::read(path, super::client::MAX_PEM_BYTES)
+            .map_err(|source| ServeError::TlsFile { flag, path: path.to_path_buf(), cause: source })
+    };
+    let content = |flag: &'static str, path: &std::path::Path, problem: String| {
+        ServeError::TlsContent { flag, path: path.to_path_buf(), problem }
+    };
+    let cert = read("cert", &tls.cert_pem)?;
+    let mut chain = CertificateDer::pem_slice_iter(&cert);
+    match chain.next() {
+        None => {
+            return Err(content(
+                "cert",
+                &tls.cert_pem,
+                "no PEM certificate (-----BEGIN CERTIFICATE-----) in it".into(),
+            ));
+        }
+        Some(Err(e)) => return Err(content("cert", &tls.cert_pem, format!("not PEM: {e}"))),
+        Some(Ok(_)) => {}
+    }
+    if let Some(Err(e)) = chain.find(Result::is_err) {
+        return Err(content("cert", &tls.cert_pem, format!("not PEM: {e}")));
+    }
+    let key = read("key", &tls.key_pem)?;
+    PrivateKeyDer::from_pem_slice(&key)
+        .map_err(|e| content("key", &tls.key_pem, format!("no PEM private key in it ({e})")))?;
+    let config = tonic::transport::ServerTlsConfig::new()
+        .identity(tonic::transport::Identity::from_pem(cert, key));
+    // The acceptor is built here too, to learn now whether the key fits the certificate.
+    tonic::transport::Server::builder().tls_config(config.clone()).map_err(|e| {
+        ServeError::Tls {
+            cert: tls.cert_pem.clone(),
+            key: tls.key_pem.clone(),
+            detail: super::chain(&e),
+        }
+    })?;
+    Ok(config)
+}
+
+/// Serves on `bound` until the returned handle is dropped.
 pub(in crate::training) fn start(
-    settings: &ServeSettings,
+    bound: Bound,
     timing: Timing,
     start: Start,
     committed: Arc<watch::Sender<BTreeMap<u32, u64>>>,
@@ -204,7 +281,7 @@ pub(in crate::training) fn start(
         .thread_name("pact-grpc")
         .enable_all()
         .build()
-        .map_err(|e| TrainError::Serve(format!("cannot start the gRPC runtime: {e}")))?;
+        .map_err(ServeError::Runtime)?;
     let max_env_steps = start.config.training.max_env_steps;
     let done = start.env_steps >= max_env_steps;
     let joined = start.receipts.keys().map(|&actor| (actor, false)).collect();
@@ -217,7 +294,7 @@ pub(in crate::training) fn start(
             .pixel_encoder
             .map(|e| serde_json::to_vec(&e.spec).expect("an encoder spec serialises"))
             .unwrap_or_default(),
-        token: settings.token.clone(),
+        token: bound.token,
         registry: StdMutex::new(Registry {
             stored: start.receipts,
             env_steps: start.env_steps,
@@ -238,40 +315,24 @@ pub(in crate::training) fn start(
         .timeout(timing.call_timeout)
         .http2_keepalive_interval(Some(timing.keepalive_interval))
         .http2_keepalive_timeout(Some(timing.keepalive_timeout));
-    if let Some(tls) = &settings.tls {
-        let read = |path: &std::path::Path| {
-            std::fs::read(path).map_err(|e| TrainError::Serve(format!("{}: {e}", path.display())))
-        };
-        let identity =
-            tonic::transport::Identity::from_pem(read(&tls.cert_pem)?, read(&tls.key_pem)?);
-        builder = builder
-            .tls_config(tonic::transport::ServerTlsConfig::new().identity(identity))
-            .map_err(|e| {
-            TrainError::Serve(format!(
-                "TLS with {} and {}: {e}",
-                tls.cert_pem.display(),
-                tls.key_pem.display()
-            ))
+    if let Some((tls, identity)) = bound.tls {
+        builder = builder.tls_config(tls).map_err(|e| ServeError::Tls {
+            cert: identity.cert_pem,
+            key: identity.key_pem,
+            detail: super::chain(&e),
         })?;
     }
-    let listener = runtime
-        .block_on(tokio::net::TcpListener::bind(settings.listen))
-        .map_err(|e| TrainError::Serve(format!("cannot listen on {}: {e}", settings.listen)))?;
-    let local_addr = listener
-        .local_addr()
-        .map_err(|e| TrainError::Serve(format!("listening on {}: {e}", settings.listen)))?;
+    let local_addr = bound.local_addr;
+    let listener = {
+        let _entered = runtime.enter();
+        tokio::net::TcpListener::from_std(bound.listener)
+            .map_err(|source| ServeError::Bind { addr: local_addr, cause: source })?
+    };
     let service = LearnerServer::new(Service { shared: shared.clone() })
         .max_decoding_message_size(MAX_MESSAGE_BYTES)
         .max_encoding_message_size(MAX_MESSAGE_BYTES);
     let (shutdown, stop) = oneshot::channel::<()>();
-    // Every connection without Nagle's algorithm: an acknowledgement or a policy update is a
-    // small write after a read, which Nagle holds back for the peer's delayed ACK (measured by
-    // `cargo bench --bench link`: about 20 ms a call on loopback with it, under 2 without).
-    let incoming = tokio_stream::wrappers::TcpListenerStream::new(listener).map(|stream| {
-        let stream = stream?;
-        stream.set_nodelay(true)?;
-        Ok::<_, std::io::Error>(stream)
-    });
+    let incoming = Admission::new(listener, bound.limits);
     let router = builder.add_service(service);
     runtime.spawn(async move {
         if let Err(e) = router

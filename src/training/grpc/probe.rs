@@ -1,8 +1,8 @@
-//! Whether a learner serves TLS, asked with a TLS ClientHello of our own. A plaintext
-//! (`http://`) actor that reaches a TLS learner sees only connection errors, which it would
-//! otherwise retry for ever; whether its h2 client happens to read the server's alert before the
-//! connection drops is a race. The probe answers the question directly, so the actor can stop
-//! with the fix.
+//! What a learner's port speaks, asked directly. An actor whose scheme does not match its
+//! learner's (plaintext against TLS, or TLS against plaintext) sees only connection errors,
+//! which it would otherwise retry for ever; whether its h2 client happens to read the server's
+//! answer before the connection drops is a race. A probe answers the question, so the actor can
+//! stop with the fix: a TLS ClientHello of our own, or the HTTP/2 client preface.
 
 use std::io::{Read, Write};
 use std::net::{TcpStream, ToSocketAddrs};
@@ -43,6 +43,28 @@ pub(super) fn speaks_tls(authority: &str, timeout: Duration) -> bool {
         return false;
     };
     handshake_says_tls(&mut connection, &mut tcp)
+}
+
+/// Whether the peer at `authority` answers the HTTP/2 client preface as a plaintext HTTP/2
+/// server does: with a SETTINGS frame (RFC 9113, 3.4). A TLS server answers it with an alert
+/// or closes; a closed port or silence within `timeout` is not one either.
+pub(super) fn speaks_plaintext_http2(authority: &str, timeout: Duration) -> bool {
+    const PREFACE: &[u8] = b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n";
+    const EMPTY_SETTINGS: [u8; 9] = [0, 0, 0, 4, 0, 0, 0, 0, 0];
+    let Some(address) = authority.to_socket_addrs().ok().and_then(|mut a| a.next()) else {
+        return false;
+    };
+    let Ok(mut tcp) = TcpStream::connect_timeout(&address, timeout) else { return false };
+    if tcp.set_read_timeout(Some(timeout)).is_err() || tcp.set_write_timeout(Some(timeout)).is_err()
+    {
+        return false;
+    }
+    if tcp.write_all(PREFACE).and_then(|()| tcp.write_all(&EMPTY_SETTINGS)).is_err() {
+        return false;
+    }
+    let mut header = [0u8; 9];
+    // A frame header: 24-bit length, type (4: SETTINGS), flags (1: ACK), stream id 0.
+    tcp.read_exact(&mut header).is_ok() && header[3] == 4 && header[4] & 1 == 0
 }
 
 /// Drives the handshake over `io` until the peer has shown what it speaks.
@@ -101,6 +123,16 @@ mod tests {
         let closed = TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().to_string();
         assert!(!speaks_tls(&closed, Duration::from_secs(2)));
         assert!(!speaks_tls("not an address", Duration::from_secs(2)));
+    }
+
+    #[test]
+    fn a_plaintext_http2_server_answers_the_preface_and_a_tls_one_does_not() {
+        let h2 = answering(&[0, 0, 6, 4, 0, 0, 0, 0, 0, 0, 3, 0, 0, 0, 100]);
+        assert!(speaks_plaintext_http2(&h2, Duration::from_secs(2)));
+        let alert = answering(&[0x15, 0x03, 0x03, 0x00, 0x02, 0x02, 0x28]);
+        assert!(!speaks_plaintext_http2(&alert, Duration::from_secs(2)));
+        let closed = TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().to_string();
+        assert!(!speaks_plaintext_http2(&closed, Duration::from_secs(2)));
     }
 
     #[test]
