@@ -218,3 +218,38 @@ fn a_missing_encoder_is_named_and_leaves_no_partial_dataset() {
     );
     assert!(!out.exists() && !dir.path().join(".dataset.partial").exists());
 }
+
+/// An export never deletes or overwrites what it did not write: an `--out` that holds the
+/// recording (`.` beside it, its own folder) is refused even with `--force`, and `--force`
+/// moves an earlier export aside whole instead of removing it.
+#[test]
+fn an_export_never_destroys_its_input_or_an_earlier_dataset() {
+    let dir = tempfile::tempdir().unwrap();
+    let mcap = dir.path().join("rec.mcap");
+    record(&mcap);
+    let options = |out: &Path| LeRobotOptions {
+        out: out.to_path_buf(),
+        overwrite: true,
+        recover: false,
+        cameras: CameraExport::Skip,
+    };
+    // A previous export into the recording's own folder makes it look replaceable.
+    std::fs::create_dir_all(dir.path().join("meta")).unwrap();
+    std::fs::write(dir.path().join("meta/info.json"), "{}").unwrap();
+    for out in [dir.path().to_path_buf(), dir.path().join("."), dir.path().join("meta/..")] {
+        let error = lerobot::export(&mcap, &options(&out)).unwrap_err().to_string();
+        assert!(error.contains("would hold the recording being exported"), "{error}");
+        assert!(mcap.is_file(), "the recording survives an export into {}", out.display());
+    }
+
+    let out = dir.path().join("dataset");
+    let first = lerobot::export(&mcap, &options(&out)).unwrap();
+    assert!(first.replaced.is_none());
+    std::fs::write(out.join("notes.txt"), "mine").unwrap();
+    let second = lerobot::export(&mcap, &options(&out)).unwrap();
+    let aside = second.replaced.unwrap();
+    assert_eq!(aside, std::fs::canonicalize(dir.path()).unwrap().join("dataset-replaced"));
+    assert_eq!(std::fs::read_to_string(aside.join("notes.txt")).unwrap(), "mine");
+    assert!(out.join("meta/info.json").is_file() && !out.join("notes.txt").exists());
+    assert!(mcap.is_file());
+}

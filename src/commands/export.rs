@@ -36,6 +36,9 @@ pub fn run(settings: &ExportSettings) -> anyhow::Result<()> {
         count(summary.data_files as u64, "data file"),
         &lerobot::CODEBASE_VERSION[1..],
     );
+    if let Some(aside) = &summary.replaced {
+        println!("--force: the earlier export that was there is now in {}", aside.display());
+    }
     println!("-> {}", summary.out.display());
     Ok(())
 }

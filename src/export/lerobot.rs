@@ -90,6 +90,8 @@ pub struct ExportSummary {
     pub data_files: usize,
     /// Set when a truncated recording's complete episodes were exported.
     pub truncation: Option<Truncation>,
+    /// Where `--force` moved the earlier export that was at `out`.
+    pub replaced: Option<PathBuf>,
 }
 
 /// Writes the recording at `recording_path` as a LeRobot dataset at `options.out`.
@@ -108,19 +110,29 @@ pub fn export(
             recording.header.control_hz
         ),
     })?;
-    check_replaceable(&options.out, options.overwrite)?;
-    let staging = staging_path(&options.out);
+    let out = absolute(&options.out)?;
+    refuse_input_inside(recording_path, &out)?;
+    check_replaceable(&out, options.overwrite)?;
+    let staging = staging_path(&out);
     if staging.exists() {
         std::fs::remove_dir_all(&staging)
-            .map_err(|source| ExportError::Io { path: staging.clone(), source })?;
+            .map_err(|source| ExportError::Io { path: staging.clone(), cause: source })?;
     }
     match write_dataset(&recording, fps, &staging, options) {
         Ok(mut summary) => {
-            let io_error = |source| ExportError::Io { path: options.out.clone(), source };
-            if options.out.exists() {
-                std::fs::remove_dir_all(&options.out).map_err(io_error)?;
+            let io_error = |source| ExportError::Io { path: out.clone(), cause: source };
+            // An earlier export is moved aside whole, never deleted.
+            if out.exists() {
+                let name = out.file_name().map(|n| n.to_string_lossy().into_owned());
+                let aside = crate::training::run_dir::fresh_path(
+                    out.parent().unwrap_or(Path::new("/")),
+                    &format!("{}-replaced", name.as_deref().unwrap_or("dataset")),
+                    None,
+                );
+                std::fs::rename(&out, &aside).map_err(io_error)?;
+                summary.replaced = Some(aside);
             }
-            std::fs::rename(&staging, &options.out).map_err(io_error)?;
+            std::fs::rename(&staging, &out).map_err(io_error)?;
             summary.out = options.out.clone();
             Ok(summary)
         }
@@ -129,6 +141,39 @@ pub fn export(
             Err(e)
         }
     }
+}
+
+/// `path` made absolute (without resolving links below what exists), so that `.` or `..` name
+/// a folder that has a parent and a name.
+fn absolute(path: &Path) -> Result<PathBuf, ExportError> {
+    let io_error = |source| ExportError::Io { path: path.to_path_buf(), cause: source };
+    if path.exists() {
+        return std::fs::canonicalize(path).map_err(io_error);
+    }
+    let absolute = std::path::absolute(path).map_err(io_error)?;
+    match (absolute.parent(), absolute.file_name()) {
+        (Some(parent), Some(name)) if parent.exists() => {
+            Ok(std::fs::canonicalize(parent).map_err(io_error)?.join(name))
+        }
+        _ => Ok(absolute),
+    }
+}
+
+/// An export writes a new folder and may move an old one aside: neither may hold the recording
+/// it reads.
+fn refuse_input_inside(recording: &Path, out: &Path) -> Result<(), ExportError> {
+    let input = std::fs::canonicalize(recording)
+        .map_err(|source| ExportError::Io { path: recording.to_path_buf(), cause: source })?;
+    if input.starts_with(out) {
+        return Err(ExportError::Unsupported {
+            path: out.to_path_buf(),
+            detail: format!(
+                "--out would hold the recording being exported ({}): choose a new folder for the dataset",
+                recording.display()
+            ),
+        });
+    }
+    Ok(())
 }
 
 /// The control rate as LeRobot's integer fps, if it is one.
@@ -420,6 +465,7 @@ fn write_dataset(
         cameras: cameras.iter().map(|c| c.0).collect(),
         data_files,
         truncation: recording.truncation,
+        replaced: None,
     })
 }
 
@@ -662,7 +708,7 @@ fn info_json(
 }
 
 fn write_json(path: &Path, value: &Value) -> Result<(), ExportError> {
-    let io_error = |source| ExportError::Io { path: path.to_path_buf(), source };
+    let io_error = |source| ExportError::Io { path: path.to_path_buf(), cause: source };
     if let Some(parent) = path.parent() {
         std::fs::create_dir_all(parent).map_err(io_error)?;
     }

@@ -22,8 +22,8 @@ use crate::recording::RecordingError;
 pub enum ExportError {
     #[error(transparent)]
     Recording(#[from] RecordingError),
-    #[error("cannot write {path}")]
-    Io { path: PathBuf, source: std::io::Error },
+    #[error("cannot write {path}: {cause}")]
+    Io { path: PathBuf, cause: std::io::Error },
     #[error("{path} already exists; pass --force to replace it or choose another --out")]
     Exists { path: PathBuf },
     #[error("cannot write Parquet file {path}: {detail}")]

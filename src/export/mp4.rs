@@ -70,7 +70,7 @@ impl Mp4Writer {
         }
         if let Some(parent) = path.parent() {
             std::fs::create_dir_all(parent)
-                .map_err(|source| ExportError::Io { path: parent.to_path_buf(), source })?;
+                .map_err(|source| ExportError::Io { path: parent.to_path_buf(), cause: source })?;
         }
         let mut child = Command::new(&program)
             .args(["-hide_banner", "-loglevel", "error", "-nostdin", "-y", "-f", "rawvideo", "-pix_fmt", "rgb24"])

@@ -146,7 +146,7 @@ impl Table {
 
     /// Writes the table to `path` as one row group, zstd-compressed.
     pub fn write(&self, path: &Path) -> Result<(), ExportError> {
-        let io_error = |source| ExportError::Io { path: path.to_path_buf(), source };
+        let io_error = |source| ExportError::Io { path: path.to_path_buf(), cause: source };
         let parquet_error = |e: parquet::errors::ParquetError| ExportError::Parquet {
             path: path.to_path_buf(),
             detail: e.to_string(),
