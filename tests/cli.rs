@@ -469,3 +469,12 @@ fn a_start_that_failed_before_its_first_checkpoint_can_be_run_again() {
     // The record was moved aside once, never deleted.
     assert!(dir.path().join("run-unstarted/metrics.jsonl").is_file());
 }
+
+#[test]
+fn plot_refuses_one_run_named_twice() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::create_dir(dir.path().join("run")).unwrap();
+    let out = pact(&["plot", "run", "./run"], dir.path());
+    assert!(!out.status.success());
+    assert!(text(&out).contains("is named twice"), "{}", text(&out));
+}

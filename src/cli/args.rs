@@ -94,7 +94,7 @@ pub struct ViewArgs {
     #[arg(long)]
     pub no_operator: bool,
     /// Episodes to show (default: every episode of a replay, else 3).
-    #[arg(long)]
+    #[arg(long, value_parser = at_least_one())]
     pub episodes: Option<usize>,
     /// Playback speed relative to the control rate (2 = twice as fast as the arm would move).
     #[arg(long, default_value_t = 1.0)]
@@ -391,7 +391,7 @@ pub struct EvalArgs {
     #[arg(long, value_name = "DIR")]
     pub checkpoint: PathBuf,
     /// Evaluation episodes, each on its own held-out seed.
-    #[arg(long, default_value_t = 50)]
+    #[arg(long, default_value_t = 50, value_parser = at_least_one())]
     pub episodes: usize,
     /// Master seed of the evaluation seeds (default: the run's; never a training seed).
     #[arg(long)]
@@ -478,7 +478,7 @@ pub struct DemoArgs {
     #[command(flatten)]
     pub run: RunArgs,
     /// Successful demonstrations to record (default: the config's demo.episodes).
-    #[arg(long)]
+    #[arg(long, value_parser = at_least_one())]
     pub episodes: Option<usize>,
 }
 
@@ -498,7 +498,7 @@ pub struct RolloutArgs {
     #[arg(long, value_enum, default_value = "random")]
     pub policy: PolicyArg,
     /// Episodes to run.
-    #[arg(long, default_value_t = 5)]
+    #[arg(long, default_value_t = 5, value_parser = at_least_one())]
     pub episodes: usize,
     /// Let the policy run alone (no operator).
     #[arg(long)]
@@ -629,6 +629,11 @@ pub struct ReportArgs {
     pub out: PathBuf,
 }
 
+/// A count that must be at least 1 (`--episodes 0` would measure nothing and say it did).
+fn at_least_one() -> clap::builder::RangedU64ValueParser<usize> {
+    clap::builder::RangedU64ValueParser::<usize>::new().range(1..)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -638,6 +643,17 @@ mod tests {
         match args.command {
             CommandArgs::Train(train) => Ok(train),
             other => panic!("parsed as {other:?}"),
+        }
+    }
+
+    #[test]
+    fn zero_episodes_are_refused_where_they_would_measure_nothing() {
+        for command in [&["eval", "--checkpoint", "run"][..], &["demo"], &["rollout"]] {
+            let argv = ["pact"].iter().chain(command).chain(&["--episodes", "0"]);
+            let error = Args::try_parse_from(argv).unwrap_err().to_string();
+            assert!(error.contains("0 is not in 1.."), "{command:?}: {error}");
+            let argv = ["pact"].iter().chain(command).chain(&["--episodes", "1"]);
+            assert!(Args::try_parse_from(argv).is_ok(), "{command:?}");
         }
     }
 

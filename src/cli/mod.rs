@@ -315,6 +315,12 @@ fn teleop(teleop: args::TeleopArgs) -> anyhow::Result<()> {
 
 /// `pact plot`: its arguments resolved into settings, then run.
 fn plot(plot: args::PlotArgs) -> anyhow::Result<()> {
+    // One run named twice would be drawn as two seeds with a band between them.
+    let same: Vec<PathBuf> =
+        plot.runs.iter().map(|run| std::fs::canonicalize(run).unwrap_or(run.clone())).collect();
+    if let Some(twice) = repeated(&same) {
+        anyhow::bail!("{} is named twice: name each run once", twice.display());
+    }
     let path = plot.out.unwrap_or_else(|| match plot.runs.as_slice() {
         [one] => one.join("curves.png"),
         _ => PathBuf::from("curves.png"),
