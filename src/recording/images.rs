@@ -70,6 +70,28 @@ pub fn decode_jpeg_base64(data: &str) -> Result<Frame, String> {
     Frame::new(width, height, image.into_raw()).map_err(|e| e.to_string())
 }
 
+/// [`decode_jpeg_base64`] of a frame whose size, read from its header before anything is
+/// decoded, `accept` takes: a frame of the wrong size costs nothing to refuse, and no upload
+/// decodes more pixels than its checks allow.
+pub fn decode_jpeg_base64_if(
+    data: &str,
+    accept: impl FnOnce(u32, u32) -> Result<(), String>,
+) -> Result<Frame, String> {
+    let bytes = base64::engine::general_purpose::STANDARD
+        .decode(data)
+        .map_err(|e| format!("image data is not base64: {e}"))?;
+    let (width, height) =
+        image::ImageReader::with_format(std::io::Cursor::new(&bytes), image::ImageFormat::Jpeg)
+            .into_dimensions()
+            .map_err(|e| format!("not a JPEG image: {e}"))?;
+    accept(width, height)?;
+    let image = image::load_from_memory_with_format(&bytes, image::ImageFormat::Jpeg)
+        .map_err(|e| format!("not a JPEG image: {e}"))?
+        .into_rgb8();
+    let (width, height) = image.dimensions();
+    Frame::new(width, height, image.into_raw()).map_err(|e| e.to_string())
+}
+
 /// The frame as JPEG of `quality`, base64 (standard alphabet, padded).
 pub fn jpeg_base64(frame: &Frame, quality: u8) -> String {
     base64::engine::general_purpose::STANDARD.encode(jpeg(frame, quality))

@@ -24,6 +24,13 @@ pub enum Robot {
 }
 
 impl Robot {
+    pub const ALL: [Robot; 3] = [Robot::Sim, Robot::A1xEmulated, Robot::A1x];
+
+    /// The robot a name (as [`Robot::name`] writes it) stands for.
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|robot| robot.name() == name)
+    }
+
     pub fn name(self) -> &'static str {
         match self {
             Robot::Sim => "sim",

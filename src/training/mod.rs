@@ -232,6 +232,8 @@ struct Prepared {
     run: Run,
     /// A remote run's port, bound before anything else was done.
     bound: Option<grpc::server::Bound>,
+    /// What a remote run's uploaded episodes must be.
+    upload: grpc::upload::UploadSpec,
 }
 
 /// Claims the run directory, checks the memory, finds or makes the demonstrations, the pixel
@@ -387,7 +389,13 @@ fn prepare(
     let run = Run::open(&config, &settings.run_dir, metrics, episodes_log, progress, receipts)?;
     observer.on_message(&format!("algorithm: {}", config.pact.algo));
     observer.on_start(config.training.max_env_steps, &run.progress);
-    Ok((run_dir, Prepared { config, state_dim, learner, progress_model, run, bound }))
+    let frames = pixels.then(|| grpc::upload::FrameSpec {
+        cameras: config.vision.cameras.to_vec(),
+        size_px: config.vision.image_size_px,
+    });
+    let upload = grpc::upload::UploadSpec::new(env.spec(), state_dim, frames);
+    let prepared = Prepared { config, state_dim, learner, progress_model, run, bound, upload };
+    Ok((run_dir, prepared))
 }
 
 /// Runs the chosen runtime to the budget or a stop, then takes the final checkpoint. Returns
@@ -399,14 +407,15 @@ fn run_training(
     observer: &mut dyn TrainObserver,
     should_stop: &(dyn Fn() -> bool + Sync),
 ) -> Result<(bool, Option<grpc::server::Running>), TrainError> {
-    let Prepared { learner, progress_model, run, bound, .. } = prepared;
+    let Prepared { learner, progress_model, run, bound, upload, .. } = prepared;
     // A remote run's server answers actors (the run is done) until the report is written.
     let mut server = None;
     let trained = match (&settings.mode, bound.take()) {
         (RuntimeMode::Sync, _) => train_sync(run, learner, progress_model, observer, should_stop),
         (RuntimeMode::Async, _) => train_async(run, learner, progress_model, observer, should_stop),
         (RuntimeMode::Remote(serve), Some(bound)) => {
-            train_remote(run, learner, progress_model, observer, should_stop, serve, bound).map(
+            let remote = Remote { serve, bound, upload: upload.clone() };
+            train_remote(run, learner, progress_model, observer, should_stop, remote).map(
                 |(stopped, running)| {
                     server = Some(running);
                     stopped
@@ -624,6 +633,13 @@ fn train_async(
     })
 }
 
+/// What a remote run serves with.
+struct Remote<'s> {
+    serve: &'s grpc::ServeSettings,
+    bound: grpc::server::Bound,
+    upload: grpc::upload::UploadSpec,
+}
+
 /// The learner here, its actors elsewhere: a gRPC server (`grpc::server`) stores their
 /// episodes onto the learner loop's bounded channel. Returns whether it was stopped early, and
 /// the server, which goes on answering actors until dropped.
@@ -633,9 +649,9 @@ fn train_remote(
     progress: &ProgressModel,
     observer: &mut dyn TrainObserver,
     should_stop: &(dyn Fn() -> bool + Sync),
-    serve: &grpc::ServeSettings,
-    bound: grpc::server::Bound,
+    remote: Remote,
 ) -> Result<(bool, grpc::server::Running), TrainError> {
+    let Remote { serve, bound, upload } = remote;
     let config = run.config.clone();
     let (sender, receiver) = mpsc::channel::<Upward>(config.training.channel_capacity);
     let (publish, policies) = watch::channel(Arc::new(learner.snapshot()));
@@ -654,6 +670,7 @@ fn train_remote(
         committed: commits,
         policies,
         pacing: Pacing::of(&config, learner, learner_steps.clone()),
+        upload,
     };
     let local_addr = bound.local_addr();
     let server = grpc::server::start(bound, grpc::Timing::default(), start, committed.clone())?;

@@ -30,6 +30,7 @@ use crate::training::link::{FinishedEpisode, Pacing, Upward};
 use super::client::{self, ActorSettings};
 use super::proto::{EpisodeUpload, HandshakeRequest, PolicyRequest};
 use super::spool::Spool;
+use super::upload::{FrameSpec, UploadSpec};
 use super::{ServeSettings, Timing, decode_policy, encode_episode, server};
 
 /// What a link carried.
@@ -151,6 +152,20 @@ fn publish_versions(
     latency
 }
 
+/// What the measurement's server takes: episodes shaped as `episode`, frames and all.
+fn upload_spec(episode: &Episode) -> UploadSpec {
+    let first = episode.steps.first();
+    let frames = first.filter(|s| !s.frames.is_empty()).map(|s| FrameSpec {
+        cameras: s.frames.iter().map(|(camera, _)| *camera).collect(),
+        size_px: s.frames.iter().next().map_or(0, |(_, frame)| frame.width),
+    });
+    UploadSpec {
+        state_dim: first.map_or(0, |s| s.state.len()),
+        horizon_steps: episode.steps.len(),
+        frames,
+    }
+}
+
 /// `episode` uploaded `episodes` times by one actor to a learner server on a free loopback
 /// port whose queue a thread drains, then `versions` policy versions streamed to it.
 /// `progress` annotates the uploads as a remote learner's does; `snapshot` is the policy (its
@@ -195,6 +210,7 @@ pub fn over_grpc(
         committed: commits,
         policies,
         pacing,
+        upload: upload_spec(episode),
     };
     let timing = Timing::default();
     let running = server::start(server::bind(&serve)?, timing, start, Arc::new(committed))?;

@@ -19,6 +19,9 @@ pub mod loopback;
 mod probe;
 pub(super) mod server;
 mod spool;
+pub mod upload;
+#[cfg(test)]
+mod upload_property;
 
 use std::net::SocketAddr;
 
@@ -38,6 +41,7 @@ use crate::nn::Normalizer;
 use crate::recording::{Episode, EpisodeSummary, PoseRecord, StepRecord, images};
 use crate::robot::safety::SafetyCounts;
 use crate::training::learner::PolicySnapshot;
+use upload::UploadSpec;
 
 /// The generated messages, client and server of `link.proto`.
 pub mod proto {
@@ -223,9 +227,14 @@ fn decode_poses(text: &str) -> Result<BodyPoses, String> {
 /// are as many as its summary says, and its frames and body poses, if any, are one entry per
 /// step. Its `next_frames` are linked as a recording's are read back (the frame after the end
 /// does not cross).
-fn decode_episode(bytes: &[u8]) -> Result<(Episode, Option<SafetyCounts>), String> {
+fn decode_episode(
+    bytes: &[u8],
+    spec: &UploadSpec,
+) -> Result<(Episode, Option<SafetyCounts>), String> {
     let wire: WireEpisode =
         serde_json::from_slice(bytes).map_err(|e| format!("not an episode: {e}"))?;
+    // The length first: it bounds every later check, and the frames' decoding.
+    upload::check_length(&wire.summary, spec).map_err(|e| e.to_string())?;
     if wire.steps.len() != wire.summary.steps as usize {
         return Err(format!(
             "the summary says {} steps, the upload holds {}",
@@ -244,18 +253,39 @@ fn decode_episode(bytes: &[u8]) -> Result<(Episode, Option<SafetyCounts>), Strin
             step.step, step.episode, wire.summary.episode
         ));
     }
+    match (&spec.frames, wire.frames.is_empty()) {
+        (Some(frames), true) => {
+            return Err(format!(
+                "`frames` are missing: this run learns from the {} camera(s)",
+                frames.cameras.iter().map(|c| c.as_str()).collect::<Vec<_>>().join(" and ")
+            ));
+        }
+        (None, false) => return Err("`frames` are sent, and this run has no cameras".into()),
+        _ => {}
+    }
     let mut steps = wire.steps;
     if !wire.frames.is_empty() {
         if wire.frames.len() != steps.len() {
             return Err(format!("{} steps carry the frames of {}", steps.len(), wire.frames.len()));
         }
+        let cameras = spec.frames.as_ref().map_or(0, |f| f.cameras.len());
         for (t, frames) in wire.frames.into_iter().enumerate() {
+            if frames.len() != cameras {
+                return Err(format!(
+                    "step {t}: `frames` holds {} frame(s), this run has {cameras} camera(s)",
+                    frames.len()
+                ));
+            }
             let decoded = frames
                 .into_iter()
                 .map(|f| {
-                    images::decode_jpeg_base64(&f.jpeg)
-                        .map(|frame| (f.camera, frame))
-                        .map_err(|e| format!("step {t}'s {} frame: {e}", f.camera.as_str()))
+                    // Each frame's size from its header, before a pixel is decoded.
+                    images::decode_jpeg_base64_if(&f.jpeg, |width, height| {
+                        upload::check_frame(t, f.camera, width, height, spec)
+                            .map_err(|e| e.to_string())
+                    })
+                    .map(|frame| (f.camera, frame))
+                    .map_err(|e| format!("step {t}'s {} frame: {e}", f.camera.as_str()))
                 })
                 .collect::<Result<Vec<_>, _>>()?;
             steps[t].frames = decoded.into();
@@ -275,7 +305,9 @@ fn decode_episode(bytes: &[u8]) -> Result<(Episode, Option<SafetyCounts>), Strin
                 Some(decode_poses(poses).map_err(|e| format!("step {t}'s body poses: {e}"))?);
         }
     }
-    Ok((Episode { summary: wire.summary, steps }, wire.safety))
+    let episode = Episode { summary: wire.summary, steps };
+    upload::check_episode(&episode, spec).map_err(|e| e.to_string())?;
+    Ok((episode, wire.safety))
 }
 
 fn encode_policy(snapshot: &PolicySnapshot) -> Result<proto::PolicyUpdate, String> {
@@ -353,6 +385,17 @@ mod tests {
     use crate::training::learner::Learner;
     use crate::world::sim::SimEnv;
 
+    /// What the test run's uploads must be: insertion's state episodes, or its frames at
+    /// `size_px` from both cameras.
+    fn spec(frames_px: Option<u32>) -> UploadSpec {
+        let (env, _) = SimEnv::with_expert(&Config::default()).unwrap();
+        let frames = frames_px.map(|size_px| upload::FrameSpec {
+            cameras: vec![CameraName::Wrist, CameraName::Side],
+            size_px,
+        });
+        UploadSpec::new(env.spec(), env.spec().state_dim(), frames)
+    }
+
     fn episode() -> Episode {
         let config = Config::default();
         let (mut env, _) = SimEnv::with_expert(&config).unwrap();
@@ -364,9 +407,10 @@ mod tests {
     #[test]
     fn an_episode_crosses_whole_and_a_damaged_one_is_refused_by_what_is_wrong() {
         let episode = episode();
+        let state = spec(None);
         let safety = Some(SafetyCounts { commands: 7, ..SafetyCounts::default() });
         let bytes = encode_episode(&episode, safety, 90);
-        let (mut crossed, crossed_safety) = decode_episode(&bytes).unwrap();
+        let (mut crossed, crossed_safety) = decode_episode(&bytes, &state).unwrap();
         assert_eq!(crossed_safety, safety);
         // Body poses (the recording's 3D scene) cross as f32: within a micrometre and a
         // microradian of the env's, every body at every step.
@@ -400,33 +444,33 @@ mod tests {
                 .contains("body_poses")
         );
         assert_eq!(
-            decode_episode(&encode_episode(&without_poses, None, 90)).unwrap().0,
+            decode_episode(&encode_episode(&without_poses, None, 90), &state).unwrap().0,
             without_poses
         );
         // Damaged poses are refused by step and body.
         let mut wire: serde_json::Value = serde_json::from_slice(&bytes).unwrap();
         let zero_body = base64::engine::general_purpose::STANDARD.encode([0u8; 28]);
         wire["body_poses"][2] = zero_body.into();
-        let error = decode_episode(&serde_json::to_vec(&wire).unwrap()).unwrap_err();
+        let error = decode_episode(&serde_json::to_vec(&wire).unwrap(), &state).unwrap_err();
         assert!(error.contains("step 2's body poses: body 0's pose"), "{error}");
         wire["body_poses"][2] = "AAAA".into();
-        let error = decode_episode(&serde_json::to_vec(&wire).unwrap()).unwrap_err();
+        let error = decode_episode(&serde_json::to_vec(&wire).unwrap(), &state).unwrap_err();
         assert!(error.contains("step 2's body poses: 3 bytes are not whole poses"), "{error}");
         wire["body_poses"].as_array_mut().unwrap().pop();
         assert!(
-            decode_episode(&serde_json::to_vec(&wire).unwrap())
+            decode_episode(&serde_json::to_vec(&wire).unwrap(), &state)
                 .unwrap_err()
                 .contains("carry the body poses of")
         );
         let mut short = episode.clone();
         short.steps.pop();
-        let error = decode_episode(&encode_episode(&short, None, 90)).unwrap_err();
+        let error = decode_episode(&encode_episode(&short, None, 90), &state).unwrap_err();
         assert!(error.contains("summary says"), "{error}");
         let mut shuffled = episode.clone();
         shuffled.steps.swap(0, 1);
-        let error = decode_episode(&encode_episode(&shuffled, None, 90)).unwrap_err();
+        let error = decode_episode(&encode_episode(&shuffled, None, 90), &state).unwrap_err();
         assert!(error.contains("step 0 is step 1"), "{error}");
-        assert!(decode_episode(b"{").unwrap_err().contains("not an episode"));
+        assert!(decode_episode(b"{", &state).unwrap_err().contains("not an episode"));
     }
 
     /// A pixel run's episode carries each step's frames as JPEG: they come back the same size,
@@ -435,6 +479,7 @@ mod tests {
     #[test]
     fn a_pixel_episode_carries_its_frames_and_a_step_without_them_is_refused() {
         let mut episode = episode();
+        let pixels = spec(Some(16));
         // A smooth gradient, its shade by step and camera (JPEG keeps those close).
         let frame = |shade: u8| {
             Frame::new(
@@ -453,7 +498,7 @@ mod tests {
                     .into();
         }
         let bytes = encode_episode(&episode, None, 95);
-        let (crossed, _) = decode_episode(&bytes).unwrap();
+        let (crossed, _) = decode_episode(&bytes, &pixels).unwrap();
         for (sent, got) in episode.steps.iter().zip(&crossed.steps) {
             assert_eq!(got.frames.len(), 2);
             for ((camera, a), (came, b)) in sent.frames.iter().zip(got.frames.iter()) {
@@ -485,9 +530,17 @@ mod tests {
                 .unwrap()
                 .contains("\"frames\"")
         );
+        // Frames of the wrong size are refused from their header.
+        let small = decode_episode(&bytes, &spec(Some(64))).unwrap_err();
+        assert!(small.contains("are 16 x 16 px; this run's are 64 px square"), "{small}");
+        // A state run takes no frames, and a pixel run none without them.
+        let error = decode_episode(&bytes, &spec(None)).unwrap_err();
+        assert!(error.contains("`frames` are sent, and this run has no cameras"), "{error}");
+        let without = encode_episode(&self::episode(), None, 95);
+        assert!(decode_episode(&without, &pixels).unwrap_err().contains("`frames` are missing"));
         let mut wire: serde_json::Value = serde_json::from_slice(&bytes).unwrap();
         wire["frames"].as_array_mut().unwrap().pop();
-        let error = decode_episode(&serde_json::to_vec(&wire).unwrap()).unwrap_err();
+        let error = decode_episode(&serde_json::to_vec(&wire).unwrap(), &pixels).unwrap_err();
         assert!(error.contains("carry the frames of"), "{error}");
     }
 

@@ -3,7 +3,8 @@
 //! once onto the learner loop's bounded channel, and streams policy versions.
 //!
 //! Invariants:
-//! - **Whole or absent**: an episode is decoded and checked before anything of it is queued,
+//! - **Whole or absent**: an episode is decoded and checked (`upload`: against the run's
+//!   shapes, horizon and frames, its summary against its steps) before anything of it is queued,
 //!   and its messages (every transition, then the episode) are queued together under one lock,
 //!   by a task the client's going away cannot cancel. A killed actor's episode in progress was
 //!   never sent.
@@ -37,6 +38,7 @@ use super::proto::learner_server::{Learner as LearnerService, LearnerServer};
 use super::proto::{
     EpisodeAck, EpisodeUpload, HandshakeReply, HandshakeRequest, PolicyRequest, PolicyUpdate,
 };
+use super::upload::UploadSpec;
 use super::{
     AUTHORIZATION, MAX_MESSAGE_BYTES, ServeSettings, Timing, TlsIdentity, decode_episode,
     encode_policy, token_matches,
@@ -61,6 +63,7 @@ struct Shared {
     state_dim: u32,
     /// A pixel run's encoder spec, as the handshake hands it to actors (empty: a state run).
     pixel_encoder_json: Vec<u8>,
+    upload: UploadSpec,
     token: String,
     /// The learner's progress model and PACT settings, for annotating uploads off the async
     /// workers without copying them per episode.
@@ -139,6 +142,8 @@ pub(in crate::training) struct Start {
     pub policies: watch::Receiver<Arc<PolicySnapshot>>,
     /// Simulated actors wait for the learner as in-process ones do.
     pub pacing: Pacing,
+    /// What an uploaded episode must be.
+    pub upload: UploadSpec,
 }
 
 impl Running {
@@ -295,6 +300,7 @@ pub(in crate::training) fn start(
             .map(|e| serde_json::to_vec(&e.spec).expect("an encoder spec serialises"))
             .unwrap_or_default(),
         token: bound.token,
+        upload: start.upload,
         registry: StdMutex::new(Registry {
             stored: start.receipts,
             env_steps: start.env_steps,
@@ -351,6 +357,17 @@ struct Service {
     shared: Arc<Shared>,
 }
 
+/// A new actor's id: one past the highest taken, or (once that is `u32::MAX`) the lowest free
+/// one. Never one that is taken: ids do not wrap around onto live actors.
+fn free_actor_id(taken: &BTreeMap<u32, u64>) -> Option<u32> {
+    match taken.keys().next_back() {
+        None => Some(0),
+        Some(&last) => {
+            last.checked_add(1).or_else(|| (0..=u32::MAX).find(|id| !taken.contains_key(id)))
+        }
+    }
+}
+
 type PolicyStream = Pin<Box<dyn Stream<Item = Result<PolicyUpdate, Status>> + Send>>;
 
 impl Shared {
@@ -390,9 +407,15 @@ impl Shared {
         if upload.episode != expected {
             return Ok(self.ack(actor, false));
         }
-        let (episode, safety) = decode_episode(&upload.episode_json).map_err(|e| {
-            Status::invalid_argument(format!("actor {actor} episode {}: {e}", upload.episode))
-        })?;
+        let (episode, safety) =
+            decode_episode(&upload.episode_json, &self.upload).map_err(|problem| {
+                // Nothing of it was stored; the learner goes on with the other actors.
+                tracing::warn!("refused actor {actor}'s episode {}: {problem}", upload.episode);
+                Status::invalid_argument(format!(
+                    "actor {actor} episode {}: {problem}",
+                    upload.episode
+                ))
+            })?;
         let index = actor_episode_index(actor, upload.episode);
         if episode.summary.episode != index {
             let (claimed_actor, claimed) = split_episode_index(episode.summary.episode);
@@ -497,16 +520,26 @@ impl LearnerService for Service {
                 )));
             }
         }
+        // Checked before an id is given: a refused actor leaves nothing behind.
+        let robot = match request.robot.as_str() {
+            "" => shared.config.robot.name(),
+            name => match crate::robot::Robot::from_name(name) {
+                Some(robot) => robot.name(),
+                None => {
+                    return Err(Status::invalid_argument(format!(
+                        "robot `{name}` is not one of {}",
+                        crate::robot::Robot::ALL.map(crate::robot::Robot::name).join(", ")
+                    )));
+                }
+            },
+        };
         let mut registry = shared.registry.lock().expect("registry lock");
         let actor_id = match request.actor_id {
             Some(id) => id,
-            None => registry.stored.keys().next_back().map_or(0, |last| last + 1),
+            None => free_actor_id(&registry.stored)
+                .ok_or_else(|| Status::resource_exhausted("every actor id is taken"))?,
         };
         let episodes_received = *registry.stored.entry(actor_id).or_insert(0);
-        let robot = match request.robot.as_str() {
-            "" => shared.config.robot.name(),
-            name => name,
-        };
         let simulated = robot == crate::robot::Robot::Sim.name();
         let mut paced = shared.simulated.lock().expect("simulated lock");
         if simulated {
@@ -617,8 +650,18 @@ fn check_same_config(learner: &Config, actor_toml: &str) -> Result<(), String> {
 
 #[cfg(test)]
 mod tests {
-    use super::check_same_config;
+    use super::{check_same_config, free_actor_id};
     use crate::config::Config;
+    use std::collections::BTreeMap;
+
+    #[test]
+    fn actor_ids_never_wrap_onto_taken_ones() {
+        let taken = |ids: &[u32]| ids.iter().map(|&id| (id, 0u64)).collect::<BTreeMap<_, _>>();
+        assert_eq!(free_actor_id(&taken(&[])), Some(0));
+        assert_eq!(free_actor_id(&taken(&[0, 1, 5])), Some(6));
+        assert_eq!(free_actor_id(&taken(&[u32::MAX])), Some(0));
+        assert_eq!(free_actor_id(&taken(&[0, 1, u32::MAX])), Some(2));
+    }
 
     #[test]
     fn an_actor_config_must_match_the_learners_but_for_the_robot() {
