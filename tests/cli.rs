@@ -478,3 +478,14 @@ fn plot_refuses_one_run_named_twice() {
     assert!(!out.status.success());
     assert!(text(&out).contains("is named twice"), "{}", text(&out));
 }
+
+#[test]
+fn progress_inspect_keeps_an_existing_picture_without_force() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("mine.png"), "not to be lost").unwrap();
+    let args = ["progress", "inspect", "r.mcap", "--model", "m", "--out", "mine.png"];
+    let out = pact(&args, dir.path());
+    assert!(!out.status.success());
+    assert!(text(&out).contains("mine.png already exists; pass --force"), "{}", text(&out));
+    assert_eq!(std::fs::read_to_string(dir.path().join("mine.png")).unwrap(), "not to be lost");
+}

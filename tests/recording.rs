@@ -209,3 +209,23 @@ fn an_existing_file_is_not_overwritten_without_asking() {
     RecordingWriter::create(&path, &header, true).unwrap().finish().unwrap();
     assert!(recording::read(&path, false).unwrap().episodes.is_empty());
 }
+
+/// A full disk says so, with the file: not the mcap crate's "I/O error from writing, or
+/// reading a compression stream".
+#[cfg(target_os = "linux")]
+#[test]
+fn a_full_disk_is_named_with_the_file() {
+    let full = Path::new("/dev/full");
+    if !full.exists() {
+        return;
+    }
+    let (header, episodes) = episodes(1);
+    let error = RecordingWriter::create(full, &header, true)
+        .and_then(|mut writer| {
+            writer.write_episode(&episodes[0].steps, &episodes[0].summary)?;
+            writer.finish()
+        })
+        .unwrap_err()
+        .to_string();
+    assert!(error.contains("/dev/full") && error.contains("No space left on device"), "{error}");
+}

@@ -394,7 +394,7 @@ pub struct EvalArgs {
     #[arg(long, default_value_t = 50, value_parser = at_least_one())]
     pub episodes: usize,
     /// Master seed of the evaluation seeds (default: the run's; never a training seed).
-    #[arg(long)]
+    #[arg(long, value_parser = seed())]
     pub seed: Option<u64>,
     /// Record the evaluation episodes to this MCAP file (with the cameras' frames as
     /// foxglove.CompressedImage, every `vision.record_frames_every_steps` steps).
@@ -452,7 +452,7 @@ pub struct ConfigArgs {
     #[arg(long = "config", id = "config", value_name = "FILE")]
     pub file: Option<PathBuf>,
     /// Master seed (default: the config's).
-    #[arg(long)]
+    #[arg(long, value_parser = seed())]
     pub seed: Option<u64>,
 }
 
@@ -581,6 +581,9 @@ pub struct ProgressInspectArgs {
     /// Output PNG (default: next to the recording, <stem>-episode-<N>-progress.png).
     #[arg(long, value_name = "FILE")]
     pub out: Option<PathBuf>,
+    /// Replace an existing output file.
+    #[arg(long)]
+    pub force: bool,
     /// Read a truncated recording (crash mid-recording) up to its last complete episode.
     #[arg(long)]
     pub recover: bool,
@@ -629,6 +632,11 @@ pub struct ReportArgs {
     pub out: PathBuf,
 }
 
+/// A seed as a config file can hold it: TOML integers are signed 64-bit.
+fn seed() -> clap::builder::RangedU64ValueParser<u64> {
+    clap::builder::RangedU64ValueParser::<u64>::new().range(0..=i64::MAX as u64)
+}
+
 /// A count that must be at least 1 (`--episodes 0` would measure nothing and say it did).
 fn at_least_one() -> clap::builder::RangedU64ValueParser<usize> {
     clap::builder::RangedU64ValueParser::<usize>::new().range(1..)
@@ -644,6 +652,16 @@ mod tests {
             CommandArgs::Train(train) => Ok(train),
             other => panic!("parsed as {other:?}"),
         }
+    }
+
+    #[test]
+    fn a_seed_past_what_a_config_holds_is_refused_by_its_flag() {
+        let error = train(&["--seed", "18446744073709551615"]).unwrap_err().to_string();
+        assert!(error.contains("--seed") && error.contains("9223372036854775807"), "{error}");
+        assert_eq!(
+            train(&["--seed", "9223372036854775807"]).unwrap().config.seed,
+            Some(i64::MAX as u64)
+        );
     }
 
     #[test]

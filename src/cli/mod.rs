@@ -279,7 +279,7 @@ fn progress_inspect(inspect: args::ProgressInspectArgs) -> anyhow::Result<()> {
         file: inspect.file,
         model: progress_dir(&inspect.model),
         episode: inspect.episode,
-        out,
+        out: Output { path: out, overwrite: inspect.force },
         recover: inspect.recover,
     })
 }

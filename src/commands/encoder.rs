@@ -52,6 +52,8 @@ pub fn pretrain(settings: &EncoderPretrainSettings) -> anyhow::Result<()> {
             pretrained
         }
         false => {
+            // Minutes of work follow: an --out that cannot be written is said now.
+            writable(&dir)?;
             let stop = crate::util::interrupt::flag();
             println!(
                 "pretraining the keypoint encoder on simulated frames of {} -> {}",
@@ -203,4 +205,15 @@ mod overlays {
             }
         }
     }
+}
+
+/// Whether `dir` can be created and written: a file made and removed again in the nearest
+/// folder of it that exists.
+#[cfg(feature = "render")]
+fn writable(dir: &Path) -> anyhow::Result<()> {
+    let existing = dir.ancestors().find(|a| a.is_dir()).unwrap_or(Path::new("."));
+    let probe = existing.join(format!(".pact-write-check-{}", std::process::id()));
+    std::fs::write(&probe, b"").and_then(|()| std::fs::remove_file(&probe)).with_context(|| {
+        format!("cannot write {} (checked in {})", dir.display(), existing.display())
+    })
 }

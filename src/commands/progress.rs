@@ -32,7 +32,7 @@ pub struct ProgressInspectSettings {
     /// The progress model's directory.
     pub model: PathBuf,
     pub episode: Option<u64>,
-    pub out: PathBuf,
+    pub out: super::Output,
     pub recover: bool,
 }
 
@@ -170,6 +170,13 @@ fn print_fit(what: &str, model: &ProgressModel, episodes: &[Episode]) -> anyhow:
 }
 
 pub fn inspect(settings: &ProgressInspectSettings) -> anyhow::Result<()> {
+    let out = &settings.out;
+    if out.path.exists() && !out.overwrite {
+        anyhow::bail!(
+            "{} already exists; pass --force to overwrite it or choose another --out",
+            out.path.display()
+        );
+    }
     let model = ProgressModel::load(&settings.model, &burn::tensor::Device::flex())?;
     let recording = recording::read(&settings.file, settings.recover)?;
     let episode = match settings.episode {
@@ -213,7 +220,7 @@ pub fn inspect(settings: &ProgressInspectSettings) -> anyhow::Result<()> {
     let progress = model.predict(&episode.steps)?;
     let intervening: Vec<bool> = episode.steps.iter().map(|s| s.intervention).collect();
     let segments = localise(&progress, &intervening, &config.pact.segments);
-    plot(&settings.out, episode, &progress, &intervening, &segments)?;
+    plot(&out.path, episode, &progress, &intervening, &segments)?;
     println!(
         "episode {} ({}, {}, {}): {} {}{} -> {}",
         episode.summary.episode,
@@ -226,7 +233,7 @@ pub fn inspect(settings: &ProgressInspectSettings) -> anyhow::Result<()> {
             .iter()
             .map(|s| format!(" [{}, {}] before {}", s.start, s.end, s.intervention_step))
             .collect::<String>(),
-        settings.out.display()
+        out.path.display()
     );
     Ok(())
 }

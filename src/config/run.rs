@@ -80,6 +80,8 @@ impl TrainingConfig {
             return Err(("training.param_sync_interval", "must be at least 1".into()));
         }
         at_least_one("training.channel_capacity", self.channel_capacity)?;
+        // A rate over no episodes is no rate.
+        at_least_one("training.recent_episodes", self.recent_episodes)?;
         if !(1..=MAX_REPLAY_CAPACITY).contains(&self.replay_capacity) {
             return Err((
                 "training.replay_capacity",

@@ -249,6 +249,17 @@ fn the_policy_average_rate_is_a_fraction_below_one() {
 }
 
 #[test]
+fn zeros_that_would_measure_or_train_nothing_are_refused() {
+    for (text, field) in [
+        ("[training]\nrecent_episodes = 0\n", "training.recent_episodes"),
+        ("[pact.progress]\ntrain_steps = 0\n", "pact.progress.train_steps"),
+    ] {
+        let err = Config::from_toml_str(text, "x.toml").unwrap_err().to_string();
+        assert!(err.contains(field) && err.contains("at least 1"), "{text}: {err}");
+    }
+}
+
+#[test]
 fn control_rate_must_divide_into_physics_steps() {
     let err = Config::from_toml_str("[control]\ncontrol_hz = 7.0\n", "x.toml").unwrap_err();
     assert!(err.to_string().contains("control.control_hz"), "{err}");

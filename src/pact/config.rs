@@ -176,6 +176,9 @@ impl ProgressConfig {
             ));
         }
         in_open_closed("pact.progress.terminal_fraction", self.terminal_fraction, 1.0)?;
+        // Without a step the model is its initialisation, and its loss (a mean over no steps)
+        // NaN.
+        at_least_one("pact.progress.train_steps", self.train_steps)?;
         for (field, weight) in [
             ("pact.progress.progress_weight", self.progress_weight),
             ("pact.progress.mc_weight", self.mc_weight),

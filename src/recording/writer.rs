@@ -52,7 +52,7 @@ impl RecordingWriter {
         let file = super::create_file(path, overwrite)?;
         let mcap_error = |e: mcap::McapError| RecordingError::Write {
             path: path.to_path_buf(),
-            detail: e.to_string(),
+            detail: detail(&e),
         };
         let mut writer = mcap::WriteOptions::new()
             .compression(Some(mcap::Compression::Zstd))
@@ -310,7 +310,17 @@ impl RecordingWriter {
     }
 
     fn error(&self, e: mcap::McapError) -> RecordingError {
-        RecordingError::Write { path: self.path.clone(), detail: e.to_string() }
+        RecordingError::Write { path: self.path.clone(), detail: detail(&e) }
+    }
+}
+
+/// What went wrong writing, in words: the I/O error itself where there is one ("No space left
+/// on device"), not the mcap crate's "I/O error from writing, or reading a compression
+/// stream" that wraps it.
+fn detail(error: &mcap::McapError) -> String {
+    match error {
+        mcap::McapError::Io(io) => io.to_string(),
+        other => other.to_string(),
     }
 }
 

@@ -81,20 +81,37 @@ impl RunCurves {
                     });
                 }
             };
-            let Some(env_steps) = row["env_steps"].as_u64() else { continue };
-            match row["kind"].as_str() {
-                Some("eval_curve") => {
-                    run.evals.extend(row["success_rate"].as_f64().map(|s| (env_steps, s)))
+            let kind = match row["kind"].as_str() {
+                Some(kind @ ("eval_curve" | "episode" | "update")) => kind,
+                // Rows of other kinds (and of later versions) are not the curves'.
+                _ => continue,
+            };
+            let at = |detail: String| CurvesError::Format {
+                path: path.clone(),
+                detail: format!("line {}: {detail}", i + 1),
+            };
+            let count = |key: &str| {
+                row[key].as_u64().ok_or_else(|| {
+                    at(format!("a `{kind}` row whose `{key}` is {}, not a count", row[key]))
+                })
+            };
+            let env_steps = count("env_steps")?;
+            match kind {
+                "eval_curve" => {
+                    let rate = row["success_rate"].as_f64().filter(|r| (0.0..=1.0).contains(r));
+                    let rate = rate.ok_or_else(|| {
+                        at(format!(
+                            "an `eval_curve` row whose `success_rate` is {}, not a rate",
+                            row["success_rate"]
+                        ))
+                    })?;
+                    run.evals.push((env_steps, rate));
                 }
-                Some("episode") => {
-                    if let (Some(steps), Some(operator)) =
-                        (row["steps"].as_u64(), row["intervention_steps"].as_u64())
-                    {
-                        run.episodes.push((env_steps, steps as u32, operator as u32));
-                    }
+                "episode" => {
+                    let (steps, operator) = (count("steps")?, count("intervention_steps")?);
+                    run.episodes.push((env_steps, steps as u32, operator as u32));
                 }
-                Some("update") => run.updates.push((env_steps, row)),
-                _ => {}
+                _ => run.updates.push((env_steps, row)),
             }
         }
         Ok(run)
@@ -323,5 +340,20 @@ mod tests {
         std::fs::write(&path, format!("not json\n{whole}")).unwrap();
         let err = RunCurves::read(dir.path()).unwrap_err().to_string();
         assert!(err.contains("metrics.jsonl: line 1: not JSON"), "{err}");
+        // Rows of the curves' kinds whose numbers are not numbers are named, never dropped.
+        for (row, says) in [
+            (r#"{"kind":"update","env_steps":-5}"#, "`update` row whose `env_steps` is -5"),
+            (r#"{"kind":"episode","env_steps":"NaN","steps":3}"#, "`env_steps` is \"NaN\""),
+            (r#"{"kind":"episode","env_steps":9,"steps":3}"#, "`intervention_steps` is null"),
+            (r#"{"kind":"eval_curve","env_steps":9,"success_rate":1.5}"#, "`success_rate` is 1.5"),
+        ] {
+            std::fs::write(&path, format!("{whole}{row}\n")).unwrap();
+            let err = RunCurves::read(dir.path()).unwrap_err().to_string();
+            let line = whole.lines().count() + 1;
+            assert!(err.contains(&format!("line {line}: ")) && err.contains(says), "{err}");
+        }
+        // Other kinds are not the curves' business.
+        std::fs::write(&path, format!("{whole}{{\"kind\":\"later\",\"env_steps\":-1}}\n")).unwrap();
+        assert!(RunCurves::read(dir.path()).is_ok());
     }
 }

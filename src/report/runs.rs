@@ -113,9 +113,10 @@ impl Run {
                 Some("update") => {
                     // Flat since the metrics rows were flattened; nested under "critic" before.
                     let field = |key: &str| v[key].as_f64().or_else(|| v["critic"][key].as_f64());
-                    if let (Some(env_steps), Some(target)) =
-                        (v["env_steps"].as_u64(), field("target_q_mean"))
-                    {
+                    let env_steps = v["env_steps"].as_u64().ok_or_else(|| {
+                        at(format!("an update row whose env_steps is {}", v["env_steps"]))
+                    })?;
+                    if let Some(target) = field("target_q_mean") {
                         targets.push(TargetPoint {
                             env_steps,
                             target_q_mean: target,
