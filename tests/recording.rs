@@ -229,3 +229,33 @@ fn a_full_disk_is_named_with_the_file() {
         .to_string();
     assert!(error.contains("/dev/full") && error.contains("No space left on device"), "{error}");
 }
+
+/// A resumed run's episode logs read as one: in order, each episode once, the later record of
+/// one logged again after a resume winning.
+#[test]
+fn a_resumed_runs_episode_logs_read_back_in_order_each_episode_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let (header, recorded) = episodes(4);
+    let write = |name: &str, episodes: &[Episode]| {
+        let mut writer = RecordingWriter::create(&dir.path().join(name), &header, false).unwrap();
+        for episode in episodes {
+            writer.write_episode(&episode.steps, &episode.summary).unwrap();
+        }
+        writer.finish().unwrap();
+    };
+    // The first process logged 0, 1, 2 and checkpointed after 1; the resumed one logged 2
+    // again (its record differs: another return) and then 3.
+    write("episodes.mcap", &recorded[..3]);
+    let mut again = recorded[2].clone();
+    again.summary.episode_return += 0.5;
+    again.steps.last_mut().unwrap().reward += 0.5;
+    write("episodes-1.mcap", &[again.clone(), recorded[3].clone()]);
+    let read = pact::report::runs::training_episodes(dir.path()).unwrap();
+    let indices: Vec<u64> = read.iter().map(|e| e.summary.episode).collect();
+    assert_eq!(indices, [0, 1, 2, 3]);
+    assert_eq!(read[2].summary.episode_return, again.summary.episode_return);
+    // A run without any log says which file it lacks.
+    let empty = tempfile::tempdir().unwrap();
+    let err = pact::report::runs::training_episodes(empty.path()).unwrap_err().to_string();
+    assert!(err.contains("episodes.mcap"), "{err}");
+}

@@ -1,8 +1,8 @@
 //! `pact learner` and `pact actor` as real processes on loopback, and the faults the link
 //! must survive: an actor killed mid-episode, the learner killed (mid-run, as the run ends,
 //! under a real arm's actor acting on) and restarted from its checkpoint, a stalled learner,
-//! a wrong token, a TLS actor of a plaintext learner, silent connections past the learner's
-//! limit, a second actor with a live actor's id.
+//! a wrong token, a TLS actor of a plaintext learner, a spool of another run, silent
+//! connections past the learner's limit, a second actor with a live actor's id.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -145,6 +145,18 @@ fn wait_exit(
         }
         std::thread::sleep(Duration::from_millis(100));
     }
+}
+
+/// The episodes in an actor's spool (its `run.json` says whose they are, and is not one).
+fn spooled_episodes(dir: &Path) -> usize {
+    std::fs::read_dir(dir)
+        .map(|entries| {
+            entries
+                .filter_map(|e| e.ok()?.file_name().into_string().ok())
+                .filter(|name| name.ends_with(".json") && name != "run.json")
+                .count()
+        })
+        .unwrap_or(0)
 }
 
 fn signal(signal: &str, child: &Child) {
@@ -344,8 +356,7 @@ fn a_real_arms_actor_acts_on_while_its_learner_is_down_and_delivers_everything_o
     signal("-KILL", &learner);
     learner.wait().unwrap();
     // Where a simulated actor pauses, the arm goes on with its last policy, spooling.
-    let spooled =
-        || std::fs::read_dir(fixture.path().join("spool/actor-0")).map(|d| d.count()).unwrap_or(0);
+    let spooled = || spooled_episodes(&fixture.path().join("spool/actor-0"));
     let before = spooled();
     wait_for(
         "the arm's actor to act on and spool three more episodes",
@@ -403,11 +414,27 @@ fn a_stalled_learner_pauses_its_actor_and_a_wrong_token_and_a_live_actors_id_are
     assert!(!status.success());
     let log = fixture.log("twin");
     assert!(log.contains("actor id 0 is held by a live actor"), "{log}");
+    // A spool holding another run's episodes: refused, naming that run; nothing is sent.
+    let foreign = fixture.path().join("foreign/actor-7");
+    std::fs::create_dir_all(&foreign).unwrap();
+    std::fs::write(foreign.join("0000000000.json"), "{}").unwrap();
+    let other_run =
+        r#"{"run_id":"0123456789abcdef","task":"press","learner":"http://elsewhere:1"}"#;
+    std::fs::write(foreign.join("run.json"), other_run).unwrap();
+    let url = format!("http://127.0.0.1:{}", fixture.port);
+    let args =
+        ["actor", "--learner", &url, "--token", TOKEN, "--spool", "foreign", "--actor-id", "7"];
+    let mut stranger = fixture.spawn("stranger", &args);
+    let status = wait_exit(&mut stranger, "the actor with a foreign spool", &fixture, "stranger");
+    assert!(!status.success());
+    let log = fixture.log("stranger");
+    assert!(log.contains("holds episodes of another run (`press` run 0123456789abcdef"), "{log}");
+    assert!(foreign.join("0000000000.json").is_file(), "the foreign episode is kept");
+
     // Stall the learner: the actor may finish the episode in hand, then waits; nothing piles up.
     signal("-STOP", &learner);
     std::thread::sleep(Duration::from_secs(1));
-    let spooled =
-        || std::fs::read_dir(fixture.path().join("spool/actor-0")).map(|d| d.count()).unwrap_or(0);
+    let spooled = || spooled_episodes(&fixture.path().join("spool/actor-0"));
     let before = spooled();
     std::thread::sleep(Duration::from_secs(4));
     let after = spooled();
@@ -487,7 +514,7 @@ fn over_tls_an_actor_trusting_the_learners_certificate_trains_and_a_plaintext_on
     assert!(fixture.log("learner").contains("(TLS)"), "{}", fixture.log("learner"));
     assert!(!fixture.episode_rows().is_empty());
     // The learner's final checkpoint holds everything, so the actor's spool is empty.
-    let spooled = std::fs::read_dir(fixture.path().join("spool/actor-0")).unwrap().count();
+    let spooled = spooled_episodes(&fixture.path().join("spool/actor-0"));
     assert_eq!(spooled, 0, "{}", fixture.log("actor"));
 }
 

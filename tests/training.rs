@@ -125,6 +125,20 @@ fn resume_continues_the_counters() {
     assert!(
         dir.path().join("episodes.mcap").exists() && dir.path().join("episodes-1.mcap").exists()
     );
+
+    // Resumed again at the same budget, the finished run says so and changes nothing.
+    let report = std::fs::read(dir.path().join("report.json")).unwrap();
+    let listing = || {
+        let mut names: Vec<_> =
+            std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name()).collect();
+        names.sort();
+        names
+    };
+    let before = listing();
+    let err = train(&resumed, &mut Quiet, &|| false).unwrap_err().to_string();
+    assert!(err.contains("is finished") && err.contains("nothing was changed"), "{err}");
+    assert_eq!(std::fs::read(dir.path().join("report.json")).unwrap(), report);
+    assert_eq!(listing(), before);
 }
 
 #[test]

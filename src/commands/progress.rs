@@ -86,13 +86,14 @@ pub fn train(settings: &ProgressTrainSettings) -> anyhow::Result<()> {
     if config.vision.observations == ObservationMode::Pixels {
         return train_on_pixels(settings, train, held, seed);
     }
-    let model = ProgressModel::train(
+    let mut model = ProgressModel::train(
         &steps(train),
         &config.pact.progress,
         gamma,
         seed,
         &burn::tensor::Device::flex(),
     )?;
+    model.meta.task = Some(config.task);
     model.save(&settings.out)?;
     print_model("progress model", &model, &settings.out);
     print_fit("training demos", &model, train)?;
@@ -130,6 +131,8 @@ fn train_on_pixels(
         "encoded {frames} frames (ResNet-18, seeded init) and fitted in {:.1} s",
         started.elapsed().as_secs_f64()
     );
+    let mut model = model;
+    model.meta.task = Some(settings.config.task);
     model.save(&settings.out)?;
     print_model("pixel progress model", &model, &settings.out);
     print_fit("training demos", &model, train)?;
@@ -179,6 +182,16 @@ pub fn inspect(settings: &ProgressInspectSettings) -> anyhow::Result<()> {
     }
     let model = ProgressModel::load(&settings.model, &burn::tensor::Device::flex())?;
     let recording = recording::read(&settings.file, settings.recover)?;
+    if let Some(trained) = model.meta.task
+        && recording.header.task != trained.as_str()
+    {
+        anyhow::bail!(
+            "progress model {}: it was trained on `{trained}` demonstrations, {} holds `{}` episodes",
+            settings.model.display(),
+            settings.file.display(),
+            recording.header.task
+        );
+    }
     let episode = match settings.episode {
         Some(n) => recording
             .episodes

@@ -28,7 +28,7 @@ use rand::SeedableRng;
 use rand::rngs::StdRng;
 use serde::{Deserialize, Serialize};
 
-use crate::env::{PROPRIO_DIM, ROBOT_STATE_DIM};
+use crate::env::{PROPRIO_DIM, ROBOT_STATE_DIM, TaskName};
 use crate::nn::Normalizer;
 use crate::nn::linear;
 use crate::nn::scalar;
@@ -54,6 +54,8 @@ pub enum ProgressError {
     Encoder(String),
     #[error("interrupted at fit step {step} of the progress model; nothing was saved")]
     Interrupted { step: usize },
+    #[error("progress model {path}: {detail}")]
+    Mismatch { path: PathBuf, detail: String },
     #[error(
         "the progress model diverged at fit step {step}: its loss is {loss} (last finite: {last_finite}); nothing was saved. Lower pact.progress.learning_rate or check the demonstrations for absurd values"
     )]
@@ -291,6 +293,9 @@ pub struct ProgressMeta {
     /// was recorded, whose encoder is the seeded one).
     #[serde(default)]
     pub image_backbone: Option<BackboneSource>,
+    /// The task its demonstrations were of (absent in models saved before it was recorded).
+    #[serde(default)]
+    pub task: Option<TaskName>,
 }
 
 /// The trained model: network (inner device) plus what its inputs need.
@@ -532,6 +537,7 @@ impl ProgressModel {
             input_normalizer,
             report,
             image_backbone: None,
+            task: None,
         };
         Ok(Self { net: net.valid(), meta, device: inner, image_encoder: None })
     }
@@ -596,6 +602,36 @@ impl ProgressModel {
     }
 
     /// Writes `dir/progress_model.bpk` and `dir/progress_model.json`.
+    /// Whether this model (loaded from `path`) can score `task`'s episodes as a run observing
+    /// pixels (`pixels`) or task state sees them: a model of another task, or of the other
+    /// observations, would localise segments on features that mean something else.
+    pub fn check_fits(
+        &self,
+        path: &Path,
+        task: TaskName,
+        pixels: bool,
+    ) -> Result<(), ProgressError> {
+        let mismatch =
+            |detail: String| ProgressError::Mismatch { path: path.to_path_buf(), detail };
+        if let Some(trained) = self.meta.task
+            && trained != task
+        {
+            return Err(mismatch(format!(
+                "it was trained on `{trained}` demonstrations, this is `{task}`"
+            )));
+        }
+        let pixel_model = self.meta.dims.image > 0;
+        if pixel_model != pixels {
+            let kind = |p: bool| if p { "camera frames" } else { "task state" };
+            return Err(mismatch(format!(
+                "it reads {}, this run observes {}",
+                kind(pixel_model),
+                kind(pixels)
+            )));
+        }
+        Ok(())
+    }
+
     pub fn save(&self, dir: &Path) -> Result<(), ProgressError> {
         let file_error = |path: &Path| {
             let path = path.to_path_buf();
@@ -761,6 +797,35 @@ mod tests {
             next_frames: Default::default(),
             body_poses_in_world: None,
         }
+    }
+
+    /// A saved model says the task it was trained on; one of another task, or one reading
+    /// the other observations, is refused by name.
+    #[test]
+    fn a_model_of_another_task_or_observation_is_refused() {
+        let episode: Vec<StepRecord> =
+            (0..6).map(|t| step(t, [t as f32 * 0.1, 0.0, 0.0], t as f32 * 0.05)).collect();
+        let config = ProgressConfig { train_steps: 3, ..ProgressConfig::default() };
+        let device = crate::nn::device::cpu();
+        let mut model = ProgressModel::train(&[&episode], &config, 0.99, 0, &device).unwrap();
+        let path = Path::new("runs/x/progress");
+        // Saved before the task was recorded: taken for any task.
+        assert!(model.check_fits(path, TaskName::Press, false).is_ok());
+        model.meta.task = Some(TaskName::Insertion);
+        assert!(model.check_fits(path, TaskName::Insertion, false).is_ok());
+        assert_eq!(
+            model.check_fits(path, TaskName::Press, false).unwrap_err().to_string(),
+            "progress model runs/x/progress: it was trained on `insertion` demonstrations, this is `press`"
+        );
+        assert_eq!(
+            model.check_fits(path, TaskName::Insertion, true).unwrap_err().to_string(),
+            "progress model runs/x/progress: it reads task state, this run observes camera frames"
+        );
+        // The task survives a save and a load.
+        let dir = tempfile::tempdir().unwrap();
+        model.save(dir.path()).unwrap();
+        let loaded = ProgressModel::load(dir.path(), &device).unwrap();
+        assert_eq!(loaded.meta.task, Some(TaskName::Insertion));
     }
 
     /// A pixel model's rows are the image features and q_t - q_0 only: the task features in

@@ -301,6 +301,26 @@ impl Paths {
     }
 }
 
+/// A run's training episodes from all its episode logs, in order, each once: a resumed run
+/// logs to `episodes-1.mcap`, ... and may log again there the episodes its earlier process
+/// recorded after its last checkpoint; the later record is the one the resumed run trained on.
+pub fn training_episodes(run: &Path) -> Result<Vec<recording::Episode>, RunReadError> {
+    let logs = crate::training::run_dir::episode_logs(run);
+    if logs.is_empty() {
+        // Says which file is missing.
+        return Ok(recording::read(&run.join("episodes.mcap"), true)?.episodes);
+    }
+    let mut episodes: Vec<recording::Episode> = Vec::new();
+    for log in logs {
+        let later = recording::read(&log, true)?.episodes;
+        let again: std::collections::BTreeSet<u64> =
+            later.iter().map(|e| e.summary.episode).collect();
+        episodes.retain(|e| !again.contains(&e.summary.episode));
+        episodes.extend(later);
+    }
+    Ok(episodes)
+}
+
 /// A run's recordings: its training episodes (a crashed run's complete ones) and its
 /// demonstrations.
 pub struct Recorded {
@@ -311,7 +331,7 @@ pub struct Recorded {
 impl Recorded {
     pub fn read(run: &Path) -> Result<Self, RunReadError> {
         Ok(Self {
-            episodes: recording::read(&run.join("episodes.mcap"), true)?.episodes,
+            episodes: training_episodes(run)?,
             demos: recording::read(&run.join("demos.mcap"), false)?.episodes,
         })
     }

@@ -113,6 +113,8 @@ pub(super) fn progress_model(
     if ProgressModel::exists(&dir) {
         observer.on_message(&format!("progress model: {}", dir.display()));
         let model = ProgressModel::load(&dir, &settings.device)?;
+        let pixels = settings.config.vision.observations == ObservationMode::Pixels;
+        model.check_fits(&dir, settings.config.task, pixels)?;
         return Ok((model, dir));
     }
     if given.is_some() {
@@ -156,6 +158,8 @@ pub(super) fn progress_model(
         }
         error => error.into(),
     })?;
+    let mut model = model;
+    model.meta.task = Some(config.task);
     model.save(&own)?;
     let r = &model.meta.report;
     observer.on_message(&format!(

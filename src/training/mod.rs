@@ -144,6 +144,10 @@ pub enum TrainError {
     #[error(transparent)]
     Link(#[from] grpc::error::LinkError),
     #[error(
+        "{run_dir} is finished ({env_steps} of its {max_env_steps} env steps trained): nothing to resume, and nothing was changed; train it further with --resume and --steps above {env_steps}"
+    )]
+    Finished { run_dir: PathBuf, env_steps: u64, max_env_steps: u64 },
+    #[error(
         "the sync runtime runs one actor, `training.actors` is {0}: use the async runtime (`--runtime async`) for several"
     )]
     SyncActors(usize),
@@ -234,6 +238,8 @@ struct Prepared {
     bound: Option<grpc::server::Bound>,
     /// What a remote run's uploaded episodes must be.
     upload: grpc::upload::UploadSpec,
+    /// The run's identity (`run.json`).
+    run_id: String,
 }
 
 /// Claims the run directory, checks the memory, finds or makes the demonstrations, the pixel
@@ -287,6 +293,16 @@ fn prepare(
     }
     // A resume needs its checkpoint before anything is recorded or trained for it.
     let resumed_state = settings.resume.as_deref().map(checkpoint::read_state).transpose()?;
+    // A finished run has nothing to resume: said before anything of it is touched.
+    if let Some(state) = &resumed_state
+        && state.env_steps >= config.training.max_env_steps
+    {
+        return Err(TrainError::Finished {
+            run_dir: settings.run_dir.clone(),
+            env_steps: state.env_steps,
+            max_env_steps: config.training.max_env_steps,
+        });
+    }
     let config_path = settings.run_dir.join("config.toml");
     std::fs::write(&config_path, &config_toml).map_err(io_error(&config_path))?;
 
@@ -334,13 +350,24 @@ fn prepare(
         observer,
         should_stop,
     )?;
+    let run_id = match recorded.as_ref().map(|p| p.run_id.clone()) {
+        Some(id) if !id.is_empty() => id,
+        _ => Provenance::new_run_id(),
+    };
     let provenance = Provenance {
+        run_id: run_id.clone(),
         pact_version: env!("CARGO_PKG_VERSION").into(),
         demos: Source::of(&demos_path)?,
         progress_model: Source::of(&progress_dir.join("progress_model.bpk"))?,
     };
     match &recorded {
-        Some(recorded) => recorded.check(&provenance)?,
+        Some(recorded) => {
+            recorded.check(&provenance)?;
+            // A run from before run ids were recorded keeps the one it got now.
+            if recorded.run_id.is_empty() {
+                run_dir.write_provenance(&provenance)?;
+            }
+        }
         None => run_dir.write_provenance(&provenance)?,
     }
     let mut learner = Learner::new(&config, state_dim, AGENT_ACTION_DIM, &demos, &settings.device)?;
@@ -394,7 +421,8 @@ fn prepare(
         size_px: config.vision.image_size_px,
     });
     let upload = grpc::upload::UploadSpec::new(env.spec(), state_dim, frames);
-    let prepared = Prepared { config, state_dim, learner, progress_model, run, bound, upload };
+    let prepared =
+        Prepared { config, state_dim, learner, progress_model, run, bound, upload, run_id };
     Ok((run_dir, prepared))
 }
 
@@ -407,14 +435,14 @@ fn run_training(
     observer: &mut dyn TrainObserver,
     should_stop: &(dyn Fn() -> bool + Sync),
 ) -> Result<(bool, Option<grpc::server::Running>), TrainError> {
-    let Prepared { learner, progress_model, run, bound, upload, .. } = prepared;
+    let Prepared { learner, progress_model, run, bound, upload, run_id, .. } = prepared;
     // A remote run's server answers actors (the run is done) until the report is written.
     let mut server = None;
     let trained = match (&settings.mode, bound.take()) {
         (RuntimeMode::Sync, _) => train_sync(run, learner, progress_model, observer, should_stop),
         (RuntimeMode::Async, _) => train_async(run, learner, progress_model, observer, should_stop),
         (RuntimeMode::Remote(serve), Some(bound)) => {
-            let remote = Remote { serve, bound, upload: upload.clone() };
+            let remote = Remote { serve, bound, upload: upload.clone(), run_id: run_id.clone() };
             train_remote(run, learner, progress_model, observer, should_stop, remote).map(
                 |(stopped, running)| {
                     server = Some(running);
@@ -638,6 +666,7 @@ struct Remote<'s> {
     serve: &'s grpc::ServeSettings,
     bound: grpc::server::Bound,
     upload: grpc::upload::UploadSpec,
+    run_id: String,
 }
 
 /// The learner here, its actors elsewhere: a gRPC server (`grpc::server`) stores their
@@ -651,7 +680,7 @@ fn train_remote(
     should_stop: &(dyn Fn() -> bool + Sync),
     remote: Remote,
 ) -> Result<(bool, grpc::server::Running), TrainError> {
-    let Remote { serve, bound, upload } = remote;
+    let Remote { serve, bound, upload, run_id } = remote;
     let config = run.config.clone();
     let (sender, receiver) = mpsc::channel::<Upward>(config.training.channel_capacity);
     let (publish, policies) = watch::channel(Arc::new(learner.snapshot()));
@@ -671,6 +700,7 @@ fn train_remote(
         policies,
         pacing: Pacing::of(&config, learner, learner_steps.clone()),
         upload,
+        run_id,
     };
     let local_addr = bound.local_addr();
     let server = grpc::server::start(bound, grpc::Timing::default(), start, committed.clone())?;

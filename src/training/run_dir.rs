@@ -24,6 +24,10 @@ use crate::training::checkpoint::{FileDigest, digest_file};
 /// checked by every resume, so a resumed run trains on exactly what it began with.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Provenance {
+    /// The run's identity: random, fixed at its first start (empty in runs started before it
+    /// was recorded, which get one at their next resume).
+    #[serde(default)]
+    pub run_id: String,
     pub pact_version: String,
     pub demos: Source,
     pub progress_model: Source,
@@ -179,6 +183,11 @@ impl RunDir {
 }
 
 impl Provenance {
+    /// A fresh run identity: 64 random bits as hex.
+    pub fn new_run_id() -> String {
+        format!("{:016x}", rand::random::<u64>())
+    }
+
     /// Whether `now` (a resume's inputs) matches what the run started with.
     pub fn check(&self, now: &Provenance) -> Result<(), RunDirError> {
         for (what, then, now) in [
@@ -286,6 +295,16 @@ fn lock(dir: &Path) -> Result<File, RunDirError> {
     file.set_len(0).map_err(io)?;
     write!(file, "{}", std::process::id()).map_err(io)?;
     Ok(file)
+}
+
+/// A run's episode logs in the order its processes wrote them: `episodes.mcap`, then
+/// `episodes-1.mcap`, `episodes-2.mcap`, ... (each resume starts the next, see
+/// [`fresh_path`]), up to the first that is missing.
+pub fn episode_logs(dir: &Path) -> Vec<PathBuf> {
+    std::iter::once(dir.join("episodes.mcap"))
+        .chain((1..).map(|n| dir.join(format!("episodes-{n}.mcap"))))
+        .take_while(|path| path.is_file())
+        .collect()
 }
 
 /// `dir/name`, or `dir/stem-N.ext` (`dir/stem-N` without `ext`) for the first N that does not

@@ -43,7 +43,7 @@ use crate::vision::observation::{PixelEncoder, PixelEncoderSpec};
 use super::error::{LinkError, check_learner_url, check_token, transient};
 use super::proto::learner_client::LearnerClient;
 use super::proto::{EpisodeUpload, HandshakeReply, HandshakeRequest, PolicyRequest};
-use super::spool::Spool;
+use super::spool::{Spool, SpoolRun};
 use super::{AUTHORIZATION, MAX_MESSAGE_BYTES, Timing, decode_policy, encode_episode};
 
 /// How `pact actor` reaches its learner and what it drives.
@@ -307,6 +307,14 @@ pub fn run(
     };
     let spool_dir = settings.spool_dir.join(format!("actor-{actor}"));
     let mut spool = Spool::open(&spool_dir).map_err(LinkError::from)?;
+    if !reply.run_id.is_empty() {
+        let run = SpoolRun {
+            run_id: reply.run_id.clone(),
+            task: config.task.to_string(),
+            learner: settings.learner.clone(),
+        };
+        spool.bind_to_run(&run).map_err(LinkError::from)?;
+    }
     spool.forget_before(reply.committed).map_err(LinkError::from)?;
     say(&format!(
         "actor {actor}: {} {} on {}; the learner holds {} of its episodes, the run {} of {} env steps; spool {} ({} waiting)",

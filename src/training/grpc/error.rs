@@ -10,7 +10,7 @@ use std::path::PathBuf;
 
 use tonic::{Code, Status};
 
-use super::spool::SpoolError;
+use super::spool::{ForeignSpool, SpoolError};
 
 /// The longest token either end takes, in bytes. It travels in an HTTP/2 header, and servers
 /// refuse headers past a few KiB (HTTP 431) with nothing a client could retry.
@@ -49,12 +49,20 @@ pub enum LinkError {
     PixelEncoder(String),
     #[error(transparent)]
     Spool(#[from] SpoolError),
+    #[error(transparent)]
+    ForeignSpool(Box<ForeignSpool>),
     #[error(
         "the learner expects episode {expected} of actor {actor}, which the spool {dir} no longer holds (was the learner restored from an older checkpoint?)"
     )]
     SpoolGap { expected: u64, actor: u32, dir: PathBuf },
     #[error("episode {episode} was not stored (the learner expects {expected})")]
     NotStored { episode: u64, expected: u64 },
+}
+
+impl From<Box<ForeignSpool>> for LinkError {
+    fn from(error: Box<ForeignSpool>) -> Self {
+        Self::ForeignSpool(error)
+    }
 }
 
 impl LinkError {

@@ -211,6 +211,7 @@ pub fn over_grpc(
         policies,
         pacing,
         upload: upload_spec(episode),
+        run_id: "loopback-measurement".into(),
     };
     let timing = Timing::default();
     let running = server::start(server::bind(&serve)?, timing, start, Arc::new(committed))?;

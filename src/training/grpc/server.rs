@@ -64,6 +64,7 @@ struct Shared {
     /// A pixel run's encoder spec, as the handshake hands it to actors (empty: a state run).
     pixel_encoder_json: Vec<u8>,
     upload: UploadSpec,
+    run_id: String,
     token: String,
     /// The learner's progress model and PACT settings, for annotating uploads off the async
     /// workers without copying them per episode.
@@ -144,6 +145,8 @@ pub(in crate::training) struct Start {
     pub pacing: Pacing,
     /// What an uploaded episode must be.
     pub upload: UploadSpec,
+    /// The run's identity, which actors' spools record.
+    pub run_id: String,
 }
 
 impl Running {
@@ -301,6 +304,7 @@ pub(in crate::training) fn start(
             .unwrap_or_default(),
         token: bound.token,
         upload: start.upload,
+        run_id: start.run_id,
         registry: StdMutex::new(Registry {
             stored: start.receipts,
             env_steps: start.env_steps,
@@ -557,6 +561,7 @@ impl LearnerService for Service {
             env_steps: registry.env_steps,
             done: registry.done,
             pixel_encoder_json: shared.pixel_encoder_json.clone(),
+            run_id: shared.run_id.clone(),
         };
         let released = reply.done && reply.committed >= reply.episodes_received;
         shared.joined.lock().expect("joined lock").insert(actor_id, released);

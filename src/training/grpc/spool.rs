@@ -94,11 +94,94 @@ impl Spool {
     pub(super) fn dir(&self) -> &Path {
         &self.dir
     }
+
+    /// Ties the spool to `run`, the learner's run: a spool holding episodes of another run is
+    /// refused (they would be stored into a run they are not of); an empty one is taken over.
+    pub(super) fn bind_to_run(&self, run: &SpoolRun) -> Result<(), Box<ForeignSpool>> {
+        let path = self.dir.join(RUN_FILE);
+        let held =
+            std::fs::read(&path).ok().and_then(|b| serde_json::from_slice::<SpoolRun>(&b).ok());
+        match held {
+            Some(held) if held.run_id != run.run_id && !self.held.is_empty() => {
+                return Err(Box::new(ForeignSpool {
+                    dir: self.dir.clone(),
+                    held,
+                    serving: run.clone(),
+                }));
+            }
+            Some(held) if held.run_id == run.run_id => return Ok(()),
+            _ => {}
+        }
+        let write = || -> std::io::Result<()> {
+            let partial = path.with_extension("json.partial");
+            std::fs::write(&partial, serde_json::to_vec_pretty(run).expect("a run id serialises"))?;
+            std::fs::rename(&partial, &path)
+        };
+        write().map_err(|source| Box::new(ForeignSpool::unwritable(&self.dir, run, source)))
+    }
+}
+
+/// The spool's record of whose episodes it holds (`run.json` in the spool).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub(super) struct SpoolRun {
+    pub run_id: String,
+    pub task: String,
+    pub learner: String,
+}
+
+const RUN_FILE: &str = "run.json";
+
+#[derive(Debug, thiserror::Error)]
+#[error(
+    "the spool {dir} holds episodes of another run (`{}` run {} at {}); this learner serves `{}` run {}: give this actor another --spool, or move that one away once its learner has them",
+    held.task, held.run_id, held.learner, serving.task, serving.run_id
+)]
+pub struct ForeignSpool {
+    dir: PathBuf,
+    held: SpoolRun,
+    serving: SpoolRun,
+}
+
+impl ForeignSpool {
+    fn unwritable(dir: &Path, run: &SpoolRun, source: std::io::Error) -> Self {
+        // Not foreign, but the same outcome: the spool cannot say whose it is.
+        let held = SpoolRun {
+            run_id: format!("(unknown: cannot write {}: {source})", dir.join(RUN_FILE).display()),
+            task: run.task.clone(),
+            learner: run.learner.clone(),
+        };
+        Self { dir: dir.to_path_buf(), held, serving: run.clone() }
+    }
 }
 
 #[cfg(test)]
 mod tests {
-    use super::Spool;
+    use super::{Spool, SpoolRun};
+
+    #[test]
+    fn a_spool_holding_another_runs_episodes_is_refused_and_an_empty_one_taken_over() {
+        let dir = tempfile::tempdir().unwrap();
+        let run = |id: &str| SpoolRun {
+            run_id: id.into(),
+            task: "press".into(),
+            learner: "http://10.0.0.2:50051".into(),
+        };
+        let mut spool = Spool::open(dir.path()).unwrap();
+        spool.bind_to_run(&run("aaaa")).unwrap();
+        spool.put(0, b"episode 0").unwrap();
+        spool.bind_to_run(&run("aaaa")).unwrap();
+        let error = spool.bind_to_run(&run("bbbb")).unwrap_err().to_string();
+        assert!(
+            error.contains("holds episodes of another run (`press` run aaaa")
+                && error.contains("serves `press` run bbbb"),
+            "{error}"
+        );
+        spool.forget_before(1).unwrap();
+        spool.bind_to_run(&run("bbbb")).unwrap();
+        let reopened = Spool::open(dir.path()).unwrap();
+        assert_eq!(reopened.len(), 0, "run.json is not an episode");
+        assert!(reopened.bind_to_run(&run("bbbb")).is_ok());
+    }
 
     #[test]
     fn episodes_outlive_the_spool_until_committed() {

@@ -97,6 +97,7 @@ impl Live {
             policies,
             pacing,
             upload: UploadSpec::new(env.spec(), state_dim, None),
+            run_id: "upload-property".into(),
         };
         let token = "upload-property-token".to_string();
         let serve = ServeSettings {
