@@ -489,3 +489,27 @@ fn progress_inspect_keeps_an_existing_picture_without_force() {
     assert!(text(&out).contains("mine.png already exists; pass --force"), "{}", text(&out));
     assert_eq!(std::fs::read_to_string(dir.path().join("mine.png")).unwrap(), "not to be lost");
 }
+
+/// `pact inspect RUN_DIR` reads a resumed run's episode logs as one: each episode once, the
+/// later log's record of an episode logged twice.
+#[test]
+fn inspect_reads_a_runs_episode_logs_as_one() {
+    let dir = tempfile::tempdir().unwrap();
+    let first = pact(&["rollout", "--episodes", "2", "--out", "run/episodes.mcap"], dir.path());
+    assert!(first.status.success(), "{}", text(&first));
+    let args = ["rollout", "--episodes", "3", "--seed", "5", "--out", "run/episodes-1.mcap"];
+    assert!(pact(&args, dir.path()).status.success());
+    let out = pact(&["inspect", "run"], dir.path());
+    assert!(out.status.success(), "{}", text(&out));
+    assert!(text(&out).contains("\n3 episodes, "), "{}", text(&out));
+    let later = pact(&["inspect", "run/episodes-1.mcap"], dir.path());
+    let seeds = |t: &str| -> Vec<String> {
+        t.lines()
+            .filter_map(|l| l.split_whitespace().nth(1).map(str::to_string))
+            .filter(|s| s.len() > 5 && s.chars().all(|c| c.is_ascii_digit()))
+            .collect()
+    };
+    assert_eq!(seeds(&text(&out)), seeds(&text(&later)), "the later log's records");
+    let empty = pact(&["inspect", "."], dir.path());
+    assert!(text(&empty).contains("holds no episode log"), "{}", text(&empty));
+}

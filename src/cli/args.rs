@@ -507,7 +507,8 @@ pub struct RolloutArgs {
 
 #[derive(Debug, clap::Args)]
 pub struct InspectArgs {
-    /// The MCAP recording.
+    /// The MCAP recording, or a training run's directory (its episode logs read as one: a
+    /// resumed run's episodes in order, each once).
     pub file: PathBuf,
     /// Read a truncated file (crash mid-recording) and show its complete episodes.
     #[arg(long)]

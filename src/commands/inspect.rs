@@ -1,4 +1,5 @@
-//! `pact inspect FILE.mcap`: what a recording holds.
+//! `pact inspect FILE.mcap|RUN_DIR`: what a recording holds, or a training run's episode logs
+//! read as one.
 
 use std::path::PathBuf;
 
@@ -17,7 +18,15 @@ pub struct InspectSettings {
 }
 
 pub fn run(settings: &InspectSettings) -> anyhow::Result<()> {
-    let recording = recording::read(&settings.file, settings.recover)?;
+    let recording = if settings.file.is_dir() {
+        let logs = crate::training::run_dir::episode_logs(&settings.file);
+        if logs.is_empty() {
+            bail!("{} holds no episode log (episodes.mcap)", settings.file.display());
+        }
+        recording::read_all(&logs, settings.recover)?
+    } else {
+        recording::read(&settings.file, settings.recover)?
+    };
     let header = &recording.header;
     println!(
         "{}: `pact {}` (pact {}), task {}, {} Hz, {}-D state, {}-D action",

@@ -26,7 +26,7 @@ use std::path::PathBuf;
 
 use serde::{Deserialize, Serialize};
 
-pub use reader::{Episode, Recording, Truncation, read, read_with_frames};
+pub use reader::{Episode, Recording, Truncation, read, read_all, read_with_frames};
 pub use writer::RecordingWriter;
 
 use crate::teleop::TakeoverReason;

@@ -143,6 +143,31 @@ pub fn read(path: &Path, recover: bool) -> Result<Recording, RecordingError> {
     read_inner(path, recover, &[])
 }
 
+/// The episodes of several recordings of one run, in order, each episode once: `paths` are
+/// the logs a run's processes wrote one after another (a resumed run logs to a new file, and
+/// may log again the episodes its earlier process recorded after its last checkpoint; the
+/// later record is the one the resumed run trained on). The header is the first file's; a
+/// truncation only the last file's can be (an earlier process that crashed left a truncated
+/// file too, read up to its last complete episode when `recover`).
+pub fn read_all(paths: &[PathBuf], recover: bool) -> Result<Recording, RecordingError> {
+    let Some((first, later)) = paths.split_first() else {
+        return Err(RecordingError::Corrupt {
+            path: PathBuf::from("(no recording)"),
+            detail: "no files to read".into(),
+        });
+    };
+    let mut all = read(first, recover)?;
+    for path in later {
+        let next = read(path, recover)?;
+        let again: std::collections::BTreeSet<u64> =
+            next.episodes.iter().map(|e| e.summary.episode).collect();
+        all.episodes.retain(|e| !again.contains(&e.summary.episode));
+        all.episodes.extend(next.episodes);
+        all.truncation = next.truncation.or(all.truncation);
+    }
+    Ok(all)
+}
+
 /// [`read`], with the camera frames of the episodes in `frames_of` decoded into their steps'
 /// `frames` (and `next_frames`: the next step's, and for the last step its own, as the frame
 /// after the end is not recorded). Steps recorded without frames (a camera-less run, or

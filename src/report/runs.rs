@@ -310,15 +310,7 @@ pub fn training_episodes(run: &Path) -> Result<Vec<recording::Episode>, RunReadE
         // Says which file is missing.
         return Ok(recording::read(&run.join("episodes.mcap"), true)?.episodes);
     }
-    let mut episodes: Vec<recording::Episode> = Vec::new();
-    for log in logs {
-        let later = recording::read(&log, true)?.episodes;
-        let again: std::collections::BTreeSet<u64> =
-            later.iter().map(|e| e.summary.episode).collect();
-        episodes.retain(|e| !again.contains(&e.summary.episode));
-        episodes.extend(later);
-    }
-    Ok(episodes)
+    Ok(recording::read_all(&logs, true)?.episodes)
 }
 
 /// A run's recordings: its training episodes (a crashed run's complete ones) and its
