@@ -253,3 +253,30 @@ fn an_export_never_destroys_its_input_or_an_earlier_dataset() {
     assert!(out.join("meta/info.json").is_file() && !out.join("notes.txt").exists());
     assert!(mcap.is_file());
 }
+
+/// A training run's directory exports its episode logs as one: a resumed run's episodes in
+/// order, each once, frames and all.
+#[test]
+fn a_run_directory_exports_its_episode_logs_as_one() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    std::fs::create_dir_all(&run).unwrap();
+    // Both logs hold episodes 0 and 1: the later process logged them again.
+    record(&run.join("episodes.mcap"));
+    record(&run.join("episodes-1.mcap"));
+    let later = pact::recording::read(&run.join("episodes-1.mcap"), false).unwrap();
+    let options = LeRobotOptions {
+        out: dir.path().join("dataset"),
+        overwrite: false,
+        recover: false,
+        cameras: CameraExport::Images,
+    };
+    let summary = lerobot::export(&run, &options).unwrap();
+    assert_eq!(summary.episodes, 2);
+    assert_eq!(summary.frames, later.episodes.iter().map(|e| e.steps.len()).sum::<usize>());
+    assert_eq!(summary.cameras.len(), 2);
+    let empty = dir.path().join("empty");
+    std::fs::create_dir_all(&empty).unwrap();
+    let error = lerobot::export(&empty, &options).unwrap_err().to_string();
+    assert!(error.contains("holds no episode log"), "{error}");
+}

@@ -333,7 +333,14 @@ fn plot(plot: args::PlotArgs) -> anyhow::Result<()> {
 
 /// `pact export`: its arguments resolved into settings, then run.
 fn export(export: args::ExportArgs) -> anyhow::Result<()> {
-    let out = export.out.unwrap_or_else(|| export.file.with_extension(""));
+    let out = export.out.unwrap_or_else(|| match export.file.is_dir() {
+        // A run directory's dataset goes beside it.
+        true => {
+            let name = export.file.file_name().map(|n| n.to_string_lossy().into_owned());
+            export.file.with_file_name(format!("{}-lerobot", name.as_deref().unwrap_or("run")))
+        }
+        false => export.file.with_extension(""),
+    });
     if out == export.file {
         anyhow::bail!(
             "{} has no .mcap extension to drop: name the dataset folder with --out",

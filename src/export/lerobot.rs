@@ -99,7 +99,20 @@ pub fn export(
     recording_path: &Path,
     options: &LeRobotOptions,
 ) -> Result<ExportSummary, ExportError> {
-    let recording = recording::read(recording_path, options.recover)?;
+    // A training run's directory stands for its episode logs, read as one.
+    let logs = if recording_path.is_dir() {
+        let logs = crate::training::run_dir::episode_logs(recording_path);
+        if logs.is_empty() {
+            return Err(ExportError::Unsupported {
+                path: recording_path.to_path_buf(),
+                detail: "holds no episode log (episodes.mcap)".into(),
+            });
+        }
+        logs
+    } else {
+        vec![recording_path.to_path_buf()]
+    };
+    let recording = recording::read_all(&logs, options.recover)?;
     if recording.episodes.is_empty() {
         return Err(ExportError::Empty { path: recording_path.to_path_buf() });
     }
@@ -111,14 +124,16 @@ pub fn export(
         ),
     })?;
     let out = absolute(&options.out)?;
-    refuse_input_inside(recording_path, &out)?;
+    for log in &logs {
+        refuse_input_inside(log, &out)?;
+    }
     check_replaceable(&out, options.overwrite)?;
     let staging = staging_path(&out);
     if staging.exists() {
         std::fs::remove_dir_all(&staging)
             .map_err(|source| ExportError::Io { path: staging.clone(), cause: source })?;
     }
-    match write_dataset(&recording, fps, &staging, options) {
+    match write_dataset(&recording, &logs, fps, &staging, options) {
         Ok(mut summary) => {
             let io_error = |source| ExportError::Io { path: out.clone(), cause: source };
             // An earlier export is moved aside whole, never deleted.
@@ -221,10 +236,16 @@ fn chunk_file_path(dir: &Path, prefix: &str, n: usize, extension: &str) -> PathB
     dir.join(format!("{prefix}/chunk-{chunk:03}/file-{file:03}.{extension}"))
 }
 
-/// The recording read again with the frames of the episodes at `batch` (positions) decoded.
-fn read_framed(recording: &Recording, batch: &[usize]) -> Result<Recording, ExportError> {
+/// The recording (its `logs`) read again with the frames of the episodes at `batch`
+/// (positions) decoded.
+fn read_framed(
+    recording: &Recording,
+    logs: &[PathBuf],
+    batch: &[usize],
+) -> Result<Recording, ExportError> {
     let wanted: Vec<u64> = batch.iter().map(|&i| recording.episodes[i].summary.episode).collect();
-    Ok(recording::read_with_frames(&recording.path, recording.truncation.is_some(), &wanted)?)
+    let recover = recording.truncation.is_some();
+    Ok(recording::read_all_with_frames(logs, recover, &wanted)?)
 }
 
 /// The cameras the first step of `framed`'s first episode holds, with their frame sizes.
@@ -332,6 +353,7 @@ struct EpisodeRow {
 
 fn write_dataset(
     recording: &Recording,
+    logs: &[PathBuf],
     fps: u32,
     dir: &Path,
     options: &LeRobotOptions,
@@ -342,7 +364,7 @@ fn write_dataset(
     // then read no more than once again.
     let mut first_framed = match options.cameras {
         CameraExport::Skip => None,
-        _ => Some(read_framed(recording, &batches[0])?),
+        _ => Some(read_framed(recording, logs, &batches[0])?),
     };
     let cameras = first_framed.as_ref().map(recorded_cameras).unwrap_or_default();
     let with_policy_action =
@@ -366,7 +388,7 @@ fn write_dataset(
         let framed = match (cameras.is_empty(), b) {
             (true, _) => None,
             (false, 0) => first_framed.take(),
-            (false, _) => Some(read_framed(recording, batch)?),
+            (false, _) => Some(read_framed(recording, logs, batch)?),
         };
         for &i in batch {
             let episode = &recording.episodes[i];

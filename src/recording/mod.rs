@@ -26,7 +26,9 @@ use std::path::PathBuf;
 
 use serde::{Deserialize, Serialize};
 
-pub use reader::{Episode, Recording, Truncation, read, read_all, read_with_frames};
+pub use reader::{
+    Episode, Recording, Truncation, read, read_all, read_all_with_frames, read_with_frames,
+};
 pub use writer::RecordingWriter;
 
 use crate::teleop::TakeoverReason;

@@ -150,15 +150,25 @@ pub fn read(path: &Path, recover: bool) -> Result<Recording, RecordingError> {
 /// truncation only the last file's can be (an earlier process that crashed left a truncated
 /// file too, read up to its last complete episode when `recover`).
 pub fn read_all(paths: &[PathBuf], recover: bool) -> Result<Recording, RecordingError> {
+    read_all_with_frames(paths, recover, &[])
+}
+
+/// [`read_all`], with the camera frames of the episodes in `frames_of` decoded (as
+/// [`read_with_frames`]).
+pub fn read_all_with_frames(
+    paths: &[PathBuf],
+    recover: bool,
+    frames_of: &[u64],
+) -> Result<Recording, RecordingError> {
     let Some((first, later)) = paths.split_first() else {
         return Err(RecordingError::Corrupt {
             path: PathBuf::from("(no recording)"),
             detail: "no files to read".into(),
         });
     };
-    let mut all = read(first, recover)?;
+    let mut all = read_inner(first, recover, frames_of)?;
     for path in later {
-        let next = read(path, recover)?;
+        let next = read_inner(path, recover, frames_of)?;
         let again: std::collections::BTreeSet<u64> =
             next.episodes.iter().map(|e| e.summary.episode).collect();
         all.episodes.retain(|e| !again.contains(&e.summary.episode));
