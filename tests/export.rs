@@ -108,13 +108,37 @@ fn an_export_holds_every_step_of_the_recording_as_lerobot_lays_it_out() {
     let features: Vec<&String> = info["features"].as_object().unwrap().keys().collect();
     let columns: Vec<&String> = data[0].get_column_iter().map(|(n, _)| n).collect();
     assert_eq!(columns.len(), features.len(), "a column per feature: {columns:?} vs {features:?}");
+    // LeRobot's gripper index: 0 close (below -0.5), 1 stay, 2 open (above +0.5); an operator
+    // step that left the gripper as it was is "stay", whatever the device sent.
+    let index = |command: f64| {
+        if command < -0.5 {
+            0.0
+        } else if command > 0.5 {
+            2.0
+        } else {
+            1.0
+        }
+    };
+    let penalty = Config::default().sac.grasp_penalty as f32;
     for (i, (row, step)) in data.iter().zip(&steps).enumerate() {
         assert_eq!(floats(row, "observation.state"), step.state, "row {i}");
-        let action: Vec<f32> = step.executed_action.iter().map(|&a| a as f32).collect();
+        let mut action: Vec<f32> = step.executed_action.iter().map(|&a| a as f32).collect();
+        let operator_step = step.intervention || step.policy_action.is_none();
+        action[6] = if operator_step && !step.gripper_toggled {
+            1.0
+        } else {
+            index(step.executed_action[6])
+        };
         assert_eq!(floats(row, "action"), action, "row {i}");
-        let proposed: Vec<f32> =
-            step.policy_action.as_ref().unwrap().iter().map(|&a| a as f32).collect();
+        let policy = step.policy_action.as_ref().unwrap();
+        let mut proposed: Vec<f32> = policy.iter().map(|&a| a as f32).collect();
+        proposed[6] = index(policy[6]);
         assert_eq!(floats(row, "complementary_info.policy_action"), proposed);
+        assert_eq!(
+            row.get_float(column(row, "complementary_info.discrete_penalty")).unwrap(),
+            if step.gripper_toggled { penalty } else { 0.0 },
+            "row {i}"
+        );
         assert_eq!(
             row.get_bool(column(row, "complementary_info.is_intervention")).unwrap(),
             step.intervention

@@ -15,7 +15,11 @@
 //! its names in `info.json`), `action` the executed action a_t, `next.reward` r_t,
 //! `next.done` (the episode ends after this step, by success or the horizon), `next.success`,
 //! `next.truncated`, and in LeRobot's `complementary_info.*` namespace the intervention flag,
-//! the takeover start t_h and (supervised recordings) the action the policy proposed. Episodes
+//! the takeover start t_h, the grasp penalty on the steps that toggled the gripper
+//! (`discrete_penalty`, HIL-SERL's) and (supervised recordings) the action the policy
+//! proposed. An action's last component is the gripper as LeRobot's HIL-SERL encodes it, the
+//! index its grasp critic gathers Q-values by: 0 close, 1 stay, 2 open (the grasp critic's
+//! own action here too, `rl::transitions::grasp_action`). Episodes
 //! are renumbered from 0 in recording order; the recording's own numbers and reset seeds stay in
 //! the episode rows (`pact/episode`, `pact/seed`). Camera frames go to one MP4 per camera with
 //! the episodes back to back (`--cameras video`, LeRobot's default layout), or into the data
@@ -32,7 +36,10 @@ use super::mp4::{Mp4Writer, VideoCodec};
 use super::stats::{ComponentStats, PixelHistogram, vector_json};
 use super::table::{Column, Table};
 use crate::camera::{CameraName, Frame};
+use crate::env::ACTION_DIM;
+use crate::env::gripper::GripperCommand;
 use crate::recording::{self, Recording, StepRecord, Truncation};
+use crate::rl::transitions::grasp_action;
 
 pub const CODEBASE_VERSION: &str = "v3.0";
 /// LeRobot's defaults: files per chunk folder, and the sizes at which it starts a new file.
@@ -52,6 +59,7 @@ pub const TRUNCATED: &str = "next.truncated";
 pub const INTERVENTION: &str = "complementary_info.is_intervention";
 pub const TAKEOVER_START: &str = "complementary_info.takeover_start";
 pub const POLICY_ACTION: &str = "complementary_info.policy_action";
+pub const DISCRETE_PENALTY: &str = "complementary_info.discrete_penalty";
 
 /// A camera's feature key.
 pub fn camera_key(camera: CameraName) -> String {
@@ -266,6 +274,7 @@ struct Rows {
     truncated: Vec<bool>,
     intervention: Vec<bool>,
     takeover_start: Vec<bool>,
+    discrete_penalty: Vec<f32>,
     policy_action: Vec<Vec<f32>>,
     timestamp: Vec<f32>,
     frame_index: Vec<i64>,
@@ -292,6 +301,7 @@ impl Rows {
         table.push(TRUNCATED, Column::Bool(self.truncated))?;
         table.push(INTERVENTION, Column::Bool(self.intervention))?;
         table.push(TAKEOVER_START, Column::Bool(self.takeover_start))?;
+        table.push(DISCRETE_PENALTY, Column::F32(self.discrete_penalty))?;
         if with_policy_action {
             table.push(POLICY_ACTION, Column::F32List(self.policy_action))?;
         }
@@ -360,6 +370,13 @@ fn write_dataset(
 ) -> Result<ExportSummary, ExportError> {
     let header = &recording.header;
     let batches = batches(recording);
+    // The penalty the recording's run put on toggling the gripper; a header this version
+    // cannot read gives the default's.
+    let grasp_penalty = crate::config::Config::from_toml_str(&header.config_toml, "run header")
+        .map_or_else(
+            |_| crate::config::Config::default().sac.grasp_penalty,
+            |c| c.sac.grasp_penalty,
+        ) as f32;
     // The first batch's frames show which cameras were recorded; a camera-less recording is
     // then read no more than once again.
     let mut first_framed = match options.cameras {
@@ -423,6 +440,7 @@ fn write_dataset(
                     index,
                     fps,
                     with_policy_action,
+                    grasp_penalty,
                 );
                 for (c, &(camera, _, _)) in cameras.iter().enumerate() {
                     let frame = camera_frame(recording, step, camera)?;
@@ -506,6 +524,16 @@ fn batches(recording: &Recording) -> Vec<Vec<usize>> {
     batches
 }
 
+/// An action with its gripper component as LeRobot's discrete index (see the module's docs).
+fn lerobot_action(action: &[f64], gripper: GripperCommand) -> Vec<f32> {
+    let mut action: Vec<f32> = action.iter().map(|&a| a as f32).collect();
+    if let Some(last) = action.get_mut(ACTION_DIM - 1) {
+        *last = gripper.index() as f32;
+    }
+    action
+}
+
+#[allow(clippy::too_many_arguments, reason = "one row's every source, named")]
 fn add_row(
     rows: &mut Rows,
     samples: &mut Samples,
@@ -514,8 +542,10 @@ fn add_row(
     index: usize,
     fps: u32,
     with_policy_action: bool,
+    grasp_penalty: f32,
 ) {
-    let action: Vec<f32> = step.executed_action.iter().map(|&a| a as f32).collect();
+    let action = lerobot_action(&step.executed_action, grasp_action(step));
+    let penalty = if step.gripper_toggled { grasp_penalty } else { 0.0 };
     let timestamp = step.step as f32 / fps as f32;
     let done = step.terminated || step.truncated;
     samples.add(STATE, step.state.iter().map(|&v| f64::from(v)));
@@ -526,13 +556,18 @@ fn add_row(
     samples.add(TRUNCATED, [f64::from(u8::from(step.truncated))]);
     samples.add(INTERVENTION, [f64::from(u8::from(step.intervention))]);
     samples.add(TAKEOVER_START, [f64::from(u8::from(step.takeover_start))]);
+    samples.add(DISCRETE_PENALTY, [f64::from(penalty)]);
     samples.add("timestamp", [f64::from(timestamp)]);
     samples.add("frame_index", [f64::from(step.step)]);
     samples.add("episode_index", [episode_index as f64]);
     samples.add("index", [index as f64]);
     samples.add("task_index", [0.0]);
     if with_policy_action {
-        let proposed: Vec<f32> = step.policy_action.iter().flatten().map(|&a| a as f32).collect();
+        let policy = step.policy_action.as_deref().unwrap_or_default();
+        let gripper = policy
+            .get(ACTION_DIM - 1)
+            .map_or(GripperCommand::Stay, |&g| GripperCommand::from_action(g));
+        let proposed = lerobot_action(policy, gripper);
         samples.add(POLICY_ACTION, proposed.iter().map(|&v| f64::from(v)));
         rows.bytes += 4 * proposed.len();
         rows.policy_action.push(proposed);
@@ -546,6 +581,7 @@ fn add_row(
     rows.truncated.push(step.truncated);
     rows.intervention.push(step.intervention);
     rows.takeover_start.push(step.takeover_start);
+    rows.discrete_penalty.push(penalty);
     rows.timestamp.push(timestamp);
     rows.frame_index.push(i64::from(step.step));
     rows.episode_index.push(episode_index as i64);
@@ -652,7 +688,11 @@ fn info_json(
     let header = &recording.header;
     let scalar = |dtype: &str| json!({"dtype": dtype, "shape": [1], "names": null});
     let action_names: Vec<String> = if header.action_dim == crate::env::ACTION_DIM {
-        crate::env::ACTION_NAMES.iter().map(|s| s.to_string()).collect()
+        // The last is LeRobot's discrete gripper index, not the recording's command.
+        let mut names: Vec<String> =
+            crate::env::ACTION_NAMES.iter().map(|s| s.to_string()).collect();
+        names[ACTION_DIM - 1] = "gripper_index".into();
+        names
     } else {
         (0..header.action_dim).map(|i| format!("action_{i}")).collect()
     };
@@ -669,6 +709,7 @@ fn info_json(
         (TRUNCATED, "bool"),
         (INTERVENTION, "bool"),
         (TAKEOVER_START, "bool"),
+        (DISCRETE_PENALTY, "float32"),
     ] {
         features.insert(key.into(), scalar(dtype));
     }

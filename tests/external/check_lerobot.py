@@ -112,6 +112,14 @@ def main() -> int:
     batch = buffer.sample(8)
     assert batch["action"].shape == (8, 7), batch["action"].shape
     assert "is_intervention" in batch["complementary_info"], batch["complementary_info"].keys()
+    assert "discrete_penalty" in batch["complementary_info"], batch["complementary_info"].keys()
+    # The gripper is LeRobot's discrete action (0 close, 1 stay, 2 open): its grasp critic
+    # gathers Q-values by it, as LeRobot's SAC does with `round(action[:, -1])`.
+    gripper = batch["action"][:, -1].round().long()
+    assert ((gripper >= 0) & (gripper <= 2)).all(), gripper
+    q_values = torch.randn(len(gripper), 3)
+    gathered = torch.gather(q_values, 1, gripper.unsqueeze(1)).squeeze(1)
+    assert gathered.shape == (len(gripper),)
     print(
         f"ok: {dataset.num_episodes} episodes, {dataset.num_frames} frames at {fps} fps, "
         f"{len(cameras)} cameras {cameras}, {interventions} intervention steps in {takeovers} takeovers; "
