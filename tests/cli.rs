@@ -129,7 +129,7 @@ fn unknown_tasks_and_tasks_without_a_real_arm_path_are_clear_errors() {
     let out = pact(&["demo", "--task", "juggling"], dir.path());
     assert!(!out.status.success());
     assert!(
-        text(&out).contains("unknown task `juggling`") && text(&out).contains("pick-place"),
+        text(&out).contains("'juggling'") && text(&out).contains("pick-place"),
         "{}",
         text(&out)
     );

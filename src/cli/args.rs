@@ -24,7 +24,7 @@ pub enum CommandArgs {
     Rollout(RolloutArgs),
     /// Train a policy (PACT by default, or HIL-SERL / an ablation), the simulated operator
     /// intervening.
-    Train(TrainArgs),
+    Train(TrainCommandArgs),
     /// Train as `pact train` does, with the actors in other processes or on other machines
     /// (`pact actor`), over gRPC.
     Learner(LearnerArgs),
@@ -209,6 +209,9 @@ pub struct TeleopArgs {
     /// TOML config file (the [spacemouse], [safety] and [a1x] settings, say).
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
+    /// The task whose scene the simulation shows (default: the config's, else insertion).
+    #[arg(long, value_parser = task_names())]
+    pub task: Option<String>,
     /// Stop after this many seconds (default: until Ctrl-C).
     #[arg(long)]
     pub seconds: Option<f64>,
@@ -295,13 +298,10 @@ pub struct TrainArgs {
     /// (default: the config's operator.profile). Not with --resume.
     #[arg(long, value_enum)]
     pub operator: Option<OperatorArg>,
-    /// Env steps to train for (default: training.max_env_steps).
+    /// Env steps to train for (default: training.max_env_steps). The episode in progress at
+    /// the budget is finished, so a run ends up to one episode past it.
     #[arg(long)]
     pub steps: Option<u64>,
-    /// Simulated actors feeding the learner, each with its own env and seeds; the env steps
-    /// are their total (async runtime; default: training.actors).
-    #[arg(long)]
-    pub actors: Option<usize>,
     /// Demonstrations (MCAP from `pact demo`); recorded with the operator when absent.
     #[arg(long, value_name = "FILE")]
     pub demos: Option<PathBuf>,
@@ -316,13 +316,24 @@ pub struct TrainArgs {
     /// <DIR>-replaced (never deleted). Without it such a directory is refused.
     #[arg(long, conflicts_with = "resume")]
     pub force: bool,
+    /// The burn backend the networks run on.
+    #[arg(long, value_enum, default_value = "flex")]
+    pub backend: BackendArg,
+}
+
+/// `pact train`: a run's options, and how its actors run in this process.
+#[derive(Debug, clap::Args)]
+pub struct TrainCommandArgs {
+    #[command(flatten)]
+    pub train: TrainArgs,
+    /// Simulated actors feeding the learner, each with its own env and seeds; the env steps
+    /// are their total (async runtime; default: training.actors).
+    #[arg(long)]
+    pub actors: Option<usize>,
     /// Actor and learner threads in this process (async, the default) or one reproducible
     /// thread (sync).
     #[arg(long, value_enum)]
     pub runtime: Option<RuntimeArg>,
-    /// The burn backend the networks run on.
-    #[arg(long, value_enum, default_value = "flex")]
-    pub backend: BackendArg,
 }
 
 #[derive(Debug, clap::Args)]
@@ -446,7 +457,7 @@ pub enum CameraArg {
 #[derive(Debug, Default, clap::Args)]
 pub struct ConfigArgs {
     /// Task to simulate (default: the config's, else insertion).
-    #[arg(long)]
+    #[arg(long, value_parser = task_names())]
     pub task: Option<String>,
     /// TOML config file; anything it leaves out takes the task's embedded default.
     #[arg(long = "config", id = "config", value_name = "FILE")]
@@ -593,7 +604,7 @@ pub struct ProgressInspectArgs {
 #[derive(Debug, clap::Args)]
 pub struct ReportArgs {
     /// Tasks, comma-separated (default: all five).
-    #[arg(long = "tasks", alias = "task", value_delimiter = ',')]
+    #[arg(long = "tasks", alias = "task", value_delimiter = ',', value_parser = task_names())]
     pub tasks: Vec<String>,
     /// TOML config file every run starts from (layered over each task's embedded config).
     #[arg(long, value_name = "FILE")]
@@ -633,6 +644,11 @@ pub struct ReportArgs {
     pub out: PathBuf,
 }
 
+/// The five task names, for `--task`'s help, its completions and its check.
+fn task_names() -> clap::builder::PossibleValuesParser {
+    clap::builder::PossibleValuesParser::new(crate::task::TaskName::ALL.map(|t| t.as_str()))
+}
+
 /// A seed as a config file can hold it: TOML integers are signed 64-bit.
 fn seed() -> clap::builder::RangedU64ValueParser<u64> {
     clap::builder::RangedU64ValueParser::<u64>::new().range(0..=i64::MAX as u64)
@@ -650,9 +666,34 @@ mod tests {
     fn train(argv: &[&str]) -> Result<TrainArgs, clap::Error> {
         let args = Args::try_parse_from(["pact", "train"].iter().chain(argv))?;
         match args.command {
-            CommandArgs::Train(train) => Ok(train),
+            CommandArgs::Train(train) => Ok(train.train),
             other => panic!("parsed as {other:?}"),
         }
+    }
+
+    #[test]
+    fn learner_takes_no_in_process_runtime_options() {
+        for flag in [["--actors", "2"], ["--runtime", "sync"]] {
+            let argv = ["pact", "learner", "--token", "0123456789", flag[0], flag[1]];
+            let error = Args::try_parse_from(argv).unwrap_err().to_string();
+            assert!(error.contains("unexpected argument"), "{flag:?}: {error}");
+        }
+        let argv = ["pact", "train", "--actors", "2", "--runtime", "async"];
+        assert!(Args::try_parse_from(argv).is_ok());
+    }
+
+    #[test]
+    fn task_flags_take_the_five_tasks_and_list_them() {
+        assert_eq!(
+            train(&["--task", "pick-place"]).unwrap().config.task.as_deref(),
+            Some("pick-place")
+        );
+        let error = train(&["--task", "juggling"]).unwrap_err().to_string();
+        for task in crate::task::TaskName::ALL {
+            assert!(error.contains(task.as_str()), "{error}");
+        }
+        let teleop = Args::try_parse_from(["pact", "teleop", "--task", "press"]);
+        assert!(teleop.is_ok());
     }
 
     #[test]

@@ -155,21 +155,21 @@ fn rollout(rollout: args::RolloutArgs) -> anyhow::Result<()> {
 }
 
 /// `pact train`: its arguments resolved into settings, then run.
-fn train(train: args::TrainArgs) -> anyhow::Result<()> {
+fn train(train: args::TrainCommandArgs) -> anyhow::Result<()> {
     let mode = match train.runtime.unwrap_or(RuntimeArg::Async) {
         RuntimeArg::Async => RuntimeMode::Async,
         RuntimeArg::Sync => RuntimeMode::Sync,
     };
-    commands::train::run(&train_settings(train, mode)?)
+    let mut settings = train_settings(train.train, mode)?;
+    if let Some(actors) = train.actors {
+        settings.config.training.actors = actors;
+        settings.config.validate("command line").context("after applying --actors")?;
+    }
+    commands::train::run(&settings)
 }
 
 /// `pact learner`: its arguments resolved into settings, then run.
 fn learner(learner: args::LearnerArgs) -> anyhow::Result<()> {
-    if learner.train.runtime.is_some() || learner.train.actors.is_some() {
-        anyhow::bail!(
-            "pact learner serves actors started with `pact actor`; --runtime and --actors are pact train's"
-        );
-    }
     let token = resolve_token(learner.token.as_deref(), learner.token_file.as_deref())?;
     let tls = match (learner.tls_cert, learner.tls_key) {
         (Some(cert_pem), Some(key_pem)) => Some(TlsIdentity { cert_pem, key_pem }),
@@ -286,8 +286,11 @@ fn progress_inspect(inspect: args::ProgressInspectArgs) -> anyhow::Result<()> {
 
 /// `pact teleop`: its arguments resolved into settings, then run.
 fn teleop(teleop: args::TeleopArgs) -> anyhow::Result<()> {
-    let mut config =
-        resolve_config(&ConfigArgs { file: teleop.config.clone(), ..ConfigArgs::default() })?;
+    let mut config = resolve_config(&ConfigArgs {
+        file: teleop.config.clone(),
+        task: teleop.task.clone(),
+        ..ConfigArgs::default()
+    })?;
     config.robot = robot(teleop.robot);
     if let Some(device) = teleop.device {
         config.intervention_device = match device {
@@ -499,9 +502,6 @@ fn train_settings(mut train: TrainArgs, mode: RuntimeMode) -> anyhow::Result<Tra
     }
     if let Some(steps) = train.steps {
         config.training.max_env_steps = steps;
-    }
-    if let Some(actors) = train.actors {
-        config.training.actors = actors;
     }
     if config.vision.observations == ObservationMode::Pixels && train.demos.is_some() {
         anyhow::bail!(

@@ -111,13 +111,49 @@ pub fn run(settings: &EvalSettings) -> anyhow::Result<()> {
         let path = gif.finish()?;
         println!("video: {} ({frames} frames of the {} camera)", path.display(), camera.as_str());
     }
-    println!(
-        "success rate {:.1}% ({}/{}), mean episode length {:.1} steps ({:.1} on successes)",
+    println!("{}", summary_line(&report));
+    Ok(())
+}
+
+/// The evaluation in one line; the length on successes only where there were some.
+fn summary_line(report: &crate::training::evaluation::EvalReport) -> String {
+    let on_successes = match report.successes {
+        0 => String::new(),
+        _ => format!(" ({:.1} on successes)", report.mean_success_length),
+    };
+    format!(
+        "success rate {:.1}% ({}/{}), mean episode length {:.1} steps{on_successes}",
         100.0 * report.success_rate,
         report.successes,
         report.episodes,
         report.mean_length,
-        report.mean_success_length
-    );
-    Ok(())
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::summary_line;
+    use crate::training::evaluation::EvalReport;
+
+    #[test]
+    fn the_length_on_successes_is_said_only_where_there_were_some() {
+        let mut report = EvalReport {
+            episodes: 4,
+            successes: 0,
+            success_rate: 0.0,
+            mean_length: 60.0,
+            mean_success_length: 0.0,
+        };
+        assert_eq!(
+            summary_line(&report),
+            "success rate 0.0% (0/4), mean episode length 60.0 steps"
+        );
+        report.successes = 1;
+        report.success_rate = 0.25;
+        report.mean_success_length = 21.0;
+        assert_eq!(
+            summary_line(&report),
+            "success rate 25.0% (1/4), mean episode length 60.0 steps (21.0 on successes)"
+        );
+    }
 }

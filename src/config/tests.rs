@@ -249,6 +249,17 @@ fn the_policy_average_rate_is_a_fraction_below_one() {
 }
 
 #[test]
+fn the_human_like_profile_is_spelled_as_on_the_command_line_and_the_old_spelling_reads() {
+    use crate::task::operator::OperatorProfile;
+    for spelling in ["human-like", "human_like"] {
+        let text = format!("[operator]\nprofile = \"{spelling}\"\n");
+        let config = Config::from_toml_str(&text, "x.toml").unwrap();
+        assert_eq!(config.operator.profile, OperatorProfile::HumanLike, "{spelling}");
+        assert!(config.to_toml().contains("profile = \"human-like\""));
+    }
+}
+
+#[test]
 fn zeros_that_would_measure_or_train_nothing_are_refused() {
     for (text, field) in [
         ("[training]\nrecent_episodes = 0\n", "training.recent_episodes"),

@@ -62,14 +62,16 @@ impl Default for OperatorConfig {
     }
 }
 
-/// `operator.profile`.
+/// `operator.profile`, spelled as on the command line (`--operator human-like`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
+#[serde(rename_all = "kebab-case")]
 pub enum OperatorProfile {
     /// The task expert's corrections after exactly `reaction_delay_steps`.
     #[default]
     Expert,
-    /// A fallible person ([`HumanLikeConfig`]).
+    /// A fallible person ([`HumanLikeConfig`]). Configs written before the spelling was the
+    /// command line's say `human_like`, which still reads.
+    #[serde(alias = "human_like")]
     HumanLike,
 }
 
