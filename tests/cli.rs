@@ -230,6 +230,17 @@ fn render_writes_both_cameras_frames() {
         assert_eq!((frame.width(), frame.height()), (64, 64));
     }
     assert!(text(&out).contains("frames/s per camera"), "{}", text(&out));
+    // The state the episode ended in is written too, whatever --every skipped.
+    let said = text(&out);
+    let ended: usize = said
+        .split("episode ended at step ")
+        .nth(1)
+        .and_then(|rest| rest.split_whitespace().next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("{said}"));
+    for camera in ["wrist", "side"] {
+        assert!(dir.path().join(format!("frames/{camera}-{ended:04}.png")).is_file(), "{said}");
+    }
     let out = pact(&["render", "--every", "0"], dir.path());
     assert!(!out.status.success() && text(&out).contains("--every"), "{}", text(&out));
 }

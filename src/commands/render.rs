@@ -49,20 +49,26 @@ pub fn run(settings: &RenderSettings) -> anyhow::Result<()> {
     );
     let mut observation = env.reset(config.seed)?;
     let (mut rendered, mut render_s, mut written) = (0usize, 0.0f64, 0usize);
+    let mut save = |env: &mut SimEnv, step: usize| -> anyhow::Result<()> {
+        let started = Instant::now();
+        let frames = env.render(&mut cameras)?;
+        render_s += started.elapsed().as_secs_f64();
+        rendered += frames.len();
+        for (camera, frame) in frames {
+            let path = settings.out.join(format!("{}-{step:04}.png", camera.as_str()));
+            frame.save_png(&path)?;
+            written += 1;
+        }
+        Ok(())
+    };
     for step in 0.. {
         if step % settings.every == 0 {
-            let started = Instant::now();
-            let frames = env.render(&mut cameras)?;
-            render_s += started.elapsed().as_secs_f64();
-            rendered += frames.len();
-            for (camera, frame) in frames {
-                let path = settings.out.join(format!("{}-{step:04}.png", camera.as_str()));
-                frame.save_png(&path)?;
-                written += 1;
-            }
+            save(&mut env, step)?;
         }
         let outcome = env.step(&expert.action(&observation))?;
         if outcome.done() {
+            // The state the episode ended in, whatever --every skipped to.
+            save(&mut env, step + 1)?;
             println!(
                 "episode ended at step {} ({})",
                 step + 1,
