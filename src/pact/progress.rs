@@ -770,32 +770,9 @@ mod tests {
         let mut state = vec![0.0; ROBOT_STATE_DIM];
         state.extend(task);
         StepRecord {
-            episode: 4,
-            step: t,
-            state: state.clone(),
             proprio: vec![q; PROPRIO_DIM],
-            policy_action: None,
-            executed_action: vec![0.0; 7],
-            intervention: false,
-            takeover_start: false,
-            takeover_reason: None,
-            deviation_onset_step: None,
-            reward: 0.0,
-            terminated: false,
-            truncated: false,
-            next_state: state,
             next_proprio: vec![q; PROPRIO_DIM],
-            tcp_in_base: crate::recording::PoseRecord {
-                position_m: [0.0; 3],
-                quaternion_wxyz: [1.0, 0.0, 0.0, 0.0],
-            },
-            contact_force_n: 0.0,
-            workspace_clipped: false,
-            gripper_toggled: false,
-            gripper_closed: false,
-            frames: Default::default(),
-            next_frames: Default::default(),
-            body_poses_in_world: None,
+            ..StepRecord::still(4, t, state)
         }
     }
 

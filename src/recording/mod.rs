@@ -163,6 +163,39 @@ pub struct StepRecord {
     pub body_poses_in_world: Option<crate::env::bodies::BodyPoses>,
 }
 
+#[cfg(test)]
+impl StepRecord {
+    /// Step `step` of `episode` at `state` (and staying there): no action, reward, flag or
+    /// contact; the rest for a test to set.
+    pub(crate) fn still(episode: u64, step: u32, state: Vec<f32>) -> Self {
+        Self {
+            episode,
+            step,
+            next_state: state.clone(),
+            state,
+            proprio: vec![0.0; crate::env::PROPRIO_DIM],
+            policy_action: None,
+            executed_action: vec![0.0; crate::env::ACTION_DIM],
+            intervention: false,
+            takeover_start: false,
+            takeover_reason: None,
+            deviation_onset_step: None,
+            reward: 0.0,
+            terminated: false,
+            truncated: false,
+            next_proprio: vec![0.0; crate::env::PROPRIO_DIM],
+            tcp_in_base: PoseRecord { position_m: [0.0; 3], quaternion_wxyz: [1.0, 0.0, 0.0, 0.0] },
+            contact_force_n: 0.0,
+            workspace_clipped: false,
+            gripper_toggled: false,
+            gripper_closed: false,
+            frames: Default::default(),
+            next_frames: Default::default(),
+            body_poses_in_world: None,
+        }
+    }
+}
+
 /// Sets each step's `next_frames` to the next step's `frames` (shared, not copied), and the
 /// last step's to its own: what an episode read back without its live env (from a recording,
 /// or from the actor link) knows of s_{t+1}'s frames, as the frame after the end is not kept.

@@ -53,7 +53,6 @@ pub fn dispreferred_grasp_actions(step: &StepRecord) -> u8 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::recording::PoseRecord;
 
     /// An open gripper at step `t`: the policy proposed `policy`, the operator (if `intervening`)
     /// executed `executed`.
@@ -69,29 +68,12 @@ mod tests {
             a
         };
         StepRecord {
-            episode: 3,
-            step: 7,
-            state: vec![0.0; 4],
-            proprio: vec![0.0; 7],
             policy_action: policy.map(action),
             executed_action: action(executed),
             intervention: intervening,
-            takeover_start: false,
-            takeover_reason: None,
-            deviation_onset_step: None,
-            reward: 0.0,
-            terminated: false,
-            truncated: false,
-            next_state: vec![0.0; 4],
-            next_proprio: vec![0.0; 7],
-            tcp_in_base: PoseRecord { position_m: [0.0; 3], quaternion_wxyz: [1.0, 0.0, 0.0, 0.0] },
-            contact_force_n: 0.0,
-            workspace_clipped: false,
             gripper_toggled: executed.toggles(closed),
             gripper_closed: closed,
-            frames: Default::default(),
-            next_frames: Default::default(),
-            body_poses_in_world: None,
+            ..StepRecord::still(3, 7, vec![0.0; 4])
         }
     }
 

@@ -130,6 +130,19 @@ pub(super) struct Pacing {
 }
 
 impl Pacing {
+    /// Never holds an actor back (its warm-up never ends): for measurements and tests of the
+    /// link alone.
+    pub(super) fn unpaced() -> Self {
+        Self {
+            learner_steps: Arc::new(AtomicU64::new(0)),
+            start_learner_steps: 0,
+            collected_before: 0,
+            training_starts: u64::MAX,
+            env_steps_per_learner_step: 1.0,
+            slack: 0,
+        }
+    }
+
     /// Whether an actor may go on, `collected_this_run` env steps into this process.
     pub(super) fn allows(&self, collected_this_run: u64) -> bool {
         let learned =

@@ -11,7 +11,6 @@
 
 use std::collections::BTreeMap;
 use std::sync::Arc;
-use std::sync::atomic::AtomicU64;
 use std::time::{Duration, Instant};
 
 use tokio::sync::{mpsc, watch};
@@ -152,6 +151,90 @@ fn publish_versions(
     latency
 }
 
+/// A learner's server on a free loopback port (its queue, of `capacity`, returned for the
+/// caller to drain) and a client joined to it as a new actor: what the link's measurement and
+/// its property test stand on.
+pub(super) struct Joined {
+    pub running: server::Running,
+    pub runtime: tokio::runtime::Runtime,
+    pub client: client::Client,
+    pub actor: u32,
+    pub receiver: mpsc::Receiver<Upward>,
+    /// Publishes policy versions to the server's followers.
+    pub publish: watch::Sender<Arc<PolicySnapshot>>,
+}
+
+pub(super) fn serve_and_join(
+    config: &Config,
+    progress: ProgressModel,
+    snapshot: &PolicySnapshot,
+    upload: UploadSpec,
+    capacity: usize,
+    spool_dir: std::path::PathBuf,
+) -> Result<Joined, TrainError> {
+    let token = "loopback-measurement".to_string();
+    let serve = ServeSettings {
+        listen: std::net::SocketAddr::from(([127, 0, 0, 1], 0)),
+        token: token.clone(),
+        tls: None,
+        limits: Default::default(),
+    };
+    let (queue, receiver) = mpsc::channel::<Upward>(capacity);
+    let (publish, policies) = watch::channel(Arc::new(snapshot.clone()));
+    let (committed, commits) = watch::channel(BTreeMap::new());
+    let start = server::Start {
+        config: config.clone(),
+        state_dim: upload.state_dim,
+        pixel_encoder: None,
+        progress,
+        env_steps: 0,
+        receipts: BTreeMap::new(),
+        queue,
+        committed: commits,
+        policies,
+        pacing: Pacing::unpaced(),
+        upload,
+        run_id: "loopback".into(),
+    };
+    let timing = Timing::default();
+    let running = server::start(server::bind(&serve)?, timing, start, Arc::new(committed))?;
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .thread_name("pact-grpc")
+        .enable_all()
+        .build()
+        .map_err(LinkError::Runtime)?;
+    let settings = ActorSettings {
+        learner: format!("http://{}", running.local_addr()),
+        token,
+        tls_ca_pem: None,
+        tls_domain: None,
+        actor_id: None,
+        robot: None,
+        config: None,
+        spool_dir,
+        spool_max_episodes: 1,
+        timing,
+        device: crate::nn::device::cpu(),
+    };
+    let client = {
+        let _entered = runtime.enter();
+        client::connect(&settings)?
+    };
+    let handshake = HandshakeRequest {
+        pact_version: env!("CARGO_PKG_VERSION").into(),
+        actor_id: None,
+        config_toml: None,
+        robot: String::new(),
+        session: 1,
+    };
+    let reply = runtime
+        .block_on(client.clone().handshake(handshake))
+        .map_err(|status| LinkError::refused("the handshake", &status))?
+        .into_inner();
+    Ok(Joined { running, runtime, client, actor: reply.actor_id, receiver, publish })
+}
+
 /// What the measurement's server takes: episodes shaped as `episode`, frames and all.
 fn upload_spec(episode: &Episode) -> UploadSpec {
     let first = episode.steps.first();
@@ -180,83 +263,19 @@ pub fn over_grpc(
 ) -> Result<LinkMeasurement, TrainError> {
     let mut config = config.clone();
     config.training.max_env_steps = u64::MAX;
-    let token = "loopback-measurement".to_string();
-    let serve = ServeSettings {
-        listen: std::net::SocketAddr::from(([127, 0, 0, 1], 0)),
-        token: token.clone(),
-        tls: None,
-        limits: Default::default(),
-    };
-    let (queue, receiver) = mpsc::channel::<Upward>(config.training.channel_capacity);
-    let (publish, policies) = watch::channel(Arc::new(snapshot.clone()));
-    let (committed, commits) = watch::channel(BTreeMap::new());
-    // Never paced: the warm-up never ends.
-    let pacing = Pacing {
-        learner_steps: Arc::new(AtomicU64::new(0)),
-        start_learner_steps: 0,
-        collected_before: 0,
-        training_starts: u64::MAX,
-        env_steps_per_learner_step: 1.0,
-        slack: 0,
-    };
-    let start = server::Start {
-        config: config.clone(),
-        state_dim: episode.steps.first().map_or(0, |s| s.state.len()),
-        pixel_encoder: None,
+    let spool_root =
+        std::env::temp_dir().join(format!("pact-link-measurement-{}", std::process::id()));
+    let joined = serve_and_join(
+        &config,
         progress,
-        env_steps: 0,
-        receipts: BTreeMap::new(),
-        queue,
-        committed: commits,
-        policies,
-        pacing,
-        upload: upload_spec(episode),
-        run_id: "loopback-measurement".into(),
-    };
-    let timing = Timing::default();
-    let running = server::start(server::bind(&serve)?, timing, start, Arc::new(committed))?;
+        snapshot,
+        upload_spec(episode),
+        config.training.channel_capacity,
+        spool_root.clone(),
+    )?;
+    let Joined { running, runtime, client, actor, receiver, publish } = joined;
     let learner = counting_learner(receiver);
-
-    let runtime = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .thread_name("pact-grpc")
-        .enable_all()
-        .build()
-        .map_err(LinkError::Runtime)?;
-    let settings = ActorSettings {
-        learner: format!("http://{}", running.local_addr()),
-        token,
-        tls_ca_pem: None,
-        tls_domain: None,
-        actor_id: None,
-        robot: None,
-        config: None,
-        spool_dir: std::env::temp_dir()
-            .join(format!("pact-link-measurement-{}", std::process::id())),
-        spool_max_episodes: 1,
-        timing,
-        device: crate::nn::device::cpu(),
-    };
-    let client = {
-        let _entered = runtime.enter();
-        client::connect(&settings)?
-    };
-    fn failed(what: &'static str) -> impl Fn(tonic::Status) -> LinkError {
-        move |status| LinkError::refused(what, &status)
-    }
-    let handshake = HandshakeRequest {
-        pact_version: env!("CARGO_PKG_VERSION").into(),
-        actor_id: None,
-        config_toml: None,
-        robot: String::new(),
-        session: 1,
-    };
-    let reply = runtime
-        .block_on(client.clone().handshake(handshake))
-        .map_err(failed("the handshake"))?
-        .into_inner();
-    let actor = reply.actor_id;
-    let spool_dir = settings.spool_dir.join(format!("actor-{actor}"));
+    let spool_dir = spool_root.join(format!("actor-{actor}"));
     let mut spool = Spool::open(&spool_dir).map_err(LinkError::from)?;
 
     let (mut encode_s, mut spool_s, mut call_s) = (0.0, 0.0, 0.0);
@@ -275,7 +294,7 @@ pub fn over_grpc(
         let spooled = Instant::now();
         let ack = runtime
             .block_on(client.clone().send_episode(upload))
-            .map_err(failed("an upload"))?
+            .map_err(|status| LinkError::refused("an upload", &status))?
             .into_inner();
         if !ack.stored {
             return Err(LinkError::NotStored { episode: n, expected: ack.expected_next }.into());
@@ -288,7 +307,7 @@ pub fn over_grpc(
     }
     let elapsed = started.elapsed().as_secs_f64();
     let per_episode = |total: f64| total / episodes.max(1) as f64;
-    let _ = std::fs::remove_dir_all(&settings.spool_dir);
+    let _ = std::fs::remove_dir_all(&spool_root);
 
     // The actor's policy stream, decoding each version into its networks.
     let (seen, arrivals) = std::sync::mpsc::channel::<(u64, Instant)>();
@@ -326,43 +345,15 @@ pub fn over_grpc(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::env::Env;
-    use crate::env::action::AGENT_ACTION_DIM;
-    use crate::training::learner::Learner;
-    use crate::world::sim::SimEnv;
+    use crate::rollout::policy::ScriptedPolicy;
+    use crate::training::grpc::fixture::{Supervised, supervised};
 
     /// Both measurements deliver every episode and every policy version (what the bench
     /// divides by), over a real server and client for gRPC.
     #[test]
     fn both_links_deliver_every_episode_and_policy_version() {
-        let mut config = Config::default();
-        config.sac.hidden_dims = vec![16, 16];
-        let device = crate::nn::device::cpu();
-        let (mut env, expert) = SimEnv::with_expert(&config).unwrap();
-        let mut operator = crate::teleop::scripted::ScriptedOperator::new(
-            config.operator.clone(),
-            crate::teleop::scripted::Mode::Supervise,
-            expert,
-        );
-        let mut policy = crate::rollout::policy::ScriptedPolicy::Random.build();
-        let episode = crate::rollout::run_episode(
-            &mut env,
-            Some(policy.as_mut()),
-            Some(&mut operator),
-            0,
-            5,
-            &|| false,
-        )
-        .unwrap();
-        let snapshot =
-            Learner::new(&config, env.spec().state_dim(), AGENT_ACTION_DIM, &[], &device)
-                .unwrap()
-                .snapshot();
-        let mut progress_config = config.pact.progress.clone();
-        progress_config.train_steps = 5;
-        let progress =
-            ProgressModel::train(&[&episode.steps], &progress_config, config.sac.gamma, 0, &device)
-                .unwrap();
+        let Supervised { config, episode, snapshot, progress, .. } =
+            supervised(ScriptedPolicy::Random, 5);
         for (link, measured) in [
             ("in process", in_process(&config, &episode, &snapshot, 3, 2)),
             ("gRPC", over_grpc(&config, progress, &episode, &snapshot, 3, 2).unwrap()),

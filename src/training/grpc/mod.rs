@@ -15,6 +15,8 @@
 mod admission;
 pub mod client;
 pub mod error;
+#[cfg(test)]
+mod fixture;
 pub mod loopback;
 mod probe;
 pub(super) mod server;

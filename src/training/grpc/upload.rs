@@ -190,7 +190,7 @@ fn check_summary(episode: &Episode) -> Result<(), UploadProblem> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::recording::{EpisodeMode, PoseRecord};
+    use crate::recording::EpisodeMode;
 
     const STATE_DIM: usize = 5;
 
@@ -200,29 +200,14 @@ mod tests {
 
     fn step(t: u32, last: bool) -> StepRecord {
         StepRecord {
-            episode: 3,
-            step: t,
-            state: vec![0.1; STATE_DIM],
-            proprio: vec![0.0; PROPRIO_DIM],
             policy_action: Some(vec![0.0; ACTION_DIM]),
-            executed_action: vec![0.0; ACTION_DIM],
             intervention: t == 1,
             takeover_start: t == 1,
-            takeover_reason: None,
             deviation_onset_step: (t == 1).then_some(0),
             reward: if last { 1.0 } else { 0.0 },
             terminated: last,
-            truncated: false,
             next_state: vec![0.2; STATE_DIM],
-            next_proprio: vec![0.0; PROPRIO_DIM],
-            tcp_in_base: PoseRecord { position_m: [0.0; 3], quaternion_wxyz: [1.0, 0.0, 0.0, 0.0] },
-            contact_force_n: 0.0,
-            workspace_clipped: false,
-            gripper_toggled: false,
-            gripper_closed: false,
-            frames: Default::default(),
-            next_frames: Default::default(),
-            body_poses_in_world: None,
+            ..StepRecord::still(3, t, vec![0.1; STATE_DIM])
         }
     }
 

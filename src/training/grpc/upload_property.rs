@@ -7,29 +7,23 @@
 //! replayed before the random cases; failing random cases proptest finds are kept in
 //! `upload_property.proptest-regressions` beside this file and replayed first.
 
-use std::collections::BTreeMap;
-use std::sync::Arc;
-use std::sync::atomic::AtomicU64;
-
 use proptest::prelude::*;
 use proptest::test_runner::{Config as ProptestConfig, FileFailurePersistence, TestRunner};
 use serde_json::Value;
-use tokio::sync::{mpsc, watch};
 
-use crate::config::Config;
-use crate::env::Env;
 use crate::env::action::AGENT_ACTION_DIM;
-use crate::pact::progress::ProgressModel;
 use crate::recording::Episode;
 use crate::rl::replay::{ReplayBuffer, Transition};
-use crate::training::learner::Learner;
-use crate::training::link::{Pacing, Upward};
-use crate::world::sim::SimEnv;
+use crate::rollout::policy::ScriptedPolicy;
+use crate::training::link::Upward;
 
-use super::client::{self, ActorSettings, Client};
-use super::proto::{EpisodeUpload, HandshakeRequest};
+use super::fixture::{Supervised, supervised};
+use super::loopback::{Joined, serve_and_join};
+
+use super::client::Client;
+use super::proto::EpisodeUpload;
 use super::upload::UploadSpec;
-use super::{ServeSettings, Timing, encode_episode, server};
+use super::{encode_episode, server};
 
 /// A live server on a loopback port, a client joined as actor 0, and the learner's side: a
 /// thread that puts every transition it receives into a replay buffer.
@@ -46,69 +40,15 @@ struct Live {
 
 impl Live {
     fn start() -> Self {
-        let mut config = Config::default();
-        config.sac.hidden_dims = vec![16, 16];
+        let Supervised { mut config, spec, episode: good, snapshot, progress } =
+            supervised(ScriptedPolicy::Biased, 7);
         config.training.max_env_steps = u64::MAX;
-        let device = crate::nn::device::cpu();
-        let (mut env, expert) = SimEnv::with_expert(&config).unwrap();
-        let mut operator = crate::teleop::scripted::ScriptedOperator::new(
-            config.operator.clone(),
-            crate::teleop::scripted::Mode::Supervise,
-            expert,
-        );
-        let mut policy = crate::rollout::policy::ScriptedPolicy::Biased.build();
-        let good = crate::rollout::run_episode(
-            &mut env,
-            Some(policy.as_mut()),
-            Some(&mut operator),
-            0,
-            7,
-            &|| false,
-        )
-        .unwrap();
-        let state_dim = env.spec().state_dim();
-        let snapshot =
-            Learner::new(&config, state_dim, AGENT_ACTION_DIM, &[], &device).unwrap().snapshot();
-        let mut progress_config = config.pact.progress.clone();
-        progress_config.train_steps = 5;
-        let progress =
-            ProgressModel::train(&[&good.steps], &progress_config, config.sac.gamma, 0, &device)
-                .unwrap();
-        let (queue, mut receiver) = mpsc::channel::<Upward>(64);
-        let (_publish, policies) = watch::channel(Arc::new(snapshot));
-        let (committed, commits) = watch::channel(BTreeMap::new());
-        let pacing = Pacing {
-            learner_steps: Arc::new(AtomicU64::new(0)),
-            start_learner_steps: 0,
-            collected_before: 0,
-            training_starts: u64::MAX,
-            env_steps_per_learner_step: 1.0,
-            slack: 0,
-        };
-        let start = server::Start {
-            config: config.clone(),
-            state_dim,
-            pixel_encoder: None,
-            progress,
-            env_steps: 0,
-            receipts: BTreeMap::new(),
-            queue,
-            committed: commits,
-            policies,
-            pacing,
-            upload: UploadSpec::new(env.spec(), state_dim, None),
-            run_id: "upload-property".into(),
-        };
-        let token = "upload-property-token".to_string();
-        let serve = ServeSettings {
-            listen: std::net::SocketAddr::from(([127, 0, 0, 1], 0)),
-            token: token.clone(),
-            tls: None,
-            limits: Default::default(),
-        };
-        let timing = Timing::default();
-        let bound = server::bind(&serve).unwrap();
-        let running = server::start(bound, timing, start, Arc::new(committed)).unwrap();
+        let state_dim = spec.state_dim();
+        let upload = UploadSpec::new(&spec, state_dim, None);
+        let joined =
+            serve_and_join(&config, progress, &snapshot, upload, 64, std::env::temp_dir()).unwrap();
+        let Joined { running, runtime, client, actor, mut receiver, .. } = joined;
+        assert_eq!(actor, 0);
         let learner = std::thread::spawn(move || {
             let mut replay = ReplayBuffer::new(1 << 20, state_dim, AGENT_ACTION_DIM);
             let mut unfit = Vec::new();
@@ -123,37 +63,6 @@ impl Live {
             }
             (replay, unfit)
         });
-        let runtime = tokio::runtime::Builder::new_multi_thread()
-            .worker_threads(2)
-            .enable_all()
-            .build()
-            .unwrap();
-        let settings = ActorSettings {
-            learner: format!("http://{}", running.local_addr()),
-            token,
-            tls_ca_pem: None,
-            tls_domain: None,
-            actor_id: None,
-            robot: None,
-            config: None,
-            spool_dir: std::env::temp_dir(),
-            spool_max_episodes: 1,
-            timing,
-            device,
-        };
-        let client = {
-            let _entered = runtime.enter();
-            client::connect(&settings).unwrap()
-        };
-        let handshake = HandshakeRequest {
-            pact_version: env!("CARGO_PKG_VERSION").into(),
-            actor_id: None,
-            config_toml: None,
-            robot: String::new(),
-            session: 1,
-        };
-        let reply = runtime.block_on(client.clone().handshake(handshake)).unwrap().into_inner();
-        assert_eq!(reply.actor_id, 0);
         Self {
             runtime,
             client,
