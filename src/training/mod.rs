@@ -234,12 +234,9 @@ struct Prepared {
     learner: Learner,
     progress_model: ProgressModel,
     run: Run,
-    /// A remote run's port, bound before anything else was done.
-    bound: Option<grpc::server::Bound>,
-    /// What a remote run's uploaded episodes must be.
-    upload: grpc::upload::UploadSpec,
-    /// The run's identity (`run.json`).
-    run_id: String,
+    /// A remote run's server: its port, bound before anything else was done, what the uploads
+    /// must be, and the run's identity.
+    remote: Option<Remote>,
 }
 
 /// Claims the run directory, checks the memory, finds or makes the demonstrations, the pixel
@@ -416,13 +413,15 @@ fn prepare(
     let run = Run::open(&config, &settings.run_dir, metrics, episodes_log, progress, receipts)?;
     observer.on_message(&format!("algorithm: {}", config.pact.algo));
     observer.on_start(config.training.max_env_steps, &run.progress);
-    let frames = pixels.then(|| grpc::upload::FrameSpec {
-        cameras: config.vision.cameras.to_vec(),
-        size_px: config.vision.image_size_px,
+    let remote = bound.map(|bound| {
+        let frames = pixels.then(|| grpc::upload::FrameSpec {
+            cameras: config.vision.cameras.to_vec(),
+            size_px: config.vision.image_size_px,
+        });
+        let upload = grpc::upload::UploadSpec::new(env.spec(), state_dim, frames);
+        Remote { bound, upload, run_id }
     });
-    let upload = grpc::upload::UploadSpec::new(env.spec(), state_dim, frames);
-    let prepared =
-        Prepared { config, state_dim, learner, progress_model, run, bound, upload, run_id };
+    let prepared = Prepared { config, state_dim, learner, progress_model, run, remote };
     Ok((run_dir, prepared))
 }
 
@@ -435,14 +434,13 @@ fn run_training(
     observer: &mut dyn TrainObserver,
     should_stop: &(dyn Fn() -> bool + Sync),
 ) -> Result<(bool, Option<grpc::server::Running>), TrainError> {
-    let Prepared { learner, progress_model, run, bound, upload, run_id, .. } = prepared;
+    let Prepared { learner, progress_model, run, remote, .. } = prepared;
     // A remote run's server answers actors (the run is done) until the report is written.
     let mut server = None;
-    let trained = match (&settings.mode, bound.take()) {
+    let trained = match (&settings.mode, remote.take()) {
         (RuntimeMode::Sync, _) => train_sync(run, learner, progress_model, observer, should_stop),
         (RuntimeMode::Async, _) => train_async(run, learner, progress_model, observer, should_stop),
-        (RuntimeMode::Remote(serve), Some(bound)) => {
-            let remote = Remote { serve, bound, upload: upload.clone(), run_id: run_id.clone() };
+        (RuntimeMode::Remote(_), Some(remote)) => {
             train_remote(run, learner, progress_model, observer, should_stop, remote).map(
                 |(stopped, running)| {
                     server = Some(running);
@@ -662,8 +660,7 @@ fn train_async(
 }
 
 /// What a remote run serves with.
-struct Remote<'s> {
-    serve: &'s grpc::ServeSettings,
+struct Remote {
     bound: grpc::server::Bound,
     upload: grpc::upload::UploadSpec,
     run_id: String,
@@ -680,7 +677,7 @@ fn train_remote(
     should_stop: &(dyn Fn() -> bool + Sync),
     remote: Remote,
 ) -> Result<(bool, grpc::server::Running), TrainError> {
-    let Remote { serve, bound, upload, run_id } = remote;
+    let Remote { bound, upload, run_id } = remote;
     let config = run.config.clone();
     let (sender, receiver) = mpsc::channel::<Upward>(config.training.channel_capacity);
     let (publish, policies) = watch::channel(Arc::new(learner.snapshot()));
@@ -702,11 +699,11 @@ fn train_remote(
         upload,
         run_id,
     };
-    let local_addr = bound.local_addr();
+    let (local_addr, tls) = (bound.local_addr(), bound.tls());
     let server = grpc::server::start(bound, grpc::Timing::default(), start, committed.clone())?;
     observer.on_message(&format!(
         "serving actors on {local_addr} ({}); waiting for episodes",
-        if serve.tls.is_some() { "TLS" } else { "plaintext, token only" }
+        if tls { "TLS" } else { "plaintext, token only" }
     ));
     let learner = LearnerLoop::new(run, learner, observer, publish).reporting_commits(committed);
     let finished = std::sync::atomic::AtomicBool::new(false);

@@ -186,13 +186,10 @@ pub(super) fn connect(settings: &ActorSettings) -> Result<Client, LinkError> {
     if uses_tls(settings) {
         let mut tls = tonic::transport::ClientTlsConfig::new();
         if let Some(path) = &settings.tls_ca_pem {
-            let pem = crate::util::bounded::read(path, MAX_PEM_BYTES)
+            let pem = crate::util::bounded::read(path, super::MAX_PEM_BYTES)
                 .map_err(|source| LinkError::TlsCa { path: path.clone(), cause: source })?;
-            if !pem_holds_certificate(&pem) {
-                return Err(LinkError::TlsCaContent {
-                    path: path.clone(),
-                    problem: "no PEM certificate (-----BEGIN CERTIFICATE-----) in it".into(),
-                });
+            if let Some(problem) = super::certificate_problem(&pem) {
+                return Err(LinkError::TlsCaContent { path: path.clone(), problem });
             }
             tls = tls.ca_certificate(tonic::transport::Certificate::from_pem(pem));
         }
@@ -207,19 +204,8 @@ pub(super) fn connect(settings: &ActorSettings) -> Result<Client, LinkError> {
     Ok(client)
 }
 
-/// The largest PEM file either end reads (a CA bundle is a few hundred KiB).
-pub(super) const MAX_PEM_BYTES: u64 = 4 << 20;
-
 fn uses_tls(settings: &ActorSettings) -> bool {
     settings.learner.starts_with("https://") || settings.tls_ca_pem.is_some()
-}
-
-/// Whether `pem` holds at least one well-formed certificate.
-fn pem_holds_certificate(pem: &[u8]) -> bool {
-    use rustls::pki_types::CertificateDer;
-    use rustls::pki_types::pem::PemObject;
-    let mut certificates = CertificateDer::pem_slice_iter(pem);
-    matches!(certificates.next(), Some(Ok(_))) && certificates.all(|c| c.is_ok())
 }
 
 /// After a transient failure to join: whether the learner's port speaks the other protocol

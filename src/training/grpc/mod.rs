@@ -26,8 +26,6 @@ pub mod upload;
 mod upload_property;
 
 use std::net::SocketAddr;
-
-pub use admission::Limits;
 use std::path::PathBuf;
 use std::time::Duration;
 
@@ -45,6 +43,8 @@ use crate::robot::safety::SafetyCounts;
 use crate::training::learner::PolicySnapshot;
 use upload::UploadSpec;
 
+pub use admission::Limits;
+
 /// The generated messages, client and server of `link.proto`.
 pub mod proto {
     tonic::include_proto!("pact.link.v1");
@@ -55,6 +55,21 @@ const AUTHORIZATION: &str = "authorization";
 
 /// Largest message either end takes: an episode as JSON, a policy's records.
 const MAX_MESSAGE_BYTES: usize = 256 << 20;
+
+/// The largest PEM file either end reads (a CA bundle is a few hundred KiB).
+const MAX_PEM_BYTES: u64 = 4 << 20;
+
+/// What is wrong with `pem` as a certificate chain (None: one or more well-formed
+/// certificates), as either end says it of the file it read.
+fn certificate_problem(pem: &[u8]) -> Option<String> {
+    use rustls::pki_types::CertificateDer;
+    use rustls::pki_types::pem::PemObject;
+    let mut chain = CertificateDer::pem_slice_iter(pem).peekable();
+    if chain.peek().is_none() {
+        return Some("no PEM certificate (-----BEGIN CERTIFICATE-----) in it".into());
+    }
+    chain.find_map(|c| c.err()).map(|e| format!("not PEM: {e}"))
+}
 
 /// An error and its chain of sources in one line, each cause once (tonic's transport error
 /// says only "transport error"; what went wrong is in its sources).

@@ -14,14 +14,7 @@ use std::time::Duration;
 /// alert. A peer that speaks anything else, refuses the connection or says nothing within
 /// `timeout` is not one.
 pub(super) fn speaks_tls(authority: &str, timeout: Duration) -> bool {
-    let Some(address) = authority.to_socket_addrs().ok().and_then(|mut a| a.next()) else {
-        return false;
-    };
-    let Ok(mut tcp) = TcpStream::connect_timeout(&address, timeout) else { return false };
-    if tcp.set_read_timeout(Some(timeout)).is_err() || tcp.set_write_timeout(Some(timeout)).is_err()
-    {
-        return false;
-    }
+    let Some(mut tcp) = connect(authority, timeout) else { return false };
     let host = authority.rsplit_once(':').map_or(authority, |(host, _)| host);
     let host = host.trim_start_matches('[').trim_end_matches(']');
     let name = rustls::pki_types::ServerName::try_from(host.to_string()).unwrap_or_else(|_| {
@@ -51,20 +44,23 @@ pub(super) fn speaks_tls(authority: &str, timeout: Duration) -> bool {
 pub(super) fn speaks_plaintext_http2(authority: &str, timeout: Duration) -> bool {
     const PREFACE: &[u8] = b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n";
     const EMPTY_SETTINGS: [u8; 9] = [0, 0, 0, 4, 0, 0, 0, 0, 0];
-    let Some(address) = authority.to_socket_addrs().ok().and_then(|mut a| a.next()) else {
-        return false;
-    };
-    let Ok(mut tcp) = TcpStream::connect_timeout(&address, timeout) else { return false };
-    if tcp.set_read_timeout(Some(timeout)).is_err() || tcp.set_write_timeout(Some(timeout)).is_err()
-    {
-        return false;
-    }
+    let Some(mut tcp) = connect(authority, timeout) else { return false };
     if tcp.write_all(PREFACE).and_then(|()| tcp.write_all(&EMPTY_SETTINGS)).is_err() {
         return false;
     }
     let mut header = [0u8; 9];
     // A frame header: 24-bit length, type (4: SETTINGS), flags (1: ACK), stream id 0.
     tcp.read_exact(&mut header).is_ok() && header[3] == 4 && header[4] & 1 == 0
+}
+
+/// A connection to `authority` whose reads and writes give up after `timeout`; None if it
+/// does not resolve or connect within it.
+fn connect(authority: &str, timeout: Duration) -> Option<TcpStream> {
+    let address = authority.to_socket_addrs().ok()?.next()?;
+    let tcp = TcpStream::connect_timeout(&address, timeout).ok()?;
+    tcp.set_read_timeout(Some(timeout)).ok()?;
+    tcp.set_write_timeout(Some(timeout)).ok()?;
+    Some(tcp)
 }
 
 /// Drives the handshake over `io` until the peer has shown what it speaks.

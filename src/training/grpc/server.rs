@@ -28,6 +28,7 @@ use crate::config::Config;
 use crate::pact::config::PactConfig;
 use crate::pact::{self, progress::ProgressModel};
 use crate::rl::transitions;
+use crate::robot::Robot;
 use crate::rollout::{actor_episode_index, split_episode_index};
 use crate::training::learner::PolicySnapshot;
 use crate::vision::observation::PixelEncoder;
@@ -203,12 +204,14 @@ impl Drop for Running {
     }
 }
 
-/// The learner's port, bound, and its TLS identity read and checked: made before any of the
-/// run's work, so that a port in use or a bad certificate is said at once.
+/// The learner's port, bound, and its TLS identity read and checked into the server that will
+/// serve on it: made before any of the run's work, so that a port in use or a bad certificate
+/// is said at once.
 pub(in crate::training) struct Bound {
     listener: std::net::TcpListener,
     local_addr: SocketAddr,
-    tls: Option<(tonic::transport::ServerTlsConfig, TlsIdentity)>,
+    server: tonic::transport::Server,
+    tls: bool,
     token: String,
     limits: Limits,
 }
@@ -218,63 +221,59 @@ impl Bound {
     pub(in crate::training) fn local_addr(&self) -> SocketAddr {
         self.local_addr
     }
+
+    /// Whether it serves TLS.
+    pub(in crate::training) fn tls(&self) -> bool {
+        self.tls
+    }
 }
 
 /// Binds `settings.listen` and reads its TLS identity.
 pub(in crate::training) fn bind(settings: &ServeSettings) -> Result<Bound, ServeError> {
-    let tls = match &settings.tls {
-        Some(identity) => Some((tls_config(identity)?, identity.clone())),
-        None => None,
-    };
+    let mut server = tonic::transport::Server::builder();
+    if let Some(identity) = &settings.tls {
+        // Building the acceptor here learns now whether the key fits the certificate.
+        server = server.tls_config(tls_config(identity)?).map_err(|e| ServeError::Tls {
+            cert: identity.cert_pem.clone(),
+            key: identity.key_pem.clone(),
+            detail: super::chain(&e),
+        })?;
+    }
     let bind_error = |source| ServeError::Bind { addr: settings.listen, cause: source };
     let listener = std::net::TcpListener::bind(settings.listen).map_err(bind_error)?;
     listener.set_nonblocking(true).map_err(bind_error)?;
     let local_addr = listener.local_addr().map_err(bind_error)?;
-    Ok(Bound { listener, local_addr, tls, token: settings.token.clone(), limits: settings.limits })
+    Ok(Bound {
+        listener,
+        local_addr,
+        server,
+        tls: settings.tls.is_some(),
+        token: settings.token.clone(),
+        limits: settings.limits,
+    })
 }
 
 /// The server's TLS settings from its PEM files, each checked on its own so that an error
 /// names the file (rustls's would not).
 fn tls_config(tls: &TlsIdentity) -> Result<tonic::transport::ServerTlsConfig, ServeError> {
+    use rustls::pki_types::PrivateKeyDer;
     use rustls::pki_types::pem::PemObject;
-    use rustls::pki_types::{CertificateDer, PrivateKeyDer};
     let read = |flag: &'static str, path: &std::path::Path| {
-        crate::util::bounded::read(path, super::client::MAX_PEM_BYTES)
+        crate::util::bounded::read(path, super::MAX_PEM_BYTES)
             .map_err(|source| ServeError::TlsFile { flag, path: path.to_path_buf(), cause: source })
     };
     let content = |flag: &'static str, path: &std::path::Path, problem: String| {
         ServeError::TlsContent { flag, path: path.to_path_buf(), problem }
     };
     let cert = read("cert", &tls.cert_pem)?;
-    let mut chain = CertificateDer::pem_slice_iter(&cert);
-    match chain.next() {
-        None => {
-            return Err(content(
-                "cert",
-                &tls.cert_pem,
-                "no PEM certificate (-----BEGIN CERTIFICATE-----) in it".into(),
-            ));
-        }
-        Some(Err(e)) => return Err(content("cert", &tls.cert_pem, format!("not PEM: {e}"))),
-        Some(Ok(_)) => {}
-    }
-    if let Some(Err(e)) = chain.find(Result::is_err) {
-        return Err(content("cert", &tls.cert_pem, format!("not PEM: {e}")));
+    if let Some(problem) = super::certificate_problem(&cert) {
+        return Err(content("cert", &tls.cert_pem, problem));
     }
     let key = read("key", &tls.key_pem)?;
     PrivateKeyDer::from_pem_slice(&key)
         .map_err(|e| content("key", &tls.key_pem, format!("no PEM private key in it ({e})")))?;
-    let config = tonic::transport::ServerTlsConfig::new()
-        .identity(tonic::transport::Identity::from_pem(cert, key));
-    // The acceptor is built here too, to learn now whether the key fits the certificate.
-    tonic::transport::Server::builder().tls_config(config.clone()).map_err(|e| {
-        ServeError::Tls {
-            cert: tls.cert_pem.clone(),
-            key: tls.key_pem.clone(),
-            detail: super::chain(&e),
-        }
-    })?;
-    Ok(config)
+    Ok(tonic::transport::ServerTlsConfig::new()
+        .identity(tonic::transport::Identity::from_pem(cert, key)))
 }
 
 /// Serves on `bound` until the returned handle is dropped.
@@ -321,17 +320,11 @@ pub(in crate::training) fn start(
         followers: StdMutex::new(BTreeMap::new()),
         joined: StdMutex::new(joined),
     });
-    let mut builder = tonic::transport::Server::builder()
+    let mut builder = bound
+        .server
         .timeout(timing.call_timeout)
         .http2_keepalive_interval(Some(timing.keepalive_interval))
         .http2_keepalive_timeout(Some(timing.keepalive_timeout));
-    if let Some((tls, identity)) = bound.tls {
-        builder = builder.tls_config(tls).map_err(|e| ServeError::Tls {
-            cert: identity.cert_pem,
-            key: identity.key_pem,
-            detail: super::chain(&e),
-        })?;
-    }
     let local_addr = bound.local_addr;
     let listener = {
         let _entered = runtime.enter();
@@ -526,13 +519,13 @@ impl LearnerService for Service {
         }
         // Checked before an id is given: a refused actor leaves nothing behind.
         let robot = match request.robot.as_str() {
-            "" => shared.config.robot.name(),
-            name => match crate::robot::Robot::from_name(name) {
-                Some(robot) => robot.name(),
+            "" => shared.config.robot,
+            name => match Robot::from_name(name) {
+                Some(robot) => robot,
                 None => {
                     return Err(Status::invalid_argument(format!(
                         "robot `{name}` is not one of {}",
-                        crate::robot::Robot::ALL.map(crate::robot::Robot::name).join(", ")
+                        Robot::ALL.map(Robot::name).join(", ")
                     )));
                 }
             },
@@ -544,7 +537,7 @@ impl LearnerService for Service {
                 .ok_or_else(|| Status::resource_exhausted("every actor id is taken"))?,
         };
         let episodes_received = *registry.stored.entry(actor_id).or_insert(0);
-        let simulated = robot == crate::robot::Robot::Sim.name();
+        let simulated = robot == Robot::Sim;
         let mut paced = shared.simulated.lock().expect("simulated lock");
         if simulated {
             paced.insert(actor_id);
@@ -566,7 +559,8 @@ impl LearnerService for Service {
         let released = reply.done && reply.committed >= reply.episodes_received;
         shared.joined.lock().expect("joined lock").insert(actor_id, released);
         tracing::info!(
-            "actor {actor_id} ({robot}, {}) joined: {episodes_received} of its episodes held",
+            "actor {actor_id} ({}, {}) joined: {episodes_received} of its episodes held",
+            robot.name(),
             peer.map_or_else(|| "unknown address".into(), |a| a.to_string())
         );
         Ok(Response::new(reply))
