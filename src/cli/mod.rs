@@ -160,12 +160,7 @@ fn train(train: args::TrainCommandArgs) -> anyhow::Result<()> {
         RuntimeArg::Async => RuntimeMode::Async,
         RuntimeArg::Sync => RuntimeMode::Sync,
     };
-    let mut settings = train_settings(train.train, mode)?;
-    if let Some(actors) = train.actors {
-        settings.config.training.actors = actors;
-        settings.config.validate("command line").context("after applying --actors")?;
-    }
-    commands::train::run(&settings)
+    commands::train::run(&train_settings(train.train, mode, train.actors)?)
 }
 
 /// `pact learner`: its arguments resolved into settings, then run.
@@ -177,7 +172,7 @@ fn learner(learner: args::LearnerArgs) -> anyhow::Result<()> {
         _ => anyhow::bail!("TLS needs both --tls-cert and --tls-key"),
     };
     let serve = ServeSettings { listen: learner.listen, token, tls, limits: Default::default() };
-    commands::train::run(&train_settings(learner.train, RuntimeMode::Remote(serve))?)
+    commands::train::run(&train_settings(learner.train, RuntimeMode::Remote(serve), None)?)
 }
 
 /// `pact actor`: its arguments resolved into settings, then run.
@@ -447,7 +442,11 @@ fn report(report: args::ReportArgs) -> anyhow::Result<()> {
 }
 
 /// The validated settings of a training run (`pact train`, `pact learner`).
-fn train_settings(mut train: TrainArgs, mode: RuntimeMode) -> anyhow::Result<TrainSettings> {
+fn train_settings(
+    mut train: TrainArgs,
+    mode: RuntimeMode,
+    actors: Option<usize>,
+) -> anyhow::Result<TrainSettings> {
     // A run that never reached its first checkpoint has nothing to resume: it starts again in
     // its directory from the config it was started with (see `run_dir`'s invariants).
     let mut restarted = None;
@@ -502,6 +501,9 @@ fn train_settings(mut train: TrainArgs, mode: RuntimeMode) -> anyhow::Result<Tra
     }
     if let Some(steps) = train.steps {
         config.training.max_env_steps = steps;
+    }
+    if let Some(actors) = actors {
+        config.training.actors = actors;
     }
     if config.vision.observations == ObservationMode::Pixels && train.demos.is_some() {
         anyhow::bail!(

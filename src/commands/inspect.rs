@@ -18,15 +18,11 @@ pub struct InspectSettings {
 }
 
 pub fn run(settings: &InspectSettings) -> anyhow::Result<()> {
-    let recording = if settings.file.is_dir() {
-        let logs = crate::training::run_dir::episode_logs(&settings.file);
-        if logs.is_empty() {
-            bail!("{} holds no episode log (episodes.mcap)", settings.file.display());
-        }
-        recording::read_all(&logs, settings.recover)?
-    } else {
-        recording::read(&settings.file, settings.recover)?
-    };
+    let logs = crate::training::run_dir::recordings_at(&settings.file);
+    if logs.is_empty() {
+        bail!("{} holds no episode log (episodes.mcap)", settings.file.display());
+    }
+    let recording = recording::read_all(&logs, settings.recover)?;
     let header = &recording.header;
     println!(
         "{}: `pact {}` (pact {}), task {}, {} Hz, {}-D state, {}-D action",

@@ -108,18 +108,13 @@ pub fn export(
     options: &LeRobotOptions,
 ) -> Result<ExportSummary, ExportError> {
     // A training run's directory stands for its episode logs, read as one.
-    let logs = if recording_path.is_dir() {
-        let logs = crate::training::run_dir::episode_logs(recording_path);
-        if logs.is_empty() {
-            return Err(ExportError::Unsupported {
-                path: recording_path.to_path_buf(),
-                detail: "holds no episode log (episodes.mcap)".into(),
-            });
-        }
-        logs
-    } else {
-        vec![recording_path.to_path_buf()]
-    };
+    let logs = crate::training::run_dir::recordings_at(recording_path);
+    if logs.is_empty() {
+        return Err(ExportError::Unsupported {
+            path: recording_path.to_path_buf(),
+            detail: "holds no episode log (episodes.mcap)".into(),
+        });
+    }
     let recording = recording::read_all(&logs, options.recover)?;
     if recording.episodes.is_empty() {
         return Err(ExportError::Empty { path: recording_path.to_path_buf() });
@@ -146,12 +141,7 @@ pub fn export(
             let io_error = |source| ExportError::Io { path: out.clone(), cause: source };
             // An earlier export is moved aside whole, never deleted.
             if out.exists() {
-                let name = out.file_name().map(|n| n.to_string_lossy().into_owned());
-                let aside = crate::training::run_dir::fresh_path(
-                    out.parent().unwrap_or(Path::new("/")),
-                    &format!("{}-replaced", name.as_deref().unwrap_or("dataset")),
-                    None,
-                );
+                let aside = crate::training::run_dir::aside_path(&out, "replaced");
                 std::fs::rename(&out, &aside).map_err(io_error)?;
                 summary.replaced = Some(aside);
             }

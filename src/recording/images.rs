@@ -60,14 +60,7 @@ pub fn decode_compressed_image(message: &[u8]) -> Result<(CameraName, Frame), St
 
 /// A frame from base64 JPEG bytes, as [`compressed_image`] and the actor link carry them.
 pub fn decode_jpeg_base64(data: &str) -> Result<Frame, String> {
-    let bytes = base64::engine::general_purpose::STANDARD
-        .decode(data)
-        .map_err(|e| format!("image data is not base64: {e}"))?;
-    let image = image::load_from_memory_with_format(&bytes, image::ImageFormat::Jpeg)
-        .map_err(|e| format!("not a JPEG image: {e}"))?
-        .into_rgb8();
-    let (width, height) = image.dimensions();
-    Frame::new(width, height, image.into_raw()).map_err(|e| e.to_string())
+    decode_jpeg(&base64_bytes(data)?)
 }
 
 /// [`decode_jpeg_base64`] of a frame whose size, read from its header before anything is
@@ -77,15 +70,23 @@ pub fn decode_jpeg_base64_if(
     data: &str,
     accept: impl FnOnce(u32, u32) -> Result<(), String>,
 ) -> Result<Frame, String> {
-    let bytes = base64::engine::general_purpose::STANDARD
-        .decode(data)
-        .map_err(|e| format!("image data is not base64: {e}"))?;
+    let bytes = base64_bytes(data)?;
     let (width, height) =
         image::ImageReader::with_format(std::io::Cursor::new(&bytes), image::ImageFormat::Jpeg)
             .into_dimensions()
             .map_err(|e| format!("not a JPEG image: {e}"))?;
     accept(width, height)?;
-    let image = image::load_from_memory_with_format(&bytes, image::ImageFormat::Jpeg)
+    decode_jpeg(&bytes)
+}
+
+fn base64_bytes(data: &str) -> Result<Vec<u8>, String> {
+    base64::engine::general_purpose::STANDARD
+        .decode(data)
+        .map_err(|e| format!("image data is not base64: {e}"))
+}
+
+fn decode_jpeg(bytes: &[u8]) -> Result<Frame, String> {
+    let image = image::load_from_memory_with_format(bytes, image::ImageFormat::Jpeg)
         .map_err(|e| format!("not a JPEG image: {e}"))?
         .into_rgb8();
     let (width, height) = image.dimensions();

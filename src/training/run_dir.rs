@@ -116,9 +116,9 @@ impl RunDir {
             let path = path.to_path_buf();
             move |source| RunDirError::Io { path, cause: source }
         };
-        let found = existing_run(path).map_err(io(path))?;
+        let found = run_entries(path).map_err(io(path))?;
         let (mut replaced, mut restarted) = (None, None);
-        if let Some(found) = found {
+        if !found.is_empty() {
             match claim {
                 Claim::New { config_toml } if !has_checkpoint(path) => {
                     let previous = std::fs::read_to_string(path.join("config.toml")).ok();
@@ -128,20 +128,17 @@ impl RunDir {
                         &[]
                     };
                     // A start that made nothing but its config is simply taken over.
-                    let made_more = std::fs::read_dir(path).map_err(io(path))?.any(|entry| {
-                        entry.is_ok_and(|entry| {
-                            let name = entry.file_name();
-                            let name = name.to_string_lossy();
-                            name != LOCK_FILE
-                                && name != "config.toml"
-                                && !keep.contains(&name.as_ref())
-                        })
-                    });
+                    let made_more =
+                        found.iter().any(|name| name != "config.toml" && !keep.contains(&&**name));
                     if made_more {
                         restarted = Some(move_aside(path, "unstarted", keep)?);
                     }
                 }
                 Claim::New { .. } => {
+                    let found = match found.len() {
+                        1..=3 => found.join(", "),
+                        n => format!("{}, ... {n} entries", found[..3].join(", ")),
+                    };
                     return Err(RunDirError::Occupied { path: path.to_path_buf(), found });
                 }
                 Claim::Resume => {}
@@ -228,10 +225,7 @@ fn move_aside(
         move |source| RunDirError::Io { path, cause: source }
     };
     let lock = lock(dir)?;
-    let name =
-        dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "run".into());
-    let aside =
-        fresh_path(dir.parent().unwrap_or(Path::new(".")), &format!("{name}-{suffix}"), None);
+    let aside = aside_path(dir, suffix);
     std::fs::rename(dir, &aside).map_err(io(dir))?;
     drop(lock);
     let mut kept = Vec::new();
@@ -246,10 +240,11 @@ fn move_aside(
     Ok((aside, kept))
 }
 
-/// What in `dir` says a run lives there (None: missing or empty of run files).
-fn existing_run(dir: &Path) -> std::io::Result<Option<String>> {
+/// What in `dir` says a run lives there, sorted: every entry but the lock (none: missing or
+/// empty of run files).
+fn run_entries(dir: &Path) -> std::io::Result<Vec<String>> {
     if !dir.exists() {
-        return Ok(None);
+        return Ok(Vec::new());
     }
     let mut found: Vec<String> = Vec::new();
     for entry in std::fs::read_dir(dir)? {
@@ -259,11 +254,7 @@ fn existing_run(dir: &Path) -> std::io::Result<Option<String>> {
         }
     }
     found.sort();
-    Ok(match found.len() {
-        0 => None,
-        1..=3 => Some(found.join(", ")),
-        n => Some(format!("{}, ... {n} entries", found[..3].join(", "))),
-    })
+    Ok(found)
 }
 
 /// Takes `dir/.lock` without waiting, and writes this process's id into it for the message
@@ -297,6 +288,12 @@ fn lock(dir: &Path) -> Result<File, RunDirError> {
     Ok(file)
 }
 
+/// The recordings a path stands for: a training run's directory its episode logs (none if it
+/// has none), a file itself.
+pub fn recordings_at(path: &Path) -> Vec<PathBuf> {
+    if path.is_dir() { episode_logs(path) } else { vec![path.to_path_buf()] }
+}
+
 /// A run's episode logs in the order its processes wrote them: `episodes.mcap`, then
 /// `episodes-1.mcap`, `episodes-2.mcap`, ... (each resume starts the next, see
 /// [`fresh_path`]), up to the first that is missing.
@@ -305,6 +302,13 @@ pub fn episode_logs(dir: &Path) -> Vec<PathBuf> {
         .chain((1..).map(|n| dir.join(format!("episodes-{n}.mcap"))))
         .take_while(|path| path.is_file())
         .collect()
+}
+
+/// A fresh `<name>-<suffix>[-N]` beside `path`, for what is moved aside instead of deleted.
+pub fn aside_path(path: &Path, suffix: &str) -> PathBuf {
+    let name =
+        path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "run".into());
+    fresh_path(path.parent().unwrap_or(Path::new(".")), &format!("{name}-{suffix}"), None)
 }
 
 /// `dir/name`, or `dir/stem-N.ext` (`dir/stem-N` without `ext`) for the first N that does not
