@@ -70,6 +70,8 @@ pub struct SafetyLayer {
     workspace: WorkspaceConfig,
     estop: Arc<AtomicBool>,
     counts: SafetyCounts,
+    /// Log changed commands at debug level rather than as warnings.
+    quiet: bool,
 }
 
 /// Bisection steps when cutting a step back to the workspace boundary.
@@ -82,7 +84,16 @@ impl SafetyLayer {
             workspace,
             estop: Arc::new(AtomicBool::new(false)),
             counts: SafetyCounts::default(),
+            quiet: false,
         }
+    }
+
+    /// For the simulation, where a policy exploring at the workspace's edge is part of
+    /// learning: changed commands are counted (the run's metrics and the person's status line
+    /// report them) and logged at debug level only. On an arm they are warnings.
+    pub fn quiet(mut self) -> Self {
+        self.quiet = true;
+        self
     }
 
     /// The e-stop input: set it (a button, a signal handler, a lost device) and every later
@@ -110,11 +121,15 @@ impl SafetyLayer {
 
     /// Counts one change by `rule` and logs it, at the 1st, 10th, 100th ... occurrence (a
     /// policy pushing at a limit every tick would flood the log otherwise).
-    fn count(count: &mut u64, rule: &str) {
+    fn count(quiet: bool, count: &mut u64, rule: &str) {
         *count += 1;
         let n = *count;
         if is_power_of_ten(n) {
-            tracing::warn!("safety layer: {rule} changed a command ({n} so far)");
+            if quiet {
+                tracing::debug!("safety layer: {rule} changed a command ({n} so far)");
+            } else {
+                tracing::warn!("safety layer: {rule} changed a command ({n} so far)");
+            }
         }
     }
 
@@ -127,16 +142,16 @@ impl SafetyLayer {
     ) -> [f64; ARM_DOF] {
         self.counts.commands += 1;
         if self.estop.load(Ordering::SeqCst) {
-            Self::count(&mut self.counts.estop, "estop");
+            Self::count(self.quiet, &mut self.counts.estop, "estop");
             return *measured;
         }
         if target.iter().chain(measured).any(|v| !v.is_finite()) {
-            Self::count(&mut self.counts.non_finite, "non finite");
+            Self::count(self.quiet, &mut self.counts.non_finite, "non finite");
             return *measured;
         }
         let mut q = *target;
         if arm::clamp_to_limits(&mut q, self.workspace.joint_limit_margin_rad) {
-            Self::count(&mut self.counts.joint_limit, "joint limit");
+            Self::count(self.quiet, &mut self.counts.joint_limit, "joint limit");
         }
         // s = 1 is the target itself, bit for bit (a command that breaks no rule passes as is).
         let along = |s: f64| -> [f64; ARM_DOF] {
@@ -150,7 +165,7 @@ impl SafetyLayer {
         let largest_step = (0..ARM_DOF).map(|j| (q[j] - measured[j]).abs()).fold(0.0, f64::max);
         if largest_step > self.config.max_joint_step_rad {
             s = self.config.max_joint_step_rad / largest_step;
-            Self::count(&mut self.counts.joint_step, "joint step");
+            Self::count(self.quiet, &mut self.counts.joint_step, "joint step");
         }
         let start_outside = self.outside_m(measured);
         if self.outside_m(&along(s)) > start_outside {
@@ -161,7 +176,7 @@ impl SafetyLayer {
                 if self.outside_m(&along(mid)) > start_outside { out = mid } else { inside = mid }
             }
             s = inside;
-            Self::count(&mut self.counts.workspace, "workspace");
+            Self::count(self.quiet, &mut self.counts.workspace, "workspace");
         }
         let p0: Vector3<f64> = arm::tcp_in_base(measured).translation.vector;
         let speed = (arm::tcp_in_base(&along(s)).translation.vector - p0).norm() / dt_s.max(1e-6);
@@ -177,7 +192,7 @@ impl SafetyLayer {
                 }
             }
             s = ok;
-            Self::count(&mut self.counts.tcp_speed, "tcp speed");
+            Self::count(self.quiet, &mut self.counts.tcp_speed, "tcp speed");
         }
         along(s)
     }

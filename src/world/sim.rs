@@ -133,7 +133,7 @@ impl SimEnv {
             ids,
             step_index: None,
             clip_counts: ClipCounts::default(),
-            safety: SafetyLayer::new(config.safety.clone(), config.workspace.clone()),
+            safety: SafetyLayer::new(config.safety.clone(), config.workspace.clone()).quiet(),
             control_period_s: 1.0 / config.control.control_hz,
             gripper_closed: true,
             body_shapes,
