@@ -206,6 +206,26 @@ fn an_export_holds_every_step_of_the_recording_as_lerobot_lays_it_out() {
         / steps.len() as f64;
     assert!((stats["action"]["mean"][0].as_f64().unwrap() - mean_x).abs() < 1e-9);
     assert_eq!(stats["action"]["count"], serde_json::json!([steps.len()]));
+    // meta/episodes: each episode's own statistics, as LeRobot's writer flattens them.
+    for (row, episode) in episodes.iter().zip(&recording.episodes) {
+        let doubles = |name: &str| -> Vec<f64> {
+            let list = row.get_list(column(row, name)).unwrap();
+            (0..list.len()).map(|i| list.get_double(i).unwrap()).collect()
+        };
+        let x: Vec<f64> =
+            episode.steps.iter().map(|s| f64::from(s.executed_action[0] as f32)).collect();
+        let mean = x.iter().sum::<f64>() / x.len() as f64;
+        assert!((doubles("stats/action/mean")[0] - mean).abs() < 1e-9);
+        let max = x.iter().copied().fold(f64::MIN, f64::max);
+        assert_eq!(doubles("stats/action/max")[0], max);
+        assert_eq!(doubles("stats/action/q50").len(), 7, "one per action component");
+        let count = row.get_list(column(row, "stats/action/count")).unwrap();
+        assert_eq!(count.get_long(0).unwrap(), episode.steps.len() as i64);
+        let red = doubles("stats/observation.images.side/mean");
+        assert!(red.len() == 3 && red.iter().all(|v| *v > 0.0 && *v < 1.0), "{red:?}");
+        let frames = row.get_list(column(row, "stats/observation.images.side/count")).unwrap();
+        assert_eq!(frames.get_long(0).unwrap(), episode.steps.len() as i64);
+    }
     let red = stats["observation.images.side"]["mean"][0][0][0].as_f64().unwrap();
     assert!(red > 0.0 && red < 1.0, "side camera red mean {red}");
     assert!(!dir.path().join(".dataset.partial").exists(), "the staging folder is renamed away");

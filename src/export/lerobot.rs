@@ -6,7 +6,8 @@
 //!   meta/info.json                         fps, features (dtype, shape, names), totals
 //!   meta/stats.json                        per-feature statistics ([`super::stats`])
 //!   meta/tasks.parquet                     the task's instruction, indexed as pandas wrote it
-//!   meta/episodes/chunk-000/file-000.parquet   one row per episode: length, where its frames are
+//!   meta/episodes/chunk-000/file-000.parquet   one row per episode: length, where its frames
+//!                                          are, its own statistics (`stats/<feature>/<stat>`)
 //!   data/chunk-000/file-NNN.parquet        one row per step, files of about 100 MB
 //!   videos/observation.images.<camera>/chunk-000/file-000.mp4   when cameras were recorded
 //! ```
@@ -324,18 +325,43 @@ impl Samples {
         }
     }
 
-    fn json(self) -> BTreeMap<String, Value> {
+    /// Each feature's per-component statistics and its sample count.
+    fn stats(&self) -> FeatureStats {
         self.by_feature
-            .into_iter()
-            .map(|(feature, mut columns)| {
+            .iter()
+            .map(|(feature, columns)| {
                 let count = columns.first().map_or(0, Vec::len) as u64;
-                let stats: Vec<ComponentStats> =
-                    columns.iter_mut().map(|c| ComponentStats::of(c)).collect();
-                (feature.to_string(), vector_json(&stats, count))
+                let stats = columns.iter().map(|c| ComponentStats::of(&mut c.clone())).collect();
+                (feature.to_string(), (stats, count))
             })
             .collect()
     }
+
+    fn json(&self) -> BTreeMap<String, Value> {
+        self.stats()
+            .into_iter()
+            .map(|(feature, (stats, count))| (feature, vector_json(&stats, count)))
+            .collect()
+    }
+
+    /// Adds `other`'s samples after this one's.
+    fn extend(&mut self, other: Samples) {
+        for (feature, columns) in other.by_feature {
+            let mine = self.by_feature.entry(feature).or_default();
+            if mine.is_empty() {
+                *mine = columns;
+            } else {
+                for (column, more) in mine.iter_mut().zip(columns) {
+                    column.extend(more);
+                }
+            }
+        }
+    }
 }
+
+/// Per feature: each component's statistics (a camera's: per colour channel), and the sample
+/// count (a camera's: frames).
+type FeatureStats = BTreeMap<String, (Vec<ComponentStats>, u64)>;
 
 /// Where one exported episode's frames went.
 struct EpisodeRow {
@@ -349,6 +375,8 @@ struct EpisodeRow {
     mode: String,
     success: bool,
     takeovers: u32,
+    /// The episode's own statistics of the vector features (LeRobot's `stats/...` columns).
+    stats: FeatureStats,
 }
 
 fn write_dataset(
@@ -420,11 +448,15 @@ fn write_dataset(
                 mode: episode.summary.mode.to_string(),
                 success: episode.summary.success,
                 takeovers: episode.summary.takeovers,
+                stats: FeatureStats::new(),
             });
+            let mut episode_samples = Samples::default();
+            let mut episode_histograms: Vec<PixelHistogram> =
+                cameras.iter().map(|_| PixelHistogram::default()).collect();
             for step in steps {
                 add_row(
                     &mut rows,
-                    &mut samples,
+                    &mut episode_samples,
                     step,
                     episode_index,
                     index,
@@ -434,7 +466,7 @@ fn write_dataset(
                 );
                 for (c, &(camera, _, _)) in cameras.iter().enumerate() {
                     let frame = camera_frame(recording, step, camera)?;
-                    histograms[c].add(&frame.rgb);
+                    episode_histograms[c].add(&frame.rgb);
                     match options.cameras {
                         CameraExport::Video(_) => videos[c].push(frame)?,
                         CameraExport::Images => {
@@ -446,6 +478,17 @@ fn write_dataset(
                     }
                 }
                 index += 1;
+            }
+            if let Some(row) = episode_rows.last_mut() {
+                row.stats = episode_samples.stats();
+                for (c, &(camera, _, _)) in cameras.iter().enumerate() {
+                    let h = &episode_histograms[c];
+                    row.stats.insert(camera_key(camera), (h.channels().to_vec(), h.frames()));
+                }
+            }
+            samples.extend(episode_samples);
+            for (global, episode) in histograms.iter_mut().zip(&episode_histograms) {
+                global.merge(episode);
             }
             // Files end at episode boundaries, once past LeRobot's size.
             if rows.bytes >= DATA_FILE_SIZE_MB << 20 {
@@ -642,6 +685,42 @@ fn write_episodes(
     table.push("pact/mode", Column::Text(episodes.iter().map(|e| e.mode.clone()).collect()))?;
     table.push("pact/success", Column::Bool(episodes.iter().map(|e| e.success).collect()))?;
     table.push("pact/takeovers", ints(&|e| i64::from(e.takeovers)))?;
+    // Each episode's own statistics, as LeRobot's writer flattens them: one list column per
+    // feature and statistic, `stats/<feature>/<statistic>`, a camera's per colour channel (3
+    // values, which LeRobot's dataset tools read back as its (3, 1, 1)). Every episode has the
+    // same features (the recording's).
+    if let Some(first) = episodes.first() {
+        for feature in first.stats.keys() {
+            let stat = |name: &str, f: &dyn Fn(&ComponentStats) -> f64| {
+                let rows = episodes
+                    .iter()
+                    .map(|e| {
+                        e.stats
+                            .get(feature)
+                            .map_or_else(Vec::new, |(c, _)| c.iter().map(f).collect())
+                    })
+                    .collect();
+                (format!("stats/{feature}/{name}"), Column::F64List(rows))
+            };
+            let mut columns = vec![
+                stat("min", &|c| c.min),
+                stat("max", &|c| c.max),
+                stat("mean", &|c| c.mean),
+                stat("std", &|c| c.std),
+            ];
+            for (k, (key, _)) in super::stats::QUANTILES.iter().enumerate() {
+                columns.push(stat(key, &|c| c.quantiles[k]));
+            }
+            for (name, column) in columns {
+                table.push(name, column)?;
+            }
+            let counts = episodes
+                .iter()
+                .map(|e| vec![e.stats.get(feature).map_or(0, |(_, n)| *n as i64)])
+                .collect();
+            table.push(format!("stats/{feature}/count"), Column::I64List(counts))?;
+        }
+    }
     table.write(&chunk_file_path(dir, "meta/episodes", 0, "parquet"))
 }
 

@@ -141,7 +141,26 @@ impl PixelHistogram {
     }
 
     pub fn json(&self) -> Value {
-        image_json(&[0, 1, 2].map(|c| ComponentStats::of_histogram(&self.counts[c])), self.frames)
+        image_json(&self.channels(), self.frames)
+    }
+
+    /// Each colour channel's statistics, in [0, 1].
+    pub fn channels(&self) -> [ComponentStats; 3] {
+        [0, 1, 2].map(|c| ComponentStats::of_histogram(&self.counts[c]))
+    }
+
+    pub fn frames(&self) -> u64 {
+        self.frames
+    }
+
+    /// Adds `other`'s counts to these.
+    pub fn merge(&mut self, other: &PixelHistogram) {
+        for (mine, theirs) in self.counts.iter_mut().zip(&other.counts) {
+            for (a, b) in mine.iter_mut().zip(theirs) {
+                *a += b;
+            }
+        }
+        self.frames += other.frames;
     }
 }
 

@@ -27,6 +27,8 @@ pub enum Column {
     Text(Vec<String>),
     /// A list of floats per row (all rows the same width in LeRobot's use, not required here).
     F32List(Vec<Vec<f32>>),
+    F64List(Vec<Vec<f64>>),
+    I64List(Vec<Vec<i64>>),
     TextList(Vec<Vec<String>>),
     /// An encoded image (PNG, JPEG) per row, as `datasets`' `Image` feature.
     Image(Vec<Vec<u8>>),
@@ -41,6 +43,8 @@ impl Column {
             Column::Bool(v) => v.len(),
             Column::Text(v) => v.len(),
             Column::F32List(v) => v.len(),
+            Column::F64List(v) => v.len(),
+            Column::I64List(v) => v.len(),
             Column::TextList(v) => v.len(),
             Column::Image(v) => v.len(),
         }
@@ -74,6 +78,8 @@ impl Column {
             Column::Bool(_) => leaf(name, Physical::BOOLEAN, None),
             Column::Text(_) => leaf(name, Physical::BYTE_ARRAY, Some(LogicalType::String)),
             Column::F32List(_) => list(leaf("element", Physical::FLOAT, None)?),
+            Column::F64List(_) => list(leaf("element", Physical::DOUBLE, None)?),
+            Column::I64List(_) => list(leaf("element", Physical::INT64, None)?),
             Column::TextList(_) => {
                 list(leaf("element", Physical::BYTE_ARRAY, Some(LogicalType::String))?)
             }
@@ -204,6 +210,14 @@ fn write_column<W: std::io::Write + Send>(
         Column::F32List(rows) => {
             let (definition, repetition) = list_levels(rows.iter().map(Vec::len));
             leaf::<FloatType>(next_leaf(group)?, &rows.concat(), &definition, Some(&repetition))
+        }
+        Column::F64List(rows) => {
+            let (definition, repetition) = list_levels(rows.iter().map(Vec::len));
+            leaf::<DoubleType>(next_leaf(group)?, &rows.concat(), &definition, Some(&repetition))
+        }
+        Column::I64List(rows) => {
+            let (definition, repetition) = list_levels(rows.iter().map(Vec::len));
+            leaf::<Int64Type>(next_leaf(group)?, &rows.concat(), &definition, Some(&repetition))
         }
         Column::TextList(rows) => {
             let (definition, repetition) = list_levels(rows.iter().map(Vec::len));

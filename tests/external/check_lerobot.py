@@ -12,7 +12,9 @@ It opens the folder as `LeRobotDataset` (metadata, the parquet data through Hugg
 `datasets`, every video decoded at the frames' timestamps), reads every frame through
 `__getitem__` and a PyTorch DataLoader, and checks shapes, dtypes, episode boundaries,
 timestamps and that each camera's first and last frames of every episode decode, then fills
-LeRobot's own HIL-SERL replay buffer from it. With --reference (the same recording exported
+LeRobot's own HIL-SERL replay buffer from it, computes LeRobot's SAC grasp critic's loss on a
+batch of it (the gather by the exported gripper index, the discrete penalty), and has LeRobot's
+`delete_episodes` rebuild the statistics from the per-episode ones. With --reference (the same recording exported
 with --cameras images) every decoded video frame is compared with its PNG. Exit status 0
 means LeRobot loaded everything.
 """
@@ -114,12 +116,68 @@ def main() -> int:
     assert "is_intervention" in batch["complementary_info"], batch["complementary_info"].keys()
     assert "discrete_penalty" in batch["complementary_info"], batch["complementary_info"].keys()
     # The gripper is LeRobot's discrete action (0 close, 1 stay, 2 open): its grasp critic
-    # gathers Q-values by it, as LeRobot's SAC does with `round(action[:, -1])`.
-    gripper = batch["action"][:, -1].round().long()
-    assert ((gripper >= 0) & (gripper <= 2)).all(), gripper
-    q_values = torch.randn(len(gripper), 3)
-    gathered = torch.gather(q_values, 1, gripper.unsqueeze(1)).squeeze(1)
-    assert gathered.shape == (len(gripper),)
+    # gathers Q-values by it (`round(action[:, -1])`). Every exported step holds a valid index.
+    gripper = torch.tensor(columns["action"])[:, -1]
+    assert ((gripper == 0) | (gripper == 1) | (gripper == 2)).all(), gripper.unique()
+    # LeRobot's own SAC with a grasp critic (a 6-D continuous action plus the 3-way gripper, as
+    # its HIL-SERL configs have it) takes a batch from the buffer and computes its discrete
+    # critic's loss: the gather by the exported index and the penalty from
+    # complementary_info.discrete_penalty, as lerobot.rl.learner calls it.
+    from lerobot.configs.types import FeatureType, PolicyFeature
+    from lerobot.policies.sac.configuration_sac import SACConfig
+    from lerobot.policies.sac.modeling_sac import SACPolicy
+
+    state_stats = dataset.meta.stats["observation.state"]
+    config = SACConfig(
+        input_features={"observation.state": PolicyFeature(type=FeatureType.STATE, shape=(state_dim,))},
+        output_features={"action": PolicyFeature(type=FeatureType.ACTION, shape=(6,))},
+        num_discrete_actions=3,
+        dataset_stats={
+            "observation.state": {"min": state_stats["min"].tolist(), "max": state_stats["max"].tolist()},
+            "action": {"min": [-1.0] * 6, "max": [1.0] * 6},
+        },
+    )
+    policy = SACPolicy(config)
+    state_only = ReplayBuffer.from_lerobot_dataset(dataset, device="cpu", state_keys=["observation.state"], use_drq=False)
+    sample = state_only.sample(64)
+    penalised = int((sample["complementary_info"]["discrete_penalty"] != 0).sum())
+    loss = policy.forward(
+        {
+            "action": sample["action"],
+            "reward": sample["reward"],
+            "state": sample["state"],
+            "next_state": sample["next_state"],
+            "done": sample["done"],
+            "observation_feature": None,
+            "next_observation_feature": None,
+            "complementary_info": sample["complementary_info"],
+        },
+        model="discrete_critic",
+    )["loss_discrete_critic"]
+    assert torch.isfinite(loss), loss
+    loss.backward()
+    print(
+        f"LeRobot's SAC grasp critic on a batch of 64: loss {loss.item():.4f}, gripper indices "
+        f"{sorted(set(sample['action'][:, -1].round().long().tolist()))}, {penalised} penalised toggles"
+    )
+    # Each episode's own statistics (meta/episodes' stats/* columns) as LeRobot's dataset tools
+    # read them: deleting the first episode recomputes meta/stats.json from the rest's.
+    if dataset.num_episodes > 1:
+        import shutil
+        import tempfile
+
+        from lerobot.datasets.dataset_tools import delete_episodes
+
+        with tempfile.TemporaryDirectory() as scratch:
+            kept = delete_episodes(dataset, episode_indices=[0], output_dir=pathlib.Path(scratch) / "kept", repo_id="pact/kept")
+            rest = torch.tensor(columns["action"])[dataset.meta.episodes[0]["length"]:]
+            mean = kept.meta.stats["action"]["mean"]
+            assert torch.allclose(torch.as_tensor(mean, dtype=torch.float64), rest.double().mean(0), atol=1e-6), (mean, rest.mean(0))
+            assert int(kept.meta.stats["action"]["count"][0]) == len(rest)
+            for camera in cameras:
+                assert kept.meta.stats[camera]["mean"].shape == (3, 1, 1), kept.meta.stats[camera]["mean"].shape
+            shutil.rmtree(pathlib.Path(scratch) / "kept", ignore_errors=True)
+        print(f"per-episode statistics: LeRobot's delete_episodes rebuilt the action mean of the {len(rest)} remaining frames")
     print(
         f"ok: {dataset.num_episodes} episodes, {dataset.num_frames} frames at {fps} fps, "
         f"{len(cameras)} cameras {cameras}, {interventions} intervention steps in {takeovers} takeovers; "
