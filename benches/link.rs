@@ -51,7 +51,7 @@ fn main() {
     let snapshot = std::sync::Arc::new(
         Learner::new(&config, state_dim, AGENT_ACTION_DIM, &[], &device).unwrap().snapshot(),
     );
-    let mut operator = pact::world::make_operator(&config, expert, Mode::Supervise).unwrap();
+    let mut operator = pact::world::make_operator(&config, expert, Mode::Supervise);
     let mut policy = SacPolicy::new(snapshot.clone(), device.clone(), ActionMode::Sample);
     // The episode every link carries: a fresh policy supervised, so it has takeovers (the
     // server annotates it as a remote learner does).

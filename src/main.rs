@@ -14,7 +14,8 @@ fn main() -> ExitCode {
             // user sees their warnings and errors unless RUST_LOG asks for more.
             tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info,cubecl_runtime=warn,cubecl_wgpu=warn,wgpu_core=warn,wgpu_hal=warn,naga=warn".into()),
         )
-        .with_writer(std::io::stderr)
+        // Standard error, clearing a person's status line before each log line.
+        .with_writer(|| pact::person::status::LogWriter)
         // Colour only for a person at a terminal, and never under NO_COLOR (no-color.org).
         .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()) && std::env::var_os("NO_COLOR").is_none_or(|v| v.is_empty()))
         .init();

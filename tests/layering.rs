@@ -15,7 +15,7 @@ const LAYERS: &[(&str, &[&str])] = &[
     ("the arm", &["robot"]),
     ("the env's vocabulary", &["env"]),
     ("tasks", &["task"]),
-    ("operators", &["teleop"]),
+    ("operators", &["teleop", "person"]),
     ("recordings", &["recording"]),
     ("episodes", &["rollout"]),
     ("models", &["vision", "pact", "rl"]),

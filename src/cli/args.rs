@@ -18,7 +18,8 @@ pub struct Args {
 
 #[derive(Debug, Subcommand)]
 pub enum CommandArgs {
-    /// Record demonstrations with the simulated operator into an MCAP file.
+    /// Record demonstrations, the scripted operator's or a person's (--operator person), into
+    /// an MCAP file.
     Demo(DemoArgs),
     /// Run a scripted policy (random or biased) with the operator supervising, into MCAP.
     Rollout(RolloutArgs),
@@ -294,10 +295,12 @@ pub struct TrainArgs {
     /// --resume (a run keeps what it observes) or --demos (files carry no frames to encode).
     #[arg(long, value_enum)]
     pub obs: Option<ObsArg>,
-    /// Who supervises the simulated runs: the expert operator, or the fallible human-like one
-    /// (default: the config's operator.profile). Not with --resume.
+    /// Who demonstrates and supervises: the expert operator, the fallible human-like one, or
+    /// a person (default: the config's operator.profile). Not with --resume.
     #[arg(long, value_enum)]
     pub operator: Option<OperatorArg>,
+    #[command(flatten)]
+    pub person: PersonArgs,
     /// Env steps to train for (default: training.max_env_steps). The episode in progress at
     /// the budget is finished, so a run ends up to one episode past it.
     #[arg(long)]
@@ -371,6 +374,11 @@ pub struct ActorArgs {
     /// What this actor drives (default: the learner's config's robot).
     #[arg(long, value_enum)]
     pub robot: Option<RobotArg>,
+    /// Who supervises this actor's episodes (default: the learner's config's operator).
+    #[arg(long, value_enum)]
+    pub operator: Option<OperatorArg>,
+    #[command(flatten)]
+    pub person: PersonArgs,
     /// Rejoin as this actor id (a restarted actor with its spool); default: a new id.
     #[arg(long)]
     pub actor_id: Option<u32>,
@@ -420,6 +428,13 @@ pub struct EvalArgs {
     /// Overwrite existing --record / --video files.
     #[arg(long)]
     pub force: bool,
+    /// A person watches in real time (--device), judges each episode with the success,
+    /// failure and reset keys, and may take over (such an episode is no success of the
+    /// policy's); without it the task's rule judges and nobody takes over.
+    #[arg(long, value_enum)]
+    pub operator: Option<WatcherArg>,
+    #[command(flatten)]
+    pub person: PersonArgs,
     /// The burn backend the networks run on.
     #[arg(long, value_enum, default_value = "flex")]
     pub backend: BackendArg,
@@ -435,6 +450,32 @@ pub enum OperatorArg {
     /// Variable and missed reactions, needless takeovers, noisy partly misdirected
     /// corrections, early handbacks (`[operator.human_like]`).
     HumanLike,
+    /// You, with --device (keyboard, gamepad or SpaceMouse), in real time: take over by moving
+    /// the device, mark success, failure or reset, pause, quit (`[person]`).
+    Person,
+}
+
+/// Who may watch an evaluation besides the task's rule.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum WatcherArg {
+    /// You, with --device, in real time.
+    Person,
+}
+
+/// How the person operates (`--operator person`, or the real arm).
+#[derive(Debug, Clone, clap::Args)]
+pub struct PersonArgs {
+    /// The person's device (default: the config's intervention_device).
+    #[arg(long, value_enum)]
+    pub device: Option<DeviceArg>,
+    /// Replay the device input recorded in FILE (by --record-device-events, or written by
+    /// hand: JSON lines, see the README) instead of reading the device, on a virtual clock:
+    /// each input lands on the same control step on every run.
+    #[arg(long, value_name = "FILE")]
+    pub device_events: Option<PathBuf>,
+    /// Record the device's input, timed, to FILE (a new file) for --device-events.
+    #[arg(long, value_name = "FILE", conflicts_with = "device_events")]
+    pub record_device_events: Option<PathBuf>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -491,6 +532,12 @@ pub struct DemoArgs {
     /// Successful demonstrations to record (default: the config's demo.episodes).
     #[arg(long, value_parser = at_least_one())]
     pub episodes: Option<usize>,
+    /// Who demonstrates: the scripted expert, or a person with --device (default: the
+    /// config's operator.profile).
+    #[arg(long, value_enum)]
+    pub operator: Option<OperatorArg>,
+    #[command(flatten)]
+    pub person: PersonArgs,
 }
 
 #[derive(Debug, Clone, Copy, ValueEnum)]

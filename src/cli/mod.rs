@@ -133,6 +133,7 @@ fn demo(demo: args::DemoArgs) -> anyhow::Result<()> {
         config.demo.episodes = episodes;
         config.demo.max_attempts = config.demo.max_attempts.max(episodes);
     }
+    operator_choice(demo.operator, &demo.person, config.robot)?.apply(&mut config);
     config.validate("command line")?;
     let output = resolve_output(&demo.run, &config, "demos");
     commands::demo::run(&DemoSettings { config, output })
@@ -189,6 +190,11 @@ fn actor(actor: args::ActorArgs) -> anyhow::Result<()> {
         tls_domain: actor.tls_domain,
         actor_id: actor.actor_id,
         robot: actor.robot.map(robot),
+        operator: operator_choice(
+            actor.operator,
+            &actor.person,
+            actor.robot.map_or(Robot::Sim, robot),
+        )?,
         config,
         spool_dir: actor.spool.unwrap_or_else(|| PathBuf::from("runs/actor-spool")),
         spool_max_episodes: actor.spool_max_episodes,
@@ -207,6 +213,18 @@ fn eval(eval: args::EvalArgs) -> anyhow::Result<()> {
     if let Some(arg) = eval.robot {
         config.robot = robot(arg);
     }
+    let person = eval.operator.map(|args::WatcherArg::Person| OperatorArg::Person);
+    let choice = operator_choice(person, &eval.person, config.robot)?;
+    // The checkpoint's operator trained it; here only --operator person brings a person in.
+    let watcher = if person.is_some() {
+        choice.apply(&mut config);
+        // An evaluation runs one env, whatever the run trained with.
+        config.training.actors = 1;
+        crate::training::evaluation::Watcher::Person
+    } else {
+        crate::training::evaluation::Watcher::Nobody
+    };
+    config.validate("command line")?;
     commands::eval::run(&EvalSettings {
         config,
         checkpoint,
@@ -219,6 +237,7 @@ fn eval(eval: args::EvalArgs) -> anyhow::Result<()> {
                 CameraArg::Side => CameraName::Side,
             },
         }),
+        watcher,
         device: backend(eval.backend).open()?,
     })
 }
@@ -287,12 +306,8 @@ fn teleop(teleop: args::TeleopArgs) -> anyhow::Result<()> {
         ..ConfigArgs::default()
     })?;
     config.robot = robot(teleop.robot);
-    if let Some(device) = teleop.device {
-        config.intervention_device = match device {
-            DeviceArg::Spacemouse => crate::teleop::InterventionDevice::Spacemouse,
-            DeviceArg::Gamepad => crate::teleop::InterventionDevice::Gamepad,
-            DeviceArg::Keyboard => crate::teleop::InterventionDevice::Keyboard,
-        };
+    if let Some(arg) = teleop.device {
+        config.intervention_device = device(arg);
     }
     config.validate("command line")?;
     if teleop.seconds.is_some_and(|s| !(s > 0.0 && s.is_finite())) {
@@ -421,6 +436,16 @@ fn report(report: args::ReportArgs) -> anyhow::Result<()> {
             self::algo(*algo)
         );
     }
+    let config_names_a_person = report.config.as_deref().is_some_and(|path| {
+        Config::from_file(path, None)
+            .is_ok_and(|c| c.operator.profile == crate::task::operator::OperatorProfile::Person)
+    });
+    if report.operator == Some(OperatorArg::Person) || config_names_a_person {
+        anyhow::bail!(
+            "a report's grid runs unattended, dozens of trainings: a person (--operator person, \
+             operator.profile = \"person\") is for `pact demo`, `pact train` and `pact actor`"
+        );
+    }
     let seeds =
         report.seeds.unwrap_or(if report.quick { commands::report::QUICK_SEEDS } else { 10 });
     if seeds == 0 || report.steps == Some(0) || report.jobs == 0 {
@@ -485,14 +510,15 @@ fn train_settings(
         }
         config.vision.observations = observation_mode(obs);
     }
-    if let Some(operator) = train.operator {
-        if resume.is_some() {
-            anyhow::bail!(
-                "--resume continues with the checkpoint's operator; --operator cannot change it"
-            );
-        }
-        config.operator.profile = operator_profile(operator);
+    if train.operator.is_some() && resume.is_some() {
+        anyhow::bail!(
+            "--resume continues with the checkpoint's operator; --operator cannot change it"
+        );
     }
+    if let Some(arg) = train.robot {
+        config.robot = robot(arg);
+    }
+    operator_choice(train.operator, &train.person, config.robot)?.apply(&mut config);
     // A fresh pixel run takes the task's pixel budget; a resumed one its checkpoint's.
     if let (None, ObservationMode::Pixels, Some(steps)) =
         (&resume, config.vision.observations, config.training.pixel_max_env_steps)
@@ -509,9 +535,6 @@ fn train_settings(
         anyhow::bail!(
             "--obs pixels records its demonstrations with the cameras; --demos files do not carry frames the encoder can read yet"
         );
-    }
-    if let Some(arg) = train.robot {
-        config.robot = robot(arg);
     }
     if resume.is_none() {
         config.pact.algo = algo(train.algo);
@@ -659,10 +682,55 @@ fn repeated<T: PartialEq>(values: &[T]) -> Option<&T> {
     values.iter().enumerate().find(|(i, v)| values[..*i].contains(v)).map(|(_, v)| v)
 }
 
+/// `--operator` and the person's options, checked together: the device options are for a
+/// person (`--operator person`, or the real arm, where a person always operates).
+fn operator_choice(
+    operator: Option<OperatorArg>,
+    person: &args::PersonArgs,
+    robot: Robot,
+) -> anyhow::Result<crate::world::person::OperatorChoice> {
+    let is_person = operator == Some(OperatorArg::Person) || robot == Robot::A1x;
+    let device_option = [
+        (person.device.is_some(), "--device"),
+        (person.device_events.is_some(), "--device-events"),
+        (person.record_device_events.is_some(), "--record-device-events"),
+    ]
+    .into_iter()
+    .find_map(|(given, name)| given.then_some(name));
+    if let Some(name) = device_option
+        && !is_person
+    {
+        anyhow::bail!("{name} is the person's: it needs --operator person (or --robot a1x)");
+    }
+    if let Some(path) = &person.record_device_events
+        && path.exists()
+    {
+        anyhow::bail!(
+            "--record-device-events {}: the file exists; recordings never overwrite",
+            path.display()
+        );
+    }
+    Ok(crate::world::person::OperatorChoice {
+        profile: operator.map(operator_profile),
+        device: person.device.map(device),
+        device_events: person.device_events.clone(),
+        record_device_events: person.record_device_events.clone(),
+    })
+}
+
+fn device(arg: DeviceArg) -> crate::teleop::InterventionDevice {
+    match arg {
+        DeviceArg::Spacemouse => crate::teleop::InterventionDevice::Spacemouse,
+        DeviceArg::Gamepad => crate::teleop::InterventionDevice::Gamepad,
+        DeviceArg::Keyboard => crate::teleop::InterventionDevice::Keyboard,
+    }
+}
+
 fn operator_profile(arg: OperatorArg) -> crate::task::operator::OperatorProfile {
     match arg {
         OperatorArg::Expert => crate::task::operator::OperatorProfile::Expert,
         OperatorArg::HumanLike => crate::task::operator::OperatorProfile::HumanLike,
+        OperatorArg::Person => crate::task::operator::OperatorProfile::Person,
     }
 }
 

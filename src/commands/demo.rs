@@ -1,4 +1,4 @@
-//! `pact demo`: record successful demonstrations with the simulated operator.
+//! `pact demo`: record successful demonstrations, the scripted operator's or a person's.
 
 use std::sync::atomic::Ordering;
 
@@ -26,10 +26,21 @@ pub fn run(settings: &DemoSettings) -> anyhow::Result<()> {
         config.seed,
         settings.output.path.display()
     );
+    if crate::world::is_person(config) {
+        println!(
+            "you demonstrate: the episodes you mark successful{} are kept",
+            match config.person.success {
+                crate::person::SuccessJudge::Person => "",
+                crate::person::SuccessJudge::Rule => " and the task's rule confirms",
+            }
+        );
+    }
+    let mut kept = 0;
     let mut print_attempt = |attempt: usize, seed: u64, episode: &crate::recording::Episode| {
         let s = &episode.summary;
+        kept += usize::from(s.success);
         println!(
-            "  attempt {attempt:>3}  seed {seed:>20}  {}  {:>3} steps  board {}",
+            "  attempt {attempt:>3}  seed {seed:>20}  {}  {:>3} steps  board {}  kept {kept}/{wanted}",
             if s.success { "success" } else { "failure" },
             s.steps,
             board_pose(&s.reset),
@@ -48,7 +59,10 @@ pub fn run(settings: &DemoSettings) -> anyhow::Result<()> {
     let path = settings.output.path.display();
     if demos.interrupted {
         return Err(Interrupted {
-            saved: format!("{} complete demonstrations saved to {path}", recorded.len()),
+            saved: format!(
+                "{} saved to {path}",
+                count(recorded.len() as u64, "complete demonstration")
+            ),
         }
         .into());
     }

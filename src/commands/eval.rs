@@ -12,7 +12,7 @@ use crate::env::{Env, EnvSpec};
 use crate::recording::video::GifWriter;
 use crate::recording::{RecordingWriter, RunHeader};
 use crate::training::checkpoint::{self, CheckpointState};
-use crate::training::evaluation::{EvalOutputs, EvalSeeds, evaluate};
+use crate::training::evaluation::{EvalOutputs, EvalSeeds, Watcher, evaluate};
 use crate::training::learner::Learner;
 use crate::world::sim::SimEnv;
 
@@ -24,6 +24,8 @@ pub struct EvalSettings {
     pub episodes: usize,
     pub record: Option<Output>,
     pub video: Option<VideoOutput>,
+    /// Nobody (the task's rule judges), or a person in real time.
+    pub watcher: Watcher,
     pub device: burn::tensor::Device,
 }
 
@@ -101,6 +103,7 @@ pub fn run(settings: &EvalSettings) -> anyhow::Result<()> {
         settings.episodes,
         EvalSeeds::Test,
         outputs,
+        settings.watcher,
         &|| stop.load(Ordering::SeqCst),
     )?;
     if let Some(writer) = writer {
@@ -121,8 +124,15 @@ fn summary_line(report: &crate::training::evaluation::EvalReport) -> String {
         0 => String::new(),
         _ => format!(" ({:.1} on successes)", report.mean_success_length),
     };
+    let taken_over = match report.taken_over {
+        0 => String::new(),
+        n => format!(
+            "; the person took over in {} (none counted a success)",
+            count(n as u64, "episode")
+        ),
+    };
     format!(
-        "success rate {:.1}% ({}/{}), mean episode length {:.1} steps{on_successes}",
+        "success rate {:.1}% ({}/{}), mean episode length {:.1} steps{on_successes}{taken_over}",
         100.0 * report.success_rate,
         report.successes,
         report.episodes,
@@ -140,6 +150,7 @@ mod tests {
         let mut report = EvalReport {
             episodes: 4,
             successes: 0,
+            taken_over: 0,
             success_rate: 0.0,
             mean_length: 60.0,
             mean_success_length: 0.0,

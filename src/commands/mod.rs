@@ -31,7 +31,7 @@ pub use crate::training::TrainSettings;
 
 /// A command stopped by Ctrl-C after saving what it had.
 #[derive(Debug, thiserror::Error)]
-#[error("interrupted by Ctrl-C; {saved}")]
+#[error("interrupted (Ctrl-C, or the person quit); {saved}")]
 pub struct Interrupted {
     pub saved: String,
 }

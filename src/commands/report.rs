@@ -281,6 +281,8 @@ fn notes(settings: &ReportSettings) -> String {
                 "the simulated expert (the task expert's corrections, every deviation caught after the reaction delay)",
             Some(OperatorProfile::HumanLike) =>
                 "the simulated human-like operator (variable and missed reactions, needless takeovers, noisy partly misdirected corrections, early handbacks)",
+            // The command line refuses a person for a grid; a config could still name one.
+            Some(OperatorProfile::Person) => "a person",
         },
         settings.jobs,
         settings.ablation_tasks.iter().map(|t| t.as_str()).collect::<Vec<_>>().join(", "),
@@ -307,6 +309,7 @@ fn operator_name(profile: OperatorProfile) -> &'static str {
     match profile {
         OperatorProfile::Expert => "expert",
         OperatorProfile::HumanLike => "human-like",
+        OperatorProfile::Person => "person",
     }
 }
 

@@ -26,11 +26,12 @@ pub struct RolloutSettings {
 
 pub fn run(settings: &RolloutSettings) -> anyhow::Result<()> {
     let config = &settings.config;
-    let (mut env, expert) = crate::world::make_env(config)?;
-    let mut operator = settings
-        .supervised
-        .then(|| crate::world::make_operator(config, expert, Mode::Supervise))
-        .transpose()?;
+    let (mut env, mut operator) = if settings.supervised {
+        let (env, operator) = crate::world::make_supervised(config, Mode::Supervise)?;
+        (env, Some(operator))
+    } else {
+        (crate::world::make_env(config)?.0, None)
+    };
     let mut policy = settings.policy.build();
     let header = RunHeader::new("rollout", config.to_toml(), env.spec());
     let mut writer =

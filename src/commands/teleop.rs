@@ -1,13 +1,16 @@
-//! `pact teleop`: drive the arm (simulated, emulated or real) by hand with the SpaceMouse or a
-//! gamepad (`intervention_device`, `--device`), at the control rate, through the same env, IK
-//! and safety layer as training. For checking a setup: axis directions, dead-band, gripper
-//! buttons, workspace limits.
+//! `pact teleop`: drive the arm (simulated, emulated or real) by hand with the SpaceMouse, a
+//! gamepad or the keyboard (`intervention_device`, `--device`), in the person's session (real
+//! time at the control rate, the status line showing the TCP and any workspace or safety
+//! notice), through the same env, IK and safety layer as training. For checking a setup: axis
+//! directions, dead-band, gripper buttons, workspace limits.
 
 use std::sync::atomic::Ordering;
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 use crate::config::Config;
-use crate::env::Action;
+use crate::env::{Action, Env};
+use crate::person::{PersonEnv, PersonOperator};
+use crate::teleop::InterventionSource;
 
 #[derive(Debug, Clone)]
 pub struct TeleopSettings {
@@ -38,13 +41,15 @@ pub fn run(settings: &TeleopSettings) -> anyhow::Result<()> {
     let config = &settings.config;
     // The device is opened before the arm is enabled: no device, no moving arm.
     let viewed = if settings.view { Some(viewed_sim(config)?) } else { None };
-    let mut device = crate::world::person(config, true)?;
-    let mut env = match viewed {
+    let session = crate::world::person::session(config)?;
+    let mut device = PersonOperator::new(session.clone(), true, config.control.control_hz);
+    let inner = match viewed {
         Some(env) => env,
         None => crate::world::make_env(config)?.0,
     };
+    // The person's session paces the loop at the control rate and shows the TCP.
+    let mut env = PersonEnv::new(inner, session);
     let stop = crate::util::interrupt::flag();
-    let period = Duration::from_secs_f64(1.0 / config.control.control_hz);
     let started = Instant::now();
     let out_of_time = || settings.seconds.is_some_and(|s| started.elapsed().as_secs_f64() >= s);
     println!(
@@ -54,34 +59,28 @@ pub fn run(settings: &TeleopSettings) -> anyhow::Result<()> {
     );
     let mut episode = 0u64;
     while !stop.load(Ordering::SeqCst) && !out_of_time() {
-        let mut observation = env.reset(episode)?;
+        let mut observation = match env.reset(episode) {
+            Err(crate::env::EnvError::Interrupted) => return Ok(()),
+            reset => reset?,
+        };
         device.reset(episode);
-        let mut next = Instant::now();
         loop {
             if stop.load(Ordering::SeqCst) || out_of_time() {
                 return Ok(());
             }
             let action = device.intervene(&observation, &Action::ZERO).unwrap_or(Action::ZERO);
-            let outcome = env.step(&action)?;
-            let (done, success, clipped) =
-                (outcome.done(), outcome.success, outcome.workspace_clipped);
+            let outcome = match env.step(&action) {
+                Err(crate::env::EnvError::Interrupted) => return Ok(()),
+                step => step?,
+            };
+            let (done, success) = (outcome.done(), outcome.success);
             observation = outcome.observation;
-            let p = observation.tcp_in_base.translation.vector;
-            if clipped {
-                println!("workspace limit reached at TCP ({:.3}, {:.3}, {:.3}) m", p.x, p.y, p.z);
-            }
             if done {
                 println!(
                     "episode {episode} ended ({})",
-                    if success { "success" } else { "horizon" }
+                    if success { "success" } else { "horizon or reset" }
                 );
                 break;
-            }
-            // The simulation runs faster than real time; a person needs the control rate.
-            next += period;
-            let now = Instant::now();
-            if next > now {
-                std::thread::sleep(next - now);
             }
         }
         episode += 1;

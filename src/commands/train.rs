@@ -13,7 +13,11 @@ pub fn run(settings: &TrainSettings) -> anyhow::Result<()> {
         crate::nn::device::set_compute_threads(settings.config.training.compute_threads);
     }
     let stop = crate::util::interrupt::flag();
-    let mut bar = Bar::new();
+    // A person's status line is the progress they need; two lines redrawn in place would
+    // fight over the terminal.
+    let mut bar = Bar::new(
+        !(crate::world::is_person(&settings.config) && settings.config.person.status_line),
+    );
     println!(
         "training {} with {} ({}, backend {}) -> {}",
         settings.config.task,
@@ -91,16 +95,21 @@ pub fn run(settings: &TrainSettings) -> anyhow::Result<()> {
 struct Bar {
     bar: ProgressBar,
     last: Progress,
+    /// Draw the bar (else it stays hidden and messages go straight to standard error).
+    show: bool,
 }
 
 impl Bar {
-    fn new() -> Self {
-        Self { bar: ProgressBar::hidden(), last: Progress::default() }
+    fn new(show: bool) -> Self {
+        Self { bar: ProgressBar::hidden(), last: Progress::default(), show }
     }
 }
 
 impl TrainObserver for Bar {
     fn on_start(&mut self, total_env_steps: u64, start: &Progress) {
+        if !self.show {
+            return;
+        }
         self.bar = ProgressBar::new(total_env_steps);
         self.bar.set_style(
             ProgressStyle::with_template(

@@ -113,8 +113,7 @@ mod shown {
             PixelEnv::wrap(viewed, snapshot.as_ref().and_then(|s| s.pixel_encoder.as_ref()))?;
         let mut operator = settings
             .supervised
-            .then(|| crate::world::make_operator(config, expert, Mode::Supervise))
-            .transpose()?;
+            .then(|| crate::world::make_operator(config, expert, Mode::Supervise));
         println!(
             "{what} on {}{}; close the window or Ctrl-C to stop",
             config.task,

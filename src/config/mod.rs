@@ -19,6 +19,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::env::control::ControlConfig;
 use crate::pact::config::PactConfig;
+use crate::person::PersonConfig;
 use crate::rl::extensions::ExtensionsConfig;
 use crate::rl::sac::config::SacConfig;
 use crate::robot::Robot;
@@ -29,6 +30,7 @@ use crate::task::TaskName;
 use crate::task::assembly::AssemblyConfig;
 use crate::task::insertion::InsertionConfig;
 use crate::task::operator::OperatorConfig;
+use crate::task::operator::OperatorProfile;
 use crate::task::pick::PickConfig;
 use crate::task::pick_place::PickPlaceConfig;
 use crate::task::press::PressConfig;
@@ -139,6 +141,8 @@ pub struct Config {
     pub spacemouse: SpaceMouseConfig,
     pub gamepad: GamepadConfig,
     pub keyboard: KeyboardConfig,
+    /// A person in the loop (`--operator person`).
+    pub person: PersonConfig,
     pub safety: SafetyConfig,
     pub vision: VisionConfig,
     /// The options beyond the paper and HIL-SERL (`rl::extensions`).
@@ -230,6 +234,7 @@ impl Config {
             self.spacemouse.validate_section(),
             self.gamepad.validate(),
             self.keyboard.validate(),
+            self.person.validate(),
             self.safety.validate(),
             self.a1x.validate(),
             self.demo.validate(),
@@ -253,6 +258,15 @@ impl Config {
                 format!(
                     "must hold at least training_starts ({}) and a batch ({}) of transitions, got {}",
                     training.training_starts, self.sac.batch_size, training.replay_capacity
+                ),
+            ));
+        }
+        if self.operator.profile == OperatorProfile::Person && training.actors > 1 {
+            return Err((
+                "training.actors",
+                format!(
+                    "a person supervises one actor, got {}: set --actors 1 (or training.actors = 1)",
+                    training.actors
                 ),
             ));
         }

@@ -41,7 +41,7 @@ pub fn step() -> Value {
             "gripper_toggled": { "type": "boolean", "description": "the executed gripper command changed the gripper's state (close while open, open while closed)" },
             "intervention": { "type": "boolean", "description": "operator in control" },
             "takeover_start": { "type": "boolean", "description": "first step of a takeover (t_h)" },
-            "takeover_reason": { "type": ["string", "null"], "enum": ["away", "stall", "force", "grasp", "manual", "false_alarm", null] },
+            "takeover_reason": { "type": ["string", "null"], "enum": ["away", "stall", "force", "grasp", "person", "manual", "false_alarm", null] },
             "deviation_onset_step": { "type": "integer", "description": "on a takeover's first step: when the deviation the simulated operator reacted to began (ground truth for the detected segment); absent otherwise" },
             "reward": { "type": "number" },
             "terminated": { "type": "boolean", "description": "ended by success" },

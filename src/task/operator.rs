@@ -50,7 +50,8 @@ pub struct OperatorConfig {
     /// ... and yaw error below this.
     pub on_track_yaw_rad: f64,
     /// `expert`: the task expert's corrections, a takeover exactly `reaction_delay_steps`
-    /// after each deviation began; `human_like`: a fallible person (`[operator.human_like]`).
+    /// after each deviation began; `human-like`: a fallible simulated person
+    /// (`[operator.human_like]`); `person`: a real one, with `intervention_device` (`[person]`).
     pub profile: crate::task::operator::OperatorProfile,
     pub human_like: crate::task::operator::HumanLikeConfig,
 }
@@ -73,6 +74,9 @@ pub enum OperatorProfile {
     /// command line's say `human_like`, which still reads.
     #[serde(alias = "human_like")]
     HumanLike,
+    /// A person with `intervention_device` (`[person]`): demonstrations and takeovers are
+    /// theirs, in real time.
+    Person,
 }
 
 /// `[operator.human_like]`: how a supervising person falls short of the expert. Probabilities

@@ -12,7 +12,8 @@
 //!   sticks and d-pad to [-1, 1] about their centre, triggers to [0, 1].
 //! - **Mapping** (`[gamepad]`): each twist component (dx, dy, dz, rx, ry, rz) reads a named
 //!   input, `-` to flip it; `triggers` is the right trigger minus the left. One button closes
-//!   the gripper, one opens it, one marks the episode a success on the real arm (as Enter does).
+//!   the gripper, one opens it; others send the session's commands (success, failure, reset
+//!   now, pause, quit), each once per press.
 //! - **Intervention**: a mapped axis beyond the dead-band, or a gripper button, means the
 //!   person has the arm. A device that disappears ends the takeover, warns once, and from then
 //!   on asks the arm to hold until it is back.
@@ -24,7 +25,9 @@ use std::sync::{Arc, Mutex};
 
 use serde::{Deserialize, Serialize};
 
-use super::{Hand, InterventionSource, TakeoverReason, spawn_reader};
+use super::{
+    Command, Commands, Hand, InterventionSource, PersonDevice, TakeoverReason, spawn_reader,
+};
 use crate::env::{Action, Observation};
 
 impl GamepadConfig {
@@ -43,6 +46,15 @@ impl GamepadConfig {
         if !(self.gain > 0.0 && self.gain.is_finite()) {
             return Err(("gamepad.gain", format!("must be positive, got {}", self.gain)));
         }
+        let buttons = self.buttons();
+        for (i, (field, button)) in buttons.iter().enumerate() {
+            if let Some((other, _)) = buttons[..i].iter().find(|(_, b)| b == button) {
+                return Err((
+                    "gamepad.buttons",
+                    format!("{field} and {other} are both {button:?}: each button has one job"),
+                ));
+            }
+        }
         Ok(())
     }
 }
@@ -56,7 +68,7 @@ const EV_ABS: u16 = 0x03;
 /// `BTN_GAMEPAD` = `BTN_SOUTH`.
 pub const BTN_GAMEPAD: u16 = 0x130;
 /// Absolute axis codes go up to `ABS_MAX`.
-const ABS_COUNT: usize = 0x40;
+pub const ABS_COUNT: usize = 0x40;
 
 /// One evdev event.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -179,8 +191,43 @@ pub struct GamepadConfig {
     pub axis_map: [SignedInput; 6],
     pub close_button: Button,
     pub open_button: Button,
-    /// Marks the episode a success on the real arm (the Enter key's job).
+    /// The session's commands, one press each: the episode succeeded, failed for good, ends
+    /// now (reset); pause or resume; stop the run (a training checkpoints).
     pub success_button: Button,
+    pub failure_button: Button,
+    pub reset_button: Button,
+    pub pause_button: Button,
+    pub quit_button: Button,
+}
+
+impl GamepadConfig {
+    /// Every mapped button with its field's name.
+    fn buttons(&self) -> [(&'static str, Button); 7] {
+        [
+            ("close_button", self.close_button),
+            ("open_button", self.open_button),
+            ("success_button", self.success_button),
+            ("failure_button", self.failure_button),
+            ("reset_button", self.reset_button),
+            ("pause_button", self.pause_button),
+            ("quit_button", self.quit_button),
+        ]
+    }
+
+    /// The commands whose buttons went down between `before` and `after`.
+    pub fn pressed_commands(&self, before: &Readings, after: &Readings) -> Vec<Command> {
+        [
+            (self.success_button, Command::Success),
+            (self.failure_button, Command::Failure),
+            (self.reset_button, Command::ResetNow),
+            (self.pause_button, Command::Pause),
+            (self.quit_button, Command::Quit),
+        ]
+        .into_iter()
+        .filter(|(button, _)| after.pressed(*button) && !before.pressed(*button))
+        .map(|(_, command)| command)
+        .collect()
+    }
 }
 
 impl Default for GamepadConfig {
@@ -429,33 +476,43 @@ pub struct GamepadOperator {
     readings: Arc<Mutex<Readings>>,
     connected: Arc<AtomicBool>,
     hand: Hand,
-    /// Raised while the success button is held (the real arm's success key).
-    success: Option<Arc<AtomicBool>>,
 }
 
 impl GamepadOperator {
-    /// Reads events from `source` (an evdev node, or recorded bytes in tests) on a named
-    /// thread, with the axis ranges `ranges`; an error or end-of-file is a disconnect.
+    /// Reads events from `source` (an evdev node, a replay, or recorded bytes in tests) on a
+    /// named thread, with the axis ranges `ranges`; command buttons go to `commands` as they
+    /// go down. An error or end-of-file is a disconnect.
     pub fn spawn(
         config: GamepadConfig,
         ranges: [Option<AbsRange>; ABS_COUNT],
         mut source: Box<dyn Read + Send>,
+        commands: Commands,
     ) -> Self {
         let readings = Arc::new(Mutex::new(Readings { ranges, ..Readings::default() }));
-        let r = readings.clone();
+        let (r, mapping) = (readings.clone(), config.clone());
         let mut record = [0u8; EVENT_BYTES];
         let connected = spawn_reader("gamepad", move || {
             let read = source.read_exact(&mut record).is_ok();
             if read {
-                r.lock().expect("gamepad readings").apply(InputEvent::from_bytes(&record));
+                let mut readings = r.lock().expect("gamepad readings");
+                let before = readings.clone();
+                readings.apply(InputEvent::from_bytes(&record));
+                for command in mapping.pressed_commands(&before, &readings) {
+                    commands.push(command);
+                }
             }
             read
         });
-        Self { config, readings, connected, hand: Hand::new("gamepad"), success: None }
+        Self { config, readings, connected, hand: Hand::new("gamepad") }
     }
 
-    /// Opens `gamepad.device`, or the first gamepad `discover` finds.
-    pub fn open(config: GamepadConfig) -> Result<Self, GamepadError> {
+    /// Opens `gamepad.device`, or the first gamepad `discover` finds; `record` wraps the
+    /// node's bytes on their way in (an event recorder) when given.
+    pub fn open(
+        config: GamepadConfig,
+        commands: Commands,
+        record: impl FnOnce(Box<dyn Read + Send>) -> Box<dyn Read + Send>,
+    ) -> Result<Self, GamepadError> {
         let path = match &config.device {
             Some(path) => path.clone(),
             None => discover(Path::new("/sys/class/input"))?
@@ -467,18 +524,12 @@ impl GamepadOperator {
         let file = std::fs::File::open(&path)
             .map_err(|e| GamepadError::Io { path: path.clone(), detail: e.to_string() })?;
         let ranges = axis_ranges(&file);
-        Ok(Self::spawn(config, ranges, Box::new(file)))
+        Ok(Self::spawn(config, ranges, record(Box::new(file)), commands))
     }
 
     /// Always in control (recording demonstrations, `pact teleop`): an untouched pad holds.
     pub fn demonstrating(mut self, on: bool) -> Self {
         self.hand.demonstrating(on);
-        self
-    }
-
-    /// Raise `flag` while the success button is held.
-    pub fn marking_success(mut self, flag: Arc<AtomicBool>) -> Self {
-        self.success = Some(flag);
         self
     }
 
@@ -494,11 +545,6 @@ impl InterventionSource for GamepadOperator {
 
     fn intervene(&mut self, _observation: &Observation, _policy_action: &Action) -> Option<Action> {
         let readings = self.readings.lock().expect("gamepad readings").clone();
-        if let Some(flag) = &self.success
-            && readings.pressed(self.config.success_button)
-        {
-            flag.store(true, Ordering::SeqCst);
-        }
         let gripper = if readings.pressed(self.config.close_button) {
             Some(-1.0)
         } else if readings.pressed(self.config.open_button) {
@@ -516,6 +562,16 @@ impl InterventionSource for GamepadOperator {
 
     fn takeover_reason(&self) -> Option<TakeoverReason> {
         self.hand.takeover_reason()
+    }
+}
+
+impl PersonDevice for GamepadOperator {
+    fn configure(&mut self, demonstrating: bool, handback_ticks: u32) {
+        self.hand.configure(demonstrating, handback_ticks);
+    }
+
+    fn in_control(&self) -> bool {
+        self.hand.in_control()
     }
 }
 
@@ -620,7 +676,7 @@ mod tests {
     }
 
     #[test]
-    fn a_push_takes_over_a_button_marks_success_and_a_disconnect_holds() {
+    fn a_push_takes_over_a_button_marks_success_once_and_a_disconnect_holds() {
         struct Recorded(std::io::Cursor<Vec<u8>>, Arc<AtomicBool>);
         impl Read for Recorded {
             fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
@@ -639,13 +695,13 @@ mod tests {
             .flat_map(|e| e.to_bytes())
             .collect();
         let unplug = Arc::new(AtomicBool::new(false));
-        let success = Arc::new(AtomicBool::new(false));
+        let commands = Commands::default();
         let mut operator = GamepadOperator::spawn(
             GamepadConfig::default(),
             [None; ABS_COUNT],
             Box::new(Recorded(std::io::Cursor::new(bytes), unplug.clone())),
-        )
-        .marking_success(success.clone());
+            commands.clone(),
+        );
         let observation = Observation::at_rest();
         // Let the reader apply all three events first.
         let deadline = std::time::Instant::now() + std::time::Duration::from_secs(5);
@@ -656,8 +712,8 @@ mod tests {
         let action = operator.intervene(&observation, &Action::ZERO).expect("a takeover");
         // Left stick fully right: -left_x -> dy = -1; A held closes the gripper.
         assert!((action.0[1] + 1.0).abs() < 1e-9 && action.0[ACTION_DIM - 1] == -1.0, "{action:?}");
-        assert_eq!(operator.takeover_reason(), Some(TakeoverReason::Manual));
-        assert!(success.load(Ordering::SeqCst), "start marked success");
+        assert_eq!(operator.takeover_reason(), Some(TakeoverReason::Person));
+        assert_eq!(commands.take(), vec![Command::Success], "start marked success, once");
         unplug.store(true, Ordering::SeqCst);
         while operator.connected() {
             std::thread::sleep(std::time::Duration::from_millis(2));

@@ -7,7 +7,9 @@
 //! pitch, `q`/`e` yaw, space toggles the gripper. A terminal repeats a held key (after a
 //! delay of a few hundred ms, then some 30 times a second), so a key keeps its motion for
 //! `hold_ms` after each press: holding a key moves steadily, letting go stops within that.
-//! Any motion key held, or the gripper toggled, takes over from the policy.
+//! Any motion key held, or the gripper toggled, takes over from the policy. The session's
+//! commands ([`Command`]): Enter success, `x` failure, `n` reset now, `p` pause and resume,
+//! Ctrl-D quit (Ctrl-C too). Times are the session clock's, so a replay holds keys exactly.
 
 use std::io::Read;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -16,7 +18,10 @@ use std::time::{Duration, Instant};
 
 use serde::{Deserialize, Serialize};
 
-use super::{Hand, InterventionSource, TakeoverReason, spawn_reader};
+use super::clock::Clock;
+use super::{
+    Command, Commands, Hand, InterventionSource, PersonDevice, TakeoverReason, spawn_reader,
+};
 use crate::env::{Action, Observation};
 
 impl KeyboardConfig {
@@ -60,12 +65,24 @@ pub enum Key {
         positive: bool,
     },
     ToggleGripper,
+    Command(Command),
 }
+
+/// The help line the session shows for the keys.
+pub const KEYS_HELP: &str = "keys: w/s x, a/d y, r/f z, j/l roll, i/k pitch, q/e yaw, space \
+    gripper; Enter success, x failure, n reset, p pause, Ctrl-D quit";
 
 /// The key a byte is, if any.
 pub fn key_of(byte: u8) -> Option<Key> {
     let mv = |component, positive| Some(Key::Move { component, positive });
+    let command = |command| Some(Key::Command(command));
     match byte.to_ascii_lowercase() {
+        b'\r' | b'\n' => command(Command::Success),
+        b'x' => command(Command::Failure),
+        b'n' => command(Command::ResetNow),
+        b'p' => command(Command::Pause),
+        // Ctrl-D: in raw mode a byte, not the end of input.
+        0x04 => command(Command::Quit),
         b'w' => mv(0, true),
         b's' => mv(0, false),
         b'a' => mv(1, true),
@@ -97,6 +114,7 @@ impl Presses {
                 self.last[component][usize::from(positive)] = Some(at)
             }
             Key::ToggleGripper => self.toggles += 1,
+            Key::Command(_) => {}
         }
     }
 
@@ -155,6 +173,7 @@ impl Drop for RawTerminal {
 /// The person at the keyboard, as an [`InterventionSource`].
 pub struct KeyboardOperator {
     config: KeyboardConfig,
+    clock: Clock,
     presses: Arc<Mutex<Presses>>,
     connected: Arc<AtomicBool>,
     hand: Hand,
@@ -164,21 +183,30 @@ pub struct KeyboardOperator {
 }
 
 impl KeyboardOperator {
-    /// Reads key bytes from `source` on a named thread (standard input, or recorded bytes in
-    /// tests); end-of-file or an error is a disconnect.
-    pub fn spawn(config: KeyboardConfig, mut source: Box<dyn Read + Send>) -> Self {
+    /// Reads key bytes from `source` on a named thread (standard input, a replay, or recorded
+    /// bytes in tests), stamped with `clock`; command keys go to `commands`. End-of-file or an
+    /// error is a disconnect.
+    pub fn spawn(
+        config: KeyboardConfig,
+        mut source: Box<dyn Read + Send>,
+        clock: Clock,
+        commands: Commands,
+    ) -> Self {
         let presses = Arc::new(Mutex::new(Presses::default()));
-        let p = presses.clone();
+        let (p, stamp) = (presses.clone(), clock.clone());
         let mut byte = [0u8; 1];
         let connected = spawn_reader("keyboard", move || {
             let read = source.read_exact(&mut byte).is_ok();
-            if let Some(key) = key_of(byte[0]).filter(|_| read) {
-                p.lock().expect("keyboard presses").press(key, Instant::now());
+            match key_of(byte[0]).filter(|_| read) {
+                Some(Key::Command(command)) => commands.push(command),
+                Some(key) => p.lock().expect("keyboard presses").press(key, stamp.now()),
+                None => {}
             }
             read
         });
         Self {
             config,
+            clock,
             presses,
             connected,
             hand: Hand::new("keyboard"),
@@ -188,18 +216,21 @@ impl KeyboardOperator {
         }
     }
 
-    /// The terminal on standard input, in raw mode while this lives.
-    pub fn open(config: KeyboardConfig) -> std::io::Result<Self> {
+    /// The terminal on standard input, in raw mode while this lives; `record` wraps the
+    /// terminal's bytes on their way in (an event recorder) when given.
+    pub fn open(
+        config: KeyboardConfig,
+        clock: Clock,
+        commands: Commands,
+        record: impl FnOnce(Box<dyn Read + Send>) -> Box<dyn Read + Send>,
+    ) -> std::io::Result<Self> {
         #[cfg(unix)]
         let terminal = RawTerminal::enter()?;
-        let mut operator = Self::spawn(config, Box::new(std::io::stdin()));
+        let mut operator = Self::spawn(config, record(Box::new(std::io::stdin())), clock, commands);
         #[cfg(unix)]
         {
             operator._terminal = Some(terminal);
         }
-        tracing::info!(
-            "keys: w/s x, a/d y, r/f z, j/l roll, i/k pitch, q/e yaw, space gripper; Ctrl-C stops"
-        );
         Ok(operator)
     }
 
@@ -218,7 +249,7 @@ impl InterventionSource for KeyboardOperator {
     fn intervene(&mut self, _observation: &Observation, _policy_action: &Action) -> Option<Action> {
         let presses = self.presses.lock().expect("keyboard presses").clone();
         let twist = presses.twist(
-            Instant::now(),
+            self.clock.now(),
             Duration::from_millis(self.config.hold_ms),
             self.config.speed.clamp(0.0, 1.0),
         );
@@ -234,6 +265,16 @@ impl InterventionSource for KeyboardOperator {
     }
 }
 
+impl PersonDevice for KeyboardOperator {
+    fn configure(&mut self, demonstrating: bool, handback_ticks: u32) {
+        self.hand.configure(demonstrating, handback_ticks);
+    }
+
+    fn in_control(&self) -> bool {
+        self.hand.in_control()
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -243,7 +284,17 @@ mod tests {
         assert_eq!(key_of(b'W'), Some(Key::Move { component: 0, positive: true }));
         assert_eq!(key_of(b'e'), Some(Key::Move { component: 5, positive: false }));
         assert_eq!(key_of(b' '), Some(Key::ToggleGripper));
-        assert_eq!(key_of(b'x'), None);
+        assert_eq!(key_of(b'z'), None);
+        for (byte, command) in [
+            (b'\r', Command::Success),
+            (b'\n', Command::Success),
+            (b'X', Command::Failure),
+            (b'n', Command::ResetNow),
+            (b'p', Command::Pause),
+            (0x04, Command::Quit),
+        ] {
+            assert_eq!(key_of(byte), Some(Key::Command(command)), "{byte:#x}");
+        }
         let t0 = Instant::now();
         let mut presses = Presses::default();
         for byte in *b"wd" {
@@ -276,19 +327,25 @@ mod tests {
             }
         }
         let close = Arc::new(AtomicBool::new(false));
+        let commands = Commands::default();
         let mut operator = KeyboardOperator::spawn(
             KeyboardConfig { hold_ms: 60_000, speed: 0.25 },
-            Box::new(Typed(b"r ".to_vec(), close.clone())),
+            Box::new(Typed(b"r p".to_vec(), close.clone())),
+            Clock::wall(10.0),
+            commands.clone(),
         );
         let observation = Observation::at_rest();
         let deadline = Instant::now() + Duration::from_secs(5);
         // Wait until both bytes are read: the toggle is then part of the first action.
-        while operator.presses.lock().unwrap().toggles == 0 {
+        let mut taken = Vec::new();
+        while taken.is_empty() {
             assert!(Instant::now() < deadline, "nothing read");
             std::thread::sleep(Duration::from_millis(1));
+            taken = commands.take();
         }
+        assert_eq!(taken, vec![Command::Pause], "p is a command, not a motion");
         let action = operator.intervene(&observation, &Action::ZERO).expect("in control");
-        assert_eq!(operator.takeover_reason(), Some(TakeoverReason::Manual));
+        assert_eq!(operator.takeover_reason(), Some(TakeoverReason::Person));
         assert_eq!(
             (action.0[2], action.0[ACTION_DIM - 1]),
             (0.25, 1.0),

@@ -4,12 +4,19 @@
 //! arm a person with a SpaceMouse ([`spacemouse::SpaceMouseOperator`]) or a gamepad
 //! ([`gamepad::GamepadOperator`]), and in simulation also the terminal's keyboard
 //! ([`keyboard::KeyboardOperator`]). All implement [`InterventionSource`], so the rollout loop
-//! never knows which one it has; the person's devices share their takeover rules ([`Hand`]).
+//! never knows which one it has; the person's devices share their takeover rules ([`Hand`]),
+//! send the person's [`Command`]s (success, failure, reset, pause, quit) the same way, and read
+//! time from a session [`clock::Clock`], live or replaying recorded input ([`replay`]).
 
+pub mod clock;
 pub mod gamepad;
 pub mod keyboard;
+pub mod replay;
 pub mod scripted;
 pub mod spacemouse;
+
+use std::collections::VecDeque;
+use std::sync::{Arc, Mutex};
 
 /// The device a person intervenes with on the real arm (and in `pact teleop`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
@@ -40,8 +47,10 @@ pub enum TakeoverReason {
     /// The policy gave a gripper command the operator would not (closing away from the
     /// object, opening while carrying it off the goal).
     Grasp,
-    /// The person grabbed the device (real operator: no reason is known).
-    Manual,
+    /// A person moved the device past its dead-band (their reason is their own). Recordings
+    /// made before the name was `person` say `manual`, which still reads.
+    #[serde(alias = "manual")]
+    Person,
     /// A needless takeover: the human-like simulated operator stepped in while the policy was
     /// doing fine.
     FalseAlarm,
@@ -55,7 +64,7 @@ impl TakeoverReason {
             TakeoverReason::Stall => "stall",
             TakeoverReason::Force => "force",
             TakeoverReason::Grasp => "grasp",
-            TakeoverReason::Manual => "manual",
+            TakeoverReason::Person => "person",
             TakeoverReason::FalseAlarm => "false_alarm",
         }
     }
@@ -86,10 +95,56 @@ pub trait InterventionSource {
     }
 }
 
+/// What a person asks of the session besides moving the arm: the keys and buttons a device
+/// maps to these (`keyboard`, `[gamepad]`), read by the session (`person::PersonEnv`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Command {
+    /// The episode has succeeded: it ends here, a success.
+    Success,
+    /// The episode has failed for good (the object fell, the part broke): it ends here as a
+    /// terminal failure.
+    Failure,
+    /// End the episode now and reset, neither success nor failure (truncated, as at the horizon).
+    ResetNow,
+    /// Pause the control loop, or resume it.
+    Pause,
+    /// Stop the run as Ctrl-C does: the episode in progress is dropped, a training saves its
+    /// checkpoint.
+    Quit,
+}
+
+/// The queue a device's reader pushes the person's commands to and the session takes them
+/// from.
+#[derive(Debug, Clone, Default)]
+pub struct Commands(Arc<Mutex<VecDeque<Command>>>);
+
+impl Commands {
+    pub fn push(&self, command: Command) {
+        self.0.lock().expect("person commands").push_back(command);
+    }
+
+    /// Every command pushed since the last call, oldest first.
+    pub fn take(&self) -> Vec<Command> {
+        self.0.lock().expect("person commands").drain(..).collect()
+    }
+}
+
+/// A device a person holds, as the session drives it: an [`InterventionSource`] that can be
+/// told whether the person is demonstrating and how long a let-go device keeps the arm.
+pub trait PersonDevice: InterventionSource + Send {
+    /// `demonstrating`: always in control; `handback_ticks`: control cycles the device must
+    /// rest before the policy has the arm back.
+    fn configure(&mut self, demonstrating: bool, handback_ticks: u32);
+    /// Whether the person has the arm after the last `intervene`.
+    fn in_control(&self) -> bool;
+}
+
 /// The takeover rules every device a person holds shares: any input past the device's
-/// dead-band (`engaged`) takes over, letting go hands back (unless demonstrating, when the
-/// person always has the arm and an untouched device holds it), the gripper keeps its last
-/// command, and a device that goes away ends the takeover, warns once and holds the arm.
+/// dead-band (`engaged`) takes over; letting go hands back once the device has rested for
+/// `handback_ticks` control cycles, the arm holding still meanwhile (unless demonstrating,
+/// when the person always has the arm and an untouched device holds it); the gripper keeps
+/// its last command; and a device that goes away ends the takeover, warns once and holds the
+/// arm.
 #[derive(Debug, Clone)]
 pub struct Hand {
     device: &'static str,
@@ -99,6 +154,9 @@ pub struct Hand {
     /// -1 closed, +1 open.
     gripper: f64,
     demonstrating: bool,
+    handback_ticks: u32,
+    /// Cycles the device has rested while the person still has the arm.
+    resting_ticks: u32,
 }
 
 impl Hand {
@@ -111,6 +169,8 @@ impl Hand {
             started: None,
             gripper: -1.0,
             demonstrating: false,
+            handback_ticks: 0,
+            resting_ticks: 0,
         }
     }
 
@@ -118,9 +178,20 @@ impl Hand {
         self.demonstrating = on;
     }
 
+    /// See [`PersonDevice::configure`].
+    pub fn configure(&mut self, demonstrating: bool, handback_ticks: u32) {
+        self.demonstrating = demonstrating;
+        self.handback_ticks = handback_ticks;
+    }
+
+    pub fn in_control(&self) -> bool {
+        self.in_control
+    }
+
     pub fn reset(&mut self) {
         self.in_control = false;
         self.started = None;
+        self.resting_ticks = 0;
     }
 
     /// One control tick: the action the person commands, or `None` to let the policy's through.
@@ -147,11 +218,19 @@ impl Hand {
             return Some(Action(action));
         }
         if !engaged && !self.demonstrating {
+            if self.in_control && self.resting_ticks < self.handback_ticks {
+                // Let go: hold still until the device has rested for the hold time.
+                self.resting_ticks += 1;
+                action[ACTION_DIM - 1] = self.gripper;
+                return Some(Action(action));
+            }
             self.in_control = false;
+            self.resting_ticks = 0;
             return None;
         }
+        self.resting_ticks = 0;
         if !self.in_control {
-            self.started = Some(TakeoverReason::Manual);
+            self.started = Some(TakeoverReason::Person);
             self.in_control = true;
         }
         if let Some(command) = gripper {
@@ -167,7 +246,7 @@ impl Hand {
         self.gripper
     }
 
-    /// `Manual` on the tick a takeover began.
+    /// `Person` on the tick a takeover began.
     pub fn takeover_reason(&self) -> Option<TakeoverReason> {
         self.started
     }
@@ -191,4 +270,48 @@ pub fn spawn_reader(
         })
         .unwrap_or_else(|e| panic!("spawn the {device} reader: {e}"));
     connected
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn letting_go_hands_back_only_after_the_hold_time_and_the_arm_holds_meanwhile() {
+        let mut hand = Hand::new("test");
+        hand.configure(false, 2);
+        let push = [0.5, 0.0, 0.0, 0.0, 0.0, 0.0];
+        // tick: engaged?, expected (in control, twist x), takeover began?
+        let cases = [
+            (false, None, false),
+            (true, Some(0.5), true),
+            (false, Some(0.0), false),
+            (false, Some(0.0), false),
+            (false, None, false),
+            (true, Some(0.5), true),
+            (false, Some(0.0), false),
+            (true, Some(0.5), false),
+        ];
+        for (tick, (engaged, expected, began)) in cases.into_iter().enumerate() {
+            let action =
+                hand.tick(true, engaged, None, push.map(|v| if engaged { v } else { 0.0 }));
+            assert_eq!(action.map(|a| a.0[0]), expected, "tick {tick}");
+            assert_eq!(hand.takeover_reason().is_some(), began, "tick {tick}");
+            assert_eq!(hand.in_control(), expected.is_some(), "tick {tick}");
+        }
+        // Without a hold time, letting go hands back at once.
+        let mut quick = Hand::new("test");
+        assert!(quick.tick(true, true, None, push).is_some());
+        assert!(quick.tick(true, false, None, [0.0; 6]).is_none());
+    }
+
+    #[test]
+    fn commands_are_taken_once_in_order() {
+        let commands = Commands::default();
+        let pusher = commands.clone();
+        pusher.push(Command::Pause);
+        pusher.push(Command::Success);
+        assert_eq!(commands.take(), vec![Command::Pause, Command::Success]);
+        assert!(commands.take().is_empty());
+    }
 }

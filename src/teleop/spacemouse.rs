@@ -274,6 +274,16 @@ impl SpaceMouseOperator {
     }
 }
 
+impl super::PersonDevice for SpaceMouseOperator {
+    fn configure(&mut self, demonstrating: bool, handback_ticks: u32) {
+        self.hand.configure(demonstrating, handback_ticks);
+    }
+
+    fn in_control(&self) -> bool {
+        self.hand.in_control()
+    }
+}
+
 impl InterventionSource for SpaceMouseOperator {
     fn reset(&mut self, _seed: u64) {
         self.hand.reset();
@@ -443,7 +453,7 @@ mod tests {
             }
             std::thread::sleep(std::time::Duration::from_millis(1));
         };
-        assert_eq!(op.takeover_reason(), Some(TakeoverReason::Manual));
+        assert_eq!(op.takeover_reason(), Some(TakeoverReason::Person));
         assert!(first.0[0] < -0.8, "y pushed -> -dx: {:?}", first.0);
         // The device goes away: hold (zero twist), the gripper as last commanded.
         while op.connected() {

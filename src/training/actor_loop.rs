@@ -46,9 +46,8 @@ pub(super) fn act(
     start: ActorStart,
     should_stop: &dyn Fn() -> bool,
 ) -> Result<bool, TrainError> {
-    let (env, expert) = crate::world::make_env(config)?;
+    let (env, mut operator) = crate::world::make_supervised(config, Mode::Supervise)?;
     let mut env = PixelEnv::wrap(env, start.pixel_encoder.as_ref())?;
-    let mut operator = crate::world::make_operator(config, expert, Mode::Supervise)?;
     let policies = link.policies();
     let first = policies.borrow().clone();
     let mut policy = SacPolicy::new(first, start.device, ActionMode::Sample)

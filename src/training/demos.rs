@@ -48,13 +48,12 @@ pub fn record(
     on_attempt: &mut dyn FnMut(usize, u64, &Episode),
     should_stop: &dyn Fn() -> bool,
 ) -> Result<Demonstrations, DemoError> {
-    let (mut env, expert) = crate::world::make_env(config)?;
+    let (mut env, mut operator) = crate::world::make_supervised(config, Mode::Demonstrate)?;
     if config.vision.observations == crate::vision::ObservationMode::Pixels {
         // Pixel models learn from what the cameras saw: the episodes keep the frames (and
         // the recording their JPEGs).
         env.attach_cameras(&config.vision.cameras, config.vision.image_size_px)?;
     }
-    let mut operator = crate::world::make_operator(config, expert, Mode::Demonstrate)?;
     let mut writer = RecordingWriter::create(
         path,
         &RunHeader::new("demo", config.to_toml(), env.spec()),
@@ -116,7 +115,7 @@ pub fn film(
     ] {
         let (mut env, expert) = SimEnv::with_expert(&config).map_err(|e| env_error(&e))?;
         env.attach_cameras(&vision.cameras, vision.image_size_px).map_err(|e| env_error(&e))?;
-        let mut operator = make_operator(&config, expert, mode).map_err(|e| env_error(&e))?;
+        let mut operator = make_operator(&config, expert, mode);
         let mut policy = RandomPolicy::new();
         for episode in 0..episodes {
             let episode_seed =

@@ -1,5 +1,7 @@
 //! Evaluation: the policy's mean action alone (no exploration, no operator) on held-out seeds,
-//! for `pact eval`, the periodic learning-curve points and the final report of `pact train`.
+//! for `pact eval`, the periodic learning-curve points and the final report of `pact train`;
+//! or, for `pact eval --operator person`, watched by a person in real time, who judges each
+//! episode and may take over (an episode with a takeover is no success of the policy's).
 //!
 //! Optional outputs: the episodes as a recording (with camera frames when cameras are on) and
 //! one camera's view as a GIF.
@@ -34,7 +36,11 @@ pub enum EvalError {
 #[derive(Debug, Clone, Serialize, serde::Deserialize)]
 pub struct EvalReport {
     pub episodes: usize,
+    /// Episodes the policy succeeded in alone.
     pub successes: usize,
+    /// Episodes a supervising person took over in (0 unsupervised).
+    #[serde(default)]
+    pub taken_over: usize,
     pub success_rate: f64,
     pub mean_length: f64,
     pub mean_success_length: f64,
@@ -80,6 +86,16 @@ fn cameras_wanted(config: &Config, outputs: &EvalOutputs) -> Vec<CameraName> {
     cameras
 }
 
+/// Who watches an evaluation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Watcher {
+    /// Nobody: the task's rule judges (the training's evaluations, `pact eval`).
+    Nobody,
+    /// A person in their session (`config`'s device): real time, their marks ending episodes,
+    /// their takeovers recorded.
+    Person,
+}
+
 /// Runs `episodes` evaluation episodes of the snapshot's mean action.
 ///
 /// Cameras: attached for a video (an env without them is an error) or for a recording that
@@ -90,11 +106,21 @@ pub fn evaluate(
     episodes: usize,
     seeds: EvalSeeds,
     mut outputs: EvalOutputs<'_>,
+    watcher: Watcher,
     should_stop: &dyn Fn() -> bool,
 ) -> Result<EvalReport, EvalError> {
+    let (env, mut operator) = match watcher {
+        Watcher::Nobody => (crate::world::make_env(config)?.0, None),
+        Watcher::Person => {
+            let mut config = config.clone();
+            config.operator.profile = crate::task::operator::OperatorProfile::Person;
+            let (env, operator) =
+                crate::world::make_supervised(&config, crate::teleop::scripted::Mode::Supervise)?;
+            (env, Some(operator))
+        }
+    };
     // A pixel policy sees what it was trained on: its encoder's cameras and features.
-    let mut env =
-        PixelEnv::wrap(crate::world::make_env(config)?.0, snapshot.pixel_encoder.as_ref())?;
+    let mut env = PixelEnv::wrap(env, snapshot.pixel_encoder.as_ref())?;
     let cameras = cameras_wanted(config, &outputs);
     if !cameras.is_empty() {
         match env.attach_cameras(&cameras, config.vision.image_size_px) {
@@ -109,17 +135,22 @@ pub fn evaluate(
     let mut policy =
         SacPolicy::new(Arc::new(snapshot.clone()), snapshot.device.clone(), ActionMode::Mean);
     let (mut successes, mut steps, mut success_steps) = (0usize, 0usize, 0usize);
+    let mut taken_over = 0;
     for index in 0..episodes {
         let episode = run_episode(
             env.as_mut(),
             Some(&mut policy),
-            None,
+            match operator.as_mut() {
+                Some(operator) => Some(operator.as_mut()),
+                None => None,
+            },
             index as u64,
             seeds.seed(config.seed, index as u64),
             should_stop,
         )?;
         steps += episode.steps.len();
-        if episode.summary.success {
+        taken_over += usize::from(episode.summary.takeovers > 0);
+        if episode.summary.success && episode.summary.takeovers == 0 {
             successes += 1;
             success_steps += episode.steps.len();
         }
@@ -138,6 +169,7 @@ pub fn evaluate(
     Ok(EvalReport {
         episodes,
         successes,
+        taken_over,
         success_rate: successes as f64 / episodes.max(1) as f64,
         mean_length: steps as f64 / episodes.max(1) as f64,
         mean_success_length: success_steps as f64 / successes.max(1) as f64,

@@ -771,6 +771,7 @@ fn final_test(
         config.training.final_eval_episodes,
         EvalSeeds::Test,
         EvalOutputs::default(),
+        evaluation::Watcher::Nobody,
         should_stop,
     ) {
         Ok(report) => Ok(Some(report)),

@@ -19,7 +19,9 @@ use crate::rl::sac::UpdateMetrics;
 use crate::robot::safety::SafetyCounts;
 use crate::rollout::{RolloutError, split_episode_index};
 use crate::training::checkpoint::{self, CheckpointState};
-use crate::training::evaluation::{EvalError, EvalOutputs, EvalReport, EvalSeeds, evaluate};
+use crate::training::evaluation::{
+    EvalError, EvalOutputs, EvalReport, EvalSeeds, Watcher, evaluate,
+};
 use crate::training::learner::{CriticBias, Learner, PolicySnapshot, QProfile};
 use crate::training::metrics::MetricsLog;
 
@@ -298,6 +300,7 @@ fn metrics_samples(window: usize) -> Vec<(&'static str, serde_json::Value)> {
     let report = EvalReport {
         episodes: 0,
         successes: 0,
+        taken_over: 0,
         success_rate: 0.0,
         mean_length: 0.0,
         mean_success_length: 0.0,
@@ -504,6 +507,7 @@ impl Run {
             episodes,
             EvalSeeds::Validation,
             EvalOutputs::default(),
+            Watcher::Nobody,
             should_stop,
         ) {
             Err(EvalError::Rollout(RolloutError::Interrupted)) => Ok(None),

@@ -782,8 +782,7 @@ mod tests {
             &config,
             expert,
             crate::teleop::scripted::Mode::Demonstrate,
-        )
-        .unwrap();
+        );
         let mut episode =
             crate::rollout::run_episode(&mut env, None, Some(operator.as_mut()), 0, 3, &|| false)
                 .unwrap();

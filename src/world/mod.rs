@@ -1,9 +1,12 @@
 //! The worlds an episode runs in, built from a config: the MuJoCo simulation (`SimEnv`, with
 //! the viewer and the MuJoCo arm behind the driver trait), the A1X over its driver
 //! (`RealArmEnv`, against the emulated arm or the real one), and the operator who may take
-//! over. Everything that runs episodes (demos, training, evaluation) asks here, so
-//! `robot = "a1x-emulated"` (or `--robot`) moves a whole run onto the real-arm path.
+//! over: the scripted operator, or a person in their session (`person.rs`). Everything that
+//! runs episodes (demos, training, evaluation) asks here, so `robot = "a1x-emulated"` (or
+//! `--robot`) moves a whole run onto the real-arm path, and `--operator person` hands it to a
+//! person.
 
+pub mod person;
 pub mod real;
 pub mod sim;
 pub mod sim_arm;
@@ -12,19 +15,18 @@ pub mod viewer;
 
 use crate::config::Config;
 use crate::env::{Action, Env, EnvError, EnvSpec, Observation, StepOutcome};
+use crate::person::{PersonEnv, PersonOperator};
 use crate::robot::Robot;
 use crate::robot::driver::ArmDriver;
 use crate::robot::driver::a1x::A1xDriver;
 use crate::robot::driver::emulator::{Emulator, EmulatorConfig};
 use crate::robot::driver::transport::channel_pair;
+use crate::task::operator::OperatorProfile;
 use crate::task::{
     TaskExpert, TaskName, TaskWithExpert, assembly, grasp, insertion, pick, pick_place, press,
 };
-use crate::teleop::gamepad::GamepadOperator;
-use crate::teleop::keyboard::KeyboardOperator;
+use crate::teleop::InterventionSource;
 use crate::teleop::scripted::{Mode, ScriptedOperator};
-use crate::teleop::spacemouse::SpaceMouseOperator;
-use crate::teleop::{InterventionDevice, InterventionSource};
 use crate::world::real::{RealArmEnv, SuccessSource};
 use crate::world::sim::SimEnv;
 
@@ -148,58 +150,35 @@ fn real_a1x(_config: &Config, _spec: EnvSpec) -> Result<Box<dyn Env>, EnvError> 
     Err(EnvError::Driver("this build has no SocketCAN support; rebuild with `cargo build --release --features socketcan`".into()))
 }
 
-/// Who may take the arm: the scripted operator in simulation and on the emulated arm, a person
-/// with the configured device on the real one. `mode` says whether it demonstrates (always in
-/// control) or supervises a policy.
+/// Whether a person, not the scripted operator, demonstrates and supervises: on the real
+/// arm always, elsewhere with `operator.profile = "person"` (`--operator person`).
+pub fn is_person(config: &Config) -> bool {
+    config.robot == Robot::A1x || config.operator.profile == OperatorProfile::Person
+}
+
+/// The scripted operator over the task's `expert`. `mode` says whether it demonstrates
+/// (always in control) or supervises a policy.
 pub fn make_operator(
     config: &Config,
     expert: Box<dyn TaskExpert>,
     mode: Mode,
-) -> Result<Box<dyn InterventionSource>, EnvError> {
-    match config.robot {
-        Robot::Sim | Robot::A1xEmulated => {
-            Ok(Box::new(ScriptedOperator::new(config.operator.clone(), mode, expert)))
-        }
-        Robot::A1x => person(config, mode == Mode::Demonstrate),
-    }
+) -> Box<dyn InterventionSource> {
+    Box::new(ScriptedOperator::new(config.operator.clone(), mode, expert))
 }
 
-/// An error opening the operator's `device`, named as such.
-fn device_error<E: std::fmt::Display>(device: &'static str) -> impl Fn(E) -> EnvError {
-    move |e| EnvError::InterventionDevice { device, detail: e.to_string() }
+/// The env of `config.robot` and whoever may take its arm, built together: the scripted
+/// operator, or a person (see [`is_person`]), whose env then runs in their session
+/// ([`PersonEnv`]: real time, their marks ending episodes).
+pub fn make_supervised(config: &Config, mode: Mode) -> Result<SupervisedEnv, EnvError> {
+    let (env, expert) = make_env(config)?;
+    if !is_person(config) {
+        return Ok((env, make_operator(config, expert, mode)));
+    }
+    let session = person::session(config)?;
+    let operator =
+        PersonOperator::new(session.clone(), mode == Mode::Demonstrate, config.control.control_hz);
+    Ok((Box::new(PersonEnv::new(env, session)), Box::new(operator)))
 }
 
-/// The person's device (`intervention_device`); `demonstrating`: always in control, an
-/// untouched device holding the arm. A gamepad's success button marks success as Enter does.
-pub fn person(
-    config: &Config,
-    demonstrating: bool,
-) -> Result<Box<dyn InterventionSource>, EnvError> {
-    match config.intervention_device {
-        InterventionDevice::Spacemouse => {
-            let operator = SpaceMouseOperator::open(config.spacemouse.clone())
-                .map_err(device_error("spacemouse"))?;
-            Ok(Box::new(operator.demonstrating(demonstrating)))
-        }
-        InterventionDevice::Gamepad => {
-            let operator =
-                GamepadOperator::open(config.gamepad.clone()).map_err(device_error("gamepad"))?;
-            Ok(Box::new(
-                operator
-                    .demonstrating(demonstrating)
-                    .marking_success(crate::world::real::operator_success()),
-            ))
-        }
-        InterventionDevice::Keyboard => {
-            let operator = KeyboardOperator::open(config.keyboard.clone()).map_err(|e| {
-                EnvError::InterventionDevice {
-                    device: "keyboard",
-                    detail: format!(
-                        "the terminal on standard input cannot be read key by key: {e}"
-                    ),
-                }
-            })?;
-            Ok(Box::new(operator.demonstrating(demonstrating)))
-        }
-    }
-}
+/// An env and who may take its arm.
+pub type SupervisedEnv = (Box<dyn Env>, Box<dyn InterventionSource>);

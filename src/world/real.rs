@@ -68,8 +68,9 @@ impl KeyCommand {
     }
 }
 
-/// The real arm's success flag for this process: the Enter key and a gamepad's success
-/// button raise it, the env reads and clears it at each step.
+/// The real arm's success flag for this process: the Enter key raises it, the env reads and
+/// clears it at each step (a device's success button reaches the episode through the
+/// person's session instead).
 pub fn operator_success() -> Arc<AtomicBool> {
     static FLAG: std::sync::OnceLock<Arc<AtomicBool>> = std::sync::OnceLock::new();
     FLAG.get_or_init(|| Arc::new(AtomicBool::new(false))).clone()

@@ -60,6 +60,8 @@ pub struct ActorSettings {
     pub actor_id: Option<u32>,
     /// What this actor drives (default: the learner's config's robot).
     pub robot: Option<Robot>,
+    /// Who operates here (default: the learner's config's operator).
+    pub operator: crate::world::person::OperatorChoice,
     /// A config to check against the learner's (refused if it differs); default: none.
     pub config: Option<Config>,
     /// Where episodes wait until checkpointed: `<spool_dir>/actor-<id>/`.
@@ -286,6 +288,7 @@ pub fn run(
     if let Some(robot) = settings.robot {
         config.robot = robot;
     }
+    settings.operator.apply(&mut config);
     // A pixel run's policy reads the cameras through the learner's frozen encoder.
     let pixel_encoder = match config.vision.observations {
         ObservationMode::Pixels => Some(Arc::new(pixel_encoder(&reply.pixel_encoder_json)?)),

@@ -211,6 +211,7 @@ pub(super) fn serve_and_join(
         tls_domain: None,
         actor_id: None,
         robot: None,
+        operator: Default::default(),
         config: None,
         spool_dir,
         spool_max_episodes: 1,
