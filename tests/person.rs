@@ -290,6 +290,34 @@ fn device_options_need_a_person_and_bad_event_files_are_refused_with_their_line(
     assert!(text(&out).contains("a person supervises one actor"), "{}", text(&out));
     let out = pact(&["report", "--quick", "--operator", "person"], dir.path());
     assert!(!out.status.success() && text(&out).contains("runs unattended"), "{}", text(&out));
+    let out =
+        pact(&["train", "--operator", "person", "--device", "keyboard", "--view"], dir.path());
+    assert!(!out.status.success() && text(&out).contains("add --runtime sync"), "{}", text(&out));
+    std::fs::write(dir.path().join("none.jsonl"), header("keyboard")).unwrap();
+    let out = pact(
+        &[
+            "demo",
+            "--operator",
+            "person",
+            "--device",
+            "keyboard",
+            "--device-events",
+            "none.jsonl",
+            "--view",
+            "--robot",
+            "a1x-emulated",
+            "--out",
+            "v.mcap",
+        ],
+        dir.path(),
+    );
+    assert!(!out.status.success());
+    assert!(
+        text(&out).contains("--view needs the viewer")
+            || text(&out).contains("it needs --robot sim"),
+        "{}",
+        text(&out)
+    );
 }
 
 /// The keyboard at a real terminal: `pact train --operator person --device keyboard` with a
@@ -382,4 +410,38 @@ fn keys_typed_at_a_pseudo_terminal_take_over_a_training() {
             .all(|s| s.takeover_reason == Some(TakeoverReason::Person))
     );
     assert!(steps.iter().any(|s| !s.intervention), "the policy acted between the bursts");
+}
+
+#[test]
+fn a_replay_that_ends_paused_stops_the_run_instead_of_waiting_forever() {
+    let dir = tempfile::tempdir().unwrap();
+    // p at 0.5 s pauses (from session step 5 on); p at 1.0 s resumes; p at 2.0 s pauses for
+    // good: the recorded session ended there.
+    let events = keys(&[(0.5, "p"), (1.0, "p"), (2.0, "p")]);
+    std::fs::write(dir.path().join("keys.jsonl"), events).unwrap();
+    let out = pact(
+        &[
+            "demo",
+            "--task",
+            "press",
+            "--episodes",
+            "1",
+            "--operator",
+            "person",
+            "--device",
+            "keyboard",
+            "--device-events",
+            "keys.jsonl",
+            "--out",
+            "demo.mcap",
+        ],
+        dir.path(),
+    );
+    assert_eq!(out.status.code(), Some(130), "{}", text(&out));
+    assert!(text(&out).contains("interrupted"), "{}", text(&out));
+    assert!(text(&out).contains("ended while paused"), "{}", text(&out));
+    assert!(
+        episodes(&dir.path().join("demo.mcap")).is_empty(),
+        "the unfinished episode is dropped"
+    );
 }

@@ -476,6 +476,11 @@ pub struct PersonArgs {
     /// Record the device's input, timed, to FILE (a new file) for --device-events.
     #[arg(long, value_name = "FILE", conflicts_with = "device_events")]
     pub record_device_events: Option<PathBuf>,
+    /// Watch the simulation in MuJoCo's viewer, the session's status over it (who has the arm,
+    /// the episode, the time left, takeovers, the last outcome); build with `--features
+    /// viewer`; `pact train` with `--runtime sync` (the window lives on the main thread).
+    #[arg(long)]
+    pub view: bool,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]

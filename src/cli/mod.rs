@@ -161,6 +161,11 @@ fn train(train: args::TrainCommandArgs) -> anyhow::Result<()> {
         RuntimeArg::Async => RuntimeMode::Async,
         RuntimeArg::Sync => RuntimeMode::Sync,
     };
+    if train.train.person.view && !matches!(mode, RuntimeMode::Sync) {
+        anyhow::bail!(
+            "--view opens its window on the main thread, where only the sync runtime acts: add --runtime sync"
+        );
+    }
     commands::train::run(&train_settings(train.train, mode, train.actors)?)
 }
 
@@ -694,6 +699,7 @@ fn operator_choice(
         (person.device.is_some(), "--device"),
         (person.device_events.is_some(), "--device-events"),
         (person.record_device_events.is_some(), "--record-device-events"),
+        (person.view, "--view"),
     ]
     .into_iter()
     .find_map(|(given, name)| given.then_some(name));
@@ -715,6 +721,7 @@ fn operator_choice(
         device: person.device.map(device),
         device_events: person.device_events.clone(),
         record_device_events: person.record_device_events.clone(),
+        view: person.view,
     })
 }
 

@@ -66,6 +66,14 @@ impl PersonEnv {
             if let Some(mark) = self.take_commands() {
                 self.pending = Some(mark);
             }
+            if self.paused && self.session.clock.replay_finished() {
+                // The recorded session ended paused (a person stopping with Ctrl-C, which no
+                // device records): the replay stops there too.
+                tracing::info!(
+                    "the replayed input ended while paused: stopping as the session did"
+                );
+                self.session.stop();
+            }
             if self.session.stopped() {
                 return Err(EnvError::Interrupted);
             }

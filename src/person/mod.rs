@@ -53,6 +53,10 @@ pub struct PersonConfig {
     /// config file).
     #[serde(skip)]
     pub record_device_events: Option<std::path::PathBuf>,
+    /// Show the simulation in MuJoCo's viewer with the session's overlay (`--view`; never in
+    /// a config file).
+    #[serde(skip)]
+    pub view: bool,
 }
 
 impl Default for PersonConfig {

@@ -100,6 +100,14 @@ impl Status {
     }
 }
 
+impl Status {
+    /// The status as the viewer's overlay shows it, a few short lines.
+    pub fn overlay_lines(&self, now: Instant) -> Vec<String> {
+        let line = self.render(now);
+        line.split(" | ").map(str::to_string).collect()
+    }
+}
+
 /// Whether a status line is on the terminal now (a log line must clear it first).
 static DRAWN: AtomicBool = AtomicBool::new(false);
 

@@ -78,6 +78,11 @@ impl Clock {
         self.0.period
     }
 
+    /// Whether this is a replay's clock and the replay has no input left to deliver.
+    pub fn replay_finished(&self) -> bool {
+        matches!(&self.0.kind, Kind::Virtual { gate: Some(gate), .. } if gate.finished())
+    }
+
     /// Now, on this clock (an `Instant`, so device code compares times alike on both).
     pub fn now(&self) -> Instant {
         self.0.start + self.since_start()

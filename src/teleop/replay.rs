@@ -198,19 +198,38 @@ struct GateState {
 #[derive(Debug, Clone)]
 pub struct Gate(Arc<(Mutex<GateState>, Condvar)>);
 
+/// How long the clock waits for the device to take in its due input before going on without
+/// it (a device reader that died would otherwise hold the run forever).
+const TAKE_IN_LIMIT: Duration = Duration::from_secs(10);
+
 impl Gate {
     pub fn advance_to(&self, now: Duration) {
         let (state, changed) = &*self.0;
         let mut state = state.lock().expect("replay gate");
         state.now = state.now.max(now);
         changed.notify_all();
+        let deadline = std::time::Instant::now() + TAKE_IN_LIMIT;
         loop {
             let due = state.times.partition_point(|t| *t <= state.now);
             if state.consumed >= due {
                 return;
             }
-            state = changed.wait(state).expect("replay gate");
+            let left = deadline.saturating_duration_since(std::time::Instant::now());
+            if left.is_zero() {
+                tracing::error!(
+                    "the device did not take in its replayed input within {TAKE_IN_LIMIT:?}: going on without it"
+                );
+                state.consumed = due;
+                return;
+            }
+            state = changed.wait_timeout(state, left).expect("replay gate").0;
         }
+    }
+
+    /// Whether every event has been handed to the device (nothing more will arrive).
+    pub fn finished(&self) -> bool {
+        let state = self.0.0.lock().expect("replay gate");
+        state.consumed >= state.times.len()
     }
 }
 

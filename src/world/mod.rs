@@ -177,7 +177,40 @@ pub fn make_supervised(config: &Config, mode: Mode) -> Result<SupervisedEnv, Env
     let session = person::session(config)?;
     let operator =
         PersonOperator::new(session.clone(), mode == Mode::Demonstrate, config.control.control_hz);
+    let env = if config.person.view { viewed(config, env, &session)? } else { env };
     Ok((Box::new(PersonEnv::new(env, session)), Box::new(operator)))
+}
+
+/// The simulation in MuJoCo's viewer with the person's status over it (`--view`), in place of
+/// `env`; the person's clock paces it.
+#[cfg(feature = "viewer")]
+fn viewed(
+    config: &Config,
+    env: Box<dyn Env>,
+    session: &std::sync::Arc<crate::person::Session>,
+) -> Result<Box<dyn Env>, EnvError> {
+    if config.robot != Robot::Sim {
+        return Err(EnvError::Model("--view shows the simulation: it needs --robot sim".into()));
+    }
+    drop(env);
+    let sim = SimEnv::new(config)?;
+    let status = session.clone();
+    let viewed = viewer::ViewedEnv::open(sim, &format!("pact: {} with a person", config.task), 1.0)
+        .map_err(|e| EnvError::Model(e.to_string()))?
+        .unpaced()
+        .with_overlay(move || status.status().overlay_lines(std::time::Instant::now()));
+    Ok(Box::new(viewed))
+}
+
+#[cfg(not(feature = "viewer"))]
+fn viewed(
+    _config: &Config,
+    _env: Box<dyn Env>,
+    _session: &std::sync::Arc<crate::person::Session>,
+) -> Result<Box<dyn Env>, EnvError> {
+    Err(EnvError::Model(
+        "--view needs the viewer: rebuild with `cargo build --release --features viewer`".into(),
+    ))
 }
 
 /// An env and who may take its arm.

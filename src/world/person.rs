@@ -25,6 +25,8 @@ pub struct OperatorChoice {
     /// `person.device_events`, `person.record_device_events`.
     pub device_events: Option<std::path::PathBuf>,
     pub record_device_events: Option<std::path::PathBuf>,
+    /// `person.view`.
+    pub view: bool,
 }
 
 impl OperatorChoice {
@@ -41,6 +43,7 @@ impl OperatorChoice {
         if self.record_device_events.is_some() {
             config.person.record_device_events = self.record_device_events.clone();
         }
+        config.person.view |= self.view;
     }
 }
 

@@ -23,7 +23,8 @@ pub struct ViewerError {
 pub struct ViewedEnv {
     env: SimEnv,
     viewer: MjViewer,
-    period: Duration,
+    /// The pace of the frames; `None` when something else paces the loop (a person's clock).
+    period: Option<Duration>,
     next_frame: Instant,
 }
 
@@ -39,7 +40,31 @@ impl ViewedEnv {
                 detail: e.to_string(),
             })?;
         let period = Duration::from_secs_f64(1.0 / (env.spec().control_hz * speed.max(1e-3)));
-        Ok(Self { env, viewer, period, next_frame: Instant::now() })
+        Ok(Self { env, viewer, period: Some(period), next_frame: Instant::now() })
+    }
+
+    /// Shows each frame as soon as it is stepped: the loop's own clock paces it.
+    pub fn unpaced(mut self) -> Self {
+        self.period = None;
+        self
+    }
+
+    /// Draws `lines()` in a small window over the scene, every frame (the person's session:
+    /// who has the arm, the episode, the time left, takeovers, the last outcome).
+    pub fn with_overlay(mut self, lines: impl Fn() -> Vec<String> + 'static) -> Self {
+        self.viewer.add_ui_callback(move |ui, _| {
+            use mujoco_rs::viewer::egui;
+            egui::Window::new("pact")
+                .anchor(egui::Align2::RIGHT_TOP, [-12.0, 12.0])
+                .resizable(false)
+                .collapsible(false)
+                .show(ui.ctx(), |ui| {
+                    for line in lines() {
+                        ui.label(line);
+                    }
+                });
+        });
+        self
     }
 
     /// Syncs the window with the physics and draws it, then waits out the rest of the control
@@ -50,7 +75,8 @@ impl ViewedEnv {
         }
         self.viewer.sync_data(self.env.data_mut());
         self.viewer.render().map_err(|e| EnvError::Model(format!("viewer: {e}")))?;
-        self.next_frame += self.period;
+        let Some(period) = self.period else { return Ok(()) };
+        self.next_frame += period;
         let now = Instant::now();
         match self.next_frame.checked_duration_since(now) {
             Some(wait) => std::thread::sleep(wait),
@@ -89,6 +115,14 @@ impl Env for ViewedEnv {
 
     fn body_shapes(&self) -> Option<std::sync::Arc<BodyShapes>> {
         Env::body_shapes(&self.env)
+    }
+
+    fn attach_cameras(
+        &mut self,
+        cameras: &[crate::camera::CameraName],
+        size_px: u32,
+    ) -> Result<(), EnvError> {
+        Env::attach_cameras(&mut self.env, cameras, size_px)
     }
 
     fn body_poses_in_world(&self) -> Option<BodyPoses> {
