@@ -20,6 +20,7 @@ use serde_json::Value;
 fn record() -> (Vec<u8>, Vec<usize>, Vec<String>) {
     let config = Config::default();
     let (mut env, expert) = SimEnv::with_expert(&config).unwrap();
+    env.attach_cameras(&pact::camera::CameraName::ALL, 32).unwrap();
     let mut operator = ScriptedOperator::new(config.operator.clone(), Mode::Supervise, expert);
     let mut policy = RandomPolicy::new();
     let dir = tempfile::tempdir().unwrap();
@@ -57,6 +58,7 @@ fn every_foxglove_message_validates_against_foxglove_s_published_schema() {
     let mut log_lines = Vec::new();
     let mut first_transforms: Option<Value> = None;
     let mut first_tcp: Option<Value> = None;
+    let mut first_calibration: Option<Value> = None;
     for message in mcap::MessageStream::new(&bytes).unwrap() {
         let message = message.unwrap();
         let schema = message.channel.schema.as_ref().expect("every channel has a schema");
@@ -88,6 +90,11 @@ fn every_foxglove_message_validates_against_foxglove_s_published_schema() {
                 first_transforms = Some(value)
             }
             foxglove::TCP_TOPIC if first_tcp.is_none() => first_tcp = Some(value),
+            topic
+                if topic == foxglove::calibration_topic("side") && first_calibration.is_none() =>
+            {
+                first_calibration = Some(value)
+            }
             _ => {}
         }
     }
@@ -105,11 +112,43 @@ fn every_foxglove_message_validates_against_foxglove_s_published_schema() {
         "the scripted operator takes over a random policy: {log_lines:?}"
     );
 
-    // Every body but the world is a frame; gripper_link's frame carries the TCP where the step
-    // record has it.
+    // Each recorded camera frame has its calibration beside it, in the camera's optical frame.
+    for camera in ["side", "wrist"] {
+        let images = counts.get(&format!("/pact/camera/{camera}"));
+        assert_eq!(images, Some(&total_steps), "{counts:?}");
+        assert_eq!(counts.get(&foxglove::calibration_topic(camera)), images, "{counts:?}");
+    }
+    let calibration = first_calibration.unwrap();
+    assert_eq!(
+        (&calibration["frame_id"], &calibration["width"]),
+        (&Value::from("side"), &Value::from(32))
+    );
+
+    // Every body but the world is a frame, and each camera's optical frame a child of its body;
+    // gripper_link's frame carries the TCP where the step record has it.
     let transforms = first_transforms.unwrap();
     let transforms = transforms["transforms"].as_array().unwrap();
-    assert_eq!(transforms.len(), bodies.len() - 1);
+    assert_eq!(transforms.len(), bodies.len() - 1 + 2);
+    let frame = |child: &str| transforms.iter().find(|t| t["child_frame_id"] == child).unwrap();
+    assert_eq!(frame("side")["parent_frame_id"], "world");
+    assert_eq!(frame("wrist")["parent_frame_id"], arm::LINK_NAMES[arm::ARM_DOF]);
+    // The side camera (the scene's `pos="0.3 -0.75 0.35" xyaxes="1 0 0 0 0.42 0.91"`) looks
+    // along MuJoCo's -z = (0, 0.91, -0.42) normalised; its optical frame has +z there and +y
+    // (image down) along -(0, 0.42, 0.91).
+    let side = frame("side");
+    let r = &side["rotation"];
+    let q = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+        r["w"].as_f64().unwrap(),
+        r["x"].as_f64().unwrap(),
+        r["y"].as_f64().unwrap(),
+        r["z"].as_f64().unwrap(),
+    ));
+    let norm = (0.42f64 * 0.42 + 0.91 * 0.91).sqrt();
+    let forward = nalgebra::Vector3::new(0.0, 0.91 / norm, -0.42 / norm);
+    let down = nalgebra::Vector3::new(0.0, -0.42 / norm, -0.91 / norm);
+    assert!((q * nalgebra::Vector3::z() - forward).norm() < 1e-6, "{}", q * nalgebra::Vector3::z());
+    assert!((q * nalgebra::Vector3::y() - down).norm() < 1e-6, "{}", q * nalgebra::Vector3::y());
+    assert!((side["translation"]["y"].as_f64().unwrap() + 0.75).abs() < 1e-9);
     let gripper =
         transforms.iter().find(|t| t["child_frame_id"] == arm::LINK_NAMES[arm::ARM_DOF]).unwrap();
     let v = |x: &Value, k: &str| x[k].as_f64().unwrap();

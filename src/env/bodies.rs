@@ -59,12 +59,28 @@ pub struct Geom {
     pub rgba: [f32; 4],
 }
 
+/// A camera fixed to a body: where its optical frame sits and how wide it sees.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CameraMount {
+    /// The camera's name (the model's, as [`crate::camera::CameraName`] spells it).
+    pub name: String,
+    /// Index into [`BodyShapes::names`].
+    pub body: usize,
+    /// The optical frame in the body's: +z along the view, +x right and +y down in the image
+    /// (MuJoCo's camera frame looks along -z with +y up: a half turn about x apart).
+    pub optical_in_body: Isometry3<f64>,
+    /// Vertical field of view, degrees.
+    pub fovy_deg: f64,
+}
+
 /// An env's bodies and their shapes: fixed for the env's life.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct BodyShapes {
     /// Body names; index 0 is [`WORLD_FRAME`], whose pose is always the identity.
     pub names: Vec<String>,
     pub geoms: Vec<Geom>,
+    /// The cameras, each fixed to one of the bodies.
+    pub cameras: Vec<CameraMount>,
     /// The scene description the shapes came from (the composed MJCF of a simulated task),
     /// attached to recordings so the scene can be rebuilt.
     pub mjcf: Option<String>,
@@ -123,7 +139,25 @@ impl BodyShapes {
                 rgba,
             });
         }
-        Self { names, geoms, mjcf }
+        // MuJoCo's camera frame to the optical one: a half turn about its x axis.
+        let optical = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI);
+        let cameras = (0..model.ncam() as usize)
+            .filter_map(|c| {
+                let name =
+                    model.id_to_name(MjtObjBase::mjOBJ_CAMERA, c).filter(|n| !n.is_empty())?;
+                let mount = pose(model.cam_pos()[c], model.cam_quat()[c]);
+                Some(CameraMount {
+                    name: name.to_string(),
+                    body: model.cam_bodyid()[c] as usize,
+                    optical_in_body: Isometry3::from_parts(
+                        mount.translation,
+                        mount.rotation * optical,
+                    ),
+                    fovy_deg: model.cam_fovy()[c],
+                })
+            })
+            .collect();
+        Self { names, geoms, cameras, mjcf }
     }
 
     /// The arm alone, as the real arm knows it: `world`, `base_link` and [`arm::LINK_NAMES`]
@@ -142,7 +176,16 @@ impl BodyShapes {
                 Some(Geom { body, ..g })
             })
             .collect();
-        Ok(Self { names, geoms, mjcf: None })
+        // The cameras on the kept links (the wrist camera; a side camera fixed to the world).
+        let cameras = all
+            .cameras
+            .into_iter()
+            .filter_map(|c| {
+                let body = names.iter().position(|n| *n == all.names[c.body])?;
+                Some(CameraMount { body, ..c })
+            })
+            .collect();
+        Ok(Self { names, geoms, cameras, mjcf: None })
     }
 
     pub fn is_empty(&self) -> bool {

@@ -5,7 +5,10 @@
 //! - `/pact/scene`: `foxglove.SceneUpdate`, each body's primitive shapes, frame-locked to the
 //!   body's frame (sent at the start of every episode, so a viewer that seeks finds one);
 //! - `/pact/log`: `foxglove.Log`, takeovers, handbacks, workspace clipping, episode ends and
-//!   whatever else the writer is handed (PACT's detected segments in training).
+//!   whatever else the writer is handed (PACT's detected segments in training);
+//! - `/pact/calibration/<camera>`: `foxglove.CameraCalibration`, a pinhole model of each
+//!   recorded camera beside its frames, whose optical frame is in `/pact/transforms` (a child
+//!   of the body the camera is fixed to), so the 3D panel places the images in the scene.
 //!
 //! The messages are JSON written to the schemas `@foxglove/schemas` publishes, which are
 //! embedded verbatim (assets/foxglove) as the channels' schemas; `tests/foxglove.rs` validates
@@ -31,6 +34,38 @@ pub const SCENE_UPDATE: (&str, &str) =
 pub const LOG: (&str, &str) = ("foxglove.Log", include_str!("../../assets/foxglove/Log.json"));
 pub const COMPRESSED_IMAGE: (&str, &str) =
     ("foxglove.CompressedImage", include_str!("../../assets/foxglove/CompressedImage.json"));
+pub const CAMERA_CALIBRATION: (&str, &str) =
+    ("foxglove.CameraCalibration", include_str!("../../assets/foxglove/CameraCalibration.json"));
+
+/// A camera's calibration topic.
+pub fn calibration_topic(camera: &str) -> String {
+    format!("/pact/calibration/{camera}")
+}
+
+/// A pinhole camera of vertical field of view `fovy_deg` (square pixels, centred principal
+/// point, no distortion) taking `width` x `height` images, in its optical frame `frame_id`:
+/// f = (height / 2) / tan(fovy / 2).
+pub fn camera_calibration(
+    frame_id: &str,
+    width: u32,
+    height: u32,
+    fovy_deg: f64,
+    time_ns: u64,
+) -> Value {
+    let f = f64::from(height) / 2.0 / (fovy_deg.to_radians() / 2.0).tan();
+    let (cx, cy) = (f64::from(width) / 2.0, f64::from(height) / 2.0);
+    json!({
+        "timestamp": time(time_ns),
+        "frame_id": frame_id,
+        "width": width,
+        "height": height,
+        "distortion_model": "",
+        "D": [],
+        "K": [f, 0.0, cx, 0.0, f, cy, 0.0, 0.0, 1.0],
+        "R": [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+        "P": [f, 0.0, cx, 0.0, 0.0, f, cy, 0.0, 0.0, 0.0, 1.0, 0.0],
+    })
+}
 
 /// `foxglove.Log` levels.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -66,28 +101,33 @@ fn pose(pose: &Isometry3<f64>) -> Value {
     json!({ "position": vector(&pose.translation.vector), "orientation": quaternion(pose) })
 }
 
-/// Every body but the world, as a child of `world` at its world pose.
+/// Every body but the world, as a child of `world` at its world pose; then every camera's
+/// optical frame, as a child of its body.
 pub fn frame_transforms(
     shapes: &BodyShapes,
     poses_in_world: &[Isometry3<f64>],
     time_ns: u64,
 ) -> Value {
-    let transforms: Vec<Value> = shapes
+    let transform = |parent: &str, child: &str, pose: &Isometry3<f64>| {
+        json!({
+            "timestamp": time(time_ns),
+            "parent_frame_id": parent,
+            "child_frame_id": child,
+            "translation": vector(&pose.translation.vector),
+            "rotation": quaternion(pose),
+        })
+    };
+    let bodies = shapes
         .names
         .iter()
         .zip(poses_in_world)
         .skip(1)
-        .map(|(name, pose)| {
-            json!({
-                "timestamp": time(time_ns),
-                "parent_frame_id": WORLD_FRAME,
-                "child_frame_id": name,
-                "translation": vector(&pose.translation.vector),
-                "rotation": quaternion(pose),
-            })
-        })
-        .collect();
-    json!({ "transforms": transforms })
+        .map(|(name, pose)| transform(WORLD_FRAME, name, pose));
+    let cameras = shapes.cameras.iter().filter_map(|camera| {
+        let parent = shapes.names.get(camera.body)?;
+        Some(transform(parent, &camera.name, &camera.optical_in_body))
+    });
+    json!({ "transforms": bodies.chain(cameras).collect::<Vec<Value>>() })
 }
 
 pub fn pose_in_frame(frame_id: &str, pose_in_frame: &Isometry3<f64>, time_ns: u64) -> Value {
@@ -213,6 +253,12 @@ mod tests {
                 geom(0, Shape::Box { half_extents_m: [0.5, 0.25, 0.02] }),
                 geom(1, Shape::Capsule { radius_m: 0.04, half_length_m: 0.1 }),
             ],
+            cameras: vec![crate::env::bodies::CameraMount {
+                name: "eye".into(),
+                body: 1,
+                optical_in_body: Isometry3::translation(0.0, 0.0, 0.08),
+                fovy_deg: 90.0,
+            }],
             mjcf: None,
         }
     }
@@ -277,7 +323,13 @@ mod tests {
         ];
         let message = frame_transforms(&shapes(), &poses, 2_500_000_001);
         let transforms = message["transforms"].as_array().unwrap();
-        assert_eq!(transforms.len(), 2);
+        assert_eq!(transforms.len(), 3, "two bodies and the camera");
+        let eye = &transforms[2];
+        assert_eq!(
+            (&eye["parent_frame_id"], &eye["child_frame_id"]),
+            (&json!("link"), &json!("eye"))
+        );
+        assert_eq!(eye["translation"], json!({ "x": 0.0, "y": 0.0, "z": 0.08 }));
         let link = &transforms[0];
         assert_eq!(link["child_frame_id"], "link");
         assert_eq!(link["parent_frame_id"], "world");
@@ -286,6 +338,21 @@ mod tests {
         // A half turn about z: (x, y, z, w) = (0, 0, 1, 0), to rounding.
         assert!((link["rotation"]["z"].as_f64().unwrap().abs() - 1.0).abs() < 1e-12);
         assert!(link["rotation"]["w"].as_f64().unwrap().abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_pinhole_calibration_from_the_field_of_view() {
+        // 90 degrees over 64 rows: f = 32 / tan(45 degrees) = 32 pixels; the centre (48, 32).
+        let c = camera_calibration("side", 96, 64, 90.0, 0);
+        let k: Vec<f64> = c["K"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+        let close = |a: f64, b: f64| (a - b).abs() < 1e-9;
+        assert!(close(k[0], 32.0) && close(k[4], 32.0), "{k:?}");
+        assert_eq!((k[2], k[5], k[8]), (48.0, 32.0, 1.0));
+        assert_eq!(c["P"].as_array().unwrap().len(), 12);
+        assert_eq!((c["width"].as_u64(), c["height"].as_u64()), (Some(96), Some(64)));
+        // MuJoCo's default 45 degrees over 128 rows: 64 / tan(22.5 degrees) = 154.51 pixels.
+        let f = camera_calibration("side", 128, 128, 45.0, 0)["K"][0].as_f64().unwrap();
+        assert!((f - 154.5097).abs() < 1e-3, "{f}");
     }
 
     #[test]

@@ -26,9 +26,11 @@ pub struct RecordingWriter {
     time_ns: u64,
     episodes_written: usize,
     frames: FrameRecording,
-    /// The CompressedImage schema and each camera's channel, added with the first frame.
+    /// The CompressedImage and CameraCalibration schemas and each camera's channels, added
+    /// with the first frame.
     image_schema: Option<u16>,
-    camera_channels: Vec<(crate::camera::CameraName, u16)>,
+    calibration_schema: Option<u16>,
+    camera_channels: Vec<CameraChannels>,
     tcp_channel: u16,
     log_channel: u16,
     /// The env's bodies and the transforms and scene channels, once [`Self::set_scene`] gave them.
@@ -86,6 +88,7 @@ impl RecordingWriter {
             episodes_written: 0,
             frames: FrameRecording::default(),
             image_schema: None,
+            calibration_schema: None,
             camera_channels: Vec::new(),
             tcp_channel,
             log_channel,
@@ -200,13 +203,23 @@ impl RecordingWriter {
             }
             if self.frames.records(step.step) {
                 for (camera, frame) in step.frames.iter() {
-                    let channel = self.camera_channel(*camera)?;
+                    let channels = self.camera_channel(*camera)?;
                     let message = images::compressed_image(
                         *camera,
                         &images::jpeg(frame, self.frames.jpeg_quality),
                         self.time_ns,
                     );
-                    self.write_json(channel, &message)?;
+                    self.write_json(channels.image, &message)?;
+                    if let Some((channel, fovy_deg)) = channels.calibration {
+                        let calibration = foxglove::camera_calibration(
+                            camera.as_str(),
+                            frame.width,
+                            frame.height,
+                            fovy_deg,
+                            self.time_ns,
+                        );
+                        self.write_json(channel, &calibration)?;
+                    }
                 }
             }
             self.time_ns += self.step_period_ns;
@@ -282,11 +295,16 @@ impl RecordingWriter {
         self.writer.write_to_known_channel(&header, &data).map_err(|e| self.error(e))
     }
 
-    fn camera_channel(&mut self, camera: crate::camera::CameraName) -> Result<u16, RecordingError> {
-        if let Some(&(_, channel)) = self.camera_channels.iter().find(|(c, _)| *c == camera) {
-            return Ok(channel);
+    /// The camera's image channel and, where the scene knows how the camera is mounted, its
+    /// calibration channel: made with the camera's first frame.
+    fn camera_channel(
+        &mut self,
+        camera: crate::camera::CameraName,
+    ) -> Result<CameraChannels, RecordingError> {
+        if let Some(channels) = self.camera_channels.iter().find(|c| c.camera == camera) {
+            return Ok(*channels);
         }
-        let schema = match self.image_schema {
+        let image_schema = match self.image_schema {
             Some(id) => id,
             None => {
                 let (name, schema) = foxglove::COMPRESSED_IMAGE;
@@ -297,12 +315,40 @@ impl RecordingWriter {
                 *self.image_schema.insert(id)
             }
         };
-        let channel = self
+        let image = self
             .writer
-            .add_channel(schema, &images::topic(camera), "json", &BTreeMap::new())
+            .add_channel(image_schema, &images::topic(camera), "json", &BTreeMap::new())
             .map_err(|e| self.error(e))?;
-        self.camera_channels.push((camera, channel));
-        Ok(channel)
+        let mount = self
+            .scene
+            .as_ref()
+            .and_then(|s| s.shapes.cameras.iter().find(|c| c.name == camera.as_str()))
+            .map(|c| c.fovy_deg);
+        let calibration = match mount {
+            Some(fovy_deg) => {
+                let id = match self.calibration_schema {
+                    Some(id) => id,
+                    None => {
+                        let (name, schema) = foxglove::CAMERA_CALIBRATION;
+                        let id = self
+                            .writer
+                            .add_schema(name, "jsonschema", schema.as_bytes())
+                            .map_err(|e| self.error(e))?;
+                        *self.calibration_schema.insert(id)
+                    }
+                };
+                let topic = foxglove::calibration_topic(camera.as_str());
+                let channel = self
+                    .writer
+                    .add_channel(id, &topic, "json", &BTreeMap::new())
+                    .map_err(|e| self.error(e))?;
+                Some((channel, fovy_deg))
+            }
+            None => None,
+        };
+        let channels = CameraChannels { camera, image, calibration };
+        self.camera_channels.push(channels);
+        Ok(channels)
     }
 
     fn flush(&mut self) -> Result<(), RecordingError> {
@@ -312,6 +358,15 @@ impl RecordingWriter {
     fn error(&self, e: mcap::McapError) -> RecordingError {
         RecordingError::Write { path: self.path.clone(), detail: detail(&e) }
     }
+}
+
+/// One camera's channels: its images, and its calibration (with the camera's vertical field of
+/// view, degrees) where the scene says how it is mounted.
+#[derive(Debug, Clone, Copy)]
+struct CameraChannels {
+    camera: crate::camera::CameraName,
+    image: u16,
+    calibration: Option<(u16, f64)>,
 }
 
 /// What went wrong writing, in words: the I/O error itself where there is one ("No space left
