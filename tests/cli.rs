@@ -1,23 +1,11 @@
 //! The `pact` binary end to end: the commands a user types, and the errors they see.
 
 use std::path::Path;
-use std::process::{Command, Output};
+use std::process::Command;
 
-fn pact(args: &[&str], cwd: &Path) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_pact"))
-        .args(args)
-        .current_dir(cwd)
-        .output()
-        .expect("the binary runs")
-}
-
-fn text(output: &Output) -> String {
-    format!(
-        "{}{}",
-        String::from_utf8_lossy(&output.stdout),
-        String::from_utf8_lossy(&output.stderr)
-    )
-}
+#[path = "common/binary.rs"]
+mod binary;
+use binary::{pact, text};
 
 #[test]
 fn demo_then_inspect() {

@@ -4,27 +4,15 @@
 //! at a real pseudo-terminal during a training.
 
 use std::path::Path;
-use std::process::{Command, Output};
+use std::process::Command;
 
 use pact::recording::Episode;
 use pact::teleop::TakeoverReason;
 use pact::teleop::gamepad::InputEvent;
 
-fn pact(args: &[&str], cwd: &Path) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_pact"))
-        .args(args)
-        .current_dir(cwd)
-        .output()
-        .expect("the binary runs")
-}
-
-fn text(output: &Output) -> String {
-    format!(
-        "{}{}",
-        String::from_utf8_lossy(&output.stdout),
-        String::from_utf8_lossy(&output.stderr)
-    )
-}
+#[path = "common/binary.rs"]
+mod binary;
+use binary::{pact, text};
 
 fn header(device: &str) -> String {
     format!("{{\"format\":\"pact-device-events\",\"version\":1,\"device\":\"{device}\"}}\n")
@@ -49,6 +37,20 @@ fn episodes(path: &Path) -> Vec<Episode> {
 /// The steps of `episode` where `f` holds.
 fn steps_where(episode: &Episode, f: impl Fn(&pact::recording::StepRecord) -> bool) -> Vec<u32> {
     episode.steps.iter().filter(|s| f(s)).map(|s| s.step).collect()
+}
+
+/// What a short press training needs in `dir`: two scripted demonstrations (`demos.mcap`) and
+/// a config of small networks and budgets (`tiny.toml`).
+fn training_inputs(dir: &Path) {
+    let out = pact(&["demo", "--task", "press", "--episodes", "2", "--out", "demos.mcap"], dir);
+    assert!(out.status.success(), "{}", text(&out));
+    std::fs::write(
+        dir.join("tiny.toml"),
+        "task = \"press\"\n[sac]\nhidden_dims = [16, 16]\nbatch_size = 16\n[training]\n\
+         training_starts = 30\nfinal_eval_episodes = 1\neval_interval_env_steps = 100000\n\
+         checkpoint_interval_env_steps = 100000\n[pact.progress]\ntrain_steps = 50\n",
+    )
+    .unwrap();
 }
 
 /// At 10 Hz the step that reads the device at session time t is t * 10; a key press lives
@@ -162,16 +164,7 @@ fn a_replayed_gamepad_takes_over_and_its_start_button_marks_success() {
 #[test]
 fn replayed_keys_take_over_a_training_exactly_where_they_were_pressed() {
     let dir = tempfile::tempdir().unwrap();
-    let out =
-        pact(&["demo", "--task", "press", "--episodes", "2", "--out", "demos.mcap"], dir.path());
-    assert!(out.status.success(), "{}", text(&out));
-    std::fs::write(
-        dir.path().join("tiny.toml"),
-        "task = \"press\"\n[sac]\nhidden_dims = [16, 16]\nbatch_size = 16\n[training]\n\
-         training_starts = 30\nfinal_eval_episodes = 1\neval_interval_env_steps = 100000\n\
-         checkpoint_interval_env_steps = 100000\n[pact.progress]\ntrain_steps = 50\n",
-    )
-    .unwrap();
+    training_inputs(dir.path());
     // w (+x) pressed every 0.1 s from 2.0 to 2.4 s: live at session steps 20-25; released,
     // the person keeps the arm for person.handback_hold_s = 0.5 s (steps 26-30, holding
     // still); the policy has it back from step 31.
@@ -331,16 +324,7 @@ fn keys_typed_at_a_pseudo_terminal_take_over_a_training() {
     use std::io::Write;
     use std::os::fd::FromRawFd;
     let dir = tempfile::tempdir().unwrap();
-    let out =
-        pact(&["demo", "--task", "press", "--episodes", "2", "--out", "demos.mcap"], dir.path());
-    assert!(out.status.success(), "{}", text(&out));
-    std::fs::write(
-        dir.path().join("tiny.toml"),
-        "task = \"press\"\n[sac]\nhidden_dims = [16, 16]\nbatch_size = 16\n[training]\n\
-         training_starts = 30\nfinal_eval_episodes = 1\neval_interval_env_steps = 100000\n\
-         checkpoint_interval_env_steps = 100000\n[pact.progress]\ntrain_steps = 50\n",
-    )
-    .unwrap();
+    training_inputs(dir.path());
     let (mut master, mut slave) = (0, 0);
     // SAFETY: openpty writes two new descriptors into the integers given; the name, termios
     // and window size pointers may be null.

@@ -1,7 +1,7 @@
 //! The training loop end to end on a tiny budget: reproducibility, resume, the CLI, Ctrl-C.
 
 use std::path::Path;
-use std::process::{Command, Output};
+use std::process::Command;
 
 use pact::config::Config;
 use pact::env::Env;
@@ -14,6 +14,10 @@ use pact::world::sim::SimEnv;
 
 #[path = "common/params.rs"]
 mod params;
+
+#[path = "common/binary.rs"]
+mod binary;
+use binary::{pact, text};
 
 /// Small networks and budgets: seconds, not minutes.
 const TINY: &str = r#"
@@ -334,18 +338,6 @@ fn an_async_run_trains_and_checkpoints() {
         serde_json::from_str(&std::fs::read_to_string(dir.path().join("best/best.json")).unwrap())
             .unwrap();
     assert_eq!(on_disk, best.point);
-}
-
-fn pact(args: &[&str], cwd: &Path) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_pact")).args(args).current_dir(cwd).output().unwrap()
-}
-
-fn text(output: &Output) -> String {
-    format!(
-        "{}{}",
-        String::from_utf8_lossy(&output.stdout),
-        String::from_utf8_lossy(&output.stderr)
-    )
 }
 
 #[test]
