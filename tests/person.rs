@@ -4,7 +4,7 @@
 //! at a real pseudo-terminal during a training.
 
 use std::path::Path;
-use std::process::Command;
+use std::process::{Command, Output};
 
 use pact::recording::Episode;
 use pact::teleop::TakeoverReason;
@@ -37,6 +37,14 @@ fn episodes(path: &Path) -> Vec<Episode> {
 /// The steps of `episode` where `f` holds.
 fn steps_where(episode: &Episode, f: impl Fn(&pact::recording::StepRecord) -> bool) -> Vec<u32> {
     episode.steps.iter().filter(|s| f(s)).map(|s| s.step).collect()
+}
+
+/// `pact ARGS --operator person --device DEVICE --device-events EVENTS` in `dir`: the person's
+/// input replayed from the event file EVENTS.
+fn replayed(dir: &Path, device: &str, events: &str, args: &[&str]) -> Output {
+    let mut all = args.to_vec();
+    all.extend(["--operator", "person", "--device", device, "--device-events", events]);
+    pact(&all, dir)
 }
 
 /// What a short press training needs in `dir`: two scripted demonstrations (`demos.mcap`) and
@@ -73,25 +81,11 @@ fn a_replayed_keyboard_demonstration_records_what_the_keys_did() {
         (2.0, "\r"),
     ]);
     std::fs::write(dir.path().join("keys.jsonl"), events).unwrap();
-    let out = pact(
-        &[
-            "demo",
-            "--task",
-            "press",
-            "--seed",
-            "3",
-            "--episodes",
-            "1",
-            "--operator",
-            "person",
-            "--device",
-            "keyboard",
-            "--device-events",
-            "keys.jsonl",
-            "--out",
-            "demo.mcap",
-        ],
+    let out = replayed(
         dir.path(),
+        "keyboard",
+        "keys.jsonl",
+        &["demo", "--task", "press", "--seed", "3", "--episodes", "1", "--out", "demo.mcap"],
     );
     let said = text(&out);
     assert!(out.status.success(), "{said}");
@@ -133,23 +127,11 @@ fn a_replayed_gamepad_takes_over_and_its_start_button_marks_success() {
         events += &format!("{{\"t_s\":{t_s},\"hex\":\"{hex}\"}}\n");
     }
     std::fs::write(dir.path().join("pad.jsonl"), events).unwrap();
-    let out = pact(
-        &[
-            "demo",
-            "--task",
-            "press",
-            "--episodes",
-            "1",
-            "--operator",
-            "person",
-            "--device",
-            "gamepad",
-            "--device-events",
-            "pad.jsonl",
-            "--out",
-            "demo.mcap",
-        ],
+    let out = replayed(
         dir.path(),
+        "gamepad",
+        "pad.jsonl",
+        &["demo", "--task", "press", "--episodes", "1", "--out", "demo.mcap"],
     );
     assert!(out.status.success(), "{}", text(&out));
     let episode = &episodes(&dir.path().join("demo.mcap"))[0];
@@ -170,17 +152,14 @@ fn replayed_keys_take_over_a_training_exactly_where_they_were_pressed() {
     // still); the policy has it back from step 31.
     let events = keys(&[(2.0, "w"), (2.1, "w"), (2.2, "w"), (2.3, "w"), (2.4, "w")]);
     std::fs::write(dir.path().join("keys.jsonl"), events).unwrap();
-    let out = pact(
+    let out = replayed(
+        dir.path(),
+        "keyboard",
+        "keys.jsonl",
         &[
             "train",
             "--config",
             "tiny.toml",
-            "--operator",
-            "person",
-            "--device",
-            "keyboard",
-            "--device-events",
-            "keys.jsonl",
             "--demos",
             "demos.mcap",
             "--runtime",
@@ -190,7 +169,6 @@ fn replayed_keys_take_over_a_training_exactly_where_they_were_pressed() {
             "--out",
             "run",
         ],
-        dir.path(),
     );
     assert!(out.status.success(), "{}", text(&out));
     let recorded = episodes(&dir.path().join("run/episodes.mcap"));
@@ -215,23 +193,11 @@ fn replayed_keys_take_over_a_training_exactly_where_they_were_pressed() {
     // resets it at its step 19. A success after a takeover would not be the policy's.
     let events = keys(&[(1.0, "\r"), (1.5, "w"), (3.0, "n")]);
     std::fs::write(dir.path().join("judge.jsonl"), events).unwrap();
-    let out = pact(
-        &[
-            "eval",
-            "--checkpoint",
-            "run",
-            "--episodes",
-            "2",
-            "--operator",
-            "person",
-            "--device",
-            "keyboard",
-            "--device-events",
-            "judge.jsonl",
-            "--record",
-            "eval.mcap",
-        ],
+    let out = replayed(
         dir.path(),
+        "keyboard",
+        "judge.jsonl",
+        &["eval", "--checkpoint", "run", "--episodes", "2", "--record", "eval.mcap"],
     );
     let said = text(&out);
     assert!(out.status.success(), "{said}");
@@ -259,20 +225,7 @@ fn device_options_need_a_person_and_bad_event_files_are_refused_with_their_line(
         header("keyboard") + "{\"t_s\":-2,\"text\":\"w\"}\n",
     )
     .unwrap();
-    let out = pact(
-        &[
-            "demo",
-            "--operator",
-            "person",
-            "--device",
-            "keyboard",
-            "--device-events",
-            "bad.jsonl",
-            "--out",
-            "d.mcap",
-        ],
-        dir.path(),
-    );
+    let out = replayed(dir.path(), "keyboard", "bad.jsonl", &["demo", "--out", "d.mcap"]);
     assert!(!out.status.success());
     assert!(text(&out).contains("bad.jsonl:2: t_s must be seconds"), "{}", text(&out));
     let out = pact(
@@ -287,22 +240,11 @@ fn device_options_need_a_person_and_bad_event_files_are_refused_with_their_line(
         pact(&["train", "--operator", "person", "--device", "keyboard", "--view"], dir.path());
     assert!(!out.status.success() && text(&out).contains("add --runtime sync"), "{}", text(&out));
     std::fs::write(dir.path().join("none.jsonl"), header("keyboard")).unwrap();
-    let out = pact(
-        &[
-            "demo",
-            "--operator",
-            "person",
-            "--device",
-            "keyboard",
-            "--device-events",
-            "none.jsonl",
-            "--view",
-            "--robot",
-            "a1x-emulated",
-            "--out",
-            "v.mcap",
-        ],
+    let out = replayed(
         dir.path(),
+        "keyboard",
+        "none.jsonl",
+        &["demo", "--view", "--robot", "a1x-emulated", "--out", "v.mcap"],
     );
     assert!(!out.status.success());
     assert!(
@@ -403,23 +345,11 @@ fn a_replay_that_ends_paused_stops_the_run_instead_of_waiting_forever() {
     // good: the recorded session ended there.
     let events = keys(&[(0.5, "p"), (1.0, "p"), (2.0, "p")]);
     std::fs::write(dir.path().join("keys.jsonl"), events).unwrap();
-    let out = pact(
-        &[
-            "demo",
-            "--task",
-            "press",
-            "--episodes",
-            "1",
-            "--operator",
-            "person",
-            "--device",
-            "keyboard",
-            "--device-events",
-            "keys.jsonl",
-            "--out",
-            "demo.mcap",
-        ],
+    let out = replayed(
         dir.path(),
+        "keyboard",
+        "keys.jsonl",
+        &["demo", "--task", "press", "--episodes", "1", "--out", "demo.mcap"],
     );
     assert_eq!(out.status.code(), Some(130), "{}", text(&out));
     assert!(text(&out).contains("interrupted"), "{}", text(&out));
