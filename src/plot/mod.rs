@@ -57,6 +57,21 @@ pub fn draw(
     root.present().map_err(|e| error(e.to_string()))
 }
 
+/// Writes `text` onto an RGB image (`width` x `height`, interleaved) at its top-left corner, in
+/// white on a dark shadow so it reads on any scene, its height an eighth of the image's (at
+/// least 11 px).
+pub fn caption_rgb(rgb: &mut [u8], width: u32, height: u32, text: &str) -> Result<(), String> {
+    plotters::style::register_font("sans-serif", FontStyle::Normal, FONT)
+        .map_err(|_| "the embedded font is invalid".to_string())?;
+    let size = (f64::from(height) * 0.12).max(11.0);
+    let root = BitMapBackend::with_buffer(rgb, (width, height)).into_drawing_area();
+    for (colour, offset) in [(&BLACK, 1), (&WHITE, 0)] {
+        let style = ("sans-serif", size).into_font().color(colour);
+        root.draw_text(text, &style, (3 + offset, 2 + offset)).map_err(|e| e.to_string())?;
+    }
+    root.present().map_err(|e| e.to_string())
+}
+
 /// The series' legend in a framed, half-transparent box at `position`.
 pub fn legend<'a, 'b: 'a, CT>(
     chart: &mut ChartContext<'a, BitMapBackend<'b>, CT>,

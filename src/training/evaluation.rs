@@ -158,12 +158,18 @@ pub fn evaluate(
             writer.write_episode(&episode.steps, &episode.summary)?;
         }
         if let Some((video, camera)) = outputs.video.as_mut() {
+            let horizon = env.spec().horizon_steps;
             for step in &episode.steps {
                 if let Some((_, frame)) = step.frames.iter().find(|(c, _)| c == camera) {
-                    video.push(frame)?;
+                    let caption = format!("{}/{horizon}", step.step + 1);
+                    video.push(frame, &caption)?;
                 }
             }
-            video.end_episode()?;
+            let outcome = match episode.summary.success {
+                true => format!("{index}: success"),
+                false => format!("{index}: failure"),
+            };
+            video.end_episode(&outcome)?;
         }
     }
     Ok(EvalReport {
