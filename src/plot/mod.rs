@@ -133,6 +133,23 @@ pub fn clearest_corner(
         .expect("four corners")
 }
 
+/// Decimals that tell the y ticks of `(low, high)` apart: about ten ticks, so a tick step near a
+/// tenth of the span, each shown to its first significant digit (0 to 6 decimals).
+pub fn tick_decimals((low, high): (f64, f64)) -> usize {
+    let step = (high - low).abs() / 10.0;
+    if !(step.is_finite() && step > 0.0) {
+        return 2;
+    }
+    (-step.log10()).ceil().clamp(0.0, 6.0) as usize
+}
+
+/// Pixels for a y axis's tick labels of `(low, high)` at `decimals` and its description beside
+/// them, at 14-pixel labels: about 8 pixels a character, 26 for the description and a gap.
+fn y_label_area_px((low, high): (f64, f64), decimals: usize) -> u32 {
+    let widest = [low, high].iter().map(|v| format!("{v:.decimals$}").len()).max().unwrap_or(4);
+    (widest as u32 * 8 + 26).max(56)
+}
+
 /// One chart over env steps in [0, `x_max`] and `y`: a line and a band per series.
 pub fn panel(
     area: &Area,
@@ -142,11 +159,13 @@ pub fn panel(
     series: &[Series],
     legend_at: SeriesLabelPosition,
 ) -> Result<(), FigureError> {
+    // Tick labels as precise as the span needs, and room for them beside the description.
+    let decimals = tick_decimals(y);
     let mut chart = ChartBuilder::on(area)
         .caption(title, ("sans-serif", 17))
         .margin(14)
         .x_label_area_size(40)
-        .y_label_area_size(56)
+        .y_label_area_size(y_label_area_px(y, decimals))
         .build_cartesian_2d(0f64..x_max.max(1.0), y.0..y.1)
         .map_err(drawing)?;
     chart
@@ -154,6 +173,7 @@ pub fn panel(
         .x_desc("env steps")
         .y_desc(y_desc)
         .x_label_formatter(&|x| format!("{x:.0}"))
+        .y_label_formatter(&|v| format!("{v:.decimals$}"))
         .label_style(("sans-serif", 14))
         .draw()
         .map_err(drawing)?;
@@ -174,6 +194,10 @@ pub fn panel(
             .label(s.label.as_str())
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(3)));
     }
+    // A chart with nothing drawn has nothing to name (an empty box otherwise).
+    if series.iter().all(|s| s.points.is_empty()) {
+        return Ok(());
+    }
     legend(&mut chart, legend_at)
 }
 
@@ -190,6 +214,25 @@ mod tests {
                 .map(|&(x, y)| BandPoint { x, mean: y, low: y - 0.05, high: y + 0.05 })
                 .collect(),
         }
+    }
+
+    #[test]
+    fn y_ticks_get_the_decimals_that_tell_them_apart() {
+        // (span, decimals): ticks a tenth of the span apart, to their first significant digit.
+        assert_eq!(tick_decimals((0.0, 1.0)), 1);
+        assert_eq!(tick_decimals((0.0, 100.0)), 0);
+        assert_eq!(tick_decimals((-0.19210, -0.19202)), 6, "a span of 8e-5: steps of 8e-6");
+        assert_eq!(tick_decimals((2.66978, 2.66987)), 6);
+        assert_eq!(tick_decimals((0.0098, 0.0099)), 5);
+        assert_eq!(tick_decimals((1.0, 1.0)), 2, "no span");
+        // Adjacent ticks a tenth of the span apart print differently.
+        let (low, high) = (-0.12537, -0.12528);
+        let d = tick_decimals((low, high));
+        let step = (high - low) / 10.0;
+        assert_ne!(format!("{low:.d$}"), format!("{:.d$}", low + step));
+        // The label area grows with the widest label: "-0.192100" is 9 characters.
+        assert_eq!(y_label_area_px((-0.19210, -0.19202), 6), 9 * 8 + 26);
+        assert_eq!(y_label_area_px((0.0, 1.0), 1), 56);
     }
 
     #[test]
