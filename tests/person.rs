@@ -359,3 +359,26 @@ fn a_replay_that_ends_paused_stops_the_run_instead_of_waiting_forever() {
         "the unfinished episode is dropped"
     );
 }
+
+/// The real-arm path (A1X driver, CAN frames, safety layer) against the emulated arm: the same
+/// session around it, the person's keys moving the arm and Enter ending the demonstration.
+#[test]
+fn a_person_demonstrates_on_the_emulated_arm_through_the_same_session() {
+    let dir = tempfile::tempdir().unwrap();
+    let events = keys(&[(0.3, "r"), (0.4, "r"), (1.0, "\r")]);
+    std::fs::write(dir.path().join("keys.jsonl"), events).unwrap();
+    let out = replayed(
+        dir.path(),
+        "keyboard",
+        "keys.jsonl",
+        &["demo", "--robot", "a1x-emulated", "--episodes", "1", "--out", "demo.mcap"],
+    );
+    assert!(out.status.success(), "{}", text(&out));
+    let episode = &episodes(&dir.path().join("demo.mcap"))[0];
+    assert_eq!(episode.steps.len(), 10, "Enter at 1.0 s ends it at step 9");
+    assert!(episode.summary.success);
+    assert_eq!(steps_where(episode, |s| s.executed_action[2] == 0.5), vec![3, 4, 5]);
+    let rise =
+        episode.steps[6].tcp_in_base.position_m[2] - episode.steps[3].tcp_in_base.position_m[2];
+    assert!(rise > 0.005, "the emulated arm moved up {rise} m");
+}
