@@ -568,6 +568,11 @@ impl ProgressModel {
         Ok(loss as f32)
     }
 
+    /// Whether the model reads camera features (a pixel model encodes every frame it is given).
+    pub fn reads_images(&self) -> bool {
+        self.image_encoder.is_some()
+    }
+
     /// p_t for every step of an episode.
     pub fn predict(&self, steps: &[StepRecord]) -> Result<Vec<f32>, ProgressError> {
         if let Some(encoder) = &self.image_encoder {

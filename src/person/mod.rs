@@ -139,6 +139,11 @@ impl Session {
         &self.config
     }
 
+    /// The progress model's p_t at the latest step, for the status line and the overlay.
+    pub fn show_progress(&self, value: f64) {
+        self.update_status(|s| s.progress = Some(value));
+    }
+
     /// What the status line shows now.
     pub fn status(&self) -> Status {
         self.status.lock().expect("person status").clone()

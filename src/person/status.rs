@@ -57,6 +57,8 @@ pub struct Status {
     pub late_cycles: u64,
     /// Where the tool is, base frame, m.
     pub tcp_in_base_m: Option<[f64; 3]>,
+    /// The progress model's p_t at the latest step, where a model watches (a state model).
+    pub progress: Option<f64>,
 }
 
 /// How often the status line may be redrawn.
@@ -82,6 +84,9 @@ impl Status {
             self.horizon_steps,
             crate::util::plural::count(u64::from(self.takeovers), "takeover"),
         );
+        if let Some(p) = self.progress {
+            line += &format!(" | progress {p:.2}");
+        }
         if let Some([x, y, z]) = self.tcp_in_base_m {
             line += &format!(" | TCP ({x:.3}, {y:.3}, {z:.3}) m");
         }
@@ -135,8 +140,11 @@ impl StatusLine {
             return;
         }
         self.last_draw = Some(now);
+        // One row: a line that wrapped could not be redrawn in place.
+        let line: String =
+            status.render(now).chars().take(terminal_columns().saturating_sub(1)).collect();
         let mut err = std::io::stderr().lock();
-        let _ = write!(err, "\r\x1b[2K{}", status.render(now));
+        let _ = write!(err, "\r\x1b[2K{line}");
         let _ = err.flush();
         DRAWN.store(true, Ordering::SeqCst);
     }
@@ -159,6 +167,20 @@ impl Drop for StatusLine {
             let _ = write!(std::io::stderr(), "\r\x1b[2K");
         }
     }
+}
+
+/// The width of the terminal on standard error, in columns (80 where it cannot be read).
+fn terminal_columns() -> usize {
+    #[cfg(unix)]
+    {
+        // SAFETY: TIOCGWINSZ fills the winsize given, which lives for the call; on an error
+        // (not a terminal) it writes nothing and the zeroed value is discarded.
+        let mut size: libc::winsize = unsafe { std::mem::zeroed() };
+        if unsafe { libc::ioctl(2, libc::TIOCGWINSZ, &mut size) } == 0 && size.ws_col > 0 {
+            return usize::from(size.ws_col);
+        }
+    }
+    80
 }
 
 /// Standard error for log lines: clears a drawn status line before the line is written.
@@ -194,12 +216,13 @@ mod tests {
             control_hz: 10.0,
             takeovers: 1,
             last_outcome: Some(Outcome::Success),
+            progress: Some(0.4234),
             ..Status::default()
         };
         assert_eq!(
             status.render(now),
             "PERSON has the arm | episode 3 | step 40/100 (6.0 s left) | 1 takeover so far | \
-             last: success"
+             progress 0.42 | last: success"
         );
         status.notice = Some(("safety: workspace cut a command (3 so far)".into(), now));
         status.controller = Controller::Paused;

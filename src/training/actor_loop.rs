@@ -54,6 +54,9 @@ pub(super) fn act(
         .following(policies)
         .with_random_warmup(start.warmup)
         .with_grasp_epsilon(config.extensions.grasp_epsilon);
+    let watching = crate::world::person::open_session()
+        .filter(|_| crate::world::is_person(config))
+        .filter(|_| progress.is_some_and(|model| !model.reads_images()));
     let mut local = start.episodes;
     while link.env_steps() < config.training.max_env_steps {
         if should_stop() {
@@ -62,11 +65,22 @@ pub(super) fn act(
         // The first send that fails ends what this episode sends; the episode itself runs to
         // its end (the env is left as an episode end leaves it).
         let mut failure: Option<TrainError> = None;
+        let mut so_far: Vec<StepRecord> = Vec::new();
         let mut on_step = |step: &StepRecord| {
             if failure.is_none()
                 && let Err(e) = link.send(Upward::Transition(transitions::transition(step)))
             {
                 failure = Some(e);
+            }
+            // A person watching sees the progress model's p_t as the episode goes (a state
+            // model: a pixel one would encode every frame again at each step).
+            if let (Some(session), Some(model)) = (&watching, progress) {
+                so_far.push(step.clone());
+                if let Ok(p) = model.predict(&so_far)
+                    && let Some(&last) = p.last()
+                {
+                    session.show_progress(f64::from(last));
+                }
             }
         };
         let index = actor_episode_index(start.actor, local);

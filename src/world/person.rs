@@ -61,6 +61,11 @@ pub fn session(config: &Config) -> Result<Arc<Session>, EnvError> {
     Ok(session)
 }
 
+/// The process's session, if one was opened.
+pub fn open_session() -> Option<Arc<Session>> {
+    SESSION.lock().expect("the person's session").clone()
+}
+
 fn device_name(device: InterventionDevice) -> &'static str {
     match device {
         InterventionDevice::Spacemouse => "spacemouse",
