@@ -173,6 +173,7 @@ impl Env for PersonEnv {
                 .then(|| "workspace: the target was held at the box's edge".to_string())
         });
         let step = self.step;
+        let ended = outcome.done().then(|| outcome_of(&outcome, mark));
         let tcp = outcome.observation.tcp_in_base.translation.vector;
         self.session.update_status(|s| {
             s.step = step;
@@ -181,25 +182,21 @@ impl Env for PersonEnv {
             if let Some(notice) = notice {
                 s.notice = Some((notice, Instant::now()));
             }
-            if outcome.done() {
-                s.last_outcome = Some(outcome_of(&outcome, mark));
-            }
+            s.last_outcome = ended.or(s.last_outcome);
         });
         let status = self.session.status();
-        if outcome.done() {
-            self.line.print(&format!(
+        match ended {
+            // After an episode's line the cursor stays on a fresh row for the command's own
+            // output; the next reset draws the status again.
+            Some(ended) => self.line.print(&format!(
                 "episode {}: {} after {} ({:.1} s), {} so far",
                 status.episode,
-                outcome_of(&outcome, mark).as_str(),
+                ended.as_str(),
                 crate::util::plural::count(step as u64, "step"),
                 step as f64 / status.control_hz,
                 crate::util::plural::count(u64::from(status.takeovers), "takeover"),
-            ));
-        }
-        if !outcome.done() {
-            // After an episode's line the cursor stays on a fresh row for the command's own
-            // output; the next reset draws the status again.
-            self.line.draw(&status, false);
+            )),
+            None => self.line.draw(&status, false),
         }
         Ok(outcome)
     }

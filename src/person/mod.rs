@@ -131,10 +131,6 @@ impl Session {
         self
     }
 
-    pub fn clock(&self) -> &Clock {
-        &self.clock
-    }
-
     pub fn config(&self) -> &PersonConfig {
         &self.config
     }

@@ -103,9 +103,7 @@ impl Status {
         }
         line
     }
-}
 
-impl Status {
     /// The status as the viewer's overlay shows it, a few short lines.
     pub fn overlay_lines(&self, now: Instant) -> Vec<String> {
         let line = self.render(now);

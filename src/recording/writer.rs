@@ -26,10 +26,7 @@ pub struct RecordingWriter {
     time_ns: u64,
     episodes_written: usize,
     frames: FrameRecording,
-    /// The CompressedImage and CameraCalibration schemas and each camera's channels, added
-    /// with the first frame.
-    image_schema: Option<u16>,
-    calibration_schema: Option<u16>,
+    /// Each camera's channels, added with its first frame.
     camera_channels: Vec<CameraChannels>,
     tcp_channel: u16,
     log_channel: u16,
@@ -87,8 +84,6 @@ impl RecordingWriter {
                 .map_or(0, |d| d.as_nanos() as u64),
             episodes_written: 0,
             frames: FrameRecording::default(),
-            image_schema: None,
-            calibration_schema: None,
             camera_channels: Vec::new(),
             tcp_channel,
             log_channel,
@@ -304,20 +299,9 @@ impl RecordingWriter {
         if let Some(channels) = self.camera_channels.iter().find(|c| c.camera == camera) {
             return Ok(*channels);
         }
-        let image_schema = match self.image_schema {
-            Some(id) => id,
-            None => {
-                let (name, schema) = foxglove::COMPRESSED_IMAGE;
-                let id = self
-                    .writer
-                    .add_schema(name, "jsonschema", schema.as_bytes())
-                    .map_err(|e| self.error(e))?;
-                *self.image_schema.insert(id)
-            }
-        };
-        let image = self
-            .writer
-            .add_channel(image_schema, &images::topic(camera), "json", &BTreeMap::new())
+        // The mcap writer adds each schema once, however many channels name it.
+        let (name, schema) = foxglove::COMPRESSED_IMAGE;
+        let image = add_json_channel(&mut self.writer, &images::topic(camera), name, schema)
             .map_err(|e| self.error(e))?;
         let mount = self
             .scene
@@ -326,21 +310,9 @@ impl RecordingWriter {
             .map(|c| c.fovy_deg);
         let calibration = match mount {
             Some(fovy_deg) => {
-                let id = match self.calibration_schema {
-                    Some(id) => id,
-                    None => {
-                        let (name, schema) = foxglove::CAMERA_CALIBRATION;
-                        let id = self
-                            .writer
-                            .add_schema(name, "jsonschema", schema.as_bytes())
-                            .map_err(|e| self.error(e))?;
-                        *self.calibration_schema.insert(id)
-                    }
-                };
+                let (name, schema) = foxglove::CAMERA_CALIBRATION;
                 let topic = foxglove::calibration_topic(camera.as_str());
-                let channel = self
-                    .writer
-                    .add_channel(id, &topic, "json", &BTreeMap::new())
+                let channel = add_json_channel(&mut self.writer, &topic, name, schema)
                     .map_err(|e| self.error(e))?;
                 Some((channel, fovy_deg))
             }

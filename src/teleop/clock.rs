@@ -92,11 +92,13 @@ impl Clock {
     pub fn since_start(&self) -> Duration {
         match &self.0.kind {
             Kind::Wall { .. } => self.0.start.elapsed(),
-            Kind::Virtual { ticks, .. } => {
-                let ticks = *ticks.lock().expect("clock ticks");
-                self.0.period.saturating_mul(u32::try_from(ticks).unwrap_or(u32::MAX))
-            }
+            Kind::Virtual { ticks, .. } => self.after(*ticks.lock().expect("clock ticks")),
         }
+    }
+
+    /// The virtual time `ticks` control periods after the start.
+    fn after(&self, ticks: u64) -> Duration {
+        self.0.period.saturating_mul(u32::try_from(ticks).unwrap_or(u32::MAX))
     }
 
     /// Waits for the next control cycle (see the module's comment).
@@ -118,7 +120,7 @@ impl Clock {
                 let now = {
                     let mut ticks = ticks.lock().expect("clock ticks");
                     *ticks += 1;
-                    self.0.period.saturating_mul(u32::try_from(*ticks).unwrap_or(u32::MAX))
+                    self.after(*ticks)
                 };
                 if let Some(gate) = gate {
                     gate.advance_to(now);

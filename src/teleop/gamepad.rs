@@ -158,6 +158,11 @@ pub enum Button {
 }
 
 impl Button {
+    /// Its bit in [`Readings::buttons`].
+    pub fn bit(self) -> u16 {
+        1 << (self.code() - BTN_GAMEPAD)
+    }
+
     pub fn code(self) -> u16 {
         match self {
             Button::South => 0x130,
@@ -214,8 +219,9 @@ impl GamepadConfig {
         ]
     }
 
-    /// The commands whose buttons went down between `before` and `after`.
-    pub fn pressed_commands(&self, before: &Readings, after: &Readings) -> Vec<Command> {
+    /// The commands whose buttons went down between the held-button bits `before` and
+    /// `after` ([`Readings::buttons`]).
+    pub fn pressed_commands(&self, before: u16, after: u16) -> Vec<Command> {
         [
             (self.success_button, Command::Success),
             (self.failure_button, Command::Failure),
@@ -224,7 +230,7 @@ impl GamepadConfig {
             (self.quit_button, Command::Quit),
         ]
         .into_iter()
-        .filter(|(button, _)| after.pressed(*button) && !before.pressed(*button))
+        .filter(|(button, _)| after & button.bit() != 0 && before & button.bit() == 0)
         .map(|(_, command)| command)
         .collect()
     }
@@ -356,7 +362,7 @@ impl Readings {
     }
 
     pub fn pressed(&self, button: Button) -> bool {
-        self.buttons & (1 << (button.code() - BTN_GAMEPAD)) != 0
+        self.buttons & button.bit() != 0
     }
 
     fn axis(&self, code: usize, from_zero: bool) -> f64 {
@@ -495,9 +501,9 @@ impl GamepadOperator {
             let read = source.read_exact(&mut record).is_ok();
             if read {
                 let mut readings = r.lock().expect("gamepad readings");
-                let before = readings.clone();
+                let before = readings.buttons;
                 readings.apply(InputEvent::from_bytes(&record));
-                for command in mapping.pressed_commands(&before, &readings) {
+                for command in mapping.pressed_commands(before, readings.buttons) {
                     commands.push(command);
                 }
             }

@@ -68,9 +68,12 @@ pub enum Key {
     Command(Command),
 }
 
-/// The help line the session shows for the keys.
-pub const KEYS_HELP: &str = "keys: w/s x, a/d y, r/f z, j/l roll, i/k pitch, q/e yaw, space \
-    gripper; Enter success, x failure, n reset, p pause, Ctrl-D quit";
+/// The help line for the session's command keys (the keyboard's, and a SpaceMouse person's).
+pub const COMMAND_KEYS_HELP: &str = "Enter success, x failure, n reset, p pause, Ctrl-D quit";
+
+/// The help line for the keyboard's motion keys, shown before [`COMMAND_KEYS_HELP`].
+pub const MOTION_KEYS_HELP: &str =
+    "w/s x, a/d y, r/f z, j/l roll, i/k pitch, q/e yaw, space gripper";
 
 /// The key a byte is, if any.
 pub fn key_of(byte: u8) -> Option<Key> {

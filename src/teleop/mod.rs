@@ -32,6 +32,17 @@ pub enum InterventionDevice {
     Keyboard,
 }
 
+impl InterventionDevice {
+    /// Its name as configs, the command line and device event files spell it.
+    pub fn name(self) -> &'static str {
+        match self {
+            InterventionDevice::Spacemouse => "spacemouse",
+            InterventionDevice::Gamepad => "gamepad",
+            InterventionDevice::Keyboard => "keyboard",
+        }
+    }
+}
+
 use crate::env::{ACTION_DIM, Action, Observation};
 
 /// Why an operator took over, logged at the first step of each takeover.

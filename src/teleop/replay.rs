@@ -112,8 +112,8 @@ pub fn parse_events(
             Some(1),
             format!(
                 "recorded from the {}, but the session's device is the {}",
-                device_name(header.device),
-                device_name(device)
+                header.device.name(),
+                device.name()
             ),
         ));
     }
@@ -156,14 +156,6 @@ pub fn parse_events(
 fn example_header(device: InterventionDevice) -> String {
     serde_json::to_string(&Header { format: FORMAT.into(), version: VERSION, device })
         .expect("a header serialises")
-}
-
-fn device_name(device: InterventionDevice) -> &'static str {
-    match device {
-        InterventionDevice::Spacemouse => "spacemouse",
-        InterventionDevice::Gamepad => "gamepad",
-        InterventionDevice::Keyboard => "keyboard",
-    }
 }
 
 fn decode_hex(hex: &str) -> Result<Vec<u8>, String> {

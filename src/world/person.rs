@@ -11,7 +11,7 @@ use crate::person::Session;
 use crate::robot::Robot;
 use crate::teleop::clock::Clock;
 use crate::teleop::gamepad::GamepadOperator;
-use crate::teleop::keyboard::{KEYS_HELP, KeyboardOperator};
+use crate::teleop::keyboard::{COMMAND_KEYS_HELP, KeyboardOperator, MOTION_KEYS_HELP};
 use crate::teleop::replay::{self, EventLog};
 use crate::teleop::spacemouse::SpaceMouseOperator;
 use crate::teleop::{Commands, InterventionDevice, PersonDevice};
@@ -66,14 +66,6 @@ pub fn open_session() -> Option<Arc<Session>> {
     SESSION.lock().expect("the person's session").clone()
 }
 
-fn device_name(device: InterventionDevice) -> &'static str {
-    match device {
-        InterventionDevice::Spacemouse => "spacemouse",
-        InterventionDevice::Gamepad => "gamepad",
-        InterventionDevice::Keyboard => "keyboard",
-    }
-}
-
 /// A session over `config.intervention_device` (or a replay of its recorded input); quit
 /// raises `stop`.
 pub fn open(
@@ -81,7 +73,7 @@ pub fn open(
     stop: Arc<std::sync::atomic::AtomicBool>,
 ) -> Result<Session, EnvError> {
     let kind = config.intervention_device;
-    let device = device_name(kind);
+    let device = kind.name();
     let error = |detail: String| EnvError::InterventionDevice { device, detail };
     let person = &config.person;
     let control_hz = config.control.control_hz;
@@ -147,7 +139,7 @@ pub fn open(
             .map_err(|e| {
                 error(format!("the terminal on standard input cannot be read key by key: {e}"))
             })?;
-            tracing::info!("{KEYS_HELP}");
+            tracing::info!("keys: {MOTION_KEYS_HELP}; {COMMAND_KEYS_HELP}");
             Ok(Session::new(person.clone(), Box::new(operator), clock, commands, stop))
         }
         InterventionDevice::Gamepad => {
@@ -184,7 +176,7 @@ pub fn open(
             }
             match KeyboardOperator::open(config.keyboard.clone(), clock, commands, |s| s) {
                 Ok(terminal) => {
-                    tracing::info!("keys: Enter success, x failure, n reset, p pause, Ctrl-D quit");
+                    tracing::info!("keys: {COMMAND_KEYS_HELP}");
                     Ok(session.keeping(Box::new(terminal)))
                 }
                 Err(e) => {
