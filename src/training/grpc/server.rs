@@ -56,6 +56,9 @@ struct Registry {
     env_steps: u64,
     /// The run has its env steps; the queue is closed.
     done: bool,
+    /// The id given to each actor session that asked for a new one: a handshake retried after
+    /// its reply was lost (a slow link, a timeout) gets the same id, not a second one.
+    given: BTreeMap<u64, u32>,
 }
 
 struct Shared {
@@ -308,6 +311,7 @@ pub(in crate::training) fn start(
             stored: start.receipts,
             env_steps: start.env_steps,
             done,
+            given: BTreeMap::new(),
         }),
         queue: Mutex::new((!done).then_some(start.queue)),
         storing: StdMutex::new(BTreeMap::new()),
@@ -356,6 +360,19 @@ struct Service {
 
 /// A new actor's id: one past the highest taken, or (once that is `u32::MAX`) the lowest free
 /// one. Never one that is taken: ids do not wrap around onto live actors.
+impl Registry {
+    /// The id a handshake gets: the one it asks for, else the one its session was given
+    /// before, else a free one (None: every id is taken).
+    fn id_for(&mut self, asked: Option<u32>, session: u64) -> Option<u32> {
+        if let Some(id) = asked.or_else(|| self.given.get(&session).copied()) {
+            return Some(id);
+        }
+        let id = free_actor_id(&self.stored)?;
+        self.given.insert(session, id);
+        Some(id)
+    }
+}
+
 fn free_actor_id(taken: &BTreeMap<u32, u64>) -> Option<u32> {
     match taken.keys().next_back() {
         None => Some(0),
@@ -531,11 +548,9 @@ impl LearnerService for Service {
             },
         };
         let mut registry = shared.registry.lock().expect("registry lock");
-        let actor_id = match request.actor_id {
-            Some(id) => id,
-            None => free_actor_id(&registry.stored)
-                .ok_or_else(|| Status::resource_exhausted("every actor id is taken"))?,
-        };
+        let actor_id = registry
+            .id_for(request.actor_id, request.session)
+            .ok_or_else(|| Status::resource_exhausted("every actor id is taken"))?;
         let episodes_received = *registry.stored.entry(actor_id).or_insert(0);
         let simulated = robot == Robot::Sim;
         let mut paced = shared.simulated.lock().expect("simulated lock");
@@ -649,7 +664,7 @@ fn check_same_config(learner: &Config, actor_toml: &str) -> Result<(), String> {
 
 #[cfg(test)]
 mod tests {
-    use super::{check_same_config, free_actor_id};
+    use super::{Registry, check_same_config, free_actor_id};
     use crate::config::Config;
     use std::collections::BTreeMap;
 
@@ -660,6 +675,22 @@ mod tests {
         assert_eq!(free_actor_id(&taken(&[0, 1, 5])), Some(6));
         assert_eq!(free_actor_id(&taken(&[u32::MAX])), Some(0));
         assert_eq!(free_actor_id(&taken(&[0, 1, u32::MAX])), Some(2));
+    }
+
+    /// A handshake whose reply was lost is retried by the same session: it must get the id it
+    /// was given, or the actor's episodes land under an id no one follows.
+    #[test]
+    fn a_retried_handshake_gets_the_id_its_session_was_given() {
+        let mut registry = Registry::default();
+        let first = registry.id_for(None, 7).unwrap();
+        registry.stored.entry(first).or_insert(0);
+        assert_eq!(first, 0);
+        assert_eq!(registry.id_for(None, 7), Some(0), "the retry");
+        let other = registry.id_for(None, 9).unwrap();
+        registry.stored.entry(other).or_insert(0);
+        assert_eq!(other, 1, "another session, another id");
+        assert_eq!(registry.id_for(Some(5), 7), Some(5), "an asked-for id is the one given");
+        assert_eq!(registry.id_for(None, 9), Some(1));
     }
 
     #[test]
