@@ -112,7 +112,7 @@ fn an_unknown_config_key_is_an_error_naming_key_and_file() {
 }
 
 #[test]
-fn unknown_tasks_and_tasks_without_a_real_arm_path_are_clear_errors() {
+fn unknown_tasks_and_state_runs_of_unmeasured_tasks_on_the_arm_are_clear_errors() {
     let dir = tempfile::tempdir().unwrap();
     let out = pact(&["demo", "--task", "juggling"], dir.path());
     assert!(!out.status.success());
@@ -124,7 +124,12 @@ fn unknown_tasks_and_tasks_without_a_real_arm_path_are_clear_errors() {
     let out =
         pact(&["train", "--task", "pick", "--robot", "a1x-emulated", "--steps", "10"], dir.path());
     assert!(!out.status.success());
-    assert!(text(&out).contains("task `pick` has no real-arm implementation"), "{}", text(&out));
+    assert!(
+        text(&out).contains("task `pick` on the arm is seen by its cameras only")
+            && text(&out).contains("--obs pixels"),
+        "{}",
+        text(&out)
+    );
 }
 
 #[test]
@@ -157,25 +162,28 @@ fn a_corrupt_recording_is_named_in_the_error() {
 #[test]
 fn ctrl_c_during_a_demo_saves_a_complete_file() {
     let dir = tempfile::tempdir().unwrap();
-    let child = Command::new(env!("CARGO_BIN_EXE_pact"))
+    let mut child = Command::new(env!("CARGO_BIN_EXE_pact"))
         .args(["demo", "--episodes", "100000", "--out", "interrupted.mcap"])
         .current_dir(dir.path())
-        .stdout(std::process::Stdio::null())
+        .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped())
         .spawn()
         .unwrap();
-    let path = dir.path().join("interrupted.mcap");
-    // Wait until a few episodes are on disk, then interrupt as a person would.
-    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(60);
-    while std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0) < 20_000 {
-        assert!(std::time::Instant::now() < deadline, "the demo wrote nothing");
-        std::thread::sleep(std::time::Duration::from_millis(20));
-    }
+    // Wait until a few episodes are on disk (each attempt's line comes after its episode is
+    // written), then interrupt as a person would.
+    let stdout = std::io::BufReader::new(child.stdout.take().unwrap());
+    let mut lines = std::io::BufRead::lines(stdout).map_while(Result::ok);
+    let attempts =
+        lines.by_ref().filter(|line| line.trim_start().starts_with("attempt")).take(3).count();
+    assert_eq!(attempts, 3, "the demo recorded nothing");
     let status = Command::new("kill").args(["-INT", &child.id().to_string()]).status().unwrap();
     assert!(status.success());
+    // Read on to the end: a closed pipe would end the demo by itself.
+    lines.for_each(drop);
     let output = child.wait_with_output().unwrap();
     assert_eq!(output.status.code(), Some(130), "{}", String::from_utf8_lossy(&output.stderr));
     assert!(String::from_utf8_lossy(&output.stderr).contains("complete demonstrations saved"));
+    assert!(!String::from_utf8_lossy(&output.stderr).contains(" 0 complete"));
     // The file was finished properly: it reads without recovery.
     let out = pact(&["inspect", "interrupted.mcap"], dir.path());
     assert!(out.status.success(), "{}", text(&out));
@@ -454,14 +462,14 @@ fn a_start_that_failed_before_its_first_checkpoint_can_be_run_again() {
     let dir = tempfile::tempdir().unwrap();
     let failing = ["train", "--task", "pick", "--robot", "a1x-emulated", "--run-dir", "run"];
     let out = pact(&failing, dir.path());
-    assert!(text(&out).contains("no real-arm implementation"), "{}", text(&out));
+    assert!(text(&out).contains("seen by its cameras only"), "{}", text(&out));
     // What the failed start left, plus a record a longer failed start would have written.
     std::fs::write(dir.path().join("run/metrics.jsonl"), "{}\n").unwrap();
     for args in [&failing[..], &["train", "--resume", "run"]] {
         let out = pact(args, dir.path());
         let said = text(&out);
         assert!(!said.contains("already holds a run") && !said.contains("state.json"), "{said}");
-        assert!(said.contains("no real-arm implementation"), "{said}");
+        assert!(said.contains("seen by its cameras only"), "{said}");
     }
     let out = pact(&failing, dir.path());
     assert!(!text(&out).contains("already holds a run"), "{}", text(&out));

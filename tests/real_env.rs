@@ -15,6 +15,12 @@ use pact::robot::driver::emulator::{Emulator, EmulatorConfig, InjectedFault};
 use pact::robot::driver::transport::channel_pair;
 use pact::world::real::{RealArmEnv, SuccessSource};
 use pact::world::sim::SimEnv;
+use pact::world::surroundings::{MeasuredBoard, Surroundings};
+
+/// Insertion's board at its known pose: what these tests' env knows of the task.
+fn board(config: &Config) -> Box<dyn Surroundings> {
+    Box::new(MeasuredBoard::new(&config.insertion))
+}
 
 /// The emulated arm's true TCP once it has stopped moving (it follows its target with a lag, in
 /// real time). How far it got within one control period depends on scheduling, which a loaded
@@ -51,8 +57,14 @@ fn the_real_arm_env_moves_observes_like_the_simulation_and_holds_on_estop() {
     );
     let mut driver = A1xDriver::new(config.a1x.clone(), Box::new(host));
     driver.connect().unwrap();
-    let mut env =
-        RealArmEnv::new(Box::new(driver), &config, spec.clone(), SuccessSource::Geometry).unwrap();
+    let mut env = RealArmEnv::new(
+        Box::new(driver),
+        &config,
+        spec.clone(),
+        SuccessSource::Rule,
+        board(&config),
+    )
+    .unwrap();
     let start = env.reset(7).unwrap();
     // Same layout as the simulation's state vector.
     assert_eq!(start.state_vector().len(), spec.state_dim());
@@ -107,8 +119,14 @@ fn emulated_env(reset_attempts: u32) -> (RealArmEnv, Emulator) {
     let mut driver = A1xDriver::new(config.a1x.clone(), Box::new(host));
     driver.connect().unwrap();
     (
-        RealArmEnv::new(Box::new(driver), &config, sim.spec().clone(), SuccessSource::Geometry)
-            .unwrap(),
+        RealArmEnv::new(
+            Box::new(driver),
+            &config,
+            sim.spec().clone(),
+            SuccessSource::Rule,
+            board(&config),
+        )
+        .unwrap(),
         emulator,
     )
 }
@@ -180,6 +198,7 @@ fn ctrl_c_ends_a_reset_waiting_for_the_operator() {
         &config,
         sim.spec().clone(),
         SuccessSource::Operator(enter.clone()),
+        board(&config),
     )
     .unwrap()
     .with_stop(stop.clone());

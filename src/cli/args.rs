@@ -541,6 +541,11 @@ pub struct DemoArgs {
     /// config's operator.profile).
     #[arg(long, value_enum)]
     pub operator: Option<OperatorArg>,
+    /// What the demonstrations are for: a state run, or a pixel run (each step then keeps
+    /// both cameras' frames). On the arm, every task but insertion takes pixels (default:
+    /// the config's vision.observations).
+    #[arg(long, value_enum)]
+    pub obs: Option<ObsArg>,
     #[command(flatten)]
     pub person: PersonArgs,
 }

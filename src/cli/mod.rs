@@ -129,6 +129,9 @@ fn demo(demo: args::DemoArgs) -> anyhow::Result<()> {
     if let Some(arg) = demo.run.robot {
         config.robot = robot(arg);
     }
+    if let Some(obs) = demo.obs {
+        config.vision.observations = observation_mode(obs);
+    }
     if let Some(episodes) = demo.episodes {
         config.demo.episodes = episodes;
         config.demo.max_attempts = config.demo.max_attempts.max(episodes);

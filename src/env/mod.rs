@@ -273,10 +273,11 @@ pub enum EnvError {
     #[error("intervention device ({device}): {detail}")]
     InterventionDevice { device: &'static str, detail: String },
     #[error(
-        "task `{0}` has no real-arm implementation yet: the real-arm path runs insertion only (its \
-         task features come from the arm's kinematics and a known board pose); use --robot sim"
+        "task `{0}` on the arm is seen by its cameras only (the arm measures its own joints, not \
+         the task's objects): run it with --obs pixels; insertion alone may train from state, its \
+         board placed at a known pose"
     )]
-    NoRealArmTask(TaskName),
+    NoMeasuredState(TaskName),
     #[error("camera: {0}")]
     Camera(crate::camera::CameraError),
     #[error(

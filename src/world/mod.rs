@@ -6,15 +6,17 @@
 //! `--robot`) moves a whole run onto the real-arm path, and `--operator person` hands it to a
 //! person.
 
+pub mod emulated;
 pub mod person;
 pub mod real;
 pub mod sim;
 pub mod sim_arm;
+pub mod surroundings;
 #[cfg(feature = "viewer")]
 pub mod viewer;
 
 use crate::config::Config;
-use crate::env::{Action, Env, EnvError, EnvSpec, Observation, StepOutcome};
+use crate::env::{Env, EnvError, EnvSpec};
 use crate::person::{PersonEnv, PersonOperator};
 use crate::robot::Robot;
 use crate::robot::driver::ArmDriver;
@@ -27,45 +29,11 @@ use crate::task::{
 };
 use crate::teleop::InterventionSource;
 use crate::teleop::scripted::{Mode, ScriptedOperator};
+use crate::vision::ObservationMode;
+use crate::world::emulated::{EmulatedArmEnv, EmulatedWorld};
 use crate::world::real::{RealArmEnv, SuccessSource};
 use crate::world::sim::SimEnv;
-
-/// A `RealArmEnv` with the emulated arm it drives (kept alive as long as the env).
-pub struct EmulatedArmEnv {
-    env: RealArmEnv,
-    _emulator: Emulator,
-}
-
-impl Env for EmulatedArmEnv {
-    fn spec(&self) -> &EnvSpec {
-        self.env.spec()
-    }
-    fn reset(&mut self, seed: u64) -> Result<Observation, EnvError> {
-        self.env.reset(seed)
-    }
-    fn step(&mut self, action: &Action) -> Result<StepOutcome, EnvError> {
-        self.env.step(action)
-    }
-    fn reset_summary(&self) -> serde_json::Value {
-        self.env.reset_summary()
-    }
-    fn safety_counts(&self) -> Option<crate::robot::safety::SafetyCounts> {
-        self.env.safety_counts()
-    }
-    fn attach_cameras(
-        &mut self,
-        cameras: &[crate::camera::CameraName],
-        size_px: u32,
-    ) -> Result<(), EnvError> {
-        self.env.attach_cameras(cameras, size_px)
-    }
-    fn body_shapes(&self) -> Option<std::sync::Arc<crate::env::bodies::BodyShapes>> {
-        self.env.body_shapes()
-    }
-    fn body_poses_in_world(&self) -> Option<crate::env::bodies::BodyPoses> {
-        self.env.body_poses_in_world()
-    }
-}
+use crate::world::surroundings::{MeasuredBoard, MeasuredIn, Surroundings, Unmeasured};
 
 /// Builds the simulated task and its expert from the config.
 pub fn build_task(config: &Config) -> Result<TaskWithExpert, EnvError> {
@@ -98,35 +66,79 @@ pub fn build_task(config: &Config) -> Result<TaskWithExpert, EnvError> {
 pub type EnvWithExpert = (Box<dyn Env>, Box<dyn TaskExpert>);
 
 /// The env `config.robot` names, and the task's expert (for the scripted operator).
+///
+/// On the arm (emulated or real) the learned models see the cameras and the arm's own state:
+/// a state run is refused unless the task's state is measured there (insertion's board at a
+/// known pose, [`surroundings::MeasuredBoard`]).
 pub fn make_env(config: &Config) -> Result<EnvWithExpert, EnvError> {
     let (sim, expert) = SimEnv::with_expert(config)?;
-    if config.robot != Robot::Sim && config.task != TaskName::Insertion {
-        return Err(EnvError::NoRealArmTask(config.task));
+    if config.robot == Robot::Sim {
+        return Ok((Box::new(sim), expert));
     }
+    let from_state = config.vision.observations == ObservationMode::State;
+    if from_state && !measured_on_the_arm(config.task) {
+        return Err(EnvError::NoMeasuredState(config.task));
+    }
+    let spec = sim.spec().clone();
+    drop(sim);
     match config.robot {
-        Robot::Sim => Ok((Box::new(sim), expert)),
-        Robot::A1xEmulated => {
-            // The observation layout is the simulation's by construction.
-            let spec = sim.spec().clone();
-            let (host, arm) = channel_pair(4096);
-            let emulator = Emulator::spawn(
-                EmulatorConfig {
-                    reading_offset_rad: config.a1x.joint_offsets_rad,
-                    ..EmulatorConfig::default()
-                },
-                arm,
-            );
-            let mut driver = A1xDriver::new(config.a1x.clone(), Box::new(host));
-            driver.connect().map_err(|e| EnvError::Driver(e.to_string()))?;
-            let env = RealArmEnv::new(Box::new(driver), config, spec, SuccessSource::Geometry)
-                .map_err(|e| EnvError::Driver(e.to_string()))?;
-            Ok((Box::new(EmulatedArmEnv { env, _emulator: emulator }), expert))
-        }
-        Robot::A1x => {
-            let spec = sim.spec().clone();
-            real_a1x(config, spec).map(|env| (env, expert))
-        }
+        Robot::Sim => unreachable!("returned above"),
+        Robot::A1xEmulated => emulated_a1x(config, spec).map(|env| (env, expert)),
+        Robot::A1x => real_a1x(config, spec).map(|env| (env, expert)),
     }
+}
+
+/// Whether `task`'s state can be measured on the arm: insertion, its board placed by a person
+/// at `insertion.board_center_in_base_m` with zero yaw, the peg held in the gripper.
+pub fn measured_on_the_arm(task: TaskName) -> bool {
+    task == TaskName::Insertion
+}
+
+/// The arm's own surroundings for a state run: the measured board. Its start poses are those
+/// of the fixed board; the emulated world is laid out the same way.
+fn fixed_board(config: &Config) -> Config {
+    let mut fixed = config.clone();
+    fixed.insertion.board_xy_range_m = [0.0, 0.0];
+    fixed.insertion.board_yaw_range_rad = 0.0;
+    fixed
+}
+
+fn emulated_a1x(config: &Config, spec: EnvSpec) -> Result<Box<dyn Env>, EnvError> {
+    let driver_error = |e: crate::robot::driver::DriverError| EnvError::Driver(e.to_string());
+    let (host, arm) = channel_pair(4096);
+    let emulator = Emulator::spawn(
+        EmulatorConfig {
+            reading_offset_rad: config.a1x.joint_offsets_rad,
+            ..EmulatorConfig::default()
+        },
+        arm,
+    );
+    let surroundings: Box<dyn Surroundings> =
+        if config.vision.observations == ObservationMode::State {
+            let world = EmulatedWorld::spawn(&fixed_board(config), emulator.shared_state())?;
+            Box::new(MeasuredIn { board: MeasuredBoard::new(&config.insertion), world })
+        } else {
+            Box::new(EmulatedWorld::spawn(config, emulator.shared_state())?)
+        };
+    let mut driver = A1xDriver::new(config.a1x.clone(), Box::new(host));
+    driver.connect().map_err(driver_error)?;
+    let env = RealArmEnv::new(Box::new(driver), config, spec, SuccessSource::Rule, surroundings)
+        .map_err(driver_error)?;
+    Ok(Box::new(EmulatedArmEnv::new(env, emulator)))
+}
+
+/// What the real arm knows of its task: the measured board for a state run, else nothing
+/// (the cameras see it), its models' state the arm's own.
+#[cfg_attr(not(feature = "socketcan"), allow(dead_code))]
+fn real_surroundings(
+    config: &Config,
+    spec: &mut EnvSpec,
+) -> Result<Box<dyn Surroundings>, EnvError> {
+    if config.vision.observations == ObservationMode::State {
+        return Ok(Box::new(MeasuredBoard::new(&config.insertion)));
+    }
+    spec.state_names.truncate(crate::env::ROBOT_STATE_DIM);
+    Ok(Box::new(Unmeasured::new(config)?))
 }
 
 #[cfg(feature = "socketcan")]
@@ -137,10 +149,17 @@ fn real_a1x(config: &Config, spec: EnvSpec) -> Result<Box<dyn Env>, EnvError> {
     let mut driver = A1xDriver::new(config.a1x.clone(), Box::new(transport));
     driver.connect().map_err(|e| EnvError::Driver(e.to_string()))?;
     let success = crate::world::real::operator_success();
-    let env =
-        RealArmEnv::new(Box::new(driver), config, spec, SuccessSource::Operator(success.clone()))
-            .map_err(|e| EnvError::Driver(e.to_string()))?
-            .with_stop(crate::util::interrupt::flag());
+    let mut spec = spec;
+    let surroundings = real_surroundings(config, &mut spec)?;
+    let env = RealArmEnv::new(
+        Box::new(driver),
+        config,
+        spec,
+        SuccessSource::Operator(success.clone()),
+        surroundings,
+    )
+    .map_err(|e| EnvError::Driver(e.to_string()))?
+    .with_stop(crate::util::interrupt::flag());
     crate::world::real::spawn_operator_keys(success, env.estop());
     Ok(Box::new(env))
 }

@@ -8,19 +8,22 @@
 //! [`SafetyLayer`], and handed to the driver to reach over one control period (its streaming
 //! thread interpolates at `a1x.stream_hz`); then the env waits out the period and observes.
 //!
-//! Task state without a simulator: for insertion the board lies at
-//! `insertion.board_center_in_base_m` with zero yaw (the person places it there), and the
-//! peg tip is `peg_tip_beyond_tcp_m` along the tool axis. Success comes from the
-//! [`SuccessSource`]: the operator's success key on the real arm (HIL-SERL's practice), or the
-//! geometry for the emulated arm.
+//! What the env knows of the task beyond the arm comes from its [`Surroundings`]: where an
+//! episode starts, the task's features where they are measured (insertion's board at a known
+//! pose; everything in the emulated arm's world), the task's own success rule where it can be
+//! read, and cameras where the surroundings render their own. Success comes from the
+//! [`SuccessSource`]: the operator's success key on the real arm (HIL-SERL's practice), or
+//! the surroundings' rule.
+//!
+//! The gripper: on tasks with a learned gripper each step's command goes to the arm's gripper
+//! frame; the others hold it closed. The arm's feedback does not report the gripper, so the
+//! observation's gripper state is the commanded one.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use nalgebra::{Isometry3, Vector3};
-use rand::rngs::StdRng;
-use rand::{Rng, SeedableRng};
+use nalgebra::Isometry3;
 
 use crate::camera::{Camera, CameraDevices, CameraName, Frame, convert};
 use crate::config::Config;
@@ -32,18 +35,17 @@ use crate::robot::arm::{self, ARM_DOF, FINGER_TRAVEL_M};
 use crate::robot::driver::{ArmDriver, DriverError};
 use crate::robot::ik;
 use crate::robot::safety::SafetyLayer;
-use crate::robot::workspace::{
-    Workspace, tool_axis, tool_down_pose, tool_yaw_rad, wrap_quarter_turn,
-};
-use crate::task::insertion::InsertionConfig;
+use crate::robot::workspace::Workspace;
+use crate::world::surroundings::{Surroundings, TaskView};
 
 /// Where an episode's success comes from.
 #[derive(Debug, Clone)]
 pub enum SuccessSource {
     /// A key or button the operator presses (set true; the env clears it at reset).
     Operator(Arc<AtomicBool>),
-    /// The peg tip inside the hole at the insertion depth, from kinematics (emulated arm).
-    Geometry,
+    /// The task's own rule, as the env's surroundings read it (the emulated arm's world, or
+    /// insertion's measured board).
+    Rule,
 }
 
 /// What the operator types on the real arm (one line each, then Enter).
@@ -107,8 +109,10 @@ pub fn spawn_operator_keys(success: Arc<AtomicBool>, estop: Arc<AtomicBool>) {
     tracing::info!("keys: Enter = the episode succeeded, e + Enter = e-stop, r + Enter = resume");
 }
 
-/// IK iterations per step and per reset move.
+/// IK iterations per step (from the measured joints, close to the answer).
 const IK_ITERATIONS: usize = 30;
+/// IK iterations for a start pose (from the tool-down pose, as the simulation's reset).
+const RESET_IK_ITERATIONS: usize = 300;
 /// Joint error (rad) under which the reset move counts as arrived.
 const ARRIVED_RAD: f64 = 2e-3;
 /// Legs a reset may take (each up to the safety layer's joint step): ample for any start pose.
@@ -130,8 +134,11 @@ pub struct RealArmEnv {
     workspace: Workspace,
     joint_limit_margin_rad: f64,
     control: ControlConfig,
-    insertion: InsertionConfig,
     spec: EnvSpec,
+    surroundings: Box<dyn Surroundings>,
+    /// What the surroundings showed at the last observation.
+    last_view: TaskView,
+    learned_gripper: bool,
     success: SuccessSource,
     reset_duration: Duration,
     reset_attempts: u32,
@@ -140,7 +147,8 @@ pub struct RealArmEnv {
     last_tcp: Option<(Instant, Isometry3<f64>)>,
     /// The joints of the last observation, for the links' poses.
     last_q_rad: Option<[f64; ARM_DOF]>,
-    /// The gripper's commanded state (true = closed); insertion starts closed on its peg.
+    /// The gripper's commanded state (true = closed): tasks with a learned gripper start open,
+    /// the others closed on their payload.
     gripper_closed: bool,
     last_reset: serde_json::Value,
     /// Ctrl-C: ends a reset that waits for the operator (the arm holding).
@@ -159,6 +167,7 @@ impl RealArmEnv {
         config: &Config,
         spec: EnvSpec,
         success: SuccessSource,
+        surroundings: Box<dyn Surroundings>,
     ) -> Result<Self, DriverError> {
         driver.enable()?;
         Ok(Self {
@@ -167,8 +176,10 @@ impl RealArmEnv {
             workspace: Workspace::from(&config.workspace),
             joint_limit_margin_rad: config.workspace.joint_limit_margin_rad,
             control: config.control.clone(),
-            insertion: config.insertion.clone(),
+            learned_gripper: spec.task.learned_gripper(),
             spec,
+            surroundings,
+            last_view: TaskView::default(),
             success,
             reset_duration: Duration::from_secs_f64(config.a1x.reset_duration_s),
             reset_attempts: config.a1x.reset_attempts,
@@ -223,23 +234,19 @@ impl RealArmEnv {
         Duration::from_secs_f64(1.0 / self.control.control_hz)
     }
 
-    fn hole_top_in_base(&self) -> Vector3<f64> {
-        let [x, y] = self.insertion.board_center_in_base_m;
-        Vector3::new(x, y, self.insertion.board_thickness_m)
-    }
-
-    fn tip_in_base(&self, tcp: &Isometry3<f64>) -> Vector3<f64> {
-        tcp.translation.vector + tool_axis(&tcp.rotation) * self.insertion.peg_tip_beyond_tcp_m
-    }
-
-    fn ik(&self, seed: [f64; ARM_DOF], target: &Isometry3<f64>) -> ([f64; ARM_DOF], bool) {
+    fn ik(
+        &self,
+        seed: [f64; ARM_DOF],
+        target: &Isometry3<f64>,
+        iterations: usize,
+    ) -> ([f64; ARM_DOF], bool) {
         let margin = self.joint_limit_margin_rad;
         ik::solve(
             &arm::tcp_in_base,
             &|q| arm::clamp_to_limits(q, margin),
             seed,
             target,
-            IK_ITERATIONS,
+            iterations,
             self.control.ik_tolerance_m,
             self.control.ik_damping,
         )
@@ -249,27 +256,27 @@ impl RealArmEnv {
         let state = self.driver.joint_state().map_err(driver_error)?;
         let tcp = arm::tcp_in_base(&state.q_rad);
         let now = Instant::now();
+        let elapsed_s = self.last_tcp.map_or(0.0, |(at, _)| (now - at).as_secs_f64());
         let velocity = match self.last_tcp {
-            Some((at, before)) if now > at => {
-                let dt = (now - at).as_secs_f64();
-                let v = (tcp.translation.vector - before.translation.vector) / dt;
-                let w = (tcp.rotation * before.rotation.inverse()).scaled_axis() / dt;
+            Some((_, before)) if elapsed_s > 0.0 => {
+                let v = (tcp.translation.vector - before.translation.vector) / elapsed_s;
+                let w = (tcp.rotation * before.rotation.inverse()).scaled_axis() / elapsed_s;
                 [v.x, v.y, v.z, w.x, w.y, w.z]
             }
             _ => [0.0; 6],
         };
         self.last_tcp = Some((now, tcp));
         self.last_q_rad = Some(state.q_rad);
-        let d = self.tip_in_base(&tcp) - self.hole_top_in_base();
-        let yaw_error = wrap_quarter_turn(tool_yaw_rad(&tcp.rotation));
+        // The surroundings first: an emulated world moves on to now before its cameras see it.
+        self.last_view = self.surroundings.look(&state.q_rad, elapsed_s)?;
         Ok(Observation {
             tcp_in_base: tcp,
             tcp_velocity_in_base: velocity,
             gripper_width_m: if self.gripper_closed { 0.0 } else { 2.0 * FINGER_TRAVEL_M },
             gripper_closed: self.gripper_closed,
             joint_positions_rad: state.q_rad,
-            task_features: vec![d.x, d.y, d.z, yaw_error],
-            contact_force_n: 0.0,
+            task_features: self.last_view.features.clone(),
+            contact_force_n: self.last_view.contact_force_n,
             frames: self.capture_frames()?,
             image_features: None,
         })
@@ -281,7 +288,10 @@ impl RealArmEnv {
     /// further (e-stop, limits) before the start.
     fn move_to(&mut self, start: &Isometry3<f64>) -> Result<(), String> {
         let mut measured = self.driver.joint_state().map_err(|e| e.to_string())?.q_rad;
-        let (q_start, _) = self.ik(measured, start);
+        // Solved from the tool-down pose, as the simulation's reset is: from wherever the arm
+        // stands, the nearest solution may be a flipped wrist whose joint path leaves the
+        // workspace.
+        let (q_start, _) = self.ik(arm::TOOL_DOWN_POSE_RAD, start, RESET_IK_ITERATIONS);
         let leg_s = self.reset_duration.as_secs_f64();
         let max_gap = |a: &[f64; ARM_DOF], b: &[f64; ARM_DOF]| {
             (0..ARM_DOF).map(|j| (a[j] - b[j]).abs()).fold(0.0, f64::max)
@@ -342,15 +352,16 @@ impl RealArmEnv {
         }
     }
 
-    fn succeeded(&self, observation: &Observation) -> bool {
+    fn succeeded(&self) -> bool {
         match &self.success {
             SuccessSource::Operator(flag) => flag.load(Ordering::SeqCst),
-            SuccessSource::Geometry => {
-                // The board has zero yaw here, so the base-frame offset is the hole-frame one.
-                let f = &observation.task_features;
-                crate::task::insertion::inserted(&Vector3::new(f[0], f[1], f[2]), &self.insertion)
-            }
+            SuccessSource::Rule => self.last_view.rule_success.unwrap_or(false),
         }
+    }
+
+    /// Sends the gripper's commanded state to the arm.
+    fn command_gripper(&mut self) -> Result<(), EnvError> {
+        self.driver.gripper(if self.gripper_closed { -1.0 } else { 1.0 }).map_err(driver_error)
     }
 }
 
@@ -363,32 +374,28 @@ impl Env for RealArmEnv {
         &self.spec
     }
 
-    /// The links forward kinematics places; the task's objects are not measured.
+    /// The surroundings' bodies where they place them (the emulated world's), else the links
+    /// forward kinematics places (the task's objects are not measured).
     fn body_shapes(&self) -> Option<Arc<BodyShapes>> {
-        ARM_LINK_SHAPES.clone()
+        self.surroundings.body_shapes().or_else(|| ARM_LINK_SHAPES.clone())
     }
 
     fn body_poses_in_world(&self) -> Option<BodyPoses> {
+        if self.surroundings.body_shapes().is_some() {
+            return self.last_view.body_poses_in_world.clone();
+        }
         self.last_q_rad.as_ref().map(bodies::arm_link_poses)
     }
 
-    /// Moves to a start pose drawn from the seed (as in simulation: the peg tip above the
-    /// board within the start ranges, tool down, a random yaw) and waits until it is there.
+    /// Moves to a start pose the surroundings draw from the seed (the task's start range),
+    /// the gripper open for a learned gripper and closed otherwise, waits until the arm is
+    /// there, and then has the objects arranged.
     fn reset(&mut self, seed: u64) -> Result<Observation, EnvError> {
-        let c = &self.insertion;
-        let mut rng = StdRng::seed_from_u64(seed);
-        let [cx, cy] = c.board_center_in_base_m;
-        let tip = Vector3::new(
-            cx + rng.random_range(-c.start_xy_range_m[0]..=c.start_xy_range_m[0]),
-            cy + rng.random_range(-c.start_xy_range_m[1]..=c.start_xy_range_m[1]),
-            c.board_thickness_m
-                + rng.random_range(c.start_tip_height_m[0]..=c.start_tip_height_m[1]),
-        );
-        let yaw = rng.random_range(-c.start_yaw_range_rad..=c.start_yaw_range_rad);
-        let (start, _) = self
-            .workspace
-            .clip(&tool_down_pose(tip + Vector3::new(0.0, 0.0, c.peg_tip_beyond_tcp_m), yaw));
-        self.last_reset = serde_json::json!({ "tip_start_in_base_m": [tip.x, tip.y, tip.z], "tool_start_yaw_rad": yaw });
+        let (start, drawn) = self.surroundings.start_pose(seed)?;
+        let (start, _) = self.workspace.clip(&start);
+        self.last_reset = drawn;
+        self.gripper_closed = !self.learned_gripper;
+        self.command_gripper()?;
         if let SuccessSource::Operator(flag) = &self.success {
             flag.store(false, Ordering::SeqCst);
         }
@@ -426,7 +433,7 @@ impl Env for RealArmEnv {
                             self.recover_driver();
                             attempts = 0;
                         }
-                        SuccessSource::Geometry => {
+                        SuccessSource::Rule => {
                             return Err(EnvError::Driver(format!(
                                 "the arm did not reach the start pose in {attempts} attempts (last: {why})"
                             )));
@@ -438,6 +445,8 @@ impl Env for RealArmEnv {
         if let Some(summary) = self.last_reset.as_object_mut() {
             summary.insert("reset_attempts".into(), attempts.into());
         }
+        let at = self.driver.joint_state().map_err(driver_error)?.q_rad;
+        self.surroundings.arranged(&at, self.gripper_closed)?;
         self.step_index = Some(0);
         self.last_tcp = None;
         self.next_tick = Instant::now() + self.period();
@@ -450,19 +459,21 @@ impl Env for RealArmEnv {
         let measured = self.driver.joint_state().map_err(driver_error)?.q_rad;
         let target = crate::env::twist_target(&arm::tcp_in_base(&measured), &action, &self.control);
         let (target, clipped) = self.workspace.clip(&target);
-        let (q_target, joint_clipped) = self.ik(measured, &target);
+        let (q_target, joint_clipped) = self.ik(measured, &target, IK_ITERATIONS);
         let q_safe = self.safety.filter(&measured, &q_target, self.period().as_secs_f64());
         self.driver.stream_joint_targets(q_safe, self.period()).map_err(driver_error)?;
-        self.gripper_closed =
-            GripperCommand::from_action(action.gripper()).apply(self.gripper_closed);
-        self.driver.gripper(if self.gripper_closed { -1.0 } else { 1.0 }).map_err(driver_error)?;
+        if self.learned_gripper {
+            self.gripper_closed =
+                GripperCommand::from_action(action.gripper()).apply(self.gripper_closed);
+            self.command_gripper()?;
+        }
         let now = Instant::now();
         if self.next_tick > now {
             std::thread::sleep(self.next_tick - now);
         }
         self.next_tick += self.period();
         let observation = self.observe()?;
-        let success = self.succeeded(&observation);
+        let success = self.succeeded();
         let step_index = step_index + 1;
         self.step_index = Some(step_index);
         Ok(StepOutcome::sparse(
@@ -483,14 +494,18 @@ impl Env for RealArmEnv {
         Some(self.safety.counts())
     }
 
-    /// Opens each view's device (`vision.devices`) unless it is attached already; a device that
+    /// Opens each view unless it is attached already: the surroundings' own camera where they
+    /// render one (the emulated world), else its device (`vision.devices`); a device that
     /// cannot be opened is an error naming the camera and its path.
     fn attach_cameras(&mut self, cameras: &[CameraName], size_px: u32) -> Result<(), EnvError> {
         // The new devices first, so a failure leaves the attached views as they were.
         let mut opened: Vec<Box<dyn Camera + Send>> = Vec::new();
         for &name in cameras.iter().filter(|&&name| !self.cameras.iter().any(|c| c.name() == name))
         {
-            opened.push(self.camera_devices.open(name)?);
+            match self.surroundings.camera(name, size_px) {
+                Some(camera) => opened.push(camera),
+                None => opened.push(self.camera_devices.open(name)?),
+            }
         }
         let mut pool: Vec<Box<dyn Camera + Send>> = self.cameras.drain(..).chain(opened).collect();
         for &name in cameras {

@@ -220,6 +220,87 @@ impl SimEnv {
         (q, limited)
     }
 
+    /// Lays out the task for `seed` (objects randomised, the arm at the start pose the task
+    /// draws, solved by IK and placed there) and returns that start pose, workspace-clipped.
+    /// The episode's first observation follows from here; the emulated arm's world uses it to
+    /// arrange its objects.
+    pub(crate) fn arrange(&mut self, seed: u64) -> Isometry3<f64> {
+        let mut rng = StdRng::seed_from_u64(seed);
+        self.data.reset();
+        self.ik_data.reset();
+        let start = self.task.reset(&mut self.data, &mut rng);
+        let (start, _) = self.workspace.clip(&start);
+        let (q, _) = self.solve_ik(arm::TOOL_DOWN_POSE_RAD, &start, RESET_IK_ITERATIONS);
+        {
+            let qpos = self.data.qpos_mut();
+            for (adr, value) in self.ids.qpos.iter().zip(q) {
+                qpos[*adr] = value;
+            }
+            // Tasks with a learned gripper start open, the others closed on their payload.
+            let finger = if self.task.learned_gripper() { FINGER_TRAVEL_M } else { 0.0 };
+            qpos[self.ids.finger_qpos[0]] = finger;
+            qpos[self.ids.finger_qpos[1]] = -finger;
+        }
+        self.data.qvel_mut().fill(0.0);
+        for (actuator, value) in self.ids.actuators.iter().zip(q) {
+            self.data.ctrl_mut()[*actuator] = value;
+        }
+        self.set_gripper(!self.task.learned_gripper());
+        self.data.forward();
+        self.step_index = Some(0);
+        start
+    }
+
+    /// Puts the arm at `q_rad` at rest with the gripper in its state (the objects stay): the
+    /// emulated arm's world, once that arm has reached its start pose.
+    pub(crate) fn place_arm(&mut self, q_rad: &[f64; ARM_DOF], gripper_closed: bool) {
+        let closed = gripper_closed || !self.task.learned_gripper();
+        let finger = if closed { 0.0 } else { FINGER_TRAVEL_M };
+        let qpos = self.data.qpos_mut();
+        for (adr, q) in self.ids.qpos.iter().zip(q_rad) {
+            qpos[*adr] = *q;
+        }
+        qpos[self.ids.finger_qpos[0]] = finger;
+        qpos[self.ids.finger_qpos[1]] = -finger;
+        for adr in self.ids.dof {
+            self.data.qvel_mut()[adr] = 0.0;
+        }
+        for (actuator, q) in self.ids.actuators.iter().zip(q_rad) {
+            self.data.ctrl_mut()[*actuator] = *q;
+        }
+        self.set_gripper(closed);
+        self.data.forward();
+    }
+
+    /// Runs the physics for `elapsed_s` (whole physics steps) with the arm's servos following
+    /// from where the arm is to `q_rad` in a straight line and the fingers to the gripper's
+    /// state (locked closed where the task locks it): the emulated arm's world following that
+    /// arm. Returns the task's status after it (called once per look, as tasks that count
+    /// holding steps expect) and the task's features.
+    pub(crate) fn follow(
+        &mut self,
+        q_rad: &[f64; ARM_DOF],
+        gripper_closed: bool,
+        elapsed_s: f64,
+    ) -> Result<(TaskStatus, Vec<f64>), EnvError> {
+        let from = self.measured_joints();
+        let steps = (elapsed_s / self.control.physics_timestep_s).round().max(1.0) as usize;
+        self.set_gripper(gripper_closed || !self.task.learned_gripper());
+        for k in 1..=steps {
+            let along = k as f64 / steps as f64;
+            for (j, actuator) in self.ids.actuators.iter().enumerate() {
+                self.data.ctrl_mut()[*actuator] = from[j] + along * (q_rad[j] - from[j]);
+            }
+            self.data.step();
+        }
+        self.data.forward();
+        if self.data.qpos().iter().chain(self.data.qvel()).any(|v| !v.is_finite()) {
+            return Err(EnvError::Model("the emulated arm's world became unstable".into()));
+        }
+        let status = self.task.status(&self.data, self.gripper_closed);
+        Ok((status, self.task.features(&self.data)))
+    }
+
     /// The observation, given the task status already computed for this state (the contact
     /// scan behind it is the costliest part of observing).
     fn observe(&mut self, status: &TaskStatus) -> Result<Observation, EnvError> {
@@ -309,29 +390,7 @@ impl Env for SimEnv {
     }
 
     fn reset(&mut self, seed: u64) -> Result<Observation, EnvError> {
-        let mut rng = StdRng::seed_from_u64(seed);
-        self.data.reset();
-        self.ik_data.reset();
-        let start = self.task.reset(&mut self.data, &mut rng);
-        let (start, _) = self.workspace.clip(&start);
-        let (q, _) = self.solve_ik(arm::TOOL_DOWN_POSE_RAD, &start, RESET_IK_ITERATIONS);
-        {
-            let qpos = self.data.qpos_mut();
-            for (adr, value) in self.ids.qpos.iter().zip(q) {
-                qpos[*adr] = value;
-            }
-            // Tasks with a learned gripper start open, the others closed on their payload.
-            let finger = if self.task.learned_gripper() { FINGER_TRAVEL_M } else { 0.0 };
-            qpos[self.ids.finger_qpos[0]] = finger;
-            qpos[self.ids.finger_qpos[1]] = -finger;
-        }
-        self.data.qvel_mut().fill(0.0);
-        for (actuator, value) in self.ids.actuators.iter().zip(q) {
-            self.data.ctrl_mut()[*actuator] = value;
-        }
-        self.set_gripper(!self.task.learned_gripper());
-        self.data.forward();
-        self.step_index = Some(0);
+        self.arrange(seed);
         let status = self.task.status(&self.data, self.gripper_closed);
         self.observe(&status)
     }

@@ -73,6 +73,10 @@ pub struct EmulatorState {
     pub first_p_des_rad: Option<[f64; ARM_DOF]>,
     pub joint_commands: u64,
     pub gripper_commands: u64,
+    /// The finger opening the last gripper frame (0x051) asked for, m (none yet: the fingers
+    /// are where they started). The arm's feedback does not report the gripper, so the host
+    /// never reads this back: it is what the emulated world's fingers follow.
+    pub gripper_opening_m: Option<f64>,
     pub bad_frames: u64,
     pub fault: Option<InjectedFault>,
 }
@@ -96,6 +100,7 @@ impl Emulator {
             first_p_des_rad: None,
             joint_commands: 0,
             gripper_commands: 0,
+            gripper_opening_m: None,
             bad_frames: 0,
             fault: config.initial_fault,
         }));
@@ -110,6 +115,12 @@ impl Emulator {
 
     pub fn state(&self) -> MutexGuard<'_, EmulatorState> {
         self.state.lock().expect("emulator state")
+    }
+
+    /// The emulated arm's state, shared: for what follows the arm from another thread (the
+    /// emulated world its objects and cameras are in).
+    pub fn shared_state(&self) -> Arc<Mutex<EmulatorState>> {
+        self.state.clone()
     }
 
     pub fn inject(&self, fault: Option<InjectedFault>) {
@@ -165,7 +176,10 @@ fn run(
                     Err(_) => s.bad_frames += 1,
                 },
                 codec::GRIPPER_COMMAND_ID => match codec::decode_gripper_command(&frame) {
-                    Ok(_) => s.gripper_commands += 1,
+                    Ok(command) => {
+                        s.gripper_commands += 1;
+                        s.gripper_opening_m = Some(command.p_des_rad);
+                    }
                     Err(_) => s.bad_frames += 1,
                 },
                 codec::FUNCTION_ID => match Function::decode(&frame) {
