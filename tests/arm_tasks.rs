@@ -188,6 +188,12 @@ fn the_gripper_command_crosses_as_its_frame_and_the_worlds_fingers_follow() {
             );
             let opened = env.step(&open).unwrap().observation;
             assert!(!opened.gripper_closed);
+            // The next reset lets go of whatever a closed gripper holds before it leaves.
+            env.step(&close).unwrap();
+            std::thread::sleep(std::time::Duration::from_millis(100));
+            assert!(emulator.state().gripper_opening_m.unwrap() < 0.005);
+            let again = env.reset(6).unwrap();
+            assert!(!again.gripper_closed && emulator.state().gripper_opening_m.unwrap() > 0.04);
         } else {
             assert!(start.gripper_closed, "insertion holds its peg");
             let commands = emulator.state().gripper_commands;

@@ -361,11 +361,14 @@ fn a_replay_that_ends_paused_stops_the_run_instead_of_waiting_forever() {
 }
 
 /// The real-arm path (A1X driver, CAN frames, safety layer) against the emulated arm: the same
-/// session around it, the person's keys moving the arm and Enter ending the demonstration.
+/// session around it. The reset holds the arm at its start pose until the person's first Enter
+/// says the objects are arranged; then their keys move the arm and the next Enter ends the
+/// demonstration. Had the first Enter not been taken by the arrangement, it would have ended
+/// the episode at step 9 before any key moved the arm.
 #[test]
 fn a_person_demonstrates_on_the_emulated_arm_through_the_same_session() {
     let dir = tempfile::tempdir().unwrap();
-    let events = keys(&[(0.3, "r"), (0.4, "r"), (1.0, "\r")]);
+    let events = keys(&[(1.0, "\r"), (1.3, "r"), (1.4, "r"), (2.0, "\r")]);
     std::fs::write(dir.path().join("keys.jsonl"), events).unwrap();
     let out = replayed(
         dir.path(),
@@ -381,4 +384,26 @@ fn a_person_demonstrates_on_the_emulated_arm_through_the_same_session() {
     let rise =
         episode.steps[6].tcp_in_base.position_m[2] - episode.steps[3].tcp_in_base.position_m[2];
     assert!(rise > 0.005, "the emulated arm moved up {rise} m");
+}
+
+/// A start that waits for the objects to be arranged holds until the person says so: a replay
+/// that ends before that stops the run (as Ctrl-C would have), with nothing recorded and the
+/// reason said.
+#[test]
+fn a_reset_waits_for_the_person_to_arrange_the_objects() {
+    let dir = tempfile::tempdir().unwrap();
+    // Motion, failure and reset keys do not start the episode; only success does.
+    let events = keys(&[(0.2, "r"), (0.4, "x"), (0.6, "n")]);
+    std::fs::write(dir.path().join("keys.jsonl"), events).unwrap();
+    let out = replayed(
+        dir.path(),
+        "keyboard",
+        "keys.jsonl",
+        &["demo", "--robot", "a1x-emulated", "--episodes", "1", "--out", "demo.mcap"],
+    );
+    assert_eq!(out.status.code(), Some(130), "{}", text(&out));
+    let said = text(&out);
+    assert!(said.contains("the arm holds at its start pose: arrange the board"), "{said}");
+    assert!(said.contains("ended before the objects were arranged"), "{said}");
+    assert!(episodes(&dir.path().join("demo.mcap")).is_empty());
 }

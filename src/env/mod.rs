@@ -303,6 +303,13 @@ impl From<crate::camera::CameraError> for EnvError {
 /// An environment: the simulated arm or the real one.
 pub trait Env {
     fn spec(&self) -> &EnvSpec;
+    /// What a person must do before the episode `reset` just started may run, where someone
+    /// must: the arm's envs, whose objects no simulator places, say which objects go where.
+    /// A person's session waits for them to confirm it; a scripted operator stands in and
+    /// confirms at once (the emulated arm's world has arranged them).
+    fn arrangement(&self) -> Option<String> {
+        None
+    }
     /// Starts an episode; the same seed gives the same start.
     fn reset(&mut self, seed: u64) -> Result<Observation, EnvError>;
     fn step(&mut self, action: &Action) -> Result<StepOutcome, EnvError>;

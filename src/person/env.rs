@@ -2,13 +2,16 @@
 //! commands deciding where episodes end.
 
 use std::sync::Arc;
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use super::status::StatusLine;
 use super::{Controller, Outcome, Session, SuccessJudge};
 use crate::env::{Action, Env, EnvError, EnvSpec, Observation, StepOutcome};
 use crate::robot::safety::SafetyCounts;
 use crate::teleop::Command;
+
+/// How often a start that waits for the objects to be arranged repeats its prompt.
+pub const ARRANGE_REMINDER: Duration = Duration::from_secs(30);
 
 /// A mark that ends the episode.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -85,6 +88,44 @@ impl PersonEnv {
         Ok(())
     }
 
+    /// Holds the episode's start while the person arranges the task's objects, the arm holding
+    /// at its start pose, until they mark success (their success key or button: "ready").
+    /// Nothing else starts it: failure and reset marks are ignored here, a pause changes
+    /// nothing (the arm holds either way), quit stops the run. A reset that does not come
+    /// keeps the arm holding and repeats the prompt every [`ARRANGE_REMINDER`]; a replay
+    /// that ends before it stops the run, as the recorded session did.
+    fn wait_for_arrangement(&mut self, what: &str) -> Result<(), EnvError> {
+        tracing::info!("{what}; then mark success to start the episode");
+        self.session.update_status(|s| s.controller = Controller::Arranging);
+        let mut reminded = Instant::now();
+        loop {
+            self.line.draw(&self.session.status(), false);
+            self.session.clock.tick();
+            for command in self.session.commands.take() {
+                match command {
+                    Command::Success => {
+                        self.session.clock.settle();
+                        self.session.update_status(|s| s.controller = Controller::Policy);
+                        return Ok(());
+                    }
+                    Command::Quit => self.session.stop(),
+                    Command::Failure | Command::ResetNow | Command::Pause => {}
+                }
+            }
+            if self.session.clock.replay_finished() {
+                tracing::info!("the replayed input ended before the objects were arranged");
+                self.session.stop();
+            }
+            if self.session.stopped() {
+                return Err(EnvError::Interrupted);
+            }
+            if reminded.elapsed() >= ARRANGE_REMINDER {
+                tracing::warn!("still waiting: {what}; then mark success (the arm holds)");
+                reminded = Instant::now();
+            }
+        }
+    }
+
     /// A safety notice when the inner env's safety layer changed a command this step.
     fn safety_notice(&mut self) -> Option<String> {
         let now = self.inner.safety_counts()?;
@@ -144,6 +185,9 @@ impl Env for PersonEnv {
             return Err(EnvError::Interrupted);
         }
         let observation = self.inner.reset(seed)?;
+        if let Some(what) = self.inner.arrangement() {
+            self.wait_for_arrangement(&what)?;
+        }
         self.safety = self.inner.safety_counts();
         self.step = 0;
         self.session.clock.settle();

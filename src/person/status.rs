@@ -14,6 +14,8 @@ pub enum Controller {
     Person,
     /// The control loop is paused (the arm holds).
     Paused,
+    /// The arm holds at its start pose while the person arranges the task's objects.
+    Arranging,
 }
 
 /// How an episode ended.
@@ -71,6 +73,7 @@ impl Status {
     pub fn render(&self, now: Instant) -> String {
         let who = match (self.controller, self.demonstrating) {
             (Controller::Paused, _) => "PAUSED (p resumes)",
+            (Controller::Arranging, _) => "RESET: arrange the objects, then mark success to start",
             (_, true) => "person demonstrating",
             (Controller::Person, false) => "PERSON has the arm",
             (Controller::Policy, false) => "policy has the arm",

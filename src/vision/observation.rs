@@ -594,6 +594,10 @@ impl Env for PixelEnv {
         &self.spec
     }
 
+    fn arrangement(&self) -> Option<String> {
+        self.inner.arrangement()
+    }
+
     fn reset(&mut self, seed: u64) -> Result<Observation, EnvError> {
         let observation = self.inner.reset(seed)?;
         self.observe(observation)

@@ -236,6 +236,9 @@ impl Env for EmulatedArmEnv {
     fn spec(&self) -> &EnvSpec {
         self.env.spec()
     }
+    fn arrangement(&self) -> Option<String> {
+        self.env.arrangement()
+    }
     fn reset(&mut self, seed: u64) -> Result<Observation, EnvError> {
         self.env.reset(seed)
     }

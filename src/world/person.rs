@@ -77,7 +77,13 @@ pub fn open(
     let error = |detail: String| EnvError::InterventionDevice { device, detail };
     let person = &config.person;
     let control_hz = config.control.control_hz;
-    let commands = Commands::default();
+    // On the real arm the Enter key's line reader (`real::spawn_operator_keys`) adds its
+    // success marks to the same queue.
+    let commands = if config.robot == Robot::A1x {
+        crate::world::real::operator_commands()
+    } else {
+        Commands::default()
+    };
     if kind == InterventionDevice::Spacemouse
         && (person.device_events.is_some() || person.record_device_events.is_some())
     {

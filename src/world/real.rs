@@ -78,6 +78,14 @@ pub fn operator_success() -> Arc<AtomicBool> {
     FLAG.get_or_init(|| Arc::new(AtomicBool::new(false))).clone()
 }
 
+/// The real arm's command queue for this process: the Enter key's success reaches a person's
+/// session through it (the session on the real arm takes its commands from here), so Enter
+/// also confirms that the objects are arranged after a reset.
+pub fn operator_commands() -> crate::teleop::Commands {
+    static QUEUE: std::sync::OnceLock<crate::teleop::Commands> = std::sync::OnceLock::new();
+    QUEUE.get_or_init(crate::teleop::Commands::default).clone()
+}
+
 /// Reads the operator's keys from standard input on a named thread: Enter marks success (the
 /// key HIL-SERL's users asked for; a learned reward classifier can replace it at
 /// [`SuccessSource`]), `e` + Enter is the e-stop, `r` + Enter releases it.
@@ -88,7 +96,10 @@ pub fn spawn_operator_keys(success: Arc<AtomicBool>, estop: Arc<AtomicBool>) {
             let mut line = String::new();
             while std::io::stdin().read_line(&mut line).is_ok_and(|n| n > 0) {
                 match KeyCommand::parse(&line) {
-                    Some(KeyCommand::Success) => success.store(true, Ordering::SeqCst),
+                    Some(KeyCommand::Success) => {
+                        success.store(true, Ordering::SeqCst);
+                        operator_commands().push(crate::teleop::Command::Success);
+                    }
                     Some(KeyCommand::EStop) => {
                         estop.store(true, Ordering::SeqCst);
                         tracing::error!("E-STOP: the arm holds; type r + Enter to resume");
@@ -107,6 +118,19 @@ pub fn spawn_operator_keys(success: Arc<AtomicBool>, estop: Arc<AtomicBool>) {
         })
         .expect("spawn the operator-keys thread");
     tracing::info!("keys: Enter = the episode succeeded, e + Enter = e-stop, r + Enter = resume");
+}
+
+/// How long an opened gripper is given to let go before the arm moves away.
+const GRIPPER_RELEASE: Duration = Duration::from_millis(500);
+
+/// Where a reset move's IK starts.
+#[derive(Debug, Clone, Copy)]
+enum IkSeed {
+    /// The tool-down pose, as the simulation's reset: from wherever the arm stands the nearest
+    /// solution may be a flipped wrist whose joint path leaves the workspace.
+    ToolDown,
+    /// The measured joints: a short move from where the arm is.
+    Measured,
 }
 
 /// IK iterations per step (from the measured joints, close to the answer).
@@ -142,6 +166,7 @@ pub struct RealArmEnv {
     success: SuccessSource,
     reset_duration: Duration,
     reset_attempts: u32,
+    reset_lift_m: f64,
     step_index: Option<usize>,
     next_tick: Instant,
     last_tcp: Option<(Instant, Isometry3<f64>)>,
@@ -183,6 +208,7 @@ impl RealArmEnv {
             success,
             reset_duration: Duration::from_secs_f64(config.a1x.reset_duration_s),
             reset_attempts: config.a1x.reset_attempts,
+            reset_lift_m: config.a1x.reset_lift_m,
             step_index: None,
             next_tick: Instant::now(),
             last_tcp: None,
@@ -286,12 +312,13 @@ impl RealArmEnv {
     /// `reset_duration` and waited out until the arm is there. Errs with the reason when a leg
     /// is not reached in time, the driver faults, or the safety layer lets the arm move no
     /// further (e-stop, limits) before the start.
-    fn move_to(&mut self, start: &Isometry3<f64>) -> Result<(), String> {
+    fn move_to(&mut self, start: &Isometry3<f64>, ik_seed: IkSeed) -> Result<(), String> {
         let mut measured = self.driver.joint_state().map_err(|e| e.to_string())?.q_rad;
-        // Solved from the tool-down pose, as the simulation's reset is: from wherever the arm
-        // stands, the nearest solution may be a flipped wrist whose joint path leaves the
-        // workspace.
-        let (q_start, _) = self.ik(arm::TOOL_DOWN_POSE_RAD, start, RESET_IK_ITERATIONS);
+        let seed = match ik_seed {
+            IkSeed::ToolDown => arm::TOOL_DOWN_POSE_RAD,
+            IkSeed::Measured => measured,
+        };
+        let (q_start, _) = self.ik(seed, start, RESET_IK_ITERATIONS);
         let leg_s = self.reset_duration.as_secs_f64();
         let max_gap = |a: &[f64; ARM_DOF], b: &[f64; ARM_DOF]| {
             (0..ARM_DOF).map(|j| (a[j] - b[j]).abs()).fold(0.0, f64::max)
@@ -330,6 +357,25 @@ impl RealArmEnv {
             }
         }
         Err(format!("the start pose was not reached in {MAX_RESET_LEGS} legs"))
+    }
+
+    /// The scripted part of a reset, before the move to the start pose: a learned gripper opens
+    /// where it is (letting go of what it holds: pick's banana drops back onto the plate), then
+    /// the tool rises `reset_lift_m` straight up, clipped to the workspace.
+    fn leave_task(&mut self) -> Result<(), String> {
+        if self.learned_gripper {
+            self.gripper_closed = false;
+            self.command_gripper().map_err(|e| e.to_string())?;
+            std::thread::sleep(GRIPPER_RELEASE);
+        }
+        if self.reset_lift_m > 0.0 {
+            let q = self.driver.joint_state().map_err(|e| e.to_string())?.q_rad;
+            let mut above = arm::tcp_in_base(&q);
+            above.translation.vector.z += self.reset_lift_m;
+            let (above, _) = self.workspace.clip(&above);
+            self.move_to(&above, IkSeed::Measured)?;
+        }
+        Ok(())
     }
 
     /// Between reset attempts: holds, and clears a driver fault once fresh feedback is back
@@ -374,6 +420,13 @@ impl Env for RealArmEnv {
         &self.spec
     }
 
+    fn arrangement(&self) -> Option<String> {
+        Some(format!(
+            "the arm holds at its start pose: arrange {}",
+            crate::world::surroundings::arrangement(self.spec.task)
+        ))
+    }
+
     /// The surroundings' bodies where they place them (the emulated world's), else the links
     /// forward kinematics places (the task's objects are not measured).
     fn body_shapes(&self) -> Option<Arc<BodyShapes>> {
@@ -391,6 +444,11 @@ impl Env for RealArmEnv {
     /// the gripper open for a learned gripper and closed otherwise, waits until the arm is
     /// there, and then has the objects arranged.
     fn reset(&mut self, seed: u64) -> Result<Observation, EnvError> {
+        if self.last_q_rad.is_some()
+            && let Err(why) = self.leave_task()
+        {
+            tracing::warn!("reset: leaving the task's objects: {why}; going to the start pose");
+        }
         let (start, drawn) = self.surroundings.start_pose(seed)?;
         let (start, _) = self.workspace.clip(&start);
         self.last_reset = drawn;
@@ -402,7 +460,7 @@ impl Env for RealArmEnv {
         let mut attempts = 0;
         loop {
             attempts += 1;
-            match self.move_to(&start) {
+            match self.move_to(&start, IkSeed::ToolDown) {
                 Ok(()) => break,
                 Err(why) if attempts < self.reset_attempts => {
                     tracing::warn!(

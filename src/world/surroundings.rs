@@ -20,12 +20,24 @@ use rand::{Rng, SeedableRng};
 
 use crate::camera::{Camera, CameraName};
 use crate::config::Config;
-use crate::env::EnvError;
 use crate::env::bodies::{BodyPoses, BodyShapes};
+use crate::env::{EnvError, TaskName};
 use crate::robot::arm::{self, ARM_DOF};
 use crate::robot::workspace::{tool_axis, tool_down_pose, tool_yaw_rad, wrap_quarter_turn};
 use crate::task::insertion::InsertionConfig;
 use crate::world::sim::SimEnv;
+
+/// What a person arranges for an episode of `task` on the arm, once the arm holds at its
+/// start pose.
+pub fn arrangement(task: TaskName) -> &'static str {
+    match task {
+        TaskName::Press => "the toaster in reach, its lever up",
+        TaskName::Insertion => "the board at its marked place, the peg in the gripper",
+        TaskName::Pick => "the banana and the other food on the plate, the gripper empty",
+        TaskName::PickPlace => "the eggplant beside the plate, the gripper empty",
+        TaskName::Assembly => "the ring on the third peg, the gripper empty",
+    }
+}
 
 /// What is known of the task at one look.
 #[derive(Debug, Clone, Default)]

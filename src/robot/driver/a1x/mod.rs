@@ -504,6 +504,10 @@ pub struct A1xConfig {
     /// reset is handed to the operator (real arm: hold, and wait for Enter) or fails
     /// (emulated arm: nobody to hand it to).
     pub reset_attempts: u32,
+    /// Before each reset after the first, the tool rises this far straight up (clipped to the
+    /// workspace), a learned gripper opening first to let go of what it holds, so the move to
+    /// the start pose does not drag through the task's objects; 0: straight to the start, m.
+    pub reset_lift_m: f64,
 }
 
 impl Default for A1xConfig {
@@ -534,6 +538,12 @@ impl A1xConfig {
             return Err((
                 "a1x.reset_attempts",
                 format!("must be in [1, 100], got {}", self.reset_attempts),
+            ));
+        }
+        if !(0.0..=0.3).contains(&self.reset_lift_m) {
+            return Err((
+                "a1x.reset_lift_m",
+                format!("must be in [0, 0.3] m, got {}", self.reset_lift_m),
             ));
         }
         if self.joint_offsets_rad.iter().any(|o| !o.is_finite() || o.abs() > 0.5) {
