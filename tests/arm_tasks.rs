@@ -273,3 +273,52 @@ fn every_task_is_demonstrated_on_the_emulated_arm() {
         }
     });
 }
+
+/// A short pixel training of pick on the emulated arm: demonstrations, encoder, progress model,
+/// the supervised episodes and the evaluation all run on the real-arm path, and the run's
+/// recording holds both cameras at every step.
+#[test]
+fn a_pixel_training_of_pick_runs_on_the_emulated_arm() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = "task = \"pick\"\n\
+                  [training]\ndemo_episodes = 2\ntraining_starts = 20\neval_interval_env_steps = 0\nfinal_eval_episodes = 1\n\
+                  [vision]\nimage_size_px = 32\npolicy_features = \"components\"\npolicy_components = 4\n\
+                  [pact.progress]\ntrain_steps = 20\n\
+                  [a1x]\nreset_duration_s = 0.5\nfeedback_timeout_ms = 250.0\n";
+    std::fs::write(dir.path().join("tiny.toml"), config).unwrap();
+    let out = pact(
+        &[
+            "train",
+            "--config",
+            "tiny.toml",
+            "--robot",
+            "a1x-emulated",
+            "--obs",
+            "pixels",
+            "--steps",
+            "30",
+            "--run-dir",
+            "run",
+        ],
+        dir.path(),
+    );
+    assert!(out.status.success(), "{}", text(&out));
+    let path = dir.path().join("run/episodes.mcap");
+    let recording = pact::recording::read(&path, false).unwrap();
+    assert!(!recording.episodes.is_empty());
+    assert!(recording.header.config_toml.contains("robot = \"a1x-emulated\""));
+    let numbers: Vec<u64> = recording.episodes.iter().map(|e| e.summary.episode).collect();
+    let framed = pact::recording::read_with_frames(&path, false, &numbers).unwrap();
+    for episode in &framed.episodes {
+        for step in &episode.steps {
+            let sizes: Vec<_> = step.frames.iter().map(|(c, f)| (*c, f.width, f.height)).collect();
+            assert_eq!(
+                sizes,
+                [(CameraName::Wrist, SIZE_PX, SIZE_PX), (CameraName::Side, SIZE_PX, SIZE_PX)],
+                "episode {} step {}",
+                episode.summary.episode,
+                step.step
+            );
+        }
+    }
+}
