@@ -5,6 +5,7 @@
 //! vision, pact, rl; config; world; training; report, export; commands; cli).
 
 pub mod camera;
+pub mod classifier;
 pub mod cli;
 pub mod commands;
 pub mod config;

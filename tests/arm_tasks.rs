@@ -265,27 +265,47 @@ fn every_task_is_demonstrated_on_the_emulated_arm() {
                 }
                 let framed =
                     pact::recording::read_with_frames(&dir.join(&out), false, &[0]).unwrap();
-                for step in &framed.episodes[0].steps {
+                let steps = &framed.episodes[0].steps;
+                for step in steps {
                     let cameras: Vec<_> = step.frames.iter().map(|(c, _)| *c).collect();
                     assert_eq!(cameras, CameraName::ALL, "{task} step {}", step.step);
                 }
+                // The frames after the success are kept: a success classifier learns from them.
+                let last = steps.last().unwrap();
+                let after: Vec<_> = last.next_frames.iter().map(|(c, _)| *c).collect();
+                assert_eq!(after, CameraName::ALL, "{task}");
+                assert_ne!(last.next_frames, last.frames, "{task}: the arm moved in the last step");
             });
         }
     });
 }
 
-/// A short pixel training of pick on the emulated arm: demonstrations, encoder, progress model,
-/// the supervised episodes and the evaluation all run on the real-arm path, and the run's
-/// recording holds both cameras at every step.
+/// A short pixel training of pick on the emulated arm with a success classifier as its reward:
+/// the classifier is trained on simulated demonstrations first; then demonstrations, encoder,
+/// progress model, the supervised episodes and the evaluation all run on the real-arm path,
+/// each episode's success the classifier's with the world's rule logged beside it, and the
+/// run's recording holds both cameras at every step.
 #[test]
-fn a_pixel_training_of_pick_runs_on_the_emulated_arm() {
+fn a_pixel_training_of_pick_runs_on_the_emulated_arm_with_a_classifier_as_its_reward() {
     let dir = tempfile::tempdir().unwrap();
     let config = "task = \"pick\"\n\
                   [training]\ndemo_episodes = 2\ntraining_starts = 20\neval_interval_env_steps = 0\nfinal_eval_episodes = 1\n\
                   [vision]\nimage_size_px = 32\npolicy_features = \"components\"\npolicy_components = 4\n\
                   [pact.progress]\ntrain_steps = 20\n\
+                  [classifier]\nepisodes = 6\nmin_precision = 0.5\nholdout_fraction = 0.5\n\
                   [a1x]\nreset_duration_s = 0.5\nfeedback_timeout_ms = 250.0\n";
     std::fs::write(dir.path().join("tiny.toml"), config).unwrap();
+    let out = pact(&["classifier", "train", "--config", "tiny.toml", "--out", "cls"], dir.path());
+    assert!(out.status.success(), "{}", text(&out));
+    assert!(text(&out).contains("chosen on 3 held-out episodes"), "{}", text(&out));
+    for file in ["classifier.json", "pixel_encoder.json", "episodes.mcap"] {
+        assert!(dir.path().join("cls").join(file).is_file(), "{file}");
+    }
+    let out = pact(
+        &["classifier", "eval", "--model", "cls", "--episodes", "2", "--config", "tiny.toml"],
+        dir.path(),
+    );
+    assert!(out.status.success() && text(&out).contains("precision"), "{}", text(&out));
     let out = pact(
         &[
             "train",
@@ -295,6 +315,8 @@ fn a_pixel_training_of_pick_runs_on_the_emulated_arm() {
             "a1x-emulated",
             "--obs",
             "pixels",
+            "--reward-classifier",
+            "cls",
             "--steps",
             "30",
             "--run-dir",
@@ -307,6 +329,10 @@ fn a_pixel_training_of_pick_runs_on_the_emulated_arm() {
     let recording = pact::recording::read(&path, false).unwrap();
     assert!(!recording.episodes.is_empty());
     assert!(recording.header.config_toml.contains("robot = \"a1x-emulated\""));
+    assert!(recording.header.config_toml.contains("reward_model = \"cls\""));
+    for episode in &recording.episodes {
+        assert!(episode.summary.rule_success.is_some(), "the world's rule is logged beside");
+    }
     let numbers: Vec<u64> = recording.episodes.iter().map(|e| e.summary.episode).collect();
     let framed = pact::recording::read_with_frames(&path, false, &numbers).unwrap();
     for episode in &framed.episodes {
@@ -321,4 +347,21 @@ fn a_pixel_training_of_pick_runs_on_the_emulated_arm() {
             );
         }
     }
+    // A classifier of another task is refused by name.
+    let out = pact(
+        &[
+            "train",
+            "--task",
+            "press",
+            "--reward-classifier",
+            "cls",
+            "--steps",
+            "10",
+            "--run-dir",
+            "press",
+        ],
+        dir.path(),
+    );
+    assert!(!out.status.success());
+    assert!(text(&out).contains("judges pick, this run is press"), "{}", text(&out));
 }

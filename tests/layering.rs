@@ -18,7 +18,7 @@ const LAYERS: &[(&str, &[&str])] = &[
     ("operators", &["teleop", "person"]),
     ("recordings", &["recording"]),
     ("episodes", &["rollout"]),
-    ("models", &["vision", "pact", "rl"]),
+    ("models", &["vision", "classifier", "pact", "rl"]),
     ("configuration", &["config"]),
     ("worlds", &["world"]),
     ("training", &["training"]),

@@ -56,9 +56,36 @@ pub fn prepare(frame: &Frame, size: u32) -> Frame {
     resize(&center_crop_square(frame), size, size)
 }
 
+/// `frame` moved `dx` pixels right and `dy` down, the edge rows and columns repeated into the
+/// uncovered side (a small camera shift: the augmentation a success classifier trains with).
+pub fn shift(frame: &Frame, dx: i32, dy: i32) -> Frame {
+    let (w, h) = (frame.width as i32, frame.height as i32);
+    let mut rgb = Vec::with_capacity(frame.rgb.len());
+    for y in 0..h {
+        let from_y = (y - dy).clamp(0, h - 1) as u32;
+        for x in 0..w {
+            let from_x = (x - dx).clamp(0, w - 1) as u32;
+            rgb.extend(frame.pixel(from_x, from_y));
+        }
+    }
+    Frame { width: frame.width, height: frame.height, rgb }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_shift_moves_pixels_and_repeats_the_edge() {
+        // 3 x 2, pixel value = 10 * row + column.
+        let frame =
+            Frame::new(3, 2, (0..6u8).flat_map(|i| [10 * (i / 3) + i % 3; 3]).collect()).unwrap();
+        let at = |f: &Frame| -> Vec<u8> { (0..6).map(|i| f.pixel(i % 3, i / 3)[0]).collect() };
+        assert_eq!(at(&frame), [0, 1, 2, 10, 11, 12]);
+        assert_eq!(at(&shift(&frame, 1, 0)), [0, 0, 1, 10, 10, 11]);
+        assert_eq!(at(&shift(&frame, -1, 1)), [1, 2, 2, 1, 2, 2]);
+        assert_eq!(shift(&frame, 0, 0), frame);
+    }
 
     #[test]
     fn yuyv_by_hand() {

@@ -43,6 +43,10 @@ pub enum CommandArgs {
     /// The pixel encoder: pretrain its keypoint heads on simulated frames (cached).
     #[command(subcommand)]
     Encoder(EncoderArgs),
+    /// A success classifier from both cameras' frames (HIL-SERL's reward on a real arm): train
+    /// it on labelled episodes, or measure it on others.
+    #[command(subcommand)]
+    Classifier(ClassifierArgs),
     /// The paper's experiments in simulation: run (or reuse) the grid of trainings, then write
     /// report.md, results.json and figures with intervals over seeds.
     Report(ReportArgs),
@@ -290,6 +294,11 @@ pub struct TrainArgs {
     /// A trained progress model (from `pact progress train`); trained on the demos when absent.
     #[arg(long, value_name = "DIR")]
     pub progress_model: Option<PathBuf>,
+    /// A success classifier (from `pact classifier train`): its judgement of the frames after
+    /// each step is the reward and the episode's success, the env's own judge logged beside it
+    /// (default: the config's classifier.reward_model).
+    #[arg(long, value_name = "DIR")]
+    pub reward_classifier: Option<PathBuf>,
     /// What the policy, critics and progress model observe: the task state, or the cameras'
     /// frames and proprioception (default: the config's vision.observations). Not with
     /// --resume (a run keeps what it observes) or --demos (files carry no frames to encode).
@@ -374,6 +383,10 @@ pub struct ActorArgs {
     /// What this actor drives (default: the learner's config's robot).
     #[arg(long, value_enum)]
     pub robot: Option<RobotArg>,
+    /// Where the run's success classifier is on this machine (default: the path in the
+    /// learner's config, classifier.reward_model).
+    #[arg(long, value_name = "DIR")]
+    pub reward_classifier: Option<PathBuf>,
     /// Who supervises this actor's episodes (default: the learner's config's operator).
     #[arg(long, value_enum)]
     pub operator: Option<OperatorArg>,
@@ -441,6 +454,11 @@ pub struct EvalArgs {
     /// What to evaluate on (default: the robot the checkpoint was trained on).
     #[arg(long, value_enum)]
     pub robot: Option<RobotArg>,
+    /// A success classifier (from `pact classifier train`): its judgement of the frames after
+    /// each step is the reward and the episode's success, the env's own judge logged beside it
+    /// (default: the run's classifier.reward_model).
+    #[arg(long, value_name = "DIR")]
+    pub reward_classifier: Option<PathBuf>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -593,6 +611,47 @@ pub enum ProgressArgs {
     /// Plot f_psi's predicted progress over one episode of a recording, with the detected
     /// segments and the interventions marked (PNG).
     Inspect(ProgressInspectArgs),
+}
+
+#[derive(Debug, Subcommand)]
+pub enum ClassifierArgs {
+    /// Train on labelled episodes with frames (a success is the frames after a step that ended
+    /// its episode as one: the task's rule in simulation, the person's mark on the arm), the
+    /// threshold chosen on the last episodes for precision.
+    Train(ClassifierTrainArgs),
+    /// Precision and recall at the saved threshold on other labelled episodes.
+    Eval(ClassifierEvalArgs),
+}
+
+#[derive(Debug, clap::Args)]
+pub struct ClassifierTrainArgs {
+    #[command(flatten)]
+    pub config: ConfigArgs,
+    /// Labelled recordings with both cameras (default: classifier.episodes demonstrations
+    /// recorded in simulation into the output directory).
+    #[arg(long, value_name = "FILE", num_args = 1..)]
+    pub recordings: Vec<PathBuf>,
+    /// Output directory (default: runs/<task>-classifier, or a fresh -N suffix).
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Replace a classifier already in the output directory.
+    #[arg(long)]
+    pub force: bool,
+}
+
+#[derive(Debug, clap::Args)]
+pub struct ClassifierEvalArgs {
+    /// The classifier's directory.
+    #[arg(long, value_name = "DIR")]
+    pub model: PathBuf,
+    /// Labelled recordings (default: --episodes demonstrations of the classifier's task
+    /// recorded in simulation on seeds its training never drew).
+    #[arg(long, value_name = "FILE", num_args = 1..)]
+    pub recordings: Vec<PathBuf>,
+    #[arg(long, default_value_t = 20, value_parser = at_least_one())]
+    pub episodes: usize,
+    #[command(flatten)]
+    pub config: ConfigArgs,
 }
 
 #[derive(Debug, Subcommand)]

@@ -14,11 +14,12 @@ use crate::robot::Robot;
 use crate::vision::ObservationMode;
 pub use args::Args;
 use args::{
-    AlgoArg, BackendArg, CameraArg, CameraExportArg, CommandArgs, ConfigArgs, ConfigCommandArgs,
-    DeviceArg, EncoderArgs, ExportFormatArg, ObsArg, OperatorArg, PolicyArg, ProgressArgs,
-    RobotArg, RunArgs, RuntimeArg, TrainArgs, VideoCodecArg,
+    AlgoArg, BackendArg, CameraArg, CameraExportArg, ClassifierArgs, CommandArgs, ConfigArgs,
+    ConfigCommandArgs, DeviceArg, EncoderArgs, ExportFormatArg, ObsArg, OperatorArg, PolicyArg,
+    ProgressArgs, RobotArg, RunArgs, RuntimeArg, TrainArgs, VideoCodecArg,
 };
 
+use crate::commands::classifier::{ClassifierEvalSettings, ClassifierTrainSettings};
 use crate::commands::demo::DemoSettings;
 use crate::commands::encoder::EncoderPretrainSettings;
 use crate::commands::eval::{EvalSettings, VideoOutput};
@@ -58,6 +59,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }),
         CommandArgs::Progress(ProgressArgs::Train(a)) => progress_train(a),
         CommandArgs::Encoder(EncoderArgs::Pretrain(a)) => encoder_pretrain(a),
+        CommandArgs::Classifier(ClassifierArgs::Train(a)) => classifier_train(a),
+        CommandArgs::Classifier(ClassifierArgs::Eval(a)) => classifier_eval(a),
         CommandArgs::Progress(ProgressArgs::Inspect(a)) => progress_inspect(a),
         CommandArgs::Teleop(a) => teleop(a),
         CommandArgs::Plot(a) => plot(a),
@@ -198,6 +201,7 @@ fn actor(actor: args::ActorArgs) -> anyhow::Result<()> {
         tls_domain: actor.tls_domain,
         actor_id: actor.actor_id,
         robot: actor.robot.map(robot),
+        reward_classifier: actor.reward_classifier,
         operator: operator_choice(
             actor.operator,
             &actor.person,
@@ -220,6 +224,9 @@ fn eval(eval: args::EvalArgs) -> anyhow::Result<()> {
     }
     if let Some(arg) = eval.robot {
         config.robot = robot(arg);
+    }
+    if let Some(dir) = eval.reward_classifier {
+        config.classifier.reward_model = Some(dir);
     }
     let person = eval.operator.map(|args::WatcherArg::Person| OperatorArg::Person);
     let choice = operator_choice(person, &eval.person, config.robot)?;
@@ -269,6 +276,31 @@ fn progress_train(progress: args::ProgressTrainArgs) -> anyhow::Result<()> {
         demos: progress.demos,
         holdout: progress.holdout,
         out,
+    })
+}
+
+/// `pact classifier train`: its arguments resolved into settings, then run.
+fn classifier_train(train: args::ClassifierTrainArgs) -> anyhow::Result<()> {
+    let config = resolve_config(&train.config)?;
+    let out = train.out.unwrap_or_else(|| {
+        fresh_path(Path::new("runs"), &format!("{}-classifier", config.task), None)
+    });
+    commands::classifier::train(&ClassifierTrainSettings {
+        config,
+        recordings: train.recordings,
+        out,
+        overwrite: train.force,
+    })
+}
+
+/// `pact classifier eval`: its arguments resolved into settings, then run.
+fn classifier_eval(eval: args::ClassifierEvalArgs) -> anyhow::Result<()> {
+    let config = resolve_config(&eval.config)?;
+    commands::classifier::eval(&ClassifierEvalSettings {
+        config,
+        model: eval.model,
+        recordings: eval.recordings,
+        episodes: eval.episodes,
     })
 }
 
@@ -525,6 +557,9 @@ fn train_settings(
     }
     if let Some(arg) = train.robot {
         config.robot = robot(arg);
+    }
+    if let Some(dir) = train.reward_classifier.take() {
+        config.classifier.reward_model = Some(dir);
     }
     operator_choice(train.operator, &train.person, config.robot)?.apply(&mut config);
     // A fresh pixel run takes the task's pixel budget; a resumed one its checkpoint's.

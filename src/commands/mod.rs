@@ -1,6 +1,7 @@
 //! The commands, each run from validated settings (never from clap types).
 
 pub mod actor;
+pub mod classifier;
 pub mod demo;
 pub mod encoder;
 pub mod eval;

@@ -17,6 +17,7 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+use crate::classifier::ClassifierConfig;
 use crate::env::control::ControlConfig;
 use crate::pact::config::PactConfig;
 use crate::person::PersonConfig;
@@ -145,6 +146,8 @@ pub struct Config {
     pub person: PersonConfig,
     pub safety: SafetyConfig,
     pub vision: VisionConfig,
+    /// How `pact classifier train` fits a success classifier.
+    pub classifier: ClassifierConfig,
     /// The options beyond the paper and HIL-SERL (`rl::extensions`).
     pub extensions: ExtensionsConfig,
 }
@@ -227,6 +230,7 @@ impl Config {
             self.pick_place.validate(),
             self.assembly.validate(),
             self.vision.validate(),
+            self.classifier.validate(),
             self.operator.validate(),
             self.sac.validate(),
             self.training.validate(),

@@ -208,6 +208,9 @@ pub struct StepOutcome {
     pub workspace_clipped: bool,
     /// Whether IK joint targets were clipped to the joint limits this step.
     pub joint_clipped: bool,
+    /// Where a learned classifier judges success: what the env's own judge (the task's rule in
+    /// simulation, the success key on the arm) said, logged beside the classifier's.
+    pub rule_success: Option<bool>,
 }
 
 impl StepOutcome {
@@ -229,6 +232,7 @@ impl StepOutcome {
             success,
             workspace_clipped,
             joint_clipped,
+            rule_success: None,
         }
     }
 
@@ -280,6 +284,8 @@ pub enum EnvError {
     NoMeasuredState(TaskName),
     #[error("camera: {0}")]
     Camera(crate::camera::CameraError),
+    #[error("reward classifier: {0}")]
+    Classifier(String),
     #[error(
         "interrupted (Ctrl-C) while the env waited for the operator; the arm holds where it is"
     )]

@@ -198,7 +198,8 @@ impl StepRecord {
 
 /// Sets each step's `next_frames` to the next step's `frames` (shared, not copied), and the
 /// last step's to its own: what an episode read back without its live env (from a recording,
-/// or from the actor link) knows of s_{t+1}'s frames, as the frame after the end is not kept.
+/// or from the actor link) knows of s_{t+1}'s frames where the frame after the end is not kept
+/// (the recording reader then puts the one it has in place).
 pub(crate) fn link_next_frames(steps: &mut [StepRecord]) {
     for t in 0..steps.len() {
         steps[t].next_frames = steps.get(t + 1).unwrap_or(&steps[t]).frames.clone();
@@ -271,6 +272,10 @@ pub struct EpisodeSummary {
     pub intervention_steps: u32,
     /// What the reset randomised (object and start poses).
     pub reset: serde_json::Value,
+    /// Where a success classifier judged the episode (`success` is its judgement): whether
+    /// the env's own judge (the task's rule in simulation) saw a success at any step.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rule_success: Option<bool>,
 }
 
 /// Errors reading or writing a recording. Every one names the file.
@@ -310,6 +315,7 @@ mod tests {
             takeovers: 1,
             intervention_steps: 4,
             reset: serde_json::Value::Null,
+            rule_success: None,
         };
         let json = serde_json::to_value(&summary).unwrap();
         assert_eq!(json["seed"], serde_json::json!("18446744073709551614"));

@@ -179,8 +179,8 @@ pub fn read_all_with_frames(
 }
 
 /// [`read`], with the camera frames of the episodes in `frames_of` decoded into their steps'
-/// `frames` (and `next_frames`: the next step's, and for the last step its own, as the frame
-/// after the end is not recorded). Steps recorded without frames (a camera-less run, or
+/// `frames` (and `next_frames`: the next step's, and for the last step the frames recorded
+/// after it, or its own in a file that has none). Steps recorded without frames (a camera-less run, or
 /// `vision.record_frames_every_steps` skipping them) have none. Decoding is per episode asked
 /// for, since a long run's every frame would not fit in memory.
 pub fn read_with_frames(
@@ -212,6 +212,7 @@ fn read_inner(path: &Path, recover: bool, frames_of: &[u64]) -> Result<Recording
     // Frames follow their step's message; decoded ones wait here until the episode ends.
     let mut last_step: Option<(u64, u32)> = None;
     let mut frames: BTreeMap<(u64, u32), Vec<(CameraName, Frame)>> = BTreeMap::new();
+    let mut after_last: BTreeMap<(u64, u32), Vec<(CameraName, Frame)>> = BTreeMap::new();
     for (index, message) in stream.enumerate() {
         let message = match message {
             Ok(message) => message,
@@ -245,7 +246,14 @@ fn read_inner(path: &Path, recover: bool, frames_of: &[u64]) -> Result<Recording
                 };
                 let (name, frame) = images::decode_compressed_image(&message.data)
                     .map_err(|e| corrupt(format!("message {index} on {topic}: {e}")))?;
-                frames.entry(key).or_default().push((name, frame));
+                // A camera's second frame at a step is what it saw after the episode's last
+                // step (the writer adds it there): the last step's next frames.
+                let seen = frames.entry(key).or_default();
+                if seen.iter().any(|(camera, _)| *camera == name) {
+                    after_last.entry(key).or_default().push((name, frame));
+                } else {
+                    seen.push((name, frame));
+                }
             }
             EPISODE_TOPIC => {
                 let summary: EpisodeSummary =
@@ -261,7 +269,13 @@ fn read_inner(path: &Path, recover: bool, frames_of: &[u64]) -> Result<Recording
                 }
                 let mut steps = steps;
                 if frames_of.contains(&summary.episode) {
-                    attach_frames(&mut steps, &mut frames);
+                    attach_frames(&mut steps, &mut frames, &mut after_last)
+                        .map_err(|step| {
+                            corrupt(format!(
+                                "episode {} step {step} holds a camera's frame twice, and it is not the last step",
+                                summary.episode
+                            ))
+                        })?;
                 }
                 episodes.push(Episode { summary, steps });
             }
@@ -297,15 +311,30 @@ fn read_inner(path: &Path, recover: bool, frames_of: &[u64]) -> Result<Recording
 }
 
 /// Moves an episode's decoded frames into its steps (`frames`, and `next_frames` from the step
-/// after; the last step's own).
+/// after; the last step's from the frames recorded after it, else its own). Errs with the step
+/// when a step other than the last holds a second frame of a camera.
 fn attach_frames(
     steps: &mut [StepRecord],
     frames: &mut BTreeMap<(u64, u32), Vec<(CameraName, Frame)>>,
-) {
+    after_last: &mut BTreeMap<(u64, u32), Vec<(CameraName, Frame)>>,
+) -> Result<(), u32> {
     for step in steps.iter_mut() {
         if let Some(f) = frames.remove(&(step.episode, step.step)) {
             step.frames = f.into();
         }
     }
     super::link_next_frames(steps);
+    let Some(&StepRecord { episode, step: last, .. }) = steps.last() else { return Ok(()) };
+    let keys: Vec<(u64, u32)> =
+        after_last.range((episode, 0)..=(episode, u32::MAX)).map(|(k, _)| *k).collect();
+    for key in keys {
+        let seen = after_last.remove(&key).expect("listed above");
+        if key.1 != last {
+            return Err(key.1);
+        }
+        if let Some(step) = steps.last_mut() {
+            step.next_frames = seen.into();
+        }
+    }
+    Ok(())
 }

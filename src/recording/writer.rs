@@ -197,31 +197,46 @@ impl RecordingWriter {
                 self.write_json(scene.transforms, &message)?;
             }
             if self.frames.records(step.step) {
-                for (camera, frame) in step.frames.iter() {
-                    let channels = self.camera_channel(*camera)?;
-                    let message = images::compressed_image(
-                        *camera,
-                        &images::jpeg(frame, self.frames.jpeg_quality),
-                        self.time_ns,
-                    );
-                    self.write_json(channels.image, &message)?;
-                    if let Some((channel, fovy_deg)) = channels.calibration {
-                        let calibration = foxglove::camera_calibration(
-                            camera.as_str(),
-                            frame.width,
-                            frame.height,
-                            fovy_deg,
-                            self.time_ns,
-                        );
-                        self.write_json(channel, &calibration)?;
-                    }
-                }
+                self.write_frames(&step.frames)?;
             }
             self.time_ns += self.step_period_ns;
+        }
+        // What the cameras saw after the last step (a success classifier learns the finished
+        // task from it), unless it is that step's own (an episode read back from a file).
+        if let Some(last) = steps.last()
+            && self.frames.records(last.step)
+            && !last.next_frames.is_empty()
+            && !std::sync::Arc::ptr_eq(&last.next_frames, &last.frames)
+        {
+            self.write_frames(&last.next_frames)?;
         }
         self.write_json(self.episode_channel, summary)?;
         self.flush()?;
         self.episodes_written += 1;
+        Ok(())
+    }
+
+    /// One moment's camera frames (and, where the scene has the camera, its calibration).
+    fn write_frames(&mut self, frames: &crate::env::Frames) -> Result<(), RecordingError> {
+        for (camera, frame) in frames.iter() {
+            let channels = self.camera_channel(*camera)?;
+            let message = images::compressed_image(
+                *camera,
+                &images::jpeg(frame, self.frames.jpeg_quality),
+                self.time_ns,
+            );
+            self.write_json(channels.image, &message)?;
+            if let Some((channel, fovy_deg)) = channels.calibration {
+                let calibration = foxglove::camera_calibration(
+                    camera.as_str(),
+                    frame.width,
+                    frame.height,
+                    fovy_deg,
+                    self.time_ns,
+                );
+                self.write_json(channel, &calibration)?;
+            }
+        }
         Ok(())
     }
 

@@ -114,6 +114,8 @@ pub fn run_episode_with(
     let mut steps = Vec::new();
     let mut was_intervening = false;
     let (mut takeovers, mut intervention_steps, mut episode_return) = (0u32, 0u32, 0.0);
+    // Where a classifier judges success, whether the env's own judge saw one at any step.
+    let mut rule_success: Option<bool> = None;
     loop {
         let step = steps.len() as u32;
         if should_stop() {
@@ -138,6 +140,9 @@ pub fn run_episode_with(
         let body_poses_in_world = env.body_poses_in_world();
         let outcome = env.step(&executed).map_err(env_error(step))?;
         episode_return += outcome.reward;
+        if let Some(rule) = outcome.rule_success {
+            rule_success = Some(rule_success.unwrap_or(false) || rule);
+        }
         steps.push(StepRecord {
             episode,
             step,
@@ -182,6 +187,7 @@ pub fn run_episode_with(
                 takeovers,
                 intervention_steps,
                 reset: env.reset_summary(),
+                rule_success,
             };
             return Ok(Episode { summary, steps });
         }

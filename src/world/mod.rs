@@ -15,6 +15,8 @@ pub mod surroundings;
 #[cfg(feature = "viewer")]
 pub mod viewer;
 
+use crate::classifier::SuccessClassifier;
+use crate::classifier::env::ClassifiedEnv;
 use crate::config::Config;
 use crate::env::{Env, EnvError, EnvSpec};
 use crate::person::{PersonEnv, PersonOperator};
@@ -71,6 +73,42 @@ pub type EnvWithExpert = (Box<dyn Env>, Box<dyn TaskExpert>);
 /// a state run is refused unless the task's state is measured there (insertion's board at a
 /// known pose, [`surroundings::MeasuredBoard`]).
 pub fn make_env(config: &Config) -> Result<EnvWithExpert, EnvError> {
+    let (env, expert) = robot_env(config)?;
+    match &config.classifier.reward_model {
+        None => Ok((env, expert)),
+        Some(dir) => Ok((Box::new(classified(config, env, dir)?), expert)),
+    }
+}
+
+/// `env` judged by the success classifier in `dir`, which must read the run's frame size.
+fn classified(
+    config: &Config,
+    env: Box<dyn Env>,
+    dir: &std::path::Path,
+) -> Result<ClassifiedEnv, EnvError> {
+    let classifier =
+        SuccessClassifier::load(dir).map_err(|e| EnvError::Classifier(e.to_string()))?;
+    if classifier.provenance.task != config.task {
+        return Err(EnvError::Classifier(format!(
+            "{} judges {}, this run is {}",
+            dir.display(),
+            classifier.provenance.task,
+            config.task
+        )));
+    }
+    if classifier.image_size_px() != config.vision.image_size_px {
+        return Err(EnvError::Classifier(format!(
+            "{} reads {} px frames, this run's are {} px (vision.image_size_px)",
+            dir.display(),
+            classifier.image_size_px(),
+            config.vision.image_size_px
+        )));
+    }
+    ClassifiedEnv::new(env, std::sync::Arc::new(classifier))
+}
+
+/// The env of `config.robot` itself, before any classifier judges it.
+fn robot_env(config: &Config) -> Result<EnvWithExpert, EnvError> {
     let (sim, expert) = SimEnv::with_expert(config)?;
     if config.robot == Robot::Sim {
         return Ok((Box::new(sim), expert));

@@ -60,6 +60,8 @@ pub struct ActorSettings {
     pub actor_id: Option<u32>,
     /// What this actor drives (default: the learner's config's robot).
     pub robot: Option<Robot>,
+    /// Where the run's success classifier is on this machine (default: the learner's path).
+    pub reward_classifier: Option<std::path::PathBuf>,
     /// Who operates here (default: the learner's config's operator).
     pub operator: crate::world::person::OperatorChoice,
     /// A config to check against the learner's (refused if it differs); default: none.
@@ -287,6 +289,9 @@ pub fn run(
         .map_err(|e| LinkError::LearnerConfig(e.to_string()))?;
     if let Some(robot) = settings.robot {
         config.robot = robot;
+    }
+    if let Some(dir) = &settings.reward_classifier {
+        config.classifier.reward_model = Some(dir.clone());
     }
     settings.operator.apply(&mut config);
     // A pixel run's policy reads the cameras through the learner's frozen encoder.

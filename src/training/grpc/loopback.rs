@@ -211,6 +211,7 @@ pub(super) fn serve_and_join(
         tls_domain: None,
         actor_id: None,
         robot: None,
+        reward_classifier: None,
         operator: Default::default(),
         config: None,
         spool_dir,

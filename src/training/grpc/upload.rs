@@ -224,6 +224,7 @@ mod tests {
                 takeovers: 1,
                 intervention_steps: 1,
                 reset: serde_json::Value::Null,
+                rule_success: None,
             },
             steps,
         }
