@@ -295,7 +295,17 @@ fn classifier_train(train: args::ClassifierTrainArgs) -> anyhow::Result<()> {
 
 /// `pact classifier eval`: its arguments resolved into settings, then run.
 fn classifier_eval(eval: args::ClassifierEvalArgs) -> anyhow::Result<()> {
-    let config = resolve_config(&eval.config)?;
+    // Without --config or --task, the episodes are recorded as the classifier's were.
+    let saved = eval.model.join(commands::classifier::CONFIG_FILE);
+    let mut config = if eval.config.file.is_none() && eval.config.task.is_none() && saved.is_file()
+    {
+        Config::from_file(&saved, None)?
+    } else {
+        resolve_config(&eval.config)?
+    };
+    if let Some(seed) = eval.config.seed {
+        config.seed = seed;
+    }
     commands::classifier::eval(&ClassifierEvalSettings {
         config,
         model: eval.model,

@@ -35,6 +35,9 @@ pub struct ClassifierEvalSettings {
     pub episodes: usize,
 }
 
+/// The config a classifier was trained with, in its directory.
+pub const CONFIG_FILE: &str = "config.toml";
+
 /// The seed stream of the episodes `pact classifier eval` records: never the training's.
 const EVAL_STREAM: u64 = 0xC1A5_51F1;
 
@@ -87,6 +90,10 @@ pub fn train(settings: &ClassifierTrainSettings) -> anyhow::Result<()> {
         describe(&p.held_out.counts)
     );
     model.save(&settings.out)?;
+    // The run's config beside it: what produced it, and what `eval` records with by default.
+    let config_path = settings.out.join(CONFIG_FILE);
+    std::fs::write(&config_path, config.to_toml())
+        .with_context(|| format!("cannot write {}", config_path.display()))?;
     println!("-> {}", settings.out.display());
     Ok(())
 }
@@ -95,7 +102,14 @@ pub fn eval(settings: &ClassifierEvalSettings) -> anyhow::Result<()> {
     let model = SuccessClassifier::load(&settings.model)?;
     let episodes = if settings.recordings.is_empty() {
         let mut config = settings.config.clone();
-        config.task = model.provenance.task;
+        if config.task != model.provenance.task {
+            bail!(
+                "{} judges {}; the config given is {}'s",
+                settings.model.display(),
+                model.provenance.task,
+                config.task
+            );
+        }
         config.seed = crate::rollout::derive_seed(config.seed, EVAL_STREAM);
         simulated(&config, &settings.model.join("eval-episodes.mcap"), settings.episodes)?
     } else {

@@ -1,0 +1,28 @@
+#!/usr/bin/env bash
+# Success classifiers for the five tasks in simulation, with the defaults of [classifier]:
+# each trained on classifier.episodes expert demonstrations (threshold chosen on the last 30%
+# of them for precision >= classifier.min_precision), then measured against the task's rule on
+# 50 demonstrations from seeds its training never drew. Resumable: a task whose results exist
+# is skipped. Usage: experiments/classifier.sh [OUT_DIR] [TASK ...]
+set -euo pipefail
+cd "$(dirname "$0")/.."
+out="${1:-docs/results/classifier}"
+shift || true
+tasks=("$@")
+[ ${#tasks[@]} -gt 0 ] || tasks=(press insertion pick pick-place assembly)
+pact=target/release/pact
+[ -x "$pact" ] || cargo build --release
+mkdir -p "$out"
+for task in "${tasks[@]}"; do
+    result="$out/$task.txt"
+    [ -s "$result" ] && { echo "$task: done ($result)"; continue; }
+    model="runs/classifier-$task"
+    {
+        echo "\$ pact classifier train --task $task --out $model --force"
+        "$pact" classifier train --task "$task" --out "$model" --force
+        echo "\$ pact classifier eval --model $model --episodes 50"
+        "$pact" classifier eval --model "$model" --episodes 50
+    } > "$result.partial" 2>&1
+    mv "$result.partial" "$result"
+    echo "$task: $(tail -1 "$result")"
+done
