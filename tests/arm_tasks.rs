@@ -13,10 +13,6 @@ use pact::camera::CameraName;
 use pact::config::Config;
 use pact::env::{Action, Env, EnvError, ROBOT_STATE_DIM};
 use pact::robot::Robot;
-use pact::robot::driver::ArmDriver;
-use pact::robot::driver::a1x::A1xDriver;
-use pact::robot::driver::emulator::{Emulator, EmulatorConfig};
-use pact::robot::driver::transport::channel_pair;
 use pact::task::TaskName;
 use pact::vision::ObservationMode;
 use pact::vision::observation::{BackboneSource, POLICY_ENCODER_SEED, PixelEncoder, PixelEnv};
@@ -138,17 +134,8 @@ fn the_gripper_command_crosses_as_its_frame_and_the_worlds_fingers_follow() {
     for task in [TaskName::Pick, TaskName::Insertion] {
         let config = arm_config(task, ObservationMode::Pixels);
         let (sim, _) = SimEnv::with_expert(&config).unwrap();
-        let (host, arm) = channel_pair(4096);
-        let emulator = Emulator::spawn(
-            EmulatorConfig {
-                reading_offset_rad: config.a1x.joint_offsets_rad,
-                ..EmulatorConfig::default()
-            },
-            arm,
-        );
+        let (driver, emulator) = pact::world::emulated::connect(&config).unwrap();
         let world = EmulatedWorld::spawn(&config, emulator.shared_state()).unwrap();
-        let mut driver = A1xDriver::new(config.a1x.clone(), Box::new(host));
-        driver.connect().unwrap();
         let mut env = RealArmEnv::new(
             Box::new(driver),
             &config,

@@ -9,10 +9,7 @@ use nalgebra::Isometry3;
 use pact::config::Config;
 use pact::env::{Action, Env, EnvError};
 use pact::robot::arm;
-use pact::robot::driver::ArmDriver;
-use pact::robot::driver::a1x::A1xDriver;
-use pact::robot::driver::emulator::{Emulator, EmulatorConfig, InjectedFault};
-use pact::robot::driver::transport::channel_pair;
+use pact::robot::driver::emulator::{Emulator, InjectedFault};
 use pact::world::real::{RealArmEnv, SuccessSource};
 use pact::world::sim::SimEnv;
 use pact::world::surroundings::{MeasuredBoard, Surroundings};
@@ -47,16 +44,7 @@ fn the_real_arm_env_moves_observes_like_the_simulation_and_holds_on_estop() {
     config.a1x.feedback_timeout_ms = 250.0;
     let (sim, _) = SimEnv::with_expert(&config).unwrap();
     let spec = sim.spec().clone();
-    let (host, arm) = channel_pair(4096);
-    let emulator = Emulator::spawn(
-        EmulatorConfig {
-            reading_offset_rad: config.a1x.joint_offsets_rad,
-            ..EmulatorConfig::default()
-        },
-        arm,
-    );
-    let mut driver = A1xDriver::new(config.a1x.clone(), Box::new(host));
-    driver.connect().unwrap();
+    let (driver, emulator) = pact::world::emulated::connect(&config).unwrap();
     let mut env = RealArmEnv::new(
         Box::new(driver),
         &config,
@@ -108,16 +96,7 @@ fn emulated_env(reset_attempts: u32) -> (RealArmEnv, Emulator) {
     config.a1x.feedback_timeout_ms = 250.0;
     config.a1x.reset_attempts = reset_attempts;
     let (sim, _) = SimEnv::with_expert(&config).unwrap();
-    let (host, arm) = channel_pair(4096);
-    let emulator = Emulator::spawn(
-        EmulatorConfig {
-            reading_offset_rad: config.a1x.joint_offsets_rad,
-            ..EmulatorConfig::default()
-        },
-        arm,
-    );
-    let mut driver = A1xDriver::new(config.a1x.clone(), Box::new(host));
-    driver.connect().unwrap();
+    let (driver, emulator) = pact::world::emulated::connect(&config).unwrap();
     (
         RealArmEnv::new(
             Box::new(driver),
@@ -181,16 +160,7 @@ fn ctrl_c_ends_a_reset_waiting_for_the_operator() {
     config.a1x.feedback_timeout_ms = 250.0;
     config.a1x.reset_attempts = 1;
     let (sim, _) = SimEnv::with_expert(&config).unwrap();
-    let (host, arm) = channel_pair(4096);
-    let emulator = Emulator::spawn(
-        EmulatorConfig {
-            reading_offset_rad: config.a1x.joint_offsets_rad,
-            ..EmulatorConfig::default()
-        },
-        arm,
-    );
-    let mut driver = A1xDriver::new(config.a1x.clone(), Box::new(host));
-    driver.connect().unwrap();
+    let (driver, emulator) = pact::world::emulated::connect(&config).unwrap();
     let enter = Arc::new(AtomicBool::new(false));
     let stop = Arc::new(AtomicBool::new(false));
     let mut env = RealArmEnv::new(

@@ -22,7 +22,10 @@ use crate::config::Config;
 use crate::env::bodies::BodyShapes;
 use crate::env::{Action, Env, EnvError, EnvSpec, Observation, StepOutcome};
 use crate::robot::arm::{ARM_DOF, FINGER_TRAVEL_M};
-use crate::robot::driver::emulator::{Emulator, EmulatorState};
+use crate::robot::driver::ArmDriver;
+use crate::robot::driver::a1x::A1xDriver;
+use crate::robot::driver::emulator::{Emulator, EmulatorConfig, EmulatorState};
+use crate::robot::driver::transport::channel_pair;
 use crate::world::real::RealArmEnv;
 use crate::world::sim::SimEnv;
 use crate::world::surroundings::{Surroundings, TaskView};
@@ -218,6 +221,22 @@ impl Camera for WorldCamera {
         self.requests.send(request).map_err(|_| gone())?;
         answer.recv().map_err(|_| gone())?
     }
+}
+
+/// The emulated A1X on an in-process bus (its reading offsets the config's) and the real
+/// driver connected to it.
+pub fn connect(config: &Config) -> Result<(A1xDriver, Emulator), EnvError> {
+    let (host, arm) = channel_pair(4096);
+    let emulator = Emulator::spawn(
+        EmulatorConfig {
+            reading_offset_rad: config.a1x.joint_offsets_rad,
+            ..EmulatorConfig::default()
+        },
+        arm,
+    );
+    let mut driver = A1xDriver::new(config.a1x.clone(), Box::new(host));
+    driver.connect().map_err(|e| EnvError::Driver(e.to_string()))?;
+    Ok((driver, emulator))
 }
 
 /// A `RealArmEnv` over the emulated arm, with the emulator kept alive as long as the env.

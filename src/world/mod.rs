@@ -21,10 +21,8 @@ use crate::config::Config;
 use crate::env::{Env, EnvError, EnvSpec};
 use crate::person::{PersonEnv, PersonOperator};
 use crate::robot::Robot;
-use crate::robot::driver::ArmDriver;
-use crate::robot::driver::a1x::A1xDriver;
-use crate::robot::driver::emulator::{Emulator, EmulatorConfig};
-use crate::robot::driver::transport::channel_pair;
+#[cfg(feature = "socketcan")]
+use crate::robot::driver::{ArmDriver, a1x::A1xDriver};
 use crate::task::operator::OperatorProfile;
 use crate::task::{
     TaskExpert, TaskName, TaskWithExpert, assembly, grasp, insertion, pick, pick_place, press,
@@ -142,15 +140,7 @@ fn fixed_board(config: &Config) -> Config {
 }
 
 fn emulated_a1x(config: &Config, spec: EnvSpec) -> Result<Box<dyn Env>, EnvError> {
-    let driver_error = |e: crate::robot::driver::DriverError| EnvError::Driver(e.to_string());
-    let (host, arm) = channel_pair(4096);
-    let emulator = Emulator::spawn(
-        EmulatorConfig {
-            reading_offset_rad: config.a1x.joint_offsets_rad,
-            ..EmulatorConfig::default()
-        },
-        arm,
-    );
+    let (driver, emulator) = emulated::connect(config)?;
     let surroundings: Box<dyn Surroundings> =
         if config.vision.observations == ObservationMode::State {
             let world = EmulatedWorld::spawn(&fixed_board(config), emulator.shared_state())?;
@@ -158,10 +148,8 @@ fn emulated_a1x(config: &Config, spec: EnvSpec) -> Result<Box<dyn Env>, EnvError
         } else {
             Box::new(EmulatedWorld::spawn(config, emulator.shared_state())?)
         };
-    let mut driver = A1xDriver::new(config.a1x.clone(), Box::new(host));
-    driver.connect().map_err(driver_error)?;
     let env = RealArmEnv::new(Box::new(driver), config, spec, SuccessSource::Rule, surroundings)
-        .map_err(driver_error)?;
+        .map_err(|e| EnvError::Driver(e.to_string()))?;
     Ok(Box::new(EmulatedArmEnv::new(env, emulator)))
 }
 
