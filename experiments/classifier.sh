@@ -17,11 +17,13 @@ for task in "${tasks[@]}"; do
     result="$out/$task.txt"
     [ -s "$result" ] && { echo "$task: done ($result)"; continue; }
     model="runs/classifier-$task"
+    # A training that reaches no threshold is a result too: its error is kept.
     {
         echo "\$ pact classifier train --task $task --out $model --force"
-        "$pact" classifier train --task "$task" --out "$model" --force
-        echo "\$ pact classifier eval --model $model --episodes 50"
-        "$pact" classifier eval --model "$model" --episodes 50
+        if "$pact" classifier train --task "$task" --out "$model" --force; then
+            echo "\$ pact classifier eval --model $model --episodes 50"
+            "$pact" classifier eval --model "$model" --episodes 50
+        fi
     } > "$result.partial" 2>&1
     mv "$result.partial" "$result"
     echo "$task: $(tail -1 "$result")"
