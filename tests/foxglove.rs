@@ -112,10 +112,11 @@ fn every_foxglove_message_validates_against_foxglove_s_published_schema() {
         "the scripted operator takes over a random policy: {log_lines:?}"
     );
 
-    // Each recorded camera frame has its calibration beside it, in the camera's optical frame.
+    // Each recorded camera frame has its calibration beside it, in the camera's optical frame:
+    // one per step, and one after each episode's last step.
     for camera in ["side", "wrist"] {
         let images = counts.get(&format!("/pact/camera/{camera}"));
-        assert_eq!(images, Some(&total_steps), "{counts:?}");
+        assert_eq!(images, Some(&(total_steps + steps.len())), "{counts:?}");
         assert_eq!(counts.get(&foxglove::calibration_topic(camera)), images, "{counts:?}");
     }
     let calibration = first_calibration.unwrap();
