@@ -439,8 +439,10 @@ fn eval_writes_camera_frames_and_a_video(dir: &Path) {
         }
         *per_topic.entry(message.channel.topic.clone()).or_default() += 1;
     }
-    assert_eq!(per_topic.get("/pact/camera/side"), Some(&steps), "{per_topic:?}");
-    assert_eq!(per_topic.get("/pact/camera/wrist"), Some(&steps), "{per_topic:?}");
+    // A frame per step, and the one after each episode's last step.
+    let frames = steps + recording.episodes.len();
+    assert_eq!(per_topic.get("/pact/camera/side"), Some(&frames), "{per_topic:?}");
+    assert_eq!(per_topic.get("/pact/camera/wrist"), Some(&frames), "{per_topic:?}");
     let gif = image::codecs::gif::GifDecoder::new(std::io::BufReader::new(
         std::fs::File::open(dir.join("eval.gif")).unwrap(),
     ))
