@@ -47,6 +47,13 @@ fn replayed(dir: &Path, device: &str, events: &str, args: &[&str]) -> Output {
     pact(&all, dir)
 }
 
+/// `pact ARGS` in `dir` with the keys `events` (seconds, bytes) replayed as the person's
+/// keyboard (written to `keys.jsonl`).
+fn replayed_keys(dir: &Path, events: &[(f64, &str)], args: &[&str]) -> Output {
+    std::fs::write(dir.join("keys.jsonl"), keys(events)).unwrap();
+    replayed(dir, "keyboard", "keys.jsonl", args)
+}
+
 /// What a short press training needs in `dir`: two scripted demonstrations (`demos.mcap`) and
 /// a config of small networks and budgets (`tiny.toml`).
 fn training_inputs(dir: &Path) {
@@ -67,24 +74,21 @@ fn training_inputs(dir: &Path) {
 #[test]
 fn a_replayed_keyboard_demonstration_records_what_the_keys_did() {
     let dir = tempfile::tempdir().unwrap();
-    let events = keys(&[
-        // Attempt 1 (session steps 0-4): x marks it a failure at the tick reaching 0.5 s.
-        (0.5, "x"),
-        // Attempt 2 starts at session step 5: r (up) pressed at 1.0, 1.1 and 1.2 s is live
-        // at session steps 10-13, its local steps 5-8.
-        (1.0, "r"),
-        (1.1, "r"),
-        (1.2, "r"),
-        // Space toggles the gripper from closed to open from session step 15 (local 10) on.
-        (1.5, " "),
-        // Enter: a success, ending at session step 19 (local 14).
-        (2.0, "\r"),
-    ]);
-    std::fs::write(dir.path().join("keys.jsonl"), events).unwrap();
-    let out = replayed(
+    let out = replayed_keys(
         dir.path(),
-        "keyboard",
-        "keys.jsonl",
+        &[
+            // Attempt 1 (session steps 0-4): x marks it a failure at the tick reaching 0.5 s.
+            (0.5, "x"),
+            // Attempt 2 starts at session step 5: r (up) pressed at 1.0, 1.1 and 1.2 s is live
+            // at session steps 10-13, its local steps 5-8.
+            (1.0, "r"),
+            (1.1, "r"),
+            (1.2, "r"),
+            // Space toggles the gripper from closed to open from session step 15 (local 10) on.
+            (1.5, " "),
+            // Enter: a success, ending at session step 19 (local 14).
+            (2.0, "\r"),
+        ],
         &["demo", "--task", "press", "--seed", "3", "--episodes", "1", "--out", "demo.mcap"],
     );
     let said = text(&out);
@@ -150,12 +154,9 @@ fn replayed_keys_take_over_a_training_exactly_where_they_were_pressed() {
     // w (+x) pressed every 0.1 s from 2.0 to 2.4 s: live at session steps 20-25; released,
     // the person keeps the arm for person.handback_hold_s = 0.5 s (steps 26-30, holding
     // still); the policy has it back from step 31.
-    let events = keys(&[(2.0, "w"), (2.1, "w"), (2.2, "w"), (2.3, "w"), (2.4, "w")]);
-    std::fs::write(dir.path().join("keys.jsonl"), events).unwrap();
-    let out = replayed(
+    let out = replayed_keys(
         dir.path(),
-        "keyboard",
-        "keys.jsonl",
+        &[(2.0, "w"), (2.1, "w"), (2.2, "w"), (2.3, "w"), (2.4, "w")],
         &[
             "train",
             "--config",
@@ -343,12 +344,9 @@ fn a_replay_that_ends_paused_stops_the_run_instead_of_waiting_forever() {
     let dir = tempfile::tempdir().unwrap();
     // p at 0.5 s pauses (from session step 5 on); p at 1.0 s resumes; p at 2.0 s pauses for
     // good: the recorded session ended there.
-    let events = keys(&[(0.5, "p"), (1.0, "p"), (2.0, "p")]);
-    std::fs::write(dir.path().join("keys.jsonl"), events).unwrap();
-    let out = replayed(
+    let out = replayed_keys(
         dir.path(),
-        "keyboard",
-        "keys.jsonl",
+        &[(0.5, "p"), (1.0, "p"), (2.0, "p")],
         &["demo", "--task", "press", "--episodes", "1", "--out", "demo.mcap"],
     );
     assert_eq!(out.status.code(), Some(130), "{}", text(&out));
@@ -368,12 +366,9 @@ fn a_replay_that_ends_paused_stops_the_run_instead_of_waiting_forever() {
 #[test]
 fn a_person_demonstrates_on_the_emulated_arm_through_the_same_session() {
     let dir = tempfile::tempdir().unwrap();
-    let events = keys(&[(1.0, "\r"), (1.3, "r"), (1.4, "r"), (2.0, "\r")]);
-    std::fs::write(dir.path().join("keys.jsonl"), events).unwrap();
-    let out = replayed(
+    let out = replayed_keys(
         dir.path(),
-        "keyboard",
-        "keys.jsonl",
+        &[(1.0, "\r"), (1.3, "r"), (1.4, "r"), (2.0, "\r")],
         &["demo", "--robot", "a1x-emulated", "--episodes", "1", "--out", "demo.mcap"],
     );
     assert!(out.status.success(), "{}", text(&out));
@@ -393,12 +388,9 @@ fn a_person_demonstrates_on_the_emulated_arm_through_the_same_session() {
 fn a_reset_waits_for_the_person_to_arrange_the_objects() {
     let dir = tempfile::tempdir().unwrap();
     // Motion, failure and reset keys do not start the episode; only success does.
-    let events = keys(&[(0.2, "r"), (0.4, "x"), (0.6, "n")]);
-    std::fs::write(dir.path().join("keys.jsonl"), events).unwrap();
-    let out = replayed(
+    let out = replayed_keys(
         dir.path(),
-        "keyboard",
-        "keys.jsonl",
+        &[(0.2, "r"), (0.4, "x"), (0.6, "n")],
         &["demo", "--robot", "a1x-emulated", "--episodes", "1", "--out", "demo.mcap"],
     );
     assert_eq!(out.status.code(), Some(130), "{}", text(&out));
