@@ -112,24 +112,24 @@ fn arm_now(arm: &Mutex<EmulatorState>) -> ([f64; ARM_DOF], Option<bool>) {
 fn serve(mut sim: SimEnv, arm: Arc<Mutex<EmulatorState>>, inbox: Receiver<Request>) {
     #[cfg(feature = "render")]
     let mut cameras: Vec<(CameraName, u32, crate::camera::sim::SimCameras)> = Vec::new();
-    // Until a gripper frame arrives the fingers stay as the reset left them.
-    let mut start_closed = true;
+    // Until a gripper frame arrives the fingers are as the reset leaves them: open where the
+    // gripper is learned.
+    let start_closed = |sim: &SimEnv| !sim.task().learned_gripper();
     while let Ok(request) = inbox.recv() {
         match request {
             Request::Start { seed, reply } => {
                 let start = sim.arrange(seed);
-                start_closed = !sim.task().learned_gripper();
                 let _ = reply.send(Ok((start, sim.task().reset_summary())));
             }
             Request::Arranged { reply } => {
                 let (q_rad, closed) = arm_now(&arm);
-                sim.place_arm(&q_rad, closed.unwrap_or(start_closed));
+                sim.place_arm(&q_rad, closed.unwrap_or(start_closed(&sim)));
                 let _ = reply.send(Ok(()));
             }
             Request::Look { elapsed_s, reply } => {
                 let (q_rad, closed) = arm_now(&arm);
-                let seen =
-                    sim.follow(&q_rad, closed.unwrap_or(start_closed), elapsed_s.min(MAX_LOOK_S));
+                let closed = closed.unwrap_or(start_closed(&sim));
+                let seen = sim.follow(&q_rad, closed, elapsed_s.min(MAX_LOOK_S));
                 let _ = reply.send(seen.map(|(status, features)| TaskView {
                     features,
                     rule_success: Some(status.success),

@@ -231,22 +231,10 @@ impl SimEnv {
         let start = self.task.reset(&mut self.data, &mut rng);
         let (start, _) = self.workspace.clip(&start);
         let (q, _) = self.solve_ik(arm::TOOL_DOWN_POSE_RAD, &start, RESET_IK_ITERATIONS);
-        {
-            let qpos = self.data.qpos_mut();
-            for (adr, value) in self.ids.qpos.iter().zip(q) {
-                qpos[*adr] = value;
-            }
-            // Tasks with a learned gripper start open, the others closed on their payload.
-            let finger = if self.task.learned_gripper() { FINGER_TRAVEL_M } else { 0.0 };
-            qpos[self.ids.finger_qpos[0]] = finger;
-            qpos[self.ids.finger_qpos[1]] = -finger;
-        }
+        // Everything starts at rest; tasks with a learned gripper start open, the others
+        // closed on their payload.
         self.data.qvel_mut().fill(0.0);
-        for (actuator, value) in self.ids.actuators.iter().zip(q) {
-            self.data.ctrl_mut()[*actuator] = value;
-        }
-        self.set_gripper(!self.task.learned_gripper());
-        self.data.forward();
+        self.place_arm(&q, !self.task.learned_gripper());
         self.step_index = Some(0);
         start
     }
