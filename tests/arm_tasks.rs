@@ -313,16 +313,14 @@ fn a_pixel_training_of_pick_runs_on_the_emulated_arm_with_a_classifier_as_its_re
     );
     assert!(out.status.success(), "{}", text(&out));
     let path = dir.path().join("run/episodes.mcap");
-    let recording = pact::recording::read(&path, false).unwrap();
+    let recording = pact::recording::read_with_every_frame(&path, false).unwrap();
     assert!(!recording.episodes.is_empty());
     assert!(recording.header.config_toml.contains("robot = \"a1x-emulated\""));
     assert!(recording.header.config_toml.contains("reward_model = \"cls\""));
     for episode in &recording.episodes {
         assert!(episode.summary.rule_success.is_some(), "the world's rule is logged beside");
     }
-    let numbers: Vec<u64> = recording.episodes.iter().map(|e| e.summary.episode).collect();
-    let framed = pact::recording::read_with_frames(&path, false, &numbers).unwrap();
-    for episode in &framed.episodes {
+    for episode in &recording.episodes {
         for step in &episode.steps {
             let sizes: Vec<_> = step.frames.iter().map(|(c, f)| (*c, f.width, f.height)).collect();
             assert_eq!(

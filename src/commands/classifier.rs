@@ -179,9 +179,7 @@ fn simulated(config: &Config, path: &Path, episodes: usize) -> anyhow::Result<Ve
 fn read_all(paths: &[PathBuf]) -> anyhow::Result<Vec<Episode>> {
     let mut episodes = Vec::new();
     for path in paths {
-        let numbers: Vec<u64> =
-            recording::read(path, false)?.episodes.iter().map(|e| e.summary.episode).collect();
-        episodes.extend(recording::read_with_frames(path, false, &numbers)?.episodes);
+        episodes.extend(recording::read_with_every_frame(path, false)?.episodes);
     }
     Ok(episodes)
 }

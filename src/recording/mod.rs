@@ -27,7 +27,8 @@ use std::path::PathBuf;
 use serde::{Deserialize, Serialize};
 
 pub use reader::{
-    Episode, Recording, Truncation, read, read_all, read_all_with_frames, read_with_frames,
+    Episode, Recording, Truncation, read, read_all, read_all_with_frames, read_with_every_frame,
+    read_with_frames,
 };
 pub use writer::RecordingWriter;
 

@@ -140,7 +140,25 @@ pub struct Recording {
 /// `recover`, in which case its complete episodes are returned and `truncation` says what was
 /// dropped. Damage anywhere else is always an error naming the file and what is wrong.
 pub fn read(path: &Path, recover: bool) -> Result<Recording, RecordingError> {
-    read_inner(path, recover, &[])
+    read_inner(path, recover, FramesOf::These(&[]))
+}
+
+/// Whose camera frames a read decodes.
+#[derive(Debug, Clone, Copy)]
+enum FramesOf<'a> {
+    /// The episodes with these numbers.
+    These(&'a [u64]),
+    /// Every episode's (the whole file's frames in memory).
+    Every,
+}
+
+impl FramesOf<'_> {
+    fn wants(self, episode: u64) -> bool {
+        match self {
+            FramesOf::These(episodes) => episodes.contains(&episode),
+            FramesOf::Every => true,
+        }
+    }
 }
 
 /// The episodes of several recordings of one run, in order, each episode once: `paths` are
@@ -166,9 +184,9 @@ pub fn read_all_with_frames(
             detail: "no files to read".into(),
         });
     };
-    let mut all = read_inner(first, recover, frames_of)?;
+    let mut all = read_inner(first, recover, FramesOf::These(frames_of))?;
     for path in later {
-        let next = read_inner(path, recover, frames_of)?;
+        let next = read_inner(path, recover, FramesOf::These(frames_of))?;
         let again: std::collections::BTreeSet<u64> =
             next.episodes.iter().map(|e| e.summary.episode).collect();
         all.episodes.retain(|e| !again.contains(&e.summary.episode));
@@ -188,10 +206,20 @@ pub fn read_with_frames(
     recover: bool,
     frames_of: &[u64],
 ) -> Result<Recording, RecordingError> {
-    read_inner(path, recover, frames_of)
+    read_inner(path, recover, FramesOf::These(frames_of))
 }
 
-fn read_inner(path: &Path, recover: bool, frames_of: &[u64]) -> Result<Recording, RecordingError> {
+/// [`read_with_frames`] for every episode of the file: for recordings small enough to hold
+/// whole (a success classifier's labelled episodes).
+pub fn read_with_every_frame(path: &Path, recover: bool) -> Result<Recording, RecordingError> {
+    read_inner(path, recover, FramesOf::Every)
+}
+
+fn read_inner(
+    path: &Path,
+    recover: bool,
+    frames_of: FramesOf<'_>,
+) -> Result<Recording, RecordingError> {
     let bytes = std::fs::read(path)
         .map_err(|source| RecordingError::Io { path: path.to_path_buf(), source })?;
     if !bytes.starts_with(MCAP_MAGIC) {
@@ -241,7 +269,7 @@ fn read_inner(path: &Path, recover: bool, frames_of: &[u64]) -> Result<Recording
                 steps.push(step);
             }
             camera if camera.starts_with(CAMERA_TOPIC_PREFIX) => {
-                let Some(key) = last_step.filter(|(episode, _)| frames_of.contains(episode)) else {
+                let Some(key) = last_step.filter(|(episode, _)| frames_of.wants(*episode)) else {
                     continue;
                 };
                 let (name, frame) = images::decode_compressed_image(&message.data)
@@ -268,7 +296,7 @@ fn read_inner(path: &Path, recover: bool, frames_of: &[u64]) -> Result<Recording
                     )));
                 }
                 let mut steps = steps;
-                if frames_of.contains(&summary.episode) {
+                if frames_of.wants(summary.episode) {
                     attach_frames(&mut steps, &mut frames, &mut after_last)
                         .map_err(|step| {
                             corrupt(format!(
