@@ -10,6 +10,7 @@
 //! show a success, every step's own frames do not (an episode ends at its first success). In
 //! simulation that is the task's rule; in a recording made on the arm, the person's mark.
 
+pub mod agreement;
 pub mod env;
 pub mod threshold;
 

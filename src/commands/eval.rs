@@ -154,6 +154,8 @@ mod tests {
             success_rate: 0.0,
             mean_length: 60.0,
             mean_success_length: 0.0,
+            rule_successes: None,
+            classifier: None,
         };
         assert_eq!(
             summary_line(&report),

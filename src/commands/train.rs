@@ -53,15 +53,25 @@ pub fn run(settings: &TrainSettings) -> anyhow::Result<()> {
         100.0 * bar.last.intervention_rate,
         bar.last.takeovers_per_episode
     );
+    if let Some(agreement) = &bar.last.classifier {
+        println!(
+            "the reward classifier against the task's rule over {}: {} false successes, {} missed ({} by both)",
+            count(agreement.episodes, "training episode"),
+            agreement.false_successes,
+            agreement.missed_successes,
+            agreement.both_successes
+        );
+    }
     println!("checkpoint: {}", report.checkpoint.display());
     if let Some(eval) = &report.final_eval {
         println!(
-            "evaluation on {}: success rate {:.1}% ({}/{}), mean episode length {:.1} steps",
+            "evaluation on {}: success rate {:.1}% ({}/{}), mean episode length {:.1} steps{}",
             count(eval.episodes, "held-out seed"),
             100.0 * eval.success_rate,
             eval.successes,
             eval.episodes,
-            eval.mean_length
+            eval.mean_length,
+            by_rule(eval)
         );
     }
     if let Some(best) = &report.best_eval {
@@ -75,6 +85,9 @@ pub fn run(settings: &TrainSettings) -> anyhow::Result<()> {
             best.test.episodes,
             best.checkpoint.display()
         );
+        if !by_rule(&best.test).is_empty() {
+            println!("  the best checkpoint{}", by_rule(&best.test));
+        }
     }
     if let Some(m) = &report.reached_90 {
         println!(
@@ -90,6 +103,20 @@ pub fn run(settings: &TrainSettings) -> anyhow::Result<()> {
         .into());
     }
     Ok(())
+}
+
+/// Where a classifier judged the evaluation: the task's rule's verdict beside it.
+fn by_rule(eval: &crate::training::evaluation::EvalReport) -> String {
+    match &eval.classifier {
+        Some(agreement) => format!(
+            "; by the task's rule {}/{} ({:.1}%), the classifier {}",
+            eval.rule_successes.unwrap_or(0),
+            eval.episodes,
+            100.0 * eval.rule_successes.unwrap_or(0) as f64 / eval.episodes.max(1) as f64,
+            agreement.brief()
+        ),
+        None => String::new(),
+    }
 }
 
 struct Bar {
@@ -123,8 +150,12 @@ impl TrainObserver for Bar {
 
     fn on_progress(&mut self, p: &Progress) {
         self.bar.set_position(p.env_steps);
+        let classifier = match &p.classifier {
+            Some(agreement) => format!("  classifier vs rule: {}", agreement.brief()),
+            None => String::new(),
+        };
         self.bar.set_message(format!(
-            "ep {}  SR {:.0}%  IR {:.1}%  {:.0} env/s  {:.1} upd/s",
+            "ep {}  SR {:.0}%  IR {:.1}%  {:.0} env/s  {:.1} upd/s{classifier}",
             p.episodes,
             100.0 * p.success_rate,
             100.0 * p.intervention_rate,

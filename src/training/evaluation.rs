@@ -11,6 +11,7 @@ use std::sync::Arc;
 use serde::Serialize;
 
 use crate::camera::CameraName;
+use crate::classifier::agreement::Agreement;
 use crate::config::Config;
 use crate::env::EnvError;
 use crate::recording::video::GifWriter;
@@ -44,6 +45,12 @@ pub struct EvalReport {
     pub success_rate: f64,
     pub mean_length: f64,
     pub mean_success_length: f64,
+    /// Where a success classifier judged the episodes (`successes` are its): the episodes the
+    /// policy succeeded in alone by the task's rule, and the two judges' disagreements.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rule_successes: Option<usize>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub classifier: Option<Agreement>,
 }
 
 /// Which held-out seeds an evaluation runs on.
@@ -136,6 +143,7 @@ pub fn evaluate(
         SacPolicy::new(Arc::new(snapshot.clone()), snapshot.device.clone(), ActionMode::Mean);
     let (mut successes, mut steps, mut success_steps) = (0usize, 0usize, 0usize);
     let mut taken_over = 0;
+    let (mut rule_successes, mut agreement) = (None::<usize>, None::<Agreement>);
     for index in 0..episodes {
         let episode = run_episode(
             env.as_mut(),
@@ -153,6 +161,10 @@ pub fn evaluate(
         if episode.summary.success && episode.summary.takeovers == 0 {
             successes += 1;
             success_steps += episode.steps.len();
+        }
+        if let Some(rule) = episode.summary.rule_success {
+            *rule_successes.get_or_insert(0) += usize::from(rule && episode.summary.takeovers == 0);
+            agreement.get_or_insert_with(Agreement::default).record(&episode.summary);
         }
         if let Some(writer) = outputs.record.as_deref_mut() {
             writer.write_episode(&episode.steps, &episode.summary)?;
@@ -179,6 +191,8 @@ pub fn evaluate(
         success_rate: successes as f64 / episodes.max(1) as f64,
         mean_length: steps as f64 / episodes.max(1) as f64,
         mean_success_length: success_steps as f64 / successes.max(1) as f64,
+        rule_successes,
+        classifier: agreement,
     })
 }
 

@@ -11,6 +11,7 @@ use std::time::Instant;
 
 use serde::Serialize;
 
+use crate::classifier::agreement::Agreement;
 use crate::config::Config;
 use crate::pact::EpisodeAnnotation;
 use crate::pact::segments::SegmentKind;
@@ -73,12 +74,15 @@ pub struct Progress {
     pub takeovers_per_episode: f64,
     pub env_steps_per_s: f64,
     pub learner_steps_per_s: f64,
+    /// Where a success classifier is the reward: its disagreements with the task's rule over
+    /// every episode this process logged (a resumed run counts from its resume).
+    pub classifier: Option<Agreement>,
 }
 
 impl Serialize for Progress {
     fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
         use serde::ser::SerializeMap;
-        let mut map = serializer.serialize_map(Some(9))?;
+        let mut map = serializer.serialize_map(Some(9 + usize::from(self.classifier.is_some())))?;
         map.serialize_entry("env_steps", &self.env_steps)?;
         map.serialize_entry("episodes", &self.episodes)?;
         map.serialize_entry("learner_steps", &self.learner_steps)?;
@@ -94,6 +98,9 @@ impl Serialize for Progress {
         map.serialize_entry("recent_episodes", &self.window)?;
         map.serialize_entry("env_steps_per_s", &self.env_steps_per_s)?;
         map.serialize_entry("learner_steps_per_s", &self.learner_steps_per_s)?;
+        if let Some(agreement) = &self.classifier {
+            map.serialize_entry("classifier_against_rule", agreement)?;
+        }
         map.end()
     }
 }
@@ -293,7 +300,7 @@ fn segment_notes(annotation: &EpisodeAnnotation) -> Vec<crate::recording::foxglo
 
 /// One sample record of each kind a run writes to its recording's metrics channel, so the
 /// channel's schema names their fields.
-fn metrics_samples(window: usize) -> Vec<(&'static str, serde_json::Value)> {
+fn metrics_samples(window: usize, classified: bool) -> Vec<(&'static str, serde_json::Value)> {
     fn value<T: Serialize>(record: &T) -> serde_json::Value {
         serde_json::to_value(record).expect("metrics serialise")
     }
@@ -304,6 +311,8 @@ fn metrics_samples(window: usize) -> Vec<(&'static str, serde_json::Value)> {
         success_rate: 0.0,
         mean_length: 0.0,
         mean_success_length: 0.0,
+        rule_successes: classified.then_some(0),
+        classifier: classified.then(Agreement::default),
     };
     let eval = EvalPoint {
         env_steps: 0,
@@ -327,7 +336,14 @@ fn metrics_samples(window: usize) -> Vec<(&'static str, serde_json::Value)> {
                 metrics: &UpdateMetrics::default(),
             }),
         ),
-        ("progress", value(&Progress { window, ..Progress::default() })),
+        (
+            "progress",
+            value(&Progress {
+                window,
+                classifier: classified.then(Agreement::default),
+                ..Progress::default()
+            }),
+        ),
         ("eval_curve", value(&eval)),
         ("annotation", value(&annotation)),
     ]
@@ -345,7 +361,10 @@ impl Run {
         progress: Progress,
         receipts: BTreeMap<u32, u64>,
     ) -> Result<Self, TrainError> {
-        episodes_log.declare_metrics(&metrics_samples(config.training.recent_episodes))?;
+        episodes_log.declare_metrics(&metrics_samples(
+            config.training.recent_episodes,
+            config.classifier.reward_model.is_some(),
+        ))?;
         let best_dir = run_dir.join("best");
         Ok(Self {
             metrics,
@@ -390,6 +409,12 @@ impl Run {
         let mut diagnostics = EpisodeDiagnostics::new(annotation, critic_bias, safety);
         diagnostics.q_profile = q_profile;
         self.recent.push(&episode.summary);
+        if episode.summary.rule_success.is_some() {
+            self.progress
+                .classifier
+                .get_or_insert_with(Agreement::default)
+                .record(&episode.summary);
+        }
         let (actor, local) = split_episode_index(episode.summary.episode);
         self.receipts.insert(actor, local + 1);
         let actor_rates = (self.config.training.actors > 1).then(|| {
