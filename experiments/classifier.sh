@@ -1,9 +1,11 @@
 #!/usr/bin/env bash
 # Success classifiers for the five tasks in simulation, with the defaults of [classifier]:
-# each trained on classifier.episodes expert demonstrations (threshold chosen on the last 30%
-# of them for precision >= classifier.min_precision), then measured against the task's rule on
-# 50 demonstrations from seeds its training never drew. Resumable: a task whose results exist
-# is skipped. Usage: experiments/classifier.sh [OUT_DIR] [TASK ...]
+# each trained on classifier.episodes expert demonstrations and classifier.rollouts random-
+# policy rollouts, each held classifier.hold_steps_after_success steps past its first success
+# (threshold chosen on the last 30% of them for precision >= classifier.min_precision), then
+# measured against the task's rule on 50 demonstrations and 25 rollouts from seeds its
+# training never drew. Resumable: a task whose results exist is skipped.
+# Usage: experiments/classifier.sh [OUT_DIR] [TASK ...]
 set -euo pipefail
 cd "$(dirname "$0")/.."
 out="${1:-docs/results/classifier}"
@@ -21,8 +23,8 @@ for task in "${tasks[@]}"; do
     {
         echo "\$ pact classifier train --task $task --out $model --force"
         if "$pact" classifier train --task "$task" --out "$model" --force; then
-            echo "\$ pact classifier eval --model $model --episodes 50"
-            "$pact" classifier eval --model "$model" --episodes 50
+            echo "\$ pact classifier eval --model $model --episodes 50 --rollouts 25"
+            "$pact" classifier eval --model "$model" --episodes 50 --rollouts 25
         fi
     } > "$result.partial" 2>&1
     mv "$result.partial" "$result"

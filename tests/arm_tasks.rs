@@ -279,17 +279,33 @@ fn a_pixel_training_of_pick_runs_on_the_emulated_arm_with_a_classifier_as_its_re
                   [training]\ndemo_episodes = 2\ntraining_starts = 20\neval_interval_env_steps = 0\nfinal_eval_episodes = 1\n\
                   [vision]\nimage_size_px = 32\npolicy_features = \"components\"\npolicy_components = 4\n\
                   [pact.progress]\ntrain_steps = 20\n\
-                  [classifier]\nepisodes = 6\nmin_precision = 0.5\nholdout_fraction = 0.5\n\
+                  [classifier]\nepisodes = 6\nrollouts = 2\nhold_steps_after_success = 2\ncomponents = 4\nmin_precision = 0.5\nholdout_fraction = 0.5\n\
                   [a1x]\nreset_duration_s = 0.5\nfeedback_timeout_ms = 250.0\n";
     std::fs::write(dir.path().join("tiny.toml"), config).unwrap();
     let out = pact(&["classifier", "train", "--config", "tiny.toml", "--out", "cls"], dir.path());
     assert!(out.status.success(), "{}", text(&out));
-    assert!(text(&out).contains("chosen on 3 held-out episodes"), "{}", text(&out));
-    for file in ["classifier.json", "pixel_encoder.json", "episodes.mcap"] {
+    assert!(text(&out).contains("chosen on 4 held-out episodes"), "{}", text(&out));
+    for file in [
+        "classifier.json",
+        "pixel_encoder.json",
+        "training-episodes.mcap",
+        "training-rollouts.mcap",
+    ] {
         assert!(dir.path().join("cls").join(file).is_file(), "{file}");
     }
     let out = pact(
-        &["classifier", "eval", "--model", "cls", "--episodes", "2", "--config", "tiny.toml"],
+        &[
+            "classifier",
+            "eval",
+            "--model",
+            "cls",
+            "--episodes",
+            "2",
+            "--rollouts",
+            "1",
+            "--config",
+            "tiny.toml",
+        ],
         dir.path(),
     );
     assert!(out.status.success() && text(&out).contains("precision"), "{}", text(&out));
@@ -312,6 +328,13 @@ fn a_pixel_training_of_pick_runs_on_the_emulated_arm_with_a_classifier_as_its_re
         dir.path(),
     );
     assert!(out.status.success(), "{}", text(&out));
+    // The classifier's disagreements with the world's rule are counted and said.
+    assert!(
+        text(&out).contains("the reward classifier against the task's rule over")
+            && text(&out).contains("by the task's rule"),
+        "{}",
+        text(&out)
+    );
     let path = dir.path().join("run/episodes.mcap");
     let recording = pact::recording::read_with_every_frame(&path, false).unwrap();
     assert!(!recording.episodes.is_empty());

@@ -1,17 +1,19 @@
 //! A success classifier, as HIL-SERL trains one for a real arm's reward: whether the task is
-//! done, from both cameras' frames. The frames go through a frozen encoder (ResNet-10's map
-//! projected on principal components fitted on the training frames, as a pixel policy's
-//! `components` features); a linear head on the standardised features gives the logit. It is
+//! done, from both cameras' frames. The frames go through a frozen encoder (by default
+//! ResNet-10's map projected on principal components fitted on the training frames, as a pixel
+//! policy's `components` features; or the pixel policy's pretrained keypoints); a linear head on the standardised features gives the logit. It is
 //! trained with a class-balanced logistic loss and an L2 penalty, the successes augmented
 //! with shifted copies (a camera that moved a little), and its decision threshold is chosen on
 //! held-out episodes for precision ([`threshold`]).
 //!
-//! Labels come from the episodes: the frames after a step that ended its episode as a success
-//! show a success, every step's own frames do not (an episode ends at its first success). In
-//! simulation that is the task's rule; in a recording made on the arm, the person's mark.
+//! Labels come from the episodes: the frames after a step that ended in success show a
+//! success, all others do not. In simulation that is the task's rule, each episode held for
+//! `hold_steps_after_success` steps past its first success ([`hold`]) so the finished state is
+//! seen from many frames; in a recording made on the arm, the person's mark.
 
 pub mod agreement;
 pub mod env;
+pub mod hold;
 pub mod threshold;
 
 use std::path::{Path, PathBuf};
@@ -23,6 +25,7 @@ use serde::{Deserialize, Serialize};
 use crate::camera::{CameraName, convert};
 use crate::env::{Frames, TaskName};
 use crate::recording::Episode;
+use crate::vision::PolicyFeatures;
 use crate::vision::observation::{BackboneSource, PixelEncoder, PixelError};
 use threshold::{Chosen, Counts};
 
@@ -30,7 +33,11 @@ use threshold::{Chosen, Counts};
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ClassifierConfig {
-    /// Principal components of each camera's ResNet-10 map the head reads.
+    /// What the head reads of each camera's frame: the pixel policy's pretrained keypoints
+    /// (`vision.keypoints`, from the encoder cache), or `components` principal components of
+    /// the ResNet-10 map fitted on the training frames.
+    pub features: PolicyFeatures,
+    /// Principal components of each camera's ResNet-10 map (`features = "components"`).
     pub components: usize,
     /// Shifted copies of each success's frames the head also trains on.
     pub positive_copies: usize,
@@ -47,6 +54,12 @@ pub struct ClassifierConfig {
     pub l2: f64,
     /// Demonstrations `pact classifier train` records in simulation when given no recordings.
     pub episodes: usize,
+    /// Rollouts of a random policy under the scripted operator `pact classifier train` records
+    /// in simulation beside the demonstrations: the states a learning policy visits.
+    pub rollouts: usize,
+    /// In simulation, the steps each recorded episode goes on for after its first success, the
+    /// expert still acting and every step labelled by the task's rule (0: each ends there).
+    pub hold_steps_after_success: usize,
     /// A classifier's directory (`--reward-classifier`): its judgement of the frames after
     /// each step is the reward and the episode's success in every env a run makes (demos,
     /// training, evaluation), the env's own judge logged beside it; unset, the env judges.
@@ -68,6 +81,12 @@ impl ClassifierConfig {
         at_least_one("classifier.components", self.components)?;
         at_least_one("classifier.train_steps", self.train_steps)?;
         at_least_one("classifier.episodes", self.episodes)?;
+        if self.rollouts > 100_000 {
+            return Err(("classifier.rollouts", "must be at most 100000".into()));
+        }
+        if self.hold_steps_after_success > 1000 {
+            return Err(("classifier.hold_steps_after_success", "must be at most 1000".into()));
+        }
         if self.positive_copies > 64 {
             return Err(("classifier.positive_copies", "must be at most 64".into()));
         }
@@ -119,23 +138,34 @@ pub struct Sample {
     pub episode: usize,
 }
 
-/// The labelled frames of `episodes` (each step's frames; a success's final frames), their
-/// episodes numbered in order. A success whose final frames were not kept (an episode that
-/// crossed the actor link) gives no success sample: its last frames are the step's own.
+/// The labelled frames of `episodes`, their episodes numbered in order: each step's frames,
+/// labelled by whether the step before them ended in success (the first step's: not), and an
+/// episode's final frames labelled by its last step. A step ends in success where its reward
+/// is positive: the task's rule in simulation (every step of a hold past the first success,
+/// [`hold`]), the person's mark on the arm. Final frames that were not kept (an episode that
+/// crossed the actor link) give no sample.
 pub fn samples(episodes: &[Episode]) -> Result<Vec<Sample>, ClassifierError> {
     let mut out = Vec::new();
     for (index, episode) in episodes.iter().enumerate() {
+        let mut shows_success = false;
         for step in &episode.steps {
             if step.frames.is_empty() {
                 return Err(ClassifierError::NoFrames { episode: episode.summary.episode });
             }
-            out.push(Sample { frames: step.frames.clone(), success: false, episode: index });
-            let after_kept = !std::sync::Arc::ptr_eq(&step.next_frames, &step.frames)
-                && !step.next_frames.is_empty();
-            if step.terminated && step.reward > 0.0 && after_kept {
+            out.push(Sample {
+                frames: step.frames.clone(),
+                success: shows_success,
+                episode: index,
+            });
+            shows_success = step.reward > 0.0;
+        }
+        if let Some(last) = episode.steps.last() {
+            let after_kept = !std::sync::Arc::ptr_eq(&last.next_frames, &last.frames)
+                && !last.next_frames.is_empty();
+            if after_kept {
                 out.push(Sample {
-                    frames: step.next_frames.clone(),
-                    success: true,
+                    frames: last.next_frames.clone(),
+                    success: shows_success,
                     episode: index,
                 });
             }
@@ -225,12 +255,13 @@ pub fn fit_head(
     Head { mean, std, weights, bias }
 }
 
-/// The frozen encoder a classifier reads frames through, and the frames it takes.
+/// The frozen encoder a classifier reads frames through.
 #[derive(Debug, Clone)]
-pub struct EncoderChoice {
-    pub backbone: BackboneSource,
-    pub cameras: Vec<CameraName>,
-    pub image_size_px: u32,
+pub enum EncoderChoice {
+    /// Principal components of the backbone's map, fitted on the training frames.
+    Components { backbone: BackboneSource, cameras: Vec<CameraName>, image_size_px: u32 },
+    /// An encoder made beforehand (the pretrained keypoints), used as it is.
+    Made(Box<PixelEncoder>),
 }
 
 /// What a classifier was made from and how it scored where its threshold was chosen.
@@ -317,15 +348,20 @@ impl SuccessClassifier {
             }
         }
         let training = augmented(&train, config, seed);
-        let unaugmented: Vec<&Frames> = train.iter().map(|s| &s.frames).collect();
-        let encoder = PixelEncoder::fit_frames(
-            encoder.backbone,
-            &encoder.cameras,
-            encoder.image_size_px,
-            config.components,
-            &unaugmented,
-        )
-        .map_err(ClassifierError::Encoder)?;
+        let encoder = match encoder {
+            EncoderChoice::Components { backbone, cameras, image_size_px } => {
+                let unaugmented: Vec<&Frames> = train.iter().map(|s| &s.frames).collect();
+                PixelEncoder::fit_frames(
+                    backbone,
+                    &cameras,
+                    image_size_px,
+                    config.components,
+                    &unaugmented,
+                )
+                .map_err(ClassifierError::Encoder)?
+            }
+            EncoderChoice::Made(encoder) => *encoder,
+        };
         let frames: Vec<&Frames> = training.iter().map(|(f, _)| f).collect();
         let features = encoder.encode_many(&frames).map_err(ClassifierError::Encoder)?;
         let labels: Vec<bool> = training.iter().map(|(_, l)| *l).collect();
@@ -479,6 +515,53 @@ mod tests {
         assert!(lowest_success > highest_failure, "{lowest_success} vs {highest_failure}");
         let chosen = threshold::choose(&scores, 0.97).unwrap();
         assert_eq!(chosen.counts.recall(), Some(1.0));
+    }
+
+    /// Frames of width `w` (1 x 1 px, one camera), to tell samples apart.
+    fn frames(w: u32) -> Frames {
+        let frame = crate::camera::Frame::new(w, 1, vec![0; 3 * w as usize]).unwrap();
+        vec![(CameraName::Wrist, frame)].into()
+    }
+
+    /// Rewards 0, 1, 1, 0 (a hold past the first success, dropped at the end): each step's
+    /// frames labelled by the step before them, the final frames by the last step.
+    #[test]
+    fn frames_are_labelled_by_the_step_that_led_to_them() {
+        let steps: Vec<crate::recording::StepRecord> = [0.0, 1.0, 1.0, 0.0]
+            .iter()
+            .enumerate()
+            .map(|(t, &reward)| crate::recording::StepRecord {
+                reward,
+                truncated: t == 3,
+                frames: frames(t as u32 + 1),
+                next_frames: frames(t as u32 + 2),
+                ..crate::recording::StepRecord::still(0, t as u32, vec![0.0])
+            })
+            .collect();
+        let summary = crate::recording::EpisodeSummary {
+            episode: 0,
+            seed: 0,
+            mode: crate::recording::EpisodeMode::Demonstration,
+            steps: 4,
+            success: false,
+            episode_return: 2.0,
+            takeovers: 0,
+            intervention_steps: 0,
+            reset: serde_json::Value::Null,
+            rule_success: None,
+        };
+        let episode = Episode { summary, steps };
+        let labelled: Vec<(u32, bool)> = samples(std::slice::from_ref(&episode))
+            .unwrap()
+            .iter()
+            .map(|s| (s.frames[0].1.width, s.success))
+            .collect();
+        assert_eq!(labelled, [(1, false), (2, false), (3, true), (4, true), (5, false)]);
+        // Final frames not kept (the last step's own): no sample for them.
+        let mut cut = episode;
+        let last = cut.steps.last_mut().unwrap();
+        last.next_frames = last.frames.clone();
+        assert_eq!(samples(&[cut]).unwrap().len(), 4);
     }
 
     #[test]

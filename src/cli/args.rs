@@ -627,8 +627,9 @@ pub enum ClassifierArgs {
 pub struct ClassifierTrainArgs {
     #[command(flatten)]
     pub config: ConfigArgs,
-    /// Labelled recordings with both cameras (default: classifier.episodes demonstrations
-    /// recorded in simulation into the output directory).
+    /// Labelled recordings with both cameras (default: classifier.episodes demonstrations and
+    /// classifier.rollouts random-policy rollouts recorded in simulation into the output
+    /// directory).
     #[arg(long, value_name = "FILE", num_args = 1..)]
     pub recordings: Vec<PathBuf>,
     /// Output directory (default: runs/<task>-classifier, or a fresh -N suffix).
@@ -644,12 +645,17 @@ pub struct ClassifierEvalArgs {
     /// The classifier's directory.
     #[arg(long, value_name = "DIR")]
     pub model: PathBuf,
-    /// Labelled recordings (default: --episodes demonstrations of the classifier's task
-    /// recorded in simulation on seeds its training never drew).
+    /// Labelled recordings (default: --episodes demonstrations and --rollouts random-policy
+    /// rollouts of the classifier's task recorded in simulation on seeds its training never
+    /// drew).
     #[arg(long, value_name = "FILE", num_args = 1..)]
     pub recordings: Vec<PathBuf>,
     #[arg(long, default_value_t = 20, value_parser = at_least_one())]
     pub episodes: usize,
+    /// Random-policy rollouts under the scripted operator recorded beside the demonstrations
+    /// (default: the config's classifier.rollouts).
+    #[arg(long, value_name = "N")]
+    pub rollouts: Option<usize>,
     #[command(flatten)]
     pub config: ConfigArgs,
 }

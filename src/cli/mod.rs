@@ -306,11 +306,13 @@ fn classifier_eval(eval: args::ClassifierEvalArgs) -> anyhow::Result<()> {
     if let Some(seed) = eval.config.seed {
         config.seed = seed;
     }
+    let rollouts = config.classifier.rollouts;
     commands::classifier::eval(&ClassifierEvalSettings {
         config,
         model: eval.model,
         recordings: eval.recordings,
         episodes: eval.episodes,
+        rollouts: eval.rollouts.unwrap_or(rollouts),
     })
 }
 

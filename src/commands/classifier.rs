@@ -7,18 +7,21 @@ use std::sync::atomic::Ordering;
 use anyhow::{Context, bail};
 
 use super::{Interrupted, count};
+use crate::classifier::hold::HeldPastSuccess;
 use crate::classifier::threshold::Counts;
 use crate::classifier::{self, SuccessClassifier};
 use crate::config::Config;
 use crate::recording::{self, Episode};
+use crate::teleop::scripted::Mode;
 use crate::training::demos;
-use crate::vision::ObservationMode;
+use crate::vision::observation::PixelEncoder;
+use crate::vision::{ObservationMode, PolicyFeatures, pretrain};
 
 #[derive(Debug, Clone)]
 pub struct ClassifierTrainSettings {
     pub config: Config,
-    /// Labelled recordings with frames; none: demonstrations recorded in simulation into
-    /// `out/episodes.mcap`.
+    /// Labelled recordings with frames; none: demonstrations and random-policy rollouts
+    /// recorded in simulation into `out/training-*.mcap`.
     pub recordings: Vec<PathBuf>,
     pub out: PathBuf,
     pub overwrite: bool,
@@ -29,10 +32,13 @@ pub struct ClassifierEvalSettings {
     pub config: Config,
     /// The classifier's directory.
     pub model: PathBuf,
-    /// Labelled recordings; none: `episodes` fresh demonstrations recorded in simulation (into
-    /// `model/eval-episodes.mcap`, replaced each time), on seeds training never drew.
+    /// Labelled recordings; none: `episodes` fresh demonstrations and `rollouts` random-policy
+    /// rollouts recorded in simulation (into `model/eval-*.mcap`, replaced each time), on
+    /// seeds training never drew.
     pub recordings: Vec<PathBuf>,
     pub episodes: usize,
+    /// Random-policy rollouts recorded beside them.
+    pub rollouts: usize,
 }
 
 /// The config a classifier was trained with, in its directory.
@@ -49,9 +55,10 @@ pub fn train(settings: &ClassifierTrainSettings) -> anyhow::Result<()> {
     }
     std::fs::create_dir_all(&settings.out)
         .with_context(|| format!("cannot create {}", settings.out.display()))?;
+    let encoder = encoder_choice(config)?;
     let episodes = if settings.recordings.is_empty() {
-        let path = settings.out.join("episodes.mcap");
-        simulated(config, &path, config.classifier.episodes)?
+        let c = &config.classifier;
+        simulated(config, &settings.out, "training", c.episodes, c.rollouts)?
     } else {
         read_all(&settings.recordings)?
     };
@@ -68,11 +75,7 @@ pub fn train(settings: &ClassifierTrainSettings) -> anyhow::Result<()> {
         config.task,
         settings.recordings.clone(),
         &config.classifier,
-        classifier::EncoderChoice {
-            backbone: config.vision.policy_backbone(),
-            cameras: config.vision.cameras.clone(),
-            image_size_px: config.vision.image_size_px,
-        },
+        encoder,
         config.seed,
     )?;
     let p = &model.provenance;
@@ -111,7 +114,7 @@ pub fn eval(settings: &ClassifierEvalSettings) -> anyhow::Result<()> {
             );
         }
         config.seed = crate::rollout::derive_seed(config.seed, EVAL_STREAM);
-        simulated(&config, &settings.model.join("eval-episodes.mcap"), settings.episodes)?
+        simulated(&config, &settings.model, "eval", settings.episodes, settings.rollouts)?
     } else {
         read_all(&settings.recordings)?
     };
@@ -128,6 +131,31 @@ pub fn eval(settings: &ClassifierEvalSettings) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// The encoder `[classifier].features` names: the pixel policy's pretrained keypoints (from
+/// the cache, pretrained into it the first time), or components fitted while training.
+fn encoder_choice(config: &Config) -> anyhow::Result<classifier::EncoderChoice> {
+    let vision = &config.vision;
+    Ok(match config.classifier.features {
+        PolicyFeatures::Components => classifier::EncoderChoice::Components {
+            backbone: vision.policy_backbone(),
+            cameras: vision.cameras.clone(),
+            image_size_px: vision.image_size_px,
+        },
+        PolicyFeatures::Keypoints => {
+            let stop = crate::util::interrupt::flag();
+            let should_stop = || stop.load(Ordering::SeqCst);
+            let pretrained = pretrain::cached_or_pretrain(
+                vision,
+                &burn::tensor::Device::flex(),
+                &mut |task, vision, seed| demos::film(task, vision, seed, &should_stop),
+                &mut |line| println!("{line}"),
+                &should_stop,
+            )?;
+            classifier::EncoderChoice::Made(Box::new(PixelEncoder::from_pretrained(&pretrained)?))
+        }
+    })
+}
+
 /// Precision and recall with the counts behind them.
 fn describe(counts: &Counts) -> String {
     let share = |v: Option<f64>| v.map_or("-".into(), |v| format!("{v:.3}"));
@@ -142,37 +170,81 @@ fn describe(counts: &Counts) -> String {
     )
 }
 
-/// `episodes` expert demonstrations of the config's task in simulation with both cameras,
-/// labelled by the task's rule (kept in `path`).
-fn simulated(config: &Config, path: &Path, episodes: usize) -> anyhow::Result<Vec<Episode>> {
+/// In simulation with both cameras, labelled by the task's rule: `demos` expert demonstrations
+/// (`<dir>/<name>-episodes.mcap`) and `rollouts` random-policy rollouts under the scripted
+/// operator (`<dir>/<name>-rollouts.mcap`), each held `classifier.hold_steps_after_success`
+/// steps past its first success; interleaved in proportion, so the held-out last episodes
+/// hold both kinds.
+fn simulated(
+    config: &Config,
+    dir: &Path,
+    name: &str,
+    demos: usize,
+    rollouts: usize,
+) -> anyhow::Result<Vec<Episode>> {
     let mut config = config.clone();
     config.vision.observations = ObservationMode::Pixels;
     let stop = crate::util::interrupt::flag();
+    let should_stop = || stop.load(Ordering::SeqCst);
     println!(
-        "recording {} of {} with the cameras",
-        count(episodes as u64, "demonstration"),
+        "recording {} and {} of {} with the cameras",
+        count(demos as u64, "demonstration"),
+        count(rollouts as u64, "random-policy rollout"),
         config.task
     );
-    let recorded = demos::record(
+    let hold = config.classifier.hold_steps_after_success;
+    let interrupted = |recorded: &demos::Demonstrations, path: &Path| Interrupted {
+        saved: format!(
+            "{} saved to {}",
+            count(recorded.episodes.len() as u64, "episode"),
+            path.display()
+        ),
+    };
+    let path = dir.join(format!("{name}-episodes.mcap"));
+    let (env, operator) = crate::world::make_supervised(&config, Mode::Demonstrate)?;
+    let demonstrations = demos::record_in(
         &config,
-        path,
+        Box::new(HeldPastSuccess::new(env, hold)),
+        operator,
+        &path,
         true,
-        episodes,
-        config.demo.max_attempts.max(episodes),
+        demos,
+        config.demo.max_attempts.max(demos),
         &mut |_, _, _| {},
-        &|| stop.load(Ordering::SeqCst),
+        &should_stop,
     )?;
-    if recorded.interrupted {
-        return Err(Interrupted {
-            saved: format!(
-                "{} saved to {}",
-                count(recorded.episodes.len() as u64, "episode"),
-                path.display()
-            ),
-        }
-        .into());
+    if demonstrations.interrupted {
+        return Err(interrupted(&demonstrations, &path).into());
     }
-    Ok(recorded.episodes)
+    let path = dir.join(format!("{name}-rollouts.mcap"));
+    let (env, _) = crate::world::make_env(&config)?;
+    let random = demos::record_rollouts(
+        &config,
+        Box::new(HeldPastSuccess::new(env, hold)),
+        None,
+        &path,
+        true,
+        rollouts,
+        &should_stop,
+    )?;
+    if random.interrupted {
+        return Err(interrupted(&random, &path).into());
+    }
+    Ok(interleaved(demonstrations.episodes, random.episodes))
+}
+
+/// `a` and `b` merged in proportion, each in its order: the i-th of n at (i + 1/2) / n.
+fn interleaved<T>(a: Vec<T>, b: Vec<T>) -> Vec<T> {
+    let (na, nb) = (a.len() as f64, b.len() as f64);
+    let mut keyed: Vec<(f64, T)> = a
+        .into_iter()
+        .enumerate()
+        .map(|(i, x)| ((i as f64 + 0.5) / na, x))
+        .chain(b.into_iter().enumerate().map(|(i, x)| ((i as f64 + 0.5) / nb, x)))
+        .collect();
+    // Stable: at equal keys `a`'s comes first.
+    keyed.sort_by(|x, y| x.0.total_cmp(&y.0));
+    keyed.into_iter().map(|(_, x)| x).collect()
 }
 
 /// Every episode of `paths`, with their frames.
@@ -182,4 +254,19 @@ fn read_all(paths: &[PathBuf]) -> anyhow::Result<Vec<Episode>> {
         episodes.extend(recording::read_with_every_frame(path, false)?.episodes);
     }
     Ok(episodes)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::interleaved;
+
+    #[test]
+    fn two_kinds_are_merged_in_proportion_each_in_order() {
+        assert_eq!(
+            interleaved(vec!["d0", "d1", "d2", "d3"], vec!["r0", "r1"]),
+            ["d0", "r0", "d1", "d2", "r1", "d3"]
+        );
+        assert_eq!(interleaved(vec![1, 2], Vec::new()), [1, 2]);
+        assert_eq!(interleaved(Vec::new(), vec![1]), [1]);
+    }
 }

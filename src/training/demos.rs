@@ -48,7 +48,24 @@ pub fn record(
     on_attempt: &mut dyn FnMut(usize, u64, &Episode),
     should_stop: &dyn Fn() -> bool,
 ) -> Result<Demonstrations, DemoError> {
-    let (mut env, mut operator) = crate::world::make_supervised(config, Mode::Demonstrate)?;
+    let (env, operator) = crate::world::make_supervised(config, Mode::Demonstrate)?;
+    record_in(config, env, operator, path, overwrite, wanted, max_attempts, on_attempt, should_stop)
+}
+
+/// [`record`] in an env and with an operator made beforehand from `config` (an env wrapped
+/// for what the recording is for).
+#[allow(clippy::too_many_arguments)]
+pub fn record_in(
+    config: &Config,
+    mut env: Box<dyn Env>,
+    mut operator: Box<dyn crate::teleop::InterventionSource>,
+    path: &Path,
+    overwrite: bool,
+    wanted: usize,
+    max_attempts: usize,
+    on_attempt: &mut dyn FnMut(usize, u64, &Episode),
+    should_stop: &dyn Fn() -> bool,
+) -> Result<Demonstrations, DemoError> {
     if config.vision.observations == crate::vision::ObservationMode::Pixels {
         // Pixel models learn from what the cameras saw: the episodes keep the frames (and
         // the recording their JPEGs).
@@ -79,6 +96,66 @@ pub fn record(
                     writer.write_episode(&episode.steps, &episode.summary)?;
                     out.episodes.push(episode);
                 }
+            }
+            Err(RolloutError::Interrupted) => {
+                out.interrupted = true;
+                break;
+            }
+            Err(error) => {
+                writer.finish()?;
+                return Err(error.into());
+            }
+        }
+    }
+    writer.finish()?;
+    Ok(out)
+}
+
+/// The seed of rollout `index` of [`record_rollouts`]: a stream apart from the demonstrations'.
+pub fn rollout_seed(master: u64, index: u64) -> u64 {
+    derive_seed(derive_seed(master, 0x5011_0775), index)
+}
+
+/// Records `episodes` rollouts of a uniformly random policy in `env`, an `operator` (made in
+/// [`Mode::Supervise`]) supervising or nobody, every one kept, into `path`: the states a
+/// learning policy visits (the gripper closed on nothing, the arm wandering; with an operator,
+/// takeovers that finish the task).
+pub fn record_rollouts(
+    config: &Config,
+    mut env: Box<dyn Env>,
+    mut operator: Option<Box<dyn crate::teleop::InterventionSource>>,
+    path: &Path,
+    overwrite: bool,
+    episodes: usize,
+    should_stop: &dyn Fn() -> bool,
+) -> Result<Demonstrations, DemoError> {
+    env.attach_cameras(&config.vision.cameras, config.vision.image_size_px)?;
+    let mut writer = RecordingWriter::create(
+        path,
+        &RunHeader::new("rollouts", config.to_toml(), env.spec()),
+        overwrite,
+    )?
+    .with_frames(config.vision.frame_recording());
+    writer.set_scene(env.body_shapes())?;
+    let mut out = Demonstrations { episodes: Vec::new(), attempts: 0, interrupted: false };
+    let mut policy = RandomPolicy::new();
+    for index in 0..episodes {
+        let seed = rollout_seed(config.seed, index as u64);
+        match run_episode(
+            env.as_mut(),
+            Some(&mut policy),
+            match operator.as_mut() {
+                Some(operator) => Some(operator.as_mut()),
+                None => None,
+            },
+            index as u64,
+            seed,
+            should_stop,
+        ) {
+            Ok(episode) => {
+                out.attempts += 1;
+                writer.write_episode(&episode.steps, &episode.summary)?;
+                out.episodes.push(episode);
             }
             Err(RolloutError::Interrupted) => {
                 out.interrupted = true;
