@@ -71,13 +71,7 @@ pub fn record_in(
         // the recording their JPEGs).
         env.attach_cameras(&config.vision.cameras, config.vision.image_size_px)?;
     }
-    let mut writer = RecordingWriter::create(
-        path,
-        &RunHeader::new("demo", config.to_toml(), env.spec()),
-        overwrite,
-    )?
-    .with_frames(config.vision.frame_recording());
-    writer.set_scene(env.body_shapes())?;
+    let mut writer = writer_for(config, env.as_ref(), "demo", path, overwrite)?;
     let mut out = Demonstrations { episodes: Vec::new(), attempts: 0, interrupted: false };
     while out.episodes.len() < wanted && out.attempts < max_attempts {
         let seed = demo_seed(config.seed, out.attempts as u64);
@@ -111,6 +105,24 @@ pub fn record_in(
     Ok(out)
 }
 
+/// A recording of `env`'s episodes made by `command`, with its frames and scene.
+fn writer_for(
+    config: &Config,
+    env: &dyn Env,
+    command: &str,
+    path: &Path,
+    overwrite: bool,
+) -> Result<RecordingWriter, DemoError> {
+    let mut writer = RecordingWriter::create(
+        path,
+        &RunHeader::new(command, config.to_toml(), env.spec()),
+        overwrite,
+    )?
+    .with_frames(config.vision.frame_recording());
+    writer.set_scene(env.body_shapes())?;
+    Ok(writer)
+}
+
 /// The seed of rollout `index` of [`record_rollouts`]: a stream apart from the demonstrations'.
 pub fn rollout_seed(master: u64, index: u64) -> u64 {
     derive_seed(derive_seed(master, 0x5011_0775), index)
@@ -130,13 +142,7 @@ pub fn record_rollouts(
     should_stop: &dyn Fn() -> bool,
 ) -> Result<Demonstrations, DemoError> {
     env.attach_cameras(&config.vision.cameras, config.vision.image_size_px)?;
-    let mut writer = RecordingWriter::create(
-        path,
-        &RunHeader::new("rollouts", config.to_toml(), env.spec()),
-        overwrite,
-    )?
-    .with_frames(config.vision.frame_recording());
-    writer.set_scene(env.body_shapes())?;
+    let mut writer = writer_for(config, env.as_ref(), "rollouts", path, overwrite)?;
     let mut out = Demonstrations { episodes: Vec::new(), attempts: 0, interrupted: false };
     let mut policy = RandomPolicy::new();
     for index in 0..episodes {
