@@ -1,10 +1,11 @@
 //! A success classifier, as HIL-SERL trains one for a real arm's reward: whether the task is
 //! done, from both cameras' frames. The frames go through a frozen encoder (by default
 //! ResNet-10's map projected on principal components fitted on the training frames, as a pixel
-//! policy's `components` features; or the pixel policy's pretrained keypoints); a linear head on the standardised features gives the logit. It is
-//! trained with a class-balanced logistic loss and an L2 penalty, the successes augmented
-//! with shifted copies (a camera that moved a little), and its decision threshold is chosen on
-//! held-out episodes for precision ([`threshold`]).
+//! policy's `components` features; or the pixel policy's pretrained keypoints); a linear head
+//! on the standardised features gives the logit. It is trained with a class-balanced logistic
+//! loss and an L2 penalty, the successes augmented with shifted copies (a camera that moved a
+//! little), and its decision threshold is chosen on held-out episodes for precision
+//! ([`threshold`]).
 //!
 //! Labels come from the episodes: the frames after a step that ended in success show a
 //! success, all others do not. In simulation that is the task's rule, each episode held for
@@ -54,8 +55,8 @@ pub struct ClassifierConfig {
     pub l2: f64,
     /// Demonstrations `pact classifier train` records in simulation when given no recordings.
     pub episodes: usize,
-    /// Rollouts of a random policy under the scripted operator `pact classifier train` records
-    /// in simulation beside the demonstrations: the states a learning policy visits.
+    /// Rollouts of a random policy alone (no operator) `pact classifier train` records in
+    /// simulation beside the demonstrations: the states a learning policy visits.
     pub rollouts: usize,
     /// In simulation, the steps each recorded episode goes on for after its first success, the
     /// expert still acting and every step labelled by the task's rule (0: each ends there).

@@ -652,7 +652,7 @@ pub struct ClassifierEvalArgs {
     pub recordings: Vec<PathBuf>,
     #[arg(long, default_value_t = 20, value_parser = at_least_one())]
     pub episodes: usize,
-    /// Random-policy rollouts under the scripted operator recorded beside the demonstrations
+    /// Rollouts of a random policy alone (no operator) recorded beside the demonstrations
     /// (default: the config's classifier.rollouts).
     #[arg(long, value_name = "N")]
     pub rollouts: Option<usize>,

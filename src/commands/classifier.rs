@@ -171,8 +171,8 @@ fn describe(counts: &Counts) -> String {
 }
 
 /// In simulation with both cameras, labelled by the task's rule: `demos` expert demonstrations
-/// (`<dir>/<name>-episodes.mcap`) and `rollouts` random-policy rollouts under the scripted
-/// operator (`<dir>/<name>-rollouts.mcap`), each held `classifier.hold_steps_after_success`
+/// (`<dir>/<name>-episodes.mcap`) and `rollouts` rollouts of a random policy alone
+/// (`<dir>/<name>-rollouts.mcap`), each held `classifier.hold_steps_after_success`
 /// steps past its first success; interleaved in proportion, so the held-out last episodes
 /// hold both kinds.
 fn simulated(
@@ -221,7 +221,6 @@ fn simulated(
     let random = demos::record_rollouts(
         &config,
         Box::new(HeldPastSuccess::new(env, hold)),
-        None,
         &path,
         true,
         rollouts,

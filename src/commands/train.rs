@@ -85,8 +85,9 @@ pub fn run(settings: &TrainSettings) -> anyhow::Result<()> {
             best.test.episodes,
             best.checkpoint.display()
         );
-        if !by_rule(&best.test).is_empty() {
-            println!("  the best checkpoint{}", by_rule(&best.test));
+        let best_by_rule = by_rule(&best.test);
+        if !best_by_rule.is_empty() {
+            println!("  the best checkpoint{best_by_rule}");
         }
     }
     if let Some(m) = &report.reached_90 {
@@ -107,15 +108,14 @@ pub fn run(settings: &TrainSettings) -> anyhow::Result<()> {
 
 /// Where a classifier judged the evaluation: the task's rule's verdict beside it.
 fn by_rule(eval: &crate::training::evaluation::EvalReport) -> String {
-    match &eval.classifier {
-        Some(agreement) => format!(
-            "; by the task's rule {}/{} ({:.1}%), the classifier {}",
-            eval.rule_successes.unwrap_or(0),
+    match (eval.rule_successes, eval.rule_success_rate(), &eval.classifier) {
+        (Some(successes), Some(rate), Some(agreement)) => format!(
+            "; by the task's rule {successes}/{} ({:.1}%), the classifier {}",
             eval.episodes,
-            100.0 * eval.rule_successes.unwrap_or(0) as f64 / eval.episodes.max(1) as f64,
+            100.0 * rate,
             agreement.brief()
         ),
-        None => String::new(),
+        _ => String::new(),
     }
 }
 

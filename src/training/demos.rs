@@ -124,18 +124,16 @@ fn writer_for(
 }
 
 /// The seed of rollout `index` of [`record_rollouts`]: a stream apart from the demonstrations'.
-pub fn rollout_seed(master: u64, index: u64) -> u64 {
+fn rollout_seed(master: u64, index: u64) -> u64 {
     derive_seed(derive_seed(master, 0x5011_0775), index)
 }
 
-/// Records `episodes` rollouts of a uniformly random policy in `env`, an `operator` (made in
-/// [`Mode::Supervise`]) supervising or nobody, every one kept, into `path`: the states a
-/// learning policy visits (the gripper closed on nothing, the arm wandering; with an operator,
-/// takeovers that finish the task).
+/// Records `episodes` rollouts of a uniformly random policy alone in `env`, every one kept,
+/// into `path`: the states a learning policy visits and a demonstration never shows (the
+/// gripper closed on nothing, the arm wandering).
 pub fn record_rollouts(
     config: &Config,
     mut env: Box<dyn Env>,
-    mut operator: Option<Box<dyn crate::teleop::InterventionSource>>,
     path: &Path,
     overwrite: bool,
     episodes: usize,
@@ -147,17 +145,7 @@ pub fn record_rollouts(
     let mut policy = RandomPolicy::new();
     for index in 0..episodes {
         let seed = rollout_seed(config.seed, index as u64);
-        match run_episode(
-            env.as_mut(),
-            Some(&mut policy),
-            match operator.as_mut() {
-                Some(operator) => Some(operator.as_mut()),
-                None => None,
-            },
-            index as u64,
-            seed,
-            should_stop,
-        ) {
+        match run_episode(env.as_mut(), Some(&mut policy), None, index as u64, seed, should_stop) {
             Ok(episode) => {
                 out.attempts += 1;
                 writer.write_episode(&episode.steps, &episode.summary)?;

@@ -53,6 +53,13 @@ pub struct EvalReport {
     pub classifier: Option<Agreement>,
 }
 
+impl EvalReport {
+    /// Where a success classifier judged the episodes: the task's rule's success rate.
+    pub fn rule_success_rate(&self) -> Option<f64> {
+        self.rule_successes.map(|n| n as f64 / self.episodes.max(1) as f64)
+    }
+}
+
 /// Which held-out seeds an evaluation runs on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum EvalSeeds {

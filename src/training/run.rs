@@ -560,12 +560,10 @@ impl Run {
         }
         let online = online_success_rate
             .map_or(String::new(), |r| format!(" (online policy {:.0}%)", 100.0 * r));
-        let by_rule = point.report.rule_successes.map_or(String::new(), |n| {
-            format!(
-                ", by the task's rule {:.0}%",
-                100.0 * n as f64 / point.report.episodes.max(1) as f64
-            )
-        });
+        let by_rule = point
+            .report
+            .rule_success_rate()
+            .map_or(String::new(), |r| format!(", by the task's rule {:.0}%", 100.0 * r));
         observer.on_message(&format!(
             "eval at {} env steps: success {:.0}% over {}{online}{by_rule}",
             point.env_steps,
