@@ -1,35 +1,51 @@
 //! [`ClassifiedEnv`]: an env whose reward and success are a success classifier's judgement of
-//! the cameras' frames after each step (HIL-SERL's reward on a real arm), the env's own judge
-//! (the task's rule in simulation, the success key on the arm) logged beside it as
-//! `rule_success`. A person's marks, applied outside this env by their session, still end an
+//! the cameras' frames after each step (HIL-SERL's reward on a real arm; a success is
+//! `classifier.consecutive_calls` steps in a row called done, as [`super::first_call`]
+//! counts), the env's own judge (the task's rule in simulation, the success key on the arm)
+//! logged beside it as `rule_success`. A person's marks, applied outside this env by their session, still end an
 //! episode as they say.
 
 use std::sync::Arc;
 
 use super::SuccessClassifier;
+use super::first_call::CallRun;
 use crate::camera::CameraName;
 use crate::env::{Action, Env, EnvError, EnvSpec, Observation, StepOutcome};
 
 pub struct ClassifiedEnv {
     inner: Box<dyn Env>,
     classifier: Arc<SuccessClassifier>,
+    consecutive_calls: usize,
+    /// This episode's calls so far.
+    calls: CallRun,
     step_index: usize,
 }
 
 impl ClassifiedEnv {
-    /// `inner` with the classifier's cameras attached at its frame size.
+    /// `inner` with the classifier's cameras attached at its frame size; a success takes
+    /// `consecutive_calls` (at least 1) steps in a row whose frames the classifier calls done.
     pub fn new(
         mut inner: Box<dyn Env>,
         classifier: Arc<SuccessClassifier>,
+        consecutive_calls: usize,
     ) -> Result<Self, EnvError> {
         inner.attach_cameras(classifier.cameras(), classifier.image_size_px())?;
-        Ok(Self { inner, classifier, step_index: 0 })
+        Ok(Self {
+            inner,
+            classifier,
+            consecutive_calls,
+            calls: CallRun::new(consecutive_calls),
+            step_index: 0,
+        })
     }
 
-    fn judge(&self, observation: &Observation) -> Result<bool, EnvError> {
-        self.classifier
+    /// Whether `observation`'s frames complete the run of calls that makes a success.
+    fn judge(&mut self, observation: &Observation) -> Result<bool, EnvError> {
+        let called = self
+            .classifier
             .is_success(&observation.frames)
-            .map_err(|e| EnvError::Classifier(e.to_string()))
+            .map_err(|e| EnvError::Classifier(e.to_string()))?;
+        Ok(self.calls.next(called))
     }
 }
 
@@ -44,10 +60,12 @@ impl Env for ClassifiedEnv {
 
     fn reset(&mut self, seed: u64) -> Result<Observation, EnvError> {
         self.step_index = 0;
+        self.calls = CallRun::new(self.consecutive_calls);
         self.inner.reset(seed)
     }
 
-    /// The classifier decides success on the frames after the step; the inner env's own
+    /// The classifier decides success on the frames after the step (the last of a run of
+    /// `consecutive_calls`); the inner env's own
     /// judgement becomes `rule_success`. An inner success the classifier does not see goes on
     /// (a simulated task may be stepped past its rule's success), to the horizon.
     fn step(&mut self, action: &Action) -> Result<StepOutcome, EnvError> {

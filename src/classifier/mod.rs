@@ -14,6 +14,7 @@
 
 pub mod agreement;
 pub mod env;
+pub mod first_call;
 pub mod hold;
 pub mod threshold;
 
@@ -61,11 +62,19 @@ pub struct ClassifierConfig {
     /// In simulation, the steps each recorded episode goes on for after its first success, the
     /// expert still acting and every step labelled by the task's rule (0: each ends there).
     pub hold_steps_after_success: usize,
+    /// Consecutive frames at or above the threshold that make a success when the classifier
+    /// is the reward (a classifier file without it decided on single frames).
+    #[serde(default = "single_call")]
+    pub consecutive_calls: usize,
     /// A classifier's directory (`--reward-classifier`): its judgement of the frames after
     /// each step is the reward and the episode's success in every env a run makes (demos,
     /// training, evaluation), the env's own judge logged beside it; unset, the env judges.
     #[serde(default)]
     pub reward_model: Option<PathBuf>,
+}
+
+fn single_call() -> usize {
+    1
 }
 
 impl Default for ClassifierConfig {
@@ -87,6 +96,9 @@ impl ClassifierConfig {
         }
         if self.hold_steps_after_success > 1000 {
             return Err(("classifier.hold_steps_after_success", "must be at most 1000".into()));
+        }
+        if !(1..=100).contains(&self.consecutive_calls) {
+            return Err(("classifier.consecutive_calls", "must be in 1..=100".into()));
         }
         if self.positive_copies > 64 {
             return Err(("classifier.positive_copies", "must be at most 64".into()));
@@ -422,10 +434,25 @@ impl SuccessClassifier {
         self.provenance.held_out.threshold
     }
 
-    /// The counts on `samples` at the chosen threshold.
-    pub fn evaluate(&self, samples: &[Sample]) -> Result<Counts, ClassifierError> {
+    /// On `samples` at the chosen threshold: the frame counts, and where its first call (of
+    /// `consecutive_calls` frames in a row) would end each of their episodes against their
+    /// labels.
+    pub fn evaluate(
+        &self,
+        samples: &[Sample],
+        consecutive_calls: usize,
+    ) -> Result<(Counts, first_call::FirstCalls), ClassifierError> {
         let refs: Vec<&Sample> = samples.iter().collect();
-        Ok(Counts::at(&self.scores(&refs)?, self.threshold()))
+        let scores = self.scores(&refs)?;
+        let scored: Vec<(f64, bool, usize)> = scores
+            .iter()
+            .zip(samples)
+            .map(|(&(score, label), sample)| (score, label, sample.episode))
+            .collect();
+        Ok((
+            Counts::at(&scores, self.threshold()),
+            first_call::FirstCalls::of_samples(&scored, self.threshold(), consecutive_calls),
+        ))
     }
 
     /// The cameras and frame size it reads.

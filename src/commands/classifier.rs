@@ -119,7 +119,8 @@ pub fn eval(settings: &ClassifierEvalSettings) -> anyhow::Result<()> {
         read_all(&settings.recordings)?
     };
     let samples = classifier::samples(&episodes)?;
-    let counts = model.evaluate(&samples)?;
+    let (counts, first_calls) =
+        model.evaluate(&samples, settings.config.classifier.consecutive_calls)?;
     println!(
         "{} on {} ({}), threshold {:.3}: {}",
         model.provenance.task,
@@ -128,6 +129,7 @@ pub fn eval(settings: &ClassifierEvalSettings) -> anyhow::Result<()> {
         model.threshold(),
         describe(&counts)
     );
+    println!("{}", first_calls.describe());
     Ok(())
 }
 

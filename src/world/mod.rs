@@ -102,7 +102,7 @@ fn classified(
             config.vision.image_size_px
         )));
     }
-    ClassifiedEnv::new(env, std::sync::Arc::new(classifier))
+    ClassifiedEnv::new(env, std::sync::Arc::new(classifier), config.classifier.consecutive_calls)
 }
 
 /// The env of `config.robot` itself, before any classifier judges it.
