@@ -2,8 +2,8 @@
 //! the cameras' frames after each step (HIL-SERL's reward on a real arm; a success is
 //! `classifier.consecutive_calls` steps in a row called done, as [`super::first_call`]
 //! counts), the env's own judge (the task's rule in simulation, the success key on the arm)
-//! logged beside it as `rule_success`. A person's marks, applied outside this env by their session, still end an
-//! episode as they say.
+//! logged beside it as `rule_success`. A person's marks, applied outside this env by their
+//! session, still end an episode as they say.
 
 use std::sync::Arc;
 
@@ -15,7 +15,6 @@ use crate::env::{Action, Env, EnvError, EnvSpec, Observation, StepOutcome};
 pub struct ClassifiedEnv {
     inner: Box<dyn Env>,
     classifier: Arc<SuccessClassifier>,
-    consecutive_calls: usize,
     /// This episode's calls so far.
     calls: CallRun,
     step_index: usize,
@@ -30,13 +29,7 @@ impl ClassifiedEnv {
         consecutive_calls: usize,
     ) -> Result<Self, EnvError> {
         inner.attach_cameras(classifier.cameras(), classifier.image_size_px())?;
-        Ok(Self {
-            inner,
-            classifier,
-            consecutive_calls,
-            calls: CallRun::new(consecutive_calls),
-            step_index: 0,
-        })
+        Ok(Self { inner, classifier, calls: CallRun::new(consecutive_calls), step_index: 0 })
     }
 
     /// Whether `observation`'s frames complete the run of calls that makes a success.
@@ -60,14 +53,14 @@ impl Env for ClassifiedEnv {
 
     fn reset(&mut self, seed: u64) -> Result<Observation, EnvError> {
         self.step_index = 0;
-        self.calls = CallRun::new(self.consecutive_calls);
+        self.calls.restart();
         self.inner.reset(seed)
     }
 
     /// The classifier decides success on the frames after the step (the last of a run of
-    /// `consecutive_calls`); the inner env's own
-    /// judgement becomes `rule_success`. An inner success the classifier does not see goes on
-    /// (a simulated task may be stepped past its rule's success), to the horizon.
+    /// `consecutive_calls`); the inner env's own judgement becomes `rule_success`. An inner
+    /// success the classifier does not see goes on (a simulated task may be stepped past its
+    /// rule's success), to the horizon.
     fn step(&mut self, action: &Action) -> Result<StepOutcome, EnvError> {
         let mut outcome = self.inner.step(action)?;
         self.step_index += 1;

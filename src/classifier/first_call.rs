@@ -1,7 +1,7 @@
 //! When a classifier, as the reward, would end each episode, against the task's rule: the
 //! reward ends an episode at the classifier's *first call* (the frame that makes
-//! `consecutive_calls` frames in a row at or above the threshold), so what matters to a training is not how many frames it gets right but whether
-//! that first call comes before the rule's first success (a false success: the policy is paid
+//! `consecutive_calls` frames in a row at or above the threshold), so what matters to a
+//! training is not how many frames it gets right but whether that first call comes before the rule's first success (a false success: the policy is paid
 //! for a state short of the task), on the same frame, after it (the episode goes on, and the
 //! state paid for lies past the rule's), or never (a missed success).
 //!
@@ -9,6 +9,8 @@
 //! success cost little precision, yet end every episode one step early.
 
 use serde::{Deserialize, Serialize};
+
+use crate::util::plural::count;
 
 /// Episodes by where the classifier's first call fell against the rule's first success.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
@@ -67,16 +69,11 @@ impl FirstCalls {
         threshold: f64,
         consecutive_calls: usize,
     ) -> Self {
-        let pairs: Vec<(f64, bool)> = scored.iter().map(|&(s, l, _)| (s, l)).collect();
-        let mut bounds = Vec::new();
-        let mut start = 0;
-        for i in 1..=scored.len() {
-            if i == scored.len() || scored[i].2 != scored[start].2 {
-                bounds.push(start..i);
-                start = i;
-            }
-        }
-        Self::of(bounds.into_iter().map(|range| &pairs[range]), threshold, consecutive_calls)
+        let episodes: Vec<Vec<(f64, bool)>> = scored
+            .chunk_by(|a, b| a.2 == b.2)
+            .map(|episode| episode.iter().map(|&(score, label, _)| (score, label)).collect())
+            .collect();
+        Self::of(episodes.iter().map(Vec::as_slice), threshold, consecutive_calls)
     }
 
     /// In a sentence, for `pact classifier eval`.
@@ -120,6 +117,11 @@ impl CallRun {
         Self { needed: consecutive_calls.max(1), in_a_row: 0 }
     }
 
+    /// A new episode: no calls yet.
+    pub fn restart(&mut self) {
+        self.in_a_row = 0;
+    }
+
     /// The next frame, called done or not: whether it makes the success.
     pub fn next(&mut self, called: bool) -> bool {
         self.in_a_row = if called { self.in_a_row + 1 } else { 0 };
@@ -136,10 +138,6 @@ pub fn first_call(
 ) -> Option<usize> {
     let mut run = CallRun::new(consecutive_calls);
     scores.into_iter().position(|score| run.next(score >= threshold))
-}
-
-fn count(n: usize, noun: &str) -> String {
-    if n == 1 { format!("1 {noun}") } else { format!("{n} {noun}s") }
 }
 
 #[cfg(test)]
@@ -167,6 +165,15 @@ mod tests {
         for (scores, k, expected) in cases {
             assert_eq!(first_call(scores.iter().copied(), T, k), expected, "{scores:?}, {k}");
         }
+    }
+
+    #[test]
+    fn a_restarted_run_needs_all_its_calls_again() {
+        let mut run = CallRun::new(2);
+        assert!(!run.next(true));
+        run.restart();
+        assert!(!run.next(true), "the call before the restart does not count");
+        assert!(run.next(true));
     }
 
     #[test]
