@@ -89,8 +89,7 @@ impl Algo {
 
     /// The repulsion term 1 / (||tanh(mu) - a_pi||^2 + epsilon) of L_pref. Off, the loss is its
     /// attraction term alone: behaviour cloning of the operator's action at takeover states
-    /// (`hil-serl-bc`, the control that separates imitation from preference), and the gripper
-    /// preference margin is off too.
+    /// (`hil-serl-bc`, the control that separates imitation from preference).
     pub fn preference_repulsion(self) -> bool {
         self.switches().2
     }

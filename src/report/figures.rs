@@ -1,5 +1,5 @@
 //! The report's figures (PNG, plotters): per task, success and intervention rate over training
-//! with a band over seeds (the paper's Fig. 2), and the critics' Bellman targets over training
+//! with a band over seeds (the paper's Fig. 2) beside the Kaplan-Meier share of runs at 90%, and the critics' Bellman targets over training
 //! (its Fig. 4a).
 
 use std::path::Path;
@@ -8,6 +8,7 @@ use plotters::prelude::*;
 
 use super::runs::{Run, operator_share};
 use super::stats::bootstrap_mean;
+use super::survival::{kaplan_meier, short_at};
 use crate::pact::Algo;
 pub use crate::plot::FigureError;
 use crate::plot::{
@@ -83,7 +84,25 @@ fn target_in(run: &Run, from: u64, to: u64, segments: bool) -> Option<f64> {
     super::stats::mean(&values)
 }
 
-/// `curves-<task>.png`: success (left) and intervention rate (right) over env steps.
+/// The Kaplan-Meier share of `runs` at >= 90% success by each of `CURVE_BINS` even points of
+/// [0, budget], with its 95% interval (every run censored at exactly the budget).
+fn reached_90_band(runs: &[&Run], budget: u64) -> Vec<BandPoint> {
+    if runs.is_empty() {
+        return Vec::new();
+    }
+    let curve = kaplan_meier(&runs.iter().map(|r| r.time_to_90(budget)).collect::<Vec<_>>());
+    let width = budget.div_ceil(CURVE_BINS as u64).max(1);
+    (1..=CURVE_BINS as u64)
+        .map(|i| {
+            let x = (i * width).min(budget);
+            let s = short_at(&curve, x);
+            BandPoint { x: x as f64, mean: 1.0 - s.short, low: 1.0 - s.high, high: 1.0 - s.low }
+        })
+        .collect()
+}
+
+/// `curves-<task>.png`: success (left), intervention rate (middle) and the share of runs at 90%
+/// (right) over env steps.
 pub fn learning_curves(
     path: &Path,
     task: &str,
@@ -106,10 +125,10 @@ pub fn learning_curves(
     ];
     draw(
         path,
-        (1400, 560),
+        (2100, 560),
         &format!("{task}: training dynamics, mean and 95% interval over seeds"),
         |root| {
-            let areas = root.split_evenly((1, 2));
+            let areas = root.split_evenly((1, 3));
             for (area, (title, y_desc, value)) in areas.iter().zip(panels.iter()) {
                 let series: Vec<Series> = algos
                     .iter()
@@ -129,6 +148,23 @@ pub fn learning_curves(
                 let legend = clearest_corner(&series, budget as f64, (0.0, 1.0));
                 panel(area, title, y_desc, (budget as f64, (0.0, 1.0)), &series, legend)?;
             }
+            let reached: Vec<Series> = algos
+                .iter()
+                .map(|&algo| {
+                    let rs: Vec<&Run> = runs.iter().filter(|r| r.algo == algo).collect();
+                    series(algo, reached_90_band(&rs, budget))
+                })
+                .filter(|s| !s.points.is_empty())
+                .collect();
+            let legend = clearest_corner(&reached, budget as f64, (0.0, 1.0));
+            panel(
+                &areas[2],
+                "runs at >= 90% success (Kaplan-Meier, censored at the budget)",
+                "share of runs",
+                (budget as f64, (0.0, 1.0)),
+                &reached,
+                legend,
+            )?;
             Ok(())
         },
     )

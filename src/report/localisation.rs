@@ -44,6 +44,76 @@ pub fn overlap(detected: (usize, usize), onset: usize, t_h: usize) -> Overlap {
     }
 }
 
+/// A trivial rule for where the suboptimal stretch before a takeover lies, to hold the progress
+/// model's segments against: the last `steps` policy steps before t_h, or a window of that many
+/// policy steps placed uniformly at random among those before t_h.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub enum Baseline {
+    Last { steps: usize },
+    Random { steps: usize },
+}
+
+impl Baseline {
+    pub fn describe(self) -> String {
+        match self {
+            Baseline::Last { steps } => format!("the last {steps} steps before t_h"),
+            Baseline::Random { steps } => format!("a random {steps}-step window before t_h"),
+        }
+    }
+}
+
+/// The first step of the policy's stretch that ends at t_h: the step after the last operator
+/// step before t_h, or 0.
+pub fn policy_stretch_start(intervening: &[bool], t_h: usize) -> usize {
+    intervening[..t_h.min(intervening.len())].iter().rposition(|&i| i).map_or(0, |i| i + 1)
+}
+
+/// The window `baseline` names before the takeover at t_h, inclusive, within the policy's
+/// stretch (shorter where the stretch is); `None` when the policy had no step before t_h.
+/// `draw(n)` picks uniformly in 0..n (a seeded generator's).
+pub fn baseline_window(
+    baseline: Baseline,
+    intervening: &[bool],
+    t_h: usize,
+    draw: &mut impl FnMut(usize) -> usize,
+) -> Option<(usize, usize)> {
+    let start = policy_stretch_start(intervening, t_h);
+    let available = t_h.checked_sub(start).filter(|n| *n > 0)?;
+    match baseline {
+        Baseline::Last { steps } => Some((t_h - steps.clamp(1, available), t_h - 1)),
+        Baseline::Random { steps } => {
+            let len = steps.clamp(1, available);
+            let first = start + draw(available - len + 1);
+            Some((first, first + len - 1))
+        }
+    }
+}
+
+/// Scores `baseline`'s window for every takeover with a known onset in `episodes`
+/// ((operator flags, (t_h, onset) per takeover) each).
+pub fn baseline_scores<'a>(
+    baseline: Baseline,
+    episodes: impl IntoIterator<Item = (&'a [bool], &'a [(usize, usize)])>,
+    draw: &mut impl FnMut(usize) -> usize,
+) -> Vec<Overlap> {
+    let mut out = Vec::new();
+    for (intervening, onsets) in episodes {
+        for &(t_h, onset) in onsets {
+            if let Some(window) = baseline_window(baseline, intervening, t_h, draw) {
+                out.push(overlap(window, onset, t_h));
+            }
+        }
+    }
+    out
+}
+
+/// The median true window `t_h - onset` over takeovers (the upper median); `None` without any.
+pub fn median_true_window(onsets: impl IntoIterator<Item = (usize, usize)>) -> Option<usize> {
+    let mut lengths: Vec<usize> = onsets.into_iter().map(|(t_h, onset)| t_h - onset).collect();
+    lengths.sort_unstable();
+    lengths.get(lengths.len() / 2).copied()
+}
+
 /// Means over scored takeovers.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct Scores {
@@ -135,6 +205,54 @@ pub fn sensitivity(curves: &[LabelledCurve], base: &SegmentConfig) -> Vec<Sensit
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn baselines_place_their_windows_in_the_policys_stretch() {
+        // Operator at steps 0-2, the policy from 3; takeover at t_h = 10.
+        let intervening = [true, true, true, false, false, false, false, false, false, false, true];
+        assert_eq!(policy_stretch_start(&intervening, 10), 3);
+        assert_eq!(policy_stretch_start(&intervening, 2), 2, "inside the operator's run");
+        let mut never = |_: usize| -> usize { unreachable!("last-k draws nothing") };
+        let last = |steps| Baseline::Last { steps };
+        assert_eq!(baseline_window(last(3), &intervening, 10, &mut never), Some((7, 9)));
+        // Longer than the stretch: clipped to it.
+        assert_eq!(baseline_window(last(20), &intervening, 10, &mut never), Some((3, 9)));
+        // Right after a handback: no policy step before t_h.
+        assert_eq!(baseline_window(last(3), &intervening, 3, &mut never), None);
+        // Random: 7 policy steps, a 3-step window has 5 places; the draw picks the third.
+        let mut third = |n: usize| {
+            assert_eq!(n, 5);
+            2
+        };
+        assert_eq!(
+            baseline_window(Baseline::Random { steps: 3 }, &intervening, 10, &mut third),
+            Some((5, 7))
+        );
+    }
+
+    #[test]
+    fn the_last_k_steps_score_by_hand() {
+        // True window [7, 9] (onset 7, t_h 10): the last 3 steps are exactly it; the last 5
+        // steps [5, 9] have precision 3/5, recall 1, IoU 3/5.
+        let intervening = [false; 11];
+        let onsets = [(10, 7)];
+        let mut never = |_: usize| -> usize { unreachable!() };
+        let three = baseline_scores(
+            Baseline::Last { steps: 3 },
+            [(&intervening[..], &onsets[..])],
+            &mut never,
+        );
+        assert_eq!(three, vec![Overlap { precision: 1.0, recall: Some(1.0), iou: 1.0 }]);
+        let five = baseline_scores(
+            Baseline::Last { steps: 5 },
+            [(&intervening[..], &onsets[..])],
+            &mut never,
+        );
+        assert_eq!(five, vec![Overlap { precision: 0.6, recall: Some(1.0), iou: 0.6 }]);
+        assert_eq!(median_true_window([(10, 7), (20, 10), (5, 4)]), Some(3));
+        assert_eq!(median_true_window([]), None);
+        assert_eq!(Baseline::Last { steps: 5 }.describe(), "the last 5 steps before t_h");
+    }
 
     #[test]
     fn overlaps_count_steps() {

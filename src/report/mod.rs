@@ -16,11 +16,13 @@ pub mod kinematics;
 pub mod localisation;
 pub mod runs;
 pub mod stats;
+pub mod survival;
 pub mod tables;
 
 use std::fmt::Write as _;
 use std::path::Path;
 
+use rand::SeedableRng as _;
 use serde::Serialize;
 
 use crate::pact::Algo;
@@ -29,7 +31,7 @@ use crate::task::TaskName;
 use localisation::{LabelledCurve, Scores, SensitivityRow};
 use runs::{Paths, Recorded, Run, RunReadError};
 use stats::{Estimate, PairedComparison};
-use tables::{ArmComparison, ArmRow, CriticBiasRow, MotionQualityRow, Verdict};
+use tables::{ArmComparison, ArmRow, CriticBiasRow, MotionQualityRow, OptionRow, Verdict};
 
 #[derive(Debug, thiserror::Error)]
 pub enum ReportError {
@@ -61,17 +63,26 @@ pub struct TaskResults {
     pub critic_bias: Vec<CriticBiasRow>,
     /// Paired over seeds: PACT's end-of-training critic bias minus HIL-SERL's.
     pub critic_bias_difference: Option<PairedComparison>,
-    /// The logged segments against the operator's true deviation onsets, per algorithm.
+    /// The logged segments against the operator's true deviation onsets, per algorithm, and
+    /// the trivial baselines' windows on the same takeovers.
     pub localisation: Vec<LocalisationRow>,
+    /// Per algorithm and baseline: the progress model's IoU minus the baseline's, paired by seed.
+    pub localisation_against_baselines: Vec<(String, String, PairedComparison)>,
     /// PACT's progress curves re-localised under other W_reg, delta_reg, K, W_fb (state runs;
     /// a pixel model needs the frames).
     pub sensitivity: Vec<SensitivityRow>,
+    /// The options beyond the paper each arm ran with.
+    pub options: Vec<OptionRow>,
+    /// PACT's counterfactual advantage per arm (applied for PACT and C2, measured elsewhere).
+    pub correction: Vec<tables::CorrectionRow>,
 }
 
 /// Localisation against ground truth for one algorithm on one task.
 #[derive(Debug, Clone, Serialize)]
 pub struct LocalisationRow {
     pub algo: String,
+    /// What placed the windows: "the progress model", or a trivial baseline's description.
+    pub method: String,
     /// Per-seed means, intervals over seeds.
     pub precision: Estimate,
     pub recall: Estimate,
@@ -147,6 +158,28 @@ pub fn write(
     Ok(results)
 }
 
+/// The options beyond the paper as one sentence: each with its value where every arm ran it
+/// alike, else per arm and flagged, so that a reader sees which comparisons are fair.
+fn options_line(options: &[OptionRow]) -> String {
+    let items: Vec<String> = options
+        .iter()
+        .map(|o| match &o.every_arm {
+            Some(value) => format!("`{} = {value}`", o.option),
+            None => {
+                let arms: Vec<String> =
+                    o.per_arm.iter().map(|(a, v)| format!("{a} {}", v.join(" / "))).collect();
+                format!("`{}`: **differs between arms** ({})", o.option, arms.join(", "))
+            }
+        })
+        .collect();
+    let alike = options.iter().all(|o| o.every_arm.is_some());
+    format!(
+        "Options beyond the paper{}: {}.",
+        if alike { ", the same for every arm" } else { "" },
+        items.join(", ")
+    )
+}
+
 /// The task's results, and its case-study episodes (one per algorithm of HIL-SERL and PACT:
 /// the lowest seed's last successful episode with a takeover and a detected segment).
 fn task_results(
@@ -156,12 +189,15 @@ fn task_results(
     let mut motion_quality = Vec::new();
     let mut cases = Vec::new();
     let mut localisation = Vec::new();
+    let mut against_baselines = Vec::new();
     let mut sensitivity_curves = Vec::new();
     let mut segment_config = None;
     for &algo in algos.iter().filter(|a| matches!(a, Algo::Pact | Algo::HilSerl)) {
         let runs: Vec<&Run> = t.runs.iter().filter(|r| r.algo == algo).collect();
         let window = tables::median_segment_steps(&runs);
         let (mut measured, mut scored) = (Vec::new(), Vec::new());
+        // Per run: its seed, W_fb and recorded paths, for the trivial baselines below.
+        let mut run_paths = Vec::new();
         for run in &runs {
             let recorded = Recorded::read(&run.dir)?;
             let paths = recorded.paths();
@@ -169,7 +205,7 @@ fn task_results(
                 measured.push((run.seed, m));
             }
             if let Some(s) = logged_scores(run, &paths) {
-                scored.push(s);
+                scored.push((run.seed, s));
             }
             // A state run's progress model, loaded once for what needs it: PACT's sensitivity
             // curves, and the progress panel of a case study not yet found. (A pixel model
@@ -188,21 +224,72 @@ fn task_results(
             if wants_case {
                 cases.extend(case_episode(run, model.as_ref(), &recorded, &paths)?);
             }
+            run_paths.push((run.seed, run.segments.fallback_window_steps, paths));
         }
-        motion_quality.extend(tables::motion_row(algo, &measured, window));
-        let of = |f: fn(&Scores) -> f64| {
-            stats::bootstrap_mean(&scored.iter().map(f).collect::<Vec<_>>())
-        };
-        if let (Some(precision), Some(recall), Some(iou)) =
-            (of(|s| s.precision), of(|s| s.recall), of(|s| s.iou))
-        {
-            localisation.push(LocalisationRow {
-                algo: algo.name().to_string(),
-                precision,
-                recall,
-                iou,
-                takeovers: scored.iter().map(|s| s.takeovers).sum(),
-            });
+        motion_quality.extend(tables::motion_row(algo, "the progress model", &measured, window));
+        localisation.extend(localisation_row(algo, "the progress model", &scored));
+        // The trivial rules on the same takeovers: the last W_fb steps, the last median-true-
+        // window steps (this arm's takeovers pooled), and random windows of those lengths.
+        let median_window = localisation::median_true_window(
+            run_paths
+                .iter()
+                .flat_map(|(_, _, p)| p.episodes.iter().flat_map(|e| e.onsets.iter().copied())),
+        );
+        let fallback = run_paths.first().map(|(_, w, _)| *w);
+        let mut baselines = Vec::new();
+        for steps in [fallback, median_window].into_iter().flatten() {
+            for baseline in
+                [localisation::Baseline::Last { steps }, localisation::Baseline::Random { steps }]
+            {
+                if !baselines.contains(&baseline) {
+                    baselines.push(baseline);
+                }
+            }
+        }
+        for baseline in baselines {
+            // Seeded per run, so a regenerated report draws the same random windows.
+            let rng = |seed: u64| rand::rngs::StdRng::seed_from_u64(stats::RESAMPLING_SEED ^ seed);
+            let scores: Vec<(u64, Scores)> = run_paths
+                .iter()
+                .filter_map(|(seed, _, paths)| {
+                    let mut rng = rng(*seed);
+                    let mut draw = |n: usize| rand::Rng::random_range(&mut rng, 0..n);
+                    let overlaps = localisation::baseline_scores(
+                        baseline,
+                        paths
+                            .episodes
+                            .iter()
+                            .map(|e| (e.intervening.as_slice(), e.onsets.as_slice())),
+                        &mut draw,
+                    );
+                    localisation::mean_scores(&overlaps).map(|s| (*seed, s))
+                })
+                .collect();
+            localisation.extend(localisation_row(algo, &baseline.describe(), &scores));
+            let motion: Vec<(u64, tables::RunMotion)> = run_paths
+                .iter()
+                .filter_map(|(seed, _, paths)| {
+                    let mut rng = rng(*seed);
+                    let mut draw = |n: usize| rand::Rng::random_range(&mut rng, 0..n);
+                    tables::baseline_motion(paths, baseline, &mut draw).map(|m| (*seed, m))
+                })
+                .collect();
+            let steps = match baseline {
+                localisation::Baseline::Last { steps }
+                | localisation::Baseline::Random { steps } => steps,
+            };
+            motion_quality.extend(tables::motion_row(
+                algo,
+                &baseline.describe(),
+                &motion,
+                steps.max(2),
+            ));
+            let iou = |of: &[(u64, Scores)]| {
+                of.iter().map(|(seed, s)| (*seed, s.iou)).collect::<Vec<_>>()
+            };
+            if let Some(c) = stats::paired(&iou(&scored), &iou(&scores)) {
+                against_baselines.push((algo.name().to_string(), baseline.describe(), c));
+            }
         }
     }
     let sensitivity = segment_config
@@ -224,7 +311,10 @@ fn task_results(
         critic_bias: tables::critic_bias_rows(&t.runs, algos),
         critic_bias_difference: stats::paired(&bias_of(Algo::Pact), &bias_of(Algo::HilSerl)),
         localisation,
+        localisation_against_baselines: against_baselines,
         sensitivity,
+        options: tables::option_rows(&t.runs, algos),
+        correction: tables::correction_rows(&t.runs, algos),
     };
     cases.sort_by_key(|c| c.algo != Algo::HilSerl);
     Ok((results, cases))
@@ -281,6 +371,21 @@ fn progress_model(run: &Run) -> Result<ProgressModel, ReportError> {
 }
 
 /// The run's logged segments scored against the onsets its recording holds.
+/// A localisation row from per-seed scores; `None` without any.
+fn localisation_row(algo: Algo, method: &str, scored: &[(u64, Scores)]) -> Option<LocalisationRow> {
+    let of = |f: fn(&Scores) -> f64| {
+        stats::bootstrap_mean(&scored.iter().map(|(_, s)| f(s)).collect::<Vec<_>>())
+    };
+    Some(LocalisationRow {
+        algo: algo.name().to_string(),
+        method: method.to_string(),
+        precision: of(|s| s.precision)?,
+        recall: of(|s| s.recall)?,
+        iou: of(|s| s.iou)?,
+        takeovers: scored.iter().map(|(_, s)| s.takeovers).sum(),
+    })
+}
+
 fn logged_scores(run: &Run, paths: &Paths) -> Option<Scores> {
     let overlaps: Vec<localisation::Overlap> = run
         .episodes
@@ -376,7 +481,7 @@ fn claims(results: &[TaskResults]) -> Vec<Claim> {
             (
                 "robot_minutes_to_90",
                 Algo::HilSerl,
-                "PACT trains faster: fewer robot minutes to 90% success (difference; unreached runs count their budget)",
+                "PACT trains faster: fewer robot minutes to 90% success (restricted mean difference, censored at the budget)",
                 false,
                 "Table 1",
             ),
@@ -422,21 +527,58 @@ fn claims(results: &[TaskResults]) -> Vec<Claim> {
                     scale,
                     1,
                 );
-                // No run of either arm at 90%: every run counts its budget, and the difference
-                // is only how far each run's last episode overshot it.
-                if metric == "robot_minutes_to_90"
-                    && reached_90(Algo::Pact) + reached_90(other) == 0
-                {
-                    read.verdict = Verdict::NotShown;
-                    read.evidence.push_str(" (no run reached 90%)");
+                if metric == "robot_minutes_to_90" {
+                    let (pact, theirs) = (reached_90(Algo::Pact), reached_90(other));
+                    if pact + theirs == 0 {
+                        // Every run counts the budget: the difference is 0 by construction.
+                        read.verdict = Verdict::NotShown;
+                        read.evidence.push_str(" (no run reached 90%)");
+                    } else {
+                        let log_rank =
+                            c.log_rank_p.map_or(String::new(), |p| format!(", log-rank p {p:.3}"));
+                        let _ =
+                            write!(read.evidence, " (reached: {pact} vs {theirs} runs{log_rank})");
+                    }
                 }
                 out.push(read);
             }
         }
+        for (algo, baseline, c) in &r.localisation_against_baselines {
+            if algo == Algo::Pact.name() {
+                out.push(claim(
+                    "Localisation",
+                    task,
+                    &format!("the progress model's segments overlap the true windows more than {baseline} (IoU, model minus baseline)"),
+                    &c.difference,
+                    c.permutation_p,
+                    true,
+                    1.0,
+                    2,
+                ));
+            }
+        }
         for m in r.motion_quality.iter().filter(|m| m.algo == Algo::Pact.name()) {
             let (eta, deviation) = (&m.eta_difference, &m.deviation_difference);
-            out.push(claim("Table 2", task, "detected segments have a lower path efficiency than normal ones (segments minus normal)", &eta.difference, eta.permutation_p, false, 1.0, 3));
-            out.push(claim("Table 2", task, "detected segments deviate more from the demonstrations' direction (segments minus normal, degrees)", &deviation.difference, deviation.permutation_p, true, 1.0, 1));
+            // The paper's claim is of the detected segments; a baseline's row says whether a
+            // trivial window shows the same.
+            let windows = if m.method == "the progress model" {
+                "detected segments".to_string()
+            } else {
+                format!("baseline windows ({})", m.method)
+            };
+            out.push(claim(
+                "Table 2",
+                task,
+                &format!(
+                    "{windows} have a lower path efficiency than normal ones (windows minus normal)"
+                ),
+                &eta.difference,
+                eta.permutation_p,
+                false,
+                1.0,
+                3,
+            ));
+            out.push(claim("Table 2", task, &format!("{windows} deviate more from the demonstrations' direction (windows minus normal, degrees)"), &deviation.difference, deviation.permutation_p, true, 1.0, 1));
         }
         if let Some(h) = r.critic_bias.iter().find(|b| b.algo == Algo::HilSerl.name()) {
             out.push(claim(
@@ -499,11 +641,14 @@ fn markdown(
     }
     let _ = writeln!(
         md,
-        "\n## Table 1: success, intervention and training time\n\nFinal success on each run's held-out evaluation episodes ({}); intervention rate: operator steps over all training steps; robot time: env steps at the control rate (the operator's steps included; simulated resets take no time), minutes, in all and to the first periodic evaluation at >= 90% success (a run that never reached it counts its whole budget; reached: how many did); wall: this machine's minutes; area: the success curve's normalised area over the budget.\n",
+        "\n## Table 1: success, intervention and training time\n\nFinal success on each run's held-out evaluation episodes ({}); intervention rate: operator steps over all training steps; robot time: env steps at the control rate (the operator's steps included; simulated resets take no time), minutes, in all and to the first periodic evaluation at >= 90% success (censored at exactly the budget: a run that had not reached it by then counts the budget, so the mean is the restricted mean time; reached: how many did; median: the Kaplan-Meier median, – while fewer than half did; the figures plot the Kaplan-Meier share of runs at 90%); wall: this machine's minutes; area: the success curve's normalised area over the budget.\n",
         results.eval_episodes
     );
     for r in &results.tasks {
         let _ = writeln!(md, "### {} ({} env steps per run)\n", r.task, r.budget_env_steps);
+        if !r.options.is_empty() {
+            let _ = writeln!(md, "{}\n", options_line(&r.options));
+        }
         let fractions: Vec<String> = r
             .arms
             .first()
@@ -511,7 +656,7 @@ fn markdown(
             .unwrap_or_default();
         let _ = writeln!(
             md,
-            "| algorithm | seeds | final SR % | IR % | IR % last quarter | robot min | robot min to 90% (reached) | wall min | area % | {} |",
+            "| algorithm | seeds | final SR % | IR % | IR % last quarter | robot min | robot min to 90% (reached, median) | wall min | area % | {} |",
             fractions.join(" | ")
         );
         let _ =
@@ -520,7 +665,7 @@ fn markdown(
             let along: Vec<String> = a.success_at.iter().map(|(_, e)| e.format(100.0, 0)).collect();
             let _ = writeln!(
                 md,
-                "| {} | {} | {} | {} | {} | {} | {} ({}/{}) | {} | {} | {} |",
+                "| {} | {} | {} | {} | {} | {} | {} ({}/{}, {}) | {} | {} | {} |",
                 a.algo,
                 a.seeds.len(),
                 a.success_rate.format(100.0, 1),
@@ -530,6 +675,7 @@ fn markdown(
                 a.robot_minutes_to_90.format(1.0, 1),
                 a.reached_90,
                 a.seeds.len(),
+                a.median_minutes_to_90.map_or("–".to_string(), |m| format!("{m:.1}")),
                 a.wall_minutes.format(1.0, 1),
                 a.success_area.format(100.0, 1),
                 along.join(" | ")
@@ -538,18 +684,19 @@ fn markdown(
         if !r.comparisons.is_empty() {
             let _ = writeln!(
                 md,
-                "\nPACT minus each other arm, paired by seed:\n\n| other | metric | difference | p_perm | p_sign |\n|---|---|---|---|---|"
+                "\nPACT minus each other arm, paired by seed (p_log_rank: the time to 90% as censored data, unpaired):\n\n| other | metric | difference | p_perm | p_sign | p_log_rank |\n|---|---|---|---|---|---|"
             );
             for c in &r.comparisons {
                 let scale = if c.metric == "robot_minutes_to_90" { 1.0 } else { 100.0 };
                 let _ = writeln!(
                     md,
-                    "| {} | {} | {} | {:.3} | {:.3} |",
+                    "| {} | {} | {} | {:.3} | {:.3} | {} |",
                     c.other,
                     c.metric,
                     c.comparison.difference.format(scale, 1),
                     c.comparison.permutation_p,
-                    c.comparison.sign_p
+                    c.comparison.sign_p,
+                    c.log_rank_p.map_or("–".to_string(), |p| format!("{p:.3}"))
                 );
             }
         }
@@ -557,15 +704,16 @@ fn markdown(
     }
     let _ = writeln!(
         md,
-        "## Table 2: motion quality of detected segments\n\nPath efficiency eta (net TCP displacement over path length) and direction deviation (degrees between the segment's displacement and the nearest demonstration's over as many steps), on the progress model's detected segments [t_a, t_r] against normal policy windows (the same episodes' policy steps outside any segment, cut into windows of the median segment length). One value per run (its segments pooled), intervals over seeds.\n\n| task | algorithm | eta segments | eta normal | deviation segments | deviation normal | segments / windows | window steps |\n|---|---|---|---|---|---|---|---|"
+        "## Table 2: motion quality of detected segments\n\nPath efficiency eta (net TCP displacement over path length) and direction deviation (degrees between the segment's displacement and the nearest demonstration's over as many steps), on the progress model's detected segments [t_a, t_r] against normal policy windows (the same episodes' policy steps outside any segment, cut into windows of the median segment length). One value per run (its segments pooled), intervals over seeds. The same measures also on the trivial baselines' windows before every takeover (the last k steps before t_h, random k-step windows of the policy's steps before it), against normal windows of their length: where a baseline shows the same difference, the segments' result owes nothing to the progress model (the operator's trigger is itself a test of the motion).\n\n| task | algorithm | windows | eta segments | eta normal | deviation segments | deviation normal | segments / windows | window steps |\n|---|---|---|---|---|---|---|---|---|"
     );
     for r in &results.tasks {
         for m in &r.motion_quality {
             let _ = writeln!(
                 md,
-                "| {} | {} | {} | {} | {} | {} | {} / {} | {} |",
+                "| {} | {} | {} | {} | {} | {} | {} | {} / {} | {} |",
                 r.task,
                 m.algo,
+                m.method,
                 m.eta_segments.format(1.0, 3),
                 m.eta_normal.format(1.0, 3),
                 m.deviation_deg_segments.format(1.0, 1),
@@ -595,15 +743,34 @@ fn markdown(
     }
     let _ = writeln!(
         md,
-        "\n## Segment localisation against ground truth\n\nBeyond the paper: the simulated operator logs when the deviation behind each takeover began, so the true window before an intervention point t_h is [onset, t_h - 1]. Each detected segment [t_a, t_r] is scored by precision, recall and IoU over steps (per-seed means, intervals over seeds). Time scale: steps of the 10 Hz control loop; the defaults keep the paper's W_reg = 4, delta_reg = 0.045, K = 3, W_fb = 5 in steps (its episodes run about 400 steps, ours 10-100), and the sensitivity rows re-localise PACT's recorded progress curves with one parameter changed at a time (all seeds' takeovers pooled).\n\n| task | algorithm | precision | recall | IoU | takeovers |\n|---|---|---|---|---|---|"
+        "\n## The counterfactual advantage A_cf\n\nPer run over its logged critic updates (one every 50 learner steps), intervals over seeds: the mean A_cf over the preference pairs behind a batch's segment rows and the share of pairs with A_cf > 0 (over updates whose batch had segment rows), the segment rows per batch of `sac.batch_size` rows (over all updates), and the mean lowering omega A_cf relative to the mean uncorrected target on those rows. It is applied to the targets for PACT and C2 only, and measured for the other arms.\n\n| task | algorithm | mean A_cf | share > 0 (%) | segment rows per batch | lowering / target (%) |\n|---|---|---|---|---|---|"
+    );
+    for r in &results.tasks {
+        for c in &r.correction {
+            let _ = writeln!(
+                md,
+                "| {} | {} | {} | {} | {} | {} |",
+                r.task,
+                c.algo,
+                c.a_cf_mean.format(1.0, 4),
+                c.a_cf_nonzero_share.format(100.0, 0),
+                c.segment_rows_per_batch.format(1.0, 1),
+                c.relative_correction.format(100.0, 1)
+            );
+        }
+    }
+    let _ = writeln!(
+        md,
+        "\n## Segment localisation against ground truth\n\nBeyond the paper: the simulated operator logs when the deviation behind each takeover began, so the true window before an intervention point t_h is [onset, t_h - 1]. Each detected segment [t_a, t_r] is scored by precision, recall and IoU over steps (per-seed means, intervals over seeds). Time scale: steps of the 10 Hz control loop; the defaults keep the paper's W_reg = 4, delta_reg = 0.045, K = 3, W_fb = 5 in steps (its episodes run about 400 steps, ours 10-100), and the sensitivity rows re-localise PACT's recorded progress curves with one parameter changed at a time (all seeds' takeovers pooled). Beside each arm's progress-model segments, the same takeovers under trivial rules: the last W_fb steps before t_h, the last k steps with k the arm's median true window, and random windows of those lengths among the policy's steps before t_h.\n\n| task | algorithm | windows | precision | recall | IoU | takeovers |\n|---|---|---|---|---|---|---|"
     );
     for r in &results.tasks {
         for l in &r.localisation {
             let _ = writeln!(
                 md,
-                "| {} | {} | {} | {} | {} | {} |",
+                "| {} | {} | {} | {} | {} | {} | {} |",
                 r.task,
                 l.algo,
+                l.method,
                 l.precision.format(1.0, 2),
                 l.recall.format(1.0, 2),
                 l.iou.format(1.0, 2),
@@ -695,7 +862,10 @@ fn markdown(
 
 #[cfg(test)]
 mod tests {
-    use super::{ArmComparison, ArmRow, Results, TaskResults, Verdict, claims, markdown};
+    use super::{
+        ArmComparison, ArmRow, OptionRow, Results, TaskResults, Verdict, claims, markdown,
+        options_line,
+    };
     use crate::report::stats::{Estimate, PairedComparison};
 
     fn estimate(mean: f64) -> Estimate {
@@ -712,6 +882,7 @@ mod tests {
             robot_minutes: estimate(25.0),
             robot_minutes_to_90: estimate(25.0),
             reached_90,
+            median_minutes_to_90: None,
             wall_minutes: estimate(20.0),
             success_area: estimate(0.1),
             success_at: Vec::new(),
@@ -733,18 +904,22 @@ mod tests {
                     permutation_p: 0.002,
                     sign_p: 0.002,
                 },
+                log_rank_p: Some(0.04),
             }],
             motion_quality: Vec::new(),
             critic_bias: Vec::new(),
             critic_bias_difference: None,
             localisation: Vec::new(),
+            localisation_against_baselines: Vec::new(),
             sensitivity: Vec::new(),
+            options: Vec::new(),
+            correction: Vec::new(),
         }
     }
 
     #[test]
     fn time_to_90_is_read_only_where_some_run_reached_90() {
-        // Nobody reached 90%: the difference is the budgets' overshoot, not a finding.
+        // Nobody reached 90%: every run counts the budget, nothing to read.
         let unreached = claims(&[task(0)]);
         assert_eq!(unreached.len(), 1);
         assert_eq!(unreached[0].verdict, Verdict::NotShown);
@@ -756,7 +931,33 @@ mod tests {
         // Some did: the same difference reads as PACT being slower.
         let reached = claims(&[task(3)]);
         assert_eq!(reached[0].verdict, Verdict::Reversed);
-        assert_eq!(reached[0].evidence, "0.1 [0.0, 0.1]");
+        assert_eq!(reached[0].evidence, "0.1 [0.0, 0.1] (reached: 3 vs 3 runs, log-rank p 0.040)");
+    }
+
+    #[test]
+    fn options_say_where_the_arms_differ() {
+        let row = |option: &str, every: Option<&str>, per_arm: &[(&str, &str)]| OptionRow {
+            option: option.into(),
+            every_arm: every.map(str::to_string),
+            per_arm: per_arm.iter().map(|(a, v)| (a.to_string(), vec![v.to_string()])).collect(),
+        };
+        let alike = [row("extensions.grasp_epsilon", Some("0.03"), &[("pact", "0.03")])];
+        assert_eq!(
+            options_line(&alike),
+            "Options beyond the paper, the same for every arm: `extensions.grasp_epsilon = 0.03`."
+        );
+        let differ = [
+            alike[0].clone(),
+            row(
+                "extensions.gripper_preference_weight",
+                None,
+                &[("pact", "1.0"), ("hil-serl", "0.0")],
+            ),
+        ];
+        assert_eq!(
+            options_line(&differ),
+            "Options beyond the paper: `extensions.grasp_epsilon = 0.03`, `extensions.gripper_preference_weight`: **differs between arms** (pact 1.0, hil-serl 0.0)."
+        );
     }
 
     /// A task without a case-study episode says so where its figure would be.

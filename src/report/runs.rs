@@ -7,6 +7,7 @@ use std::path::{Path, PathBuf};
 
 use serde_json::Value;
 
+use super::survival::TimeToEvent;
 use crate::config::Config;
 use crate::pact::Algo;
 use crate::recording;
@@ -57,6 +58,35 @@ pub struct TargetPoint {
     pub target_q_mean: f64,
     /// Mean uncorrected target over the batch's rows in detected segments, when any.
     pub segment_target_q: Option<f64>,
+    /// PACT's counterfactual correction at this update, where the batch had segment rows.
+    pub correction: Option<CorrectionPoint>,
+}
+
+/// The critic correction's diagnostics at one logged update (`rl::sac::CorrectionMetrics`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CorrectionPoint {
+    /// Batch rows inside a detected segment.
+    pub segment_rows: f64,
+    /// Mean A_cf over the preference pairs behind them, and the share with A_cf > 0.
+    pub a_cf_mean: f64,
+    pub a_cf_nonzero_ratio: f64,
+    /// Mean omega(t) A_cf over the segment rows: how far their targets were lowered (or would
+    /// be, where the correction is only measured).
+    pub correction_mean: f64,
+    pub segment_target_q: f64,
+}
+
+/// A run's critic correction over its logged updates.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CorrectionSummary {
+    /// Over updates with segment rows: mean A_cf and the share of pairs with A_cf > 0.
+    pub a_cf_mean: f64,
+    pub a_cf_nonzero_share: f64,
+    /// Segment rows per batch, over every logged update (0 where a batch had none).
+    pub segment_rows_per_batch: f64,
+    /// The mean lowering omega A_cf over the size of the mean uncorrected target on segment
+    /// rows.
+    pub relative_correction: f64,
 }
 
 /// A finished run.
@@ -69,6 +99,8 @@ pub struct Run {
     pub observations: crate::vision::ObservationMode,
     /// The run's segment localisation settings.
     pub segments: crate::pact::config::SegmentConfig,
+    /// The run's options beyond the paper.
+    pub extensions: crate::rl::extensions::ExtensionsConfig,
     pub env_steps: u64,
     pub wall_s: f64,
     /// Final evaluation on the held-out seeds.
@@ -117,10 +149,33 @@ impl Run {
                         at(format!("an update row whose env_steps is {}", v["env_steps"]))
                     })?;
                     if let Some(target) = field("target_q_mean") {
+                        // Rows logged since the count was: a batch without segment rows logs its
+                        // segment means as 0, which are no targets.
+                        let segment_rows = field("segment_rows");
+                        let has_segments = segment_rows.is_none_or(|n| n > 0.0);
+                        let correction = match (
+                            segment_rows.filter(|n| *n > 0.0),
+                            field("a_cf_mean"),
+                            field("a_cf_nonzero_ratio"),
+                            field("correction_mean"),
+                            field("segment_target_q"),
+                        ) {
+                            (Some(rows), Some(a), Some(nonzero), Some(c), Some(y)) => {
+                                Some(CorrectionPoint {
+                                    segment_rows: rows,
+                                    a_cf_mean: a,
+                                    a_cf_nonzero_ratio: nonzero,
+                                    correction_mean: c,
+                                    segment_target_q: y,
+                                })
+                            }
+                            _ => None,
+                        };
                         targets.push(TargetPoint {
                             env_steps,
                             target_q_mean: target,
-                            segment_target_q: field("segment_target_q"),
+                            segment_target_q: field("segment_target_q").filter(|_| has_segments),
+                            correction,
                         });
                     }
                 }
@@ -137,6 +192,7 @@ impl Run {
             control_hz: config.control.control_hz,
             observations: config.vision.observations,
             segments: config.pact.segments.clone(),
+            extensions: config.extensions.clone(),
             env_steps: report.env_steps,
             wall_s: report.wall_s,
             success_rate: final_eval.success_rate,
@@ -145,6 +201,30 @@ impl Run {
             episodes,
             curve,
             targets,
+        })
+    }
+
+    /// The critic correction over the run's logged updates; `None` when none had segment rows.
+    pub fn correction_summary(&self) -> Option<CorrectionSummary> {
+        let with: Vec<&CorrectionPoint> =
+            self.targets.iter().filter_map(|t| t.correction.as_ref()).collect();
+        if with.is_empty() {
+            return None;
+        }
+        let n = with.len() as f64;
+        let mean = |f: fn(&CorrectionPoint) -> f64| with.iter().map(|c| f(c)).sum::<f64>() / n;
+        // Targets may be negative early in training: the lowering is measured against their size.
+        let target = mean(|c| c.segment_target_q).abs();
+        Some(CorrectionSummary {
+            a_cf_mean: mean(|c| c.a_cf_mean),
+            a_cf_nonzero_share: mean(|c| c.a_cf_nonzero_ratio),
+            segment_rows_per_batch: with.iter().map(|c| c.segment_rows).sum::<f64>()
+                / self.targets.len() as f64,
+            relative_correction: if target.abs() > 1e-9 {
+                mean(|c| c.correction_mean) / target
+            } else {
+                0.0
+            },
         })
     }
 
@@ -166,10 +246,18 @@ impl Run {
         self.env_steps as f64 / self.control_hz / 60.0
     }
 
-    /// Robot minutes to the first periodic evaluation at >= 90% success; a run that never got
-    /// there counts its whole `budget` (censored: the true time is longer).
+    /// Env steps to the first periodic evaluation at >= 90% success, censored at exactly
+    /// `budget` (a first crossing after it counts as not reached).
+    pub fn time_to_90(&self, budget: u64) -> TimeToEvent {
+        TimeToEvent::censored_at(self.steps_to_90, budget)
+    }
+
+    /// [`Self::time_to_90`] in robot minutes, restricted to the budget: a run that did not get
+    /// there by the budget counts the budget (its true time is longer). Every run of a grid is
+    /// censored at the same budget, so the mean over runs is the restricted mean time (the area
+    /// under the Kaplan-Meier curve up to the budget), and two runs that both missed differ by 0.
     pub fn robot_minutes_to_90(&self, budget: u64) -> f64 {
-        self.steps_to_90.unwrap_or(budget.max(self.env_steps)) as f64 / self.control_hz / 60.0
+        self.time_to_90(budget).env_steps as f64 / self.control_hz / 60.0
     }
 
     /// The success rate at `env_steps`: the last periodic evaluation at or before it (0 before

@@ -5,8 +5,10 @@
 use serde::Serialize;
 
 use super::kinematics::{direction_deviation_deg, normal_windows, path_efficiency};
+use super::localisation::{Baseline, baseline_window};
 use super::runs::{Paths, Run};
 use super::stats::{Estimate, PairedComparison, bootstrap_mean, paired};
+use super::survival::{kaplan_meier, log_rank_p_value, median};
 use crate::pact::Algo;
 
 /// Fractions of the budget at which success is reported along the way.
@@ -27,10 +29,12 @@ pub struct ArmRow {
     pub final_intervention_rate: Estimate,
     /// Env steps at the control rate, minutes.
     pub robot_minutes: Estimate,
-    /// Robot minutes to the first evaluation at >= 90% (the whole budget for a run that never
-    /// reached it), and how many runs reached it.
+    /// Robot minutes to the first evaluation at >= 90%, restricted to the budget (a run that
+    /// did not reach it by then counts the budget: the restricted mean time), how many runs
+    /// reached it, and the Kaplan-Meier median (`None` while fewer than half did).
     pub robot_minutes_to_90: Estimate,
     pub reached_90: usize,
+    pub median_minutes_to_90: Option<f64>,
     pub wall_minutes: Estimate,
     /// Normalised area under the learning curve over the budget.
     pub success_area: Estimate,
@@ -44,6 +48,9 @@ pub struct ArmComparison {
     pub metric: &'static str,
     pub other: String,
     pub comparison: PairedComparison,
+    /// For the time to 90%: the log-rank test of the two arms' censored times (unpaired).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub log_rank_p: Option<f64>,
 }
 
 fn estimate(values: impl IntoIterator<Item = f64>) -> Estimate {
@@ -65,7 +72,11 @@ pub fn arm_rows(runs: &[Run], algos: &[Algo], budget: u64) -> Vec<ArmRow> {
                 final_intervention_rate: estimate(rs.iter().map(|r| r.final_intervention_rate())),
                 robot_minutes: estimate(rs.iter().map(|r| r.robot_minutes())),
                 robot_minutes_to_90: estimate(rs.iter().map(|r| r.robot_minutes_to_90(budget))),
-                reached_90: rs.iter().filter(|r| r.steps_to_90.is_some()).count(),
+                reached_90: rs.iter().filter(|r| r.time_to_90(budget).reached).count(),
+                median_minutes_to_90: median(&kaplan_meier(
+                    &rs.iter().map(|r| r.time_to_90(budget)).collect::<Vec<_>>(),
+                ))
+                .map(|steps| steps as f64 / rs[0].control_hz / 60.0),
                 wall_minutes: estimate(rs.iter().map(|r| r.wall_s / 60.0)),
                 success_area: estimate(rs.iter().map(|r| r.success_area(budget))),
                 success_at: BUDGET_FRACTIONS
@@ -103,10 +114,22 @@ pub fn comparisons(runs: &[Run], algos: &[Algo], budget: u64) -> Vec<ArmComparis
     for &other in algos.iter().filter(|a| **a != Algo::Pact) {
         for (name, metric) in COMPARED_METRICS {
             if let Some(comparison) = paired(&of(Algo::Pact, metric), &of(other, metric)) {
+                let log_rank_p = (name == "robot_minutes_to_90")
+                    .then(|| {
+                        let times = |algo: Algo| {
+                            runs.iter()
+                                .filter(|r| r.algo == algo)
+                                .map(|r| r.time_to_90(budget))
+                                .collect::<Vec<_>>()
+                        };
+                        log_rank_p_value(&times(Algo::Pact), &times(other))
+                    })
+                    .flatten();
                 out.push(ArmComparison {
                     metric: name,
                     other: other.name().to_string(),
                     comparison,
+                    log_rank_p,
                 });
             }
         }
@@ -114,11 +137,61 @@ pub fn comparisons(runs: &[Run], algos: &[Algo], budget: u64) -> Vec<ArmComparis
     out
 }
 
+/// One option beyond the paper (`[extensions]`) across a task's runs: its value where every arm
+/// ran the same, else each arm's.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct OptionRow {
+    pub option: String,
+    /// `None` where the arms differ.
+    pub every_arm: Option<String>,
+    /// (algorithm, the values its runs used), in `algos` order; one value per arm unless its
+    /// own seeds differ.
+    pub per_arm: Vec<(String, Vec<String>)>,
+}
+
+/// The `[extensions]` options of `runs`, one row per option: so that a report says per option
+/// whether every arm had it, and a comparison is never won by an option one arm lacked.
+pub fn option_rows(runs: &[Run], algos: &[Algo]) -> Vec<OptionRow> {
+    let fields = |r: &Run| match serde_json::to_value(&r.extensions) {
+        Ok(serde_json::Value::Object(map)) => map,
+        _ => serde_json::Map::new(),
+    };
+    let Some(first) = runs.first() else { return Vec::new() };
+    fields(first)
+        .keys()
+        .map(|option| {
+            let per_arm: Vec<(String, Vec<String>)> = algos
+                .iter()
+                .filter_map(|&algo| {
+                    let mut values: Vec<String> = runs
+                        .iter()
+                        .filter(|r| r.algo == algo)
+                        .map(|r| fields(r).get(option).map_or("–".into(), |v| v.to_string()))
+                        .collect();
+                    values.sort();
+                    values.dedup();
+                    (!values.is_empty()).then(|| (algo.name().to_string(), values))
+                })
+                .collect();
+            let mut all: Vec<&String> = per_arm.iter().flat_map(|(_, v)| v).collect();
+            all.sort();
+            all.dedup();
+            OptionRow {
+                option: format!("extensions.{option}"),
+                every_arm: (all.len() == 1).then(|| all[0].clone()),
+                per_arm,
+            }
+        })
+        .collect()
+}
+
 /// Table 2 for one algorithm on one task: motion quality on detected segments against normal
 /// policy segments, each run's segments pooled into one value per seed.
 #[derive(Debug, Clone, Serialize)]
 pub struct MotionQualityRow {
     pub algo: String,
+    /// What placed the windows: "the progress model", or a trivial baseline's description.
+    pub method: String,
     pub eta_segments: Estimate,
     pub eta_normal: Estimate,
     pub deviation_deg_segments: Estimate,
@@ -147,17 +220,56 @@ pub struct RunMotion {
 /// Measures every detected segment of at least two steps in `run` and the normal windows of
 /// the same episodes; `None` without any.
 pub fn run_motion(run: &Run, paths: &Paths, window_steps: usize) -> Option<RunMotion> {
+    let spans: Vec<(u64, Vec<(usize, usize)>)> = run
+        .episodes
+        .iter()
+        .filter(|e| !e.segments.is_empty())
+        .map(|row| (row.episode, row.segments.iter().map(|&(a, r, _)| (a, r)).collect()))
+        .collect();
+    span_motion(paths, &spans, window_steps)
+}
+
+/// [`run_motion`] for a trivial baseline's windows before every takeover of the recorded
+/// episodes, against normal windows of the baseline's length. `draw(n)` picks uniformly in
+/// 0..n for the random baseline.
+pub fn baseline_motion(
+    paths: &Paths,
+    baseline: Baseline,
+    draw: &mut impl FnMut(usize) -> usize,
+) -> Option<RunMotion> {
+    let steps = match baseline {
+        Baseline::Last { steps } | Baseline::Random { steps } => steps,
+    };
+    let spans: Vec<(u64, Vec<(usize, usize)>)> = paths
+        .episodes
+        .iter()
+        .map(|p| {
+            let takeovers = (0..p.intervening.len())
+                .filter(|&t| p.intervening[t] && (t == 0 || !p.intervening[t - 1]));
+            let windows = takeovers
+                .filter_map(|t_h| baseline_window(baseline, &p.intervening, t_h, draw))
+                .collect::<Vec<_>>();
+            (p.episode, windows)
+        })
+        .filter(|(_, windows)| !windows.is_empty())
+        .collect();
+    span_motion(paths, &spans, steps.max(2))
+}
+
+/// Path efficiency and direction deviation over the given spans of each episode, and over the
+/// normal windows (`window_steps` long) of the same episodes outside them.
+fn span_motion(
+    paths: &Paths,
+    spans: &[(u64, Vec<(usize, usize)>)],
+    window_steps: usize,
+) -> Option<RunMotion> {
     let mut seg = (Vec::new(), Vec::new());
     let mut normal = (Vec::new(), Vec::new());
-    for row in run.episodes.iter().filter(|e| !e.segments.is_empty()) {
-        let Some(path) = paths.episode(row.episode) else { continue };
+    for (episode, episode_spans) in spans {
+        let Some(path) = paths.episode(*episode) else { continue };
         let (positions, intervening) = (&path.positions, &path.intervening);
-        let spans: Vec<(usize, usize)> = row
-            .segments
-            .iter()
-            .map(|&(a, r, _)| (a, r))
-            .filter(|&(_, r)| r < positions.len())
-            .collect();
+        let spans: Vec<(usize, usize)> =
+            episode_spans.iter().copied().filter(|&(_, r)| r < positions.len()).collect();
         let measure = |span: (usize, usize), into: &mut (Vec<f64>, Vec<f64>)| {
             let path = &positions[span.0..=span.1];
             if let Some(eta) = path_efficiency(path) {
@@ -195,9 +307,9 @@ pub fn median_segment_steps(runs: &[&Run]) -> usize {
     lengths.get(lengths.len() / 2).copied().unwrap_or(2).max(2)
 }
 
-/// Table 2's row from the runs' per-seed measurements.
 pub fn motion_row(
     algo: Algo,
+    method: &str,
     measured: &[(u64, RunMotion)],
     window_steps: usize,
 ) -> Option<MotionQualityRow> {
@@ -208,6 +320,7 @@ pub fn motion_row(
     };
     Some(MotionQualityRow {
         algo: algo.name().to_string(),
+        method: method.to_string(),
         eta_segments: values(|m| m.eta_segments)?,
         eta_normal: values(|m| m.eta_normal)?,
         deviation_deg_segments: values(|m| m.deviation_segments)?,
@@ -234,6 +347,43 @@ pub struct CriticBiasRow {
     pub whole_run: Estimate,
     /// The sign-flip permutation p-value of the end-of-training values against 0.
     pub end_of_training_p: f64,
+}
+
+/// PACT's counterfactual advantage for one algorithm on one task: per run over its logged
+/// updates, intervals over seeds. Logged for every arm (measured where not applied).
+#[derive(Debug, Clone, Serialize)]
+pub struct CorrectionRow {
+    pub algo: String,
+    pub a_cf_mean: Estimate,
+    /// Share of preference pairs with A_cf > 0 (the critic valued the policy's action above
+    /// the operator's).
+    pub a_cf_nonzero_share: Estimate,
+    pub segment_rows_per_batch: Estimate,
+    /// The mean lowering omega A_cf over the mean uncorrected target on segment rows.
+    pub relative_correction: Estimate,
+}
+
+pub fn correction_rows(runs: &[Run], algos: &[Algo]) -> Vec<CorrectionRow> {
+    algos
+        .iter()
+        .filter_map(|&algo| {
+            let summaries: Vec<_> = runs
+                .iter()
+                .filter(|r| r.algo == algo)
+                .filter_map(|r| r.correction_summary())
+                .collect();
+            let of = |f: fn(&super::runs::CorrectionSummary) -> f64| {
+                bootstrap_mean(&summaries.iter().map(f).collect::<Vec<_>>())
+            };
+            Some(CorrectionRow {
+                algo: algo.name().to_string(),
+                a_cf_mean: of(|s| s.a_cf_mean)?,
+                a_cf_nonzero_share: of(|s| s.a_cf_nonzero_share)?,
+                segment_rows_per_batch: of(|s| s.segment_rows_per_batch)?,
+                relative_correction: of(|s| s.relative_correction)?,
+            })
+        })
+        .collect()
 }
 
 pub fn critic_bias_rows(runs: &[Run], algos: &[Algo]) -> Vec<CriticBiasRow> {
@@ -330,6 +480,7 @@ mod tests {
             control_hz: 10.0,
             observations: Default::default(),
             segments: Default::default(),
+            extensions: Default::default(),
             env_steps: 100,
             wall_s: 120.0,
             success_rate,
@@ -386,6 +537,93 @@ mod tests {
         assert!(
             (rows[0].robot_minutes_to_90.mean - 1.0 / 6.0).abs() < 1e-12 && rows[0].reached_90 == 0
         );
+    }
+
+    #[test]
+    fn time_to_90_is_censored_at_exactly_the_budget() {
+        let mut runs = vec![
+            run(Algo::Pact, 0, 0.9, 5),
+            run(Algo::Pact, 1, 0.9, 5),
+            run(Algo::HilSerl, 0, 0.5, 10),
+            run(Algo::HilSerl, 1, 0.5, 10),
+        ];
+        runs[0].steps_to_90 = Some(50);
+        // The evaluation after a last episode that ran past the budget of 100: not reached.
+        runs[1].steps_to_90 = Some(104);
+        // Never at 90%, and their last episodes overshot the budget by different amounts.
+        (runs[2].env_steps, runs[3].env_steps) = (130, 112);
+        let rows = arm_rows(&runs, &[Algo::Pact, Algo::HilSerl], 100);
+        // PACT: 50 steps and the budget's 100 at 10 Hz, 5 s and 10 s: 7.5 s = 0.125 min. The
+        // Kaplan-Meier curve halves at 50 steps (1 of 2 at risk reached): the median, 5 s.
+        assert!((rows[0].robot_minutes_to_90.mean - 0.125).abs() < 1e-12);
+        assert_eq!(rows[0].reached_90, 1);
+        assert!((rows[0].median_minutes_to_90.unwrap() - 5.0 / 60.0).abs() < 1e-12);
+        // HIL-SERL: both count exactly the budget, whatever their overshoot; no median.
+        assert!((rows[1].robot_minutes_to_90.mean - 1.0 / 6.0).abs() < 1e-12);
+        assert_eq!((rows[1].reached_90, rows[1].median_minutes_to_90), (0, None));
+        let c = comparisons(&runs, &[Algo::Pact, Algo::HilSerl], 100);
+        let time = c.iter().find(|c| c.metric == "robot_minutes_to_90").unwrap();
+        // Seed 0: 5 s - 10 s; seed 1: both censored, 0 (the overshoots no longer count).
+        assert!((time.comparison.difference.mean - (-5.0 / 60.0) / 2.0).abs() < 1e-12);
+        // Log-rank: one event at 50 with 2 + 2 at risk, O - E = 0.5, V = 0.25: chi^2 = 1,
+        // p = erfc(sqrt(1/2)) = 0.3173.
+        assert!((time.log_rank_p.unwrap() - 0.3173).abs() < 1e-4, "{:?}", time.log_rank_p);
+        let sr = c.iter().find(|c| c.metric == "success_rate").unwrap();
+        assert_eq!(sr.log_rank_p, None, "only the time to 90% is censored");
+    }
+
+    #[test]
+    fn options_are_stated_per_arm_where_the_arms_differ() {
+        let mut runs = vec![
+            run(Algo::Pact, 0, 0.9, 5),
+            run(Algo::Pact, 1, 0.9, 5),
+            run(Algo::HilSerl, 0, 0.5, 10),
+        ];
+        for r in &mut runs {
+            r.extensions.grasp_epsilon = 0.03;
+        }
+        runs[0].extensions.gripper_preference_weight = 1.0;
+        runs[1].extensions.gripper_preference_weight = 1.0;
+        let rows = option_rows(&runs, &[Algo::Pact, Algo::HilSerl]);
+        let row = |name: &str| rows.iter().find(|r| r.option == name).unwrap();
+        assert_eq!(row("extensions.grasp_epsilon").every_arm.as_deref(), Some("0.03"));
+        let margin = row("extensions.gripper_preference_weight");
+        assert_eq!(margin.every_arm, None, "PACT had it, HIL-SERL did not");
+        assert_eq!(
+            margin.per_arm,
+            vec![("pact".into(), vec!["1.0".into()]), ("hil-serl".into(), vec!["0.0".into()])]
+        );
+        assert!(option_rows(&[], &[Algo::Pact]).is_empty());
+    }
+
+    #[test]
+    fn the_correction_is_summarised_over_updates_with_segment_rows() {
+        use crate::report::runs::{CorrectionPoint, TargetPoint};
+        let point = |segment_rows: f64, a_cf: f64| TargetPoint {
+            env_steps: 0,
+            target_q_mean: 0.5,
+            segment_target_q: Some(0.4),
+            correction: (segment_rows > 0.0).then_some(CorrectionPoint {
+                segment_rows,
+                a_cf_mean: a_cf,
+                a_cf_nonzero_ratio: 0.5,
+                correction_mean: 0.02,
+                segment_target_q: 0.4,
+            }),
+        };
+        let mut pact = run(Algo::Pact, 0, 0.9, 5);
+        // Three updates: 18 and 6 segment rows, one batch without.
+        pact.targets = vec![point(18.0, 0.1), point(6.0, 0.3), point(0.0, 0.0)];
+        let s = pact.correction_summary().unwrap();
+        assert!((s.a_cf_mean - 0.2).abs() < 1e-12, "over the two updates with segment rows");
+        assert!((s.a_cf_nonzero_share - 0.5).abs() < 1e-12);
+        assert!((s.segment_rows_per_batch - 8.0).abs() < 1e-12, "24 rows over 3 batches");
+        assert!((s.relative_correction - 0.05).abs() < 1e-12, "0.02 of 0.4");
+        let none = run(Algo::HilSerl, 0, 0.5, 5);
+        assert_eq!(none.correction_summary(), None);
+        let rows = correction_rows(&[pact, none], &[Algo::Pact, Algo::HilSerl]);
+        assert_eq!(rows.len(), 1, "no row for an arm without segment rows");
+        assert!((rows[0].segment_rows_per_batch.mean - 8.0).abs() < 1e-12);
     }
 
     #[test]

@@ -37,8 +37,8 @@ pub struct ExtensionsConfig {
     pub takeover_penalty: f64,
     /// Weight lambda_g of the grasp critic's margin loss on operator steps whose gripper command
     /// had another effect than the policy's proposal (the paper's preference loss covers the
-    /// continuous action only). Applied with PACT's preference loss, for tasks with a learned
-    /// gripper; 0 only measures it. Alone it did not help pick & place; pick & place and
+    /// continuous action only). For tasks with a learned gripper, applied to every algorithm
+    /// alike (as every option here); 0 only measures it. Alone it did not help pick & place; pick & place and
     /// assembly set it to 1.0 with the takeover penalty and gripper exploration.
     pub gripper_preference_weight: f64,
     /// The margin m by which the operator's gripper command is to outrank the dispreferred ones

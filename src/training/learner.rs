@@ -295,14 +295,9 @@ impl Learner {
                     rewards: batch.rewards.clone(),
                     terminals: batch.terminals.clone(),
                     dispreferred: batch.dispreferred_grasp_actions.clone(),
-                    // Measured always, applied with the preference loss (off for HIL-SERL).
-                    preference_weight: if self.pact.algo.preference_loss()
-                        && self.pact.algo.preference_repulsion()
-                    {
-                        self.gripper_preference.0
-                    } else {
-                        0.0
-                    },
+                    // An option beyond the paper: every algorithm alike, so that no arm wins
+                    // by an option the others lack.
+                    preference_weight: self.gripper_preference.0,
                     preference_margin: self.gripper_preference.1,
                 });
             }
