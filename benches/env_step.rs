@@ -40,7 +40,12 @@ fn measure(task: TaskName) -> (f64, f64, f64) {
     let (mut env, expert) = SimEnv::with_expert(&config).unwrap();
 
     // A recorded demonstration to replay (grasps and contacts included).
-    let mut operator = ScriptedOperator::new(config.operator.clone(), Mode::Demonstrate, expert);
+    let mut operator = ScriptedOperator::new(
+        config.operator.clone(),
+        config.control.control_hz,
+        Mode::Demonstrate,
+        expert,
+    );
     let demo = run_episode(&mut env, None, Some(&mut operator), 0, 0, &|| false).unwrap();
     let demo_actions: Vec<Action> = demo
         .steps

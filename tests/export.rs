@@ -28,7 +28,12 @@ fn record(path: &Path) {
     config.insertion.horizon_steps = 40;
     let (mut env, expert) = SimEnv::with_expert(&config).unwrap();
     env.attach_cameras(&CameraName::ALL, IMAGE_PX).unwrap();
-    let mut operator = ScriptedOperator::new(config.operator.clone(), Mode::Supervise, expert);
+    let mut operator = ScriptedOperator::new(
+        config.operator.clone(),
+        config.control.control_hz,
+        Mode::Supervise,
+        expert,
+    );
     let mut policy = RandomPolicy::new();
     let mut writer =
         RecordingWriter::create(path, &RunHeader::new("test", config.to_toml(), env.spec()), false)

@@ -21,7 +21,12 @@ fn record() -> (Vec<u8>, Vec<usize>, Vec<String>) {
     let config = Config::default();
     let (mut env, expert) = SimEnv::with_expert(&config).unwrap();
     env.attach_cameras(&pact::camera::CameraName::ALL, 32).unwrap();
-    let mut operator = ScriptedOperator::new(config.operator.clone(), Mode::Supervise, expert);
+    let mut operator = ScriptedOperator::new(
+        config.operator.clone(),
+        config.control.control_hz,
+        Mode::Supervise,
+        expert,
+    );
     let mut policy = RandomPolicy::new();
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("run.mcap");

@@ -13,7 +13,7 @@ use pact::world::sim::SimEnv;
 
 fn operator(config: &Config, mode: Mode) -> (SimEnv, ScriptedOperator) {
     let (env, expert) = SimEnv::with_expert(config).unwrap();
-    (env, ScriptedOperator::new(config.operator.clone(), mode, expert))
+    (env, ScriptedOperator::new(config.operator.clone(), config.control.control_hz, mode, expert))
 }
 
 fn supervised(config: &Config, policy: &mut dyn Policy, seed: u64) -> Episode {
@@ -347,4 +347,83 @@ fn a_bad_human_like_table_names_its_field() {
         .unwrap_err()
         .to_string();
     assert!(err.contains("sloppy") || err.contains("profile"), "{err}");
+}
+
+/// The watcher with a fixed notice delay of `notice_delay_s` and a 0.2 s reaction, nothing
+/// missed, no false alarms.
+fn watcher(notice_delay_s: f64) -> Config {
+    let mut config = Config::default();
+    config.operator.profile = pact::task::operator::OperatorProfile::Watcher;
+    config.operator.human_like.false_alarm_probability = 0.0;
+    let w = &mut config.operator.watcher;
+    (w.notice_delay_s, w.notice_delay_cv, w.reaction_time_s) = (notice_delay_s, 0.0, [0.2, 0.2]);
+    (w.miss_probability, w.hard_miss_probability) = (0.0, 0.0);
+    config.validate("test").unwrap();
+    config
+}
+
+#[test]
+fn the_watcher_takes_over_a_notice_delay_and_a_reaction_after_the_arm_went_wrong() {
+    // The rising policy's first executed step already goes the wrong way (up, where the task
+    // wants down): the ground truth dates the deviation to step 0 for every profile.
+    let expert = supervised(&Config::default(), &mut rising_policy(), 21);
+    let expert_t_h = expert.steps.iter().position(|s| s.takeover_start).unwrap();
+    let at = |notice_delay_s: f64| {
+        let episode = supervised(&watcher(notice_delay_s), &mut rising_policy(), 21);
+        let first = episode.steps.iter().find(|s| s.takeover_start).expect("noticed").clone();
+        assert_eq!(first.deviation_onset_step, Some(0), "dated to the first executed step");
+        assert_eq!(first.takeover_reason, Some(TakeoverReason::Away));
+        first.step as usize
+    };
+    let (one_s, two_s) = (at(1.0), at(2.0));
+    // Seen once the tool is 2 cm off its line (at least one executed step), then 1 s of it at
+    // 10 Hz (10 steps, the first visible one included) and 0.2 s (2 steps) to react.
+    assert!(one_s >= 1 + 9 + 2, "takeover at {one_s}");
+    // Everything before the takeover is the same episode: a second more is 10 steps later.
+    assert_eq!(two_s, one_s + 10);
+    assert!(one_s > expert_t_h, "the expert reacts to the proposal at {expert_t_h}");
+}
+
+#[test]
+fn the_watcher_does_not_see_a_proposal_the_arm_does_not_carry_out() {
+    // The same observation over and over (the arm not moving) while the policy proposes to
+    // rise: the expert takes over on the proposal; the watcher sees no motion at all, only
+    // that nothing progresses, once the stall window has passed.
+    use pact::env::Env as _;
+    use pact::teleop::InterventionSource as _;
+    let config = watcher(1.0);
+    let (mut env, mut watching) = operator(&config, Mode::Supervise);
+    let observation = env.reset(5).unwrap();
+    watching.reset(5);
+    let (_, mut expert) = operator(&Config::default(), Mode::Supervise);
+    expert.reset(5);
+    let rise = rising_policy().0;
+    let first = |op: &mut ScriptedOperator| {
+        (0..60).find_map(|step| {
+            op.intervene(&observation, &rise)?;
+            Some((step, op.takeover_reason(), op.deviation_onset_steps_before()))
+        })
+    };
+    let delay = config.operator.reaction_delay_steps;
+    assert_eq!(first(&mut expert), Some((delay, Some(TakeoverReason::Away), Some(delay as u32))));
+    // Stall seen at step stall_window_steps (no progress since step 0), noticed 10 steps
+    // later (its first visible step counted), taken over 2 steps after that.
+    let window = config.operator.stall_window_steps;
+    let t_h = window + 9 + 2;
+    assert_eq!(
+        first(&mut watching),
+        Some((t_h, Some(TakeoverReason::Stall), Some(t_h as u32))),
+        "no progress since step 0"
+    );
+}
+
+#[test]
+fn the_watcher_leaves_a_good_policy_alone() {
+    let config = watcher(1.0);
+    for seed in [25, 26, 27] {
+        let (_, expert) = SimEnv::with_expert(&config).unwrap();
+        let episode = supervised(&config, &mut ExpertPolicy(expert), seed);
+        assert!(episode.summary.success, "seed {seed}");
+        assert_eq!(episode.summary.takeovers, 0, "seed {seed}");
+    }
 }

@@ -92,7 +92,12 @@ fn the_progress_model_fits_the_demos_and_generalises_to_held_out_ones() {
 fn supervised_episode(seed: u64) -> Episode {
     let config = Config::default();
     let (mut env, expert) = SimEnv::with_expert(&config).unwrap();
-    let mut operator = ScriptedOperator::new(config.operator.clone(), Mode::Supervise, expert);
+    let mut operator = ScriptedOperator::new(
+        config.operator.clone(),
+        config.control.control_hz,
+        Mode::Supervise,
+        expert,
+    );
     let mut policy = ScriptedPolicy::Biased.build();
     run_episode(&mut env, Some(policy.as_mut()), Some(&mut operator), 3, seed, &|| false).unwrap()
 }

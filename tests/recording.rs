@@ -23,7 +23,12 @@ fn as_read(episodes: &[Episode]) -> Vec<Episode> {
 fn episodes(count: u64) -> (RunHeader, Vec<Episode>) {
     let config = Config::default();
     let (mut env, expert) = SimEnv::with_expert(&config).unwrap();
-    let mut operator = ScriptedOperator::new(config.operator.clone(), Mode::Supervise, expert);
+    let mut operator = ScriptedOperator::new(
+        config.operator.clone(),
+        config.control.control_hz,
+        Mode::Supervise,
+        expert,
+    );
     let mut policy = RandomPolicy::new();
     let mut out = Vec::new();
     for i in 0..count {

@@ -299,7 +299,12 @@ fn grasped_pick(seed: u64) -> (SimEnv, Observation) {
     let config = Config::for_task(TaskName::Pick).unwrap();
     let (mut env, expert) = SimEnv::with_expert(&config).unwrap();
     let judge = GraspExpert::new(Pick::strategy(), &config.operator, &config.control);
-    let mut operator = ScriptedOperator::new(config.operator.clone(), Mode::Demonstrate, expert);
+    let mut operator = ScriptedOperator::new(
+        config.operator.clone(),
+        config.control.control_hz,
+        Mode::Demonstrate,
+        expert,
+    );
     let mut observation = env.reset(seed).unwrap();
     operator.reset(seed);
     for _ in 0..100 {
@@ -370,8 +375,12 @@ fn the_operator_demonstrates_every_task() {
     for task in TaskName::ALL {
         let config = Config::for_task(task).unwrap();
         let (mut env, expert) = SimEnv::with_expert(&config).unwrap();
-        let mut operator =
-            ScriptedOperator::new(config.operator.clone(), Mode::Demonstrate, expert);
+        let mut operator = ScriptedOperator::new(
+            config.operator.clone(),
+            config.control.control_hz,
+            Mode::Demonstrate,
+            expert,
+        );
         let attempts = 8;
         let mut successes = 0;
         for seed in 100..100 + attempts {
@@ -399,7 +408,12 @@ fn the_operator_demonstrates_every_task() {
 fn the_operator_takes_over_from_a_wrong_gripper_command() {
     let config = Config::for_task(TaskName::Pick).unwrap();
     let (mut env, expert) = SimEnv::with_expert(&config).unwrap();
-    let mut operator = ScriptedOperator::new(config.operator.clone(), Mode::Supervise, expert);
+    let mut operator = ScriptedOperator::new(
+        config.operator.clone(),
+        config.control.control_hz,
+        Mode::Supervise,
+        expert,
+    );
     let mut observation = env.reset(2).unwrap();
     operator.reset(2);
     let close = gripper_action(GripperCommand::Close);

@@ -304,8 +304,9 @@ pub struct TrainArgs {
     /// --resume (a run keeps what it observes) or --demos (files carry no frames to encode).
     #[arg(long, value_enum)]
     pub obs: Option<ObsArg>,
-    /// Who demonstrates and supervises: the expert operator, the fallible human-like one, or
-    /// a person (default: the config's operator.profile). Not with --resume.
+    /// Who demonstrates and supervises: the expert operator, the fallible human-like one, the
+    /// watcher who notices only what the arm does, or a person (default: the config's
+    /// operator.profile). Not with --resume.
     #[arg(long, value_enum)]
     pub operator: Option<OperatorArg>,
     #[command(flatten)]
@@ -468,6 +469,10 @@ pub enum OperatorArg {
     /// Variable and missed reactions, needless takeovers, noisy partly misdirected
     /// corrections, early handbacks (`[operator.human_like]`).
     HumanLike,
+    /// A person watching what the arm does: deviations noticed from the executed motion only,
+    /// after a notice delay and a reaction time, with the human-like corrections
+    /// (`[operator.watcher]`).
+    Watcher,
     /// You, with --device (keyboard, gamepad or SpaceMouse), in real time: take over by moving
     /// the device, mark success, failure or reset, pause, quit (`[person]`).
     Person,
@@ -758,6 +763,10 @@ pub struct ReportArgs {
     /// Who supervises the runs (default: each task config's operator.profile, the expert).
     #[arg(long, value_enum)]
     pub operator: Option<OperatorArg>,
+    /// One grid per value of a config key, side by side in one report: KEY=V1,V2,... (e.g.
+    /// operator.watcher.notice_delay_s=0.3,1,2); each value's grid in OUT/KEY=V/.
+    #[arg(long, value_name = "KEY=V1,V2,...")]
+    pub sweep: Option<String>,
     /// Runs at once (each is one process on one core, in the reproducible sync runtime).
     #[arg(long, default_value_t = 2)]
     pub jobs: usize,

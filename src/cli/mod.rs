@@ -513,6 +513,7 @@ fn report(report: args::ReportArgs) -> anyhow::Result<()> {
         quick: report.quick,
         observations: observation_mode(report.obs),
         operator: report.operator.map(operator_profile),
+        sweep: report.sweep.as_deref().map(commands::sweep::Sweep::parse).transpose()?,
         jobs: report.jobs,
         out: report.out,
     })
@@ -787,6 +788,7 @@ fn operator_profile(arg: OperatorArg) -> crate::task::operator::OperatorProfile 
     match arg {
         OperatorArg::Expert => crate::task::operator::OperatorProfile::Expert,
         OperatorArg::HumanLike => crate::task::operator::OperatorProfile::HumanLike,
+        OperatorArg::Watcher => crate::task::operator::OperatorProfile::Watcher,
         OperatorArg::Person => crate::task::operator::OperatorProfile::Person,
     }
 }

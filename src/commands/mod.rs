@@ -12,6 +12,7 @@ pub mod progress;
 pub mod render;
 pub mod report;
 pub mod rollout;
+pub mod sweep;
 pub mod teleop;
 pub mod train;
 pub mod view;

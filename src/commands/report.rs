@@ -15,6 +15,7 @@ use std::time::Duration;
 
 use anyhow::{Context, bail};
 
+use super::sweep::{Sweep, side_by_side};
 use super::{Interrupted, count};
 use crate::pact::Algo;
 use crate::report::TaskRuns;
@@ -40,6 +41,8 @@ pub struct ReportSettings {
     pub observations: crate::vision::ObservationMode,
     /// Overrides every run's operator profile.
     pub operator: Option<crate::task::operator::OperatorProfile>,
+    /// One grid per value of a config key (`--sweep`).
+    pub sweep: Option<Sweep>,
     pub jobs: usize,
     pub out: PathBuf,
 }
@@ -92,6 +95,8 @@ struct Job {
     seed: u64,
     steps: u64,
     dir: PathBuf,
+    /// The config file the run starts from.
+    config: Option<PathBuf>,
 }
 
 /// A run that ended by itself: its `report.json` holds a final evaluation. One stopped early
@@ -116,7 +121,14 @@ fn jobs(settings: &ReportSettings) -> Vec<Job> {
             for seed in 0..settings.seeds {
                 let dir =
                     settings.out.join(task.as_str()).join(format!("{}-seed{seed}", algo.name()));
-                jobs.push(Job { task, algo, seed, steps: budget(settings, task), dir });
+                jobs.push(Job {
+                    task,
+                    algo,
+                    seed,
+                    steps: budget(settings, task),
+                    dir,
+                    config: settings.config.clone(),
+                });
             }
         }
     }
@@ -130,8 +142,9 @@ pub fn run(settings: &ReportSettings) -> anyhow::Result<()> {
         std::env::current_exe().context("cannot find the pact executable to run the trainings")?;
     // The command that regenerates the report is the one given, not its quick overlay.
     let regenerate = command(settings);
-    let settings = &quick_config(settings)?;
-    let jobs = jobs(settings);
+    let given = settings;
+    let grids = grids(given)?;
+    let jobs: Vec<Job> = grids.iter().flat_map(jobs).collect();
     let stop = crate::util::interrupt::flag();
     let mut pending: Vec<&Job> = jobs.iter().filter(|j| !finished(&j.dir)).collect();
     pending.reverse();
@@ -139,14 +152,14 @@ pub fn run(settings: &ReportSettings) -> anyhow::Result<()> {
         "{} ({} already finished), {} at a time -> {}",
         count(jobs.len() as u64, "run"),
         jobs.len() - pending.len(),
-        settings.jobs,
-        settings.out.display()
+        given.jobs,
+        given.out.display()
     );
     let started = std::time::Instant::now();
     let mut running: Vec<(&Job, Child)> = Vec::new();
     let mut failed = Vec::new();
     while !pending.is_empty() || !running.is_empty() {
-        while running.len() < settings.jobs && !stop.load(Ordering::SeqCst) {
+        while running.len() < given.jobs && !stop.load(Ordering::SeqCst) {
             let Some(job) = pending.pop() else { break };
             running.push((job, spawn(&exe, settings, job)?));
             println!(
@@ -190,22 +203,45 @@ pub fn run(settings: &ReportSettings) -> anyhow::Result<()> {
             .into());
         }
     }
-    let mut tasks = Vec::new();
-    for &task in &settings.tasks {
-        let runs = jobs
-            .iter()
-            .filter(|j| j.task == task && finished(&j.dir))
-            .map(|j| Run::read(&j.dir, j.algo, j.seed))
-            .collect::<Result<Vec<_>, _>>()?;
-        tasks.push(TaskRuns { task, budget: budget(settings, task), runs });
+    let mut swept = Vec::new();
+    for (grid, value) in grids.iter().zip(sweep_values(given)) {
+        let mut tasks = Vec::new();
+        for &task in &grid.tasks {
+            let runs = jobs
+                .iter()
+                .filter(|j| j.task == task && j.dir.starts_with(&grid.out) && finished(&j.dir))
+                .map(|j| Run::read(&j.dir, j.algo, j.seed))
+                .collect::<Result<Vec<_>, _>>()?;
+            tasks.push(TaskRuns { task, budget: budget(grid, task), runs });
+        }
+        let command = match (&value, &given.sweep) {
+            (Some(v), Some(sweep)) => format!("{regenerate}` (its grid at {} = {v})`", sweep.key),
+            _ => regenerate.clone(),
+        };
+        let results = crate::report::write(&grid.out, &tasks, &grid.algos, &command, &notes(grid))?;
+        match value {
+            Some(v) => swept.push((v, results)),
+            None => print_claims(&results, &grid.out),
+        }
     }
-    let results = crate::report::write(
-        &settings.out,
-        &tasks,
-        &settings.algos,
-        &regenerate,
-        &notes(settings),
-    )?;
+    if let Some(sweep) = &given.sweep {
+        let md = side_by_side(sweep, &swept, &regenerate);
+        let path = given.out.join("report.md");
+        std::fs::write(&path, md).with_context(|| format!("cannot write {}", path.display()))?;
+        for (v, results) in &swept {
+            println!("\n{} = {v}:", sweep.key);
+            print_claims(results, &sweep.dir(&given.out, v));
+        }
+        println!("side by side -> {}", path.display());
+    }
+    if !failed.is_empty() {
+        bail!("{} failed: {}", count(failed.len() as u64, "run"), failed.join(", "));
+    }
+    Ok(())
+}
+
+/// The claims as a table on the terminal, and where the report went.
+fn print_claims(results: &crate::report::Results, out: &Path) {
     println!("\n| table | task | claim | verdict | estimate |\n|---|---|---|---|---|");
     for c in &results.claims {
         println!(
@@ -217,11 +253,43 @@ pub fn run(settings: &ReportSettings) -> anyhow::Result<()> {
             c.evidence
         );
     }
-    println!("-> {}", settings.out.join("report.md").display());
-    if !failed.is_empty() {
-        bail!("{} failed: {}", count(failed.len() as u64, "run"), failed.join(", "));
+    println!("-> {}", out.join("report.md").display());
+}
+
+/// The sweep's values in grid order, or one `None` for an unswept report.
+fn sweep_values(settings: &ReportSettings) -> Vec<Option<String>> {
+    match &settings.sweep {
+        Some(sweep) => sweep.values.iter().cloned().map(Some).collect(),
+        None => vec![None],
     }
-    Ok(())
+}
+
+/// The grids to run: the one of `settings` (its quick overlay resolved), or with a sweep one per
+/// value, each in its own directory with its own config overlay, checked against every task's
+/// config before anything runs.
+fn grids(settings: &ReportSettings) -> anyhow::Result<Vec<ReportSettings>> {
+    let Some(sweep) = &settings.sweep else { return Ok(vec![quick_config(settings)?]) };
+    let base = match &settings.config {
+        Some(path) => std::fs::read_to_string(path)
+            .with_context(|| format!("cannot read {}", path.display()))?,
+        None if settings.quick => QUICK_CONFIG.to_string(),
+        None => String::new(),
+    };
+    let mut grids = Vec::new();
+    for value in &sweep.values {
+        let out = sweep.dir(&settings.out, value);
+        std::fs::create_dir_all(&out)
+            .with_context(|| format!("cannot create {}", out.display()))?;
+        let path = out.join("sweep.toml");
+        std::fs::write(&path, sweep.overlay(&base, value)?)
+            .with_context(|| format!("cannot write {}", path.display()))?;
+        for &task in &settings.tasks {
+            crate::config::Config::from_file(&path, Some(task))
+                .with_context(|| format!("--sweep {} = {value} for {task}", sweep.key))?;
+        }
+        grids.push(ReportSettings { config: Some(path), out, sweep: None, ..settings.clone() });
+    }
+    Ok(grids)
 }
 
 /// With `--quick` and no `--config`: the settings with `OUT/quick.toml` as every run's config.
@@ -260,6 +328,9 @@ fn command(settings: &ReportSettings) -> String {
     if let Some(config) = &settings.config {
         command += &format!(" --config {}", config.display());
     }
+    if let Some(sweep) = &settings.sweep {
+        command += &format!(" --sweep {}={}", sweep.key, sweep.values.join(","));
+    }
     command + &format!(" --out {}", settings.out.display())
 }
 
@@ -281,6 +352,8 @@ fn notes(settings: &ReportSettings) -> String {
                 "the simulated expert (the task expert's corrections, every deviation caught after the reaction delay)",
             Some(OperatorProfile::HumanLike) =>
                 "the simulated human-like operator (variable and missed reactions, needless takeovers, noisy partly misdirected corrections, early handbacks)",
+            Some(OperatorProfile::Watcher) =>
+                "the simulated watcher (deviations noticed only from the executed motion, after a notice delay and a reaction time; the human-like operator's corrections)",
             // The command line refuses a person for a grid; a config could still name one.
             Some(OperatorProfile::Person) => "a person",
         },
@@ -309,6 +382,7 @@ fn operator_name(profile: OperatorProfile) -> &'static str {
     match profile {
         OperatorProfile::Expert => "expert",
         OperatorProfile::HumanLike => "human-like",
+        OperatorProfile::Watcher => "watcher",
         OperatorProfile::Person => "person",
     }
 }
@@ -343,7 +417,7 @@ fn spawn(exe: &Path, settings: &ReportSettings, job: &Job) -> anyhow::Result<Chi
     if let Some(profile) = settings.operator {
         command.args(["--operator", operator_name(profile)]);
     }
-    if let Some(config) = &settings.config {
+    if let Some(config) = &job.config {
         command.arg("--config").arg(config);
     }
     // A half-finished run from an interrupted report starts over (its checkpoint's counters
@@ -370,6 +444,7 @@ mod tests {
             quick: false,
             observations: ObservationMode::State,
             operator: None,
+            sweep: None,
             jobs: 2,
             out: "out".into(),
         }

@@ -54,6 +54,7 @@ pub struct OperatorConfig {
     /// (`[operator.human_like]`); `person`: a real one, with `intervention_device` (`[person]`).
     pub profile: crate::task::operator::OperatorProfile,
     pub human_like: crate::task::operator::HumanLikeConfig,
+    pub watcher: WatcherConfig,
 }
 
 impl Default for OperatorConfig {
@@ -74,6 +75,9 @@ pub enum OperatorProfile {
     /// command line's say `human_like`, which still reads.
     #[serde(alias = "human_like")]
     HumanLike,
+    /// A person watching what the arm does ([`WatcherConfig`]): deviations noticed from the
+    /// executed motion after a notice delay, corrections as [`HumanLikeConfig`]'s.
+    Watcher,
     /// A person with `intervention_device` (`[person]`): demonstrations and takeovers are
     /// theirs, in real time.
     Person,
@@ -109,6 +113,89 @@ impl Default for HumanLikeConfig {
     /// `[operator.human_like]` of `configs/defaults.toml`, where its defaults are written.
     fn default() -> Self {
         crate::util::defaults::section(crate::util::defaults::SHARED, "operator.human_like")
+    }
+}
+
+/// `[operator.watcher]`: a person who notices deviations from the executed motion.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WatcherConfig {
+    /// The median time a visible deviation lasts before the person notices it, s: the profile's
+    /// one main knob.
+    pub notice_delay_s: f64,
+    /// The notice delay's standard deviation over its mean (log-normal).
+    pub notice_delay_cv: f64,
+    /// After noticing, the takeover follows a simple visual reaction time drawn uniformly in
+    /// [min, max], s.
+    pub reaction_time_s: [f64; 2],
+    /// How far the tool must drift off the line it should move along to be seen, m.
+    pub corridor_m: f64,
+    /// Executed motion per step below which its direction is not judged, m.
+    pub min_motion_m: f64,
+    /// Chance per deviation that it is missed until it ends, in free motion ...
+    pub miss_probability: f64,
+    /// ... and in fine motion near contact (the object hidden by the gripper).
+    pub hard_miss_probability: f64,
+    /// The notice delay's factor in fine motion near contact.
+    pub hard_notice_factor: f64,
+}
+
+impl Default for WatcherConfig {
+    /// `[operator.watcher]` of `configs/defaults.toml`, where its defaults are written.
+    fn default() -> Self {
+        crate::util::defaults::section(crate::util::defaults::SHARED, "operator.watcher")
+    }
+}
+
+impl WatcherConfig {
+    /// The table's rules; the error names the field.
+    #[allow(
+        clippy::neg_cmp_op_on_partial_ord,
+        reason = "`!(x > 0.0)` rejects NaN along with the values out of range"
+    )]
+    pub fn validate(&self) -> Result<(), (&'static str, String)> {
+        if !(self.notice_delay_s >= 0.0 && self.notice_delay_s <= 30.0) {
+            return Err((
+                "operator.watcher.notice_delay_s",
+                format!("must be in [0, 30] s, got {}", self.notice_delay_s),
+            ));
+        }
+        if !(self.notice_delay_cv >= 0.0 && self.notice_delay_cv <= 3.0) {
+            return Err((
+                "operator.watcher.notice_delay_cv",
+                format!("must be in [0, 3], got {}", self.notice_delay_cv),
+            ));
+        }
+        let [lo, hi] = self.reaction_time_s;
+        if !(lo >= 0.0 && lo <= hi && hi <= 5.0) {
+            return Err((
+                "operator.watcher.reaction_time_s",
+                format!("must be [min, max] s with 0 <= min <= max <= 5, got [{lo}, {hi}]"),
+            ));
+        }
+        for (field, m) in [
+            ("operator.watcher.corridor_m", self.corridor_m),
+            ("operator.watcher.min_motion_m", self.min_motion_m),
+        ] {
+            if !(m > 0.0 && m <= 1.0) {
+                return Err((field, format!("must be in (0, 1] m, got {m}")));
+            }
+        }
+        for (field, p) in [
+            ("operator.watcher.miss_probability", self.miss_probability),
+            ("operator.watcher.hard_miss_probability", self.hard_miss_probability),
+        ] {
+            if !(0.0..=1.0).contains(&p) {
+                return Err((field, format!("must be in [0, 1], got {p}")));
+            }
+        }
+        if !(self.hard_notice_factor >= 1.0 && self.hard_notice_factor <= 10.0) {
+            return Err((
+                "operator.watcher.hard_notice_factor",
+                format!("must be in [1, 10], got {}", self.hard_notice_factor),
+            ));
+        }
+        Ok(())
     }
 }
 
@@ -178,6 +265,7 @@ impl OperatorConfig {
             return Err(("operator.hesitation_probability", "must be in [0, 1]".into()));
         }
         at_least_one("operator.stall_window_steps", self.stall_window_steps)?;
-        self.human_like.validate()
+        self.human_like.validate()?;
+        self.watcher.validate()
     }
 }

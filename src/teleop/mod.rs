@@ -11,6 +11,7 @@
 pub mod clock;
 pub mod gamepad;
 pub mod keyboard;
+pub mod noticing;
 pub mod replay;
 pub mod scripted;
 pub mod spacemouse;

@@ -18,7 +18,9 @@
 //! the person fallible, so the corrective actions PACT learns from are not an oracle's: a
 //! reaction delay drawn per deviation, some reactions late and some deviations missed,
 //! needless takeovers while the policy is fine, noisier and partly misdirected corrections,
-//! and some handbacks before the task is back on track.
+//! and some handbacks before the task is back on track. The `watcher` profile keeps those
+//! corrections but notices as a person watching the arm does: only what the arm *did* (the
+//! executed motion, [`super::noticing`]), after a notice delay, never the policy's proposal.
 
 use std::collections::VecDeque;
 
@@ -26,7 +28,9 @@ use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 use rand_distr::{Distribution, Normal};
 
+use super::noticing::{Look, NoticeTimes, Reaction, Sight, SightRules};
 use super::{InterventionSource, TakeoverReason};
+use crate::env::gripper::GripperCommand;
 use crate::env::{ACTION_DIM, Action, Observation};
 use crate::task::TaskExpert;
 use crate::task::operator::{HumanLikeConfig, OperatorConfig, OperatorProfile};
@@ -63,10 +67,53 @@ pub struct ScriptedOperator {
     /// The current takeover's misdirection (unit vector) and whether it hands back early.
     takeover_direction: Option<[f64; 3]>,
     hand_back_early: bool,
+    /// The `watcher` profile: what it sees of the executed motion, its timing, the deviation it
+    /// is reacting to.
+    watching: Option<Watching>,
+    /// The episode's step: `intervene` calls since the reset.
+    step: usize,
+}
+
+/// A `watcher` operator's eyes and timing.
+struct Watching {
+    sight: Sight,
+    times: NoticeTimes,
+    pending: Option<Pending>,
+}
+
+/// A visible deviation the watcher is reacting to.
+#[derive(Debug, Clone, Copy)]
+struct Pending {
+    reason: TakeoverReason,
+    /// The first step whose executed motion went wrong.
+    onset_step: usize,
+    /// Steps it has been visible so far.
+    visible_steps: usize,
+    reaction: Reaction,
+    /// The step at which the person noticed it.
+    noticed_step: Option<usize>,
 }
 
 impl ScriptedOperator {
-    pub fn new(config: OperatorConfig, mode: Mode, expert: Box<dyn TaskExpert>) -> Self {
+    /// `control_hz`: the control loop's rate, to count the watcher's seconds in steps.
+    pub fn new(
+        config: OperatorConfig,
+        control_hz: f64,
+        mode: Mode,
+        expert: Box<dyn TaskExpert>,
+    ) -> Self {
+        let watching = (config.profile == OperatorProfile::Watcher).then(|| Watching {
+            sight: Sight::new(SightRules {
+                cos_threshold: config.deviation_cos_threshold,
+                corridor_m: config.watcher.corridor_m,
+                min_motion_m: config.watcher.min_motion_m,
+                stall_window_steps: config.stall_window_steps,
+                stall_min_progress_m: config.stall_min_progress_m,
+                max_contact_force_n: config.max_contact_force_n,
+            }),
+            times: NoticeTimes { config: config.watcher, control_hz },
+            pending: None,
+        });
         Self {
             config,
             mode,
@@ -82,11 +129,15 @@ impl ScriptedOperator {
             reaction_steps: None,
             takeover_direction: None,
             hand_back_early: false,
+            watching,
+            step: 0,
         }
     }
 
+    /// The fallible person's habits: the human-like profile's, and the watcher's corrections.
     fn human_like(&self) -> Option<&HumanLikeConfig> {
-        (self.config.profile == OperatorProfile::HumanLike).then_some(&self.config.human_like)
+        matches!(self.config.profile, OperatorProfile::HumanLike | OperatorProfile::Watcher)
+            .then_some(&self.config.human_like)
     }
 
     /// A new deviation began: how long it must last before this operator takes over.
@@ -212,6 +263,71 @@ impl ScriptedOperator {
     }
 }
 
+impl ScriptedOperator {
+    /// The watcher's view of step `step`: the deviation it takes over on now, with the steps
+    /// since its onset, or `None`.
+    fn watch(
+        &mut self,
+        step: usize,
+        observation: &Observation,
+        policy_action: &Action,
+    ) -> Option<(TakeoverReason, u32)> {
+        // What the gripper is left at is seen; what the policy proposes for it is not.
+        let mut keep_gripper = *policy_action;
+        keep_gripper.0[ACTION_DIM - 1] = GripperCommand::Stay.action_value();
+        let look = Look {
+            tcp_in_base_m: observation.tcp_in_base.translation.vector,
+            wanted: self.expert.action(observation).translation(),
+            goal_distance_m: self.expert.goal_distance_m(observation),
+            contact_force_n: observation.contact_force_n,
+            gripper_wrong: self.expert.gripper_deviation(observation, &keep_gripper),
+        };
+        let hard = self.expert.fine_phase(observation) || observation.contact_force_n > 0.0;
+        let watching = self.watching.as_mut().expect("the watcher profile");
+        let seen = watching.sight.observe(look);
+        match (seen, watching.pending.as_mut()) {
+            (Some(seen), None) => {
+                watching.pending = Some(Pending {
+                    reason: seen.reason,
+                    onset_step: seen.onset_step,
+                    visible_steps: 1,
+                    reaction: watching.times.draw(&mut self.rng, hard),
+                    noticed_step: None,
+                });
+            }
+            (Some(seen), Some(pending)) => {
+                pending.visible_steps += 1;
+                pending.onset_step = pending.onset_step.min(seen.onset_step);
+            }
+            // Gone before the person noticed: nothing to react to.
+            (None, Some(pending)) if pending.noticed_step.is_none() => watching.pending = None,
+            // Noticed: the reaction runs on whatever the arm does meanwhile.
+            (None, _) => {}
+        }
+        let pending = watching.pending.as_mut()?;
+        if pending.noticed_step.is_none()
+            && pending.reaction.notice_steps.is_some_and(|n| pending.visible_steps >= n)
+        {
+            pending.noticed_step = Some(step);
+        }
+        let noticed = pending.noticed_step?;
+        if step < noticed + pending.reaction.reaction_steps {
+            return None;
+        }
+        let taken = (pending.reason, (step - pending.onset_step) as u32);
+        watching.pending = None;
+        Some(taken)
+    }
+
+    /// After a takeover: the watcher looks afresh from step `step` on.
+    fn watch_afresh(&mut self, step: usize) {
+        if let Some(watching) = self.watching.as_mut() {
+            watching.sight.restart(step);
+            watching.pending = None;
+        }
+    }
+}
+
 impl InterventionSource for ScriptedOperator {
     fn reset(&mut self, seed: u64) {
         self.rng = StdRng::seed_from_u64(seed);
@@ -226,11 +342,15 @@ impl InterventionSource for ScriptedOperator {
         self.reaction_steps = None;
         self.takeover_direction = None;
         self.hand_back_early = false;
+        self.step = 0;
+        self.watch_afresh(0);
     }
 
     fn intervene(&mut self, observation: &Observation, policy_action: &Action) -> Option<Action> {
         self.started = None;
         self.onset_steps_before = None;
+        let step = self.step;
+        self.step += 1;
         if self.mode == Mode::Demonstrate {
             return Some(self.human_action(observation));
         }
@@ -243,10 +363,26 @@ impl InterventionSource for ScriptedOperator {
                 self.goal_history_m.clear();
                 self.takeover_direction = None;
                 self.hand_back_early = false;
+                self.watch_afresh(step);
             } else {
                 self.takeover_steps = Some(steps + 1);
                 return Some(self.corrective_action(observation));
             }
+        }
+        if self.watching.is_some() {
+            if let Some((reason, onset_steps_before)) = self.watch(step, observation, policy_action)
+            {
+                self.take_over(reason, Some(onset_steps_before));
+                return Some(self.corrective_action(observation));
+            }
+            // A needless takeover, while nothing is visibly wrong.
+            let calm = self.watching.as_ref().is_some_and(|w| w.pending.is_none());
+            let false_alarm = self.config.human_like.false_alarm_probability;
+            if calm && false_alarm > 0.0 && self.rng.random_bool(false_alarm) {
+                self.take_over(TakeoverReason::FalseAlarm, None);
+                return Some(self.corrective_action(observation));
+            }
+            return None;
         }
         match self.deviation(observation, policy_action) {
             Some(reason) => {

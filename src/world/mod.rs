@@ -208,7 +208,12 @@ pub fn make_operator(
     expert: Box<dyn TaskExpert>,
     mode: Mode,
 ) -> Box<dyn InterventionSource> {
-    Box::new(ScriptedOperator::new(config.operator.clone(), mode, expert))
+    Box::new(ScriptedOperator::new(
+        config.operator.clone(),
+        config.control.control_hz,
+        mode,
+        expert,
+    ))
 }
 
 /// The env of `config.robot` and whoever may take its arm, built together: the scripted

@@ -28,6 +28,7 @@ pub(super) fn supervised(policy: ScriptedPolicy, seed: u64) -> Supervised {
     let (mut env, expert) = SimEnv::with_expert(&config).unwrap();
     let mut operator = crate::teleop::scripted::ScriptedOperator::new(
         config.operator.clone(),
+        config.control.control_hz,
         crate::teleop::scripted::Mode::Supervise,
         expert,
     );
