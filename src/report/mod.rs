@@ -282,7 +282,7 @@ fn task_results(
                 algo,
                 &baseline.describe(),
                 &motion,
-                steps.max(2),
+                steps.max(tables::MIN_WINDOW_STEPS),
             ));
             let iou = |of: &[(u64, Scores)]| {
                 of.iter().map(|(seed, s)| (*seed, s.iou)).collect::<Vec<_>>()

@@ -202,7 +202,8 @@ pub struct MotionQualityRow {
     /// Segments and normal windows measured, over all seeds.
     pub segments_measured: usize,
     pub normal_measured: usize,
-    /// The normal windows' length, steps (the median detected segment's, at least 2).
+    /// The normal windows' length, steps (the median detected segment's, at least
+    /// [`MIN_WINDOW_STEPS`]).
     pub window_steps: usize,
 }
 
@@ -253,7 +254,7 @@ pub fn baseline_motion(
         })
         .filter(|(_, windows)| !windows.is_empty())
         .collect();
-    span_motion(paths, &spans, steps.max(2))
+    span_motion(paths, &spans, steps.max(MIN_WINDOW_STEPS))
 }
 
 /// Path efficiency and direction deviation over the given spans of each episode, and over the
@@ -272,7 +273,7 @@ fn span_motion(
             episode_spans.iter().copied().filter(|&(_, r)| r < positions.len()).collect();
         let measure = |span: (usize, usize), into: &mut (Vec<f64>, Vec<f64>)| {
             let path = &positions[span.0..=span.1];
-            if let Some(eta) = path_efficiency(path) {
+            if let Some(eta) = path_efficiency(path).filter(|_| path.len() >= MIN_WINDOW_STEPS) {
                 into.0.push(eta);
             }
             if let Some(d) = direction_deviation_deg(path, &paths.demos) {
@@ -297,14 +298,18 @@ fn span_motion(
     })
 }
 
-/// The median length of the detected segments of `runs` (at least 2 steps).
+/// Windows compared by path efficiency hold at least this many positions: over two, eta is 1
+/// whatever the motion.
+pub const MIN_WINDOW_STEPS: usize = 3;
+
+/// The median length of the detected segments of `runs` (at least [`MIN_WINDOW_STEPS`]).
 pub fn median_segment_steps(runs: &[&Run]) -> usize {
     let mut lengths: Vec<usize> = runs
         .iter()
         .flat_map(|r| r.episodes.iter().flat_map(|e| e.segments.iter().map(|&(a, r, _)| r - a + 1)))
         .collect();
     lengths.sort_unstable();
-    lengths.get(lengths.len() / 2).copied().unwrap_or(2).max(2)
+    lengths.get(lengths.len() / 2).copied().unwrap_or(MIN_WINDOW_STEPS).max(MIN_WINDOW_STEPS)
 }
 
 pub fn motion_row(
@@ -671,5 +676,11 @@ mod tests {
         // Normal windows of 3: (0, 2) and (8, 9) is too short: one straight window.
         assert_eq!((m.segments, m.normal), (1, 1));
         assert!((m.eta_normal - 1.0).abs() < 1e-12);
+        // The last 3 steps before the takeover at 6 are the same window [3, 5].
+        let mut never = |_: usize| -> usize { unreachable!("last-k draws nothing") };
+        let last = baseline_motion(&paths, Baseline::Last { steps: 3 }, &mut never).unwrap();
+        assert_eq!(last, m);
+        // Two positions say nothing of path efficiency (eta is 1 over any two): no row.
+        assert_eq!(baseline_motion(&paths, Baseline::Last { steps: 2 }, &mut never), None);
     }
 }
