@@ -54,10 +54,19 @@ pub enum Baseline {
 }
 
 impl Baseline {
-    pub fn describe(self) -> String {
+    /// The rule with its length given as `k`, and what `k` is (`role`): "the last k steps
+    /// before t_h (k = W_fb)". The same text whatever k came to, so that reports of different
+    /// runs line up.
+    pub fn describe(self, role: &str) -> String {
         match self {
-            Baseline::Last { steps } => format!("the last {steps} steps before t_h"),
-            Baseline::Random { steps } => format!("a random {steps}-step window before t_h"),
+            Baseline::Last { .. } => format!("the last k steps before t_h (k = {role})"),
+            Baseline::Random { .. } => format!("a random k-step window before t_h (k = {role})"),
+        }
+    }
+
+    pub fn steps(self) -> usize {
+        match self {
+            Baseline::Last { steps } | Baseline::Random { steps } => steps,
         }
     }
 }
@@ -251,7 +260,11 @@ mod tests {
         assert_eq!(five, vec![Overlap { precision: 0.6, recall: Some(1.0), iou: 0.6 }]);
         assert_eq!(median_true_window([(10, 7), (20, 10), (5, 4)]), Some(3));
         assert_eq!(median_true_window([]), None);
-        assert_eq!(Baseline::Last { steps: 5 }.describe(), "the last 5 steps before t_h");
+        assert_eq!(
+            Baseline::Last { steps: 5 }.describe("W_fb"),
+            "the last k steps before t_h (k = W_fb)"
+        );
+        assert_eq!(Baseline::Random { steps: 7 }.steps(), 7);
     }
 
     #[test]

@@ -236,17 +236,21 @@ fn task_results(
                 .flat_map(|(_, _, p)| p.episodes.iter().flat_map(|e| e.onsets.iter().copied())),
         );
         let fallback = run_paths.first().map(|(_, w, _)| *w);
-        let mut baselines = Vec::new();
-        for steps in [fallback, median_window].into_iter().flatten() {
+        let mut baselines: Vec<(localisation::Baseline, &str)> = Vec::new();
+        for (steps, role) in [(fallback, "W_fb"), (median_window, "the median true window")] {
+            let Some(steps) = steps else { continue };
             for baseline in
                 [localisation::Baseline::Last { steps }, localisation::Baseline::Random { steps }]
             {
-                if !baselines.contains(&baseline) {
-                    baselines.push(baseline);
+                if !baselines.iter().any(|(b, _)| *b == baseline) {
+                    baselines.push((baseline, role));
                 }
             }
         }
-        for baseline in baselines {
+        for (baseline, role) in baselines {
+            // Table 2 shows k in its window column; the localisation table in the method.
+            let method = baseline.describe(role);
+            let with_k = baseline.describe(&format!("{role} = {}", baseline.steps()));
             // Seeded per run, so a regenerated report draws the same random windows.
             let rng = |seed: u64| rand::rngs::StdRng::seed_from_u64(stats::RESAMPLING_SEED ^ seed);
             let scores: Vec<(u64, Scores)> = run_paths
@@ -265,7 +269,7 @@ fn task_results(
                     localisation::mean_scores(&overlaps).map(|s| (*seed, s))
                 })
                 .collect();
-            localisation.extend(localisation_row(algo, &baseline.describe(), &scores));
+            localisation.extend(localisation_row(algo, &with_k, &scores));
             let motion: Vec<(u64, tables::RunMotion)> = run_paths
                 .iter()
                 .filter_map(|(seed, _, paths)| {
@@ -274,13 +278,10 @@ fn task_results(
                     tables::baseline_motion(paths, baseline, &mut draw).map(|m| (*seed, m))
                 })
                 .collect();
-            let steps = match baseline {
-                localisation::Baseline::Last { steps }
-                | localisation::Baseline::Random { steps } => steps,
-            };
+            let steps = baseline.steps();
             motion_quality.extend(tables::motion_row(
                 algo,
-                &baseline.describe(),
+                &method,
                 &motion,
                 steps.max(tables::MIN_WINDOW_STEPS),
             ));
@@ -288,7 +289,7 @@ fn task_results(
                 of.iter().map(|(seed, s)| (*seed, s.iou)).collect::<Vec<_>>()
             };
             if let Some(c) = stats::paired(&iou(&scored), &iou(&scores)) {
-                against_baselines.push((algo.name().to_string(), baseline.describe(), c));
+                against_baselines.push((algo.name().to_string(), method.clone(), c));
             }
         }
     }
