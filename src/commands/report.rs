@@ -142,24 +142,24 @@ pub fn run(settings: &ReportSettings) -> anyhow::Result<()> {
         std::env::current_exe().context("cannot find the pact executable to run the trainings")?;
     // The command that regenerates the report is the one given, not its quick overlay.
     let regenerate = command(settings);
-    let given = settings;
-    let grids = grids(given)?;
-    let jobs: Vec<Job> = grids.iter().flat_map(jobs).collect();
+    let grids = grids(settings)?;
+    let grid_jobs: Vec<Vec<Job>> = grids.iter().map(|g| jobs(&g.settings)).collect();
+    let jobs: Vec<&Job> = grid_jobs.iter().flatten().collect();
     let stop = crate::util::interrupt::flag();
-    let mut pending: Vec<&Job> = jobs.iter().filter(|j| !finished(&j.dir)).collect();
+    let mut pending: Vec<&Job> = jobs.iter().copied().filter(|j| !finished(&j.dir)).collect();
     pending.reverse();
     println!(
         "{} ({} already finished), {} at a time -> {}",
         count(jobs.len() as u64, "run"),
         jobs.len() - pending.len(),
-        given.jobs,
-        given.out.display()
+        settings.jobs,
+        settings.out.display()
     );
     let started = std::time::Instant::now();
     let mut running: Vec<(&Job, Child)> = Vec::new();
     let mut failed = Vec::new();
     while !pending.is_empty() || !running.is_empty() {
-        while running.len() < given.jobs && !stop.load(Ordering::SeqCst) {
+        while running.len() < settings.jobs && !stop.load(Ordering::SeqCst) {
             let Some(job) = pending.pop() else { break };
             running.push((job, spawn(&exe, settings, job)?));
             println!(
@@ -204,33 +204,33 @@ pub fn run(settings: &ReportSettings) -> anyhow::Result<()> {
         }
     }
     let mut swept = Vec::new();
-    for (grid, value) in grids.iter().zip(sweep_values(given)) {
+    for (Grid { settings: grid, value }, jobs) in grids.iter().zip(&grid_jobs) {
         let mut tasks = Vec::new();
         for &task in &grid.tasks {
             let runs = jobs
                 .iter()
-                .filter(|j| j.task == task && j.dir.starts_with(&grid.out) && finished(&j.dir))
+                .filter(|j| j.task == task && finished(&j.dir))
                 .map(|j| Run::read(&j.dir, j.algo, j.seed))
                 .collect::<Result<Vec<_>, _>>()?;
             tasks.push(TaskRuns { task, budget: budget(grid, task), runs });
         }
-        let command = match (&value, &given.sweep) {
+        let command = match (value, &settings.sweep) {
             (Some(v), Some(sweep)) => format!("{regenerate}` (its grid at {} = {v})`", sweep.key),
             _ => regenerate.clone(),
         };
         let results = crate::report::write(&grid.out, &tasks, &grid.algos, &command, &notes(grid))?;
         match value {
-            Some(v) => swept.push((v, results)),
+            Some(v) => swept.push((v.clone(), results)),
             None => print_claims(&results, &grid.out),
         }
     }
-    if let Some(sweep) = &given.sweep {
+    if let Some(sweep) = &settings.sweep {
         let md = side_by_side(sweep, &swept, &regenerate);
-        let path = given.out.join("report.md");
+        let path = settings.out.join("report.md");
         std::fs::write(&path, md).with_context(|| format!("cannot write {}", path.display()))?;
         for (v, results) in &swept {
             println!("\n{} = {v}:", sweep.key);
-            print_claims(results, &sweep.dir(&given.out, v));
+            print_claims(results, &sweep.dir(&settings.out, v));
         }
         println!("side by side -> {}", path.display());
     }
@@ -256,19 +256,19 @@ fn print_claims(results: &crate::report::Results, out: &Path) {
     println!("-> {}", out.join("report.md").display());
 }
 
-/// The sweep's values in grid order, or one `None` for an unswept report.
-fn sweep_values(settings: &ReportSettings) -> Vec<Option<String>> {
-    match &settings.sweep {
-        Some(sweep) => sweep.values.iter().cloned().map(Some).collect(),
-        None => vec![None],
-    }
+/// One grid of a report: its settings, and in a sweep the value it runs at.
+struct Grid {
+    settings: ReportSettings,
+    value: Option<String>,
 }
 
 /// The grids to run: the one of `settings` (its quick overlay resolved), or with a sweep one per
 /// value, each in its own directory with its own config overlay, checked against every task's
 /// config before anything runs.
-fn grids(settings: &ReportSettings) -> anyhow::Result<Vec<ReportSettings>> {
-    let Some(sweep) = &settings.sweep else { return Ok(vec![quick_config(settings)?]) };
+fn grids(settings: &ReportSettings) -> anyhow::Result<Vec<Grid>> {
+    let Some(sweep) = &settings.sweep else {
+        return Ok(vec![Grid { settings: quick_config(settings)?, value: None }]);
+    };
     let base = match &settings.config {
         Some(path) => std::fs::read_to_string(path)
             .with_context(|| format!("cannot read {}", path.display()))?,
@@ -287,7 +287,10 @@ fn grids(settings: &ReportSettings) -> anyhow::Result<Vec<ReportSettings>> {
             crate::config::Config::from_file(&path, Some(task))
                 .with_context(|| format!("--sweep {} = {value} for {task}", sweep.key))?;
         }
-        grids.push(ReportSettings { config: Some(path), out, sweep: None, ..settings.clone() });
+        grids.push(Grid {
+            settings: ReportSettings { config: Some(path), out, sweep: None, ..settings.clone() },
+            value: Some(value.clone()),
+        });
     }
     Ok(grids)
 }

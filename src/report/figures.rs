@@ -1,6 +1,6 @@
 //! The report's figures (PNG, plotters): per task, success and intervention rate over training
-//! with a band over seeds (the paper's Fig. 2) beside the Kaplan-Meier share of runs at 90%, and the critics' Bellman targets over training
-//! (its Fig. 4a).
+//! with a band over seeds (the paper's Fig. 2) beside the Kaplan-Meier share of runs at 90%,
+//! and the critics' Bellman targets over training (its Fig. 4a).
 
 use std::path::Path;
 

@@ -226,8 +226,8 @@ fn task_results(
             }
             run_paths.push((run.seed, run.segments.fallback_window_steps, paths));
         }
-        motion_quality.extend(tables::motion_row(algo, "the progress model", &measured, window));
-        localisation.extend(localisation_row(algo, "the progress model", &scored));
+        motion_quality.extend(tables::motion_row(algo, PROGRESS_MODEL, &measured, window));
+        localisation.extend(localisation_row(algo, PROGRESS_MODEL, &scored));
         // The trivial rules on the same takeovers: the last W_fb steps, the last median-true-
         // window steps (this arm's takeovers pooled), and random windows of those lengths.
         let median_window = localisation::median_true_window(
@@ -251,13 +251,10 @@ fn task_results(
             // Table 2 shows k in its window column; the localisation table in the method.
             let method = baseline.describe(role);
             let with_k = baseline.describe(&format!("{role} = {}", baseline.steps()));
-            // Seeded per run, so a regenerated report draws the same random windows.
-            let rng = |seed: u64| rand::rngs::StdRng::seed_from_u64(stats::RESAMPLING_SEED ^ seed);
             let scores: Vec<(u64, Scores)> = run_paths
                 .iter()
                 .filter_map(|(seed, _, paths)| {
-                    let mut rng = rng(*seed);
-                    let mut draw = |n: usize| rand::Rng::random_range(&mut rng, 0..n);
+                    let mut draw = window_draw(*seed);
                     let overlaps = localisation::baseline_scores(
                         baseline,
                         paths
@@ -273,17 +270,15 @@ fn task_results(
             let motion: Vec<(u64, tables::RunMotion)> = run_paths
                 .iter()
                 .filter_map(|(seed, _, paths)| {
-                    let mut rng = rng(*seed);
-                    let mut draw = |n: usize| rand::Rng::random_range(&mut rng, 0..n);
-                    tables::baseline_motion(paths, baseline, &mut draw).map(|m| (*seed, m))
+                    tables::baseline_motion(paths, baseline, &mut window_draw(*seed))
+                        .map(|m| (*seed, m))
                 })
                 .collect();
-            let steps = baseline.steps();
             motion_quality.extend(tables::motion_row(
                 algo,
                 &method,
                 &motion,
-                steps.max(tables::MIN_WINDOW_STEPS),
+                baseline.steps().max(tables::MIN_WINDOW_STEPS),
             ));
             let iou = |of: &[(u64, Scores)]| {
                 of.iter().map(|(seed, s)| (*seed, s.iou)).collect::<Vec<_>>()
@@ -371,7 +366,16 @@ fn progress_model(run: &Run) -> Result<ProgressModel, ReportError> {
         .map_err(|source| progress_error(run, source))
 }
 
-/// The run's logged segments scored against the onsets its recording holds.
+/// The rows' `method` where the progress model placed the windows (the paper's segments).
+const PROGRESS_MODEL: &str = "the progress model";
+
+/// A uniform draw in 0..n for a random baseline window, seeded by the run's seed so that a
+/// regenerated report draws the same windows.
+fn window_draw(seed: u64) -> impl FnMut(usize) -> usize {
+    let mut rng = rand::rngs::StdRng::seed_from_u64(stats::RESAMPLING_SEED ^ seed);
+    move |n| rand::Rng::random_range(&mut rng, 0..n)
+}
+
 /// A localisation row from per-seed scores; `None` without any.
 fn localisation_row(algo: Algo, method: &str, scored: &[(u64, Scores)]) -> Option<LocalisationRow> {
     let of = |f: fn(&Scores) -> f64| {
@@ -387,6 +391,7 @@ fn localisation_row(algo: Algo, method: &str, scored: &[(u64, Scores)]) -> Optio
     })
 }
 
+/// The run's logged segments scored against the onsets its recording holds.
 fn logged_scores(run: &Run, paths: &Paths) -> Option<Scores> {
     let overlaps: Vec<localisation::Overlap> = run
         .episodes
@@ -562,7 +567,7 @@ fn claims(results: &[TaskResults]) -> Vec<Claim> {
             let (eta, deviation) = (&m.eta_difference, &m.deviation_difference);
             // The paper's claim is of the detected segments; a baseline's row says whether a
             // trivial window shows the same.
-            let windows = if m.method == "the progress model" {
+            let windows = if m.method == PROGRESS_MODEL {
                 "detected segments".to_string()
             } else {
                 format!("baseline windows ({})", m.method)

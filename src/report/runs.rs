@@ -62,7 +62,8 @@ pub struct TargetPoint {
     pub correction: Option<CorrectionPoint>,
 }
 
-/// The critic correction's diagnostics at one logged update (`rl::sac::CorrectionMetrics`).
+/// The critic correction's diagnostics at one logged update (`rl::sac::CorrectionMetrics`);
+/// the segment rows' uncorrected target is the update's `segment_target_q`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CorrectionPoint {
     /// Batch rows inside a detected segment.
@@ -73,7 +74,6 @@ pub struct CorrectionPoint {
     /// Mean omega(t) A_cf over the segment rows: how far their targets were lowered (or would
     /// be, where the correction is only measured).
     pub correction_mean: f64,
-    pub segment_target_q: f64,
 }
 
 /// A run's critic correction over its logged updates.
@@ -153,20 +153,20 @@ impl Run {
                         // segment means as 0, which are no targets.
                         let segment_rows = field("segment_rows");
                         let has_segments = segment_rows.is_none_or(|n| n > 0.0);
+                        let segment_target_q = field("segment_target_q").filter(|_| has_segments);
                         let correction = match (
                             segment_rows.filter(|n| *n > 0.0),
                             field("a_cf_mean"),
                             field("a_cf_nonzero_ratio"),
                             field("correction_mean"),
-                            field("segment_target_q"),
+                            segment_target_q,
                         ) {
-                            (Some(rows), Some(a), Some(nonzero), Some(c), Some(y)) => {
+                            (Some(rows), Some(a), Some(nonzero), Some(c), Some(_)) => {
                                 Some(CorrectionPoint {
                                     segment_rows: rows,
                                     a_cf_mean: a,
                                     a_cf_nonzero_ratio: nonzero,
                                     correction_mean: c,
-                                    segment_target_q: y,
                                 })
                             }
                             _ => None,
@@ -174,7 +174,7 @@ impl Run {
                         targets.push(TargetPoint {
                             env_steps,
                             target_q_mean: target,
-                            segment_target_q: field("segment_target_q").filter(|_| has_segments),
+                            segment_target_q,
                             correction,
                         });
                     }
@@ -206,21 +206,25 @@ impl Run {
 
     /// The critic correction over the run's logged updates; `None` when none had segment rows.
     pub fn correction_summary(&self) -> Option<CorrectionSummary> {
-        let with: Vec<&CorrectionPoint> =
-            self.targets.iter().filter_map(|t| t.correction.as_ref()).collect();
+        // A correction is read only beside its segment rows' target.
+        let with: Vec<(&CorrectionPoint, f64)> = self
+            .targets
+            .iter()
+            .filter_map(|t| Some((t.correction.as_ref()?, t.segment_target_q?)))
+            .collect();
         if with.is_empty() {
             return None;
         }
         let n = with.len() as f64;
-        let mean = |f: fn(&CorrectionPoint) -> f64| with.iter().map(|c| f(c)).sum::<f64>() / n;
+        let mean = |f: fn(&CorrectionPoint) -> f64| with.iter().map(|(c, _)| f(c)).sum::<f64>() / n;
         // Targets may be negative early in training: the lowering is measured against their size.
-        let target = mean(|c| c.segment_target_q).abs();
+        let target = (with.iter().map(|(_, y)| y).sum::<f64>() / n).abs();
         Some(CorrectionSummary {
             a_cf_mean: mean(|c| c.a_cf_mean),
             a_cf_nonzero_share: mean(|c| c.a_cf_nonzero_ratio),
-            segment_rows_per_batch: with.iter().map(|c| c.segment_rows).sum::<f64>()
+            segment_rows_per_batch: with.iter().map(|(c, _)| c.segment_rows).sum::<f64>()
                 / self.targets.len() as f64,
-            relative_correction: if target.abs() > 1e-9 {
+            relative_correction: if target > 1e-9 {
                 mean(|c| c.correction_mean) / target
             } else {
                 0.0

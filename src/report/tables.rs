@@ -10,6 +10,7 @@ use super::runs::{Paths, Run};
 use super::stats::{Estimate, PairedComparison, bootstrap_mean, paired};
 use super::survival::{kaplan_meier, log_rank_p_value, median};
 use crate::pact::Algo;
+use crate::pact::segments::intervention_points;
 
 /// Fractions of the budget at which success is reported along the way.
 pub const BUDGET_FRACTIONS: [f64; 4] = [0.25, 0.5, 0.75, 1.0];
@@ -152,21 +153,25 @@ pub struct OptionRow {
 /// The `[extensions]` options of `runs`, one row per option: so that a report says per option
 /// whether every arm had it, and a comparison is never won by an option one arm lacked.
 pub fn option_rows(runs: &[Run], algos: &[Algo]) -> Vec<OptionRow> {
-    let fields = |r: &Run| match serde_json::to_value(&r.extensions) {
-        Ok(serde_json::Value::Object(map)) => map,
-        _ => serde_json::Map::new(),
-    };
-    let Some(first) = runs.first() else { return Vec::new() };
-    fields(first)
+    // Each run's options as (name, value) once, in the section's field order.
+    let fields: Vec<(Algo, serde_json::Map<String, serde_json::Value>)> = runs
+        .iter()
+        .map(|r| match serde_json::to_value(&r.extensions) {
+            Ok(serde_json::Value::Object(map)) => (r.algo, map),
+            _ => (r.algo, serde_json::Map::new()),
+        })
+        .collect();
+    let Some((_, first)) = fields.first() else { return Vec::new() };
+    first
         .keys()
         .map(|option| {
             let per_arm: Vec<(String, Vec<String>)> = algos
                 .iter()
                 .filter_map(|&algo| {
-                    let mut values: Vec<String> = runs
+                    let mut values: Vec<String> = fields
                         .iter()
-                        .filter(|r| r.algo == algo)
-                        .map(|r| fields(r).get(option).map_or("–".into(), |v| v.to_string()))
+                        .filter(|(a, _)| *a == algo)
+                        .map(|(_, f)| f.get(option).map_or("–".into(), |v| v.to_string()))
                         .collect();
                     values.sort();
                     values.dedup();
@@ -238,23 +243,19 @@ pub fn baseline_motion(
     baseline: Baseline,
     draw: &mut impl FnMut(usize) -> usize,
 ) -> Option<RunMotion> {
-    let steps = match baseline {
-        Baseline::Last { steps } | Baseline::Random { steps } => steps,
-    };
     let spans: Vec<(u64, Vec<(usize, usize)>)> = paths
         .episodes
         .iter()
         .map(|p| {
-            let takeovers = (0..p.intervening.len())
-                .filter(|&t| p.intervening[t] && (t == 0 || !p.intervening[t - 1]));
-            let windows = takeovers
+            let windows = intervention_points(&p.intervening)
+                .into_iter()
                 .filter_map(|t_h| baseline_window(baseline, &p.intervening, t_h, draw))
                 .collect::<Vec<_>>();
             (p.episode, windows)
         })
         .filter(|(_, windows)| !windows.is_empty())
         .collect();
-    span_motion(paths, &spans, steps.max(MIN_WINDOW_STEPS))
+    span_motion(paths, &spans, baseline.steps().max(MIN_WINDOW_STEPS))
 }
 
 /// Path efficiency and direction deviation over the given spans of each episode, and over the
@@ -312,6 +313,7 @@ pub fn median_segment_steps(runs: &[&Run]) -> usize {
     lengths.get(lengths.len() / 2).copied().unwrap_or(MIN_WINDOW_STEPS).max(MIN_WINDOW_STEPS)
 }
 
+/// Table 2's row from the runs' per-seed measurements.
 pub fn motion_row(
     algo: Algo,
     method: &str,
@@ -613,7 +615,6 @@ mod tests {
                 a_cf_mean: a_cf,
                 a_cf_nonzero_ratio: 0.5,
                 correction_mean: 0.02,
-                segment_target_q: 0.4,
             }),
         };
         let mut pact = run(Algo::Pact, 0, 0.9, 5);

@@ -13,14 +13,51 @@
 //! where the task is hard to see: in fine motion near contact, where the gripper hides the
 //! object from the wrist camera.
 
-use super::TakeoverReason;
-pub use crate::task::operator::WatcherConfig;
+use std::collections::VecDeque;
+
 use nalgebra::Vector3;
 use rand::Rng;
 use rand_distr::{Distribution, LogNormal};
 
+use super::TakeoverReason;
+pub use crate::task::operator::WatcherConfig;
+
 /// Below this wanted speed (action units) the task has no direction to leave.
 const MIN_WANTED_SPEED: f64 = 0.1;
+
+/// The goal distance over the last `window_steps + 1` watched steps: the task stalls when it
+/// shrank by less than a minimum over a full window. Every profile judges "no progress" by it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ProgressWindow {
+    window_steps: usize,
+    /// (step, goal distance, m), oldest first.
+    history: VecDeque<(usize, f64)>,
+}
+
+impl ProgressWindow {
+    pub fn new(window_steps: usize) -> Self {
+        Self { window_steps, history: VecDeque::new() }
+    }
+
+    pub fn push(&mut self, step: usize, goal_distance_m: f64) {
+        self.history.push_back((step, goal_distance_m));
+        while self.history.len() > self.window_steps + 1 {
+            self.history.pop_front();
+        }
+    }
+
+    /// The window's first step, when the window is full and the goal distance shrank by less
+    /// than `min_progress_m` over it.
+    pub fn stalled_since(&self, min_progress_m: f64) -> Option<usize> {
+        let (&(first_step, first_m), &(_, last_m)) = (self.history.front()?, self.history.back()?);
+        (self.history.len() == self.window_steps + 1 && first_m - last_m < min_progress_m)
+            .then_some(first_step)
+    }
+
+    pub fn clear(&mut self) {
+        self.history.clear();
+    }
+}
 
 /// What the person sees at one step: the observation after the last executed action.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -71,8 +108,7 @@ pub struct Sight {
     step: usize,
     previous: Option<Look>,
     off_course: Option<OffCourse>,
-    /// (step, goal distance) over the last `stall_window_steps + 1` steps.
-    goal_history: std::collections::VecDeque<(usize, f64)>,
+    progress: ProgressWindow,
     pressing_since: Option<usize>,
     gripper_wrong_since: Option<usize>,
 }
@@ -84,7 +120,7 @@ impl Sight {
             step: 0,
             previous: None,
             off_course: None,
-            goal_history: Default::default(),
+            progress: ProgressWindow::new(rules.stall_window_steps),
             pressing_since: None,
             gripper_wrong_since: None,
         }
@@ -147,16 +183,9 @@ impl Sight {
                 self.gripper_wrong_since = None;
             }
         }
-        self.goal_history.push_back((step, look.goal_distance_m));
-        while self.goal_history.len() > r.stall_window_steps + 1 {
-            self.goal_history.pop_front();
-        }
-        if self.goal_history.len() == r.stall_window_steps + 1 {
-            let (first_step, first_m) = self.goal_history.front().copied().expect("a window");
-            let progress_m = first_m - look.goal_distance_m;
-            if progress_m < r.stall_min_progress_m {
-                seen.push(Seen { reason: TakeoverReason::Stall, onset_step: first_step });
-            }
+        self.progress.push(step, look.goal_distance_m);
+        if let Some(since) = self.progress.stalled_since(r.stall_min_progress_m) {
+            seen.push(Seen { reason: TakeoverReason::Stall, onset_step: since });
         }
         self.previous = Some(look);
         seen.into_iter().min_by_key(|s| s.onset_step)

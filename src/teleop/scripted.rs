@@ -22,13 +22,11 @@
 //! corrections but notices as a person watching the arm does: only what the arm *did* (the
 //! executed motion, [`super::noticing`]), after a notice delay, never the policy's proposal.
 
-use std::collections::VecDeque;
-
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 use rand_distr::{Distribution, Normal};
 
-use super::noticing::{Look, NoticeTimes, Reaction, Sight, SightRules};
+use super::noticing::{Look, NoticeTimes, ProgressWindow, Reaction, Sight, SightRules};
 use super::{InterventionSource, TakeoverReason};
 use crate::env::gripper::GripperCommand;
 use crate::env::{ACTION_DIM, Action, Observation};
@@ -57,8 +55,9 @@ pub struct ScriptedOperator {
     deviation_steps: usize,
     /// Steps executed by the operator in the current takeover.
     takeover_steps: Option<usize>,
-    /// Goal distance over the last `stall_window_steps + 1` watched steps.
-    goal_history_m: VecDeque<f64>,
+    /// Goal distance over the last `stall_window_steps + 1` watched steps (the expert and
+    /// human-like profiles'; the watcher's `Sight` keeps its own).
+    progress: ProgressWindow,
     started: Option<TakeoverReason>,
     /// With `started`: steps between the deviation's first step and the takeover.
     onset_steps_before: Option<u32>,
@@ -102,6 +101,7 @@ impl ScriptedOperator {
         mode: Mode,
         expert: Box<dyn TaskExpert>,
     ) -> Self {
+        let stall_window_steps = config.stall_window_steps;
         let watching = (config.profile == OperatorProfile::Watcher).then(|| Watching {
             sight: Sight::new(SightRules {
                 cos_threshold: config.deviation_cos_threshold,
@@ -123,7 +123,7 @@ impl ScriptedOperator {
             hesitation_left: 0,
             deviation_steps: 0,
             takeover_steps: None,
-            goal_history_m: VecDeque::new(),
+            progress: ProgressWindow::new(stall_window_steps),
             started: None,
             onset_steps_before: None,
             reaction_steps: None,
@@ -230,13 +230,11 @@ impl ScriptedOperator {
     /// The deviation the policy shows this step, if any.
     fn deviation(
         &mut self,
+        step: usize,
         observation: &Observation,
         policy_action: &Action,
     ) -> Option<TakeoverReason> {
-        self.goal_history_m.push_back(self.expert.goal_distance_m(observation));
-        while self.goal_history_m.len() > self.config.stall_window_steps + 1 {
-            self.goal_history_m.pop_front();
-        }
+        self.progress.push(step, self.expert.goal_distance_m(observation));
         if observation.contact_force_n > self.config.max_contact_force_n {
             return Some(TakeoverReason::Force);
         }
@@ -252,14 +250,7 @@ impl ScriptedOperator {
         {
             return Some(TakeoverReason::Away);
         }
-        if self.goal_history_m.len() == self.config.stall_window_steps + 1 {
-            let progress_m =
-                self.goal_history_m.front().unwrap() - self.goal_history_m.back().unwrap();
-            if progress_m < self.config.stall_min_progress_m {
-                return Some(TakeoverReason::Stall);
-            }
-        }
-        None
+        self.progress.stalled_since(self.config.stall_min_progress_m).map(|_| TakeoverReason::Stall)
     }
 }
 
@@ -319,6 +310,17 @@ impl ScriptedOperator {
         Some(taken)
     }
 
+    /// A needless takeover while the policy is fine, at the fallible person's rate (never for
+    /// the expert): the takeover's first corrective action, or `None`.
+    fn false_alarm(&mut self, observation: &Observation) -> Option<Action> {
+        let p = self.human_like().map_or(0.0, |h| h.false_alarm_probability);
+        if p > 0.0 && self.rng.random_bool(p) {
+            self.take_over(TakeoverReason::FalseAlarm, None);
+            return Some(self.corrective_action(observation));
+        }
+        None
+    }
+
     /// After a takeover: the watcher looks afresh from step `step` on.
     fn watch_afresh(&mut self, step: usize) {
         if let Some(watching) = self.watching.as_mut() {
@@ -336,7 +338,7 @@ impl InterventionSource for ScriptedOperator {
         self.hesitation_left = 0;
         self.deviation_steps = 0;
         self.takeover_steps = None;
-        self.goal_history_m.clear();
+        self.progress.clear();
         self.started = None;
         self.onset_steps_before = None;
         self.reaction_steps = None;
@@ -360,7 +362,7 @@ impl InterventionSource for ScriptedOperator {
             {
                 self.takeover_steps = None;
                 self.deviation_steps = 0;
-                self.goal_history_m.clear();
+                self.progress.clear();
                 self.takeover_direction = None;
                 self.hand_back_early = false;
                 self.watch_afresh(step);
@@ -375,16 +377,11 @@ impl InterventionSource for ScriptedOperator {
                 self.take_over(reason, Some(onset_steps_before));
                 return Some(self.corrective_action(observation));
             }
-            // A needless takeover, while nothing is visibly wrong.
+            // A needless takeover only while nothing is visibly wrong.
             let calm = self.watching.as_ref().is_some_and(|w| w.pending.is_none());
-            let false_alarm = self.config.human_like.false_alarm_probability;
-            if calm && false_alarm > 0.0 && self.rng.random_bool(false_alarm) {
-                self.take_over(TakeoverReason::FalseAlarm, None);
-                return Some(self.corrective_action(observation));
-            }
-            return None;
+            return if calm { self.false_alarm(observation) } else { None };
         }
-        match self.deviation(observation, policy_action) {
+        match self.deviation(step, observation, policy_action) {
             Some(reason) => {
                 self.deviation_steps += 1;
                 if self.deviation_steps == 1 {
@@ -399,12 +396,7 @@ impl InterventionSource for ScriptedOperator {
             }
             None => {
                 self.deviation_steps = 0;
-                let false_alarm = self.human_like().map_or(0.0, |h| h.false_alarm_probability);
-                if false_alarm > 0.0 && self.rng.random_bool(false_alarm) {
-                    self.take_over(TakeoverReason::FalseAlarm, None);
-                    return Some(self.corrective_action(observation));
-                }
-                None
+                self.false_alarm(observation)
             }
         }
     }
