@@ -31,6 +31,9 @@ eval_episodes = 2
 train_steps = 100
 "#;
 
+/// `TINY`'s `training.max_env_steps`.
+const TINY_MAX_ENV_STEPS: u64 = 480;
+
 struct Fixture {
     dir: tempfile::TempDir,
     port: u16,
@@ -288,6 +291,16 @@ fn kill_and_restart_the_learner(
     let (rows, held) = (fixture.episode_rows().len() as u64, checkpointed().unwrap());
     assert!(rows >= held);
     eprintln!("the learner killed with {held} of its {rows} episodes in its checkpoint");
+    let state =
+        pact::training::checkpoint::read_state(&fixture.run_dir().join("checkpoint")).unwrap();
+    if state.env_steps >= TINY_MAX_ENV_STEPS {
+        // The kill came after the learner had checkpointed the finished run, which a restart
+        // rightly refuses to resume: nothing of the restart to test in this attempt.
+        eprintln!("the learner had checkpointed the finished run before the kill");
+        let _ = actor.kill();
+        let _ = actor.wait();
+        return false;
+    }
     // The actor waits (paused, retrying); the learner comes back on the same port.
     std::thread::sleep(Duration::from_secs(1));
     if actor.try_wait().unwrap().is_some_and(|status| status.success()) {
@@ -297,7 +310,7 @@ fn kill_and_restart_the_learner(
         return false;
     }
     let state = restart_the_learner_and_finish(&fixture, &mut actor);
-    assert!(state.env_steps >= 480);
+    assert!(state.env_steps >= TINY_MAX_ENV_STEPS);
     let actor_log = fixture.log("actor");
     assert!(actor_log.contains("unreachable"), "the actor noticed the learner go: {actor_log}");
     assert!(
