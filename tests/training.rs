@@ -666,6 +666,7 @@ fn a_report_runs_its_grid_and_writes_every_table_and_figure() {
         "### press",
         "## Table 2",
         "## Table 3",
+        "## Table 3 on matched states",
         "## Segment localisation against ground truth",
         "| insertion | W_reg = 8 |",
         "## Table 4",
@@ -700,9 +701,29 @@ fn a_report_runs_its_grid_and_writes_every_table_and_figure() {
             .any(|c| c["table"] == "Table 1" && c["task"] == "insertion"),
         "{results}"
     );
-    // Run again: nothing is retrained.
+    // Every critic on one shared set of takeover episodes, stored once and read back after
+    // (on press: 60 env steps leave insertion's policies too poor to finish after a takeover).
+    let shared = dir.path().join("rep/matched/press.mcap");
+    let stored = pact::recording::read(&shared, false).unwrap();
+    assert!(!stored.episodes.is_empty());
+    assert!(stored.episodes.iter().all(|e| e.summary.success && e.summary.takeovers > 0));
+    let written = std::fs::metadata(&shared).unwrap().modified().unwrap();
+    let matched_table = |report: &str| {
+        report
+            .split("## Table 3 on matched states")
+            .nth(1)
+            .unwrap()
+            .split("\n## ")
+            .next()
+            .unwrap()
+            .to_string()
+    };
+    // Run again: nothing is retrained, and the shared set is the one stored.
     let out = pact(&args, dir.path());
     assert!(out.status.success() && text(&out).contains("(10 already finished)"), "{}", text(&out));
+    assert_eq!(std::fs::metadata(&shared).unwrap().modified().unwrap(), written);
+    let again = std::fs::read_to_string(dir.path().join("rep/report.md")).unwrap();
+    assert_eq!(matched_table(&again), matched_table(&report));
     // A half-finished run (no report.json) is started over, its old content moved aside.
     std::fs::remove_file(dir.path().join("rep/insertion/pact-seed0/report.json")).unwrap();
     let out = pact(&args, dir.path());
@@ -720,6 +741,12 @@ fn a_report_runs_its_grid_and_writes_every_table_and_figure() {
     std::fs::write(&report_path, stopped.to_string()).unwrap();
     let out = pact(&args, dir.path());
     assert!(out.status.success() && text(&out).contains("(9 already finished)"), "{}", text(&out));
+    // A stored shared set is checked before any critic reads it: another task's is refused.
+    std::fs::copy(&shared, dir.path().join("rep/matched/insertion.mcap")).unwrap();
+    let out = pact(&args, dir.path());
+    assert!(!out.status.success(), "{}", text(&out));
+    let refused = "insertion.mcap: holds press episodes, not insertion's";
+    assert!(text(&out).contains(refused), "{}", text(&out));
 }
 
 #[test]

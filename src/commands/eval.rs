@@ -1,20 +1,15 @@
 //! `pact eval`: the trained policy alone (mean action, no operator) on held-out seeds.
 
-use std::path::Path;
 use std::path::PathBuf;
 use std::sync::atomic::Ordering;
 
 use super::Output;
 use super::count;
 use crate::config::Config;
-use crate::env::action::AGENT_ACTION_DIM;
-use crate::env::{Env, EnvSpec};
 use crate::recording::video::GifWriter;
 use crate::recording::{RecordingWriter, RunHeader};
-use crate::training::checkpoint::{self, CheckpointState};
+use crate::training::checkpoint;
 use crate::training::evaluation::{EvalOutputs, EvalSeeds, Watcher, evaluate};
-use crate::training::learner::Learner;
-use crate::world::sim::SimEnv;
 
 #[derive(Debug, Clone)]
 pub struct EvalSettings {
@@ -36,27 +31,10 @@ pub struct VideoOutput {
     pub camera: crate::camera::CameraName,
 }
 
-/// A checkpoint's networks in a learner built for them, the checkpoint's counts, and the spec
-/// of the env its policy sees (a pixel checkpoint's states are its encoder's features).
-pub(super) fn load_learner(
-    config: &Config,
-    dir: &Path,
-    device: &burn::tensor::Device,
-) -> anyhow::Result<(Learner, CheckpointState, EnvSpec)> {
-    let (env, _) = SimEnv::with_expert(config)?;
-    // A pixel checkpoint carries its encoder, and with it the size of its states.
-    let spec = match checkpoint::read_pixel_encoder(dir)? {
-        Some(encoder) => encoder.env_spec(env.spec()),
-        None => env.spec().clone(),
-    };
-    let mut learner = Learner::new(config, spec.state_dim(), AGENT_ACTION_DIM, &[], device)?;
-    let state = checkpoint::load(dir, &mut learner)?;
-    Ok((learner, state, spec))
-}
-
 pub fn run(settings: &EvalSettings) -> anyhow::Result<()> {
     let config = &settings.config;
-    let (learner, state, spec) = load_learner(config, &settings.checkpoint, &settings.device)?;
+    let (learner, state, spec) =
+        checkpoint::load_learner(config, &settings.checkpoint, &settings.device)?;
     let policy = match learner.sac.policy_average {
         Some(_) => {
             format!(", its policy average at rate {}", config.extensions.policy_average_rate)

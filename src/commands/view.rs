@@ -89,7 +89,8 @@ mod shown {
         let (what, mut policy, snapshot): (String, Box<dyn Policy>, _) = match &settings.source {
             ViewSource::Replay { path, episode } => return replay(settings, path, *episode, &stop),
             ViewSource::Checkpoint { dir, device } => {
-                let (learner, state, _) = super::super::eval::load_learner(config, dir, device)?;
+                let (learner, state, _) =
+                    crate::training::checkpoint::load_learner(config, dir, device)?;
                 let snapshot = learner.deployed_snapshot();
                 let policy = SacPolicy::new(
                     Arc::new(snapshot.clone()),

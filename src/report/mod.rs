@@ -14,6 +14,7 @@ pub mod curves;
 pub mod figures;
 pub mod kinematics;
 pub mod localisation;
+pub mod matched;
 pub mod runs;
 pub mod stats;
 pub mod survival;
@@ -41,6 +42,8 @@ pub enum ReportError {
     Figure(#[from] figures::FigureError),
     #[error("{run}: the progress model: {cause}")]
     Progress { run: String, cause: ProgressError },
+    #[error("Table 3 on matched states: {0}")]
+    Matched(#[from] matched::MatchedError),
     #[error("{path}: cannot write: {cause}")]
     Write { path: String, cause: std::io::Error },
 }
@@ -63,6 +66,8 @@ pub struct TaskResults {
     pub critic_bias: Vec<CriticBiasRow>,
     /// Paired over seeds: PACT's end-of-training critic bias minus HIL-SERL's.
     pub critic_bias_difference: Option<PairedComparison>,
+    /// Every arm's final critic on one shared set of takeover episodes (state runs).
+    pub matched: Option<matched::MatchedTable>,
     /// The logged segments against the operator's true deviation onsets, per algorithm, and
     /// the trivial baselines' windows on the same takeovers.
     pub localisation: Vec<LocalisationRow>,
@@ -131,7 +136,8 @@ pub fn write(
         figures::learning_curves(&out.join(&curves), name, &t.runs, algos, t.budget)?;
         let targets = format!("target-q-{name}.png");
         figures::target_q(&out.join(&targets), name, &t.runs, algos, t.budget)?;
-        let (task_result, cases) = task_results(t, algos)?;
+        let (mut task_result, cases) = task_results(t, algos)?;
+        task_result.matched = matched::table(out, name, &t.runs, algos)?;
         let case = format!("case-{name}.png");
         let case = if cases.is_empty() {
             None
@@ -210,7 +216,7 @@ fn task_results(
             // A state run's progress model, loaded once for what needs it: PACT's sensitivity
             // curves, and the progress panel of a case study not yet found. (A pixel model
             // needs the frames, which the report does not decode.)
-            let state = run.observations == crate::vision::ObservationMode::State;
+            let state = run.config.vision.observations == crate::vision::ObservationMode::State;
             let wants_case = !cases.iter().any(|c: &figures::CaseEpisode| c.algo == algo);
             let model = if state && (algo == Algo::Pact || wants_case) {
                 Some(progress_model(run)?)
@@ -219,12 +225,12 @@ fn task_results(
             };
             if let (Algo::Pact, Some(model)) = (algo, &model) {
                 sensitivity_curves.extend(curves(run, model, &recorded, &paths)?);
-                segment_config.get_or_insert_with(|| run.segments.clone());
+                segment_config.get_or_insert_with(|| run.config.pact.segments.clone());
             }
             if wants_case {
                 cases.extend(case_episode(run, model.as_ref(), &recorded, &paths)?);
             }
-            run_paths.push((run.seed, run.segments.fallback_window_steps, paths));
+            run_paths.push((run.seed, run.config.pact.segments.fallback_window_steps, paths));
         }
         motion_quality.extend(tables::motion_row(algo, PROGRESS_MODEL, &measured, window));
         localisation.extend(localisation_row(algo, PROGRESS_MODEL, &scored));
@@ -306,6 +312,7 @@ fn task_results(
         motion_quality,
         critic_bias: tables::critic_bias_rows(&t.runs, algos),
         critic_bias_difference: stats::paired(&bias_of(Algo::Pact), &bias_of(Algo::HilSerl)),
+        matched: None,
         localisation,
         localisation_against_baselines: against_baselines,
         sensitivity,
@@ -436,8 +443,15 @@ fn curves(
     Ok(out)
 }
 
-fn comparison<'a>(r: &'a TaskResults, metric: &str, other: Algo) -> Option<&'a ArmComparison> {
-    r.comparisons.iter().find(|c| c.metric == metric && c.other == other.name())
+fn comparison<'a>(
+    r: &'a TaskResults,
+    arm: Algo,
+    metric: &str,
+    other: Algo,
+) -> Option<&'a ArmComparison> {
+    r.comparisons
+        .iter()
+        .find(|c| c.arm == arm.name() && c.metric == metric && c.other == other.name())
 }
 
 /// The paper's claims, each read off a paired difference or an estimate.
@@ -521,7 +535,7 @@ fn claims(results: &[TaskResults]) -> Vec<Claim> {
             ),
         ];
         for (metric, other, text, positive, table) in paired {
-            if let Some(c) = comparison(r, metric, other) {
+            if let Some(c) = comparison(r, Algo::Pact, metric, other) {
                 let scale = if metric == "robot_minutes_to_90" { 1.0 } else { 100.0 };
                 let mut read = claim(
                     table,
@@ -548,6 +562,18 @@ fn claims(results: &[TaskResults]) -> Vec<Claim> {
                 }
                 out.push(read);
             }
+        }
+        if let Some(c) = comparison(r, Algo::PactNoCorrection, "success_rate", Algo::HilSerlBc) {
+            out.push(claim(
+                "Table 4",
+                task,
+                "the preference loss does more than cloning the operator, both without the correction (C1's arm minus hil-serl-bc, points)",
+                &c.comparison.difference,
+                c.comparison.permutation_p,
+                true,
+                100.0,
+                1,
+            ));
         }
         for (algo, baseline, c) in &r.localisation_against_baselines {
             if algo == Algo::Pact.name() {
@@ -609,6 +635,48 @@ fn claims(results: &[TaskResults]) -> Vec<Claim> {
                 1.0,
                 3,
             ));
+        }
+        if let Some(m) = &r.matched {
+            let row = |algo: Algo| m.rows.iter().find(|b| b.algo == algo.name());
+            if let Some(h) = row(Algo::HilSerl) {
+                out.push(claim(
+                    "Table 3 (matched)",
+                    task,
+                    "HIL-SERL's final critic overestimates Q on the operator's true windows (Q - G_t)",
+                    &h.on_windows,
+                    h.on_windows_p,
+                    true,
+                    1.0,
+                    3,
+                ));
+            }
+            if let Some(p) = row(Algo::Pact) {
+                out.push(claim(
+                    "Table 3 (matched)",
+                    task,
+                    "PACT's final critic has no positive bias on the operator's true windows (Q - G_t at most 0)",
+                    &p.on_windows,
+                    p.on_windows_p,
+                    false,
+                    1.0,
+                    3,
+                ));
+            }
+            for c in &m.contrasts {
+                out.push(claim(
+                    "Table 3 (matched)",
+                    task,
+                    &format!(
+                        "the critic correction lowers Q on the true windows: {} minus {}",
+                        c.arm, c.other
+                    ),
+                    &c.comparison.difference,
+                    c.comparison.permutation_p,
+                    false,
+                    1.0,
+                    3,
+                ));
+            }
         }
     }
     out
@@ -690,13 +758,14 @@ fn markdown(
         if !r.comparisons.is_empty() {
             let _ = writeln!(
                 md,
-                "\nPACT minus each other arm, paired by seed (p_log_rank: the time to 90% as censored data, unpaired):\n\n| other | metric | difference | p_perm | p_sign | p_log_rank |\n|---|---|---|---|---|---|"
+                "\nPACT minus each other arm, and C1's arm minus hil-serl-bc, paired by seed (p_log_rank: the time to 90% as censored data, unpaired):\n\n| arm | other | metric | difference | p_perm | p_sign | p_log_rank |\n|---|---|---|---|---|---|---|"
             );
             for c in &r.comparisons {
                 let scale = if c.metric == "robot_minutes_to_90" { 1.0 } else { 100.0 };
                 let _ = writeln!(
                     md,
-                    "| {} | {} | {} | {:.3} | {:.3} | {} |",
+                    "| {} | {} | {} | {} | {:.3} | {:.3} | {} |",
+                    c.arm,
                     c.other,
                     c.metric,
                     c.comparison.difference.format(scale, 1),
@@ -745,6 +814,59 @@ fn markdown(
                 b.end_of_training.format(1.0, 3),
                 b.whole_run.format(1.0, 3)
             );
+        }
+    }
+    let matched: Vec<_> =
+        results.tasks.iter().filter_map(|r| Some((r.task.as_str(), r.matched.as_ref()?))).collect();
+    if !matched.is_empty() {
+        let _ = writeln!(
+            md,
+            "\n## Table 3 on matched states\n\nEvery run's final critic on one shared set of successful takeover episodes per task, rolled out once by the lowest seed's final policy of each arm under this grid's operator ({} kept per arm) and stored in `matched/<task>.mcap`: Q(s, a) - G_t averaged over the operator's true windows [onset, t_h - 1] (the same steps for every critic) and over the other policy steps, per run, intervals over seeds. Unlike Table 3, no arm is scored on its own episodes.\n",
+            matched::EPISODES_PER_ARM
+        );
+        for (task, m) in &matched {
+            let sources: Vec<String> =
+                m.set.sources.iter().map(|(s, n)| format!("{s} ({n})")).collect();
+            let _ = writeln!(
+                md,
+                "- {task}: {} episodes, {} steps in true windows and {} other policy steps; from {}.",
+                m.set.episodes,
+                m.set.window_steps,
+                m.set.elsewhere_steps,
+                sources.join(", ")
+            );
+        }
+        let _ = writeln!(
+            md,
+            "\n| task | algorithm | on true windows | elsewhere | p (windows vs 0) |\n|---|---|---|---|---|"
+        );
+        for (task, m) in &matched {
+            for b in &m.rows {
+                let _ = writeln!(
+                    md,
+                    "| {task} | {} | {} | {} | {:.3} |",
+                    b.algo,
+                    b.on_windows.format(1.0, 3),
+                    b.elsewhere.format(1.0, 3),
+                    b.on_windows_p
+                );
+            }
+        }
+        let _ = writeln!(
+            md,
+            "\nThe contrasts that isolate the critic correction, paired by seed on the true windows:\n\n| task | contrast | difference | p_perm |\n|---|---|---|---|"
+        );
+        for (task, m) in &matched {
+            for c in &m.contrasts {
+                let _ = writeln!(
+                    md,
+                    "| {task} | {} minus {} | {} | {:.3} |",
+                    c.arm,
+                    c.other,
+                    c.comparison.difference.format(1.0, 3),
+                    c.comparison.permutation_p
+                );
+            }
         }
     }
     let _ = writeln!(
@@ -903,6 +1025,7 @@ mod tests {
             budget_env_steps: 15_000,
             arms: vec![arm("pact", reached), arm("hil-serl", reached)],
             comparisons: vec![ArmComparison {
+                arm: "pact".into(),
                 metric: "robot_minutes_to_90",
                 other: "hil-serl".into(),
                 comparison: PairedComparison {
@@ -915,6 +1038,7 @@ mod tests {
             motion_quality: Vec::new(),
             critic_bias: Vec::new(),
             critic_bias_difference: None,
+            matched: None,
             localisation: Vec::new(),
             localisation_against_baselines: Vec::new(),
             sensitivity: Vec::new(),

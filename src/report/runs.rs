@@ -95,12 +95,9 @@ pub struct Run {
     pub dir: PathBuf,
     pub algo: Algo,
     pub seed: u64,
-    pub control_hz: f64,
-    pub observations: crate::vision::ObservationMode,
-    /// The run's segment localisation settings.
-    pub segments: crate::pact::config::SegmentConfig,
-    /// The run's options beyond the paper.
-    pub extensions: crate::rl::extensions::ExtensionsConfig,
+    /// The run's whole config (`config.toml`): its control rate, observations, segment
+    /// localisation settings and options beyond the paper, and what its checkpoint was built for.
+    pub config: Config,
     pub env_steps: u64,
     pub wall_s: f64,
     /// Final evaluation on the held-out seeds.
@@ -189,10 +186,7 @@ impl Run {
             dir: dir.to_path_buf(),
             algo,
             seed,
-            control_hz: config.control.control_hz,
-            observations: config.vision.observations,
-            segments: config.pact.segments.clone(),
-            extensions: config.extensions.clone(),
+            config,
             env_steps: report.env_steps,
             wall_s: report.wall_s,
             success_rate: final_eval.success_rate,
@@ -247,7 +241,7 @@ impl Run {
     /// (the operator's steps included), minutes. Resets are instant in simulation and not
     /// counted.
     pub fn robot_minutes(&self) -> f64 {
-        self.env_steps as f64 / self.control_hz / 60.0
+        self.env_steps as f64 / self.config.control.control_hz / 60.0
     }
 
     /// Env steps to the first periodic evaluation at >= 90% success, censored at exactly
@@ -261,7 +255,7 @@ impl Run {
     /// censored at the same budget, so the mean over runs is the restricted mean time (the area
     /// under the Kaplan-Meier curve up to the budget), and two runs that both missed differ by 0.
     pub fn robot_minutes_to_90(&self, budget: u64) -> f64 {
-        self.time_to_90(budget).env_steps as f64 / self.control_hz / 60.0
+        self.time_to_90(budget).env_steps as f64 / self.config.control.control_hz / 60.0
     }
 
     /// The success rate at `env_steps`: the last periodic evaluation at or before it (0 before

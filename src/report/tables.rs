@@ -43,9 +43,11 @@ pub struct ArmRow {
     pub success_at: Vec<(u64, Estimate)>,
 }
 
-/// A metric of PACT against another arm, paired by seed (PACT minus the other).
+/// A metric of one arm against another, paired by seed (the arm minus the other): PACT
+/// against every other arm, and the pairs of [`OTHER_PAIRS`].
 #[derive(Debug, Clone, Serialize)]
 pub struct ArmComparison {
+    pub arm: String,
     pub metric: &'static str,
     pub other: String,
     pub comparison: PairedComparison,
@@ -77,7 +79,7 @@ pub fn arm_rows(runs: &[Run], algos: &[Algo], budget: u64) -> Vec<ArmRow> {
                 median_minutes_to_90: median(&kaplan_meier(
                     &rs.iter().map(|r| r.time_to_90(budget)).collect::<Vec<_>>(),
                 ))
-                .map(|steps| steps as f64 / rs[0].control_hz / 60.0),
+                .map(|steps| steps as f64 / rs[0].config.control.control_hz / 60.0),
                 wall_minutes: estimate(rs.iter().map(|r| r.wall_s / 60.0)),
                 success_area: estimate(rs.iter().map(|r| r.success_area(budget))),
                 success_at: BUDGET_FRACTIONS
@@ -104,6 +106,10 @@ pub const COMPARED_METRICS: [(&str, RunMetric); 4] = [
 ];
 
 /// PACT against each other algorithm with runs, per compared metric.
+/// Compared besides PACT against each arm: the preference loss against behaviour cloning of
+/// the operator, both without the critic correction (C1's arm against HIL-SERL + BC).
+pub const OTHER_PAIRS: [(Algo, Algo); 1] = [(Algo::PactNoCorrection, Algo::HilSerlBc)];
+
 pub fn comparisons(runs: &[Run], algos: &[Algo], budget: u64) -> Vec<ArmComparison> {
     let of = |algo: Algo, metric: RunMetric| {
         runs.iter()
@@ -111,10 +117,12 @@ pub fn comparisons(runs: &[Run], algos: &[Algo], budget: u64) -> Vec<ArmComparis
             .map(|r| (r.seed, metric(r, budget)))
             .collect::<Vec<_>>()
     };
+    let against_pact = algos.iter().filter(|a| **a != Algo::Pact).map(|&other| (Algo::Pact, other));
+    let others = OTHER_PAIRS.into_iter().filter(|(a, b)| algos.contains(a) && algos.contains(b));
     let mut out = Vec::new();
-    for &other in algos.iter().filter(|a| **a != Algo::Pact) {
+    for (arm, other) in against_pact.chain(others) {
         for (name, metric) in COMPARED_METRICS {
-            if let Some(comparison) = paired(&of(Algo::Pact, metric), &of(other, metric)) {
+            if let Some(comparison) = paired(&of(arm, metric), &of(other, metric)) {
                 let log_rank_p = (name == "robot_minutes_to_90")
                     .then(|| {
                         let times = |algo: Algo| {
@@ -123,10 +131,11 @@ pub fn comparisons(runs: &[Run], algos: &[Algo], budget: u64) -> Vec<ArmComparis
                                 .map(|r| r.time_to_90(budget))
                                 .collect::<Vec<_>>()
                         };
-                        log_rank_p_value(&times(Algo::Pact), &times(other))
+                        log_rank_p_value(&times(arm), &times(other))
                     })
                     .flatten();
                 out.push(ArmComparison {
+                    arm: arm.name().to_string(),
                     metric: name,
                     other: other.name().to_string(),
                     comparison,
@@ -156,7 +165,7 @@ pub fn option_rows(runs: &[Run], algos: &[Algo]) -> Vec<OptionRow> {
     // Each run's options as (name, value) once, in the section's field order.
     let fields: Vec<(Algo, serde_json::Map<String, serde_json::Value>)> = runs
         .iter()
-        .map(|r| match serde_json::to_value(&r.extensions) {
+        .map(|r| match serde_json::to_value(&r.config.extensions) {
             Ok(serde_json::Value::Object(map)) => (r.algo, map),
             _ => (r.algo, serde_json::Map::new()),
         })
@@ -484,10 +493,7 @@ mod tests {
             dir: "r".into(),
             algo,
             seed,
-            control_hz: 10.0,
-            observations: Default::default(),
-            segments: Default::default(),
-            extensions: Default::default(),
+            config: Default::default(),
             env_steps: 100,
             wall_s: 120.0,
             success_rate,
@@ -587,10 +593,10 @@ mod tests {
             run(Algo::HilSerl, 0, 0.5, 10),
         ];
         for r in &mut runs {
-            r.extensions.grasp_epsilon = 0.03;
+            r.config.extensions.grasp_epsilon = 0.03;
         }
-        runs[0].extensions.gripper_preference_weight = 1.0;
-        runs[1].extensions.gripper_preference_weight = 1.0;
+        runs[0].config.extensions.gripper_preference_weight = 1.0;
+        runs[1].config.extensions.gripper_preference_weight = 1.0;
         let rows = option_rows(&runs, &[Algo::Pact, Algo::HilSerl]);
         let row = |name: &str| rows.iter().find(|r| r.option == name).unwrap();
         assert_eq!(row("extensions.grasp_epsilon").every_arm.as_deref(), Some("0.03"));

@@ -35,6 +35,8 @@ pub fn derive_seed(master: u64, stream: u64) -> u64 {
 const TRAIN_SEEDS: u64 = 0x78A1;
 const EVAL_SEEDS: u64 = 0xE7A1;
 const VALIDATION_SEEDS: u64 = 0x7A11;
+/// The report's shared takeover episodes (`report::matched`): one sequence for every run.
+const MATCHED_SEEDS: u64 = 0x3A7C;
 
 pub fn train_seed(master: u64, index: u64) -> u64 {
     derive_seed(derive_seed(master, TRAIN_SEEDS), index)
@@ -46,6 +48,12 @@ pub fn eval_seed(master: u64, index: u64) -> u64 {
 
 pub fn validation_seed(master: u64, index: u64) -> u64 {
     derive_seed(derive_seed(master, VALIDATION_SEEDS), index)
+}
+
+/// The `index`-th reset seed of the report's shared takeover episodes, the same for every run
+/// and apart from every run's training, validation and test seeds.
+pub fn matched_seed(index: u64) -> u64 {
+    derive_seed(derive_seed(0, MATCHED_SEEDS), index)
 }
 
 /// The run-wide index of actor `actor`'s `local`-th episode: the actor in the high 32 bits, so

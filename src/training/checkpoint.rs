@@ -33,6 +33,17 @@ pub enum CheckpointError {
     Invalid { path: PathBuf, detail: String },
 }
 
+/// Why a checkpoint could not be loaded into a learner built for it.
+#[derive(Debug, thiserror::Error)]
+pub enum LoadLearnerError {
+    #[error(transparent)]
+    Checkpoint(#[from] CheckpointError),
+    #[error("the env its config describes: {0}")]
+    Env(#[from] crate::env::EnvError),
+    #[error(transparent)]
+    Replay(#[from] crate::rl::replay::ReplayError),
+}
+
 /// Counters and metadata (state.json).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct CheckpointState {
@@ -264,6 +275,25 @@ pub fn read_state(dir: &Path) -> Result<CheckpointState, CheckpointError> {
         return Err(invalid(&dir, "no such checkpoint directory"));
     }
     read_json(&dir.join("state.json"))
+}
+
+/// A checkpoint's networks in a learner built for them from `config` (the checkpoint's own),
+/// the checkpoint's counts, and the spec of the env its policy sees (a pixel checkpoint's
+/// states are its encoder's features).
+pub fn load_learner(
+    config: &crate::config::Config,
+    dir: &Path,
+    device: &burn::tensor::Device,
+) -> Result<(Learner, CheckpointState, crate::env::EnvSpec), LoadLearnerError> {
+    let env = crate::world::sim::SimEnv::new(config)?;
+    let spec = match read_pixel_encoder(dir)? {
+        Some(encoder) => encoder.env_spec(crate::env::Env::spec(&env)),
+        None => crate::env::Env::spec(&env).clone(),
+    };
+    let mut learner =
+        Learner::new(config, spec.state_dim(), crate::env::action::AGENT_ACTION_DIM, &[], device)?;
+    let state = load(dir, &mut learner)?;
+    Ok((learner, state, spec))
 }
 
 /// Loads a checkpoint into `learner` (built from the checkpoint's config, same shapes).

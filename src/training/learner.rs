@@ -218,18 +218,18 @@ impl Learner {
     }
 
     /// The critic bias of one finished episode from its [`Self::q_profile`]: Q(s_t, a_t) minus
-    /// G_t, averaged on the detected segments and on the other policy steps.
+    /// G_t, averaged on the steps `in_segment` (given the episode's step number) and on the
+    /// other policy steps.
     pub fn critic_bias(
         profile: &QProfile,
         transitions: &[Transition],
-        annotation: Option<&EpisodeAnnotation>,
+        in_segment: impl Fn(usize) -> bool,
     ) -> CriticBias {
         let (q, returns) = (&profile.q, &profile.returns);
         let (mut on, mut off) = (Vec::new(), Vec::new());
         for (t, tr) in transitions.iter().enumerate().take(q.len()) {
             let bias = q[t] - returns[t];
-            let in_segment = annotation.is_some_and(|a| a.segment_at(tr.step as usize).is_some());
-            if in_segment {
+            if in_segment(tr.step as usize) {
                 on.push(bias);
             } else if !tr.intervention {
                 off.push(bias);

@@ -119,7 +119,9 @@ impl<'a> LearnerLoop<'a> {
         let transitions: Vec<Transition> =
             episode.steps.iter().map(transitions::transition).collect();
         let profile = learner.q_profile(&transitions);
-        let bias = Learner::critic_bias(&profile, &transitions, annotation.as_ref());
+        let bias = Learner::critic_bias(&profile, &transitions, |step| {
+            annotation.as_ref().is_some_and(|a| a.segment_at(step).is_some())
+        });
         // The report draws Q against G_t on intervention-containing successful episodes (the
         // paper's case studies); only those carry the profile, to keep the log small.
         let profile = (episode.summary.success && episode.summary.takeovers > 0).then_some(profile);
