@@ -65,6 +65,20 @@ pub struct SharedSet {
     pub sources: Vec<(String, usize)>,
 }
 
+/// The shared set's episodes and the policies they came from ("pact seed 0", episodes kept).
+pub struct SharedEpisodes {
+    pub episodes: Vec<Episode>,
+    pub sources: Vec<(String, usize)>,
+}
+
+/// One run's final critic on the shared set: its mean Q - G_t on the true windows and
+/// elsewhere (`None` where the set has no such step).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RunBias {
+    pub on_windows: Option<f64>,
+    pub elsewhere: Option<f64>,
+}
+
 /// One arm's critics on the shared set: per-run means, intervals over seeds.
 #[derive(Debug, Clone, Serialize)]
 pub struct MatchedBiasRow {
@@ -155,7 +169,7 @@ pub fn shared_set(
     task: &str,
     runs: &[Run],
     algos: &[Algo],
-) -> Result<Option<(Vec<Episode>, Vec<(String, usize)>)>, MatchedError> {
+) -> Result<Option<SharedEpisodes>, MatchedError> {
     let unattended_state_run = |r: &Run| {
         r.config.vision.observations == ObservationMode::State
             && r.config.robot == Robot::Sim
@@ -184,7 +198,7 @@ pub fn shared_set(
         let stored: Vec<&str> = sources.iter().map(|(s, _)| s.as_str()).collect();
         let wanted: Vec<String> = policies.iter().map(|(a, r)| source(*a, r)).collect();
         if stored == wanted {
-            return Ok(Some((recording.episodes, sources)));
+            return Ok(Some(SharedEpisodes { episodes: recording.episodes, sources }));
         }
     }
     let device = crate::nn::device::cpu();
@@ -226,7 +240,9 @@ pub fn shared_set(
         sources.push((source(algo, run), kept));
         header.get_or_insert_with(|| (run.config.to_toml(), spec));
     }
-    let Some((config_toml, spec)) = header else { return Ok(Some((episodes, sources))) };
+    let Some((config_toml, spec)) = header else {
+        return Ok(Some(SharedEpisodes { episodes, sources }));
+    };
     if let Some(parent) = path.parent() {
         std::fs::create_dir_all(parent).map_err(|cause| recording::RecordingError::Io {
             path: parent.to_path_buf(),
@@ -244,7 +260,7 @@ pub fn shared_set(
     writer.finish()?;
     std::fs::rename(&partial, path)
         .map_err(|source| recording::RecordingError::Io { path: path.to_path_buf(), source })?;
-    Ok(Some((episodes, sources)))
+    Ok(Some(SharedEpisodes { episodes, sources }))
 }
 
 /// The recording header's command names the set's sources, so that a stored set says where
@@ -266,13 +282,8 @@ fn sources_of(command: &str) -> Vec<(String, usize)> {
         .collect()
 }
 
-/// One run's final critic on the shared episodes (stored at `set`): (mean bias on true
-/// windows, elsewhere).
-pub fn score_run(
-    run: &Run,
-    episodes: &[Episode],
-    set: &Path,
-) -> Result<(Option<f64>, Option<f64>), MatchedError> {
+/// One run's final critic on the shared episodes (stored at `set`).
+pub fn score_run(run: &Run, episodes: &[Episode], set: &Path) -> Result<RunBias, MatchedError> {
     let device = crate::nn::device::cpu();
     let (learner, _, _) =
         checkpoint::load_learner(&run.config, &run.dir.join("checkpoint"), &device)
@@ -304,10 +315,10 @@ pub fn score_run(
             Learner::critic_bias(&profile, &transitions, |t| mask.get(t).copied().unwrap_or(false))
         })
         .collect();
-    Ok((
-        mean_of_episodes(biases.iter().map(|b| b.on_segments)),
-        mean_of_episodes(biases.iter().map(|b| b.elsewhere)),
-    ))
+    Ok(RunBias {
+        on_windows: mean_of_episodes(biases.iter().map(|b| b.on_segments)),
+        elsewhere: mean_of_episodes(biases.iter().map(|b| b.elsewhere)),
+    })
 }
 
 /// Table 3 on matched states for one task (without rows where no episode was kept); `None`
@@ -320,31 +331,31 @@ pub fn table(
 ) -> Result<Option<MatchedTable>, MatchedError> {
     let stored = format!("matched/{task}.mcap");
     let path = out.join(&stored);
-    let Some((episodes, sources)) = shared_set(&path, task, runs, algos)? else {
+    let Some(SharedEpisodes { episodes, sources }) = shared_set(&path, task, runs, algos)? else {
         return Ok(None);
     };
-    let mut scored: Vec<(Algo, u64, Option<f64>, Option<f64>)> = Vec::new();
+    let mut scored: Vec<(&Run, RunBias)> = Vec::new();
     for run in runs.iter().filter(|r| algos.contains(&r.algo)) {
-        let (on, off) = score_run(run, &episodes, &path)?;
-        scored.push((run.algo, run.seed, on, off));
+        scored.push((run, score_run(run, &episodes, &path)?));
     }
-    let of = |algo: Algo, pick: fn(&(Algo, u64, Option<f64>, Option<f64>)) -> Option<f64>| {
+    // (seed, value) of one arm's runs that have the value `pick` reads.
+    let of = |algo: Algo, pick: fn(&RunBias) -> Option<f64>| {
         scored
             .iter()
-            .filter(|s| s.0 == algo)
-            .filter_map(|s| pick(s).map(|v| (s.1, v)))
+            .filter(|(run, _)| run.algo == algo)
+            .filter_map(|(run, bias)| pick(bias).map(|v| (run.seed, v)))
             .collect::<Vec<(u64, f64)>>()
     };
     let values = |v: &[(u64, f64)]| v.iter().map(|x| x.1).collect::<Vec<_>>();
     let rows = algos
         .iter()
         .filter_map(|&algo| {
-            let on = values(&of(algo, |s| s.2));
+            let on = values(&of(algo, |b| b.on_windows));
             Some(MatchedBiasRow {
                 algo: algo.name().to_string(),
                 on_windows: bootstrap_mean(&on)?,
                 on_windows_p: permutation_p_value(&on)?,
-                elsewhere: bootstrap_mean(&values(&of(algo, |s| s.3)))?,
+                elsewhere: bootstrap_mean(&values(&of(algo, |b| b.elsewhere)))?,
             })
         })
         .collect();
@@ -354,7 +365,7 @@ pub fn table(
             Some(MatchedContrast {
                 arm: arm_label(arm).to_string(),
                 other: arm_label(other).to_string(),
-                comparison: paired(&of(arm, |s| s.2), &of(other, |s| s.2))?,
+                comparison: paired(&of(arm, |b| b.on_windows), &of(other, |b| b.on_windows))?,
             })
         })
         .collect();
