@@ -338,6 +338,30 @@ fn an_async_run_trains_and_checkpoints() {
         serde_json::from_str(&std::fs::read_to_string(dir.path().join("best/best.json")).unwrap())
             .unwrap();
     assert_eq!(on_disk, best.point);
+    // Before the tests, a best from before the end met the final checkpoint on fresh
+    // validation seeds, and stayed only where strictly better; else the final one took its
+    // place (and its test is the final test).
+    let metrics = std::fs::read_to_string(dir.path().join("metrics.jsonl")).unwrap();
+    let confirmations: Vec<pact::training::BestConfirmation> = metrics
+        .lines()
+        .filter(|l| l.contains("\"kind\":\"best_confirmation\""))
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert!(confirmations.len() <= 1, "{confirmations:?}");
+    if let Some(c) = confirmations.first() {
+        assert_eq!((c.episodes, c.final_env_steps), (2, report.env_steps));
+        assert_eq!(c.best_stays, c.best_success_rate > c.final_success_rate, "{c:?}");
+        if c.best_stays {
+            assert_eq!(best.point.env_steps, c.best_env_steps);
+        } else {
+            assert_eq!(best.point.env_steps, report.env_steps);
+            assert_eq!(best.point.validation_success_rate, c.final_success_rate);
+            let final_eval = report.final_eval.as_ref().unwrap();
+            assert_eq!(best.test.success_rate, final_eval.success_rate);
+        }
+    } else {
+        assert_eq!(best.point.env_steps, report.env_steps, "only a best at the end is not met");
+    }
 }
 
 #[test]

@@ -51,7 +51,8 @@ pub struct TrainingConfig {
     pub checkpoint_interval_env_steps: u64,
     /// Episodes that the success and intervention rates on the progress bar average over.
     pub recent_episodes: usize,
-    /// Evaluation episodes at the end of `pact train` (0: none).
+    /// Evaluation episodes at the end of `pact train` (0: none), on the test seeds; as many
+    /// on fresh validation seeds confirm or replace the best checkpoint before that.
     pub final_eval_episodes: usize,
     /// Threads the CPU backend's kernels use (rayon's pool); 0 leaves rayon's default.
     pub compute_threads: usize,

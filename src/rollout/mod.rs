@@ -29,12 +29,16 @@ pub fn derive_seed(master: u64, stream: u64) -> u64 {
 }
 
 /// Seed streams: demos (`demos::demo_seed`), training episodes, validation episodes (the
-/// periodic evaluations, which pick the best checkpoint) and test episodes (the final
-/// evaluation and `pact eval`) never share a seed, so the reported test success is not the
-/// one the best checkpoint was chosen on.
+/// periodic evaluations, which pick the best checkpoint), confirmation episodes (where the best
+/// checkpoint meets the final one) and test episodes (the final evaluation and `pact eval`)
+/// never share a seed, so the reported test success is not the one the best checkpoint was
+/// chosen on.
 const TRAIN_SEEDS: u64 = 0x78A1;
 const EVAL_SEEDS: u64 = 0xE7A1;
 const VALIDATION_SEEDS: u64 = 0x7A11;
+/// The end-of-training comparison of the best checkpoint with the final one: validation
+/// seeds that no periodic evaluation (which chose the best) has drawn.
+const CONFIRMATION_SEEDS: u64 = 0xC0F1;
 /// The report's shared takeover episodes (`report::matched`): one sequence for every run.
 const MATCHED_SEEDS: u64 = 0x3A7C;
 
@@ -48,6 +52,10 @@ pub fn eval_seed(master: u64, index: u64) -> u64 {
 
 pub fn validation_seed(master: u64, index: u64) -> u64 {
     derive_seed(derive_seed(master, VALIDATION_SEEDS), index)
+}
+
+pub fn confirmation_seed(master: u64, index: u64) -> u64 {
+    derive_seed(derive_seed(master, CONFIRMATION_SEEDS), index)
 }
 
 /// The `index`-th reset seed of the report's shared takeover episodes, the same for every run

@@ -17,7 +17,7 @@ use crate::env::EnvError;
 use crate::recording::video::GifWriter;
 use crate::recording::{RecordingError, RecordingWriter};
 use crate::rollout::{RolloutError, run_episode};
-use crate::rollout::{eval_seed, validation_seed};
+use crate::rollout::{confirmation_seed, eval_seed, validation_seed};
 use crate::training::actor::{ActionMode, SacPolicy};
 use crate::training::learner::PolicySnapshot;
 use crate::vision::observation::PixelEnv;
@@ -65,6 +65,9 @@ impl EvalReport {
 pub enum EvalSeeds {
     /// The periodic evaluations during training, which choose the best checkpoint.
     Validation,
+    /// The best checkpoint against the final one at the end of training, on seeds the
+    /// periodic evaluations that chose it never drew.
+    Confirmation,
     /// The final evaluation and `pact eval`: never used to choose anything.
     Test,
 }
@@ -73,6 +76,7 @@ impl EvalSeeds {
     pub fn seed(self, master: u64, index: u64) -> u64 {
         match self {
             EvalSeeds::Validation => validation_seed(master, index),
+            EvalSeeds::Confirmation => confirmation_seed(master, index),
             EvalSeeds::Test => eval_seed(master, index),
         }
     }

@@ -58,7 +58,10 @@ use actor_loop::ActorStart;
 use learner_loop::LearnerLoop;
 use link::{Channel, Inline, Pacing, Upward};
 use run::Run;
-pub use run::{BestEval, BestPoint, EpisodeDiagnostics, EvalPoint, Progress, improves_on};
+pub use run::{
+    BestConfirmation, BestEval, BestPoint, EpisodeDiagnostics, EvalPoint, Progress, best_stays,
+    improves_on,
+};
 
 #[derive(Debug, Clone)]
 pub enum RuntimeMode {
@@ -481,6 +484,67 @@ fn evaluate_finished(
 ) -> Result<(Option<EvalReport>, Option<BestEval>, bool), TrainError> {
     let Prepared { config, state_dim, learner, run, .. } = prepared;
     let (config, state_dim, learner) = (&*config, *state_dim, &*learner);
+    let episodes = config.training.final_eval_episodes;
+    let best_dir = run.best_dir.clone();
+    let load_best = || -> Result<Learner, TrainError> {
+        let mut best = Learner::new(config, state_dim, AGENT_ACTION_DIM, &[], &settings.device)?;
+        checkpoint::load(&best_dir, &mut best)?;
+        Ok(best)
+    };
+    // The best checkpoint meets the final one on fresh validation seeds first (unless it is
+    // the final one), and stays only where it is strictly better.
+    let mut best_is_final = false;
+    if let Some(best) =
+        run.best.filter(|b| !stopped && episodes > 0 && b.env_steps < run.progress.env_steps)
+    {
+        observer.on_message(&format!(
+            "the best checkpoint ({:.0}% on validation seeds at {} env steps) against the final one on {}",
+            100.0 * best.validation_success_rate,
+            best.env_steps,
+            crate::util::plural::count(episodes, "fresh validation seed")
+        ));
+        let on_fresh_seeds = |snapshot: &PolicySnapshot| {
+            interruptible(evaluate(
+                config,
+                snapshot,
+                episodes,
+                EvalSeeds::Confirmation,
+                EvalOutputs::default(),
+                evaluation::Watcher::Nobody,
+                should_stop,
+            ))
+        };
+        let best_rate = on_fresh_seeds(&load_best()?.deployed_snapshot())?;
+        let final_rate = match best_rate {
+            Some(_) => on_fresh_seeds(&learner.deployed_snapshot())?,
+            None => None,
+        };
+        match (best_rate, final_rate) {
+            (Some(best_report), Some(final_report)) => {
+                let confirmation = BestConfirmation {
+                    best_env_steps: best.env_steps,
+                    final_env_steps: run.progress.env_steps,
+                    episodes,
+                    best_success_rate: best_report.success_rate,
+                    final_success_rate: final_report.success_rate,
+                    best_stays: best_stays(best_report.success_rate, final_report.success_rate),
+                };
+                observer.on_message(&format!(
+                    "best {:.0}%, final {:.0}%: {}",
+                    100.0 * confirmation.best_success_rate,
+                    100.0 * confirmation.final_success_rate,
+                    if confirmation.best_stays {
+                        "the best checkpoint stays"
+                    } else {
+                        "the final checkpoint is now the best"
+                    }
+                ));
+                run.settle_best(learner, &confirmation)?;
+                best_is_final = !confirmation.best_stays;
+            }
+            _ => stopped = true,
+        }
+    }
     let final_eval = if stopped || config.training.final_eval_episodes == 0 {
         None
     } else {
@@ -497,6 +561,14 @@ fn evaluate_finished(
         report
     };
     let best_eval = match (&run.best, &final_eval) {
+        // The final checkpoint took the best's place: its test is the final one.
+        (Some(best), Some(test)) if best_is_final => {
+            let best_eval =
+                BestEval { point: *best, checkpoint: run.best_dir.clone(), test: test.clone() };
+            let metrics_path = run.metrics.path().to_path_buf();
+            run.metrics.write("best_eval", &best_eval).map_err(io_error(&metrics_path))?;
+            Some(best_eval)
+        }
         (Some(best), Some(_)) if !stopped => {
             observer.on_message(&format!(
                 "evaluating the best checkpoint ({:.0}% on validation seeds at {} env steps) on the same {}",
@@ -504,10 +576,7 @@ fn evaluate_finished(
                 best.env_steps,
                 crate::util::plural::count(config.training.final_eval_episodes, "held-out seed")
             ));
-            let mut best_learner =
-                Learner::new(config, state_dim, AGENT_ACTION_DIM, &[], &settings.device)?;
-            checkpoint::load(&run.best_dir, &mut best_learner)?;
-            let test = final_test(config, &best_learner.deployed_snapshot(), should_stop)?;
+            let test = final_test(config, &load_best()?.deployed_snapshot(), should_stop)?;
             stopped |= test.is_none();
             match test {
                 Some(test) => {
@@ -765,7 +834,7 @@ fn final_test(
     snapshot: &PolicySnapshot,
     should_stop: &dyn Fn() -> bool,
 ) -> Result<Option<EvalReport>, TrainError> {
-    match evaluate(
+    interruptible(evaluate(
         config,
         snapshot,
         config.training.final_eval_episodes,
@@ -773,7 +842,14 @@ fn final_test(
         EvalOutputs::default(),
         evaluation::Watcher::Nobody,
         should_stop,
-    ) {
+    ))
+}
+
+/// An end-of-training evaluation's report, `None` where Ctrl-C interrupted it.
+fn interruptible(
+    evaluated: Result<EvalReport, EvalError>,
+) -> Result<Option<EvalReport>, TrainError> {
+    match evaluated {
         Ok(report) => Ok(Some(report)),
         Err(EvalError::Rollout(RolloutError::Interrupted)) => Ok(None),
         Err(error) => Err(error.into()),

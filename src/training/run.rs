@@ -44,6 +44,29 @@ pub fn improves_on(best: Option<&BestPoint>, success_rate: f64) -> bool {
     best.is_none_or(|b| success_rate > b.validation_success_rate)
 }
 
+/// The best checkpoint against the final one on the same fresh validation seeds at the end of
+/// training (`metrics.jsonl`'s `best_confirmation` row).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, serde::Deserialize)]
+pub struct BestConfirmation {
+    /// Where the periodic evaluations had found the best.
+    pub best_env_steps: u64,
+    pub final_env_steps: u64,
+    pub episodes: usize,
+    pub best_success_rate: f64,
+    pub final_success_rate: f64,
+    /// Whether the best stayed `best/`; otherwise the final checkpoint replaced it.
+    pub best_stays: bool,
+}
+
+/// Whether the periodic evaluations' best stays the best checkpoint after meeting the final
+/// one on fresh validation seeds: only where it is strictly better there. It was chosen as the
+/// maximum of many noisy evaluations, so its own score overstates it (one pixel insertion
+/// run's best, 95% on 20 validation seeds, held 62% on test seeds against its final
+/// checkpoint's 92%); on a tie the final one, trained longer, is taken.
+pub fn best_stays(best_success_rate: f64, final_success_rate: f64) -> bool {
+    best_success_rate > final_success_rate
+}
+
 /// The best checkpoint, evaluated on the test seeds at the end of training.
 #[derive(Debug, Clone, Serialize, serde::Deserialize)]
 pub struct BestEval {
@@ -490,6 +513,36 @@ impl Run {
         Ok(())
     }
 
+    /// Settles the best checkpoint after `confirmation`: where the final one (`learner`) did
+    /// at least as well, it becomes `best/`, its point the confirmation's score.
+    pub(super) fn settle_best(
+        &mut self,
+        learner: &Learner,
+        confirmation: &BestConfirmation,
+    ) -> Result<(), TrainError> {
+        let metrics_path = self.metrics.path().to_path_buf();
+        self.metrics.write("best_confirmation", confirmation).map_err(io_error(&metrics_path))?;
+        if confirmation.best_stays {
+            return Ok(());
+        }
+        checkpoint::save(&self.best_dir, learner, &self.checkpoint_state(learner))?;
+        let best = BestPoint {
+            env_steps: self.progress.env_steps,
+            learner_steps: learner.steps,
+            validation_success_rate: confirmation.final_success_rate,
+            validation_episodes: confirmation.episodes,
+        };
+        self.write_best(best)
+    }
+
+    fn write_best(&mut self, best: BestPoint) -> Result<(), TrainError> {
+        let path = self.best_dir.join(BEST_FILE);
+        std::fs::write(&path, serde_json::to_string_pretty(&best).expect("serialises"))
+            .map_err(io_error(&path))?;
+        self.best = Some(best);
+        Ok(())
+    }
+
     /// Keeps `learner` as the best checkpoint when `report` improves on the best so far.
     fn maybe_keep_best(
         &mut self,
@@ -506,11 +559,7 @@ impl Run {
             validation_success_rate: report.success_rate,
             validation_episodes: report.episodes,
         };
-        let path = self.best_dir.join(BEST_FILE);
-        std::fs::write(&path, serde_json::to_string_pretty(&best).expect("serialises"))
-            .map_err(io_error(&path))?;
-        self.best = Some(best);
-        Ok(())
+        self.write_best(best)
     }
 
     /// The periodic evaluation, when due: the policy alone on held-out seeds.
@@ -609,7 +658,17 @@ fn read_best(best_dir: &Path) -> Result<Option<BestPoint>, TrainError> {
 
 #[cfg(test)]
 mod tests {
-    use super::{BestPoint, improves_on, next_eval_after};
+    use super::{BestPoint, best_stays, improves_on, next_eval_after};
+
+    #[test]
+    fn the_best_checkpoint_stays_only_where_it_beats_the_final_one() {
+        // (best's rate, final's rate, stays): the final one, trained longer, takes ties.
+        for (best, last, stays) in
+            [(0.9, 0.8, true), (0.8, 0.8, false), (0.62, 0.92, false), (0.02, 0.0, true)]
+        {
+            assert_eq!(best_stays(best, last), stays, "best {best}, final {last}");
+        }
+    }
 
     #[test]
     fn the_best_checkpoint_moves_only_on_a_strictly_better_evaluation() {
