@@ -15,6 +15,7 @@
 //! "elsewhere" is the other policy-executed steps. A run's value is the mean over episodes of
 //! each episode's mean Q - G_t there.
 
+use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use serde::Serialize;
@@ -387,6 +388,62 @@ pub fn table(
         rows,
         contrasts,
     }))
+}
+
+/// The section of `report.md` for every task that has a matched table.
+pub fn markdown(md: &mut String, matched: &[(&str, &MatchedTable)]) {
+    if matched.is_empty() {
+        return;
+    }
+    let _ = writeln!(
+        md,
+        "\n## Table 3 on matched states\n\nEvery run's final critic on one shared set of successful takeover episodes per task, rolled out once by the lowest seed's final policy of each arm under this grid's operator (up to {} kept per arm, of at most {} episodes) and stored in `matched/<task>.mcap`: Q(s, a) - G_t averaged over the operator's true windows [onset, t_h - 1] (the same steps for every critic) and over the other policy steps, per run, intervals over seeds. Unlike Table 3, no arm is scored on its own episodes.\n",
+        EPISODES_PER_ARM, ATTEMPTS_PER_ARM
+    );
+    for (task, m) in matched {
+        let sources: Vec<String> =
+            m.set.sources.iter().map(|(s, n)| format!("{s} ({n})")).collect();
+        let _ = writeln!(
+            md,
+            "- {task}: {} episodes, {} steps in true windows and {} other policy steps; from {}.",
+            m.set.episodes,
+            m.set.window_steps,
+            m.set.elsewhere_steps,
+            sources.join(", ")
+        );
+    }
+    let _ = writeln!(
+        md,
+        "\n| task | algorithm | on true windows | elsewhere | p (windows vs 0) |\n|---|---|---|---|---|"
+    );
+    for (task, m) in matched {
+        for b in &m.rows {
+            let _ = writeln!(
+                md,
+                "| {task} | {} | {} | {} | {:.3} |",
+                b.algo,
+                b.on_windows.format(1.0, 3),
+                b.elsewhere.format(1.0, 3),
+                b.on_windows_p
+            );
+        }
+    }
+    let _ = writeln!(
+        md,
+        "\nThe contrasts that isolate the critic correction, paired by seed on the true windows:\n\n| task | contrast | difference | p_perm |\n|---|---|---|---|"
+    );
+    for (task, m) in matched {
+        for c in &m.contrasts {
+            let _ = writeln!(
+                md,
+                "| {task} | {} minus {} | {} | {:.3} |",
+                c.arm,
+                c.other,
+                c.comparison.difference.format(1.0, 3),
+                c.comparison.permutation_p
+            );
+        }
+    }
 }
 
 #[cfg(test)]

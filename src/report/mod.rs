@@ -818,57 +818,7 @@ fn markdown(
     }
     let matched: Vec<_> =
         results.tasks.iter().filter_map(|r| Some((r.task.as_str(), r.matched.as_ref()?))).collect();
-    if !matched.is_empty() {
-        let _ = writeln!(
-            md,
-            "\n## Table 3 on matched states\n\nEvery run's final critic on one shared set of successful takeover episodes per task, rolled out once by the lowest seed's final policy of each arm under this grid's operator ({} kept per arm) and stored in `matched/<task>.mcap`: Q(s, a) - G_t averaged over the operator's true windows [onset, t_h - 1] (the same steps for every critic) and over the other policy steps, per run, intervals over seeds. Unlike Table 3, no arm is scored on its own episodes.\n",
-            matched::EPISODES_PER_ARM
-        );
-        for (task, m) in &matched {
-            let sources: Vec<String> =
-                m.set.sources.iter().map(|(s, n)| format!("{s} ({n})")).collect();
-            let _ = writeln!(
-                md,
-                "- {task}: {} episodes, {} steps in true windows and {} other policy steps; from {}.",
-                m.set.episodes,
-                m.set.window_steps,
-                m.set.elsewhere_steps,
-                sources.join(", ")
-            );
-        }
-        let _ = writeln!(
-            md,
-            "\n| task | algorithm | on true windows | elsewhere | p (windows vs 0) |\n|---|---|---|---|---|"
-        );
-        for (task, m) in &matched {
-            for b in &m.rows {
-                let _ = writeln!(
-                    md,
-                    "| {task} | {} | {} | {} | {:.3} |",
-                    b.algo,
-                    b.on_windows.format(1.0, 3),
-                    b.elsewhere.format(1.0, 3),
-                    b.on_windows_p
-                );
-            }
-        }
-        let _ = writeln!(
-            md,
-            "\nThe contrasts that isolate the critic correction, paired by seed on the true windows:\n\n| task | contrast | difference | p_perm |\n|---|---|---|---|"
-        );
-        for (task, m) in &matched {
-            for c in &m.contrasts {
-                let _ = writeln!(
-                    md,
-                    "| {task} | {} minus {} | {} | {:.3} |",
-                    c.arm,
-                    c.other,
-                    c.comparison.difference.format(1.0, 3),
-                    c.comparison.permutation_p
-                );
-            }
-        }
-    }
+    matched::markdown(&mut md, &matched);
     let _ = writeln!(
         md,
         "\n## The counterfactual advantage A_cf\n\nPer run over its logged critic updates (one every 50 learner steps), intervals over seeds: the mean A_cf over the preference pairs behind a batch's segment rows and the share of pairs with A_cf > 0 (over updates whose batch had segment rows), the segment rows per batch of `sac.batch_size` rows (over all updates), and the mean lowering omega A_cf relative to the mean uncorrected target on those rows. It is applied to the targets for PACT and C2 only, and measured for the other arms.\n\n| task | algorithm | mean A_cf | share > 0 (%) | segment rows per batch | lowering / target (%) |\n|---|---|---|---|---|---|"
