@@ -309,6 +309,11 @@ fn a_pixel_training_of_pick_runs_on_the_emulated_arm_with_a_classifier_as_its_re
         dir.path(),
     );
     assert!(out.status.success() && text(&out).contains("precision"), "{}", text(&out));
+    assert!(
+        text(&out).contains("each frame as the reward calls it (2 frames in a row): precision"),
+        "{}",
+        text(&out)
+    );
     // Where its first call would end each episode, at the config's two calls in a row.
     assert!(
         text(&out).contains("as the reward (2 frames in a row), of 3 episodes"),

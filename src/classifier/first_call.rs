@@ -103,6 +103,25 @@ impl FirstCalls {
     }
 }
 
+/// `scored` (score, the rule's label, episode; frames in order, each episode's together) as a
+/// reward decides each frame: done where the frame completes `consecutive_calls` (at least 1)
+/// scores in a row at or above `threshold` within its episode, beside the rule's label. A
+/// single high frame right before a success, which the reward's run of calls passes over,
+/// counts against frame-by-frame precision but never pays a policy.
+pub fn as_called(
+    scored: &[(f64, bool, usize)],
+    threshold: f64,
+    consecutive_calls: usize,
+) -> Vec<(bool, bool)> {
+    scored
+        .chunk_by(|a, b| a.2 == b.2)
+        .flat_map(|episode| {
+            let mut run = CallRun::new(consecutive_calls);
+            episode.iter().map(move |&(score, label, _)| (run.next(score >= threshold), label))
+        })
+        .collect()
+}
+
 /// An episode's calls so far: whether the latest frame completes the run of calls that makes
 /// a success. The classifier reward ([`super::env::ClassifiedEnv`]) keeps one per episode.
 #[derive(Debug, Clone, Copy)]
@@ -143,6 +162,28 @@ pub fn first_call(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_frame_is_called_where_it_completes_a_run_of_high_scores_in_its_episode() {
+        // Two in a row at 0.5. Episode 0: one high frame a step early (passed over), then the
+        // success; episode 1 starts a new run (its first frame cannot complete episode 0's).
+        let scored = [
+            (0.1, false, 0),
+            (0.9, false, 0),
+            (0.2, false, 0),
+            (0.8, true, 0),
+            (0.9, true, 0),
+            (0.7, false, 1),
+            (0.6, true, 1),
+        ];
+        let called: Vec<bool> = as_called(&scored, 0.5, 2).iter().map(|c| c.0).collect();
+        assert_eq!(called, [false, false, false, false, true, false, true]);
+        let labels: Vec<bool> = as_called(&scored, 0.5, 2).iter().map(|c| c.1).collect();
+        assert_eq!(labels, [false, false, false, true, true, false, true]);
+        // One call needed: each frame at or above the threshold is called.
+        let called: Vec<bool> = as_called(&scored, 0.5, 1).iter().map(|c| c.0).collect();
+        assert_eq!(called, [false, true, false, true, true, true, true]);
+    }
 
     const T: f64 = 0.9;
 

@@ -31,6 +31,18 @@ use crate::vision::PolicyFeatures;
 use crate::vision::observation::{BackboneSource, PixelEncoder, PixelError};
 use threshold::{Chosen, Counts};
 
+/// A classifier against the task's rule on labelled episodes.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Evaluation {
+    /// Each frame's score at the threshold against the rule's label.
+    pub frames: Counts,
+    /// Each frame as the reward decides it (`consecutive_calls` in a row,
+    /// [`first_call::as_called`]) against the rule's label.
+    pub as_called: Counts,
+    /// Where each episode's first call fell against the rule's first success.
+    pub first_calls: first_call::FirstCalls,
+}
+
 /// `[classifier]`: how `pact classifier train` fits a success classifier.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -441,7 +453,7 @@ impl SuccessClassifier {
         &self,
         samples: &[Sample],
         consecutive_calls: usize,
-    ) -> Result<(Counts, first_call::FirstCalls), ClassifierError> {
+    ) -> Result<Evaluation, ClassifierError> {
         let refs: Vec<&Sample> = samples.iter().collect();
         let scores = self.scores(&refs)?;
         let scored: Vec<(f64, bool, usize)> = scores
@@ -449,10 +461,16 @@ impl SuccessClassifier {
             .zip(samples)
             .map(|(&(score, label), sample)| (score, label, sample.episode))
             .collect();
-        Ok((
-            Counts::at(&scores, self.threshold()),
-            first_call::FirstCalls::of_samples(&scored, self.threshold(), consecutive_calls),
-        ))
+        let threshold = self.threshold();
+        Ok(Evaluation {
+            frames: Counts::at(&scores, threshold),
+            as_called: Counts::of_calls(&first_call::as_called(
+                &scored,
+                threshold,
+                consecutive_calls,
+            )),
+            first_calls: first_call::FirstCalls::of_samples(&scored, threshold, consecutive_calls),
+        })
     }
 
     /// The cameras and frame size it reads.

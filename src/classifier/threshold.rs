@@ -16,6 +16,13 @@ pub struct Counts {
 }
 
 impl Counts {
+    /// (called, is a success) decisions counted.
+    pub fn of_calls(calls: &[(bool, bool)]) -> Self {
+        let scores: Vec<(f64, bool)> =
+            calls.iter().map(|&(called, label)| (f64::from(u8::from(called)), label)).collect();
+        Self::at(&scores, 1.0)
+    }
+
     /// `scores` as (score, is a success) classified at `threshold`.
     pub fn at(scores: &[(f64, bool)], threshold: f64) -> Self {
         let mut counts = Counts::default();

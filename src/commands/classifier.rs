@@ -119,17 +119,22 @@ pub fn eval(settings: &ClassifierEvalSettings) -> anyhow::Result<()> {
         read_all(&settings.recordings)?
     };
     let samples = classifier::samples(&episodes)?;
-    let (counts, first_calls) =
-        model.evaluate(&samples, settings.config.classifier.consecutive_calls)?;
+    let consecutive_calls = settings.config.classifier.consecutive_calls;
+    let evaluation = model.evaluate(&samples, consecutive_calls)?;
     println!(
         "{} on {} ({}), threshold {:.3}: {}",
         model.provenance.task,
         count(episodes.len() as u64, "episode"),
         count(samples.len() as u64, "labelled frame pair"),
         model.threshold(),
-        describe(&counts)
+        describe(&evaluation.frames)
     );
-    println!("{}", first_calls.describe());
+    println!(
+        "each frame as the reward calls it ({} in a row): {}",
+        count(consecutive_calls, "frame"),
+        describe(&evaluation.as_called)
+    );
+    println!("{}", evaluation.first_calls.describe());
     Ok(())
 }
 
