@@ -89,7 +89,7 @@ impl Sweep {
 /// `OUT/report.md` of a sweep: every claim's verdict and estimate at each value, in a row.
 pub fn side_by_side(sweep: &Sweep, results: &[(String, Results)], command: &str) -> String {
     let mut md = format!(
-        "# PACT reproduction: the grid swept over `{}`\n\n`{command}`\n\nOne full grid per value; each has its own report (`{}=<value>/report.md`) with every table and figure. A verdict reads as in those reports: **holds** when the paired difference's 95% interval lies wholly on the claimed side and p_perm < 0.05, **reversed** when both say the other side.\n\n",
+        "# PACT reproduction: the grid swept over `{}`\n\n`{command}`\n\nOne full grid per value; each has its own report (`{}=<value>/report.md`) with every table and figure. A verdict reads as in those reports: **holds** when the paired difference's 95% interval lies wholly on the claimed side and p_perm < 0.05, **reversed** when both say the other side (with n seeds p_perm cannot go below 2 / 2^n, so fewer than 6 seeds never show a claim).\n\n",
         sweep.key, sweep.key
     );
     let values: Vec<&str> = results.iter().map(|(v, _)| v.as_str()).collect();
