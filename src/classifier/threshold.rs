@@ -18,16 +18,18 @@ pub struct Counts {
 impl Counts {
     /// (called, is a success) decisions counted.
     pub fn of_calls(calls: &[(bool, bool)]) -> Self {
-        let scores: Vec<(f64, bool)> =
-            calls.iter().map(|&(called, label)| (f64::from(u8::from(called)), label)).collect();
-        Self::at(&scores, 1.0)
+        Self::of_decisions(calls.iter().copied())
     }
 
     /// `scores` as (score, is a success) classified at `threshold`.
     pub fn at(scores: &[(f64, bool)], threshold: f64) -> Self {
+        Self::of_decisions(scores.iter().map(|&(score, positive)| (score >= threshold, positive)))
+    }
+
+    fn of_decisions(decisions: impl IntoIterator<Item = (bool, bool)>) -> Self {
         let mut counts = Counts::default();
-        for &(score, positive) in scores {
-            match (score >= threshold, positive) {
+        for (called, positive) in decisions {
+            match (called, positive) {
                 (true, true) => counts.true_positives += 1,
                 (true, false) => counts.false_positives += 1,
                 (false, false) => counts.true_negatives += 1,

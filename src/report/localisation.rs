@@ -116,6 +116,16 @@ pub fn baseline_scores<'a>(
     out
 }
 
+/// An episode's takeovers as (t_h, onset), for those whose deviation onset the operator
+/// logged.
+pub fn takeover_onsets(steps: &[crate::recording::StepRecord]) -> Vec<(usize, usize)> {
+    steps
+        .iter()
+        .filter(|s| s.takeover_start)
+        .filter_map(|s| Some((s.step as usize, s.deviation_onset_step? as usize)))
+        .collect()
+}
+
 /// The median true window `t_h - onset` over takeovers (the upper median); `None` without any.
 pub fn median_true_window(onsets: impl IntoIterator<Item = (usize, usize)>) -> Option<usize> {
     let mut lengths: Vec<usize> = onsets.into_iter().map(|(t_h, onset)| t_h - onset).collect();

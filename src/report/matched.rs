@@ -20,6 +20,7 @@ use std::path::{Path, PathBuf};
 
 use serde::Serialize;
 
+use super::localisation::takeover_onsets;
 use super::runs::Run;
 use super::stats::{Estimate, PairedComparison, bootstrap_mean, paired, permutation_p_value};
 use crate::pact::Algo;
@@ -139,20 +140,10 @@ pub fn true_window_mask(steps: usize, takeovers: &[(usize, usize)]) -> Vec<bool>
     mask
 }
 
-/// An episode's takeovers as (t_h, onset), for those with a logged onset.
-pub fn takeovers_with_onsets(episode: &Episode) -> Vec<(usize, usize)> {
-    episode
-        .steps
-        .iter()
-        .filter(|s| s.takeover_start)
-        .filter_map(|s| Some((s.step as usize, s.deviation_onset_step? as usize)))
-        .collect()
-}
-
 /// Whether an episode belongs in the shared set: it succeeded after at least one takeover
 /// whose deviation onset is known.
 pub fn keeps(episode: &Episode) -> bool {
-    episode.summary.success && !takeovers_with_onsets(episode).is_empty()
+    episode.summary.success && !takeover_onsets(&episode.steps).is_empty()
 }
 
 /// The mean of per-episode means, skipping episodes without a value; `None` without any.
@@ -283,24 +274,60 @@ fn sources_of(command: &str) -> Vec<(String, usize)> {
         .collect()
 }
 
+/// A shared episode as every critic reads it: its transitions and its true-window mask,
+/// built once for all the runs scored on it.
+pub struct ScoredEpisode {
+    pub transitions: Vec<Transition>,
+    pub in_window: Vec<bool>,
+}
+
+/// The shared episodes (stored at `set`, read from disk, so checked first: every executed
+/// action must be the env's size before it is cut to the agent's) as the critics read them.
+pub fn scored_episodes(
+    episodes: &[Episode],
+    set: &Path,
+) -> Result<Vec<ScoredEpisode>, MatchedError> {
+    let action_dim = crate::env::ACTION_DIM;
+    if let Some(step) =
+        episodes.iter().flat_map(|e| &e.steps).find(|s| s.executed_action.len() != action_dim)
+    {
+        let detail = format!(
+            "episode {} step {}: {} action values where the env takes {action_dim}",
+            step.episode,
+            step.step,
+            step.executed_action.len()
+        );
+        return Err(MatchedError::Mismatch { path: set.to_path_buf(), detail });
+    }
+    Ok(episodes
+        .iter()
+        .map(|episode| ScoredEpisode {
+            transitions: episode.steps.iter().map(transitions::transition).collect(),
+            in_window: true_window_mask(episode.steps.len(), &takeover_onsets(&episode.steps)),
+        })
+        .collect())
+}
+
 /// One run's final critic on the shared episodes (stored at `set`).
-pub fn score_run(run: &Run, episodes: &[Episode], set: &Path) -> Result<RunBias, MatchedError> {
+pub fn score_run(
+    run: &Run,
+    episodes: &[ScoredEpisode],
+    set: &Path,
+) -> Result<RunBias, MatchedError> {
     let device = crate::nn::device::cpu();
     let (learner, _, _) =
         checkpoint::load_learner(&run.config, &run.dir.join("checkpoint"), &device)
             .map_err(|cause| MatchedError::Load { run: run.dir.clone(), cause })?;
-    // A stored set is read from disk: its steps must fit these critics before they see them.
-    let (state_dim, action_dim) = (learner.sac.state_dim(), crate::env::ACTION_DIM);
-    for step in episodes.iter().flat_map(|e| &e.steps) {
-        let states_fit = step.state.len() == state_dim && step.next_state.len() == state_dim;
-        if !states_fit || step.executed_action.len() != action_dim {
+    // The states must fit these critics before they see them.
+    let state_dim = learner.sac.state_dim();
+    for transition in episodes.iter().flat_map(|e| &e.transitions) {
+        if transition.state.len() != state_dim || transition.next_state.len() != state_dim {
             let detail = format!(
-                "episode {} step {}: {} state, {} next-state and {} action values where {}'s critics take {state_dim} and the env {action_dim}",
-                step.episode,
-                step.step,
-                step.state.len(),
-                step.next_state.len(),
-                step.executed_action.len(),
+                "episode {} step {}: {} state and {} next-state values where {}'s critics take {state_dim}",
+                transition.episode,
+                transition.step,
+                transition.state.len(),
+                transition.next_state.len(),
                 run.dir.display()
             );
             return Err(MatchedError::Mismatch { path: set.to_path_buf(), detail });
@@ -309,11 +336,10 @@ pub fn score_run(run: &Run, episodes: &[Episode], set: &Path) -> Result<RunBias,
     let biases: Vec<_> = episodes
         .iter()
         .map(|episode| {
-            let transitions: Vec<Transition> =
-                episode.steps.iter().map(transitions::transition).collect();
-            let mask = true_window_mask(transitions.len(), &takeovers_with_onsets(episode));
-            let profile = learner.q_profile(&transitions);
-            Learner::critic_bias(&profile, &transitions, |t| mask.get(t).copied().unwrap_or(false))
+            let profile = learner.q_profile(&episode.transitions);
+            Learner::critic_bias(&profile, &episode.transitions, |t| {
+                episode.in_window.get(t).copied().unwrap_or(false)
+            })
         })
         .collect();
     Ok(RunBias {
@@ -335,9 +361,10 @@ pub fn table(
     let Some(SharedEpisodes { episodes, sources }) = shared_set(&path, task, runs, algos)? else {
         return Ok(None);
     };
+    let read = scored_episodes(&episodes, &path)?;
     let mut scored: Vec<(&Run, RunBias)> = Vec::new();
     for run in runs.iter().filter(|r| algos.contains(&r.algo)) {
-        scored.push((run, score_run(run, &episodes, &path)?));
+        scored.push((run, score_run(run, &read, &path)?));
     }
     // (seed, value) of one arm's runs that have the value `pick` reads.
     let of = |algo: Algo, pick: fn(&RunBias) -> Option<f64>| {
@@ -371,11 +398,11 @@ pub fn table(
         })
         .collect();
     let (mut window_steps, mut elsewhere_steps) = (0, 0);
-    for episode in &episodes {
-        let mask = true_window_mask(episode.steps.len(), &takeovers_with_onsets(episode));
-        window_steps += mask.iter().filter(|&&m| m).count();
-        elsewhere_steps +=
-            episode.steps.iter().zip(&mask).filter(|(s, m)| !**m && !s.intervention).count();
+    for episode in &read {
+        window_steps += episode.in_window.iter().filter(|&&m| m).count();
+        elsewhere_steps += (episode.transitions.iter().zip(&episode.in_window))
+            .filter(|(t, m)| !**m && !t.intervention)
+            .count();
     }
     Ok(Some(MatchedTable {
         set: SharedSet {

@@ -425,12 +425,7 @@ impl Recorded {
                 episode: e.summary.episode,
                 positions: positions(e),
                 intervening: e.steps.iter().map(|s| s.intervention).collect(),
-                onsets: e
-                    .steps
-                    .iter()
-                    .filter(|s| s.takeover_start)
-                    .filter_map(|s| Some((s.step as usize, s.deviation_onset_step? as usize)))
-                    .collect(),
+                onsets: super::localisation::takeover_onsets(&e.steps),
             })
             .collect();
         Paths { episodes, demos: self.demos.iter().map(positions).collect() }

@@ -545,7 +545,7 @@ fn evaluate_finished(
             _ => stopped = true,
         }
     }
-    let final_eval = if stopped || config.training.final_eval_episodes == 0 {
+    let final_eval = if stopped || episodes == 0 {
         None
     } else {
         observer.on_message(&format!(

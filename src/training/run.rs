@@ -525,17 +525,23 @@ impl Run {
         if confirmation.best_stays {
             return Ok(());
         }
+        self.keep_as_best(learner, confirmation.final_success_rate, confirmation.episodes)
+    }
+
+    /// Saves `learner` as `best/`, its point now with this validation score.
+    fn keep_as_best(
+        &mut self,
+        learner: &Learner,
+        validation_success_rate: f64,
+        validation_episodes: usize,
+    ) -> Result<(), TrainError> {
         checkpoint::save(&self.best_dir, learner, &self.checkpoint_state(learner))?;
         let best = BestPoint {
             env_steps: self.progress.env_steps,
             learner_steps: learner.steps,
-            validation_success_rate: confirmation.final_success_rate,
-            validation_episodes: confirmation.episodes,
+            validation_success_rate,
+            validation_episodes,
         };
-        self.write_best(best)
-    }
-
-    fn write_best(&mut self, best: BestPoint) -> Result<(), TrainError> {
         let path = self.best_dir.join(BEST_FILE);
         std::fs::write(&path, serde_json::to_string_pretty(&best).expect("serialises"))
             .map_err(io_error(&path))?;
@@ -552,14 +558,7 @@ impl Run {
         if !improves_on(self.best.as_ref(), report.success_rate) {
             return Ok(());
         }
-        checkpoint::save(&self.best_dir, learner, &self.checkpoint_state(learner))?;
-        let best = BestPoint {
-            env_steps: self.progress.env_steps,
-            learner_steps: learner.steps,
-            validation_success_rate: report.success_rate,
-            validation_episodes: report.episodes,
-        };
-        self.write_best(best)
+        self.keep_as_best(learner, report.success_rate, report.episodes)
     }
 
     /// The periodic evaluation, when due: the policy alone on held-out seeds.
