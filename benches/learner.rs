@@ -12,7 +12,6 @@
 //! burn's ratio is to the fastest multi-threaded one. If torch is not importable the baselines
 //! are reported as missing, never invented.
 
-use std::process::Command;
 use std::time::Instant;
 
 use pact::config::Config;
@@ -22,6 +21,10 @@ use pact::training::learner::Learner;
 
 #[path = "../tests/common/synthetic.rs"]
 mod synthetic;
+
+#[path = "common/sac_torch.rs"]
+mod sac_torch;
+use sac_torch::{TORCH, TorchFormulation, strongest, torch_updates_per_s};
 
 const STATE_DIM: usize = 24;
 const ACTION_DIM: usize = 6;
@@ -49,95 +52,6 @@ fn burn_updates_per_s(learner: &mut Learner) -> f64 {
         learner.step().unwrap();
     }
     UPDATES_PER_ROUND as f64 / start.elapsed().as_secs_f64()
-}
-
-/// One way of writing the update in PyTorch (`benches/sac_update_torch.py`'s options).
-struct TorchFormulation {
-    /// The bench line's name.
-    name: &'static str,
-    what: &'static str,
-    args: &'static [&'static str],
-    /// Intra-op threads (0: PyTorch's default, one per core).
-    threads: usize,
-    /// On a CUDA GPU (`--device cuda`): the baseline of burn's GPU backends, measured only when
-    /// one of them is.
-    gpu: bool,
-}
-
-/// The baselines: the straightforward one (separate critics, Adam's default loop), the fastest
-/// eager formulation (a batched ensemble, fused or multi-tensor Adam), and the straightforward
-/// one on one thread; on a GPU, the straightforward and the batched one.
-const TORCH: [TorchFormulation; 6] = [
-    TorchFormulation {
-        name: "pytorch-cpu",
-        what: "separate critics, default Adam",
-        args: &["--formulation", "separate"],
-        threads: 0,
-        gpu: false,
-    },
-    TorchFormulation {
-        name: "pytorch-batched",
-        what: "baddbmm ensemble, fused Adam",
-        args: &["--formulation", "batched", "--adam", "fused"],
-        threads: 0,
-        gpu: false,
-    },
-    TorchFormulation {
-        name: "pytorch-foreach",
-        what: "baddbmm ensemble, foreach Adam",
-        args: &["--formulation", "batched", "--adam", "foreach"],
-        threads: 0,
-        gpu: false,
-    },
-    TorchFormulation {
-        name: "pytorch-cpu-1t",
-        what: "separate critics, 1 thread",
-        args: &["--formulation", "separate"],
-        threads: 1,
-        gpu: false,
-    },
-    TorchFormulation {
-        name: "pytorch-cuda",
-        what: "separate critics, default Adam, CUDA",
-        args: &["--formulation", "separate", "--device", "cuda"],
-        threads: 0,
-        gpu: true,
-    },
-    TorchFormulation {
-        name: "pytorch-cuda-bat",
-        what: "baddbmm ensemble, fused Adam, CUDA",
-        args: &["--formulation", "batched", "--adam", "fused", "--device", "cuda"],
-        threads: 0,
-        gpu: true,
-    },
-];
-
-/// PyTorch's updates/s for one formulation.
-fn torch_updates_per_s(formulation: &TorchFormulation) -> Result<f64, String> {
-    let python = std::env::var("PACT_TORCH_PYTHON").unwrap_or_else(|_| "python3".into());
-    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/benches/sac_update_torch.py");
-    let output = Command::new(&python)
-        .args([
-            script,
-            "--updates",
-            &UPDATES_PER_ROUND.to_string(),
-            "--threads",
-            &formulation.threads.to_string(),
-        ])
-        .args(formulation.args)
-        .output()
-        .map_err(|e| format!("cannot run {python}: {e}"))?;
-    if !output.status.success() {
-        let stderr = String::from_utf8_lossy(&output.stderr);
-        let last = stderr.lines().last().unwrap_or("").to_string();
-        return Err(format!("{python} {script} failed: {last}"));
-    }
-    let stdout = String::from_utf8_lossy(&output.stdout);
-    stdout
-        .split_whitespace()
-        .nth(1)
-        .and_then(|v| v.parse().ok())
-        .ok_or_else(|| format!("unexpected output: {stdout}"))
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -194,7 +108,7 @@ fn main() {
         pact_rounds.push(burn_updates_per_s(&mut pact_learner));
         for (formulation, rounds) in formulations.iter().zip(torch.iter_mut()) {
             if let Ok(values) = rounds {
-                match torch_updates_per_s(formulation) {
+                match torch_updates_per_s(formulation, STATE_DIM, UPDATES_PER_ROUND) {
                     Ok(v) => values.push(v),
                     Err(e) => *rounds = Err(e),
                 }
@@ -210,24 +124,9 @@ fn main() {
     );
     let torch_medians: Vec<Option<f64>> =
         torch.iter().map(|r| r.as_ref().ok().map(|v| median(v.clone()))).collect();
-    // The strongest multi-threaded formulation on CPU or GPU (the 1-thread line is a reference,
-    // not a rival).
-    let strongest = |gpu: bool| {
-        formulations
-            .iter()
-            .zip(&torch_medians)
-            .filter(|(f, _)| f.threads == 0 && f.gpu == gpu)
-            .filter_map(|(f, m)| m.map(|v| (f.name, v)))
-            .fold(
-                None,
-                |best: Option<(&str, f64)>, (name, v)| {
-                    if best.is_none_or(|(_, b)| v > b) { Some((name, v)) } else { best }
-                },
-            )
-    };
     for (i, (backend, _)) in learners.iter().enumerate() {
         let v = median(burn[i].clone());
-        match strongest(!backend.is_cpu()) {
+        match strongest(&formulations, &torch_medians, !backend.is_cpu()) {
             Some((name, t)) => println!(
                 "  burn-{:<10} {v:>8.1} updates/s   {:.2}x {name}",
                 backend.as_str(),

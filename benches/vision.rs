@@ -2,7 +2,10 @@
 //! images/s, burn against PyTorch eager CPU on the identical network and input, in one run;
 //! then what the learner's heads would cost over the frozen map (HIL-SERL's head on all 512
 //! channels against the same on channels projected to 64), and how much of the maps' variance
-//! the projection keeps on held-out expert frames.
+//! the projection keeps on held-out expert frames. The learner: the pixel learner's updates/s
+//! (the state learner over the cached image features, at the sizes each feature kind makes)
+//! against PyTorch eager CPU on the identical update (`benches/common/sac_torch.rs`), in
+//! interleaved rounds, with the ratio.
 //!
 //! Encoders: ResNet-10 (HIL-SERL's policy backbone) and ResNet-18 (the progress model's), to the
 //! feature map, BatchNorm folded (burn) / eval mode under `inference_mode` (PyTorch), at batch 1
@@ -20,6 +23,10 @@ use pact::vision::resnet::{FrozenResNet, ResNetConfig};
 
 #[path = "../tests/common/synthetic.rs"]
 mod synthetic;
+
+#[path = "common/sac_torch.rs"]
+mod sac_torch;
+use sac_torch::{TORCH, TorchFormulation, strongest, torch_updates_per_s};
 
 /// HIL-SERL's pooling head, measured here against the learner's dense first layer (ARCHITECTURE.md,
 /// "Pixel mode sees no task state"); its tests run as `tests/vision_pooling.rs`.
@@ -237,9 +244,13 @@ fn config_horizon(env: &pact::world::sim::SimEnv) -> usize {
     env.spec().horizon_steps
 }
 
-/// Learner updates/s (one update: critic, actor and temperature steps, batch 256) on states of
-/// `state_dim` values, with its replay's bytes per transition in memory and in a checkpoint.
-fn learner_updates_per_s(state_dim: usize) -> (f64, f64, f64) {
+/// Updates per round of the learner measurements, burn's and PyTorch's alike.
+const UPDATES_PER_ROUND: usize = 60;
+
+/// A learner on synthetic states of `state_dim` values (the pixel learner is the state learner
+/// over the cached image features: its networks, batch and critic-to-actor ratio are the
+/// config's), warmed up; with its replay's bytes per transition in memory and in a checkpoint.
+fn learner(state_dim: usize) -> (pact::training::learner::Learner, f64, f64) {
     use pact::config::Config;
     use pact::training::learner::Learner;
     let config = Config::default();
@@ -253,17 +264,44 @@ fn learner_updates_per_s(state_dim: usize) -> (f64, f64, f64) {
         learner.add(t).expect("a transition");
     }
     learner.step().expect("warm-up");
-    let (mut updates, start) = (0, Instant::now());
-    while start.elapsed().as_secs_f64() < SECONDS_PER_MEASUREMENT {
-        learner.step().expect("an update");
-        updates += 1;
-    }
-    let rate = updates as f64 / start.elapsed().as_secs_f64();
     let saved = serde_json::to_vec(&learner.online).expect("serialises").len() as f64
         / learner.online.len() as f64;
     // s and s' per transition, f32, plus the action, the policy's and the bookkeeping.
     let in_memory = (2 * state_dim + 2 * 6) as f64 * 4.0 + 40.0;
-    (rate, in_memory, saved)
+    (learner, in_memory, saved)
+}
+
+fn burn_updates_per_s(learner: &mut pact::training::learner::Learner) -> f64 {
+    let start = Instant::now();
+    for _ in 0..UPDATES_PER_ROUND {
+        learner.step().expect("an update");
+    }
+    UPDATES_PER_ROUND as f64 / start.elapsed().as_secs_f64()
+}
+
+/// The learner at `state_dim` against PyTorch's CPU formulations of the identical update, in
+/// [`ROUNDS`] interleaved rounds: burn's median updates/s, and each formulation's median (or
+/// why it was not measured).
+fn learner_against_torch(
+    learner: &mut pact::training::learner::Learner,
+    state_dim: usize,
+    formulations: &[&TorchFormulation],
+) -> (f64, Vec<Result<f64, String>>) {
+    let mut burn = Vec::new();
+    let mut torch: Vec<Result<Vec<f64>, String>> =
+        formulations.iter().map(|_| Ok(Vec::new())).collect();
+    for _ in 0..ROUNDS {
+        burn.push(burn_updates_per_s(learner));
+        for (formulation, rounds) in formulations.iter().zip(torch.iter_mut()) {
+            if let Ok(values) = rounds {
+                match torch_updates_per_s(formulation, state_dim, UPDATES_PER_ROUND) {
+                    Ok(v) => values.push(v),
+                    Err(e) => *rounds = Err(e),
+                }
+            }
+        }
+    }
+    (median(burn), torch.into_iter().map(|r| r.map(median)).collect())
 }
 
 /// What the pixel encoder makes of the maps, for the actor-step measurement.
@@ -468,24 +506,51 @@ fn main() {
         }
     }
     let map = ResNetConfig::RESNET10.output_size(IMAGE_SIZE_PX);
-    let (state_rate, _, _) = learner_updates_per_s(24);
+    // The learner: state mode, then the pixel learner at each feature size, each against
+    // PyTorch's CPU formulations of the same update on the same sizes (interleaved rounds).
+    let formulations: Vec<&TorchFormulation> = TORCH.iter().filter(|f| !f.gpu).collect();
     println!(
-        "  learner updates/s, batch 256, burn-flex, 1 thread: state mode (24 values) {state_rate:.1}"
+        "  learner updates/s, batch 256, burn-flex on 1 thread against PyTorch eager CPU (the identical update, {ROUNDS} interleaved rounds of {UPDATES_PER_ROUND}); ratios to the strongest multi-threaded formulation:"
     );
     let keypoint_dim = pact::env::ROBOT_STATE_DIM
         + 2 * 2 * pact::vision::keypoints::KeypointConfig::default().keypoints;
-    let sizes = std::iter::once((keypoint_dim, "32 keypoints per camera".to_string())).chain(
-        [16, 32, 64]
-            .map(|c| (pact::env::ROBOT_STATE_DIM + 2 * c * map * map, format!("{c} components"))),
-    );
+    let sizes = [
+        (24, "state mode (insertion)".to_string()),
+        (keypoint_dim, "pixel mode, 32 keypoints per camera (the default)".to_string()),
+    ]
+    .into_iter()
+    .chain([16, 32].map(|c| {
+        (pact::env::ROBOT_STATE_DIM + 2 * c * map * map, format!("pixel mode, {c} components"))
+    }));
+    let mut state_rate = None;
     for (dim, label) in sizes {
-        let (rate, memory, saved) = learner_updates_per_s(dim);
+        let (mut learner, memory, saved) = learner(dim);
+        let (rate, torch) = learner_against_torch(&mut learner, dim, &formulations);
+        let state = *state_rate.get_or_insert(rate);
+        let medians: Vec<Option<f64>> = torch.iter().map(|r| r.as_ref().ok().copied()).collect();
+        let against = match strongest(&formulations, &medians, false) {
+            Some((name, t)) => format!("{:.2}x {name}", rate / t),
+            None => "PyTorch not measured".into(),
+        };
         println!(
-            "    pixel mode, {label} ({dim} values): {rate:>6.1} updates/s ({:.2}x state mode); replay {:.1} KB per transition in memory, {:.1} KB in a checkpoint",
-            rate / state_rate,
+            "    {label} ({dim} values): burn-flex {rate:.1} updates/s ({:.2}x state mode), {against}; replay {:.1} KB per transition in memory, {:.1} KB in a checkpoint",
+            rate / state,
             memory / 1e3,
             saved / 1e3
         );
+        for (formulation, result) in formulations.iter().zip(&torch) {
+            match result {
+                Ok(t) => println!(
+                    "      {:<16} {t:>6.1} updates/s ({}; burn-flex {:.2}x)",
+                    formulation.name,
+                    formulation.what,
+                    rate / t
+                ),
+                Err(e) => {
+                    println!("      {:<16} not measured: {e} (pip install torch)", formulation.name)
+                }
+            }
+        }
     }
 
     // The learner's side: one camera head (spatial embeddings x 8, bottleneck 256) at batch 256.
