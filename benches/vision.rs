@@ -14,7 +14,6 @@
 //! threads. PyTorch runs `benches/vision_torch.py` with `python3` (or `$PACT_TORCH_PYTHON`,
 //! needing torch and torchvision); when it cannot, the baseline is reported as missing.
 
-use std::process::Command;
 use std::time::Instant;
 
 use burn::tensor::{Device, Distribution, Tensor};
@@ -26,7 +25,7 @@ mod synthetic;
 
 #[path = "common/sac_torch.rs"]
 mod sac_torch;
-use sac_torch::{TORCH, TorchFormulation, strongest, torch_updates_per_s};
+use sac_torch::{TORCH, TorchFormulation, run_torch_script, strongest, torch_updates_per_s};
 
 /// HIL-SERL's pooling head, measured here against the learner's dense first layer (ARCHITECTURE.md,
 /// "Pixel mode sees no task state"); its tests run as `tests/vision_pooling.rs`.
@@ -83,35 +82,17 @@ fn cpu_images_per_s(net: &CpuResNet, batch: usize) -> f64 {
 }
 
 fn torch_images_per_s(blocks: usize, batch: usize, threads: usize) -> Result<f64, String> {
-    let python = std::env::var("PACT_TORCH_PYTHON").unwrap_or_else(|_| "python3".into());
-    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/benches/vision_torch.py");
-    let output = Command::new(&python)
-        .args([
-            script,
-            "--blocks",
-            &blocks.to_string(),
-            "--batch",
-            &batch.to_string(),
-            "--size",
-            &IMAGE_SIZE_PX.to_string(),
-        ])
-        .args([
-            "--threads",
-            &threads.to_string(),
-            "--seconds",
-            &SECONDS_PER_MEASUREMENT.to_string(),
-        ])
-        .output()
-        .map_err(|e| format!("cannot run {python}: {e}"))?;
-    let stdout = String::from_utf8_lossy(&output.stdout);
-    if !output.status.success() {
-        let stderr = String::from_utf8_lossy(&output.stderr);
-        return Err(format!("{python} {script} failed: {}", stderr.lines().last().unwrap_or("")));
-    }
-    stdout
-        .lines()
-        .find_map(|l| l.strip_prefix("images_per_s ").and_then(|v| v.trim().parse().ok()))
-        .ok_or_else(|| format!("no images_per_s line in: {stdout}"))
+    let args = [
+        ("--blocks", blocks.to_string()),
+        ("--batch", batch.to_string()),
+        ("--size", IMAGE_SIZE_PX.to_string()),
+        ("--threads", threads.to_string()),
+        ("--seconds", SECONDS_PER_MEASUREMENT.to_string()),
+    ]
+    .into_iter()
+    .flat_map(|(flag, value)| [flag.to_string(), value])
+    .collect::<Vec<_>>();
+    run_torch_script("vision_torch.py", &args, "images_per_s")
 }
 
 fn median(mut v: Vec<f64>) -> f64 {

@@ -1,6 +1,6 @@
-//! The PyTorch eager side of the learner benches: `benches/sac_update_torch.py` run as a child
-//! process with `python3` (or `$PACT_TORCH_PYTHON`, needing torch), one formulation of the
-//! identical SAC update at a time. `cargo bench --bench learner` compares the state learner
+//! The PyTorch eager side of the benches: a script under `benches/` run as a child process with
+//! `python3` (or `$PACT_TORCH_PYTHON`, needing torch), here `sac_update_torch.py`, one
+//! formulation of the identical SAC update at a time. `cargo bench --bench learner` compares the state learner
 //! with it, `cargo bench --bench vision` the pixel learner (the same update over the cached
 //! image features). A formulation that cannot run reports why; no figure is ever invented.
 
@@ -74,32 +74,37 @@ pub fn torch_updates_per_s(
     state_dim: usize,
     updates: usize,
 ) -> Result<f64, String> {
+    let mut args = vec![
+        "--state-dim".to_string(),
+        state_dim.to_string(),
+        "--updates".to_string(),
+        updates.to_string(),
+        "--threads".to_string(),
+        formulation.threads.to_string(),
+    ];
+    args.extend(formulation.args.iter().map(|a| a.to_string()));
+    run_torch_script("sac_update_torch.py", &args, "updates_per_s")
+}
+
+/// Runs `benches/<script>` with `python3` (or `$PACT_TORCH_PYTHON`) and `args`, and reads the
+/// figure of its `<key> <value>` output line; any failure says what ran and why.
+pub fn run_torch_script(script: &str, args: &[String], key: &str) -> Result<f64, String> {
     let python = std::env::var("PACT_TORCH_PYTHON").unwrap_or_else(|_| "python3".into());
-    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/benches/sac_update_torch.py");
+    let script = format!("{}/benches/{script}", env!("CARGO_MANIFEST_DIR"));
     let output = Command::new(&python)
-        .args([
-            script,
-            "--state-dim",
-            &state_dim.to_string(),
-            "--updates",
-            &updates.to_string(),
-            "--threads",
-            &formulation.threads.to_string(),
-        ])
-        .args(formulation.args)
+        .arg(&script)
+        .args(args)
         .output()
         .map_err(|e| format!("cannot run {python}: {e}"))?;
+    let stdout = String::from_utf8_lossy(&output.stdout);
     if !output.status.success() {
         let stderr = String::from_utf8_lossy(&output.stderr);
-        let last = stderr.lines().last().unwrap_or("").to_string();
-        return Err(format!("{python} {script} failed: {last}"));
+        return Err(format!("{python} {script} failed: {}", stderr.lines().last().unwrap_or("")));
     }
-    let stdout = String::from_utf8_lossy(&output.stdout);
     stdout
-        .split_whitespace()
-        .nth(1)
-        .and_then(|v| v.parse().ok())
-        .ok_or_else(|| format!("unexpected output: {stdout}"))
+        .lines()
+        .find_map(|l| l.strip_prefix(key)?.strip_prefix(' ')?.trim().parse().ok())
+        .ok_or_else(|| format!("no {key} line in: {stdout}"))
 }
 
 /// The strongest multi-threaded formulation on CPU or GPU among `medians` (one per formulation,
