@@ -773,6 +773,147 @@ fn a_report_runs_its_grid_and_writes_every_table_and_figure() {
     assert!(text(&out).contains(refused), "{}", text(&out));
 }
 
+/// `pact report --plan`: the grid's runs through its command list, all at once as a runner
+/// such as GNU parallel starts them, then `--collect`: the report a local `pact report` of the
+/// same grid writes. A run started again is refused while it lives and keeps what finished.
+#[test]
+fn a_planned_grid_run_through_its_command_list_collects_the_local_report() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = dir.path().canonicalize().unwrap();
+    std::fs::write(root.join("tiny.toml"), TINY).unwrap();
+    let grid = [
+        "--quick",
+        "--tasks",
+        "press",
+        "--config",
+        "tiny.toml",
+        "--algos",
+        "pact,hil-serl",
+        "--seeds",
+        "2",
+        "--steps",
+        "60",
+    ];
+    let with = |extra: &[&'static str]| [&["report"], &grid[..], extra].concat();
+    let out = pact(&with(&["--plan", "planned"]), &root);
+    assert!(out.status.success() && text(&out).contains("4 runs planned"), "{}", text(&out));
+    let planned = root.join("planned");
+    let commands: Vec<String> = std::fs::read_to_string(planned.join("commands.txt"))
+        .unwrap()
+        .lines()
+        .map(str::to_string)
+        .collect();
+    assert_eq!(commands.len(), 4);
+    let lines = std::fs::read_to_string(planned.join("plan.jsonl")).unwrap();
+    let first: serde_json::Value = serde_json::from_str(lines.lines().next().unwrap()).unwrap();
+    assert_eq!((first["index"].as_u64(), first["task"].as_str()), (Some(0), Some("press")));
+    assert_eq!(first["command"].as_str(), Some(commands[0].as_str()));
+    let slurm = std::fs::read_to_string(planned.join("slurm.sh")).unwrap();
+    assert!(slurm.contains("#SBATCH --array=0-3"), "{slurm}");
+    let collect = || pact(&["report", "--collect", "planned"], &root);
+    let sh = |line: &str| {
+        let mut command = Command::new("sh");
+        command.arg("-c").arg(line).current_dir(&root);
+        command
+    };
+
+    // Nothing has run: every run is to submit, and there is nothing to report yet.
+    let out = collect();
+    assert!(
+        !out.status.success()
+            && text(&out).contains("0 finished, 0 running, 0 failed or stopped, 4 not started"),
+        "{}",
+        text(&out)
+    );
+    assert!(text(&out).contains("sbatch --array=0-3"), "{}", text(&out));
+    assert_eq!(std::fs::read_to_string(planned.join("remaining.txt")).unwrap().lines().count(), 4);
+
+    // A second start of a live run (a requeue while the first still runs) is refused by the
+    // run directory's lock, here held as a live run holds it.
+    let run0 = planned.join("press/pact-seed0");
+    std::fs::create_dir_all(&run0).unwrap();
+    let live = std::fs::File::create(run0.join(".lock")).unwrap();
+    live.try_lock().unwrap();
+    assert!(!sh(&commands[0]).status().unwrap().success());
+    let log = std::fs::read_to_string(planned.join("press/pact-seed0.log")).unwrap();
+    assert!(log.contains("in use by another pact process"), "{log}");
+    assert!(text(&collect()).contains("1 running"));
+    drop(live);
+
+    // Every command at once.
+    let children: Vec<_> = commands.iter().map(|c| sh(c).spawn().unwrap()).collect();
+    for (mut child, command) in children.into_iter().zip(&commands) {
+        assert!(child.wait().unwrap().success(), "{command}");
+    }
+    // Started again, a finished run is kept as it is.
+    let report = std::fs::read(planned.join("press/hil-serl-seed1/report.json")).unwrap();
+    assert!(sh(&commands[3]).status().unwrap().success());
+    let log = std::fs::read_to_string(planned.join("press/hil-serl-seed1.log")).unwrap();
+    assert!(log.contains("nothing to do"), "{log}");
+    assert_eq!(std::fs::read(planned.join("press/hil-serl-seed1/report.json")).unwrap(), report);
+    assert!(!planned.join("press/hil-serl-seed1-replaced").exists());
+
+    let out = collect();
+    assert!(out.status.success() && text(&out).contains("4 finished"), "{}", text(&out));
+    assert!(!planned.join("remaining.txt").exists());
+
+    // The same grid run here: the same report, but for the paths its command line names and
+    // the minutes this machine's clock measured.
+    let out = pact(&with(&["--out", "local"]), &root);
+    assert!(out.status.success(), "{}", text(&out));
+    let read = |path: &Path| {
+        std::fs::read_to_string(path)
+            .unwrap()
+            .replace(&planned.display().to_string(), "local")
+            .replace("--out planned", "--out local")
+            .replace(&root.join("local").display().to_string(), "local")
+            .replace(&root.join("tiny.toml").display().to_string(), "tiny.toml")
+    };
+    for file in ["report.md", "results.json"] {
+        let clockless = |text: String| match file {
+            "report.md" => without_wall_minutes(&text),
+            _ => {
+                let mut results: serde_json::Value = serde_json::from_str(&text).unwrap();
+                for arm in results["tasks"]
+                    .as_array_mut()
+                    .unwrap()
+                    .iter_mut()
+                    .flat_map(|t| t["arms"].as_array_mut().unwrap().iter_mut())
+                {
+                    assert!(arm.as_object_mut().unwrap().remove("wall_minutes").is_some());
+                }
+                serde_json::to_string_pretty(&results).unwrap()
+            }
+        };
+        let collected = clockless(read(&planned.join(file)));
+        let local = clockless(read(&root.join("local").join(file)));
+        assert!(collected == local, "{file} differs:\n{collected}\n---\n{local}");
+    }
+}
+
+/// A report's markdown with each table's "wall min" column (what this machine's clock measured)
+/// blanked.
+fn without_wall_minutes(markdown: &str) -> String {
+    let mut column = None;
+    let mut lines = Vec::new();
+    for line in markdown.lines() {
+        if !line.starts_with('|') {
+            column = None;
+        } else if column.is_none() {
+            column = line.split('|').position(|cell| cell.trim() == "wall min");
+        } else if let Some(c) = column {
+            let mut cells: Vec<&str> = line.split('|').collect();
+            if c < cells.len() && !line.starts_with("|---") {
+                cells[c] = " ";
+            }
+            lines.push(cells.join("|"));
+            continue;
+        }
+        lines.push(line.to_string());
+    }
+    lines.join("\n")
+}
+
 #[test]
 fn pact_train_drives_the_emulated_a1x_through_the_real_arm_path() {
     // Real time at 10 Hz: a short horizon, quick resets, few demos.

@@ -347,6 +347,11 @@ pub struct TrainCommandArgs {
     /// thread (sync).
     #[arg(long, value_enum)]
     pub runtime: Option<RuntimeArg>,
+    /// Do nothing, successfully, where --run-dir already holds this run (task, algorithm,
+    /// seed, budget) finished with its final evaluation: a scheduler's requeue or a second
+    /// submission of a grid keeps the finished run. Not with --resume.
+    #[arg(long, requires = "run_dir", conflicts_with = "resume")]
+    pub skip_if_finished: bool,
 }
 
 #[derive(Debug, clap::Args)]
@@ -773,6 +778,22 @@ pub struct ReportArgs {
     /// Output directory: one run directory per (task, algorithm, seed), the report beside.
     #[arg(long, value_name = "DIR", default_value = "runs/report")]
     pub out: PathBuf,
+    /// Write the grid as a plan for a scheduler instead of running it, DIR its output:
+    /// DIR/plan.jsonl (each run's `pact train` command), DIR/commands.txt (one command per
+    /// line, for GNU parallel) and DIR/slurm.sh (a Slurm job array). Then `--collect DIR`.
+    #[arg(long, value_name = "DIR", conflicts_with_all = ["out", "jobs"])]
+    pub plan: Option<PathBuf>,
+    /// Write the report of the plan in DIR from the runs that have finished, and say which
+    /// are not finished and how to resubmit only those. The grid is the plan's.
+    #[arg(
+        long,
+        value_name = "DIR",
+        conflicts_with_all = [
+            "plan", "tasks", "config", "algos", "ablation_tasks", "seeds", "steps", "quick",
+            "obs", "operator", "sweep", "jobs", "out",
+        ]
+    )]
+    pub collect: Option<PathBuf>,
 }
 
 /// The five task names, for `--task`'s help, its completions and its check.

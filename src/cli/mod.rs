@@ -172,7 +172,47 @@ fn train(train: args::TrainCommandArgs) -> anyhow::Result<()> {
             "--view opens its window on the main thread, where only the sync runtime acts: add --runtime sync"
         );
     }
-    commands::train::run(&train_settings(train.train, mode, train.actors)?)
+    let settings = train_settings(train.train, mode, train.actors)?;
+    if train.skip_if_finished
+        && let Some(done) = crate::training::TrainReport::read_finished(&settings.run_dir)
+    {
+        return skip_finished(&settings, &done);
+    }
+    commands::train::run(&settings)
+}
+
+/// `pact train --skip-if-finished` on a directory that holds a finished run: the run asked
+/// for, left as it is, or a clear refusal where it is another.
+fn skip_finished(
+    settings: &TrainSettings,
+    done: &crate::training::TrainReport,
+) -> anyhow::Result<()> {
+    let config = &settings.config;
+    let asked = (
+        Some(config.task),
+        Some(config.pact.algo.name().to_string()),
+        Some(config.seed.to_string()),
+    );
+    let found = (done.task, done.algorithm.clone(), done.seed.clone());
+    let dir = settings.run_dir.display();
+    if found != asked || done.env_steps < config.training.max_env_steps {
+        anyhow::bail!(
+            "{dir} holds another finished run ({} {} seed {}, {} env steps), not {} {} seed {} at {} env steps; --skip-if-finished leaves it alone: choose another --run-dir, or --force to move it aside",
+            found.0.map_or("?".into(), |t| t.to_string()),
+            found.1.as_deref().unwrap_or("?"),
+            found.2.as_deref().unwrap_or("?"),
+            done.env_steps,
+            config.task,
+            config.pact.algo.name(),
+            config.seed,
+            config.training.max_env_steps,
+        );
+    }
+    println!(
+        "{dir} already holds this run, finished at {} env steps: nothing to do",
+        done.env_steps
+    );
+    Ok(())
 }
 
 /// `pact learner`: its arguments resolved into settings, then run.
@@ -456,6 +496,9 @@ fn completions(args: args::CompletionsArgs) -> anyhow::Result<()> {
 
 /// `pact report`: its arguments resolved into settings, then run.
 fn report(report: args::ReportArgs) -> anyhow::Result<()> {
+    if let Some(dir) = &report.collect {
+        return commands::plan::collect(dir);
+    }
     let resolve_tasks = |names: &[String], flag: &str| -> anyhow::Result<Vec<TaskName>> {
         let mut tasks = Vec::new();
         for name in names {
@@ -503,7 +546,7 @@ fn report(report: args::ReportArgs) -> anyhow::Result<()> {
     if seeds == 0 || report.steps == Some(0) || report.jobs == 0 {
         anyhow::bail!("--seeds, --steps and --jobs must be positive");
     }
-    commands::report::run(&ReportSettings {
+    let settings = ReportSettings {
         tasks,
         config: report.config,
         algos: report.algos.into_iter().map(algo).collect(),
@@ -515,8 +558,12 @@ fn report(report: args::ReportArgs) -> anyhow::Result<()> {
         operator: report.operator.map(operator_profile),
         sweep: report.sweep.as_deref().map(commands::sweep::Sweep::parse).transpose()?,
         jobs: report.jobs,
-        out: report.out,
-    })
+        out: report.plan.clone().unwrap_or(report.out),
+    };
+    match report.plan {
+        Some(_) => commands::plan::write(&settings),
+        None => commands::report::run(&settings),
+    }
 }
 
 /// The validated settings of a training run (`pact train`, `pact learner`).

@@ -7,6 +7,7 @@ pub mod encoder;
 pub mod eval;
 pub mod export;
 pub mod inspect;
+pub mod plan;
 pub mod plot;
 pub mod progress;
 pub mod render;

@@ -1,13 +1,15 @@
 //! `pact report`: the grid of training runs behind the paper's experiments, run (or reused)
 //! and turned into `report.md`, `results.json` and figures ([`crate::report`]).
 //!
-//! Each (task, algorithm, seed) triple is one `pact train --runtime sync` child process
-//! (reproducible from its seed; one core each, `--jobs` at a time) writing
-//! `OUT/<task>/<algo>-seed<S>/`. A run whose directory already holds the `report.json` of a
-//! run that ended by itself (with its final evaluation) is not run again, so an interrupted report continues where it stopped, and a grid can be
-//! run in parts. The ablations (C1, C2) and the imitation control (hil-serl-bc) run on the
-//! ablation tasks only (Table 4: insertion).
+//! Each (task, algorithm, seed) triple is one `pact train --runtime sync` process
+//! (reproducible from its seed; one core each) writing `OUT/<task>/<algo>-seed<S>/`: here
+//! `--jobs` child processes at a time, or through a scheduler from the plan `--plan` writes
+//! ([`super::plan`]). A run whose directory already holds the `report.json` of a run that ended
+//! by itself (with its final evaluation) is not run again, so an interrupted report continues
+//! where it stopped, and a grid can be run in parts. The ablations (C1, C2) and the imitation
+//! control (hil-serl-bc) run on the ablation tasks only (Table 4: insertion).
 
+use std::ffi::OsString;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::sync::atomic::Ordering;
@@ -89,22 +91,21 @@ pub fn budget(settings: &ReportSettings, task: TaskName) -> u64 {
     })
 }
 
-struct Job {
-    task: TaskName,
-    algo: Algo,
-    seed: u64,
-    steps: u64,
-    dir: PathBuf,
+/// One run of a grid.
+pub(super) struct Job {
+    pub task: TaskName,
+    pub algo: Algo,
+    pub seed: u64,
+    pub steps: u64,
+    pub dir: PathBuf,
     /// The config file the run starts from.
-    config: Option<PathBuf>,
+    pub config: Option<PathBuf>,
 }
 
 /// A run that ended by itself: its `report.json` holds a final evaluation. One stopped early
 /// (Ctrl-C or a kill writes the report too, without one) is not finished and starts over.
-fn finished(dir: &Path) -> bool {
-    let Ok(text) = std::fs::read_to_string(dir.join("report.json")) else { return false };
-    serde_json::from_str::<crate::training::TrainReport>(&text)
-        .is_ok_and(|r| !r.stopped_early && r.final_eval.is_some())
+pub(super) fn finished(dir: &Path) -> bool {
+    crate::training::TrainReport::read_finished(dir).is_some()
 }
 
 /// The grid: every algorithm on every task, except the ablations, which run on the ablation
@@ -135,15 +136,23 @@ fn jobs(settings: &ReportSettings) -> Vec<Job> {
     jobs
 }
 
-pub fn run(settings: &ReportSettings) -> anyhow::Result<()> {
+/// The grids of a report and each grid's runs, its config overlays written under `OUT`.
+pub(super) fn planned(settings: &ReportSettings) -> anyhow::Result<(Vec<Grid>, Vec<Vec<Job>>)> {
     std::fs::create_dir_all(&settings.out)
         .with_context(|| format!("cannot create {}", settings.out.display()))?;
-    let exe =
-        std::env::current_exe().context("cannot find the pact executable to run the trainings")?;
-    // The command that regenerates the report is the one given, not its quick overlay.
-    let regenerate = command(settings);
     let grids = grids(settings)?;
-    let grid_jobs: Vec<Vec<Job>> = grids.iter().map(|g| jobs(&g.settings)).collect();
+    let grid_jobs = grids.iter().map(|g| jobs(&g.settings)).collect();
+    Ok((grids, grid_jobs))
+}
+
+/// The pact executable the runs are started with: this one.
+pub(super) fn executable() -> anyhow::Result<PathBuf> {
+    std::env::current_exe().context("cannot find the pact executable to run the trainings")
+}
+
+pub fn run(settings: &ReportSettings) -> anyhow::Result<()> {
+    let exe = executable()?;
+    let (grids, grid_jobs) = planned(settings)?;
     let jobs: Vec<&Job> = grid_jobs.iter().flatten().collect();
     let stop = crate::util::interrupt::flag();
     let mut pending: Vec<&Job> = jobs.iter().copied().filter(|j| !finished(&j.dir)).collect();
@@ -203,8 +212,24 @@ pub fn run(settings: &ReportSettings) -> anyhow::Result<()> {
             .into());
         }
     }
+    collect(settings, &grids, &grid_jobs)?;
+    if !failed.is_empty() {
+        bail!("{} failed: {}", count(failed.len() as u64, "run"), failed.join(", "));
+    }
+    Ok(())
+}
+
+/// `report.md`, `results.json` and the figures of every grid from its finished runs (with a
+/// sweep, each value's and the side-by-side report).
+pub(super) fn collect(
+    settings: &ReportSettings,
+    grids: &[Grid],
+    grid_jobs: &[Vec<Job>],
+) -> anyhow::Result<()> {
+    // The command that regenerates the report is the one given, not its quick overlay.
+    let regenerate = command(settings);
     let mut swept = Vec::new();
-    for (Grid { settings: grid, value }, jobs) in grids.iter().zip(&grid_jobs) {
+    for (Grid { settings: grid, value }, jobs) in grids.iter().zip(grid_jobs) {
         let mut tasks = Vec::new();
         for &task in &grid.tasks {
             let runs = jobs
@@ -234,9 +259,6 @@ pub fn run(settings: &ReportSettings) -> anyhow::Result<()> {
         }
         println!("side by side -> {}", path.display());
     }
-    if !failed.is_empty() {
-        bail!("{} failed: {}", count(failed.len() as u64, "run"), failed.join(", "));
-    }
     Ok(())
 }
 
@@ -257,9 +279,9 @@ fn print_claims(results: &crate::report::Results, out: &Path) {
 }
 
 /// One grid of a report: its settings, and in a sweep the value it runs at.
-struct Grid {
-    settings: ReportSettings,
-    value: Option<String>,
+pub(super) struct Grid {
+    pub settings: ReportSettings,
+    pub value: Option<String>,
 }
 
 /// The grids to run: the one of `settings` (its quick overlay resolved), or with a sweep one per
@@ -342,7 +364,7 @@ fn notes(settings: &ReportSettings) -> String {
         settings.tasks.iter().map(|&t| format!("{t} {}", budget(settings, t))).collect();
     let quick = if settings.quick { quick_note() } else { String::new() };
     format!(
-        "Grid: {} ({}) per arm; env steps per run: {}; observations: {}; operator: {}; every run `pact train --runtime sync`, one core each, {} at a time on this machine. The ablations (C1: pact-no-correction, C2: pact-no-preference) and the imitation control (hil-serl-bc: HIL-SERL plus behaviour cloning of the operator at takeover states) run on {} only.{}",
+        "Grid: {} ({}) per arm; env steps per run: {}; observations: {}; operator: {}; every run `pact train --runtime sync`, one process on one core. The ablations (C1: pact-no-correction, C2: pact-no-preference) and the imitation control (hil-serl-bc: HIL-SERL plus behaviour cloning of the operator at takeover states) run on {} only.{}",
         count(settings.seeds, "seed"),
         if settings.seeds == 1 { "0".to_string() } else { format!("0-{}", settings.seeds - 1) },
         budgets.join(", "),
@@ -360,7 +382,6 @@ fn notes(settings: &ReportSettings) -> String {
             // The command line refuses a person for a grid; a config could still name one.
             Some(OperatorProfile::Person) => "a person",
         },
-        settings.jobs,
         settings.ablation_tasks.iter().map(|t| t.as_str()).collect::<Vec<_>>().join(", "),
         quick
     )
@@ -391,8 +412,43 @@ fn operator_name(profile: OperatorProfile) -> &'static str {
 }
 
 /// A run's log, beside its directory (inside, it would count as a run already there).
-fn log_path(job: &Job) -> PathBuf {
+pub(super) fn log_path(job: &Job) -> PathBuf {
     job.dir.with_extension("log")
+}
+
+/// The `pact train` arguments of `job`, the same wherever it runs. Started again, it keeps a
+/// finished run (`--skip-if-finished`), is refused while the run lives (the run directory's
+/// lock), and otherwise starts a half-finished run over (its checkpoint's counters would mix
+/// two runs' timings): `--force` moves it aside, whole.
+pub(super) fn train_args(settings: &ReportSettings, job: &Job) -> Vec<OsString> {
+    let mut args: Vec<OsString> = [
+        "train",
+        "--task",
+        job.task.as_str(),
+        "--algo",
+        job.algo.name(),
+        "--runtime",
+        "sync",
+        "--seed",
+        &job.seed.to_string(),
+        "--steps",
+        &job.steps.to_string(),
+    ]
+    .into_iter()
+    .map(OsString::from)
+    .collect();
+    args.extend(["--run-dir".into(), job.dir.clone().into_os_string()]);
+    if settings.observations == ObservationMode::Pixels {
+        args.extend(["--obs".into(), "pixels".into()]);
+    }
+    if let Some(profile) = settings.operator {
+        args.extend(["--operator".into(), operator_name(profile).into()]);
+    }
+    if let Some(config) = &job.config {
+        args.extend(["--config".into(), config.clone().into_os_string()]);
+    }
+    args.extend(["--force".into(), "--skip-if-finished".into()]);
+    args
 }
 
 fn spawn(exe: &Path, settings: &ReportSettings, job: &Job) -> anyhow::Result<Child> {
@@ -403,31 +459,7 @@ fn spawn(exe: &Path, settings: &ReportSettings, job: &Job) -> anyhow::Result<Chi
     let log = std::fs::File::create(&log_path)
         .with_context(|| format!("cannot create {}", log_path.display()))?;
     let mut command = Command::new(exe);
-    command.args([
-        "train",
-        "--task",
-        job.task.as_str(),
-        "--algo",
-        job.algo.name(),
-        "--runtime",
-        "sync",
-    ]);
-    command.arg("--seed").arg(job.seed.to_string()).arg("--run-dir").arg(&job.dir);
-    command.arg("--steps").arg(job.steps.to_string());
-    if settings.observations == ObservationMode::Pixels {
-        command.args(["--obs", "pixels"]);
-    }
-    if let Some(profile) = settings.operator {
-        command.args(["--operator", operator_name(profile)]);
-    }
-    if let Some(config) = &job.config {
-        command.arg("--config").arg(config);
-    }
-    // A half-finished run from an interrupted report starts over (its checkpoint's counters
-    // would mix two runs' timings); `--force` moves it aside, whole.
-    if job.dir.exists() {
-        command.arg("--force");
-    }
+    command.args(train_args(settings, job));
     command.stdout(log.try_clone()?).stderr(log).stdin(Stdio::null());
     command.spawn().with_context(|| format!("cannot start {}", exe.display()))
 }

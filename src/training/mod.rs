@@ -206,6 +206,26 @@ pub struct TrainReport {
     pub reached_90: Option<Milestone>,
 }
 
+/// A run directory's report file.
+pub const REPORT_FILE: &str = "report.json";
+
+/// Larger than any report a run writes (its final evaluation's per-episode figures included).
+const MAX_REPORT_BYTES: u64 = 64 << 20;
+
+impl TrainReport {
+    /// The report of the run in `run_dir` if that run ended by itself, with its final
+    /// evaluation. A run stopped early (Ctrl-C or a kill write the report too, without one), a
+    /// missing or unreadable report, or one cut short mid-write are not finished.
+    pub fn read_finished(run_dir: &Path) -> Option<Self> {
+        let text =
+            crate::util::bounded::read_to_string(&run_dir.join(REPORT_FILE), MAX_REPORT_BYTES)
+                .ok()?;
+        serde_json::from_str::<Self>(&text)
+            .ok()
+            .filter(|report| !report.stopped_early && report.final_eval.is_some())
+    }
+}
+
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, serde::Deserialize)]
 pub struct Milestone {
     pub env_steps: u64,
@@ -622,7 +642,7 @@ fn write_report(
         best_eval,
         reached_90: run.reached_90,
     };
-    let report_path = settings.run_dir.join("report.json");
+    let report_path = settings.run_dir.join(REPORT_FILE);
     let text = serde_json::to_string_pretty(&report).expect("the report serialises");
     std::fs::write(&report_path, text).map_err(io_error(&report_path))?;
     if let Some(server) = &server

@@ -257,6 +257,14 @@ fn run_entries(dir: &Path) -> std::io::Result<Vec<String>> {
     Ok(found)
 }
 
+/// Whether a live process holds `dir`'s lock (a run directory that is being trained). Asks
+/// with a shared lock, released at once, so it never makes a file nor blocks a claim for
+/// longer than the question.
+pub fn in_use(dir: &Path) -> bool {
+    let Ok(file) = File::open(dir.join(LOCK_FILE)) else { return false };
+    matches!(file.try_lock_shared(), Err(TryLockError::WouldBlock))
+}
+
 /// Takes `dir/.lock` without waiting, and writes this process's id into it for the message
 /// another process gets.
 fn lock(dir: &Path) -> Result<File, RunDirError> {
@@ -394,7 +402,9 @@ mod tests {
     fn a_second_claim_while_the_first_lives_is_refused_with_the_holder() {
         let root = tempfile::tempdir().unwrap();
         let dir = root.path().join("run");
-        let _first = RunDir::claim(&dir, NEW).unwrap();
+        assert!(!in_use(&dir), "a missing directory");
+        let first = RunDir::claim(&dir, NEW).unwrap();
+        assert!(in_use(&dir));
         for claim in [Claim::Resume, Claim::Replace] {
             let err = RunDir::claim(&dir, claim).unwrap_err().to_string();
             assert!(
@@ -403,6 +413,11 @@ mod tests {
                 "{err}"
             );
         }
+        // Asking leaves the lock to its holder; once the holder is gone, nobody holds it.
+        assert!(in_use(&dir));
+        drop(first);
+        assert!(!in_use(&dir));
+        assert!(RunDir::claim(&dir, Claim::Resume).is_ok());
     }
 
     #[test]
