@@ -15,8 +15,8 @@
 //! run, is refused by the run directory's lock while the run lives, and starts a run that died
 //! half-way over, its remains moved aside ([`super::report::train_args`]).
 //!
-//! `--collect` writes the report from the finished runs exactly as a local `pact report` of the
-//! same grid does, names the runs that are not finished (not started, running, failed), and
+//! `--collect` writes the report from the finished runs as a local `pact report` of the same
+//! grid does (the same report, but for the wall-clock minutes each run took), names the runs that are not finished (not started, running, failed), and
 //! writes `remaining.txt` (their commands) and the `sbatch --array` line that resubmits only
 //! those.
 
