@@ -853,6 +853,24 @@ fn a_planned_grid_run_through_its_command_list_collects_the_local_report() {
     assert_eq!(std::fs::read(planned.join("press/hil-serl-seed1/report.json")).unwrap(), report);
     assert!(!planned.join("press/hil-serl-seed1-replaced").exists());
 
+    // A run that was stopped (a kill writes its report without a final evaluation) is listed
+    // to resubmit, alone, and its command starts it over.
+    let report_path = planned.join("press/pact-seed1/report.json");
+    let mut stopped: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report_path).unwrap()).unwrap();
+    stopped["stopped_early"] = serde_json::Value::Bool(true);
+    stopped["final_eval"] = serde_json::Value::Null;
+    std::fs::write(&report_path, stopped.to_string()).unwrap();
+    let out = collect();
+    assert!(out.status.success(), "{}", text(&out));
+    assert!(text(&out).contains("3 finished, 0 running, 1 failed or stopped"), "{}", text(&out));
+    assert!(text(&out).contains("press/pact-seed1 (line 2 of commands.txt)"), "{}", text(&out));
+    assert!(text(&out).contains("sbatch --array=1 "), "{}", text(&out));
+    let remaining = std::fs::read_to_string(planned.join("remaining.txt")).unwrap();
+    assert_eq!(remaining, format!("{}\n", commands[1]));
+    assert!(sh(remaining.trim_end()).status().unwrap().success());
+    assert!(planned.join("press/pact-seed1-replaced/report.json").is_file());
+
     let out = collect();
     assert!(out.status.success() && text(&out).contains("4 finished"), "{}", text(&out));
     assert!(!planned.join("remaining.txt").exists());
