@@ -478,6 +478,52 @@ fn a_start_that_failed_before_its_first_checkpoint_can_be_run_again() {
 }
 
 #[test]
+fn a_missing_or_altered_plan_is_a_clear_error_and_collect_takes_no_grid_options() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = pact(&["report", "--collect", "nowhere"], dir.path());
+    assert!(!out.status.success());
+    assert!(text(&out).contains("make a plan with `pact report --plan nowhere`"), "{}", text(&out));
+    let out = pact(&["report", "--collect", "plan", "--tasks", "press"], dir.path());
+    assert!(!out.status.success() && text(&out).contains("cannot be used with"), "{}", text(&out));
+    let out = pact(&["report", "--plan", "plan", "--out", "elsewhere"], dir.path());
+    assert!(!out.status.success() && text(&out).contains("cannot be used with"), "{}", text(&out));
+    // A grid with no runs is refused rather than planned as an empty array.
+    let out = pact(
+        &["report", "--tasks", "press", "--algos", "pact-no-correction", "--plan", "plan"],
+        dir.path(),
+    );
+    assert!(!out.status.success() && text(&out).contains("no runs"), "{}", text(&out));
+
+    let plan = ["report", "--quick", "--tasks", "press", "--algos", "pact", "--plan", "plan"];
+    let out = pact(&plan, dir.path());
+    assert!(out.status.success() && text(&out).contains("2 runs planned"), "{}", text(&out));
+    let path = dir.path().join("plan/plan.json");
+    let original = std::fs::read_to_string(&path).unwrap();
+    for (altered, named) in [
+        (original.replacen('{', "{\"shell\": \"rm -rf /\",", 1), "unknown field `shell`"),
+        (original.replace("\"seeds\": 2", "\"seeds\": 0"), "positive"),
+        (original.replace("\"runs\": 2", "\"runs\": 3"), "the plan holds 3 runs"),
+        (original[..original.len() / 2].to_string(), "is not a plan"),
+    ] {
+        std::fs::write(&path, &altered).unwrap();
+        let out = pact(&["report", "--collect", "plan"], dir.path());
+        assert!(!out.status.success(), "{altered}");
+        assert!(text(&out).contains("plan.json") && text(&out).contains(named), "{}", text(&out));
+    }
+    // A commands.txt that lost a line no longer matches its plan.
+    std::fs::write(&path, &original).unwrap();
+    let commands = dir.path().join("plan/commands.txt");
+    let text_of = std::fs::read_to_string(&commands).unwrap();
+    std::fs::write(&commands, text_of.lines().next().unwrap()).unwrap();
+    let out = pact(&["report", "--collect", "plan"], dir.path());
+    assert!(
+        !out.status.success() && text(&out).contains("holds 1 line but the plan 2 runs"),
+        "{}",
+        text(&out)
+    );
+}
+
+#[test]
 fn plot_refuses_one_run_named_twice() {
     let dir = tempfile::tempdir().unwrap();
     std::fs::create_dir(dir.path().join("run")).unwrap();

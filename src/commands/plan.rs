@@ -174,6 +174,9 @@ pub fn write(settings: &ReportSettings) -> anyhow::Result<()> {
     let dir = &settings.out;
     let exe = utf8(&super::report::executable()?)?;
     let (grids, grid_jobs) = planned(&settings)?;
+    if grid_jobs.iter().all(Vec::is_empty) {
+        bail!("the grid has no runs: the ablations and hil-serl-bc run on --ablation-tasks only");
+    }
     let mut jsonl = String::new();
     let mut commands = String::new();
     let mut index = 0;
