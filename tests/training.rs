@@ -757,12 +757,7 @@ fn a_report_runs_its_grid_and_writes_every_table_and_figure() {
     assert!(dir.path().join("rep/insertion/pact-seed0.log").is_file());
     // A run stopped early (Ctrl-C or a kill also write report.json, without a final
     // evaluation) is not finished either.
-    let report_path = dir.path().join("rep/press/hil-serl-seed1/report.json");
-    let mut stopped: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&report_path).unwrap()).unwrap();
-    stopped["stopped_early"] = serde_json::Value::Bool(true);
-    stopped["final_eval"] = serde_json::Value::Null;
-    std::fs::write(&report_path, stopped.to_string()).unwrap();
+    mark_stopped_early(&dir.path().join("rep/press/hil-serl-seed1/report.json"));
     let out = pact(&args, dir.path());
     assert!(out.status.success() && text(&out).contains("(9 already finished)"), "{}", text(&out));
     // A stored shared set is checked before any critic reads it: another task's is refused.
@@ -771,6 +766,16 @@ fn a_report_runs_its_grid_and_writes_every_table_and_figure() {
     assert!(!out.status.success(), "{}", text(&out));
     let refused = "insertion.mcap: holds press episodes, not insertion's";
     assert!(text(&out).contains(refused), "{}", text(&out));
+}
+
+/// Rewrites a run's `report.json` as a run stopped early writes it (Ctrl-C or a kill: no final
+/// evaluation).
+fn mark_stopped_early(report_path: &Path) {
+    let mut stopped: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(report_path).unwrap()).unwrap();
+    stopped["stopped_early"] = serde_json::Value::Bool(true);
+    stopped["final_eval"] = serde_json::Value::Null;
+    std::fs::write(report_path, stopped.to_string()).unwrap();
 }
 
 /// `pact report --plan`: the grid's runs through its command list, all at once as a runner
@@ -855,12 +860,7 @@ fn a_planned_grid_run_through_its_command_list_collects_the_local_report() {
 
     // A run that was stopped (a kill writes its report without a final evaluation) is listed
     // to resubmit, alone, and its command starts it over.
-    let report_path = planned.join("press/pact-seed1/report.json");
-    let mut stopped: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&report_path).unwrap()).unwrap();
-    stopped["stopped_early"] = serde_json::Value::Bool(true);
-    stopped["final_eval"] = serde_json::Value::Null;
-    std::fs::write(&report_path, stopped.to_string()).unwrap();
+    mark_stopped_early(&planned.join("press/pact-seed1/report.json"));
     let out = collect();
     assert!(out.status.success(), "{}", text(&out));
     assert!(text(&out).contains("3 finished, 0 running, 1 failed or stopped"), "{}", text(&out));

@@ -38,6 +38,7 @@ use crate::training::RuntimeMode;
 use crate::training::grpc::client::ActorSettings;
 use crate::training::grpc::{ServeSettings, Timing, TlsIdentity};
 use crate::training::run_dir::fresh_path;
+use crate::util::validate::repeated;
 
 /// Exit code for a run stopped by Ctrl-C (128 + SIGINT), after its data was saved.
 pub const EXIT_INTERRUPTED: u8 = 130;
@@ -778,11 +779,6 @@ fn checkpoint_dir(path: &Path) -> PathBuf {
 fn checkpoint_config(checkpoint: &Path) -> anyhow::Result<Config> {
     let state = crate::training::checkpoint::read_state(checkpoint)?;
     Ok(Config::from_toml_str(&state.config_toml, &format!("{}/state.json", checkpoint.display()))?)
-}
-
-/// The first value that appears twice.
-fn repeated<T: PartialEq>(values: &[T]) -> Option<&T> {
-    values.iter().enumerate().find(|(i, v)| values[..*i].contains(v)).map(|(_, v)| v)
 }
 
 /// `--operator` and the person's options, checked together: the device options are for a

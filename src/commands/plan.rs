@@ -16,9 +16,9 @@
 //! half-way over, its remains moved aside ([`super::report::train_args`]).
 //!
 //! `--collect` writes the report from the finished runs as a local `pact report` of the same
-//! grid does (the same report, but for the wall-clock minutes each run took), names the runs that are not finished (not started, running, failed), and
-//! writes `remaining.txt` (their commands) and the `sbatch --array` line that resubmits only
-//! those.
+//! grid does (the same report, but for the wall-clock minutes each run took), names the runs
+//! that are not finished (not started, running, failed), and writes `remaining.txt` (their
+//! commands) and the `sbatch --array` line that resubmits only those.
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -32,6 +32,7 @@ use super::sweep::Sweep;
 use crate::pact::Algo;
 use crate::task::TaskName;
 use crate::task::operator::OperatorProfile;
+use crate::util::validate::repeated;
 use crate::vision::ObservationMode;
 
 pub const PLAN_FILE: &str = "plan.json";
@@ -104,11 +105,11 @@ impl Plan {
         if self.tasks.is_empty() || self.algos.is_empty() {
             bail!("names no task or no algorithm");
         }
-        if let Some(name) = repeated(self.tasks.iter().map(|t| t.as_str())) {
-            bail!("names the task {name} twice");
+        if let Some(task) = repeated(&self.tasks) {
+            bail!("names the task {task} twice");
         }
-        if let Some(name) = repeated(self.algos.iter().map(|a| a.name())) {
-            bail!("names the algorithm {name} twice");
+        if let Some(algo) = repeated(&self.algos) {
+            bail!("names the algorithm {} twice", algo.name());
         }
         if self.seeds == 0 || self.steps == Some(0) {
             bail!("its seeds and steps must be positive");
@@ -131,16 +132,6 @@ impl Plan {
             out: out.to_path_buf(),
         })
     }
-}
-
-/// The first name that comes again.
-fn repeated<'a>(names: impl IntoIterator<Item = &'a str>) -> Option<&'a str> {
-    let mut seen = Vec::new();
-    names.into_iter().find(|name| {
-        let again = seen.contains(name);
-        seen.push(*name);
-        again
-    })
 }
 
 /// One line of `plan.jsonl`.
@@ -179,38 +170,35 @@ pub fn write(settings: &ReportSettings) -> anyhow::Result<()> {
     }
     let mut jsonl = String::new();
     let mut commands = String::new();
-    let mut index = 0;
-    for (grid, jobs) in grids.iter().zip(&grid_jobs) {
-        for job in jobs {
-            let parent = job.dir.parent().unwrap_or(dir);
-            std::fs::create_dir_all(parent)
-                .with_context(|| format!("cannot create {}", parent.display()))?;
-            let mut argv = vec![exe.clone()];
-            for arg in super::report::train_args(&grid.settings, job) {
-                argv.push(utf8(Path::new(&arg))?);
-            }
-            let log = super::report::log_path(job);
-            let command = format!("{} > {} 2>&1", shell_line(&argv), shell_quote(&utf8(&log)?));
-            let run = PlannedRun {
-                index,
-                task: job.task,
-                algo: job.algo,
-                seed: job.seed,
-                sweep_value: grid.value.as_deref(),
-                env_steps: job.steps,
-                run_dir: &job.dir,
-                log,
-                argv,
-                command,
-            };
-            jsonl += &serde_json::to_string(&run).expect("a planned run serialises");
-            jsonl.push('\n');
-            commands += &run.command;
-            commands.push('\n');
-            index += 1;
+    let runs = grids.iter().zip(&grid_jobs).flat_map(|(g, jobs)| jobs.iter().map(move |j| (g, j)));
+    for (index, (grid, job)) in runs.enumerate() {
+        let parent = job.dir.parent().unwrap_or(dir);
+        std::fs::create_dir_all(parent)
+            .with_context(|| format!("cannot create {}", parent.display()))?;
+        let mut argv = vec![exe.clone()];
+        for arg in super::report::train_args(&grid.settings, job) {
+            argv.push(utf8(Path::new(&arg))?);
         }
+        let log = super::report::log_path(job);
+        let command = format!("{} > {} 2>&1", shell_line(&argv), shell_quote(&utf8(&log)?));
+        let run = PlannedRun {
+            index,
+            task: job.task,
+            algo: job.algo,
+            seed: job.seed,
+            sweep_value: grid.value.as_deref(),
+            env_steps: job.steps,
+            run_dir: &job.dir,
+            log,
+            argv,
+            command,
+        };
+        jsonl += &serde_json::to_string(&run).expect("a planned run serialises");
+        jsonl.push('\n');
+        commands += &run.command;
+        commands.push('\n');
     }
-    let runs = index;
+    let runs = grid_jobs.iter().map(Vec::len).sum();
     let plan = Plan::of(&settings, runs);
     let longest = grid_jobs.iter().flatten().map(|j| j.steps).max().unwrap_or(0);
     std::fs::create_dir_all(dir.join(SLURM_LOG_DIR))

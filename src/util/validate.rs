@@ -1,5 +1,5 @@
-//! What a config section's validation returns, and the upper bounds that several sections
-//! share.
+//! What a config section's validation returns, the upper bounds that several sections share,
+//! and the first value a list repeats.
 
 /// A section's verdict: `Err((field, problem))` names the exact dotted key (`sac.tau`) and what
 /// is wrong with its value; the config layer adds where the value came from.
@@ -26,6 +26,11 @@ pub fn in_open_closed(field: &'static str, value: f64, max: f64) -> FieldCheck {
 /// `Err` naming `field` unless `value` is at least 1.
 pub fn at_least_one(field: &'static str, value: usize) -> FieldCheck {
     if value >= 1 { Ok(()) } else { Err((field, "must be at least 1".into())) }
+}
+
+/// The first value that appears twice.
+pub fn repeated<T: PartialEq>(values: &[T]) -> Option<&T> {
+    values.iter().enumerate().find(|(i, v)| values[..*i].contains(v)).map(|(_, v)| v)
 }
 
 #[cfg(test)]
