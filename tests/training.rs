@@ -334,6 +334,10 @@ fn an_async_run_trains_and_checkpoints() {
             .unwrap();
     let kept = checkpoint::load(&dir.path().join("best"), &mut learner).unwrap();
     assert_eq!(kept.env_steps, best.point.env_steps);
+    // The best checkpoint is the moment its evaluation saw, though the learner went on
+    // updating while that evaluation ran beside it.
+    assert_eq!(kept.learner_steps, best.point.learner_steps);
+    assert!(!dir.path().join("best-candidate").exists(), "no candidate outlives its evaluation");
     let on_disk: pact::training::BestPoint =
         serde_json::from_str(&std::fs::read_to_string(dir.path().join("best/best.json")).unwrap())
             .unwrap();

@@ -189,7 +189,6 @@ fn read_json<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<T, CheckpointE
 /// Saves `learner` and `state` as `dir`, atomically.
 pub fn save(dir: &Path, learner: &Learner, state: &CheckpointState) -> Result<(), CheckpointError> {
     let partial = dir.with_extension("partial");
-    let old = dir.with_extension("old");
     if partial.exists() {
         std::fs::remove_dir_all(&partial).map_err(io(&partial))?;
     }
@@ -245,14 +244,21 @@ pub fn save(dir: &Path, learner: &Learner, state: &CheckpointState) -> Result<()
         encoder.save(&path).map_err(|e| invalid(&path, e))?;
     }
     write_manifest(&partial)?;
+    replace(dir, &partial)
+}
 
+/// Puts the complete checkpoint directory `with` in the place of `dir`: the previous one is
+/// moved aside to `<dir>.old` first and removed last, so at any instant one complete
+/// checkpoint exists (loading takes `<dir>.old` where a crash left only that).
+pub fn replace(dir: &Path, with: &Path) -> Result<(), CheckpointError> {
+    let old = dir.with_extension("old");
     if old.exists() {
         std::fs::remove_dir_all(&old).map_err(io(&old))?;
     }
     if dir.exists() {
         std::fs::rename(dir, &old).map_err(io(dir))?;
     }
-    std::fs::rename(&partial, dir).map_err(io(dir))?;
+    std::fs::rename(with, dir).map_err(io(dir))?;
     if old.exists() {
         std::fs::remove_dir_all(&old).map_err(io(&old))?;
     }

@@ -104,7 +104,8 @@ impl<'a> LearnerLoop<'a> {
     }
 
     /// The learner's side of a finished episode: apply its annotation (segments, preference
-    /// pairs), measure the critic bias, log, then evaluate and checkpoint when due.
+    /// pairs), measure the critic bias, log, then evaluate (beside the learner) and checkpoint
+    /// when due.
     fn finish_episode(
         &mut self,
         finished: FinishedEpisode,
@@ -135,6 +136,9 @@ impl<'a> LearnerLoop<'a> {
         )?;
         self.run.maybe_evaluate(learner, self.observer, should_stop)?;
         if self.run.checkpoint_due() {
+            // A checkpoint holds every evaluation of the moments before it: a run resumed from
+            // it misses no point of its learning curve.
+            self.run.finish_evaluation(self.observer, should_stop)?;
             self.run.checkpoint(learner)?;
             if let Some(committed) = &self.committed {
                 committed.send_replace(self.run.receipts.clone());

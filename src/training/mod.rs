@@ -26,6 +26,7 @@ mod learner_loop;
 pub mod link;
 pub mod memory;
 pub mod metrics;
+mod periodic_eval;
 mod run;
 pub mod run_dir;
 
@@ -473,7 +474,10 @@ fn run_training(
         }
         (RuntimeMode::Remote(_), None) => unreachable!("a remote run's port is bound in prepare"),
     };
-    let stopped = match trained {
+    let stopped = match trained.and_then(|stopped| {
+        run.finish_evaluation(observer, should_stop)?;
+        Ok(stopped)
+    }) {
         Ok(stopped) => stopped,
         // A failed run (a divergence, a lost device) keeps its last checkpoint as it is (the
         // networks now may be unusable) and its episode log readable to the end.

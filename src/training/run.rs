@@ -3,7 +3,9 @@
 //! seeds (the learning curve), the best checkpoint and the regular ones.
 //!
 //! Everything here is written once per finished episode or logged update, in the order the
-//! learner loop sees them, whichever runtime feeds it.
+//! learner loop sees them, whichever runtime feeds it; a periodic evaluation runs beside the
+//! learner (`periodic_eval`) and its point is written when its result comes, with the steps of
+//! the moment it evaluated.
 
 use std::collections::{BTreeMap, VecDeque};
 use std::path::{Path, PathBuf};
@@ -18,14 +20,13 @@ use crate::pact::segments::SegmentKind;
 use crate::recording::{Episode, EpisodeSummary, RecordingWriter};
 use crate::rl::sac::UpdateMetrics;
 use crate::robot::safety::SafetyCounts;
-use crate::rollout::{RolloutError, split_episode_index};
+use crate::rollout::split_episode_index;
 use crate::training::checkpoint::{self, CheckpointState};
-use crate::training::evaluation::{
-    EvalError, EvalOutputs, EvalReport, EvalSeeds, Watcher, evaluate,
-};
-use crate::training::learner::{CriticBias, Learner, PolicySnapshot, QProfile};
+use crate::training::evaluation::EvalReport;
+use crate::training::learner::{CriticBias, Learner, QProfile};
 use crate::training::metrics::MetricsLog;
 
+use super::periodic_eval::{InFlight, Moment, Outcome};
 use super::{Milestone, TrainError, TrainObserver, io_error};
 
 /// The best periodic evaluation so far, whose checkpoint is in `<run>/best/` (`best.json`
@@ -77,6 +78,9 @@ pub struct BestEval {
 }
 
 const BEST_FILE: &str = "best.json";
+
+/// Beside `best/`: the checkpoint of the evaluation in flight, which may replace it.
+const CANDIDATE_DIR: &str = "best-candidate";
 
 /// Rolling statistics over the most recent episodes. Serialised with the window in the
 /// rolling fields' names (`success_rate_last20`), so a log never passes a window's rate off
@@ -299,6 +303,8 @@ pub(super) struct Run {
     pub(super) receipts: BTreeMap<u32, u64>,
     /// With several actors, each one's recent episodes.
     per_actor: BTreeMap<u32, Recent>,
+    /// The periodic evaluation running beside the learner.
+    evaluation: Option<InFlight>,
 }
 
 /// A log line at the start t_a of each detected segment, for the recording's log channel.
@@ -389,6 +395,14 @@ impl Run {
             config.classifier.reward_model.is_some(),
         ))?;
         let best_dir = run_dir.join("best");
+        // A candidate is only ever the evaluation in flight's: one left by a crash is stale.
+        for stale in
+            [run_dir.join(CANDIDATE_DIR), run_dir.join(CANDIDATE_DIR).with_extension("partial")]
+        {
+            if stale.exists() {
+                std::fs::remove_dir_all(&stale).map_err(io_error(&stale))?;
+            }
+        }
         Ok(Self {
             metrics,
             episodes_log: Some(episodes_log),
@@ -408,6 +422,7 @@ impl Run {
             best_dir,
             receipts,
             per_actor: BTreeMap::new(),
+            evaluation: None,
             config: config.clone(),
         })
     }
@@ -549,64 +564,76 @@ impl Run {
         Ok(())
     }
 
-    /// Keeps `learner` as the best checkpoint when `report` improves on the best so far.
-    fn maybe_keep_best(
-        &mut self,
-        learner: &Learner,
-        report: &EvalReport,
-    ) -> Result<(), TrainError> {
-        if !improves_on(self.best.as_ref(), report.success_rate) {
-            return Ok(());
-        }
-        self.keep_as_best(learner, report.success_rate, report.episodes)
-    }
-
-    /// The periodic evaluation, when due: the policy alone on held-out seeds.
+    /// The periodic evaluation: concludes the one in flight once it has finished (or, where
+    /// the next is due, waits for it: one at a time), then starts the next when due.
     pub(super) fn maybe_evaluate(
         &mut self,
         learner: &Learner,
         observer: &mut dyn TrainObserver,
         should_stop: &dyn Fn() -> bool,
     ) -> Result<(), TrainError> {
-        if self.progress.env_steps < self.next_eval_env_steps {
+        let due = self.progress.env_steps >= self.next_eval_env_steps;
+        if self.evaluation.as_ref().is_some_and(|e| due || e.is_finished() || should_stop()) {
+            self.finish_evaluation(observer, should_stop)?;
+        }
+        if !due || should_stop() {
             return Ok(());
         }
         self.next_eval_env_steps =
             next_eval_after(self.progress.env_steps, self.config.training.eval_interval_env_steps);
-        let episodes = self.config.training.eval_episodes;
-        let validate = |snapshot: &PolicySnapshot| match evaluate(
-            &self.config,
-            snapshot,
-            episodes,
-            EvalSeeds::Validation,
-            EvalOutputs::default(),
-            Watcher::Nobody,
-            should_stop,
-        ) {
-            Err(EvalError::Rollout(RolloutError::Interrupted)) => Ok(None),
-            other => other.map(Some),
-        };
-        let Some(report) = validate(&learner.deployed_snapshot())? else { return Ok(()) };
-        let online_success_rate =
+        // Only where this evaluation could beat the best so far is its moment kept to become
+        // `best/`.
+        let candidate = improves_on(self.best.as_ref(), 1.0);
+        if candidate {
+            checkpoint::save(&self.candidate_dir(), learner, &self.checkpoint_state(learner))?;
+        }
+        let online =
             match (&learner.sac.policy_average, self.config.extensions.evaluate_online_policy) {
-                (Some(_), true) => match validate(&learner.snapshot())? {
-                    Some(online) => Some(online.success_rate),
-                    None => return Ok(()),
-                },
+                (Some(_), true) => Some(learner.snapshot()),
                 _ => None,
             };
-        self.maybe_keep_best(learner, &report)?;
+        let moment =
+            Moment { env_steps: self.progress.env_steps, learner_steps: learner.steps, candidate };
+        self.evaluation =
+            Some(InFlight::start(&self.config, learner.deployed_snapshot(), online, moment)?);
+        Ok(())
+    }
+
+    /// Waits for the evaluation in flight, if any, and records it: its learning-curve point
+    /// and, where it beat the best so far, its moment's checkpoint as `best/`. A stop during
+    /// it leaves no point.
+    pub(super) fn finish_evaluation(
+        &mut self,
+        observer: &mut dyn TrainObserver,
+        should_stop: &dyn Fn() -> bool,
+    ) -> Result<(), TrainError> {
+        let Some(evaluation) = self.evaluation.take() else { return Ok(()) };
+        let moment = evaluation.moment;
+        let outcome = evaluation.wait(should_stop)?;
+        let keep = outcome
+            .as_ref()
+            .is_some_and(|o| improves_on(self.best.as_ref(), o.deployed.success_rate));
+        match (keep, &outcome) {
+            (true, Some(outcome)) => self.keep_candidate(moment, &outcome.deployed)?,
+            _ if moment.candidate => {
+                let candidate = self.candidate_dir();
+                std::fs::remove_dir_all(&candidate).map_err(io_error(&candidate))?;
+            }
+            _ => {}
+        }
+        let Some(Outcome { deployed: report, online }) = outcome else { return Ok(()) };
         let point = EvalPoint {
-            env_steps: self.progress.env_steps,
-            learner_steps: learner.steps,
+            env_steps: moment.env_steps,
+            learner_steps: moment.learner_steps,
             wall_s: self.started.elapsed().as_secs_f64(),
             report,
-            online_success_rate,
+            online_success_rate: online.map(|r| r.success_rate),
         };
         if point.report.success_rate >= 0.9 && self.reached_90.is_none() {
             self.reached_90 = Some(Milestone { env_steps: point.env_steps, wall_s: point.wall_s });
         }
-        let online = online_success_rate
+        let online = point
+            .online_success_rate
             .map_or(String::new(), |r| format!(" (online policy {:.0}%)", 100.0 * r));
         let by_rule = point
             .report
@@ -624,6 +651,28 @@ impl Run {
             .as_mut()
             .expect("open while training")
             .write_metrics("eval_curve", &point)?;
+        Ok(())
+    }
+
+    /// Where the checkpoint of an evaluation's moment waits for its result.
+    fn candidate_dir(&self) -> PathBuf {
+        self.best_dir.with_file_name(CANDIDATE_DIR)
+    }
+
+    /// Makes the candidate checkpoint of `moment` the best, with `report`'s validation score.
+    fn keep_candidate(&mut self, moment: Moment, report: &EvalReport) -> Result<(), TrainError> {
+        let best = BestPoint {
+            env_steps: moment.env_steps,
+            learner_steps: moment.learner_steps,
+            validation_success_rate: report.success_rate,
+            validation_episodes: report.episodes,
+        };
+        let candidate = self.candidate_dir();
+        let path = candidate.join(BEST_FILE);
+        std::fs::write(&path, serde_json::to_string_pretty(&best).expect("serialises"))
+            .map_err(io_error(&path))?;
+        checkpoint::replace(&self.best_dir, &candidate)?;
+        self.best = Some(best);
         Ok(())
     }
 
