@@ -114,7 +114,7 @@ impl InFlight {
         let thread = self.thread.take().expect("joined only here and in drop");
         match thread.join() {
             Ok(finished) => finished.map_err(TrainError::from),
-            // The evaluation's panic is the learner's, as it was on the learner's thread.
+            // A panic in the evaluation goes on in the learner's thread, which waits for it.
             Err(panic) => std::panic::resume_unwind(panic),
         }
     }
