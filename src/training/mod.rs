@@ -869,7 +869,7 @@ fn final_test(
     ))
 }
 
-/// An end-of-training evaluation's report, `None` where Ctrl-C interrupted it.
+/// An evaluation's report, `None` where a stop (Ctrl-C, or the run ending) interrupted it.
 fn interruptible(
     evaluated: Result<EvalReport, EvalError>,
 ) -> Result<Option<EvalReport>, TrainError> {

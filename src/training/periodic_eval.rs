@@ -19,13 +19,10 @@ use std::thread::JoinHandle;
 use std::time::Duration;
 
 use crate::config::Config;
-use crate::rollout::RolloutError;
-use crate::training::evaluation::{
-    EvalError, EvalOutputs, EvalReport, EvalSeeds, Watcher, evaluate,
-};
+use crate::training::evaluation::{EvalOutputs, EvalReport, EvalSeeds, Watcher, evaluate};
 use crate::training::learner::PolicySnapshot;
 
-use super::TrainError;
+use super::{TrainError, interruptible};
 
 /// What an evaluation was of: the moment its snapshot was taken.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -45,7 +42,7 @@ pub(super) struct Outcome {
 }
 
 /// `None`: the run was stopped during the evaluation, which then counts for nothing.
-type Finished = Result<Option<Outcome>, EvalError>;
+type Finished = Result<Option<Outcome>, TrainError>;
 
 /// The evaluation running now. Dropping it stops the thread at its next env step and waits for
 /// it, so no evaluation outlives its run.
@@ -70,17 +67,16 @@ impl InFlight {
             .name("pact-eval".into())
             .spawn(move || {
                 let should_stop = || stop.load(Ordering::SeqCst);
-                let validate = |snapshot: &PolicySnapshot| match evaluate(
-                    &config,
-                    snapshot,
-                    config.training.eval_episodes,
-                    EvalSeeds::Validation,
-                    EvalOutputs::default(),
-                    Watcher::Nobody,
-                    &should_stop,
-                ) {
-                    Err(EvalError::Rollout(RolloutError::Interrupted)) => Ok(None),
-                    other => other.map(Some),
+                let validate = |snapshot: &PolicySnapshot| {
+                    interruptible(evaluate(
+                        &config,
+                        snapshot,
+                        config.training.eval_episodes,
+                        EvalSeeds::Validation,
+                        EvalOutputs::default(),
+                        Watcher::Nobody,
+                        &should_stop,
+                    ))
                 };
                 let Some(deployed) = validate(&deployed)? else { return Ok(None) };
                 let online = match &online {
@@ -113,7 +109,7 @@ impl InFlight {
         }
         let thread = self.thread.take().expect("joined only here and in drop");
         match thread.join() {
-            Ok(finished) => finished.map_err(TrainError::from),
+            Ok(finished) => finished,
             // A panic in the evaluation goes on in the learner's thread, which waits for it.
             Err(panic) => std::panic::resume_unwind(panic),
         }

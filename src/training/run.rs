@@ -550,18 +550,14 @@ impl Run {
         validation_success_rate: f64,
         validation_episodes: usize,
     ) -> Result<(), TrainError> {
-        checkpoint::save(&self.best_dir, learner, &self.checkpoint_state(learner))?;
+        checkpoint::save(&self.candidate_dir(), learner, &self.checkpoint_state(learner))?;
         let best = BestPoint {
             env_steps: self.progress.env_steps,
             learner_steps: learner.steps,
             validation_success_rate,
             validation_episodes,
         };
-        let path = self.best_dir.join(BEST_FILE);
-        std::fs::write(&path, serde_json::to_string_pretty(&best).expect("serialises"))
-            .map_err(io_error(&path))?;
-        self.best = Some(best);
-        Ok(())
+        self.keep_candidate(best)
     }
 
     /// The periodic evaluation: concludes the one in flight once it has finished (or, where
@@ -610,11 +606,17 @@ impl Run {
         let Some(evaluation) = self.evaluation.take() else { return Ok(()) };
         let moment = evaluation.moment;
         let outcome = evaluation.wait(should_stop)?;
-        let keep = outcome
-            .as_ref()
-            .is_some_and(|o| improves_on(self.best.as_ref(), o.deployed.success_rate));
-        match (keep, &outcome) {
-            (true, Some(outcome)) => self.keep_candidate(moment, &outcome.deployed)?,
+        match &outcome {
+            Some(Outcome { deployed, .. })
+                if improves_on(self.best.as_ref(), deployed.success_rate) =>
+            {
+                self.keep_candidate(BestPoint {
+                    env_steps: moment.env_steps,
+                    learner_steps: moment.learner_steps,
+                    validation_success_rate: deployed.success_rate,
+                    validation_episodes: deployed.episodes,
+                })?
+            }
             _ if moment.candidate => {
                 let candidate = self.candidate_dir();
                 std::fs::remove_dir_all(&candidate).map_err(io_error(&candidate))?;
@@ -659,14 +661,9 @@ impl Run {
         self.best_dir.with_file_name(CANDIDATE_DIR)
     }
 
-    /// Makes the candidate checkpoint of `moment` the best, with `report`'s validation score.
-    fn keep_candidate(&mut self, moment: Moment, report: &EvalReport) -> Result<(), TrainError> {
-        let best = BestPoint {
-            env_steps: moment.env_steps,
-            learner_steps: moment.learner_steps,
-            validation_success_rate: report.success_rate,
-            validation_episodes: report.episodes,
-        };
+    /// Makes the candidate checkpoint, the one of `best`'s moment, `best/`: its `best.json`
+    /// written inside first, so `best/` is whole at the instant it appears.
+    fn keep_candidate(&mut self, best: BestPoint) -> Result<(), TrainError> {
         let candidate = self.candidate_dir();
         let path = candidate.join(BEST_FILE);
         std::fs::write(&path, serde_json::to_string_pretty(&best).expect("serialises"))
