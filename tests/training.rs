@@ -784,7 +784,8 @@ fn mark_stopped_early(report_path: &Path) {
 
 /// `pact report --plan`: the grid's runs through its command list, all at once as a runner
 /// such as GNU parallel starts them, then `--collect`: the report a local `pact report` of the
-/// same grid writes. A run started again is refused while it lives and keeps what finished.
+/// same grid writes. A run started again is refused while it lives and keeps what finished. A
+/// local grid's output is collected the same way.
 #[test]
 fn a_planned_grid_run_through_its_command_list_collects_the_local_report() {
     let dir = tempfile::tempdir().unwrap();
@@ -911,6 +912,15 @@ fn a_planned_grid_run_through_its_command_list_collects_the_local_report() {
         let local = clockless(read(&root.join("local").join(file)));
         assert!(collected == local, "{file} differs:\n{collected}\n---\n{local}");
     }
+
+    // A local grid leaves its plan beside its runs: `--collect` reads it as a planned one, and
+    // writes the report the grid itself wrote.
+    assert!(text(&out).contains("while this runs: pact report --collect "), "{}", text(&out));
+    let written = read(&root.join("local/report.md"));
+    let out = pact(&["report", "--collect", "local"], &root);
+    assert!(out.status.success(), "{}", text(&out));
+    assert!(text(&out).contains("4 runs: 4 finished, 0 running"), "{}", text(&out));
+    assert_eq!(read(&root.join("local/report.md")), written);
 }
 
 /// A report's markdown with each table's "wall min" column (what this machine's clock measured)

@@ -563,7 +563,10 @@ fn report(report: args::ReportArgs) -> anyhow::Result<()> {
     };
     match report.plan {
         Some(_) => commands::plan::write(&settings),
-        None => commands::report::run(&settings),
+        None => {
+            commands::plan::write_beside_local_grid(&settings);
+            commands::report::run(&settings)
+        }
     }
 }
 

@@ -15,6 +15,10 @@
 //! run, is refused by the run directory's lock while the run lives, and starts a run that died
 //! half-way over, its remains moved aside ([`super::report::train_args`]).
 //!
+//! A local `pact report` writes the same files into its output before its first run
+//! ([`write_beside_local_grid`]), so that `--collect` reads a grid running here as it reads one
+//! on a cluster.
+//!
 //! `--collect` writes the report from the finished runs as a local `pact report` of the same
 //! grid does (the same report, but for the wall-clock minutes each run took), names the runs
 //! that are not finished (not started, running, failed), and writes `remaining.txt` (their
@@ -152,8 +156,34 @@ struct PlannedRun<'a> {
     command: String,
 }
 
-/// `pact report --plan`: writes the plan of `settings`' grid under `settings.out`.
+/// `pact report --plan`: writes the plan of `settings`' grid under `settings.out`, and says how
+/// to run it.
 pub fn write(settings: &ReportSettings) -> anyhow::Result<()> {
+    let (dir, runs) = write_files(settings)?;
+    let shown = dir.display();
+    println!("{} planned -> {shown}/{RUNS_FILE}", count(runs as u64, "run"));
+    println!("  Slurm:        sbatch {shown}/{SLURM_FILE}");
+    println!("  GNU parallel: parallel -j N < {shown}/{COMMANDS_FILE}");
+    println!("then, as runs finish: pact report --collect {shown}");
+    Ok(())
+}
+
+/// Before a local `pact report` runs its grid: the grid's plan beside its runs, so that
+/// `--collect OUT` reports on the runs finished so far while the grid goes on (or moves the rest
+/// to a scheduler). A plan that cannot be written (a path that is not UTF-8, a grid with no
+/// runs) is a warning: the plan is for reading the grid, not for running it.
+pub fn write_beside_local_grid(settings: &ReportSettings) {
+    match write_files(settings) {
+        Ok((dir, _)) => {
+            println!("the report so far, while this runs: pact report --collect {}", dir.display())
+        }
+        Err(e) => eprintln!("warning: {e:#}: pact report --collect cannot read this grid"),
+    }
+}
+
+/// Writes the plan files of `settings`' grid under `settings.out`: the plan's directory,
+/// absolute, and how many runs it holds.
+fn write_files(settings: &ReportSettings) -> anyhow::Result<(PathBuf, usize)> {
     let absolute = |path: &Path| {
         std::path::absolute(path).with_context(|| format!("cannot resolve {}", path.display()))
     };
@@ -214,12 +244,7 @@ pub fn write(settings: &ReportSettings) -> anyhow::Result<()> {
         std::fs::write(&path, text).with_context(|| format!("cannot write {}", path.display()))?;
     }
     make_executable(&dir.join(SLURM_FILE))?;
-    let shown = dir.display();
-    println!("{} planned -> {shown}/{RUNS_FILE}", count(runs as u64, "run"));
-    println!("  Slurm:        sbatch {shown}/{SLURM_FILE}");
-    println!("  GNU parallel: parallel -j N < {shown}/{COMMANDS_FILE}");
-    println!("then, as runs finish: pact report --collect {shown}");
-    Ok(())
+    Ok((settings.out, runs))
 }
 
 /// `pact report --collect DIR`: the report of the plan in `dir` from its finished runs, and
