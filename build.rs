@@ -26,6 +26,7 @@ const LIB_SHA256: &str = "23496b023ee80fb61ab71167e94bc649f9941710fde96b18bb8204
 fn main() {
     println!("cargo:rerun-if-changed=build.rs");
     compile_link_protocol();
+    source_revision();
     println!("cargo:rerun-if-env-changed=PACT_MUJOCO_LIB_DIR");
     println!("cargo:rerun-if-env-changed=PACT_MUJOCO_WHEEL");
 
@@ -63,6 +64,45 @@ fn compile_link_protocol() {
     tonic_prost_build::configure()
         .compile_fds(descriptors)
         .unwrap_or_else(|e| panic!("pact build: generating the code of {PROTO}: {e}"));
+}
+
+/// The files the binary is built from, whose state against the commit the revision names.
+const SOURCE_INPUTS: [&str; 6] =
+    ["src", "configs", "assets", "Cargo.toml", "Cargo.lock", "build.rs"];
+
+/// `PACT_SOURCE_REVISION`, which every run records: the git commit the build's sources are
+/// (12 hex digits), with `+changes` where a tracked or new file among [`SOURCE_INPUTS`]
+/// differs from it, or `unknown` outside a git checkout. The script runs again when those
+/// inputs change or HEAD moves; only paths that exist are watched (a missing one would rerun
+/// it on every build).
+fn source_revision() {
+    let git = |args: &[&str]| -> Option<String> {
+        let out = Command::new("git").args(args).output().ok()?;
+        out.status.success().then(|| String::from_utf8_lossy(&out.stdout).trim().to_string())
+    };
+    for input in SOURCE_INPUTS {
+        println!("cargo:rerun-if-changed={input}");
+    }
+    let revision = match git(&["rev-parse", "--short=12", "HEAD"]) {
+        Some(commit) if !commit.is_empty() => {
+            for watched in ["HEAD", "packed-refs", "refs/heads"] {
+                if let Some(path) = git(&["rev-parse", "--git-path", watched])
+                    && Path::new(&path).exists()
+                {
+                    println!("cargo:rerun-if-changed={path}");
+                }
+            }
+            // Without optional locks, status never writes the index under the user's git.
+            let mut status = vec!["--no-optional-locks", "status", "--porcelain", "--"];
+            status.extend(SOURCE_INPUTS);
+            match git(&status) {
+                Some(changes) if changes.is_empty() => commit,
+                _ => format!("{commit}+changes"),
+            }
+        }
+        _ => "unknown".to_string(),
+    };
+    println!("cargo:rustc-env=PACT_SOURCE_REVISION={revision}");
 }
 
 fn install(lib_dir: &Path) -> Result<(), String> {

@@ -99,6 +99,14 @@ fn config_show_prints_a_config_that_reads_back_and_completions_print() {
         "{}",
         text(&out)
     );
+    // The version names the sources the binary was built from, as every run records them.
+    let out = pact(&["--version"], dir.path());
+    let revision = pact::util::SOURCE_REVISION;
+    assert!(!revision.is_empty());
+    assert_eq!(
+        String::from_utf8_lossy(&out.stdout).trim(),
+        format!("pact {} ({revision})", env!("CARGO_PKG_VERSION"))
+    );
 }
 
 #[test]

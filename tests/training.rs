@@ -709,6 +709,15 @@ fn a_report_runs_its_grid_and_writes_every_table_and_figure() {
         "{report}"
     );
     assert!(report.contains("pact report --tasks insertion,press --algos pact,hil-serl,pact-no-correction --ablation-tasks insertion --seeds 2 --steps 60"), "{report}");
+    // Every run records the build it was trained by, and the report names it.
+    let revision = pact::util::SOURCE_REVISION;
+    let trained: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.path().join("rep/press/pact-seed0/report.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(trained["source_revision"].as_str(), Some(revision));
+    let named = format!("Source revision: `{revision}` for every run (10 runs).");
+    assert!(report.contains(&named), "no {named:?} in\n{report}");
     for figure in
         ["curves-insertion.png", "target-q-insertion.png", "curves-press.png", "target-q-press.png"]
     {

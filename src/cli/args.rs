@@ -8,7 +8,7 @@ use clap::{Parser, Subcommand, ValueEnum};
 #[derive(Debug, Parser)]
 #[command(
     name = "pact",
-    version,
+    version = crate::util::LONG_VERSION,
     about = "Human-in-the-loop RL (HIL-SERL + PACT) for the Galaxea A1X"
 )]
 pub struct Args {

@@ -192,6 +192,7 @@ mod tests {
         let results = |claims| Results {
             command: "c".into(),
             eval_episodes: "50".into(),
+            sources: Vec::new(),
             tasks: Vec::new(),
             claims,
         };

@@ -114,6 +114,9 @@ pub struct Results {
     pub command: String,
     /// The runs' final evaluation sizes, as printed (one number when all agree).
     pub eval_episodes: String,
+    /// The source revisions the runs were trained by, each with how many runs; `None` for runs
+    /// whose reports predate the record.
+    pub sources: Vec<(Option<String>, usize)>,
     pub tasks: Vec<TaskResults>,
     pub claims: Vec<Claim>,
 }
@@ -154,7 +157,9 @@ pub fn write(
     sizes.sort_unstable();
     sizes.dedup();
     let eval_episodes = sizes.iter().map(|n| n.to_string()).collect::<Vec<_>>().join(" or ");
-    let results = Results { command: command.to_string(), eval_episodes, tasks: results, claims };
+    let sources = sources(tasks.iter().flat_map(|t| &t.runs));
+    let results =
+        Results { command: command.to_string(), eval_episodes, sources, tasks: results, claims };
     let json = out.join("results.json");
     std::fs::write(&json, serde_json::to_string_pretty(&results).expect("results serialise"))
         .map_err(|source| ReportError::Write { path: json.display().to_string(), cause: source })?;
@@ -162,6 +167,49 @@ pub fn write(
     std::fs::write(&md, markdown(&results, &figures, notes))
         .map_err(|source| ReportError::Write { path: md.display().to_string(), cause: source })?;
     Ok(results)
+}
+
+/// Each source revision the runs were trained by and how many runs it trained, the most used
+/// first (ties in revision order), the unrecorded last.
+fn sources<'a>(runs: impl IntoIterator<Item = &'a Run>) -> Vec<(Option<String>, usize)> {
+    let mut counts = std::collections::BTreeMap::<Option<&str>, usize>::new();
+    for run in runs {
+        *counts.entry(run.source_revision.as_deref()).or_default() += 1;
+    }
+    let mut sources: Vec<(Option<String>, usize)> =
+        counts.into_iter().map(|(s, n)| (s.map(str::to_string), n)).collect();
+    sources.sort_by(|(a, m), (b, n)| (a.is_none(), n).cmp(&(b.is_none(), m)).then(a.cmp(b)));
+    sources
+}
+
+/// The sources line of the report: one build, or a warning that the runs mix builds, whose
+/// differences may then be the code's rather than chance's.
+fn sources_line(sources: &[(Option<String>, usize)]) -> String {
+    let name = |s: &Option<String>| {
+        s.as_ref()
+            .map_or("not recorded (trained before pact recorded it)".into(), |r| format!("`{r}`"))
+    };
+    match sources {
+        [] => "Source revision: no runs.".into(),
+        [(source, n)] => format!(
+            "Source revision: {} for every run ({}).",
+            name(source),
+            crate::util::plural::count(*n as u64, "run")
+        ),
+        _ => {
+            let each: Vec<String> = sources
+                .iter()
+                .map(|(s, n)| {
+                    format!("{} ({})", name(s), crate::util::plural::count(*n as u64, "run"))
+                })
+                .collect();
+            format!(
+                "Source revision: **the runs come from {} builds**, so their differences may be the code's as well as chance's: {}.",
+                sources.len(),
+                each.join(", ")
+            )
+        }
+    }
 }
 
 /// The options beyond the paper as one sentence: each with its value where every arm ran it
@@ -690,8 +738,9 @@ fn markdown(
     let mut md = String::new();
     let _ = writeln!(
         md,
-        "# PACT in simulation: the paper's experiments\n\nRegenerate: `{}`\n\n{notes}\n",
-        results.command
+        "# PACT in simulation: the paper's experiments\n\nRegenerate: `{}`\n\n{notes}\n\n{}\n",
+        results.command,
+        sources_line(&results.sources)
     );
     let _ = writeln!(
         md,
@@ -942,7 +991,7 @@ fn markdown(
 mod tests {
     use super::{
         ArmComparison, ArmRow, OptionRow, Results, TaskResults, Verdict, claims, markdown,
-        options_line,
+        options_line, sources, sources_line,
     };
     use crate::report::stats::{Estimate, PairedComparison};
 
@@ -1046,6 +1095,7 @@ mod tests {
         let results = Results {
             command: "pact report".into(),
             eval_episodes: "50".into(),
+            sources: vec![(Some("0123456789ab".into()), 20)],
             tasks: vec![task(0)],
             claims: claims(&[task(0)]),
         };
@@ -1068,6 +1118,38 @@ mod tests {
         assert!(
             without.contains("](curves-assembly.png)")
                 && without.contains("](target-q-assembly.png)")
+        );
+    }
+
+    /// A report names the build its runs came from, and says plainly when they mix builds.
+    #[test]
+    fn the_sources_line_names_one_build_or_warns_of_several() {
+        let run = |source: Option<&str>| {
+            let mut run = crate::report::tables::tests::run(crate::pact::Algo::Pact, 0, 0.5, 5);
+            run.source_revision = source.map(str::to_string);
+            run
+        };
+        let one = [run(Some("aaaa")), run(Some("aaaa"))];
+        assert_eq!(sources(&one), vec![(Some("aaaa".to_string()), 2)]);
+        assert_eq!(sources_line(&sources(&one)), "Source revision: `aaaa` for every run (2 runs).");
+        // The most used first, ties by revision, the unrecorded last whatever their count.
+        let mixed = [
+            run(None),
+            run(None),
+            run(None),
+            run(Some("bbbb")),
+            run(Some("cccc")),
+            run(Some("cccc")),
+        ];
+        let (b, c) = (Some("bbbb".to_string()), Some("cccc".to_string()));
+        assert_eq!(sources(&mixed), vec![(c, 2), (b, 1), (None, 3)]);
+        assert_eq!(
+            sources_line(&sources(&mixed)),
+            "Source revision: **the runs come from 3 builds**, so their differences may be the code's as well as chance's: `cccc` (2 runs), `bbbb` (1 run), not recorded (trained before pact recorded it) (3 runs)."
+        );
+        assert_eq!(
+            sources_line(&sources(&[run(None)])),
+            "Source revision: not recorded (trained before pact recorded it) for every run (1 run)."
         );
     }
 }

@@ -98,6 +98,9 @@ pub struct Run {
     /// The run's whole config (`config.toml`): its control rate, observations, segment
     /// localisation settings and options beyond the paper, and what its checkpoint was built for.
     pub config: Config,
+    /// The source revision of the build that finished it; `None` where its report predates
+    /// the record.
+    pub source_revision: Option<String>,
     pub env_steps: u64,
     pub wall_s: f64,
     /// Final evaluation on the held-out seeds.
@@ -187,6 +190,7 @@ impl Run {
             algo,
             seed,
             config,
+            source_revision: report.source_revision,
             env_steps: report.env_steps,
             wall_s: report.wall_s,
             success_rate: final_eval.success_rate,

@@ -470,11 +470,11 @@ impl Verdict {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::report::runs::{CurvePoint, EpisodePath, EpisodeRow};
 
-    fn run(algo: Algo, seed: u64, success_rate: f64, operator_steps: u32) -> Run {
+    pub(crate) fn run(algo: Algo, seed: u64, success_rate: f64, operator_steps: u32) -> Run {
         let episodes = (0..4)
             .map(|i| EpisodeRow {
                 episode: i,
@@ -494,6 +494,7 @@ mod tests {
             algo,
             seed,
             config: Default::default(),
+            source_revision: Some("0123456789ab".into()),
             env_steps: 100,
             wall_s: 120.0,
             success_rate,

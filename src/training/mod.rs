@@ -190,6 +190,11 @@ pub struct TrainReport {
     /// The pact version that trained it.
     #[serde(default)]
     pub version: Option<String>,
+    /// The source revision of the build that wrote this report
+    /// ([`crate::util::SOURCE_REVISION`]; a resumed run's last build). `None` in reports
+    /// written before it was recorded.
+    #[serde(default)]
+    pub source_revision: Option<String>,
     /// The run directory, absolute.
     #[serde(default)]
     pub run_dir: Option<PathBuf>,
@@ -635,6 +640,7 @@ fn write_report(
         algorithm: Some(config.pact.algo.name().to_string()),
         seed: Some(config.seed.to_string()),
         version: Some(env!("CARGO_PKG_VERSION").to_string()),
+        source_revision: Some(crate::util::SOURCE_REVISION.to_string()),
         run_dir: Some(absolute(&settings.run_dir)),
         env_steps: run.progress.env_steps,
         episodes: run.progress.episodes,
