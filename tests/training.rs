@@ -145,6 +145,54 @@ fn resume_continues_the_counters() {
     assert_eq!(listing(), before);
 }
 
+/// A sync run resumed from a checkpoint goes on exactly as the run that was never stopped:
+/// the same episodes and transitions to the bit, and the same learning curve. Without the
+/// actor taking the checkpoint's policy in both, the resumed actor acted on a newer policy than
+/// the uninterrupted one from its first step.
+#[test]
+fn a_resumed_sync_run_goes_on_as_the_uninterrupted_one() {
+    let mut config = tiny();
+    config.training.checkpoint_interval_env_steps = 100;
+    config.training.max_env_steps = 300;
+    // Publishing every 7 learner steps, the policy the actor holds is seldom the learner's.
+    config.training.param_sync_interval = 7;
+    let whole = tempfile::tempdir().unwrap();
+    let uninterrupted =
+        train(&settings(whole.path(), config.clone(), RuntimeMode::Sync), &mut Quiet, &|| false)
+            .unwrap();
+
+    // The same run stopped at its first checkpoint (a budget of 100 ends it at the episode
+    // end where the uninterrupted run checkpoints), then resumed to the same budget.
+    let parts = tempfile::tempdir().unwrap();
+    let mut first = config.clone();
+    first.training.max_env_steps = 100;
+    train(&settings(parts.path(), first, RuntimeMode::Sync), &mut Quiet, &|| false).unwrap();
+    let mut resumed = settings(parts.path(), config, RuntimeMode::Sync);
+    resumed.resume = Some(parts.path().join("checkpoint"));
+    let second = train(&resumed, &mut Quiet, &|| false).unwrap();
+
+    assert_eq!(
+        (second.env_steps, second.episodes, second.learner_steps),
+        (uninterrupted.env_steps, uninterrupted.episodes, uninterrupted.learner_steps)
+    );
+    for file in ["replay_online.json", "replay_demo.json", "preferences.json"] {
+        let read = |dir: &Path| std::fs::read(dir.join("checkpoint").join(file)).unwrap();
+        assert!(read(whole.path()) == read(parts.path()), "{file} differs");
+    }
+    let curve = |dir: &Path| -> Vec<(u64, f64)> {
+        std::fs::read_to_string(dir.join("metrics.jsonl"))
+            .unwrap()
+            .lines()
+            .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap())
+            .filter(|v| v["kind"] == "eval_curve")
+            .map(|v| (v["env_steps"].as_u64().unwrap(), v["success_rate"].as_f64().unwrap()))
+            .collect()
+    };
+    assert_eq!(curve(parts.path()), curve(whole.path()));
+    let final_rate = |r: &pact::training::TrainReport| r.final_eval.as_ref().unwrap().success_rate;
+    assert_eq!(final_rate(&second), final_rate(&uninterrupted));
+}
+
 #[test]
 fn several_actors_feed_one_learner_and_a_resume_continues_each() {
     let dir = tempfile::tempdir().unwrap();

@@ -140,6 +140,11 @@ impl<'a> LearnerLoop<'a> {
             // it misses no point of its learning curve.
             self.run.finish_evaluation(self.observer, should_stop)?;
             self.run.checkpoint(learner)?;
+            // The actors go on with the checkpoint's policy, as the actors of a run resumed from
+            // it start with it: a resumed sync run then acts as the uninterrupted one (every
+            // other draw is seeded by step or episode), not from a snapshot up to
+            // `param_sync_interval` steps older.
+            self.publish.send_replace(Arc::new(learner.snapshot()));
             if let Some(committed) = &self.committed {
                 committed.send_replace(self.run.receipts.clone());
             }
