@@ -66,7 +66,7 @@ fn compile_link_protocol() {
         .unwrap_or_else(|e| panic!("pact build: generating the code of {PROTO}: {e}"));
 }
 
-/// The files the binary is built from, whose state against the commit the revision names.
+/// The files the binary is built from: the revision says whether any differs from its commit.
 const SOURCE_INPUTS: [&str; 6] =
     ["src", "configs", "assets", "Cargo.toml", "Cargo.lock", "build.rs"];
 
