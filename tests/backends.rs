@@ -146,6 +146,9 @@ fn a_checkpoint_written_on_any_backend_loads_on_burn_flex() {
             learner_steps: other.steps,
             normalizer: other.normalizer.clone(),
             receipts: Default::default(),
+            wall_s: 0.0,
+            reached_90: None,
+            resumes_exactly: false,
         };
         checkpoint::save(&path, &other, &state).unwrap();
         let mut flex = Learner::new(&config, STATE_DIM, ACTION_DIM, &[], &device::cpu()).unwrap();

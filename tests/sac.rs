@@ -58,6 +58,9 @@ fn checkpoint_state(config: &Config, learner: &Learner) -> CheckpointState {
         learner_steps: learner.steps,
         normalizer: learner.normalizer.clone(),
         receipts: Default::default(),
+        wall_s: 0.0,
+        reached_90: None,
+        resumes_exactly: false,
     }
 }
 
@@ -232,6 +235,9 @@ fn a_damaged_checkpoint_is_a_clear_error() {
         learner_steps: 0,
         normalizer: original.normalizer.clone(),
         receipts: Default::default(),
+        wall_s: 0.0,
+        reached_90: None,
+        resumes_exactly: false,
     };
     checkpoint::save(&path, &original, &state).unwrap();
     let critics = std::fs::read(path.join("critics.bpk")).unwrap();

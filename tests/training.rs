@@ -193,6 +193,173 @@ fn a_resumed_sync_run_goes_on_as_the_uninterrupted_one() {
     assert_eq!(final_rate(&second), final_rate(&uninterrupted));
 }
 
+/// Rewrites a checkpoint's `state.json` through `change`, with its manifest entry, as the
+/// run would have written it.
+fn rewrite_state(dir: &Path, change: impl FnOnce(&mut checkpoint::CheckpointState)) {
+    let path = dir.join("state.json");
+    let mut state: checkpoint::CheckpointState =
+        serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    change(&mut state);
+    std::fs::write(&path, serde_json::to_string(&state).unwrap()).unwrap();
+    let manifest_path = dir.join("manifest.json");
+    let mut manifest: checkpoint::Manifest =
+        serde_json::from_str(&std::fs::read_to_string(&manifest_path).unwrap()).unwrap();
+    manifest.files.insert("state.json".into(), checkpoint::digest_file(&path).unwrap());
+    std::fs::write(&manifest_path, serde_json::to_string(&manifest).unwrap()).unwrap();
+}
+
+/// Which checkpoints a run goes on from exactly (`train --resume-if-exact`), and what a
+/// resumed run carries over from the processes before it: their wall time and its first 90%.
+#[test]
+fn a_resumed_run_keeps_its_earlier_wall_time_and_first_90_and_says_what_resumes_exactly() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut config = tiny();
+    config.training.max_env_steps = 100;
+    let first =
+        train(&settings(dir.path(), config.clone(), RuntimeMode::Sync), &mut Quiet, &|| false)
+            .unwrap();
+    let checkpoint_dir = dir.path().join("checkpoint");
+    let state = checkpoint::read_state(&checkpoint_dir).unwrap();
+    assert!(state.resumes_exactly, "the sync runtime's last checkpoint, between episodes");
+    assert!(
+        state.wall_s > 0.0 && state.wall_s <= first.wall_s,
+        "{} {}",
+        state.wall_s,
+        first.wall_s
+    );
+    let toml = config.to_toml();
+    let exact =
+        |toml: &str, budget: u64| checkpoint::exact_resume_point(&checkpoint_dir, toml, budget);
+    assert_eq!(exact(&toml, 100).unwrap_err(), checkpoint::NotExact::AtBudget(state.env_steps));
+    let mut other = config.clone();
+    other.seed += 1;
+    assert_eq!(exact(&other.to_toml(), 10_000).unwrap_err(), checkpoint::NotExact::OtherConfig);
+    assert!(matches!(
+        checkpoint::exact_resume_point(&dir.path().join("nowhere"), &toml, 10_000),
+        Err(checkpoint::NotExact::NoCheckpoint(_))
+    ));
+    // Damaged, it is no point to go on from.
+    let state_json = checkpoint_dir.join("state.json");
+    let intact = std::fs::read(&state_json).unwrap();
+    std::fs::write(&state_json, b"{}").unwrap();
+    assert!(matches!(exact(&toml, 10_000), Err(checkpoint::NotExact::NoCheckpoint(_))));
+    std::fs::write(&state_json, intact).unwrap();
+    assert_eq!(exact(&toml, 10_000).unwrap().env_steps, state.env_steps);
+
+    // As if the processes before had trained for 1,000 s and reached 90% at 60 env steps.
+    let earlier = pact::training::Milestone { env_steps: 60, wall_s: 2.5 };
+    rewrite_state(&checkpoint_dir, |s| {
+        s.wall_s = 1000.0;
+        s.reached_90 = Some(earlier);
+    });
+    config.training.max_env_steps = 200;
+    let mut resumed = settings(dir.path(), config, RuntimeMode::Sync);
+    resumed.resume = Some(checkpoint_dir.clone());
+    let started = std::time::Instant::now();
+    let second = train(&resumed, &mut Quiet, &|| false).unwrap();
+    assert_eq!(second.reached_90, Some(earlier));
+    assert!(
+        second.wall_s >= 1000.0 && second.wall_s <= 1000.0 + started.elapsed().as_secs_f64(),
+        "{}",
+        second.wall_s
+    );
+    let later = checkpoint::read_state(&checkpoint_dir).unwrap();
+    assert_eq!(later.reached_90, Some(earlier));
+    assert!(later.wall_s >= 1000.0);
+    // The resumed part's learning-curve points are on the run's clock.
+    let walls: Vec<f64> = std::fs::read_to_string(dir.path().join("metrics.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap())
+        .filter(|v| v["kind"] == "eval_curve" && v["env_steps"].as_u64().unwrap() > 100)
+        .map(|v| v["wall_s"].as_f64().unwrap())
+        .collect();
+    assert!(!walls.is_empty() && walls.iter().all(|w| *w >= 1000.0), "{walls:?}");
+}
+
+/// A grid's run command started again (`pact report` and a scheduler's requeue give the same
+/// one): a run killed after a periodic checkpoint goes on from it as the run that was never
+/// killed, and one stopped by SIGTERM (its checkpoint is inside an episode) starts over, which
+/// also comes to that run.
+#[test]
+fn a_killed_run_started_again_goes_on_exactly_and_a_stopped_one_starts_over() {
+    let config = TINY
+        .replace("checkpoint_interval_env_steps = 100000", "checkpoint_interval_env_steps = 100");
+    let args = [
+        "--runtime",
+        "sync",
+        "--steps",
+        "400",
+        "--force",
+        "--skip-if-finished",
+        "--resume-if-exact",
+    ];
+    let run_to_end = |dir: &Path| {
+        let out = spawn_train(dir, &config, &args).wait_with_output().unwrap();
+        assert!(out.status.success(), "{}", text(&out));
+        text(&out)
+    };
+    let whole = tempfile::tempdir().unwrap();
+    let out = pact(&["train", "--run-dir", "run", "--resume-if-exact"], whole.path());
+    assert!(!out.status.success() && text(&out).contains("add --runtime sync"), "{}", text(&out));
+    // A fresh directory: nothing to resume, and nothing said about it.
+    let said = run_to_end(whole.path());
+    assert!(!said.contains("resum"), "{said}");
+    let same_as_whole = |dir: &Path| {
+        let report = |dir: &Path| -> serde_json::Value {
+            serde_json::from_str(&std::fs::read_to_string(dir.join("run/report.json")).unwrap())
+                .unwrap()
+        };
+        let (a, b) = (report(whole.path()), report(dir));
+        for key in ["env_steps", "episodes", "learner_steps"] {
+            assert_eq!(a[key], b[key], "{key}");
+        }
+        assert_eq!(a["final_eval"]["success_rate"], b["final_eval"]["success_rate"]);
+        for file in ["replay_online.json", "replay_demo.json", "preferences.json"] {
+            let read = |dir: &Path| std::fs::read(dir.join("run/checkpoint").join(file)).unwrap();
+            assert!(read(whole.path()) == read(dir), "{file} differs");
+        }
+        let curve = |dir: &Path| -> Vec<(u64, f64)> {
+            std::fs::read_to_string(dir.join("run/metrics.jsonl"))
+                .unwrap()
+                .lines()
+                .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap())
+                .filter(|v| v["kind"] == "eval_curve")
+                .map(|v| (v["env_steps"].as_u64().unwrap(), v["success_rate"].as_f64().unwrap()))
+                .collect()
+        };
+        assert_eq!(curve(whole.path()), curve(dir));
+    };
+    let interrupted = |signal: &str| {
+        let dir = tempfile::tempdir().unwrap();
+        let child = spawn_train(dir.path(), &config, &args);
+        let run = dir.path().join("run");
+        wait_for("no first checkpoint", || run.join("checkpoint/manifest.json").exists());
+        send(signal, &child);
+        child.wait_with_output().unwrap();
+        let state = checkpoint::read_state(&run.join("checkpoint")).unwrap();
+        assert!(state.env_steps < 400, "{signal} came after the run's end: {state:?}");
+        (dir, state)
+    };
+
+    let (killed, state) = interrupted("-KILL");
+    assert!(state.resumes_exactly, "{state:?}");
+    let said = run_to_end(killed.path());
+    assert!(
+        said.contains(&format!("resuming from its checkpoint at {} env steps", state.env_steps)),
+        "{said}"
+    );
+    assert!(!killed.path().join("run-replaced").exists());
+    same_as_whole(killed.path());
+
+    let (stopped, state) = interrupted("-TERM");
+    assert!(!state.resumes_exactly, "{state:?}");
+    let said = run_to_end(stopped.path());
+    assert!(said.contains("not resumed: its checkpoint was taken by a stop"), "{said}");
+    assert!(stopped.path().join("run-replaced/checkpoint").is_dir(), "{said}");
+    same_as_whole(stopped.path());
+}
+
 #[test]
 fn several_actors_feed_one_learner_and_a_resume_continues_each() {
     let dir = tempfile::tempdir().unwrap();

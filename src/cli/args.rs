@@ -352,6 +352,13 @@ pub struct TrainCommandArgs {
     /// submission of a grid keeps the finished run. Not with --resume.
     #[arg(long, requires = "run_dir", conflicts_with = "resume")]
     pub skip_if_finished: bool,
+    /// Where --run-dir holds this run (the same config) killed after a checkpoint the sync
+    /// runtime took between episodes, resume it from there: it goes on exactly as the
+    /// uninterrupted run would have. A run stopped by Ctrl-C or SIGTERM (its checkpoint is
+    /// inside an episode) or one of another config starts as without this option (with
+    /// --force, moved aside first). Sync runtime only.
+    #[arg(long, requires = "run_dir", conflicts_with = "resume")]
+    pub resume_if_exact: bool,
 }
 
 #[derive(Debug, clap::Args)]
@@ -783,8 +790,9 @@ pub struct ReportArgs {
     /// line, for GNU parallel) and DIR/slurm.sh (a Slurm job array). Then `--collect DIR`.
     #[arg(long, value_name = "DIR", conflicts_with_all = ["out", "jobs"])]
     pub plan: Option<PathBuf>,
-    /// Write the report of the plan in DIR from the runs that have finished, and say which
-    /// are not finished and how to resubmit only those. The grid is the plan's.
+    /// Write the report of the plan in DIR (written by --plan, or by a local grid into its
+    /// --out as it starts) from the runs that have finished, and say which are not finished
+    /// and how to resubmit only those. The grid is the plan's.
     #[arg(
         long,
         value_name = "DIR",

@@ -173,13 +173,45 @@ fn train(train: args::TrainCommandArgs) -> anyhow::Result<()> {
             "--view opens its window on the main thread, where only the sync runtime acts: add --runtime sync"
         );
     }
-    let settings = train_settings(train.train, mode, train.actors)?;
+    if train.resume_if_exact && !matches!(mode, RuntimeMode::Sync) {
+        anyhow::bail!(
+            "--resume-if-exact goes on exactly only in the reproducible sync runtime: add --runtime sync"
+        );
+    }
+    let mut settings = train_settings(train.train, mode, train.actors)?;
     if train.skip_if_finished
         && let Some(done) = crate::training::TrainReport::read_finished(&settings.run_dir)
     {
         return skip_finished(&settings, &done);
     }
+    if train.resume_if_exact {
+        resume_where_exact(&mut settings);
+    }
     commands::train::run(&settings)
+}
+
+/// `pact train --resume-if-exact`: the run resumes from its run directory's checkpoint where
+/// going on from there is the uninterrupted run, and otherwise starts as asked; either way it
+/// says so where the directory holds a run.
+fn resume_where_exact(settings: &mut TrainSettings) {
+    let checkpoint = settings.run_dir.join(crate::training::run_dir::CHECKPOINT_DIR);
+    let dir = settings.run_dir.display();
+    match crate::training::checkpoint::exact_resume_point(
+        &checkpoint,
+        &settings.config.to_toml(),
+        settings.config.training.max_env_steps,
+    ) {
+        Ok(state) => {
+            println!(
+                "{dir}: resuming from its checkpoint at {} env steps, taken between episodes: the run goes on as if it had not stopped",
+                state.env_steps
+            );
+            settings.resume = Some(checkpoint);
+            settings.replace_existing = false;
+        }
+        Err(why) if settings.run_dir.exists() => println!("{dir}: not resumed: {why}"),
+        Err(_) => {}
+    }
 }
 
 /// `pact train --skip-if-finished` on a directory that holds a finished run: the run asked

@@ -5,8 +5,9 @@
 //! (reproducible from its seed; one core each) writing `OUT/<task>/<algo>-seed<S>/`: here
 //! `--jobs` child processes at a time, or through a scheduler from the plan `--plan` writes
 //! ([`super::plan`]). A run whose directory already holds the `report.json` of a run that ended
-//! by itself (with its final evaluation) is not run again, so an interrupted report continues
-//! where it stopped, and a grid can be run in parts. The ablations (C1, C2) and the imitation
+//! by itself (with its final evaluation) is not run again, and one killed half-way goes on from
+//! its last periodic checkpoint, so an interrupted report continues where it stopped, and a
+//! grid can be run in parts. The ablations (C1, C2) and the imitation
 //! control (hil-serl-bc) run on the ablation tasks only (Table 4: insertion).
 
 use std::ffi::OsString;
@@ -103,7 +104,8 @@ pub(super) struct Job {
 }
 
 /// A run that ended by itself: its `report.json` holds a final evaluation. One stopped early
-/// (Ctrl-C or a kill writes the report too, without one) is not finished and starts over.
+/// (Ctrl-C or SIGTERM write the report too, without one) or killed is not finished: it is run
+/// again ([`train_args`]).
 pub(super) fn finished(dir: &Path) -> bool {
     crate::training::TrainReport::read_finished(dir).is_some()
 }
@@ -418,8 +420,9 @@ pub(super) fn log_path(job: &Job) -> PathBuf {
 
 /// The `pact train` arguments of `job`, the same wherever it runs. Started again, it keeps a
 /// finished run (`--skip-if-finished`), is refused while the run lives (the run directory's
-/// lock), and otherwise starts a half-finished run over (its checkpoint's counters would mix
-/// two runs' timings): `--force` moves it aside, whole.
+/// lock), resumes a killed run from its last periodic checkpoint, from where it goes on as the
+/// uninterrupted run (`--resume-if-exact`), and otherwise starts a half-finished run over (a
+/// stopped run's checkpoint holds part of an episode): `--force` moves it aside, whole.
 pub(super) fn train_args(settings: &ReportSettings, job: &Job) -> Vec<OsString> {
     let mut args: Vec<OsString> = [
         "train",
@@ -447,7 +450,7 @@ pub(super) fn train_args(settings: &ReportSettings, job: &Job) -> Vec<OsString> 
     if let Some(config) = &job.config {
         args.extend(["--config".into(), config.clone().into_os_string()]);
     }
-    args.extend(["--force".into(), "--skip-if-finished".into()]);
+    args.extend(["--force".into(), "--skip-if-finished".into(), "--resume-if-exact".into()]);
     args
 }
 

@@ -58,6 +58,20 @@ pub struct CheckpointState {
     /// before several actors: all `episodes` were actor 0's.
     #[serde(default)]
     pub receipts: std::collections::BTreeMap<u32, u64>,
+    /// The run's wall-clock seconds up to this checkpoint, over every process that trained it
+    /// (0 in checkpoints from before it was kept).
+    #[serde(default)]
+    pub wall_s: f64,
+    /// The first periodic evaluation at >= 90% success before this checkpoint, so a resumed
+    /// run reports when it first got there.
+    #[serde(default)]
+    pub reached_90: Option<crate::training::Milestone>,
+    /// Taken by the sync runtime between two episodes (every periodic checkpoint, and the last
+    /// of a run that reached its budget), not by a stop inside an episode nor by the async
+    /// runtime: the run resumed from it goes on exactly as the uninterrupted run would have.
+    /// `false` in checkpoints from before it was recorded.
+    #[serde(default)]
+    pub resumes_exactly: bool,
 }
 
 impl CheckpointState {
@@ -281,6 +295,48 @@ pub fn read_state(dir: &Path) -> Result<CheckpointState, CheckpointError> {
         return Err(invalid(&dir, "no such checkpoint directory"));
     }
     read_json(&dir.join("state.json"))
+}
+
+/// Why a run directory's checkpoint is not one to go on from exactly.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum NotExact {
+    #[error("no checkpoint to go on from ({0})")]
+    NoCheckpoint(String),
+    #[error(
+        "its checkpoint was taken by a stop inside an episode or by the async runtime, so going on from it is not the uninterrupted run"
+    )]
+    NotBetweenEpisodes,
+    #[error("its checkpoint is of another config")]
+    OtherConfig,
+    #[error("its checkpoint is at its budget ({0} env steps): the run trained to its end")]
+    AtBudget(u64),
+}
+
+/// The state of the checkpoint `dir` (or the `.old` a crash mid-save left) where a run of
+/// `config_toml` resumed from it goes on exactly as the uninterrupted one would have: it
+/// passes its checksums, is of the same config, was taken by the sync runtime between
+/// episodes, and is short of the budget. A killed run's checkpoint is its last periodic one
+/// and qualifies; a stopped run's (Ctrl-C, SIGTERM) holds the first part of the episode it was
+/// in, and does not.
+pub fn exact_resume_point(
+    dir: &Path,
+    config_toml: &str,
+    max_env_steps: u64,
+) -> Result<CheckpointState, NotExact> {
+    let dir = resolve(dir);
+    let state = verify(&dir)
+        .and_then(|_| read_state(&dir))
+        .map_err(|e| NotExact::NoCheckpoint(e.to_string()))?;
+    if state.config_toml != config_toml {
+        return Err(NotExact::OtherConfig);
+    }
+    if !state.resumes_exactly {
+        return Err(NotExact::NotBetweenEpisodes);
+    }
+    if state.env_steps >= max_env_steps {
+        return Err(NotExact::AtBudget(state.env_steps));
+    }
+    Ok(state)
 }
 
 /// A checkpoint's networks in a learner built for them from `config` (the checkpoint's own),

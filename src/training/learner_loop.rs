@@ -139,7 +139,7 @@ impl<'a> LearnerLoop<'a> {
             // A checkpoint holds every evaluation of the moments before it: a run resumed from
             // it misses no point of its learning curve.
             self.run.finish_evaluation(self.observer, should_stop)?;
-            self.run.checkpoint(learner)?;
+            self.run.checkpoint(learner, true)?;
             // The actors go on with the checkpoint's policy, as the actors of a run resumed from
             // it start with it: a resumed sync run then acts as the uninterrupted one (every
             // other draw is seeded by step or episode), not from a snapshot up to

@@ -30,7 +30,6 @@ mod periodic_eval;
 mod run;
 pub mod run_dir;
 
-use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::AtomicU64;
@@ -398,7 +397,6 @@ fn prepare(
     }
     let mut learner = Learner::new(&config, state_dim, AGENT_ACTION_DIM, &demos, &settings.device)?;
     learner.pixel_encoder = pixel_encoder.clone();
-    let mut progress = Progress::default();
     let metrics_path = settings.run_dir.join("metrics.jsonl");
     let metrics = match &resumed_state {
         Some(state) => {
@@ -416,13 +414,9 @@ fn prepare(
         }
         None => MetricsLog::open(&metrics_path).map_err(io_error(&metrics_path))?,
     };
-    let mut receipts = BTreeMap::new();
+    let mut loaded = None;
     if let Some(resume) = &settings.resume {
         let state = checkpoint::load(resume, &mut learner)?;
-        receipts = state.receipts();
-        progress.env_steps = state.env_steps;
-        progress.episodes = state.episodes;
-        progress.learner_steps = state.learner_steps;
         observer.on_message(&format!(
             "resumed from {} at {}, {}, {}",
             resume.display(),
@@ -430,6 +424,7 @@ fn prepare(
             crate::util::plural::count(state.episodes, "episode"),
             crate::util::plural::count(state.learner_steps, "learner step")
         ));
+        loaded = Some(state);
     }
     let episodes_path = fresh_path(&settings.run_dir, "episodes", Some("mcap"));
     let header = RunHeader::new(
@@ -439,7 +434,15 @@ fn prepare(
     );
     let mut episodes_log = RecordingWriter::create(&episodes_path, &header, false)?;
     episodes_log.set_scene(env.body_shapes())?;
-    let run = Run::open(&config, &settings.run_dir, metrics, episodes_log, progress, receipts)?;
+    let sync_runtime = matches!(settings.mode, RuntimeMode::Sync);
+    let run = Run::open(
+        &config,
+        &settings.run_dir,
+        metrics,
+        episodes_log,
+        loaded.as_ref(),
+        sync_runtime,
+    )?;
     observer.on_message(&format!("algorithm: {}", config.pact.algo));
     observer.on_start(config.training.max_env_steps, &run.progress);
     let remote = bound.map(|bound| {
@@ -493,7 +496,7 @@ fn run_training(
             return Err(error);
         }
     };
-    run.checkpoint(learner)?;
+    run.checkpoint(learner, !stopped)?;
     if let Some(server) = &server {
         // Remote actors may now forget every episode they sent.
         server.report_committed(run.receipts.clone());
@@ -645,7 +648,7 @@ fn write_report(
         env_steps: run.progress.env_steps,
         episodes: run.progress.episodes,
         learner_steps: learner.steps,
-        wall_s: run.started.elapsed().as_secs_f64(),
+        wall_s: run.wall_s(),
         stopped_early: stopped,
         checkpoint: absolute(&run.checkpoint_dir),
         final_eval,

@@ -290,7 +290,13 @@ pub(super) struct Run {
     pub(super) episodes_log: Option<RecordingWriter>,
     recent: Recent,
     pub(super) progress: Progress,
-    pub(super) started: Instant,
+    /// When this process opened the run.
+    started: Instant,
+    /// Wall-clock seconds the run had trained before this process (a resumed checkpoint's).
+    earlier_wall_s: f64,
+    /// Whether the sync runtime trains it: only then does a checkpoint between episodes
+    /// resume exactly.
+    sync_runtime: bool,
     start_env_steps: u64,
     start_learner_steps: u64,
     last_checkpoint_env_steps: u64,
@@ -379,17 +385,26 @@ fn metrics_samples(window: usize, classified: bool) -> Vec<(&'static str, serde_
 }
 
 impl Run {
-    /// Opens the run's record at `progress` (zeros, or a resumed checkpoint's counts), logging
-    /// to `metrics` and `episodes_log`; a resumed run keeps the best checkpoint it had (a fresh
-    /// one never inherits one: a replaced run's was moved aside with it).
+    /// Opens the run's record, logging to `metrics` and `episodes_log`: fresh, or going on from
+    /// the `resumed` checkpoint's counts, wall time and first 90%. A resumed run keeps the best
+    /// checkpoint it had (a fresh one never inherits one: a replaced run's was moved aside with
+    /// it). A `best/` from after the checkpoint (a kill between the two) is kept too: it beat
+    /// every evaluation before it, so the evaluations played again up to its moment cannot
+    /// replace it, and the best at the end is the uninterrupted run's.
     pub(super) fn open(
         config: &Config,
         run_dir: &Path,
         metrics: MetricsLog,
         mut episodes_log: RecordingWriter,
-        progress: Progress,
-        receipts: BTreeMap<u32, u64>,
+        resumed: Option<&CheckpointState>,
+        sync_runtime: bool,
     ) -> Result<Self, TrainError> {
+        let progress = resumed.map_or_else(Progress::default, |state| Progress {
+            env_steps: state.env_steps,
+            episodes: state.episodes,
+            learner_steps: state.learner_steps,
+            ..Progress::default()
+        });
         episodes_log.declare_metrics(&metrics_samples(
             config.training.recent_episodes,
             config.classifier.reward_model.is_some(),
@@ -408,6 +423,8 @@ impl Run {
             episodes_log: Some(episodes_log),
             recent: Recent::new(config.training.recent_episodes),
             started: Instant::now(),
+            earlier_wall_s: resumed.map_or(0.0, |state| state.wall_s),
+            sync_runtime,
             start_env_steps: progress.env_steps,
             start_learner_steps: progress.learner_steps,
             last_checkpoint_env_steps: progress.env_steps,
@@ -415,12 +432,12 @@ impl Run {
                 progress.env_steps,
                 config.training.eval_interval_env_steps,
             ),
-            reached_90: None,
+            reached_90: resumed.and_then(|state| state.reached_90),
             progress,
             checkpoint_dir: run_dir.join(crate::training::run_dir::CHECKPOINT_DIR),
             best: read_best(&best_dir)?,
             best_dir,
-            receipts,
+            receipts: resumed.map(CheckpointState::receipts).unwrap_or_default(),
             per_actor: BTreeMap::new(),
             evaluation: None,
             config: config.clone(),
@@ -510,7 +527,14 @@ impl Run {
         self.metrics.write("update", &record).map_err(io_error(&metrics_path))
     }
 
-    fn checkpoint_state(&self, learner: &Learner) -> CheckpointState {
+    /// The run's wall-clock seconds so far, over every process that trained it.
+    pub(super) fn wall_s(&self) -> f64 {
+        self.earlier_wall_s + self.started.elapsed().as_secs_f64()
+    }
+
+    /// The counters of a checkpoint taken now; `between_episodes` where no episode is half
+    /// done (a stop can come inside one).
+    fn checkpoint_state(&self, learner: &Learner, between_episodes: bool) -> CheckpointState {
         CheckpointState {
             pact_version: env!("CARGO_PKG_VERSION").to_string(),
             config_toml: self.config.to_toml(),
@@ -519,11 +543,20 @@ impl Run {
             learner_steps: learner.steps,
             normalizer: learner.normalizer.clone(),
             receipts: self.receipts.clone(),
+            wall_s: self.wall_s(),
+            reached_90: self.reached_90,
+            resumes_exactly: self.sync_runtime && between_episodes,
         }
     }
 
-    pub(super) fn checkpoint(&mut self, learner: &Learner) -> Result<(), TrainError> {
-        checkpoint::save(&self.checkpoint_dir, learner, &self.checkpoint_state(learner))?;
+    /// Writes the run's checkpoint; `between_episodes` unless a stop came inside an episode.
+    pub(super) fn checkpoint(
+        &mut self,
+        learner: &Learner,
+        between_episodes: bool,
+    ) -> Result<(), TrainError> {
+        let state = self.checkpoint_state(learner, between_episodes);
+        checkpoint::save(&self.checkpoint_dir, learner, &state)?;
         self.last_checkpoint_env_steps = self.progress.env_steps;
         Ok(())
     }
@@ -550,7 +583,7 @@ impl Run {
         validation_success_rate: f64,
         validation_episodes: usize,
     ) -> Result<(), TrainError> {
-        checkpoint::save(&self.candidate_dir(), learner, &self.checkpoint_state(learner))?;
+        checkpoint::save(&self.candidate_dir(), learner, &self.checkpoint_state(learner, true))?;
         let best = BestPoint {
             env_steps: self.progress.env_steps,
             learner_steps: learner.steps,
@@ -581,7 +614,9 @@ impl Run {
         // `best/`.
         let candidate = improves_on(self.best.as_ref(), 1.0);
         if candidate {
-            checkpoint::save(&self.candidate_dir(), learner, &self.checkpoint_state(learner))?;
+            // At an episode's end: the learner loop evaluates as it takes each finished episode.
+            let state = self.checkpoint_state(learner, true);
+            checkpoint::save(&self.candidate_dir(), learner, &state)?;
         }
         let online =
             match (&learner.sac.policy_average, self.config.extensions.evaluate_online_policy) {
@@ -627,7 +662,7 @@ impl Run {
         let point = EvalPoint {
             env_steps: moment.env_steps,
             learner_steps: moment.learner_steps,
-            wall_s: self.started.elapsed().as_secs_f64(),
+            wall_s: self.wall_s(),
             report,
             online_success_rate: online.map(|r| r.success_rate),
         };
