@@ -279,10 +279,10 @@ fn a_resumed_run_keeps_its_earlier_wall_time_and_first_90_and_says_what_resumes_
 
 /// A grid's run command started again (`pact report` and a scheduler's requeue give the same
 /// one): a run killed after a periodic checkpoint goes on from it as the run that was never
-/// killed, and one stopped by SIGTERM (its checkpoint is inside an episode) starts over, which
-/// also comes to that run.
+/// killed, and so does one stopped by SIGTERM, whose own checkpoint is inside an episode, from
+/// the periodic one it kept beside.
 #[test]
-fn a_killed_run_started_again_goes_on_exactly_and_a_stopped_one_starts_over() {
+fn a_killed_or_stopped_run_started_again_goes_on_as_the_uninterrupted_one() {
     let config = TINY
         .replace("checkpoint_interval_env_steps = 100000", "checkpoint_interval_env_steps = 100");
     let args = [
@@ -346,7 +346,7 @@ fn a_killed_run_started_again_goes_on_exactly_and_a_stopped_one_starts_over() {
     assert!(state.resumes_exactly, "{state:?}");
     let said = run_to_end(killed.path());
     assert!(
-        said.contains(&format!("resuming from its checkpoint at {} env steps", state.env_steps)),
+        said.contains(&format!("resuming from checkpoint/ at {} env steps", state.env_steps)),
         "{said}"
     );
     assert!(!killed.path().join("run-replaced").exists());
@@ -354,10 +354,19 @@ fn a_killed_run_started_again_goes_on_exactly_and_a_stopped_one_starts_over() {
 
     let (stopped, state) = interrupted("-TERM");
     assert!(!state.resumes_exactly, "{state:?}");
+    let exact = stopped.path().join("run/checkpoint-exact");
+    let kept = checkpoint::read_state(&exact).unwrap();
+    assert!(kept.resumes_exactly && kept.env_steps <= state.env_steps, "{kept:?}");
+    checkpoint::verify(&exact).unwrap();
     let said = run_to_end(stopped.path());
-    assert!(said.contains("not resumed: its checkpoint was taken by a stop"), "{said}");
-    assert!(stopped.path().join("run-replaced/checkpoint").is_dir(), "{said}");
+    assert!(
+        said.contains(&format!("resuming from checkpoint-exact/ at {} env steps", kept.env_steps)),
+        "{said}"
+    );
+    assert!(!stopped.path().join("run-replaced").exists());
     same_as_whole(stopped.path());
+    // Stale once the resumed run checkpointed again.
+    assert!(!exact.exists());
 }
 
 #[test]

@@ -352,11 +352,12 @@ pub struct TrainCommandArgs {
     /// submission of a grid keeps the finished run. Not with --resume.
     #[arg(long, requires = "run_dir", conflicts_with = "resume")]
     pub skip_if_finished: bool,
-    /// Where --run-dir holds this run (the same config) killed after a checkpoint the sync
-    /// runtime took between episodes, resume it from there: it goes on exactly as the
-    /// uninterrupted run would have. A run stopped by Ctrl-C or SIGTERM (its checkpoint is
-    /// inside an episode) or one of another config starts as without this option (with
-    /// --force, moved aside first). Sync runtime only.
+    /// Where --run-dir holds this run (the same config) with a checkpoint the sync runtime took
+    /// between episodes (a killed run's last periodic one; a stopped run's, whose own is
+    /// inside an episode, kept in checkpoint-exact/), resume it from there: it goes on exactly
+    /// as the uninterrupted run would have. Otherwise (no such checkpoint, another config) it
+    /// starts as without this option (with --force, the old run moved aside first). Sync
+    /// runtime only.
     #[arg(long, requires = "run_dir", conflicts_with = "resume")]
     pub resume_if_exact: bool,
 }

@@ -191,26 +191,38 @@ fn train(train: args::TrainCommandArgs) -> anyhow::Result<()> {
 }
 
 /// `pact train --resume-if-exact`: the run resumes from its run directory's checkpoint where
-/// going on from there is the uninterrupted run, and otherwise starts as asked; either way it
-/// says so where the directory holds a run.
+/// going on from there is the uninterrupted run (or from the one a stop's checkpoint replaced,
+/// `checkpoint-exact/`), and otherwise starts as asked; either way it says so where the
+/// directory holds a run.
 fn resume_where_exact(settings: &mut TrainSettings) {
-    let checkpoint = settings.run_dir.join(crate::training::run_dir::CHECKPOINT_DIR);
+    use crate::training::run_dir::{CHECKPOINT_DIR, EXACT_CHECKPOINT_DIR};
     let dir = settings.run_dir.display();
-    match crate::training::checkpoint::exact_resume_point(
-        &checkpoint,
-        &settings.config.to_toml(),
-        settings.config.training.max_env_steps,
-    ) {
-        Ok(state) => {
-            println!(
-                "{dir}: resuming from its checkpoint at {} env steps, taken between episodes: the run goes on as if it had not stopped",
-                state.env_steps
-            );
-            settings.resume = Some(checkpoint);
-            settings.replace_existing = false;
+    let mut why_not = None;
+    for name in [CHECKPOINT_DIR, EXACT_CHECKPOINT_DIR] {
+        let checkpoint = settings.run_dir.join(name);
+        match crate::training::checkpoint::exact_resume_point(
+            &checkpoint,
+            &settings.config.to_toml(),
+            settings.config.training.max_env_steps,
+        ) {
+            Ok(state) => {
+                println!(
+                    "{dir}: resuming from {name}/ at {} env steps, taken between episodes: the run goes on as if it had not stopped",
+                    state.env_steps
+                );
+                settings.resume = Some(checkpoint);
+                settings.replace_existing = false;
+                return;
+            }
+            Err(why) => {
+                why_not.get_or_insert(why);
+            }
         }
-        Err(why) if settings.run_dir.exists() => println!("{dir}: not resumed: {why}"),
-        Err(_) => {}
+    }
+    if let Some(why) = why_not
+        && settings.run_dir.exists()
+    {
+        println!("{dir}: not resumed: {why}");
     }
 }
 

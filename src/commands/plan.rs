@@ -12,9 +12,9 @@
 //!
 //! Runs are independent; each writes only its own run directory and the log beside it. Every
 //! command may start twice (a scheduler's requeue, a second submission): it keeps a finished
-//! run, is refused by the run directory's lock while the run lives, resumes a run killed half-way
-//! from its last periodic checkpoint, and starts one stopped by a signal over, its remains
-//! moved aside ([`super::report::train_args`]).
+//! run, is refused by the run directory's lock while the run lives, resumes a run killed or
+//! stopped half-way from its last periodic checkpoint, and starts one that had none over, its
+//! remains moved aside ([`super::report::train_args`]).
 //!
 //! A local `pact report` writes the same files into its output before its first run
 //! ([`write_beside_local_grid`]), so that `--collect` reads a grid running here as it reads one

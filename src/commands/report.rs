@@ -5,8 +5,8 @@
 //! (reproducible from its seed; one core each) writing `OUT/<task>/<algo>-seed<S>/`: here
 //! `--jobs` child processes at a time, or through a scheduler from the plan `--plan` writes
 //! ([`super::plan`]). A run whose directory already holds the `report.json` of a run that ended
-//! by itself (with its final evaluation) is not run again, and one killed half-way goes on from
-//! its last periodic checkpoint, so an interrupted report continues where it stopped, and a
+//! by itself (with its final evaluation) is not run again, and one killed or stopped half-way
+//! goes on from its last periodic checkpoint, so an interrupted report continues where it stopped, and a
 //! grid can be run in parts. The ablations (C1, C2) and the imitation
 //! control (hil-serl-bc) run on the ablation tasks only (Table 4: insertion).
 
@@ -420,9 +420,10 @@ pub(super) fn log_path(job: &Job) -> PathBuf {
 
 /// The `pact train` arguments of `job`, the same wherever it runs. Started again, it keeps a
 /// finished run (`--skip-if-finished`), is refused while the run lives (the run directory's
-/// lock), resumes a killed run from its last periodic checkpoint, from where it goes on as the
-/// uninterrupted run (`--resume-if-exact`), and otherwise starts a half-finished run over (a
-/// stopped run's checkpoint holds part of an episode): `--force` moves it aside, whole.
+/// lock), resumes a killed or stopped run from its last periodic checkpoint, from where it goes
+/// on as the uninterrupted run (`--resume-if-exact`), and otherwise (a run stopped before its
+/// first one, or of another config) starts a half-finished run over: `--force` moves it
+/// aside, whole.
 pub(super) fn train_args(settings: &ReportSettings, job: &Job) -> Vec<OsString> {
     let mut args: Vec<OsString> = [
         "train",

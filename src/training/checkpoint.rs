@@ -279,6 +279,26 @@ pub fn replace(dir: &Path, with: &Path) -> Result<(), CheckpointError> {
     Ok(())
 }
 
+/// Keeps the checkpoint `dir` (or the `.old` a crash mid-save left) as `keep` too, so the next
+/// save over `dir` leaves it whole: its files hard-linked, without copying their bytes (copied
+/// where the file system has no links), into `<keep>.partial`, then renamed over `keep`.
+pub fn keep_copy(dir: &Path, keep: &Path) -> Result<(), CheckpointError> {
+    let dir = resolve(dir);
+    let partial = keep.with_extension("partial");
+    if partial.exists() {
+        std::fs::remove_dir_all(&partial).map_err(io(&partial))?;
+    }
+    std::fs::create_dir_all(&partial).map_err(io(&partial))?;
+    for entry in std::fs::read_dir(&dir).map_err(io(&dir))? {
+        let from = entry.map_err(io(&dir))?.path();
+        let to = partial.join(from.file_name().expect("a directory entry has a name"));
+        if std::fs::hard_link(&from, &to).is_err() {
+            std::fs::copy(&from, &to).map_err(io(&to))?;
+        }
+    }
+    replace(keep, &partial)
+}
+
 /// The frozen pixel encoder a pixel-mode checkpoint was trained through (None in state mode).
 pub fn read_pixel_encoder(dir: &Path) -> Result<Option<PixelEncoder>, CheckpointError> {
     let path = resolve(dir).join(ENCODER_FILE);

@@ -25,6 +25,7 @@ use crate::training::checkpoint::{self, CheckpointState};
 use crate::training::evaluation::EvalReport;
 use crate::training::learner::{CriticBias, Learner, QProfile};
 use crate::training::metrics::MetricsLog;
+use crate::training::run_dir::{CHECKPOINT_DIR, EXACT_CHECKPOINT_DIR};
 
 use super::periodic_eval::{InFlight, Moment, Outcome};
 use super::{Milestone, TrainError, TrainObserver, io_error};
@@ -434,7 +435,7 @@ impl Run {
             ),
             reached_90: resumed.and_then(|state| state.reached_90),
             progress,
-            checkpoint_dir: run_dir.join(crate::training::run_dir::CHECKPOINT_DIR),
+            checkpoint_dir: run_dir.join(CHECKPOINT_DIR),
             best: read_best(&best_dir)?,
             best_dir,
             receipts: resumed.map(CheckpointState::receipts).unwrap_or_default(),
@@ -550,13 +551,25 @@ impl Run {
     }
 
     /// Writes the run's checkpoint; `between_episodes` unless a stop came inside an episode.
+    /// One that does not resume exactly keeps the last that did beside it (`checkpoint-exact/`),
+    /// so a stopped grid run can still go on as if never stopped; one that does makes that
+    /// stale, and it goes.
     pub(super) fn checkpoint(
         &mut self,
         learner: &Learner,
         between_episodes: bool,
     ) -> Result<(), TrainError> {
         let state = self.checkpoint_state(learner, between_episodes);
+        let exact_dir = self.checkpoint_dir.with_file_name(EXACT_CHECKPOINT_DIR);
+        if !state.resumes_exactly
+            && checkpoint::read_state(&self.checkpoint_dir).is_ok_and(|s| s.resumes_exactly)
+        {
+            checkpoint::keep_copy(&self.checkpoint_dir, &exact_dir)?;
+        }
         checkpoint::save(&self.checkpoint_dir, learner, &state)?;
+        if state.resumes_exactly && exact_dir.exists() {
+            std::fs::remove_dir_all(&exact_dir).map_err(io_error(&exact_dir))?;
+        }
         self.last_checkpoint_env_steps = self.progress.env_steps;
         Ok(())
     }

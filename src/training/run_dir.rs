@@ -55,6 +55,10 @@ pub const LOCK_FILE: &str = ".lock";
 /// The checkpoint inside a run directory; a run that has one can be resumed.
 pub const CHECKPOINT_DIR: &str = "checkpoint";
 
+/// Where a stop's checkpoint, which holds part of an episode, replaced one that resumes
+/// exactly: that one, for `train --resume-if-exact`, until the next periodic checkpoint.
+pub const EXACT_CHECKPOINT_DIR: &str = "checkpoint-exact";
+
 /// What a failed start made that a new start with the same config would make again.
 const REUSABLE_INPUTS: [&str; 3] =
     ["demos.mcap", "progress", crate::vision::observation::ENCODER_FILE];
