@@ -157,9 +157,8 @@ fn a_resumed_sync_run_goes_on_as_the_uninterrupted_one() {
     // Publishing every 7 learner steps, the policy the actor holds is seldom the learner's.
     config.training.param_sync_interval = 7;
     let whole = tempfile::tempdir().unwrap();
-    let uninterrupted =
-        train(&settings(whole.path(), config.clone(), RuntimeMode::Sync), &mut Quiet, &|| false)
-            .unwrap();
+    train(&settings(whole.path(), config.clone(), RuntimeMode::Sync), &mut Quiet, &|| false)
+        .unwrap();
 
     // The same run stopped at its first checkpoint (a budget of 100 ends it at the episode
     // end where the uninterrupted run checkpoints), then resumed to the same budget.
@@ -169,15 +168,24 @@ fn a_resumed_sync_run_goes_on_as_the_uninterrupted_one() {
     train(&settings(parts.path(), first, RuntimeMode::Sync), &mut Quiet, &|| false).unwrap();
     let mut resumed = settings(parts.path(), config, RuntimeMode::Sync);
     resumed.resume = Some(parts.path().join("checkpoint"));
-    let second = train(&resumed, &mut Quiet, &|| false).unwrap();
+    train(&resumed, &mut Quiet, &|| false).unwrap();
+    assert_same_training(whole.path(), parts.path());
+}
 
-    assert_eq!(
-        (second.env_steps, second.episodes, second.learner_steps),
-        (uninterrupted.env_steps, uninterrupted.episodes, uninterrupted.learner_steps)
-    );
+/// Two run directories hold the same training: counters and final success (`report.json`),
+/// replay buffers and preference pairs to the byte, and the learning curve.
+fn assert_same_training(a: &Path, b: &Path) {
+    let report = |dir: &Path| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(dir.join("report.json")).unwrap()).unwrap()
+    };
+    let (report_a, report_b) = (report(a), report(b));
+    for key in ["env_steps", "episodes", "learner_steps"] {
+        assert_eq!(report_a[key], report_b[key], "{key}");
+    }
+    assert_eq!(report_a["final_eval"]["success_rate"], report_b["final_eval"]["success_rate"]);
     for file in ["replay_online.json", "replay_demo.json", "preferences.json"] {
         let read = |dir: &Path| std::fs::read(dir.join("checkpoint").join(file)).unwrap();
-        assert!(read(whole.path()) == read(parts.path()), "{file} differs");
+        assert!(read(a) == read(b), "{file} differs");
     }
     let curve = |dir: &Path| -> Vec<(u64, f64)> {
         std::fs::read_to_string(dir.join("metrics.jsonl"))
@@ -188,9 +196,7 @@ fn a_resumed_sync_run_goes_on_as_the_uninterrupted_one() {
             .map(|v| (v["env_steps"].as_u64().unwrap(), v["success_rate"].as_f64().unwrap()))
             .collect()
     };
-    assert_eq!(curve(parts.path()), curve(whole.path()));
-    let final_rate = |r: &pact::training::TrainReport| r.final_eval.as_ref().unwrap().success_rate;
-    assert_eq!(final_rate(&second), final_rate(&uninterrupted));
+    assert_eq!(curve(a), curve(b));
 }
 
 /// Rewrites a checkpoint's `state.json` through `change`, with its manifest entry, as the
@@ -305,31 +311,8 @@ fn a_killed_or_stopped_run_started_again_goes_on_as_the_uninterrupted_one() {
     // A fresh directory: nothing to resume, and nothing said about it.
     let said = run_to_end(whole.path());
     assert!(!said.contains("resum"), "{said}");
-    let same_as_whole = |dir: &Path| {
-        let report = |dir: &Path| -> serde_json::Value {
-            serde_json::from_str(&std::fs::read_to_string(dir.join("run/report.json")).unwrap())
-                .unwrap()
-        };
-        let (a, b) = (report(whole.path()), report(dir));
-        for key in ["env_steps", "episodes", "learner_steps"] {
-            assert_eq!(a[key], b[key], "{key}");
-        }
-        assert_eq!(a["final_eval"]["success_rate"], b["final_eval"]["success_rate"]);
-        for file in ["replay_online.json", "replay_demo.json", "preferences.json"] {
-            let read = |dir: &Path| std::fs::read(dir.join("run/checkpoint").join(file)).unwrap();
-            assert!(read(whole.path()) == read(dir), "{file} differs");
-        }
-        let curve = |dir: &Path| -> Vec<(u64, f64)> {
-            std::fs::read_to_string(dir.join("run/metrics.jsonl"))
-                .unwrap()
-                .lines()
-                .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap())
-                .filter(|v| v["kind"] == "eval_curve")
-                .map(|v| (v["env_steps"].as_u64().unwrap(), v["success_rate"].as_f64().unwrap()))
-                .collect()
-        };
-        assert_eq!(curve(whole.path()), curve(dir));
-    };
+    let same_as_whole =
+        |dir: &Path| assert_same_training(&whole.path().join("run"), &dir.join("run"));
     let interrupted = |signal: &str| {
         let dir = tempfile::tempdir().unwrap();
         let child = spawn_train(dir.path(), &config, &args);
