@@ -6,9 +6,9 @@
 //! `--jobs` child processes at a time, or through a scheduler from the plan `--plan` writes
 //! ([`super::plan`]). A run whose directory already holds the `report.json` of a run that ended
 //! by itself (with its final evaluation) is not run again, and one killed or stopped half-way
-//! goes on from its last periodic checkpoint, so an interrupted report continues where it stopped, and a
-//! grid can be run in parts. The ablations (C1, C2) and the imitation
-//! control (hil-serl-bc) run on the ablation tasks only (Table 4: insertion).
+//! goes on from its last periodic checkpoint, so an interrupted report continues where it
+//! stopped, and a grid can be run in parts. The ablations (C1, C2) and the imitation control
+//! (hil-serl-bc) run on the ablation tasks only (Table 4: insertion).
 
 use std::ffi::OsString;
 use std::path::{Path, PathBuf};
