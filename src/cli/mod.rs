@@ -197,12 +197,13 @@ fn train(train: args::TrainCommandArgs) -> anyhow::Result<()> {
 fn resume_where_exact(settings: &mut TrainSettings) {
     use crate::training::run_dir::{CHECKPOINT_DIR, EXACT_CHECKPOINT_DIR};
     let dir = settings.run_dir.display();
+    let config_toml = settings.config.to_toml();
     let mut why_not = None;
     for name in [CHECKPOINT_DIR, EXACT_CHECKPOINT_DIR] {
         let checkpoint = settings.run_dir.join(name);
         match crate::training::checkpoint::exact_resume_point(
             &checkpoint,
-            &settings.config.to_toml(),
+            &config_toml,
             settings.config.training.max_env_steps,
         ) {
             Ok(state) => {
